@@ -1,0 +1,13 @@
+"""flatinput: trajectory tracking with flat inputs and a dynamic compensator."""
+
+from .design import FlatInputDesign, design
+from .errors import (AlphaError, DesignError, ExpressionError, FlatInputError,
+                     InputNotEffectiveError, ModelError, UnobservableError)
+from .models import list_models
+from .system import System, load_model
+
+__version__ = "0.1.0"
+
+__all__ = ["System", "load_model", "list_models", "design", "FlatInputDesign",
+           "FlatInputError", "ModelError", "ExpressionError", "DesignError",
+           "UnobservableError", "InputNotEffectiveError", "AlphaError"]

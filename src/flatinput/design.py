@@ -1,0 +1,597 @@
+"""The symbolic flat-input design of DESIGN.md sections 1-4.
+
+:func:`design` checks observability of the drift, builds the flat input vector
+field, derives both input-output representations and the dynamic
+compensator.  Checks that decide whether the method applies run at once (and
+raise); the readable SymPy forms are computed on first access and cached.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Callable, Sequence
+
+import numpy as np
+import sympy as sp
+
+from .errors import AlphaError, DesignError, InputNotEffectiveError, ModelError, UnobservableError
+from .expressions import parse_expression
+from .inversion import Inversion, invert
+from .numeric import compile_numeric, domain_box, sample_domain
+from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
+from .system import System
+
+__all__ = ["design", "FlatInputDesign", "FlatIO", "OriginalIO", "FlatInputSystem",
+           "ZeroSet", "output_symbol", "input_symbol", "U_F"]
+
+#: The flat input.
+U_F = sp.Symbol("u_f")
+
+
+def output_symbol(k: int) -> sp.Symbol:
+    """The symbol ``y_k`` for the k-th time derivative of the output."""
+    return sp.Symbol(f"y_{k}")
+
+
+def input_symbol(j: int) -> sp.Symbol:
+    """The symbol ``u_j`` for the j-th time derivative of the input."""
+    return sp.Symbol(f"u_{j}")
+
+
+@dataclass(frozen=True)
+class FlatIO:
+    """Input-output form of the flat-input system: y_n = q(y) + p_f(y) u_f."""
+
+    q: sp.Expr
+    p_f: sp.Expr
+
+
+@dataclass(frozen=True)
+class OriginalIO:
+    """Input-output form of the real system: y_n = q(y) + p(y, u_0..u_m)."""
+
+    q: sp.Expr
+    p: sp.Expr
+
+
+@dataclass(frozen=True)
+class FlatInputSystem:
+    """The flat-input system xdot = f(x, 0) + gamma(x) u_f, y = h(x)."""
+
+    states: tuple
+    input: sp.Symbol
+    dynamics: tuple
+    output: sp.Expr
+
+
+@dataclass(frozen=True)
+class ZeroSet:
+    """Where an expression vanishes, and how that relates to the design domain.
+
+    Attributes
+    ----------
+    expression : sympy.Expr
+        The expression (det Q, or the relative-degree coefficient).
+    factors : tuple of sympy.Expr
+        Its non-constant factors; it vanishes where one of them does.
+    description : str
+        One readable sentence.
+    on_domain : str
+        ``"nonzero"`` (shown nonzero on the domain), ``"vanishes"`` (a zero
+        or sign change was found inside it) or ``"undecided"``.
+    min_abs_sampled : float
+        Smallest absolute value over the sampled domain points.
+    """
+
+    expression: sp.Expr
+    factors: tuple
+    description: str
+    on_domain: str
+    min_abs_sampled: float
+
+
+def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
+           seed: int = 0) -> "FlatInputDesign":
+    """Design the flat input and the dynamic compensator for ``system``.
+
+    Parameters
+    ----------
+    system : System
+        The model.
+    alpha : str or sympy.Expr, optional
+        Free nonzero factor of gamma; default the model's ``alpha``, else det Q.
+    backend : {"auto", "symengine", "sympy"}
+        Symbolic differentiation engine.
+    samples : int
+        Number of domain points for the numeric checks.
+    seed : int
+        Seed of the domain sampling.
+
+    Returns
+    -------
+    FlatInputDesign
+
+    Raises
+    ------
+    UnobservableError
+        If det Q vanishes on the whole (sampled) domain.
+    InputNotEffectiveError
+        If the input does not reach the output within n derivatives.
+    AlphaError
+        If alpha vanishes identically on the domain.
+
+    Examples
+    --------
+    >>> from flatinput import load_model
+    >>> d = design(load_model("pendulum"))
+    >>> d.flat_input_vector_field.T
+    Matrix([[0, 0, sin(x3)]])
+    >>> d.io_flat.p_f
+    1 - y_2**2
+    """
+    return FlatInputDesign(system, alpha=alpha, backend=backend, samples=samples, seed=seed)
+
+
+class FlatInputDesign:
+    """Everything the flat-input method derives for one system.
+
+    Build it with :func:`design`.  Properties hold SymPy objects in the
+    model's names plus ``y_k``, ``u_k`` and ``u_f``.
+    """
+
+    def __init__(self, system: System, alpha=None, backend: str = "auto", samples: int = 48,
+                 seed: int = 0):
+        self.system = system
+        self.engine = Engine(backend)
+        self.n = n = system.n
+        self.notes: list[str] = []
+        states, e = system.states, self.engine
+        self._constants = system.nominal
+        self._u = [input_symbol(j) for j in range(n + 1)]
+        self._y = [output_symbol(k) for k in range(n + 1)]
+        rng = np.random.default_rng(seed)
+        self._samples = sample_domain(states, system.domain, self._constants, samples, rng)
+        self._samples_with_inputs = np.column_stack(
+            [self._samples, rng.uniform(-1.5, 1.5, (samples, n + 1))])
+
+        # 1. Observability map and matrix of the drift.
+        drift = [e.convert(fi) for fi in system.drift]
+        lie = [e.convert(system.output)]
+        for _ in range(n):
+            lie.append(e.lie(lie[-1], drift, states))
+        self._lie = lie                      # h, L_f0 h, ..., L_f0^n h (backend)
+        self._Q = e.jacobian(lie[:n], states)
+        self._Q_numeric = e.compile([q for row in self._Q for q in row], states, self._constants)
+        self._check_observable()
+
+        # 2. alpha, checked nonzero on the domain.
+        self._alpha_given = alpha if alpha is not None else system.alpha
+        self._alpha_b = (self._parse_alpha(self._alpha_given) if self._alpha_given is not None
+                         else None)
+        self._check_alpha()
+
+        # 4. Output derivatives along the real system and the relative degree.
+        self._phi_derivs, self.relative_degree = self._output_derivatives()
+        self.m = n - self.relative_degree
+        if self.m == 0:
+            self.notes.append("the output is already flat (r = n): m = 0 and the compensator "
+                              "is static, p(y, u_0) = p_f(y) u_f solved for u_0")
+
+    # -- checks that decide applicability -----------------------------------
+    def _check_observable(self) -> None:
+        n = self.n
+        Q = self._Q_numeric(self._samples).reshape(-1, n, n)
+        finite = np.all(np.isfinite(Q), axis=(1, 2))
+        if not finite.any():
+            raise DesignError(f"{self.system.source}: the observability matrix is not finite "
+                              "at any sampled point of the design domain")
+        singular = np.linalg.svd(Q[finite], compute_uv=False)
+        ratio = singular[:, -1] / np.maximum(singular[:, 0], 1e-300)
+        if np.all(ratio < 1e-10):
+            rank = int(np.median(np.sum(singular > 1e-10 * singular[:, :1], axis=1)))
+            raise UnobservableError(
+                f"{self.system.source}: the drift f(x, 0) is not observable from "
+                f"y = {self.system.output}: det Q = 0 at every sampled point of the domain "
+                f"(numerical rank {rank} < n = {n}), so no flat input exists; "
+                "choose another output or check the model")
+        self.observability_condition_sampled = float(np.max(1.0 / np.maximum(ratio, 1e-300)))
+
+    def _parse_alpha(self, alpha):
+        scope = {s.name: s for s in (*self.system.states, *self.system.parameters)}
+        try:
+            expr = (parse_expression(alpha, scope) if not isinstance(alpha, sp.Basic)
+                    else self.system._adopt(alpha, scope))
+        except ModelError as exc:
+            raise exc.located("alpha" if self._alpha_given is not self.system.alpha
+                              else self.system.source, "alpha", str(alpha)) from None
+        return self.engine.convert(expr)
+
+    def _check_alpha(self) -> None:
+        if self._alpha_b is None:
+            return  # det Q: regular on the domain by _check_observable
+        values = self.engine.compile([self._alpha_b], self.system.states,
+                                     self._constants)(self._samples)[:, 0]
+        if np.all(np.abs(values) < 1e-12):
+            raise AlphaError(f"alpha = {self._alpha_given} vanishes on the whole sampled "
+                             "design domain; gamma = alpha Q^-1 e_n would be zero")
+        if np.any(values > 0) and np.any(values < 0):
+            self.notes.append(f"alpha = {self._alpha_given} changes sign inside the domain: "
+                              "gamma vanishes there")
+
+    def _output_derivatives(self):
+        e, n, states = self.engine, self.n, self.system.states
+        f = [e.convert(fi.subs(self.system.input, self._u[0])) for fi in self.system.dynamics]
+        u = [e.convert(s) for s in self._u]
+        phis = [e.convert(self.system.output)]
+        r = None
+        for k in range(n):
+            current = phis[-1]
+            nxt = e.lie(current, f, states)
+            for j in range(n):
+                if u[j] in current.free_symbols:
+                    nxt = nxt + e.diff(current, u[j]) * u[j + 1]
+            phis.append(nxt)
+            if r is None and self._input_matters(nxt, u[0]):
+                r = k + 1
+        if r is None:
+            raise InputNotEffectiveError(
+                f"{self.system.source}: the input {self.system.input} does not appear in the "
+                f"first {n} derivatives of y = {self.system.output}, so it cannot steer the "
+                "output (relative degree > n)")
+        return phis, r
+
+    def _input_matters(self, expr, u0) -> bool:
+        if u0 not in expr.free_symbols:
+            return False
+        values = self.engine.compile([self.engine.diff(expr, u0)], [*self.system.states, *self._u],
+                                     self._constants)(self._samples_with_inputs)[:, 0]
+        return bool(np.any(np.abs(values[np.isfinite(values)]) > 1e-12))
+
+    # -- sections 1-2: observability and the flat input ---------------------
+    def _sympy(self, expr) -> sp.Expr:
+        return tidy(self.engine.to_sympy(expr))
+
+    @cached_property
+    def observability_map(self) -> tuple[sp.Expr, ...]:
+        """L(x) = (h, L_f0 h, ..., L_f0^{n-1} h)."""
+        return tuple(self._sympy(l) for l in self._lie[: self.n])
+
+    @cached_property
+    def observability_matrix(self) -> sp.Matrix:
+        """Q(x) = dL/dx."""
+        return sp.Matrix([[self._sympy(q) for q in row] for row in self._Q])
+
+    @cached_property
+    def _det_and_cofactors(self):
+        det, cofactors = determinant_and_last_cofactors(self._Q)
+        return self.engine.convert(det), [self.engine.convert(c) for c in cofactors]
+
+    @cached_property
+    def _gamma(self) -> list:
+        det, cofactors = self._det_and_cofactors
+        if self._alpha_b is None:  # alpha = det Q: gamma is the cofactor column
+            return cofactors
+        return [self._alpha_b * c / det for c in cofactors]
+
+    @cached_property
+    def observability_det(self) -> sp.Expr:
+        """det Q(x)."""
+        return self._sympy(self._det_and_cofactors[0])
+
+    @cached_property
+    def observability_zero_set(self) -> ZeroSet:
+        """Where det Q vanishes, checked against the design domain."""
+        return self._zero_set(self.observability_det, self._det_and_cofactors[0],
+                              self.system.states, self._samples, "det Q")
+
+    @cached_property
+    def alpha(self) -> sp.Expr:
+        """The free factor alpha(x) of gamma (default det Q)."""
+        if self._alpha_b is None:
+            return self.observability_det
+        return self._sympy(self._alpha_b)
+
+    @property
+    def alpha_is_default(self) -> bool:
+        """Whether alpha is det Q (no alpha given)."""
+        return self._alpha_b is None
+
+    @cached_property
+    def flat_input_vector_field(self) -> sp.Matrix:
+        """gamma(x) = alpha Q^{-1} e_n, as a column."""
+        return sp.Matrix([self._sympy(g) for g in self._gamma])
+
+    @cached_property
+    def flat_input_check(self) -> float:
+        """Largest residual of L_gamma L_f0^k h = 0 (k < n-1), = alpha (k = n-1).
+
+        Evaluated at the sampled domain points, relative to the size of alpha.
+
+        Raises
+        ------
+        DesignError
+            If the defining relations fail (a defect, reported rather than hidden).
+        """
+        n, gamma = self.n, self._gamma
+        alpha = self._det_and_cofactors[0] if self._alpha_b is None else self._alpha_b
+        relations = [sum((q * g for q, g in zip(row, gamma)), self.engine.zero())
+                     for row in self._Q]
+        relations[-1] = relations[-1] - alpha
+        values = self.engine.compile([*relations, alpha], self.system.states,
+                                     self._constants)(self._samples)
+        scale = np.maximum(np.abs(values[:, n]), 1.0)
+        residual = float(np.nanmax(np.abs(values[:, :n]) / scale[:, None]))
+        if not residual < 1e-8:
+            raise DesignError(f"gamma fails its defining relations (residual {residual:.3g})")
+        return residual
+
+    @cached_property
+    def flat_input_system(self) -> FlatInputSystem:
+        """xdot = f(x, 0) + gamma(x) u_f with the same output."""
+        gamma = self.flat_input_vector_field
+        dynamics = tuple(tidy(f0 + g * U_F) for f0, g in zip(self.system.drift, gamma))
+        return FlatInputSystem(self.system.states, U_F, dynamics, self.system.output)
+
+    # -- section 3: observer canonical form and the flat I/O form -----------
+    @property
+    def ocf_map(self) -> tuple[sp.Expr, ...]:
+        """phi(x) = L(x): xi_{k+1} = L_f0^k h, i.e. xi_{k+1} stands for y_k."""
+        return self.observability_map
+
+    @cached_property
+    def _ocf_inversion(self) -> Inversion:
+        result = invert(self.observability_map, self._y[: self.n], self.system.states, [],
+                        self._samples, self._constants)
+        if result.solution is None:
+            self.notes.append(f"phi^-1 has no closed form ({result.reason}); "
+                              "a numeric inverse (Newton on phi) is used instead")
+        self.notes.extend(f"phi^-1: {b}" for b in result.branches)
+        return result
+
+    @property
+    def ocf_inverse(self) -> tuple[sp.Expr, ...] | None:
+        """x = phi^{-1}(y_0, ..., y_{n-1}) in closed form, or None (see :attr:`ocf_inverse_reason`)."""
+        solution = self._ocf_inversion.solution
+        return None if solution is None else tuple(tidy(solution[s]) for s in self.system.states)
+
+    @property
+    def ocf_inverse_is_numeric(self) -> bool:
+        """True when phi^{-1} is only available numerically (:meth:`ocf_inverse_numeric`)."""
+        return self._ocf_inversion.solution is None
+
+    @property
+    def ocf_inverse_reason(self) -> str:
+        """Why phi^{-1} has no closed form ("" if it has one)."""
+        return self._ocf_inversion.reason
+
+    def ocf_inverse_numeric(self, xi: Sequence[float], guess: Sequence[float] | None = None,
+                            tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
+        """Solve phi(x) = xi numerically by Newton's method with the Jacobian Q.
+
+        Parameters
+        ----------
+        xi : sequence of float
+            Target OCF coordinates (y, y', ..., y^(n-1)).
+        guess : sequence of float, optional
+            Start; default the centre of the domain's sampling box.
+
+        Raises
+        ------
+        DesignError
+            If Newton does not converge.
+        """
+        states = self.system.states
+        phi = self._phi_numeric
+        x = (np.mean(domain_box(states, self.system.domain, self._constants), axis=1)
+             if guess is None else np.asarray(guess, dtype=float))
+        xi = np.asarray(xi, dtype=float)
+        for _ in range(max_iter):
+            residual = phi(x[None])[0] - xi
+            if np.linalg.norm(residual) <= tol * max(1.0, np.linalg.norm(xi)):
+                return x
+            jac = self._Q_numeric(x[None]).reshape(self.n, self.n)
+            x = x - np.linalg.lstsq(jac, residual, rcond=None)[0]
+        raise DesignError(f"numeric phi^-1 did not converge at xi = {xi.tolist()}")
+
+    @cached_property
+    def _phi_numeric(self) -> Callable:
+        return compile_numeric(self.observability_map, self.system.states, self._constants)
+
+    @cached_property
+    def io_flat(self) -> FlatIO | None:
+        """q and p_f of y_n = q(y) + p_f(y) u_f, or None without a closed-form phi^{-1}."""
+        solution = self._ocf_inversion.solution
+        if solution is None:
+            return None
+        q = tidy(self.engine.to_sympy(self._lie[self.n]).xreplace(solution))
+        p_f = tidy(self.alpha.xreplace(solution))
+        return FlatIO(q, p_f)
+
+    # -- section 4: the real system's output derivatives --------------------
+    @cached_property
+    def output_derivatives(self) -> tuple[sp.Expr, ...]:
+        """Phi_0, ..., Phi_n: y_k in states, parameters and u_0, ..., u_m."""
+        return tuple(self._sympy(p) for p in self._phi_derivs)
+
+    @property
+    def input_derivative_symbols(self) -> tuple[sp.Symbol, ...]:
+        """u_0, ..., u_m."""
+        return tuple(self._u[: self.m + 1])
+
+    @property
+    def output_derivative_symbols(self) -> tuple[sp.Symbol, ...]:
+        """y_0, ..., y_n."""
+        return tuple(self._y)
+
+    @cached_property
+    def _b(self):
+        return self.engine.diff(self._phi_derivs[self.relative_degree],
+                                self.engine.convert(self._u[0]))
+
+    @cached_property
+    def relative_degree_coefficient(self) -> sp.Expr:
+        """b = dPhi_r/du_0 = dPhi_n/du_m; the relative degree exceeds r where b = 0."""
+        return self._sympy(self._b)
+
+    @cached_property
+    def relative_degree_singular_set(self) -> ZeroSet:
+        """Where the relative degree changes (b = 0)."""
+        return self._zero_set(self.relative_degree_coefficient, self._b,
+                              [*self.system.states, self._u[0]],
+                              self._samples_with_inputs[:, : self.n + 1],
+                              "dPhi_r/du_0")
+
+    @cached_property
+    def _io_original(self) -> tuple[OriginalIO | None, str]:
+        flat = self.io_flat
+        if flat is None:
+            return None, f"needs a closed-form phi^-1 ({self.ocf_inverse_reason})"
+        n, m = self.n, self.m
+        phis = self.output_derivatives
+        known = list(self._u[:m])
+        samples = self._samples_with_inputs[:, : n + m]
+        result = invert(phis[:n], self._y[:n], self.system.states, known, samples,
+                        self._constants)
+        if result.solution is None:
+            return None, f"x cannot be eliminated from y_0..y_{n - 1} in closed form ({result.reason})"
+        self.notes.extend(f"elimination: {b}" for b in result.branches)
+        p = tidy(phis[n].xreplace(result.solution) - flat.q)
+        return OriginalIO(flat.q, p), ""
+
+    @property
+    def io_original(self) -> OriginalIO | None:
+        """q and p of y_n = q(y) + p(y, u_0..u_m), or None (see :attr:`io_original_reason`)."""
+        return self._io_original[0]
+
+    @property
+    def io_original_reason(self) -> str:
+        """Why the original I/O form is missing ("" if it is there)."""
+        return self._io_original[1]
+
+    @cached_property
+    def compensator(self) -> sp.Eq | None:
+        """The compensator equation p(y, u_0..u_m) = p_f(y) u_f (None without the I/O forms)."""
+        if self.io_original is None:
+            return None
+        return sp.Eq(self.io_original.p, self.io_flat.p_f * U_F)
+
+    @cached_property
+    def psi_uf(self) -> sp.Expr | None:
+        """u_f = Psi_uf(y_0, ..., y_n) = (y_n - q) / p_f."""
+        flat = self.io_flat
+        return None if flat is None else tidy((self._y[self.n] - flat.q) / flat.p_f)
+
+    @property
+    def psi_x(self) -> tuple[sp.Expr, ...] | None:
+        """xbar = Psi_x(y_0, ..., y_{n-1}) = phi^{-1}(y)."""
+        return self.ocf_inverse
+
+    # -- helpers --------------------------------------------------------------
+    def _zero_set(self, expr: sp.Expr, backend_expr, variables, samples, label: str) -> ZeroSet:
+        values = self.engine.compile([backend_expr], variables, self._constants)(samples)[:, 0]
+        values = values[np.isfinite(values)]
+        min_abs = float(np.min(np.abs(values))) if len(values) else float("nan")
+        constant, factors = _factors(expr)
+        factors = tuple(f for f in factors if f.free_symbols & set(variables))
+        if not factors:
+            return ZeroSet(expr, (), f"{label} = {_short(expr)} is a nonzero constant",
+                           "nonzero", min_abs)
+        zeros = [self._describe_zeros(f) for f in factors]
+        decided = [z for z in zeros if z[1] is not None]
+        if any(z[1] == "vanishes" for z in decided) or (np.any(values > 0) and np.any(values < 0)):
+            on_domain = "vanishes"
+        elif len(decided) == len(zeros):
+            on_domain = "nonzero"
+        else:
+            on_domain = "undecided"
+        where = " or ".join(z[0] for z in zeros)
+        domain_text = {"nonzero": "nonzero on the design domain",
+                       "vanishes": "vanishes inside the design domain",
+                       "undecided": "not decided on the domain (numerically nonzero "
+                                    f"at the samples, min |{label}| = {min_abs:.3g})"}[on_domain]
+        return ZeroSet(expr, factors, f"{label} = 0 where {where}; {domain_text}",
+                       on_domain, min_abs)
+
+    def _describe_zeros(self, factor: sp.Expr) -> tuple[str, str | None]:
+        """Describe factor = 0 and decide, for one-variable factors, if it meets the domain."""
+        variables = sorted(factor.free_symbols - set(self._constants), key=str)
+        text = f"{_short(factor)} = 0"
+        if len(variables) != 1 or variables[0] not in self.system.states:
+            return text, None
+        var = variables[0]
+        interval = _interval_of(var, self.system, self._constants)
+        try:
+            roots = sp.solveset(factor.subs(self._constants), var, interval)
+        except Exception:  # noqa: BLE001 - solveset raises many types; undecided then
+            return text, None
+        if roots is sp.S.EmptySet:
+            return text, "nonzero"
+        if isinstance(roots, sp.FiniteSet):
+            if factor == var:
+                return text, "vanishes"
+            listed = ", ".join(map(str, roots))
+            return f"{text} ({var} in {{{listed}}})", "vanishes"
+        return text, None
+
+    # -- output -----------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """The stable JSON-ready description (see :mod:`flatinput.report`)."""
+        from .report import design_to_dict
+        return design_to_dict(self)
+
+    def to_text(self) -> str:
+        from .report import design_to_text
+        return design_to_text(self)
+
+    def to_markdown(self) -> str:
+        from .report import design_to_markdown
+        return design_to_markdown(self)
+
+    def to_latex(self) -> str:
+        from .report import design_to_latex
+        return design_to_latex(self)
+
+    def _repr_latex_(self) -> str:
+        from .report import design_to_latex
+        return design_to_latex(self, notebook=True)
+
+    def __repr__(self) -> str:
+        return (f"<FlatInputDesign {self.system.name!r}: n={self.n}, "
+                f"r={self.relative_degree}, m={self.m}>")
+
+
+def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
+    """Constant and distinct non-constant numerator factors (factoring only small ones)."""
+    if is_small(expr, 300):
+        numerator = sp.fraction(sp.together(expr))[0]
+        try:
+            constant, pairs = sp.factor_list(numerator)
+            return constant, [base for base, _ in pairs]
+        except sp.PolynomialError:
+            expr = sp.factor(numerator)
+    if isinstance(expr, sp.Mul):
+        bases = [a.base if isinstance(a, sp.Pow) and a.exp.is_positive else a for a in expr.args]
+        return 1, list(dict.fromkeys(b for b in bases if not b.is_number))
+    return 1, [expr]
+
+
+def _short(expr: sp.Expr) -> str:
+    """The expression's string, or a size note for a huge one."""
+    if is_small(expr, 300):
+        return str(expr)
+    return f"<expression of {sum(1 for _ in sp.preorder_traversal(expr))} nodes>"
+
+
+def _interval_of(var: sp.Symbol, system: System, constants: dict) -> sp.Set:
+    """The interval of ``var`` implied by the domain's one-variable inequalities."""
+    interval = sp.S.Reals
+    for relation in system.domain:
+        relation = relation.subs(constants)
+        if relation.free_symbols == {var}:
+            try:
+                interval = interval.intersect(sp.solve_univariate_inequality(
+                    relation, var, relational=False))
+            except (NotImplementedError, ValueError):
+                continue
+    return interval

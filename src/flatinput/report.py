@@ -1,0 +1,247 @@
+"""Printing a :class:`~flatinput.design.FlatInputDesign`: JSON, text, Markdown, LaTeX.
+
+The JSON form (:func:`design_to_dict`) is a stable interface read by other
+tools: every expression is a SymPy-parseable string in the model's names plus
+``y_k``, ``u_k`` and ``u_f``.  The readable forms follow the order of the
+seed paper's derivation.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import lru_cache
+
+import sympy as sp
+
+from .symbolic import is_small
+
+__all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
+           "design_to_latex", "expr_str", "FORMAT_VERSION"]
+
+#: Version of the JSON layout; bumped on any incompatible change.
+FORMAT_VERSION = 1
+
+_PRINT_BUDGET = 3000  # nodes; larger expressions are printed without sorting terms
+_LATEX_BUDGET = 1500  # nodes; larger expressions are not typeset
+
+
+@lru_cache(maxsize=256)
+def expr_str(expr) -> str:
+    """A SymPy-parseable string of ``expr``.
+
+    Small expressions use :func:`sympy.sstr`.  Huge ones (the six-state model's
+    high derivatives run to megabytes) are printed by SymEngine, fifty times
+    faster and equally parseable by :func:`sympy.sympify`.  Cached, since
+    alpha = det Q and the same rows appear in several sections.
+    """
+    if is_small(expr, _PRINT_BUDGET):
+        return sp.sstr(expr)
+    try:
+        import symengine
+        return str(symengine.sympify(expr))
+    except (ImportError, RuntimeError, TypeError):  # pragma: no cover - fallback printer
+        return sp.sstr(expr, order="none")
+
+
+def _list(exprs) -> list[str] | None:
+    return None if exprs is None else [expr_str(e) for e in exprs]
+
+
+def design_to_dict(d) -> dict:
+    """The stable JSON-ready description of a design.
+
+    Keys: ``name``, ``states``, ``input``, ``output``, ``parameters``, ``n``,
+    ``relative_degree``, ``m``, ``observability_map``, ``observability_matrix``,
+    ``observability_det``, ``alpha``, ``flat_input_vector_field``, ``ocf_map``,
+    ``io_flat`` (``q``, ``p_f``), ``output_derivatives``, ``io_original``
+    (``q``, ``p``, or null), ``compensator``, ``psi_uf``, ``psi_x``,
+    ``relative_degree_singular_set``, and further keys that explain missing
+    parts (``reasons``, ``notes``).
+    """
+    system = d.system
+    flat, original = d.io_flat, d.io_original
+    singular = d.relative_degree_singular_set
+    zero_set = d.observability_zero_set
+    return {
+        "format_version": FORMAT_VERSION,
+        "name": system.name,
+        "identifier": system.identifier,
+        "states": [s.name for s in system.states],
+        "input": system.input.name,
+        "output": expr_str(system.output),
+        "parameters": {s.name: v for s, v in system.parameters.items()},
+        "domain": [expr_str(r) for r in system.domain],
+        "n": d.n,
+        "relative_degree": d.relative_degree,
+        "m": d.m,
+        "observability_map": _list(d.observability_map),
+        "observability_matrix": [_list(row) for row in d.observability_matrix.tolist()],
+        "observability_det": expr_str(d.observability_det),
+        "observability_zero_set": {"description": zero_set.description,
+                                   "on_domain": zero_set.on_domain},
+        "alpha": expr_str(d.alpha),
+        "alpha_is_default": d.alpha_is_default,
+        "flat_input_vector_field": _list(d.flat_input_vector_field),
+        "ocf_map": _list(d.ocf_map),
+        "ocf_inverse_is_numeric": d.ocf_inverse_is_numeric,
+        "io_flat": None if flat is None else {"q": expr_str(flat.q), "p_f": expr_str(flat.p_f)},
+        "output_derivatives": _list(d.output_derivatives),
+        "io_original": (None if original is None
+                        else {"q": expr_str(original.q), "p": expr_str(original.p)}),
+        "compensator": None if d.compensator is None else expr_str(d.compensator),
+        "psi_uf": None if d.psi_uf is None else expr_str(d.psi_uf),
+        "psi_x": _list(d.psi_x),
+        "relative_degree_singular_set": {"expression": expr_str(singular.expression),
+                                         "factors": _list(singular.factors),
+                                         "description": singular.description,
+                                         "on_domain": singular.on_domain},
+        "reasons": {"ocf_inverse": d.ocf_inverse_reason, "io_original": d.io_original_reason},
+        "notes": list(dict.fromkeys(d.notes)),
+    }
+
+
+def design_to_json(d, indent: int | None = 2) -> str:
+    """:func:`design_to_dict` as JSON text."""
+    return json.dumps(design_to_dict(d), indent=indent)
+
+
+def _sections(d):
+    """The derivation as (title, [(label, expression or text)]) in the paper's order."""
+    system = d.system
+    flat, original = d.io_flat, d.io_original
+    n = d.n
+    yield "Model", [
+        *[(f"d{x}/dt", f) for x, f in zip(system.states, system.dynamics)],
+        ("y", system.output),
+        *([("domain", sp.And(*system.domain, evaluate=False))] if system.domain else []),
+        *([("parameters", ", ".join(f"{k} = {v:g}" for k, v in system.parameters.items()))]
+          if system.parameters else []),
+    ]
+    yield "1. Observability of the drift f(x, 0)", [
+        *[(f"L_f0^{k} h", e) for k, e in enumerate(d.observability_map)],
+        ("Q", d.observability_matrix),
+        ("det Q", d.observability_det),
+        ("", d.observability_zero_set.description),
+    ]
+    yield "2. Flat input", [
+        ("alpha", d.alpha),
+        ("gamma", d.flat_input_vector_field),
+        *[(f"d{x}/dt", f) for x, f in zip(system.states, d.flat_input_system.dynamics)],
+    ]
+    yield "3. Observer canonical form and flat I/O representation", [
+        *[(f"xi_{k + 1}", e) for k, e in enumerate(d.ocf_map)],
+        *([(f"{x}", e) for x, e in zip(system.states, d.ocf_inverse)] if d.ocf_inverse
+          else [("phi^-1", f"numeric only: {d.ocf_inverse_reason}")]),
+        *([(f"y_{n}", flat.q + flat.p_f * sp.Symbol("u_f")),
+           ("q", flat.q), ("p_f", flat.p_f)] if flat else []),
+    ]
+    yield "4. Output derivatives of the real system", [
+        *[(f"y_{k}", e) for k, e in enumerate(d.output_derivatives)],
+        ("", f"relative degree r = {d.relative_degree}, m = n - r = {d.m}"),
+        ("", d.relative_degree_singular_set.description),
+    ]
+    io = ([(f"y_{n}", original.q + original.p), ("p", original.p),
+           ("compensator", d.compensator)] if original
+          else [("", f"no closed form: {d.io_original_reason}")])
+    yield "5. Original I/O representation and the dynamic compensator", io
+    yield "6. Differential parameterisation", (
+        [("u_f", d.psi_uf), *[(f"xbar_{x}", e) for x, e in zip(system.states, d.psi_x)]]
+        if d.psi_uf is not None else [("", "needs the closed-form flat I/O representation")])
+    if d.notes:
+        yield "Notes", [("", note) for note in dict.fromkeys(d.notes)]
+
+
+def _plain(value) -> str:
+    if isinstance(value, str):
+        return value
+    if isinstance(value, sp.MatrixBase):
+        return "[" + "; ".join(", ".join(expr_str(e) for e in row)
+                               for row in value.tolist()) + "]"
+    if isinstance(value, sp.Eq):
+        return f"{expr_str(value.lhs)} = {expr_str(value.rhs)}"
+    if isinstance(value, sp.And):
+        return ", ".join(expr_str(arg) for arg in value.args)
+    return expr_str(value)
+
+
+def design_to_text(d) -> str:
+    """Plain-text derivation, one ``label = expression`` per line."""
+    lines = [f"Flat-input design: {d.system.name} (n = {d.n}, r = {d.relative_degree}, "
+             f"m = {d.m})"]
+    for title, rows in _sections(d):
+        lines += ["", title]
+        for label, value in rows:
+            lines.append(f"  {label} = {_plain(value)}" if label else f"  {_plain(value)}")
+    return "\n".join(lines) + "\n"
+
+
+_LATEX_LABELS = {"alpha": r"\alpha", "domain": r"\text{domain}", "parameters": r"\text{parameters}", "gamma": r"\gamma", "det Q": r"\det Q",
+                 "p_f": "p_f", "u_f": "u_f", "phi^-1": r"\phi^{-1}", "compensator": ""}
+
+
+def _latex_label(label: str) -> str:
+    if label in _LATEX_LABELS:
+        return _LATEX_LABELS[label]
+    if label.startswith("L_f0^"):
+        return rf"L_{{f_0}}^{{{label[5:].split()[0]}}} h"
+    if label.startswith("d") and label.endswith("/dt"):
+        return rf"\dot{{{sp.latex(sp.Symbol(label[1:-3]))}}}"
+    if label.startswith("xbar_"):
+        return rf"\bar{{{sp.latex(sp.Symbol(label[5:]))}}}"
+    return sp.latex(sp.Symbol(label)) if label.replace("_", "").isalnum() else label
+
+
+def _latex_value(value) -> str:
+    if isinstance(value, str):
+        return rf"\text{{{_escape(value)}}}"
+    if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
+                    _LATEX_BUDGET):
+        size = len(expr_str(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value)))
+        return rf"\text{{(an expression of {size} characters; see the JSON output)}}"
+    if isinstance(value, sp.Eq):
+        return f"{sp.latex(value.lhs)} = {sp.latex(value.rhs)}"
+    return sp.latex(value)
+
+
+def _escape(text: str) -> str:
+    for char, repl in (("\\", r"\textbackslash{}"), ("_", r"\_"), ("^", r"\^{}"), ("&", r"\&"),
+                       ("%", r"\%"), ("#", r"\#"), ("{", r"\{"), ("}", r"\}")):
+        text = text.replace(char, repl)
+    return text
+
+
+def design_to_latex(d, notebook: bool = False) -> str:
+    """LaTeX fragment of the derivation (``align*`` blocks under ``\\subsection*``).
+
+    With ``notebook=True`` the result is a single display for Jupyter.
+    """
+    blocks = []
+    for title, rows in _sections(d):
+        body = []
+        for label, value in rows:
+            rendered = _latex_value(value)
+            label_tex = _latex_label(label) if label else ""
+            body.append(f"{label_tex} &= {rendered}" if label_tex else f"& {rendered}")
+        blocks.append((title, " \\\\\n".join(body)))
+    if notebook:
+        inner = " \\\\\n".join(rf"&\textbf{{{_escape(t)}}} \\" + "\n" + b for t, b in blocks)
+        return "$$\\begin{aligned}\n" + inner + "\n\\end{aligned}$$"
+    out = [f"% flatinput design of {d.system.name}"]
+    for title, body in blocks:
+        out += [rf"\subsection*{{{_escape(title)}}}", r"\begin{align*}", body, r"\end{align*}"]
+    return "\n".join(out) + "\n"
+
+
+def design_to_markdown(d) -> str:
+    """Markdown with LaTeX math (``$$ ... $$``), for notebooks and issue trackers."""
+    out = [f"# Flat-input design: {d.system.name}", "",
+           f"n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}"]
+    for title, rows in _sections(d):
+        out += ["", f"## {title}", ""]
+        for label, value in rows:
+            if isinstance(value, str):
+                out.append(f"- {label + ': ' if label else ''}{value}")
+            else:
+                label_tex = _latex_label(label)
+                out.append(f"$$ {label_tex} = {_latex_value(value)} $$")
+    return "\n".join(out) + "\n"

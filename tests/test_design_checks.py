@@ -1,0 +1,156 @@
+"""Lie derivatives against finite differences, gamma's defining relations,
+backends, degenerate systems and the built-in models."""
+
+import json
+import re
+import time
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import flatinput as fi
+from flatinput.cli import main
+from flatinput.symbolic import available_backends
+
+from conftest import cached_design
+
+SMALL = ["pendulum", "ballbeam", "linear3"]
+
+
+def _numeric(exprs, args, system):
+    return sp.lambdify(args, [sp.sympify(e).subs(system.nominal) for e in exprs])
+
+
+@pytest.mark.parametrize("name", SMALL + ["cart_double_pendulum"])
+def test_lie_derivatives_by_finite_differences(name):
+    d = cached_design(name)
+    system = d.system
+    x = system.states
+    L = d.engine.compile(d._lie, x, system.nominal)  # h, L_f0 h, ..., L_f0^n h
+    f0 = _numeric(system.drift, x, system)
+    eps = 1e-6
+    for point in d._samples[:5]:
+        direction = np.array(f0(*point), dtype=float)
+        fd = (L(point + eps * direction) - L(point - eps * direction))[0] / (2 * eps)
+        exact = L(point)[0, 1:]
+        np.testing.assert_allclose(exact, fd[:-1], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", SMALL)
+def test_output_derivatives_by_finite_differences(name):
+    """Phi_{k+1} is the derivative of Phi_k along (f(x, u_0), u_1, u_2, ...)."""
+    d = cached_design(name)
+    system = d.system
+    u = [sp.Symbol(f"u_{j}") for j in range(d.n + 1)]
+    args = [*system.states, *u]
+    phi = _numeric(d.output_derivatives, args, system)
+    f = _numeric([e.subs(system.input, u[0]) for e in system.dynamics], args, system)
+    eps = 1e-6
+    for point in d._samples_with_inputs[:5]:
+        direction = np.concatenate([np.array(f(*point), dtype=float), point[d.n + 1:], [0.0]])
+        fd = (np.array(phi(*(point + eps * direction))) - np.array(phi(*(point - eps * direction)))
+              ) / (2 * eps)
+        exact = np.array(phi(*point), dtype=float)[1:]
+        np.testing.assert_allclose(exact, fd[:-1], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", SMALL + ["cart_double_pendulum"])
+def test_gamma_defining_relations(name):
+    d = cached_design(name)
+    assert d.flat_input_check < 1e-9
+    if name != "cart_double_pendulum":  # symbolic check where expressions are small
+        relations = d.observability_matrix * d.flat_input_vector_field
+        n = d.n
+        for k in range(n - 1):
+            assert sp.simplify(relations[k]) == 0
+        assert sp.simplify(relations[n - 1] - d.alpha) == 0
+
+
+@pytest.mark.skipif("symengine" not in available_backends(), reason="symengine not installed")
+@pytest.mark.parametrize("name", SMALL)
+def test_backends_agree(name):
+    a = cached_design(name, "symengine")
+    b = cached_design(name, "sympy")
+    assert (a.relative_degree, a.m) == (b.relative_degree, b.m)
+    pairs = [*zip(a.output_derivatives, b.output_derivatives),
+             (a.observability_det, b.observability_det),
+             *zip(a.flat_input_vector_field, b.flat_input_vector_field)]
+    for left, right in pairs:
+        assert sp.simplify(left - right) == 0
+
+
+def test_unobservable_drift_is_refused():
+    system = fi.System(["x1", "x2", "x3"], "u", "x1", ["x2", "u", "-x3"], source="toy.yaml")
+    with pytest.raises(fi.UnobservableError, match="not observable.*rank 2 < n = 3"):
+        fi.design(system)
+
+
+def test_input_that_cannot_reach_output_is_refused():
+    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1"])
+    with pytest.raises(fi.InputNotEffectiveError, match="does not appear"):
+        fi.design(system)
+
+
+def test_flat_output_gives_static_compensator():
+    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-sin(x1) + (2 + cos(x1))*u"])
+    d = fi.design(system)
+    assert (d.relative_degree, d.m) == (2, 0)
+    assert any("already flat" in note for note in d.notes)
+    u0 = sp.Symbol("u_0")
+    assert d.compensator.lhs.free_symbols <= {sp.Symbol("y_0"), u0}
+
+
+def test_zero_alpha_is_refused():
+    with pytest.raises(fi.AlphaError, match="vanishes"):
+        fi.design(fi.load_model("pendulum"), alpha="x3 - x3")
+
+
+def test_custom_alpha():
+    d = fi.design(fi.load_model("pendulum"), alpha="sin(x3)")
+    x3 = d.system.states[2]
+    assert list(d.flat_input_vector_field) == [0, 0, 1]
+    assert sp.simplify(d.io_flat.p_f - sp.sqrt(1 - sp.Symbol("y_2") ** 2)) == 0
+    assert d.alpha == sp.sin(x3)
+
+
+@pytest.mark.parametrize("name", ["pendulum", "ballbeam", "linear3", "cart_double_pendulum"])
+def test_builtin_design_and_json(name, capsys):
+    start = time.perf_counter()
+    code = main(["design", name, "--format", "json"])
+    elapsed = time.perf_counter() - start
+    data = json.loads(capsys.readouterr().out)
+    assert code == 0
+    keys = {"name", "states", "input", "output", "parameters", "n", "relative_degree", "m",
+            "observability_map", "observability_matrix", "observability_det", "alpha",
+            "flat_input_vector_field", "ocf_map", "io_flat", "output_derivatives",
+            "io_original", "compensator", "psi_uf", "psi_x", "relative_degree_singular_set"}
+    assert keys <= set(data)
+    n = data["n"]
+    assert len(data["output_derivatives"]) == n + 1
+    assert len(data["observability_matrix"]) == n
+    # Every expression parses back and uses only the model's names plus y_k, u_k, u_f.
+    system = fi.load_model(name)
+    allowed = {s.name for s in (*system.states, system.input, *system.parameters)}
+    allowed |= {f"y_{k}" for k in range(n + 1)} | {f"u_{k}" for k in range(n + 1)} | {"u_f"}
+    texts = [*data["observability_map"], data["observability_det"], data["alpha"],
+             *data["flat_input_vector_field"], *data["output_derivatives"]]
+    if data["io_original"]:
+        texts += [data["io_original"]["p"], data["compensator"], data["psi_uf"]]
+    functions = {"sin", "cos", "tan", "sqrt", "exp", "log", "acos", "asin", "atan", "atan2",
+                 "sinh", "cosh", "tanh", "pi", "E", "Eq"}
+    for text in texts:
+        if len(text) < 20_000:
+            names = {s.name for s in sp.sympify(text).free_symbols}
+        else:  # parsing megabytes back is slow; the identifiers tell the same
+            names = set(re.findall(r"[A-Za-z_]\w*", text)) - functions
+        assert names <= allowed
+    print(f"design {name}: {elapsed:.2f} s")  # timing for the closing note, not asserted
+
+
+def test_other_formats(capsys):
+    for fmt, marker in [("text", "compensator ="), ("markdown", "$$"),
+                        ("latex", r"\begin{align*}")]:
+        assert main(["design", "pendulum", "--format", fmt]) == 0
+        assert marker in capsys.readouterr().out
+    assert fi.design(fi.load_model("pendulum"))._repr_latex_().startswith("$$")
