@@ -1,0 +1,19 @@
+"""Run the docstring examples of the installed package (works for any install mode)."""
+
+import doctest
+import importlib
+import pkgutil
+
+import pytest
+
+import flatinput
+
+MODULES = sorted(m.name for m in pkgutil.walk_packages(flatinput.__path__, "flatinput.")
+                 if not m.name.endswith("__main__"))
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples(name):
+    module = importlib.import_module(name)
+    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.failed == 0
