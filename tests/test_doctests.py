@@ -16,4 +16,6 @@ MODULES = sorted(m.name for m in pkgutil.walk_packages(flatinput.__path__, "flat
 def test_docstring_examples(name):
     module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+    if result.attempted == 0:
+        pytest.skip(f"{name} has no docstring examples")
     assert result.failed == 0

@@ -11,3 +11,9 @@ __version__ = "0.1.0"
 __all__ = ["System", "load_model", "list_models", "design", "FlatInputDesign",
            "FlatInputError", "ModelError", "ExpressionError", "DesignError",
            "UnobservableError", "InputNotEffectiveError", "AlphaError"]
+
+from .references import Constant, ExpressionReference, Segments, Sinusoid, Transition  # noqa: E402
+from .simulation import SimulationResult, simulate  # noqa: E402
+
+__all__ += ["simulate", "SimulationResult", "Constant", "ExpressionReference", "Sinusoid",
+            "Transition", "Segments"]

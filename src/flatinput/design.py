@@ -456,8 +456,19 @@ class FlatInputDesign:
         if result.solution is None:
             return None, f"x cannot be eliminated from y_0..y_{n - 1} in closed form ({result.reason})"
         self.notes.extend(f"elimination: {b}" for b in result.branches)
+        self._output_state_map = tuple(result.solution[x] for x in self.system.states)
         p = tidy(phis[n].xreplace(result.solution) - flat.q)
         return OriginalIO(flat.q, p), ""
+
+    @property
+    def output_state_map(self) -> tuple[sp.Expr, ...] | None:
+        """x = X(y_0..y_{n-1}, u_0..u_{m-1}) from eliminating x, or None without closed form.
+
+        Inverts y_k = Phi_k(x, u) for k < n; feedforward control uses it to
+        place the state on the reference.
+        """
+        self._io_original  # noqa: B018 - computes the map as a side product
+        return getattr(self, "_output_state_map", None)
 
     @property
     def io_original(self) -> OriginalIO | None:

@@ -1,0 +1,342 @@
+"""Discrete-time dynamic compensators u_f -> u (DESIGN.md section 6).
+
+At each controller sample the compensator picks u[k] so that the highest
+output derivative Phi_n(x, u_0, ..., u_m) equals the value v the controller
+asks for, with the input derivatives replaced by backward differences over
+(u[k], u[k-1], ..., u[k-m]).  Its state, the history (u[k-1], ..., u[k-m]),
+also supplies the lower input derivatives of Phi_i, i < n.
+
+* ``paper`` - the seed's rule (m = 1): u^2 -> u[k] u[k-1], i.e. the input
+  enters the equation once at u[k] and elsewhere at u[k-1]; a linear equation.
+* ``exact`` - the backward-difference equation solved exactly for u[k]: the
+  real root nearest u[k-1] (polynomial roots, or safeguarded Newton when the
+  equation is not polynomial in u[k]); any m.  A step with no real root takes
+  the real u[k] of least residual nearest u[k-1] (for a quadratic, the real
+  part of its complex roots) and is counted in ``degraded_steps``.
+* ``strict`` - ``exact`` without that fallback: no real root ends the run
+  with status ``singular``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import sympy as sp
+
+from .design import input_symbol
+from .errors import DesignError
+from .kernels import NumericModel, scalar_function
+from .symbolic import is_small
+
+__all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "Step",
+           "PaperCompensator", "ExactCompensator", "StrictCompensator", "SecantCompensator"]
+
+_NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
+
+
+def backward_differences(values: Sequence[float], count: int, dt: float) -> list[float]:
+    """u_0, ..., u_{count-1} from (w[k], w[k-1], ...) by j-th backward differences / dt^j."""
+    out = []
+    for j in range(count):
+        total = sum((-1) ** i * math.comb(j, i) * values[i] for i in range(j + 1))
+        out.append(total / dt**j)
+    return out
+
+
+@dataclass(frozen=True)
+class Step:
+    """One compensator step: the input, or why there is none.
+
+    Attributes
+    ----------
+    u : float
+        u[k] (meaningful only when ``ok``).
+    ok : bool
+        False when the compensator equation has no solution.
+    degraded : bool
+        True when ``exact`` took a least-residual value instead of a root.
+    message : str
+        What went wrong, if anything.
+    """
+
+    u: float
+    ok: bool = True
+    degraded: bool = False
+    message: str = ""
+
+
+class Compensator:
+    """Base class of the discrete compensators.
+
+    Parameters
+    ----------
+    model : NumericModel
+        Numeric kernels of the design.
+    dt : float
+        Controller period.
+    """
+
+    name = "base"
+
+    def __init__(self, model: NumericModel, dt: float):
+        self.model, self.dt, self.m = model, float(dt), model.m
+
+    def lower_derivatives(self, history: Sequence[float]) -> list[float]:
+        """u_0..u_{m-1} from the history (u[k-1], ..., u[k-m]), for Phi_i with i < n."""
+        return backward_differences(history, self.m, self.dt)
+
+    def step(self, x: Sequence[float], history: Sequence[float], v: float) -> Step:
+        """Choose u[k] for state x, history (u[k-1], ..., u[k-m]) and demand v."""
+        raise NotImplementedError
+
+
+class PaperCompensator(Compensator):
+    """The seed's rule for m = 1 (DESIGN.md section 6).
+
+    With Phi_n = a(x, u_0) + b(x, u_0) u_1 and a(x, u) = a(x, 0) + u a~(x, u):
+    u[k] = (v - a(x, 0) + b u[k-1] / dt) / (a~(x, u[k-1]) + b / dt), a~ and b at u[k-1].
+    """
+
+    name = "paper"
+
+    def __init__(self, model: NumericModel, dt: float):
+        super().__init__(model, dt)
+        if self.m != 1:
+            raise DesignError(f"the paper's compensator rule needs m = 1 (this design has "
+                              f"m = {self.m}); use compensator='exact'")
+        self.parts = paper_parts(model.design)
+        x = list(model.design.system.states)
+        self._parts = scalar_function(list(self.parts), [*x, input_symbol(0)],
+                                      model.design.system.nominal)
+
+    def step(self, x, history, v) -> Step:
+        previous = history[0]
+        try:
+            a0, a_tilde, b = self._parts(*x, previous)
+            denominator = a_tilde + b / self.dt
+            u = (v - a0 + b * previous / self.dt) / denominator
+        except _NUMERIC_ERRORS as exc:
+            return Step(math.nan, False, message=f"paper rule undefined ({exc})")
+        if not math.isfinite(u):
+            return Step(math.nan, False, message="paper rule: zero denominator")
+        return Step(u)
+
+
+def paper_parts(design) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
+    """(a(x, 0), a~(x, u_0), b(x, u_0)) of Phi_n = a(x,0) + u_0 a~ + b u_1 (m = 1)."""
+    u0, u1 = input_symbol(0), input_symbol(1)
+    phi_n = design.output_derivatives[-1]
+    b = sp.diff(phi_n, u1)
+    if b.has(u1):
+        raise DesignError("Phi_n is not affine in u_1; the paper's rule does not apply")
+    a = phi_n.subs(u1, 0)
+    a0 = a.subs(u0, 0)
+    a_tilde = sp.cancel(sp.expand(a - a0) / u0) if is_small(a, 3000) else (a - a0) / u0
+    return a0, a_tilde, b
+
+
+class StrictCompensator(Compensator):
+    """Solve the backward-difference compensator equation exactly for u[k].
+
+    Phi_n(x, D_0, ..., D_m) = v with D_j the j-th backward difference of
+    (u[k], u[k-1], ..., u[k-m]) over dt^j.  When this is polynomial in u[k]
+    its real roots are computed and the one nearest u[k-1] is taken;
+    otherwise a safeguarded Newton iteration starts from u[k-1].  No real root
+    ends the run (status ``singular``).
+    """
+
+    name = "strict"
+
+    def __init__(self, model: NumericModel, dt: float):
+        super().__init__(model, dt)
+        design = model.design
+        system = design.system
+        x = list(system.states)
+        w = sp.Symbol("_w_")                                           # u[k]
+        past = [sp.Symbol(f"_p{i}_") for i in range(1, self.m + 1)]   # u[k-1], ...
+        step = sp.Symbol("_dt_")
+        substituted = self.equation(design, [w, *past], step)
+        self._coefficients = None
+        if is_small(substituted, 5000):
+            try:
+                poly = sp.Poly(sp.expand(substituted), w)
+            except sp.PolynomialError:
+                poly = None
+            if poly is not None and poly.degree() >= 1 and not any(
+                    c.has(w) for c in poly.all_coeffs()):
+                self.degree = poly.degree()
+                self._coefficients = scalar_function(poly.all_coeffs(), [*x, *past, step],
+                                                     system.nominal)
+        if self._coefficients is None:  # Newton on g(w) = equation(w) - v
+            self.degree = None
+            self._residual = scalar_function([substituted, sp.diff(substituted, w)],
+                                             [*x, w, *past, step], system.nominal)
+
+    def equation(self, design, window, step) -> sp.Expr:
+        """Left side of the discrete compensator equation (= v) in u[k], u[k-1], ..., dt.
+
+        Here Phi_n with u_j replaced by the j-th backward difference of ``window``.
+        """
+        return design.output_derivatives[-1].xreplace(_differences(window, self.m, step))
+
+    def step(self, x, history, v) -> Step:
+        previous = history[0] if self.m else 0.0
+        if self._coefficients is not None:
+            try:
+                coefficients = np.array(self._coefficients(*x, *history, self.dt), dtype=float)
+            except _NUMERIC_ERRORS as exc:
+                return Step(math.nan, False, message=f"compensator undefined ({exc})")
+            coefficients[-1] -= v
+            return self._polynomial_step(coefficients, previous)
+        return self._newton_step(x, history, v, previous)
+
+    def _polynomial_step(self, coefficients: np.ndarray, previous: float) -> Step:
+        if not np.all(np.isfinite(coefficients)):
+            return Step(math.nan, False, message="compensator coefficients are not finite")
+        roots = _real_roots(coefficients)
+        if len(roots) == 0:
+            return Step(math.nan, False, message="compensator equation has no real root")
+        return Step(float(roots[np.argmin(np.abs(roots - previous))]))
+
+    def _newton_step(self, x, history, v, previous) -> Step:
+        w = previous
+        try:
+            g, dg = self._residual(*x, w, *history, self.dt)
+            g -= v
+            for _ in range(60):
+                if abs(g) <= 1e-12 * (1 + abs(v)):
+                    return Step(w)
+                if dg == 0 or not math.isfinite(dg):
+                    break
+                step, trial = g / dg, None
+                for _ in range(30):  # damping: accept only steps that reduce |g|
+                    trial = w - step
+                    g_new, dg_new = self._residual(*x, trial, *history, self.dt)
+                    g_new -= v
+                    if abs(g_new) < abs(g):
+                        break
+                    step /= 2
+                else:
+                    break
+                w, g, dg = trial, g_new, dg_new
+        except _NUMERIC_ERRORS as exc:
+            return Step(math.nan, False, message=f"compensator undefined ({exc})")
+        return Step(math.nan, False, message="compensator equation: Newton found no root")
+
+
+class ExactCompensator(StrictCompensator):
+    """``strict``, continuing through steps without a real root.
+
+    Where the polynomial has no real root, u[k] is the real critical point of
+    |residual|^2 nearest u[k-1] (for a quadratic, its vertex, the real part of
+    the complex pair): the input that comes closest to the demanded v.  Such
+    steps are flagged ``degraded`` and counted in the metrics, never silent.
+    """
+
+    name = "exact"
+
+    def _polynomial_step(self, coefficients, previous) -> Step:
+        exact = super()._polynomial_step(coefficients, previous)
+        if exact.ok or not np.all(np.isfinite(coefficients)):
+            return exact
+        poly = np.poly1d(coefficients)
+        critical = _real_roots((poly * poly).deriv().coeffs)
+        if len(critical) == 0:
+            return exact
+        values = np.abs(poly(critical))
+        best = critical[np.isclose(values, values.min(), rtol=1e-9, atol=0)]
+        u = float(best[np.argmin(np.abs(best - previous))])
+        return Step(u, True, degraded=True, message="no real root: least residual taken")
+
+
+class LookaheadCompensator(ExactCompensator):
+    """``exact`` with a domain-aware choice among the real roots.
+
+    Each real root u[k] is held for one period on the (nominal) model and the
+    one whose predicted state keeps the largest margin to the boundary of the
+    design domain (and of det Q != 0) is taken; the nearest to u[k-1] breaks
+    ties.  Without a domain this is ``exact``.
+    """
+
+    name = "lookahead"
+
+    def _polynomial_step(self, coefficients, previous, x=None) -> Step:
+        if x is None or not np.all(np.isfinite(coefficients)):
+            return super()._polynomial_step(coefficients, previous)
+        roots = _real_roots(coefficients)
+        if len(roots) < 2:
+            return super()._polynomial_step(coefficients, previous)
+        margins = [self.model.predicted_margin(x, float(r), self.dt) for r in roots]
+        best = max(range(len(roots)), key=lambda i: (round(margins[i], 12),
+                                                     -abs(roots[i] - previous)))
+        return Step(float(roots[best]))
+
+    def step(self, x, history, v) -> Step:
+        previous = history[0] if self.m else 0.0
+        if self._coefficients is None:
+            return super().step(x, history, v)
+        try:
+            coefficients = np.array(self._coefficients(*x, *history, self.dt), dtype=float)
+        except _NUMERIC_ERRORS as exc:
+            return Step(math.nan, False, message=f"compensator undefined ({exc})")
+        coefficients[-1] -= v
+        return self._polynomial_step(coefficients, previous, x)
+
+
+def _differences(window, count, step) -> dict:
+    """u_j -> j-th backward difference of ``window`` over step^j, j = 0..count."""
+    return {input_symbol(j): sum((-1) ** i * math.comb(j, i) * window[i]
+                                 for i in range(j + 1)) / step**j
+            for j in range(count + 1)}
+
+
+class SecantCompensator(ExactCompensator):
+    """Sample-time aware: the jump of Phi_{n-1} at the sample replaces its chain-rule derivative.
+
+    Under a zero-order hold the input is constant between samples and jumps
+    at them, so Phi_{n-1}(x, u, ...) jumps too.  Phi_n = (dPhi_{n-1}/dx) f +
+    sum_j (dPhi_{n-1}/du_j) u_{j+1}; this rule keeps the drift term and
+    replaces the input terms by the exact difference quotient
+    [Phi_{n-1}(x, D(u[k], ...)) - Phi_{n-1}(x, D(u[k-1], ...))] / dt.  For the
+    pendulum, 2 x1 u u' becomes x1 (u[k]^2 - u[k-1]^2) / dt instead of
+    2 x1 u[k] (u[k] - u[k-1]) / dt.  Falls back like ``exact``.
+    """
+
+    name = "secant"
+
+    def equation(self, design, window, step) -> sp.Expr:
+        system = design.system
+        u0 = input_symbol(0)
+        phi = design.output_derivatives[-2]
+        f = [fi.subs(system.input, u0) for fi in system.dynamics]
+        drift = sum(sp.diff(phi, xi) * fi for xi, fi in zip(system.states, f))
+        now = _differences(window, self.m, step)
+        before = _differences(window[1:] + [window[-1]], self.m - 1, step)
+        jump = phi.xreplace(now) - phi.xreplace(before)
+        return drift.xreplace(now) + jump / step
+
+
+def _real_roots(coefficients: np.ndarray) -> np.ndarray:
+    coefficients = np.trim_zeros(np.asarray(coefficients, dtype=float), "f")
+    if len(coefficients) < 2:
+        return np.array([])
+    roots = np.roots(coefficients)
+    return roots[np.abs(roots.imag) <= 1e-9 * (1 + np.abs(roots.real))].real
+
+
+COMPENSATORS = {"paper": PaperCompensator, "exact": ExactCompensator,
+                "strict": StrictCompensator, "secant": SecantCompensator,
+                "lookahead": LookaheadCompensator}
+
+
+def make_compensator(name: str, model: NumericModel, dt: float) -> Compensator:
+    """The compensator called ``name`` (one of :data:`COMPENSATORS`)."""
+    try:
+        cls = COMPENSATORS[name]
+    except KeyError:
+        raise DesignError(f"unknown compensator {name!r} (choose from "
+                          f"{', '.join(COMPENSATORS)})") from None
+    return cls(model, dt)

@@ -1,0 +1,157 @@
+"""Numeric functions of a design for the sampled-data loop.
+
+Generated once from the symbolic design (``math``-module code, fast on
+scalars): the plant right-hand side (with its own parameter values), the
+output derivatives Phi_0..Phi_n, the relative-degree coefficient and its
+gradient, det Q and the domain inequalities.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable, Mapping
+
+import numpy as np
+import sympy as sp
+
+from .design import FlatInputDesign, input_symbol, output_symbol
+from .errors import ModelError
+
+__all__ = ["NumericModel", "scalar_function"]
+
+_NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
+
+
+def scalar_function(exprs, args, constants: Mapping) -> Callable:
+    """``f(*args) -> tuple`` of floats; raises ValueError/ZeroDivisionError off the domain."""
+    private = [sp.Symbol(f"_a{i}_") for i in range(len(args))]
+    replace = {a: p for a, p in zip(args, private)}
+    replace.update({k: sp.Float(v) for k, v in constants.items()})
+    exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
+    return sp.lambdify(private, exprs, modules="math", cse=True)
+
+
+class NumericModel:
+    """Scalar numeric kernels of a design.
+
+    Parameters
+    ----------
+    design : FlatInputDesign
+        The symbolic design (controller side uses nominal parameters).
+    plant_parameters : mapping of str to float, optional
+        Parameter values of the simulated plant where they differ from nominal.
+
+    Raises
+    ------
+    ModelError
+        If ``plant_parameters`` names an unknown parameter.
+    """
+
+    def __init__(self, design: FlatInputDesign, plant_parameters: Mapping | None = None):
+        system = design.system
+        self.design = design
+        self.n, self.m, self.r = design.n, design.m, design.relative_degree
+        nominal = system.nominal
+        plant = dict(nominal)
+        by_name = {s.name: s for s in system.parameters}
+        for name, value in (plant_parameters or {}).items():
+            if name not in by_name:
+                raise ModelError(f"unknown parameter '{name}' (parameters: "
+                                 f"{', '.join(by_name) or 'none'})", field="plant_parameters")
+            plant[by_name[name]] = float(value)
+        self.plant_parameters = {s.name: v for s, v in plant.items()}
+        x, u = list(system.states), system.input
+        us = [input_symbol(j) for j in range(self.m + 1)]
+        self.plant_rhs = scalar_function(system.dynamics, [*x, u], plant)
+        self.nominal_rhs = scalar_function(system.dynamics, [*x, u], nominal)
+        self.plant_output = scalar_function([system.output], x, plant)
+        self.phi = scalar_function(design.output_derivatives, [*x, *us], nominal)
+        b = design.relative_degree_coefficient
+        xu0 = [*x, us[0]]
+        self.rd_coefficient = scalar_function([b, *[sp.diff(b, v) for v in xu0]], xu0, nominal)
+        self.det_q = scalar_function([design.observability_det], x, nominal)
+        inequalities = [rel.gts - rel.lts for rel in system.domain]
+        self.domain_margins = scalar_function(inequalities, x, plant) if inequalities else None
+        ys = [output_symbol(k) for k in range(self.n)]
+        flat = design.io_flat
+        self.flat_io = scalar_function([flat.q, flat.p_f], ys, nominal) if flat else None
+        self.flat_drift_alpha = scalar_function(
+            [design.engine.to_sympy(design._lie[self.n]), design.alpha], x, nominal)
+        lower = us[: self.m]
+        state_map = design.output_state_map
+        self.state_from_outputs = (scalar_function(state_map, [*ys, *lower], nominal)
+                                   if state_map is not None else None)
+        self.phi_lower = scalar_function(design.output_derivatives[: self.n], [*x, *lower],
+                                         nominal)
+
+    def flat_input(self, y, v: float, guess) -> tuple[float, list]:
+        """u_f = (v - q(y)) / p_f(y), and the flat-input state xbar = phi^-1(y)."""
+        if self.flat_io is not None:
+            q, p_f = self.flat_io(*y)
+            return (v - q) / p_f, guess
+        xbar = self.design.ocf_inverse_numeric(y, guess)
+        q, p_f = self.flat_drift_alpha(*xbar)
+        return (v - q) / p_f, list(xbar)
+
+    def estimate_state(self, y, lower, guess, tol: float = 1e-12) -> list:
+        """x with Phi_k(x, u_0..u_{m-1}) = y_k for k < n (closed form, else Newton)."""
+        if self.state_from_outputs is not None:
+            return list(self.state_from_outputs(*y, *lower))
+        x = np.array(guess, dtype=float)
+        for _ in range(50):
+            residual = np.array(self.phi_lower(*x, *lower)) - y
+            if np.max(np.abs(residual)) <= tol * (1 + np.max(np.abs(y))):
+                return list(x)
+            jac = np.empty((self.n, self.n))
+            for i in range(self.n):
+                step = 1e-7 * (1 + abs(x[i]))
+                shifted = x.copy()
+                shifted[i] += step
+                jac[:, i] = (np.array(self.phi_lower(*shifted, *lower)) - y - residual) / step
+            x = x - np.linalg.lstsq(jac, residual, rcond=None)[0]
+        raise ValueError("no state reproduces the reference derivatives (Newton failed)")
+
+    def in_domain(self, x) -> bool:
+        """Whether x satisfies every domain inequality (strictly)."""
+        if self.domain_margins is None:
+            return True
+        try:
+            return all(g > 0 for g in self.domain_margins(*x))
+        except _NUMERIC_ERRORS:
+            return False
+
+    def predicted_margin(self, x, u: float, dt: float, steps: int = 10) -> float:
+        """Smallest domain margin along one held period from x under u (nominal RK4).
+
+        -inf when the prediction leaves the domain, crosses det Q = 0 or fails.
+        """
+        f = self.nominal_rhs
+        h = dt / steps
+        x = list(x)
+        sign = math.copysign(1.0, self.det_q(*x)[0])
+        worst = math.inf
+        try:
+            for _ in range(steps):
+                k1 = f(*x, u)
+                k2 = f(*[a + 0.5 * h * b for a, b in zip(x, k1)], u)
+                k3 = f(*[a + 0.5 * h * b for a, b in zip(x, k2)], u)
+                k4 = f(*[a + h * b for a, b in zip(x, k3)], u)
+                x = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+                     for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+                margins = list(self.domain_margins(*x)) if self.domain_margins else []
+                margins.append(sign * self.det_q(*x)[0])
+                worst = min(worst, *margins)
+        except _NUMERIC_ERRORS:
+            return -math.inf
+        return worst if math.isfinite(worst) else -math.inf
+
+    def singular_distance(self, x, u0: float) -> float:
+        """First-order distance |b| / |grad b| of (x, u_0) to the set b = 0."""
+        try:
+            b, *grad = self.rd_coefficient(*x, u0)
+        except _NUMERIC_ERRORS:
+            return 0.0
+        norm = math.sqrt(sum(g * g for g in grad))
+        if norm == 0.0:
+            return math.inf if b != 0 else 0.0
+        return abs(b) / norm

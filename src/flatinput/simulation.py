@@ -1,0 +1,379 @@
+"""The sampled-data closed loop: continuous plant, zero-order hold, discrete controller.
+
+:func:`simulate` integrates the plant with classical RK4 at step h (or a SciPy
+integrator restarted at each sample) between controller samples of period dt,
+and reports numerical trouble in the result's ``status`` with the time it
+happened, in the manner of :func:`scipy.integrate.solve_ivp`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from .compensators import backward_differences, make_compensator
+from .design import FlatInputDesign
+from .errors import DesignError, ModelError
+from .kernels import NumericModel
+from .metrics import compute_metrics
+from .references import as_reference
+
+__all__ = ["simulate", "SimulationResult", "gains_from_poles", "STATUSES"]
+
+#: Possible values of :attr:`SimulationResult.status`.
+STATUSES = ("ok", "left_domain", "singular", "diverged")
+
+_NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
+
+
+@dataclass
+class SimulationResult:
+    """Trajectories and outcome of one closed-loop run.
+
+    Arrays hold one entry per integrator step h (``u`` and ``u_f`` are the
+    held values on the step that starts there) and end where the run ended;
+    they never contain NaN.
+
+    Attributes
+    ----------
+    t, x, u, u_f, y, y_ref, error : numpy.ndarray
+        Time, states (rows), input, flat input, output, reference, y* - y.
+    status : str
+        ``"ok"``, ``"left_domain"``, ``"singular"`` or ``"diverged"``.
+    status_time : float or None
+        When the status was first reached (None for ``"ok"``).
+    message : str
+        What happened, in words.
+    metrics : dict
+        See :func:`flatinput.metrics.compute_metrics`.
+    settings : dict
+        The options the run used.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    u_f: np.ndarray
+    y: np.ndarray
+    y_ref: np.ndarray
+    error: np.ndarray
+    status: str
+    status_time: float | None
+    message: str
+    metrics: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        """True when the run ended with status ``"ok"``."""
+        return self.status == "ok"
+
+    def to_dict(self) -> dict:
+        """JSON-ready: ``t``, ``x`` (rows), ``u``, ``u_f``, ``y``, ``y_ref``, ``status``, ..."""
+        return {"t": self.t.tolist(), "x": self.x.tolist(), "u": self.u.tolist(),
+                "u_f": self.u_f.tolist(), "y": self.y.tolist(), "y_ref": self.y_ref.tolist(),
+                "status": self.status, "status_time": self.status_time,
+                "message": self.message, "metrics": self.metrics, "settings": self.settings}
+
+
+def gains_from_poles(poles: Sequence[complex]) -> list[float]:
+    """lambda_0..lambda_{n-1} of s^n + lambda_{n-1} s^{n-1} + ... + lambda_0 = prod (s - p_i).
+
+    Examples
+    --------
+    >>> gains_from_poles([-1, -2])
+    [2.0, 3.0]
+    """
+    coefficients = np.poly(np.asarray(poles, dtype=complex))
+    if np.max(np.abs(coefficients.imag)) > 1e-9 * np.max(np.abs(coefficients)):
+        raise ModelError("complex poles must come in conjugate pairs", field="poles")
+    if np.any(np.asarray(poles, dtype=complex).real >= 0):
+        raise ModelError("poles must lie in the open left half plane", field="poles")
+    return [float(c) for c in coefficients.real[1:][::-1]]
+
+
+def _numeric_model(design: FlatInputDesign, plant_parameters: Mapping | None) -> NumericModel:
+    cache = design.__dict__.setdefault("_numeric_models", {})
+    key = tuple(sorted((plant_parameters or {}).items()))
+    if key not in cache:
+        cache[key] = NumericModel(design, plant_parameters)
+    return cache[key]
+
+
+def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: float,
+             dt: float = 0.1, h: float = 0.01, controller: str = "feedback",
+             compensator: str = "paper", gains: Sequence[float] | None = None,
+             poles: Sequence[complex] | None = None, u_init: float = 0.0,
+             plant_parameters: Mapping[str, float] | None = None, noise=None,
+             integrator: str = "rk4", stop_at_domain_exit: bool = True,
+             divergence_bound: float = 1e6, settle_time: float | None = None,
+             rtol: float = 1e-10, atol: float = 1e-12) -> SimulationResult:
+    """Simulate the sampled-data closed loop of a flat-input design.
+
+    Parameters
+    ----------
+    design : FlatInputDesign
+        The design (the controller uses its nominal parameters).
+    reference : Reference, str or float
+        y*(t); an expression in ``t`` is differentiated symbolically.
+    x0 : sequence of float
+        Initial plant state.
+    t_final : float
+        End time.
+    dt : float
+        Controller period (zero-order hold on u).
+    h : float
+        Integrator step; ``dt / h`` must be an integer.  Samples are returned
+        at every step.
+    controller : {"feedback", "feedforward"}
+        Feedback linearisation with full state feedback, or open-loop
+        feedforward u_f* = Psi_uf(y*) through the prefilter.
+    compensator : {"paper", "exact", "strict"}
+        Discrete compensator rule (see :mod:`flatinput.compensators`).
+    gains : sequence of float, optional
+        lambda_0..lambda_{n-1} of v = y*_n + sum lambda_i (y*_i - y_i).
+    poles : sequence of complex, optional
+        Desired error-dynamics poles instead of ``gains`` (default: all at -1).
+    u_init : float
+        u[-1] (and earlier history) of the compensator.
+    plant_parameters : mapping, optional
+        Parameter values of the simulated plant (model mismatch).
+    noise : float or dict, optional
+        Measurement noise on the state: a standard deviation, or
+        ``{"std": s, "seed": k}`` (default seed 0).
+    integrator : str
+        ``"rk4"`` (fixed step) or a :func:`scipy.integrate.solve_ivp` method
+        name (``"RK45"``, ``"DOP853"``, ``"LSODA"``, ...), restarted each sample.
+    stop_at_domain_exit : bool
+        Stop when the state leaves the design domain (default); if False,
+        continue and report the first exit.
+    divergence_bound : float
+        A state component beyond this magnitude counts as divergence.
+    settle_time : float, optional
+        Start of the window for the settled error metrics (default t_final / 2).
+    rtol, atol : float
+        Tolerances of the SciPy integrators.
+
+    Returns
+    -------
+    SimulationResult
+
+    Raises
+    ------
+    ModelError
+        On invalid options (x0 of wrong length, dt not a multiple of h, ...).
+    DesignError
+        If the compensator does not apply (e.g. ``paper`` with m != 1).
+
+    Examples
+    --------
+    >>> from flatinput import design, load_model
+    >>> d = design(load_model("pendulum"))
+    >>> r = simulate(d, "0.3", [0.2, 0, 1.5707963], 20.0, gains=[2, 6, 4],
+    ...              compensator="exact")
+    >>> r.status, round(r.metrics["final_error"], 4)
+    ('ok', 0.0)
+    """
+    n, m = design.n, design.m
+    x0 = [float(v) for v in x0]
+    if len(x0) != n:
+        raise ModelError(f"x0 has {len(x0)} values for {n} states", field="x0")
+    if not (t_final > 0 and dt > 0 and h > 0):
+        raise ModelError("t_final, dt and h must be positive", field="t_final/dt/h")
+    substeps = round(dt / h)
+    if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
+        raise ModelError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
+    if controller not in ("feedback", "feedforward"):
+        raise ModelError(f"unknown controller {controller!r} (feedback or feedforward)",
+                         field="controller")
+    if gains is not None and poles is not None:
+        raise ModelError("give gains or poles, not both", field="gains")
+    lam = [float(g) for g in gains] if gains is not None else gains_from_poles(
+        poles if poles is not None else [-1.0] * n)
+    if len(lam) != n:
+        raise ModelError(f"{len(lam)} gains for n = {n}", field="gains")
+    reference = as_reference(reference).require(n)
+    model = _numeric_model(design, plant_parameters)
+    comp = make_compensator(compensator, model, dt)
+    noise_std, rng = _noise(noise)
+    step_plant = _rk4_interval if integrator == "rk4" else _scipy_interval
+    samples = round(t_final / dt)
+    if abs(samples * dt - t_final) > 1e-9 * t_final:
+        raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}", field="t_final")
+
+    rows = samples * substeps + 1
+    t = np.arange(rows) * h
+    xs = np.empty((rows, n))
+    us = np.empty(rows)
+    ufs = np.empty(rows)
+    xs[0] = x0
+    history = [float(u_init)] * m
+    status, status_time, message = "ok", None, ""
+    det_sign = _sign(model.det_q(*x0)[0]) if _finite_call(model.det_q, x0) else 0
+    inside_steps = 0
+    degraded = 0
+    sample_inputs = [float(u_init)]
+    xbar_guess = list(x0)
+    state_guess = list(x0)
+    last = 0
+    first_exit = None
+    if not model.in_domain(x0) or det_sign == 0:
+        status, status_time, message = "left_domain", 0.0, "x0 is outside the design domain"
+        first_exit = 0.0
+        if stop_at_domain_exit:
+            samples = 0
+    for k in range(samples):
+        i0 = k * substeps
+        tk = t[i0]
+        x = xs[i0].tolist()
+        ref = reference.derivatives(tk, n)
+        lower = comp.lower_derivatives(history)
+        try:
+            if controller == "feedback":
+                measured = x if noise_std == 0 else list(x + rng.normal(0, noise_std, n))
+                y_est = list(model.phi_lower(*measured, *lower))
+                v = ref[n] + sum(l * (r - y) for l, r, y in zip(lam, ref, y_est))
+            else:
+                measured = model.estimate_state(ref[:n], lower, state_guess)
+                state_guess = measured
+                y_est, v = list(ref[:n]), ref[n]
+            u_f, xbar_guess = model.flat_input(y_est, v, xbar_guess)
+        except (*_NUMERIC_ERRORS, DesignError) as exc:
+            status, status_time, message = "singular", tk, f"controller undefined: {exc}"
+            break
+        step = comp.step(measured, history, v)
+        if not step.ok:
+            status, status_time, message = "singular", tk, step.message
+            break
+        degraded += step.degraded
+        u = step.u
+        sample_inputs.append(u)
+        history = [u, *history[:-1]] if m else history
+        us[i0:i0 + substeps] = u
+        ufs[i0:i0 + substeps] = u_f if math.isfinite(u_f) else 0.0
+        trouble = step_plant(model, xs, i0, substeps, h, u, divergence_bound, rtol, atol,
+                             integrator)
+        end = i0 + substeps if trouble is None else trouble[0]
+        for i in range(i0 + 1, end + 1):
+            here = xs[i].tolist()
+            ok_domain = model.in_domain(here) and _det_ok(model, here, det_sign)
+            inside_steps += ok_domain
+            if not ok_domain and first_exit is None:
+                first_exit = t[i]
+                status, status_time = "left_domain", float(t[i])
+                message = _exit_message(model, here, det_sign, t[i])
+                if stop_at_domain_exit:
+                    last = i
+                    break
+        else:
+            last = end
+            if trouble is not None:
+                status, status_time, message = "diverged", float(t[trouble[0] + 1]), trouble[1]
+                break
+            continue
+        break
+    else:
+        last = samples * substeps if status == "ok" or not stop_at_domain_exit else last
+    us[last] = us[last - 1] if last else float(u_init)
+    ufs[last] = ufs[last - 1] if last else 0.0
+    if last == 0:
+        ufs[0] = 0.0
+    t, xs, us, ufs = t[: last + 1], xs[: last + 1], us[: last + 1], ufs[: last + 1]
+    y = np.array([model.plant_output(*row)[0] for row in xs])
+    y_ref = np.array([reference.derivatives(tt, 0)[0] for tt in t])
+    result = SimulationResult(t, xs, us, ufs, y, y_ref, y_ref - y, status,
+                              None if status == "ok" else status_time,
+                              message or "the run completed")
+    result.settings = {"model": design.system.identifier, "reference": str(reference),
+                       "x0": x0, "t_final": t_final, "dt": dt, "h": h,
+                       "controller": controller, "compensator": compensator, "gains": lam,
+                       "u_init": u_init, "plant_parameters": model.plant_parameters,
+                       "noise": noise_std, "integrator": integrator}
+    result.metrics = compute_metrics(result, model, sample_inputs, dt,
+                                     settle_time if settle_time is not None else t_final / 2,
+                                     inside_steps * h, degraded)
+    return result
+
+
+def _rk4_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):
+    """Fill xs[i0+1 : i0+substeps+1] by RK4; return (index, message) on divergence."""
+    f = model.plant_rhs
+    x = xs[i0].tolist()
+    for i in range(i0, i0 + substeps):
+        try:
+            k1 = f(*x, u)
+            k2 = f(*[a + 0.5 * h * b for a, b in zip(x, k1)], u)
+            k3 = f(*[a + 0.5 * h * b for a, b in zip(x, k2)], u)
+            k4 = f(*[a + h * b for a, b in zip(x, k3)], u)
+            x = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+        except _NUMERIC_ERRORS as exc:
+            return i, f"plant right-hand side undefined ({exc})"
+        if not all(math.isfinite(v) and abs(v) <= bound for v in x):
+            return i, f"state left |x| <= {bound:g} or became non-finite"
+        xs[i + 1] = x
+    return None
+
+
+def _scipy_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):
+    """Same as _rk4_interval with solve_ivp, restarted at each sample."""
+    from scipy.integrate import solve_ivp
+
+    def rhs(_, x):
+        return model.plant_rhs(*x, u)
+
+    times = np.arange(1, substeps + 1) * h
+    try:
+        solution = solve_ivp(rhs, (0.0, substeps * h), xs[i0], method=integrator,
+                             t_eval=times, rtol=rtol, atol=atol)
+    except _NUMERIC_ERRORS as exc:
+        return i0, f"plant right-hand side undefined ({exc})"
+    except ValueError as exc:  # pragma: no cover - unknown method name
+        raise ModelError(str(exc), field="integrator") from None
+    values = solution.y.T
+    for j, row in enumerate(values):
+        if not np.all(np.isfinite(row)) or np.max(np.abs(row)) > bound:
+            return i0 + j, f"state left |x| <= {bound:g} or became non-finite"
+        xs[i0 + 1 + j] = row
+    if len(values) < substeps:
+        return i0 + len(values), f"integrator failed: {solution.message}"
+    return None
+
+
+def _noise(noise):
+    if noise is None or noise == 0:
+        return 0.0, None
+    if isinstance(noise, Mapping):
+        std, seed = float(noise.get("std", 0.0)), int(noise.get("seed", 0))
+    else:
+        std, seed = float(noise), 0
+    if std < 0 or not math.isfinite(std):
+        raise ModelError(f"noise standard deviation must be >= 0, got {std}", field="noise")
+    return std, np.random.default_rng(seed)
+
+
+def _sign(value: float) -> int:
+    return 0 if value == 0 or not math.isfinite(value) else (1 if value > 0 else -1)
+
+
+def _finite_call(function, x) -> bool:
+    try:
+        return all(math.isfinite(v) for v in function(*x))
+    except _NUMERIC_ERRORS:
+        return False
+
+
+def _det_ok(model, x, sign) -> bool:
+    try:
+        return _sign(model.det_q(*x)[0]) == sign
+    except _NUMERIC_ERRORS:
+        return False
+
+
+def _exit_message(model, x, sign, time) -> str:
+    if not model.in_domain(x):
+        return f"the state left the design domain at t = {time:.6g}"
+    return f"det Q changed sign (observability lost) at t = {time:.6g}"
