@@ -42,6 +42,106 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
+def _expressions(text: str, field: str) -> list[str]:
+    """Split a comma-separated option into its entries (commas inside calls kept)."""
+    entries, depth, current = [], 0, ""
+    for char in text:
+        depth += char == "("
+        depth -= char == ")"
+        if char == "," and depth == 0:
+            entries.append(current)
+            current = ""
+        else:
+            current += char
+    entries.append(current)
+    if any(not e.strip() for e in entries):
+        from .errors import ModelError
+        raise ModelError("empty entry in a comma-separated list", "--" + field, expression=text)
+    return [e.strip() for e in entries]
+
+
+def _numbers(text: str | None, field: str, names: dict | None = None) -> list[float] | None:
+    from .errors import ModelError
+    from .expressions import parse_number
+
+    if text is None:
+        return None
+    values = []
+    for entry in _expressions(text, field):
+        try:
+            values.append(parse_number(entry, names))
+        except ModelError as exc:
+            raise exc.located("--" + field) from None
+    return values
+
+
+def _write_atomic(path: str, text: str) -> None:
+    import os
+    import tempfile
+    from pathlib import Path
+
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=target.parent or ".", prefix=f".{target.name}-")
+    with os.fdopen(fd, "w") as handle:
+        handle.write(text)
+    os.replace(tmp, target)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    import json
+
+    from .design import design
+    from .errors import ModelError
+    from .references import ExpressionReference
+    from .simulation import simulate
+    from .system import load_model
+
+    system = load_model(args.model)
+    result_design = design(system)
+    x0 = _numbers(args.x0, "x0") if args.x0 else system.initial_state
+    if x0 is None:
+        raise ModelError("no initial state: give --x0 or set initial_state in the model",
+                         "--x0")
+    poles = None
+    if args.poles is not None:
+        poles = [complex(p.replace(" ", "").replace("i", "j")) if "i" in p or "j" in p
+                 else _numbers(p, "poles")[0] for p in _expressions(args.poles, "poles")]
+    result = simulate(result_design, ExpressionReference(args.reference), x0, args.t_final,
+                      dt=args.dt, h=args.h, controller=args.controller,
+                      compensator=args.compensator, gains=_numbers(args.gains, "gains"),
+                      poles=poles, u_init=args.u_init, integrator=args.integrator,
+                      stop_at_domain_exit=not args.continue_outside_domain)
+    if args.json:
+        _write_atomic(args.json, json.dumps(result.to_dict(), indent=1))
+    if args.csv:
+        names = [s.name for s in system.states]
+        lines = [",".join(["t", *names, "u", "u_f", "y", "y_ref", "error"])]
+        for i in range(len(result.t)):
+            row = [result.t[i], *result.x[i], result.u[i], result.u_f[i], result.y[i],
+                   result.y_ref[i], result.error[i]]
+            lines.append(",".join(repr(float(v)) for v in row))
+        _write_atomic(args.csv, "\n".join(lines) + "\n")
+    if args.plot:
+        from .plotting import plot_run
+        plot_run(result, args.plot)
+    when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
+    print(f"status: {result.status}{when}: {result.message}")
+    for key, value in result.metrics.items():
+        print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
+    return 0 if result.status == "ok" else 1
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    summary = reproduce(args.out)
+    for name, counts in summary["counts"].items():
+        print(f"{name:<10} holds {counts['holds']}/{counts['hold_cases']}  "
+              f"sines {counts['sines']}/{counts['sine_cases']}")
+    print(f"wrote figures, metrics.md, metrics.json and summary.md to {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``flatinput`` command."""
     parser = argparse.ArgumentParser(
@@ -62,6 +162,36 @@ def build_parser() -> argparse.ArgumentParser:
     design.add_argument("--backend", choices=("auto", "symengine", "sympy"), default="auto",
                         help="symbolic differentiation engine (default: auto)")
     design.set_defaults(run=_cmd_design)
+
+    from .compensators import COMPENSATORS
+
+    sim = commands.add_parser("simulate", help="simulate the sampled-data closed loop")
+    sim.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    sim.add_argument("--reference", required=True, metavar="EXPR",
+                     help="y*(t), an expression in t, e.g. '0.5*sin(0.5*t)'")
+    sim.add_argument("--x0", metavar="A,B,...", help="initial state (default: the model's)")
+    sim.add_argument("--t-final", type=float, default=20.0, help="end time (default 20)")
+    sim.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
+    sim.add_argument("--h", type=float, default=0.01, help="integrator step (default 0.01)")
+    gains = sim.add_mutually_exclusive_group()
+    gains.add_argument("--gains", metavar="L0,L1,...", help="error-dynamics gains lambda_i")
+    gains.add_argument("--poles", metavar="P1,P2,...",
+                       help="error-dynamics poles (default all at -1); complex as -1+2j")
+    sim.add_argument("--controller", choices=("feedback", "feedforward"), default="feedback")
+    sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default="paper")
+    sim.add_argument("--u-init", type=float, default=0.0, help="u[-1] (default 0)")
+    sim.add_argument("--integrator", default="rk4",
+                     help="rk4 or a solve_ivp method (RK45, DOP853, LSODA, ...)")
+    sim.add_argument("--continue-outside-domain", action="store_true",
+                     help="keep integrating after the state leaves the design domain")
+    sim.add_argument("--plot", metavar="FILE.png", help="write a figure")
+    sim.add_argument("--json", metavar="FILE.json", help="write the run as JSON")
+    sim.add_argument("--csv", metavar="FILE.csv", help="write the trajectories as CSV")
+    sim.set_defaults(run=_cmd_simulate)
+
+    rep = commands.add_parser("reproduce", help="regenerate the seed's pendulum example")
+    rep.add_argument("--out", default="reproduce-out", help="output folder")
+    rep.set_defaults(run=_cmd_reproduce)
     return parser
 
 

@@ -150,8 +150,10 @@ class StrictCompensator(Compensator):
 
     name = "strict"
 
-    def __init__(self, model: NumericModel, dt: float):
+    def __init__(self, model: NumericModel, dt: float, solver: str = "auto"):
         super().__init__(model, dt)
+        if solver not in ("auto", "newton"):
+            raise ValueError(f"solver must be 'auto' or 'newton', got {solver!r}")
         design = model.design
         system = design.system
         x = list(system.states)
@@ -160,7 +162,7 @@ class StrictCompensator(Compensator):
         step = sp.Symbol("_dt_")
         substituted = self.equation(design, [w, *past], step)
         self._coefficients = None
-        if is_small(substituted, 5000):
+        if solver == "auto" and is_small(substituted, 5000):
             try:
                 poly = sp.Poly(sp.expand(substituted), w)
             except sp.PolynomialError:

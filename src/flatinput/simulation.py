@@ -288,6 +288,7 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
                               None if status == "ok" else status_time,
                               message or "the run completed")
     result.settings = {"model": design.system.identifier, "reference": str(reference),
+                       "states": [s.name for s in design.system.states],
                        "x0": x0, "t_final": t_final, "dt": dt, "h": h,
                        "controller": controller, "compensator": compensator, "gains": lam,
                        "u_init": u_init, "plant_parameters": model.plant_parameters,

@@ -1,0 +1,64 @@
+"""References: derivatives, smoothness, refusals."""
+
+import numpy as np
+import pytest
+
+import flatinput as fi
+from flatinput.errors import ModelError
+from flatinput.references import Constant, Segments, Sinusoid, Transition, as_reference
+
+
+def _finite_difference(reference, t, order, eps=1e-5):
+    plus, minus = reference.derivatives(t + eps, order), reference.derivatives(t - eps, order)
+    return (plus - minus)[:-1] / (2 * eps)
+
+
+@pytest.mark.parametrize("reference", [
+    as_reference("0.5*sin(0.5*t) + exp(-t)"), Sinusoid(0.4, 0.7, 0.3, 0.1),
+    Transition(-0.5, 0.5, t0=1.0, duration=3.0, smoothness=4), Constant(0.3),
+])
+def test_derivatives_by_finite_differences(reference):
+    for t in (0.3, 1.7, 2.9):
+        values = reference.derivatives(t, 4)
+        np.testing.assert_allclose(values[1:], _finite_difference(reference, t, 4),
+                                   rtol=1e-5, atol=1e-5)
+
+
+def test_transition_is_rest_to_rest():
+    tr = Transition(1.0, 3.0, t0=2.0, duration=4.0, smoothness=3)
+    np.testing.assert_allclose(tr.derivatives(2.0, 3), [1, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(tr.derivatives(6.0, 3), [3, 0, 0, 0], atol=1e-12)
+    np.testing.assert_allclose(tr.derivatives(4.0, 0), [2.0])
+    with pytest.raises(ModelError, match="only 3 times"):
+        tr.require(4)
+
+
+def test_segments_continuity_checked():
+    smooth = Segments([(0.0, Constant(0.0)), (1.0, Transition(0.0, 1.0, 1.0, 2.0, 3)),
+                       (3.0, Constant(1.0))])
+    assert smooth.require(3) is smooth
+    assert smooth(2.0) == pytest.approx(0.5)
+    jump = Segments([(0.0, Constant(0.0)), (1.0, Constant(1.0))])
+    with pytest.raises(ModelError, match="derivative 0 jumps"):
+        jump.require(3)
+    kink = Segments([(0.0, Constant(0.0)), (1.0, as_reference("t - 1"))])
+    with pytest.raises(ModelError, match="derivative 1 jumps"):
+        kink.require(3)
+
+
+def test_refusals():
+    with pytest.raises(ModelError, match="unknown name 'x'"):
+        as_reference("x*t")
+    with pytest.raises(ModelError, match="dunder"):
+        as_reference("__import__('os')")
+    with pytest.raises(ModelError, match="duration must be positive"):
+        Transition(0, 1, duration=0)
+    # swept names are allowed when declared
+    assert as_reference("a*t", {"a": 2.0}).derivatives(1.0, 1).tolist() == [2.0, 2.0]
+
+
+def test_simulation_refuses_rough_reference():
+    d = fi.design(fi.load_model("pendulum"))
+    rough = Segments([(0.0, Constant(0.0)), (1.0, Transition(0.0, 0.2, 1.0, 1.0, 2))])
+    with pytest.raises(ModelError, match="only 2 times"):
+        fi.simulate(d, rough, [0, 0, 1.5], 2.0)
