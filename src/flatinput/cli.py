@@ -103,9 +103,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         raise ModelError("no initial state: give --x0 or set initial_state in the model",
                          "--x0")
     poles = None
-    if args.poles is not None:
-        poles = [complex(p.replace(" ", "").replace("i", "j")) if "i" in p or "j" in p
-                 else _numbers(p, "poles")[0] for p in _expressions(args.poles, "poles")]
+    if args.poles is not None:  # complex() parses '-1+2j' without evaluating anything
+        try:
+            poles = [complex(p.replace(" ", "")) if "j" in p else _numbers(p, "poles")[0]
+                     for p in _expressions(args.poles, "poles")]
+        except ValueError:
+            raise ModelError("poles must be numbers such as -2 or -1+2j", "--poles",
+                             expression=args.poles) from None
     result = simulate(result_design, ExpressionReference(args.reference), x0, args.t_final,
                       dt=args.dt, h=args.h, controller=args.controller,
                       compensator=args.compensator, gains=_numbers(args.gains, "gains"),
@@ -176,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     gains = sim.add_mutually_exclusive_group()
     gains.add_argument("--gains", metavar="L0,L1,...", help="error-dynamics gains lambda_i")
     gains.add_argument("--poles", metavar="P1,P2,...",
-                       help="error-dynamics poles (default all at -1); complex as -1+2j")
+                       help="error-dynamics poles (default all at -1), as --poles=-1+1j,-1-1j,-2")
     sim.add_argument("--controller", choices=("feedback", "feedforward"), default="feedback")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default="paper")
     sim.add_argument("--u-init", type=float, default=0.0, help="u[-1] (default 0)")

@@ -257,30 +257,27 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         trouble = step_plant(model, xs, i0, substeps, h, u, divergence_bound, rtol, atol,
                              integrator)
         end = i0 + substeps if trouble is None else trouble[0]
+        stop_index = None
         for i in range(i0 + 1, end + 1):
             here = xs[i].tolist()
-            ok_domain = model.in_domain(here) and _det_ok(model, here, det_sign)
-            inside_steps += ok_domain
-            if not ok_domain and first_exit is None:
-                first_exit = t[i]
-                status, status_time = "left_domain", float(t[i])
+            inside = model.in_domain(here) and _det_ok(model, here, det_sign)
+            inside_steps += inside
+            if not inside and first_exit is None:
+                first_exit = float(t[i])
+                status, status_time = "left_domain", first_exit
                 message = _exit_message(model, here, det_sign, t[i])
                 if stop_at_domain_exit:
-                    last = i
+                    stop_index = i
                     break
-        else:
-            last = end
-            if trouble is not None:
-                status, status_time, message = "diverged", float(t[trouble[0] + 1]), trouble[1]
-                break
-            continue
-        break
-    else:
-        last = samples * substeps if status == "ok" or not stop_at_domain_exit else last
+        last = end if stop_index is None else stop_index
+        if stop_index is not None:
+            break
+        if trouble is not None:
+            status, status_time, message = "diverged", float(t[trouble[0] + 1]), trouble[1]
+            break
+    # The last row holds no new input: repeat the one held before it.
     us[last] = us[last - 1] if last else float(u_init)
     ufs[last] = ufs[last - 1] if last else 0.0
-    if last == 0:
-        ufs[0] = 0.0
     t, xs, us, ufs = t[: last + 1], xs[: last + 1], us[: last + 1], ufs[: last + 1]
     y = np.array([model.plant_output(*row)[0] for row in xs])
     y_ref = np.array([reference.derivatives(tt, 0)[0] for tt in t])
