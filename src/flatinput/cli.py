@@ -7,6 +7,7 @@ stderr and ends the program with exit code 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Sequence
 
@@ -102,19 +103,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if x0 is None:
         raise ModelError("no initial state: give --x0 or set initial_state in the model",
                          "--x0")
-    poles = None
-    if args.poles is not None:  # complex() parses '-1+2j' without evaluating anything
-        try:
-            poles = [complex(p.replace(" ", "")) if "j" in p else _numbers(p, "poles")[0]
-                     for p in _expressions(args.poles, "poles")]
-        except ValueError:
-            raise ModelError("poles must be numbers such as -2 or -1+2j", "--poles",
-                             expression=args.poles) from None
-    result = simulate(result_design, ExpressionReference(args.reference), x0, args.t_final,
-                      dt=args.dt, h=args.h, controller=args.controller,
-                      compensator=args.compensator, gains=_numbers(args.gains, "gains"),
-                      poles=poles, u_init=args.u_init, integrator=args.integrator,
-                      stop_at_domain_exit=not args.continue_outside_domain)
+    result = simulate(result_design, ExpressionReference(args.reference), x0,
+                      integrator=args.integrator, **_simulate_options(args))
     if args.json:
         _write_atomic(args.json, json.dumps(result.to_dict(), indent=1))
     if args.csv:
@@ -133,6 +123,72 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     for key, value in result.metrics.items():
         print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
     return 0 if result.status == "ok" else 1
+
+
+def _axis(text: str, option: str, parts: int) -> tuple[str, list[float]]:
+    """Parse NAME=a:b[:c] (or NAME=v1,v2,... for --values)."""
+    from .errors import ModelError
+
+    name, sep, rest = text.partition("=")
+    if not sep or not name.strip().isidentifier():
+        raise ModelError("expected NAME=...", option, expression=text)
+    if parts == 0:
+        return name.strip(), _numbers(rest, option.lstrip("-"))
+    pieces = rest.split(":")
+    if len(pieces) != parts:
+        raise ModelError(f"expected NAME={':'.join(['a', 'b', 'count'][:parts])}", option,
+                         expression=text)
+    return name.strip(), _numbers(",".join(pieces), option.lstrip("-"))
+
+
+def _simulate_options(args: argparse.Namespace) -> dict:
+    options = dict(t_final=args.t_final, dt=args.dt, h=args.h, controller=args.controller,
+                   compensator=args.compensator, u_init=args.u_init,
+                   stop_at_domain_exit=not args.continue_outside_domain)
+    gains = _numbers(args.gains, "gains")
+    if gains is not None:
+        options["gains"] = gains
+    if args.poles is not None:
+        options["poles"] = _poles(args.poles)
+    return options
+
+
+def _poles(text: str) -> list:
+    from .errors import ModelError
+    try:  # complex() parses '-1+2j' without evaluating anything
+        return [complex(p.replace(" ", "")) if "j" in p else _numbers(p, "poles")[0]
+                for p in _expressions(text, "poles")]
+    except ValueError:
+        raise ModelError("poles must be numbers such as -2 or -1+2j", "--poles",
+                         expression=text) from None
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .design import design
+    from .sweep import sweep
+    from .system import load_model
+
+    system = load_model(args.model)
+    values = dict(_axis(v, "--values", 0) for v in args.values)
+    grid = {name: (a, b, int(c)) for name, (a, b, c) in
+            (_axis(g, "--grid", 3) for g in args.grid)}
+    random = {name: tuple(r) for name, r in (_axis(g, "--random", 2) for g in args.random)}
+    options = _simulate_options(args)
+    try:
+        table = sweep(design(system), args.reference, _expressions(args.x0, "x0"),
+                      values=values, grid=grid, random=random, samples=args.samples,
+                      seed=args.seed, out=args.out, resume=args.resume, jobs=args.jobs,
+                      scheduler=args.scheduler, chunk_size=args.chunk_size, **options)
+    except KeyboardInterrupt:
+        print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
+              "(rerun with --resume)", file=sys.stderr)
+        return 130
+    statuses = {}
+    for status in table["status"]:
+        statuses[status] = statuses.get(status, 0) + 1
+    print(f"{len(table['status'])} scenarios: " +
+          ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) + f"; wrote {args.out}")
+    return 0
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
@@ -167,13 +223,46 @@ def build_parser() -> argparse.ArgumentParser:
                         help="symbolic differentiation engine (default: auto)")
     design.set_defaults(run=_cmd_design)
 
-    from .compensators import COMPENSATORS
-
     sim = commands.add_parser("simulate", help="simulate the sampled-data closed loop")
     sim.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
     sim.add_argument("--reference", required=True, metavar="EXPR",
                      help="y*(t), an expression in t, e.g. '0.5*sin(0.5*t)'")
     sim.add_argument("--x0", metavar="A,B,...", help="initial state (default: the model's)")
+    _add_loop_options(sim)
+    sim.add_argument("--integrator", default="rk4",
+                     help="rk4 or a solve_ivp method (RK45, DOP853, LSODA, ...)")
+    sim.add_argument("--plot", metavar="FILE.png", help="write a figure")
+    sim.add_argument("--json", metavar="FILE.json", help="write the run as JSON")
+    sim.add_argument("--csv", metavar="FILE.csv", help="write the trajectories as CSV")
+    sim.set_defaults(run=_cmd_simulate)
+
+    swp = commands.add_parser("sweep", help="one closed loop over many scenarios")
+    swp.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    swp.add_argument("--reference", required=True, metavar="EXPR",
+                     help="y*(t) in t and swept names, e.g. 'c' or 'A*sin(w*t)'")
+    swp.add_argument("--x0", required=True, metavar="EXPRS",
+                     help="initial state in swept names, e.g. 'y0,0,pi/2'")
+    swp.add_argument("--values", action="append", default=[], metavar="NAME=v1,v2,...")
+    swp.add_argument("--grid", action="append", default=[], metavar="NAME=start:stop:count")
+    swp.add_argument("--random", action="append", default=[], metavar="NAME=low:high")
+    swp.add_argument("--samples", type=int, help="number of random draws")
+    swp.add_argument("--seed", type=int, default=0, help="seed of the random draws")
+    _add_loop_options(swp)
+    swp.add_argument("--out", required=True, metavar="FILE.csv")
+    swp.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
+    swp.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                     help="local worker processes (default: all cores)")
+    swp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address")
+    swp.add_argument("--chunk-size", type=int, default=500,
+                     help="scenarios per vectorised chunk (default 500)")
+    swp.set_defaults(run=_cmd_sweep)
+    return _finish_parser(commands, parser)
+
+
+def _add_loop_options(sim) -> None:
+    """Options shared by simulate, sweep and compare."""
+    from .compensators import COMPENSATORS
+
     sim.add_argument("--t-final", type=float, default=20.0, help="end time (default 20)")
     sim.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
     sim.add_argument("--h", type=float, default=0.01, help="integrator step (default 0.01)")
@@ -184,15 +273,11 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--controller", choices=("feedback", "feedforward"), default="feedback")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default="paper")
     sim.add_argument("--u-init", type=float, default=0.0, help="u[-1] (default 0)")
-    sim.add_argument("--integrator", default="rk4",
-                     help="rk4 or a solve_ivp method (RK45, DOP853, LSODA, ...)")
     sim.add_argument("--continue-outside-domain", action="store_true",
                      help="keep integrating after the state leaves the design domain")
-    sim.add_argument("--plot", metavar="FILE.png", help="write a figure")
-    sim.add_argument("--json", metavar="FILE.json", help="write the run as JSON")
-    sim.add_argument("--csv", metavar="FILE.csv", help="write the trajectories as CSV")
-    sim.set_defaults(run=_cmd_simulate)
 
+
+def _finish_parser(commands, parser):
     rep = commands.add_parser("reproduce", help="regenerate the seed's pendulum example")
     rep.add_argument("--out", default="reproduce-out", help="output folder")
     rep.set_defaults(run=_cmd_reproduce)

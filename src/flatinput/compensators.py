@@ -29,6 +29,7 @@ import sympy as sp
 from .design import input_symbol
 from .errors import DesignError
 from .kernels import NumericModel, scalar_function
+from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .symbolic import is_small
 
 __all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "Step",
@@ -170,12 +171,17 @@ class StrictCompensator(Compensator):
             if poly is not None and poly.degree() >= 1 and not any(
                     c.has(w) for c in poly.all_coeffs()):
                 self.degree = poly.degree()
-                self._coefficients = scalar_function(poly.all_coeffs(), [*x, *past, step],
-                                                     system.nominal)
+                #: Symbolic pieces, for compiled and vectorised kernels.
+                self.coefficient_exprs = poly.all_coeffs()
+                self.coefficient_args = [*x, *past, step]
+                self._coefficients = scalar_function(self.coefficient_exprs,
+                                                     self.coefficient_args, system.nominal)
         if self._coefficients is None:  # Newton on g(w) = equation(w) - v
             self.degree = None
-            self._residual = scalar_function([substituted, sp.diff(substituted, w)],
-                                             [*x, w, *past, step], system.nominal)
+            self.residual_exprs = [substituted, sp.diff(substituted, w)]
+            self.residual_args = [*x, w, *past, step]
+            self._residual = scalar_function(self.residual_exprs, self.residual_args,
+                                             system.nominal)
 
     def equation(self, design, window, step) -> sp.Expr:
         """Left side of the discrete compensator equation (= v) in u[k], u[k-1], ..., dt.
@@ -192,16 +198,16 @@ class StrictCompensator(Compensator):
             except _NUMERIC_ERRORS as exc:
                 return Step(math.nan, False, message=f"compensator undefined ({exc})")
             coefficients[-1] -= v
-            return self._polynomial_step(coefficients, previous)
+            return self._polynomial_step(coefficients, previous, x)
         return self._newton_step(x, history, v, previous)
 
-    def _polynomial_step(self, coefficients: np.ndarray, previous: float) -> Step:
+    def _polynomial_step(self, coefficients: np.ndarray, previous: float, x) -> Step:
         if not np.all(np.isfinite(coefficients)):
             return Step(math.nan, False, message="compensator coefficients are not finite")
-        roots = _real_roots(coefficients)
-        if len(roots) == 0:
+        value, found = nearest_real_root(coefficients[None], np.array([previous]))
+        if not found[0]:
             return Step(math.nan, False, message="compensator equation has no real root")
-        return Step(float(roots[np.argmin(np.abs(roots - previous))]))
+        return Step(float(value[0]))
 
     def _newton_step(self, x, history, v, previous) -> Step:
         w = previous
@@ -240,18 +246,15 @@ class ExactCompensator(StrictCompensator):
 
     name = "exact"
 
-    def _polynomial_step(self, coefficients, previous) -> Step:
-        exact = super()._polynomial_step(coefficients, previous)
+    def _polynomial_step(self, coefficients, previous, x) -> Step:
+        exact = super()._polynomial_step(coefficients, previous, x)
         if exact.ok or not np.all(np.isfinite(coefficients)):
             return exact
-        poly = np.poly1d(coefficients)
-        critical = _real_roots((poly * poly).deriv().coeffs)
-        if len(critical) == 0:
+        value, found = least_residual_point(coefficients[None], np.array([previous]))
+        if not found[0]:
             return exact
-        values = np.abs(poly(critical))
-        best = critical[np.isclose(values, values.min(), rtol=1e-9, atol=0)]
-        u = float(best[np.argmin(np.abs(best - previous))])
-        return Step(u, True, degraded=True, message="no real root: least residual taken")
+        return Step(float(value[0]), True, degraded=True,
+                    message="no real root: least residual taken")
 
 
 class LookaheadCompensator(ExactCompensator):
@@ -265,27 +268,16 @@ class LookaheadCompensator(ExactCompensator):
 
     name = "lookahead"
 
-    def _polynomial_step(self, coefficients, previous, x=None) -> Step:
-        if x is None or not np.all(np.isfinite(coefficients)):
-            return super()._polynomial_step(coefficients, previous)
-        roots = _real_roots(coefficients)
+    def _polynomial_step(self, coefficients, previous, x) -> Step:
+        roots = []
+        if np.all(np.isfinite(coefficients)):
+            ranked = real_roots_sorted(coefficients[None], np.array([previous]))[0]
+            roots = ranked[np.isfinite(ranked)]
         if len(roots) < 2:
-            return super()._polynomial_step(coefficients, previous)
+            return super()._polynomial_step(coefficients, previous, x)
         margins = [self.model.predicted_margin(x, float(r), self.dt) for r in roots]
-        best = max(range(len(roots)), key=lambda i: (round(margins[i], 12),
-                                                     -abs(roots[i] - previous)))
+        best = max(range(len(roots)), key=lambda i: (round(margins[i], 12), -i))
         return Step(float(roots[best]))
-
-    def step(self, x, history, v) -> Step:
-        previous = history[0] if self.m else 0.0
-        if self._coefficients is None:
-            return super().step(x, history, v)
-        try:
-            coefficients = np.array(self._coefficients(*x, *history, self.dt), dtype=float)
-        except _NUMERIC_ERRORS as exc:
-            return Step(math.nan, False, message=f"compensator undefined ({exc})")
-        coefficients[-1] -= v
-        return self._polynomial_step(coefficients, previous, x)
 
 
 def _differences(window, count, step) -> dict:
@@ -319,14 +311,6 @@ class SecantCompensator(ExactCompensator):
         before = _differences(window[1:] + [window[-1]], self.m - 1, step)
         jump = phi.xreplace(now) - phi.xreplace(before)
         return drift.xreplace(now) + jump / step
-
-
-def _real_roots(coefficients: np.ndarray) -> np.ndarray:
-    coefficients = np.trim_zeros(np.asarray(coefficients, dtype=float), "f")
-    if len(coefficients) < 2:
-        return np.array([])
-    roots = np.roots(coefficients)
-    return roots[np.abs(roots.imag) <= 1e-9 * (1 + np.abs(roots.real))].real
 
 
 COMPENSATORS = {"paper": PaperCompensator, "exact": ExactCompensator,

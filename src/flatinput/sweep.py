@@ -1,0 +1,477 @@
+"""Sweeps: one closed loop evaluated over many scenarios, streamed to a file.
+
+Swept names are the free names of the reference and initial-state
+expressions, model parameters (plant mismatch), ``dt`` (controller period)
+and ``noise`` (measurement-noise standard deviation).  Scenarios run in
+chunks through the vectorised engine (:mod:`flatinput.batch`), on local
+processes (``jobs``) or on a Dask cluster (``scheduler``).  Finished chunks
+are appended to ``OUT.partial`` and flushed at once, so an interrupted sweep
+keeps every finished row; ``resume=True`` runs only the missing scenarios, and
+the final file appears atomically, sorted by scenario.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import os
+import signal
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+import sympy as sp
+
+from .errors import ModelError
+from .expressions import parse_expression
+from .metrics import METRIC_NAMES
+from .system import System
+
+__all__ = ["sweep", "expand_scenarios", "SweepSpec", "COLUMNS_AFTER_NAMES", "read_table"]
+
+#: CSV columns after the swept names.
+COLUMNS_AFTER_NAMES = ("status", "status_time", *METRIC_NAMES)
+_SPECIAL = ("dt", "noise")
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """What one sweep runs: everything a worker needs, picklable."""
+
+    system: System
+    alpha: object
+    reference: str
+    x0: tuple
+    names: tuple
+    options: tuple      # simulate options as sorted (key, value) pairs
+
+    def fingerprint(self) -> str:
+        text = json.dumps([self.system.source, repr(self.system.dynamics), str(self.alpha),
+                           self.reference, list(self.x0), list(self.names),
+                           [list(map(str, kv)) for kv in self.options]])
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
+                     random: Mapping | None = None, samples: int | None = None,
+                     seed: int | None = None) -> tuple[list[str], np.ndarray]:
+    """The scenario table of a sweep.
+
+    Parameters
+    ----------
+    values : mapping of name to sequence of float, optional
+        Explicit value lists.
+    grid : mapping of name to (start, stop, count), optional
+        ``numpy.linspace`` grids.
+    random : mapping of name to (low, high), optional
+        Uniform random values, ``samples`` draws from ``numpy.random.default_rng(seed)``.
+
+    Returns
+    -------
+    (list of str, numpy.ndarray)
+        Names and an array of shape (scenarios, names): the Cartesian product
+        of the value lists and grids (first name slowest), each point combined
+        with every random draw.
+
+    Examples
+    --------
+    >>> names, table = expand_scenarios(values={"a": [1, 2]}, grid={"b": (0, 1, 3)})
+    >>> names, table.tolist()
+    (['a', 'b'], [[1.0, 0.0], [1.0, 0.5], [1.0, 1.0], [2.0, 0.0], [2.0, 0.5], [2.0, 1.0]])
+    """
+    every = [*(values or {}), *(grid or {}), *(random or {})]
+    duplicates = {n for n in every if every.count(n) > 1}
+    if duplicates:
+        raise ModelError(f"name(s) swept twice: {', '.join(sorted(duplicates))}", field="sweep")
+    axes: dict[str, np.ndarray] = {}
+    for name, vals in (values or {}).items():
+        axes[name] = np.asarray([float(v) for v in vals])
+    for name, spec in (grid or {}).items():
+        start, stop, count = spec
+        if int(count) < 1:
+            raise ModelError(f"grid count must be >= 1, got {count}", field=f"grid {name}")
+        axes[name] = np.linspace(float(start), float(stop), int(count))
+    names = list(axes)
+    product = (np.array(list(itertools.product(*axes.values())), dtype=float)
+               if axes else np.zeros((1, 0)))
+    random = random or {}
+    if random:
+        if not samples or samples < 1:
+            raise ModelError("random sampling needs samples >= 1", field="samples")
+        rng = np.random.default_rng(seed)
+        lows = np.array([float(r[0]) for r in random.values()])
+        highs = np.array([float(r[1]) for r in random.values()])
+        draws = rng.uniform(lows, highs, size=(samples, len(random)))
+        product = np.column_stack([np.repeat(product, samples, axis=0),
+                                   np.tile(draws, (len(product), 1))])
+        names += list(random)
+    return names, product
+
+
+def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None = None,
+          grid: Mapping | None = None, random: Mapping | None = None,
+          samples: int | None = None, seed: int | None = None, out: str | Path | None = None,
+          resume: bool = False, jobs: int = 1, chunk_size: int = 500,
+          scheduler: str | None = None, progress: bool | None = None, alpha=None,
+          **simulate_options) -> dict:
+    """Evaluate one closed loop over many scenarios.
+
+    Parameters
+    ----------
+    design_or_system : FlatInputDesign or System
+        The design (its system and alpha are used) or the model.
+    reference : str
+        y*(t) as an expression in ``t`` and swept names.
+    x0 : sequence of str or float
+        Initial state entries, expressions in swept names.
+    values, grid, random, samples, seed
+        Scenario expansion, see :func:`expand_scenarios`.
+    out : str or Path, optional
+        CSV file to write (streamed to ``OUT.partial``, renamed when complete).
+    resume : bool
+        Continue an interrupted sweep from ``OUT.partial``.
+    jobs : int
+        Local worker processes (1: run in this process).
+    chunk_size : int
+        Scenarios per vectorised chunk.
+    scheduler : str, optional
+        Address of a Dask distributed scheduler (``tcp://host:port``), or a
+        ``distributed.Client``.
+    progress : bool, optional
+        Progress bar on stderr (default: when stderr is a terminal).
+    **simulate_options
+        ``t_final``, ``dt``, ``h``, ``controller``, ``compensator``, ``gains``,
+        ``poles``, ``u_init``, ``stop_at_domain_exit``, ``divergence_bound``,
+        ``settle_time``, ``noise`` (a fixed standard deviation) and
+        ``noise_seed``.
+
+    Returns
+    -------
+    dict
+        Column name -> numpy array, one entry per scenario, sorted by
+        ``scenario``: the swept names, ``status``, ``status_time`` and the metrics.
+
+    Raises
+    ------
+    ModelError
+        If a swept name is not used anywhere, an expression uses an unswept
+        name, or the partial file belongs to another sweep.
+    """
+    from .design import FlatInputDesign
+
+    if isinstance(design_or_system, FlatInputDesign):
+        system, alpha = design_or_system.system, (alpha if alpha is not None else
+                                                  design_or_system._alpha_given)
+    else:
+        system = design_or_system
+    names, table = expand_scenarios(values, grid, random, samples, seed)
+    _check_names(system, reference, x0, names)
+    options = dict(simulate_options)
+    spec = SweepSpec(system, None if alpha is None else str(alpha), str(reference),
+                     tuple(str(v) for v in x0), tuple(names),
+                     tuple(sorted((k, _freeze(v)) for k, v in options.items())))
+    columns = ["scenario", *names, *COLUMNS_AFTER_NAMES]
+    partial = Path(str(out) + ".partial") if out is not None else None
+    done_rows: list[dict] = []
+    if partial is not None:
+        done_rows = _open_partial(partial, spec, columns, resume)
+    done = {int(r["scenario"]) for r in done_rows}
+    todo = [i for i in range(len(table)) if i not in done]
+    chunks = _chunks(todo, table, names, chunk_size)
+    show = sys.stderr.isatty() if progress is None else progress
+    bar = _Progress(len(table), len(done), enabled=show)
+    new_rows: list[dict] = []
+    previous_handler = _raise_on_sigterm()
+    try:
+        for rows in _execute(spec, chunks, jobs, scheduler):
+            new_rows.extend(rows)
+            if partial is not None:
+                _append(partial, columns, rows)
+            bar.advance(len(rows))
+    finally:
+        signal.signal(signal.SIGTERM, previous_handler)
+        bar.close()
+    all_rows = sorted(done_rows + new_rows, key=lambda r: int(r["scenario"]))
+    if out is not None:
+        _write_final(Path(out), columns, all_rows)
+        partial.unlink()
+    return _as_columns(all_rows, columns)
+
+
+def read_table(path: str | Path) -> dict:
+    """Read a sweep CSV into column arrays (strings stay strings)."""
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(row for row in handle if not row.startswith("#")))
+    if not rows:
+        return {}
+    return _as_columns(rows, list(rows[0]))
+
+
+# -- helpers -------------------------------------------------------------------
+def _freeze(value):
+    return tuple(value) if isinstance(value, (list, np.ndarray)) else value
+
+
+def _free_names(text) -> set[str]:
+    import ast
+    try:
+        tree = ast.parse(str(text).strip(), mode="eval")
+    except SyntaxError:
+        return set()
+    return {node.id for node in ast.walk(tree) if isinstance(node, ast.Name)}
+
+
+def _check_names(system: System, reference, x0, names) -> None:
+    from .expressions import CONSTANTS, FUNCTIONS
+    parameters = {p.name for p in system.parameters}
+    used = _free_names(reference) | set().union(*(_free_names(v) for v in x0))
+    used -= {"t", *CONSTANTS, *FUNCTIONS}
+    for name in names:
+        if name not in used and name not in parameters and name not in _SPECIAL:
+            raise ModelError(f"swept name '{name}' appears in neither the reference, x0, "
+                             f"the model parameters ({', '.join(sorted(parameters)) or 'none'}) "
+                             "nor dt/noise", field="sweep")
+    unswept = sorted(used - set(names))
+    if unswept:
+        raise ModelError(f"the reference or x0 uses unswept name(s) {', '.join(unswept)}",
+                         field="sweep")
+    if len(x0) != system.n:
+        raise ModelError(f"x0 has {len(x0)} entries for {system.n} states", field="x0")
+
+
+def _chunks(todo, table, names, size):
+    """Chunks of scenario indices; scenarios with different dt never share one."""
+    if "dt" in names:
+        column = table[:, names.index("dt")]
+        groups = {}
+        for i in todo:
+            groups.setdefault(column[i], []).append(i)
+        lists = list(groups.values())
+    else:
+        lists = [todo]
+    chunks = []
+    for indices in lists:
+        for start in range(0, len(indices), size):
+            part = indices[start:start + size]
+            chunks.append((part, table[part]))
+    return chunks
+
+
+def _execute(spec, chunks, jobs, scheduler):
+    if scheduler is not None:
+        yield from _execute_dask(spec, chunks, scheduler)
+    elif jobs <= 1 or len(chunks) <= 1:
+        for indices, values in chunks:
+            yield run_chunk(spec, indices, values)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_chunk, spec, i, v) for i, v in chunks]
+            try:
+                for future in as_completed(futures):
+                    yield future.result()
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
+
+
+def _execute_dask(spec, chunks, scheduler):
+    try:
+        from distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise ModelError("a Dask scheduler needs the optional dependency: "
+                         "pip install 'flatinput[dask]'", field="scheduler") from None
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    try:
+        futures = [client.submit(run_chunk, spec, i, v, pure=False) for i, v in chunks]
+        for future in dask_completed(futures):
+            yield future.result()
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+_DESIGNS: dict = {}
+
+
+def _design_for(spec: SweepSpec):
+    key = spec.fingerprint()
+    if key not in _DESIGNS:
+        from .design import design
+        _DESIGNS[key] = design(spec.system, alpha=spec.alpha)
+    return _DESIGNS[key]
+
+
+def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
+    """Simulate one chunk of scenarios (runs in a worker); one row per scenario."""
+    from .batch import simulate_batch
+    from .simulation import gains_from_poles
+
+    d = _design_for(spec)
+    system = d.system
+    values = np.asarray(values, dtype=float).reshape(len(indices), len(spec.names))
+    column = {name: values[:, j] for j, name in enumerate(spec.names)}
+    options = dict(spec.options)
+    S, n = len(indices), d.n
+    dt = float(column["dt"][0]) if "dt" in column else float(options.pop("dt", 0.1))
+    options.pop("dt", None)
+    h = float(options.pop("h", 0.01))
+    if "dt" in column and abs(round(dt / h) * h - dt) > 1e-9 * dt:
+        raise ModelError(f"swept dt = {dt} is not a multiple of h = {h}", field="dt")
+    gains, poles = options.pop("gains", None), options.pop("poles", None)
+    lam = list(gains) if gains is not None else gains_from_poles(poles or [-1.0] * n)
+    noise = column.get("noise", np.full(S, float(options.pop("noise", 0.0) or 0.0)))
+    options.pop("noise", None)
+    noise_seed = int(options.pop("noise_seed", 0))
+    swept = {k: v for k, v in column.items() if k not in _SPECIAL}
+    symbols = {k: sp.Symbol(k) for k in swept if k not in {p.name for p in system.parameters}}
+    x0 = _evaluate([parse_expression(e, symbols) for e in spec.x0], symbols, swept, S)
+    reference = _vector_reference(spec.reference, symbols, swept, S, n)
+    plant = np.column_stack([column.get(p.name, np.full(S, v))
+                             for p, v in system.parameters.items()]) if system.parameters else None
+    result = simulate_batch(d, reference, x0, dt=dt, h=h, gains=lam, plant_parameters=plant,
+                            noise_std=noise, noise_seeds=[noise_seed + i for i in indices],
+                            **options)
+    rows = []
+    for j, index in enumerate(indices):
+        row = {"scenario": int(index)}
+        row.update({name: float(values[j, k]) for k, name in enumerate(spec.names)})
+        row["status"] = str(result["status"][j])
+        row["status_time"] = float(result["status_time"][j])
+        row.update({name: float(result[name][j]) for name in METRIC_NAMES})
+        rows.append(row)
+    return rows
+
+
+def _evaluate(exprs, symbols, swept, S):
+    args = list(symbols.values())
+    function = sp.lambdify(args, exprs, modules="numpy")
+    values = function(*[swept[k] for k in symbols])
+    return np.column_stack([np.broadcast_to(np.asarray(v, float), (S,)) for v in values])
+
+
+def _vector_reference(text, symbols, swept, S, n):
+    t = sp.Symbol("t")
+    expr = parse_expression(text, {"t": t, **symbols})
+    derivatives = [expr]
+    for _ in range(n):
+        derivatives.append(sp.diff(derivatives[-1], t))
+    function = sp.lambdify([t, *symbols.values()], derivatives, modules="numpy")
+    arrays = [swept[k] for k in symbols]
+
+    def reference(time):
+        with np.errstate(all="ignore"):
+            values = function(time, *arrays)
+        return np.column_stack([np.broadcast_to(np.asarray(v, float), (S,)) for v in values])
+
+    return reference
+
+
+def _open_partial(partial: Path, spec: SweepSpec, columns, resume: bool) -> list[dict]:
+    """Start or reopen OUT.partial; returns the rows already finished."""
+    header = f"# flatinput sweep {spec.fingerprint()}\n"
+    if not (resume and partial.exists()):
+        with open(partial, "w", newline="") as handle:
+            handle.write(header)
+            csv.writer(handle).writerow(columns)
+            handle.flush()
+            os.fsync(handle.fileno())
+        return []
+    text = partial.read_text()
+    if not text.startswith(header):
+        raise ModelError("the partial file belongs to a different sweep; remove it or run "
+                         "without --resume", str(partial))
+    complete = text[: text.rfind("\n") + 1]          # a torn last line is dropped
+    if complete != text:
+        partial.write_text(complete)
+    lines = complete.splitlines()[1:]
+    rows = list(csv.DictReader(lines))
+    if lines and lines[0].split(",") != list(columns):
+        raise ModelError("the partial file has other columns; remove it", str(partial))
+    seen: dict[int, dict] = {}
+    for row in rows:
+        seen[int(row["scenario"])] = row            # a repeated row (crash in a flush) counts once
+    return list(seen.values())
+
+
+def _format(value) -> str:
+    if isinstance(value, float):
+        return "" if np.isnan(value) else repr(value)
+    return str(value)
+
+
+def _append(partial: Path, columns, rows) -> None:
+    with open(partial, "a", newline="") as handle:
+        writer = csv.writer(handle)
+        for row in rows:
+            writer.writerow([_format(row[c]) for c in columns])
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def _write_final(path: Path, columns, rows) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-")
+    with os.fdopen(fd, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(columns)
+        for row in rows:
+            writer.writerow([_format(row[c]) if not isinstance(row[c], str) else row[c]
+                             for c in columns])
+    os.replace(tmp, path)
+
+
+def _as_columns(rows, columns) -> dict:
+    out = {}
+    for c in columns:
+        raw = [r[c] for r in rows]
+        if c == "status":
+            out[c] = np.array(raw, dtype=object)
+            continue
+        try:
+            out[c] = np.array([float(v) if v != "" else np.nan for v in raw])
+        except (TypeError, ValueError):
+            out[c] = np.array(raw, dtype=object)
+    if "scenario" in out:
+        out["scenario"] = out["scenario"].astype(int)
+    return out
+
+
+def _raise_on_sigterm():
+    def handler(signum, frame):
+        raise KeyboardInterrupt("terminated")
+    try:
+        return signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not in the main thread
+        return signal.getsignal(signal.SIGTERM)
+
+
+class _Progress:
+    """A minimal progress bar on stderr."""
+
+    def __init__(self, total, done, enabled):
+        self.total, self.done, self.enabled = total, done, enabled and total > 0
+        self.start = time.monotonic()
+        self.first = done
+
+    def advance(self, count):
+        self.done += count
+        if not self.enabled:
+            return
+        fraction = self.done / self.total
+        elapsed = time.monotonic() - self.start
+        rate = (self.done - self.first) / elapsed if elapsed > 0 else 0
+        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+        bar = "#" * int(30 * fraction)
+        sys.stderr.write(f"\r[{bar:<30}] {self.done}/{self.total} ETA {eta:5.0f} s")
+        sys.stderr.flush()
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")

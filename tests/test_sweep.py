@@ -1,0 +1,159 @@
+"""Sweeps: scenario expansion, the vectorised engine against simulate(), resume, Dask."""
+
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import flatinput as fi
+from flatinput.batch import simulate_batch
+from flatinput.reproduce import public_grid
+from flatinput.references import as_reference
+from flatinput.sweep import expand_scenarios, read_table, sweep
+
+from conftest import cached_design
+
+
+def test_expansion_is_exact_and_seeded():
+    names, table = expand_scenarios(values={"a": [1, 2, 3]}, grid={"b": (0, 1, 5)})
+    assert names == ["a", "b"] and table.shape == (15, 2)
+    assert table[:5, 0].tolist() == [1] * 5 and table[:5, 1].tolist() == [0, .25, .5, .75, 1]
+    names, table = expand_scenarios(values={"a": [1, 2]}, random={"r": (-1, 1)}, samples=4,
+                                    seed=7)
+    assert names == ["a", "r"] and table.shape == (8, 2)
+    draws = np.random.default_rng(7).uniform([-1], [1], size=(4, 1))[:, 0]
+    np.testing.assert_array_equal(table[:4, 1], draws)
+    np.testing.assert_array_equal(table[4:, 1], draws)
+    _, again = expand_scenarios(values={"a": [1, 2]}, random={"r": (-1, 1)}, samples=4, seed=7)
+    np.testing.assert_array_equal(table, again)
+    with pytest.raises(fi.ModelError, match="swept twice"):
+        expand_scenarios(values={"a": [1]}, grid={"a": (0, 1, 2)})
+    with pytest.raises(fi.ModelError, match="samples"):
+        expand_scenarios(random={"a": (0, 1)})
+
+
+@pytest.mark.parametrize("compensator", ["paper", "exact", "strict", "lookahead"])
+def test_batch_engine_equals_simulate_on_public_grid(compensator):
+    d = cached_design("pendulum")
+    grid = public_grid()
+    references = [as_reference(s.reference) for s in grid]
+    out = simulate_batch(d, lambda t: np.array([r.derivatives(t, 3) for r in references]),
+                         np.array([s.x0 for s in grid]), 20.0, compensator=compensator,
+                         gains=[2, 6, 4])
+    for i, scenario in enumerate(grid):
+        single = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
+                             compensator=compensator)
+        assert out["status"][i] == single.status
+        if single.status_time is None:
+            assert math.isnan(out["status_time"][i])
+        else:
+            assert out["status_time"][i] == pytest.approx(single.status_time, abs=1e-12)
+        for name, value in single.metrics.items():
+            if value is None:
+                assert math.isnan(out[name][i])
+            else:
+                assert out[name][i] == pytest.approx(value, rel=1e-9, abs=1e-12), name
+
+
+def test_sweep_matches_single_runs_with_mismatch_noise_and_dt():
+    d = cached_design("ballbeam")
+    table = sweep(d, "A*sin(0.5*t)", ["0", "0.5*A", "0", "0"],
+                  values={"A": [0.1, 0.3], "B": [0.7143, 0.8], "dt": [0.1, 0.05]},
+                  t_final=10.0, compensator="exact", poles=[-1] * 4, noise=1e-3, noise_seed=5)
+    assert len(table["scenario"]) == 8
+    for i in range(8):
+        a, b, dt = (float(table[k][i]) for k in ("A", "B", "dt"))
+        single = fi.simulate(d, f"{a!r}*sin(0.5*t)", [0, 0.5 * a, 0, 0], 10.0, dt=dt,
+                             compensator="exact", poles=[-1] * 4, plant_parameters={"B": b},
+                             noise={"std": 1e-3, "seed": 5 + i})
+        assert table["status"][i] == single.status
+        assert table["max_error"][i] == pytest.approx(single.metrics["max_error"], rel=1e-9)
+        assert table["max_abs_u"][i] == pytest.approx(single.metrics["max_abs_u"], rel=1e-9)
+
+
+def test_sweep_name_checks():
+    d = cached_design("pendulum")
+    with pytest.raises(fi.ModelError, match="appears in neither"):
+        sweep(d, "0", ["0.1", "0", "1.5"], values={"q": [1]})
+    with pytest.raises(fi.ModelError, match="unswept name"):
+        sweep(d, "c*t", ["y0", "0", "1.5"], values={"y0": [1]})
+
+
+def _cli(out, *extra):
+    return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
+            "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
+            "--gains", "2,6,4", "--compensator", "exact", "--t-final", "4",
+            "--chunk-size", "6", "--jobs", "1", "--out", str(out), *extra]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, sig):
+    reference = tmp_path / "full.csv"
+    assert subprocess.run(_cli(reference), capture_output=True).returncode == 0
+    out = tmp_path / "cut.csv"
+    partial = tmp_path / "cut.csv.partial"
+    process = subprocess.Popen(_cli(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        if partial.exists() and partial.read_text().count("\n") >= 2 + 3 * 6:
+            break
+        time.sleep(0.02)
+    process.send_signal(sig)
+    process.wait(timeout=30)
+    assert not out.exists()                       # no final file that looks complete
+    kept = partial.read_text().count("\n") - 2
+    assert 0 < kept < 240
+    finished = subprocess.run(_cli(out, "--resume"), capture_output=True, text=True)
+    assert finished.returncode == 0, finished.stderr
+    assert not partial.exists()
+    assert out.read_text() == reference.read_text()   # same rows, same order, none doubled
+    rows = list(csv.DictReader(out.open()))
+    assert [int(r["scenario"]) for r in rows] == list(range(240))
+
+
+def test_resume_refuses_another_sweep(tmp_path):
+    d = cached_design("pendulum")
+    out = tmp_path / "s.csv"
+    partial = tmp_path / "s.csv.partial"
+    partial.write_text("# flatinput sweep 0000\nscenario\n")
+    with pytest.raises(fi.ModelError, match="different sweep"):
+        sweep(d, "c", ["0.1", "0", "1.5"], values={"c": [0.1]}, out=out, resume=True,
+              t_final=1.0)
+
+
+def test_dask_local_cluster_gives_the_same_table():
+    distributed = pytest.importorskip("distributed")
+    d = cached_design("pendulum")
+    options = dict(values={"c": [-0.25, 0.25]}, grid={"y0": (-0.5, 0.5, 6)}, t_final=5.0,
+                   gains=[2, 6, 4], compensator="exact", chunk_size=4)
+    local = sweep(d, "c", ["y0", "0", "pi/2"], **options)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                                  dashboard_address=None, processes=True) as cluster:
+        remote = sweep(d, "c", ["y0", "0", "pi/2"], scheduler=cluster.scheduler_address,
+                       **options)
+    assert list(remote) == list(local)
+    for key in local:
+        if local[key].dtype == object:
+            assert list(remote[key]) == list(local[key])
+        else:
+            np.testing.assert_array_equal(remote[key], local[key])
+
+
+def test_cli_sweep_and_read_table(tmp_path, capsys):
+    from flatinput.cli import main
+    out = tmp_path / "s.csv"
+    assert main(["sweep", "pendulum", "--reference", "A*sin(w*t)", "--x0", "0,A*w,pi/2",
+                 "--values", "A=0.2,0.4", "--random", "w=0.3:1.5", "--samples", "3",
+                 "--gains", "2,6,4", "--compensator", "lookahead", "--out", str(out),
+                 "--jobs", "2"]) == 0
+    assert "6 scenarios" in capsys.readouterr().out
+    table = read_table(out)
+    assert list(table)[:4] == ["scenario", "A", "w", "status"]
+    assert len(table["status"]) == 6 and set(table["status"]) <= set(fi.simulation.STATUSES)
+    assert np.all((table["w"] >= 0.3) & (table["w"] <= 1.5))
