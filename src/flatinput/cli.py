@@ -169,15 +169,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from .system import load_model
 
     system = load_model(args.model)
-    values = dict(_axis(v, "--values", 0) for v in args.values)
-    grid = {name: (a, b, int(c)) for name, (a, b, c) in
-            (_axis(g, "--grid", 3) for g in args.grid)}
-    random = {name: tuple(r) for name, r in (_axis(g, "--random", 2) for g in args.random)}
     options = _simulate_options(args)
     try:
         table = sweep(design(system), args.reference, _expressions(args.x0, "x0"),
-                      values=values, grid=grid, random=random, samples=args.samples,
-                      seed=args.seed, out=args.out, resume=args.resume, jobs=args.jobs,
+                      **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
                       scheduler=args.scheduler, chunk_size=args.chunk_size, **options)
     except KeyboardInterrupt:
         print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
@@ -188,6 +183,37 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         statuses[status] = statuses.get(status, 0) + 1
     print(f"{len(table['status'])} scenarios: " +
           ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) + f"; wrote {args.out}")
+    return 0
+
+
+def _sweep_axes(args) -> dict:
+    values = dict(_axis(v, "--values", 0) for v in args.values)
+    grid = {name: (a, b, int(c)) for name, (a, b, c) in
+            (_axis(g, "--grid", 3) for g in args.grid)}
+    random = {name: tuple(r) for name, r in (_axis(g, "--random", 2) for g in args.random)}
+    return dict(values=values, grid=grid, random=random, samples=args.samples, seed=args.seed)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare, parse_controller
+    from .design import design
+    from .system import load_model
+
+    system = load_model(args.model)
+    controllers = _expressions(args.controllers, "controllers")
+    for spec in controllers:
+        parse_controller(spec)
+    options = _simulate_options(args)
+    for key in ("controller", "compensator"):
+        options.pop(key)
+    tolerance = None if args.tolerance.lower() == "none" else float(args.tolerance)
+    summaries = compare(design(system), args.reference, _expressions(args.x0, "x0"), args.out,
+                        controllers=controllers, tolerance=tolerance, jobs=args.jobs,
+                        title=args.title or f"{system.name}: controller comparison",
+                        **_sweep_axes(args), **options)
+    for spec, summary in summaries.items():
+        print(f"{spec:<22} success {summary['success']}/{summary['scenarios']}")
+    print(f"wrote report.md, report.html and the maps to {args.out}")
     return 0
 
 
@@ -237,31 +263,50 @@ def build_parser() -> argparse.ArgumentParser:
     sim.set_defaults(run=_cmd_simulate)
 
     swp = commands.add_parser("sweep", help="one closed loop over many scenarios")
-    swp.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
-    swp.add_argument("--reference", required=True, metavar="EXPR",
-                     help="y*(t) in t and swept names, e.g. 'c' or 'A*sin(w*t)'")
-    swp.add_argument("--x0", required=True, metavar="EXPRS",
-                     help="initial state in swept names, e.g. 'y0,0,pi/2'")
-    swp.add_argument("--values", action="append", default=[], metavar="NAME=v1,v2,...")
-    swp.add_argument("--grid", action="append", default=[], metavar="NAME=start:stop:count")
-    swp.add_argument("--random", action="append", default=[], metavar="NAME=low:high")
-    swp.add_argument("--samples", type=int, help="number of random draws")
-    swp.add_argument("--seed", type=int, default=0, help="seed of the random draws")
-    _add_loop_options(swp)
+    _add_scenario_options(swp)
     swp.add_argument("--out", required=True, metavar="FILE.csv")
     swp.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
-    swp.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                     help="local worker processes (default: all cores)")
     swp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address")
     swp.add_argument("--chunk-size", type=int, default=500,
                      help="scenarios per vectorised chunk (default 500)")
     swp.set_defaults(run=_cmd_sweep)
+
+    from .compare import DEFAULT_CONTROLLERS
+
+    cmp = commands.add_parser("compare", help="several controllers over the same scenarios")
+    _add_scenario_options(cmp)
+    cmp.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
+                     help="comma-separated specs (default: %(default)s)")
+    cmp.add_argument("--tolerance", default="1e-2",
+                     help="final-error tolerance of a success, or 'none' (default 1e-2)")
+    cmp.add_argument("--title", help="report title")
+    cmp.add_argument("--out", required=True, metavar="DIR")
+    cmp.set_defaults(run=_cmd_compare)
     return _finish_parser(commands, parser)
+
+
+def _add_scenario_options(command) -> None:
+    """Model, reference, x0, scenario axes and loop options of sweep and compare."""
+    command.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    command.add_argument("--reference", required=True, metavar="EXPR",
+                         help="y*(t) in t and swept names, e.g. 'c' or 'A*sin(w*t)'")
+    command.add_argument("--x0", required=True, metavar="EXPRS",
+                         help="initial state in swept names, e.g. 'y0,0,pi/2'")
+    command.add_argument("--values", action="append", default=[], metavar="NAME=v1,v2,...")
+    command.add_argument("--grid", action="append", default=[],
+                         metavar="NAME=start:stop:count")
+    command.add_argument("--random", action="append", default=[], metavar="NAME=low:high")
+    command.add_argument("--samples", type=int, help="number of random draws")
+    command.add_argument("--seed", type=int, default=0, help="seed of the random draws")
+    _add_loop_options(command)
+    command.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                         help="local worker processes (default: all cores)")
 
 
 def _add_loop_options(sim) -> None:
     """Options shared by simulate, sweep and compare."""
     from .compensators import COMPENSATORS
+    from .simulation import CONTROLLERS
 
     sim.add_argument("--t-final", type=float, default=20.0, help="end time (default 20)")
     sim.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
@@ -270,7 +315,8 @@ def _add_loop_options(sim) -> None:
     gains.add_argument("--gains", metavar="L0,L1,...", help="error-dynamics gains lambda_i")
     gains.add_argument("--poles", metavar="P1,P2,...",
                        help="error-dynamics poles (default all at -1), as --poles=-1+1j,-1-1j,-2")
-    sim.add_argument("--controller", choices=("feedback", "feedforward"), default="feedback")
+    sim.add_argument("--controller", choices=CONTROLLERS, default="feedback",
+                     help="flat-input feedback/feedforward, or a baseline (default feedback)")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default="paper")
     sim.add_argument("--u-init", type=float, default=0.0, help="u[-1] (default 0)")
     sim.add_argument("--continue-outside-domain", action="store_true",

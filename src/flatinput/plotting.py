@@ -83,3 +83,97 @@ def plot_family(results: Sequence, labels: Sequence[str], path: str | Path | Non
         fig.savefig(path, dpi=110)
         plt.close(fig)
     return fig
+
+
+_STATUS_COLORS = {"ok": "#2ca02c", "left_domain": "#ff7f0e", "singular": "#9467bd",
+                  "diverged": "#d62728"}
+
+
+def region_grid(table: dict, x: str, y: str, value: str):
+    """Arrange a sweep table on the grid of two swept names.
+
+    Returns
+    -------
+    (numpy.ndarray, numpy.ndarray, numpy.ndarray)
+        The sorted x values, y values and a (len(y), len(x)) array of ``value``
+        (object dtype for ``status``); missing cells are None/NaN.
+    """
+    import numpy as np
+
+    xs, ys = np.unique(table[x]), np.unique(table[y])
+    dtype = object if value == "status" else float
+    grid = np.full((len(ys), len(xs)), None if dtype is object else np.nan, dtype=dtype)
+    ix = {v: i for i, v in enumerate(xs)}
+    iy = {v: i for i, v in enumerate(ys)}
+    for a, b, v in zip(table[x], table[y], table[value]):
+        grid[iy[b], ix[a]] = v
+    return xs, ys, grid
+
+
+def _cell_extent(xs, ys):
+    """imshow extent that centres each cell on its value (uniform spacing assumed)."""
+    def edges(v):
+        step = (v[-1] - v[0]) / (len(v) - 1) if len(v) > 1 else 1.0
+        return v[0] - step / 2, v[-1] + step / 2
+    return [*edges(xs), *edges(ys)]
+
+
+def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
+                     path: str | Path | None = None, title: str = "",
+                     tolerance: float | None = None):
+    """Side-by-side heatmaps of ``status`` or an error metric over two swept names.
+
+    Parameters
+    ----------
+    tables : dict of label -> sweep table
+    x, y : str
+        Swept names on the axes.
+    value : str
+        ``"status"`` (categorical) or a metric such as ``"final_error"`` (log colour;
+        runs that did not end ``ok`` are grey).
+    tolerance : float, optional
+        For ``status`` maps: an ``ok`` run whose final error exceeds it is drawn
+        as "ok, error > tol".
+    """
+    import numpy as np
+    from matplotlib.colors import ListedColormap, LogNorm
+    from matplotlib.patches import Patch
+
+    count = len(tables)
+    fig, axes = plt.subplots(1, count, figsize=(3.2 * count + 1, 3.4), squeeze=False,
+                             sharey=True)
+    labels = list(_STATUS_COLORS) + (["ok, error > tol"] if tolerance is not None else [])
+    colors = list(_STATUS_COLORS.values()) + (["#bcbd22"] if tolerance is not None else [])
+    image = None
+    for ax, (label, table) in zip(axes[0], tables.items()):
+        xs, ys, grid = region_grid(table, x, y, value)
+        extent = _cell_extent(xs, ys)
+        if value == "status":
+            codes = np.full(grid.shape, np.nan)
+            for i, name in enumerate(_STATUS_COLORS):
+                codes[grid == name] = i
+            if tolerance is not None:
+                _, _, errors = region_grid(table, x, y, "final_error")
+                codes[(grid == "ok") & (errors > tolerance)] = len(_STATUS_COLORS)
+            ax.imshow(codes, origin="lower", aspect="auto", extent=extent, interpolation="nearest",
+                      cmap=ListedColormap(colors), vmin=-0.5, vmax=len(colors) - 0.5)
+        else:
+            _, _, status = region_grid(table, x, y, "status")
+            shown = np.where(status == "ok", np.maximum(grid.astype(float), 1e-16), np.nan)
+            cmap = plt.get_cmap("viridis").with_extremes(bad="#cccccc")
+            image = ax.imshow(shown, origin="lower", aspect="auto", extent=extent,
+                              interpolation="nearest", cmap=cmap, norm=LogNorm(1e-8, 1))
+        ax.set_title(label, fontsize="small")
+        ax.set_xlabel(x)
+    axes[0][0].set_ylabel(y)
+    if value == "status":
+        fig.legend(handles=[Patch(color=c, label=l) for c, l in zip(colors, labels)],
+                   loc="lower center", ncol=len(labels), fontsize="small")
+        fig.subplots_adjust(bottom=0.28)
+    elif image is not None:
+        fig.colorbar(image, ax=axes[0].tolist(), label=f"{value} (grey: not ok)")
+    fig.suptitle(title or value)
+    if path is not None:
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+    return fig

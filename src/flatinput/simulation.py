@@ -14,14 +14,18 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .compensators import backward_differences, make_compensator
+from .compensators import make_compensator
 from .design import FlatInputDesign
+from .controllers import FlatInputController
 from .errors import DesignError, ModelError
 from .kernels import NumericModel
 from .metrics import compute_metrics
 from .references import as_reference
 
-__all__ = ["simulate", "SimulationResult", "gains_from_poles", "STATUSES"]
+__all__ = ["simulate", "SimulationResult", "gains_from_poles", "STATUSES", "CONTROLLERS"]
+
+#: Controllers :func:`simulate` knows: the flat-input ones and the baselines.
+CONTROLLERS = ("feedback", "feedforward", "static", "switched", "approximate", "linear")
 
 #: Possible values of :attr:`SimulationResult.status`.
 STATUSES = ("ok", "left_domain", "singular", "diverged")
@@ -95,6 +99,15 @@ def gains_from_poles(poles: Sequence[complex]) -> list[float]:
     return [float(c) for c in coefficients.real[1:][::-1]]
 
 
+def make_controller(name, model, compensator, dt, gains, u_init, x0, baseline_poles=None):
+    """The control law called ``name`` (see :data:`CONTROLLERS`)."""
+    if name in ("feedback", "feedforward"):
+        return FlatInputController(model, make_compensator(compensator, model, dt), gains,
+                                   u_init, feedforward=name == "feedforward", x0=x0)
+    from .baselines import make_baseline
+    return make_baseline(name, model, dt, u_init, x0, baseline_poles)
+
+
 def _numeric_model(design: FlatInputDesign, plant_parameters: Mapping | None) -> NumericModel:
     cache = design.__dict__.setdefault("_numeric_models", {})
     key = tuple(sorted((plant_parameters or {}).items()))
@@ -110,7 +123,8 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
              plant_parameters: Mapping[str, float] | None = None, noise=None,
              integrator: str = "rk4", stop_at_domain_exit: bool = True,
              divergence_bound: float = 1e6, settle_time: float | None = None,
-             rtol: float = 1e-10, atol: float = 1e-12) -> SimulationResult:
+             rtol: float = 1e-10, atol: float = 1e-12,
+             baseline_poles: Sequence[complex] | None = None) -> SimulationResult:
     """Simulate the sampled-data closed loop of a flat-input design.
 
     Parameters
@@ -128,9 +142,12 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     h : float
         Integrator step; ``dt / h`` must be an integer.  Samples are returned
         at every step.
-    controller : {"feedback", "feedforward"}
-        Feedback linearisation with full state feedback, or open-loop
-        feedforward u_f* = Psi_uf(y*) through the prefilter.
+    controller : str
+        ``"feedback"`` (feedback linearisation with full state feedback) or
+        ``"feedforward"`` (open loop, u_f* = Psi_uf(y*) through the prefilter)
+        for the flat-input design; or a baseline of :mod:`flatinput.baselines`
+        (``"static"``, ``"switched"``, ``"approximate"``, ``"linear"``), which
+        ignore ``compensator`` and record u_f = 0.
     compensator : {"paper", "exact", "strict"}
         Discrete compensator rule (see :mod:`flatinput.compensators`).
     gains : sequence of float, optional
@@ -156,6 +173,8 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         Start of the window for the settled error metrics (default t_final / 2).
     rtol, atol : float
         Tolerances of the SciPy integrators.
+    baseline_poles : sequence of complex, optional
+        Error-dynamics poles of a baseline controller (default all at -1).
 
     Returns
     -------
@@ -186,9 +205,9 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     substeps = round(dt / h)
     if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
         raise ModelError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
-    if controller not in ("feedback", "feedforward"):
-        raise ModelError(f"unknown controller {controller!r} (feedback or feedforward)",
-                         field="controller")
+    if controller not in CONTROLLERS:
+        raise ModelError(f"unknown controller {controller!r} (choose from "
+                         f"{', '.join(CONTROLLERS)})", field="controller")
     if gains is not None and poles is not None:
         raise ModelError("give gains or poles, not both", field="gains")
     lam = [float(g) for g in gains] if gains is not None else gains_from_poles(
@@ -197,7 +216,7 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         raise ModelError(f"{len(lam)} gains for n = {n}", field="gains")
     reference = as_reference(reference).require(n)
     model = _numeric_model(design, plant_parameters)
-    comp = make_compensator(compensator, model, dt)
+    law = make_controller(controller, model, compensator, dt, lam, u_init, x0, baseline_poles)
     noise_std, rng = _noise(noise)
     step_plant = _rk4_interval if integrator == "rk4" else _scipy_interval
     samples = round(t_final / dt)
@@ -210,14 +229,11 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     us = np.empty(rows)
     ufs = np.empty(rows)
     xs[0] = x0
-    history = [float(u_init)] * m
     status, status_time, message = "ok", None, ""
     det_sign = _sign(model.det_q(*x0)[0]) if _finite_call(model.det_q, x0) else 0
     inside_steps = 0
     degraded = 0
     sample_inputs = [float(u_init)]
-    xbar_guess = list(x0)
-    state_guess = list(x0)
     last = 0
     first_exit = None
     if not model.in_domain(x0) or det_sign == 0:
@@ -230,28 +246,19 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         tk = t[i0]
         x = xs[i0].tolist()
         ref = reference.derivatives(tk, n)
-        lower = comp.lower_derivatives(history)
+        if law.uses_measurement and noise_std > 0:
+            x = list(x + rng.normal(0, noise_std, n))
         try:
-            if controller == "feedback":
-                measured = x if noise_std == 0 else list(x + rng.normal(0, noise_std, n))
-                y_est = list(model.phi_lower(*measured, *lower))
-                v = ref[n] + sum(l * (r - y) for l, r, y in zip(lam, ref, y_est))
-            else:
-                measured = model.estimate_state(ref[:n], lower, state_guess)
-                state_guess = measured
-                y_est, v = list(ref[:n]), ref[n]
-            u_f, xbar_guess = model.flat_input(y_est, v, xbar_guess)
+            step, u_f = law.step(tk, x, ref)
         except (*_NUMERIC_ERRORS, DesignError) as exc:
             status, status_time, message = "singular", tk, f"controller undefined: {exc}"
             break
-        step = comp.step(measured, history, v)
         if not step.ok:
             status, status_time, message = "singular", tk, step.message
             break
         degraded += step.degraded
         u = step.u
         sample_inputs.append(u)
-        history = [u, *history[:-1]] if m else history
         us[i0:i0 + substeps] = u
         ufs[i0:i0 + substeps] = u_f if math.isfinite(u_f) else 0.0
         trouble = step_plant(model, xs, i0, substeps, h, u, divergence_bound, rtol, atol,

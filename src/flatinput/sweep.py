@@ -314,6 +314,8 @@ def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
     from .batch import simulate_batch
     from .simulation import gains_from_poles
 
+    from .baselines import BASELINES
+
     d = _design_for(spec)
     system = d.system
     values = np.asarray(values, dtype=float).reshape(len(indices), len(spec.names))
@@ -336,9 +338,14 @@ def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
     reference = _vector_reference(spec.reference, symbols, swept, S, n)
     plant = np.column_stack([column.get(p.name, np.full(S, v))
                              for p, v in system.parameters.items()]) if system.parameters else None
-    result = simulate_batch(d, reference, x0, dt=dt, h=h, gains=lam, plant_parameters=plant,
-                            noise_std=noise, noise_seeds=[noise_seed + i for i in indices],
-                            **options)
+    engine = options.pop("engine", "auto")
+    if engine == "scalar" or (engine == "auto" and options.get("controller") in BASELINES):
+        result = _run_scalar(d, spec.reference, x0, swept, symbols, dt, h, lam, plant, noise,
+                             [noise_seed + i for i in indices], options)
+    else:
+        result = simulate_batch(d, reference, x0, dt=dt, h=h, gains=lam,
+                                plant_parameters=plant, noise_std=noise,
+                                noise_seeds=[noise_seed + i for i in indices], **options)
     rows = []
     for j, index in enumerate(indices):
         row = {"scenario": int(index)}
@@ -348,6 +355,28 @@ def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
         row.update({name: float(result[name][j]) for name in METRIC_NAMES})
         rows.append(row)
     return rows
+
+
+def _run_scalar(d, reference, x0, swept, symbols, dt, h, gains, plant, noise, seeds, options):
+    """The chunk through simulate(), one scenario at a time (baselines, cross-checks)."""
+    from .references import ExpressionReference
+    from .simulation import simulate
+
+    names = [p.name for p in d.system.parameters]
+    columns: dict = {"status": [], "status_time": [], **{k: [] for k in METRIC_NAMES}}
+    for i in range(len(x0)):
+        values = {k: float(swept[k][i]) for k in symbols}
+        result = simulate(d, ExpressionReference(reference, values), x0[i], dt=dt, h=h,
+                          gains=gains, noise={"std": float(noise[i]), "seed": seeds[i]},
+                          plant_parameters=(dict(zip(names, plant[i])) if plant is not None
+                                            else None), **options)
+        columns["status"].append(result.status)
+        columns["status_time"].append(np.nan if result.status_time is None
+                                      else result.status_time)
+        for k in METRIC_NAMES:
+            value = result.metrics[k]
+            columns[k].append(np.nan if value is None else value)
+    return {k: np.asarray(v) for k, v in columns.items()}
 
 
 def _evaluate(exprs, symbols, swept, S):

@@ -1,0 +1,72 @@
+"""Discrete control laws: u[k] from the measured state and the reference derivatives.
+
+:class:`FlatInputController` is the method of the seed paper (DESIGN.md
+section 5): feedback linearisation v = y*_n + sum lambda_i (y*_i - y_i) with
+y_i = Phi_i(x, u_0..u_{m-1}), or feedforward v = y*_n with the state placed on
+the reference, followed by a discrete compensator.  Baseline controllers
+(:mod:`flatinput.baselines`) share the interface.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+from .compensators import Compensator, Step
+
+__all__ = ["ControlLaw", "FlatInputController"]
+
+
+class ControlLaw:
+    """Interface of a discrete controller in the sampled-data loop."""
+
+    #: Whether the law reads the (possibly noisy) measured state.
+    uses_measurement = True
+    name = "law"
+
+    def step(self, t: float, x: Sequence[float], ref: Sequence[float]) -> tuple[Step, float]:
+        """(u[k] as a :class:`Step`, the flat input u_f or 0.0 where there is none)."""
+        raise NotImplementedError
+
+
+class FlatInputController(ControlLaw):
+    """Flat-input tracking controller with a dynamic compensator.
+
+    Parameters
+    ----------
+    model : NumericModel
+    compensator : Compensator
+    gains : sequence of float
+        lambda_0..lambda_{n-1}.
+    u_init : float
+        u[-1] and earlier history.
+    feedforward : bool
+        Open loop: v = y*_n and x from the reference (ignores measurements).
+    x0 : sequence of float
+        Starting guess for the numeric state placement of feedforward.
+    """
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 feedforward: bool = False, x0: Sequence[float] = ()):
+        self.model, self.comp, self.gains = model, compensator, list(gains)
+        self.feedforward = feedforward
+        self.uses_measurement = not feedforward
+        self.name = "feedforward" if feedforward else "feedback"
+        self.history = [float(u_init)] * model.m
+        self._xbar_guess = list(x0)
+        self._state_guess = list(x0)
+
+    def step(self, t, x, ref):
+        n, model = self.model.n, self.model
+        lower = self.comp.lower_derivatives(self.history)
+        if self.feedforward:
+            x = model.estimate_state(ref[:n], lower, self._state_guess)
+            self._state_guess = x
+            y, v = list(ref[:n]), ref[n]
+        else:
+            y = list(model.phi_lower(*x, *lower))
+            v = ref[n] + sum(l * (r - yi) for l, r, yi in zip(self.gains, ref, y))
+        u_f, self._xbar_guess = model.flat_input(y, v, self._xbar_guess)
+        step = self.comp.step(x, self.history, v)
+        if step.ok and model.m:
+            self.history = [step.u, *self.history[:-1]]
+        return step, u_f
