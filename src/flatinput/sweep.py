@@ -149,8 +149,11 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     **simulate_options
         ``t_final``, ``dt``, ``h``, ``controller``, ``compensator``, ``gains``,
         ``poles``, ``u_init``, ``stop_at_domain_exit``, ``divergence_bound``,
-        ``settle_time``, ``noise`` (a fixed standard deviation) and
-        ``noise_seed``.
+        ``settle_time``, ``noise`` (a fixed standard deviation),
+        ``noise_seed`` and ``engine``: ``"auto"`` (default: the compiled numba
+        kernel where it applies, else NumPy), ``"numba"``, ``"numpy"`` (the
+        vectorised engine) or ``"scalar"`` (:func:`~flatinput.simulation.simulate`
+        per scenario; baselines always run here).
 
     Returns
     -------
@@ -174,6 +177,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     names, table = expand_scenarios(values, grid, random, samples, seed)
     _check_names(system, reference, x0, names)
     options = dict(simulate_options)
+    options["engine"] = _engine(options, names)
+    if options["engine"] == "numba":
+        jobs = 1   # the kernel runs its scenarios on all cores itself (numba prange)
     spec = SweepSpec(system, None if alpha is None else str(alpha), str(reference),
                      tuple(str(v) for v in x0), tuple(names),
                      tuple(sorted((k, _freeze(v)) for k, v in options.items())))
@@ -246,6 +252,31 @@ def _check_names(system: System, reference, x0, names) -> None:
         raise ModelError(f"x0 has {len(x0)} entries for {system.n} states", field="x0")
 
 
+def _engine(options: dict, names) -> str:
+    """Resolve ``engine="auto"``: numba where it applies, else NumPy; baselines run scalar."""
+    from .baselines import BASELINES
+    from .codegen import numba_available, supports
+
+    engine = options.get("engine", "auto")
+    if engine not in ("auto", "numba", "numpy", "scalar"):
+        raise ModelError(f"unknown engine {engine!r} (auto, numba, numpy, scalar)",
+                         field="engine")
+    controller = options.get("controller", "feedback")
+    noisy = bool(options.get("noise")) or "noise" in names
+    if controller in BASELINES:
+        if engine in ("numba", "numpy"):
+            raise ModelError(f"baseline '{controller}' runs on the scalar engine only",
+                             field="engine")
+        return "scalar"
+    compiled = supports(controller, options.get("compensator", "paper"), noisy)
+    if engine == "numba" and not (compiled and numba_available()):
+        raise ModelError("the numba engine needs numba installed and feedback control with "
+                         "the paper, strict or exact compensator and no noise", field="engine")
+    if engine == "auto":
+        return "numba" if compiled and numba_available() else "numpy"
+    return engine
+
+
 def _chunks(todo, table, names, size):
     """Chunks of scenario indices; scenarios with different dt never share one."""
     if "dt" in names:
@@ -314,8 +345,6 @@ def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
     from .batch import simulate_batch
     from .simulation import gains_from_poles
 
-    from .baselines import BASELINES
-
     d = _design_for(spec)
     system = d.system
     values = np.asarray(values, dtype=float).reshape(len(indices), len(spec.names))
@@ -338,10 +367,12 @@ def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
     reference = _vector_reference(spec.reference, symbols, swept, S, n)
     plant = np.column_stack([column.get(p.name, np.full(S, v))
                              for p, v in system.parameters.items()]) if system.parameters else None
-    engine = options.pop("engine", "auto")
-    if engine == "scalar" or (engine == "auto" and options.get("controller") in BASELINES):
+    engine = options.pop("engine", "numpy")
+    if engine == "scalar":
         result = _run_scalar(d, spec.reference, x0, swept, symbols, dt, h, lam, plant, noise,
                              [noise_seed + i for i in indices], options)
+    elif engine == "numba":
+        result = _run_compiled(d, spec, swept, symbols, dt, h, lam, plant, options, S)
     else:
         result = simulate_batch(d, reference, x0, dt=dt, h=h, gains=lam,
                                 plant_parameters=plant, noise_std=noise,
@@ -355,6 +386,43 @@ def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
         row.update({name: float(result[name][j]) for name in METRIC_NAMES})
         rows.append(row)
     return rows
+
+
+def _run_compiled(d, spec, swept, symbols, dt, h, gains, plant, options, S):
+    """The chunk through the generated numba kernel (see :mod:`flatinput.codegen`)."""
+    from .codegen import compiled_sweep_kernel
+    from .compensators import make_compensator
+    from .simulation import _numeric_model
+
+    t = sp.Symbol("t")
+    reference = parse_expression(spec.reference, {"t": t, **symbols})
+    x0 = [parse_expression(e, symbols) for e in spec.x0]
+    compensator = make_compensator(options.get("compensator", "paper"),
+                                   _numeric_model(d, None), dt)
+    module, _ = compiled_sweep_kernel(d, compensator, reference, x0, list(symbols))
+    values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
+    plant = plant if plant is not None else np.zeros((S, 0))
+    t_final = float(options.get("t_final", 20.0))
+    settle = options.get("settle_time")
+    settings = np.array([t_final, dt, h, float(options.get("u_init", 0.0)),
+                         float(options.get("stop_at_domain_exit", True)),
+                         float(options.get("divergence_bound", 1e6)),
+                         t_final / 2 if settle is None else float(settle)])
+    raw = module.run(np.ascontiguousarray(values, dtype=float),
+                     np.ascontiguousarray(plant, dtype=float), np.asarray(gains, float), settings)
+    from .batch import STATUS_CODES
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {"status": np.array([STATUS_CODES[int(c)] for c in raw[:, 0]]),
+                "status_time": raw[:, 13], "final_error": raw[:, 12], "max_error": raw[:, 1],
+                "rms_error": np.sqrt(raw[:, 2] / raw[:, 14]),
+                "max_error_settled": np.where(raw[:, 15] > 0, raw[:, 3], np.nan),
+                "rms_error_settled": np.where(raw[:, 15] > 0,
+                                              np.sqrt(raw[:, 4] / np.maximum(raw[:, 15], 1)),
+                                              np.nan),
+                "max_abs_u": raw[:, 5], "max_abs_du_dt": raw[:, 6],
+                "min_singular_distance": raw[:, 7], "min_abs_det_q": raw[:, 8],
+                "time_in_domain": raw[:, 9] * h, "degraded_steps": raw[:, 10],
+                "duration": raw[:, 11]}
 
 
 def _run_scalar(d, reference, x0, swept, symbols, dt, h, gains, plant, noise, seeds, options):

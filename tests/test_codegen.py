@@ -1,0 +1,90 @@
+"""Generated closed-loop kernels: numba and NumPy paths agree, the fallback works."""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import flatinput as fi
+from flatinput import codegen
+from flatinput.compensators import make_compensator
+from flatinput.expressions import parse_expression
+from flatinput.simulation import _numeric_model
+from flatinput.sweep import sweep
+
+from conftest import cached_design
+
+FAMILIES = [
+    ("c", ["y0", "0", "pi/2"], {"c": [-0.75, -0.25, 0.25, 0.75], "y0": [-0.8, -0.3, 0.2, 0.6]}),
+    ("A*sin(w*t)", ["0", "A*w", "pi/2"], {"A": [0.2, 0.4, 0.8], "w": [0.3, 0.7, 1.5]}),
+]
+
+
+def _assert_tables_equal(a, b, rtol=1e-9):
+    assert list(a) == list(b)
+    for key in a:
+        if a[key].dtype == object:
+            assert list(a[key]) == list(b[key]), key
+        else:
+            np.testing.assert_allclose(a[key], b[key], rtol=rtol, atol=1e-12, err_msg=key)
+
+
+@pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
+@pytest.mark.parametrize("compensator", ["paper", "strict", "exact"])
+@pytest.mark.parametrize("family", range(len(FAMILIES)))
+def test_numba_equals_numpy_on_public_grid(compensator, family):
+    reference, x0, values = FAMILIES[family]
+    d = cached_design("pendulum")
+    options = dict(values=values, t_final=20.0, gains=[2, 6, 4], compensator=compensator)
+    _assert_tables_equal(sweep(d, reference, x0, engine="numba", **options),
+                         sweep(d, reference, x0, engine="numpy", **options))
+
+
+def test_plain_python_fallback_and_cache(tmp_path, monkeypatch):
+    """Without numba the generated module runs as Python, equal to the NumPy engine."""
+    monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
+    monkeypatch.setattr(codegen, "numba_available", lambda: False)
+    d = cached_design("pendulum")
+    names = ["c", "y0"]
+    symbols = {k: sp.Symbol(k) for k in names}
+    reference = parse_expression("c", {"t": sp.Symbol("t"), **symbols})
+    x0 = [parse_expression(e, symbols) for e in ("y0", "0", "pi/2")]
+    compensator = make_compensator("exact", _numeric_model(d, None), 0.1)
+    module, _ = codegen.compiled_sweep_kernel(d, compensator, reference, x0, names)
+    assert list(tmp_path.glob("kernels/flatinput_kernel_*.py"))
+    again, seconds = codegen.compiled_sweep_kernel(d, compensator, reference, x0, names)
+    assert again is module and seconds == 0.0
+    values = np.array([[0.25, -0.3], [-0.25, 0.6]])
+    raw = module.run(values, np.zeros((2, 0)), np.array([2.0, 6.0, 4.0]),
+                     np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5]))
+    table = sweep(d, "c", ["y0", "0", "pi/2"], values={"c": [0.25]}, grid={"y0": (-0.3, -0.3, 1)},
+                  t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="numpy")
+    assert raw[0, 1] == pytest.approx(table["max_error"][0], rel=1e-9)
+    assert raw[0, 12] == pytest.approx(table["final_error"][0], rel=1e-9, abs=1e-14)
+    # and the automatic engine choice falls back to NumPy
+    from flatinput.sweep import _engine
+    assert _engine({"compensator": "exact"}, []) == "numpy"
+
+
+def test_engine_choice():
+    from flatinput.sweep import _engine
+    assert _engine({"controller": "switched"}, []) == "scalar"
+    assert _engine({"compensator": "lookahead"}, []) == "numpy"
+    assert _engine({"compensator": "exact", "noise": 0.01}, []) == "numpy"
+    with pytest.raises(fi.ModelError, match="scalar engine only"):
+        _engine({"controller": "linear", "engine": "numpy"}, [])
+    with pytest.raises(fi.ModelError, match="unknown engine"):
+        _engine({"engine": "gpu"}, [])
+
+
+def test_kernel_source_names_model_symbols_safely():
+    """States named like generated temporaries (x0, x1, _c0) cannot collide."""
+    system = fi.System(["x0", "x1"], "u", "x0", ["x1", "-x0 + u"])
+    d = fi.design(system)
+    table = sweep(d, "0.5", ["a", "0"], values={"a": [0.0, 0.2]}, t_final=5.0, dt=0.05,
+                  h=0.005, compensator="exact", engine="numpy")
+    single = fi.simulate(d, "0.5", [0.2, 0], 5.0, dt=0.05, h=0.005, compensator="exact")
+    assert table["final_error"][1] == pytest.approx(single.metrics["final_error"], rel=1e-9)
+    if codegen.numba_available():
+        compiled = sweep(d, "0.5", ["a", "0"], values={"a": [0.0, 0.2]}, t_final=5.0, dt=0.05,
+                         h=0.005, compensator="exact", engine="numba")
+        _assert_tables_equal(compiled, table)
