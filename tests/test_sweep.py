@@ -157,3 +157,14 @@ def test_cli_sweep_and_read_table(tmp_path, capsys):
     assert list(table)[:4] == ["scenario", "A", "w", "status"]
     assert len(table["status"]) == 6 and set(table["status"]) <= set(fi.simulation.STATUSES)
     assert np.all((table["w"] >= 0.3) & (table["w"] <= 1.5))
+
+
+def test_result_files_get_ordinary_permissions(tmp_path):
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "s.csv"
+        sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], values={"c": [0.1]},
+              t_final=1.0, out=out)
+        assert (out.stat().st_mode & 0o777) == 0o644
+    finally:
+        os.umask(old)

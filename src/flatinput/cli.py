@@ -76,23 +76,12 @@ def _numbers(text: str | None, field: str, names: dict | None = None) -> list[fl
     return values
 
 
-def _write_atomic(path: str, text: str) -> None:
-    import os
-    import tempfile
-    from pathlib import Path
-
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=target.parent or ".", prefix=f".{target.name}-")
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.replace(tmp, target)
-
-
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import json
 
     from .design import design
     from .errors import ModelError
+    from .files import atomic_text
     from .references import ExpressionReference
     from .simulation import simulate
     from .system import load_model
@@ -106,7 +95,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     result = simulate(result_design, ExpressionReference(args.reference), x0,
                       integrator=args.integrator, **_simulate_options(args))
     if args.json:
-        _write_atomic(args.json, json.dumps(result.to_dict(), indent=1))
+        atomic_text(args.json, json.dumps(result.to_dict(), indent=1))
     if args.csv:
         names = [s.name for s in system.states]
         lines = [",".join(["t", *names, "u", "u_f", "y", "y_ref", "error"])]
@@ -114,7 +103,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             row = [result.t[i], *result.x[i], result.u[i], result.u_f[i], result.y[i],
                    result.y_ref[i], result.error[i]]
             lines.append(",".join(repr(float(v)) for v in row))
-        _write_atomic(args.csv, "\n".join(lines) + "\n")
+        atomic_text(args.csv, "\n".join(lines) + "\n")
     if args.plot:
         from .plotting import plot_run
         plot_run(result, args.plot)

@@ -126,6 +126,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str]) -> str:
     for _ in range(n):
         derivatives.append(sp.diff(derivatives[-1], t))
     parts.append(_function("reference", ["t", "v"], derivatives, {**V, t: sp.Symbol("t")}))
+    parts.append(_function("reference_value", ["t", "v"], derivatives[:1],
+                           {**V, t: sp.Symbol("t")}, out=False))
     parts.append(_function("initial_state", ["v"], x0, V))
     parts.append(_LOOP.format(n=n, m=m, degree=degree, mode=mode, k=len(margins) or 1,
                               p=len(params), metrics=len(METRIC_NAMES),
@@ -229,22 +231,20 @@ def _least_residual(c, previous):
     return chosen
 
 
-def _inside(x, p, sign):
+def _inside(x, p, sign, gbuf, dq):
     ok = True
     if {has_domain}:
-        g = margins(x, p, np.empty({k}))
+        g = margins(x, p, gbuf)
         for i in range({k}):
             if not g[i] > 0.0:
                 ok = False
-    dq = det_q(x)
     s = 0.0 if (dq == 0.0 or not np.isfinite(dq)) else (1.0 if dq > 0 else -1.0)
     return ok and s == sign
 
 
-def _account(res, x, p, u, t, v, settle):
+def _account(res, x, p, u, t, v, settle, dbuf, dq):
     """Row metrics: errors, |u|, singular distance, |det Q| (as batch._Accumulator.row)."""
-    ref = reference(t, v, np.empty({n} + 1))
-    e = abs(ref[0] - output(x, p))
+    e = abs(reference_value(t, v) - output(x, p))
     res[1] = max(res[1], e)
     res[2] += e * e
     res[14] += 1.0
@@ -253,7 +253,7 @@ def _account(res, x, p, u, t, v, settle):
         res[4] += e * e
         res[15] += 1.0
     res[5] = max(res[5], abs(u))
-    g = rd(x, u, np.empty({n} + 2))
+    g = rd(x, u, dbuf)
     norm = 0.0
     for i in range(1, {n} + 2):
         norm += g[i] * g[i]
@@ -265,7 +265,7 @@ def _account(res, x, p, u, t, v, settle):
     else:
         distance = abs(g[0]) / norm
     res[7] = min(res[7], distance)
-    dq = abs(det_q(x))
+    dq = abs(dq)
     res[8] = min(res[8], dq if np.isfinite(dq) else 0.0)
     return e
 
@@ -304,7 +304,8 @@ def run(values, plant, gains, settings):
         active = True
         pending_u = u_init
         pending_t = 0.0
-        if not _inside(x, p, sign):
+        pending_dq = dq
+        if not _inside(x, p, sign, np.empty({k}), dq):
             res[0] = 1
             res[13] = 0.0
             exited = True
@@ -313,10 +314,21 @@ def run(values, plant, gains, settings):
         coeff = np.empty({degree} + 1)
         roots = np.empty({degree} if {degree} > 0 else 1)
         lw = np.empty({m} if {m} > 0 else 1)
+        rbuf = np.empty({n} + 1)
+        dbuf = np.empty({n} + 2)
+        gbuf = np.empty({k})
+        ybuf = np.empty({n})
+        pbuf = np.empty(3)
+        k1 = np.empty({n})
+        k2 = np.empty({n})
+        k3 = np.empty({n})
+        k4 = np.empty({n})
+        z = np.empty({n})
+        xn = np.empty({n})
         k = 0
         while active and k < samples:
             tk = k * substeps * h
-            ref = reference(tk, v, np.empty({n} + 1))
+            ref = reference(tk, v, rbuf)
             for j in range({m}):
                 total = 0.0
                 for i in range(j + 1):
@@ -325,7 +337,7 @@ def run(values, plant, gains, settings):
                         c = c * (j - q) / (q + 1)
                     total += (-1.0) ** i * c * hist[i]
                 lw[j] = total / dt ** j
-            y = phi_lower(x, lw, np.empty({n}))
+            y = phi_lower(x, lw, ybuf)
             demand = ref[{n}]
             for i in range({n}):
                 demand += gains[i] * (ref[i] - y[i])
@@ -334,7 +346,7 @@ def run(values, plant, gains, settings):
             u = np.nan
             degraded = False
             if ok and {mode} == 0:
-                parts = paper_parts(x, previous, np.empty(3))
+                parts = paper_parts(x, previous, pbuf)
                 u = (demand - parts[0] + parts[2] * previous / dt) / (parts[1] + parts[2] / dt)
                 ok = np.isfinite(u)
             elif ok:
@@ -368,11 +380,18 @@ def run(values, plant, gains, settings):
             pending_u = held
             for j in range(substeps):
                 t_next = (k * substeps + j + 1) * h
-                k1 = rhs(x, u, p, np.empty({n}))
-                k2 = rhs(x + 0.5 * h * k1, u, p, np.empty({n}))
-                k3 = rhs(x + 0.5 * h * k2, u, p, np.empty({n}))
-                k4 = rhs(x + h * k3, u, p, np.empty({n}))
-                xn = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                rhs(x, u, p, k1)
+                for i in range({n}):
+                    z[i] = x[i] + 0.5 * h * k1[i]
+                rhs(z, u, p, k2)
+                for i in range({n}):
+                    z[i] = x[i] + 0.5 * h * k2[i]
+                rhs(z, u, p, k3)
+                for i in range({n}):
+                    z[i] = x[i] + h * k3[i]
+                rhs(z, u, p, k4)
+                for i in range({n}):
+                    xn[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
                 bad = False
                 for i in range({n}):
                     if not (np.isfinite(xn[i]) and abs(xn[i]) <= bound):
@@ -383,11 +402,13 @@ def run(values, plant, gains, settings):
                     pending_u = u if j > 0 else held
                     active = False
                     break
-                _account(res, x, p, u, pending_t, v, settle)
-                x = xn
+                _account(res, x, p, u, pending_t, v, settle, dbuf, pending_dq)
+                for i in range({n}):
+                    x[i] = xn[i]
                 pending_t = t_next
                 pending_u = u
-                here = _inside(x, p, sign)
+                pending_dq = det_q(x)
+                here = _inside(x, p, sign, gbuf, pending_dq)
                 res[9] += here
                 if not here and not exited:
                     res[0] = 1
@@ -400,7 +421,7 @@ def run(values, plant, gains, settings):
                 break
             held = u
             k += 1
-        res[12] = _account(res, x, p, pending_u, pending_t, v, settle)
+        res[12] = _account(res, x, p, pending_u, pending_t, v, settle, dbuf, pending_dq)
         res[11] = pending_t
     return out
 '''

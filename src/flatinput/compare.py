@@ -5,14 +5,13 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Mapping, Sequence
 
 import numpy as np
 
 from .errors import ModelError
+from .files import atomic_text, atomic_write
 from .simulation import CONTROLLERS
 from .sweep import sweep
 
@@ -93,14 +92,14 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     if len(axes) >= 2:
         x, y = axes[1], axes[0]
         for value, name in (("status", "status_map.png"), ("final_error", "error_map.png")):
-            _atomic(out / name, lambda p, v=value: plot_region_maps(
+            atomic_write(out / name, lambda p, v=value: plot_region_maps(
                 tables, x, y, v, p, title=f"{title} {v}".strip(),
                 tolerance=tolerance if v == "status" else None))
             figures.append(name)
-    _atomic_text(out / "summary.json", json.dumps(summaries, indent=2))
+    atomic_text(out / "summary.json", json.dumps(summaries, indent=2))
     markdown = _markdown(summaries, title, reference, x0, sweep_options, tolerance, figures)
-    _atomic_text(out / "report.md", markdown)
-    _atomic_text(out / "report.html", _html(markdown, out, figures))
+    atomic_text(out / "report.md", markdown)
+    atomic_text(out / "report.html", _html(markdown, out, figures))
     return summaries
 
 
@@ -158,18 +157,3 @@ def _html(markdown: str, folder: Path, figures) -> str:
              "img{max-width:100%}")
     return (f"<!doctype html><html><head><meta charset='utf-8'><style>{style}</style>"
             f"<title>flatinput comparison</title></head><body>{''.join(body)}</body></html>\n")
-
-
-def _atomic(path: Path, write) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    _atomic(path, lambda tmp: Path(tmp).write_text(text))

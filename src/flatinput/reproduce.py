@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from .design import design as make_design
+from .files import atomic_text, atomic_write
 from .simulation import simulate
 from .system import load_model
 
@@ -136,12 +135,12 @@ def reproduce(out: str | Path = "reproduce-out",
         tracking = simulate(design, "0.5*sin(0.5*t)", (0.0, 0.25, math.pi / 2),
                             compensator=compensator, **settings)
         name = f"fig4_tracking_{compensator}.png"
-        _atomic(out / name, lambda p, r=tracking, c=compensator: plot_run(
+        atomic_write(out / name, lambda p, r=tracking, c=compensator: plot_run(
             r, p, title=f"Fig. 4: y* = 0.5 sin(0.5 t), compensator {c}: {r.status}"))
         offsets = [simulate(design, "0", (y0, 0.0, math.pi / 2), compensator=compensator,
                             **settings) for y0 in (-0.8, -0.4, 0.4, 0.8)]
         name5 = f"fig5_offsets_{compensator}.png"
-        _atomic(out / name5, lambda p, rs=offsets, c=compensator: plot_family(
+        atomic_write(out / name5, lambda p, rs=offsets, c=compensator: plot_family(
             rs, [f"y0={y0:g}" for y0 in (-0.8, -0.4, 0.4, 0.8)], p, state_index=2,
             title=f"Fig. 5: y* = 0 from initial offsets, compensator {c}"))
         figures += [name, name5]
@@ -154,8 +153,8 @@ def reproduce(out: str | Path = "reproduce-out",
         t = "" if r["status_time"] is None else f"{r['status_time']:.2f}"
         table.append(f"| {r['compensator']} | {r['kind']} {r['case']} | {r['status']} | {t} | "
                      f"{r['final_error']:.3g} | {r['max_error']:.3g} | {r['max_abs_u']:.3g} |")
-    _atomic_text(out / "metrics.md", "# Public grid, seed settings\n\n" + "\n".join(table) + "\n")
-    _atomic_text(out / "metrics.json", json.dumps({"settings": settings, "counts": counts,
+    atomic_text(out / "metrics.md", "# Public grid, seed settings\n\n" + "\n".join(table) + "\n")
+    atomic_text(out / "metrics.json", json.dumps({"settings": settings, "counts": counts,
                                                    "rows": rows}, indent=2))
     lines = ["# Reproduction of the seed's pendulum example", "",
              "Settings: RK4 at h = 10 ms, controller at dt = 100 ms, lambda = (2, 6, 4), "
@@ -175,21 +174,5 @@ def reproduce(out: str | Path = "reproduce-out",
               "boundary of D_o where sin x3 = 0.  The seed's claim that the controller 'acts "
               "well in a wide range' holds for mild cases only.", "",
              "Figures: " + ", ".join(figures) + "."]
-    _atomic_text(out / "summary.md", "\n".join(lines) + "\n")
+    atomic_text(out / "summary.md", "\n".join(lines) + "\n")
     return {"counts": counts, "rows": rows}
-
-
-def _atomic(path: Path, write) -> None:
-    """Call write(temporary path) and rename the result onto ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-
-
-def _atomic_text(path: Path, text: str) -> None:
-    _atomic(path, lambda tmp: Path(tmp).write_text(text))

@@ -19,7 +19,6 @@ import json
 import os
 import signal
 import sys
-import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -30,6 +29,7 @@ import numpy as np
 import sympy as sp
 
 from .errors import ModelError
+from .files import atomic_write
 from .expressions import parse_expression
 from .metrics import METRIC_NAMES
 from .system import System
@@ -330,6 +330,7 @@ def _execute_dask(spec, chunks, scheduler):
 
 
 _DESIGNS: dict = {}
+_KERNELS: dict = {}
 
 
 def _design_for(spec: SweepSpec):
@@ -394,12 +395,15 @@ def _run_compiled(d, spec, swept, symbols, dt, h, gains, plant, options, S):
     from .compensators import make_compensator
     from .simulation import _numeric_model
 
-    t = sp.Symbol("t")
-    reference = parse_expression(spec.reference, {"t": t, **symbols})
-    x0 = [parse_expression(e, symbols) for e in spec.x0]
-    compensator = make_compensator(options.get("compensator", "paper"),
-                                   _numeric_model(d, None), dt)
-    module, _ = compiled_sweep_kernel(d, compensator, reference, x0, list(symbols))
+    name = options.get("compensator", "paper")
+    key = (spec.fingerprint(), name)
+    if key not in _KERNELS:   # generating the source costs more than a chunk: once per process
+        t = sp.Symbol("t")
+        reference = parse_expression(spec.reference, {"t": t, **symbols})
+        x0 = [parse_expression(e, symbols) for e in spec.x0]
+        compensator = make_compensator(name, _numeric_model(d, None), dt)
+        _KERNELS[key] = compiled_sweep_kernel(d, compensator, reference, x0, list(symbols))[0]
+    module = _KERNELS[key]
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
     plant = plant if plant is not None else np.zeros((S, 0))
     t_final = float(options.get("t_final", 20.0))
@@ -514,14 +518,14 @@ def _append(partial: Path, columns, rows) -> None:
 
 
 def _write_final(path: Path, columns, rows) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-")
-    with os.fdopen(fd, "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(columns)
-        for row in rows:
-            writer.writerow([_format(row[c]) if not isinstance(row[c], str) else row[c]
-                             for c in columns])
-    os.replace(tmp, path)
+    def write(tmp):
+        with open(tmp, "w", newline="") as handle:
+            writer = csv.writer(handle)
+            writer.writerow(columns)
+            for row in rows:
+                writer.writerow([row[c] if isinstance(row[c], str) else _format(row[c])
+                                 for c in columns])
+    atomic_write(path, write)
 
 
 def _as_columns(rows, columns) -> dict:

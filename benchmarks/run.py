@@ -1,0 +1,129 @@
+"""flatinput benchmarks: ratios against baselines measured side by side in one run.
+
+Usage: python benchmarks/run.py [--quick] [--out benchmarks/out]
+Prints medians and ratios, writes results.json and scaling.png.  Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import flatinput as fi
+from flatinput.sweep import sweep
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+def timed(function, repeats):
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        value = function()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), value
+
+
+def bench_sweep(d, scenarios, repeats, t_final=20.0):
+    import baseline_kernel
+
+    y0s = np.random.default_rng(0).uniform(-1, 1, scenarios)
+    kwargs = dict(random={"y0": (-1, 1)}, samples=scenarios, seed=0, t_final=t_final,
+                  gains=[2, 6, 4], compensator="paper", chunk_size=scenarios, progress=False)
+    first = time.perf_counter()
+    sweep(d, "0", ["y0", "0", "pi/2"], **kwargs)             # compiles or loads the cache
+    first = time.perf_counter() - first
+    ours, table = timed(lambda: sweep(d, "0", ["y0", "0", "pi/2"], **kwargs), repeats)
+    baseline_kernel.run(y0s[:10], 0.0, t_final, 0.1, 0.01, 2.0, 6.0, 4.0)   # compile
+    theirs, raw = timed(lambda: baseline_kernel.run(y0s, 0.0, t_final, 0.1, 0.01, 2.0, 6.0,
+                                                    4.0), repeats)
+    agree = float(np.max(np.abs(table["final_error"] - raw[:, 2])[raw[:, 0] == 0]))
+    same_status = bool(np.all((table["status"] == "ok") == (raw[:, 0] == 0)))
+    return {"scenarios": scenarios, "flatinput_s": ours, "handwritten_numba_s": theirs,
+            "ratio": ours / theirs, "first_call_s": first, "final_error_max_diff": agree,
+            "same_success": same_status}
+
+
+def bench_single(d, repeats):
+    from plain_loop import plain_loop
+
+    run = lambda: fi.simulate(d, "0.25", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4])  # noqa
+    run()
+    ours, _ = timed(run, repeats)
+    plain, _ = timed(lambda: plain_loop(0.2, 0.25), repeats)
+    out = {"simulate_s": ours, "plain_python_s": plain}
+    try:
+        import control
+        plant = control.nlsys(lambda t, x, u, p: [x[1], -math.cos(x[2]) + x[0] * u[0] ** 2, u[0]],
+                              None, inputs=1, states=3)
+        times = np.arange(0, 20.0 + 1e-9, 0.01)
+        inputs = 0.05 * np.sin(times)
+        control.input_output_response(plant, times, inputs, [0.2, 0, math.pi / 2])
+        out["python_control_open_loop_s"], _ = timed(
+            lambda: control.input_output_response(plant, times, inputs, [0.2, 0, math.pi / 2]),
+            repeats)
+    except ImportError:
+        out["python_control_open_loop_s"] = None
+    return out
+
+
+def bench_design(repeats):
+    out = {}
+    for name in fi.list_models():
+        system = fi.load_model(name)
+        out[name] = {"design_s": timed(lambda: fi.design(system), repeats)[0],
+                     "design_and_json_s": timed(lambda: fi.design(system).to_dict(), 1)[0]}
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--quick", action="store_true", help="fewer scenarios and repeats")
+    parser.add_argument("--out", default=str(Path(__file__).parent / "out"))
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    repeats = 1 if args.quick else 3
+    d = fi.design(fi.load_model("pendulum"))
+    results = {"sweep_10000": bench_sweep(d, 1000 if args.quick else 10_000, repeats)}
+    print("sweep:", json.dumps(results["sweep_10000"]))
+    results["single_run"] = bench_single(d, 5 if args.quick else 20)
+    print("single run:", json.dumps(results["single_run"]))
+    results["design"] = bench_design(1 if args.quick else 3)
+    print("design:", json.dumps(results["design"]))
+    counts = [500, 1000, 2000] if args.quick else [1000, 2500, 5000, 10000]
+    finals = [5.0, 10.0] if args.quick else [5.0, 10.0, 20.0, 40.0]
+    by_count = [bench_sweep(d, c, 1)["flatinput_s"] for c in counts]
+    by_time = [bench_sweep(d, 2000, 1, t_final=t)["flatinput_s"] for t in finals]
+    results["scaling"] = {"scenarios": counts, "seconds_by_scenarios": by_count,
+                          "t_final": finals, "seconds_by_t_final": by_time}
+    print("scaling:", json.dumps(results["scaling"]))
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    axes[0].plot(counts, by_count, "o-")
+    axes[0].set_xlabel("scenarios (t_final = 20 s)")
+    axes[0].set_ylabel("sweep seconds")
+    axes[1].plot(finals, by_time, "o-")
+    axes[1].set_xlabel("t_final (2000 scenarios)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.set_ylim(bottom=0)
+        ax.set_xlim(left=0)
+    fig.suptitle("flatinput pendulum sweep (numba kernel), 2 cores")
+    fig.tight_layout()
+    fig.savefig(out / "scaling.png", dpi=100)
+    print(f"wrote {out / 'results.json'} and {out / 'scaling.png'}")
+
+
+if __name__ == "__main__":
+    main()
