@@ -208,22 +208,17 @@ def _least_residual(c, previous):
     count = _real_roots(deriv, pts)
     if count == 0:
         return np.nan
-    best_value = np.inf
+    values = np.empty(count)
     for i in range(count):
         value = 0.0
         for k in range(width):
             value += c[k] * pts[i] ** (width - 1 - k)
-        value = abs(value)
-        if value < best_value:
-            best_value = value
+        values[i] = abs(value)
+    best_value = values.min()
     chosen = np.nan
     best_distance = np.inf
     for i in range(count):
-        value = 0.0
-        for k in range(width):
-            value += c[k] * pts[i] ** (width - 1 - k)
-        value = abs(value)
-        if abs(value - best_value) <= 1e-9 * abs(best_value):
+        if abs(values[i] - best_value) <= 1e-9 * abs(best_value):
             distance = abs(pts[i] - previous)
             if distance < best_distance:
                 best_distance = distance

@@ -17,9 +17,18 @@ import sympy as sp
 from .design import FlatInputDesign, input_symbol, output_symbol
 from .errors import ModelError
 
-__all__ = ["NumericModel", "scalar_function"]
+__all__ = ["NumericModel", "scalar_function", "rk4_step"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
+
+
+def rk4_step(f: Callable, x: list, u: float, h: float) -> list:
+    """One classical Runge-Kutta step of xdot = f(*x, u) on Python floats."""
+    k1 = f(*x, u)
+    k2 = f(*[a + 0.5 * h * b for a, b in zip(x, k1)], u)
+    k3 = f(*[a + 0.5 * h * b for a, b in zip(x, k2)], u)
+    k4 = f(*[a + h * b for a, b in zip(x, k3)], u)
+    return [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
 
 def scalar_function(exprs, args, constants: Mapping) -> Callable:
@@ -132,12 +141,7 @@ class NumericModel:
         worst = math.inf
         try:
             for _ in range(steps):
-                k1 = f(*x, u)
-                k2 = f(*[a + 0.5 * h * b for a, b in zip(x, k1)], u)
-                k3 = f(*[a + 0.5 * h * b for a, b in zip(x, k2)], u)
-                k4 = f(*[a + h * b for a, b in zip(x, k3)], u)
-                x = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-                     for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+                x = rk4_step(f, x, u, h)
                 margins = list(self.domain_margins(*x)) if self.domain_margins else []
                 margins.append(sign * self.det_q(*x)[0])
                 worst = min(worst, *margins)

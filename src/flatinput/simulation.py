@@ -18,7 +18,7 @@ from .compensators import make_compensator
 from .design import FlatInputDesign
 from .controllers import FlatInputController
 from .errors import DesignError, ModelError
-from .kernels import NumericModel
+from .kernels import NumericModel, rk4_step
 from .metrics import compute_metrics
 from .references import as_reference
 
@@ -309,12 +309,7 @@ def _rk4_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):
     x = xs[i0].tolist()
     for i in range(i0, i0 + substeps):
         try:
-            k1 = f(*x, u)
-            k2 = f(*[a + 0.5 * h * b for a, b in zip(x, k1)], u)
-            k3 = f(*[a + 0.5 * h * b for a, b in zip(x, k2)], u)
-            k4 = f(*[a + h * b for a, b in zip(x, k3)], u)
-            x = [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+            x = rk4_step(f, x, u, h)
         except _NUMERIC_ERRORS as exc:
             return i, f"plant right-hand side undefined ({exc})"
         if not all(math.isfinite(v) and abs(v) <= bound for v in x):
