@@ -14,6 +14,7 @@ __all__ = ["System", "load_model", "list_models", "design", "FlatInputDesign",
 
 from .references import Constant, ExpressionReference, Segments, Sinusoid, Transition  # noqa: E402
 from .simulation import SimulationResult, simulate  # noqa: E402
+from . import export_c  # noqa: E402,F401
 
 __all__ += ["simulate", "SimulationResult", "Constant", "ExpressionReference", "Sinusoid",
             "Transition", "Segments"]

@@ -206,6 +206,19 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .design import design
+    from .export_c import export_c
+    from .system import load_model
+
+    system = load_model(args.model)
+    poles = _poles(args.poles) if args.poles is not None else None
+    header, source = export_c(design(system), args.c, compensator=args.compensator, dt=args.dt,
+                              gains=_numbers(args.gains, "gains"), poles=poles)
+    print(f"wrote {header} and {source}")
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce
 
@@ -271,6 +284,16 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--title", help="report title")
     cmp.add_argument("--out", required=True, metavar="DIR")
     cmp.set_defaults(run=_cmd_compare)
+
+    exp = commands.add_parser("export", help="export the discrete controller as C99 code")
+    exp.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    exp.add_argument("--c", required=True, metavar="DIR", help="folder for <name>_controller.h/.c")
+    exp.add_argument("--compensator", choices=("paper", "exact", "strict"), default="exact")
+    exp.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
+    exp_gains = exp.add_mutually_exclusive_group()
+    exp_gains.add_argument("--gains", metavar="L0,L1,...")
+    exp_gains.add_argument("--poles", metavar="P1,P2,...", help="as --poles=-1,-1,-1")
+    exp.set_defaults(run=_cmd_export)
     return _finish_parser(commands, parser)
 
 

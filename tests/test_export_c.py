@@ -1,0 +1,132 @@
+"""The C99 controller compiles with -Wall -Werror and matches the Python controller."""
+
+import ctypes
+import math
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+import flatinput as fi
+from flatinput.cli import main
+
+from conftest import cached_design
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+
+# The pendulum plant and an RK4 loop written by hand in C: the loop is closed in C.
+PENDULUM_LOOP = r"""
+#include <math.h>
+#include "pendulum_controller.h"
+static void f(const double *x, double u, double *d)
+{ d[0] = x[1]; d[1] = -cos(x[2]) + x[0] * u * u; d[2] = u; }
+int run_loop(double *x, double A, double w, int samples, int substeps, double h, double *us)
+{
+    struct pendulum_controller c;
+    pendulum_controller_init(&c, 0.0);
+    for (int k = 0; k < samples; ++k) {
+        double t = k * substeps * h;
+        double ref[4] = {A * sin(w * t), A * w * cos(w * t), -A * w * w * sin(w * t),
+                         -A * w * w * w * cos(w * t)};
+        double u = pendulum_controller_step(&c, x, ref);
+        if (c.singular) return k;
+        us[k] = u;
+        for (int j = 0; j < substeps; ++j) {
+            double k1[3], k2[3], k3[3], k4[3], z[3];
+            f(x, u, k1);
+            for (int i = 0; i < 3; ++i) z[i] = x[i] + 0.5 * h * k1[i];
+            f(z, u, k2);
+            for (int i = 0; i < 3; ++i) z[i] = x[i] + 0.5 * h * k2[i];
+            f(z, u, k3);
+            for (int i = 0; i < 3; ++i) z[i] = x[i] + h * k3[i];
+            f(z, u, k4);
+            for (int i = 0; i < 3; ++i)
+                x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+        }
+    }
+    return samples;
+}
+"""
+
+
+def _build(tmp_path, name, extra=""):
+    sources = [str(tmp_path / f"{name}_controller.c")]
+    if extra:
+        (tmp_path / "loop.c").write_text(extra)
+        sources.append(str(tmp_path / "loop.c"))
+    library = tmp_path / f"lib{name}.so"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-shared", "-fPIC",
+                    "-I", str(tmp_path), *sources, "-o", str(library), "-lm"], check=True,
+                   capture_output=True)
+    return ctypes.CDLL(str(library))
+
+
+def _controller_struct(n, m):
+    class Controller(ctypes.Structure):
+        _fields_ = [("history", ctypes.c_double * max(m, 1)), ("dt", ctypes.c_double),
+                    ("gains", ctypes.c_double * n), ("degraded_steps", ctypes.c_long),
+                    ("singular", ctypes.c_int)]
+    return Controller
+
+
+@pytest.mark.parametrize("model, compensator, reference, x0, gains", [
+    ("pendulum", "exact", (0.4, 0.7), [0.0, 0.28, math.pi / 2], [2, 6, 4]),
+    ("pendulum", "paper", (0.2, 0.3), [0.0, 0.06, math.pi / 2], [2, 6, 4]),
+    ("ballbeam", "exact", (0.3, 0.5), [0.0, 0.15, 0.0, 0.0], [1, 4, 6, 4]),
+])
+def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, reference, x0, gains):
+    assert main(["export", model, "--c", str(tmp_path), "--compensator", compensator,
+                 "--gains", ",".join(map(str, gains))]) == 0
+    assert f"{model}_controller.c" in capsys.readouterr().out
+    header = (tmp_path / f"{model}_controller.h").read_text()
+    assert f"struct {model}_controller" in header and "#include <stdlib.h>" not in header
+    assert "malloc" not in (tmp_path / f"{model}_controller.c").read_text()
+    lib = _build(tmp_path, model)
+    d = cached_design(model)
+    A, w = reference
+    result = fi.simulate(d, f"{A}*sin({w}*t)", x0, 20.0, gains=gains, compensator=compensator)
+    assert result.status == "ok"
+    Controller = _controller_struct(d.n, d.m)
+    c = Controller()
+    getattr(lib, f"{model}_controller_init")(ctypes.byref(c), ctypes.c_double(0.0))
+    step = getattr(lib, f"{model}_controller_step")
+    step.restype = ctypes.c_double
+    n = d.n
+    for k in range(200):
+        t = k * 0.1
+        ref = [A * w**j * math.sin(w * t + j * math.pi / 2) for j in range(n + 1)]
+        x = result.x[k * 10]
+        u = step(ctypes.byref(c), (ctypes.c_double * n)(*x), (ctypes.c_double * (n + 1))(*ref))
+        assert not c.singular
+        assert u == pytest.approx(result.u[k * 10], rel=1e-12, abs=1e-15)
+    assert c.degraded_steps == result.metrics["degraded_steps"]
+
+
+def test_c_closed_loop_matches_simulate(tmp_path):
+    d = cached_design("pendulum")
+    fi.export_c.export_c(d, tmp_path, compensator="exact", gains=[2, 6, 4])
+    lib = _build(tmp_path, "pendulum", PENDULUM_LOOP)
+    x = (ctypes.c_double * 3)(0.0, 0.28, math.pi / 2)
+    us = (ctypes.c_double * 200)()
+    done = lib.run_loop(x, ctypes.c_double(0.4), ctypes.c_double(0.7), 200, 10,
+                        ctypes.c_double(0.01), us)
+    assert done == 200
+    result = fi.simulate(d, "0.4*sin(0.7*t)", [0.0, 0.28, math.pi / 2], 20.0, gains=[2, 6, 4],
+                         compensator="exact")
+    np.testing.assert_allclose(np.array(us), result.u[:-1:10], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.array(x), result.x[-1], rtol=1e-9, atol=1e-12)
+
+
+def test_export_refuses_high_degree(tmp_path):
+    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + u**3 + u"])
+    with pytest.raises(fi.DesignError, match="degree <= 2"):
+        fi.export_c.export_c(fi.design(system), tmp_path, compensator="exact")
+
+
+def test_identifier_from_file_name(tmp_path):
+    path = tmp_path / "2nd-order model.yaml"
+    path.write_text("states: [a, b]\ninput: u\noutput: a\ndynamics: {a: b, b: -a + u}\n")
+    h, c = fi.export_c.export_c(fi.design(fi.load_model(path)), tmp_path / "out")
+    assert h.name == "_2nd_order_model_controller.h"
+    _build(tmp_path / "out", "_2nd_order_model")
