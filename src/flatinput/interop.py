@@ -1,0 +1,138 @@
+"""python-control adapters: the plant, the discrete controller, the flat-input system.
+
+Needs the optional dependency ``control`` (``pip install 'flatinput[control]'``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .compensators import make_compensator
+from .errors import FlatInputError
+from .kernels import scalar_function
+from .simulation import _numeric_model, gains_from_poles
+
+__all__ = ["to_control"]
+
+
+def _control():
+    try:
+        import control
+    except ImportError:
+        raise FlatInputError("python-control is not installed: pip install 'flatinput[control]'") \
+            from None
+    return control
+
+
+def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str = "exact",
+               plant_parameters=None) -> dict:
+    """python-control systems of a flat-input design.
+
+    Parameters
+    ----------
+    design : FlatInputDesign
+    dt : float
+        Controller period of the discrete controller.
+    gains, poles : optional
+        lambda_0..lambda_{n-1}, or error-dynamics poles (default all at -1).
+    compensator : str
+        Discrete compensator rule (see :mod:`flatinput.compensators`).
+    plant_parameters : dict, optional
+        Parameter values of the plant system.
+
+    Returns
+    -------
+    dict
+        ``"plant"``: continuous ``NonlinearIOSystem`` xdot = f(x, u), y = h(x)
+        (input ``u``, outputs ``y``).  ``"controller"``: discrete
+        ``NonlinearIOSystem`` with ``dt``, state the compensator history
+        (u[k-1], ..., u[k-m]), inputs the measured state and y*, ..., y*^(n),
+        output u[k].  ``"flat_system"``: the flat-input system as a
+        ``control.flatsys.FlatSystem`` (input u_f, flat output y) whose
+        forward map is phi and whose reverse map is phi^-1 with
+        u_f = (y_n - L_f0^n h) / alpha.
+
+    Examples
+    --------
+    >>> import flatinput as fi
+    >>> systems = fi.to_control(fi.design(fi.load_model("pendulum")), gains=[2, 6, 4])
+    >>> systems["controller"].dt, systems["controller"].ninputs
+    (0.1, 7)
+    """
+    control = _control()
+    system = design.system
+    n, m = design.n, design.m
+    lam = list(gains) if gains is not None else gains_from_poles(poles or [-1.0] * n)
+    model = _numeric_model(design, plant_parameters)
+    comp = make_compensator(compensator, _numeric_model(design, None), dt)
+    states = [s.name for s in system.states]
+
+    def plant_update(t, x, u, params):
+        return np.array(model.plant_rhs(*x, float(np.atleast_1d(u)[0])), dtype=float)
+
+    def plant_output(t, x, u, params):
+        return np.array(model.plant_output(*x), dtype=float)
+
+    plant = control.nlsys(plant_update, plant_output, inputs=["u"], outputs=["y"],
+                          states=states, name=f"{system.identifier}_plant")
+
+    def step(z, inputs):
+        x, ref = list(inputs[:n]), list(inputs[n:])
+        history = list(z[:m])
+        lower = comp.lower_derivatives(history)
+        y = model.phi_lower(*x, *lower)   # controller side: nominal parameters
+        v = ref[n] + sum(l * (r - yi) for l, r, yi in zip(lam, ref, y))
+        result = comp.step(x, history, v)
+        if not result.ok:
+            raise FlatInputError(f"compensator step without solution: {result.message}")
+        return result.u, history
+
+    def controller_update(t, z, inputs, params):
+        u, history = step(z, inputs)
+        return np.array([u, *history[:-1]]) if m else np.zeros(0)
+
+    def controller_output(t, z, inputs, params):
+        return np.array([step(z, inputs)[0]])
+
+    controller = control.nlsys(
+        controller_update, controller_output, dt=dt,
+        inputs=[*states, *[f"ref_{k}" for k in range(n + 1)]], outputs=["u"],
+        states=[f"u_past{i + 1}" for i in range(m)], name=f"{system.identifier}_controller")
+    return {"plant": plant, "controller": controller,
+            "flat_system": _flat_system(control, design)}
+
+
+def _flat_system(control, design):
+    system = design.system
+    n = design.n
+    nominal = system.nominal
+    states = list(system.states)
+    forward_map = scalar_function([*design.observability_map,
+                                   design.engine.to_sympy(design._lie[n])], states, nominal)
+    alpha = scalar_function([design.alpha], states, nominal)
+    flat_dynamics = design.flat_input_system.dynamics
+    from .design import U_F
+    update = scalar_function(flat_dynamics, [*states, U_F], nominal)
+    inverse = (scalar_function(design.ocf_inverse, [*design.output_derivative_symbols[:n]],
+                               nominal) if design.ocf_inverse is not None else None)
+
+    def forward(x, u, params=None):
+        values = forward_map(*x)
+        top = values[n] + alpha(*x)[0] * float(np.atleast_1d(u)[0])
+        return [np.array([*values[:n], top])]
+
+    def reverse(zflag, params=None):
+        flag = np.asarray(zflag[0], dtype=float)
+        x = (np.array(inverse(*flag[:n]), dtype=float) if inverse is not None
+             else design.ocf_inverse_numeric(flag[:n]))
+        u_f = (flag[n] - forward_map(*x)[n]) / alpha(*x)[0]
+        return x, np.array([u_f])
+
+    def updfcn(t, x, u, params):
+        return np.array(update(*x, float(np.atleast_1d(u)[0])), dtype=float)
+
+    from control import flatsys
+
+    return flatsys.FlatSystem(forward, reverse, updfcn=updfcn, inputs=["u_f"],
+                                      outputs=["y"], states=[s.name for s in states],
+                                      name=f"{system.identifier}_flat_input")

@@ -1,0 +1,72 @@
+"""python-control adapters: the seed loop through python-control, flatsys planning."""
+
+import math
+
+import numpy as np
+import pytest
+
+import flatinput as fi
+
+from conftest import cached_design
+
+control = pytest.importorskip("control")
+flatsys = pytest.importorskip("control.flatsys")
+
+
+def test_seed_loop_through_python_control_matches_simulate():
+    """Per-interval pattern: discrete controller at t_k, plant integrated over [t_k, t_k+dt]."""
+    d = cached_design("pendulum")
+    systems = fi.to_control(d, dt=0.1, gains=[2, 6, 4], compensator="exact")
+    plant, controller = systems["plant"], systems["controller"]
+    A, w = 0.4, 0.7
+    x = np.array([0.0, A * w, math.pi / 2])
+    z = np.zeros(controller.nstates)
+    tight = {"rtol": 1e-11, "atol": 1e-12, "method": "DOP853"}
+    inputs_log, states_log = [], [x.copy()]
+    for k in range(100):
+        t = 0.1 * k
+        ref = [A * w**j * math.sin(w * t + j * math.pi / 2) for j in range(4)]
+        signal = np.concatenate([x, ref])
+        u = float(controller.output(t, z, signal)[0])
+        z = controller.dynamics(t, z, signal)
+        times = np.linspace(t, t + 0.1, 11)
+        response = control.input_output_response(plant, times, np.full(11, u), x,
+                                                 solve_ivp_kwargs=tight)
+        x = response.states[:, -1]
+        inputs_log.append(u)
+        states_log.append(x.copy())
+    ours = fi.simulate(d, f"{A}*sin({w}*t)", [0.0, A * w, math.pi / 2], 10.0, gains=[2, 6, 4],
+                       compensator="exact", integrator="DOP853", rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(inputs_log, ours.u[:-1:10], rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(np.array(states_log), ours.x[::10], rtol=1e-7, atol=1e-9)
+
+
+def test_flat_system_maps_and_point_to_point():
+    d = cached_design("pendulum")
+    flat = fi.to_control(d, gains=[2, 6, 4])["flat_system"]
+    x, u = np.array([0.2, -0.1, 1.2]), np.array([0.3])
+    zflag = flat.forward(x, u)
+    x_back, u_back = flat.reverse(zflag)
+    np.testing.assert_allclose(x_back, x, atol=1e-12)
+    np.testing.assert_allclose(u_back, u, atol=1e-12)
+    # rest-to-rest between two equilibria of the flat-input system (x2 = 0, x3 = pi/2)
+    x0, xf = [0.0, 0.0, math.pi / 2], [0.5, 0.0, math.pi / 2]
+    trajectory = flatsys.point_to_point(flat, np.linspace(0, 4, 41), x0, [0], xf, [0],
+                                                basis=flatsys.PolyFamily(8))
+    states, inputs = trajectory.eval(np.linspace(0, 4, 41))
+    np.testing.assert_allclose(states[:, 0], x0, atol=1e-8)
+    np.testing.assert_allclose(states[:, -1], xf, atol=1e-8)
+    # the planned input drives the flat-input system along the planned states
+    fine = np.linspace(0, 4, 2001)
+    planned_states, planned_inputs = trajectory.eval(fine)
+    response = control.input_output_response(flat, fine, planned_inputs[0], x0,
+                                             solve_ivp_kwargs={"rtol": 1e-10, "atol": 1e-12})
+    assert np.max(np.abs(np.asarray(response.states) - planned_states)) < 1e-3
+
+
+def test_numeric_inverse_flat_system():
+    flat = fi.to_control(cached_design("ballbeam"))["flat_system"]
+    x, u = np.array([0.1, 0.05, 0.2, -0.1]), np.array([0.4])
+    x_back, u_back = flat.reverse(flat.forward(x, u))
+    np.testing.assert_allclose(x_back, x, atol=1e-9)
+    np.testing.assert_allclose(u_back, u, atol=1e-9)
