@@ -150,7 +150,22 @@ def test_builtin_design_and_json(name, capsys):
 
 def test_other_formats(capsys):
     for fmt, marker in [("text", "compensator ="), ("markdown", "$$"),
-                        ("latex", r"\begin{align*}")]:
+                        ("latex", r"\begin{align*}"), ("html", "<math")]:
         assert main(["design", "pendulum", "--format", fmt]) == 0
         assert marker in capsys.readouterr().out
+
+
+def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
+    d = cached_design("pendulum")
+    latex = d.to_latex()
+    titles = ["Model", "1. Observability", "2. Flat input", "3. Observer canonical form",
+              "4. Output derivatives", "5. Original I/O", "6. Differential"]
+    positions = [latex.index(t) for t in titles]
+    assert positions == sorted(positions)
+    assert r"\sin{\left(x_{3} \right)}" in latex
+    assert latex.count(r"\begin{align*}") == len(titles) + 1      # and the notes
+    page = d.to_html()
+    assert "data:image/png;base64," in page
+    assert "<script" not in page and 'src="http' not in page and "<link" not in page
+    assert "Status ok" in page
     assert fi.design(fi.load_model("pendulum"))._repr_latex_().startswith("$$")

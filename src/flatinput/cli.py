@@ -38,6 +38,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
         "text": result.to_text,
         "markdown": result.to_markdown,
         "latex": result.to_latex,
+        "html": result.to_html,
     }[args.format]()
     sys.stdout.write(text)
     return 0
@@ -245,8 +246,9 @@ def build_parser() -> argparse.ArgumentParser:
     design.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
     design.add_argument("--alpha", metavar="EXPR",
                         help="free factor of gamma (default: the model's alpha, else det Q)")
-    design.add_argument("--format", choices=("text", "markdown", "latex", "json"),
-                        default="text", help="output format (default: text)")
+    design.add_argument("--format", choices=("text", "markdown", "latex", "json", "html"),
+                        default="text", help="output format (default: text); html is a "
+                        "self-contained page with the figure of a default run")
     design.add_argument("--backend", choices=("auto", "symengine", "sympy"), default="auto",
                         help="symbolic differentiation engine (default: auto)")
     design.set_defaults(run=_cmd_design)

@@ -563,6 +563,10 @@ class FlatInputDesign:
         from .report import design_to_latex
         return design_to_latex(self)
 
+    def to_html(self) -> str:
+        from .report import design_to_html
+        return design_to_html(self)
+
     def _repr_latex_(self) -> str:
         from .report import design_to_latex
         return design_to_latex(self, notebook=True)

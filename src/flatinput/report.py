@@ -16,7 +16,7 @@ import sympy as sp
 from .symbolic import is_small
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
-           "design_to_latex", "expr_str", "FORMAT_VERSION"]
+           "design_to_latex", "design_to_html", "default_run", "expr_str", "FORMAT_VERSION"]
 
 #: Version of the JSON layout; bumped on any incompatible change.
 FORMAT_VERSION = 1
@@ -245,3 +245,79 @@ def design_to_markdown(d) -> str:
                 label_tex = _latex_label(label)
                 out.append(f"$$ {label_tex} = {_latex_value(value)} $$")
     return "\n".join(out) + "\n"
+
+
+def default_run(d):
+    """A representative closed-loop run for reports.
+
+    From the model's initial state (zeros if it has none), a smooth
+    rest-to-rest transition of the output by 0.2 over t = 1..6 s, feedback
+    with the ``exact`` compensator, poles at -1, dt = 0.1, h = 0.01, 20 s.
+    """
+    from .references import Transition
+    from .simulation import simulate
+
+    system = d.system
+    x0 = list(system.initial_state or [0.0] * d.n)
+    y0 = float(sp.sympify(system.output).subs(dict(zip(system.states, x0)))
+               .subs(system.nominal))
+    reference = Transition(y0, y0 + 0.2, t0=1.0, duration=5.0, smoothness=d.n)
+    return simulate(d, reference, x0, 20.0, compensator="exact")
+
+
+def _mathml(value) -> str:
+    if isinstance(value, str):
+        return f"<span>{_html_escape(value)}</span>"
+    if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
+                    _LATEX_BUDGET):
+        return "<span>(a large expression; see the JSON output)</span>"
+    if isinstance(value, sp.Eq):
+        return _mathml(value.lhs) + " = " + _mathml(value.rhs)
+    from sympy.printing.mathml import mathml
+    return f'<math display="inline">{mathml(value, printer="presentation")}</math>'
+
+
+def _html_escape(text: str) -> str:
+    import html
+    return html.escape(text)
+
+
+def design_to_html(d, run=None) -> str:
+    """A self-contained page: the derivation (MathML, no network needed) and a default run.
+
+    Parameters
+    ----------
+    d : FlatInputDesign
+    run : SimulationResult, optional
+        The run whose figure is shown (default: :func:`default_run`).
+    """
+    import base64
+    import io
+
+    from .plotting import plot_run
+
+    body = [f"<h1>Flat-input design: {_html_escape(d.system.name)}</h1>",
+            f"<p>n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}</p>"]
+    for title, rows in _sections(d):
+        body.append(f"<h2>{_html_escape(title)}</h2><table>")
+        for label, value in rows:
+            body.append(f"<tr><td>{_html_escape(label)}</td><td>{_mathml(value)}</td></tr>")
+        body.append("</table>")
+    run = default_run(d) if run is None else run
+    buffer = io.BytesIO()
+    figure = plot_run(run, title=f"default run ({run.settings['reference']}): {run.status}")
+    figure.savefig(buffer, format="png", dpi=100)
+    import matplotlib.pyplot as plt
+    plt.close(figure)
+    image = base64.b64encode(buffer.getvalue()).decode()
+    when = "" if run.status_time is None else f" at t = {run.status_time:.3g}"
+    body += ["<h2>Default run</h2>",
+             f"<p>Status {_html_escape(run.status)}{when}: {_html_escape(run.message)}; "
+             f"max |y* - y| = {run.metrics['max_error']:.3g}, "
+             f"final error {run.metrics['final_error']:.3g}.</p>",
+             f'<p><img alt="default run" src="data:image/png;base64,{image}"></p>']
+    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}td{padding:.2em .6em;"
+             "vertical-align:top}img{max-width:100%}")
+    return ("<!doctype html><html><head><meta charset='utf-8'>"
+            f"<title>{_html_escape(d.system.name)}</title><style>{style}</style></head>"
+            f"<body>{''.join(body)}</body></html>\n")
