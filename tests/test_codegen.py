@@ -88,3 +88,9 @@ def test_kernel_source_names_model_symbols_safely():
         compiled = sweep(d, "0.5", ["a", "0"], values={"a": [0.0, 0.2]}, t_final=5.0, dt=0.05,
                          h=0.005, compensator="exact", engine="numba")
         _assert_tables_equal(compiled, table)
+
+
+def test_large_models_stay_on_the_numpy_path():
+    from flatinput.sweep import _engine
+    d = cached_design("cart_double_pendulum")
+    assert _engine({"compensator": "exact"}, [], d) == "numpy"

@@ -177,7 +177,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     names, table = expand_scenarios(values, grid, random, samples, seed)
     _check_names(system, reference, x0, names)
     options = dict(simulate_options)
-    options["engine"] = _engine(options, names)
+    options["engine"] = _engine(options, names, design_or_system)
     if options["engine"] == "numba":
         jobs = 1   # the kernel runs its scenarios on all cores itself (numba prange)
     spec = SweepSpec(system, None if alpha is None else str(alpha), str(reference),
@@ -252,10 +252,12 @@ def _check_names(system: System, reference, x0, names) -> None:
         raise ModelError(f"x0 has {len(x0)} entries for {system.n} states", field="x0")
 
 
-def _engine(options: dict, names) -> str:
+def _engine(options: dict, names, design=None) -> str:
     """Resolve ``engine="auto"``: numba where it applies, else NumPy; baselines run scalar."""
     from .baselines import BASELINES
     from .codegen import numba_available, supports
+    from .design import FlatInputDesign
+    from .symbolic import is_small
 
     engine = options.get("engine", "auto")
     if engine not in ("auto", "numba", "numpy", "scalar"):
@@ -269,6 +271,10 @@ def _engine(options: dict, names) -> str:
                              field="engine")
         return "scalar"
     compiled = supports(controller, options.get("compensator", "paper"), noisy)
+    if compiled and isinstance(design, FlatInputDesign):
+        # The kernel needs the compensator equation as a polynomial; a huge Phi_n
+        # (the six-state model) is solved by Newton on the NumPy path instead.
+        compiled = is_small(design.output_derivatives[-1], 5000)
     if engine == "numba" and not (compiled and numba_available()):
         raise ModelError("the numba engine needs numba installed and feedback control with "
                          "the paper, strict or exact compensator and no noise", field="engine")
