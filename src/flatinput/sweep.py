@@ -185,30 +185,27 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
                      tuple(sorted((k, _freeze(v)) for k, v in options.items())))
     columns = ["scenario", *names, *COLUMNS_AFTER_NAMES]
     partial = Path(str(out) + ".partial") if out is not None else None
-    done_rows: list[dict] = []
-    if partial is not None:
-        done_rows = _open_partial(partial, spec, columns, resume)
-    done = {int(r["scenario"]) for r in done_rows}
+    finished = [_open_partial(partial, spec, columns, resume)] if partial is not None else []
+    done = set(finished[0]["scenario"].tolist()) if finished and finished[0] else set()
     todo = [i for i in range(len(table)) if i not in done]
     chunks = _chunks(todo, table, names, chunk_size)
     show = sys.stderr.isatty() if progress is None else progress
     bar = _Progress(len(table), len(done), enabled=show)
-    new_rows: list[dict] = []
     previous_handler = _raise_on_sigterm()
     try:
-        for rows in _execute(spec, chunks, jobs, scheduler):
-            new_rows.extend(rows)
+        for chunk in _execute(spec, chunks, jobs, scheduler):
+            finished.append(chunk)
             if partial is not None:
-                _append(partial, columns, rows)
-            bar.advance(len(rows))
+                _append(partial, columns, chunk)
+            bar.advance(len(chunk["scenario"]))
     finally:
         signal.signal(signal.SIGTERM, previous_handler)
         bar.close()
-    all_rows = sorted(done_rows + new_rows, key=lambda r: int(r["scenario"]))
+    result = _concatenate([f for f in finished if f], columns)
     if out is not None:
-        _write_final(Path(out), columns, all_rows)
+        _write_final(Path(out), columns, result)
         partial.unlink()
-    return _as_columns(all_rows, columns)
+    return result
 
 
 def read_table(path: str | Path) -> dict:
@@ -217,7 +214,7 @@ def read_table(path: str | Path) -> dict:
         rows = list(csv.DictReader(row for row in handle if not row.startswith("#")))
     if not rows:
         return {}
-    return _as_columns(rows, list(rows[0]))
+    return _columns_from_rows(rows, list(rows[0]))
 
 
 # -- helpers -------------------------------------------------------------------
@@ -347,8 +344,8 @@ def _design_for(spec: SweepSpec):
     return _DESIGNS[key]
 
 
-def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
-    """Simulate one chunk of scenarios (runs in a worker); one row per scenario."""
+def run_chunk(spec: SweepSpec, indices, values) -> dict:
+    """Simulate one chunk of scenarios (runs in a worker): column name -> array."""
     from .batch import simulate_batch
     from .simulation import gains_from_poles
 
@@ -384,15 +381,12 @@ def run_chunk(spec: SweepSpec, indices, values) -> list[dict]:
         result = simulate_batch(d, reference, x0, dt=dt, h=h, gains=lam,
                                 plant_parameters=plant, noise_std=noise,
                                 noise_seeds=[noise_seed + i for i in indices], **options)
-    rows = []
-    for j, index in enumerate(indices):
-        row = {"scenario": int(index)}
-        row.update({name: float(values[j, k]) for k, name in enumerate(spec.names)})
-        row["status"] = str(result["status"][j])
-        row["status_time"] = float(result["status_time"][j])
-        row.update({name: float(result[name][j]) for name in METRIC_NAMES})
-        rows.append(row)
-    return rows
+    chunk = {"scenario": np.asarray(indices, dtype=int)}
+    chunk.update({name: values[:, k].astype(float) for k, name in enumerate(spec.names)})
+    chunk["status"] = np.asarray(result["status"], dtype=object)
+    chunk.update({name: np.asarray(result[name], dtype=float)
+                  for name in ("status_time", *METRIC_NAMES)})
+    return chunk
 
 
 def _run_compiled(d, spec, swept, symbols, dt, h, gains, plant, options, S):
@@ -481,8 +475,8 @@ def _vector_reference(text, symbols, swept, S, n):
     return reference
 
 
-def _open_partial(partial: Path, spec: SweepSpec, columns, resume: bool) -> list[dict]:
-    """Start or reopen OUT.partial; returns the rows already finished."""
+def _open_partial(partial: Path, spec: SweepSpec, columns, resume: bool) -> dict:
+    """Start or reopen OUT.partial; returns the finished scenarios as columns."""
     header = f"# flatinput sweep {spec.fingerprint()}\n"
     if not (resume and partial.exists()):
         with open(partial, "w", newline="") as handle:
@@ -490,7 +484,7 @@ def _open_partial(partial: Path, spec: SweepSpec, columns, resume: bool) -> list
             csv.writer(handle).writerow(columns)
             handle.flush()
             os.fsync(handle.fileno())
-        return []
+        return {}
     text = partial.read_text()
     if not text.startswith(header):
         raise ModelError("the partial file belongs to a different sweep; remove it or run "
@@ -499,54 +493,62 @@ def _open_partial(partial: Path, spec: SweepSpec, columns, resume: bool) -> list
     if complete != text:
         partial.write_text(complete)
     lines = complete.splitlines()[1:]
-    rows = list(csv.DictReader(lines))
     if lines and lines[0].split(",") != list(columns):
         raise ModelError("the partial file has other columns; remove it", str(partial))
-    seen: dict[int, dict] = {}
-    for row in rows:
-        seen[int(row["scenario"])] = row            # a repeated row (crash in a flush) counts once
-    return list(seen.values())
+    rows = {int(row["scenario"]): row for row in csv.DictReader(lines)}  # repeated rows once
+    return _columns_from_rows(list(rows.values()), columns) if rows else {}
 
 
-def _format(value) -> str:
-    if isinstance(value, float):
-        return "" if np.isnan(value) else repr(value)
-    return str(value)
+def _formatted(column: np.ndarray) -> list[str]:
+    if column.dtype == object:
+        return [str(v) for v in column]
+    if column.dtype.kind in "iu":
+        return [str(int(v)) for v in column]
+    return ["" if np.isnan(v) else repr(float(v)) for v in column]
 
 
-def _append(partial: Path, columns, rows) -> None:
+def _write_rows(handle, columns, table) -> None:
+    csv.writer(handle).writerows(zip(*(_formatted(table[c]) for c in columns)))
+
+
+def _append(partial: Path, columns, chunk) -> None:
     with open(partial, "a", newline="") as handle:
-        writer = csv.writer(handle)
-        for row in rows:
-            writer.writerow([_format(row[c]) for c in columns])
+        _write_rows(handle, columns, chunk)
         handle.flush()
         os.fsync(handle.fileno())
 
 
-def _write_final(path: Path, columns, rows) -> None:
+def _write_final(path: Path, columns, table) -> None:
     def write(tmp):
         with open(tmp, "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(columns)
-            for row in rows:
-                writer.writerow([row[c] if isinstance(row[c], str) else _format(row[c])
-                                 for c in columns])
+            csv.writer(handle).writerow(columns)
+            _write_rows(handle, columns, table)
     atomic_write(path, write)
 
 
-def _as_columns(rows, columns) -> dict:
+def _concatenate(parts, columns) -> dict:
+    """Join column chunks and order them by scenario."""
+    if not parts:
+        return {c: np.array([], dtype=object if c == "status" else float) for c in columns}
+    joined = {c: np.concatenate([p[c] for p in parts]) for c in columns}
+    order = np.argsort(joined["scenario"], kind="stable")
+    return {c: v[order] for c, v in joined.items()}
+
+
+def _columns_from_rows(rows, columns) -> dict:
+    """CSV rows (strings) -> typed columns: scenario int, status str, the rest float."""
     out = {}
     for c in columns:
         raw = [r[c] for r in rows]
         if c == "status":
             out[c] = np.array(raw, dtype=object)
-            continue
-        try:
-            out[c] = np.array([float(v) if v != "" else np.nan for v in raw])
-        except (TypeError, ValueError):
-            out[c] = np.array(raw, dtype=object)
-    if "scenario" in out:
-        out["scenario"] = out["scenario"].astype(int)
+        elif c == "scenario":
+            out[c] = np.array([int(v) for v in raw], dtype=int)
+        else:
+            try:
+                out[c] = np.array([float(v) if v != "" else np.nan for v in raw])
+            except ValueError:
+                out[c] = np.array(raw, dtype=object)
     return out
 
 
