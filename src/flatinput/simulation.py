@@ -39,7 +39,8 @@ class SimulationResult:
 
     Arrays hold one entry per integrator step h (``u`` and ``u_f`` are the
     held values on the step that starts there) and end where the run ended;
-    they never contain NaN.
+    they never contain NaN.  ``u_f`` is recorded as 0 for the baseline
+    controllers and where the flat input is undefined (p_f = 0).
 
     Attributes
     ----------
@@ -196,7 +197,7 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     >>> r.status, round(r.metrics["final_error"], 4)
     ('ok', 0.0)
     """
-    n, m = design.n, design.m
+    n = design.n
     x0 = [float(v) for v in x0]
     if len(x0) != n:
         raise ModelError(f"x0 has {len(x0)} values for {n} states", field="x0")
