@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import math
 import os
 import sys
 import time
@@ -62,76 +63,85 @@ class _Printer(PythonCodePrinter):
         return repr(float(expr))
 
 
-def _function(name: str, args: list[str], exprs, symbols: dict, out: bool = True) -> str:
-    """Source of one CSE'd scalar function writing its values into ``out``."""
+def _function(name: str, args: list[str], exprs, symbols: dict, scalar: bool = False) -> str:
+    """Source of one CSE'd function of scalars returning a tuple (or one scalar)."""
     printer = _Printer({"fully_qualified_modules": True, "standard": "python3"})
     exprs = [sp.sympify(e).xreplace(symbols) for e in exprs]
     replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("_c"))
-    lines = [f"def {name}({', '.join(args + (['out'] if out else []))}):"]
+    lines = [f"def {name}({', '.join(args)}):"]
     lines += [f"    {printer.doprint(s)} = {printer.doprint(e)}" for s, e in replacements]
-    if out:
-        lines += [f"    out[{i}] = {printer.doprint(e)}" for i, e in enumerate(reduced)]
-        lines.append("    return out")
+    # float() keeps every tuple homogeneous, so that numba may index it with a variable.
+    values = [f"float({printer.doprint(e)})" for e in reduced]
+    if scalar:
+        lines.append(f"    return {values[0]}")
     else:
-        lines.append(f"    return {printer.doprint(reduced[0])}")
+        lines.append(f"    return ({', '.join(values)},)")
     return "\n".join(lines)
 
 
-def _symbols(prefix: str, names) -> dict:
-    return {s: sp.Symbol(f"{prefix}[{i}]") for i, s in enumerate(names)}
+def _names(prefix: str, count: int) -> list[str]:
+    return [f"{prefix}_{i}" for i in range(count)]
+
+
+def _symbols(prefix: str, symbols) -> dict:
+    """Model symbols -> scalar argument names (``x_0``, ``p_1``, ...), collision-free."""
+    return {s: sp.Symbol(f"{prefix}_{i}") for i, s in enumerate(symbols)}
 
 
 def kernel_source(design, compensator, reference, x0, swept: list[str]) -> str:
-    """Python source of the closed-loop module for one design and scenario family."""
+    """Python source of the closed-loop module for one design and scenario family.
+
+    Every model function takes and returns scalars (tuples), so that numba keeps
+    the state in registers; the loop is unrolled over the n states.
+    """
     system = design.system
     n, m = design.n, design.m
     x = list(system.states)
     params = list(system.parameters)
     us = [input_symbol(j) for j in range(m + 1)]
     X, P = _symbols("x", x), _symbols("p", params)
+    xs, ps, ls = _names("x", n), _names("p", len(params)), _names("lw", m)
+    hs, vs = _names("h", m), _names("v", len(swept))
     nominal = {k: sp.Float(v) for k, v in system.nominal.items()}
     U = {system.input: sp.Symbol("u")}
     L = _symbols("lw", us[:m])
     V = _symbols("v", [sp.Symbol(s) for s in swept])
     t = sp.Symbol("t")
+    U0 = {us[0]: sp.Symbol("u0")}
+    b = design.relative_degree_coefficient.xreplace(nominal)
+    margins = [rel.gts - rel.lts for rel in system.domain]
     parts = [
         "import math", "import numpy as np",
-        _function("rhs", ["x", "u", "p"], system.dynamics, {**X, **U, **P}),
-        _function("output", ["x", "p"], [system.output], {**X, **P}, out=False),
-        _function("phi_lower", ["x", "lw"], [e.xreplace(nominal) for e in
-                                             design.output_derivatives[:n]], {**X, **L}),
-        _function("det_q", ["x"], [design.observability_det.xreplace(nominal)], X, out=False),
+        _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
+        _function("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
+        _function("phi_lower", [*xs, *ls], [e.xreplace(nominal) for e in
+                                            design.output_derivatives[:n]], {**X, **L}),
+        _function("det_q", xs, [design.observability_det.xreplace(nominal)], X, scalar=True),
+        _function("rd", [*xs, "u0"], [b, *[sp.diff(b, v) for v in [*x, us[0]]]],
+                  {**X, **U0}),
+        _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
-    b = design.relative_degree_coefficient.xreplace(nominal)
-    U0 = {us[0]: sp.Symbol("u0")}
-    parts.append(_function("rd", ["x", "u0"], [b, *[sp.diff(b, v) for v in [*x, us[0]]]],
-                           {**X, **U0}))
-    margins = [rel.gts - rel.lts for rel in system.domain]
-    parts.append(_function("margins", ["x", "p"], margins or [sp.Integer(1)], {**X, **P}))
     if isinstance(compensator, PaperCompensator):
-        parts.append(_function("paper_parts", ["x", "u0"],
+        parts.append(_function("paper_parts", [*xs, "u0"],
                                [e.xreplace(nominal) for e in compensator.parts], {**X, **U0}))
-        parts.append("def coefficients(x, hist, dt, out):\n    return out")
         degree, mode = 1, 0
     else:
         past, step = compensator.coefficient_args[n:n + m], compensator.coefficient_args[-1]
-        H = {s: sp.Symbol(f"hist[{i}]") for i, s in enumerate(past)}
-        parts.append(_function("coefficients", ["x", "hist", "dt"],
+        H = {s: sp.Symbol(name) for s, name in zip(past, hs)}
+        parts.append(_function("coefficients", [*xs, *hs, "dt"],
                                [e.xreplace(nominal) for e in compensator.coefficient_exprs],
                                {**X, **H, step: sp.Symbol("dt")}))
-        parts.append("def paper_parts(x, u0, out):\n    return out")
         degree = compensator.degree
         mode = 2 if isinstance(compensator, ExactCompensator) else 1
     derivatives = [reference]
     for _ in range(n):
         derivatives.append(sp.diff(derivatives[-1], t))
-    parts.append(_function("reference", ["t", "v"], derivatives, {**V, t: sp.Symbol("t")}))
-    parts.append(_function("reference_value", ["t", "v"], derivatives[:1],
-                           {**V, t: sp.Symbol("t")}, out=False))
-    parts.append(_function("initial_state", ["v"], x0, V))
-    parts.append(_LOOP.format(n=n, m=m, degree=degree, mode=mode, k=len(margins) or 1,
-                              p=len(params), metrics=len(METRIC_NAMES),
-                              has_domain=bool(margins)))
+    parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
+    parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
+                           {**V, t: sp.Symbol("t")}, scalar=True))
+    parts.append(_function("initial_state", vs, x0, V))
+    parts.append(_HELPERS)
+    parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept)))
     return "\n\n\n".join(parts) + "\n"
 
 
@@ -170,7 +180,7 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept):
     return module, time.perf_counter() - start
 
 
-_LOOP = '''
+_HELPERS = '''
 def _real_roots(c, out):
     """Real roots of c[0] w^d + ... + c[d] by companion eigenvalues, as numpy.roots."""
     d = c.shape[0] - 1
@@ -226,53 +236,111 @@ def _least_residual(c, previous):
     return chosen
 
 
-def _inside(x, p, sign, gbuf, dq):
-    ok = True
-    if {has_domain}:
-        g = margins(x, p, gbuf)
-        for i in range({k}):
-            if not g[i] > 0.0:
-                ok = False
-    s = 0.0 if (dq == 0.0 or not np.isfinite(dq)) else (1.0 if dq > 0 else -1.0)
-    return ok and s == sign
+def _sign(value):
+    return 0.0 if (value == 0.0 or not np.isfinite(value)) else (1.0 if value > 0 else -1.0)
+'''
 
 
-def _account(res, x, p, u, t, v, settle, dbuf, dq):
-    """Row metrics: errors, |u|, singular distance, |det Q| (as batch._Accumulator.row)."""
-    e = abs(reference_value(t, v) - output(x, p))
-    res[1] = max(res[1], e)
-    res[2] += e * e
-    res[14] += 1.0
-    if t >= settle - 1e-12:
-        res[3] = max(res[3], e)
-        res[4] += e * e
-        res[15] += 1.0
-    res[5] = max(res[5], abs(u))
-    g = rd(x, u, dbuf)
-    norm = 0.0
-    for i in range(1, {n} + 2):
-        norm += g[i] * g[i]
-    norm = np.sqrt(norm)
-    if not np.isfinite(g[0]):
-        distance = 0.0
-    elif norm == 0.0:
-        distance = np.inf if g[0] != 0.0 else 0.0
+def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int) -> str:
+    """The sampled-data loop over scenarios, unrolled over the n states.
+
+    Row layout of the result: 0 status code, 1 max_error, 2 sum sq, 3 max settled,
+    4 sum sq settled, 5 max |u|, 6 max |du/dt|, 7 min singular distance,
+    8 min |det Q|, 9 inside rows, 10 degraded, 11 duration, 12 final error,
+    13 status time, 14 count, 15 count settled (same semantics as batch.py).
+    """
+    X = ", ".join(_names("x", n)) + ("," if n == 1 else "")
+    XN = ", ".join(_names("xn", n)) + ("," if n == 1 else "")
+    Xa = ", ".join(_names("x", n))
+    Pa = ", ".join(_names("p", P))
+    Va = ", ".join(_names("v", V))
+    Ha = ", ".join(f"hist[{i}]" for i in range(m))
+    L = ", ".join(_names("lw", m)) + ("," if m == 1 else "")
+    comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
+    ind = " " * 16
+
+    def stage(out, base, scale):
+        args = [f"x_{i} + {scale} * {base}_{i}" for i in range(n)] if base else _names("x", n)
+        names = ", ".join(f"{out}_{i}" for i in range(n)) + ("," if n == 1 else "")
+        return f"{ind}{names} = rhs({comma(', '.join(args), 'u', Pa)})"
+
+    rk4 = [stage("k1", None, None), stage("k2", "k1", "0.5 * h"), stage("k3", "k2", "0.5 * h"),
+           stage("k4", "k3", "h")]
+    rk4 += [f"{ind}xn_{i} = x_{i} + h / 6.0 * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})"
+            for i in range(n)]
+    finite = " and ".join(f"np.isfinite(xn_{i}) and abs(xn_{i}) <= bound" for i in range(n))
+    lower = []
+    for j in range(m):
+        terms = " + ".join(f"({(-1) ** i * math.comb(j, i)}.0) * hist[{i}]" for i in range(j + 1))
+        lower.append(f"            lw_{j} = ({terms}) / dt ** {j}")
+    demand = " + ".join(f"gains[{i}] * (r[{i}] - y[{i}])" for i in range(n))
+    inside = (f"min(margins({comma(Xa, Pa)})) > 0.0" if k else "True")
+    inside_n = (f"min(margins({comma(', '.join(_names('xn', n)), Pa)})) > 0.0" if k else "True")
+    if mode == 0:
+        compensate = f"""            a0, at, bb = paper_parts({comma(Xa, 'previous')})
+            u = (demand - a0 + bb * previous / dt) / (at + bb / dt)
+            ok = np.isfinite(u)"""
     else:
-        distance = abs(g[0]) / norm
-    res[7] = min(res[7], distance)
-    dq = abs(dq)
-    res[8] = min(res[8], dq if np.isfinite(dq) else 0.0)
-    return e
+        compensate = f"""            cs = coefficients({comma(Xa, Ha, 'dt')})
+            for i in range({degree + 1}):
+                coeff[i] = cs[i]
+            coeff[{degree}] -= demand
+            finite = True
+            for i in range({degree + 1}):
+                if not np.isfinite(coeff[i]):
+                    finite = False
+            if finite:
+                count = _real_roots(coeff, roots)
+                best = np.inf
+                for i in range(count):
+                    if abs(roots[i] - previous) < best:
+                        best = abs(roots[i] - previous)
+                        u = roots[i]
+                if count == 0 and {mode} == 2:
+                    u = _least_residual(coeff, previous)
+                    degraded = np.isfinite(u)
+            ok = finite and np.isfinite(u)"""
+    compensate = "\n".join("    " + line for line in compensate.splitlines())
+    shift = (f"            for i in range({m - 1}, 0, -1):\n                hist[i] = hist[i - 1]\n"
+             if m > 1 else "")
+    history = f"{shift}            hist[0] = u\n" if m else ""
+    def account(indent: str, u: str, t: str, dq: str) -> str:
+        """Row metrics on local accumulators (as batch._Accumulator.row); leaves e."""
+        grad = " + ".join(f"g_{i} * g_{i}" for i in range(1, n + 2))
+        g = ", ".join(f"g_{i}" for i in range(n + 2))
+        lines = f"""e = abs(reference_value({comma(t, Va)}) - output({comma(Xa, Pa)}))
+if e > max_e:
+    max_e = e
+sum_e += e * e
+count_e += 1.0
+if {t} >= settle - 1e-12:
+    if e > max_s:
+        max_s = e
+    sum_s += e * e
+    count_s += 1.0
+if abs({u}) > max_u:
+    max_u = abs({u})
+{g} = rd({comma(Xa, u)})
+norm = math.sqrt({grad})
+if not np.isfinite(g_0):
+    distance = 0.0
+elif norm == 0.0:
+    distance = np.inf if g_0 != 0.0 else 0.0
+else:
+    distance = abs(g_0) / norm
+if distance < min_d:
+    min_d = distance
+adq = abs({dq})
+if not np.isfinite(adq):
+    adq = 0.0
+if adq < min_q:
+    min_q = adq"""
+        return "\n".join(indent + line for line in lines.splitlines())
 
+    return f"""
 
 def run(values, plant, gains, settings):
-    """Simulate every scenario; one row of status and metrics per scenario.
-
-    settings = (t_final, dt, h, u_init, stop_at_domain_exit, divergence_bound, settle_time)
-    Row layout: 0 status code, 1 max_error, 2 sum sq, 3 max settled, 4 sum sq settled,
-    5 max |u|, 6 max |du/dt|, 7 min singular distance, 8 min |det Q|, 9 inside rows,
-    10 degraded, 11 duration, 12 final error, 13 status time, 14 count, 15 count settled.
-    """
+    \"\"\"Simulate every scenario; one row of status and metrics per scenario.\"\"\"
     S = values.shape[0]
     dt = settings[1]
     h = settings[2]
@@ -285,126 +353,76 @@ def run(values, plant, gains, settings):
     out = np.zeros((S, 16))
     for s in numba.prange(S):
         res = out[s]
-        res[7] = np.inf
-        res[8] = np.inf
         res[13] = np.nan
-        v = values[s]
-        p = plant[s]
-        x = initial_state(v, np.empty({n}))
-        hist = np.full({m} if {m} > 0 else 1, u_init)
+        max_e = 0.0
+        sum_e = 0.0
+        count_e = 0.0
+        max_s = -np.inf
+        sum_s = 0.0
+        count_s = 0.0
+        max_u = 0.0
+        max_du = 0.0
+        min_d = np.inf
+        min_q = np.inf
+        inside_rows = 0.0
+        degraded_steps = 0.0
+{chr(10).join(f"        v_{j} = values[s, {j}]" for j in range(V))}
+{chr(10).join(f"        p_{j} = plant[s, {j}]" for j in range(P))}
+        {X} = initial_state({Va})
+        hist = np.full({max(m, 1)}, u_init)
+        coeff = np.empty({degree + 1})
+        roots = np.empty({max(degree, 1)})
         held = u_init
-        dq = det_q(x)
-        sign = 0.0 if (dq == 0.0 or not np.isfinite(dq)) else (1.0 if dq > 0 else -1.0)
+        dq = det_q({Xa})
+        sign = _sign(dq)
         exited = False
         active = True
         pending_u = u_init
         pending_t = 0.0
         pending_dq = dq
-        if not _inside(x, p, sign, np.empty({k}), dq):
+        if not ({inside} and _sign(dq) == sign) or sign == 0.0:
             res[0] = 1
             res[13] = 0.0
             exited = True
             if stop:
                 active = False
-        coeff = np.empty({degree} + 1)
-        roots = np.empty({degree} if {degree} > 0 else 1)
-        lw = np.empty({m} if {m} > 0 else 1)
-        rbuf = np.empty({n} + 1)
-        dbuf = np.empty({n} + 2)
-        gbuf = np.empty({k})
-        ybuf = np.empty({n})
-        pbuf = np.empty(3)
-        k1 = np.empty({n})
-        k2 = np.empty({n})
-        k3 = np.empty({n})
-        k4 = np.empty({n})
-        z = np.empty({n})
-        xn = np.empty({n})
         k = 0
         while active and k < samples:
             tk = k * substeps * h
-            ref = reference(tk, v, rbuf)
-            for j in range({m}):
-                total = 0.0
-                for i in range(j + 1):
-                    c = 1.0
-                    for q in range(i):
-                        c = c * (j - q) / (q + 1)
-                    total += (-1.0) ** i * c * hist[i]
-                lw[j] = total / dt ** j
-            y = phi_lower(x, lw, ybuf)
-            demand = ref[{n}]
-            for i in range({n}):
-                demand += gains[i] * (ref[i] - y[i])
-            previous = hist[0] if {m} > 0 else 0.0
+            r = reference({comma('tk', Va)})
+{chr(10).join(lower)}
+            y = phi_lower({comma(Xa, ', '.join(_names('lw', m)))})
+            demand = r[{n}] + {demand}
+            previous = {'hist[0]' if m else '0.0'}
             ok = np.isfinite(demand)
             u = np.nan
             degraded = False
-            if ok and {mode} == 0:
-                parts = paper_parts(x, previous, pbuf)
-                u = (demand - parts[0] + parts[2] * previous / dt) / (parts[1] + parts[2] / dt)
-                ok = np.isfinite(u)
-            elif ok:
-                coefficients(x, hist, dt, coeff)
-                coeff[{degree}] -= demand
-                finite = True
-                for i in range({degree} + 1):
-                    if not np.isfinite(coeff[i]):
-                        finite = False
-                if finite:
-                    count = _real_roots(coeff, roots)
-                    best = np.inf
-                    for i in range(count):
-                        if abs(roots[i] - previous) < best:
-                            best = abs(roots[i] - previous)
-                            u = roots[i]
-                    if count == 0 and {mode} == 2:
-                        u = _least_residual(coeff, previous)
-                        degraded = np.isfinite(u)
-                ok = finite and np.isfinite(u)
+            if ok:
+{compensate}
             if not ok:
                 res[0] = 2
                 res[13] = tk
                 break
-            res[10] += degraded
-            res[6] = max(res[6], abs(u - held) / dt)
-            if {m} > 0:
-                for i in range({m} - 1, 0, -1):
-                    hist[i] = hist[i - 1]
-                hist[0] = u
-            pending_u = held
+            degraded_steps += degraded
+            if abs(u - held) / dt > max_du:
+                max_du = abs(u - held) / dt
+{history}            pending_u = held
             for j in range(substeps):
                 t_next = (k * substeps + j + 1) * h
-                rhs(x, u, p, k1)
-                for i in range({n}):
-                    z[i] = x[i] + 0.5 * h * k1[i]
-                rhs(z, u, p, k2)
-                for i in range({n}):
-                    z[i] = x[i] + 0.5 * h * k2[i]
-                rhs(z, u, p, k3)
-                for i in range({n}):
-                    z[i] = x[i] + h * k3[i]
-                rhs(z, u, p, k4)
-                for i in range({n}):
-                    xn[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-                bad = False
-                for i in range({n}):
-                    if not (np.isfinite(xn[i]) and abs(xn[i]) <= bound):
-                        bad = True
-                if bad:
+{chr(10).join(rk4)}
+                if not ({finite}):
                     res[0] = 3
                     res[13] = t_next
                     pending_u = u if j > 0 else held
                     active = False
                     break
-                _account(res, x, p, u, pending_t, v, settle, dbuf, pending_dq)
-                for i in range({n}):
-                    x[i] = xn[i]
+{account(" " * 16, "u", "pending_t", "pending_dq")}
+                {X} = {XN}
                 pending_t = t_next
                 pending_u = u
-                pending_dq = det_q(x)
-                here = _inside(x, p, sign, gbuf, pending_dq)
-                res[9] += here
+                pending_dq = det_q({Xa})
+                here = {inside} and _sign(pending_dq) == sign
+                inside_rows += here
                 if not here and not exited:
                     res[0] = 1
                     res[13] = t_next
@@ -416,7 +434,20 @@ def run(values, plant, gains, settings):
                 break
             held = u
             k += 1
-        res[12] = _account(res, x, p, pending_u, pending_t, v, settle, dbuf, pending_dq)
+{account(" " * 8, "pending_u", "pending_t", "pending_dq")}
+        res[1] = max_e
+        res[2] = sum_e
+        res[3] = max_s
+        res[4] = sum_s
+        res[5] = max_u
+        res[6] = max_du
+        res[7] = min_d
+        res[8] = min_q
+        res[9] = inside_rows
+        res[10] = degraded_steps
         res[11] = pending_t
+        res[12] = e
+        res[14] = count_e
+        res[15] = count_s
     return out
-'''
+"""

@@ -367,20 +367,22 @@ def run_chunk(spec: SweepSpec, indices, values) -> dict:
     noise_seed = int(options.pop("noise_seed", 0))
     swept = {k: v for k, v in column.items() if k not in _SPECIAL}
     symbols = {k: sp.Symbol(k) for k in swept if k not in {p.name for p in system.parameters}}
-    x0 = _evaluate([parse_expression(e, symbols) for e in spec.x0], symbols, swept, S)
-    reference = _vector_reference(spec.reference, symbols, swept, S, n)
     plant = np.column_stack([column.get(p.name, np.full(S, v))
                              for p, v in system.parameters.items()]) if system.parameters else None
     engine = options.pop("engine", "numpy")
-    if engine == "scalar":
-        result = _run_scalar(d, spec.reference, x0, swept, symbols, dt, h, lam, plant, noise,
-                             [noise_seed + i for i in indices], options)
-    elif engine == "numba":
+    if engine == "numba":      # the kernel evaluates reference and x0 itself
         result = _run_compiled(d, spec, swept, symbols, dt, h, lam, plant, options, S)
     else:
-        result = simulate_batch(d, reference, x0, dt=dt, h=h, gains=lam,
-                                plant_parameters=plant, noise_std=noise,
-                                noise_seeds=[noise_seed + i for i in indices], **options)
+        x0 = _evaluate([parse_expression(e, symbols) for e in spec.x0], symbols, swept, S)
+        seeds = [noise_seed + i for i in indices]
+        if engine == "scalar":
+            result = _run_scalar(d, spec.reference, x0, swept, symbols, dt, h, lam, plant,
+                                 noise, seeds, options)
+        else:
+            reference = _vector_reference(spec.reference, symbols, swept, S, n)
+            result = simulate_batch(d, reference, x0, dt=dt, h=h, gains=lam,
+                                    plant_parameters=plant, noise_std=noise,
+                                    noise_seeds=seeds, **options)
     chunk = {"scenario": np.asarray(indices, dtype=int)}
     chunk.update({name: values[:, k].astype(float) for k, name in enumerate(spec.names)})
     chunk["status"] = np.asarray(result["status"], dtype=object)
