@@ -54,11 +54,17 @@ def bench_sweep(d, scenarios, repeats, t_final=20.0):
 def bench_single(d, repeats):
     from plain_loop import plain_loop
 
-    run = lambda: fi.simulate(d, "0.25", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4])  # noqa
-    run()
-    ours, _ = timed(run, repeats)
+    def run(engine):
+        return fi.simulate(d, "0.25", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4],
+                           engine=engine)
+
+    run("numba")                                   # compile or load the cached kernel
+    compiled, _ = timed(lambda: run("numba"), repeats)
+    run("python")
+    reference, _ = timed(lambda: run("python"), repeats)
     plain, _ = timed(lambda: plain_loop(0.2, 0.25), repeats)
-    out = {"simulate_s": ours, "plain_python_s": plain}
+    out = {"simulate_numba_s": compiled, "simulate_python_s": reference,
+           "plain_python_s": plain}
     try:
         import control
         plant = control.nlsys(lambda t, x, u, p: [x[1], -math.cos(x[2]) + x[0] * u[0] ** 2, u[0]],

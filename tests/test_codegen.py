@@ -94,3 +94,33 @@ def test_large_models_stay_on_the_numpy_path():
     from flatinput.sweep import _engine
     d = cached_design("cart_double_pendulum")
     assert _engine({"compensator": "exact"}, [], d) == "numpy"
+
+
+@pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
+@pytest.mark.parametrize("compensator", ["paper", "exact"])
+def test_compiled_single_run_equals_reference_simulator(compensator):
+    """simulate(engine="numba") against simulate() on the public grid: same trajectories."""
+    from flatinput.reproduce import public_grid
+    d = cached_design("pendulum")
+    for scenario in public_grid():
+        a = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
+                        compensator=compensator)
+        b = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
+                        compensator=compensator, engine="numba")
+        assert (a.status, a.status_time) == (b.status, b.status_time)
+        assert len(a.t) == len(b.t)
+        for name in ("x", "u", "u_f", "y", "y_ref"):
+            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9,
+                                       atol=1e-11, err_msg=name)
+        for key, value in a.metrics.items():
+            assert (value is None) == (b.metrics[key] is None)
+            if value is not None:
+                assert b.metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key
+
+
+def test_compiled_single_run_refuses_what_it_does_not_cover():
+    d = cached_design("pendulum")
+    with pytest.raises(fi.ModelError, match="engine='numba' needs"):
+        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, compensator="lookahead", engine="numba")
+    with pytest.raises(fi.ModelError, match="unknown engine"):
+        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, engine="gpu")

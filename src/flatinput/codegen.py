@@ -22,14 +22,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
 from .compensators import ExactCompensator, PaperCompensator, StrictCompensator
-from .design import input_symbol
+from .design import input_symbol, output_symbol
 from .metrics import METRIC_NAMES
 
-__all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "supports"]
+__all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "supports",
+           "simulate_compiled"]
 
 
 def numba_available() -> bool:
@@ -140,8 +142,14 @@ def kernel_source(design, compensator, reference, x0, swept: list[str]) -> str:
     parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
                            {**V, t: sp.Symbol("t")}, scalar=True))
     parts.append(_function("initial_state", vs, x0, V))
+    ys = [output_symbol(i) for i in range(n)]
+    flat = design.io_flat
+    uf = ((sp.Symbol("v") - flat.q) / flat.p_f).xreplace(nominal) if flat else sp.Integer(0)
+    parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
+                           {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     parts.append(_HELPERS)
-    parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept)))
+    for record in (False, True):
+        parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept), record))
     return "\n\n\n".join(parts) + "\n"
 
 
@@ -241,8 +249,13 @@ def _sign(value):
 '''
 
 
-def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int) -> str:
+def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
+          record: bool = False) -> str:
     """The sampled-data loop over scenarios, unrolled over the n states.
+
+    With ``record`` the function is ``run_record`` for one scenario, which also
+    writes the trajectories (x, u, y, y*, u_f at every integrator step) into
+    arrays given by the caller.
 
     Row layout of the result: 0 status code, 1 max_error, 2 sum sq, 3 max settled,
     4 sum sq settled, 5 max |u|, 6 max |du/dt|, 7 min singular distance,
@@ -337,9 +350,29 @@ if adq < min_q:
     min_q = adq"""
         return "\n".join(indent + line for line in lines.splitlines())
 
+    xs_row = "; ".join(f"xs[row, {i}] = x_{i}" for i in range(n))
+    if record:
+        head = "def run_record(values, plant, gains, settings, xs, us, ys, yr, ufs):"
+        scenarios = "range(1)"
+        rec0 = (f"        row = 0\n        {xs_row}\n"
+                f"        ys[0] = output({comma(Xa, Pa)})\n"
+                f"        yr[0] = reference_value({comma('0.0', Va)})\n")
+        rec_u = (f"            uf = flat_input({comma(', '.join(f'y[{i}]' for i in range(n)), 'demand')})\n"
+                 "            for j in range(substeps):\n"
+                 "                us[k * substeps + j] = u\n"
+                 "                ufs[k * substeps + j] = uf if np.isfinite(uf) else 0.0\n")
+        rec_x = (f"                row = k * substeps + j + 1\n                {xs_row}\n"
+                 f"                ys[row] = output({comma(Xa, Pa)})\n"
+                 f"                yr[row] = reference_value({comma('t_next', Va)})\n")
+        rec_end = ("        last = int(round(pending_t / h))\n        us[last] = pending_u\n"
+                   "        ufs[last] = ufs[last - 1] if last > 0 else 0.0\n")
+    else:
+        head = "def run(values, plant, gains, settings):"
+        scenarios = "numba.prange(S)"
+        rec0 = rec_u = rec_x = rec_end = ""
     return f"""
 
-def run(values, plant, gains, settings):
+{head}
     \"\"\"Simulate every scenario; one row of status and metrics per scenario.\"\"\"
     S = values.shape[0]
     dt = settings[1]
@@ -351,7 +384,7 @@ def run(values, plant, gains, settings):
     substeps = int(round(dt / h))
     samples = int(round(settings[0] / dt))
     out = np.zeros((S, 16))
-    for s in numba.prange(S):
+    for s in {scenarios}:
         res = out[s]
         res[13] = np.nan
         max_e = 0.0
@@ -380,7 +413,7 @@ def run(values, plant, gains, settings):
         pending_u = u_init
         pending_t = 0.0
         pending_dq = dq
-        if not ({inside} and _sign(dq) == sign) or sign == 0.0:
+{rec0}        if not ({inside} and _sign(dq) == sign) or sign == 0.0:
             res[0] = 1
             res[13] = 0.0
             exited = True
@@ -406,7 +439,7 @@ def run(values, plant, gains, settings):
             degraded_steps += degraded
             if abs(u - held) / dt > max_du:
                 max_du = abs(u - held) / dt
-{history}            pending_u = held
+{history}{rec_u}            pending_u = held
             for j in range(substeps):
                 t_next = (k * substeps + j + 1) * h
 {chr(10).join(rk4)}
@@ -418,7 +451,7 @@ def run(values, plant, gains, settings):
                     break
 {account(" " * 16, "u", "pending_t", "pending_dq")}
                 {X} = {XN}
-                pending_t = t_next
+{rec_x}                pending_t = t_next
                 pending_u = u
                 pending_dq = det_q({Xa})
                 here = {inside} and _sign(pending_dq) == sign
@@ -449,5 +482,63 @@ def run(values, plant, gains, settings):
         res[12] = e
         res[14] = count_e
         res[15] = count_s
+{rec_end}
     return out
 """
+
+
+def simulate_compiled(design, reference, x0, t_final, dt, h, compensator, gains, u_init,
+                      plant_parameters, stop_at_domain_exit, divergence_bound, settle_time,
+                      settings: dict):
+    """One run through the compiled kernel (``simulate(..., engine="numba")``).
+
+    The kernel is keyed by the design, the reference expression and the
+    compensator; the initial state is an argument, so new initial states reuse it.
+    """
+    from .compensators import make_compensator
+    from .errors import ModelError
+    from .references import Constant, ExpressionReference
+    from .simulation import SimulationResult, _numeric_model
+    from .sweep import metrics_from_kernel
+
+    if isinstance(reference, Constant):
+        expression = sp.Float(reference.value)
+    elif isinstance(reference, ExpressionReference):
+        expression = reference.expression
+    else:
+        raise ModelError("engine='numba' needs the reference as an expression or a constant",
+                         field="reference")
+    n = design.n
+    cache = design.__dict__.setdefault("_compiled_runs", {})
+    key = (sp.srepr(expression), compensator)
+    if key not in cache:
+        names = [f"_x0_{i}" for i in range(n)]
+        comp = make_compensator(compensator, _numeric_model(design, None), dt)
+        cache[key] = compiled_sweep_kernel(design, comp, expression,
+                                           [sp.Symbol(v) for v in names], names)[0]
+    module = cache[key]
+    model = _numeric_model(design, plant_parameters)
+    plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
+    rows = round(t_final / dt) * round(dt / h) + 1
+    xs, us, ys, yr, ufs = (np.zeros((rows, n)), np.zeros(rows), np.zeros(rows),
+                           np.zeros(rows), np.zeros(rows))
+    config = np.array([t_final, dt, h, u_init, float(stop_at_domain_exit), divergence_bound,
+                       t_final / 2 if settle_time is None else settle_time])
+    raw = module.run_record(np.array([x0], dtype=float), plant.reshape(1, -1),
+                            np.asarray(gains, float), config, xs, us, ys, yr, ufs)
+    columns = metrics_from_kernel(raw, h)
+    metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
+               for k in METRIC_NAMES}
+    metrics["degraded_steps"] = int(metrics["degraded_steps"])
+    status = ("ok", "left_domain", "singular", "diverged")[int(raw[0, 0])]
+    last = int(round(raw[0, 11] / h)) + 1
+    t = np.arange(last) * h
+    when = None if status == "ok" else float(raw[0, 13])
+    message = {"ok": "the run completed", "singular": "the compensator had no solution",
+               "diverged": "state left the divergence bound or became non-finite",
+               "left_domain": "the state left the design domain (or det Q = 0)"}[status]
+    result = SimulationResult(t, xs[:last], us[:last], ufs[:last], ys[:last], yr[:last],
+                              yr[:last] - ys[:last], status, when,
+                              message if when is None else f"{message} at t = {when:.6g}",
+                              metrics, settings)
+    return result

@@ -103,8 +103,12 @@ def gains_from_poles(poles: Sequence[complex]) -> list[float]:
 def make_controller(name, model, compensator, dt, gains, u_init, x0, baseline_poles=None):
     """The control law called ``name`` (see :data:`CONTROLLERS`)."""
     if name in ("feedback", "feedforward"):
-        return FlatInputController(model, make_compensator(compensator, model, dt), gains,
-                                   u_init, feedforward=name == "feedforward", x0=x0)
+        # Compensators are stateless (the history lives in the controller): build once.
+        cache = model.__dict__.setdefault("_compensators", {})
+        if (compensator, dt) not in cache:
+            cache[compensator, dt] = make_compensator(compensator, model, dt)
+        return FlatInputController(model, cache[compensator, dt], gains, u_init,
+                                   feedforward=name == "feedforward", x0=x0)
     from .baselines import make_baseline
     return make_baseline(name, model, dt, u_init, x0, baseline_poles)
 
@@ -125,7 +129,8 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
              integrator: str = "rk4", stop_at_domain_exit: bool = True,
              divergence_bound: float = 1e6, settle_time: float | None = None,
              rtol: float = 1e-10, atol: float = 1e-12,
-             baseline_poles: Sequence[complex] | None = None) -> SimulationResult:
+             baseline_poles: Sequence[complex] | None = None,
+             engine: str = "python") -> SimulationResult:
     """Simulate the sampled-data closed loop of a flat-input design.
 
     Parameters
@@ -176,6 +181,13 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         Tolerances of the SciPy integrators.
     baseline_poles : sequence of complex, optional
         Error-dynamics poles of a baseline controller (default all at -1).
+    engine : {"python", "numba"}
+        ``"python"``: this function's loop, the reference simulator.
+        ``"numba"``: the compiled kernel of :mod:`flatinput.codegen` (feedback
+        with ``paper``/``strict``/``exact``, RK4, no noise, a reference given
+        as an expression or a constant, a closed-form flat I/O form); the first
+        call per reference compiles (seconds, then cached on disk), later calls
+        take well under a millisecond.  Same results to about 1e-9.
 
     Returns
     -------
@@ -217,13 +229,27 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         raise ModelError(f"{len(lam)} gains for n = {n}", field="gains")
     reference = as_reference(reference).require(n)
     model = _numeric_model(design, plant_parameters)
-    law = make_controller(controller, model, compensator, dt, lam, u_init, x0, baseline_poles)
     noise_std, rng = _noise(noise)
     step_plant = _rk4_interval if integrator == "rk4" else _scipy_interval
     samples = round(t_final / dt)
     if abs(samples * dt - t_final) > 1e-9 * t_final:
         raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}", field="t_final")
 
+    if engine == "numba":
+        from .codegen import simulate_compiled, supports
+        if not (supports(controller, compensator, noise_std) and integrator == "rk4"
+                and design.io_flat is not None):
+            raise ModelError("engine='numba' needs feedback control, the paper, strict or "
+                             "exact compensator, RK4, no noise and a closed-form flat I/O "
+                             "form", field="engine")
+        settings = _settings(design, reference, x0, t_final, dt, h, controller, compensator,
+                             lam, u_init, model, noise_std, integrator)
+        return simulate_compiled(design, reference, x0, t_final, dt, h, compensator, lam,
+                                 u_init, plant_parameters, stop_at_domain_exit,
+                                 divergence_bound, settle_time, settings)
+    if engine != "python":
+        raise ModelError(f"unknown engine {engine!r} (python or numba)", field="engine")
+    law = make_controller(controller, model, compensator, dt, lam, u_init, x0, baseline_poles)
     rows = samples * substeps + 1
     t = np.arange(rows) * h
     xs = np.empty((rows, n))
@@ -292,16 +318,22 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     result = SimulationResult(t, xs, us, ufs, y, y_ref, y_ref - y, status,
                               None if status == "ok" else status_time,
                               message or "the run completed")
-    result.settings = {"model": design.system.identifier, "reference": str(reference),
-                       "states": [s.name for s in design.system.states],
-                       "x0": x0, "t_final": t_final, "dt": dt, "h": h,
-                       "controller": controller, "compensator": compensator, "gains": lam,
-                       "u_init": u_init, "plant_parameters": model.plant_parameters,
-                       "noise": noise_std, "integrator": integrator}
+    result.settings = _settings(design, reference, x0, t_final, dt, h, controller, compensator,
+                                lam, u_init, model, noise_std, integrator)
     result.metrics = compute_metrics(result, model, sample_inputs, dt,
                                      settle_time if settle_time is not None else t_final / 2,
                                      inside_steps * h, degraded)
     return result
+
+
+def _settings(design, reference, x0, t_final, dt, h, controller, compensator, lam, u_init,
+              model, noise_std, integrator) -> dict:
+    return {"model": design.system.identifier, "reference": str(reference),
+            "states": [s.name for s in design.system.states],
+            "x0": x0, "t_final": t_final, "dt": dt, "h": h,
+            "controller": controller, "compensator": compensator, "gains": lam,
+            "u_init": u_init, "plant_parameters": model.plant_parameters,
+            "noise": noise_std, "integrator": integrator}
 
 
 def _rk4_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):

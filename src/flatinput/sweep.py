@@ -416,6 +416,11 @@ def _run_compiled(d, spec, swept, symbols, dt, h, gains, plant, options, S):
                          t_final / 2 if settle is None else float(settle)])
     raw = module.run(np.ascontiguousarray(values, dtype=float),
                      np.ascontiguousarray(plant, dtype=float), np.asarray(gains, float), settings)
+    return metrics_from_kernel(raw, h)
+
+
+def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
+    """Status and metric columns from the compiled kernel's result rows."""
     from .batch import STATUS_CODES
     with np.errstate(invalid="ignore", divide="ignore"):
         return {"status": np.array([STATUS_CODES[int(c)] for c in raw[:, 0]]),
