@@ -213,3 +213,20 @@ def test_reproduce_writes_everything(tmp_path, capsys):
         assert (tmp_path / f"fig4_tracking_{compensator}.png").stat().st_size > 10_000
         assert (tmp_path / f"fig5_offsets_{compensator}.png").stat().st_size > 10_000
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries
+
+
+def test_six_state_model_runs_on_engine_native_kernels():
+    """The cart with a double pendulum: kernels from SymEngine, compensator by Newton."""
+    import sympy as sp
+    from flatinput.simulation import _numeric_model
+    d = cached_design("cart_double_pendulum")
+    assert d.is_large()
+    model = _numeric_model(d, None)
+    point = [0.1, 0.2, -0.1, 0.05, 0.3, -0.2, 0.4, 0.1, 0.0, 0.0]     # x, then u_0..u_3
+    reference = sp.lambdify([*d.system.states, *d.input_derivative_symbols[:d.m]],
+                            [e.subs(d.system.nominal) for e in d.output_derivatives[:d.n]])
+    np.testing.assert_allclose(model.phi_lower(*point[:6 + d.m]), reference(*point[:6 + d.m]),
+                               rtol=1e-10, atol=1e-12)
+    r = fi.simulate(d, "0.1*sin(0.5*t)", [0] * 6, 1.0, dt=0.05, h=0.005, compensator="exact")
+    assert r.status == "ok" and r.metrics["max_error"] < 0.1
+    _no_nan(r)

@@ -161,6 +161,21 @@ class StrictCompensator(Compensator):
         w = sp.Symbol("_w_")                                           # u[k]
         past = [sp.Symbol(f"_p{i}_") for i in range(1, self.m + 1)]   # u[k-1], ...
         step = sp.Symbol("_dt_")
+        large = design.is_large() and design.engine.name == "symengine"
+        if large and type(self).equation is StrictCompensator.equation:
+            # Too large for SymPy: substitute and differentiate in SymEngine, solve by Newton.
+            self.degree = None
+            e = design.engine
+            phi_n = design.numeric_expressions()["output_derivatives"][-1]
+            differences = {e.convert(k): e.convert(v) for k, v in
+                           _differences([w, *past], self.m, step).items()}
+            substituted = phi_n.xreplace(differences)
+            self.residual_exprs = [substituted, substituted.diff(e.convert(w))]
+            self.residual_args = [*x, w, *past, step]
+            self._coefficients = None
+            self._residual = scalar_function(self.residual_exprs, self.residual_args,
+                                             system.nominal)
+            return
         substituted = self.equation(design, [w, *past], step)
         self._coefficients = None
         if solver == "auto" and is_small(substituted, 5000):

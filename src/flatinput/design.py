@@ -414,6 +414,28 @@ class FlatInputDesign:
         """Phi_0, ..., Phi_n: y_k in states, parameters and u_0, ..., u_m."""
         return tuple(self._sympy(p) for p in self._phi_derivs)
 
+    def numeric_expressions(self) -> dict:
+        """Expressions for numeric kernels, in the engine's own form.
+
+        With SymEngine these are SymEngine objects: the six-state model's
+        derivatives never pass through SymPy (whose conversion, substitution
+        and printing take tens of seconds on them).  Keys:
+        ``output_derivatives``, ``rd_coefficient``, ``rd_gradient`` (over x and
+        u_0), ``det_q``, ``lie_n`` (L_f0^n h), ``alpha``.
+        """
+        e = self.engine
+        u0 = e.convert(self._u[0])
+        variables = [e.convert(v) for v in (*self.system.states, self._u[0])]
+        det = self._det_and_cofactors[0]
+        return {"output_derivatives": list(self._phi_derivs), "rd_coefficient": self._b,
+                "rd_gradient": [e.diff(self._b, v) for v in variables], "det_q": det,
+                "lie_n": self._lie[self.n],
+                "alpha": det if self._alpha_b is None else self._alpha_b, "u_0": u0}
+
+    def is_large(self, budget: int = 40_000) -> bool:
+        """Whether Phi_n is too large for symbolic polynomial manipulation in SymPy."""
+        return len(str(self._phi_derivs[-1])) > budget
+
     @property
     def input_derivative_symbols(self) -> tuple[sp.Symbol, ...]:
         """u_0, ..., u_m."""

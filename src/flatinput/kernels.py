@@ -16,6 +16,7 @@ import sympy as sp
 
 from .design import FlatInputDesign, input_symbol, output_symbol
 from .errors import ModelError
+from .symbolic import is_small
 
 __all__ = ["NumericModel", "scalar_function", "rk4_step"]
 
@@ -31,13 +32,68 @@ def rk4_step(f: Callable, x: list, u: float, h: float) -> list:
     return [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
 
 
+_LARGE = 20_000  # nodes; above this SymPy's code printer takes tens of seconds
+
+
 def scalar_function(exprs, args, constants: Mapping) -> Callable:
-    """``f(*args) -> tuple`` of floats; raises ValueError/ZeroDivisionError off the domain."""
+    """``f(*args) -> sequence`` of floats.
+
+    Small expressions become ``math``-module code (raising ValueError or
+    ZeroDivisionError off the domain).  Large ones (the six-state model's
+    derivatives) are compiled by SymEngine (LLVM where available), which
+    builds in a fraction of a second and returns NaN off the domain; callers
+    check finiteness either way.
+    """
+    if any(not isinstance(e, (sp.Basic, int, float)) for e in exprs):  # SymEngine objects
+        return _symengine_function(exprs, args, constants)
     private = [sp.Symbol(f"_a{i}_") for i in range(len(args))]
     replace = {a: p for a, p in zip(args, private)}
     replace.update({k: sp.Float(v) for k, v in constants.items()})
     exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
+    if not is_small(sp.Tuple(*exprs), _LARGE):
+        compiled = _symengine_function(exprs, private, {})
+        if compiled is not None:
+            return compiled
     return sp.lambdify(private, exprs, modules="math", cse=True)
+
+
+def _symengine_function(exprs, args, constants):
+    """SymEngine Lambdify with private argument names (its CSE temporaries are x0, x1, ...)."""
+    try:
+        import symengine as se
+    except ImportError:
+        return None
+    private = [se.Symbol(f"_a{i}_") for i in range(len(args))]
+    replace = {se.Symbol(str(a)): p for a, p in zip(args, private)}
+    replace.update({se.Symbol(str(k)): se.Float(v) for k, v in constants.items()})
+    values = [se.sympify(e).xreplace(replace) for e in exprs]
+    args = private
+    for backend in ("llvm", "lambda"):
+        try:
+            function = se.Lambdify(args, values, cse=True, backend=backend)
+            break
+        except (RuntimeError, ValueError, TypeError):
+            continue
+    else:
+        return None
+
+    def evaluate(*arguments):
+        return function(np.array(arguments, dtype=float))
+
+    return evaluate
+
+
+def _pieces(design) -> dict:
+    """Expressions for the kernels: SymPy for ordinary models (fast ``math`` code),
+    engine-native for large ones (no SymPy round trip; see FlatInputDesign.numeric_expressions)."""
+    if design.is_large():
+        return design.numeric_expressions()
+    b = design.relative_degree_coefficient
+    variables = [*design.system.states, input_symbol(0)]
+    return {"output_derivatives": design.output_derivatives, "rd_coefficient": b,
+            "rd_gradient": [sp.diff(b, v) for v in variables],
+            "det_q": design.observability_det,
+            "lie_n": design.engine.to_sympy(design._lie[design.n]), "alpha": design.alpha}
 
 
 class NumericModel:
@@ -74,23 +130,22 @@ class NumericModel:
         self.plant_rhs = scalar_function(system.dynamics, [*x, u], plant)
         self.nominal_rhs = scalar_function(system.dynamics, [*x, u], nominal)
         self.plant_output = scalar_function([system.output], x, plant)
-        self.phi = scalar_function(design.output_derivatives, [*x, *us], nominal)
-        b = design.relative_degree_coefficient
+        pieces = _pieces(design)
         xu0 = [*x, us[0]]
-        self.rd_coefficient = scalar_function([b, *[sp.diff(b, v) for v in xu0]], xu0, nominal)
-        self.det_q = scalar_function([design.observability_det], x, nominal)
+        self.rd_coefficient = scalar_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
+                                              xu0, nominal)
+        self.det_q = scalar_function([pieces["det_q"]], x, nominal)
         inequalities = [rel.gts - rel.lts for rel in system.domain]
         self.domain_margins = scalar_function(inequalities, x, plant) if inequalities else None
         ys = [output_symbol(k) for k in range(self.n)]
         flat = design.io_flat
         self.flat_io = scalar_function([flat.q, flat.p_f], ys, nominal) if flat else None
-        self.flat_drift_alpha = scalar_function(
-            [design.engine.to_sympy(design._lie[self.n]), design.alpha], x, nominal)
+        self.flat_drift_alpha = scalar_function([pieces["lie_n"], pieces["alpha"]], x, nominal)
         lower = us[: self.m]
         state_map = design.output_state_map
         self.state_from_outputs = (scalar_function(state_map, [*ys, *lower], nominal)
                                    if state_map is not None else None)
-        self.phi_lower = scalar_function(design.output_derivatives[: self.n], [*x, *lower],
+        self.phi_lower = scalar_function(pieces["output_derivatives"][: self.n], [*x, *lower],
                                          nominal)
 
     def flat_input(self, y, v: float, guess) -> tuple[float, list]:

@@ -271,7 +271,7 @@ def _engine(options: dict, names, design=None) -> str:
     if compiled and isinstance(design, FlatInputDesign):
         # The kernel needs the compensator equation as a polynomial; a huge Phi_n
         # (the six-state model) is solved by Newton on the NumPy path instead.
-        compiled = is_small(design.output_derivatives[-1], 5000)
+        compiled = not design.is_large() and is_small(design.output_derivatives[-1], 5000)
     if engine == "numba" and not (compiled and numba_available()):
         raise ModelError("the numba engine needs numba installed and feedback control with "
                          "the paper, strict or exact compensator and no noise", field="engine")
