@@ -81,10 +81,19 @@ def bench_single(d, repeats):
 
 
 def bench_design(repeats):
+    from flatinput.compensators import make_compensator
+    from flatinput.kernels import NumericModel
+
+    def with_kernels(system):
+        d = fi.design(system)
+        model = NumericModel(d)
+        make_compensator("exact", model, 0.1)
+
     out = {}
     for name in fi.list_models():
         system = fi.load_model(name)
         out[name] = {"design_s": timed(lambda: fi.design(system), repeats)[0],
+                     "design_and_kernels_s": timed(lambda: with_kernels(system), 1)[0],
                      "design_and_json_s": timed(lambda: fi.design(system).to_dict(), 1)[0]}
     return out
 
