@@ -168,3 +168,14 @@ def test_result_files_get_ordinary_permissions(tmp_path):
         assert (out.stat().st_mode & 0o777) == 0o644
     finally:
         os.umask(old)
+
+
+def test_six_state_model_sweeps_on_the_numpy_engine():
+    d = cached_design("cart_double_pendulum")
+    table = sweep(d, "A*sin(0.5*t)", ["0"] * 6, values={"A": [0.05, 0.1]}, t_final=1.0,
+                  dt=0.05, h=0.005, compensator="exact")
+    for a, max_error in zip((0.05, 0.1), table["max_error"]):
+        single = fi.simulate(d, f"{a}*sin(0.5*t)", [0] * 6, 1.0, dt=0.05, h=0.005,
+                             compensator="exact")
+        assert single.status == "ok"
+        assert max_error == pytest.approx(single.metrics["max_error"], rel=1e-9)

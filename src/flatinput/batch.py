@@ -18,6 +18,7 @@ import sympy as sp
 from .compensators import (ExactCompensator, LookaheadCompensator, PaperCompensator,
                            StrictCompensator, make_compensator)
 from .design import FlatInputDesign, input_symbol, output_symbol
+from .kernels import _pieces
 from .metrics import METRIC_NAMES
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 
@@ -28,7 +29,13 @@ STATUS_CODES = ("ok", "left_domain", "singular", "diverged")
 
 
 def array_function(exprs, args, constants) -> Callable:
-    """NumPy function ``f(*arrays) -> list of arrays`` (private argument names)."""
+    """NumPy function ``f(*arrays) -> list of arrays`` (private argument names).
+
+    SymEngine expressions (large models, see FlatInputDesign.numeric_expressions)
+    are compiled by SymEngine and evaluated on the stacked arguments.
+    """
+    if any(not isinstance(e, (sp.Basic, int, float)) for e in exprs):
+        return _symengine_array_function(exprs, args, constants)
     private = [sp.Symbol(f"_a{i}_") for i in range(len(args))]
     replace = {a: p for a, p in zip(args, private)}
     replace.update({k: sp.Float(v) for k, v in constants.items()})
@@ -40,6 +47,21 @@ def array_function(exprs, args, constants) -> Callable:
         with np.errstate(all="ignore"):
             values = function(*arrays)
         return [np.broadcast_to(np.asarray(v, dtype=float), shape) for v in values]
+
+    return evaluate
+
+
+def _symengine_array_function(exprs, args, constants) -> Callable:
+    from .kernels import _symengine_function
+
+    function = _symengine_function(exprs, args, constants).vectorised
+
+    def evaluate(*arrays):
+        shape = np.broadcast(*[np.asarray(a) for a in arrays]).shape if arrays else ()
+        stacked = np.column_stack([np.broadcast_to(np.asarray(a, float), shape).ravel()
+                                   for a in arrays])
+        values = np.asarray(function(stacked), dtype=float).reshape(len(stacked), len(exprs))
+        return [values[:, i].reshape(shape) for i in range(len(exprs))]
 
     return evaluate
 
@@ -56,10 +78,12 @@ class _Kernels:
         self.rhs = array_function(system.dynamics, [*x, u, *parameters], {})
         self.nominal_rhs = array_function(system.dynamics, [*x, u], nominal)
         self.output = array_function([system.output], [*x, *parameters], {})
-        self.phi_lower = array_function(design.output_derivatives[:n], [*x, *us[:m]], nominal)
-        b = design.relative_degree_coefficient
-        self.rd = array_function([b, *[sp.diff(b, v) for v in [*x, us[0]]]], [*x, us[0]], nominal)
-        self.det_q = array_function([design.observability_det], x, nominal)
+        pieces = _pieces(design)     # engine-native expressions for large models
+        self.phi_lower = array_function(pieces["output_derivatives"][:n], [*x, *us[:m]],
+                                        nominal)
+        self.rd = array_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
+                                 [*x, us[0]], nominal)
+        self.det_q = array_function([pieces["det_q"]], x, nominal)
         margins = [rel.gts - rel.lts for rel in system.domain]
         self.domain = array_function(margins, [*x, *parameters], {}) if margins else None
         self.domain_nominal = array_function(margins, x, nominal) if margins else None
