@@ -138,6 +138,14 @@ class FlatInputDesign:
 
     Build it with :func:`design`.  Properties hold SymPy objects in the
     model's names plus ``y_k``, ``u_k`` and ``u_f``.
+
+    Attributes
+    ----------
+    observability_condition_sampled : float
+        Largest condition number of Q over the sampled domain points: how close
+        the design domain comes to losing observability.
+    notes : list of str
+        What the derivation decided on the way (branches, numeric inverses, ...).
     """
 
     def __init__(self, system: System, alpha=None, backend: str = "auto", samples: int = 48,

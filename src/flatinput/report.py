@@ -79,6 +79,7 @@ def design_to_dict(d) -> dict:
         "observability_det": expr_str(d.observability_det),
         "observability_zero_set": {"description": zero_set.description,
                                    "on_domain": zero_set.on_domain},
+        "observability_condition_sampled": d.observability_condition_sampled,
         "alpha": expr_str(d.alpha),
         "alpha_is_default": d.alpha_is_default,
         "flat_input_vector_field": _list(d.flat_input_vector_field),

@@ -85,12 +85,6 @@ class Engine:
     def zero(self):
         return self._lib.Integer(0)
 
-    def is_zero(self, expr) -> bool:
-        return expr == 0
-
-    def depends_on(self, expr, symbol) -> bool:
-        return symbol in expr.free_symbols
-
     def lie(self, expr, vector_field: Sequence, variables: Sequence):
         """Lie derivative L_f expr = d expr/dx . f, skipping zero terms."""
         total = self.zero()
