@@ -86,10 +86,12 @@ def test_sweep_name_checks():
 
 
 def _cli(out, *extra):
+    # The NumPy engine keeps each chunk slow enough (~0.1 s) to be killed mid-sweep;
+    # the numba kernel would finish all 40 chunks within a few milliseconds.
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
             "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
             "--gains", "2,6,4", "--compensator", "exact", "--t-final", "4",
-            "--chunk-size", "6", "--jobs", "1", "--out", str(out), *extra]
+            "--chunk-size", "6", "--jobs", "1", "--engine", "numpy", "--out", str(out), *extra]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])

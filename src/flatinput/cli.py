@@ -163,7 +163,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     try:
         table = sweep(design(system), args.reference, _expressions(args.x0, "x0"),
                       **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
-                      scheduler=args.scheduler, chunk_size=args.chunk_size, **options)
+                      scheduler=args.scheduler, chunk_size=args.chunk_size,
+                      engine=args.engine, **options)
     except KeyboardInterrupt:
         print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
               "(rerun with --resume)", file=sys.stderr)
@@ -273,6 +274,8 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address")
     swp.add_argument("--chunk-size", type=int, default=500,
                      help="scenarios per vectorised chunk (default 500)")
+    swp.add_argument("--engine", choices=("auto", "numba", "numpy", "scalar"), default="auto",
+                     help="simulation engine (default: numba where it applies, else NumPy)")
     swp.set_defaults(run=_cmd_sweep)
 
     from .compare import DEFAULT_CONTROLLERS
