@@ -24,7 +24,7 @@ import numpy as np
 import sympy as sp
 
 from .compensators import Step
-from .controllers import ControlLaw
+from .controllers import ControlLaw, linear_demand
 from .design import input_symbol
 from .errors import DesignError
 from .kernels import scalar_function
@@ -63,7 +63,7 @@ class _PolynomialLaw(ControlLaw):
 
     def demand(self, x, ref) -> float:
         y = self.lower(*x)
-        return ref[self.order] + sum(l * (r - yi) for l, r, yi in zip(self.gains, ref, y))
+        return linear_demand(self.gains, ref, y, self.order)
 
     def solve(self, x, v) -> Step:
         try:

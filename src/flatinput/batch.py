@@ -9,14 +9,13 @@ and metrics; tests hold the two together to 1e-9) but keeps no trajectories.
 
 from __future__ import annotations
 
-import math
 from typing import Callable, Sequence
 
 import numpy as np
 import sympy as sp
 
 from .compensators import (ExactCompensator, LookaheadCompensator, PaperCompensator,
-                           StrictCompensator, make_compensator)
+                           backward_differences, make_compensator)
 from .design import FlatInputDesign, input_symbol, output_symbol
 from .kernels import _pieces
 from .metrics import METRIC_NAMES
@@ -196,7 +195,8 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
         tk = k * substeps * h
         Xa, Ha = X[rows], history[rows]
         R = reference(tk)[rows]
-        lower = _backward(Ha, m, dt)
+        lower = (np.column_stack(backward_differences(list(Ha.T), m, dt)) if m
+                 else np.zeros((len(rows), 0)))
         if controller == "feedback":
             measured = Xa.copy()
             noisy = noise_std[rows] > 0
@@ -266,13 +266,6 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
 def _numeric_model_for(design):
     from .simulation import _numeric_model
     return _numeric_model(design, None)
-
-
-def _backward(history: np.ndarray, count: int, dt: float) -> np.ndarray:
-    out = np.empty((len(history), count))
-    for j in range(count):
-        out[:, j] = sum((-1) ** i * math.comb(j, i) * history[:, i] for i in range(j + 1)) / dt**j
-    return out
 
 
 def _rk4(f, X, U, h, params):

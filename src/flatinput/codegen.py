@@ -26,7 +26,7 @@ import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from .compensators import ExactCompensator, PaperCompensator, StrictCompensator
+from .compensators import ExactCompensator, PaperCompensator
 from .design import input_symbol, output_symbol
 from .metrics import METRIC_NAMES
 
@@ -268,7 +268,6 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     Pa = ", ".join(_names("p", P))
     Va = ", ".join(_names("v", V))
     Ha = ", ".join(f"hist[{i}]" for i in range(m))
-    L = ", ".join(_names("lw", m)) + ("," if m == 1 else "")
     comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
     ind = " " * 16
 
@@ -288,7 +287,6 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
         lower.append(f"            lw_{j} = ({terms}) / dt ** {j}")
     demand = " + ".join(f"gains[{i}] * (r[{i}] - y[{i}])" for i in range(n))
     inside = (f"min(margins({comma(Xa, Pa)})) > 0.0" if k else "True")
-    inside_n = (f"min(margins({comma(', '.join(_names('xn', n)), Pa)})) > 0.0" if k else "True")
     if mode == 0:
         compensate = f"""            a0, at, bb = paper_parts({comma(Xa, 'previous')})
             u = (demand - a0 + bb * previous / dt) / (at + bb / dt)

@@ -13,7 +13,12 @@ from typing import Sequence
 
 from .compensators import Compensator, Step
 
-__all__ = ["ControlLaw", "FlatInputController"]
+__all__ = ["ControlLaw", "FlatInputController", "linear_demand"]
+
+
+def linear_demand(gains, ref, y, order: int) -> float:
+    """v = y*^(order) + sum_i lambda_i (y*_i - y_i): the linear error dynamics' demand."""
+    return ref[order] + sum(l * (r - yi) for l, r, yi in zip(gains, ref, y))
 
 
 class ControlLaw:
@@ -64,7 +69,7 @@ class FlatInputController(ControlLaw):
             y, v = list(ref[:n]), ref[n]
         else:
             y = list(model.phi_lower(*x, *lower))
-            v = ref[n] + sum(l * (r - yi) for l, r, yi in zip(self.gains, ref, y))
+            v = linear_demand(self.gains, ref, y, n)
         u_f, self._xbar_guess = model.flat_input(y, v, self._xbar_guess)
         step = self.comp.step(x, self.history, v)
         if step.ok and model.m:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .compensators import make_compensator
+from .controllers import linear_demand
 from .errors import FlatInputError
 from .kernels import scalar_function
 from .simulation import _numeric_model, gains_from_poles
@@ -81,7 +82,7 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
         history = list(z[:m])
         lower = comp.lower_derivatives(history)
         y = model.phi_lower(*x, *lower)   # controller side: nominal parameters
-        v = ref[n] + sum(l * (r - yi) for l, r, yi in zip(lam, ref, y))
+        v = linear_demand(lam, ref, y, n)
         result = comp.step(x, history, v)
         if not result.ok:
             raise FlatInputError(f"compensator step without solution: {result.message}")
