@@ -31,24 +31,67 @@ def timed(function, repeats):
     return statistics.median(times), value
 
 
-def bench_sweep(d, scenarios, repeats, t_final=20.0):
+def side_by_side(functions: dict, repeats: int) -> dict:
+    """Median seconds of each function, the repeats interleaved so that drift in the
+    machine's speed affects every function alike."""
+    times = {name: [] for name in functions}
+    for _ in range(repeats):
+        for name, function in functions.items():
+            start = time.perf_counter()
+            function()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
+def bench_sweep(d, scenarios, repeats, t_final=20.0, detail=True):
+    """Whole sweep() calls against the hand-written kernels, as ratios.
+
+    ``ratio``: the default sweep (all twelve metrics at every integrator step)
+    against ``baseline_kernel.run`` (status, time and final error only);
+    ``same_outputs``: the sweep asked for the baseline's outputs
+    (``metrics=["final_error"]``) against the same kernel; ``all_metrics``: the
+    default sweep against ``baseline_kernel.run_with_metrics``, which measures
+    what the sweep measures.
+    """
     import baseline_kernel
 
     y0s = np.random.default_rng(0).uniform(-1, 1, scenarios)
     kwargs = dict(random={"y0": (-1, 1)}, samples=scenarios, seed=0, t_final=t_final,
                   gains=[2, 6, 4], compensator="paper", chunk_size=scenarios, progress=False)
+    seed_loop = (0.0, t_final, 0.1, 0.01, 2.0, 6.0, 4.0)
     first = time.perf_counter()
-    sweep(d, "0", ["y0", "0", "pi/2"], **kwargs)             # compiles or loads the cache
+    table = sweep(d, "0", ["y0", "0", "pi/2"], **kwargs)        # compiles or loads the cache
     first = time.perf_counter() - first
-    ours, table = timed(lambda: sweep(d, "0", ["y0", "0", "pi/2"], **kwargs), repeats)
-    baseline_kernel.run(y0s[:10], 0.0, t_final, 0.1, 0.01, 2.0, 6.0, 4.0)   # compile
-    theirs, raw = timed(lambda: baseline_kernel.run(y0s, 0.0, t_final, 0.1, 0.01, 2.0, 6.0,
-                                                    4.0), repeats)
-    agree = float(np.max(np.abs(table["final_error"] - raw[:, 2])[raw[:, 0] == 0]))
-    same_status = bool(np.all((table["status"] == "ok") == (raw[:, 0] == 0)))
-    return {"scenarios": scenarios, "flatinput_s": ours, "handwritten_numba_s": theirs,
-            "ratio": ours / theirs, "first_call_s": first, "final_error_max_diff": agree,
-            "same_success": same_status}
+    raw = baseline_kernel.run(y0s, *seed_loop)
+    functions = {"flatinput": lambda: sweep(d, "0", ["y0", "0", "pi/2"], **kwargs),
+                 "handwritten": lambda: baseline_kernel.run(y0s, *seed_loop)}
+    if detail:
+        full = baseline_kernel.run_with_metrics(y0s, *seed_loop, t_final / 2, 1e6)
+        functions["flatinput_final_error_only"] = lambda: sweep(
+            d, "0", ["y0", "0", "pi/2"], metrics=["final_error"], **kwargs)
+        functions["handwritten_all_metrics"] = lambda: baseline_kernel.run_with_metrics(
+            y0s, *seed_loop, t_final / 2, 1e6)
+        functions["flatinput_final_error_only"]()
+    seconds = side_by_side(functions, repeats)
+    ok = raw[:, 0] == 0
+    out = {"scenarios": scenarios, "flatinput_s": seconds["flatinput"],
+           "handwritten_numba_s": seconds["handwritten"],
+           "ratio": seconds["flatinput"] / seconds["handwritten"], "first_call_s": first,
+           "final_error_max_diff": float(np.max(np.abs(table["final_error"] - raw[:, 2])[ok])),
+           "same_success": bool(np.all((table["status"] == "ok") == ok))}
+    if detail:
+        both = ok & (full[:, 0] == 0)
+        worst = max(float(np.max(np.abs(full[both, 2 + i] - table[name][both])
+                                 / np.maximum(np.abs(table[name][both]), 1e-12)))
+                    for i, name in enumerate(baseline_kernel.METRICS))
+        out["same_outputs"] = {
+            "flatinput_s": seconds["flatinput_final_error_only"],
+            "ratio": seconds["flatinput_final_error_only"] / seconds["handwritten"]}
+        out["all_metrics"] = {
+            "handwritten_numba_s": seconds["handwritten_all_metrics"],
+            "ratio": seconds["flatinput"] / seconds["handwritten_all_metrics"],
+            "ok_runs_compared": int(both.sum()), "metrics_max_rel_diff_on_ok_runs": worst}
+    return out
 
 
 def bench_single(d, repeats):
@@ -105,7 +148,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    repeats = 1 if args.quick else 3
+    repeats = 1 if args.quick else 7
     d = fi.design(fi.load_model("pendulum"))
     results = {"sweep_10000": bench_sweep(d, 1000 if args.quick else 10_000, repeats)}
     print("sweep:", json.dumps(results["sweep_10000"]))
@@ -115,8 +158,8 @@ def main(argv=None):
     print("design:", json.dumps(results["design"]))
     counts = [500, 1000, 2000] if args.quick else [1000, 2500, 5000, 10000]
     finals = [5.0, 10.0] if args.quick else [5.0, 10.0, 20.0, 40.0]
-    by_count = [bench_sweep(d, c, 1)["flatinput_s"] for c in counts]
-    by_time = [bench_sweep(d, 2000, 1, t_final=t)["flatinput_s"] for t in finals]
+    by_count = [bench_sweep(d, c, 3, detail=False)["flatinput_s"] for c in counts]
+    by_time = [bench_sweep(d, 2000, 3, t_final=t, detail=False)["flatinput_s"] for t in finals]
     results["scaling"] = {"scenarios": counts, "seconds_by_scenarios": by_count,
                           "t_final": finals, "seconds_by_t_final": by_time}
     print("scaling:", json.dumps(results["scaling"]))

@@ -124,3 +124,48 @@ def test_compiled_single_run_refuses_what_it_does_not_cover():
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, compensator="lookahead", engine="numba")
     with pytest.raises(fi.ModelError, match="unknown engine"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, engine="gpu")
+
+
+@pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
+def test_det_q_sign_check_kept_where_det_q_may_vanish():
+    """The ball and beam's det Q changes sign on the domain: the kernel keeps the check,
+    and its exits (det Q sign changes, see the simulate message) match the NumPy engine."""
+    d = cached_design("ballbeam")
+    options = dict(values={"A": [0.5, 1.0, 2.0], "w": [1.0, 2.0]}, t_final=5.0,
+                   compensator="exact")
+    compiled = sweep(d, "A*sin(w*t)", ["0", "A*w", "0", "0"], engine="numba", **options)
+    _assert_tables_equal(compiled, sweep(d, "A*sin(w*t)", ["0", "A*w", "0", "0"],
+                                         engine="numpy", **options))
+    assert list(compiled["status"]).count("left_domain") >= 2
+    single = fi.simulate(d, "1.0*sin(2.0*t)", [0, 2.0, 0, 0], 5.0, compensator="exact")
+    assert "det Q changed sign" in single.message
+    reference = parse_expression("A*sin(w*t)", {"t": sp.Symbol("t"), "A": sp.Symbol("A"),
+                                                "w": sp.Symbol("w")})
+    sources = {}
+    for name in ("ballbeam", "pendulum"):
+        design = cached_design(name)
+        compensator = make_compensator("exact", _numeric_model(design, None), 0.1)
+        x0 = [sp.Integer(0)] * design.n
+        sources[name] = codegen.kernel_source(design, compensator, reference, x0, ["A", "w"])
+    assert "_sign(pending_dq) == sign" in sources["ballbeam"]
+    assert "_sign(pending_dq) == sign" not in sources["pendulum"]   # proved nonzero there
+
+
+@pytest.mark.parametrize("engine", ["numba", "numpy"])
+def test_metric_selection(engine):
+    """Fewer metric columns: the same values, the others absent; unknown names refused."""
+    if engine == "numba" and not codegen.numba_available():
+        pytest.skip("numba not installed")
+    d = cached_design("pendulum")
+    reference, x0, values = FAMILIES[0]
+    options = dict(values=values, t_final=10.0, gains=[2, 6, 4], compensator="exact",
+                   engine=engine)
+    full = sweep(d, reference, x0, **options)
+    chosen = ["min_abs_det_q", "final_error"]
+    lean = sweep(d, reference, x0, metrics=chosen, **options)
+    assert list(lean) == ["scenario", "c", "y0", "status", "status_time", "final_error",
+                          "min_abs_det_q"]
+    _assert_tables_equal(lean, {k: full[k] for k in lean}, rtol=0)
+    assert len(set(lean["status"])) > 1          # successes and failures alike
+    with pytest.raises(fi.ModelError, match="metrics.*unknown metric.*'rms'"):
+        sweep(d, reference, x0, metrics=["rms"], **options)

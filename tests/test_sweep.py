@@ -161,6 +161,20 @@ def test_cli_sweep_and_read_table(tmp_path, capsys):
     assert np.all((table["w"] >= 0.3) & (table["w"] <= 1.5))
 
 
+def test_cli_sweep_metrics_option(tmp_path, capsys):
+    from flatinput.cli import main
+    out = tmp_path / "s.csv"
+    args = ["sweep", "pendulum", "--reference", "0", "--x0", "y0,0,pi/2", "--values",
+            "y0=0.1,-0.2", "--t-final", "2", "--out", str(out)]
+    assert main([*args, "--metrics", "final_error,max_abs_u"]) == 0
+    assert list(read_table(out)) == ["scenario", "y0", "status", "status_time", "final_error",
+                                      "max_abs_u"]
+    capsys.readouterr()
+    assert main([*args, "--metrics", "final_error,overshoot"]) == 2
+    error = capsys.readouterr().err
+    assert "metrics" in error and "'overshoot'" in error and "Traceback" not in error
+
+
 def test_result_files_get_ordinary_permissions(tmp_path):
     old = os.umask(0o022)
     try:

@@ -164,7 +164,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         table = sweep(design(system), args.reference, _expressions(args.x0, "x0"),
                       **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
                       scheduler=args.scheduler, chunk_size=args.chunk_size,
-                      engine=args.engine, **options)
+                      engine=args.engine, metrics=(None if args.metrics is None else
+                                                   _expressions(args.metrics, "metrics")),
+                      **options)
     except KeyboardInterrupt:
         print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
               "(rerun with --resume)", file=sys.stderr)
@@ -276,6 +278,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="scenarios per vectorised chunk (default 500)")
     swp.add_argument("--engine", choices=("auto", "numba", "numpy", "scalar"), default="auto",
                      help="simulation engine (default: numba where it applies, else NumPy)")
+    swp.add_argument("--metrics", metavar="NAME,...",
+                     help="metric columns to measure (default: all); fewer make the compiled "
+                          "kernel faster")
     swp.set_defaults(run=_cmd_sweep)
 
     from .compare import DEFAULT_CONTROLLERS

@@ -90,11 +90,15 @@ def _symbols(prefix: str, symbols) -> dict:
     return {s: sp.Symbol(f"{prefix}_{i}") for i, s in enumerate(symbols)}
 
 
-def kernel_source(design, compensator, reference, x0, swept: list[str]) -> str:
+def kernel_source(design, compensator, reference, x0, swept: list[str],
+                  metrics=METRIC_NAMES) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
     Every model function takes and returns scalars (tuples), so that numba keeps
-    the state in registers; the loop is unrolled over the n states.
+    the state in registers; the loop is unrolled over the n states.  Only the
+    per-step work that ``metrics`` need is generated (the others are left
+    NaN), and the det Q sign check is left out where the design proved
+    det Q != 0 on the domain, since the domain check then implies it.
     """
     system = design.system
     n, m = design.n, design.m
@@ -148,13 +152,19 @@ def kernel_source(design, compensator, reference, x0, swept: list[str]) -> str:
     parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
                            {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     parts.append(_HELPERS)
-    for record in (False, True):
-        parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept), record))
+    check_sign = design.observability_zero_set.on_domain != "nonzero"
+    parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept),
+                       frozenset(metrics), check_sign))
+    parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept),
+                       frozenset(METRIC_NAMES), check_sign, record=True))
     return "\n\n\n".join(parts) + "\n"
 
 
-def compiled_sweep_kernel(design, compensator, reference, x0, swept):
+def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES):
     """Import (generating and compiling if needed) the kernel module.
+
+    ``metrics`` (names of :data:`~flatinput.metrics.METRIC_NAMES`) are those
+    that ``run`` must measure; ``run_record`` always measures all.
 
     Returns
     -------
@@ -162,7 +172,7 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept):
         The module, whose ``run(values, plant, gains, settings)`` simulates all
         scenarios, and the seconds spent importing/compiling on this call.
     """
-    source = kernel_source(design, compensator, reference, x0, swept)
+    source = kernel_source(design, compensator, reference, x0, swept, metrics)
     use_numba = numba_available()
     header = ("import numba\n_jit = numba.njit(cache=True, fastmath=False)\n"
               "_pjit = numba.njit(cache=True, parallel=True)\n" if use_numba else
@@ -249,15 +259,19 @@ def _sign(value):
 '''
 
 
+_ERROR_METRICS = frozenset({"max_error", "rms_error", "max_error_settled", "rms_error_settled"})
+
+
 def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
-          record: bool = False) -> str:
+          metrics: frozenset, check_sign: bool, record: bool = False) -> str:
     """The sampled-data loop over scenarios, unrolled over the n states.
 
     With ``record`` the function is ``run_record`` for one scenario, which also
     writes the trajectories (x, u, y, y*, u_f at every integrator step) into
     arrays given by the caller.
 
-    Row layout of the result: 0 status code, 1 max_error, 2 sum sq, 3 max settled,
+    Per-step accumulators that no name in ``metrics`` needs are not generated;
+    their result entries stay NaN.  Row layout of the result: 0 status code, 1 max_error, 2 sum sq, 3 max settled,
     4 sum sq settled, 5 max |u|, 6 max |du/dt|, 7 min singular distance,
     8 min |det Q|, 9 inside rows, 10 degraded, 11 duration, 12 final error,
     13 status time, 14 count, 15 count settled (same semantics as batch.py).
@@ -315,12 +329,22 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     shift = (f"            for i in range({m - 1}, 0, -1):\n                hist[i] = hist[i - 1]\n"
              if m > 1 else "")
     history = f"{shift}            hist[0] = u\n" if m else ""
-    def account(indent: str, u: str, t: str, dq: str) -> str:
-        """Row metrics on local accumulators (as batch._Accumulator.row); leaves e."""
+    track_error = bool(metrics & _ERROR_METRICS)
+    track_u = "max_abs_u" in metrics
+    track_distance = "min_singular_distance" in metrics
+    track_det = "min_abs_det_q" in metrics
+    need_det = track_det or check_sign
+
+    def account(indent: str, u: str, t: str, dq: str, final: bool = False) -> str:
+        """Row metrics on local accumulators (as batch._Accumulator.row); the final
+        row always leaves e, the final error."""
         grad = " + ".join(f"g_{i} * g_{i}" for i in range(1, n + 2))
         g = ", ".join(f"g_{i}" for i in range(n + 2))
-        lines = f"""e = abs(reference_value({comma(t, Va)}) - output({comma(Xa, Pa)}))
-if e > max_e:
+        blocks = []
+        if track_error or final:
+            blocks.append(f"e = abs(reference_value({comma(t, Va)}) - output({comma(Xa, Pa)}))")
+        if track_error:
+            blocks.append(f"""if e > max_e:
     max_e = e
 sum_e += e * e
 count_e += 1.0
@@ -328,10 +352,11 @@ if {t} >= settle - 1e-12:
     if e > max_s:
         max_s = e
     sum_s += e * e
-    count_s += 1.0
-if abs({u}) > max_u:
-    max_u = abs({u})
-{g} = rd({comma(Xa, u)})
+    count_s += 1.0""")
+        if track_u:
+            blocks.append(f"if abs({u}) > max_u:\n    max_u = abs({u})")
+        if track_distance:
+            blocks.append(f"""{g} = rd({comma(Xa, u)})
 norm = math.sqrt({grad})
 if not np.isfinite(g_0):
     distance = 0.0
@@ -340,14 +365,25 @@ elif norm == 0.0:
 else:
     distance = abs(g_0) / norm
 if distance < min_d:
-    min_d = distance
-adq = abs({dq})
+    min_d = distance""")
+        if track_det:
+            blocks.append(f"""adq = abs({dq})
 if not np.isfinite(adq):
     adq = 0.0
 if adq < min_q:
-    min_q = adq"""
-        return "\n".join(indent + line for line in lines.splitlines())
+    min_q = adq""")
+        lines = "\n".join(blocks).splitlines() or ["pass"]
+        return "\n".join(indent + line for line in lines)
 
+    def kept(flag: bool, value: str) -> str:
+        return value if flag else "np.nan"
+
+    det_now = f"det_q({Xa})" if need_det else "1.0"
+    sign_ok = " and _sign(pending_dq) == sign" if check_sign else ""
+    # Without the sign check, det Q of a row is needed only for its metric: evaluated
+    # before the k1 stage, which shares its arguments (LLVM may then pair sin and cos).
+    row_det = f"pending_dq = det_q({Xa})\n" if track_det and not check_sign else ""
+    after_step = f"{ind}pending_dq = {det_now}\n" if check_sign else ""
     xs_row = "; ".join(f"xs[row, {i}] = x_{i}" for i in range(n))
     if record:
         head = "def run_record(values, plant, gains, settings, xs, us, ys, yr, ufs):"
@@ -404,14 +440,14 @@ if adq < min_q:
         coeff = np.empty({degree + 1})
         roots = np.empty({max(degree, 1)})
         held = u_init
-        dq = det_q({Xa})
+        dq = {det_now}
         sign = _sign(dq)
         exited = False
         active = True
         pending_u = u_init
         pending_t = 0.0
         pending_dq = dq
-{rec0}        if not ({inside} and _sign(dq) == sign) or sign == 0.0:
+{rec0}        if not ({inside}) or sign == 0.0:
             res[0] = 1
             res[13] = 0.0
             exited = True
@@ -440,7 +476,7 @@ if adq < min_q:
 {history}{rec_u}            pending_u = held
             for j in range(substeps):
                 t_next = (k * substeps + j + 1) * h
-{chr(10).join(rk4)}
+{ind + row_det if row_det else ""}{chr(10).join(rk4)}
                 if not ({finite}):
                     res[0] = 3
                     res[13] = t_next
@@ -451,8 +487,7 @@ if adq < min_q:
                 {X} = {XN}
 {rec_x}                pending_t = t_next
                 pending_u = u
-                pending_dq = det_q({Xa})
-                here = {inside} and _sign(pending_dq) == sign
+{after_step}                here = {inside}{sign_ok}
                 inside_rows += here
                 if not here and not exited:
                     res[0] = 1
@@ -465,21 +500,21 @@ if adq < min_q:
                 break
             held = u
             k += 1
-{account(" " * 8, "pending_u", "pending_t", "pending_dq")}
-        res[1] = max_e
-        res[2] = sum_e
-        res[3] = max_s
-        res[4] = sum_s
-        res[5] = max_u
+{"        " + row_det if row_det else ""}{account(" " * 8, "pending_u", "pending_t", "pending_dq", final=True)}
+        res[1] = {kept(track_error, "max_e")}
+        res[2] = {kept(track_error, "sum_e")}
+        res[3] = {kept(track_error, "max_s")}
+        res[4] = {kept(track_error, "sum_s")}
+        res[5] = {kept(track_u, "max_u")}
         res[6] = max_du
-        res[7] = min_d
-        res[8] = min_q
+        res[7] = {kept(track_distance, "min_d")}
+        res[8] = {kept(track_det, "min_q")}
         res[9] = inside_rows
         res[10] = degraded_steps
         res[11] = pending_t
         res[12] = e
-        res[14] = count_e
-        res[15] = count_s
+        res[14] = {kept(track_error, "count_e")}
+        res[15] = {kept(track_error, "count_s")}
 {rec_end}
     return out
 """

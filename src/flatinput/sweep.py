@@ -51,11 +51,12 @@ class SweepSpec:
     x0: tuple
     names: tuple
     options: tuple      # simulate options as sorted (key, value) pairs
+    metrics: tuple = METRIC_NAMES   # the metric columns, in METRIC_NAMES order
 
     def fingerprint(self) -> str:
         text = json.dumps([self.system.source, repr(self.system.dynamics), str(self.alpha),
                            self.reference, list(self.x0), list(self.names),
-                           [list(map(str, kv)) for kv in self.options]])
+                           [list(map(str, kv)) for kv in self.options], list(self.metrics)])
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -120,7 +121,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
           samples: int | None = None, seed: int | None = None, out: str | Path | None = None,
           resume: bool = False, jobs: int = 1, chunk_size: int = 500,
           scheduler: str | None = None, progress: bool | None = None, alpha=None,
-          **simulate_options) -> dict:
+          metrics: Sequence[str] | None = None, **simulate_options) -> dict:
     """Evaluate one closed loop over many scenarios.
 
     Parameters
@@ -146,6 +147,11 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         ``distributed.Client``.
     progress : bool, optional
         Progress bar on stderr (default: when stderr is a terminal).
+    metrics : sequence of str, optional
+        The metric columns to measure, names of
+        :data:`~flatinput.metrics.METRIC_NAMES` (default: all).  The compiled
+        kernel then skips the per-step work of the others, which pays when
+        only, say, ``final_error`` matters in a large Monte Carlo run.
     **simulate_options
         ``t_final``, ``dt``, ``h``, ``controller``, ``compensator``, ``gains``,
         ``poles``, ``u_init``, ``stop_at_domain_exit``, ``divergence_bound``,
@@ -159,13 +165,15 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     -------
     dict
         Column name -> numpy array, one entry per scenario, sorted by
-        ``scenario``: the swept names, ``status``, ``status_time`` and the metrics.
+        ``scenario``: the swept names, ``status``, ``status_time`` and the
+        requested metrics.
 
     Raises
     ------
     ModelError
         If a swept name is not used anywhere, an expression uses an unswept
-        name, or the partial file belongs to another sweep.
+        name, a metric name is unknown, or the partial file belongs to
+        another sweep.
     """
     from .design import FlatInputDesign
 
@@ -182,12 +190,13 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         jobs = 1   # the kernel runs its scenarios on all cores itself (numba prange)
     spec = SweepSpec(system, None if alpha is None else str(alpha), str(reference),
                      tuple(str(v) for v in x0), tuple(names),
-                     tuple(sorted((k, _freeze(v)) for k, v in options.items())))
-    columns = ["scenario", *names, *COLUMNS_AFTER_NAMES]
+                     tuple(sorted((k, _freeze(v)) for k, v in options.items())),
+                     _metric_names(metrics))
+    columns = ["scenario", *names, "status", "status_time", *spec.metrics]
     partial = Path(str(out) + ".partial") if out is not None else None
     finished = [_open_partial(partial, spec, columns, resume)] if partial is not None else []
     done = set(finished[0]["scenario"].tolist()) if finished and finished[0] else set()
-    todo = [i for i in range(len(table)) if i not in done]
+    todo = np.setdiff1d(np.arange(len(table)), np.fromiter(done, int, len(done)))
     chunks = _chunks(todo, table, names, chunk_size)
     show = sys.stderr.isatty() if progress is None else progress
     bar = _Progress(len(table), len(done), enabled=show)
@@ -249,6 +258,18 @@ def _check_names(system: System, reference, x0, names) -> None:
         raise ModelError(f"x0 has {len(x0)} entries for {system.n} states", field="x0")
 
 
+def _metric_names(metrics) -> tuple:
+    """Requested metric names, checked, in METRIC_NAMES order."""
+    if metrics is None:
+        return METRIC_NAMES
+    wanted = [metrics] if isinstance(metrics, str) else list(metrics)
+    unknown = [m for m in wanted if m not in METRIC_NAMES]
+    if unknown:
+        raise ModelError(f"unknown metric(s) {', '.join(map(repr, unknown))}; choose from "
+                         f"{', '.join(METRIC_NAMES)}", field="metrics")
+    return tuple(m for m in METRIC_NAMES if m in wanted)
+
+
 def _engine(options: dict, names, design=None) -> str:
     """Resolve ``engine="auto"``: numba where it applies, else NumPy; baselines run scalar."""
     from .baselines import BASELINES
@@ -283,11 +304,8 @@ def _engine(options: dict, names, design=None) -> str:
 def _chunks(todo, table, names, size):
     """Chunks of scenario indices; scenarios with different dt never share one."""
     if "dt" in names:
-        column = table[:, names.index("dt")]
-        groups = {}
-        for i in todo:
-            groups.setdefault(column[i], []).append(i)
-        lists = list(groups.values())
+        column = table[todo, names.index("dt")]
+        lists = [todo[column == value] for value in dict.fromkeys(column.tolist())]
     else:
         lists = [todo]
     chunks = []
@@ -387,7 +405,7 @@ def run_chunk(spec: SweepSpec, indices, values) -> dict:
     chunk.update({name: values[:, k].astype(float) for k, name in enumerate(spec.names)})
     chunk["status"] = np.asarray(result["status"], dtype=object)
     chunk.update({name: np.asarray(result[name], dtype=float)
-                  for name in ("status_time", *METRIC_NAMES)})
+                  for name in ("status_time", *spec.metrics)})
     return chunk
 
 
@@ -404,7 +422,8 @@ def _run_compiled(d, spec, swept, symbols, dt, h, gains, plant, options, S):
         reference = parse_expression(spec.reference, {"t": t, **symbols})
         x0 = [parse_expression(e, symbols) for e in spec.x0]
         compensator = make_compensator(name, _numeric_model(d, None), dt)
-        _KERNELS[key] = compiled_sweep_kernel(d, compensator, reference, x0, list(symbols))[0]
+        _KERNELS[key] = compiled_sweep_kernel(d, compensator, reference, x0, list(symbols),
+                                              spec.metrics)[0]
     module = _KERNELS[key]
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
     plant = plant if plant is not None else np.zeros((S, 0))
@@ -423,7 +442,7 @@ def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
     """Status and metric columns from the compiled kernel's result rows."""
     from .batch import STATUS_CODES
     with np.errstate(invalid="ignore", divide="ignore"):
-        return {"status": np.array([STATUS_CODES[int(c)] for c in raw[:, 0]]),
+        return {"status": np.array(STATUS_CODES, dtype=object)[raw[:, 0].astype(int)],
                 "status_time": raw[:, 13], "final_error": raw[:, 12], "max_error": raw[:, 1],
                 "rms_error": np.sqrt(raw[:, 2] / raw[:, 14]),
                 "max_error_settled": np.where(raw[:, 15] > 0, raw[:, 3], np.nan),
