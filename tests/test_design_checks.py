@@ -145,6 +145,21 @@ def test_builtin_design_and_json(name, capsys):
         else:  # parsing megabytes back is slow; the identifiers tell the same
             names = set(re.findall(r"[A-Za-z_]\w*", text)) - functions
         assert names <= allowed
+    # The printed det Q and Phi_n are the design's: equal values at a sampled point
+    # (large ones are printed from the engine's form, not from the SymPy one).
+    import symengine
+    d = cached_design(name)
+    rng = np.random.default_rng(1)
+    point = {**{s.name: float(v) for s, v in zip(system.states, d._samples[0])},
+             **{p.name: v for p, v in system.parameters.items()},
+             **{f"u_{k}": float(rng.uniform(-1, 1)) for k in range(n + 1)}}
+    for text, expr in [(data["observability_det"], d.numeric_expressions()["det_q"]),
+                       (data["output_derivatives"][-1],
+                        d.numeric_expressions()["output_derivatives"][-1])]:
+        values = [complex(symengine.sympify(e).subs({symengine.Symbol(k): v
+                                                       for k, v in point.items()}))
+                  for e in (text, expr)]
+        assert values[0] == pytest.approx(values[1], rel=1e-10)
     print(f"design {name}: {elapsed:.2f} s")  # timing for the closing note, not asserted
 
 

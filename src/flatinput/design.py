@@ -22,6 +22,8 @@ from .numeric import compile_numeric, domain_box, sample_domain
 from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
 from .system import System
 
+_LARGE = 3000   # nodes; a design keeps the engine's form of larger expressions for printing
+
 __all__ = ["design", "FlatInputDesign", "FlatIO", "OriginalIO", "FlatInputSystem",
            "ZeroSet", "output_symbol", "input_symbol", "U_F"]
 
@@ -154,6 +156,7 @@ class FlatInputDesign:
         self.engine = Engine(backend)
         self.n = n = system.n
         self.notes: list[str] = []
+        self.engine_forms: dict = {}   # id(large SymPy expr) -> (it, the engine's form)
         states, e = system.states, self.engine
         self._constants = system.nominal
         self._u = [input_symbol(j) for j in range(n + 1)]
@@ -258,7 +261,31 @@ class FlatInputDesign:
 
     # -- sections 1-2: observability and the flat input ---------------------
     def _sympy(self, expr) -> sp.Expr:
-        return tidy(self.engine.to_sympy(expr))
+        out = tidy(self.engine.to_sympy(expr))
+        if out is not expr and not is_small(out, _LARGE):
+            # Reports print large expressions from the engine's form: converting
+            # the SymPy one back to SymEngine for printing takes seconds.
+            self.engine_forms[id(out)] = (out, expr)
+        return out
+
+    def _symbols_of(self, expr: sp.Expr) -> set:
+        """``expr.free_symbols``; for a large expression from the engine's form, since
+        SymPy walks the whole tree on every call."""
+        form = self.engine_forms.get(id(expr))
+        if form is None or form[0] is not expr:
+            return expr.free_symbols
+        names = {str(s) for s in form[1].free_symbols}
+        known = {*self.system.states, *self.system.parameters, *self._u, *self._constants}
+        return {s for s in known if s.name in names}
+
+    def _short(self, expr: sp.Expr) -> str:
+        """The expression's string, or a size note for a large one."""
+        if is_small(expr, 300):
+            return str(expr)
+        form = self.engine_forms.get(id(expr))
+        if form is not None and form[0] is expr:
+            return f"<expression of {len(str(form[1]))} characters>"
+        return f"<expression of {sum(1 for _ in sp.preorder_traversal(expr))} nodes>"
 
     @cached_property
     def observability_map(self) -> tuple[sp.Expr, ...]:
@@ -534,11 +561,12 @@ class FlatInputDesign:
         values = values[np.isfinite(values)]
         min_abs = float(np.min(np.abs(values))) if len(values) else float("nan")
         constant, factors = _factors(expr)
-        factors = tuple(f for f in factors if f.free_symbols & set(variables))
+        symbols = {f: self._symbols_of(f) for f in factors}
+        factors = tuple(f for f in factors if symbols[f] & set(variables))
         if not factors:
-            return ZeroSet(expr, (), f"{label} = {_short(expr)} is a nonzero constant",
+            return ZeroSet(expr, (), f"{label} = {self._short(expr)} is a nonzero constant",
                            "nonzero", min_abs)
-        zeros = [self._describe_zeros(f) for f in factors]
+        zeros = [self._describe_zeros(f, symbols[f]) for f in factors]
         decided = [z for z in zeros if z[1] is not None]
         if any(z[1] == "vanishes" for z in decided) or (np.any(values > 0) and np.any(values < 0)):
             on_domain = "vanishes"
@@ -554,10 +582,10 @@ class FlatInputDesign:
         return ZeroSet(expr, factors, f"{label} = 0 where {where}; {domain_text}",
                        on_domain, min_abs)
 
-    def _describe_zeros(self, factor: sp.Expr) -> tuple[str, str | None]:
+    def _describe_zeros(self, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
         """Describe factor = 0 and decide, for one-variable factors, if it meets the domain."""
-        variables = sorted(factor.free_symbols - set(self._constants), key=str)
-        text = f"{_short(factor)} = 0"
+        variables = sorted(symbols - set(self._constants), key=str)
+        text = f"{self._short(factor)} = 0"
         if len(variables) != 1 or variables[0] not in self.system.states:
             return text, None
         var = variables[0]
@@ -619,13 +647,6 @@ def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
         bases = [a.base if isinstance(a, sp.Pow) and a.exp.is_positive else a for a in expr.args]
         return 1, list(dict.fromkeys(b for b in bases if not b.is_number))
     return 1, [expr]
-
-
-def _short(expr: sp.Expr) -> str:
-    """The expression's string, or a size note for a huge one."""
-    if is_small(expr, 300):
-        return str(expr)
-    return f"<expression of {sum(1 for _ in sp.preorder_traversal(expr))} nodes>"
 
 
 def _interval_of(var: sp.Symbol, system: System, constants: dict) -> sp.Set:

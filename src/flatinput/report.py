@@ -9,7 +9,8 @@ seed paper's derivation.
 from __future__ import annotations
 
 import json
-from functools import lru_cache
+from contextvars import ContextVar
+from functools import lru_cache, wraps
 
 import sympy as sp
 
@@ -25,15 +26,40 @@ _PRINT_BUDGET = 3000  # nodes; larger expressions are printed without sorting te
 _LATEX_BUDGET = 1500  # nodes; larger expressions are not typeset
 
 
-@lru_cache(maxsize=256)
+#: Inside a report of a design: its ``engine_forms`` (id -> (SymPy expr, engine form)).
+_ENGINE_FORMS: ContextVar[dict] = ContextVar("engine_forms", default={})
+
+
+def _reporting(function):
+    """Run a ``design_to_*`` function with the design's engine forms at hand."""
+    @wraps(function)
+    def wrapper(d, *args, **kwargs):
+        token = _ENGINE_FORMS.set(d.engine_forms)
+        try:
+            return function(d, *args, **kwargs)
+        finally:
+            _ENGINE_FORMS.reset(token)
+    return wrapper
+
+
 def expr_str(expr) -> str:
     """A SymPy-parseable string of ``expr``.
 
     Small expressions use :func:`sympy.sstr`.  Huge ones (the six-state model's
     high derivatives run to megabytes) are printed by SymEngine, fifty times
-    faster and equally parseable by :func:`sympy.sympify`.  Cached, since
-    alpha = det Q and the same rows appear in several sections.
+    faster and equally parseable by :func:`sympy.sympify`; inside a report,
+    straight from the form the design computed them in.
     """
+    form = _ENGINE_FORMS.get().get(id(expr))
+    if form is not None and form[0] is expr:
+        return str(form[1])
+    return _sympy_str(expr)
+
+
+@lru_cache(maxsize=256)
+def _sympy_str(expr) -> str:
+    """expr_str without engine forms; cached, since alpha = det Q and the same rows
+    appear in several sections."""
     if is_small(expr, _PRINT_BUDGET):
         return sp.sstr(expr)
     try:
@@ -47,6 +73,7 @@ def _list(exprs) -> list[str] | None:
     return None if exprs is None else [expr_str(e) for e in exprs]
 
 
+@_reporting
 def design_to_dict(d) -> dict:
     """The stable JSON-ready description of a design.
 
@@ -165,6 +192,7 @@ def _plain(value) -> str:
     return expr_str(value)
 
 
+@_reporting
 def design_to_text(d) -> str:
     """Plain-text derivation, one ``label = expression`` per line."""
     lines = [f"Flat-input design: {d.system.name} (n = {d.n}, r = {d.relative_degree}, "
@@ -197,8 +225,7 @@ def _latex_value(value) -> str:
         return rf"\text{{{_escape(value)}}}"
     if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
                     _LATEX_BUDGET):
-        size = len(expr_str(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value)))
-        return rf"\text{{(an expression of {size} characters; see the JSON output)}}"
+        return r"\text{(a large expression; see the JSON output)}"
     if isinstance(value, sp.Eq):
         return f"{sp.latex(value.lhs)} = {sp.latex(value.rhs)}"
     return sp.latex(value)
@@ -211,6 +238,7 @@ def _escape(text: str) -> str:
     return text
 
 
+@_reporting
 def design_to_latex(d, notebook: bool = False) -> str:
     """LaTeX fragment of the derivation (``align*`` blocks under ``\\subsection*``).
 
@@ -233,6 +261,7 @@ def design_to_latex(d, notebook: bool = False) -> str:
     return "\n".join(out) + "\n"
 
 
+@_reporting
 def design_to_markdown(d) -> str:
     """Markdown with LaTeX math (``$$ ... $$``), for notebooks and issue trackers."""
     out = [f"# Flat-input design: {d.system.name}", "",
@@ -283,6 +312,7 @@ def _html_escape(text: str) -> str:
     return html.escape(text)
 
 
+@_reporting
 def design_to_html(d, run=None) -> str:
     """A self-contained page: the derivation (MathML, no network needed) and a default run.
 
