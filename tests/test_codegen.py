@@ -29,7 +29,7 @@ def _assert_tables_equal(a, b, rtol=1e-9):
 
 
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
-@pytest.mark.parametrize("compensator", ["paper", "strict", "exact"])
+@pytest.mark.parametrize("compensator", ["paper", "strict", "exact", "implicit"])
 @pytest.mark.parametrize("family", range(len(FAMILIES)))
 def test_numba_equals_numpy_on_public_grid(compensator, family):
     reference, x0, values = FAMILIES[family]

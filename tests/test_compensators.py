@@ -141,3 +141,90 @@ def test_paper_rule_needs_m_equal_one():
     with pytest.raises(fi.DesignError, match="unknown compensator"):
         make_compensator("magic", NumericModel(d), 0.1)
     assert isinstance(make_compensator("exact", NumericModel(d), 0.1), ExactCompensator)
+
+
+def test_implicit_equation_moves_the_feedback_after_the_sample(pendulum):
+    """Pendulum: Phi_3(x, w, (w - p)/dt) + lambda_2 (Phi_2(x, w) - Phi_2(x, p)), a quadratic."""
+    x1, x2, x3 = pendulum.system.states
+    w, p, dt = sp.symbols("_w_ _p1_ _dt_")
+    comp = make_compensator("implicit", NumericModel(pendulum), 0.1, [2, 6, 4])
+    u0, u1 = sp.Symbol("u_0"), sp.Symbol("u_1")
+    phi2, phi3 = pendulum.output_derivatives[2], pendulum.output_derivatives[3]
+    expected = (phi3.subs({u1: (w - p) / dt}).subs(u0, w)
+                + 4 * (phi2.subs(u0, w) - phi2.subs(u0, p)))
+    assert sp.expand(phi2.subs(u0, w) - phi2.subs(u0, p)) == sp.expand(x1 * (w**2 - p**2))
+    ours = sum(c * w ** (comp.degree - i) for i, c in enumerate(comp.coefficient_exprs))
+    assert comp.degree == 2
+    assert sp.simplify(sp.expand(ours - expected)) == 0
+    with pytest.raises(fi.DesignError, match="needs the n = 3 feedback gains"):
+        make_compensator("implicit", NumericModel(pendulum), 0.1)
+
+
+def _independent_m2_loop(dt, post_sample, t_final=30.0):
+    """A hand-written loop for 45 (s+1)(s+2) / ((s+1.5)(s+3)(s+4)(s+5)) (n = 4, r = 2,
+    m = 2), y* = 0.5 sin(0.5 t), poles at -2: the exact compensator, or with the
+    feedback's Phi_2, Phi_3 at the new input (``post_sample``).  Returns the settled
+    max error over the RK4 steps."""
+    den = np.poly([-1.5, -3, -4, -5])
+    A = np.diag([1.0, 1.0, 1.0], 1)
+    A[3] = -den[1:][::-1]
+    B, C = np.array([0, 0, 0, 1.0]), np.array([90, 135, 45, 0.0])
+    lam = np.poly([-2] * 4)[::-1][:4]
+    powers = [np.linalg.matrix_power(A, k) for k in range(5)]
+
+    def phis(x, us):       # Phi_k = C A^k x + sum_j C A^(k-1-j) B u_j
+        return [C @ powers[k] @ x + sum(C @ powers[k - 1 - j] @ B * us[j] for j in range(k))
+                for k in range(5)]
+
+    h, x, hist, worst = dt / 5, np.zeros(4), [0.0, 0.0], 0.0
+    for k in range(round(t_final / dt)):
+        t = k * dt
+        ref = [0.5 * 0.5**i * math.sin(0.5 * t + i * math.pi / 2) for i in range(5)]
+
+        def residual(u):
+            now = phis(x, [u, (u - hist[0]) / dt, (u - 2 * hist[0] + hist[1]) / dt**2, 0])
+            low = now if post_sample else phis(x, [hist[0], (hist[0] - hist[1]) / dt, 0, 0])
+            return now[4] - ref[4] - sum(lam[i] * (ref[i] - low[i]) for i in range(4))
+
+        u = -residual(0.0) / (residual(1.0) - residual(0.0))        # linear in u[k]
+        hist = [u, hist[0]]
+        for j in range(5):
+            k1 = A @ x + B * u
+            k2 = A @ (x + h / 2 * k1) + B * u
+            k3 = A @ (x + h / 2 * k2) + B * u
+            k4 = A @ (x + h * k3) + B * u
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            if t + (j + 1) * h >= t_final / 2 - 1e-12:
+                worst = max(worst, abs(C @ x - 0.5 * math.sin(0.5 * (t + (j + 1) * h))))
+    return worst
+
+
+def test_implicit_converges_at_first_order_where_exact_lags():
+    """m = 2: exact's error order creeps up (0.3, 0.5, 0.6); implicit is first order with an
+    error 2.4-5.6x smaller, and both equal an independent hand-written loop."""
+    den = np.poly([-1.5, -3, -4, -5])
+    system = fi.System(["x1", "x2", "x3", "x4"], "u", "90*x1 + 135*x2 + 45*x3",
+                       {"x1": "x2", "x2": "x3", "x3": "x4",
+                        "x4": f"-({den[4]})*x1 - ({den[3]})*x2 - ({den[2]})*x3 - ({den[1]})*x4 + u"})
+    d = fi.design(system)
+    errors = {}
+    for name in ("exact", "implicit"):
+        errors[name] = []
+        for dt in (0.04, 0.02, 0.01, 0.005):
+            r = fi.simulate(d, "0.5*sin(0.5*t)", [0] * 4, 30.0, dt=dt, h=dt / 5,
+                            compensator=name, poles=[-2] * 4)
+            assert r.status == "ok"
+            errors[name].append(r.metrics["max_error_settled"])
+        assert errors[name][-1] == pytest.approx(
+            _independent_m2_loop(0.005, name == "implicit"), rel=1e-8)
+    orders = {k: [math.log2(a / b) for a, b in zip(v, v[1:])] for k, v in errors.items()}
+    assert all(0.75 < p < 1.1 for p in orders["implicit"]), orders
+    assert orders["exact"][0] < 0.5, orders     # far from first order at these dt
+    assert all(e > 2 * i for e, i in zip(errors["exact"], errors["implicit"]))
+
+
+def test_implicit_is_exact_without_feedback(pendulum):
+    options = dict(controller="feedforward", gains=[2, 6, 4])
+    ff = [fi.simulate(pendulum, "0.25", [0.2, 0, math.pi / 2], 10.0, compensator=c, **options)
+          for c in ("implicit", "exact")]
+    np.testing.assert_array_equal(ff[0].u, ff[1].u)

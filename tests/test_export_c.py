@@ -124,6 +124,14 @@ def test_export_refuses_high_degree(tmp_path):
         fi.export_c.export_c(fi.design(system), tmp_path, compensator="exact")
 
 
+@pytest.mark.parametrize("compensator", ["lookahead", "implicit", "implicit_lookahead"])
+def test_export_refuses_compensators_it_does_not_cover(tmp_path, compensator):
+    with pytest.raises(fi.DesignError, match=f"not '{compensator}'"):
+        fi.export_c.export_c(cached_design("pendulum"), tmp_path, compensator=compensator,
+                             gains=[2, 6, 4])
+    assert not list(tmp_path.iterdir())
+
+
 def test_identifier_from_file_name(tmp_path):
     path = tmp_path / "2nd-order model.yaml"
     path.write_text("states: [a, b]\ninput: u\noutput: a\ndynamics: {a: b, b: -a + u}\n")

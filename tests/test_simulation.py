@@ -161,10 +161,11 @@ def test_invalid_options(bad, match):
 
 
 def test_public_grid():
-    """DESIGN.md: paper 2/16 holds and 5/9 sines; exact 14/16 and 7/9; lookahead better."""
+    """DESIGN.md: paper 2/16 holds and 5/9 sines; exact 14/16 and 7/9; lookahead better,
+    implicit_lookahead all."""
     d = cached_design("pendulum")
     counts = {}
-    for compensator in ("paper", "exact", "lookahead"):
+    for compensator in ("paper", "exact", "lookahead", "implicit_lookahead"):
         rows = run_grid(d, compensator)
         assert len(rows) == len(public_grid()) == 25
         counts[compensator] = (sum(r["success"] for r in rows if r["kind"] == "hold"),
@@ -173,6 +174,7 @@ def test_public_grid():
     assert counts["exact"][0] >= 14 and counts["exact"][1] >= 7
     assert sum(counts["lookahead"]) > sum(counts["exact"])
     assert counts["lookahead"][1] == 9
+    assert counts["implicit_lookahead"] == (16, 9)
 
 
 def test_cli_simulate_json_csv(tmp_path, capsys):

@@ -145,9 +145,11 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
          else np.asarray(plant_parameters, dtype=float).reshape(S, len(parameters)))
     Pc = [P[:, j] for j in range(len(parameters))]
     model = _numeric_model_for(design)
-    comp = make_compensator(compensator, model, dt)
-    kernels = _Kernels(design, comp, parameters)
     lam = np.asarray(gains, dtype=float)
+    # Feedforward has no feedback law: an implicit compensator is then exact.
+    comp = make_compensator(compensator, model, dt,
+                            lam if controller == "feedback" else np.zeros(n))
+    kernels = _Kernels(design, comp, parameters)
     substeps = round(dt / h)
     samples = round(t_final / dt)
     settle = t_final / 2 if settle_time is None else settle_time

@@ -7,8 +7,9 @@ feedback law, compensator, status checks, metrics) - into a cache folder keyed
 by a hash of its source, and imports it.  With numba installed the loop is
 ``njit(parallel=True, cache=True)`` over scenarios; without it the same code
 runs as plain Python (slow; :mod:`flatinput.batch` is the NumPy path).
-Supported: feedback control with the ``paper``, ``strict`` and ``exact``
-compensators (polynomial compensator equations) and no measurement noise;
+Supported: feedback control with the ``paper``, ``strict``, ``exact`` and
+``implicit`` compensators (polynomial compensator equations) and no
+measurement noise;
 anything else stays on the NumPy path.
 """
 
@@ -54,7 +55,7 @@ def cache_dir() -> Path:
 
 def supports(controller: str, compensator: str, noise) -> bool:
     """Whether the compiled kernel covers these options."""
-    return (controller == "feedback" and compensator in ("paper", "strict", "exact")
+    return (controller == "feedback" and compensator in ("paper", "strict", "exact", "implicit")
             and not noise)
 
 
@@ -543,10 +544,10 @@ def simulate_compiled(design, reference, x0, t_final, dt, h, compensator, gains,
                          field="reference")
     n = design.n
     cache = design.__dict__.setdefault("_compiled_runs", {})
-    key = (sp.srepr(expression), compensator)
+    key = (sp.srepr(expression), compensator, tuple(gains))
     if key not in cache:
         names = [f"_x0_{i}" for i in range(n)]
-        comp = make_compensator(compensator, _numeric_model(design, None), dt)
+        comp = make_compensator(compensator, _numeric_model(design, None), dt, gains)
         cache[key] = compiled_sweep_kernel(design, comp, expression,
                                            [sp.Symbol(v) for v in names], names)[0]
     module = cache[key]

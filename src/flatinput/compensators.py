@@ -15,6 +15,13 @@ also supplies the lower input derivatives of Phi_i, i < n.
   part of its complex roots) and is counted in ``degraded_steps``.
 * ``strict`` - ``exact`` without that fallback: no real root ends the run
   with status ``singular``.
+* ``implicit`` - ``exact`` with the feedback law evaluated after the sample:
+  the output derivatives Phi_i, r <= i < n, that the feedback subtracts are
+  taken at the new input u[k] (the derivatives the held input will produce)
+  instead of at u[k-1].  Needs the gains.  First order in dt with a far smaller
+  error constant, for m = 2 in particular.
+* ``lookahead`` and ``implicit_lookahead`` - ``exact`` and ``implicit`` with a
+  domain-aware choice among several real roots.
 """
 
 from __future__ import annotations
@@ -33,7 +40,8 @@ from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .symbolic import is_small
 
 __all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "Step",
-           "PaperCompensator", "ExactCompensator", "StrictCompensator", "SecantCompensator"]
+           "PaperCompensator", "ExactCompensator", "StrictCompensator", "SecantCompensator",
+           "LookaheadCompensator", "ImplicitCompensator", "ImplicitLookaheadCompensator"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
@@ -81,6 +89,8 @@ class Compensator:
     """
 
     name = "base"
+    #: Whether the compensator equation contains the feedback gains.
+    needs_gains = False
 
     def __init__(self, model: NumericModel, dt: float):
         self.model, self.dt, self.m = model, float(dt), model.m
@@ -328,16 +338,80 @@ class SecantCompensator(ExactCompensator):
         return drift.xreplace(now) + jump / step
 
 
+class _PostSampleFeedback:
+    """The equation of the ``implicit`` compensators (a mixin before ExactCompensator).
+
+    The feedback law v = y*_n + sum_i lambda_i (y*_i - Phi_i) is imposed after
+    the sample: the Phi_i with r <= i < n, which depend on the input, are taken
+    at the new window (u[k], u[k-1], ...) like Phi_n, not at the history.  With
+    the demand v computed from the history (as for every compensator), the
+    equation is
+
+        Phi_n(x, D(u[k], ...)) + sum_{r <= i < n} lambda_i [Phi_i(x, D(u[k], ...))
+                                                          - Phi_i(x, D(u[k-1], ...))] = v,
+
+    so that the terms computed from the history cancel.  The gains are numbers
+    in the equation; a compensator serves one set of gains.
+    """
+
+    needs_gains = True
+
+    def __init__(self, model: NumericModel, dt: float, gains: Sequence[float]):
+        design = model.design
+        if gains is None or len(gains) != design.n:
+            raise DesignError(f"the {self.name} compensator needs the n = {design.n} feedback "
+                              "gains lambda_0..lambda_{n-1}")
+        self.gains = tuple(float(g) for g in gains)
+        super().__init__(model, dt)
+
+    def equation(self, design, window, step) -> sp.Expr:
+        now = _differences(window, self.m, step)
+        before = _differences(window[1:] + window[-1:], max(self.m - 1, 0), step)
+        expr = design.output_derivatives[-1].xreplace(now)
+        for i in range(design.relative_degree, design.n):
+            if self.gains[i]:
+                phi = design.output_derivatives[i]
+                expr += sp.Float(self.gains[i]) * (phi.xreplace(now) - phi.xreplace(before))
+        return expr
+
+
+class ImplicitCompensator(_PostSampleFeedback, ExactCompensator):
+    """``exact`` with the feedback law imposed after the sample (see the module notes).
+
+    Parameters
+    ----------
+    model : NumericModel
+    dt : float
+    gains : sequence of float
+        lambda_0..lambda_{n-1} of the feedback law (zeros for feedforward,
+        which makes this ``exact``).
+    """
+
+    name = "implicit"
+
+
+class ImplicitLookaheadCompensator(_PostSampleFeedback, LookaheadCompensator):
+    """``implicit`` with the root choice of ``lookahead``."""
+
+    name = "implicit_lookahead"
+
+
 COMPENSATORS = {"paper": PaperCompensator, "exact": ExactCompensator,
                 "strict": StrictCompensator, "secant": SecantCompensator,
-                "lookahead": LookaheadCompensator}
+                "lookahead": LookaheadCompensator, "implicit": ImplicitCompensator,
+                "implicit_lookahead": ImplicitLookaheadCompensator}
 
 
-def make_compensator(name: str, model: NumericModel, dt: float) -> Compensator:
-    """The compensator called ``name`` (one of :data:`COMPENSATORS`)."""
+def make_compensator(name: str, model: NumericModel, dt: float,
+                     gains: Sequence[float] | None = None) -> Compensator:
+    """The compensator called ``name`` (one of :data:`COMPENSATORS`).
+
+    ``gains`` (lambda_0..lambda_{n-1}) are needed by the compensators whose
+    equation contains the feedback law (``needs_gains``) and ignored by the others.
+    """
     try:
         cls = COMPENSATORS[name]
     except KeyError:
         raise DesignError(f"unknown compensator {name!r} (choose from "
                           f"{', '.join(COMPENSATORS)})") from None
-    return cls(model, dt)
+    return cls(model, dt, gains) if cls.needs_gains else cls(model, dt)

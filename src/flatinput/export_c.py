@@ -74,11 +74,17 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
     Raises
     ------
     DesignError
-        For a compensator equation of degree above two (no closed-form roots in C).
+        For a compensator equation of degree above two (no closed-form roots in C),
+        or another compensator.
     """
     system = design.system
     n, m = design.n, design.m
     prefix = c_identifier(name or system.identifier)
+    if compensator not in ("paper", "exact", "strict"):
+        # lookahead's root choice predicts with the model; the implicit ones bake the
+        # gains into their equation while the C code takes them at run time.
+        raise DesignError(f"the C export covers the paper, exact and strict compensators, "
+                          f"not {compensator!r}")
     comp = make_compensator(compensator, _numeric_model(design, None), dt)
     lam = list(gains) if gains is not None else gains_from_poles(poles or [-1.0] * n)
     if len(lam) != n:

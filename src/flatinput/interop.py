@@ -65,7 +65,7 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
     n, m = design.n, design.m
     lam = list(gains) if gains is not None else gains_from_poles(poles or [-1.0] * n)
     model = _numeric_model(design, plant_parameters)
-    comp = make_compensator(compensator, _numeric_model(design, None), dt)
+    comp = make_compensator(compensator, _numeric_model(design, None), dt, lam)
     states = [s.name for s in system.states]
 
     def plant_update(t, x, u, params):

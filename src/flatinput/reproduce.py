@@ -111,7 +111,7 @@ def _failure_text(rows, compensator) -> str:
 
 
 def reproduce(out: str | Path = "reproduce-out",
-              compensators=("paper", "exact", "lookahead")) -> dict:
+              compensators=("paper", "exact", "lookahead", "implicit_lookahead")) -> dict:
     """Regenerate the seed's figures and measure the public grid.
 
     Writes ``fig4_tracking.png`` (tracking through y = 0), ``fig5_offsets.png``

@@ -104,10 +104,13 @@ def make_controller(name, model, compensator, dt, gains, u_init, x0, baseline_po
     """The control law called ``name`` (see :data:`CONTROLLERS`)."""
     if name in ("feedback", "feedforward"):
         # Compensators are stateless (the history lives in the controller): build once.
+        # Feedforward has no feedback law: an implicit compensator is then exact.
+        law = tuple(float(g) for g in gains) if name == "feedback" else (0.0,) * model.n
         cache = model.__dict__.setdefault("_compensators", {})
-        if (compensator, dt) not in cache:
-            cache[compensator, dt] = make_compensator(compensator, model, dt)
-        return FlatInputController(model, cache[compensator, dt], gains, u_init,
+        key = (compensator, dt, law)
+        if key not in cache:
+            cache[key] = make_compensator(compensator, model, dt, law)
+        return FlatInputController(model, cache[key], gains, u_init,
                                    feedforward=name == "feedforward", x0=x0)
     from .baselines import make_baseline
     return make_baseline(name, model, dt, u_init, x0, baseline_poles)
@@ -154,8 +157,11 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         for the flat-input design; or a baseline of :mod:`flatinput.baselines`
         (``"static"``, ``"switched"``, ``"approximate"``, ``"linear"``), which
         ignore ``compensator`` and record u_f = 0.
-    compensator : {"paper", "exact", "strict"}
-        Discrete compensator rule (see :mod:`flatinput.compensators`).
+    compensator : str
+        Discrete compensator rule, a key of
+        :data:`~flatinput.compensators.COMPENSATORS`: ``"paper"``, ``"exact"``,
+        ``"strict"``, ``"secant"``, ``"lookahead"``, ``"implicit"`` or
+        ``"implicit_lookahead"`` (see :mod:`flatinput.compensators`).
     gains : sequence of float, optional
         lambda_0..lambda_{n-1} of v = y*_n + sum lambda_i (y*_i - y_i).
     poles : sequence of complex, optional

@@ -153,7 +153,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         kernel then skips the per-step work of the others, which pays when
         only, say, ``final_error`` matters in a large Monte Carlo run.
     **simulate_options
-        ``t_final``, ``dt``, ``h``, ``controller``, ``compensator``, ``gains``,
+        ``t_final`` (default 20), ``dt``, ``h``, ``controller``, ``compensator``, ``gains``,
         ``poles``, ``u_init``, ``stop_at_domain_exit``, ``divergence_bound``,
         ``settle_time``, ``noise`` (a fixed standard deviation),
         ``noise_seed`` and ``engine``: ``"auto"`` (default: the compiled numba
@@ -184,7 +184,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         system = design_or_system
     names, table = expand_scenarios(values, grid, random, samples, seed)
     _check_names(system, reference, x0, names)
-    options = dict(simulate_options)
+    options = {"t_final": 20.0, **simulate_options}
     options["engine"] = _engine(options, names, design_or_system)
     if options["engine"] == "numba":
         jobs = 1   # the kernel runs its scenarios on all cores itself (numba prange)
@@ -295,7 +295,8 @@ def _engine(options: dict, names, design=None) -> str:
         compiled = not design.is_large() and is_small(design.output_derivatives[-1], 5000)
     if engine == "numba" and not (compiled and numba_available()):
         raise ModelError("the numba engine needs numba installed and feedback control with "
-                         "the paper, strict or exact compensator and no noise", field="engine")
+                         "the paper, strict, exact or implicit compensator and no noise",
+                         field="engine")
     if engine == "auto":
         return "numba" if compiled and numba_available() else "numpy"
     return engine
@@ -421,7 +422,7 @@ def _run_compiled(d, spec, swept, symbols, dt, h, gains, plant, options, S):
         t = sp.Symbol("t")
         reference = parse_expression(spec.reference, {"t": t, **symbols})
         x0 = [parse_expression(e, symbols) for e in spec.x0]
-        compensator = make_compensator(name, _numeric_model(d, None), dt)
+        compensator = make_compensator(name, _numeric_model(d, None), dt, gains)
         _KERNELS[key] = compiled_sweep_kernel(d, compensator, reference, x0, list(symbols),
                                               spec.metrics)[0]
     module = _KERNELS[key]
