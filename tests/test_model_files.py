@@ -1,6 +1,5 @@
 """Model files: the built-ins load, bad files give one-line errors and exit code 2."""
 
-import textwrap
 
 import numpy as np
 import pytest

@@ -348,7 +348,10 @@ def design_to_html(d, run=None) -> str:
              f"final error {run.metrics['final_error']:.3g}.</p>",
              f'<p><img alt="default run" src="data:image/png;base64,{image}"></p>']
     style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}td{padding:.2em .6em;"
-             "vertical-align:top}img{max-width:100%}")
+             "vertical-align:top}img{max-width:100%}"
+             # fonts with an OpenType MATH table, so that brackets and roots stretch
+             "math{font-family:'Latin Modern Math','STIX Two Math','STIX Math','Cambria Math',"
+             "'DejaVu Math TeX Gyre',math}")
     return ("<!doctype html><html><head><meta charset='utf-8'>"
             f"<title>{_html_escape(d.system.name)}</title><style>{style}</style></head>"
             f"<body>{''.join(body)}</body></html>\n")
