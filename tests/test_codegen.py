@@ -29,7 +29,8 @@ def _assert_tables_equal(a, b, rtol=1e-9):
 
 
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
-@pytest.mark.parametrize("compensator", ["paper", "strict", "exact", "implicit"])
+@pytest.mark.parametrize("compensator", ["paper", "strict", "exact", "implicit", "lookahead",
+                                         "implicit_lookahead"])
 @pytest.mark.parametrize("family", range(len(FAMILIES)))
 def test_numba_equals_numpy_on_public_grid(compensator, family):
     reference, x0, values = FAMILIES[family]
@@ -68,7 +69,7 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch):
 def test_engine_choice():
     from flatinput.sweep import _engine
     assert _engine({"controller": "switched"}, []) == "scalar"
-    assert _engine({"compensator": "lookahead"}, []) == "numpy"
+    assert _engine({"compensator": "secant"}, []) == "numpy"
     assert _engine({"compensator": "exact", "noise": 0.01}, []) == "numpy"
     with pytest.raises(fi.ModelError, match="scalar engine only"):
         _engine({"controller": "linear", "engine": "numpy"}, [])
@@ -97,7 +98,7 @@ def test_large_models_stay_on_the_numpy_path():
 
 
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
-@pytest.mark.parametrize("compensator", ["paper", "exact"])
+@pytest.mark.parametrize("compensator", ["paper", "exact", "implicit_lookahead"])
 def test_compiled_single_run_equals_reference_simulator(compensator):
     """simulate(engine="numba") against simulate() on the public grid: same trajectories."""
     from flatinput.reproduce import public_grid
@@ -121,7 +122,7 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
 def test_compiled_single_run_refuses_what_it_does_not_cover():
     d = cached_design("pendulum")
     with pytest.raises(fi.ModelError, match="engine='numba' needs"):
-        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, compensator="lookahead", engine="numba")
+        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, compensator="secant", engine="numba")
     with pytest.raises(fi.ModelError, match="unknown engine"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, engine="gpu")
 

@@ -7,9 +7,9 @@ feedback law, compensator, status checks, metrics) - into a cache folder keyed
 by a hash of its source, and imports it.  With numba installed the loop is
 ``njit(parallel=True, cache=True)`` over scenarios; without it the same code
 runs as plain Python (slow; :mod:`flatinput.batch` is the NumPy path).
-Supported: feedback control with the ``paper``, ``strict``, ``exact`` and
-``implicit`` compensators (polynomial compensator equations) and no
-measurement noise;
+Supported: feedback control with the ``paper``, ``strict``, ``exact``,
+``implicit``, ``lookahead`` and ``implicit_lookahead`` compensators
+(polynomial compensator equations) and no measurement noise;
 anything else stays on the NumPy path.
 """
 
@@ -27,7 +27,7 @@ import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from .compensators import ExactCompensator, PaperCompensator
+from .compensators import ExactCompensator, LookaheadCompensator, PaperCompensator
 from .design import input_symbol, output_symbol
 from .metrics import METRIC_NAMES
 
@@ -55,8 +55,8 @@ def cache_dir() -> Path:
 
 def supports(controller: str, compensator: str, noise) -> bool:
     """Whether the compiled kernel covers these options."""
-    return (controller == "feedback" and compensator in ("paper", "strict", "exact", "implicit")
-            and not noise)
+    return (controller == "feedback" and not noise and compensator in
+            ("paper", "strict", "exact", "implicit", "lookahead", "implicit_lookahead"))
 
 
 class _Printer(PythonCodePrinter):
@@ -140,6 +140,14 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                                {**X, **H, step: sp.Symbol("dt")}))
         degree = compensator.degree
         mode = 2 if isinstance(compensator, ExactCompensator) else 1
+    lookahead = isinstance(compensator, LookaheadCompensator)
+    if lookahead:   # the one-period prediction of each root runs on the nominal model
+        parts.append(_function("rhs_nominal", [*xs, "u"],
+                               [e.xreplace(nominal) for e in system.dynamics], {**X, **U}))
+        if margins:
+            parts.append(_function("margins_nominal", xs,
+                                   [e.xreplace(nominal) for e in margins], X))
+        parts.append(_predictor(n, bool(margins)))
     derivatives = [reference]
     for _ in range(n):
         derivatives.append(sp.diff(derivatives[-1], t))
@@ -155,9 +163,9 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     parts.append(_HELPERS)
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept),
-                       frozenset(metrics), check_sign))
+                       frozenset(metrics), check_sign, lookahead))
     parts.append(_loop(n, m, degree, mode, len(margins), len(params), len(swept),
-                       frozenset(METRIC_NAMES), check_sign, record=True))
+                       frozenset(METRIC_NAMES), check_sign, lookahead, record=True))
     return "\n\n\n".join(parts) + "\n"
 
 
@@ -263,8 +271,33 @@ def _sign(value):
 _ERROR_METRICS = frozenset({"max_error", "rms_error", "max_error_settled", "rms_error_settled"})
 
 
+def _predictor(n: int, has_margins: bool) -> str:
+    """``predicted_margin``: NumericModel.predicted_margin (ten RK4 steps over one held
+    period on the nominal model; the smallest domain margin and signed det Q)."""
+    X = ", ".join(_names("x", n))
+    stage = lambda k, base, scale: (  # noqa: E731
+        f"        {', '.join(f'{k}_{i}' for i in range(n))}{',' if n == 1 else ''} = "
+        f"rhs_nominal({', '.join(f'x_{i} + {scale} * {base}_{i}' for i in range(n)) if base else X}, u)")
+    lines = [f"def predicted_margin({X}, u, dt):",
+             "    h = dt / 10.0",
+             f"    sign = math.copysign(1.0, det_q({X}))",
+             "    worst = np.inf",
+             "    for _ in range(10):",
+             stage("k1", None, None), stage("k2", "k1", "0.5 * h"),
+             stage("k3", "k2", "0.5 * h"), stage("k4", "k3", "h")]
+    lines += [f"        x_{i} = x_{i} + h / 6 * (k1_{i} + 2 * k2_{i} + 2 * k3_{i} + k4_{i})"
+              for i in range(n)]
+    if has_margins:
+        lines.append(f"        worst = min(worst, min(margins_nominal({X})), sign * det_q({X}))")
+    else:
+        lines.append(f"        worst = min(worst, sign * det_q({X}))")
+    lines.append("    return worst if np.isfinite(worst) else -np.inf")
+    return "\n".join(lines)
+
+
 def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
-          metrics: frozenset, check_sign: bool, record: bool = False) -> str:
+          metrics: frozenset, check_sign: bool, lookahead: bool = False,
+          record: bool = False) -> str:
     """The sampled-data loop over scenarios, unrolled over the n states.
 
     With ``record`` the function is ``run_record`` for one scenario, which also
@@ -302,6 +335,19 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
         lower.append(f"            lw_{j} = ({terms}) / dt ** {j}")
     demand = " + ".join(f"gains[{i}] * (r[{i}] - y[{i}])" for i in range(n))
     inside = (f"min(margins({comma(Xa, Pa)})) > 0.0" if k else "True")
+    # lookahead: among several real roots the best predicted margin (rounded to 1e-12,
+    # as np.round), the nearest to u[k-1] among equals (as batch._compensate).
+    choose = ("""
+                if count >= 2:
+                    best_score = -np.inf
+                    best_distance = np.inf
+                    for i in range(count):
+                        score = np.rint(predicted_margin(""" + Xa + """, roots[i], dt) * 1e12) / 1e12
+                        distance = abs(roots[i] - previous)
+                        if score > best_score or (score == best_score and distance < best_distance):
+                            best_score = score
+                            best_distance = distance
+                            u = roots[i]""" if lookahead else "")
     if mode == 0:
         compensate = f"""            a0, at, bb = paper_parts({comma(Xa, 'previous')})
             u = (demand - a0 + bb * previous / dt) / (at + bb / dt)
@@ -321,7 +367,7 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
                 for i in range(count):
                     if abs(roots[i] - previous) < best:
                         best = abs(roots[i] - previous)
-                        u = roots[i]
+                        u = roots[i]{choose}
                 if count == 0 and {mode} == 2:
                     u = _least_residual(coeff, previous)
                     degraded = np.isfinite(u)

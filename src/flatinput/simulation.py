@@ -245,9 +245,9 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         from .codegen import simulate_compiled, supports
         if not (supports(controller, compensator, noise_std) and integrator == "rk4"
                 and design.io_flat is not None):
-            raise ModelError("engine='numba' needs feedback control, the paper, strict or "
-                             "exact compensator, RK4, no noise and a closed-form flat I/O "
-                             "form", field="engine")
+            raise ModelError("engine='numba' needs feedback control, a compensator other "
+                             "than secant, RK4, no noise and a closed-form flat I/O form",
+                             field="engine")
         settings = _settings(design, reference, x0, t_final, dt, h, controller, compensator,
                              lam, u_init, model, noise_std, integrator)
         return simulate_compiled(design, reference, x0, t_final, dt, h, compensator, lam,

@@ -295,7 +295,7 @@ def _engine(options: dict, names, design=None) -> str:
         compiled = not design.is_large() and is_small(design.output_derivatives[-1], 5000)
     if engine == "numba" and not (compiled and numba_available()):
         raise ModelError("the numba engine needs numba installed and feedback control with "
-                         "the paper, strict, exact or implicit compensator and no noise",
+                         "a compensator other than secant and no noise",
                          field="engine")
     if engine == "auto":
         return "numba" if compiled and numba_available() else "numpy"
