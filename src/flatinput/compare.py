@@ -17,10 +17,11 @@ from .sweep import sweep
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]
 
-#: Controllers compared by default: the flat-input design with three compensators
+#: Controllers compared by default: the flat-input design with four compensators
 #: and the four baselines.
-DEFAULT_CONTROLLERS = ("feedback:paper", "feedback:exact", "feedback:lookahead", "static",
-                       "switched", "approximate", "linear")
+DEFAULT_CONTROLLERS = ("feedback:paper", "feedback:exact", "feedback:lookahead",
+                       "feedback:implicit_lookahead", "static", "switched", "approximate",
+                       "linear")
 
 
 def parse_controller(spec: str) -> dict:

@@ -140,7 +140,7 @@ def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
     from matplotlib.patches import Patch
 
     count = len(tables)
-    fig, axes = plt.subplots(1, count, figsize=(3.2 * count + 1, 3.4), squeeze=False,
+    fig, axes = plt.subplots(1, count, figsize=(3.2 * count + 1, 3.6), squeeze=False,
                              sharey=True)
     labels = list(_STATUS_COLORS) + (["ok, error > tol"] if tolerance is not None else [])
     colors = list(_STATUS_COLORS.values()) + (["#bcbd22"] if tolerance is not None else [])
@@ -169,7 +169,7 @@ def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
     if value == "status":
         fig.legend(handles=[Patch(color=c, label=l) for c, l in zip(colors, labels)],
                    loc="lower center", ncol=len(labels), fontsize="small")
-        fig.subplots_adjust(bottom=0.28)
+        fig.subplots_adjust(bottom=0.28, top=0.82)   # room for the legend and the title
     elif image is not None:
         fig.colorbar(image, ax=axes[0].tolist(), label=f"{value} (grey: not ok)")
     fig.suptitle(title or value)
