@@ -141,6 +141,27 @@ def bench_design(repeats):
     return out
 
 
+def bench_cold_compile(scenarios=1000):
+    """Seconds of the first sweep call in a fresh process with an empty kernel cache
+    (the kernel is generated and compiled by numba), and of a second fresh process
+    that finds it in the cache."""
+    import os
+    import subprocess
+    import tempfile
+
+    code = ("import time, flatinput as fi; from flatinput.sweep import sweep; "
+            "d = fi.design(fi.load_model('pendulum')); t = time.perf_counter(); "
+            f"sweep(d, '0', ['y0', '0', 'pi/2'], random={{'y0': (-1, 1)}}, samples={scenarios}, "
+            "seed=0, gains=[2, 6, 4], compensator='paper', progress=False); "
+            "print(time.perf_counter() - t)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "FLATINPUT_CACHE": cache}
+        runs = [float(subprocess.run([sys.executable, "-c", code], env=env, check=True,
+                                     capture_output=True, text=True).stdout.split()[-1])
+                for _ in range(2)]
+    return {"empty_cache_s": runs[0], "warm_cache_s": runs[1]}
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser()
     parser.add_argument("--quick", action="store_true", help="fewer scenarios and repeats")
@@ -152,6 +173,8 @@ def main(argv=None):
     d = fi.design(fi.load_model("pendulum"))
     results = {"sweep_10000": bench_sweep(d, 1000 if args.quick else 10_000, repeats)}
     print("sweep:", json.dumps(results["sweep_10000"]))
+    results["first_call"] = bench_cold_compile()
+    print("first call:", json.dumps(results["first_call"]))
     results["single_run"] = bench_single(d, 5 if args.quick else 20)
     print("single run:", json.dumps(results["single_run"]))
     results["design"] = bench_design(1 if args.quick else 3)
