@@ -228,3 +228,21 @@ def test_implicit_is_exact_without_feedback(pendulum):
     ff = [fi.simulate(pendulum, "0.25", [0.2, 0, math.pi / 2], 10.0, compensator=c, **options)
           for c in ("implicit", "exact")]
     np.testing.assert_array_equal(ff[0].u, ff[1].u)
+
+
+@pytest.mark.parametrize("name", ["exact", "implicit"])
+@pytest.mark.parametrize("model", ["pendulum", "ballbeam"])
+def test_engine_equation_equals_the_sympy_equation(name, model):
+    """Large models build the compensator equation in SymEngine: the same equation."""
+    d = fi.design(fi.load_model(model), backend="symengine")
+    comp = make_compensator(name, NumericModel(d), 0.1, [1.5, 2.5, 3.5, 4.5][:d.n])
+    window = [sp.Symbol("_w_"), *[sp.Symbol(f"_p{i}_") for i in range(1, d.m + 1)]]
+    step = sp.Symbol("_dt_")
+    native = d.engine.to_sympy(comp.engine_equation(d, window, step))
+    rng = np.random.default_rng(3)
+    names = [*d.system.states, *window, step]
+    for _ in range(5):
+        point = dict(zip(names, rng.uniform(0.2, 1.2, len(names))))
+        point.update(d.system.nominal)
+        assert float(native.subs(point)) == pytest.approx(
+            float(comp.equation(d, window, step).subs(point)), rel=1e-12)

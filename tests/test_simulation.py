@@ -232,3 +232,6 @@ def test_six_state_model_runs_on_engine_native_kernels():
     r = fi.simulate(d, "0.1*sin(0.5*t)", [0] * 6, 1.0, dt=0.05, h=0.005, compensator="exact")
     assert r.status == "ok" and r.metrics["max_error"] < 0.1
     _no_nan(r)
+    # the implicit equation is built in SymEngine too (through SymPy it took 20 s)
+    r = fi.simulate(d, "0.1*sin(0.5*t)", [0] * 6, 1.0, dt=0.05, h=0.005, compensator="implicit")
+    assert r.status == "ok" and r.metrics["max_error"] < 0.1

@@ -172,14 +172,12 @@ class StrictCompensator(Compensator):
         past = [sp.Symbol(f"_p{i}_") for i in range(1, self.m + 1)]   # u[k-1], ...
         step = sp.Symbol("_dt_")
         large = design.is_large() and design.engine.name == "symengine"
-        if large and type(self).equation is StrictCompensator.equation:
+        native = self.engine_equation(design, [w, *past], step) if large else None
+        if native is not None:
             # Too large for SymPy: substitute and differentiate in SymEngine, solve by Newton.
             self.degree = None
             e = design.engine
-            phi_n = design.numeric_expressions()["output_derivatives"][-1]
-            differences = {e.convert(k): e.convert(v) for k, v in
-                           _differences([w, *past], self.m, step).items()}
-            substituted = phi_n.xreplace(differences)
+            substituted = native
             self.residual_exprs = [substituted, substituted.diff(e.convert(w))]
             self.residual_args = [*x, w, *past, step]
             self._coefficients = None
@@ -214,6 +212,15 @@ class StrictCompensator(Compensator):
         Here Phi_n with u_j replaced by the j-th backward difference of ``window``.
         """
         return design.output_derivatives[-1].xreplace(_differences(window, self.m, step))
+
+    def engine_equation(self, design, window, step):
+        """:meth:`equation` in the engine's own form (SymEngine), built from
+        ``design.numeric_expressions()`` without a SymPy round trip, or None where
+        only the SymPy form exists (a subclass with its own :meth:`equation`)."""
+        if type(self).equation is not StrictCompensator.equation:
+            return None
+        phis = design.numeric_expressions()["output_derivatives"]
+        return phis[-1].xreplace(_engine_differences(design.engine, window, self.m, step))
 
     def step(self, x, history, v) -> Step:
         previous = history[0] if self.m else 0.0
@@ -305,6 +312,12 @@ class LookaheadCompensator(ExactCompensator):
         return Step(float(roots[best]))
 
 
+def _engine_differences(engine, window, count, step) -> dict:
+    """:func:`_differences` in the engine's own form."""
+    return {engine.convert(k): engine.convert(v)
+            for k, v in _differences(window, count, step).items()}
+
+
 def _differences(window, count, step) -> dict:
     """u_j -> j-th backward difference of ``window`` over step^j, j = 0..count."""
     return {input_symbol(j): sum((-1) ** i * math.comb(j, i) * window[i]
@@ -372,6 +385,18 @@ class _PostSampleFeedback:
             if self.gains[i]:
                 phi = design.output_derivatives[i]
                 expr += sp.Float(self.gains[i]) * (phi.xreplace(now) - phi.xreplace(before))
+        return expr
+
+    def engine_equation(self, design, window, step):
+        e = design.engine
+        phis = design.numeric_expressions()["output_derivatives"]
+        now = _engine_differences(e, window, self.m, step)
+        before = _engine_differences(e, window[1:] + window[-1:], max(self.m - 1, 0), step)
+        expr = phis[-1].xreplace(now)
+        for i in range(design.relative_degree, design.n):
+            if self.gains[i]:
+                gain = e.convert(sp.Float(self.gains[i]))
+                expr = expr + gain * (phis[i].xreplace(now) - phis[i].xreplace(before))
         return expr
 
 
