@@ -170,3 +170,20 @@ def test_metric_selection(engine):
     assert len(set(lean["status"])) > 1          # successes and failures alike
     with pytest.raises(fi.ModelError, match="metrics.*unknown metric.*'rms'"):
         sweep(d, reference, x0, metrics=["rms"], **options)
+
+
+@pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
+@pytest.mark.parametrize("bound, when", [(1e6, 0.05), (float("inf"), 0.07)])
+def test_divergence_is_caught_with_any_bound(bound, when):
+    """A plant with finite escape time (a x2^2, unmodelled: nominal a = 0) ends 'diverged'
+    at the same time on every engine: at |x| > bound, or at the first non-finite state."""
+    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "a*x2**2 + u"], parameters={"a": 0.0})
+    d = fi.design(system)
+    options = dict(values={"a": [0.0, 5.0], "v0": [5.0]}, poles=[-1, -1], compensator="exact",
+                   divergence_bound=bound, t_final=5.0)
+    tables = [sweep(d, "0", ["0", "v0"], engine=e, **options)
+              for e in ("numba", "numpy", "scalar")]
+    for other in tables[1:]:
+        _assert_tables_equal(tables[0], other)
+    assert list(tables[0]["status"]) == ["ok", "diverged"]
+    assert tables[0]["status_time"][1] == pytest.approx(when)

@@ -328,7 +328,8 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
            stage("k4", "k3", "h")]
     rk4 += [f"{ind}xn_{i} = x_{i} + h / 6.0 * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})"
             for i in range(n)]
-    finite = " and ".join(f"np.isfinite(xn_{i}) and abs(xn_{i}) <= bound" for i in range(n))
+    # |x| <= bound is False for NaN and, with bound at most the largest float, for inf.
+    finite = " and ".join(f"abs(xn_{i}) <= bound" for i in range(n))
     lower = []
     for j in range(m):
         terms = " + ".join(f"({(-1) ** i * math.comb(j, i)}.0) * hist[{i}]" for i in range(j + 1))
@@ -460,7 +461,7 @@ if adq < min_q:
     h = settings[2]
     u_init = settings[3]
     stop = settings[4] > 0.5
-    bound = settings[5]
+    bound = min(settings[5], 1.7976931348623157e308)
     settle = settings[6]
     substeps = int(round(dt / h))
     samples = int(round(settings[0] / dt))

@@ -196,7 +196,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     partial = Path(str(out) + ".partial") if out is not None else None
     finished = [_open_partial(partial, spec, columns, resume)] if partial is not None else []
     done = set(finished[0]["scenario"].tolist()) if finished and finished[0] else set()
-    todo = np.setdiff1d(np.arange(len(table)), np.fromiter(done, int, len(done)))
+    todo = np.arange(len(table))
+    if done:
+        todo = np.setdiff1d(todo, np.fromiter(done, int, len(done)))
     chunks = _chunks(todo, table, names, chunk_size)
     show = sys.stderr.isatty() if progress is None else progress
     bar = _Progress(len(table), len(done), enabled=show)
@@ -557,8 +559,12 @@ def _concatenate(parts, columns) -> dict:
     """Join column chunks and order them by scenario."""
     if not parts:
         return {c: np.array([], dtype=object if c == "status" else float) for c in columns}
-    joined = {c: np.concatenate([p[c] for p in parts]) for c in columns}
-    order = np.argsort(joined["scenario"], kind="stable")
+    joined = ({c: parts[0][c] for c in columns} if len(parts) == 1 else
+              {c: np.concatenate([p[c] for p in parts]) for c in columns})
+    scenario = joined["scenario"]
+    if np.all(scenario[1:] > scenario[:-1]):     # one chunk, or chunks in order
+        return joined
+    order = np.argsort(scenario, kind="stable")
     return {c: v[order] for c, v in joined.items()}
 
 
