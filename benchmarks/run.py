@@ -141,6 +141,22 @@ def bench_design(repeats):
     return out
 
 
+def bench_scaling(d, counts, finals, repeats):
+    """Sweep seconds against scenarios (t_final = 20 s) and against t_final (2000
+    scenarios), every size timed in each repeat (interleaved, medians)."""
+    def call(scenarios, t_final):
+        return lambda: sweep(d, "0", ["y0", "0", "pi/2"], random={"y0": (-1, 1)},
+                             samples=scenarios, seed=0, t_final=t_final, gains=[2, 6, 4],
+                             compensator="paper", chunk_size=scenarios, progress=False)
+
+    functions = {("n", c): call(c, 20.0) for c in counts}
+    functions.update({("t", t): call(2000, t) for t in finals})
+    for function in functions.values():
+        function()                                             # compile or load the cache
+    seconds = side_by_side(functions, repeats)
+    return [seconds["n", c] for c in counts], [seconds["t", t] for t in finals]
+
+
 def bench_cold_compile(scenarios=1000):
     """Seconds of the first sweep call in a fresh process with an empty kernel cache
     (the kernel is generated and compiled by numba), and of a second fresh process
@@ -181,8 +197,7 @@ def main(argv=None):
     print("design:", json.dumps(results["design"]))
     counts = [500, 1000, 2000] if args.quick else [1000, 2500, 5000, 10000]
     finals = [5.0, 10.0] if args.quick else [5.0, 10.0, 20.0, 40.0]
-    by_count = [bench_sweep(d, c, 3, detail=False)["flatinput_s"] for c in counts]
-    by_time = [bench_sweep(d, 2000, 3, t_final=t, detail=False)["flatinput_s"] for t in finals]
+    by_count, by_time = bench_scaling(d, counts, finals, repeats)
     results["scaling"] = {"scenarios": counts, "seconds_by_scenarios": by_count,
                           "t_final": finals, "seconds_by_t_final": by_time}
     print("scaling:", json.dumps(results["scaling"]))
