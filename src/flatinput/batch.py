@@ -327,11 +327,13 @@ def _predicted_margin(kernels, X, U, dt, steps: int = 10):
     h = dt / steps
     sign = np.copysign(1.0, kernels.det_q(*X.T)[0])
     worst = np.full(len(X), np.inf)
-    for _ in range(steps):
-        X = _rk4(kernels.nominal_rhs, X, U, h, [])
-        margins = ([np.stack(kernels.domain_nominal(*X.T))] if kernels.domain_nominal else [])
-        margins.append((sign * kernels.det_q(*X.T)[0])[None])
-        worst = np.minimum(worst, np.min(np.concatenate(margins), axis=0))
+    with np.errstate(all="ignore"):   # a candidate that blows up scores -inf, no warning
+        for _ in range(steps):
+            X = _rk4(kernels.nominal_rhs, X, U, h, [])
+            margins = ([np.stack(kernels.domain_nominal(*X.T))] if kernels.domain_nominal
+                       else [])
+            margins.append((sign * kernels.det_q(*X.T)[0])[None])
+            worst = np.minimum(worst, np.min(np.concatenate(margins), axis=0))
     return np.where(np.isfinite(worst), worst, -np.inf)
 
 
