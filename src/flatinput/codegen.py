@@ -275,15 +275,18 @@ def _predictor(n: int, has_margins: bool) -> str:
     """``predicted_margin``: NumericModel.predicted_margin (ten RK4 steps over one held
     period on the nominal model; the smallest domain margin and signed det Q)."""
     X = ", ".join(_names("x", n))
-    stage = lambda k, base, scale: (  # noqa: E731
-        f"        {', '.join(f'{k}_{i}' for i in range(n))}{',' if n == 1 else ''} = "
-        f"rhs_nominal({', '.join(f'x_{i} + {scale} * {base}_{i}' for i in range(n)) if base else X}, u)")
+
+    def stage(out, base=None, scale=None):
+        names = ", ".join(f"{out}_{i}" for i in range(n)) + ("," if n == 1 else "")
+        args = (", ".join(f"x_{i} + {scale} * {base}_{i}" for i in range(n)) if base else X)
+        return f"        {names} = rhs_nominal({args}, u)"
+
     lines = [f"def predicted_margin({X}, u, dt):",
              "    h = dt / 10.0",
              f"    sign = math.copysign(1.0, det_q({X}))",
              "    worst = np.inf",
              "    for _ in range(10):",
-             stage("k1", None, None), stage("k2", "k1", "0.5 * h"),
+             stage("k1"), stage("k2", "k1", "0.5 * h"),
              stage("k3", "k2", "0.5 * h"), stage("k4", "k3", "h")]
     lines += [f"        x_{i} = x_{i} + h / 6 * (k1_{i} + 2 * k2_{i} + 2 * k3_{i} + k4_{i})"
               for i in range(n)]
@@ -305,10 +308,11 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     arrays given by the caller.
 
     Per-step accumulators that no name in ``metrics`` needs are not generated;
-    their result entries stay NaN.  Row layout of the result: 0 status code, 1 max_error, 2 sum sq, 3 max settled,
-    4 sum sq settled, 5 max |u|, 6 max |du/dt|, 7 min singular distance,
-    8 min |det Q|, 9 inside rows, 10 degraded, 11 duration, 12 final error,
-    13 status time, 14 count, 15 count settled (same semantics as batch.py).
+    their result entries stay NaN.  Row layout of the result: 0 status code,
+    1 max_error, 2 sum sq, 3 max settled, 4 sum sq settled, 5 max |u|,
+    6 max |du/dt|, 7 min singular distance, 8 min |det Q|, 9 inside rows,
+    10 degraded, 11 duration, 12 final error, 13 status time, 14 count,
+    15 count settled (same semantics as batch.py).
     """
     X = ", ".join(_names("x", n)) + ("," if n == 1 else "")
     XN = ", ".join(_names("xn", n)) + ("," if n == 1 else "")
