@@ -157,6 +157,20 @@ def bench_scaling(d, counts, finals, repeats):
     return [seconds["n", c] for c in counts], [seconds["t", t] for t in finals]
 
 
+def bench_lookahead_map(d, repeats):
+    """The 50 x 50 pendulum hold map with the lookahead compensator: compiled kernel
+    against the vectorised NumPy engine (the same table)."""
+    options = dict(grid={"c": (-0.9, 0.9, 50), "y0": (-0.9, 0.9, 50)}, gains=[2, 6, 4],
+                   compensator="lookahead", progress=False)
+    tables = {e: sweep(d, "c", ["y0", "0", "pi/2"], engine=e, **options)
+              for e in ("numba", "numpy")}
+    seconds = side_by_side({e: (lambda e=e: sweep(d, "c", ["y0", "0", "pi/2"], engine=e,
+                                                  **options)) for e in tables}, repeats)
+    return {"numba_s": seconds["numba"], "numpy_s": seconds["numpy"],
+            "ratio": seconds["numpy"] / seconds["numba"],
+            "same_status": bool(np.all(tables["numba"]["status"] == tables["numpy"]["status"]))}
+
+
 def bench_cold_compile(scenarios=1000):
     """Seconds of the first sweep call in a fresh process with an empty kernel cache
     (the kernel is generated and compiled by numba), and of a second fresh process
@@ -189,6 +203,8 @@ def main(argv=None):
     d = fi.design(fi.load_model("pendulum"))
     results = {"sweep_10000": bench_sweep(d, 1000 if args.quick else 10_000, repeats)}
     print("sweep:", json.dumps(results["sweep_10000"]))
+    results["lookahead_map"] = bench_lookahead_map(d, 1 if args.quick else 3)
+    print("lookahead map:", json.dumps(results["lookahead_map"]))
     results["first_call"] = bench_cold_compile()
     print("first call:", json.dumps(results["first_call"]))
     results["single_run"] = bench_single(d, 5 if args.quick else 20)

@@ -20,11 +20,12 @@ from .design import FlatInputDesign, input_symbol, output_symbol
 from .kernels import _pieces
 from .metrics import METRIC_NAMES
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
+from .simulation import STATUSES, _numeric_model
 
-__all__ = ["simulate_batch", "array_function", "STATUS_CODES"]
+__all__ = ["simulate_batch", "array_function", "metric_columns", "STATUS_CODES"]
 
-#: Status names by code.
-STATUS_CODES = ("ok", "left_domain", "singular", "diverged")
+#: Status names by their code in the vectorised and compiled engines.
+STATUS_CODES = STATUSES
 
 
 def array_function(exprs, args, constants) -> Callable:
@@ -144,7 +145,7 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
     P = (np.tile([system.parameters[p] for p in parameters], (S, 1)) if plant_parameters is None
          else np.asarray(plant_parameters, dtype=float).reshape(S, len(parameters)))
     Pc = [P[:, j] for j in range(len(parameters))]
-    model = _numeric_model_for(design)
+    model = _numeric_model(design, None)
     lam = np.asarray(gains, dtype=float)
     # Feedforward has no feedback law: an implicit compensator is then exact.
     comp = make_compensator(compensator, model, dt,
@@ -209,12 +210,12 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
         else:
             measured = _stack(kernels.state_map(*R[:, :n].T, *lower.T))
             v = R[:, n].copy()
-        U, ok, degraded = _compensate(comp, kernels, measured, Ha, v, dt, model)
+        U, ok, degraded = _compensate(comp, kernels, measured, Ha, v, dt)
         ok &= np.isfinite(v) & np.all(np.isfinite(measured), axis=1)
         failed = rows[~ok]
         status[failed], status_time[failed] = 2, tk
         acc.finish(failed, pending_x[failed], held[failed], pending_t[failed], kernels,
-                   errors, model)
+                   errors)
         active[failed] = False
         rows, U, degraded = rows[ok], U[ok], degraded[ok]
         acc.degraded[rows] += degraded
@@ -235,11 +236,11 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
                 status[gone], status_time[gone] = 3, t_next
                 last_input = np.where(pending_new_input[gone], U[bad], held[gone])
                 acc.finish(gone, pending_x[gone], last_input, pending_t[gone], kernels,
-                           errors, model)
+                           errors)
                 active[gone] = False
                 rows, U, Xn = rows[~bad], U[~bad], Xn[~bad]
             # the pending rows are confirmed: they hold input U
-            acc.row(rows, pending_x[rows], U, pending_t[rows], kernels, errors, model)
+            acc.row(rows, pending_x[rows], U, pending_t[rows], kernels, errors)
             X[rows] = Xn
             pending_x[rows], pending_t[rows] = Xn, t_next
             pending_new_input[rows] = True
@@ -250,7 +251,7 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
             exited[first] = True
             if stop_at_domain_exit and len(first):
                 acc.finish(first, pending_x[first], U[np.isin(rows, first)], pending_t[first],
-                           kernels, errors, model)
+                           kernels, errors)
                 active[first] = False
                 keep = ~np.isin(rows, first)
                 rows, U = rows[keep], U[keep]
@@ -258,16 +259,11 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
     remaining = np.flatnonzero(~acc.done)
     last_input = np.where(pending_new_input[remaining], u_applied[remaining], held[remaining])
     acc.finish(remaining, pending_x[remaining], last_input, pending_t[remaining], kernels,
-               errors, model)
+               errors)
     result = acc.metrics(h)
-    result["status"] = np.array([STATUS_CODES[c] for c in status])
+    result["status"] = np.array(STATUS_CODES, dtype=object)[status]
     result["status_time"] = np.where(status == 0, np.nan, status_time)
     return result
-
-
-def _numeric_model_for(design):
-    from .simulation import _numeric_model
-    return _numeric_model(design, None)
 
 
 def _rk4(f, X, U, h, params):
@@ -281,7 +277,7 @@ def _rk4(f, X, U, h, params):
     return X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _compensate(comp, kernels, X, H, v, dt, model):
+def _compensate(comp, kernels, X, H, v, dt):
     """Vectorised compensator step: (u, ok, degraded)."""
     S = len(X)
     previous = H[:, 0] if H.shape[1] else np.zeros(S)
@@ -395,9 +391,10 @@ class _Accumulator:
     def note_input(self, rows, u, previous, dt):
         self.max_du[rows] = np.maximum(self.max_du[rows], np.abs(u - previous) / dt)
 
-    def row(self, rows, X, u, t, kernels, errors, model):
+    def row(self, rows, X, u, t, kernels, errors) -> np.ndarray:
+        """Account one row per run in ``rows`` (state X, input u, time t); returns |y* - y|."""
         if len(rows) == 0:
-            return
+            return np.empty(0)
         e = _errors_at(errors, X, rows, t)
         self.max_error[rows] = np.maximum(self.max_error[rows], e)
         self.sum_sq[rows] += e**2
@@ -416,36 +413,48 @@ class _Accumulator:
         self.min_distance[rows] = np.minimum(self.min_distance[rows], distance)
         det = np.abs(kernels.det_q(*X.T)[0])
         self.min_det[rows] = np.minimum(self.min_det[rows], np.where(np.isfinite(det), det, 0.0))
+        return e
 
-    def finish(self, rows, X, u, t, kernels, errors, model):
+    def finish(self, rows, X, u, t, kernels, errors):
         """Account the final row of each run in ``rows`` (input ``u``) and close it."""
         if len(rows) == 0:
             return
-        self.row(rows, X, u, t, kernels, errors, model)
-        self.final_error[rows] = _errors_at(errors, X, rows, t)
+        self.final_error[rows] = self.row(rows, X, u, t, kernels, errors)
         self.duration[rows] = t
         self.done[rows] = True
 
     def metrics(self, h) -> dict:
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out = {
-                "final_error": self.final_error,
-                "max_error": self.max_error,
-                "rms_error": np.sqrt(self.sum_sq / self.count),
-                "max_error_settled": np.where(self.count_settled > 0, self.max_settled, np.nan),
-                "rms_error_settled": np.where(self.count_settled > 0,
-                                              np.sqrt(self.sum_sq_settled /
-                                                      np.maximum(self.count_settled, 1)), np.nan),
-                "max_abs_u": self.max_abs_u,
-                "max_abs_du_dt": self.max_du,
-                "min_singular_distance": self.min_distance,
-                "min_abs_det_q": self.min_det,
-                "time_in_domain": self.inside * h,
-                "degraded_steps": self.degraded,
-                "duration": self.duration,
-            }
-        assert set(out) == set(METRIC_NAMES)
-        return out
+        return metric_columns(self, h)
+
+
+def metric_columns(sums, h: float) -> dict:
+    """The metric columns from per-run running sums, for every engine.
+
+    ``sums`` has the array attributes of :class:`_Accumulator` (``final_error``,
+    ``max_error``, ``sum_sq``, ``count``, ``max_settled``, ``sum_sq_settled``,
+    ``count_settled``, ``max_abs_u``, ``max_du``, ``min_distance``, ``min_det``,
+    ``inside`` (rows), ``degraded``, ``duration``); ``h`` the integrator step.
+    """
+    settled = sums.count_settled > 0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = {
+            "final_error": sums.final_error,
+            "max_error": sums.max_error,
+            "rms_error": np.sqrt(sums.sum_sq / sums.count),
+            "max_error_settled": np.where(settled, sums.max_settled, np.nan),
+            "rms_error_settled": np.where(
+                settled, np.sqrt(sums.sum_sq_settled / np.maximum(sums.count_settled, 1)),
+                np.nan),
+            "max_abs_u": sums.max_abs_u,
+            "max_abs_du_dt": sums.max_du,
+            "min_singular_distance": sums.min_distance,
+            "min_abs_det_q": sums.min_det,
+            "time_in_domain": sums.inside * h,
+            "degraded_steps": sums.degraded,
+            "duration": sums.duration,
+        }
+    assert set(out) == set(METRIC_NAMES)
+    return out
 
 
 def _errors_at(errors, X, rows, t):

@@ -29,6 +29,7 @@ from sympy.printing.pycode import PythonCodePrinter
 
 from .compensators import ExactCompensator, LookaheadCompensator, PaperCompensator
 from .design import input_symbol, output_symbol
+from .kernels import _pieces
 from .metrics import METRIC_NAMES
 
 __all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "supports",
@@ -115,8 +116,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     V = _symbols("v", [sp.Symbol(s) for s in swept])
     t = sp.Symbol("t")
     U0 = {us[0]: sp.Symbol("u0")}
-    b = design.relative_degree_coefficient.xreplace(nominal)
     margins = [rel.gts - rel.lts for rel in system.domain]
+    pieces = _pieces(design)
     parts = [
         "import math", "import numpy as np",
         _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
@@ -124,7 +125,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         _function("phi_lower", [*xs, *ls], [e.xreplace(nominal) for e in
                                             design.output_derivatives[:n]], {**X, **L}),
         _function("det_q", xs, [design.observability_det.xreplace(nominal)], X, scalar=True),
-        _function("rd", [*xs, "u0"], [b, *[sp.diff(b, v) for v in [*x, us[0]]]],
+        _function("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
+                                      (pieces["rd_coefficient"], *pieces["rd_gradient"])],
                   {**X, **U0}),
         _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
@@ -615,7 +617,7 @@ def simulate_compiled(design, reference, x0, t_final, dt, h, compensator, gains,
     metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
                for k in METRIC_NAMES}
     metrics["degraded_steps"] = int(metrics["degraded_steps"])
-    status = ("ok", "left_domain", "singular", "diverged")[int(raw[0, 0])]
+    status = str(columns["status"][0])
     last = int(round(raw[0, 11] / h)) + 1
     t = np.arange(last) * h
     when = None if status == "ok" else float(raw[0, 13])

@@ -12,7 +12,7 @@ import numpy as np
 
 from .errors import ModelError
 from .files import atomic_text, atomic_write
-from .simulation import CONTROLLERS
+from .simulation import CONTROLLERS, STATUSES
 from .sweep import sweep
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]
@@ -46,8 +46,7 @@ def summarise(table: dict, tolerance: float | None) -> dict:
                             map(float, np.percentile(errors, [50, 90, 100]))))
                    if len(errors) else {"p50": None, "p90": None, "max": None})
     return {"scenarios": int(len(status)), "success": int(success.sum()),
-            "statuses": {s: int((status == s).sum()) for s in
-                         ("ok", "left_domain", "singular", "diverged")},
+            "statuses": {s: int((status == s).sum()) for s in STATUSES},
             "final_error": percentiles,
             "median_max_abs_u": float(np.median(table["max_abs_u"])) if len(status) else None}
 

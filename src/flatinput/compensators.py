@@ -378,24 +378,24 @@ class _PostSampleFeedback:
         super().__init__(model, dt)
 
     def equation(self, design, window, step) -> sp.Expr:
-        now = _differences(window, self.m, step)
-        before = _differences(window[1:] + window[-1:], max(self.m - 1, 0), step)
-        expr = design.output_derivatives[-1].xreplace(now)
-        for i in range(design.relative_degree, design.n):
-            if self.gains[i]:
-                phi = design.output_derivatives[i]
-                expr += sp.Float(self.gains[i]) * (phi.xreplace(now) - phi.xreplace(before))
-        return expr
+        return self._post_sample(design, design.output_derivatives, lambda e: e, window, step)
 
     def engine_equation(self, design, window, step):
-        e = design.engine
-        phis = design.numeric_expressions()["output_derivatives"]
-        now = _engine_differences(e, window, self.m, step)
-        before = _engine_differences(e, window[1:] + window[-1:], max(self.m - 1, 0), step)
+        return self._post_sample(design, design.numeric_expressions()["output_derivatives"],
+                                 design.engine.convert, window, step)
+
+    def _post_sample(self, design, phis, convert, window, step):
+        """The equation from Phi_0..Phi_n in either form; ``convert`` brings a SymPy
+        expression into that form."""
+        def differences(values, count):
+            return {convert(k): convert(v) for k, v in _differences(values, count, step).items()}
+
+        now = differences(window, self.m)
+        before = differences(window[1:] + window[-1:], max(self.m - 1, 0))
         expr = phis[-1].xreplace(now)
         for i in range(design.relative_degree, design.n):
             if self.gains[i]:
-                gain = e.convert(sp.Float(self.gains[i]))
+                gain = convert(sp.Float(self.gains[i]))
                 expr = expr + gain * (phis[i].xreplace(now) - phis[i].xreplace(before))
         return expr
 

@@ -190,7 +190,7 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.codegen` (feedback
-        with ``paper``/``strict``/``exact``, RK4, no noise, a reference given
+        with any compensator but ``secant``, RK4, no noise, a reference given
         as an expression or a constant, a closed-form flat I/O form); the first
         call per reference compiles (seconds, then cached on disk), later calls
         take well under a millisecond.  Same results to about 1e-9.

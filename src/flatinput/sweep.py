@@ -36,7 +36,7 @@ from .system import System
 
 __all__ = ["sweep", "expand_scenarios", "SweepSpec", "COLUMNS_AFTER_NAMES", "read_table"]
 
-#: CSV columns after the swept names.
+#: CSV columns after the swept names, with every metric (``metrics`` selects fewer).
 COLUMNS_AFTER_NAMES = ("status", "status_time", *METRIC_NAMES)
 _SPECIAL = ("dt", "noise")
 
@@ -443,19 +443,17 @@ def _run_compiled(d, spec, swept, symbols, dt, h, gains, plant, options, S):
 
 def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
     """Status and metric columns from the compiled kernel's result rows."""
-    from .batch import STATUS_CODES
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return {"status": np.array(STATUS_CODES, dtype=object)[raw[:, 0].astype(int)],
-                "status_time": raw[:, 13], "final_error": raw[:, 12], "max_error": raw[:, 1],
-                "rms_error": np.sqrt(raw[:, 2] / raw[:, 14]),
-                "max_error_settled": np.where(raw[:, 15] > 0, raw[:, 3], np.nan),
-                "rms_error_settled": np.where(raw[:, 15] > 0,
-                                              np.sqrt(raw[:, 4] / np.maximum(raw[:, 15], 1)),
-                                              np.nan),
-                "max_abs_u": raw[:, 5], "max_abs_du_dt": raw[:, 6],
-                "min_singular_distance": raw[:, 7], "min_abs_det_q": raw[:, 8],
-                "time_in_domain": raw[:, 9] * h, "degraded_steps": raw[:, 10],
-                "duration": raw[:, 11]}
+    from types import SimpleNamespace
+
+    from .batch import STATUS_CODES, metric_columns
+    sums = SimpleNamespace(            # the row layout of codegen._loop
+        max_error=raw[:, 1], sum_sq=raw[:, 2], max_settled=raw[:, 3],
+        sum_sq_settled=raw[:, 4], max_abs_u=raw[:, 5], max_du=raw[:, 6],
+        min_distance=raw[:, 7], min_det=raw[:, 8], inside=raw[:, 9], degraded=raw[:, 10],
+        duration=raw[:, 11], final_error=raw[:, 12], count=raw[:, 14],
+        count_settled=raw[:, 15])
+    return {"status": np.array(STATUS_CODES, dtype=object)[raw[:, 0].astype(int)],
+            "status_time": raw[:, 13], **metric_columns(sums, h)}
 
 
 def _run_scalar(d, reference, x0, swept, symbols, dt, h, gains, plant, noise, seeds, options):
