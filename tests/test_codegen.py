@@ -8,7 +8,7 @@ import flatinput as fi
 from flatinput import codegen
 from flatinput.compensators import make_compensator
 from flatinput.expressions import parse_expression
-from flatinput.simulation import _numeric_model
+from flatinput.kernels import numeric_model
 from flatinput.sweep import sweep
 
 from conftest import cached_design
@@ -49,7 +49,7 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch):
     symbols = {k: sp.Symbol(k) for k in names}
     reference = parse_expression("c", {"t": sp.Symbol("t"), **symbols})
     x0 = [parse_expression(e, symbols) for e in ("y0", "0", "pi/2")]
-    compensator = make_compensator("exact", _numeric_model(d, None), 0.1)
+    compensator = make_compensator("exact", numeric_model(d), 0.1)
     module, _ = codegen.compiled_sweep_kernel(d, compensator, reference, x0, names)
     assert list(tmp_path.glob("kernels/flatinput_kernel_*.py"))
     again, seconds = codegen.compiled_sweep_kernel(d, compensator, reference, x0, names)
@@ -59,15 +59,16 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch):
                      np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5]))
     table = sweep(d, "c", ["y0", "0", "pi/2"], values={"c": [0.25]}, grid={"y0": (-0.3, -0.3, 1)},
                   t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="numpy")
-    assert raw[0, 1] == pytest.approx(table["max_error"][0], rel=1e-9)
-    assert raw[0, 12] == pytest.approx(table["final_error"][0], rel=1e-9, abs=1e-14)
+    assert raw[0, codegen.ROW["max_error"]] == pytest.approx(table["max_error"][0], rel=1e-9)
+    assert raw[0, codegen.ROW["final_error"]] == pytest.approx(table["final_error"][0],
+                                                             rel=1e-9, abs=1e-14)
     # and the automatic engine choice falls back to NumPy
-    from flatinput.sweep import _engine
+    from flatinput.sweep import choose_engine as _engine
     assert _engine({"compensator": "exact"}, []) == "numpy"
 
 
 def test_engine_choice():
-    from flatinput.sweep import _engine
+    from flatinput.sweep import choose_engine as _engine
     assert _engine({"controller": "switched"}, []) == "scalar"
     assert _engine({"compensator": "secant"}, []) == "numpy"
     assert _engine({"compensator": "exact", "noise": 0.01}, []) == "numpy"
@@ -92,7 +93,7 @@ def test_kernel_source_names_model_symbols_safely():
 
 
 def test_large_models_stay_on_the_numpy_path():
-    from flatinput.sweep import _engine
+    from flatinput.sweep import choose_engine as _engine
     d = cached_design("cart_double_pendulum")
     assert _engine({"compensator": "exact"}, [], d) == "numpy"
 
@@ -145,7 +146,7 @@ def test_det_q_sign_check_kept_where_det_q_may_vanish():
     sources = {}
     for name in ("ballbeam", "pendulum"):
         design = cached_design(name)
-        compensator = make_compensator("exact", _numeric_model(design, None), 0.1)
+        compensator = make_compensator("exact", numeric_model(design), 0.1)
         x0 = [sp.Integer(0)] * design.n
         sources[name] = codegen.kernel_source(design, compensator, reference, x0, ["A", "w"])
     assert "_sign(pending_dq) == sign" in sources["ballbeam"]

@@ -220,10 +220,10 @@ def test_reproduce_writes_everything(tmp_path, capsys):
 def test_six_state_model_runs_on_engine_native_kernels():
     """The cart with a double pendulum: kernels from SymEngine, compensator by Newton."""
     import sympy as sp
-    from flatinput.simulation import _numeric_model
+    from flatinput.kernels import numeric_model
     d = cached_design("cart_double_pendulum")
     assert d.is_large()
-    model = _numeric_model(d, None)
+    model = numeric_model(d)
     point = [0.1, 0.2, -0.1, 0.05, 0.3, -0.2, 0.4, 0.1, 0.0, 0.0]     # x, then u_0..u_3
     reference = sp.lambdify([*d.system.states, *d.input_derivative_symbols[:d.m]],
                             [e.subs(d.system.nominal) for e in d.output_derivatives[:d.n]])

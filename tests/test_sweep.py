@@ -13,6 +13,7 @@ import pytest
 
 import flatinput as fi
 from flatinput.batch import simulate_batch
+from flatinput.spec import LoopSpec
 from flatinput.reproduce import public_grid
 from flatinput.references import as_reference
 from flatinput.sweep import expand_scenarios, read_table, sweep
@@ -43,9 +44,9 @@ def test_batch_engine_equals_simulate_on_public_grid(compensator):
     d = cached_design("pendulum")
     grid = public_grid()
     references = [as_reference(s.reference) for s in grid]
-    out = simulate_batch(d, lambda t: np.array([r.derivatives(t, 3) for r in references]),
-                         np.array([s.x0 for s in grid]), 20.0, compensator=compensator,
-                         gains=[2, 6, 4])
+    spec = LoopSpec.make(d, 20.0, compensator=compensator, gains=[2, 6, 4])
+    out = simulate_batch(spec, lambda t: np.array([r.derivatives(t, 3) for r in references]),
+                         np.array([s.x0 for s in grid]))
     for i, scenario in enumerate(grid):
         single = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
                              compensator=compensator)

@@ -29,7 +29,7 @@ from .design import input_symbol
 from .errors import DesignError
 from .kernels import scalar_function
 from .roots import nearest_real_root
-from .simulation import gains_from_poles
+from .loop import gains_from_poles
 
 __all__ = ["make_baseline", "BASELINES", "StaticLinearization", "ApproximateLinearization",
            "SwitchedLinearization", "LinearStateFeedback"]

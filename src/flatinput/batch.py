@@ -14,18 +14,15 @@ from typing import Callable, Sequence
 import numpy as np
 import sympy as sp
 
-from .compensators import (ExactCompensator, LookaheadCompensator, PaperCompensator,
-                           backward_differences, make_compensator)
 from .design import FlatInputDesign, input_symbol, output_symbol
-from .kernels import _pieces
-from .metrics import METRIC_NAMES
+from .kernels import _pieces, numeric_model
+from .laws import compensator_for
+from .loop import Status, backward_differences
+from .metrics import MetricSums
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
-from .simulation import STATUSES, _numeric_model
+from .spec import LoopSpec
 
-__all__ = ["simulate_batch", "array_function", "metric_columns", "STATUS_CODES"]
-
-#: Status names by their code in the vectorised and compiled engines.
-STATUS_CODES = STATUSES
+__all__ = ["simulate_batch", "array_function"]
 
 
 def array_function(exprs, args, constants) -> Callable:
@@ -91,9 +88,9 @@ class _Kernels:
         ys = [output_symbol(k) for k in range(n)]
         self.state_map = (array_function(state_map, [*ys, *us[:m]], nominal)
                           if state_map is not None else None)
-        if isinstance(compensator, PaperCompensator):
-            self.paper = array_function(list(compensator.parts), [*x, us[0]], nominal)
-        elif getattr(compensator, "degree", None) is not None:
+        if compensator.solution == "rule":
+            self.paper = array_function(compensator.rule_exprs, compensator.rule_args, nominal)
+        elif compensator.solution == "polynomial":
             self.coefficients = array_function(compensator.coefficient_exprs,
                                                compensator.coefficient_args, nominal)
         else:
@@ -105,19 +102,16 @@ def _stack(values) -> np.ndarray:
     return np.column_stack(values) if values else np.zeros((0, 0))
 
 
-def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndarray],
-                   x0: np.ndarray, t_final: float, dt: float = 0.1, h: float = 0.01,
-                   controller: str = "feedback", compensator: str = "paper",
-                   gains: Sequence[float] | None = None, u_init: float = 0.0,
+def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0: np.ndarray,
                    plant_parameters: np.ndarray | None = None,
-                   noise_std: np.ndarray | None = None, noise_seeds: Sequence[int] | None = None,
-                   stop_at_domain_exit: bool = True, divergence_bound: float = 1e6,
-                   settle_time: float | None = None) -> dict:
-    """Simulate S scenarios of one design at once.
+                   noise_std: np.ndarray | None = None,
+                   noise_seeds: Sequence[int] | None = None) -> dict:
+    """Simulate S scenarios of the loop ``spec`` at once.
 
     Parameters
     ----------
-    design : FlatInputDesign
+    spec : LoopSpec
+        The loop (its ``metrics`` are all measured here; the cost is shared).
     reference : callable
         ``reference(t)`` returns the reference derivatives, shape ``(S, n + 1)``.
     x0 : numpy.ndarray
@@ -128,8 +122,6 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
     noise_std, noise_seeds : optional
         Per-scenario measurement-noise level and seed; scenario i draws the
         same noise as a single run with ``noise={"std": s_i, "seed": seed_i}``.
-    Other parameters
-        As :func:`flatinput.simulation.simulate` (``gains`` required).
 
     Returns
     -------
@@ -137,6 +129,7 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
         ``status`` (array of names), ``status_time`` (NaN for ``ok``) and one
         array per metric of :data:`flatinput.metrics.METRIC_NAMES`.
     """
+    design = spec.design
     system = design.system
     n, m = design.n, design.m
     x0 = np.array(x0, dtype=float).reshape(-1, n)
@@ -145,15 +138,12 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
     P = (np.tile([system.parameters[p] for p in parameters], (S, 1)) if plant_parameters is None
          else np.asarray(plant_parameters, dtype=float).reshape(S, len(parameters)))
     Pc = [P[:, j] for j in range(len(parameters))]
-    model = _numeric_model(design, None)
-    lam = np.asarray(gains, dtype=float)
-    # Feedforward has no feedback law: an implicit compensator is then exact.
-    comp = make_compensator(compensator, model, dt,
-                            lam if controller == "feedback" else np.zeros(n))
+    comp = compensator_for(numeric_model(design), spec)
     kernels = _Kernels(design, comp, parameters)
-    substeps = round(dt / h)
-    samples = round(t_final / dt)
-    settle = t_final / 2 if settle_time is None else settle_time
+    lam = np.asarray(spec.gains, dtype=float)
+    controller, dt, h, u_init = spec.controller, spec.dt, spec.h, spec.u_init
+    substeps, samples, settle = spec.substeps, spec.samples, spec.settle_time
+    stop_at_domain_exit, divergence_bound = spec.stop_at_domain_exit, spec.divergence_bound
     noise_std = np.zeros(S) if noise_std is None else np.asarray(noise_std, dtype=float)
     rngs = ([np.random.default_rng(int(s)) for s in noise_seeds] if noise_seeds is not None
             else [np.random.default_rng(0) for _ in range(S)])
@@ -186,7 +176,7 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
 
     start_inside = inside(X, np.arange(S))
     outside0 = ~start_inside
-    status[outside0], status_time[outside0] = 1, 0.0
+    status[outside0], status_time[outside0] = Status.LEFT_DOMAIN, 0.0
     exited |= outside0
     if stop_at_domain_exit:
         active &= ~outside0
@@ -213,12 +203,12 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
         U, ok, degraded = _compensate(comp, kernels, measured, Ha, v, dt)
         ok &= np.isfinite(v) & np.all(np.isfinite(measured), axis=1)
         failed = rows[~ok]
-        status[failed], status_time[failed] = 2, tk
+        status[failed], status_time[failed] = Status.SINGULAR, tk
         acc.finish(failed, pending_x[failed], held[failed], pending_t[failed], kernels,
                    errors)
         active[failed] = False
         rows, U, degraded = rows[ok], U[ok], degraded[ok]
-        acc.degraded[rows] += degraded
+        acc.sums.degraded[rows] += degraded
         acc.note_input(rows, U, held[rows], dt)
         if m:
             history[rows] = np.column_stack([U, history[rows, :-1]])
@@ -233,7 +223,7 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
             bad = ~np.all(np.isfinite(Xn) & (np.abs(Xn) <= divergence_bound), axis=1)
             if bad.any():
                 gone = rows[bad]
-                status[gone], status_time[gone] = 3, t_next
+                status[gone], status_time[gone] = Status.DIVERGED, t_next
                 last_input = np.where(pending_new_input[gone], U[bad], held[gone])
                 acc.finish(gone, pending_x[gone], last_input, pending_t[gone], kernels,
                            errors)
@@ -245,9 +235,9 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
             pending_x[rows], pending_t[rows] = Xn, t_next
             pending_new_input[rows] = True
             here = inside(Xn, rows)
-            acc.inside[rows] += here
+            acc.sums.inside[rows] += here
             first = rows[~here & ~exited[rows]]
-            status[first], status_time[first] = 1, t_next
+            status[first], status_time[first] = Status.LEFT_DOMAIN, t_next
             exited[first] = True
             if stop_at_domain_exit and len(first):
                 acc.finish(first, pending_x[first], U[np.isin(rows, first)], pending_t[first],
@@ -260,9 +250,9 @@ def simulate_batch(design: FlatInputDesign, reference: Callable[[float], np.ndar
     last_input = np.where(pending_new_input[remaining], u_applied[remaining], held[remaining])
     acc.finish(remaining, pending_x[remaining], last_input, pending_t[remaining], kernels,
                errors)
-    result = acc.metrics(h)
-    result["status"] = np.array(STATUS_CODES, dtype=object)[status]
-    result["status_time"] = np.where(status == 0, np.nan, status_time)
+    result = acc.sums.columns(h)
+    result["status"] = Status.labels(status)
+    result["status_time"] = np.where(status == Status.OK, np.nan, status_time)
     return result
 
 
@@ -282,12 +272,12 @@ def _compensate(comp, kernels, X, H, v, dt):
     S = len(X)
     previous = H[:, 0] if H.shape[1] else np.zeros(S)
     degraded = np.zeros(S, dtype=bool)
-    if isinstance(comp, PaperCompensator):
+    if comp.solution == "rule":
         a0, a_tilde, b = kernels.paper(*X.T, previous)
         with np.errstate(all="ignore"):
             u = (v - a0 + b * previous / dt) / (a_tilde + b / dt)
         return u, np.isfinite(u), degraded
-    if comp.degree is None:
+    if comp.solution == "newton":
         return _newton(kernels.residual, X, H, v, dt, previous)
     C = _stack(kernels.coefficients(*X.T, *H.T, np.full(S, dt)))
     C[:, -1] -= v
@@ -295,7 +285,7 @@ def _compensate(comp, kernels, X, H, v, dt):
     C = np.where(finite[:, None], C, 0.0)
     u, found = nearest_real_root(C, previous)
     found &= finite
-    if isinstance(comp, LookaheadCompensator):
+    if comp.root_choice == "lookahead":
         ranked = real_roots_sorted(C, previous)
         several = finite & (np.sum(np.isfinite(ranked), axis=1) >= 2)
         if several.any():
@@ -307,7 +297,7 @@ def _compensate(comp, kernels, X, H, v, dt):
                 margin = _predicted_margin(kernels, X[rows], np.where(real, candidate, 0.0), dt)
                 scores[:, j] = np.where(real, np.round(margin, 12), -np.inf)
             u[rows] = ranked[rows, np.argmax(scores, axis=1)]
-    if isinstance(comp, ExactCompensator):
+    if comp.without_root == "least_residual":
         missing = ~found & finite
         if missing.any():
             value, ok = least_residual_point(C[missing], previous[missing])
@@ -372,89 +362,46 @@ class _Accumulator:
 
     def __init__(self, S, settle):
         self.settle = settle
-        self.max_error = np.zeros(S)
-        self.sum_sq = np.zeros(S)
-        self.count = np.zeros(S)
-        self.max_settled = np.full(S, -np.inf)
-        self.sum_sq_settled = np.zeros(S)
-        self.count_settled = np.zeros(S)
-        self.final_error = np.zeros(S)
-        self.max_abs_u = np.zeros(S)
-        self.max_du = np.zeros(S)
-        self.min_distance = np.full(S, np.inf)
-        self.min_det = np.full(S, np.inf)
-        self.inside = np.zeros(S)
-        self.degraded = np.zeros(S, dtype=int)
-        self.duration = np.zeros(S)
+        self.sums = MetricSums.start(S)
+        self.sums.degraded = np.zeros(S, dtype=int)
         self.done = np.zeros(S, dtype=bool)
 
     def note_input(self, rows, u, previous, dt):
-        self.max_du[rows] = np.maximum(self.max_du[rows], np.abs(u - previous) / dt)
+        s = self.sums
+        s.max_du[rows] = np.maximum(s.max_du[rows], np.abs(u - previous) / dt)
 
     def row(self, rows, X, u, t, kernels, errors) -> np.ndarray:
         """Account one row per run in ``rows`` (state X, input u, time t); returns |y* - y|."""
         if len(rows) == 0:
             return np.empty(0)
+        s = self.sums
         e = _errors_at(errors, X, rows, t)
-        self.max_error[rows] = np.maximum(self.max_error[rows], e)
-        self.sum_sq[rows] += e**2
-        self.count[rows] += 1
+        s.max_error[rows] = np.maximum(s.max_error[rows], e)
+        s.sum_sq[rows] += e**2
+        s.count[rows] += 1
         settled = t >= self.settle - 1e-12
         r = rows[settled]
-        self.max_settled[r] = np.maximum(self.max_settled[r], e[settled])
-        self.sum_sq_settled[r] += e[settled] ** 2
-        self.count_settled[r] += 1
-        self.max_abs_u[rows] = np.maximum(self.max_abs_u[rows], np.abs(u))
+        s.max_settled[r] = np.maximum(s.max_settled[r], e[settled])
+        s.sum_sq_settled[r] += e[settled] ** 2
+        s.count_settled[r] += 1
+        s.max_abs_u[rows] = np.maximum(s.max_abs_u[rows], np.abs(u))
         b, *grad = kernels.rd(*X.T, u)
         norm = np.sqrt(sum(g * g for g in grad))
         with np.errstate(all="ignore"):
             distance = np.where(norm == 0, np.where(b != 0, np.inf, 0.0), np.abs(b) / norm)
         distance = np.where(np.isfinite(b), distance, 0.0)
-        self.min_distance[rows] = np.minimum(self.min_distance[rows], distance)
+        s.min_distance[rows] = np.minimum(s.min_distance[rows], distance)
         det = np.abs(kernels.det_q(*X.T)[0])
-        self.min_det[rows] = np.minimum(self.min_det[rows], np.where(np.isfinite(det), det, 0.0))
+        s.min_det[rows] = np.minimum(s.min_det[rows], np.where(np.isfinite(det), det, 0.0))
         return e
 
     def finish(self, rows, X, u, t, kernels, errors):
         """Account the final row of each run in ``rows`` (input ``u``) and close it."""
         if len(rows) == 0:
             return
-        self.final_error[rows] = self.row(rows, X, u, t, kernels, errors)
-        self.duration[rows] = t
+        self.sums.final_error[rows] = self.row(rows, X, u, t, kernels, errors)
+        self.sums.duration[rows] = t
         self.done[rows] = True
-
-    def metrics(self, h) -> dict:
-        return metric_columns(self, h)
-
-
-def metric_columns(sums, h: float) -> dict:
-    """The metric columns from per-run running sums, for every engine.
-
-    ``sums`` has the array attributes of :class:`_Accumulator` (``final_error``,
-    ``max_error``, ``sum_sq``, ``count``, ``max_settled``, ``sum_sq_settled``,
-    ``count_settled``, ``max_abs_u``, ``max_du``, ``min_distance``, ``min_det``,
-    ``inside`` (rows), ``degraded``, ``duration``); ``h`` the integrator step.
-    """
-    settled = sums.count_settled > 0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = {
-            "final_error": sums.final_error,
-            "max_error": sums.max_error,
-            "rms_error": np.sqrt(sums.sum_sq / sums.count),
-            "max_error_settled": np.where(settled, sums.max_settled, np.nan),
-            "rms_error_settled": np.where(
-                settled, np.sqrt(sums.sum_sq_settled / np.maximum(sums.count_settled, 1)),
-                np.nan),
-            "max_abs_u": sums.max_abs_u,
-            "max_abs_du_dt": sums.max_du,
-            "min_singular_distance": sums.min_distance,
-            "min_abs_det_q": sums.min_det,
-            "time_in_domain": sums.inside * h,
-            "degraded_steps": sums.degraded,
-            "duration": sums.duration,
-        }
-    assert set(out) == set(METRIC_NAMES)
-    return out
 
 
 def _errors_at(errors, X, rows, t):

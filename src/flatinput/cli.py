@@ -13,8 +13,9 @@ from typing import Sequence
 
 from . import __version__
 from .errors import FlatInputError
+from .laws import COMPENSATORS, CONTROLLERS
 
-__all__ = ["main"]
+__all__ = ["main", "load_design", "build_parser"]
 
 
 def _cmd_models(args: argparse.Namespace) -> int:
@@ -27,12 +28,28 @@ def _cmd_models(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_design(args: argparse.Namespace) -> int:
+def load_design(args: argparse.Namespace):
+    """The design of ``args.model`` with the options every command shares
+    (``--alpha``, ``--backend``)."""
     from .design import design
-    from .report import design_to_json
     from .system import load_model
 
-    result = design(load_model(args.model), alpha=args.alpha, backend=args.backend)
+    return design(load_model(args.model), alpha=args.alpha, backend=args.backend)
+
+
+def _add_design_options(command) -> None:
+    """MODEL, --alpha and --backend, read by :func:`load_design`."""
+    command.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    command.add_argument("--alpha", metavar="EXPR",
+                         help="free factor of gamma (default: the model's alpha, else det Q)")
+    command.add_argument("--backend", choices=("auto", "symengine", "sympy"), default="auto",
+                         help="symbolic differentiation engine (default: auto)")
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    from .report import design_to_json
+
+    result = load_design(args)
     text = {
         "json": lambda: design_to_json(result) + "\n",
         "text": result.to_text,
@@ -80,15 +97,13 @@ def _numbers(text: str | None, field: str, names: dict | None = None) -> list[fl
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import json
 
-    from .design import design
     from .errors import ModelError
     from .files import atomic_text
     from .references import ExpressionReference
     from .simulation import simulate
-    from .system import load_model
 
-    system = load_model(args.model)
-    result_design = design(system)
+    result_design = load_design(args)
+    system = result_design.system
     x0 = _numbers(args.x0, "x0") if args.x0 else system.initial_state
     if x0 is None:
         raise ModelError("no initial state: give --x0 or set initial_state in the model",
@@ -154,14 +169,11 @@ def _poles(text: str) -> list:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .design import design
     from .sweep import sweep
-    from .system import load_model
 
-    system = load_model(args.model)
     options = _simulate_options(args)
     try:
-        table = sweep(design(system), args.reference, _expressions(args.x0, "x0"),
+        table = sweep(load_design(args), args.reference, _expressions(args.x0, "x0"),
                       **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
                       scheduler=args.scheduler, chunk_size=args.chunk_size,
                       engine=args.engine, metrics=(None if args.metrics is None else
@@ -189,10 +201,9 @@ def _sweep_axes(args) -> dict:
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare, parse_controller
-    from .design import design
-    from .system import load_model
 
-    system = load_model(args.model)
+    chosen = load_design(args)
+    system = chosen.system
     controllers = _expressions(args.controllers, "controllers")
     for spec in controllers:
         parse_controller(spec)
@@ -200,7 +211,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     for key in ("controller", "compensator"):
         options.pop(key)
     tolerance = None if args.tolerance.lower() == "none" else float(args.tolerance)
-    summaries = compare(design(system), args.reference, _expressions(args.x0, "x0"), args.out,
+    summaries = compare(chosen, args.reference, _expressions(args.x0, "x0"), args.out,
                         controllers=controllers, tolerance=tolerance, jobs=args.jobs,
                         title=args.title or f"{system.name}: controller comparison",
                         **_sweep_axes(args), **options)
@@ -211,13 +222,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from .design import design
     from .export_c import export_c
-    from .system import load_model
 
-    system = load_model(args.model)
     poles = _poles(args.poles) if args.poles is not None else None
-    header, source = export_c(design(system), args.c, compensator=args.compensator, dt=args.dt,
+    header, source = export_c(load_design(args), args.c, compensator=args.compensator, dt=args.dt,
                               gains=_numbers(args.gains, "gains"), poles=poles)
     print(f"wrote {header} and {source}")
     return 0
@@ -246,18 +254,14 @@ def build_parser() -> argparse.ArgumentParser:
     models.set_defaults(run=_cmd_models)
 
     design = commands.add_parser("design", help="derive the flat-input design of a model")
-    design.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
-    design.add_argument("--alpha", metavar="EXPR",
-                        help="free factor of gamma (default: the model's alpha, else det Q)")
+    _add_design_options(design)
     design.add_argument("--format", choices=("text", "markdown", "latex", "json", "html"),
                         default="text", help="output format (default: text); html is a "
                         "self-contained page with the figure of a default run")
-    design.add_argument("--backend", choices=("auto", "symengine", "sympy"), default="auto",
-                        help="symbolic differentiation engine (default: auto)")
     design.set_defaults(run=_cmd_design)
 
     sim = commands.add_parser("simulate", help="simulate the sampled-data closed loop")
-    sim.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    _add_design_options(sim)
     sim.add_argument("--reference", required=True, metavar="EXPR",
                      help="y*(t), an expression in t, e.g. '0.5*sin(0.5*t)'")
     sim.add_argument("--x0", metavar="A,B,...", help="initial state (default: the model's)")
@@ -296,9 +300,10 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.set_defaults(run=_cmd_compare)
 
     exp = commands.add_parser("export", help="export the discrete controller as C99 code")
-    exp.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    _add_design_options(exp)
     exp.add_argument("--c", required=True, metavar="DIR", help="folder for <name>_controller.h/.c")
-    exp.add_argument("--compensator", choices=("paper", "exact", "strict"), default="exact")
+    exp.add_argument("--compensator", default="exact",
+                     choices=[k for k, cls in COMPENSATORS.items() if "c" in cls.exports])
     exp.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
     exp_gains = exp.add_mutually_exclusive_group()
     exp_gains.add_argument("--gains", metavar="L0,L1,...")
@@ -309,7 +314,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_scenario_options(command) -> None:
     """Model, reference, x0, scenario axes and loop options of sweep and compare."""
-    command.add_argument("model", metavar="MODEL", help="model file (YAML) or built-in name")
+    _add_design_options(command)
     command.add_argument("--reference", required=True, metavar="EXPR",
                          help="y*(t) in t and swept names, e.g. 'c' or 'A*sin(w*t)'")
     command.add_argument("--x0", required=True, metavar="EXPRS",
@@ -327,9 +332,6 @@ def _add_scenario_options(command) -> None:
 
 def _add_loop_options(sim) -> None:
     """Options shared by simulate, sweep and compare."""
-    from .compensators import COMPENSATORS
-    from .simulation import CONTROLLERS
-
     sim.add_argument("--t-final", type=float, default=20.0, help="end time (default 20)")
     sim.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
     sim.add_argument("--h", type=float, default=0.01, help="integrator step (default 0.01)")

@@ -27,13 +27,21 @@ import numpy as np
 import sympy as sp
 from sympy.printing.pycode import PythonCodePrinter
 
-from .compensators import ExactCompensator, LookaheadCompensator, PaperCompensator
+from .compensators import make_compensator
 from .design import input_symbol, output_symbol
-from .kernels import _pieces
-from .metrics import METRIC_NAMES
+from .errors import ModelError
+from .kernels import _pieces, numeric_model
+from .loop import Status
+from .metrics import METRIC_NAMES, MetricSums
+from .references import Constant, ExpressionReference
+from .results import SimulationResult
 
-__all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "supports",
-           "simulate_compiled"]
+__all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "simulate_compiled",
+           "metrics_from_kernel", "ROW"]
+
+#: Columns of the kernel's result row: status code, status time, then the running
+#: sums of :class:`~flatinput.metrics.MetricSums` in field order.
+ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.names()))}
 
 
 def numba_available() -> bool:
@@ -52,12 +60,6 @@ def cache_dir() -> Path:
     path = Path(root) / "kernels"
     path.mkdir(parents=True, exist_ok=True)
     return path
-
-
-def supports(controller: str, compensator: str, noise) -> bool:
-    """Whether the compiled kernel covers these options."""
-    return (controller == "feedback" and not noise and compensator in
-            ("paper", "strict", "exact", "implicit", "lookahead", "implicit_lookahead"))
 
 
 class _Printer(PythonCodePrinter):
@@ -130,9 +132,10 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                   {**X, **U0}),
         _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
-    if isinstance(compensator, PaperCompensator):
+    if compensator.solution == "rule":
         parts.append(_function("paper_parts", [*xs, "u0"],
-                               [e.xreplace(nominal) for e in compensator.parts], {**X, **U0}))
+                               [e.xreplace(nominal) for e in compensator.rule_exprs],
+                               {**X, **U0}))
         degree, mode = 1, 0
     else:
         past, step = compensator.coefficient_args[n:n + m], compensator.coefficient_args[-1]
@@ -141,8 +144,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                                [e.xreplace(nominal) for e in compensator.coefficient_exprs],
                                {**X, **H, step: sp.Symbol("dt")}))
         degree = compensator.degree
-        mode = 2 if isinstance(compensator, ExactCompensator) else 1
-    lookahead = isinstance(compensator, LookaheadCompensator)
+        mode = 2 if compensator.without_root == "least_residual" else 1
+    lookahead = compensator.root_choice == "lookahead"
     if lookahead:   # the one-period prediction of each root runs on the nominal model
         parts.append(_function("rhs_nominal", [*xs, "u"],
                                [e.xreplace(nominal) for e in system.dynamics], {**X, **U}))
@@ -310,11 +313,9 @@ def _loop(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     arrays given by the caller.
 
     Per-step accumulators that no name in ``metrics`` needs are not generated;
-    their result entries stay NaN.  Row layout of the result: 0 status code,
-    1 max_error, 2 sum sq, 3 max settled, 4 sum sq settled, 5 max |u|,
-    6 max |du/dt|, 7 min singular distance, 8 min |det Q|, 9 inside rows,
-    10 degraded, 11 duration, 12 final error, 13 status time, 14 count,
-    15 count settled (same semantics as batch.py).
+    their result entries stay NaN.  The result row has the layout of :data:`ROW`:
+    status code, status time, then the running sums of
+    :class:`~flatinput.metrics.MetricSums` (same semantics as batch.py).
     """
     X = ", ".join(_names("x", n)) + ("," if n == 1 else "")
     XN = ", ".join(_names("xn", n)) + ("," if n == 1 else "")
@@ -439,6 +440,14 @@ if adq < min_q:
     row_det = f"pending_dq = det_q({Xa})\n" if track_det and not check_sign else ""
     after_step = f"{ind}pending_dq = {det_now}\n" if check_sign else ""
     xs_row = "; ".join(f"xs[row, {i}] = x_{i}" for i in range(n))
+    sums = {"max_error": kept(track_error, "max_e"), "sum_sq": kept(track_error, "sum_e"),
+            "count": kept(track_error, "count_e"), "max_settled": kept(track_error, "max_s"),
+            "sum_sq_settled": kept(track_error, "sum_s"),
+            "count_settled": kept(track_error, "count_s"), "final_error": "e",
+            "max_abs_u": kept(track_u, "max_u"), "max_du": "max_du",
+            "min_distance": kept(track_distance, "min_d"), "min_det": kept(track_det, "min_q"),
+            "inside": "inside_rows", "degraded": "degraded_steps", "duration": "pending_t"}
+    stores = "\n".join(f"        res[{ROW[name]}] = {sums[name]}" for name in MetricSums.names())
     if record:
         head = "def run_record(values, plant, gains, settings, xs, us, ys, yr, ufs):"
         scenarios = "range(1)"
@@ -471,10 +480,10 @@ if adq < min_q:
     settle = settings[6]
     substeps = int(round(dt / h))
     samples = int(round(settings[0] / dt))
-    out = np.zeros((S, 16))
+    out = np.zeros((S, {len(ROW)}))
     for s in {scenarios}:
         res = out[s]
-        res[13] = np.nan
+        res[{ROW['status_time']}] = np.nan
         max_e = 0.0
         sum_e = 0.0
         count_e = 0.0
@@ -502,8 +511,8 @@ if adq < min_q:
         pending_t = 0.0
         pending_dq = dq
 {rec0}        if not ({inside}) or sign == 0.0:
-            res[0] = 1
-            res[13] = 0.0
+            res[0] = {int(Status.LEFT_DOMAIN)}
+            res[{ROW['status_time']}] = 0.0
             exited = True
             if stop:
                 active = False
@@ -521,8 +530,8 @@ if adq < min_q:
             if ok:
 {compensate}
             if not ok:
-                res[0] = 2
-                res[13] = tk
+                res[0] = {int(Status.SINGULAR)}
+                res[{ROW['status_time']}] = tk
                 break
             degraded_steps += degraded
             if abs(u - held) / dt > max_du:
@@ -532,8 +541,8 @@ if adq < min_q:
                 t_next = (k * substeps + j + 1) * h
 {ind + row_det if row_det else ""}{chr(10).join(rk4)}
                 if not ({finite}):
-                    res[0] = 3
-                    res[13] = t_next
+                    res[0] = {int(Status.DIVERGED)}
+                    res[{ROW['status_time']}] = t_next
                     pending_u = u if j > 0 else held
                     active = False
                     break
@@ -544,8 +553,8 @@ if adq < min_q:
 {after_step}                here = {inside}{sign_ok}
                 inside_rows += here
                 if not here and not exited:
-                    res[0] = 1
-                    res[13] = t_next
+                    res[0] = {int(Status.LEFT_DOMAIN)}
+                    res[{ROW['status_time']}] = t_next
                     exited = True
                     if stop:
                         active = False
@@ -555,39 +564,26 @@ if adq < min_q:
             held = u
             k += 1
 {"        " + row_det if row_det else ""}{account(" " * 8, "pending_u", "pending_t", "pending_dq", final=True)}
-        res[1] = {kept(track_error, "max_e")}
-        res[2] = {kept(track_error, "sum_e")}
-        res[3] = {kept(track_error, "max_s")}
-        res[4] = {kept(track_error, "sum_s")}
-        res[5] = {kept(track_u, "max_u")}
-        res[6] = max_du
-        res[7] = {kept(track_distance, "min_d")}
-        res[8] = {kept(track_det, "min_q")}
-        res[9] = inside_rows
-        res[10] = degraded_steps
-        res[11] = pending_t
-        res[12] = e
-        res[14] = {kept(track_error, "count_e")}
-        res[15] = {kept(track_error, "count_s")}
+{stores}
 {rec_end}
     return out
 """
 
 
-def simulate_compiled(design, reference, x0, t_final, dt, h, compensator, gains, u_init,
-                      plant_parameters, stop_at_domain_exit, divergence_bound, settle_time,
-                      settings: dict):
-    """One run through the compiled kernel (``simulate(..., engine="numba")``).
+def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
+    """Status and metric columns from the kernel's result rows (layout :data:`ROW`)."""
+    sums = MetricSums.from_rows(raw, offset=ROW["status_time"] + 1)
+    return {"status": Status.labels(raw[:, ROW["status"]]),
+            "status_time": raw[:, ROW["status_time"]], **sums.columns(h)}
 
-    The kernel is keyed by the design, the reference expression and the
-    compensator; the initial state is an argument, so new initial states reuse it.
+
+def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationResult:
+    """One run of ``spec`` through the compiled kernel (``simulate(..., engine="numba")``).
+
+    The kernel is keyed by the design, the reference expression, the
+    compensator and the gains; the initial state is an argument, so new
+    initial states reuse it.
     """
-    from .compensators import make_compensator
-    from .errors import ModelError
-    from .references import Constant, ExpressionReference
-    from .simulation import SimulationResult, _numeric_model
-    from .sweep import metrics_from_kernel
-
     if isinstance(reference, Constant):
         expression = sp.Float(reference.value)
     elif isinstance(reference, ExpressionReference):
@@ -595,37 +591,42 @@ def simulate_compiled(design, reference, x0, t_final, dt, h, compensator, gains,
     else:
         raise ModelError("engine='numba' needs the reference as an expression or a constant",
                          field="reference")
+    design, gains, h = spec.design, spec.gains, spec.h
     n = design.n
     cache = design.__dict__.setdefault("_compiled_runs", {})
-    key = (sp.srepr(expression), compensator, tuple(gains))
+    key = (sp.srepr(expression), spec.compensator, tuple(gains), spec.dt)
     if key not in cache:
         names = [f"_x0_{i}" for i in range(n)]
-        comp = make_compensator(compensator, _numeric_model(design, None), dt, gains)
+        comp = make_compensator(spec.compensator, numeric_model(design), spec.dt, gains)
         cache[key] = compiled_sweep_kernel(design, comp, expression,
                                            [sp.Symbol(v) for v in names], names)[0]
     module = cache[key]
-    model = _numeric_model(design, plant_parameters)
+    model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
-    rows = round(t_final / dt) * round(dt / h) + 1
+    rows = spec.samples * spec.substeps + 1
     xs, us, ys, yr, ufs = (np.zeros((rows, n)), np.zeros(rows), np.zeros(rows),
                            np.zeros(rows), np.zeros(rows))
-    config = np.array([t_final, dt, h, u_init, float(stop_at_domain_exit), divergence_bound,
-                       t_final / 2 if settle_time is None else settle_time])
     raw = module.run_record(np.array([x0], dtype=float), plant.reshape(1, -1),
-                            np.asarray(gains, float), config, xs, us, ys, yr, ufs)
+                            np.asarray(gains, float), kernel_settings(spec), xs, us, ys, yr,
+                            ufs)
     columns = metrics_from_kernel(raw, h)
     metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
                for k in METRIC_NAMES}
     metrics["degraded_steps"] = int(metrics["degraded_steps"])
     status = str(columns["status"][0])
-    last = int(round(raw[0, 11] / h)) + 1
+    last = int(round(metrics["duration"] / h)) + 1
     t = np.arange(last) * h
-    when = None if status == "ok" else float(raw[0, 13])
+    when = None if status == "ok" else float(raw[0, ROW["status_time"]])
     message = {"ok": "the run completed", "singular": "the compensator had no solution",
                "diverged": "state left the divergence bound or became non-finite",
                "left_domain": "the state left the design domain (or det Q = 0)"}[status]
-    result = SimulationResult(t, xs[:last], us[:last], ufs[:last], ys[:last], yr[:last],
-                              yr[:last] - ys[:last], status, when,
-                              message if when is None else f"{message} at t = {when:.6g}",
-                              metrics, settings)
-    return result
+    return SimulationResult(t, xs[:last], us[:last], ufs[:last], ys[:last], yr[:last],
+                            yr[:last] - ys[:last], status, when,
+                            message if when is None else f"{message} at t = {when:.6g}",
+                            metrics, spec.settings(x0, reference, model.plant_parameters, 0.0))
+
+
+def kernel_settings(spec) -> np.ndarray:
+    """The kernel's ``settings`` argument from a :class:`~flatinput.spec.LoopSpec`."""
+    return np.array([spec.t_final, spec.dt, spec.h, spec.u_init,
+                     float(spec.stop_at_domain_exit), spec.divergence_bound, spec.settle_time])

@@ -12,7 +12,8 @@ import numpy as np
 
 from .errors import ModelError
 from .files import atomic_text, atomic_write
-from .simulation import CONTROLLERS, STATUSES
+from .laws import CONTROLLERS
+from .loop import STATUSES
 from .sweep import sweep
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]

@@ -36,23 +36,15 @@ import sympy as sp
 from .design import input_symbol
 from .errors import DesignError
 from .kernels import NumericModel, scalar_function
+from .loop import backward_differences
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .symbolic import is_small
 
-__all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "Step",
+__all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "Step", "Compensator",
            "PaperCompensator", "ExactCompensator", "StrictCompensator", "SecantCompensator",
            "LookaheadCompensator", "ImplicitCompensator", "ImplicitLookaheadCompensator"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
-
-
-def backward_differences(values: Sequence[float], count: int, dt: float) -> list[float]:
-    """u_0, ..., u_{count-1} from (w[k], w[k-1], ...) by j-th backward differences / dt^j."""
-    out = []
-    for j in range(count):
-        total = sum((-1) ** i * math.comb(j, i) * values[i] for i in range(j + 1))
-        out.append(total / dt**j)
-    return out
 
 
 @dataclass(frozen=True)
@@ -91,9 +83,42 @@ class Compensator:
     name = "base"
     #: Whether the compensator equation contains the feedback gains.
     needs_gains = False
+    #: Engines that run it: "python" (simulate), "numpy" (batch), "numba" (compiled
+    #: kernel); a design may still rule one out, see :meth:`unsupported`.
+    engines = frozenset({"python", "numpy", "numba"})
+    #: Exports that cover it ("c"); :meth:`unsupported` says why where one does not.
+    exports = frozenset({"c"})
+    #: Among several real roots: the one "nearest" u[k-1], or by "lookahead" prediction.
+    root_choice = "nearest"
+    #: A step without a real root: "singular" (ends the run) or "least_residual".
+    without_root = "singular"
+    #: What it keeps between samples (the history lives in the controller).
+    state = "the inputs u[k-1], ..., u[k-m]"
+    #: Why an engine or export is not covered, by name (class-level reasons).
+    reasons: dict = {}
 
     def __init__(self, model: NumericModel, dt: float):
         self.model, self.dt, self.m = model, float(dt), model.m
+
+    @property
+    def solution(self) -> str:
+        """How a step finds u[k]: ``"rule"`` (a closed-form rule), ``"polynomial"``
+        (real roots of a polynomial in u[k]) or ``"newton"`` (safeguarded Newton)."""
+        raise NotImplementedError
+
+    def unsupported(self, target: str) -> str | None:
+        """Why the engine or export ``target`` cannot run this compensator on this
+        design, or None where it can."""
+        if target not in self.engines | self.exports:
+            return self.reasons.get(target, f"the {self.name} compensator does not run "
+                                            f"on {target!r}")
+        if target in ("numba", "c") and self.solution == "newton":
+            return (f"the {self.name} compensator equation of this design is not polynomial "
+                    "in u[k] (solved by Newton); only the Python and NumPy engines solve it")
+        if target == "c" and self.solution == "polynomial" and self.degree > 2:
+            return (f"the C export solves compensator equations of degree <= 2 in u[k]; "
+                    f"this one has degree {self.degree}")
+        return None
 
     def lower_derivatives(self, history: Sequence[float]) -> list[float]:
         """u_0..u_{m-1} from the history (u[k-1], ..., u[k-m]), for Phi_i with i < n."""
@@ -112,6 +137,7 @@ class PaperCompensator(Compensator):
     """
 
     name = "paper"
+    solution = "rule"
 
     def __init__(self, model: NumericModel, dt: float):
         super().__init__(model, dt)
@@ -120,7 +146,9 @@ class PaperCompensator(Compensator):
                               f"m = {self.m}); use compensator='exact'")
         self.parts = paper_parts(model.design)
         x = list(model.design.system.states)
-        self._parts = scalar_function(list(self.parts), [*x, input_symbol(0)],
+        #: The rule's pieces (a(x, 0), a~(x, u_0), b(x, u_0)) and their arguments.
+        self.rule_exprs, self.rule_args = list(self.parts), [*x, input_symbol(0)]
+        self._parts = scalar_function(self.rule_exprs, self.rule_args,
                                       model.design.system.nominal)
 
     def step(self, x, history, v) -> Step:
@@ -160,6 +188,10 @@ class StrictCompensator(Compensator):
     """
 
     name = "strict"
+
+    @property
+    def solution(self) -> str:
+        return "newton" if self.degree is None else "polynomial"
 
     def __init__(self, model: NumericModel, dt: float, solver: str = "auto"):
         super().__init__(model, dt)
@@ -277,6 +309,7 @@ class ExactCompensator(StrictCompensator):
     """
 
     name = "exact"
+    without_root = "least_residual"
 
     def _polynomial_step(self, coefficients, previous, x) -> Step:
         exact = super()._polynomial_step(coefficients, previous, x)
@@ -299,6 +332,10 @@ class LookaheadCompensator(ExactCompensator):
     """
 
     name = "lookahead"
+    root_choice = "lookahead"
+    exports = frozenset()
+    reasons = {"c": "the lookahead root choice predicts each root over one period with the "
+                    "model, which the C export does not generate yet"}
 
     def _polynomial_step(self, coefficients, previous, x) -> Step:
         roots = []
@@ -338,6 +375,10 @@ class SecantCompensator(ExactCompensator):
     """
 
     name = "secant"
+    engines = frozenset({"python", "numpy"})
+    exports = frozenset()
+    reasons = {"numba": "the secant compensator is not compiled yet (NumPy engine)",
+               "c": "the C export does not cover the secant compensator yet"}
 
     def equation(self, design, window, step) -> sp.Expr:
         system = design.system
@@ -368,6 +409,9 @@ class _PostSampleFeedback:
     """
 
     needs_gains = True
+    exports = frozenset()
+    reasons = {"c": "the implicit compensators bake the gains into their equation, while "
+                    "the C code takes them at run time"}
 
     def __init__(self, model: NumericModel, dt: float, gains: Sequence[float]):
         design = model.design

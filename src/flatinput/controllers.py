@@ -13,7 +13,8 @@ from typing import Sequence
 
 from .compensators import Compensator, Step
 
-__all__ = ["ControlLaw", "FlatInputController", "linear_demand"]
+__all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
+           "linear_demand"]
 
 
 def linear_demand(gains, ref, y, order: int) -> float:
@@ -22,11 +23,22 @@ def linear_demand(gains, ref, y, order: int) -> float:
 
 
 class ControlLaw:
-    """Interface of a discrete controller in the sampled-data loop."""
+    """Interface of a discrete controller in the sampled-data loop.
+
+    A law declares what it is, so that the engine choice, the CLI and the
+    exports ask the class instead of keeping lists of names.
+    """
 
     #: Whether the law reads the (possibly noisy) measured state.
     uses_measurement = True
     name = "law"
+    #: Whether a discrete compensator turns its demand into u (and which one matters).
+    uses_compensator = False
+    #: Engines that run the law: "python" (simulate), "numpy" (batch), "numba" (compiled).
+    #: A compensator may narrow the set further.
+    engines = frozenset({"python"})
+    #: Whether it records the flat input u_f (baselines record 0).
+    records_flat_input = False
 
     def step(self, t: float, x: Sequence[float], ref: Sequence[float]) -> tuple[Step, float]:
         """(u[k] as a :class:`Step`, the flat input u_f or 0.0 where there is none)."""
@@ -75,3 +87,30 @@ class FlatInputController(ControlLaw):
         if step.ok and model.m:
             self.history = [step.u, *self.history[:-1]]
         return step, u_f
+
+
+class FeedbackController(FlatInputController):
+    """Feedback linearisation with full state feedback and a discrete compensator."""
+
+    name = "feedback"
+    uses_compensator = True
+    records_flat_input = True
+    engines = frozenset({"python", "numpy", "numba"})
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 x0: Sequence[float] = ()):
+        super().__init__(model, compensator, gains, u_init, feedforward=False, x0=x0)
+
+
+class FeedforwardController(FlatInputController):
+    """Open loop: u_f* = Psi_uf(y*) through the compensator, the state placed on the reference."""
+
+    name = "feedforward"
+    uses_compensator = True
+    records_flat_input = True
+    uses_measurement = False
+    engines = frozenset({"python", "numpy"})
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 x0: Sequence[float] = ()):
+        super().__init__(model, compensator, gains, u_init, feedforward=True, x0=x0)

@@ -93,6 +93,26 @@ class ZeroSet:
     min_abs_sampled: float
 
 
+@dataclass(frozen=True)
+class DesignRecipe:
+    """The arguments of :func:`design`: enough to rebuild the same design elsewhere."""
+
+    system: System
+    alpha: str | None = None
+    backend: str = "auto"
+    samples: int = 48
+    seed: int = 0
+
+    def build(self) -> "FlatInputDesign":
+        """The design this recipe describes."""
+        return design(self.system, self.alpha, self.backend, self.samples, self.seed)
+
+    def fingerprint(self) -> str:
+        """Text that changes whenever the design could."""
+        return repr([self.system.source, repr(self.system.dynamics), repr(self.system.output),
+                     self.alpha, self.backend, self.samples, self.seed])
+
+
 def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
            seed: int = 0) -> "FlatInputDesign":
     """Design the flat input and the dynamic compensator for ``system``.
@@ -154,6 +174,9 @@ class FlatInputDesign:
                  seed: int = 0):
         self.system = system
         self.engine = Engine(backend)
+        #: What rebuilds this design elsewhere (a sweep's worker processes).
+        self.recipe = DesignRecipe(system, None if alpha is None else str(alpha),
+                                   self.engine.name, int(samples), int(seed))
         self.n = n = system.n
         self.notes: list[str] = []
         self.engine_forms: dict = {}   # id(large SymPy expr) -> (it, the engine's form)

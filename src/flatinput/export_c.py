@@ -25,11 +25,13 @@ from pathlib import Path
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
 
-from .compensators import ExactCompensator, PaperCompensator, make_compensator
+from .compensators import COMPENSATORS, make_compensator
 from .design import input_symbol
-from .errors import DesignError
+from .errors import DesignError, ModelError
 from .files import atomic_text
-from .simulation import _numeric_model, gains_from_poles
+from .kernels import numeric_model
+from .laws import unsupported
+from .loop import resolve_gains
 
 __all__ = ["export_c", "c_identifier"]
 
@@ -80,15 +82,22 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
     system = design.system
     n, m = design.n, design.m
     prefix = c_identifier(name or system.identifier)
-    if compensator not in ("paper", "exact", "strict"):
-        # lookahead's root choice predicts with the model; the implicit ones bake the
-        # gains into their equation while the C code takes them at run time.
-        raise DesignError(f"the C export covers the paper, exact and strict compensators, "
-                          f"not {compensator!r}")
-    comp = make_compensator(compensator, _numeric_model(design, None), dt)
-    lam = list(gains) if gains is not None else gains_from_poles(poles or [-1.0] * n)
-    if len(lam) != n:
-        raise DesignError(f"{len(lam)} gains for n = {n}")
+    if compensator not in COMPENSATORS:
+        raise DesignError(f"unknown compensator {compensator!r} (choose from "
+                          f"{', '.join(COMPENSATORS)})")
+    reason = unsupported("c", "feedback", compensator)   # the class says, before any work
+    if reason:
+        covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]
+        raise DesignError(f"the C export covers the {', '.join(covered)} compensators, "
+                          f"not {compensator!r}: {reason}")
+    try:
+        lam = list(resolve_gains(n, gains, poles))
+    except ModelError as exc:
+        raise DesignError(str(exc)) from None
+    comp = make_compensator(compensator, numeric_model(design), dt, lam)
+    reason = comp.unsupported("c")                       # and what this design rules out
+    if reason:
+        raise DesignError(reason)
     nominal = {k: sp.Float(v) for k, v in system.nominal.items()}
     X = {s: sp.Symbol(f"x[{i}]") for i, s in enumerate(system.states)}
     L = {input_symbol(j): sp.Symbol(f"lw[{j}]") for j in range(m)}
@@ -105,17 +114,14 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
     demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
     body.append(f"    const double v = ref[{n}] + {demand};")
     body.append("    double u;")
-    if isinstance(comp, PaperCompensator):
+    if comp.solution == "rule":
         body.append("    double a0, at, b;")
-        body += _block([e.xreplace(nominal) for e in comp.parts],
+        body += _block([e.xreplace(nominal) for e in comp.rule_exprs],
                        {**X, input_symbol(0): sp.Symbol("previous")}, ["a0", "at", "b"])
         body += ["    u = (v - a0 + b * previous / dt) / (at + b / dt);",
                  "    if (!isfinite(u)) { c->singular = 1; return previous; }"]
     else:
         degree = comp.degree
-        if degree is None or degree > 2:
-            raise DesignError(f"the C export solves compensator equations of degree <= 2 in "
-                              f"u[k]; this one has degree {degree or 'non-polynomial'}")
         past, step = comp.coefficient_args[n:n + m], comp.coefficient_args[-1]
         H = {s: sp.Symbol(f"c->history[{i}]") for i, s in enumerate(past)}
         coefficients = [f"k{i}" for i in range(degree + 1)]
@@ -123,7 +129,7 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
         body += _block([e.xreplace(nominal) for e in comp.coefficient_exprs],
                        {**X, **H, step: sp.Symbol("dt")}, coefficients)
         body.append(f"    k{degree} -= v;")
-        fallback = isinstance(comp, ExactCompensator)
+        fallback = comp.without_root == "least_residual"
         if degree == 1:
             body += ["    u = -k1 / k0;",
                      "    if (!isfinite(u)) { c->singular = 1; return previous; }"]

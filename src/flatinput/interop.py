@@ -11,7 +11,8 @@ from .compensators import make_compensator
 from .controllers import linear_demand
 from .errors import FlatInputError
 from .kernels import scalar_function
-from .simulation import _numeric_model, gains_from_poles
+from .kernels import numeric_model
+from .loop import resolve_gains
 
 __all__ = ["to_control"]
 
@@ -63,9 +64,9 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
     control = _control()
     system = design.system
     n, m = design.n, design.m
-    lam = list(gains) if gains is not None else gains_from_poles(poles or [-1.0] * n)
-    model = _numeric_model(design, plant_parameters)
-    comp = make_compensator(compensator, _numeric_model(design, None), dt, lam)
+    lam = list(resolve_gains(n, gains, poles))
+    model = numeric_model(design, plant_parameters)
+    comp = make_compensator(compensator, numeric_model(design), dt, lam)
     states = [s.name for s in system.states]
 
     def plant_update(t, x, u, params):

@@ -18,7 +18,7 @@ from .design import FlatInputDesign, input_symbol, output_symbol
 from .errors import ModelError
 from .symbolic import is_small
 
-__all__ = ["NumericModel", "scalar_function", "rk4_step"]
+__all__ = ["NumericModel", "numeric_model", "scalar_function", "rk4_step"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
@@ -215,3 +215,13 @@ class NumericModel:
         if norm == 0.0:
             return math.inf if b != 0 else 0.0
         return abs(b) / norm
+
+
+def numeric_model(design: FlatInputDesign, plant_parameters: Mapping | None = None
+                  ) -> NumericModel:
+    """The :class:`NumericModel` of ``design`` for these plant parameters, built once."""
+    cache = design.__dict__.setdefault("_numeric_models", {})
+    key = tuple(sorted((plant_parameters or {}).items()))
+    if key not in cache:
+        cache[key] = NumericModel(design, plant_parameters)
+    return cache[key]

@@ -1,12 +1,19 @@
-"""Performance measures of a closed-loop run."""
+"""Performance measures of a closed-loop run.
+
+:func:`compute_metrics` measures a recorded run (the scalar engine);
+:class:`MetricSums` is the one record of per-run running sums that the
+vectorised and compiled engines accumulate step by step, and
+:meth:`MetricSums.columns` the one derivation of the metrics from them.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["compute_metrics", "METRIC_NAMES"]
+__all__ = ["compute_metrics", "METRIC_NAMES", "MetricSums"]
 
 #: Keys of the metrics dictionary, in report order.
 METRIC_NAMES = ("final_error", "max_error", "rms_error", "max_error_settled",
@@ -55,3 +62,68 @@ def compute_metrics(result, model, sample_inputs, dt: float, settle_time: float,
         "degraded_steps": int(degraded_steps),
         "duration": float(result.t[-1]),
     }
+
+
+@dataclass
+class MetricSums:
+    """Running sums of every metric, one array entry per run.
+
+    The field order is also the row layout of the compiled kernel's result
+    (after the status code and the status time), see :meth:`from_rows`.
+    """
+
+    max_error: np.ndarray
+    sum_sq: np.ndarray
+    count: np.ndarray
+    max_settled: np.ndarray
+    sum_sq_settled: np.ndarray
+    count_settled: np.ndarray
+    final_error: np.ndarray
+    max_abs_u: np.ndarray
+    max_du: np.ndarray
+    min_distance: np.ndarray
+    min_det: np.ndarray
+    inside: np.ndarray        # integrator rows inside the domain
+    degraded: np.ndarray
+    duration: np.ndarray
+
+    #: Initial value of each field: maxima start at 0 (-inf for the settled one),
+    #: minima at +inf, sums and counts at 0.
+    START = {"max_settled": -np.inf, "min_distance": np.inf, "min_det": np.inf}
+
+    @classmethod
+    def names(cls) -> tuple:
+        """Field names in row order."""
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def start(cls, runs: int) -> "MetricSums":
+        """Sums for ``runs`` runs before their first row."""
+        return cls(**{name: np.full(runs, cls.START.get(name, 0.0)) for name in cls.names()})
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray, offset: int = 0) -> "MetricSums":
+        """Sums from an array whose columns ``offset ...`` hold the fields in order."""
+        return cls(**{name: rows[:, offset + i] for i, name in enumerate(cls.names())})
+
+    def columns(self, h: float) -> dict:
+        """The metric columns (:data:`METRIC_NAMES`); ``h`` is the integrator step."""
+        settled = self.count_settled > 0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out = {
+                "final_error": self.final_error,
+                "max_error": self.max_error,
+                "rms_error": np.sqrt(self.sum_sq / self.count),
+                "max_error_settled": np.where(settled, self.max_settled, np.nan),
+                "rms_error_settled": np.where(
+                    settled, np.sqrt(self.sum_sq_settled / np.maximum(self.count_settled, 1)),
+                    np.nan),
+                "max_abs_u": self.max_abs_u,
+                "max_abs_du_dt": self.max_du,
+                "min_singular_distance": self.min_distance,
+                "min_abs_det_q": self.min_det,
+                "time_in_domain": self.inside * h,
+                "degraded_steps": self.degraded,
+                "duration": self.duration,
+            }
+        return {name: out[name] for name in METRIC_NAMES}

@@ -17,7 +17,7 @@ import sympy as sp
 from .symbolic import is_small
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
-           "design_to_latex", "design_to_html", "default_run", "expr_str", "FORMAT_VERSION"]
+           "design_to_latex", "design_to_html", "set_default_run", "expr_str", "FORMAT_VERSION"]
 
 #: Version of the JSON layout; bumped on any incompatible change.
 FORMAT_VERSION = 1
@@ -277,22 +277,16 @@ def design_to_markdown(d) -> str:
     return "\n".join(out) + "\n"
 
 
-def default_run(d):
-    """A representative closed-loop run for reports.
+#: Makes the run that an HTML page shows when none is given; the simulation
+#: layer registers it (:func:`set_default_run`), so that reports, which sit below
+#: it, need not import it.
+_default_run = None
 
-    From the model's initial state (zeros if it has none), a smooth
-    rest-to-rest transition of the output by 0.2 over t = 1..6 s, feedback
-    with the ``exact`` compensator, poles at -1, dt = 0.1, h = 0.01, 20 s.
-    """
-    from .references import Transition
-    from .simulation import simulate
 
-    system = d.system
-    x0 = list(system.initial_state or [0.0] * d.n)
-    y0 = float(sp.sympify(system.output).subs(dict(zip(system.states, x0)))
-               .subs(system.nominal))
-    reference = Transition(y0, y0 + 0.2, t0=1.0, duration=5.0, smoothness=d.n)
-    return simulate(d, reference, x0, 20.0, compensator="exact")
+def set_default_run(function) -> None:
+    """Register ``function(design) -> SimulationResult``, the run of HTML pages."""
+    global _default_run
+    _default_run = function
 
 
 def _mathml(value) -> str:
@@ -320,7 +314,8 @@ def design_to_html(d, run=None) -> str:
     ----------
     d : FlatInputDesign
     run : SimulationResult, optional
-        The run whose figure is shown (default: :func:`default_run`).
+        The run whose figure is shown (default: the registered default run,
+        :func:`flatinput.simulation.default_run`; none if nothing registered one).
     """
     import base64
     import io
@@ -334,7 +329,9 @@ def design_to_html(d, run=None) -> str:
         for label, value in rows:
             body.append(f"<tr><td>{_html_escape(label)}</td><td>{_mathml(value)}</td></tr>")
         body.append("</table>")
-    run = default_run(d) if run is None else run
+    run = _default_run(d) if run is None and _default_run is not None else run
+    if run is None:
+        return _page(d, body)
     buffer = io.BytesIO()
     figure = plot_run(run, title=f"default run ({run.settings['reference']}): {run.status}")
     figure.savefig(buffer, format="png", dpi=100)
@@ -347,6 +344,10 @@ def design_to_html(d, run=None) -> str:
              f"max |y* - y| = {run.metrics['max_error']:.3g}, "
              f"final error {run.metrics['final_error']:.3g}.</p>",
              f'<p><img alt="default run" src="data:image/png;base64,{image}"></p>']
+    return _page(d, body)
+
+
+def _page(d, body: list) -> str:
     style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}td{padding:.2em .6em;"
              "vertical-align:top}img{max-width:100%}"
              # fonts with an OpenType MATH table, so that brackets and roots stretch

@@ -9,119 +9,28 @@ happened, in the manner of :func:`scipy.integrate.solve_ivp`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from .compensators import make_compensator
-from .design import FlatInputDesign
-from .controllers import FlatInputController
+from .codegen import simulate_compiled
 from .errors import DesignError, ModelError
-from .kernels import NumericModel, rk4_step
+from .kernels import numeric_model, rk4_step
+from .laws import CONTROLLERS, make_law, unsupported
+from .loop import STATUSES, Status, gains_from_poles
 from .metrics import compute_metrics
-from .references import as_reference
+from .references import Transition, as_reference
+from .report import set_default_run
+from .results import SimulationResult
+from .spec import LoopSpec
 
-__all__ = ["simulate", "SimulationResult", "gains_from_poles", "STATUSES", "CONTROLLERS"]
+if TYPE_CHECKING:
+    from .design import FlatInputDesign
 
-#: Controllers :func:`simulate` knows: the flat-input ones and the baselines.
-CONTROLLERS = ("feedback", "feedforward", "static", "switched", "approximate", "linear")
-
-#: Possible values of :attr:`SimulationResult.status`.
-STATUSES = ("ok", "left_domain", "singular", "diverged")
+__all__ = ["simulate", "run_python", "default_run", "SimulationResult", "gains_from_poles",
+           "STATUSES", "CONTROLLERS"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
-
-
-@dataclass
-class SimulationResult:
-    """Trajectories and outcome of one closed-loop run.
-
-    Arrays hold one entry per integrator step h (``u`` and ``u_f`` are the
-    held values on the step that starts there) and end where the run ended;
-    they never contain NaN.  ``u_f`` is recorded as 0 for the baseline
-    controllers and where the flat input is undefined (p_f = 0).
-
-    Attributes
-    ----------
-    t, x, u, u_f, y, y_ref, error : numpy.ndarray
-        Time, states (rows), input, flat input, output, reference, y* - y.
-    status : str
-        ``"ok"``, ``"left_domain"``, ``"singular"`` or ``"diverged"``.
-    status_time : float or None
-        When the status was first reached (None for ``"ok"``).
-    message : str
-        What happened, in words.
-    metrics : dict
-        See :func:`flatinput.metrics.compute_metrics`.
-    settings : dict
-        The options the run used.
-    """
-
-    t: np.ndarray
-    x: np.ndarray
-    u: np.ndarray
-    u_f: np.ndarray
-    y: np.ndarray
-    y_ref: np.ndarray
-    error: np.ndarray
-    status: str
-    status_time: float | None
-    message: str
-    metrics: dict = field(default_factory=dict)
-    settings: dict = field(default_factory=dict)
-
-    @property
-    def success(self) -> bool:
-        """True when the run ended with status ``"ok"``."""
-        return self.status == "ok"
-
-    def to_dict(self) -> dict:
-        """JSON-ready: ``t``, ``x`` (rows), ``u``, ``u_f``, ``y``, ``y_ref``, ``status``, ..."""
-        return {"t": self.t.tolist(), "x": self.x.tolist(), "u": self.u.tolist(),
-                "u_f": self.u_f.tolist(), "y": self.y.tolist(), "y_ref": self.y_ref.tolist(),
-                "status": self.status, "status_time": self.status_time,
-                "message": self.message, "metrics": self.metrics, "settings": self.settings}
-
-
-def gains_from_poles(poles: Sequence[complex]) -> list[float]:
-    """lambda_0..lambda_{n-1} of s^n + lambda_{n-1} s^{n-1} + ... + lambda_0 = prod (s - p_i).
-
-    Examples
-    --------
-    >>> gains_from_poles([-1, -2])
-    [2.0, 3.0]
-    """
-    coefficients = np.poly(np.asarray(poles, dtype=complex))
-    if np.max(np.abs(coefficients.imag)) > 1e-9 * np.max(np.abs(coefficients)):
-        raise ModelError("complex poles must come in conjugate pairs", field="poles")
-    if np.any(np.asarray(poles, dtype=complex).real >= 0):
-        raise ModelError("poles must lie in the open left half plane", field="poles")
-    return [float(c) for c in coefficients.real[1:][::-1]]
-
-
-def make_controller(name, model, compensator, dt, gains, u_init, x0, baseline_poles=None):
-    """The control law called ``name`` (see :data:`CONTROLLERS`)."""
-    if name in ("feedback", "feedforward"):
-        # Compensators are stateless (the history lives in the controller): build once.
-        # Feedforward has no feedback law: an implicit compensator is then exact.
-        law = tuple(float(g) for g in gains) if name == "feedback" else (0.0,) * model.n
-        cache = model.__dict__.setdefault("_compensators", {})
-        key = (compensator, dt, law)
-        if key not in cache:
-            cache[key] = make_compensator(compensator, model, dt, law)
-        return FlatInputController(model, cache[key], gains, u_init,
-                                   feedforward=name == "feedforward", x0=x0)
-    from .baselines import make_baseline
-    return make_baseline(name, model, dt, u_init, x0, baseline_poles)
-
-
-def _numeric_model(design: FlatInputDesign, plant_parameters: Mapping | None) -> NumericModel:
-    cache = design.__dict__.setdefault("_numeric_models", {})
-    key = tuple(sorted((plant_parameters or {}).items()))
-    if key not in cache:
-        cache[key] = NumericModel(design, plant_parameters)
-    return cache[key]
 
 
 def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: float,
@@ -215,64 +124,60 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     >>> r.status, round(r.metrics["final_error"], 4)
     ('ok', 0.0)
     """
-    n = design.n
+    spec = LoopSpec.make(design, t_final, dt, h, controller, compensator, gains, poles,
+                         u_init, integrator, stop_at_domain_exit, divergence_bound,
+                         settle_time, baseline_poles=baseline_poles, rtol=rtol, atol=atol)
     x0 = [float(v) for v in x0]
-    if len(x0) != n:
-        raise ModelError(f"x0 has {len(x0)} values for {n} states", field="x0")
-    if not (t_final > 0 and dt > 0 and h > 0):
-        raise ModelError("t_final, dt and h must be positive", field="t_final/dt/h")
-    substeps = round(dt / h)
-    if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
-        raise ModelError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
-    if controller not in CONTROLLERS:
-        raise ModelError(f"unknown controller {controller!r} (choose from "
-                         f"{', '.join(CONTROLLERS)})", field="controller")
-    if gains is not None and poles is not None:
-        raise ModelError("give gains or poles, not both", field="gains")
-    lam = [float(g) for g in gains] if gains is not None else gains_from_poles(
-        poles if poles is not None else [-1.0] * n)
-    if len(lam) != n:
-        raise ModelError(f"{len(lam)} gains for n = {n}", field="gains")
-    reference = as_reference(reference).require(n)
-    model = _numeric_model(design, plant_parameters)
+    if len(x0) != design.n:
+        raise ModelError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
+    reference = as_reference(reference).require(design.n)
     noise_std, rng = _noise(noise)
-    step_plant = _rk4_interval if integrator == "rk4" else _scipy_interval
-    samples = round(t_final / dt)
-    if abs(samples * dt - t_final) > 1e-9 * t_final:
-        raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}", field="t_final")
-
     if engine == "numba":
-        from .codegen import simulate_compiled, supports
-        if not (supports(controller, compensator, noise_std) and integrator == "rk4"
-                and design.io_flat is not None):
-            raise ModelError("engine='numba' needs feedback control, a compensator other "
-                             "than secant, RK4, no noise and a closed-form flat I/O form",
+        reason = (unsupported("numba", controller, compensator, noise_std > 0)
+                  or (None if integrator == "rk4" else "the compiled kernel integrates by RK4")
+                  or (None if design.io_flat is not None else
+                      "the compiled single run records u_f from a closed-form flat I/O form"))
+        if reason:
+            raise ModelError(f"engine='numba' needs what the compiled kernel covers: {reason}",
                              field="engine")
-        settings = _settings(design, reference, x0, t_final, dt, h, controller, compensator,
-                             lam, u_init, model, noise_std, integrator)
-        return simulate_compiled(design, reference, x0, t_final, dt, h, compensator, lam,
-                                 u_init, plant_parameters, stop_at_domain_exit,
-                                 divergence_bound, settle_time, settings)
+        return simulate_compiled(spec, reference, x0, plant_parameters)
     if engine != "python":
         raise ModelError(f"unknown engine {engine!r} (python or numba)", field="engine")
-    law = make_controller(controller, model, compensator, dt, lam, u_init, x0, baseline_poles)
+    return run_python(spec, reference, x0, plant_parameters, noise_std, rng)
+
+
+def run_python(spec: LoopSpec, reference, x0: Sequence[float],
+               plant_parameters: Mapping[str, float] | None = None, noise_std: float = 0.0,
+               rng=None) -> SimulationResult:
+    """The reference simulator: the loop of ``spec`` from ``x0``, one Python step at a time.
+
+    ``reference`` is a :class:`~flatinput.references.Reference`; ``rng`` draws the
+    measurement noise of standard deviation ``noise_std``.
+    """
+    design = spec.design
+    n = design.n
+    model = numeric_model(design, plant_parameters)
+    step_plant = _rk4_interval if spec.integrator == "rk4" else _scipy_interval
+    samples, substeps, h, dt = spec.samples, spec.substeps, spec.h, spec.dt
+    bound, rtol, atol, integrator = spec.divergence_bound, spec.rtol, spec.atol, spec.integrator
+    law = make_law(spec, model, x0)
     rows = samples * substeps + 1
     t = np.arange(rows) * h
     xs = np.empty((rows, n))
     us = np.empty(rows)
     ufs = np.empty(rows)
     xs[0] = x0
-    status, status_time, message = "ok", None, ""
+    status, status_time, message = Status.OK, None, ""
     det_sign = _sign(model.det_q(*x0)[0]) if _finite_call(model.det_q, x0) else 0
     inside_steps = 0
     degraded = 0
-    sample_inputs = [float(u_init)]
+    sample_inputs = [spec.u_init]
     last = 0
     first_exit = None
     if not model.in_domain(x0) or det_sign == 0:
-        status, status_time, message = "left_domain", 0.0, "x0 is outside the design domain"
+        status, status_time, message = Status.LEFT_DOMAIN, 0.0, "x0 is outside the design domain"
         first_exit = 0.0
-        if stop_at_domain_exit:
+        if spec.stop_at_domain_exit:
             samples = 0
     for k in range(samples):
         i0 = k * substeps
@@ -284,18 +189,17 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         try:
             step, u_f = law.step(tk, x, ref)
         except (*_NUMERIC_ERRORS, DesignError) as exc:
-            status, status_time, message = "singular", tk, f"controller undefined: {exc}"
+            status, status_time, message = Status.SINGULAR, tk, f"controller undefined: {exc}"
             break
         if not step.ok:
-            status, status_time, message = "singular", tk, step.message
+            status, status_time, message = Status.SINGULAR, tk, step.message
             break
         degraded += step.degraded
         u = step.u
         sample_inputs.append(u)
         us[i0:i0 + substeps] = u
         ufs[i0:i0 + substeps] = u_f if math.isfinite(u_f) else 0.0
-        trouble = step_plant(model, xs, i0, substeps, h, u, divergence_bound, rtol, atol,
-                             integrator)
+        trouble = step_plant(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator)
         end = i0 + substeps if trouble is None else trouble[0]
         stop_index = None
         for i in range(i0 + 1, end + 1):
@@ -304,42 +208,47 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
             inside_steps += inside
             if not inside and first_exit is None:
                 first_exit = float(t[i])
-                status, status_time = "left_domain", first_exit
+                status, status_time = Status.LEFT_DOMAIN, first_exit
                 message = _exit_message(model, here, det_sign, t[i])
-                if stop_at_domain_exit:
+                if spec.stop_at_domain_exit:
                     stop_index = i
                     break
         last = end if stop_index is None else stop_index
         if stop_index is not None:
             break
         if trouble is not None:
-            status, status_time, message = "diverged", float(t[trouble[0] + 1]), trouble[1]
+            status, status_time, message = Status.DIVERGED, float(t[trouble[0] + 1]), trouble[1]
             break
     # The last row holds no new input: repeat the one held before it.
-    us[last] = us[last - 1] if last else float(u_init)
+    us[last] = us[last - 1] if last else spec.u_init
     ufs[last] = ufs[last - 1] if last else 0.0
     t, xs, us, ufs = t[: last + 1], xs[: last + 1], us[: last + 1], ufs[: last + 1]
     y = np.array([model.plant_output(*row)[0] for row in xs])
     y_ref = np.array([reference.derivatives(tt, 0)[0] for tt in t])
-    result = SimulationResult(t, xs, us, ufs, y, y_ref, y_ref - y, status,
-                              None if status == "ok" else status_time,
+    result = SimulationResult(t, xs, us, ufs, y, y_ref, y_ref - y, status.label,
+                              None if status == Status.OK else status_time,
                               message or "the run completed")
-    result.settings = _settings(design, reference, x0, t_final, dt, h, controller, compensator,
-                                lam, u_init, model, noise_std, integrator)
-    result.metrics = compute_metrics(result, model, sample_inputs, dt,
-                                     settle_time if settle_time is not None else t_final / 2,
+    result.settings = spec.settings(x0, reference, model.plant_parameters, noise_std)
+    result.metrics = compute_metrics(result, model, sample_inputs, dt, spec.settle_time,
                                      inside_steps * h, degraded)
     return result
 
 
-def _settings(design, reference, x0, t_final, dt, h, controller, compensator, lam, u_init,
-              model, noise_std, integrator) -> dict:
-    return {"model": design.system.identifier, "reference": str(reference),
-            "states": [s.name for s in design.system.states],
-            "x0": x0, "t_final": t_final, "dt": dt, "h": h,
-            "controller": controller, "compensator": compensator, "gains": lam,
-            "u_init": u_init, "plant_parameters": model.plant_parameters,
-            "noise": noise_std, "integrator": integrator}
+def default_run(d) -> SimulationResult:
+    """A representative closed-loop run for reports.
+
+    From the model's initial state (zeros if it has none), a smooth
+    rest-to-rest transition of the output by 0.2 over t = 1..6 s, feedback
+    with the ``exact`` compensator, poles at -1, dt = 0.1, h = 0.01, 20 s.
+    """
+    system = d.system
+    x0 = list(system.initial_state or [0.0] * d.n)
+    y0 = float(numeric_model(d).plant_output(*x0)[0])
+    reference = Transition(y0, y0 + 0.2, t0=1.0, duration=5.0, smoothness=d.n)
+    return simulate(d, reference, x0, 20.0, compensator="exact")
+
+
+set_default_run(default_run)
 
 
 def _rk4_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):

@@ -1,0 +1,181 @@
+"""Running the chunks of a sweep: in this process, on local processes or on a
+Dask cluster, each chunk on the NumPy engine, the compiled kernel or the
+scalar reference simulator."""
+
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+import sympy as sp
+
+from .batch import simulate_batch
+from .codegen import compiled_sweep_kernel, kernel_settings, metrics_from_kernel
+from .errors import ModelError
+from .expressions import parse_expression
+from .kernels import numeric_model
+from .laws import compensator_for
+from .metrics import METRIC_NAMES
+from .references import ExpressionReference
+from .scenarios import SPECIAL_NAMES
+from .simulation import run_python
+from .spec import LoopSpec
+
+__all__ = ["execute", "run_chunk", "register_design"]
+
+_DESIGNS: dict = {}
+_KERNELS: dict = {}
+
+
+def register_design(recipe_key: str, design) -> None:
+    """Make ``design`` the one that chunks of its recipe use in this process."""
+    _DESIGNS[recipe_key] = design
+
+
+def _design_for(job):
+    key = job.recipe.fingerprint()
+    if key not in _DESIGNS:       # a worker process: rebuild from the full recipe
+        _DESIGNS[key] = job.recipe.build()
+    return _DESIGNS[key]
+
+
+def execute(job, chunks, jobs: int, scheduler):
+    """Yield the finished chunks of ``job`` (in any order): in this process
+    (``jobs`` <= 1), on ``jobs`` local processes, or on a Dask scheduler."""
+    if scheduler is not None:
+        yield from _execute_dask(job, chunks, scheduler)
+    elif jobs <= 1 or len(chunks) <= 1:
+        for indices, values in chunks:
+            yield run_chunk(job, indices, values)
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(run_chunk, job, i, v) for i, v in chunks]
+            try:
+                for future in as_completed(futures):
+                    yield future.result()
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
+
+
+def _execute_dask(job, chunks, scheduler):
+    try:
+        from distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise ModelError("a Dask scheduler needs the optional dependency: "
+                         "pip install 'flatinput[dask]'", field="scheduler") from None
+    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    try:
+        futures = [client.submit(run_chunk, job, i, v, pure=False) for i, v in chunks]
+        for future in dask_completed(futures):
+            yield future.result()
+    finally:
+        if client is not scheduler:
+            client.close()
+
+
+def run_chunk(job, indices, values) -> dict:
+    """Simulate one chunk of scenarios of the sweep ``job`` (a
+    :class:`~flatinput.sweep.SweepSpec`; runs in a worker): column name -> array."""
+    d = _design_for(job)
+    system = d.system
+    values = np.asarray(values, dtype=float).reshape(len(indices), len(job.names))
+    column = {name: values[:, j] for j, name in enumerate(job.names)}
+    options = dict(job.options)
+    S = len(indices)
+    if "dt" in column:
+        options["dt"] = float(column["dt"][0])     # chunks never mix two dt
+    noise = column.get("noise", np.full(S, float(options.pop("noise", 0.0) or 0.0)))
+    options.pop("noise", None)
+    noise_seed = int(options.pop("noise_seed", 0))
+    engine = options.pop("engine", "numpy")
+    if "dt" in column:
+        dt, h = options["dt"], float(options.get("h", 0.01))
+        if abs(round(dt / h) * h - dt) > 1e-9 * dt:
+            raise ModelError(f"swept dt = {dt} is not a multiple of h = {h}", field="dt")
+    spec = LoopSpec.make(d, metrics=job.metrics, **options)
+    swept = {k: v for k, v in column.items() if k not in SPECIAL_NAMES}
+    symbols = {k: sp.Symbol(k) for k in swept if k not in {p.name for p in system.parameters}}
+    plant = np.column_stack([column.get(p.name, np.full(S, v))
+                             for p, v in system.parameters.items()]) if system.parameters else None
+    if engine == "numba":      # the kernel evaluates reference and x0 itself
+        result = _run_compiled(spec, job, swept, symbols, plant, S)
+    else:
+        x0 = _evaluate([parse_expression(e, symbols) for e in job.x0], symbols, swept, S)
+        seeds = [noise_seed + i for i in indices]
+        if engine == "scalar":
+            result = _run_scalar(spec, job.reference, x0, swept, symbols, plant, noise, seeds)
+        else:
+            reference = _vector_reference(job.reference, symbols, swept, S, d.n)
+            result = simulate_batch(spec, reference, x0, plant_parameters=plant,
+                                    noise_std=noise, noise_seeds=seeds)
+    chunk = {"scenario": np.asarray(indices, dtype=int)}
+    chunk.update({name: values[:, k].astype(float) for k, name in enumerate(job.names)})
+    chunk["status"] = np.asarray(result["status"], dtype=object)
+    chunk.update({name: np.asarray(result[name], dtype=float)
+                  for name in ("status_time", *job.metrics)})
+    return chunk
+
+
+def _run_compiled(spec, job, swept, symbols, plant, S):
+    """The chunk through the generated numba kernel (see :mod:`flatinput.codegen`)."""
+    key = (job.fingerprint(), spec.compensator, spec.dt)
+    if key not in _KERNELS:   # generating the source costs more than a chunk: once per process
+        t = sp.Symbol("t")
+        reference = parse_expression(job.reference, {"t": t, **symbols})
+        x0 = [parse_expression(e, symbols) for e in job.x0]
+        compensator = compensator_for(numeric_model(spec.design), spec)
+        _KERNELS[key] = compiled_sweep_kernel(spec.design, compensator, reference, x0,
+                                              list(symbols), spec.metrics)[0]
+    module = _KERNELS[key]
+    values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
+    plant = plant if plant is not None else np.zeros((S, 0))
+    raw = module.run(np.ascontiguousarray(values, dtype=float),
+                     np.ascontiguousarray(plant, dtype=float), np.asarray(spec.gains, float),
+                     kernel_settings(spec))
+    return metrics_from_kernel(raw, spec.h)
+
+
+def _run_scalar(spec, reference, x0, swept, symbols, plant, noise, seeds):
+    """The chunk through the reference simulator, one scenario at a time (baselines,
+    cross-checks)."""
+    names = [p.name for p in spec.design.system.parameters]
+    columns: dict = {"status": [], "status_time": [], **{k: [] for k in METRIC_NAMES}}
+    for i in range(len(x0)):
+        values = {k: float(swept[k][i]) for k in symbols}
+        std = float(noise[i])
+        result = run_python(spec, ExpressionReference(reference, values).require(spec.design.n),
+                            list(x0[i]), dict(zip(names, plant[i])) if plant is not None else None,
+                            std, np.random.default_rng(seeds[i]) if std > 0 else None)
+        columns["status"].append(result.status)
+        columns["status_time"].append(np.nan if result.status_time is None
+                                      else result.status_time)
+        for k in METRIC_NAMES:
+            value = result.metrics[k]
+            columns[k].append(np.nan if value is None else value)
+    return {k: np.asarray(v) for k, v in columns.items()}
+
+
+def _evaluate(exprs, symbols, swept, S):
+    args = list(symbols.values())
+    function = sp.lambdify(args, exprs, modules="numpy")
+    values = function(*[swept[k] for k in symbols])
+    return np.column_stack([np.broadcast_to(np.asarray(v, float), (S,)) for v in values])
+
+
+def _vector_reference(text, symbols, swept, S, n):
+    t = sp.Symbol("t")
+    expr = parse_expression(text, {"t": t, **symbols})
+    derivatives = [expr]
+    for _ in range(n):
+        derivatives.append(sp.diff(derivatives[-1], t))
+    function = sp.lambdify([t, *symbols.values()], derivatives, modules="numpy")
+    arrays = [swept[k] for k in symbols]
+
+    def reference(time):
+        with np.errstate(all="ignore"):
+            values = function(time, *arrays)
+        return np.column_stack([np.broadcast_to(np.asarray(v, float), (S,)) for v in values])
+
+    return reference

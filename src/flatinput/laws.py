@@ -1,0 +1,85 @@
+"""The registry of control laws and compensators, and what runs them.
+
+Every controller class (:mod:`flatinput.controllers`, :mod:`flatinput.baselines`)
+and every compensator class (:mod:`flatinput.compensators`) declares its
+name, the engines that run it and the exports that cover it.  The engine
+choice of sweeps, ``simulate(engine=...)``, the command line and the C export
+ask here, so that a new law is registered in one place.
+"""
+
+from __future__ import annotations
+
+from .baselines import BASELINES
+from .compensators import COMPENSATORS, Compensator, make_compensator
+from .controllers import ControlLaw, FeedbackController, FeedforwardController
+from .errors import ModelError
+
+__all__ = ["CONTROLLERS", "COMPENSATORS", "ENGINES", "check_law", "compensator_for",
+           "make_law", "unsupported"]
+
+#: Controllers by name: the flat-input ones, then the baselines.
+CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
+                                            "feedforward": FeedforwardController,
+                                            **BASELINES}
+
+#: Simulation engines: the scalar reference, vectorised NumPy, the compiled kernel.
+ENGINES = ("python", "numpy", "numba")
+
+
+def check_law(controller: str, compensator: str) -> None:
+    """Raise a ModelError naming the option when a name is unknown."""
+    if controller not in CONTROLLERS:
+        raise ModelError(f"unknown controller {controller!r} (choose from "
+                         f"{', '.join(CONTROLLERS)})", field="controller")
+    if compensator not in COMPENSATORS:
+        raise ModelError(f"unknown compensator {compensator!r} (choose from "
+                         f"{', '.join(COMPENSATORS)})", field="compensator")
+
+
+def unsupported(target: str, controller: str, compensator: str, noisy: bool = False,
+                compensator_object: Compensator | None = None) -> str | None:
+    """Why ``target`` (an engine of :data:`ENGINES` or ``"c"``) cannot run this loop,
+    or None where it can.
+
+    The classes decide; ``compensator_object`` (built for a design) adds what
+    the design rules out, such as a compensator equation solved by Newton.
+    """
+    law = CONTROLLERS[controller]
+    if target == "c":
+        if law is not FeedbackController:
+            return f"the C export covers feedback control, not {controller!r}"
+    elif target not in law.engines:
+        return f"the {controller!r} controller runs on the {'/'.join(sorted(law.engines))} " \
+               "engine only"
+    if target == "numba" and noisy:
+        return "the compiled kernel does not add measurement noise"
+    if not law.uses_compensator:
+        return None
+    cls = COMPENSATORS[compensator]
+    if target not in cls.engines | cls.exports:
+        return cls.reasons.get(target, f"the {compensator} compensator does not run on "
+                                       f"{target!r}")
+    if compensator_object is not None:
+        return compensator_object.unsupported(target)
+    return None
+
+
+def compensator_for(model, spec) -> Compensator:
+    """The compensator of ``spec`` for the numeric model, built once per (name, dt, gains).
+
+    Compensators are stateless (the history lives in the controller); the
+    feedforward law passes zero gains (no feedback law: implicit is exact).
+    """
+    cache = model.__dict__.setdefault("_compensators", {})
+    key = (spec.compensator, spec.dt, spec.law_gains)
+    if key not in cache:
+        cache[key] = make_compensator(spec.compensator, model, spec.dt, spec.law_gains)
+    return cache[key]
+
+
+def make_law(spec, model, x0) -> ControlLaw:
+    """The control law of ``spec`` for one run from ``x0``."""
+    law = CONTROLLERS[spec.controller]
+    if law.uses_compensator:
+        return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0)
+    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles)

@@ -1,0 +1,124 @@
+"""The vocabulary of the sampled-data loop that every engine shares.
+
+:class:`Status` is the one enumeration of run outcomes: engines store its
+integer codes, results show its names.  The gains of the error dynamics and
+the backward differences of the compensator history have their one home
+here.  This module sits low in the package: it imports only the errors and
+the metric names, so that every layer above may use it.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+from typing import Sequence
+
+import numpy as np
+
+from .errors import ModelError
+from .metrics import METRIC_NAMES
+
+__all__ = ["Status", "STATUSES", "gains_from_poles", "backward_differences",
+           "resolve_gains", "metric_selection", "positive"]
+
+
+class Status(IntEnum):
+    """Outcome of a run: the integer code engines store, the name results show.
+
+    Examples
+    --------
+    >>> Status.SINGULAR.label, Status.from_label("diverged").value
+    ('singular', 3)
+    """
+
+    OK = 0            # the run completed
+    LEFT_DOMAIN = 1   # the state crossed the design domain's boundary or det Q = 0
+    SINGULAR = 2      # the compensator (or control law) had no solution
+    DIVERGED = 3      # a state left the divergence bound or became non-finite
+
+    @property
+    def label(self) -> str:
+        """The name results and tables use: ``"ok"``, ``"left_domain"``, ..."""
+        return self.name.lower()
+
+    @classmethod
+    def from_label(cls, label: str) -> "Status":
+        return cls[label.upper()]
+
+    @classmethod
+    def labels(cls, codes) -> np.ndarray:
+        """An object array of names from an array of codes."""
+        return np.array(STATUSES, dtype=object)[np.asarray(codes, dtype=int)]
+
+
+#: Status names in code order (the values of ``SimulationResult.status``).
+STATUSES = tuple(s.label for s in Status)
+
+def gains_from_poles(poles: Sequence[complex]) -> list[float]:
+    """lambda_0..lambda_{n-1} of s^n + lambda_{n-1} s^{n-1} + ... + lambda_0 = prod (s - p_i).
+
+    Examples
+    --------
+    >>> gains_from_poles([-1, -2])
+    [2.0, 3.0]
+    """
+    coefficients = np.poly(np.asarray(poles, dtype=complex))
+    if np.max(np.abs(coefficients.imag)) > 1e-9 * np.max(np.abs(coefficients)):
+        raise ModelError("complex poles must come in conjugate pairs", field="poles")
+    if np.any(np.asarray(poles, dtype=complex).real >= 0):
+        raise ModelError("poles must lie in the open left half plane", field="poles")
+    return [float(c) for c in coefficients.real[1:][::-1]]
+
+
+def resolve_gains(n: int, gains: Sequence[float] | None = None,
+                  poles: Sequence[complex] | None = None) -> tuple[float, ...]:
+    """The n gains lambda_i from ``gains`` or ``poles`` (default: all poles at -1)."""
+    if gains is not None and poles is not None:
+        raise ModelError("give gains or poles, not both", field="gains")
+    lam = ([float(g) for g in gains] if gains is not None else
+           gains_from_poles(poles if poles is not None else [-1.0] * n))
+    if len(lam) != n:
+        raise ModelError(f"{len(lam)} gains for n = {n}", field="gains")
+    if not all(math.isfinite(g) for g in lam):
+        raise ModelError("gains must be finite numbers", field="gains")
+    return tuple(lam)
+
+
+def backward_differences(values: Sequence, count: int, dt: float) -> list:
+    """u_0, ..., u_{count-1} from (w[k], w[k-1], ...) by j-th backward differences / dt^j.
+
+    Works on floats and on NumPy arrays alike (one home for every engine).
+
+    Examples
+    --------
+    >>> backward_differences([3.0, 1.0, 0.0], 3, 0.5)
+    [3.0, 4.0, 4.0]
+    """
+    out = []
+    for j in range(count):
+        total = sum((-1) ** i * math.comb(j, i) * values[i] for i in range(j + 1))
+        out.append(total / dt**j)
+    return out
+
+
+def metric_selection(metrics) -> tuple:
+    """Requested metric names, checked, in METRIC_NAMES order (None: all)."""
+    if metrics is None:
+        return METRIC_NAMES
+    wanted = [metrics] if isinstance(metrics, str) else list(metrics)
+    unknown = [m for m in wanted if m not in METRIC_NAMES]
+    if unknown:
+        raise ModelError(f"unknown metric(s) {', '.join(map(repr, unknown))}; choose from "
+                         f"{', '.join(METRIC_NAMES)}", field="metrics")
+    return tuple(m for m in METRIC_NAMES if m in wanted)
+
+
+def positive(value, name: str) -> float:
+    """``value`` as a positive finite float, else a ModelError naming ``name``."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ModelError(f"{name} must be a number, got {value!r}", field=name) from None
+    if not (value > 0 and math.isfinite(value)):
+        raise ModelError(f"t_final, dt and h must be positive; {name} = {value}", field=name)
+    return value

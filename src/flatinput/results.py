@@ -1,0 +1,60 @@
+"""The outcome of one closed-loop run, as every engine returns it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["SimulationResult"]
+
+
+@dataclass
+class SimulationResult:
+    """Trajectories and outcome of one closed-loop run.
+
+    Arrays hold one entry per integrator step h (``u`` and ``u_f`` are the
+    held values on the step that starts there) and end where the run ended;
+    they never contain NaN.  ``u_f`` is recorded as 0 for the baseline
+    controllers and where the flat input is undefined (p_f = 0).
+
+    Attributes
+    ----------
+    t, x, u, u_f, y, y_ref, error : numpy.ndarray
+        Time, states (rows), input, flat input, output, reference, y* - y.
+    status : str
+        ``"ok"``, ``"left_domain"``, ``"singular"`` or ``"diverged"``.
+    status_time : float or None
+        When the status was first reached (None for ``"ok"``).
+    message : str
+        What happened, in words.
+    metrics : dict
+        See :func:`flatinput.metrics.compute_metrics`.
+    settings : dict
+        The options the run used.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    u_f: np.ndarray
+    y: np.ndarray
+    y_ref: np.ndarray
+    error: np.ndarray
+    status: str
+    status_time: float | None
+    message: str
+    metrics: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        """True when the run ended with status ``"ok"``."""
+        return self.status == "ok"
+
+    def to_dict(self) -> dict:
+        """JSON-ready: ``t``, ``x`` (rows), ``u``, ``u_f``, ``y``, ``y_ref``, ``status``, ..."""
+        return {"t": self.t.tolist(), "x": self.x.tolist(), "u": self.u.tolist(),
+                "u_f": self.u_f.tolist(), "y": self.y.tolist(), "y_ref": self.y_ref.tolist(),
+                "status": self.status, "status_time": self.status_time,
+                "message": self.message, "metrics": self.metrics, "settings": self.settings}

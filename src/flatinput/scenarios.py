@@ -1,0 +1,116 @@
+"""Scenario tables of a sweep: expansion of value lists, grids and random draws,
+the check of swept names, and the chunks that engines run."""
+
+from __future__ import annotations
+
+import ast
+import itertools
+from typing import Mapping
+
+import numpy as np
+
+from .errors import ModelError
+from .expressions import CONSTANTS, FUNCTIONS
+from .system import System
+
+__all__ = ["expand_scenarios", "check_names", "chunks", "SPECIAL_NAMES"]
+
+#: Swept names that are loop options, not expression names.
+SPECIAL_NAMES = ("dt", "noise")
+
+
+def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
+                     random: Mapping | None = None, samples: int | None = None,
+                     seed: int | None = None) -> tuple[list[str], np.ndarray]:
+    """The scenario table of a sweep.
+
+    Parameters
+    ----------
+    values : mapping of name to sequence of float, optional
+        Explicit value lists.
+    grid : mapping of name to (start, stop, count), optional
+        ``numpy.linspace`` grids.
+    random : mapping of name to (low, high), optional
+        Uniform random values, ``samples`` draws from ``numpy.random.default_rng(seed)``.
+
+    Returns
+    -------
+    (list of str, numpy.ndarray)
+        Names and an array of shape (scenarios, names): the Cartesian product
+        of the value lists and grids (first name slowest), each point combined
+        with every random draw.
+
+    Examples
+    --------
+    >>> names, table = expand_scenarios(values={"a": [1, 2]}, grid={"b": (0, 1, 3)})
+    >>> names, table.tolist()
+    (['a', 'b'], [[1.0, 0.0], [1.0, 0.5], [1.0, 1.0], [2.0, 0.0], [2.0, 0.5], [2.0, 1.0]])
+    """
+    every = [*(values or {}), *(grid or {}), *(random or {})]
+    duplicates = {n for n in every if every.count(n) > 1}
+    if duplicates:
+        raise ModelError(f"name(s) swept twice: {', '.join(sorted(duplicates))}", field="sweep")
+    axes: dict[str, np.ndarray] = {}
+    for name, vals in (values or {}).items():
+        axes[name] = np.asarray([float(v) for v in vals])
+    for name, spec in (grid or {}).items():
+        start, stop, count = spec
+        if int(count) < 1:
+            raise ModelError(f"grid count must be >= 1, got {count}", field=f"grid {name}")
+        axes[name] = np.linspace(float(start), float(stop), int(count))
+    names = list(axes)
+    product = (np.array(list(itertools.product(*axes.values())), dtype=float)
+               if axes else np.zeros((1, 0)))
+    random = random or {}
+    if random:
+        if not samples or samples < 1:
+            raise ModelError("random sampling needs samples >= 1", field="samples")
+        rng = np.random.default_rng(seed)
+        lows = np.array([float(r[0]) for r in random.values()])
+        highs = np.array([float(r[1]) for r in random.values()])
+        draws = rng.uniform(lows, highs, size=(samples, len(random)))
+        product = np.column_stack([np.repeat(product, samples, axis=0),
+                                   np.tile(draws, (len(product), 1))])
+        names += list(random)
+    return names, product
+
+
+def _free_names(text) -> set[str]:
+    try:
+        tree = ast.parse(str(text).strip(), mode="eval")
+    except SyntaxError:
+        return set()
+    return {node.id for node in ast.walk(tree) if isinstance(node, ast.Name)}
+
+
+def check_names(system: System, reference, x0, names) -> None:
+    """Every swept name is used, and every name used is swept (else a ModelError)."""
+    parameters = {p.name for p in system.parameters}
+    used = _free_names(reference) | set().union(*(_free_names(v) for v in x0))
+    used -= {"t", *CONSTANTS, *FUNCTIONS}
+    for name in names:
+        if name not in used and name not in parameters and name not in SPECIAL_NAMES:
+            raise ModelError(f"swept name '{name}' appears in neither the reference, x0, "
+                             f"the model parameters ({', '.join(sorted(parameters)) or 'none'}) "
+                             "nor dt/noise", field="sweep")
+    unswept = sorted(used - set(names))
+    if unswept:
+        raise ModelError(f"the reference or x0 uses unswept name(s) {', '.join(unswept)}",
+                         field="sweep")
+    if len(x0) != system.n:
+        raise ModelError(f"x0 has {len(x0)} entries for {system.n} states", field="x0")
+
+
+def chunks(todo, table, names, size):
+    """Chunks of scenario indices; scenarios with different dt never share one."""
+    if "dt" in names:
+        column = table[todo, names.index("dt")]
+        lists = [todo[column == value] for value in dict.fromkeys(column.tolist())]
+    else:
+        lists = [todo]
+    chunks = []
+    for indices in lists:
+        for start in range(0, len(indices), size):
+            part = indices[start:start + size]
+            chunks.append((part, table[part]))
+    return chunks

@@ -1,0 +1,145 @@
+"""One description of the sampled-data closed loop, shared by every engine.
+
+A :class:`LoopSpec` holds what a run is made of (design, controller,
+compensator, gains, periods, integrator, checks, metrics), validated once by
+:meth:`LoopSpec.make`.  The scalar reference simulator
+(:mod:`flatinput.simulation`), the NumPy batch engine (:mod:`flatinput.batch`)
+and the compiled kernel (:mod:`flatinput.codegen`) all take it instead of
+long parameter lists.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Mapping, Sequence
+
+from .errors import ModelError
+from .laws import check_law
+from .loop import metric_selection, positive, resolve_gains
+from .metrics import METRIC_NAMES
+
+__all__ = ["LoopSpec"]
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """What one sampled-data closed loop is made of, validated once.
+
+    Build it with :meth:`LoopSpec.make`; engines take it instead of long
+    parameter lists.  The initial state, the reference values and the plant
+    parameters of a scenario are not part of it: they vary across a sweep.
+
+    Attributes
+    ----------
+    design : FlatInputDesign
+    t_final, dt, h : float
+        End time, controller period (zero-order hold), integrator step.
+    controller, compensator : str
+        Names of the control law and of the discrete compensator.
+    gains : tuple of float
+        lambda_0..lambda_{n-1} of the error dynamics.
+    u_init : float
+        u[-1] and earlier history of the compensator.
+    integrator : str
+        ``"rk4"`` or a :func:`scipy.integrate.solve_ivp` method.
+    stop_at_domain_exit : bool
+    divergence_bound : float
+    settle_time : float
+        Start of the window of the settled-error metrics.
+    metrics : tuple of str
+        The metrics to measure, in :data:`~flatinput.metrics.METRIC_NAMES` order.
+    baseline_poles : tuple or None
+        Error-dynamics poles of a baseline controller.
+    rtol, atol : float
+        Tolerances of the SciPy integrators.
+    """
+
+    design: object = field(repr=False, compare=False)
+    t_final: float
+    dt: float
+    h: float
+    controller: str
+    compensator: str
+    gains: tuple
+    u_init: float
+    integrator: str = "rk4"
+    stop_at_domain_exit: bool = True
+    divergence_bound: float = 1e6
+    settle_time: float = 0.0
+    metrics: tuple = METRIC_NAMES
+    baseline_poles: tuple | None = None
+    rtol: float = 1e-10
+    atol: float = 1e-12
+
+    @classmethod
+    def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
+             controller: str = "feedback", compensator: str = "paper",
+             gains: Sequence[float] | None = None, poles: Sequence[complex] | None = None,
+             u_init: float = 0.0, integrator: str = "rk4", stop_at_domain_exit: bool = True,
+             divergence_bound: float = 1e6, settle_time: float | None = None,
+             metrics: Sequence[str] | None = None,
+             baseline_poles: Sequence[complex] | None = None,
+             rtol: float = 1e-10, atol: float = 1e-12) -> "LoopSpec":
+        """Check the options and build the specification.
+
+        Raises
+        ------
+        ModelError
+            Naming the option: non-positive or non-finite times, ``dt`` not a
+            multiple of ``h``, ``t_final`` not a multiple of ``dt``, gains of
+            the wrong length, an unknown controller, compensator or metric.
+        """
+        t_final, dt, h = positive(t_final, "t_final"), positive(dt, "dt"), positive(h, "h")
+        substeps = round(dt / h)
+        if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
+            raise ModelError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
+        samples = round(t_final / dt)
+        if samples < 1 or abs(samples * dt - t_final) > 1e-9 * t_final:
+            raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}",
+                             field="t_final")
+        check_law(controller, compensator)
+        u_init = float(u_init)
+        if not math.isfinite(u_init):
+            raise ModelError(f"u_init must be a finite number, got {u_init}", field="u_init")
+        bound = float(divergence_bound)
+        if not bound > 0:
+            raise ModelError(f"divergence_bound must be positive, got {bound}",
+                             field="divergence_bound")
+        settle = t_final / 2 if settle_time is None else float(settle_time)
+        return cls(design, t_final, dt, h, controller, compensator,
+                   resolve_gains(design.n, gains, poles), u_init, integrator,
+                   bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),
+                   None if baseline_poles is None else tuple(baseline_poles),
+                   float(rtol), float(atol))
+
+    @property
+    def substeps(self) -> int:
+        """Integrator steps per controller period."""
+        return round(self.dt / self.h)
+
+    @property
+    def samples(self) -> int:
+        """Controller samples in the run."""
+        return round(self.t_final / self.dt)
+
+    @property
+    def law_gains(self) -> tuple:
+        """The gains inside the compensator's equation: feedforward has no feedback law,
+        so an implicit compensator is then ``exact``."""
+        return self.gains if self.controller == "feedback" else (0.0,) * len(self.gains)
+
+    def with_options(self, **changes) -> "LoopSpec":
+        """A copy with some fields changed (not re-validated)."""
+        return replace(self, **changes)
+
+    def settings(self, x0, reference, plant_parameters: Mapping, noise_std: float) -> dict:
+        """The JSON-ready record of the options a run used."""
+        system = self.design.system
+        return {"model": system.identifier, "reference": str(reference),
+                "states": [s.name for s in system.states], "x0": list(x0),
+                "t_final": self.t_final, "dt": self.dt, "h": self.h,
+                "controller": self.controller, "compensator": self.compensator,
+                "gains": list(self.gains), "u_init": self.u_init,
+                "plant_parameters": dict(plant_parameters), "noise": noise_std,
+                "integrator": self.integrator}
