@@ -70,7 +70,9 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch):
 def test_engine_choice():
     from flatinput.sweep import choose_engine as _engine
     assert _engine({"controller": "switched"}, []) == "scalar"
-    assert _engine({"compensator": "secant"}, []) == "numpy"
+    # secant is declared like exact: every engine runs it (it moved to the declared form last)
+    assert _engine({"compensator": "secant"}, []) == ("numba" if codegen.numba_available()
+                                                      else "numpy")
     assert _engine({"compensator": "exact", "noise": 0.01}, []) == "numpy"
     with pytest.raises(fi.ModelError, match="scalar engine only"):
         _engine({"controller": "linear", "engine": "numpy"}, [])
@@ -99,7 +101,7 @@ def test_large_models_stay_on_the_numpy_path():
 
 
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
-@pytest.mark.parametrize("compensator", ["paper", "exact", "implicit_lookahead"])
+@pytest.mark.parametrize("compensator", ["paper", "exact", "implicit_lookahead", "secant"])
 def test_compiled_single_run_equals_reference_simulator(compensator):
     """simulate(engine="numba") against simulate() on the public grid: same trajectories."""
     from flatinput.reproduce import public_grid
@@ -188,3 +190,14 @@ def test_divergence_is_caught_with_any_bound(bound, when):
         _assert_tables_equal(tables[0], other)
     assert list(tables[0]["status"]) == ["ok", "diverged"]
     assert tables[0]["status_time"][1] == pytest.approx(when)
+
+
+def test_an_equation_solved_by_newton_stays_off_the_compiled_kernel():
+    """The design, not a list of names, rules the kernel out: sin(u) is not polynomial."""
+    from flatinput.spec import LoopSpec
+    from flatinput.sweep import choose_engine
+    d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"]))
+    spec = LoopSpec.make(d, 5.0, compensator="exact")
+    assert choose_engine({"compensator": "exact"}, [], d, spec) == "numpy"
+    with pytest.raises(fi.ModelError, match="Newton"):
+        choose_engine({"compensator": "exact", "engine": "numba"}, [], d, spec)

@@ -73,6 +73,7 @@ def _controller_struct(n, m):
 @pytest.mark.parametrize("model, compensator, reference, x0, gains", [
     ("pendulum", "exact", (0.4, 0.7), [0.0, 0.28, math.pi / 2], [2, 6, 4]),
     ("pendulum", "paper", (0.2, 0.3), [0.0, 0.06, math.pi / 2], [2, 6, 4]),
+    ("pendulum", "secant", (0.4, 0.7), [0.0, 0.28, math.pi / 2], [2, 6, 4]),
     ("ballbeam", "exact", (0.3, 0.5), [0.0, 0.15, 0.0, 0.0], [1, 4, 6, 4]),
 ])
 def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, reference, x0, gains):

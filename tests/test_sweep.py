@@ -39,7 +39,7 @@ def test_expansion_is_exact_and_seeded():
         expand_scenarios(random={"a": (0, 1)})
 
 
-@pytest.mark.parametrize("compensator", ["paper", "exact", "strict", "lookahead"])
+@pytest.mark.parametrize("compensator", ["paper", "exact", "strict", "lookahead", "secant"])
 def test_batch_engine_equals_simulate_on_public_grid(compensator):
     d = cached_design("pendulum")
     grid = public_grid()

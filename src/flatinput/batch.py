@@ -21,6 +21,7 @@ from .loop import Status, backward_differences
 from .metrics import MetricSums
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .spec import LoopSpec
+from .kernels import _symengine_function
 
 __all__ = ["simulate_batch", "array_function"]
 
@@ -49,7 +50,6 @@ def array_function(exprs, args, constants) -> Callable:
 
 
 def _symengine_array_function(exprs, args, constants) -> Callable:
-    from .kernels import _symengine_function
 
     function = _symengine_function(exprs, args, constants).vectorised
 

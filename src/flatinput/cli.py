@@ -14,13 +14,25 @@ from typing import Sequence
 from . import __version__
 from .errors import FlatInputError
 from .laws import COMPENSATORS, CONTROLLERS
+from .models import list_models
+from .system import load_model
+from .design import design
+from .report import design_to_json
+from .errors import ModelError
+from .expressions import parse_number
+from .files import atomic_text
+from .references import ExpressionReference
+from .simulation import simulate
+from .plotting import plot_run
+from .sweep import sweep
+from .compare import DEFAULT_CONTROLLERS, compare, parse_controller
+from .export_c import export_c
+from .reproduce import reproduce
 
 __all__ = ["main", "load_design", "build_parser"]
 
 
 def _cmd_models(args: argparse.Namespace) -> int:
-    from .models import list_models
-    from .system import load_model
 
     for name in list_models():
         system = load_model(name)
@@ -31,8 +43,6 @@ def _cmd_models(args: argparse.Namespace) -> int:
 def load_design(args: argparse.Namespace):
     """The design of ``args.model`` with the options every command shares
     (``--alpha``, ``--backend``)."""
-    from .design import design
-    from .system import load_model
 
     return design(load_model(args.model), alpha=args.alpha, backend=args.backend)
 
@@ -47,7 +57,6 @@ def _add_design_options(command) -> None:
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
-    from .report import design_to_json
 
     result = load_design(args)
     text = {
@@ -74,14 +83,11 @@ def _expressions(text: str, field: str) -> list[str]:
             current += char
     entries.append(current)
     if any(not e.strip() for e in entries):
-        from .errors import ModelError
         raise ModelError("empty entry in a comma-separated list", "--" + field, expression=text)
     return [e.strip() for e in entries]
 
 
 def _numbers(text: str | None, field: str, names: dict | None = None) -> list[float] | None:
-    from .errors import ModelError
-    from .expressions import parse_number
 
     if text is None:
         return None
@@ -97,10 +103,6 @@ def _numbers(text: str | None, field: str, names: dict | None = None) -> list[fl
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import json
 
-    from .errors import ModelError
-    from .files import atomic_text
-    from .references import ExpressionReference
-    from .simulation import simulate
 
     result_design = load_design(args)
     system = result_design.system
@@ -121,7 +123,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             lines.append(",".join(repr(float(v)) for v in row))
         atomic_text(args.csv, "\n".join(lines) + "\n")
     if args.plot:
-        from .plotting import plot_run
         plot_run(result, args.plot)
     when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
     print(f"status: {result.status}{when}: {result.message}")
@@ -132,7 +133,6 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _axis(text: str, option: str, parts: int) -> tuple[str, list[float]]:
     """Parse NAME=a:b[:c] (or NAME=v1,v2,... for --values)."""
-    from .errors import ModelError
 
     name, sep, rest = text.partition("=")
     if not sep or not name.strip().isidentifier():
@@ -159,7 +159,6 @@ def _simulate_options(args: argparse.Namespace) -> dict:
 
 
 def _poles(text: str) -> list:
-    from .errors import ModelError
     try:  # complex() parses '-1+2j' without evaluating anything
         return [complex(p.replace(" ", "")) if "j" in p else _numbers(p, "poles")[0]
                 for p in _expressions(text, "poles")]
@@ -169,7 +168,6 @@ def _poles(text: str) -> list:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import sweep
 
     options = _simulate_options(args)
     try:
@@ -200,7 +198,6 @@ def _sweep_axes(args) -> dict:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from .compare import compare, parse_controller
 
     chosen = load_design(args)
     system = chosen.system
@@ -222,7 +219,6 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from .export_c import export_c
 
     poles = _poles(args.poles) if args.poles is not None else None
     header, source = export_c(load_design(args), args.c, compensator=args.compensator, dt=args.dt,
@@ -232,7 +228,6 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce
 
     summary = reproduce(args.out)
     for name, counts in summary["counts"].items():
@@ -287,7 +282,6 @@ def build_parser() -> argparse.ArgumentParser:
                           "kernel faster")
     swp.set_defaults(run=_cmd_sweep)
 
-    from .compare import DEFAULT_CONTROLLERS
 
     cmp = commands.add_parser("compare", help="several controllers over the same scenarios")
     _add_scenario_options(cmp)

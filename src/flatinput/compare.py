@@ -15,6 +15,7 @@ from .files import atomic_text, atomic_write
 from .laws import CONTROLLERS
 from .loop import STATUSES
 from .sweep import sweep
+from .plotting import plot_region_maps
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]
 
@@ -77,7 +78,6 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     dict
         Label -> summary (see :func:`summarise`).
     """
-    from .plotting import plot_region_maps
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -375,10 +375,6 @@ class SecantCompensator(ExactCompensator):
     """
 
     name = "secant"
-    engines = frozenset({"python", "numpy"})
-    exports = frozenset()
-    reasons = {"numba": "the secant compensator is not compiled yet (NumPy engine)",
-               "c": "the C export does not cover the secant compensator yet"}
 
     def equation(self, design, window, step) -> sp.Expr:
         system = design.system

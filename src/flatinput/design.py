@@ -21,6 +21,7 @@ from .inversion import Inversion, invert
 from .numeric import compile_numeric, domain_box, sample_domain
 from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
 from .system import System
+from .report import design_to_dict, design_to_html, design_to_latex, design_to_markdown, design_to_text
 
 _LARGE = 3000   # nodes; a design keeps the engine's form of larger expressions for printing
 
@@ -629,27 +630,21 @@ class FlatInputDesign:
     # -- output -----------------------------------------------------------------
     def to_dict(self) -> dict:
         """The stable JSON-ready description (see :mod:`flatinput.report`)."""
-        from .report import design_to_dict
         return design_to_dict(self)
 
     def to_text(self) -> str:
-        from .report import design_to_text
         return design_to_text(self)
 
     def to_markdown(self) -> str:
-        from .report import design_to_markdown
         return design_to_markdown(self)
 
     def to_latex(self) -> str:
-        from .report import design_to_latex
         return design_to_latex(self)
 
     def to_html(self) -> str:
-        from .report import design_to_html
         return design_to_html(self)
 
     def _repr_latex_(self) -> str:
-        from .report import design_to_latex
         return design_to_latex(self, notebook=True)
 
     def __repr__(self) -> str:

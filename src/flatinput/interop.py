@@ -13,6 +13,7 @@ from .errors import FlatInputError
 from .kernels import scalar_function
 from .kernels import numeric_model
 from .loop import resolve_gains
+from .design import U_F
 
 __all__ = ["to_control"]
 
@@ -113,7 +114,6 @@ def _flat_system(control, design):
                                    design.engine.to_sympy(design._lie[n])], states, nominal)
     alpha = scalar_function([design.alpha], states, nominal)
     flat_dynamics = design.flat_input_system.dynamics
-    from .design import U_F
     update = scalar_function(flat_dynamics, [*states, U_F], nominal)
     inverse = (scalar_function(design.ocf_inverse, [*design.output_derivative_symbols[:n]],
                                nominal) if design.ocf_inverse is not None else None)

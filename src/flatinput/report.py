@@ -320,7 +320,6 @@ def design_to_html(d, run=None) -> str:
     import base64
     import io
 
-    from .plotting import plot_run
 
     body = [f"<h1>Flat-input design: {_html_escape(d.system.name)}</h1>",
             f"<p>n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}</p>"]
@@ -332,6 +331,7 @@ def design_to_html(d, run=None) -> str:
     run = _default_run(d) if run is None and _default_run is not None else run
     if run is None:
         return _page(d, body)
+    from .plotting import plot_run   # matplotlib (headless) only when a figure is drawn
     buffer = io.BytesIO()
     figure = plot_run(run, title=f"default run ({run.settings['reference']}): {run.status}")
     figure.savefig(buffer, format="png", dpi=100)

@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 import sympy as sp
+from .numeric import compile_numeric
 
 try:  # SymEngine is a dependency, but the SymPy path must keep working without it.
     import symengine as se
@@ -64,7 +65,6 @@ class Engine:
         the same names.
         """
         if self.name == "sympy":
-            from .numeric import compile_numeric
             return compile_numeric(exprs, args, constants)
         private = [se.Symbol(f"_arg{i}_") for i in range(len(args))]
         replace = {self.convert(a): p for a, p in zip(args, private)}

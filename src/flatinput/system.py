@@ -17,6 +17,7 @@ import yaml
 
 from .errors import ModelError
 from .expressions import CONSTANTS, FUNCTIONS, parse_expression, parse_inequalities, parse_number
+from .models import builtin_path, list_models
 
 __all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved"]
 
@@ -358,7 +359,6 @@ def load_model(name_or_path: str | Path) -> System:
     >>> load_model("pendulum").dynamics
     (x2, u**2*x1 - cos(x3), u)
     """
-    from .models import builtin_path, list_models
 
     path = Path(name_or_path)
     if path.is_file():

@@ -1,0 +1,82 @@
+"""The package's layering: its import graph has no cycle, and the declarations
+that engines and exports ask are the ones they obey."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+import flatinput
+from flatinput.laws import COMPENSATORS, CONTROLLERS, unsupported
+
+PACKAGE = Path(flatinput.__file__).parent
+
+
+def _import_graph() -> dict:
+    """Module -> package modules it imports anywhere (top level or inside functions)."""
+    modules = {p.stem for p in PACKAGE.glob("*.py")} | {"models"}
+    graph = {}
+    for path in PACKAGE.glob("*.py"):
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                names = [node.module.split(".")[0]] if node.module else [a.name for a in node.names]
+                deps.update(n for n in names if n in modules)
+            elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("flatinput."):
+                deps.add(node.module.split(".")[1])
+        graph[path.stem] = deps - {path.stem}
+    return graph
+
+
+def _cycle(graph: dict):
+    """One import cycle as a list of modules, or None (depth-first search)."""
+    state, path = {}, []
+
+    def visit(module):
+        state[module] = "open"
+        path.append(module)
+        for dep in sorted(graph.get(module, ())):
+            if state.get(dep) == "open":
+                return path[path.index(dep):] + [dep]
+            if dep not in state:
+                found = visit(dep)
+                if found:
+                    return found
+        state[module] = "done"
+        path.pop()
+        return None
+
+    for module in sorted(graph):
+        if module not in state:
+            found = visit(module)
+            if found:
+                return found
+    return None
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_import_graph_has_no_cycle():
+    graph = _import_graph()
+    assert {"simulation", "batch", "codegen", "export_c", "sweep", "laws"} <= set(graph)
+    assert _cycle(graph) is None
+
+
+@pytest.mark.parametrize("low", ["errors", "loop", "metrics", "results", "roots", "files"])
+def test_low_modules_import_nothing_above_them(low):
+    allowed = {"errors", "loop", "metrics", "results", "roots", "files", "expressions"}
+    assert _import_graph()[low] <= allowed
+
+
+def test_engines_take_the_class_declarations():
+    """unsupported() answers from the classes: no engine keeps a list of names."""
+    for name, cls in COMPENSATORS.items():
+        for engine in ("python", "numpy", "numba"):
+            assert (unsupported(engine, "feedback", name) is None) == (engine in cls.engines)
+        assert (unsupported("c", "feedback", name) is None) == ("c" in cls.exports)
+    for name, law in CONTROLLERS.items():
+        assert (unsupported("numpy", name, "exact") is None) == ("numpy" in law.engines)
+    assert "noise" in unsupported("numba", "feedback", "exact", noisy=True)
