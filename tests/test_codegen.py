@@ -125,7 +125,10 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
 def test_compiled_single_run_refuses_what_it_does_not_cover():
     d = cached_design("pendulum")
     with pytest.raises(fi.ModelError, match="engine='numba' needs"):
-        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, compensator="secant", engine="numba")
+        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, controller="feedforward", engine="numba")
+    with pytest.raises(fi.ModelError, match="engine='numba' needs.*noise"):
+        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, noise=0.01, compensator="exact",
+                    engine="numba")
     with pytest.raises(fi.ModelError, match="unknown engine"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, engine="gpu")
 

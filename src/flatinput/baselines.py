@@ -27,7 +27,7 @@ from .compensators import Step
 from .controllers import ControlLaw, linear_demand
 from .design import input_symbol
 from .errors import DesignError
-from .kernels import scalar_function
+from .printers import scalar_function
 from .roots import nearest_real_root
 from .loop import gains_from_poles
 

@@ -12,55 +12,17 @@ from __future__ import annotations
 from typing import Callable, Sequence
 
 import numpy as np
-import sympy as sp
 
 from .design import FlatInputDesign, input_symbol, output_symbol
 from .kernels import _pieces, numeric_model
+from .printers import array_function
 from .laws import compensator_for
 from .loop import Status, backward_differences
 from .metrics import MetricSums
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .spec import LoopSpec
-from .kernels import _symengine_function
 
-__all__ = ["simulate_batch", "array_function"]
-
-
-def array_function(exprs, args, constants) -> Callable:
-    """NumPy function ``f(*arrays) -> list of arrays`` (private argument names).
-
-    SymEngine expressions (large models, see FlatInputDesign.numeric_expressions)
-    are compiled by SymEngine and evaluated on the stacked arguments.
-    """
-    if any(not isinstance(e, (sp.Basic, int, float)) for e in exprs):
-        return _symengine_array_function(exprs, args, constants)
-    private = [sp.Symbol(f"_a{i}_") for i in range(len(args))]
-    replace = {a: p for a, p in zip(args, private)}
-    replace.update({k: sp.Float(v) for k, v in constants.items()})
-    exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
-    function = sp.lambdify(private, exprs, modules="numpy", cse=True)
-
-    def evaluate(*arrays):
-        shape = np.broadcast(*[np.asarray(a) for a in arrays]).shape if arrays else ()
-        with np.errstate(all="ignore"):
-            values = function(*arrays)
-        return [np.broadcast_to(np.asarray(v, dtype=float), shape) for v in values]
-
-    return evaluate
-
-
-def _symengine_array_function(exprs, args, constants) -> Callable:
-
-    function = _symengine_function(exprs, args, constants).vectorised
-
-    def evaluate(*arrays):
-        shape = np.broadcast(*[np.asarray(a) for a in arrays]).shape if arrays else ()
-        stacked = np.column_stack([np.broadcast_to(np.asarray(a, float), shape).ravel()
-                                   for a in arrays])
-        values = np.asarray(function(stacked), dtype=float).reshape(len(stacked), len(exprs))
-        return [values[:, i].reshape(shape) for i in range(len(exprs))]
-
-    return evaluate
+__all__ = ["simulate_batch"]
 
 
 class _Kernels:

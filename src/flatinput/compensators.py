@@ -35,7 +35,8 @@ import sympy as sp
 
 from .design import input_symbol
 from .errors import DesignError
-from .kernels import NumericModel, scalar_function
+from .kernels import NumericModel
+from .printers import scalar_function
 from .loop import backward_differences
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .symbolic import is_small

@@ -20,79 +20,17 @@ from .expressions import parse_expression
 from .inversion import Inversion, invert
 from .numeric import compile_numeric, domain_box, sample_domain
 from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
+from .forms import (U_F, FlatInputSystem, FlatIO, OriginalIO, ZeroSet, input_symbol,
+                    output_symbol)
+from .report import (design_to_dict, design_to_html, design_to_latex, design_to_markdown,
+                     design_to_text)
 from .system import System
-from .report import design_to_dict, design_to_html, design_to_latex, design_to_markdown, design_to_text
+from .zerosets import zero_set
 
 _LARGE = 3000   # nodes; a design keeps the engine's form of larger expressions for printing
 
 __all__ = ["design", "FlatInputDesign", "FlatIO", "OriginalIO", "FlatInputSystem",
            "ZeroSet", "output_symbol", "input_symbol", "U_F"]
-
-#: The flat input.
-U_F = sp.Symbol("u_f")
-
-
-def output_symbol(k: int) -> sp.Symbol:
-    """The symbol ``y_k`` for the k-th time derivative of the output."""
-    return sp.Symbol(f"y_{k}")
-
-
-def input_symbol(j: int) -> sp.Symbol:
-    """The symbol ``u_j`` for the j-th time derivative of the input."""
-    return sp.Symbol(f"u_{j}")
-
-
-@dataclass(frozen=True)
-class FlatIO:
-    """Input-output form of the flat-input system: y_n = q(y) + p_f(y) u_f."""
-
-    q: sp.Expr
-    p_f: sp.Expr
-
-
-@dataclass(frozen=True)
-class OriginalIO:
-    """Input-output form of the real system: y_n = q(y) + p(y, u_0..u_m)."""
-
-    q: sp.Expr
-    p: sp.Expr
-
-
-@dataclass(frozen=True)
-class FlatInputSystem:
-    """The flat-input system xdot = f(x, 0) + gamma(x) u_f, y = h(x)."""
-
-    states: tuple
-    input: sp.Symbol
-    dynamics: tuple
-    output: sp.Expr
-
-
-@dataclass(frozen=True)
-class ZeroSet:
-    """Where an expression vanishes, and how that relates to the design domain.
-
-    Attributes
-    ----------
-    expression : sympy.Expr
-        The expression (det Q, or the relative-degree coefficient).
-    factors : tuple of sympy.Expr
-        Its non-constant factors; it vanishes where one of them does.
-    description : str
-        One readable sentence.
-    on_domain : str
-        ``"nonzero"`` (shown nonzero on the domain), ``"vanishes"`` (a zero
-        or sign change was found inside it) or ``"undecided"``.
-    min_abs_sampled : float
-        Smallest absolute value over the sampled domain points.
-    """
-
-    expression: sp.Expr
-    factors: tuple
-    description: str
-    on_domain: str
-    min_abs_sampled: float
-
 
 @dataclass(frozen=True)
 class DesignRecipe:
@@ -581,51 +519,7 @@ class FlatInputDesign:
 
     # -- helpers --------------------------------------------------------------
     def _zero_set(self, expr: sp.Expr, backend_expr, variables, samples, label: str) -> ZeroSet:
-        values = self.engine.compile([backend_expr], variables, self._constants)(samples)[:, 0]
-        values = values[np.isfinite(values)]
-        min_abs = float(np.min(np.abs(values))) if len(values) else float("nan")
-        constant, factors = _factors(expr)
-        symbols = {f: self._symbols_of(f) for f in factors}
-        factors = tuple(f for f in factors if symbols[f] & set(variables))
-        if not factors:
-            return ZeroSet(expr, (), f"{label} = {self._short(expr)} is a nonzero constant",
-                           "nonzero", min_abs)
-        zeros = [self._describe_zeros(f, symbols[f]) for f in factors]
-        decided = [z for z in zeros if z[1] is not None]
-        if any(z[1] == "vanishes" for z in decided) or (np.any(values > 0) and np.any(values < 0)):
-            on_domain = "vanishes"
-        elif len(decided) == len(zeros):
-            on_domain = "nonzero"
-        else:
-            on_domain = "undecided"
-        where = " or ".join(z[0] for z in zeros)
-        domain_text = {"nonzero": "nonzero on the design domain",
-                       "vanishes": "vanishes inside the design domain",
-                       "undecided": "not decided on the domain (numerically nonzero "
-                                    f"at the samples, min |{label}| = {min_abs:.3g})"}[on_domain]
-        return ZeroSet(expr, factors, f"{label} = 0 where {where}; {domain_text}",
-                       on_domain, min_abs)
-
-    def _describe_zeros(self, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
-        """Describe factor = 0 and decide, for one-variable factors, if it meets the domain."""
-        variables = sorted(symbols - set(self._constants), key=str)
-        text = f"{self._short(factor)} = 0"
-        if len(variables) != 1 or variables[0] not in self.system.states:
-            return text, None
-        var = variables[0]
-        interval = _interval_of(var, self.system, self._constants)
-        try:
-            roots = sp.solveset(factor.subs(self._constants), var, interval)
-        except Exception:  # noqa: BLE001 - solveset raises many types; undecided then
-            return text, None
-        if roots is sp.S.EmptySet:
-            return text, "nonzero"
-        if isinstance(roots, sp.FiniteSet):
-            if factor == var:
-                return text, "vanishes"
-            listed = ", ".join(map(str, roots))
-            return f"{text} ({var} in {{{listed}}})", "vanishes"
-        return text, None
+        return zero_set(self, expr, backend_expr, variables, samples, label)
 
     # -- output -----------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -650,32 +544,3 @@ class FlatInputDesign:
     def __repr__(self) -> str:
         return (f"<FlatInputDesign {self.system.name!r}: n={self.n}, "
                 f"r={self.relative_degree}, m={self.m}>")
-
-
-def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
-    """Constant and distinct non-constant numerator factors (factoring only small ones)."""
-    if is_small(expr, 300):
-        numerator = sp.fraction(sp.together(expr))[0]
-        try:
-            constant, pairs = sp.factor_list(numerator)
-            return constant, [base for base, _ in pairs]
-        except sp.PolynomialError:
-            expr = sp.factor(numerator)
-    if isinstance(expr, sp.Mul):
-        bases = [a.base if isinstance(a, sp.Pow) and a.exp.is_positive else a for a in expr.args]
-        return 1, list(dict.fromkeys(b for b in bases if not b.is_number))
-    return 1, [expr]
-
-
-def _interval_of(var: sp.Symbol, system: System, constants: dict) -> sp.Set:
-    """The interval of ``var`` implied by the domain's one-variable inequalities."""
-    interval = sp.S.Reals
-    for relation in system.domain:
-        relation = relation.subs(constants)
-        if relation.free_symbols == {var}:
-            try:
-                interval = interval.intersect(sp.solve_univariate_inequality(
-                    relation, var, relational=False))
-            except (NotImplementedError, ValueError):
-                continue
-    return interval

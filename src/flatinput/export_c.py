@@ -23,12 +23,12 @@ import re
 from pathlib import Path
 
 import sympy as sp
-from sympy.printing.c import C99CodePrinter
 
 from .compensators import COMPENSATORS, make_compensator
 from .design import input_symbol
 from .errors import DesignError, ModelError
 from .files import atomic_text
+from .printers import c_block as _block
 from .kernels import numeric_model
 from .laws import unsupported
 from .loop import resolve_gains
@@ -40,16 +40,6 @@ def c_identifier(name: str) -> str:
     """A valid C identifier from a model name (``pendulum``, ``my-model`` -> ``my_model``)."""
     ident = re.sub(r"\W", "_", name)
     return ident if ident and not ident[0].isdigit() else "_" + ident
-
-
-def _block(exprs, symbols: dict, targets: list[str]) -> list[str]:
-    printer = C99CodePrinter()
-    exprs = [sp.sympify(e).xreplace(symbols) for e in exprs]
-    replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t_"))
-    lines = [f"    const double {printer.doprint(s)} = {printer.doprint(e)};"
-             for s, e in replacements]
-    lines += [f"    {t} = {printer.doprint(e)};" for t, e in zip(targets, reduced)]
-    return lines
 
 
 def export_c(design, directory: str | Path, compensator: str = "exact", dt: float = 0.1,

@@ -10,7 +10,7 @@ import numpy as np
 from .compensators import make_compensator
 from .controllers import linear_demand
 from .errors import FlatInputError
-from .kernels import scalar_function
+from .printers import scalar_function
 from .kernels import numeric_model
 from .loop import resolve_gains
 from .design import U_F

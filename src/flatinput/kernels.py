@@ -16,7 +16,7 @@ import sympy as sp
 
 from .design import FlatInputDesign, input_symbol, output_symbol
 from .errors import ModelError
-from .symbolic import is_small
+from .printers import scalar_function
 
 __all__ = ["NumericModel", "numeric_model", "scalar_function", "rk4_step"]
 
@@ -30,58 +30,6 @@ def rk4_step(f: Callable, x: list, u: float, h: float) -> list:
     k3 = f(*[a + 0.5 * h * b for a, b in zip(x, k2)], u)
     k4 = f(*[a + h * b for a, b in zip(x, k3)], u)
     return [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
-
-
-_LARGE = 20_000  # nodes; above this SymPy's code printer takes tens of seconds
-
-
-def scalar_function(exprs, args, constants: Mapping) -> Callable:
-    """``f(*args) -> sequence`` of floats.
-
-    Small expressions become ``math``-module code (raising ValueError or
-    ZeroDivisionError off the domain).  Large ones (the six-state model's
-    derivatives) are compiled by SymEngine (LLVM where available), which
-    builds in a fraction of a second and returns NaN off the domain; callers
-    check finiteness either way.
-    """
-    if any(not isinstance(e, (sp.Basic, int, float)) for e in exprs):  # SymEngine objects
-        return _symengine_function(exprs, args, constants)
-    private = [sp.Symbol(f"_a{i}_") for i in range(len(args))]
-    replace = {a: p for a, p in zip(args, private)}
-    replace.update({k: sp.Float(v) for k, v in constants.items()})
-    exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
-    if not is_small(sp.Tuple(*exprs), _LARGE):
-        compiled = _symengine_function(exprs, private, {})
-        if compiled is not None:
-            return compiled
-    return sp.lambdify(private, exprs, modules="math", cse=True)
-
-
-def _symengine_function(exprs, args, constants):
-    """SymEngine Lambdify with private argument names (its CSE temporaries are x0, x1, ...)."""
-    try:
-        import symengine as se
-    except ImportError:
-        return None
-    private = [se.Symbol(f"_a{i}_") for i in range(len(args))]
-    replace = {se.Symbol(str(a)): p for a, p in zip(args, private)}
-    replace.update({se.Symbol(str(k)): se.Float(v) for k, v in constants.items()})
-    values = [se.sympify(e).xreplace(replace) for e in exprs]
-    args = private
-    for backend in ("llvm", "lambda"):
-        try:
-            function = se.Lambdify(args, values, cse=True, backend=backend)
-            break
-        except (RuntimeError, ValueError, TypeError):
-            continue
-    else:
-        return None
-
-    def evaluate(*arguments):
-        return function(np.array(arguments, dtype=float))
-
-    evaluate.vectorised = function   # accepts stacked arguments, shape (N, len(args))
-    return evaluate
 
 
 def _pieces(design) -> dict:

@@ -1,0 +1,92 @@
+"""Where det Q and the relative-degree coefficient vanish, decided against the design domain."""
+
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+
+from .forms import ZeroSet
+from .symbolic import is_small
+from .system import System
+
+__all__ = ["zero_set"]
+
+
+def zero_set(d, expr: sp.Expr, backend_expr, variables, samples, label: str) -> ZeroSet:
+    """Where ``expr`` (det Q, or the relative-degree coefficient of design ``d``)
+    vanishes: its factors, decided against the domain symbolically where one
+    variable is involved, and its values at the domain ``samples``."""
+    values = d.engine.compile([backend_expr], variables, d._constants)(samples)[:, 0]
+    values = values[np.isfinite(values)]
+    min_abs = float(np.min(np.abs(values))) if len(values) else float("nan")
+    constant, factors = _factors(expr)
+    symbols = {f: d._symbols_of(f) for f in factors}
+    factors = tuple(f for f in factors if symbols[f] & set(variables))
+    if not factors:
+        return ZeroSet(expr, (), f"{label} = {d._short(expr)} is a nonzero constant",
+                       "nonzero", min_abs)
+    zeros = [_describe_zeros(d, f, symbols[f]) for f in factors]
+    decided = [z for z in zeros if z[1] is not None]
+    if any(z[1] == "vanishes" for z in decided) or (np.any(values > 0) and np.any(values < 0)):
+        on_domain = "vanishes"
+    elif len(decided) == len(zeros):
+        on_domain = "nonzero"
+    else:
+        on_domain = "undecided"
+    where = " or ".join(z[0] for z in zeros)
+    domain_text = {"nonzero": "nonzero on the design domain",
+                   "vanishes": "vanishes inside the design domain",
+                   "undecided": "not decided on the domain (numerically nonzero "
+                                f"at the samples, min |{label}| = {min_abs:.3g})"}[on_domain]
+    return ZeroSet(expr, factors, f"{label} = 0 where {where}; {domain_text}",
+                   on_domain, min_abs)
+
+def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
+    """Describe factor = 0 and decide, for one-variable factors, if it meets the domain."""
+    variables = sorted(symbols - set(d._constants), key=str)
+    text = f"{d._short(factor)} = 0"
+    if len(variables) != 1 or variables[0] not in d.system.states:
+        return text, None
+    var = variables[0]
+    interval = _interval_of(var, d.system, d._constants)
+    try:
+        roots = sp.solveset(factor.subs(d._constants), var, interval)
+    except Exception:  # noqa: BLE001 - solveset raises many types; undecided then
+        return text, None
+    if roots is sp.S.EmptySet:
+        return text, "nonzero"
+    if isinstance(roots, sp.FiniteSet):
+        if factor == var:
+            return text, "vanishes"
+        listed = ", ".join(map(str, roots))
+        return f"{text} ({var} in {{{listed}}})", "vanishes"
+    return text, None
+
+
+def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
+    """Constant and distinct non-constant numerator factors (factoring only small ones)."""
+    if is_small(expr, 300):
+        numerator = sp.fraction(sp.together(expr))[0]
+        try:
+            constant, pairs = sp.factor_list(numerator)
+            return constant, [base for base, _ in pairs]
+        except sp.PolynomialError:
+            expr = sp.factor(numerator)
+    if isinstance(expr, sp.Mul):
+        bases = [a.base if isinstance(a, sp.Pow) and a.exp.is_positive else a for a in expr.args]
+        return 1, list(dict.fromkeys(b for b in bases if not b.is_number))
+    return 1, [expr]
+
+
+def _interval_of(var: sp.Symbol, system: System, constants: dict) -> sp.Set:
+    """The interval of ``var`` implied by the domain's one-variable inequalities."""
+    interval = sp.S.Reals
+    for relation in system.domain:
+        relation = relation.subs(constants)
+        if relation.free_symbols == {var}:
+            try:
+                interval = interval.intersect(sp.solve_univariate_inequality(
+                    relation, var, relational=False))
+            except (NotImplementedError, ValueError):
+                continue
+    return interval
