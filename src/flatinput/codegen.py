@@ -32,6 +32,7 @@ from .errors import ModelError
 from .kernels import _pieces, numeric_model
 from .kernel_loop import HELPERS, ROW, loop_source, predictor_source
 from .printers import python_function as _function
+from .stepgen import controller_step
 from .loop import Status
 from .metrics import METRIC_NAMES, MetricSums
 from .references import Constant, ExpressionReference
@@ -85,49 +86,33 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     params = list(system.parameters)
     us = [input_symbol(j) for j in range(m + 1)]
     X, P = _symbols("x", x), _symbols("p", params)
-    xs, ps, ls = _names("x", n), _names("p", len(params)), _names("lw", m)
-    hs, vs = _names("h", m), _names("v", len(swept))
+    xs, ps, vs = _names("x", n), _names("p", len(params)), _names("v", len(swept))
     nominal = {k: sp.Float(v) for k, v in system.nominal.items()}
     U = {system.input: sp.Symbol("u")}
-    L = _symbols("lw", us[:m])
     V = _symbols("v", [sp.Symbol(s) for s in swept])
     t = sp.Symbol("t")
     U0 = {us[0]: sp.Symbol("u0")}
     margins = [rel.gts - rel.lts for rel in system.domain]
     pieces = _pieces(design)
+    step = controller_step(design, compensator)   # the controller's part, shared with C
     parts = [
         "import math", "import numpy as np",
         _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
         _function("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
-        _function("phi_lower", [*xs, *ls], [e.xreplace(nominal) for e in
-                                            design.output_derivatives[:n]], {**X, **L}),
-        _function("det_q", xs, [design.observability_det.xreplace(nominal)], X, scalar=True),
         _function("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
                                       (pieces["rd_coefficient"], *pieces["rd_gradient"])],
                   {**X, **U0}),
         _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
-    if compensator.solution == "rule":
-        parts.append(_function("paper_parts", [*xs, "u0"],
-                               [e.xreplace(nominal) for e in compensator.rule_exprs],
-                               {**X, **U0}))
-        degree, mode = 1, 0
-    else:
-        past, step = compensator.coefficient_args[n:n + m], compensator.coefficient_args[-1]
-        H = {s: sp.Symbol(name) for s, name in zip(past, hs)}
-        parts.append(_function("coefficients", [*xs, *hs, "dt"],
-                               [e.xreplace(nominal) for e in compensator.coefficient_exprs],
-                               {**X, **H, step: sp.Symbol("dt")}))
-        degree = compensator.degree
-        mode = 2 if compensator.without_root == "least_residual" else 1
-    lookahead = compensator.root_choice == "lookahead"
+    for name, (args, exprs, scalar) in step.functions.items():
+        if exprs:     # m = 0: no lower derivatives
+            parts.append(_function(name, args, exprs, {}, scalar=scalar))
+    lookahead = step.root_choice == "lookahead"
     if lookahead:   # the one-period prediction of each root runs on the nominal model
-        parts.append(_function("rhs_nominal", [*xs, "u"],
-                               [e.xreplace(nominal) for e in system.dynamics], {**X, **U}))
-        if margins:
-            parts.append(_function("margins_nominal", xs,
-                                   [e.xreplace(nominal) for e in margins], X))
-        parts.append(predictor_source(n, bool(margins)))
+        parts.append(predictor_source(n, step.has_margins))
+    degree = step.degree
+    mode = (0 if step.solution == "rule" else
+            2 if step.without_root == "least_residual" else 1)
     derivatives = [reference]
     for _ in range(n):
         derivatives.append(sp.diff(derivatives[-1], t))

@@ -41,7 +41,8 @@ from .loop import backward_differences
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .symbolic import is_small
 
-__all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "Step", "Compensator",
+__all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "differences", "Step",
+           "Compensator",
            "PaperCompensator", "ExactCompensator", "StrictCompensator", "SecantCompensator",
            "LookaheadCompensator", "ImplicitCompensator", "ImplicitLookaheadCompensator"]
 
@@ -244,7 +245,7 @@ class StrictCompensator(Compensator):
 
         Here Phi_n with u_j replaced by the j-th backward difference of ``window``.
         """
-        return design.output_derivatives[-1].xreplace(_differences(window, self.m, step))
+        return design.output_derivatives[-1].xreplace(differences(window, self.m, step))
 
     def engine_equation(self, design, window, step):
         """:meth:`equation` in the engine's own form (SymEngine), built from
@@ -353,11 +354,12 @@ class LookaheadCompensator(ExactCompensator):
 def _engine_differences(engine, window, count, step) -> dict:
     """:func:`_differences` in the engine's own form."""
     return {engine.convert(k): engine.convert(v)
-            for k, v in _differences(window, count, step).items()}
+            for k, v in differences(window, count, step).items()}
 
 
-def _differences(window, count, step) -> dict:
-    """u_j -> j-th backward difference of ``window`` over step^j, j = 0..count."""
+def differences(window, count, step) -> dict:
+    """u_j -> j-th backward difference of ``window`` over step^j, j = 0..count (symbolic;
+    :func:`~flatinput.loop.backward_differences` is the numeric twin)."""
     return {input_symbol(j): sum((-1) ** i * math.comb(j, i) * window[i]
                                  for i in range(j + 1)) / step**j
             for j in range(count + 1)}
@@ -383,8 +385,8 @@ class SecantCompensator(ExactCompensator):
         phi = design.output_derivatives[-2]
         f = [fi.subs(system.input, u0) for fi in system.dynamics]
         drift = sum(sp.diff(phi, xi) * fi for xi, fi in zip(system.states, f))
-        now = _differences(window, self.m, step)
-        before = _differences(window[1:] + [window[-1]], self.m - 1, step)
+        now = differences(window, self.m, step)
+        before = differences(window[1:] + [window[-1]], self.m - 1, step)
         jump = phi.xreplace(now) - phi.xreplace(before)
         return drift.xreplace(now) + jump / step
 
@@ -428,11 +430,11 @@ class _PostSampleFeedback:
     def _post_sample(self, design, phis, convert, window, step):
         """The equation from Phi_0..Phi_n in either form; ``convert`` brings a SymPy
         expression into that form."""
-        def differences(values, count):
-            return {convert(k): convert(v) for k, v in _differences(values, count, step).items()}
+        def converted(values, count):
+            return {convert(k): convert(v) for k, v in differences(values, count, step).items()}
 
-        now = differences(window, self.m)
-        before = differences(window[1:] + window[-1:], max(self.m - 1, 0))
+        now = converted(window, self.m)
+        before = converted(window[1:] + window[-1:], max(self.m - 1, 0))
         expr = phis[-1].xreplace(now)
         for i in range(design.relative_degree, design.n):
             if self.gains[i]:

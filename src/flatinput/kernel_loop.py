@@ -8,8 +8,6 @@ result row has the layout of :data:`ROW`.
 
 from __future__ import annotations
 
-import math
-
 from .loop import Status
 from .metrics import MetricSums
 
@@ -150,10 +148,8 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
             for i in range(n)]
     # |x| <= bound is False for NaN and, with bound at most the largest float, for inf.
     finite = " and ".join(f"abs(xn_{i}) <= bound" for i in range(n))
-    lower = []
-    for j in range(m):
-        terms = " + ".join(f"({(-1) ** i * math.comb(j, i)}.0) * hist[{i}]" for i in range(j + 1))
-        lower.append(f"            lw_{j} = ({terms}) / dt ** {j}")
+    lw = ", ".join(_names("lw", m)) + ("," if m == 1 else "")
+    lower = [f"            {lw} = lower_derivatives({comma(Ha, 'dt')})"] if m else []
     demand = " + ".join(f"gains[{i}] * (r[{i}] - y[{i}])" for i in range(n))
     inside = (f"min(margins({comma(Xa, Pa)})) > 0.0" if k else "True")
     # lookahead: among several real roots the best predicted margin (rounded to 1e-12,
