@@ -74,6 +74,10 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                   metrics=METRIC_NAMES) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
+    ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
+    the list y*, y*', ..., y*^(n) of its derivatives; ``x0`` the initial state in
+    the swept names.
+
     Every model function takes and returns scalars (tuples), so that numba keeps
     the state in registers; the loop is unrolled over the n states.  Only the
     per-step work that ``metrics`` need is generated (the others are left
@@ -113,9 +117,12 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     degree = step.degree
     mode = (0 if step.solution == "rule" else
             2 if step.without_root == "least_residual" else 1)
-    derivatives = [reference]
-    for _ in range(n):
-        derivatives.append(sp.diff(derivatives[-1], t))
+    if isinstance(reference, (list, tuple)):    # y*, y*', ..., y*^(n) given
+        derivatives = list(reference)
+    else:
+        derivatives = [reference]
+        for _ in range(n):
+            derivatives.append(sp.diff(derivatives[-1], t))
     parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
     parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
                            {**V, t: sp.Symbol("t")}, scalar=True))
@@ -182,9 +189,10 @@ def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
 def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationResult:
     """One run of ``spec`` through the compiled kernel (``simulate(..., engine="numba")``).
 
-    The kernel is keyed by the design, the reference expression, the
-    compensator and the gains; the initial state is an argument, so new
-    initial states reuse it.
+    The kernel is keyed by the design, the shape of the reference expression
+    (its numbers are arguments), the compensator and the gains; the initial
+    state is an argument too, so new initial states and reference values
+    reuse it.
     """
     if isinstance(reference, Constant):
         expression = sp.Float(reference.value)
@@ -195,20 +203,32 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
                          field="reference")
     design, gains, h = spec.design, spec.gains, spec.h
     n = design.n
+    # The numbers in the reference's derivatives (folded as the reference simulator
+    # folds them) become kernel arguments, so that 0.3 sin(0.7 t) and 0.8 sin(1.5 t)
+    # share one compiled kernel.
+    t = sp.Symbol("t")
+    derivatives = [expression]
+    for _ in range(n):
+        derivatives.append(sp.diff(derivatives[-1], t))
+    numbers = list(dict.fromkeys(a for a in sp.preorder_traversal(sp.Tuple(*derivatives))
+                                 if isinstance(a, sp.Float)))
+    lifted = [sp.Symbol(f"_r{i}_") for i in range(len(numbers))]
+    family = tuple(e.xreplace(dict(zip(numbers, lifted))) for e in derivatives)
     cache = design.__dict__.setdefault("_compiled_runs", {})
-    key = (sp.srepr(expression), spec.compensator, tuple(gains), spec.dt)
+    key = (sp.srepr(sp.Tuple(*family)), spec.compensator, tuple(gains), spec.dt)
     if key not in cache:
         names = [f"_x0_{i}" for i in range(n)]
         comp = make_compensator(spec.compensator, numeric_model(design), spec.dt, gains)
-        cache[key] = compiled_sweep_kernel(design, comp, expression,
-                                           [sp.Symbol(v) for v in names], names)[0]
+        cache[key] = compiled_sweep_kernel(design, comp, family, [sp.Symbol(v) for v in names],
+                                           [*names, *map(str, lifted)])[0]
     module = cache[key]
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
     rows = spec.samples * spec.substeps + 1
     xs, us, ys, yr, ufs = (np.zeros((rows, n)), np.zeros(rows), np.zeros(rows),
                            np.zeros(rows), np.zeros(rows))
-    raw = module.run_record(np.array([x0], dtype=float), plant.reshape(1, -1),
+    values = np.array([[*x0, *map(float, numbers)]], dtype=float)
+    raw = module.run_record(values, plant.reshape(1, -1),
                             np.asarray(gains, float), kernel_settings(spec), xs, us, ys, yr,
                             ufs)
     columns = metrics_from_kernel(raw, h)
