@@ -74,6 +74,10 @@ def _controller_struct(n, m):
     ("pendulum", "exact", (0.4, 0.7), [0.0, 0.28, math.pi / 2], [2, 6, 4]),
     ("pendulum", "paper", (0.2, 0.3), [0.0, 0.06, math.pi / 2], [2, 6, 4]),
     ("pendulum", "secant", (0.4, 0.7), [0.0, 0.28, math.pi / 2], [2, 6, 4]),
+    ("pendulum", "lookahead", (0.4, 0.7), [0.0, 0.28, math.pi / 2], [2, 6, 4]),
+    ("pendulum", "implicit", (0.4, 0.7), [0.0, 0.28, math.pi / 2], [2, 6, 4]),
+    ("pendulum", "implicit_lookahead", (0.8, 1.5), [0.0, 1.2, math.pi / 2], [2, 6, 4]),
+    ("ballbeam", "lookahead", (0.3, 0.5), [0.0, 0.15, 0.0, 0.0], [1, 4, 6, 4]),
     ("ballbeam", "exact", (0.3, 0.5), [0.0, 0.15, 0.0, 0.0], [1, 4, 6, 4]),
 ])
 def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, reference, x0, gains):
@@ -94,13 +98,20 @@ def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, refere
     step = getattr(lib, f"{model}_controller_step")
     step.restype = ctypes.c_double
     n = d.n
+    # The implicit equation subtracts Phi_i at u[k] and at u[k-1], nearly equal: it
+    # amplifies the round-off of the reference (sin(w t + j pi/2) here, the symbolic
+    # derivatives in the simulator) more than the others do.
+    rel = 1e-10 if compensator.startswith("implicit") else 1e-12
+    worst = 0.0
     for k in range(200):
         t = k * 0.1
         ref = [A * w**j * math.sin(w * t + j * math.pi / 2) for j in range(n + 1)]
         x = result.x[k * 10]
         u = step(ctypes.byref(c), (ctypes.c_double * n)(*x), (ctypes.c_double * (n + 1))(*ref))
         assert not c.singular
-        assert u == pytest.approx(result.u[k * 10], rel=1e-12, abs=1e-15)
+        assert u == pytest.approx(result.u[k * 10], rel=rel, abs=1e-15)
+        worst = max(worst, abs(u - result.u[k * 10]) / max(abs(u), 1e-300))
+    print(f"{model} {compensator}: largest relative difference {worst:.1e}")
     assert c.degraded_steps == result.metrics["degraded_steps"]
 
 
@@ -125,11 +136,13 @@ def test_export_refuses_high_degree(tmp_path):
         fi.export_c.export_c(fi.design(system), tmp_path, compensator="exact")
 
 
-@pytest.mark.parametrize("compensator", ["lookahead", "implicit", "implicit_lookahead"])
-def test_export_refuses_compensators_it_does_not_cover(tmp_path, compensator):
-    with pytest.raises(fi.DesignError, match=f"not '{compensator}'"):
-        fi.export_c.export_c(cached_design("pendulum"), tmp_path, compensator=compensator,
-                             gains=[2, 6, 4])
+def test_export_refuses_what_it_cannot_print_and_writes_nothing(tmp_path):
+    """A compensator equation solved by Newton has no C form; the error says why."""
+    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"])
+    with pytest.raises(fi.DesignError, match="Newton"):
+        fi.export_c.export_c(fi.design(system), tmp_path, compensator="exact")
+    with pytest.raises(fi.DesignError, match="unknown compensator"):
+        fi.export_c.export_c(cached_design("pendulum"), tmp_path, compensator="nope")
     assert not list(tmp_path.iterdir())
 
 
@@ -139,3 +152,27 @@ def test_identifier_from_file_name(tmp_path):
     h, c = fi.export_c.export_c(fi.design(fi.load_model(path)), tmp_path / "out")
     assert h.name == "_2nd_order_model_controller.h"
     _build(tmp_path / "out", "_2nd_order_model")
+
+
+@pytest.mark.parametrize("compensator, plain", [("lookahead", "exact"),
+                                                ("implicit_lookahead", "implicit")])
+def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compensator, plain):
+    """A hold where the lookahead choice departs from the nearest root at t = 0.1:
+    the C step takes the same root as the simulator at every sample."""
+    d = cached_design("pendulum")
+    fi.export_c.export_c(d, tmp_path, compensator=compensator, gains=[2, 6, 4])
+    lib = _build(tmp_path, "pendulum")
+    x0 = [0.2, 0.0, math.pi / 2]
+    result = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=compensator)
+    nearest = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=plain)
+    assert result.status == "ok"
+    assert result.u[10] != pytest.approx(nearest.u[10], rel=1e-6)   # the far root
+    c = _controller_struct(d.n, d.m)()
+    lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
+    lib.pendulum_controller_step.restype = ctypes.c_double
+    for k in range(200):
+        x = result.x[k * 10]
+        u = lib.pendulum_controller_step(ctypes.byref(c), (ctypes.c_double * 3)(*x),
+                                         (ctypes.c_double * 4)(0.75, 0.0, 0.0, 0.0))
+        assert not c.singular
+        assert u == pytest.approx(result.u[k * 10], rel=1e-10, abs=1e-15)

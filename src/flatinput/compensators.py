@@ -335,9 +335,6 @@ class LookaheadCompensator(ExactCompensator):
 
     name = "lookahead"
     root_choice = "lookahead"
-    exports = frozenset()
-    reasons = {"c": "the lookahead root choice predicts each root over one period with the "
-                    "model, which the C export does not generate yet"}
 
     def _polynomial_step(self, coefficients, previous, x) -> Step:
         roots = []
@@ -408,9 +405,6 @@ class _PostSampleFeedback:
     """
 
     needs_gains = True
-    exports = frozenset()
-    reasons = {"c": "the implicit compensators bake the gains into their equation, while "
-                    "the C code takes them at run time"}
 
     def __init__(self, model: NumericModel, dt: float, gains: Sequence[float]):
         design = model.design

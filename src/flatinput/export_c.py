@@ -10,25 +10,29 @@
 
 ``x`` is the measured state and ``ref`` holds y*, y*', ..., y*^(n) at the
 sample time; the step returns u[k].  Only ``math.h``, no allocation.  The
-``paper`` rule and the ``exact``/``strict`` rules with compensator equations
-of degree at most two in u[k] are supported (linear: one root; quadratic:
-the real root nearest u[k-1], for ``exact`` the vertex when there is none).
-A step without solution sets ``singular`` and returns u[k-1].
+code is printed from the step description of :mod:`flatinput.stepgen`, the
+one the compiled kernel prints, so every compensator whose equation is a
+rule or a polynomial of degree at most two in u[k] is covered: linear, one
+root; quadratic, the real root nearest u[k-1] (``lookahead``: the one whose
+one-period prediction on the nominal model keeps the larger domain margin),
+and where there is none the vertex (least residual, ``exact`` and its
+variants) or ``singular``.  The implicit compensators hold the exported gains
+in their equation.  A step without solution sets ``singular`` and returns
+u[k-1].
 """
 
 from __future__ import annotations
 
-import math
 import re
 from pathlib import Path
 
 import sympy as sp
 
 from .compensators import COMPENSATORS, make_compensator
-from .design import input_symbol
 from .errors import DesignError, ModelError
 from .files import atomic_text
 from .printers import c_block as _block
+from .stepgen import controller_step
 from .kernels import numeric_model
 from .laws import unsupported
 from .loop import resolve_gains
@@ -50,7 +54,8 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
     ----------
     design : FlatInputDesign
     directory : str or Path
-    compensator : {"paper", "exact", "strict"}
+    compensator : str
+        A key of :data:`~flatinput.compensators.COMPENSATORS` whose class exports "c".
     dt : float
         Controller period baked into the code.
     gains, poles : optional
@@ -88,38 +93,42 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
     reason = comp.unsupported("c")                       # and what this design rules out
     if reason:
         raise DesignError(reason)
-    nominal = {k: sp.Float(v) for k, v in system.nominal.items()}
-    X = {s: sp.Symbol(f"x[{i}]") for i, s in enumerate(system.states)}
-    L = {input_symbol(j): sp.Symbol(f"lw[{j}]") for j in range(m)}
+    step = controller_step(design, comp)      # the same description the kernel prints
+    fn = step.functions
+    C = {**{sp.Symbol(f"x_{i}"): sp.Symbol(f"x[{i}]") for i in range(n)},
+         **{sp.Symbol(f"h_{i}"): sp.Symbol(f"c->history[{i}]") for i in range(m)},
+         **{sp.Symbol(f"lw_{j}"): sp.Symbol(f"lw[{j}]") for j in range(m)},
+         sp.Symbol("u0"): sp.Symbol("previous")}
     body = [*([f"    double lw[{m}];"] if m else []), f"    double y[{n}];",
             "    const double dt = c->dt;",
             "    (void)dt;  /* unused when the equation has no input derivative */",
             f"    const double previous = {'c->history[0]' if m else '0.0'};"]
-    for j in range(m):  # lower input derivatives: backward differences of the history
-        terms = " + ".join(f"({(-1) ** i * math.comb(j, i)}.0) * c->history[{i}]"
-                           for i in range(j + 1))
-        body.append(f"    lw[{j}] = ({terms}) / pow(dt, {j});")
-    body += _block([e.xreplace(nominal) for e in design.output_derivatives[:n]], {**X, **L},
-                   [f"y[{i}]" for i in range(n)])
+    if m:   # lower input derivatives: backward differences of the history
+        body += _block(fn["lower_derivatives"][1], C, [f"lw[{j}]" for j in range(m)])
+    body += _block(fn["phi_lower"][1], C, [f"y[{i}]" for i in range(n)])
     demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
     body.append(f"    const double v = ref[{n}] + {demand};")
     body.append("    double u;")
-    if comp.solution == "rule":
+    if step.solution == "rule":
         body.append("    double a0, at, b;")
-        body += _block([e.xreplace(nominal) for e in comp.rule_exprs],
-                       {**X, input_symbol(0): sp.Symbol("previous")}, ["a0", "at", "b"])
+        body += _block(fn["paper_parts"][1], C, ["a0", "at", "b"])
         body += ["    u = (v - a0 + b * previous / dt) / (at + b / dt);",
                  "    if (!isfinite(u)) { c->singular = 1; return previous; }"]
     else:
-        degree = comp.degree
-        past, step = comp.coefficient_args[n:n + m], comp.coefficient_args[-1]
-        H = {s: sp.Symbol(f"c->history[{i}]") for i, s in enumerate(past)}
+        degree = step.degree
         coefficients = [f"k{i}" for i in range(degree + 1)]
         body.append(f"    double {', '.join(coefficients)};")
-        body += _block([e.xreplace(nominal) for e in comp.coefficient_exprs],
-                       {**X, **H, step: sp.Symbol("dt")}, coefficients)
+        body += _block(fn["coefficients"][1], C, coefficients)
         body.append(f"    k{degree} -= v;")
-        fallback = comp.without_root == "least_residual"
+        fallback = step.without_root == "least_residual"
+        # two real roots: the nearest to u[k-1], or by lookahead the one whose
+        # one-period prediction keeps the larger margin (the nearer on a tie)
+        choose = ("            const double near = (fabs(r1 - previous) <= fabs(r2 - previous))"
+                  " ? r1 : r2;\n"
+                  "            const double far = (near == r1) ? r2 : r1;\n"
+                  "            u = (_score(x, far, dt) > _score(x, near, dt)) ? far : near;"
+                  if step.root_choice == "lookahead" else
+                  "            u = (fabs(r1 - previous) <= fabs(r2 - previous)) ? r1 : r2;")
         if degree == 1:
             body += ["    u = -k1 / k0;",
                      "    if (!isfinite(u)) { c->singular = 1; return previous; }"]
@@ -134,7 +143,7 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
                 "            const double q = -0.5 * (k1 + copysign(sqrt(disc), k1));",
                 "            const double r1 = q / k0;",
                 "            const double r2 = (q != 0.0) ? k2 / q : r1;",
-                "            u = (fabs(r1 - previous) <= fabs(r2 - previous)) ? r1 : r2;",
+                choose,
                 "        } else {",
                 ("            u = -k1 / (2.0 * k0);  /* least residual: the vertex */\n"
                  "            c->degraded_steps += 1;" if fallback else
@@ -142,12 +151,17 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
                 "        }",
                 "        if (!isfinite(u)) { c->singular = 1; return previous; }",
                 "    }"]
+    helpers = _predictor_c(step, C) if step.root_choice == "lookahead" and step.degree == 2 else ""
     if m > 1:
         body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
     if m:
         body.append("    c->history[0] = u;")
     body.append("    return u;")
     guard = f"{prefix.upper()}_CONTROLLER_H"
+    # The implicit compensators hold the gains in their equation: the demand must use the same.
+    gains_note = ("; the compensator equation holds these\n"
+                  "                                     values: keep them as exported"
+                  if step.gains is not None else "")
     header = f"""/* Generated by flatinput from the model '{system.name}': do not edit.
  * Discrete flat-input controller: feedback linearisation + '{compensator}' compensator,
  * dt = {dt!r}, states ({', '.join(s.name for s in system.states)}), n = {n}, m = {m}.
@@ -158,7 +172,7 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
 struct {prefix}_controller {{
     double history[{max(m, 1)}];  /* u[k-1], ..., u[k-m] */
     double dt;
-    double gains[{n}];            /* lambda_0 .. lambda_{n - 1} */
+    double gains[{n}];            /* lambda_0 .. lambda_{n - 1}{gains_note} */
     long degraded_steps;          /* steps without a real root (least residual taken) */
     int singular;                 /* set when a step had no solution */
 }};
@@ -174,7 +188,7 @@ double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
     source = f"""/* Generated by flatinput from the model '{system.name}': do not edit. */
 #include <math.h>
 #include "{prefix}_controller.h"
-
+{helpers}
 void {prefix}_controller_init(struct {prefix}_controller *c, double u_init)
 {{
     for (int i = 0; i < {max(m, 1)}; ++i) c->history[i] = u_init;
@@ -196,3 +210,53 @@ double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
     atomic_text(h_path, header)
     atomic_text(c_path, source)
     return h_path, c_path
+
+
+def _predictor_c(step, C) -> str:
+    """Static C functions of the lookahead root choice: the nominal model's
+    right-hand side, domain margins and det Q, and ``_score``, the smallest
+    margin along one held period (ten RK4 steps, as the engines predict),
+    rounded to 1e-12; -inf where the prediction leaves the domain or fails."""
+    n, fn = step.n, step.functions
+    U = {**C, sp.Symbol("u"): sp.Symbol("u")}
+    parts = ["\n/* The lookahead root choice: one held period predicted on the nominal model. */",
+             "static void _rhs_nominal(const double *x, double u, double *out)", "{",
+             *_block(fn["rhs_nominal"][1], U, [f"out[{i}]" for i in range(n)]), "}",
+             "static double _det_q(const double *x)", "{", "    double d;",
+             *_block(fn["det_q"][1], C, ["d"]), "    return d;", "}"]
+    k = len(fn["margins_nominal"][1]) if step.has_margins else 0
+    if k:
+        parts += ["static void _margins_nominal(const double *x, double *out)", "{",
+                  *_block(fn["margins_nominal"][1], C, [f"out[{i}]" for i in range(k)]), "}"]
+    margins = (f"""        double margins[{k}];
+        _margins_nominal(x, margins);
+        for (int i = 0; i < {k}; ++i) {{
+            if (!isfinite(margins[i])) return -INFINITY;
+            if (margins[i] < worst) worst = margins[i];
+        }}
+""" if k else "")
+    parts.append(f"""static double _score(const double *x0, double u, double dt)
+{{
+    double x[{n}], z[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}];
+    const double h = dt / 10.0;
+    for (int i = 0; i < {n}; ++i) x[i] = x0[i];
+    const double sign = copysign(1.0, _det_q(x));
+    double worst = INFINITY;
+    for (int s = 0; s < 10; ++s) {{
+        _rhs_nominal(x, u, k1);
+        for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * h * k1[i];
+        _rhs_nominal(z, u, k2);
+        for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * h * k2[i];
+        _rhs_nominal(z, u, k3);
+        for (int i = 0; i < {n}; ++i) z[i] = x[i] + h * k3[i];
+        _rhs_nominal(z, u, k4);
+        for (int i = 0; i < {n}; ++i)
+            x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+{margins}        const double dq = sign * _det_q(x);
+        if (!isfinite(dq)) return -INFINITY;
+        if (dq < worst) worst = dq;
+    }}
+    return isfinite(worst) ? rint(worst * 1e12) / 1e12 : -INFINITY;
+}}
+""")
+    return "\n".join(parts)
