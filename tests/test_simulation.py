@@ -235,3 +235,26 @@ def test_six_state_model_runs_on_engine_native_kernels():
     # the implicit equation is built in SymEngine too (through SymPy it took 20 s)
     r = fi.simulate(d, "0.1*sin(0.5*t)", [0] * 6, 1.0, dt=0.05, h=0.005, compensator="implicit")
     assert r.status == "ok" and r.metrics["max_error"] < 0.1
+
+
+def test_every_command_takes_alpha_and_backend(tmp_path, capsys):
+    """--alpha reaches simulate (u_f changes, u does not); --backend is accepted everywhere."""
+    runs = {}
+    for label, extra in (("default", []), ("alpha", ["--alpha", "sin(x3)"])):
+        path = tmp_path / f"{label}.json"
+        assert main(["simulate", "pendulum", "--reference", "0.3*sin(0.5*t)", "--x0",
+                     "0,0.15,pi/2", "--gains", "2,6,4", "--compensator", "exact",
+                     "--t-final", "5", "--backend", "sympy", "--json", str(path),
+                     *extra]) == 0
+        runs[label] = json.loads(path.read_text())
+    np.testing.assert_allclose(runs["alpha"]["u"], runs["default"]["u"], rtol=1e-12)
+    # u_f = (v - q) / alpha(xbar): alpha = sin(x3) instead of sin(x3)^2 scales it by
+    # sin(xbar_3), which lies in (0, 1] on the domain
+    new, old = np.array(runs["alpha"]["u_f"]), np.array(runs["default"]["u_f"])
+    assert np.max(np.abs(new - old)) > 1e-6
+    ratio = new[np.abs(old) > 1e-9] / old[np.abs(old) > 1e-9]
+    assert np.all((ratio > 0) & (ratio <= 1 + 1e-12))
+    assert main(["export", "pendulum", "--c", str(tmp_path / "c"), "--alpha", "sin(x3)**2",
+                 "--backend", "sympy"]) == 0
+    assert main(["simulate", "pendulum", "--reference", "0", "--alpha", "0*x1"]) == 2
+    assert "alpha" in capsys.readouterr().err

@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+import sympy as sp
 
 import flatinput as fi
 from flatinput.batch import simulate_batch
@@ -204,3 +205,26 @@ def test_t_final_defaults_to_twenty_seconds_on_every_engine():
         table = sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, gains=[2, 6, 4],
                       compensator="lookahead", engine=engine)
         assert table["status"][0] == "ok" and table["duration"][0] == pytest.approx(20.0)
+
+
+def test_sweep_uses_the_design_it_is_given_and_workers_rebuild_its_recipe():
+    """A design made with another backend, samples and seed is not replaced."""
+    from flatinput import executors
+    system = fi.load_model("pendulum")
+    d = fi.design(system, alpha="sin(x3)**2", backend="sympy", samples=16, seed=3)
+    kw = dict(grid={"y0": (-0.3, 0.3, 4)}, t_final=2.0, gains=[2, 6, 4], compensator="exact",
+              engine="numpy", chunk_size=2)
+    here = sweep(d, "0.1", ["y0", "0", "pi/2"], **kw)
+    assert executors._DESIGNS[d.recipe.fingerprint()] is d
+    rebuilt = d.recipe.build()
+    assert (rebuilt.engine.name, rebuilt.recipe) == ("sympy", d.recipe)
+    assert rebuilt.alpha == d.alpha == sp.sin(sp.Symbol("x3")) ** 2
+    # worker processes rebuild the same design from the recipe: the same table
+    executors._DESIGNS.clear()
+    there = sweep(d, "0.1", ["y0", "0", "pi/2"], jobs=2, **kw)
+    for key in here:
+        np.testing.assert_array_equal(there[key], here[key])
+    with pytest.raises(fi.ModelError, match="alpha is given twice"):
+        sweep(d, "0.1", ["y0", "0", "pi/2"], alpha="sin(x3)", **kw)
+    with pytest.raises(fi.ModelError, match="unknown option.*t_end"):
+        sweep(d, "0.1", ["y0", "0", "pi/2"], t_end=3.0, **kw)

@@ -35,7 +35,7 @@ from .printers import python_function as _function
 from .stepgen import controller_step
 from .loop import Status
 from .metrics import METRIC_NAMES, MetricSums
-from .references import Constant, ExpressionReference
+from .references import Constant, ExpressionReference, time_derivatives
 from .results import SimulationResult
 
 __all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "simulate_compiled",
@@ -117,12 +117,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     degree = step.degree
     mode = (0 if step.solution == "rule" else
             2 if step.without_root == "least_residual" else 1)
-    if isinstance(reference, (list, tuple)):    # y*, y*', ..., y*^(n) given
-        derivatives = list(reference)
-    else:
-        derivatives = [reference]
-        for _ in range(n):
-            derivatives.append(sp.diff(derivatives[-1], t))
+    derivatives = (list(reference) if isinstance(reference, (list, tuple))  # y*, ..., given
+                   else time_derivatives(reference, n))
     parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
     parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
                            {**V, t: sp.Symbol("t")}, scalar=True))
@@ -206,10 +202,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     # The numbers in the reference's derivatives (folded as the reference simulator
     # folds them) become kernel arguments, so that 0.3 sin(0.7 t) and 0.8 sin(1.5 t)
     # share one compiled kernel.
-    t = sp.Symbol("t")
-    derivatives = [expression]
-    for _ in range(n):
-        derivatives.append(sp.diff(derivatives[-1], t))
+    derivatives = time_derivatives(expression, n)
     numbers = list(dict.fromkeys(a for a in sp.preorder_traversal(sp.Tuple(*derivatives))
                                  if isinstance(a, sp.Float)))
     lifted = [sp.Symbol(f"_r{i}_") for i in range(len(numbers))]

@@ -16,7 +16,7 @@ from .expressions import parse_expression
 from .kernels import numeric_model
 from .laws import compensator_for
 from .metrics import METRIC_NAMES
-from .references import ExpressionReference
+from .references import T, ExpressionReference, time_derivatives
 from .scenarios import SPECIAL_NAMES
 from .simulation import run_python
 from .spec import LoopSpec
@@ -165,12 +165,8 @@ def _evaluate(exprs, symbols, swept, S):
 
 
 def _vector_reference(text, symbols, swept, S, n):
-    t = sp.Symbol("t")
-    expr = parse_expression(text, {"t": t, **symbols})
-    derivatives = [expr]
-    for _ in range(n):
-        derivatives.append(sp.diff(derivatives[-1], t))
-    function = sp.lambdify([t, *symbols.values()], derivatives, modules="numpy")
+    derivatives = time_derivatives(parse_expression(text, {"t": T, **symbols}), n)
+    function = sp.lambdify([T, *symbols.values()], derivatives, modules="numpy")
     arrays = [swept[k] for k in symbols]
 
     def reference(time):

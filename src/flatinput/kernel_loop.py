@@ -22,6 +22,20 @@ def _names(prefix: str, count: int) -> list[str]:
     return [f"{prefix}_{i}" for i in range(count)]
 
 
+def rk4_source(n: int, rhs: str, extra: str, out: str, indent: str) -> list[str]:
+    """Lines of one classical RK4 step from the scalars x_0.. into ``out``_0..,
+    calling ``rhs(x.., extra)``: the one RK4 of the generated kernels."""
+    def stage(name, base=None, scale=None):
+        args = ", ".join(f"x_{i} + {scale} * {base}_{i}" if base else f"x_{i}" for i in range(n))
+        names = ", ".join(f"{name}_{i}" for i in range(n)) + ("," if n == 1 else "")
+        return f"{indent}{names} = {rhs}({args}, {extra})"
+
+    lines = [stage("k1"), stage("k2", "k1", "0.5 * h"), stage("k3", "k2", "0.5 * h"),
+             stage("k4", "k3", "h")]
+    return lines + [f"{indent}{out}_{i} = x_{i} + h / 6.0 * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i}"
+                    f" + k4_{i})" for i in range(n)]
+
+
 #: Root finding and sign helpers that the generated kernels call (numba-compatible).
 HELPERS = '''
 def _real_roots(c, out):
@@ -91,21 +105,12 @@ def predictor_source(n: int, has_margins: bool) -> str:
     """``predicted_margin``: NumericModel.predicted_margin (ten RK4 steps over one held
     period on the nominal model; the smallest domain margin and signed det Q)."""
     X = ", ".join(_names("x", n))
-
-    def stage(out, base=None, scale=None):
-        names = ", ".join(f"{out}_{i}" for i in range(n)) + ("," if n == 1 else "")
-        args = (", ".join(f"x_{i} + {scale} * {base}_{i}" for i in range(n)) if base else X)
-        return f"        {names} = rhs_nominal({args}, u)"
-
     lines = [f"def predicted_margin({X}, u, dt):",
              "    h = dt / 10.0",
              f"    sign = math.copysign(1.0, det_q({X}))",
              "    worst = np.inf",
              "    for _ in range(10):",
-             stage("k1"), stage("k2", "k1", "0.5 * h"),
-             stage("k3", "k2", "0.5 * h"), stage("k4", "k3", "h")]
-    lines += [f"        x_{i} = x_{i} + h / 6 * (k1_{i} + 2 * k2_{i} + 2 * k3_{i} + k4_{i})"
-              for i in range(n)]
+             *rk4_source(n, "rhs_nominal", "u", "x", " " * 8)]
     if has_margins:
         lines.append(f"        worst = min(worst, min(margins_nominal({X})), sign * det_q({X}))")
     else:
@@ -137,15 +142,7 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
     ind = " " * 16
 
-    def stage(out, base, scale):
-        args = [f"x_{i} + {scale} * {base}_{i}" for i in range(n)] if base else _names("x", n)
-        names = ", ".join(f"{out}_{i}" for i in range(n)) + ("," if n == 1 else "")
-        return f"{ind}{names} = rhs({comma(', '.join(args), 'u', Pa)})"
-
-    rk4 = [stage("k1", None, None), stage("k2", "k1", "0.5 * h"), stage("k3", "k2", "0.5 * h"),
-           stage("k4", "k3", "h")]
-    rk4 += [f"{ind}xn_{i} = x_{i} + h / 6.0 * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i} + k4_{i})"
-            for i in range(n)]
+    rk4 = rk4_source(n, "rhs", comma("u", Pa), "xn", ind)
     # |x| <= bound is False for NaN and, with bound at most the largest float, for inf.
     finite = " and ".join(f"abs(xn_{i}) <= bound" for i in range(n))
     lw = ", ".join(_names("lw", m)) + ("," if m == 1 else "")

@@ -18,10 +18,25 @@ from .errors import ModelError
 from .expressions import parse_expression
 
 __all__ = ["Reference", "ExpressionReference", "Constant", "Sinusoid", "Transition",
-           "Segments", "as_reference", "T"]
+           "Segments", "as_reference", "time_derivatives", "T"]
 
 #: The time symbol of reference expressions.
 T = sp.Symbol("t")
+
+
+def time_derivatives(expression: sp.Expr, order: int) -> list[sp.Expr]:
+    """``[y*, y*', ..., y*^(order)]`` of an expression in ``t``: the one symbolic
+    differentiation of references that every engine uses.
+
+    Examples
+    --------
+    >>> time_derivatives(sp.sin(2 * T), 2)
+    [sin(2*t), 2*cos(2*t), -4*sin(2*t)]
+    """
+    out = [expression]
+    for _ in range(order):
+        out.append(sp.diff(out[-1], T))
+    return out
 
 
 class Reference:
@@ -83,10 +98,7 @@ class ExpressionReference(Reference):
 
     def _function(self, order: int):
         if order not in self._functions:
-            exprs, current = [], self.expression
-            for _ in range(order + 1):
-                exprs.append(current)
-                current = sp.diff(current, T)
+            exprs = time_derivatives(self.expression, order)
             self._functions[order] = sp.lambdify([T], exprs, modules="math")
         return self._functions[order]
 
