@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 import flatinput
-from flatinput.laws import COMPENSATORS, CONTROLLERS, unsupported
+from flatinput.laws import COMPENSATORS, CONTROLLERS, ENGINES, unsupported
 
 PACKAGE = Path(flatinput.__file__).parent
 
@@ -74,7 +74,7 @@ def test_low_modules_import_nothing_above_them(low):
 def test_engines_take_the_class_declarations():
     """unsupported() answers from the classes: no engine keeps a list of names."""
     for name, cls in COMPENSATORS.items():
-        for engine in ("python", "numpy", "numba"):
+        for engine in ENGINES:
             assert (unsupported(engine, "feedback", name) is None) == (engine in cls.engines)
         assert (unsupported("c", "feedback", name) is None) == ("c" in cls.exports)
     for name, law in CONTROLLERS.items():

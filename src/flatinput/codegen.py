@@ -7,9 +7,10 @@ feedback law, compensator, status checks, metrics) - into a cache folder keyed
 by a hash of its source, and imports it.  With numba installed the loop is
 ``njit(parallel=True, cache=True)`` over scenarios; without it the same code
 runs as plain Python (slow; :mod:`flatinput.batch` is the NumPy path).
-Supported: feedback control with the ``paper``, ``strict``, ``exact``,
-``implicit``, ``lookahead`` and ``implicit_lookahead`` compensators
-(polynomial compensator equations) and no measurement noise;
+The controller's part is printed from :func:`flatinput.stepgen.controller_step`,
+the description the C export prints too.  Supported: feedback control, any
+compensator whose equation is a rule or a polynomial in u[k] (the classes
+declare it, :func:`flatinput.laws.unsupported` answers), no measurement noise;
 anything else stays on the NumPy path.
 """
 

@@ -99,9 +99,10 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.codegen` (feedback
-        with any compensator but ``secant``, RK4, no noise, a reference given
-        as an expression or a constant, a closed-form flat I/O form); the first
-        call per reference compiles (seconds, then cached on disk), later calls
+        with a compensator whose equation is polynomial in u[k], RK4, no noise,
+        a reference given as an expression or a constant, a closed-form flat
+        I/O form); the first call per reference shape compiles (seconds, then
+        cached on disk; the reference's numbers are arguments), later calls
         take well under a millisecond.  Same results to about 1e-9.
 
     Returns
