@@ -23,7 +23,6 @@ from .expressions import parse_number
 from .files import atomic_text
 from .references import ExpressionReference
 from .simulation import simulate
-from .plotting import plot_run
 from .sweep import sweep
 from .compare import DEFAULT_CONTROLLERS, compare, parse_controller
 from .export_c import export_c
@@ -123,6 +122,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             lines.append(",".join(repr(float(v)) for v in row))
         atomic_text(args.csv, "\n".join(lines) + "\n")
     if args.plot:
+        from .plotting import plot_run   # matplotlib only when a figure is asked for
         plot_run(result, args.plot)
     when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
     print(f"status: {result.status}{when}: {result.message}")

@@ -200,20 +200,15 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
                          field="reference")
     design, gains, h = spec.design, spec.gains, spec.h
     n = design.n
-    # The numbers in the reference's derivatives (folded as the reference simulator
-    # folds them) become kernel arguments, so that 0.3 sin(0.7 t) and 0.8 sin(1.5 t)
-    # share one compiled kernel.
-    derivatives = time_derivatives(expression, n)
-    numbers = list(dict.fromkeys(a for a in sp.preorder_traversal(sp.Tuple(*derivatives))
-                                 if isinstance(a, sp.Float)))
-    lifted = [sp.Symbol(f"_r{i}_") for i in range(len(numbers))]
-    family = tuple(e.xreplace(dict(zip(numbers, lifted))) for e in derivatives)
+    family, numbers = _reference_family(design, expression)
     cache = design.__dict__.setdefault("_compiled_runs", {})
-    key = (sp.srepr(sp.Tuple(*family)), spec.compensator, tuple(gains), spec.dt)
+    key = (family, spec.compensator, tuple(gains), spec.dt)
     if key not in cache:
         names = [f"_x0_{i}" for i in range(n)]
         comp = make_compensator(spec.compensator, numeric_model(design), spec.dt, gains)
-        cache[key] = compiled_sweep_kernel(design, comp, family, [sp.Symbol(v) for v in names],
+        derivatives, lifted = design._reference_shapes[family]
+        cache[key] = compiled_sweep_kernel(design, comp, derivatives,
+                                           [sp.Symbol(v) for v in names],
                                            [*names, *map(str, lifted)])[0]
     module = cache[key]
     model = numeric_model(design, plant_parameters)
@@ -221,7 +216,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     rows = spec.samples * spec.substeps + 1
     xs, us, ys, yr, ufs = (np.zeros((rows, n)), np.zeros(rows), np.zeros(rows),
                            np.zeros(rows), np.zeros(rows))
-    values = np.array([[*x0, *map(float, numbers)]], dtype=float)
+    values = np.array([[*x0, *numbers]], dtype=float)
     raw = module.run_record(values, plant.reshape(1, -1),
                             np.asarray(gains, float), kernel_settings(spec), xs, us, ys, yr,
                             ufs)
@@ -240,6 +235,24 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
                             yr[:last] - ys[:last], status, when,
                             message if when is None else f"{message} at t = {when:.6g}",
                             metrics, spec.settings(x0, reference, model.plant_parameters, 0.0))
+
+
+def _reference_family(design, expression) -> tuple[str, list]:
+    """(shape key, numbers) of a reference: the numbers of its derivatives (folded
+    as the reference simulator folds them) become kernel arguments, so that
+    0.3 sin(0.7 t) and 0.8 sin(1.5 t) share one compiled kernel.  Cached per
+    expression on the design, since differentiating costs more than a run."""
+    known = design.__dict__.setdefault("_reference_families", {})
+    if expression not in known:
+        derivatives = time_derivatives(expression, design.n)
+        numbers = list(dict.fromkeys(a for a in sp.preorder_traversal(sp.Tuple(*derivatives))
+                                     if isinstance(a, sp.Float)))
+        lifted = [sp.Symbol(f"_r{i}_") for i in range(len(numbers))]
+        family = tuple(e.xreplace(dict(zip(numbers, lifted))) for e in derivatives)
+        key = sp.srepr(sp.Tuple(*family))
+        design.__dict__.setdefault("_reference_shapes", {})[key] = (family, lifted)
+        known[expression] = (key, [float(v) for v in numbers])
+    return known[expression]
 
 
 def kernel_settings(spec) -> np.ndarray:

@@ -15,7 +15,6 @@ from .files import atomic_text, atomic_write
 from .laws import CONTROLLERS
 from .loop import STATUSES
 from .sweep import sweep
-from .plotting import plot_region_maps
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]
 
@@ -91,6 +90,7 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         [k for k in (sweep_options.get("values") or {})]
     figures = []
     if len(axes) >= 2:
+        from .plotting import plot_region_maps   # matplotlib only when maps are drawn
         x, y = axes[1], axes[0]
         for value, name in (("status", "status_map.png"), ("final_error", "error_map.png")):
             atomic_write(out / name, lambda p, v=value: plot_region_maps(

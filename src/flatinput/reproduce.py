@@ -16,7 +16,6 @@ from .design import design as make_design
 from .files import atomic_text, atomic_write
 from .simulation import simulate
 from .system import load_model
-from .plotting import plot_family, plot_run
 
 __all__ = ["SEED_SETTINGS", "Scenario", "public_grid", "grid_success", "run_grid",
            "reproduce"]
@@ -125,6 +124,8 @@ def reproduce(out: str | Path = "reproduce-out",
     dict
         The counts per compensator and the grid rows.
     """
+
+    from .plotting import plot_family, plot_run   # matplotlib only when figures are drawn
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
