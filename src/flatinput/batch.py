@@ -162,7 +162,7 @@ def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0:
         else:
             measured = _stack(kernels.state_map(*R[:, :n].T, *lower.T))
             v = R[:, n].copy()
-        U, ok, degraded = _compensate(comp, kernels, measured, Ha, v, dt)
+        U, ok, degraded = _compensate(comp, kernels, measured, Ha, v, dt, held[rows])
         ok &= np.isfinite(v) & np.all(np.isfinite(measured), axis=1)
         failed = rows[~ok]
         status[failed], status_time[failed] = Status.SINGULAR, tk
@@ -229,10 +229,9 @@ def _rk4(f, X, U, h, params):
     return X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-def _compensate(comp, kernels, X, H, v, dt):
-    """Vectorised compensator step: (u, ok, degraded)."""
+def _compensate(comp, kernels, X, H, v, dt, previous):
+    """Vectorised compensator step from u[k-1] = ``previous``: (u, ok, degraded)."""
     S = len(X)
-    previous = H[:, 0] if H.shape[1] else np.zeros(S)
     degraded = np.zeros(S, dtype=bool)
     if comp.solution == "rule":
         a0, a_tilde, b = kernels.paper(*X.T, previous)

@@ -124,6 +124,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.plot:
         from .plotting import plot_run   # matplotlib only when a figure is asked for
         plot_run(result, args.plot)
+    for warning in result.warnings:
+        print(f"flatinput: warning: {warning}", file=sys.stderr)
     when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
     print(f"status: {result.status}{when}: {result.message}")
     for key, value in result.metrics.items():

@@ -126,8 +126,14 @@ class Compensator:
         """u_0..u_{m-1} from the history (u[k-1], ..., u[k-m]), for Phi_i with i < n."""
         return backward_differences(history, self.m, self.dt)
 
-    def step(self, x: Sequence[float], history: Sequence[float], v: float) -> Step:
-        """Choose u[k] for state x, history (u[k-1], ..., u[k-m]) and demand v."""
+    def step(self, x: Sequence[float], history: Sequence[float], v: float,
+             previous: float | None = None) -> Step:
+        """Choose u[k] for state x, history (u[k-1], ..., u[k-m]) and demand v.
+
+        ``previous`` is u[k-1] (u_init at the first sample), where root choice and
+        Newton start, also for m = 0 where the history is empty; None takes
+        ``history[0]`` (0 when m = 0).
+        """
         raise NotImplementedError
 
 
@@ -151,9 +157,9 @@ class PaperCompensator(Compensator):
         #: The rule's pieces (a(x, 0), a~(x, u_0), b(x, u_0)) and their arguments.
         self.rule_exprs, self.rule_args = list(self.parts), [*x, input_symbol(0)]
         self._parts = scalar_function(self.rule_exprs, self.rule_args,
-                                      model.design.system.nominal)
+                                      model.design.system.nominal, "the paper rule's a, a~, b")
 
-    def step(self, x, history, v) -> Step:
+    def step(self, x, history, v, previous=None) -> Step:
         previous = history[0]
         try:
             a0, a_tilde, b = self._parts(*x, previous)
@@ -216,7 +222,8 @@ class StrictCompensator(Compensator):
             self.residual_args = [*x, w, *past, step]
             self._coefficients = None
             self._residual = scalar_function(self.residual_exprs, self.residual_args,
-                                             system.nominal)
+                                             system.nominal,
+                                             f"the {self.name} compensator equation")
             return
         substituted = self.equation(design, [w, *past], step)
         self._coefficients = None
@@ -231,8 +238,9 @@ class StrictCompensator(Compensator):
                 #: Symbolic pieces, for compiled and vectorised kernels.
                 self.coefficient_exprs = poly.all_coeffs()
                 self.coefficient_args = [*x, *past, step]
-                self._coefficients = scalar_function(self.coefficient_exprs,
-                                                     self.coefficient_args, system.nominal)
+                self._coefficients = scalar_function(
+                    self.coefficient_exprs, self.coefficient_args, system.nominal,
+                    f"the {self.name} compensator's polynomial in u[k]")
         if self._coefficients is None:  # Newton on g(w) = equation(w) - v
             self.degree = None
             self.residual_exprs = [substituted, sp.diff(substituted, w)]
@@ -256,8 +264,9 @@ class StrictCompensator(Compensator):
         phis = design.numeric_expressions()["output_derivatives"]
         return phis[-1].xreplace(_engine_differences(design.engine, window, self.m, step))
 
-    def step(self, x, history, v) -> Step:
-        previous = history[0] if self.m else 0.0
+    def step(self, x, history, v, previous=None) -> Step:
+        if previous is None:
+            previous = history[0] if self.m else 0.0
         if self._coefficients is not None:
             try:
                 coefficients = np.array(self._coefficients(*x, *history, self.dt), dtype=float)

@@ -11,7 +11,10 @@ from __future__ import annotations
 
 from typing import Sequence
 
+import math
+
 from .compensators import Compensator, Step
+from .errors import DesignError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
            "linear_demand"]
@@ -41,7 +44,8 @@ class ControlLaw:
     records_flat_input = False
 
     def step(self, t: float, x: Sequence[float], ref: Sequence[float]) -> tuple[Step, float]:
-        """(u[k] as a :class:`Step`, the flat input u_f or 0.0 where there is none)."""
+        """(u[k] as a :class:`Step`, the flat input u_f: 0.0 where the law has none,
+        NaN where it is undefined)."""
         raise NotImplementedError
 
 
@@ -69,6 +73,7 @@ class FlatInputController(ControlLaw):
         self.uses_measurement = not feedforward
         self.name = "feedforward" if feedforward else "feedback"
         self.history = [float(u_init)] * model.m
+        self.previous = float(u_init)     # u[k-1], where root choice and Newton start
         self._xbar_guess = list(x0)
         self._state_guess = list(x0)
 
@@ -82,10 +87,15 @@ class FlatInputController(ControlLaw):
         else:
             y = list(model.phi_lower(*x, *lower))
             v = linear_demand(self.gains, ref, y, n)
-        u_f, self._xbar_guess = model.flat_input(y, v, self._xbar_guess)
-        step = self.comp.step(x, self.history, v)
-        if step.ok and model.m:
-            self.history = [step.u, *self.history[:-1]]
+        step = self.comp.step(x, self.history, v, self.previous)
+        if step.ok:
+            self.previous = step.u
+            if model.m:
+                self.history = [step.u, *self.history[:-1]]
+        try:   # u_f is recorded, never needed: where it is undefined the run goes on
+            u_f, self._xbar_guess = model.flat_input(y, v, self._xbar_guess)
+        except (ValueError, ZeroDivisionError, OverflowError, DesignError):
+            u_f = math.nan
         return step, u_f
 
 

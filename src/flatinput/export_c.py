@@ -102,7 +102,7 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
     body = [*([f"    double lw[{m}];"] if m else []), f"    double y[{n}];",
             "    const double dt = c->dt;",
             "    (void)dt;  /* unused when the equation has no input derivative */",
-            f"    const double previous = {'c->history[0]' if m else '0.0'};"]
+            "    const double previous = c->history[0];   /* u[k-1] */"]
     if m:   # lower input derivatives: backward differences of the history
         body += _block(fn["lower_derivatives"][1], C, [f"lw[{j}]" for j in range(m)])
     body += _block(fn["phi_lower"][1], C, [f"y[{i}]" for i in range(n)])
@@ -154,8 +154,7 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
     helpers = _predictor_c(step, C) if step.root_choice == "lookahead" and step.degree == 2 else ""
     if m > 1:
         body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
-    if m:
-        body.append("    c->history[0] = u;")
+    body.append("    c->history[0] = u;")
     body.append("    return u;")
     guard = f"{prefix.upper()}_CONTROLLER_H"
     # The implicit compensators hold the gains in their equation: the demand must use the same.
@@ -170,7 +169,7 @@ def export_c(design, directory: str | Path, compensator: str = "exact", dt: floa
 #define {guard}
 
 struct {prefix}_controller {{
-    double history[{max(m, 1)}];  /* u[k-1], ..., u[k-m] */
+    double history[{max(m, 1)}];  /* u[k-1], ..., u[k-m] (u[k-1] when m = 0) */
     double dt;
     double gains[{n}];            /* lambda_0 .. lambda_{n - 1}{gains_note} */
     long degraded_steps;          /* steps without a real root (least residual taken) */

@@ -329,7 +329,7 @@ if adq < min_q:
 {chr(10).join(lower)}
             y = phi_lower({comma(Xa, ', '.join(_names('lw', m)))})
             demand = r[{n}] + {demand}
-            previous = {'hist[0]' if m else '0.0'}
+            previous = held
             ok = np.isfinite(demand)
             u = np.nan
             degraded = False

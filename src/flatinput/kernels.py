@@ -76,26 +76,30 @@ class NumericModel:
         self.plant_parameters = {s.name: v for s, v in plant.items()}
         x, u = list(system.states), system.input
         us = [input_symbol(j) for j in range(self.m + 1)]
+        # The right-hand sides stay unwrapped (called in every RK4 stage): their
+        # callers name them in their own messages.
         self.plant_rhs = scalar_function(system.dynamics, [*x, u], plant)
         self.nominal_rhs = scalar_function(system.dynamics, [*x, u], nominal)
-        self.plant_output = scalar_function([system.output], x, plant)
+        self.plant_output = scalar_function([system.output], x, plant, "the output h(x)")
         pieces = _pieces(design)
         xu0 = [*x, us[0]]
         self.rd_coefficient = scalar_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
                                               xu0, nominal)
-        self.det_q = scalar_function([pieces["det_q"]], x, nominal)
+        self.det_q = scalar_function([pieces["det_q"]], x, nominal, "det Q")
         inequalities = [rel.gts - rel.lts for rel in system.domain]
-        self.domain_margins = scalar_function(inequalities, x, plant) if inequalities else None
+        self.domain_margins = (scalar_function(inequalities, x, plant, "the domain inequalities")
+                               if inequalities else None)
         ys = [output_symbol(k) for k in range(self.n)]
         flat = design.io_flat
-        self.flat_io = scalar_function([flat.q, flat.p_f], ys, nominal) if flat else None
+        self.flat_io = (scalar_function([flat.q, flat.p_f], ys, nominal,
+                                        "q and p_f of the flat I/O form") if flat else None)
         self.flat_drift_alpha = scalar_function([pieces["lie_n"], pieces["alpha"]], x, nominal)
         lower = us[: self.m]
         state_map = design.output_state_map
         self.state_from_outputs = (scalar_function(state_map, [*ys, *lower], nominal)
                                    if state_map is not None else None)
         self.phi_lower = scalar_function(pieces["output_derivatives"][: self.n], [*x, *lower],
-                                         nominal)
+                                         nominal, f"Phi_0..Phi_{self.n - 1}")
 
     def flat_input(self, y, v: float, guess) -> tuple[float, list]:
         """u_f = (v - q(y)) / p_f(y), and the flat-input state xbar = phi^-1(y)."""

@@ -48,10 +48,19 @@ def compile_numeric(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol],
         points = np.atleast_2d(np.asarray(points, dtype=float))
         with np.errstate(all="ignore"):
             values = function(*points.T)
-        return np.column_stack([np.broadcast_to(np.asarray(v, dtype=float), (points.shape[0],))
-                                for v in values])
+        return np.column_stack([np.broadcast_to(_real(v), (points.shape[0],)) for v in values])
 
     return evaluate
+
+
+def _real(value) -> np.ndarray:
+    """Float values; a complex value (a complex branch, such as a cube root's) is
+    NaN unless its imaginary part is round-off."""
+    value = np.asarray(value)
+    if not np.iscomplexobj(value):
+        return value.astype(float)
+    real = np.abs(value.imag) <= 1e-12 * (1.0 + np.abs(value.real))
+    return np.where(real, value.real, np.nan)
 
 
 def domain_box(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],

@@ -28,11 +28,12 @@ __all__ = ["scalar_function", "array_function", "python_function", "c_block"]
 _LARGE = 20_000  # nodes; above this SymPy's code printer takes tens of seconds
 
 
-def scalar_function(exprs, args, constants: Mapping) -> Callable:
+def scalar_function(exprs, args, constants: Mapping, name: str | None = None) -> Callable:
     """``f(*args) -> sequence`` of floats.
 
     Small expressions become ``math``-module code (raising ValueError or
-    ZeroDivisionError off the domain).  Large ones (the six-state model's
+    ZeroDivisionError off the domain; with ``name`` the error says which
+    expression failed and where).  Large ones (the six-state model's
     derivatives) are compiled by SymEngine (LLVM where available), which
     builds in a fraction of a second and returns NaN off the domain; callers
     check finiteness either way.
@@ -47,7 +48,20 @@ def scalar_function(exprs, args, constants: Mapping) -> Callable:
         compiled = _symengine_function(exprs, private, {})
         if compiled is not None:
             return compiled
-    return sp.lambdify(private, exprs, modules="math", cse=True)
+    function = sp.lambdify(private, exprs, modules="math", cse=True)
+    return function if name is None else _named(function, name, [str(a) for a in args])
+
+
+def _named(function: Callable, name: str, labels: list[str]) -> Callable:
+    """``function``, whose numeric errors name the expression and the point."""
+    def evaluate(*values):
+        try:
+            return function(*values)
+        except (ValueError, ZeroDivisionError, OverflowError) as exc:
+            point = ", ".join(f"{a} = {v:.6g}" for a, v in zip(labels, values))
+            raise type(exc)(f"{name} undefined at {point} ({exc})") from None
+
+    return evaluate
 
 
 def _symengine_function(exprs, args, constants):

@@ -16,7 +16,8 @@ class SimulationResult:
     Arrays hold one entry per integrator step h (``u`` and ``u_f`` are the
     held values on the step that starts there) and end where the run ended;
     they never contain NaN.  ``u_f`` is recorded as 0 for the baseline
-    controllers and where the flat input is undefined (p_f = 0).
+    controllers and where the flat input is undefined (p_f = 0, or no
+    numeric phi^-1): ``warnings`` then says at how many samples and from when.
 
     Attributes
     ----------
@@ -32,6 +33,8 @@ class SimulationResult:
         See :func:`flatinput.metrics.compute_metrics`.
     settings : dict
         The options the run used.
+    warnings : list of str
+        What the run noticed that did not stop it.
     """
 
     t: np.ndarray
@@ -46,6 +49,7 @@ class SimulationResult:
     message: str
     metrics: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
     @property
     def success(self) -> bool:
@@ -57,4 +61,5 @@ class SimulationResult:
         return {"t": self.t.tolist(), "x": self.x.tolist(), "u": self.u.tolist(),
                 "u_f": self.u_f.tolist(), "y": self.y.tolist(), "y_ref": self.y_ref.tolist(),
                 "status": self.status, "status_time": self.status_time,
-                "message": self.message, "metrics": self.metrics, "settings": self.settings}
+                "message": self.message, "metrics": self.metrics, "settings": self.settings,
+                "warnings": list(self.warnings)}

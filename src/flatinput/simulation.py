@@ -173,6 +173,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     inside_steps = 0
     degraded = 0
     sample_inputs = [spec.u_init]
+    undefined_flat = []          # sample times where u_f could not be recorded
     last = 0
     first_exit = None
     if not model.in_domain(x0) or det_sign == 0:
@@ -200,6 +201,8 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
         sample_inputs.append(u)
         us[i0:i0 + substeps] = u
         ufs[i0:i0 + substeps] = u_f if math.isfinite(u_f) else 0.0
+        if not math.isfinite(u_f):
+            undefined_flat.append(float(tk))
         trouble = step_plant(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator)
         end = i0 + substeps if trouble is None else trouble[0]
         stop_index = None
@@ -232,6 +235,11 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     result.settings = spec.settings(x0, reference, model.plant_parameters, noise_std)
     result.metrics = compute_metrics(result, model, sample_inputs, dt, spec.settle_time,
                                      inside_steps * h, degraded)
+    if undefined_flat:
+        result.warnings.append(
+            f"the flat input u_f is undefined (p_f = 0 or no numeric phi^-1) at "
+            f"{len(undefined_flat)} of {len(sample_inputs) - 1} samples, first at "
+            f"t = {undefined_flat[0]:.6g}; it is recorded as 0 there")
     return result
 
 
