@@ -77,11 +77,17 @@ def test_compare_report(tmp_path):
     assert set(summaries) == {"feedback:paper", "feedback:lookahead", "switched"}
     for spec, summary in summaries.items():
         table = read_table(tmp_path / f"{spec.replace(':', '-')}.csv")
-        assert summary == summarise(table, 1e-2)
+        assert summary == summarise(table)
+        # tracked, recomputed from the columns by the documented rule
+        ok = table["status"] == "ok"
+        within = table["rms_error_settled"] <= np.maximum(1e-3, 0.05 * table["reference_range"])
+        assert table["tracked"].tolist() == (ok & within).tolist()
+        assert summary["tracked"] + summary["ok_not_tracked"] == summary["statuses"]["ok"]
         assert summary["scenarios"] == 6
         assert sum(summary["statuses"].values()) == 6
     report = (tmp_path / "report.md").read_text()
     assert "| feedback:paper |" in report and "status_map.png" in report
+    assert "ok, not tracked" in report and "success" not in report
     page = (tmp_path / "report.html").read_text()
     assert "data:image/png;base64," in page and "<table>" in page
     assert (tmp_path / "status_map.png").stat().st_size > 5000

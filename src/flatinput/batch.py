@@ -130,7 +130,8 @@ def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0:
 
     def errors(states, rows, t):
         y = kernels.output(*states.T, *[p[rows] for p in Pc])[0]
-        return np.abs(reference(t)[rows, 0] - y)
+        r = reference(t)[rows, 0]
+        return np.abs(r - y), r
 
     pending_x = X.copy()                     # last row of each run not yet accounted
     pending_t = np.zeros(S)
@@ -336,7 +337,9 @@ class _Accumulator:
         if len(rows) == 0:
             return np.empty(0)
         s = self.sums
-        e = _errors_at(errors, X, rows, t)
+        e, r = _errors_at(errors, X, rows, t)
+        s.ref_min[rows] = np.minimum(s.ref_min[rows], r)
+        s.ref_max[rows] = np.maximum(s.ref_max[rows], r)
         s.max_error[rows] = np.maximum(s.max_error[rows], e)
         s.sum_sq[rows] += e**2
         s.count[rows] += 1
@@ -366,9 +369,9 @@ class _Accumulator:
 
 
 def _errors_at(errors, X, rows, t):
-    """|y* - y| for rows possibly at different times (grouped by time)."""
-    out = np.empty(len(rows))
+    """(|y* - y|, y*) for rows possibly at different times (grouped by time)."""
+    out, ref = np.empty(len(rows)), np.empty(len(rows))
     for time in np.unique(t):
         sel = t == time
-        out[sel] = errors(X[sel], rows[sel], time)
-    return out
+        out[sel], ref[sel] = errors(X[sel], rows[sel], time)
+    return out, ref

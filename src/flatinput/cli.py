@@ -14,6 +14,7 @@ from typing import Sequence
 from . import __version__
 from .errors import FlatInputError
 from .laws import COMPENSATORS, CONTROLLERS
+from .metrics import Tolerance
 from .models import list_models
 from .system import load_model
 from .design import design
@@ -128,6 +129,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(f"flatinput: warning: {warning}", file=sys.stderr)
     when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
     print(f"status: {result.status}{when}: {result.message}")
+    settled = result.metrics["rms_error_settled"]
+    bound = float(Tolerance(args.tolerance, args.tolerance_floor).bound(
+        result.metrics["reference_range"]))
+    print(f"tracked: {'yes' if result.tracked else 'no'} (settled RMS error "
+          f"{'-' if settled is None else f'{settled:.3g}'}, tolerance {bound:.3g})")
     for key, value in result.metrics.items():
         print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
     return 0 if result.status == "ok" else 1
@@ -151,7 +157,8 @@ def _axis(text: str, option: str, parts: int) -> tuple[str, list[float]]:
 def _simulate_options(args: argparse.Namespace) -> dict:
     options = dict(t_final=args.t_final, dt=args.dt, h=args.h, controller=args.controller,
                    compensator=args.compensator, u_init=args.u_init,
-                   stop_at_domain_exit=not args.continue_outside_domain)
+                   stop_at_domain_exit=not args.continue_outside_domain,
+                   tolerance=(args.tolerance, args.tolerance_floor))
     gains = _numbers(args.gains, "gains")
     if gains is not None:
         options["gains"] = gains
@@ -186,7 +193,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     statuses = {}
     for status in table["status"]:
         statuses[status] = statuses.get(status, 0) + 1
-    print(f"{len(table['status'])} scenarios: " +
+    followed = f"tracked {int(table['tracked'].sum())}; " if "tracked" in table else ""
+    print(f"{len(table['status'])} scenarios: {followed}" +
           ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) + f"; wrote {args.out}")
     return 0
 
@@ -209,13 +217,13 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     options = _simulate_options(args)
     for key in ("controller", "compensator"):
         options.pop(key)
-    tolerance = None if args.tolerance.lower() == "none" else float(args.tolerance)
     summaries = compare(chosen, args.reference, _expressions(args.x0, "x0"), args.out,
-                        controllers=controllers, tolerance=tolerance, jobs=args.jobs,
+                        controllers=controllers, jobs=args.jobs,
                         title=args.title or f"{system.name}: controller comparison",
                         **_sweep_axes(args), **options)
     for spec, summary in summaries.items():
-        print(f"{spec:<22} success {summary['success']}/{summary['scenarios']}")
+        print(f"{spec:<22} tracked {summary['tracked']}/{summary['scenarios']} "
+              f"(ok but not tracked {summary['ok_not_tracked']})")
     print(f"wrote report.md, report.html and the maps to {args.out}")
     return 0
 
@@ -233,7 +241,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
     summary = reproduce(args.out)
     for name, counts in summary["counts"].items():
-        print(f"{name:<10} holds {counts['holds']}/{counts['hold_cases']}  "
+        print(f"{name:<18} tracked: holds {counts['holds']}/{counts['hold_cases']}  "
               f"sines {counts['sines']}/{counts['sine_cases']}")
     print(f"wrote figures, metrics.md, metrics.json and summary.md to {args.out}")
     return 0
@@ -289,8 +297,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenario_options(cmp)
     cmp.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
                      help="comma-separated specs (default: %(default)s)")
-    cmp.add_argument("--tolerance", default="1e-2",
-                     help="final-error tolerance of a success, or 'none' (default 1e-2)")
     cmp.add_argument("--title", help="report title")
     cmp.add_argument("--out", required=True, metavar="DIR")
     cmp.set_defaults(run=_cmd_compare)
@@ -341,6 +347,11 @@ def _add_loop_options(sim) -> None:
     sim.add_argument("--u-init", type=float, default=0.0, help="u[-1] (default 0)")
     sim.add_argument("--continue-outside-domain", action="store_true",
                      help="keep integrating after the state leaves the design domain")
+    sim.add_argument("--tolerance", type=float, default=0.05, metavar="REL",
+                     help="a run tracked if it ends ok with its settled RMS error within "
+                          "REL times the reference's range (default 0.05) ...")
+    sim.add_argument("--tolerance-floor", type=float, default=1e-3, metavar="ABS",
+                     help="... and never less than ABS, in the output's units (default 1e-3)")
 
 
 def _finish_parser(commands, parser):

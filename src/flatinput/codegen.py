@@ -234,7 +234,8 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     return SimulationResult(t, xs[:last], us[:last], ufs[:last], ys[:last], yr[:last],
                             yr[:last] - ys[:last], status, when,
                             message if when is None else f"{message} at t = {when:.6g}",
-                            metrics, spec.settings(x0, reference, model.plant_parameters, 0.0))
+                            metrics, spec.settings(x0, reference, model.plant_parameters, 0.0),
+                            tracked=spec.verdict(status, metrics))
 
 
 def _reference_family(design, expression) -> tuple[str, list]:

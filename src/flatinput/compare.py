@@ -14,6 +14,7 @@ from .errors import ModelError
 from .files import atomic_text, atomic_write
 from .laws import CONTROLLERS
 from .loop import STATUSES
+from .spec import as_tolerance
 from .sweep import sweep
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]
@@ -37,23 +38,32 @@ def parse_controller(spec: str) -> dict:
     return options
 
 
-def summarise(table: dict, tolerance: float | None) -> dict:
-    """Success count, status counts and final-error percentiles of one sweep table."""
+def summarise(table: dict) -> dict:
+    """Tracked count, status counts and error percentiles of one sweep table.
+
+    ``tracked`` counts the runs that tracked (see :class:`~flatinput.metrics.Tolerance`);
+    ``ok_not_tracked`` those that stayed in the domain without tracking, which no
+    count of successes includes.
+    """
     status = table["status"]
     ok = status == "ok"
-    success = ok & (table["final_error"] < tolerance) if tolerance is not None else ok
-    errors = table["final_error"][ok]
-    percentiles = (dict(zip(("p50", "p90", "max"),
-                            map(float, np.percentile(errors, [50, 90, 100]))))
-                   if len(errors) else {"p50": None, "p90": None, "max": None})
-    return {"scenarios": int(len(status)), "success": int(success.sum()),
+    tracked = np.asarray(table["tracked"], dtype=bool)
+
+    def percentiles(values):
+        values = values[np.isfinite(values)]
+        return (dict(zip(("p50", "p90", "max"), map(float, np.percentile(values, [50, 90, 100]))))
+                if len(values) else {"p50": None, "p90": None, "max": None})
+
+    return {"scenarios": int(len(status)), "tracked": int(tracked.sum()),
+            "ok_not_tracked": int((ok & ~tracked).sum()),
             "statuses": {s: int((status == s).sum()) for s in STATUSES},
-            "final_error": percentiles,
+            "final_error": percentiles(table["final_error"][ok]),
+            "rms_error_settled": percentiles(table["rms_error_settled"][ok]),
             "median_max_abs_u": float(np.median(table["max_abs_u"])) if len(status) else None}
 
 
 def compare(design, reference: str, x0: Sequence, out: str | Path,
-            controllers: Sequence[str] = DEFAULT_CONTROLLERS, tolerance: float | None = 1e-2,
+            controllers: Sequence[str] = DEFAULT_CONTROLLERS, tolerance=None,
             title: str = "", **sweep_options) -> dict:
     """Run each controller over the same scenarios and write a report to ``out``.
 
@@ -67,8 +77,9 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         ``summary.json``, ``report.md`` and ``report.html``.
     controllers : sequence of str
         Specs like ``"feedback:exact"`` or ``"switched"``.
-    tolerance : float or None
-        A run succeeds if it ends ``ok`` with final error below this (None: ``ok`` only).
+    tolerance : float, (float, float) or Tolerance, optional
+        What counts as tracking (relative part, or (relative, floor); default
+        :class:`~flatinput.metrics.Tolerance`): the report counts tracked runs.
     **sweep_options
         Scenario axes (``values``, ``grid``, ``random``, ...) and loop options.
 
@@ -84,8 +95,9 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     for spec in controllers:
         options = {**sweep_options, **parse_controller(spec)}
         label = spec.replace(":", "-")
-        tables[spec] = sweep(design, reference, x0, out=out / f"{label}.csv", **options)
-        summaries[spec] = summarise(tables[spec], tolerance)
+        tables[spec] = sweep(design, reference, x0, out=out / f"{label}.csv",
+                             tolerance=tolerance, **options)
+        summaries[spec] = summarise(tables[spec])
     axes = [k for k in (sweep_options.get("grid") or {})] + \
         [k for k in (sweep_options.get("values") or {})]
     figures = []
@@ -94,11 +106,11 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         x, y = axes[1], axes[0]
         for value, name in (("status", "status_map.png"), ("final_error", "error_map.png")):
             atomic_write(out / name, lambda p, v=value: plot_region_maps(
-                tables, x, y, v, p, title=f"{title} {v}".strip(),
-                tolerance=tolerance if v == "status" else None))
+                tables, x, y, v, p, title=f"{title} {v}".strip()))
             figures.append(name)
     atomic_text(out / "summary.json", json.dumps(summaries, indent=2))
-    markdown = _markdown(summaries, title, reference, x0, sweep_options, tolerance, figures)
+    markdown = _markdown(summaries, title, reference, x0, sweep_options,
+                         as_tolerance(tolerance), figures)
     atomic_text(out / "report.md", markdown)
     atomic_text(out / "report.html", _html(markdown, out, figures))
     return summaries
@@ -111,16 +123,19 @@ def _fmt(value) -> str:
 def _markdown(summaries, title, reference, x0, options, tolerance, figures) -> str:
     lines = [f"# {title or 'Controller comparison'}", "",
              f"Reference y* = `{reference}`, x(0) = `({', '.join(map(str, x0))})`; "
-             f"success: status ok" + (f" and final error < {tolerance:g}" if tolerance else "") + ".",
-             "", "| controller | success | ok | left domain | singular | diverged | "
-             "final error p50 | p90 | max | median max abs u |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"tracked: status ok and {tolerance.describe()} (settled: the second half "
+             "of the run unless settle_time says otherwise). A run that stayed in the "
+             "domain without tracking is counted as \"ok, not tracked\".",
+             "", "| controller | tracked | ok, not tracked | left domain | singular | "
+             "diverged | settled RMS error p50 | p90 | max | final error p50 | "
+             "median max abs u |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for spec, s in summaries.items():
-        st, fe = s["statuses"], s["final_error"]
-        lines.append(f"| {spec} | {s['success']}/{s['scenarios']} | {st['ok']} | "
+        st, fe, se = s["statuses"], s["final_error"], s["rms_error_settled"]
+        lines.append(f"| {spec} | {s['tracked']}/{s['scenarios']} | {s['ok_not_tracked']} | "
                      f"{st['left_domain']} | {st['singular']} | {st['diverged']} | "
-                     f"{_fmt(fe['p50'])} | {_fmt(fe['p90'])} | {_fmt(fe['max'])} | "
-                     f"{_fmt(s['median_max_abs_u'])} |")
+                     f"{_fmt(se['p50'])} | {_fmt(se['p90'])} | {_fmt(se['max'])} | "
+                     f"{_fmt(fe['p50'])} | {_fmt(s['median_max_abs_u'])} |")
     settings = {k: v for k, v in options.items() if k not in ("values", "grid", "random")}
     axes = {k: options.get(k) for k in ("values", "grid", "random") if options.get(k)}
     lines += ["", f"Scenarios: `{json.dumps(axes, default=str)}`; "

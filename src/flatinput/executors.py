@@ -15,13 +15,13 @@ from .errors import ModelError
 from .expressions import parse_expression
 from .kernels import numeric_model
 from .laws import compensator_for
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, TRACKING_METRICS, tracked
 from .references import T, ExpressionReference, time_derivatives
 from .scenarios import SPECIAL_NAMES
 from .simulation import run_python
 from .spec import LoopSpec
 
-__all__ = ["execute", "run_chunk", "register_design"]
+__all__ = ["execute", "run_chunk", "register_design", "has_verdict"]
 
 _DESIGNS: dict = {}
 _KERNELS: dict = {}
@@ -113,9 +113,17 @@ def run_chunk(job, indices, values) -> dict:
     chunk = {"scenario": np.asarray(indices, dtype=int)}
     chunk.update({name: values[:, k].astype(float) for k, name in enumerate(job.names)})
     chunk["status"] = np.asarray(result["status"], dtype=object)
-    chunk.update({name: np.asarray(result[name], dtype=float)
-                  for name in ("status_time", *job.metrics)})
+    chunk["status_time"] = np.asarray(result["status_time"], dtype=float)
+    if has_verdict(job.metrics):
+        chunk["tracked"] = tracked(chunk["status"], result["rms_error_settled"],
+                                   result["reference_range"], spec.tolerance)
+    chunk.update({name: np.asarray(result[name], dtype=float) for name in job.metrics})
     return chunk
+
+
+def has_verdict(metrics) -> bool:
+    """Whether the measured ``metrics`` include what the ``tracked`` column reads."""
+    return all(name in metrics for name in TRACKING_METRICS)
 
 
 def _run_compiled(spec, job, swept, symbols, plant, S):

@@ -192,6 +192,7 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     history = f"{shift}            hist[0] = u\n" if m else ""
     track_error = bool(metrics & _ERROR_METRICS)
     track_u = "max_abs_u" in metrics
+    track_reference = "reference_range" in metrics
     track_distance = "min_singular_distance" in metrics
     track_det = "min_abs_det_q" in metrics
     need_det = track_det or check_sign
@@ -202,8 +203,12 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
         grad = " + ".join(f"g_{i} * g_{i}" for i in range(1, n + 2))
         g = ", ".join(f"g_{i}" for i in range(n + 2))
         blocks = []
+        if track_error or final or track_reference:
+            blocks.append(f"r0 = reference_value({comma(t, Va)})")
         if track_error or final:
-            blocks.append(f"e = abs(reference_value({comma(t, Va)}) - output({comma(Xa, Pa)}))")
+            blocks.append(f"e = abs(r0 - output({comma(Xa, Pa)}))")
+        if track_reference:
+            blocks.append("if r0 < rmin:\n    rmin = r0\nif r0 > rmax:\n    rmax = r0")
         if track_error:
             blocks.append(f"""if e > max_e:
     max_e = e
@@ -252,7 +257,8 @@ if adq < min_q:
             "count_settled": kept(track_error, "count_s"), "final_error": "e",
             "max_abs_u": kept(track_u, "max_u"), "max_du": "max_du",
             "min_distance": kept(track_distance, "min_d"), "min_det": kept(track_det, "min_q"),
-            "inside": "inside_rows", "degraded": "degraded_steps", "duration": "pending_t"}
+            "inside": "inside_rows", "degraded": "degraded_steps", "duration": "pending_t",
+            "ref_min": kept(track_reference, "rmin"), "ref_max": kept(track_reference, "rmax")}
     stores = "\n".join(f"        res[{ROW[name]}] = {sums[name]}" for name in MetricSums.names())
     if record:
         head = "def run_record(values, plant, gains, settings, xs, us, ys, yr, ufs):"
@@ -300,6 +306,8 @@ if adq < min_q:
         max_du = 0.0
         min_d = np.inf
         min_q = np.inf
+        rmin = np.inf
+        rmax = -np.inf
         inside_rows = 0.0
         degraded_steps = 0.0
 {chr(10).join(f"        v_{j} = values[s, {j}]" for j in range(V))}

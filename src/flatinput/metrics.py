@@ -13,12 +13,64 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["compute_metrics", "METRIC_NAMES", "MetricSums"]
+__all__ = ["compute_metrics", "METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
+           "TRACKING_METRICS"]
 
 #: Keys of the metrics dictionary, in report order.
 METRIC_NAMES = ("final_error", "max_error", "rms_error", "max_error_settled",
                 "rms_error_settled", "max_abs_u", "max_abs_du_dt", "min_singular_distance",
-                "min_abs_det_q", "time_in_domain", "degraded_steps", "duration")
+                "min_abs_det_q", "time_in_domain", "degraded_steps", "duration",
+                "reference_range")
+
+#: The metrics that the ``tracked`` verdict reads.
+TRACKING_METRICS = ("rms_error_settled", "reference_range")
+
+
+@dataclass(frozen=True)
+class Tolerance:
+    """What "tracked" means: the settled RMS error within ``relative`` times the
+    reference's range (max y* - min y* over the run), and never less than
+    ``floor`` (in the output's units, for constant references).
+
+    The default, 5 % of the range and 1e-3, suits outputs of order one; set the
+    floor for an output of another scale.
+
+    Examples
+    --------
+    >>> Tolerance().bound(0.5), Tolerance(0.05, 1e-3).bound(0.0)
+    (0.025, 0.001)
+    """
+
+    relative: float = 0.05
+    floor: float = 1e-3
+
+    def __post_init__(self):
+        from .errors import ModelError
+        for name in ("relative", "floor"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ModelError(f"the tracking tolerance's {name} must be a number >= 0, got "
+                                 f"{value!r}", field="tolerance")
+        if self.relative == 0 and self.floor == 0:
+            raise ModelError("the tracking tolerance is zero: give a relative part or a floor",
+                             field="tolerance")
+
+    def bound(self, reference_range):
+        """The largest settled RMS error that counts as tracking (float or array)."""
+        value = np.maximum(self.floor, self.relative * np.asarray(reference_range, dtype=float))
+        return float(value) if value.ndim == 0 else value
+
+    def describe(self) -> str:
+        return (f"settled RMS error <= max({self.floor:g}, {self.relative:g} x range of y*)")
+
+
+def tracked(status, rms_error_settled, reference_range, tolerance: Tolerance) -> np.ndarray:
+    """The verdict of each run: status ``ok`` and the settled RMS error within the
+    tolerance (a run without a settled window did not track)."""
+    status = np.asarray(status, dtype=object)
+    rms = np.asarray(rms_error_settled, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return (status == "ok") & np.isfinite(rms) & (rms <= tolerance.bound(reference_range))
 
 
 def compute_metrics(result, model, sample_inputs, dt: float, settle_time: float,
@@ -36,7 +88,8 @@ def compute_metrics(result, model, sample_inputs, dt: float, settle_time: float,
         (x, u) to the set where the relative degree jumps, minimised over the
         steps; ``min_abs_det_q``; ``time_in_domain`` (seconds);
         ``degraded_steps`` (``exact`` steps without a real root);
-        ``duration`` (simulated seconds).
+        ``duration`` (simulated seconds); ``reference_range`` max y* - min y*
+        over the run (what the ``tracked`` verdict scales its tolerance by).
     """
     error = np.abs(result.error)
     settled = error[result.t >= settle_time - 1e-12]
@@ -61,6 +114,7 @@ def compute_metrics(result, model, sample_inputs, dt: float, settle_time: float,
         "time_in_domain": float(time_in_domain),
         "degraded_steps": int(degraded_steps),
         "duration": float(result.t[-1]),
+        "reference_range": float(np.max(result.y_ref) - np.min(result.y_ref)),
     }
 
 
@@ -86,10 +140,13 @@ class MetricSums:
     inside: np.ndarray        # integrator rows inside the domain
     degraded: np.ndarray
     duration: np.ndarray
+    ref_min: np.ndarray       # smallest and largest y* over the rows
+    ref_max: np.ndarray
 
-    #: Initial value of each field: maxima start at 0 (-inf for the settled one),
-    #: minima at +inf, sums and counts at 0.
-    START = {"max_settled": -np.inf, "min_distance": np.inf, "min_det": np.inf}
+    #: Initial value of each field: maxima start at 0 (-inf for the settled one and
+    #: the reference), minima at +inf, sums and counts at 0.
+    START = {"max_settled": -np.inf, "min_distance": np.inf, "min_det": np.inf,
+             "ref_min": np.inf, "ref_max": -np.inf}
 
     @classmethod
     def names(cls) -> tuple:
@@ -125,5 +182,6 @@ class MetricSums:
                 "time_in_domain": self.inside * h,
                 "degraded_steps": self.degraded,
                 "duration": self.duration,
+                "reference_range": self.ref_max - self.ref_min,
             }
         return {name: out[name] for name in METRIC_NAMES}

@@ -119,8 +119,7 @@ def _cell_extent(xs, ys):
 
 
 def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
-                     path: str | Path | None = None, title: str = "",
-                     tolerance: float | None = None):
+                     path: str | Path | None = None, title: str = ""):
     """Side-by-side heatmaps of ``status`` or an error metric over two swept names.
 
     Parameters
@@ -131,9 +130,9 @@ def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
     value : str
         ``"status"`` (categorical) or a metric such as ``"final_error"`` (log colour;
         runs that did not end ``ok`` are grey).
-    tolerance : float, optional
-        For ``status`` maps: an ``ok`` run whose final error exceeds it is drawn
-        as "ok, error > tol".
+
+    In ``status`` maps, an ``ok`` run of a table with a ``tracked`` column that
+    did not track is drawn as "ok, not tracked".
     """
     import numpy as np
     from matplotlib.colors import ListedColormap, LogNorm
@@ -142,8 +141,9 @@ def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
     count = len(tables)
     fig, axes = plt.subplots(1, count, figsize=(3.2 * count + 1, 3.6), squeeze=False,
                              sharey=True)
-    labels = list(_STATUS_COLORS) + (["ok, error > tol"] if tolerance is not None else [])
-    colors = list(_STATUS_COLORS.values()) + (["#bcbd22"] if tolerance is not None else [])
+    verdicts = all("tracked" in table for table in tables.values())
+    labels = list(_STATUS_COLORS) + (["ok, not tracked"] if verdicts else [])
+    colors = list(_STATUS_COLORS.values()) + (["#bcbd22"] if verdicts else [])
     image = None
     for ax, (label, table) in zip(axes[0], tables.items()):
         xs, ys, grid = region_grid(table, x, y, value)
@@ -152,9 +152,9 @@ def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
             codes = np.full(grid.shape, np.nan)
             for i, name in enumerate(_STATUS_COLORS):
                 codes[grid == name] = i
-            if tolerance is not None:
-                _, _, errors = region_grid(table, x, y, "final_error")
-                codes[(grid == "ok") & (errors > tolerance)] = len(_STATUS_COLORS)
+            if verdicts:
+                _, _, followed = region_grid(table, x, y, "tracked")
+                codes[(grid == "ok") & (followed != 1.0)] = len(_STATUS_COLORS)
             ax.imshow(codes, origin="lower", aspect="auto", extent=extent, interpolation="nearest",
                       cmap=ListedColormap(colors), vmin=-0.5, vmax=len(colors) - 0.5)
         else:

@@ -27,8 +27,10 @@ HOLD_LEVELS = (-0.75, -0.25, 0.25, 0.75)
 HOLD_STARTS = (-0.8, -0.3, 0.2, 0.6)
 SINE_AMPLITUDES = (0.2, 0.4, 0.8)
 SINE_FREQUENCIES = (0.3, 0.7, 1.5)
-#: Final-error tolerance of a successful hold.
+#: Final-error tolerance of a tracked hold (DESIGN.md).
 HOLD_TOLERANCE = 1e-2
+#: RMS tolerance of y* - y over t >= 10 s of a tracked sine (DESIGN.md).
+SINE_TOLERANCE = 0.05
 
 
 @dataclass(frozen=True)
@@ -52,14 +54,18 @@ def public_grid() -> list[Scenario]:
 
 
 def grid_success(scenario: Scenario, result) -> bool:
-    """DESIGN.md's success criterion for one grid case.
+    """DESIGN.md's criterion of a tracked grid case.
 
-    Finite and 0 < x3 < pi throughout (status ``ok``); for holds also
-    |y - y*| < 1e-2 at t = 20 s.
+    Finite and 0 < x3 < pi throughout (status ``ok``), and for holds
+    |y - y*| < 1e-2 at t = 20 s, for sines an RMS of y* - y over t >= 10 s
+    below 0.05.  Staying in the domain alone is not tracking.
     """
     if result.status != "ok":
         return False
-    return scenario.kind == "sine" or result.metrics["final_error"] < HOLD_TOLERANCE
+    if scenario.kind == "hold":
+        return result.metrics["final_error"] < HOLD_TOLERANCE
+    settled = result.metrics["rms_error_settled"]     # t >= t_final / 2 = 10 s
+    return settled is not None and settled < SINE_TOLERANCE
 
 
 def run_grid(design, compensator: str, **options) -> list[dict]:
@@ -75,6 +81,7 @@ def run_grid(design, compensator: str, **options) -> list[dict]:
                      "final_error": result.metrics["final_error"],
                      "max_error": result.metrics["max_error"],
                      "max_abs_u": result.metrics["max_abs_u"],
+                     "rms_error_settled": result.metrics["rms_error_settled"],
                      "degraded_steps": result.metrics["degraded_steps"],
                      "success": grid_success(scenario, result)})
     return rows
@@ -91,16 +98,23 @@ def _counts(rows, compensator):
 def _failure_text(rows, compensator) -> str:
     failed = [r for r in rows if r["compensator"] == compensator and not r["success"]]
     if not failed:
-        return "every case succeeds"
+        return "every case tracks"
     parts = []
     for status in ("left_domain", "singular", "diverged", "ok"):
         group = [r for r in failed if r["status"] == status]
         if not group:
             continue
         if status == "ok":
-            worst = max(r["final_error"] for r in group)
-            parts.append(f"{len(group)} stay in the domain but miss the 1e-2 final tolerance "
-                         f"(final error up to {worst:.3g})")
+            holds = [r for r in group if r["kind"] == "hold"]
+            sines = [r for r in group if r["kind"] == "sine"]
+            if holds:
+                worst = max(r["final_error"] for r in holds)
+                parts.append(f"{len(holds)} hold(s) stay in the domain but miss the 1e-2 final "
+                             f"tolerance (final error up to {worst:.3g})")
+            if sines:
+                worst = max(r["rms_error_settled"] for r in sines)
+                parts.append(f"{len(sines)} sine(s) stay in the domain but do not track (RMS "
+                             f"error over t >= 10 s up to {worst:.3g}, tolerance 0.05)")
             continue
         times = [r["status_time"] for r in group]
         what = {"left_domain": "leave the design domain 0 < x3 < pi",
@@ -148,22 +162,25 @@ def reproduce(out: str | Path = "reproduce-out",
         rows += run_grid(design, compensator)
     counts = {c: dict(zip(("holds", "hold_cases", "sines", "sine_cases"), _counts(rows, c)))
               for c in compensators}
-    table = ["| compensator | case | status | t | final error | max error | max abs u |",
-             "|---|---|---|---|---|---|---|"]
+    table = ["| compensator | case | status | t | tracked | final error | settled RMS error | "
+             "max error | max abs u |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         t = "" if r["status_time"] is None else f"{r['status_time']:.2f}"
+        settled = "-" if r["rms_error_settled"] is None else f"{r['rms_error_settled']:.3g}"
         table.append(f"| {r['compensator']} | {r['kind']} {r['case']} | {r['status']} | {t} | "
-                     f"{r['final_error']:.3g} | {r['max_error']:.3g} | {r['max_abs_u']:.3g} |")
+                     f"{'yes' if r['success'] else 'no'} | {r['final_error']:.3g} | {settled} | "
+                     f"{r['max_error']:.3g} | {r['max_abs_u']:.3g} |")
     atomic_text(out / "metrics.md", "# Public grid, seed settings\n\n" + "\n".join(table) + "\n")
     atomic_text(out / "metrics.json", json.dumps({"settings": settings, "counts": counts,
                                                    "rows": rows}, indent=2))
     lines = ["# Reproduction of the seed's pendulum example", "",
              "Settings: RK4 at h = 10 ms, controller at dt = 100 ms, lambda = (2, 6, 4), "
              "x3(0) = pi/2, u[-1] = 0, 20 s.", "",
-             "Public grid (DESIGN.md): 16 holds y* = c from x1(0) = y0 (success: stays in "
+             "Public grid (DESIGN.md): 16 holds y* = c from x1(0) = y0 (tracked: stays in "
              "0 < x3 < pi and |y - y*| < 1e-2 at 20 s) and 9 sines y* = A sin(w t) "
-             "(success: stays in 0 < x3 < pi).", "",
-             "| compensator | holds | sines |", "|---|---|---|"]
+             "(tracked: stays in 0 < x3 < pi and the RMS of y* - y over t >= 10 s is "
+             "below 0.05).", "",
+             "| compensator | holds tracked | sines tracked |", "|---|---|---|"]
     for c in compensators:
         k = counts[c]
         lines.append(f"| {c} | {k['holds']}/{k['hold_cases']} | {k['sines']}/{k['sine_cases']} |")

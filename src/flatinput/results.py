@@ -25,6 +25,10 @@ class SimulationResult:
         Time, states (rows), input, flat input, output, reference, y* - y.
     status : str
         ``"ok"``, ``"left_domain"``, ``"singular"`` or ``"diverged"``.
+    tracked : bool
+        Status ``ok`` and the settled RMS error within the run's tolerance
+        (``settings["tolerance"]``, see :class:`~flatinput.metrics.Tolerance`):
+        a run can stay in the domain and not track.
     status_time : float or None
         When the status was first reached (None for ``"ok"``).
     message : str
@@ -50,6 +54,7 @@ class SimulationResult:
     metrics: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
+    tracked: bool = False
 
     @property
     def success(self) -> bool:
@@ -61,5 +66,6 @@ class SimulationResult:
         return {"t": self.t.tolist(), "x": self.x.tolist(), "u": self.u.tolist(),
                 "u_f": self.u_f.tolist(), "y": self.y.tolist(), "y_ref": self.y_ref.tolist(),
                 "status": self.status, "status_time": self.status_time,
+                "tracked": self.tracked,
                 "message": self.message, "metrics": self.metrics, "settings": self.settings,
                 "warnings": list(self.warnings)}

@@ -42,7 +42,7 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
              divergence_bound: float = 1e6, settle_time: float | None = None,
              rtol: float = 1e-10, atol: float = 1e-12,
              baseline_poles: Sequence[complex] | None = None,
-             engine: str = "python") -> SimulationResult:
+             engine: str = "python", tolerance=None) -> SimulationResult:
     """Simulate the sampled-data closed loop of a flat-input design.
 
     Parameters
@@ -96,6 +96,10 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         Tolerances of the SciPy integrators.
     baseline_poles : sequence of complex, optional
         Error-dynamics poles of a baseline controller (default all at -1).
+    tolerance : float, (float, float) or Tolerance, optional
+        What counts as tracking: the relative part, or (relative, floor); see
+        :class:`~flatinput.metrics.Tolerance` (default 5 % of the reference's
+        range, at least 1e-3).  Sets ``result.tracked``.
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.codegen` (feedback
@@ -127,7 +131,8 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     """
     spec = LoopSpec.make(design, t_final, dt, h, controller, compensator, gains, poles,
                          u_init, integrator, stop_at_domain_exit, divergence_bound,
-                         settle_time, baseline_poles=baseline_poles, rtol=rtol, atol=atol)
+                         settle_time, baseline_poles=baseline_poles, rtol=rtol, atol=atol,
+                         tolerance=tolerance)
     x0 = [float(v) for v in x0]
     if len(x0) != design.n:
         raise ModelError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
@@ -235,6 +240,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     result.settings = spec.settings(x0, reference, model.plant_parameters, noise_std)
     result.metrics = compute_metrics(result, model, sample_inputs, dt, spec.settle_time,
                                      inside_steps * h, degraded)
+    result.tracked = spec.verdict(result.status, result.metrics)
     if undefined_flat:
         result.warnings.append(
             f"the flat input u_f is undefined (p_f = 0 or no numeric phi^-1) at "

@@ -17,9 +17,9 @@ from typing import Mapping, Sequence
 from .errors import ModelError
 from .laws import check_law
 from .loop import metric_selection, positive, resolve_gains
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, Tolerance, tracked
 
-__all__ = ["LoopSpec"]
+__all__ = ["LoopSpec", "as_tolerance"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,8 @@ class LoopSpec:
     divergence_bound : float
     settle_time : float
         Start of the window of the settled-error metrics.
+    tolerance : Tolerance
+        What counts as tracking (see :class:`~flatinput.metrics.Tolerance`).
     metrics : tuple of str
         The metrics to measure, in :data:`~flatinput.metrics.METRIC_NAMES` order.
     baseline_poles : tuple or None
@@ -71,6 +73,7 @@ class LoopSpec:
     baseline_poles: tuple | None = None
     rtol: float = 1e-10
     atol: float = 1e-12
+    tolerance: Tolerance = Tolerance()
 
     @classmethod
     def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
@@ -80,7 +83,8 @@ class LoopSpec:
              divergence_bound: float = 1e6, settle_time: float | None = None,
              metrics: Sequence[str] | None = None,
              baseline_poles: Sequence[complex] | None = None,
-             rtol: float = 1e-10, atol: float = 1e-12) -> "LoopSpec":
+             rtol: float = 1e-10, atol: float = 1e-12,
+             tolerance=None) -> "LoopSpec":
         """Check the options and build the specification.
 
         Raises
@@ -111,7 +115,7 @@ class LoopSpec:
                    resolve_gains(design.n, gains, poles), u_init, integrator,
                    bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),
                    None if baseline_poles is None else tuple(baseline_poles),
-                   float(rtol), float(atol))
+                   float(rtol), float(atol), as_tolerance(tolerance))
 
     @property
     def substeps(self) -> int:
@@ -142,4 +146,29 @@ class LoopSpec:
                 "controller": self.controller, "compensator": self.compensator,
                 "gains": list(self.gains), "u_init": self.u_init,
                 "plant_parameters": dict(plant_parameters), "noise": noise_std,
-                "integrator": self.integrator}
+                "integrator": self.integrator,
+                "tolerance": {"relative": self.tolerance.relative,
+                              "floor": self.tolerance.floor}}
+
+    def verdict(self, status: str, metrics: dict) -> bool:
+        """Whether a run with this status and these metrics tracked."""
+        rms = metrics.get("rms_error_settled")
+        return bool(tracked([status], [math.nan if rms is None else rms],
+                            [metrics["reference_range"]], self.tolerance)[0])
+
+
+def as_tolerance(value) -> Tolerance:
+    """A :class:`Tolerance` from None (the default), a number (the relative part),
+    a pair (relative, floor) or a Tolerance."""
+    if value is None:
+        return Tolerance()
+    if isinstance(value, Tolerance):
+        return value
+    if isinstance(value, (int, float)):
+        return Tolerance(float(value))
+    try:
+        relative, floor = value
+        return Tolerance(float(relative), float(floor))
+    except (TypeError, ValueError):
+        raise ModelError(f"tolerance must be a number or (relative, floor), got {value!r}",
+                         field="tolerance") from None

@@ -28,7 +28,7 @@ import numpy as np
 from . import codegen
 from .design import DesignRecipe, FlatInputDesign, design
 from .errors import ModelError
-from .executors import execute, register_design
+from .executors import execute, has_verdict, register_design
 from .kernels import numeric_model
 from .laws import CONTROLLERS, compensator_for, unsupported
 from .loop import metric_selection
@@ -41,13 +41,14 @@ from .tables import append_rows, concatenate, open_partial, read_table, write_fi
 __all__ = ["sweep", "expand_scenarios", "SweepSpec", "COLUMNS_AFTER_NAMES", "read_table",
            "choose_engine", "SWEEP_OPTIONS"]
 
-#: CSV columns after the swept names, with every metric (``metrics`` selects fewer).
-COLUMNS_AFTER_NAMES = ("status", "status_time", *METRIC_NAMES)
+#: CSV columns after the swept names, with every metric (``metrics`` selects fewer;
+#: ``tracked`` is there when they include what it reads).
+COLUMNS_AFTER_NAMES = ("status", "status_time", "tracked", *METRIC_NAMES)
 
 #: Options of :func:`sweep` that reach the loop (besides the scenario axes).
 SWEEP_OPTIONS = ("t_final", "dt", "h", "controller", "compensator", "gains", "poles", "u_init",
                  "integrator", "stop_at_domain_exit", "divergence_bound", "settle_time",
-                 "baseline_poles", "rtol", "atol", "noise", "noise_seed", "engine")
+                 "baseline_poles", "rtol", "atol", "tolerance", "noise", "noise_seed", "engine")
 
 
 @dataclass(frozen=True)
@@ -157,7 +158,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
                     tuple(sorted((k, _freeze(v)) for k, v in options.items())),
                     metric_selection(metrics))
     register_design(chosen.recipe.fingerprint(), chosen)
-    columns = ["scenario", *names, "status", "status_time", *job.metrics]
+    verdict = ["tracked"] if has_verdict(job.metrics) else []
+    columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics]
     partial = Path(str(out) + ".partial") if out is not None else None
     finished = ([open_partial(partial, job.fingerprint(), columns, resume)]
                 if partial is not None else [])

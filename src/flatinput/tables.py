@@ -49,6 +49,8 @@ def open_partial(partial: Path, fingerprint: str, columns, resume: bool) -> dict
 
 
 def _formatted(column: np.ndarray) -> list[str]:
+    if column.dtype == bool:
+        return ["true" if v else "false" for v in column]
     if column.dtype == object:
         return [str(v) for v in column]
     if column.dtype.kind in "iu":
@@ -95,6 +97,8 @@ def _columns_from_rows(rows, columns) -> dict:
         raw = [r[c] for r in rows]
         if c == "status":
             out[c] = np.array(raw, dtype=object)
+        elif c == "tracked":
+            out[c] = np.array([v == "true" for v in raw], dtype=bool)
         elif c == "scenario":
             out[c] = np.array([int(v) for v in raw], dtype=int)
         else:
