@@ -12,13 +12,26 @@ from flatinput.laws import COMPENSATORS, CONTROLLERS, ENGINES, unsupported
 PACKAGE = Path(flatinput.__file__).parent
 
 
+def _runtime_nodes(tree):
+    """Every node but those under ``if TYPE_CHECKING:`` (annotations only, never run)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            stack.extend(node.orelse)
+            continue
+        yield node
+        stack.extend(ast.iter_child_nodes(node))
+
+
 def _import_graph() -> dict:
-    """Module -> package modules it imports anywhere (top level or inside functions)."""
+    """Module -> package modules it imports anywhere at run time (top level or inside
+    functions; imports for type annotations only are left out)."""
     modules = {p.stem for p in PACKAGE.glob("*.py")} | {"models"}
     graph = {}
     for path in PACKAGE.glob("*.py"):
         deps = set()
-        for node in ast.walk(ast.parse(path.read_text())):
+        for node in _runtime_nodes(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level == 1:
                 names = [node.module.split(".")[0]] if node.module else [a.name for a in node.names]
                 deps.update(n for n in names if n in modules)
@@ -52,6 +65,13 @@ def _cycle(graph: dict):
             if found:
                 return found
     return None
+
+
+def test_type_checking_imports_are_left_out_and_others_kept():
+    tree = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .a import A\n"
+                     "def f():\n    from .b import B\n")
+    found = {n.module for n in _runtime_nodes(tree) if isinstance(n, ast.ImportFrom)}
+    assert found == {"typing", "b"}
 
 
 def test_the_cycle_finder_finds_a_cycle():

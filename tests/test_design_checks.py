@@ -174,7 +174,7 @@ def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
     d = cached_design("pendulum")
     latex = d.to_latex()
     titles = ["Model", "1. Observability", "2. Flat input", "3. Observer canonical form",
-              "4. Output derivatives", "5. Original I/O", "6. Differential"]
+              "4. Output derivatives", "5. Original I/O", "6. Differential", "7. Internal dynamics"]
     positions = [latex.index(t) for t in titles]
     assert positions == sorted(positions)
     assert r"\sin{\left(x_{3} \right)}" in latex

@@ -96,3 +96,82 @@ def test_sweep_tables_carry_the_verdict_on_every_engine():
     assert "tracked" not in fewer
     with pytest.raises(fi.ModelError, match="tolerance"):
         sweep(d, "A*sin(w*t)", ["0", "A*w", "pi/2"], tolerance=-1, **kw)
+
+
+def _canonical(numerator, denominator):
+    """A controllable canonical form of numerator/denominator (coefficients, highest first)."""
+    den = np.asarray(denominator, float) / denominator[0]
+    num = np.asarray(numerator, float) / denominator[0]
+    n = len(den) - 1
+    num = np.concatenate([np.zeros(n - len(num) + 1), num])[1:]        # strictly proper
+    states = [f"x{i}" for i in range(1, n + 1)]
+    dynamics = [states[i + 1] for i in range(n - 1)]
+    terms = [f"({float(-den[n - i])!r})*{states[i]}" for i in range(n)]
+    dynamics.append(" + ".join([*terms, "u"]))
+    output = " + ".join(f"({float(num[n - 1 - i])!r})*{states[i]}" for i in range(n))
+    return fi.System(states, "u", output, dynamics)
+
+
+@pytest.mark.parametrize("zeros", [(-1.0, -2.0), (-1.0, 2.0), (-0.5, 3.0)])
+def test_internal_eigenvalues_of_linear_models_are_their_transmission_zeros(zeros):
+    """(s - z1)(s - z2) / ((s+1.5)(s+3)(s+4)(s+5)): the internal eigenvalues are z1, z2
+    (hand derivation: the zeros of the numerator), non-minimum phase ones unstable."""
+    numerator = np.poly(zeros)
+    denominator = np.poly([-1.5, -3.0, -4.0, -5.0])
+    d = fi.design(_canonical(numerator, denominator))
+    assert d.m == 2
+    point = d.internal_dynamics([0.3]).points[0]
+    assert len(point.branches) == 1
+    branch = point.branches[0]
+    found = sorted(e.real for e in branch.eigenvalues)
+    np.testing.assert_allclose(found, sorted(zeros), rtol=1e-8, atol=1e-8)
+    assert branch.stability == ("stable" if max(zeros) < 0 else "unstable")
+    # the equilibrium: y* = G(0) u, the states those of the canonical form
+    assert branch.input == pytest.approx(0.3 * np.polyval(denominator, 0) /
+                                         np.polyval(numerator, 0), rel=1e-9)
+
+
+def test_van_de_vusse_has_two_branches_with_opposite_internal_eigenvalues():
+    """Hand derivation: with x2 = 1 held, u = 50 x1 - 100 and the internal dynamics
+    x1' = -60 x1^2 + 550 x1 - 1000, of slope -120 x1 + 550: +250 at x1 = 2.5
+    (u = 25) and -250 at x1 = 20/3 (u = 233.3)."""
+    d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
+    branches = d.internal_dynamics([1.0]).points[0].branches
+    assert [b.stability for b in branches] == ["unstable", "stable"]
+    assert [b.input for b in branches] == pytest.approx([25.0, 700 / 3], rel=1e-9)
+    assert [b.state[0] for b in branches] == pytest.approx([2.5, 20 / 3], rel=1e-9)
+    assert [b.eigenvalues[0].real for b in branches] == pytest.approx([250.0, -250.0],
+                                                                     rel=1e-8)
+
+
+def test_pendulum_holds_are_singular_and_analyze_writes_json(tmp_path, capsys):
+    """Holding x1 = c needs u = 0 (x3' = u), where b = 2 x1 u vanishes: singular."""
+    import json
+    from flatinput.cli import main
+    d = fi.design(fi.load_model("pendulum"))
+    point = d.internal_dynamics([0.5]).points[0]
+    assert [b.stability for b in point.branches] == ["singular"]
+    assert point.branches[0].state == pytest.approx((0.5, 0.0, np.pi / 2))
+    out = tmp_path / "a.json"
+    assert main(["analyze", str(MODELS / "cstr_vdv.yaml"), "--output-values", "1,0.5",
+                 "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["order"] == 1 and [p["y"] for p in data["points"]] == [1.0, 0.5]
+    assert {b["stability"] for b in data["points"][0]["branches"]} == {"stable", "unstable"}
+    assert "unstable" in capsys.readouterr().out
+    assert main(["analyze", "pendulum", "--output-range", "0:1"]) == 2
+
+
+def test_simulate_warns_where_the_internal_dynamics_are_not_stable():
+    d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
+    options = dict(dt=0.01, h=0.001, poles=[-10, -10], compensator="exact")
+    unstable = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [2.5, 1.0], 5.0, u_init=25.0, **options)
+    assert any("unstable branch" in w for w in unstable.warnings)
+    assert any("fast for dt = 0.01" in w for w in unstable.warnings)   # |lambda| ~ 250-290
+    assert unstable.to_dict()["warnings"] == unstable.warnings
+    fine = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
+                       dt=0.001, h=0.0001, poles=[-10, -10], compensator="exact")
+    assert not any("branch" in w or "fast" in w for w in fine.warnings)
+    pendulum = fi.simulate(fi.design(fi.load_model("pendulum")), "0.25", [0.2, 0, np.pi / 2],
+                           5.0, gains=[2, 6, 4], compensator="exact")
+    assert any("singular" in w for w in pendulum.warnings)

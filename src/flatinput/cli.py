@@ -11,6 +11,8 @@ import os
 import sys
 from typing import Sequence
 
+import numpy as np
+
 from . import __version__
 from .errors import FlatInputError
 from .laws import COMPENSATORS, CONTROLLERS
@@ -67,6 +69,35 @@ def _cmd_design(args: argparse.Namespace) -> int:
         "html": result.to_html,
     }[args.format]()
     sys.stdout.write(text)
+    return 0
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    import json
+
+    from .errors import ModelError
+    from .files import atomic_text
+    from .internal import analyze
+
+    design_ = load_design(args)
+    if args.output_values and args.output_range:
+        raise ModelError("give --output-values or --output-range, not both", "--output-values")
+    values = _numbers(args.output_values, "output-values")
+    if args.output_range:
+        pieces = args.output_range.split(":")
+        if len(pieces) != 3:
+            raise ModelError("expected a:b:count", "--output-range", expression=args.output_range)
+        low, high, count = _numbers(",".join(pieces), "output-range")
+        if count < 1 or count != int(count):
+            raise ModelError("count must be a whole number >= 1", "--output-range",
+                             expression=args.output_range)
+        values = list(np.linspace(low, high, int(count)))
+    if design_.m == 0:
+        print("r = n: no internal dynamics (m = 0); the output is flat")
+    result = analyze(design_, values)
+    print(result.table())
+    if args.json:
+        atomic_text(args.json, json.dumps(result.to_dict(), indent=1))
     return 0
 
 
@@ -264,6 +295,16 @@ def build_parser() -> argparse.ArgumentParser:
                         default="text", help="output format (default: text); html is a "
                         "self-contained page with the figure of a default run")
     design.set_defaults(run=_cmd_design)
+
+    ana = commands.add_parser("analyze", help="equilibria and internal dynamics where the "
+                              "output is held")
+    _add_design_options(ana)
+    ana.add_argument("--output-values", metavar="A,B,...", help="held outputs y* to analyse")
+    ana.add_argument("--output-range", metavar="A:B:COUNT",
+                     help="COUNT held outputs from A to B (default: 11 over the output's "
+                          "range on the design domain)")
+    ana.add_argument("--json", metavar="FILE.json", help="write the analysis as JSON")
+    ana.set_defaults(run=_cmd_analyze)
 
     sim = commands.add_parser("simulate", help="simulate the sampled-data closed loop")
     _add_design_options(sim)

@@ -17,6 +17,7 @@ import sympy as sp
 
 from .errors import AlphaError, DesignError, InputNotEffectiveError, ModelError, UnobservableError
 from .expressions import parse_expression
+from .internal import InternalDynamics, analyze
 from .inversion import Inversion, invert
 from .numeric import compile_numeric, domain_box, sample_domain
 from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
@@ -520,6 +521,27 @@ class FlatInputDesign:
     # -- helpers --------------------------------------------------------------
     def _zero_set(self, expr: sp.Expr, backend_expr, variables, samples, label: str) -> ZeroSet:
         return zero_set(self, expr, backend_expr, variables, samples, label)
+
+    # -- where the method applies ------------------------------------------------
+    def internal_dynamics(self, output_values: Sequence[float] | None = None
+                          ) -> InternalDynamics:
+        """Equilibria and internal dynamics where the output is held at y*.
+
+        For each y* (default: eleven values over the output's range on the design
+        domain), every equilibrium branch in the domain with its input, the
+        eigenvalues of the internal dynamics' linearisation (the transmission
+        zeros there) and a verdict: ``stable``, ``marginal``, ``unstable`` or
+        ``singular`` (the relative degree jumps at the point).  See
+        :mod:`flatinput.internal`.
+
+        Examples
+        --------
+        >>> from flatinput import load_model
+        >>> d = design(load_model("pendulum"))
+        >>> [b.stability for b in d.internal_dynamics([0.25]).points[0].branches]
+        ['singular']
+        """
+        return analyze(self, output_values)      # each held output is solved once
 
     # -- output -----------------------------------------------------------------
     def to_dict(self) -> dict:

@@ -9,14 +9,17 @@ gradient, det Q and the domain inequalities.
 from __future__ import annotations
 
 import math
-from typing import Callable, Mapping
+from typing import TYPE_CHECKING, Callable, Mapping
 
 import numpy as np
 import sympy as sp
 
-from .design import FlatInputDesign, input_symbol, output_symbol
 from .errors import ModelError
+from .forms import input_symbol, output_symbol
 from .printers import scalar_function
+
+if TYPE_CHECKING:      # kernels sit below the design, which builds on them for its analyses
+    from .design import FlatInputDesign
 
 __all__ = ["NumericModel", "numeric_model", "scalar_function", "rk4_step"]
 

@@ -124,6 +124,7 @@ def design_to_dict(d) -> dict:
                                          "description": singular.description,
                                          "on_domain": singular.on_domain},
         "reasons": {"ocf_inverse": d.ocf_inverse_reason, "io_original": d.io_original_reason},
+        "internal_dynamics": (None if d.m == 0 else d.internal_dynamics().to_dict()),
         "notes": list(dict.fromkeys(d.notes)),
     }
 
@@ -175,8 +176,29 @@ def _sections(d):
     yield "6. Differential parameterisation", (
         [("u_f", d.psi_uf), *[(f"xbar_{x}", e) for x, e in zip(system.states, d.psi_x)]]
         if d.psi_uf is not None else [("", "needs the closed-form flat I/O representation")])
+    yield "7. Internal dynamics where the output is held", _internal_rows(d)
     if d.notes:
         yield "Notes", [("", note) for note in dict.fromkeys(d.notes)]
+
+
+def _internal_rows(d) -> list:
+    """Section 7 as text rows: the branches at the default held outputs."""
+    if d.m == 0:
+        return [("", "none: r = n, the output is flat")]
+    analysis = d.internal_dynamics()
+    rows = [("", f"order m = {analysis.order}; at each held y*, the equilibria in the domain, "
+                 "their input and the eigenvalues of the internal dynamics")]
+    for point in analysis.points:
+        branches = "; ".join(
+            f"u = {b.input + 0.0:.4g}, eigenvalues "
+            f"{', '.join(f'{e.real:.3g}' + (f'{e.imag:+.3g}j' if abs(e.imag) > 1e-12 else '') for e in b.eigenvalues) or 'none'}: "
+            f"{b.stability}" for b in point.branches) or "no equilibrium in the domain"
+        rows.append(("", f"y* = {point.y:.4g}: {branches}"))
+    intervals = analysis.stable_intervals()
+    rows.append(("", "stable internal dynamics for y* in " + (
+        ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in intervals) if intervals
+        else "none of these values")))
+    return rows
 
 
 def _plain(value) -> str:

@@ -15,6 +15,7 @@ import numpy as np
 
 from .codegen import simulate_compiled
 from .errors import DesignError, ModelError
+from .internal import reference_warnings
 from .kernels import numeric_model, rk4_step
 from .laws import CONTROLLERS, make_law, unsupported
 from .loop import STATUSES, Status, gains_from_poles
@@ -146,10 +147,13 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         if reason:
             raise ModelError(f"engine='numba' needs what the compiled kernel covers: {reason}",
                              field="engine")
-        return simulate_compiled(spec, reference, x0, plant_parameters)
-    if engine != "python":
+        result = simulate_compiled(spec, reference, x0, plant_parameters)
+    elif engine == "python":
+        result = run_python(spec, reference, x0, plant_parameters, noise_std, rng)
+    else:
         raise ModelError(f"unknown engine {engine!r} (python or numba)", field="engine")
-    return run_python(spec, reference, x0, plant_parameters, noise_std, rng)
+    result.warnings.extend(reference_warnings(design, reference, spec.t_final, spec.dt, x0))
+    return result
 
 
 def run_python(spec: LoopSpec, reference, x0: Sequence[float],
