@@ -4,6 +4,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import sympy as sp
 import pytest
 
 import flatinput as fi
@@ -175,3 +176,31 @@ def test_simulate_warns_where_the_internal_dynamics_are_not_stable():
     pendulum = fi.simulate(fi.design(fi.load_model("pendulum")), "0.25", [0.2, 0, np.pi / 2],
                            5.0, gains=[2, 6, 4], compensator="exact")
     assert any("singular" in w for w in pendulum.warnings)
+
+
+def test_operating_input_moves_the_drift_and_the_default_initial_input():
+    """The coolant-flow CSTR with operating_input: 103.41 tracks from its default
+    u[-1] = u_op; without it, u[-1] = 0 lies where qc (1 - exp(-k3/qc)) is undefined."""
+    import yaml
+    data = yaml.safe_load((MODELS / "cstr_coolant.yaml").read_text())
+    shifted = fi.design(fi.System.from_dict({**data, "operating_input": "103.41"}))
+    plain = fi.design(fi.System.from_dict(data))
+    qc, T = sp.Symbol("qc"), sp.Symbol("T")
+    assert shifted.system.drift[1] == data_drift(plain.system, 103.41)
+    assert not shifted.system.drift[1].has(qc)
+    reference = "0.1 + 0.005*sin(0.5*t)"
+    r = fi.simulate(shifted, reference, [0.1, 438.54], 20.0, poles=[-2, -2],
+                    compensator="exact")
+    assert r.settings["u_init"] == 103.41 and r.u[0] == pytest.approx(103.41, rel=0.05)
+    assert r.status == "ok" and r.tracked and r.metrics["final_error"] < 1e-3
+    at_zero = fi.simulate(plain, reference, [0.1, 438.54], 20.0, poles=[-2, -2],
+                          compensator="exact")
+    assert at_zero.status == "singular" and at_zero.status_time == 0.0
+    assert shifted.to_dict()["operating_input"] == 103.41
+    with pytest.raises(fi.ModelError, match="operating_input"):
+        fi.System.from_dict({**data, "operating_input": "Ca + 1"})
+
+
+def data_drift(system, value):
+    """f(x, u) at u = value, substituted by hand."""
+    return system.dynamics[1].subs(system.input, sp.Float(value))

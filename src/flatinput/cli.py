@@ -385,7 +385,8 @@ def _add_loop_options(sim) -> None:
     sim.add_argument("--controller", choices=CONTROLLERS, default="feedback",
                      help="flat-input feedback/feedforward, or a baseline (default feedback)")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default="paper")
-    sim.add_argument("--u-init", type=float, default=0.0, help="u[-1] (default 0)")
+    sim.add_argument("--u-init", type=float, default=None,
+                     help="u[-1] (default: the model's operating_input, else 0)")
     sim.add_argument("--continue-outside-domain", action="store_true",
                      help="keep integrating after the state leaves the design domain")
     sim.add_argument("--tolerance", type=float, default=0.05, metavar="REL",

@@ -173,16 +173,21 @@ class PaperCompensator(Compensator):
 
 
 def paper_parts(design) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
-    """(a(x, 0), a~(x, u_0), b(x, u_0)) of Phi_n = a(x,0) + u_0 a~ + b u_1 (m = 1)."""
+    """(a0, a~(x, u_0), b(x, u_0)) of Phi_n = a(x, u_op) + (u_0 - u_op) a~ + b u_1 (m = 1),
+    with a0 = a(x, u_op) - u_op a~, so that the rule reads the same for every
+    operating input u_op (0 unless the model declares one: a0 = a(x, 0))."""
     u0, u1 = input_symbol(0), input_symbol(1)
+    u_op = design.system.operating_input.subs(design.system.nominal)
     phi_n = design.output_derivatives[-1]
     b = sp.diff(phi_n, u1)
     if b.has(u1):
         raise DesignError("Phi_n is not affine in u_1; the paper's rule does not apply")
     a = phi_n.subs(u1, 0)
-    a0 = a.subs(u0, 0)
-    a_tilde = sp.cancel(sp.expand(a - a0) / u0) if is_small(a, 3000) else (a - a0) / u0
-    return a0, a_tilde, b
+    a_op = a.subs(u0, u_op)
+    shifted = u0 - u_op
+    a_tilde = (sp.cancel(sp.expand(a - a_op) / shifted) if is_small(a, 3000)
+               else (a - a_op) / shifted)
+    return (a_op if u_op == 0 else a_op - u_op * a_tilde), a_tilde, b
 
 
 class StrictCompensator(Compensator):
@@ -240,13 +245,22 @@ class StrictCompensator(Compensator):
                 self.coefficient_args = [*x, *past, step]
                 self._coefficients = scalar_function(
                     self.coefficient_exprs, self.coefficient_args, system.nominal,
-                    f"the {self.name} compensator's polynomial in u[k]")
+                    f"the {self.name} compensator's polynomial in u[k]",
+                    self._labels(self.coefficient_args))
         if self._coefficients is None:  # Newton on g(w) = equation(w) - v
             self.degree = None
             self.residual_exprs = [substituted, sp.diff(substituted, w)]
             self.residual_args = [*x, w, *past, step]
             self._residual = scalar_function(self.residual_exprs, self.residual_args,
-                                             system.nominal)
+                                             system.nominal,
+                                             f"the {self.name} compensator equation",
+                                             self._labels(self.residual_args))
+
+    def _labels(self, args) -> list[str]:
+        """Readable names of the equation's arguments for error messages."""
+        names = {"_w_": "u[k]", "_dt_": "dt",
+                 **{f"_p{i}_": f"u[k-{i}]" for i in range(1, self.m + 1)}}
+        return [names.get(str(a), str(a)) for a in args]
 
     def equation(self, design, window, step) -> sp.Expr:
         """Left side of the discrete compensator equation (= v) in u[k], u[k-1], ..., dt.

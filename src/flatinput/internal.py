@@ -139,6 +139,7 @@ class _Equations:
         args = [*x, u]
         nominal = system.nominal
         self.n = n
+        self.u_op = system.operating_value
         self.residual = compile_numeric([*f, h[0]], args, nominal)
         jac = sp.Matrix([*f, h[0]]).jacobian(args)
         self.jacobian = compile_numeric(list(jac), args, nominal)
@@ -271,14 +272,14 @@ def _branches(design, eq: _Equations, y: float) -> list[Branch]:
 
 
 def _least_squares_inputs(eq: _Equations, X) -> np.ndarray:
-    """For each state, the u that makes f(x, u) smallest to first order from u = 0."""
-    Z = np.column_stack([X, np.zeros(len(X))])
+    """For each state, the u that makes f(x, u) smallest to first order from u = u_op."""
+    Z = np.column_stack([X, np.full(len(X), eq.u_op)])
     with np.errstate(all="ignore"):
         f0 = eq.residual(Z)[:, :-1]
         fu = eq.jacobian(Z).reshape(-1, eq.n + 1, eq.n + 1)[:, :-1, -1]
         denominator = np.sum(fu * fu, axis=1)
-        u = -np.sum(fu * f0, axis=1) / denominator
-    return np.where(np.isfinite(u), u, 0.0)
+        u = eq.u_op - np.sum(fu * f0, axis=1) / denominator
+    return np.where(np.isfinite(u), u, eq.u_op)
 
 
 def _branch(design, eq: _Equations, z: np.ndarray) -> Branch:

@@ -94,9 +94,11 @@ def compute_metrics(result, model, sample_inputs, dt: float, settle_time: float,
     error = np.abs(result.error)
     settled = error[result.t >= settle_time - 1e-12]
     inputs = np.asarray(sample_inputs)
-    distances = [model.singular_distance(x, u) for x, u in zip(result.x, result.u)]
+    # Python floats, so that an undefined point raises (and counts) instead of warning
+    distances = [model.singular_distance(x, u) for x, u in zip(result.x.tolist(),
+                                                                result.u.tolist())]
     dets = []
-    for x in result.x:
+    for x in result.x.tolist():
         try:
             dets.append(abs(model.det_q(*x)[0]))
         except (ValueError, ZeroDivisionError, OverflowError):

@@ -28,12 +28,14 @@ __all__ = ["scalar_function", "array_function", "python_function", "c_block"]
 _LARGE = 20_000  # nodes; above this SymPy's code printer takes tens of seconds
 
 
-def scalar_function(exprs, args, constants: Mapping, name: str | None = None) -> Callable:
+def scalar_function(exprs, args, constants: Mapping, name: str | None = None,
+                    labels: list[str] | None = None) -> Callable:
     """``f(*args) -> sequence`` of floats.
 
     Small expressions become ``math``-module code (raising ValueError or
     ZeroDivisionError off the domain; with ``name`` the error says which
-    expression failed and where).  Large ones (the six-state model's
+    expression failed and where, the arguments called ``labels`` or by their
+    names).  Large ones (the six-state model's
     derivatives) are compiled by SymEngine (LLVM where available), which
     builds in a fraction of a second and returns NaN off the domain; callers
     check finiteness either way.
@@ -49,7 +51,8 @@ def scalar_function(exprs, args, constants: Mapping, name: str | None = None) ->
         if compiled is not None:
             return compiled
     function = sp.lambdify(private, exprs, modules="math", cse=True)
-    return function if name is None else _named(function, name, [str(a) for a in args])
+    return function if name is None else _named(function, name,
+                                                labels or [str(a) for a in args])
 
 
 def _named(function: Callable, name: str, labels: list[str]) -> Callable:

@@ -82,8 +82,9 @@ def design_to_dict(d) -> dict:
     ``observability_det``, ``alpha``, ``flat_input_vector_field``, ``ocf_map``,
     ``io_flat`` (``q``, ``p_f``), ``output_derivatives``, ``io_original``
     (``q``, ``p``, or null), ``compensator``, ``psi_uf``, ``psi_x``,
-    ``relative_degree_singular_set``, and further keys that explain missing
-    parts (``reasons``, ``notes``).
+    ``relative_degree_singular_set``, ``operating_input``, ``internal_dynamics``
+    (see :meth:`~flatinput.internal.InternalDynamics.to_dict`, null when m = 0),
+    and further keys that explain missing parts (``reasons``, ``notes``).
     """
     system = d.system
     flat, original = d.io_flat, d.io_original
@@ -97,6 +98,7 @@ def design_to_dict(d) -> dict:
         "input": system.input.name,
         "output": expr_str(system.output),
         "parameters": {s.name: v for s, v in system.parameters.items()},
+        "operating_input": system.operating_value,
         "domain": [expr_str(r) for r in system.domain],
         "n": d.n,
         "relative_degree": d.relative_degree,
@@ -145,8 +147,11 @@ def _sections(d):
         *([("domain", sp.And(*system.domain, evaluate=False))] if system.domain else []),
         *([("parameters", ", ".join(f"{k} = {v:g}" for k, v in system.parameters.items()))]
           if system.parameters else []),
+        *([("u_op", f"{system.operating_value:g}"),
+           ("", "operating input: the drift is f(x, u_op) and the compensator is expanded "
+                "around u_op")] if system.operating_value != 0 else []),
     ]
-    yield "1. Observability of the drift f(x, 0)", [
+    yield f"1. Observability of the drift f(x, {system.operating_value:g})", [
         *[(f"L_f0^{k} h", e) for k, e in enumerate(d.observability_map)],
         ("Q", d.observability_matrix),
         ("det Q", d.observability_det),

@@ -37,7 +37,7 @@ _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: float,
              dt: float = 0.1, h: float = 0.01, controller: str = "feedback",
              compensator: str = "paper", gains: Sequence[float] | None = None,
-             poles: Sequence[complex] | None = None, u_init: float = 0.0,
+             poles: Sequence[complex] | None = None, u_init: float | None = None,
              plant_parameters: Mapping[str, float] | None = None, noise=None,
              integrator: str = "rk4", stop_at_domain_exit: bool = True,
              divergence_bound: float = 1e6, settle_time: float | None = None,
@@ -76,8 +76,9 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         lambda_0..lambda_{n-1} of v = y*_n + sum lambda_i (y*_i - y_i).
     poles : sequence of complex, optional
         Desired error-dynamics poles instead of ``gains`` (default: all at -1).
-    u_init : float
-        u[-1] (and earlier history) of the compensator.
+    u_init : float, optional
+        u[-1] (and earlier history) of the compensator; default the model's
+        ``operating_input`` (0 unless it declares one).
     plant_parameters : mapping, optional
         Parameter values of the simulated plant (model mismatch).
     noise : float or dict, optional

@@ -40,7 +40,8 @@ class LoopSpec:
     gains : tuple of float
         lambda_0..lambda_{n-1} of the error dynamics.
     u_init : float
-        u[-1] and earlier history of the compensator.
+        u[-1] and earlier history of the compensator (default: the model's
+        operating input, 0 unless it declares one).
     integrator : str
         ``"rk4"`` or a :func:`scipy.integrate.solve_ivp` method.
     stop_at_domain_exit : bool
@@ -79,7 +80,8 @@ class LoopSpec:
     def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
              controller: str = "feedback", compensator: str = "paper",
              gains: Sequence[float] | None = None, poles: Sequence[complex] | None = None,
-             u_init: float = 0.0, integrator: str = "rk4", stop_at_domain_exit: bool = True,
+             u_init: float | None = None, integrator: str = "rk4",
+             stop_at_domain_exit: bool = True,
              divergence_bound: float = 1e6, settle_time: float | None = None,
              metrics: Sequence[str] | None = None,
              baseline_poles: Sequence[complex] | None = None,
@@ -103,7 +105,8 @@ class LoopSpec:
             raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}",
                              field="t_final")
         check_law(controller, compensator)
-        u_init = float(u_init)
+        # u[-1] defaults to the model's operating input (0 unless it declares one)
+        u_init = float(design.system.operating_value if u_init is None else u_init)
         if not math.isfinite(u_init):
             raise ModelError(f"u_init must be a finite number, got {u_init}", field="u_init")
         bound = float(divergence_bound)

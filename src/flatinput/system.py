@@ -25,7 +25,7 @@ __all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved"]
 RESERVED_NAMES = frozenset({"t", "u_f", "I", "oo", "nan", "zoo", *CONSTANTS, *FUNCTIONS})
 _DERIVATIVE_NAME = re.compile(r"^[uy]_\d+$")
 _FIELDS = ("name", "description", "states", "input", "output", "parameters",
-           "dynamics", "alpha", "domain", "initial_state")
+           "dynamics", "alpha", "domain", "initial_state", "operating_input")
 _REQUIRED = ("states", "input", "output", "dynamics")
 _MAX_FILE_BYTES = 1_000_000
 
@@ -60,6 +60,11 @@ class System:
         Inequalities in states and parameters that define the design domain.
     initial_state : sequence of float or str, optional
         A default initial state.
+    operating_input : float or str, optional
+        u_op, a number or an expression in the parameters: the design then
+        takes the drift f(x, u_op) (not f(x, 0), which may be a limit or far
+        from any operating point) and expands the compensator around u_op;
+        inputs stay in u everywhere the user sees them.  Default 0.
     name : str, optional
         Human-readable name.
     description : str, optional
@@ -85,7 +90,7 @@ class System:
     def __init__(self, states: Sequence, input, output, dynamics, parameters: Mapping | None = None,
                  alpha=None, domain: Iterable | None = None, initial_state: Sequence | None = None,
                  name: str | None = None, description: str = "", source: str = "<python>",
-                 identifier: str | None = None):
+                 identifier: str | None = None, operating_input=None):
         self.source = source
         state_names = self._names("states", states)
         if not state_names:
@@ -125,6 +130,15 @@ class System:
             "alpha", alpha, full_scope, "alpha must not depend on the input")
         self.domain = self._domain(domain, state_scope)
         self.initial_state = self._initial_state(initial_state, nominal_values)
+        self.operating_input = (sp.Integer(0) if operating_input is None else self._expression(
+            "operating_input", operating_input, {p.name: p for p in self.parameters}))
+        value = self.operating_input.subs(self.parameters)
+        if not (value.is_number and value.is_real and value.is_finite):
+            raise ModelError("the operating input must be a finite real number (or an "
+                             "expression in the parameters)", source, "operating_input",
+                             str(operating_input))
+        #: u_op as a number (nominal parameters).
+        self.operating_value = float(value)
 
     # -- construction helpers -------------------------------------------------
     def _names(self, field: str, values: Iterable) -> list[str]:
@@ -244,8 +258,8 @@ class System:
 
     @property
     def drift(self) -> tuple[sp.Expr, ...]:
-        """The drift f(x, 0)."""
-        return tuple(f.subs(self.input, 0) for f in self.dynamics)
+        """The drift f(x, u_op): f(x, 0) unless the model declares an operating input."""
+        return tuple(f.subs(self.input, self.operating_input) for f in self.dynamics)
 
     @property
     def nominal(self) -> dict[sp.Symbol, float]:
@@ -287,7 +301,8 @@ class System:
                    parameters=data.get("parameters") or {}, alpha=data.get("alpha"),
                    domain=data.get("domain"), initial_state=data.get("initial_state"),
                    name=data.get("name"), description=data.get("description", ""),
-                   source=source, identifier=identifier)
+                   source=source, identifier=identifier,
+                   operating_input=data.get("operating_input"))
 
     @classmethod
     def from_yaml(cls, path: str | Path, identifier: str | None = None) -> "System":
