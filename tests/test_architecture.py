@@ -85,6 +85,28 @@ def test_import_graph_has_no_cycle():
     assert _cycle(graph) is None
 
 
+#: The layers of the README's architecture section, bottom first.
+LAYERS = [
+    {"errors", "files", "expressions", "system", "models"},
+    {"loop", "metrics", "results", "roots", "references", "forms"},
+    {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
+    {"zerosets", "design", "report", "plotting"},
+    {"compensators", "controllers", "baselines", "laws", "spec", "stepgen"},
+    {"batch", "kernel_loop", "codegen", "simulation"},
+    {"scenarios", "executors", "tables", "sweep", "compare", "reproduce", "export_c", "interop"},
+    {"cli", "__init__", "__main__"},
+]
+
+
+def test_every_module_has_a_layer_and_imports_none_above_it():
+    graph = _import_graph()
+    layer = {m: i for i, modules in enumerate(LAYERS) for m in modules}
+    assert set(graph) <= set(layer), set(graph) - set(layer)
+    upward = [(m, d) for m, deps in graph.items() for d in deps
+              if m not in ("__init__", "__main__") and layer[d] > layer[m]]
+    assert upward == []
+
+
 @pytest.mark.parametrize("low", ["errors", "loop", "metrics", "results", "roots", "files"])
 def test_low_modules_import_nothing_above_them(low):
     allowed = {"errors", "loop", "metrics", "results", "roots", "files", "expressions"}
