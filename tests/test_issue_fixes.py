@@ -204,3 +204,22 @@ def test_operating_input_moves_the_drift_and_the_default_initial_input():
 def data_drift(system, value):
     """f(x, u) at u = value, substituted by hand."""
     return system.dynamics[1].subs(system.input, sp.Float(value))
+
+
+def test_sweep_warns_about_the_internal_dynamics_of_its_references():
+    d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
+    table = sweep(d, "1 + A*sin(2*t)", ["6.66667", "1"], values={"A": [0.02, 0.05]},
+                  t_final=1.0, dt=0.01, h=0.001, poles=[-10, -10], u_init=233.333,
+                  compensator="exact", engine="numpy")
+    assert len(table["status"]) == 2
+    assert any("fast for dt = 0.01" in w for w in table.warnings)
+
+
+def test_cli_sweep_prints_the_internal_dynamics_warnings(tmp_path, capsys):
+    from flatinput.cli import main
+    assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0.1,0,pi/2", "--values",
+                 "c=0.2,0.4", "--t-final", "2", "--engine", "numpy",
+                 "--out", str(tmp_path / "s.csv")]) == 0
+    captured = capsys.readouterr()
+    assert "warning: in some scenarios: held at y*" in captured.err and "singular" in captured.err
+    assert "tracked" in captured.out

@@ -221,6 +221,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
               "(rerun with --resume)", file=sys.stderr)
         return 130
+    for warning in table.warnings:
+        print(f"flatinput: warning: {warning}", file=sys.stderr)
     statuses = {}
     for status in table["status"]:
         statuses[status] = statuses.get(status, 0) + 1

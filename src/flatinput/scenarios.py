@@ -75,7 +75,8 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
     return names, product
 
 
-def _free_names(text) -> set[str]:
+def free_names(text) -> set[str]:
+    """The names an expression uses (empty where it does not parse)."""
     try:
         tree = ast.parse(str(text).strip(), mode="eval")
     except SyntaxError:
@@ -86,7 +87,7 @@ def _free_names(text) -> set[str]:
 def check_names(system: System, reference, x0, names) -> None:
     """Every swept name is used, and every name used is swept (else a ModelError)."""
     parameters = {p.name for p in system.parameters}
-    used = _free_names(reference) | set().union(*(_free_names(v) for v in x0))
+    used = free_names(reference) | set().union(*(free_names(v) for v in x0))
     used -= {"t", *CONSTANTS, *FUNCTIONS}
     for name in names:
         if name not in used and name not in parameters and name not in SPECIAL_NAMES:

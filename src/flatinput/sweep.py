@@ -29,6 +29,9 @@ from . import codegen
 from .design import DesignRecipe, FlatInputDesign, design
 from .errors import ModelError
 from .executors import execute, has_verdict, register_design
+from .internal import reference_warnings
+from .references import ExpressionReference
+from .scenarios import free_names as _free_names
 from .kernels import numeric_model
 from .laws import CONTROLLERS, compensator_for, unsupported
 from .loop import metric_selection
@@ -38,8 +41,8 @@ from .spec import LoopSpec
 from .symbolic import is_small
 from .tables import append_rows, concatenate, open_partial, read_table, write_final
 
-__all__ = ["sweep", "expand_scenarios", "SweepSpec", "COLUMNS_AFTER_NAMES", "read_table",
-           "choose_engine", "SWEEP_OPTIONS"]
+__all__ = ["sweep", "expand_scenarios", "SweepSpec", "SweepTable", "COLUMNS_AFTER_NAMES",
+           "read_table", "choose_engine", "SWEEP_OPTIONS"]
 
 #: CSV columns after the swept names, with every metric (``metrics`` selects fewer;
 #: ``tracked`` is there when they include what it reads).
@@ -121,10 +124,12 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
 
     Returns
     -------
-    dict
-        Column name -> numpy array, one entry per scenario, sorted by
-        ``scenario``: the swept names, ``status``, ``status_time`` and the
-        requested metrics.
+    SweepTable
+        A dict: column name -> numpy array, one entry per scenario, sorted by
+        ``scenario``: the swept names, ``status``, ``status_time``,
+        ``tracked`` (when the metrics include what it reads) and the
+        requested metrics; its ``warnings`` say where the scenarios'
+        references meet internal dynamics that are not stable or too fast.
 
     Raises
     ------
@@ -180,11 +185,41 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     finally:
         signal.signal(signal.SIGTERM, previous_handler)
         bar.close()
-    result = concatenate([f for f in finished if f], columns)
+    result = SweepTable(concatenate([f for f in finished if f], columns),
+                        _internal_warnings(chosen, str(reference), names, table, options))
     if out is not None:
         write_final(Path(out), columns, result)
         partial.unlink()
     return result
+
+
+class SweepTable(dict):
+    """Column name -> array, one entry per scenario; ``warnings`` lists what the
+    internal dynamics say about the scenarios' references (see
+    :func:`flatinput.internal.reference_warnings`)."""
+
+    def __init__(self, columns: dict, warnings: list | None = None):
+        super().__init__(columns)
+        self.warnings = list(warnings or [])
+
+
+def _internal_warnings(design, reference: str, names, table, options) -> list[str]:
+    """The internal-dynamics warnings of up to 20 scenarios spread over the table
+    (their references' values, the largest swept dt)."""
+    if design.m == 0 or not len(table):
+        return []
+    rows = np.unique(np.linspace(0, len(table) - 1, min(20, len(table))).astype(int))
+    dt = float(table[:, names.index("dt")].max()) if "dt" in names else float(
+        options.get("dt", 0.1))
+    found: list[str] = []
+    for row in rows:
+        values = {k: float(v) for k, v in zip(names, table[row]) if k not in ("dt", "noise")}
+        ref = ExpressionReference(reference, {k: v for k, v in values.items()
+                                              if k in _free_names(reference)})
+        for text in reference_warnings(design, ref, float(options["t_final"]), dt):
+            if text not in found:
+                found.append(text)
+    return [f"in some scenarios: {text}" for text in found[:4]]
 
 
 def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
