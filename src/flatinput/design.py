@@ -47,10 +47,15 @@ class DesignRecipe:
         """The design this recipe describes."""
         return design(self.system, self.alpha, self.backend, self.samples, self.seed)
 
+    @cached_property
+    def _text(self) -> str:     # printing the expressions costs about a millisecond
+        return repr([self.system.source, repr(self.system.dynamics), repr(self.system.output),
+                     repr(self.system.drift), self.alpha, self.backend, self.samples,
+                     self.seed])
+
     def fingerprint(self) -> str:
         """Text that changes whenever the design could."""
-        return repr([self.system.source, repr(self.system.dynamics), repr(self.system.output),
-                     self.alpha, self.backend, self.samples, self.seed])
+        return self._text
 
 
 def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,

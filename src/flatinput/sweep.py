@@ -20,6 +20,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -69,11 +70,16 @@ class SweepSpec:
     options: tuple      # loop options as sorted (key, value) pairs
     metrics: tuple = METRIC_NAMES   # the metric columns, in METRIC_NAMES order
 
-    def fingerprint(self) -> str:
+    @cached_property
+    def _digest(self) -> str:
         text = json.dumps([self.recipe.fingerprint(), self.reference, list(self.x0),
                            list(self.names), [list(map(str, kv)) for kv in self.options],
                            list(self.metrics)])
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def fingerprint(self) -> str:
+        """A digest of everything the sweep's rows depend on (computed once)."""
+        return self._digest
 
 
 def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None = None,
@@ -205,20 +211,22 @@ class SweepTable(dict):
 
 def _internal_warnings(design, reference: str, names, table, options) -> list[str]:
     """The internal-dynamics warnings of up to 20 scenarios spread over the table
-    (their references' values, the largest swept dt)."""
+    (their references' values, the largest swept dt), remembered per design."""
     if design.m == 0 or not len(table):
         return []
+    used = [k for k in names if k in _free_names(reference)]
     rows = np.unique(np.linspace(0, len(table) - 1, min(20, len(table))).astype(int))
     dt = float(table[:, names.index("dt")].max()) if "dt" in names else float(
         options.get("dt", 0.1))
+    cache = design.__dict__.setdefault("_sweep_warnings", {})
     found: list[str] = []
-    for row in rows:
-        values = {k: float(v) for k, v in zip(names, table[row]) if k not in ("dt", "noise")}
-        ref = ExpressionReference(reference, {k: v for k, v in values.items()
-                                              if k in _free_names(reference)})
-        for text in reference_warnings(design, ref, float(options["t_final"]), dt):
-            if text not in found:
-                found.append(text)
+    for values in dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
+                                for r in rows):
+        key = (reference, values, float(options["t_final"]), dt)
+        if key not in cache:
+            ref = ExpressionReference(reference, dict(zip(used, values)))
+            cache[key] = reference_warnings(design, ref, float(options["t_final"]), dt)
+        found += [text for text in cache[key] if text not in found]
     return [f"in some scenarios: {text}" for text in found[:4]]
 
 
