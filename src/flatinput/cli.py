@@ -234,7 +234,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _sweep_axes(args) -> dict:
     values = dict(_axis(v, "--values", 0) for v in args.values)
-    grid = {name: (a, b, int(c)) for name, (a, b, c) in
+    grid = {name: (a, b, c) for name, (a, b, c) in
             (_axis(g, "--grid", 3) for g in args.grid)}
     random = {name: tuple(r) for name, r in (_axis(g, "--random", 2) for g in args.random)}
     return dict(values=values, grid=grid, random=random, samples=args.samples, seed=args.seed)

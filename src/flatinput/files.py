@@ -7,6 +7,8 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
+from .errors import ModelError
+
 __all__ = ["atomic_write", "atomic_text"]
 
 
@@ -23,6 +25,11 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> None:
     (mkstemp's 0600 would otherwise survive the rename).
     """
     path = Path(path)
+    if not path.parent.is_dir():
+        raise ModelError(f"cannot write {path}: the folder {path.parent} does not exist",
+                         field=str(path))
+    if path.is_dir():
+        raise ModelError(f"cannot write {path}: it is a folder", field=str(path))
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
     os.close(fd)
     try:

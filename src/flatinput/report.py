@@ -282,7 +282,8 @@ def design_to_latex(d, notebook: bool = False) -> str:
     if notebook:
         inner = " \\\\\n".join(rf"&\textbf{{{_escape(t)}}} \\" + "\n" + b for t, b in blocks)
         return "$$\\begin{aligned}\n" + inner + "\n\\end{aligned}$$"
-    out = [f"% flatinput design of {d.system.name}"]
+    # one comment line: a name with a newline must not start live LaTeX
+    out = ["% flatinput design of " + " ".join(str(d.system.name).split())]
     for title, body in blocks:
         out += [rf"\subsection*{{{_escape(title)}}}", r"\begin{align*}", body, r"\end{align*}"]
     return "\n".join(out) + "\n"

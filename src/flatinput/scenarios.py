@@ -18,6 +18,19 @@ __all__ = ["expand_scenarios", "check_names", "chunks", "SPECIAL_NAMES"]
 #: Swept names that are loop options, not expression names.
 SPECIAL_NAMES = ("dt", "noise")
 
+#: The most scenarios one sweep expands (their values alone take 8 bytes each per name).
+MAX_SCENARIOS = 50_000_000
+
+
+def _finite(value, name: str) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ModelError(f"expected a number, got {value!r}", field=f"sweep {name}") from None
+    if not np.isfinite(value):
+        raise ModelError(f"expected a finite number, got {value}", field=f"sweep {name}")
+    return value
+
 
 def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
                      random: Mapping | None = None, samples: int | None = None,
@@ -55,9 +68,19 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
         axes[name] = np.asarray([float(v) for v in vals])
     for name, spec in (grid or {}).items():
         start, stop, count = spec
-        if int(count) < 1:
-            raise ModelError(f"grid count must be >= 1, got {count}", field=f"grid {name}")
-        axes[name] = np.linspace(float(start), float(stop), int(count))
+        if not (float(count) == int(count) and int(count) >= 1):
+            raise ModelError(f"grid count must be a whole number >= 1, got {count}",
+                             field=f"grid {name}")
+        axes[name] = np.linspace(_finite(start, name), _finite(stop, name), int(count))
+    for name, axis in axes.items():
+        if not np.all(np.isfinite(axis)):
+            raise ModelError("values must be finite numbers", field=f"values {name}")
+    size = int(np.prod([len(a) for a in axes.values()], dtype=float)) * max(
+        1, int(samples or 1) if random else 1)
+    if size > MAX_SCENARIOS:
+        gib = size * 8 * (len(axes) + len(random or {})) / 2**30
+        raise ModelError(f"{size:.3g} scenarios (about {gib:.3g} GiB of scenario values "
+                         f"alone); at most {MAX_SCENARIOS:.0e} in one sweep", field="sweep")
     names = list(axes)
     product = (np.array(list(itertools.product(*axes.values())), dtype=float)
                if axes else np.zeros((1, 0)))
@@ -66,8 +89,11 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
         if not samples or samples < 1:
             raise ModelError("random sampling needs samples >= 1", field="samples")
         rng = np.random.default_rng(seed)
-        lows = np.array([float(r[0]) for r in random.values()])
-        highs = np.array([float(r[1]) for r in random.values()])
+        lows = np.array([_finite(r[0], k) for k, r in random.items()])
+        highs = np.array([_finite(r[1], k) for k, r in random.items()])
+        for name, low, high in zip(random, lows, highs):
+            if low > high:
+                raise ModelError(f"low {low:g} is above high {high:g}", field=f"random {name}")
         draws = rng.uniform(lows, highs, size=(samples, len(random)))
         product = np.column_stack([np.repeat(product, samples, axis=0),
                                    np.tile(draws, (len(product), 1))])

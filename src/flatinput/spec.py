@@ -19,7 +19,13 @@ from .laws import check_law
 from .loop import metric_selection, positive, resolve_gains
 from .metrics import METRIC_NAMES, Tolerance, tracked
 
-__all__ = ["LoopSpec", "as_tolerance"]
+__all__ = ["LoopSpec", "as_tolerance", "INTEGRATORS", "MAX_STEPS"]
+
+#: Plant integrators: fixed-step RK4, or a :func:`scipy.integrate.solve_ivp` method.
+INTEGRATORS = ("rk4", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+#: The most integrator steps one run may take (a simulate run records them all).
+MAX_STEPS = 50_000_000
 
 
 @dataclass(frozen=True)
@@ -104,7 +110,14 @@ class LoopSpec:
         if samples < 1 or abs(samples * dt - t_final) > 1e-9 * t_final:
             raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}",
                              field="t_final")
+        if substeps * samples > MAX_STEPS:
+            raise ModelError(f"{substeps * samples:.3g} integrator steps per run (t_final / h); "
+                             f"at most {MAX_STEPS:.0e}: shorten t_final or enlarge h",
+                             field="t_final")
         check_law(controller, compensator)
+        if integrator not in INTEGRATORS:
+            raise ModelError(f"unknown integrator {integrator!r} (choose from "
+                             f"{', '.join(INTEGRATORS)})", field="integrator")
         # u[-1] defaults to the model's operating input (0 unless it declares one)
         u_init = float(design.system.operating_value if u_init is None else u_init)
         if not math.isfinite(u_init):

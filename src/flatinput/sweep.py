@@ -69,12 +69,13 @@ class SweepSpec:
     names: tuple
     options: tuple      # loop options as sorted (key, value) pairs
     metrics: tuple = METRIC_NAMES   # the metric columns, in METRIC_NAMES order
+    scenarios: str = ""             # digest of the scenario table (values, seed, samples)
 
     @cached_property
     def _digest(self) -> str:
         text = json.dumps([self.recipe.fingerprint(), self.reference, list(self.x0),
                            list(self.names), [list(map(str, kv)) for kv in self.options],
-                           list(self.metrics)])
+                           list(self.metrics), self.scenarios])
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def fingerprint(self) -> str:
@@ -153,6 +154,13 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     else:
         chosen = design(design_or_system, alpha=alpha)
     system = chosen.system
+    if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):
+        raise ModelError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}",
+                         field="chunk_size")
+    if not (isinstance(jobs, (int, np.integer)) and jobs >= 1):
+        raise ModelError(f"jobs must be a whole number >= 1, got {jobs!r}", field="jobs")
+    if out is not None and not Path(out).resolve().parent.is_dir():
+        raise ModelError(f"the folder of {out} does not exist", field="out")
     unknown = sorted(set(simulate_options) - set(SWEEP_OPTIONS))
     if unknown:
         raise ModelError(f"unknown option(s) {', '.join(unknown)} (choose from "
@@ -167,7 +175,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         jobs = 1   # the kernel runs its scenarios on all cores itself (numba prange)
     job = SweepSpec(chosen.recipe, str(reference), tuple(str(v) for v in x0), tuple(names),
                     tuple(sorted((k, _freeze(v)) for k, v in options.items())),
-                    metric_selection(metrics))
+                    metric_selection(metrics),
+                    hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16])
     register_design(chosen.recipe.fingerprint(), chosen)
     verdict = ["tracked"] if has_verdict(job.metrics) else []
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics]
