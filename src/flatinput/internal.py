@@ -150,7 +150,8 @@ class _Equations:
         margins = [rel.gts - rel.lts for rel in system.domain]
         self.margins = compile_numeric(margins, x, nominal) if margins else None
         self.samples = sample_domain(x, system.domain, nominal, 64, np.random.default_rng(0))
-        self.points: dict = {}
+        self.points: dict = {}       # held output -> InternalPoint
+        self.warnings: dict = {}     # (reference, t_final, dt, x0) -> warnings
         # Without inequalities the design domain is the sampling box: solutions are kept
         # within it, widened by half its size (angles would repeat every 2 pi otherwise).
         low, high = self.samples.min(axis=0), self.samples.max(axis=0)
@@ -211,10 +212,31 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     """
     if design.m == 0:
         return []
+    eq = _equations(design)
+    identity = _reference_key(reference)
+    key = None if identity is None else (identity, float(t_final), float(dt),
+                                         None if x0 is None else tuple(map(float, x0)))
+    if key is not None and key in eq.warnings:        # a repeated run costs nothing
+        return list(eq.warnings[key])
+    out = _reference_warnings(design, eq, reference, t_final, dt, x0)
+    if key is not None:
+        eq.warnings[key] = out
+    return list(out)
+
+
+def _reference_key(reference):
+    """What identifies a reference's values (None: not known, do not remember)."""
+    expression = getattr(reference, "expression", None)
+    if expression is not None:
+        return ("expression", expression)
+    value = getattr(reference, "value", None)
+    return None if value is None else ("constant", float(value))
+
+
+def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
     out = []
     start = analyze(design, [round(float(reference.derivatives(0.0, 0)[0]), 9)]).points[0]
     if x0 is not None and start.has_stable_branch:   # else the warning below says it
-        eq = _equations(design)
         spread = np.ptp(eq.samples, axis=0) + 1e-12
         nearest = min(start.branches, key=lambda b: float(np.linalg.norm(
             (np.asarray(b.state) - np.asarray(x0, dtype=float)) / spread)))
