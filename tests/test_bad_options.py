@@ -62,3 +62,40 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
     assert partial.read_text() == kept and not out.exists()       # nothing touched
     table = sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, resume=True, **kw)
     assert len(table["status"]) == 4 and out.exists() and not partial.exists()
+
+
+HEAD = "states: [x1, x2]\ninput: u\noutput: x1\n"
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("a: &a [1, 1, 1, 1, 1, 1, 1, 1]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a]\n"
+     "c: [*b, *b, *b, *b, *b, *b, *b, *b]\n" + HEAD + "dynamics: {x1: x2, x2: u}\n",
+     "aliases"),
+    (HEAD + "dynamics:\n  x1: " + " + ".join(["x2"] * 400) + "\n  x2: u\n", "nested"),
+    (HEAD + "dynamics:\n  x1: " + "-" * 990 + "x2\n  x2: u\n", "nested"),
+    (HEAD + "dynamics:\n  x1: " + "(" * 1200 + "x2" + ")" * 1200 + "\n  x2: u\n", "nested"),
+])
+def test_hostile_model_files_get_one_line_in_bounded_time(tmp_path, capsys, text, needle):
+    import time
+    path = tmp_path / "m.yaml"
+    path.write_text(text)
+    start = time.perf_counter()
+    assert main(["design", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and len(err[0]) < 400   # the echo is capped
+    assert time.perf_counter() - start < 30      # a bound against hangs, not a benchmark
+
+
+@pytest.mark.parametrize("name", ["demo */ int injected = 42; /*", "two\nlines \\input{x}",
+                                  "nul\x00byte"])
+def test_a_model_name_cannot_escape_the_comments_it_is_printed_in(tmp_path, name):
+    import flatinput as fi
+    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + u"], name=name)
+    d = fi.design(system)
+    header, source = fi.export_c.export_c(d, tmp_path, compensator="exact")
+    import re
+    for text in (header.read_text(), source.read_text()):
+        code = re.sub(r"/\*.*?\*/", "", text, flags=re.DOTALL)     # what the compiler reads
+        assert "injected = 42" not in code and "\x00" not in text
+    latex = d.to_latex()
+    assert all(line.startswith("%") or "input{x}" not in line for line in latex.splitlines())

@@ -47,9 +47,8 @@ class ModelError(FlatInputError, ValueError):
         super().__init__(self._format())
 
     def _format(self) -> str:
-        parts = [self.source, self.field,
-                 None if self.expression is None else repr(self.expression),
-                 self.problem]
+        shown = None if self.expression is None else repr(_capped(self.expression))
+        parts = [self.source, self.field, shown, self.problem]
         return " ".join(": ".join(p for p in parts if p).split())  # one line, always
 
     def located(self, source: str | None = None, field: str | None = None,
@@ -58,6 +57,12 @@ class ModelError(FlatInputError, ValueError):
         return type(self)(self.problem, self.source or source,
                           self.field or field,
                           self.expression if self.expression is not None else expression)
+
+
+def _capped(text: str, limit: int = 200) -> str:
+    """At most ``limit`` characters of an echoed expression (a file may hold 60 KB)."""
+    text = str(text)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
 class ExpressionError(ModelError):

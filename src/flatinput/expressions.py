@@ -36,6 +36,9 @@ FUNCTIONS: dict[str, tuple[object, int]] = {
 CONSTANTS: dict[str, sp.Basic] = {"pi": sp.pi, "E": sp.E}
 
 _MAX_LENGTH = 100_000
+#: Syntax nodes and nesting depth an expression may have (a 400-term sum is 800 deep).
+_MAX_NODES = 20_000
+_MAX_DEPTH = 1_000
 _MAX_EXPONENT = 1000
 _MAX_LITERAL_DIGITS = 60
 
@@ -78,6 +81,16 @@ def _to_text(value: object) -> str:
     raise _refuse(f"expected an expression, got a {type(value).__name__}", str(value))
 
 
+def _depth(tree: ast.AST) -> int:
+    """Nesting depth of a syntax tree, without recursion."""
+    deepest, stack = 0, [(tree, 1)]
+    while stack:
+        node, level = stack.pop()
+        deepest = max(deepest, level)
+        stack.extend((child, level + 1) for child in ast.iter_child_nodes(node))
+    return deepest
+
+
 def _parse_tree(text: str) -> ast.expr:
     if len(text) > _MAX_LENGTH:
         raise _refuse(f"expression longer than {_MAX_LENGTH} characters", text[:40] + "...")
@@ -88,6 +101,13 @@ def _parse_tree(text: str) -> ast.expr:
         raise _refuse(f"syntax error at column {exc.offset}: {exc.msg}", text) from None
     except (RecursionError, MemoryError, ValueError):
         raise _refuse("expression too deeply nested", text) from None
+    # Bounds on the tree itself, before any SymPy work that a huge or deep tree
+    # would drive past the interpreter's recursion limit or the memory.
+    if len(nodes) > _MAX_NODES:
+        raise _refuse(f"expression of {len(nodes)} syntax nodes; at most {_MAX_NODES}", text)
+    depth = _depth(tree)
+    if depth > _MAX_DEPTH:
+        raise _refuse(f"expression nested {depth} levels deep; at most {_MAX_DEPTH}", text)
     # Name the most telling offence first: dunder names are how escapes start.
     for node in nodes:
         name = node.id if isinstance(node, ast.Name) else getattr(node, "attr", None)
@@ -220,7 +240,10 @@ def parse_expression(value: object, names: Mapping[str, sp.Basic]) -> sp.Expr:
     tree = _parse_tree(text)
     if isinstance(tree, ast.Compare):
         raise _refuse("an inequality is not allowed here", text)
-    result = _Translator(text, names)(tree)
+    try:
+        result = _Translator(text, names)(tree)
+    except RecursionError:
+        raise _refuse("expression too deeply nested for SymPy", text) from None
     if result.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
         raise _refuse("expression is undefined (division by zero?)", text)
     return result

@@ -340,7 +340,16 @@ class _DuplicateKey(Exception):
 
 
 class _StrictLoader(yaml.SafeLoader):
-    """YAML's safe loader, refusing duplicate keys instead of keeping the last."""
+    """YAML's safe loader, refusing duplicate keys instead of keeping the last, and
+    aliases (``*name``): a few hundred bytes of nested aliases expand to billions of
+    nodes, and a model file has no use for them."""
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise _DuplicateKey(f"YAML aliases (*{event.anchor}) are not allowed in a model "
+                                f"file (line {event.start_mark.line + 1})")
+        return super().compose_node(parent, index)
 
     def construct_mapping(self, node, deep=False):
         seen = set()
