@@ -63,24 +63,27 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
     duplicates = {n for n in every if every.count(n) > 1}
     if duplicates:
         raise ModelError(f"name(s) swept twice: {', '.join(sorted(duplicates))}", field="sweep")
-    axes: dict[str, np.ndarray] = {}
-    for name, vals in (values or {}).items():
-        axes[name] = np.asarray([float(v) for v in vals])
+    counts = [len(v) for v in (values or {}).values()]
     for name, spec in (grid or {}).items():
-        start, stop, count = spec
+        count = spec[2]
         if not (float(count) == int(count) and int(count) >= 1):
             raise ModelError(f"grid count must be a whole number >= 1, got {count}",
                              field=f"grid {name}")
+        counts.append(int(count))
+    # the size is refused before anything of that size is allocated
+    size = float(np.prod(counts, dtype=float)) * (float(samples or 1) if random else 1.0)
+    if size > MAX_SCENARIOS:
+        gib = size * 8 * (len(counts) + len(random or {})) / 2**30
+        raise ModelError(f"{size:.3g} scenarios (about {gib:.3g} GiB of scenario values "
+                         f"alone); at most {MAX_SCENARIOS:.0e} in one sweep", field="sweep")
+    axes: dict[str, np.ndarray] = {}
+    for name, vals in (values or {}).items():
+        axes[name] = np.asarray([float(v) for v in vals])
+    for name, (start, stop, count) in (grid or {}).items():
         axes[name] = np.linspace(_finite(start, name), _finite(stop, name), int(count))
     for name, axis in axes.items():
         if not np.all(np.isfinite(axis)):
             raise ModelError("values must be finite numbers", field=f"values {name}")
-    size = int(np.prod([len(a) for a in axes.values()], dtype=float)) * max(
-        1, int(samples or 1) if random else 1)
-    if size > MAX_SCENARIOS:
-        gib = size * 8 * (len(axes) + len(random or {})) / 2**30
-        raise ModelError(f"{size:.3g} scenarios (about {gib:.3g} GiB of scenario values "
-                         f"alone); at most {MAX_SCENARIOS:.0e} in one sweep", field="sweep")
     names = list(axes)
     product = (np.array(list(itertools.product(*axes.values())), dtype=float)
                if axes else np.zeros((1, 0)))
