@@ -99,3 +99,9 @@ def test_a_model_name_cannot_escape_the_comments_it_is_printed_in(tmp_path, name
         assert "injected = 42" not in code and "\x00" not in text
     latex = d.to_latex()
     assert all(line.startswith("%") or "input{x}" not in line for line in latex.splitlines())
+
+
+def test_a_bad_alpha_is_named_once(capsys):
+    assert main(["design", "pendulum", "--alpha", "u"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("alpha:") == 1 and "unknown name 'u'" in err

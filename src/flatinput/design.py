@@ -182,8 +182,9 @@ class FlatInputDesign:
             expr = (parse_expression(alpha, scope) if not isinstance(alpha, sp.Basic)
                     else self.system._adopt(alpha, scope))
         except ModelError as exc:
-            raise exc.located("alpha" if self._alpha_given is not self.system.alpha
-                              else self.system.source, "alpha", str(alpha)) from None
+            # a model file's alpha is located in the file; a given one by its name only
+            source = self.system.source if self._alpha_given is self.system.alpha else None
+            raise exc.located(source, "alpha", str(alpha)) from None
         return self.engine.convert(expr)
 
     def _check_alpha(self) -> None:
