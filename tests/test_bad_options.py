@@ -31,7 +31,6 @@ SWEEP = ["sweep", "pendulum", "--reference", "c", "--x0", "0,0,pi/2", "--values"
 ])
 def test_bad_option_gives_exit_2_and_one_line(argv, needle, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    argv = [a if a != "SWEEPOUT" else str(tmp_path / "s.csv") for a in argv]
     if argv[0] == "sweep":
         argv += ["--out", str(tmp_path / "s.csv")]
     assert main(argv) == 2

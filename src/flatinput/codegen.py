@@ -27,13 +27,13 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from .compensators import make_compensator
 from .design import input_symbol, output_symbol
 from .errors import ModelError
 from .kernels import _pieces, numeric_model
+from .laws import compensator_for
 from .kernel_loop import HELPERS, ROW, loop_source, predictor_source
 from .printers import python_function as _function
-from .stepgen import controller_step
+from .stepgen import controller_step, names as _names
 from .loop import Status
 from .metrics import METRIC_NAMES, MetricSums
 from .references import Constant, ExpressionReference, time_derivatives
@@ -60,10 +60,6 @@ def cache_dir() -> Path:
     path = Path(root) / "kernels"
     path.mkdir(parents=True, exist_ok=True)
     return path
-
-
-def _names(prefix: str, count: int) -> list[str]:
-    return [f"{prefix}_{i}" for i in range(count)]
 
 
 def _symbols(prefix: str, symbols) -> dict:
@@ -205,7 +201,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     key = (family, spec.compensator, tuple(gains), spec.dt)
     if key not in cache:
         names = [f"_x0_{i}" for i in range(n)]
-        comp = make_compensator(spec.compensator, numeric_model(design), spec.dt, gains)
+        comp = compensator_for(numeric_model(design), spec)
         derivatives, lifted = design._reference_shapes[family]
         cache[key] = compiled_sweep_kernel(design, comp, derivatives,
                                            [sp.Symbol(v) for v in names],

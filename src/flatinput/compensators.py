@@ -108,12 +108,19 @@ class Compensator:
         (real roots of a polynomial in u[k]) or ``"newton"`` (safeguarded Newton)."""
         raise NotImplementedError
 
+    @classmethod
+    def declared_reason(cls, target: str) -> str | None:
+        """Why the class itself does not run on ``target``, or None where it declares it."""
+        if target in cls.engines | cls.exports:
+            return None
+        return cls.reasons.get(target, f"the {cls.name} compensator does not run on {target!r}")
+
     def unsupported(self, target: str) -> str | None:
         """Why the engine or export ``target`` cannot run this compensator on this
         design, or None where it can."""
-        if target not in self.engines | self.exports:
-            return self.reasons.get(target, f"the {self.name} compensator does not run "
-                                            f"on {target!r}")
+        declared = self.declared_reason(target)
+        if declared:
+            return declared
         if target in ("numba", "c") and self.solution == "newton":
             return (f"the {self.name} compensator equation of this design is not polynomial "
                     "in u[k] (solved by Newton); only the Python and NumPy engines solve it")

@@ -10,16 +10,13 @@ from __future__ import annotations
 
 from .loop import Status
 from .metrics import MetricSums
+from .stepgen import names as _names
 
 __all__ = ["loop_source", "predictor_source", "HELPERS", "ROW"]
 
 #: Columns of the kernel's result row: status code, status time, then the running
 #: sums of :class:`~flatinput.metrics.MetricSums` in field order.
 ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.names()))}
-
-
-def _names(prefix: str, count: int) -> list[str]:
-    return [f"{prefix}_{i}" for i in range(count)]
 
 
 def rk4_source(n: int, rhs: str, extra: str, out: str, indent: str) -> list[str]:

@@ -37,12 +37,12 @@ def check_law(controller: str, compensator: str) -> None:
 
 
 def unsupported(target: str, controller: str, compensator: str, noisy: bool = False,
-                compensator_object: Compensator | None = None) -> str | None:
+                integrator: str = "rk4") -> str | None:
     """Why ``target`` (an engine of :data:`ENGINES` or ``"c"``) cannot run this loop,
     or None where it can.
 
-    The classes decide; ``compensator_object`` (built for a design) adds what
-    the design rules out, such as a compensator equation solved by Newton.
+    The classes decide; what a design rules out (an equation solved by Newton)
+    the compensator built for it says, :meth:`Compensator.unsupported`.
     """
     law = CONTROLLERS[controller]
     if target == "c":
@@ -53,15 +53,11 @@ def unsupported(target: str, controller: str, compensator: str, noisy: bool = Fa
                "engine only"
     if target == "numba" and noisy:
         return "the compiled kernel does not add measurement noise"
+    if target == "numba" and integrator != "rk4":
+        return "the compiled kernel integrates by RK4"
     if not law.uses_compensator:
         return None
-    cls = COMPENSATORS[compensator]
-    if target not in cls.engines | cls.exports:
-        return cls.reasons.get(target, f"the {compensator} compensator does not run on "
-                                       f"{target!r}")
-    if compensator_object is not None:
-        return compensator_object.unsupported(target)
-    return None
+    return COMPENSATORS[compensator].declared_reason(target)
 
 
 def compensator_for(model, spec) -> Compensator:

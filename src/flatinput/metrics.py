@@ -13,6 +13,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .errors import ModelError
+
 __all__ = ["compute_metrics", "METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
            "TRACKING_METRICS"]
 
@@ -45,7 +47,6 @@ class Tolerance:
     floor: float = 1e-3
 
     def __post_init__(self):
-        from .errors import ModelError
         for name in ("relative", "floor"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):

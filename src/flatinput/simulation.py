@@ -141,8 +141,7 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     reference = as_reference(reference).require(design.n)
     noise_std, rng = _noise(noise)
     if engine == "numba":
-        reason = (unsupported("numba", controller, compensator, noise_std > 0)
-                  or (None if integrator == "rk4" else "the compiled kernel integrates by RK4")
+        reason = (unsupported("numba", controller, compensator, noise_std > 0, integrator)
                   or (None if design.io_flat is not None else
                       "the compiled single run records u_f from a closed-form flat I/O form"))
         if reason:

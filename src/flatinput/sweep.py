@@ -258,9 +258,8 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
             raise ModelError(f"baseline '{controller}' runs on the scalar engine only",
                              field="engine")
         return "scalar"
-    reason = unsupported("numba", controller, compensator, noisy)
-    if reason is None and options.get("integrator", "rk4") != "rk4":
-        reason = "the compiled kernel integrates by RK4"
+    reason = unsupported("numba", controller, compensator, noisy,
+                         options.get("integrator", "rk4"))
     if reason is None and isinstance(design, FlatInputDesign):
         # The kernel prints SymPy expressions: a huge model stays on the NumPy path.
         if design.is_large() or not is_small(design.output_derivatives[-1], 5000):
