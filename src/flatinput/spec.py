@@ -183,8 +183,8 @@ def as_tolerance(value) -> Tolerance:
     if isinstance(value, (int, float)):
         return Tolerance(float(value))
     try:
-        relative, floor = value
-        return Tolerance(float(relative), float(floor))
+        relative, floor = (float(v) for v in value)
     except (TypeError, ValueError):
         raise ModelError(f"tolerance must be a number or (relative, floor), got {value!r}",
                          field="tolerance") from None
+    return Tolerance(relative, floor)     # says which part is wrong
