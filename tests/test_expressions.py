@@ -68,7 +68,7 @@ def test_inequalities_chain():
 def test_numbers():
     assert parse_number("pi/2") == pytest.approx(math.pi / 2)
     assert parse_number("2*a", {"a": 1.5}) == 3.0
-    with pytest.raises(ExpressionError, match="real number"):
+    with pytest.raises(ExpressionError, match="not real"):
         parse_number("sqrt(-1)")
     with pytest.raises(ExpressionError, match="unknown name"):
         parse_number("b")
@@ -84,3 +84,21 @@ def test_nothing_is_executed(tmp_path):
         with pytest.raises(ExpressionError):
             parse_expression(attack, NAMES)
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("((10**999)**999)**999*x", "300 digits"),     # a tower of allowed exponents
+    ("2**(x*10**10)", "in an exponent"),            # cancel() would build 2**(10**10)
+    ("1e300*1e300*x", "300 digits"),
+    ("sqrt(-1)*x", "not real"),
+    ("log(-2) + x", "not real"),
+])
+def test_constants_that_would_hang_sympy_are_refused(text, needle):
+    with pytest.raises(ExpressionError, match=needle):
+        parse_expression(text, {"x": sp.Symbol("x")})
+
+
+def test_ordinary_constants_still_parse():
+    x = sp.Symbol("x")
+    assert parse_expression("1e-30*x + 10**20 + 2**-10", {"x": x}) == \
+        sp.Float(1e-30) * x + 10**20 + sp.Rational(1, 1024)

@@ -14,7 +14,8 @@ from typing import Sequence
 import numpy as np
 
 from . import __version__
-from .errors import FlatInputError
+from .budget import DESIGN_SECONDS, check_seconds, deadline, symbolic_budget, symbolic_deadline
+from .errors import FlatInputError, capped
 from .laws import COMPENSATORS, CONTROLLERS
 from .metrics import Tolerance
 from .models import list_models
@@ -43,10 +44,15 @@ def _cmd_models(args: argparse.Namespace) -> int:
 
 
 def load_design(args: argparse.Namespace):
-    """The design of ``args.model`` with the options every command shares
-    (``--alpha``, ``--backend``)."""
+    """The design of ``args.model``, derived within ``--time-budget``, with the
+    options every command shares (``--alpha``, ``--backend``)."""
 
-    return design(load_model(args.model), alpha=args.alpha, backend=args.backend)
+    return design(load_model(args.model), alpha=args.alpha, backend=args.backend).derive()
+
+
+def _time_budget(args: argparse.Namespace) -> deadline:
+    """The deadline of a command whose work is all symbolic (``--time-budget``)."""
+    return symbolic_deadline(f"the symbolic design of {capped(args.model, 80)}")
 
 
 def _add_design_options(command) -> None:
@@ -56,18 +62,22 @@ def _add_design_options(command) -> None:
                          help="free factor of gamma (default: the model's alpha, else det Q)")
     command.add_argument("--backend", choices=("auto", "symengine", "sympy"), default="auto",
                          help="symbolic differentiation engine (default: auto)")
+    command.add_argument("--time-budget", default=None, metavar="SECONDS",
+                         help="stop the symbolic design after SECONDS (default: "
+                              f"$FLATINPUT_TIME_BUDGET, else {DESIGN_SECONDS:g}; 0: no limit)")
 
 
 def _cmd_design(args: argparse.Namespace) -> int:
 
-    result = load_design(args)
-    text = {
-        "json": lambda: design_to_json(result) + "\n",
-        "text": result.to_text,
-        "markdown": result.to_markdown,
-        "latex": result.to_latex,
-        "html": result.to_html,
-    }[args.format]()
+    with _time_budget(args):          # the report simplifies for reading, within it too
+        result = load_design(args)
+        text = {
+            "json": lambda: design_to_json(result) + "\n",
+            "text": result.to_text,
+            "markdown": result.to_markdown,
+            "latex": result.to_latex,
+            "html": result.to_html,
+        }[args.format]()
     sys.stdout.write(text)
     return 0
 
@@ -94,7 +104,8 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         values = list(np.linspace(low, high, int(count)))
     if design_.m == 0:
         print("r = n: no internal dynamics (m = 0); the output is flat")
-    result = analyze(design_, values)
+    with _time_budget(args):
+        result = analyze(design_, values)
     print(result.table())
     if args.json:
         atomic_text(args.json, json.dumps(result.to_dict(), indent=1))
@@ -264,8 +275,9 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
 
     poles = _poles(args.poles) if args.poles is not None else None
-    header, source = export_c(load_design(args), args.c, compensator=args.compensator, dt=args.dt,
-                              gains=_numbers(args.gains, "gains"), poles=poles)
+    with _time_budget(args):
+        header, source = export_c(load_design(args), args.c, compensator=args.compensator,
+                                  dt=args.dt, gains=_numbers(args.gains, "gains"), poles=poles)
     print(f"wrote {header} and {source}")
     return 0
 
@@ -410,7 +422,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.run(args)
+        seconds = getattr(args, "time_budget", None)
+        if seconds is not None:
+            seconds = check_seconds(seconds, "--time-budget")
+        with symbolic_budget(seconds):
+            return args.run(args)
     except FlatInputError as exc:
         print(f"flatinput: error: {exc}", file=sys.stderr)
         return 2

@@ -33,6 +33,7 @@ from typing import Sequence
 import numpy as np
 import sympy as sp
 
+from .budget import SOLVE_SECONDS, within
 from .design import input_symbol
 from .errors import DesignError
 from .kernels import NumericModel
@@ -192,8 +193,10 @@ def paper_parts(design) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
     a = phi_n.subs(u1, 0)
     a_op = a.subs(u0, u_op)
     shifted = u0 - u_op
-    a_tilde = (sp.cancel(sp.expand(a - a_op) / shifted) if is_small(a, 3000)
-               else (a - a_op) / shifted)
+    finished, a_tilde = (within(SOLVE_SECONDS, lambda: sp.cancel(sp.expand(a - a_op) / shifted))
+                         if is_small(a, 3000) else (False, None))
+    if not finished:        # large, or too slow to expand: the quotient as it stands
+        a_tilde = (a - a_op) / shifted
     return (a_op if u_op == 0 else a_op - u_op * a_tilde), a_tilde, b
 
 
@@ -240,8 +243,8 @@ class StrictCompensator(Compensator):
         substituted = self.equation(design, [w, *past], step)
         self._coefficients = None
         if solver == "auto" and is_small(substituted, 5000):
-            try:
-                poly = sp.Poly(sp.expand(substituted), w)
+            try:     # past the budget: no polynomial, Newton below
+                poly = within(SOLVE_SECONDS, lambda: sp.Poly(sp.expand(substituted), w))[1]
             except sp.PolynomialError:
                 poly = None
             if poly is not None and poly.degree() >= 1 and not any(

@@ -15,11 +15,13 @@ from typing import Callable, Sequence
 import numpy as np
 import sympy as sp
 
-from .errors import AlphaError, DesignError, InputNotEffectiveError, ModelError, UnobservableError
+from .errors import (AlphaError, DesignError, InputNotEffectiveError, ModelError,
+                     UnobservableError, capped)
 from .expressions import parse_expression
 from .internal import InternalDynamics, analyze
 from .inversion import Inversion, invert
 from .numeric import compile_numeric, domain_box, sample_domain
+from .budget import symbolic_deadline
 from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
 from .forms import (U_F, FlatInputSystem, FlatIO, OriginalIO, ZeroSet, input_symbol,
                     output_symbol)
@@ -435,6 +437,21 @@ class FlatInputDesign:
                 "rd_gradient": [e.diff(self._b, v) for v in variables], "det_q": det,
                 "lie_n": self._lie[self.n],
                 "alpha": det if self._alpha_b is None else self._alpha_b, "u_0": u0}
+
+    def derive(self) -> "FlatInputDesign":
+        """Compute every symbolic section now (they are otherwise derived on first use).
+
+        Bounded by :func:`~flatinput.budget.symbolic_seconds` (the command
+        line's ``--time-budget``): past it, :class:`~flatinput.budget.OutOfTime`.
+        """
+        source = self.system.source
+        named = capped(source if source != "<python>" else repr(self.system.name), 80)
+        with symbolic_deadline(f"the symbolic design of {named}"):
+            for section in ("flat_input_vector_field", "observability_zero_set", "io_flat",
+                            "output_derivatives", "relative_degree_singular_set", "io_original",
+                            "compensator", "psi_x"):
+                getattr(self, section)
+        return self
 
     def is_large(self, budget: int = 40_000) -> bool:
         """Whether Phi_n is too large for symbolic polynomial manipulation in SymPy."""

@@ -16,6 +16,7 @@ __all__ = [
     "UnobservableError",
     "InputNotEffectiveError",
     "AlphaError",
+    "capped",
 ]
 
 
@@ -47,7 +48,7 @@ class ModelError(FlatInputError, ValueError):
         super().__init__(self._format())
 
     def _format(self) -> str:
-        shown = None if self.expression is None else repr(_capped(self.expression))
+        shown = None if self.expression is None else repr(capped(self.expression))
         parts = [self.source, self.field, shown, self.problem]
         return " ".join(": ".join(p for p in parts if p).split())  # one line, always
 
@@ -59,7 +60,7 @@ class ModelError(FlatInputError, ValueError):
                           self.expression if self.expression is not None else expression)
 
 
-def _capped(text: str, limit: int = 200) -> str:
+def capped(text: str, limit: int = 200) -> str:
     """At most ``limit`` characters of an echoed expression (a file may hold 60 KB)."""
     text = str(text)
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"

@@ -41,6 +41,8 @@ _MAX_NODES = 20_000
 _MAX_DEPTH = 1_000
 _MAX_EXPONENT = 1000
 _MAX_LITERAL_DIGITS = 60
+#: Decimal digits a constant may reach (SymPy computes 10**999**999 exactly otherwise).
+_MAX_CONSTANT_DIGITS = 300
 
 _BINARY = {
     ast.Add: lambda a, b: a + b,
@@ -79,6 +81,16 @@ def _to_text(value: object) -> str:
             raise _refuse("empty expression", value)
         return value
     raise _refuse(f"expected an expression, got a {type(value).__name__}", str(value))
+
+
+def _digits(number: sp.Number) -> float:
+    """Decimal digits of ``|number|`` (or of its reciprocal, if smaller than 1)."""
+    if number.is_zero:
+        return 0.0
+    if isinstance(number, sp.Rational):
+        p, q = abs(int(number.p)), int(number.q)
+        return abs(p.bit_length() - q.bit_length()) * math.log10(2) + 1
+    return abs(float(sp.log(abs(number), 10).evalf(5)))
 
 
 def _depth(tree: ast.AST) -> int:
@@ -131,7 +143,10 @@ class _Translator:
         if method is None:
             kind = _FRIENDLY.get(type(node).__name__, f"'{type(node).__name__}'")
             raise self.refuse(f"{kind} is not allowed in expressions")
-        return method(node)
+        result = method(node)
+        if isinstance(result, sp.Number) and _digits(result) > _MAX_CONSTANT_DIGITS:
+            raise self.refuse(f"a constant of more than {_MAX_CONSTANT_DIGITS} digits")
+        return result
 
     def visit_Constant(self, node: ast.Constant) -> sp.Basic:
         value = node.value
@@ -173,6 +188,13 @@ class _Translator:
             base, exponent = self(node.left), self(node.right)
             if exponent.is_number and abs(complex(exponent)) > _MAX_EXPONENT:
                 raise self.refuse(f"exponent {exponent} is too large")
+            # 2**(x*10**10) makes cancel() build 2**(10**10): bound the exponent's numbers too.
+            large = [n for n in exponent.atoms(sp.Number) if abs(n) > _MAX_EXPONENT]
+            if large:
+                raise self.refuse(f"number {large[0]} in an exponent is too large")
+            if isinstance(base, sp.Number) and isinstance(exponent, sp.Number):
+                if _digits(base) * abs(float(exponent)) > _MAX_CONSTANT_DIGITS:
+                    raise self.refuse(f"a constant of more than {_MAX_CONSTANT_DIGITS} digits")
             return base ** exponent
         operation = _BINARY.get(type(node.op))
         if operation is None:
@@ -246,6 +268,9 @@ def parse_expression(value: object, names: Mapping[str, sp.Basic]) -> sp.Expr:
         raise _refuse("expression too deeply nested for SymPy", text) from None
     if result.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
         raise _refuse("expression is undefined (division by zero?)", text)
+    if result.has(sp.I):
+        raise _refuse("expression is not real (the square root or log of a negative "
+                      "number?)", text)
     return result
 
 

@@ -16,6 +16,7 @@ from typing import Sequence
 import numpy as np
 import sympy as sp
 
+from .budget import SOLVE_SECONDS, within
 from .numeric import compile_numeric
 
 __all__ = ["Inversion", "invert"]
@@ -71,6 +72,7 @@ def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Seq
     pending = list(unknowns)
     solution: dict = {}
     branches: list[str] = []
+    slow: list[str] = []           # unknowns whose sympy.solve ran out of time
     # Targets of each sample: evaluate the map at the sample points.
     sample_targets = compile_numeric(exprs, [*unknowns, *known], constants)(samples)
     columns = {s: samples[:, i] for i, s in enumerate([*unknowns, *known])}
@@ -90,9 +92,14 @@ def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Seq
         single = [(e, vs[0]) for e, vs in single if len(vs) == 1 and sp.count_ops(e) <= _MAX_OPS]
         progress = False
         for equation, var in single:
+            if str(var) in slow:     # one budget per unknown, not one per equation
+                continue
             try:
-                roots = sp.solve(equation, var)
+                finished, roots = within(SOLVE_SECONDS, lambda: sp.solve(equation, var))
             except (NotImplementedError, ValueError, TypeError):
+                continue
+            if not finished:
+                slow.append(str(var))
                 continue
             good = [r for r in roots if reproduces(var, _express(r, solution))]
             if not good:
@@ -108,9 +115,12 @@ def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Seq
             break
         if progress:
             continue
-        linear = _solve_linear(equations, pending)
+        finished, linear = within(SOLVE_SECONDS, lambda: _solve_linear(equations, pending))
         if linear is None:
             names = ", ".join(map(str, pending))
+            if slow or not finished:
+                return Inversion(None, f"sympy.solve did not finish within {SOLVE_SECONDS:g} s "
+                                       f"for {', '.join(slow) or names}", tuple(branches))
             return Inversion(None, f"the equations couple {names} nonlinearly and no "
                                    "equation isolates a single one of them", tuple(branches))
         for var, value in linear.items():

@@ -12,6 +12,7 @@ from __future__ import annotations
 from .baselines import BASELINES
 from .compensators import COMPENSATORS, Compensator, make_compensator
 from .controllers import ControlLaw, FeedbackController, FeedforwardController
+from .budget import symbolic_deadline
 from .errors import ModelError
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "ENGINES", "check_law", "compensator_for",
@@ -69,7 +70,9 @@ def compensator_for(model, spec) -> Compensator:
     cache = model.__dict__.setdefault("_compensators", {})
     key = (spec.compensator, spec.dt, spec.law_gains)
     if key not in cache:
-        cache[key] = make_compensator(spec.compensator, model, spec.dt, spec.law_gains)
+        # Its equation is symbolic work a model can make explode: bounded like a design.
+        with symbolic_deadline(f"building the {spec.compensator} compensator"):
+            cache[key] = make_compensator(spec.compensator, model, spec.dt, spec.law_gains)
     return cache[key]
 
 

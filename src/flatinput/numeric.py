@@ -8,6 +8,7 @@ import numpy as np
 import sympy as sp
 
 from .errors import DesignError
+from .system import domain_bounds
 
 __all__ = ["compile_numeric", "sample_domain", "domain_box"]
 
@@ -72,22 +73,7 @@ def domain_box(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
     ``[-default, default]``.
     """
     box = np.tile([-default, default], (len(states), 1)).astype(float)
-    lower = [None] * len(states)
-    upper = [None] * len(states)
-    for relation in domain:
-        difference = (relation.gts - relation.lts).subs(constants)  # > 0 inside
-        for i, state in enumerate(states):
-            if difference.free_symbols == {state} and sp.diff(difference, state).is_number:
-                slope = float(sp.diff(difference, state))
-                if slope == 0:
-                    continue
-                root = float(sp.solve(difference, state)[0])
-                if slope > 0:
-                    lower[i] = root if lower[i] is None else max(lower[i], root)
-                else:
-                    upper[i] = root if upper[i] is None else min(upper[i], root)
-    for i in range(len(states)):
-        lo, hi = lower[i], upper[i]
+    for i, (lo, hi) in enumerate(domain_bounds(states, domain, constants)):
         if lo is not None and hi is not None:
             box[i] = (lo, hi)
         elif lo is not None:

@@ -13,6 +13,7 @@ from typing import Sequence
 
 import numpy as np
 import sympy as sp
+from .budget import TIDY_SECONDS, OutOfTime, within
 from .numeric import compile_numeric
 
 try:  # SymEngine is a dependency, but the SymPy path must keep working without it.
@@ -162,19 +163,32 @@ def is_small(expr: sp.Basic, budget: int = 400) -> bool:
     return True
 
 
+def _has_high_power_of_sum(expr: sp.Basic, limit: int = 12) -> bool:
+    """Whether ``expr`` holds ``(a + b)**n`` with ``|n| > limit`` (expansion explodes)."""
+    return any(p.base.is_Add and p.exp.is_Integer and abs(p.exp) > limit
+               for p in expr.atoms(sp.Pow))
+
+
 def tidy(expr: sp.Expr, budget: int = 400, simplify_budget: int = 120) -> sp.Expr:
     """Simplify small expressions for reading; leave large ones unexpanded.
 
     ``sympy.simplify`` (trigsimp in particular) takes seconds on a few hundred
     nodes, so it is tried only below ``simplify_budget``; ``cancel`` and
-    ``factor`` up to ``budget``.
+    ``factor`` up to ``budget``, and not on high powers of sums, which they
+    would expand term by term.  Each runs within
+    :data:`~flatinput.budget.TIDY_SECONDS`; one that does not finish is left out.
     """
-    if not is_small(expr, budget):
+    if not is_small(expr, budget) or _has_high_power_of_sum(expr):
         return expr
-    candidates = [expr, sp.cancel(expr), sp.factor(expr)]
-    if is_small(expr, simplify_budget):
+    candidates = [expr]
+    steps = [sp.cancel, sp.factor] + ([sp.simplify] if is_small(expr, simplify_budget) else [])
+    for step in steps:
         try:
-            candidates.append(sp.simplify(expr))
+            finished, value = within(TIDY_SECONDS, lambda: step(expr))
+        except OutOfTime:          # an outer deadline: not this step's to absorb
+            raise
         except Exception:  # noqa: BLE001 - simplify may fail on exotic input; keep the rest
-            pass
+            continue
+        if finished:
+            candidates.append(value)
     return min(candidates, key=lambda e: (sp.count_ops(e), len(str(e))))

@@ -19,7 +19,7 @@ from .errors import ModelError
 from .expressions import CONSTANTS, FUNCTIONS, parse_expression, parse_inequalities, parse_number
 from .models import builtin_path, list_models
 
-__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved"]
+__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved", "domain_bounds"]
 
 #: Names a state, input or parameter may not take.
 RESERVED_NAMES = frozenset({"t", "u_f", "I", "oo", "nan", "zoo", *CONSTANTS, *FUNCTIONS})
@@ -129,6 +129,11 @@ class System:
         self.alpha = None if alpha is None else self._expression(
             "alpha", alpha, full_scope, "alpha must not depend on the input")
         self.domain = self._domain(domain, state_scope)
+        for state, (low, high) in zip(self.states, domain_bounds(self.states, self.domain,
+                                                                  self.parameters)):
+            if low is not None and high is not None and low >= high:
+                raise ModelError(f"the design domain is empty: it asks {low:g} < {state} < "
+                                 f"{high:g}", source, "domain")
         self.initial_state = self._initial_state(initial_state, nominal_values)
         self.operating_input = (sp.Integer(0) if operating_input is None else self._expression(
             "operating_input", operating_input, {p.name: p for p in self.parameters}))
@@ -142,7 +147,7 @@ class System:
 
     # -- construction helpers -------------------------------------------------
     def _names(self, field: str, values: Iterable) -> list[str]:
-        if isinstance(values, (str, bytes)) or not isinstance(values, Iterable):
+        if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, Iterable):
             raise ModelError("expected a list of names", self.source, field)
         names = []
         for value in values:
@@ -392,3 +397,27 @@ def load_model(name_or_path: str | Path) -> System:
         return System.from_yaml(builtin, identifier=str(name_or_path))
     raise ModelError(f"no model file and no built-in model of that name "
                      f"(built-in: {', '.join(list_models())})", str(name_or_path))
+
+
+def domain_bounds(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
+                  constants: Mapping) -> list[tuple[float | None, float | None]]:
+    """Constant lower and upper bounds of each state that the domain states directly.
+
+    Only relations in a single state, linear in it (``x3 > 0``, ``2*x3 < pi``),
+    give bounds; ``None`` where there is none.
+    """
+    lower: list[float | None] = [None] * len(states)
+    upper: list[float | None] = [None] * len(states)
+    for relation in domain:
+        difference = (relation.gts - relation.lts).subs(constants)  # > 0 inside
+        for i, state in enumerate(states):
+            if difference.free_symbols == {state} and sp.diff(difference, state).is_number:
+                slope = float(sp.diff(difference, state))
+                if slope == 0:
+                    continue
+                root = float(sp.solve(difference, state)[0])
+                if slope > 0:
+                    lower[i] = root if lower[i] is None else max(lower[i], root)
+                else:
+                    upper[i] = root if upper[i] is None else min(upper[i], root)
+    return list(zip(lower, upper))

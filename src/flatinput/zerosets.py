@@ -6,6 +6,7 @@ import numpy as np
 import sympy as sp
 
 from .forms import ZeroSet
+from .budget import SOLVE_SECONDS, OutOfTime, within
 from .symbolic import is_small
 from .system import System
 
@@ -50,8 +51,13 @@ def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
     var = variables[0]
     interval = _interval_of(var, d.system, d._constants)
     try:
-        roots = sp.solveset(factor.subs(d._constants), var, interval)
+        finished, roots = within(SOLVE_SECONDS,
+                                 lambda: sp.solveset(factor.subs(d._constants), var, interval))
+    except OutOfTime:
+        raise
     except Exception:  # noqa: BLE001 - solveset raises many types; undecided then
+        return text, None
+    if not finished:
         return text, None
     if roots is sp.S.EmptySet:
         return text, "nonzero"
@@ -68,10 +74,12 @@ def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
     if is_small(expr, 300):
         numerator = sp.fraction(sp.together(expr))[0]
         try:
-            constant, pairs = sp.factor_list(numerator)
-            return constant, [base for base, _ in pairs]
+            finished, listed = within(SOLVE_SECONDS, lambda: sp.factor_list(numerator))
+            if finished:
+                return listed[0], [base for base, _ in listed[1]]
         except sp.PolynomialError:
-            expr = sp.factor(numerator)
+            finished, factored = within(SOLVE_SECONDS, lambda: sp.factor(numerator))
+            expr = factored if finished else numerator
     if isinstance(expr, sp.Mul):
         bases = [a.base if isinstance(a, sp.Pow) and a.exp.is_positive else a for a in expr.args]
         return 1, list(dict.fromkeys(b for b in bases if not b.is_number))
