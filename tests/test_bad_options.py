@@ -1,46 +1,34 @@
-"""Bad options get exit code 2 and one line naming the option, on every engine and command
-(a start on issue 15: the shared LoopSpec validation and the sweep's own checks)."""
+"""Bad options get exit code 2 and one line naming the option, on every engine and command,
+and leave no file behind (issue 15: the table is tests/bad_commands.py)."""
 
 import pytest
 
+from bad_commands import BAD_COMMANDS
 from flatinput.cli import main
 
-SIM = ["simulate", "pendulum", "--reference", "0.1", "--x0", "0,0,pi/2"]
-SWEEP = ["sweep", "pendulum", "--reference", "c", "--x0", "0,0,pi/2", "--values", "c=0.1,0.2",
-         "--t-final", "1"]
-
-
-@pytest.mark.parametrize("argv, needle", [
-    (SIM + ["--h", "0.3"], "multiple of h"),
-    (SWEEP + ["--h", "0.3", "--engine", "numpy"], "multiple of h"),
-    (SWEEP + ["--h", "0.03"], "multiple of h"),
-    (SIM + ["--dt", "inf"], "dt"),
-    (SIM + ["--t-final", "inf"], "t_final"),
-    (SIM + ["--t-final", "1e9"], "integrator steps"),
-    (SWEEP + ["--dt", "0"], "dt"),
-    (SIM + ["--integrator", "bogus"], "unknown integrator"),
-    (SWEEP + ["--chunk-size", "-1"], "chunk_size"),
-    (SWEEP + ["--chunk-size", "0"], "chunk_size"),
-    (SWEEP[:6] + ["--grid", "c=-1:1:2.5", "--t-final", "1"], "whole number"),
-    (SWEEP[:6] + ["--random", "c=2:-2", "--samples", "3", "--t-final", "1"], "above high"),
-    (SWEEP[:6] + ["--grid", "c=-1:1:1000000000", "--t-final", "1"], "scenarios"),
-    (SIM + ["--json", "/nonexistent-folder/r.json"], "does not exist"),
-    (SIM + ["--tolerance", "-1"], "tolerance"),
-    (["export", "pendulum", "--c", "out-unused", "--dt", "nan"], "dt"),
-    (["export", "pendulum", "--c", "out-unused", "--dt", "0"], "dt"),
-])
-def test_bad_option_gives_exit_2_and_one_line(argv, needle, tmp_path, capsys, monkeypatch):
+@pytest.mark.parametrize("argv, needle", BAD_COMMANDS,
+                         ids=[f"{i}-{' '.join(a[2:])[-40:]}" for i, (a, _) in
+                              enumerate(BAD_COMMANDS)])
+def test_bad_command_line_gives_exit_2_and_one_line(argv, needle, tmp_path, capsys,
+                                                    monkeypatch):
     monkeypatch.chdir(tmp_path)
-    if argv[0] == "sweep":
-        argv += ["--out", str(tmp_path / "s.csv")]
-    assert main(argv) == 2
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    argv = [a.replace("{tmp}", str(scratch)) for a in argv]
+    try:
+        code = main(argv)
+    except SystemExit as exc:          # argparse's own refusals
+        code = exc.code
     err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
     assert len(err) == 1 and err[0].startswith("flatinput: error:") and needle in err[0]
-    assert not (tmp_path / "s.csv").exists() and not (tmp_path / "out-unused").exists()
+    assert len(err[0]) <= 700
+    assert list(scratch.iterdir()) == [] and list(tmp_path.iterdir()) == [scratch]
 
 
 def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
-    """The fingerprint covers the scenario values: another seed is another sweep."""
+    """The fingerprint covers the scenario values and the model: another seed, sample
+    count, range or model parameter is another sweep, refused without touching the file."""
     import flatinput as fi
     import flatinput.sweep as sweep_module
 
@@ -59,6 +47,16 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
     with pytest.raises(fi.ModelError, match="different sweep"):
         sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=2, resume=True, **kw)
     assert partial.read_text() == kept and not out.exists()       # nothing touched
+    others = [dict(kw, samples=5), dict(kw, random={"c": (-0.5, 0.6)})]
+    for other in others:                                          # other draws
+        with pytest.raises(fi.ModelError, match="different sweep"):
+            sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, resume=True, **other)
+    heavier = fi.design(fi.System(["x1", "x2", "x3"], "u", "x1",
+                                  ["x2", "-a*cos(x3) + x1*u**2", "u"], parameters={"a": 1.1},
+                                  domain=["x3 > 0", "x3 < pi"]))
+    with pytest.raises(fi.ModelError, match="different sweep"):   # another model parameter
+        sweep_module.sweep(heavier, "c", ["0", "0", "pi/2"], seed=1, resume=True, **kw)
+    assert partial.read_text() == kept and not out.exists()
     table = sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, resume=True, **kw)
     assert len(table["status"]) == 4 and out.exists() and not partial.exists()
 

@@ -148,7 +148,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     result_design = load_design(args)
     system = result_design.system
-    x0 = _numbers(args.x0, "x0") if args.x0 else system.initial_state
+    x0 = _numbers(args.x0, "x0") if args.x0 is not None else system.initial_state
     if x0 is None:
         raise ModelError("no initial state: give --x0 or set initial_state in the model",
                          "--x0")
@@ -292,9 +292,19 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors in the one-line form of every other error."""
+
+    def error(self, message: str):
+        message = " ".join(capped(message, 300).split())
+        command = " ".join(self.prog.split()[1:2])
+        self.exit(2, f"flatinput: error: {message} (flatinput {command + ' ' if command else ''}"
+                     "--help shows the options)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``flatinput`` command."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="flatinput",
         description="Trajectory tracking with flat inputs and a dynamic compensator.")
     parser.add_argument("--version", action="version", version=f"flatinput {__version__}")

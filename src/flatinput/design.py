@@ -195,7 +195,8 @@ class FlatInputDesign:
         values = self.engine.compile([self._alpha_b], self.system.states,
                                      self._constants)(self._samples)[:, 0]
         if np.all(np.abs(values) < 1e-12):
-            raise AlphaError(f"alpha = {self._alpha_given} vanishes on the whole sampled "
+            raise AlphaError(f"{self.system.source}: alpha = {self._alpha_given} vanishes on "
+                             "the whole sampled "
                              "design domain; gamma = alpha Q^-1 e_n would be zero")
         if np.any(values > 0) and np.any(values < 0):
             self.notes.append(f"alpha = {self._alpha_given} changes sign inside the domain: "

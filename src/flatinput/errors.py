@@ -49,7 +49,8 @@ class ModelError(FlatInputError, ValueError):
 
     def _format(self) -> str:
         shown = None if self.expression is None else repr(capped(self.expression))
-        parts = [self.source, self.field, shown, self.problem]
+        parts = [self.source and capped(self.source), self.field and capped(self.field, 80),
+                 shown, capped(self.problem, 300)]
         return " ".join(": ".join(p for p in parts if p).split())  # one line, always
 
     def located(self, source: str | None = None, field: str | None = None,

@@ -16,7 +16,7 @@ from typing import Mapping
 
 import sympy as sp
 
-from .errors import ExpressionError
+from .errors import ExpressionError, capped
 
 __all__ = ["FUNCTIONS", "CONSTANTS", "parse_expression", "parse_inequalities",
            "parse_number"]
@@ -171,7 +171,8 @@ class _Translator:
         if name in FUNCTIONS:
             raise self.refuse(f"function '{name}' used without calling it")
         known = ", ".join(sorted(self.names)) or "none"
-        raise self.refuse(f"unknown name '{name}' (declared names: {known})")
+        raise self.refuse(f"unknown name '{capped(name, 40)}' "
+                          f"(declared names: {capped(known, 120)})")
 
     def visit_UnaryOp(self, node: ast.UnaryOp) -> sp.Basic:
         operand = self(node.operand)

@@ -10,7 +10,36 @@ import matplotlib
 matplotlib.use("Agg")  # headless: figures are written to files
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["plot_run", "plot_family"]
+from .errors import ModelError  # noqa: E402
+from .files import atomic_write  # noqa: E402
+
+__all__ = ["plot_run", "plot_family", "save"]
+
+
+def save(fig, path: str | Path, dpi: int = 110) -> None:
+    """Write ``fig`` to ``path`` atomically (format from the suffix) and close it.
+
+    Raises
+    ------
+    ModelError
+        If the suffix names no format matplotlib writes, or the folder is missing.
+    """
+    path = Path(path)
+    formats = fig.canvas.get_supported_filetypes()
+    if path.suffix.lstrip(".").lower() not in formats:
+        plt.close(fig)
+        raise ModelError(f"cannot write a figure as '{path.suffix or path.name}'; use one of "
+                         + ", ".join("." + f for f in sorted(formats)), field=str(path))
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
+    finally:
+        plt.close(fig)
+
+
+def _plain(text: str) -> str:
+    """User text (a model's name, a title) shown as written: '$' would start mathtext,
+    which raises on a malformed formula."""
+    return str(text).replace("$", r"\$")
 
 
 def _mark_end(ax, result):
@@ -50,11 +79,10 @@ def plot_run(result, path: str | Path | None = None, title: str | None = None):
     for ax in axes:
         ax.grid(True, alpha=0.3)
         _mark_end(ax, result)
-    fig.suptitle(title or f"{result.settings.get('model', '')}: {result.status}")
+    fig.suptitle(_plain(title or f"{result.settings.get('model', '')}: {result.status}"))
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        save(fig, path, dpi=110)
     return fig
 
 
@@ -77,11 +105,10 @@ def plot_family(results: Sequence, labels: Sequence[str], path: str | Path | Non
     axes[2].set_xlabel("t")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.suptitle(title)
+    fig.suptitle(_plain(title))
     fig.tight_layout()
     if path is not None:
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
+        save(fig, path, dpi=110)
     return fig
 
 
@@ -172,8 +199,7 @@ def plot_region_maps(tables: dict, x: str, y: str, value: str = "status",
         fig.subplots_adjust(bottom=0.28, top=0.82)   # room for the legend and the title
     elif image is not None:
         fig.colorbar(image, ax=axes[0].tolist(), label=f"{value} (grey: not ok)")
-    fig.suptitle(title or value)
+    fig.suptitle(_plain(title or value))
     if path is not None:
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
+        save(fig, path, dpi=100)
     return fig

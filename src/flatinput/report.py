@@ -9,6 +9,7 @@ seed paper's derivation.
 from __future__ import annotations
 
 import json
+import re
 from contextvars import ContextVar
 from functools import lru_cache, wraps
 
@@ -292,7 +293,7 @@ def design_to_latex(d, notebook: bool = False) -> str:
 @_reporting
 def design_to_markdown(d) -> str:
     """Markdown with LaTeX math (``$$ ... $$``), for notebooks and issue trackers."""
-    out = [f"# Flat-input design: {d.system.name}", "",
+    out = [f"# Flat-input design: {_markdown_escape(d.system.name)}", "",
            f"n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}"]
     for title, rows in _sections(d):
         out += ["", f"## {title}", ""]
@@ -329,6 +330,12 @@ def _mathml(value) -> str:
     return f'<math display="inline">{mathml(value, printer="presentation")}</math>'
 
 
+def _markdown_escape(text: str) -> str:
+    """Text that Markdown shows as written: no raw HTML, no emphasis, links or code."""
+    import html
+    return re.sub(r"([\\`*_{}\[\]()#+\-.!|~$])", r"\\\1", html.escape(text))
+
+
 def _html_escape(text: str) -> str:
     import html
     return html.escape(text)
@@ -347,7 +354,6 @@ def design_to_html(d, run=None) -> str:
     """
     import base64
     import io
-
 
     body = [f"<h1>Flat-input design: {_html_escape(d.system.name)}</h1>",
             f"<p>n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}</p>"]

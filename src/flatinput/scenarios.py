@@ -91,6 +91,9 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
     if random:
         if not samples or samples < 1:
             raise ModelError("random sampling needs samples >= 1", field="samples")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                                 or seed < 0):
+            raise ModelError(f"the seed must be a whole number >= 0, got {seed!r}", field="seed")
         rng = np.random.default_rng(seed)
         lows = np.array([_finite(r[0], k) for k, r in random.items()])
         highs = np.array([_finite(r[1], k) for k, r in random.items()])

@@ -161,6 +161,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         raise ModelError(f"jobs must be a whole number >= 1, got {jobs!r}", field="jobs")
     if out is not None and not Path(out).resolve().parent.is_dir():
         raise ModelError(f"the folder of {out} does not exist", field="out")
+    if out is not None and Path(out).is_dir():
+        raise ModelError(f"cannot write {out}: it is a folder", field="out")
     unknown = sorted(set(simulate_options) - set(SWEEP_OPTIONS))
     if unknown:
         raise ModelError(f"unknown option(s) {', '.join(unknown)} (choose from "

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import keyword
 import re
+import unicodedata
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
@@ -19,7 +20,8 @@ from .errors import ModelError
 from .expressions import CONSTANTS, FUNCTIONS, parse_expression, parse_inequalities, parse_number
 from .models import builtin_path, list_models
 
-__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved", "domain_bounds"]
+__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved", "domain_bounds",
+           "one_line"]
 
 #: Names a state, input or parameter may not take.
 RESERVED_NAMES = frozenset({"t", "u_f", "I", "oo", "nan", "zoo", *CONSTANTS, *FUNCTIONS})
@@ -106,8 +108,14 @@ class System:
             raise ModelError(f"name(s) {', '.join(duplicates)} declared more than once "
                              "among states, input and parameters", source)
 
-        self.name = str(name) if name else "model"
-        self.description = str(description or "")
+        for field, text in (("name", name), ("description", description)):
+            if text is not None and (isinstance(text, bool) or
+                                     not isinstance(text, (str, int, float))):
+                raise ModelError(f"expected text, got a {type(text).__name__} (quote it)",
+                                 source, field)
+        self.name = one_line(name) if name not in (None, "") else "model"
+        self.name = self.name or "model"
+        self.description = one_line(description or "", 2000)
         self.identifier = identifier or re.sub(r"\W", "_", self.name)
         self.states = tuple(_symbol(n) for n in state_names)
         self.input = _symbol(input_name)
@@ -220,7 +228,7 @@ class System:
             return ()
         if isinstance(domain, (str, sp.Rel)):
             domain = [domain]
-        if not isinstance(domain, Iterable):
+        if not isinstance(domain, Iterable) or isinstance(domain, (bytes, Mapping)):
             raise ModelError("expected a list of inequalities", self.source, "domain")
         relations = []
         for index, entry in enumerate(domain):
@@ -303,7 +311,7 @@ class System:
         if isinstance(states, str):
             raise ModelError("expected a list of names like [x1, x2]", source, "states")
         return cls(states, data["input"], data["output"], data["dynamics"],
-                   parameters=data.get("parameters") or {}, alpha=data.get("alpha"),
+                   parameters=data.get("parameters"), alpha=data.get("alpha"),
                    domain=data.get("domain"), initial_state=data.get("initial_state"),
                    name=data.get("name"), description=data.get("description", ""),
                    source=source, identifier=identifier,
@@ -324,6 +332,8 @@ class System:
             data = yaml.load(raw.decode("utf-8"), Loader=_StrictLoader)
         except UnicodeDecodeError:
             raise ModelError("the model file is not UTF-8 text", source) from None
+        except RecursionError:
+            raise ModelError("the model file nests lists or mappings too deeply", source) from None
         except _DuplicateKey as exc:
             raise ModelError(str(exc), source) from None
         except yaml.YAMLError as exc:
@@ -397,6 +407,18 @@ def load_model(name_or_path: str | Path) -> System:
         return System.from_yaml(builtin, identifier=str(name_or_path))
     raise ModelError(f"no model file and no built-in model of that name "
                      f"(built-in: {', '.join(list_models())})", str(name_or_path))
+
+
+def one_line(text: object, limit: int = 200) -> str:
+    """``text`` as one line of printable characters, at most ``limit`` long.
+
+    Names and descriptions end up in comments and headings of generated C,
+    LaTeX, Markdown and HTML; a newline or a control character there could
+    start live code, so they are spaces from the start.
+    """
+    text = "".join(c if unicodedata.category(c)[0] != "C" else " " for c in str(text))
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def domain_bounds(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
