@@ -106,3 +106,12 @@ def test_json_keeps_a_hostile_name_as_data(hostile_design):
     data = json.loads(design_to_json(hostile_design))
     assert data["name"] == hostile_design.system.name
     assert re.fullmatch(r"\w+", data["identifier"])
+
+
+def test_a_hostile_comparison_title_is_text_in_markdown_and_html(tmp_path):
+    from flatinput.compare import _html, _markdown
+    from flatinput.metrics import Tolerance
+    markdown = _markdown({}, "</h1><script>x</script>\n# two", "c", ["0"], {}, Tolerance(), [])
+    assert markdown.splitlines()[0] == "# &lt;/h1&gt;&lt;script&gt;x&lt;/script&gt; \\# two"
+    page = _html(markdown, tmp_path, [])
+    assert "<script>" not in page and "<h1>&lt;/h1&gt;&lt;script&gt;x&lt;/script&gt; # two</h1>" in page

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from pathlib import Path
 from typing import Sequence
 
@@ -14,8 +15,10 @@ from .errors import ModelError
 from .files import atomic_text, atomic_write
 from .laws import CONTROLLERS
 from .loop import STATUSES
+from .report import markdown_escape
 from .spec import as_tolerance
 from .sweep import sweep
+from .system import one_line
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]
 
@@ -121,7 +124,7 @@ def _fmt(value) -> str:
 
 
 def _markdown(summaries, title, reference, x0, options, tolerance, figures) -> str:
-    lines = [f"# {title or 'Controller comparison'}", "",
+    lines = [f"# {markdown_escape(one_line(title)) or 'Controller comparison'}", "",
              f"Reference y* = `{reference}`, x(0) = `({', '.join(map(str, x0))})`; "
              f"tracked: status ok and {tolerance.describe()} (settled: the second half "
              "of the run unless settle_time says otherwise). A run that stayed in the "
@@ -158,8 +161,9 @@ def _html(markdown: str, folder: Path, figures) -> str:
         if table:
             body.append("<table>" + "".join(table) + "</table>")
             table = []
-        if line.startswith("# "):
-            body.append(f"<h1>{html.escape(line[2:])}</h1>")
+        if line.startswith("# "):       # the Markdown-escaped title, as plain text again
+            plain = html.unescape(re.sub(r"\\(.)", r"\1", line[2:]))
+            body.append(f"<h1>{html.escape(plain)}</h1>")
         elif line.startswith("!["):
             name = line[line.index("(") + 1:-1]
             data = base64.b64encode((folder / name).read_bytes()).decode()

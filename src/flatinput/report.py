@@ -293,7 +293,7 @@ def design_to_latex(d, notebook: bool = False) -> str:
 @_reporting
 def design_to_markdown(d) -> str:
     """Markdown with LaTeX math (``$$ ... $$``), for notebooks and issue trackers."""
-    out = [f"# Flat-input design: {_markdown_escape(d.system.name)}", "",
+    out = [f"# Flat-input design: {markdown_escape(d.system.name)}", "",
            f"n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}"]
     for title, rows in _sections(d):
         out += ["", f"## {title}", ""]
@@ -330,8 +330,14 @@ def _mathml(value) -> str:
     return f'<math display="inline">{mathml(value, printer="presentation")}</math>'
 
 
-def _markdown_escape(text: str) -> str:
-    """Text that Markdown shows as written: no raw HTML, no emphasis, links or code."""
+def markdown_escape(text: str) -> str:
+    r"""Text that Markdown shows as written: no raw HTML, no emphasis, links or code.
+
+    Examples
+    --------
+    >>> print(markdown_escape("<b>*x*</b> $y$"))
+    &lt;b&gt;\*x\*&lt;/b&gt; \$y\$
+    """
     import html
     return re.sub(r"([\\`*_{}\[\]()#+\-.!|~$])", r"\\\1", html.escape(text))
 
