@@ -36,7 +36,7 @@ SOLVE_SECONDS = 5.0
 #: Budget of one readability simplification (past it: the expression as derived).
 TIDY_SECONDS = 5.0
 #: Default budget of a whole symbolic derivation (a design, a compensator's equation).
-DESIGN_SECONDS = 120.0
+DESIGN_SECONDS = 60.0
 _ENVIRONMENT = "FLATINPUT_TIME_BUDGET"
 
 T = TypeVar("T")
