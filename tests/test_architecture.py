@@ -91,7 +91,7 @@ LAYERS = [
     {"loop", "metrics", "results", "roots", "references", "forms"},
     {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
     {"zerosets", "design", "report", "plotting"},
-    {"compensators", "controllers", "baselines", "laws", "spec", "stepgen"},
+    {"compensators", "controllers", "baselines", "nmpc", "laws", "spec", "stepgen"},
     {"batch", "kernel_loop", "codegen", "simulation"},
     {"scenarios", "executors", "tables", "sweep", "compare", "reproduce", "export_c", "interop"},
     {"cli", "__init__", "__main__"},

@@ -77,7 +77,13 @@ def test_compare_report(tmp_path):
     assert set(summaries) == {"feedback:paper", "feedback:lookahead", "switched"}
     for spec, summary in summaries.items():
         table = read_table(tmp_path / f"{spec.replace(':', '-')}.csv")
-        assert summary == summarise(table)
+        timed = summarise(table)
+        if "step_time" not in timed:            # timed by one more run of the first scenario
+            assert summary.pop("step_time_from") == "the first scenario"
+            timed.update({k: summary[k] for k in ("step_time", "solver_failures",
+                                                    "step_overruns")})
+        assert summary == timed
+        assert 0 < summary["step_time"]["median"] <= summary["step_time"]["max"]
         # tracked, recomputed from the columns by the documented rule
         ok = table["status"] == "ok"
         within = table["rms_error_settled"] <= np.maximum(1e-3, 0.05 * table["reference_range"])

@@ -5,6 +5,7 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
+from flatinput.metrics import METRIC_NAMES, TIMING_METRICS
 from flatinput import codegen
 from flatinput.compensators import make_compensator
 from flatinput.expressions import parse_expression
@@ -20,8 +21,10 @@ FAMILIES = [
 
 
 def _assert_tables_equal(a, b, rtol=1e-9):
-    assert list(a) == list(b)
-    for key in a:
+    """Equal results; the scalar engine's own step times are not results (left out)."""
+    timing = set(TIMING_METRICS)
+    assert [k for k in a if k not in timing] == [k for k in b if k not in timing]
+    for key in (k for k in a if k not in timing):
         if a[key].dtype == object:
             assert list(a[key]) == list(b[key]), key
         else:
@@ -116,7 +119,8 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
         for name in ("x", "u", "u_f", "y", "y_ref"):
             np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9,
                                        atol=1e-11, err_msg=name)
-        for key, value in a.metrics.items():
+        for key in METRIC_NAMES:            # (step times are the simulator's own)
+            value = a.metrics[key]
             assert (value is None) == (b.metrics[key] is None)
             if value is not None:
                 assert b.metrics[key] == pytest.approx(value, rel=1e-9, abs=1e-12), key

@@ -13,6 +13,7 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
+from flatinput.metrics import METRIC_NAMES
 from flatinput.batch import simulate_batch
 from flatinput.spec import LoopSpec
 from flatinput.reproduce import public_grid
@@ -56,7 +57,8 @@ def test_batch_engine_equals_simulate_on_public_grid(compensator):
             assert math.isnan(out["status_time"][i])
         else:
             assert out["status_time"][i] == pytest.approx(single.status_time, abs=1e-12)
-        for name, value in single.metrics.items():
+        for name in METRIC_NAMES:         # (step times are the simulator's own, not a result)
+            value = single.metrics[name]
             if value is None:
                 assert math.isnan(out[name][i])
             else:

@@ -206,7 +206,21 @@ def _simulate_options(args: argparse.Namespace) -> dict:
         options["gains"] = gains
     if args.poles is not None:
         options["poles"] = _poles(args.poles)
+    if args.controller_options:
+        options["controller_options"] = _assignments(args.controller_options,
+                                                     "controller-options")
     return options
+
+
+def _assignments(text: str, field: str) -> dict:
+    """'horizon=30,u_max=5' as {'horizon': 30.0, 'u_max': 5.0}."""
+    out = {}
+    for entry in _expressions(text, field):
+        name, sep, value = entry.partition("=")
+        if not sep or not name.strip():
+            raise ModelError("expected NAME=value,...", f"--{field}", expression=entry)
+        out[name.strip()] = _numbers(value, field)[0]
+    return out
 
 
 def _poles(text: str) -> list:
@@ -266,8 +280,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                         title=args.title or f"{system.name}: controller comparison",
                         **_sweep_axes(args), **options)
     for spec, summary in summaries.items():
+        step = summary.get("step_time", {}).get("median")
+        timing = "" if step is None else f", step time median {step * 1e6:.3g} us"
         print(f"{spec:<22} tracked {summary['tracked']}/{summary['scenarios']} "
-              f"(ok but not tracked {summary['ok_not_tracked']})")
+              f"(ok but not tracked {summary['ok_not_tracked']}{timing})")
     print(f"wrote report.md, report.html and the maps to {args.out}")
     return 0
 
@@ -409,6 +425,10 @@ def _add_loop_options(sim) -> None:
     sim.add_argument("--controller", choices=CONTROLLERS, default="feedback",
                      help="flat-input feedback/feedforward, or a baseline (default feedback)")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default="paper")
+    sim.add_argument("--controller-options", metavar="NAME=V,...",
+                     help="the controller's own options; nmpc: horizon (20 samples), "
+                          "output_weight (100), input_rate_weight (1e-3), prediction_step "
+                          "(dt/2), domain_margin (0.02), u_min, u_max, max_iter (100)")
     sim.add_argument("--u-init", type=float, default=None,
                      help="u[-1] (default: the model's operating_input, else 0)")
     sim.add_argument("--continue-outside-domain", action="store_true",

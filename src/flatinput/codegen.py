@@ -35,7 +35,7 @@ from .kernel_loop import HELPERS, ROW, loop_source, predictor_source
 from .printers import python_function as _function
 from .stepgen import controller_step, names as _names
 from .loop import Status
-from .metrics import METRIC_NAMES, MetricSums
+from .metrics import METRIC_NAMES, TIMING_METRICS, MetricSums
 from .references import Constant, ExpressionReference, time_derivatives
 from .results import SimulationResult
 
@@ -220,6 +220,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
                for k in METRIC_NAMES}
     metrics["degraded_steps"] = int(metrics["degraded_steps"])
+    metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
     status = str(columns["status"][0])
     last = int(round(metrics["duration"] / h)) + 1
     t = np.arange(last) * h

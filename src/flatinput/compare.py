@@ -62,7 +62,34 @@ def summarise(table: dict) -> dict:
             "statuses": {s: int((status == s).sum()) for s in STATUSES},
             "final_error": percentiles(table["final_error"][ok]),
             "rms_error_settled": percentiles(table["rms_error_settled"][ok]),
-            "median_max_abs_u": float(np.median(table["max_abs_u"])) if len(status) else None}
+            "median_max_abs_u": float(np.median(table["max_abs_u"])) if len(status) else None,
+            **_timing(table)}
+
+
+def _timing(table: dict) -> dict:
+    """Controller step times of a table the scalar engine wrote (else nothing)."""
+    if "step_time_median" not in table or not len(table["status"]):
+        return {}
+    return {"step_time": {"median": float(np.nanmedian(table["step_time_median"])),
+                          "max": float(np.nanmax(table["step_time_max"]))},
+            "solver_failures": int(np.nansum(table["solver_failures"])),
+            "step_overruns": int(np.nansum(table["step_overruns"]))}
+
+
+#: Options that choose scenarios (a timing run replaces them by the first scenario).
+_SCENARIO_OPTIONS = ("values", "grid", "random", "samples", "seed")
+
+
+def _timed(design, reference, x0, table, tolerance, options) -> dict:
+    """The step times of a controller whose sweep ran on an engine that does not time
+    steps: its first scenario once more, through the reference simulator."""
+    names = [name for axis in ("values", "grid", "random") for name in (options.get(axis) or {})]
+    first = {name: [float(table[name][0])] for name in names}
+    skip = (*_SCENARIO_OPTIONS, "engine", "jobs", "scheduler", "chunk_size", "out", "resume")
+    loop = {k: v for k, v in options.items() if k not in skip}
+    again = sweep(design, reference, x0, values=first or None, engine="scalar",
+                  tolerance=tolerance, progress=False, jobs=1, **loop)
+    return _timing(again)
 
 
 def compare(design, reference: str, x0: Sequence, out: str | Path,
@@ -101,6 +128,9 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         tables[spec] = sweep(design, reference, x0, out=out / f"{label}.csv",
                              tolerance=tolerance, **options)
         summaries[spec] = summarise(tables[spec])
+        if "step_time" not in summaries[spec] and len(tables[spec]["status"]):
+            summaries[spec].update(_timed(design, reference, x0, tables[spec], tolerance,
+                                          options), step_time_from="the first scenario")
     axes = [k for k in (sweep_options.get("grid") or {})] + \
         [k for k in (sweep_options.get("values") or {})]
     figures = []
@@ -123,22 +153,34 @@ def _fmt(value) -> str:
     return "-" if value is None else f"{value:.3g}"
 
 
+def _time(summary: dict, which: str) -> str:
+    value = summary.get("step_time", {}).get(which)
+    if value is None:
+        return "-"
+    return f"{value * 1e3:.3g} ms" if value >= 1e-3 else f"{value * 1e6:.3g} us"
+
+
 def _markdown(summaries, title, reference, x0, options, tolerance, figures) -> str:
     lines = [f"# {markdown_escape(one_line(title)) or 'Controller comparison'}", "",
              f"Reference y* = `{reference}`, x(0) = `({', '.join(map(str, x0))})`; "
              f"tracked: status ok and {tolerance.describe()} (settled: the second half "
              "of the run unless settle_time says otherwise). A run that stayed in the "
-             "domain without tracking is counted as \"ok, not tracked\".",
+             "domain without tracking is counted as \"ok, not tracked\". Step time: wall "
+             "time of one controller step in the reference simulator (Python; NMPC's "
+             "IPOPT is compiled), over all scenarios where the sweep ran there, else "
+             "over the first scenario run once more.",
              "", "| controller | tracked | ok, not tracked | left domain | singular | "
              "diverged | settled RMS error p50 | p90 | max | final error p50 | "
-             "median max abs u |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "median max abs u | step time median | step time max | solver failures |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for spec, s in summaries.items():
         st, fe, se = s["statuses"], s["final_error"], s["rms_error_settled"]
         lines.append(f"| {spec} | {s['tracked']}/{s['scenarios']} | {s['ok_not_tracked']} | "
                      f"{st['left_domain']} | {st['singular']} | {st['diverged']} | "
                      f"{_fmt(se['p50'])} | {_fmt(se['p90'])} | {_fmt(se['max'])} | "
-                     f"{_fmt(fe['p50'])} | {_fmt(s['median_max_abs_u'])} |")
+                     f"{_fmt(fe['p50'])} | {_fmt(s['median_max_abs_u'])} | "
+                     f"{_time(s, 'median')} | {_time(s, 'max')} | "
+                     f"{s.get('solver_failures', '-')} |")
     settings = {k: v for k, v in options.items() if k not in ("values", "grid", "random")}
     axes = {k: options.get(k) for k in ("values", "grid", "random") if options.get(k)}
     lines += ["", f"Scenarios: `{json.dumps(axes, default=str)}`; "

@@ -14,7 +14,7 @@ from typing import Sequence
 import math
 
 from .compensators import Compensator, Step
-from .errors import DesignError
+from .errors import DesignError, ModelError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
            "linear_demand"]
@@ -42,6 +42,24 @@ class ControlLaw:
     engines = frozenset({"python"})
     #: Whether it records the flat input u_f (baselines record 0).
     records_flat_input = False
+    #: Whether it reads the reference ahead of time (NMPC's preview): the engine
+    #: then calls :meth:`preview` with the reference before the first step.
+    previews_reference = False
+    #: Options the law takes (name -> default); see :meth:`check_options`.
+    options: dict = {}
+    #: Steps whose online solver did not report success (laws without one: 0).
+    failures = 0
+
+    @classmethod
+    def check_options(cls, options) -> dict:
+        """``options`` with the defaults filled in; a ModelError names a bad one."""
+        if options:
+            raise ModelError(f"the {cls.name!r} controller takes no options (got "
+                             f"{', '.join(map(str, options))})", field="controller_options")
+        return {}
+
+    def preview(self, reference) -> None:
+        """Take the reference ahead of time (laws with ``previews_reference``)."""
 
     def step(self, t: float, x: Sequence[float], ref: Sequence[float]) -> tuple[Step, float]:
         """(u[k] as a :class:`Step`, the flat input u_f: 0.0 where the law has none,

@@ -15,7 +15,7 @@ from .errors import ModelError
 from .expressions import parse_expression
 from .kernels import numeric_model
 from .laws import compensator_for
-from .metrics import METRIC_NAMES, TRACKING_METRICS, tracked
+from .metrics import METRIC_NAMES, TIMING_METRICS, TRACKING_METRICS, tracked
 from .references import T, ExpressionReference, time_derivatives
 from .scenarios import SPECIAL_NAMES
 from .simulation import run_python
@@ -118,6 +118,8 @@ def run_chunk(job, indices, values) -> dict:
         chunk["tracked"] = tracked(chunk["status"], result["rms_error_settled"],
                                    result["reference_range"], spec.tolerance)
     chunk.update({name: np.asarray(result[name], dtype=float) for name in job.metrics})
+    chunk.update({name: np.asarray(result[name], dtype=float) for name in TIMING_METRICS
+                  if name in result})
     return chunk
 
 
@@ -149,7 +151,8 @@ def _run_scalar(spec, reference, x0, swept, symbols, plant, noise, seeds):
     """The chunk through the reference simulator, one scenario at a time (baselines,
     cross-checks)."""
     names = [p.name for p in spec.design.system.parameters]
-    columns: dict = {"status": [], "status_time": [], **{k: [] for k in METRIC_NAMES}}
+    columns: dict = {"status": [], "status_time": [],
+                     **{k: [] for k in (*METRIC_NAMES, *TIMING_METRICS)}}
     for i in range(len(x0)):
         values = {k: float(swept[k][i]) for k in symbols}
         std = float(noise[i])
@@ -159,7 +162,7 @@ def _run_scalar(spec, reference, x0, swept, symbols, plant, noise, seeds):
         columns["status"].append(result.status)
         columns["status_time"].append(np.nan if result.status_time is None
                                       else result.status_time)
-        for k in METRIC_NAMES:
+        for k in (*METRIC_NAMES, *TIMING_METRICS):
             value = result.metrics[k]
             columns[k].append(np.nan if value is None else value)
     return {k: np.asarray(v) for k, v in columns.items()}

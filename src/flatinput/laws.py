@@ -14,6 +14,7 @@ from .compensators import COMPENSATORS, Compensator, make_compensator
 from .controllers import ControlLaw, FeedbackController, FeedforwardController
 from .budget import symbolic_deadline
 from .errors import ModelError
+from .nmpc import NonlinearMPC
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "ENGINES", "check_law", "compensator_for",
            "make_law", "unsupported"]
@@ -21,7 +22,7 @@ __all__ = ["CONTROLLERS", "COMPENSATORS", "ENGINES", "check_law", "compensator_f
 #: Controllers by name: the flat-input ones, then the baselines.
 CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "feedforward": FeedforwardController,
-                                            **BASELINES}
+                                            **BASELINES, "nmpc": NonlinearMPC}
 
 #: Simulation engines: the scalar reference, vectorised NumPy, the compiled kernel.
 ENGINES = ("python", "numpy", "numba")
@@ -81,4 +82,5 @@ def make_law(spec, model, x0) -> ControlLaw:
     law = CONTROLLERS[spec.controller]
     if law.uses_compensator:
         return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0)
-    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles)
+    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles,
+               **dict(spec.controller_options))

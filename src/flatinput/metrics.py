@@ -16,13 +16,18 @@ import numpy as np
 from .errors import ModelError
 
 __all__ = ["compute_metrics", "METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
-           "TRACKING_METRICS"]
+           "TRACKING_METRICS", "TIMING_METRICS", "timing_metrics"]
 
 #: Keys of the metrics dictionary, in report order.
 METRIC_NAMES = ("final_error", "max_error", "rms_error", "max_error_settled",
                 "rms_error_settled", "max_abs_u", "max_abs_du_dt", "min_singular_distance",
                 "min_abs_det_q", "time_in_domain", "degraded_steps", "duration",
                 "reference_range")
+
+#: What the reference simulator measures of the controller's own computation: wall time
+#: of one controller step (median, max, seconds), steps whose online solver failed,
+#: and steps that took longer than the sampling period.
+TIMING_METRICS = ("step_time_median", "step_time_max", "solver_failures", "step_overruns")
 
 #: The metrics that the ``tracked`` verdict reads.
 TRACKING_METRICS = ("rms_error_settled", "reference_range")
@@ -188,3 +193,12 @@ class MetricSums:
                 "reference_range": self.ref_max - self.ref_min,
             }
         return {name: out[name] for name in METRIC_NAMES}
+
+
+def timing_metrics(step_times, dt: float, failures: int = 0) -> dict:
+    """The :data:`TIMING_METRICS` of a run whose controller steps took ``step_times``."""
+    times = np.asarray(step_times, dtype=float)
+    return {"step_time_median": float(np.median(times)) if len(times) else None,
+            "step_time_max": float(np.max(times)) if len(times) else None,
+            "solver_failures": int(failures),
+            "step_overruns": int(np.sum(times > dt))}

@@ -8,7 +8,8 @@ convention (positional arguments in a given order, constants substituted):
 * :func:`array_function` - NumPy arrays, for the vectorised batch engine;
 * :func:`python_function` - the source of a scalar function that numba
   compiles, for the generated kernels;
-* :func:`c_block` - C99 statements, for the C export.
+* :func:`c_block` - C99 statements, for the C export;
+* :func:`casadi_function` - CasADi expressions, for the optimisation-based baseline.
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from sympy.printing.pycode import PythonCodePrinter
 
 from .symbolic import is_small
 
-__all__ = ["scalar_function", "array_function", "python_function", "c_block"]
+__all__ = ["scalar_function", "array_function", "python_function", "c_block",
+           "casadi_function"]
 
 
 _LARGE = 20_000  # nodes; above this SymPy's code printer takes tens of seconds
@@ -165,3 +167,24 @@ def c_block(exprs, symbols: dict, targets: list[str]) -> list[str]:
              for s, e in replacements]
     lines += [f"    {t} = {printer.doprint(e)};" for t, e in zip(targets, reduced)]
     return lines
+
+
+def casadi_function(exprs, args, constants: Mapping) -> Callable:
+    """``f(*casadi_symbols) -> list`` of CasADi expressions (SX or MX).
+
+    The expression language's functions map to CasADi's (``cot``, ``sec`` and
+    ``csc`` through their reciprocals), so derivatives and code are CasADi's own.
+    """
+    import casadi as ca
+
+    namespace = {name: getattr(ca, name) for name in
+                 ("sin", "cos", "tan", "exp", "log", "sqrt", "asin", "acos", "atan", "atan2",
+                  "sinh", "cosh", "tanh", "asinh", "acosh", "atanh")}
+    namespace.update(cot=lambda a: 1 / ca.tan(a), sec=lambda a: 1 / ca.cos(a),
+                     csc=lambda a: 1 / ca.sin(a), pi=np.pi, E=np.e)
+    private = [sp.Symbol(f"_a{i}_") for i in range(len(args))]
+    replace = {a: p for a, p in zip(args, private)}
+    replace.update({k: sp.Float(v) for k, v in constants.items()})
+    exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
+    function = sp.lambdify(private, exprs, modules=[namespace], cse=True)
+    return lambda *values: list(function(*values))

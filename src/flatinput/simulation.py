@@ -9,6 +9,7 @@ happened, in the manner of :func:`scipy.integrate.solve_ivp`.
 from __future__ import annotations
 
 import math
+import time
 from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
@@ -19,7 +20,7 @@ from .internal import reference_warnings
 from .kernels import numeric_model, rk4_step
 from .laws import CONTROLLERS, make_law, unsupported
 from .loop import STATUSES, Status, gains_from_poles
-from .metrics import compute_metrics
+from .metrics import compute_metrics, timing_metrics
 from .references import Transition, as_reference
 from .report import set_default_run
 from .results import SimulationResult
@@ -43,7 +44,8 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
              divergence_bound: float = 1e6, settle_time: float | None = None,
              rtol: float = 1e-10, atol: float = 1e-12,
              baseline_poles: Sequence[complex] | None = None,
-             engine: str = "python", tolerance=None) -> SimulationResult:
+             engine: str = "python", tolerance=None,
+             controller_options: Mapping | None = None) -> SimulationResult:
     """Simulate the sampled-data closed loop of a flat-input design.
 
     Parameters
@@ -102,6 +104,9 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         What counts as tracking: the relative part, or (relative, floor); see
         :class:`~flatinput.metrics.Tolerance` (default 5 % of the reference's
         range, at least 1e-3).  Sets ``result.tracked``.
+    controller_options : mapping, optional
+        The controller's own options (``nmpc``: horizon, weights, margins, input
+        bounds; see :data:`flatinput.nmpc.NMPC_OPTIONS`).
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.codegen` (feedback
@@ -134,7 +139,7 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     spec = LoopSpec.make(design, t_final, dt, h, controller, compensator, gains, poles,
                          u_init, integrator, stop_at_domain_exit, divergence_bound,
                          settle_time, baseline_poles=baseline_poles, rtol=rtol, atol=atol,
-                         tolerance=tolerance)
+                         tolerance=tolerance, controller_options=controller_options)
     x0 = [float(v) for v in x0]
     if len(x0) != design.n:
         raise ModelError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
@@ -171,6 +176,9 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     samples, substeps, h, dt = spec.samples, spec.substeps, spec.h, spec.dt
     bound, rtol, atol, integrator = spec.divergence_bound, spec.rtol, spec.atol, spec.integrator
     law = make_law(spec, model, x0)
+    if law.previews_reference:
+        law.preview(reference)
+    step_times: list[float] = []
     rows = samples * substeps + 1
     t = np.arange(rows) * h
     xs = np.empty((rows, n))
@@ -197,11 +205,14 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
         ref = reference.derivatives(tk, n)
         if law.uses_measurement and noise_std > 0:
             x = list(x + rng.normal(0, noise_std, n))
+        started = time.perf_counter()
         try:
             step, u_f = law.step(tk, x, ref)
         except (*_NUMERIC_ERRORS, DesignError) as exc:
             status, status_time, message = Status.SINGULAR, tk, f"controller undefined: {exc}"
             break
+        finally:
+            step_times.append(time.perf_counter() - started)
         if not step.ok:
             status, status_time, message = Status.SINGULAR, tk, step.message
             break
@@ -244,6 +255,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     result.settings = spec.settings(x0, reference, model.plant_parameters, noise_std)
     result.metrics = compute_metrics(result, model, sample_inputs, dt, spec.settle_time,
                                      inside_steps * h, degraded)
+    result.metrics.update(timing_metrics(step_times, dt, law.failures))
     result.tracked = spec.verdict(result.status, result.metrics)
     if undefined_flat:
         result.warnings.append(

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 from .errors import ModelError
-from .laws import check_law
+from .laws import CONTROLLERS, check_law
 from .loop import metric_selection, positive, resolve_gains
 from .metrics import METRIC_NAMES, Tolerance, tracked
 
@@ -62,6 +62,11 @@ class LoopSpec:
         Error-dynamics poles of a baseline controller.
     rtol, atol : float
         Tolerances of the SciPy integrators.
+    tolerance : Tolerance
+        What counts as tracking.
+    controller_options : tuple of (str, value)
+        The controller's own options with their defaults filled in (``nmpc``:
+        :data:`~flatinput.nmpc.NMPC_OPTIONS`); empty for the others.
     """
 
     design: object = field(repr=False, compare=False)
@@ -81,6 +86,7 @@ class LoopSpec:
     rtol: float = 1e-10
     atol: float = 1e-12
     tolerance: Tolerance = Tolerance()
+    controller_options: tuple = ()
 
     @classmethod
     def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
@@ -92,7 +98,7 @@ class LoopSpec:
              metrics: Sequence[str] | None = None,
              baseline_poles: Sequence[complex] | None = None,
              rtol: float = 1e-10, atol: float = 1e-12,
-             tolerance=None) -> "LoopSpec":
+             tolerance=None, controller_options: Mapping | None = None) -> "LoopSpec":
         """Check the options and build the specification.
 
         Raises
@@ -127,11 +133,13 @@ class LoopSpec:
             raise ModelError(f"divergence_bound must be positive, got {bound}",
                              field="divergence_bound")
         settle = t_final / 2 if settle_time is None else float(settle_time)
+        options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
         return cls(design, t_final, dt, h, controller, compensator,
                    resolve_gains(design.n, gains, poles), u_init, integrator,
                    bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),
                    None if baseline_poles is None else tuple(baseline_poles),
-                   float(rtol), float(atol), as_tolerance(tolerance))
+                   float(rtol), float(atol), as_tolerance(tolerance),
+                   tuple(sorted(options.items())))
 
     @property
     def substeps(self) -> int:
@@ -163,6 +171,8 @@ class LoopSpec:
                 "gains": list(self.gains), "u_init": self.u_init,
                 "plant_parameters": dict(plant_parameters), "noise": noise_std,
                 "integrator": self.integrator,
+                **({"controller_options": dict(self.controller_options)}
+                   if self.controller_options else {}),
                 "tolerance": {"relative": self.tolerance.relative,
                               "floor": self.tolerance.floor}}
 

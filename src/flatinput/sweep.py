@@ -36,7 +36,7 @@ from .scenarios import free_names as _free_names
 from .kernels import numeric_model
 from .laws import CONTROLLERS, compensator_for, unsupported
 from .loop import metric_selection
-from .metrics import METRIC_NAMES
+from .metrics import METRIC_NAMES, TIMING_METRICS
 from .scenarios import check_names, chunks, expand_scenarios
 from .spec import LoopSpec
 from .symbolic import is_small
@@ -52,7 +52,8 @@ COLUMNS_AFTER_NAMES = ("status", "status_time", "tracked", *METRIC_NAMES)
 #: Options of :func:`sweep` that reach the loop (besides the scenario axes).
 SWEEP_OPTIONS = ("t_final", "dt", "h", "controller", "compensator", "gains", "poles", "u_init",
                  "integrator", "stop_at_domain_exit", "divergence_bound", "settle_time",
-                 "baseline_poles", "rtol", "atol", "tolerance", "noise", "noise_seed", "engine")
+                 "baseline_poles", "rtol", "atol", "tolerance", "noise", "noise_seed", "engine",
+                 "controller_options")
 
 
 @dataclass(frozen=True)
@@ -181,7 +182,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
                     hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16])
     register_design(chosen.recipe.fingerprint(), chosen)
     verdict = ["tracked"] if has_verdict(job.metrics) else []
-    columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics]
+    # The scalar engine also times each controller step (what NMPC costs online).
+    timing = list(TIMING_METRICS) if options["engine"] == "scalar" else []
+    columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
     partial = Path(str(out) + ".partial") if out is not None else None
     finished = ([open_partial(partial, job.fingerprint(), columns, resume)]
                 if partial is not None else [])
@@ -278,6 +281,8 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
 
 
 def _freeze(value):
+    if isinstance(value, dict):
+        return tuple(sorted(value.items()))
     return tuple(value) if isinstance(value, (list, np.ndarray)) else value
 
 

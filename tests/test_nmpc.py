@@ -1,0 +1,77 @@
+"""The NMPC baseline (issue 11): CasADi + IPOPT in the same sampled-data loop.
+
+Run only where CasADi is installed (the test extra installs it)."""
+
+import math
+
+import numpy as np
+import pytest
+
+casadi = pytest.importorskip("casadi")
+
+import flatinput as fi  # noqa: E402
+from flatinput.cli import main  # noqa: E402
+from flatinput.nmpc import NMPC_OPTIONS, check_options  # noqa: E402
+from flatinput.reproduce import SEED_SETTINGS, grid_success, public_grid  # noqa: E402
+
+
+def test_nmpc_tracks_the_seed_sine_and_times_its_steps(pendulum):
+    r = fi.simulate(pendulum, "0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 20.0, controller="nmpc",
+                    **{k: v for k, v in SEED_SETTINGS.items() if k not in ("t_final", "gains")})
+    assert r.status == "ok" and r.tracked and r.metrics["rms_error_settled"] < 1e-3
+    m = r.metrics
+    assert 0 < m["step_time_median"] <= m["step_time_max"]
+    assert m["solver_failures"] == 0 and m["step_overruns"] >= 0
+    assert r.settings["controller_options"] == NMPC_OPTIONS
+
+
+@pytest.mark.parametrize("index", [0, 3, 12, 15])      # the grid's corners
+def test_nmpc_tracks_the_corner_holds_of_the_public_grid(pendulum, index):
+    scenario = [s for s in public_grid() if s.kind == "hold"][index]
+    settings = {k: v for k, v in SEED_SETTINGS.items() if k != "gains"}
+    r = fi.simulate(pendulum, scenario.reference, scenario.x0, controller="nmpc", **settings)
+    assert grid_success(scenario, r), (scenario.label, r.status, r.metrics["final_error"])
+
+
+def test_nmpc_respects_the_domain_margin_and_input_bounds(pendulum):
+    """A hold that pushes x3 to its bound: the prediction keeps x3 >= margin and |u| <= 0.5."""
+    r = fi.simulate(pendulum, "0.75", [-0.8, 0, math.pi / 2], 20.0, controller="nmpc",
+                    controller_options={"u_min": -0.5, "u_max": 0.5, "domain_margin": 0.1})
+    assert np.max(np.abs(r.u)) <= 0.5 + 1e-6          # IPOPT holds bounds to its tolerance
+    assert r.status in ("ok", "left_domain") and np.min(r.x[:, 2]) > 0
+
+
+def test_nmpc_options_are_checked():
+    assert check_options({"horizon": 5})["horizon"] == 5
+    for bad in ({"horizon": 0}, {"horizon": 2.5}, {"bogus": 1}, {"u_max": math.nan},
+                {"output_weight": -1}, {"prediction_step": 0}):
+        with pytest.raises(fi.ModelError, match="nmpc option"):
+            check_options(bad)
+
+
+def test_nmpc_on_the_command_line_and_in_a_sweep(tmp_path, capsys):
+    assert main(["simulate", "pendulum", "--controller", "nmpc", "--reference", "0.25",
+                 "--x0", "0.2,0,pi/2", "--t-final", "5",
+                 "--controller-options", "horizon=10"]) == 0
+    out = capsys.readouterr().out
+    assert "step_time_median" in out and "solver_failures: 0" in out
+    from flatinput.sweep import sweep
+    d = fi.design(fi.load_model("pendulum"))
+    table = sweep(d, "c", ["0", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=3.0,
+                  controller="nmpc", controller_options={"horizon": 8}, jobs=1,
+                  out=tmp_path / "s.csv")
+    assert table["step_time_median"].shape == (2,) and np.all(table["step_time_median"] > 0)
+    assert "step_time_median" in (tmp_path / "s.csv").read_text().splitlines()[0]
+
+
+def test_without_casadi_a_clear_message(monkeypatch, pendulum):
+    import builtins
+    real = builtins.__import__
+
+    def no_casadi(name, *args, **kwargs):
+        if name == "casadi":
+            raise ImportError("no casadi here")
+        return real(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, "__import__", no_casadi)
+    with pytest.raises(fi.DesignError, match="pip install 'flatinput\\[nmpc\\]'"):
+        fi.simulate(pendulum, "0.1", [0, 0, math.pi / 2], 1.0, controller="nmpc")
