@@ -75,3 +75,14 @@ def test_without_casadi_a_clear_message(monkeypatch, pendulum):
     monkeypatch.setattr(builtins, "__import__", no_casadi)
     with pytest.raises(fi.DesignError, match="pip install 'flatinput\\[nmpc\\]'"):
         fi.simulate(pendulum, "0.1", [0, 0, math.pi / 2], 1.0, controller="nmpc")
+
+
+def test_a_baseline_is_not_stopped_where_only_the_flat_input_is_singular():
+    """det Q = 0 inside the ball and beam's domain matters to gamma, not to the plant:
+    NMPC crosses it and tracks; the run is bounded by the model's domain alone."""
+    from flatinput.kernels import numeric_model
+    d = fi.design(fi.load_model("ballbeam"))
+    r = fi.simulate(d, "0.5", [0, 0, 0, 0], 20.0, controller="nmpc")
+    det = [numeric_model(d).det_q(*x)[0] for x in r.x]
+    assert r.status == "ok" and r.tracked
+    assert min(det) < 0 < max(det)                 # the flat input's singular set was crossed

@@ -186,7 +186,11 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     ufs = np.empty(rows)
     xs[0] = x0
     status, status_time, message = Status.OK, None, ""
-    det_sign = _sign(model.det_q(*x0)[0]) if _finite_call(model.det_q, x0) else 0
+    # The flat input needs det Q != 0: laws that use it stop where its sign changes.
+    # The baselines (NMPC included) act on the plant alone, bounded by the model's domain.
+    watch_det = law.uses_compensator
+    det_sign = (_sign(model.det_q(*x0)[0]) if _finite_call(model.det_q, x0) else 0) \
+        if watch_det else None
     inside_steps = 0
     degraded = 0
     sample_inputs = [spec.u_init]
@@ -228,7 +232,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
         stop_index = None
         for i in range(i0 + 1, end + 1):
             here = xs[i].tolist()
-            inside = model.in_domain(here) and _det_ok(model, here, det_sign)
+            inside = model.in_domain(here) and (not watch_det or _det_ok(model, here, det_sign))
             inside_steps += inside
             if not inside and first_exit is None:
                 first_exit = float(t[i])
