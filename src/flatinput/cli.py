@@ -308,8 +308,23 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+EXIT_CODES = """exit codes:
+  0    done (simulate: the run ended ok)
+  1    simulate: the run ended otherwise (left_domain, singular, diverged)
+  2    bad input or options, or the method does not apply (one line on stderr)
+  130  interrupted"""
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse, with its errors in the one-line form of every other error."""
+    """argparse, with its errors in the one-line form of every other error, and values
+    that start with a minus sign (``--x0 -0.5,0,pi/2``) taken as values."""
+
+    def _parse_optional(self, arg_string):
+        # Every option here is long (--name) but -h: '-0.5,0,pi/2' or '-pi/2' is a value.
+        if arg_string.startswith("-") and not arg_string.startswith("--") and \
+                arg_string not in ("-h",):
+            return None
+        return super()._parse_optional(arg_string)
 
     def error(self, message: str):
         message = " ".join(capped(message, 300).split())
@@ -321,7 +336,8 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``flatinput`` command."""
     parser = _Parser(
-        prog="flatinput",
+        prog="flatinput", epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Trajectory tracking with flat inputs and a dynamic compensator.")
     parser.add_argument("--version", action="version", version=f"flatinput {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")

@@ -35,10 +35,26 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> None:
     try:
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
+        _sync(tmp)               # the data on disk before the name: no empty file after a crash
         os.replace(tmp, path)
+        _sync(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def _sync(path: str | Path) -> None:
+    """fsync a file or a folder (folders only where the platform allows it)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:      # some file systems refuse fsync on folders
+        pass
+    finally:
+        os.close(fd)
 
 
 def atomic_text(path: str | Path, text: str) -> None:

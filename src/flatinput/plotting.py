@@ -1,17 +1,19 @@
-"""Figures of closed-loop runs (matplotlib, headless)."""
+"""Figures of closed-loop runs (matplotlib).
+
+No backend is forced: figures show inline in a notebook, and matplotlib falls
+back to its file-only backend where there is no display (set ``MPLBACKEND=Agg``
+in CI to be sure).  Functions given a path write the figure there and close it.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Sequence
 
-import matplotlib
+import matplotlib.pyplot as plt
 
-matplotlib.use("Agg")  # headless: figures are written to files
-import matplotlib.pyplot as plt  # noqa: E402
-
-from .errors import ModelError  # noqa: E402
-from .files import atomic_write  # noqa: E402
+from .errors import ModelError
+from .files import atomic_write
 
 __all__ = ["plot_run", "plot_family", "save"]
 

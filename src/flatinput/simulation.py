@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
-from .codegen import simulate_compiled
+from .codegen import numba_available, simulate_compiled
 from .errors import DesignError, ModelError
 from .internal import reference_warnings
 from .kernels import numeric_model, rk4_step
@@ -148,7 +148,10 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     if engine == "numba":
         reason = (unsupported("numba", controller, compensator, noise_std > 0, integrator)
                   or (None if design.io_flat is not None else
-                      "the compiled single run records u_f from a closed-form flat I/O form"))
+                      "the compiled single run records u_f from a closed-form flat I/O form")
+                  or (None if numba_available() else
+                      "numba, which is not installed (pip install 'flatinput[numba]'); "
+                      "engine='python' runs without it"))
         if reason:
             raise ModelError(f"engine='numba' needs what the compiled kernel covers: {reason}",
                              field="engine")

@@ -1,0 +1,79 @@
+"""Issue 14, first pieces: values with a leading minus on the command line, documented
+exit codes, no forced matplotlib backend, a clear refusal of engine='numba' without
+numba, py.typed, and atomic writes that reach the disk before the rename."""
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import flatinput as fi
+from flatinput.cli import main
+
+
+@pytest.mark.parametrize("argv", [
+    ["--x0", "-0.5,0,pi/2"],
+    ["--x0", "-0.5,0,pi/2", "--poles", "-1,-2,-3"],
+    ["--x0", "-pi/8,0,pi/2", "--gains", "2,6,4"],
+])
+def test_list_options_take_a_leading_minus(argv, capsys):
+    code = main(["simulate", "pendulum", "--reference", "-0.1", "--t-final", "2",
+                 "--compensator", "exact", *argv])
+    out = capsys.readouterr().out
+    assert code in (0, 1) and out.startswith("status: ")
+
+
+def test_a_leading_minus_value_is_the_same_run_as_the_equals_form(capsys):
+    base = ["simulate", "pendulum", "--reference", "0.1", "--t-final", "3",
+            "--compensator", "exact"]
+    def results(argv):          # (step times are wall-clock, not results)
+        main(base + argv)
+        return [line for line in capsys.readouterr().out.splitlines() if "step_time" not in line]
+    assert results(["--x0", "-0.5,0,pi/2", "--poles", "-1,-2,-3"]) == \
+        results(["--x0=-0.5,0,pi/2", "--poles=-1,-2,-3"])
+
+
+def test_exit_codes_are_documented_and_kept(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "exit codes:" in capsys.readouterr().out
+    ok = main(["simulate", "pendulum", "--reference", "0.1", "--x0", "0.1,0,pi/2",
+               "--t-final", "2", "--compensator", "exact"])
+    left = main(["simulate", "pendulum", "--reference", "0.1", "--x0", "0.1,0,0.01",
+                 "--t-final", "2"])
+    assert (ok, left) == (0, 1)
+
+
+def test_plotting_leaves_the_backend_to_the_user():
+    code = ("import matplotlib, flatinput.plotting; print(matplotlib.get_backend())")
+    env = dict(os.environ, MPLBACKEND="pdf")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True).stdout.strip()
+    assert out == "pdf"
+
+
+def test_engine_numba_without_numba_is_refused(monkeypatch, pendulum):
+    import flatinput.simulation as simulation
+    monkeypatch.setattr(simulation, "numba_available", lambda: False)
+    with pytest.raises(fi.ModelError, match="numba, which is not installed"):
+        fi.simulate(pendulum, "0.1", [0.1, 0, math.pi / 2], 2.0, compensator="exact",
+                    engine="numba")
+
+
+def test_the_package_is_typed():
+    assert (Path(fi.__file__).parent / "py.typed").exists()
+
+
+def test_atomic_writes_sync_before_the_rename(tmp_path, monkeypatch):
+    from flatinput import files
+    order = []
+    monkeypatch.setattr(files.os, "fsync", lambda fd: order.append("fsync"))
+    real_replace = files.os.replace
+    monkeypatch.setattr(files.os, "replace",
+                        lambda a, b: (order.append("replace"), real_replace(a, b)))
+    files.atomic_text(tmp_path / "a.txt", "hello")
+    assert (tmp_path / "a.txt").read_text() == "hello"
+    assert order[:2] == ["fsync", "replace"]
