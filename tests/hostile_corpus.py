@@ -245,6 +245,8 @@ BOMB_CASES = [
     ("product of 1000 factors", model(dynamics=dynamics(x1="*".join(["x2"] * 1000)))),
     ("power chain", model(dynamics=dynamics(x1="**".join(["x2"] * 60)))),
     ("nested exp", model(dynamics=dynamics(x2=_nested("exp", 40, "x1") + " + u"))),
+    ("200 nested sin", model(dynamics=dynamics(x2=_nested("sin", 200)))),
+    ("300 nested squares", model(dynamics=dynamics(x1="(" * 300 + "x2" + ")**2" * 300))),
 ]
 
 # -- Well-formed files the method refuses, or that design ------------------------

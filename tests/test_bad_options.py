@@ -102,3 +102,14 @@ def test_a_bad_alpha_is_named_once(capsys):
     assert main(["design", "pendulum", "--alpha", "u"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("alpha:") == 1 and "unknown name 'u'" in err
+
+
+def test_a_recursion_error_that_gets_past_the_parser_is_one_line(monkeypatch, capsys):
+    import flatinput.cli as cli
+
+    def too_deep(args):
+        raise RecursionError("maximum recursion depth exceeded")
+    monkeypatch.setattr(cli, "load_design", too_deep)
+    assert main(["design", "pendulum"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nest too deeply" in err[0]

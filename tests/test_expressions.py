@@ -92,6 +92,7 @@ def test_nothing_is_executed(tmp_path):
     ("1e300*1e300*x", "300 digits"),
     ("sqrt(-1)*x", "not real"),
     ("log(-2) + x", "not real"),
+    ("sin(" * 150 + "x" + ")" * 150, "levels deep"),       # SymPy would recurse past the stack
 ])
 def test_constants_that_would_hang_sympy_are_refused(text, needle):
     with pytest.raises(ExpressionError, match=needle):

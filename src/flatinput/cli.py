@@ -479,6 +479,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("flatinput: interrupted", file=sys.stderr)
         return 130
+    except RecursionError:     # a safety net: the parser bounds nesting before SymPy sees it
+        print("flatinput: error: the model's expressions nest too deeply for SymPy "
+              "(RecursionError); flatten them", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

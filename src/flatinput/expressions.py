@@ -41,6 +41,9 @@ _MAX_NODES = 20_000
 _MAX_DEPTH = 1_000
 _MAX_EXPONENT = 1000
 _MAX_LITERAL_DIGITS = 60
+#: Nesting of the SymPy expression (sums and products count once, however long):
+#: SymPy recurses a few frames per level, so deeper trees exhaust the interpreter's stack.
+_MAX_SYMPY_DEPTH = 100
 #: Decimal digits a constant may reach (SymPy computes 10**999**999 exactly otherwise).
 _MAX_CONSTANT_DIGITS = 300
 
@@ -91,6 +94,16 @@ def _digits(number: sp.Number) -> float:
         p, q = abs(int(number.p)), int(number.q)
         return abs(p.bit_length() - q.bit_length()) * math.log10(2) + 1
     return abs(float(sp.log(abs(number), 10).evalf(5)))
+
+
+def _sympy_depth(expr: sp.Basic) -> int:
+    """Nesting depth of a SymPy tree, without recursion."""
+    deepest, stack = 0, [(expr, 1)]
+    while stack:
+        node, level = stack.pop()
+        deepest = max(deepest, level)
+        stack.extend((arg, level + 1) for arg in node.args)
+    return deepest
 
 
 def _depth(tree: ast.AST) -> int:
@@ -267,6 +280,10 @@ def parse_expression(value: object, names: Mapping[str, sp.Basic]) -> sp.Expr:
         result = _Translator(text, names)(tree)
     except RecursionError:
         raise _refuse("expression too deeply nested for SymPy", text) from None
+    depth = _sympy_depth(result)
+    if depth > _MAX_SYMPY_DEPTH:
+        raise _refuse(f"expression nested {depth} levels deep (functions and powers); "
+                      f"at most {_MAX_SYMPY_DEPTH}", text)
     if result.has(sp.zoo, sp.nan, sp.oo, -sp.oo):
         raise _refuse("expression is undefined (division by zero?)", text)
     if result.has(sp.I):
