@@ -456,7 +456,24 @@ def _add_loop_options(sim) -> None:
                      help="... and never less than ABS, in the output's units (default 1e-3)")
 
 
+def _cmd_cache(args: argparse.Namespace) -> int:
+    from .codegen import cache_info, clear_cache
+
+    if args.action == "clear":
+        removed = clear_cache()
+        print(f"removed {removed} kernel(s) from {cache_info()['folder']}")
+        return 0
+    info = cache_info()
+    print(f"{info['folder']}: {info['kernels']} kernel(s), {info['bytes'] / 2**20:.1f} MB "
+          f"(bound {info['max_bytes'] / 2**20:.0f} MB, $FLATINPUT_CACHE_MAX_MB; "
+          "the least recently used go first)")
+    return 0
+
+
 def _finish_parser(commands, parser):
+    cache = commands.add_parser("cache", help="the compiled-kernel cache: its size, or clear it")
+    cache.add_argument("action", choices=("info", "clear"), nargs="?", default="info")
+    cache.set_defaults(run=_cmd_cache)
     rep = commands.add_parser("reproduce", help="regenerate the seed's pendulum example")
     rep.add_argument("--out", default="reproduce-out", help="output folder")
     rep.set_defaults(run=_cmd_reproduce)

@@ -39,7 +39,8 @@ from .metrics import METRIC_NAMES, TIMING_METRICS, MetricSums
 from .references import Constant, ExpressionReference, time_derivatives
 from .results import SimulationResult
 
-__all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "simulate_compiled",
+__all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "cache_info",
+           "clear_cache", "cache_max_bytes", "simulate_compiled",
            "metrics_from_kernel", "ROW"]
 
 
@@ -60,6 +61,73 @@ def cache_dir() -> Path:
     path = Path(root) / "kernels"
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+#: Default bound of the kernel cache in bytes (``FLATINPUT_CACHE_MAX_MB`` overrides).
+CACHE_MAX_BYTES = 500 * 2**20
+
+
+def _kernel_files(folder: Path) -> dict[str, list[Path]]:
+    """Kernel name -> its files (the source and numba's compiled pieces)."""
+    kernels: dict[str, list[Path]] = {}
+    for path in folder.glob("flatinput_kernel_*.py"):
+        kernels[path.stem] = [path]
+    for path in (folder / "__pycache__").glob("flatinput_kernel_*"):
+        name = path.name.split(".")[0]
+        kernels.setdefault(name, []).append(path)
+    return kernels
+
+
+def _size(paths) -> int:
+    total = 0
+    for path in paths:
+        try:
+            total += path.stat().st_size
+        except OSError:       # removed meanwhile by another process
+            pass
+    return total
+
+
+def cache_info() -> dict:
+    """The kernel cache: ``folder``, ``kernels`` (count), ``bytes``, ``max_bytes``."""
+    folder = cache_dir()
+    kernels = _kernel_files(folder)
+    return {"folder": str(folder), "kernels": len(kernels),
+            "bytes": sum(_size(files) for files in kernels.values()),
+            "max_bytes": cache_max_bytes()}
+
+
+def cache_max_bytes() -> int:
+    """The cache bound: ``$FLATINPUT_CACHE_MAX_MB`` megabytes, or :data:`CACHE_MAX_BYTES`."""
+    text = os.environ.get("FLATINPUT_CACHE_MAX_MB", "")
+    try:
+        return int(float(text) * 2**20) if text else CACHE_MAX_BYTES
+    except ValueError:
+        raise ModelError(f"FLATINPUT_CACHE_MAX_MB: {text[:40]!r} is not a number of "
+                         "megabytes") from None
+
+
+def clear_cache(keep_bytes: int = 0, keep: str | None = None) -> int:
+    """Remove cached kernels, least recently used first, until at most ``keep_bytes``
+    remain (0: all); ``keep`` names one kernel that stays.  Returns the kernels removed."""
+    kernels = _kernel_files(cache_dir())
+    def used(name):          # the source's modification time is touched on every load
+        sources = [p for p in kernels[name] if p.suffix == ".py" and p.exists()]
+        return sources[0].stat().st_mtime if sources else 0.0
+    order = sorted((n for n in kernels if n != keep), key=used)
+    total = sum(_size(files) for files in kernels.values())
+    removed = 0
+    for name in order:
+        if total <= keep_bytes:
+            break
+        total -= _size(kernels[name])
+        for path in kernels[name]:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+        removed += 1
+    return removed
 
 
 def _symbols(prefix: str, symbols) -> dict:
@@ -164,6 +232,9 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         tmp = path.with_suffix(f".tmp{os.getpid()}")
         tmp.write_text(source)
         os.replace(tmp, path)
+        clear_cache(keep_bytes=cache_max_bytes(), keep=name)   # bounded: oldest go first
+    else:
+        os.utime(path)                 # recently used: the last to be pruned
     start = time.perf_counter()
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
