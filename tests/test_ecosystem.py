@@ -100,3 +100,19 @@ def test_the_kernel_cache_is_bounded_least_recently_used_first(tmp_path, monkeyp
     assert main(["cache", "clear"]) == 0 and codegen.cache_info()["kernels"] == 0
     monkeypatch.setenv("FLATINPUT_CACHE_MAX_MB", "abc")
     assert main(["cache"]) == 2
+
+
+def test_results_and_tables_convert_to_pandas(pendulum):
+    pd = pytest.importorskip("pandas")
+    run = fi.simulate(pendulum, "0.1", [0.1, 0, math.pi / 2], 2.0, compensator="exact")
+    frame = run.to_pandas()
+    assert list(frame.columns) == ["x1", "x2", "x3", "u", "u_f", "y", "y_ref", "error"]
+    assert frame.index.name == "t" and len(frame) == len(run.t)
+    assert frame["y"].to_numpy().tolist() == run.y.tolist()
+    assert "<table>" in run._repr_html_() and run.status in run._repr_html_()
+    from flatinput.sweep import sweep
+    table = sweep(pendulum, "c", ["0", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=2.0,
+                  compensator="exact", engine="numpy")
+    frame = table.to_pandas()
+    assert isinstance(frame, pd.DataFrame) and frame["c"].tolist() == [0.1, 0.2]
+    assert list(frame.columns) == list(table)

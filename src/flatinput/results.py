@@ -69,3 +69,33 @@ class SimulationResult:
                 "tracked": self.tracked,
                 "message": self.message, "metrics": self.metrics, "settings": self.settings,
                 "warnings": list(self.warnings)}
+
+    def to_pandas(self):
+        """The trajectories as a ``pandas.DataFrame`` indexed by t: the states by name,
+        ``u``, ``u_f``, ``y``, ``y_ref``, ``error`` (pandas is optional)."""
+        pd = _pandas()
+        names = self.settings.get("states") or [f"x{i + 1}" for i in range(self.x.shape[1])]
+        columns = {name: self.x[:, i] for i, name in enumerate(names)}
+        columns.update(u=self.u, u_f=self.u_f, y=self.y, y_ref=self.y_ref, error=self.error)
+        return pd.DataFrame(columns, index=pd.Index(self.t, name="t"))
+
+    def _repr_html_(self) -> str:
+        """A notebook's view: status, verdict and the metrics as a table."""
+        import html
+        when = "" if self.status_time is None else f" at t = {self.status_time:.4g}"
+        rows = "".join(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(_short(v))}</td></tr>"
+                       for k, v in self.metrics.items())
+        return (f"<p><b>{html.escape(self.status)}</b>{when}: {html.escape(self.message)}; "
+                f"tracked: {'yes' if self.tracked else 'no'}</p><table>{rows}</table>")
+
+
+def _short(value) -> str:
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
+def _pandas():
+    try:
+        import pandas
+    except ImportError:
+        raise ImportError("to_pandas() needs pandas: pip install pandas") from None
+    return pandas

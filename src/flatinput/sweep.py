@@ -222,6 +222,15 @@ class SweepTable(dict):
         super().__init__(columns)
         self.warnings = list(warnings or [])
 
+    def to_pandas(self):
+        """The table as a ``pandas.DataFrame``, one row per scenario (pandas is optional).
+        polars: ``polars.DataFrame(dict(table))``; xarray: ``table.to_pandas().to_xarray()``."""
+        try:
+            import pandas
+        except ImportError:
+            raise ImportError("to_pandas() needs pandas: pip install pandas") from None
+        return pandas.DataFrame(dict(self))
+
 
 def _internal_warnings(design, reference: str, names, table, options) -> list[str]:
     """The internal-dynamics warnings of up to 20 scenarios spread over the table
