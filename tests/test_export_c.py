@@ -30,7 +30,7 @@ int run_loop(double *x, double A, double w, int samples, int substeps, double h,
         double ref[4] = {A * sin(w * t), A * w * cos(w * t), -A * w * w * sin(w * t),
                          -A * w * w * w * cos(w * t)};
         double u = pendulum_controller_step(&c, x, ref);
-        if (c.singular) return k;
+        if (c.status == PENDULUM_SINGULAR) return k;
         us[k] = u;
         for (int j = 0; j < substeps; ++j) {
             double k1[3], k2[3], k3[3], k4[3], z[3];
@@ -50,13 +50,17 @@ int run_loop(double *x, double A, double w, int samples, int substeps, double h,
 """
 
 
+#: What a firmware build would ask of the generated code.
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal", "-Werror"]
+
+
 def _build(tmp_path, name, extra=""):
     sources = [str(tmp_path / f"{name}_controller.c")]
     if extra:
         (tmp_path / "loop.c").write_text(extra)
         sources.append(str(tmp_path / "loop.c"))
     library = tmp_path / f"lib{name}.so"
-    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-O2", "-shared", "-fPIC",
+    subprocess.run(["gcc", *STRICT, "-O2", "-shared", "-fPIC",
                     "-I", str(tmp_path), *sources, "-o", str(library), "-lm"], check=True,
                    capture_output=True)
     return ctypes.CDLL(str(library))
@@ -66,7 +70,7 @@ def _controller_struct(n, m):
     class Controller(ctypes.Structure):
         _fields_ = [("history", ctypes.c_double * max(m, 1)), ("dt", ctypes.c_double),
                     ("gains", ctypes.c_double * n), ("degraded_steps", ctypes.c_long),
-                    ("singular", ctypes.c_int)]
+                    ("singular_steps", ctypes.c_long), ("status", ctypes.c_int)]
     return Controller
 
 
@@ -108,7 +112,7 @@ def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, refere
         ref = [A * w**j * math.sin(w * t + j * math.pi / 2) for j in range(n + 1)]
         x = result.x[k * 10]
         u = step(ctypes.byref(c), (ctypes.c_double * n)(*x), (ctypes.c_double * (n + 1))(*ref))
-        assert not c.singular
+        assert c.status != 2 and c.singular_steps == 0     # (1: degraded, counted below)
         assert u == pytest.approx(result.u[k * 10], rel=rel, abs=1e-15)
         worst = max(worst, abs(u - result.u[k * 10]) / max(abs(u), 1e-300))
     print(f"{model} {compensator}: largest relative difference {worst:.1e}")
@@ -174,5 +178,69 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
         x = result.x[k * 10]
         u = lib.pendulum_controller_step(ctypes.byref(c), (ctypes.c_double * 3)(*x),
                                          (ctypes.c_double * 4)(0.75, 0.0, 0.0, 0.0))
-        assert not c.singular
+        assert c.status != 2 and c.singular_steps == 0     # (1: degraded, counted below)
         assert u == pytest.approx(result.u[k * 10], rel=1e-10, abs=1e-15)
+
+
+def test_the_status_is_per_step_and_the_header_states_the_contract(tmp_path):
+    """A step without a solution holds u[k-1] and says so; the next good step is OK again."""
+    d = cached_design("pendulum")
+    fi.export_c.export_c(d, tmp_path, compensator="paper", gains=[2, 6, 4])
+    header = (tmp_path / "pendulum_controller.h").read_text()
+    for needle in ("extern \"C\"", "PENDULUM_SINGULAR 2", "dt = 0.1", "(x1, x2, x3)",
+                   "zero-order hold", "nominal values"):
+        assert needle in header, needle
+    lib = _build(tmp_path, "pendulum")
+    c = _controller_struct(d.n, d.m)()
+    lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
+    lib.pendulum_controller_step.restype = ctypes.c_double
+    ref = (ctypes.c_double * 4)(0.1, 0.0, 0.0, 0.0)
+    nan = (ctypes.c_double * 3)(math.nan, 0.0, 1.5)
+    assert lib.pendulum_controller_step(ctypes.byref(c), nan, ref) == 0.0     # u[k-1] held
+    assert (c.status, c.singular_steps) == (2, 1)
+    good = (ctypes.c_double * 3)(0.1, 0.0, 1.5)
+    lib.pendulum_controller_step(ctypes.byref(c), good, ref)
+    assert (c.status, c.singular_steps) == (0, 1)
+
+
+@pytest.mark.skipif(shutil.which("g++") is None, reason="g++ not installed")
+def test_the_header_is_usable_from_cpp(tmp_path):
+    fi.export_c.export_c(cached_design("ballbeam"), tmp_path, compensator="exact")
+    main_cpp = tmp_path / "main.cpp"
+    main_cpp.write_text('#include "ballbeam_controller.h"\nint main() { ballbeam_controller c; '
+                        'ballbeam_controller_init(&c, 0.0); return c.status; }\n')
+    subprocess.run(["gcc", *STRICT, "-c", str(tmp_path / "ballbeam_controller.c"), "-o",
+                    str(tmp_path / "c.o")], check=True)
+    subprocess.run(["g++", "-Wall", "-Werror", str(main_cpp), str(tmp_path / "c.o"), "-o",
+                    str(tmp_path / "main"), "-lm"], check=True)
+    assert subprocess.run([str(tmp_path / "main")], timeout=60).returncode == 0
+
+
+def test_the_closed_loop_runs_clean_under_the_sanitizers(tmp_path):
+    """AddressSanitizer and UndefinedBehaviorSanitizer over the seed sine's 200 steps."""
+    d = cached_design("pendulum")
+    fi.export_c.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4])
+    (tmp_path / "loop.c").write_text(PENDULUM_LOOP + """
+#include <stdio.h>
+int main(void)
+{
+    double x[3] = {0.0, 0.25, 1.5707963267948966}, us[200];
+    int done = run_loop(x, 0.5, 0.5, 200, 10, 0.01, us);
+    printf("%d %.17g\\n", done, us[199]);
+    return done == 200 ? 0 : 1;
+}
+""")
+    binary = tmp_path / "loop"
+    build = subprocess.run(["gcc", *STRICT, "-g", "-fsanitize=address,undefined",
+                            "-fno-sanitize-recover=all", "-I", str(tmp_path),
+                            str(tmp_path / "loop.c"), str(tmp_path / "pendulum_controller.c"),
+                            "-o", str(binary), "-lm"], capture_output=True, text=True)
+    if build.returncode != 0 and "sanitize" in build.stderr:
+        pytest.skip("this gcc has no sanitizer runtime")
+    assert build.returncode == 0, build.stderr
+    run = subprocess.run([str(binary)], capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    done, last = run.stdout.split()
+    result = fi.simulate(d, "0.5*sin(0.5*t)", [0.0, 0.25, math.pi / 2], 20.0, gains=[2, 6, 4],
+                         compensator="lookahead")
+    assert int(done) == 200 and float(last) == pytest.approx(result.u[-2], rel=1e-9)
