@@ -116,3 +116,62 @@ def test_results_and_tables_convert_to_pandas(pendulum):
     frame = table.to_pandas()
     assert isinstance(frame, pd.DataFrame) and frame["c"].tolist() == [0.1, 0.2]
     assert list(frame.columns) == list(table)
+
+
+def _latex_problems(tex: str) -> list[str]:
+    """What would stop a TeX engine: unbalanced braces or environments, and text-mode
+    specials left unescaped inside \\text{...}."""
+    import re
+    problems = []
+    plain = re.sub(r"\\[{}]", "", tex.replace("\\\\", ""))
+    if plain.count("{") != plain.count("}"):
+        problems.append("unbalanced braces")
+    stack = []
+    for kind, name in re.findall(r"\\(begin|end)\{([^}]*)\}", tex):
+        if kind == "begin":
+            stack.append(name)
+        elif not stack or stack.pop() != name:
+            problems.append(f"\\end{{{name}}} without its \\begin")
+    problems += [f"unclosed {name}" for name in stack]
+    for start in (m.end() for m in re.finditer(r"\\text\{", tex)):
+        depth, i = 1, start
+        while depth and i < len(tex):
+            if tex[i] == "\\":
+                i += 2
+                continue
+            depth += {"{": 1, "}": -1}.get(tex[i], 0)
+            i += 1
+        body = re.sub(r"\\.", "", tex[start:i - 1])
+        bad = set(body) & set("_^$#%&")
+        if bad:
+            problems.append(f"unescaped {''.join(sorted(bad))} in \\text{{{tex[start:i - 1]}}}")
+    return problems
+
+
+@pytest.mark.parametrize("model", ["pendulum", "ballbeam", "linear3"])
+def test_standalone_latex_is_a_well_formed_document(model, tmp_path):
+    from conftest import cached_design
+    tex = cached_design(model).to_latex(standalone=True)
+    lines = tex.strip().splitlines()
+    assert lines[1] == r"\documentclass{article}" and lines[-1] == r"\end{document}"
+    assert _latex_problems(tex) == []
+    fragment = cached_design(model).to_latex()
+    assert "documentclass" not in fragment and "fragment" in fragment.splitlines()[1]
+    engine = next((e for e in ("pdflatex", "lualatex", "xelatex") if shutil_which(e)), None)
+    if engine:                                     # compiled where a TeX engine exists
+        (tmp_path / "d.tex").write_text(tex)
+        run = subprocess.run([engine, "-interaction=nonstopmode", "-halt-on-error", "d.tex"],
+                             cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stdout[-2000:]
+
+
+def test_the_latex_check_finds_what_a_tex_engine_would_reject():
+    assert _latex_problems(r"\begin{align*} \text{u_0} \end{align*}") == [
+        r"unescaped _ in \text{u_0}"]
+    assert _latex_problems(r"\begin{a} x \end{b}")
+    assert _latex_problems(r"{ \{ ")
+
+
+def shutil_which(name):
+    import shutil
+    return shutil.which(name)

@@ -75,7 +75,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
             "json": lambda: design_to_json(result) + "\n",
             "text": result.to_text,
             "markdown": result.to_markdown,
-            "latex": result.to_latex,
+            "latex": lambda: result.to_latex(standalone=args.standalone),
             "html": result.to_html,
         }[args.format]()
     sys.stdout.write(text)
@@ -347,6 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     design = commands.add_parser("design", help="derive the flat-input design of a model")
     _add_design_options(design)
+    design.add_argument("--standalone", action="store_true",
+                        help="with --format latex: a complete document instead of a fragment")
     design.add_argument("--format", choices=("text", "markdown", "latex", "json", "html"),
                         default="text", help="output format (default: text); html is a "
                         "self-contained page with the figure of a default run")

@@ -578,8 +578,8 @@ class FlatInputDesign:
     def to_markdown(self) -> str:
         return design_to_markdown(self)
 
-    def to_latex(self) -> str:
-        return design_to_latex(self)
+    def to_latex(self, standalone: bool = False) -> str:
+        return design_to_latex(self, standalone=standalone)
 
     def to_html(self) -> str:
         return design_to_html(self)

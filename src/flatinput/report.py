@@ -259,16 +259,20 @@ def _latex_value(value) -> str:
     return sp.latex(value)
 
 
+_LATEX_TEXT = {"\\": r"\textbackslash{}", "_": r"\_", "^": r"\^{}", "&": r"\&", "%": r"\%",
+               "#": r"\#", "{": r"\{", "}": r"\}", "$": r"\$", "~": r"\textasciitilde{}"}
+
+
 def _escape(text: str) -> str:
-    for char, repl in (("\\", r"\textbackslash{}"), ("_", r"\_"), ("^", r"\^{}"), ("&", r"\&"),
-                       ("%", r"\%"), ("#", r"\#"), ("{", r"\{"), ("}", r"\}")):
-        text = text.replace(char, repl)
-    return text
+    """Text for LaTeX's text mode, every special character escaped in one pass."""
+    return "".join(_LATEX_TEXT.get(c, c) for c in str(text))
 
 
 @_reporting
-def design_to_latex(d, notebook: bool = False) -> str:
-    """LaTeX fragment of the derivation (``align*`` blocks under ``\\subsection*``).
+def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
+    """LaTeX of the derivation: a fragment (``align*`` blocks under ``\\subsection*``,
+    for ``\\input`` into a paper that loads amsmath), or with ``standalone=True`` a
+    complete document (article, amsmath, amssymb).
 
     With ``notebook=True`` the result is a single display for Jupyter.
     """
@@ -285,8 +289,16 @@ def design_to_latex(d, notebook: bool = False) -> str:
         return "$$\\begin{aligned}\n" + inner + "\n\\end{aligned}$$"
     # one comment line: a name with a newline must not start live LaTeX
     out = ["% flatinput design of " + " ".join(str(d.system.name).split())]
+    if standalone:
+        out += [r"\documentclass{article}", r"\usepackage{amsmath,amssymb}",
+                r"\usepackage[margin=2cm]{geometry}", r"\allowdisplaybreaks", r"\begin{document}",
+                rf"\section*{{Flat-input design: {_escape(d.system.name)}}}"]
+    else:
+        out.append("% a fragment: \\input it where amsmath is loaded (or use --standalone)")
     for title, body in blocks:
         out += [rf"\subsection*{{{_escape(title)}}}", r"\begin{align*}", body, r"\end{align*}"]
+    if standalone:
+        out.append(r"\end{document}")
     return "\n".join(out) + "\n"
 
 
