@@ -70,3 +70,27 @@ def test_numeric_inverse_flat_system():
     x_back, u_back = flat.reverse(flat.forward(x, u))
     np.testing.assert_allclose(x_back, x, atol=1e-9)
     np.testing.assert_allclose(u_back, u, atol=1e-9)
+
+
+@pytest.mark.parametrize("compensator", ["exact", "paper", "lookahead"])
+def test_interconnect_closed_loop_matches_simulate(compensator):
+    """control.interconnect of the sampled plant, the controller and a reference
+    generator; input_output_response reproduces simulate (the same RK4 at h)."""
+    d = cached_design("pendulum")
+    loop = fi.closed_loop(d, "0.5*sin(0.5*t)", gains=[2, 6, 4], compensator=compensator)
+    assert isinstance(loop, control.InterconnectedSystem) and loop.dt == 0.1
+    x0 = [0.0, 0.25, math.pi / 2]
+    T = np.arange(201) * 0.1
+    response = control.input_output_response(loop, T, X0=[*x0, 0.0])
+    ours = fi.simulate(d, "0.5*sin(0.5*t)", x0, 20.0, gains=[2, 6, 4], compensator=compensator)
+    assert ours.status == "ok"
+    np.testing.assert_allclose(response.outputs[0], ours.y[::10], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(response.outputs[1][:-1], ours.u[:-1:10], rtol=1e-9,
+                               atol=1e-12)
+
+
+def test_the_controller_holds_its_input_where_the_compensator_has_no_solution():
+    """python-control evaluates systems at zero while connecting them: the paper rule
+    divides by zero there; the controller holds u[k-1] instead of raising."""
+    controller = fi.to_control(cached_design("pendulum"), compensator="paper")["controller"]
+    assert controller.output(0.0, np.array([0.7]), np.zeros(7))[0] == 0.7

@@ -15,9 +15,9 @@ __all__ = ["System", "load_model", "list_models", "design", "FlatInputDesign",
 from .references import Constant, ExpressionReference, Segments, Sinusoid, Transition  # noqa: E402
 from .simulation import SimulationResult, simulate  # noqa: E402
 from . import export_c  # noqa: E402,F401
-from .interop import to_control  # noqa: E402
+from .interop import closed_loop, to_control  # noqa: E402
 
-__all__ += ["to_control"]
+__all__ += ["to_control", "closed_loop"]
 
 __all__ += ["simulate", "SimulationResult", "Constant", "ExpressionReference", "Sinusoid",
             "Transition", "Segments"]

@@ -11,11 +11,11 @@ from .compensators import make_compensator
 from .controllers import linear_demand
 from .errors import FlatInputError
 from .printers import scalar_function
-from .kernels import numeric_model
+from .kernels import numeric_model, rk4_step
 from .loop import resolve_gains
 from .design import U_F
 
-__all__ = ["to_control"]
+__all__ = ["to_control", "closed_loop"]
 
 
 def _control():
@@ -28,7 +28,7 @@ def _control():
 
 
 def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str = "exact",
-               plant_parameters=None) -> dict:
+               plant_parameters=None, h: float = 0.01) -> dict:
     """python-control systems of a flat-input design.
 
     Parameters
@@ -42,15 +42,22 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
         Discrete compensator rule (see :mod:`flatinput.compensators`).
     plant_parameters : dict, optional
         Parameter values of the plant system.
+    h : float
+        RK4 step of the sampled plant (``dt`` must be a multiple of it).
 
     Returns
     -------
     dict
         ``"plant"``: continuous ``NonlinearIOSystem`` xdot = f(x, u), y = h(x)
-        (input ``u``, outputs ``y``).  ``"controller"``: discrete
-        ``NonlinearIOSystem`` with ``dt``, state the compensator history
-        (u[k-1], ..., u[k-m]), inputs the measured state and y*, ..., y*^(n),
-        output u[k].  ``"flat_system"``: the flat-input system as a
+        (input ``u``, outputs ``y``).  ``"sampled_plant"``: the same plant
+        sampled with ``dt`` behind a zero-order hold (RK4 at ``h``, as
+        :func:`~flatinput.simulation.simulate` integrates), outputs the states
+        and ``y``: it connects to the controller with ``control.interconnect``.
+        ``"controller"``: discrete ``NonlinearIOSystem`` with ``dt``, state the
+        compensator history (u[k-1], ..., u[k-m]), inputs the measured state and
+        y*, ..., y*^(n), output u[k]; where the compensator has no solution
+        (python-control's trial evaluation at zero among them) it holds
+        u[k-1], as the exported C controller does.  ``"flat_system"``: the flat-input system as a
         ``control.flatsys.FlatSystem`` (input u_f, flat output y) whose
         forward map is phi and whose reverse map is phi^-1 with
         u_f = (y_n - L_f0^n h) / alpha.
@@ -78,6 +85,23 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
 
     plant = control.nlsys(plant_update, plant_output, inputs=["u"], outputs=["y"],
                           states=states, name=f"{system.identifier}_plant")
+    substeps = round(dt / h)
+    if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
+        raise FlatInputError(f"dt = {dt} is not an integer multiple of h = {h}")
+
+    def sampled_update(t, x, u, params):
+        z = [float(v) for v in x]
+        held = float(np.atleast_1d(u)[0])
+        for _ in range(substeps):
+            z = rk4_step(model.plant_rhs, z, held, h)
+        return np.array(z)
+
+    def sampled_output(t, x, u, params):
+        return np.array([*x, model.plant_output(*x)[0]], dtype=float)
+
+    sampled = control.nlsys(sampled_update, sampled_output, dt=dt, inputs=["u"],
+                            outputs=[*states, "y"], states=states,
+                            name=f"{system.identifier}_sampled_plant")
 
     def step(z, inputs):
         x, ref = list(inputs[:n]), list(inputs[n:])
@@ -85,9 +109,14 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
         lower = comp.lower_derivatives(history)
         y = model.phi_lower(*x, *lower)   # controller side: nominal parameters
         v = linear_demand(lam, ref, y, n)
-        result = comp.step(x, history, v)
-        if not result.ok:
-            raise FlatInputError(f"compensator step without solution: {result.message}")
+        try:
+            result = comp.step(x, history, v)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            result = None
+        if result is None or not result.ok or not np.isfinite(result.u):
+            # no solution here (python-control's trial evaluation at zero among
+            # such points): hold u[k-1], like the exported C controller
+            return (history[0] if m else 0.0), history
         return result.u, history
 
     def controller_update(t, z, inputs, params):
@@ -101,8 +130,41 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
         controller_update, controller_output, dt=dt,
         inputs=[*states, *[f"ref_{k}" for k in range(n + 1)]], outputs=["u"],
         states=[f"u_past{i + 1}" for i in range(m)], name=f"{system.identifier}_controller")
-    return {"plant": plant, "controller": controller,
+    return {"plant": plant, "sampled_plant": sampled, "controller": controller,
             "flat_system": _flat_system(control, design)}
+
+
+def closed_loop(design, reference, dt: float = 0.1, h: float = 0.01, **options):
+    """The sampled-data loop of :func:`~flatinput.simulation.simulate` as one
+    python-control system, built with ``control.interconnect``.
+
+    The sampled plant, the controller and a reference generator (outputs
+    y*, ..., y*^(n) at the sample times) are connected by signal name.  Its
+    states are the plant's and then the compensator history; its outputs ``y``
+    and ``u``.  ``control.input_output_response(loop, T, X0=[*x0, u_init, ...])``
+    with ``T`` the sample times reproduces ``simulate`` (same RK4 at ``h``).
+
+    Parameters
+    ----------
+    design : FlatInputDesign
+    reference : str, float or Reference
+        y*(t), as :func:`~flatinput.simulation.simulate` takes it.
+    dt, h : float
+        Controller period and the plant's RK4 step.
+    **options
+        ``gains``, ``poles``, ``compensator``, ``plant_parameters`` of :func:`to_control`.
+    """
+    from .references import as_reference
+
+    control = _control()
+    n = design.n
+    systems = to_control(design, dt=dt, h=h, **options)
+    ref = as_reference(reference).require(n)
+    names = [f"ref_{k}" for k in range(n + 1)]
+    generator = control.nlsys(None, lambda t, x, u, params: np.array(ref.derivatives(t, n)),
+                              dt=dt, inputs=[], outputs=names, name="reference")
+    return control.interconnect([systems["sampled_plant"], systems["controller"], generator],
+                                inputs=[], outputs=["y", "u"], name="flat_input_loop")
 
 
 def _flat_system(control, design):
