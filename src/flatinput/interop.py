@@ -110,7 +110,8 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
         y = model.phi_lower(*x, *lower)   # controller side: nominal parameters
         v = linear_demand(lam, ref, y, n)
         try:
-            result = comp.step(x, history, v)
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                result = comp.step(x, history, v)   # (undefined at the trial point: held)
         except (ValueError, ZeroDivisionError, OverflowError):
             result = None
         if result is None or not result.ok or not np.isfinite(result.u):
