@@ -94,3 +94,25 @@ def test_the_controller_holds_its_input_where_the_compensator_has_no_solution():
     divides by zero there; the controller holds u[k-1] instead of raising."""
     controller = fi.to_control(cached_design("pendulum"), compensator="paper")["controller"]
     assert controller.output(0.0, np.array([0.7]), np.zeros(7))[0] == 0.7
+
+
+def test_point_to_point_with_a_cost_on_the_flat_system():
+    """The optimiser explores flags no state produces (|y_2| > 1 under x3 = acos(-y_2));
+    the reverse map stays on its branch, so a cost can be minimised."""
+    import warnings
+    import control.optimal as opt
+    d = cached_design("pendulum")
+    flat = fi.to_control(d, gains=[2, 6, 4])["flat_system"]
+    x0, xf = [0.0, 0.0, math.pi / 2], [0.5, 0.0, math.pi / 2]
+    T = np.linspace(0, 4, 21)
+    cost = opt.quadratic_cost(flat, np.zeros((3, 3)), np.eye(1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = flatsys.point_to_point(flat, T, x0, [0], xf, [0], basis=flatsys.PolyFamily(8))
+        best = flatsys.point_to_point(flat, T, x0, [0], xf, [0], cost=cost,
+                                      basis=flatsys.PolyFamily(10))
+    states, inputs = best.eval(T)
+    np.testing.assert_allclose(states[:, 0], x0, atol=1e-8)
+    np.testing.assert_allclose(states[:, -1], xf, atol=1e-8)
+    assert np.all((states[2] > 0) & (states[2] < math.pi))
+    assert np.sum(inputs**2) < np.sum(plain.eval(T)[1] ** 2)       # the cost was lowered

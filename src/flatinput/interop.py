@@ -168,6 +168,23 @@ def closed_loop(design, reference, dt: float = 0.1, h: float = 0.01, **options):
                                 inputs=[], outputs=["y", "u"], name="flat_input_loop")
 
 
+def _on_branch(expr):
+    """``expr`` with the arguments of acos, asin and sqrt held in their real domains.
+
+    An optimiser (``flatsys.point_to_point`` with a cost) explores flat flags
+    that no state produces, such as |y_2| > 1 under the pendulum's
+    x3 = acos(-y_2): the reverse map then returns the nearest state on its
+    branch, at the domain's edge, instead of raising a math domain error.
+    """
+    import sympy as sp
+
+    return expr.replace(
+        lambda e: isinstance(e, (sp.acos, sp.asin)),
+        lambda e: type(e)(sp.Max(-1, sp.Min(1, e.args[0])))).replace(
+        lambda e: isinstance(e, sp.Pow) and e.exp == sp.Rational(1, 2),
+        lambda e: sp.sqrt(sp.Max(0, e.base)))
+
+
 def _flat_system(control, design):
     system = design.system
     n = design.n
@@ -178,8 +195,9 @@ def _flat_system(control, design):
     alpha = scalar_function([design.alpha], states, nominal)
     flat_dynamics = design.flat_input_system.dynamics
     update = scalar_function(flat_dynamics, [*states, U_F], nominal)
-    inverse = (scalar_function(design.ocf_inverse, [*design.output_derivative_symbols[:n]],
-                               nominal) if design.ocf_inverse is not None else None)
+    inverse = (scalar_function([_on_branch(e) for e in design.ocf_inverse],
+                               [*design.output_derivative_symbols[:n]], nominal)
+               if design.ocf_inverse is not None else None)
 
     def forward(x, u, params=None):
         values = forward_map(*x)
@@ -190,7 +208,8 @@ def _flat_system(control, design):
         flag = np.asarray(zflag[0], dtype=float)
         x = (np.array(inverse(*flag[:n]), dtype=float) if inverse is not None
              else design.ocf_inverse_numeric(flag[:n]))
-        u_f = (flag[n] - forward_map(*x)[n]) / alpha(*x)[0]
+        with np.errstate(divide="ignore", invalid="ignore"):   # alpha = 0 on the edge: inf
+            u_f = np.float64(flag[n] - forward_map(*x)[n]) / np.float64(alpha(*x)[0])
         return x, np.array([u_f])
 
     def updfcn(t, x, u, params):
