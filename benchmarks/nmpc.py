@@ -30,7 +30,8 @@ from pathlib import Path
 
 import flatinput as fi
 from flatinput.laws import unsupported
-from flatinput.reproduce import SEED_SETTINGS, Scenario, grid_success, public_grid
+from flatinput.metrics import TIMING_METRICS
+from flatinput.reproduce import SEED_SETTINGS, Scenario, run_grid
 
 COMPENSATORS = ("paper", "exact", "strict", "secant", "lookahead", "implicit",
                 "implicit_lookahead")
@@ -50,30 +51,20 @@ def ballbeam_grid() -> list[Scenario]:
 
 
 def grid_counts(design, controller: str, compensator: str = "exact", cases=None) -> dict:
-    """Tracked holds and sines of a grid (default the pendulum's public grid), and the
-    median controller step.  The seed's gains on the pendulum, default poles elsewhere."""
-    seed = cases is None
-    settings = {k: v for k, v in SEED_SETTINGS.items()
-                if not (k == "gains" and (controller not in ("feedback", "feedforward")
-                                          or not seed))}
-    holds = sines = 0
-    steps, failures, overruns = [], 0, 0
-    failed = []
-    for case in public_grid() if seed else cases:
-        result = fi.simulate(design, case.reference, case.x0, controller=controller,
-                             compensator=compensator, **settings)
-        ok = grid_success(case, result)
-        holds += ok and case.kind == "hold"
-        sines += ok and case.kind == "sine"
-        if not ok:
-            failed.append(f"{case.kind} {case.label}: {result.status}")
-        m = result.metrics
-        if m["step_time_median"] is not None:
-            steps.append(m["step_time_median"])
-        failures += m["solver_failures"]
-        overruns += m["step_overruns"]
-    return {"holds": holds, "sines": sines, "python_step_s": statistics.median(steps),
-            "solver_failures": failures, "step_overruns": overruns, "failed": failed}
+    """Tracked holds and sines of a grid (default the pendulum's public grid; its
+    rows from ``reproduce.run_grid``), and the median controller step.  The seed's
+    gains on the pendulum, default poles elsewhere."""
+    gains = SEED_SETTINGS["gains"] if cases is None else None
+    rows = run_grid(design, compensator, cases, extra_metrics=TIMING_METRICS,
+                    controller=controller, gains=gains)
+    return {"holds": sum(r["success"] for r in rows if r["kind"] == "hold"),
+            "sines": sum(r["success"] for r in rows if r["kind"] == "sine"),
+            "python_step_s": statistics.median(r["step_time_median"] for r in rows
+                                               if r["step_time_median"] is not None),
+            "solver_failures": sum(r["solver_failures"] for r in rows),
+            "step_overruns": sum(r["step_overruns"] for r in rows),
+            "failed": [f"{r['kind']} {r['case']}: {r['status']}"
+                       for r in rows if not r["success"]]}
 
 
 def compiled_sample_s(design, compensator: str, repeats: int = 7) -> float | None:
@@ -114,7 +105,7 @@ int main(void) {{
         clock_gettime(CLOCK_MONOTONIC, &b);
     }} while ((b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec) < 0.5);
     double seconds = (b.tv_sec - a.tv_sec) + 1e-9 * (b.tv_nsec - a.tv_nsec);
-    printf("%.6g %d\\n", seconds / (passes * {samples}.0), c.singular);
+    printf("%.6g %ld\\n", seconds / (passes * {samples}.0), c.singular_steps);
     return sink == 12345.0;
 }}
 """
@@ -155,6 +146,8 @@ def c_step_s(design, compensator: str) -> float | None:
                         "-lm"], check=True, cwd=folder)
         seconds, singular = subprocess.run([str(binary)], capture_output=True, text=True,
                                            check=True).stdout.split()
+    if int(singular):      # a held step costs less than a solved one: the time would flatter
+        raise RuntimeError(f"the exported {compensator} step had no solution on the trajectory")
     return float(seconds)
 
 

@@ -75,3 +75,14 @@ def test_a_slow_solve_falls_back_to_the_numeric_inverse(monkeypatch):
     d = fi.design(system)
     assert d.ocf_inverse is None and "did not finish within 0.5 s" in d.ocf_inverse_reason
     assert d.ocf_inverse_numeric([0.1, 0.2, 0.3]) is not None
+
+
+def test_failing_exceptions_count_as_not_finished_but_an_outer_deadline_still_raises():
+    def broken():
+        raise ValueError("simplify gave up")
+    assert within(1.0, broken, failing=(ValueError,)) == (False, None)
+    with pytest.raises(ValueError):
+        within(1.0, broken)
+    with pytest.raises(OutOfTime, match="outer"):
+        with deadline(0.3, "outer"):
+            within(30.0, _spin, failing=(Exception,))   # OutOfTime is an Exception too

@@ -4,6 +4,7 @@ numba, py.typed, and atomic writes that reach the disk before the rename."""
 
 import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -157,7 +158,7 @@ def test_standalone_latex_is_a_well_formed_document(model, tmp_path):
     assert _latex_problems(tex) == []
     fragment = cached_design(model).to_latex()
     assert "documentclass" not in fragment and "fragment" in fragment.splitlines()[1]
-    engine = next((e for e in ("pdflatex", "lualatex", "xelatex") if shutil_which(e)), None)
+    engine = next((e for e in ("pdflatex", "lualatex", "xelatex") if shutil.which(e)), None)
     if engine:                                     # compiled where a TeX engine exists
         (tmp_path / "d.tex").write_text(tex)
         run = subprocess.run([engine, "-interaction=nonstopmode", "-halt-on-error", "d.tex"],
@@ -170,8 +171,3 @@ def test_the_latex_check_finds_what_a_tex_engine_would_reject():
         r"unescaped _ in \text{u_0}"]
     assert _latex_problems(r"\begin{a} x \end{b}")
     assert _latex_problems(r"{ \{ ")
-
-
-def shutil_which(name):
-    import shutil
-    return shutil.which(name)

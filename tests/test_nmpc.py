@@ -34,11 +34,17 @@ def test_nmpc_tracks_the_corner_holds_of_the_public_grid(pendulum, index):
 
 
 def test_nmpc_respects_the_domain_margin_and_input_bounds(pendulum):
-    """A hold that pushes x3 to its bound: the prediction keeps x3 >= margin and |u| <= 0.5."""
-    r = fi.simulate(pendulum, "0.75", [-0.8, 0, math.pi / 2], 20.0, controller="nmpc",
-                    controller_options={"u_min": -0.5, "u_max": 0.5, "domain_margin": 0.1})
-    assert np.max(np.abs(r.u)) <= 0.5 + 1e-6          # IPOPT holds bounds to its tolerance
-    assert r.status in ("ok", "left_domain") and np.min(r.x[:, 2]) > 0
+    """A hold whose NMPC run takes x3 down to 0.14: a margin of 0.3 keeps it at 0.3,
+    and input bounds hold."""
+    x0 = [-0.8, 0, math.pi / 2]
+    free = fi.simulate(pendulum, "0.75", x0, 20.0, controller="nmpc")
+    held = fi.simulate(pendulum, "0.75", x0, 20.0, controller="nmpc",
+                       controller_options={"domain_margin": 0.3})
+    assert np.min(free.x[:, 2]) < 0.25 and free.tracked
+    assert np.min(held.x[:, 2]) > 0.3 - 1e-6 and held.tracked   # to IPOPT's tolerance
+    bounded = fi.simulate(pendulum, "0.75", x0, 20.0, controller="nmpc",
+                          controller_options={"u_min": -0.5, "u_max": 0.5})
+    assert np.max(np.abs(free.u)) > 1 and np.max(np.abs(bounded.u)) <= 0.5 + 1e-6
 
 
 def test_nmpc_options_are_checked():

@@ -26,7 +26,7 @@ import threading
 import time
 from typing import Callable, Iterator, TypeVar
 
-from .errors import FlatInputError
+from .errors import FlatInputError, capped
 
 __all__ = ["OutOfTime", "deadline", "within", "symbolic_deadline", "symbolic_budget",
            "symbolic_seconds", "check_seconds", "SOLVE_SECONDS", "TIDY_SECONDS", "DESIGN_SECONDS"]
@@ -132,13 +132,18 @@ class deadline:
             signal.signal(signal.SIGALRM, _previous_handler)
 
 
-def within(seconds: float, work: Callable[[], T], what: str = "the step") -> tuple[bool, T | None]:
+def within(seconds: float, work: Callable[[], T], what: str = "the step",
+           failing: tuple[type[BaseException], ...] = ()) -> tuple[bool, T | None]:
     """Run ``work()`` under its own deadline.
+
+    ``failing`` names exceptions that count as not finishing (SymPy's simplify
+    and solveset raise many kinds on exotic input); an outer deadline always
+    propagates, whatever ``failing`` says.
 
     Returns
     -------
     finished : bool
-        False when this deadline passed (an outer deadline still raises).
+        False when this deadline passed or ``work`` raised one of ``failing``.
     value : object
         What ``work()`` returned, or ``None`` when it did not finish.
     """
@@ -148,6 +153,8 @@ def within(seconds: float, work: Callable[[], T], what: str = "the step") -> tup
         except OutOfTime as exc:
             if exc.token is not token:
                 raise
+            return False, None
+        except failing:
             return False, None
 
 
@@ -167,7 +174,7 @@ def check_seconds(value: object, name: str) -> float:
     except (TypeError, ValueError):
         seconds = float("nan")
     if not (math.isfinite(seconds) and seconds >= 0):
-        raise FlatInputError(f"{name}: {str(value)[:40]!r} is not a number of seconds >= 0 "
+        raise FlatInputError(f"{name}: {capped(value, 40)!r} is not a number of seconds >= 0 "
                              "(0: no limit)")
     return seconds
 

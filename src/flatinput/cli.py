@@ -85,8 +85,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
 def _cmd_analyze(args: argparse.Namespace) -> int:
     import json
 
-    from .errors import ModelError
-    from .files import atomic_text
     from .internal import analyze
 
     design_ = load_design(args)
@@ -214,13 +212,8 @@ def _simulate_options(args: argparse.Namespace) -> dict:
 
 def _assignments(text: str, field: str) -> dict:
     """'horizon=30,u_max=5' as {'horizon': 30.0, 'u_max': 5.0}."""
-    out = {}
-    for entry in _expressions(text, field):
-        name, sep, value = entry.partition("=")
-        if not sep or not name.strip():
-            raise ModelError("expected NAME=value,...", f"--{field}", expression=entry)
-        out[name.strip()] = _numbers(value, field)[0]
-    return out
+    pairs = (_axis(entry, f"--{field}", 0) for entry in _expressions(text, field))
+    return {name: values[0] for name, values in pairs}
 
 
 def _poles(text: str) -> list:
@@ -321,8 +314,7 @@ class _Parser(argparse.ArgumentParser):
 
     def _parse_optional(self, arg_string):
         # Every option here is long (--name) but -h: '-0.5,0,pi/2' or '-pi/2' is a value.
-        if arg_string.startswith("-") and not arg_string.startswith("--") and \
-                arg_string not in ("-h",):
+        if arg_string.startswith("-") and not arg_string.startswith("--") and arg_string != "-h":
             return None
         return super()._parse_optional(arg_string)
 

@@ -28,7 +28,7 @@ import numpy as np
 import sympy as sp
 
 from .design import input_symbol, output_symbol
-from .errors import ModelError
+from .errors import ModelError, capped
 from .kernels import _pieces, numeric_model
 from .laws import compensator_for
 from .kernel_loop import HELPERS, ROW, loop_source, predictor_source
@@ -100,11 +100,16 @@ def cache_info() -> dict:
 def cache_max_bytes() -> int:
     """The cache bound: ``$FLATINPUT_CACHE_MAX_MB`` megabytes, or :data:`CACHE_MAX_BYTES`."""
     text = os.environ.get("FLATINPUT_CACHE_MAX_MB", "")
+    if not text:
+        return CACHE_MAX_BYTES
     try:
-        return int(float(text) * 2**20) if text else CACHE_MAX_BYTES
+        megabytes = float(text)
     except ValueError:
-        raise ModelError(f"FLATINPUT_CACHE_MAX_MB: {text[:40]!r} is not a number of "
-                         "megabytes") from None
+        megabytes = math.nan
+    if not (math.isfinite(megabytes) and megabytes >= 0):
+        raise ModelError(f"FLATINPUT_CACHE_MAX_MB: {capped(text, 40)!r} is not a number of "
+                         "megabytes >= 0")
+    return int(megabytes * 2**20)
 
 
 def clear_cache(keep_bytes: int = 0, keep: str | None = None) -> int:

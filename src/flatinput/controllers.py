@@ -45,8 +45,6 @@ class ControlLaw:
     #: Whether it reads the reference ahead of time (NMPC's preview): the engine
     #: then calls :meth:`preview` with the reference before the first step.
     previews_reference = False
-    #: Options the law takes (name -> default); see :meth:`check_options`.
-    options: dict = {}
     #: Steps whose online solver did not report success (laws without one: 0).
     failures = 0
 

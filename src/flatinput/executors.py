@@ -90,10 +90,6 @@ def run_chunk(job, indices, values) -> dict:
     options.pop("noise", None)
     noise_seed = int(options.pop("noise_seed", 0))
     engine = options.pop("engine", "numpy")
-    if "dt" in column:
-        dt, h = options["dt"], float(options.get("h", 0.01))
-        if abs(round(dt / h) * h - dt) > 1e-9 * dt:
-            raise ModelError(f"swept dt = {dt} is not a multiple of h = {h}", field="dt")
     spec = LoopSpec.make(d, metrics=job.metrics, **options)
     swept = {k: v for k, v in column.items() if k not in SPECIAL_NAMES}
     symbols = {k: sp.Symbol(k) for k in swept if k not in {p.name for p in system.parameters}}

@@ -96,23 +96,14 @@ def _digits(number: sp.Number) -> float:
     return abs(float(sp.log(abs(number), 10).evalf(5)))
 
 
-def _sympy_depth(expr: sp.Basic) -> int:
-    """Nesting depth of a SymPy tree, without recursion."""
-    deepest, stack = 0, [(expr, 1)]
+def _depth(root, children=ast.iter_child_nodes) -> int:
+    """Nesting depth of a tree (syntax, or SymPy with ``children=lambda e: e.args``),
+    without recursion."""
+    deepest, stack = 0, [(root, 1)]
     while stack:
         node, level = stack.pop()
         deepest = max(deepest, level)
-        stack.extend((arg, level + 1) for arg in node.args)
-    return deepest
-
-
-def _depth(tree: ast.AST) -> int:
-    """Nesting depth of a syntax tree, without recursion."""
-    deepest, stack = 0, [(tree, 1)]
-    while stack:
-        node, level = stack.pop()
-        deepest = max(deepest, level)
-        stack.extend((child, level + 1) for child in ast.iter_child_nodes(node))
+        stack.extend((child, level + 1) for child in children(node))
     return deepest
 
 
@@ -280,7 +271,7 @@ def parse_expression(value: object, names: Mapping[str, sp.Basic]) -> sp.Expr:
         result = _Translator(text, names)(tree)
     except RecursionError:
         raise _refuse("expression too deeply nested for SymPy", text) from None
-    depth = _sympy_depth(result)
+    depth = _depth(result, lambda e: e.args)
     if depth > _MAX_SYMPY_DEPTH:
         raise _refuse(f"expression nested {depth} levels deep (functions and powers); "
                       f"at most {_MAX_SYMPY_DEPTH}", text)

@@ -114,16 +114,21 @@ class InternalDynamics:
                 lines.append(f"{point.y:>10.4g}   -  no equilibrium in the design domain")
             for i, b in enumerate(point.branches, 1):
                 state = "(" + ", ".join(f"{v + 0.0:.4g}" for v in b.state) + ")"
-                eig = ", ".join(_complex(e) for e in b.eigenvalues) or "-"
+                eig = ", ".join(complex_text(e) for e in b.eigenvalues) or "-"
                 lines.append(f"{point.y:>10.4g}  {i:>2}  {state:<34} {b.input + 0.0:>11.4g}  "
                              f"{eig:<28} {b.stability}")
-        intervals = self.stable_intervals()
-        lines.append("stable branches for y* in: " + (", ".join(
-            f"[{a:.4g}, {b:.4g}]" for a, b in intervals) if intervals else "none of the values"))
+        lines.append(f"stable branches for y* in: {self.stable_text()}")
         return "\n".join(lines)
 
+    def stable_text(self) -> str:
+        """:meth:`stable_intervals` as text: ``[a, b], ...`` or ``none of the values``."""
+        intervals = self.stable_intervals()
+        return (", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in intervals) if intervals
+                else "none of the values")
 
-def _complex(e: complex) -> str:
+
+def complex_text(e: complex) -> str:
+    """An eigenvalue as text: its real part, and the imaginary part where there is one."""
     return f"{e.real:.4g}" if abs(e.imag) < 1e-12 else f"{e.real:.4g}{e.imag:+.4g}j"
 
 
@@ -259,7 +264,7 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
     fast = [(p.y, e) for p in analysis.points for e in too_fast(p, dt)]
     if fast:
         y, e = max(fast, key=lambda item: abs(item[1]))
-        out.append(f"an internal eigenvalue {_complex(e)} (at y* = {y:.4g}) is fast for "
+        out.append(f"an internal eigenvalue {complex_text(e)} (at y* = {y:.4g}) is fast for "
                    f"dt = {dt:g}: |lambda| dt = {abs(e) * dt:.3g} > {FAST:g}; the discrete "
                    "compensator cannot follow it")
     return out

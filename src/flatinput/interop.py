@@ -12,7 +12,7 @@ from .controllers import linear_demand
 from .errors import FlatInputError
 from .printers import scalar_function
 from .kernels import numeric_model, rk4_step
-from .loop import resolve_gains
+from .loop import resolve_gains, steps_per_period
 from .design import U_F
 
 __all__ = ["to_control", "closed_loop"]
@@ -85,14 +85,12 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str
 
     plant = control.nlsys(plant_update, plant_output, inputs=["u"], outputs=["y"],
                           states=states, name=f"{system.identifier}_plant")
-    substeps = round(dt / h)
-    if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
-        raise FlatInputError(f"dt = {dt} is not an integer multiple of h = {h}")
+    steps = steps_per_period(dt, h)
 
     def sampled_update(t, x, u, params):
         z = [float(v) for v in x]
         held = float(np.atleast_1d(u)[0])
-        for _ in range(substeps):
+        for _ in range(steps):
             z = rk4_step(model.plant_rhs, z, held, h)
         return np.array(z)
 

@@ -19,7 +19,7 @@ from .errors import ModelError
 from .metrics import METRIC_NAMES
 
 __all__ = ["Status", "STATUSES", "gains_from_poles", "backward_differences",
-           "resolve_gains", "metric_selection", "positive"]
+           "resolve_gains", "metric_selection", "positive", "steps_per_period"]
 
 
 class Status(IntEnum):
@@ -111,6 +111,14 @@ def metric_selection(metrics) -> tuple:
         raise ModelError(f"unknown metric(s) {', '.join(map(repr, unknown))}; choose from "
                          f"{', '.join(METRIC_NAMES)}", field="metrics")
     return tuple(m for m in METRIC_NAMES if m in wanted)
+
+
+def steps_per_period(dt: float, h: float) -> int:
+    """Integrator steps per controller period; a ModelError unless dt is a multiple of h."""
+    count = round(dt / h)
+    if count < 1 or abs(count * h - dt) > 1e-9 * dt:
+        raise ModelError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
+    return count
 
 
 def positive(value, name: str) -> float:

@@ -33,6 +33,7 @@ import numpy as np
 from .compensators import Step
 from .controllers import ControlLaw
 from .errors import DesignError, ModelError
+from .kernels import rk4_step
 from .printers import casadi_function
 
 __all__ = ["NonlinearMPC", "NMPC_OPTIONS"]
@@ -48,6 +49,12 @@ NMPC_OPTIONS: dict[str, float | None] = {
     "u_max": None,
     "max_iter": 100,             # IPOPT iterations per sample
 }
+
+
+#: The longest prediction (samples) and the most RK4 substeps per period it takes:
+#: the NLP grows with both, and a typo (horizon=1e9) must not exhaust the memory.
+MAX_HORIZON = 1000
+MAX_SUBSTEPS = 100
 
 
 def _casadi():
@@ -69,12 +76,13 @@ def check_options(options: Mapping) -> dict:
     for key, value in merged.items():
         if value is None:
             continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
             raise ModelError(f"nmpc option {key} must be a finite number, got {value!r}",
                              field="controller_options")
-    for key in ("horizon", "max_iter"):
-        if merged[key] != int(merged[key]) or merged[key] < 1:
-            raise ModelError(f"nmpc option {key} must be a whole number >= 1",
+    for key, most in (("horizon", MAX_HORIZON), ("max_iter", 100_000)):
+        if merged[key] != int(merged[key]) or not 1 <= merged[key] <= most:
+            raise ModelError(f"nmpc option {key} must be a whole number from 1 to {most}",
                              field="controller_options")
     for key in ("output_weight", "input_rate_weight", "domain_margin"):
         if merged[key] < 0:
@@ -105,15 +113,20 @@ class NonlinearMPC(ControlLaw):
 
     name = "nmpc"
     previews_reference = True
-    options = NMPC_OPTIONS
 
     @classmethod
     def check_options(cls, options) -> dict:
         return check_options(options)
 
     def __init__(self, model, dt: float, u_init: float, x0, poles=None, **options):
-        ca = _casadi()
         opts = check_options(options)
+        substeps = max(1, round(dt / (opts["prediction_step"] or dt / 2)))
+        if substeps > MAX_SUBSTEPS:
+            raise ModelError(f"nmpc option prediction_step = {opts['prediction_step']:g} asks "
+                             f"{substeps} RK4 steps per period; at most {MAX_SUBSTEPS} "
+                             f"(prediction_step >= dt / {MAX_SUBSTEPS})",
+                             field="controller_options")
+        ca = _casadi()
         design = model.design
         system = design.system
         n, N = design.n, int(opts["horizon"])
@@ -125,19 +138,10 @@ class NonlinearMPC(ControlLaw):
                                   system.nominal) if system.domain else None
 
         x, u = ca.SX.sym("x", n), ca.SX.sym("u")
-        substeps = max(1, round(dt / (opts["prediction_step"] or dt / 2)))
-        h = dt / substeps
-
-        def f(state):
-            return ca.vertcat(*rhs(*[state[i] for i in range(n)], u))
-        z = x
-        for _ in range(substeps):           # RK4 of the nominal model over one period
-            k1 = f(z)
-            k2 = f(z + h / 2 * k1)
-            k3 = f(z + h / 2 * k2)
-            k4 = f(z + h * k3)
-            z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        advance = ca.Function("advance", [x, u], [z])
+        z = [x[i] for i in range(n)]
+        for _ in range(substeps):      # the simulator's RK4, on CasADi symbols
+            z = rk4_step(rhs, z, u, dt / substeps)
+        advance = ca.Function("advance", [x, u], [ca.vertcat(*z)])
 
         X = ca.SX.sym("X", n, N + 1)
         U = ca.SX.sym("U", N)

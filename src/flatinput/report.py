@@ -15,6 +15,7 @@ from functools import lru_cache, wraps
 
 import sympy as sp
 
+from .internal import complex_text
 from .symbolic import is_small
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
@@ -197,13 +198,10 @@ def _internal_rows(d) -> list:
     for point in analysis.points:
         branches = "; ".join(
             f"u = {b.input + 0.0:.4g}, eigenvalues "
-            f"{', '.join(f'{e.real:.3g}' + (f'{e.imag:+.3g}j' if abs(e.imag) > 1e-12 else '') for e in b.eigenvalues) or 'none'}: "
-            f"{b.stability}" for b in point.branches) or "no equilibrium in the domain"
+            f"{', '.join(complex_text(e) for e in b.eigenvalues) or 'none'}: {b.stability}"
+            for b in point.branches) or "no equilibrium in the domain"
         rows.append(("", f"y* = {point.y:.4g}: {branches}"))
-    intervals = analysis.stable_intervals()
-    rows.append(("", "stable internal dynamics for y* in " + (
-        ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in intervals) if intervals
-        else "none of these values")))
+    rows.append(("", f"stable internal dynamics for y* in {analysis.stable_text()}"))
     return rows
 
 
@@ -287,8 +285,7 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     if notebook:
         inner = " \\\\\n".join(rf"&\textbf{{{_escape(t)}}} \\" + "\n" + b for t, b in blocks)
         return "$$\\begin{aligned}\n" + inner + "\n\\end{aligned}$$"
-    # one comment line: a name with a newline must not start live LaTeX
-    out = ["% flatinput design of " + " ".join(str(d.system.name).split())]
+    out = [f"% flatinput design of {d.system.name}"]     # one line: see system.one_line
     if standalone:
         out += [r"\documentclass{article}", r"\usepackage{amsmath,amssymb}",
                 r"\usepackage[margin=2cm]{geometry}", r"\allowdisplaybreaks", r"\begin{document}",

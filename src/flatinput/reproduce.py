@@ -11,6 +11,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Sequence
 
 from .design import design as make_design
 from .files import atomic_text, atomic_write
@@ -68,11 +69,14 @@ def grid_success(scenario: Scenario, result) -> bool:
     return settled is not None and settled < SINE_TOLERANCE
 
 
-def run_grid(design, compensator: str, **options) -> list[dict]:
-    """Simulate every grid case with the seed settings; one row per case."""
+def run_grid(design, compensator: str, cases: Sequence[Scenario] | None = None,
+             extra_metrics: Sequence[str] = (), **options) -> list[dict]:
+    """Simulate every grid case (default :func:`public_grid`) with the seed settings,
+    ``options`` overriding them; one row per case, carrying ``extra_metrics`` too
+    (the step times, say, which the regenerated example leaves out: they vary)."""
     settings = {**SEED_SETTINGS, **options}
     rows = []
-    for scenario in public_grid():
+    for scenario in public_grid() if cases is None else cases:
         result = simulate(design, scenario.reference, scenario.x0, compensator=compensator,
                           **settings)
         rows.append({"compensator": compensator, "kind": scenario.kind,
@@ -83,6 +87,7 @@ def run_grid(design, compensator: str, **options) -> list[dict]:
                      "max_abs_u": result.metrics["max_abs_u"],
                      "rms_error_settled": result.metrics["rms_error_settled"],
                      "degraded_steps": result.metrics["degraded_steps"],
+                     **{k: result.metrics[k] for k in extra_metrics},
                      "success": grid_success(scenario, result)})
     return rows
 

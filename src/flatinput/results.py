@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["SimulationResult"]
+__all__ = ["SimulationResult", "require_pandas"]
 
 
 @dataclass
@@ -73,7 +73,7 @@ class SimulationResult:
     def to_pandas(self):
         """The trajectories as a ``pandas.DataFrame`` indexed by t: the states by name,
         ``u``, ``u_f``, ``y``, ``y_ref``, ``error`` (pandas is optional)."""
-        pd = _pandas()
+        pd = require_pandas()
         names = self.settings.get("states") or [f"x{i + 1}" for i in range(self.x.shape[1])]
         columns = {name: self.x[:, i] for i, name in enumerate(names)}
         columns.update(u=self.u, u_f=self.u_f, y=self.y, y_ref=self.y_ref, error=self.error)
@@ -93,7 +93,8 @@ def _short(value) -> str:
     return f"{value:.6g}" if isinstance(value, float) else str(value)
 
 
-def _pandas():
+def require_pandas():
+    """The pandas module, or an ImportError that says how to get it."""
     try:
         import pandas
     except ImportError:

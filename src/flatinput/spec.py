@@ -16,7 +16,7 @@ from typing import Mapping, Sequence
 
 from .errors import ModelError
 from .laws import CONTROLLERS, check_law
-from .loop import metric_selection, positive, resolve_gains
+from .loop import metric_selection, positive, resolve_gains, steps_per_period
 from .metrics import METRIC_NAMES, Tolerance, tracked
 
 __all__ = ["LoopSpec", "as_tolerance", "INTEGRATORS", "MAX_STEPS"]
@@ -62,8 +62,6 @@ class LoopSpec:
         Error-dynamics poles of a baseline controller.
     rtol, atol : float
         Tolerances of the SciPy integrators.
-    tolerance : Tolerance
-        What counts as tracking.
     controller_options : tuple of (str, value)
         The controller's own options with their defaults filled in (``nmpc``:
         :data:`~flatinput.nmpc.NMPC_OPTIONS`); empty for the others.
@@ -109,15 +107,13 @@ class LoopSpec:
             the wrong length, an unknown controller, compensator or metric.
         """
         t_final, dt, h = positive(t_final, "t_final"), positive(dt, "dt"), positive(h, "h")
-        substeps = round(dt / h)
-        if substeps < 1 or abs(substeps * h - dt) > 1e-9 * dt:
-            raise ModelError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
+        steps = steps_per_period(dt, h)
         samples = round(t_final / dt)
         if samples < 1 or abs(samples * dt - t_final) > 1e-9 * t_final:
             raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}",
                              field="t_final")
-        if substeps * samples > MAX_STEPS:
-            raise ModelError(f"{substeps * samples:.3g} integrator steps per run (t_final / h); "
+        if steps * samples > MAX_STEPS:
+            raise ModelError(f"{steps * samples:.3g} integrator steps per run (t_final / h); "
                              f"at most {MAX_STEPS:.0e}: shorten t_final or enlarge h",
                              field="t_final")
         check_law(controller, compensator)

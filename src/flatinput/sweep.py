@@ -32,6 +32,7 @@ from .errors import ModelError
 from .executors import execute, has_verdict, register_design
 from .internal import reference_warnings
 from .references import ExpressionReference
+from .results import require_pandas
 from .scenarios import free_names as _free_names
 from .kernels import numeric_model
 from .laws import CONTROLLERS, compensator_for, unsupported
@@ -225,11 +226,7 @@ class SweepTable(dict):
     def to_pandas(self):
         """The table as a ``pandas.DataFrame``, one row per scenario (pandas is optional).
         polars: ``polars.DataFrame(dict(table))``; xarray: ``table.to_pandas().to_xarray()``."""
-        try:
-            import pandas
-        except ImportError:
-            raise ImportError("to_pandas() needs pandas: pip install pandas") from None
-        return pandas.DataFrame(dict(self))
+        return require_pandas().DataFrame(dict(self))
 
 
 def _internal_warnings(design, reference: str, names, table, options) -> list[str]:

@@ -13,7 +13,7 @@ from typing import Sequence
 
 import numpy as np
 import sympy as sp
-from .budget import TIDY_SECONDS, OutOfTime, within
+from .budget import TIDY_SECONDS, within
 from .numeric import compile_numeric
 
 try:  # SymEngine is a dependency, but the SymPy path must keep working without it.
@@ -182,13 +182,8 @@ def tidy(expr: sp.Expr, budget: int = 400, simplify_budget: int = 120) -> sp.Exp
         return expr
     candidates = [expr]
     steps = [sp.cancel, sp.factor] + ([sp.simplify] if is_small(expr, simplify_budget) else [])
-    for step in steps:
-        try:
-            finished, value = within(TIDY_SECONDS, lambda: step(expr))
-        except OutOfTime:          # an outer deadline: not this step's to absorb
-            raise
-        except Exception:  # noqa: BLE001 - simplify may fail on exotic input; keep the rest
-            continue
+    for step in steps:     # simplify may fail on exotic input: then keep the rest
+        finished, value = within(TIDY_SECONDS, lambda: step(expr), failing=(Exception,))
         if finished:
             candidates.append(value)
     return min(candidates, key=lambda e: (sp.count_ops(e), len(str(e))))

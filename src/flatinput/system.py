@@ -113,8 +113,7 @@ class System:
                                      not isinstance(text, (str, int, float))):
                 raise ModelError(f"expected text, got a {type(text).__name__} (quote it)",
                                  source, field)
-        self.name = one_line(name) if name not in (None, "") else "model"
-        self.name = self.name or "model"
+        self.name = one_line("" if name is None else name) or "model"
         self.description = one_line(description or "", 2000)
         self.identifier = identifier or re.sub(r"\W", "_", self.name)
         self.states = tuple(_symbol(n) for n in state_names)
@@ -433,11 +432,9 @@ def domain_bounds(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
     for relation in domain:
         difference = (relation.gts - relation.lts).subs(constants)  # > 0 inside
         for i, state in enumerate(states):
-            if difference.free_symbols == {state} and sp.diff(difference, state).is_number:
-                slope = float(sp.diff(difference, state))
-                if slope == 0:
-                    continue
-                root = float(sp.solve(difference, state)[0])
+            slope = sp.diff(difference, state)
+            if difference.free_symbols == {state} and slope.is_number and slope != 0:
+                root = -float(difference.subs(state, 0)) / float(slope)   # linear in it
                 if slope > 0:
                     lower[i] = root if lower[i] is None else max(lower[i], root)
                 else:

@@ -6,7 +6,7 @@ import numpy as np
 import sympy as sp
 
 from .forms import ZeroSet
-from .budget import SOLVE_SECONDS, OutOfTime, within
+from .budget import SOLVE_SECONDS, within
 from .symbolic import is_small
 from .system import System
 
@@ -50,13 +50,10 @@ def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
         return text, None
     var = variables[0]
     interval = _interval_of(var, d.system, d._constants)
-    try:
-        finished, roots = within(SOLVE_SECONDS,
-                                 lambda: sp.solveset(factor.subs(d._constants), var, interval))
-    except OutOfTime:
-        raise
-    except Exception:  # noqa: BLE001 - solveset raises many types; undecided then
-        return text, None
+    # solveset raises many types on what it cannot decide: undecided then
+    finished, roots = within(SOLVE_SECONDS,
+                             lambda: sp.solveset(factor.subs(d._constants), var, interval),
+                             failing=(Exception,))
     if not finished:
         return text, None
     if roots is sp.S.EmptySet:
