@@ -78,7 +78,7 @@ def bench_sweep(d, scenarios, repeats, t_final=20.0, detail=True):
            "handwritten_numba_s": seconds["handwritten"],
            "ratio": seconds["flatinput"] / seconds["handwritten"], "first_call_s": first,
            "final_error_max_diff": float(np.max(np.abs(table["final_error"] - raw[:, 2])[ok])),
-           "same_success": bool(np.all((table["status"] == "ok") == ok))}
+           "same_ok_statuses": bool(np.all((table["status"] == "ok") == ok))}
     if detail:
         both = ok & (full[:, 0] == 0)
         worst = max(float(np.max(np.abs(full[both, 2 + i] - table[name][both])
