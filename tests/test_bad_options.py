@@ -38,12 +38,13 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
 
     def interrupted(*args):
         raise KeyboardInterrupt
-    monkeypatch.setattr(sweep_module, "write_final", interrupted)
+    monkeypatch.setattr(sweep_module.PartialTable, "finish", interrupted)
     with pytest.raises(KeyboardInterrupt):
         sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, **kw)
     monkeypatch.undo()
-    partial = tmp_path / "s.csv.partial"
+    partial = tmp_path / "s.csv.partial" / "rows.csv"
     kept = partial.read_text()
+    assert kept.count("\n") == 5                                 # the header and 4 rows
     with pytest.raises(fi.ModelError, match="different sweep"):
         sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=2, resume=True, **kw)
     assert partial.read_text() == kept and not out.exists()       # nothing touched
@@ -58,7 +59,7 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
         sweep_module.sweep(heavier, "c", ["0", "0", "pi/2"], seed=1, resume=True, **kw)
     assert partial.read_text() == kept and not out.exists()
     table = sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, resume=True, **kw)
-    assert len(table["status"]) == 4 and out.exists() and not partial.exists()
+    assert len(table["status"]) == 4 and out.exists() and not partial.parent.exists()
 
 
 HEAD = "states: [x1, x2]\ninput: u\noutput: x1\n"

@@ -229,24 +229,20 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     options = _simulate_options(args)
     try:
-        table = sweep(load_design(args), args.reference, _expressions(args.x0, "x0"),
-                      **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
-                      scheduler=args.scheduler, chunk_size=args.chunk_size,
-                      engine=args.engine, metrics=(None if args.metrics is None else
-                                                   _expressions(args.metrics, "metrics")),
-                      **options)
+        summary = sweep(load_design(args), args.reference, _expressions(args.x0, "x0"),
+                        **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
+                        scheduler=args.scheduler, chunk_size=args.chunk_size,
+                        engine=args.engine, keep=False,
+                        metrics=(None if args.metrics is None else
+                                 _expressions(args.metrics, "metrics")),
+                        progress=args.progress, **options)
     except KeyboardInterrupt:
         print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
               "(rerun with --resume)", file=sys.stderr)
         return 130
-    for warning in table.warnings:
+    for warning in summary.warnings:
         print(f"flatinput: warning: {warning}", file=sys.stderr)
-    statuses = {}
-    for status in table["status"]:
-        statuses[status] = statuses.get(status, 0) + 1
-    followed = f"tracked {int(table['tracked'].sum())}; " if "tracked" in table else ""
-    print(f"{len(table['status'])} scenarios: {followed}" +
-          ", ".join(f"{k} {v}" for k, v in sorted(statuses.items())) + f"; wrote {args.out}")
+    print(summary)
     return 0
 
 
@@ -371,11 +367,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     swp = commands.add_parser("sweep", help="one closed loop over many scenarios")
     _add_scenario_options(swp)
-    swp.add_argument("--out", required=True, metavar="FILE.csv")
+    swp.add_argument("--out", required=True, metavar="FILE",
+                     help="the table: FILE.csv, or FILE.parquet, FILE.feather (need pyarrow)")
     swp.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
     swp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address")
-    swp.add_argument("--chunk-size", type=int, default=500,
-                     help="scenarios per vectorised chunk (default 500)")
+    swp.add_argument("--chunk-size", type=int,
+                     help="scenarios per chunk (default 500, 10000 on the compiled kernel); "
+                          "memory grows with it")
+    swp.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                     help="progress bar (default: when stderr is a terminal)")
     swp.add_argument("--engine", choices=("auto", "numba", "numpy", "scalar"), default="auto",
                      help="simulation engine (default: numba where it applies, else NumPy)")
     swp.add_argument("--metrics", metavar="NAME,...",
@@ -420,7 +420,8 @@ def _add_scenario_options(command) -> None:
     command.add_argument("--seed", type=int, default=0, help="seed of the random draws")
     _add_loop_options(command)
     command.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
-                         help="local worker processes (default: all cores)")
+                         help="local worker processes, or the compiled kernel's threads on "
+                              "the numba engine (default: all cores)")
 
 
 def _add_loop_options(sim) -> None:

@@ -39,7 +39,7 @@ from .metrics import METRIC_NAMES, TIMING_METRICS, MetricSums
 from .references import Constant, ExpressionReference, time_derivatives
 from .results import SimulationResult
 
-__all__ = ["numba_available", "compiled_sweep_kernel", "cache_dir", "cache_info",
+__all__ = ["numba_available", "kernel_threads", "compiled_sweep_kernel", "cache_dir", "cache_info",
            "clear_cache", "cache_max_bytes", "simulate_compiled",
            "metrics_from_kernel", "ROW"]
 
@@ -52,6 +52,15 @@ def numba_available() -> bool:
     except ImportError:
         return False
     return True
+
+
+def kernel_threads(count: int) -> int:
+    """Run compiled kernels on ``count`` threads (at most numba's thread count, the
+    cores by default); returns the number set."""
+    import numba
+    count = max(1, min(int(count), numba.config.NUMBA_NUM_THREADS))
+    numba.set_num_threads(count)
+    return count
 
 
 def cache_dir() -> Path:

@@ -4,13 +4,15 @@ scalar reference simulator."""
 
 from __future__ import annotations
 
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import itertools
+from collections import deque
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import sympy as sp
 
 from .batch import simulate_batch
-from .codegen import compiled_sweep_kernel, kernel_settings, metrics_from_kernel
+from .codegen import compiled_sweep_kernel, kernel_settings, kernel_threads, metrics_from_kernel
 from .errors import ModelError
 from .expressions import parse_expression
 from .kernels import numeric_model
@@ -40,8 +42,12 @@ def _design_for(job):
 
 
 def execute(job, chunks, jobs: int, scheduler):
-    """Yield the finished chunks of ``job`` (in any order): in this process
-    (``jobs`` <= 1), on ``jobs`` local processes, or on a Dask scheduler."""
+    """Yield the finished chunks of ``job`` in the order of ``chunks``: in this
+    process (``jobs`` <= 1), on ``jobs`` local processes, or on a Dask scheduler.
+
+    At most two chunks per worker are in flight, so memory stays bounded by
+    the chunk size however many chunks there are.
+    """
     if scheduler is not None:
         yield from _execute_dask(job, chunks, scheduler)
     elif jobs <= 1 or len(chunks) <= 1:
@@ -49,27 +55,39 @@ def execute(job, chunks, jobs: int, scheduler):
             yield run_chunk(job, indices, values)
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = [pool.submit(run_chunk, job, i, v) for i, v in chunks]
-            try:
-                for future in as_completed(futures):
-                    yield future.result()
-            except BaseException:
-                for future in futures:
-                    future.cancel()
-                raise
+            yield from _in_order(lambda i, v: pool.submit(run_chunk, job, i, v), chunks,
+                                 2 * jobs)
+
+
+def _in_order(submit, chunks, window: int):
+    """Results of ``submit(indices, values)`` futures in submission order, with
+    ``window`` of them in flight; pending ones are cancelled on an error or a stop."""
+    pending: deque = deque()
+    todo = iter(chunks)
+    try:
+        for indices, values in itertools.islice(todo, window):
+            pending.append(submit(indices, values))
+        while pending:
+            result = pending.popleft().result()
+            for indices, values in itertools.islice(todo, 1):
+                pending.append(submit(indices, values))
+            yield result
+    finally:
+        for future in pending:
+            future.cancel()
 
 
 def _execute_dask(job, chunks, scheduler):
     try:
-        from distributed import Client, as_completed as dask_completed
+        from distributed import Client
     except ImportError:
         raise ModelError("a Dask scheduler needs the optional dependency: "
                          "pip install 'flatinput[dask]'", field="scheduler") from None
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
-        futures = [client.submit(run_chunk, job, i, v, pure=False) for i, v in chunks]
-        for future in dask_completed(futures):
-            yield future.result()
+        workers = max(1, sum(client.nthreads().values()))
+        yield from _in_order(lambda i, v: client.submit(run_chunk, job, i, v, pure=False),
+                             chunks, 2 * workers)
     finally:
         if client is not scheduler:
             client.close()
@@ -77,15 +95,29 @@ def _execute_dask(job, chunks, scheduler):
 
 def run_chunk(job, indices, values) -> dict:
     """Simulate one chunk of scenarios of the sweep ``job`` (a
-    :class:`~flatinput.sweep.SweepSpec`; runs in a worker): column name -> array."""
+    :class:`~flatinput.sweep.SweepSpec`; runs in a worker): column name -> array,
+    rows in the order of ``indices``."""
+    values = np.asarray(values, dtype=float).reshape(len(indices), len(job.names))
+    indices = np.asarray(indices, dtype=int)
+    if "dt" not in job.names:
+        return _run_one_dt(job, indices, values)
+    dt = values[:, job.names.index("dt")]
+    groups = [dt == value for value in dict.fromkeys(dt.tolist())]
+    if len(groups) == 1:
+        return _run_one_dt(job, indices, values)
+    parts = [_run_one_dt(job, indices[g], values[g]) for g in groups]   # one loop per dt
+    order = np.argsort(np.concatenate([indices[g] for g in groups]), kind="stable")
+    return {name: np.concatenate([p[name] for p in parts])[order] for name in parts[0]}
+
+
+def _run_one_dt(job, indices, values) -> dict:
     d = _design_for(job)
     system = d.system
-    values = np.asarray(values, dtype=float).reshape(len(indices), len(job.names))
     column = {name: values[:, j] for j, name in enumerate(job.names)}
     options = dict(job.options)
     S = len(indices)
     if "dt" in column:
-        options["dt"] = float(column["dt"][0])     # chunks never mix two dt
+        options["dt"] = float(column["dt"][0])     # run_chunk groups scenarios by dt
     noise = column.get("noise", np.full(S, float(options.pop("noise", 0.0) or 0.0)))
     options.pop("noise", None)
     noise_seed = int(options.pop("noise_seed", 0))
@@ -135,6 +167,8 @@ def _run_compiled(spec, job, swept, symbols, plant, S):
         _KERNELS[key] = compiled_sweep_kernel(spec.design, compensator, reference, x0,
                                               list(symbols), spec.metrics)[0]
     module = _KERNELS[key]
+    if job.threads:
+        kernel_threads(job.threads)
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
     plant = plant if plant is not None else np.zeros((S, 0))
     raw = module.run(np.ascontiguousarray(values, dtype=float),

@@ -9,7 +9,7 @@ from typing import Callable
 
 from .errors import ModelError
 
-__all__ = ["atomic_write", "atomic_text"]
+__all__ = ["atomic_write", "atomic_text", "sync"]
 
 
 def _umask() -> int:
@@ -35,15 +35,15 @@ def atomic_write(path: str | Path, write: Callable[[str], object]) -> None:
     try:
         write(tmp)
         os.chmod(tmp, 0o666 & ~_umask())
-        _sync(tmp)               # the data on disk before the name: no empty file after a crash
+        sync(tmp)               # the data on disk before the name: no empty file after a crash
         os.replace(tmp, path)
-        _sync(path.parent)
+        sync(path.parent)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
 
 
-def _sync(path: str | Path) -> None:
+def sync(path: str | Path) -> None:
     """fsync a file or a folder (folders only where the platform allows it)."""
     try:
         fd = os.open(path, os.O_RDONLY)

@@ -134,16 +134,7 @@ def check_names(system: System, reference, x0, names) -> None:
         raise ModelError(f"x0 has {len(x0)} entries for {system.n} states", field="x0")
 
 
-def chunks(todo, table, names, size):
-    """Chunks of scenario indices; scenarios with different dt never share one."""
-    if "dt" in names:
-        column = table[todo, names.index("dt")]
-        lists = [todo[column == value] for value in dict.fromkeys(column.tolist())]
-    else:
-        lists = [todo]
-    chunks = []
-    for indices in lists:
-        for start in range(0, len(indices), size):
-            part = indices[start:start + size]
-            chunks.append((part, table[part]))
-    return chunks
+def chunks(todo, table, size):
+    """Chunks of ``size`` scenario indices of ``todo``, in order, with their values."""
+    return [(todo[start:start + size], table[todo[start:start + size]])
+            for start in range(0, len(todo), size)]

@@ -6,20 +6,22 @@ and ``noise`` (measurement-noise standard deviation).  Scenarios
 (:mod:`flatinput.scenarios`) run in chunks (:mod:`flatinput.executors`) on
 the compiled kernel, the vectorised NumPy engine or the scalar simulator,
 in this process, on local processes (``jobs``) or on a Dask cluster
-(``scheduler``).  Finished chunks are appended to ``OUT.partial`` and
-flushed at once (:mod:`flatinput.tables`), so an interrupted sweep keeps
-every finished row; ``resume=True`` runs only the missing scenarios, and the
-final file appears atomically, sorted by scenario.
+(``scheduler``).  Finished chunks are appended, in scenario order, to the
+folder ``OUT.partial/`` and flushed at once (:mod:`flatinput.tables`), so an
+interrupted sweep keeps every finished row; ``resume=True`` runs only the
+missing scenarios, and the final CSV, Parquet or Feather file appears
+atomically.  With ``keep=False`` the rows go to the file only, and memory
+stays bounded by the chunk size whatever the number of scenarios.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import signal
 import sys
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -41,9 +43,10 @@ from .metrics import METRIC_NAMES, TIMING_METRICS
 from .scenarios import check_names, chunks, expand_scenarios
 from .spec import LoopSpec
 from .symbolic import is_small
-from .tables import append_rows, concatenate, open_partial, read_table, write_final
+from .tables import PartialTable, concatenate, read_table, table_format
 
-__all__ = ["sweep", "expand_scenarios", "SweepSpec", "SweepTable", "COLUMNS_AFTER_NAMES",
+__all__ = ["sweep", "expand_scenarios", "SweepSpec", "SweepTable", "SweepSummary",
+           "COLUMNS_AFTER_NAMES",
            "read_table", "choose_engine", "SWEEP_OPTIONS"]
 
 #: CSV columns after the swept names, with every metric (``metrics`` selects fewer;
@@ -72,6 +75,7 @@ class SweepSpec:
     options: tuple      # loop options as sorted (key, value) pairs
     metrics: tuple = METRIC_NAMES   # the metric columns, in METRIC_NAMES order
     scenarios: str = ""             # digest of the scenario table (values, seed, samples)
+    threads: int = 0                # the compiled kernel's threads (0: numba's default)
 
     @cached_property
     def _digest(self) -> str:
@@ -88,9 +92,9 @@ class SweepSpec:
 def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None = None,
           grid: Mapping | None = None, random: Mapping | None = None,
           samples: int | None = None, seed: int | None = None, out: str | Path | None = None,
-          resume: bool = False, jobs: int = 1, chunk_size: int = 500,
+          resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
           scheduler: str | None = None, progress: bool | None = None, alpha=None,
-          metrics: Sequence[str] | None = None, **simulate_options) -> dict:
+          metrics: Sequence[str] | None = None, keep: bool = True, **simulate_options):
     """Evaluate one closed loop over many scenarios.
 
     Parameters
@@ -105,23 +109,32 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     values, grid, random, samples, seed
         Scenario expansion, see :func:`expand_scenarios`.
     out : str or Path, optional
-        CSV file to write (streamed to ``OUT.partial``, renamed when complete).
+        The file to write: ``.csv``, or ``.parquet``, ``.feather``/``.arrow``
+        (these need pyarrow).  Rows stream to the folder ``OUT.partial/`` and
+        become ``OUT`` when the sweep completes.
     resume : bool
-        Continue an interrupted sweep from ``OUT.partial``.
+        Continue an interrupted sweep from ``OUT.partial/``.
     jobs : int
-        Local worker processes (1: run in this process).
-    chunk_size : int
-        Scenarios per vectorised chunk.
+        Local worker processes on the NumPy and scalar engines (1: run in
+        this process); threads of the compiled kernel on the numba engine.
+    chunk_size : int, optional
+        Scenarios per chunk (default 500 on the NumPy and scalar engines,
+        10,000 on the compiled kernel); memory grows with it.
     scheduler : str, optional
         Address of a Dask distributed scheduler (``tcp://host:port``), or a
         ``distributed.Client``.
     progress : bool, optional
-        Progress bar on stderr (default: when stderr is a terminal).
+        A progress bar (tqdm) with scenarios/s and time left, on stderr or in
+        the notebook (default: when stderr is a terminal, or in Jupyter).
     metrics : sequence of str, optional
         The metric columns to measure, names of
         :data:`~flatinput.metrics.METRIC_NAMES` (default: all).  The compiled
         kernel then skips the per-step work of the others, which pays when
         only, say, ``final_error`` matters in a large Monte Carlo run.
+    keep : bool
+        Keep the rows in memory and return them (default).  ``False`` needs
+        ``out``: the rows go to the file only, memory stays bounded by
+        ``chunk_size``, and a :class:`SweepSummary` is returned.
     **simulate_options
         ``t_final`` (default 20), ``dt``, ``h``, ``controller``, ``compensator``, ``gains``,
         ``poles``, ``u_init``, ``stop_at_domain_exit``, ``divergence_bound``,
@@ -133,12 +146,14 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
 
     Returns
     -------
-    SweepTable
+    SweepTable or SweepSummary
         A dict: column name -> numpy array, one entry per scenario, sorted by
         ``scenario``: the swept names, ``status``, ``status_time``,
         ``tracked`` (when the metrics include what it reads) and the
         requested metrics; its ``warnings`` say where the scenarios'
-        references meet internal dynamics that are not stable or too fast.
+        references meet internal dynamics that are not stable or too fast,
+        and its ``summary`` counts the outcomes.  With ``keep=False``, only
+        that summary.
 
     Raises
     ------
@@ -156,7 +171,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     else:
         chosen = design(design_or_system, alpha=alpha)
     system = chosen.system
-    if not (isinstance(chunk_size, (int, np.integer)) and chunk_size >= 1):
+    if chunk_size is not None and not (isinstance(chunk_size, (int, np.integer))
+                                       and chunk_size >= 1):
         raise ModelError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}",
                          field="chunk_size")
     if not (isinstance(jobs, (int, np.integer)) and jobs >= 1):
@@ -165,6 +181,10 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         raise ModelError(f"the folder of {out} does not exist", field="out")
     if out is not None and Path(out).is_dir():
         raise ModelError(f"cannot write {out}: it is a folder", field="out")
+    if out is not None:
+        table_format(out)
+    if not keep and out is None:
+        raise ModelError("keep=False needs a file to write the rows to (out=)", field="keep")
     unknown = sorted(set(simulate_options) - set(SWEEP_OPTIONS))
     if unknown:
         raise ModelError(f"unknown option(s) {', '.join(unknown)} (choose from "
@@ -175,43 +195,96 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
     options["engine"] = choose_engine(options, names, chosen, spec)
-    if options["engine"] == "numba":
-        jobs = 1   # the kernel runs its scenarios on all cores itself (numba prange)
+    compiled = options["engine"] == "numba"
+    if chunk_size is None:     # the kernel threads over a chunk: larger ones keep cores busy
+        chunk_size = 10_000 if compiled else 500
     job = SweepSpec(chosen.recipe, str(reference), tuple(str(v) for v in x0), tuple(names),
                     tuple(sorted((k, _freeze(v)) for k, v in options.items())),
                     metric_selection(metrics),
-                    hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16])
+                    hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16],
+                    threads=int(jobs) if compiled and jobs > 1 else 0)
+    if compiled:
+        jobs = 1   # one process; the kernel runs its scenarios on ``jobs`` threads itself
     register_design(chosen.recipe.fingerprint(), chosen)
     verdict = ["tracked"] if has_verdict(job.metrics) else []
     # The scalar engine also times each controller step (what NMPC costs online).
     timing = list(TIMING_METRICS) if options["engine"] == "scalar" else []
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
-    partial = Path(str(out) + ".partial") if out is not None else None
-    finished = ([open_partial(partial, job.fingerprint(), columns, resume)]
-                if partial is not None else [])
-    done = set(finished[0]["scenario"].tolist()) if finished and finished[0] else set()
-    todo = np.arange(len(table))
-    if done:
-        todo = np.setdiff1d(todo, np.fromiter(done, int, len(done)))
-    parts = chunks(todo, table, names, chunk_size)
-    show = sys.stderr.isatty() if progress is None else progress
-    bar = _Progress(len(table), len(done), enabled=show)
+    warnings = _internal_warnings(chosen, str(reference), names, table, options)
+    summary = SweepSummary(warnings=warnings, path=None if out is None else Path(out),
+                           tracked=0 if verdict else None)
+    partial = (PartialTable(Path(out), job.fingerprint(), columns, resume)
+               if out is not None else None)
+    kept = []
+    show = (sys.stderr.isatty() or "ipykernel" in sys.modules) if progress is None else progress
     previous_handler = _raise_on_sigterm()
     try:
-        for chunk in execute(job, parts, jobs, scheduler):
-            finished.append(chunk)
-            if partial is not None:
-                append_rows(partial, columns, chunk)
-            bar.advance(len(chunk["scenario"]))
+        if partial is not None:
+            done = partial.recover(columns if keep else ["scenario", "status", *verdict])
+            summary.add(done)
+            if keep:
+                kept.append(done)
+        start = partial.done if partial is not None else 0
+        with _progress_bar(len(table), start, show) as bar:
+            for chunk in execute(job, chunks(np.arange(start, len(table)), table, chunk_size),
+                                 jobs, scheduler):
+                if partial is not None:
+                    partial.append(chunk)
+                summary.add(chunk)
+                if keep:
+                    kept.append(chunk)
+                bar.update(len(chunk["scenario"]))
+        if partial is not None:
+            partial.finish()
     finally:
         signal.signal(signal.SIGTERM, previous_handler)
-        bar.close()
-    result = SweepTable(concatenate([f for f in finished if f], columns),
-                        _internal_warnings(chosen, str(reference), names, table, options))
-    if out is not None:
-        write_final(Path(out), columns, result)
-        partial.unlink()
-    return result
+        if partial is not None:
+            partial.close()
+    if not keep:
+        return summary
+    return SweepTable(concatenate([k for k in kept if len(k["scenario"])], columns), warnings)
+
+
+@dataclass
+class SweepSummary:
+    """The outcome of a sweep without its rows: what ``sweep(keep=False)`` returns
+    and what :attr:`SweepTable.summary` says.
+
+    Attributes
+    ----------
+    scenarios : int
+        How many scenarios ran.
+    statuses : dict of str to int
+        How many ended in each status.
+    tracked : int or None
+        How many tracked (None when the metrics do not include what the
+        verdict reads).
+    warnings : list of str
+        What the internal dynamics say about the scenarios' references.
+    path : Path or None
+        The file written.
+    """
+
+    scenarios: int = 0
+    statuses: dict = field(default_factory=dict)
+    tracked: int | None = None
+    warnings: list = field(default_factory=list)
+    path: Path | None = None
+
+    def add(self, chunk: dict) -> None:
+        """Count the rows of one chunk."""
+        self.scenarios += len(chunk["scenario"])
+        labels, counts = np.unique(np.asarray(chunk["status"], dtype=str), return_counts=True)
+        for label, count in zip(labels.tolist(), counts.tolist()):
+            self.statuses[label] = self.statuses.get(label, 0) + count
+        if self.tracked is not None:
+            self.tracked += int(np.count_nonzero(chunk["tracked"]))
+
+    def __str__(self) -> str:
+        followed = "" if self.tracked is None else f"tracked {self.tracked}; "
+        wrote = "" if self.path is None else f"; wrote {self.path}"
+        return (f"{self.scenarios} scenarios: {followed}" +
+                ", ".join(f"{k} {v}" for k, v in sorted(self.statuses.items())) + wrote)
 
 
 class SweepTable(dict):
@@ -222,6 +295,15 @@ class SweepTable(dict):
     def __init__(self, columns: dict, warnings: list | None = None):
         super().__init__(columns)
         self.warnings = list(warnings or [])
+
+    @property
+    def summary(self) -> SweepSummary:
+        """The counts of the outcomes (see :class:`SweepSummary`)."""
+        counted = SweepSummary(warnings=self.warnings,
+                               tracked=0 if "tracked" in self else None)
+        if "status" in self:
+            counted.add(self)
+        return counted
 
     def to_pandas(self):
         """The table as a ``pandas.DataFrame``, one row per scenario (pandas is optional).
@@ -301,26 +383,13 @@ def _raise_on_sigterm():
         return signal.getsignal(signal.SIGTERM)
 
 
-class _Progress:
-    """A minimal progress bar on stderr."""
-
-    def __init__(self, total, done, enabled):
-        self.total, self.done, self.enabled = total, done, enabled and total > 0
-        self.start = time.monotonic()
-        self.first = done
-
-    def advance(self, count):
-        self.done += count
-        if not self.enabled:
-            return
-        fraction = self.done / self.total
-        elapsed = time.monotonic() - self.start
-        rate = (self.done - self.first) / elapsed if elapsed > 0 else 0
-        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
-        bar = "#" * int(30 * fraction)
-        sys.stderr.write(f"\r[{bar:<30}] {self.done}/{self.total} ETA {eta:5.0f} s")
-        sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
+def _progress_bar(total: int, done: int, enabled: bool):
+    """A tqdm bar (scenarios, scenarios/s, time left): a widget in a notebook that
+    has ipywidgets, text on stderr elsewhere."""
+    if enabled and "ipykernel" in sys.modules and importlib.util.find_spec("ipywidgets"):
+        from tqdm.notebook import tqdm
+    else:
+        from tqdm import tqdm
+    return tqdm(total=total, initial=done, unit=" scenarios", unit_scale=True,
+                disable=not enabled or total == 0, file=sys.stderr, smoothing=0.3,
+                dynamic_ncols=True)

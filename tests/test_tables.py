@@ -1,0 +1,217 @@
+"""Result tables on disk: CSV, Parquet and Feather; one writer's bytes whatever is
+installed; the partial folder after a kill; sweeps that keep nothing in memory."""
+
+import csv
+import io
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import flatinput as fi
+from flatinput import tables
+from flatinput.sweep import SweepSummary, read_table, sweep
+
+from conftest import cached_design
+
+pa = pytest.importorskip("pyarrow")
+import pyarrow.csv  # noqa: E402
+import pyarrow.ipc  # noqa: E402
+
+
+def _awkward_columns(count=20_000, seed=3):
+    """Floats over the whole double range and at the format's edges, NaN, inf, -0."""
+    rng = np.random.default_rng(seed)
+    wide = rng.normal(size=count) * 10.0 ** rng.integers(-320, 308, count)
+    near = rng.normal(size=count) * 10.0 ** rng.integers(-9, 13, count)
+    whole = np.round(rng.normal(size=count) * 10.0 ** rng.integers(0, 20, count))
+    edges = np.array([0.0, -0.0, 5e-324, 1.7976931348623157e308, 1e-4, 9.999999999999999e-05,
+                      1e-6, 9.99999999999e-07, 1e10, 9999999999.999998, 0.5, 1.0, 2.0**53,
+                      np.nan, np.inf, -np.inf, 123456.0, -1e-7, 1e-5])
+    x = np.concatenate([wide, near, whole, edges])
+    n = len(x)
+    return ["scenario", "x", "status", "tracked", "y"], {
+        "scenario": np.arange(n), "x": x,
+        "status": np.array(["ok", "left_domain", "singular"] * (n // 3 + 1), dtype=object)[:n],
+        "tracked": np.arange(n) % 3 == 0, "y": rng.permutation(x)}
+
+
+def test_python_csv_writer_spells_every_value_as_pyarrow_does(monkeypatch):
+    columns, chunk = _awkward_columns()
+    arrow = tables.csv_lines(columns, chunk)
+    monkeypatch.setattr(tables, "_pyarrow", lambda: None)
+    python = tables.csv_lines(columns, chunk)
+    assert python == arrow
+    # and every number reads back as the very double written
+    rows = list(csv.reader(io.StringIO(python.decode())))
+    back = np.array([float(r[1]) if r[1] else np.nan for r in rows])
+    np.testing.assert_array_equal(back, chunk["x"])
+    assert np.array_equal(np.signbit(back), np.signbit(chunk["x"]))
+
+
+def test_spelling_of_typical_values(monkeypatch):
+    monkeypatch.setattr(tables, "_pyarrow", lambda: None)
+    values = [0.1, 1.0, -0.0, 1e-5, 2.5e-7, 1e15, 1.5e10, 123.25, 1.23e-4]
+    text = tables.csv_lines(["v"], {"v": np.array(values)}).decode().split()
+    assert text == ["0.1", "1", "-0", "0.00001", "2.5e-7", "1e+15", "1.5e+10", "123.25",
+                    "0.000123"]
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet", ".feather", ".arrow"])
+def test_every_format_holds_the_same_table(tmp_path, suffix):
+    d = cached_design("pendulum")
+    kw = dict(values={"c": [0.1, -0.2, 0.3]}, t_final=2.0, engine="numpy", chunk_size=2)
+    table = sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / f"s{suffix}", **kw)
+    back = read_table(tmp_path / f"s{suffix}")
+    assert list(back) == list(table)
+    for name in table:
+        assert back[name].dtype == table[name].dtype, name
+        if table[name].dtype == float:
+            np.testing.assert_array_equal(back[name], table[name])
+        else:
+            assert back[name].tolist() == table[name].tolist()
+    assert not (tmp_path / f"s{suffix}.partial").exists()
+
+
+def test_csv_reads_alike_with_and_without_pyarrow(tmp_path, monkeypatch):
+    columns, chunk = _awkward_columns(2000)
+    path = tmp_path / "t.csv"
+    path.write_bytes((",".join(columns) + "\n").encode() + tables.csv_lines(columns, chunk))
+    arrow = read_table(path)
+    monkeypatch.setattr(tables, "_pyarrow", lambda: None)
+    python = read_table(path)
+    assert list(arrow) == list(python) == columns
+    for name in columns:
+        assert arrow[name].dtype == python[name].dtype
+        np.testing.assert_array_equal(arrow[name], python[name])
+
+
+def test_missing_pyarrow_is_named_and_csv_still_works(tmp_path, monkeypatch):
+    monkeypatch.setattr(tables, "_pyarrow", lambda: None)
+    d = cached_design("pendulum")
+    kw = dict(values={"c": [0.1]}, t_final=1.0, engine="numpy")
+    with pytest.raises(fi.ModelError, match=r"pip install 'flatinput\[arrow\]'"):
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.parquet", **kw)
+    assert list(tmp_path.iterdir()) == []
+    sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.csv", **kw)
+    assert read_table(tmp_path / "s.csv")["status"].tolist() == ["ok"]
+
+
+def test_unknown_extension_and_keep_without_a_file_are_refused(tmp_path):
+    d = cached_design("pendulum")
+    kw = dict(values={"c": [0.1]}, t_final=1.0)
+    with pytest.raises(fi.ModelError, match=r"s\.xlsx.*\.csv, \.parquet"):
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.xlsx", **kw)
+    with pytest.raises(fi.ModelError, match="keep=False needs"):
+        sweep(d, "c", ["0.1", "0", "pi/2"], keep=False, **kw)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_summary_counts_what_the_rows_say(tmp_path):
+    d = cached_design("pendulum")
+    kw = dict(values={"c": [0.1, 0.5, -0.8, 0.0]}, t_final=3.0, engine="numpy", chunk_size=3)
+    table = sweep(d, "c", ["0.2", "0", "pi/2"], **kw)
+    summary = sweep(d, "c", ["0.2", "0", "pi/2"], out=tmp_path / "s.parquet", keep=False, **kw)
+    assert isinstance(summary, SweepSummary)
+    statuses = {s: int(np.sum(table["status"] == s)) for s in set(table["status"])}
+    assert summary.statuses == statuses == table.summary.statuses
+    assert summary.tracked == int(table["tracked"].sum()) == table.summary.tracked
+    assert summary.scenarios == 4 and str(summary).startswith("4 scenarios: tracked ")
+    assert str(summary).endswith(f"wrote {tmp_path / 's.parquet'}")
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_torn_last_chunk_is_dropped_on_resume(tmp_path, suffix, monkeypatch):
+    """A kill in the middle of a write leaves half a chunk: resume drops it and
+    reruns those scenarios, so the final table has each scenario once."""
+    d = cached_design("pendulum")
+    kw = dict(values={"c": np.linspace(-0.5, 0.5, 7).tolist()}, t_final=1.0, engine="numpy",
+              chunk_size=2)
+    whole = sweep(d, "c", ["0.1", "0", "pi/2"], **kw)
+    out = tmp_path / f"s{suffix}"
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(tables.PartialTable, "finish", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=out, **kw)
+    monkeypatch.undo()
+    rows = out.with_name(out.name + ".partial") / ("rows.csv" if suffix == ".csv"
+                                                   else "rows.arrows")
+    data = rows.read_bytes()
+    rows.write_bytes(data[:len(data) - 37])            # tear the last chunk
+    table = sweep(d, "c", ["0.1", "0", "pi/2"], out=out, resume=True, **kw)
+    back = read_table(out)
+    assert back["scenario"].tolist() == list(range(7))
+    for name in whole:
+        assert back[name].tolist() == table[name].tolist() == whole[name].tolist() or (
+            whole[name].dtype == float and np.array_equal(back[name], whole[name],
+                                                          equal_nan=True)), name
+
+
+def _cli(out, *extra):
+    # The NumPy engine keeps each chunk slow enough (~0.1 s) to be killed mid-sweep;
+    # the numba kernel would finish all 40 chunks within a few milliseconds.
+    return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
+            "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
+            "--gains", "2,6,4", "--compensator", "exact", "--t-final", "4",
+            "--chunk-size", "6", "--engine", "numpy", "--out", str(out), *extra]
+
+
+def _rows_kept(folder) -> int:
+    """Complete rows in a partial folder, read independently of flatinput."""
+    if (folder / "rows.csv").exists():
+        return max(0, (folder / "rows.csv").read_bytes().count(b"\n") - 1)
+    if not (folder / "rows.arrows").exists():
+        return 0
+    count = 0
+    with open(folder / "rows.arrows", "rb") as handle:
+        try:
+            for batch in pyarrow.ipc.open_stream(handle):
+                count += batch.num_rows
+        except (pa.ArrowInvalid, OSError):
+            pass
+    return count
+
+
+@pytest.fixture(scope="module")
+def uncut(tmp_path_factory):
+    """The sweep run through once, in each format."""
+    folder = tmp_path_factory.mktemp("uncut")
+    for suffix in (".csv", ".parquet"):
+        run = subprocess.run(_cli(folder / f"full{suffix}", "--jobs", "1"), capture_output=True)
+        assert run.returncode == 0, run.stderr
+    return folder
+
+
+@pytest.mark.parametrize("suffix, sig, jobs", [(".csv", signal.SIGTERM, "1"),
+                                               (".csv", signal.SIGKILL, "2"),
+                                               (".parquet", signal.SIGKILL, "1"),
+                                               (".parquet", signal.SIGTERM, "2")])
+def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suffix, sig, jobs):
+    out = tmp_path / f"cut{suffix}"
+    folder = tmp_path / f"cut{suffix}.partial"
+    process = subprocess.Popen(_cli(out, "--jobs", jobs), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _rows_kept(folder) < 3 * 6:
+        time.sleep(0.02)
+    process.send_signal(sig)
+    process.wait(timeout=30)
+    assert not out.exists()                       # no final file that looks complete
+    kept = _rows_kept(folder)
+    assert 0 < kept < 240
+    finished = subprocess.run(_cli(out, "--resume", "--jobs", jobs), capture_output=True,
+                              text=True)
+    assert finished.returncode == 0, finished.stderr
+    assert not folder.exists()
+    full = uncut / f"full{suffix}"
+    if suffix == ".csv":                          # same rows, same order, none doubled
+        assert out.read_bytes() == full.read_bytes()
+    table, reference = read_table(out), read_table(full)
+    assert table["scenario"].tolist() == list(range(240))
+    for name in reference:
+        np.testing.assert_array_equal(table[name], reference[name])
