@@ -43,11 +43,14 @@ def _cmd_models(args: argparse.Namespace) -> int:
     return 0
 
 
-def load_design(args: argparse.Namespace):
+def load_design(args: argparse.Namespace, derive: bool = True):
     """The design of ``args.model``, derived within ``--time-budget``, with the
-    options every command shares (``--alpha``, ``--backend``)."""
+    options every command shares (``--alpha``, ``--backend``); ``derive=False``
+    leaves the sections to be derived where they are needed (a sweep whose
+    plan is cached needs none of them)."""
 
-    return design(load_model(args.model), alpha=args.alpha, backend=args.backend).derive()
+    chosen = design(load_model(args.model), alpha=args.alpha, backend=args.backend)
+    return chosen.derive() if derive else chosen
 
 
 def _time_budget(args: argparse.Namespace) -> deadline:
@@ -229,7 +232,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     options = _simulate_options(args)
     try:
-        summary = sweep(load_design(args), args.reference, _expressions(args.x0, "x0"),
+        summary = sweep(load_design(args, derive=False), args.reference, _expressions(args.x0, "x0"),
                         **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
                         scheduler=args.scheduler, chunk_size=args.chunk_size,
                         engine=args.engine, keep=False,
@@ -452,11 +455,14 @@ def _add_loop_options(sim) -> None:
 
 
 def _cmd_cache(args: argparse.Namespace) -> int:
-    from .codegen import cache_info, clear_cache
+    from .codegen import cache_dir, cache_info, clear_cache
+    from .plans import clear_plans
 
     if args.action == "clear":
         removed = clear_cache()
-        print(f"removed {removed} kernel(s) from {cache_info()['folder']}")
+        plans = clear_plans(cache_dir())
+        print(f"removed {removed} kernel(s) and {plans} sweep plan(s) from "
+              f"{cache_info()['folder']}")
         return 0
     info = cache_info()
     print(f"{info['folder']}: {info['kernels']} kernel(s), {info['bytes'] / 2**20:.1f} MB "

@@ -40,7 +40,7 @@ from .references import Constant, ExpressionReference, time_derivatives
 from .results import SimulationResult
 
 __all__ = ["numba_available", "kernel_threads", "compiled_sweep_kernel", "cache_dir", "cache_info",
-           "clear_cache", "cache_max_bytes", "simulate_compiled",
+           "clear_cache", "cache_max_bytes", "load_kernel", "simulate_compiled",
            "metrics_from_kernel", "ROW"]
 
 
@@ -247,14 +247,25 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         tmp.write_text(source)
         os.replace(tmp, path)
         clear_cache(keep_bytes=cache_max_bytes(), keep=name)   # bounded: oldest go first
-    else:
-        os.utime(path)                 # recently used: the last to be pruned
     start = time.perf_counter()
+    module = load_kernel(name)
+    return module, time.perf_counter() - start
+
+
+def load_kernel(name: str):
+    """The cached kernel module ``name`` (imported once per process), or None when
+    it is not in the cache (pruned, or generated on another machine)."""
+    if name in sys.modules:
+        return sys.modules[name]
+    path = cache_dir() / f"{name}.py"
+    if not (name.startswith("flatinput_kernel_") and path.is_file()):
+        return None
+    os.utime(path)                     # recently used: the last to be pruned
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module
     spec.loader.exec_module(module)
-    return module, time.perf_counter() - start
+    return module
 
 
 def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:

@@ -12,7 +12,8 @@ import numpy as np
 import sympy as sp
 
 from .batch import simulate_batch
-from .codegen import compiled_sweep_kernel, kernel_settings, kernel_threads, metrics_from_kernel
+from .codegen import (compiled_sweep_kernel, kernel_settings, kernel_threads, load_kernel,
+                      metrics_from_kernel)
 from .errors import ModelError
 from .expressions import parse_expression
 from .kernels import numeric_model
@@ -23,7 +24,7 @@ from .scenarios import SPECIAL_NAMES
 from .simulation import run_python
 from .spec import LoopSpec
 
-__all__ = ["execute", "run_chunk", "register_design", "has_verdict"]
+__all__ = ["execute", "run_chunk", "register_design", "has_verdict", "loop_spec", "sweep_kernel"]
 
 _DESIGNS: dict = {}
 _KERNELS: dict = {}
@@ -50,7 +51,7 @@ def execute(job, chunks, jobs: int, scheduler):
     """
     if scheduler is not None:
         yield from _execute_dask(job, chunks, scheduler)
-    elif jobs <= 1 or len(chunks) <= 1:
+    elif jobs <= 1:
         for indices, values in chunks:
             yield run_chunk(job, indices, values)
     else:
@@ -110,21 +111,51 @@ def run_chunk(job, indices, values) -> dict:
     return {name: np.concatenate([p[name] for p in parts])[order] for name in parts[0]}
 
 
+def loop_spec(job, design, dt: float | None = None) -> LoopSpec:
+    """The loop of the sweep ``job`` at the controller period ``dt`` (default: its own)."""
+    options = {k: v for k, v in job.options if k not in ("noise", "noise_seed", "engine")}
+    if dt is not None:
+        options["dt"] = float(dt)
+    return LoopSpec.make(design, metrics=job.metrics, **options)
+
+
+def _expression_symbols(job, system) -> dict:
+    """The swept names the reference and x0 expressions use (not parameters, dt, noise)."""
+    parameters = {p.name for p in system.parameters}
+    return {k: sp.Symbol(k) for k in job.names
+            if k not in SPECIAL_NAMES and k not in parameters}
+
+
+def sweep_kernel(job, spec):
+    """The compiled kernel of the sweep ``job`` at the period of ``spec``, once per
+    process: loaded by the name the sweep's plan recorded, else generated."""
+    key = (job.fingerprint(), spec.dt)
+    if key not in _KERNELS:
+        name = dict(job.kernels).get(spec.dt)
+        module = load_kernel(name) if name else None
+        if module is None:   # generating the source costs more than a chunk
+            symbols = _expression_symbols(job, spec.design.system)
+            reference = parse_expression(job.reference, {"t": sp.Symbol("t"), **symbols})
+            x0 = [parse_expression(e, symbols) for e in job.x0]
+            compensator = compensator_for(numeric_model(spec.design), spec)
+            module = compiled_sweep_kernel(spec.design, compensator, reference, x0,
+                                           list(symbols), spec.metrics)[0]
+        _KERNELS[key] = module
+    return _KERNELS[key]
+
+
 def _run_one_dt(job, indices, values) -> dict:
     d = _design_for(job)
     system = d.system
     column = {name: values[:, j] for j, name in enumerate(job.names)}
     options = dict(job.options)
     S = len(indices)
-    if "dt" in column:
-        options["dt"] = float(column["dt"][0])     # run_chunk groups scenarios by dt
-    noise = column.get("noise", np.full(S, float(options.pop("noise", 0.0) or 0.0)))
-    options.pop("noise", None)
-    noise_seed = int(options.pop("noise_seed", 0))
-    engine = options.pop("engine", "numpy")
-    spec = LoopSpec.make(d, metrics=job.metrics, **options)
+    noise = column.get("noise", np.full(S, float(options.get("noise", 0.0) or 0.0)))
+    noise_seed = int(options.get("noise_seed", 0))
+    engine = options.get("engine", "numpy")
+    spec = loop_spec(job, d, column["dt"][0] if "dt" in column else None)
     swept = {k: v for k, v in column.items() if k not in SPECIAL_NAMES}
-    symbols = {k: sp.Symbol(k) for k in swept if k not in {p.name for p in system.parameters}}
+    symbols = _expression_symbols(job, system)
     plant = np.column_stack([column.get(p.name, np.full(S, v))
                              for p, v in system.parameters.items()]) if system.parameters else None
     if engine == "numba":      # the kernel evaluates reference and x0 itself
@@ -158,15 +189,7 @@ def has_verdict(metrics) -> bool:
 
 def _run_compiled(spec, job, swept, symbols, plant, S):
     """The chunk through the generated numba kernel (see :mod:`flatinput.codegen`)."""
-    key = (job.fingerprint(), spec.compensator, spec.dt)
-    if key not in _KERNELS:   # generating the source costs more than a chunk: once per process
-        t = sp.Symbol("t")
-        reference = parse_expression(job.reference, {"t": t, **symbols})
-        x0 = [parse_expression(e, symbols) for e in job.x0]
-        compensator = compensator_for(numeric_model(spec.design), spec)
-        _KERNELS[key] = compiled_sweep_kernel(spec.design, compensator, reference, x0,
-                                              list(symbols), spec.metrics)[0]
-    module = _KERNELS[key]
+    module = sweep_kernel(job, spec)
     if job.threads:
         kernel_threads(job.threads)
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))

@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-import scipy.linalg
 import sympy as sp
 
 from .forms import input_symbol
@@ -344,6 +343,7 @@ def transmission_zeros(A, B, C, D=None) -> list[complex]:
     D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.atleast_2d(D)
     M = np.block([[A, B], [C, D]])
     N = np.block([[np.eye(n), np.zeros_like(B)], [np.zeros_like(C), np.zeros_like(D)]])
+    import scipy.linalg        # here, not at import: it costs 0.17 s of every start-up
     alpha, beta = scipy.linalg.eig(M, N, right=False, homogeneous_eigvals=True)
     finite = np.abs(beta) > 1e-12 * np.maximum(1.0, np.abs(alpha))
     values = alpha[finite] / beta[finite]

@@ -135,6 +135,7 @@ def check_names(system: System, reference, x0, names) -> None:
 
 
 def chunks(todo, table, size):
-    """Chunks of ``size`` scenario indices of ``todo``, in order, with their values."""
-    return [(todo[start:start + size], table[todo[start:start + size]])
-            for start in range(0, len(todo), size)]
+    """Chunks of ``size`` scenario indices of ``todo``, in order, with their values
+    (a generator: no copy of the whole table)."""
+    for start in range(0, len(todo), size):
+        yield todo[start:start + size], table[todo[start:start + size]]

@@ -21,7 +21,7 @@ import importlib.util
 import json
 import signal
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -31,7 +31,8 @@ import numpy as np
 from . import codegen
 from .design import DesignRecipe, FlatInputDesign, design
 from .errors import ModelError
-from .executors import execute, has_verdict, register_design
+from .budget import symbolic_deadline
+from .executors import execute, has_verdict, loop_spec, register_design, sweep_kernel
 from .internal import reference_warnings
 from .references import ExpressionReference
 from .results import require_pandas
@@ -40,6 +41,7 @@ from .kernels import numeric_model
 from .laws import CONTROLLERS, compensator_for, unsupported
 from .loop import metric_selection
 from .metrics import METRIC_NAMES, TIMING_METRICS
+from .plans import load_plan, plan_key, save_plan
 from .scenarios import check_names, chunks, expand_scenarios
 from .spec import LoopSpec
 from .symbolic import is_small
@@ -76,6 +78,7 @@ class SweepSpec:
     metrics: tuple = METRIC_NAMES   # the metric columns, in METRIC_NAMES order
     scenarios: str = ""             # digest of the scenario table (values, seed, samples)
     threads: int = 0                # the compiled kernel's threads (0: numba's default)
+    kernels: tuple = ()             # (dt, kernel module name) pairs known from the plan
 
     @cached_property
     def _digest(self) -> str:
@@ -194,15 +197,33 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     options = {"t_final": 20.0, **simulate_options}
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
-    options["engine"] = choose_engine(options, names, chosen, spec)
-    compiled = options["engine"] == "numba"
+    # What follows from the design and the options alone is remembered on disk (the plan).
+    cache = codegen.cache_dir()
+    key = plan_key(chosen.recipe.fingerprint(), str(reference), [str(v) for v in x0], names,
+                   sorted((k, repr(_freeze(v))) for k, v in options.items()),
+                   list(metric_selection(metrics)))
+    plan = load_plan(cache, key)
+    before = json.dumps(plan, sort_keys=True)
+    with symbolic_deadline("the symbolic preparation of the sweep"):
+        known = plan.get("engine")
+        if known in ("numpy", "scalar") or (known == "numba" and codegen.numba_available()):
+            options["engine"] = known
+        else:
+            options["engine"] = plan["engine"] = choose_engine(options, names, chosen, spec)
+        compiled = options["engine"] == "numba"
+        job = SweepSpec(chosen.recipe, str(reference), tuple(str(v) for v in x0), tuple(names),
+                        tuple(sorted((k, _freeze(v)) for k, v in options.items())),
+                        metric_selection(metrics),
+                        hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16],
+                        threads=int(jobs) if compiled and jobs > 1 else 0)
+        if compiled:
+            job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))
+        warnings = _internal_warnings(chosen, str(reference), names, table, options,
+                                      plan.setdefault("warnings", {}))
+    if json.dumps(plan, sort_keys=True) != before:
+        save_plan(cache, key, plan)
     if chunk_size is None:     # the kernel threads over a chunk: larger ones keep cores busy
         chunk_size = 10_000 if compiled else 500
-    job = SweepSpec(chosen.recipe, str(reference), tuple(str(v) for v in x0), tuple(names),
-                    tuple(sorted((k, _freeze(v)) for k, v in options.items())),
-                    metric_selection(metrics),
-                    hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16],
-                    threads=int(jobs) if compiled and jobs > 1 else 0)
     if compiled:
         jobs = 1   # one process; the kernel runs its scenarios on ``jobs`` threads itself
     register_design(chosen.recipe.fingerprint(), chosen)
@@ -210,7 +231,6 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     # The scalar engine also times each controller step (what NMPC costs online).
     timing = list(TIMING_METRICS) if options["engine"] == "scalar" else []
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
-    warnings = _internal_warnings(chosen, str(reference), names, table, options)
     summary = SweepSummary(warnings=warnings, path=None if out is None else Path(out),
                            tracked=0 if verdict else None)
     partial = (PartialTable(Path(out), job.fingerprint(), columns, resume)
@@ -225,6 +245,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
             if keep:
                 kept.append(done)
         start = partial.done if partial is not None else 0
+        if len(table) - start <= chunk_size:
+            jobs = 1                    # one chunk: no worker processes to start
         with _progress_bar(len(table), start, show) as bar:
             for chunk in execute(job, chunks(np.arange(start, len(table)), table, chunk_size),
                                  jobs, scheduler):
@@ -311,24 +333,39 @@ class SweepTable(dict):
         return require_pandas().DataFrame(dict(self))
 
 
-def _internal_warnings(design, reference: str, names, table, options) -> list[str]:
+def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
+    """``job`` with the names of its compiled kernels, one per controller period:
+    those ``known`` (the plan's, updated here) are loaded, the others generated."""
+    names = list(job.names)
+    periods = sorted(set(table[:, names.index("dt")].tolist())) if "dt" in names else [None]
+    job = replace(job, kernels=tuple((float(k), v) for k, v in known.items()))
+    for period in periods:
+        spec = loop_spec(job, design, period)
+        known[repr(spec.dt)] = sweep_kernel(job, spec).__name__
+    return replace(job, kernels=tuple((float(k), v) for k, v in known.items()))
+
+
+def _internal_warnings(design, reference: str, names, table, options, known: dict) -> list[str]:
     """The internal-dynamics warnings of up to 20 scenarios spread over the table
-    (their references' values, the largest swept dt), remembered per design."""
+    (their references' values, the largest swept dt), remembered per design and in
+    ``known`` (the plan's, updated here)."""
     if design.m == 0 or not len(table):
         return []
     used = [k for k in names if k in _free_names(reference)]
     rows = np.unique(np.linspace(0, len(table) - 1, min(20, len(table))).astype(int))
     dt = float(table[:, names.index("dt")].max()) if "dt" in names else float(
         options.get("dt", 0.1))
-    cache = design.__dict__.setdefault("_sweep_warnings", {})
+    memo = design.__dict__.setdefault("_sweep_warnings", {})
     found: list[str] = []
     for values in dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
                                 for r in rows):
-        key = (reference, values, float(options["t_final"]), dt)
-        if key not in cache:
-            ref = ExpressionReference(reference, dict(zip(used, values)))
-            cache[key] = reference_warnings(design, ref, float(options["t_final"]), dt)
-        found += [text for text in cache[key] if text not in found]
+        key = repr((reference, values, float(options["t_final"]), dt))
+        if key not in memo:
+            memo[key] = known[key] if key in known else reference_warnings(
+                design, ExpressionReference(reference, dict(zip(used, values))),
+                float(options["t_final"]), dt)
+        known[key] = list(memo[key])
+        found += [text for text in memo[key] if text not in found]
     return [f"in some scenarios: {text}" for text in found[:4]]
 
 

@@ -142,14 +142,34 @@ def _schema(pa, columns):
 def _batch(pa, columns, chunk, nan_as_null=False):
     """``chunk`` as an Arrow record batch (NaN as null for CSV's empty fields)."""
     schema = _schema(pa, columns)
-    arrays = []
-    for field in schema:
-        values = chunk[field.name]
-        if _kind(field.name) == "str":
-            values = np.asarray(values, dtype=object)
-        arrays.append(pa.array(values, type=field.type,
-                               from_pandas=nan_as_null and _kind(field.name) == "float"))
-    return pa.RecordBatch.from_arrays(arrays, schema=schema)
+    return pa.RecordBatch.from_arrays(
+        [_array(pa, _kind(f.name), np.asarray(chunk[f.name]), nan_as_null) for f in schema],
+        schema=schema)
+
+
+def _array(pa, kind: str, values: np.ndarray, nan_as_null: bool):
+    """One column as an Arrow array, built from its buffers: ``pyarrow.array``
+    would import pandas (0.2-0.3 s) on its first call."""
+    n = len(values)
+    if kind == "str":
+        labels, codes = np.unique(values.astype(str), return_inverse=True)
+        encoded = [label.encode() for label in labels.tolist()]
+        lengths = np.array([len(e) for e in encoded], dtype=np.int64)[codes.reshape(-1)]
+        offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+        data = b"".join([encoded[c] for c in codes.reshape(-1).tolist()])
+        return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(offsets),
+                                                      pa.py_buffer(data)])
+    if kind == "bool":
+        bits = np.packbits(values.astype(bool), bitorder="little")
+        return pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(bits)])
+    data = np.ascontiguousarray(values, dtype=np.int64 if kind == "int" else np.float64)
+    valid = None
+    if nan_as_null and kind == "float":
+        missing = np.isnan(data)
+        if missing.any():
+            valid = pa.py_buffer(np.packbits(~missing, bitorder="little"))
+    return pa.Array.from_buffers(pa.int64() if kind == "int" else pa.float64(), n,
+                                 [valid, pa.py_buffer(data)])
 
 
 def concatenate(parts, columns) -> dict:

@@ -1,0 +1,76 @@
+"""What a sweep decides before it runs, kept on disk: the engine, the names of
+its compiled kernels and the internal-dynamics warnings of its references.
+
+All of it follows from the design's recipe, the loop options, the reference
+and x0 texts and flatinput's own code, so a repeated sweep (another seed,
+more samples, a resumed run) skips the symbolic work: about 1 s on the
+pendulum, most of a cached 10^5-scenario run.  Records live in
+``plans/`` beside the kernels (:func:`flatinput.codegen.cache_dir`) and are cleared with
+the kernels.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib.metadata
+import json
+from pathlib import Path
+
+from .files import atomic_text
+
+__all__ = ["plan_key", "load_plan", "save_plan", "plans_dir", "clear_plans"]
+
+
+def plans_dir(kernels: Path) -> Path:
+    """The folder of the plan records, beside the kernel folder ``kernels``."""
+    return kernels.parent / "plans"
+
+
+@functools.lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """A digest of flatinput's source files (name, size, modification time) and of
+    the versions of the libraries that shape a design."""
+    package = Path(__file__).parent
+    stamps = [(p.name, p.stat().st_size, p.stat().st_mtime_ns)
+              for p in sorted(package.glob("*.py"))]
+    versions = []
+    for name in ("sympy", "symengine", "numba", "numpy"):
+        try:
+            versions.append(importlib.metadata.version(name))
+        except importlib.metadata.PackageNotFoundError:
+            versions.append(None)
+    return hashlib.sha256(repr((stamps, versions)).encode()).hexdigest()
+
+
+def plan_key(*parts) -> str:
+    """The record name of a sweep described by ``parts`` (JSON-able) under this code."""
+    text = json.dumps([code_fingerprint(), *parts], default=repr, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def load_plan(cache: Path, key: str) -> dict:
+    """The record ``key`` ({} when there is none or it cannot be read)."""
+    try:
+        plan = json.loads((plans_dir(cache) / f"{key}.json").read_text())
+    except (OSError, ValueError):
+        return {}
+    return plan if isinstance(plan, dict) else {}
+
+
+def save_plan(cache: Path, key: str, plan: dict) -> None:
+    """Write the record ``key`` (atomically; a cache that cannot be written is skipped)."""
+    folder = plans_dir(cache)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_text(folder / f"{key}.json", json.dumps(plan, sort_keys=True))
+    except OSError:
+        pass
+
+
+def clear_plans(cache: Path) -> int:
+    """Remove every record; returns how many there were."""
+    records = list(plans_dir(cache).glob("*.json"))
+    for path in records:
+        path.unlink(missing_ok=True)
+    return len(records)

@@ -1,0 +1,78 @@
+"""Sweep plans: what a repeated sweep does not derive again, and when it does."""
+
+import numpy as np
+import pytest
+
+from flatinput import executors, plans
+import flatinput.sweep as sweep_module
+
+from conftest import cached_design
+
+pytest.importorskip("numba")
+
+ARGS = ("0", ["y0", "0", "pi/2"])
+KW = dict(random={"y0": (-1, 1)}, samples=40, seed=0, gains=[2, 6, 4], t_final=4.0,
+          engine="auto", progress=False)
+
+
+@pytest.fixture
+def plan_folder(tmp_path, monkeypatch):
+    """Plans in a scratch folder; the kernels stay in the shared cache."""
+    monkeypatch.setattr(plans, "plans_dir", lambda kernels: tmp_path / "plans")
+    return tmp_path / "plans"
+
+
+def _forbid_symbolic_work(monkeypatch):
+    def refuse(*args, **kwargs):
+        raise AssertionError("derived again")
+    monkeypatch.setattr(sweep_module, "choose_engine", refuse)
+    monkeypatch.setattr(executors, "compiled_sweep_kernel", refuse)
+    monkeypatch.setattr(sweep_module, "reference_warnings", refuse)
+    monkeypatch.setattr(executors, "_KERNELS", {})
+
+
+def test_a_repeated_sweep_reuses_its_plan(plan_folder, monkeypatch):
+    d = cached_design("pendulum")
+    first = sweep_module.sweep(d, *ARGS, **KW)
+    assert len(list(plan_folder.glob("*.json"))) == 1
+    fresh = sweep_module.design(d.system)            # no memo of the first design
+    _forbid_symbolic_work(monkeypatch)
+    again = sweep_module.sweep(fresh, *ARGS, **dict(KW, samples=60, seed=1))
+    assert again.warnings == first.warnings
+    repeat = sweep_module.sweep(fresh, *ARGS, **KW)
+    for name in first:
+        np.testing.assert_array_equal(repeat[name], first[name])
+
+
+def test_a_plan_is_not_used_by_other_code_or_a_pruned_kernel(plan_folder, monkeypatch):
+    d = cached_design("pendulum")
+    first = sweep_module.sweep(d, *ARGS, **KW)
+    (record,) = plan_folder.glob("*.json")
+    calls = []
+    real = sweep_module.choose_engine
+    with monkeypatch.context() as patched:
+        patched.setattr(sweep_module, "choose_engine",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+        patched.setattr(plans, "code_fingerprint", lambda: "another flatinput")
+        sweep_module.sweep(d, *ARGS, **KW)
+    assert calls == [1] and len(list(plan_folder.glob("*.json"))) == 2
+    # a record naming a kernel that is gone: the kernel is generated and the record mended
+    record.write_text(record.read_text().replace("flatinput_kernel_", "flatinput_kernel_gone"))
+    monkeypatch.setattr(executors, "_KERNELS", {})
+    again = sweep_module.sweep(d, *ARGS, **KW)
+    np.testing.assert_array_equal(again["final_error"], first["final_error"])
+    assert "flatinput_kernel_" in record.read_text() and "gone" not in record.read_text()
+    record.write_text("{not json")                     # a torn record is derived again
+    again = sweep_module.sweep(d, *ARGS, **KW)
+    np.testing.assert_array_equal(again["final_error"], first["final_error"])
+    assert plans.load_plan(plan_folder, record.stem)["engine"] == "numba"
+
+
+def test_cache_clear_removes_plans(tmp_path, monkeypatch, capsys):
+    from flatinput.cli import main
+    monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
+    folder = plans.plans_dir(tmp_path / "kernels")
+    plans.save_plan(tmp_path / "kernels", "abc", {"engine": "numpy"})
+    assert plans.load_plan(tmp_path / "kernels", "abc") == {"engine": "numpy"}
+    assert main(["cache", "clear"]) == 0
+    assert "1 sweep plan(s)" in capsys.readouterr().out and not list(folder.iterdir())
