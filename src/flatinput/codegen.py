@@ -55,10 +55,11 @@ def numba_available() -> bool:
 
 
 def kernel_threads(count: int) -> int:
-    """Run compiled kernels on ``count`` threads (at most numba's thread count, the
-    cores by default); returns the number set."""
+    """Run compiled kernels on ``count`` threads (0: numba's thread count, the cores
+    by default, which is also the most); returns the number set."""
     import numba
-    count = max(1, min(int(count), numba.config.NUMBA_NUM_THREADS))
+    most = numba.config.NUMBA_NUM_THREADS
+    count = most if count <= 0 else min(int(count), most)
     numba.set_num_threads(count)
     return count
 

@@ -4,6 +4,7 @@ scalar reference simulator."""
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
@@ -86,7 +87,11 @@ def _execute_dask(job, chunks, scheduler):
                          "pip install 'flatinput[dask]'", field="scheduler") from None
     client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
     try:
-        workers = max(1, sum(client.nthreads().values()))
+        threads = client.nthreads()
+        workers = max(1, sum(threads.values()))
+        # a compiled kernel uses as many threads as its worker has, not every core of the
+        # machine: several worker processes on one machine would otherwise oversubscribe it
+        job = dataclasses.replace(job, threads=max(1, min(threads.values(), default=1)))
         yield from _in_order(lambda i, v: client.submit(run_chunk, job, i, v, pure=False),
                              chunks, 2 * workers)
     finally:
@@ -190,8 +195,7 @@ def has_verdict(metrics) -> bool:
 def _run_compiled(spec, job, swept, symbols, plant, S):
     """The chunk through the generated numba kernel (see :mod:`flatinput.codegen`)."""
     module = sweep_kernel(job, spec)
-    if job.threads:
-        kernel_threads(job.threads)
+    kernel_threads(job.threads)
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
     plant = plant if plant is not None else np.zeros((S, 0))
     raw = module.run(np.ascontiguousarray(values, dtype=float),

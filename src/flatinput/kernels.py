@@ -8,6 +8,8 @@ gradient, det Q and the domain inequalities.
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import math
 from typing import TYPE_CHECKING, Callable, Mapping
 
@@ -92,17 +94,30 @@ class NumericModel:
         inequalities = [rel.gts - rel.lts for rel in system.domain]
         self.domain_margins = (scalar_function(inequalities, x, plant, "the domain inequalities")
                                if inequalities else None)
-        ys = [output_symbol(k) for k in range(self.n)]
-        flat = design.io_flat
-        self.flat_io = (scalar_function([flat.q, flat.p_f], ys, nominal,
-                                        "q and p_f of the flat I/O form") if flat else None)
         self.flat_drift_alpha = scalar_function([pieces["lie_n"], pieces["alpha"]], x, nominal)
-        lower = us[: self.m]
-        state_map = design.output_state_map
-        self.state_from_outputs = (scalar_function(state_map, [*ys, *lower], nominal)
-                                   if state_map is not None else None)
-        self.phi_lower = scalar_function(pieces["output_derivatives"][: self.n], [*x, *lower],
-                                         nominal, f"Phi_0..Phi_{self.n - 1}")
+        self.phi_lower = scalar_function(pieces["output_derivatives"][: self.n],
+                                         [*x, *us[: self.m]], nominal,
+                                         f"Phi_0..Phi_{self.n - 1}")
+
+    # The two closed-form inverses are derived on first use: solving phi(x) = y
+    # symbolically takes seconds on a six-state model, and a compensator or a
+    # compiled sweep does not need them.
+    @cached_property
+    def flat_io(self):
+        """q and p_f of y_n = q(y) + p_f(y) u_f as one function of y, or None."""
+        flat = self.design.io_flat
+        ys = [output_symbol(k) for k in range(self.n)]
+        return (scalar_function([flat.q, flat.p_f], ys, self.design.system.nominal,
+                                "q and p_f of the flat I/O form") if flat else None)
+
+    @cached_property
+    def state_from_outputs(self):
+        """x from y_0..y_{n-1} and u_0..u_{m-1} in closed form, or None."""
+        state_map = self.design.output_state_map
+        variables = [*(output_symbol(k) for k in range(self.n)),
+                     *(input_symbol(j) for j in range(self.m))]
+        return (scalar_function(state_map, variables, self.design.system.nominal)
+                if state_map is not None else None)
 
     def flat_input(self, y, v: float, guess) -> tuple[float, list]:
         """u_f = (v - q(y)) / p_f(y), and the flat-input state xbar = phi^-1(y)."""

@@ -119,7 +119,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         Continue an interrupted sweep from ``OUT.partial/``.
     jobs : int
         Local worker processes on the NumPy and scalar engines (1: run in
-        this process); threads of the compiled kernel on the numba engine.
+        this process).  On the numba engine one process runs the compiled
+        kernel, on ``jobs`` threads when ``jobs`` > 1, else on every core;
+        Dask workers run it on as many threads as each worker has.
     chunk_size : int, optional
         Scenarios per chunk (default 500 on the NumPy and scalar engines,
         10,000 on the compiled kernel); memory grows with it.
