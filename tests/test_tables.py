@@ -110,6 +110,22 @@ def test_unknown_extension_and_keep_without_a_file_are_refused(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_folder_that_is_not_a_partial_is_never_removed(tmp_path):
+    d = cached_design("pendulum")
+    folder = tmp_path / "s.csv.partial"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("mine")
+    with pytest.raises(fi.ModelError, match="not a sweep's rows"):
+        sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
+              out=tmp_path / "s.csv")
+    assert (folder / "notes.txt").read_text() == "mine"
+    (folder / "notes.txt").unlink()                   # an old partial of ours is replaced
+    (folder / "rows.csv").write_text("scenario\n")
+    sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
+          out=tmp_path / "s.csv")
+    assert not folder.exists() and read_table(tmp_path / "s.csv")["scenario"].tolist() == [0]
+
+
 def test_a_summary_counts_what_the_rows_say(tmp_path):
     d = cached_design("pendulum")
     kw = dict(values={"c": [0.1, 0.5, -0.8, 0.0]}, t_final=3.0, engine="numpy", chunk_size=3)
@@ -190,7 +206,7 @@ def uncut(tmp_path_factory):
 @pytest.mark.parametrize("suffix, sig, jobs", [(".csv", signal.SIGTERM, "1"),
                                                (".csv", signal.SIGKILL, "2"),
                                                (".parquet", signal.SIGKILL, "1"),
-                                               (".parquet", signal.SIGTERM, "2")])
+                                               (".parquet", signal.SIGINT, "2")])
 def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suffix, sig, jobs):
     out = tmp_path / f"cut{suffix}"
     folder = tmp_path / f"cut{suffix}.partial"

@@ -19,5 +19,10 @@ from .interop import closed_loop, to_control  # noqa: E402
 
 __all__ += ["to_control", "closed_loop"]
 
+# (``sweep`` stays in flatinput.sweep: a function of that name would hide the module)
+from .tables import read_table  # noqa: E402
+
+__all__ += ["read_table"]
+
 __all__ += ["simulate", "SimulationResult", "Constant", "ExpressionReference", "Sinusoid",
             "Transition", "Segments"]

@@ -199,31 +199,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     options = {"t_final": 20.0, **simulate_options}
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
-    # What follows from the design and the options alone is remembered on disk (the plan).
-    cache = codegen.cache_dir()
-    key = plan_key(chosen.recipe.fingerprint(), str(reference), [str(v) for v in x0], names,
-                   sorted((k, repr(_freeze(v))) for k, v in options.items()),
-                   list(metric_selection(metrics)))
-    plan = load_plan(cache, key)
-    before = json.dumps(plan, sort_keys=True)
-    with symbolic_deadline("the symbolic preparation of the sweep"):
-        known = plan.get("engine")
-        if known in ("numpy", "scalar") or (known == "numba" and codegen.numba_available()):
-            options["engine"] = known
-        else:
-            options["engine"] = plan["engine"] = choose_engine(options, names, chosen, spec)
-        compiled = options["engine"] == "numba"
-        job = SweepSpec(chosen.recipe, str(reference), tuple(str(v) for v in x0), tuple(names),
-                        tuple(sorted((k, _freeze(v)) for k, v in options.items())),
-                        metric_selection(metrics),
-                        hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16],
-                        threads=int(jobs) if compiled and jobs > 1 else 0)
-        if compiled:
-            job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))
-        warnings = _internal_warnings(chosen, str(reference), names, table, options,
-                                      plan.setdefault("warnings", {}))
-    if json.dumps(plan, sort_keys=True) != before:
-        save_plan(cache, key, plan)
+    job, warnings = _prepare(chosen, str(reference), [str(v) for v in x0], names, table,
+                             options, metrics, spec, jobs)
+    compiled = options["engine"] == "numba"
     if chunk_size is None:     # the kernel threads over a chunk: larger ones keep cores busy
         chunk_size = 10_000 if compiled else 500
     if compiled:
@@ -333,6 +311,41 @@ class SweepTable(dict):
         """The table as a ``pandas.DataFrame``, one row per scenario (pandas is optional).
         polars: ``polars.DataFrame(dict(table))``; xarray: ``table.to_pandas().to_xarray()``."""
         return require_pandas().DataFrame(dict(self))
+
+
+def _prepare(chosen, reference: str, x0: list, names, table, options: dict, metrics, spec,
+             jobs: int) -> tuple[SweepSpec, list[str]]:
+    """The sweep's job and warnings; sets ``options["engine"]``.
+
+    What follows from the design and the options alone (the engine, the
+    kernels' names, the warnings) is the plan, kept on disk
+    (:mod:`flatinput.plans`): a repeated sweep derives none of it again.
+    """
+    cache = codegen.cache_dir()
+    key = plan_key(chosen.recipe.fingerprint(), reference, x0, names,
+                   sorted((k, repr(_freeze(v))) for k, v in options.items()),
+                   list(metric_selection(metrics)))
+    plan = load_plan(cache, key)
+    before = json.dumps(plan, sort_keys=True)
+    with symbolic_deadline("the symbolic preparation of the sweep"):
+        known = plan.get("engine")
+        if known in ("numpy", "scalar") or (known == "numba" and codegen.numba_available()):
+            options["engine"] = known
+        else:
+            options["engine"] = plan["engine"] = choose_engine(options, names, chosen, spec)
+        compiled = options["engine"] == "numba"
+        job = SweepSpec(chosen.recipe, reference, tuple(x0), tuple(names),
+                        tuple(sorted((k, _freeze(v)) for k, v in options.items())),
+                        metric_selection(metrics),
+                        hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16],
+                        threads=int(jobs) if compiled and jobs > 1 else 0)
+        if compiled:
+            job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))
+        warnings = _internal_warnings(chosen, reference, names, table, options,
+                                      plan.setdefault("warnings", {}))
+    if json.dumps(plan, sort_keys=True) != before:
+        save_plan(cache, key, plan)
+    return job, warnings
 
 
 def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:

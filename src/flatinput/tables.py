@@ -43,12 +43,13 @@ ROW_GROUP = 1 << 17
 _PARTIAL_VERSION = 2
 
 
-def table_format(path: str | Path) -> str:
-    """``csv``, ``parquet`` or ``arrow``, from the file extension (else a ModelError)."""
+def table_format(path: str | Path, field: str = "out") -> str:
+    """``csv``, ``parquet`` or ``arrow``, from the file extension (else a ModelError
+    naming ``field``)."""
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
         raise ModelError(f"cannot tell the format of {Path(path).name!r}: use a name ending in "
-                         f"{', '.join(FORMATS)}", field="out")
+                         f"{', '.join(FORMATS)}", field=field)
     return FORMATS[suffix]
 
 
@@ -206,7 +207,7 @@ def read_table(path: str | Path, columns=None) -> dict:
         field is empty), other text columns as object arrays.
     """
     path = Path(path)
-    kind = table_format(path)
+    kind = table_format(path, field=str(path))
     if not path.is_file():
         raise ModelError(f"no such file: {path}", field=str(path))
     pa = _pyarrow()
@@ -309,6 +310,10 @@ class PartialTable:
 
     def _start(self) -> None:
         if self.folder.is_dir() and not self.folder.is_symlink():
+            ours = {"sweep.json", "rows.csv", "rows.arrows", "rows.new"}
+            if not {p.name for p in self.folder.iterdir()} <= ours:
+                raise ModelError("exists and holds files that are not a sweep's rows; "
+                                 "remove it or choose another --out", str(self.folder))
             shutil.rmtree(self.folder)
         elif self.folder.exists() or self.folder.is_symlink():
             self.folder.unlink()
