@@ -44,7 +44,7 @@ def test_exit_codes_are_documented_and_kept(capsys):
     ok = main(["simulate", "pendulum", "--reference", "0.1", "--x0", "0.1,0,pi/2",
                "--t-final", "2", "--compensator", "exact"])
     left = main(["simulate", "pendulum", "--reference", "0.1", "--x0", "0.1,0,0.01",
-                 "--t-final", "2"])
+                 "--t-final", "2", "--compensator", "paper"])
     assert (ok, left) == (0, 1)
 
 

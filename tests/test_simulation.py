@@ -86,7 +86,9 @@ def test_feedforward_converges_on_linear3():
 
 def test_left_domain_reported_at_the_right_time():
     d = cached_design("pendulum")
-    r = fi.simulate(d, "-0.75", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4])
+    # the seed's rule leaves the domain here (the default compensator does not)
+    r = fi.simulate(d, "-0.75", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4],
+                    compensator="paper")
     assert r.status == "left_domain"
     x3 = r.x[:, 2]
     assert not 0 < x3[-1] < math.pi and np.all((x3[:-1] > 0) & (x3[:-1] < math.pi))
@@ -95,7 +97,7 @@ def test_left_domain_reported_at_the_right_time():
     _no_nan(r)
     # continuing past the exit keeps the first exit time and integrates on
     on = fi.simulate(d, "-0.75", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4],
-                     stop_at_domain_exit=False)
+                     stop_at_domain_exit=False, compensator="paper")
     assert on.status_time == pytest.approx(r.status_time)
     assert on.t[-1] > r.t[-1]
     assert on.metrics["time_in_domain"] < on.t[-1]
@@ -201,7 +203,7 @@ def test_cli_simulate_errors(capsys):
     assert "--x0" in capsys.readouterr().err
     # a failed run exits 1 and says why
     assert main(["simulate", "pendulum", "--reference", "-0.75", "--x0", "0.2,0,pi/2",
-                 "--gains", "2,6,4"]) == 1
+                 "--gains", "2,6,4", "--compensator", "paper"]) == 1
     assert "left_domain" in capsys.readouterr().out
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from . import __version__
 from .budget import DESIGN_SECONDS, check_seconds, deadline, symbolic_budget, symbolic_deadline
 from .errors import FlatInputError, capped
-from .laws import COMPENSATORS, CONTROLLERS
+from .laws import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR
 from .metrics import Tolerance
 from .models import list_models
 from .system import load_model
@@ -398,7 +398,7 @@ def build_parser() -> argparse.ArgumentParser:
     exp = commands.add_parser("export", help="export the discrete controller as C99 code")
     _add_design_options(exp)
     exp.add_argument("--c", required=True, metavar="DIR", help="folder for <name>_controller.h/.c")
-    exp.add_argument("--compensator", default="exact",
+    exp.add_argument("--compensator", default=DEFAULT_COMPENSATOR,
                      choices=[k for k, cls in COMPENSATORS.items() if "c" in cls.exports])
     exp.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
     exp_gains = exp.add_mutually_exclusive_group()
@@ -438,7 +438,9 @@ def _add_loop_options(sim) -> None:
                        help="error-dynamics poles (default all at -1), as --poles=-1+1j,-1-1j,-2")
     sim.add_argument("--controller", choices=CONTROLLERS, default="feedback",
                      help="flat-input feedback/feedforward, or a baseline (default feedback)")
-    sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default="paper")
+    sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default=DEFAULT_COMPENSATOR,
+                     help="the dynamic compensator (default %(default)s, the most tracked "
+                          "cases of the public grid; paper is the seed's rule)")
     sim.add_argument("--controller-options", metavar="NAME=V,...",
                      help="the controller's own options; nmpc: horizon (20 samples), "
                           "output_weight (100), input_rate_weight (1e-3), prediction_step "

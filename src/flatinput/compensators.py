@@ -42,7 +42,7 @@ from .loop import backward_differences
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .symbolic import is_small
 
-__all__ = ["COMPENSATORS", "make_compensator", "backward_differences", "differences", "Step",
+__all__ = ["COMPENSATORS", "DEFAULT_COMPENSATOR", "make_compensator", "backward_differences", "differences", "Step",
            "Compensator",
            "PaperCompensator", "ExactCompensator", "StrictCompensator", "SecantCompensator",
            "LookaheadCompensator", "ImplicitCompensator", "ImplicitLookaheadCompensator"]
@@ -490,6 +490,12 @@ class ImplicitLookaheadCompensator(_PostSampleFeedback, LookaheadCompensator):
 
     name = "implicit_lookahead"
 
+
+#: The default everywhere (simulate, sweep, compare, to_control, export, the command
+#: line): the most tracked cases of DESIGN.md's public pendulum grid (16/16 holds,
+#: 5/9 sines; ``lookahead`` tracks 6/9 sines but 14/16 holds).  ``reproduce`` uses
+#: ``paper``, the seed's rule.
+DEFAULT_COMPENSATOR = "implicit_lookahead"
 
 COMPENSATORS = {"paper": PaperCompensator, "exact": ExactCompensator,
                 "strict": StrictCompensator, "secant": SecantCompensator,

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import sympy as sp
 
-from .compensators import COMPENSATORS, make_compensator
+from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
 from .errors import DesignError, ModelError
 from .files import atomic_text
 from .printers import c_block as _block
@@ -52,7 +52,7 @@ def c_identifier(name: str) -> str:
     return ident if ident and not ident[0].isdigit() else "_" + ident
 
 
-def export_c(design, directory: str | Path, compensator: str = "exact", dt: float = 0.1,
+def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSATOR, dt: float = 0.1,
              gains=None, poles=None, name: str | None = None) -> tuple[Path, Path]:
     """Write ``<name>_controller.h`` and ``.c`` into ``directory``.
 

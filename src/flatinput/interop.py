@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .compensators import make_compensator
+from .compensators import DEFAULT_COMPENSATOR, make_compensator
 from .controllers import linear_demand
 from .errors import FlatInputError
 from .printers import scalar_function
@@ -27,7 +27,7 @@ def _control():
     return control
 
 
-def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str = "exact",
+def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str = DEFAULT_COMPENSATOR,
                plant_parameters=None, h: float = 0.01) -> dict:
     """python-control systems of a flat-input design.
 

@@ -10,13 +10,13 @@ ask here, so that a new law is registered in one place.
 from __future__ import annotations
 
 from .baselines import BASELINES
-from .compensators import COMPENSATORS, Compensator, make_compensator
+from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, Compensator, make_compensator
 from .controllers import ControlLaw, FeedbackController, FeedforwardController
 from .budget import symbolic_deadline
 from .errors import ModelError
 from .nmpc import NonlinearMPC
 
-__all__ = ["CONTROLLERS", "COMPENSATORS", "ENGINES", "check_law", "compensator_for",
+__all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law", "compensator_for",
            "make_law", "unsupported"]
 
 #: Controllers by name: the flat-input ones, then the baselines.

@@ -70,6 +70,13 @@ class SimulationResult:
                 "message": self.message, "metrics": self.metrics, "settings": self.settings,
                 "warnings": list(self.warnings)}
 
+    def plot(self, path=None, title: str | None = None):
+        """Output against reference, error, input and states (see
+        :func:`flatinput.plotting.plot_run`): shown inline in a notebook, written to
+        ``path`` when given.  Returns the ``matplotlib.figure.Figure``."""
+        from .plotting import plot_run     # matplotlib only when a figure is drawn
+        return plot_run(self, path, title)
+
     def to_pandas(self):
         """The trajectories as a ``pandas.DataFrame`` indexed by t: the states by name,
         ``u``, ``u_f``, ``y``, ``y_ref``, ``error`` (pandas is optional)."""

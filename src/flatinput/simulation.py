@@ -18,7 +18,7 @@ from .codegen import numba_available, simulate_compiled
 from .errors import DesignError, ModelError
 from .internal import reference_warnings
 from .kernels import numeric_model, rk4_step
-from .laws import CONTROLLERS, make_law, unsupported
+from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
 from .loop import STATUSES, Status, gains_from_poles
 from .metrics import compute_metrics, timing_metrics
 from .references import Transition, as_reference
@@ -37,7 +37,7 @@ _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
 def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: float,
              dt: float = 0.1, h: float = 0.01, controller: str = "feedback",
-             compensator: str = "paper", gains: Sequence[float] | None = None,
+             compensator: str = DEFAULT_COMPENSATOR, gains: Sequence[float] | None = None,
              poles: Sequence[complex] | None = None, u_init: float | None = None,
              plant_parameters: Mapping[str, float] | None = None, noise=None,
              integrator: str = "rk4", stop_at_domain_exit: bool = True,
@@ -73,7 +73,8 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
         Discrete compensator rule, a key of
         :data:`~flatinput.compensators.COMPENSATORS`: ``"paper"``, ``"exact"``,
         ``"strict"``, ``"secant"``, ``"lookahead"``, ``"implicit"`` or
-        ``"implicit_lookahead"`` (see :mod:`flatinput.compensators`).
+        ``"implicit_lookahead"`` (the default, see
+        :data:`~flatinput.compensators.DEFAULT_COMPENSATOR`).
     gains : sequence of float, optional
         lambda_0..lambda_{n-1} of v = y*_n + sum lambda_i (y*_i - y_i).
     poles : sequence of complex, optional

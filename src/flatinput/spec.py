@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
 from .errors import ModelError
-from .laws import CONTROLLERS, check_law
+from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
 from .loop import metric_selection, positive, resolve_gains, steps_per_period
 from .metrics import METRIC_NAMES, Tolerance, tracked
 
@@ -88,7 +88,7 @@ class LoopSpec:
 
     @classmethod
     def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
-             controller: str = "feedback", compensator: str = "paper",
+             controller: str = "feedback", compensator: str = DEFAULT_COMPENSATOR,
              gains: Sequence[float] | None = None, poles: Sequence[complex] | None = None,
              u_init: float | None = None, integrator: str = "rk4",
              stop_at_domain_exit: bool = True,

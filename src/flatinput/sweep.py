@@ -38,7 +38,7 @@ from .references import ExpressionReference
 from .results import require_pandas
 from .scenarios import free_names as _free_names
 from .kernels import numeric_model
-from .laws import CONTROLLERS, compensator_for, unsupported
+from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, compensator_for, unsupported
 from .loop import metric_selection
 from .metrics import METRIC_NAMES, TIMING_METRICS
 from .plans import load_plan, plan_key, save_plan
@@ -396,7 +396,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
         raise ModelError(f"unknown engine {engine!r} (auto, numba, numpy, scalar)",
                          field="engine")
     controller = options.get("controller", "feedback")
-    compensator = options.get("compensator", "paper")
+    compensator = options.get("compensator", DEFAULT_COMPENSATOR)
     noisy = bool(options.get("noise")) or "noise" in names
     if "numpy" not in CONTROLLERS[controller].engines:
         if engine in ("numba", "numpy"):
