@@ -178,7 +178,9 @@ def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
     positions = [latex.index(t) for t in titles]
     assert positions == sorted(positions)
     assert r"\sin{\left(x_{3} \right)}" in latex
-    assert latex.count(r"\begin{align*}") == len(titles) + 1      # and the notes
+    # sections of formulas in align*, sentences (7, the notes) in lists that wrap
+    assert latex.count(r"\begin{align*}") == len(titles) - 1
+    assert latex.count(r"\begin{itemize}") == 2
     page = d.to_html()
     assert "data:image/png;base64," in page
     assert "<script" not in page and 'src="http' not in page and "<link" not in page

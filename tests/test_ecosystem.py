@@ -171,3 +171,28 @@ def test_the_latex_check_finds_what_a_tex_engine_would_reject():
         r"unescaped _ in \text{u_0}"]
     assert _latex_problems(r"\begin{a} x \end{b}")
     assert _latex_problems(r"{ \{ ")
+
+
+def test_latex_notes_are_mathematics_in_a_list_that_wraps(pendulum):
+    tex = pendulum.to_latex(standalone=True)
+    notes = tex[tex.index(r"\subsection*{Notes}"):]
+    assert r"\begin{itemize}" in notes and r"\item $\varphi^{-1}$: $x_{3} = " in notes
+    assert r"\operatorname{acos}" in notes
+    assert "**" not in tex and "phi\\^{}" not in tex and "u\\_0" not in tex
+    assert _latex_problems(tex) == []
+    html = pendulum.to_html()
+    assert "font-size:1.2em" in html and "<mi>arccos</mi>" in html[html.index("Notes"):]
+    assert "u_0**2" not in html
+
+
+def test_long_sums_are_broken_over_rows():
+    import sympy as sp
+    from flatinput.report import _LINE, _broken
+    x = sp.symbols("x1:13")
+    terms = [sp.sin(a) * sp.cos(b) ** 2 / (1 + a ** 2) for a, b in zip(x, x[1:] + x[:1])]
+    rows = _broken(sp.Add(*terms) - sp.exp(x[0])).split(" \\\\\n&\\quad ")
+    assert len(rows) >= 4
+    longest_term = max(len(sp.latex(t)) for t in terms) + 3
+    assert all(len(row) <= _LINE + longest_term for row in rows)
+    assert all(sp.latex(t) in "".join(rows) for t in terms)
+    assert _broken(x[0] + 1) == "x_{1} + 1"

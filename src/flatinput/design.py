@@ -23,7 +23,7 @@ from .inversion import Inversion, invert
 from .numeric import compile_numeric, domain_box, sample_domain
 from .budget import symbolic_deadline
 from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
-from .forms import (U_F, FlatInputSystem, FlatIO, OriginalIO, ZeroSet, input_symbol,
+from .forms import (PHI_INVERSE, U_F, FlatInputSystem, Note, FlatIO, OriginalIO, ZeroSet, input_symbol,
                     output_symbol)
 from .report import (design_to_dict, design_to_html, design_to_latex, design_to_markdown,
                      design_to_text)
@@ -199,8 +199,8 @@ class FlatInputDesign:
                              "the whole sampled "
                              "design domain; gamma = alpha Q^-1 e_n would be zero")
         if np.any(values > 0) and np.any(values < 0):
-            self.notes.append(f"alpha = {self._alpha_given} changes sign inside the domain: "
-                              "gamma vanishes there")
+            self.notes.append(Note(sp.Eq(sp.Symbol("alpha"), self.alpha),
+                                   " changes sign inside the domain: gamma vanishes there"))
 
     def _output_derivatives(self):
         e, n, states = self.engine, self.n, self.system.states
@@ -351,9 +351,9 @@ class FlatInputDesign:
         result = invert(self.observability_map, self._y[: self.n], self.system.states, [],
                         self._samples, self._constants)
         if result.solution is None:
-            self.notes.append(f"phi^-1 has no closed form ({result.reason}); "
-                              "a numeric inverse (Newton on phi) is used instead")
-        self.notes.extend(f"phi^-1: {b}" for b in result.branches)
+            self.notes.append(Note(PHI_INVERSE, f" has no closed form ({result.reason}); a "
+                                   "numeric inverse (Newton on phi) is used instead"))
+        self.notes.extend(Note(PHI_INVERSE, ": ", b) for b in result.branches)
         return result
 
     @property
@@ -499,7 +499,7 @@ class FlatInputDesign:
                         self._constants)
         if result.solution is None:
             return None, f"x cannot be eliminated from y_0..y_{n - 1} in closed form ({result.reason})"
-        self.notes.extend(f"elimination: {b}" for b in result.branches)
+        self.notes.extend(Note("elimination: ", b) for b in result.branches)
         self._output_state_map = tuple(result.solution[x] for x in self.system.states)
         p = tidy(phis[n].xreplace(result.solution) - flat.q)
         return OriginalIO(flat.q, p), ""

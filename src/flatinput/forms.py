@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-__all__ = ["FlatIO", "OriginalIO", "FlatInputSystem", "ZeroSet", "output_symbol",
+__all__ = ["Note", "PHI_INVERSE", "latex_text", "FlatIO", "OriginalIO", "FlatInputSystem",
+           "ZeroSet", "output_symbol",
            "input_symbol", "U_F"]
 
 
@@ -79,3 +80,77 @@ class ZeroSet:
     description: str
     on_domain: str
     min_abs_sampled: float
+
+
+_LATEX_TEXT = {"\\": r"\textbackslash{}", "_": r"\_", "^": r"\^{}", "&": r"\&", "%": r"\%",
+               "#": r"\#", "{": r"\{", "}": r"\}", "$": r"\$", "~": r"\textasciitilde{}"}
+
+
+def latex_text(text: str) -> str:
+    """Text for LaTeX's text mode, every special character escaped in one pass."""
+    return "".join(_LATEX_TEXT.get(c, c) for c in str(text))
+
+
+class Note(str):
+    r"""A remark of the derivation: plain text (it is a ``str``), with its mathematics
+    kept for LaTeX.
+
+    ``parts`` are text, SymPy expressions (``sympy.Eq`` for an equation), or
+    (text, LaTeX) pairs such as :data:`PHI_INVERSE`; a Note among them is spliced in.
+
+    Examples
+    --------
+    >>> x, y = sp.symbols("x3 y_2")
+    >>> note = Note(PHI_INVERSE, ": ", sp.Eq(x, sp.acos(-y)), " (of 2 roots)")
+    >>> note
+    'phi^-1: x3 = acos(-y_2) (of 2 roots)'
+    >>> print(note.latex(inline=True))
+    $\varphi^{-1}$: $x_{3} = \operatorname{acos}{\left(- y_{2} \right)}$ (of 2 roots)
+    >>> print(note.latex())
+    \varphi^{-1}\text{: }x_{3} = \operatorname{acos}{\left(- y_{2} \right)}\text{ (of 2 roots)}
+    """
+
+    parts: tuple
+
+    def __new__(cls, *parts):
+        flat: list = []
+        for part in parts:
+            flat.extend(part.parts if isinstance(part, Note) else [part])
+        note = super().__new__(cls, "".join(map(_plain_part, flat)))
+        note.parts = tuple(flat)
+        return note
+
+    def __reduce__(self):
+        return (Note, self.parts)
+
+    def latex(self, inline: bool = False) -> str:
+        """The note in LaTeX: for math mode (text in ``\\text{}``), or with
+        ``inline=True`` for a paragraph (mathematics in ``$...$``), which wraps."""
+        if not inline:
+            return "".join(_latex_part(part) for part in self.parts)
+        return "".join(latex_text(part) if isinstance(part, str) else f"${_latex_part(part)}$"
+                       for part in self.parts)
+
+
+#: phi^-1, the inverse of the observability map, in notes.
+PHI_INVERSE = ("phi^-1", r"\varphi^{-1}")
+
+
+def _plain_part(part) -> str:
+    if isinstance(part, str):
+        return part
+    if isinstance(part, tuple):
+        return part[0]
+    if isinstance(part, sp.Eq):
+        return f"{part.lhs} = {part.rhs}"
+    return str(part)
+
+
+def _latex_part(part) -> str:
+    if isinstance(part, str):
+        return rf"\text{{{latex_text(part)}}}" if part else ""
+    if isinstance(part, tuple):
+        return part[1]
+    if isinstance(part, sp.Eq):
+        return f"{sp.latex(part.lhs)} = {sp.latex(part.rhs)}"
+    return sp.latex(part)

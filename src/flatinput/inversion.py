@@ -17,6 +17,7 @@ import numpy as np
 import sympy as sp
 
 from .budget import SOLVE_SECONDS, within
+from .forms import Note
 from .numeric import compile_numeric
 
 __all__ = ["Inversion", "invert"]
@@ -106,8 +107,8 @@ def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Seq
                 continue
             chosen = min(good, key=sp.count_ops)
             if len(roots) > 1:
-                branches.append(f"{var} = {chosen} (of {len(roots)} roots; "
-                                "the one that holds on the design domain)")
+                branches.append(Note(sp.Eq(var, chosen), f" (of {len(roots)} roots; "
+                                     "the one that holds on the design domain)"))
             solution[var] = chosen
             pending.remove(var)
             equations.remove(equation)

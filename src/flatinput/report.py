@@ -15,6 +15,7 @@ from functools import lru_cache, wraps
 
 import sympy as sp
 
+from .forms import Note, latex_text
 from .internal import complex_text
 from .symbolic import is_small
 
@@ -247,23 +248,45 @@ def _latex_label(label: str) -> str:
 
 
 def _latex_value(value) -> str:
+    if isinstance(value, Note):
+        return value.latex()
     if isinstance(value, str):
         return rf"\text{{{_escape(value)}}}"
     if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
                     _LATEX_BUDGET):
         return r"\text{(a large expression; see the JSON output)}"
     if isinstance(value, sp.Eq):
-        return f"{sp.latex(value.lhs)} = {sp.latex(value.rhs)}"
-    return sp.latex(value)
+        return f"{sp.latex(value.lhs)} = {_broken(value.rhs)}"
+    return _broken(value) if isinstance(value, sp.Expr) else sp.latex(value)
 
 
-_LATEX_TEXT = {"\\": r"\textbackslash{}", "_": r"\_", "^": r"\^{}", "&": r"\&", "%": r"\%",
-               "#": r"\#", "{": r"\{", "}": r"\}", "$": r"\$", "~": r"\textasciitilde{}"}
+#: LaTeX source characters on one line of a displayed sum before it is broken.
+_LINE = 110
 
 
-def _escape(text: str) -> str:
-    """Text for LaTeX's text mode, every special character escaped in one pass."""
-    return "".join(_LATEX_TEXT.get(c, c) for c in str(text))
+def _broken(expr: sp.Expr) -> str:
+    """A long sum over several rows of the ``align*``: each row a run of terms of
+    at most about :data:`_LINE` characters, continuation rows indented by ``\\quad``."""
+    text = sp.latex(expr)
+    if len(text) <= _LINE or not isinstance(expr, sp.Add):
+        return text
+    rows, row = [], ""
+    for i, term in enumerate(expr.as_ordered_terms()):
+        negative = i > 0 and term.could_extract_minus_sign()
+        piece = sp.latex(-term if negative else term)
+        if isinstance(term, sp.Add) or (negative and isinstance(-term, sp.Add)):
+            piece = rf"\left({piece}\right)"
+        piece = piece if i == 0 else (" - " if negative else " + ") + piece
+        if row and len(row) + len(piece) > _LINE:
+            rows.append(row)
+            row = piece.lstrip()
+        else:
+            row += piece
+    rows.append(row)
+    return " \\\\\n&\\quad ".join(rows)
+
+
+_escape = latex_text
 
 
 @_reporting
@@ -274,7 +297,7 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
 
     With ``notebook=True`` the result is a single display for Jupyter.
     """
-    blocks = []
+    blocks, prose = [], {}
     for title, rows in _sections(d):
         body = []
         for label, value in rows:
@@ -282,6 +305,10 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
             label_tex = _latex_label(label) if label else ""
             body.append(f"{label_tex} &= {rendered}" if label_tex else f"& {rendered}")
         blocks.append((title, " \\\\\n".join(body)))
+        if all(not label and isinstance(value, str) for label, value in rows):
+            # sentences (notes, the internal dynamics) go in a list, where lines wrap
+            prose[title] = [value.latex(inline=True) if isinstance(value, Note) else
+                            _escape(value) for _, value in rows]
     if notebook:
         inner = " \\\\\n".join(rf"&\textbf{{{_escape(t)}}} \\" + "\n" + b for t, b in blocks)
         return "$$\\begin{aligned}\n" + inner + "\n\\end{aligned}$$"
@@ -293,7 +320,12 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     else:
         out.append("% a fragment: \\input it where amsmath is loaded (or use --standalone)")
     for title, body in blocks:
-        out += [rf"\subsection*{{{_escape(title)}}}", r"\begin{align*}", body, r"\end{align*}"]
+        out.append(rf"\subsection*{{{_escape(title)}}}")
+        if title in prose:
+            out += [r"\begin{itemize}", *(rf"\item {item}" for item in prose[title]),
+                    r"\end{itemize}"]
+        else:
+            out += [r"\begin{align*}", body, r"\end{align*}"]
     if standalone:
         out.append(r"\end{document}")
     return "\n".join(out) + "\n"
@@ -328,6 +360,9 @@ def set_default_run(function) -> None:
 
 
 def _mathml(value) -> str:
+    if isinstance(value, Note):       # text as text, its mathematics as MathML
+        return "".join(_mathml(part) if isinstance(part, (str, sp.Basic)) else
+                       f"<span>{_html_escape(part[0])}</span>" for part in value.parts)
     if isinstance(value, str):
         return f"<span>{_html_escape(value)}</span>"
     if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
@@ -400,8 +435,9 @@ def _page(d, body: list) -> str:
     style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}td{padding:.2em .6em;"
              "vertical-align:top}img{max-width:100%}"
              # fonts with an OpenType MATH table, so that brackets and roots stretch
+             # (and larger: their glyphs are smaller than the sans-serif text's at one size)
              "math{font-family:'Latin Modern Math','STIX Two Math','STIX Math','Cambria Math',"
-             "'DejaVu Math TeX Gyre',math}")
+             "'DejaVu Math TeX Gyre',math;font-size:1.2em}")
     return ("<!doctype html><html><head><meta charset='utf-8'>"
             f"<title>{_html_escape(d.system.name)}</title><style>{style}</style></head>"
             f"<body>{''.join(body)}</body></html>\n")

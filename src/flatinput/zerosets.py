@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import sympy as sp
 
-from .forms import ZeroSet
+from .forms import Note, ZeroSet
 from .budget import SOLVE_SECONDS, within
 from .symbolic import is_small
 from .system import System
@@ -23,8 +23,9 @@ def zero_set(d, expr: sp.Expr, backend_expr, variables, samples, label: str) -> 
     constant, factors = _factors(expr)
     symbols = {f: d._symbols_of(f) for f in factors}
     factors = tuple(f for f in factors if symbols[f] & set(variables))
+    name = _LABELS.get(label, label)
     if not factors:
-        return ZeroSet(expr, (), f"{label} = {d._short(expr)} is a nonzero constant",
+        return ZeroSet(expr, (), Note(name, " = ", _math(d, expr), " is a nonzero constant"),
                        "nonzero", min_abs)
     zeros = [_describe_zeros(d, f, symbols[f]) for f in factors]
     decided = [z for z in zeros if z[1] is not None]
@@ -34,18 +35,30 @@ def zero_set(d, expr: sp.Expr, backend_expr, variables, samples, label: str) -> 
         on_domain = "nonzero"
     else:
         on_domain = "undecided"
-    where = " or ".join(z[0] for z in zeros)
-    domain_text = {"nonzero": "nonzero on the design domain",
-                   "vanishes": "vanishes inside the design domain",
-                   "undecided": "not decided on the domain (numerically nonzero "
-                                f"at the samples, min |{label}| = {min_abs:.3g})"}[on_domain]
-    return ZeroSet(expr, factors, f"{label} = 0 where {where}; {domain_text}",
+    where = [part for i, z in enumerate(zeros) for part in ((" or ", z[0]) if i else (z[0],))]
+    domain_text = {"nonzero": Note("nonzero on the design domain"),
+                   "vanishes": Note("vanishes inside the design domain"),
+                   "undecided": Note("not decided on the domain (numerically nonzero at the "
+                                     "samples, min |", name, f"| = {min_abs:.3g})")}[on_domain]
+    return ZeroSet(expr, factors, Note(name, " = 0 where ", *where, "; ", domain_text),
                    on_domain, min_abs)
+
+
+#: The two expressions whose zero sets a design describes, in text and in LaTeX.
+_LABELS = {"det Q": ("det Q", r"\det Q"),
+           "dPhi_r/du_0": ("dPhi_r/du_0", r"\partial \Phi_r / \partial u_0")}
+
+
+def _math(d, expr: sp.Expr):
+    """``expr`` itself for a note, or the size note of a large one (as text)."""
+    short = d._short(expr)
+    return expr if short == str(expr) else short
 
 def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
     """Describe factor = 0 and decide, for one-variable factors, if it meets the domain."""
     variables = sorted(symbols - set(d._constants), key=str)
-    text = f"{d._short(factor)} = 0"
+    math = _math(d, factor)
+    text = Note(sp.Eq(math, 0, evaluate=False) if isinstance(math, sp.Basic) else f"{math} = 0")
     if len(variables) != 1 or variables[0] not in d.system.states:
         return text, None
     var = variables[0]
@@ -62,7 +75,8 @@ def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
         if factor == var:
             return text, "vanishes"
         listed = ", ".join(map(str, roots))
-        return f"{text} ({var} in {{{listed}}})", "vanishes"
+        member = (f"{var} in {{{listed}}}", rf"{sp.latex(var)} \in {sp.latex(roots)}")
+        return Note(text, " (", member, ")"), "vanishes"
     return text, None
 
 
