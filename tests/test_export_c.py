@@ -2,8 +2,10 @@
 
 import ctypes
 import math
+import os
 import shutil
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -54,6 +56,35 @@ int run_loop(double *x, double A, double w, int samples, int substeps, double h,
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal", "-Werror"]
 
 
+def _clang():
+    """A clang command: the system's, or the one the ziglang wheel ships (``zig cc``)."""
+    if shutil.which("clang"):
+        return ["clang"]
+    try:
+        import ziglang  # noqa: F401
+    except ImportError:
+        return None
+    return [sys.executable, "-m", "ziglang", "cc"]
+
+
+@pytest.mark.skipif(_clang() is None, reason="no clang (pip install ziglang provides one)")
+@pytest.mark.parametrize("model", ["pendulum", "ballbeam"])
+def test_every_export_compiles_clean_with_clang(tmp_path, model):
+    from flatinput.compensators import COMPENSATORS
+    version = subprocess.run([*_clang(), "--version"], capture_output=True, text=True)
+    assert "clang" in version.stdout
+    d = cached_design(model)
+    for name, cls in COMPENSATORS.items():
+        if "c" not in cls.exports:
+            continue
+        folder = tmp_path / name
+        _, source = fi.export_c.export_c(d, folder, compensator=name)
+        run = subprocess.run([*_clang(), *STRICT, "-c", str(source), "-o", str(folder / "c.o")],
+                             capture_output=True, text=True,
+                             env={**os.environ, "ZIG_GLOBAL_CACHE_DIR": str(tmp_path / "zig")})
+        assert run.returncode == 0 and run.stderr == "", (name, run.stderr)
+
+
 def _build(tmp_path, name, extra=""):
     sources = [str(tmp_path / f"{name}_controller.c")]
     if extra:
@@ -66,11 +97,18 @@ def _build(tmp_path, name, extra=""):
     return ctypes.CDLL(str(library))
 
 
-def _controller_struct(n, m):
+def _controller_struct(n, m, parameters=()):
+    """The exported struct, field by field (``parameters``: the model's names)."""
+    fields = [("history", ctypes.c_double * max(m, 1)), ("dt", ctypes.c_double),
+              ("gains", ctypes.c_double * n), ("degraded_steps", ctypes.c_long),
+              ("singular_steps", ctypes.c_long), ("status", ctypes.c_int)]
+    if parameters:
+        class Parameters(ctypes.Structure):
+            _fields_ = [(name, ctypes.c_double) for name in parameters]
+        fields.append(("parameters", Parameters))
+
     class Controller(ctypes.Structure):
-        _fields_ = [("history", ctypes.c_double * max(m, 1)), ("dt", ctypes.c_double),
-                    ("gains", ctypes.c_double * n), ("degraded_steps", ctypes.c_long),
-                    ("singular_steps", ctypes.c_long), ("status", ctypes.c_int)]
+        _fields_ = fields
     return Controller
 
 
@@ -96,7 +134,7 @@ def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, refere
     A, w = reference
     result = fi.simulate(d, f"{A}*sin({w}*t)", x0, 20.0, gains=gains, compensator=compensator)
     assert result.status == "ok"
-    Controller = _controller_struct(d.n, d.m)
+    Controller = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
     c = Controller()
     getattr(lib, f"{model}_controller_init")(ctypes.byref(c), ctypes.c_double(0.0))
     step = getattr(lib, f"{model}_controller_step")
@@ -117,6 +155,42 @@ def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, refere
         worst = max(worst, abs(u - result.u[k * 10]) / max(abs(u), 1e-300))
     print(f"{model} {compensator}: largest relative difference {worst:.1e}")
     assert c.degraded_steps == result.metrics["degraded_steps"]
+
+
+@pytest.mark.parametrize("compensator", ["lookahead", "implicit_lookahead", "exact"])
+def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator):
+    """Exported at G = 9.81 and set to G = 9.0 after init, the C controller gives the
+    inputs of the Python controller designed at G = 9.0."""
+    import yaml
+    from importlib.resources import files
+    data = yaml.safe_load((files("flatinput.models") / "ballbeam.yaml").read_text())
+    data["parameters"]["G"] = 9.0
+    retuned = fi.design(fi.System.from_dict(data))
+    d = cached_design("ballbeam")
+    header, _ = fi.export_c.export_c(d, tmp_path, compensator=compensator, gains=[1, 4, 6, 4])
+    assert "struct ballbeam_parameters {" in header.read_text()
+    assert "G = 9.81" in header.read_text()
+    lib = _build(tmp_path, "ballbeam")
+    c = _controller_struct(4, 1, ["B", "G"])()
+    lib.ballbeam_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
+    assert (c.parameters.B, c.parameters.G) == (0.7143, 9.81)
+    c.parameters.G = 9.0
+    step = lib.ballbeam_controller_step
+    step.restype = ctypes.c_double
+    A, w = 0.3, 0.5
+    result = fi.simulate(retuned, f"{A}*sin({w}*t)", [0.0, 0.15, 0.0, 0.0], 10.0,
+                         gains=[1, 4, 6, 4], compensator=compensator)
+    nominal = fi.simulate(d, f"{A}*sin({w}*t)", [0.0, 0.15, 0.0, 0.0], 10.0,
+                          gains=[1, 4, 6, 4], compensator=compensator)
+    assert result.status == "ok"
+    moved = 0.0
+    for k in range(100):
+        ref = [A * w**j * math.sin(w * k * 0.1 + j * math.pi / 2) for j in range(5)]
+        u = step(ctypes.byref(c), (ctypes.c_double * 4)(*result.x[k * 10]),
+                 (ctypes.c_double * 5)(*ref))
+        assert u == pytest.approx(result.u[k * 10], rel=1e-10, abs=1e-14)
+        moved = max(moved, abs(result.u[k * 10] - nominal.u[k * 10]))
+    assert moved > 1e-3           # the retuned inputs differ from the nominal ones
 
 
 def test_c_closed_loop_matches_simulate(tmp_path):
@@ -171,7 +245,7 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
     nearest = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=plain)
     assert result.status == "ok"
     assert result.u[10] != pytest.approx(nearest.u[10], rel=1e-6)   # the far root
-    c = _controller_struct(d.n, d.m)()
+    c = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])()
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     for k in range(200):
@@ -188,10 +262,10 @@ def test_the_status_is_per_step_and_the_header_states_the_contract(tmp_path):
     fi.export_c.export_c(d, tmp_path, compensator="paper", gains=[2, 6, 4])
     header = (tmp_path / "pendulum_controller.h").read_text()
     for needle in ("extern \"C\"", "PENDULUM_SINGULAR 2", "dt = 0.1", "(x1, x2, x3)",
-                   "zero-order hold", "nominal values"):
+                   "zero-order hold", "The model has no parameters"):
         assert needle in header, needle
     lib = _build(tmp_path, "pendulum")
-    c = _controller_struct(d.n, d.m)()
+    c = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])()
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     ref = (ctypes.c_double * 4)(0.1, 0.0, 0.0, 0.0)

@@ -47,9 +47,27 @@ def _comment_text(text: str, limit: int = 80) -> str:
 
 
 def c_identifier(name: str) -> str:
-    """A valid C identifier from a model name (``pendulum``, ``my-model`` -> ``my_model``)."""
-    ident = re.sub(r"\W", "_", name)
-    return ident if ident and not ident[0].isdigit() else "_" + ident
+    """A valid ASCII C identifier from a name (``pendulum``, ``my-model`` -> ``my_model``)."""
+    ident = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    ident = ident if ident and not ident[0].isdigit() else "_" + ident
+    return ident + "_" if ident in _C_KEYWORDS else ident
+
+
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto "
+    "if inline int long register restrict return short signed sizeof static struct switch "
+    "typedef union unsigned void volatile while _Bool _Complex _Imaginary".split())
+
+
+def _field_names(names) -> list[str]:
+    """Distinct C identifiers for the model's parameter names, in order."""
+    fields: list[str] = []
+    for name in names:
+        field = c_identifier(name)
+        while field in fields:
+            field += "_"
+        fields.append(field)
+    return fields
 
 
 def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSATOR, dt: float = 0.1,
@@ -103,12 +121,17 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     reason = comp.unsupported("c")                       # and what this design rules out
     if reason:
         raise DesignError(reason)
-    step = controller_step(design, comp)      # the same description the kernel prints
+    # the same description the kernel prints, with the parameters left to run time
+    step = controller_step(design, comp, parameters=True)
     fn = step.functions
-    C = {**{sp.Symbol(f"x_{i}"): sp.Symbol(f"x[{i}]") for i in range(n)},
-         **{sp.Symbol(f"h_{i}"): sp.Symbol(f"c->history[{i}]") for i in range(m)},
+    fields = _field_names(p.name for p in system.parameters)
+    X = {sp.Symbol(f"x_{i}"): sp.Symbol(f"x[{i}]") for i in range(n)}
+    C = {**X, **{sp.Symbol(f"h_{i}"): sp.Symbol(f"c->history[{i}]") for i in range(m)},
          **{sp.Symbol(f"lw_{j}"): sp.Symbol(f"lw[{j}]") for j in range(m)},
+         **{sp.Symbol(f"p_{i}"): sp.Symbol(f"c->parameters.{f}") for i, f in enumerate(fields)},
          sp.Symbol("u0"): sp.Symbol("previous")}
+    # the lookahead helpers take the parameters as an argument
+    P = {**X, **{sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}}
     upper = prefix.upper()
     singular = f"{{ c->status = {upper}_SINGULAR; c->singular_steps += 1; return previous; }}"
     body = [*([f"    double lw[{m}];"] if m else []), f"    double y[{n}];",
@@ -138,7 +161,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         # one-period prediction keeps the larger margin (the nearer on a tie)
         choose = ("            const int first = fabs(r1 - previous) <= fabs(r2 - previous);\n"
                   "            const double near = first ? r1 : r2, far = first ? r2 : r1;\n"
-                  "            u = (_score(x, far, dt) > _score(x, near, dt)) ? far : near;"
+                  "            u = (_score(x, far, dt, P) > _score(x, near, dt, P)) ? far : near;"
+                  .replace("P", "&c->parameters" if fields else "0")
                   if step.root_choice == "lookahead" else
                   "            u = (fabs(r1 - previous) <= fabs(r2 - previous)) ? r1 : r2;")
         if degree == 1:
@@ -164,7 +188,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
                 "        }",
                 f"        if (!isfinite(u)) {singular}",
                 "    }"]
-    helpers = _predictor_c(step, C) if step.root_choice == "lookahead" and step.degree == 2 else ""
+    helpers = (_predictor_c(step, P, prefix if fields else None)
+               if step.root_choice == "lookahead" and step.degree == 2 else "")
     if m > 1:
         body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
     body.append("    c->history[0] = u;")
@@ -176,6 +201,21 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
                   if step.gains is not None else "")
     title = _comment_text(system.name)
     names = ", ".join(s.name for s in system.states)
+    if fields:
+        listed = ", ".join(f"{f} = {float(v)!r}" for f, v in zip(fields, system.nominal.values()))
+        parameters_note = (f"\n * The controller's model parameters are in c->parameters: init "
+                           f"sets the nominal\n * values ({_comment_text(listed)}); set "
+                           "them after init to retune\n * the controller to another plant.")
+        parameters_struct = ("\n/* The model's parameters, in its units. */\n"
+                             f"struct {prefix}_parameters {{\n" +
+                             "".join(f"    double {f};\n" for f in fields) + "};\n")
+        parameters_member = (f"\n    struct {prefix}_parameters parameters;  "
+                             "/* the controller's model; init: nominal */")
+        parameters_init = "".join(f"    c->parameters.{f} = {float(v)!r};\n"
+                                  for f, v in zip(fields, system.nominal.values()))
+    else:
+        parameters_note = " The model has no parameters."
+        parameters_struct = parameters_member = parameters_init = ""
     header = f"""/* Generated by flatinput from the model '{title}': do not edit.
  * Discrete flat-input controller: feedback linearisation + '{compensator}' compensator,
  * n = {n}, m = {m}.
@@ -192,7 +232,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
  *   - after each step, c->status says how it went: {upper}_OK, {upper}_DEGRADED (no
  *     real root: the least-residual input was taken), or {upper}_SINGULAR (no finite
  *     input: u[k-1] is returned and held); degraded_steps and singular_steps count them.
- * The model's parameters are compiled in at their nominal values.
+ *{parameters_note}
  */
 #ifndef {guard}
 #define {guard}
@@ -204,14 +244,14 @@ extern "C" {{
 #define {upper}_OK 0
 #define {upper}_DEGRADED 1
 #define {upper}_SINGULAR 2
-
+{parameters_struct}
 struct {prefix}_controller {{
     double history[{max(m, 1)}];  /* u[k-1], ..., u[k-m] (u[k-1] when m = 0) */
     double dt;
     double gains[{n}];            /* lambda_0 .. lambda_{n - 1}{gains_note} */
     long degraded_steps;          /* steps without a real root (least residual taken) */
     long singular_steps;          /* steps without a finite input (u[k-1] held) */
-    int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */
+    int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */{parameters_member}
 }};
 
 void {prefix}_controller_init(struct {prefix}_controller *c, double u_init);
@@ -238,7 +278,7 @@ void {prefix}_controller_init(struct {prefix}_controller *c, double u_init)
     c->degraded_steps = 0;
     c->singular_steps = 0;
     c->status = {upper}_OK;
-}}
+{parameters_init}}}
 
 double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
                                 const double *ref)
@@ -254,47 +294,53 @@ double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
     return h_path, c_path
 
 
-def _predictor_c(step, C) -> str:
-    """Static C functions of the lookahead root choice: the nominal model's
+def _predictor_c(step, C, prefix: str | None) -> str:
+    """Static C functions of the lookahead root choice: the controller model's
     right-hand side, domain margins and det Q, and ``_score``, the smallest
     margin along one held period (ten RK4 steps, as the engines predict),
-    rounded to 1e-12; -inf where the prediction leaves the domain or fails."""
+    rounded to 1e-12; -inf where the prediction leaves the domain or fails.
+    Each takes the model parameters ``p`` (``struct <prefix>_parameters``, or
+    nothing to read when ``prefix`` is None)."""
     n, fn = step.n, step.functions
     U = {**C, sp.Symbol("u"): sp.Symbol("u")}
-    parts = ["\n/* The lookahead root choice: one held period predicted on the nominal model. */",
-             "static void _rhs_nominal(const double *x, double u, double *out)", "{",
+    p = f"const struct {prefix}_parameters *p" if prefix else "const void *p"
+    parts = ["\n/* The lookahead root choice: one held period predicted on the controller's "
+             "model. */",
+             f"static void _rhs_nominal(const double *x, double u, double *out, {p})", "{",
+             "    (void)p;",
              *_block(fn["rhs_nominal"][1], U, [f"out[{i}]" for i in range(n)]), "}",
-             "static double _det_q(const double *x)", "{", "    double d;",
+             f"static double _det_q(const double *x, {p})", "{", "    double d;", "    (void)p;",
              *_block(fn["det_q"][1], C, ["d"]), "    return d;", "}"]
     k = len(fn["margins_nominal"][1]) if step.has_margins else 0
     if k:
-        parts += ["static void _margins_nominal(const double *x, double *out)", "{",
+        parts += [f"static void _margins_nominal(const double *x, double *out, {p})", "{",
+                  "    (void)p;",
                   *_block(fn["margins_nominal"][1], C, [f"out[{i}]" for i in range(k)]), "}"]
     margins = (f"""        double margins[{k}];
-        _margins_nominal(x, margins);
+        _margins_nominal(x, margins, p);
         for (int i = 0; i < {k}; ++i) {{
             if (!isfinite(margins[i])) return -INFINITY;
             if (margins[i] < worst) worst = margins[i];
         }}
 """ if k else "")
-    parts.append(f"""static double _score(const double *x0, double u, double dt)
+    parts.append(f"""static double _score(const double *x0, double u, double dt, {p})
 {{
     double x[{n}], z[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}];
     const double h = dt / 10.0;
     for (int i = 0; i < {n}; ++i) x[i] = x0[i];
-    const double sign = copysign(1.0, _det_q(x));
+    const double sign = copysign(1.0, _det_q(x, p));
     double worst = INFINITY;
     for (int s = 0; s < 10; ++s) {{
-        _rhs_nominal(x, u, k1);
+        _rhs_nominal(x, u, k1, p);
         for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * h * k1[i];
-        _rhs_nominal(z, u, k2);
+        _rhs_nominal(z, u, k2, p);
         for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * h * k2[i];
-        _rhs_nominal(z, u, k3);
+        _rhs_nominal(z, u, k3, p);
         for (int i = 0; i < {n}; ++i) z[i] = x[i] + h * k3[i];
-        _rhs_nominal(z, u, k4);
+        _rhs_nominal(z, u, k4, p);
         for (int i = 0; i < {n}; ++i)
             x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-{margins}        const double dq = sign * _det_q(x);
+{margins}        const double dq = sign * _det_q(x, p);
         if (!isfinite(dq)) return -INFINITY;
         if (dq < worst) worst = dq;
     }}

@@ -69,8 +69,13 @@ def names(prefix: str, count: int) -> list[str]:
     return [f"{prefix}_{i}" for i in range(count)]
 
 
-def controller_step(design, compensator: Compensator) -> ControllerStep:
+def controller_step(design, compensator: Compensator,
+                    parameters: bool = False) -> ControllerStep:
     """The printable step of ``compensator`` (built for ``design``).
+
+    The model's parameters take their nominal values, or with ``parameters=True``
+    stay arguments ``p_0, p_1, ...`` (in the model's order) for a target that sets
+    them at run time.
 
     Raises
     ------
@@ -82,7 +87,9 @@ def controller_step(design, compensator: Compensator) -> ControllerStep:
                           "Newton; no code target prints it")
     system = design.system
     n, m = design.n, design.m
-    nominal = {k: sp.Float(v) for k, v in system.nominal.items()}
+    nominal = ({p: sp.Symbol(name) for p, name in zip(system.parameters,
+                                                      names("p", len(system.parameters)))}
+               if parameters else {k: sp.Float(v) for k, v in system.nominal.items()})
     xs, hs, ls = names("x", n), names("h", m), names("lw", m)
     X = {s: sp.Symbol(v) for s, v in zip(system.states, xs)}
     dt = sp.Symbol("dt")

@@ -97,7 +97,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
           samples: int | None = None, seed: int | None = None, out: str | Path | None = None,
           resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
           scheduler: str | None = None, progress: bool | None = None, alpha=None,
-          metrics: Sequence[str] | None = None, keep: bool = True, **simulate_options):
+          metrics: Sequence[str] | None = None, keep: bool = True,
+          **simulate_options) -> "SweepTable | SweepSummary":
     """Evaluate one closed loop over many scenarios.
 
     Parameters

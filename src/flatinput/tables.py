@@ -189,7 +189,7 @@ def concatenate(parts, columns) -> dict:
 
 # --- reading ---------------------------------------------------------------------------
 
-def read_table(path: str | Path, columns=None) -> dict:
+def read_table(path: str | Path, columns=None) -> dict[str, np.ndarray]:
     """Read a sweep's CSV, Parquet or Feather file into column arrays.
 
     Parameters

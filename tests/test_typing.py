@@ -1,0 +1,45 @@
+"""The public API as a type checker sees it (the package ships py.typed): what a
+user's script gets back is typed, not Any."""
+
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("mypy")
+
+USE = '''
+import flatinput as fi
+from flatinput.sweep import sweep
+
+system = fi.load_model("pendulum")
+d = fi.design(system)
+run = fi.simulate(d, "0.1", [0.0, 0.0, 1.5], 2.0)
+table = sweep(d, "c", ["0.1", "0", "1.5"], values={"c": [0.1]}, t_final=1.0)
+reveal_type(system)
+reveal_type(d)
+reveal_type(run)
+reveal_type(run.status)
+reveal_type(run.tracked)
+reveal_type(d.to_latex())
+reveal_type(fi.read_table("x.csv"))
+reveal_type(table)
+'''
+
+EXPECTED = ["flatinput.system.System", "flatinput.design.FlatInputDesign",
+            "flatinput.results.SimulationResult", "str", "bool", "str",
+            "dict[str, numpy.ndarray", "flatinput.sweep.SweepTable | flatinput.sweep.SweepSummary"]
+
+
+def test_public_api_types(tmp_path):
+    script = tmp_path / "use.py"
+    script.write_text(USE)
+    run = subprocess.run([sys.executable, "-m", "mypy", "--follow-imports=silent",
+                          "--ignore-missing-imports", "--cache-dir", str(tmp_path / "cache"),
+                          str(script)], capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stdout + run.stderr
+    revealed = [line.split('Revealed type is "', 1)[1].rstrip('"')
+                for line in run.stdout.splitlines() if "Revealed type is" in line]
+    assert len(revealed) == len(EXPECTED), run.stdout
+    for got, wanted in zip(revealed, EXPECTED):
+        assert got.startswith(wanted), (got, wanted)
