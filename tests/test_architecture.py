@@ -93,7 +93,7 @@ LAYERS = [
     {"zerosets", "design", "report"},
     {"compensators", "controllers", "baselines", "nmpc", "laws", "spec", "stepgen"},
     {"batch", "kernel_loop", "codegen", "simulation"},
-    {"scenarios", "executors", "tables", "plans", "sweep", "compare", "reproduce", "export_c", "interop"},
+    {"scenarios", "executors", "tables", "partials", "plans", "sweep", "compare", "reproduce", "export_c", "interop"},
     {"cli", "__init__", "__main__"},
 ]
 

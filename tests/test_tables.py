@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import flatinput as fi
-from flatinput import tables
+from flatinput import partials, tables
 from flatinput.sweep import SweepSummary, read_table, sweep
 
 from conftest import cached_design
@@ -151,7 +151,7 @@ def test_torn_last_chunk_is_dropped_on_resume(tmp_path, suffix, monkeypatch):
 
     def interrupted(*args):
         raise KeyboardInterrupt
-    monkeypatch.setattr(tables.PartialTable, "finish", interrupted)
+    monkeypatch.setattr(partials.PartialTable, "finish", interrupted)
     with pytest.raises(KeyboardInterrupt):
         sweep(d, "c", ["0.1", "0", "pi/2"], out=out, **kw)
     monkeypatch.undo()

@@ -232,7 +232,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     options = _simulate_options(args)
     try:
-        summary = sweep(load_design(args, derive=False), args.reference, _expressions(args.x0, "x0"),
+        summary = sweep(load_design(args, derive=False), args.reference,
+                        _expressions(args.x0, "x0"),
                         **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
                         scheduler=args.scheduler, chunk_size=args.chunk_size,
                         engine=args.engine, keep=False,

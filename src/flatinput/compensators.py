@@ -42,7 +42,8 @@ from .loop import backward_differences
 from .roots import least_residual_point, nearest_real_root, real_roots_sorted
 from .symbolic import is_small
 
-__all__ = ["COMPENSATORS", "DEFAULT_COMPENSATOR", "make_compensator", "backward_differences", "differences", "Step",
+__all__ = ["COMPENSATORS", "DEFAULT_COMPENSATOR", "make_compensator",
+           "backward_differences", "differences", "Step",
            "Compensator",
            "PaperCompensator", "ExactCompensator", "StrictCompensator", "SecantCompensator",
            "LookaheadCompensator", "ImplicitCompensator", "ImplicitLookaheadCompensator"]

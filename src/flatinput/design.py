@@ -23,8 +23,8 @@ from .inversion import Inversion, invert
 from .numeric import compile_numeric, domain_box, sample_domain
 from .budget import symbolic_deadline
 from .symbolic import Engine, determinant_and_last_cofactors, is_small, tidy
-from .forms import (PHI_INVERSE, U_F, FlatInputSystem, Note, FlatIO, OriginalIO, ZeroSet, input_symbol,
-                    output_symbol)
+from .forms import (PHI_INVERSE, U_F, FlatInputSystem, FlatIO, Note, OriginalIO, ZeroSet,
+                    input_symbol, output_symbol)
 from .report import (design_to_dict, design_to_html, design_to_latex, design_to_markdown,
                      design_to_text)
 from .system import System

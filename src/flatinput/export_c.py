@@ -251,7 +251,8 @@ struct {prefix}_controller {{
     double gains[{n}];            /* lambda_0 .. lambda_{n - 1}{gains_note} */
     long degraded_steps;          /* steps without a real root (least residual taken) */
     long singular_steps;          /* steps without a finite input (u[k-1] held) */
-    int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */{parameters_member}
+    int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */\
+{parameters_member}
 }};
 
 void {prefix}_controller_init(struct {prefix}_controller *c, double u_init);

@@ -27,7 +27,8 @@ def _control():
     return control
 
 
-def to_control(design, dt: float = 0.1, gains=None, poles=None, compensator: str = DEFAULT_COMPENSATOR,
+def to_control(design, dt: float = 0.1, gains=None, poles=None,
+               compensator: str = DEFAULT_COMPENSATOR,
                plant_parameters=None, h: float = 0.01) -> dict:
     """python-control systems of a flat-input design.
 

@@ -45,7 +45,8 @@ from .plans import load_plan, plan_key, save_plan
 from .scenarios import check_names, chunks, expand_scenarios
 from .spec import LoopSpec
 from .symbolic import is_small
-from .tables import PartialTable, concatenate, read_table, table_format
+from .partials import PartialTable
+from .tables import concatenate, read_table, table_format
 
 __all__ = ["sweep", "expand_scenarios", "SweepSpec", "SweepTable", "SweepSummary",
            "COLUMNS_AFTER_NAMES",
