@@ -126,6 +126,26 @@ def test_a_folder_that_is_not_a_partial_is_never_removed(tmp_path):
     assert not folder.exists() and read_table(tmp_path / "s.csv")["scenario"].tolist() == [0]
 
 
+def test_resume_never_writes_through_a_symbolic_link(tmp_path, monkeypatch):
+    d = cached_design("pendulum")
+    kw = dict(values={"c": [0.1, 0.2]}, t_final=1.0, engine="numpy", chunk_size=1)
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(partials.PartialTable, "finish", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.csv", **kw)
+    monkeypatch.undo()
+    rows = tmp_path / "s.csv.partial" / "rows.csv"
+    elsewhere = tmp_path / "precious.txt"
+    elsewhere.write_bytes(rows.read_bytes() + b"torn")
+    rows.unlink()
+    rows.symlink_to(elsewhere)
+    with pytest.raises(fi.ModelError, match="symbolic link"):
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.csv", resume=True, **kw)
+    assert elsewhere.read_bytes().endswith(b"torn") and not (tmp_path / "s.csv").exists()
+
+
 def test_a_summary_counts_what_the_rows_say(tmp_path):
     d = cached_design("pendulum")
     kw = dict(values={"c": [0.1, 0.5, -0.8, 0.0]}, t_final=3.0, engine="numpy", chunk_size=3)
@@ -231,3 +251,20 @@ def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suff
     assert table["scenario"].tolist() == list(range(240))
     for name in reference:
         np.testing.assert_array_equal(table[name], reference[name])
+
+
+@pytest.mark.parametrize("with_pyarrow", [True, False])
+@pytest.mark.parametrize("name, data", [
+    ("ragged.csv", b"a,b\n1,2\n3\n"), ("empty.csv", b""), ("quote.csv", b'a,b\n"1,2\n'),
+    ("text.csv", b"scenario,status\nx,ok\n"), ("bin.parquet", b"\x00garbage"),
+    ("bin.feather", b"PAR1xx"), ("table.xlsx", b"a,b\n")])
+def test_malformed_tables_are_refused_in_one_line(tmp_path, monkeypatch, with_pyarrow,
+                                                  name, data):
+    if not with_pyarrow:
+        monkeypatch.setattr(tables, "_pyarrow", lambda: None)
+    path = tmp_path / name
+    path.write_bytes(data)
+    with pytest.raises(fi.ModelError) as error:
+        read_table(path)
+    message = str(error.value)
+    assert name in message and "\n" not in message and len(message) < 400

@@ -99,6 +99,10 @@ class PartialTable:
         self._sync()
 
     def _check(self) -> None:
+        if self.folder.is_symlink() or self.rows.is_symlink():
+            # a resume truncates and appends: never to a file elsewhere
+            raise ModelError("the partial folder or its rows are a symbolic link; flatinput "
+                             "resumes only from files it wrote; remove it", str(self.folder))
         if not self.folder.is_dir():
             raise ModelError("the partial file was left by an older flatinput (a file, not a "
                              "folder); remove it or run without --resume", str(self.folder))

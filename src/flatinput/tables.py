@@ -26,22 +26,24 @@ FORMATS = {".csv": "csv", ".parquet": "parquet", ".feather": "arrow", ".arrow": 
 
 
 
-def table_format(path: str | Path, field: str = "out") -> str:
+def table_format(path: str | Path, source: str | None = None) -> str:
     """``csv``, ``parquet`` or ``arrow``, from the file extension (else a ModelError
-    naming ``field``)."""
+    naming the file ``source``, or the ``out`` option)."""
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
         raise ModelError(f"cannot tell the format of {Path(path).name!r}: use a name ending in "
-                         f"{', '.join(FORMATS)}", field=field)
+                         f"{', '.join(FORMATS)}", source, None if source else "out")
     return FORMATS[suffix]
 
 
-def require_pyarrow(purpose: str):
-    """The pyarrow module, or a ModelError that says how to get it."""
+def require_pyarrow(purpose: str, source: str | None = None):
+    """The pyarrow module, or a ModelError (naming the file ``source``, else the
+    ``out`` option) that says how to get it."""
     module = _pyarrow()
     if module is None:
         raise ModelError(f"{purpose} needs the optional dependency pyarrow: "
-                         "pip install 'flatinput[arrow]'", field="out")
+                         "pip install 'flatinput[arrow]'", source,
+                         None if source else "out")
     return module
 
 
@@ -190,13 +192,13 @@ def read_table(path: str | Path, columns=None) -> dict[str, np.ndarray]:
         field is empty), other text columns as object arrays.
     """
     path = Path(path)
-    kind = table_format(path, field=str(path))
+    kind = table_format(path, source=str(path))
     if not path.is_file():
-        raise ModelError(f"no such file: {path}", field=str(path))
+        raise ModelError("no such file", source=str(path))
     pa = _pyarrow()
     if kind == "csv" and pa is None:
         return _read_csv_python(path, columns)
-    pa = require_pyarrow(f"reading {path.suffix} files")
+    pa = require_pyarrow(f"reading {path.suffix} files", source=str(path))
     try:
         if kind == "csv":
             table = pa.csv.read_csv(path, convert_options=pa.csv.ConvertOptions(
@@ -210,7 +212,7 @@ def read_table(path: str | Path, columns=None) -> dict[str, np.ndarray]:
             table = pyarrow.feather.read_table(path, columns=columns)
     except (pa.ArrowException, OSError) as error:
         raise ModelError(f"cannot read the table: {str(error).splitlines()[0]}",
-                         field=str(path)) from None
+                         source=str(path)) from None
     return _from_arrow(pa, table)
 
 
@@ -230,11 +232,27 @@ def _from_arrow(pa, table) -> dict:
 
 
 def _read_csv_python(path: Path, columns=None) -> dict:
+    """The CSV reader without pyarrow: every row must have the header's fields."""
+    def refuse(problem):
+        return ModelError(f"cannot read the table: {problem}", source=str(path))
     with open(path, newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    if not rows:
-        return {}
-    return _columns_from_rows(rows, list(columns or rows[0]))
+        reader = csv.reader(handle)
+        header = next(reader, None)
+        if header is None:
+            raise refuse("empty CSV file")
+        rows = []
+        for number, row in enumerate(reader, start=2):
+            if len(row) != len(header):
+                raise refuse(f"line {number} has {len(row)} fields for {len(header)} columns")
+            rows.append(dict(zip(header, row)))
+    wanted = list(columns or header)
+    unknown = [c for c in wanted if c not in header]
+    if unknown:
+        raise refuse(f"no column {', '.join(unknown)}")
+    try:
+        return _columns_from_rows(rows, wanted)
+    except ValueError as error:
+        raise refuse(str(error)) from None
 
 
 def _columns_from_rows(rows, columns) -> dict:
@@ -249,6 +267,9 @@ def _columns_from_rows(rows, columns) -> dict:
         elif kind == "bool":
             out[c] = np.array([v == "true" for v in raw], dtype=bool)
         elif kind == "int":
+            bad = next((v for v in raw if not v.lstrip("-").isdigit()), None)
+            if bad is not None:
+                raise ValueError(f"column {c}: {bad!r} is not a whole number")
             out[c] = np.array([int(v) for v in raw], dtype=int)
         else:
             try:
