@@ -89,6 +89,23 @@ def test_interconnect_closed_loop_matches_simulate(compensator):
                                atol=1e-12)
 
 
+def test_plant_mismatch_through_python_control_matches_simulate():
+    """A plant with G = 9.0 under the controller designed at G = 9.81, both ways."""
+    d = cached_design("ballbeam")
+    options = dict(gains=[1, 4, 6, 4], compensator="implicit_lookahead",
+                   plant_parameters={"G": 9.0})
+    loop = fi.closed_loop(d, "0.3*sin(0.5*t)", **options)
+    x0 = [0.0, 0.15, 0.0, 0.0]
+    response = control.input_output_response(loop, np.arange(101) * 0.1, X0=[*x0, 0.0])
+    ours = fi.simulate(d, "0.3*sin(0.5*t)", x0, 10.0, **options)
+    matched = fi.simulate(d, "0.3*sin(0.5*t)", x0, 10.0, gains=[1, 4, 6, 4],
+                          compensator="implicit_lookahead")
+    assert ours.status == "ok"
+    np.testing.assert_allclose(response.outputs[1][:-1], ours.u[:-1:10], rtol=1e-9,
+                               atol=1e-12)
+    assert np.max(np.abs(ours.u - matched.u)) > 1e-4       # the mismatch matters
+
+
 def test_the_controller_holds_its_input_where_the_compensator_has_no_solution():
     """python-control evaluates systems at zero while connecting them: the paper rule
     divides by zero there; the controller holds u[k-1] instead of raising."""

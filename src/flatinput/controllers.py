@@ -17,12 +17,22 @@ from .compensators import Compensator, Step
 from .errors import DesignError, ModelError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
-           "linear_demand"]
+           "linear_demand", "feedback_demand"]
 
 
 def linear_demand(gains, ref, y, order: int) -> float:
     """v = y*^(order) + sum_i lambda_i (y*_i - y_i): the linear error dynamics' demand."""
     return ref[order] + sum(l * (r - yi) for l, r, yi in zip(gains, ref, y))
+
+
+def feedback_demand(model, compensator: Compensator, gains, x, history, ref):
+    """The feedback law's (y, v): y_i = Phi_i(x, u_0..u_{m-1}) with the input
+    derivatives from the compensator's ``history`` (u[k-1], ..., u[k-m]), and
+    v = y*_n + sum lambda_i (y*_i - y_i).  One home for the controller here and
+    the python-control one (:func:`flatinput.interop.to_control`)."""
+    lower = compensator.lower_derivatives(history)
+    y = list(model.phi_lower(*x, *lower))
+    return y, linear_demand(gains, ref, y, model.n)
 
 
 class ControlLaw:
@@ -95,14 +105,13 @@ class FlatInputController(ControlLaw):
 
     def step(self, t, x, ref):
         n, model = self.model.n, self.model
-        lower = self.comp.lower_derivatives(self.history)
         if self.feedforward:
+            lower = self.comp.lower_derivatives(self.history)
             x = model.estimate_state(ref[:n], lower, self._state_guess)
             self._state_guess = x
             y, v = list(ref[:n]), ref[n]
         else:
-            y = list(model.phi_lower(*x, *lower))
-            v = linear_demand(self.gains, ref, y, n)
+            y, v = feedback_demand(model, self.comp, self.gains, x, self.history, ref)
         step = self.comp.step(x, self.history, v, self.previous)
         if step.ok:
             self.previous = step.u

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .compensators import DEFAULT_COMPENSATOR, make_compensator
-from .controllers import linear_demand
+from .controllers import feedback_demand
 from .errors import FlatInputError
 from .printers import scalar_function
 from .kernels import numeric_model, rk4_step
@@ -74,8 +74,9 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None,
     system = design.system
     n, m = design.n, design.m
     lam = list(resolve_gains(n, gains, poles))
-    model = numeric_model(design, plant_parameters)
-    comp = make_compensator(compensator, numeric_model(design), dt, lam)
+    model = numeric_model(design, plant_parameters)     # the plant
+    nominal = numeric_model(design)
+    comp = make_compensator(compensator, nominal, dt, lam)
     states = [s.name for s in system.states]
 
     def plant_update(t, x, u, params):
@@ -105,9 +106,7 @@ def to_control(design, dt: float = 0.1, gains=None, poles=None,
     def step(z, inputs):
         x, ref = list(inputs[:n]), list(inputs[n:])
         history = list(z[:m])
-        lower = comp.lower_derivatives(history)
-        y = model.phi_lower(*x, *lower)   # controller side: nominal parameters
-        v = linear_demand(lam, ref, y, n)
+        _, v = feedback_demand(nominal, comp, lam, x, history, ref)   # the controller's model
         try:
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
                 result = comp.step(x, history, v)   # (undefined at the trial point: held)
