@@ -33,6 +33,7 @@ from .errors import DesignError, ModelError
 from .files import atomic_text
 from .printers import c_block as _block
 from .stepgen import controller_step
+from .system import one_line
 from .kernels import numeric_model
 from .laws import unsupported
 from .loop import positive, resolve_gains
@@ -41,8 +42,9 @@ __all__ = ["export_c", "c_identifier"]
 
 
 def _comment_text(text: str, limit: int = 80) -> str:
-    """``text`` safe inside a C block comment: printable ASCII on one line, no ``*/``."""
-    safe = "".join(c if " " <= c <= "~" else "?" for c in str(text))[:limit]
+    """``text`` safe inside a C block comment: :func:`~flatinput.system.one_line`,
+    in ASCII (others as ``?``), with no ``*/`` or ``/*``."""
+    safe = "".join(c if " " <= c <= "~" else "?" for c in one_line(text, limit))
     return safe.replace("*/", "* /").replace("/*", "/ *")
 
 
