@@ -383,7 +383,13 @@ def _internal_warnings(design, reference: str, names, table, options, known: dic
                 float(options["t_final"]), dt)
         known[key] = list(memo[key])
         found += [text for text in memo[key] if text not in found]
+    for stale in list(known)[:max(0, len(known) - _KNOWN_WARNINGS)]:
+        del known[stale]              # random references add keys: the oldest go first
     return [f"in some scenarios: {text}" for text in found[:4]]
+
+
+#: Reference values whose warnings one plan record keeps.
+_KNOWN_WARNINGS = 500
 
 
 def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
