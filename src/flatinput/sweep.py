@@ -285,9 +285,12 @@ class SweepSummary:
             self.tracked += int(np.count_nonzero(chunk["tracked"]))
 
     def __str__(self) -> str:
-        followed = "" if self.tracked is None else f"tracked {self.tracked}; "
+        # "ok" is a status (the run stayed in the domain), not the verdict: say both
+        untracked = self.statuses.get("ok", 0) - (self.tracked or 0)
+        followed = ("" if self.tracked is None else
+                    f"tracked {self.tracked} (ok but not tracked {untracked}); ")
         wrote = "" if self.path is None else f"; wrote {self.path}"
-        return (f"{self.scenarios} scenarios: {followed}" +
+        return (f"{self.scenarios} scenarios: {followed}ended " +
                 ", ".join(f"{k} {v}" for k, v in sorted(self.statuses.items())) + wrote)
 
 
