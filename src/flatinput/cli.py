@@ -438,14 +438,17 @@ def _add_loop_options(sim) -> None:
     gains.add_argument("--poles", metavar="P1,P2,...",
                        help="error-dynamics poles (default all at -1), as --poles=-1+1j,-1-1j,-2")
     sim.add_argument("--controller", choices=CONTROLLERS, default="feedback",
-                     help="flat-input feedback/feedforward, or a baseline (default feedback)")
+                     help="flat-input feedback/feedforward, shaped (feedback with the demand "
+                          "shaped by a rollout search), or a baseline (default feedback)")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default=DEFAULT_COMPENSATOR,
                      help="the dynamic compensator (default %(default)s, the most tracked "
                           "cases of the public grid; paper is the seed's rule)")
     sim.add_argument("--controller-options", metavar="NAME=V,...",
                      help="the controller's own options; nmpc: horizon (20 samples), "
                           "output_weight (100), input_rate_weight (1e-3), prediction_step "
-                          "(dt/2), domain_margin (0.02), u_min, u_max, max_iter (100)")
+                          "(dt/2), domain_margin (0.02), u_min, u_max, max_iter (100); "
+                          "shaped: horizon (20), delta (1), substeps (1), domain_margin "
+                          "(0.02)")
     sim.add_argument("--u-init", type=float, default=None,
                      help="u[-1] (default: the model's operating_input, else 0)")
     sim.add_argument("--continue-outside-domain", action="store_true",

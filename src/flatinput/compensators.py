@@ -145,6 +145,12 @@ class Compensator:
         """
         raise NotImplementedError
 
+    def candidates(self, x, history, v, previous=None) -> list[float]:
+        """Every u[k] the equation admits for demand v (the one :meth:`step` takes
+        where there is a single solution; none where it has none)."""
+        step = self.step(x, history, v, previous)
+        return [step.u] if step.ok and math.isfinite(step.u) else []
+
 
 class PaperCompensator(Compensator):
     """The seed's rule for m = 1 (DESIGN.md section 6).
@@ -300,6 +306,20 @@ class StrictCompensator(Compensator):
             coefficients[-1] -= v
             return self._polynomial_step(coefficients, previous, x)
         return self._newton_step(x, history, v, previous)
+
+    def candidates(self, x, history, v, previous=None) -> list[float]:
+        if self._coefficients is None:
+            return super().candidates(x, history, v, previous)
+        previous = (history[0] if self.m else 0.0) if previous is None else previous
+        try:
+            coefficients = np.array(self._coefficients(*x, *history, self.dt), dtype=float)
+        except _NUMERIC_ERRORS:
+            return []
+        coefficients[-1] -= v
+        if not np.all(np.isfinite(coefficients)):
+            return []
+        ranked = real_roots_sorted(coefficients[None], np.array([previous]))[0]
+        return [float(u) for u in ranked[np.isfinite(ranked)]]
 
     def _polynomial_step(self, coefficients: np.ndarray, previous: float, x) -> Step:
         if not np.all(np.isfinite(coefficients)):

@@ -14,10 +14,20 @@ from typing import Sequence
 import math
 
 from .compensators import Compensator, Step
+from .kernels import rk4_step
 from .errors import DesignError, ModelError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
-           "linear_demand", "feedback_demand"]
+           "ShapedFeedbackController", "SHAPED_OPTIONS", "linear_demand", "feedback_demand"]
+
+
+def with_defaults(law: str, options, defaults: dict) -> dict:
+    """``options`` over ``defaults``; a ModelError names any unknown one of ``law``."""
+    unknown = sorted(set(options) - set(defaults))
+    if unknown:
+        raise ModelError(f"unknown {law} option(s) {', '.join(map(str, unknown))} (choose "
+                         f"from {', '.join(defaults)})", field="controller_options")
+    return {**defaults, **options}
 
 
 def linear_demand(gains, ref, y, order: int) -> float:
@@ -66,8 +76,19 @@ class ControlLaw:
                              f"{', '.join(map(str, options))})", field="controller_options")
         return {}
 
+    #: The reference given to :meth:`preview` (laws with ``previews_reference``).
+    reference = None
+
     def preview(self, reference) -> None:
         """Take the reference ahead of time (laws with ``previews_reference``)."""
+        self.reference = reference
+
+    def previewed(self):
+        """The reference given to :meth:`preview`; a DesignError before it."""
+        if self.reference is None:
+            raise DesignError(f"the {self.name} controller needs the reference ahead "
+                              "(preview())")
+        return self.reference
 
     def step(self, t: float, x: Sequence[float], ref: Sequence[float]) -> tuple[Step, float]:
         """(u[k] as a :class:`Step`, the flat input u_f: 0.0 where the law has none,
@@ -149,3 +170,116 @@ class FeedforwardController(FlatInputController):
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = ()):
         super().__init__(model, compensator, gains, u_init, feedforward=True, x0=x0)
+
+
+#: The options of :class:`ShapedFeedbackController` and their defaults.
+SHAPED_OPTIONS: dict[str, float] = {
+    "horizon": 20,          # samples each candidate is rolled out (2 s at dt = 0.1)
+    "delta": 1.0,           # demand offsets tried: 0, +-delta, +-3 delta
+    "substeps": 1,          # RK4 steps per period in the rollout
+    "domain_margin": 0.02,  # a rollout fails nearer than this to the domain's boundary
+}
+
+#: The bounds of the options: a typo (horizon=1e9) must not stall a run.
+_SHAPED_BOUNDS = {"horizon": (1, 1000), "delta": (0.0, 1e6), "substeps": (1, 100),
+                  "domain_margin": (0.0, 1e6)}
+
+
+class ShapedFeedbackController(FeedbackController):
+    """Feedback linearisation whose demand is shaped by a short rollout search.
+
+    At each sample the demand v of the feedback law gets the offsets 0,
+    +-delta and +-3 delta. Every u[k] that the compensator's equation admits for
+    each offset is then held on the nominal model, and the plain feedback
+    controller runs on from there for ``horizon`` samples, with the reference
+    previewed. The candidate with the smallest sum of squared output errors
+    (plus 1e-3 offset^2) is taken. A rollout that comes within
+    ``domain_margin`` of the domain's boundary, crosses det Q = 0, or finds no
+    input scores infinite. Where every candidate fails, the plain step is
+    taken.
+
+    The search trades a little tracking now for an internal state that stays
+    feasible later. On DESIGN.md's public pendulum grid, with ``lookahead``, it
+    tracks 16/16 holds and 8/9 sines, NMPC's count
+    (``reproduce.run_grid(d, "lookahead", controller="shaped")``). It runs on
+    the reference simulator only; it is not compiled yet. Keep the horizon
+    long: at 5 samples a hold that 20 samples settle diverges.
+    """
+
+    name = "shaped"
+    previews_reference = True
+    engines = frozenset({"python"})
+
+    @classmethod
+    def check_options(cls, options) -> dict:
+        merged = with_defaults(cls.name, options, SHAPED_OPTIONS)
+        for key, value in merged.items():
+            low, high = _SHAPED_BOUNDS[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not (low <= value <= high):
+                raise ModelError(f"shaped option {key} must be a number in [{low:g}, "
+                                 f"{high:g}], got {value!r}", field="controller_options")
+        for key in ("horizon", "substeps"):
+            if merged[key] != int(merged[key]):
+                raise ModelError(f"shaped option {key} must be a whole number, got "
+                                 f"{merged[key]!r}", field="controller_options")
+            merged[key] = int(merged[key])
+        return merged
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 x0: Sequence[float] = (), **options):
+        super().__init__(model, compensator, gains, u_init, x0=x0)
+        self.options = self.check_options(options)
+        delta = float(self.options["delta"])
+        self.offsets = (0.0, -delta, delta, -3 * delta, 3 * delta) if delta else (0.0,)
+
+    def step(self, t, x, ref):
+        self.previewed()
+        model, comp = self.model, self.comp
+        _, v = feedback_demand(model, comp, self.gains, x, self.history, ref)
+        best, chosen = math.inf, None
+        for offset in self.offsets:
+            for u in comp.candidates(x, self.history, v + offset, self.previous):
+                score = self._rollout(t, x, u) + 1e-3 * offset * offset
+                if score < best:
+                    best, chosen = score, u
+        if chosen is None:
+            return super().step(t, x, ref)
+        self.previous = chosen
+        if model.m:
+            self.history = [chosen, *self.history[:-1]]
+        y = list(model.phi_lower(*x, *comp.lower_derivatives(self.history)))
+        try:   # recorded only, as in the plain controller
+            u_f, self._xbar_guess = model.flat_input(y, v, self._xbar_guess)
+        except (ValueError, ZeroDivisionError, OverflowError, DesignError):
+            u_f = math.nan
+        return Step(chosen), u_f
+
+    def _rollout(self, t, x, u) -> float:
+        """Squared output errors of the plain controller from x after holding u."""
+        model, comp, dt = self.model, self.comp, self.comp.dt
+        n, substeps = model.n, self.options["substeps"]
+        margin = self.options["domain_margin"]
+        history, previous = list(self.history), u
+        sign = math.copysign(1.0, model.det_q(*x)[0])
+        cost = 0.0
+        try:
+            for j in range(self.options["horizon"]):
+                for _ in range(substeps):
+                    x = rk4_step(model.nominal_rhs, x, u, dt / substeps)
+                margins = list(model.domain_margins(*x)) if model.domain_margins else []
+                if min([*margins, sign * model.det_q(*x)[0]]) <= margin \
+                        or not all(map(math.isfinite, x)):
+                    return math.inf
+                if model.m:
+                    history = [u, *history[:-1]]
+                r = self.previewed().derivatives(t + (j + 1) * dt, n)
+                y, demand = feedback_demand(model, comp, self.gains, x, history, r)
+                cost += (r[0] - y[0]) ** 2
+                step = comp.step(x, history, demand, previous)
+                if not step.ok or not math.isfinite(step.u):
+                    return math.inf
+                previous = u = step.u
+        except (ValueError, ZeroDivisionError, OverflowError):
+            return math.inf
+        return cost

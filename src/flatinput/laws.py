@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from .baselines import BASELINES
 from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, Compensator, make_compensator
-from .controllers import ControlLaw, FeedbackController, FeedforwardController
+from .controllers import (ControlLaw, FeedbackController, FeedforwardController,
+                          ShapedFeedbackController)
 from .budget import symbolic_deadline
 from .errors import ModelError
 from .nmpc import NonlinearMPC
@@ -22,6 +23,7 @@ __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "che
 #: Controllers by name: the flat-input ones, then the baselines.
 CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "feedforward": FeedforwardController,
+                                            "shaped": ShapedFeedbackController,
                                             **BASELINES, "nmpc": NonlinearMPC}
 
 #: Simulation engines: the scalar reference, vectorised NumPy, the compiled kernel.
@@ -81,6 +83,7 @@ def make_law(spec, model, x0) -> ControlLaw:
     """The control law of ``spec`` for one run from ``x0``."""
     law = CONTROLLERS[spec.controller]
     if law.uses_compensator:
-        return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0)
+        return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
+                   **dict(spec.controller_options))
     return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles,
                **dict(spec.controller_options))

@@ -31,7 +31,7 @@ from typing import Mapping
 import numpy as np
 
 from .compensators import Step
-from .controllers import ControlLaw
+from .controllers import ControlLaw, with_defaults
 from .errors import DesignError, ModelError
 from .kernels import rk4_step
 from .printers import casadi_function
@@ -68,11 +68,7 @@ def _casadi():
 
 def check_options(options: Mapping) -> dict:
     """The NMPC options with defaults filled in; a ModelError names a bad one."""
-    unknown = sorted(set(options) - set(NMPC_OPTIONS))
-    if unknown:
-        raise ModelError(f"unknown nmpc option(s) {', '.join(unknown)} (choose from "
-                         f"{', '.join(NMPC_OPTIONS)})", field="controller_options")
-    merged = {**NMPC_OPTIONS, **options}
+    merged = with_defaults("nmpc", options, NMPC_OPTIONS)
     for key, value in merged.items():
         if value is None:
             continue
@@ -174,19 +170,13 @@ class NonlinearMPC(ControlLaw):
         self.n = n
         self.guess = np.r_[np.tile(np.asarray(x0, float), N + 1), np.full(N, float(u_init))]
         self.previous = float(u_init)
-        self.reference = None
         self.step_times: list[float] = []
         self.failures = 0
 
-    def preview(self, reference) -> None:
-        """Take the reference whose future values the prediction follows."""
-        self.reference = reference
-
     def step(self, t, x, ref):
-        if self.reference is None:
-            raise DesignError("the nmpc controller needs the reference ahead (preview())")
+        reference = self.previewed()
         N, n = self.horizon, self.n
-        y_ref = [self.reference.derivatives(t + (k + 1) * self.dt, 0)[0] for k in range(N)]
+        y_ref = [reference.derivatives(t + (k + 1) * self.dt, 0)[0] for k in range(N)]
         start = time.perf_counter()
         solution = self.solver(x0=self.guess, p=np.r_[np.asarray(x, float), self.previous, y_ref],
                                lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)

@@ -1,0 +1,60 @@
+"""The shaped feedback controller: a short rollout search over the demand, on the
+flat-input law (issue 11's lead; benchmarks/governor_probe.py measures the grid)."""
+
+import math
+
+import pytest
+
+import flatinput as fi
+from flatinput.cli import main
+from flatinput.sweep import sweep
+
+from conftest import cached_design
+
+SINE = ("0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2])     # a public-grid sine
+
+
+def test_it_tracks_a_sine_the_plain_law_loses():
+    d = cached_design("pendulum")
+    kw = dict(gains=[2, 6, 4], compensator="lookahead")
+    plain = fi.simulate(d, *SINE, 20.0, **kw)
+    shaped = fi.simulate(d, *SINE, 20.0, controller="shaped", **kw)
+    assert plain.status == "ok" and not plain.tracked
+    assert plain.metrics["rms_error_settled"] > 0.5
+    assert shaped.status == "ok" and shaped.tracked
+    assert shaped.metrics["rms_error_settled"] < 0.05
+    assert shaped.metrics["step_time_median"] > 0        # the search is timed per step
+
+
+def test_a_hold_the_plain_law_misses_settles():
+    """y* = 0.25 from y0 = 0.6: lookahead ends 0.0106 away (above DESIGN.md's 1e-2)."""
+    d = cached_design("pendulum")
+    kw = dict(gains=[2, 6, 4], compensator="lookahead")
+    plain = fi.simulate(d, "0.25", [0.6, 0.0, math.pi / 2], 20.0, **kw)
+    shaped = fi.simulate(d, "0.25", [0.6, 0.0, math.pi / 2], 20.0, controller="shaped", **kw)
+    assert plain.status == "ok" and plain.metrics["final_error"] > 1e-2
+    assert shaped.status == "ok" and shaped.metrics["final_error"] < 1e-4
+
+
+@pytest.mark.parametrize("options, needle", [
+    ({"horizon": 0}, "horizon must be a number in [1, 1000]"),
+    ({"horizon": 2.5}, "horizon must be a whole number"),
+    ({"delta": -1}, "delta must be a number"),
+    ({"substeps": 1e9}, "substeps must be a number in [1, 100]"),
+    ({"speed": 1}, "unknown shaped option(s) speed")])
+def test_bad_options_are_named(options, needle):
+    d = cached_design("pendulum")
+    with pytest.raises(fi.ModelError) as error:
+        fi.simulate(d, *SINE, 1.0, controller="shaped", controller_options=options)
+    assert needle in str(error.value)
+
+
+def test_it_runs_from_the_command_line_and_in_sweeps(capsys):
+    assert main(["simulate", "pendulum", "--reference", "0.2*sin(0.3*t)", "--x0",
+                 "0,0.06,pi/2", "--t-final", "2", "--controller", "shaped",
+                 "--controller-options", "horizon=5", "--gains", "2,6,4"]) == 0
+    assert "status: ok" in capsys.readouterr().out
+    d = cached_design("pendulum")
+    table = sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=1.0,
+                  controller="shaped", controller_options={"horizon": 3})
+    assert list(table["status"]) == ["ok", "ok"] and "step_time_median" in table
