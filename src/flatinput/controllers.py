@@ -133,13 +133,17 @@ class FlatInputController(ControlLaw):
             y, v = list(ref[:n]), ref[n]
         else:
             y, v = feedback_demand(model, self.comp, self.gains, x, self.history, ref)
-        step = self.comp.step(x, self.history, v, self.previous)
+        return self._taken(self.comp.step(x, self.history, v, self.previous), y, v)
+
+    def _taken(self, step: Step, y, v: float) -> tuple[Step, float]:
+        """Apply ``step`` (history and u[k-1] move on where it is ok) and record the
+        flat input of the demand (y, v) it answered."""
         if step.ok:
             self.previous = step.u
-            if model.m:
+            if self.model.m:
                 self.history = [step.u, *self.history[:-1]]
         try:   # u_f is recorded, never needed: where it is undefined the run goes on
-            u_f, self._xbar_guess = model.flat_input(y, v, self._xbar_guess)
+            u_f, self._xbar_guess = self.model.flat_input(y, v, self._xbar_guess)
         except (ValueError, ZeroDivisionError, OverflowError, DesignError):
             u_f = math.nan
         return step, u_f
@@ -235,25 +239,17 @@ class ShapedFeedbackController(FeedbackController):
 
     def step(self, t, x, ref):
         self.previewed()
-        model, comp = self.model, self.comp
-        _, v = feedback_demand(model, comp, self.gains, x, self.history, ref)
+        comp = self.comp
+        y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
         best, chosen = math.inf, None
         for offset in self.offsets:
             for u in comp.candidates(x, self.history, v + offset, self.previous):
                 score = self._rollout(t, x, u) + 1e-3 * offset * offset
                 if score < best:
                     best, chosen = score, u
-        if chosen is None:
-            return super().step(t, x, ref)
-        self.previous = chosen
-        if model.m:
-            self.history = [chosen, *self.history[:-1]]
-        y = list(model.phi_lower(*x, *comp.lower_derivatives(self.history)))
-        try:   # recorded only, as in the plain controller
-            u_f, self._xbar_guess = model.flat_input(y, v, self._xbar_guess)
-        except (ValueError, ZeroDivisionError, OverflowError, DesignError):
-            u_f = math.nan
-        return Step(chosen), u_f
+        # where every candidate fails, the plain law's step
+        step = comp.step(x, self.history, v, self.previous) if chosen is None else Step(chosen)
+        return self._taken(step, y, v)
 
     def _rollout(self, t, x, u) -> float:
         """Squared output errors of the plain controller from x after holding u."""

@@ -3,8 +3,8 @@ its compiled kernels and the internal-dynamics warnings of its references.
 
 All of it follows from the design's recipe, the loop options, the reference
 and x0 texts and flatinput's own code, so a repeated sweep (another seed,
-more samples, a resumed run) skips the symbolic work: about 1 s on the
-pendulum, most of a cached 10^5-scenario run.  Records live in
+more samples, a resumed run) skips the symbolic work: 0.3 s of a 1.4 s
+pendulum sweep whose kernel is cached, more on larger models.  Records live in
 ``plans/`` beside the kernels (:func:`flatinput.codegen.cache_dir`) and are cleared with
 the kernels.
 """

@@ -411,7 +411,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     noisy = bool(options.get("noise")) or "noise" in names
     if "numpy" not in CONTROLLERS[controller].engines:
         if engine in ("numba", "numpy"):
-            raise ModelError(f"baseline '{controller}' runs on the scalar engine only",
+            raise ModelError(f"the '{controller}' controller runs on the scalar engine only",
                              field="engine")
         return "scalar"
     reason = unsupported("numba", controller, compensator, noisy,
