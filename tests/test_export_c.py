@@ -1,6 +1,7 @@
 """The C99 controller compiles with -Wall -Werror and matches the Python controller."""
 
 import ctypes
+import itertools
 import math
 import os
 import shutil
@@ -12,6 +13,7 @@ import pytest
 
 import flatinput as fi
 from flatinput.cli import main
+from flatinput.references import as_reference
 
 from conftest import cached_design
 
@@ -74,11 +76,12 @@ def test_every_export_compiles_clean_with_clang(tmp_path, model):
     version = subprocess.run([*_clang(), "--version"], capture_output=True, text=True)
     assert "clang" in version.stdout
     d = cached_design(model)
-    for name, cls in COMPENSATORS.items():
+    for (name, cls), controller in itertools.product(COMPENSATORS.items(),
+                                                     ("feedback", "shaped")):
         if "c" not in cls.exports:
             continue
-        folder = tmp_path / name
-        _, source = fi.export_c.export_c(d, folder, compensator=name)
+        folder = tmp_path / f"{name}-{controller}"
+        _, source = fi.export_c.export_c(d, folder, compensator=name, controller=controller)
         run = subprocess.run([*_clang(), *STRICT, "-c", str(source), "-o", str(folder / "c.o")],
                              capture_output=True, text=True,
                              env={**os.environ, "ZIG_GLOBAL_CACHE_DIR": str(tmp_path / "zig")})
@@ -318,3 +321,68 @@ int main(void)
     result = fi.simulate(d, "0.5*sin(0.5*t)", [0.0, 0.25, math.pi / 2], 20.0, gains=[2, 6, 4],
                          compensator="lookahead")
     assert int(done) == 200 and float(last) == pytest.approx(result.u[-2], rel=1e-9)
+
+
+def _shaped_struct(d):
+    """The shaped export's struct: the plain one, then the search's last winning offset."""
+    plain = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
+
+    class Shaped(ctypes.Structure):
+        _fields_ = [*plain._fields_, ("lead", ctypes.c_int)]
+    return Shaped
+
+
+@pytest.mark.parametrize("compensator, reference, x0", [
+    ("lookahead", "0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2]),     # the plain law loses it
+    ("lookahead", "0.25", [0.6, 0.0, math.pi / 2]),               # and misses this hold
+    ("implicit_lookahead", "0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2]),
+    ("exact", "0.2*sin(0.7*t)", [0.0, 0.14, math.pi / 2]),          # nearest root, no lookahead
+    ("paper", "0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2]),          # a rule
+])
+def test_c_shaped_step_matches_the_simulator(tmp_path, capsys, compensator, reference, x0):
+    """The exported search takes the simulator's input at every sample, the reference
+    previewed over its horizon as rows of y*, ..., y*^(n)."""
+    assert main(["export", "pendulum", "--c", str(tmp_path), "--compensator", compensator,
+                 "--gains", "2,6,4", "--controller", "shaped"]) == 0
+    header = (tmp_path / "pendulum_controller.h").read_text()
+    assert "#define PENDULUM_HORIZON 20" in header and "row j holding" in header
+    lib = _build(tmp_path, "pendulum")
+    d = cached_design("pendulum")
+    result = fi.simulate(d, reference, x0, 20.0, gains=[2, 6, 4], compensator=compensator,
+                         controller="shaped")
+    assert result.status == "ok"
+    shape = as_reference(reference).require(3)
+    c = _shaped_struct(d)()
+    lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
+    lib.pendulum_controller_step.restype = ctypes.c_double
+    worst = 0.0
+    for k in range(200):
+        rows = [v for j in range(21) for v in shape.derivatives(k * 0.1 + j * 0.1, 3)]
+        u = lib.pendulum_controller_step(ctypes.byref(c), (ctypes.c_double * 3)(*result.x[k * 10]),
+                                         (ctypes.c_double * len(rows))(*rows))
+        assert c.status != 2 and c.singular_steps == 0
+        assert u == pytest.approx(result.u[k * 10], rel=1e-9, abs=1e-12), k
+        worst = max(worst, abs(u - result.u[k * 10]) / max(abs(u), 1e-300))
+    print(f"shaped {compensator}: largest relative difference {worst:.1e}")
+    assert c.degraded_steps == result.metrics["degraded_steps"]
+
+
+def test_shaped_export_options_are_baked_and_checked(tmp_path):
+    d = cached_design("pendulum")
+    h, source = fi.export_c.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4],
+                                     controller="shaped",
+                                     controller_options={"horizon": 7, "delta": 0.5})
+    assert "#define PENDULUM_HORIZON 7" in h.read_text()
+    assert "{0.0, -0.5, 0.5, -1.5, 1.5}" in source.read_text()
+    _build(tmp_path, "pendulum")
+    with pytest.raises(fi.ModelError, match="horizon must be a number"):
+        fi.export_c.export_c(d, tmp_path / "a", controller="shaped",
+                             controller_options={"horizon": 0})
+    with pytest.raises(fi.ModelError, match="takes no options"):
+        fi.export_c.export_c(d, tmp_path / "b", controller="feedback",
+                             controller_options={"horizon": 3})
+    with pytest.raises(fi.DesignError, match="C export covers the feedback, shaped"):
+        fi.export_c.export_c(d, tmp_path / "c", controller="nmpc")
+    with pytest.raises(fi.DesignError, match="unknown controller"):
+        fi.export_c.export_c(d, tmp_path / "d", controller="nope")
+    assert not any((tmp_path / f).exists() for f in "abcd")

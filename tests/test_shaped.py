@@ -7,11 +7,14 @@ import pytest
 
 import flatinput as fi
 from flatinput.cli import main
+from flatinput.reproduce import grid_success, public_grid
 from flatinput.sweep import sweep
 
 from conftest import cached_design
 
-SINE = ("0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2])     # a public-grid sine
+#: The public-grid sine A=0.4, w=1.5, exactly as the grid starts it.
+CASE = next(c for c in public_grid() if c.label == "A=0.4, w=1.5")
+SINE = (CASE.reference, list(CASE.x0))
 
 
 def test_it_tracks_a_sine_the_plain_law_loses():
@@ -21,7 +24,7 @@ def test_it_tracks_a_sine_the_plain_law_loses():
     shaped = fi.simulate(d, *SINE, 20.0, controller="shaped", **kw)
     assert plain.status == "ok" and not plain.tracked
     assert plain.metrics["rms_error_settled"] > 0.5
-    assert shaped.status == "ok" and shaped.tracked
+    assert grid_success(CASE, shaped)          # DESIGN.md's: settled RMS < 0.05
     assert shaped.metrics["rms_error_settled"] < 0.05
     assert shaped.metrics["step_time_median"] > 0        # the search is timed per step
 
@@ -58,3 +61,28 @@ def test_it_runs_from_the_command_line_and_in_sweeps(capsys):
     table = sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=1.0,
                   controller="shaped", controller_options={"horizon": 3})
     assert list(table["status"]) == ["ok", "ok"] and "step_time_median" in table
+
+
+def test_an_implicit_compensator_holds_the_gains_of_the_shaped_law():
+    """The implicit equation contains the feedback law; the shaped law is feedback, so
+    its compensator holds the gains (it was built with zeros, as for feedforward, which
+    made shaped:implicit_lookahead the same controller as shaped:lookahead)."""
+    d = cached_design("pendulum")
+    kw = dict(gains=[2, 6, 4], controller="shaped")
+    x0 = [0.3, 0.0, math.pi / 2]
+    implicit = fi.simulate(d, "0.25", x0, 0.3, compensator="implicit_lookahead", **kw)
+    plain = fi.simulate(d, "0.25", x0, 0.3, compensator="lookahead", **kw)
+    assert implicit.u[0] != pytest.approx(plain.u[0], rel=1e-6)
+
+
+def test_the_far_root_is_tried_only_near_the_boundary():
+    """root_margin: inside a rollout the far root is predicted only where the nearest
+    ends within it of the boundary; a huge one always predicts it.  On the public sine
+    A=0.4, w=1.5 both track, and the choices differ."""
+    d = cached_design("pendulum")
+    runs = {margin: fi.simulate(d, *SINE, 20.0, gains=[2, 6, 4], compensator="lookahead",
+                                controller="shaped",
+                                controller_options={"root_margin": margin})
+            for margin in (0.5, 1e300)}
+    assert all(grid_success(CASE, r) for r in runs.values())
+    assert not (runs[0.5].u == runs[1e300].u).all()

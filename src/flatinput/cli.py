@@ -285,8 +285,11 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
     poles = _poles(args.poles) if args.poles is not None else None
     with _time_budget(args):
+        options = (_assignments(args.controller_options, "controller-options")
+                   if args.controller_options else None)
         header, source = export_c(load_design(args), args.c, compensator=args.compensator,
-                                  dt=args.dt, gains=_numbers(args.gains, "gains"), poles=poles)
+                                  dt=args.dt, gains=_numbers(args.gains, "gains"), poles=poles,
+                                  controller=args.controller, controller_options=options)
     print(f"wrote {header} and {source}")
     return 0
 
@@ -402,6 +405,14 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--compensator", default=DEFAULT_COMPENSATOR,
                      choices=[k for k, cls in COMPENSATORS.items() if "c" in cls.exports])
     exp.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
+    exp.add_argument("--controller", default="feedback",
+                     choices=[k for k, cls in CONTROLLERS.items() if "c" in cls.exports],
+                     help="feedback, or shaped (the demand shaped by a rollout search; its "
+                          "step takes the reference previewed over the horizon)")
+    exp.add_argument("--controller-options", metavar="NAME=V,...",
+                     help="the shaped controller's options, baked into the code: horizon "
+                          "(20), delta (1), substeps (1), domain_margin (0.02), root_margin "
+                          "(0.5)")
     exp_gains = exp.add_mutually_exclusive_group()
     exp_gains.add_argument("--gains", metavar="L0,L1,...")
     exp_gains.add_argument("--poles", metavar="P1,P2,...", help="as --poles=-1,-1,-1")
@@ -448,7 +459,7 @@ def _add_loop_options(sim) -> None:
                           "output_weight (100), input_rate_weight (1e-3), prediction_step "
                           "(dt/2), domain_margin (0.02), u_min, u_max, max_iter (100); "
                           "shaped: horizon (20), delta (1), substeps (1), domain_margin "
-                          "(0.02)")
+                          "(0.02), root_margin (0.5)")
     sim.add_argument("--u-init", type=float, default=None,
                      help="u[-1] (default: the model's operating_input, else 0)")
     sim.add_argument("--continue-outside-domain", action="store_true",

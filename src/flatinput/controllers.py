@@ -18,7 +18,8 @@ from .kernels import rk4_step
 from .errors import DesignError, ModelError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
-           "ShapedFeedbackController", "SHAPED_OPTIONS", "linear_demand", "feedback_demand"]
+           "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "linear_demand",
+           "feedback_demand"]
 
 
 def with_defaults(law: str, options, defaults: dict) -> dict:
@@ -60,6 +61,8 @@ class ControlLaw:
     #: Engines that run the law: "python" (simulate), "numpy" (batch), "numba" (compiled).
     #: A compensator may narrow the set further.
     engines = frozenset({"python"})
+    #: Code exports that print the law ("c": :func:`flatinput.export_c.export_c`).
+    exports: frozenset = frozenset()
     #: Whether it records the flat input u_f (baselines record 0).
     records_flat_input = False
     #: Whether it reads the reference ahead of time (NMPC's preview): the engine
@@ -156,6 +159,7 @@ class FeedbackController(FlatInputController):
     uses_compensator = True
     records_flat_input = True
     engines = frozenset({"python", "numpy", "numba"})
+    exports = frozenset({"c"})
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = ()):
@@ -170,6 +174,7 @@ class FeedforwardController(FlatInputController):
     records_flat_input = True
     uses_measurement = False
     engines = frozenset({"python", "numpy"})
+    exports = frozenset()
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = ()):
@@ -182,11 +187,12 @@ SHAPED_OPTIONS: dict[str, float] = {
     "delta": 1.0,           # demand offsets tried: 0, +-delta, +-3 delta
     "substeps": 1,          # RK4 steps per period in the rollout
     "domain_margin": 0.02,  # a rollout fails nearer than this to the domain's boundary
+    "root_margin": 0.5,     # in a rollout the far root is tried only nearer than this
 }
 
 #: The bounds of the options: a typo (horizon=1e9) must not stall a run.
 _SHAPED_BOUNDS = {"horizon": (1, 1000), "delta": (0.0, 1e6), "substeps": (1, 100),
-                  "domain_margin": (0.0, 1e6)}
+                  "domain_margin": (0.0, 1e6), "root_margin": (0.0, 1e300)}
 
 
 class ShapedFeedbackController(FeedbackController):
@@ -194,20 +200,29 @@ class ShapedFeedbackController(FeedbackController):
 
     At each sample the demand v of the feedback law gets the offsets 0,
     +-delta and +-3 delta. Every u[k] that the compensator's equation admits for
-    each offset is then held on the nominal model, and the plain feedback
-    controller runs on from there for ``horizon`` samples, with the reference
-    previewed. The candidate with the smallest sum of squared output errors
-    (plus 1e-3 offset^2) is taken. A rollout that comes within
-    ``domain_margin`` of the domain's boundary, crosses det Q = 0, or finds no
-    input scores infinite. Where every candidate fails, the plain step is
-    taken.
+    each offset is then held on the nominal model, and the plain feedback law
+    runs on from there for ``horizon`` samples, with the reference previewed.
+    The candidate with the smallest sum of squared output errors (plus 1e-3
+    offset^2) is taken. A rollout that comes within ``domain_margin`` of the
+    domain's boundary, crosses det Q = 0, or finds no input scores infinite.
+    Where every candidate fails, the plain step is taken.
+
+    Inside a rollout, a ``lookahead`` compensator chooses among its real roots
+    by the rollout's own one-period prediction (the larger margin at the end of
+    the period, the nearer to u[k-1] on a tie), not by its ten-sub-step one: the
+    predicted state of the root taken is the rollout's next state.  The far
+    root is predicted only where the nearest one ends the period within
+    ``root_margin`` of the domain's boundary (or of det Q = 0), so that a
+    sample away from the boundary costs one model step. The offset that won the last sample is
+    tried first, and a rollout stops as soon as its partial cost can no longer
+    win (the costs only grow), which changes no choice.
 
     The search trades a little tracking now for an internal state that stays
     feasible later. On DESIGN.md's public pendulum grid, with ``lookahead``, it
     tracks 16/16 holds and 8/9 sines, NMPC's count
-    (``reproduce.run_grid(d, "lookahead", controller="shaped")``). It runs on
-    the reference simulator only; it is not compiled yet. Keep the horizon
-    long: at 5 samples a hold that 20 samples settle diverges.
+    (``reproduce.run_grid(d, "lookahead", controller="shaped")``). The C export
+    prints the same search (``export_c(..., controller="shaped")``). Keep the
+    horizon long: at 5 samples a hold that 20 samples settle diverges.
     """
 
     name = "shaped"
@@ -234,48 +249,93 @@ class ShapedFeedbackController(FeedbackController):
                  x0: Sequence[float] = (), **options):
         super().__init__(model, compensator, gains, u_init, x0=x0)
         self.options = self.check_options(options)
-        delta = float(self.options["delta"])
-        self.offsets = (0.0, -delta, delta, -3 * delta, 3 * delta) if delta else (0.0,)
+        self.offsets = shaping_offsets(self.options["delta"])
+        self.lead = 0        # index of the offset that won the last search
 
     def step(self, t, x, ref):
         self.previewed()
         comp = self.comp
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
-        best, chosen = math.inf, None
-        for offset in self.offsets:
+        best, chosen, lead = math.inf, None, 0
+        # the offset that won the last sample first: its score bounds the others sooner
+        for i in (self.lead, *(i for i in range(len(self.offsets)) if i != self.lead)):
+            offset = self.offsets[i]
+            penalty = 1e-3 * offset * offset
             for u in comp.candidates(x, self.history, v + offset, self.previous):
-                score = self._rollout(t, x, u) + 1e-3 * offset * offset
+                score = self._rollout(t, x, u, best - penalty) + penalty
                 if score < best:
-                    best, chosen = score, u
+                    best, chosen, lead = score, u, i
+        self.lead = lead
         # where every candidate fails, the plain law's step
         step = comp.step(x, self.history, v, self.previous) if chosen is None else Step(chosen)
         return self._taken(step, y, v)
 
-    def _rollout(self, t, x, u) -> float:
-        """Squared output errors of the plain controller from x after holding u."""
+    def _advance(self, x, u):
+        """x after holding u for one period on the nominal model."""
+        h = self.comp.dt / self.options["substeps"]
+        for _ in range(self.options["substeps"]):
+            x = rk4_step(self.model.nominal_rhs, x, u, h)
+        return x
+
+    def _worst_margin(self, x, sign: float) -> float:
+        """The smallest domain margin and signed det Q at x; -inf where not finite."""
+        model = self.model
+        margins = list(model.domain_margins(*x)) if model.domain_margins else []
+        worst = min([*margins, sign * model.det_q(*x)[0]])
+        return worst if math.isfinite(worst) and all(map(math.isfinite, x)) else -math.inf
+
+    def _rollout(self, t, x, u, bound: float) -> float:
+        """Squared output errors of the plain law from x after holding u; inf as soon
+        as they reach ``bound``, or where the rollout fails."""
         model, comp, dt = self.model, self.comp, self.comp.dt
-        n, substeps = model.n, self.options["substeps"]
-        margin = self.options["domain_margin"]
+        n, margin, horizon = model.n, self.options["domain_margin"], self.options["horizon"]
+        root_margin = self.options["root_margin"]
+        lookahead = comp.root_choice == "lookahead"
         history, previous = list(self.history), u
-        sign = math.copysign(1.0, model.det_q(*x)[0])
         cost = 0.0
+        if not bound > 0.0:                  # the costs start at 0: this cannot win
+            return math.inf
         try:
-            for j in range(self.options["horizon"]):
-                for _ in range(substeps):
-                    x = rk4_step(model.nominal_rhs, x, u, dt / substeps)
-                margins = list(model.domain_margins(*x)) if model.domain_margins else []
-                if min([*margins, sign * model.det_q(*x)[0]]) <= margin \
-                        or not all(map(math.isfinite, x)):
+            sign = math.copysign(1.0, model.det_q(*x)[0])
+            x = self._advance(x, u)
+            here = self._worst_margin(x, sign)
+            for j in range(horizon):
+                if here <= margin:
                     return math.inf
                 if model.m:
                     history = [u, *history[:-1]]
                 r = self.previewed().derivatives(t + (j + 1) * dt, n)
                 y, demand = feedback_demand(model, comp, self.gains, x, history, r)
                 cost += (r[0] - y[0]) ** 2
-                step = comp.step(x, history, demand, previous)
-                if not step.ok or not math.isfinite(step.u):
+                if not cost < bound:         # cannot win any more (or not finite)
                     return math.inf
-                previous = u = step.u
+                if j == horizon - 1:
+                    break
+                roots = comp.candidates(x, history, demand, previous)
+                if not roots:                # no real root: the compensator's own answer
+                    step = comp.step(x, history, demand, previous)
+                    if not step.ok or not math.isfinite(step.u):
+                        return math.inf
+                    roots = [step.u]
+                # roots come nearest first; the margin of the state taken is the next
+                # sample's check
+                u_next, x_next = roots[0], self._advance(x, roots[0])
+                here = self._worst_margin(x_next, sign)
+                if lookahead and here < root_margin:
+                    for root in roots[1:]:   # the larger margin (rounded as the engines do)
+                        other = self._advance(x, root)
+                        there = self._worst_margin(other, sign)
+                        if round(there, 12) > round(here, 12):
+                            u_next, x_next, here = root, other, there
+                previous = u = u_next
+                x = x_next
         except (ValueError, ZeroDivisionError, OverflowError):
             return math.inf
         return cost
+
+
+def shaping_offsets(delta: float) -> tuple[float, ...]:
+    """The demand offsets the shaped search tries, in its order: 0, -delta, delta,
+    -3 delta, 3 delta (only 0 when delta = 0)."""
+    delta = float(delta)
+    return (0.0, -delta, delta, -3 * delta, 3 * delta) if delta else (0.0,)

@@ -3,7 +3,8 @@
 ``<name>_controller.h`` declares::
 
     struct <name>_controller { double history[M]; double dt; double gains[N];
-                               long degraded_steps; int singular; };
+                               long degraded_steps; long singular_steps; int status;
+                               struct <name>_parameters parameters; };  /* if any */
     void <name>_controller_init(struct <name>_controller *c, double u_init);
     double <name>_controller_step(struct <name>_controller *c, const double *x,
                                   const double *ref);
@@ -19,6 +20,12 @@ and where there is none the vertex (least residual, ``exact`` and its
 variants) or ``singular``.  The implicit compensators hold the exported gains
 in their equation.  A step without solution sets ``singular`` and returns
 u[k-1].
+
+With ``controller="shaped"`` the step is the rollout search of
+:class:`~flatinput.controllers.ShapedFeedbackController`, step for step (the
+struct gains ``int lead``, the offset that won the last sample), and ``ref``
+holds ``<NAME>_PREVIEW`` rows of y*, ..., y*^(n): the reference at t, t + dt,
+..., t + horizon dt.
 """
 
 from __future__ import annotations
@@ -35,7 +42,8 @@ from .printers import c_block as _block
 from .stepgen import controller_step
 from .system import one_line
 from .kernels import numeric_model
-from .laws import unsupported
+from .controllers import shaping_offsets
+from .laws import CONTROLLERS, unsupported
 from .loop import positive, resolve_gains
 
 __all__ = ["export_c", "c_identifier"]
@@ -73,7 +81,8 @@ def _field_names(names) -> list[str]:
 
 
 def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSATOR, dt: float = 0.1,
-             gains=None, poles=None, name: str | None = None) -> tuple[Path, Path]:
+             gains=None, poles=None, name: str | None = None, controller: str = "feedback",
+             controller_options=None) -> tuple[Path, Path]:
     """Write ``<name>_controller.h`` and ``.c`` into ``directory``.
 
     Parameters
@@ -88,6 +97,13 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         lambda_0..lambda_{n-1}, or error-dynamics poles (default all at -1).
     name : str, optional
         Identifier prefix (default: the model's identifier).
+    controller : str
+        ``"feedback"``, or ``"shaped"``: the demand shaped by the rollout search of
+        :class:`~flatinput.controllers.ShapedFeedbackController`, whose step then
+        takes the reference previewed over its horizon.
+    controller_options : mapping, optional
+        The shaped controller's options (``horizon``, ``delta``, ``substeps``,
+        ``domain_margin``), baked into the code.
 
     Returns
     -------
@@ -110,7 +126,14 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     if compensator not in COMPENSATORS:
         raise DesignError(f"unknown compensator {compensator!r} (choose from "
                           f"{', '.join(COMPENSATORS)})")
-    reason = unsupported("c", "feedback", compensator)   # the class says, before any work
+    if controller not in CONTROLLERS:
+        raise DesignError(f"unknown controller {controller!r} (choose from "
+                          f"{', '.join(CONTROLLERS)})")
+    shaped = controller == "shaped"
+    reason = unsupported("c", controller, compensator)   # the classes say, before any work
+    if reason and "controllers" in reason:
+        raise DesignError(reason)
+    options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
     if reason:
         covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]
         raise DesignError(f"the C export covers the {', '.join(covered)} compensators, "
@@ -124,79 +147,69 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     if reason:
         raise DesignError(reason)
     # the same description the kernel prints, with the parameters left to run time
-    step = controller_step(design, comp, parameters=True)
-    fn = step.functions
+    step = controller_step(design, comp, parameters=True, predicts=shaped)
     fields = _field_names(p.name for p in system.parameters)
-    X = {sp.Symbol(f"x_{i}"): sp.Symbol(f"x[{i}]") for i in range(n)}
-    C = {**X, **{sp.Symbol(f"h_{i}"): sp.Symbol(f"c->history[{i}]") for i in range(m)},
-         **{sp.Symbol(f"lw_{j}"): sp.Symbol(f"lw[{j}]") for j in range(m)},
-         **{sp.Symbol(f"p_{i}"): sp.Symbol(f"c->parameters.{f}") for i, f in enumerate(fields)},
-         sp.Symbol("u0"): sp.Symbol("previous")}
-    # the lookahead helpers take the parameters as an argument
-    P = {**X, **{sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}}
     upper = prefix.upper()
-    singular = f"{{ c->status = {upper}_SINGULAR; c->singular_steps += 1; return previous; }}"
-    body = [*([f"    double lw[{m}];"] if m else []), f"    double y[{n}];",
-            "    const double dt = c->dt;",
-            "    (void)dt;  /* unused when the equation has no input derivative */",
-            "    const double previous = c->history[0];   /* u[k-1] */",
-            f"    c->status = {upper}_OK;"]
-    if m:   # lower input derivatives: backward differences of the history
-        body += _block(fn["lower_derivatives"][1], C, [f"lw[{j}]" for j in range(m)])
-    body += _block(fn["phi_lower"][1], C, [f"y[{i}]" for i in range(n)])
+    offsets = shaping_offsets(options["delta"]) if shaped else ()
+    helpers = _functions_c(step, fields, prefix, upper, shaped, options)
+    P = "&c->parameters" if fields else "0"
     demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
-    body.append(f"    const double v = ref[{n}] + {demand};")
-    body.append("    double u;")
-    if step.solution == "rule":
-        body.append("    double a0, at, b;")
-        body += _block(fn["paper_parts"][1], C, ["a0", "at", "b"])
-        body += ["    u = (v - a0 + b * previous / dt) / (at + b / dt);",
-                 f"    if (!isfinite(u)) {singular}"]
+    body = ["    const double dt = c->dt;",
+            "    const double previous = c->history[0];   /* u[k-1] */",
+            f"    double y[{n}], u = previous;",
+            f"    _outputs(x, c->history, dt, {P}, y);",
+            f"    const double v = ref[{n}] + {demand};"]
+    if shaped:
+        body += [f"    double r[2], k[{step.degree + 1}], best = INFINITY;",
+                 "    int found = 0, lead = 0;",
+                 "    /* the offset that won the last sample first: it bounds the others sooner */",
+                 f"    for (int t = 0; t < {len(offsets)}; ++t) {{",
+                 "        const int o = t == 0 ? c->lead : (t <= c->lead ? t - 1 : t);",
+                 "        const double penalty = 1e-3 * _offsets[o] * _offsets[o];",
+                 "        const int count = _candidates(x, c->history, v + _offsets[o], "
+                 f"previous, dt, {P}, r, k);",
+                 "        for (int i = 0; i < count; ++i) {",
+                 "            const double score = _rollout(x, c->history, r[i], ref, "
+                 f"best - penalty, c->gains, dt, {P}) + penalty;",
+                 "            if (score < best) { best = score; u = r[i]; found = 1; lead = o; }",
+                 "        }", "    }",
+                 "    c->lead = lead;",
+                 "    /* where every candidate fails, the plain law's step */",
+                 f"    c->status = found ? {upper}_OK : _compensate(x, c->history, v, previous, "
+                 f"dt, {P}, &u);"]
     else:
-        degree = step.degree
-        coefficients = [f"k{i}" for i in range(degree + 1)]
-        body.append(f"    double {', '.join(coefficients)};")
-        body += _block(fn["coefficients"][1], C, coefficients)
-        body.append(f"    k{degree} -= v;")
-        fallback = step.without_root == "least_residual"
-        # two real roots: the nearest to u[k-1], or by lookahead the one whose
-        # one-period prediction keeps the larger margin (the nearer on a tie)
-        choose = ("            const int first = fabs(r1 - previous) <= fabs(r2 - previous);\n"
-                  "            const double near = first ? r1 : r2, far = first ? r2 : r1;\n"
-                  "            u = (_score(x, far, dt, P) > _score(x, near, dt, P)) ? far : near;"
-                  .replace("P", "&c->parameters" if fields else "0")
-                  if step.root_choice == "lookahead" else
-                  "            u = (fabs(r1 - previous) <= fabs(r2 - previous)) ? r1 : r2;")
-        if degree == 1:
-            body += ["    u = -k1 / k0;",
-                     f"    if (!isfinite(u)) {singular}"]
-        else:
-            body += [
-                "    if (fabs(k0) <= 0.0) {      /* (no == on doubles: -Wfloat-equal) */",
-                "        u = -k2 / k1;",
-                f"        if (!isfinite(u)) {singular}",
-                "    } else {",
-                "        const double disc = k1 * k1 - 4.0 * k0 * k2;",
-                "        if (disc >= 0.0) {",
-                "            const double q = -0.5 * (k1 + copysign(sqrt(disc), k1));",
-                "            const double r1 = q / k0;",
-                "            const double r2 = (fabs(q) > 0.0) ? k2 / q : r1;",
-                choose,
-                "        } else {",
-                ("            u = -k1 / (2.0 * k0);  /* least residual: the vertex */\n"
-                 f"            c->status = {upper}_DEGRADED;\n"
-                 "            c->degraded_steps += 1;" if fallback else
-                 f"            {singular}"),
-                "        }",
-                f"        if (!isfinite(u)) {singular}",
-                "    }"]
-    helpers = (_predictor_c(step, P, prefix if fields else None)
-               if step.root_choice == "lookahead" and step.degree == 2 else "")
+        body.append(f"    c->status = _compensate(x, c->history, v, previous, dt, {P}, &u);")
+    body += [f"    if (c->status == {upper}_SINGULAR) {{ c->singular_steps += 1; "
+             "return previous; }",
+             f"    if (c->status == {upper}_DEGRADED) c->degraded_steps += 1;"]
     if m > 1:
         body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
     body.append("    c->history[0] = u;")
     body.append("    return u;")
     guard = f"{upper}_CONTROLLER_H"
+    one_row = f"y*, y*', ..., y*^({n}), the reference and its first {n}\n *     time derivatives"
+    if shaped:
+        horizon = options["horizon"]
+        shaped_note = (f"\n * The demand is shaped by a rollout search ('shaped'): offsets "
+                       f"{', '.join(f'{o:g}' for o in offsets)}\n * of the demand, each root "
+                       f"rolled out {horizon} samples on the controller's model\n * ("
+                       f"{options['substeps']} RK4 step(s) a period, refused within "
+                       f"{options['domain_margin']:g} of the domain's boundary),\n * the least "
+                       "squared output error (+ 1e-3 offset^2) taken.")
+        ref_text = (f"ref: {upper}_PREVIEW rows of {n + 1} values, row j holding\n *     "
+                    f"{one_row.replace(chr(10) + ' *     ', ' ')}\n *     at t + j dt "
+                    f"(row 0: now; the reference previewed over the horizon)")
+        ref_short = f"{upper}_PREVIEW rows of y*, ..., y*^({n}), at t, t + dt, ..."
+        lead_member = ("\n    int lead;                     /* the shaped search's last winning "
+                       "offset */")
+        lead_init = "    c->lead = 0;\n"
+        shaped_defines = (f"#define {upper}_HORIZON {horizon}\n"
+                          f"#define {upper}_PREVIEW ({upper}_HORIZON + 1)  "
+                          f"/* rows of ref */\n")
+    else:
+        shaped_note = shaped_defines = lead_member = lead_init = ""
+        ref_text = f"ref: {one_row} at the sample time"
+        ref_short = f"y*, y*', ..., y*^({n}) at the sample time"
     # The implicit compensators hold the gains in their equation: the demand must use the same.
     gains_note = ("; the compensator equation holds these\n"
                   "                                     values: keep them as exported"
@@ -220,7 +233,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         parameters_struct = parameters_member = parameters_init = ""
     header = f"""/* Generated by flatinput from the model '{title}': do not edit.
  * Discrete flat-input controller: feedback linearisation + '{compensator}' compensator,
- * n = {n}, m = {m}.
+ * n = {n}, m = {m}.{shaped_note}
  *
  * Call contract:
  *   - call {prefix}_controller_init once, with u_init = the input held before the
@@ -229,8 +242,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
  *     at the sample times, and hold its return value u[k] (the model's input,
  *     '{_comment_text(system.input.name)}') constant until the next call (zero-order hold);
  *   - x: the measured state, {n} values in the order ({_comment_text(names)}), in the
- *     model's units; ref: y*, y*', ..., y*^({n}), the reference and its first {n}
- *     time derivatives at the sample time;
+ *     model's units; {ref_text};
  *   - after each step, c->status says how it went: {upper}_OK, {upper}_DEGRADED (no
  *     real root: the least-residual input was taken), or {upper}_SINGULAR (no finite
  *     input: u[k-1] is returned and held); degraded_steps and singular_steps count them.
@@ -246,7 +258,7 @@ extern "C" {{
 #define {upper}_OK 0
 #define {upper}_DEGRADED 1
 #define {upper}_SINGULAR 2
-{parameters_struct}
+{shaped_defines}{parameters_struct}
 struct {prefix}_controller {{
     double history[{max(m, 1)}];  /* u[k-1], ..., u[k-m] (u[k-1] when m = 0) */
     double dt;
@@ -254,11 +266,11 @@ struct {prefix}_controller {{
     long degraded_steps;          /* steps without a real root (least residual taken) */
     long singular_steps;          /* steps without a finite input (u[k-1] held) */
     int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */\
-{parameters_member}
+{parameters_member}{lead_member}
 }};
 
 void {prefix}_controller_init(struct {prefix}_controller *c, double u_init);
-/* x: measured state ({n} values); ref: y*, y*', ..., y*^({n}) at the sample time. */
+/* x: measured state ({n} values); ref: {ref_short}. */
 double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
                                 const double *ref);
 
@@ -281,7 +293,7 @@ void {prefix}_controller_init(struct {prefix}_controller *c, double u_init)
     c->degraded_steps = 0;
     c->singular_steps = 0;
     c->status = {upper}_OK;
-{parameters_init}}}
+{parameters_init}{lead_init}}}
 
 double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
                                 const double *ref)
@@ -297,57 +309,212 @@ double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
     return h_path, c_path
 
 
-def _predictor_c(step, C, prefix: str | None) -> str:
-    """Static C functions of the lookahead root choice: the controller model's
-    right-hand side, domain margins and det Q, and ``_score``, the smallest
-    margin along one held period (ten RK4 steps, as the engines predict),
-    rounded to 1e-12; -inf where the prediction leaves the domain or fails.
-    Each takes the model parameters ``p`` (``struct <prefix>_parameters``, or
-    nothing to read when ``prefix`` is None)."""
+def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
+                 options: dict | None = None) -> str:
+    """The static C functions of the step, printed from the step description.
+
+    ``_outputs`` (Phi_0..Phi_{n-1} from the state and the input history),
+    ``_candidates`` (the real roots u[k] of the compensator equation for a
+    demand, nearest to u[k-1] first) and ``_compensate`` (the compensator's
+    step: its root choice, the least residual where there is no root, or
+    singular); for a prediction (``lookahead``, ``shaped``) the controller
+    model's right-hand side, det Q, domain margins, one RK4 step ``_rk4`` and
+    ``_worst`` (the smallest margin at a state); ``_score`` for the lookahead
+    root choice; ``_advance`` and ``_rollout`` for the shaped search.  Each
+    takes the model parameters ``p`` (``struct <prefix>_parameters``, or
+    nothing to read without parameters).
+    """
+    n, m, fn, degree = step.n, step.m, step.functions, step.degree
+    p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
+    P = {**{sp.Symbol(f"x_{i}"): sp.Symbol(f"x[{i}]") for i in range(n)},
+         **{sp.Symbol(f"h_{i}"): sp.Symbol(f"h[{i}]") for i in range(m)},
+         **{sp.Symbol(f"lw_{j}"): sp.Symbol(f"lw[{j}]") for j in range(m)},
+         **{sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)},
+         sp.Symbol("u0"): sp.Symbol("previous"), sp.Symbol("u"): sp.Symbol("u")}
+    parts = ["", "/* Phi_0..Phi_{n-1}: the output derivatives from x and the input history. */",
+             f"static void _outputs(const double *x, const double *h, double dt, {p}, double *y)",
+             "{", "    (void)x; (void)h; (void)dt; (void)p;"]
+    if m:
+        parts += [f"    double lw[{m}];", *_block(fn["lower_derivatives"][1], P,
+                                                  [f"lw[{j}]" for j in range(m)])]
+    parts += [*_block(fn["phi_lower"][1], P, [f"y[{i}]" for i in range(n)]), "}"]
+    head = (f"static int _candidates(const double *x, const double *h, double v, "
+            f"double previous,\n                       double dt, {p}, double *r, double *k)")
+    note = ("/* The real roots u[k] of the compensator equation for demand v (at most two),\n"
+            " * nearest to u[k-1] first; k gets the equation's coefficients. */")
+    if step.solution == "rule":
+        parts += [note, head, "{", "    double a0, at, b;", "    (void)x; (void)h; (void)p; (void)k;",
+                  *_block(fn["paper_parts"][1], P, ["a0", "at", "b"]),
+                  "    r[0] = (v - a0 + b * previous / dt) / (at + b / dt);",
+                  "    return isfinite(r[0]) ? 1 : 0;", "}"]
+    else:
+        coefficients = _block(fn["coefficients"][1], P, [f"k[{i}]" for i in range(degree + 1)])
+        parts += [note, head, "{", "    (void)x; (void)h; (void)p; (void)dt;", *coefficients,
+                  f"    k[{degree}] -= v;"]
+        if degree == 1:
+            parts += ["    (void)previous;", "    r[0] = -k[1] / k[0];",
+                      "    return isfinite(r[0]) ? 1 : 0;", "}"]
+        else:
+            parts += [
+                "    if (fabs(k[0]) <= 0.0) {      /* (no == on doubles: -Wfloat-equal) */",
+                "        r[0] = -k[2] / k[1];",
+                "        return isfinite(r[0]) ? 1 : 0;",
+                "    }",
+                "    const double disc = k[1] * k[1] - 4.0 * k[0] * k[2];",
+                "    if (!(disc >= 0.0)) return 0;",
+                "    const double q = -0.5 * (k[1] + copysign(sqrt(disc), k[1]));",
+                "    const double r1 = q / k[0], r2 = (fabs(q) > 0.0) ? k[2] / q : r1;",
+                "    const int first = fabs(r1 - previous) <= fabs(r2 - previous);",
+                "    const double near = first ? r1 : r2, far = first ? r2 : r1;",
+                "    int count = 0;",
+                "    if (isfinite(near)) r[count++] = near;",
+                "    if (isfinite(far)) r[count++] = far;",
+                "    return count;", "}"]
+    lookahead = step.root_choice == "lookahead"
+    if lookahead or shaped:
+        parts.append(_prediction_c(step, P, p))
+    choose = ("(_score(x, r[1], dt, p) > _score(x, r[0], dt, p)) ? r[1] : r[0]" if lookahead
+              else "r[0]")
+    least = (f"""    if (fabs(k[0]) > 0.0) {{      /* no real root: the least residual, the vertex */
+        *u = -k[1] / (2.0 * k[0]);
+        if (isfinite(*u)) return {upper}_DEGRADED;
+    }}
+""" if step.without_root == "least_residual" and degree == 2 else "")
+    parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
+static int _compensate(const double *x, const double *h, double v, double previous,
+                       double dt, {p}, double *u)
+{{
+    double r[2], k[{degree + 1}];
+    const int count = _candidates(x, h, v, previous, dt, p, r, k);
+    if (count >= 2) {{ *u = {choose}; return {upper}_OK; }}
+    if (count == 1) {{ *u = r[0]; return {upper}_OK; }}
+{least}    return {upper}_SINGULAR;
+}}""")
+    if shaped:
+        parts.append(_search_c(step, p, upper, options))
+    return "\n".join(parts) + "\n"
+
+
+def _prediction_c(step, P, p: str) -> str:
+    """The controller model's right-hand side, det Q and domain margins, one RK4
+    step ``_rk4``, ``_worst`` (the smallest domain margin and signed det Q at a
+    state; -inf where not finite) and, for the lookahead root choice, ``_score``:
+    the smallest ``_worst`` along one held period (ten RK4 steps, as the engines
+    predict), rounded to 1e-12."""
     n, fn = step.n, step.functions
-    U = {**C, sp.Symbol("u"): sp.Symbol("u")}
-    p = f"const struct {prefix}_parameters *p" if prefix else "const void *p"
-    parts = ["\n/* The lookahead root choice: one held period predicted on the controller's "
-             "model. */",
-             f"static void _rhs_nominal(const double *x, double u, double *out, {p})", "{",
-             "    (void)p;",
-             *_block(fn["rhs_nominal"][1], U, [f"out[{i}]" for i in range(n)]), "}",
-             f"static double _det_q(const double *x, {p})", "{", "    double d;", "    (void)p;",
-             *_block(fn["det_q"][1], C, ["d"]), "    return d;", "}"]
     k = len(fn["margins_nominal"][1]) if step.has_margins else 0
+    parts = ["/* Predictions on the controller's model. */",
+             f"static void _rhs_nominal(const double *x, double u, double *out, {p})", "{",
+             "    (void)x; (void)u; (void)p;",
+             *_block(fn["rhs_nominal"][1], P, [f"out[{i}]" for i in range(n)]), "}",
+             f"static double _det_q(const double *x, {p})", "{", "    double d;",
+             "    (void)x; (void)p;",
+             *_block(fn["det_q"][1], P, ["d"]), "    return d;", "}"]
     if k:
         parts += [f"static void _margins_nominal(const double *x, double *out, {p})", "{",
-                  "    (void)p;",
-                  *_block(fn["margins_nominal"][1], C, [f"out[{i}]" for i in range(k)]), "}"]
-    margins = (f"""        double margins[{k}];
-        _margins_nominal(x, margins, p);
-        for (int i = 0; i < {k}; ++i) {{
-            if (!isfinite(margins[i])) return -INFINITY;
-            if (margins[i] < worst) worst = margins[i];
-        }}
+                  "    (void)x; (void)p;",
+                  *_block(fn["margins_nominal"][1], P, [f"out[{i}]" for i in range(k)]), "}"]
+    margins = (f"""    double margins[{k}];
+    _margins_nominal(x, margins, p);
+    for (int i = 0; i < {k}; ++i) {{
+        if (!isfinite(margins[i])) return -INFINITY;
+        if (margins[i] < worst) worst = margins[i];
+    }}
 """ if k else "")
-    parts.append(f"""static double _score(const double *x0, double u, double dt, {p})
+    parts.append(f"""/* One classical RK4 step of length dt from x under u into out (may be x). */
+static void _rk4(const double *x, double u, double dt, {p}, double *out)
 {{
-    double x[{n}], z[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}];
+    double z[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}];
+    _rhs_nominal(x, u, k1, p);
+    for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * dt * k1[i];
+    _rhs_nominal(z, u, k2, p);
+    for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * dt * k2[i];
+    _rhs_nominal(z, u, k3, p);
+    for (int i = 0; i < {n}; ++i) z[i] = x[i] + dt * k3[i];
+    _rhs_nominal(z, u, k4, p);
+    for (int i = 0; i < {n}; ++i)
+        out[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+}}
+/* The smallest domain margin and signed det Q at x; -inf where not finite. */
+static double _worst(const double *x, double sign, {p})
+{{
+    for (int i = 0; i < {n}; ++i) if (!isfinite(x[i])) return -INFINITY;
+    double worst = sign * _det_q(x, p);
+    if (!isfinite(worst)) return -INFINITY;
+{margins}    return worst;
+}}""")
+    if step.root_choice == "lookahead":
+        parts.append(f"""/* The lookahead root choice: the smallest margin along one held period. */
+static double _score(const double *x0, double u, double dt, {p})
+{{
+    double x[{n}];
     const double h = dt / 10.0;
     for (int i = 0; i < {n}; ++i) x[i] = x0[i];
     const double sign = copysign(1.0, _det_q(x, p));
     double worst = INFINITY;
     for (int s = 0; s < 10; ++s) {{
-        _rhs_nominal(x, u, k1, p);
-        for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * h * k1[i];
-        _rhs_nominal(z, u, k2, p);
-        for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * h * k2[i];
-        _rhs_nominal(z, u, k3, p);
-        for (int i = 0; i < {n}; ++i) z[i] = x[i] + h * k3[i];
-        _rhs_nominal(z, u, k4, p);
-        for (int i = 0; i < {n}; ++i)
-            x[i] = x[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-{margins}        const double dq = sign * _det_q(x, p);
-        if (!isfinite(dq)) return -INFINITY;
-        if (dq < worst) worst = dq;
+        _rk4(x, u, h, p, x);
+        const double here = _worst(x, sign, p);
+        if (here < worst) worst = here;
     }}
     return isfinite(worst) ? rint(worst * 1e12) / 1e12 : -INFINITY;
-}}
-""")
+}}""")
     return "\n".join(parts)
+
+
+def _search_c(step, p: str, upper: str, options: dict) -> str:
+    """``_offsets``, ``_advance`` and ``_rollout`` of the shaped search
+    (:class:`~flatinput.controllers.ShapedFeedbackController`, step by step)."""
+    n, m, degree = step.n, step.m, step.degree
+    offsets = ", ".join(repr(float(o)) for o in shaping_offsets(options["delta"]))
+    substeps = options["substeps"]
+    demand = " + ".join(f"gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
+    shift = (f"        for (int i = {m - 1}; i > 0; --i) h[i] = h[i - 1];\n" if m > 1 else "")
+    history = f"{shift}        h[0] = u;\n" if m else ""
+    # the margin of the state taken is the next sample's check: computed once; the far
+    # root is predicted only near the boundary (ShapedFeedbackController's root_margin)
+    second = (f"""        here = _worst(next[0], sign, p);
+        if (count >= 2 && here < {float(options["root_margin"])!r}) {{
+            /* near the boundary: the far root too, by the rollout's own step */
+            _advance(x, r[1], dt, p, next[1]);
+            const double there = _worst(next[1], sign, p);
+            if (rint(there * 1e12) / 1e12 > rint(here * 1e12) / 1e12) {{ best = 1; here = there; }}
+        }}
+""" if step.root_choice == "lookahead" else "        here = _worst(next[0], sign, p);\n")
+    return f"""/* The shaped search: the demand offsets tried, in order. */
+static const double _offsets[{len(shaping_offsets(options["delta"]))}] = {{{offsets}}};
+/* x0 held under u for one period on the controller's model ({substeps} RK4 step(s)). */
+static void _advance(const double *x0, double u, double dt, {p}, double *x)
+{{
+    for (int i = 0; i < {n}; ++i) x[i] = x0[i];
+    for (int s = 0; s < {substeps}; ++s) _rk4(x, u, dt / {substeps}.0, p, x);
+}}
+/* Squared output errors of the plain law over the horizon from x0 after holding u;
+ * INFINITY as soon as they reach bound, or where the rollout fails. */
+static double _rollout(const double *x0, const double *h0, double u, const double *preview,
+                       double bound, const double *gains, double dt, {p})
+{{
+    double x[{n}], next[2][{n}], h[{max(m, 1)}], y[{n}], r[2], k[{degree + 1}];
+    for (int i = 0; i < {max(m, 1)}; ++i) h[i] = h0[i];
+    double previous = u, cost = 0.0;
+    if (!(bound > 0.0)) return INFINITY;         /* the costs start at 0: this cannot win */
+    const double sign = copysign(1.0, _det_q(x0, p));
+    _advance(x0, u, dt, p, x);
+    double here = _worst(x, sign, p);
+    for (int j = 0; j < {upper}_HORIZON; ++j) {{
+        if (!(here > {float(options["domain_margin"])!r})) return INFINITY;
+{history}        const double *ref = preview + (j + 1) * {n + 1};
+        _outputs(x, h, dt, p, y);
+        cost += (ref[0] - y[0]) * (ref[0] - y[0]);
+        if (!(cost < bound)) return INFINITY;       /* cannot win any more */
+        if (j == {upper}_HORIZON - 1) break;
+        const double v = ref[{n}] + {demand};
+        int count = _candidates(x, h, v, previous, dt, p, r, k), best = 0;
+        if (count == 0 && _compensate(x, h, v, previous, dt, p, &r[0]) == {upper}_SINGULAR)
+            return INFINITY;
+        _advance(x, r[0], dt, p, next[0]);
+{second}        previous = u = r[best];
+        for (int i = 0; i < {n}; ++i) x[i] = next[best][i];
+    }}
+    return cost;
+}}"""

@@ -50,8 +50,9 @@ def unsupported(target: str, controller: str, compensator: str, noisy: bool = Fa
     """
     law = CONTROLLERS[controller]
     if target == "c":
-        if law is not FeedbackController:
-            return f"the C export covers feedback control, not {controller!r}"
+        if "c" not in law.exports:
+            covered = ", ".join(k for k, cls in CONTROLLERS.items() if "c" in cls.exports)
+            return f"the C export covers the {covered} controllers, not {controller!r}"
     elif target not in law.engines:
         return f"the {controller!r} controller runs on the {'/'.join(sorted(law.engines))} " \
                "engine only"

@@ -149,9 +149,10 @@ class LoopSpec:
 
     @property
     def law_gains(self) -> tuple:
-        """The gains inside the compensator's equation: feedforward has no feedback law,
-        so an implicit compensator is then ``exact``."""
-        return self.gains if self.controller == "feedback" else (0.0,) * len(self.gains)
+        """The gains inside the compensator's equation: feedforward (which reads no
+        measurement) has no feedback law, so an implicit compensator is then ``exact``."""
+        feedback = CONTROLLERS[self.controller].uses_measurement
+        return self.gains if feedback else (0.0,) * len(self.gains)
 
     def with_options(self, **changes) -> "LoopSpec":
         """A copy with some fields changed (not re-validated)."""

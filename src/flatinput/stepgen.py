@@ -9,8 +9,9 @@ input derivatives, ``u`` an input):
 * ``phi_lower(x_0.., lw_0..)`` - the output derivatives Phi_0..Phi_{n-1};
 * ``paper_parts(x_0.., u0)`` (a closed-form rule) or ``coefficients(x_0..,
   h_0.., dt)`` (the compensator polynomial in u[k], highest power first);
-* for the ``lookahead`` root choice, ``rhs_nominal``, ``margins_nominal`` and
-  ``det_q``, which predict a root over one held period.
+* for the ``lookahead`` root choice (and a law that predicts, ``predicts``),
+  ``rhs_nominal``, ``margins_nominal`` and ``det_q``, which predict a root over
+  one held period.
 
 with the compensator's declared strategies (``solution``, ``root_choice``,
 ``without_root``).  The compiled kernel (:mod:`flatinput.codegen`) prints it
@@ -69,13 +70,14 @@ def names(prefix: str, count: int) -> list[str]:
     return [f"{prefix}_{i}" for i in range(count)]
 
 
-def controller_step(design, compensator: Compensator,
-                    parameters: bool = False) -> ControllerStep:
+def controller_step(design, compensator: Compensator, parameters: bool = False,
+                    predicts: bool = False) -> ControllerStep:
     """The printable step of ``compensator`` (built for ``design``).
 
     The model's parameters take their nominal values, or with ``parameters=True``
     stay arguments ``p_0, p_1, ...`` (in the model's order) for a target that sets
-    them at run time.
+    them at run time.  With ``predicts`` (a law that predicts on the model, as the
+    shaped search does) the prediction functions are there whatever the root choice.
 
     Raises
     ------
@@ -118,7 +120,7 @@ def controller_step(design, compensator: Compensator,
                                      [at(e, {**H, step: dt})
                                       for e in compensator.coefficient_exprs], False)
         degree = compensator.degree
-    if compensator.root_choice == "lookahead":
+    if compensator.root_choice == "lookahead" or predicts:
         u = {system.input: sp.Symbol("u")}
         functions["rhs_nominal"] = ([*xs, "u"], [at(e, u) for e in system.dynamics], False)
         margins = [rel.gts - rel.lts for rel in system.domain]
