@@ -114,7 +114,9 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     ------
     DesignError
         For a compensator equation of degree above two (no closed-form roots in C),
-        or another compensator.
+        or another compensator or controller.
+    ModelError
+        For a bad controller option (named).
     """
     system = design.system
     n, m = design.n, design.m
@@ -130,10 +132,10 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         raise DesignError(f"unknown controller {controller!r} (choose from "
                           f"{', '.join(CONTROLLERS)})")
     shaped = controller == "shaped"
-    reason = unsupported("c", controller, compensator)   # the classes say, before any work
-    if reason and "controllers" in reason:
-        raise DesignError(reason)
+    if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
+        raise DesignError(unsupported("c", controller, compensator))
     options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
+    reason = unsupported("c", controller, compensator)
     if reason:
         covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]
         raise DesignError(f"the C export covers the {', '.join(covered)} compensators, "
