@@ -213,14 +213,15 @@ class ShapedFeedbackController(FeedbackController):
     predicted state of the root taken is the rollout's next state.  The far
     root is predicted only where the nearest one ends the period within
     ``root_margin`` of the domain's boundary (or of det Q = 0), so that a
-    sample away from the boundary costs one model step. The offset that won the last sample is
-    tried first, and a rollout stops as soon as its partial cost can no longer
-    win (the costs only grow), which changes no choice.
+    sample away from the boundary costs one model step.  The offset that won
+    the last sample is tried first, and a rollout stops as soon as its partial
+    cost can no longer win (the costs only grow), which changes no choice.
 
     The search trades a little tracking now for an internal state that stays
     feasible later. On DESIGN.md's public pendulum grid, with ``lookahead``, it
     tracks 16/16 holds and 8/9 sines, NMPC's count
-    (``reproduce.run_grid(d, "lookahead", controller="shaped")``). The C export
+    (``reproduce.run_grid(d, "lookahead", controller="shaped")``); its C step
+    takes 2 us median against NMPC's 2.2 ms (``benchmarks/shaped.py``). The C export
     prints the same search (``export_c(..., controller="shaped")``). Keep the
     horizon long: at 5 samples a hold that 20 samples settle diverges.
     """

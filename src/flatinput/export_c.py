@@ -345,7 +345,8 @@ def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
     note = ("/* The real roots u[k] of the compensator equation for demand v (at most two),\n"
             " * nearest to u[k-1] first; k gets the equation's coefficients. */")
     if step.solution == "rule":
-        parts += [note, head, "{", "    double a0, at, b;", "    (void)x; (void)h; (void)p; (void)k;",
+        parts += [note, head, "{", "    double a0, at, b;",
+                  "    (void)x; (void)h; (void)p; (void)k;",
                   *_block(fn["paper_parts"][1], P, ["a0", "at", "b"]),
                   "    r[0] = (v - a0 + b * previous / dt) / (at + b / dt);",
                   "    return isfinite(r[0]) ? 1 : 0;", "}"]
@@ -377,7 +378,7 @@ def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
         parts.append(_prediction_c(step, P, p))
     choose = ("(_score(x, r[1], dt, p) > _score(x, r[0], dt, p)) ? r[1] : r[0]" if lookahead
               else "r[0]")
-    least = (f"""    if (fabs(k[0]) > 0.0) {{      /* no real root: the least residual, the vertex */
+    least = (f"""    if (fabs(k[0]) > 0.0) {{    /* no real root: the least residual, the vertex */
         *u = -k[1] / (2.0 * k[0]);
         if (isfinite(*u)) return {upper}_DEGRADED;
     }}
