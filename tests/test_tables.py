@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -197,6 +198,23 @@ def _cli(out, *extra):
             "--chunk-size", "6", "--engine", "numpy", "--out", str(out), *extra]
 
 
+def _children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux's /proc)."""
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        pytest.skip("no /proc children listing here")
+    return [int(p) for p in text.split()]
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` still runs (a zombie, exited but not reaped, does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
 def _rows_kept(folder) -> int:
     """Complete rows in a partial folder, read independently of flatinput."""
     if (folder / "rows.csv").exists():
@@ -235,8 +253,14 @@ def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suff
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and _rows_kept(folder) < 3 * 6:
         time.sleep(0.02)
+    workers = _children(process.pid)
+    assert jobs == "1" or workers
     process.send_signal(sig)
     process.wait(timeout=30)
+    deadline = time.monotonic() + 15              # the workers do not outlive the sweep
+    while time.monotonic() < deadline and any(_alive(p) for p in workers):
+        time.sleep(0.05)
+    assert not [p for p in workers if _alive(p)]
     assert not out.exists()                       # no final file that looks complete
     kept = _rows_kept(folder)
     assert 0 < kept < 240

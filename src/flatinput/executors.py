@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import os
+import threading
+import time
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 
@@ -56,9 +59,24 @@ def execute(job, chunks, jobs: int, scheduler):
         for indices, values in chunks:
             yield run_chunk(job, indices, values)
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, initializer=_exit_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             yield from _in_order(lambda i, v: pool.submit(run_chunk, job, i, v), chunks,
                                  2 * jobs)
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool worker initializer: exit once the sweep that started the worker is gone.
+
+    A sweep killed outright (SIGKILL) cannot stop its workers, and a forked
+    worker, holding both ends of its task queue, would otherwise wait on it
+    forever.
+    """
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+    threading.Thread(target=watch, name="flatinput-orphan-guard", daemon=True).start()
 
 
 def _in_order(submit, chunks, window: int):
