@@ -14,6 +14,9 @@ from hostile_corpus import CASES, HAND_WRITTEN, SLOW, VALID
 
 #: The design budget of the corpus run: a bomb that gets past the parser stops here.
 BUDGET = 3
+#: The valid models' budget: they must be designed, also on a loaded machine (about 1 s
+#: alone; a CI run beside other work once took the pendulum with a parameter past 3 s).
+VALID_BUDGET = 30
 
 
 def test_the_corpus_covers_the_issue():
@@ -30,13 +33,14 @@ def test_a_hostile_model_file_is_refused_in_one_line_or_designed(index, tmp_path
     path = tmp_path / "model.yaml"
     path.write_text(text.replace("{canary}", str(canary)), encoding="utf-8")
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setenv("FLATINPUT_TIME_BUDGET", str(BUDGET))
+    budget = VALID_BUDGET if label in VALID else BUDGET
+    monkeypatch.setenv("FLATINPUT_TIME_BUDGET", str(budget))
     start = time.perf_counter()
     code = main(["design", str(path)])            # an exception here fails the test
     elapsed = time.perf_counter() - start
     err = capsys.readouterr().err.strip().splitlines()
     assert not canary.exists(), "something in the model file was executed"
-    assert elapsed < BUDGET + 15                  # a bound against hangs, not a benchmark
+    assert elapsed < budget + 15                  # a bound against hangs, not a benchmark
     if label in SLOW:
         assert code == 0 or "did not finish" in err[0]
     elif index < len(HAND_WRITTEN):
