@@ -1,19 +1,21 @@
 """The shaped controller in C against NMPC, step by step, on the seed's public grid.
 
 ``python benchmarks/shaped.py`` runs every case of DESIGN.md's public pendulum
-grid (16 holds, 9 sines, seed settings) with ``--controller shaped`` in the
-reference simulator, for each compensator given (default ``lookahead`` and
-``implicit_lookahead``), and with NMPC, and counts the tracked cases by
-DESIGN.md's criteria (``reproduce.grid_success``).
+grid (16 holds, 9 sines, seed settings) and of the ball and beam's grid by
+analogy (``benchmarks/nmpc.py``, default poles) with ``--controller shaped``
+in the reference simulator, for each compensator given (default
+``lookahead`` and ``implicit_lookahead``), and with NMPC, and counts the
+tracked cases by DESIGN.md's criteria (``reproduce.grid_success``).
 
 The per-sample cost of ``shaped`` is its exported C step (``export_c(...,
 controller="shaped")``, gcc -O2), timed one step at a time along the states and
 reference previews of every grid run (the least of five passes per step, the
 clock's own cost subtracted); the C inputs are checked against the simulator's
 (relative 1e-9) before any time counts.  NMPC's is its IPOPT solve in the same
-run (``step_time_median``/``step_time_max`` of each run).  Both are summarised
-the same way: the median over the runs of each run's median step, and the
-longest step of all.  The ratio NMPC / shaped is the issue's "1000x" measure.
+run (``step_time_median``, ``step_time_mean``, ``step_time_max`` of each run).
+Both are summarised the same way: the median over the runs of each run's
+median step, the mean over all steps, and the longest step of all.  The ratio
+NMPC / shaped is the issue's "1000x" measure.
 
 Writes ``benchmarks/out/shaped.json`` and prints a Markdown table.  Needs gcc
 and CasADi (``pip install 'flatinput[nmpc]'``).
@@ -36,6 +38,8 @@ from flatinput.metrics import TIMING_METRICS
 from flatinput.references import as_reference
 from flatinput.reproduce import SEED_SETTINGS, grid_success, public_grid, run_grid
 from flatinput.controllers import SHAPED_OPTIONS
+
+from nmpc import ballbeam_grid     # benchmarks/nmpc.py: the ball and beam's grid
 
 PASSES = 5
 
@@ -94,19 +98,30 @@ int main(int argc, char **argv)
 """
 
 
-def shaped_runs(design, compensator: str):
-    """The grid rows and runs of ``shaped`` with ``compensator`` (seed settings)."""
+#: The grids: the pendulum's public one with the seed's gains, the ball and beam's
+#: (benchmarks/nmpc.py) with the default poles.
+GRIDS = {"pendulum": (public_grid, SEED_SETTINGS["gains"]),
+         "ballbeam": (ballbeam_grid, None)}
+
+
+def settings(gains) -> dict:
+    """The seed's loop settings with ``gains`` (None: the default poles)."""
+    return {**SEED_SETTINGS, "gains": gains}
+
+
+def shaped_runs(design, compensator: str, cases, gains):
+    """The grid rows and runs of ``shaped`` with ``compensator``."""
     rows, runs = [], []
-    for case in public_grid():
+    for case in cases:
         result = fi.simulate(design, case.reference, case.x0, compensator=compensator,
-                             controller="shaped", **SEED_SETTINGS)
+                             controller="shaped", **settings(gains))
         rows.append({"kind": case.kind, "case": case.label,
                      "success": grid_success(case, result)})
         runs.append((case, result))
     return rows, runs
 
 
-def c_steps(design, compensator: str, runs) -> dict:
+def c_steps(design, compensator: str, runs, gains) -> dict:
     """Per-step seconds of the exported shaped C step along ``runs``, checked against
     the simulator's inputs."""
     n, horizon = design.n, SHAPED_OPTIONS["horizon"]
@@ -123,7 +138,7 @@ def c_steps(design, compensator: str, runs) -> dict:
             expected.append(result.u[k * every])
     with tempfile.TemporaryDirectory() as folder:
         header, source = export_c(design, folder, compensator=compensator, dt=dt,
-                                  gains=SEED_SETTINGS["gains"], controller="shaped")
+                                  gains=gains, controller="shaped")
         name = header.name[: -len("_controller.h")]
         harness = Path(folder) / "harness.c"
         harness.write_text(_HARNESS.format(name=name, n=n, preview=(horizon + 1) * (n + 1),
@@ -145,38 +160,52 @@ def c_steps(design, compensator: str, runs) -> dict:
             "steps": len(seconds)}
 
 
-def main(compensators=("lookahead", "implicit_lookahead")) -> None:
-    design = fi.design(fi.load_model("pendulum"))
-    nmpc = run_grid(design, "exact", extra_metrics=TIMING_METRICS, controller="nmpc",
-                    gains=SEED_SETTINGS["gains"])
+def grid_report(model: str, compensators) -> dict:
+    """NMPC and ``shaped`` with each compensator on ``model``'s grid, in one run."""
+    design = fi.design(fi.load_model(model))
+    grid, gains = GRIDS[model]
+    cases = grid()
+    nmpc = run_grid(design, "exact", cases, extra_metrics=(*TIMING_METRICS, "duration"),
+                    controller="nmpc", gains=gains)
     report = {"nmpc": {"holds": sum(r["success"] for r in nmpc if r["kind"] == "hold"),
                        "sines": sum(r["success"] for r in nmpc if r["kind"] == "sine"),
                        "median_s": statistics.median(r["step_time_median"] for r in nmpc),
+                       # every step weighs the same (a run that stops early has fewer)
+                       "mean_s": (sum(r["step_time_mean"] * r["duration"] for r in nmpc)
+                                  / sum(r["duration"] for r in nmpc)),
                        "max_s": max(r["step_time_max"] for r in nmpc)}}
     for compensator in compensators:
-        rows, runs = shaped_runs(design, compensator)
+        rows, runs = shaped_runs(design, compensator, cases, gains)
         report[f"shaped:{compensator}"] = {
             "holds": sum(r["success"] for r in rows if r["kind"] == "hold"),
             "sines": sum(r["success"] for r in rows if r["kind"] == "sine"),
             "failed": [r["case"] for r in rows if not r["success"]],
             "python_median_s": statistics.median(r.metrics["step_time_median"]
                                                  for _, r in runs),
-            **c_steps(design, compensator, runs)}
+            **c_steps(design, compensator, runs, gains)}
     base = report["nmpc"]
+    print(f"\n{model}:\n")
     print("| controller | holds | sines | step median | step mean | longest step | "
-          "NMPC / it (median) | NMPC / it (longest) |")
-    print("|---|---|---|---|---|---|---|---|")
+          "NMPC / it (median) | NMPC / it (mean) | NMPC / it (longest) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     print(f"| nmpc (IPOPT) | {base['holds']}/16 | {base['sines']}/9 | "
-          f"{base['median_s'] * 1e3:.3g} ms | - | {base['max_s'] * 1e3:.3g} ms | 1x | 1x |")
+          f"{base['median_s'] * 1e3:.3g} ms | {base['mean_s'] * 1e3:.3g} ms | "
+          f"{base['max_s'] * 1e3:.3g} ms | 1x | 1x | 1x |")
     for name, row in report.items():
         if name == "nmpc":
             continue
         row["ratio_median"] = base["median_s"] / row["median_s"]
+        row["ratio_mean"] = base["mean_s"] / row["mean_s"]
         row["ratio_max"] = base["max_s"] / row["max_s"]
         print(f"| {name} (C) | {row['holds']}/16 | {row['sines']}/9 | "
               f"{row['median_s'] * 1e6:.3g} us | {row['mean_s'] * 1e6:.3g} us | "
               f"{row['max_s'] * 1e6:.3g} us | {row['ratio_median']:,.0f}x | "
-              f"{row['ratio_max']:,.0f}x |")
+              f"{row['ratio_mean']:,.0f}x | {row['ratio_max']:,.0f}x |")
+    return report
+
+
+def main(compensators=("lookahead", "implicit_lookahead")) -> None:
+    report = {model: grid_report(model, compensators) for model in GRIDS}
     out = Path(__file__).parent / "out"
     out.mkdir(exist_ok=True)
     (out / "shaped.json").write_text(json.dumps(report, indent=1))

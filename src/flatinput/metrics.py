@@ -25,9 +25,10 @@ METRIC_NAMES = ("final_error", "max_error", "rms_error", "max_error_settled",
                 "reference_range")
 
 #: What the reference simulator measures of the controller's own computation: wall time
-#: of one controller step (median, max, seconds), steps whose online solver failed,
+#: of one controller step (median, mean, max, seconds), steps whose online solver failed,
 #: and steps that took longer than the sampling period.
-TIMING_METRICS = ("step_time_median", "step_time_max", "solver_failures", "step_overruns")
+TIMING_METRICS = ("step_time_median", "step_time_mean", "step_time_max", "solver_failures",
+                  "step_overruns")
 
 #: The metrics that the ``tracked`` verdict reads.
 TRACKING_METRICS = ("rms_error_settled", "reference_range")
@@ -199,6 +200,7 @@ def timing_metrics(step_times, dt: float, failures: int = 0) -> dict:
     """The :data:`TIMING_METRICS` of a run whose controller steps took ``step_times``."""
     times = np.asarray(step_times, dtype=float)
     return {"step_time_median": float(np.median(times)) if len(times) else None,
+            "step_time_mean": float(np.mean(times)) if len(times) else None,
             "step_time_max": float(np.max(times)) if len(times) else None,
             "solver_failures": int(failures),
             "step_overruns": int(np.sum(times > dt))}
