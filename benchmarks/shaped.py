@@ -9,7 +9,7 @@ tracked cases by DESIGN.md's criteria (``reproduce.grid_success``).
 
 The per-sample cost of ``shaped`` is its exported C step (``export_c(...,
 controller="shaped")``, gcc -O2), timed one step at a time along the states and
-reference previews of every grid run (the least of five passes per step, the
+reference previews of every grid run (each step's median over five passes, the
 clock's own cost subtracted); the C inputs are checked against the simulator's
 (relative 1e-9) before any time counts.  NMPC's is its IPOPT solve in the same
 run (``step_time_median``, ``step_time_mean``, ``step_time_max`` of each run).
@@ -68,9 +68,8 @@ int main(int argc, char **argv)
     for (int r = 0; r < runs; ++r) total += steps[r];
     const int row = {n} + {preview};
     double *data = malloc(sizeof(double) * total * row);
-    double *best = malloc(sizeof(double) * total), *us = malloc(sizeof(double) * total);
+    double *times = malloc(sizeof(double) * total * {passes}), *us = malloc(sizeof(double) * total);
     if (fread(data, sizeof(double), (size_t)total * row, in) != (size_t)total * row) return 2;
-    for (int i = 0; i < total; ++i) best[i] = 1e300;
     double clock_cost = 1e300;
     for (int i = 0; i < 1000; ++i) {{
         const double a = now(), b = now();
@@ -86,11 +85,11 @@ int main(int argc, char **argv)
                 const double a = now();
                 us[i] = {name}_controller_step(&c, x, x + {n});
                 const double b = now();
-                if (b - a - clock_cost < best[i]) best[i] = b - a - clock_cost;
+                times[(size_t)pass * total + i] = b - a - clock_cost;
             }}
         }}
     }}
-    fwrite(best, sizeof(double), total, out);
+    fwrite(times, sizeof(double), (size_t)total * {passes}, out);
     fwrite(us, sizeof(double), total, out);
     fclose(out);
     return 0;
@@ -152,7 +151,11 @@ def c_steps(design, compensator: str, runs, gains) -> dict:
             np.array(data, dtype=float).tofile(f)
         subprocess.run([str(binary), str(given), str(taken)], check=True)
         out = np.fromfile(taken)
-    seconds, us = out[:len(expected)], out[len(expected):]
+    count = len(expected)
+    # each step's median over the passes: robust to a pass the machine slowed, and not
+    # biased low as their least would be (NMPC's steps are timed once each)
+    seconds = np.median(out[:count * PASSES].reshape(PASSES, count), axis=0)
+    us = out[count * PASSES:]
     np.testing.assert_allclose(us, expected, rtol=1e-9, atol=1e-12)   # the same controller
     per_run = np.split(seconds, np.cumsum(counts)[:-1])
     return {"median_s": statistics.median(float(np.median(r)) for r in per_run),
