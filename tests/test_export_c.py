@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -386,3 +387,52 @@ def test_shaped_export_options_are_baked_and_checked(tmp_path):
     with pytest.raises(fi.DesignError, match="unknown controller"):
         fi.export_c.export_c(d, tmp_path / "d", controller="nope")
     assert not any((tmp_path / f).exists() for f in "abcd")
+
+
+EXAMPLES = Path(__file__).parent.parent / "examples" / "models"
+
+
+@pytest.mark.parametrize("model", ["slotine_io3", "cstr_vdv"])
+def test_every_example_export_compiles_clean_with_gcc(tmp_path, model):
+    """Beyond the built-in models: a linear compensator equation (Slotine & Li's
+    example), a model with parameters (the CSTR); gcc -O2 also checks initialisation."""
+    from flatinput.compensators import COMPENSATORS
+    d = fi.design(fi.load_model(EXAMPLES / f"{model}.yaml"))
+    built = 0
+    for (name, cls), controller in itertools.product(COMPENSATORS.items(),
+                                                     ("feedback", "shaped")):
+        if "c" not in cls.exports:
+            continue
+        folder = tmp_path / f"{name}-{controller}"
+        try:
+            _, source = fi.export_c.export_c(d, folder, compensator=name, controller=controller)
+        except fi.DesignError as error:      # an equation solved by Newton: said, not printed
+            assert "Newton" in str(error) and not folder.exists()
+            continue
+        run = subprocess.run(["gcc", *STRICT, "-O2", "-c", str(source), "-o",
+                              str(folder / "c.o")], capture_output=True, text=True)
+        assert run.returncode == 0 and run.stderr == "", (name, controller, run.stderr)
+        built += 1
+    assert built >= 8
+
+
+def test_c_shaped_step_matches_the_simulator_on_a_textbook_example(tmp_path):
+    """Slotine & Li's example: one root per step (a linear equation), a box domain."""
+    d = fi.design(fi.load_model(EXAMPLES / "slotine_io3.yaml"))
+    fi.export_c.export_c(d, tmp_path, compensator="lookahead", controller="shaped")
+    lib = _build(tmp_path, "slotine_io3")
+    reference, x0 = "0.2*sin(0.5*t)", [0.0, 0.0, 0.0]
+    result = fi.simulate(d, reference, x0, 10.0, compensator="lookahead", controller="shaped")
+    assert result.status == "ok" and result.tracked
+    n = d.n
+    shape = as_reference(reference).require(n)
+    c = _shaped_struct(d)()
+    lib.slotine_io3_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
+    lib.slotine_io3_controller_step.restype = ctypes.c_double
+    for k in range(100):
+        rows = [v for j in range(21) for v in shape.derivatives(k * 0.1 + j * 0.1, n)]
+        u = lib.slotine_io3_controller_step(ctypes.byref(c),
+                                            (ctypes.c_double * n)(*result.x[k * 10]),
+                                            (ctypes.c_double * len(rows))(*rows))
+        assert c.status == 0
+        assert u == pytest.approx(result.u[k * 10], rel=1e-9, abs=1e-12), k

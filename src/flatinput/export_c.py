@@ -373,11 +373,16 @@ def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
                 "    if (isfinite(near)) r[count++] = near;",
                 "    if (isfinite(far)) r[count++] = far;",
                 "    return count;", "}"]
-    lookahead = step.root_choice == "lookahead"
+    # the lookahead choice needs two roots: a rule or a linear equation has one
+    lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
+                 and degree == 2)
     if lookahead or shaped:
-        parts.append(_prediction_c(step, P, p))
+        parts.append(_prediction_c(step, P, p, lookahead))
     choose = ("(_score(x, r[1], dt, p) > _score(x, r[0], dt, p)) ? r[1] : r[0]" if lookahead
               else "r[0]")
+    # a rule or a linear equation has at most one root (and gcc would warn of r[1])
+    several = (f"    if (count >= 2) {{ *u = {choose}; return {upper}_OK; }}\n"
+               if step.solution == "polynomial" and degree == 2 else "")
     least = (f"""    if (fabs(k[0]) > 0.0) {{    /* no real root: the least residual, the vertex */
         *u = -k[1] / (2.0 * k[0]);
         if (isfinite(*u)) return {upper}_DEGRADED;
@@ -389,8 +394,7 @@ static int _compensate(const double *x, const double *h, double v, double previo
 {{
     double r[2], k[{degree + 1}];
     const int count = _candidates(x, h, v, previous, dt, p, r, k);
-    if (count >= 2) {{ *u = {choose}; return {upper}_OK; }}
-    if (count == 1) {{ *u = r[0]; return {upper}_OK; }}
+{several}    if (count == 1) {{ *u = r[0]; return {upper}_OK; }}
 {least}    return {upper}_SINGULAR;
 }}""")
     if shaped:
@@ -398,10 +402,11 @@ static int _compensate(const double *x, const double *h, double v, double previo
     return "\n".join(parts) + "\n"
 
 
-def _prediction_c(step, P, p: str) -> str:
+def _prediction_c(step, P, p: str, lookahead: bool) -> str:
     """The controller model's right-hand side, det Q and domain margins, one RK4
     step ``_rk4``, ``_worst`` (the smallest domain margin and signed det Q at a
-    state; -inf where not finite) and, for the lookahead root choice, ``_score``:
+    state; -inf where not finite) and, with ``lookahead`` (its root choice between
+    two roots), ``_score``:
     the smallest ``_worst`` along one held period (ten RK4 steps, as the engines
     predict), rounded to 1e-12."""
     n, fn = step.n, step.functions
@@ -446,7 +451,7 @@ static double _worst(const double *x, double sign, {p})
     if (!isfinite(worst)) return -INFINITY;
 {margins}    return worst;
 }}""")
-    if step.root_choice == "lookahead":
+    if lookahead:
         parts.append(f"""/* The lookahead root choice: the smallest margin along one held period. */
 static double _score(const double *x0, double u, double dt, {p})
 {{
@@ -483,7 +488,8 @@ def _search_c(step, p: str, upper: str, options: dict) -> str:
             const double there = _worst(next[1], sign, p);
             if (rint(there * 1e12) / 1e12 > rint(here * 1e12) / 1e12) {{ best = 1; here = there; }}
         }}
-""" if step.root_choice == "lookahead" else "        here = _worst(next[0], sign, p);\n")
+""" if step.root_choice == "lookahead" and step.solution == "polynomial" and degree == 2
+              else "        here = _worst(next[0], sign, p);\n")
     return f"""/* The shaped search: the demand offsets tried, in order. */
 static const double _offsets[{len(shaping_offsets(options["delta"]))}] = {{{offsets}}};
 /* x0 held under u for one period on the controller's model ({substeps} RK4 step(s)). */
