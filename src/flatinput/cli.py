@@ -28,7 +28,7 @@ from .files import atomic_text
 from .references import ExpressionReference
 from .simulation import simulate
 from .sweep import sweep
-from .compare import DEFAULT_CONTROLLERS, compare, parse_controller
+from .compare import DEFAULT_CONTROLLERS, compare, parse_controller, step_time_text
 from .export_c import export_c
 from .reproduce import reproduce
 
@@ -273,8 +273,8 @@ def _cmd_compare(args: argparse.Namespace) -> int:
                         title=args.title or f"{system.name}: controller comparison",
                         **_sweep_axes(args), **options)
     for spec, summary in summaries.items():
-        step = summary.get("step_time", {}).get("median")
-        timing = "" if step is None else f", step time median {step * 1e6:.3g} us"
+        step = step_time_text(summary, "median")
+        timing = "" if step == "-" else f", step time median {step}"
         print(f"{spec:<22} tracked {summary['tracked']}/{summary['scenarios']} "
               f"(ok but not tracked {summary['ok_not_tracked']}{timing})")
     print(f"wrote report.md, report.html and the maps to {args.out}")

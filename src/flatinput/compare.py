@@ -20,7 +20,7 @@ from .spec import as_tolerance
 from .sweep import sweep
 from .system import one_line
 
-__all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise"]
+__all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise", "step_time_text"]
 
 #: Controllers compared by default: the flat-input design with four compensators
 #: and the four baselines.
@@ -153,7 +153,9 @@ def _fmt(value) -> str:
     return "-" if value is None else f"{value:.3g}"
 
 
-def _time(summary: dict, which: str) -> str:
+def step_time_text(summary: dict, which: str) -> str:
+    """The ``which`` (median, max) step time of a :func:`summarise` summary, in ms or
+    us; "-" where the engine timed no step."""
     value = summary.get("step_time", {}).get(which)
     if value is None:
         return "-"
@@ -179,7 +181,7 @@ def _markdown(summaries, title, reference, x0, options, tolerance, figures) -> s
                      f"{st['left_domain']} | {st['singular']} | {st['diverged']} | "
                      f"{_fmt(se['p50'])} | {_fmt(se['p90'])} | {_fmt(se['max'])} | "
                      f"{_fmt(fe['p50'])} | {_fmt(s['median_max_abs_u'])} | "
-                     f"{_time(s, 'median')} | {_time(s, 'max')} | "
+                     f"{step_time_text(s, 'median')} | {step_time_text(s, 'max')} | "
                      f"{s.get('solver_failures', '-')} |")
     settings = {k: v for k, v in options.items() if k not in ("values", "grid", "random")}
     axes = {k: options.get(k) for k in ("values", "grid", "random") if options.get(k)}
