@@ -3,11 +3,13 @@ flat-input law (issue 11's lead; benchmarks/governor_probe.py measures the grid)
 
 import math
 
+import numpy as np
 import pytest
 
 import flatinput as fi
 from flatinput.cli import main
 from flatinput.reproduce import grid_success, public_grid
+from flatinput.codegen import numba_available
 from flatinput.sweep import sweep
 
 from conftest import cached_design
@@ -59,8 +61,40 @@ def test_it_runs_from_the_command_line_and_in_sweeps(capsys):
     assert "status: ok" in capsys.readouterr().out
     d = cached_design("pendulum")
     table = sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=1.0,
-                  controller="shaped", controller_options={"horizon": 3})
+                  controller="shaped", controller_options={"horizon": 3}, engine="scalar")
     assert list(table["status"]) == ["ok", "ok"] and "step_time_median" in table
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba not installed")
+@pytest.mark.parametrize("reference, x0", [
+    ("0.25", [0.6, 0.0, math.pi / 2]),                    # the hold the plain law misses
+    ("0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2])])
+def test_the_compiled_kernel_runs_the_same_search(reference, x0):
+    """engine="numba" prints the search into the kernel: the same inputs as the
+    reference simulator (where no choice is near a tie, as on these runs)."""
+    d = cached_design("pendulum")
+    kw = dict(gains=[2, 6, 4], compensator="lookahead", controller="shaped")
+    python = fi.simulate(d, reference, x0, 20.0, **kw)
+    compiled = fi.simulate(d, reference, x0, 20.0, engine="numba", **kw)
+    assert compiled.status == python.status == "ok"
+    np.testing.assert_allclose(compiled.u, python.u, rtol=1e-8, atol=1e-10)
+    assert compiled.metrics["final_error"] == pytest.approx(python.metrics["final_error"],
+                                                            rel=1e-6, abs=1e-12)
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba not installed")
+def test_a_shaped_sweep_runs_compiled_and_tracks_what_the_simulator_tracks():
+    """The grid sine the plain law loses, swept on the kernel (the default engine for
+    shaped where numba is installed); a chaotic case, so the verdicts are compared."""
+    d = cached_design("pendulum")
+    table = sweep(d, "A*sin(1.5*t)", ["0", "A*1.5", "pi/2"], values={"A": [0.4]},
+                  t_final=20.0, gains=[2, 6, 4], compensator="lookahead", controller="shaped")
+    assert "step_time_median" not in table          # the kernel times no single step
+    assert list(table["status"]) == ["ok"] and table["rms_error_settled"][0] < 0.05
+    with pytest.raises(fi.ModelError, match="numba and scalar engines only"):
+        sweep(d, "c", ["0", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
+              controller="shaped", engine="numpy")
+
 
 
 def test_an_implicit_compensator_holds_the_gains_of_the_shaped_law():

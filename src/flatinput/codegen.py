@@ -30,8 +30,8 @@ import sympy as sp
 from .design import input_symbol, output_symbol
 from .errors import ModelError, capped
 from .kernels import _pieces, numeric_model
-from .laws import compensator_for
-from .kernel_loop import HELPERS, ROW, loop_source, predictor_source
+from .laws import CONTROLLERS, compensator_for
+from .kernel_loop import HELPERS, ROW, loop_source, predictor_source, shaped_source
 from .printers import python_function as _function
 from .stepgen import controller_step, names as _names
 from .loop import Status
@@ -41,7 +41,7 @@ from .results import SimulationResult
 
 __all__ = ["numba_available", "kernel_threads", "compiled_sweep_kernel", "cache_dir", "cache_info",
            "clear_cache", "cache_max_bytes", "load_kernel", "simulate_compiled",
-           "metrics_from_kernel", "ROW"]
+           "metrics_from_kernel", "shaped_options", "ROW"]
 
 
 
@@ -151,7 +151,7 @@ def _symbols(prefix: str, symbols) -> dict:
 
 
 def kernel_source(design, compensator, reference, x0, swept: list[str],
-                  metrics=METRIC_NAMES) -> str:
+                  metrics=METRIC_NAMES, shaped: dict | None = None) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
     ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
@@ -162,7 +162,9 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     the state in registers; the loop is unrolled over the n states.  Only the
     per-step work that ``metrics`` need is generated (the others are left
     NaN), and the det Q sign check is left out where the design proved
-    det Q != 0 on the domain, since the domain check then implies it.
+    det Q != 0 on the domain, since the domain check then implies it.  With
+    ``shaped`` (the shaped controller's options) the demand is shaped by its
+    search (:func:`flatinput.kernel_loop.shaped_source`).
     """
     system = design.system
     n, m = design.n, design.m
@@ -178,7 +180,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     U0 = {us[0]: sp.Symbol("u0")}
     margins = [rel.gts - rel.lts for rel in system.domain]
     pieces = _pieces(design)
-    step = controller_step(design, compensator)   # the controller's part, shared with C
+    # the controller's part, shared with C
+    step = controller_step(design, compensator, predicts=bool(shaped))
     parts = [
         "import math", "import numpy as np",
         _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
@@ -209,15 +212,20 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
                            {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     parts.append(HELPERS)
+    if shaped:
+        parts.append(shaped_source(n, m, degree, mode, lookahead, step.has_margins,
+                                   len(swept), shaped))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     parts.append(loop_source(n, m, degree, mode, len(margins), len(params), len(swept),
-                       frozenset(metrics), check_sign, lookahead))
+                       frozenset(metrics), check_sign, lookahead, shaped=shaped))
     parts.append(loop_source(n, m, degree, mode, len(margins), len(params), len(swept),
-                       frozenset(METRIC_NAMES), check_sign, lookahead, record=True))
+                       frozenset(METRIC_NAMES), check_sign, lookahead, record=True,
+                       shaped=shaped))
     return "\n\n\n".join(parts) + "\n"
 
 
-def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES):
+def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
+                          shaped: dict | None = None):
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.metrics.METRIC_NAMES`) are those
@@ -229,7 +237,7 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         The module, whose ``run(values, plant, gains, settings)`` simulates all
         scenarios, and the seconds spent importing/compiling on this call.
     """
-    source = kernel_source(design, compensator, reference, x0, swept, metrics)
+    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped)
     use_numba = numba_available()
     header = ("import numba\n_jit = numba.njit(cache=True, fastmath=False)\n"
               "_pjit = numba.njit(cache=True, parallel=True)\n" if use_numba else
@@ -295,14 +303,16 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     n = design.n
     family, numbers = _reference_family(design, expression)
     cache = design.__dict__.setdefault("_compiled_runs", {})
-    key = (family, spec.compensator, tuple(gains), spec.dt)
+    shaped = shaped_options(spec)
+    key = (family, spec.compensator, tuple(gains), spec.dt,
+           tuple(sorted(shaped.items())) if shaped else None)
     if key not in cache:
         names = [f"_x0_{i}" for i in range(n)]
         comp = compensator_for(numeric_model(design), spec)
         derivatives, lifted = design._reference_shapes[family]
         cache[key] = compiled_sweep_kernel(design, comp, derivatives,
                                            [sp.Symbol(v) for v in names],
-                                           [*names, *map(str, lifted)])[0]
+                                           [*names, *map(str, lifted)], shaped=shaped)[0]
     module = cache[key]
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
@@ -330,6 +340,14 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
                             message if when is None else f"{message} at t = {when:.6g}",
                             metrics, spec.settings(x0, reference, model.plant_parameters, 0.0),
                             tracked=spec.verdict(status, metrics))
+
+
+def shaped_options(spec) -> dict | None:
+    """The shaped controller's options of ``spec`` (defaults filled in) for the
+    kernel, or None for the plain feedback law."""
+    if spec.controller != "shaped":
+        return None
+    return CONTROLLERS["shaped"].check_options(dict(spec.controller_options))
 
 
 def _reference_family(design, expression) -> tuple[str, list]:

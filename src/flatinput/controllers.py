@@ -219,16 +219,19 @@ class ShapedFeedbackController(FeedbackController):
 
     The search trades a little tracking now for an internal state that stays
     feasible later. On DESIGN.md's public pendulum grid, with ``lookahead``, it
-    tracks 16/16 holds and 8/9 sines, NMPC's count
+    tracks 16/16 holds and 8/9 sines in the reference simulator, NMPC's count
     (``reproduce.run_grid(d, "lookahead", controller="shaped")``); its C step
-    takes 2 us median against NMPC's 2.2 ms (``benchmarks/shaped.py``). The C export
-    prints the same search (``export_c(..., controller="shaped")``). Keep the
-    horizon long: at 5 samples a hold that 20 samples settle diverges.
+    takes 2 us median against NMPC's 2.2 ms (``benchmarks/shaped.py``).  That
+    count is fragile: the hard sines settle at an RMS near the 0.05 bound and
+    flip under perturbations of 1e-6 (``benchmarks/shaped_robustness.py``).
+    The compiled kernel (:func:`flatinput.kernel_loop.shaped_source`) and the
+    C export (``export_c(..., controller="shaped")``) print the same search.
+    Keep the horizon long: at 5 samples a hold that 20 samples settle diverges.
     """
 
     name = "shaped"
     previews_reference = True
-    engines = frozenset({"python"})
+    engines = frozenset({"python", "numba"})
 
     @classmethod
     def check_options(cls, options) -> dict:

@@ -17,7 +17,7 @@ import sympy as sp
 
 from .batch import simulate_batch
 from .codegen import (compiled_sweep_kernel, kernel_settings, kernel_threads, load_kernel,
-                      metrics_from_kernel)
+                      metrics_from_kernel, shaped_options)
 from .errors import ModelError
 from .expressions import parse_expression
 from .kernels import numeric_model
@@ -162,7 +162,8 @@ def sweep_kernel(job, spec):
             x0 = [parse_expression(e, symbols) for e in job.x0]
             compensator = compensator_for(numeric_model(spec.design), spec)
             module = compiled_sweep_kernel(spec.design, compensator, reference, x0,
-                                           list(symbols), spec.metrics)[0]
+                                           list(symbols), spec.metrics,
+                                           shaped=shaped_options(spec))[0]
         _KERNELS[key] = module
     return _KERNELS[key]
 

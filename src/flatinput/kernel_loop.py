@@ -12,7 +12,7 @@ from .loop import Status
 from .metrics import MetricSums
 from .stepgen import names as _names
 
-__all__ = ["loop_source", "predictor_source", "HELPERS", "ROW"]
+__all__ = ["loop_source", "predictor_source", "shaped_source", "HELPERS", "ROW"]
 
 #: Columns of the kernel's result row: status code, status time, then the running
 #: sums of :class:`~flatinput.metrics.MetricSums` in field order.
@@ -118,12 +118,16 @@ def predictor_source(n: int, has_margins: bool) -> str:
 
 def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
           metrics: frozenset, check_sign: bool, lookahead: bool = False,
-          record: bool = False) -> str:
+          record: bool = False, shaped: dict | None = None) -> str:
     """The sampled-data loop over scenarios, unrolled over the n states.
 
     With ``record`` the function is ``run_record`` for one scenario, which also
     writes the trajectories (x, u, y, y*, u_f at every integrator step) into
     arrays given by the caller.
+
+    With ``shaped`` (the options of
+    :class:`~flatinput.controllers.ShapedFeedbackController`) the demand is
+    shaped by its search, :func:`shaped_source`, which the module must hold.
 
     Per-step accumulators that no name in ``metrics`` needs are not generated;
     their result entries stay NaN.  The result row has the layout of :data:`ROW`:
@@ -148,41 +152,14 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     inside = (f"min(margins({comma(Xa, Pa)})) > 0.0" if k else "True")
     # lookahead: among several real roots the best predicted margin (rounded to 1e-12,
     # as np.round), the nearest to u[k-1] among equals (as batch._compensate).
-    choose = ("""
-                if count >= 2:
-                    best_score = -np.inf
-                    best_distance = np.inf
-                    for i in range(count):
-                        score = np.rint(predicted_margin(""" + Xa + """, roots[i], dt) * 1e12) / 1e12
-                        distance = abs(roots[i] - previous)
-                        if score > best_score or (score == best_score and distance < best_distance):
-                            best_score = score
-                            best_distance = distance
-                            u = roots[i]""" if lookahead else "")
-    if mode == 0:
-        compensate = f"""            a0, at, bb = paper_parts({comma(Xa, 'previous')})
-            u = (demand - a0 + bb * previous / dt) / (at + bb / dt)
-            ok = np.isfinite(u)"""
-    else:
-        compensate = f"""            cs = coefficients({comma(Xa, Ha, 'dt')})
-            for i in range({degree + 1}):
-                coeff[i] = cs[i]
-            coeff[{degree}] -= demand
-            finite = True
-            for i in range({degree + 1}):
-                if not np.isfinite(coeff[i]):
-                    finite = False
-            if finite:
-                count = _real_roots(coeff, roots)
-                best = np.inf
-                for i in range(count):
-                    if abs(roots[i] - previous) < best:
-                        best = abs(roots[i] - previous)
-                        u = roots[i]{choose}
-                if count == 0 and {mode} == 2:
-                    u = _least_residual(coeff, previous)
-                    degraded = np.isfinite(u)
-            ok = finite and np.isfinite(u)"""
+    compensate = compensator_block(n, m, degree, mode, lookahead)
+    search_state = (f"        cand = np.empty({max(degree, 1)})\n        rolled = np.empty("
+                    f"{max(degree, 1)})\n        hbuf = np.empty({max(m, 1)})\n"
+                    "        lead = 0\n" if shaped else "")
+    if shaped:     # the search calls the compensator; the loop calls the search
+        compensate = (f"            u, ok, degraded, lead = shaped_step({comma(Xa, 'hist')}, "
+                      f"demand, previous, dt, tk, gains, lead, {comma(Va, 'coeff')}, roots, "
+                      "cand, rolled, hbuf)")
     compensate = "\n".join("    " + line for line in compensate.splitlines())
     shift = (f"            for i in range({m - 1}, 0, -1):\n                hist[i] = hist[i - 1]\n"
              if m > 1 else "")
@@ -313,6 +290,7 @@ if adq < min_q:
         hist = np.full({max(m, 1)}, u_init)
         coeff = np.empty({degree + 1})
         roots = np.empty({max(degree, 1)})
+{search_state}
         held = u_init
         dq = {det_now}
         sign = _sign(dq)
@@ -378,4 +356,241 @@ if adq < min_q:
 {stores}
 {rec_end}
     return out
+"""
+
+
+def compensator_block(n: int, m: int, degree: int, mode: int, lookahead: bool) -> str:
+    """The compensator's step as the loop runs it (u, ok and degraded from the state
+    x_i, ``hist``, ``demand`` and ``previous``), at an indentation of 12."""
+    Xa = ", ".join(_names("x", n))
+    Ha = ", ".join(f"hist[{i}]" for i in range(m))
+    comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
+    choose = ("""
+                if count >= 2:
+                    best_score = -np.inf
+                    best_distance = np.inf
+                    for i in range(count):
+                        score = np.rint(predicted_margin(""" + Xa + """, roots[i], dt) * 1e12) / 1e12
+                        distance = abs(roots[i] - previous)
+                        if score > best_score or (score == best_score and distance < best_distance):
+                            best_score = score
+                            best_distance = distance
+                            u = roots[i]""" if lookahead else "")
+    if mode == 0:
+        return f"""            a0, at, bb = paper_parts({comma(Xa, 'previous')})
+            u = (demand - a0 + bb * previous / dt) / (at + bb / dt)
+            ok = np.isfinite(u)"""
+    return f"""            cs = coefficients({comma(Xa, Ha, 'dt')})
+            for i in range({degree + 1}):
+                coeff[i] = cs[i]
+            coeff[{degree}] -= demand
+            finite = True
+            for i in range({degree + 1}):
+                if not np.isfinite(coeff[i]):
+                    finite = False
+            if finite:
+                count = _real_roots(coeff, roots)
+                best = np.inf
+                for i in range(count):
+                    if abs(roots[i] - previous) < best:
+                        best = abs(roots[i] - previous)
+                        u = roots[i]{choose}
+                if count == 0 and {mode} == 2:
+                    u = _least_residual(coeff, previous)
+                    degraded = np.isfinite(u)
+            ok = finite and np.isfinite(u)"""
+
+
+def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_margins: bool,
+                  V: int, options: dict) -> str:
+    """The shaped search of :class:`~flatinput.controllers.ShapedFeedbackController`,
+    step by step, as numba-ready functions of the kernel: ``compensate`` (the
+    loop's compensator step, :func:`compensator_block`), ``candidates``,
+    ``advance``, ``worst``, ``rollout`` and ``shaped_step``.  They call the
+    step description's functions (``rhs_nominal``, ``det_q``, ``phi_lower``, ...)
+    and the kernel's ``reference`` for the preview."""
+    from .controllers import shaping_offsets
+    X = ", ".join(_names("x", n)) + ("," if n == 1 else "")
+    Xa = ", ".join(_names("x", n))
+    XN = ", ".join(_names("xn", n)) + ("," if n == 1 else "")
+    XNa = ", ".join(_names("xn", n))
+    XO = ", ".join(_names("xo", n)) + ("," if n == 1 else "")
+    XOa = ", ".join(_names("xo", n))
+    Va = ", ".join(_names("v", V))
+    comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
+    block = "\n".join(line[4:] for line in
+                      compensator_block(n, m, degree, mode, lookahead).splitlines())
+    offsets = tuple(shaping_offsets(options["delta"]))
+    substeps, horizon = options["substeps"], options["horizon"]
+    finite = " and ".join(f"np.isfinite(x_{i})" for i in range(n))
+    margins = ("""
+    for value in margins_nominal(""" + Xa + """):
+        if not np.isfinite(value):
+            return -np.inf
+        if value < worst_value:
+            worst_value = value""" if has_margins else "")
+    Hb = ", ".join(f"hbuf[{i}]" for i in range(m))
+    lw = ", ".join(_names("lw", m)) + ("," if m == 1 else "")
+    lower = f"        {lw} = lower_derivatives({comma(Hb, 'dt')})\n" if m else ""
+    shift = (f"        for i in range({m - 1}, 0, -1):\n            hbuf[i] = hbuf[i - 1]\n"
+             if m > 1 else "")
+    history = f"{shift}        hbuf[0] = u\n" if m else ""
+    demand = " + ".join(f"gains[{i}] * (r[{i}] - y[{i}])" for i in range(n))
+    far = (f"""
+        if here < {float(options["root_margin"])!r}:
+            for i in range(1, count):
+                {XO} = advance({Xa}, out[i], dt)
+                there = worst({XOa}, sign)
+                if np.rint(there * 1e12) / 1e12 > np.rint(here * 1e12) / 1e12:
+                    best = out[i]
+                    {XN} = {XOa}
+                    here = there""" if lookahead else "")
+    if mode == 0:
+        candidates = f"""def candidates({Xa}, hist, demand, previous, dt, coeff, roots, out):
+    \"\"\"The compensator's u[k] for demand (one, by its rule), finite: their count.\"\"\"
+    a0, at, bb = paper_parts({comma(Xa, 'previous')})
+    u = (demand - a0 + bb * previous / dt) / (at + bb / dt)
+    if np.isfinite(u):
+        out[0] = u
+        return 1
+    return 0"""
+    else:
+        Ha = ", ".join(f"hist[{i}]" for i in range(m))
+        # closed forms for degree <= 2 (as the C export: an eigenvalue solve per rollout
+        # sample would cost more than the rest of it), companion eigenvalues above
+        solve = ("""    count = 0
+    if abs(coeff[0]) <= 0.0:
+        roots[0] = -coeff[2] / coeff[1]
+        count = 1
+    else:
+        disc = coeff[1] * coeff[1] - 4.0 * coeff[0] * coeff[2]
+        if disc >= 0.0:
+            q = -0.5 * (coeff[1] + math.copysign(math.sqrt(disc), coeff[1]))
+            roots[0] = q / coeff[0]
+            roots[1] = coeff[2] / q if abs(q) > 0.0 else roots[0]
+            count = 2""" if degree == 2 else
+                 """    roots[0] = -coeff[1] / coeff[0]
+    count = 1""" if degree == 1 else "    count = _real_roots(coeff, roots)")
+        candidates = f"""def candidates({Xa}, hist, demand, previous, dt, coeff, roots, out):
+    \"\"\"The real roots u[k] for demand into out, nearest to previous first (a tie
+    keeps their order): their count.\"\"\"
+    cs = coefficients({comma(Xa, Ha, 'dt')})
+    for i in range({degree + 1}):
+        coeff[i] = cs[i]
+    coeff[{degree}] -= demand
+    for i in range({degree + 1}):
+        if not np.isfinite(coeff[i]):
+            return 0
+{solve}
+    kept = 0
+    for i in range(count):
+        if np.isfinite(roots[i]):
+            out[kept] = roots[i]
+            kept += 1
+    for i in range(1, kept):
+        value = out[i]
+        j = i - 1
+        while j >= 0 and abs(out[j] - previous) > abs(value - previous):
+            out[j + 1] = out[j]
+            j -= 1
+        out[j + 1] = value
+    return kept"""
+    return f"""
+_OFFSETS = {offsets!r}
+
+
+def compensate({Xa}, hist, demand, previous, dt, coeff, roots):
+    \"\"\"The loop's compensator step for demand: (u, ok, degraded).\"\"\"
+    u = np.nan
+    degraded = False
+    ok = np.isfinite(demand)
+    if ok:
+{block}
+    return u, ok, degraded
+
+
+{candidates}
+
+
+def advance({Xa}, u, dt):
+    \"\"\"The state after holding u for one period on the nominal model.\"\"\"
+    h = dt / {substeps}
+    for _ in range({substeps}):
+{chr(10).join(rk4_source(n, "rhs_nominal", "u", "x", " " * 8))}
+    return {X}
+
+
+def worst({Xa}, sign):
+    \"\"\"The smallest domain margin and signed det Q at x; -inf where not finite.\"\"\"
+    if not ({finite}):
+        return -np.inf
+    worst_value = sign * det_q({Xa})
+    if not np.isfinite(worst_value):
+        return -np.inf{margins}
+    return worst_value
+
+
+def rollout({Xa}, hist, u, tk, bound, dt, gains, {comma(Va, 'coeff')}, roots, out, hbuf):
+    \"\"\"Squared output errors of the plain law from x after holding u; inf as soon
+    as they reach bound, or where the rollout fails.\"\"\"
+    if not bound > 0.0:
+        return np.inf
+    for i in range({max(m, 1)}):
+        hbuf[i] = hist[i]
+    previous = u
+    sign = math.copysign(1.0, det_q({Xa}))
+    {X} = advance({Xa}, u, dt)
+    here = worst({Xa}, sign)
+    cost = 0.0
+    for j in range({horizon}):
+        if not here > {float(options["domain_margin"])!r}:
+            return np.inf
+{history}        r = reference({comma('tk + (j + 1) * dt', Va)})
+{lower}        y = phi_lower({comma(Xa, ', '.join(_names('lw', m)))})
+        cost += (r[0] - y[0]) ** 2
+        if not cost < bound:
+            return np.inf
+        if j == {horizon - 1}:
+            break
+        demand = r[{n}] + {demand}
+        count = candidates({Xa}, hbuf, demand, previous, dt, coeff, roots, out)
+        if count == 0:
+            fallback, ok, degraded = compensate({Xa}, hbuf, demand, previous, dt, coeff, roots)
+            if not (ok and np.isfinite(fallback)):
+                return np.inf
+            out[0] = fallback
+            count = 1
+        best = out[0]
+        {XN} = advance({Xa}, best, dt)
+        here = worst({XNa}, sign){far}
+        previous = best
+        u = best
+        {X} = {XNa}
+    return cost
+
+
+def shaped_step({Xa}, hist, demand, previous, dt, tk, gains, lead, {comma(Va, 'coeff')}, roots,
+                cand, out, hbuf):
+    \"\"\"The shaped search at one sample: (u, ok, degraded, the offset that won).\"\"\"
+    best = np.inf
+    found = False
+    won = 0
+    u = np.nan
+    for t in range({len(offsets)}):
+        o = lead if t == 0 else (t - 1 if t <= lead else t)
+        offset = _OFFSETS[o]
+        penalty = 1e-3 * offset * offset
+        count = candidates({Xa}, hist, demand + offset, previous, dt, coeff, roots, cand)
+        for i in range(count):
+            score = rollout({Xa}, hist, cand[i], tk, best - penalty, dt, gains,
+                            {comma(Va, 'coeff')}, roots, out, hbuf) + penalty
+            if score < best:
+                best = score
+                u = cand[i]
+                found = True
+                won = o
+    if found:
+        return u, True, False, won
+    u, ok, degraded = compensate({Xa}, hist, demand, previous, dt, coeff, roots)
+    return u, ok, degraded, 0
 """

@@ -396,7 +396,8 @@ _KNOWN_WARNINGS = 500
 
 
 def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
-    """Resolve ``engine="auto"``: numba where it applies, else NumPy; baselines run scalar.
+    """Resolve ``engine="auto"``: numba where it applies, else NumPy (the scalar engine
+    for a law that NumPy does not run: the shaped law, the baselines).
 
     The controller and compensator classes say which engines run them; with
     ``design`` (and ``spec``) the compensator built for it may rule the
@@ -409,11 +410,16 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     controller = options.get("controller", "feedback")
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
     noisy = bool(options.get("noise")) or "noise" in names
-    if "numpy" not in CONTROLLERS[controller].engines:
+    engines = CONTROLLERS[controller].engines
+    if not engines & {"numba", "numpy"}:
         if engine in ("numba", "numpy"):
             raise ModelError(f"the '{controller}' controller runs on the scalar engine only",
                              field="engine")
         return "scalar"
+    if engine == "numpy" and "numpy" not in engines:
+        raise ModelError(f"the '{controller}' controller runs on the "
+                         f"{'/'.join(sorted(engines - {'python'}))} and scalar engines only",
+                         field="engine")
     reason = unsupported("numba", controller, compensator, noisy,
                          options.get("integrator", "rk4"))
     if reason is None and isinstance(design, FlatInputDesign):
@@ -427,7 +433,9 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     if engine == "numba" and reason:
         raise ModelError(f"the numba engine does not apply: {reason}", field="engine")
     if engine == "auto":
-        return "numpy" if reason else "numba"
+        if reason is None:
+            return "numba"
+        return "numpy" if "numpy" in engines else "scalar"
     return engine
 
 
