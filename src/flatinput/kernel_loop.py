@@ -290,8 +290,7 @@ if adq < min_q:
         hist = np.full({max(m, 1)}, u_init)
         coeff = np.empty({degree + 1})
         roots = np.empty({max(degree, 1)})
-{search_state}
-        held = u_init
+{search_state}        held = u_init
         dq = {det_now}
         sign = _sign(dq)
         exited = False
