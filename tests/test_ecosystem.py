@@ -48,6 +48,17 @@ def test_exit_codes_are_documented_and_kept(capsys):
     assert (ok, left) == (0, 1)
 
 
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    """``flatinput models | head``: the pipe's reader gone before the first write gives
+    exit 141 and no traceback."""
+    process = subprocess.Popen([sys.executable, "-m", "flatinput", "models"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    process.stdout.close()                    # before the command has written anything
+    err = process.stderr.read().decode()
+    assert process.wait(timeout=60) == 141
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+
+
 def test_plotting_leaves_the_backend_to_the_user():
     code = ("import matplotlib, flatinput.plotting; print(matplotlib.get_backend())")
     env = dict(os.environ, MPLBACKEND="pdf")

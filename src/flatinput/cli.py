@@ -308,7 +308,8 @@ EXIT_CODES = """exit codes:
   0    done (simulate: the run ended ok)
   1    simulate: the run ended otherwise (left_domain, singular, diverged)
   2    bad input or options, or the method does not apply (one line on stderr)
-  130  interrupted"""
+  130  interrupted
+  141  the reader of the output went away (a pipe into head), nothing said"""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -514,6 +515,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("flatinput: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:    # the reader went away (flatinput ... | head): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())     # so that the exit's flush cannot fail too
+        return 141                                # as a shell reports a tool SIGPIPE ended
     except RecursionError:     # a safety net: the parser bounds nesting before SymPy sees it
         print("flatinput: error: the model's expressions nest too deeply for SymPy "
               "(RecursionError); flatten them", file=sys.stderr)
