@@ -1,5 +1,5 @@
 """The shaped feedback controller: a short rollout search over the demand, on the
-flat-input law (issue 11's lead; benchmarks/governor_probe.py measures the grid)."""
+flat-input law (issue 11; benchmarks/shaped.py measures the grids)."""
 
 import math
 

@@ -30,7 +30,7 @@ import sympy as sp
 from .design import input_symbol, output_symbol
 from .errors import ModelError, capped
 from .kernels import _pieces, numeric_model
-from .laws import CONTROLLERS, compensator_for
+from .laws import compensator_for
 from .kernel_loop import HELPERS, ROW, loop_source, predictor_source, shaped_source
 from .printers import python_function as _function
 from .stepgen import controller_step, names as _names
@@ -343,11 +343,9 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
 
 
 def shaped_options(spec) -> dict | None:
-    """The shaped controller's options of ``spec`` (defaults filled in) for the
-    kernel, or None for the plain feedback law."""
-    if spec.controller != "shaped":
-        return None
-    return CONTROLLERS["shaped"].check_options(dict(spec.controller_options))
+    """The shaped controller's options of ``spec`` for the kernel (checked, defaults
+    filled in by :meth:`LoopSpec.make`), or None for the plain feedback law."""
+    return dict(spec.controller_options) if spec.controller == "shaped" else None
 
 
 def _reference_family(design, expression) -> tuple[str, list]:

@@ -281,13 +281,6 @@ class ShapedFeedbackController(FeedbackController):
             x = rk4_step(self.model.nominal_rhs, x, u, h)
         return x
 
-    def _worst_margin(self, x, sign: float) -> float:
-        """The smallest domain margin and signed det Q at x; -inf where not finite."""
-        model = self.model
-        margins = list(model.domain_margins(*x)) if model.domain_margins else []
-        worst = min([*margins, sign * model.det_q(*x)[0]])
-        return worst if math.isfinite(worst) and all(map(math.isfinite, x)) else -math.inf
-
     def _rollout(self, t, x, u, bound: float) -> float:
         """Squared output errors of the plain law from x after holding u; inf as soon
         as they reach ``bound``, or where the rollout fails."""
@@ -302,7 +295,7 @@ class ShapedFeedbackController(FeedbackController):
         try:
             sign = math.copysign(1.0, model.det_q(*x)[0])
             x = self._advance(x, u)
-            here = self._worst_margin(x, sign)
+            here = model.worst_margin(x, sign)
             for j in range(horizon):
                 if here <= margin:
                     return math.inf
@@ -324,11 +317,11 @@ class ShapedFeedbackController(FeedbackController):
                 # roots come nearest first; the margin of the state taken is the next
                 # sample's check
                 u_next, x_next = roots[0], self._advance(x, roots[0])
-                here = self._worst_margin(x_next, sign)
+                here = model.worst_margin(x_next, sign)
                 if lookahead and here < root_margin:
                     for root in roots[1:]:   # the larger margin (rounded as the engines do)
                         other = self._advance(x, root)
-                        there = self._worst_margin(other, sign)
+                        there = model.worst_margin(other, sign)
                         if round(there, 12) > round(here, 12):
                             u_next, x_next, here = root, other, there
                 previous = u = u_next

@@ -168,12 +168,23 @@ class NumericModel:
         try:
             for _ in range(steps):
                 x = rk4_step(f, x, u, h)
-                margins = list(self.domain_margins(*x)) if self.domain_margins else []
-                margins.append(sign * self.det_q(*x)[0])
-                worst = min(worst, *margins)
+                worst = min(worst, self.worst_margin(x, sign))
         except _NUMERIC_ERRORS:
             return -math.inf
         return worst if math.isfinite(worst) else -math.inf
+
+    def worst_margin(self, x, sign: float) -> float:
+        """The smallest domain margin and ``sign`` * det Q at x (``sign``: det Q's sign
+        where a prediction started); -inf where x or any of them is not finite, as the
+        kernel's and the C export's ``worst``."""
+        try:
+            values = [*(self.domain_margins(*x) if self.domain_margins else ()),
+                      sign * self.det_q(*x)[0]]
+        except _NUMERIC_ERRORS:
+            return -math.inf
+        if not all(map(math.isfinite, [*values, *x])):
+            return -math.inf
+        return min(values)
 
     def singular_distance(self, x, u0: float) -> float:
         """First-order distance |b| / |grad b| of (x, u_0) to the set b = 0."""

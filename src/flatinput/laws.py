@@ -17,8 +17,8 @@ from .budget import symbolic_deadline
 from .errors import ModelError
 from .nmpc import NonlinearMPC
 
-__all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law", "compensator_for",
-           "make_law", "unsupported"]
+__all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law",
+           "compensator_for", "make_law", "unsupported"]
 
 #: Controllers by name: the flat-input ones, then the baselines.
 CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,

@@ -251,7 +251,7 @@ def _latex_value(value) -> str:
     if isinstance(value, Note):
         return value.latex()
     if isinstance(value, str):
-        return rf"\text{{{_escape(value)}}}"
+        return rf"\text{{{latex_text(value)}}}"
     if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
                     _LATEX_BUDGET):
         return r"\text{(a large expression; see the JSON output)}"
@@ -286,9 +286,6 @@ def _broken(expr: sp.Expr) -> str:
     return " \\\\\n&\\quad ".join(rows)
 
 
-_escape = latex_text
-
-
 @_reporting
 def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     """LaTeX of the derivation: a fragment (``align*`` blocks under ``\\subsection*``,
@@ -308,19 +305,19 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
         if all(not label and isinstance(value, str) for label, value in rows):
             # sentences (notes, the internal dynamics) go in a list, where lines wrap
             prose[title] = [value.latex(inline=True) if isinstance(value, Note) else
-                            _escape(value) for _, value in rows]
+                            latex_text(value) for _, value in rows]
     if notebook:
-        inner = " \\\\\n".join(rf"&\textbf{{{_escape(t)}}} \\" + "\n" + b for t, b in blocks)
+        inner = " \\\\\n".join(rf"&\textbf{{{latex_text(t)}}} \\" + "\n" + b for t, b in blocks)
         return "$$\\begin{aligned}\n" + inner + "\n\\end{aligned}$$"
     out = [f"% flatinput design of {d.system.name}"]     # one line: see system.one_line
     if standalone:
         out += [r"\documentclass{article}", r"\usepackage{amsmath,amssymb}",
                 r"\usepackage[margin=2cm]{geometry}", r"\allowdisplaybreaks", r"\begin{document}",
-                rf"\section*{{Flat-input design: {_escape(d.system.name)}}}"]
+                rf"\section*{{Flat-input design: {latex_text(d.system.name)}}}"]
     else:
         out.append("% a fragment: \\input it where amsmath is loaded (or use --standalone)")
     for title, body in blocks:
-        out.append(rf"\subsection*{{{_escape(title)}}}")
+        out.append(rf"\subsection*{{{latex_text(title)}}}")
         if title in prose:
             out += [r"\begin{itemize}", *(rf"\item {item}" for item in prose[title]),
                     r"\end{itemize}"]
