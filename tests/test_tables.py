@@ -3,6 +3,7 @@ installed; the partial folder after a kill; sweeps that keep nothing in memory."
 
 import csv
 import io
+import os
 import signal
 import subprocess
 import sys
@@ -198,12 +199,30 @@ def _cli(out, *extra):
             "--chunk-size", "6", "--engine", "numpy", "--out", str(out), *extra]
 
 
+def _interrupt(out, folder, sig, jobs: str) -> list[int] | None:
+    """Start the sweep, send ``sig`` once three chunks are kept and wait: the worker
+    processes it had, or None where it finished before the signal took effect."""
+    if out.exists():
+        out.unlink()
+    process = subprocess.Popen(_cli(out, "--jobs", jobs), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and _rows_kept(folder) < 3 * 6:
+        time.sleep(0.02)
+    workers = _children(process.pid)
+    process.send_signal(sig)
+    process.communicate(timeout=30)
+    return None if process.returncode == 0 else workers
+
+
 def _children(pid: int) -> list[int]:
-    """The child processes of ``pid`` (Linux's /proc)."""
+    """The child processes of ``pid`` (Linux's /proc; none once it has exited)."""
+    if not Path(f"/proc/{os.getpid()}/task/{os.getpid()}/children").exists():
+        pytest.skip("no /proc children listing here")
     try:
         text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
     except OSError:
-        pytest.skip("no /proc children listing here")
+        return []
     return [int(p) for p in text.split()]
 
 
@@ -248,15 +267,13 @@ def uncut(tmp_path_factory):
 def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suffix, sig, jobs):
     out = tmp_path / f"cut{suffix}"
     folder = tmp_path / f"cut{suffix}.partial"
-    process = subprocess.Popen(_cli(out, "--jobs", jobs), stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and _rows_kept(folder) < 3 * 6:
-        time.sleep(0.02)
-    workers = _children(process.pid)
+    for _ in range(3):      # on a loaded machine the sweep may end before the signal lands
+        workers = _interrupt(out, folder, sig, jobs)
+        if workers is not None:
+            break
+    else:
+        pytest.fail("the sweep finished before each of three signals")
     assert jobs == "1" or workers
-    process.send_signal(sig)
-    process.wait(timeout=30)
     deadline = time.monotonic() + 15              # the workers do not outlive the sweep
     while time.monotonic() < deadline and any(_alive(p) for p in workers):
         time.sleep(0.05)
