@@ -329,28 +329,32 @@ def _shaped_struct(d):
     plain = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
 
     class Shaped(ctypes.Structure):
-        _fields_ = [*plain._fields_, ("lead", ctypes.c_int)]
+        _fields_ = [*plain._fields_, ("lead", ctypes.c_double)]
     return Shaped
 
 
-@pytest.mark.parametrize("compensator, reference, x0", [
-    ("lookahead", "0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2]),     # the plain law loses it
-    ("lookahead", "0.25", [0.6, 0.0, math.pi / 2]),               # and misses this hold
-    ("implicit_lookahead", "0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2]),
-    ("exact", "0.2*sin(0.7*t)", [0.0, 0.14, math.pi / 2]),          # nearest root, no lookahead
-    ("paper", "0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2]),          # a rule
+@pytest.mark.parametrize("compensator, reference, x0, options", [
+    ("lookahead", "0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2], {}),   # the plain law loses it
+    ("lookahead", "0.25", [0.6, 0.0, math.pi / 2], {}),             # and misses this hold
+    ("lookahead", "0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2],
+     {"refine": 3, "delta": 0.5}),                                  # three compass steps
+    ("implicit_lookahead", "0.4*sin(1.5*t)", [0.0, 0.6, math.pi / 2], {}),
+    ("exact", "0.2*sin(0.7*t)", [0.0, 0.14, math.pi / 2], {}),    # nearest root, no lookahead
+    ("paper", "0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2], {}),    # a rule
 ])
-def test_c_shaped_step_matches_the_simulator(tmp_path, capsys, compensator, reference, x0):
+def test_c_shaped_step_matches_the_simulator(tmp_path, capsys, compensator, reference, x0,
+                                             options):
     """The exported search takes the simulator's input at every sample, the reference
     previewed over its horizon as rows of y*, ..., y*^(n)."""
+    given = ["--controller-options", ",".join(f"{k}={v}" for k, v in options.items())]
     assert main(["export", "pendulum", "--c", str(tmp_path), "--compensator", compensator,
-                 "--gains", "2,6,4", "--controller", "shaped"]) == 0
+                 "--gains", "2,6,4", "--controller", "shaped", *(given if options else [])]) == 0
     header = (tmp_path / "pendulum_controller.h").read_text()
     assert "#define PENDULUM_HORIZON 20" in header and "row j holding" in header
     lib = _build(tmp_path, "pendulum")
     d = cached_design("pendulum")
     result = fi.simulate(d, reference, x0, 20.0, gains=[2, 6, 4], compensator=compensator,
-                         controller="shaped")
+                         controller="shaped", controller_options=options)
     assert result.status == "ok"
     shape = as_reference(reference).require(3)
     c = _shaped_struct(d)()
@@ -375,7 +379,12 @@ def test_shaped_export_options_are_baked_and_checked(tmp_path):
                                      controller_options={"horizon": 7, "delta": 0.5})
     assert "#define PENDULUM_HORIZON 7" in h.read_text()
     assert "{0.0, -0.5, 0.5, -1.5, 1.5}" in source.read_text()
+    assert "steps[1] = {0.25}" in source.read_text()     # one compass step: delta / 2
     _build(tmp_path, "pendulum")
+    _, plain = fi.export_c.export_c(d, tmp_path / "e", compensator="lookahead",
+                                    controller="shaped", controller_options={"refine": 0})
+    assert "compass" not in plain.read_text()
+    _build(tmp_path / "e", "pendulum")
     with pytest.raises(fi.ModelError, match="horizon must be a number"):
         fi.export_c.export_c(d, tmp_path / "a", controller="shaped",
                              controller_options={"horizon": 0})

@@ -8,6 +8,7 @@ import pytest
 
 import flatinput as fi
 from flatinput.cli import main
+from flatinput.controllers import refinement_steps
 from flatinput.reproduce import grid_success, public_grid
 from flatinput.codegen import numba_available
 from flatinput.sweep import sweep
@@ -46,6 +47,8 @@ def test_a_hold_the_plain_law_misses_settles():
     ({"horizon": 2.5}, "horizon must be a whole number"),
     ({"delta": -1}, "delta must be a number"),
     ({"substeps": 1e9}, "substeps must be a number in [1, 100]"),
+    ({"refine": 1.5}, "refine must be a whole number"),
+    ({"refine": -1}, "refine must be a number in [0, 30]"),
     ({"speed": 1}, "unknown shaped option(s) speed")])
 def test_bad_options_are_named(options, needle):
     d = cached_design("pendulum")
@@ -66,14 +69,17 @@ def test_it_runs_from_the_command_line_and_in_sweeps(capsys):
 
 
 @pytest.mark.skipif(not numba_available(), reason="numba not installed")
-@pytest.mark.parametrize("reference, x0", [
-    ("0.25", [0.6, 0.0, math.pi / 2]),                    # the hold the plain law misses
-    ("0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2])])
-def test_the_compiled_kernel_runs_the_same_search(reference, x0):
+@pytest.mark.parametrize("reference, x0, options", [
+    ("0.25", [0.6, 0.0, math.pi / 2], {}),                # the hold the plain law misses
+    ("0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2], {}),
+    ("0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2], {"refine": 3}),
+    ("0.2*sin(0.3*t)", [0.0, 0.06, math.pi / 2], {"delta": 0})])   # no offsets, no steps
+def test_the_compiled_kernel_runs_the_same_search(reference, x0, options):
     """engine="numba" prints the search into the kernel: the same inputs as the
     reference simulator (where no choice is near a tie, as on these runs)."""
     d = cached_design("pendulum")
-    kw = dict(gains=[2, 6, 4], compensator="lookahead", controller="shaped")
+    kw = dict(gains=[2, 6, 4], compensator="lookahead", controller="shaped",
+              controller_options=options)
     python = fi.simulate(d, reference, x0, 20.0, **kw)
     compiled = fi.simulate(d, reference, x0, 20.0, engine="numba", **kw)
     assert compiled.status == python.status == "ok"
@@ -95,6 +101,30 @@ def test_a_shaped_sweep_runs_compiled_and_tracks_what_the_simulator_tracks():
         sweep(d, "c", ["0", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
               controller="shaped", engine="numpy")
 
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba not installed")
+def test_the_compass_step_makes_a_hard_sine_robust_to_its_start():
+    """A=0.4, w=1.5 from x1(0) = e: with the search's offsets alone (refine=0, the
+    search before the compass step) some of these starts settle above DESIGN.md's
+    0.05; with one compass step around the winner and the last winner tried first,
+    every start tracks, well inside the bound (benchmarks/shaped_robustness.py)."""
+    d = cached_design("pendulum")
+    starts = {"e": [-1e-4, -1e-6, 0.0, 1e-6, 1e-4]}
+    kw = dict(t_final=20.0, gains=[2, 6, 4], compensator="lookahead", controller="shaped",
+              engine="numba")
+    rms = {refine: np.asarray(sweep(d, "0.4*sin(1.5*t)", ["e", "0.6", "pi/2"], values=starts,
+                                    controller_options={"refine": refine}, **kw)
+                              ["rms_error_settled"])
+           for refine in (0, 1)}
+    assert (rms[0] > 0.05).any()
+    assert (rms[1] < 0.02).all()
+
+
+def test_the_compass_steps_halve_and_vanish_without_offsets():
+    assert refinement_steps(1.0, 2) == (0.5, 0.25)
+    assert refinement_steps(2.0, 1) == (1.0,)
+    assert refinement_steps(0.0, 3) == () and refinement_steps(1.0, 0) == ()
 
 
 def test_an_implicit_compensator_holds_the_gains_of_the_shaped_law():

@@ -18,7 +18,8 @@ from .kernels import rk4_step
 from .errors import DesignError, ModelError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
-           "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "linear_demand",
+           "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "refinement_steps",
+           "linear_demand",
            "feedback_demand"]
 
 
@@ -188,11 +189,13 @@ SHAPED_OPTIONS: dict[str, float] = {
     "substeps": 1,          # RK4 steps per period in the rollout
     "domain_margin": 0.02,  # a rollout fails nearer than this to the domain's boundary
     "root_margin": 0.5,     # in a rollout the far root is tried only nearer than this
+    "refine": 1,            # compass steps around the winning offset (delta/2, delta/4, ...)
 }
 
 #: The bounds of the options: a typo (horizon=1e9) must not stall a run.
 _SHAPED_BOUNDS = {"horizon": (1, 1000), "delta": (0.0, 1e6), "substeps": (1, 100),
-                  "domain_margin": (0.0, 1e6), "root_margin": (0.0, 1e300)}
+                  "domain_margin": (0.0, 1e6), "root_margin": (0.0, 1e300),
+                  "refine": (0, 30)}
 
 
 class ShapedFeedbackController(FeedbackController):
@@ -242,7 +245,7 @@ class ShapedFeedbackController(FeedbackController):
                     or not (low <= value <= high):
                 raise ModelError(f"shaped option {key} must be a number in [{low:g}, "
                                  f"{high:g}], got {value!r}", field="controller_options")
-        for key in ("horizon", "substeps"):
+        for key in ("horizon", "substeps", "refine"):
             if merged[key] != int(merged[key]):
                 raise ModelError(f"shaped option {key} must be a whole number, got "
                                  f"{merged[key]!r}", field="controller_options")
@@ -254,22 +257,42 @@ class ShapedFeedbackController(FeedbackController):
         super().__init__(model, compensator, gains, u_init, x0=x0)
         self.options = self.check_options(options)
         self.offsets = shaping_offsets(self.options["delta"])
-        self.lead = 0        # index of the offset that won the last search
+        self.steps = refinement_steps(self.options["delta"], self.options["refine"])
+        self.lead = 0.0      # the offset that won the last search
 
     def step(self, t, x, ref):
         self.previewed()
         comp = self.comp
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
-        best, chosen, lead = math.inf, None, 0
-        # the offset that won the last sample first: its score bounds the others sooner
-        for i in (self.lead, *(i for i in range(len(self.offsets)) if i != self.lead)):
-            offset = self.offsets[i]
+        best, chosen = math.inf, None
+
+        def wins(offset: float) -> bool:
+            """Roll out each u[k] that the demand v + offset admits: whether one is the
+            best so far (its rollouts stop once they cannot be)."""
+            nonlocal best, chosen
             penalty = 1e-3 * offset * offset
+            won = False
             for u in comp.candidates(x, self.history, v + offset, self.previous):
                 score = self._rollout(t, x, u, best - penalty) + penalty
                 if score < best:
-                    best, chosen, lead = score, u, i
-        self.lead = lead
+                    best, chosen, won = score, u, True
+            return won
+
+        # the offset that won the last sample first: its score bounds the others sooner
+        centre = self.lead
+        wins(centre)
+        for offset in self.offsets:
+            if offset != self.lead and wins(offset):
+                centre = offset
+        if chosen is not None:   # a compass search around the winner, the step halved each time
+            for step in self.steps:
+                moved = None
+                for offset in (centre - step, centre + step):
+                    if wins(offset):
+                        moved = offset
+                if moved is not None:
+                    centre = moved
+        self.lead = centre if chosen is not None else 0.0
         # where every candidate fails, the plain law's step
         step = comp.step(x, self.history, v, self.previous) if chosen is None else Step(chosen)
         return self._taken(step, y, v)
@@ -336,3 +359,10 @@ def shaping_offsets(delta: float) -> tuple[float, ...]:
     -3 delta, 3 delta (only 0 when delta = 0)."""
     delta = float(delta)
     return (0.0, -delta, delta, -3 * delta, 3 * delta) if delta else (0.0,)
+
+
+def refinement_steps(delta: float, refine: int) -> tuple[float, ...]:
+    """The steps of the shaped search's refinement around its winning offset: delta/2,
+    delta/4, ... (``refine`` of them; none when delta = 0)."""
+    delta = float(delta)
+    return tuple(delta / 2 ** (i + 1) for i in range(int(refine))) if delta else ()

@@ -23,7 +23,7 @@ u[k-1].
 
 With ``controller="shaped"`` the step is the rollout search of
 :class:`~flatinput.controllers.ShapedFeedbackController`, step for step (the
-struct gains ``int lead``, the offset that won the last sample), and ``ref``
+struct gains ``double lead``, the offset that won the last sample), and ``ref``
 holds ``<NAME>_PREVIEW`` rows of y*, ..., y*^(n): the reference at t, t + dt,
 ..., t + horizon dt.
 """
@@ -42,7 +42,7 @@ from .printers import c_block as _block
 from .stepgen import controller_step
 from .system import one_line
 from .kernels import numeric_model
-from .controllers import shaping_offsets
+from .controllers import refinement_steps, shaping_offsets
 from .laws import CONTROLLERS, unsupported
 from .loop import positive, resolve_gains
 
@@ -153,6 +153,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     fields = _field_names(p.name for p in system.parameters)
     upper = prefix.upper()
     offsets = shaping_offsets(options["delta"]) if shaped else ()
+    steps = refinement_steps(options["delta"], options["refine"]) if shaped else ()
     helpers = _functions_c(step, fields, prefix, upper, shaped, options)
     P = "&c->parameters" if fields else "0"
     demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
@@ -163,19 +164,27 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
             f"    const double v = ref[{n}] + {demand};"]
     if shaped:
         body += [f"    double r[2], k[{step.degree + 1}], best = INFINITY;",
-                 "    int found = 0, lead = 0;",
-                 "    /* the offset that won the last sample first: it bounds the others sooner */",
-                 f"    for (int t = 0; t < {len(offsets)}; ++t) {{",
-                 "        const int o = t == 0 ? c->lead : (t <= c->lead ? t - 1 : t);",
-                 "        const double penalty = 1e-3 * _offsets[o] * _offsets[o];",
-                 "        const int count = _candidates(x, c->history, v + _offsets[o], "
+                 "    int found = 0;",
+                 "    double centre = c->lead;",
+                 "    /* the offset that won the last sample first (t = -1): it bounds the others "
+                 "sooner */",
+                 f"    for (int t = -1; t < {len(offsets)}; ++t) {{",
+                 "        const double offset = t < 0 ? c->lead : _offsets[t];",
+                 "        /* the last winner again (== without -Wfloat-equal): tried already */",
+                 "        if (t >= 0 && !(offset < c->lead) && !(offset > c->lead)) continue;",
+                 "        const double penalty = 1e-3 * offset * offset;",
+                 "        const int count = _candidates(x, c->history, v + offset, "
                  f"previous, dt, {P}, r, k);",
+                 "        int won = 0;",
                  "        for (int i = 0; i < count; ++i) {",
                  "            const double score = _rollout(x, c->history, r[i], ref, "
                  f"best - penalty, c->gains, dt, {P}) + penalty;",
-                 "            if (score < best) { best = score; u = r[i]; found = 1; lead = o; }",
-                 "        }", "    }",
-                 "    c->lead = lead;",
+                 "            if (score < best) { best = score; u = r[i]; found = 1; won = 1; }",
+                 "        }",
+                 "        if (won && t >= 0) centre = offset;",
+                 "    }",
+                 *_refinement_c(steps, P),
+                 "    c->lead = found ? centre : 0.0;",
                  "    /* where every candidate fails, the plain law's step */",
                  f"    c->status = found ? {upper}_OK : _compensate(x, c->history, v, previous, "
                  f"dt, {P}, &u);"]
@@ -197,14 +206,16 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
                        f"rolled out {horizon} samples on the controller's model\n * ("
                        f"{options['substeps']} RK4 step(s) a period, refused within "
                        f"{options['domain_margin']:g} of the domain's boundary),\n * the least "
-                       "squared output error (+ 1e-3 offset^2) taken.")
+                       "squared output error (+ 1e-3 offset^2) taken"
+                       + (f";\n * then a compass search around the winning offset, steps "
+                          f"{', '.join(f'{s:g}' for s in steps)}." if steps else "."))
         ref_text = (f"ref: {upper}_PREVIEW rows of {n + 1} values, row j holding\n *     "
                     f"{one_row.replace(chr(10) + ' *     ', ' ')}\n *     at t + j dt "
                     f"(row 0: now; the reference previewed over the horizon)")
         ref_short = f"{upper}_PREVIEW rows of y*, ..., y*^({n}), at t, t + dt, ..."
-        lead_member = ("\n    int lead;                     /* the shaped search's last winning "
+        lead_member = ("\n    double lead;                  /* the shaped search's last winning "
                        "offset */")
-        lead_init = "    c->lead = 0;\n"
+        lead_init = "    c->lead = 0.0;\n"
         shaped_defines = (f"#define {upper}_HORIZON {horizon}\n"
                           f"#define {upper}_PREVIEW ({upper}_HORIZON + 1)  "
                           f"/* rows of ref */\n")
@@ -468,6 +479,29 @@ static double _score(const double *x0, double u, double dt, {p})
     return isfinite(worst) ? rint(worst * 1e12) / 1e12 : -INFINITY;
 }}""")
     return "\n".join(parts)
+
+
+def _refinement_c(steps, P: str) -> list[str]:
+    """The shaped step's compass search around its winning offset, the step halved
+    each time (none where there are no steps)."""
+    if not steps:
+        return []
+    values = ", ".join(repr(float(s)) for s in steps)
+    return [f"    static const double steps[{len(steps)}] = {{{values}}};",
+            "    if (found) {   /* a compass search around the winner, the step halved each time */",
+            f"        for (int s = 0; s < {len(steps)}; ++s) {{",
+            "            double shift = 0.0;",
+            "            for (int side = -1; side <= 1; side += 2) {",
+            "                const double offset = centre + side * steps[s];",
+            "                const double penalty = 1e-3 * offset * offset;",
+            "                const int count = _candidates(x, c->history, v + offset, previous, "
+            f"dt, {P}, r, k);",
+            "                for (int i = 0; i < count; ++i) {",
+            "                    const double score = _rollout(x, c->history, r[i], ref, "
+            f"best - penalty, c->gains, dt, {P}) + penalty;",
+            "                    if (score < best) { best = score; u = r[i]; shift = side * steps[s]; }",
+            "                }", "            }",
+            "            centre += shift;", "        }", "    }"]
 
 
 def _search_c(step, p: str, upper: str, options: dict) -> str:

@@ -155,7 +155,7 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     compensate = compensator_block(n, m, degree, mode, lookahead)
     search_state = (f"        cand = np.empty({max(degree, 1)})\n        rolled = np.empty("
                     f"{max(degree, 1)})\n        hbuf = np.empty({max(m, 1)})\n"
-                    "        lead = 0\n" if shaped else "")
+                    "        lead = 0.0\n" if shaped else "")
     if shaped:     # the search calls the compensator; the loop calls the search
         compensate = (f"            u, ok, degraded, lead = shaped_step({comma(Xa, 'hist')}, "
                       f"demand, previous, dt, tk, gains, lead, {comma(Va, 'coeff')}, roots, "
@@ -408,7 +408,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
     ``advance``, ``worst``, ``rollout`` and ``shaped_step``.  They call the
     step description's functions (``rhs_nominal``, ``det_q``, ``phi_lower``, ...)
     and the kernel's ``reference`` for the preview."""
-    from .controllers import shaping_offsets
+    from .controllers import refinement_steps, shaping_offsets
     X = ", ".join(_names("x", n)) + ("," if n == 1 else "")
     Xa = ", ".join(_names("x", n))
     XN = ", ".join(_names("xn", n)) + ("," if n == 1 else "")
@@ -420,6 +420,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
     block = "\n".join(line[4:] for line in
                       compensator_block(n, m, degree, mode, lookahead).splitlines())
     offsets = tuple(shaping_offsets(options["delta"]))
+    steps = refinement_steps(options["delta"], options["refine"])
     substeps, horizon = options["substeps"], options["horizon"]
     finite = " and ".join(f"np.isfinite(x_{i})" for i in range(n))
     margins = ("""
@@ -494,8 +495,28 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
             j -= 1
         out[j + 1] = value
     return kept"""
+    # the compass search is printed only where it has steps (numba types no empty loop)
+    refinement = (f"""        for step in _STEPS:   # a compass search around the winner, the step halved each time
+            moved = False
+            shift = 0.0
+            for side in (-1.0, 1.0):
+                offset = centre + side * step
+                penalty = 1e-3 * offset * offset
+                count = candidates({Xa}, hist, demand + offset, previous, dt, coeff, roots, cand)
+                for i in range(count):
+                    score = rollout({Xa}, hist, cand[i], tk, best - penalty, dt, gains,
+                                    {comma(Va, 'coeff')}, roots, out, hbuf) + penalty
+                    if score < best:
+                        best = score
+                        u = cand[i]
+                        moved = True
+                        shift = side * step
+            if moved:
+                centre += shift
+""" if steps else "")
     return f"""
 _OFFSETS = {offsets!r}
+_STEPS = {tuple(float(s) for s in steps)!r}
 
 
 def compensate({Xa}, hist, demand, previous, dt, coeff, roots):
@@ -570,15 +591,19 @@ def rollout({Xa}, hist, u, tk, bound, dt, gains, {comma(Va, 'coeff')}, roots, ou
 
 def shaped_step({Xa}, hist, demand, previous, dt, tk, gains, lead, {comma(Va, 'coeff')}, roots,
                 cand, out, hbuf):
-    \"\"\"The shaped search at one sample: (u, ok, degraded, the offset that won).\"\"\"
+    \"\"\"The shaped search at one sample: (u, ok, degraded, the offset that won), lead
+    the offset that won the last sample.\"\"\"
     best = np.inf
     found = False
-    won = 0
     u = np.nan
-    for t in range({len(offsets)}):
-        o = lead if t == 0 else (t - 1 if t <= lead else t)
-        offset = _OFFSETS[o]
+    centre = lead
+    # the offset that won the last sample first (t = -1): its score bounds the others sooner
+    for t in range(-1, {len(offsets)}):
+        offset = lead if t < 0 else _OFFSETS[t]
+        if t >= 0 and offset == lead:
+            continue
         penalty = 1e-3 * offset * offset
+        won = False
         count = candidates({Xa}, hist, demand + offset, previous, dt, coeff, roots, cand)
         for i in range(count):
             score = rollout({Xa}, hist, cand[i], tk, best - penalty, dt, gains,
@@ -587,9 +612,11 @@ def shaped_step({Xa}, hist, demand, previous, dt, tk, gains, lead, {comma(Va, 'c
                 best = score
                 u = cand[i]
                 found = True
-                won = o
+                won = True
+        if won and t >= 0:
+            centre = offset
     if found:
-        return u, True, False, won
+{refinement}        return u, True, False, centre
     u, ok, degraded = compensate({Xa}, hist, demand, previous, dt, coeff, roots)
-    return u, ok, degraded, 0
+    return u, ok, degraded, 0.0
 """
