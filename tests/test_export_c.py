@@ -379,7 +379,7 @@ def test_shaped_export_options_are_baked_and_checked(tmp_path):
                                      controller_options={"horizon": 7, "delta": 0.5})
     assert "#define PENDULUM_HORIZON 7" in h.read_text()
     assert "{0.0, -0.5, 0.5, -1.5, 1.5}" in source.read_text()
-    assert "steps[1] = {0.25}" in source.read_text()     # one compass step: delta / 2
+    assert "steps[2] = {0.25, 0.125}" in source.read_text()     # polls at delta / 2, / 4
     _build(tmp_path, "pendulum")
     _, plain = fi.export_c.export_c(d, tmp_path / "e", compensator="lookahead",
                                     controller="shaped", controller_options={"refine": 0})

@@ -104,21 +104,22 @@ def test_a_shaped_sweep_runs_compiled_and_tracks_what_the_simulator_tracks():
 
 
 @pytest.mark.skipif(not numba_available(), reason="numba not installed")
-def test_the_compass_step_makes_a_hard_sine_robust_to_its_start():
+def test_the_compass_polls_make_a_hard_sine_robust_to_its_start():
     """A=0.4, w=1.5 from x1(0) = e: with the search's offsets alone (refine=0, the
-    search before the compass step) some of these starts settle above DESIGN.md's
-    0.05; with one compass step around the winner and the last winner tried first,
-    every start tracks, well inside the bound (benchmarks/shaped_robustness.py)."""
+    search before the compass polls) some of these starts settle above DESIGN.md's
+    0.05; with the defaults (the last winner tried first, then up to two polls around
+    the winner) every start tracks, well inside the bound
+    (benchmarks/shaped_robustness.py measures more)."""
     d = cached_design("pendulum")
     starts = {"e": [-1e-4, -1e-6, 0.0, 1e-6, 1e-4]}
     kw = dict(t_final=20.0, gains=[2, 6, 4], compensator="lookahead", controller="shaped",
               engine="numba")
-    rms = {refine: np.asarray(sweep(d, "0.4*sin(1.5*t)", ["e", "0.6", "pi/2"], values=starts,
-                                    controller_options={"refine": refine}, **kw)
-                              ["rms_error_settled"])
-           for refine in (0, 1)}
-    assert (rms[0] > 0.05).any()
-    assert (rms[1] < 0.02).all()
+    rms = {str(options): np.asarray(sweep(d, "0.4*sin(1.5*t)", ["e", "0.6", "pi/2"],
+                                          values=starts, controller_options=options, **kw)
+                                    ["rms_error_settled"])
+           for options in ({"refine": 0}, {})}
+    assert (rms[str({"refine": 0})] > 0.05).any()
+    assert (rms["{}"] < 0.02).all()
 
 
 def test_the_compass_steps_halve_and_vanish_without_offsets():

@@ -189,7 +189,7 @@ SHAPED_OPTIONS: dict[str, float] = {
     "substeps": 1,          # RK4 steps per period in the rollout
     "domain_margin": 0.02,  # a rollout fails nearer than this to the domain's boundary
     "root_margin": 0.5,     # in a rollout the far root is tried only nearer than this
-    "refine": 1,            # compass steps around the winning offset (delta/2, delta/4, ...)
+    "refine": 2,            # compass polls around the winning offset (delta/2, delta/4, ...)
 }
 
 #: The bounds of the options: a typo (horizon=1e9) must not stall a run.
@@ -284,7 +284,9 @@ class ShapedFeedbackController(FeedbackController):
         for offset in self.offsets:
             if offset != self.lead and wins(offset):
                 centre = offset
-        if chosen is not None:   # a compass search around the winner, the step halved each time
+        if chosen is not None:
+            # compass polls around the winner: the step halves after a poll that fails,
+            # and a success ends them (the next sample starts from it)
             for step in self.steps:
                 moved = None
                 for offset in (centre - step, centre + step):
@@ -292,6 +294,7 @@ class ShapedFeedbackController(FeedbackController):
                         moved = offset
                 if moved is not None:
                     centre = moved
+                    break
         self.lead = centre if chosen is not None else 0.0
         # where every candidate fails, the plain law's step
         step = comp.step(x, self.history, v, self.previous) if chosen is None else Step(chosen)

@@ -207,7 +207,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
                        f"{options['substeps']} RK4 step(s) a period, refused within "
                        f"{options['domain_margin']:g} of the domain's boundary),\n * the least "
                        "squared output error (+ 1e-3 offset^2) taken"
-                       + (f";\n * then a compass search around the winning offset, steps "
+                       + (f";\n * then compass polls around the winning offset, steps "
                           f"{', '.join(f'{s:g}' for s in steps)}." if steps else "."))
         ref_text = (f"ref: {upper}_PREVIEW rows of {n + 1} values, row j holding\n *     "
                     f"{one_row.replace(chr(10) + ' *     ', ' ')}\n *     at t + j dt "
@@ -482,15 +482,16 @@ static double _score(const double *x0, double u, double dt, {p})
 
 
 def _refinement_c(steps, P: str) -> list[str]:
-    """The shaped step's compass search around its winning offset, the step halved
-    each time (none where there are no steps)."""
+    """The shaped step's compass polls around its winning offset: the step halved after
+    a poll that fails, a success ends them (none where there are no steps)."""
     if not steps:
         return []
     values = ", ".join(repr(float(s)) for s in steps)
     return [f"    static const double steps[{len(steps)}] = {{{values}}};",
-            "    if (found) {   /* a compass search around the winner, the step halved each time */",
+            "    if (found) {   /* compass polls: halved after a failure, ended by a success */",
             f"        for (int s = 0; s < {len(steps)}; ++s) {{",
             "            double shift = 0.0;",
+            "            int moved = 0;",
             "            for (int side = -1; side <= 1; side += 2) {",
             "                const double offset = centre + side * steps[s];",
             "                const double penalty = 1e-3 * offset * offset;",
@@ -499,9 +500,11 @@ def _refinement_c(steps, P: str) -> list[str]:
             "                for (int i = 0; i < count; ++i) {",
             "                    const double score = _rollout(x, c->history, r[i], ref, "
             f"best - penalty, c->gains, dt, {P}) + penalty;",
-            "                    if (score < best) { best = score; u = r[i]; shift = side * steps[s]; }",
+            "                    if (score < best) {",
+            "                        best = score; u = r[i]; shift = side * steps[s]; moved = 1;",
+            "                    }",
             "                }", "            }",
-            "            centre += shift;", "        }", "    }"]
+            "            if (moved) { centre += shift; break; }", "        }", "    }"]
 
 
 def _search_c(step, p: str, upper: str, options: dict) -> str:

@@ -496,7 +496,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
         out[j + 1] = value
     return kept"""
     # the compass search is printed only where it has steps (numba types no empty loop)
-    refinement = (f"""        for step in _STEPS:   # a compass search around the winner, the step halved each time
+    refinement = (f"""        for step in _STEPS:   # compass polls: halved after a failure, ended by a success
             moved = False
             shift = 0.0
             for side in (-1.0, 1.0):
@@ -513,6 +513,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
                         shift = side * step
             if moved:
                 centre += shift
+                break
 """ if steps else "")
     return f"""
 _OFFSETS = {offsets!r}
