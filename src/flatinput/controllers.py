@@ -201,14 +201,18 @@ _SHAPED_BOUNDS = {"horizon": (1, 1000), "delta": (0.0, 1e6), "substeps": (1, 100
 class ShapedFeedbackController(FeedbackController):
     """Feedback linearisation whose demand is shaped by a short rollout search.
 
-    At each sample the demand v of the feedback law gets the offsets 0,
-    +-delta and +-3 delta. Every u[k] that the compensator's equation admits for
-    each offset is then held on the nominal model, and the plain feedback law
-    runs on from there for ``horizon`` samples, with the reference previewed.
-    The candidate with the smallest sum of squared output errors (plus 1e-3
-    offset^2) is taken. A rollout that comes within ``domain_margin`` of the
-    domain's boundary, crosses det Q = 0, or finds no input scores infinite.
-    Where every candidate fails, the plain step is taken.
+    At each sample the demand v of the feedback law gets an offset: first the
+    one that won the last sample, then 0, +-delta and +-3 delta. Every u[k] that
+    the compensator's equation admits for each offset is held on the nominal
+    model, and the plain feedback law runs on from there for ``horizon``
+    samples, with the reference previewed. The candidate with the smallest sum
+    of squared output errors (plus 1e-3 offset^2) wins. Then compass polls
+    around the winning offset, at +-delta/2, +-delta/4, ... (``refine`` of
+    them): the step halves after a poll that finds nothing better, and a
+    success ends them, since the next sample starts from it. A rollout that
+    comes within ``domain_margin`` of the domain's boundary, crosses det Q = 0,
+    or finds no input scores infinite. Where every candidate fails, the plain
+    step is taken.
 
     Inside a rollout, a ``lookahead`` compensator chooses among its real roots
     by the rollout's own one-period prediction (the larger margin at the end of
@@ -216,20 +220,23 @@ class ShapedFeedbackController(FeedbackController):
     predicted state of the root taken is the rollout's next state.  The far
     root is predicted only where the nearest one ends the period within
     ``root_margin`` of the domain's boundary (or of det Q = 0), so that a
-    sample away from the boundary costs one model step.  The offset that won
-    the last sample is tried first, and a rollout stops as soon as its partial
-    cost can no longer win (the costs only grow), which changes no choice.
+    sample away from the boundary costs one model step.  A rollout stops as
+    soon as its partial cost can no longer win (the costs only grow), which
+    changes no choice.
 
     The search trades a little tracking now for an internal state that stays
     feasible later. On DESIGN.md's public pendulum grid, with ``lookahead``, it
     tracks 16/16 holds and 8/9 sines in the reference simulator, NMPC's count
-    (``reproduce.run_grid(d, "lookahead", controller="shaped")``); its C step
-    takes 2 us median against NMPC's 2.2 ms (``benchmarks/shaped.py``).  That
-    count is fragile: the hard sines settle at an RMS near the 0.05 bound and
-    flip under perturbations of 1e-6 (``benchmarks/shaped_robustness.py``).
-    The compiled kernel (:func:`flatinput.kernel_loop.shaped_source`) and the
-    C export (``export_c(..., controller="shaped")``) print the same search.
+    (``reproduce.run_grid(d, "lookahead", controller="shaped")``), and keeps
+    NMPC's count when every case starts from x1(0) perturbed by up to 1e-4
+    (``benchmarks/shaped_robustness.py``). Its C step takes 1.9 us median
+    against NMPC's 2.2 ms (``benchmarks/shaped.py``).  ``refine=0`` is the
+    search without polls, whose count flipped under such perturbations.  The
+    compiled kernel (:func:`flatinput.kernel_loop.shaped_source`) and the C
+    export (``export_c(..., controller="shaped")``) print the same search.
     Keep the horizon long: at 5 samples a hold that 20 samples settle diverges.
+    With ``refine=3``, ``delta=0.5`` or ``horizon=15``, some holds stall near
+    x3 = pi/2, u = 0, where the compensator admits too small a demand.
     """
 
     name = "shaped"
