@@ -495,7 +495,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
             j -= 1
         out[j + 1] = value
     return kept"""
-    # the compass search is printed only where it has steps (numba types no empty loop)
+    # the compass polls, printed only where there are steps
     refinement = (f"""        for step in _STEPS:   # compass polls: halved after a failure, ended by a success
             moved = False
             shift = 0.0
