@@ -495,6 +495,19 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
             j -= 1
         out[j + 1] = value
     return kept"""
+    # no real root in a rollout: a quadratic's least residual is its vertex, in closed form
+    # as in C (the loop's general least-residual solve costs two eigenvalue problems)
+    fallback = ("""            if not abs(coeff[0]) > 0.0:
+                return np.inf
+            out[0] = -coeff[1] / (2.0 * coeff[0])
+            if not np.isfinite(out[0]):
+                return np.inf
+            count = 1""" if degree == 2 and mode == 2 else
+                """            fallback, ok, degraded = compensate({Xa}, hbuf, demand, previous, dt, coeff, roots)
+            if not (ok and np.isfinite(fallback)):
+                return np.inf
+            out[0] = fallback
+            count = 1""".replace("{Xa}", Xa))
     # the compass polls, printed only where there are steps
     refinement = (f"""        for step in _STEPS:   # compass polls: halved after a failure, ended by a success
             moved = False
@@ -576,11 +589,7 @@ def rollout({Xa}, hist, u, tk, bound, dt, gains, {comma(Va, 'coeff')}, roots, ou
         demand = r[{n}] + {demand}
         count = candidates({Xa}, hbuf, demand, previous, dt, coeff, roots, out)
         if count == 0:
-            fallback, ok, degraded = compensate({Xa}, hbuf, demand, previous, dt, coeff, roots)
-            if not (ok and np.isfinite(fallback)):
-                return np.inf
-            out[0] = fallback
-            count = 1
+{fallback}
         best = out[0]
         {XN} = advance({Xa}, best, dt)
         here = worst({XNa}, sign){far}
