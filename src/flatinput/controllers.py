@@ -19,8 +19,7 @@ from .errors import DesignError, ModelError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
            "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "refinement_steps",
-           "linear_demand",
-           "feedback_demand"]
+           "linear_demand", "feedback_demand"]
 
 
 def with_defaults(law: str, options, defaults: dict) -> dict:

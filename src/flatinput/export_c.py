@@ -163,7 +163,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
             f"    _outputs(x, c->history, dt, {P}, y);",
             f"    const double v = ref[{n}] + {demand};"]
     if shaped:
-        body += [f"    double r[2], k[{step.degree + 1}], best = INFINITY;",
+        body += ["    double best = INFINITY;",
                  "    int found = 0;",
                  "    double centre = c->lead;",
                  "    /* the offset that won the last sample first (t = -1): it bounds the others "
@@ -172,15 +172,9 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
                  "        const double offset = t < 0 ? c->lead : _offsets[t];",
                  "        /* the last winner again (== without -Wfloat-equal): tried already */",
                  "        if (t >= 0 && !(offset < c->lead) && !(offset > c->lead)) continue;",
-                 "        const double penalty = 1e-3 * offset * offset;",
-                 "        const int count = _candidates(x, c->history, v + offset, "
-                 f"previous, dt, {P}, r, k);",
-                 "        int won = 0;",
-                 "        for (int i = 0; i < count; ++i) {",
-                 "            const double score = _rollout(x, c->history, r[i], ref, "
-                 f"best - penalty, c->gains, dt, {P}) + penalty;",
-                 "            if (score < best) { best = score; u = r[i]; found = 1; won = 1; }",
-                 "        }",
+                 "        const int won = _offer(x, c->history, v, offset, previous, ref, "
+                 f"c->gains, dt, {P}, &best, &u);",
+                 "        found |= won;",
                  "        if (won && t >= 0) centre = offset;",
                  "    }",
                  *_refinement_c(steps, P),
@@ -493,22 +487,15 @@ def _refinement_c(steps, P: str) -> list[str]:
             "            double shift = 0.0;",
             "            int moved = 0;",
             "            for (int side = -1; side <= 1; side += 2) {",
-            "                const double offset = centre + side * steps[s];",
-            "                const double penalty = 1e-3 * offset * offset;",
-            "                const int count = _candidates(x, c->history, v + offset, previous, "
-            f"dt, {P}, r, k);",
-            "                for (int i = 0; i < count; ++i) {",
-            "                    const double score = _rollout(x, c->history, r[i], ref, "
-            f"best - penalty, c->gains, dt, {P}) + penalty;",
-            "                    if (score < best) {",
-            "                        best = score; u = r[i]; shift = side * steps[s]; moved = 1;",
-            "                    }",
+            "                if (_offer(x, c->history, v, centre + side * steps[s], previous, "
+            f"ref, c->gains, dt, {P}, &best, &u)) {{",
+            "                    shift = side * steps[s]; moved = 1;",
             "                }", "            }",
             "            if (moved) { centre += shift; break; }", "        }", "    }"]
 
 
 def _search_c(step, p: str, upper: str, options: dict) -> str:
-    """``_offsets``, ``_advance`` and ``_rollout`` of the shaped search
+    """``_offsets``, ``_advance``, ``_rollout`` and ``_offer`` of the shaped search
     (:class:`~flatinput.controllers.ShapedFeedbackController`, step by step)."""
     n, m, degree = step.n, step.m, step.degree
     offsets = ", ".join(repr(float(o)) for o in shaping_offsets(options["delta"]))
@@ -563,4 +550,20 @@ static double _rollout(const double *x0, const double *h0, double u, const doubl
         for (int i = 0; i < {n}; ++i) x[i] = next[best][i];
     }}
     return cost;
+}}
+/* Each u[k] that the demand v + offset admits, rolled out: 1 where one beats *best
+ * (then *best and *u are its score and input), else 0. */
+static int _offer(const double *x, const double *h, double v, double offset,
+                  double previous, const double *ref, const double *gains, double dt,
+                  {p}, double *best, double *u)
+{{
+    double r[2], k[{degree + 1}];
+    const double penalty = 1e-3 * offset * offset;
+    const int count = _candidates(x, h, v + offset, previous, dt, p, r, k);
+    int won = 0;
+    for (int i = 0; i < count; ++i) {{
+        const double score = _rollout(x, h, r[i], ref, *best - penalty, gains, dt, p) + penalty;
+        if (score < *best) {{ *best = score; *u = r[i]; won = 1; }}
+    }}
+    return won;
 }}"""

@@ -405,7 +405,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
     """The shaped search of :class:`~flatinput.controllers.ShapedFeedbackController`,
     step by step, as numba-ready functions of the kernel: ``compensate`` (the
     loop's compensator step, :func:`compensator_block`), ``candidates``,
-    ``advance``, ``worst``, ``rollout`` and ``shaped_step``.  They call the
+    ``advance``, ``worst``, ``rollout``, ``offer`` and ``shaped_step``.  They call the
     step description's functions (``rhs_nominal``, ``det_q``, ``phi_lower``, ...)
     and the kernel's ``reference`` for the preview."""
     from .controllers import refinement_steps, shaping_offsets
@@ -513,17 +513,12 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
             moved = False
             shift = 0.0
             for side in (-1.0, 1.0):
-                offset = centre + side * step
-                penalty = 1e-3 * offset * offset
-                count = candidates({Xa}, hist, demand + offset, previous, dt, coeff, roots, cand)
-                for i in range(count):
-                    score = rollout({Xa}, hist, cand[i], tk, best - penalty, dt, gains,
-                                    {comma(Va, 'coeff')}, roots, out, hbuf) + penalty
-                    if score < best:
-                        best = score
-                        u = cand[i]
-                        moved = True
-                        shift = side * step
+                best, u, won = offer({Xa}, hist, demand, centre + side * step, previous, dt,
+                                     tk, gains, best, u, {comma(Va, 'coeff')}, roots, cand,
+                                     out, hbuf)
+                if won:
+                    moved = True
+                    shift = side * step
             if moved:
                 centre += shift
                 break
@@ -599,6 +594,22 @@ def rollout({Xa}, hist, u, tk, bound, dt, gains, {comma(Va, 'coeff')}, roots, ou
     return cost
 
 
+def offer({Xa}, hist, demand, offset, previous, dt, tk, gains, best, u, {comma(Va, 'coeff')},
+          roots, cand, out, hbuf):
+    \"\"\"Roll out each u[k] that demand + offset admits: (best, u, whether one beat best).\"\"\"
+    penalty = 1e-3 * offset * offset
+    won = False
+    count = candidates({Xa}, hist, demand + offset, previous, dt, coeff, roots, cand)
+    for i in range(count):
+        score = rollout({Xa}, hist, cand[i], tk, best - penalty, dt, gains,
+                        {comma(Va, 'coeff')}, roots, out, hbuf) + penalty
+        if score < best:
+            best = score
+            u = cand[i]
+            won = True
+    return best, u, won
+
+
 def shaped_step({Xa}, hist, demand, previous, dt, tk, gains, lead, {comma(Va, 'coeff')}, roots,
                 cand, out, hbuf):
     \"\"\"The shaped search at one sample: (u, ok, degraded, the offset that won), lead
@@ -612,17 +623,9 @@ def shaped_step({Xa}, hist, demand, previous, dt, tk, gains, lead, {comma(Va, 'c
         offset = lead if t < 0 else _OFFSETS[t]
         if t >= 0 and offset == lead:
             continue
-        penalty = 1e-3 * offset * offset
-        won = False
-        count = candidates({Xa}, hist, demand + offset, previous, dt, coeff, roots, cand)
-        for i in range(count):
-            score = rollout({Xa}, hist, cand[i], tk, best - penalty, dt, gains,
-                            {comma(Va, 'coeff')}, roots, out, hbuf) + penalty
-            if score < best:
-                best = score
-                u = cand[i]
-                found = True
-                won = True
+        best, u, won = offer({Xa}, hist, demand, offset, previous, dt, tk, gains, best, u,
+                             {comma(Va, 'coeff')}, roots, cand, out, hbuf)
+        found = found or won
         if won and t >= 0:
             centre = offset
     if found:
