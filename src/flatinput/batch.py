@@ -64,6 +64,7 @@ def _stack(values) -> np.ndarray:
     return np.column_stack(values) if values else np.zeros((0, 0))
 
 
+@np.errstate(all="ignore")   # extremes overflow: the statuses and checks say so
 def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0: np.ndarray,
                    plant_parameters: np.ndarray | None = None,
                    noise_std: np.ndarray | None = None,

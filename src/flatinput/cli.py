@@ -246,6 +246,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         return 130
     for warning in summary.warnings:
         print(f"flatinput: warning: {warning}", file=sys.stderr)
+    failed = summary.statuses.get("failed", 0)
+    if failed:
+        print(f"flatinput: warning: {failed} scenario(s) ended 'failed': the engine raised "
+              "inside them and measured nothing; --engine scalar names the error",
+              file=sys.stderr)
     print(summary)
     return 0
 
@@ -519,6 +524,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())     # so that the exit's flush cannot fail too
         return 141                                # as a shell reports a tool SIGPIPE ended
+    except OSError as exc:     # the environment: a full disk, a read-only folder, ...
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"flatinput: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
     except RecursionError:     # a safety net: the parser bounds nesting before SymPy sees it
         print("flatinput: error: the model's expressions nest too deeply for SymPy "
               "(RecursionError); flatten them", file=sys.stderr)

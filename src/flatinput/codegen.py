@@ -41,7 +41,7 @@ from .results import SimulationResult
 
 __all__ = ["numba_available", "kernel_threads", "compiled_sweep_kernel", "cache_dir", "cache_info",
            "clear_cache", "cache_max_bytes", "load_kernel", "simulate_compiled",
-           "metrics_from_kernel", "shaped_options", "ROW"]
+           "metrics_from_kernel", "run_kernel", "shaped_options", "ROW"]
 
 
 
@@ -239,8 +239,12 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     """
     source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped)
     use_numba = numba_available()
-    header = ("import numba\n_jit = numba.njit(cache=True, fastmath=False)\n"
-              "_pjit = numba.njit(cache=True, parallel=True)\n" if use_numba else
+    # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
+    # report (diverged, singular) as the other engines do, instead of an exception
+    header = ("import numba\n_jit = numba.njit(cache=True, fastmath=False, "
+              "error_model='numpy')\n"
+              "_pjit = numba.njit(cache=True, parallel=True, error_model='numpy')\n"
+              if use_numba else
               "def _jit(f):\n    return f\n_pjit = _jit\nimport numpy as _np\n")
     source = header + source.replace("def ", "@_jit\ndef ").replace(
         "@_jit\ndef run(", "@_pjit\ndef run(")
@@ -277,11 +281,39 @@ def load_kernel(name: str):
     return module
 
 
+def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings) -> np.ndarray:
+    """The result rows of ``module.run`` (layout :data:`ROW`) for every scenario.
+
+    numba drops an exception raised inside its parallel loop, and with it the
+    rest of that thread's scenarios, whose rows then still read ``failed``.
+    Those rows are run again: the first alone (if it fails again, the failure
+    is its own), the others together, until every row is a scenario's own.
+    """
+    raw = module.run(values, plant, gains, settings)
+    pending = np.flatnonzero(raw[:, ROW["status"]] == Status.FAILED)
+    while len(pending):
+        first, rest = pending[:1], pending[1:]
+        raw[first] = module.run(values[first], plant[first], gains, settings)
+        if len(rest):
+            raw[rest] = module.run(values[rest], plant[rest], gains, settings)
+        pending = rest[raw[rest, ROW["status"]] == Status.FAILED]
+    return raw
+
+
 def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
-    """Status and metric columns from the kernel's result rows (layout :data:`ROW`)."""
+    """Status and metric columns from the kernel's result rows (layout :data:`ROW`).
+
+    A ``failed`` scenario's time is the last sample it started; its metrics are NaN.
+    """
     sums = MetricSums.from_rows(raw, offset=ROW["status_time"] + 1)
-    return {"status": Status.labels(raw[:, ROW["status"]]),
-            "status_time": raw[:, ROW["status_time"]], **sums.columns(h)}
+    failed = raw[:, ROW["status"]] == Status.FAILED
+    columns = {"status": Status.labels(raw[:, ROW["status"]]),
+               "status_time": np.where(failed, raw[:, ROW["duration"]],
+                                       raw[:, ROW["status_time"]]), **sums.columns(h)}
+    if failed.any():
+        for name in METRIC_NAMES:
+            columns[name] = np.where(failed, np.nan, columns[name])
+    return columns
 
 
 def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationResult:

@@ -17,7 +17,7 @@ import sympy as sp
 
 from .batch import simulate_batch
 from .codegen import (compiled_sweep_kernel, kernel_settings, kernel_threads, load_kernel,
-                      metrics_from_kernel, shaped_options)
+                      metrics_from_kernel, run_kernel, shaped_options)
 from .errors import ModelError
 from .expressions import parse_expression
 from .kernels import numeric_model
@@ -217,7 +217,7 @@ def _run_compiled(spec, job, swept, symbols, plant, S):
     kernel_threads(job.threads)
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
     plant = plant if plant is not None else np.zeros((S, 0))
-    raw = module.run(np.ascontiguousarray(values, dtype=float),
+    raw = run_kernel(module, np.ascontiguousarray(values, dtype=float),
                      np.ascontiguousarray(plant, dtype=float), np.asarray(spec.gains, float),
                      kernel_settings(spec))
     return metrics_from_kernel(raw, spec.h)

@@ -45,15 +45,28 @@ def _real_roots(c, out):
     deg = d - start
     if deg < 1:
         return 0
+    # roots of a size beyond 2**+-30 on the polynomial in w / s (as roots.root_scale)
+    size = -np.inf
+    for j in range(1, deg + 1):
+        if c[start + j] != 0.0:
+            size = max(size, (math.log2(abs(c[start + j])) - math.log2(abs(c[start]))) / j)
+    s = 1.0
+    if np.isfinite(size) and abs(size) > 30.0:
+        s = 2.0 ** min(max(round(size), -1000.0), 1000.0)
     A = np.zeros((deg, deg))
     for j in range(deg):
         A[0, j] = -c[start + 1 + j] / c[start]
+        for _ in range(j + 1):
+            A[0, j] /= s
     for j in range(1, deg):
         A[j, j - 1] = 1.0
+    for j in range(deg):
+        if not np.isfinite(A[0, j]):     # overflowed: eigvals would raise (no real root)
+            return 0
     roots = np.linalg.eigvals(A.astype(np.complex128))
     for r in roots:
         if abs(r.imag) <= 1e-9 * (1.0 + abs(r.real)):
-            out[count] = r.real
+            out[count] = r.real * s
             count += 1
     return count
 
@@ -267,9 +280,13 @@ if adq < min_q:
     substeps = int(round(dt / h))
     samples = int(round(settings[0] / dt))
     out = np.zeros((S, {len(ROW)}))
+    # A row reads 'failed' until its scenario ends: numba drops an exception raised
+    # in a parallel loop, with the rest of that thread's rows (numba issue 6976).
+    out[:, {ROW['status']}] = {int(Status.FAILED)}
     for s in {scenarios}:
         res = out[s]
         res[{ROW['status_time']}] = np.nan
+        status = {int(Status.OK)}
         max_e = 0.0
         sum_e = 0.0
         count_e = 0.0
@@ -299,7 +316,7 @@ if adq < min_q:
         pending_t = 0.0
         pending_dq = dq
 {rec0}        if not ({inside}) or sign == 0.0:
-            res[0] = {int(Status.LEFT_DOMAIN)}
+            status = {int(Status.LEFT_DOMAIN)}
             res[{ROW['status_time']}] = 0.0
             exited = True
             if stop:
@@ -307,6 +324,7 @@ if adq < min_q:
         k = 0
         while active and k < samples:
             tk = k * substeps * h
+            res[{ROW['duration']}] = tk        # how far a failed scenario got
             r = reference({comma('tk', Va)})
 {chr(10).join(lower)}
             y = phi_lower({comma(Xa, ', '.join(_names('lw', m)))})
@@ -318,7 +336,7 @@ if adq < min_q:
             if ok:
 {compensate}
             if not ok:
-                res[0] = {int(Status.SINGULAR)}
+                status = {int(Status.SINGULAR)}
                 res[{ROW['status_time']}] = tk
                 break
             degraded_steps += degraded
@@ -329,7 +347,7 @@ if adq < min_q:
                 t_next = (k * substeps + j + 1) * h
 {ind + row_det if row_det else ""}{chr(10).join(rk4)}
                 if not ({finite}):
-                    res[0] = {int(Status.DIVERGED)}
+                    status = {int(Status.DIVERGED)}
                     res[{ROW['status_time']}] = t_next
                     pending_u = u if j > 0 else held
                     active = False
@@ -341,7 +359,7 @@ if adq < min_q:
 {after_step}                here = {inside}{sign_ok}
                 inside_rows += here
                 if not here and not exited:
-                    res[0] = {int(Status.LEFT_DOMAIN)}
+                    status = {int(Status.LEFT_DOMAIN)}
                     res[{ROW['status_time']}] = t_next
                     exited = True
                     if stop:
@@ -353,6 +371,7 @@ if adq < min_q:
             k += 1
 {"        " + row_det if row_det else ""}{account(" " * 8, "pending_u", "pending_t", "pending_dq", final=True)}
 {stores}
+        res[{ROW['status']}] = status
 {rec_end}
     return out
 """

@@ -35,6 +35,7 @@ class Status(IntEnum):
     LEFT_DOMAIN = 1   # the state crossed the design domain's boundary or det Q = 0
     SINGULAR = 2      # the compensator (or control law) had no solution
     DIVERGED = 3      # a state left the divergence bound or became non-finite
+    FAILED = 4        # the engine raised inside the scenario; nothing of it was measured
 
     @property
     def label(self) -> str:

@@ -80,6 +80,7 @@ def tracked(status, rms_error_settled, reference_range, tolerance: Tolerance) ->
         return (status == "ok") & np.isfinite(rms) & (rms <= tolerance.bound(reference_range))
 
 
+@np.errstate(all="ignore")   # extremes overflow: the statuses and checks say so
 def compute_metrics(result, model, sample_inputs, dt: float, settle_time: float,
                     time_in_domain: float, degraded_steps: int) -> dict:
     """Tracking and effort measures of ``result``.

@@ -8,14 +8,17 @@ readable up to its last complete chunk after a kill); ``sweep.json`` there
 says which sweep the rows belong to.  On completion the rows become ``OUT``
 in one step: the CSV is renamed, the stream is copied batch by batch into the
 Parquet or Feather file.  No value is formatted twice, and no file is read
-whole.
+whole.  One sweep at a time writes there: it holds an exclusive lock on
+``OUT.partial/lock`` from before it touches the folder until it is done, and
+a second writer is refused.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +34,9 @@ __all__ = ["PartialTable", "ROW_GROUP"]
 ROW_GROUP = 1 << 17
 
 _PARTIAL_VERSION = 2
+
+#: The files a partial folder holds.
+_OURS = frozenset({"sweep.json", "rows.csv", "rows.arrows", "rows.new", "lock"})
 
 
 def _cut_torn_line(path: Path, block: int = 65536) -> None:
@@ -73,22 +79,61 @@ class PartialTable:
         self._meta = {"flatinput sweep": fingerprint, "version": _PARTIAL_VERSION,
                       "columns": self.columns, "format": self.format}
         self._handle = self._writer = None
+        self._lock: int | None = None
         self.done = 0
-        if resume and (self.folder.exists() or self.folder.is_symlink()):
-            self._check()
-        else:
-            self._start()
+        resuming = resume and (self.folder.exists() or self.folder.is_symlink())
+        if resuming:
+            self._check_folder()
+        elif self.folder.is_symlink() or (self.folder.exists() and not self.folder.is_dir()):
+            self.folder.unlink()
+        elif self.folder.is_dir() and not {p.name for p in self.folder.iterdir()} <= _OURS:
+            raise ModelError("exists and holds files that are not a sweep's rows; "
+                             "remove it or choose another --out", str(self.folder))
+        self._take_lock()
+        try:
+            if resuming:
+                self._check()
+            else:
+                self._start()
+        except BaseException:
+            self.close()
+            raise
+
+    def _take_lock(self) -> None:
+        """Hold ``lock`` in the folder (created if need be), or refuse: another sweep
+        writes there.  The lock file is the one in the folder at the path (a sweep
+        that finished may have removed both meanwhile: then try again)."""
+        for _ in range(10):
+            self.folder.mkdir(exist_ok=True)
+            path = self.folder / "lock"
+            try:
+                fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o600)
+            except FileNotFoundError:
+                continue
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as exc:
+                os.close(fd)
+                if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                    raise
+                raise ModelError("another sweep is writing these rows (its partial folder "
+                                 "is locked); wait for it to end, or choose another --out",
+                                 str(self.folder)) from None
+            try:
+                current = os.stat(path, follow_symlinks=False).st_ino
+            except FileNotFoundError:
+                current = None
+            if current == os.fstat(fd).st_ino:
+                self._lock = fd
+                return
+            os.close(fd)
+        raise ModelError("the partial folder keeps being replaced by another sweep; "
+                         "choose another --out", str(self.folder))
 
     def _start(self) -> None:
-        if self.folder.is_dir() and not self.folder.is_symlink():
-            ours = {"sweep.json", "rows.csv", "rows.arrows", "rows.new"}
-            if not {p.name for p in self.folder.iterdir()} <= ours:
-                raise ModelError("exists and holds files that are not a sweep's rows; "
-                                 "remove it or choose another --out", str(self.folder))
-            shutil.rmtree(self.folder)
-        elif self.folder.exists() or self.folder.is_symlink():
-            self.folder.unlink()
-        self.folder.mkdir()
+        for path in self.folder.iterdir():
+            if path.name in _OURS and path.name != "lock":
+                path.unlink()
         atomic_text(self.folder / "sweep.json", json.dumps(self._meta))
         self._handle = open(self.rows, "wb")
         if self.format == "csv":
@@ -98,14 +143,20 @@ class PartialTable:
                                                   arrow_schema(self.pa, self.columns))
         self._sync()
 
-    def _check(self) -> None:
-        if self.folder.is_symlink() or self.rows.is_symlink():
+    def _check_folder(self) -> None:
+        """A folder to resume in: this process's own kind of folder, not a link."""
+        if self.folder.is_symlink():
             # a resume truncates and appends: never to a file elsewhere
             raise ModelError("the partial folder or its rows are a symbolic link; flatinput "
                              "resumes only from files it wrote; remove it", str(self.folder))
         if not self.folder.is_dir():
             raise ModelError("the partial file was left by an older flatinput (a file, not a "
                              "folder); remove it or run without --resume", str(self.folder))
+
+    def _check(self) -> None:
+        if self.rows.is_symlink():
+            raise ModelError("the partial folder or its rows are a symbolic link; flatinput "
+                             "resumes only from files it wrote; remove it", str(self.folder))
         try:
             meta = json.loads((self.folder / "sweep.json").read_text())
         except (OSError, ValueError):
@@ -158,16 +209,21 @@ class PartialTable:
         pa = self.pa
         fresh = self.rows.with_suffix(".new")
         sink = open(fresh, "wb")
-        writer = pa.ipc.new_stream(sink, arrow_schema(pa, self.columns))
         parts = []
-        with open(self.rows, "rb") as source:
-            try:
-                for batch in pa.ipc.open_stream(source):
-                    writer.write_batch(batch)
-                    parts.append({c: batch.column(c).to_numpy(zero_copy_only=False)
-                                  for c in {"scenario", *wanted}})
-            except (pa.ArrowInvalid, OSError):
-                pass                                      # the torn last batch
+        try:
+            writer = pa.ipc.new_stream(sink, arrow_schema(pa, self.columns))
+            for batch in _complete_batches(pa, self.rows):
+                # a failed write (a full disk) is no torn batch: it propagates, and
+                # the old stream stays as it was for the next resume
+                writer.write_batch(batch)
+                parts.append({c: batch.column(c).to_numpy(zero_copy_only=False)
+                              for c in {"scenario", *wanted}})
+            sink.flush()
+            os.fsync(sink.fileno())
+        except BaseException:
+            sink.close()
+            fresh.unlink()
+            raise
         os.replace(fresh, self.rows)
         self._handle, self._writer = sink, writer
         return concatenate(parts, ["scenario", *wanted]) if parts else concatenate(
@@ -188,14 +244,19 @@ class PartialTable:
     def finish(self) -> None:
         """Make the rows the final file (atomically) and remove the folder."""
         if self.format == "csv":
-            self.close()
+            self._close_files()
             os.replace(self.rows, self.out)
             sync(self.out.parent)
         else:
             self._writer.close()
-            self.close()
+            self._close_files()
             atomic_write(self.out, self._convert)
-        shutil.rmtree(self.folder)
+        for path in self.folder.iterdir():     # the lock last, while it is held
+            if path.name != "lock":
+                path.unlink()
+        (self.folder / "lock").unlink()
+        self.folder.rmdir()
+        self._release()
 
     def _convert(self, target: str) -> None:
         """Copy the stream into a Parquet or Feather file, ROW_GROUP rows at a time."""
@@ -221,6 +282,33 @@ class PartialTable:
         writer.close()
 
     def close(self) -> None:
-        """Close the files (the rows stay for a resume)."""
+        """Close the files and give up the lock (the rows stay for a resume)."""
+        self._close_files()
+        self._release()
+
+    def _close_files(self) -> None:
         if self._handle is not None and not self._handle.closed:
             self._handle.close()
+
+    def _release(self) -> None:
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
+
+
+def _complete_batches(pa, path: Path):
+    """The record batches of the stream at ``path`` up to the first torn one (a kill or
+    a full disk during a write leaves one at the end)."""
+    with open(path, "rb") as source:
+        try:
+            reader = pa.ipc.open_stream(source)
+        except (pa.ArrowInvalid, OSError):
+            return                                   # not even the schema was written
+        while True:
+            try:
+                batch = reader.read_next_batch()
+            except StopIteration:
+                return
+            except (pa.ArrowInvalid, OSError):
+                return                               # the torn last batch
+            yield batch

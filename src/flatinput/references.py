@@ -18,7 +18,7 @@ from .errors import ModelError
 from .expressions import parse_expression
 
 __all__ = ["Reference", "ExpressionReference", "Constant", "Sinusoid", "Transition",
-           "Segments", "as_reference", "time_derivatives", "T"]
+           "Segments", "as_reference", "time_derivatives", "require_finite_derivatives", "T"]
 
 #: The time symbol of reference expressions.
 T = sp.Symbol("t")
@@ -37,6 +37,41 @@ def time_derivatives(expression: sp.Expr, order: int) -> list[sp.Expr]:
     for _ in range(order):
         out.append(sp.diff(out[-1], T))
     return out
+
+
+def require_finite_derivatives(text: str, order: int, times: np.ndarray,
+                               values: dict | None = None) -> None:
+    """Raise a ModelError unless y*, ..., y*^(order) of the expression ``text`` are
+    finite at every time of ``times`` for every row of ``values`` (name -> array of
+    the swept values, all of one length).
+
+    The loop reads them at every sample; a sweep checks some of its scenarios
+    with this, as :func:`~flatinput.simulation.simulate` finds it in its run.
+
+    Examples
+    --------
+    >>> require_finite_derivatives("a*t**1.5", 2, np.array([0.0, 0.1]), {"a": np.ones(2)})
+    Traceback (most recent call last):
+    ...
+    flatinput.errors.ModelError: reference: 'a*t**1.5': y*'' is not finite at t = 0 (a = 1); the loop needs y* and its 2 derivatives at every sample
+    """
+    values = {k: np.asarray(v, dtype=float) for k, v in (values or {}).items()}
+    symbols = {k: sp.Symbol(k) for k in values}
+    derivatives = time_derivatives(parse_expression(text, {"t": T, **symbols}), order)
+    function = sp.lambdify([T, *symbols.values()], derivatives, modules="numpy")
+    rows = len(next(iter(values.values()))) if values else 1
+    grid = np.broadcast_to(np.asarray(times, dtype=float), (rows, len(times)))
+    with np.errstate(all="ignore"):
+        computed = function(grid, *(v[:, None] for v in values.values()))
+    for k, column in enumerate(computed):
+        bad = ~np.isfinite(np.broadcast_to(np.asarray(column, dtype=float), grid.shape))
+        if bad.any():
+            row, col = np.argwhere(bad)[0]
+            where = ", ".join(f"{name} = {v[row]:g}" for name, v in values.items())
+            raise ModelError(f"y*{chr(39) * k} is not finite at t = {grid[row, col]:g}"
+                             f"{f' ({where})' if where else ''}; the loop needs y* and its "
+                             f"{order} derivatives at every sample", field="reference",
+                             expression=text)
 
 
 class Reference:

@@ -34,7 +34,7 @@ from .errors import ModelError
 from .budget import symbolic_deadline
 from .executors import execute, has_verdict, loop_spec, register_design, sweep_kernel
 from .internal import reference_warnings
-from .references import ExpressionReference
+from .references import ExpressionReference, require_finite_derivatives
 from .results import require_pandas
 from .scenarios import free_names as _free_names
 from .kernels import numeric_model
@@ -346,6 +346,7 @@ def _prepare(chosen, reference: str, x0: list, names, table, options: dict, metr
                         threads=int(jobs) if compiled and jobs > 1 else 0)
         if compiled:
             job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))
+        _check_reference(chosen, reference, names, table, options)
         warnings = _internal_warnings(chosen, reference, names, table, options,
                                       plan.setdefault("warnings", {}))
     if json.dumps(plan, sort_keys=True) != before:
@@ -365,6 +366,25 @@ def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
     return replace(job, kernels=tuple((float(k), v) for k, v in known.items()))
 
 
+def _spread_rows(table) -> np.ndarray:
+    """Up to 20 scenarios spread over the table: those a sweep checks before it runs."""
+    return np.unique(np.linspace(0, len(table) - 1, min(20, len(table))).astype(int))
+
+
+def _check_reference(design, reference: str, names, table, options) -> None:
+    """The reference's n derivatives are finite at every sample of the spread scenarios
+    (else a ModelError: no scenario could run); the engines report the others'."""
+    if not len(table):
+        return
+    used = [k for k in names if k in _free_names(reference)]
+    rows = _spread_rows(table)
+    dt = float(table[:, names.index("dt")].min()) if "dt" in names else float(
+        options.get("dt", 0.1))
+    times = np.arange(0.0, float(options["t_final"]), dt)
+    require_finite_derivatives(reference, design.n, times,
+                               {k: table[rows, names.index(k)] for k in used})
+
+
 def _internal_warnings(design, reference: str, names, table, options, known: dict) -> list[str]:
     """The internal-dynamics warnings of up to 20 scenarios spread over the table
     (their references' values, the largest swept dt), remembered per design and in
@@ -372,7 +392,7 @@ def _internal_warnings(design, reference: str, names, table, options, known: dic
     if design.m == 0 or not len(table):
         return []
     used = [k for k in names if k in _free_names(reference)]
-    rows = np.unique(np.linspace(0, len(table) - 1, min(20, len(table))).astype(int))
+    rows = _spread_rows(table)
     dt = float(table[:, names.index("dt")].max()) if "dt" in names else float(
         options.get("dt", 0.1))
     memo = design.__dict__.setdefault("_sweep_warnings", {})

@@ -1,0 +1,301 @@
+"""Issue 26's data-loss reproductions: a result row is written only by the scenario
+that ran, every engine gives the same row, and one sweep at a time writes a partial
+folder."""
+
+import errno
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+import flatinput as fi
+from flatinput import codegen, partials
+from flatinput.codegen import ROW, metrics_from_kernel, run_kernel
+from flatinput.kernel_loop import HELPERS
+from flatinput.errors import ModelError
+from flatinput.loop import Status
+from flatinput.metrics import METRIC_NAMES
+from flatinput.roots import polynomial_roots
+from flatinput.sweep import read_table, sweep
+
+from conftest import cached_design
+
+ENGINES = ["numba", "numpy", "scalar"]
+
+#: The pendulum with a parameter that divides: L = 0 makes the plant's rhs 1/0.
+DIVIDING = """\
+name: dividing pendulum
+states: [x1, x2, x3]
+input: u
+output: x1
+parameters: {L: 1}
+dynamics:
+  x1: x2
+  x2: -cos(x3)/L + x1*u**2
+  x3: u
+alpha: sin(x3)**2
+domain: ["x3 > 0", "x3 < pi"]
+"""
+
+
+def _engines():
+    return [e for e in ENGINES if e != "numba" or codegen.numba_available()]
+
+
+def _same_rows(tables: dict) -> None:
+    """Every engine's table holds the same statuses, times and metrics, row by row."""
+    first, *others = tables.values()
+    for engine, table in zip(list(tables)[1:], others):
+        assert table["status"].tolist() == first["status"].tolist(), engine
+        for name in ("status_time", *METRIC_NAMES):
+            np.testing.assert_allclose(table[name], first[name], rtol=1e-9, atol=1e-12,
+                                       equal_nan=True, err_msg=f"{engine}: {name}")
+
+
+@pytest.fixture(scope="module")
+def dividing():
+    return fi.design(fi.System.from_dict(yaml.safe_load(DIVIDING)))
+
+
+def test_a_scenario_that_divides_by_zero_is_its_own_row_on_every_engine(dividing):
+    """On 12fad53 the compiled kernel raised in scenario 20 and returned it and the
+    rest of its thread's block as 'ok' with zero metrics."""
+    values = [1.0] * 20 + [0.0] + [1.0] * 19
+    tables = {engine: sweep(dividing, "0.3", ["0.2", "0", "pi/2"], values={"L": values},
+                            gains=[2, 6, 4], t_final=5.0, engine=engine)
+              for engine in _engines()}
+    _same_rows(tables)
+    for table in tables.values():
+        assert table["status"][20] == "diverged" and table["status_time"][20] == 0.01
+        others = np.delete(np.arange(40), 20)
+        assert set(table["status"][others]) == {"ok"}
+        assert np.all(table["duration"][others] == 5.0)
+        assert np.all(table["final_error"][others] > 0.01)    # they ran: y moved from 0.2
+
+
+def test_initial_states_at_the_edges_of_the_floats_agree_on_every_engine(pendulum):
+    """y0 = +-1e300 beside valid and out-of-domain starts: each scenario its own row
+    (on 12fad53 the kernel gave the valid (0.1, 1) and (0.1, 4) 'ok' with zeros)."""
+    tables = {engine: sweep(pendulum, "0.3", ["y0", "0", "x3"],
+                            values={"y0": [1e300, 0.1, -1e300], "x3": [1, 4, 0]},
+                            gains=[2, 6, 4], t_final=2.0, engine=engine)
+              for engine in _engines()}
+    _same_rows(tables)
+    table = tables[_engines()[0]]
+    assert table["status"].tolist()[3:6] == ["ok", "left_domain", "left_domain"]
+    assert table["duration"][3] == 2.0 and table["status_time"][4] == 0.0
+
+
+@pytest.mark.parametrize("reference, gains", [("c", [1e300, 6, 4]), ("1e299 + 0*c", [2, 6, 4])])
+def test_huge_demands_diverge_on_every_engine(pendulum, reference, gains):
+    """A demand of 1e299 asks for u ~ 1e149: every engine finds that root and the run
+    diverges in its first step (on 12fad53 the kernel's eigenvalues of the unscaled
+    companion gave u ~ 1e-11 and an 'ok' run with an infinite RMS error)."""
+    tables = {engine: sweep(pendulum, reference, ["0.2", "0", "pi/2"],
+                            values={"c": [0.3]}, gains=gains, t_final=1.0, engine=engine)
+              for engine in _engines()}
+    _same_rows(tables)
+    for table in tables.values():
+        assert table["status"][0] == "diverged" and table["status_time"][0] == 0.01
+
+
+def test_roots_of_a_badly_scaled_polynomial():
+    roots = polynomial_roots(np.array([[4.8, 1.0, -1e299], [1.0, -3.0, 2.0]]))
+    np.testing.assert_allclose(np.sort(roots.real, axis=1),
+                               [[-np.sqrt(1e299 / 4.8), np.sqrt(1e299 / 4.8)], [1.0, 2.0]],
+                               rtol=1e-12)
+
+
+@pytest.mark.skipif(not codegen.numba_available(), reason="numba is not installed")
+def test_the_kernel_finds_the_roots_of_a_badly_scaled_polynomial():
+    import numba
+    namespace = {"np": np, "math": math}
+    exec(HELPERS, namespace)                      # the kernel's own root finder
+    real_roots = numba.njit(error_model="numpy")(namespace["_real_roots"])
+    for c, expected in [([4.8, 1.0, -1e299], [-np.sqrt(1e299 / 4.8), np.sqrt(1e299 / 4.8)]),
+                        ([1.0, -3.0, 2.0], [1.0, 2.0])]:
+        out = np.empty(2)
+        assert real_roots(np.array(c), out) == 2
+        np.testing.assert_allclose(np.sort(out), expected, rtol=1e-12)
+    assert real_roots(np.array([1e-300, 1e300, 1.0]), np.empty(2)) == 0   # overflowed
+
+
+def test_a_reference_whose_derivative_is_not_finite_is_refused_before_a_sweep(pendulum,
+                                                                            tmp_path):
+    out = tmp_path / "t.csv"
+    with pytest.raises(ModelError, match=r"y\*'' is not finite at t = 0 \(a = 0.1\)"):
+        sweep(pendulum, "a*t**1.5", ["0", "0", "pi/2"], values={"a": [0.1, 0.2]}, out=out)
+    assert not out.exists() and not out.with_name("t.csv.partial").exists()
+
+
+class _DroppingKernel:
+    """A stand-in for a compiled module: ``run`` works through blocks of four rows as
+    numba's threads do, and a row whose value is 0 raises there; numba drops the
+    exception with the rest of the block, whose rows still read 'failed'."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def run(self, values, plant, gains, settings):
+        self.calls += 1
+        out = np.zeros((len(values), len(ROW)))
+        out[:, ROW["status"]] = Status.FAILED
+        for start in range(0, len(values), 4):
+            for row in range(start, min(start + 4, len(values))):
+                out[row, ROW["duration"]] = 0.5        # the sample it had reached
+                if values[row, 0] == 0.0:
+                    break                               # raised: the block is dropped
+                out[row, ROW["status"]] = Status.OK
+                out[row, ROW["status_time"]] = np.nan
+                out[row, ROW["final_error"]] = values[row, 0]
+                out[row, ROW["duration"]] = 1.0
+        return out
+
+
+def test_rows_that_an_exception_dropped_are_run_again_and_only_the_raising_one_fails():
+    values = np.array([[1.0], [0.0], [2.0], [3.0], [4.0], [0.0], [5.0], [6.0], [7.0]])
+    kernel = _DroppingKernel()
+    raw = run_kernel(kernel, values, np.zeros((9, 0)), np.zeros(0), np.zeros(7))
+    columns = metrics_from_kernel(raw, 0.01)
+    assert columns["status"].tolist() == ["ok", "failed", "ok", "ok", "ok", "failed", "ok",
+                                          "ok", "ok"]
+    np.testing.assert_array_equal(columns["final_error"][[0, 2, 3, 4, 6, 7, 8]],
+                                  [1, 2, 3, 4, 5, 6, 7])
+    assert np.isnan(columns["final_error"][1]) and np.isnan(columns["duration"][5])
+    assert columns["status_time"][1] == 0.5 and np.isnan(columns["status_time"][0])
+    assert kernel.calls <= 5
+
+
+# -- one writer per partial folder ----------------------------------------------------
+
+
+def test_a_second_writer_of_a_partial_folder_is_refused(tmp_path):
+    out = tmp_path / "s.csv"
+    first = partials.PartialTable(out, "sweep-a", ["scenario", "x"], resume=False)
+    for resume in (False, True):
+        with pytest.raises(ModelError, match="another sweep is writing these rows"):
+            partials.PartialTable(out, "sweep-b" if not resume else "sweep-a",
+                                  ["scenario", "x"], resume=resume)
+    first.append({"scenario": np.arange(2), "x": np.array([0.5, 1.5])})
+    first.close()                                      # interrupted: the lock is free
+    second = partials.PartialTable(out, "sweep-a", ["scenario", "x"], resume=True)
+    assert second.recover()["x"].tolist() == [0.5, 1.5]
+    second.finish()
+    assert read_table(out)["x"].tolist() == [0.5, 1.5]
+    assert not out.with_name("s.csv.partial").exists()
+
+
+def _cli(out, *extra):
+    return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
+            "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
+            "--gains", "2,6,4", "--compensator", "exact", "--t-final", "4",
+            "--chunk-size", "6", "--engine", "numpy", "--out", str(out), *extra]
+
+
+def test_sweeps_started_on_one_out_while_it_is_written_are_refused(tmp_path):
+    """On 12fad53 a second sweep, or the first's --resume, wrote into the same partial
+    rows (the first then wrote the other's rows as its own, or doubled scenarios)."""
+    alone = tmp_path / "alone.csv"
+    assert subprocess.run(_cli(alone), capture_output=True).returncode == 0
+    out = tmp_path / "same.csv"
+    rows = tmp_path / "same.csv.partial" / "rows.csv"
+    first = subprocess.Popen(_cli(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    while first.poll() is None and not (rows.exists() and rows.read_bytes().count(b"\n") > 1):
+        pass
+    others = [subprocess.run(_cli(out, *extra), capture_output=True, text=True)
+              for extra in (["--resume"], ["--t-final", "3"])]
+    first.communicate(timeout=120)
+    assert first.returncode == 0
+    for other in others:
+        if other.returncode == 0:       # the first had finished: it wrote its own file
+            pytest.skip("the first sweep ended before the others started")
+        assert other.returncode == 2
+        assert other.stderr.strip().endswith("another sweep is writing these rows (its "
+                                             "partial folder is locked); wait for it to "
+                                             "end, or choose another --out")
+        assert len(other.stderr.strip().splitlines()) <= 5   # warnings, then one line
+    assert out.read_bytes() == alone.read_bytes()
+
+
+class _FullDisk:
+    """A file whose writes fail once with ENOSPC when they reach ``room`` bytes (a
+    full disk that the replaced stream then frees)."""
+
+    def __init__(self, handle, room):
+        self.handle, self.room, self.failed = handle, room, False
+
+    def write(self, data):
+        if not self.failed and self.handle.tell() + len(data) > self.room:
+            self.failed = True
+            self.handle.write(bytes(data)[: max(0, self.room - self.handle.tell())])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self.handle.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.handle, name)
+
+
+def test_a_resume_on_a_full_disk_fails_and_leaves_the_rows_for_the_next(tmp_path,
+                                                                        monkeypatch):
+    """On 12fad53 the copy's ENOSPC was taken for a torn batch: the torn copy replaced
+    the rows and the next chunks went after it (2,000 rows of garbage, exit 0)."""
+    pytest.importorskip("pyarrow")
+    d = cached_design("pendulum")
+    kw = dict(values={"c": np.linspace(-0.5, 0.5, 9).tolist()}, t_final=1.0, engine="numpy",
+              chunk_size=2)
+    whole = sweep(d, "c", ["0.1", "0", "pi/2"], **kw)
+    out = tmp_path / "s.parquet"
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(partials.PartialTable, "finish", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=out, **kw)
+    monkeypatch.undo()
+    rows = tmp_path / "s.parquet.partial" / "rows.arrows"
+    data = rows.read_bytes()
+    rows.write_bytes(data[:len(data) - 37])            # a kill tore the last chunk
+    kept = rows.read_bytes()
+
+    def full_disk(path, mode="r", *args, **kwargs):
+        handle = open(path, mode, *args, **kwargs)
+        return _FullDisk(handle, len(kept) // 2) if str(path).endswith("rows.new") else handle
+    monkeypatch.setattr(partials, "open", full_disk, raising=False)
+    with pytest.raises(OSError, match="No space left"):
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=out, resume=True, **kw)
+    monkeypatch.undo()
+    assert rows.read_bytes() == kept and not rows.with_suffix(".new").exists()
+    assert not out.exists()
+    sweep(d, "c", ["0.1", "0", "pi/2"], out=out, resume=True, **kw)
+    back = read_table(out)
+    assert back["scenario"].tolist() == list(range(9))
+    for name in whole:
+        if whole[name].dtype == float:
+            np.testing.assert_array_equal(back[name], whole[name])
+        else:
+            assert back[name].tolist() == whole[name].tolist(), name
+
+
+def test_an_environment_error_is_one_line(tmp_path):
+    """A cache path that is a file, an out folder one cannot write: one line, exit 2."""
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    runs = [subprocess.run([sys.executable, "-m", "flatinput", "cache"], capture_output=True,
+                           text=True, env={**os.environ, "FLATINPUT_CACHE": str(blocker)})]
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    os.chmod(folder, 0o500)
+    try:
+        if not os.access(folder, os.W_OK):       # root writes into read-only folders
+            runs.append(subprocess.run(_cli(folder / "s.csv"), capture_output=True, text=True))
+    finally:
+        os.chmod(folder, 0o700)
+    for run in runs:
+        assert run.returncode == 2, run.stderr
+        assert run.stderr.strip().splitlines()[-1].startswith("flatinput: error: ")
+        assert "Traceback" not in run.stderr
+    assert str(blocker) in runs[0].stderr
