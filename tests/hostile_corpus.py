@@ -28,6 +28,12 @@ def model(**fields) -> str:
     return "".join(f"{key}: {value}\n" for key, value in merged.items() if value is not None)
 
 
+#: A valid model whose plant divides by a parameter: L = 0 makes its right-hand side 1/0
+#: (a scenario of a sweep that the compiled engine once reported 'ok' with zeros).
+DIVIDING = model(name="dividing pendulum", parameters="{L: 1}", initial_state=None,
+                 dynamics="{x1: x2, x2: -cos(x3)/L + x1*u**2, x3: u}")
+
+
 def dynamics(x1="x2", x2="-cos(x3) + x1*u**2", x3="u") -> str:
     """A dynamics field with the given right-hand sides (quoted for YAML)."""
     return "{" + f"x1: {_q(x1)}, x2: {_q(x2)}, x3: {_q(x3)}" + "}"

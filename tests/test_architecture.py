@@ -87,7 +87,7 @@ def test_import_graph_has_no_cycle():
 
 #: The layers of the README's architecture section, bottom first.
 LAYERS = [
-    {"errors", "budget", "files", "expressions", "system", "models"},
+    {"errors", "budget", "files", "kernel_cache", "expressions", "system", "models"},
     {"loop", "metrics", "results", "plotting", "roots", "references", "forms"},
     {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
     {"zerosets", "design", "report"},

@@ -95,7 +95,7 @@ def test_the_kernel_cache_is_bounded_least_recently_used_first(tmp_path, monkeyp
     from flatinput import codegen
     monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
     folder = codegen.cache_dir()
-    (folder / "__pycache__").mkdir()
+    (folder / "__pycache__").mkdir(exist_ok=True)
     for age, name in enumerate(["c", "b", "a"]):          # a is the oldest
         source = folder / f"flatinput_kernel_{name}.py"
         source.write_text("x" * 1000)

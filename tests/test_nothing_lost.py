@@ -1,8 +1,9 @@
-"""Issue 26's data-loss reproductions: a result row is written only by the scenario
-that ran, every engine gives the same row, and one sweep at a time writes a partial
-folder."""
+"""Issue 26's reproductions: a result row is written only by the scenario that ran and
+every engine gives the same row; one sweep at a time writes a partial folder; the
+environment's troubles are one line; the Python API refuses what the command line
+refuses.  (The full disk during a resume is in test_tables.py, the cache in
+test_kernel_cache.py.)"""
 
-import errno
 import math
 import os
 import subprocess
@@ -22,25 +23,9 @@ from flatinput.metrics import METRIC_NAMES
 from flatinput.roots import polynomial_roots
 from flatinput.sweep import read_table, sweep
 
-from conftest import cached_design
+from hostile_corpus import DIVIDING
 
 ENGINES = ["numba", "numpy", "scalar"]
-
-#: The pendulum with a parameter that divides: L = 0 makes the plant's rhs 1/0.
-DIVIDING = """\
-name: dividing pendulum
-states: [x1, x2, x3]
-input: u
-output: x1
-parameters: {L: 1}
-dynamics:
-  x1: x2
-  x2: -cos(x3)/L + x1*u**2
-  x3: u
-alpha: sin(x3)**2
-domain: ["x3 > 0", "x3 < pi"]
-"""
-
 
 def _engines():
     return [e for e in ENGINES if e != "numba" or codegen.numba_available()]
@@ -221,65 +206,6 @@ def test_sweeps_started_on_one_out_while_it_is_written_are_refused(tmp_path):
     assert out.read_bytes() == alone.read_bytes()
 
 
-class _FullDisk:
-    """A file whose writes fail once with ENOSPC when they reach ``room`` bytes (a
-    full disk that the replaced stream then frees)."""
-
-    def __init__(self, handle, room):
-        self.handle, self.room, self.failed = handle, room, False
-
-    def write(self, data):
-        if not self.failed and self.handle.tell() + len(data) > self.room:
-            self.failed = True
-            self.handle.write(bytes(data)[: max(0, self.room - self.handle.tell())])
-            raise OSError(errno.ENOSPC, "No space left on device")
-        return self.handle.write(data)
-
-    def __getattr__(self, name):
-        return getattr(self.handle, name)
-
-
-def test_a_resume_on_a_full_disk_fails_and_leaves_the_rows_for_the_next(tmp_path,
-                                                                        monkeypatch):
-    """On 12fad53 the copy's ENOSPC was taken for a torn batch: the torn copy replaced
-    the rows and the next chunks went after it (2,000 rows of garbage, exit 0)."""
-    pytest.importorskip("pyarrow")
-    d = cached_design("pendulum")
-    kw = dict(values={"c": np.linspace(-0.5, 0.5, 9).tolist()}, t_final=1.0, engine="numpy",
-              chunk_size=2)
-    whole = sweep(d, "c", ["0.1", "0", "pi/2"], **kw)
-    out = tmp_path / "s.parquet"
-
-    def interrupted(*args):
-        raise KeyboardInterrupt
-    monkeypatch.setattr(partials.PartialTable, "finish", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        sweep(d, "c", ["0.1", "0", "pi/2"], out=out, **kw)
-    monkeypatch.undo()
-    rows = tmp_path / "s.parquet.partial" / "rows.arrows"
-    data = rows.read_bytes()
-    rows.write_bytes(data[:len(data) - 37])            # a kill tore the last chunk
-    kept = rows.read_bytes()
-
-    def full_disk(path, mode="r", *args, **kwargs):
-        handle = open(path, mode, *args, **kwargs)
-        return _FullDisk(handle, len(kept) // 2) if str(path).endswith("rows.new") else handle
-    monkeypatch.setattr(partials, "open", full_disk, raising=False)
-    with pytest.raises(OSError, match="No space left"):
-        sweep(d, "c", ["0.1", "0", "pi/2"], out=out, resume=True, **kw)
-    monkeypatch.undo()
-    assert rows.read_bytes() == kept and not rows.with_suffix(".new").exists()
-    assert not out.exists()
-    sweep(d, "c", ["0.1", "0", "pi/2"], out=out, resume=True, **kw)
-    back = read_table(out)
-    assert back["scenario"].tolist() == list(range(9))
-    for name in whole:
-        if whole[name].dtype == float:
-            np.testing.assert_array_equal(back[name], whole[name])
-        else:
-            assert back[name].tolist() == whole[name].tolist(), name
-
-
 def test_an_environment_error_is_one_line(tmp_path):
     """A cache path that is a file, an out folder one cannot write: one line, exit 2."""
     blocker = tmp_path / "file"
@@ -299,3 +225,135 @@ def test_an_environment_error_is_one_line(tmp_path):
         assert run.stderr.strip().splitlines()[-1].startswith("flatinput: error: ")
         assert "Traceback" not in run.stderr
     assert str(blocker) in runs[0].stderr
+
+
+# -- the environment, in one line ------------------------------------------------------
+
+
+def test_local_processes_are_capped_at_the_cores_and_the_chunks(pendulum, monkeypatch):
+    """On 12fad53 --jobs 100000 --chunk-size 10 forked more than 2,200 processes."""
+    from flatinput import executors
+    made = []
+
+    class Recording(executors.ProcessPoolExecutor):
+        def __init__(self, max_workers, **kwargs):
+            made.append(max_workers)
+            super().__init__(max_workers=max_workers, **kwargs)
+    monkeypatch.setattr(executors, "ProcessPoolExecutor", Recording)
+    table = sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1, 0.2, 0.3]},
+                  t_final=0.5, engine="numpy", jobs=100_000, chunk_size=1)
+    assert len(table["scenario"]) == 3
+    assert made and max(made) <= min(3, len(os.sched_getaffinity(0)))
+
+
+@pytest.mark.parametrize("options", [{"noise": -1}, {"noise": float("nan")},
+                                     {"values": {"c": [0.1], "noise": [0.1, -1.0]}}])
+def test_a_negative_noise_level_is_refused_by_sweep_as_by_simulate(pendulum, options):
+    options = {"values": {"c": [0.1]}, **options}
+    with pytest.raises(ModelError, match="noise standard deviation must be a number >= 0"):
+        sweep(pendulum, "c", ["0.2", "0", "pi/2"], t_final=0.5, **options)
+
+
+def test_an_unreachable_scheduler_is_one_line(pendulum):
+    pytest.importorskip("distributed")
+    with pytest.raises(ModelError, match="cannot reach the Dask scheduler 'notaurl'"):
+        sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5,
+              scheduler="notaurl")
+
+
+def test_a_json_result_holds_null_not_infinity(tmp_path):
+    from flatinput.cli import main
+    out = tmp_path / "run.json"
+    code = main(["simulate", "pendulum", "--reference", "0.3", "--x0", "1e300,0,1",
+                 "--t-final", "1", "--json", str(out)])
+    text = out.read_text()
+    assert code == 1 and "Infinity" not in text and "NaN" not in text
+    data = __import__("json").loads(text)
+    assert data["status"] == "singular" and data["metrics"]["rms_error"] is None
+
+
+def test_standard_output_on_a_full_disk_is_one_line():
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full here")
+    with open("/dev/full", "w") as full:
+        run = subprocess.run([sys.executable, "-m", "flatinput", "models"], stdout=full,
+                             stderr=subprocess.PIPE, text=True)
+    assert run.returncode == 2
+    assert run.stderr.strip() == "flatinput: error: writing the output: No space left on device"
+
+
+def test_a_killed_conversion_leaves_no_hidden_file_after_the_next_run(pendulum, tmp_path):
+    pytest.importorskip("pyarrow")
+    out = tmp_path / "s.parquet"
+    stale = [tmp_path / ".s-abcd1234.parquet", tmp_path / ".s-_x_y_z_0.parquet"]
+    kept = [tmp_path / ".s-1-abcd1234.parquet", tmp_path / ".other-abcd1234.parquet"]
+    for path in stale + kept:
+        path.write_bytes(b"PAR1")
+    sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5, out=out)
+    assert not any(p.exists() for p in stale) and all(p.exists() for p in kept)
+
+
+# -- the Python API refuses what the command line refuses ------------------------------
+
+
+_X0 = [0.1, 0.0, math.pi / 2]
+
+SIMULATE_MISUSE = [
+    ({"x0": "0.1,0,1.5"}, "x0 must be a list of numbers"),
+    ({"x0": None}, "x0 must be a list of numbers"),
+    ({"x0": np.full((3, 1), 0.5)}, "one row of numbers"),
+    ({"x0": np.array([0.1, 0, 1.5 + 1j])}, "must be a number"),
+    ({"x0": [math.nan, 0, 1.5]}, "must be a finite number"),
+    ({"x0": ["0.1", 0, 1.5]}, "must be a number"),
+    ({"gains": "2,6,4"}, "gains must be a list of numbers"),
+    ({"controller": "shaped", "controller_options": "delta=1"}, "must be a mapping"),
+    ({"plant_parameters": [1]}, "plant_parameters must map"),
+    ({"t_final": True}, "t_final must be a number"),
+    ({"t_final": "2"}, "t_final must be a number"),
+    ({"settle_time": -1.0}, r"settle_time must lie in \[0, t_final"),
+    ({"settle_time": 5.0}, r"settle_time must lie in \[0, t_final"),
+    ({"u_init": "0"}, "u_init must be a number"),
+]
+
+
+@pytest.mark.parametrize("change, message", SIMULATE_MISUSE)
+def test_simulate_refuses_misused_arguments_in_one_error(pendulum, change, message):
+    arguments = {"x0": _X0, "t_final": 0.5, **change}
+    with pytest.raises(ModelError, match=message):
+        fi.simulate(pendulum, "0.1", **arguments)
+
+
+SWEEP_MISUSE = [
+    ({"values": {"c": "0.1,0.2"}}, "values c: expected a list of values"),
+    ({"values": {"c": []}}, "values c: expected a list of values"),
+    ({"values": {"c": [0.1, "x"]}}, r"values c\[1\] must be a number"),
+    ({"values": [("c", 0.1)]}, "values must map swept names"),
+    ({"grid": {"c": (0, 1)}}, r"grid c: expected \(start, stop, count\)"),
+    ({"grid": {"c": (0, 1, True)}}, "grid count must be a whole number"),
+    ({"random": {"c": (0, 1, 2)}, "samples": 3}, r"random c: expected \(low, high\)"),
+    ({"values": {"c": [0.1]}, "out": 5}, "out must be a file path"),
+    ({"values": {"c": [0.1]}, "resume": True}, "resume=True continues the partial rows"),
+    ({"values": {"c": [0.1]}, "x0": "0.1,0,pi/2"}, "x0 must be a list"),
+    ({"values": {"c": [0.1]}, "t_final": True}, "t_final must be a number"),
+]
+
+
+@pytest.mark.parametrize("change, message", SWEEP_MISUSE)
+def test_sweep_refuses_misused_arguments_in_one_error(pendulum, change, message):
+    arguments = {"x0": ["0.1", "0", "pi/2"], "t_final": 0.5, **change}
+    with pytest.raises(ModelError, match=message):
+        sweep(pendulum, "c", **arguments)
+
+
+def test_a_model_is_accepted_where_a_design_is_and_none_is_refused(pendulum):
+    runs = [fi.simulate(model, "0.1", _X0, t_final=0.5)
+            for model in ("pendulum", fi.load_model("pendulum"), pendulum)]
+    assert {r.status for r in runs} == {"ok"}
+    assert runs[0].y.tolist() == runs[1].y.tolist() == runs[2].y.tolist()
+    assert len(sweep("pendulum", "c", ["0.1", "0", "pi/2"], values={"c": [0.1]},
+                     t_final=0.5)["scenario"]) == 1
+    for bad in (None, 5):
+        with pytest.raises(ModelError, match="takes a System|expected a design"):
+            fi.simulate(bad, "0.1", _X0, t_final=0.5)
+    with pytest.raises(ModelError, match="design\\(\\) takes a System"):
+        fi.design(None)

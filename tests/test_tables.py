@@ -2,6 +2,7 @@
 installed; the partial folder after a kill; sweeps that keep nothing in memory."""
 
 import csv
+import errno
 import io
 import os
 import signal
@@ -161,33 +162,87 @@ def test_a_summary_counts_what_the_rows_say(tmp_path):
     assert str(summary).endswith(f"wrote {tmp_path / 's.parquet'}")
 
 
-@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
-def test_torn_last_chunk_is_dropped_on_resume(tmp_path, suffix, monkeypatch):
-    """A kill in the middle of a write leaves half a chunk: resume drops it and
-    reruns those scenarios, so the final table has each scenario once."""
-    d = cached_design("pendulum")
-    kw = dict(values={"c": np.linspace(-0.5, 0.5, 7).tolist()}, t_final=1.0, engine="numpy",
+#: The small sweep that the torn-partial tests interrupt, and its arguments.
+_SMALL = dict(values={"c": np.linspace(-0.5, 0.5, 7).tolist()}, t_final=1.0, engine="numpy",
               chunk_size=2)
-    whole = sweep(d, "c", ["0.1", "0", "pi/2"], **kw)
-    out = tmp_path / f"s{suffix}"
 
+
+def _torn_partial(out, monkeypatch):
+    """Interrupt the small sweep just before it finishes ``out`` and tear the last chunk
+    of its rows, as a kill in the middle of a write does; returns the rows' path."""
     def interrupted(*args):
         raise KeyboardInterrupt
     monkeypatch.setattr(partials.PartialTable, "finish", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        sweep(d, "c", ["0.1", "0", "pi/2"], out=out, **kw)
+        sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], out=out, **_SMALL)
     monkeypatch.undo()
-    rows = out.with_name(out.name + ".partial") / ("rows.csv" if suffix == ".csv"
+    rows = out.with_name(out.name + ".partial") / ("rows.csv" if out.suffix == ".csv"
                                                    else "rows.arrows")
     data = rows.read_bytes()
-    rows.write_bytes(data[:len(data) - 37])            # tear the last chunk
-    table = sweep(d, "c", ["0.1", "0", "pi/2"], out=out, resume=True, **kw)
+    rows.write_bytes(data[:len(data) - 37])
+    return rows
+
+
+def _assert_whole(out, table=None):
+    """``out`` (and ``table``) hold the small sweep's rows as an uninterrupted run."""
+    whole = sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], **_SMALL)
     back = read_table(out)
     assert back["scenario"].tolist() == list(range(7))
     for name in whole:
-        assert back[name].tolist() == table[name].tolist() == whole[name].tolist() or (
+        assert back[name].tolist() == (table or back)[name].tolist() == whole[name].tolist() or (
             whole[name].dtype == float and np.array_equal(back[name], whole[name],
                                                           equal_nan=True)), name
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_torn_last_chunk_is_dropped_on_resume(tmp_path, suffix, monkeypatch):
+    """A kill in the middle of a write leaves half a chunk: resume drops it and
+    reruns those scenarios, so the final table has each scenario once."""
+    out = tmp_path / f"s{suffix}"
+    _torn_partial(out, monkeypatch)
+    table = sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], out=out, resume=True,
+                  **_SMALL)
+    _assert_whole(out, table)
+
+
+class _FullDisk:
+    """A file whose writes fail once with ENOSPC when they reach ``room`` bytes (a
+    full disk that the replaced stream then frees)."""
+
+    def __init__(self, handle, room):
+        self.handle, self.room, self.failed = handle, room, False
+
+    def write(self, data):
+        if not self.failed and self.handle.tell() + len(data) > self.room:
+            self.failed = True
+            self.handle.write(bytes(data)[: max(0, self.room - self.handle.tell())])
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return self.handle.write(data)
+
+    def __getattr__(self, name):
+        return getattr(self.handle, name)
+
+
+def test_a_resume_on_a_full_disk_fails_and_leaves_the_rows_for_the_next(tmp_path,
+                                                                        monkeypatch):
+    """On 12fad53 the copy's ENOSPC was taken for a torn batch: the torn copy replaced
+    the rows and the next chunks went after it (issue 26: 2,000 rows of garbage, exit 0)."""
+    out = tmp_path / "s.parquet"
+    rows = _torn_partial(out, monkeypatch)
+    kept = rows.read_bytes()
+
+    def full_disk(path, mode="r", *args, **kwargs):
+        handle = open(path, mode, *args, **kwargs)
+        return _FullDisk(handle, len(kept) // 2) if str(path).endswith("rows.new") else handle
+    monkeypatch.setattr(partials, "open", full_disk, raising=False)
+    with pytest.raises(OSError, match="No space left"):
+        sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], out=out, resume=True,
+              **_SMALL)
+    monkeypatch.undo()
+    assert rows.read_bytes() == kept and not rows.with_suffix(".new").exists()
+    assert not out.exists()
+    sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], out=out, resume=True, **_SMALL)
+    _assert_whole(out)
 
 
 def _cli(out, *extra):

@@ -7,6 +7,7 @@ stderr and ends the program with exit code 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import errno
 import os
 import sys
 from typing import Sequence
@@ -24,7 +25,7 @@ from .design import design
 from .report import design_to_json
 from .errors import ModelError
 from .expressions import parse_number
-from .files import atomic_text
+from .files import atomic_text, json_text
 from .references import ExpressionReference
 from .simulation import simulate
 from .sweep import sweep
@@ -86,8 +87,6 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    import json
-
     from .internal import analyze
 
     design_ = load_design(args)
@@ -109,7 +108,7 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         result = analyze(design_, values)
     print(result.table())
     if args.json:
-        atomic_text(args.json, json.dumps(result.to_dict(), indent=1))
+        atomic_text(args.json, json_text(result.to_dict(), indent=1))
     return 0
 
 
@@ -144,8 +143,6 @@ def _numbers(text: str | None, field: str, names: dict | None = None) -> list[fl
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    import json
-
 
     result_design = load_design(args)
     system = result_design.system
@@ -156,7 +153,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     result = simulate(result_design, ExpressionReference(args.reference), x0,
                       integrator=args.integrator, **_simulate_options(args))
     if args.json:
-        atomic_text(args.json, json.dumps(result.to_dict(), indent=1))
+        atomic_text(args.json, json_text(result.to_dict(), indent=1))
     if args.csv:
         names = [s.name for s in system.states]
         lines = [",".join(["t", *names, "u", "u_f", "y", "y_ref", "error"])]
@@ -525,8 +522,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(devnull, sys.stdout.fileno())     # so that the exit's flush cannot fail too
         return 141                                # as a shell reports a tool SIGPIPE ended
     except OSError as exc:     # the environment: a full disk, a read-only folder, ...
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"flatinput: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        where = exc.filename or "writing the output"
+        print(f"flatinput: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        if exc.errno == errno.ENOSPC and exc.filename is None:   # stdout: its exit flush too
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
         return 2
     except RecursionError:     # a safety net: the parser bounds nesting before SymPy sees it
         print("flatinput: error: the model's expressions nest too deeply for SymPy "

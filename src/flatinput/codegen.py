@@ -16,21 +16,20 @@ anything else stays on the NumPy path.
 
 from __future__ import annotations
 
-import hashlib
-import importlib.util
 import math
-import os
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import sympy as sp
 
 from .design import input_symbol, output_symbol
-from .errors import ModelError, capped
+from .errors import ModelError
 from .kernels import _pieces, numeric_model
 from .laws import compensator_for
+from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
+                           clear_cache, identity_line, import_kernel, kernel_name, purge_compiled,
+                           store_kernel)
 from .kernel_loop import HELPERS, ROW, loop_source, predictor_source, shaped_source
 from .printers import python_function as _function
 from .stepgen import controller_step, names as _names
@@ -62,87 +61,6 @@ def kernel_threads(count: int) -> int:
     count = most if count <= 0 else min(int(count), most)
     numba.set_num_threads(count)
     return count
-
-
-def cache_dir() -> Path:
-    """Where generated kernels live (``FLATINPUT_CACHE`` or ~/.cache/flatinput)."""
-    root = os.environ.get("FLATINPUT_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "flatinput")
-    path = Path(root) / "kernels"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
-#: Default bound of the kernel cache in bytes (``FLATINPUT_CACHE_MAX_MB`` overrides).
-CACHE_MAX_BYTES = 500 * 2**20
-
-
-def _kernel_files(folder: Path) -> dict[str, list[Path]]:
-    """Kernel name -> its files (the source and numba's compiled pieces)."""
-    kernels: dict[str, list[Path]] = {}
-    for path in folder.glob("flatinput_kernel_*.py"):
-        kernels[path.stem] = [path]
-    for path in (folder / "__pycache__").glob("flatinput_kernel_*"):
-        name = path.name.split(".")[0]
-        kernels.setdefault(name, []).append(path)
-    return kernels
-
-
-def _size(paths) -> int:
-    total = 0
-    for path in paths:
-        try:
-            total += path.stat().st_size
-        except OSError:       # removed meanwhile by another process
-            pass
-    return total
-
-
-def cache_info() -> dict:
-    """The kernel cache: ``folder``, ``kernels`` (count), ``bytes``, ``max_bytes``."""
-    folder = cache_dir()
-    kernels = _kernel_files(folder)
-    return {"folder": str(folder), "kernels": len(kernels),
-            "bytes": sum(_size(files) for files in kernels.values()),
-            "max_bytes": cache_max_bytes()}
-
-
-def cache_max_bytes() -> int:
-    """The cache bound: ``$FLATINPUT_CACHE_MAX_MB`` megabytes, or :data:`CACHE_MAX_BYTES`."""
-    text = os.environ.get("FLATINPUT_CACHE_MAX_MB", "")
-    if not text:
-        return CACHE_MAX_BYTES
-    try:
-        megabytes = float(text)
-    except ValueError:
-        megabytes = math.nan
-    if not (math.isfinite(megabytes) and megabytes >= 0):
-        raise ModelError(f"FLATINPUT_CACHE_MAX_MB: {capped(text, 40)!r} is not a number of "
-                         "megabytes >= 0")
-    return int(megabytes * 2**20)
-
-
-def clear_cache(keep_bytes: int = 0, keep: str | None = None) -> int:
-    """Remove cached kernels, least recently used first, until at most ``keep_bytes``
-    remain (0: all); ``keep`` names one kernel that stays.  Returns the kernels removed."""
-    kernels = _kernel_files(cache_dir())
-    def used(name):          # the source's modification time is touched on every load
-        sources = [p for p in kernels[name] if p.suffix == ".py" and p.exists()]
-        return sources[0].stat().st_mtime if sources else 0.0
-    order = sorted((n for n in kernels if n != keep), key=used)
-    total = sum(_size(files) for files in kernels.values())
-    removed = 0
-    for name in order:
-        if total <= keep_bytes:
-            break
-        total -= _size(kernels[name])
-        for path in kernels[name]:
-            try:
-                path.unlink()
-            except OSError:
-                pass
-        removed += 1
-    return removed
 
 
 def _symbols(prefix: str, symbols) -> dict:
@@ -225,7 +143,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
 
 
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
-                          shaped: dict | None = None):
+                          shaped: dict | None = None, identity: str | None = None):
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.metrics.METRIC_NAMES`) are those
@@ -250,35 +168,35 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         "@_jit\ndef run(", "@_pjit\ndef run(")
     if not use_numba:
         source = source.replace("numba.prange", "range")
-    digest = hashlib.sha256(source.encode()).hexdigest()[:20]
-    name = f"flatinput_kernel_{digest}"
+    if identity is not None:         # what a plan's record of this kernel is checked against
+        source = identity_line(identity) + source
+    encoded = source.encode()
+    name = kernel_name(encoded)
     if name in sys.modules:
         return sys.modules[name], 0.0
-    path = cache_dir() / f"{name}.py"
-    if not path.exists():
-        tmp = path.with_suffix(f".tmp{os.getpid()}")
-        tmp.write_text(source)
-        os.replace(tmp, path)
-        clear_cache(keep_bytes=cache_max_bytes(), keep=name)   # bounded: oldest go first
+    store_kernel(encoded)
     start = time.perf_counter()
     module = load_kernel(name)
     return module, time.perf_counter() - start
 
 
-def load_kernel(name: str):
-    """The cached kernel module ``name`` (imported once per process), or None when
-    it is not in the cache (pruned, or generated on another machine)."""
-    if name in sys.modules:
-        return sys.modules[name]
-    path = cache_dir() / f"{name}.py"
-    if not (name.startswith("flatinput_kernel_") and path.is_file()):
-        return None
-    os.utime(path)                     # recently used: the last to be pruned
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
+def load_kernel(name: str, identity: str | None = None):
+    """The cached kernel module ``name`` (imported once per process), or None when it
+    is not in the cache (pruned, generated on another machine, damaged) or, with
+    ``identity``, was generated for something else (see
+    :func:`flatinput.kernel_cache.import_kernel`)."""
+    return import_kernel(name, identity)
+
+
+def call_kernel(module, function: str, *args):
+    """``module.function(*args)``; where numba's cached pieces of the kernel cannot be
+    loaded (truncated, damaged), they are removed and the call compiles afresh."""
+    try:
+        return getattr(module, function)(*args)
+    except Exception:
+        if not purge_compiled(module.__name__):
+            raise                     # no cached pieces: the call's own error
+    return getattr(module, function)(*args)
 
 
 def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings) -> np.ndarray:
@@ -289,7 +207,7 @@ def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings) -
     Those rows are run again: the first alone (if it fails again, the failure
     is its own), the others together, until every row is a scenario's own.
     """
-    raw = module.run(values, plant, gains, settings)
+    raw = call_kernel(module, "run", values, plant, gains, settings)
     pending = np.flatnonzero(raw[:, ROW["status"]] == Status.FAILED)
     while len(pending):
         first, rest = pending[:1], pending[1:]
@@ -352,9 +270,8 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     xs, us, ys, yr, ufs = (np.zeros((rows, n)), np.zeros(rows), np.zeros(rows),
                            np.zeros(rows), np.zeros(rows))
     values = np.array([[*x0, *numbers]], dtype=float)
-    raw = module.run_record(values, plant.reshape(1, -1),
-                            np.asarray(gains, float), kernel_settings(spec), xs, us, ys, yr,
-                            ufs)
+    raw = call_kernel(module, "run_record", values, plant.reshape(1, -1),
+                      np.asarray(gains, float), kernel_settings(spec), xs, us, ys, yr, ufs)
     columns = metrics_from_kernel(raw, h)
     metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
                for k in METRIC_NAMES}

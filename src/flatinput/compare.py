@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 
 from .errors import ModelError
-from .files import atomic_text, atomic_write
+from .files import atomic_text, atomic_write, json_text
 from .laws import CONTROLLERS
 from .loop import STATUSES
 from .report import markdown_escape
@@ -141,7 +141,7 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
             atomic_write(out / name, lambda p, v=value: plot_region_maps(
                 tables, x, y, v, p, title=f"{title} {v}".strip()))
             figures.append(name)
-    atomic_text(out / "summary.json", json.dumps(summaries, indent=2))
+    atomic_text(out / "summary.json", json_text(summaries, indent=2))
     markdown = _markdown(summaries, title, reference, x0, sweep_options,
                          as_tolerance(tolerance), figures)
     atomic_text(out / "report.md", markdown)

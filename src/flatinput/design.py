@@ -8,6 +8,7 @@ raise); the readable SymPy forms are computed on first access and cached.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable, Sequence
@@ -27,7 +28,7 @@ from .forms import (PHI_INVERSE, U_F, FlatInputSystem, FlatIO, Note, OriginalIO,
                     input_symbol, output_symbol)
 from .report import (design_to_dict, design_to_html, design_to_latex, design_to_markdown,
                      design_to_text)
-from .system import System
+from .system import System, load_model
 from .zerosets import zero_set
 
 _LARGE = 3000   # nodes; a design keeps the engine's form of larger expressions for printing
@@ -99,7 +100,23 @@ def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
     >>> d.io_flat.p_f
     1 - y_2**2
     """
+    if not isinstance(system, System):
+        raise ModelError(f"design() takes a System (flatinput.load_model(NAME or FILE)), got "
+                         f"{system!r}"[:200], field="system")
     return FlatInputDesign(system, alpha=alpha, backend=backend, samples=samples, seed=seed)
+
+
+def as_design(value) -> "FlatInputDesign":
+    """A design from a design, a :class:`System` or a model's name or file (designed
+    with its defaults), else a ModelError: what :func:`flatinput.simulate` accepts."""
+    if isinstance(value, FlatInputDesign):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        value = load_model(value)
+    if isinstance(value, System):
+        return design(value)
+    raise ModelError(f"expected a design, a System or a model's name or file, got "
+                     f"{value!r}"[:200], field="design")
 
 
 class FlatInputDesign:

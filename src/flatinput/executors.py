@@ -5,8 +5,11 @@ scalar reference simulator."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import itertools
+import json
 import os
+import sys
 import threading
 import time
 from collections import deque
@@ -18,7 +21,7 @@ import sympy as sp
 from .batch import simulate_batch
 from .codegen import (compiled_sweep_kernel, kernel_settings, kernel_threads, load_kernel,
                       metrics_from_kernel, run_kernel, shaped_options)
-from .errors import ModelError
+from .errors import ModelError, capped
 from .expressions import parse_expression
 from .kernels import numeric_model
 from .laws import compensator_for
@@ -103,8 +106,19 @@ def _execute_dask(job, chunks, scheduler):
     except ImportError:
         raise ModelError("a Dask scheduler needs the optional dependency: "
                          "pip install 'flatinput[dask]'", field="scheduler") from None
-    client = scheduler if isinstance(scheduler, Client) else Client(scheduler)
+    if isinstance(scheduler, Client):
+        client = scheduler
+    else:
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, ValueError, TypeError) as exc:    # no scheduler there, or no address
+            raise ModelError(f"cannot reach the Dask scheduler {scheduler!r}: "
+                             f"{capped(str(exc), 200)}", field="scheduler") from None
     try:
+        if not client.nthreads():
+            print(f"flatinput: waiting for a Dask worker to join {client.scheduler.address}",
+                  file=sys.stderr, flush=True)
+            client.wait_for_workers(1)
         threads = client.nthreads()
         workers = max(1, sum(threads.values()))
         # a compiled kernel uses as many threads as its worker has, not every core of the
@@ -154,18 +168,29 @@ def sweep_kernel(job, spec):
     process: loaded by the name the sweep's plan recorded, else generated."""
     key = (job.fingerprint(), spec.dt)
     if key not in _KERNELS:
-        name = dict(job.kernels).get(spec.dt)
-        module = load_kernel(name) if name else None
+        symbols = _expression_symbols(job, spec.design.system)
+        identity = _kernel_identity(job, spec, list(symbols))
+        # the plan's name, if the kernel there was generated for this very loop
+        module = load_kernel(dict(job.kernels).get(spec.dt), identity)
         if module is None:   # generating the source costs more than a chunk
-            symbols = _expression_symbols(job, spec.design.system)
             reference = parse_expression(job.reference, {"t": sp.Symbol("t"), **symbols})
             x0 = [parse_expression(e, symbols) for e in job.x0]
             compensator = compensator_for(numeric_model(spec.design), spec)
             module = compiled_sweep_kernel(spec.design, compensator, reference, x0,
                                            list(symbols), spec.metrics,
-                                           shaped=shaped_options(spec))[0]
+                                           shaped=shaped_options(spec), identity=identity)[0]
         _KERNELS[key] = module
     return _KERNELS[key]
+
+
+def _kernel_identity(job, spec, swept: list) -> str:
+    """A digest of what a sweep's kernel source is made from (design, reference, x0,
+    swept names, law, period, metrics), known without generating it."""
+    text = json.dumps([job.recipe.fingerprint(), job.reference, list(job.x0), swept,
+                       spec.controller, spec.compensator, list(spec.gains), spec.dt,
+                       list(spec.metrics), sorted((shaped_options(spec) or {}).items())],
+                      default=repr)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
 def _run_one_dt(job, indices, values) -> dict:

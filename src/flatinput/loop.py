@@ -10,8 +10,9 @@ the metric names, so that every layer above may use it.
 from __future__ import annotations
 
 import math
+import numbers
 from enum import IntEnum
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -19,7 +20,8 @@ from .errors import ModelError
 from .metrics import METRIC_NAMES
 
 __all__ = ["Status", "STATUSES", "gains_from_poles", "backward_differences",
-           "resolve_gains", "metric_selection", "positive", "steps_per_period"]
+           "resolve_gains", "metric_selection", "number", "numbers_list", "positive",
+           "steps_per_period"]
 
 
 class Status(IntEnum):
@@ -76,12 +78,10 @@ def resolve_gains(n: int, gains: Sequence[float] | None = None,
     """The n gains lambda_i from ``gains`` or ``poles`` (default: all poles at -1)."""
     if gains is not None and poles is not None:
         raise ModelError("give gains or poles, not both", field="gains")
-    lam = ([float(g) for g in gains] if gains is not None else
+    lam = (numbers_list(gains, "gains") if gains is not None else
            gains_from_poles(poles if poles is not None else [-1.0] * n))
     if len(lam) != n:
         raise ModelError(f"{len(lam)} gains for n = {n}", field="gains")
-    if not all(math.isfinite(g) for g in lam):
-        raise ModelError("gains must be finite numbers", field="gains")
     return tuple(lam)
 
 
@@ -122,12 +122,36 @@ def steps_per_period(dt: float, h: float) -> int:
     return count
 
 
+def number(value, name: str, finite: bool = True) -> float:
+    """``value`` as a float (finite unless ``finite`` is false; never NaN), else a
+    ModelError naming ``name``: a real number (Python's or NumPy's), never a bool or
+    a string read as one."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ModelError(f"{name} must be a number, got {value!r}", field=name)
+    value = float(value)
+    if math.isnan(value) or (finite and math.isinf(value)):
+        raise ModelError(f"{name} must be a finite number, got {value}", field=name)
+    return value
+
+
+def numbers_list(values, name: str, length: int | None = None) -> list[float]:
+    """``values`` as a list of finite floats: a flat sequence or 1-D array of real
+    numbers (of ``length`` entries where given), else a ModelError naming ``name``."""
+    if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, (Sequence,
+                                                                           np.ndarray)):
+        raise ModelError(f"{name} must be a list of numbers, got {values!r}"[:200], field=name)
+    if isinstance(values, np.ndarray) and values.ndim != 1:
+        raise ModelError(f"{name} must be one row of numbers, got an array of shape "
+                         f"{values.shape}", field=name)
+    out = [number(v, f"{name}[{i}]") for i, v in enumerate(values)]
+    if length is not None and len(out) != length:
+        raise ModelError(f"{name} has {len(out)} values for {length}", field=name)
+    return out
+
+
 def positive(value, name: str) -> float:
     """``value`` as a positive finite float, else a ModelError naming ``name``."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ModelError(f"{name} must be a number, got {value!r}", field=name) from None
-    if not (value > 0 and math.isfinite(value)):
+    value = number(value, name)
+    if not value > 0:
         raise ModelError(f"t_final, dt and h must be positive; {name} = {value}", field=name)
     return value

@@ -19,6 +19,7 @@ import errno
 import fcntl
 import json
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -91,6 +92,7 @@ class PartialTable:
                              "remove it or choose another --out", str(self.folder))
         self._take_lock()
         try:
+            self._remove_stale_temporaries()
             if resuming:
                 self._check()
             else:
@@ -129,6 +131,15 @@ class PartialTable:
             os.close(fd)
         raise ModelError("the partial folder keeps being replaced by another sweep; "
                          "choose another --out", str(self.folder))
+
+    def _remove_stale_temporaries(self) -> None:
+        """The hidden temporary files of ``OUT`` that a killed conversion left (named by
+        :func:`~flatinput.files.atomic_write`); under the lock no other sweep writes one."""
+        pattern = re.compile(rf"\.{re.escape(self.out.stem)}-[a-z0-9_]{{8}}"
+                             rf"{re.escape(self.out.suffix)}")
+        for path in self.out.parent.iterdir():
+            if pattern.fullmatch(path.name) and path.is_file() and not path.is_symlink():
+                path.unlink()
 
     def _start(self) -> None:
         for path in self.folder.iterdir():

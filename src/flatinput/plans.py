@@ -50,20 +50,38 @@ def plan_key(*parts) -> str:
 
 
 def load_plan(cache: Path, key: str) -> dict:
-    """The record ``key`` ({} when there is none or it cannot be read)."""
+    """The record ``key`` ({} when there is none, it cannot be read or it is not a
+    plan's shape: it is then made again)."""
     try:
         plan = json.loads((plans_dir(cache) / f"{key}.json").read_text())
     except (OSError, ValueError):
         return {}
-    return plan if isinstance(plan, dict) else {}
+    return plan if _well_formed(plan) else {}
+
+
+def _well_formed(plan) -> bool:
+    """An engine name, kernels as {repr(dt): name}, warnings as {key: [text, ...]}
+    (the kernel names are checked where they are loaded)."""
+    if not isinstance(plan, dict) or not set(plan) <= {"engine", "kernels", "warnings"}:
+        return False
+    kernels, warnings = plan.get("kernels", {}), plan.get("warnings", {})
+    try:
+        periods = [float(k) for k in kernels] if isinstance(kernels, dict) else None
+    except ValueError:
+        periods = None
+    return (plan.get("engine", "numba") in ("numba", "numpy", "scalar")
+            and periods is not None and all(isinstance(v, str) for v in kernels.values())
+            and isinstance(warnings, dict)
+            and all(isinstance(v, list) and all(isinstance(t, str) for t in v)
+                    for v in warnings.values()))
 
 
 def save_plan(cache: Path, key: str, plan: dict) -> None:
     """Write the record ``key`` (atomically; a cache that cannot be written is skipped)."""
     folder = plans_dir(cache)
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        atomic_text(folder / f"{key}.json", json.dumps(plan, sort_keys=True))
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        atomic_text(folder / f"{key}.json", json.dumps(plan, sort_keys=True), mode=0o600)
     except OSError:
         pass
 

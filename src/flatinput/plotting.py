@@ -115,7 +115,7 @@ def plot_family(results: Sequence, labels: Sequence[str], path: str | Path | Non
 
 
 _STATUS_COLORS = {"ok": "#2ca02c", "left_domain": "#ff7f0e", "singular": "#9467bd",
-                  "diverged": "#d62728"}
+                  "diverged": "#d62728", "failed": "#7f7f7f"}
 
 
 def region_grid(table: dict, x: str, y: str, value: str):

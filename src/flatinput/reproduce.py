@@ -7,14 +7,13 @@ development grid of DESIGN.md tests where the literal scheme works.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
 from .design import design as make_design
-from .files import atomic_text, atomic_write
+from .files import atomic_text, atomic_write, json_text
 from .simulation import simulate
 from .system import load_model
 
@@ -176,8 +175,8 @@ def reproduce(out: str | Path = "reproduce-out",
                      f"{'yes' if r['success'] else 'no'} | {r['final_error']:.3g} | {settled} | "
                      f"{r['max_error']:.3g} | {r['max_abs_u']:.3g} |")
     atomic_text(out / "metrics.md", "# Public grid, seed settings\n\n" + "\n".join(table) + "\n")
-    atomic_text(out / "metrics.json", json.dumps({"settings": settings, "counts": counts,
-                                                   "rows": rows}, indent=2))
+    atomic_text(out / "metrics.json", json_text({"settings": settings, "counts": counts,
+                                                 "rows": rows}, indent=2))
     lines = ["# Reproduction of the seed's pendulum example", "",
              "Settings: RK4 at h = 10 ms, controller at dt = 100 ms, lambda = (2, 6, 4), "
              "x3(0) = pi/2, u[-1] = 0, 20 s.", "",

@@ -5,12 +5,15 @@ from __future__ import annotations
 
 import ast
 import itertools
-from typing import Mapping
+import math
+import numbers
+from typing import Mapping, Sequence
 
 import numpy as np
 
 from .errors import ModelError
 from .expressions import CONSTANTS, FUNCTIONS
+from .loop import number, numbers_list
 from .system import System
 
 __all__ = ["expand_scenarios", "check_names", "chunks", "SPECIAL_NAMES"]
@@ -23,13 +26,7 @@ MAX_SCENARIOS = 50_000_000
 
 
 def _finite(value, name: str) -> float:
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ModelError(f"expected a number, got {value!r}", field=f"sweep {name}") from None
-    if not np.isfinite(value):
-        raise ModelError(f"expected a finite number, got {value}", field=f"sweep {name}")
-    return value
+    return number(value, f"sweep {name}")
 
 
 def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
@@ -59,6 +56,20 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
     >>> names, table.tolist()
     (['a', 'b'], [[1.0, 0.0], [1.0, 0.5], [1.0, 1.0], [2.0, 0.0], [2.0, 0.5], [2.0, 1.0]])
     """
+    for label, axes_given, width in (("values", values, None), ("grid", grid, 3),
+                                     ("random", random, 2)):
+        if axes_given is not None and not isinstance(axes_given, Mapping):
+            raise ModelError(f"{label} must map swept names to {label} specifications, got "
+                             f"{axes_given!r}"[:200], field=label)
+        for name, spec in (axes_given or {}).items():
+            shape = ("a list of values" if width is None else
+                     "(start, stop, count)" if width == 3 else "(low, high)")
+            if (isinstance(spec, (str, bytes, Mapping))
+                    or not isinstance(spec, (Sequence, np.ndarray))
+                    or (width is not None and len(spec) != width)
+                    or (width is None and len(spec) == 0)):
+                raise ModelError(f"expected {shape}, got {spec!r}"[:200],
+                                 field=f"{label} {name}")
     every = [*(values or {}), *(grid or {}), *(random or {})]
     duplicates = {n for n in every if every.count(n) > 1}
     if duplicates:
@@ -66,7 +77,9 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
     counts = [len(v) for v in (values or {}).values()]
     for name, spec in (grid or {}).items():
         count = spec[2]
-        if not (float(count) == int(count) and int(count) >= 1):
+        if (isinstance(count, (bool, np.bool_)) or not isinstance(count, numbers.Real)
+                or not (math.isfinite(count) and float(count) == int(count)
+                        and int(count) >= 1)):
             raise ModelError(f"grid count must be a whole number >= 1, got {count}",
                              field=f"grid {name}")
         counts.append(int(count))
@@ -78,7 +91,7 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
                          f"alone); at most {MAX_SCENARIOS:.0e} in one sweep", field="sweep")
     axes: dict[str, np.ndarray] = {}
     for name, vals in (values or {}).items():
-        axes[name] = np.asarray([float(v) for v in vals])
+        axes[name] = np.asarray(numbers_list(vals, f"values {name}"))
     for name, (start, stop, count) in (grid or {}).items():
         axes[name] = np.linspace(_finite(start, name), _finite(stop, name), int(count))
     for name, axis in axes.items():

@@ -15,11 +15,12 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 import numpy as np
 
 from .codegen import numba_available, simulate_compiled
+from .design import as_design
 from .errors import DesignError, ModelError
 from .internal import reference_warnings
 from .kernels import numeric_model, rk4_step
 from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
-from .loop import STATUSES, Status, gains_from_poles
+from .loop import STATUSES, Status, gains_from_poles, numbers_list
 from .metrics import compute_metrics, timing_metrics
 from .references import Transition, as_reference
 from .report import set_default_run
@@ -28,6 +29,7 @@ from .spec import LoopSpec
 
 if TYPE_CHECKING:
     from .design import FlatInputDesign
+    from .system import System
 
 __all__ = ["simulate", "run_python", "default_run", "SimulationResult", "gains_from_poles",
            "STATUSES", "CONTROLLERS"]
@@ -35,7 +37,7 @@ __all__ = ["simulate", "run_python", "default_run", "SimulationResult", "gains_f
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
 
-def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: float,
+def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[float], t_final: float,
              dt: float = 0.1, h: float = 0.01, controller: str = "feedback",
              compensator: str = DEFAULT_COMPENSATOR, gains: Sequence[float] | None = None,
              poles: Sequence[complex] | None = None, u_init: float | None = None,
@@ -50,8 +52,9 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
 
     Parameters
     ----------
-    design : FlatInputDesign
-        The design (the controller uses its nominal parameters).
+    design : FlatInputDesign, System or str
+        The design (the controller uses its nominal parameters), or a model (a
+        System, a built-in model's name, a model file) to design with its defaults.
     reference : Reference, str or float
         y*(t); an expression in ``t`` is differentiated symbolically.
     x0 : sequence of float
@@ -137,11 +140,15 @@ def simulate(design: FlatInputDesign, reference, x0: Sequence[float], t_final: f
     >>> r.status, round(r.metrics["final_error"], 4)
     ('ok', 0.0)
     """
+    design = as_design(design)
+    if plant_parameters is not None and not isinstance(plant_parameters, Mapping):
+        raise ModelError(f"plant_parameters must map parameter names to values, got "
+                         f"{plant_parameters!r}"[:200], field="plant_parameters")
     spec = LoopSpec.make(design, t_final, dt, h, controller, compensator, gains, poles,
                          u_init, integrator, stop_at_domain_exit, divergence_bound,
                          settle_time, baseline_poles=baseline_poles, rtol=rtol, atol=atol,
                          tolerance=tolerance, controller_options=controller_options)
-    x0 = [float(v) for v in x0]
+    x0 = numbers_list(x0, "x0")
     if len(x0) != design.n:
         raise ModelError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
     reference = as_reference(reference).require(design.n)

@@ -16,7 +16,7 @@ from typing import Mapping, Sequence
 
 from .errors import ModelError
 from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
-from .loop import metric_selection, positive, resolve_gains, steps_per_period
+from .loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from .metrics import METRIC_NAMES, Tolerance, tracked
 
 __all__ = ["LoopSpec", "as_tolerance", "INTEGRATORS", "MAX_STEPS"]
@@ -121,15 +121,25 @@ class LoopSpec:
             raise ModelError(f"unknown integrator {integrator!r} (choose from "
                              f"{', '.join(INTEGRATORS)})", field="integrator")
         # u[-1] defaults to the model's operating input (0 unless it declares one)
-        u_init = float(design.system.operating_value if u_init is None else u_init)
-        if not math.isfinite(u_init):
-            raise ModelError(f"u_init must be a finite number, got {u_init}", field="u_init")
-        bound = float(divergence_bound)
+        u_init = (float(design.system.operating_value) if u_init is None else
+                  number(u_init, "u_init"))
+        bound = number(divergence_bound, "divergence_bound", finite=False)
         if not bound > 0:
             raise ModelError(f"divergence_bound must be positive, got {bound}",
                              field="divergence_bound")
-        settle = t_final / 2 if settle_time is None else float(settle_time)
-        options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
+        settle = t_final / 2 if settle_time is None else number(settle_time, "settle_time")
+        if not 0 <= settle <= t_final:
+            raise ModelError(f"settle_time must lie in [0, t_final = {t_final:g}], got "
+                             f"{settle:g}", field="settle_time")
+        try:        # a mapping, or (name, value) pairs as a frozen sweep holds them
+            if isinstance(controller_options, (str, bytes)):
+                raise TypeError
+            given = dict(controller_options or {})
+        except (TypeError, ValueError):
+            raise ModelError(f"controller_options must be a mapping of option names to "
+                             f"values, got {controller_options!r}"[:200],
+                             field="controller_options") from None
+        options = CONTROLLERS[controller].check_options(given)
         return cls(design, t_final, dt, h, controller, compensator,
                    resolve_gains(design.n, gains, poles), u_init, integrator,
                    bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),

@@ -19,6 +19,8 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
+import math
+import os
 import signal
 import sys
 from dataclasses import dataclass, field, replace
@@ -30,6 +32,7 @@ import numpy as np
 
 from . import codegen
 from .design import DesignRecipe, FlatInputDesign, design
+from .system import load_model
 from .errors import ModelError
 from .budget import symbolic_deadline
 from .executors import execute, has_verdict, loop_spec, register_design, sweep_kernel
@@ -175,9 +178,19 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
                              "pass the system, or a design made with that alpha",
                              field="alpha")
         chosen = design_or_system
+    elif isinstance(design_or_system, (str, os.PathLike)):     # a model's name or file
+        chosen = design(load_model(design_or_system), alpha=alpha)
     else:
         chosen = design(design_or_system, alpha=alpha)
     system = chosen.system
+    if isinstance(x0, (str, bytes)) or not isinstance(x0, (Sequence, np.ndarray)):
+        raise ModelError(f"x0 must be a list of expressions or numbers, got {x0!r}"[:200],
+                         field="x0")
+    if out is not None and not isinstance(out, (str, os.PathLike)):
+        raise ModelError(f"out must be a file path, got {out!r}"[:200], field="out")
+    if resume and out is None:
+        raise ModelError("resume=True continues the partial rows of a file: give out=",
+                         field="resume")
     if chunk_size is not None and not (isinstance(chunk_size, (int, np.integer))
                                        and chunk_size >= 1):
         raise ModelError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}",
@@ -198,6 +211,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
                          f"{', '.join(SWEEP_OPTIONS)})", field="sweep")
     names, table = expand_scenarios(values, grid, random, samples, seed)
     check_names(system, reference, x0, names)
+    _check_noise(simulate_options.get("noise"), names, table)
     options = {"t_final": 20.0, **simulate_options}
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
@@ -227,8 +241,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
             if keep:
                 kept.append(done)
         start = partial.done if partial is not None else 0
-        if len(table) - start <= chunk_size:
-            jobs = 1                    # one chunk: no worker processes to start
+        # no more local processes than cores, nor than chunks to run
+        jobs = max(1, min(jobs, len(os.sched_getaffinity(0)),
+                          -(-(len(table) - start) // chunk_size)))
         with _progress_bar(len(table), start, show) as bar:
             for chunk in execute(job, chunks(np.arange(start, len(table)), table, chunk_size),
                                  jobs, scheduler):
@@ -364,6 +379,21 @@ def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
         spec = loop_spec(job, design, period)
         known[repr(spec.dt)] = sweep_kernel(job, spec).__name__
     return replace(job, kernels=tuple((float(k), v) for k, v in known.items()))
+
+
+def _check_noise(noise, names, table) -> None:
+    """The noise option and a swept ``noise`` column are standard deviations: >= 0."""
+    levels = [] if noise is None else [noise]
+    if "noise" in names:
+        levels += np.unique(table[:, names.index("noise")]).tolist()
+    for level in levels:
+        try:
+            ok = float(level) >= 0 and math.isfinite(float(level))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            raise ModelError(f"noise standard deviation must be a number >= 0, got {level!r}",
+                             field="noise")
 
 
 def _spread_rows(table) -> np.ndarray:
