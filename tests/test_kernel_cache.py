@@ -134,10 +134,10 @@ def test_pruning_spares_the_kernels_another_process_may_be_loading(cache):
     assert clear_cache(keep_bytes=0) == 1            # `flatinput cache clear` takes all
 
 
-def _sweep(out, cache, reference="c"):
+def _sweep(out, cache, reference="c", gains="2,6,4"):
     return subprocess.run(
         [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", reference,
-         "--x0", "0.2,0,pi/2", "--values", "c=0.1,0.3", "--gains", "2,6,4", "--t-final", "2",
+         "--x0", "0.2,0,pi/2", "--values", "c=0.1,0.3", "--gains", gains, "--t-final", "2",
          "--metrics", "final_error,rms_error_settled,reference_range", "--engine", "numba",
          "--compensator", "paper", "--out", str(out)],
         capture_output=True, text=True, env={**os.environ, "FLATINPUT_CACHE": str(cache)})
@@ -155,6 +155,13 @@ def test_sweeps_run_no_planted_code_and_refuse_a_wrong_plan(tmp_path):
     [ours] = (cache / "plans").glob("*.json")
     record = json.loads(ours.read_text())
     mine = record["kernels"]["0.1"]
+    regained = _sweep(tmp_path / "g.csv", cache, gains="3,6,4")    # gains are arguments
+    assert regained.returncode == 0, regained.stderr
+    assert {json.loads(p.read_text())["kernels"]["0.1"]
+            for p in (cache / "plans").glob("*.json")} == {mine}
+    for p in (cache / "plans").glob("*.json"):
+        if p != ours:
+            p.unlink()
     other = _sweep(tmp_path / "other.csv", cache, reference="c*cos(0.1*t)")  # another loop
     assert other.returncode == 0, other.stderr
     [theirs] = [json.loads(p.read_text())["kernels"]["0.1"]

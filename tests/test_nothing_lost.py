@@ -357,3 +357,15 @@ def test_a_model_is_accepted_where_a_design_is_and_none_is_refused(pendulum):
             fi.simulate(bad, "0.1", _X0, t_final=0.5)
     with pytest.raises(ModelError, match="design\\(\\) takes a System"):
         fi.design(None)
+
+
+def test_a_scenario_whose_reference_fails_later_is_its_own_row_on_the_scalar_engine(
+        pendulum):
+    """The sweep checks the reference of some scenarios before it runs; another one
+    that cannot be evaluated at t = 0.5 (c = 0.5) ends 'failed', the others run."""
+    c = [0.0] * 41
+    c[1] = 1.5                             # scenario 1 is not among the 20 checked of 41
+    table = sweep(pendulum, "0.1 + 0.01*log(t - c + 1)", ["0.1", "0", "pi/2"],
+                  values={"c": c}, t_final=1.0, engine="scalar")
+    assert table["status"].tolist() == ["ok"] + ["failed"] + ["ok"] * 39
+    assert np.isnan(table["final_error"][1]) and np.all(np.delete(table["duration"], 1) == 1)

@@ -246,7 +246,8 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     failed = summary.statuses.get("failed", 0)
     if failed:
         print(f"flatinput: warning: {failed} scenario(s) ended 'failed': the engine raised "
-              "inside them and measured nothing; --engine scalar names the error",
+              "inside them and measured nothing (a numerical exception, or a reference or model "
+              "that cannot be evaluated there)",
               file=sys.stderr)
     print(summary)
     return 0

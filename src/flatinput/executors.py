@@ -21,9 +21,11 @@ import sympy as sp
 from .batch import simulate_batch
 from .codegen import (compiled_sweep_kernel, kernel_settings, kernel_threads, load_kernel,
                       metrics_from_kernel, run_kernel, shaped_options)
-from .errors import ModelError, capped
+from .errors import FlatInputError, ModelError, capped
 from .expressions import parse_expression
 from .kernels import numeric_model
+from .loop import Status
+from .compensators import COMPENSATORS
 from .laws import compensator_for
 from .metrics import METRIC_NAMES, TIMING_METRICS, TRACKING_METRICS, tracked
 from .references import T, ExpressionReference, time_derivatives
@@ -185,9 +187,11 @@ def sweep_kernel(job, spec):
 
 def _kernel_identity(job, spec, swept: list) -> str:
     """A digest of what a sweep's kernel source is made from (design, reference, x0,
-    swept names, law, period, metrics), known without generating it."""
+    swept names, law, period, metrics), known without generating it.  The gains are
+    arguments of the kernel, except where the compensator's equation holds them."""
+    baked = list(spec.law_gains) if COMPENSATORS[spec.compensator].needs_gains else None
     text = json.dumps([job.recipe.fingerprint(), job.reference, list(job.x0), swept,
-                       spec.controller, spec.compensator, list(spec.gains), spec.dt,
+                       spec.controller, spec.compensator, baked, spec.dt,
                        list(spec.metrics), sorted((shaped_options(spec) or {}).items())],
                       default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
@@ -257,9 +261,19 @@ def _run_scalar(spec, reference, x0, swept, symbols, plant, noise, seeds):
     for i in range(len(x0)):
         values = {k: float(swept[k][i]) for k in symbols}
         std = float(noise[i])
-        result = run_python(spec, ExpressionReference(reference, values).require(spec.design.n),
-                            list(x0[i]), dict(zip(names, plant[i])) if plant is not None else None,
-                            std, np.random.default_rng(seeds[i]) if std > 0 else None)
+        try:
+            result = run_python(
+                spec, ExpressionReference(reference, values).require(spec.design.n),
+                list(x0[i]), dict(zip(names, plant[i])) if plant is not None else None,
+                std, np.random.default_rng(seeds[i]) if std > 0 else None)
+        except (FlatInputError, ArithmeticError, ValueError):
+            # this scenario's reference or model cannot be evaluated (the sweep checked
+            # only some scenarios): its own row says so, the others run
+            columns["status"].append(Status.FAILED.label)
+            for k in columns:
+                if k != "status":
+                    columns[k].append(np.nan)
+            continue
         columns["status"].append(result.status)
         columns["status_time"].append(np.nan if result.status_time is None
                                       else result.status_time)
