@@ -50,9 +50,9 @@ _LABELS = {"det Q": ("det Q", r"\det Q"),
 
 
 def _math(d, expr: sp.Expr):
-    """``expr`` itself for a note, or the size note of a large one (as text)."""
-    short = d._short(expr)
-    return expr if short == str(expr) else short
+    """``expr`` itself for a note, or the size note of a large one (as text; printing
+    a large one only to compare took most of a six-state design's report)."""
+    return expr if is_small(expr, 300) else d._short(expr)
 
 def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
     """Describe factor = 0 and decide, for one-variable factors, if it meets the domain."""
