@@ -62,26 +62,27 @@ def test_a_scenario_that_divides_by_zero_is_its_own_row_on_every_engine(dividing
         assert np.all(table["final_error"][others] > 0.01)    # they ran: y moved from 0.2
 
 
-def test_initial_states_at_the_edges_of_the_floats_agree_on_every_engine(pendulum):
-    """y0 = +-1e300 beside valid and out-of-domain starts: each scenario its own row
-    (on 12fad53 the kernel gave the valid (0.1, 1) and (0.1, 4) 'ok' with zeros)."""
-    tables = {engine: sweep(pendulum, "0.3", ["y0", "0", "x3"],
-                            values={"y0": [1e300, 0.1, -1e300], "x3": [1, 4, 0]},
+def test_extreme_starts_and_demands_agree_on_every_engine(pendulum):
+    """y0 = +-1e300 beside valid and out-of-domain starts, and a demand of 1e299
+    (y* = 1e299), which asks for u ~ 1e149.  On 12fad53 the kernel gave the valid
+    (0.1, 1) and (0.1, 4) starts 'ok' with zeros, and for y* = 1e299 its eigenvalues
+    of the unscaled companion gave u ~ 1e-11 and an 'ok' run with an infinite RMS."""
+    tables = {engine: sweep(pendulum, "c", ["y0", "0", "x3"],
+                            values={"y0": [1e300, 0.1, -1e300], "x3": [1, 4, 0],
+                                    "c": [0.3, 1e299]},
                             gains=[2, 6, 4], t_final=2.0, engine=engine)
               for engine in _engines()}
     _same_rows(tables)
-    table = tables[_engines()[0]]
-    assert table["status"].tolist()[3:6] == ["ok", "left_domain", "left_domain"]
-    assert table["duration"][3] == 2.0 and table["status_time"][4] == 0.0
+    table = tables[_engines()[0]]          # y0 slowest, c fastest: (0.1, x3, c) at 6..11
+    assert table["status"].tolist()[6:12:2] == ["ok", "left_domain", "left_domain"]
+    assert table["duration"][6] == 2.0 and table["status_time"][8] == 0.0
+    assert table["status"][7] == "diverged" and table["status_time"][7] == 0.01
 
 
-@pytest.mark.parametrize("reference, gains", [("c", [1e300, 6, 4]), ("1e299 + 0*c", [2, 6, 4])])
-def test_huge_demands_diverge_on_every_engine(pendulum, reference, gains):
-    """A demand of 1e299 asks for u ~ 1e149: every engine finds that root and the run
-    diverges in its first step (on 12fad53 the kernel's eigenvalues of the unscaled
-    companion gave u ~ 1e-11 and an 'ok' run with an infinite RMS error)."""
-    tables = {engine: sweep(pendulum, reference, ["0.2", "0", "pi/2"],
-                            values={"c": [0.3]}, gains=gains, t_final=1.0, engine=engine)
+def test_a_huge_gain_diverges_on_every_engine(pendulum):
+    """--gains 1e300,6,4: as y* = 1e299 above (on 12fad53 'ok' on numba only)."""
+    tables = {engine: sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.3]},
+                            gains=[1e300, 6, 4], t_final=1.0, engine=engine)
               for engine in _engines()}
     _same_rows(tables)
     for table in tables.values():
@@ -258,7 +259,7 @@ def test_an_unreachable_scheduler_is_one_line(pendulum):
     pytest.importorskip("distributed")
     with pytest.raises(ModelError, match="cannot reach the Dask scheduler 'notaurl'"):
         sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5,
-              scheduler="notaurl")
+              scheduler="notaurl", engine="numpy")
 
 
 def test_a_json_result_holds_null_not_infinity(tmp_path):
@@ -289,7 +290,8 @@ def test_a_killed_conversion_leaves_no_hidden_file_after_the_next_run(pendulum, 
     kept = [tmp_path / ".s-1-abcd1234.parquet", tmp_path / ".other-abcd1234.parquet"]
     for path in stale + kept:
         path.write_bytes(b"PAR1")
-    sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5, out=out)
+    sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5, out=out,
+          engine="numpy")
     assert not any(p.exists() for p in stale) and all(p.exists() for p in kept)
 
 
@@ -351,7 +353,7 @@ def test_a_model_is_accepted_where_a_design_is_and_none_is_refused(pendulum):
     assert {r.status for r in runs} == {"ok"}
     assert runs[0].y.tolist() == runs[1].y.tolist() == runs[2].y.tolist()
     assert len(sweep("pendulum", "c", ["0.1", "0", "pi/2"], values={"c": [0.1]},
-                     t_final=0.5)["scenario"]) == 1
+                     t_final=0.5, engine="numpy")["scenario"]) == 1
     for bad in (None, 5):
         with pytest.raises(ModelError, match="takes a System|expected a design"):
             fi.simulate(bad, "0.1", _X0, t_final=0.5)

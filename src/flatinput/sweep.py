@@ -215,6 +215,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     options = {"t_final": 20.0, **simulate_options}
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
+    _check_reference(chosen, str(reference), names, table, options)   # before any kernel
     job, warnings = _prepare(chosen, str(reference), [str(v) for v in x0], names, table,
                              options, metrics, spec, jobs)
     compiled = options["engine"] == "numba"
@@ -361,7 +362,6 @@ def _prepare(chosen, reference: str, x0: list, names, table, options: dict, metr
                         threads=int(jobs) if compiled and jobs > 1 else 0)
         if compiled:
             job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))
-        _check_reference(chosen, reference, names, table, options)
         warnings = _internal_warnings(chosen, reference, names, table, options,
                                       plan.setdefault("warnings", {}))
     if json.dumps(plan, sort_keys=True) != before:
