@@ -89,9 +89,9 @@ def data_loss() -> None:
         same = all(t["status"].tolist() == tables["numpy"]["status"].tolist() and
                    np.allclose(t["final_error"], tables["numpy"]["final_error"], rtol=1e-9,
                                equal_nan=True) for t in tables.values())
-        counts = {e: dict(zip(*np.unique(t["status"].astype(str), return_counts=True)))
-                  for e, t in tables.items()}
-        print(f"{label}: {counts['numba']} on numba; every engine's rows "
+        labels, counts = np.unique(tables["numba"]["status"].astype(str), return_counts=True)
+        statuses = ", ".join(f"{k} {v}" for k, v in zip(labels.tolist(), counts.tolist()))
+        print(f"{label}: {statuses} on numba; every engine's rows "
               f"{'agree' if same else 'DIFFER'}")
     try:
         sweep(pendulum, "a*t**1.5", ["0", "0", "pi/2"], values={"a": [0.1]}, progress=False)
