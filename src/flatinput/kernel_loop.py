@@ -45,7 +45,9 @@ def _real_roots(c, out):
     deg = d - start
     if deg < 1:
         return 0
-    # roots of a size beyond 2**+-30 on the polynomial in w / s (as roots.root_scale)
+    # Roots of a size beyond 2**+-30 (Fujiwara's bound) are found on the polynomial in
+    # w / s, s a power of two: numba's eigvals, unlike numpy's, returns +-1e-11 for the
+    # roots +-1.4e149 of 4.8 w^2 + w - 1e299.  Ordinary polynomials are left as they are.
     size = -np.inf
     for j in range(1, deg + 1):
         if c[start + j] != 0.0:

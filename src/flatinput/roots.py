@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["polynomial_roots", "nearest_real_root", "least_residual_point", "root_scale"]
+__all__ = ["polynomial_roots", "nearest_real_root", "least_residual_point"]
 
 _REAL = 1e-9  # |imag| <= _REAL (1 + |real|) counts as a real root
 
@@ -39,47 +39,19 @@ def polynomial_roots(coefficients: np.ndarray) -> np.ndarray:
         out[leading_zero, 1:] = polynomial_roots(c[leading_zero, 1:])
     good = ~leading_zero
     if good.any():
-        scale = root_scale(c[good])[:, None]
+        lead = c[good, :1]
         companion = np.zeros((int(good.sum()), degree, degree))
-        with np.errstate(all="ignore"):
-            top = -c[good, 1:] / c[good, :1]
-            for k in range(degree):          # c_k / (c_0 s^k), exact divisions by s
-                top[:, k:] /= scale
-            companion[:, 0, :] = top
+        companion[:, 0, :] = -c[good, 1:] / lead
         if degree > 1:
             companion[:, np.arange(1, degree), np.arange(degree - 1)] = 1.0
-        # a row that overflowed has no roots (eigvals would refuse the whole batch)
-        finite = np.all(np.isfinite(companion[:, 0, :]), axis=1)
-        rows = np.flatnonzero(good)[finite]
-        if len(rows):
-            out[rows] = np.linalg.eigvals(companion[finite]) * scale[finite]
+        try:
+            out[good] = np.linalg.eigvals(companion)
+        except np.linalg.LinAlgError:   # a row overflowed: it has no roots, the others do
+            finite = np.all(np.isfinite(companion[:, 0, :]), axis=1)
+            rows = np.flatnonzero(good)[finite]
+            if len(rows):
+                out[rows] = np.linalg.eigvals(companion[finite])
     return out
-
-
-#: Roots of a size beyond 2**±SCALE_FROM are found on the polynomial in w / 2**e.
-SCALE_FROM = 30
-
-
-def root_scale(coefficients: np.ndarray) -> np.ndarray:
-    """Per row, the power of two s near the size of the roots, where that is beyond
-    2**±:data:`SCALE_FROM` (else 1): the roots are s times those of the polynomial
-    in w / s, whose companion matrix the eigenvalue solver resolves (the kernel's
-    ``_real_roots`` scales alike).  Fujiwara's bound max_k |c_k / c_0|^(1/k) gives e.
-
-    Examples
-    --------
-    >>> root_scale(np.array([[4.8, 1.0, -1e299], [1.0, -3.0, 2.0]])).tolist()
-    [1.0229345649675443e+149, 1.0]
-    """
-    c = np.abs(np.asarray(coefficients, dtype=float))
-    degree = c.shape[1] - 1
-    with np.errstate(all="ignore"):
-        logs = np.log2(c)
-        size = np.max((logs[:, 1:] - logs[:, :1]) / np.arange(1, degree + 1), axis=1,
-                      initial=-np.inf)
-    e = np.where(np.isfinite(size) & (np.abs(size) > SCALE_FROM),
-                 np.clip(np.round(np.nan_to_num(size)), -1000, 1000), 0.0)
-    return np.exp2(e)
 
 
 def _real_mask(roots: np.ndarray) -> np.ndarray:
@@ -116,7 +88,6 @@ def real_roots_sorted(coefficients: np.ndarray, previous: np.ndarray) -> np.ndar
     return np.take_along_axis(values, order, axis=1)
 
 
-@np.errstate(all="ignore")     # overflowing squares: no critical point, as a NaN says
 def least_residual_point(coefficients: np.ndarray, previous: np.ndarray):
     """Per row, the real critical point of p(u)^2 with least |p|, nearest ``previous``.
 
