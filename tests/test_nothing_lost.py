@@ -176,9 +176,10 @@ def test_a_second_writer_of_a_partial_folder_is_refused(tmp_path):
 
 
 def _cli(out, *extra):
+    # about 10 s on the NumPy engine: long enough for two more sweeps to start meanwhile
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
             "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
-            "--gains", "2,6,4", "--compensator", "exact", "--t-final", "4",
+            "--gains", "2,6,4", "--compensator", "exact", "--t-final", "6",
             "--chunk-size", "6", "--engine", "numpy", "--out", str(out), *extra]
 
 
@@ -192,8 +193,14 @@ def test_sweeps_started_on_one_out_while_it_is_written_are_refused(tmp_path):
     first = subprocess.Popen(_cli(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     while first.poll() is None and not (rows.exists() and rows.read_bytes().count(b"\n") > 1):
         pass
-    others = [subprocess.run(_cli(out, *extra), capture_output=True, text=True)
-              for extra in (["--resume"], ["--t-final", "3"])]
+    started = [subprocess.Popen(_cli(out, *extra), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+               for extra in (["--resume"], ["--t-final", "3"])]      # both at once
+    others = []
+    for process in started:
+        stdout, stderr = process.communicate(timeout=120)
+        others.append(subprocess.CompletedProcess(process.args, process.returncode, stdout,
+                                                  stderr))
     first.communicate(timeout=120)
     assert first.returncode == 0
     for other in others:
