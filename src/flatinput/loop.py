@@ -20,7 +20,7 @@ from .errors import ModelError
 from .metrics import METRIC_NAMES
 
 __all__ = ["Status", "STATUSES", "gains_from_poles", "backward_differences",
-           "resolve_gains", "metric_selection", "number", "numbers_list", "positive",
+           "resolve_gains", "metric_selection", "noise_level", "number", "numbers_list", "positive",
            "steps_per_period"]
 
 
@@ -147,6 +147,18 @@ def numbers_list(values, name: str, length: int | None = None) -> list[float]:
     if length is not None and len(out) != length:
         raise ModelError(f"{name} has {len(out)} values for {length}", field=name)
     return out
+
+
+def noise_level(value) -> float:
+    """A measurement-noise standard deviation: a number >= 0, else a ModelError."""
+    try:
+        level = float(value)
+    except (TypeError, ValueError):
+        level = math.nan
+    if not (level >= 0 and math.isfinite(level)):
+        raise ModelError(f"noise standard deviation must be a number >= 0, got {value!r}",
+                         field="noise")
+    return level
 
 
 def positive(value, name: str) -> float:

@@ -20,7 +20,7 @@ from .errors import DesignError, ModelError
 from .internal import reference_warnings
 from .kernels import numeric_model, rk4_step
 from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
-from .loop import STATUSES, Status, gains_from_poles, numbers_list
+from .loop import STATUSES, Status, gains_from_poles, noise_level, numbers_list
 from .metrics import compute_metrics, timing_metrics
 from .references import Transition, as_reference
 from .report import set_default_run
@@ -341,11 +341,9 @@ def _noise(noise):
     if noise is None or noise == 0:
         return 0.0, None
     if isinstance(noise, Mapping):
-        std, seed = float(noise.get("std", 0.0)), int(noise.get("seed", 0))
+        std, seed = noise_level(noise.get("std", 0.0)), int(noise.get("seed", 0))
     else:
-        std, seed = float(noise), 0
-    if std < 0 or not math.isfinite(std):
-        raise ModelError(f"noise standard deviation must be >= 0, got {std}", field="noise")
+        std, seed = noise_level(noise), 0
     return std, np.random.default_rng(seed)
 
 

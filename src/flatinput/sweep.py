@@ -19,7 +19,6 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
-import math
 import os
 import signal
 import sys
@@ -42,7 +41,7 @@ from .results import require_pandas
 from .scenarios import free_names as _free_names
 from .kernels import numeric_model
 from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, compensator_for, unsupported
-from .loop import metric_selection
+from .loop import metric_selection, noise_level
 from .metrics import METRIC_NAMES, TIMING_METRICS
 from .plans import load_plan, plan_key, save_plan
 from .scenarios import check_names, chunks, expand_scenarios
@@ -383,17 +382,9 @@ def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
 
 def _check_noise(noise, names, table) -> None:
     """The noise option and a swept ``noise`` column are standard deviations: >= 0."""
-    levels = [] if noise is None else [noise]
-    if "noise" in names:
-        levels += np.unique(table[:, names.index("noise")]).tolist()
-    for level in levels:
-        try:
-            ok = float(level) >= 0 and math.isfinite(float(level))
-        except (TypeError, ValueError):
-            ok = False
-        if not ok:
-            raise ModelError(f"noise standard deviation must be a number >= 0, got {level!r}",
-                             field="noise")
+    for level in ([] if noise is None else [noise]) + (
+            np.unique(table[:, names.index("noise")]).tolist() if "noise" in names else []):
+        noise_level(level)
 
 
 def _spread_rows(table) -> np.ndarray:
