@@ -24,20 +24,29 @@ def _runtime_nodes(tree):
         stack.extend(ast.iter_child_nodes(node))
 
 
+def _subpackages() -> list:
+    """The package's folders of modules (a layer each holds as one node)."""
+    return [p.parent for p in PACKAGE.glob("*/__init__.py")]
+
+
 def _import_graph() -> dict:
-    """Module -> package modules it imports anywhere at run time (top level or inside
-    functions; imports for type annotations only are left out)."""
-    modules = {p.stem for p in PACKAGE.glob("*.py")} | {"models"}
+    """Module (or subpackage) -> package modules and subpackages it imports anywhere at
+    run time (top level or inside functions; imports for type annotations only are left
+    out).  Imports within a subpackage are its own business."""
+    modules = ({p.stem for p in PACKAGE.glob("*.py")} | {"models"}
+               | {p.name for p in _subpackages()})
     graph = {}
-    for path in PACKAGE.glob("*.py"):
+    files = [(path.stem, path, 1) for path in PACKAGE.glob("*.py")]
+    files += [(folder.name, path, 2) for folder in _subpackages() for path in folder.glob("*.py")]
+    for name, path, top in files:
         deps = set()
         for node in _runtime_nodes(ast.parse(path.read_text())):
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
+            if isinstance(node, ast.ImportFrom) and node.level == top:
                 names = [node.module.split(".")[0]] if node.module else [a.name for a in node.names]
                 deps.update(n for n in names if n in modules)
             elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("flatinput."):
                 deps.add(node.module.split(".")[1])
-        graph[path.stem] = deps - {path.stem}
+        graph[name] = graph.get(name, set()) | (deps - {name})
     return graph
 
 
@@ -81,7 +90,8 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_import_graph_has_no_cycle():
     graph = _import_graph()
-    assert {"simulation", "batch", "codegen", "export_c", "sweep", "laws"} <= set(graph)
+    assert {"simulation", "batch", "codegen", "export_c", "sweep", "laws", "program"} <= set(graph)
+    assert "program" in graph["kernels"]           # a subpackage is a node of the graph
     assert _cycle(graph) is None
 
 
@@ -89,7 +99,7 @@ def test_import_graph_has_no_cycle():
 LAYERS = [
     {"errors", "budget", "files", "kernel_cache", "expressions", "system", "models"},
     {"loop", "metrics", "results", "plotting", "roots", "references", "forms"},
-    {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
+    {"symbolic", "numeric", "inversion", "printers", "program", "kernels", "internal"},
     {"zerosets", "design", "report"},
     {"compensators", "controllers", "baselines", "nmpc", "laws", "spec", "stepgen"},
     {"batch", "kernel_loop", "codegen", "simulation"},

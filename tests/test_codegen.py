@@ -43,7 +43,7 @@ def test_numba_equals_numpy_on_public_grid(compensator, family):
                          sweep(d, reference, x0, engine="numpy", **options))
 
 
-def test_plain_python_fallback_and_cache(tmp_path, monkeypatch):
+def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
     """Without numba the generated module runs as Python, equal to the NumPy engine."""
     monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
     monkeypatch.setattr(codegen, "numba_available", lambda: False)
@@ -65,9 +65,13 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch):
     assert raw[0, codegen.ROW["max_error"]] == pytest.approx(table["max_error"][0], rel=1e-9)
     assert raw[0, codegen.ROW["final_error"]] == pytest.approx(table["final_error"][0],
                                                              rel=1e-9, abs=1e-14)
-    # and the automatic engine choice falls back to NumPy
-    from flatinput.sweep import choose_engine as _engine
-    assert _engine({"compensator": "exact"}, []) == "numpy"
+    # and the automatic engine choice falls back to NumPy, saying so once a process
+    from flatinput import sweep as sweep_module
+    monkeypatch.setattr(sweep_module, "_SAID", set())
+    assert sweep_module.choose_engine({"compensator": "exact"}, []) == "numpy"
+    assert sweep_module.choose_engine({"compensator": "lookahead"}, []) == "numpy"
+    said = capsys.readouterr().err
+    assert said.count("numba is not installed here") == 1 and "NumPy engine" in said
 
 
 def test_engine_choice():

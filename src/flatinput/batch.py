@@ -16,6 +16,7 @@ import numpy as np
 from .design import FlatInputDesign, input_symbol, output_symbol
 from .kernels import _pieces, numeric_model
 from .printers import array_function
+from .program import rk4_function, rounded_function
 from .laws import compensator_for
 from .loop import Status, backward_differences
 from .metrics import MetricSums
@@ -221,14 +222,11 @@ def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0:
 
 
 def _rk4(f, X, U, h, params):
-    def F(Z):
-        return _stack(f(*Z.T, U, *params))
+    """The step program's RK4 step on the rows of X."""
+    def rhs(*Z):
+        return f(*Z, *params)
 
-    k1 = F(X)
-    k2 = F(X + 0.5 * h * k1)
-    k3 = F(X + 0.5 * h * k2)
-    k4 = F(X + h * k3)
-    return X + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return _stack(rk4_function(X.shape[1])(rhs, *X.T, U, h))
 
 
 def _compensate(comp, kernels, X, H, v, dt, previous):
@@ -258,7 +256,7 @@ def _compensate(comp, kernels, X, H, v, dt, previous):
                 candidate = ranked[rows, j]
                 real = np.isfinite(candidate)
                 margin = _predicted_margin(kernels, X[rows], np.where(real, candidate, 0.0), dt)
-                scores[:, j] = np.where(real, np.round(margin, 12), -np.inf)
+                scores[:, j] = np.where(real, rounded_function()(margin), -np.inf)
             u[rows] = ranked[rows, np.argmax(scores, axis=1)]
     if comp.without_root == "least_residual":
         missing = ~found & finite
@@ -272,8 +270,8 @@ def _compensate(comp, kernels, X, H, v, dt, previous):
 
 
 def _predicted_margin(kernels, X, U, dt, steps: int = 10):
-    """Vectorised NumericModel.predicted_margin (nominal model, one held period)."""
-    h = dt / steps
+    """Vectorised lookahead score before its rounding (nominal model, one held period)."""
+    h = (1 / steps) * dt          # as the step program prints dt / steps
     sign = np.copysign(1.0, kernels.det_q(*X.T)[0])
     worst = np.full(len(X), np.inf)
     with np.errstate(all="ignore"):   # a candidate that blows up scores -inf, no warning

@@ -30,7 +30,9 @@ from .laws import compensator_for
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
                            clear_cache, identity_line, import_kernel, kernel_name, purge_compiled,
                            store_kernel)
-from .kernel_loop import HELPERS, ROW, loop_source, predictor_source, shaped_source
+from .kernel_loop import HELPERS, ROW, loop_source, shaped_source
+from .program import python_source
+from .program.prediction import advance, rk4, rounded, score, worst
 from .printers import python_function as _function
 from .stepgen import controller_step, names as _names
 from .loop import Status
@@ -113,8 +115,15 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         if exprs:     # m = 0: no lower derivatives
             parts.append(_function(name, args, exprs, {}, scalar=scalar))
     lookahead = step.root_choice == "lookahead"
-    if lookahead:   # the one-period prediction of each root runs on the nominal model
-        parts.append(predictor_source(n, step.has_margins))
+    # the step program's pieces: the plant's RK4 and the predictions on the nominal model
+    program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps])]
+    if lookahead or shaped:
+        program += [rk4(n), rounded(), worst(n, len(margins) if step.has_margins else 0)]
+    if lookahead:
+        program.append(score(n))
+    if shaped:
+        program.append(advance(n, shaped["substeps"]))
+    parts.append(python_source(program))
     degree = step.degree
     mode = (0 if step.solution == "rule" else
             2 if step.without_root == "least_residual" else 1)
@@ -131,8 +140,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                            {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     parts.append(HELPERS)
     if shaped:
-        parts.append(shaped_source(n, m, degree, mode, lookahead, step.has_margins,
-                                   len(swept), shaped))
+        parts.append(shaped_source(n, m, degree, mode, lookahead, len(swept), shaped))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     parts.append(loop_source(n, m, degree, mode, len(margins), len(params), len(swept),
                        frozenset(metrics), check_sign, lookahead, shaped=shaped))

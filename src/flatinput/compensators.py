@@ -397,8 +397,8 @@ class LookaheadCompensator(ExactCompensator):
             roots = ranked[np.isfinite(ranked)]
         if len(roots) < 2:
             return super()._polynomial_step(coefficients, previous, x)
-        margins = [self.model.predicted_margin(x, float(r), self.dt) for r in roots]
-        best = max(range(len(roots)), key=lambda i: (round(margins[i], 12), -i))
+        scores = [self.model.lookahead_score(x, float(r), self.dt) for r in roots]
+        best = max(range(len(roots)), key=lambda i: (scores[i], -i))
         return Step(float(roots[best]))
 
 

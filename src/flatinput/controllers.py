@@ -14,7 +14,6 @@ from typing import Sequence
 import math
 
 from .compensators import Compensator, Step
-from .kernels import rk4_step
 from .errors import DesignError, ModelError
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
@@ -308,10 +307,7 @@ class ShapedFeedbackController(FeedbackController):
 
     def _advance(self, x, u):
         """x after holding u for one period on the nominal model."""
-        h = self.comp.dt / self.options["substeps"]
-        for _ in range(self.options["substeps"]):
-            x = rk4_step(self.model.nominal_rhs, x, u, h)
-        return x
+        return self.model.advance(x, u, self.comp.dt, self.options["substeps"])
 
     def _rollout(self, t, x, u, bound: float) -> float:
         """Squared output errors of the plain law from x after holding u; inf as soon
@@ -354,7 +350,7 @@ class ShapedFeedbackController(FeedbackController):
                     for root in roots[1:]:   # the larger margin (rounded as the engines do)
                         other = self._advance(x, root)
                         there = model.worst_margin(other, sign)
-                        if round(there, 12) > round(here, 12):
+                        if model.rounded(there) > model.rounded(here):
                             u_next, x_next, here = root, other, there
                 previous = u = u_next
                 x = x_next

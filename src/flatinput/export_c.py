@@ -39,6 +39,9 @@ from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
 from .errors import DesignError, ModelError
 from .files import atomic_text
 from .printers import c_block as _block
+from .program import c_source
+from .program.expressions import expression_function
+from .program.prediction import advance, rk4, rounded, score, worst
 from .stepgen import controller_step
 from .system import one_line
 from .kernels import numeric_model
@@ -382,8 +385,10 @@ def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
     lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
                  and degree == 2)
     if lookahead or shaped:
-        parts.append(_prediction_c(step, P, p, lookahead))
-    choose = ("(_score(x, r[1], dt, p) > _score(x, r[0], dt, p)) ? r[1] : r[0]" if lookahead
+        parts.append(_prediction_c(step, fields, prefix, p, lookahead,
+                                   options["substeps"] if shaped else None))
+    score_of = lambda root: f"{prefix}_lookahead_score({_spelled('x', n)}, {root}, dt, p)"  # noqa: E731
+    choose = (f"({score_of('r[1]')} > {score_of('r[0]')}) ? r[1] : r[0]" if lookahead
               else "r[0]")
     # a rule or a linear equation has at most one root (and gcc would warn of r[1])
     several = (f"    if (count >= 2) {{ *u = {choose}; return {upper}_OK; }}\n"
@@ -403,76 +408,40 @@ static int _compensate(const double *x, const double *h, double v, double previo
 {least}    return {upper}_SINGULAR;
 }}""")
     if shaped:
-        parts.append(_search_c(step, p, upper, options))
+        parts.append(_search_c(step, p, prefix, upper, options))
     return "\n".join(parts) + "\n"
 
 
-def _prediction_c(step, P, p: str, lookahead: bool) -> str:
-    """The controller model's right-hand side, det Q and domain margins, one RK4
-    step ``_rk4``, ``_worst`` (the smallest domain margin and signed det Q at a
-    state; -inf where not finite) and, with ``lookahead`` (its root choice between
-    two roots), ``_score``:
-    the smallest ``_worst`` along one held period (ten RK4 steps, as the engines
-    predict), rounded to 1e-12."""
+def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
+                  substeps: int | None) -> str:
+    """The step program's predictions (:mod:`flatinput.program.prediction`), printed:
+    the controller model's right-hand side, det Q and domain margins, the RK4 step,
+    ``worst`` (the smallest margin at a state), the tie rule ``rounded``, and with
+    ``lookahead`` (its root choice between two roots) ``lookahead_score``, with
+    ``substeps`` (the shaped search) ``advance``.  Each is named ``<prefix>_<name>``
+    and takes the state as scalars."""
     n, fn = step.n, step.functions
     k = len(fn["margins_nominal"][1]) if step.has_margins else 0
-    parts = ["/* Predictions on the controller's model. */",
-             f"static void _rhs_nominal(const double *x, double u, double *out, {p})", "{",
-             "    (void)x; (void)u; (void)p;",
-             *_block(fn["rhs_nominal"][1], P, [f"out[{i}]" for i in range(n)]), "}",
-             f"static double _det_q(const double *x, {p})", "{", "    double d;",
-             "    (void)x; (void)p;",
-             *_block(fn["det_q"][1], P, ["d"]), "    return d;", "}"]
-    if k:
-        parts += [f"static void _margins_nominal(const double *x, double *out, {p})", "{",
-                  "    (void)x; (void)p;",
-                  *_block(fn["margins_nominal"][1], P, [f"out[{i}]" for i in range(k)]), "}"]
-    margins = (f"""    double margins[{k}];
-    _margins_nominal(x, margins, p);
-    for (int i = 0; i < {k}; ++i) {{
-        if (!isfinite(margins[i])) return -INFINITY;
-        if (margins[i] < worst) worst = margins[i];
-    }}
-""" if k else "")
-    parts.append(f"""/* One classical RK4 step of length dt from x under u into out (may be x). */
-static void _rk4(const double *x, double u, double dt, {p}, double *out)
-{{
-    double z[{n}], k1[{n}], k2[{n}], k3[{n}], k4[{n}];
-    _rhs_nominal(x, u, k1, p);
-    for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * dt * k1[i];
-    _rhs_nominal(z, u, k2, p);
-    for (int i = 0; i < {n}; ++i) z[i] = x[i] + 0.5 * dt * k2[i];
-    _rhs_nominal(z, u, k3, p);
-    for (int i = 0; i < {n}; ++i) z[i] = x[i] + dt * k3[i];
-    _rhs_nominal(z, u, k4, p);
-    for (int i = 0; i < {n}; ++i)
-        out[i] = x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
-}}
-/* The smallest domain margin and signed det Q at x; -inf where not finite. */
-static double _worst(const double *x, double sign, {p})
-{{
-    for (int i = 0; i < {n}; ++i) if (!isfinite(x[i])) return -INFINITY;
-    double worst = sign * _det_q(x, p);
-    if (!isfinite(worst)) return -INFINITY;
-{margins}    return worst;
-}}""")
-    if lookahead:
-        parts.append(f"""/* The lookahead root choice: the smallest margin along one held period. */
-static double _score(const double *x0, double u, double dt, {p})
-{{
-    double x[{n}];
-    const double h = dt / 10.0;
-    for (int i = 0; i < {n}; ++i) x[i] = x0[i];
-    const double sign = copysign(1.0, _det_q(x, p));
-    double worst = INFINITY;
-    for (int s = 0; s < 10; ++s) {{
-        _rk4(x, u, h, p, x);
-        const double here = _worst(x, sign, p);
-        if (here < worst) worst = here;
-    }}
-    return isfinite(worst) ? rint(worst * 1e12) / 1e12 : -INFINITY;
-}}""")
-    return "\n".join(parts)
+    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
+
+    def model(name, scalar=False):
+        args, exprs, _ = fn[name]
+        return expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
+                                                for e in exprs], scalar)
+
+    program = [model("rhs_nominal"), model("det_q", scalar=True),
+               *([model("margins_nominal")] if k else []), rk4(n), worst(n, k)]
+    if lookahead:                     # (C warns of a static function never called)
+        program += [rounded(), score(n)]
+    if substeps:
+        program.append(advance(n, substeps))
+    return ("/* Predictions on the controller's model (the step program's). */\n"
+            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
+
+
+def _spelled(array: str, n: int) -> str:
+    """``a[0], a[1], ...``: an array's n values as the step program's scalar arguments."""
+    return ", ".join(f"{array}[{i}]" for i in range(n))
 
 
 def _refinement_c(steps, P: str) -> list[str]:
@@ -494,34 +463,28 @@ def _refinement_c(steps, P: str) -> list[str]:
             "            if (moved) { centre += shift; break; }", "        }", "    }"]
 
 
-def _search_c(step, p: str, upper: str, options: dict) -> str:
+def _search_c(step, p: str, prefix: str, upper: str, options: dict) -> str:
     """``_offsets``, ``_advance``, ``_rollout`` and ``_offer`` of the shaped search
     (:class:`~flatinput.controllers.ShapedFeedbackController`, step by step)."""
     n, m, degree = step.n, step.m, step.degree
     offsets = ", ".join(repr(float(o)) for o in shaping_offsets(options["delta"]))
-    substeps = options["substeps"]
     demand = " + ".join(f"gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
     shift = (f"        for (int i = {m - 1}; i > 0; --i) h[i] = h[i - 1];\n" if m > 1 else "")
     history = f"{shift}        h[0] = u;\n" if m else ""
     # the margin of the state taken is the next sample's check: computed once; the far
     # root is predicted only near the boundary (ShapedFeedbackController's root_margin)
-    second = (f"""        here = _worst(next[0], sign, p);
+    X, w = _spelled("x", n), f"{prefix}_worst"
+    second = (f"""        here = {w}({_spelled("next[0]", n)}, sign, p);
         if (count >= 2 && here < {float(options["root_margin"])!r}) {{
             /* near the boundary: the far root too, by the rollout's own step */
-            _advance(x, r[1], dt, p, next[1]);
-            const double there = _worst(next[1], sign, p);
-            if (rint(there * 1e12) / 1e12 > rint(here * 1e12) / 1e12) {{ best = 1; here = there; }}
+            {prefix}_advance({X}, r[1], dt, p, next[1]);
+            const double there = {w}({_spelled("next[1]", n)}, sign, p);
+            if ({prefix}_rounded(there, p) > {prefix}_rounded(here, p)) {{ best = 1; here = there; }}
         }}
 """ if step.root_choice == "lookahead" and step.solution == "polynomial" and degree == 2
-              else "        here = _worst(next[0], sign, p);\n")
+              else f"        here = {w}({_spelled('next[0]', n)}, sign, p);\n")
     return f"""/* The shaped search: the demand offsets tried, in order. */
 static const double _offsets[{len(shaping_offsets(options["delta"]))}] = {{{offsets}}};
-/* x0 held under u for one period on the controller's model ({substeps} RK4 step(s)). */
-static void _advance(const double *x0, double u, double dt, {p}, double *x)
-{{
-    for (int i = 0; i < {n}; ++i) x[i] = x0[i];
-    for (int s = 0; s < {substeps}; ++s) _rk4(x, u, dt / {substeps}.0, p, x);
-}}
 /* Squared output errors of the plain law over the horizon from x0 after holding u;
  * INFINITY as soon as they reach bound, or where the rollout fails. */
 static double _rollout(const double *x0, const double *h0, double u, const double *preview,
@@ -531,9 +494,9 @@ static double _rollout(const double *x0, const double *h0, double u, const doubl
     for (int i = 0; i < {max(m, 1)}; ++i) h[i] = h0[i];
     double previous = u, cost = 0.0;
     if (!(bound > 0.0)) return INFINITY;         /* the costs start at 0: this cannot win */
-    const double sign = copysign(1.0, _det_q(x0, p));
-    _advance(x0, u, dt, p, x);
-    double here = _worst(x, sign, p);
+    const double sign = copysign(1.0, {prefix}_det_q({_spelled("x0", n)}, p));
+    {prefix}_advance({_spelled("x0", n)}, u, dt, p, x);
+    double here = {w}({X}, sign, p);
     for (int j = 0; j < {upper}_HORIZON; ++j) {{
         if (!(here > {float(options["domain_margin"])!r})) return INFINITY;
 {history}        const double *ref = preview + (j + 1) * {n + 1};
@@ -545,7 +508,7 @@ static double _rollout(const double *x0, const double *h0, double u, const doubl
         int count = _candidates(x, h, v, previous, dt, p, r, k), best = 0;
         if (count == 0 && _compensate(x, h, v, previous, dt, p, &r[0]) == {upper}_SINGULAR)
             return INFINITY;
-        _advance(x, r[0], dt, p, next[0]);
+        {prefix}_advance({X}, r[0], dt, p, next[0]);
 {second}        previous = u = r[best];
         for (int i = 0; i < {n}; ++i) x[i] = next[best][i];
     }}

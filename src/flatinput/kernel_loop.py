@@ -12,25 +12,11 @@ from .loop import Status
 from .metrics import MetricSums
 from .stepgen import names as _names
 
-__all__ = ["loop_source", "predictor_source", "shaped_source", "HELPERS", "ROW"]
+__all__ = ["loop_source", "shaped_source", "HELPERS", "ROW"]
 
 #: Columns of the kernel's result row: status code, status time, then the running
 #: sums of :class:`~flatinput.metrics.MetricSums` in field order.
 ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.names()))}
-
-
-def rk4_source(n: int, rhs: str, extra: str, out: str, indent: str) -> list[str]:
-    """Lines of one classical RK4 step from the scalars x_0.. into ``out``_0..,
-    calling ``rhs(x.., extra)``: the one RK4 of the generated kernels."""
-    def stage(name, base=None, scale=None):
-        args = ", ".join(f"x_{i} + {scale} * {base}_{i}" if base else f"x_{i}" for i in range(n))
-        names = ", ".join(f"{name}_{i}" for i in range(n)) + ("," if n == 1 else "")
-        return f"{indent}{names} = {rhs}({args}, {extra})"
-
-    lines = [stage("k1"), stage("k2", "k1", "0.5 * h"), stage("k3", "k2", "0.5 * h"),
-             stage("k4", "k3", "h")]
-    return lines + [f"{indent}{out}_{i} = x_{i} + h / 6.0 * (k1_{i} + 2.0 * k2_{i} + 2.0 * k3_{i}"
-                    f" + k4_{i})" for i in range(n)]
 
 
 #: Root finding and sign helpers that the generated kernels call (numba-compatible).
@@ -113,24 +99,6 @@ def _sign(value):
 _ERROR_METRICS = frozenset({"max_error", "rms_error", "max_error_settled", "rms_error_settled"})
 
 
-def predictor_source(n: int, has_margins: bool) -> str:
-    """``predicted_margin``: NumericModel.predicted_margin (ten RK4 steps over one held
-    period on the nominal model; the smallest domain margin and signed det Q)."""
-    X = ", ".join(_names("x", n))
-    lines = [f"def predicted_margin({X}, u, dt):",
-             "    h = dt / 10.0",
-             f"    sign = math.copysign(1.0, det_q({X}))",
-             "    worst = np.inf",
-             "    for _ in range(10):",
-             *rk4_source(n, "rhs_nominal", "u", "x", " " * 8)]
-    if has_margins:
-        lines.append(f"        worst = min(worst, min(margins_nominal({X})), sign * det_q({X}))")
-    else:
-        lines.append(f"        worst = min(worst, sign * det_q({X}))")
-    lines.append("    return worst if np.isfinite(worst) else -np.inf")
-    return "\n".join(lines)
-
-
 def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
           metrics: frozenset, check_sign: bool, lookahead: bool = False,
           record: bool = False, shaped: dict | None = None) -> str:
@@ -158,7 +126,7 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
     ind = " " * 16
 
-    rk4 = rk4_source(n, "rhs", comma("u", Pa), "xn", ind)
+    rk4 = [f"{ind}{XN} = rk4_plant({comma(Xa, 'u', 'h', Pa)})"]
     # |x| <= bound is False for NaN and, with bound at most the largest float, for inf.
     finite = " and ".join(f"abs(xn_{i}) <= bound" for i in range(n))
     lw = ", ".join(_names("lw", m)) + ("," if m == 1 else "")
@@ -390,7 +358,7 @@ def compensator_block(n: int, m: int, degree: int, mode: int, lookahead: bool) -
                     best_score = -np.inf
                     best_distance = np.inf
                     for i in range(count):
-                        score = np.rint(predicted_margin(""" + Xa + """, roots[i], dt) * 1e12) / 1e12
+                        score = lookahead_score(""" + Xa + """, roots[i], dt)
                         distance = abs(roots[i] - previous)
                         if score > best_score or (score == best_score and distance < best_distance):
                             best_score = score
@@ -421,14 +389,15 @@ def compensator_block(n: int, m: int, degree: int, mode: int, lookahead: bool) -
             ok = finite and np.isfinite(u)"""
 
 
-def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_margins: bool,
-                  V: int, options: dict) -> str:
+def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, V: int,
+                  options: dict) -> str:
     """The shaped search of :class:`~flatinput.controllers.ShapedFeedbackController`,
     step by step, as numba-ready functions of the kernel: ``compensate`` (the
     loop's compensator step, :func:`compensator_block`), ``candidates``,
-    ``advance``, ``worst``, ``rollout``, ``offer`` and ``shaped_step``.  They call the
-    step description's functions (``rhs_nominal``, ``det_q``, ``phi_lower``, ...)
-    and the kernel's ``reference`` for the preview."""
+    ``rollout``, ``offer`` and ``shaped_step``.  They call the step description's
+    functions (``phi_lower``, ...), the step program's (``advance``, ``worst``,
+    ``rounded``, :mod:`flatinput.program.prediction`) and the kernel's ``reference``
+    for the preview."""
     from .controllers import refinement_steps, shaping_offsets
     X = ", ".join(_names("x", n)) + ("," if n == 1 else "")
     Xa = ", ".join(_names("x", n))
@@ -442,14 +411,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
                       compensator_block(n, m, degree, mode, lookahead).splitlines())
     offsets = tuple(shaping_offsets(options["delta"]))
     steps = refinement_steps(options["delta"], options["refine"])
-    substeps, horizon = options["substeps"], options["horizon"]
-    finite = " and ".join(f"np.isfinite(x_{i})" for i in range(n))
-    margins = ("""
-    for value in margins_nominal(""" + Xa + """):
-        if not np.isfinite(value):
-            return -np.inf
-        if value < worst_value:
-            worst_value = value""" if has_margins else "")
+    horizon = options["horizon"]
     Hb = ", ".join(f"hbuf[{i}]" for i in range(m))
     lw = ", ".join(_names("lw", m)) + ("," if m == 1 else "")
     lower = f"        {lw} = lower_derivatives({comma(Hb, 'dt')})\n" if m else ""
@@ -462,7 +424,7 @@ def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, has_m
             for i in range(1, count):
                 {XO} = advance({Xa}, out[i], dt)
                 there = worst({XOa}, sign)
-                if np.rint(there * 1e12) / 1e12 > np.rint(here * 1e12) / 1e12:
+                if rounded(there) > rounded(here):
                     best = out[i]
                     {XN} = {XOa}
                     here = there""" if lookahead else "")
@@ -560,24 +522,6 @@ def compensate({Xa}, hist, demand, previous, dt, coeff, roots):
 
 
 {candidates}
-
-
-def advance({Xa}, u, dt):
-    \"\"\"The state after holding u for one period on the nominal model.\"\"\"
-    h = dt / {substeps}
-    for _ in range({substeps}):
-{chr(10).join(rk4_source(n, "rhs_nominal", "u", "x", " " * 8))}
-    return {X}
-
-
-def worst({Xa}, sign):
-    \"\"\"The smallest domain margin and signed det Q at x; -inf where not finite.\"\"\"
-    if not ({finite}):
-        return -np.inf
-    worst_value = sign * det_q({Xa})
-    if not np.isfinite(worst_value):
-        return -np.inf{margins}
-    return worst_value
 
 
 def rollout({Xa}, hist, u, tk, bound, dt, gains, {comma(Va, 'coeff')}, roots, out, hbuf):

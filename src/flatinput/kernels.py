@@ -19,6 +19,8 @@ import sympy as sp
 from .errors import ModelError
 from .forms import input_symbol, output_symbol
 from .printers import scalar_function
+from .program import python_functions, rk4_function
+from .program.prediction import advance, rk4, rounded, score, worst
 
 if TYPE_CHECKING:      # kernels sit below the design, which builds on them for its analyses
     from .design import FlatInputDesign
@@ -29,12 +31,9 @@ _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
 
 def rk4_step(f: Callable, x: list, u: float, h: float) -> list:
-    """One classical Runge-Kutta step of xdot = f(*x, u) on Python floats."""
-    k1 = f(*x, u)
-    k2 = f(*[a + 0.5 * h * b for a, b in zip(x, k1)], u)
-    k3 = f(*[a + 0.5 * h * b for a, b in zip(x, k2)], u)
-    k4 = f(*[a + h * b for a, b in zip(x, k3)], u)
-    return [a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)]
+    """One classical Runge-Kutta step of xdot = f(*x, u): the step program's
+    (:func:`flatinput.program.rk4_function`), on floats or symbols."""
+    return list(rk4_function(len(x))(f, *x, u, h))
 
 
 def _pieces(design) -> dict:
@@ -94,6 +93,10 @@ class NumericModel:
         inequalities = [rel.gts - rel.lts for rel in system.domain]
         self.domain_margins = (scalar_function(inequalities, x, plant, "the domain inequalities")
                                if inequalities else None)
+        self.nominal_margins = (scalar_function(inequalities, x, nominal,
+                                                "the domain inequalities")
+                                if inequalities else None)
+        self._advances: dict = {}
         self.flat_drift_alpha = scalar_function([pieces["lie_n"], pieces["alpha"]], x, nominal)
         self.phi_lower = scalar_function(pieces["output_derivatives"][: self.n],
                                          [*x, *us[: self.m]], nominal,
@@ -155,36 +158,47 @@ class NumericModel:
         except _NUMERIC_ERRORS:
             return False
 
-    def predicted_margin(self, x, u: float, dt: float, steps: int = 10) -> float:
-        """Smallest domain margin along one held period from x under u (nominal RK4).
+    @cached_property
+    def _predictions(self) -> dict:
+        """The step program's predictions on the nominal model, as Python functions."""
+        n, margins = self.n, len(self.design.system.domain)
+        det_q = self.det_q
+        return python_functions(
+            [rk4(n), rounded(), worst(n, margins), score(n)],
+            {"rhs_nominal": self.nominal_rhs, "det_q": lambda *x: det_q(*x)[0],
+             "margins_nominal": self.nominal_margins})
 
-        -inf when the prediction leaves the domain, crosses det Q = 0 or fails.
-        """
-        f = self.nominal_rhs
-        h = dt / steps
-        x = list(x)
-        sign = math.copysign(1.0, self.det_q(*x)[0])
-        worst = math.inf
+    def lookahead_score(self, x, u: float, dt: float) -> float:
+        """The lookahead's rank of holding u from x for dt: the smallest domain margin
+        and signed det Q along the period (nominal RK4), by the tie rule; -inf when the
+        prediction leaves the domain, crosses det Q = 0 or fails
+        (:func:`flatinput.program.prediction.score`)."""
         try:
-            for _ in range(steps):
-                x = rk4_step(f, x, u, h)
-                worst = min(worst, self.worst_margin(x, sign))
+            return self._predictions["lookahead_score"](*x, u, dt)
         except _NUMERIC_ERRORS:
             return -math.inf
-        return worst if math.isfinite(worst) else -math.inf
 
     def worst_margin(self, x, sign: float) -> float:
-        """The smallest domain margin and ``sign`` * det Q at x (``sign``: det Q's sign
-        where a prediction started); -inf where x or any of them is not finite, as the
-        kernel's and the C export's ``worst``."""
+        """The smallest domain margin (nominal) and ``sign`` * det Q at x (``sign``: det
+        Q's sign where a prediction started); -inf where x or any of them is not finite
+        (:func:`flatinput.program.prediction.worst`)."""
         try:
-            values = [*(self.domain_margins(*x) if self.domain_margins else ()),
-                      sign * self.det_q(*x)[0]]
+            return self._predictions["worst"](*x, sign)
         except _NUMERIC_ERRORS:
             return -math.inf
-        if not all(map(math.isfinite, [*values, *x])):
-            return -math.inf
-        return min(values)
+
+    def advance(self, x, u: float, dt: float, substeps: int) -> tuple:
+        """x after holding u for dt on the nominal model, in ``substeps`` RK4 steps
+        (:func:`flatinput.program.prediction.advance`)."""
+        if substeps not in self._advances:
+            self._advances[substeps] = python_functions(
+                [advance(self.n, substeps)], {"rk4_nominal": self._predictions["rk4_nominal"]}
+            )["advance"]
+        return self._advances[substeps](*x, u, dt)
+
+    def rounded(self, value: float) -> float:
+        """The lookahead's tie rule (:func:`flatinput.program.prediction.rounded`)."""
+        return self._predictions["rounded"](value)
 
     def singular_distance(self, x, u0: float) -> float:
         """First-order distance |b| / |grad b| of (x, u_0) to the set b = 0."""

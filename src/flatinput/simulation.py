@@ -158,8 +158,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
                   or (None if design.io_flat is not None else
                       "the compiled single run records u_f from a closed-form flat I/O form")
                   or (None if numba_available() else
-                      "numba, which is not installed (pip install 'flatinput[numba]'); "
-                      "engine='python' runs without it"))
+                      "numba, which is not installed here (it comes with flatinput: pip install "
+                      "numba); engine='python' runs without it"))
         if reason:
             raise ModelError(f"engine='numba' needs what the compiled kernel covers: {reason}",
                              field="engine")

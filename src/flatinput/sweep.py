@@ -470,7 +470,10 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
         elif spec is not None:
             reason = compensator_for(numeric_model(design), spec).unsupported("numba")
     if reason is None and not codegen.numba_available():
-        reason = "numba is not installed (pip install 'flatinput[numba]')"
+        reason = "numba is not installed here (it comes with flatinput: pip install numba)"
+        if engine == "auto":
+            _say_once("numba is not installed here (it comes with flatinput; pip install "
+                      "numba): sweeps run on the NumPy engine, tens to hundreds of times slower")
     if engine == "numba" and reason:
         raise ModelError(f"the numba engine does not apply: {reason}", field="engine")
     if engine == "auto":
@@ -478,6 +481,16 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
             return "numba"
         return "numpy" if "numpy" in engines else "scalar"
     return engine
+
+
+_SAID: set = set()
+
+
+def _say_once(message: str) -> None:
+    """``message`` on stderr, the first time this process says it."""
+    if message not in _SAID:
+        _SAID.add(message)
+        print(f"flatinput: {message}", file=sys.stderr)
 
 
 def _freeze(value):

@@ -1,0 +1,47 @@
+"""The closed loop's algorithms, written once as program trees and printed.
+
+:mod:`~flatinput.program.nodes` holds the statements (SymPy's
+``sympy.codegen.ast`` and the few it lacks), :mod:`~flatinput.program.printing`
+the two printers (Python, run as is or compiled by numba, and C99), and the
+algorithm modules build the programs (:mod:`~flatinput.program.prediction`:
+RK4, domain margins, the lookahead's score and tie rule).
+:func:`python_functions` makes a program callable from Python.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from .printing import c_source, python_source
+
+__all__ = ["python_functions", "python_source", "c_source", "rk4_function", "rounded_function"]
+
+
+def python_functions(definitions, namespace: dict | None = None) -> dict:
+    """The functions of ``definitions`` as Python callables.
+
+    ``namespace`` supplies what they call and do not define (the model's
+    functions); the printed source runs with ``math`` and NumPy (``np``).
+    """
+    scope = {"math": math, "np": np, **(namespace or {})}
+    exec(compile(python_source(definitions), "<flatinput step program>", "exec"), scope)
+    return {str(d.name): scope[str(d.name)] for d in definitions}
+
+
+@lru_cache(maxsize=None)
+def rk4_function(n: int):
+    """``rk4(rhs, x_0, ..., x_{n-1}, u, h) -> tuple``: the program's RK4 step for a
+    right-hand side ``rhs(x_0, ..., u)`` of the caller's (floats, NumPy arrays or
+    CasADi symbols alike)."""
+    from .prediction import rk4
+    return python_functions([rk4(n, "rk4", "rhs", rhs_argument=True)])["rk4"]
+
+
+@lru_cache(maxsize=None)
+def rounded_function():
+    """``rounded(value)``: the lookahead's tie rule (floats or NumPy arrays)."""
+    from .prediction import rounded
+    return python_functions([rounded()])["rounded"]

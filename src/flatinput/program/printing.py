@@ -1,0 +1,277 @@
+"""A step program printed as Python (run as is, or compiled by numba) and as C99.
+
+Both printers take the same tree (:mod:`flatinput.program.nodes`) and differ
+only in spelling: the statements and the numeric functions.  Expressions are
+printed by SymPy's own code printers, so that an expression evaluates in the
+same order, to the same bits, in every target.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+from sympy.codegen.ast import (AugmentedAssignment, Assignment, CodeBlock, For, FunctionDefinition,
+                               Return, While)
+from sympy.printing.c import C99CodePrinter
+from sympy.printing.pycode import PythonCodePrinter
+
+from .nodes import If, Results, Unpack
+
+__all__ = ["python_source", "c_source", "PythonProgramPrinter", "CProgramPrinter"]
+
+_TAB = "    "
+
+
+class _Statements:
+    """Statement printing common to both languages: one method per node, each
+    returning the node's lines at depth 0 (blocks are indented by the caller)."""
+
+    def statements(self, node) -> list[str]:
+        if isinstance(node, (list, tuple)):
+            return [line for s in node for line in self.statements(s)]
+        method = getattr(self, f"_lines_{type(node).__name__}", None)
+        if method is None:
+            for base in type(node).__mro__:     # AddAugmentedAssignment -> AugmentedAssignment
+                method = getattr(self, f"_lines_{base.__name__}", None)
+                if method is not None:
+                    break
+        if method is None:
+            raise TypeError(f"no statement printer for {type(node).__name__}")
+        return method(node)
+
+    def _lines_CodeBlock(self, node: CodeBlock) -> list[str]:
+        return [line for s in node.args for line in self.statements(s)]
+
+    def _body(self, node) -> list[str]:
+        return [_TAB + line for line in self.statements(node)]
+
+    def expression(self, expr) -> str:
+        return self._print(expr)
+
+
+class PythonProgramPrinter(_Statements, PythonCodePrinter):
+    """Python for the ``math`` and NumPy modules (``np``); numba compiles it as it is.
+
+    Parameters
+    ----------
+    decorator : str, optional
+        A decorator printed above every function (``"_jit"`` for numba).
+    """
+
+    def __init__(self, decorator: str | None = None):
+        super().__init__({"fully_qualified_modules": True, "standard": "python3"})
+        self.decorator = decorator
+
+    def _print_Float(self, expr):
+        return repr(float(expr))
+
+    def _print_NegativeInfinity(self, expr):
+        return "-math.inf"       # numba cannot read float('-inf')
+
+    def _print_isfinite(self, expr):
+        return f"math.isfinite({self._print(expr.args[0])})"
+
+    def _print_rint(self, expr):
+        return f"np.rint({self._print(expr.args[0])})"
+
+    def _print_copysign(self, expr):
+        return f"math.copysign({self._print(expr.args[0])}, {self._print(expr.args[1])})"
+
+    def _print_FunctionCall(self, expr):
+        return f"{expr.name}({', '.join(self._print(a) for a in expr.function_args)})"
+
+    def _lines_Assignment(self, node):
+        return [f"{self._print(node.lhs)} = {self._print(node.rhs)}"]
+
+    def _lines_AugmentedAssignment(self, node):
+        return [f"{self._print(node.lhs)} {node.op} {self._print(node.rhs)}"]
+
+    def _lines_For(self, node: For):
+        start, stop, step = node.iterable.args
+        span = f"{start}, {stop}" if step == 1 else f"{start}, {stop}, {step}"
+        return [f"for {self._print(node.target)} in range({span}):", *self._body(node.body)]
+
+    def _lines_While(self, node: While):
+        return [f"while {self._print(node.condition)}:", *self._body(node.body)]
+
+    def _lines_If(self, node: If):
+        lines = [f"if {self._print(node.condition)}:", *(self._body(node.body) or [_TAB + "pass"])]
+        if node.orelse.args:
+            lines += ["else:", *self._body(node.orelse)]
+        return lines
+
+    def _lines_BreakToken(self, node):
+        return ["break"]
+
+    def _lines_ContinueToken(self, node):
+        return ["continue"]
+
+    def _lines_Return(self, node: Return):
+        return [f"return {self._print(node.args[0])}"]
+
+    def _lines_Results(self, node: Results):
+        return [f"return ({', '.join(self._print(v) for v in node.values)},)"]
+
+    def _lines_Unpack(self, node: Unpack):
+        targets = ", ".join(self._print(t) for t in node.targets)
+        return [f"{targets}, = {self._print(node.call)}"]
+
+    def _lines_FunctionCall(self, node):
+        return [self._print(node)]
+
+    def _lines_Comment(self, node):
+        return [f"# {node.text}"]
+
+    def _lines_FunctionDefinition(self, node: FunctionDefinition):
+        params = ", ".join(str(p.symbol) for p in node.parameters)
+        head = [f"@{self.decorator}"] if self.decorator else []
+        return [*head, f"def {node.name}({params}):", *(self._body(node.body) or [_TAB + "pass"])]
+
+
+class CProgramPrinter(_Statements, C99CodePrinter):
+    """C99 with ``math.h`` only.
+
+    Parameters
+    ----------
+    names : callable, optional
+        The C name of a program or model function (default: the same name).
+    context : (str, str), optional
+        A parameter every function takes last and every call passes on, as its
+        declaration and its name (``("const struct m_parameters *p", "p")``).
+    """
+
+    def __init__(self, names=None, context: tuple[str, str] | None = None):
+        super().__init__({"math_macros": {}})      # strict C99 has no M_PI, M_PI_2, ...
+        self.names = names or (lambda name: name)
+        self.context = context
+
+    def _print_math_macro(self, expr):
+        return self._print(sp.Float(expr, 20))
+
+    _print_Pi = _print_Exp1 = _print_NumberSymbol = _print_math_macro
+
+    def _print_Infinity(self, expr):
+        return "HUGE_VAL"        # a double (INFINITY is a float: -Wdouble-promotion)
+
+    def _print_NegativeInfinity(self, expr):
+        return "-HUGE_VAL"
+
+    def _print_isfinite(self, expr):
+        return f"isfinite({self._print(expr.args[0])})"
+
+    def _print_rint(self, expr):
+        return f"rint({self._print(expr.args[0])})"
+
+    def _print_copysign(self, expr):
+        return f"copysign({self._print(expr.args[0])}, {self._print(expr.args[1])})"
+
+    def _call(self, name, args, *extra) -> str:
+        args = [self._print(a) for a in args]
+        if self.context:
+            args.append(self.context[1])
+        return f"{self.names(str(name))}({', '.join([*args, *extra])})"
+
+    def _print_FunctionCall(self, expr):
+        return self._call(expr.name, expr.function_args)
+
+    def _lines_Assignment(self, node):
+        return [f"{self._print(node.lhs)} = {self._print(node.rhs)};"]
+
+    def _lines_AugmentedAssignment(self, node):
+        return [f"{self._print(node.lhs)} {node.op} {self._print(node.rhs)};"]
+
+    def _lines_For(self, node: For):
+        start, stop, step = node.iterable.args
+        i = self._print(node.target)
+        test = f"{i} < {stop}" if step > 0 else f"{i} > {stop}"
+        return [f"for (int {i} = {start}; {test}; {i} += {step}) {{", *self._body(node.body), "}"]
+
+    def _lines_While(self, node: While):
+        return [f"while ({self._print(node.condition)}) {{", *self._body(node.body), "}"]
+
+    def _lines_If(self, node: If):
+        lines = [f"if ({self._print(node.condition)}) {{", *self._body(node.body)]
+        if node.orelse.args:
+            lines += ["} else {", *self._body(node.orelse)]
+        return lines + ["}"]
+
+    def _lines_BreakToken(self, node):
+        return ["break;"]
+
+    def _lines_ContinueToken(self, node):
+        return ["continue;"]
+
+    def _lines_Return(self, node: Return):
+        return [f"return {self._print(node.args[0])};"]
+
+    def _lines_Results(self, node: Results):
+        return [*(f"out[{i}] = {self._print(v)};" for i, v in enumerate(node.values)), "return;"]
+
+    def _lines_Unpack(self, node: Unpack):
+        count = len(node.targets)
+        call = self._call(node.call.name, node.call.function_args, "r_")
+        return ["{", f"{_TAB}double r_[{count}];", f"{_TAB}{call};",
+                *(f"{_TAB}{self._print(t)} = r_[{i}];" for i, t in enumerate(node.targets)), "}"]
+
+    def _lines_FunctionCall(self, node):
+        return [self._print(node) + ";"]
+
+    def _lines_Comment(self, node):
+        return [f"/* {node.text} */"]
+
+    def _lines_FunctionDefinition(self, node: FunctionDefinition):
+        params = [_declaration(p.symbol) for p in node.parameters]
+        if self.context:
+            params.append(self.context[0])
+        results = _result_count(node.body)
+        if results:
+            params.append("double *out")
+        kind = "void" if results else "double"
+        known = {p.symbol for p in node.parameters}
+        local = sorted(_assigned(node.body) - known, key=str)
+        lines = [f"static {kind} {self.names(str(node.name))}({', '.join(params)})", "{"]
+        for integer in (True, False):
+            group = [str(s) for s in local if bool(s.is_integer) == integer]
+            if group:
+                lines.append(f"{_TAB}{'int' if integer else 'double'} {', '.join(group)};")
+        used = {sub for sub in sp.preorder_traversal(node.body) if isinstance(sub, sp.Symbol)}
+        unused = [str(p.symbol) for p in node.parameters if p.symbol not in used]
+        if self.context:
+            unused.append(self.context[1])
+        if unused:        # -Wunused-parameter: a margin that depends on one state only
+            lines.append(_TAB + " ".join(f"(void){name};" for name in unused))
+        return lines + self._body(node.body) + ["}"]
+
+
+def _declaration(symbol) -> str:
+    if isinstance(symbol, sp.IndexedBase):
+        return f"double *{symbol}"
+    return f"{'int' if symbol.is_integer else 'double'} {symbol}"
+
+
+def _assigned(node) -> set:
+    """The scalar names a function body assigns (For targets are declared by their loop)."""
+    found = set()
+    for sub in sp.preorder_traversal(node):
+        if isinstance(sub, (Assignment, AugmentedAssignment)) and isinstance(sub.lhs, sp.Symbol):
+            found.add(sub.lhs)
+        elif isinstance(sub, Unpack):
+            found.update(sub.targets)
+    return found
+
+
+def _result_count(node) -> int:
+    """How many values a function body's :class:`Results` give (0: a scalar function)."""
+    return next((len(sub.values) for sub in sp.preorder_traversal(node)
+                 if isinstance(sub, Results)), 0)
+
+
+def python_source(definitions, decorator: str | None = None) -> str:
+    """The Python source of a list of FunctionDefinitions."""
+    printer = PythonProgramPrinter(decorator)
+    return "\n\n\n".join("\n".join(printer.statements(d)) for d in definitions) + "\n"
+
+
+def c_source(definitions, names=None, context=None) -> str:
+    """The C99 source of a list of FunctionDefinitions (``static`` functions)."""
+    printer = CProgramPrinter(names, context)
+    return "\n".join("\n".join(printer.statements(d)) for d in definitions) + "\n"

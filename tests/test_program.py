@@ -1,0 +1,154 @@
+"""The step program: one tree, printed as Python and as C99, computing the same
+numbers, checked against closed forms; and each of its algorithms defined once."""
+
+import ctypes
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from flatinput.program import c_source, python_functions, python_source, rk4_function
+from flatinput.program.expressions import expression_function
+from flatinput.program.prediction import (SCORE_STEPS, TIE_DECIMALS, advance, rk4, rounded,
+                                          score, worst)
+
+SOURCE = Path(__file__).parents[1] / "src" / "flatinput"
+STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal", "-Wdouble-promotion",
+          "-Werror"]
+
+x0, x1, u = sp.symbols("x_0 x_1 u")
+#: A toy model: a damped oscillator driven by u, domain x_0 > -1 and pi/2 - x_1 > 0,
+#: det Q = 1 + x_0^2 (never zero).
+MODEL = [expression_function("rhs_nominal", [x0, x1, u], [x1, -x0 - sp.Float(0.5) * x1 + u]),
+         expression_function("det_q", [x0, x1], [1 + x0 ** 2], scalar=True),
+         expression_function("margins_nominal", [x0, x1], [x0 + 1, sp.pi / 2 - x1])]
+PROGRAM = [*MODEL, rk4(2), rounded(), worst(2, 2), score(2), advance(2, 3)]
+
+
+@pytest.fixture(scope="module")
+def python():
+    return python_functions(PROGRAM)
+
+
+@pytest.fixture(scope="module")
+def c_library(tmp_path_factory):
+    """The same program printed as C, with exported wrappers, loaded by ctypes."""
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not installed")
+    folder = tmp_path_factory.mktemp("program")
+    wrappers = """
+double c_rk4(double a, double b, double u, double h, int i)
+{ double out[2]; rk4_nominal(a, b, u, h, out); return out[i]; }
+double c_advance(double a, double b, double u, double dt, int i)
+{ double out[2]; advance(a, b, u, dt, out); return out[i]; }
+double c_worst(double a, double b, double sign) { return worst(a, b, sign); }
+double c_score(double a, double b, double u, double dt) { return lookahead_score(a, b, u, dt); }
+double c_rounded(double v) { return rounded(v); }
+"""
+    path = folder / "program.c"
+    path.write_text("#include <math.h>\n" + c_source(PROGRAM) + wrappers)
+    library = folder / "libprogram.so"
+    subprocess.run(["gcc", *STRICT, "-Wno-missing-prototypes", "-O2", "-shared", "-fPIC",
+                    str(path), "-o", str(library), "-lm"], check=True, capture_output=True)
+    lib = ctypes.CDLL(str(library))
+    for name in ("c_rk4", "c_advance", "c_worst", "c_score", "c_rounded"):
+        getattr(lib, name).restype = ctypes.c_double
+    lib.c_rk4.argtypes = lib.c_advance.argtypes = [ctypes.c_double] * 4 + [ctypes.c_int]
+    lib.c_worst.argtypes = [ctypes.c_double] * 3
+    lib.c_score.argtypes = [ctypes.c_double] * 4
+    lib.c_rounded.argtypes = [ctypes.c_double]
+    return lib
+
+
+def test_rk4_is_the_classical_step(python):
+    """On xdot = lambda x the step multiplies by 1 + z + z^2/2 + z^3/6 + z^4/24 (z = lambda h)."""
+    step = rk4_function(1)
+    lam, h = -2.0, 0.1
+    z = lam * h
+    (value,) = step(lambda a, u: (lam * a,), 1.0, 0.0, h)
+    assert value == pytest.approx(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24, rel=1e-15)
+    # on arrays (the NumPy engine) it is the same step, row by row
+    (rows,) = step(lambda a, u: (lam * a,), np.array([1.0, 2.0]), 0.0, h)
+    np.testing.assert_allclose(rows, [value, 2 * value], rtol=1e-15)
+
+
+def test_python_and_c_print_the_same_numbers(python, c_library):
+    lib = c_library
+    for a, b, w, dt in [(0.1, 0.2, 0.3, 0.05), (-0.5, 1.0, -2.0, 0.2), (2.0, -1.0, 0.0, 1.0)]:
+        assert [lib.c_rk4(a, b, w, dt, i) for i in range(2)] == list(
+            python["rk4_nominal"](a, b, w, dt))
+        assert [lib.c_advance(a, b, w, dt, i) for i in range(2)] == list(
+            python["advance"](a, b, w, dt))
+        assert lib.c_score(a, b, w, dt) == python["lookahead_score"](a, b, w, dt)
+        assert lib.c_worst(a, b, 1.0) == python["worst"](a, b, 1.0)
+
+
+def test_worst_is_the_least_margin_and_minus_inf_off_the_numbers(python, c_library):
+    worst_of = python["worst"]
+    # margins x_0 + 1 = 0.5 and pi/2 - x_1 = pi/2 - 0.2, signed det Q = 1.25 (or -1.25)
+    assert worst_of(-0.5, 0.2, 1.0) == pytest.approx(0.5)
+    assert worst_of(0.5, 0.2, -1.0) == pytest.approx(-1.25)
+    for bad in (math.nan, math.inf):
+        assert worst_of(bad, 0.2, 1.0) == -math.inf
+        assert c_library.c_worst(bad, 0.2, 1.0) == -math.inf
+
+
+def test_score_is_the_least_margin_along_the_held_period(python):
+    """Against the steps taken one by one (advance with SCORE_STEPS substeps ends
+    where the score's prediction ends)."""
+    state, held, dt = (0.0, 1.4), 3.0, 0.2
+    walk, least = state, math.inf
+    for _ in range(SCORE_STEPS):
+        walk = python["rk4_nominal"](*walk, held, dt / SCORE_STEPS)
+        least = min(least, python["worst"](*walk, 1.0))
+    assert python["lookahead_score"](*state, held, dt) == pytest.approx(least, abs=1e-12)
+    ends = python_functions([*MODEL, rk4(2), advance(2, SCORE_STEPS)])["advance"]
+    np.testing.assert_allclose(ends(*state, held, dt), walk, rtol=1e-15)
+    # leaving the domain (x_1 beyond pi/2) within the period scores below zero
+    assert least < 0
+
+
+def test_the_tie_rule_equates_rounding_noise_only(python, c_library):
+    r = python["rounded"]
+    assert r(0.3) == r(0.3 + 1e-15) == c_library.c_rounded(0.3 + 1e-15)
+    assert r(0.3) < r(0.3 + 10.0 ** -(TIE_DECIMALS - 1))
+    assert r(-math.inf) == -math.inf
+
+
+def test_c_print_declares_locals_and_needs_only_c99():
+    text = c_source(PROGRAM)
+    assert "M_PI" not in text and "INFINITY" not in text and "HUGE_VAL" in text
+    assert "double k1_0, k1_1" in text           # locals declared once, at the top
+    assert "(void)x_1;" in text                  # det_q does not read x_1: said, for -Wextra
+    assert re.search(r"static void advance\(double x_0, double x_1, double u, double dt, "
+                     r"double \*out\)", text)
+
+
+def test_numba_compiles_the_printed_python():
+    numba = pytest.importorskip("numba")
+    scope = {"math": math, "np": np, "_jit": numba.njit(error_model="numpy")}
+    exec(compile(python_source(PROGRAM, decorator="_jit"), "<test>", "exec"), scope)
+    plain = python_functions(PROGRAM)
+    assert scope["lookahead_score"](0.1, 0.2, 0.3, 0.05) == plain["lookahead_score"](
+        0.1, 0.2, 0.3, 0.05)
+
+
+def test_each_prediction_algorithm_has_one_home():
+    """The tie rule, the RK4 stages and the ten-step prediction are written in
+    program/prediction.py only (the engines print or call them)."""
+    patterns = {"tie rule": r"1e12|1e-12\s*\*\s*np\.rint|round\([^)]*,\s*12\)",
+                "RK4 combination": r"2\s*\*\s*k2|2\.0\s*\*\s*k2"}
+    written_by_hand = {"tie rule": ["np.rint(margin * 1e12) / 1e12", "round(there, 12)",
+                                    "np.round(margin, 12)"],
+                       "RK4 combination": ["h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)"]}
+    for label, pattern in patterns.items():
+        assert all(re.search(pattern, text) for text in written_by_hand[label])
+        homes = [p.relative_to(SOURCE).as_posix() for p in SOURCE.rglob("*.py")
+                 if any(re.search(pattern, line) for line in p.read_text().splitlines()
+                        if not line.lstrip().startswith(">>>"))]     # doctests round too
+        assert homes == [], (label, homes)
