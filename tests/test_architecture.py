@@ -98,8 +98,8 @@ def test_import_graph_has_no_cycle():
 #: The layers of the README's architecture section, bottom first.
 LAYERS = [
     {"errors", "budget", "files", "kernel_cache", "expressions", "system", "models"},
-    {"loop", "metrics", "results", "plotting", "roots", "references", "forms"},
-    {"symbolic", "numeric", "inversion", "printers", "program", "kernels", "internal"},
+    {"program", "loop", "metrics", "results", "plotting", "roots", "references", "forms"},
+    {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
     {"zerosets", "design", "report"},
     {"compensators", "controllers", "baselines", "nmpc", "laws", "spec", "stepgen"},
     {"batch", "kernel_loop", "codegen", "simulation"},
@@ -120,7 +120,7 @@ def test_every_module_has_a_layer_and_imports_none_above_it():
 @pytest.mark.parametrize("low", ["errors", "loop", "metrics", "results", "roots", "files"])
 def test_low_modules_import_nothing_above_them(low):
     allowed = {"errors", "budget", "loop", "metrics", "results", "roots", "files", "expressions",
-               "plotting"}
+               "plotting", "program"}
     assert _import_graph()[low] <= allowed
 
 

@@ -110,7 +110,10 @@ def test_large_models_stay_on_the_numpy_path():
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
 @pytest.mark.parametrize("compensator", ["paper", "exact", "implicit_lookahead", "secant"])
 def test_compiled_single_run_equals_reference_simulator(compensator):
-    """simulate(engine="numba") against simulate() on the public grid: same trajectories."""
+    """simulate(engine="numba") against simulate() on the public grid: same trajectories,
+    to 1e-9 or, where the run itself amplifies rounding more, to ten times what one ulp
+    of x(0) changes in it (implicit_lookahead on 0.4 sin(0.7 t) turns 3e-16 at the
+    first sample into 1.1e-10 in u: the engines print their model functions apart)."""
     from flatinput.reproduce import public_grid
     d = cached_design("pendulum")
     for scenario in public_grid():
@@ -118,11 +121,17 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
                         compensator=compensator)
         b = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
                         compensator=compensator, engine="numba")
+        nudged = list(scenario.x0)
+        big = int(np.argmax(np.abs(nudged)))          # one ulp of its largest entry
+        nudged[big] = np.nextafter(nudged[big], np.inf)
+        c = fi.simulate(d, scenario.reference, nudged, 20.0, gains=[2, 6, 4],
+                        compensator=compensator, engine="numba")
         assert (a.status, a.status_time) == (b.status, b.status_time)
         assert len(a.t) == len(b.t)
         for name in ("x", "u", "u_f", "y", "y_ref"):
-            np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9,
-                                       atol=1e-11, err_msg=name)
+            ulp = np.abs(getattr(c, name) - getattr(b, name)) if len(c.t) == len(b.t) else 0
+            allowed = 1e-9 * np.abs(getattr(a, name)) + 1e-11 + 10 * ulp
+            assert np.all(np.abs(getattr(b, name) - getattr(a, name)) <= allowed), name
         for key in METRIC_NAMES:            # (step times are the simulator's own)
             value = a.metrics[key]
             assert (value is None) == (b.metrics[key] is None)

@@ -4,6 +4,7 @@ import ctypes
 import itertools
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -378,8 +379,10 @@ def test_shaped_export_options_are_baked_and_checked(tmp_path):
                                      controller="shaped",
                                      controller_options={"horizon": 7, "delta": 0.5})
     assert "#define PENDULUM_HORIZON 7" in h.read_text()
-    assert "{0.0, -0.5, 0.5, -1.5, 1.5}" in source.read_text()
-    assert "steps[2] = {0.25, 0.125}" in source.read_text()     # polls at delta / 2, / 4
+    text = source.read_text()
+    offered = re.findall(r"pendulum_offer\([^;]*?demand, ([^,]+), previous", text)
+    assert offered == ["lead", "0.0", "-0.5", "0.5", "-1.5", "1.5",   # the last winner first
+                       "centre - 0.25", "centre + 0.25", "centre - 0.125", "centre + 0.125"]
     _build(tmp_path, "pendulum")
     _, plain = fi.export_c.export_c(d, tmp_path / "e", compensator="lookahead",
                                     controller="shaped", controller_options={"refine": 0})

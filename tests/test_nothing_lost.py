@@ -277,7 +277,11 @@ def test_a_json_result_holds_null_not_infinity(tmp_path):
     text = out.read_text()
     assert code == 1 and "Infinity" not in text and "NaN" not in text
     data = __import__("json").loads(text)
-    assert data["status"] == "singular" and data["metrics"]["rms_error"] is None
+    # x(0) is beyond the divergence bound: the first step (the compensator's least
+    # residual, found in closed form) ends the run (before the step program, the
+    # squared coefficients overflowed and the compensator said 'singular' at 0)
+    assert data["status"] == "diverged" and data["status_time"] == 0.01
+    assert data["metrics"]["rms_error"] is None
 
 
 def test_standard_output_on_a_full_disk_is_one_line():

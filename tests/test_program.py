@@ -152,3 +152,93 @@ def test_each_prediction_algorithm_has_one_home():
                  if any(re.search(pattern, line) for line in p.read_text().splitlines()
                         if not line.lstrip().startswith(">>>"))]     # doctests round too
         assert homes == [], (label, homes)
+
+
+# The compensator's step: a polynomial of degree d in u[k] whose coefficients the test
+# sets directly (the model piece ``coefficients`` returns them), one state, m = 0.
+def _compensator(degree, root_choice="nearest", without_root="least_residual", score=None):
+    from flatinput.program.compensation import candidates, compensate
+    from flatinput.roots import least_residual, real_roots_into
+    given = {}
+    functions = python_functions(
+        [candidates(1, 0, degree, "polynomial"),
+         compensate(1, 0, degree, "polynomial", root_choice, without_root)],
+        {"coefficients": lambda x, dt: given["c"], "_real_roots": real_roots_into,
+         "_least_residual": least_residual,
+         "lookahead_score": score or (lambda x, u, dt: 0.0)})
+    arrays = (np.empty(degree), np.empty(degree), np.empty(degree + 1))
+
+    def run(name, coefficients, previous=0.0):
+        given["c"] = tuple(float(c) for c in coefficients)
+        return functions[name](0.0, 0.0, previous, 0.1, *arrays), arrays[1]
+    return run
+
+
+def test_candidates_are_the_real_roots_nearest_first():
+    """Against numpy.roots on random quadratics and cubics (demand 0)."""
+    rng = np.random.default_rng(3)
+    for degree in (2, 3):
+        run = _compensator(degree)
+        for _ in range(200):
+            c = rng.normal(size=degree + 1)
+            previous = rng.normal()
+            count, ranked = run("candidates", c, previous)
+            expected = [r.real for r in np.roots(c) if abs(r.imag) <= 1e-9 * (1 + abs(r.real))]
+            expected.sort(key=lambda r: abs(r - previous))
+            np.testing.assert_allclose(ranked[:count], expected, rtol=1e-9, atol=1e-12)
+
+
+def test_compensate_answers_without_a_root_by_its_strategy():
+    from flatinput.program.compensation import DEGRADED, NO_ROOT, NOT_FINITE, OK
+    exact, strict = _compensator(2), _compensator(2, without_root="singular")
+    # (u - 1)^2 + 1: no real root; the least residual is the vertex u = 1
+    assert exact("compensate", [1.0, -2.0, 2.0], previous=5.0)[0] == (1.0, DEGRADED)
+    assert strict("compensate", [1.0, -2.0, 2.0], previous=5.0)[0] == (5.0, NO_ROOT)
+    assert exact("compensate", [1.0, math.nan, 2.0])[0][1] == NOT_FINITE
+    # a double root that rounding split into a complex pair is still a root
+    (u, flag), _ = strict("compensate", [1.0, -2.0, 1.0 + 1e-17], previous=0.0)
+    assert flag == OK and u == pytest.approx(1.0)
+    # roots 1 and 3: the nearest to u[k-1] = 2.5
+    assert strict("compensate", [1.0, -4.0, 3.0], previous=2.5)[0] == (pytest.approx(3.0), OK)
+
+
+def test_the_lookahead_choice_ranks_by_score_and_keeps_the_nearest_on_ties():
+    from flatinput.program.compensation import OK
+    far_is_safer = _compensator(2, "lookahead", score=lambda x, u, dt: -abs(u - 1.0))
+    assert far_is_safer("compensate", [1.0, -4.0, 3.0], previous=2.5)[0] == (
+        pytest.approx(1.0), OK)
+    tied = _compensator(2, "lookahead", score=lambda x, u, dt: 0.0)
+    assert tied("compensate", [1.0, -4.0, 3.0], previous=2.5)[0] == (pytest.approx(3.0), OK)
+
+
+def test_the_compensator_step_prints_the_same_numbers_in_c(tmp_path):
+    """candidates and compensate, Python and C, on quadratics of every kind."""
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not installed")
+    from flatinput.program.compensation import candidates, compensate
+    program = [expression_function("coefficients", [x0, sp.Symbol("dt")],
+                                   [sp.Integer(1), -2 * x0, x0 ** 2 - 1]),
+               candidates(1, 0, 2, "polynomial"),
+               compensate(1, 0, 2, "polynomial", "nearest", "least_residual")]
+    wrapper = """
+double c_compensate(double x, double demand, double previous, int i)
+{ double found[2], ranked[2], coeff[3], out[2];
+  compensate(x, demand, previous, 0.1, found, ranked, coeff, out); return out[i]; }
+"""
+    path = tmp_path / "step.c"
+    path.write_text("#include <math.h>\n" + c_source(program) + wrapper)
+    subprocess.run(["gcc", *STRICT, "-Wno-missing-prototypes", "-O2", "-shared", "-fPIC",
+                    str(path), "-o", str(tmp_path / "libstep.so"), "-lm"], check=True,
+                   capture_output=True)
+    lib = ctypes.CDLL(str(tmp_path / "libstep.so"))
+    lib.c_compensate.restype = ctypes.c_double
+    lib.c_compensate.argtypes = [ctypes.c_double] * 3 + [ctypes.c_int]
+    python = python_functions(program)["compensate"]
+    arrays = (np.empty(2), np.empty(2), np.empty(3))
+    # u^2 - 2 x u + x^2 - 1 - demand: roots x +- sqrt(1 + demand); none below demand -1
+    for x, demand, previous in [(0.5, 0.0, 2.0), (0.5, -1.0, 0.0), (0.5, -2.0, 0.0),
+                                (-3.0, 3.0, -10.0), (0.0, math.nan, 0.0)]:
+        expected = python(x, demand, previous, 0.1, *arrays)
+        got = (lib.c_compensate(x, demand, previous, 0), lib.c_compensate(x, demand, previous, 1))
+        assert got[1] == expected[1]
+        assert got[0] == expected[0]

@@ -260,7 +260,16 @@ def _compensate(comp, kernels, X, H, v, dt, previous):
             u[rows] = ranked[rows, np.argmax(scores, axis=1)]
     if comp.without_root == "least_residual":
         missing = ~found & finite
-        if missing.any():
+        if missing.any() and C.shape[1] == 3:
+            # a quadratic's least residual is its vertex, in closed form as the step
+            # program takes it (squaring the coefficients would overflow first)
+            rows = np.flatnonzero(missing & (np.abs(C[:, 0]) > 0))
+            value = -C[rows, 1] / (2 * C[rows, 0])
+            ok = np.isfinite(value)
+            u[rows[ok]] = value[ok]
+            found[rows[ok]] = True
+            degraded[rows[ok]] = True
+        elif missing.any():
             value, ok = least_residual_point(C[missing], previous[missing])
             rows = np.flatnonzero(missing)
             u[rows[ok]] = value[ok]

@@ -30,9 +30,11 @@ from .laws import compensator_for
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
                            clear_cache, identity_line, import_kernel, kernel_name, purge_compiled,
                            store_kernel)
-from .kernel_loop import HELPERS, ROW, loop_source, shaped_source
+from .kernel_loop import HELPERS, ROW, compensate_source, loop_source
 from .program import python_source
+from .program.compensation import candidates, compensate
 from .program.prediction import advance, rk4, rounded, score, worst
+from .program.shaped import shaped_functions
 from .printers import python_function as _function
 from .stepgen import controller_step, names as _names
 from .loop import Status
@@ -84,7 +86,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     NaN), and the det Q sign check is left out where the design proved
     det Q != 0 on the domain, since the domain check then implies it.  With
     ``shaped`` (the shaped controller's options) the demand is shaped by its
-    search (:func:`flatinput.kernel_loop.shaped_source`).
+    search (:mod:`flatinput.program.shaped`).
     """
     system = design.system
     n, m = design.n, design.m
@@ -125,8 +127,10 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         program.append(advance(n, shaped["substeps"]))
     parts.append(python_source(program))
     degree = step.degree
-    mode = (0 if step.solution == "rule" else
-            2 if step.without_root == "least_residual" else 1)
+    parts.append(python_source([
+        candidates(n, m, degree, step.solution),
+        compensate(n, m, degree, step.solution, step.root_choice, step.without_root)]))
+    parts.append(compensate_source(n, m))
     derivatives = (list(reference) if isinstance(reference, (list, tuple))  # y*, ..., given
                    else time_derivatives(reference, n))
     parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
@@ -140,13 +144,12 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                            {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     parts.append(HELPERS)
     if shaped:
-        parts.append(shaped_source(n, m, degree, mode, lookahead, len(swept), shaped))
+        parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
-    parts.append(loop_source(n, m, degree, mode, len(margins), len(params), len(swept),
-                       frozenset(metrics), check_sign, lookahead, shaped=shaped))
-    parts.append(loop_source(n, m, degree, mode, len(margins), len(params), len(swept),
-                       frozenset(METRIC_NAMES), check_sign, lookahead, record=True,
-                       shaped=shaped))
+    parts.append(loop_source(n, m, degree, len(margins), len(params), len(swept),
+                             frozenset(metrics), check_sign, shaped=shaped))
+    parts.append(loop_source(n, m, degree, len(margins), len(params), len(swept),
+                             frozenset(METRIC_NAMES), check_sign, record=True, shaped=shaped))
     return "\n\n\n".join(parts) + "\n"
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -39,7 +40,9 @@ from .errors import DesignError
 from .kernels import NumericModel
 from .printers import scalar_function
 from .loop import backward_differences
-from .roots import least_residual_point, nearest_real_root, real_roots_sorted
+from .program import python_functions
+from .program.compensation import DEGRADED, NOT_FINITE, OK, candidates, compensate
+from .roots import least_residual, real_roots_into
 from .symbolic import is_small
 
 __all__ = ["COMPENSATORS", "DEFAULT_COMPENSATOR", "make_compensator",
@@ -151,6 +154,52 @@ class Compensator:
         step = self.step(x, history, v, previous)
         return [step.u] if step.ok and math.isfinite(step.u) else []
 
+    @cached_property
+    def _program(self) -> dict:
+        """The step program's ``candidates`` and ``compensate`` for this compensator
+        (:mod:`flatinput.program.compensation`), as Python functions, with the work
+        arrays they fill."""
+        n, m, model = self.model.n, self.m, self.model
+        degree = 1 if self.solution == "rule" else self.degree
+        pieces = ({"paper_parts": self._parts} if self.solution == "rule" else
+                  {"coefficients": self._coefficients})
+        functions = python_functions(
+            [candidates(n, m, degree, self.solution),
+             compensate(n, m, degree, self.solution, self.root_choice, self.without_root)],
+            {**pieces, "_real_roots": real_roots_into, "_least_residual": least_residual,
+             "lookahead_score": lambda *a: model.lookahead_score(a[:n], a[n], a[n + 1])})
+        places = max(degree, 1)
+        return {**functions, "arrays": (np.empty(places), np.empty(places),
+                                        np.empty(degree + 1))}
+
+    def _printed_step(self, x, history, v, previous) -> Step:
+        """:meth:`step` by the step program (a rule or a polynomial)."""
+        try:        # (Python floats: an overflow is inf, as in the kernel, and no warning)
+            u, flag = self._program["compensate"](*map(float, x), *map(float, history[:self.m]),
+                                                  float(v), float(previous), self.dt,
+                                                  *self._program["arrays"])
+        except _NUMERIC_ERRORS as exc:
+            return Step(math.nan, False, message=f"compensator undefined ({exc})")
+        if flag == OK:
+            return Step(float(u))
+        if flag == DEGRADED:
+            return Step(float(u), True, degraded=True,
+                        message="no real root: least residual taken")
+        if self.solution == "rule":
+            return Step(math.nan, False, message="paper rule: zero denominator or not finite")
+        return Step(math.nan, False, message=("compensator coefficients are not finite"
+                                              if flag == NOT_FINITE else
+                                              "compensator equation has no real root"))
+
+    def _printed_candidates(self, x, history, v, previous) -> list[float]:
+        try:
+            count = self._program["candidates"](*map(float, x), *map(float, history[:self.m]),
+                                                float(v), float(previous), self.dt,
+                                                *self._program["arrays"])
+        except _NUMERIC_ERRORS:
+            return []
+        return [float(u) for u in self._program["arrays"][1][:max(count, 0)]]
+
 
 class PaperCompensator(Compensator):
     """The seed's rule for m = 1 (DESIGN.md section 6).
@@ -175,16 +224,7 @@ class PaperCompensator(Compensator):
                                       model.design.system.nominal, "the paper rule's a, a~, b")
 
     def step(self, x, history, v, previous=None) -> Step:
-        previous = history[0]
-        try:
-            a0, a_tilde, b = self._parts(*x, previous)
-            denominator = a_tilde + b / self.dt
-            u = (v - a0 + b * previous / self.dt) / denominator
-        except _NUMERIC_ERRORS as exc:
-            return Step(math.nan, False, message=f"paper rule undefined ({exc})")
-        if not math.isfinite(u):
-            return Step(math.nan, False, message="paper rule: zero denominator")
-        return Step(u)
+        return self._printed_step(x, history, v, history[0])
 
 
 def paper_parts(design) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
@@ -299,35 +339,14 @@ class StrictCompensator(Compensator):
         if previous is None:
             previous = history[0] if self.m else 0.0
         if self._coefficients is not None:
-            try:
-                coefficients = np.array(self._coefficients(*x, *history, self.dt), dtype=float)
-            except _NUMERIC_ERRORS as exc:
-                return Step(math.nan, False, message=f"compensator undefined ({exc})")
-            coefficients[-1] -= v
-            return self._polynomial_step(coefficients, previous, x)
+            return self._printed_step(x, history, v, previous)
         return self._newton_step(x, history, v, previous)
 
     def candidates(self, x, history, v, previous=None) -> list[float]:
         if self._coefficients is None:
             return super().candidates(x, history, v, previous)
         previous = (history[0] if self.m else 0.0) if previous is None else previous
-        try:
-            coefficients = np.array(self._coefficients(*x, *history, self.dt), dtype=float)
-        except _NUMERIC_ERRORS:
-            return []
-        coefficients[-1] -= v
-        if not np.all(np.isfinite(coefficients)):
-            return []
-        ranked = real_roots_sorted(coefficients[None], np.array([previous]))[0]
-        return [float(u) for u in ranked[np.isfinite(ranked)]]
-
-    def _polynomial_step(self, coefficients: np.ndarray, previous: float, x) -> Step:
-        if not np.all(np.isfinite(coefficients)):
-            return Step(math.nan, False, message="compensator coefficients are not finite")
-        value, found = nearest_real_root(coefficients[None], np.array([previous]))
-        if not found[0]:
-            return Step(math.nan, False, message="compensator equation has no real root")
-        return Step(float(value[0]))
+        return self._printed_candidates(x, history, v, previous)
 
     def _newton_step(self, x, history, v, previous) -> Step:
         w = previous
@@ -367,16 +386,6 @@ class ExactCompensator(StrictCompensator):
     name = "exact"
     without_root = "least_residual"
 
-    def _polynomial_step(self, coefficients, previous, x) -> Step:
-        exact = super()._polynomial_step(coefficients, previous, x)
-        if exact.ok or not np.all(np.isfinite(coefficients)):
-            return exact
-        value, found = least_residual_point(coefficients[None], np.array([previous]))
-        if not found[0]:
-            return exact
-        return Step(float(value[0]), True, degraded=True,
-                    message="no real root: least residual taken")
-
 
 class LookaheadCompensator(ExactCompensator):
     """``exact`` with a domain-aware choice among the real roots.
@@ -389,17 +398,6 @@ class LookaheadCompensator(ExactCompensator):
 
     name = "lookahead"
     root_choice = "lookahead"
-
-    def _polynomial_step(self, coefficients, previous, x) -> Step:
-        roots = []
-        if np.all(np.isfinite(coefficients)):
-            ranked = real_roots_sorted(coefficients[None], np.array([previous]))[0]
-            roots = ranked[np.isfinite(ranked)]
-        if len(roots) < 2:
-            return super()._polynomial_step(coefficients, previous, x)
-        scores = [self.model.lookahead_score(x, float(r), self.dt) for r in roots]
-        best = max(range(len(roots)), key=lambda i: (scores[i], -i))
-        return Step(float(roots[best]))
 
 
 def _engine_differences(engine, window, count, step) -> dict:

@@ -13,8 +13,14 @@ from typing import Sequence
 
 import math
 
+import numpy as np
+
 from .compensators import Compensator, Step
 from .errors import DesignError, ModelError
+from .loop import backward_differences
+from .program import python_functions
+from .program.compensation import DEGRADED, NO_ROOT, OK
+from .program.shaped import refinement_steps, shaped_functions, shaping_offsets
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
            "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "refinement_steps",
@@ -230,8 +236,9 @@ class ShapedFeedbackController(FeedbackController):
     (``benchmarks/shaped_robustness.py``). Its C step takes 1.9 us median
     against NMPC's 2.2 ms (``benchmarks/shaped.py``).  ``refine=0`` is the
     search without polls, whose count flipped under such perturbations.  The
-    compiled kernel (:func:`flatinput.kernel_loop.shaped_source`) and the C
-    export (``export_c(..., controller="shaped")``) print the same search.
+    search is the step program's (:mod:`flatinput.program.shaped`): this class
+    runs it as Python, the compiled kernel and the C export
+    (``export_c(..., controller="shaped")``) print it.
     Keep the horizon long: at 5 samples a hold that 20 samples settle diverges.
     With ``refine=3``, ``delta=0.5`` or ``horizon=15``, some holds stall near
     x3 = pi/2, u = 0, where the compensator admits too small a demand.
@@ -261,113 +268,67 @@ class ShapedFeedbackController(FeedbackController):
                  x0: Sequence[float] = (), **options):
         super().__init__(model, compensator, gains, u_init, x0=x0)
         self.options = self.check_options(options)
-        self.offsets = shaping_offsets(self.options["delta"])
-        self.steps = refinement_steps(self.options["delta"], self.options["refine"])
         self.lead = 0.0      # the offset that won the last search
+        n, degree = model.n, compensator.degree if compensator.solution == "polynomial" else 1
+        places = max(degree, 1)
+        self._gains = np.array(self.gains, dtype=float)
+        self._preview = np.empty((self.options["horizon"] + 1) * (n + 1))
+        self._arrays = (np.empty(places), np.empty(places), np.empty(degree + 1),
+                        np.empty(places))      # found, ranked, coeff, cand
+        self._search = python_functions(
+            shaped_functions(n, compensator.m, degree, self.options,
+                             compensator.root_choice == "lookahead"),
+            _search_namespace(model, compensator, self.options["substeps"]))["shaped_step"]
 
     def step(self, t, x, ref):
-        self.previewed()
-        comp = self.comp
+        previewed = self.previewed()
+        comp, n, dt = self.comp, self.model.n, self.comp.dt
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
-        best, chosen = math.inf, None
-
-        def wins(offset: float) -> bool:
-            """Roll out each u[k] that the demand v + offset admits: whether one is the
-            best so far (its rollouts stop once they cannot be)."""
-            nonlocal best, chosen
-            penalty = 1e-3 * offset * offset
-            won = False
-            for u in comp.candidates(x, self.history, v + offset, self.previous):
-                score = self._rollout(t, x, u, best - penalty) + penalty
-                if score < best:
-                    best, chosen, won = score, u, True
-            return won
-
-        # the offset that won the last sample first: its score bounds the others sooner
-        centre = self.lead
-        wins(centre)
-        for offset in self.offsets:
-            if offset != self.lead and wins(offset):
-                centre = offset
-        if chosen is not None:
-            # compass polls around the winner: the step halves after a poll that fails,
-            # and a success ends them (the next sample starts from it)
-            for step in self.steps:
-                moved = None
-                for offset in (centre - step, centre + step):
-                    if wins(offset):
-                        moved = offset
-                if moved is not None:
-                    centre = moved
-                    break
-        self.lead = centre if chosen is not None else 0.0
-        # where every candidate fails, the plain law's step
-        step = comp.step(x, self.history, v, self.previous) if chosen is None else Step(chosen)
+        for j in range(self.options["horizon"] + 1):
+            self._preview[j * (n + 1):(j + 1) * (n + 1)] = previewed.derivatives(t + j * dt, n)
+        u, flag, self.lead = self._search(*x, *self.history[:comp.m], v, self.previous, dt,
+                                          self._preview, self._gains, self.lead, *self._arrays)
+        # where every candidate failed, the plain law's step (with its message)
+        step = Step(float(u)) if flag == OK else comp.step(x, self.history, v, self.previous)
         return self._taken(step, y, v)
 
-    def _advance(self, x, u):
-        """x after holding u for one period on the nominal model."""
-        return self.model.advance(x, u, self.comp.dt, self.options["substeps"])
 
-    def _rollout(self, t, x, u, bound: float) -> float:
-        """Squared output errors of the plain law from x after holding u; inf as soon
-        as they reach ``bound``, or where the rollout fails."""
-        model, comp, dt = self.model, self.comp, self.comp.dt
-        n, margin, horizon = model.n, self.options["domain_margin"], self.options["horizon"]
-        root_margin = self.options["root_margin"]
-        lookahead = comp.root_choice == "lookahead"
-        history, previous = list(self.history), u
-        cost = 0.0
-        if not bound > 0.0:                  # the costs start at 0: this cannot win
-            return math.inf
-        try:
-            sign = math.copysign(1.0, model.det_q(*x)[0])
-            x = self._advance(x, u)
-            here = model.worst_margin(x, sign)
-            for j in range(horizon):
-                if here <= margin:
-                    return math.inf
-                if model.m:
-                    history = [u, *history[:-1]]
-                r = self.previewed().derivatives(t + (j + 1) * dt, n)
-                y, demand = feedback_demand(model, comp, self.gains, x, history, r)
-                cost += (r[0] - y[0]) ** 2
-                if not cost < bound:         # cannot win any more (or not finite)
-                    return math.inf
-                if j == horizon - 1:
-                    break
-                roots = comp.candidates(x, history, demand, previous)
-                if not roots:                # no real root: the compensator's own answer
-                    step = comp.step(x, history, demand, previous)
-                    if not step.ok or not math.isfinite(step.u):
-                        return math.inf
-                    roots = [step.u]
-                # roots come nearest first; the margin of the state taken is the next
-                # sample's check
-                u_next, x_next = roots[0], self._advance(x, roots[0])
-                here = model.worst_margin(x_next, sign)
-                if lookahead and here < root_margin:
-                    for root in roots[1:]:   # the larger margin (rounded as the engines do)
-                        other = self._advance(x, root)
-                        there = model.worst_margin(other, sign)
-                        if model.rounded(there) > model.rounded(here):
-                            u_next, x_next, here = root, other, there
-                previous = u = u_next
-                x = x_next
-        except (ValueError, ZeroDivisionError, OverflowError):
-            return math.inf
-        return cost
+def _search_namespace(model, comp: Compensator, substeps: int) -> dict:
+    """What the shaped search calls, for the Python target: the compensator's and the
+    model's pieces under numba's error model (an undefined value is NaN, a failed
+    solve no root), so that a rollout through an undefined point scores inf as in
+    the kernel."""
+    n, m = model.n, comp.m
+
+    def undefined(f, width):
+        def guarded(*args):
+            try:
+                return f(*args)
+            except (ValueError, ZeroDivisionError, OverflowError):
+                return (math.nan,) * width if width else math.nan
+        return guarded
+
+    def candidates(*args):
+        x, h = args[:n], args[n:n + m]
+        demand, previous, _, _, ranked, _ = args[n + m:]
+        roots = comp.candidates(x, list(h), demand, previous)
+        ranked[:len(roots)] = roots
+        return len(roots)
+
+    def compensate(*args):
+        x, h = args[:n], args[n:n + m]
+        demand, previous = args[n + m:n + m + 2]
+        step = comp.step(x, list(h), demand, previous)
+        if not step.ok:
+            return previous, NO_ROOT
+        return step.u, DEGRADED if step.degraded else OK
+
+    return {"candidates": candidates, "compensate": compensate,
+            "advance": undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
+            "worst": lambda *a: model.worst_margin(a[:n], a[n]),
+            "det_q": undefined(lambda *a: model.det_q(*a)[0], 0),
+            "rounded": model.rounded,
+            "lower_derivatives": lambda *a: backward_differences(a[:m], m, a[m]),
+            "phi_lower": undefined(model.phi_lower, n)}
 
 
-def shaping_offsets(delta: float) -> tuple[float, ...]:
-    """The demand offsets the shaped search tries, in its order: 0, -delta, delta,
-    -3 delta, 3 delta (only 0 when delta = 0)."""
-    delta = float(delta)
-    return (0.0, -delta, delta, -3 * delta, 3 * delta) if delta else (0.0,)
-
-
-def refinement_steps(delta: float, refine: int) -> tuple[float, ...]:
-    """The steps of the shaped search's refinement around its winning offset: delta/2,
-    delta/4, ... (``refine`` of them; none when delta = 0)."""
-    delta = float(delta)
-    return tuple(delta / 2 ** (i + 1) for i in range(int(refine))) if delta else ()

@@ -41,11 +41,12 @@ from .files import atomic_text
 from .printers import c_block as _block
 from .program import c_source
 from .program.expressions import expression_function
+from .program.compensation import candidates, compensate
 from .program.prediction import advance, rk4, rounded, score, worst
+from .program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from .stepgen import controller_step
 from .system import one_line
 from .kernels import numeric_model
-from .controllers import refinement_steps, shaping_offsets
 from .laws import CONTROLLERS, unsupported
 from .loop import positive, resolve_gains
 
@@ -166,25 +167,18 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
             f"    _outputs(x, c->history, dt, {P}, y);",
             f"    const double v = ref[{n}] + {demand};"]
     if shaped:
-        body += ["    double best = INFINITY;",
-                 "    int found = 0;",
-                 "    double centre = c->lead;",
-                 "    /* the offset that won the last sample first (t = -1): it bounds the others "
-                 "sooner */",
-                 f"    for (int t = -1; t < {len(offsets)}; ++t) {{",
-                 "        const double offset = t < 0 ? c->lead : _offsets[t];",
-                 "        /* the last winner again (== without -Wfloat-equal): tried already */",
-                 "        if (t >= 0 && !(offset < c->lead) && !(offset > c->lead)) continue;",
-                 "        const int won = _offer(x, c->history, v, offset, previous, ref, "
-                 f"c->gains, dt, {P}, &best, &u);",
-                 "        found |= won;",
-                 "        if (won && t >= 0) centre = offset;",
-                 "    }",
-                 *_refinement_c(steps, P),
-                 "    c->lead = found ? centre : 0.0;",
-                 "    /* where every candidate fails, the plain law's step */",
-                 f"    c->status = found ? {upper}_OK : _compensate(x, c->history, v, previous, "
-                 f"dt, {P}, &u);"]
+        places, degree = max(step.degree, 1), step.degree
+        arguments = ", ".join(a for a in (_spelled("x", n), _spelled("c->history", m)) if a)
+        body += ["    {   /* the search; where every candidate fails, the plain law's step */",
+                 f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], "
+                 f"cand[{places}], r_[3];",
+                 f"        {prefix}_shaped_step({arguments}, v, previous, dt, ref, c->gains, "
+                 f"c->lead, found, ranked, coeff, cand, {P}, r_);",
+                 "        u = r_[0];",
+                 "        c->lead = r_[2];",
+                 f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
+                 f": {upper}_SINGULAR;",
+                 "    }"]
     else:
         body.append(f"    c->status = _compensate(x, c->history, v, previous, dt, {P}, &u);")
     body += [f"    if (c->status == {upper}_SINGULAR) {{ c->singular_steps += 1; "
@@ -348,67 +342,28 @@ def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
         parts += [f"    double lw[{m}];", *_block(fn["lower_derivatives"][1], P,
                                                   [f"lw[{j}]" for j in range(m)])]
     parts += [*_block(fn["phi_lower"][1], P, [f"y[{i}]" for i in range(n)]), "}"]
-    head = (f"static int _candidates(const double *x, const double *h, double v, "
-            f"double previous,\n                       double dt, {p}, double *r, double *k)")
-    note = ("/* The real roots u[k] of the compensator equation for demand v (at most two),\n"
-            " * nearest to u[k-1] first; k gets the equation's coefficients. */")
-    if step.solution == "rule":
-        parts += [note, head, "{", "    double a0, at, b;",
-                  "    (void)x; (void)h; (void)p; (void)k;",
-                  *_block(fn["paper_parts"][1], P, ["a0", "at", "b"]),
-                  "    r[0] = (v - a0 + b * previous / dt) / (at + b / dt);",
-                  "    return isfinite(r[0]) ? 1 : 0;", "}"]
-    else:
-        coefficients = _block(fn["coefficients"][1], P, [f"k[{i}]" for i in range(degree + 1)])
-        parts += [note, head, "{", "    (void)x; (void)h; (void)p; (void)dt;", *coefficients,
-                  f"    k[{degree}] -= v;"]
-        if degree == 1:
-            parts += ["    (void)previous;", "    r[0] = -k[1] / k[0];",
-                      "    return isfinite(r[0]) ? 1 : 0;", "}"]
-        else:
-            parts += [
-                "    if (fabs(k[0]) <= 0.0) {      /* (no == on doubles: -Wfloat-equal) */",
-                "        r[0] = -k[2] / k[1];",
-                "        return isfinite(r[0]) ? 1 : 0;",
-                "    }",
-                "    const double disc = k[1] * k[1] - 4.0 * k[0] * k[2];",
-                "    if (!(disc >= 0.0)) return 0;",
-                "    const double q = -0.5 * (k[1] + copysign(sqrt(disc), k[1]));",
-                "    const double r1 = q / k[0], r2 = (fabs(q) > 0.0) ? k[2] / q : r1;",
-                "    const int first = fabs(r1 - previous) <= fabs(r2 - previous);",
-                "    const double near = first ? r1 : r2, far = first ? r2 : r1;",
-                "    int count = 0;",
-                "    if (isfinite(near)) r[count++] = near;",
-                "    if (isfinite(far)) r[count++] = far;",
-                "    return count;", "}"]
     # the lookahead choice needs two roots: a rule or a linear equation has one
     lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
                  and degree == 2)
     if lookahead or shaped:
         parts.append(_prediction_c(step, fields, prefix, p, lookahead,
                                    options["substeps"] if shaped else None))
-    score_of = lambda root: f"{prefix}_lookahead_score({_spelled('x', n)}, {root}, dt, p)"  # noqa: E731
-    choose = (f"({score_of('r[1]')} > {score_of('r[0]')}) ? r[1] : r[0]" if lookahead
-              else "r[0]")
-    # a rule or a linear equation has at most one root (and gcc would warn of r[1])
-    several = (f"    if (count >= 2) {{ *u = {choose}; return {upper}_OK; }}\n"
-               if step.solution == "polynomial" and degree == 2 else "")
-    least = (f"""    if (fabs(k[0]) > 0.0) {{    /* no real root: the least residual, the vertex */
-        *u = -k[1] / (2.0 * k[0]);
-        if (isfinite(*u)) return {upper}_DEGRADED;
-    }}
-""" if step.without_root == "least_residual" and degree == 2 else "")
-    parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
+    parts.append(_compensator_c(step, fields, prefix, p))
+    places, X, H = max(degree, 1), _spelled("x", n), _spelled("h", m)
+    arguments = ", ".join(a for a in (X, H) if a)
+    if not shaped:      # (the search calls the compensator itself)
+        parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
 static int _compensate(const double *x, const double *h, double v, double previous,
                        double dt, {p}, double *u)
 {{
-    double r[2], k[{degree + 1}];
-    const int count = _candidates(x, h, v, previous, dt, p, r, k);
-{several}    if (count == 1) {{ *u = r[0]; return {upper}_OK; }}
-{least}    return {upper}_SINGULAR;
+    double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[2];
+    (void)h;
+    {prefix}_compensate({arguments}, v, previous, dt, found, ranked, coeff, p, r_);
+    *u = r_[0];
+    return r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED : {upper}_SINGULAR;
 }}""")
-    if shaped:
-        parts.append(_search_c(step, p, prefix, upper, options))
+    else:
+        parts.append(_search_c(step, fields, prefix, p, options))
     return "\n".join(parts) + "\n"
 
 
@@ -439,94 +394,37 @@ def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
             + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
 
 
+def _compensator_c(step, fields, prefix: str, p: str) -> str:
+    """The compensator's equation (its rule or polynomial) and the step program's
+    ``candidates`` and ``compensate`` (:mod:`flatinput.program.compensation`), printed."""
+    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
+    name = "paper_parts" if step.solution == "rule" else "coefficients"
+    args, exprs, _ = step.functions[name]
+    program = [expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
+                                                for e in exprs]),
+               candidates(step.n, step.m, step.degree, step.solution),
+               compensate(step.n, step.m, step.degree, step.solution, step.root_choice,
+                          step.without_root)]
+    return ("/* The compensator (the step program's). */\n"
+            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
+
+
 def _spelled(array: str, n: int) -> str:
     """``a[0], a[1], ...``: an array's n values as the step program's scalar arguments."""
     return ", ".join(f"{array}[{i}]" for i in range(n))
 
 
-def _refinement_c(steps, P: str) -> list[str]:
-    """The shaped step's compass polls around its winning offset: the step halved after
-    a poll that fails, a success ends them (none where there are no steps)."""
-    if not steps:
-        return []
-    values = ", ".join(repr(float(s)) for s in steps)
-    return [f"    static const double steps[{len(steps)}] = {{{values}}};",
-            "    if (found) {   /* compass polls: halved after a failure, ended by a success */",
-            f"        for (int s = 0; s < {len(steps)}; ++s) {{",
-            "            double shift = 0.0;",
-            "            int moved = 0;",
-            "            for (int side = -1; side <= 1; side += 2) {",
-            "                if (_offer(x, c->history, v, centre + side * steps[s], previous, "
-            f"ref, c->gains, dt, {P}, &best, &u)) {{",
-            "                    shift = side * steps[s]; moved = 1;",
-            "                }", "            }",
-            "            if (moved) { centre += shift; break; }", "        }", "    }"]
-
-
-def _search_c(step, p: str, prefix: str, upper: str, options: dict) -> str:
-    """``_offsets``, ``_advance``, ``_rollout`` and ``_offer`` of the shaped search
-    (:class:`~flatinput.controllers.ShapedFeedbackController`, step by step)."""
-    n, m, degree = step.n, step.m, step.degree
-    offsets = ", ".join(repr(float(o)) for o in shaping_offsets(options["delta"]))
-    demand = " + ".join(f"gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
-    shift = (f"        for (int i = {m - 1}; i > 0; --i) h[i] = h[i - 1];\n" if m > 1 else "")
-    history = f"{shift}        h[0] = u;\n" if m else ""
-    # the margin of the state taken is the next sample's check: computed once; the far
-    # root is predicted only near the boundary (ShapedFeedbackController's root_margin)
-    X, w = _spelled("x", n), f"{prefix}_worst"
-    second = (f"""        here = {w}({_spelled("next[0]", n)}, sign, p);
-        if (count >= 2 && here < {float(options["root_margin"])!r}) {{
-            /* near the boundary: the far root too, by the rollout's own step */
-            {prefix}_advance({X}, r[1], dt, p, next[1]);
-            const double there = {w}({_spelled("next[1]", n)}, sign, p);
-            if ({prefix}_rounded(there, p) > {prefix}_rounded(here, p)) {{ best = 1; here = there; }}
-        }}
-""" if step.root_choice == "lookahead" and step.solution == "polynomial" and degree == 2
-              else f"        here = {w}({_spelled('next[0]', n)}, sign, p);\n")
-    return f"""/* The shaped search: the demand offsets tried, in order. */
-static const double _offsets[{len(shaping_offsets(options["delta"]))}] = {{{offsets}}};
-/* Squared output errors of the plain law over the horizon from x0 after holding u;
- * INFINITY as soon as they reach bound, or where the rollout fails. */
-static double _rollout(const double *x0, const double *h0, double u, const double *preview,
-                       double bound, const double *gains, double dt, {p})
-{{
-    double x[{n}], next[2][{n}], h[{max(m, 1)}], y[{n}], r[2], k[{degree + 1}];
-    for (int i = 0; i < {max(m, 1)}; ++i) h[i] = h0[i];
-    double previous = u, cost = 0.0;
-    if (!(bound > 0.0)) return INFINITY;         /* the costs start at 0: this cannot win */
-    const double sign = copysign(1.0, {prefix}_det_q({_spelled("x0", n)}, p));
-    {prefix}_advance({_spelled("x0", n)}, u, dt, p, x);
-    double here = {w}({X}, sign, p);
-    for (int j = 0; j < {upper}_HORIZON; ++j) {{
-        if (!(here > {float(options["domain_margin"])!r})) return INFINITY;
-{history}        const double *ref = preview + (j + 1) * {n + 1};
-        _outputs(x, h, dt, p, y);
-        cost += (ref[0] - y[0]) * (ref[0] - y[0]);
-        if (!(cost < bound)) return INFINITY;       /* cannot win any more */
-        if (j == {upper}_HORIZON - 1) break;
-        const double v = ref[{n}] + {demand};
-        int count = _candidates(x, h, v, previous, dt, p, r, k), best = 0;
-        if (count == 0 && _compensate(x, h, v, previous, dt, p, &r[0]) == {upper}_SINGULAR)
-            return INFINITY;
-        {prefix}_advance({X}, r[0], dt, p, next[0]);
-{second}        previous = u = r[best];
-        for (int i = 0; i < {n}; ++i) x[i] = next[best][i];
-    }}
-    return cost;
-}}
-/* Each u[k] that the demand v + offset admits, rolled out: 1 where one beats *best
- * (then *best and *u are its score and input), else 0. */
-static int _offer(const double *x, const double *h, double v, double offset,
-                  double previous, const double *ref, const double *gains, double dt,
-                  {p}, double *best, double *u)
-{{
-    double r[2], k[{degree + 1}];
-    const double penalty = 1e-3 * offset * offset;
-    const int count = _candidates(x, h, v + offset, previous, dt, p, r, k);
-    int won = 0;
-    for (int i = 0; i < count; ++i) {{
-        const double score = _rollout(x, h, r[i], ref, *best - penalty, gains, dt, p) + penalty;
-        if (score < *best) {{ *best = score; *u = r[i]; won = 1; }}
-    }}
-    return won;
-}}"""
+def _search_c(step, fields, prefix: str, p: str, options: dict) -> str:
+    """The shaped search (:mod:`flatinput.program.shaped`), printed, with the model
+    pieces its rollouts call (the lower input derivatives, Phi_0..Phi_{n-1})."""
+    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
+    fn = step.functions
+    pieces = [name for name in ("lower_derivatives", "phi_lower") if fn[name][1]]
+    program = [expression_function(name, fn[name][0], [sp.sympify(e).xreplace(to_fields)
+                                                       for e in fn[name][1]])
+               for name in pieces]
+    program += shaped_functions(step.n, step.m, step.degree, options,
+                                step.root_choice == "lookahead")
+    return ("/* The shaped search (the step program's). */\n"
+            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+                       read_only={"preview", "gains"}))

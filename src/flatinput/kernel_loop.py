@@ -9,18 +9,20 @@ result row has the layout of :data:`ROW`.
 from __future__ import annotations
 
 from .loop import Status
+from .program.compensation import DEGRADED, NO_ROOT, REAL_TOLERANCE
 from .metrics import MetricSums
 from .stepgen import names as _names
 
-__all__ = ["loop_source", "shaped_source", "HELPERS", "ROW"]
+__all__ = ["loop_source", "compensate_source", "HELPERS", "ROW"]
 
 #: Columns of the kernel's result row: status code, status time, then the running
 #: sums of :class:`~flatinput.metrics.MetricSums` in field order.
 ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.names()))}
 
 
-#: Root finding and sign helpers that the generated kernels call (numba-compatible).
-HELPERS = '''
+#: Root finding and sign helpers that the generated kernels call (numba-compatible):
+#: the eigenvalue solves of the step program above degree two.
+HELPERS = f"_REAL_TOLERANCE = {REAL_TOLERANCE!r}\n" + '''
 def _real_roots(c, out):
     """Real roots of c[0] w^d + ... + c[d] by companion eigenvalues, as numpy.roots."""
     d = c.shape[0] - 1
@@ -53,7 +55,7 @@ def _real_roots(c, out):
             return 0
     roots = np.linalg.eigvals(A.astype(np.complex128))
     for r in roots:
-        if abs(r.imag) <= 1e-9 * (1.0 + abs(r.real)):
+        if abs(r.imag) <= _REAL_TOLERANCE * (1.0 + abs(r.real)):
             out[count] = r.real * s
             count += 1
     return count
@@ -99,9 +101,8 @@ def _sign(value):
 _ERROR_METRICS = frozenset({"max_error", "rms_error", "max_error_settled", "rms_error_settled"})
 
 
-def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
-          metrics: frozenset, check_sign: bool, lookahead: bool = False,
-          record: bool = False, shaped: dict | None = None) -> str:
+def loop_source(n: int, m: int, degree: int, k: int, P: int, V: int, metrics: frozenset,
+                check_sign: bool, record: bool = False, shaped: dict | None = None) -> str:
     """The sampled-data loop over scenarios, unrolled over the n states.
 
     With ``record`` the function is ``run_record`` for one scenario, which also
@@ -110,7 +111,8 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
 
     With ``shaped`` (the options of
     :class:`~flatinput.controllers.ShapedFeedbackController`) the demand is
-    shaped by its search, :func:`shaped_source`, which the module must hold.
+    shaped by its search (:mod:`flatinput.program.shaped`), which the module must
+    hold; the loop previews the reference over its horizon.
 
     Per-step accumulators that no name in ``metrics`` needs are not generated;
     their result entries stay NaN.  The result row has the layout of :data:`ROW`:
@@ -133,16 +135,21 @@ def loop_source(n: int, m: int, degree: int, mode: int, k: int, P: int, V: int,
     lower = [f"            {lw} = lower_derivatives({comma(Ha, 'dt')})"] if m else []
     demand = " + ".join(f"gains[{i}] * (r[{i}] - y[{i}])" for i in range(n))
     inside = (f"min(margins({comma(Xa, Pa)})) > 0.0" if k else "True")
-    # lookahead: among several real roots the best predicted margin (rounded to 1e-12,
-    # as np.round), the nearest to u[k-1] among equals (as batch._compensate).
-    compensate = compensator_block(n, m, degree, mode, lookahead)
-    search_state = (f"        cand = np.empty({max(degree, 1)})\n        rolled = np.empty("
-                    f"{max(degree, 1)})\n        hbuf = np.empty({max(m, 1)})\n"
+    compensate = ("            u, ok, degraded = compensate_step("
+                  f"{Xa}, hist, demand, previous, dt, coeff, roots, ranked)")
+    width = (shaped["horizon"] + 1) * (n + 1) if shaped else 0
+    search_state = (f"        cand = np.empty({max(degree, 1)})\n"
+                    f"        preview = np.empty({width})\n"
                     "        lead = 0.0\n" if shaped else "")
     if shaped:     # the search calls the compensator; the loop calls the search
-        compensate = (f"            u, ok, degraded, lead = shaped_step({comma(Xa, 'hist')}, "
-                      f"demand, previous, dt, tk, gains, lead, {comma(Va, 'coeff')}, roots, "
-                      "cand, rolled, hbuf)")
+        compensate = (f"            for jj in range({shaped['horizon'] + 1}):   # the preview\n"
+                      f"                rj = reference({comma('tk + jj * dt', Va)})\n"
+                      f"                for ii in range({n + 1}):\n"
+                      f"                    preview[jj * {n + 1} + ii] = rj[ii]\n"
+                      f"            u, flag, lead = shaped_step({comma(Xa, Ha)}, demand, previous, "
+                      "dt, preview, gains, lead, roots, ranked, coeff, cand)\n"
+                      f"            ok = flag < {NO_ROOT}\n"
+                      f"            degraded = flag == {DEGRADED}")
     compensate = "\n".join("    " + line for line in compensate.splitlines())
     shift = (f"            for i in range({m - 1}, 0, -1):\n                hist[i] = hist[i - 1]\n"
              if m > 1 else "")
@@ -277,6 +284,7 @@ if adq < min_q:
         hist = np.full({max(m, 1)}, u_init)
         coeff = np.empty({degree + 1})
         roots = np.empty({max(degree, 1)})
+        ranked = np.empty({max(degree, 1)})
 {search_state}        held = u_init
         dq = {det_now}
         sign = _sign(dq)
@@ -347,254 +355,17 @@ if adq < min_q:
 """
 
 
-def compensator_block(n: int, m: int, degree: int, mode: int, lookahead: bool) -> str:
-    """The compensator's step as the loop runs it (u, ok and degraded from the state
-    x_i, ``hist``, ``demand`` and ``previous``), at an indentation of 12."""
+def compensate_source(n: int, m: int) -> str:
+    """``compensate_step(x.., hist, demand, previous, dt, coeff, roots, ranked)``: the
+    step program's ``compensate`` (:mod:`flatinput.program.compensation`) as the loop
+    and the shaped search take it, ``(u, ok, degraded)``; no step for a demand that is
+    not finite."""
     Xa = ", ".join(_names("x", n))
     Ha = ", ".join(f"hist[{i}]" for i in range(m))
-    comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
-    choose = ("""
-                if count >= 2:
-                    best_score = -np.inf
-                    best_distance = np.inf
-                    for i in range(count):
-                        score = lookahead_score(""" + Xa + """, roots[i], dt)
-                        distance = abs(roots[i] - previous)
-                        if score > best_score or (score == best_score and distance < best_distance):
-                            best_score = score
-                            best_distance = distance
-                            u = roots[i]""" if lookahead else "")
-    if mode == 0:
-        return f"""            a0, at, bb = paper_parts({comma(Xa, 'previous')})
-            u = (demand - a0 + bb * previous / dt) / (at + bb / dt)
-            ok = np.isfinite(u)"""
-    return f"""            cs = coefficients({comma(Xa, Ha, 'dt')})
-            for i in range({degree + 1}):
-                coeff[i] = cs[i]
-            coeff[{degree}] -= demand
-            finite = True
-            for i in range({degree + 1}):
-                if not np.isfinite(coeff[i]):
-                    finite = False
-            if finite:
-                count = _real_roots(coeff, roots)
-                best = np.inf
-                for i in range(count):
-                    if abs(roots[i] - previous) < best:
-                        best = abs(roots[i] - previous)
-                        u = roots[i]{choose}
-                if count == 0 and {mode} == 2:
-                    u = _least_residual(coeff, previous)
-                    degraded = np.isfinite(u)
-            ok = finite and np.isfinite(u)"""
-
-
-def shaped_source(n: int, m: int, degree: int, mode: int, lookahead: bool, V: int,
-                  options: dict) -> str:
-    """The shaped search of :class:`~flatinput.controllers.ShapedFeedbackController`,
-    step by step, as numba-ready functions of the kernel: ``compensate`` (the
-    loop's compensator step, :func:`compensator_block`), ``candidates``,
-    ``rollout``, ``offer`` and ``shaped_step``.  They call the step description's
-    functions (``phi_lower``, ...), the step program's (``advance``, ``worst``,
-    ``rounded``, :mod:`flatinput.program.prediction`) and the kernel's ``reference``
-    for the preview."""
-    from .controllers import refinement_steps, shaping_offsets
-    X = ", ".join(_names("x", n)) + ("," if n == 1 else "")
-    Xa = ", ".join(_names("x", n))
-    XN = ", ".join(_names("xn", n)) + ("," if n == 1 else "")
-    XNa = ", ".join(_names("xn", n))
-    XO = ", ".join(_names("xo", n)) + ("," if n == 1 else "")
-    XOa = ", ".join(_names("xo", n))
-    Va = ", ".join(_names("v", V))
-    comma = lambda *parts: ", ".join(p for p in parts if p)  # noqa: E731
-    block = "\n".join(line[4:] for line in
-                      compensator_block(n, m, degree, mode, lookahead).splitlines())
-    offsets = tuple(shaping_offsets(options["delta"]))
-    steps = refinement_steps(options["delta"], options["refine"])
-    horizon = options["horizon"]
-    Hb = ", ".join(f"hbuf[{i}]" for i in range(m))
-    lw = ", ".join(_names("lw", m)) + ("," if m == 1 else "")
-    lower = f"        {lw} = lower_derivatives({comma(Hb, 'dt')})\n" if m else ""
-    shift = (f"        for i in range({m - 1}, 0, -1):\n            hbuf[i] = hbuf[i - 1]\n"
-             if m > 1 else "")
-    history = f"{shift}        hbuf[0] = u\n" if m else ""
-    demand = " + ".join(f"gains[{i}] * (r[{i}] - y[{i}])" for i in range(n))
-    far = (f"""
-        if here < {float(options["root_margin"])!r}:
-            for i in range(1, count):
-                {XO} = advance({Xa}, out[i], dt)
-                there = worst({XOa}, sign)
-                if rounded(there) > rounded(here):
-                    best = out[i]
-                    {XN} = {XOa}
-                    here = there""" if lookahead else "")
-    if mode == 0:
-        candidates = f"""def candidates({Xa}, hist, demand, previous, dt, coeff, roots, out):
-    \"\"\"The compensator's u[k] for demand (one, by its rule), finite: their count.\"\"\"
-    a0, at, bb = paper_parts({comma(Xa, 'previous')})
-    u = (demand - a0 + bb * previous / dt) / (at + bb / dt)
-    if np.isfinite(u):
-        out[0] = u
-        return 1
-    return 0"""
-    else:
-        Ha = ", ".join(f"hist[{i}]" for i in range(m))
-        # closed forms for degree <= 2 (as the C export: an eigenvalue solve per rollout
-        # sample would cost more than the rest of it), companion eigenvalues above
-        solve = ("""    count = 0
-    if abs(coeff[0]) <= 0.0:
-        roots[0] = -coeff[2] / coeff[1]
-        count = 1
-    else:
-        disc = coeff[1] * coeff[1] - 4.0 * coeff[0] * coeff[2]
-        if disc >= 0.0:
-            q = -0.5 * (coeff[1] + math.copysign(math.sqrt(disc), coeff[1]))
-            roots[0] = q / coeff[0]
-            roots[1] = coeff[2] / q if abs(q) > 0.0 else roots[0]
-            count = 2""" if degree == 2 else
-                 """    roots[0] = -coeff[1] / coeff[0]
-    count = 1""" if degree == 1 else "    count = _real_roots(coeff, roots)")
-        candidates = f"""def candidates({Xa}, hist, demand, previous, dt, coeff, roots, out):
-    \"\"\"The real roots u[k] for demand into out, nearest to previous first (a tie
-    keeps their order): their count.\"\"\"
-    cs = coefficients({comma(Xa, Ha, 'dt')})
-    for i in range({degree + 1}):
-        coeff[i] = cs[i]
-    coeff[{degree}] -= demand
-    for i in range({degree + 1}):
-        if not np.isfinite(coeff[i]):
-            return 0
-{solve}
-    kept = 0
-    for i in range(count):
-        if np.isfinite(roots[i]):
-            out[kept] = roots[i]
-            kept += 1
-    for i in range(1, kept):
-        value = out[i]
-        j = i - 1
-        while j >= 0 and abs(out[j] - previous) > abs(value - previous):
-            out[j + 1] = out[j]
-            j -= 1
-        out[j + 1] = value
-    return kept"""
-    # no real root in a rollout: a quadratic's least residual is its vertex, in closed form
-    # as in C (the loop's general least-residual solve costs two eigenvalue problems)
-    fallback = ("""            if not abs(coeff[0]) > 0.0:
-                return np.inf
-            out[0] = -coeff[1] / (2.0 * coeff[0])
-            if not np.isfinite(out[0]):
-                return np.inf
-            count = 1""" if degree == 2 and mode == 2 else
-                """            fallback, ok, degraded = compensate({Xa}, hbuf, demand, previous, dt, coeff, roots)
-            if not (ok and np.isfinite(fallback)):
-                return np.inf
-            out[0] = fallback
-            count = 1""".replace("{Xa}", Xa))
-    # the compass polls, printed only where there are steps
-    refinement = (f"""        for step in _STEPS:   # compass polls: halved after a failure, ended by a success
-            moved = False
-            shift = 0.0
-            for side in (-1.0, 1.0):
-                best, u, won = offer({Xa}, hist, demand, centre + side * step, previous, dt,
-                                     tk, gains, best, u, {comma(Va, 'coeff')}, roots, cand,
-                                     out, hbuf)
-                if won:
-                    moved = True
-                    shift = side * step
-            if moved:
-                centre += shift
-                break
-""" if steps else "")
-    return f"""
-_OFFSETS = {offsets!r}
-_STEPS = {tuple(float(s) for s in steps)!r}
-
-
-def compensate({Xa}, hist, demand, previous, dt, coeff, roots):
-    \"\"\"The loop's compensator step for demand: (u, ok, degraded).\"\"\"
-    u = np.nan
-    degraded = False
-    ok = np.isfinite(demand)
-    if ok:
-{block}
-    return u, ok, degraded
-
-
-{candidates}
-
-
-def rollout({Xa}, hist, u, tk, bound, dt, gains, {comma(Va, 'coeff')}, roots, out, hbuf):
-    \"\"\"Squared output errors of the plain law from x after holding u; inf as soon
-    as they reach bound, or where the rollout fails.\"\"\"
-    if not bound > 0.0:
-        return np.inf
-    for i in range({max(m, 1)}):
-        hbuf[i] = hist[i]
-    previous = u
-    sign = math.copysign(1.0, det_q({Xa}))
-    {X} = advance({Xa}, u, dt)
-    here = worst({Xa}, sign)
-    cost = 0.0
-    for j in range({horizon}):
-        if not here > {float(options["domain_margin"])!r}:
-            return np.inf
-{history}        r = reference({comma('tk + (j + 1) * dt', Va)})
-{lower}        y = phi_lower({comma(Xa, ', '.join(_names('lw', m)))})
-        cost += (r[0] - y[0]) ** 2
-        if not cost < bound:
-            return np.inf
-        if j == {horizon - 1}:
-            break
-        demand = r[{n}] + {demand}
-        count = candidates({Xa}, hbuf, demand, previous, dt, coeff, roots, out)
-        if count == 0:
-{fallback}
-        best = out[0]
-        {XN} = advance({Xa}, best, dt)
-        here = worst({XNa}, sign){far}
-        previous = best
-        u = best
-        {X} = {XNa}
-    return cost
-
-
-def offer({Xa}, hist, demand, offset, previous, dt, tk, gains, best, u, {comma(Va, 'coeff')},
-          roots, cand, out, hbuf):
-    \"\"\"Roll out each u[k] that demand + offset admits: (best, u, whether one beat best).\"\"\"
-    penalty = 1e-3 * offset * offset
-    won = False
-    count = candidates({Xa}, hist, demand + offset, previous, dt, coeff, roots, cand)
-    for i in range(count):
-        score = rollout({Xa}, hist, cand[i], tk, best - penalty, dt, gains,
-                        {comma(Va, 'coeff')}, roots, out, hbuf) + penalty
-        if score < best:
-            best = score
-            u = cand[i]
-            won = True
-    return best, u, won
-
-
-def shaped_step({Xa}, hist, demand, previous, dt, tk, gains, lead, {comma(Va, 'coeff')}, roots,
-                cand, out, hbuf):
-    \"\"\"The shaped search at one sample: (u, ok, degraded, the offset that won), lead
-    the offset that won the last sample.\"\"\"
-    best = np.inf
-    found = False
-    u = np.nan
-    centre = lead
-    # the offset that won the last sample first (t = -1): its score bounds the others sooner
-    for t in range(-1, {len(offsets)}):
-        offset = lead if t < 0 else _OFFSETS[t]
-        if t >= 0 and offset == lead:
-            continue
-        best, u, won = offer({Xa}, hist, demand, offset, previous, dt, tk, gains, best, u,
-                             {comma(Va, 'coeff')}, roots, cand, out, hbuf)
-        found = found or won
-        if won and t >= 0:
-            centre = offset
-    if found:
-{refinement}        return u, True, False, centre
-    u, ok, degraded = compensate({Xa}, hist, demand, previous, dt, coeff, roots)
-    return u, ok, degraded, 0.0
+    call = ", ".join(p for p in (Xa, Ha) if p)
+    return f"""def compensate_step({Xa}, hist, demand, previous, dt, coeff, roots, ranked):
+    if not np.isfinite(demand):
+        return np.nan, False, False
+    u, flag = compensate({call}, demand, previous, dt, roots, ranked, coeff)
+    return u, flag < {NO_ROOT}, flag == {DEGRADED}
 """

@@ -1,16 +1,19 @@
-"""Vectorised real-root selection for the compensator polynomials.
+"""Vectorised real roots of polynomials, by companion eigenvalues (as numpy.roots).
 
-One implementation serves the single-run simulator (a batch of one) and the
-vectorised sweep engine, so both choose exactly the same root.
+The vectorised NumPy engine and the baselines choose roots with them; the step
+program (:mod:`flatinput.program.compensation`), which chooses for every other
+engine, calls :func:`real_roots_into` and :func:`least_residual` on the Python
+target above degree two.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["polynomial_roots", "nearest_real_root", "least_residual_point"]
+from .program.compensation import REAL_TOLERANCE as _REAL  # |imag| <= _REAL (1 + |real|): real
 
-_REAL = 1e-9  # |imag| <= _REAL (1 + |real|) counts as a real root
+__all__ = ["polynomial_roots", "nearest_real_root", "least_residual_point", "real_roots_into",
+           "least_residual"]
 
 
 def polynomial_roots(coefficients: np.ndarray) -> np.ndarray:
@@ -120,3 +123,20 @@ def least_residual_point(coefficients: np.ndarray, previous: np.ndarray):
     best = np.argmin(distance, axis=1)
     value = points[np.arange(rows), best]
     return np.where(found, value, np.nan), found
+
+
+def real_roots_into(coefficients: np.ndarray, out: np.ndarray) -> int:
+    """The real roots of one polynomial (highest power first) into ``out``: their count.
+    The step program's ``_real_roots`` above degree two on the Python target."""
+    roots = polynomial_roots(np.asarray(coefficients, dtype=float)[None])[0]
+    real = roots.real[_real_mask(roots)]
+    out[:len(real)] = real
+    return len(real)
+
+
+def least_residual(coefficients: np.ndarray, previous: float) -> float:
+    """:func:`least_residual_point` of one polynomial (NaN where there is none): the
+    step program's ``_least_residual`` on the Python target."""
+    value, found = least_residual_point(np.asarray(coefficients, dtype=float)[None],
+                                        np.array([previous], dtype=float))
+    return float(value[0]) if found[0] else float("nan")

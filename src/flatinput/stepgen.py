@@ -14,9 +14,11 @@ input derivatives, ``u`` an input):
   one held period.
 
 with the compensator's declared strategies (``solution``, ``root_choice``,
-``without_root``).  The compiled kernel (:mod:`flatinput.codegen`) prints it
-as Python for numba, the C export (:mod:`flatinput.export_c`) as C99; a new
-compensator that gives its equation and declares its strategies reaches both.
+``without_root``), which select the pieces of the step program
+(:mod:`flatinput.program.compensation`) that solve the equation.  The compiled
+kernel (:mod:`flatinput.codegen`) prints it as Python for numba, the C export
+(:mod:`flatinput.export_c`) as C99; a new compensator that gives its equation
+and declares its strategies reaches both.
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from sympy.core.sympify import _sympify
 from sympy.logic.boolalg import BooleanFunction
 
 __all__ = ["If", "Results", "Unpack", "isfinite", "rint", "copysign", "block", "call",
-           "scalars", "INF"]
+           "scalars", "negation", "INF"]
 
 #: Infinity, as every printer spells it (``math.inf``, ``HUGE_VAL``).
 INF = sp.oo
@@ -62,6 +62,12 @@ class Unpack(Token):
 
     __slots__ = _fields = ("targets", "call")
     _construct_targets = staticmethod(lambda targets: Tuple(*targets))
+
+
+def negation(condition) -> sp.Basic:
+    """``not condition``, kept as written: SymPy would turn ``not a > b`` into
+    ``a <= b``, which is False, not True, where a or b is NaN."""
+    return sp.Not(condition, evaluate=False)
 
 
 def call(name: str, *args) -> FunctionCall:

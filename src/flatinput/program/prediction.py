@@ -14,7 +14,7 @@ from __future__ import annotations
 import sympy as sp
 from sympy.codegen.ast import (Assignment, For, FunctionDefinition, Return, Variable, real)
 
-from .nodes import INF, If, Results, Unpack, call, copysign, isfinite, rint, scalars
+from .nodes import INF, If, Results, Unpack, call, copysign, isfinite, negation, rint, scalars
 
 __all__ = ["rk4", "rounded", "worst", "score", "advance", "TIE_DECIMALS", "SCORE_STEPS"]
 
@@ -66,14 +66,14 @@ def worst(n: int, margins: int) -> FunctionDefinition:
     (``sign``, det Q's sign where a prediction started); -inf where x or any of
     them is not finite.  ``margins`` is the number of domain inequalities."""
     x, sign, value = scalars("x", n), sp.Symbol("sign"), sp.Symbol("value")
-    body = [If(sp.Not(sp.And(*[isfinite(a) for a in x])), [Return(-INF)]),
+    body = [If(negation(sp.And(*[isfinite(a) for a in x])), [Return(-INF)]),
             Assignment(value, sign * call("det_q", *x)),
-            If(sp.Not(isfinite(value)), [Return(-INF)])]
+            If(negation(isfinite(value)), [Return(-INF)])]
     if margins:
         g = scalars("g", margins)
         body.append(Unpack(g, call("margins_nominal", *x)))
         for gi in g:
-            body += [If(sp.Not(isfinite(gi)), [Return(-INF)]),
+            body += [If(negation(isfinite(gi)), [Return(-INF)]),
                      If(gi < value, [Assignment(value, gi)])]
     body.append(Return(value))
     return _definition("worst", [*x, sign], body)

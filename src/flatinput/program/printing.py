@@ -137,12 +137,16 @@ class CProgramPrinter(_Statements, C99CodePrinter):
     context : (str, str), optional
         A parameter every function takes last and every call passes on, as its
         declaration and its name (``("const struct m_parameters *p", "p")``).
+    read_only : set of str, optional
+        Arrays that no function writes, declared ``const``.
     """
 
-    def __init__(self, names=None, context: tuple[str, str] | None = None):
+    def __init__(self, names=None, context: tuple[str, str] | None = None,
+                 read_only=frozenset()):
         super().__init__({"math_macros": {}})      # strict C99 has no M_PI, M_PI_2, ...
         self.names = names or (lambda name: name)
         self.context = context
+        self.read_only = frozenset(read_only)
 
     def _print_math_macro(self, expr):
         return self._print(sp.Float(expr, 20))
@@ -172,6 +176,12 @@ class CProgramPrinter(_Statements, C99CodePrinter):
 
     def _print_FunctionCall(self, expr):
         return self._call(expr.name, expr.function_args)
+
+    def _print_IndexedBase(self, expr):
+        return str(expr.label)           # an array passed on
+
+    def _print_Indexed(self, expr):      # one index: the program's arrays are flat
+        return f"{expr.base.label}[{self._print(expr.indices[0])}]"
 
     def _lines_Assignment(self, node):
         return [f"{self._print(node.lhs)} = {self._print(node.rhs)};"]
@@ -219,7 +229,8 @@ class CProgramPrinter(_Statements, C99CodePrinter):
         return [f"/* {node.text} */"]
 
     def _lines_FunctionDefinition(self, node: FunctionDefinition):
-        params = [_declaration(p.symbol) for p in node.parameters]
+        params = [("const " if str(p.symbol) in self.read_only else "") + _declaration(p.symbol)
+                  for p in node.parameters]
         if self.context:
             params.append(self.context[0])
         results = _result_count(node.body)
@@ -233,7 +244,8 @@ class CProgramPrinter(_Statements, C99CodePrinter):
             group = [str(s) for s in local if bool(s.is_integer) == integer]
             if group:
                 lines.append(f"{_TAB}{'int' if integer else 'double'} {', '.join(group)};")
-        used = {sub for sub in sp.preorder_traversal(node.body) if isinstance(sub, sp.Symbol)}
+        used = {sub for sub in sp.preorder_traversal(node.body)
+                if isinstance(sub, (sp.Symbol, sp.IndexedBase))}
         unused = [str(p.symbol) for p in node.parameters if p.symbol not in used]
         if self.context:
             unused.append(self.context[1])
@@ -271,7 +283,7 @@ def python_source(definitions, decorator: str | None = None) -> str:
     return "\n\n\n".join("\n".join(printer.statements(d)) for d in definitions) + "\n"
 
 
-def c_source(definitions, names=None, context=None) -> str:
+def c_source(definitions, names=None, context=None, read_only=frozenset()) -> str:
     """The C99 source of a list of FunctionDefinitions (``static`` functions)."""
-    printer = CProgramPrinter(names, context)
+    printer = CProgramPrinter(names, context, read_only)
     return "\n".join("\n".join(printer.statements(d)) for d in definitions) + "\n"

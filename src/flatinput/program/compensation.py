@@ -1,0 +1,177 @@
+"""The compensator's step, written once: from the equation's coefficients (or the
+paper's rule) to the real roots u[k], their order, the choice among them and the
+answer where there is none.
+
+:func:`candidates` and :func:`compensate` build ``FunctionDefinition`` trees in
+the step program's convention: the state ``x_0, ...``, the input history
+``h_0 = u[k-1], ..., h_{m-1}``, the ``demand`` v, ``previous`` = u[k-1] (where
+roots are measured from), ``dt``, and three work arrays the caller owns (no
+target allocates in the step): ``found`` and ``ranked`` (one place per root) and
+``coeff`` (the polynomial, highest power first).  They call the model pieces of
+:func:`flatinput.stepgen.controller_step` (``coefficients`` or ``paper_parts``),
+``lookahead_score`` (:mod:`flatinput.program.prediction`) for the lookahead
+choice and, above degree two, ``_real_roots`` and ``_least_residual`` (the
+eigenvalue solves each target supplies: numba's and NumPy's; C covers degree
+two at most).
+
+:func:`compensate` returns ``(u, flag)``: :data:`OK`, :data:`DEGRADED` (no real
+root: the least-residual u[k]), :data:`NO_ROOT` or :data:`NOT_FINITE` (no
+input: the coefficients or the rule are not finite); u is u[k-1] for the last
+two.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+from sympy.codegen.ast import (Assignment, For, FunctionDefinition, Return, Variable, While,
+                               break_, real)
+
+from .nodes import If, Results, Unpack, call, copysign, isfinite, negation, scalars
+
+__all__ = ["candidates", "compensate", "REAL_TOLERANCE", "OK", "DEGRADED", "NO_ROOT",
+           "NOT_FINITE"]
+
+#: A root counts as real where |imag| <= REAL_TOLERANCE * (1 + |real|): a double
+#: root that rounding has split into a complex pair stays a root.
+REAL_TOLERANCE = 1e-9
+
+OK, DEGRADED, NO_ROOT, NOT_FINITE = 0, 1, 2, 3
+
+_I = sp.Symbol("i", integer=True)
+_J = sp.Symbol("j", integer=True)
+_COUNT = sp.Symbol("count", integer=True)
+
+
+def _arrays(degree: int):
+    places = max(degree, 1)
+    return (sp.IndexedBase("found", shape=(places,)), sp.IndexedBase("ranked", shape=(places,)),
+            sp.IndexedBase("coeff", shape=(degree + 1,)))
+
+
+def _parameters(n: int, m: int, degree: int) -> list:
+    found, ranked, coeff = _arrays(degree)
+    return [*scalars("x", n), *scalars("h", m), sp.Symbol("demand"), sp.Symbol("previous"),
+            sp.Symbol("dt"), found, ranked, coeff]
+
+
+def _solve(degree: int) -> list:
+    """``count`` real roots of c_0 w^d + ... + c_d into ``found`` (closed forms up to
+    degree two; numerically stable quadratic formula)."""
+    found, _, coeff = _arrays(degree)
+    c = scalars("c", degree + 1)
+    if degree == 1:
+        return [Assignment(_COUNT, 0),
+                If(abs(c[0]) > 0, [Assignment(found[0], -c[1] / c[0]), Assignment(_COUNT, 1)])]
+    if degree == 2:
+        disc, q, re, im = sp.symbols("disc q re im")
+        return [
+            Assignment(_COUNT, 0),
+            If(negation(abs(c[0]) > 0),           # a linear equation this time
+               [If(abs(c[1]) > 0, [Assignment(found[0], -c[2] / c[1]), Assignment(_COUNT, 1)])],
+               [Assignment(disc, c[1] * c[1] - 4 * c[0] * c[2]),
+                If(disc >= 0,
+                   [Assignment(q, -sp.Float(0.5) * (c[1] + copysign(sp.sqrt(disc), c[1]))),
+                    Assignment(found[0], q / c[0]),
+                    Assignment(found[1], found[0]),
+                    If(abs(q) > 0, [Assignment(found[1], c[2] / q)]),
+                    Assignment(_COUNT, 2)],
+                   # a pair split from a double root by rounding: its real part, twice
+                   [Assignment(re, -c[1] / (2 * c[0])),
+                    Assignment(im, sp.sqrt(-disc) / (2 * abs(c[0]))),
+                    If(im <= REAL_TOLERANCE * (1 + abs(re)),
+                       [Assignment(found[0], re), Assignment(found[1], re),
+                        Assignment(_COUNT, 2)])])])]
+    return [Assignment(_COUNT, call("_real_roots", coeff, found))]
+
+
+def _rank(degree: int) -> list:
+    """The finite roots of ``found`` into ``ranked``, nearest ``previous`` first (a tie
+    keeps their order): ``count`` becomes their number."""
+    found, ranked, _ = _arrays(degree)
+    previous, kept, value = sp.Symbol("previous"), sp.Symbol("kept", integer=True), \
+        sp.Symbol("value")
+    keep = [Assignment(kept, 0),
+            For(_I, sp.Range(0, _COUNT), [
+                If(isfinite(found[_I]), [Assignment(ranked[kept], found[_I]),
+                                          Assignment(kept, kept + 1)])])]
+    if degree < 2:                       # one root at most: nothing to order
+        return [*keep, Assignment(_COUNT, kept)]
+    return [
+        *keep,
+        For(_I, sp.Range(1, kept), [     # insertion sort by the distance to u[k-1]
+            Assignment(value, ranked[_I]),
+            Assignment(_J, _I - 1),
+            While(_J >= 0, [
+                If(negation(abs(ranked[_J] - previous) > abs(value - previous)), [break_]),
+                Assignment(ranked[_J + 1], ranked[_J]),
+                Assignment(_J, _J - 1)]),
+            Assignment(ranked[_J + 1], value)]),
+        Assignment(_COUNT, kept)]
+
+
+def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition:
+    """``candidates(x.., h.., demand, previous, dt, found, ranked, coeff)``: every
+    real u[k] the compensator equation admits for the demand, nearest u[k-1] first, in
+    ``ranked``; their count, or -1 where the coefficients (or the rule) are not finite.
+    The equation, less the demand, is left in ``coeff``.
+
+    ``solution`` is the compensator's: ``"rule"`` (the paper's, one u[k]) or
+    ``"polynomial"`` (of ``degree`` in u[k])."""
+    x, h = scalars("x", n), scalars("h", m)
+    demand, previous, dt = sp.symbols("demand previous dt")
+    found, ranked, _ = _arrays(degree)
+    if solution == "rule":
+        a0, at, bb, den, u = sp.symbols("a0 at bb den u")
+        body = [Unpack([a0, at, bb], call("paper_parts", *x, previous)),
+                Assignment(den, at + bb / dt),
+                If(negation(abs(den) > 0), [Return(-1)]),
+                Assignment(u, (demand - a0 + bb * previous / dt) / den),
+                If(negation(isfinite(u)), [Return(-1)]),
+                Assignment(ranked[0], u),
+                Return(1)]
+    else:
+        c = scalars("c", degree + 1)
+        body = [Unpack(c, call("coefficients", *x, *h, dt)),
+                Assignment(c[degree], c[degree] - demand),
+                If(negation(sp.And(*[isfinite(ci) for ci in c])), [Return(-1)]),
+                *(Assignment(_arrays(degree)[2][i], c[i]) for i in range(degree + 1)),
+                *_solve(degree), *_rank(degree), Return(_COUNT)]
+    return FunctionDefinition(real, "candidates", [Variable(p) for p in _parameters(n, m, degree)],
+                              body)
+
+
+def compensate(n: int, m: int, degree: int, solution: str, root_choice: str,
+               without_root: str) -> FunctionDefinition:
+    """``compensate(x.., h.., demand, previous, dt, found, ranked, coeff)``: the
+    compensator's step, ``(u, flag)`` (see the module's flags).
+
+    Its declared strategies select the pieces: ``root_choice`` ``"nearest"`` takes
+    the root nearest u[k-1], ``"lookahead"`` the one of best ``lookahead_score``
+    (the nearest among equals); ``without_root`` ``"least_residual"`` takes, where
+    there is no real root, the real critical point of the squared residual
+    nearest u[k-1] (for a quadratic, its vertex), ``"singular"`` gives none."""
+    parameters = _parameters(n, m, degree)
+    x = scalars("x", n)
+    previous, dt = sp.Symbol("previous"), sp.Symbol("dt")
+    found, ranked, coeff = _arrays(degree)
+    u, best, here = sp.symbols("u best here")
+    body = [Assignment(_COUNT, call("candidates", *parameters)),
+            If(_COUNT < 0, [Results([previous, NOT_FINITE])])]
+    if without_root == "least_residual" and solution == "polynomial" and degree >= 2:
+        if degree == 2:     # (candidates left the equation in coeff)
+            residual = [If(abs(coeff[0]) > 0, [Assignment(u, -coeff[1] / (2 * coeff[0])),
+                                               If(isfinite(u), [Results([u, DEGRADED])])])]
+        else:
+            residual = [Assignment(u, call("_least_residual", coeff, previous)),
+                        If(isfinite(u), [Results([u, DEGRADED])])]
+        body.append(If(sp.Eq(_COUNT, 0), residual))
+    body += [If(sp.Eq(_COUNT, 0), [Results([previous, NO_ROOT])]),
+             Assignment(u, ranked[0])]
+    if root_choice == "lookahead" and degree >= 2:
+        body += [If(_COUNT >= 2, [
+            Assignment(best, call("lookahead_score", *x, ranked[0], dt)),
+            For(_I, sp.Range(1, _COUNT), [
+                Assignment(here, call("lookahead_score", *x, ranked[_I], dt)),
+                If(here > best, [Assignment(best, here), Assignment(u, ranked[_I])])])])]
+    body.append(Results([u, OK]))
+    return FunctionDefinition(real, "compensate", [Variable(p) for p in parameters], body)

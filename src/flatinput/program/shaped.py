@@ -1,0 +1,197 @@
+"""The shaped controller's search, written once (see
+:class:`~flatinput.controllers.ShapedFeedbackController` for the method).
+
+At each sample the demand v of the feedback law is offered with offsets; each
+u[k] an offset admits is rolled out on the controller's model under the plain
+law for ``horizon`` samples, and the least squared output error (plus 1e-3
+offset^2) wins; compass polls refine the winning offset.  The functions take the
+step program's convention (:mod:`flatinput.program.compensation`) and two more
+arrays: ``preview``, the reference previewed over the horizon (row j, at t + j dt,
+holds y*, ..., y*^(n) at ``preview[j * (n + 1) + i]``), and ``gains``; ``cand``
+is one more place per root for the offers.  The history u[k-1], ..., u[k-m]
+moves on as scalars.
+"""
+
+from __future__ import annotations
+
+import sympy as sp
+from sympy.codegen.ast import (Assignment, Comment, For, FunctionDefinition, Return, Variable,
+                               break_, real)
+
+from .compensation import NO_ROOT, OK, _arrays
+from .nodes import INF, If, Results, Unpack, call, copysign, isfinite, negation, scalars
+
+__all__ = ["shaped_functions", "shaping_offsets", "refinement_steps"]
+
+_I = sp.Symbol("i", integer=True)
+_J = sp.Symbol("j", integer=True)
+
+
+def shaping_offsets(delta: float) -> tuple[float, ...]:
+    """The demand offsets the search tries, in its order: 0, -delta, delta, -3 delta,
+    3 delta (only 0 when delta = 0)."""
+    delta = float(delta)
+    return (0.0, -delta, delta, -3 * delta, 3 * delta) if delta else (0.0,)
+
+
+def refinement_steps(delta: float, refine: int) -> tuple[float, ...]:
+    """The steps of the compass polls around the winning offset: delta/2, delta/4, ...
+    (``refine`` of them; none when delta = 0)."""
+    delta = float(delta)
+    return tuple(delta / 2 ** (i + 1) for i in range(int(refine))) if delta else ()
+
+
+def _extra(degree: int):
+    return (sp.IndexedBase("preview"), sp.IndexedBase("gains"),
+            sp.IndexedBase("cand", shape=(max(degree, 1),)))
+
+
+def _demand(n: int, row, y) -> sp.Expr:
+    """v = y*^(n) + sum lambda_i (y*_i - y_i) from the preview's row ``row``."""
+    preview, gains, _ = _extra(1)
+    at = row * (n + 1)
+    return preview[at + n] + sum(gains[i] * (preview[at + i] - y[i]) for i in range(n))
+
+
+def _outputs(n: int, m: int, y, h) -> list:
+    """y_0.. = Phi_0..Phi_{n-1} at the state x and the history h."""
+    x, dt = scalars("x", n), sp.Symbol("dt")
+    if not m:
+        return [Unpack(y, call("phi_lower", *x))]
+    lw = scalars("lw", m)
+    return [Unpack(lw, call("lower_derivatives", *h, dt)),
+            Unpack(y, call("phi_lower", *x, *lw))]
+
+
+def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> FunctionDefinition:
+    """``rollout(x.., h.., u, bound, dt, preview, gains, found, ranked, coeff)``: the
+    squared output errors of the plain law from x after holding u; inf as soon as
+    they reach ``bound``, or where the rollout fails (within ``domain_margin`` of
+    the boundary, no input).  With ``lookahead`` the far root is taken where the
+    near one comes within ``root_margin`` and it keeps the larger margin."""
+    x, h, xn, xo, y = (scalars("x", n), scalars("h", m), scalars("xn", n), scalars("xo", n),
+                       scalars("y", n))
+    u, bound, dt, previous, demand = sp.symbols("u bound dt previous demand")
+    sign, here, there, cost, error, chosen, fallback, flag = sp.symbols(
+        "sign here there cost error chosen fallback flag")
+    count = sp.Symbol("count", integer=True)
+    preview, gains, _ = _extra(degree)
+    found, ranked, coeff = _arrays(degree)
+    horizon = int(options["horizon"])
+    shift = [Assignment(h[i], h[i - 1]) for i in range(m - 1, 0, -1)] + (
+        [Assignment(h[0], u)] if m else [])
+    far = []
+    if lookahead and degree >= 2:     # (a rule or a linear equation has one root)
+        far = [If(here < float(options["root_margin"]), [
+            For(_I, sp.Range(1, count), [
+                Unpack(xo, call("advance", *x, ranked[_I], dt)),
+                Assignment(there, call("worst", *xo, sign)),
+                If(call("rounded", there) > call("rounded", here), [
+                    Assignment(chosen, ranked[_I]), Assignment(here, there),
+                    *(Assignment(a, b) for a, b in zip(xn, xo))])])])]
+    body = [
+        If(negation(bound > 0), [Return(INF)]),       # the costs start at 0: cannot win
+        Assignment(sign, copysign(1.0, call("det_q", *x))),
+        Unpack(x, call("advance", *x, u, dt)),
+        Assignment(here, call("worst", *x, sign)),
+        Assignment(previous, u),
+        Assignment(cost, 0.0),
+        For(_J, sp.Range(0, horizon), [
+            If(negation(here > float(options["domain_margin"])), [Return(INF)]),
+            *shift,
+            *_outputs(n, m, y, h),
+            Assignment(error, preview[(_J + 1) * (n + 1)] - y[0]),
+            Assignment(cost, cost + error * error),
+            If(negation(cost < bound), [Return(INF)]),      # cannot win any more
+            If(sp.Eq(_J, horizon - 1), [break_]),
+            Assignment(demand, _demand(n, _J + 1, y)),
+            Assignment(count, call("candidates", *x, *h, demand, previous, dt, found, ranked,
+                                   coeff)),
+            If(count <= 0, [                                 # the compensator's own answer
+                Unpack([fallback, flag], call("compensate", *x, *h, demand, previous, dt,
+                                              found, ranked, coeff)),
+                If(sp.Or(flag >= NO_ROOT, negation(isfinite(fallback))), [Return(INF)]),
+                Assignment(ranked[0], fallback),
+                Assignment(count, 1)]),
+            Assignment(chosen, ranked[0]),
+            Unpack(xn, call("advance", *x, chosen, dt)),
+            Assignment(here, call("worst", *xn, sign)),
+            *far,
+            Assignment(previous, chosen),
+            Assignment(u, chosen),
+            *(Assignment(a, b) for a, b in zip(x, xn))]),
+        Return(cost)]
+    parameters = [*x, *h, u, bound, dt, preview, gains, found, ranked, coeff]
+    return FunctionDefinition(real, "rollout", [Variable(p) for p in parameters], body)
+
+
+def offer(n: int, m: int, degree: int) -> FunctionDefinition:
+    """``offer(x.., h.., demand, offset, previous, dt, preview, gains, best, u, found,
+    ranked, coeff, cand)``: each u[k] that demand + offset admits, rolled out:
+    ``(best, u, won)``, won 1 where one beat ``best`` (then best and u are its)."""
+    x, h = scalars("x", n), scalars("h", m)
+    demand, offset, previous, dt, best, u, penalty, score, won = sp.symbols(
+        "demand offset previous dt best u penalty score won")
+    count = sp.Symbol("count", integer=True)
+    preview, gains, cand = _extra(degree)
+    found, ranked, coeff = _arrays(degree)
+    body = [Assignment(penalty, sp.Float(1e-3) * offset * offset),
+            Assignment(won, 0.0),
+            Assignment(count, call("candidates", *x, *h, demand + offset, previous, dt, found,
+                                   cand, coeff)),
+            For(_I, sp.Range(0, count), [
+                Assignment(score, call("rollout", *x, *h, cand[_I], best - penalty, dt, preview,
+                                       gains, found, ranked, coeff) + penalty),
+                If(score < best, [Assignment(best, score), Assignment(u, cand[_I]),
+                                  Assignment(won, 1.0)])]),
+            Results([best, u, won])]
+    parameters = [*x, *h, demand, offset, previous, dt, preview, gains, best, u, found, ranked,
+                  coeff, cand]
+    return FunctionDefinition(real, "offer", [Variable(p) for p in parameters], body)
+
+
+def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinition:
+    """``shaped_step(x.., h.., demand, previous, dt, preview, gains, lead, found, ranked,
+    coeff, cand)``: the search at one sample, ``(u, flag, centre)``: the input, the
+    compensator's flag (OK where an offset won, else the plain law's step) and the
+    offset that won (0 where none did), ``lead`` the one that won the last sample."""
+    x, h = scalars("x", n), scalars("h", m)
+    demand, previous, dt, lead, best, u, won, found_one, centre, moved, shift, polling, flag = \
+        sp.symbols("demand previous dt lead best u won found_one centre moved shift polling "
+                   "flag")
+    preview, gains, cand = _extra(degree)
+    found, ranked, coeff = _arrays(degree)
+
+    def offered(offset) -> Unpack:
+        return Unpack([best, u, won], call("offer", *x, *h, demand, offset, previous, dt,
+                                           preview, gains, best, u, found, ranked, coeff, cand))
+
+    # the offset that won the last sample first: its score bounds the others sooner
+    body = [Assignment(best, INF), Assignment(u, previous), Assignment(centre, lead),
+            offered(lead), Assignment(found_one, won)]
+    for offset in shaping_offsets(options["delta"]):
+        body.append(If(sp.Or(offset < lead, offset > lead), [
+            offered(offset),
+            If(won > 0, [Assignment(found_one, 1.0), Assignment(centre, offset)])]))
+    polls = [Comment("compass polls: the step halves after a poll that fails, a success "
+                     "ends them"), Assignment(polling, 1.0)] if options["refine"] else []
+    for step in refinement_steps(options["delta"], options["refine"]):
+        # compass polls: the step halves after a poll that fails, a success ends them
+        polls.append(If(polling > 0, [
+            Assignment(moved, 0.0), Assignment(shift, 0.0),
+            *[s for side in (-1.0, 1.0) for s in (
+                offered(centre + side * step),
+                If(won > 0, [Assignment(moved, 1.0), Assignment(shift, side * step)]))],
+            If(moved > 0, [Assignment(centre, centre + shift), Assignment(polling, 0.0)])]))
+    body += [If(found_one > 0, [*polls, Results([u, OK, centre])]),
+             Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
+                                    coeff)),
+             Results([u, flag, 0.0])]
+    parameters = [*x, *h, demand, previous, dt, preview, gains, lead, found, ranked, coeff, cand]
+    return FunctionDefinition(real, "shaped_step", [Variable(p) for p in parameters], body)
+
+
+def shaped_functions(n: int, m: int, degree: int, options: dict, lookahead: bool) -> list:
+    """``rollout``, ``offer`` and ``shaped_step`` for the shaped controller's options."""
+    return [rollout(n, m, degree, options, lookahead), offer(n, m, degree),
+            shaped_step(n, m, degree, options)]
