@@ -157,12 +157,11 @@ def test_each_prediction_algorithm_has_one_home():
 # The compensator's step: a polynomial of degree d in u[k] whose coefficients the test
 # sets directly (the model piece ``coefficients`` returns them), one state, m = 0.
 def _compensator(degree, root_choice="nearest", without_root="least_residual", score=None):
-    from flatinput.program.compensation import candidates, compensate
+    from flatinput.program.compensation import compensator_functions
     from flatinput.roots import least_residual, real_roots_into
     given = {}
     functions = python_functions(
-        [candidates(1, 0, degree, "polynomial"),
-         compensate(1, 0, degree, "polynomial", root_choice, without_root)],
+        compensator_functions(1, 0, degree, "polynomial", root_choice, without_root),
         {"coefficients": lambda x, dt: given["c"], "_real_roots": real_roots_into,
          "_least_residual": least_residual,
          "lookahead_score": score or (lambda x, u, dt: 0.0)})
@@ -215,11 +214,10 @@ def test_the_compensator_step_prints_the_same_numbers_in_c(tmp_path):
     """candidates and compensate, Python and C, on quadratics of every kind."""
     if shutil.which("gcc") is None:
         pytest.skip("gcc not installed")
-    from flatinput.program.compensation import candidates, compensate
+    from flatinput.program.compensation import compensator_functions
     program = [expression_function("coefficients", [x0, sp.Symbol("dt")],
                                    [sp.Integer(1), -2 * x0, x0 ** 2 - 1]),
-               candidates(1, 0, 2, "polynomial"),
-               compensate(1, 0, 2, "polynomial", "nearest", "least_residual")]
+               *compensator_functions(1, 0, 2, "polynomial", "nearest", "least_residual")]
     wrapper = """
 double c_compensate(double x, double demand, double previous, int i)
 { double found[2], ranked[2], coeff[3], out[2];

@@ -152,3 +152,23 @@ def test_the_far_root_is_tried_only_near_the_boundary():
             for margin in (0.5, 1e300)}
     assert all(grid_success(CASE, r) for r in runs.values())
     assert not (runs[0.5].u == runs[1e300].u).all()
+
+
+def test_the_search_takes_a_newton_solved_compensator_through_its_step():
+    """A compensator that prints nothing (its equation solved by Newton) plugs into the
+    printed search as Python callables, and chooses what the polynomial one chooses."""
+    import math
+    from flatinput.compensators import StrictCompensator
+    from flatinput.controllers import ShapedFeedbackController
+    from flatinput.kernels import numeric_model
+    from flatinput.references import as_reference
+    model = numeric_model(cached_design("pendulum"))
+    reference, x = as_reference("0.3"), [0.2, 0.0, math.pi / 2]
+    chosen = {}
+    for solver in ("auto", "newton"):
+        comp = StrictCompensator(model, 0.1, solver=solver)
+        law = ShapedFeedbackController(model, comp, [2, 6, 4], 0.0, x0=x)
+        law.preview(reference)
+        chosen[comp.solution] = law.step(0.0, x, reference.derivatives(0.0, 3))[0]
+    assert chosen["newton"].ok and chosen["polynomial"].ok
+    assert chosen["newton"].u == pytest.approx(chosen["polynomial"].u, rel=1e-12)

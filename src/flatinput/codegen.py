@@ -32,7 +32,7 @@ from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
                            store_kernel)
 from .kernel_loop import HELPERS, ROW, compensate_source, loop_source
 from .program import python_source
-from .program.compensation import candidates, compensate
+from .program.compensation import compensator_functions
 from .program.prediction import advance, rk4, rounded, score, worst
 from .program.shaped import shaped_functions
 from .printers import python_function as _function
@@ -127,9 +127,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         program.append(advance(n, shaped["substeps"]))
     parts.append(python_source(program))
     degree = step.degree
-    parts.append(python_source([
-        candidates(n, m, degree, step.solution),
-        compensate(n, m, degree, step.solution, step.root_choice, step.without_root)]))
+    parts.append(python_source(compensator_functions(n, m, degree, step.solution,
+                                                     step.root_choice, step.without_root)))
     parts.append(compensate_source(n, m))
     derivatives = (list(reference) if isinstance(reference, (list, tuple))  # y*, ..., given
                    else time_derivatives(reference, n))

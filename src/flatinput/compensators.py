@@ -41,7 +41,7 @@ from .kernels import NumericModel
 from .printers import scalar_function
 from .loop import backward_differences
 from .program import python_functions
-from .program.compensation import DEGRADED, NOT_FINITE, OK, candidates, compensate
+from .program.compensation import DEGRADED, NOT_FINITE, OK, compensator_functions
 from .roots import least_residual, real_roots_into
 from .symbolic import is_small
 
@@ -155,17 +155,18 @@ class Compensator:
         return [step.u] if step.ok and math.isfinite(step.u) else []
 
     @cached_property
-    def _program(self) -> dict:
-        """The step program's ``candidates`` and ``compensate`` for this compensator
-        (:mod:`flatinput.program.compensation`), as Python functions, with the work
-        arrays they fill."""
+    def step_functions(self) -> dict:
+        """The step program's ``candidates``, ``choose`` and ``compensate`` for this
+        compensator (:mod:`flatinput.program.compensation`) as Python functions, and
+        under ``"arrays"`` the work arrays (found, ranked, coeff) they fill.  Only for a
+        rule or a polynomial (``solution``)."""
         n, m, model = self.model.n, self.m, self.model
         degree = 1 if self.solution == "rule" else self.degree
         pieces = ({"paper_parts": self._parts} if self.solution == "rule" else
                   {"coefficients": self._coefficients})
         functions = python_functions(
-            [candidates(n, m, degree, self.solution),
-             compensate(n, m, degree, self.solution, self.root_choice, self.without_root)],
+            compensator_functions(n, m, degree, self.solution, self.root_choice,
+                                  self.without_root),
             {**pieces, "_real_roots": real_roots_into, "_least_residual": least_residual,
              "lookahead_score": lambda *a: model.lookahead_score(a[:n], a[n], a[n + 1])})
         places = max(degree, 1)
@@ -175,9 +176,9 @@ class Compensator:
     def _printed_step(self, x, history, v, previous) -> Step:
         """:meth:`step` by the step program (a rule or a polynomial)."""
         try:        # (Python floats: an overflow is inf, as in the kernel, and no warning)
-            u, flag = self._program["compensate"](*map(float, x), *map(float, history[:self.m]),
+            u, flag = self.step_functions["compensate"](*map(float, x), *map(float, history[:self.m]),
                                                   float(v), float(previous), self.dt,
-                                                  *self._program["arrays"])
+                                                  *self.step_functions["arrays"])
         except _NUMERIC_ERRORS as exc:
             return Step(math.nan, False, message=f"compensator undefined ({exc})")
         if flag == OK:
@@ -193,12 +194,12 @@ class Compensator:
 
     def _printed_candidates(self, x, history, v, previous) -> list[float]:
         try:
-            count = self._program["candidates"](*map(float, x), *map(float, history[:self.m]),
+            count = self.step_functions["candidates"](*map(float, x), *map(float, history[:self.m]),
                                                 float(v), float(previous), self.dt,
-                                                *self._program["arrays"])
+                                                *self.step_functions["arrays"])
         except _NUMERIC_ERRORS:
             return []
-        return [float(u) for u in self._program["arrays"][1][:max(count, 0)]]
+        return [float(u) for u in self.step_functions["arrays"][1][:max(count, 0)]]
 
 
 class PaperCompensator(Compensator):

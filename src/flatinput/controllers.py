@@ -293,42 +293,68 @@ class ShapedFeedbackController(FeedbackController):
         return self._taken(step, y, v)
 
 
+def _undefined(f, width: int, failed=None):
+    """``f`` under numba's error model: where it raises a numeric error, ``failed``
+    (default NaN, or ``width`` NaNs)."""
+    def guarded(*args):
+        try:
+            return f(*args)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            if failed is not None:
+                return failed
+            return (math.nan,) * width if width else math.nan
+    return guarded
+
+
+def _answer(step: Step, previous: float) -> tuple:
+    """A compensator's Step as the step program's (u, flag)."""
+    if not step.ok:
+        return previous, NO_ROOT
+    return step.u, DEGRADED if step.degraded else OK
+
+
+def _stepped_pieces(comp: Compensator, n: int, m: int) -> tuple:
+    """``candidates`` and ``choose`` through the compensator's own step (a Newton
+    solve prints nothing): ``choose`` answers the demand ``candidates`` was last asked."""
+    asked = {}
+
+    def candidates(*args):
+        x, h = args[:n], list(args[n:n + m])
+        demand, previous, _, _, ranked, _ = args[n + m:]
+        asked.update(x=x, h=h, demand=demand)
+        roots = comp.candidates(x, h, demand, previous)
+        ranked[:len(roots)] = roots
+        return len(roots)
+
+    def choose(*args):
+        previous = args[n + 1]
+        return _answer(comp.step(asked["x"], asked["h"], asked["demand"], previous), previous)
+
+    return candidates, choose
+
+
 def _search_namespace(model, comp: Compensator, substeps: int) -> dict:
     """What the shaped search calls, for the Python target: the compensator's and the
     model's pieces under numba's error model (an undefined value is NaN, a failed
     solve no root), so that a rollout through an undefined point scores inf as in
     the kernel."""
     n, m = model.n, comp.m
-
-    def undefined(f, width):
-        def guarded(*args):
-            try:
-                return f(*args)
-            except (ValueError, ZeroDivisionError, OverflowError):
-                return (math.nan,) * width if width else math.nan
-        return guarded
-
-    def candidates(*args):
-        x, h = args[:n], args[n:n + m]
-        demand, previous, _, _, ranked, _ = args[n + m:]
-        roots = comp.candidates(x, list(h), demand, previous)
-        ranked[:len(roots)] = roots
-        return len(roots)
+    if comp.solution in ("rule", "polynomial"):      # its own printed step
+        printed = comp.step_functions
+        candidates = _undefined(printed["candidates"], 0, failed=-1)
+        choose = _undefined(printed["choose"], 0, failed=(math.nan, NO_ROOT))
+    else:
+        candidates, choose = _stepped_pieces(comp, n, m)
 
     def compensate(*args):
-        x, h = args[:n], args[n:n + m]
+        x, h = args[:n], list(args[n:n + m])
         demand, previous = args[n + m:n + m + 2]
-        step = comp.step(x, list(h), demand, previous)
-        if not step.ok:
-            return previous, NO_ROOT
-        return step.u, DEGRADED if step.degraded else OK
+        return _answer(comp.step(x, h, demand, previous), previous)
 
-    return {"candidates": candidates, "compensate": compensate,
-            "advance": undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
+    return {"candidates": candidates, "choose": choose, "compensate": compensate,
+            "advance": _undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
             "worst": lambda *a: model.worst_margin(a[:n], a[n]),
-            "det_q": undefined(lambda *a: model.det_q(*a)[0], 0),
+            "det_q": _undefined(lambda *a: model.det_q(*a)[0], 0),
             "rounded": model.rounded,
             "lower_derivatives": lambda *a: backward_differences(a[:m], m, a[m]),
-            "phi_lower": undefined(model.phi_lower, n)}
-
-
+            "phi_lower": _undefined(model.phi_lower, n)}

@@ -41,7 +41,7 @@ from .files import atomic_text
 from .printers import c_block as _block
 from .program import c_source
 from .program.expressions import expression_function
-from .program.compensation import candidates, compensate
+from .program.compensation import compensator_functions
 from .program.prediction import advance, rk4, rounded, score, worst
 from .program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from .stepgen import controller_step
@@ -396,15 +396,15 @@ def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
 
 def _compensator_c(step, fields, prefix: str, p: str) -> str:
     """The compensator's equation (its rule or polynomial) and the step program's
-    ``candidates`` and ``compensate`` (:mod:`flatinput.program.compensation`), printed."""
+    ``candidates``, ``choose`` and ``compensate`` (:mod:`flatinput.program.compensation`),
+    printed."""
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
     name = "paper_parts" if step.solution == "rule" else "coefficients"
     args, exprs, _ = step.functions[name]
     program = [expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
                                                 for e in exprs]),
-               candidates(step.n, step.m, step.degree, step.solution),
-               compensate(step.n, step.m, step.degree, step.solution, step.root_choice,
-                          step.without_root)]
+               *compensator_functions(step.n, step.m, step.degree, step.solution,
+                                      step.root_choice, step.without_root)]
     return ("/* The compensator (the step program's). */\n"
             + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
 

@@ -14,7 +14,7 @@ choice and, above degree two, ``_real_roots`` and ``_least_residual`` (the
 eigenvalue solves each target supplies: numba's and NumPy's; C covers degree
 two at most).
 
-:func:`compensate` returns ``(u, flag)``: :data:`OK`, :data:`DEGRADED` (no real
+:func:`compensate` (:func:`candidates`, then :func:`choose`) returns ``(u, flag)``: :data:`OK`, :data:`DEGRADED` (no real
 root: the least-residual u[k]), :data:`NO_ROOT` or :data:`NOT_FINITE` (no
 input: the coefficients or the rule are not finite); u is u[k-1] for the last
 two.
@@ -28,8 +28,8 @@ from sympy.codegen.ast import (Assignment, For, FunctionDefinition, Return, Vari
 
 from .nodes import If, Results, Unpack, call, copysign, isfinite, negation, scalars
 
-__all__ = ["candidates", "compensate", "REAL_TOLERANCE", "OK", "DEGRADED", "NO_ROOT",
-           "NOT_FINITE"]
+__all__ = ["candidates", "choose", "compensate", "compensator_functions", "REAL_TOLERANCE",
+           "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE"]
 
 #: A root counts as real where |imag| <= REAL_TOLERANCE * (1 + |real|): a double
 #: root that rounding has split into a complex pair stays a root.
@@ -140,25 +140,24 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
                               body)
 
 
-def compensate(n: int, m: int, degree: int, solution: str, root_choice: str,
-               without_root: str) -> FunctionDefinition:
-    """``compensate(x.., h.., demand, previous, dt, found, ranked, coeff)``: the
-    compensator's step, ``(u, flag)`` (see the module's flags).
+def choose(n: int, degree: int, solution: str, root_choice: str,
+           without_root: str) -> FunctionDefinition:
+    """``choose(x.., count, previous, dt, found, ranked, coeff)``: the compensator's
+    answer to what :func:`candidates` found (``count`` and ``ranked``, the equation
+    left in ``coeff``), ``(u, flag)`` (see the module's flags).
 
     Its declared strategies select the pieces: ``root_choice`` ``"nearest"`` takes
     the root nearest u[k-1], ``"lookahead"`` the one of best ``lookahead_score``
     (the nearest among equals); ``without_root`` ``"least_residual"`` takes, where
     there is no real root, the real critical point of the squared residual
     nearest u[k-1] (for a quadratic, its vertex), ``"singular"`` gives none."""
-    parameters = _parameters(n, m, degree)
     x = scalars("x", n)
     previous, dt = sp.Symbol("previous"), sp.Symbol("dt")
     found, ranked, coeff = _arrays(degree)
     u, best, here = sp.symbols("u best here")
-    body = [Assignment(_COUNT, call("candidates", *parameters)),
-            If(_COUNT < 0, [Results([previous, NOT_FINITE])])]
+    body = [If(_COUNT < 0, [Results([previous, NOT_FINITE])])]
     if without_root == "least_residual" and solution == "polynomial" and degree >= 2:
-        if degree == 2:     # (candidates left the equation in coeff)
+        if degree == 2:
             residual = [If(abs(coeff[0]) > 0, [Assignment(u, -coeff[1] / (2 * coeff[0])),
                                                If(isfinite(u), [Results([u, DEGRADED])])])]
         else:
@@ -174,4 +173,26 @@ def compensate(n: int, m: int, degree: int, solution: str, root_choice: str,
                 Assignment(here, call("lookahead_score", *x, ranked[_I], dt)),
                 If(here > best, [Assignment(best, here), Assignment(u, ranked[_I])])])])]
     body.append(Results([u, OK]))
+    parameters = [*x, _COUNT, previous, dt, found, ranked, coeff]
+    return FunctionDefinition(real, "choose", [Variable(p) for p in parameters], body)
+
+
+def compensate(n: int, m: int) -> FunctionDefinition:
+    """``compensate(x.., h.., demand, previous, dt, found, ranked, coeff)``: the
+    compensator's step, ``(u, flag)``: :func:`candidates`, then :func:`choose`."""
+    parameters = _parameters(n, m, 1)
+    x = scalars("x", n)
+    previous, dt = sp.Symbol("previous"), sp.Symbol("dt")
+    found, ranked, coeff = parameters[-3:]
+    u, flag = sp.symbols("u flag")
+    body = [Assignment(_COUNT, call("candidates", *parameters)),
+            Unpack([u, flag], call("choose", *x, _COUNT, previous, dt, found, ranked, coeff)),
+            Results([u, flag])]
     return FunctionDefinition(real, "compensate", [Variable(p) for p in parameters], body)
+
+
+def compensator_functions(n: int, m: int, degree: int, solution: str, root_choice: str,
+                          without_root: str) -> list:
+    """``candidates``, ``choose`` and ``compensate`` for a compensator's strategies."""
+    return [candidates(n, m, degree, solution),
+            choose(n, degree, solution, root_choice, without_root), compensate(n, m)]

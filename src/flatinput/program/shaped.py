@@ -108,8 +108,8 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
             Assignment(count, call("candidates", *x, *h, demand, previous, dt, found, ranked,
                                    coeff)),
             If(count <= 0, [                                 # the compensator's own answer
-                Unpack([fallback, flag], call("compensate", *x, *h, demand, previous, dt,
-                                              found, ranked, coeff)),
+                Unpack([fallback, flag], call("choose", *x, count, previous, dt, found, ranked,
+                                              coeff)),
                 If(sp.Or(flag >= NO_ROOT, negation(isfinite(fallback))), [Return(INF)]),
                 Assignment(ranked[0], fallback),
                 Assignment(count, 1)]),
