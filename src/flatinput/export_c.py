@@ -11,8 +11,9 @@
 
 ``x`` is the measured state and ``ref`` holds y*, y*', ..., y*^(n) at the
 sample time; the step returns u[k].  Only ``math.h``, no allocation.  The
-code is printed from the step description of :mod:`flatinput.stepgen`, the
-one the compiled kernel prints, so every compensator whose equation is a
+code is printed from the step description of :mod:`flatinput.stepgen` and
+the step program (:mod:`flatinput.program`), which the compiled kernel and
+the reference engine run too, so every compensator whose equation is a
 rule or a polynomial of degree at most two in u[k] is covered: linear, one
 root; quadratic, the real root nearest u[k-1] (``lookahead``: the one whose
 one-period prediction on the nominal model keeps the larger domain margin),
@@ -315,18 +316,16 @@ double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
 
 def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
                  options: dict | None = None) -> str:
-    """The static C functions of the step, printed from the step description.
+    """The static C functions of the step.
 
-    ``_outputs`` (Phi_0..Phi_{n-1} from the state and the input history),
-    ``_candidates`` (the real roots u[k] of the compensator equation for a
-    demand, nearest to u[k-1] first) and ``_compensate`` (the compensator's
-    step: its root choice, the least residual where there is no root, or
-    singular); for a prediction (``lookahead``, ``shaped``) the controller
-    model's right-hand side, det Q, domain margins, one RK4 step ``_rk4`` and
-    ``_worst`` (the smallest margin at a state); ``_score`` for the lookahead
-    root choice; ``_advance`` and ``_rollout`` for the shaped search.  Each
-    takes the model parameters ``p`` (``struct <prefix>_parameters``, or
-    nothing to read without parameters).
+    ``_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
+    step program's pieces (:mod:`flatinput.program`), named ``<prefix>_<name>``:
+    the predictions where the law predicts (:func:`_prediction_c`), the
+    compensator (:func:`_compensator_c`) and, for ``shaped``, the search
+    (:func:`_search_c`); else ``_compensate``, the compensator's step as the step
+    function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
+    the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
+    without parameters).
     """
     n, m, fn, degree = step.n, step.m, step.functions, step.degree
     p = f"const struct {prefix}_parameters *p" if fields else "const void *p"

@@ -6,6 +6,21 @@ the two printers (Python, run as is or compiled by numba, and C99), and the
 algorithm modules build the programs (:mod:`~flatinput.program.prediction`:
 RK4, domain margins, the lookahead's score and tie rule).
 :func:`python_functions` makes a program callable from Python.
+
+One tree, two languages:
+
+>>> from flatinput.program.prediction import rounded
+>>> print(python_source([rounded()]), end="")
+def rounded(value):
+    return 1e-12*np.rint(1000000000000.0*value)
+>>> print(c_source([rounded()]), end="")
+static double rounded(double value)
+{
+    return 9.9999999999999998e-13*rint(1000000000000.0*value);
+}
+>>> step = rk4_function(1)            # xdot = -x, one step of 0.1 from 1
+>>> round(step(lambda x, u: (-x,), 1.0, 0.0, 0.1)[0], 10)
+0.9048375
 """
 
 from __future__ import annotations
