@@ -133,3 +133,17 @@ def test_engines_take_the_class_declarations():
     for name, law in CONTROLLERS.items():
         assert (unsupported("numpy", name, "exact") is None) == ("numpy" in law.engines)
     assert "noise" in unsupported("numba", "feedback", "exact", noisy=True)
+
+
+#: Modules still over 400 lines, at their length when the limit came (issue 22 splits
+#: them): none may grow, and no other module may pass the limit.
+OVER_LIMIT = {"export_c.py": 429, "report.py": 440, "system.py": 442, "sweep.py": 520,
+              "compensators.py": 538, "cli.py": 539, "design.py": 609}
+
+
+def test_no_module_grows_past_400_lines():
+    lengths = {path.relative_to(PACKAGE).as_posix(): len(path.read_text().splitlines())
+               for path in PACKAGE.rglob("*.py")}
+    too_long = {name: lines for name, lines in lengths.items()
+                if lines > OVER_LIMIT.get(name, 400)}
+    assert too_long == {}

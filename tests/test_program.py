@@ -139,8 +139,8 @@ def test_numba_compiles_the_printed_python():
 
 
 def test_each_prediction_algorithm_has_one_home():
-    """The tie rule, the RK4 stages and the ten-step prediction are written in
-    program/prediction.py only (the engines print or call them)."""
+    """The tie rule and the RK4 stages are written in program/ only (the engines
+    print or call them); the patterns find the hand-written forms they replaced."""
     patterns = {"tie rule": r"1e12|1e-12\s*\*\s*np\.rint|round\([^)]*,\s*12\)",
                 "RK4 combination": r"2\s*\*\s*k2|2\.0\s*\*\s*k2"}
     written_by_hand = {"tie rule": ["np.rint(margin * 1e12) / 1e12", "round(there, 12)",
@@ -149,8 +149,9 @@ def test_each_prediction_algorithm_has_one_home():
     for label, pattern in patterns.items():
         assert all(re.search(pattern, text) for text in written_by_hand[label])
         homes = [p.relative_to(SOURCE).as_posix() for p in SOURCE.rglob("*.py")
-                 if any(re.search(pattern, line) for line in p.read_text().splitlines()
-                        if not line.lstrip().startswith(">>>"))]     # doctests round too
+                 if "program" not in p.relative_to(SOURCE).parts     # (their home, printed)
+                 and any(re.search(pattern, line) for line in p.read_text().splitlines()
+                         if not line.lstrip().startswith(">>>"))]    # doctests round too
         assert homes == [], (label, homes)
 
 
