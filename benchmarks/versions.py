@@ -62,7 +62,7 @@ def _kernels(cache: Path) -> dict:
         if "def run(" not in source:
             continue
         # run_record always measures everything; run measures the error only for "all"
-        kind = "all" if source.count("if e > max_e") >= 4 else "final"
+        kind = "all" if source.count("max_e = e\n") >= 4 else "final"
         spec = importlib.util.spec_from_file_location(path.stem, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[path.stem] = module          # numba's cache finds the module by name

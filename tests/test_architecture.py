@@ -102,7 +102,7 @@ LAYERS = [
     {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
     {"zerosets", "design", "report"},
     {"compensators", "controllers", "baselines", "nmpc", "laws", "spec", "stepgen"},
-    {"batch", "kernel_loop", "codegen", "simulation"},
+    {"batch", "codegen", "simulation"},
     {"scenarios", "executors", "tables", "partials", "plans", "sweep", "compare", "reproduce", "export_c", "interop"},
     {"cli", "__init__", "__main__"},
 ]

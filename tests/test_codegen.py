@@ -171,8 +171,8 @@ def test_det_q_sign_check_kept_where_det_q_may_vanish():
         compensator = make_compensator("exact", numeric_model(design), 0.1)
         x0 = [sp.Integer(0)] * design.n
         sources[name] = codegen.kernel_source(design, compensator, reference, x0, ["A", "w"])
-    assert "_sign(pending_dq) == sign" in sources["ballbeam"]
-    assert "_sign(pending_dq) == sign" not in sources["pendulum"]   # proved nonzero there
+    assert "signum(pending_dq) == sign" in sources["ballbeam"]
+    assert "signum(pending_dq) == sign" not in sources["pendulum"]   # proved nonzero there
 
 
 @pytest.mark.parametrize("engine", ["numba", "numpy"])

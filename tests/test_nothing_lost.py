@@ -16,7 +16,7 @@ import yaml
 import flatinput as fi
 from flatinput import codegen, partials
 from flatinput.codegen import ROW, metrics_from_kernel, run_kernel
-from flatinput.kernel_loop import HELPERS
+from flatinput.program.eigen_roots import HELPERS
 from flatinput.errors import ModelError
 from flatinput.loop import Status
 from flatinput.metrics import METRIC_NAMES

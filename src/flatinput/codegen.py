@@ -30,8 +30,9 @@ from .laws import compensator_for
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
                            clear_cache, identity_line, import_kernel, kernel_name, purge_compiled,
                            store_kernel)
-from .kernel_loop import HELPERS, ROW, compensate_source, loop_source
 from .program import python_source
+from .program.closed_loop import ROW, SETTINGS, run, signum
+from .program.eigen_roots import HELPERS
 from .program.compensation import compensator_functions
 from .program.prediction import advance, rk4, rounded, score, worst
 from .program.shaped import shaped_functions
@@ -118,7 +119,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
             parts.append(_function(name, args, exprs, {}, scalar=scalar))
     lookahead = step.root_choice == "lookahead"
     # the step program's pieces: the plant's RK4 and the predictions on the nominal model
-    program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps])]
+    program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum()]
     if lookahead or shaped:
         program += [rk4(n), rounded(), worst(n, len(margins) if step.has_margins else 0)]
     if lookahead:
@@ -129,7 +130,6 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     degree = step.degree
     parts.append(python_source(compensator_functions(n, m, degree, step.solution,
                                                      step.root_choice, step.without_root)))
-    parts.append(compensate_source(n, m))
     derivatives = (list(reference) if isinstance(reference, (list, tuple))  # y*, ..., given
                    else time_derivatives(reference, n))
     parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
@@ -145,10 +145,9 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     if shaped:
         parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
-    parts.append(loop_source(n, m, degree, len(margins), len(params), len(swept),
-                             frozenset(metrics), check_sign, shaped=shaped))
-    parts.append(loop_source(n, m, degree, len(margins), len(params), len(swept),
-                             frozenset(METRIC_NAMES), check_sign, record=True, shaped=shaped))
+    loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
+                 check_sign, record=record, shaped=shaped) for record in (False, True)]
+    parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 
 
@@ -327,5 +326,4 @@ def _reference_family(design, expression) -> tuple[str, list]:
 
 def kernel_settings(spec) -> np.ndarray:
     """The kernel's ``settings`` argument from a :class:`~flatinput.spec.LoopSpec`."""
-    return np.array([spec.t_final, spec.dt, spec.h, spec.u_init,
-                     float(spec.stop_at_domain_exit), spec.divergence_bound, spec.settle_time])
+    return np.array([float(getattr(spec, name)) for name in SETTINGS])

@@ -4,7 +4,11 @@
 ``sympy.codegen.ast`` and the few it lacks), :mod:`~flatinput.program.printing`
 the two printers (Python, run as is or compiled by numba, and C99), and the
 algorithm modules build the programs (:mod:`~flatinput.program.prediction`:
-RK4, domain margins, the lookahead's score and tie rule).
+RK4, domain margins, the lookahead's score and tie rule;
+:mod:`~flatinput.program.compensation`: the compensator's step;
+:mod:`~flatinput.program.shaped`: the shaped search;
+:mod:`~flatinput.program.closed_loop`: the sampled-data loop over scenarios,
+with its checks and metric sums).
 :func:`python_functions` makes a program callable from Python.
 
 One tree, two languages:

@@ -10,19 +10,24 @@ Three things that tree lacks for the closed loop are added here:
 * :class:`Results` and :class:`Unpack` - a function of several values (the
   state after an RK4 step) and the assignment of its call, printed as a tuple
   in Python and through an output array in C;
-* the numeric functions :class:`isfinite`, :class:`rint` and
-  :class:`copysign`, printed as ``math``/NumPy calls and as C99 ``math.h``.
+* :class:`ParallelFor` (a loop whose passes are independent: numba's
+  ``prange``) and :class:`Allocate` (a work array of the loop's own);
+* the numeric functions :class:`isfinite`, :class:`rint`, :class:`copysign`
+  and :class:`integer`, printed as ``math``/NumPy calls and as C99 ``math.h``.
+
+:func:`definition` spells a function of the program.
 """
 
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import CodeBlock, FunctionCall, Token, Tuple
+from sympy.codegen.ast import (CodeBlock, For, FunctionCall, FunctionDefinition, Token, Tuple,
+                               Variable, real)
 from sympy.core.sympify import _sympify
 from sympy.logic.boolalg import BooleanFunction
 
-__all__ = ["If", "Results", "Unpack", "isfinite", "rint", "copysign", "block", "call",
-           "scalars", "negation", "INF"]
+__all__ = ["If", "Results", "Unpack", "ParallelFor", "Allocate", "isfinite", "rint", "copysign",
+           "integer", "block", "call", "definition", "scalars", "negation", "INF"]
 
 #: Infinity, as every printer spells it (``math.inf``, ``HUGE_VAL``).
 INF = sp.oo
@@ -64,6 +69,24 @@ class Unpack(Token):
     _construct_targets = staticmethod(lambda targets: Tuple(*targets))
 
 
+class ParallelFor(For):
+    """A ``For`` whose passes share nothing (numba's ``prange``; a plain loop in C)."""
+
+
+class Allocate(Token):
+    """``target = a new array of shape``, zeros, or left unset with ``empty``."""
+
+    __slots__ = _fields = ("target", "shape", "empty")
+    defaults = {"empty": False}
+    _construct_shape = staticmethod(lambda shape: Tuple(*[_sympify(s) for s in shape]))
+    _construct_empty = staticmethod(lambda empty: sp.true if empty else sp.false)
+
+
+def definition(name: str, parameters, body) -> FunctionDefinition:
+    """The program's function ``name(parameters)`` (scalars and arrays) with ``body``."""
+    return FunctionDefinition(real, name, [Variable(p) for p in parameters], body)
+
+
 def negation(condition) -> sp.Basic:
     """``not condition``, kept as written: SymPy would turn ``not a > b`` into
     ``a <= b``, which is False, not True, where a or b is NaN."""
@@ -96,3 +119,9 @@ class copysign(sp.Function):
     """``|a|`` with the sign of ``b``."""
 
     nargs = 2
+
+
+class integer(sp.Function):
+    """A whole number as an integer (for loop counts: ``int`` in Python, a C cast)."""
+
+    nargs = 1

@@ -14,7 +14,7 @@ from sympy.codegen.ast import (AugmentedAssignment, Assignment, CodeBlock, For, 
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.pycode import PythonCodePrinter
 
-from .nodes import If, Results, Unpack
+from .nodes import Allocate, If, ParallelFor, Results, Unpack
 
 __all__ = ["python_source", "c_source", "PythonProgramPrinter", "CProgramPrinter"]
 
@@ -76,11 +76,19 @@ class PythonProgramPrinter(_Statements, PythonCodePrinter):
     def _print_copysign(self, expr):
         return f"math.copysign({self._print(expr.args[0])}, {self._print(expr.args[1])})"
 
+    def _print_integer(self, expr):
+        return f"int({self._print(expr.args[0])})"
+
     def _print_FunctionCall(self, expr):
         return f"{expr.name}({', '.join(self._print(a) for a in expr.function_args)})"
 
     def _lines_Assignment(self, node):
         return [f"{self._print(node.lhs)} = {self._print(node.rhs)}"]
+
+    def _lines_Allocate(self, node: Allocate):
+        shape = ", ".join(self._print(s) for s in node.shape)
+        make = "np.empty" if node.empty else "np.zeros"
+        return [f"{self._print(node.target)} = {make}(({shape},))"]
 
     def _lines_AugmentedAssignment(self, node):
         return [f"{self._print(node.lhs)} {node.op} {self._print(node.rhs)}"]
@@ -88,7 +96,8 @@ class PythonProgramPrinter(_Statements, PythonCodePrinter):
     def _lines_For(self, node: For):
         start, stop, step = node.iterable.args
         span = f"{start}, {stop}" if step == 1 else f"{start}, {stop}, {step}"
-        return [f"for {self._print(node.target)} in range({span}):", *self._body(node.body)]
+        loop = "numba.prange" if isinstance(node, ParallelFor) else "range"
+        return [f"for {self._print(node.target)} in {loop}({span}):", *self._body(node.body)]
 
     def _lines_While(self, node: While):
         return [f"while {self._print(node.condition)}:", *self._body(node.body)]
@@ -168,6 +177,12 @@ class CProgramPrinter(_Statements, C99CodePrinter):
     def _print_copysign(self, expr):
         return f"copysign({self._print(expr.args[0])}, {self._print(expr.args[1])})"
 
+    def _print_integer(self, expr):
+        return f"(int)({self._print(expr.args[0])})"
+
+    def _print_NaN(self, expr):
+        return 'nan("")'      # a double (NAN is a float)
+
     def _call(self, name, args, *extra) -> str:
         args = [self._print(a) for a in args]
         if self.context:
@@ -181,7 +196,16 @@ class CProgramPrinter(_Statements, C99CodePrinter):
         return str(expr.label)           # an array passed on
 
     def _print_Indexed(self, expr):      # one index: the program's arrays are flat
+        if len(expr.indices) != 1:
+            raise ValueError(f"C arrays of the program are flat: {expr} has two indices")
         return f"{expr.base.label}[{self._print(expr.indices[0])}]"
+
+    def _lines_Allocate(self, node: Allocate):
+        if len(node.shape) != 1 or not node.shape[0].is_Integer:
+            raise ValueError(f"a C work array has one constant size: {node}")
+        name, size = self._print(node.target), int(node.shape[0])
+        zeros = [] if node.empty else [f"for (int i_ = 0; i_ < {size}; i_ += 1) {name}[i_] = 0.0;"]
+        return [f"double {name}[{size}];", *zeros]
 
     def _lines_Assignment(self, node):
         return [f"{self._print(node.lhs)} = {self._print(node.rhs)};"]
