@@ -3,7 +3,7 @@ perturbations of the initial state, against NMPC.
 
 ``python benchmarks/shaped_robustness.py`` runs, with ``shaped`` (lookahead and
 implicit_lookahead, on the compiled kernel; each also with ``refine=0``, the
-search without its compass step) and NMPC (scalar engine):
+search without its compass step) and NMPC (Python engine):
 
 1. the public sines that the plain flat-input laws lose (A=0.4,w=1.5;
    A=0.2,w=1.5; A=0.8,w=0.7; and A=0.8,w=1.5, which no controller tracks) from

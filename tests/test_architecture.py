@@ -97,7 +97,7 @@ def test_import_graph_has_no_cycle():
 
 #: The layers of the README's architecture section, bottom first.
 LAYERS = [
-    {"errors", "budget", "files", "kernel_cache", "expressions", "system", "models"},
+    {"errors", "budget", "files", "memo", "kernel_cache", "expressions", "system", "models"},
     {"program", "loop", "metrics", "results", "plotting", "roots", "references", "forms"},
     {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
     {"zerosets", "design", "report"},
@@ -147,3 +147,22 @@ def test_no_module_grows_past_400_lines():
     too_long = {name: lines for name, lines in lengths.items()
                 if lines > OVER_LIMIT.get(name, 400)}
     assert too_long == {}
+
+
+def test_no_module_keeps_products_on_another_modules_objects():
+    """What a module derives from a design or a numeric model is kept through the
+    object's public ``derived`` (flatinput.memo), and no module reads another's
+    private attributes of a design or model."""
+    import re
+    written, private = [], []
+    for path in PACKAGE.rglob("*.py"):
+        text = path.read_text()
+        if path.name != "memo.py" and re.search(r"\.__dict__\.setdefault\(", text):
+            written.append(path.name)
+        if path.name not in ("design.py", "kernels.py"):
+            private += [f"{path.name}: {m}" for m in
+                        re.findall(r"\b(?:d|design|model)\._[a-z]\w*", text)]
+        private += [f"{path.name}: {a.name}" for node in ast.walk(ast.parse(text))
+                    if isinstance(node, ast.ImportFrom) and node.level
+                    for a in node.names if a.name.startswith("_") and a.name != "__version__"]
+    assert written == [] and private == []

@@ -21,7 +21,7 @@ FAMILIES = [
 
 
 def _assert_tables_equal(a, b, rtol=1e-9):
-    """Equal results; the scalar engine's own step times are not results (left out)."""
+    """Equal results; the Python engine's own step times are not results (left out)."""
     timing = set(TIMING_METRICS)
     assert [k for k in a if k not in timing] == [k for k in b if k not in timing]
     for key in (k for k in a if k not in timing):
@@ -76,12 +76,12 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
 
 def test_engine_choice():
     from flatinput.sweep import choose_engine as _engine
-    assert _engine({"controller": "switched"}, []) == "scalar"
+    assert _engine({"controller": "switched"}, []) == "python"
     # secant is declared like exact: every engine runs it (it moved to the declared form last)
     assert _engine({"compensator": "secant"}, []) == ("numba" if codegen.numba_available()
                                                       else "numpy")
     assert _engine({"compensator": "exact", "noise": 0.01}, []) == "numpy"
-    with pytest.raises(fi.ModelError, match="scalar engine only"):
+    with pytest.raises(fi.ModelError, match="python engine only"):
         _engine({"controller": "linear", "engine": "numpy"}, [])
     with pytest.raises(fi.ModelError, match="unknown engine"):
         _engine({"engine": "gpu"}, [])
@@ -205,7 +205,7 @@ def test_divergence_is_caught_with_any_bound(bound, when):
     options = dict(values={"a": [0.0, 5.0], "v0": [5.0]}, poles=[-1, -1], compensator="exact",
                    divergence_bound=bound, t_final=5.0)
     tables = [sweep(d, "0", ["0", "v0"], engine=e, **options)
-              for e in ("numba", "numpy", "scalar")]
+              for e in ("numba", "numpy", "python")]
     for other in tables[1:]:
         _assert_tables_equal(tables[0], other)
     assert list(tables[0]["status"]) == ["ok", "diverged"]

@@ -11,6 +11,7 @@ import sympy as sp
 
 import flatinput as fi
 from flatinput.cli import main
+from flatinput.simulation import default_run
 from flatinput.symbolic import available_backends
 
 from conftest import cached_design
@@ -181,7 +182,8 @@ def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
     # sections of formulas in align*, sentences (7, the notes) in lists that wrap
     assert latex.count(r"\begin{align*}") == len(titles) - 1
     assert latex.count(r"\begin{itemize}") == 2
-    page = d.to_html()
+    assert "data:image/png;base64," not in d.to_html()          # no run given: no figure
+    page = d.to_html(run=default_run(d))
     assert "data:image/png;base64," in page
     assert "<script" not in page and 'src="http' not in page and "<link" not in page
     assert "Status ok" in page

@@ -84,7 +84,7 @@ def test_sweep_tables_carry_the_verdict_on_every_engine():
     kw = dict(values={"A": [0.2, 0.8], "w": [0.7, 1.5]}, t_final=20.0, gains=[2, 6, 4],
               compensator="exact")
     tables = {e: sweep(d, "A*sin(w*t)", ["0", "A*w", "pi/2"], engine=e, **kw)
-              for e in ("numpy", "scalar", "numba")}
+              for e in ("numpy", "python", "numba")}
     for table in tables.values():
         ok = table["status"] == "ok"
         bound = np.maximum(1e-3, 0.05 * table["reference_range"])

@@ -25,7 +25,7 @@ from flatinput.sweep import read_table, sweep
 
 from hostile_corpus import DIVIDING
 
-ENGINES = ["numba", "numpy", "scalar"]
+ENGINES = ["numba", "numpy", "python"]
 
 def _engines():
     return [e for e in ENGINES if e != "numba" or codegen.numba_available()]
@@ -372,13 +372,13 @@ def test_a_model_is_accepted_where_a_design_is_and_none_is_refused(pendulum):
         fi.design(None)
 
 
-def test_a_scenario_whose_reference_fails_later_is_its_own_row_on_the_scalar_engine(
+def test_a_scenario_whose_reference_fails_later_is_its_own_row_on_the_python_engine(
         pendulum):
     """The sweep checks the reference of some scenarios before it runs; another one
     that cannot be evaluated at t = 0.5 (c = 0.5) ends 'failed', the others run."""
     c = [0.0] * 41
     c[1] = 1.5                             # scenario 1 is not among the 20 checked of 41
     table = sweep(pendulum, "0.1 + 0.01*log(t - c + 1)", ["0.1", "0", "pi/2"],
-                  values={"c": c}, t_final=1.0, engine="scalar")
+                  values={"c": c}, t_final=1.0, engine="python")
     assert table["status"].tolist() == ["ok"] + ["failed"] + ["ok"] * 39
     assert np.isnan(table["final_error"][1]) and np.all(np.delete(table["duration"], 1) == 1)

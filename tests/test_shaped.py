@@ -64,7 +64,7 @@ def test_it_runs_from_the_command_line_and_in_sweeps(capsys):
     assert "status: ok" in capsys.readouterr().out
     d = cached_design("pendulum")
     table = sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=1.0,
-                  controller="shaped", controller_options={"horizon": 3}, engine="scalar")
+                  controller="shaped", controller_options={"horizon": 3}, engine="python")
     assert list(table["status"]) == ["ok", "ok"] and "step_time_median" in table
 
 
@@ -97,7 +97,7 @@ def test_a_shaped_sweep_runs_compiled_and_tracks_what_the_simulator_tracks():
                   t_final=20.0, gains=[2, 6, 4], compensator="lookahead", controller="shaped")
     assert "step_time_median" not in table          # the kernel times no single step
     assert list(table["status"]) == ["ok"] and table["rms_error_settled"][0] < 0.05
-    with pytest.raises(fi.ModelError, match="numba and scalar engines only"):
+    with pytest.raises(fi.ModelError, match="numba and python engines only"):
         sweep(d, "c", ["0", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
               controller="shaped", engine="numpy")
 

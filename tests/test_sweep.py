@@ -172,7 +172,7 @@ def test_six_state_model_sweeps_on_the_numpy_engine():
 
 def test_t_final_defaults_to_twenty_seconds_on_every_engine():
     d = cached_design("pendulum")
-    for engine in ("numpy", "scalar"):
+    for engine in ("numpy", "python"):
         table = sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, gains=[2, 6, 4],
                       compensator="lookahead", engine=engine)
         assert table["status"][0] == "ok" and table["duration"][0] == pytest.approx(20.0)

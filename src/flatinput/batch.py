@@ -14,7 +14,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .design import FlatInputDesign, input_symbol, output_symbol
-from .kernels import _pieces, numeric_model
+from .kernels import kernel_expressions, numeric_model
 from .printers import array_function
 from .program import rk4_function, rounded_function
 from .laws import compensator_for
@@ -38,7 +38,7 @@ class _Kernels:
         self.rhs = array_function(system.dynamics, [*x, u, *parameters], {})
         self.nominal_rhs = array_function(system.dynamics, [*x, u], nominal)
         self.output = array_function([system.output], [*x, *parameters], {})
-        pieces = _pieces(design)     # engine-native expressions for large models
+        pieces = kernel_expressions(design)     # engine-native expressions for large models
         self.phi_lower = array_function(pieces["output_derivatives"][:n], [*x, *us[:m]],
                                         nominal)
         self.rd = array_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],

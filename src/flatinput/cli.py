@@ -17,7 +17,7 @@ import numpy as np
 from . import __version__
 from .budget import DESIGN_SECONDS, check_seconds, deadline, symbolic_budget, symbolic_deadline
 from .errors import FlatInputError, capped
-from .laws import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR
+from .laws import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES
 from .metrics import Tolerance
 from .models import list_models
 from .system import load_model
@@ -27,7 +27,7 @@ from .errors import ModelError
 from .expressions import parse_number
 from .files import atomic_text, json_text
 from .references import ExpressionReference
-from .simulation import simulate
+from .simulation import default_run, simulate
 from .sweep import sweep
 from .compare import DEFAULT_CONTROLLERS, compare, parse_controller, step_time_text
 from .export_c import export_c
@@ -80,7 +80,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
             "text": result.to_text,
             "markdown": result.to_markdown,
             "latex": lambda: result.to_latex(standalone=args.standalone),
-            "html": result.to_html,
+            "html": lambda: result.to_html(run=default_run(result)),
         }[args.format]()
     sys.stdout.write(text)
     return 0
@@ -387,7 +387,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "memory grows with it")
     swp.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                      help="progress bar (default: when stderr is a terminal)")
-    swp.add_argument("--engine", choices=("auto", "numba", "numpy", "scalar"), default="auto",
+    swp.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
                      help="simulation engine (default: numba where it applies, else NumPy)")
     swp.add_argument("--metrics", metavar="NAME,...",
                      help="metric columns to measure (default: all); fewer make the compiled "

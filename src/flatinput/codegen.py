@@ -25,7 +25,7 @@ import sympy as sp
 
 from .design import input_symbol, output_symbol
 from .errors import ModelError
-from .kernels import _pieces, numeric_model
+from .kernels import kernel_expressions, numeric_model
 from .laws import compensator_for
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
                            clear_cache, identity_line, import_kernel, kernel_name, purge_compiled,
@@ -102,7 +102,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     t = sp.Symbol("t")
     U0 = {us[0]: sp.Symbol("u0")}
     margins = [rel.gts - rel.lts for rel in system.domain]
-    pieces = _pieces(design)
+    pieces = kernel_expressions(design)
     # the controller's part, shared with C
     step = controller_step(design, compensator, predicts=bool(shaped))
     parts = [
@@ -260,19 +260,17 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
                          field="reference")
     design, gains, h = spec.design, spec.gains, spec.h
     n = design.n
-    family, numbers = _reference_family(design, expression)
-    cache = design.__dict__.setdefault("_compiled_runs", {})
+    family, numbers, (derivatives, lifted) = _reference_family(design, expression)
     shaped = shaped_options(spec)
-    key = (family, spec.compensator, tuple(gains), spec.dt,
-           tuple(sorted(shaped.items())) if shaped else None)
-    if key not in cache:
+
+    def compile_run():
         names = [f"_x0_{i}" for i in range(n)]
         comp = compensator_for(numeric_model(design), spec)
-        derivatives, lifted = design._reference_shapes[family]
-        cache[key] = compiled_sweep_kernel(design, comp, derivatives,
-                                           [sp.Symbol(v) for v in names],
-                                           [*names, *map(str, lifted)], shaped=shaped)[0]
-    module = cache[key]
+        return compiled_sweep_kernel(design, comp, derivatives, [sp.Symbol(v) for v in names],
+                                     [*names, *map(str, lifted)], shaped=shaped)[0]
+    key = (family, spec.compensator, tuple(gains), spec.dt,
+           tuple(sorted(shaped.items())) if shaped else None)
+    module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
     rows = spec.samples * spec.substeps + 1
@@ -306,22 +304,20 @@ def shaped_options(spec) -> dict | None:
     return dict(spec.controller_options) if spec.controller == "shaped" else None
 
 
-def _reference_family(design, expression) -> tuple[str, list]:
-    """(shape key, numbers) of a reference: the numbers of its derivatives (folded
-    as the reference simulator folds them) become kernel arguments, so that
-    0.3 sin(0.7 t) and 0.8 sin(1.5 t) share one compiled kernel.  Cached per
-    expression on the design, since differentiating costs more than a run."""
-    known = design.__dict__.setdefault("_reference_families", {})
-    if expression not in known:
+def _reference_family(design, expression) -> tuple[str, list, tuple]:
+    """(shape key, numbers, (derivatives, symbols)) of a reference: the numbers of its
+    derivatives (folded as the reference simulator folds them) become kernel
+    arguments, the symbols in the derivatives where they stood, so that 0.3 sin(0.7 t)
+    and 0.8 sin(1.5 t) share one compiled kernel.  Kept per expression with the
+    design, since differentiating costs more than a run."""
+    def lift():
         derivatives = time_derivatives(expression, design.n)
         numbers = list(dict.fromkeys(a for a in sp.preorder_traversal(sp.Tuple(*derivatives))
                                      if isinstance(a, sp.Float)))
         lifted = [sp.Symbol(f"_r{i}_") for i in range(len(numbers))]
         family = tuple(e.xreplace(dict(zip(numbers, lifted))) for e in derivatives)
-        key = sp.srepr(sp.Tuple(*family))
-        design.__dict__.setdefault("_reference_shapes", {})[key] = (family, lifted)
-        known[expression] = (key, [float(v) for v in numbers])
-    return known[expression]
+        return sp.srepr(sp.Tuple(*family)), [float(v) for v in numbers], (family, lifted)
+    return design.derived("reference_family", expression, lift)
 
 
 def kernel_settings(spec) -> np.ndarray:

@@ -67,7 +67,7 @@ def summarise(table: dict) -> dict:
 
 
 def _timing(table: dict) -> dict:
-    """Controller step times of a table the scalar engine wrote (else nothing)."""
+    """Controller step times of a table the Python engine wrote (else nothing)."""
     if "step_time_median" not in table or not len(table["status"]):
         return {}
     return {"step_time": {"median": float(np.nanmedian(table["step_time_median"])),
@@ -87,7 +87,7 @@ def _timed(design, reference, x0, table, tolerance, options) -> dict:
     first = {name: [float(table[name][0])] for name in names}
     skip = (*_SCENARIO_OPTIONS, "engine", "jobs", "scheduler", "chunk_size", "out", "resume")
     loop = {k: v for k, v in options.items() if k not in skip}
-    again = sweep(design, reference, x0, values=first or None, engine="scalar",
+    again = sweep(design, reference, x0, values=first or None, engine="python",
                   tolerance=tolerance, progress=False, jobs=1, **loop)
     return _timing(again)
 

@@ -30,6 +30,7 @@ from .report import (design_to_dict, design_to_html, design_to_latex, design_to_
                      design_to_text)
 from .system import System, load_model
 from .zerosets import zero_set
+from .memo import Derived
 
 _LARGE = 3000   # nodes; a design keeps the engine's form of larger expressions for printing
 
@@ -119,7 +120,7 @@ def as_design(value) -> "FlatInputDesign":
                      f"{value!r}"[:200], field="design")
 
 
-class FlatInputDesign:
+class FlatInputDesign(Derived):
     """Everything the flat-input method derives for one system.
 
     Build it with :func:`design`.  Properties hold SymPy objects in the
@@ -199,7 +200,7 @@ class FlatInputDesign:
         scope = {s.name: s for s in (*self.system.states, *self.system.parameters)}
         try:
             expr = (parse_expression(alpha, scope) if not isinstance(alpha, sp.Basic)
-                    else self.system._adopt(alpha, scope))
+                    else self.system.adopt(alpha, scope))
         except ModelError as exc:
             # a model file's alpha is located in the file; a given one by its name only
             source = self.system.source if self._alpha_given is self.system.alpha else None
@@ -212,9 +213,8 @@ class FlatInputDesign:
         values = self.engine.compile([self._alpha_b], self.system.states,
                                      self._constants)(self._samples)[:, 0]
         if np.all(np.abs(values) < 1e-12):
-            raise AlphaError(f"{self.system.source}: alpha = {self._alpha_given} vanishes on "
-                             "the whole sampled "
-                             "design domain; gamma = alpha Q^-1 e_n would be zero")
+            raise AlphaError(f"{self.system.source}: alpha = {self._alpha_given} vanishes on the "
+                             "whole sampled design domain; gamma = alpha Q^-1 e_n would be zero")
         if np.any(values > 0) and np.any(values < 0):
             self.notes.append(Note(sp.Eq(sp.Symbol("alpha"), self.alpha),
                                    " changes sign inside the domain: gamma vanishes there"))
@@ -257,7 +257,7 @@ class FlatInputDesign:
             self.engine_forms[id(out)] = (out, expr)
         return out
 
-    def _symbols_of(self, expr: sp.Expr) -> set:
+    def symbols_of(self, expr: sp.Expr) -> set:
         """``expr.free_symbols``; for a large expression from the engine's form, since
         SymPy walks the whole tree on every call."""
         form = self.engine_forms.get(id(expr))
@@ -267,7 +267,7 @@ class FlatInputDesign:
         known = {*self.system.states, *self.system.parameters, *self._u, *self._constants}
         return {s for s in known if s.name in names}
 
-    def _short(self, expr: sp.Expr) -> str:
+    def short_text(self, expr: sp.Expr) -> str:
         """The expression's string, or a size note for a large one."""
         if is_small(expr, 300):
             return str(expr)
@@ -280,6 +280,11 @@ class FlatInputDesign:
     def observability_map(self) -> tuple[sp.Expr, ...]:
         """L(x) = (h, L_f0 h, ..., L_f0^{n-1} h)."""
         return tuple(self._sympy(l) for l in self._lie[: self.n])
+
+    @cached_property
+    def drift_lie_derivative(self) -> sp.Expr:
+        """L_f0^n h, the n-th Lie derivative of the output along the drift."""
+        return self.engine.to_sympy(self._lie[self.n])
 
     @cached_property
     def observability_matrix(self) -> sp.Matrix:
@@ -306,8 +311,8 @@ class FlatInputDesign:
     @cached_property
     def observability_zero_set(self) -> ZeroSet:
         """Where det Q vanishes, checked against the design domain."""
-        return self._zero_set(self.observability_det, self._det_and_cofactors[0],
-                              self.system.states, self._samples, "det Q")
+        return zero_set(self, self.observability_det, self._det_and_cofactors[0],
+                        self.system.states, self._samples, "det Q")
 
     @cached_property
     def alpha(self) -> sp.Expr:
@@ -498,10 +503,9 @@ class FlatInputDesign:
     @cached_property
     def relative_degree_singular_set(self) -> ZeroSet:
         """Where the relative degree changes (b = 0)."""
-        return self._zero_set(self.relative_degree_coefficient, self._b,
-                              [*self.system.states, self._u[0]],
-                              self._samples_with_inputs[:, : self.n + 1],
-                              "dPhi_r/du_0")
+        return zero_set(self, self.relative_degree_coefficient, self._b,
+                        [*self.system.states, self._u[0]],
+                        self._samples_with_inputs[:, : self.n + 1], "dPhi_r/du_0")
 
     @cached_property
     def _io_original(self) -> tuple[OriginalIO | None, str]:
@@ -559,13 +563,8 @@ class FlatInputDesign:
         """xbar = Psi_x(y_0, ..., y_{n-1}) = phi^{-1}(y)."""
         return self.ocf_inverse
 
-    # -- helpers --------------------------------------------------------------
-    def _zero_set(self, expr: sp.Expr, backend_expr, variables, samples, label: str) -> ZeroSet:
-        return zero_set(self, expr, backend_expr, variables, samples, label)
-
     # -- where the method applies ------------------------------------------------
-    def internal_dynamics(self, output_values: Sequence[float] | None = None
-                          ) -> InternalDynamics:
+    def internal_dynamics(self, output_values: Sequence[float] | None = None) -> InternalDynamics:
         """Equilibria and internal dynamics where the output is held at y*.
 
         For each y* (default: eleven values over the output's range on the design
@@ -598,8 +597,9 @@ class FlatInputDesign:
     def to_latex(self, standalone: bool = False) -> str:
         return design_to_latex(self, standalone=standalone)
 
-    def to_html(self) -> str:
-        return design_to_html(self)
+    def to_html(self, run=None) -> str:
+        """The page of :func:`~flatinput.report.design_to_html`, with ``run``'s figure."""
+        return design_to_html(self, run)
 
     def _repr_latex_(self) -> str:
         return design_to_latex(self, notebook=True)

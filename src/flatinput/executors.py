@@ -1,6 +1,6 @@
 """Running the chunks of a sweep: in this process, on local processes or on a
 Dask cluster, each chunk on the NumPy engine, the compiled kernel or the
-scalar reference simulator."""
+reference simulator (the Python engine)."""
 
 from __future__ import annotations
 
@@ -216,8 +216,8 @@ def _run_one_dt(job, indices, values) -> dict:
     else:
         x0 = _evaluate([parse_expression(e, symbols) for e in job.x0], symbols, swept, S)
         seeds = [noise_seed + i for i in indices]
-        if engine == "scalar":
-            result = _run_scalar(spec, job.reference, x0, swept, symbols, plant, noise, seeds)
+        if engine == "python":
+            result = _run_python(spec, job.reference, x0, swept, symbols, plant, noise, seeds)
         else:
             reference = _vector_reference(job.reference, symbols, swept, S, d.n)
             result = simulate_batch(spec, reference, x0, plant_parameters=plant,
@@ -252,7 +252,7 @@ def _run_compiled(spec, job, swept, symbols, plant, S):
     return metrics_from_kernel(raw, spec.h)
 
 
-def _run_scalar(spec, reference, x0, swept, symbols, plant, noise, seeds):
+def _run_python(spec, reference, x0, swept, symbols, plant, noise, seeds):
     """The chunk through the reference simulator, one scenario at a time (baselines,
     cross-checks)."""
     names = [p.name for p in spec.design.system.parameters]

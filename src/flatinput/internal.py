@@ -26,7 +26,7 @@ import numpy as np
 import sympy as sp
 
 from .forms import input_symbol
-from .kernels import _pieces
+from .kernels import kernel_expressions
 from .numeric import compile_numeric, sample_domain
 from .printers import array_function
 
@@ -148,7 +148,7 @@ class _Equations:
         jac = sp.Matrix([*f, h[0]]).jacobian(args)
         self.jacobian = compile_numeric(list(jac), args, nominal)
         # b = dPhi_r/du_0 and its gradient in (x, u_0), engine-native for large models
-        pieces = _pieces(design)
+        pieces = kernel_expressions(design)
         self.b = array_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
                                 [*x, input_symbol(0)], nominal)
         margins = [rel.gts - rel.lts for rel in system.domain]
@@ -170,10 +170,7 @@ class _Equations:
 
 
 def _equations(design) -> _Equations:
-    cache = design.__dict__.setdefault("_internal_equations", [])
-    if not cache:
-        cache.append(_Equations(design))
-    return cache[0]
+    return design.derived("internal_equations", None, lambda: _Equations(design))
 
 
 def analyze(design, output_values: Sequence[float] | None = None) -> InternalDynamics:

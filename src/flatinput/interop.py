@@ -188,8 +188,8 @@ def _flat_system(control, design):
     n = design.n
     nominal = system.nominal
     states = list(system.states)
-    forward_map = scalar_function([*design.observability_map,
-                                   design.engine.to_sympy(design._lie[n])], states, nominal)
+    forward_map = scalar_function([*design.observability_map, design.drift_lie_derivative],
+                                  states, nominal)
     alpha = scalar_function([design.alpha], states, nominal)
     flat_dynamics = design.flat_input_system.dynamics
     update = scalar_function(flat_dynamics, [*states, U_F], nominal)

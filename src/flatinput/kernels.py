@@ -17,6 +17,7 @@ import numpy as np
 import sympy as sp
 
 from .errors import ModelError
+from .memo import Derived
 from .forms import input_symbol, output_symbol
 from .printers import scalar_function
 from .program import python_functions, rk4_function
@@ -25,7 +26,7 @@ from .program.prediction import advance, rk4, rounded, score, worst
 if TYPE_CHECKING:      # kernels sit below the design, which builds on them for its analyses
     from .design import FlatInputDesign
 
-__all__ = ["NumericModel", "numeric_model", "scalar_function", "rk4_step"]
+__all__ = ["NumericModel", "numeric_model", "kernel_expressions", "scalar_function", "rk4_step"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
@@ -36,7 +37,7 @@ def rk4_step(f: Callable, x: list, u: float, h: float) -> list:
     return list(rk4_function(len(x))(f, *x, u, h))
 
 
-def _pieces(design) -> dict:
+def kernel_expressions(design) -> dict:
     """Expressions for the kernels: SymPy for ordinary models (fast ``math`` code),
     engine-native for large ones (no SymPy round trip; see FlatInputDesign.numeric_expressions)."""
     if design.is_large():
@@ -46,10 +47,10 @@ def _pieces(design) -> dict:
     return {"output_derivatives": design.output_derivatives, "rd_coefficient": b,
             "rd_gradient": [sp.diff(b, v) for v in variables],
             "det_q": design.observability_det,
-            "lie_n": design.engine.to_sympy(design._lie[design.n]), "alpha": design.alpha}
+            "lie_n": design.drift_lie_derivative, "alpha": design.alpha}
 
 
-class NumericModel:
+class NumericModel(Derived):
     """Scalar numeric kernels of a design.
 
     Parameters
@@ -85,7 +86,7 @@ class NumericModel:
         self.plant_rhs = scalar_function(system.dynamics, [*x, u], plant)
         self.nominal_rhs = scalar_function(system.dynamics, [*x, u], nominal)
         self.plant_output = scalar_function([system.output], x, plant, "the output h(x)")
-        pieces = _pieces(design)
+        pieces = kernel_expressions(design)
         xu0 = [*x, us[0]]
         self.rd_coefficient = scalar_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
                                               xu0, nominal)
@@ -215,8 +216,5 @@ class NumericModel:
 def numeric_model(design: FlatInputDesign, plant_parameters: Mapping | None = None
                   ) -> NumericModel:
     """The :class:`NumericModel` of ``design`` for these plant parameters, built once."""
-    cache = design.__dict__.setdefault("_numeric_models", {})
-    key = tuple(sorted((plant_parameters or {}).items()))
-    if key not in cache:
-        cache[key] = NumericModel(design, plant_parameters)
-    return cache[key]
+    return design.derived("numeric_model", tuple(sorted((plant_parameters or {}).items())),
+                          lambda: NumericModel(design, plant_parameters))

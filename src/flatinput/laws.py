@@ -71,13 +71,11 @@ def compensator_for(model, spec) -> Compensator:
     Compensators are stateless (the history lives in the controller); the
     feedforward law passes zero gains (no feedback law: implicit is exact).
     """
-    cache = model.__dict__.setdefault("_compensators", {})
-    key = (spec.compensator, spec.dt, spec.law_gains)
-    if key not in cache:
+    def make():
         # Its equation is symbolic work a model can make explode: bounded like a design.
         with symbolic_deadline(f"building the {spec.compensator} compensator"):
-            cache[key] = make_compensator(spec.compensator, model, spec.dt, spec.law_gains)
-    return cache[key]
+            return make_compensator(spec.compensator, model, spec.dt, spec.law_gains)
+    return model.derived("compensator", (spec.compensator, spec.dt, spec.law_gains), make)
 
 
 def make_law(spec, model, x0) -> ControlLaw:

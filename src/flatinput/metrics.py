@@ -1,6 +1,6 @@
 """Performance measures of a closed-loop run.
 
-:func:`compute_metrics` measures a recorded run (the scalar engine);
+:func:`compute_metrics` measures a recorded run (the Python engine);
 :class:`MetricSums` is the one record of per-run running sums that the
 vectorised and compiled engines accumulate step by step, and
 :meth:`MetricSums.columns` the one derivation of the metrics from them.

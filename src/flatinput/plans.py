@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 
 from .files import atomic_text
+from .laws import ENGINES
 
 __all__ = ["plan_key", "load_plan", "save_plan", "plans_dir", "clear_plans"]
 
@@ -69,7 +70,7 @@ def _well_formed(plan) -> bool:
         periods = [float(k) for k in kernels] if isinstance(kernels, dict) else None
     except ValueError:
         periods = None
-    return (plan.get("engine", "numba") in ("numba", "numpy", "scalar")
+    return (plan.get("engine", "numba") in ENGINES
             and periods is not None and all(isinstance(v, str) for v in kernels.values())
             and isinstance(warnings, dict)
             and all(isinstance(v, list) and all(isinstance(t, str) for t in v)

@@ -20,7 +20,7 @@ from .internal import complex_text
 from .symbolic import is_small
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
-           "design_to_latex", "design_to_html", "set_default_run", "expr_str", "FORMAT_VERSION"]
+           "design_to_latex", "design_to_html", "expr_str", "FORMAT_VERSION"]
 
 #: Version of the JSON layout; bumped on any incompatible change.
 FORMAT_VERSION = 1
@@ -344,18 +344,6 @@ def design_to_markdown(d) -> str:
     return "\n".join(out) + "\n"
 
 
-#: Makes the run that an HTML page shows when none is given; the simulation
-#: layer registers it (:func:`set_default_run`), so that reports, which sit below
-#: it, need not import it.
-_default_run = None
-
-
-def set_default_run(function) -> None:
-    """Register ``function(design) -> SimulationResult``, the run of HTML pages."""
-    global _default_run
-    _default_run = function
-
-
 def _mathml(value) -> str:
     if isinstance(value, Note):       # text as text, its mathematics as MathML
         return "".join(_mathml(part) if isinstance(part, (str, sp.Basic)) else
@@ -390,14 +378,15 @@ def _html_escape(text: str) -> str:
 
 @_reporting
 def design_to_html(d, run=None) -> str:
-    """A self-contained page: the derivation (MathML, no network needed) and a default run.
+    """A self-contained page: the derivation (MathML, no network needed) and a run.
 
     Parameters
     ----------
     d : FlatInputDesign
     run : SimulationResult, optional
-        The run whose figure is shown (default: the registered default run,
-        :func:`flatinput.simulation.default_run`; none if nothing registered one).
+        The run whose figure the page shows (none without it);
+        :func:`flatinput.simulation.default_run` is the representative run that
+        ``flatinput design --format html`` shows.
     """
     import base64
     import io
@@ -409,7 +398,6 @@ def design_to_html(d, run=None) -> str:
         for label, value in rows:
             body.append(f"<tr><td>{_html_escape(label)}</td><td>{_mathml(value)}</td></tr>")
         body.append("</table>")
-    run = _default_run(d) if run is None and _default_run is not None else run
     if run is None:
         return _page(d, body)
     from .plotting import plot_run   # matplotlib (headless) only when a figure is drawn

@@ -23,7 +23,6 @@ from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
 from .loop import STATUSES, Status, gains_from_poles, noise_level, numbers_list
 from .metrics import compute_metrics, timing_metrics
 from .references import Transition, as_reference
-from .report import set_default_run
 from .results import SimulationResult
 from .spec import LoopSpec
 
@@ -292,9 +291,6 @@ def default_run(d) -> SimulationResult:
     y0 = float(numeric_model(d).plant_output(*x0)[0])
     reference = Transition(y0, y0 + 0.2, t0=1.0, duration=5.0, smoothness=d.n)
     return simulate(d, reference, x0, 20.0, compensator="exact")
-
-
-set_default_run(default_run)
 
 
 def _rk4_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):

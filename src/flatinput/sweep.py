@@ -4,7 +4,7 @@ Swept names are the free names of the reference and initial-state
 expressions, model parameters (plant mismatch), ``dt`` (controller period)
 and ``noise`` (measurement-noise standard deviation).  Scenarios
 (:mod:`flatinput.scenarios`) run in chunks (:mod:`flatinput.executors`) on
-the compiled kernel, the vectorised NumPy engine or the scalar simulator,
+the compiled kernel, the vectorised NumPy engine or the reference simulator,
 in this process, on local processes (``jobs``) or on a Dask cluster
 (``scheduler``).  Finished chunks are appended, in scenario order, to the
 folder ``OUT.partial/`` and flushed at once (:mod:`flatinput.tables`), so an
@@ -40,7 +40,7 @@ from .references import ExpressionReference, require_finite_derivatives
 from .results import require_pandas
 from .scenarios import free_names as _free_names
 from .kernels import numeric_model
-from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, compensator_for, unsupported
+from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES, compensator_for, unsupported
 from .loop import metric_selection, noise_level
 from .metrics import METRIC_NAMES, TIMING_METRICS
 from .plans import load_plan, plan_key, save_plan
@@ -122,12 +122,12 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     resume : bool
         Continue an interrupted sweep from ``OUT.partial/``.
     jobs : int
-        Local worker processes on the NumPy and scalar engines (1: run in
+        Local worker processes on the NumPy and Python engines (1: run in
         this process).  On the numba engine one process runs the compiled
         kernel, on ``jobs`` threads when ``jobs`` > 1, else on every core;
         Dask workers run it on as many threads as each worker has.
     chunk_size : int, optional
-        Scenarios per chunk (default 500 on the NumPy and scalar engines,
+        Scenarios per chunk (default 500 on the NumPy and Python engines,
         10,000 on the compiled kernel); memory grows with it.
     scheduler : str, optional
         Address of a Dask distributed scheduler (``tcp://host:port``), or a
@@ -150,7 +150,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         ``settle_time``, ``noise`` (a fixed standard deviation),
         ``noise_seed`` and ``engine``: ``"auto"`` (default: the compiled numba
         kernel where it applies, else NumPy), ``"numba"``, ``"numpy"`` (the
-        vectorised engine) or ``"scalar"`` (:func:`~flatinput.simulation.simulate`
+        vectorised engine) or ``"python"`` (:func:`~flatinput.simulation.simulate`
         per scenario; baselines always run here).
 
     Returns
@@ -224,8 +224,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         jobs = 1   # one process; the kernel runs its scenarios on ``jobs`` threads itself
     register_design(chosen.recipe.fingerprint(), chosen)
     verdict = ["tracked"] if has_verdict(job.metrics) else []
-    # The scalar engine also times each controller step (what NMPC costs online).
-    timing = list(TIMING_METRICS) if options["engine"] == "scalar" else []
+    # The Python engine also times each controller step (what NMPC costs online).
+    timing = list(TIMING_METRICS) if options["engine"] == "python" else []
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
     summary = SweepSummary(warnings=warnings, path=None if out is None else Path(out),
                            tracked=0 if verdict else None)
@@ -349,7 +349,7 @@ def _prepare(chosen, reference: str, x0: list, names, table, options: dict, metr
     before = json.dumps(plan, sort_keys=True)
     with symbolic_deadline("the symbolic preparation of the sweep"):
         known = plan.get("engine")
-        if known in ("numpy", "scalar") or (known == "numba" and codegen.numba_available()):
+        if known in ("numpy", "python") or (known == "numba" and codegen.numba_available()):
             options["engine"] = known
         else:
             options["engine"] = plan["engine"] = choose_engine(options, names, chosen, spec)
@@ -414,19 +414,17 @@ def _internal_warnings(design, reference: str, names, table, options, known: dic
         return []
     used = [k for k in names if k in _free_names(reference)]
     rows = _spread_rows(table)
-    dt = float(table[:, names.index("dt")].max()) if "dt" in names else float(
-        options.get("dt", 0.1))
-    memo = design.__dict__.setdefault("_sweep_warnings", {})
+    dt = float(table[:, names.index("dt")].max() if "dt" in names else options.get("dt", 0.1))
+    t_final = float(options["t_final"])
     found: list[str] = []
     for values in dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
                                 for r in rows):
-        key = repr((reference, values, float(options["t_final"]), dt))
-        if key not in memo:
-            memo[key] = known[key] if key in known else reference_warnings(
-                design, ExpressionReference(reference, dict(zip(used, values))),
-                float(options["t_final"]), dt)
-        known[key] = list(memo[key])
-        found += [text for text in memo[key] if text not in found]
+        key = repr((reference, values, t_final, dt))
+        warnings = design.derived("sweep_warnings", key, lambda: known[key] if key in known else
+                                  reference_warnings(design, ExpressionReference(
+                                      reference, dict(zip(used, values))), t_final, dt))
+        known[key] = list(warnings)
+        found += [text for text in warnings if text not in found]
     for stale in list(known)[:max(0, len(known) - _KNOWN_WARNINGS)]:
         del known[stale]              # random references add keys: the oldest go first
     return [f"in some scenarios: {text}" for text in found[:4]]
@@ -437,7 +435,7 @@ _KNOWN_WARNINGS = 500
 
 
 def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
-    """Resolve ``engine="auto"``: numba where it applies, else NumPy (the scalar engine
+    """Resolve ``engine="auto"``: numba where it applies, else NumPy (the Python engine
     for a law that NumPy does not run: the shaped law, the baselines).
 
     The controller and compensator classes say which engines run them; with
@@ -445,8 +443,10 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     compiled kernel out too (an equation solved by Newton, a huge model).
     """
     engine = options.get("engine", "auto")
-    if engine not in ("auto", "numba", "numpy", "scalar"):
-        raise ModelError(f"unknown engine {engine!r} (auto, numba, numpy, scalar)",
+    if engine not in ("auto", *ENGINES):
+        renamed = " (the 'scalar' engine is now called 'python')" if engine == "scalar" \
+            else ""
+        raise ModelError(f"unknown engine {engine!r} (auto, {', '.join(ENGINES)}){renamed}",
                          field="engine")
     controller = options.get("controller", "feedback")
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
@@ -454,12 +454,12 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     engines = CONTROLLERS[controller].engines
     if not engines & {"numba", "numpy"}:
         if engine in ("numba", "numpy"):
-            raise ModelError(f"the '{controller}' controller runs on the scalar engine only",
+            raise ModelError(f"the '{controller}' controller runs on the python engine only",
                              field="engine")
-        return "scalar"
+        return "python"
     if engine == "numpy" and "numpy" not in engines:
         raise ModelError(f"the '{controller}' controller runs on the "
-                         f"{'/'.join(sorted(engines - {'python'}))} and scalar engines only",
+                         f"{' and '.join(sorted(engines))} engines only",
                          field="engine")
     reason = unsupported("numba", controller, compensator, noisy,
                          options.get("integrator", "rk4"))
@@ -479,7 +479,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     if engine == "auto":
         if reason is None:
             return "numba"
-        return "numpy" if "numpy" in engines else "scalar"
+        return "numpy" if "numpy" in engines else "python"
     return engine
 
 

@@ -176,7 +176,7 @@ class System:
         text = value if isinstance(value, str) else str(value)
         try:
             if isinstance(value, sp.Basic):
-                expr = self._adopt(value, scope)
+                expr = self.adopt(value, scope)
             else:
                 expr = parse_expression(value, scope)
         except ModelError as exc:
@@ -185,7 +185,7 @@ class System:
             raise ModelError(forbidden_input, self.source, field, text)
         return sp.sympify(expr)
 
-    def _adopt(self, expr: sp.Basic, scope: Mapping[str, sp.Symbol]) -> sp.Expr:
+    def adopt(self, expr: sp.Basic, scope: Mapping[str, sp.Symbol]) -> sp.Expr:
         """Rename the free symbols of a user's SymPy expression to ours."""
         unknown = sorted(s.name for s in expr.free_symbols if s.name not in scope)
         if unknown:
@@ -236,8 +236,8 @@ class System:
                 if not isinstance(entry, (sp.StrictLessThan, sp.StrictGreaterThan,
                                           sp.LessThan, sp.GreaterThan)):
                     raise ModelError("only <, >, <= and >= are allowed", self.source, field, str(entry))
-                relations.append(type(entry)(self._adopt(entry.lhs, scope),
-                                             self._adopt(entry.rhs, scope), evaluate=False))
+                relations.append(type(entry)(self.adopt(entry.lhs, scope),
+                                             self.adopt(entry.rhs, scope), evaluate=False))
                 continue
             try:
                 relations.extend(parse_inequalities(entry, scope))

@@ -17,11 +17,11 @@ def zero_set(d, expr: sp.Expr, backend_expr, variables, samples, label: str) -> 
     """Where ``expr`` (det Q, or the relative-degree coefficient of design ``d``)
     vanishes: its factors, decided against the domain symbolically where one
     variable is involved, and its values at the domain ``samples``."""
-    values = d.engine.compile([backend_expr], variables, d._constants)(samples)[:, 0]
+    values = d.engine.compile([backend_expr], variables, d.system.nominal)(samples)[:, 0]
     values = values[np.isfinite(values)]
     min_abs = float(np.min(np.abs(values))) if len(values) else float("nan")
     constant, factors = _factors(expr)
-    symbols = {f: d._symbols_of(f) for f in factors}
+    symbols = {f: d.symbols_of(f) for f in factors}
     factors = tuple(f for f in factors if symbols[f] & set(variables))
     name = _LABELS.get(label, label)
     if not factors:
@@ -52,20 +52,20 @@ _LABELS = {"det Q": ("det Q", r"\det Q"),
 def _math(d, expr: sp.Expr):
     """``expr`` itself for a note, or the size note of a large one (as text; printing
     a large one only to compare took most of a six-state design's report)."""
-    return expr if is_small(expr, 300) else d._short(expr)
+    return expr if is_small(expr, 300) else d.short_text(expr)
 
 def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
     """Describe factor = 0 and decide, for one-variable factors, if it meets the domain."""
-    variables = sorted(symbols - set(d._constants), key=str)
+    variables = sorted(symbols - set(d.system.nominal), key=str)
     math = _math(d, factor)
     text = Note(sp.Eq(math, 0, evaluate=False) if isinstance(math, sp.Basic) else f"{math} = 0")
     if len(variables) != 1 or variables[0] not in d.system.states:
         return text, None
     var = variables[0]
-    interval = _interval_of(var, d.system, d._constants)
+    interval = _interval_of(var, d.system, d.system.nominal)
     # solveset raises many types on what it cannot decide: undecided then
     finished, roots = within(SOLVE_SECONDS,
-                             lambda: sp.solveset(factor.subs(d._constants), var, interval),
+                             lambda: sp.solveset(factor.subs(d.system.nominal), var, interval),
                              failing=(Exception,))
     if not finished:
         return text, None

@@ -24,7 +24,7 @@ from sympy.codegen.ast import Assignment, For, Return, While, break_
 
 from ..loop import Status
 from ..metrics import MetricSums
-from .compensation import DEGRADED, NO_ROOT, _arrays
+from .compensation import DEGRADED, NO_ROOT, work_arrays
 from .nodes import (INF, Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
 
@@ -154,7 +154,7 @@ def _preview(n: int, shaped: dict):
 def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None) -> list:
     """u[k] and its flag from the demand: the compensator, or the shaped search over
     the reference previewed for its horizon."""
-    found, ranked, coeff = _arrays(degree)
+    found, ranked, coeff = work_arrays(degree)
     if not shaped:
         return [Unpack([_u, _flag], call("compensate", *x, *hs, _demand, _previous, _dt,
                                          found, ranked, coeff))]
@@ -196,7 +196,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
                                                            "reference_range",
                                                            "min_singular_distance",
                                                            "min_abs_det_q"}))
-    found, ranked, coeff = _arrays(degree)
+    found, ranked, coeff = work_arrays(degree)
     need_det = sums.det or check_sign
     det_now = call("det_q", *x) if need_det else sp.Float(1.0)
     g = scalars("g", margins)

@@ -29,7 +29,7 @@ from sympy.codegen.ast import (Assignment, For, FunctionDefinition, Return, Vari
 from .nodes import If, Results, Unpack, call, copysign, isfinite, negation, scalars
 
 __all__ = ["candidates", "choose", "compensate", "compensator_functions", "REAL_TOLERANCE",
-           "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE"]
+           "work_arrays", "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE"]
 
 #: A root counts as real where |imag| <= REAL_TOLERANCE * (1 + |real|): a double
 #: root that rounding has split into a complex pair stays a root.
@@ -42,14 +42,15 @@ _J = sp.Symbol("j", integer=True)
 _COUNT = sp.Symbol("count", integer=True)
 
 
-def _arrays(degree: int):
+def work_arrays(degree: int):
+    """The step's work arrays ``found``, ``ranked`` (a place per root) and ``coeff``."""
     places = max(degree, 1)
     return (sp.IndexedBase("found", shape=(places,)), sp.IndexedBase("ranked", shape=(places,)),
             sp.IndexedBase("coeff", shape=(degree + 1,)))
 
 
 def _parameters(n: int, m: int, degree: int) -> list:
-    found, ranked, coeff = _arrays(degree)
+    found, ranked, coeff = work_arrays(degree)
     return [*scalars("x", n), *scalars("h", m), sp.Symbol("demand"), sp.Symbol("previous"),
             sp.Symbol("dt"), found, ranked, coeff]
 
@@ -57,7 +58,7 @@ def _parameters(n: int, m: int, degree: int) -> list:
 def _solve(degree: int) -> list:
     """``count`` real roots of c_0 w^d + ... + c_d into ``found`` (closed forms up to
     degree two; numerically stable quadratic formula)."""
-    found, _, coeff = _arrays(degree)
+    found, _, coeff = work_arrays(degree)
     c = scalars("c", degree + 1)
     if degree == 1:
         return [Assignment(_COUNT, 0),
@@ -87,7 +88,7 @@ def _solve(degree: int) -> list:
 def _rank(degree: int) -> list:
     """The finite roots of ``found`` into ``ranked``, nearest ``previous`` first (a tie
     keeps their order): ``count`` becomes their number."""
-    found, ranked, _ = _arrays(degree)
+    found, ranked, _ = work_arrays(degree)
     previous, kept, value = sp.Symbol("previous"), sp.Symbol("kept", integer=True), \
         sp.Symbol("value")
     keep = [Assignment(kept, 0),
@@ -119,7 +120,7 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
     ``"polynomial"`` (of ``degree`` in u[k])."""
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt = sp.symbols("demand previous dt")
-    found, ranked, _ = _arrays(degree)
+    found, ranked, _ = work_arrays(degree)
     if solution == "rule":
         a0, at, bb, den, u = sp.symbols("a0 at bb den u")
         body = [Unpack([a0, at, bb], call("paper_parts", *x, previous)),
@@ -134,7 +135,7 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
         body = [Unpack(c, call("coefficients", *x, *h, dt)),
                 Assignment(c[degree], c[degree] - demand),
                 If(negation(sp.And(*[isfinite(ci) for ci in c])), [Return(-1)]),
-                *(Assignment(_arrays(degree)[2][i], c[i]) for i in range(degree + 1)),
+                *(Assignment(work_arrays(degree)[2][i], c[i]) for i in range(degree + 1)),
                 *_solve(degree), *_rank(degree), Return(_COUNT)]
     return FunctionDefinition(real, "candidates", [Variable(p) for p in _parameters(n, m, degree)],
                               body)
@@ -153,7 +154,7 @@ def choose(n: int, degree: int, solution: str, root_choice: str,
     nearest u[k-1] (for a quadratic, its vertex), ``"singular"`` gives none."""
     x = scalars("x", n)
     previous, dt = sp.Symbol("previous"), sp.Symbol("dt")
-    found, ranked, coeff = _arrays(degree)
+    found, ranked, coeff = work_arrays(degree)
     u, best, here = sp.symbols("u best here")
     body = [If(_COUNT < 0, [Results([previous, NOT_FINITE])])]
     if without_root == "least_residual" and solution == "polynomial" and degree >= 2:

@@ -18,7 +18,7 @@ import sympy as sp
 from sympy.codegen.ast import (Assignment, Comment, For, FunctionDefinition, Return, Variable,
                                break_, real)
 
-from .compensation import NO_ROOT, OK, _arrays
+from .compensation import NO_ROOT, OK, work_arrays
 from .nodes import INF, If, Results, Unpack, call, copysign, isfinite, negation, scalars
 
 __all__ = ["shaped_functions", "shaping_offsets", "refinement_steps"]
@@ -76,7 +76,7 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
         "sign here there cost error chosen fallback flag")
     count = sp.Symbol("count", integer=True)
     preview, gains, _ = _extra(degree)
-    found, ranked, coeff = _arrays(degree)
+    found, ranked, coeff = work_arrays(degree)
     horizon = int(options["horizon"])
     shift = [Assignment(h[i], h[i - 1]) for i in range(m - 1, 0, -1)] + (
         [Assignment(h[0], u)] if m else [])
@@ -134,7 +134,7 @@ def offer(n: int, m: int, degree: int) -> FunctionDefinition:
         "demand offset previous dt best u penalty score won")
     count = sp.Symbol("count", integer=True)
     preview, gains, cand = _extra(degree)
-    found, ranked, coeff = _arrays(degree)
+    found, ranked, coeff = work_arrays(degree)
     body = [Assignment(penalty, sp.Float(1e-3) * offset * offset),
             Assignment(won, 0.0),
             Assignment(count, call("candidates", *x, *h, demand + offset, previous, dt, found,
@@ -160,7 +160,7 @@ def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinitio
         sp.symbols("demand previous dt lead best u won found_one centre moved shift polling "
                    "flag")
     preview, gains, cand = _extra(degree)
-    found, ranked, coeff = _arrays(degree)
+    found, ranked, coeff = work_arrays(degree)
 
     def offered(offset) -> Unpack:
         return Unpack([best, u, won], call("offer", *x, *h, demand, offset, previous, dt,
