@@ -49,6 +49,21 @@ def test_linear_tracking_converges_with_dt():
     assert all(0.8 < p < 1.2 for p in orders), (errors, orders)
 
 
+def test_a_finite_escape_diverges_at_its_time_on_every_integrator():
+    """x' = x^2 from 1 escapes at t = 1 (open loop: u = 0 on the reference y* = 0):
+    the SciPy integrator, restarted at each sample inside the one closed loop, says
+    that it failed there; RK4 steps past it and leaves the bound a step later."""
+    d = fi.design(fi.System(["x1"], "u", "x1", {"x1": "x1**2 + u"}))
+    options = dict(dt=0.5, h=0.05, controller="feedforward", divergence_bound=1e300)
+    scipy = fi.simulate(d, "0", [1.0], 2.0, integrator="RK45", **options)
+    assert (scipy.status, scipy.status_time) == ("diverged", 1.0)
+    assert scipy.message.startswith("integrator failed: ") and len(scipy.t) == 20
+    assert np.all(np.isfinite(scipy.x)) and scipy.x[-1, 0] > 19  # 1 / (1 - 0.95)
+    rk4 = fi.simulate(d, "0", [1.0], 2.0, **options)
+    assert rk4.status == "diverged" and rk4.status_time == pytest.approx(1.15)
+    np.testing.assert_allclose(rk4.x[:10, 0], 1 / (1 - rk4.t[:10]), rtol=1e-5)
+
+
 def test_m_equals_two_model_tracks():
     # 45 (s + 1)(s + 2) / ((s + 1.5)(s + 3)(s + 4)(s + 5)): n = 4, r = 2, m = 2, minimum phase
     den = np.poly([-1.5, -3, -4, -5])

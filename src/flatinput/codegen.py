@@ -16,7 +16,6 @@ anything else stays on the NumPy path.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 
@@ -31,7 +30,7 @@ from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
                            clear_cache, identity_line, import_kernel, kernel_name, purge_compiled,
                            store_kernel)
 from .program import python_source
-from .program.closed_loop import ROW, SETTINGS, run, signum
+from .program.closed_loop import ROW, Record, run, settings_of, signum
 from .program.eigen_roots import HELPERS
 from .program.compensation import compensator_functions
 from .program.prediction import advance, rk4, rounded, score, worst
@@ -273,21 +272,14 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
-    rows = spec.samples * spec.substeps + 1
-    xs, us, ys, yr, ufs = (np.zeros((rows, n)), np.zeros(rows), np.zeros(rows),
-                           np.zeros(rows), np.zeros(rows))
+    record = Record(spec.samples * spec.substeps + 1, n)
     values = np.array([[*x0, *numbers]], dtype=float)
     raw = call_kernel(module, "run_record", values, plant.reshape(1, -1),
-                      np.asarray(gains, float), kernel_settings(spec), xs, us, ys, yr, ufs)
-    columns = metrics_from_kernel(raw, h)
-    metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
-               for k in METRIC_NAMES}
-    metrics["degraded_steps"] = int(metrics["degraded_steps"])
+                      np.asarray(gains, float), kernel_settings(spec), *record.arrays())
+    status, when, metrics, last = Record.outcome(raw[0], h)
     metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
-    status = str(columns["status"][0])
-    last = int(round(metrics["duration"] / h)) + 1
     t = np.arange(last) * h
-    when = None if status == "ok" else float(raw[0, ROW["status_time"]])
+    xs, us, ufs, ys, yr = record.xs, record.us, record.ufs, record.ys, record.yr
     message = {"ok": "the run completed", "singular": "the compensator had no solution",
                "diverged": "state left the divergence bound or became non-finite",
                "left_domain": "the state left the design domain (or det Q = 0)"}[status]
@@ -320,6 +312,5 @@ def _reference_family(design, expression) -> tuple[str, list, tuple]:
     return design.derived("reference_family", expression, lift)
 
 
-def kernel_settings(spec) -> np.ndarray:
-    """The kernel's ``settings`` argument from a :class:`~flatinput.spec.LoopSpec`."""
-    return np.array([float(getattr(spec, name)) for name in SETTINGS])
+#: The kernel's ``settings`` argument from a :class:`~flatinput.spec.LoopSpec`.
+kernel_settings = settings_of

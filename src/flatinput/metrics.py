@@ -1,8 +1,8 @@
 """Performance measures of a closed-loop run.
 
-:func:`compute_metrics` measures a recorded run (the Python engine);
-:class:`MetricSums` is the one record of per-run running sums that the
-vectorised and compiled engines accumulate step by step, and
+:class:`MetricSums` is the one record of per-run running sums that every
+engine accumulates step by step (the step program's closed loop,
+:mod:`flatinput.program.closed_loop`, and the NumPy engine), and
 :meth:`MetricSums.columns` the one derivation of the metrics from them.
 """
 
@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import ModelError
 
-__all__ = ["compute_metrics", "METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
+__all__ = ["METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
            "TRACKING_METRICS", "TIMING_METRICS", "timing_metrics"]
 
 #: Keys of the metrics dictionary, in report order.
@@ -80,54 +80,6 @@ def tracked(status, rms_error_settled, reference_range, tolerance: Tolerance) ->
         return (status == "ok") & np.isfinite(rms) & (rms <= tolerance.bound(reference_range))
 
 
-@np.errstate(all="ignore")   # extremes overflow: the statuses and checks say so
-def compute_metrics(result, model, sample_inputs, dt: float, settle_time: float,
-                    time_in_domain: float, degraded_steps: int) -> dict:
-    """Tracking and effort measures of ``result``.
-
-    Returns
-    -------
-    dict
-        ``final_error`` |y* - y| at the last time; ``max_error``, ``rms_error``
-        over the run; ``*_settled`` the same from ``settle_time`` on (NaN-free:
-        None when the run ended earlier); ``max_abs_u``; ``max_abs_du_dt``
-        max |u[k] - u[k-1]| / dt over the samples, u[-1] included;
-        ``min_singular_distance`` the first-order distance |b| / |grad b| of
-        (x, u) to the set where the relative degree jumps, minimised over the
-        steps; ``min_abs_det_q``; ``time_in_domain`` (seconds);
-        ``degraded_steps`` (``exact`` steps without a real root);
-        ``duration`` (simulated seconds); ``reference_range`` max y* - min y*
-        over the run (what the ``tracked`` verdict scales its tolerance by).
-    """
-    error = np.abs(result.error)
-    settled = error[result.t >= settle_time - 1e-12]
-    inputs = np.asarray(sample_inputs)
-    # Python floats, so that an undefined point raises (and counts) instead of warning
-    distances = [model.singular_distance(x, u) for x, u in zip(result.x.tolist(),
-                                                                result.u.tolist())]
-    dets = []
-    for x in result.x.tolist():
-        try:
-            dets.append(abs(model.det_q(*x)[0]))
-        except (ValueError, ZeroDivisionError, OverflowError):
-            dets.append(0.0)
-    return {
-        "final_error": float(error[-1]),
-        "max_error": float(error.max()),
-        "rms_error": float(math.sqrt(np.mean(error**2))),
-        "max_error_settled": float(settled.max()) if len(settled) else None,
-        "rms_error_settled": float(math.sqrt(np.mean(settled**2))) if len(settled) else None,
-        "max_abs_u": float(np.max(np.abs(result.u))),
-        "max_abs_du_dt": float(np.max(np.abs(np.diff(inputs))) / dt) if len(inputs) > 1 else 0.0,
-        "min_singular_distance": float(min(distances)),
-        "min_abs_det_q": float(min(dets)),
-        "time_in_domain": float(time_in_domain),
-        "degraded_steps": int(degraded_steps),
-        "duration": float(result.t[-1]),
-        "reference_range": float(np.max(result.y_ref) - np.min(result.y_ref)),
-    }
-
-
 @dataclass
 class MetricSums:
     """Running sums of every metric, one array entry per run.
@@ -174,7 +126,18 @@ class MetricSums:
         return cls(**{name: rows[:, offset + i] for i, name in enumerate(cls.names())})
 
     def columns(self, h: float) -> dict:
-        """The metric columns (:data:`METRIC_NAMES`); ``h`` is the integrator step."""
+        """The metric columns (:data:`METRIC_NAMES`); ``h`` is the integrator step.
+
+        ``final_error`` |y* - y| at the last row; ``max_error``, ``rms_error`` over
+        the rows; ``*_settled`` the same from the settle time on (NaN when the run
+        ended earlier); ``max_abs_u``; ``max_abs_du_dt`` max |u[k] - u[k-1]| / dt
+        over the samples, u[-1] included; ``min_singular_distance`` the
+        first-order distance |b| / |grad b| of (x, u) to the set where the
+        relative degree jumps; ``min_abs_det_q``; ``time_in_domain`` (seconds);
+        ``degraded_steps`` (steps without a real root); ``duration`` (simulated
+        seconds); ``reference_range`` max y* - min y* over the rows (what the
+        ``tracked`` verdict scales its tolerance by).
+        """
         settled = self.count_settled > 0
         with np.errstate(invalid="ignore", divide="ignore"):
             out = {

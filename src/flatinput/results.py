@@ -34,7 +34,7 @@ class SimulationResult:
     message : str
         What happened, in words.
     metrics : dict
-        See :func:`flatinput.metrics.compute_metrics`.
+        See :meth:`flatinput.metrics.MetricSums.columns`.
     settings : dict
         The options the run used.
     warnings : list of str

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from functools import lru_cache
 from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
@@ -18,10 +19,13 @@ from .codegen import numba_available, simulate_compiled
 from .design import as_design
 from .errors import DesignError, ModelError
 from .internal import reference_warnings
-from .kernels import numeric_model, rk4_step
+from .kernels import numeric_model
 from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
-from .loop import STATUSES, Status, gains_from_poles, noise_level, numbers_list
-from .metrics import compute_metrics, timing_metrics
+from .loop import STATUSES, gains_from_poles, noise_level, numbers_list
+from .metrics import METRIC_NAMES, timing_metrics
+from .program import python_functions, rk4_function
+from .program.closed_loop import Record, run, settings_of, signum
+from .program.compensation import DEGRADED, NO_ROOT, OK
 from .references import Transition, as_reference
 from .results import SimulationResult
 from .spec import LoopSpec
@@ -174,109 +178,165 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
 def run_python(spec: LoopSpec, reference, x0: Sequence[float],
                plant_parameters: Mapping[str, float] | None = None, noise_std: float = 0.0,
                rng=None) -> SimulationResult:
-    """The reference simulator: the loop of ``spec`` from ``x0``, one Python step at a time.
+    """The reference simulator: the loop of ``spec`` from ``x0``, in Python.
 
-    ``reference`` is a :class:`~flatinput.references.Reference`; ``rng`` draws the
-    measurement noise of standard deviation ``noise_std``.
+    It runs the step program's closed loop (:mod:`flatinput.program.closed_loop`),
+    the loop the compiled kernel runs, with the law's own step as its controller:
+    any law, NMPC included, and any integrator.  ``reference`` is a
+    :class:`~flatinput.references.Reference`; ``rng`` draws the measurement noise
+    of standard deviation ``noise_std``.
     """
     design = spec.design
-    n = design.n
     model = numeric_model(design, plant_parameters)
-    step_plant = _rk4_interval if spec.integrator == "rk4" else _scipy_interval
-    samples, substeps, h, dt = spec.samples, spec.substeps, spec.h, spec.dt
-    bound, rtol, atol, integrator = spec.divergence_bound, spec.rtol, spec.atol, spec.integrator
     law = make_law(spec, model, x0)
     if law.previews_reference:
         law.preview(reference)
-    step_times: list[float] = []
-    rows = samples * substeps + 1
-    t = np.arange(rows) * h
-    xs = np.empty((rows, n))
-    us = np.empty(rows)
-    ufs = np.empty(rows)
-    xs[0] = x0
-    status, status_time, message = Status.OK, None, ""
-    # The flat input needs det Q != 0: laws that use it stop where its sign changes.
-    # The baselines (NMPC included) act on the plant alone, bounded by the model's domain.
-    watch_det = law.uses_compensator
-    det_sign = (_sign(model.det_q(*x0)[0]) if _finite_call(model.det_q, x0) else 0) \
-        if watch_det else None
-    inside_steps = 0
-    degraded = 0
-    sample_inputs = [spec.u_init]
-    undefined_flat = []          # sample times where u_f could not be recorded
-    last = 0
-    first_exit = None
-    if not model.in_domain(x0) or det_sign == 0:
-        status, status_time, message = Status.LEFT_DOMAIN, 0.0, "x0 is outside the design domain"
-        first_exit = 0.0
-        if spec.stop_at_domain_exit:
-            samples = 0
-    for k in range(samples):
-        i0 = k * substeps
-        tk = t[i0]
-        x = xs[i0].tolist()
-        ref = reference.derivatives(tk, n)
-        if law.uses_measurement and noise_std > 0:
-            x = list(x + rng.normal(0, noise_std, n))
-        started = time.perf_counter()
-        try:
-            step, u_f = law.step(tk, x, ref)
-        except (*_NUMERIC_ERRORS, DesignError) as exc:
-            status, status_time, message = Status.SINGULAR, tk, f"controller undefined: {exc}"
-            break
-        finally:
-            step_times.append(time.perf_counter() - started)
-        if not step.ok:
-            status, status_time, message = Status.SINGULAR, tk, step.message
-            break
-        degraded += step.degraded
-        u = step.u
-        sample_inputs.append(u)
-        us[i0:i0 + substeps] = u
-        ufs[i0:i0 + substeps] = u_f if math.isfinite(u_f) else 0.0
-        if not math.isfinite(u_f):
-            undefined_flat.append(float(tk))
-        trouble = step_plant(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator)
-        end = i0 + substeps if trouble is None else trouble[0]
-        stop_index = None
-        for i in range(i0 + 1, end + 1):
-            here = xs[i].tolist()
-            inside = model.in_domain(here) and (not watch_det or _det_ok(model, here, det_sign))
-            inside_steps += inside
-            if not inside and first_exit is None:
-                first_exit = float(t[i])
-                status, status_time = Status.LEFT_DOMAIN, first_exit
-                message = _exit_message(model, here, det_sign, t[i])
-                if spec.stop_at_domain_exit:
-                    stop_index = i
-                    break
-        last = end if stop_index is None else stop_index
-        if stop_index is not None:
-            break
-        if trouble is not None:
-            status, status_time, message = Status.DIVERGED, float(t[trouble[0] + 1]), trouble[1]
-            break
-    # The last row holds no new input: repeat the one held before it.
-    us[last] = us[last - 1] if last else spec.u_init
-    ufs[last] = ufs[last - 1] if last else 0.0
-    t, xs, us, ufs = t[: last + 1], xs[: last + 1], us[: last + 1], ufs[: last + 1]
-    y = np.array([model.plant_output(*row)[0] for row in xs])
-    y_ref = np.array([reference.derivatives(tt, 0)[0] for tt in t])
-    result = SimulationResult(t, xs, us, ufs, y, y_ref, y_ref - y, status.label,
-                              None if status == Status.OK else status_time,
-                              message or "the run completed")
+    controller = _Controller(law, reference, design.n, noise_std, rng)
+    plant = (_RK4Plant(model) if spec.integrator == "rk4" else
+             _ScipyPlant(model, spec.substeps, spec.rtol, spec.atol, spec.integrator))
+    namespace = _model_functions(model, reference, x0)
+    namespace.update(control=controller, rk4_plant=plant)
+    loop = python_functions(_reference_loop(design.n, len(design.system.domain),
+                                            law.uses_compensator), namespace)["run_record"]
+    record = Record(spec.samples * spec.substeps + 1, design.n)
+    with np.errstate(all="ignore"):     # an overflow is inf, which the checks report
+        raw = loop(np.zeros((1, 0)), np.zeros((1, 0)), np.zeros(0), settings_of(spec),
+                   *record.arrays())[0]
+    status, when, metrics, rows = Record.outcome(raw, spec.h)
+    message = {"ok": "the run completed", "singular": controller.message,
+               "diverged": plant.message or f"state left |x| <= {spec.divergence_bound:g} "
+                                            "or became non-finite"}.get(status)
+    if status == "left_domain":
+        message = ("x0 is outside the design domain" if when == 0 else
+                   _exit_message(model, record.xs[int(round(when / spec.h))],
+                                 law.uses_compensator, when))
+    t = np.arange(rows) * spec.h
+    xs, us, ufs, y, y_ref = (a[:rows] for a in (record.xs, record.us, record.ufs, record.ys,
+                                                record.yr))
+    result = SimulationResult(t, xs, us, ufs, y, y_ref, y_ref - y, status, when, message)
     result.settings = spec.settings(x0, reference, model.plant_parameters, noise_std)
-    result.metrics = compute_metrics(result, model, sample_inputs, dt, spec.settle_time,
-                                     inside_steps * h, degraded)
-    result.metrics.update(timing_metrics(step_times, dt, law.failures))
+    result.metrics = {**metrics, **timing_metrics(controller.times, spec.dt, law.failures)}
     result.tracked = spec.verdict(result.status, result.metrics)
-    if undefined_flat:
+    if controller.undefined_flat:
         result.warnings.append(
             f"the flat input u_f is undefined (p_f = 0 or no numeric phi^-1) at "
-            f"{len(undefined_flat)} of {len(sample_inputs) - 1} samples, first at "
-            f"t = {undefined_flat[0]:.6g}; it is recorded as 0 there")
+            f"{len(controller.undefined_flat)} of {len(controller.times)} samples, first at "
+            f"t = {controller.undefined_flat[0]:.6g}; it is recorded as 0 there")
     return result
+
+
+@lru_cache(maxsize=None)
+def _reference_loop(n: int, margins: int, watch_det: bool) -> tuple:
+    """The closed loop with a called controller (its tree, built once per shape)."""
+    return (run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
+                control="call", watch_det=watch_det), signum())
+
+
+def _model_functions(model, reference, x0) -> dict:
+    """The model functions the loop calls, NaN where a model expression is undefined
+    (as in the compiled kernel, whose checks then report it)."""
+    n = model.n
+    return {"initial_state": lambda: tuple(float(v) for v in x0),
+            "reference_value": lambda t: reference.derivatives(t, 0)[0],
+            "output": _nan_on_error(lambda *x: model.plant_output(*x)[0], math.nan),
+            "margins": _nan_on_error(model.domain_margins, (math.nan,) * len(
+                model.design.system.domain)),
+            "det_q": _nan_on_error(lambda *x: model.det_q(*x)[0], math.nan),
+            "rd": _nan_on_error(model.rd_coefficient, (math.nan,) * (n + 2))}
+
+
+def _nan_on_error(function, undefined):
+    def guarded(*args):
+        try:
+            return function(*args)
+        except _NUMERIC_ERRORS:
+            return undefined
+    return guarded
+
+
+class _Controller:
+    """``control(t, x..) -> (u, flag, u_f)``: the law's step for the loop, with the
+    measurement noise, the step times and what went wrong kept."""
+
+    def __init__(self, law, reference, n: int, noise_std: float, rng):
+        self.law, self.reference, self.n = law, reference, n
+        self.noisy = law.uses_measurement and noise_std > 0
+        self.noise_std, self.rng = noise_std, rng
+        self.times: list[float] = []
+        self.undefined_flat: list[float] = []      # sample times where u_f is not recorded
+        self.message = ""
+
+    def __call__(self, t, *x):
+        x = list(x + self.rng.normal(0, self.noise_std, self.n)) if self.noisy else list(x)
+        ref = self.reference.derivatives(t, self.n)
+        started = time.perf_counter()
+        try:
+            step, u_f = self.law.step(t, x, ref)
+        except (*_NUMERIC_ERRORS, DesignError) as exc:
+            self.message = f"controller undefined: {exc}"
+            return math.nan, NO_ROOT, math.nan
+        finally:
+            self.times.append(time.perf_counter() - started)
+        if not step.ok:
+            self.message = step.message
+            return math.nan, NO_ROOT, math.nan
+        if not math.isfinite(u_f):
+            self.undefined_flat.append(float(t))
+        return step.u, DEGRADED if step.degraded else OK, u_f
+
+
+class _RK4Plant:
+    """``rk4_plant(x.., u, h)``: the step program's RK4 step of the plant; NaN (which
+    the loop reports as divergence) where the right-hand side is undefined."""
+
+    def __init__(self, model):
+        self.rhs, self.step, self.n = model.plant_rhs, rk4_function(model.n), model.n
+        self.message = ""
+
+    def __call__(self, *args):
+        try:
+            return self.step(self.rhs, *args)
+        except _NUMERIC_ERRORS as exc:
+            self.message = f"plant right-hand side undefined ({exc})"
+            return (math.nan,) * self.n
+
+
+class _ScipyPlant:
+    """``rk4_plant(x.., u, h)`` by :func:`scipy.integrate.solve_ivp`, restarted at each
+    sample: the first step of a period integrates the whole period (the rows at
+    every h), the others read it."""
+
+    def __init__(self, model, substeps: int, rtol: float, atol: float, method: str):
+        self.model, self.substeps, self.rtol, self.atol = model, substeps, rtol, atol
+        self.method, self.rows, self.next, self.message = method, [], None, ""
+
+    def __call__(self, *args):
+        *x, u, h = args
+        if self.next is not None and self.rows and (tuple(x), u) == self.next:
+            row = self.rows.pop(0)
+        else:
+            self.rows = self._period(x, u, h)
+            row = self.rows.pop(0) if self.rows else (math.nan,) * len(x)
+        self.next = (row, u)
+        return row
+
+    def _period(self, x, u, h) -> list:
+        from scipy.integrate import solve_ivp
+        try:
+            solution = solve_ivp(lambda _, z: self.model.plant_rhs(*z, u),
+                                 (0.0, self.substeps * h), x, method=self.method,
+                                 t_eval=np.arange(1, self.substeps + 1) * h, rtol=self.rtol,
+                                 atol=self.atol)
+        except _NUMERIC_ERRORS as exc:
+            self.message = f"plant right-hand side undefined ({exc})"
+            return []
+        except ValueError as exc:  # pragma: no cover - unknown method name
+            raise ModelError(str(exc), field="integrator") from None
+        rows = [tuple(float(v) for v in row) for row in solution.y.T]
+        if len(rows) < self.substeps:
+            self.message = f"integrator failed: {solution.message}"
+            rows.append((math.nan,) * len(x))
+        return rows
 
 
 def default_run(d) -> SimulationResult:
@@ -293,46 +353,6 @@ def default_run(d) -> SimulationResult:
     return simulate(d, reference, x0, 20.0, compensator="exact")
 
 
-def _rk4_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):
-    """Fill xs[i0+1 : i0+substeps+1] by RK4; return (index, message) on divergence."""
-    f = model.plant_rhs
-    x = xs[i0].tolist()
-    for i in range(i0, i0 + substeps):
-        try:
-            x = rk4_step(f, x, u, h)
-        except _NUMERIC_ERRORS as exc:
-            return i, f"plant right-hand side undefined ({exc})"
-        if not all(math.isfinite(v) and abs(v) <= bound for v in x):
-            return i, f"state left |x| <= {bound:g} or became non-finite"
-        xs[i + 1] = x
-    return None
-
-
-def _scipy_interval(model, xs, i0, substeps, h, u, bound, rtol, atol, integrator):
-    """Same as _rk4_interval with solve_ivp, restarted at each sample."""
-    from scipy.integrate import solve_ivp
-
-    def rhs(_, x):
-        return model.plant_rhs(*x, u)
-
-    times = np.arange(1, substeps + 1) * h
-    try:
-        solution = solve_ivp(rhs, (0.0, substeps * h), xs[i0], method=integrator,
-                             t_eval=times, rtol=rtol, atol=atol)
-    except _NUMERIC_ERRORS as exc:
-        return i0, f"plant right-hand side undefined ({exc})"
-    except ValueError as exc:  # pragma: no cover - unknown method name
-        raise ModelError(str(exc), field="integrator") from None
-    values = solution.y.T
-    for j, row in enumerate(values):
-        if not np.all(np.isfinite(row)) or np.max(np.abs(row)) > bound:
-            return i0 + j, f"state left |x| <= {bound:g} or became non-finite"
-        xs[i0 + 1 + j] = row
-    if len(values) < substeps:
-        return i0 + len(values), f"integrator failed: {solution.message}"
-    return None
-
-
 def _noise(noise):
     if noise is None or noise == 0:
         return 0.0, None
@@ -343,25 +363,7 @@ def _noise(noise):
     return std, np.random.default_rng(seed)
 
 
-def _sign(value: float) -> int:
-    return 0 if value == 0 or not math.isfinite(value) else (1 if value > 0 else -1)
-
-
-def _finite_call(function, x) -> bool:
-    try:
-        return all(math.isfinite(v) for v in function(*x))
-    except _NUMERIC_ERRORS:
-        return False
-
-
-def _det_ok(model, x, sign) -> bool:
-    try:
-        return _sign(model.det_q(*x)[0]) == sign
-    except _NUMERIC_ERRORS:
-        return False
-
-
-def _exit_message(model, x, sign, time) -> str:
+def _exit_message(model, x, watch_det: bool, time) -> str:
     if not model.in_domain(x):
         return f"the state left the design domain at t = {time:.6g}"
     return f"det Q changed sign (observability lost) at t = {time:.6g}"

@@ -46,8 +46,14 @@ def python_functions(definitions, namespace: dict | None = None) -> dict:
     functions); the printed source runs with ``math`` and NumPy (``np``).
     """
     scope = {"math": math, "np": np, **(namespace or {})}
-    exec(compile(python_source(definitions), "<flatinput step program>", "exec"), scope)
+    exec(_compiled(tuple(definitions)), scope)
     return {str(d.name): scope[str(d.name)] for d in definitions}
+
+
+@lru_cache(maxsize=256)
+def _compiled(definitions: tuple):
+    """The definitions printed and compiled once (printing a loop takes a SymPy walk)."""
+    return compile(python_source(definitions), "<flatinput step program>", "exec")
 
 
 @lru_cache(maxsize=None)

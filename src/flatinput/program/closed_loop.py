@@ -14,21 +14,27 @@ The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``),
 ``rk4_plant`` and ``signum`` (:func:`signum`), and the model functions
 ``initial_state``, ``reference``, ``reference_value``, ``lower_derivatives``,
 ``phi_lower``, ``output``, ``margins``, ``det_q``, ``rd`` and ``flat_input``
-(see :func:`flatinput.codegen.kernel_source`).
+(see :func:`flatinput.codegen.kernel_source`).  With ``control="call"`` the
+law is one function instead, ``control(t, x_0, ..) -> (u, flag, u_f)``: a
+Python callable of the reference engine (any law, NMPC included), which then
+runs this same loop in Python (:func:`flatinput.simulation.run_python`).
 """
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, Return, While, break_
 
 from ..loop import Status
-from ..metrics import MetricSums
+from ..metrics import METRIC_NAMES, MetricSums
 from .compensation import DEGRADED, NO_ROOT, work_arrays
 from .nodes import (INF, Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
 
-__all__ = ["run", "signum", "ROW", "SETTINGS"]
+__all__ = ["run", "signum", "settings_of", "Record", "ROW", "SETTINGS"]
 
 #: Columns of a result row: status code, status time, then the running sums of
 #: :class:`~flatinput.metrics.MetricSums` in field order.
@@ -155,6 +161,8 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None) -> 
     """u[k] and its flag from the demand: the compensator, or the shaped search over
     the reference previewed for its horizon."""
     found, ranked, coeff = work_arrays(degree)
+    if shaped == "call":
+        return [Unpack([_u, _flag, _uf], call("control", _tk, *x))]
     if not shaped:
         return [Unpack([_u, _flag], call("compensate", *x, *hs, _demand, _previous, _dt,
                                          found, ranked, coeff))]
@@ -169,7 +177,7 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None) -> 
 
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         metrics: frozenset, check_sign: bool, record: bool = False,
-        shaped: dict | None = None):
+        shaped: dict | None = None, control: str = "printed", watch_det: bool = True):
     """The loop over scenarios as a ``FunctionDefinition``.
 
     Parameters
@@ -188,7 +196,16 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         ``run_record`` for one scenario, writing its trajectories.
     shaped : dict, optional
         The shaped controller's options: the demand is shaped by its search.
+    control : {"printed", "call"}
+        The feedback law and its compensator printed in the loop, or a call of
+        ``control(t, x..)`` (then ``m``, ``degree`` and ``shaped`` do not matter).
+    watch_det : bool
+        Whether the law needs det Q != 0 (the flat-input laws): x0 with det Q = 0
+        is outside, and with ``check_sign`` a step where its sign changes.
     """
+    called = control == "call"
+    if called:
+        m, degree, shaped = 0, 0, "call"
     x, xn, hs = scalars("x", n), scalars("xn", n), scalars("h", m)
     ps, vs, r, y, lw = (scalars("p", parameters), scalars("v", swept), scalars("r", n + 1),
                         scalars("y", n), scalars("lw", m))
@@ -206,6 +223,8 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     # without the sign check det Q of a row is needed for its metric only: evaluated
     # before the k1 stage, which shares its arguments (LLVM may then pair sin and cos)
     row_det = [Assignment(_pending_dq, call("det_q", *x))] if sums.det and not check_sign else []
+    law = _controller(n, m, degree, vs, x, hs, shaped)
+    flat = ([] if called else [Assignment(_uf, call("flat_input", *y, _demand))])
     recording = {}
     if record:
         def rows(index, t):
@@ -214,8 +233,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
                     Assignment(_yr[index], call("reference_value", t, *vs))]
         recording = {
             "start": rows(0, sp.Float(0.0)),
-            "input": [Assignment(_uf, call("flat_input", *y, _demand)),
-                      If(negation(isfinite(_uf)), [Assignment(_uf, 0.0)]),
+            "input": [*flat, If(negation(isfinite(_uf)), [Assignment(_uf, 0.0)]),
                       For(_j, sp.Range(0, _substeps), [Assignment(_us[_i0 + _j], _u),
                                                        Assignment(_ufs[_i0 + _j], _uf)])],
             "step": rows(_row, _t_next),
@@ -252,14 +270,15 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         Assignment(_i0, _k * _substeps),
         Assignment(_tk, _i0 * _h),
         Assignment(_out[_s, ROW["duration"]], _tk),        # how far a failed scenario got
-        Unpack(r, call("reference", _tk, *vs)),
-        *lower,
-        Unpack(y, call("phi_lower", *x, *lw)),
-        Assignment(_demand, r[n] + sum(_gains[i] * (r[i] - y[i]) for i in range(n))),
-        Assignment(_previous, _held),
+        *([] if called else [
+            Unpack(r, call("reference", _tk, *vs)),
+            *lower,
+            Unpack(y, call("phi_lower", *x, *lw)),
+            Assignment(_demand, r[n] + sum(_gains[i] * (r[i] - y[i]) for i in range(n))),
+            Assignment(_previous, _held)]),
         Assignment(_u, sp.nan),
         Assignment(_flag, NO_ROOT),
-        If(isfinite(_demand), _controller(n, m, degree, vs, x, hs, shaped)),
+        *(law if called else [If(isfinite(_demand), law)]),
         If(_flag >= NO_ROOT, [*_stop_with(Status.SINGULAR, _tk), break_]),
         If(sp.Eq(_flag, DEGRADED), [Assignment(sums.degraded, sums.degraded + 1)]),
         If(abs(_u - _held) / _dt > sums.max_du, [Assignment(sums.max_du, abs(_u - _held) / _dt)]),
@@ -270,9 +289,10 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         If(negation(_active), [break_]),
         Assignment(_held, _u),
         Assignment(_k, _k + 1)]
-    work = [Allocate(coeff, (degree + 1,), empty=True), Allocate(found, (max(degree, 1),), True),
-            Allocate(ranked, (max(degree, 1),), empty=True)]
-    if shaped:
+    work = [] if called else [Allocate(coeff, (degree + 1,), empty=True),
+                              Allocate(found, (max(degree, 1),), True),
+                              Allocate(ranked, (max(degree, 1),), empty=True)]
+    if shaped and not called:
         preview = _preview(n, shaped)
         work += [Allocate(sp.IndexedBase("cand"), (max(degree, 1),), empty=True),
                  Allocate(preview, preview.shape, empty=True),
@@ -288,7 +308,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         *work,
         Assignment(_held, _u_init),
         Assignment(_dq, det_now),
-        Assignment(_sign, call("signum", _dq)),
+        Assignment(_sign, call("signum", _dq) if watch_det else sp.Float(1.0)),
         Assignment(_exited, sp.false), Assignment(_active, sp.true),
         Assignment(_pending_u, _u_init), Assignment(_pending_t, 0.0), Assignment(_pending_dq, _dq),
         *recording.get("start", []),
@@ -324,3 +344,40 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         return definition("run_record", [_values, _plant, _gains, _settings, _xs, _us, _ys, _yr,
                                          _ufs], body)
     return definition("run", [_values, _plant, _gains, _settings], body)
+
+
+def settings_of(spec) -> np.ndarray:
+    """The ``settings`` argument of the loop from a :class:`~flatinput.spec.LoopSpec`."""
+    return np.array([float(getattr(spec, name)) for name in SETTINGS])
+
+
+class Record:
+    """The arrays ``run_record`` fills for one run of ``rows`` integrator rows, and
+    what its result row says.
+
+    Attributes
+    ----------
+    xs, us, ys, yr, ufs : numpy.ndarray
+        States, held input, output, reference and flat input at every row.
+    """
+
+    def __init__(self, rows: int, n: int):
+        self.xs = np.zeros((rows, n))
+        self.us, self.ys, self.yr, self.ufs = (np.zeros(rows) for _ in range(4))
+
+    def arrays(self) -> tuple:
+        """``(xs, us, ys, yr, ufs)``, in the order ``run_record`` takes them."""
+        return self.xs, self.us, self.ys, self.yr, self.ufs
+
+    @staticmethod
+    def outcome(row: np.ndarray, h: float) -> tuple[str, float | None, dict, int]:
+        """(status label, status time or None, metrics, rows the run reached) from the
+        result row: the metrics of :data:`~flatinput.metrics.METRIC_NAMES`, None
+        where the loop measured none."""
+        columns = MetricSums.from_rows(row[None, :], offset=ROW["status_time"] + 1).columns(h)
+        metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
+                   for k in METRIC_NAMES}
+        metrics["degraded_steps"] = int(metrics["degraded_steps"])
+        status = Status(int(row[ROW["status"]]))
+        when = None if status == Status.OK else float(row[ROW["status_time"]])
+        return status.label, when, metrics, int(round(metrics["duration"] / h)) + 1

@@ -12,6 +12,7 @@ import sympy as sp
 from sympy.codegen.ast import (AugmentedAssignment, Assignment, CodeBlock, For, FunctionDefinition,
                                Return, While)
 from sympy.printing.c import C99CodePrinter
+from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
 from .nodes import Allocate, If, ParallelFor, Results, Unpack
@@ -66,6 +67,14 @@ class PythonProgramPrinter(_Statements, PythonCodePrinter):
 
     def _print_NegativeInfinity(self, expr):
         return "-math.inf"       # numba cannot read float('-inf')
+
+    def _print_Pow(self, expr, rational=False):
+        # x*x, not x**2: Python's float power raises OverflowError where a product
+        # (and numba's power, and C's pow) gives inf, which the loop's checks report
+        if expr.exp.is_Integer and 2 <= int(expr.exp) <= 4:
+            base = self.parenthesize(expr.base, precedence(expr), strict=False)
+            return "*".join([base] * int(expr.exp))
+        return super()._print_Pow(expr, rational)
 
     def _print_isfinite(self, expr):
         return f"math.isfinite({self._print(expr.args[0])})"
