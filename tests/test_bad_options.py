@@ -45,17 +45,17 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
     partial = tmp_path / "s.csv.partial" / "rows.csv"
     kept = partial.read_text()
     assert kept.count("\n") == 5                                 # the header and 4 rows
-    with pytest.raises(fi.ModelError, match="different sweep"):
+    with pytest.raises(fi.FileError, match="different sweep"):
         sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=2, resume=True, **kw)
     assert partial.read_text() == kept and not out.exists()       # nothing touched
     others = [dict(kw, samples=5), dict(kw, random={"c": (-0.5, 0.6)})]
     for other in others:                                          # other draws
-        with pytest.raises(fi.ModelError, match="different sweep"):
+        with pytest.raises(fi.FileError, match="different sweep"):
             sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, resume=True, **other)
     heavier = fi.design(fi.System(["x1", "x2", "x3"], "u", "x1",
                                   ["x2", "-a*cos(x3) + x1*u**2", "u"], parameters={"a": 1.1},
                                   domain=["x3 > 0", "x3 < pi"]))
-    with pytest.raises(fi.ModelError, match="different sweep"):   # another model parameter
+    with pytest.raises(fi.FileError, match="different sweep"):   # another model parameter
         sweep_module.sweep(heavier, "c", ["0", "0", "pi/2"], seed=1, resume=True, **kw)
     assert partial.read_text() == kept and not out.exists()
     table = sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, resume=True, **kw)

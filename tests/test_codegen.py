@@ -81,9 +81,9 @@ def test_engine_choice():
     assert _engine({"compensator": "secant"}, []) == ("numba" if codegen.numba_available()
                                                       else "numpy")
     assert _engine({"compensator": "exact", "noise": 0.01}, []) == "numpy"
-    with pytest.raises(fi.ModelError, match="python engine only"):
+    with pytest.raises(fi.OptionError, match="python engine only"):
         _engine({"controller": "linear", "engine": "numpy"}, [])
-    with pytest.raises(fi.ModelError, match="unknown engine"):
+    with pytest.raises(fi.OptionError, match="unknown engine"):
         _engine({"engine": "gpu"}, [])
 
 
@@ -141,12 +141,12 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
 
 def test_compiled_single_run_refuses_what_it_does_not_cover():
     d = cached_design("pendulum")
-    with pytest.raises(fi.ModelError, match="engine='numba' needs"):
+    with pytest.raises(fi.OptionError, match="engine='numba' needs"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, controller="feedforward", engine="numba")
-    with pytest.raises(fi.ModelError, match="engine='numba' needs.*noise"):
+    with pytest.raises(fi.OptionError, match="engine='numba' needs.*noise"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, noise=0.01, compensator="exact",
                     engine="numba")
-    with pytest.raises(fi.ModelError, match="unknown engine"):
+    with pytest.raises(fi.OptionError, match="unknown engine"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, engine="gpu")
 
 
@@ -191,7 +191,7 @@ def test_metric_selection(engine):
                           "min_abs_det_q"]
     _assert_tables_equal(lean, {k: full[k] for k in lean}, rtol=0)
     assert len(set(lean["status"])) > 1          # successes and failures alike
-    with pytest.raises(fi.ModelError, match="metrics.*unknown metric.*'rms'"):
+    with pytest.raises(fi.OptionError, match="metrics.*unknown metric.*'rms'"):
         sweep(d, reference, x0, metrics=["rms"], **options)
 
 
@@ -219,5 +219,5 @@ def test_an_equation_solved_by_newton_stays_off_the_compiled_kernel():
     d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"]))
     spec = LoopSpec.make(d, 5.0, compensator="exact")
     assert choose_engine({"compensator": "exact"}, [], d, spec) == "numpy"
-    with pytest.raises(fi.ModelError, match="Newton"):
+    with pytest.raises(fi.OptionError, match="Newton"):
         choose_engine({"compensator": "exact", "engine": "numba"}, [], d, spec)

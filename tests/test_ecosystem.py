@@ -70,7 +70,7 @@ def test_plotting_leaves_the_backend_to_the_user():
 def test_engine_numba_without_numba_is_refused(monkeypatch, pendulum):
     import flatinput.simulation as simulation
     monkeypatch.setattr(simulation, "numba_available", lambda: False)
-    with pytest.raises(fi.ModelError, match="numba, which is not installed"):
+    with pytest.raises(fi.OptionError, match="numba, which is not installed"):
         fi.simulate(pendulum, "0.1", [0.1, 0, math.pi / 2], 2.0, compensator="exact",
                     engine="numba")
 

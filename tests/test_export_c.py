@@ -224,7 +224,7 @@ def test_export_refuses_what_it_cannot_print_and_writes_nothing(tmp_path):
     system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"])
     with pytest.raises(fi.DesignError, match="Newton"):
         fi.export_c.export_c(fi.design(system), tmp_path, compensator="exact")
-    with pytest.raises(fi.DesignError, match="unknown compensator"):
+    with pytest.raises(fi.OptionError, match="unknown compensator"):
         fi.export_c.export_c(cached_design("pendulum"), tmp_path, compensator="nope")
     assert not list(tmp_path.iterdir())
 
@@ -388,15 +388,15 @@ def test_shaped_export_options_are_baked_and_checked(tmp_path):
                                     controller="shaped", controller_options={"refine": 0})
     assert "compass" not in plain.read_text()
     _build(tmp_path / "e", "pendulum")
-    with pytest.raises(fi.ModelError, match="horizon must be a number"):
+    with pytest.raises(fi.OptionError, match="horizon must be a number"):
         fi.export_c.export_c(d, tmp_path / "a", controller="shaped",
                              controller_options={"horizon": 0})
-    with pytest.raises(fi.ModelError, match="takes no options"):
+    with pytest.raises(fi.OptionError, match="takes no options"):
         fi.export_c.export_c(d, tmp_path / "b", controller="feedback",
                              controller_options={"horizon": 3})
     with pytest.raises(fi.DesignError, match="C export covers the feedback, shaped"):
         fi.export_c.export_c(d, tmp_path / "c", controller="nmpc")
-    with pytest.raises(fi.DesignError, match="unknown controller"):
+    with pytest.raises(fi.OptionError, match="unknown controller"):
         fi.export_c.export_c(d, tmp_path / "d", controller="nope")
     assert not any((tmp_path / f).exists() for f in "abcd")
 

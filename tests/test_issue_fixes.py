@@ -95,7 +95,7 @@ def test_sweep_tables_carry_the_verdict_on_every_engine():
     assert tables["numpy"]["status"].tolist().count("ok") > int(tables["numpy"]["tracked"].sum())
     fewer = sweep(d, "A*sin(w*t)", ["0", "A*w", "pi/2"], metrics=["final_error"], **kw)
     assert "tracked" not in fewer
-    with pytest.raises(fi.ModelError, match="tolerance"):
+    with pytest.raises(fi.OptionError, match="tolerance"):
         sweep(d, "A*sin(w*t)", ["0", "A*w", "pi/2"], tolerance=-1, **kw)
 
 
@@ -197,7 +197,7 @@ def test_operating_input_moves_the_drift_and_the_default_initial_input():
                           compensator="exact")
     assert at_zero.status == "singular" and at_zero.status_time == 0.0
     assert shifted.to_dict()["operating_input"] == 103.41
-    with pytest.raises(fi.ModelError, match="operating_input"):
+    with pytest.raises(fi.ModelError, match="operating_input.*unknown name"):
         fi.System.from_dict({**data, "operating_input": "Ca + 1"})
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from flatinput import kernel_cache, plans
-from flatinput.errors import ModelError
+from flatinput.errors import FileError
 from flatinput.kernel_cache import (cache_dir, clear_cache, identity_line, import_kernel,
                                     store_kernel)
 from flatinput.sweep import read_table
@@ -103,12 +103,12 @@ def test_a_cache_others_may_write_or_own_is_refused(tmp_path, monkeypatch):
     (shared / "kernels").mkdir(parents=True)
     monkeypatch.setenv("FLATINPUT_CACHE", str(shared))
     os.chmod(shared, 0o777)
-    with pytest.raises(ModelError, match="may be written by others"):
+    with pytest.raises(FileError, match="may be written by others"):
         cache_dir()
     if os.geteuid() == 0:                       # root can hand the folder to nobody
         os.chown(shared, 65534, 65534)
         os.chmod(shared, 0o755)
-        with pytest.raises(ModelError, match="belongs to another user"):
+        with pytest.raises(FileError, match="belongs to another user"):
             cache_dir()
     os.chmod(shared, 0o700)
 

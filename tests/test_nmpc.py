@@ -51,7 +51,7 @@ def test_nmpc_options_are_checked():
     assert check_options({"horizon": 5})["horizon"] == 5
     for bad in ({"horizon": 0}, {"horizon": 2.5}, {"bogus": 1}, {"u_max": math.nan},
                 {"output_weight": -1}, {"prediction_step": 0}):
-        with pytest.raises(fi.ModelError, match="nmpc option"):
+        with pytest.raises(fi.OptionError, match="nmpc option"):
             check_options(bad)
 
 

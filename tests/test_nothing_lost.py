@@ -17,7 +17,7 @@ import flatinput as fi
 from flatinput import codegen, partials
 from flatinput.codegen import ROW, metrics_from_kernel, run_kernel
 from flatinput.program.eigen_roots import HELPERS
-from flatinput.errors import ModelError
+from flatinput.errors import FileError, OptionError
 from flatinput.loop import Status
 from flatinput.metrics import METRIC_NAMES
 from flatinput.roots import polynomial_roots
@@ -113,7 +113,7 @@ def test_the_kernel_finds_the_roots_of_a_badly_scaled_polynomial():
 def test_a_reference_whose_derivative_is_not_finite_is_refused_before_a_sweep(pendulum,
                                                                             tmp_path):
     out = tmp_path / "t.csv"
-    with pytest.raises(ModelError, match=r"y\*'' is not finite at t = 0 \(a = 0.1\)"):
+    with pytest.raises(OptionError, match=r"y\*'' is not finite at t = 0 \(a = 0.1\)"):
         sweep(pendulum, "a*t**1.5", ["0", "0", "pi/2"], values={"a": [0.1, 0.2]}, out=out)
     assert not out.exists() and not out.with_name("t.csv.partial").exists()
 
@@ -163,7 +163,7 @@ def test_a_second_writer_of_a_partial_folder_is_refused(tmp_path):
     out = tmp_path / "s.csv"
     first = partials.PartialTable(out, "sweep-a", ["scenario", "x"], resume=False)
     for resume in (False, True):
-        with pytest.raises(ModelError, match="another sweep is writing these rows"):
+        with pytest.raises(FileError, match="another sweep is writing these rows"):
             partials.PartialTable(out, "sweep-b" if not resume else "sweep-a",
                                   ["scenario", "x"], resume=resume)
     first.append({"scenario": np.arange(2), "x": np.array([0.5, 1.5])})
@@ -258,13 +258,13 @@ def test_local_processes_are_capped_at_the_cores_and_the_chunks(pendulum, monkey
                                      {"values": {"c": [0.1], "noise": [0.1, -1.0]}}])
 def test_a_negative_noise_level_is_refused_by_sweep_as_by_simulate(pendulum, options):
     options = {"values": {"c": [0.1]}, **options}
-    with pytest.raises(ModelError, match="noise standard deviation must be a number >= 0"):
+    with pytest.raises(OptionError, match="noise standard deviation must be a number >= 0"):
         sweep(pendulum, "c", ["0.2", "0", "pi/2"], t_final=0.5, **options)
 
 
 def test_an_unreachable_scheduler_is_one_line(pendulum):
     pytest.importorskip("distributed")
-    with pytest.raises(ModelError, match="cannot reach the Dask scheduler 'notaurl'"):
+    with pytest.raises(OptionError, match="cannot reach the Dask scheduler 'notaurl'"):
         sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5,
               scheduler="notaurl", engine="numpy")
 
@@ -332,7 +332,7 @@ SIMULATE_MISUSE = [
 @pytest.mark.parametrize("change, message", SIMULATE_MISUSE)
 def test_simulate_refuses_misused_arguments_in_one_error(pendulum, change, message):
     arguments = {"x0": _X0, "t_final": 0.5, **change}
-    with pytest.raises(ModelError, match=message):
+    with pytest.raises(OptionError, match=message):
         fi.simulate(pendulum, "0.1", **arguments)
 
 
@@ -354,7 +354,7 @@ SWEEP_MISUSE = [
 @pytest.mark.parametrize("change, message", SWEEP_MISUSE)
 def test_sweep_refuses_misused_arguments_in_one_error(pendulum, change, message):
     arguments = {"x0": ["0.1", "0", "pi/2"], "t_final": 0.5, **change}
-    with pytest.raises(ModelError, match=message):
+    with pytest.raises(OptionError, match=message):
         sweep(pendulum, "c", **arguments)
 
 
@@ -366,9 +366,9 @@ def test_a_model_is_accepted_where_a_design_is_and_none_is_refused(pendulum):
     assert len(sweep("pendulum", "c", ["0.1", "0", "pi/2"], values={"c": [0.1]},
                      t_final=0.5, engine="numpy")["scenario"]) == 1
     for bad in (None, 5):
-        with pytest.raises(ModelError, match="takes a System|expected a design"):
+        with pytest.raises(OptionError, match="takes a System|expected a design"):
             fi.simulate(bad, "0.1", _X0, t_final=0.5)
-    with pytest.raises(ModelError, match="design\\(\\) takes a System"):
+    with pytest.raises(OptionError, match="design\\(\\) takes a System"):
         fi.design(None)
 
 

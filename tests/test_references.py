@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import flatinput as fi
-from flatinput.errors import ModelError
+from flatinput.errors import ExpressionError, OptionError
 from flatinput.references import Constant, Segments, Sinusoid, Transition, as_reference
 
 
@@ -29,7 +29,7 @@ def test_transition_is_rest_to_rest():
     np.testing.assert_allclose(tr.derivatives(2.0, 3), [1, 0, 0, 0], atol=1e-12)
     np.testing.assert_allclose(tr.derivatives(6.0, 3), [3, 0, 0, 0], atol=1e-12)
     np.testing.assert_allclose(tr.derivatives(4.0, 0), [2.0])
-    with pytest.raises(ModelError, match="only 3 times"):
+    with pytest.raises(OptionError, match="only 3 times"):
         tr.require(4)
 
 
@@ -39,19 +39,19 @@ def test_segments_continuity_checked():
     assert smooth.require(3) is smooth
     assert smooth(2.0) == pytest.approx(0.5)
     jump = Segments([(0.0, Constant(0.0)), (1.0, Constant(1.0))])
-    with pytest.raises(ModelError, match="derivative 0 jumps"):
+    with pytest.raises(OptionError, match="derivative 0 jumps"):
         jump.require(3)
     kink = Segments([(0.0, Constant(0.0)), (1.0, as_reference("t - 1"))])
-    with pytest.raises(ModelError, match="derivative 1 jumps"):
+    with pytest.raises(OptionError, match="derivative 1 jumps"):
         kink.require(3)
 
 
 def test_refusals():
-    with pytest.raises(ModelError, match="unknown name 'x'"):
+    with pytest.raises(ExpressionError, match="unknown name 'x'"):
         as_reference("x*t")
-    with pytest.raises(ModelError, match="dunder"):
+    with pytest.raises(ExpressionError, match="dunder"):
         as_reference("__import__('os')")
-    with pytest.raises(ModelError, match="duration must be positive"):
+    with pytest.raises(OptionError, match="duration must be positive"):
         Transition(0, 1, duration=0)
     # swept names are allowed when declared
     assert as_reference("a*t", {"a": 2.0}).derivatives(1.0, 1).tolist() == [2.0, 2.0]
@@ -60,5 +60,5 @@ def test_refusals():
 def test_simulation_refuses_rough_reference():
     d = fi.design(fi.load_model("pendulum"))
     rough = Segments([(0.0, Constant(0.0)), (1.0, Transition(0.0, 0.2, 1.0, 1.0, 2))])
-    with pytest.raises(ModelError, match="only 2 times"):
+    with pytest.raises(OptionError, match="only 2 times"):
         fi.simulate(d, rough, [0, 0, 1.5], 2.0)

@@ -52,7 +52,7 @@ def test_a_hold_the_plain_law_misses_settles():
     ({"speed": 1}, "unknown shaped option(s) speed")])
 def test_bad_options_are_named(options, needle):
     d = cached_design("pendulum")
-    with pytest.raises(fi.ModelError) as error:
+    with pytest.raises(fi.OptionError) as error:
         fi.simulate(d, *SINE, 1.0, controller="shaped", controller_options=options)
     assert needle in str(error.value)
 
@@ -97,7 +97,7 @@ def test_a_shaped_sweep_runs_compiled_and_tracks_what_the_simulator_tracks():
                   t_final=20.0, gains=[2, 6, 4], compensator="lookahead", controller="shaped")
     assert "step_time_median" not in table          # the kernel times no single step
     assert list(table["status"]) == ["ok"] and table["rms_error_settled"][0] < 0.05
-    with pytest.raises(fi.ModelError, match="numba and python engines only"):
+    with pytest.raises(fi.OptionError, match="numba and python engines only"):
         sweep(d, "c", ["0", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
               controller="shaped", engine="numpy")
 

@@ -158,7 +158,7 @@ def test_mismatch_and_noise():
     noisy = [fi.simulate(d, noise={"std": 1e-3, "seed": 4}, **base) for _ in range(2)]
     np.testing.assert_array_equal(noisy[0].x, noisy[1].x)          # seeded
     assert not np.allclose(noisy[0].x, nominal.x)
-    with pytest.raises(fi.ModelError, match="unknown parameter 'C'"):
+    with pytest.raises(fi.OptionError, match="unknown parameter 'C'"):
         fi.simulate(d, plant_parameters={"C": 1.0}, **base)
 
 
@@ -173,7 +173,8 @@ def test_mismatch_and_noise():
 def test_invalid_options(bad, match):
     options = dict(reference="0", x0=[0.1, 0, 1.5], t_final=1.0)
     options.update(bad)
-    with pytest.raises(fi.ModelError, match=match):
+    # (a reference outside the expression language is an ExpressionError)
+    with pytest.raises((fi.OptionError, fi.ExpressionError), match=match):
         fi.simulate(cached_design("pendulum"), **options)
 
 

@@ -30,9 +30,9 @@ def test_expansion_is_exact_and_seeded():
     np.testing.assert_array_equal(table[4:, 1], draws)
     _, again = expand_scenarios(values={"a": [1, 2]}, random={"r": (-1, 1)}, samples=4, seed=7)
     np.testing.assert_array_equal(table, again)
-    with pytest.raises(fi.ModelError, match="swept twice"):
+    with pytest.raises(fi.OptionError, match="swept twice"):
         expand_scenarios(values={"a": [1]}, grid={"a": (0, 1, 2)})
-    with pytest.raises(fi.ModelError, match="samples"):
+    with pytest.raises(fi.OptionError, match="samples"):
         expand_scenarios(random={"a": (0, 1)})
 
 
@@ -78,9 +78,9 @@ def test_sweep_matches_single_runs_with_mismatch_noise_and_dt():
 
 def test_sweep_name_checks():
     d = cached_design("pendulum")
-    with pytest.raises(fi.ModelError, match="appears in neither"):
+    with pytest.raises(fi.OptionError, match="appears in neither"):
         sweep(d, "0", ["0.1", "0", "1.5"], values={"q": [1]})
-    with pytest.raises(fi.ModelError, match="unswept name"):
+    with pytest.raises(fi.OptionError, match="unswept name"):
         sweep(d, "c*t", ["y0", "0", "1.5"], values={"y0": [1]})
 
 
@@ -89,14 +89,14 @@ def test_resume_refuses_another_sweep(tmp_path):
     out = tmp_path / "s.csv"
     partial = tmp_path / "s.csv.partial"
     partial.write_text("# flatinput sweep 0000\nscenario\n")     # flatinput 0.1's layout
-    with pytest.raises(fi.ModelError, match="older flatinput"):
+    with pytest.raises(fi.FileError, match="older flatinput"):
         sweep(d, "c", ["0.1", "0", "1.5"], values={"c": [0.1]}, out=out, resume=True,
               t_final=1.0)
     partial.unlink()
     partial.mkdir()
     (partial / "sweep.json").write_text('{"flatinput sweep": "0000", "version": 2}')
     (partial / "rows.csv").write_text("scenario\n")
-    with pytest.raises(fi.ModelError, match="different sweep"):
+    with pytest.raises(fi.FileError, match="different sweep"):
         sweep(d, "c", ["0.1", "0", "1.5"], values={"c": [0.1]}, out=out, resume=True,
               t_final=1.0)
     assert (partial / "rows.csv").read_text() == "scenario\n" and not out.exists()
@@ -195,7 +195,7 @@ def test_sweep_uses_the_design_it_is_given_and_workers_rebuild_its_recipe():
     there = sweep(d, "0.1", ["y0", "0", "pi/2"], jobs=2, **kw)
     for key in here:
         np.testing.assert_array_equal(there[key], here[key])
-    with pytest.raises(fi.ModelError, match="alpha is given twice"):
+    with pytest.raises(fi.OptionError, match="alpha is given twice"):
         sweep(d, "0.1", ["y0", "0", "pi/2"], alpha="sin(x3)", **kw)
-    with pytest.raises(fi.ModelError, match="unknown option.*t_end"):
+    with pytest.raises(fi.OptionError, match="unknown option.*t_end"):
         sweep(d, "0.1", ["y0", "0", "pi/2"], t_end=3.0, **kw)

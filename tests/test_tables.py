@@ -96,7 +96,7 @@ def test_missing_pyarrow_is_named_and_csv_still_works(tmp_path, monkeypatch):
     monkeypatch.setattr(tables, "_pyarrow", lambda: None)
     d = cached_design("pendulum")
     kw = dict(values={"c": [0.1]}, t_final=1.0, engine="numpy")
-    with pytest.raises(fi.ModelError, match=r"pip install 'flatinput\[arrow\]'"):
+    with pytest.raises(fi.FileError, match=r"pip install 'flatinput\[arrow\]'"):
         sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.parquet", **kw)
     assert list(tmp_path.iterdir()) == []
     sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.csv", **kw)
@@ -106,9 +106,9 @@ def test_missing_pyarrow_is_named_and_csv_still_works(tmp_path, monkeypatch):
 def test_unknown_extension_and_keep_without_a_file_are_refused(tmp_path):
     d = cached_design("pendulum")
     kw = dict(values={"c": [0.1]}, t_final=1.0)
-    with pytest.raises(fi.ModelError, match=r"s\.xlsx.*\.csv, \.parquet"):
+    with pytest.raises(fi.FileError, match=r"s\.xlsx.*\.csv, \.parquet"):
         sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.xlsx", **kw)
-    with pytest.raises(fi.ModelError, match="keep=False needs"):
+    with pytest.raises(fi.OptionError, match="keep=False needs"):
         sweep(d, "c", ["0.1", "0", "pi/2"], keep=False, **kw)
     assert list(tmp_path.iterdir()) == []
 
@@ -118,7 +118,7 @@ def test_a_folder_that_is_not_a_partial_is_never_removed(tmp_path):
     folder = tmp_path / "s.csv.partial"
     folder.mkdir()
     (folder / "notes.txt").write_text("mine")
-    with pytest.raises(fi.ModelError, match="not a sweep's rows"):
+    with pytest.raises(fi.FileError, match="not a sweep's rows"):
         sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
               out=tmp_path / "s.csv")
     assert (folder / "notes.txt").read_text() == "mine"
@@ -144,7 +144,7 @@ def test_resume_never_writes_through_a_symbolic_link(tmp_path, monkeypatch):
     elsewhere.write_bytes(rows.read_bytes() + b"torn")
     rows.unlink()
     rows.symlink_to(elsewhere)
-    with pytest.raises(fi.ModelError, match="symbolic link"):
+    with pytest.raises(fi.FileError, match="symbolic link"):
         sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.csv", resume=True, **kw)
     assert elsewhere.read_bytes().endswith(b"torn") and not (tmp_path / "s.csv").exists()
 
@@ -360,7 +360,7 @@ def test_malformed_tables_are_refused_in_one_line(tmp_path, monkeypatch, with_py
         monkeypatch.setattr(tables, "_pyarrow", lambda: None)
     path = tmp_path / name
     path.write_bytes(data)
-    with pytest.raises(fi.ModelError) as error:
+    with pytest.raises(fi.FileError) as error:
         read_table(path)
     message = str(error.value)
     assert name in message and "\n" not in message and len(message) < 400

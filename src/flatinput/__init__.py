@@ -1,15 +1,17 @@
 """flatinput: trajectory tracking with flat inputs and a dynamic compensator."""
 
 from .design import FlatInputDesign, design
-from .errors import (AlphaError, DesignError, ExpressionError, FlatInputError,
-                     InputNotEffectiveError, ModelError, UnobservableError)
+from .errors import (AlphaError, DesignError, ExpressionError, FileError, FlatInputError,
+                     InputError, InputNotEffectiveError, ModelError, OptionError,
+                     UnobservableError)
 from .models import list_models
 from .system import System, load_model
 
 __version__ = "0.1.0"
 
 __all__ = ["System", "load_model", "list_models", "design", "FlatInputDesign",
-           "FlatInputError", "ModelError", "ExpressionError", "DesignError",
+           "FlatInputError", "InputError", "ModelError", "OptionError", "FileError",
+           "ExpressionError", "DesignError",
            "UnobservableError", "InputNotEffectiveError", "AlphaError"]
 
 from .references import Constant, ExpressionReference, Segments, Sinusoid, Transition  # noqa: E402

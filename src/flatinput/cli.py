@@ -16,14 +16,13 @@ import numpy as np
 
 from . import __version__
 from .budget import DESIGN_SECONDS, check_seconds, deadline, symbolic_budget, symbolic_deadline
-from .errors import FlatInputError, capped
+from .errors import FlatInputError, InputError, OptionError, capped
 from .laws import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES
 from .metrics import Tolerance
 from .models import list_models
 from .system import load_model
 from .design import design
 from .report import design_to_json
-from .errors import ModelError
 from .expressions import parse_number
 from .files import atomic_text, json_text
 from .references import ExpressionReference
@@ -91,15 +90,15 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
 
     design_ = load_design(args)
     if args.output_values and args.output_range:
-        raise ModelError("give --output-values or --output-range, not both", "--output-values")
+        raise OptionError("give --output-values or --output-range, not both", "--output-values")
     values = _numbers(args.output_values, "output-values")
     if args.output_range:
         pieces = args.output_range.split(":")
         if len(pieces) != 3:
-            raise ModelError("expected a:b:count", "--output-range", expression=args.output_range)
+            raise OptionError("expected a:b:count", "--output-range", expression=args.output_range)
         low, high, count = _numbers(",".join(pieces), "output-range")
         if count < 1 or count != int(count):
-            raise ModelError("count must be a whole number >= 1", "--output-range",
+            raise OptionError("count must be a whole number >= 1", "--output-range",
                              expression=args.output_range)
         values = list(np.linspace(low, high, int(count)))
     if design_.m == 0:
@@ -125,7 +124,7 @@ def _expressions(text: str, field: str) -> list[str]:
             current += char
     entries.append(current)
     if any(not e.strip() for e in entries):
-        raise ModelError("empty entry in a comma-separated list", "--" + field, expression=text)
+        raise OptionError("empty entry in a comma-separated list", "--" + field, expression=text)
     return [e.strip() for e in entries]
 
 
@@ -137,7 +136,7 @@ def _numbers(text: str | None, field: str, names: dict | None = None) -> list[fl
     for entry in _expressions(text, field):
         try:
             values.append(parse_number(entry, names))
-        except ModelError as exc:
+        except InputError as exc:
             raise exc.located("--" + field) from None
     return values
 
@@ -148,7 +147,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     system = result_design.system
     x0 = _numbers(args.x0, "x0") if args.x0 is not None else system.initial_state
     if x0 is None:
-        raise ModelError("no initial state: give --x0 or set initial_state in the model",
+        raise OptionError("no initial state: give --x0 or set initial_state in the model",
                          "--x0")
     result = simulate(result_design, ExpressionReference(args.reference), x0,
                       integrator=args.integrator, **_simulate_options(args))
@@ -184,12 +183,12 @@ def _axis(text: str, option: str, parts: int) -> tuple[str, list[float]]:
 
     name, sep, rest = text.partition("=")
     if not sep or not name.strip().isidentifier():
-        raise ModelError("expected NAME=...", option, expression=text)
+        raise OptionError("expected NAME=...", option, expression=text)
     if parts == 0:
         return name.strip(), _numbers(rest, option.lstrip("-"))
     pieces = rest.split(":")
     if len(pieces) != parts:
-        raise ModelError(f"expected NAME={':'.join(['a', 'b', 'count'][:parts])}", option,
+        raise OptionError(f"expected NAME={':'.join(['a', 'b', 'count'][:parts])}", option,
                          expression=text)
     return name.strip(), _numbers(",".join(pieces), option.lstrip("-"))
 
@@ -221,7 +220,7 @@ def _poles(text: str) -> list:
         return [complex(p.replace(" ", "")) if "j" in p else _numbers(p, "poles")[0]
                 for p in _expressions(text, "poles")]
     except ValueError:
-        raise ModelError("poles must be numbers such as -2 or -1+2j", "--poles",
+        raise OptionError("poles must be numbers such as -2 or -1+2j", "--poles",
                          expression=text) from None
 
 

@@ -23,7 +23,7 @@ import numpy as np
 import sympy as sp
 
 from .design import input_symbol, output_symbol
-from .errors import ModelError
+from .errors import OptionError
 from .kernels import kernel_expressions, numeric_model
 from .laws import compensator_for
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes,
@@ -255,7 +255,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     elif isinstance(reference, ExpressionReference):
         expression = reference.expression
     else:
-        raise ModelError("engine='numba' needs the reference as an expression or a constant",
+        raise OptionError("engine='numba' needs the reference as an expression or a constant",
                          field="reference")
     design, gains, h = spec.design, spec.gains, spec.h
     n = design.n

@@ -11,7 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .errors import ModelError
+from .errors import OptionError
 from .files import atomic_text, atomic_write, json_text
 from .laws import CONTROLLERS
 from .loop import STATUSES
@@ -33,7 +33,7 @@ def parse_controller(spec: str) -> dict:
     """``"feedback:exact"`` -> {"controller": "feedback", "compensator": "exact"}."""
     name, _, compensator = spec.partition(":")
     if name not in CONTROLLERS:
-        raise ModelError(f"unknown controller {name!r} (choose from {', '.join(CONTROLLERS)})",
+        raise OptionError(f"unknown controller {name!r} (choose from {', '.join(CONTROLLERS)})",
                          field="controllers", expression=spec)
     options = {"controller": name}
     if compensator:

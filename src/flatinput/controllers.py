@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .compensators import Compensator, Step
-from .errors import DesignError, ModelError
+from .errors import DesignError, OptionError
 from .loop import backward_differences
 from .program import python_functions
 from .program.compensation import DEGRADED, NO_ROOT, OK
@@ -28,10 +28,10 @@ __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "Feedforwa
 
 
 def with_defaults(law: str, options, defaults: dict) -> dict:
-    """``options`` over ``defaults``; a ModelError names any unknown one of ``law``."""
+    """``options`` over ``defaults``; a OptionError names any unknown one of ``law``."""
     unknown = sorted(set(options) - set(defaults))
     if unknown:
-        raise ModelError(f"unknown {law} option(s) {', '.join(map(str, unknown))} (choose "
+        raise OptionError(f"unknown {law} option(s) {', '.join(map(str, unknown))} (choose "
                          f"from {', '.join(defaults)})", field="controller_options")
     return {**defaults, **options}
 
@@ -78,9 +78,9 @@ class ControlLaw:
 
     @classmethod
     def check_options(cls, options) -> dict:
-        """``options`` with the defaults filled in; a ModelError names a bad one."""
+        """``options`` with the defaults filled in; a OptionError names a bad one."""
         if options:
-            raise ModelError(f"the {cls.name!r} controller takes no options (got "
+            raise OptionError(f"the {cls.name!r} controller takes no options (got "
                              f"{', '.join(map(str, options))})", field="controller_options")
         return {}
 
@@ -255,11 +255,11 @@ class ShapedFeedbackController(FeedbackController):
             low, high = _SHAPED_BOUNDS[key]
             if isinstance(value, bool) or not isinstance(value, (int, float)) \
                     or not (low <= value <= high):
-                raise ModelError(f"shaped option {key} must be a number in [{low:g}, "
+                raise OptionError(f"shaped option {key} must be a number in [{low:g}, "
                                  f"{high:g}], got {value!r}", field="controller_options")
         for key in ("horizon", "substeps", "refine"):
             if merged[key] != int(merged[key]):
-                raise ModelError(f"shaped option {key} must be a whole number, got "
+                raise OptionError(f"shaped option {key} must be a whole number, got "
                                  f"{merged[key]!r}", field="controller_options")
             merged[key] = int(merged[key])
         return merged

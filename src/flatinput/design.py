@@ -16,8 +16,8 @@ from typing import Callable, Sequence
 import numpy as np
 import sympy as sp
 
-from .errors import (AlphaError, DesignError, InputNotEffectiveError, ModelError,
-                     UnobservableError, capped)
+from .errors import (AlphaError, DesignError, InputError, InputNotEffectiveError,
+                     OptionError, UnobservableError, capped)
 from .expressions import parse_expression
 from .internal import InternalDynamics, analyze
 from .inversion import Inversion, invert
@@ -102,21 +102,21 @@ def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
     1 - y_2**2
     """
     if not isinstance(system, System):
-        raise ModelError(f"design() takes a System (flatinput.load_model(NAME or FILE)), got "
+        raise OptionError(f"design() takes a System (flatinput.load_model(NAME or FILE)), got "
                          f"{system!r}"[:200], field="system")
     return FlatInputDesign(system, alpha=alpha, backend=backend, samples=samples, seed=seed)
 
 
 def as_design(value) -> "FlatInputDesign":
     """A design from a design, a :class:`System` or a model's name or file (designed
-    with its defaults), else a ModelError: what :func:`flatinput.simulate` accepts."""
+    with its defaults), else a OptionError: what :func:`flatinput.simulate` accepts."""
     if isinstance(value, FlatInputDesign):
         return value
     if isinstance(value, (str, os.PathLike)):
         value = load_model(value)
     if isinstance(value, System):
         return design(value)
-    raise ModelError(f"expected a design, a System or a model's name or file, got "
+    raise OptionError(f"expected a design, a System or a model's name or file, got "
                      f"{value!r}"[:200], field="design")
 
 
@@ -201,7 +201,7 @@ class FlatInputDesign(Derived):
         try:
             expr = (parse_expression(alpha, scope) if not isinstance(alpha, sp.Basic)
                     else self.system.adopt(alpha, scope))
-        except ModelError as exc:
+        except InputError as exc:
             # a model file's alpha is located in the file; a given one by its name only
             source = self.system.source if self._alpha_given is self.system.alpha else None
             raise exc.located(source, "alpha", str(alpha)) from None

@@ -10,7 +10,10 @@ from __future__ import annotations
 
 __all__ = [
     "FlatInputError",
+    "InputError",
     "ModelError",
+    "OptionError",
+    "FileError",
     "ExpressionError",
     "DesignError",
     "UnobservableError",
@@ -24,17 +27,21 @@ class FlatInputError(Exception):
     """Base class of every error flatinput raises on purpose."""
 
 
-class ModelError(FlatInputError, ValueError):
-    """A model definition (file or Python objects) is malformed.
+class InputError(FlatInputError, ValueError):
+    """Something given to flatinput is malformed: a model, an option or a file.
+
+    The kinds are :class:`ModelError`, :class:`OptionError`, :class:`FileError`
+    and :class:`ExpressionError`; catch this class for all of them.
 
     Parameters
     ----------
     problem : str
         What is wrong, in a few words.
     source : str, optional
-        The model file (or ``"<python>"`` for models built in code).
+        Where: the model file (``"<python>"`` for models built in code), the
+        command-line option, or the file read or written.
     field : str, optional
-        The field of the model, e.g. ``"dynamics.x2"``.
+        The field of the model (``"dynamics.x2"``) or the option (``"x0"``).
     expression : str, optional
         The offending expression text.
     """
@@ -54,11 +61,27 @@ class ModelError(FlatInputError, ValueError):
         return " ".join(": ".join(p for p in parts if p).split())  # one line, always
 
     def located(self, source: str | None = None, field: str | None = None,
-                expression: str | None = None) -> "ModelError":
-        """Return a copy with missing location parts filled in."""
-        return type(self)(self.problem, self.source or source,
+                expression: str | None = None, kind: type | None = None) -> "InputError":
+        """Return a copy with missing location parts filled in; with ``kind`` (an
+        error found in a model's expression: a ModelError), of that kind."""
+        kind = type(self) if kind is None or isinstance(self, kind) else kind
+        return kind(self.problem, self.source or source,
                           self.field or field,
                           self.expression if self.expression is not None else expression)
+
+
+class ModelError(InputError):
+    """A model definition (a model file or the Python objects of a System) is malformed."""
+
+
+class OptionError(InputError):
+    """An option of a function or a command is invalid: x0, dt, gains, the
+    reference, the controller and its options, an engine that cannot run the loop."""
+
+
+class FileError(InputError):
+    """A file flatinput reads or writes cannot be used: a result table, a sweep's
+    partial rows, the kernel cache, an output path."""
 
 
 def capped(text: str, limit: int = 200) -> str:
@@ -67,8 +90,9 @@ def capped(text: str, limit: int = 200) -> str:
     return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
 
 
-class ExpressionError(ModelError):
-    """An expression is not in the safe expression language."""
+class ExpressionError(InputError):
+    """An expression (of a model or of an option such as the reference) is not in
+    the safe expression language."""
 
 
 class DesignError(FlatInputError):

@@ -21,7 +21,7 @@ import sympy as sp
 from .batch import simulate_batch
 from .codegen import (compiled_sweep_kernel, kernel_settings, kernel_threads, load_kernel,
                       metrics_from_kernel, run_kernel, shaped_options)
-from .errors import FlatInputError, ModelError, capped
+from .errors import FlatInputError, OptionError, capped
 from .expressions import parse_expression
 from .kernels import numeric_model
 from .loop import Status
@@ -106,7 +106,7 @@ def _execute_dask(job, chunks, scheduler):
     try:
         from distributed import Client
     except ImportError:
-        raise ModelError("a Dask scheduler needs the optional dependency: "
+        raise OptionError("a Dask scheduler needs the optional dependency: "
                          "pip install 'flatinput[dask]'", field="scheduler") from None
     if isinstance(scheduler, Client):
         client = scheduler
@@ -114,7 +114,7 @@ def _execute_dask(job, chunks, scheduler):
         try:
             client = Client(scheduler, timeout=10)
         except (OSError, ValueError, TypeError) as exc:    # no scheduler there, or no address
-            raise ModelError(f"cannot reach the Dask scheduler {scheduler!r}: "
+            raise OptionError(f"cannot reach the Dask scheduler {scheduler!r}: "
                              f"{capped(str(exc), 200)}", field="scheduler") from None
     try:
         if not client.nthreads():

@@ -37,7 +37,7 @@ from pathlib import Path
 import sympy as sp
 
 from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
-from .errors import DesignError, ModelError
+from .errors import DesignError
 from .files import atomic_text
 from .printers import c_block as _block
 from .program import c_source
@@ -48,7 +48,7 @@ from .program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from .stepgen import controller_step
 from .system import one_line
 from .kernels import numeric_model
-from .laws import CONTROLLERS, unsupported
+from .laws import CONTROLLERS, check_law, unsupported
 from .loop import positive, resolve_gains
 
 __all__ = ["export_c", "c_identifier"]
@@ -119,23 +119,16 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     ------
     DesignError
         For a compensator equation of degree above two (no closed-form roots in C),
-        or another compensator or controller.
-    ModelError
-        For a bad controller option (named).
+        or a compensator or controller the export does not cover.
+    OptionError
+        For an unknown compensator or controller, a bad dt, gains or controller
+        option (named).
     """
     system = design.system
     n, m = design.n, design.m
     prefix = c_identifier(name or system.identifier)
-    try:
-        dt = positive(dt, "dt")
-    except ModelError as exc:
-        raise DesignError(str(exc)) from None
-    if compensator not in COMPENSATORS:
-        raise DesignError(f"unknown compensator {compensator!r} (choose from "
-                          f"{', '.join(COMPENSATORS)})")
-    if controller not in CONTROLLERS:
-        raise DesignError(f"unknown controller {controller!r} (choose from "
-                          f"{', '.join(CONTROLLERS)})")
+    dt = positive(dt, "dt")
+    check_law(controller, compensator)
     shaped = controller == "shaped"
     if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
         raise DesignError(unsupported("c", controller, compensator))
@@ -145,10 +138,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]
         raise DesignError(f"the C export covers the {', '.join(covered)} compensators, "
                           f"not {compensator!r}: {reason}")
-    try:
-        lam = list(resolve_gains(n, gains, poles))
-    except ModelError as exc:
-        raise DesignError(str(exc)) from None
+    lam = list(resolve_gains(n, gains, poles))
     comp = make_compensator(compensator, numeric_model(design), dt, lam)
     reason = comp.unsupported("c")                       # and what this design rules out
     if reason:

@@ -9,7 +9,7 @@ import tempfile
 from pathlib import Path
 from typing import Callable
 
-from .errors import ModelError
+from .errors import FileError
 
 __all__ = ["atomic_write", "atomic_text", "json_text", "sync"]
 
@@ -29,10 +29,10 @@ def atomic_write(path: str | Path, write: Callable[[str], object],
     """
     path = Path(path)
     if not path.parent.is_dir():
-        raise ModelError(f"cannot write {path}: the folder {path.parent} does not exist",
+        raise FileError(f"cannot write {path}: the folder {path.parent} does not exist",
                          field=str(path))
     if path.is_dir():
-        raise ModelError(f"cannot write {path}: it is a folder", field=str(path))
+        raise FileError(f"cannot write {path}: it is a folder", field=str(path))
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
     os.close(fd)
     try:

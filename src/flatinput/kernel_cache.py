@@ -25,7 +25,7 @@ import time
 import types
 from pathlib import Path
 
-from .errors import ModelError, capped
+from .errors import FileError, capped
 
 __all__ = ["cache_dir", "cache_info", "cache_max_bytes", "clear_cache", "kernel_name",
            "is_kernel_name", "store_kernel", "import_kernel", "identity_line", "purge_compiled", "CACHE_MAX_BYTES", "SPARE_SECONDS"]
@@ -43,7 +43,7 @@ _NAME = re.compile(_PREFIX + "[0-9a-f]{20}")
 
 def cache_dir() -> Path:
     """Where generated kernels live (``FLATINPUT_CACHE`` or ~/.cache/flatinput), created
-    private (0700); a ModelError if the folder is another user's or writable by others."""
+    private (0700); a FileError if the folder is another user's or writable by others."""
     root = Path(os.environ.get("FLATINPUT_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "flatinput"))
     path = root / "kernels"
@@ -58,14 +58,14 @@ def _private_folder(path: Path) -> None:
         path.mkdir(mode=0o700, parents=True, exist_ok=True)
         info = path.stat()
     except OSError as exc:
-        raise ModelError(f"cannot be the kernel cache: {exc.strerror or exc}", str(path),
+        raise FileError(f"cannot be the kernel cache: {exc.strerror or exc}", str(path),
                          field="FLATINPUT_CACHE") from None
     if info.st_uid != os.geteuid():
-        raise ModelError("the kernel cache belongs to another user, and flatinput runs the "
+        raise FileError("the kernel cache belongs to another user, and flatinput runs the "
                          "code it finds there; set FLATINPUT_CACHE to a folder of yours",
                          str(path), field="FLATINPUT_CACHE")
     if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        raise ModelError(f"the kernel cache may be written by others (mode "
+        raise FileError(f"the kernel cache may be written by others (mode "
                          f"{stat.filemode(info.st_mode)}), and flatinput runs the code it "
                          "finds there; chmod go-w it, or set FLATINPUT_CACHE",
                          str(path), field="FLATINPUT_CACHE")
@@ -200,7 +200,7 @@ def cache_max_bytes() -> int:
     except ValueError:
         megabytes = math.nan
     if not (math.isfinite(megabytes) and megabytes >= 0):
-        raise ModelError(f"FLATINPUT_CACHE_MAX_MB: {capped(text, 40)!r} is not a number of "
+        raise FileError(f"FLATINPUT_CACHE_MAX_MB: {capped(text, 40)!r} is not a number of "
                          "megabytes >= 0")
     return int(megabytes * 2**20)
 

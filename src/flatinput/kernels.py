@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Callable, Mapping
 import numpy as np
 import sympy as sp
 
-from .errors import ModelError
+from .errors import OptionError
 from .memo import Derived
 from .forms import input_symbol, output_symbol
 from .printers import scalar_function
@@ -62,7 +62,7 @@ class NumericModel(Derived):
 
     Raises
     ------
-    ModelError
+    OptionError
         If ``plant_parameters`` names an unknown parameter.
     """
 
@@ -75,7 +75,7 @@ class NumericModel(Derived):
         by_name = {s.name: s for s in system.parameters}
         for name, value in (plant_parameters or {}).items():
             if name not in by_name:
-                raise ModelError(f"unknown parameter '{name}' (parameters: "
+                raise OptionError(f"unknown parameter '{name}' (parameters: "
                                  f"{', '.join(by_name) or 'none'})", field="plant_parameters")
             plant[by_name[name]] = float(value)
         self.plant_parameters = {s.name: v for s, v in plant.items()}

@@ -14,7 +14,7 @@ from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, Compensator, make_c
 from .controllers import (ControlLaw, FeedbackController, FeedforwardController,
                           ShapedFeedbackController)
 from .budget import symbolic_deadline
-from .errors import ModelError
+from .errors import OptionError
 from .nmpc import NonlinearMPC
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law",
@@ -31,12 +31,12 @@ ENGINES = ("python", "numpy", "numba")
 
 
 def check_law(controller: str, compensator: str) -> None:
-    """Raise a ModelError naming the option when a name is unknown."""
+    """Raise a OptionError naming the option when a name is unknown."""
     if controller not in CONTROLLERS:
-        raise ModelError(f"unknown controller {controller!r} (choose from "
+        raise OptionError(f"unknown controller {controller!r} (choose from "
                          f"{', '.join(CONTROLLERS)})", field="controller")
     if compensator not in COMPENSATORS:
-        raise ModelError(f"unknown compensator {compensator!r} (choose from "
+        raise OptionError(f"unknown compensator {compensator!r} (choose from "
                          f"{', '.join(COMPENSATORS)})", field="compensator")
 
 

@@ -16,7 +16,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .errors import ModelError
+from .errors import OptionError
 from .metrics import METRIC_NAMES
 
 __all__ = ["Status", "STATUSES", "gains_from_poles", "backward_differences",
@@ -67,9 +67,9 @@ def gains_from_poles(poles: Sequence[complex]) -> list[float]:
     """
     coefficients = np.poly(np.asarray(poles, dtype=complex))
     if np.max(np.abs(coefficients.imag)) > 1e-9 * np.max(np.abs(coefficients)):
-        raise ModelError("complex poles must come in conjugate pairs", field="poles")
+        raise OptionError("complex poles must come in conjugate pairs", field="poles")
     if np.any(np.asarray(poles, dtype=complex).real >= 0):
-        raise ModelError("poles must lie in the open left half plane", field="poles")
+        raise OptionError("poles must lie in the open left half plane", field="poles")
     return [float(c) for c in coefficients.real[1:][::-1]]
 
 
@@ -77,11 +77,11 @@ def resolve_gains(n: int, gains: Sequence[float] | None = None,
                   poles: Sequence[complex] | None = None) -> tuple[float, ...]:
     """The n gains lambda_i from ``gains`` or ``poles`` (default: all poles at -1)."""
     if gains is not None and poles is not None:
-        raise ModelError("give gains or poles, not both", field="gains")
+        raise OptionError("give gains or poles, not both", field="gains")
     lam = (numbers_list(gains, "gains") if gains is not None else
            gains_from_poles(poles if poles is not None else [-1.0] * n))
     if len(lam) != n:
-        raise ModelError(f"{len(lam)} gains for n = {n}", field="gains")
+        raise OptionError(f"{len(lam)} gains for n = {n}", field="gains")
     return tuple(lam)
 
 
@@ -109,61 +109,61 @@ def metric_selection(metrics) -> tuple:
     wanted = [metrics] if isinstance(metrics, str) else list(metrics)
     unknown = [m for m in wanted if m not in METRIC_NAMES]
     if unknown:
-        raise ModelError(f"unknown metric(s) {', '.join(map(repr, unknown))}; choose from "
+        raise OptionError(f"unknown metric(s) {', '.join(map(repr, unknown))}; choose from "
                          f"{', '.join(METRIC_NAMES)}", field="metrics")
     return tuple(m for m in METRIC_NAMES if m in wanted)
 
 
 def steps_per_period(dt: float, h: float) -> int:
-    """Integrator steps per controller period; a ModelError unless dt is a multiple of h."""
+    """Integrator steps per controller period; a OptionError unless dt is a multiple of h."""
     count = round(dt / h)
     if count < 1 or abs(count * h - dt) > 1e-9 * dt:
-        raise ModelError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
+        raise OptionError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
     return count
 
 
 def number(value, name: str, finite: bool = True) -> float:
     """``value`` as a float (finite unless ``finite`` is false; never NaN), else a
-    ModelError naming ``name``: a real number (Python's or NumPy's), never a bool or
+    OptionError naming ``name``: a real number (Python's or NumPy's), never a bool or
     a string read as one."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-        raise ModelError(f"{name} must be a number, got {value!r}", field=name)
+        raise OptionError(f"{name} must be a number, got {value!r}", field=name)
     value = float(value)
     if math.isnan(value) or (finite and math.isinf(value)):
-        raise ModelError(f"{name} must be a finite number, got {value}", field=name)
+        raise OptionError(f"{name} must be a finite number, got {value}", field=name)
     return value
 
 
 def numbers_list(values, name: str, length: int | None = None) -> list[float]:
     """``values`` as a list of finite floats: a flat sequence or 1-D array of real
-    numbers (of ``length`` entries where given), else a ModelError naming ``name``."""
+    numbers (of ``length`` entries where given), else a OptionError naming ``name``."""
     if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, (Sequence,
                                                                            np.ndarray)):
-        raise ModelError(f"{name} must be a list of numbers, got {values!r}"[:200], field=name)
+        raise OptionError(f"{name} must be a list of numbers, got {values!r}"[:200], field=name)
     if isinstance(values, np.ndarray) and values.ndim != 1:
-        raise ModelError(f"{name} must be one row of numbers, got an array of shape "
+        raise OptionError(f"{name} must be one row of numbers, got an array of shape "
                          f"{values.shape}", field=name)
     out = [number(v, f"{name}[{i}]") for i, v in enumerate(values)]
     if length is not None and len(out) != length:
-        raise ModelError(f"{name} has {len(out)} values for {length}", field=name)
+        raise OptionError(f"{name} has {len(out)} values for {length}", field=name)
     return out
 
 
 def noise_level(value) -> float:
-    """A measurement-noise standard deviation: a number >= 0, else a ModelError."""
+    """A measurement-noise standard deviation: a number >= 0, else a OptionError."""
     try:
         level = float(value)
     except (TypeError, ValueError):
         level = math.nan
     if not (level >= 0 and math.isfinite(level)):
-        raise ModelError(f"noise standard deviation must be a number >= 0, got {value!r}",
+        raise OptionError(f"noise standard deviation must be a number >= 0, got {value!r}",
                          field="noise")
     return level
 
 
 def positive(value, name: str) -> float:
-    """``value`` as a positive finite float, else a ModelError naming ``name``."""
+    """``value`` as a positive finite float, else a OptionError naming ``name``."""
     value = number(value, name)
     if not value > 0:
-        raise ModelError(f"t_final, dt and h must be positive; {name} = {value}", field=name)
+        raise OptionError(f"t_final, dt and h must be positive; {name} = {value}", field=name)
     return value

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .errors import ModelError
+from .errors import OptionError
 
 __all__ = ["METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
            "TRACKING_METRICS", "TIMING_METRICS", "timing_metrics"]
@@ -56,10 +56,10 @@ class Tolerance:
         for name in ("relative", "floor"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-                raise ModelError(f"the tracking tolerance's {name} must be a number >= 0, got "
+                raise OptionError(f"the tracking tolerance's {name} must be a number >= 0, got "
                                  f"{value!r}", field="tolerance")
         if self.relative == 0 and self.floor == 0:
-            raise ModelError("the tracking tolerance is zero: give a relative part or a floor",
+            raise OptionError("the tracking tolerance is zero: give a relative part or a floor",
                              field="tolerance")
 
     def bound(self, reference_range):

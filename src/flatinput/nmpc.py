@@ -32,7 +32,7 @@ import numpy as np
 
 from .compensators import Step
 from .controllers import ControlLaw, with_defaults
-from .errors import DesignError, ModelError
+from .errors import DesignError, OptionError
 from .kernels import rk4_step
 from .printers import casadi_function
 
@@ -67,24 +67,24 @@ def _casadi():
 
 
 def check_options(options: Mapping) -> dict:
-    """The NMPC options with defaults filled in; a ModelError names a bad one."""
+    """The NMPC options with defaults filled in; a OptionError names a bad one."""
     merged = with_defaults("nmpc", options, NMPC_OPTIONS)
     for key, value in merged.items():
         if value is None:
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) \
                 or not math.isfinite(value):
-            raise ModelError(f"nmpc option {key} must be a finite number, got {value!r}",
+            raise OptionError(f"nmpc option {key} must be a finite number, got {value!r}",
                              field="controller_options")
     for key, most in (("horizon", MAX_HORIZON), ("max_iter", 100_000)):
         if merged[key] != int(merged[key]) or not 1 <= merged[key] <= most:
-            raise ModelError(f"nmpc option {key} must be a whole number from 1 to {most}",
+            raise OptionError(f"nmpc option {key} must be a whole number from 1 to {most}",
                              field="controller_options")
     for key in ("output_weight", "input_rate_weight", "domain_margin"):
         if merged[key] < 0:
-            raise ModelError(f"nmpc option {key} must be >= 0", field="controller_options")
+            raise OptionError(f"nmpc option {key} must be >= 0", field="controller_options")
     if merged["prediction_step"] is not None and merged["prediction_step"] <= 0:
-        raise ModelError("nmpc option prediction_step must be positive",
+        raise OptionError("nmpc option prediction_step must be positive",
                          field="controller_options")
     return merged
 
@@ -118,7 +118,7 @@ class NonlinearMPC(ControlLaw):
         opts = check_options(options)
         substeps = max(1, round(dt / (opts["prediction_step"] or dt / 2)))
         if substeps > MAX_SUBSTEPS:
-            raise ModelError(f"nmpc option prediction_step = {opts['prediction_step']:g} asks "
+            raise OptionError(f"nmpc option prediction_step = {opts['prediction_step']:g} asks "
                              f"{substeps} RK4 steps per period; at most {MAX_SUBSTEPS} "
                              f"(prediction_step >= dt / {MAX_SUBSTEPS})",
                              field="controller_options")

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelError
+from .errors import FileError
 from .files import atomic_text, atomic_write, sync
 from .tables import (arrow_batch, arrow_schema, concatenate, csv_lines, read_table,
                      require_pyarrow, table_format)
@@ -88,7 +88,7 @@ class PartialTable:
         elif self.folder.is_symlink() or (self.folder.exists() and not self.folder.is_dir()):
             self.folder.unlink()
         elif self.folder.is_dir() and not {p.name for p in self.folder.iterdir()} <= _OURS:
-            raise ModelError("exists and holds files that are not a sweep's rows; "
+            raise FileError("exists and holds files that are not a sweep's rows; "
                              "remove it or choose another --out", str(self.folder))
         self._take_lock()
         try:
@@ -118,7 +118,7 @@ class PartialTable:
                 os.close(fd)
                 if exc.errno not in (errno.EAGAIN, errno.EACCES):
                     raise
-                raise ModelError("another sweep is writing these rows (its partial folder "
+                raise FileError("another sweep is writing these rows (its partial folder "
                                  "is locked); wait for it to end, or choose another --out",
                                  str(self.folder)) from None
             try:
@@ -129,7 +129,7 @@ class PartialTable:
                 self._lock = fd
                 return
             os.close(fd)
-        raise ModelError("the partial folder keeps being replaced by another sweep; "
+        raise FileError("the partial folder keeps being replaced by another sweep; "
                          "choose another --out", str(self.folder))
 
     def _remove_stale_temporaries(self) -> None:
@@ -158,15 +158,15 @@ class PartialTable:
         """A folder to resume in: this process's own kind of folder, not a link."""
         if self.folder.is_symlink():
             # a resume truncates and appends: never to a file elsewhere
-            raise ModelError("the partial folder or its rows are a symbolic link; flatinput "
+            raise FileError("the partial folder or its rows are a symbolic link; flatinput "
                              "resumes only from files it wrote; remove it", str(self.folder))
         if not self.folder.is_dir():
-            raise ModelError("the partial file was left by an older flatinput (a file, not a "
+            raise FileError("the partial file was left by an older flatinput (a file, not a "
                              "folder); remove it or run without --resume", str(self.folder))
 
     def _check(self) -> None:
         if self.rows.is_symlink():
-            raise ModelError("the partial folder or its rows are a symbolic link; flatinput "
+            raise FileError("the partial folder or its rows are a symbolic link; flatinput "
                              "resumes only from files it wrote; remove it", str(self.folder))
         try:
             meta = json.loads((self.folder / "sweep.json").read_text())
@@ -174,13 +174,13 @@ class PartialTable:
             meta = None
         if not isinstance(meta, dict) or meta.get("flatinput sweep") != self._meta[
                 "flatinput sweep"] or meta.get("version") != _PARTIAL_VERSION:
-            raise ModelError("the partial folder belongs to a different sweep; remove it or "
+            raise FileError("the partial folder belongs to a different sweep; remove it or "
                              "run without --resume", str(self.folder))
         if meta != self._meta:
-            raise ModelError("the partial folder has other columns or another format; "
+            raise FileError("the partial folder has other columns or another format; "
                              "remove it", str(self.folder))
         if not self.rows.is_file():
-            raise ModelError(f"the partial folder has no {self.rows.name}; remove it",
+            raise FileError(f"the partial folder has no {self.rows.name}; remove it",
                              str(self.folder))
 
     def recover(self, columns=None) -> dict:
@@ -197,7 +197,7 @@ class PartialTable:
         self.done = len(scenario)
         if not np.array_equal(scenario, np.arange(self.done)):
             self.close()
-            raise ModelError("the partial rows are not the first scenarios in order; "
+            raise FileError("the partial rows are not the first scenarios in order; "
                              "remove the folder", str(self.folder))
         self._sync()
         return {c: loaded[c] for c in wanted}
@@ -207,7 +207,7 @@ class PartialTable:
         with open(self.rows, "rb") as handle:
             header = handle.readline().decode().rstrip("\n")
         if header.split(",") != self.columns:
-            raise ModelError("the partial rows have other columns; remove the folder",
+            raise FileError("the partial rows have other columns; remove the folder",
                              str(self.folder))
         needed = list(dict.fromkeys(["scenario", *wanted]))
         loaded = read_table(self.rows, needed)

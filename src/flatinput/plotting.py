@@ -12,7 +12,7 @@ from typing import Sequence
 
 import matplotlib.pyplot as plt
 
-from .errors import ModelError
+from .errors import FileError
 from .files import atomic_write
 
 __all__ = ["plot_run", "plot_family", "save"]
@@ -23,14 +23,14 @@ def save(fig, path: str | Path, dpi: int = 110) -> None:
 
     Raises
     ------
-    ModelError
+    FileError
         If the suffix names no format matplotlib writes, or the folder is missing.
     """
     path = Path(path)
     formats = fig.canvas.get_supported_filetypes()
     if path.suffix.lstrip(".").lower() not in formats:
         plt.close(fig)
-        raise ModelError(f"cannot write a figure as '{path.suffix or path.name}'; use one of "
+        raise FileError(f"cannot write a figure as '{path.suffix or path.name}'; use one of "
                          + ", ".join("." + f for f in sorted(formats)), field=str(path))
     try:
         atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))

@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 import sympy as sp
 
-from .errors import ModelError
+from .errors import InputError, OptionError
 from .expressions import parse_expression
 
 __all__ = ["Reference", "ExpressionReference", "Constant", "Sinusoid", "Transition",
@@ -41,7 +41,7 @@ def time_derivatives(expression: sp.Expr, order: int) -> list[sp.Expr]:
 
 def require_finite_derivatives(text: str, order: int, times: np.ndarray,
                                values: dict | None = None) -> None:
-    """Raise a ModelError unless y*, ..., y*^(order) of the expression ``text`` are
+    """Raise a OptionError unless y*, ..., y*^(order) of the expression ``text`` are
     finite at every time of ``times`` for every row of ``values`` (name -> array of
     the swept values, all of one length).
 
@@ -53,7 +53,7 @@ def require_finite_derivatives(text: str, order: int, times: np.ndarray,
     >>> require_finite_derivatives("a*t**1.5", 2, np.array([0.0, 0.1]), {"a": np.ones(2)})
     Traceback (most recent call last):
     ...
-    flatinput.errors.ModelError: reference: 'a*t**1.5': y*'' is not finite at t = 0 (a = 1); the loop needs y* and its 2 derivatives at every sample
+    flatinput.errors.OptionError: reference: 'a*t**1.5': y*'' is not finite at t = 0 (a = 1); the loop needs y* and its 2 derivatives at every sample
     """
     values = {k: np.asarray(v, dtype=float) for k, v in (values or {}).items()}
     symbols = {k: sp.Symbol(k) for k in values}
@@ -68,7 +68,7 @@ def require_finite_derivatives(text: str, order: int, times: np.ndarray,
         if bad.any():
             row, col = np.argwhere(bad)[0]
             where = ", ".join(f"{name} = {v[row]:g}" for name, v in values.items())
-            raise ModelError(f"y*{chr(39) * k} is not finite at t = {grid[row, col]:g}"
+            raise OptionError(f"y*{chr(39) * k} is not finite at t = {grid[row, col]:g}"
                              f"{f' ({where})' if where else ''}; the loop needs y* and its "
                              f"{order} derivatives at every sample", field="reference",
                              expression=text)
@@ -85,9 +85,9 @@ class Reference:
         raise NotImplementedError
 
     def require(self, order: int) -> "Reference":
-        """Return self if it is ``order`` times differentiable, else raise ModelError."""
+        """Return self if it is ``order`` times differentiable, else raise OptionError."""
         if self.smoothness is not None and self.smoothness < order:
-            raise ModelError(f"the reference {self} is only {self.smoothness} times continuously "
+            raise OptionError(f"the reference {self} is only {self.smoothness} times continuously "
                              f"differentiable; the design needs {order} derivatives",
                              field="reference")
         return self
@@ -120,11 +120,11 @@ class ExpressionReference(Reference):
         else:
             try:
                 expr = parse_expression(expression, {"t": T, **symbols})
-            except ModelError as exc:
+            except InputError as exc:
                 raise exc.located(field="reference", expression=str(expression)) from None
         unknown = expr.free_symbols - {T} - set(symbols.values())
         if unknown:
-            raise ModelError(f"unknown name(s) {', '.join(sorted(map(str, unknown)))} "
+            raise OptionError(f"unknown name(s) {', '.join(sorted(map(str, unknown)))} "
                              "(a reference may use t only)", field="reference",
                              expression=str(expression))
         self.expression = expr.xreplace({symbols[k]: sp.Float(v) for k, v in names.items()})
@@ -141,7 +141,7 @@ class ExpressionReference(Reference):
         try:
             values = self._function(order)(float(t))
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
-            raise ModelError(f"cannot evaluate at t = {t}: {exc}", field="reference",
+            raise OptionError(f"cannot evaluate at t = {t}: {exc}", field="reference",
                              expression=self.text) from None
         return np.array(values, dtype=float)
 
@@ -206,7 +206,7 @@ class Transition(Reference):
 
     def __post_init__(self):
         if not self.duration > 0:
-            raise ModelError(f"transition duration must be positive, got {self.duration}",
+            raise OptionError(f"transition duration must be positive, got {self.duration}",
                              field="reference")
 
     def _coefficients(self) -> np.ndarray:
@@ -250,11 +250,11 @@ class Segments(Reference):
 
     def __init__(self, pieces: Sequence[tuple[float, Reference]]):
         if not pieces:
-            raise ModelError("a sequence of references needs at least one segment",
+            raise OptionError("a sequence of references needs at least one segment",
                              field="reference")
         times = [float(t) for t, _ in pieces]
         if any(b <= a for a, b in zip(times, times[1:])):
-            raise ModelError("segment start times must increase", field="reference")
+            raise OptionError("segment start times must increase", field="reference")
         self.pieces = [(float(t), ref) for t, ref in pieces]
 
     def _piece(self, t: float) -> Reference:
@@ -275,7 +275,7 @@ class Segments(Reference):
             jump = np.abs(left - right)
             if np.any(jump > 1e-9 * (1 + np.abs(left))):
                 k = int(np.argmax(jump > 1e-9 * (1 + np.abs(left))))
-                raise ModelError(f"derivative {k} jumps by {jump[k]:.3g} at t = {start:g}; "
+                raise OptionError(f"derivative {k} jumps by {jump[k]:.3g} at t = {start:g}; "
                                  f"the design needs {order} continuous derivatives",
                                  field="reference")
         return self

@@ -17,7 +17,7 @@ import numpy as np
 
 from .codegen import numba_available, simulate_compiled
 from .design import as_design
-from .errors import DesignError, ModelError
+from .errors import DesignError, OptionError
 from .internal import reference_warnings
 from .kernels import numeric_model
 from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
@@ -129,7 +129,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
 
     Raises
     ------
-    ModelError
+    OptionError
         On invalid options (x0 of wrong length, dt not a multiple of h, ...).
     DesignError
         If the compensator does not apply (e.g. ``paper`` with m != 1).
@@ -145,7 +145,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     """
     design = as_design(design)
     if plant_parameters is not None and not isinstance(plant_parameters, Mapping):
-        raise ModelError(f"plant_parameters must map parameter names to values, got "
+        raise OptionError(f"plant_parameters must map parameter names to values, got "
                          f"{plant_parameters!r}"[:200], field="plant_parameters")
     spec = LoopSpec.make(design, t_final, dt, h, controller, compensator, gains, poles,
                          u_init, integrator, stop_at_domain_exit, divergence_bound,
@@ -153,7 +153,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
                          tolerance=tolerance, controller_options=controller_options)
     x0 = numbers_list(x0, "x0")
     if len(x0) != design.n:
-        raise ModelError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
+        raise OptionError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
     reference = as_reference(reference).require(design.n)
     noise_std, rng = _noise(noise)
     if engine == "numba":
@@ -164,13 +164,13 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
                       "numba, which is not installed here (it comes with flatinput: pip install "
                       "numba); engine='python' runs without it"))
         if reason:
-            raise ModelError(f"engine='numba' needs what the compiled kernel covers: {reason}",
+            raise OptionError(f"engine='numba' needs what the compiled kernel covers: {reason}",
                              field="engine")
         result = simulate_compiled(spec, reference, x0, plant_parameters)
     elif engine == "python":
         result = run_python(spec, reference, x0, plant_parameters, noise_std, rng)
     else:
-        raise ModelError(f"unknown engine {engine!r} (python or numba)", field="engine")
+        raise OptionError(f"unknown engine {engine!r} (python or numba)", field="engine")
     result.warnings.extend(reference_warnings(design, reference, spec.t_final, spec.dt, x0))
     return result
 
@@ -331,7 +331,7 @@ class _ScipyPlant:
             self.message = f"plant right-hand side undefined ({exc})"
             return []
         except ValueError as exc:  # pragma: no cover - unknown method name
-            raise ModelError(str(exc), field="integrator") from None
+            raise OptionError(str(exc), field="integrator") from None
         rows = [tuple(float(v) for v in row) for row in solution.y.T]
         if len(rows) < self.substeps:
             self.message = f"integrator failed: {solution.message}"

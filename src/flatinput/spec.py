@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
-from .errors import ModelError
+from .errors import OptionError
 from .laws import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
 from .loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from .metrics import METRIC_NAMES, Tolerance, tracked
@@ -101,7 +101,7 @@ class LoopSpec:
 
         Raises
         ------
-        ModelError
+        OptionError
             Naming the option: non-positive or non-finite times, ``dt`` not a
             multiple of ``h``, ``t_final`` not a multiple of ``dt``, gains of
             the wrong length, an unknown controller, compensator or metric.
@@ -110,33 +110,33 @@ class LoopSpec:
         steps = steps_per_period(dt, h)
         samples = round(t_final / dt)
         if samples < 1 or abs(samples * dt - t_final) > 1e-9 * t_final:
-            raise ModelError(f"t_final = {t_final} is not a multiple of dt = {dt}",
+            raise OptionError(f"t_final = {t_final} is not a multiple of dt = {dt}",
                              field="t_final")
         if steps * samples > MAX_STEPS:
-            raise ModelError(f"{steps * samples:.3g} integrator steps per run (t_final / h); "
+            raise OptionError(f"{steps * samples:.3g} integrator steps per run (t_final / h); "
                              f"at most {MAX_STEPS:.0e}: shorten t_final or enlarge h",
                              field="t_final")
         check_law(controller, compensator)
         if integrator not in INTEGRATORS:
-            raise ModelError(f"unknown integrator {integrator!r} (choose from "
+            raise OptionError(f"unknown integrator {integrator!r} (choose from "
                              f"{', '.join(INTEGRATORS)})", field="integrator")
         # u[-1] defaults to the model's operating input (0 unless it declares one)
         u_init = (float(design.system.operating_value) if u_init is None else
                   number(u_init, "u_init"))
         bound = number(divergence_bound, "divergence_bound", finite=False)
         if not bound > 0:
-            raise ModelError(f"divergence_bound must be positive, got {bound}",
+            raise OptionError(f"divergence_bound must be positive, got {bound}",
                              field="divergence_bound")
         settle = t_final / 2 if settle_time is None else number(settle_time, "settle_time")
         if not 0 <= settle <= t_final:
-            raise ModelError(f"settle_time must lie in [0, t_final = {t_final:g}], got "
+            raise OptionError(f"settle_time must lie in [0, t_final = {t_final:g}], got "
                              f"{settle:g}", field="settle_time")
         try:        # a mapping, or (name, value) pairs as a frozen sweep holds them
             if isinstance(controller_options, (str, bytes)):
                 raise TypeError
             given = dict(controller_options or {})
         except (TypeError, ValueError):
-            raise ModelError(f"controller_options must be a mapping of option names to "
+            raise OptionError(f"controller_options must be a mapping of option names to "
                              f"values, got {controller_options!r}"[:200],
                              field="controller_options") from None
         options = CONTROLLERS[controller].check_options(given)
@@ -202,6 +202,6 @@ def as_tolerance(value) -> Tolerance:
     try:
         relative, floor = (float(v) for v in value)
     except (TypeError, ValueError):
-        raise ModelError(f"tolerance must be a number or (relative, floor), got {value!r}",
+        raise OptionError(f"tolerance must be a number or (relative, floor), got {value!r}",
                          field="tolerance") from None
     return Tolerance(relative, floor)     # says which part is wrong

@@ -32,7 +32,7 @@ import numpy as np
 from . import codegen
 from .design import DesignRecipe, FlatInputDesign, design
 from .system import load_model
-from .errors import ModelError
+from .errors import FileError, OptionError
 from .budget import symbolic_deadline
 from .executors import execute, has_verdict, loop_spec, register_design, sweep_kernel
 from .internal import reference_warnings
@@ -166,14 +166,14 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
 
     Raises
     ------
-    ModelError
+    OptionError
         If a swept name is not used anywhere, an expression uses an unswept
         name, an option or metric name is unknown or its value invalid, or
         the partial file belongs to another sweep.
     """
     if isinstance(design_or_system, FlatInputDesign):
         if alpha is not None and str(alpha) != design_or_system.recipe.alpha:
-            raise ModelError("alpha is given twice: by the design and by alpha=; "
+            raise OptionError("alpha is given twice: by the design and by alpha=; "
                              "pass the system, or a design made with that alpha",
                              field="alpha")
         chosen = design_or_system
@@ -183,30 +183,30 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         chosen = design(design_or_system, alpha=alpha)
     system = chosen.system
     if isinstance(x0, (str, bytes)) or not isinstance(x0, (Sequence, np.ndarray)):
-        raise ModelError(f"x0 must be a list of expressions or numbers, got {x0!r}"[:200],
+        raise OptionError(f"x0 must be a list of expressions or numbers, got {x0!r}"[:200],
                          field="x0")
     if out is not None and not isinstance(out, (str, os.PathLike)):
-        raise ModelError(f"out must be a file path, got {out!r}"[:200], field="out")
+        raise OptionError(f"out must be a file path, got {out!r}"[:200], field="out")
     if resume and out is None:
-        raise ModelError("resume=True continues the partial rows of a file: give out=",
+        raise OptionError("resume=True continues the partial rows of a file: give out=",
                          field="resume")
     if chunk_size is not None and not (isinstance(chunk_size, (int, np.integer))
                                        and chunk_size >= 1):
-        raise ModelError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}",
+        raise OptionError(f"chunk_size must be a whole number >= 1, got {chunk_size!r}",
                          field="chunk_size")
     if not (isinstance(jobs, (int, np.integer)) and jobs >= 1):
-        raise ModelError(f"jobs must be a whole number >= 1, got {jobs!r}", field="jobs")
+        raise OptionError(f"jobs must be a whole number >= 1, got {jobs!r}", field="jobs")
     if out is not None and not Path(out).resolve().parent.is_dir():
-        raise ModelError(f"the folder of {out} does not exist", field="out")
+        raise FileError(f"the folder of {out} does not exist", field="out")
     if out is not None and Path(out).is_dir():
-        raise ModelError(f"cannot write {out}: it is a folder", field="out")
+        raise FileError(f"cannot write {out}: it is a folder", field="out")
     if out is not None:
         table_format(out)
     if not keep and out is None:
-        raise ModelError("keep=False needs a file to write the rows to (out=)", field="keep")
+        raise OptionError("keep=False needs a file to write the rows to (out=)", field="keep")
     unknown = sorted(set(simulate_options) - set(SWEEP_OPTIONS))
     if unknown:
-        raise ModelError(f"unknown option(s) {', '.join(unknown)} (choose from "
+        raise OptionError(f"unknown option(s) {', '.join(unknown)} (choose from "
                          f"{', '.join(SWEEP_OPTIONS)})", field="sweep")
     names, table = expand_scenarios(values, grid, random, samples, seed)
     check_names(system, reference, x0, names)
@@ -394,7 +394,7 @@ def _spread_rows(table) -> np.ndarray:
 
 def _check_reference(design, reference: str, names, table, options) -> None:
     """The reference's n derivatives are finite at every sample of the spread scenarios
-    (else a ModelError: no scenario could run); the engines report the others'."""
+    (else a OptionError: no scenario could run); the engines report the others'."""
     if not len(table):
         return
     used = [k for k in names if k in _free_names(reference)]
@@ -446,7 +446,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     if engine not in ("auto", *ENGINES):
         renamed = " (the 'scalar' engine is now called 'python')" if engine == "scalar" \
             else ""
-        raise ModelError(f"unknown engine {engine!r} (auto, {', '.join(ENGINES)}){renamed}",
+        raise OptionError(f"unknown engine {engine!r} (auto, {', '.join(ENGINES)}){renamed}",
                          field="engine")
     controller = options.get("controller", "feedback")
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
@@ -454,11 +454,11 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     engines = CONTROLLERS[controller].engines
     if not engines & {"numba", "numpy"}:
         if engine in ("numba", "numpy"):
-            raise ModelError(f"the '{controller}' controller runs on the python engine only",
+            raise OptionError(f"the '{controller}' controller runs on the python engine only",
                              field="engine")
         return "python"
     if engine == "numpy" and "numpy" not in engines:
-        raise ModelError(f"the '{controller}' controller runs on the "
+        raise OptionError(f"the '{controller}' controller runs on the "
                          f"{' and '.join(sorted(engines))} engines only",
                          field="engine")
     reason = unsupported("numba", controller, compensator, noisy,
@@ -475,7 +475,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
             _say_once("numba is not installed here (it comes with flatinput; pip install "
                       "numba): sweeps run on the NumPy engine, tens to hundreds of times slower")
     if engine == "numba" and reason:
-        raise ModelError(f"the numba engine does not apply: {reason}", field="engine")
+        raise OptionError(f"the numba engine does not apply: {reason}", field="engine")
     if engine == "auto":
         if reason is None:
             return "numba"

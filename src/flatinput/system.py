@@ -16,7 +16,7 @@ from typing import Iterable, Mapping, Sequence
 import sympy as sp
 import yaml
 
-from .errors import ModelError
+from .errors import InputError, ModelError
 from .expressions import CONSTANTS, FUNCTIONS, parse_expression, parse_inequalities, parse_number
 from .models import builtin_path, list_models
 
@@ -124,8 +124,8 @@ class System:
             field = f"parameters.{key}"
             try:
                 nominal_values[key] = parse_number(value, nominal_values)
-            except ModelError as exc:
-                raise exc.located(source, field) from None
+            except InputError as exc:
+                raise exc.located(source, field, kind=ModelError) from None
             self.parameters[_symbol(key)] = nominal_values[key]
 
         state_scope = {s.name: s for s in (*self.states, *self.parameters)}
@@ -179,8 +179,8 @@ class System:
                 expr = self.adopt(value, scope)
             else:
                 expr = parse_expression(value, scope)
-        except ModelError as exc:
-            raise exc.located(self.source, field, text) from None
+        except InputError as exc:
+            raise exc.located(self.source, field, text, ModelError) from None
         if forbidden_input and expr.has(self.input):
             raise ModelError(forbidden_input, self.source, field, text)
         return sp.sympify(expr)
@@ -241,16 +241,15 @@ class System:
                 continue
             try:
                 relations.extend(parse_inequalities(entry, scope))
-            except ModelError as exc:
-                raise exc.located(self.source, field, str(entry)) from None
+            except InputError as exc:
+                raise exc.located(self.source, field, str(entry), ModelError) from None
         return tuple(relations)
 
     def _initial_state(self, values, nominal) -> tuple[float, ...] | None:
         if values is None:
             return None
         if isinstance(values, (str, bytes)) or not isinstance(values, Sequence):
-            raise ModelError("expected a list with one value per state",
-                             self.source, "initial_state")
+            raise ModelError("expected a list, a value per state", self.source, "initial_state")
         if len(values) != self.n:
             raise ModelError(f"{len(values)} values for {self.n} states",
                              self.source, "initial_state")
@@ -258,8 +257,9 @@ class System:
         for index, value in enumerate(values):
             try:
                 result.append(parse_number(value, nominal))
-            except ModelError as exc:
-                raise exc.located(self.source, f"initial_state[{index}]") from None
+            except InputError as exc:
+                raise exc.located(self.source, f"initial_state[{index}]", None,
+                                  ModelError) from None
         return tuple(result)
 
     # -- derived quantities ---------------------------------------------------

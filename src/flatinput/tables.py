@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelError
+from .errors import FileError
 
 __all__ = ["FORMATS", "table_format", "read_table", "csv_lines", "concatenate",
            "require_pyarrow", "arrow_schema", "arrow_batch"]
@@ -27,21 +27,21 @@ FORMATS = {".csv": "csv", ".parquet": "parquet", ".feather": "arrow", ".arrow": 
 
 
 def table_format(path: str | Path, source: str | None = None) -> str:
-    """``csv``, ``parquet`` or ``arrow``, from the file extension (else a ModelError
+    """``csv``, ``parquet`` or ``arrow``, from the file extension (else a FileError
     naming the file ``source``, or the ``out`` option)."""
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
-        raise ModelError(f"cannot tell the format of {Path(path).name!r}: use a name ending in "
+        raise FileError(f"cannot tell the format of {Path(path).name!r}: use a name ending in "
                          f"{', '.join(FORMATS)}", source, None if source else "out")
     return FORMATS[suffix]
 
 
 def require_pyarrow(purpose: str, source: str | None = None):
-    """The pyarrow module, or a ModelError (naming the file ``source``, else the
+    """The pyarrow module, or a FileError (naming the file ``source``, else the
     ``out`` option) that says how to get it."""
     module = _pyarrow()
     if module is None:
-        raise ModelError(f"{purpose} needs the optional dependency pyarrow: "
+        raise FileError(f"{purpose} needs the optional dependency pyarrow: "
                          "pip install 'flatinput[arrow]'", source,
                          None if source else "out")
     return module
@@ -194,7 +194,7 @@ def read_table(path: str | Path, columns=None) -> dict[str, np.ndarray]:
     path = Path(path)
     kind = table_format(path, source=str(path))
     if not path.is_file():
-        raise ModelError("no such file", source=str(path))
+        raise FileError("no such file", source=str(path))
     pa = _pyarrow()
     if kind == "csv" and pa is None:
         return _read_csv_python(path, columns)
@@ -211,7 +211,7 @@ def read_table(path: str | Path, columns=None) -> dict[str, np.ndarray]:
             import pyarrow.feather
             table = pyarrow.feather.read_table(path, columns=columns)
     except (pa.ArrowException, OSError) as error:
-        raise ModelError(f"cannot read the table: {str(error).splitlines()[0]}",
+        raise FileError(f"cannot read the table: {str(error).splitlines()[0]}",
                          source=str(path)) from None
     return _from_arrow(pa, table)
 
@@ -234,7 +234,7 @@ def _from_arrow(pa, table) -> dict:
 def _read_csv_python(path: Path, columns=None) -> dict:
     """The CSV reader without pyarrow: every row must have the header's fields."""
     def refuse(problem):
-        return ModelError(f"cannot read the table: {problem}", source=str(path))
+        return FileError(f"cannot read the table: {problem}", source=str(path))
     with open(path, newline="") as handle:
         reader = csv.reader(handle)
         header = next(reader, None)
