@@ -448,3 +448,37 @@ def test_c_shaped_step_matches_the_simulator_on_a_textbook_example(tmp_path):
                                             (ctypes.c_double * len(rows))(*rows))
         assert c.status == 0
         assert u == pytest.approx(result.u[k * 10], rel=1e-9, abs=1e-12), k
+
+
+def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch):
+    """Adding a compensator rule touches one module: a class that gives its equation
+    and declares its strategies.  This one, defined here, is ``secant``'s equation
+    with ``lookahead``'s root choice; registered, it runs on the Python engine, the
+    compiled kernel and the C export from the one step program, with the same inputs."""
+    from flatinput.compensators import COMPENSATORS, SecantCompensator
+
+    class SecantLookahead(SecantCompensator):
+        """``secant`` with the root choice of ``lookahead``."""
+        name = "secant_lookahead"
+        root_choice = "lookahead"
+
+    monkeypatch.setitem(COMPENSATORS, "secant_lookahead", SecantLookahead)
+    d = cached_design("pendulum")
+    x0, gains = [0.2, 0.0, math.pi / 2], [2, 6, 4]     # the hold of the far-root test
+    run = {engine: fi.simulate(d, "0.75", x0, 20.0, gains=gains, engine=engine,
+                               compensator="secant_lookahead") for engine in ("python", "numba")}
+    assert run["python"].status == run["numba"].status == "ok"
+    np.testing.assert_allclose(run["numba"].u, run["python"].u, rtol=1e-9, atol=1e-12)
+    secant = fi.simulate(d, "0.75", x0, 20.0, gains=gains, compensator="secant")
+    assert secant.status == "left_domain"        # the nearest root leaves; its choice stays
+    fi.export_c.export_c(d, tmp_path, compensator="secant_lookahead", gains=gains)
+    assert "lookahead_score" in (tmp_path / "pendulum_controller.c").read_text()
+    lib = _build(tmp_path, "pendulum")
+    c = _controller_struct(d.n, d.m)()
+    lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
+    lib.pendulum_controller_step.restype = ctypes.c_double
+    for k in range(200):
+        u = lib.pendulum_controller_step(ctypes.byref(c),
+                                         (ctypes.c_double * 3)(*run["python"].x[k * 10]),
+                                         (ctypes.c_double * 4)(0.75, 0.0, 0.0, 0.0))
+        assert u == pytest.approx(run["python"].u[k * 10], rel=1e-10, abs=1e-15)
