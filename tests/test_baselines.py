@@ -86,7 +86,8 @@ def test_compare_report(tmp_path):
         assert 0 < summary["step_time"]["median"] <= summary["step_time"]["max"]
         # tracked, recomputed from the columns by the documented rule
         ok = table["status"] == "ok"
-        within = table["rms_error_settled"] <= np.maximum(1e-3, 0.05 * table["reference_range"])
+        scale = np.fmax(table["reference_range"], table["initial_error"])
+        within = table["rms_error_settled"] <= np.maximum(1e-3, 0.05 * scale)
         assert table["tracked"].tolist() == (ok & within).tolist()
         assert summary["tracked"] + summary["ok_not_tracked"] == summary["statuses"]["ok"]
         assert summary["scenarios"] == 6

@@ -223,3 +223,29 @@ def test_cli_sweep_prints_the_internal_dynamics_warnings(tmp_path, capsys):
     captured = capsys.readouterr()
     assert "warning: in some scenarios: held at y*" in captured.err and "singular" in captured.err
     assert "tracked" in captured.out
+
+
+def test_a_hold_is_judged_by_the_transition_it_asks_for(capsys):
+    """Issue 25: a hold's reference has range 0, so the verdict read the 1e-3 floor,
+    whatever the size of the transition.  From y(0) = 0 to y* = 0.5 (settled RMS
+    0.0076, final error 2.4e-4) the band is 5 % of the initial error, 0.025."""
+    from flatinput.cli import main
+    assert main(["simulate", "pendulum", "--reference", "0.5", "--x0", "0,0,pi/2",
+                 "--gains", "2,6,4"]) == 0
+    out = capsys.readouterr().out
+    assert "tracked: yes (settled RMS error 0.00757, tolerance 0.025)" in out
+    assert "initial_error: 0.5" in out
+    on_it = fi.simulate("pendulum", "0.5", [0.5, 0, 1.5707963], 20.0, gains=[2, 6, 4])
+    assert on_it.metrics["initial_error"] < 1e-6 and on_it.tracked    # started on it
+    far = fi.simulate("pendulum", "0.5", [0.0, 0, 1.5707963], 2.0, gains=[2, 6, 4])
+    assert far.status == "ok" and not far.tracked          # stopped while still far away
+
+
+def test_gains_whose_error_dynamics_are_unstable_are_refused(capsys):
+    """Issue 25: --gains=-2,6,4 ran without a word and exited 0."""
+    from flatinput.cli import main
+    assert main(["simulate", "pendulum", "--reference", "0.5", "--x0", "0,0,pi/2",
+                 "--gains=-2,6,4"]) == 2
+    assert "s^3 + 4 s^2 + 6 s - 2 have a pole at 0.278" in capsys.readouterr().err
+    with pytest.raises(fi.OptionError, match="pole at 0 "):
+        sweep("pendulum", "0", ["y0", "0", "pi/2"], values={"y0": [0.1]}, gains=[0, 6, 4])

@@ -79,14 +79,13 @@ def test_extreme_starts_and_demands_agree_on_every_engine(pendulum):
     assert table["status"][7] == "diverged" and table["status_time"][7] == 0.01
 
 
-def test_a_huge_gain_diverges_on_every_engine(pendulum):
-    """--gains 1e300,6,4: as y* = 1e299 above (on 12fad53 'ok' on numba only)."""
-    tables = {engine: sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.3]},
-                            gains=[1e300, 6, 4], t_final=1.0, engine=engine)
-              for engine in _engines()}
-    _same_rows(tables)
-    for table in tables.values():
-        assert table["status"][0] == "diverged" and table["status_time"][0] == 0.01
+def test_a_huge_gain_is_refused_on_every_engine(pendulum):
+    """--gains 1e300,6,4 (on 12fad53 'ok' on numba only, then 'diverged' on all): the
+    error dynamics s^3 + 4 s^2 + 6 s + 1e300 are unstable, refused before any run."""
+    for engine in _engines():
+        with pytest.raises(OptionError, match=r"s\^3 \+ 4 s\^2 \+ 6 s \+ 1e\+300 have a pole"):
+            sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.3]},
+                  gains=[1e300, 6, 4], t_final=1.0, engine=engine)
 
 
 def test_roots_of_a_badly_scaled_polynomial():

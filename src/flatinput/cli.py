@@ -170,7 +170,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     print(f"status: {result.status}{when}: {result.message}")
     settled = result.metrics["rms_error_settled"]
     bound = float(Tolerance(args.tolerance, args.tolerance_floor).bound(
-        result.metrics["reference_range"]))
+        result.metrics["reference_range"], result.metrics["initial_error"]))
     print(f"tracked: {'yes' if result.tracked else 'no'} (settled RMS error "
           f"{'-' if settled is None else f'{settled:.3g}'}, tolerance {bound:.3g})")
     for key, value in result.metrics.items():

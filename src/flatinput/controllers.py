@@ -28,7 +28,7 @@ __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "Feedforwa
 
 
 def with_defaults(law: str, options, defaults: dict) -> dict:
-    """``options`` over ``defaults``; a OptionError names any unknown one of ``law``."""
+    """``options`` over ``defaults``; an OptionError names any unknown one of ``law``."""
     unknown = sorted(set(options) - set(defaults))
     if unknown:
         raise OptionError(f"unknown {law} option(s) {', '.join(map(str, unknown))} (choose "
@@ -78,7 +78,7 @@ class ControlLaw:
 
     @classmethod
     def check_options(cls, options) -> dict:
-        """``options`` with the defaults filled in; a OptionError names a bad one."""
+        """``options`` with the defaults filled in; an OptionError names a bad one."""
         if options:
             raise OptionError(f"the {cls.name!r} controller takes no options (got "
                              f"{', '.join(map(str, options))})", field="controller_options")

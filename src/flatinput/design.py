@@ -109,7 +109,7 @@ def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
 
 def as_design(value) -> "FlatInputDesign":
     """A design from a design, a :class:`System` or a model's name or file (designed
-    with its defaults), else a OptionError: what :func:`flatinput.simulate` accepts."""
+    with its defaults), else an OptionError: what :func:`flatinput.simulate` accepts."""
     if isinstance(value, FlatInputDesign):
         return value
     if isinstance(value, (str, os.PathLike)):

@@ -228,7 +228,8 @@ def _run_one_dt(job, indices, values) -> dict:
     chunk["status_time"] = np.asarray(result["status_time"], dtype=float)
     if has_verdict(job.metrics):
         chunk["tracked"] = tracked(chunk["status"], result["rms_error_settled"],
-                                   result["reference_range"], spec.tolerance)
+                                   result["reference_range"], spec.tolerance,
+                                   result["initial_error"])
     chunk.update({name: np.asarray(result[name], dtype=float) for name in job.metrics})
     chunk.update({name: np.asarray(result[name], dtype=float) for name in TIMING_METRICS
                   if name in result})

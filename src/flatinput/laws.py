@@ -31,7 +31,7 @@ ENGINES = ("python", "numpy", "numba")
 
 
 def check_law(controller: str, compensator: str) -> None:
-    """Raise a OptionError naming the option when a name is unknown."""
+    """Raise an OptionError naming the option when a name is unknown."""
     if controller not in CONTROLLERS:
         raise OptionError(f"unknown controller {controller!r} (choose from "
                          f"{', '.join(CONTROLLERS)})", field="controller")

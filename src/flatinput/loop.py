@@ -75,13 +75,38 @@ def gains_from_poles(poles: Sequence[complex]) -> list[float]:
 
 def resolve_gains(n: int, gains: Sequence[float] | None = None,
                   poles: Sequence[complex] | None = None) -> tuple[float, ...]:
-    """The n gains lambda_i from ``gains`` or ``poles`` (default: all poles at -1)."""
+    """The n gains lambda_i from ``gains`` or ``poles`` (default: all poles at -1).
+
+    The error dynamics e^(n) + lambda_{n-1} e^(n-1) + ... + lambda_0 e = 0 must be
+    asymptotically stable: gains or poles that put a pole on or right of the
+    imaginary axis are refused, naming it.
+
+    Examples
+    --------
+    >>> resolve_gains(2, poles=[-1, -2])
+    (2.0, 3.0)
+    >>> resolve_gains(2, gains=[-2, 3])
+    Traceback (most recent call last):
+    ...
+    flatinput.errors.OptionError: gains: the error dynamics s^2 + 3 s - 2 have a pole at 0.562 (real part >= 0): give gains whose polynomial is Hurwitz, or poles in the left half-plane
+    """
     if gains is not None and poles is not None:
         raise OptionError("give gains or poles, not both", field="gains")
     lam = (numbers_list(gains, "gains") if gains is not None else
            gains_from_poles(poles if poles is not None else [-1.0] * n))
     if len(lam) != n:
         raise OptionError(f"{len(lam)} gains for n = {n}", field="gains")
+    roots = np.roots([1.0, *lam[::-1]])
+    unstable = [r for r in roots if not r.real < 0]
+    if unstable:
+        terms = [f"s^{n}"] + [f"{'-' if c < 0 else '+'} {abs(c):g}" + (f" s^{j}" if j > 1 else
+                                                                         " s" if j else "")
+                              for j, c in zip(range(n - 1, -1, -1), lam[::-1]) if c]
+        pole = unstable[0]
+        where = f"{pole.real:.3g}" if abs(pole.imag) < 1e-12 else f"{pole:.3g}"
+        raise OptionError(f"the error dynamics {' '.join(terms)} have a pole at {where} (real "
+                          "part >= 0): give gains whose polynomial is Hurwitz, or poles in the "
+                          "left half-plane", field="gains" if gains is not None else "poles")
     return tuple(lam)
 
 
@@ -115,7 +140,7 @@ def metric_selection(metrics) -> tuple:
 
 
 def steps_per_period(dt: float, h: float) -> int:
-    """Integrator steps per controller period; a OptionError unless dt is a multiple of h."""
+    """Integrator steps per controller period; an OptionError unless dt is a multiple of h."""
     count = round(dt / h)
     if count < 1 or abs(count * h - dt) > 1e-9 * dt:
         raise OptionError(f"dt = {dt} is not an integer multiple of h = {h}", field="dt")
@@ -136,7 +161,7 @@ def number(value, name: str, finite: bool = True) -> float:
 
 def numbers_list(values, name: str, length: int | None = None) -> list[float]:
     """``values`` as a list of finite floats: a flat sequence or 1-D array of real
-    numbers (of ``length`` entries where given), else a OptionError naming ``name``."""
+    numbers (of ``length`` entries where given), else an OptionError naming ``name``."""
     if isinstance(values, (str, bytes, Mapping)) or not isinstance(values, (Sequence,
                                                                            np.ndarray)):
         raise OptionError(f"{name} must be a list of numbers, got {values!r}"[:200], field=name)
@@ -150,7 +175,7 @@ def numbers_list(values, name: str, length: int | None = None) -> list[float]:
 
 
 def noise_level(value) -> float:
-    """A measurement-noise standard deviation: a number >= 0, else a OptionError."""
+    """A measurement-noise standard deviation: a number >= 0, else an OptionError."""
     try:
         level = float(value)
     except (TypeError, ValueError):
@@ -162,7 +187,7 @@ def noise_level(value) -> float:
 
 
 def positive(value, name: str) -> float:
-    """``value`` as a positive finite float, else a OptionError naming ``name``."""
+    """``value`` as a positive finite float, else an OptionError naming ``name``."""
     value = number(value, name)
     if not value > 0:
         raise OptionError(f"t_final, dt and h must be positive; {name} = {value}", field=name)

@@ -22,7 +22,7 @@ __all__ = ["METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
 METRIC_NAMES = ("final_error", "max_error", "rms_error", "max_error_settled",
                 "rms_error_settled", "max_abs_u", "max_abs_du_dt", "min_singular_distance",
                 "min_abs_det_q", "time_in_domain", "degraded_steps", "duration",
-                "reference_range")
+                "reference_range", "initial_error")
 
 #: What the reference simulator measures of the controller's own computation: wall time
 #: of one controller step (median, mean, max, seconds), steps whose online solver failed,
@@ -31,22 +31,24 @@ TIMING_METRICS = ("step_time_median", "step_time_mean", "step_time_max", "solver
                   "step_overruns")
 
 #: The metrics that the ``tracked`` verdict reads.
-TRACKING_METRICS = ("rms_error_settled", "reference_range")
+TRACKING_METRICS = ("rms_error_settled", "reference_range", "initial_error")
 
 
 @dataclass(frozen=True)
 class Tolerance:
-    """What "tracked" means: the settled RMS error within ``relative`` times the
-    reference's range (max y* - min y* over the run), and never less than
-    ``floor`` (in the output's units, for constant references).
+    """What "tracked" means: the settled RMS error within ``relative`` times what
+    the run had to do, the larger of the reference's range (max y* - min y* over
+    the run) and the initial error |y*(0) - y(0)| (a settling band), and never
+    less than ``floor`` (in the output's units).
 
-    The default, 5 % of the range and 1e-3, suits outputs of order one; set the
-    floor for an output of another scale.
+    The default, 5 % and 1e-3, suits outputs of order one; set the floor for an
+    output of another scale.  A hold from y(0) = 0 to y* = 0.5 may settle to
+    0.025; one that starts on its reference, to the floor.
 
     Examples
     --------
-    >>> Tolerance().bound(0.5), Tolerance(0.05, 1e-3).bound(0.0)
-    (0.025, 0.001)
+    >>> Tolerance().bound(0.5), Tolerance().bound(0.0, 0.5), Tolerance(0.05, 1e-3).bound(0.0)
+    (0.025, 0.025, 0.001)
     """
 
     relative: float = 0.05
@@ -62,22 +64,28 @@ class Tolerance:
             raise OptionError("the tracking tolerance is zero: give a relative part or a floor",
                              field="tolerance")
 
-    def bound(self, reference_range):
+    def bound(self, reference_range, initial_error=0.0):
         """The largest settled RMS error that counts as tracking (float or array)."""
-        value = np.maximum(self.floor, self.relative * np.asarray(reference_range, dtype=float))
+        with np.errstate(invalid="ignore"):
+            scale = np.fmax(np.asarray(reference_range, dtype=float),
+                            np.asarray(initial_error, dtype=float))
+        value = np.maximum(self.floor, self.relative * scale)
         return float(value) if value.ndim == 0 else value
 
     def describe(self) -> str:
-        return (f"settled RMS error <= max({self.floor:g}, {self.relative:g} x range of y*)")
+        return (f"settled RMS error <= max({self.floor:g}, {self.relative:g} x max(range of y*, "
+                "|y*(0) - y(0)|))")
 
 
-def tracked(status, rms_error_settled, reference_range, tolerance: Tolerance) -> np.ndarray:
+def tracked(status, rms_error_settled, reference_range, tolerance: Tolerance,
+            initial_error=0.0) -> np.ndarray:
     """The verdict of each run: status ``ok`` and the settled RMS error within the
     tolerance (a run without a settled window did not track)."""
     status = np.asarray(status, dtype=object)
     rms = np.asarray(rms_error_settled, dtype=float)
     with np.errstate(invalid="ignore"):
-        return (status == "ok") & np.isfinite(rms) & (rms <= tolerance.bound(reference_range))
+        return ((status == "ok") & np.isfinite(rms)
+                & (rms <= tolerance.bound(reference_range, initial_error)))
 
 
 @dataclass
@@ -104,6 +112,7 @@ class MetricSums:
     duration: np.ndarray
     ref_min: np.ndarray       # smallest and largest y* over the rows
     ref_max: np.ndarray
+    initial_error: np.ndarray  # |y* - y| at t = 0
 
     #: Initial value of each field: maxima start at 0 (-inf for the settled one and
     #: the reference), minima at +inf, sums and counts at 0.
@@ -136,7 +145,8 @@ class MetricSums:
         relative degree jumps; ``min_abs_det_q``; ``time_in_domain`` (seconds);
         ``degraded_steps`` (steps without a real root); ``duration`` (simulated
         seconds); ``reference_range`` max y* - min y* over the rows (what the
-        ``tracked`` verdict scales its tolerance by).
+        ``tracked`` verdict scales its tolerance by, with ``initial_error``
+        |y*(0) - y(0)|).
         """
         settled = self.count_settled > 0
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -156,6 +166,7 @@ class MetricSums:
                 "degraded_steps": self.degraded,
                 "duration": self.duration,
                 "reference_range": self.ref_max - self.ref_min,
+                "initial_error": self.initial_error,
             }
         return {name: out[name] for name in METRIC_NAMES}
 

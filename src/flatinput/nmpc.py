@@ -67,7 +67,7 @@ def _casadi():
 
 
 def check_options(options: Mapping) -> dict:
-    """The NMPC options with defaults filled in; a OptionError names a bad one."""
+    """The NMPC options with defaults filled in; an OptionError names a bad one."""
     merged = with_defaults("nmpc", options, NMPC_OPTIONS)
     for key, value in merged.items():
         if value is None:

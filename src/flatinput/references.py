@@ -41,7 +41,7 @@ def time_derivatives(expression: sp.Expr, order: int) -> list[sp.Expr]:
 
 def require_finite_derivatives(text: str, order: int, times: np.ndarray,
                                values: dict | None = None) -> None:
-    """Raise a OptionError unless y*, ..., y*^(order) of the expression ``text`` are
+    """Raise an OptionError unless y*, ..., y*^(order) of the expression ``text`` are
     finite at every time of ``times`` for every row of ``values`` (name -> array of
     the swept values, all of one length).
 

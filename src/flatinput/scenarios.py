@@ -130,7 +130,7 @@ def free_names(text) -> set[str]:
 
 
 def check_names(system: System, reference, x0, names) -> None:
-    """Every swept name is used, and every name used is swept (else a OptionError)."""
+    """Every swept name is used, and every name used is swept (else an OptionError)."""
     parameters = {p.name for p in system.parameters}
     used = free_names(reference) | set().union(*(free_names(v) for v in x0))
     used -= {"t", *CONSTANTS, *FUNCTIONS}

@@ -187,7 +187,8 @@ class LoopSpec:
         """Whether a run with this status and these metrics tracked."""
         rms = metrics.get("rms_error_settled")
         return bool(tracked([status], [math.nan if rms is None else rms],
-                            [metrics["reference_range"]], self.tolerance)[0])
+                            [metrics["reference_range"]], self.tolerance,
+                            [metrics["initial_error"]])[0])
 
 
 def as_tolerance(value) -> Tolerance:

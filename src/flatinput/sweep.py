@@ -394,7 +394,7 @@ def _spread_rows(table) -> np.ndarray:
 
 def _check_reference(design, reference: str, names, table, options) -> None:
     """The reference's n derivatives are finite at every sample of the spread scenarios
-    (else a OptionError: no scenario could run); the engines report the others'."""
+    (else an OptionError: no scenario could run); the engines report the others'."""
     if not len(table):
         return
     used = [k for k in names if k in _free_names(reference)]

@@ -76,12 +76,14 @@ class _Sums:
         self.error = bool(metrics & _ERROR_METRICS)
         self.u = "max_abs_u" in metrics
         self.reference = "reference_range" in metrics
+        self.initial = "initial_error" in metrics
         self.distance = "min_singular_distance" in metrics
         self.det = "min_abs_det_q" in metrics
         (self.max_e, self.sum_e, self.count_e, self.max_s, self.sum_s, self.count_s, self.max_u,
          self.max_du, self.min_d, self.min_q, self.rmin, self.rmax, self.inside, self.degraded,
-         self.e, self.r0) = sp.symbols("max_e sum_e count_e max_s sum_s count_s max_u max_du "
-                                       "min_d min_q rmin rmax inside_rows degraded_steps e r0")
+         self.e, self.r0, self.e0) = sp.symbols("max_e sum_e count_e max_s sum_s count_s max_u "
+                                                "max_du min_d min_q rmin rmax inside_rows "
+                                                "degraded_steps e r0 e0")
 
     def start(self) -> list:
         zero, inf = sp.Float(0.0), INF
@@ -90,6 +92,13 @@ class _Sums:
             (self.sum_s, zero), (self.count_s, zero), (self.max_u, zero), (self.max_du, zero),
             (self.min_d, inf), (self.min_q, inf), (self.rmin, inf), (self.rmax, -inf),
             (self.inside, zero), (self.degraded, zero), (self.e, zero))]
+
+    def first(self, x, ps, vs) -> list:
+        """The initial error |y*(0) - y(0)|, where it is measured."""
+        if not self.initial:
+            return []
+        return [Assignment(self.e0, abs(call("reference_value", sp.Float(0.0), *vs)
+                                        - call("output", *x, *ps)))]
 
     def row(self, x, ps, vs, u, t, dq, final: bool = False) -> list:
         """The metrics of the row at time t (state x, input u, det Q dq); the final
@@ -145,7 +154,8 @@ class _Sums:
                  "min_det": kept(self.det, self.min_q), "inside": self.inside,
                  "degraded": self.degraded, "duration": _pending_t,
                  "ref_min": kept(self.reference, self.rmin),
-                 "ref_max": kept(self.reference, self.rmax)}
+                 "ref_max": kept(self.reference, self.rmax),
+                 "initial_error": kept(self.initial, self.e0)}
         return [Assignment(_out[s, ROW[name]], value[name]) for name in MetricSums.names()]
 
 
@@ -209,10 +219,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     x, xn, hs = scalars("x", n), scalars("xn", n), scalars("h", m)
     ps, vs, r, y, lw = (scalars("p", parameters), scalars("v", swept), scalars("r", n + 1),
                         scalars("y", n), scalars("lw", m))
-    sums = _Sums(n, metrics if not record else frozenset({*_ERROR_METRICS, "max_abs_u",
-                                                           "reference_range",
-                                                           "min_singular_distance",
-                                                           "min_abs_det_q"}))
+    sums = _Sums(n, frozenset(METRIC_NAMES) if record else metrics)
     found, ranked, coeff = work_arrays(degree)
     need_det = sums.det or check_sign
     det_now = call("det_q", *x) if need_det else sp.Float(1.0)
@@ -304,6 +311,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         *(Assignment(v, _values[_s, j]) for j, v in enumerate(vs)),
         *(Assignment(p, _plant[_s, j]) for j, p in enumerate(ps)),
         Unpack(x, call("initial_state", *vs)),
+        *sums.first(x, ps, vs),
         *(Assignment(a, _u_init) for a in hs),
         *work,
         Assignment(_held, _u_init),
