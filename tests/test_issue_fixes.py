@@ -175,7 +175,8 @@ def test_simulate_warns_where_the_internal_dynamics_are_not_stable():
     assert not any("branch" in w or "fast" in w for w in fine.warnings)
     pendulum = fi.simulate(fi.design(fi.load_model("pendulum")), "0.25", [0.2, 0, np.pi / 2],
                            5.0, gains=[2, 6, 4], compensator="exact")
-    assert any("singular" in w for w in pendulum.warnings)
+    # the seed's holds are singular, which the discrete compensators pass: no warning
+    assert pendulum.status == "ok" and pendulum.warnings == []
 
 
 def test_operating_input_moves_the_drift_and_the_default_initial_input():
@@ -216,13 +217,22 @@ def test_sweep_warns_about_the_internal_dynamics_of_its_references():
 
 
 def test_cli_sweep_prints_the_internal_dynamics_warnings(tmp_path, capsys):
+    """Where the internal dynamics are faster than the samples (the Van de Vusse CSTR
+    at y* = 1, eigenvalue 250, dt = 0.01); not on the seed's singular holds, which
+    the run passes."""
     from flatinput.cli import main
+    assert main(["sweep", str(MODELS / "cstr_vdv.yaml"), "--reference", "1 + A*sin(2*t)",
+                 "--x0", "2.5,1.0", "--values", "A=0.02,0.05", "--t-final", "1", "--dt", "0.01",
+                 "--h", "0.001", "--poles=-10,-10", "--u-init", "25", "--compensator", "exact",
+                 "--engine", "numpy", "--out", str(tmp_path / "v.csv")]) in (0, 1)
+    captured = capsys.readouterr()
+    assert ("warning: in some scenarios: an internal eigenvalue 250 (at y* = 1) is fast for "
+            "dt = 0.01") in captured.err
     assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0.1,0,pi/2", "--values",
                  "c=0.2,0.4", "--t-final", "2", "--engine", "numpy",
                  "--out", str(tmp_path / "s.csv")]) == 0
     captured = capsys.readouterr()
-    assert "warning: in some scenarios: held at y*" in captured.err and "singular" in captured.err
-    assert "tracked" in captured.out
+    assert "warning" not in captured.err and "tracked" in captured.out
 
 
 def test_a_hold_is_judged_by_the_transition_it_asks_for(capsys):
@@ -249,3 +259,16 @@ def test_gains_whose_error_dynamics_are_unstable_are_refused(capsys):
     assert "s^3 + 4 s^2 + 6 s - 2 have a pole at 0.278" in capsys.readouterr().err
     with pytest.raises(fi.OptionError, match="pole at 0 "):
         sweep("pendulum", "0", ["y0", "0", "pi/2"], values={"y0": [0.1]}, gains=[0, 6, 4])
+
+
+def test_a_sweep_says_how_many_warnings_it_left_out(monkeypatch):
+    """Issue 25: a sweep showed four internal-dynamics warnings and dropped the rest
+    without a word; it now counts them."""
+    import flatinput.sweep as sweep_module
+    design = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
+    monkeypatch.setattr(sweep_module, "reference_warnings",
+                        lambda d, reference, t_final, dt: [f"w{reference.derivatives(0, 0)[0]:.2f}"])
+    table = np.array([[c] for c in (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)])
+    said = sweep_module._internal_warnings(design, "c", ["c"], table, {"t_final": 1.0}, {})
+    assert said[:4] == [f"in some scenarios: w{c:.2f}" for c in table[:4, 0]]
+    assert said[4:] == ["and 3 more such warnings (flatinput analyze)"]

@@ -207,9 +207,12 @@ def reference_warnings(design, reference, t_final: float, dt: float,
 
     The reference's values over the run (five quantiles of 41 samples) are held
     outputs to analyse: a warning where no equilibrium there has stable internal
-    dynamics, where ``x0`` starts next to a branch that is not stable, and where
-    an internal eigenvalue is faster than the sample rate (|lambda| dt > 1),
-    which no discrete compensator here follows.
+    dynamics (none at all, or only unstable or marginal ones), where ``x0``
+    starts next to an unstable or marginal branch, and where an internal
+    eigenvalue is faster than the sample rate (|lambda| dt > 1), which no
+    discrete compensator here follows.  A branch where the relative degree is
+    singular is no warning: the discrete compensators are built to pass it
+    (the seed's pendulum holds); ``analyze`` and the design report show it.
     """
     if design.m == 0:
         return []
@@ -241,17 +244,18 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
         spread = np.ptp(eq.samples, axis=0) + 1e-12
         nearest = min(start.branches, key=lambda b: float(np.linalg.norm(
             (np.asarray(b.state) - np.asarray(x0, dtype=float)) / spread)))
-        if nearest.stability != "stable":
+        if nearest.stability in ("unstable", "marginal"):
             out.append(f"x(0) starts next to the {nearest.stability} branch at y* = "
                        f"{start.y:.4g} (x = ({', '.join(f'{v:.4g}' for v in nearest.state)}), "
-                       f"u = {nearest.input + 0.0:.4g}): its internal dynamics "
-                       f"{'are not stable' if nearest.stability != 'singular' else 'are singular'}")
+                       f"u = {nearest.input + 0.0:.4g}): its internal dynamics are not stable")
     samples = [float(reference.derivatives(t, 0)[0]) for t in np.linspace(0, t_final, 41)]
     values = sorted({round(v, 9) for v in np.quantile(samples, [0, 0.25, 0.5, 0.75, 1])})
     analysis = analyze(design, values)
-    bad = [p for p in analysis.points if not p.has_stable_branch]
+    bad = [p for p in analysis.points if not p.has_stable_branch and (
+        not p.branches or any(b.stability != "singular" for b in p.branches))]
     if bad:
-        verdicts = sorted({b.stability for p in bad for b in p.branches}) or ["no equilibrium"]
+        verdicts = sorted({b.stability for p in bad for b in p.branches} - {"singular"}) or [
+            "no equilibrium"]
         where = (f"y* = {bad[0].y:.4g}" if len(bad) == 1 else
                  f"y* from {min(p.y for p in bad):.4g} to {max(p.y for p in bad):.4g}")
         out.append(f"held at {where}, no equilibrium in the domain has stable internal "

@@ -415,8 +415,7 @@ def _internal_warnings(design, reference: str, names, table, options, known: dic
     used = [k for k in names if k in _free_names(reference)]
     rows = _spread_rows(table)
     dt = float(table[:, names.index("dt")].max() if "dt" in names else options.get("dt", 0.1))
-    t_final = float(options["t_final"])
-    found: list[str] = []
+    t_final, found = float(options["t_final"]), []      # (found: list of str)
     for values in dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
                                 for r in rows):
         key = repr((reference, values, t_final, dt))
@@ -427,7 +426,8 @@ def _internal_warnings(design, reference: str, names, table, options, known: dic
         found += [text for text in warnings if text not in found]
     for stale in list(known)[:max(0, len(known) - _KNOWN_WARNINGS)]:
         del known[stale]              # random references add keys: the oldest go first
-    return [f"in some scenarios: {text}" for text in found[:4]]
+    more = [f"and {len(found) - 4} more such warnings (flatinput analyze)"] if found[4:] else []
+    return [f"in some scenarios: {text}" for text in found[:4]] + more
 
 
 #: Reference values whose warnings one plan record keeps.
