@@ -272,3 +272,15 @@ def test_a_sweep_says_how_many_warnings_it_left_out(monkeypatch):
     said = sweep_module._internal_warnings(design, "c", ["c"], table, {"t_final": 1.0}, {})
     assert said[:4] == [f"in some scenarios: w{c:.2f}" for c in table[:4, 0]]
     assert said[4:] == ["and 3 more such warnings (flatinput analyze)"]
+
+
+def test_the_design_report_groups_held_values_alike():
+    """Issue 25: `flatinput design pendulum` ended with eleven lines of 'u = 0,
+    eigenvalues none: singular'; now one, and what singular means for the run."""
+    text = fi.design(fi.load_model("pendulum")).to_text()
+    section = text[text.index("7. Internal"):text.index("Notes")]
+    assert "y* from -0.9781 to 0.9879 (11 values): u = 0, eigenvalues none: singular" in section
+    assert section.count("singular") == 2 and "built to pass it" in section
+    vdv = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml")).to_text()
+    assert "y* from 1.574 to 4.971 (8 values): no equilibrium in the domain" in vdv
+    assert "y* = 0.6036: u = 9.647, eigenvalues 632.6: unstable; u = 574.1" in vdv

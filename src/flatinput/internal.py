@@ -19,6 +19,7 @@ vanishes is ``singular`` (the pendulum's holds, at u = 0).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from typing import Sequence
 
@@ -98,6 +99,27 @@ class InternalDynamics:
         if start is not None:
             runs.append((start, last))
         return runs
+
+    def summary(self) -> list[str]:
+        """The branches as lines of text, runs of held values alike in one line, and
+        where the internal dynamics are stable (the design report's section 7)."""
+        def branches(point):
+            return "; ".join(
+                f"u = {b.input + 0.0:.4g}, eigenvalues "
+                f"{', '.join(complex_text(e) for e in b.eigenvalues) or 'none'}: {b.stability}"
+                for b in point.branches) or "no equilibrium in the domain"
+        lines = [f"order m = {self.order}; at each held y*, the equilibria in the domain, their "
+                 "input and the eigenvalues of the internal dynamics"]
+        for text, run in itertools.groupby(self.points, key=branches):
+            ys = [p.y for p in run]
+            lines.append(f"y* = {ys[0]:.4g}: {text}" if len(ys) == 1 else
+                         f"y* from {ys[0]:.4g} to {ys[-1]:.4g} ({len(ys)} values): {text}")
+        lines.append(f"stable internal dynamics for y* in {self.stable_text()}")
+        if all(b.stability == "singular" for p in self.points for b in p.branches) and any(
+                p.branches for p in self.points):
+            lines.append("every branch is singular (the relative degree drops there): the "
+                         "discrete compensators are built to pass it, as in the seed's pendulum")
+        return lines
 
     def to_dict(self) -> dict:
         return {"order": self.order,

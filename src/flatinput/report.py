@@ -16,7 +16,6 @@ from functools import lru_cache, wraps
 import sympy as sp
 
 from .forms import Note, latex_text
-from .internal import complex_text
 from .symbolic import is_small
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
@@ -193,17 +192,7 @@ def _internal_rows(d) -> list:
     """Section 7 as text rows: the branches at the default held outputs."""
     if d.m == 0:
         return [("", "none: r = n, the output is flat")]
-    analysis = d.internal_dynamics()
-    rows = [("", f"order m = {analysis.order}; at each held y*, the equilibria in the domain, "
-                 "their input and the eigenvalues of the internal dynamics")]
-    for point in analysis.points:
-        branches = "; ".join(
-            f"u = {b.input + 0.0:.4g}, eigenvalues "
-            f"{', '.join(complex_text(e) for e in b.eigenvalues) or 'none'}: {b.stability}"
-            for b in point.branches) or "no equilibrium in the domain"
-        rows.append(("", f"y* = {point.y:.4g}: {branches}"))
-    rows.append(("", f"stable internal dynamics for y* in {analysis.stable_text()}"))
-    return rows
+    return [("", line) for line in d.internal_dynamics().summary()]
 
 
 def _plain(value) -> str:
