@@ -137,8 +137,8 @@ def test_engines_take_the_class_declarations():
 
 #: Modules still over 400 lines, at their length when the limit came (issue 22 splits
 #: them): none may grow, and no other module may pass the limit.
-OVER_LIMIT = {"export_c.py": 429, "report.py": 440, "system.py": 442, "sweep.py": 520,
-              "compensators.py": 538, "cli.py": 539, "design.py": 609}
+OVER_LIMIT = {"export_c.py": 419, "report.py": 417, "system.py": 442, "sweep.py": 520,
+              "compensators.py": 538, "cli.py": 538, "design.py": 609}
 
 
 def test_no_module_grows_past_400_lines():
