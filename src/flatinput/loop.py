@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numbers
 from enum import IntEnum
+from functools import lru_cache
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -96,18 +97,23 @@ def resolve_gains(n: int, gains: Sequence[float] | None = None,
            gains_from_poles(poles if poles is not None else [-1.0] * n))
     if len(lam) != n:
         raise OptionError(f"{len(lam)} gains for n = {n}", field="gains")
-    roots = np.roots([1.0, *lam[::-1]])
-    unstable = [r for r in roots if not r.real < 0]
-    if unstable:
+    pole = _unstable_pole(tuple(lam))
+    if pole is not None:
         terms = [f"s^{n}"] + [f"{'-' if c < 0 else '+'} {abs(c):g}" + (f" s^{j}" if j > 1 else
                                                                          " s" if j else "")
                               for j, c in zip(range(n - 1, -1, -1), lam[::-1]) if c]
-        pole = unstable[0]
         where = f"{pole.real:.3g}" if abs(pole.imag) < 1e-12 else f"{pole:.3g}"
         raise OptionError(f"the error dynamics {' '.join(terms)} have a pole at {where} (real "
                           "part >= 0): give gains whose polynomial is Hurwitz, or poles in the "
                           "left half-plane", field="gains" if gains is not None else "poles")
     return tuple(lam)
+
+
+@lru_cache(maxsize=256)
+def _unstable_pole(gains: tuple):
+    """A root of s^n + lambda_{n-1} s^{n-1} + ... + lambda_0 with real part >= 0, or
+    None (remembered: a single compiled run takes less than the eigenvalue solve)."""
+    return next((r for r in np.roots([1.0, *gains[::-1]]) if not r.real < 0), None)
 
 
 def backward_differences(values: Sequence, count: int, dt: float) -> list:
