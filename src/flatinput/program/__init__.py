@@ -8,7 +8,7 @@ RK4, domain margins, the lookahead's score and tie rule;
 :mod:`~flatinput.program.compensation`: the compensator's step;
 :mod:`~flatinput.program.shaped`: the shaped search;
 :mod:`~flatinput.program.closed_loop`: the sampled-data loop over scenarios,
-with its checks and metric sums).
+with its checks; :mod:`~flatinput.program.sums`: its running metric sums).
 :func:`python_functions` makes a program callable from Python.
 
 One tree, two languages:
