@@ -349,7 +349,8 @@ class _Accumulator:
         s.ref_min[rows] = np.minimum(s.ref_min[rows], r)
         s.ref_max[rows] = np.maximum(s.ref_max[rows], r)
         s.max_error[rows] = np.maximum(s.max_error[rows], e)
-        s.initial_error[rows] = np.where(t == 0, e, s.initial_error[rows])
+        if np.any(t == 0):                  # the first row of some runs
+            s.initial_error[rows] = np.where(t == 0, e, s.initial_error[rows])
         s.sum_sq[rows] += e**2
         s.count[rows] += 1
         settled = t >= self.settle - 1e-12

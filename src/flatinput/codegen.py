@@ -275,7 +275,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     record = Record(spec.samples * spec.substeps + 1, n)
     values = np.array([[*x0, *numbers]], dtype=float)
     raw = call_kernel(module, "run_record", values, plant.reshape(1, -1),
-                      np.asarray(gains, float), kernel_settings(spec), *record.arrays())
+                      np.asarray(gains, float), settings_of(spec), *record.arrays())
     status, when, metrics, last = Record.outcome(raw[0], h)
     metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
     t = np.arange(last) * h
@@ -311,6 +311,3 @@ def _reference_family(design, expression) -> tuple[str, list, tuple]:
         return sp.srepr(sp.Tuple(*family)), [float(v) for v in numbers], (family, lifted)
     return design.derived("reference_family", expression, lift)
 
-
-#: The kernel's ``settings`` argument from a :class:`~flatinput.spec.LoopSpec`.
-kernel_settings = settings_of

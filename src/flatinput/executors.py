@@ -19,8 +19,9 @@ import numpy as np
 import sympy as sp
 
 from .batch import simulate_batch
-from .codegen import (compiled_sweep_kernel, kernel_settings, kernel_threads, load_kernel,
-                      metrics_from_kernel, run_kernel, shaped_options)
+from .codegen import (compiled_sweep_kernel, kernel_threads, load_kernel, metrics_from_kernel,
+                      run_kernel, shaped_options)
+from .program.closed_loop import settings_of
 from .errors import FlatInputError, OptionError, capped
 from .expressions import parse_expression
 from .kernels import numeric_model
@@ -249,7 +250,7 @@ def _run_compiled(spec, job, swept, symbols, plant, S):
     plant = plant if plant is not None else np.zeros((S, 0))
     raw = run_kernel(module, np.ascontiguousarray(values, dtype=float),
                      np.ascontiguousarray(plant, dtype=float), np.asarray(spec.gains, float),
-                     kernel_settings(spec))
+                     settings_of(spec))
     return metrics_from_kernel(raw, spec.h)
 
 

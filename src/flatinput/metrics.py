@@ -66,9 +66,8 @@ class Tolerance:
 
     def bound(self, reference_range, initial_error=0.0):
         """The largest settled RMS error that counts as tracking (float or array)."""
-        with np.errstate(invalid="ignore"):
-            scale = np.fmax(np.asarray(reference_range, dtype=float),
-                            np.asarray(initial_error, dtype=float))
+        scale = np.fmax(np.asarray(reference_range, dtype=float),     # NaN where both are
+                        np.asarray(initial_error, dtype=float))
         value = np.maximum(self.floor, self.relative * scale)
         return float(value) if value.ndim == 0 else value
 

@@ -23,10 +23,10 @@ two.
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import (Assignment, For, FunctionDefinition, Return, Variable, While,
-                               break_, real)
+from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, While, break_
 
-from .nodes import If, Results, Unpack, call, copysign, isfinite, negation, scalars
+from .nodes import (If, Results, Unpack, call, copysign, definition, isfinite, negation,
+                    scalars)
 
 __all__ = ["candidates", "choose", "compensate", "compensator_functions", "REAL_TOLERANCE",
            "work_arrays", "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE"]
@@ -137,8 +137,7 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
                 If(negation(sp.And(*[isfinite(ci) for ci in c])), [Return(-1)]),
                 *(Assignment(work_arrays(degree)[2][i], c[i]) for i in range(degree + 1)),
                 *_solve(degree), *_rank(degree), Return(_COUNT)]
-    return FunctionDefinition(real, "candidates", [Variable(p) for p in _parameters(n, m, degree)],
-                              body)
+    return definition("candidates", _parameters(n, m, degree), body)
 
 
 def choose(n: int, degree: int, solution: str, root_choice: str,
@@ -175,7 +174,7 @@ def choose(n: int, degree: int, solution: str, root_choice: str,
                 If(here > best, [Assignment(best, here), Assignment(u, ranked[_I])])])])]
     body.append(Results([u, OK]))
     parameters = [*x, _COUNT, previous, dt, found, ranked, coeff]
-    return FunctionDefinition(real, "choose", [Variable(p) for p in parameters], body)
+    return definition("choose", parameters, body)
 
 
 def compensate(n: int, m: int) -> FunctionDefinition:
@@ -189,7 +188,7 @@ def compensate(n: int, m: int) -> FunctionDefinition:
     body = [Assignment(_COUNT, call("candidates", *parameters)),
             Unpack([u, flag], call("choose", *x, _COUNT, previous, dt, found, ranked, coeff)),
             Results([u, flag])]
-    return FunctionDefinition(real, "compensate", [Variable(p) for p in parameters], body)
+    return definition("compensate", parameters, body)
 
 
 def compensator_functions(n: int, m: int, degree: int, solution: str, root_choice: str,

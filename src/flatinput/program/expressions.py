@@ -4,9 +4,9 @@ the domain margins, as every target calls them."""
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import Assignment, FunctionDefinition, Return, Variable, real
+from sympy.codegen.ast import Assignment, FunctionDefinition, Return
 
-from .nodes import Results
+from .nodes import Results, definition
 
 __all__ = ["expression_function"]
 
@@ -19,5 +19,4 @@ def expression_function(name: str, parameters, exprs, scalar: bool = False
                                    symbols=sp.numbered_symbols("t_"))
     body = [Assignment(s, e) for s, e in replacements]
     body.append(Return(reduced[0]) if scalar else Results(reduced))
-    return FunctionDefinition(real, name, [Variable(sp.Symbol(str(p))) for p in parameters],
-                              body)
+    return definition(name, [sp.Symbol(str(p)) for p in parameters], body)

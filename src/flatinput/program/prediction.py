@@ -12,9 +12,10 @@ the reference engine, numba and C alike.
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import (Assignment, For, FunctionDefinition, Return, Variable, real)
+from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return
 
-from .nodes import INF, If, Results, Unpack, call, copysign, isfinite, negation, rint, scalars
+from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfinite, negation,
+                    rint, scalars)
 
 __all__ = ["rk4", "rounded", "worst", "score", "advance", "TIE_DECIMALS", "SCORE_STEPS"]
 
@@ -25,10 +26,6 @@ TIE_DECIMALS = 12
 
 #: RK4 steps of the prediction that scores a root over one held period.
 SCORE_STEPS = 10
-
-
-def _definition(name: str, parameters, body) -> FunctionDefinition:
-    return FunctionDefinition(real, name, [Variable(p) for p in parameters], body)
 
 
 def rk4(n: int, name: str = "rk4_nominal", rhs: str = "rhs_nominal", extra=(),
@@ -51,14 +48,14 @@ def rk4(n: int, name: str = "rk4_nominal", rhs: str = "rhs_nominal", extra=(),
             Results([a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
                      for a, b1, b2, b3, b4 in zip(x, *k)])]
     parameters = [*([sp.Symbol(rhs)] if rhs_argument else []), *x, u, h, *extra]
-    return _definition(name, parameters, body)
+    return definition(name, parameters, body)
 
 
 def rounded() -> FunctionDefinition:
     """``rounded(value)``: the tie rule (:data:`TIE_DECIMALS`)."""
     value = sp.Symbol("value")
     scale = sp.Float(10.0 ** TIE_DECIMALS)
-    return _definition("rounded", [value], [Return(rint(value * scale) / scale)])
+    return definition("rounded", [value], [Return(rint(value * scale) / scale)])
 
 
 def worst(n: int, margins: int) -> FunctionDefinition:
@@ -76,7 +73,7 @@ def worst(n: int, margins: int) -> FunctionDefinition:
             body += [If(negation(isfinite(gi)), [Return(-INF)]),
                      If(gi < value, [Assignment(value, gi)])]
     body.append(Return(value))
-    return _definition("worst", [*x, sign], body)
+    return definition("worst", [*x, sign], body)
 
 
 def score(n: int) -> FunctionDefinition:
@@ -94,7 +91,7 @@ def score(n: int) -> FunctionDefinition:
                 If(here < least, [Assignment(least, here)])]),
             If(isfinite(least), [Return(call("rounded", least))]),
             Return(-INF)]
-    return _definition("lookahead_score", [*x, u, dt], body)
+    return definition("lookahead_score", [*x, u, dt], body)
 
 
 def advance(n: int, substeps: int) -> FunctionDefinition:
@@ -105,4 +102,4 @@ def advance(n: int, substeps: int) -> FunctionDefinition:
     body = [For(i, sp.Range(int(substeps)),
                 [Unpack(x, call("rk4_nominal", *x, u, dt / int(substeps)))]),
             Results(x)]
-    return _definition("advance", [*x, u, dt], body)
+    return definition("advance", [*x, u, dt], body)

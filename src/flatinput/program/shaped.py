@@ -15,11 +15,11 @@ moves on as scalars.
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import (Assignment, Comment, For, FunctionDefinition, Return, Variable,
-                               break_, real)
+from sympy.codegen.ast import Assignment, Comment, For, FunctionDefinition, Return, break_
 
 from .compensation import NO_ROOT, OK, work_arrays
-from .nodes import INF, If, Results, Unpack, call, copysign, isfinite, negation, scalars
+from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfinite, negation,
+                    scalars)
 
 __all__ = ["shaped_functions", "shaping_offsets", "refinement_steps"]
 
@@ -122,7 +122,7 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
             *(Assignment(a, b) for a, b in zip(x, xn))]),
         Return(cost)]
     parameters = [*x, *h, u, bound, dt, preview, gains, found, ranked, coeff]
-    return FunctionDefinition(real, "rollout", [Variable(p) for p in parameters], body)
+    return definition("rollout", parameters, body)
 
 
 def offer(n: int, m: int, degree: int) -> FunctionDefinition:
@@ -147,7 +147,7 @@ def offer(n: int, m: int, degree: int) -> FunctionDefinition:
             Results([best, u, won])]
     parameters = [*x, *h, demand, offset, previous, dt, preview, gains, best, u, found, ranked,
                   coeff, cand]
-    return FunctionDefinition(real, "offer", [Variable(p) for p in parameters], body)
+    return definition("offer", parameters, body)
 
 
 def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinition:
@@ -188,7 +188,7 @@ def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinitio
                                     coeff)),
              Results([u, flag, 0.0])]
     parameters = [*x, *h, demand, previous, dt, preview, gains, lead, found, ranked, coeff, cand]
-    return FunctionDefinition(real, "shaped_step", [Variable(p) for p in parameters], body)
+    return definition("shaped_step", parameters, body)
 
 
 def shaped_functions(n: int, m: int, degree: int, options: dict, lookahead: bool) -> list:
