@@ -69,7 +69,7 @@ def data_loss() -> None:
     import yaml
 
     import flatinput as fi
-    from flatinput.sweep import sweep
+    from flatinput import sweep
     dividing = fi.design(fi.System.from_dict(yaml.safe_load(DIVIDING)))
     pendulum = fi.design(fi.load_model("pendulum"))
     cases = [

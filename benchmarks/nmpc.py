@@ -29,9 +29,9 @@ import time
 from pathlib import Path
 
 import flatinput as fi
-from flatinput.laws import unsupported
-from flatinput.metrics import TIMING_METRICS
-from flatinput.reproduce import SEED_SETTINGS, Scenario, run_grid
+from flatinput.laws.registry import unsupported
+from flatinput.results.metrics import TIMING_METRICS
+from flatinput.studies.reproduce import SEED_SETTINGS, Scenario, run_grid
 
 COMPENSATORS = ("paper", "exact", "strict", "secant", "lookahead", "implicit",
                 "implicit_lookahead")
@@ -118,8 +118,8 @@ def c_step_s(design, compensator: str) -> float | None:
     import tempfile
 
     import numpy as np
-    from flatinput.export_c import export_c
-    from flatinput.references import as_reference
+    from flatinput.export.c_code import export_c
+    from flatinput.engines.references import as_reference
 
     if shutil.which("gcc") is None or unsupported("c", "feedback", compensator) is not None:
         return None

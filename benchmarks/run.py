@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import flatinput as fi
-from flatinput.sweep import sweep
+from flatinput import sweep
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -124,8 +124,8 @@ def bench_single(d, repeats):
 
 
 def bench_design(repeats):
-    from flatinput.compensators import make_compensator
-    from flatinput.kernels import NumericModel
+    from flatinput.laws.compensators import make_compensator
+    from flatinput.symbolic.kernels import NumericModel
 
     def with_kernels(system):
         d = fi.design(system)
@@ -179,7 +179,7 @@ def bench_cold_compile(scenarios=1000):
     import subprocess
     import tempfile
 
-    code = ("import time, flatinput as fi; from flatinput.sweep import sweep; "
+    code = ("import time, flatinput as fi; from flatinput import sweep; "
             "d = fi.design(fi.load_model('pendulum')); t = time.perf_counter(); "
             f"sweep(d, '0', ['y0', '0', 'pi/2'], random={{'y0': (-1, 1)}}, samples={scenarios}, "
             "seed=0, gains=[2, 6, 4], compensator='paper', progress=False); "

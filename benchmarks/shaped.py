@@ -33,11 +33,11 @@ from pathlib import Path
 import numpy as np
 
 import flatinput as fi
-from flatinput.export_c import export_c
-from flatinput.metrics import TIMING_METRICS
-from flatinput.references import as_reference
-from flatinput.reproduce import SEED_SETTINGS, grid_success, public_grid, run_grid
-from flatinput.controllers import SHAPED_OPTIONS
+from flatinput.export.c_code import export_c
+from flatinput.results.metrics import TIMING_METRICS
+from flatinput.engines.references import as_reference
+from flatinput.studies.reproduce import SEED_SETTINGS, grid_success, public_grid, run_grid
+from flatinput.laws.controllers import SHAPED_OPTIONS
 
 from nmpc import ballbeam_grid     # benchmarks/nmpc.py: the ball and beam's grid
 

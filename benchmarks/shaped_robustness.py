@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 import flatinput as fi
-from flatinput.reproduce import HOLD_TOLERANCE, SINE_TOLERANCE, public_grid
-from flatinput.sweep import sweep
+from flatinput.studies.reproduce import HOLD_TOLERANCE, SINE_TOLERANCE, public_grid
+from flatinput import sweep
 
 CASES = ("A=0.4, w=1.5", "A=0.2, w=1.5", "A=0.8, w=0.7", "A=0.8, w=1.5")
 PERTURBATIONS = [float(e) for e in np.linspace(-1e-6, 1e-6, 21)]

@@ -105,7 +105,7 @@ DASK_SNIPPET = """
 import json, sys, time
 from distributed import Client, LocalCluster
 import flatinput as fi
-from flatinput.sweep import sweep
+from flatinput import sweep
 d = fi.design(fi.load_model("pendulum"))
 kw = dict(random={"y0": (-1, 1)}, samples=int(sys.argv[1]), seed=0, gains=[2, 6, 4],
           compensator="paper", progress=False, keep=False)

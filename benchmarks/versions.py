@@ -28,7 +28,10 @@ import numpy as np
 
 GENERATE = """
 import flatinput as fi
-from flatinput.sweep import sweep
+try:
+    from flatinput import sweep
+except ImportError:         # versions before the layer folders
+    from flatinput.sweep import sweep
 d = fi.design(fi.load_model("pendulum"))
 for metrics in (None, ["final_error"]):
     sweep(d, "0", ["y0", "0", "pi/2"], random={"y0": (-1, 1)}, samples=100, seed=0,

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 import flatinput
-from flatinput.laws import COMPENSATORS, CONTROLLERS, ENGINES, unsupported
+from flatinput.laws.registry import COMPENSATORS, CONTROLLERS, ENGINES, unsupported
 
 PACKAGE = Path(flatinput.__file__).parent
 
@@ -33,7 +33,7 @@ def _import_graph() -> dict:
     """Module (or subpackage) -> package modules and subpackages it imports anywhere at
     run time (top level or inside functions; imports for type annotations only are left
     out).  Imports within a subpackage are its own business."""
-    modules = ({p.stem for p in PACKAGE.glob("*.py")} | {"models"}
+    modules = ({p.stem for p in PACKAGE.glob("*.py")}
                | {p.name for p in _subpackages()})
     graph = {}
     files = [(path.stem, path, 1) for path in PACKAGE.glob("*.py")]
@@ -90,37 +90,33 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_import_graph_has_no_cycle():
     graph = _import_graph()
-    assert {"simulation", "batch", "codegen", "export_c", "sweep", "laws", "program"} <= set(graph)
-    assert "program" in graph["kernels"]           # a subpackage is a node of the graph
+    assert {"errors", "cli", "__init__", "__main__", *FOLDERS} == set(graph)
+    assert "program" in graph["symbolic"]          # a subpackage is a node of the graph
     assert _cycle(graph) is None
 
 
-#: The layers of the README's architecture section, bottom first.
-LAYERS = [
-    {"errors", "budget", "files", "memo", "kernel_cache", "expressions", "system", "models"},
-    {"program", "loop", "metrics", "results", "plotting", "roots", "references", "forms"},
-    {"symbolic", "numeric", "inversion", "printers", "kernels", "internal"},
-    {"zerosets", "design", "report"},
-    {"compensators", "controllers", "baselines", "nmpc", "laws", "spec", "stepgen"},
-    {"batch", "codegen", "simulation"},
-    {"scenarios", "executors", "tables", "partials", "plans", "sweep", "compare", "reproduce", "export_c", "interop"},
-    {"cli", "__init__", "__main__"},
-]
+#: The layers, bottom first: a folder each, the error hierarchy below them all and the
+#: command line and the package's front above (the README's architecture section).
+FOLDERS = ["support", "results", "model", "program", "symbolic", "laws", "engines", "sweeps",
+           "export", "studies"]
+LAYERS = [{"errors"}, *({folder} for folder in FOLDERS), {"cli"}, {"__init__", "__main__"}]
 
 
-def test_every_module_has_a_layer_and_imports_none_above_it():
+def test_every_module_is_in_a_folder_of_its_layer_and_imports_none_above_it():
     graph = _import_graph()
     layer = {m: i for i, modules in enumerate(LAYERS) for m in modules}
     assert set(graph) <= set(layer), set(graph) - set(layer)
     upward = [(m, d) for m, deps in graph.items() for d in deps
               if m not in ("__init__", "__main__") and layer[d] > layer[m]]
     assert upward == []
+    assert sorted(p.stem for p in PACKAGE.glob("*.py")) == ["__init__", "__main__", "errors"]
 
 
-@pytest.mark.parametrize("low", ["errors", "loop", "metrics", "results", "roots", "files"])
-def test_low_modules_import_nothing_above_them(low):
-    allowed = {"errors", "budget", "loop", "metrics", "results", "roots", "files", "expressions",
-               "plotting", "program"}
+@pytest.mark.parametrize("low, allowed", [("support", {"errors"}),
+                                          ("results", {"errors", "support"}),
+                                          ("model", {"errors", "support"}),
+                                          ("program", {"errors", "support", "results"})])
+def test_low_layers_import_nothing_above_them(low, allowed):
     assert _import_graph()[low] <= allowed
 
 
@@ -137,8 +133,8 @@ def test_engines_take_the_class_declarations():
 
 #: Modules still over 400 lines, at their length when the limit came (issue 22 splits
 #: them): none may grow, and no other module may pass the limit.
-OVER_LIMIT = {"export_c.py": 419, "report.py": 417, "system.py": 442, "sweep.py": 520,
-              "compensators.py": 538, "cli.py": 538, "design.py": 609}
+OVER_LIMIT = {"export/c_code.py": 419, "symbolic/report.py": 417, "model/system.py": 442,
+              "sweeps/runner.py": 520, "laws/compensators.py": 538, "symbolic/design.py": 609}
 
 
 def test_no_module_grows_past_400_lines():
@@ -151,7 +147,7 @@ def test_no_module_grows_past_400_lines():
 
 def test_no_module_keeps_products_on_another_modules_objects():
     """What a module derives from a design or a numeric model is kept through the
-    object's public ``derived`` (flatinput.memo), and no module reads another's
+    object's public ``derived`` (flatinput.support.memo), and no module reads another's
     private attributes of a design or model."""
     import re
     written, private = [], []

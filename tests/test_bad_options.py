@@ -30,7 +30,7 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
     """The fingerprint covers the scenario values and the model: another seed, sample
     count, range or model parameter is another sweep, refused without touching the file."""
     import flatinput as fi
-    import flatinput.sweep as sweep_module
+    import flatinput.sweeps.runner as sweep_module
 
     d = fi.design(fi.load_model("pendulum"))
     out = tmp_path / "s.csv"
@@ -90,7 +90,7 @@ def test_a_model_name_cannot_escape_the_comments_it_is_printed_in(tmp_path, name
     import flatinput as fi
     system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + u"], name=name)
     d = fi.design(system)
-    header, source = fi.export_c.export_c(d, tmp_path, compensator="exact")
+    header, source = fi.export_c(d, tmp_path, compensator="exact")
     import re
     for text in (header.read_text(), source.read_text()):
         code = re.sub(r"/\*.*?\*/", "", text, flags=re.DOTALL)     # what the compiler reads
@@ -106,11 +106,11 @@ def test_a_bad_alpha_is_named_once(capsys):
 
 
 def test_a_recursion_error_that_gets_past_the_parser_is_one_line(monkeypatch, capsys):
-    import flatinput.cli as cli
+    from flatinput.cli import commands
 
     def too_deep(args):
         raise RecursionError("maximum recursion depth exceeded")
-    monkeypatch.setattr(cli, "load_design", too_deep)
+    monkeypatch.setattr(commands, "load_design", too_deep)
     assert main(["design", "pendulum"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nest too deeply" in err[0]

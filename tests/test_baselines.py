@@ -7,10 +7,10 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
-from flatinput.baselines import approximate_derivatives
-from flatinput.compare import compare, summarise
-from flatinput.plotting import region_grid
-from flatinput.sweep import read_table
+from flatinput.laws.baselines import approximate_derivatives
+from flatinput.studies.compare import compare, summarise
+from flatinput.results.plotting import region_grid
+from flatinput.sweeps.runner import read_table
 
 from conftest import cached_design
 

@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from flatinput import budget
-from flatinput.budget import OutOfTime, deadline, within
+from flatinput.support import budget
+from flatinput.support.budget import OutOfTime, deadline, within
 
 
 def _spin():
@@ -66,7 +66,7 @@ def test_a_slow_solve_falls_back_to_the_numeric_inverse(monkeypatch):
     """sin(sin(...(x3))) keeps sympy.solve busy for minutes: past the step budget,
     the design goes on with its numeric phi^-1 and says why."""
     import flatinput as fi
-    from flatinput import inversion
+    from flatinput.symbolic import inversion
     monkeypatch.setattr(inversion, "SOLVE_SECONDS", 0.5)
     nested = "x3"
     for _ in range(10):

@@ -5,12 +5,12 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
-from flatinput.metrics import METRIC_NAMES, TIMING_METRICS
-from flatinput import codegen
-from flatinput.compensators import make_compensator
-from flatinput.expressions import parse_expression
-from flatinput.kernels import numeric_model
-from flatinput.sweep import sweep
+from flatinput.results.metrics import METRIC_NAMES, TIMING_METRICS
+from flatinput.engines import codegen
+from flatinput.laws.compensators import make_compensator
+from flatinput.model.expressions import parse_expression
+from flatinput.symbolic.kernels import numeric_model
+from flatinput import sweep
 
 from conftest import cached_design
 
@@ -66,7 +66,7 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
     assert raw[0, codegen.ROW["final_error"]] == pytest.approx(table["final_error"][0],
                                                              rel=1e-9, abs=1e-14)
     # and the automatic engine choice falls back to NumPy, saying so once a process
-    from flatinput import sweep as sweep_module
+    from flatinput.sweeps import runner as sweep_module
     monkeypatch.setattr(sweep_module, "_SAID", set())
     assert sweep_module.choose_engine({"compensator": "exact"}, []) == "numpy"
     assert sweep_module.choose_engine({"compensator": "lookahead"}, []) == "numpy"
@@ -75,7 +75,7 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
 
 
 def test_engine_choice():
-    from flatinput.sweep import choose_engine as _engine
+    from flatinput.sweeps.runner import choose_engine as _engine
     assert _engine({"controller": "switched"}, []) == "python"
     # secant is declared like exact: every engine runs it (it moved to the declared form last)
     assert _engine({"compensator": "secant"}, []) == ("numba" if codegen.numba_available()
@@ -102,7 +102,7 @@ def test_kernel_source_names_model_symbols_safely():
 
 
 def test_large_models_stay_on_the_numpy_path():
-    from flatinput.sweep import choose_engine as _engine
+    from flatinput.sweeps.runner import choose_engine as _engine
     d = cached_design("cart_double_pendulum")
     assert _engine({"compensator": "exact"}, [], d) == "numpy"
 
@@ -114,7 +114,7 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
     to 1e-9 or, where the run itself amplifies rounding more, to ten times what one ulp
     of x(0) changes in it (implicit_lookahead on 0.4 sin(0.7 t) turns 3e-16 at the
     first sample into 1.1e-10 in u: the engines print their model functions apart)."""
-    from flatinput.reproduce import public_grid
+    from flatinput.studies.reproduce import public_grid
     d = cached_design("pendulum")
     for scenario in public_grid():
         a = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
@@ -214,8 +214,8 @@ def test_divergence_is_caught_with_any_bound(bound, when):
 
 def test_an_equation_solved_by_newton_stays_off_the_compiled_kernel():
     """The design, not a list of names, rules the kernel out: sin(u) is not polynomial."""
-    from flatinput.spec import LoopSpec
-    from flatinput.sweep import choose_engine
+    from flatinput.laws.spec import LoopSpec
+    from flatinput.sweeps.runner import choose_engine
     d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"]))
     spec = LoopSpec.make(d, 5.0, compensator="exact")
     assert choose_engine({"compensator": "exact"}, [], d, spec) == "numpy"

@@ -7,9 +7,9 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
-from flatinput.compensators import (ExactCompensator, StrictCompensator, backward_differences,
+from flatinput.laws.compensators import (ExactCompensator, StrictCompensator, backward_differences,
                                     make_compensator, paper_parts)
-from flatinput.kernels import NumericModel
+from flatinput.symbolic.kernels import NumericModel
 
 
 def test_backward_differences():

@@ -11,8 +11,8 @@ import sympy as sp
 
 import flatinput as fi
 from flatinput.cli import main
-from flatinput.simulation import default_run
-from flatinput.symbolic import available_backends
+from flatinput.engines.simulation import default_run
+from flatinput.symbolic.calculus import available_backends
 
 from conftest import cached_design
 

@@ -5,7 +5,7 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
-from flatinput.design import input_symbol, output_symbol
+from flatinput.symbolic.design import input_symbol, output_symbol
 
 control = pytest.importorskip("control")
 

@@ -3,7 +3,7 @@
 import numpy as np
 import sympy as sp
 
-from flatinput.design import U_F, input_symbol, output_symbol
+from flatinput.symbolic.design import U_F, input_symbol, output_symbol
 
 y0, y1, y2, y3 = (output_symbol(k) for k in range(4))
 u0, u1 = input_symbol(0), input_symbol(1)

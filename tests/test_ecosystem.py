@@ -60,7 +60,7 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
 
 
 def test_plotting_leaves_the_backend_to_the_user():
-    code = ("import matplotlib, flatinput.plotting; print(matplotlib.get_backend())")
+    code = ("import matplotlib, flatinput.results.plotting; print(matplotlib.get_backend())")
     env = dict(os.environ, MPLBACKEND="pdf")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env, check=True).stdout.strip()
@@ -68,7 +68,7 @@ def test_plotting_leaves_the_backend_to_the_user():
 
 
 def test_engine_numba_without_numba_is_refused(monkeypatch, pendulum):
-    import flatinput.simulation as simulation
+    import flatinput.engines.simulation as simulation
     monkeypatch.setattr(simulation, "numba_available", lambda: False)
     with pytest.raises(fi.OptionError, match="numba, which is not installed"):
         fi.simulate(pendulum, "0.1", [0.1, 0, math.pi / 2], 2.0, compensator="exact",
@@ -80,7 +80,7 @@ def test_the_package_is_typed():
 
 
 def test_atomic_writes_sync_before_the_rename(tmp_path, monkeypatch):
-    from flatinput import files
+    from flatinput.support import files
     order = []
     monkeypatch.setattr(files.os, "fsync", lambda fd: order.append("fsync"))
     real_replace = files.os.replace
@@ -92,7 +92,7 @@ def test_atomic_writes_sync_before_the_rename(tmp_path, monkeypatch):
 
 
 def test_the_kernel_cache_is_bounded_least_recently_used_first(tmp_path, monkeypatch, capsys):
-    from flatinput import codegen
+    from flatinput.engines import codegen
     monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
     folder = codegen.cache_dir()
     (folder / "__pycache__").mkdir(exist_ok=True)
@@ -122,7 +122,7 @@ def test_results_and_tables_convert_to_pandas(pendulum):
     assert frame.index.name == "t" and len(frame) == len(run.t)
     assert frame["y"].to_numpy().tolist() == run.y.tolist()
     assert "<table>" in run._repr_html_() and run.status in run._repr_html_()
-    from flatinput.sweep import sweep
+    from flatinput import sweep
     table = sweep(pendulum, "c", ["0", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=2.0,
                   compensator="exact", engine="numpy")
     frame = table.to_pandas()
@@ -198,7 +198,7 @@ def test_latex_notes_are_mathematics_in_a_list_that_wraps(pendulum):
 
 def test_long_sums_are_broken_over_rows():
     import sympy as sp
-    from flatinput.report import _LINE, _broken
+    from flatinput.symbolic.report import _LINE, _broken
     x = sp.symbols("x1:13")
     terms = [sp.sin(a) * sp.cos(b) ** 2 / (1 + a ** 2) for a, b in zip(x, x[1:] + x[:1])]
     rows = _broken(sp.Add(*terms) - sp.exp(x[0])).split(" \\\\\n&\\quad ")

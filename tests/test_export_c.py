@@ -15,7 +15,7 @@ import pytest
 
 import flatinput as fi
 from flatinput.cli import main
-from flatinput.references import as_reference
+from flatinput.engines.references import as_reference
 
 from conftest import cached_design
 
@@ -74,7 +74,7 @@ def _clang():
 @pytest.mark.skipif(_clang() is None, reason="no clang (pip install ziglang provides one)")
 @pytest.mark.parametrize("model", ["pendulum", "ballbeam"])
 def test_every_export_compiles_clean_with_clang(tmp_path, model):
-    from flatinput.compensators import COMPENSATORS
+    from flatinput.laws.compensators import COMPENSATORS
     version = subprocess.run([*_clang(), "--version"], capture_output=True, text=True)
     assert "clang" in version.stdout
     d = cached_design(model)
@@ -83,7 +83,7 @@ def test_every_export_compiles_clean_with_clang(tmp_path, model):
         if "c" not in cls.exports:
             continue
         folder = tmp_path / f"{name}-{controller}"
-        _, source = fi.export_c.export_c(d, folder, compensator=name, controller=controller)
+        _, source = fi.export_c(d, folder, compensator=name, controller=controller)
         run = subprocess.run([*_clang(), *STRICT, "-c", str(source), "-o", str(folder / "c.o")],
                              capture_output=True, text=True,
                              env={**os.environ, "ZIG_GLOBAL_CACHE_DIR": str(tmp_path / "zig")})
@@ -168,11 +168,11 @@ def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator)
     inputs of the Python controller designed at G = 9.0."""
     import yaml
     from importlib.resources import files
-    data = yaml.safe_load((files("flatinput.models") / "ballbeam.yaml").read_text())
+    data = yaml.safe_load((files("flatinput.model.builtin") / "ballbeam.yaml").read_text())
     data["parameters"]["G"] = 9.0
     retuned = fi.design(fi.System.from_dict(data))
     d = cached_design("ballbeam")
-    header, _ = fi.export_c.export_c(d, tmp_path, compensator=compensator, gains=[1, 4, 6, 4])
+    header, _ = fi.export_c(d, tmp_path, compensator=compensator, gains=[1, 4, 6, 4])
     assert "struct ballbeam_parameters {" in header.read_text()
     assert "G = 9.81" in header.read_text()
     lib = _build(tmp_path, "ballbeam")
@@ -200,7 +200,7 @@ def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator)
 
 def test_c_closed_loop_matches_simulate(tmp_path):
     d = cached_design("pendulum")
-    fi.export_c.export_c(d, tmp_path, compensator="exact", gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator="exact", gains=[2, 6, 4])
     lib = _build(tmp_path, "pendulum", PENDULUM_LOOP)
     x = (ctypes.c_double * 3)(0.0, 0.28, math.pi / 2)
     us = (ctypes.c_double * 200)()
@@ -216,23 +216,23 @@ def test_c_closed_loop_matches_simulate(tmp_path):
 def test_export_refuses_high_degree(tmp_path):
     system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + u**3 + u"])
     with pytest.raises(fi.DesignError, match="degree <= 2"):
-        fi.export_c.export_c(fi.design(system), tmp_path, compensator="exact")
+        fi.export_c(fi.design(system), tmp_path, compensator="exact")
 
 
 def test_export_refuses_what_it_cannot_print_and_writes_nothing(tmp_path):
     """A compensator equation solved by Newton has no C form; the error says why."""
     system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"])
     with pytest.raises(fi.DesignError, match="Newton"):
-        fi.export_c.export_c(fi.design(system), tmp_path, compensator="exact")
+        fi.export_c(fi.design(system), tmp_path, compensator="exact")
     with pytest.raises(fi.OptionError, match="unknown compensator"):
-        fi.export_c.export_c(cached_design("pendulum"), tmp_path, compensator="nope")
+        fi.export_c(cached_design("pendulum"), tmp_path, compensator="nope")
     assert not list(tmp_path.iterdir())
 
 
 def test_identifier_from_file_name(tmp_path):
     path = tmp_path / "2nd-order model.yaml"
     path.write_text("states: [a, b]\ninput: u\noutput: a\ndynamics: {a: b, b: -a + u}\n")
-    h, c = fi.export_c.export_c(fi.design(fi.load_model(path)), tmp_path / "out")
+    h, c = fi.export_c(fi.design(fi.load_model(path)), tmp_path / "out")
     assert h.name == "_2nd_order_model_controller.h"
     _build(tmp_path / "out", "_2nd_order_model")
 
@@ -243,7 +243,7 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
     """A hold where the lookahead choice departs from the nearest root at t = 0.1:
     the C step takes the same root as the simulator at every sample."""
     d = cached_design("pendulum")
-    fi.export_c.export_c(d, tmp_path, compensator=compensator, gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator=compensator, gains=[2, 6, 4])
     lib = _build(tmp_path, "pendulum")
     x0 = [0.2, 0.0, math.pi / 2]
     result = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=compensator)
@@ -264,7 +264,7 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
 def test_the_status_is_per_step_and_the_header_states_the_contract(tmp_path):
     """A step without a solution holds u[k-1] and says so; the next good step is OK again."""
     d = cached_design("pendulum")
-    fi.export_c.export_c(d, tmp_path, compensator="paper", gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator="paper", gains=[2, 6, 4])
     header = (tmp_path / "pendulum_controller.h").read_text()
     for needle in ("extern \"C\"", "PENDULUM_SINGULAR 2", "dt = 0.1", "(x1, x2, x3)",
                    "zero-order hold", "The model has no parameters"):
@@ -284,7 +284,7 @@ def test_the_status_is_per_step_and_the_header_states_the_contract(tmp_path):
 
 @pytest.mark.skipif(shutil.which("g++") is None, reason="g++ not installed")
 def test_the_header_is_usable_from_cpp(tmp_path):
-    fi.export_c.export_c(cached_design("ballbeam"), tmp_path, compensator="exact")
+    fi.export_c(cached_design("ballbeam"), tmp_path, compensator="exact")
     main_cpp = tmp_path / "main.cpp"
     main_cpp.write_text('#include "ballbeam_controller.h"\nint main() { ballbeam_controller c; '
                         'ballbeam_controller_init(&c, 0.0); return c.status; }\n')
@@ -298,7 +298,7 @@ def test_the_header_is_usable_from_cpp(tmp_path):
 def test_the_closed_loop_runs_clean_under_the_sanitizers(tmp_path):
     """AddressSanitizer and UndefinedBehaviorSanitizer over the seed sine's 200 steps."""
     d = cached_design("pendulum")
-    fi.export_c.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4])
     (tmp_path / "loop.c").write_text(PENDULUM_LOOP + """
 #include <stdio.h>
 int main(void)
@@ -375,7 +375,7 @@ def test_c_shaped_step_matches_the_simulator(tmp_path, capsys, compensator, refe
 
 def test_shaped_export_options_are_baked_and_checked(tmp_path):
     d = cached_design("pendulum")
-    h, source = fi.export_c.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4],
+    h, source = fi.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4],
                                      controller="shaped",
                                      controller_options={"horizon": 7, "delta": 0.5})
     assert "#define PENDULUM_HORIZON 7" in h.read_text()
@@ -384,20 +384,20 @@ def test_shaped_export_options_are_baked_and_checked(tmp_path):
     assert offered == ["lead", "0.0", "-0.5", "0.5", "-1.5", "1.5",   # the last winner first
                        "centre - 0.25", "centre + 0.25", "centre - 0.125", "centre + 0.125"]
     _build(tmp_path, "pendulum")
-    _, plain = fi.export_c.export_c(d, tmp_path / "e", compensator="lookahead",
+    _, plain = fi.export_c(d, tmp_path / "e", compensator="lookahead",
                                     controller="shaped", controller_options={"refine": 0})
     assert "compass" not in plain.read_text()
     _build(tmp_path / "e", "pendulum")
     with pytest.raises(fi.OptionError, match="horizon must be a number"):
-        fi.export_c.export_c(d, tmp_path / "a", controller="shaped",
+        fi.export_c(d, tmp_path / "a", controller="shaped",
                              controller_options={"horizon": 0})
     with pytest.raises(fi.OptionError, match="takes no options"):
-        fi.export_c.export_c(d, tmp_path / "b", controller="feedback",
+        fi.export_c(d, tmp_path / "b", controller="feedback",
                              controller_options={"horizon": 3})
     with pytest.raises(fi.DesignError, match="C export covers the feedback, shaped"):
-        fi.export_c.export_c(d, tmp_path / "c", controller="nmpc")
+        fi.export_c(d, tmp_path / "c", controller="nmpc")
     with pytest.raises(fi.OptionError, match="unknown controller"):
-        fi.export_c.export_c(d, tmp_path / "d", controller="nope")
+        fi.export_c(d, tmp_path / "d", controller="nope")
     assert not any((tmp_path / f).exists() for f in "abcd")
 
 
@@ -408,7 +408,7 @@ EXAMPLES = Path(__file__).parent.parent / "examples" / "models"
 def test_every_example_export_compiles_clean_with_gcc(tmp_path, model):
     """Beyond the built-in models: a linear compensator equation (Slotine & Li's
     example), a model with parameters (the CSTR); gcc -O2 also checks initialisation."""
-    from flatinput.compensators import COMPENSATORS
+    from flatinput.laws.compensators import COMPENSATORS
     d = fi.design(fi.load_model(EXAMPLES / f"{model}.yaml"))
     built = 0
     for (name, cls), controller in itertools.product(COMPENSATORS.items(),
@@ -417,7 +417,7 @@ def test_every_example_export_compiles_clean_with_gcc(tmp_path, model):
             continue
         folder = tmp_path / f"{name}-{controller}"
         try:
-            _, source = fi.export_c.export_c(d, folder, compensator=name, controller=controller)
+            _, source = fi.export_c(d, folder, compensator=name, controller=controller)
         except fi.DesignError as error:      # an equation solved by Newton: said, not printed
             assert "Newton" in str(error) and not folder.exists()
             continue
@@ -431,7 +431,7 @@ def test_every_example_export_compiles_clean_with_gcc(tmp_path, model):
 def test_c_shaped_step_matches_the_simulator_on_a_textbook_example(tmp_path):
     """Slotine & Li's example: one root per step (a linear equation), a box domain."""
     d = fi.design(fi.load_model(EXAMPLES / "slotine_io3.yaml"))
-    fi.export_c.export_c(d, tmp_path, compensator="lookahead", controller="shaped")
+    fi.export_c(d, tmp_path, compensator="lookahead", controller="shaped")
     lib = _build(tmp_path, "slotine_io3")
     reference, x0 = "0.2*sin(0.5*t)", [0.0, 0.0, 0.0]
     result = fi.simulate(d, reference, x0, 10.0, compensator="lookahead", controller="shaped")
@@ -455,7 +455,7 @@ def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch)
     and declares its strategies.  This one, defined here, is ``secant``'s equation
     with ``lookahead``'s root choice; registered, it runs on the Python engine, the
     compiled kernel and the C export from the one step program, with the same inputs."""
-    from flatinput.compensators import COMPENSATORS, SecantCompensator
+    from flatinput.laws.compensators import COMPENSATORS, SecantCompensator
 
     class SecantLookahead(SecantCompensator):
         """``secant`` with the root choice of ``lookahead``."""
@@ -471,7 +471,7 @@ def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch)
     np.testing.assert_allclose(run["numba"].u, run["python"].u, rtol=1e-9, atol=1e-12)
     secant = fi.simulate(d, "0.75", x0, 20.0, gains=gains, compensator="secant")
     assert secant.status == "left_domain"        # the nearest root leaves; its choice stays
-    fi.export_c.export_c(d, tmp_path, compensator="secant_lookahead", gains=gains)
+    fi.export_c(d, tmp_path, compensator="secant_lookahead", gains=gains)
     assert "lookahead_score" in (tmp_path / "pendulum_controller.c").read_text()
     lib = _build(tmp_path, "pendulum")
     c = _controller_struct(d.n, d.m)()

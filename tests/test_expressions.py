@@ -6,7 +6,7 @@ import pytest
 import sympy as sp
 
 from flatinput.errors import ExpressionError
-from flatinput.expressions import parse_expression, parse_inequalities, parse_number
+from flatinput.model.expressions import parse_expression, parse_inequalities, parse_number
 
 x, y = sp.symbols("x y")
 NAMES = {"x": x, "y": y}

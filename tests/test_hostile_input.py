@@ -72,7 +72,7 @@ def test_a_hostile_name_is_one_line_of_text(hostile_design):
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 def test_the_exported_c_of_a_hostile_name_compiles_without_its_code(hostile_design, tmp_path):
     import flatinput as fi
-    header, source = fi.export_c.export_c(hostile_design, tmp_path, compensator="exact")
+    header, source = fi.export_c(hostile_design, tmp_path, compensator="exact")
     # What the compiler reads: the preprocessor strips the comments.
     seen = subprocess.run(["gcc", "-E", "-P", str(source)], capture_output=True, text=True,
                           check=True, cwd=tmp_path).stdout
@@ -97,7 +97,7 @@ def test_latex_markdown_and_html_show_a_hostile_name_as_text(hostile_design):
 def test_a_hostile_title_does_not_break_a_figure(tmp_path):
     """'$...$' in a title would be parsed as mathtext and raise on a malformed formula."""
     import flatinput as fi
-    from flatinput.plotting import plot_run
+    from flatinput.results.plotting import plot_run
     d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + u"]))
     run = fi.simulate(d, "0.1", [0, 0], t_final=0.5, compensator="exact")
     plot_run(run, tmp_path / "r.png", title="a $\\frac{$ b")
@@ -106,15 +106,15 @@ def test_a_hostile_title_does_not_break_a_figure(tmp_path):
 
 def test_json_keeps_a_hostile_name_as_data(hostile_design):
     import json
-    from flatinput.report import design_to_json
+    from flatinput.symbolic.report import design_to_json
     data = json.loads(design_to_json(hostile_design))
     assert data["name"] == hostile_design.system.name
     assert re.fullmatch(r"\w+", data["identifier"])
 
 
 def test_a_hostile_comparison_title_is_text_in_markdown_and_html(tmp_path):
-    from flatinput.compare import _html, _markdown
-    from flatinput.metrics import Tolerance
+    from flatinput.studies.compare import _html, _markdown
+    from flatinput.results.metrics import Tolerance
     markdown = _markdown({}, "</h1><script>x</script>\n# two", "c", ["0"], {}, Tolerance(), [])
     assert markdown.splitlines()[0] == "# &lt;/h1&gt;&lt;script&gt;x&lt;/script&gt; \\# two"
     page = _html(markdown, tmp_path, [])

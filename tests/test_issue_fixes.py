@@ -8,7 +8,7 @@ import sympy as sp
 import pytest
 
 import flatinput as fi
-from flatinput.sweep import sweep
+from flatinput import sweep
 
 MODELS = Path(__file__).resolve().parents[1] / "examples" / "models"
 
@@ -264,7 +264,7 @@ def test_gains_whose_error_dynamics_are_unstable_are_refused(capsys):
 def test_a_sweep_says_how_many_warnings_it_left_out(monkeypatch):
     """Issue 25: a sweep showed four internal-dynamics warnings and dropped the rest
     without a word; it now counts them."""
-    import flatinput.sweep as sweep_module
+    import flatinput.sweeps.runner as sweep_module
     design = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
     monkeypatch.setattr(sweep_module, "reference_warnings",
                         lambda d, reference, t_final, dt: [f"w{reference.derivatives(0, 0)[0]:.2f}"])

@@ -12,11 +12,13 @@ import time
 import numpy as np
 import pytest
 
-from flatinput import kernel_cache, plans
+from flatinput.engines import kernel_cache
+
+from flatinput.sweeps import plans
 from flatinput.errors import FileError
-from flatinput.kernel_cache import (cache_dir, clear_cache, identity_line, import_kernel,
+from flatinput.engines.kernel_cache import (cache_dir, clear_cache, identity_line, import_kernel,
                                     store_kernel)
-from flatinput.sweep import read_table
+from flatinput.sweeps.runner import read_table
 
 
 @pytest.fixture

@@ -11,8 +11,8 @@ casadi = pytest.importorskip("casadi")
 
 import flatinput as fi  # noqa: E402
 from flatinput.cli import main  # noqa: E402
-from flatinput.nmpc import NMPC_OPTIONS, check_options  # noqa: E402
-from flatinput.reproduce import SEED_SETTINGS, grid_success, public_grid  # noqa: E402
+from flatinput.laws.nmpc import NMPC_OPTIONS, check_options  # noqa: E402
+from flatinput.studies.reproduce import SEED_SETTINGS, grid_success, public_grid  # noqa: E402
 
 
 def test_nmpc_tracks_the_seed_sine_and_times_its_steps(pendulum):
@@ -61,7 +61,7 @@ def test_nmpc_on_the_command_line_and_in_a_sweep(tmp_path, capsys):
                  "--controller-options", "horizon=10"]) == 0
     out = capsys.readouterr().out
     assert "step_time_median" in out and "solver_failures: 0" in out
-    from flatinput.sweep import sweep
+    from flatinput import sweep
     d = fi.design(fi.load_model("pendulum"))
     table = sweep(d, "c", ["0", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=3.0,
                   controller="nmpc", controller_options={"horizon": 8}, jobs=1,
@@ -86,7 +86,7 @@ def test_without_casadi_a_clear_message(monkeypatch, pendulum):
 def test_a_baseline_is_not_stopped_where_only_the_flat_input_is_singular():
     """det Q = 0 inside the ball and beam's domain matters to gamma, not to the plant:
     NMPC crosses it and tracks; the run is bounded by the model's domain alone."""
-    from flatinput.kernels import numeric_model
+    from flatinput.symbolic.kernels import numeric_model
     d = fi.design(fi.load_model("ballbeam"))
     r = fi.simulate(d, "0.5", [0, 0, 0, 0], 20.0, controller="nmpc")
     det = [numeric_model(d).det_q(*x)[0] for x in r.x]

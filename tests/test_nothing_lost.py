@@ -14,14 +14,15 @@ import pytest
 import yaml
 
 import flatinput as fi
-from flatinput import codegen, partials
-from flatinput.codegen import ROW, metrics_from_kernel, run_kernel
+from flatinput.engines import codegen
+from flatinput.sweeps import partials
+from flatinput.engines.codegen import ROW, metrics_from_kernel, run_kernel
 from flatinput.program.eigen_roots import HELPERS
 from flatinput.errors import FileError, OptionError
-from flatinput.loop import Status
-from flatinput.metrics import METRIC_NAMES
-from flatinput.roots import polynomial_roots
-from flatinput.sweep import read_table, sweep
+from flatinput.program.loop import Status
+from flatinput.results.metrics import METRIC_NAMES
+from flatinput.program.roots import polynomial_roots
+from flatinput.sweeps.runner import read_table, sweep
 
 from hostile_corpus import DIVIDING
 
@@ -239,7 +240,7 @@ def test_an_environment_error_is_one_line(tmp_path):
 
 def test_local_processes_are_capped_at_the_cores_and_the_chunks(pendulum, monkeypatch):
     """On 12fad53 --jobs 100000 --chunk-size 10 forked more than 2,200 processes."""
-    from flatinput import executors
+    from flatinput.sweeps import executors
     made = []
 
     class Recording(executors.ProcessPoolExecutor):

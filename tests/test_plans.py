@@ -3,8 +3,10 @@
 import numpy as np
 import pytest
 
-from flatinput import executors, plans
-import flatinput.sweep as sweep_module
+from flatinput.sweeps import executors
+
+from flatinput.sweeps import plans
+import flatinput.sweeps.runner as sweep_module
 
 from conftest import cached_design
 

@@ -159,7 +159,7 @@ def test_each_prediction_algorithm_has_one_home():
 # sets directly (the model piece ``coefficients`` returns them), one state, m = 0.
 def _compensator(degree, root_choice="nearest", without_root="least_residual", score=None):
     from flatinput.program.compensation import compensator_functions
-    from flatinput.roots import least_residual, real_roots_into
+    from flatinput.program.roots import least_residual, real_roots_into
     given = {}
     functions = python_functions(
         compensator_functions(1, 0, degree, "polynomial", root_choice, without_root),

@@ -5,7 +5,7 @@ import pytest
 
 import flatinput as fi
 from flatinput.errors import ExpressionError, OptionError
-from flatinput.references import Constant, Segments, Sinusoid, Transition, as_reference
+from flatinput.engines.references import Constant, Segments, Sinusoid, Transition, as_reference
 
 
 def _finite_difference(reference, t, order, eps=1e-5):

@@ -8,10 +8,10 @@ import pytest
 
 import flatinput as fi
 from flatinput.cli import main
-from flatinput.controllers import refinement_steps
-from flatinput.reproduce import grid_success, public_grid
-from flatinput.codegen import numba_available
-from flatinput.sweep import sweep
+from flatinput.laws.controllers import refinement_steps
+from flatinput.studies.reproduce import grid_success, public_grid
+from flatinput.engines.codegen import numba_available
+from flatinput import sweep
 
 from conftest import cached_design
 
@@ -158,10 +158,10 @@ def test_the_search_takes_a_newton_solved_compensator_through_its_step():
     """A compensator that prints nothing (its equation solved by Newton) plugs into the
     printed search as Python callables, and chooses what the polynomial one chooses."""
     import math
-    from flatinput.compensators import StrictCompensator
-    from flatinput.controllers import ShapedFeedbackController
-    from flatinput.kernels import numeric_model
-    from flatinput.references import as_reference
+    from flatinput.laws.compensators import StrictCompensator
+    from flatinput.laws.controllers import ShapedFeedbackController
+    from flatinput.symbolic.kernels import numeric_model
+    from flatinput.engines.references import as_reference
     model = numeric_model(cached_design("pendulum"))
     reference, x = as_reference("0.3"), [0.2, 0.0, math.pi / 2]
     chosen = {}

@@ -8,7 +8,7 @@ import pytest
 
 import flatinput as fi
 from flatinput.cli import main
-from flatinput.reproduce import public_grid, run_grid
+from flatinput.studies.reproduce import public_grid, run_grid
 
 from conftest import cached_design
 
@@ -239,7 +239,7 @@ def test_reproduce_writes_everything(tmp_path, capsys):
 def test_six_state_model_runs_on_engine_native_kernels():
     """The cart with a double pendulum: kernels from SymEngine, compensator by Newton."""
     import sympy as sp
-    from flatinput.kernels import numeric_model
+    from flatinput.symbolic.kernels import numeric_model
     d = cached_design("cart_double_pendulum")
     assert d.is_large()
     model = numeric_model(d)

@@ -8,12 +8,12 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
-from flatinput.metrics import METRIC_NAMES
-from flatinput.batch import simulate_batch
-from flatinput.spec import LoopSpec
-from flatinput.reproduce import public_grid
-from flatinput.references import as_reference
-from flatinput.sweep import expand_scenarios, read_table, sweep
+from flatinput.results.metrics import METRIC_NAMES
+from flatinput.engines.batch import simulate_batch
+from flatinput.laws.spec import LoopSpec
+from flatinput.studies.reproduce import public_grid
+from flatinput.engines.references import as_reference
+from flatinput.sweeps.runner import expand_scenarios, read_table, sweep
 
 from conftest import cached_design
 
@@ -130,7 +130,7 @@ def test_cli_sweep_and_read_table(tmp_path, capsys):
     assert "6 scenarios" in capsys.readouterr().out
     table = read_table(out)
     assert list(table)[:4] == ["scenario", "A", "w", "status"]
-    assert len(table["status"]) == 6 and set(table["status"]) <= set(fi.simulation.STATUSES)
+    assert len(table["status"]) == 6 and set(table["status"]) <= set(fi.engines.simulation.STATUSES)
     assert np.all((table["w"] >= 0.3) & (table["w"] <= 1.5))
 
 
@@ -180,7 +180,7 @@ def test_t_final_defaults_to_twenty_seconds_on_every_engine():
 
 def test_sweep_uses_the_design_it_is_given_and_workers_rebuild_its_recipe():
     """A design made with another backend, samples and seed is not replaced."""
-    from flatinput import executors
+    from flatinput.sweeps import executors
     system = fi.load_model("pendulum")
     d = fi.design(system, alpha="sin(x3)**2", backend="sympy", samples=16, seed=3)
     kw = dict(grid={"y0": (-0.3, 0.3, 4)}, t_final=2.0, gains=[2, 6, 4], compensator="exact",

@@ -15,8 +15,9 @@ import numpy as np
 import pytest
 
 import flatinput as fi
-from flatinput import partials, tables
-from flatinput.sweep import SweepSummary, read_table, sweep
+from flatinput.sweeps import partials
+from flatinput.results import tables
+from flatinput.sweeps.runner import SweepSummary, read_table, sweep
 
 from conftest import cached_design
 

@@ -10,7 +10,7 @@ pytest.importorskip("mypy")
 
 USE = '''
 import flatinput as fi
-from flatinput.sweep import sweep
+from flatinput import sweep
 
 system = fi.load_model("pendulum")
 d = fi.design(system)
@@ -26,9 +26,9 @@ reveal_type(fi.read_table("x.csv"))
 reveal_type(table)
 '''
 
-EXPECTED = ["flatinput.system.System", "flatinput.design.FlatInputDesign",
-            "flatinput.results.SimulationResult", "str", "bool", "str",
-            "dict[str, numpy.ndarray", "flatinput.sweep.SweepTable | flatinput.sweep.SweepSummary"]
+EXPECTED = ["flatinput.model.system.System", "flatinput.symbolic.design.FlatInputDesign",
+            "flatinput.results.run.SimulationResult", "str", "bool", "str",
+            "dict[str, numpy.ndarray", "flatinput.sweeps.runner.SweepTable | flatinput.sweeps.runner.SweepSummary"]
 
 
 def test_public_api_types(tmp_path):

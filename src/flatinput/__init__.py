@@ -1,30 +1,36 @@
-"""flatinput: trajectory tracking with flat inputs and a dynamic compensator."""
+"""flatinput: trajectory tracking with flat inputs and a dynamic compensator.
 
-from .design import FlatInputDesign, design
+The package reads as its pipeline, a folder per layer, each importing only
+the layers below it: ``support`` (budgets, atomic files, memos), ``results``
+(metrics, run records, figures, result tables), ``model`` (model files and
+the expression language), ``program`` (the closed loop's algorithms written
+once and printed), ``symbolic`` (the design and its numeric products),
+``laws`` (controllers, compensators, the loop's description), ``engines``
+(simulation, the NumPy and numba engines), ``sweeps``, ``export`` (C,
+python-control), ``studies`` (comparisons, the paper's example) and the
+command line, ``cli``.
+"""
+
+from .engines.references import Constant, ExpressionReference, Segments, Sinusoid, Transition
+from .engines.simulation import SimulationResult, simulate
 from .errors import (AlphaError, DesignError, ExpressionError, FileError, FlatInputError,
                      InputError, InputNotEffectiveError, ModelError, OptionError,
                      UnobservableError)
-from .models import list_models
-from .system import System, load_model
+from .export.c_code import export_c
+from .export.interop import closed_loop, to_control
+from .model.builtin import list_models
+from .model.system import System, load_model
+from .results.tables import read_table
+from .studies.compare import compare
+from .sweeps.runner import sweep
+from .symbolic.design import FlatInputDesign, design
 
 __version__ = "0.1.0"
 
 __all__ = ["System", "load_model", "list_models", "design", "FlatInputDesign",
+           "simulate", "SimulationResult", "sweep", "compare", "read_table",
+           "to_control", "closed_loop", "export_c",
+           "Constant", "ExpressionReference", "Sinusoid", "Transition", "Segments",
            "FlatInputError", "InputError", "ModelError", "OptionError", "FileError",
-           "ExpressionError", "DesignError",
-           "UnobservableError", "InputNotEffectiveError", "AlphaError"]
-
-from .references import Constant, ExpressionReference, Segments, Sinusoid, Transition  # noqa: E402
-from .simulation import SimulationResult, simulate  # noqa: E402
-from . import export_c  # noqa: E402,F401
-from .interop import closed_loop, to_control  # noqa: E402
-
-__all__ += ["to_control", "closed_loop"]
-
-# (``sweep`` stays in flatinput.sweep: a function of that name would hide the module)
-from .tables import read_table  # noqa: E402
-
-__all__ += ["read_table"]
-
-__all__ += ["simulate", "SimulationResult", "Constant", "ExpressionReference", "Sinusoid",
-            "Transition", "Segments"]
+           "ExpressionError", "DesignError", "UnobservableError", "InputNotEffectiveError",
+           "AlphaError"]

@@ -14,10 +14,10 @@ The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``),
 ``rk4_plant`` and ``signum`` (:func:`signum`), and the model functions
 ``initial_state``, ``reference``, ``reference_value``, ``lower_derivatives``,
 ``phi_lower``, ``output``, ``margins``, ``det_q``, ``rd`` and ``flat_input``
-(see :func:`flatinput.codegen.kernel_source`).  With ``control="call"`` the
+(see :func:`flatinput.engines.codegen.kernel_source`).  With ``control="call"`` the
 law is one function instead, ``control(t, x_0, ..) -> (u, flag, u_f)``: a
 Python callable of the reference engine (any law, NMPC included), which then
-runs this same loop in Python (:func:`flatinput.simulation.run_python`).
+runs this same loop in Python (:func:`flatinput.engines.simulation.run_python`).
 """
 
 from __future__ import annotations
@@ -28,8 +28,8 @@ import numpy as np
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, Return, While, break_
 
-from ..loop import Status
-from ..metrics import METRIC_NAMES, MetricSums
+from .loop import Status
+from ..results.metrics import METRIC_NAMES, MetricSums
 from .compensation import DEGRADED, NO_ROOT, work_arrays
 from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
@@ -38,7 +38,7 @@ from .sums import RunningSums
 __all__ = ["run", "signum", "settings_of", "Record", "ROW", "SETTINGS"]
 
 #: Columns of a result row: status code, status time, then the running sums of
-#: :class:`~flatinput.metrics.MetricSums` in field order.
+#: :class:`~flatinput.results.metrics.MetricSums` in field order.
 ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.names()))}
 
 #: The entries of the ``settings`` argument, in order.
@@ -303,7 +303,7 @@ class _Loop:
 
 
 def settings_of(spec) -> np.ndarray:
-    """The ``settings`` argument of the loop from a :class:`~flatinput.spec.LoopSpec`."""
+    """The ``settings`` argument of the loop from a :class:`~flatinput.laws.spec.LoopSpec`."""
     return np.array([float(getattr(spec, name)) for name in SETTINGS])
 
 
@@ -328,7 +328,7 @@ class Record:
     @staticmethod
     def outcome(row: np.ndarray, h: float) -> tuple[str, float | None, dict, int]:
         """(status label, status time or None, metrics, rows the run reached) from the
-        result row: the metrics of :data:`~flatinput.metrics.METRIC_NAMES`, None
+        result row: the metrics of :data:`~flatinput.results.metrics.METRIC_NAMES`, None
         where the loop measured none."""
         columns = MetricSums.from_rows(row[None, :], offset=ROW["status_time"] + 1).columns(h)
         metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))

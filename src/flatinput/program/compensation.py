@@ -8,7 +8,7 @@ the step program's convention: the state ``x_0, ...``, the input history
 roots are measured from), ``dt``, and three work arrays the caller owns (no
 target allocates in the step): ``found`` and ``ranked`` (one place per root) and
 ``coeff`` (the polynomial, highest power first).  They call the model pieces of
-:func:`flatinput.stepgen.controller_step` (``coefficients`` or ``paper_parts``),
+:func:`flatinput.laws.stepgen.controller_step` (``coefficients`` or ``paper_parts``),
 ``lookahead_score`` (:mod:`flatinput.program.prediction`) for the lookahead
 choice and, above degree two, ``_real_roots`` and ``_least_residual`` (the
 eigenvalue solves each target supplies: numba's and NumPy's; C covers degree

@@ -1,5 +1,5 @@
 """The shaped controller's search, written once (see
-:class:`~flatinput.controllers.ShapedFeedbackController` for the method).
+:class:`~flatinput.laws.controllers.ShapedFeedbackController` for the method).
 
 At each sample the demand v of the feedback law is offered with offsets; each
 u[k] an offset admits is rolled out on the controller's model under the plain

@@ -3,7 +3,7 @@
 One home of the metric accumulation: the loop of
 :mod:`flatinput.program.closed_loop` (the compiled kernel and the Python engine)
 adds each integrator row to these sums, and
-:meth:`flatinput.metrics.MetricSums.columns` derives the metrics from them.
+:meth:`flatinput.results.metrics.MetricSums.columns` derives the metrics from them.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import sympy as sp
 from sympy.codegen.ast import Assignment
 
-from ..metrics import MetricSums
+from ..results.metrics import MetricSums
 from .nodes import INF, If, Unpack, call, isfinite, negation, scalars
 
 __all__ = ["RunningSums", "ERROR_METRICS"]
@@ -28,7 +28,7 @@ class RunningSums:
     n : int
         States.
     metrics : frozenset of str
-        The metrics to measure (names of :data:`~flatinput.metrics.METRIC_NAMES`).
+        The metrics to measure (names of :data:`~flatinput.results.metrics.METRIC_NAMES`).
     settle : sympy.Symbol
         The start of the settled window, in the program.
     """
@@ -103,7 +103,7 @@ class RunningSums:
 
     def store(self, entry, duration) -> list:
         """The sums into the result row, ``entry(name)`` the place of the field ``name``
-        of :class:`~flatinput.metrics.MetricSums` (NaN where not kept); ``duration``
+        of :class:`~flatinput.results.metrics.MetricSums` (NaN where not kept); ``duration``
         the time the run reached."""
         def kept(flag, value):
             return value if flag else sp.nan

@@ -1,0 +1,54 @@
+"""The ``flatinput`` command-line tool.
+
+Every :class:`~flatinput.errors.FlatInputError` is printed as one line on
+stderr and ends the program with exit code 2, without a traceback.
+:mod:`~flatinput.cli.parser` holds the commands' options and
+:mod:`~flatinput.cli.commands` what each command does.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import sys
+from typing import Sequence
+
+from ..support.budget import check_seconds, symbolic_budget
+from ..errors import FlatInputError
+from .commands import load_design
+from .parser import build_parser
+
+__all__ = ["main", "load_design", "build_parser"]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        seconds = getattr(args, "time_budget", None)
+        if seconds is not None:
+            seconds = check_seconds(seconds, "--time-budget")
+        with symbolic_budget(seconds):
+            return args.run(args)
+    except FlatInputError as exc:
+        print(f"flatinput: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("flatinput: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:    # the reader went away (flatinput ... | head): stop quietly
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())     # so that the exit's flush cannot fail too
+        return 141                                # as a shell reports a tool SIGPIPE ended
+    except OSError as exc:     # the environment: a full disk, a read-only folder, ...
+        where = exc.filename or "writing the output"
+        print(f"flatinput: error: {where}: {exc.strerror or exc}", file=sys.stderr)
+        if exc.errno == errno.ENOSPC and exc.filename is None:   # stdout: its exit flush too
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        return 2
+    except RecursionError:     # a safety net: the parser bounds nesting before SymPy sees it
+        print("flatinput: error: the model's expressions nest too deeply for SymPy "
+              "(RecursionError); flatten them", file=sys.stderr)
+        return 2

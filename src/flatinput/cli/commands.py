@@ -1,0 +1,303 @@
+"""The commands of the ``flatinput`` tool: one function of the parsed arguments each,
+returning the exit code."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from ..support.budget import deadline, symbolic_deadline
+from ..errors import InputError, OptionError, capped
+from ..results.metrics import Tolerance
+from ..model.builtin import list_models
+from ..model.system import load_model
+from ..symbolic.design import design
+from ..symbolic.report import design_to_json
+from ..model.expressions import parse_number
+from ..support.files import atomic_text, json_text
+from ..engines.references import ExpressionReference
+from ..engines.simulation import default_run, simulate
+from ..sweeps.runner import sweep
+from ..studies.compare import compare, parse_controller, step_time_text
+from ..export.c_code import export_c
+from ..studies.reproduce import reproduce
+
+
+def models_command(args: argparse.Namespace) -> int:
+    """``flatinput models``: the built-in models, a line each."""
+    for name in list_models():
+        system = load_model(name)
+        print(f"{name:<22} n={system.n}  {system.name}: {system.description}")
+    return 0
+
+
+def load_design(args: argparse.Namespace, derive: bool = True):
+    """The design of ``args.model``, derived within ``--time-budget``, with the
+    options every command shares (``--alpha``, ``--backend``); ``derive=False``
+    leaves the sections to be derived where they are needed (a sweep whose
+    plan is cached needs none of them)."""
+
+    chosen = design(load_model(args.model), alpha=args.alpha, backend=args.backend)
+    return chosen.derive() if derive else chosen
+
+
+def _time_budget(args: argparse.Namespace) -> deadline:
+    """The deadline of a command whose work is all symbolic (``--time-budget``)."""
+    return symbolic_deadline(f"the symbolic design of {capped(args.model, 80)}")
+
+
+def design_command(args: argparse.Namespace) -> int:
+
+    with _time_budget(args):          # the report simplifies for reading, within it too
+        result = load_design(args)
+        text = {
+            "json": lambda: design_to_json(result) + "\n",
+            "text": result.to_text,
+            "markdown": result.to_markdown,
+            "latex": lambda: result.to_latex(standalone=args.standalone),
+            "html": lambda: result.to_html(run=default_run(result)),
+        }[args.format]()
+    sys.stdout.write(text)
+    return 0
+
+
+def analyze_command(args: argparse.Namespace) -> int:
+    from ..symbolic.internal import analyze
+
+    design_ = load_design(args)
+    if args.output_values and args.output_range:
+        raise OptionError("give --output-values or --output-range, not both", "--output-values")
+    values = _numbers(args.output_values, "output-values")
+    if args.output_range:
+        pieces = args.output_range.split(":")
+        if len(pieces) != 3:
+            raise OptionError("expected a:b:count", "--output-range", expression=args.output_range)
+        low, high, count = _numbers(",".join(pieces), "output-range")
+        if count < 1 or count != int(count):
+            raise OptionError("count must be a whole number >= 1", "--output-range",
+                             expression=args.output_range)
+        values = list(np.linspace(low, high, int(count)))
+    if design_.m == 0:
+        print("r = n: no internal dynamics (m = 0); the output is flat")
+    with _time_budget(args):
+        result = analyze(design_, values)
+    print(result.table())
+    if args.json:
+        atomic_text(args.json, json_text(result.to_dict(), indent=1))
+    return 0
+
+
+def _expressions(text: str, field: str) -> list[str]:
+    """Split a comma-separated option into its entries (commas inside calls kept)."""
+    entries, depth, current = [], 0, ""
+    for char in text:
+        depth += char == "("
+        depth -= char == ")"
+        if char == "," and depth == 0:
+            entries.append(current)
+            current = ""
+        else:
+            current += char
+    entries.append(current)
+    if any(not e.strip() for e in entries):
+        raise OptionError("empty entry in a comma-separated list", "--" + field, expression=text)
+    return [e.strip() for e in entries]
+
+
+def _numbers(text: str | None, field: str, names: dict | None = None) -> list[float] | None:
+
+    if text is None:
+        return None
+    values = []
+    for entry in _expressions(text, field):
+        try:
+            values.append(parse_number(entry, names))
+        except InputError as exc:
+            raise exc.located("--" + field) from None
+    return values
+
+
+def simulate_command(args: argparse.Namespace) -> int:
+
+    result_design = load_design(args)
+    system = result_design.system
+    x0 = _numbers(args.x0, "x0") if args.x0 is not None else system.initial_state
+    if x0 is None:
+        raise OptionError("no initial state: give --x0 or set initial_state in the model",
+                         "--x0")
+    result = simulate(result_design, ExpressionReference(args.reference), x0,
+                      integrator=args.integrator, **_simulate_options(args))
+    if args.json:
+        atomic_text(args.json, json_text(result.to_dict(), indent=1))
+    if args.csv:
+        names = [s.name for s in system.states]
+        lines = [",".join(["t", *names, "u", "u_f", "y", "y_ref", "error"])]
+        for i in range(len(result.t)):
+            row = [result.t[i], *result.x[i], result.u[i], result.u_f[i], result.y[i],
+                   result.y_ref[i], result.error[i]]
+            lines.append(",".join(repr(float(v)) for v in row))
+        atomic_text(args.csv, "\n".join(lines) + "\n")
+    if args.plot:
+        from ..results.plotting import plot_run   # matplotlib only when a figure is asked for
+        plot_run(result, args.plot)
+    for warning in result.warnings:
+        print(f"flatinput: warning: {warning}", file=sys.stderr)
+    when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
+    print(f"status: {result.status}{when}: {result.message}")
+    settled = result.metrics["rms_error_settled"]
+    bound = float(Tolerance(args.tolerance, args.tolerance_floor).bound(
+        result.metrics["reference_range"], result.metrics["initial_error"]))
+    print(f"tracked: {'yes' if result.tracked else 'no'} (settled RMS error "
+          f"{'-' if settled is None else f'{settled:.3g}'}, tolerance {bound:.3g})")
+    for key, value in result.metrics.items():
+        print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
+    return 0 if result.status == "ok" else 1
+
+
+def _axis(text: str, option: str, parts: int) -> tuple[str, list[float]]:
+    """Parse NAME=a:b[:c] (or NAME=v1,v2,... for --values)."""
+
+    name, sep, rest = text.partition("=")
+    if not sep or not name.strip().isidentifier():
+        raise OptionError("expected NAME=...", option, expression=text)
+    if parts == 0:
+        return name.strip(), _numbers(rest, option.lstrip("-"))
+    pieces = rest.split(":")
+    if len(pieces) != parts:
+        raise OptionError(f"expected NAME={':'.join(['a', 'b', 'count'][:parts])}", option,
+                         expression=text)
+    return name.strip(), _numbers(",".join(pieces), option.lstrip("-"))
+
+
+def _simulate_options(args: argparse.Namespace) -> dict:
+    options = dict(t_final=args.t_final, dt=args.dt, h=args.h, controller=args.controller,
+                   compensator=args.compensator, u_init=args.u_init,
+                   stop_at_domain_exit=not args.continue_outside_domain,
+                   tolerance=(args.tolerance, args.tolerance_floor))
+    gains = _numbers(args.gains, "gains")
+    if gains is not None:
+        options["gains"] = gains
+    if args.poles is not None:
+        options["poles"] = _poles(args.poles)
+    if args.controller_options:
+        options["controller_options"] = _assignments(args.controller_options,
+                                                     "controller-options")
+    return options
+
+
+def _assignments(text: str, field: str) -> dict:
+    """'horizon=30,u_max=5' as {'horizon': 30.0, 'u_max': 5.0}."""
+    pairs = (_axis(entry, f"--{field}", 0) for entry in _expressions(text, field))
+    return {name: values[0] for name, values in pairs}
+
+
+def _poles(text: str) -> list:
+    try:  # complex() parses '-1+2j' without evaluating anything
+        return [complex(p.replace(" ", "")) if "j" in p else _numbers(p, "poles")[0]
+                for p in _expressions(text, "poles")]
+    except ValueError:
+        raise OptionError("poles must be numbers such as -2 or -1+2j", "--poles",
+                         expression=text) from None
+
+
+def sweep_command(args: argparse.Namespace) -> int:
+
+    options = _simulate_options(args)
+    try:
+        summary = sweep(load_design(args, derive=False), args.reference,
+                        _expressions(args.x0, "x0"),
+                        **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
+                        scheduler=args.scheduler, chunk_size=args.chunk_size,
+                        engine=args.engine, keep=False,
+                        metrics=(None if args.metrics is None else
+                                 _expressions(args.metrics, "metrics")),
+                        progress=args.progress, **options)
+    except KeyboardInterrupt:
+        print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
+              "(rerun with --resume)", file=sys.stderr)
+        return 130
+    for warning in summary.warnings:
+        print(f"flatinput: warning: {warning}", file=sys.stderr)
+    failed = summary.statuses.get("failed", 0)
+    if failed:
+        print(f"flatinput: warning: {failed} scenario(s) ended 'failed': the engine raised "
+              "inside them and measured nothing (a numerical exception, or a reference or model "
+              "that cannot be evaluated there)",
+              file=sys.stderr)
+    print(summary)
+    return 0
+
+
+def _sweep_axes(args) -> dict:
+    values = dict(_axis(v, "--values", 0) for v in args.values)
+    grid = {name: (a, b, c) for name, (a, b, c) in
+            (_axis(g, "--grid", 3) for g in args.grid)}
+    random = {name: tuple(r) for name, r in (_axis(g, "--random", 2) for g in args.random)}
+    return dict(values=values, grid=grid, random=random, samples=args.samples, seed=args.seed)
+
+
+def compare_command(args: argparse.Namespace) -> int:
+
+    chosen = load_design(args)
+    system = chosen.system
+    controllers = _expressions(args.controllers, "controllers")
+    for spec in controllers:
+        parse_controller(spec)
+    options = _simulate_options(args)
+    for key in ("controller", "compensator"):
+        options.pop(key)
+    summaries = compare(chosen, args.reference, _expressions(args.x0, "x0"), args.out,
+                        controllers=controllers, jobs=args.jobs,
+                        title=args.title or f"{system.name}: controller comparison",
+                        **_sweep_axes(args), **options)
+    for spec, summary in summaries.items():
+        step = step_time_text(summary, "median")
+        timing = "" if step == "-" else f", step time median {step}"
+        print(f"{spec:<22} tracked {summary['tracked']}/{summary['scenarios']} "
+              f"(ok but not tracked {summary['ok_not_tracked']}{timing})")
+    print(f"wrote report.md, report.html and the maps to {args.out}")
+    return 0
+
+
+def export_command(args: argparse.Namespace) -> int:
+
+    poles = _poles(args.poles) if args.poles is not None else None
+    with _time_budget(args):
+        options = (_assignments(args.controller_options, "controller-options")
+                   if args.controller_options else None)
+        header, source = export_c(load_design(args), args.c, compensator=args.compensator,
+                                  dt=args.dt, gains=_numbers(args.gains, "gains"), poles=poles,
+                                  controller=args.controller, controller_options=options)
+    print(f"wrote {header} and {source}")
+    return 0
+
+
+def reproduce_command(args: argparse.Namespace) -> int:
+
+    summary = reproduce(args.out)
+    for name, counts in summary["counts"].items():
+        print(f"{name:<18} tracked: holds {counts['holds']}/{counts['hold_cases']}  "
+              f"sines {counts['sines']}/{counts['sine_cases']}")
+    print(f"wrote figures, metrics.md, metrics.json and summary.md to {args.out}")
+    return 0
+
+
+def cache_command(args: argparse.Namespace) -> int:
+    from ..engines.codegen import cache_dir, cache_info, clear_cache
+    from ..sweeps.plans import clear_plans
+
+    if args.action == "clear":
+        removed = clear_cache()
+        plans = clear_plans(cache_dir())
+        print(f"removed {removed} kernel(s) and {plans} sweep plan(s) from "
+              f"{cache_info()['folder']}")
+        return 0
+    info = cache_info()
+    print(f"{info['folder']}: {info['kernels']} kernel(s), {info['bytes'] / 2**20:.1f} MB "
+          f"(bound {info['max_bytes'] / 2**20:.0f} MB, $FLATINPUT_CACHE_MAX_MB; "
+          "the least recently used go first)")
+    return 0
+
+

@@ -1,0 +1,312 @@
+"""Closed-loop kernels generated from the symbolic design, compiled with numba.
+
+:func:`compiled_sweep_kernel` writes one Python module per (design,
+reference, x0, compensator) - common-subexpression-eliminated scalar
+functions of the model plus the whole sampled-data loop (RK4 sub-steps, ZOH,
+feedback law, compensator, status checks, metrics) - into a cache folder keyed
+by a hash of its source, and imports it.  With numba installed the loop is
+``njit(parallel=True, cache=True)`` over scenarios; without it the same code
+runs as plain Python (slow; :mod:`flatinput.engines.batch` is the NumPy path).
+The controller's part is printed from :func:`flatinput.laws.stepgen.controller_step`,
+the description the C export prints too.  Supported: feedback control, any
+compensator whose equation is a rule or a polynomial in u[k] (the classes
+declare it, :func:`flatinput.laws.registry.unsupported` answers), no measurement noise;
+anything else stays on the NumPy path.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import sympy as sp
+
+from ..symbolic.design import input_symbol, output_symbol
+from ..errors import OptionError
+from ..symbolic.kernels import kernel_expressions, numeric_model
+from ..laws.registry import compensator_for
+from .kernel_cache import (cache_dir, cache_info, cache_max_bytes, clear_cache, identity_line,
+                           import_kernel, kernel_name, purge_compiled, store_kernel)
+from ..program import python_source
+from ..program.closed_loop import ROW, Record, run, settings_of, signum
+from ..program.eigen_roots import HELPERS
+from ..program.compensation import compensator_functions
+from ..program.prediction import advance, rk4, rounded, score, worst
+from ..program.shaped import shaped_functions
+from ..symbolic.printers import python_function as _function
+from ..laws.stepgen import controller_step, names as _names
+from ..program.loop import Status
+from ..results.metrics import METRIC_NAMES, TIMING_METRICS, MetricSums
+from .references import Constant, ExpressionReference, time_derivatives
+from ..results.run import SimulationResult
+
+__all__ = ["numba_available", "kernel_threads", "compiled_sweep_kernel", "cache_dir", "cache_info",
+           "clear_cache", "cache_max_bytes", "load_kernel", "simulate_compiled",
+           "metrics_from_kernel", "run_kernel", "shaped_options", "ROW"]
+
+
+
+def numba_available() -> bool:
+    """Whether numba can be imported here."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def kernel_threads(count: int) -> int:
+    """Run compiled kernels on ``count`` threads (0: numba's thread count, the cores
+    by default, which is also the most); returns the number set."""
+    import numba
+    most = numba.config.NUMBA_NUM_THREADS
+    count = most if count <= 0 else min(int(count), most)
+    numba.set_num_threads(count)
+    return count
+
+
+def _symbols(prefix: str, symbols) -> dict:
+    """Model symbols -> scalar argument names (``x_0``, ``p_1``, ...), collision-free."""
+    return {s: sp.Symbol(f"{prefix}_{i}") for i, s in enumerate(symbols)}
+
+
+def kernel_source(design, compensator, reference, x0, swept: list[str],
+                  metrics=METRIC_NAMES, shaped: dict | None = None) -> str:
+    """Python source of the closed-loop module for one design and scenario family.
+
+    ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
+    the list y*, y*', ..., y*^(n) of its derivatives; ``x0`` the initial state in
+    the swept names.
+
+    Every model function takes and returns scalars (tuples), so that numba keeps
+    the state in registers; the loop is unrolled over the n states.  Only the
+    per-step work that ``metrics`` need is generated (the others are left
+    NaN), and the det Q sign check is left out where the design proved
+    det Q != 0 on the domain, since the domain check then implies it.  With
+    ``shaped`` (the shaped controller's options) the demand is shaped by its
+    search (:mod:`flatinput.program.shaped`).
+    """
+    system = design.system
+    n, m = design.n, design.m
+    x = list(system.states)
+    params = list(system.parameters)
+    us = [input_symbol(j) for j in range(m + 1)]
+    X, P = _symbols("x", x), _symbols("p", params)
+    xs, ps, vs = _names("x", n), _names("p", len(params)), _names("v", len(swept))
+    nominal = {k: sp.Float(v) for k, v in system.nominal.items()}
+    U = {system.input: sp.Symbol("u")}
+    V = _symbols("v", [sp.Symbol(s) for s in swept])
+    t = sp.Symbol("t")
+    U0 = {us[0]: sp.Symbol("u0")}
+    margins = [rel.gts - rel.lts for rel in system.domain]
+    pieces = kernel_expressions(design)
+    # the controller's part, shared with C
+    step = controller_step(design, compensator, predicts=bool(shaped))
+    parts = [
+        "import math", "import numpy as np",
+        _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
+        _function("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
+        _function("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
+                                      (pieces["rd_coefficient"], *pieces["rd_gradient"])],
+                  {**X, **U0}),
+        _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
+    ]
+    for name, (args, exprs, scalar) in step.functions.items():
+        if exprs:     # m = 0: no lower derivatives
+            parts.append(_function(name, args, exprs, {}, scalar=scalar))
+    lookahead = step.root_choice == "lookahead"
+    # the step program's pieces: the plant's RK4 and the predictions on the nominal model
+    program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum()]
+    if lookahead or shaped:
+        program += [rk4(n), rounded(), worst(n, len(margins) if step.has_margins else 0)]
+    if lookahead:
+        program.append(score(n))
+    if shaped:
+        program.append(advance(n, shaped["substeps"]))
+    parts.append(python_source(program))
+    degree = step.degree
+    parts.append(python_source(compensator_functions(n, m, degree, step.solution,
+                                                     step.root_choice, step.without_root)))
+    derivatives = (list(reference) if isinstance(reference, (list, tuple))  # y*, ..., given
+                   else time_derivatives(reference, n))
+    parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
+    parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
+                           {**V, t: sp.Symbol("t")}, scalar=True))
+    parts.append(_function("initial_state", vs, x0, V))
+    ys = [output_symbol(i) for i in range(n)]
+    flat = design.io_flat
+    uf = ((sp.Symbol("v") - flat.q) / flat.p_f).xreplace(nominal) if flat else sp.Integer(0)
+    parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
+                           {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
+    parts.append(HELPERS)
+    if shaped:
+        parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
+    check_sign = design.observability_zero_set.on_domain != "nonzero"
+    loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
+                 check_sign, record=record, shaped=shaped) for record in (False, True)]
+    parts.append(python_source(loops))
+    return "\n\n\n".join(parts) + "\n"
+
+
+def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
+                          shaped: dict | None = None, identity: str | None = None):
+    """Import (generating and compiling if needed) the kernel module.
+
+    ``metrics`` (names of :data:`~flatinput.results.metrics.METRIC_NAMES`) are those
+    that ``run`` must measure; ``run_record`` always measures all.
+
+    Returns
+    -------
+    (module, float)
+        The module, whose ``run(values, plant, gains, settings)`` simulates all
+        scenarios, and the seconds spent importing/compiling on this call.
+    """
+    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped)
+    use_numba = numba_available()
+    # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
+    # report (diverged, singular) as the other engines do, instead of an exception
+    header = ("import numba\n_jit = numba.njit(cache=True, fastmath=False, "
+              "error_model='numpy')\n"
+              "_pjit = numba.njit(cache=True, parallel=True, error_model='numpy')\n"
+              if use_numba else
+              "def _jit(f):\n    return f\n_pjit = _jit\nimport numpy as _np\n")
+    source = header + source.replace("def ", "@_jit\ndef ").replace(
+        "@_jit\ndef run(", "@_pjit\ndef run(")
+    if not use_numba:
+        source = source.replace("numba.prange", "range")
+    if identity is not None:         # what a plan's record of this kernel is checked against
+        source = identity_line(identity) + source
+    encoded = source.encode()
+    name = kernel_name(encoded)
+    if name in sys.modules:
+        return sys.modules[name], 0.0
+    store_kernel(encoded)
+    start = time.perf_counter()
+    module = load_kernel(name)
+    return module, time.perf_counter() - start
+
+
+def load_kernel(name: str, identity: str | None = None):
+    """The cached kernel module ``name`` (imported once per process), or None when it
+    is not in the cache (pruned, generated on another machine, damaged) or, with
+    ``identity``, was generated for something else (see
+    :func:`flatinput.engines.kernel_cache.import_kernel`)."""
+    return import_kernel(name, identity)
+
+
+def call_kernel(module, function: str, *args):
+    """``module.function(*args)``; where numba's cached pieces of the kernel cannot be
+    loaded (truncated, damaged), they are removed and the call compiles afresh."""
+    try:
+        return getattr(module, function)(*args)
+    except Exception:
+        if not purge_compiled(module.__name__):
+            raise                     # no cached pieces: the call's own error
+    return getattr(module, function)(*args)
+
+
+def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings) -> np.ndarray:
+    """The result rows of ``module.run`` (layout :data:`ROW`) for every scenario.
+
+    numba drops an exception raised inside its parallel loop, and with it the
+    rest of that thread's scenarios, whose rows then still read ``failed``.
+    Those rows are run again: the first alone (if it fails again, the failure
+    is its own), the others together, until every row is a scenario's own.
+    """
+    raw = call_kernel(module, "run", values, plant, gains, settings)
+    pending = np.flatnonzero(raw[:, ROW["status"]] == Status.FAILED)
+    while len(pending):
+        first, rest = pending[:1], pending[1:]
+        raw[first] = module.run(values[first], plant[first], gains, settings)
+        if len(rest):
+            raw[rest] = module.run(values[rest], plant[rest], gains, settings)
+        pending = rest[raw[rest, ROW["status"]] == Status.FAILED]
+    return raw
+
+
+def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
+    """Status and metric columns from the kernel's result rows (layout :data:`ROW`).
+
+    A ``failed`` scenario's time is the last sample it started; its metrics are NaN.
+    """
+    sums = MetricSums.from_rows(raw, offset=ROW["status_time"] + 1)
+    failed = raw[:, ROW["status"]] == Status.FAILED
+    columns = {"status": Status.labels(raw[:, ROW["status"]]),
+               "status_time": np.where(failed, raw[:, ROW["duration"]],
+                                       raw[:, ROW["status_time"]]), **sums.columns(h)}
+    if failed.any():
+        for name in METRIC_NAMES:
+            columns[name] = np.where(failed, np.nan, columns[name])
+    return columns
+
+
+def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationResult:
+    """One run of ``spec`` through the compiled kernel (``simulate(..., engine="numba")``).
+
+    The kernel is keyed by the design, the shape of the reference expression
+    (its numbers are arguments), the compensator and the gains; the initial
+    state is an argument too, so new initial states and reference values
+    reuse it.
+    """
+    if isinstance(reference, Constant):
+        expression = sp.Float(reference.value)
+    elif isinstance(reference, ExpressionReference):
+        expression = reference.expression
+    else:
+        raise OptionError("engine='numba' needs the reference as an expression or a constant",
+                         field="reference")
+    design, gains, h = spec.design, spec.gains, spec.h
+    n = design.n
+    family, numbers, (derivatives, lifted) = _reference_family(design, expression)
+    shaped = shaped_options(spec)
+
+    def compile_run():
+        names = [f"_x0_{i}" for i in range(n)]
+        comp = compensator_for(numeric_model(design), spec)
+        return compiled_sweep_kernel(design, comp, derivatives, [sp.Symbol(v) for v in names],
+                                     [*names, *map(str, lifted)], shaped=shaped)[0]
+    key = (family, spec.compensator, tuple(gains), spec.dt,
+           tuple(sorted(shaped.items())) if shaped else None)
+    module = design.derived("compiled_run", key, compile_run)
+    model = numeric_model(design, plant_parameters)
+    plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
+    record = Record(spec.samples * spec.substeps + 1, n)
+    values = np.array([[*x0, *numbers]], dtype=float)
+    raw = call_kernel(module, "run_record", values, plant.reshape(1, -1),
+                      np.asarray(gains, float), settings_of(spec), *record.arrays())
+    status, when, metrics, last = Record.outcome(raw[0], h)
+    metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
+    t = np.arange(last) * h
+    xs, us, ufs, ys, yr = record.xs, record.us, record.ufs, record.ys, record.yr
+    message = {"ok": "the run completed", "singular": "the compensator had no solution",
+               "diverged": "state left the divergence bound or became non-finite",
+               "left_domain": "the state left the design domain (or det Q = 0)"}[status]
+    return SimulationResult(t, xs[:last], us[:last], ufs[:last], ys[:last], yr[:last],
+                            yr[:last] - ys[:last], status, when,
+                            message if when is None else f"{message} at t = {when:.6g}",
+                            metrics, spec.settings(x0, reference, model.plant_parameters, 0.0),
+                            tracked=spec.verdict(status, metrics))
+
+
+def shaped_options(spec) -> dict | None:
+    """The shaped controller's options of ``spec`` for the kernel (checked, defaults
+    filled in by :meth:`LoopSpec.make`), or None for the plain feedback law."""
+    return dict(spec.controller_options) if spec.controller == "shaped" else None
+
+
+def _reference_family(design, expression) -> tuple[str, list, tuple]:
+    """(shape key, numbers, (derivatives, symbols)) of a reference: the numbers of its
+    derivatives (folded as the reference simulator folds them) become kernel
+    arguments, the symbols in the derivatives where they stood, so that 0.3 sin(0.7 t)
+    and 0.8 sin(1.5 t) share one compiled kernel.  Kept per expression with the
+    design, since differentiating costs more than a run."""
+    def lift():
+        derivatives = time_derivatives(expression, design.n)
+        numbers = list(dict.fromkeys(a for a in sp.preorder_traversal(sp.Tuple(*derivatives))
+                                     if isinstance(a, sp.Float)))
+        lifted = [sp.Symbol(f"_r{i}_") for i in range(len(numbers))]
+        family = tuple(e.xreplace(dict(zip(numbers, lifted))) for e in derivatives)
+        return sp.srepr(sp.Tuple(*family)), [float(v) for v in numbers], (family, lifted)
+    return design.derived("reference_family", expression, lift)
+

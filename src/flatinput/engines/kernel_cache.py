@@ -1,0 +1,231 @@
+"""The on-disk cache of generated kernels, which runs only what flatinput wrote.
+
+A kernel is a Python module named after the digest of its source,
+``kernels/flatinput_kernel_<digest>.py`` under ``$FLATINPUT_CACHE`` (default
+``~/.cache/flatinput``), with numba's compiled pieces in
+``kernels/__pycache__``; the sweep plans (:mod:`flatinput.sweeps.plans`) sit beside
+it.  Since the cache holds code that is run, it is trusted only as a private
+folder: created 0700, refused if it belongs to another user or others may
+write to it.  A kernel is imported only from the bytes whose digest its name
+states (an edited, truncated or foreign file is set aside and generated
+again), a name is checked as a name and never used as a path, and sources are
+written through a fresh temporary file, never through what a path points to.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import re
+import stat
+import sys
+import tempfile
+import time
+import types
+from pathlib import Path
+
+from ..errors import FileError, capped
+
+__all__ = ["cache_dir", "cache_info", "cache_max_bytes", "clear_cache", "kernel_name",
+           "is_kernel_name", "store_kernel", "import_kernel", "identity_line", "purge_compiled", "CACHE_MAX_BYTES", "SPARE_SECONDS"]
+
+#: Default bound of the kernel cache in bytes (``FLATINPUT_CACHE_MAX_MB`` overrides).
+CACHE_MAX_BYTES = 500 * 2**20
+
+#: Kernels used within this many seconds are not pruned to keep the bound: another
+#: process may be loading them.
+SPARE_SECONDS = 120.0
+
+_PREFIX = "flatinput_kernel_"
+_NAME = re.compile(_PREFIX + "[0-9a-f]{20}")
+
+
+def cache_dir() -> Path:
+    """Where generated kernels live (``FLATINPUT_CACHE`` or ~/.cache/flatinput), created
+    private (0700); a FileError if the folder is another user's or writable by others."""
+    root = Path(os.environ.get("FLATINPUT_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "flatinput"))
+    path = root / "kernels"
+    for folder in (root, path):
+        _private_folder(folder)
+    (path / "__pycache__").mkdir(mode=0o700, exist_ok=True)    # numba's, made private
+    return path
+
+
+def _private_folder(path: Path) -> None:
+    try:
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+        info = path.stat()
+    except OSError as exc:
+        raise FileError(f"cannot be the kernel cache: {exc.strerror or exc}", str(path),
+                         field="FLATINPUT_CACHE") from None
+    if info.st_uid != os.geteuid():
+        raise FileError("the kernel cache belongs to another user, and flatinput runs the "
+                         "code it finds there; set FLATINPUT_CACHE to a folder of yours",
+                         str(path), field="FLATINPUT_CACHE")
+    if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        raise FileError(f"the kernel cache may be written by others (mode "
+                         f"{stat.filemode(info.st_mode)}), and flatinput runs the code it "
+                         "finds there; chmod go-w it, or set FLATINPUT_CACHE",
+                         str(path), field="FLATINPUT_CACHE")
+
+
+def kernel_name(source: bytes) -> str:
+    """The module name of a kernel source: the prefix and 20 hex digits of its SHA-256."""
+    return _PREFIX + hashlib.sha256(source).hexdigest()[:20]
+
+
+def is_kernel_name(name) -> bool:
+    """Whether ``name`` is a kernel's name (and nothing else: no path, no suffix)."""
+    return isinstance(name, str) and _NAME.fullmatch(name) is not None
+
+
+def store_kernel(source: bytes) -> str:
+    """Write ``source`` into the cache under its name (through a fresh temporary file,
+    renamed into place) unless it is there already; returns the name."""
+    name = kernel_name(source)
+    folder = cache_dir()
+    path = folder / f"{name}.py"
+    if _read(path) == source:
+        return name
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(source)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    clear_cache(keep_bytes=cache_max_bytes(), keep=name, spare=SPARE_SECONDS)
+    return name
+
+
+def import_kernel(name: str, identity: str | None = None):
+    """The kernel module ``name`` (imported once per process), or None: no such
+    kernel, a name that is not a kernel's, a source whose digest is not its name
+    (removed; it is generated again), or, with ``identity``, a kernel generated
+    for something else (its ``KERNEL_OF`` differs)."""
+    if not is_kernel_name(name):
+        return None
+    module = sys.modules.get(name)
+    if module is None:
+        path = cache_dir() / f"{name}.py"
+        source = _read(path)
+        if source is None:
+            return None
+        if kernel_name(source) != name:
+            path.unlink(missing_ok=True)       # edited or truncated: never run it
+            return None
+        if identity is not None and identity_line(identity).encode() not in source:
+            return None
+        os.utime(path)                         # recently used: the last to be pruned
+        module = types.ModuleType(name)
+        module.__file__ = str(path)
+        # the verified bytes, not the file again: what runs is what was checked
+        code = compile(source, str(path), "exec")
+        sys.modules[name] = module
+        try:
+            exec(code, module.__dict__)
+        except BaseException:
+            del sys.modules[name]
+            raise
+    if identity is not None and getattr(module, "KERNEL_OF", None) != identity:
+        return None
+    return module
+
+
+def identity_line(identity: str) -> str:
+    """The line of a kernel's source that says what it was generated for."""
+    return f"KERNEL_OF = {identity!r}\n"
+
+
+def purge_compiled(name: str) -> bool:
+    """Remove numba's compiled pieces of the kernel ``name``; whether there were any."""
+    found = list((cache_dir() / "__pycache__").glob(f"{name}.*")) if is_kernel_name(name) else []
+    for path in found:
+        path.unlink(missing_ok=True)
+    return bool(found)
+
+
+def _read(path: Path) -> bytes | None:
+    """The bytes of the regular file at ``path`` (not through a link), or None."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:
+        return None
+    with os.fdopen(fd, "rb") as handle:
+        if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
+            return None
+        return handle.read()
+
+
+def _kernel_files(folder: Path) -> dict[str, list[Path]]:
+    """Kernel name -> its files (the source and numba's compiled pieces)."""
+    kernels: dict[str, list[Path]] = {}
+    for path in folder.glob(f"{_PREFIX}*.py"):
+        kernels[path.stem] = [path]
+    for path in (folder / "__pycache__").glob(f"{_PREFIX}*"):
+        name = path.name.split(".")[0]
+        kernels.setdefault(name, []).append(path)
+    return kernels
+
+
+def _size(paths) -> int:
+    total = 0
+    for path in paths:
+        try:
+            total += path.stat().st_size
+        except OSError:       # removed meanwhile by another process
+            pass
+    return total
+
+
+def cache_info() -> dict:
+    """The kernel cache: ``folder``, ``kernels`` (count), ``bytes``, ``max_bytes``."""
+    folder = cache_dir()
+    kernels = _kernel_files(folder)
+    return {"folder": str(folder), "kernels": len(kernels),
+            "bytes": sum(_size(files) for files in kernels.values()),
+            "max_bytes": cache_max_bytes()}
+
+
+def cache_max_bytes() -> int:
+    """The cache bound: ``$FLATINPUT_CACHE_MAX_MB`` megabytes, or :data:`CACHE_MAX_BYTES`."""
+    text = os.environ.get("FLATINPUT_CACHE_MAX_MB", "")
+    if not text:
+        return CACHE_MAX_BYTES
+    try:
+        megabytes = float(text)
+    except ValueError:
+        megabytes = math.nan
+    if not (math.isfinite(megabytes) and megabytes >= 0):
+        raise FileError(f"FLATINPUT_CACHE_MAX_MB: {capped(text, 40)!r} is not a number of "
+                         "megabytes >= 0")
+    return int(megabytes * 2**20)
+
+
+def clear_cache(keep_bytes: int = 0, keep: str | None = None, spare: float = 0.0) -> int:
+    """Remove cached kernels, least recently used first, until at most ``keep_bytes``
+    remain (0: all); ``keep`` names one kernel that stays, and kernels used within
+    ``spare`` seconds stay too.  Returns the kernels removed."""
+    kernels = _kernel_files(cache_dir())
+
+    def used(name):          # the source's modification time is touched on every load
+        sources = [p for p in kernels[name] if p.suffix == ".py" and p.exists()]
+        return sources[0].stat().st_mtime if sources else 0.0
+    recent = time.time() - spare
+    order = sorted((n for n in kernels if n != keep), key=used)
+    total = sum(_size(files) for files in kernels.values())
+    removed = 0
+    for name in order:
+        if total <= keep_bytes or (spare and used(name) > recent):
+            break
+        total -= _size(kernels[name])
+        for path in kernels[name]:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+        removed += 1
+    return removed

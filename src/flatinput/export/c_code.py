@@ -1,0 +1,419 @@
+"""C99 export of the discrete flat-input controller (feedback law + compensator).
+
+``<name>_controller.h`` declares::
+
+    struct <name>_controller { double history[M]; double dt; double gains[N];
+                               long degraded_steps; long singular_steps; int status;
+                               struct <name>_parameters parameters; };  /* if any */
+    void <name>_controller_init(struct <name>_controller *c, double u_init);
+    double <name>_controller_step(struct <name>_controller *c, const double *x,
+                                  const double *ref);
+
+``x`` is the measured state and ``ref`` holds y*, y*', ..., y*^(n) at the
+sample time; the step returns u[k].  Only ``math.h``, no allocation.  The
+code is printed from the step description of :mod:`flatinput.laws.stepgen` and
+the step program (:mod:`flatinput.program`), which the compiled kernel and
+the reference engine run too, so every compensator whose equation is a
+rule or a polynomial of degree at most two in u[k] is covered: linear, one
+root; quadratic, the real root nearest u[k-1] (``lookahead``: the one whose
+one-period prediction on the nominal model keeps the larger domain margin),
+and where there is none the vertex (least residual, ``exact`` and its
+variants) or ``singular``.  The implicit compensators hold the exported gains
+in their equation.  A step without solution sets ``singular`` and returns
+u[k-1].
+
+With ``controller="shaped"`` the step is the rollout search of
+:class:`~flatinput.laws.controllers.ShapedFeedbackController`, step for step (the
+struct gains ``double lead``, the offset that won the last sample), and ``ref``
+holds ``<NAME>_PREVIEW`` rows of y*, ..., y*^(n): the reference at t, t + dt,
+..., t + horizon dt.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import sympy as sp
+
+from ..laws.compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
+from ..errors import DesignError
+from ..support.files import atomic_text
+from ..symbolic.printers import c_block as _block
+from ..program import c_source
+from ..program.expressions import expression_function
+from ..program.compensation import compensator_functions
+from ..program.prediction import advance, rk4, rounded, score, worst
+from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
+from ..laws.stepgen import controller_step
+from ..model.system import one_line
+from ..symbolic.kernels import numeric_model
+from ..laws.registry import CONTROLLERS, check_law, unsupported
+from ..program.loop import positive, resolve_gains
+
+__all__ = ["export_c", "c_identifier"]
+
+
+def _comment_text(text: str, limit: int = 80) -> str:
+    """``text`` safe inside a C block comment: :func:`~flatinput.model.system.one_line`,
+    in ASCII (others as ``?``), with no ``*/`` or ``/*``."""
+    safe = "".join(c if " " <= c <= "~" else "?" for c in one_line(text, limit))
+    return safe.replace("*/", "* /").replace("/*", "/ *")
+
+
+def c_identifier(name: str) -> str:
+    """A valid ASCII C identifier from a name (``pendulum``, ``my-model`` -> ``my_model``)."""
+    ident = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    ident = ident if ident and not ident[0].isdigit() else "_" + ident
+    return ident + "_" if ident in _C_KEYWORDS else ident
+
+
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto "
+    "if inline int long register restrict return short signed sizeof static struct switch "
+    "typedef union unsigned void volatile while _Bool _Complex _Imaginary".split())
+
+
+def _field_names(names) -> list[str]:
+    """Distinct C identifiers for the model's parameter names, in order."""
+    fields: list[str] = []
+    for name in names:
+        field = c_identifier(name)
+        while field in fields:
+            field += "_"
+        fields.append(field)
+    return fields
+
+
+def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSATOR, dt: float = 0.1,
+             gains=None, poles=None, name: str | None = None, controller: str = "feedback",
+             controller_options=None) -> tuple[Path, Path]:
+    """Write ``<name>_controller.h`` and ``.c`` into ``directory``.
+
+    Parameters
+    ----------
+    design : FlatInputDesign
+    directory : str or Path
+    compensator : str
+        A key of :data:`~flatinput.laws.compensators.COMPENSATORS` whose class exports "c".
+    dt : float
+        Controller period baked into the code.
+    gains, poles : optional
+        lambda_0..lambda_{n-1}, or error-dynamics poles (default all at -1).
+    name : str, optional
+        Identifier prefix (default: the model's identifier).
+    controller : str
+        ``"feedback"``, or ``"shaped"``: the demand shaped by the rollout search of
+        :class:`~flatinput.laws.controllers.ShapedFeedbackController`, whose step then
+        takes the reference previewed over its horizon.
+    controller_options : mapping, optional
+        The shaped controller's options (``horizon``, ``delta``, ``substeps``,
+        ``domain_margin``), baked into the code.
+
+    Returns
+    -------
+    (Path, Path)
+        The header and the source file.
+
+    Raises
+    ------
+    DesignError
+        For a compensator equation of degree above two (no closed-form roots in C),
+        or a compensator or controller the export does not cover.
+    OptionError
+        For an unknown compensator or controller, a bad dt, gains or controller
+        option (named).
+    """
+    system = design.system
+    n, m = design.n, design.m
+    prefix = c_identifier(name or system.identifier)
+    dt = positive(dt, "dt")
+    check_law(controller, compensator)
+    shaped = controller == "shaped"
+    if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
+        raise DesignError(unsupported("c", controller, compensator))
+    options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
+    reason = unsupported("c", controller, compensator)
+    if reason:
+        covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]
+        raise DesignError(f"the C export covers the {', '.join(covered)} compensators, "
+                          f"not {compensator!r}: {reason}")
+    lam = list(resolve_gains(n, gains, poles))
+    comp = make_compensator(compensator, numeric_model(design), dt, lam)
+    reason = comp.unsupported("c")                       # and what this design rules out
+    if reason:
+        raise DesignError(reason)
+    # the same description the kernel prints, with the parameters left to run time
+    step = controller_step(design, comp, parameters=True, predicts=shaped)
+    fields = _field_names(p.name for p in system.parameters)
+    upper = prefix.upper()
+    offsets = shaping_offsets(options["delta"]) if shaped else ()
+    steps = refinement_steps(options["delta"], options["refine"]) if shaped else ()
+    helpers = _functions_c(step, fields, prefix, upper, shaped, options)
+    P = "&c->parameters" if fields else "0"
+    demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
+    body = ["    const double dt = c->dt;",
+            "    const double previous = c->history[0];   /* u[k-1] */",
+            f"    double y[{n}], u = previous;",
+            f"    _outputs(x, c->history, dt, {P}, y);",
+            f"    const double v = ref[{n}] + {demand};"]
+    if shaped:
+        places, degree = max(step.degree, 1), step.degree
+        arguments = ", ".join(a for a in (_spelled("x", n), _spelled("c->history", m)) if a)
+        body += ["    {   /* the search; where every candidate fails, the plain law's step */",
+                 f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], "
+                 f"cand[{places}], r_[3];",
+                 f"        {prefix}_shaped_step({arguments}, v, previous, dt, ref, c->gains, "
+                 f"c->lead, found, ranked, coeff, cand, {P}, r_);",
+                 "        u = r_[0];",
+                 "        c->lead = r_[2];",
+                 f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
+                 f": {upper}_SINGULAR;",
+                 "    }"]
+    else:
+        body.append(f"    c->status = _compensate(x, c->history, v, previous, dt, {P}, &u);")
+    body += [f"    if (c->status == {upper}_SINGULAR) {{ c->singular_steps += 1; "
+             "return previous; }",
+             f"    if (c->status == {upper}_DEGRADED) c->degraded_steps += 1;"]
+    if m > 1:
+        body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
+    body.append("    c->history[0] = u;")
+    body.append("    return u;")
+    guard = f"{upper}_CONTROLLER_H"
+    one_row = f"y*, y*', ..., y*^({n}), the reference and its first {n}\n *     time derivatives"
+    if shaped:
+        horizon = options["horizon"]
+        shaped_note = (f"\n * The demand is shaped by a rollout search ('shaped'): offsets "
+                       f"{', '.join(f'{o:g}' for o in offsets)}\n * of the demand, each root "
+                       f"rolled out {horizon} samples on the controller's model\n * ("
+                       f"{options['substeps']} RK4 step(s) a period, refused within "
+                       f"{options['domain_margin']:g} of the domain's boundary),\n * the least "
+                       "squared output error (+ 1e-3 offset^2) taken"
+                       + (f";\n * then compass polls around the winning offset, steps "
+                          f"{', '.join(f'{s:g}' for s in steps)}." if steps else "."))
+        ref_text = (f"ref: {upper}_PREVIEW rows of {n + 1} values, row j holding\n *     "
+                    f"{one_row.replace(chr(10) + ' *     ', ' ')}\n *     at t + j dt "
+                    f"(row 0: now; the reference previewed over the horizon)")
+        ref_short = f"{upper}_PREVIEW rows of y*, ..., y*^({n}), at t, t + dt, ..."
+        lead_member = ("\n    double lead;                  /* the shaped search's last winning "
+                       "offset */")
+        lead_init = "    c->lead = 0.0;\n"
+        shaped_defines = (f"#define {upper}_HORIZON {horizon}\n"
+                          f"#define {upper}_PREVIEW ({upper}_HORIZON + 1)  "
+                          f"/* rows of ref */\n")
+    else:
+        shaped_note = shaped_defines = lead_member = lead_init = ""
+        ref_text = f"ref: {one_row} at the sample time"
+        ref_short = f"y*, y*', ..., y*^({n}) at the sample time"
+    # The implicit compensators hold the gains in their equation: the demand must use the same.
+    gains_note = ("; the compensator equation holds these\n"
+                  "                                     values: keep them as exported"
+                  if step.gains is not None else "")
+    title = _comment_text(system.name)
+    names = ", ".join(s.name for s in system.states)
+    if fields:
+        listed = ", ".join(f"{f} = {float(v)!r}" for f, v in zip(fields, system.nominal.values()))
+        parameters_note = (f"\n * The controller's model parameters are in c->parameters: init "
+                           f"sets the nominal\n * values ({_comment_text(listed)}); set "
+                           "them after init to retune\n * the controller to another plant.")
+        parameters_struct = ("\n/* The model's parameters, in its units. */\n"
+                             f"struct {prefix}_parameters {{\n" +
+                             "".join(f"    double {f};\n" for f in fields) + "};\n")
+        parameters_member = (f"\n    struct {prefix}_parameters parameters;  "
+                             "/* the controller's model; init: nominal */")
+        parameters_init = "".join(f"    c->parameters.{f} = {float(v)!r};\n"
+                                  for f, v in zip(fields, system.nominal.values()))
+    else:
+        parameters_note = " The model has no parameters."
+        parameters_struct = parameters_member = parameters_init = ""
+    header = f"""/* Generated by flatinput from the model '{title}': do not edit.
+ * Discrete flat-input controller: feedback linearisation + '{compensator}' compensator,
+ * n = {n}, m = {m}.{shaped_note}
+ *
+ * Call contract:
+ *   - call {prefix}_controller_init once, with u_init = the input held before the
+ *     first sample (u[-1]);
+ *   - then call {prefix}_controller_step once every dt = {dt!r} (the model's time unit),
+ *     at the sample times, and hold its return value u[k] (the model's input,
+ *     '{_comment_text(system.input.name)}') constant until the next call (zero-order hold);
+ *   - x: the measured state, {n} values in the order ({_comment_text(names)}), in the
+ *     model's units; {ref_text};
+ *   - after each step, c->status says how it went: {upper}_OK, {upper}_DEGRADED (no
+ *     real root: the least-residual input was taken), or {upper}_SINGULAR (no finite
+ *     input: u[k-1] is returned and held); degraded_steps and singular_steps count them.
+ *{parameters_note}
+ */
+#ifndef {guard}
+#define {guard}
+
+#ifdef __cplusplus
+extern "C" {{
+#endif
+
+#define {upper}_OK 0
+#define {upper}_DEGRADED 1
+#define {upper}_SINGULAR 2
+{shaped_defines}{parameters_struct}
+struct {prefix}_controller {{
+    double history[{max(m, 1)}];  /* u[k-1], ..., u[k-m] (u[k-1] when m = 0) */
+    double dt;
+    double gains[{n}];            /* lambda_0 .. lambda_{n - 1}{gains_note} */
+    long degraded_steps;          /* steps without a real root (least residual taken) */
+    long singular_steps;          /* steps without a finite input (u[k-1] held) */
+    int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */\
+{parameters_member}{lead_member}
+}};
+
+void {prefix}_controller_init(struct {prefix}_controller *c, double u_init);
+/* x: measured state ({n} values); ref: {ref_short}. */
+double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
+                                const double *ref);
+
+#ifdef __cplusplus
+}}
+#endif
+
+#endif
+"""
+    gains_init = "\n".join(f"    c->gains[{i}] = {float(g)!r};" for i, g in enumerate(lam))
+    source = f"""/* Generated by flatinput from the model '{title}': do not edit. */
+#include <math.h>
+#include "{prefix}_controller.h"
+{helpers}
+void {prefix}_controller_init(struct {prefix}_controller *c, double u_init)
+{{
+    for (int i = 0; i < {max(m, 1)}; ++i) c->history[i] = u_init;
+    c->dt = {float(dt)!r};
+{gains_init}
+    c->degraded_steps = 0;
+    c->singular_steps = 0;
+    c->status = {upper}_OK;
+{parameters_init}{lead_init}}}
+
+double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
+                                const double *ref)
+{{
+{chr(10).join(body)}
+}}
+"""
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
+    atomic_text(h_path, header)
+    atomic_text(c_path, source)
+    return h_path, c_path
+
+
+def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
+                 options: dict | None = None) -> str:
+    """The static C functions of the step.
+
+    ``_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
+    step program's pieces (:mod:`flatinput.program`), named ``<prefix>_<name>``:
+    the predictions where the law predicts (:func:`_prediction_c`), the
+    compensator (:func:`_compensator_c`) and, for ``shaped``, the search
+    (:func:`_search_c`); else ``_compensate``, the compensator's step as the step
+    function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
+    the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
+    without parameters).
+    """
+    n, m, fn, degree = step.n, step.m, step.functions, step.degree
+    p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
+    P = {**{sp.Symbol(f"x_{i}"): sp.Symbol(f"x[{i}]") for i in range(n)},
+         **{sp.Symbol(f"h_{i}"): sp.Symbol(f"h[{i}]") for i in range(m)},
+         **{sp.Symbol(f"lw_{j}"): sp.Symbol(f"lw[{j}]") for j in range(m)},
+         **{sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)},
+         sp.Symbol("u0"): sp.Symbol("previous"), sp.Symbol("u"): sp.Symbol("u")}
+    parts = ["", "/* Phi_0..Phi_{n-1}: the output derivatives from x and the input history. */",
+             f"static void _outputs(const double *x, const double *h, double dt, {p}, double *y)",
+             "{", "    (void)x; (void)h; (void)dt; (void)p;"]
+    if m:
+        parts += [f"    double lw[{m}];", *_block(fn["lower_derivatives"][1], P,
+                                                  [f"lw[{j}]" for j in range(m)])]
+    parts += [*_block(fn["phi_lower"][1], P, [f"y[{i}]" for i in range(n)]), "}"]
+    # the lookahead choice needs two roots: a rule or a linear equation has one
+    lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
+                 and degree == 2)
+    if lookahead or shaped:
+        parts.append(_prediction_c(step, fields, prefix, p, lookahead,
+                                   options["substeps"] if shaped else None))
+    parts.append(_compensator_c(step, fields, prefix, p))
+    places, X, H = max(degree, 1), _spelled("x", n), _spelled("h", m)
+    arguments = ", ".join(a for a in (X, H) if a)
+    if not shaped:      # (the search calls the compensator itself)
+        parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
+static int _compensate(const double *x, const double *h, double v, double previous,
+                       double dt, {p}, double *u)
+{{
+    double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[2];
+    (void)h;
+    {prefix}_compensate({arguments}, v, previous, dt, found, ranked, coeff, p, r_);
+    *u = r_[0];
+    return r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED : {upper}_SINGULAR;
+}}""")
+    else:
+        parts.append(_search_c(step, fields, prefix, p, options))
+    return "\n".join(parts) + "\n"
+
+
+def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
+                  substeps: int | None) -> str:
+    """The step program's predictions (:mod:`flatinput.program.prediction`), printed:
+    the controller model's right-hand side, det Q and domain margins, the RK4 step,
+    ``worst`` (the smallest margin at a state), the tie rule ``rounded``, and with
+    ``lookahead`` (its root choice between two roots) ``lookahead_score``, with
+    ``substeps`` (the shaped search) ``advance``.  Each is named ``<prefix>_<name>``
+    and takes the state as scalars."""
+    n, fn = step.n, step.functions
+    k = len(fn["margins_nominal"][1]) if step.has_margins else 0
+    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
+
+    def model(name, scalar=False):
+        args, exprs, _ = fn[name]
+        return expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
+                                                for e in exprs], scalar)
+
+    program = [model("rhs_nominal"), model("det_q", scalar=True),
+               *([model("margins_nominal")] if k else []), rk4(n), worst(n, k)]
+    if lookahead:                     # (C warns of a static function never called)
+        program += [rounded(), score(n)]
+    if substeps:
+        program.append(advance(n, substeps))
+    return ("/* Predictions on the controller's model (the step program's). */\n"
+            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
+
+
+def _compensator_c(step, fields, prefix: str, p: str) -> str:
+    """The compensator's equation (its rule or polynomial) and the step program's
+    ``candidates``, ``choose`` and ``compensate`` (:mod:`flatinput.program.compensation`),
+    printed."""
+    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
+    name = "paper_parts" if step.solution == "rule" else "coefficients"
+    args, exprs, _ = step.functions[name]
+    program = [expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
+                                                for e in exprs]),
+               *compensator_functions(step.n, step.m, step.degree, step.solution,
+                                      step.root_choice, step.without_root)]
+    return ("/* The compensator (the step program's). */\n"
+            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
+
+
+def _spelled(array: str, n: int) -> str:
+    """``a[0], a[1], ...``: an array's n values as the step program's scalar arguments."""
+    return ", ".join(f"{array}[{i}]" for i in range(n))
+
+
+def _search_c(step, fields, prefix: str, p: str, options: dict) -> str:
+    """The shaped search (:mod:`flatinput.program.shaped`), printed, with the model
+    pieces its rollouts call (the lower input derivatives, Phi_0..Phi_{n-1})."""
+    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
+    fn = step.functions
+    pieces = [name for name in ("lower_derivatives", "phi_lower") if fn[name][1]]
+    program = [expression_function(name, fn[name][0], [sp.sympify(e).xreplace(to_fields)
+                                                       for e in fn[name][1]])
+               for name in pieces]
+    program += shaped_functions(step.n, step.m, step.degree, options,
+                                step.root_choice == "lookahead")
+    return ("/* The shaped search (the step program's). */\n"
+            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+                       read_only={"preview", "gains"}))

@@ -1,0 +1,360 @@
+"""Discrete control laws: u[k] from the measured state and the reference derivatives.
+
+:class:`FlatInputController` is the method of the seed paper (DESIGN.md
+section 5): feedback linearisation v = y*_n + sum lambda_i (y*_i - y_i) with
+y_i = Phi_i(x, u_0..u_{m-1}), or feedforward v = y*_n with the state placed on
+the reference, followed by a discrete compensator.  Baseline controllers
+(:mod:`flatinput.laws.baselines`) share the interface.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import math
+
+import numpy as np
+
+from .compensators import Compensator, Step
+from ..errors import DesignError, OptionError
+from ..program.loop import backward_differences
+from ..program import python_functions
+from ..program.compensation import DEGRADED, NO_ROOT, OK
+from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
+
+__all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
+           "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "refinement_steps",
+           "linear_demand", "feedback_demand"]
+
+
+def with_defaults(law: str, options, defaults: dict) -> dict:
+    """``options`` over ``defaults``; an OptionError names any unknown one of ``law``."""
+    unknown = sorted(set(options) - set(defaults))
+    if unknown:
+        raise OptionError(f"unknown {law} option(s) {', '.join(map(str, unknown))} (choose "
+                         f"from {', '.join(defaults)})", field="controller_options")
+    return {**defaults, **options}
+
+
+def linear_demand(gains, ref, y, order: int) -> float:
+    """v = y*^(order) + sum_i lambda_i (y*_i - y_i): the linear error dynamics' demand."""
+    return ref[order] + sum(l * (r - yi) for l, r, yi in zip(gains, ref, y))
+
+
+def feedback_demand(model, compensator: Compensator, gains, x, history, ref):
+    """The feedback law's (y, v): y_i = Phi_i(x, u_0..u_{m-1}) with the input
+    derivatives from the compensator's ``history`` (u[k-1], ..., u[k-m]), and
+    v = y*_n + sum lambda_i (y*_i - y_i).  One home for the controller here and
+    the python-control one (:func:`flatinput.export.interop.to_control`)."""
+    lower = compensator.lower_derivatives(history)
+    y = list(model.phi_lower(*x, *lower))
+    return y, linear_demand(gains, ref, y, model.n)
+
+
+class ControlLaw:
+    """Interface of a discrete controller in the sampled-data loop.
+
+    A law declares what it is, so that the engine choice, the CLI and the
+    exports ask the class instead of keeping lists of names.
+    """
+
+    #: Whether the law reads the (possibly noisy) measured state.
+    uses_measurement = True
+    name = "law"
+    #: Whether a discrete compensator turns its demand into u (and which one matters).
+    uses_compensator = False
+    #: Engines that run the law: "python" (simulate), "numpy" (batch), "numba" (compiled).
+    #: A compensator may narrow the set further.
+    engines = frozenset({"python"})
+    #: Code exports that print the law ("c": :func:`flatinput.export.c_code.export_c`).
+    exports: frozenset = frozenset()
+    #: Whether it records the flat input u_f (baselines record 0).
+    records_flat_input = False
+    #: Whether it reads the reference ahead of time (NMPC's preview): the engine
+    #: then calls :meth:`preview` with the reference before the first step.
+    previews_reference = False
+    #: Steps whose online solver did not report success (laws without one: 0).
+    failures = 0
+
+    @classmethod
+    def check_options(cls, options) -> dict:
+        """``options`` with the defaults filled in; an OptionError names a bad one."""
+        if options:
+            raise OptionError(f"the {cls.name!r} controller takes no options (got "
+                             f"{', '.join(map(str, options))})", field="controller_options")
+        return {}
+
+    #: The reference given to :meth:`preview` (laws with ``previews_reference``).
+    reference = None
+
+    def preview(self, reference) -> None:
+        """Take the reference ahead of time (laws with ``previews_reference``)."""
+        self.reference = reference
+
+    def previewed(self):
+        """The reference given to :meth:`preview`; a DesignError before it."""
+        if self.reference is None:
+            raise DesignError(f"the {self.name} controller needs the reference ahead "
+                              "(preview())")
+        return self.reference
+
+    def step(self, t: float, x: Sequence[float], ref: Sequence[float]) -> tuple[Step, float]:
+        """(u[k] as a :class:`Step`, the flat input u_f: 0.0 where the law has none,
+        NaN where it is undefined)."""
+        raise NotImplementedError
+
+
+class FlatInputController(ControlLaw):
+    """Flat-input tracking controller with a dynamic compensator.
+
+    Parameters
+    ----------
+    model : NumericModel
+    compensator : Compensator
+    gains : sequence of float
+        lambda_0..lambda_{n-1}.
+    u_init : float
+        u[-1] and earlier history.
+    feedforward : bool
+        Open loop: v = y*_n and x from the reference (ignores measurements).
+    x0 : sequence of float
+        Starting guess for the numeric state placement of feedforward.
+    """
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 feedforward: bool = False, x0: Sequence[float] = ()):
+        self.model, self.comp, self.gains = model, compensator, list(gains)
+        self.feedforward = feedforward
+        self.uses_measurement = not feedforward
+        self.name = "feedforward" if feedforward else "feedback"
+        self.history = [float(u_init)] * model.m
+        self.previous = float(u_init)     # u[k-1], where root choice and Newton start
+        self._xbar_guess = list(x0)
+        self._state_guess = list(x0)
+
+    def step(self, t, x, ref):
+        n, model = self.model.n, self.model
+        if self.feedforward:
+            lower = self.comp.lower_derivatives(self.history)
+            x = model.estimate_state(ref[:n], lower, self._state_guess)
+            self._state_guess = x
+            y, v = list(ref[:n]), ref[n]
+        else:
+            y, v = feedback_demand(model, self.comp, self.gains, x, self.history, ref)
+        return self._taken(self.comp.step(x, self.history, v, self.previous), y, v)
+
+    def _taken(self, step: Step, y, v: float) -> tuple[Step, float]:
+        """Apply ``step`` (history and u[k-1] move on where it is ok) and record the
+        flat input of the demand (y, v) it answered."""
+        if step.ok:
+            self.previous = step.u
+            if self.model.m:
+                self.history = [step.u, *self.history[:-1]]
+        try:   # u_f is recorded, never needed: where it is undefined the run goes on
+            u_f, self._xbar_guess = self.model.flat_input(y, v, self._xbar_guess)
+        except (ValueError, ZeroDivisionError, OverflowError, DesignError):
+            u_f = math.nan
+        return step, u_f
+
+
+class FeedbackController(FlatInputController):
+    """Feedback linearisation with full state feedback and a discrete compensator."""
+
+    name = "feedback"
+    uses_compensator = True
+    records_flat_input = True
+    engines = frozenset({"python", "numpy", "numba"})
+    exports = frozenset({"c"})
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 x0: Sequence[float] = ()):
+        super().__init__(model, compensator, gains, u_init, feedforward=False, x0=x0)
+
+
+class FeedforwardController(FlatInputController):
+    """Open loop: u_f* = Psi_uf(y*) through the compensator, the state placed on the reference."""
+
+    name = "feedforward"
+    uses_compensator = True
+    records_flat_input = True
+    uses_measurement = False
+    engines = frozenset({"python", "numpy"})
+    exports = frozenset()
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 x0: Sequence[float] = ()):
+        super().__init__(model, compensator, gains, u_init, feedforward=True, x0=x0)
+
+
+#: The options of :class:`ShapedFeedbackController` and their defaults.
+SHAPED_OPTIONS: dict[str, float] = {
+    "horizon": 20,          # samples each candidate is rolled out (2 s at dt = 0.1)
+    "delta": 1.0,           # demand offsets tried: 0, +-delta, +-3 delta
+    "substeps": 1,          # RK4 steps per period in the rollout
+    "domain_margin": 0.02,  # a rollout fails nearer than this to the domain's boundary
+    "root_margin": 0.5,     # in a rollout the far root is tried only nearer than this
+    "refine": 2,            # compass polls around the winning offset (delta/2, delta/4, ...)
+}
+
+#: The bounds of the options: a typo (horizon=1e9) must not stall a run.
+_SHAPED_BOUNDS = {"horizon": (1, 1000), "delta": (0.0, 1e6), "substeps": (1, 100),
+                  "domain_margin": (0.0, 1e6), "root_margin": (0.0, 1e300),
+                  "refine": (0, 30)}
+
+
+class ShapedFeedbackController(FeedbackController):
+    """Feedback linearisation whose demand is shaped by a short rollout search.
+
+    At each sample the demand v of the feedback law gets an offset: first the
+    one that won the last sample, then 0, +-delta and +-3 delta. Every u[k] that
+    the compensator's equation admits for each offset is held on the nominal
+    model, and the plain feedback law runs on from there for ``horizon``
+    samples, with the reference previewed. The candidate with the smallest sum
+    of squared output errors (plus 1e-3 offset^2) wins. Then compass polls
+    around the winning offset, at +-delta/2, +-delta/4, ... (``refine`` of
+    them): the step halves after a poll that finds nothing better, and a
+    success ends them, since the next sample starts from it. A rollout that
+    comes within ``domain_margin`` of the domain's boundary, crosses det Q = 0,
+    or finds no input scores infinite. Where every candidate fails, the plain
+    step is taken.
+
+    Inside a rollout, a ``lookahead`` compensator chooses among its real roots
+    by the rollout's own one-period prediction (the larger margin at the end of
+    the period, the nearer to u[k-1] on a tie), not by its ten-sub-step one: the
+    predicted state of the root taken is the rollout's next state.  The far
+    root is predicted only where the nearest one ends the period within
+    ``root_margin`` of the domain's boundary (or of det Q = 0), so that a
+    sample away from the boundary costs one model step.  A rollout stops as
+    soon as its partial cost can no longer win (the costs only grow), which
+    changes no choice.
+
+    The search trades a little tracking now for an internal state that stays
+    feasible later. On DESIGN.md's public pendulum grid, with ``lookahead``, it
+    tracks 16/16 holds and 8/9 sines in the reference simulator, NMPC's count
+    (``reproduce.run_grid(d, "lookahead", controller="shaped")``), and keeps
+    NMPC's count when every case starts from x1(0) perturbed by up to 1e-4
+    (``benchmarks/shaped_robustness.py``). Its C step takes 1.9 us median
+    against NMPC's 2.2 ms (``benchmarks/shaped.py``).  ``refine=0`` is the
+    search without polls, whose count flipped under such perturbations.  The
+    search is the step program's (:mod:`flatinput.program.shaped`): this class
+    runs it as Python, the compiled kernel and the C export
+    (``export_c(..., controller="shaped")``) print it.
+    Keep the horizon long: at 5 samples a hold that 20 samples settle diverges.
+    With ``refine=3``, ``delta=0.5`` or ``horizon=15``, some holds stall near
+    x3 = pi/2, u = 0, where the compensator admits too small a demand.
+    """
+
+    name = "shaped"
+    previews_reference = True
+    engines = frozenset({"python", "numba"})
+
+    @classmethod
+    def check_options(cls, options) -> dict:
+        merged = with_defaults(cls.name, options, SHAPED_OPTIONS)
+        for key, value in merged.items():
+            low, high = _SHAPED_BOUNDS[key]
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not (low <= value <= high):
+                raise OptionError(f"shaped option {key} must be a number in [{low:g}, "
+                                 f"{high:g}], got {value!r}", field="controller_options")
+        for key in ("horizon", "substeps", "refine"):
+            if merged[key] != int(merged[key]):
+                raise OptionError(f"shaped option {key} must be a whole number, got "
+                                 f"{merged[key]!r}", field="controller_options")
+            merged[key] = int(merged[key])
+        return merged
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 x0: Sequence[float] = (), **options):
+        super().__init__(model, compensator, gains, u_init, x0=x0)
+        self.options = self.check_options(options)
+        self.lead = 0.0      # the offset that won the last search
+        n, degree = model.n, compensator.degree if compensator.solution == "polynomial" else 1
+        places = max(degree, 1)
+        self._gains = np.array(self.gains, dtype=float)
+        self._preview = np.empty((self.options["horizon"] + 1) * (n + 1))
+        self._arrays = (np.empty(places), np.empty(places), np.empty(degree + 1),
+                        np.empty(places))      # found, ranked, coeff, cand
+        self._search = python_functions(
+            shaped_functions(n, compensator.m, degree, self.options,
+                             compensator.root_choice == "lookahead"),
+            _search_namespace(model, compensator, self.options["substeps"]))["shaped_step"]
+
+    def step(self, t, x, ref):
+        previewed = self.previewed()
+        comp, n, dt = self.comp, self.model.n, self.comp.dt
+        y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
+        for j in range(self.options["horizon"] + 1):
+            self._preview[j * (n + 1):(j + 1) * (n + 1)] = previewed.derivatives(t + j * dt, n)
+        u, flag, self.lead = self._search(*x, *self.history[:comp.m], v, self.previous, dt,
+                                          self._preview, self._gains, self.lead, *self._arrays)
+        # where every candidate failed, the plain law's step (with its message)
+        step = Step(float(u)) if flag == OK else comp.step(x, self.history, v, self.previous)
+        return self._taken(step, y, v)
+
+
+def _undefined(f, width: int, failed=None):
+    """``f`` under numba's error model: where it raises a numeric error, ``failed``
+    (default NaN, or ``width`` NaNs)."""
+    def guarded(*args):
+        try:
+            return f(*args)
+        except (ValueError, ZeroDivisionError, OverflowError):
+            if failed is not None:
+                return failed
+            return (math.nan,) * width if width else math.nan
+    return guarded
+
+
+def _answer(step: Step, previous: float) -> tuple:
+    """A compensator's Step as the step program's (u, flag)."""
+    if not step.ok:
+        return previous, NO_ROOT
+    return step.u, DEGRADED if step.degraded else OK
+
+
+def _stepped_pieces(comp: Compensator, n: int, m: int) -> tuple:
+    """``candidates`` and ``choose`` through the compensator's own step (a Newton
+    solve prints nothing): ``choose`` answers the demand ``candidates`` was last asked."""
+    asked = {}
+
+    def candidates(*args):
+        x, h = args[:n], list(args[n:n + m])
+        demand, previous, _, _, ranked, _ = args[n + m:]
+        asked.update(x=x, h=h, demand=demand)
+        roots = comp.candidates(x, h, demand, previous)
+        ranked[:len(roots)] = roots
+        return len(roots)
+
+    def choose(*args):
+        previous = args[n + 1]
+        return _answer(comp.step(asked["x"], asked["h"], asked["demand"], previous), previous)
+
+    return candidates, choose
+
+
+def _search_namespace(model, comp: Compensator, substeps: int) -> dict:
+    """What the shaped search calls, for the Python target: the compensator's and the
+    model's pieces under numba's error model (an undefined value is NaN, a failed
+    solve no root), so that a rollout through an undefined point scores inf as in
+    the kernel."""
+    n, m = model.n, comp.m
+    if comp.solution in ("rule", "polynomial"):      # its own printed step
+        printed = comp.step_functions
+        candidates = _undefined(printed["candidates"], 0, failed=-1)
+        choose = _undefined(printed["choose"], 0, failed=(math.nan, NO_ROOT))
+    else:
+        candidates, choose = _stepped_pieces(comp, n, m)
+
+    def compensate(*args):
+        x, h = args[:n], list(args[n:n + m])
+        demand, previous = args[n + m:n + m + 2]
+        return _answer(comp.step(x, h, demand, previous), previous)
+
+    return {"candidates": candidates, "choose": choose, "compensate": compensate,
+            "advance": _undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
+            "worst": lambda *a: model.worst_margin(a[:n], a[n]),
+            "det_q": _undefined(lambda *a: model.det_q(*a)[0], 0),
+            "rounded": model.rounded,
+            "lower_derivatives": lambda *a: backward_differences(a[:m], m, a[m]),
+            "phi_lower": _undefined(model.phi_lower, n)}

@@ -1,0 +1,88 @@
+"""The registry of control laws and compensators, and what runs them.
+
+Every controller class (:mod:`flatinput.laws.controllers`, :mod:`flatinput.laws.baselines`)
+and every compensator class (:mod:`flatinput.laws.compensators`) declares its
+name, the engines that run it and the exports that cover it.  The engine
+choice of sweeps, ``simulate(engine=...)``, the command line and the C export
+ask here, so that a new law is registered in one place.
+"""
+
+from __future__ import annotations
+
+from .baselines import BASELINES
+from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, Compensator, make_compensator
+from .controllers import (ControlLaw, FeedbackController, FeedforwardController,
+                          ShapedFeedbackController)
+from ..support.budget import symbolic_deadline
+from ..errors import OptionError
+from .nmpc import NonlinearMPC
+
+__all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law",
+           "compensator_for", "make_law", "unsupported"]
+
+#: Controllers by name: the flat-input ones, then the baselines.
+CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
+                                            "feedforward": FeedforwardController,
+                                            "shaped": ShapedFeedbackController,
+                                            **BASELINES, "nmpc": NonlinearMPC}
+
+#: Simulation engines: the scalar reference, vectorised NumPy, the compiled kernel.
+ENGINES = ("python", "numpy", "numba")
+
+
+def check_law(controller: str, compensator: str) -> None:
+    """Raise an OptionError naming the option when a name is unknown."""
+    if controller not in CONTROLLERS:
+        raise OptionError(f"unknown controller {controller!r} (choose from "
+                         f"{', '.join(CONTROLLERS)})", field="controller")
+    if compensator not in COMPENSATORS:
+        raise OptionError(f"unknown compensator {compensator!r} (choose from "
+                         f"{', '.join(COMPENSATORS)})", field="compensator")
+
+
+def unsupported(target: str, controller: str, compensator: str, noisy: bool = False,
+                integrator: str = "rk4") -> str | None:
+    """Why ``target`` (an engine of :data:`ENGINES` or ``"c"``) cannot run this loop,
+    or None where it can.
+
+    The classes decide; what a design rules out (an equation solved by Newton)
+    the compensator built for it says, :meth:`Compensator.unsupported`.
+    """
+    law = CONTROLLERS[controller]
+    if target == "c":
+        if "c" not in law.exports:
+            covered = ", ".join(k for k, cls in CONTROLLERS.items() if "c" in cls.exports)
+            return f"the C export covers the {covered} controllers, not {controller!r}"
+    elif target not in law.engines:
+        return f"the {controller!r} controller runs on the {'/'.join(sorted(law.engines))} " \
+               "engine only"
+    if target == "numba" and noisy:
+        return "the compiled kernel does not add measurement noise"
+    if target == "numba" and integrator != "rk4":
+        return "the compiled kernel integrates by RK4"
+    if not law.uses_compensator:
+        return None
+    return COMPENSATORS[compensator].declared_reason(target)
+
+
+def compensator_for(model, spec) -> Compensator:
+    """The compensator of ``spec`` for the numeric model, built once per (name, dt, gains).
+
+    Compensators are stateless (the history lives in the controller); the
+    feedforward law passes zero gains (no feedback law: implicit is exact).
+    """
+    def make():
+        # Its equation is symbolic work a model can make explode: bounded like a design.
+        with symbolic_deadline(f"building the {spec.compensator} compensator"):
+            return make_compensator(spec.compensator, model, spec.dt, spec.law_gains)
+    return model.derived("compensator", (spec.compensator, spec.dt, spec.law_gains), make)
+
+
+def make_law(spec, model, x0) -> ControlLaw:
+    """The control law of ``spec`` for one run from ``x0``."""
+    law = CONTROLLERS[spec.controller]
+    if law.uses_compensator:
+        return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
+                   **dict(spec.controller_options))
+    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles,
+               **dict(spec.controller_options))

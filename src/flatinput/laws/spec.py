@@ -1,0 +1,208 @@
+"""One description of the sampled-data closed loop, shared by every engine.
+
+A :class:`LoopSpec` holds what a run is made of (design, controller,
+compensator, gains, periods, integrator, checks, metrics), validated once by
+:meth:`LoopSpec.make`.  The scalar reference simulator
+(:mod:`flatinput.engines.simulation`), the NumPy batch engine (:mod:`flatinput.engines.batch`)
+and the compiled kernel (:mod:`flatinput.engines.codegen`) all take it instead of
+long parameter lists.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Mapping, Sequence
+
+from ..errors import OptionError
+from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
+from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
+from ..results.metrics import METRIC_NAMES, Tolerance, tracked
+
+__all__ = ["LoopSpec", "as_tolerance", "INTEGRATORS", "MAX_STEPS"]
+
+#: Plant integrators: fixed-step RK4, or a :func:`scipy.integrate.solve_ivp` method.
+INTEGRATORS = ("rk4", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+#: The most integrator steps one run may take (a simulate run records them all).
+MAX_STEPS = 50_000_000
+
+
+@dataclass(frozen=True)
+class LoopSpec:
+    """What one sampled-data closed loop is made of, validated once.
+
+    Build it with :meth:`LoopSpec.make`; engines take it instead of long
+    parameter lists.  The initial state, the reference values and the plant
+    parameters of a scenario are not part of it: they vary across a sweep.
+
+    Attributes
+    ----------
+    design : FlatInputDesign
+    t_final, dt, h : float
+        End time, controller period (zero-order hold), integrator step.
+    controller, compensator : str
+        Names of the control law and of the discrete compensator.
+    gains : tuple of float
+        lambda_0..lambda_{n-1} of the error dynamics.
+    u_init : float
+        u[-1] and earlier history of the compensator (default: the model's
+        operating input, 0 unless it declares one).
+    integrator : str
+        ``"rk4"`` or a :func:`scipy.integrate.solve_ivp` method.
+    stop_at_domain_exit : bool
+    divergence_bound : float
+    settle_time : float
+        Start of the window of the settled-error metrics.
+    tolerance : Tolerance
+        What counts as tracking (see :class:`~flatinput.results.metrics.Tolerance`).
+    metrics : tuple of str
+        The metrics to measure, in :data:`~flatinput.results.metrics.METRIC_NAMES` order.
+    baseline_poles : tuple or None
+        Error-dynamics poles of a baseline controller.
+    rtol, atol : float
+        Tolerances of the SciPy integrators.
+    controller_options : tuple of (str, value)
+        The controller's own options with their defaults filled in (``nmpc``:
+        :data:`~flatinput.laws.nmpc.NMPC_OPTIONS`); empty for the others.
+    """
+
+    design: object = field(repr=False, compare=False)
+    t_final: float
+    dt: float
+    h: float
+    controller: str
+    compensator: str
+    gains: tuple
+    u_init: float
+    integrator: str = "rk4"
+    stop_at_domain_exit: bool = True
+    divergence_bound: float = 1e6
+    settle_time: float = 0.0
+    metrics: tuple = METRIC_NAMES
+    baseline_poles: tuple | None = None
+    rtol: float = 1e-10
+    atol: float = 1e-12
+    tolerance: Tolerance = Tolerance()
+    controller_options: tuple = ()
+
+    @classmethod
+    def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
+             controller: str = "feedback", compensator: str = DEFAULT_COMPENSATOR,
+             gains: Sequence[float] | None = None, poles: Sequence[complex] | None = None,
+             u_init: float | None = None, integrator: str = "rk4",
+             stop_at_domain_exit: bool = True,
+             divergence_bound: float = 1e6, settle_time: float | None = None,
+             metrics: Sequence[str] | None = None,
+             baseline_poles: Sequence[complex] | None = None,
+             rtol: float = 1e-10, atol: float = 1e-12,
+             tolerance=None, controller_options: Mapping | None = None) -> "LoopSpec":
+        """Check the options and build the specification.
+
+        Raises
+        ------
+        OptionError
+            Naming the option: non-positive or non-finite times, ``dt`` not a
+            multiple of ``h``, ``t_final`` not a multiple of ``dt``, gains of
+            the wrong length, an unknown controller, compensator or metric.
+        """
+        t_final, dt, h = positive(t_final, "t_final"), positive(dt, "dt"), positive(h, "h")
+        steps = steps_per_period(dt, h)
+        samples = round(t_final / dt)
+        if samples < 1 or abs(samples * dt - t_final) > 1e-9 * t_final:
+            raise OptionError(f"t_final = {t_final} is not a multiple of dt = {dt}",
+                             field="t_final")
+        if steps * samples > MAX_STEPS:
+            raise OptionError(f"{steps * samples:.3g} integrator steps per run (t_final / h); "
+                             f"at most {MAX_STEPS:.0e}: shorten t_final or enlarge h",
+                             field="t_final")
+        check_law(controller, compensator)
+        if integrator not in INTEGRATORS:
+            raise OptionError(f"unknown integrator {integrator!r} (choose from "
+                             f"{', '.join(INTEGRATORS)})", field="integrator")
+        # u[-1] defaults to the model's operating input (0 unless it declares one)
+        u_init = (float(design.system.operating_value) if u_init is None else
+                  number(u_init, "u_init"))
+        bound = number(divergence_bound, "divergence_bound", finite=False)
+        if not bound > 0:
+            raise OptionError(f"divergence_bound must be positive, got {bound}",
+                             field="divergence_bound")
+        settle = t_final / 2 if settle_time is None else number(settle_time, "settle_time")
+        if not 0 <= settle <= t_final:
+            raise OptionError(f"settle_time must lie in [0, t_final = {t_final:g}], got "
+                             f"{settle:g}", field="settle_time")
+        try:        # a mapping, or (name, value) pairs as a frozen sweep holds them
+            if isinstance(controller_options, (str, bytes)):
+                raise TypeError
+            given = dict(controller_options or {})
+        except (TypeError, ValueError):
+            raise OptionError(f"controller_options must be a mapping of option names to "
+                             f"values, got {controller_options!r}"[:200],
+                             field="controller_options") from None
+        options = CONTROLLERS[controller].check_options(given)
+        return cls(design, t_final, dt, h, controller, compensator,
+                   resolve_gains(design.n, gains, poles), u_init, integrator,
+                   bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),
+                   None if baseline_poles is None else tuple(baseline_poles),
+                   float(rtol), float(atol), as_tolerance(tolerance),
+                   tuple(sorted(options.items())))
+
+    @property
+    def substeps(self) -> int:
+        """Integrator steps per controller period."""
+        return round(self.dt / self.h)
+
+    @property
+    def samples(self) -> int:
+        """Controller samples in the run."""
+        return round(self.t_final / self.dt)
+
+    @property
+    def law_gains(self) -> tuple:
+        """The gains inside the compensator's equation: feedforward (which reads no
+        measurement) has no feedback law, so an implicit compensator is then ``exact``."""
+        feedback = CONTROLLERS[self.controller].uses_measurement
+        return self.gains if feedback else (0.0,) * len(self.gains)
+
+    def with_options(self, **changes) -> "LoopSpec":
+        """A copy with some fields changed (not re-validated)."""
+        return replace(self, **changes)
+
+    def settings(self, x0, reference, plant_parameters: Mapping, noise_std: float) -> dict:
+        """The JSON-ready record of the options a run used."""
+        system = self.design.system
+        return {"model": system.identifier, "reference": str(reference),
+                "states": [s.name for s in system.states], "x0": list(x0),
+                "t_final": self.t_final, "dt": self.dt, "h": self.h,
+                "controller": self.controller, "compensator": self.compensator,
+                "gains": list(self.gains), "u_init": self.u_init,
+                "plant_parameters": dict(plant_parameters), "noise": noise_std,
+                "integrator": self.integrator,
+                **({"controller_options": dict(self.controller_options)}
+                   if self.controller_options else {}),
+                "tolerance": {"relative": self.tolerance.relative,
+                              "floor": self.tolerance.floor}}
+
+    def verdict(self, status: str, metrics: dict) -> bool:
+        """Whether a run with this status and these metrics tracked."""
+        rms = metrics.get("rms_error_settled")
+        return bool(tracked([status], [math.nan if rms is None else rms],
+                            [metrics["reference_range"]], self.tolerance,
+                            [metrics["initial_error"]])[0])
+
+
+def as_tolerance(value) -> Tolerance:
+    """A :class:`Tolerance` from None (the default), a number (the relative part),
+    a pair (relative, floor) or a Tolerance."""
+    if value is None:
+        return Tolerance()
+    if isinstance(value, Tolerance):
+        return value
+    if isinstance(value, (int, float)):
+        return Tolerance(float(value))
+    try:
+        relative, floor = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise OptionError(f"tolerance must be a number or (relative, floor), got {value!r}",
+                         field="tolerance") from None
+    return Tolerance(relative, floor)     # says which part is wrong

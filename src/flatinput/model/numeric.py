@@ -1,0 +1,127 @@
+"""Numeric evaluation of symbolic expressions and sampling of the design domain."""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+import sympy as sp
+
+from ..errors import DesignError
+from .system import domain_bounds
+
+__all__ = ["compile_numeric", "sample_domain", "domain_box"]
+
+
+def compile_numeric(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol],
+                    constants: dict | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """Compile SymPy expressions into a vectorised NumPy function.
+
+    Parameters
+    ----------
+    exprs : sequence of sympy.Expr
+        Expressions to evaluate.
+    args : sequence of sympy.Symbol
+        Their arguments, in the column order of the input array.
+    constants : dict, optional
+        Symbols to replace by numbers first (nominal parameter values).
+
+    Returns
+    -------
+    callable
+        ``f(points)`` with ``points`` of shape ``(N, len(args))`` returning an
+        array of shape ``(N, len(exprs))``.
+
+    Notes
+    -----
+    Arguments are renamed to private symbols before code generation, so that
+    model names can never collide with generated temporaries (SymEngine's
+    ``x0, x1, ...`` or SymPy's CSE names).
+    """
+    private = [sp.Symbol(f"_arg{i}_") for i in range(len(args))]
+    replace = {a: p for a, p in zip(args, private)}
+    replace.update({sp.Symbol(str(k)) if not isinstance(k, sp.Basic) else k: sp.Float(v)
+                    for k, v in (constants or {}).items()})
+    exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
+    function = sp.lambdify(private, exprs, modules="numpy", cse=True)
+
+    def evaluate(points: np.ndarray) -> np.ndarray:
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        with np.errstate(all="ignore"):
+            values = function(*points.T)
+        return np.column_stack([np.broadcast_to(_real(v), (points.shape[0],)) for v in values])
+
+    return evaluate
+
+
+def _real(value) -> np.ndarray:
+    """Float values; a complex value (a complex branch, such as a cube root's) is
+    NaN unless its imaginary part is round-off."""
+    value = np.asarray(value)
+    if not np.iscomplexobj(value):
+        return value.astype(float)
+    real = np.abs(value.imag) <= 1e-12 * (1.0 + np.abs(value.real))
+    return np.where(real, value.real, np.nan)
+
+
+def domain_box(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
+               constants: dict, default: float = 1.0) -> np.ndarray:
+    """Per-state sampling interval from the constant bounds of the domain.
+
+    A state bounded on both sides by ``x > a`` and ``x < b`` gets ``[a, b]``;
+    one bound gives an interval of width ``2 * default`` beside it; none gives
+    ``[-default, default]``.
+    """
+    box = np.tile([-default, default], (len(states), 1)).astype(float)
+    for i, (lo, hi) in enumerate(domain_bounds(states, domain, constants)):
+        if lo is not None and hi is not None:
+            box[i] = (lo, hi)
+        elif lo is not None:
+            box[i] = (lo, lo + 2 * default)
+        elif hi is not None:
+            box[i] = (hi - 2 * default, hi)
+    return box
+
+
+def sample_domain(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel], constants: dict,
+                  count: int, rng: np.random.Generator, extra: int = 0) -> np.ndarray:
+    """Random points strictly inside the design domain.
+
+    Parameters
+    ----------
+    states, domain, constants
+        State symbols, domain relations, nominal parameter values.
+    count : int
+        Number of points.
+    rng : numpy.random.Generator
+        Source of randomness (seeded by the caller).
+    extra : int
+        Number of additional standard-normal columns appended to each point
+        (values for input derivatives u_0, u_1, ...).
+
+    Raises
+    ------
+    DesignError
+        If rejection sampling finds too few points inside the domain.
+    """
+    box = domain_box(states, domain, constants)
+    width = box[:, 1] - box[:, 0]
+    inner = np.column_stack([box[:, 0] + 1e-3 * width, box[:, 1] - 1e-3 * width])
+    checks = compile_numeric([r.gts - r.lts for r in domain], states, constants) if domain else None
+    found: list[np.ndarray] = []
+    total = 0
+    for _ in range(50):
+        candidates = rng.uniform(inner[:, 0], inner[:, 1], size=(4 * count, len(states)))
+        if checks is not None:
+            candidates = candidates[np.all(checks(candidates) > 0, axis=1)]
+        found.append(candidates)
+        total += len(candidates)
+        if total >= count:
+            break
+    points = np.concatenate(found)[:count]
+    if len(points) < count:
+        raise DesignError("could not sample points inside the design domain "
+                          f"({', '.join(map(str, domain))}); is it empty?")
+    if extra:
+        points = np.column_stack([points, rng.standard_normal((count, extra))])
+    return points

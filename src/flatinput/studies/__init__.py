@@ -1,0 +1,1 @@
+"""Studies built on runs and sweeps: controller comparisons and the paper's example."""

@@ -1,0 +1,223 @@
+"""Several controllers over the same scenarios: tables, region maps, a report."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+import re
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import OptionError
+from ..support.files import atomic_text, atomic_write, json_text
+from ..laws.registry import CONTROLLERS
+from ..program.loop import STATUSES
+from ..symbolic.report import markdown_escape
+from ..laws.spec import as_tolerance
+from ..sweeps.runner import sweep
+from ..model.system import one_line
+
+__all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise", "step_time_text"]
+
+#: Controllers compared by default: the flat-input design with four compensators
+#: and the four baselines.
+DEFAULT_CONTROLLERS = ("feedback:paper", "feedback:exact", "feedback:lookahead",
+                       "feedback:implicit_lookahead", "static", "switched", "approximate",
+                       "linear")
+
+
+def parse_controller(spec: str) -> dict:
+    """``"feedback:exact"`` -> {"controller": "feedback", "compensator": "exact"}."""
+    name, _, compensator = spec.partition(":")
+    if name not in CONTROLLERS:
+        raise OptionError(f"unknown controller {name!r} (choose from {', '.join(CONTROLLERS)})",
+                         field="controllers", expression=spec)
+    options = {"controller": name}
+    if compensator:
+        options["compensator"] = compensator
+    return options
+
+
+def summarise(table: dict) -> dict:
+    """Tracked count, status counts and error percentiles of one sweep table.
+
+    ``tracked`` counts the runs that tracked (see :class:`~flatinput.results.metrics.Tolerance`);
+    ``ok_not_tracked`` those that stayed in the domain without tracking, which no
+    count of successes includes.
+    """
+    status = table["status"]
+    ok = status == "ok"
+    tracked = np.asarray(table["tracked"], dtype=bool)
+
+    def percentiles(values):
+        values = values[np.isfinite(values)]
+        return (dict(zip(("p50", "p90", "max"), map(float, np.percentile(values, [50, 90, 100]))))
+                if len(values) else {"p50": None, "p90": None, "max": None})
+
+    return {"scenarios": int(len(status)), "tracked": int(tracked.sum()),
+            "ok_not_tracked": int((ok & ~tracked).sum()),
+            "statuses": {s: int((status == s).sum()) for s in STATUSES},
+            "final_error": percentiles(table["final_error"][ok]),
+            "rms_error_settled": percentiles(table["rms_error_settled"][ok]),
+            "median_max_abs_u": float(np.median(table["max_abs_u"])) if len(status) else None,
+            **_timing(table)}
+
+
+def _timing(table: dict) -> dict:
+    """Controller step times of a table the Python engine wrote (else nothing)."""
+    if "step_time_median" not in table or not len(table["status"]):
+        return {}
+    return {"step_time": {"median": float(np.nanmedian(table["step_time_median"])),
+                          "max": float(np.nanmax(table["step_time_max"]))},
+            "solver_failures": int(np.nansum(table["solver_failures"])),
+            "step_overruns": int(np.nansum(table["step_overruns"]))}
+
+
+#: Options that choose scenarios (a timing run replaces them by the first scenario).
+_SCENARIO_OPTIONS = ("values", "grid", "random", "samples", "seed")
+
+
+def _timed(design, reference, x0, table, tolerance, options) -> dict:
+    """The step times of a controller whose sweep ran on an engine that does not time
+    steps: its first scenario once more, through the reference simulator."""
+    names = [name for axis in ("values", "grid", "random") for name in (options.get(axis) or {})]
+    first = {name: [float(table[name][0])] for name in names}
+    skip = (*_SCENARIO_OPTIONS, "engine", "jobs", "scheduler", "chunk_size", "out", "resume")
+    loop = {k: v for k, v in options.items() if k not in skip}
+    again = sweep(design, reference, x0, values=first or None, engine="python",
+                  tolerance=tolerance, progress=False, jobs=1, **loop)
+    return _timing(again)
+
+
+def compare(design, reference: str, x0: Sequence, out: str | Path,
+            controllers: Sequence[str] = DEFAULT_CONTROLLERS, tolerance=None,
+            title: str = "", **sweep_options) -> dict:
+    """Run each controller over the same scenarios and write a report to ``out``.
+
+    Parameters
+    ----------
+    design : FlatInputDesign
+    reference, x0
+        As :func:`flatinput.sweeps.runner.sweep` (expressions in the swept names).
+    out : str or Path
+        Folder for ``<controller>.csv``, ``status_map.png``, ``error_map.png``,
+        ``summary.json``, ``report.md`` and ``report.html``.
+    controllers : sequence of str
+        Specs like ``"feedback:exact"`` or ``"switched"``.
+    tolerance : float, (float, float) or Tolerance, optional
+        What counts as tracking (relative part, or (relative, floor); default
+        :class:`~flatinput.results.metrics.Tolerance`): the report counts tracked runs.
+    **sweep_options
+        Scenario axes (``values``, ``grid``, ``random``, ...) and loop options.
+
+    Returns
+    -------
+    dict
+        Label -> summary (see :func:`summarise`).
+    """
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tables, summaries = {}, {}
+    for spec in controllers:
+        options = {**sweep_options, **parse_controller(spec)}
+        label = spec.replace(":", "-")
+        tables[spec] = sweep(design, reference, x0, out=out / f"{label}.csv",
+                             tolerance=tolerance, **options)
+        summaries[spec] = summarise(tables[spec])
+        if "step_time" not in summaries[spec] and len(tables[spec]["status"]):
+            summaries[spec].update(_timed(design, reference, x0, tables[spec], tolerance,
+                                          options), step_time_from="the first scenario")
+    axes = [k for k in (sweep_options.get("grid") or {})] + \
+        [k for k in (sweep_options.get("values") or {})]
+    figures = []
+    if len(axes) >= 2:
+        from ..results.plotting import plot_region_maps   # matplotlib only when maps are drawn
+        x, y = axes[1], axes[0]
+        for value, name in (("status", "status_map.png"), ("final_error", "error_map.png")):
+            atomic_write(out / name, lambda p, v=value: plot_region_maps(
+                tables, x, y, v, p, title=f"{title} {v}".strip()))
+            figures.append(name)
+    atomic_text(out / "summary.json", json_text(summaries, indent=2))
+    markdown = _markdown(summaries, title, reference, x0, sweep_options,
+                         as_tolerance(tolerance), figures)
+    atomic_text(out / "report.md", markdown)
+    atomic_text(out / "report.html", _html(markdown, out, figures))
+    return summaries
+
+
+def _fmt(value) -> str:
+    return "-" if value is None else f"{value:.3g}"
+
+
+def step_time_text(summary: dict, which: str) -> str:
+    """The ``which`` (median, max) step time of a :func:`summarise` summary, in ms or
+    us; "-" where the engine timed no step."""
+    value = summary.get("step_time", {}).get(which)
+    if value is None:
+        return "-"
+    return f"{value * 1e3:.3g} ms" if value >= 1e-3 else f"{value * 1e6:.3g} us"
+
+
+def _markdown(summaries, title, reference, x0, options, tolerance, figures) -> str:
+    lines = [f"# {markdown_escape(one_line(title)) or 'Controller comparison'}", "",
+             f"Reference y* = `{reference}`, x(0) = `({', '.join(map(str, x0))})`; "
+             f"tracked: status ok and {tolerance.describe()} (settled: the second half "
+             "of the run unless settle_time says otherwise). A run that stayed in the "
+             "domain without tracking is counted as \"ok, not tracked\". Step time: wall "
+             "time of one controller step in the reference simulator (Python; NMPC's "
+             "IPOPT is compiled), over all scenarios where the sweep ran there, else "
+             "over the first scenario run once more.",
+             "", "| controller | tracked | ok, not tracked | left domain | singular | "
+             "diverged | settled RMS error p50 | p90 | max | final error p50 | "
+             "median max abs u | step time median | step time max | solver failures |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for spec, s in summaries.items():
+        st, fe, se = s["statuses"], s["final_error"], s["rms_error_settled"]
+        lines.append(f"| {spec} | {s['tracked']}/{s['scenarios']} | {s['ok_not_tracked']} | "
+                     f"{st['left_domain']} | {st['singular']} | {st['diverged']} | "
+                     f"{_fmt(se['p50'])} | {_fmt(se['p90'])} | {_fmt(se['max'])} | "
+                     f"{_fmt(fe['p50'])} | {_fmt(s['median_max_abs_u'])} | "
+                     f"{step_time_text(s, 'median')} | {step_time_text(s, 'max')} | "
+                     f"{s.get('solver_failures', '-')} |")
+    settings = {k: v for k, v in options.items() if k not in ("values", "grid", "random")}
+    axes = {k: options.get(k) for k in ("values", "grid", "random") if options.get(k)}
+    lines += ["", f"Scenarios: `{json.dumps(axes, default=str)}`; "
+                  f"loop: `{json.dumps(settings, default=str)}`.", ""]
+    lines += [f"![{f}]({f})" for f in figures]
+    return "\n".join(lines) + "\n"
+
+
+def _html(markdown: str, folder: Path, figures) -> str:
+    """A self-contained page: the Markdown table as HTML, figures inlined."""
+    body, table = [], []
+    for line in markdown.splitlines():
+        if line.startswith("|"):
+            if set(line) <= {"|", "-"}:
+                continue
+            cells = [html.escape(c.strip()) for c in line.strip("|").split("|")]
+            tag = "th" if not table else "td"
+            table.append("<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>")
+            continue
+        if table:
+            body.append("<table>" + "".join(table) + "</table>")
+            table = []
+        if line.startswith("# "):       # the Markdown-escaped title, as plain text again
+            plain = html.unescape(re.sub(r"\\(.)", r"\1", line[2:]))
+            body.append(f"<h1>{html.escape(plain)}</h1>")
+        elif line.startswith("!["):
+            name = line[line.index("(") + 1:-1]
+            data = base64.b64encode((folder / name).read_bytes()).decode()
+            body.append(f'<p><img alt="{html.escape(name)}" src="data:image/png;base64,{data}"></p>')
+        elif line:
+            body.append(f"<p>{html.escape(line)}</p>")
+    if table:
+        body.append("<table>" + "".join(table) + "</table>")
+    style = ("body{font-family:sans-serif;max-width:70em;margin:2em auto}table{border-collapse:"
+             "collapse}td,th{border:1px solid #999;padding:.2em .5em;text-align:right}"
+             "img{max-width:100%}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><style>{style}</style>"
+            f"<title>flatinput comparison</title></head><body>{''.join(body)}</body></html>\n")

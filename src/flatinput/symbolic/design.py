@@ -1,0 +1,609 @@
+"""The symbolic flat-input design of DESIGN.md sections 1-4.
+
+:func:`design` checks observability of the drift, builds the flat input vector
+field, derives both input-output representations and the dynamic
+compensator.  Checks that decide whether the method applies run at once (and
+raise); the readable SymPy forms are computed on first access and cached.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Callable, Sequence
+
+import numpy as np
+import sympy as sp
+
+from ..errors import (AlphaError, DesignError, InputError, InputNotEffectiveError, OptionError,
+                      UnobservableError, capped)
+from ..model.expressions import parse_expression
+from .internal import InternalDynamics, analyze
+from .inversion import Inversion, invert
+from ..model.numeric import compile_numeric, domain_box, sample_domain
+from ..support.budget import symbolic_deadline
+from .calculus import Engine, determinant_and_last_cofactors, is_small, tidy
+from .forms import (PHI_INVERSE, U_F, FlatInputSystem, FlatIO, Note, OriginalIO, ZeroSet,
+                    input_symbol, output_symbol)
+from .report import (design_to_dict, design_to_html, design_to_latex, design_to_markdown,
+                     design_to_text)
+from ..model.system import System, load_model
+from .zerosets import zero_set
+from ..support.memo import Derived
+
+_LARGE = 3000   # nodes; a design keeps the engine's form of larger expressions for printing
+
+__all__ = ["design", "FlatInputDesign", "FlatIO", "OriginalIO", "FlatInputSystem",
+           "ZeroSet", "output_symbol", "input_symbol", "U_F"]
+
+@dataclass(frozen=True)
+class DesignRecipe:
+    """The arguments of :func:`design`: enough to rebuild the same design elsewhere."""
+
+    system: System
+    alpha: str | None = None
+    backend: str = "auto"
+    samples: int = 48
+    seed: int = 0
+
+    def build(self) -> "FlatInputDesign":
+        """The design this recipe describes."""
+        return design(self.system, self.alpha, self.backend, self.samples, self.seed)
+
+    @cached_property
+    def _text(self) -> str:     # printing the expressions costs about a millisecond
+        return repr([self.system.source, repr(self.system.dynamics), repr(self.system.output),
+                     repr(self.system.drift), self.alpha, self.backend, self.samples,
+                     self.seed])
+
+    def fingerprint(self) -> str:
+        """Text that changes whenever the design could."""
+        return self._text
+
+
+def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
+           seed: int = 0) -> "FlatInputDesign":
+    """Design the flat input and the dynamic compensator for ``system``.
+
+    Parameters
+    ----------
+    system : System
+        The model.
+    alpha : str or sympy.Expr, optional
+        Free nonzero factor of gamma; default the model's ``alpha``, else det Q.
+    backend : {"auto", "symengine", "sympy"}
+        Symbolic differentiation engine.
+    samples : int
+        Number of domain points for the numeric checks.
+    seed : int
+        Seed of the domain sampling.
+
+    Returns
+    -------
+    FlatInputDesign
+
+    Raises
+    ------
+    UnobservableError
+        If det Q vanishes on the whole (sampled) domain.
+    InputNotEffectiveError
+        If the input does not reach the output within n derivatives.
+    AlphaError
+        If alpha vanishes identically on the domain.
+
+    Examples
+    --------
+    >>> from flatinput import load_model
+    >>> d = design(load_model("pendulum"))
+    >>> d.flat_input_vector_field.T
+    Matrix([[0, 0, sin(x3)]])
+    >>> d.io_flat.p_f
+    1 - y_2**2
+    """
+    if not isinstance(system, System):
+        raise OptionError(f"design() takes a System (flatinput.load_model(NAME or FILE)), got "
+                         f"{system!r}"[:200], field="system")
+    return FlatInputDesign(system, alpha=alpha, backend=backend, samples=samples, seed=seed)
+
+
+def as_design(value) -> "FlatInputDesign":
+    """A design from a design, a :class:`System` or a model's name or file (designed
+    with its defaults), else an OptionError: what :func:`flatinput.simulate` accepts."""
+    if isinstance(value, FlatInputDesign):
+        return value
+    if isinstance(value, (str, os.PathLike)):
+        value = load_model(value)
+    if isinstance(value, System):
+        return design(value)
+    raise OptionError(f"expected a design, a System or a model's name or file, got "
+                     f"{value!r}"[:200], field="design")
+
+
+class FlatInputDesign(Derived):
+    """Everything the flat-input method derives for one system.
+
+    Build it with :func:`design`.  Properties hold SymPy objects in the
+    model's names plus ``y_k``, ``u_k`` and ``u_f``.
+
+    Attributes
+    ----------
+    observability_condition_sampled : float
+        Largest condition number of Q over the sampled domain points: how close
+        the design domain comes to losing observability.
+    notes : list of str
+        What the derivation decided on the way (branches, numeric inverses, ...).
+    """
+
+    def __init__(self, system: System, alpha=None, backend: str = "auto", samples: int = 48,
+                 seed: int = 0):
+        self.system = system
+        self.engine = Engine(backend)
+        #: What rebuilds this design elsewhere (a sweep's worker processes).
+        self.recipe = DesignRecipe(system, None if alpha is None else str(alpha),
+                                   self.engine.name, int(samples), int(seed))
+        self.n = n = system.n
+        self.notes: list[str] = []
+        self.engine_forms: dict = {}   # id(large SymPy expr) -> (it, the engine's form)
+        states, e = system.states, self.engine
+        self._constants = system.nominal
+        self._u = [input_symbol(j) for j in range(n + 1)]
+        self._y = [output_symbol(k) for k in range(n + 1)]
+        rng = np.random.default_rng(seed)
+        self._samples = sample_domain(states, system.domain, self._constants, samples, rng)
+        self._samples_with_inputs = np.column_stack(
+            [self._samples, rng.uniform(-1.5, 1.5, (samples, n + 1))])
+
+        # 1. Observability map and matrix of the drift.
+        drift = [e.convert(fi) for fi in system.drift]
+        lie = [e.convert(system.output)]
+        for _ in range(n):
+            lie.append(e.lie(lie[-1], drift, states))
+        self._lie = lie                      # h, L_f0 h, ..., L_f0^n h (backend)
+        self._Q = e.jacobian(lie[:n], states)
+        self._Q_numeric = e.compile([q for row in self._Q for q in row], states, self._constants)
+        self._check_observable()
+
+        # 2. alpha, checked nonzero on the domain.
+        self._alpha_given = alpha if alpha is not None else system.alpha
+        self._alpha_b = (self._parse_alpha(self._alpha_given) if self._alpha_given is not None
+                         else None)
+        self._check_alpha()
+
+        # 4. Output derivatives along the real system and the relative degree.
+        self._phi_derivs, self.relative_degree = self._output_derivatives()
+        self.m = n - self.relative_degree
+        if self.m == 0:
+            self.notes.append("the output is already flat (r = n): m = 0 and the compensator "
+                              "is static, p(y, u_0) = p_f(y) u_f solved for u_0")
+
+    # -- checks that decide applicability -----------------------------------
+    def _check_observable(self) -> None:
+        n = self.n
+        Q = self._Q_numeric(self._samples).reshape(-1, n, n)
+        finite = np.all(np.isfinite(Q), axis=(1, 2))
+        if not finite.any():
+            raise DesignError(f"{self.system.source}: the observability matrix is not finite "
+                              "at any sampled point of the design domain")
+        singular = np.linalg.svd(Q[finite], compute_uv=False)
+        ratio = singular[:, -1] / np.maximum(singular[:, 0], 1e-300)
+        if np.all(ratio < 1e-10):
+            rank = int(np.median(np.sum(singular > 1e-10 * singular[:, :1], axis=1)))
+            raise UnobservableError(
+                f"{self.system.source}: the drift f(x, 0) is not observable from "
+                f"y = {self.system.output}: det Q = 0 at every sampled point of the domain "
+                f"(numerical rank {rank} < n = {n}), so no flat input exists; "
+                "choose another output or check the model")
+        self.observability_condition_sampled = float(np.max(1.0 / np.maximum(ratio, 1e-300)))
+
+    def _parse_alpha(self, alpha):
+        scope = {s.name: s for s in (*self.system.states, *self.system.parameters)}
+        try:
+            expr = (parse_expression(alpha, scope) if not isinstance(alpha, sp.Basic)
+                    else self.system.adopt(alpha, scope))
+        except InputError as exc:
+            # a model file's alpha is located in the file; a given one by its name only
+            source = self.system.source if self._alpha_given is self.system.alpha else None
+            raise exc.located(source, "alpha", str(alpha)) from None
+        return self.engine.convert(expr)
+
+    def _check_alpha(self) -> None:
+        if self._alpha_b is None:
+            return  # det Q: regular on the domain by _check_observable
+        values = self.engine.compile([self._alpha_b], self.system.states,
+                                     self._constants)(self._samples)[:, 0]
+        if np.all(np.abs(values) < 1e-12):
+            raise AlphaError(f"{self.system.source}: alpha = {self._alpha_given} vanishes on the "
+                             "whole sampled design domain; gamma = alpha Q^-1 e_n would be zero")
+        if np.any(values > 0) and np.any(values < 0):
+            self.notes.append(Note(sp.Eq(sp.Symbol("alpha"), self.alpha),
+                                   " changes sign inside the domain: gamma vanishes there"))
+
+    def _output_derivatives(self):
+        e, n, states = self.engine, self.n, self.system.states
+        f = [e.convert(fi.subs(self.system.input, self._u[0])) for fi in self.system.dynamics]
+        u = [e.convert(s) for s in self._u]
+        phis = [e.convert(self.system.output)]
+        r = None
+        for k in range(n):
+            current = phis[-1]
+            nxt = e.lie(current, f, states)
+            for j in range(n):
+                if u[j] in current.free_symbols:
+                    nxt = nxt + e.diff(current, u[j]) * u[j + 1]
+            phis.append(nxt)
+            if r is None and self._input_matters(nxt, u[0]):
+                r = k + 1
+        if r is None:
+            raise InputNotEffectiveError(
+                f"{self.system.source}: the input {self.system.input} does not appear in the "
+                f"first {n} derivatives of y = {self.system.output}, so it cannot steer the "
+                "output (relative degree > n)")
+        return phis, r
+
+    def _input_matters(self, expr, u0) -> bool:
+        if u0 not in expr.free_symbols:
+            return False
+        values = self.engine.compile([self.engine.diff(expr, u0)], [*self.system.states, *self._u],
+                                     self._constants)(self._samples_with_inputs)[:, 0]
+        return bool(np.any(np.abs(values[np.isfinite(values)]) > 1e-12))
+
+    # -- sections 1-2: observability and the flat input ---------------------
+    def _sympy(self, expr) -> sp.Expr:
+        out = tidy(self.engine.to_sympy(expr))
+        if out is not expr and not is_small(out, _LARGE):
+            # Reports print large expressions from the engine's form: converting
+            # the SymPy one back to SymEngine for printing takes seconds.
+            self.engine_forms[id(out)] = (out, expr)
+        return out
+
+    def symbols_of(self, expr: sp.Expr) -> set:
+        """``expr.free_symbols``; for a large expression from the engine's form, since
+        SymPy walks the whole tree on every call."""
+        form = self.engine_forms.get(id(expr))
+        if form is None or form[0] is not expr:
+            return expr.free_symbols
+        names = {str(s) for s in form[1].free_symbols}
+        known = {*self.system.states, *self.system.parameters, *self._u, *self._constants}
+        return {s for s in known if s.name in names}
+
+    def short_text(self, expr: sp.Expr) -> str:
+        """The expression's string, or a size note for a large one."""
+        if is_small(expr, 300):
+            return str(expr)
+        form = self.engine_forms.get(id(expr))
+        if form is not None and form[0] is expr:
+            return f"<expression of {len(str(form[1]))} characters>"
+        return f"<expression of {sum(1 for _ in sp.preorder_traversal(expr))} nodes>"
+
+    @cached_property
+    def observability_map(self) -> tuple[sp.Expr, ...]:
+        """L(x) = (h, L_f0 h, ..., L_f0^{n-1} h)."""
+        return tuple(self._sympy(l) for l in self._lie[: self.n])
+
+    @cached_property
+    def drift_lie_derivative(self) -> sp.Expr:
+        """L_f0^n h, the n-th Lie derivative of the output along the drift."""
+        return self.engine.to_sympy(self._lie[self.n])
+
+    @cached_property
+    def observability_matrix(self) -> sp.Matrix:
+        """Q(x) = dL/dx."""
+        return sp.Matrix([[self._sympy(q) for q in row] for row in self._Q])
+
+    @cached_property
+    def _det_and_cofactors(self):
+        det, cofactors = determinant_and_last_cofactors(self._Q)
+        return self.engine.convert(det), [self.engine.convert(c) for c in cofactors]
+
+    @cached_property
+    def _gamma(self) -> list:
+        det, cofactors = self._det_and_cofactors
+        if self._alpha_b is None:  # alpha = det Q: gamma is the cofactor column
+            return cofactors
+        return [self._alpha_b * c / det for c in cofactors]
+
+    @cached_property
+    def observability_det(self) -> sp.Expr:
+        """det Q(x)."""
+        return self._sympy(self._det_and_cofactors[0])
+
+    @cached_property
+    def observability_zero_set(self) -> ZeroSet:
+        """Where det Q vanishes, checked against the design domain."""
+        return zero_set(self, self.observability_det, self._det_and_cofactors[0],
+                        self.system.states, self._samples, "det Q")
+
+    @cached_property
+    def alpha(self) -> sp.Expr:
+        """The free factor alpha(x) of gamma (default det Q)."""
+        if self._alpha_b is None:
+            return self.observability_det
+        return self._sympy(self._alpha_b)
+
+    @property
+    def alpha_is_default(self) -> bool:
+        """Whether alpha is det Q (no alpha given)."""
+        return self._alpha_b is None
+
+    @cached_property
+    def flat_input_vector_field(self) -> sp.Matrix:
+        """gamma(x) = alpha Q^{-1} e_n, as a column."""
+        return sp.Matrix([self._sympy(g) for g in self._gamma])
+
+    @cached_property
+    def flat_input_check(self) -> float:
+        """Largest residual of L_gamma L_f0^k h = 0 (k < n-1), = alpha (k = n-1).
+
+        Evaluated at the sampled domain points, relative to the size of alpha.
+
+        Raises
+        ------
+        DesignError
+            If the defining relations fail (a defect, reported rather than hidden).
+        """
+        n, gamma = self.n, self._gamma
+        alpha = self._det_and_cofactors[0] if self._alpha_b is None else self._alpha_b
+        relations = [sum((q * g for q, g in zip(row, gamma)), self.engine.zero())
+                     for row in self._Q]
+        relations[-1] = relations[-1] - alpha
+        values = self.engine.compile([*relations, alpha], self.system.states,
+                                     self._constants)(self._samples)
+        scale = np.maximum(np.abs(values[:, n]), 1.0)
+        residual = float(np.nanmax(np.abs(values[:, :n]) / scale[:, None]))
+        if not residual < 1e-8:
+            raise DesignError(f"gamma fails its defining relations (residual {residual:.3g})")
+        return residual
+
+    @cached_property
+    def flat_input_system(self) -> FlatInputSystem:
+        """xdot = f(x, 0) + gamma(x) u_f with the same output."""
+        gamma = self.flat_input_vector_field
+        dynamics = tuple(tidy(f0 + g * U_F) for f0, g in zip(self.system.drift, gamma))
+        return FlatInputSystem(self.system.states, U_F, dynamics, self.system.output)
+
+    # -- section 3: observer canonical form and the flat I/O form -----------
+    @property
+    def ocf_map(self) -> tuple[sp.Expr, ...]:
+        """phi(x) = L(x): xi_{k+1} = L_f0^k h, i.e. xi_{k+1} stands for y_k."""
+        return self.observability_map
+
+    @cached_property
+    def _ocf_inversion(self) -> Inversion:
+        result = invert(self.observability_map, self._y[: self.n], self.system.states, [],
+                        self._samples, self._constants)
+        if result.solution is None:
+            self.notes.append(Note(PHI_INVERSE, f" has no closed form ({result.reason}); a "
+                                   "numeric inverse (Newton on phi) is used instead"))
+        self.notes.extend(Note(PHI_INVERSE, ": ", b) for b in result.branches)
+        return result
+
+    @property
+    def ocf_inverse(self) -> tuple[sp.Expr, ...] | None:
+        """x = phi^{-1}(y_0, ..., y_{n-1}) in closed form, or None (see :attr:`ocf_inverse_reason`)."""
+        solution = self._ocf_inversion.solution
+        return None if solution is None else tuple(tidy(solution[s]) for s in self.system.states)
+
+    @property
+    def ocf_inverse_is_numeric(self) -> bool:
+        """True when phi^{-1} is only available numerically (:meth:`ocf_inverse_numeric`)."""
+        return self._ocf_inversion.solution is None
+
+    @property
+    def ocf_inverse_reason(self) -> str:
+        """Why phi^{-1} has no closed form ("" if it has one)."""
+        return self._ocf_inversion.reason
+
+    def ocf_inverse_numeric(self, xi: Sequence[float], guess: Sequence[float] | None = None,
+                            tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
+        """Solve phi(x) = xi numerically by Newton's method with the Jacobian Q.
+
+        Parameters
+        ----------
+        xi : sequence of float
+            Target OCF coordinates (y, y', ..., y^(n-1)).
+        guess : sequence of float, optional
+            Start; default the centre of the domain's sampling box.
+
+        Raises
+        ------
+        DesignError
+            If Newton does not converge.
+        """
+        states = self.system.states
+        phi = self._phi_numeric
+        x = (np.mean(domain_box(states, self.system.domain, self._constants), axis=1)
+             if guess is None else np.asarray(guess, dtype=float))
+        xi = np.asarray(xi, dtype=float)
+        for _ in range(max_iter):
+            residual = phi(x[None])[0] - xi
+            if np.linalg.norm(residual) <= tol * max(1.0, np.linalg.norm(xi)):
+                return x
+            jac = self._Q_numeric(x[None]).reshape(self.n, self.n)
+            x = x - np.linalg.lstsq(jac, residual, rcond=None)[0]
+        raise DesignError(f"numeric phi^-1 did not converge at xi = {xi.tolist()}")
+
+    @cached_property
+    def _phi_numeric(self) -> Callable:
+        return compile_numeric(self.observability_map, self.system.states, self._constants)
+
+    @cached_property
+    def io_flat(self) -> FlatIO | None:
+        """q and p_f of y_n = q(y) + p_f(y) u_f, or None without a closed-form phi^{-1}."""
+        solution = self._ocf_inversion.solution
+        if solution is None:
+            return None
+        q = tidy(self.engine.to_sympy(self._lie[self.n]).xreplace(solution))
+        p_f = tidy(self.alpha.xreplace(solution))
+        return FlatIO(q, p_f)
+
+    # -- section 4: the real system's output derivatives --------------------
+    @cached_property
+    def output_derivatives(self) -> tuple[sp.Expr, ...]:
+        """Phi_0, ..., Phi_n: y_k in states, parameters and u_0, ..., u_m."""
+        return tuple(self._sympy(p) for p in self._phi_derivs)
+
+    def numeric_expressions(self) -> dict:
+        """Expressions for numeric kernels, in the engine's own form.
+
+        With SymEngine these are SymEngine objects: the six-state model's
+        derivatives never pass through SymPy (whose conversion, substitution
+        and printing take tens of seconds on them).  Keys:
+        ``output_derivatives``, ``rd_coefficient``, ``rd_gradient`` (over x and
+        u_0), ``det_q``, ``lie_n`` (L_f0^n h), ``alpha``.
+        """
+        e = self.engine
+        u0 = e.convert(self._u[0])
+        variables = [e.convert(v) for v in (*self.system.states, self._u[0])]
+        det = self._det_and_cofactors[0]
+        return {"output_derivatives": list(self._phi_derivs), "rd_coefficient": self._b,
+                "rd_gradient": [e.diff(self._b, v) for v in variables], "det_q": det,
+                "lie_n": self._lie[self.n],
+                "alpha": det if self._alpha_b is None else self._alpha_b, "u_0": u0}
+
+    def derive(self) -> "FlatInputDesign":
+        """Compute every symbolic section now (they are otherwise derived on first use).
+
+        Bounded by :func:`~flatinput.support.budget.symbolic_seconds` (the command
+        line's ``--time-budget``): past it, :class:`~flatinput.support.budget.OutOfTime`.
+        """
+        source = self.system.source
+        named = capped(source if source != "<python>" else repr(self.system.name), 80)
+        with symbolic_deadline(f"the symbolic design of {named}"):
+            for section in ("flat_input_vector_field", "observability_zero_set", "io_flat",
+                            "output_derivatives", "relative_degree_singular_set", "io_original",
+                            "compensator", "psi_x"):
+                getattr(self, section)
+        return self
+
+    def is_large(self, budget: int = 40_000) -> bool:
+        """Whether Phi_n is too large for symbolic polynomial manipulation in SymPy."""
+        return len(str(self._phi_derivs[-1])) > budget
+
+    @property
+    def input_derivative_symbols(self) -> tuple[sp.Symbol, ...]:
+        """u_0, ..., u_m."""
+        return tuple(self._u[: self.m + 1])
+
+    @property
+    def output_derivative_symbols(self) -> tuple[sp.Symbol, ...]:
+        """y_0, ..., y_n."""
+        return tuple(self._y)
+
+    @cached_property
+    def _b(self):
+        return self.engine.diff(self._phi_derivs[self.relative_degree],
+                                self.engine.convert(self._u[0]))
+
+    @cached_property
+    def relative_degree_coefficient(self) -> sp.Expr:
+        """b = dPhi_r/du_0 = dPhi_n/du_m; the relative degree exceeds r where b = 0."""
+        return self._sympy(self._b)
+
+    @cached_property
+    def relative_degree_singular_set(self) -> ZeroSet:
+        """Where the relative degree changes (b = 0)."""
+        return zero_set(self, self.relative_degree_coefficient, self._b,
+                        [*self.system.states, self._u[0]],
+                        self._samples_with_inputs[:, : self.n + 1], "dPhi_r/du_0")
+
+    @cached_property
+    def _io_original(self) -> tuple[OriginalIO | None, str]:
+        flat = self.io_flat
+        if flat is None:
+            return None, f"needs a closed-form phi^-1 ({self.ocf_inverse_reason})"
+        n, m = self.n, self.m
+        phis = self.output_derivatives
+        known = list(self._u[:m])
+        samples = self._samples_with_inputs[:, : n + m]
+        result = invert(phis[:n], self._y[:n], self.system.states, known, samples,
+                        self._constants)
+        if result.solution is None:
+            return None, f"x cannot be eliminated from y_0..y_{n - 1} in closed form ({result.reason})"
+        self.notes.extend(Note("elimination: ", b) for b in result.branches)
+        self._output_state_map = tuple(result.solution[x] for x in self.system.states)
+        p = tidy(phis[n].xreplace(result.solution) - flat.q)
+        return OriginalIO(flat.q, p), ""
+
+    @property
+    def output_state_map(self) -> tuple[sp.Expr, ...] | None:
+        """x = X(y_0..y_{n-1}, u_0..u_{m-1}) from eliminating x, or None without closed form.
+
+        Inverts y_k = Phi_k(x, u) for k < n; feedforward control uses it to
+        place the state on the reference.
+        """
+        self._io_original  # noqa: B018 - computes the map as a side product
+        return getattr(self, "_output_state_map", None)
+
+    @property
+    def io_original(self) -> OriginalIO | None:
+        """q and p of y_n = q(y) + p(y, u_0..u_m), or None (see :attr:`io_original_reason`)."""
+        return self._io_original[0]
+
+    @property
+    def io_original_reason(self) -> str:
+        """Why the original I/O form is missing ("" if it is there)."""
+        return self._io_original[1]
+
+    @cached_property
+    def compensator(self) -> sp.Eq | None:
+        """The compensator equation p(y, u_0..u_m) = p_f(y) u_f (None without the I/O forms)."""
+        if self.io_original is None:
+            return None
+        return sp.Eq(self.io_original.p, self.io_flat.p_f * U_F)
+
+    @cached_property
+    def psi_uf(self) -> sp.Expr | None:
+        """u_f = Psi_uf(y_0, ..., y_n) = (y_n - q) / p_f."""
+        flat = self.io_flat
+        return None if flat is None else tidy((self._y[self.n] - flat.q) / flat.p_f)
+
+    @property
+    def psi_x(self) -> tuple[sp.Expr, ...] | None:
+        """xbar = Psi_x(y_0, ..., y_{n-1}) = phi^{-1}(y)."""
+        return self.ocf_inverse
+
+    # -- where the method applies ------------------------------------------------
+    def internal_dynamics(self, output_values: Sequence[float] | None = None) -> InternalDynamics:
+        """Equilibria and internal dynamics where the output is held at y*.
+
+        For each y* (default: eleven values over the output's range on the design
+        domain), every equilibrium branch in the domain with its input, the
+        eigenvalues of the internal dynamics' linearisation (the transmission
+        zeros there) and a verdict: ``stable``, ``marginal``, ``unstable`` or
+        ``singular`` (the relative degree jumps at the point).  See
+        :mod:`flatinput.symbolic.internal`.
+
+        Examples
+        --------
+        >>> from flatinput import load_model
+        >>> d = design(load_model("pendulum"))
+        >>> [b.stability for b in d.internal_dynamics([0.25]).points[0].branches]
+        ['singular']
+        """
+        return analyze(self, output_values)      # each held output is solved once
+
+    # -- output -----------------------------------------------------------------
+    def to_dict(self) -> dict:
+        """The stable JSON-ready description (see :mod:`flatinput.symbolic.report`)."""
+        return design_to_dict(self)
+
+    def to_text(self) -> str:
+        return design_to_text(self)
+
+    def to_markdown(self) -> str:
+        return design_to_markdown(self)
+
+    def to_latex(self, standalone: bool = False) -> str:
+        return design_to_latex(self, standalone=standalone)
+
+    def to_html(self, run=None) -> str:
+        """The page of :func:`~flatinput.symbolic.report.design_to_html`, with ``run``'s figure."""
+        return design_to_html(self, run)
+
+    def _repr_latex_(self) -> str:
+        return design_to_latex(self, notebook=True)
+
+    def __repr__(self) -> str:
+        return (f"<FlatInputDesign {self.system.name!r}: n={self.n}, "
+                f"r={self.relative_degree}, m={self.m}>")
