@@ -39,6 +39,26 @@ def test_an_inner_deadline_never_extends_an_outer_one():
     assert time.perf_counter() - start < 5
 
 
+def test_work_that_swallows_the_deadline_is_stopped_all_the_same():
+    """Library code catching every Exception and carrying on (as SymPy does in places;
+    a CI run hung 15 minutes in a solve that had swallowed it) gets it again."""
+    swallowed = []
+
+    def stubborn():
+        while True:
+            try:
+                _spin()
+            except OutOfTime:
+                swallowed.append(time.perf_counter())
+                if len(swallowed) == 3:
+                    raise
+
+    start = time.perf_counter()
+    assert within(0.2, stubborn) == (False, None)
+    assert len(swallowed) == 3 and time.perf_counter() - start < 5
+    assert budget._stack == []
+
+
 def test_no_budget_means_no_deadline():
     with deadline(0, "unbounded"):
         time.sleep(0.05)

@@ -38,6 +38,8 @@ TIDY_SECONDS = 5.0
 #: Default budget of a whole symbolic derivation (a design, a compensator's equation).
 DESIGN_SECONDS = 60.0
 _ENVIRONMENT = "FLATINPUT_TIME_BUDGET"
+#: Interval at which a passed deadline is raised again while its block has not unwound.
+RERAISE_SECONDS = 0.1
 
 T = TypeVar("T")
 
@@ -88,7 +90,9 @@ def _expired(signum, frame) -> None:
         return
     # The outermost expired deadline wins: inner fallbacks must not swallow it.
     when, token, what, seconds, advice = due[0]
-    due[0][0] = float("inf")       # raised once; its block is unwinding
+    # Raised again every RERAISE_SECONDS until its block has unwound: library code that
+    # catches every Exception (and carries on) must not swallow the deadline.
+    due[0][0] = now + RERAISE_SECONDS
     _arm()
     raise OutOfTime(what, seconds, token, advice)
 
