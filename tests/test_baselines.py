@@ -10,7 +10,7 @@ import flatinput as fi
 from flatinput.laws.baselines import approximate_derivatives
 from flatinput.studies.compare import compare, summarise
 from flatinput.results.plotting import region_grid
-from flatinput.sweeps.runner import read_table
+from flatinput import read_table
 
 from conftest import cached_design
 

@@ -66,7 +66,7 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
     assert raw[0, codegen.ROW["final_error"]] == pytest.approx(table["final_error"][0],
                                                              rel=1e-9, abs=1e-14)
     # and the automatic engine choice falls back to NumPy, saying so once a process
-    from flatinput.sweeps import runner as sweep_module
+    from flatinput.sweeps import preparation as sweep_module
     monkeypatch.setattr(sweep_module, "_SAID", set())
     assert sweep_module.choose_engine({"compensator": "exact"}, []) == "numpy"
     assert sweep_module.choose_engine({"compensator": "lookahead"}, []) == "numpy"
@@ -75,7 +75,7 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
 
 
 def test_engine_choice():
-    from flatinput.sweeps.runner import choose_engine as _engine
+    from flatinput.sweeps.preparation import choose_engine as _engine
     assert _engine({"controller": "switched"}, []) == "python"
     # secant is declared like exact: every engine runs it (it moved to the declared form last)
     assert _engine({"compensator": "secant"}, []) == ("numba" if codegen.numba_available()
@@ -102,7 +102,7 @@ def test_kernel_source_names_model_symbols_safely():
 
 
 def test_large_models_stay_on_the_numpy_path():
-    from flatinput.sweeps.runner import choose_engine as _engine
+    from flatinput.sweeps.preparation import choose_engine as _engine
     d = cached_design("cart_double_pendulum")
     assert _engine({"compensator": "exact"}, [], d) == "numpy"
 
@@ -215,7 +215,7 @@ def test_divergence_is_caught_with_any_bound(bound, when):
 def test_an_equation_solved_by_newton_stays_off_the_compiled_kernel():
     """The design, not a list of names, rules the kernel out: sin(u) is not polynomial."""
     from flatinput.laws.spec import LoopSpec
-    from flatinput.sweeps.runner import choose_engine
+    from flatinput.sweeps.preparation import choose_engine
     d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"]))
     spec = LoopSpec.make(d, 5.0, compensator="exact")
     assert choose_engine({"compensator": "exact"}, [], d, spec) == "numpy"

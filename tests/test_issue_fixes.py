@@ -264,12 +264,12 @@ def test_gains_whose_error_dynamics_are_unstable_are_refused(capsys):
 def test_a_sweep_says_how_many_warnings_it_left_out(monkeypatch):
     """Issue 25: a sweep showed four internal-dynamics warnings and dropped the rest
     without a word; it now counts them."""
-    import flatinput.sweeps.runner as sweep_module
+    from flatinput.sweeps import preparation
     design = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
-    monkeypatch.setattr(sweep_module, "reference_warnings",
+    monkeypatch.setattr(preparation, "reference_warnings",
                         lambda d, reference, t_final, dt: [f"w{reference.derivatives(0, 0)[0]:.2f}"])
     table = np.array([[c] for c in (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)])
-    said = sweep_module._internal_warnings(design, "c", ["c"], table, {"t_final": 1.0}, {})
+    said = preparation.internal_warnings(design, "c", ["c"], table, {"t_final": 1.0}, {})
     assert said[:4] == [f"in some scenarios: w{c:.2f}" for c in table[:4, 0]]
     assert said[4:] == ["and 3 more such warnings (flatinput analyze)"]
 

@@ -18,7 +18,7 @@ from flatinput.sweeps import plans
 from flatinput.errors import FileError
 from flatinput.engines.kernel_cache import (cache_dir, clear_cache, identity_line, import_kernel,
                                     store_kernel)
-from flatinput.sweeps.runner import read_table
+from flatinput import read_table
 
 
 @pytest.fixture

@@ -22,7 +22,7 @@ from flatinput.errors import FileError, OptionError
 from flatinput.program.loop import Status
 from flatinput.results.metrics import METRIC_NAMES
 from flatinput.program.roots import polynomial_roots
-from flatinput.sweeps.runner import read_table, sweep
+from flatinput import read_table, sweep
 
 from hostile_corpus import DIVIDING
 

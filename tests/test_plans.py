@@ -7,6 +7,7 @@ from flatinput.sweeps import executors
 
 from flatinput.sweeps import plans
 import flatinput.sweeps.runner as sweep_module
+from flatinput.sweeps import preparation
 
 from conftest import cached_design
 
@@ -27,9 +28,9 @@ def plan_folder(tmp_path, monkeypatch):
 def _forbid_symbolic_work(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("derived again")
-    monkeypatch.setattr(sweep_module, "choose_engine", refuse)
+    monkeypatch.setattr(preparation, "choose_engine", refuse)
     monkeypatch.setattr(executors, "compiled_sweep_kernel", refuse)
-    monkeypatch.setattr(sweep_module, "reference_warnings", refuse)
+    monkeypatch.setattr(preparation, "reference_warnings", refuse)
     monkeypatch.setattr(executors, "_KERNELS", {})
 
 
@@ -51,9 +52,9 @@ def test_a_plan_is_not_used_by_other_code_or_a_pruned_kernel(plan_folder, monkey
     first = sweep_module.sweep(d, *ARGS, **KW)
     (record,) = plan_folder.glob("*.json")
     calls = []
-    real = sweep_module.choose_engine
+    real = preparation.choose_engine
     with monkeypatch.context() as patched:
-        patched.setattr(sweep_module, "choose_engine",
+        patched.setattr(preparation, "choose_engine",
                         lambda *a, **k: calls.append(1) or real(*a, **k))
         patched.setattr(plans, "code_fingerprint", lambda: "another flatinput")
         sweep_module.sweep(d, *ARGS, **KW)

@@ -13,7 +13,8 @@ from flatinput.engines.batch import simulate_batch
 from flatinput.laws.spec import LoopSpec
 from flatinput.studies.reproduce import public_grid
 from flatinput.engines.references import as_reference
-from flatinput.sweeps.runner import expand_scenarios, read_table, sweep
+from flatinput import read_table, sweep
+from flatinput.sweeps.scenarios import expand_scenarios
 
 from conftest import cached_design
 

@@ -17,7 +17,8 @@ import pytest
 import flatinput as fi
 from flatinput.sweeps import partials
 from flatinput.results import tables
-from flatinput.sweeps.runner import SweepSummary, read_table, sweep
+from flatinput import read_table, sweep
+from flatinput.sweeps.outcome import SweepSummary
 
 from conftest import cached_design
 

@@ -28,7 +28,7 @@ reveal_type(table)
 
 EXPECTED = ["flatinput.model.system.System", "flatinput.symbolic.design.FlatInputDesign",
             "flatinput.results.run.SimulationResult", "str", "bool", "str",
-            "dict[str, numpy.ndarray", "flatinput.sweeps.runner.SweepTable | flatinput.sweeps.runner.SweepSummary"]
+            "dict[str, numpy.ndarray", "flatinput.sweeps.outcome.SweepTable | flatinput.sweeps.outcome.SweepSummary"]
 
 
 def test_public_api_types(tmp_path):

@@ -101,7 +101,7 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     ----------
     design : FlatInputDesign
     reference, x0
-        As :func:`flatinput.sweeps.runner.sweep` (expressions in the swept names).
+        As :func:`flatinput.sweep` (expressions in the swept names).
     out : str or Path
         Folder for ``<controller>.csv``, ``status_map.png``, ``error_map.png``,
         ``summary.json``, ``report.md`` and ``report.html``.

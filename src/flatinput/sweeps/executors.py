@@ -136,7 +136,7 @@ def _execute_dask(job, chunks, scheduler):
 
 def run_chunk(job, indices, values) -> dict:
     """Simulate one chunk of scenarios of the sweep ``job`` (a
-    :class:`~flatinput.sweeps.runner.SweepSpec`; runs in a worker): column name -> array,
+    :class:`~flatinput.sweeps.preparation.SweepSpec`; runs in a worker): column name -> array,
     rows in the order of ``indices``."""
     values = np.asarray(values, dtype=float).reshape(len(indices), len(job.names))
     indices = np.asarray(indices, dtype=int)

@@ -63,7 +63,7 @@ class PartialTable:
     out : Path
         The final file; its extension gives the format.
     fingerprint : str
-        What the rows depend on (:meth:`flatinput.sweeps.runner.SweepSpec.fingerprint`).
+        What the rows depend on (:meth:`flatinput.sweeps.preparation.SweepSpec.fingerprint`).
     columns : list of str
         The columns, in order.
     resume : bool
