@@ -7,8 +7,8 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
-from flatinput.laws.compensators import (ExactCompensator, StrictCompensator, backward_differences,
-                                    make_compensator, paper_parts)
+from flatinput.laws.compensators import (ExactCompensator, StrictCompensator,
+                                         backward_differences, make_compensator, paper_parts)
 from flatinput.symbolic.kernels import NumericModel
 
 

@@ -23,7 +23,7 @@ import math
 import numpy as np
 import sympy as sp
 
-from .compensators import Step
+from .compensator_base import Step
 from .controllers import ControlLaw, linear_demand
 from ..symbolic.design import input_symbol
 from ..errors import DesignError

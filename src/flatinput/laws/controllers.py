@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .compensators import Compensator, Step
+from .compensator_base import Compensator, Step
 from ..errors import DesignError, OptionError
 from ..program.loop import backward_differences
 from ..program import python_functions

@@ -30,7 +30,7 @@ from typing import Mapping
 
 import numpy as np
 
-from .compensators import Step
+from .compensator_base import Step
 from .controllers import ControlLaw, with_defaults
 from ..errors import DesignError, OptionError
 from ..symbolic.kernels import rk4_step

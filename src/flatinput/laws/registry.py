@@ -10,7 +10,8 @@ ask here, so that a new law is registered in one place.
 from __future__ import annotations
 
 from .baselines import BASELINES
-from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, Compensator, make_compensator
+from .compensator_base import Compensator
+from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
 from .controllers import (ControlLaw, FeedbackController, FeedforwardController,
                           ShapedFeedbackController)
 from ..support.budget import symbolic_deadline

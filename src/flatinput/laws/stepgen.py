@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .compensators import Compensator, differences
+from .compensator_base import Compensator
+from .compensators import differences
 from ..symbolic.forms import input_symbol
 from ..errors import DesignError
 
@@ -45,7 +46,7 @@ class ControllerStep:
         a rule).
     solution, root_choice, without_root : str
         The compensator's declared strategies (see
-        :class:`~flatinput.laws.compensators.Compensator`).
+        :class:`~flatinput.laws.compensator_base.Compensator`).
     gains : tuple or None
         The gains that the compensator equation holds (implicit compensators), else None.
     functions : dict
