@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 import sympy as sp
@@ -20,16 +20,16 @@ from ..errors import (AlphaError, DesignError, InputError, InputNotEffectiveErro
                       UnobservableError, capped)
 from ..model.expressions import parse_expression
 from .internal import InternalDynamics, analyze
-from .inversion import Inversion, invert
-from ..model.numeric import compile_numeric, domain_box, sample_domain
+from ..model.numeric import sample_domain
 from ..support.budget import symbolic_deadline
-from .calculus import Engine, determinant_and_last_cofactors, is_small, tidy
-from .forms import (PHI_INVERSE, U_F, FlatInputSystem, FlatIO, Note, OriginalIO, ZeroSet,
-                    input_symbol, output_symbol)
+from .calculus import Engine, is_small, tidy
+from .forms import (U_F, FlatInputSystem, FlatIO, Note, OriginalIO, ZeroSet, input_symbol,
+                    output_symbol)
 from .report import (design_to_dict, design_to_html, design_to_latex, design_to_markdown,
                      design_to_text)
 from ..model.system import System, load_model
-from .zerosets import zero_set
+from .flat_input import ObservabilityForms
+from .io_forms import InputOutputForms
 from ..support.memo import Derived
 
 _LARGE = 3000   # nodes; a design keeps the engine's form of larger expressions for printing
@@ -120,11 +120,14 @@ def as_design(value) -> "FlatInputDesign":
                      f"{value!r}"[:200], field="design")
 
 
-class FlatInputDesign(Derived):
+class FlatInputDesign(ObservabilityForms, InputOutputForms, Derived):
     """Everything the flat-input method derives for one system.
 
     Build it with :func:`design`.  Properties hold SymPy objects in the
-    model's names plus ``y_k``, ``u_k`` and ``u_f``.
+    model's names plus ``y_k``, ``u_k`` and ``u_f``: sections 1-2 (observability,
+    alpha, gamma) come from :class:`~flatinput.symbolic.flat_input.ObservabilityForms`,
+    sections 3-4 (the OCF, both I/O forms, the compensator) from
+    :class:`~flatinput.symbolic.io_forms.InputOutputForms`.
 
     Attributes
     ----------
@@ -248,7 +251,7 @@ class FlatInputDesign(Derived):
                                      self._constants)(self._samples_with_inputs)[:, 0]
         return bool(np.any(np.abs(values[np.isfinite(values)]) > 1e-12))
 
-    # -- sections 1-2: observability and the flat input ---------------------
+    # -- SymPy forms of the engine's expressions, for the sections and reports --
     def _sympy(self, expr) -> sp.Expr:
         out = tidy(self.engine.to_sympy(expr))
         if out is not expr and not is_small(out, _LARGE):
@@ -276,191 +279,6 @@ class FlatInputDesign(Derived):
             return f"<expression of {len(str(form[1]))} characters>"
         return f"<expression of {sum(1 for _ in sp.preorder_traversal(expr))} nodes>"
 
-    @cached_property
-    def observability_map(self) -> tuple[sp.Expr, ...]:
-        """L(x) = (h, L_f0 h, ..., L_f0^{n-1} h)."""
-        return tuple(self._sympy(l) for l in self._lie[: self.n])
-
-    @cached_property
-    def drift_lie_derivative(self) -> sp.Expr:
-        """L_f0^n h, the n-th Lie derivative of the output along the drift."""
-        return self.engine.to_sympy(self._lie[self.n])
-
-    @cached_property
-    def observability_matrix(self) -> sp.Matrix:
-        """Q(x) = dL/dx."""
-        return sp.Matrix([[self._sympy(q) for q in row] for row in self._Q])
-
-    @cached_property
-    def _det_and_cofactors(self):
-        det, cofactors = determinant_and_last_cofactors(self._Q)
-        return self.engine.convert(det), [self.engine.convert(c) for c in cofactors]
-
-    @cached_property
-    def _gamma(self) -> list:
-        det, cofactors = self._det_and_cofactors
-        if self._alpha_b is None:  # alpha = det Q: gamma is the cofactor column
-            return cofactors
-        return [self._alpha_b * c / det for c in cofactors]
-
-    @cached_property
-    def observability_det(self) -> sp.Expr:
-        """det Q(x)."""
-        return self._sympy(self._det_and_cofactors[0])
-
-    @cached_property
-    def observability_zero_set(self) -> ZeroSet:
-        """Where det Q vanishes, checked against the design domain."""
-        return zero_set(self, self.observability_det, self._det_and_cofactors[0],
-                        self.system.states, self._samples, "det Q")
-
-    @cached_property
-    def alpha(self) -> sp.Expr:
-        """The free factor alpha(x) of gamma (default det Q)."""
-        if self._alpha_b is None:
-            return self.observability_det
-        return self._sympy(self._alpha_b)
-
-    @property
-    def alpha_is_default(self) -> bool:
-        """Whether alpha is det Q (no alpha given)."""
-        return self._alpha_b is None
-
-    @cached_property
-    def flat_input_vector_field(self) -> sp.Matrix:
-        """gamma(x) = alpha Q^{-1} e_n, as a column."""
-        return sp.Matrix([self._sympy(g) for g in self._gamma])
-
-    @cached_property
-    def flat_input_check(self) -> float:
-        """Largest residual of L_gamma L_f0^k h = 0 (k < n-1), = alpha (k = n-1).
-
-        Evaluated at the sampled domain points, relative to the size of alpha.
-
-        Raises
-        ------
-        DesignError
-            If the defining relations fail (a defect, reported rather than hidden).
-        """
-        n, gamma = self.n, self._gamma
-        alpha = self._det_and_cofactors[0] if self._alpha_b is None else self._alpha_b
-        relations = [sum((q * g for q, g in zip(row, gamma)), self.engine.zero())
-                     for row in self._Q]
-        relations[-1] = relations[-1] - alpha
-        values = self.engine.compile([*relations, alpha], self.system.states,
-                                     self._constants)(self._samples)
-        scale = np.maximum(np.abs(values[:, n]), 1.0)
-        residual = float(np.nanmax(np.abs(values[:, :n]) / scale[:, None]))
-        if not residual < 1e-8:
-            raise DesignError(f"gamma fails its defining relations (residual {residual:.3g})")
-        return residual
-
-    @cached_property
-    def flat_input_system(self) -> FlatInputSystem:
-        """xdot = f(x, 0) + gamma(x) u_f with the same output."""
-        gamma = self.flat_input_vector_field
-        dynamics = tuple(tidy(f0 + g * U_F) for f0, g in zip(self.system.drift, gamma))
-        return FlatInputSystem(self.system.states, U_F, dynamics, self.system.output)
-
-    # -- section 3: observer canonical form and the flat I/O form -----------
-    @property
-    def ocf_map(self) -> tuple[sp.Expr, ...]:
-        """phi(x) = L(x): xi_{k+1} = L_f0^k h, i.e. xi_{k+1} stands for y_k."""
-        return self.observability_map
-
-    @cached_property
-    def _ocf_inversion(self) -> Inversion:
-        result = invert(self.observability_map, self._y[: self.n], self.system.states, [],
-                        self._samples, self._constants)
-        if result.solution is None:
-            self.notes.append(Note(PHI_INVERSE, f" has no closed form ({result.reason}); a "
-                                   "numeric inverse (Newton on phi) is used instead"))
-        self.notes.extend(Note(PHI_INVERSE, ": ", b) for b in result.branches)
-        return result
-
-    @property
-    def ocf_inverse(self) -> tuple[sp.Expr, ...] | None:
-        """x = phi^{-1}(y_0, ..., y_{n-1}) in closed form, or None (see :attr:`ocf_inverse_reason`)."""
-        solution = self._ocf_inversion.solution
-        return None if solution is None else tuple(tidy(solution[s]) for s in self.system.states)
-
-    @property
-    def ocf_inverse_is_numeric(self) -> bool:
-        """True when phi^{-1} is only available numerically (:meth:`ocf_inverse_numeric`)."""
-        return self._ocf_inversion.solution is None
-
-    @property
-    def ocf_inverse_reason(self) -> str:
-        """Why phi^{-1} has no closed form ("" if it has one)."""
-        return self._ocf_inversion.reason
-
-    def ocf_inverse_numeric(self, xi: Sequence[float], guess: Sequence[float] | None = None,
-                            tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
-        """Solve phi(x) = xi numerically by Newton's method with the Jacobian Q.
-
-        Parameters
-        ----------
-        xi : sequence of float
-            Target OCF coordinates (y, y', ..., y^(n-1)).
-        guess : sequence of float, optional
-            Start; default the centre of the domain's sampling box.
-
-        Raises
-        ------
-        DesignError
-            If Newton does not converge.
-        """
-        states = self.system.states
-        phi = self._phi_numeric
-        x = (np.mean(domain_box(states, self.system.domain, self._constants), axis=1)
-             if guess is None else np.asarray(guess, dtype=float))
-        xi = np.asarray(xi, dtype=float)
-        for _ in range(max_iter):
-            residual = phi(x[None])[0] - xi
-            if np.linalg.norm(residual) <= tol * max(1.0, np.linalg.norm(xi)):
-                return x
-            jac = self._Q_numeric(x[None]).reshape(self.n, self.n)
-            x = x - np.linalg.lstsq(jac, residual, rcond=None)[0]
-        raise DesignError(f"numeric phi^-1 did not converge at xi = {xi.tolist()}")
-
-    @cached_property
-    def _phi_numeric(self) -> Callable:
-        return compile_numeric(self.observability_map, self.system.states, self._constants)
-
-    @cached_property
-    def io_flat(self) -> FlatIO | None:
-        """q and p_f of y_n = q(y) + p_f(y) u_f, or None without a closed-form phi^{-1}."""
-        solution = self._ocf_inversion.solution
-        if solution is None:
-            return None
-        q = tidy(self.engine.to_sympy(self._lie[self.n]).xreplace(solution))
-        p_f = tidy(self.alpha.xreplace(solution))
-        return FlatIO(q, p_f)
-
-    # -- section 4: the real system's output derivatives --------------------
-    @cached_property
-    def output_derivatives(self) -> tuple[sp.Expr, ...]:
-        """Phi_0, ..., Phi_n: y_k in states, parameters and u_0, ..., u_m."""
-        return tuple(self._sympy(p) for p in self._phi_derivs)
-
-    def numeric_expressions(self) -> dict:
-        """Expressions for numeric kernels, in the engine's own form.
-
-        With SymEngine these are SymEngine objects: the six-state model's
-        derivatives never pass through SymPy (whose conversion, substitution
-        and printing take tens of seconds on them).  Keys:
-        ``output_derivatives``, ``rd_coefficient``, ``rd_gradient`` (over x and
-        u_0), ``det_q``, ``lie_n`` (L_f0^n h), ``alpha``.
-        """
-        e = self.engine
-        u0 = e.convert(self._u[0])
-        variables = [e.convert(v) for v in (*self.system.states, self._u[0])]
-        det = self._det_and_cofactors[0]
-        return {"output_derivatives": list(self._phi_derivs), "rd_coefficient": self._b,
-                "rd_gradient": [e.diff(self._b, v) for v in variables], "det_q": det,
-                "lie_n": self._lie[self.n],
-                "alpha": det if self._alpha_b is None else self._alpha_b, "u_0": u0}
-
     def derive(self) -> "FlatInputDesign":
         """Compute every symbolic section now (they are otherwise derived on first use).
 
@@ -475,93 +293,6 @@ class FlatInputDesign(Derived):
                             "compensator", "psi_x"):
                 getattr(self, section)
         return self
-
-    def is_large(self, budget: int = 40_000) -> bool:
-        """Whether Phi_n is too large for symbolic polynomial manipulation in SymPy."""
-        return len(str(self._phi_derivs[-1])) > budget
-
-    @property
-    def input_derivative_symbols(self) -> tuple[sp.Symbol, ...]:
-        """u_0, ..., u_m."""
-        return tuple(self._u[: self.m + 1])
-
-    @property
-    def output_derivative_symbols(self) -> tuple[sp.Symbol, ...]:
-        """y_0, ..., y_n."""
-        return tuple(self._y)
-
-    @cached_property
-    def _b(self):
-        return self.engine.diff(self._phi_derivs[self.relative_degree],
-                                self.engine.convert(self._u[0]))
-
-    @cached_property
-    def relative_degree_coefficient(self) -> sp.Expr:
-        """b = dPhi_r/du_0 = dPhi_n/du_m; the relative degree exceeds r where b = 0."""
-        return self._sympy(self._b)
-
-    @cached_property
-    def relative_degree_singular_set(self) -> ZeroSet:
-        """Where the relative degree changes (b = 0)."""
-        return zero_set(self, self.relative_degree_coefficient, self._b,
-                        [*self.system.states, self._u[0]],
-                        self._samples_with_inputs[:, : self.n + 1], "dPhi_r/du_0")
-
-    @cached_property
-    def _io_original(self) -> tuple[OriginalIO | None, str]:
-        flat = self.io_flat
-        if flat is None:
-            return None, f"needs a closed-form phi^-1 ({self.ocf_inverse_reason})"
-        n, m = self.n, self.m
-        phis = self.output_derivatives
-        known = list(self._u[:m])
-        samples = self._samples_with_inputs[:, : n + m]
-        result = invert(phis[:n], self._y[:n], self.system.states, known, samples,
-                        self._constants)
-        if result.solution is None:
-            return None, f"x cannot be eliminated from y_0..y_{n - 1} in closed form ({result.reason})"
-        self.notes.extend(Note("elimination: ", b) for b in result.branches)
-        self._output_state_map = tuple(result.solution[x] for x in self.system.states)
-        p = tidy(phis[n].xreplace(result.solution) - flat.q)
-        return OriginalIO(flat.q, p), ""
-
-    @property
-    def output_state_map(self) -> tuple[sp.Expr, ...] | None:
-        """x = X(y_0..y_{n-1}, u_0..u_{m-1}) from eliminating x, or None without closed form.
-
-        Inverts y_k = Phi_k(x, u) for k < n; feedforward control uses it to
-        place the state on the reference.
-        """
-        self._io_original  # noqa: B018 - computes the map as a side product
-        return getattr(self, "_output_state_map", None)
-
-    @property
-    def io_original(self) -> OriginalIO | None:
-        """q and p of y_n = q(y) + p(y, u_0..u_m), or None (see :attr:`io_original_reason`)."""
-        return self._io_original[0]
-
-    @property
-    def io_original_reason(self) -> str:
-        """Why the original I/O form is missing ("" if it is there)."""
-        return self._io_original[1]
-
-    @cached_property
-    def compensator(self) -> sp.Eq | None:
-        """The compensator equation p(y, u_0..u_m) = p_f(y) u_f (None without the I/O forms)."""
-        if self.io_original is None:
-            return None
-        return sp.Eq(self.io_original.p, self.io_flat.p_f * U_F)
-
-    @cached_property
-    def psi_uf(self) -> sp.Expr | None:
-        """u_f = Psi_uf(y_0, ..., y_n) = (y_n - q) / p_f."""
-        flat = self.io_flat
-        return None if flat is None else tidy((self._y[self.n] - flat.q) / flat.p_f)
-
-    @property
-    def psi_x(self) -> tuple[sp.Expr, ...] | None:
-        """xbar = Psi_x(y_0, ..., y_{n-1}) = phi^{-1}(y)."""
-        return self.ocf_inverse
 
     # -- where the method applies ------------------------------------------------
     def internal_dynamics(self, output_values: Sequence[float] | None = None) -> InternalDynamics:
