@@ -133,7 +133,7 @@ def test_engines_take_the_class_declarations():
 
 #: Modules still over 400 lines, at their length when the limit came (issue 22 splits
 #: them): none may grow, and no other module may pass the limit.
-OVER_LIMIT = {"export/c_code.py": 419, "symbolic/report.py": 417, "model/system.py": 442}
+OVER_LIMIT = {"symbolic/report.py": 417}
 
 
 def test_no_module_grows_past_400_lines():

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import sympy as sp
 
 from ..errors import DesignError
-from .system import domain_bounds
 
-__all__ = ["compile_numeric", "sample_domain", "domain_box"]
+__all__ = ["compile_numeric", "sample_domain", "domain_box", "domain_bounds"]
 
 
 def compile_numeric(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol],
@@ -125,3 +124,25 @@ def sample_domain(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel], constan
     if extra:
         points = np.column_stack([points, rng.standard_normal((count, extra))])
     return points
+
+
+def domain_bounds(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
+                  constants: Mapping) -> list[tuple[float | None, float | None]]:
+    """Constant lower and upper bounds of each state that the domain states directly.
+
+    Only relations in a single state, linear in it (``x3 > 0``, ``2*x3 < pi``),
+    give bounds; ``None`` where there is none.
+    """
+    lower: list[float | None] = [None] * len(states)
+    upper: list[float | None] = [None] * len(states)
+    for relation in domain:
+        difference = (relation.gts - relation.lts).subs(constants)  # > 0 inside
+        for i, state in enumerate(states):
+            slope = sp.diff(difference, state)
+            if difference.free_symbols == {state} and slope.is_number and slope != 0:
+                root = -float(difference.subs(state, 0)) / float(slope)   # linear in it
+                if slope > 0:
+                    lower[i] = root if lower[i] is None else max(lower[i], root)
+                else:
+                    upper[i] = root if upper[i] is None else min(upper[i], root)
+    return list(zip(lower, upper))

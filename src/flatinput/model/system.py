@@ -14,14 +14,14 @@ from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 import sympy as sp
-import yaml
 
 from ..errors import InputError, ModelError
 from .expressions import CONSTANTS, FUNCTIONS, parse_expression, parse_inequalities, parse_number
 from .builtin import builtin_path, list_models
+from .numeric import domain_bounds
+from .yaml_files import read_yaml
 
-__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved", "domain_bounds",
-           "one_line"]
+__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved", "one_line"]
 
 #: Names a state, input or parameter may not take.
 RESERVED_NAMES = frozenset({"t", "u_f", "I", "oo", "nan", "zoo", *CONSTANTS, *FUNCTIONS})
@@ -29,7 +29,6 @@ _DERIVATIVE_NAME = re.compile(r"^[uy]_\d+$")
 _FIELDS = ("name", "description", "states", "input", "output", "parameters",
            "dynamics", "alpha", "domain", "initial_state", "operating_input")
 _REQUIRED = ("states", "input", "output", "dynamics")
-_MAX_FILE_BYTES = 1_000_000
 
 
 def is_reserved(name: str) -> bool:
@@ -320,59 +319,14 @@ class System:
     def from_yaml(cls, path: str | Path, identifier: str | None = None) -> "System":
         """Read a YAML model file; see :func:`load_model`."""
         path = Path(path)
-        source = str(path)
-        try:
-            raw = path.read_bytes()
-        except OSError as exc:
-            raise ModelError(f"cannot read the model file: {exc.strerror}", source) from None
-        if len(raw) > _MAX_FILE_BYTES:
-            raise ModelError(f"model file larger than {_MAX_FILE_BYTES} bytes", source)
-        try:
-            data = yaml.load(raw.decode("utf-8"), Loader=_StrictLoader)
-        except UnicodeDecodeError:
-            raise ModelError("the model file is not UTF-8 text", source) from None
-        except RecursionError:
-            raise ModelError("the model file nests lists or mappings too deeply", source) from None
-        except _DuplicateKey as exc:
-            raise ModelError(str(exc), source) from None
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-            problem = getattr(exc, "problem", None) or str(exc)
-            raise ModelError(f"YAML syntax error{where}: {problem}", source) from None
+        data = read_yaml(path)
         identifier = identifier or re.sub(r"\W", "_", path.stem)
         if identifier[:1].isdigit():
             identifier = "_" + identifier
-        return cls.from_dict(data if data is not None else {}, source, identifier)
+        return cls.from_dict(data if data is not None else {}, str(path), identifier)
 
 
 _FUNCTION_CLASSES = tuple(f for f, _ in FUNCTIONS.values() if isinstance(f, type))
-
-
-class _DuplicateKey(Exception):
-    pass
-
-
-class _StrictLoader(yaml.SafeLoader):
-    """YAML's safe loader, refusing duplicate keys instead of keeping the last, and
-    aliases (``*name``): a few hundred bytes of nested aliases expand to billions of
-    nodes, and a model file has no use for them."""
-
-    def compose_node(self, parent, index):
-        if self.check_event(yaml.AliasEvent):
-            event = self.peek_event()
-            raise _DuplicateKey(f"YAML aliases (*{event.anchor}) are not allowed in a model "
-                                f"file (line {event.start_mark.line + 1})")
-        return super().compose_node(parent, index)
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)
-            if key in seen:
-                raise _DuplicateKey(f"duplicate key '{key}' at line {key_node.start_mark.line + 1}")
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)
 
 
 def load_model(name_or_path: str | Path) -> System:
@@ -418,25 +372,3 @@ def one_line(text: object, limit: int = 200) -> str:
     text = "".join(c if unicodedata.category(c)[0] != "C" else " " for c in str(text))
     text = " ".join(text.split())
     return text if len(text) <= limit else text[:limit - 3] + "..."
-
-
-def domain_bounds(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
-                  constants: Mapping) -> list[tuple[float | None, float | None]]:
-    """Constant lower and upper bounds of each state that the domain states directly.
-
-    Only relations in a single state, linear in it (``x3 > 0``, ``2*x3 < pi``),
-    give bounds; ``None`` where there is none.
-    """
-    lower: list[float | None] = [None] * len(states)
-    upper: list[float | None] = [None] * len(states)
-    for relation in domain:
-        difference = (relation.gts - relation.lts).subs(constants)  # > 0 inside
-        for i, state in enumerate(states):
-            slope = sp.diff(difference, state)
-            if difference.free_symbols == {state} and slope.is_number and slope != 0:
-                root = -float(difference.subs(state, 0)) / float(slope)   # linear in it
-                if slope > 0:
-                    lower[i] = root if lower[i] is None else max(lower[i], root)
-                else:
-                    upper[i] = root if upper[i] is None else min(upper[i], root)
-    return list(zip(lower, upper))
