@@ -131,17 +131,10 @@ def test_engines_take_the_class_declarations():
     assert "noise" in unsupported("numba", "feedback", "exact", noisy=True)
 
 
-#: Modules still over 400 lines, at their length when the limit came (issue 22 splits
-#: them): none may grow, and no other module may pass the limit.
-OVER_LIMIT = {"symbolic/report.py": 417}
-
-
-def test_no_module_grows_past_400_lines():
+def test_no_module_is_over_400_lines():
     lengths = {path.relative_to(PACKAGE).as_posix(): len(path.read_text().splitlines())
                for path in PACKAGE.rglob("*.py")}
-    too_long = {name: lines for name, lines in lengths.items()
-                if lines > OVER_LIMIT.get(name, 400)}
-    assert too_long == {}
+    assert {name: lines for name, lines in lengths.items() if lines > 400} == {}
 
 
 def test_no_module_keeps_products_on_another_modules_objects():

@@ -25,8 +25,8 @@ from ..support.budget import symbolic_deadline
 from .calculus import Engine, is_small, tidy
 from .forms import (U_F, FlatInputSystem, FlatIO, Note, OriginalIO, ZeroSet, input_symbol,
                     output_symbol)
-from .report import (design_to_dict, design_to_html, design_to_latex, design_to_markdown,
-                     design_to_text)
+from .report import design_to_dict, design_to_latex, design_to_markdown, design_to_text
+from .report_html import design_to_html
 from ..model.system import System, load_model
 from .flat_input import ObservabilityForms
 from .io_forms import InputOutputForms
@@ -329,7 +329,7 @@ class FlatInputDesign(ObservabilityForms, InputOutputForms, Derived):
         return design_to_latex(self, standalone=standalone)
 
     def to_html(self, run=None) -> str:
-        """The page of :func:`~flatinput.symbolic.report.design_to_html`, with ``run``'s figure."""
+        """The page of :func:`~flatinput.symbolic.report_html.design_to_html`, with ``run``'s figure."""
         return design_to_html(self, run)
 
     def _repr_latex_(self) -> str:

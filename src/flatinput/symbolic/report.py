@@ -1,4 +1,5 @@
-"""Printing a :class:`~flatinput.symbolic.design.FlatInputDesign`: JSON, text, Markdown, LaTeX.
+"""Printing a :class:`~flatinput.symbolic.design.FlatInputDesign`: JSON, text, Markdown, LaTeX
+(HTML: :mod:`flatinput.symbolic.report_html`).
 
 The JSON form (:func:`design_to_dict`) is a stable interface read by other
 tools: every expression is a SymPy-parseable string in the model's names plus
@@ -19,20 +20,21 @@ from .forms import Note, latex_text
 from .calculus import is_small
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
-           "design_to_latex", "design_to_html", "expr_str", "FORMAT_VERSION"]
+           "design_to_latex", "expr_str", "markdown_escape", "reporting", "sections",
+           "FORMAT_VERSION", "LATEX_BUDGET"]
 
 #: Version of the JSON layout; bumped on any incompatible change.
 FORMAT_VERSION = 1
 
 _PRINT_BUDGET = 3000  # nodes; larger expressions are printed without sorting terms
-_LATEX_BUDGET = 1500  # nodes; larger expressions are not typeset
+LATEX_BUDGET = 1500  # nodes; larger expressions are not typeset
 
 
 #: Inside a report of a design: its ``engine_forms`` (id -> (SymPy expr, engine form)).
 _ENGINE_FORMS: ContextVar[dict] = ContextVar("engine_forms", default={})
 
 
-def _reporting(function):
+def reporting(function):
     """Run a ``design_to_*`` function with the design's engine forms at hand."""
     @wraps(function)
     def wrapper(d, *args, **kwargs):
@@ -75,7 +77,7 @@ def _list(exprs) -> list[str] | None:
     return None if exprs is None else [expr_str(e) for e in exprs]
 
 
-@_reporting
+@reporting
 def design_to_dict(d) -> dict:
     """The stable JSON-ready description of a design.
 
@@ -138,7 +140,7 @@ def design_to_json(d, indent: int | None = 2) -> str:
     return json.dumps(design_to_dict(d), indent=indent)
 
 
-def _sections(d):
+def sections(d):
     """The derivation as (title, [(label, expression or text)]) in the paper's order."""
     system = d.system
     flat, original = d.io_flat, d.io_original
@@ -208,12 +210,12 @@ def _plain(value) -> str:
     return expr_str(value)
 
 
-@_reporting
+@reporting
 def design_to_text(d) -> str:
     """Plain-text derivation, one ``label = expression`` per line."""
     lines = [f"Flat-input design: {d.system.name} (n = {d.n}, r = {d.relative_degree}, "
              f"m = {d.m})"]
-    for title, rows in _sections(d):
+    for title, rows in sections(d):
         lines += ["", title]
         for label, value in rows:
             lines.append(f"  {label} = {_plain(value)}" if label else f"  {_plain(value)}")
@@ -242,7 +244,7 @@ def _latex_value(value) -> str:
     if isinstance(value, str):
         return rf"\text{{{latex_text(value)}}}"
     if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
-                    _LATEX_BUDGET):
+                    LATEX_BUDGET):
         return r"\text{(a large expression; see the JSON output)}"
     if isinstance(value, sp.Eq):
         return f"{sp.latex(value.lhs)} = {_broken(value.rhs)}"
@@ -275,7 +277,7 @@ def _broken(expr: sp.Expr) -> str:
     return " \\\\\n&\\quad ".join(rows)
 
 
-@_reporting
+@reporting
 def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     """LaTeX of the derivation: a fragment (``align*`` blocks under ``\\subsection*``,
     for ``\\input`` into a paper that loads amsmath), or with ``standalone=True`` a
@@ -284,7 +286,7 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     With ``notebook=True`` the result is a single display for Jupyter.
     """
     blocks, prose = [], {}
-    for title, rows in _sections(d):
+    for title, rows in sections(d):
         body = []
         for label, value in rows:
             rendered = _latex_value(value)
@@ -317,12 +319,12 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     return "\n".join(out) + "\n"
 
 
-@_reporting
+@reporting
 def design_to_markdown(d) -> str:
     """Markdown with LaTeX math (``$$ ... $$``), for notebooks and issue trackers."""
     out = [f"# Flat-input design: {markdown_escape(d.system.name)}", "",
            f"n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}"]
-    for title, rows in _sections(d):
+    for title, rows in sections(d):
         out += ["", f"## {title}", ""]
         for label, value in rows:
             if isinstance(value, str):
@@ -331,21 +333,6 @@ def design_to_markdown(d) -> str:
                 label_tex = _latex_label(label)
                 out.append(f"$$ {label_tex} = {_latex_value(value)} $$")
     return "\n".join(out) + "\n"
-
-
-def _mathml(value) -> str:
-    if isinstance(value, Note):       # text as text, its mathematics as MathML
-        return "".join(_mathml(part) if isinstance(part, (str, sp.Basic)) else
-                       f"<span>{_html_escape(part[0])}</span>" for part in value.parts)
-    if isinstance(value, str):
-        return f"<span>{_html_escape(value)}</span>"
-    if not is_small(value if not isinstance(value, sp.MatrixBase) else sp.Add(*value),
-                    _LATEX_BUDGET):
-        return "<span>(a large expression; see the JSON output)</span>"
-    if isinstance(value, sp.Eq):
-        return _mathml(value.lhs) + " = " + _mathml(value.rhs)
-    from sympy.printing.mathml import mathml
-    return f'<math display="inline">{mathml(value, printer="presentation")}</math>'
 
 
 def markdown_escape(text: str) -> str:
@@ -358,60 +345,3 @@ def markdown_escape(text: str) -> str:
     """
     import html
     return re.sub(r"([\\`*_{}\[\]()#+\-.!|~$])", r"\\\1", html.escape(text))
-
-
-def _html_escape(text: str) -> str:
-    import html
-    return html.escape(text)
-
-
-@_reporting
-def design_to_html(d, run=None) -> str:
-    """A self-contained page: the derivation (MathML, no network needed) and a run.
-
-    Parameters
-    ----------
-    d : FlatInputDesign
-    run : SimulationResult, optional
-        The run whose figure the page shows (none without it);
-        :func:`flatinput.engines.simulation.default_run` is the representative run that
-        ``flatinput design --format html`` shows.
-    """
-    import base64
-    import io
-
-    body = [f"<h1>Flat-input design: {_html_escape(d.system.name)}</h1>",
-            f"<p>n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}</p>"]
-    for title, rows in _sections(d):
-        body.append(f"<h2>{_html_escape(title)}</h2><table>")
-        for label, value in rows:
-            body.append(f"<tr><td>{_html_escape(label)}</td><td>{_mathml(value)}</td></tr>")
-        body.append("</table>")
-    if run is None:
-        return _page(d, body)
-    from ..results.plotting import plot_run   # matplotlib (headless) only when a figure is drawn
-    buffer = io.BytesIO()
-    figure = plot_run(run, title=f"default run ({run.settings['reference']}): {run.status}")
-    figure.savefig(buffer, format="png", dpi=100)
-    import matplotlib.pyplot as plt
-    plt.close(figure)
-    image = base64.b64encode(buffer.getvalue()).decode()
-    when = "" if run.status_time is None else f" at t = {run.status_time:.3g}"
-    body += ["<h2>Default run</h2>",
-             f"<p>Status {_html_escape(run.status)}{when}: {_html_escape(run.message)}; "
-             f"max |y* - y| = {run.metrics['max_error']:.3g}, "
-             f"final error {run.metrics['final_error']:.3g}.</p>",
-             f'<p><img alt="default run" src="data:image/png;base64,{image}"></p>']
-    return _page(d, body)
-
-
-def _page(d, body: list) -> str:
-    style = ("body{font-family:sans-serif;max-width:60em;margin:2em auto}td{padding:.2em .6em;"
-             "vertical-align:top}img{max-width:100%}"
-             # fonts with an OpenType MATH table, so that brackets and roots stretch
-             # (and larger: their glyphs are smaller than the sans-serif text's at one size)
-             "math{font-family:'Latin Modern Math','STIX Two Math','STIX Math','Cambria Math',"
-             "'DejaVu Math TeX Gyre',math;font-size:1.2em}")
-    return ("<!doctype html><html><head><meta charset='utf-8'>"
-            f"<title>{_html_escape(d.system.name)}</title><style>{style}</style></head>"
-            f"<body>{''.join(body)}</body></html>\n")
