@@ -48,7 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
         description="Trajectory tracking with flat inputs and a dynamic compensator.")
     parser.add_argument("--version", action="version", version=f"flatinput {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (_add_design_commands, _add_simulation_commands, _add_sweep_commands,
+                _add_export_command, _add_tool_commands):
+        add(commands)
+    return parser
 
+
+def _add_design_commands(commands) -> None:
+    """models, design, analyze."""
     models = commands.add_parser("models", help="list the built-in models")
     models.set_defaults(run=models_command)
 
@@ -71,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--json", metavar="FILE.json", help="write the analysis as JSON")
     ana.set_defaults(run=analyze_command)
 
+
+def _add_simulation_commands(commands) -> None:
+    """simulate."""
     sim = commands.add_parser("simulate", help="simulate the sampled-data closed loop")
     _add_design_options(sim)
     sim.add_argument("--reference", required=True, metavar="EXPR",
@@ -84,6 +94,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--csv", metavar="FILE.csv", help="write the trajectories as CSV")
     sim.set_defaults(run=simulate_command)
 
+
+def _add_sweep_commands(commands) -> None:
+    """sweep, compare."""
     swp = commands.add_parser("sweep", help="one closed loop over many scenarios")
     _add_scenario_options(swp)
     swp.add_argument("--out", required=True, metavar="FILE",
@@ -101,8 +114,6 @@ def build_parser() -> argparse.ArgumentParser:
                      help="metric columns to measure (default: all); fewer make the compiled "
                           "kernel faster")
     swp.set_defaults(run=sweep_command)
-
-
     cmp = commands.add_parser("compare", help="several controllers over the same scenarios")
     _add_scenario_options(cmp)
     cmp.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS),
@@ -111,6 +122,9 @@ def build_parser() -> argparse.ArgumentParser:
     cmp.add_argument("--out", required=True, metavar="DIR")
     cmp.set_defaults(run=compare_command)
 
+
+def _add_export_command(commands) -> None:
+    """export (C99)."""
     exp = commands.add_parser("export", help="export the discrete controller as C99 code")
     _add_design_options(exp)
     exp.add_argument("--c", required=True, metavar="DIR", help="folder for <name>_controller.h/.c")
@@ -129,7 +143,6 @@ def build_parser() -> argparse.ArgumentParser:
     exp_gains.add_argument("--gains", metavar="L0,L1,...")
     exp_gains.add_argument("--poles", metavar="P1,P2,...", help="as --poles=-1,-1,-1")
     exp.set_defaults(run=export_command)
-    return _finish_parser(commands, parser)
 
 
 def _add_design_options(command) -> None:
@@ -195,13 +208,11 @@ def _add_loop_options(sim) -> None:
                      help="... and never less than ABS, in the output's units (default 1e-3)")
 
 
-def _finish_parser(commands, parser):
+def _add_tool_commands(commands) -> None:
+    """cache, reproduce."""
     cache = commands.add_parser("cache", help="the compiled-kernel cache: its size, or clear it")
     cache.add_argument("action", choices=("info", "clear"), nargs="?", default="info")
     cache.set_defaults(run=cache_command)
     rep = commands.add_parser("reproduce", help="regenerate the seed's pendulum example")
     rep.add_argument("--out", default="reproduce-out", help="output folder")
     rep.set_defaults(run=reproduce_command)
-    return parser
-
-
