@@ -1,4 +1,4 @@
-"""The counts of the README's reliability table, measured.
+"""The counts of the reliability table (docs/reliability.md), measured.
 
 ``python benchmarks/hostile_inputs.py`` runs every file of the test corpus
 (``tests/hostile_corpus.py``) through ``flatinput design`` with a 3 s design

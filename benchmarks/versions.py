@@ -28,10 +28,9 @@ import numpy as np
 
 GENERATE = """
 import flatinput as fi
-try:
-    from flatinput import sweep
-except ImportError:         # versions before the layer folders
-    from flatinput.sweep import sweep
+from flatinput import sweep
+if not callable(sweep):     # versions before the layer folders: the module of that name
+    sweep = sweep.sweep
 d = fi.design(fi.load_model("pendulum"))
 for metrics in (None, ["final_error"]):
     sweep(d, "0", ["y0", "0", "pi/2"], random={"y0": (-1, 1)}, samples=100, seed=0,

@@ -96,7 +96,7 @@ def test_import_graph_has_no_cycle():
 
 
 #: The layers, bottom first: a folder each, the error hierarchy below them all and the
-#: command line and the package's front above (the README's architecture section).
+#: command line and the package's front above (docs/architecture.md).
 FOLDERS = ["support", "results", "model", "program", "symbolic", "laws", "engines", "sweeps",
            "export", "studies"]
 LAYERS = [{"errors"}, *({folder} for folder in FOLDERS), {"cli"}, {"__init__", "__main__"}]
