@@ -80,7 +80,8 @@ def test_engine_choice():
     # secant is declared like exact: every engine runs it (it moved to the declared form last)
     assert _engine({"compensator": "secant"}, []) == ("numba" if codegen.numba_available()
                                                       else "numpy")
-    assert _engine({"compensator": "exact", "noise": 0.01}, []) == "numpy"
+    assert _engine({"compensator": "exact", "noise": 0.01}, []) == (
+        "numba" if codegen.numba_available() else "python")     # noise: the step program's
     with pytest.raises(fi.OptionError, match="python engine only"):
         _engine({"controller": "linear", "engine": "numpy"}, [])
     with pytest.raises(fi.OptionError, match="unknown engine"):
@@ -143,9 +144,6 @@ def test_compiled_single_run_refuses_what_it_does_not_cover():
     d = cached_design("pendulum")
     with pytest.raises(fi.OptionError, match="engine='numba' needs"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, controller="feedforward", engine="numba")
-    with pytest.raises(fi.OptionError, match="engine='numba' needs.*noise"):
-        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, noise=0.01, compensator="exact",
-                    engine="numba")
     with pytest.raises(fi.OptionError, match="unknown engine"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, engine="gpu")
 

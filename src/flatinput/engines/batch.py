@@ -9,7 +9,7 @@ and metrics; tests hold the two together to 1e-9) but keeps no trajectories.
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Callable
 
 import numpy as np
 
@@ -67,9 +67,7 @@ def _stack(values) -> np.ndarray:
 
 @np.errstate(all="ignore")   # extremes overflow: the statuses and checks say so
 def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0: np.ndarray,
-                   plant_parameters: np.ndarray | None = None,
-                   noise_std: np.ndarray | None = None,
-                   noise_seeds: Sequence[int] | None = None) -> dict:
+                   plant_parameters: np.ndarray | None = None) -> dict:
     """Simulate S scenarios of the loop ``spec`` at once.
 
     Parameters
@@ -82,10 +80,8 @@ def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0:
         Initial states, shape ``(S, n)``.
     plant_parameters : numpy.ndarray, optional
         Shape ``(S, p)``, columns in the order of ``design.system.parameters``
-        (default: nominal for all).
-    noise_std, noise_seeds : optional
-        Per-scenario measurement-noise level and seed; scenario i draws the
-        same noise as a single run with ``noise={"std": s_i, "seed": seed_i}``.
+        (default: nominal for all).  (Measurement noise is drawn by the step program:
+        noisy loops run on the numba and Python engines.)
 
     Returns
     -------
@@ -108,9 +104,6 @@ def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0:
     controller, dt, h, u_init = spec.controller, spec.dt, spec.h, spec.u_init
     substeps, samples, settle = spec.substeps, spec.samples, spec.settle_time
     stop_at_domain_exit, divergence_bound = spec.stop_at_domain_exit, spec.divergence_bound
-    noise_std = np.zeros(S) if noise_std is None else np.asarray(noise_std, dtype=float)
-    rngs = ([np.random.default_rng(int(s)) for s in noise_seeds] if noise_seeds is not None
-            else [np.random.default_rng(0) for _ in range(S)])
 
     X = x0.copy()
     history = np.full((S, m), float(u_init))
@@ -156,10 +149,7 @@ def simulate_batch(spec: LoopSpec, reference: Callable[[float], np.ndarray], x0:
         lower = (np.column_stack(backward_differences(list(Ha.T), m, dt)) if m
                  else np.zeros((len(rows), 0)))
         if controller == "feedback":
-            measured = Xa.copy()
-            noisy = noise_std[rows] > 0
-            for j in np.flatnonzero(noisy):
-                measured[j] += rngs[rows[j]].normal(0, noise_std[rows[j]], n)
+            measured = Xa
             Y = _stack(kernels.phi_lower(*measured.T, *lower.T))
             v = R[:, n] + (R[:, :n] - Y) @ lam
         else:

@@ -10,8 +10,9 @@ runs as plain Python (slow; :mod:`flatinput.engines.batch` is the NumPy path).
 The controller's part is printed from :func:`flatinput.laws.stepgen.controller_step`,
 the description the C export prints too.  Supported: feedback control, any
 compensator whose equation is a rule or a polynomial in u[k] (the classes
-declare it, :func:`flatinput.laws.registry.unsupported` answers), no measurement noise;
-anything else stays on the NumPy path.
+declare it, :func:`flatinput.laws.registry.unsupported` answers), with or without
+measurement noise (drawn by the step program, as on the Python engine); anything
+else stays on the NumPy path.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from ..program.closed_loop import ROW, Record, run, settings_of, signum
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
+from ..program.noise import measure, noise_rows, uniform
 from ..program.shaped import shaped_functions
 from ..symbolic.printers import python_function as _function
 from ..laws.stepgen import controller_step, names as _names
@@ -72,7 +74,7 @@ def _symbols(prefix: str, symbols) -> dict:
 
 
 def kernel_source(design, compensator, reference, x0, swept: list[str],
-                  metrics=METRIC_NAMES, shaped: dict | None = None) -> str:
+                  metrics=METRIC_NAMES, shaped: dict | None = None, noisy: bool = False) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
     ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
@@ -85,7 +87,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     NaN), and the det Q sign check is left out where the design proved
     det Q != 0 on the domain, since the domain check then implies it.  With
     ``shaped`` (the shaped controller's options) the demand is shaped by its
-    search (:mod:`flatinput.program.shaped`).
+    search (:mod:`flatinput.program.shaped`).  With ``noisy`` the law sees the state
+    through the step program's measurement noise (:mod:`flatinput.program.noise`).
     """
     system = design.system
     n, m = design.n, design.m
@@ -124,6 +127,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         program.append(score(n))
     if shaped:
         program.append(advance(n, shaped["substeps"]))
+    if noisy:
+        program += [uniform(), measure(n)]
     parts.append(python_source(program))
     degree = step.degree
     parts.append(python_source(compensator_functions(n, m, degree, step.solution,
@@ -144,13 +149,15 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
-                 check_sign, record=record, shaped=shaped) for record in (False, True)]
+                 check_sign, record=record, shaped=shaped, noisy=noisy)
+             for record in (False, True)]
     parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 
 
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
-                          shaped: dict | None = None, identity: str | None = None):
+                          shaped: dict | None = None, identity: str | None = None,
+                          noisy: bool = False):
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.results.metrics.METRIC_NAMES`) are those
@@ -159,10 +166,11 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     Returns
     -------
     (module, float)
-        The module, whose ``run(values, plant, gains, settings)`` simulates all
+        The module, whose ``run(values, plant, gains, settings)`` (``noisy``: and
+        ``noise``, see :func:`flatinput.program.noise.noise_rows`) simulates all
         scenarios, and the seconds spent importing/compiling on this call.
     """
-    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped)
+    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy)
     use_numba = numba_available()
     # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
     # report (diverged, singular) as the other engines do, instead of an exception
@@ -206,21 +214,27 @@ def call_kernel(module, function: str, *args):
     return getattr(module, function)(*args)
 
 
-def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings) -> np.ndarray:
+def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings,
+               noise: np.ndarray | None = None) -> np.ndarray:
     """The result rows of ``module.run`` (layout :data:`ROW`) for every scenario.
 
     numba drops an exception raised inside its parallel loop, and with it the
     rest of that thread's scenarios, whose rows then still read ``failed``.
     Those rows are run again: the first alone (if it fails again, the failure
     is its own), the others together, until every row is a scenario's own.
+    ``noise`` is the noisy kernel's per-scenario noise rows.
     """
-    raw = call_kernel(module, "run", values, plant, gains, settings)
+    def rows(index):
+        return (values[index], plant[index], gains, settings,
+                *(() if noise is None else (noise[index],)))
+    everything = slice(None)
+    raw = call_kernel(module, "run", *rows(everything))
     pending = np.flatnonzero(raw[:, ROW["status"]] == Status.FAILED)
     while len(pending):
         first, rest = pending[:1], pending[1:]
-        raw[first] = module.run(values[first], plant[first], gains, settings)
+        raw[first] = module.run(*rows(first))
         if len(rest):
-            raw[rest] = module.run(values[rest], plant[rest], gains, settings)
+            raw[rest] = module.run(*rows(rest))
         pending = rest[raw[rest, ROW["status"]] == Status.FAILED]
     return raw
 
@@ -241,13 +255,15 @@ def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:
     return columns
 
 
-def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationResult:
+def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: float = 0.0,
+                      noise_seed: int = 0) -> SimulationResult:
     """One run of ``spec`` through the compiled kernel (``simulate(..., engine="numba")``).
 
     The kernel is keyed by the design, the shape of the reference expression
     (its numbers are arguments), the compensator and the gains; the initial
     state is an argument too, so new initial states and reference values
-    reuse it.
+    reuse it.  Measurement noise of standard deviation ``noise_std`` is drawn by the
+    step program from ``noise_seed``: the draws of the Python engine.
     """
     if isinstance(reference, Constant):
         expression = sp.Float(reference.value)
@@ -260,21 +276,24 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     n = design.n
     family, numbers, (derivatives, lifted) = _reference_family(design, expression)
     shaped = shaped_options(spec)
+    noisy = noise_std > 0
 
     def compile_run():
         names = [f"_x0_{i}" for i in range(n)]
         comp = compensator_for(numeric_model(design), spec)
         return compiled_sweep_kernel(design, comp, derivatives, [sp.Symbol(v) for v in names],
-                                     [*names, *map(str, lifted)], shaped=shaped)[0]
+                                     [*names, *map(str, lifted)], shaped=shaped,
+                                     noisy=noisy)[0]
     key = (family, spec.compensator, tuple(gains), spec.dt,
-           tuple(sorted(shaped.items())) if shaped else None)
+           tuple(sorted(shaped.items())) if shaped else None, noisy)
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
     record = Record(spec.samples * spec.substeps + 1, n)
     values = np.array([[*x0, *numbers]], dtype=float)
+    noise = [noise_rows([noise_std], [noise_seed])] if noisy else []
     raw = call_kernel(module, "run_record", values, plant.reshape(1, -1),
-                      np.asarray(gains, float), settings_of(spec), *record.arrays())
+                      np.asarray(gains, float), settings_of(spec), *noise, *record.arrays())
     status, when, metrics, last = Record.outcome(raw[0], h)
     metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
     t = np.arange(last) * h
@@ -285,7 +304,8 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None) -> SimulationR
     return SimulationResult(t, xs[:last], us[:last], ufs[:last], ys[:last], yr[:last],
                             yr[:last] - ys[:last], status, when,
                             message if when is None else f"{message} at t = {when:.6g}",
-                            metrics, spec.settings(x0, reference, model.plant_parameters, 0.0),
+                            metrics, spec.settings(x0, reference, model.plant_parameters,
+                                                   noise_std),
                             tracked=spec.verdict(status, metrics))
 
 

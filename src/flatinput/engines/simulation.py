@@ -26,6 +26,7 @@ from ..results.metrics import METRIC_NAMES, timing_metrics
 from ..program import python_functions, rk4_function
 from ..program.closed_loop import Record, run, settings_of, signum
 from ..program.compensation import DEGRADED, NO_ROOT, OK
+from ..program.noise import measure, noise_rows, uniform
 from .references import Transition, as_reference
 from ..results.run import SimulationResult
 from ..laws.spec import LoopSpec
@@ -91,8 +92,10 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     plant_parameters : mapping, optional
         Parameter values of the simulated plant (model mismatch).
     noise : float or dict, optional
-        Measurement noise on the state: a standard deviation, or
-        ``{"std": s, "seed": k}`` (default seed 0).
+        Measurement noise on the state the controller sees: a standard deviation,
+        or ``{"std": s, "seed": k}`` (default seed 0); each state entry gets its
+        own N(0, s^2) error at every sample, drawn by the step program
+        (:mod:`flatinput.program.noise`): the same draws on both engines.
     integrator : str
         ``"rk4"`` (fixed step) or a :func:`scipy.integrate.solve_ivp` method
         name (``"RK45"``, ``"DOP853"``, ``"LSODA"``, ...), restarted each sample.
@@ -117,8 +120,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (feedback
-        with a compensator whose equation is polynomial in u[k], RK4, no noise,
-        a reference given as an expression or a constant, a closed-form flat
+        with a compensator whose equation is polynomial in u[k], RK4, a reference given as an expression or a constant, a closed-form flat
         I/O form); the first call per reference shape compiles (seconds, then
         cached on disk; the reference's numbers are arguments), later calls
         take well under a millisecond.  Same results to about 1e-9.
@@ -155,7 +157,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     if len(x0) != design.n:
         raise OptionError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
     reference = as_reference(reference).require(design.n)
-    noise_std, rng = _noise(noise)
+    noise_std, noise_seed = _noise(noise)
     if engine == "numba":
         reason = (unsupported("numba", controller, compensator, noise_std > 0, integrator)
                   or (None if design.io_flat is not None else
@@ -166,9 +168,9 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         if reason:
             raise OptionError(f"engine='numba' needs what the compiled kernel covers: {reason}",
                              field="engine")
-        result = simulate_compiled(spec, reference, x0, plant_parameters)
+        result = simulate_compiled(spec, reference, x0, plant_parameters, noise_std, noise_seed)
     elif engine == "python":
-        result = run_python(spec, reference, x0, plant_parameters, noise_std, rng)
+        result = run_python(spec, reference, x0, plant_parameters, noise_std, noise_seed)
     else:
         raise OptionError(f"unknown engine {engine!r} (python or numba)", field="engine")
     result.warnings.extend(reference_warnings(design, reference, spec.t_final, spec.dt, x0))
@@ -177,31 +179,35 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
 
 def run_python(spec: LoopSpec, reference, x0: Sequence[float],
                plant_parameters: Mapping[str, float] | None = None, noise_std: float = 0.0,
-               rng=None) -> SimulationResult:
+               noise_seed: int = 0) -> SimulationResult:
     """The reference simulator: the loop of ``spec`` from ``x0``, in Python.
 
     It runs the step program's closed loop (:mod:`flatinput.program.closed_loop`),
     the loop the compiled kernel runs, with the law's own step as its controller:
     any law, NMPC included, and any integrator.  ``reference`` is a
-    :class:`~flatinput.engines.references.Reference`; ``rng`` draws the measurement noise
-    of standard deviation ``noise_std``.
+    :class:`~flatinput.engines.references.Reference`; the measurement noise of standard
+    deviation ``noise_std`` is the step program's (:mod:`flatinput.program.noise`),
+    drawn from ``noise_seed``, so the compiled kernel draws the same.
     """
     design = spec.design
     model = numeric_model(design, plant_parameters)
     law = make_law(spec, model, x0)
     if law.previews_reference:
         law.preview(reference)
-    controller = _Controller(law, reference, design.n, noise_std, rng)
+    controller = _Controller(law, reference, design.n)
+    noisy = law.uses_measurement and noise_std > 0
     plant = (_RK4Plant(model) if spec.integrator == "rk4" else
              _ScipyPlant(model, spec.substeps, spec.rtol, spec.atol, spec.integrator))
     namespace = _model_functions(model, reference, x0)
     namespace.update(control=controller, rk4_plant=plant)
     loop = python_functions(_reference_loop(design.n, len(design.system.domain),
-                                            law.uses_compensator), namespace)["run_record"]
+                                            law.uses_compensator, noisy),
+                            namespace)["run_record"]
     record = Record(spec.samples * spec.substeps + 1, design.n)
+    noise = [noise_rows([noise_std], [noise_seed])] if noisy else []
     with np.errstate(all="ignore"):     # an overflow is inf, which the checks report
         raw = loop(np.zeros((1, 0)), np.zeros((1, 0)), np.zeros(0), settings_of(spec),
-                   *record.arrays())[0]
+                   *noise, *record.arrays())[0]
     status, when, metrics, rows = Record.outcome(raw, spec.h)
     message = {"ok": "the run completed", "singular": controller.message,
                "diverged": plant.message or f"state left |x| <= {spec.divergence_bound:g} "
@@ -226,10 +232,11 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
 
 
 @lru_cache(maxsize=None)
-def _reference_loop(n: int, margins: int, watch_det: bool) -> tuple:
+def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool) -> tuple:
     """The closed loop with a called controller (its tree, built once per shape)."""
-    return (run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
-                control="call", watch_det=watch_det), signum())
+    loop = run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
+               control="call", watch_det=watch_det, noisy=noisy)
+    return (loop, signum(), *((uniform(), measure(n)) if noisy else ()))
 
 
 def _model_functions(model, reference, x0) -> dict:
@@ -255,19 +262,17 @@ def _nan_on_error(function, undefined):
 
 
 class _Controller:
-    """``control(t, x..) -> (u, flag, u_f)``: the law's step for the loop, with the
-    measurement noise, the step times and what went wrong kept."""
+    """``control(t, x..) -> (u, flag, u_f)``: the law's step for the loop (``x`` as the
+    loop measured it), with the step times and what went wrong kept."""
 
-    def __init__(self, law, reference, n: int, noise_std: float, rng):
+    def __init__(self, law, reference, n: int):
         self.law, self.reference, self.n = law, reference, n
-        self.noisy = law.uses_measurement and noise_std > 0
-        self.noise_std, self.rng = noise_std, rng
         self.times: list[float] = []
         self.undefined_flat: list[float] = []      # sample times where u_f is not recorded
         self.message = ""
 
     def __call__(self, t, *x):
-        x = list(x + self.rng.normal(0, self.noise_std, self.n)) if self.noisy else list(x)
+        x = list(x)
         ref = self.reference.derivatives(t, self.n)
         started = time.perf_counter()
         try:
@@ -353,14 +358,13 @@ def default_run(d) -> SimulationResult:
     return simulate(d, reference, x0, 20.0, compensator="exact")
 
 
-def _noise(noise):
+def _noise(noise) -> tuple[float, int]:
+    """(standard deviation, seed) of the ``noise`` option."""
     if noise is None or noise == 0:
-        return 0.0, None
+        return 0.0, 0
     if isinstance(noise, Mapping):
-        std, seed = noise_level(noise.get("std", 0.0)), int(noise.get("seed", 0))
-    else:
-        std, seed = noise_level(noise), 0
-    return std, np.random.default_rng(seed)
+        return noise_level(noise.get("std", 0.0)), int(noise.get("seed", 0))
+    return noise_level(noise), 0
 
 
 def _exit_message(model, x, watch_det: bool, time) -> str:

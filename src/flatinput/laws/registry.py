@@ -57,8 +57,8 @@ def unsupported(target: str, controller: str, compensator: str, noisy: bool = Fa
     elif target not in law.engines:
         return f"the {controller!r} controller runs on the {'/'.join(sorted(law.engines))} " \
                "engine only"
-    if target == "numba" and noisy:
-        return "the compiled kernel does not add measurement noise"
+    if target == "numpy" and noisy:
+        return "the NumPy engine adds no measurement noise (the numba and Python engines do)"
     if target == "numba" and integrator != "rk4":
         return "the compiled kernel integrates by RK4"
     if not law.uses_compensator:

@@ -8,7 +8,8 @@ RK4, domain margins, the lookahead's score and tie rule;
 :mod:`~flatinput.program.compensation`: the compensator's step;
 :mod:`~flatinput.program.shaped`: the shaped search;
 :mod:`~flatinput.program.closed_loop`: the sampled-data loop over scenarios,
-with its checks; :mod:`~flatinput.program.sums`: its running metric sums).
+with its checks; :mod:`~flatinput.program.sums`: its running metric sums;
+:mod:`~flatinput.program.noise`: the measurement noise it draws).
 :func:`python_functions` makes a program callable from Python.
 
 One tree, two languages:

@@ -10,7 +10,8 @@ scenario (initial state and reference), ``plant`` the simulated plant's
 parameters, ``settings`` the numbers of :data:`SETTINGS`.  The result is one row
 per scenario in the layout of :data:`ROW`.
 
-The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``),
+The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``; noisy,
+``measure``),
 ``rk4_plant`` and ``signum`` (:func:`signum`), and the model functions
 ``initial_state``, ``reference``, ``reference_value``, ``lower_derivatives``,
 ``phi_lower``, ``output``, ``margins``, ``det_q``, ``rd`` and ``flat_input``
@@ -31,6 +32,7 @@ from sympy.codegen.ast import Assignment, For, Return, While, break_
 from .loop import Status
 from ..results.metrics import METRIC_NAMES, MetricSums
 from .compensation import DEGRADED, NO_ROOT, work_arrays
+from .noise import STATE_SIZE
 from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
 from .sums import RunningSums
@@ -52,10 +54,11 @@ _substeps, _samples = sp.symbols("substeps samples", integer=True)
  _uf) = sp.symbols("dt h u_init stop bound settle u held previous demand flag tk t_next status "
                    "sign dq pending_u pending_t pending_dq exited active here lead uf")
 # (a shape, which the printers do not use, keeps SymPy from asking an index's range)
-_values, _plant, _gains, _settings, _out, _xs, _us, _ys, _yr, _ufs = (
+_values, _plant, _gains, _settings, _noise, _out, _xs, _us, _ys, _yr, _ufs = (
     sp.IndexedBase(a, shape=(sp.Symbol(f"{a}_size", integer=True),) * rank) for a, rank in (
-        ("values", 2), ("plant", 2), ("gains", 1), ("settings", 1), ("out", 2), ("xs", 2),
-        ("us", 1), ("ys", 1), ("yr", 1), ("ufs", 1)))
+        ("values", 2), ("plant", 2), ("gains", 1), ("settings", 1), ("noise", 2), ("out", 2),
+        ("xs", 2), ("us", 1), ("ys", 1), ("yr", 1), ("ufs", 1)))
+_std = sp.Symbol("std")
 
 
 def signum(name: str = "signum"):
@@ -95,7 +98,8 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None) -> 
 
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         metrics: frozenset, check_sign: bool, record: bool = False,
-        shaped: dict | None = None, control: str = "printed", watch_det: bool = True):
+        shaped: dict | None = None, control: str = "printed", watch_det: bool = True,
+        noisy: bool = False):
     """The loop over scenarios as a ``FunctionDefinition``.
 
     Parameters
@@ -120,13 +124,17 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     watch_det : bool
         Whether the law needs det Q != 0 (the flat-input laws): x0 with det Q = 0
         is outside, and with ``check_sign`` a step where its sign changes.
+    noisy : bool
+        The law sees the state through ``measure`` (:mod:`flatinput.program.noise`):
+        ``run`` and ``run_record`` then take ``noise`` after ``settings``, a row per
+        scenario of its standard deviation and generator state.
     """
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det)
+                 shaped, control, watch_det, noisy)
+    inputs = [_values, _plant, _gains, _settings, *([_noise] if noisy else [])]
     if record:
-        return definition("run_record", [_values, _plant, _gains, _settings, _xs, _us, _ys, _yr,
-                                         _ufs], loop.body())
-    return definition("run", [_values, _plant, _gains, _settings], loop.body())
+        return definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())
+    return definition("run", inputs, loop.body())
 
 
 class _Loop:
@@ -134,13 +142,16 @@ class _Loop:
     sample of the controller, a scenario, the function's body."""
 
     def __init__(self, n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det):
+                 shaped, control, watch_det, noisy):
         self.called = control == "call"
         if self.called:
             m, degree, shaped = 0, 0, "call"
         self.n, self.m, self.degree, self.shaped = n, m, degree, shaped
         self.record, self.check_sign, self.watch_det = record, check_sign, watch_det
         self.x, self.xn, self.hs = scalars("x", n), scalars("xn", n), scalars("h", m)
+        # what the law sees: the state, or the state as measured (and the noise's state)
+        self.noisy, self.q = noisy, scalars("q", STATE_SIZE) if noisy else []
+        self.xm = scalars("xm", n) if noisy else self.x
         self.ps, self.vs, self.y = scalars("p", parameters), scalars("v", swept), scalars("y", n)
         self.sums = RunningSums(n, frozenset(METRIC_NAMES) if record else metrics, _settle)
         self.det_now = (call("det_q", *self.x) if self.sums.det or check_sign
@@ -203,9 +214,12 @@ class _Loop:
 
     def sample(self) -> list:
         """One controller sample: the demand, u[k] and its checks, then the sub-steps."""
-        n, m, x, hs, y, sums = self.n, self.m, self.x, self.hs, self.y, self.sums
+        n, m, hs, y, sums = self.n, self.m, self.hs, self.y, self.sums
+        x, q = self.xm, self.q                       # the state the law sees
         r, lw = scalars("r", n + 1), scalars("lw", m)
         law = _controller(n, m, self.degree, self.vs, x, hs, self.shaped)
+        measured = ([Unpack([*x, *q], call("measure", *self.x, *q, _std))] if self.noisy
+                    else [])
         demand = [Unpack(r, call("reference", _tk, *self.vs)),
                   *([Unpack(lw, call("lower_derivatives", *hs, _dt))] if m else []),
                   Unpack(y, call("phi_lower", *x, *lw)),
@@ -217,6 +231,7 @@ class _Loop:
             Assignment(_i0, _k * _substeps),
             Assignment(_tk, _i0 * _h),
             Assignment(_out[_s, ROW["duration"]], _tk),        # how far a failed scenario got
+            *measured,
             *([] if self.called else demand),
             Assignment(_u, sp.nan),
             Assignment(_flag, NO_ROOT),
@@ -256,6 +271,8 @@ class _Loop:
             *sums.start(),
             *(Assignment(v, _values[_s, j]) for j, v in enumerate(vs)),
             *(Assignment(p, _plant[_s, j]) for j, p in enumerate(ps)),
+            *([Assignment(_std, _noise[_s, 0])] if self.noisy else []),
+            *(Assignment(a, _noise[_s, 1 + j]) for j, a in enumerate(self.q)),
             Unpack(x, call("initial_state", *vs)),
             *sums.first(x, ps, vs),
             *(Assignment(a, _u_init) for a in self.hs),

@@ -27,7 +27,8 @@ from ..model.expressions import parse_expression
 from ..symbolic.kernels import numeric_model
 from ..program.loop import Status
 from ..laws.compensators import COMPENSATORS
-from ..laws.registry import compensator_for
+from ..laws.registry import CONTROLLERS, compensator_for
+from ..program.noise import noise_rows
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS, TRACKING_METRICS, tracked
 from ..engines.references import T, ExpressionReference, time_derivatives
 from .scenarios import SPECIAL_NAMES
@@ -181,7 +182,8 @@ def sweep_kernel(job, spec):
             compensator = compensator_for(numeric_model(spec.design), spec)
             module = compiled_sweep_kernel(spec.design, compensator, reference, x0,
                                            list(symbols), spec.metrics,
-                                           shaped=shaped_options(spec), identity=identity)[0]
+                                           shaped=shaped_options(spec), identity=identity,
+                                           noisy=measured_with_noise(job, spec))[0]
         _KERNELS[key] = module
     return _KERNELS[key]
 
@@ -193,8 +195,8 @@ def _kernel_identity(job, spec, swept: list) -> str:
     baked = list(spec.law_gains) if COMPENSATORS[spec.compensator].needs_gains else None
     text = json.dumps([job.recipe.fingerprint(), job.reference, list(job.x0), swept,
                        spec.controller, spec.compensator, baked, spec.dt,
-                       list(spec.metrics), sorted((shaped_options(spec) or {}).items())],
-                      default=repr)
+                       list(spec.metrics), sorted((shaped_options(spec) or {}).items()),
+                       measured_with_noise(job, spec)], default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -213,7 +215,9 @@ def _run_one_dt(job, indices, values) -> dict:
     plant = np.column_stack([column.get(p.name, np.full(S, v))
                              for p, v in system.parameters.items()]) if system.parameters else None
     if engine == "numba":      # the kernel evaluates reference and x0 itself
-        result = _run_compiled(spec, job, swept, symbols, plant, S)
+        noise_rows_ = (noise_rows(noise, [noise_seed + i for i in indices])
+                       if measured_with_noise(job, spec) else None)
+        result = _run_compiled(spec, job, swept, symbols, plant, S, noise_rows_)
     else:
         x0 = _evaluate([parse_expression(e, symbols) for e in job.x0], symbols, swept, S)
         seeds = [noise_seed + i for i in indices]
@@ -221,8 +225,7 @@ def _run_one_dt(job, indices, values) -> dict:
             result = _run_python(spec, job.reference, x0, swept, symbols, plant, noise, seeds)
         else:
             reference = _vector_reference(job.reference, symbols, swept, S, d.n)
-            result = simulate_batch(spec, reference, x0, plant_parameters=plant,
-                                    noise_std=noise, noise_seeds=seeds)
+            result = simulate_batch(spec, reference, x0, plant_parameters=plant)
     chunk = {"scenario": np.asarray(indices, dtype=int)}
     chunk.update({name: values[:, k].astype(float) for k, name in enumerate(job.names)})
     chunk["status"] = np.asarray(result["status"], dtype=object)
@@ -242,15 +245,22 @@ def has_verdict(metrics) -> bool:
     return all(name in metrics for name in TRACKING_METRICS)
 
 
-def _run_compiled(spec, job, swept, symbols, plant, S):
-    """The chunk through the generated numba kernel (see :mod:`flatinput.engines.codegen`)."""
+def measured_with_noise(job, spec) -> bool:
+    """Whether the sweep's law measures the state with noise (a noise option or column)."""
+    noise = dict(job.options).get("noise") or "noise" in job.names
+    return bool(noise) and CONTROLLERS[spec.controller].uses_measurement
+
+
+def _run_compiled(spec, job, swept, symbols, plant, S, noise=None):
+    """The chunk through the generated numba kernel (see :mod:`flatinput.engines.codegen`),
+    with the noise rows of :func:`flatinput.program.noise.noise_rows` if it is noisy."""
     module = sweep_kernel(job, spec)
     kernel_threads(job.threads)
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
     plant = plant if plant is not None else np.zeros((S, 0))
     raw = run_kernel(module, np.ascontiguousarray(values, dtype=float),
                      np.ascontiguousarray(plant, dtype=float), np.asarray(spec.gains, float),
-                     settings_of(spec))
+                     settings_of(spec), noise)
     return metrics_from_kernel(raw, spec.h)
 
 
@@ -267,7 +277,7 @@ def _run_python(spec, reference, x0, swept, symbols, plant, noise, seeds):
             result = run_python(
                 spec, ExpressionReference(reference, values).require(spec.design.n),
                 list(x0[i]), dict(zip(names, plant[i])) if plant is not None else None,
-                std, np.random.default_rng(seeds[i]) if std > 0 else None)
+                std, seeds[i])
         except (FlatInputError, ArithmeticError, ValueError):
             # this scenario's reference or model cannot be evaluated (the sweep checked
             # only some scenarios): its own row says so, the others run

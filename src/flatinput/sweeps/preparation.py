@@ -169,7 +169,7 @@ _KNOWN_WARNINGS = 500
 
 def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
     """Resolve ``engine="auto"``: numba where it applies, else NumPy (the Python engine
-    for a law that NumPy does not run: the shaped law, the baselines).
+    for a law that NumPy does not run, the baselines, and for measurement noise).
 
     The controller and compensator classes say which engines run them; with
     ``design`` (and ``spec``) the compensator built for it may rule the
@@ -183,8 +183,10 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
                          field="engine")
     controller = options.get("controller", "feedback")
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
-    noisy = bool(options.get("noise")) or "noise" in names
-    engines = CONTROLLERS[controller].engines
+    law = CONTROLLERS[controller]
+    # noise on what the law measures: none reaches a law that measures nothing
+    noisy = (bool(options.get("noise")) or "noise" in names) and law.uses_measurement
+    engines = law.engines
     if not engines & {"numba", "numpy"}:
         if engine in ("numba", "numpy"):
             raise OptionError(f"the '{controller}' controller runs on the python engine only",
@@ -194,6 +196,10 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
         raise OptionError(f"the '{controller}' controller runs on the "
                          f"{' and '.join(sorted(engines))} engines only",
                          field="engine")
+    if engine == "numpy" and noisy:
+        raise OptionError(f"the numpy engine does not apply: "
+                          f"{unsupported('numpy', controller, compensator, noisy)}",
+                          field="engine")
     reason = unsupported("numba", controller, compensator, noisy,
                          options.get("integrator", "rk4"))
     if reason is None and isinstance(design, FlatInputDesign):
@@ -212,7 +218,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     if engine == "auto":
         if reason is None:
             return "numba"
-        return "numpy" if "numpy" in engines else "python"
+        return "numpy" if "numpy" in engines and not noisy else "python"
     return engine
 
 

@@ -1,0 +1,86 @@
+"""Measurement noise, drawn by the step program itself: the same draws on every target.
+
+Each scenario owns a stream of L'Ecuyer's MRG32k3a generator (period 2^191), whose
+recurrence needs only products below 2^53 and ``floor``, so it is exact in double
+precision and prints unchanged as Python, numba and C.  :func:`measure` adds
+``std`` times a standard normal (Box-Muller on two uniforms) to every state
+entry at a sample; :func:`noise_rows` gives each scenario its standard deviation
+and the generator's state, seeded by :class:`numpy.random.SeedSequence` from the
+scenario's seed (streams from different seeds do not meet within any run's
+length: their starting points are 2^191-periodic draws).
+
+>>> from flatinput.program import python_functions
+>>> f = python_functions([uniform()], {})["uniform"]
+>>> u, *state = f(0.0, 0.0, 1234567.0, 0.0, 0.0, 1234567.0)
+>>> round(u * 4294967088) + 1          # the first integer of Rosetta Code's MRG32k3a task
+1459213977
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import sympy as sp
+from sympy.codegen.ast import Assignment
+
+from .nodes import If, Results, Unpack, call, definition, scalars
+
+__all__ = ["uniform", "measure", "noise_rows", "STATE_SIZE"]
+
+#: Numbers of the generator's state (two recurrences of order three).
+STATE_SIZE = 6
+_M1, _M2 = 4294967087.0, 4294944443.0
+_A12, _A13N, _A21, _A23N = 1403580.0, 810728.0, 527612.0, 1370589.0
+_NORM = 2.328306549295727688e-10          # 1 / (m1 + 1): uniforms in (0, 1)
+
+
+def uniform(name: str = "uniform"):
+    """``uniform(q0, .., q5) -> (u, q0, .., q5)``: one MRG32k3a draw in (0, 1) and the
+    generator's next state (L'Ecuyer 1999, the floating-point form)."""
+    q = scalars("q", STATE_SIZE)
+    p1, p2, d = sp.symbols("p1 p2 d")
+    return definition(name, q, [
+        Assignment(p1, _A12 * q[1] - _A13N * q[0]),          # exact: |p1| < 2^53
+        *_reduced(p1, _M1),
+        Assignment(p2, _A21 * q[5] - _A23N * q[3]),
+        *_reduced(p2, _M2),
+        Assignment(d, p1 - p2),
+        If(d <= 0, [Assignment(d, d + _M1)]),
+        Results([d * _NORM, q[1], q[2], p1, q[4], q[5], p2])])
+
+
+def _reduced(p, m: float) -> list:
+    """``p`` mod ``m`` in [0, m), exactly: the quotient by the printed reciprocal may be
+    one off either way, which the two corrections take back."""
+    return [Assignment(p, p - sp.floor(p / m) * m),
+            If(p < 0, [Assignment(p, p + m)]),
+            If(p >= m, [Assignment(p, p - m)])]
+
+
+def measure(n: int, name: str = "measure"):
+    """``measure(x_0.., q0.., std) -> (xm_0.., q0..)``: the state as measured, each entry
+    with its own N(0, std^2) error, and the generator's next state."""
+    x, q, xm = scalars("x", n), scalars("q", STATE_SIZE), scalars("xm", n)
+    std, u1, u2 = sp.symbols("std u1 u2")
+    body = []
+    for i in range(n):
+        body += [Unpack([u1, *q], call("uniform", *q)),
+                 Unpack([u2, *q], call("uniform", *q)),
+                 Assignment(xm[i], x[i] + std * sp.sqrt(-2 * sp.log(u1))
+                            * sp.cos(2 * sp.pi * u2))]
+    return definition(name, [*x, *q, std], [*body, Results([*xm, *q])])
+
+
+def noise_rows(std, seeds) -> np.ndarray:
+    """The ``noise`` argument of the loop: per scenario, its standard deviation and the
+    generator's state seeded from its seed (shape ``(S, 1 + STATE_SIZE)``)."""
+    std = np.asarray(std, dtype=float).reshape(-1)
+    rows = np.zeros((len(std), 1 + STATE_SIZE))
+    rows[:, 0] = std
+    for i, seed in enumerate(seeds):
+        words = np.random.SeedSequence(int(seed)).generate_state(STATE_SIZE, np.uint64)
+        state = [float(w % int(m)) for w, m in zip(words, [_M1] * 3 + [_M2] * 3)]
+        for part in (slice(0, 3), slice(3, 6)):   # neither recurrence may start at zero
+            if not any(state[part]):
+                state[part.start] = 1.0
+        rows[i, 1:] = state
+    return rows
