@@ -210,12 +210,27 @@ def test_divergence_is_caught_with_any_bound(bound, when):
     assert tables[0]["status_time"][1] == pytest.approx(when)
 
 
-def test_an_equation_solved_by_newton_stays_off_the_compiled_kernel():
-    """The design, not a list of names, rules the kernel out: sin(u) is not polynomial."""
+@pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
+def test_an_equation_solved_by_newton_runs_on_the_compiled_kernel(tmp_path):
+    """sin(u) is not polynomial: the step program's Newton solves it on every engine
+    (it was the NumPy engine's alone), and the C export, which solves rules and
+    polynomials, says why it does not cover it."""
     from flatinput.laws.spec import LoopSpec
     from flatinput.sweeps.preparation import choose_engine
     d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"]))
     spec = LoopSpec.make(d, 5.0, compensator="exact")
-    assert choose_engine({"compensator": "exact"}, [], d, spec) == "numpy"
-    with pytest.raises(fi.OptionError, match="Newton"):
-        choose_engine({"compensator": "exact", "engine": "numba"}, [], d, spec)
+    assert choose_engine({"compensator": "exact"}, [], d, spec) == "numba"
+    kw = dict(t_final=8.0, compensator="exact", poles=[-1, -1])
+    tables = {engine: sweep(d, "A*sin(0.7*t)", ["0", "0"], values={"A": [0.2, 0.5, 1.0]},
+                            engine=engine, **kw) for engine in ("numba", "numpy", "python")}
+    assert list(tables["numba"]["status"]) == ["ok"] * 3
+    for engine in ("numpy", "python"):
+        assert list(tables[engine]["status"]) == list(tables["numba"]["status"])
+        for name in ("max_error", "rms_error", "max_abs_u", "final_error"):
+            np.testing.assert_allclose(tables[engine][name], tables["numba"][name],
+                                       rtol=1e-9, atol=1e-13, err_msg=f"{engine} {name}")
+    single = fi.simulate(d, "0.5*sin(0.7*t)", [0, 0], engine="numba", **kw)
+    assert single.metrics["max_error"] == pytest.approx(tables["python"]["max_error"][1],
+                                                        rel=1e-9)
+    with pytest.raises(fi.DesignError, match="Newton"):
+        fi.export_c(d, tmp_path, compensator="exact")

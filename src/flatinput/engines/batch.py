@@ -284,7 +284,8 @@ def _predicted_margin(kernels, X, U, dt, steps: int = 10):
 
 
 def _newton(residual, X, H, v, dt, previous):
-    """Vectorised safeguarded Newton, as StrictCompensator._newton_step."""
+    """Vectorised safeguarded Newton, the twin of the step program's
+    (:func:`flatinput.program.compensation.candidates`) until this engine retires."""
     S = len(X)
     w = previous.copy()
     done = np.zeros(S, dtype=bool)

@@ -8,11 +8,12 @@ by a hash of its source, and imports it.  With numba installed the loop is
 ``njit(parallel=True, cache=True)`` over scenarios; without it the same code
 runs as plain Python (slow; :mod:`flatinput.engines.batch` is the NumPy path).
 The controller's part is printed from :func:`flatinput.laws.stepgen.controller_step`,
-the description the C export prints too.  Supported: feedback control, any
-compensator whose equation is a rule or a polynomial in u[k] (the classes
-declare it, :func:`flatinput.laws.registry.unsupported` answers), with or without
-measurement noise (drawn by the step program, as on the Python engine); anything
-else stays on the NumPy path.
+the description the C export prints too.  Supported: feedback control, every
+compensator (a rule, a polynomial in u[k], or Newton on any other equation; the
+classes declare it, :func:`flatinput.laws.registry.unsupported` answers), with or
+without measurement noise (drawn by the step program, as on the Python engine),
+and a design whose expressions are small enough to print; anything else stays on
+the NumPy path.
 """
 
 from __future__ import annotations

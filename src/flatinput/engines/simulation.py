@@ -120,8 +120,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (feedback
-        with a compensator whose equation is polynomial in u[k], RK4, a reference given as an expression or a constant, a closed-form flat
-        I/O form); the first call per reference shape compiles (seconds, then
+        with any compensator, RK4, a reference given as an expression or a
+        constant, a closed-form flat I/O form); the first call per reference shape compiles (seconds, then
         cached on disk; the reference's numbers are arguments), later calls
         take well under a millisecond.  Same results to about 1e-9.
 

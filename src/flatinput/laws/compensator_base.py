@@ -98,9 +98,9 @@ class Compensator:
         declared = self.declared_reason(target)
         if declared:
             return declared
-        if target in ("numba", "c") and self.solution == "newton":
+        if target == "c" and self.solution == "newton":
             return (f"the {self.name} compensator equation of this design is not polynomial "
-                    "in u[k] (solved by Newton); only the Python and NumPy engines solve it")
+                    "in u[k] (solved by Newton); the C export solves rules and polynomials")
         if target == "c" and self.solution == "polynomial" and self.degree > 2:
             return (f"the C export solves compensator equations of degree <= 2 in u[k]; "
                     f"this one has degree {self.degree}")
@@ -130,12 +130,12 @@ class Compensator:
     def step_functions(self) -> dict:
         """The step program's ``candidates``, ``choose`` and ``compensate`` for this
         compensator (:mod:`flatinput.program.compensation`) as Python functions, and
-        under ``"arrays"`` the work arrays (found, ranked, coeff) they fill.  Only for a
-        rule or a polynomial (``solution``)."""
+        under ``"arrays"`` the work arrays (found, ranked, coeff) they fill."""
         n, m, model = self.model.n, self.m, self.model
-        degree = 1 if self.solution == "rule" else self.degree
-        pieces = ({"paper_parts": self._parts} if self.solution == "rule" else
-                  {"coefficients": self._coefficients})
+        degree = self.degree if self.solution == "polynomial" else 1
+        pieces = {"rule": lambda: {"paper_parts": self._parts},
+                  "polynomial": lambda: {"coefficients": self._coefficients},
+                  "newton": lambda: {"residual": self._residual}}[self.solution]()
         functions = python_functions(
             compensator_functions(n, m, degree, self.solution, self.root_choice,
                                   self.without_root),
@@ -160,6 +160,8 @@ class Compensator:
                         message="no real root: least residual taken")
         if self.solution == "rule":
             return Step(math.nan, False, message="paper rule: zero denominator or not finite")
+        if self.solution == "newton":
+            return Step(math.nan, False, message="compensator equation: Newton found no root")
         return Step(math.nan, False, message=("compensator coefficients are not finite"
                                               if flag == NOT_FINITE else
                                               "compensator equation has no real root"))

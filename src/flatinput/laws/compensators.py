@@ -38,7 +38,7 @@ from ..symbolic.kernels import NumericModel
 from ..symbolic.printers import scalar_function
 from ..program.loop import backward_differences
 from ..symbolic.calculus import is_small
-from .compensator_base import NUMERIC_ERRORS, Compensator, Step
+from .compensator_base import Compensator, Step
 
 __all__ = ["COMPENSATORS", "DEFAULT_COMPENSATOR", "make_compensator",
            "backward_differences", "differences",
@@ -182,40 +182,11 @@ class StrictCompensator(Compensator):
     def step(self, x, history, v, previous=None) -> Step:
         if previous is None:
             previous = history[0] if self.m else 0.0
-        if self._coefficients is not None:
-            return self._printed_step(x, history, v, previous)
-        return self._newton_step(x, history, v, previous)
+        return self._printed_step(x, history, v, previous)
 
     def candidates(self, x, history, v, previous=None) -> list[float]:
-        if self._coefficients is None:
-            return super().candidates(x, history, v, previous)
         previous = (history[0] if self.m else 0.0) if previous is None else previous
         return self._printed_candidates(x, history, v, previous)
-
-    def _newton_step(self, x, history, v, previous) -> Step:
-        w = previous
-        try:
-            g, dg = self._residual(*x, w, *history, self.dt)
-            g -= v
-            for _ in range(60):
-                if abs(g) <= 1e-12 * (1 + abs(v)):
-                    return Step(w)
-                if dg == 0 or not math.isfinite(dg):
-                    break
-                step, trial = g / dg, None
-                for _ in range(30):  # damping: accept only steps that reduce |g|
-                    trial = w - step
-                    g_new, dg_new = self._residual(*x, trial, *history, self.dt)
-                    g_new -= v
-                    if abs(g_new) < abs(g):
-                        break
-                    step /= 2
-                else:
-                    break
-                w, g, dg = trial, g_new, dg_new
-        except NUMERIC_ERRORS as exc:
-            return Step(math.nan, False, message=f"compensator undefined ({exc})")
-        return Step(math.nan, False, message="compensator equation: Newton found no root")
 
 
 class ExactCompensator(StrictCompensator):

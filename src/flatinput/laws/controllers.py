@@ -313,38 +313,15 @@ def _answer(step: Step, previous: float) -> tuple:
     return step.u, DEGRADED if step.degraded else OK
 
 
-def _stepped_pieces(comp: Compensator, n: int, m: int) -> tuple:
-    """``candidates`` and ``choose`` through the compensator's own step (a Newton
-    solve prints nothing): ``choose`` answers the demand ``candidates`` was last asked."""
-    asked = {}
-
-    def candidates(*args):
-        x, h = args[:n], list(args[n:n + m])
-        demand, previous, _, _, ranked, _ = args[n + m:]
-        asked.update(x=x, h=h, demand=demand)
-        roots = comp.candidates(x, h, demand, previous)
-        ranked[:len(roots)] = roots
-        return len(roots)
-
-    def choose(*args):
-        previous = args[n + 1]
-        return _answer(comp.step(asked["x"], asked["h"], asked["demand"], previous), previous)
-
-    return candidates, choose
-
-
 def _search_namespace(model, comp: Compensator, substeps: int) -> dict:
     """What the shaped search calls, for the Python target: the compensator's and the
     model's pieces under numba's error model (an undefined value is NaN, a failed
     solve no root), so that a rollout through an undefined point scores inf as in
     the kernel."""
     n, m = model.n, comp.m
-    if comp.solution in ("rule", "polynomial"):      # its own printed step
-        printed = comp.step_functions
-        candidates = _undefined(printed["candidates"], 0, failed=-1)
-        choose = _undefined(printed["choose"], 0, failed=(math.nan, NO_ROOT))
-    else:
-        candidates, choose = _stepped_pieces(comp, n, m)
+    printed = comp.step_functions                     # its own printed step
+    candidates = _undefined(printed["candidates"], 0, failed=-1)
+    choose = _undefined(printed["choose"], 0, failed=(math.nan, NO_ROOT))
 
     def compensate(*args):
         x, h = args[:n], list(args[n:n + m])

@@ -30,7 +30,6 @@ import sympy as sp
 from .compensator_base import Compensator
 from .compensators import differences
 from ..symbolic.forms import input_symbol
-from ..errors import DesignError
 
 __all__ = ["ControllerStep", "controller_step"]
 
@@ -81,15 +80,9 @@ def controller_step(design, compensator: Compensator, parameters: bool = False,
     stay arguments ``p_0, p_1, ...`` (in the model's order) for a target that sets
     them at run time.  With ``predicts`` (a law that predicts on the model, as the
     shaped search does) the prediction functions are there whatever the root choice.
-
-    Raises
-    ------
-    DesignError
-        If the compensator is solved by Newton (no printable rule or polynomial).
+    An equation solved by Newton gives ``residual`` (its value and derivative in
+    u[k]), which the numba kernel prints; the C export refuses it before.
     """
-    if compensator.solution not in ("rule", "polynomial"):
-        raise DesignError(f"the {compensator.name} compensator of this design is solved by "
-                          "Newton; no code target prints it")
     system = design.system
     n, m = design.n, design.m
     nominal = ({p: sp.Symbol(name) for p, name in zip(system.parameters,
@@ -114,6 +107,13 @@ def controller_step(design, compensator: Compensator, parameters: bool = False,
         u0 = compensator.rule_args[-1]
         functions["paper_parts"] = ([*xs, "u0"], [at(e, {u0: sp.Symbol("u0")})
                                                   for e in compensator.rule_exprs], False)
+        degree = 1
+    elif compensator.solution == "newton":         # its value and derivative in u[k]
+        w, *past, step = compensator.residual_args[n:]
+        H = {s: sp.Symbol(v) for s, v in zip(past, hs)}
+        functions["residual"] = ([*xs, "w", *hs, "dt"],
+                                 [at(e, {**H, w: sp.Symbol("w"), step: dt})
+                                  for e in compensator.residual_exprs], False)
         degree = 1
     else:
         past = compensator.coefficient_args[n:n + m]

@@ -8,7 +8,8 @@ the step program's convention: the state ``x_0, ...``, the input history
 roots are measured from), ``dt``, and three work arrays the caller owns (no
 target allocates in the step): ``found`` and ``ranked`` (one place per root) and
 ``coeff`` (the polynomial, highest power first).  They call the model pieces of
-:func:`flatinput.laws.stepgen.controller_step` (``coefficients`` or ``paper_parts``),
+:func:`flatinput.laws.stepgen.controller_step` (``coefficients``, ``paper_parts`` or,
+for an equation solved by Newton, ``residual``: its value and derivative in u[k]),
 ``lookahead_score`` (:mod:`flatinput.program.prediction`) for the lookahead
 choice and, above degree two, ``_real_roots`` and ``_least_residual`` (the
 eigenvalue solves each target supplies: numba's and NumPy's; C covers degree
@@ -29,7 +30,8 @@ from .nodes import (If, Results, Unpack, call, copysign, definition, isfinite, n
                     scalars)
 
 __all__ = ["candidates", "choose", "compensate", "compensator_functions", "REAL_TOLERANCE",
-           "work_arrays", "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE"]
+           "work_arrays", "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE", "NEWTON_ITERATIONS",
+           "NEWTON_HALVINGS"]
 
 #: A root counts as real where |imag| <= REAL_TOLERANCE * (1 + |real|): a double
 #: root that rounding has split into a complex pair stays a root.
@@ -116,8 +118,9 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
     ``ranked``; their count, or -1 where the coefficients (or the rule) are not finite.
     The equation, less the demand, is left in ``coeff``.
 
-    ``solution`` is the compensator's: ``"rule"`` (the paper's, one u[k]) or
-    ``"polynomial"`` (of ``degree`` in u[k])."""
+    ``solution`` is the compensator's: ``"rule"`` (the paper's, one u[k]),
+    ``"polynomial"`` (of ``degree`` in u[k]) or ``"newton"`` (:func:`_newton`: one
+    root at most)."""
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt = sp.symbols("demand previous dt")
     found, ranked, _ = work_arrays(degree)
@@ -130,6 +133,8 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
                 If(negation(isfinite(u)), [Return(-1)]),
                 Assignment(ranked[0], u),
                 Return(1)]
+    elif solution == "newton":
+        body = _newton(n, m)
     else:
         c = scalars("c", degree + 1)
         body = [Unpack(c, call("coefficients", *x, *h, dt)),
@@ -138,6 +143,39 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
                 *(Assignment(work_arrays(degree)[2][i], c[i]) for i in range(degree + 1)),
                 *_solve(degree), *_rank(degree), Return(_COUNT)]
     return definition("candidates", _parameters(n, m, degree), body)
+
+
+#: Newton's iterations, and the halvings of a step that does not reduce |residual|.
+NEWTON_ITERATIONS, NEWTON_HALVINGS = 60, 30
+
+
+def _newton(n: int, m: int) -> list:
+    """Safeguarded Newton on ``residual(x.., w, h.., dt) - demand`` from u[k-1]: a step
+    is halved until it reduces |residual|; the root (to 1e-12 (1 + |demand|)) goes to
+    ``ranked``, count 1, or none is found, count 0."""
+    x, h = scalars("x", n), scalars("h", m)
+    demand, previous, dt = sp.symbols("demand previous dt")
+    _, ranked, _ = work_arrays(1)
+    w, g, dg, gn, dgn, trial, step, accepted = sp.symbols("w g dg gn dgn trial step accepted")
+    return [
+        Assignment(w, previous),
+        Unpack([g, dg], call("residual", *x, w, *h, dt)),
+        Assignment(g, g - demand),
+        For(_I, sp.Range(0, NEWTON_ITERATIONS), [
+            If(abs(g) <= sp.Float(1e-12) * (1 + abs(demand)),
+               [Assignment(ranked[0], w), Return(1)]),
+            If(sp.Or(sp.Eq(dg, 0), negation(isfinite(dg))), [break_]),
+            Assignment(step, g / dg),
+            Assignment(accepted, sp.false),
+            For(_J, sp.Range(0, NEWTON_HALVINGS), [
+                Assignment(trial, w - step),
+                Unpack([gn, dgn], call("residual", *x, trial, *h, dt)),
+                Assignment(gn, gn - demand),
+                If(abs(gn) < abs(g), [Assignment(accepted, sp.true), break_]),
+                Assignment(step, step / 2)]),
+            If(negation(accepted), [break_]),
+            Assignment(w, trial), Assignment(g, gn), Assignment(dg, dgn)]),
+        Return(0)]
 
 
 def choose(n: int, degree: int, solution: str, root_choice: str,
