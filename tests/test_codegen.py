@@ -143,7 +143,7 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
 def test_compiled_single_run_refuses_what_it_does_not_cover():
     d = cached_design("pendulum")
     with pytest.raises(fi.OptionError, match="engine='numba' needs"):
-        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, controller="feedforward", engine="numba")
+        fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, controller="static", engine="numba")
     with pytest.raises(fi.OptionError, match="unknown engine"):
         fi.simulate(d, "0", [0.1, 0, 1.5], 1.0, engine="gpu")
 
@@ -234,3 +234,47 @@ def test_an_equation_solved_by_newton_runs_on_the_compiled_kernel(tmp_path):
                                                         rel=1e-9)
     with pytest.raises(fi.DesignError, match="Newton"):
         fi.export_c(d, tmp_path, compensator="exact")
+
+
+@pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
+def test_the_feedforward_law_runs_on_the_compiled_kernel():
+    """The open-loop law (the state placed on the reference by the closed-form
+    output_state_map, v = y*_n) is a piece of the step program: the kernel runs what
+    the Python and NumPy engines run."""
+    from flatinput.sweeps.preparation import choose_engine
+    d = cached_design("pendulum")
+    kw = dict(compensator="exact", controller="feedforward", t_final=10.0)
+    assert choose_engine({"controller": "feedforward", "compensator": "exact"}, [], d) == \
+        "numba"
+    a = fi.simulate(d, "0.3*sin(0.5*t)", [0, 0.15, 1.5708], **kw)
+    b = fi.simulate(d, "0.3*sin(0.5*t)", [0, 0.15, 1.5708], engine="numba", **kw)
+    assert a.status == b.status == "ok"
+    for name in ("x", "u", "u_f"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9, atol=1e-12)
+    tables = {engine: sweep(d, "0.3*sin(0.5*t) + c", ["c", "0.15", "pi/2"],
+                            values={"c": [-0.2, 0.0, 0.2]}, engine=engine, **kw)
+              for engine in ("numba", "numpy")}
+    for name in ("max_error", "rms_error", "max_abs_u", "final_error"):
+        np.testing.assert_allclose(tables["numpy"][name], tables["numba"][name], rtol=1e-9,
+                                   err_msg=name)
+    assert list(tables["numba"]["status"]) == list(tables["numpy"]["status"])
+
+
+def test_feedforward_without_a_closed_form_state_map_runs_on_python():
+    """Without x = X(y, u) in closed form (y' = x2 + sin(x2)/2) only the Python engine
+    (Newton on the state) places the state: the others say why, and a sweep runs
+    there, as simulate() does."""
+    from flatinput.sweeps.preparation import choose_engine
+    d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2 + sin(x2)/2", "u"],
+                            domain=["x2 > -1", "x2 < 1"]))
+    assert d.output_state_map is None
+    options = {"controller": "feedforward", "compensator": "exact"}
+    assert choose_engine(options, [], d) == "python"
+    for engine in ("numba", "numpy"):
+        with pytest.raises(fi.OptionError, match="closed form x = X"):
+            choose_engine(dict(options, engine=engine), [], d)
+    kw = dict(controller="feedforward", compensator="exact", t_final=5.0)
+    table = sweep(d, "c*sin(t)", ["0", "0.1"], values={"c": [0.1]}, **kw)
+    single = fi.simulate(d, "0.1*sin(t)", [0, 0.1], **kw)
+    assert table["status"][0] == single.status == "ok"
+    assert table["max_error"][0] == pytest.approx(single.metrics["max_error"], rel=1e-9)

@@ -130,7 +130,8 @@ def test_noisy_sweeps_leave_the_numpy_engine():
     noisy = {"compensator": "exact", "noise": 1e-3}
     assert choose_engine(noisy, []) == ("numba" if numba_available() else "python")
     assert choose_engine({"compensator": "exact"}, ["noise"]) in ("numba", "python")
-    # a law that measures nothing takes no noise: feedforward stays where it ran
-    assert choose_engine({"controller": "feedforward", "noise": 1e-3}, []) == "numpy"
+    # a law that measures nothing takes no noise: feedforward runs where it runs without
+    assert choose_engine({"controller": "feedforward", "noise": 1e-3}, []) == (
+        "numba" if numba_available() else "numpy")
     with pytest.raises(fi.OptionError, match="NumPy engine adds no measurement noise"):
         choose_engine(dict(noisy, engine="numpy"), [])

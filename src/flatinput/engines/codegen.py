@@ -8,8 +8,9 @@ by a hash of its source, and imports it.  With numba installed the loop is
 ``njit(parallel=True, cache=True)`` over scenarios; without it the same code
 runs as plain Python (slow; :mod:`flatinput.engines.batch` is the NumPy path).
 The controller's part is printed from :func:`flatinput.laws.stepgen.controller_step`,
-the description the C export prints too.  Supported: feedback control, every
-compensator (a rule, a polynomial in u[k], or Newton on any other equation; the
+the description the C export prints too.  Supported: the feedback, shaped and
+feedforward laws (feedforward where the state map x = X(y, u) has a closed
+form), every compensator (a rule, a polynomial in u[k], or Newton on any other equation; the
 classes declare it, :func:`flatinput.laws.registry.unsupported` answers), with or
 without measurement noise (drawn by the step program, as on the Python engine),
 and a design whose expressions are small enough to print; anything else stays on
@@ -27,7 +28,7 @@ import sympy as sp
 from ..symbolic.design import input_symbol, output_symbol
 from ..errors import OptionError
 from ..symbolic.kernels import kernel_expressions, numeric_model
-from ..laws.registry import compensator_for
+from ..laws.registry import CONTROLLERS, compensator_for
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes, clear_cache, identity_line,
                            import_kernel, kernel_name, purge_compiled, store_kernel)
 from ..program import python_source
@@ -75,7 +76,8 @@ def _symbols(prefix: str, symbols) -> dict:
 
 
 def kernel_source(design, compensator, reference, x0, swept: list[str],
-                  metrics=METRIC_NAMES, shaped: dict | None = None, noisy: bool = False) -> str:
+                  metrics=METRIC_NAMES, shaped: dict | None = None, noisy: bool = False,
+                  feedforward: bool = False) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
     ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
@@ -89,7 +91,9 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     det Q != 0 on the domain, since the domain check then implies it.  With
     ``shaped`` (the shaped controller's options) the demand is shaped by its
     search (:mod:`flatinput.program.shaped`).  With ``noisy`` the law sees the state
-    through the step program's measurement noise (:mod:`flatinput.program.noise`).
+    through the step program's measurement noise (:mod:`flatinput.program.noise`);
+    with ``feedforward`` the law is the open-loop one, on the state the design's
+    closed-form ``output_state_map`` places on the reference.
     """
     system = design.system
     n, m = design.n, design.m
@@ -145,20 +149,25 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     uf = ((sp.Symbol("v") - flat.q) / flat.p_f).xreplace(nominal) if flat else sp.Integer(0)
     parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
                            {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
+    if feedforward:
+        lws = [input_symbol(j) for j in range(m)]
+        parts.append(_function("state_map", [*_names("y", n), *_names("lw", m)],
+                               [e.xreplace(nominal) for e in design.output_state_map],
+                               {**_symbols("y", ys), **_symbols("lw", lws)}))
     parts.append(HELPERS)
     if shaped:
         parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
-                 check_sign, record=record, shaped=shaped, noisy=noisy)
-             for record in (False, True)]
+                 check_sign, record=record, shaped=shaped, noisy=noisy,
+                 feedforward=feedforward) for record in (False, True)]
     parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 
 
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
                           shaped: dict | None = None, identity: str | None = None,
-                          noisy: bool = False):
+                          noisy: bool = False, feedforward: bool = False):
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.results.metrics.METRIC_NAMES`) are those
@@ -171,7 +180,8 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         ``noise``, see :func:`flatinput.program.noise.noise_rows`) simulates all
         scenarios, and the seconds spent importing/compiling on this call.
     """
-    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy)
+    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
+                           feedforward)
     use_numba = numba_available()
     # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
     # report (diverged, singular) as the other engines do, instead of an exception
@@ -277,15 +287,16 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     n = design.n
     family, numbers, (derivatives, lifted) = _reference_family(design, expression)
     shaped = shaped_options(spec)
-    noisy = noise_std > 0
+    noisy = noise_std > 0 and CONTROLLERS[spec.controller].uses_measurement
 
     def compile_run():
         names = [f"_x0_{i}" for i in range(n)]
         comp = compensator_for(numeric_model(design), spec)
         return compiled_sweep_kernel(design, comp, derivatives, [sp.Symbol(v) for v in names],
                                      [*names, *map(str, lifted)], shaped=shaped,
-                                     noisy=noisy)[0]
-    key = (family, spec.compensator, tuple(gains), spec.dt,
+                                     noisy=noisy, feedforward=feedforward)[0]
+    feedforward = spec.controller == "feedforward"
+    key = (family, spec.controller, spec.compensator, tuple(gains), spec.dt,
            tuple(sorted(shaped.items())) if shaped else None, noisy)
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)

@@ -160,6 +160,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     noise_std, noise_seed = _noise(noise)
     if engine == "numba":
         reason = (unsupported("numba", controller, compensator, noise_std > 0, integrator)
+                  or CONTROLLERS[controller].design_reason(design, "numba")
                   or (None if design.io_flat is not None else
                       "the compiled single run records u_f from a closed-form flat I/O form")
                   or (None if numba_available() else

@@ -77,6 +77,12 @@ class ControlLaw:
     failures = 0
 
     @classmethod
+    def design_reason(cls, design, target: str) -> str | None:
+        """Why the engine ``target`` cannot run this law on ``design``, or None where it
+        can (what the class's ``engines`` cannot say: it depends on the design)."""
+        return None
+
+    @classmethod
     def check_options(cls, options) -> dict:
         """``options`` with the defaults filled in; an OptionError names a bad one."""
         if options:
@@ -178,8 +184,15 @@ class FeedforwardController(FlatInputController):
     uses_compensator = True
     records_flat_input = True
     uses_measurement = False
-    engines = frozenset({"python", "numpy"})
+    engines = frozenset({"python", "numpy", "numba"})
     exports = frozenset()
+
+    @classmethod
+    def design_reason(cls, design, target: str) -> str | None:
+        if target != "python" and design.output_state_map is None:
+            return ("the feedforward law places the state by the closed form x = X(y, u), "
+                    "which this design lacks (the Python engine solves for it numerically)")
+        return None
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = ()):

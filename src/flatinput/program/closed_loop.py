@@ -99,7 +99,7 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None) -> 
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         metrics: frozenset, check_sign: bool, record: bool = False,
         shaped: dict | None = None, control: str = "printed", watch_det: bool = True,
-        noisy: bool = False):
+        noisy: bool = False, feedforward: bool = False):
     """The loop over scenarios as a ``FunctionDefinition``.
 
     Parameters
@@ -128,9 +128,12 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         The law sees the state through ``measure`` (:mod:`flatinput.program.noise`):
         ``run`` and ``run_record`` then take ``noise`` after ``settings``, a row per
         scenario of its standard deviation and generator state.
+    feedforward : bool
+        The open-loop law: the compensator answers v = y*_n from the state placed on
+        the reference, ``state_map(y*, .., lw..)``, and measures nothing.
     """
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, noisy)
+                 shaped, control, watch_det, noisy, feedforward)
     inputs = [_values, _plant, _gains, _settings, *([_noise] if noisy else [])]
     if record:
         return definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())
@@ -142,7 +145,7 @@ class _Loop:
     sample of the controller, a scenario, the function's body."""
 
     def __init__(self, n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, noisy):
+                 shaped, control, watch_det, noisy, feedforward):
         self.called = control == "call"
         if self.called:
             m, degree, shaped = 0, 0, "call"
@@ -151,7 +154,8 @@ class _Loop:
         self.x, self.xn, self.hs = scalars("x", n), scalars("xn", n), scalars("h", m)
         # what the law sees: the state, or the state as measured (and the noise's state)
         self.noisy, self.q = noisy, scalars("q", STATE_SIZE) if noisy else []
-        self.xm = scalars("xm", n) if noisy else self.x
+        self.feedforward = feedforward
+        self.xm = scalars("xm", n) if noisy or feedforward else self.x
         self.ps, self.vs, self.y = scalars("p", parameters), scalars("v", swept), scalars("y", n)
         self.sums = RunningSums(n, frozenset(METRIC_NAMES) if record else metrics, _settle)
         self.det_now = (call("det_q", *self.x) if self.sums.det or check_sign
@@ -221,10 +225,16 @@ class _Loop:
         measured = ([Unpack([*x, *q], call("measure", *self.x, *q, _std))] if self.noisy
                     else [])
         demand = [Unpack(r, call("reference", _tk, *self.vs)),
-                  *([Unpack(lw, call("lower_derivatives", *hs, _dt))] if m else []),
-                  Unpack(y, call("phi_lower", *x, *lw)),
-                  Assignment(_demand, r[n] + sum(_gains[i] * (r[i] - y[i]) for i in range(n))),
-                  Assignment(_previous, _held)]
+                  *([Unpack(lw, call("lower_derivatives", *hs, _dt))] if m else [])]
+        if self.feedforward:        # the state placed on the reference, v = y*_n
+            demand += [Unpack(x, call("state_map", *r[:n], *lw)),
+                       *(Assignment(y[i], r[i]) for i in range(n)),
+                       Assignment(_demand, r[n])]
+        else:
+            demand += [Unpack(y, call("phi_lower", *x, *lw)),
+                       Assignment(_demand, r[n] + sum(_gains[i] * (r[i] - y[i])
+                                                      for i in range(n)))]
+        demand.append(Assignment(_previous, _held))
         history = [Assignment(hs[i], hs[i - 1]) for i in range(m - 1, 0, -1)] + (
             [Assignment(hs[0], _u)] if m else [])
         return [

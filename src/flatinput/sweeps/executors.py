@@ -183,7 +183,8 @@ def sweep_kernel(job, spec):
             module = compiled_sweep_kernel(spec.design, compensator, reference, x0,
                                            list(symbols), spec.metrics,
                                            shaped=shaped_options(spec), identity=identity,
-                                           noisy=measured_with_noise(job, spec))[0]
+                                           noisy=measured_with_noise(job, spec),
+                                           feedforward=spec.controller == "feedforward")[0]
         _KERNELS[key] = module
     return _KERNELS[key]
 

@@ -208,6 +208,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
             reason = "the design's expressions are too large to compile"
         elif spec is not None:
             reason = compensator_for(numeric_model(design), spec).unsupported("numba")
+        reason = reason or law.design_reason(design, "numba")
     if reason is None and not codegen.numba_available():
         reason = "numba is not installed here (it comes with flatinput: pip install numba)"
         if engine == "auto":
@@ -215,10 +216,13 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
                       "numba): sweeps run on the NumPy engine, tens to hundreds of times slower")
     if engine == "numba" and reason:
         raise OptionError(f"the numba engine does not apply: {reason}", field="engine")
+    numpy_reason = isinstance(design, FlatInputDesign) and law.design_reason(design, "numpy")
+    if engine == "numpy" and numpy_reason:
+        raise OptionError(f"the numpy engine does not apply: {numpy_reason}", field="engine")
     if engine == "auto":
         if reason is None:
             return "numba"
-        return "numpy" if "numpy" in engines and not noisy else "python"
+        return "numpy" if "numpy" in engines and not noisy and not numpy_reason else "python"
     return engine
 
 
