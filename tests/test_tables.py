@@ -269,7 +269,11 @@ def _interrupt(out, folder, sig, jobs: str) -> list[int] | None:
     workers = _children(process.pid)
     process.send_signal(sig)
     process.communicate(timeout=30)
-    return None if process.returncode == 0 else workers
+    if process.returncode == 0:
+        return None
+    # the exit status says what stopped it, as a shell reports it
+    assert process.returncode == {signal.SIGTERM: 143, signal.SIGINT: 130}.get(sig, -sig)
+    return workers
 
 
 def _children(pid: int) -> list[int]:

@@ -16,6 +16,8 @@ system = fi.load_model("pendulum")
 d = fi.design(system)
 run = fi.simulate(d, "0.1", [0.0, 0.0, 1.5], 2.0)
 table = sweep(d, "c", ["0.1", "0", "1.5"], values={"c": [0.1]}, t_final=1.0)
+tracked = table["tracked"]              # keep=True (the default): the rows, indexable
+summary = fi.sweep(d, "c", ["0.1", "0", "1.5"], values={"c": [0.1]}, out="s.csv", keep=False)
 reveal_type(system)
 reveal_type(d)
 reveal_type(run)
@@ -24,11 +26,14 @@ reveal_type(run.tracked)
 reveal_type(d.to_latex())
 reveal_type(fi.read_table("x.csv"))
 reveal_type(table)
+reveal_type(summary)
+reveal_type(summary.statuses)
 '''
 
 EXPECTED = ["flatinput.model.system.System", "flatinput.symbolic.design.FlatInputDesign",
             "flatinput.results.run.SimulationResult", "str", "bool", "str",
-            "dict[str, numpy.ndarray", "flatinput.sweeps.outcome.SweepTable | flatinput.sweeps.outcome.SweepSummary"]
+            "dict[str, numpy.ndarray", "flatinput.sweeps.outcome.SweepTable",
+            "flatinput.sweeps.outcome.SweepSummary", "dict[str, int]"]
 
 
 def test_public_api_types(tmp_path):

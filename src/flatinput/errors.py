@@ -19,6 +19,7 @@ __all__ = [
     "UnobservableError",
     "InputNotEffectiveError",
     "AlphaError",
+    "Terminated",
     "capped",
 ]
 
@@ -109,3 +110,8 @@ class InputNotEffectiveError(DesignError):
 
 class AlphaError(DesignError):
     """The chosen alpha vanishes identically or on the design domain."""
+
+
+class Terminated(KeyboardInterrupt):
+    """The process was asked to stop (SIGTERM) during a sweep: it stops as on Ctrl-C,
+    finished rows kept, and the command line exits 143, as a shell reports SIGTERM."""

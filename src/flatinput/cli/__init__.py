@@ -14,7 +14,7 @@ import sys
 from typing import Sequence
 
 from ..support.budget import check_seconds, symbolic_budget
-from ..errors import FlatInputError
+from ..errors import FlatInputError, Terminated
 from .commands import load_design
 from .parser import build_parser
 
@@ -34,9 +34,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FlatInputError as exc:
         print(f"flatinput: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print("flatinput: interrupted", file=sys.stderr)
-        return 130
+        return 143 if isinstance(exc, Terminated) else 130
     except BrokenPipeError:    # the reader went away (flatinput ... | head): stop quietly
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())     # so that the exit's flush cannot fail too

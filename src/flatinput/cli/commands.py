@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from ..support.budget import deadline, symbolic_deadline
-from ..errors import InputError, OptionError, capped
+from ..errors import InputError, OptionError, Terminated, capped
 from ..results.metrics import Tolerance
 from ..model.builtin import list_models
 from ..model.system import load_model
@@ -214,10 +214,10 @@ def sweep_command(args: argparse.Namespace) -> int:
                         metrics=(None if args.metrics is None else
                                  _expressions(args.metrics, "metrics")),
                         progress=args.progress, **options)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
               "(rerun with --resume)", file=sys.stderr)
-        return 130
+        return 143 if isinstance(exc, Terminated) else 130
     for warning in summary.warnings:
         print(f"flatinput: warning: {warning}", file=sys.stderr)
     failed = summary.statuses.get("failed", 0)

@@ -19,7 +19,8 @@ EXIT_CODES = """exit codes:
   0    done (simulate: the run ended ok)
   1    simulate: the run ended otherwise (left_domain, singular, diverged)
   2    bad input or options, or the method does not apply (one line on stderr)
-  130  interrupted
+  130  interrupted (Ctrl-C)
+  143  terminated (SIGTERM; a sweep keeps its finished rows)
   141  the reader of the output went away (a pipe into head), nothing said"""
 
 

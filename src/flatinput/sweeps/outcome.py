@@ -34,7 +34,7 @@ class SweepSummary:
     """
 
     scenarios: int = 0
-    statuses: dict = field(default_factory=dict)
+    statuses: dict[str, int] = field(default_factory=dict)
     tracked: int | None = None
     warnings: list = field(default_factory=list)
     path: Path | None = None

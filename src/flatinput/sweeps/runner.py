@@ -21,11 +21,11 @@ import os
 import signal
 import sys
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Literal, Mapping, Sequence, overload
 
 import numpy as np
 
-from ..errors import FileError, OptionError
+from ..errors import FileError, OptionError, Terminated
 from ..laws.spec import LoopSpec
 from ..model.system import load_model
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS
@@ -50,13 +50,33 @@ SWEEP_OPTIONS = ("t_final", "dt", "h", "controller", "compensator", "gains", "po
                  "controller_options")
 
 
+@overload
+def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None = None,
+          grid: Mapping | None = None, random: Mapping | None = None,
+          samples: int | None = None, seed: int | None = None, out: str | Path | None = None,
+          resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
+          scheduler: str | None = None, progress: bool | None = None, alpha=None,
+          metrics: Sequence[str] | None = None, keep: Literal[True] = True,
+          **simulate_options) -> SweepTable: ...
+
+
+@overload
+def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None = None,
+          grid: Mapping | None = None, random: Mapping | None = None,
+          samples: int | None = None, seed: int | None = None, out: str | Path | None = None,
+          resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
+          scheduler: str | None = None, progress: bool | None = None, alpha=None,
+          metrics: Sequence[str] | None = None, *, keep: Literal[False],
+          **simulate_options) -> SweepSummary: ...
+
+
 def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None = None,
           grid: Mapping | None = None, random: Mapping | None = None,
           samples: int | None = None, seed: int | None = None, out: str | Path | None = None,
           resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
           scheduler: str | None = None, progress: bool | None = None, alpha=None,
           metrics: Sequence[str] | None = None, keep: bool = True,
-          **simulate_options) -> "SweepTable | SweepSummary":
+          **simulate_options) -> SweepTable | SweepSummary:
     """Evaluate one closed loop over many scenarios.
 
     Parameters
@@ -239,7 +259,7 @@ def _check_arguments(x0, out, resume, chunk_size, jobs, keep, simulate_options) 
 
 def _raise_on_sigterm():
     def handler(signum, frame):
-        raise KeyboardInterrupt("terminated")
+        raise Terminated("terminated")
     try:
         return signal.signal(signal.SIGTERM, handler)
     except ValueError:  # not in the main thread
