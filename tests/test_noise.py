@@ -135,3 +135,18 @@ def test_noisy_sweeps_leave_the_numpy_engine():
         "numba" if numba_available() else "numpy")
     with pytest.raises(fi.OptionError, match="NumPy engine adds no measurement noise"):
         choose_engine(dict(noisy, engine="numpy"), [])
+
+
+@pytest.mark.parametrize("noise, match", [({"std": 1e-3, "seed": -5}, "whole number >= 0"),
+                                          ({"std": 1e-3, "seed": "abc"}, "whole number >= 0"),
+                                          ({"std": 1e-3, "seed": 1.5}, "whole number >= 0"),
+                                          ({"std": 1e-3, "sed": 1}, "'std' and 'seed'"),
+                                          ({"std": -1.0}, "number >= 0")])
+def test_bad_noise_options_are_refused_naming_them(noise, match):
+    d = cached_design("pendulum")
+    with pytest.raises(fi.OptionError, match=match):
+        fi.simulate(d, "0.1", [0.1, 0, 1.5], 1.0, compensator="exact", noise=noise)
+    if "seed" in noise and "std" in noise:
+        with pytest.raises(fi.OptionError, match="noise_seed: the noise seed"):
+            fi.sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
+                     compensator="exact", noise=1e-3, noise_seed=noise["seed"])

@@ -21,7 +21,7 @@ from ..errors import DesignError, OptionError
 from ..symbolic.internal import reference_warnings
 from ..symbolic.kernels import numeric_model
 from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
-from ..program.loop import STATUSES, gains_from_poles, noise_level, numbers_list
+from ..program.loop import STATUSES, gains_from_poles, noise_level, noise_seed, numbers_list
 from ..results.metrics import METRIC_NAMES, timing_metrics
 from ..program import python_functions, rk4_function
 from ..program.closed_loop import Record, run, settings_of, signum
@@ -119,11 +119,12 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         bounds; see :data:`flatinput.laws.nmpc.NMPC_OPTIONS`).
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
-        ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (feedback
-        with any compensator, RK4, a reference given as an expression or a
-        constant, a closed-form flat I/O form); the first call per reference shape compiles (seconds, then
-        cached on disk; the reference's numbers are arguments), later calls
-        take well under a millisecond.  Same results to about 1e-9.
+        ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (the
+        feedback, shaped and feedforward laws with any compensator, RK4, a
+        reference given as an expression or a constant, a closed-form flat I/O
+        form); the first call per reference shape compiles (seconds, then cached
+        on disk; the reference's numbers are arguments), later calls take well
+        under a millisecond.  Same results to about 1e-9.
 
     Returns
     -------
@@ -364,7 +365,12 @@ def _noise(noise) -> tuple[float, int]:
     if noise is None or noise == 0:
         return 0.0, 0
     if isinstance(noise, Mapping):
-        return noise_level(noise.get("std", 0.0)), int(noise.get("seed", 0))
+        unknown = sorted(map(str, set(noise) - {"std", "seed"}))
+        if unknown:
+            raise OptionError(f"noise takes 'std' and 'seed', not {', '.join(unknown)}"[:200],
+                              field="noise")
+        return (noise_level(noise.get("std", 0.0)),
+                noise_seed(noise.get("seed", 0), "noise.seed"))
     return noise_level(noise), 0
 
 

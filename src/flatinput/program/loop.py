@@ -21,8 +21,8 @@ from ..errors import OptionError
 from ..results.metrics import METRIC_NAMES
 
 __all__ = ["Status", "STATUSES", "gains_from_poles", "backward_differences",
-           "resolve_gains", "metric_selection", "noise_level", "number", "numbers_list", "positive",
-           "steps_per_period"]
+           "resolve_gains", "metric_selection", "noise_level", "noise_seed", "number",
+           "numbers_list", "positive", "steps_per_period"]
 
 
 class Status(IntEnum):
@@ -190,6 +190,16 @@ def noise_level(value) -> float:
         raise OptionError(f"noise standard deviation must be a number >= 0, got {value!r}",
                          field="noise")
     return level
+
+
+def noise_seed(value, field: str = "noise_seed") -> int:
+    """A measurement-noise seed: a whole number >= 0, else an OptionError naming ``field``."""
+    if isinstance(value, bool) or not (
+            isinstance(value, (int, np.integer)) or (isinstance(value, float)
+                                                     and value.is_integer())) or value < 0:
+        raise OptionError(f"the noise seed must be a whole number >= 0, got {value!r}"[:200],
+                          field=field)
+    return int(value)
 
 
 def positive(value, name: str) -> float:

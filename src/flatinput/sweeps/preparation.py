@@ -20,7 +20,7 @@ from ..engines.references import ExpressionReference, require_finite_derivatives
 from ..errors import OptionError
 from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES, compensator_for, unsupported
 from ..laws.spec import LoopSpec
-from ..program.loop import metric_selection, noise_level
+from ..program.loop import metric_selection, noise_level, noise_seed
 from ..results.metrics import METRIC_NAMES
 from ..support.budget import symbolic_deadline
 from ..symbolic.calculus import is_small
@@ -112,8 +112,10 @@ def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
     return replace(job, kernels=tuple((float(k), v) for k, v in known.items()))
 
 
-def check_noise(noise, names, table) -> None:
-    """The noise option and a swept ``noise`` column are standard deviations: >= 0."""
+def check_noise(noise, names, table, seed=0) -> None:
+    """The noise option and a swept ``noise`` column are standard deviations: >= 0; the
+    seed a whole number >= 0."""
+    noise_seed(seed)
     for level in ([] if noise is None else [noise]) + (
             np.unique(table[:, names.index("noise")]).tolist() if "noise" in names else []):
         noise_level(level)

@@ -150,7 +150,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     _check_arguments(x0, out, resume, chunk_size, jobs, keep, simulate_options)
     names, table = expand_scenarios(values, grid, random, samples, seed)
     check_names(chosen.system, reference, x0, names)
-    check_noise(simulate_options.get("noise"), names, table)
+    check_noise(simulate_options.get("noise"), names, table,
+                simulate_options.get("noise_seed", 0))
     options = {"t_final": 20.0, **simulate_options}
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
