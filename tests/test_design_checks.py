@@ -179,6 +179,9 @@ def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
     positions = [latex.index(t) for t in titles]
     assert positions == sorted(positions)
     assert r"\sin{\left(x_{3} \right)}" in latex
+    # the accent over the name, the subscript outside (issue 25: \dot{x_{1}})
+    assert r"\dot{x}_{1} &= x_{2}" in latex and r"\dot{x_{1}}" not in latex
+    assert r"\bar{x}_{3}" in latex
     # sections of formulas in align*, sentences (7, the notes) in lists that wrap
     assert latex.count(r"\begin{align*}") == len(titles) - 1
     assert latex.count(r"\begin{itemize}") == 2

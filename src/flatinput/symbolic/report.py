@@ -226,15 +226,22 @@ _LATEX_LABELS = {"alpha": r"\alpha", "domain": r"\text{domain}", "parameters": r
                  "p_f": "p_f", "u_f": "u_f", "phi^-1": r"\phi^{-1}", "compensator": ""}
 
 
+def _accented(accent: str, name: str) -> str:
+    """``accent`` over a state's name, its subscript outside: ``\\dot{x}_{1}``, not
+    ``\\dot{x_{1}}``."""
+    base, _, subscript = sp.latex(sp.Symbol(name)).partition("_")
+    return rf"{accent}{{{base}}}" + (f"_{subscript}" if subscript else "")
+
+
 def _latex_label(label: str) -> str:
     if label in _LATEX_LABELS:
         return _LATEX_LABELS[label]
     if label.startswith("L_f0^"):
         return rf"L_{{f_0}}^{{{label[5:].split()[0]}}} h"
     if label.startswith("d") and label.endswith("/dt"):
-        return rf"\dot{{{sp.latex(sp.Symbol(label[1:-3]))}}}"
+        return _accented(r"\dot", label[1:-3])
     if label.startswith("xbar_"):
-        return rf"\bar{{{sp.latex(sp.Symbol(label[5:]))}}}"
+        return _accented(r"\bar", label[5:])
     return sp.latex(sp.Symbol(label)) if label.replace("_", "").isalnum() else label
 
 
