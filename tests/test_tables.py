@@ -18,6 +18,7 @@ import flatinput as fi
 from flatinput.sweeps import partials
 from flatinput.results import tables
 from flatinput import read_table, sweep
+from flatinput.engines.codegen import numba_available
 from flatinput.sweeps.outcome import SweepSummary
 
 from conftest import cached_design
@@ -370,3 +371,24 @@ def test_malformed_tables_are_refused_in_one_line(tmp_path, monkeypatch, with_py
         read_table(path)
     message = str(error.value)
     assert name in message and "\n" not in message and len(message) < 400
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba not installed")
+def test_a_compiled_sweep_with_a_bar_moves_it_in_steps(monkeypatch):
+    """Issue 25: on numba a 10,000-scenario sweep was one chunk, so its bar jumped from 0
+    to 100 %; with a bar shown the chunks are a twentieth of the sweep (1,000 at least)."""
+    from flatinput.sweeps import runner
+    seen = []
+    real = runner.chunks
+
+    def counted(indices, table, size):
+        seen.append(size)
+        return real(indices, table, size)
+    monkeypatch.setattr(runner, "chunks", counted)
+    d = cached_design("pendulum")
+    kw = dict(random={"y0": (-0.5, 0.5)}, seed=0, t_final=1.0, gains=[2, 6, 4],
+              compensator="paper", engine="numba")
+    table = fi.sweep(d, "0", ["y0", "0", "pi/2"], samples=4000, progress=True, **kw)
+    assert seen == [1000] and len(table["status"]) == 4000
+    fi.sweep(d, "0", ["y0", "0", "pi/2"], samples=4000, progress=False, **kw)
+    assert seen[-1] == 10_000

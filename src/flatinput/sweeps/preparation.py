@@ -205,9 +205,11 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     reason = unsupported("numba", controller, compensator, noisy,
                          options.get("integrator", "rk4"))
     if reason is None and isinstance(design, FlatInputDesign):
-        # The kernel prints SymPy expressions: a huge model stays on the NumPy path.
+        # A huge model stays on the NumPy path: its kernel compiles for minutes (the
+        # six-state cart's: 89 s, then 2.4x the NumPy engine's speed).
         if design.is_large() or not is_small(design.output_derivatives[-1], 5000):
-            reason = "the design's expressions are too large to compile"
+            reason = ("the design's expressions are so large that its kernel would compile "
+                      "for minutes")
         elif spec is not None:
             reason = compensator_for(numeric_model(design), spec).unsupported("numba")
         reason = reason or law.design_reason(design, "numba")

@@ -103,7 +103,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         Dask workers run it on as many threads as each worker has.
     chunk_size : int, optional
         Scenarios per chunk (default 500 on the NumPy and Python engines,
-        10,000 on the compiled kernel); memory grows with it.
+        10,000 on the compiled kernel, or a twentieth of the sweep, at least
+        1,000, when a progress bar is shown); memory grows with it.
     scheduler : str, optional
         Address of a Dask distributed scheduler (``tcp://host:port``), or a
         ``distributed.Client``.
@@ -159,8 +160,11 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     job, warnings = prepare(chosen, str(reference), [str(v) for v in x0], names, table,
                             options, metrics, spec, jobs)
     compiled = options["engine"] == "numba"
+    show = (sys.stderr.isatty() or "ipykernel" in sys.modules) if progress is None else progress
     if chunk_size is None:     # the kernel threads over a chunk: larger ones keep cores busy
         chunk_size = 10_000 if compiled else 500
+        if compiled and show:  # but a bar that moves: twenty steps, 1,000 scenarios at least
+            chunk_size = min(chunk_size, max(1_000, -(-len(table) // 20)))
     if compiled:
         jobs = 1   # one process; the kernel runs its scenarios on ``jobs`` threads itself
     register_design(chosen.recipe.fingerprint(), chosen)
@@ -172,7 +176,6 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
                            tracked=0 if verdict else None)
     partial = (PartialTable(Path(out), job.fingerprint(), columns, resume)
                if out is not None else None)
-    show = (sys.stderr.isatty() or "ipykernel" in sys.modules) if progress is None else progress
     kept = _run(job, table, partial, summary, chunk_size, jobs, scheduler, show,
                 columns if keep else ["scenario", "status", *verdict], keep)
     if not keep:
