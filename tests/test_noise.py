@@ -14,7 +14,7 @@ import flatinput as fi
 from conftest import cached_design
 from flatinput.engines.codegen import numba_available
 from flatinput.program import c_source, python_functions
-from flatinput.program.noise import STATE_SIZE, measure, noise_rows, uniform
+from flatinput.program.noise import STATE_SIZE, measure, noise_rows, splitmix64, uniform
 
 M1, M2 = 2**32 - 209, 2**32 - 22853
 
@@ -99,6 +99,16 @@ def test_measured_states_carry_normal_errors_of_the_given_size(draw):
     assert abs(np.corrcoef(errors[:-1], errors[1:])[0, 1]) < 0.03
 
 
+def test_seeding_is_splitmix64():
+    """Vigna's published first outputs for seed 1234567, and the noise rows' states."""
+    words = splitmix64(np.array([1234567], dtype=np.uint64), 5)[0].tolist()
+    assert words == [6457827717110365317, 3203168211198807973, 9817491932198370423,
+                     4593380528125082431, 16408922859458223821]
+    state = noise_rows([1.0], [1234567])[0, 1:]
+    assert state.tolist() == [float(w % m) for w, m in zip(
+        splitmix64(np.array([1234567], dtype=np.uint64), 6)[0].tolist(), [M1] * 3 + [M2] * 3)]
+
+
 def test_seeds_give_their_own_streams():
     rows = noise_rows([1e-3, 2e-3, 0.0], [0, 1, 0])
     assert rows.shape == (3, 1 + STATE_SIZE) and rows[:, 0].tolist() == [1e-3, 2e-3, 0.0]
@@ -129,7 +139,8 @@ def test_noisy_sweeps_leave_the_numpy_engine():
     from flatinput.sweeps.preparation import choose_engine
     noisy = {"compensator": "exact", "noise": 1e-3}
     assert choose_engine(noisy, []) == ("numba" if numba_available() else "python")
-    assert choose_engine({"compensator": "exact"}, ["noise"]) in ("numba", "python")
+    assert choose_engine({"compensator": "exact"}, ["noise"]) == (
+        "numba" if numba_available() else "python")
     # a law that measures nothing takes no noise: feedforward runs where it runs without
     assert choose_engine({"controller": "feedforward", "noise": 1e-3}, []) == (
         "numba" if numba_available() else "numpy")
@@ -137,10 +148,11 @@ def test_noisy_sweeps_leave_the_numpy_engine():
         choose_engine(dict(noisy, engine="numpy"), [])
 
 
-@pytest.mark.parametrize("noise, match", [({"std": 1e-3, "seed": -5}, "whole number >= 0"),
-                                          ({"std": 1e-3, "seed": "abc"}, "whole number >= 0"),
-                                          ({"std": 1e-3, "seed": 1.5}, "whole number >= 0"),
+@pytest.mark.parametrize("noise, match", [({"std": 1e-3, "seed": -5}, "whole number in"),
+                                          ({"std": 1e-3, "seed": "abc"}, "whole number in"),
+                                          ({"std": 1e-3, "seed": 1.5}, "whole number in"),
                                           ({"std": 1e-3, "sed": 1}, "'std' and 'seed'"),
+                                          ({"std": 1e-3, "seed": 2**63}, "whole number in"),
                                           ({"std": -1.0}, "number >= 0")])
 def test_bad_noise_options_are_refused_naming_them(noise, match):
     d = cached_design("pendulum")

@@ -28,7 +28,7 @@ import sympy as sp
 from ..symbolic.design import input_symbol, output_symbol
 from ..errors import OptionError
 from ..symbolic.kernels import kernel_expressions, numeric_model
-from ..laws.registry import CONTROLLERS, compensator_for
+from ..laws.registry import compensator_for, sees_noise
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes, clear_cache, identity_line,
                            import_kernel, kernel_name, purge_compiled, store_kernel)
 from ..program import python_source
@@ -238,8 +238,7 @@ def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings,
     def rows(index):
         return (values[index], plant[index], gains, settings,
                 *(() if noise is None else (noise[index],)))
-    everything = slice(None)
-    raw = call_kernel(module, "run", *rows(everything))
+    raw = call_kernel(module, "run", *rows(slice(None)))
     pending = np.flatnonzero(raw[:, ROW["status"]] == Status.FAILED)
     while len(pending):
         first, rest = pending[:1], pending[1:]
@@ -287,7 +286,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     n = design.n
     family, numbers, (derivatives, lifted) = _reference_family(design, expression)
     shaped = shaped_options(spec)
-    noisy = noise_std > 0 and CONTROLLERS[spec.controller].uses_measurement
+    noisy = sees_noise(spec.controller, noise_std)
 
     def compile_run():
         names = [f"_x0_{i}" for i in range(n)]

@@ -20,7 +20,7 @@ from ..symbolic.design import as_design
 from ..errors import DesignError, OptionError
 from ..symbolic.internal import reference_warnings
 from ..symbolic.kernels import numeric_model
-from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
+from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, sees_noise, unsupported
 from ..program.loop import STATUSES, gains_from_poles, noise_level, noise_seed, numbers_list
 from ..results.metrics import METRIC_NAMES, timing_metrics
 from ..program import python_functions, rk4_function
@@ -197,7 +197,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     if law.previews_reference:
         law.preview(reference)
     controller = _Controller(law, reference, design.n)
-    noisy = law.uses_measurement and noise_std > 0
+    noisy = sees_noise(spec.controller, noise_std)
     plant = (_RK4Plant(model) if spec.integrator == "rk4" else
              _ScipyPlant(model, spec.substeps, spec.rtol, spec.atol, spec.integrator))
     namespace = _model_functions(model, reference, x0)

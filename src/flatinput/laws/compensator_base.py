@@ -133,9 +133,12 @@ class Compensator:
         under ``"arrays"`` the work arrays (found, ranked, coeff) they fill."""
         n, m, model = self.model.n, self.m, self.model
         degree = self.degree if self.solution == "polynomial" else 1
-        pieces = {"rule": lambda: {"paper_parts": self._parts},
-                  "polynomial": lambda: {"coefficients": self._coefficients},
-                  "newton": lambda: {"residual": self._residual}}[self.solution]()
+        if self.solution == "rule":
+            pieces = {"paper_parts": self._parts}
+        elif self.solution == "polynomial":
+            pieces = {"coefficients": self._coefficients}
+        else:
+            pieces = {"residual": self._residual}
         functions = python_functions(
             compensator_functions(n, m, degree, self.solution, self.root_choice,
                                   self.without_root),

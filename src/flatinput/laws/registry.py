@@ -19,7 +19,7 @@ from ..errors import OptionError
 from .nmpc import NonlinearMPC
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law",
-           "compensator_for", "make_law", "unsupported"]
+           "compensator_for", "make_law", "sees_noise", "unsupported"]
 
 #: Controllers by name: the flat-input ones, then the baselines.
 CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
@@ -64,6 +64,12 @@ def unsupported(target: str, controller: str, compensator: str, noisy: bool = Fa
     if not law.uses_compensator:
         return None
     return COMPENSATORS[compensator].declared_reason(target)
+
+
+def sees_noise(controller: str, noise) -> bool:
+    """Whether a loop of ``controller`` draws measurement noise: some is asked for (a
+    level, or a swept column) and the law measures the state (feedforward does not)."""
+    return bool(noise) and CONTROLLERS[controller].uses_measurement
 
 
 def compensator_for(model, spec) -> Compensator:

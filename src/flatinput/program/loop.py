@@ -193,12 +193,14 @@ def noise_level(value) -> float:
 
 
 def noise_seed(value, field: str = "noise_seed") -> int:
-    """A measurement-noise seed: a whole number >= 0, else an OptionError naming ``field``."""
+    """A measurement-noise seed: a whole number in [0, 2^63), else an OptionError naming
+    ``field`` (a sweep's scenario i draws from seed + i, a 64-bit word)."""
     if isinstance(value, bool) or not (
             isinstance(value, (int, np.integer)) or (isinstance(value, float)
-                                                     and value.is_integer())) or value < 0:
-        raise OptionError(f"the noise seed must be a whole number >= 0, got {value!r}"[:200],
-                          field=field)
+                                                     and value.is_integer())) \
+            or not 0 <= value < 2**63:
+        raise OptionError(f"the noise seed must be a whole number in [0, 2**63), got "
+                          f"{value!r}"[:200], field=field)
     return int(value)
 
 

@@ -5,9 +5,10 @@ recurrence needs only products below 2^53 and ``floor``, so it is exact in doubl
 precision and prints unchanged as Python, numba and C.  :func:`measure` adds
 ``std`` times a standard normal (Box-Muller on two uniforms) to every state
 entry at a sample; :func:`noise_rows` gives each scenario its standard deviation
-and the generator's state, seeded by :class:`numpy.random.SeedSequence` from the
-scenario's seed (streams from different seeds do not meet within any run's
-length: their starting points are 2^191-periodic draws).
+and the generator's state, seeded by SplitMix64 from the scenario's seed
+(:func:`splitmix64`, vectorised: a million scenarios are seeded in a fraction of a
+second; streams from different seeds start at unrelated points of a 2^191 period,
+so they do not meet within any run's length).
 
 >>> from flatinput.program import python_functions
 >>> f = python_functions([uniform()], {})["uniform"]
@@ -24,7 +25,7 @@ from sympy.codegen.ast import Assignment
 
 from .nodes import If, Results, Unpack, call, definition, scalars
 
-__all__ = ["uniform", "measure", "noise_rows", "STATE_SIZE"]
+__all__ = ["uniform", "measure", "noise_rows", "splitmix64", "STATE_SIZE"]
 
 #: Numbers of the generator's state (two recurrences of order three).
 STATE_SIZE = 6
@@ -74,13 +75,24 @@ def noise_rows(std, seeds) -> np.ndarray:
     """The ``noise`` argument of the loop: per scenario, its standard deviation and the
     generator's state seeded from its seed (shape ``(S, 1 + STATE_SIZE)``)."""
     std = np.asarray(std, dtype=float).reshape(-1)
-    rows = np.zeros((len(std), 1 + STATE_SIZE))
-    rows[:, 0] = std
-    for i, seed in enumerate(seeds):
-        words = np.random.SeedSequence(int(seed)).generate_state(STATE_SIZE, np.uint64)
-        state = [float(w % int(m)) for w, m in zip(words, [_M1] * 3 + [_M2] * 3)]
-        for part in (slice(0, 3), slice(3, 6)):   # neither recurrence may start at zero
-            if not any(state[part]):
-                state[part.start] = 1.0
-        rows[i, 1:] = state
-    return rows
+    words = splitmix64(np.asarray(seeds, dtype=np.uint64).reshape(-1), STATE_SIZE)
+    moduli = np.array([_M1] * 3 + [_M2] * 3, dtype=np.uint64)
+    state = (words % moduli).astype(float)
+    for part in (slice(0, 3), slice(3, 6)):   # neither recurrence may start at zero
+        zero = ~state[:, part].any(axis=1)
+        state[zero, part.start] = 1.0
+    return np.column_stack([std, state])
+
+
+def splitmix64(seeds: np.ndarray, count: int) -> np.ndarray:
+    """``count`` 64-bit words per seed from Vigna's SplitMix64 (the usual seeder of
+    generators: neighbouring seeds give unrelated words), vectorised over ``seeds``."""
+    z = seeds.astype(np.uint64).copy()
+    out = np.empty((len(z), count), dtype=np.uint64)
+    with np.errstate(over="ignore"):          # arithmetic modulo 2^64, as intended
+        for j in range(count):
+            z += np.uint64(0x9E3779B97F4A7C15)
+            x = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            out[:, j] = x ^ (x >> np.uint64(31))
+    return out

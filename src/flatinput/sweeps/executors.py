@@ -27,7 +27,7 @@ from ..model.expressions import parse_expression
 from ..symbolic.kernels import numeric_model
 from ..program.loop import Status
 from ..laws.compensators import COMPENSATORS
-from ..laws.registry import CONTROLLERS, compensator_for
+from ..laws.registry import compensator_for, sees_noise
 from ..program.noise import noise_rows
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS, TRACKING_METRICS, tracked
 from ..engines.references import T, ExpressionReference, time_derivatives
@@ -216,7 +216,7 @@ def _run_one_dt(job, indices, values) -> dict:
     plant = np.column_stack([column.get(p.name, np.full(S, v))
                              for p, v in system.parameters.items()]) if system.parameters else None
     if engine == "numba":      # the kernel evaluates reference and x0 itself
-        noise_rows_ = (noise_rows(noise, [noise_seed + i for i in indices])
+        noise_rows_ = (noise_rows(noise, np.uint64(noise_seed) + indices.astype(np.uint64))
                        if measured_with_noise(job, spec) else None)
         result = _run_compiled(spec, job, swept, symbols, plant, S, noise_rows_)
     else:
@@ -248,8 +248,7 @@ def has_verdict(metrics) -> bool:
 
 def measured_with_noise(job, spec) -> bool:
     """Whether the sweep's law measures the state with noise (a noise option or column)."""
-    noise = dict(job.options).get("noise") or "noise" in job.names
-    return bool(noise) and CONTROLLERS[spec.controller].uses_measurement
+    return sees_noise(spec.controller, dict(job.options).get("noise") or "noise" in job.names)
 
 
 def _run_compiled(spec, job, swept, symbols, plant, S, noise=None):

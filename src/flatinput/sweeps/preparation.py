@@ -18,7 +18,8 @@ import numpy as np
 from ..engines import codegen
 from ..engines.references import ExpressionReference, require_finite_derivatives
 from ..errors import OptionError
-from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES, compensator_for, unsupported
+from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES, compensator_for,
+                             sees_noise, unsupported)
 from ..laws.spec import LoopSpec
 from ..program.loop import metric_selection, noise_level, noise_seed
 from ..results.metrics import METRIC_NAMES
@@ -186,8 +187,7 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     controller = options.get("controller", "feedback")
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
     law = CONTROLLERS[controller]
-    # noise on what the law measures: none reaches a law that measures nothing
-    noisy = (bool(options.get("noise")) or "noise" in names) and law.uses_measurement
+    noisy = sees_noise(controller, options.get("noise") or "noise" in names)
     engines = law.engines
     if not engines & {"numba", "numpy"}:
         if engine in ("numba", "numpy"):
