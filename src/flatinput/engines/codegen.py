@@ -37,6 +37,7 @@ from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
 from ..program.noise import measure, noise_rows, uniform
+from ..program.sampled import sampled_coefficients, sampled_functions
 from ..program.shaped import shaped_functions
 from ..symbolic.printers import python_function as _function
 from ..laws.stepgen import controller_step, names as _names
@@ -47,7 +48,7 @@ from ..results.run import SimulationResult
 
 __all__ = ["numba_available", "kernel_threads", "compiled_sweep_kernel", "cache_dir", "cache_info",
            "clear_cache", "cache_max_bytes", "load_kernel", "simulate_compiled",
-           "metrics_from_kernel", "run_kernel", "shaped_options", "ROW"]
+           "metrics_from_kernel", "run_kernel", "shaped_options", "sampled_options", "ROW"]
 
 
 
@@ -77,7 +78,7 @@ def _symbols(prefix: str, symbols) -> dict:
 
 def kernel_source(design, compensator, reference, x0, swept: list[str],
                   metrics=METRIC_NAMES, shaped: dict | None = None, noisy: bool = False,
-                  feedforward: bool = False) -> str:
+                  feedforward: bool = False, sampled: dict | None = None) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
     ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
@@ -93,7 +94,9 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     search (:mod:`flatinput.program.shaped`).  With ``noisy`` the law sees the state
     through the step program's measurement noise (:mod:`flatinput.program.noise`);
     with ``feedforward`` the law is the open-loop one, on the state the design's
-    closed-form ``output_state_map`` places on the reference.
+    closed-form ``output_state_map`` places on the reference.  With ``sampled`` (the
+    sampled-data law's options and coefficients) u[k] solves the sampled equation
+    (:mod:`flatinput.program.sampled`).
     """
     system = design.system
     n, m = design.n, design.m
@@ -110,7 +113,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     margins = [rel.gts - rel.lts for rel in system.domain]
     pieces = kernel_expressions(design)
     # the controller's part, shared with C
-    step = controller_step(design, compensator, predicts=bool(shaped))
+    step = controller_step(design, compensator, predicts=bool(shaped or sampled))
     parts = [
         "import math", "import numpy as np",
         _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
@@ -126,12 +129,14 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     lookahead = step.root_choice == "lookahead"
     # the step program's pieces: the plant's RK4 and the predictions on the nominal model
     program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum()]
-    if lookahead or shaped:
+    if lookahead or shaped or sampled:
         program += [rk4(n), rounded(), worst(n, len(margins) if step.has_margins else 0)]
     if lookahead:
         program.append(score(n))
     if shaped:
         program.append(advance(n, shaped["substeps"]))
+    if sampled:                # (half a period: the mid-period state is predicted too)
+        program.append(advance(n, sampled["substeps"] // 2))
     if noisy:
         program += [uniform(), measure(n)]
     parts.append(python_source(program))
@@ -157,17 +162,21 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     parts.append(HELPERS)
     if shaped:
         parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
+    if sampled:
+        parts.append(python_source(sampled_functions(n, m, design.relative_degree, degree,
+                                                     sampled["coefficients"])))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
                  check_sign, record=record, shaped=shaped, noisy=noisy,
-                 feedforward=feedforward) for record in (False, True)]
+                 feedforward=feedforward, sampled=sampled) for record in (False, True)]
     parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 
 
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
                           shaped: dict | None = None, identity: str | None = None,
-                          noisy: bool = False, feedforward: bool = False):
+                          noisy: bool = False, feedforward: bool = False,
+                          sampled: dict | None = None):
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.results.metrics.METRIC_NAMES`) are those
@@ -181,7 +190,7 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         scenarios, and the seconds spent importing/compiling on this call.
     """
     source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
-                           feedforward)
+                           feedforward, sampled)
     use_numba = numba_available()
     # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
     # report (diverged, singular) as the other engines do, instead of an exception
@@ -285,7 +294,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     design, gains, h = spec.design, spec.gains, spec.h
     n = design.n
     family, numbers, (derivatives, lifted) = _reference_family(design, expression)
-    shaped = shaped_options(spec)
+    shaped, sampled = shaped_options(spec), sampled_options(spec)
     noisy = sees_noise(spec.controller, noise_std)
 
     def compile_run():
@@ -293,10 +302,11 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
         comp = compensator_for(numeric_model(design), spec)
         return compiled_sweep_kernel(design, comp, derivatives, [sp.Symbol(v) for v in names],
                                      [*names, *map(str, lifted)], shaped=shaped,
-                                     noisy=noisy, feedforward=feedforward)[0]
+                                     noisy=noisy, feedforward=feedforward,
+                                     sampled=sampled)[0]
     feedforward = spec.controller == "feedforward"
     key = (family, spec.controller, spec.compensator, tuple(gains), spec.dt,
-           tuple(sorted(shaped.items())) if shaped else None, noisy)
+           tuple(sorted((shaped or sampled or {}).items())), noisy)
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
@@ -324,6 +334,16 @@ def shaped_options(spec) -> dict | None:
     """The shaped controller's options of ``spec`` for the kernel (checked, defaults
     filled in by :meth:`LoopSpec.make`), or None for the plain feedback law."""
     return dict(spec.controller_options) if spec.controller == "shaped" else None
+
+
+def sampled_options(spec) -> dict | None:
+    """The sampled-data law's options of ``spec`` for the kernel, with its coefficients
+    (:func:`~flatinput.program.sampled.sampled_coefficients`: the kernel holds them
+    as numbers), or None for another law."""
+    if spec.controller != "sampled":
+        return None
+    coefficients = sampled_coefficients(spec.gains, spec.design.relative_degree, spec.dt)
+    return {**dict(spec.controller_options), "coefficients": coefficients}
 
 
 def _reference_family(design, expression) -> tuple[str, list, tuple]:

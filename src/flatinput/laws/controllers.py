@@ -24,7 +24,7 @@ from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
            "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "refinement_steps",
-           "linear_demand", "feedback_demand"]
+           "linear_demand", "feedback_demand", "search_namespace"]
 
 
 def with_defaults(law: str, options, defaults: dict) -> dict:
@@ -291,7 +291,7 @@ class ShapedFeedbackController(FeedbackController):
         self._search = python_functions(
             shaped_functions(n, compensator.m, degree, self.options,
                              compensator.root_choice == "lookahead"),
-            _search_namespace(model, compensator, self.options["substeps"]))["shaped_step"]
+            search_namespace(model, compensator, self.options["substeps"]))["shaped_step"]
 
     def step(self, t, x, ref):
         previewed = self.previewed()
@@ -326,11 +326,11 @@ def _answer(step: Step, previous: float) -> tuple:
     return step.u, DEGRADED if step.degraded else OK
 
 
-def _search_namespace(model, comp: Compensator, substeps: int) -> dict:
-    """What the shaped search calls, for the Python target: the compensator's and the
-    model's pieces under numba's error model (an undefined value is NaN, a failed
-    solve no root), so that a rollout through an undefined point scores inf as in
-    the kernel."""
+def search_namespace(model, comp: Compensator, substeps: int) -> dict:
+    """What a printed search (shaped, sampled) calls, for the Python target: the
+    compensator's and the model's pieces under numba's error model (an undefined
+    value is NaN, a failed solve no root), so that a rollout through an undefined
+    point scores inf as in the kernel; ``advance`` takes ``substeps`` RK4 steps."""
     n, m = model.n, comp.m
     printed = comp.step_functions                     # its own printed step
     candidates = _undefined(printed["candidates"], 0, failed=-1)

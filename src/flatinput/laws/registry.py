@@ -17,6 +17,7 @@ from .controllers import (ControlLaw, FeedbackController, FeedforwardController,
 from ..support.budget import symbolic_deadline
 from ..errors import OptionError
 from .nmpc import NonlinearMPC
+from .sampled import SampledFeedbackController
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law",
            "compensator_for", "make_law", "sees_noise", "unsupported"]
@@ -25,6 +26,7 @@ __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "che
 CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "feedforward": FeedforwardController,
                                             "shaped": ShapedFeedbackController,
+                                            "sampled": SampledFeedbackController,
                                             **BASELINES, "nmpc": NonlinearMPC}
 
 #: Simulation engines: the scalar reference, vectorised NumPy, the compiled kernel.

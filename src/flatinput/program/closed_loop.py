@@ -10,8 +10,8 @@ scenario (initial state and reference), ``plant`` the simulated plant's
 parameters, ``settings`` the numbers of :data:`SETTINGS`.  The result is one row
 per scenario in the layout of :data:`ROW`.
 
-The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``; noisy,
-``measure``),
+The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``;
+sampled, ``sampled_step``; noisy, ``measure``),
 ``rk4_plant`` and ``signum`` (:func:`signum`), and the model functions
 ``initial_state``, ``reference``, ``reference_value``, ``lower_derivatives``,
 ``phi_lower``, ``output``, ``margins``, ``det_q``, ``rd`` and ``flat_input``
@@ -51,8 +51,9 @@ _S, _s, _k, _j, _i0, _row, _last, _jj = sp.symbols("S s k j i0 row last jj", int
 _substeps, _samples = sp.symbols("substeps samples", integer=True)
 (_dt, _h, _u_init, _stop, _bound, _settle, _u, _held, _previous, _demand, _flag, _tk, _t_next,
  _status, _sign, _dq, _pending_u, _pending_t, _pending_dq, _exited, _active, _here, _lead,
- _uf) = sp.symbols("dt h u_init stop bound settle u held previous demand flag tk t_next status "
-                   "sign dq pending_u pending_t pending_dq exited active here lead uf")
+ _uf, _beta) = sp.symbols("dt h u_init stop bound settle u held previous demand flag tk t_next "
+                          "status sign dq pending_u pending_t pending_dq exited active here "
+                          "lead uf beta")
 # (a shape, which the printers do not use, keeps SymPy from asking an index's range)
 _values, _plant, _gains, _settings, _noise, _out, _xs, _us, _ys, _yr, _ufs = (
     sp.IndexedBase(a, shape=(sp.Symbol(f"{a}_size", integer=True),) * rank) for a, rank in (
@@ -78,17 +79,30 @@ def _preview(n: int, shaped: dict):
     return sp.IndexedBase("preview", shape=((int(shaped["horizon"]) + 1) * (n + 1),))
 
 
-def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None) -> list:
-    """u[k] and its flag from the demand: the compensator, or the shaped search over
-    the reference previewed for its horizon."""
+def _window(n: int):
+    return sp.IndexedBase("window", shape=(3 * (n + 1),))
+
+
+def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
+                sampled: dict | None = None) -> list:
+    """u[k] and its flag from the demand: the compensator, the sampled-data step over
+    the reference at t_k, t_k + dt/2 and t_{k+1}, or the shaped search over the
+    reference previewed for its horizon."""
     found, ranked, coeff = work_arrays(degree)
     if shaped == "call":
         return [Unpack([_u, _flag, _uf], call("control", _tk, *x))]
+    rp = scalars("rp", n + 1)
+    if sampled:
+        window = _window(n)
+        return [For(_jj, sp.Range(0, 3), [
+                    Unpack(rp, call("reference", _tk + _jj * sp.Float(0.5) * _dt, *vs)),
+                    *(Assignment(window[_jj * (n + 1) + i], rp[i]) for i in range(n + 1))]),
+                Unpack([_u, _flag, _beta], call("sampled_step", *x, *hs, _demand, _previous,
+                                                _dt, window, _beta, found, ranked, coeff))]
     if not shaped:
         return [Unpack([_u, _flag], call("compensate", *x, *hs, _demand, _previous, _dt,
                                          found, ranked, coeff))]
     preview, cand = _preview(n, shaped), sp.IndexedBase("cand", shape=(max(degree, 1),))
-    rp = scalars("rp", n + 1)
     return [For(_jj, sp.Range(0, int(shaped["horizon"]) + 1), [
                 Unpack(rp, call("reference", _tk + _jj * _dt, *vs)),
                 *(Assignment(preview[_jj * (n + 1) + i], rp[i]) for i in range(n + 1))]),
@@ -99,7 +113,7 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None) -> 
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         metrics: frozenset, check_sign: bool, record: bool = False,
         shaped: dict | None = None, control: str = "printed", watch_det: bool = True,
-        noisy: bool = False, feedforward: bool = False):
+        noisy: bool = False, feedforward: bool = False, sampled: dict | None = None):
     """The loop over scenarios as a ``FunctionDefinition``.
 
     Parameters
@@ -118,6 +132,9 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         ``run_record`` for one scenario, writing its trajectories.
     shaped : dict, optional
         The shaped controller's options: the demand is shaped by its search.
+    sampled : dict, optional
+        The sampled-data law's options (``substeps``, ``coefficients``): u[k] from
+        :func:`flatinput.program.sampled.sampled_step`.
     control : {"printed", "call"}
         The feedback law and its compensator printed in the loop, or a call of
         ``control(t, x..)`` (then ``m``, ``degree`` and ``shaped`` do not matter).
@@ -133,7 +150,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         the reference, ``state_map(y*, .., lw..)``, and measures nothing.
     """
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, noisy, feedforward)
+                 shaped, control, watch_det, noisy, feedforward, sampled)
     inputs = [_values, _plant, _gains, _settings, *([_noise] if noisy else [])]
     if record:
         return definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())
@@ -145,11 +162,12 @@ class _Loop:
     sample of the controller, a scenario, the function's body."""
 
     def __init__(self, n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, noisy, feedforward):
+                 shaped, control, watch_det, noisy, feedforward, sampled):
         self.called = control == "call"
         if self.called:
-            m, degree, shaped = 0, 0, "call"
+            m, degree, shaped, sampled = 0, 0, "call", None
         self.n, self.m, self.degree, self.shaped = n, m, degree, shaped
+        self.sampled = sampled
         self.record, self.check_sign, self.watch_det = record, check_sign, watch_det
         self.x, self.xn, self.hs = scalars("x", n), scalars("xn", n), scalars("h", m)
         # what the law sees: the state, or the state as measured (and the noise's state)
@@ -221,7 +239,7 @@ class _Loop:
         n, m, hs, y, sums = self.n, self.m, self.hs, self.y, self.sums
         x, q = self.xm, self.q                       # the state the law sees
         r, lw = scalars("r", n + 1), scalars("lw", m)
-        law = _controller(n, m, self.degree, self.vs, x, hs, self.shaped)
+        law = _controller(n, m, self.degree, self.vs, x, hs, self.shaped, self.sampled)
         measured = ([Unpack([*x, *q], call("measure", *self.x, *q, _std))] if self.noisy
                     else [])
         demand = [Unpack(r, call("reference", _tk, *self.vs)),
@@ -270,6 +288,9 @@ class _Loop:
             preview = _preview(self.n, self.shaped)
             work += [Allocate(sp.IndexedBase("cand"), (places,), empty=True),
                      Allocate(preview, preview.shape, empty=True), Assignment(_lead, 0.0)]
+        if self.sampled:
+            window = _window(self.n)
+            work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0)]
         return work
 
     def scenario(self) -> list:

@@ -20,7 +20,8 @@ import sympy as sp
 
 from ..engines.batch import simulate_batch
 from ..engines.codegen import (compiled_sweep_kernel, kernel_threads, load_kernel,
-                               metrics_from_kernel, run_kernel, shaped_options)
+                               metrics_from_kernel, run_kernel, sampled_options,
+                               shaped_options)
 from ..program.closed_loop import settings_of
 from ..errors import FlatInputError, OptionError, capped
 from ..model.expressions import parse_expression
@@ -184,7 +185,8 @@ def sweep_kernel(job, spec):
                                            list(symbols), spec.metrics,
                                            shaped=shaped_options(spec), identity=identity,
                                            noisy=measured_with_noise(job, spec),
-                                           feedforward=spec.controller == "feedforward")[0]
+                                           feedforward=spec.controller == "feedforward",
+                                           sampled=sampled_options(spec))[0]
         _KERNELS[key] = module
     return _KERNELS[key]
 
@@ -192,11 +194,13 @@ def sweep_kernel(job, spec):
 def _kernel_identity(job, spec, swept: list) -> str:
     """A digest of what a sweep's kernel source is made from (design, reference, x0,
     swept names, law, period, metrics), known without generating it.  The gains are
-    arguments of the kernel, except where the compensator's equation holds them."""
+    arguments of the kernel, except where the compensator's equation or the sampled
+    law's coefficients hold them."""
     baked = list(spec.law_gains) if COMPENSATORS[spec.compensator].needs_gains else None
     text = json.dumps([job.recipe.fingerprint(), job.reference, list(job.x0), swept,
                        spec.controller, spec.compensator, baked, spec.dt,
-                       list(spec.metrics), sorted((shaped_options(spec) or {}).items()),
+                       list(spec.metrics),
+                       sorted((shaped_options(spec) or sampled_options(spec) or {}).items()),
                        measured_with_noise(job, spec)], default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
