@@ -60,8 +60,11 @@ def sampled_coefficients(gains, r: int, dt: float) -> tuple[float, ...]:
 
     Examples
     --------
-    >>> [round(c, 6) for c in sampled_coefficients([8.0, 12.0, 6.0], 3, 0.1)]
-    [4.0, 4.0, 0.818731]
+    The poles -1, -2, -3 (s^3 + 6 s^2 + 11 s + 6): sigma's filter is (s + 1)(s + 2),
+    its pole -3.
+
+    >>> [round(c, 6) for c in sampled_coefficients([6.0, 11.0, 6.0], 3, 0.1)]
+    [2.0, 3.0, 0.740818]
     """
     poles = np.roots([1.0, *reversed([float(g) for g in gains])])
     order = sorted(poles, key=lambda p: (-p.real, abs(p.imag), p.imag))
@@ -69,7 +72,7 @@ def sampled_coefficients(gains, r: int, dt: float) -> tuple[float, ...]:
     for p in order:
         if len(chosen) == r:
             break
-        if abs(p.imag) <= 1e-9 * (1 + abs(p)):
+        if abs(p.imag) <= 1e-4 * (1 + abs(p)):   # (a repeated root splits by ~eps^(1/k))
             chosen.append(complex(p.real, 0.0))
         elif p.imag > 0:
             chosen += ([p, p.conjugate()] if len(chosen) + 2 <= r else [complex(p.real, 0.0)])

@@ -1,0 +1,98 @@
+"""The sampled-data law against the continuous one and NMPC, in the same sampled loop.
+
+``python benchmarks/sampled.py`` runs each published system of
+``examples/models`` with the settings the shared examples' README gives, under three controllers: ``feedback`` (the continuous law with the
+default compensator, held), ``sampled`` (the law that predicts over the hold)
+and ``nmpc``.  For each it prints the settled RMS error at dt, dt/2 and dt/4
+(the integrator step h scaled alike), the observed order of the error in dt
+(log2 of the ratio of consecutive errors), and the median step time of the
+Python reference engine (NMPC's is its IPOPT solve).  Writes
+``benchmarks/out/sampled.json``.  Needs CasADi (``pip install 'flatinput[nmpc]'``);
+about two minutes.
+
+The seed's pendulum sine is there too: its relative degree is singular at u = 0,
+where the sampled equation of the output's first r derivatives has no root,
+and the law falls back to the compensator's answer (counted degraded).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import flatinput as fi
+
+HERE = Path(__file__).resolve().parent
+OWN = HERE.parent / "examples" / "models"
+
+#: (name, model, simulate settings): the examples' own README settings.
+SYSTEMS = [
+    ("maglev", OWN / "maglev.yaml",
+     dict(reference="0.05 + 0.01*sin(t)", x0=[0.05, 0, 6.2642], poles=[-5, -5, -5],
+          u_init=6.2642, t_final=10, dt=0.01, h=0.001)),
+    ("two tanks", OWN / "twotank.yaml",
+     dict(reference="10 + 2*sin(2*pi*t/600)", x0=[10, 10], poles=[-0.05, -0.05],
+          t_final=1800, dt=1.0, h=0.1)),
+    ("DC motor", OWN / "dcmotor_field.yaml",
+     dict(reference="10 + sin(0.5*t)", x0=[1.12702, 8.87298, 10], poles=[-2, -2, -2],
+          u_init=2.25403, t_final=20, dt=0.01, h=0.001)),
+    ("Slotine & Li", OWN / "slotine_io3.yaml",
+     dict(reference="0.2*sin(t)", x0=[0, 0, 0], poles=[-2, -2, -2], t_final=20, dt=0.05,
+          h=0.005)),
+    ("pendulum sine", "pendulum",
+     dict(reference="0.5*sin(0.5*t)", x0=[0, 0.25, math.pi / 2], gains=[2, 6, 4],
+          t_final=20, dt=0.1, h=0.01)),
+]
+
+CONTROLLERS = ("feedback", "sampled", "nmpc")
+SCALES = (1, 2, 4)
+
+
+def measure(design, controller: str, settings: dict, scale: int) -> dict:
+    """One run at dt / scale: its status, settled RMS error and median step."""
+    run = dict(settings, dt=settings["dt"] / scale, h=settings["h"] / scale)
+    try:
+        result = fi.simulate(design, controller=controller, **run)
+    except fi.FlatInputError as error:
+        return {"status": f"refused: {error}"}
+    return {"status": result.status, "rms_error_settled": result.metrics["rms_error_settled"],
+            "degraded_steps": result.metrics["degraded_steps"],
+            "step_time_median": result.metrics["step_time_median"]}
+
+
+def order(errors: list) -> str:
+    """log2 of consecutive error ratios, as text."""
+    out = []
+    for a, b in zip(errors, errors[1:]):
+        out.append(f"{math.log2(a / b):.1f}" if a and b and a > 0 and b > 0 else "-")
+    return ", ".join(out)
+
+
+def main(names=None) -> dict:
+    rows = {}
+    print("| system | controller | settled RMS at dt, dt/2, dt/4 | order | degraded | step |")
+    print("|---|---|---|---|---|---|")
+    for name, model, settings in SYSTEMS:
+        if names and name not in names:
+            continue
+        design = fi.design(fi.load_model(str(model)))
+        for controller in CONTROLLERS:
+            runs = [measure(design, controller, settings, s) for s in SCALES]
+            rows[f"{name}/{controller}"] = runs
+            errors = [r.get("rms_error_settled") for r in runs]
+            text = ", ".join(f"{e:.2g}" if e is not None else r["status"]
+                             for e, r in zip(errors, runs))
+            step = runs[0].get("step_time_median")
+            print(f"| {name} | {controller} | {text} | {order(errors)} | "
+                  f"{runs[0].get('degraded_steps', '-')} | "
+                  f"{step * 1e6:.0f} us |" if step else "| - |", flush=True)
+    out = HERE / "out" / "sampled.json"
+    out.parent.mkdir(exist_ok=True)
+    out.write_text(json.dumps(rows, indent=1))
+    return rows
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:] or None)
