@@ -11,8 +11,8 @@ Python reference engine (NMPC's is its IPOPT solve).  Writes
 about two minutes.
 
 The seed's pendulum sine is there too: its relative degree is singular at u = 0,
-where the sampled equation of the output's first r derivatives has no root,
-and the law falls back to the compensator's answer (counted degraded).
+where the sampled equation can lack a root near the compensator's answer, which
+is then taken (counted degraded).
 """
 
 from __future__ import annotations
@@ -46,15 +46,17 @@ SYSTEMS = [
           t_final=20, dt=0.1, h=0.01)),
 ]
 
-CONTROLLERS = ("feedback", "sampled", "nmpc")
+#: (label, controller, its options)
+CONTROLLERS = (("feedback", "feedback", {}), ("sampled", "sampled", {}),
+               ("sampled order=2", "sampled", {"order": 2}), ("nmpc", "nmpc", {}))
 SCALES = (1, 2, 4)
 
 
-def measure(design, controller: str, settings: dict, scale: int) -> dict:
+def measure(design, controller: str, options: dict, settings: dict, scale: int) -> dict:
     """One run at dt / scale: its status, settled RMS error and median step."""
     run = dict(settings, dt=settings["dt"] / scale, h=settings["h"] / scale)
     try:
-        result = fi.simulate(design, controller=controller, **run)
+        result = fi.simulate(design, controller=controller, controller_options=options, **run)
     except fi.FlatInputError as error:
         return {"status": f"refused: {error}"}
     return {"status": result.status, "rms_error_settled": result.metrics["rms_error_settled"],
@@ -78,16 +80,18 @@ def main(names=None) -> dict:
         if names and name not in names:
             continue
         design = fi.design(fi.load_model(str(model)))
-        for controller in CONTROLLERS:
-            runs = [measure(design, controller, settings, s) for s in SCALES]
-            rows[f"{name}/{controller}"] = runs
+        for label, controller, options in CONTROLLERS:
+            if controller == "sampled" and options and design.m == 0:
+                continue            # (the order reads the inputs of the compensator's part)
+            runs = [measure(design, controller, options, settings, s) for s in SCALES]
+            rows[f"{name}/{label}"] = runs
             errors = [r.get("rms_error_settled") for r in runs]
             text = ", ".join(f"{e:.2g}" if e is not None else r["status"]
                              for e, r in zip(errors, runs))
             step = runs[0].get("step_time_median")
-            print(f"| {name} | {controller} | {text} | {order(errors)} | "
-                  f"{runs[0].get('degraded_steps', '-')} | "
-                  f"{step * 1e6:.0f} us |" if step else "| - |", flush=True)
+            step_text = f"{step * 1e6:.0f} us" if step else "-"
+            print(f"| {name} | {label} | {text} | {order(errors)} | "
+                  f"{runs[0].get('degraded_steps', '-')} | {step_text} |", flush=True)
     out = HERE / "out" / "sampled.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(rows, indent=1))

@@ -9,7 +9,7 @@ import pytest
 
 import flatinput as fi
 from flatinput.engines.codegen import numba_available
-from flatinput.program.sampled import sampled_coefficients
+from flatinput.program.sampled import reconstruction, sampled_coefficients
 
 from conftest import cached_design
 
@@ -46,9 +46,11 @@ def test_the_hold_costs_maglev_its_accuracy_and_the_sampled_law_wins_it_back():
 
 
 def test_a_relative_degree_two_plant_with_an_internal_state():
+    """m = 1: the compensator's part of the outputs reads the held inputs as period
+    averages (read as is, the held input leaves 1.3e-3, first order: measured)."""
     d = design_of("dcmotor_field")
     held, sampled = settled(d, "feedback", MOTOR), settled(d, "sampled", MOTOR)
-    assert sampled < 1e-6 and sampled < held / 1000
+    assert sampled < 1e-7 and sampled < held / 10000
 
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
@@ -62,34 +64,69 @@ def test_the_kernel_runs_the_same_step():
     assert np.max(np.abs(python.x - kernel.x)) < 1e-9
 
 
-def test_where_the_equation_has_no_root_the_fallback_is_counted(pendulum):
-    """The pendulum's relative degree is singular at u = 0: from rest the sampled
-    equation of y, y' has no root near the compensator's answer, which is taken
-    and counted degraded, never hidden."""
-    result = fi.simulate(pendulum, "0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 4.0,
-                         gains=[2, 6, 4], controller="sampled")
-    assert result.status == "ok"
-    assert result.metrics["degraded_steps"] > 0
+def test_the_seed_example_keeps_its_compensator(pendulum):
+    """The pendulum (m = 1, relative degree singular at u = 0): the law keeps the
+    n-th order error dynamics and the compensator.  Read as averages to second
+    order the held inputs track the seed sine 2000 times closer than the
+    continuous law; to third order (the default) the equation has no root near
+    the compensator's answer in some steps of the transient, where that answer is
+    taken and counted, never hidden."""
+    seed = ("0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 20.0)
+    held = fi.simulate(pendulum, *seed, gains=[2, 6, 4])
+    second = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled",
+                         controller_options={"order": 2})
+    third = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled")
+    assert held.status == second.status == third.status == "ok"
+    assert second.metrics["rms_error_settled"] < held.metrics["rms_error_settled"] / 1000
+    assert second.metrics["degraded_steps"] == 0
+    assert third.metrics["rms_error_settled"] < held.metrics["rms_error_settled"]
+    assert third.metrics["degraded_steps"] > 0
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+def test_the_kernel_runs_the_same_step_with_a_compensator(pendulum):
+    """(After 13 s of the seed sine, rounding differences between the engines'
+    math libraries meet an ill-conditioned sampled equation near u = 0, and the
+    runs part at 1e-12, growing to 1e-7 by 20 s.)"""
+    seed = ("0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 10.0)
+    python = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled")
+    kernel = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled",
+                         engine="numba")
+    assert python.metrics["degraded_steps"] == kernel.metrics["degraded_steps"] > 0
+    assert np.max(np.abs(python.u - kernel.u)) < 1e-9
+    assert np.max(np.abs(python.x - kernel.x)) < 1e-9
 
 
 def test_the_poles_it_follows():
-    # (s + 2)^3, all three: sigma's filter (s + 2)^2 and mu = exp(-2 dt) (the triple
-    # root comes back split by ~1e-5)
-    assert sampled_coefficients([8, 12, 6], 3, 0.1) == pytest.approx((4, 4, math.exp(-0.2)),
-                                                                     rel=1e-4)
-    # s^3 + 4 s^2 + 6 s + 2 (the seed's gains), r = 2: -0.456, then the pair's real part
-    # -1.772, the faster one sigma's pole
-    c0, mu = sampled_coefficients([2, 6, 4], 2, 0.1)
-    assert c0 == pytest.approx(0.4563110, abs=1e-6)
-    assert mu == pytest.approx(math.exp(-0.1 * 1.7718445), abs=1e-6)
+    # (s + 2)^3: sigma's filter (s + 2)^2 and mu = exp(-2 dt) (the triple root comes
+    # back split by ~1e-5)
+    assert sampled_coefficients([8, 12, 6], 0.1) == pytest.approx((4, 4, math.exp(-0.2)),
+                                                                  rel=1e-4)
+    # s^3 + 4 s^2 + 6 s + 2 (the seed's gains): -0.456 is sigma's, the pair c's
+    c0, c1, mu = sampled_coefficients([2, 6, 4], 0.1)
+    assert (c0, c1) == pytest.approx((1.7718445 ** 2 + 1.1151425 ** 2, 2 * 1.7718445))
+    assert mu == pytest.approx(math.exp(-0.1 * 0.4563110), abs=1e-7)
     with pytest.raises(fi.OptionError, match="a real pole"):
-        sampled_coefficients([2, 2], 2, 0.1)          # -1 +- 1j: no real one
+        sampled_coefficients([2, 2], 0.1)          # -1 +- 1j: no real one
     with pytest.raises(fi.OptionError, match="stable"):
-        sampled_coefficients([-1], 1, 0.1)
+        sampled_coefficients([-1], 0.1)
+
+
+def test_the_input_is_read_as_period_averages():
+    """The reconstruction is exact for a polynomial input of degree m + 1: its
+    averages over the last m + 2 periods give its value and derivatives."""
+    for m in (1, 2, 3):
+        coefficients = np.arange(1.0, m + 3)            # u(t) = 1 + 2 t + 3 t^2 + ...
+        u = np.polynomial.Polynomial(coefficients)
+        averages = [u.integ()(1 - c) - u.integ()(-c) for c in range(m + 2)]
+        for at in (1.0, 0.5):
+            got = reconstruction(m, at) @ averages
+            assert got == pytest.approx([u.deriv(j)(at) for j in range(m)], rel=1e-10)
 
 
 @pytest.mark.parametrize("options, needle", [
     ({"substeps": 3}, "even whole number"), ({"substeps": 0}, "even whole number"),
+    ({"order": 4}, "order must be 2 or 3"),
     ({"horizon": 5}, "unknown sampled option(s) horizon")])
 def test_bad_options_are_named(pendulum, options, needle):
     with pytest.raises(fi.OptionError) as error:

@@ -22,13 +22,15 @@ def _no_nan(result):
 def test_rk4_against_solve_ivp_open_loop():
     """Feedforward is open loop: the input sequence is the same for both integrators."""
     d = cached_design("pendulum")
+    # (dt = 0.2, so that RK4's errors, 8e-10 to 3e-12, stay above the reference's: at
+    # dt = 0.1 the ratio from h = 0.05 to 0.025 came out 10.0 with SciPy 1.17)
     options = dict(reference="0.3*sin(0.5*t)", x0=[0, 0.15, math.pi / 2], t_final=10.0,
-                   dt=0.1, controller="feedforward", compensator="exact")
-    reference = fi.simulate(d, h=0.01, integrator="DOP853", rtol=1e-12, atol=1e-13, **options)
+                   dt=0.2, controller="feedforward", compensator="exact")
+    reference = fi.simulate(d, h=0.02, integrator="DOP853", rtol=1e-12, atol=1e-13, **options)
     errors = []
-    for h in (0.05, 0.025, 0.0125):
+    for h in (0.2, 0.1, 0.05):
         rk4 = fi.simulate(d, h=h, **options)
-        step = round(0.1 / h)
+        step = round(0.2 / h)
         np.testing.assert_allclose(rk4.u[::step], reference.u[::10], rtol=1e-12)
         errors.append(np.max(np.abs(rk4.x[::step] - reference.x[:: 10])))
     ratios = [a / b for a, b in zip(errors, errors[1:])]

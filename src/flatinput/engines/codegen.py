@@ -163,8 +163,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     if shaped:
         parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
     if sampled:
-        parts.append(python_source(sampled_functions(n, m, design.relative_degree, degree,
-                                                     sampled["coefficients"])))
+        parts.append(python_source(sampled_functions(n, m, degree, sampled["coefficients"],
+                                                     sampled["order"])))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
                  check_sign, record=record, shaped=shaped, noisy=noisy,
@@ -342,7 +342,7 @@ def sampled_options(spec) -> dict | None:
     as numbers), or None for another law."""
     if spec.controller != "sampled":
         return None
-    coefficients = sampled_coefficients(spec.gains, spec.design.relative_degree, spec.dt)
+    coefficients = sampled_coefficients(spec.gains, spec.dt)
     return {**dict(spec.controller_options), "coefficients": coefficients}
 
 

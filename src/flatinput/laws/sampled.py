@@ -23,6 +23,7 @@ __all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS"]
 #: The options of :class:`SampledFeedbackController` and their defaults.
 SAMPLED_OPTIONS: dict[str, float] = {
     "substeps": 10,     # RK4 steps of the prediction over one period (even)
+    "order": 3,         # of the held inputs' reading as period averages (2 or 3)
 }
 
 
@@ -32,21 +33,23 @@ class SampledFeedbackController(FeedbackController):
     The continuous law asks y^(n) = v at t_k and holds the input that answers it,
     so its tracking error is first order in dt (and large where the plant has a
     fast mode against dt).  This law chooses the held u[k] by what holding it
-    does: the nominal model predicts the output's first r derivatives at
-    t_k + dt/2 and t_{k+1} (RK4, ``substeps`` steps a period), and u[k] solves
+    does: the nominal model predicts the output's derivatives Phi_0..Phi_{n-1}
+    at t_k + dt/2 and t_{k+1} (RK4, ``substeps`` steps a period), and u[k] solves
     sigma(t_{k+1}) + beta_k = mu (sigma(t_k) + beta_{k-1}), where sigma is the
-    output error filtered by the r - 1 slowest poles of the gains' error
-    dynamics, mu = exp(p dt) for the next one, and beta the curvature of sigma
-    over the period (:mod:`flatinput.program.sampled`).  The compensator's root
-    (with its root choice) starts a secant iteration, so the branch stays the
-    compensator's; where the iteration finds no root, the compensator's answer
-    is taken and counted degraded.
+    output error filtered by the gains' poles but the fastest real one, p,
+    mu = exp(p dt), and beta the curvature of sigma over the period.  Where
+    Phi_i depends on the input (the compensator's part, m >= 1), the held inputs
+    are read as period averages of a smooth input
+    (:mod:`flatinput.program.sampled`).  The compensator's root (with its root
+    choice) starts a secant iteration, so the branch stays the compensator's;
+    where the iteration finds no root, the compensator's answer is taken and
+    counted degraded.
 
-    The error dynamics it follows are of order r (the output's relative degree):
-    with m = n - r >= 1 the m fastest poles of the gains are not used, since the
-    law does not differentiate the input.  On the textbook systems of
-    ``benchmarks/sampled.py`` it tracks within a few times NMPC's settled error
-    (magnetic levitation, dt = 0.01: 2e-7 against 2.6e-3 for the continuous law).
+    Measured (``benchmarks/sampled.py``, settled RMS error in the same loop):
+    magnetic levitation at dt = 0.01, 9.1e-8 against 2.6e-3 for the continuous
+    law and 1.1e-6 for NMPC, third order in dt; the DC motor (m = 1) 4.5e-8
+    against 1.1e-3.  On the seed's pendulum, whose relative degree is singular
+    at u = 0, the equation often has no root near the compensator's answer.
     """
 
     name = "sampled"
@@ -61,21 +64,26 @@ class SampledFeedbackController(FeedbackController):
                 or substeps != int(substeps) or not 2 <= substeps <= 1000 or substeps % 2:
             raise OptionError(f"sampled option substeps must be an even whole number in "
                              f"[2, 1000], got {substeps!r}", field="controller_options")
-        return {"substeps": int(substeps)}
+        if merged["order"] not in (2, 3) or isinstance(merged["order"], bool):
+            raise OptionError(f"sampled option order must be 2 or 3, got {merged['order']!r}",
+                             field="controller_options")
+        return {"substeps": int(substeps), "order": int(merged["order"])}
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = (), **options):
         super().__init__(model, compensator, gains, u_init, x0=x0)
         self.options = self.check_options(options)
         self.beta = 0.0      # sigma's curvature over the last period
-        n, r = model.n, model.r
+        order = self.options["order"]
+        self.older = [float(u_init)] * (order - 1 if model.m else 0)   # u[k-m-1], ...
+        n = model.n
         degree = compensator.degree if compensator.solution == "polynomial" else 1
         self._window = np.empty(3 * (n + 1))
         places = max(degree, 1)
         self._arrays = (np.empty(places), np.empty(places), np.empty(degree + 1))
-        coefficients = sampled_coefficients(self.gains, r, compensator.dt)
+        coefficients = sampled_coefficients(self.gains, compensator.dt)
         self._step = python_functions(
-            sampled_functions(n, compensator.m, r, degree, coefficients),
+            sampled_functions(n, compensator.m, degree, coefficients, order),
             search_namespace(model, compensator, self.options["substeps"] // 2))["sampled_step"]
 
     def step(self, t, x, ref):
@@ -84,8 +92,11 @@ class SampledFeedbackController(FeedbackController):
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
         for j in range(3):
             self._window[j * (n + 1):(j + 1) * (n + 1)] = previewed.derivatives(t + j * dt / 2, n)
-        u, flag, self.beta = self._step(*x, *self.history[:comp.m], v, self.previous, dt,
-                                        self._window, self.beta, *self._arrays)
+        u, flag, self.beta = self._step(*x, *self.history[:comp.m], *self.older, v,
+                                        self.previous, dt, self._window, self.beta,
+                                        *self._arrays)
         if flag >= NO_ROOT:      # the plain law's failure, with its message
             return self._taken(comp.step(x, self.history, v, self.previous), y, v)
+        if self.older:
+            self.older = [self.history[-1], *self.older[:-1]]
         return self._taken(Step(float(u), degraded=flag != OK), y, v)

@@ -60,6 +60,8 @@ _values, _plant, _gains, _settings, _noise, _out, _xs, _us, _ys, _yr, _ufs = (
         ("values", 2), ("plant", 2), ("gains", 1), ("settings", 1), ("noise", 2), ("out", 2),
         ("xs", 2), ("us", 1), ("ys", 1), ("yr", 1), ("ufs", 1)))
 _std = sp.Symbol("std")
+# the sampled law's inputs older than the history: u[k-m-1], u[k-m-2]
+_past = sp.symbols("past_0 past_1")
 
 
 def signum(name: str = "signum"):
@@ -97,8 +99,10 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
         return [For(_jj, sp.Range(0, 3), [
                     Unpack(rp, call("reference", _tk + _jj * sp.Float(0.5) * _dt, *vs)),
                     *(Assignment(window[_jj * (n + 1) + i], rp[i]) for i in range(n + 1))]),
-                Unpack([_u, _flag, _beta], call("sampled_step", *x, *hs, _demand, _previous,
-                                                _dt, window, _beta, found, ranked, coeff))]
+                Unpack([_u, _flag, _beta], call("sampled_step", *x, *hs,
+                                                *_past[:sampled["order"] - 1 if m else 0],
+                                                _demand, _previous, _dt, window, _beta, found,
+                                                ranked, coeff))]
     if not shaped:
         return [Unpack([_u, _flag], call("compensate", *x, *hs, _demand, _previous, _dt,
                                          found, ranked, coeff))]
@@ -253,7 +257,9 @@ class _Loop:
                        Assignment(_demand, r[n] + sum(_gains[i] * (r[i] - y[i])
                                                       for i in range(n)))]
         demand.append(Assignment(_previous, _held))
-        history = [Assignment(hs[i], hs[i - 1]) for i in range(m - 1, 0, -1)] + (
+        older = ([Assignment(_past[1], _past[0]), Assignment(_past[0], hs[m - 1])]
+                 if self.sampled and m else [])
+        history = older + [Assignment(hs[i], hs[i - 1]) for i in range(m - 1, 0, -1)] + (
             [Assignment(hs[0], _u)] if m else [])
         return [
             Assignment(_i0, _k * _substeps),
@@ -290,7 +296,8 @@ class _Loop:
                      Allocate(preview, preview.shape, empty=True), Assignment(_lead, 0.0)]
         if self.sampled:
             window = _window(self.n)
-            work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0)]
+            work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0),
+                     *(Assignment(a, _u_init) for a in (_past if self.m else ()))]
         return work
 
     def scenario(self) -> list:

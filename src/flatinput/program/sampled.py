@@ -4,9 +4,9 @@
 The continuous law v = y*_n + sum lambda_i (y*_i - y_i), evaluated at t_k and
 held, ignores the zero-order hold: its error is first order in dt.  This step
 instead asks the nominal model what holding u[k] for one period does.  With
-the error e = y - y* of the output's first r derivatives and
-sigma = e^(r-1) + c_{r-2} e^(r-2) + ... + c_0 e (the error dynamics' r - 1
-slowest poles), it solves
+the output error's derivatives E_i = Phi_i - y*_i (i < n) and
+sigma = E_{n-1} + c_{n-2} E_{n-2} + ... + c_0 E_0 (c(s) has the gains' poles
+but the fastest real one, p), it solves
 
     sigma(t_{k+1}) + beta_k = mu (sigma(t_k) + beta_{k-1}),   mu = exp(p dt),
 
@@ -14,12 +14,21 @@ for u[k], where sigma(t_{k+1}) is predicted by holding u[k] on the nominal
 model (RK4) and beta_k is the curvature of sigma over the period (its mean
 minus the mean of its ends, by Simpson's rule with the predicted mid-period
 state).  Held input makes sigma bulge between samples; without beta that bulge
-is an offset of order dt^2 in the error, with it the law follows the designed
-dynamics in the mean.
+is an offset of order dt^2 in the error.
+
+Where Phi_i depends on the input (i >= r, the compensator's part), the held
+inputs are read as the averages over their periods of a smooth input, whose
+value and derivatives u_0..u_{m-1} at a time are those of the polynomial of
+degree m + 1 with the last m + 2 averages (:func:`reconstruction`): u[k], ...,
+u[k-m-1] at t_{k+1}, one sample older at t_k (and their mean at mid-period).  This keeps the
+seed's n-th order error dynamics and its compensator, and the error third
+order in dt.
 
 The functions take the step program's convention
-(:mod:`flatinput.program.compensation`) and one more array, ``window``: the
-reference at t_k, t_k + dt/2 and t_k + dt (row j holds y*, ..., y*^(n) at
+(:mod:`flatinput.program.compensation`), with the inputs older than the history,
+``past_0``, ... = u[k-m-1], ... (order - 1 of them, for m >= 1), and one more
+array, ``window``:
+the reference at t_k, t_k + dt/2 and t_k + dt (row j holds y*, ..., y*^(n) at
 ``window[j * (n + 1) + i]``).  They call ``advance`` (half a period, on the
 nominal model), ``phi_lower`` and ``compensate``, whose root starts the secant
 iteration: the root choice of the compensator (nearest, lookahead) picks the
@@ -38,7 +47,8 @@ from ..errors import OptionError
 from .compensation import DEGRADED, NO_ROOT, work_arrays
 from .nodes import If, Results, Unpack, call, definition, isfinite, negation, scalars
 
-__all__ = ["sampled_functions", "sampled_coefficients", "SECANT_ITERATIONS", "SECANT_TOLERANCE"]
+__all__ = ["sampled_functions", "sampled_coefficients", "reconstruction", "SECANT_ITERATIONS",
+           "SECANT_TOLERANCE"]
 
 #: Secant iterations on the sampled equation at most (it converges in 3-6).
 SECANT_ITERATIONS = 30
@@ -49,91 +59,130 @@ SECANT_TOLERANCE = 1e-11
 _I = sp.Symbol("i", integer=True)
 
 
-def sampled_coefficients(gains, r: int, dt: float) -> tuple[float, ...]:
-    """(c_0, ..., c_{r-2}, mu) of the sampled law for the gains lambda_0..lambda_{n-1}.
+def sampled_coefficients(gains, dt: float) -> tuple[float, ...]:
+    """(c_0, ..., c_{n-2}, mu) of the sampled law for the gains lambda_0..lambda_{n-1}.
 
-    The error dynamics s^n + lambda_{n-1} s^{n-1} + ... + lambda_0 has n poles;
-    the output's first r derivatives take r of them, the slowest first, a
-    complex pair together (a pair that no longer fits gives its real part).  The
-    fastest real one of those is sigma's pole p (mu = exp(p dt)); the others are
-    the roots of c(s) = s^(r-1) + c_{r-2} s^(r-2) + ... + c_0.
+    The error dynamics s^n + lambda_{n-1} s^{n-1} + ... + lambda_0 has n poles; the
+    fastest real one, p, is sigma's (mu = exp(p dt)), the others are the roots of
+    c(s) = s^(n-1) + c_{n-2} s^(n-2) + ... + c_0.
+
+    Raises
+    ------
+    OptionError
+        Where a pole is not stable, or none is real (then sigma has no real pole).
 
     Examples
     --------
     The poles -1, -2, -3 (s^3 + 6 s^2 + 11 s + 6): sigma's filter is (s + 1)(s + 2),
     its pole -3.
 
-    >>> [round(c, 6) for c in sampled_coefficients([6.0, 11.0, 6.0], 3, 0.1)]
+    >>> [round(c, 6) for c in sampled_coefficients([6.0, 11.0, 6.0], 0.1)]
     [2.0, 3.0, 0.740818]
     """
-    poles = np.roots([1.0, *reversed([float(g) for g in gains])])
-    order = sorted(poles, key=lambda p: (-p.real, abs(p.imag), p.imag))
-    chosen: list[complex] = []
-    for p in order:
-        if len(chosen) == r:
-            break
-        if abs(p.imag) <= 1e-4 * (1 + abs(p)):   # (a repeated root splits by ~eps^(1/k))
-            chosen.append(complex(p.real, 0.0))
-        elif p.imag > 0:
-            chosen += ([p, p.conjugate()] if len(chosen) + 2 <= r else [complex(p.real, 0.0)])
-    real = [p for p in chosen if p.imag == 0]
-    if not real or any(p.real >= 0 for p in chosen):
-        raise OptionError("the sampled law needs stable error dynamics with a real pole among "
-                          f"the output's {r}", field="gains")
+    poles = list(np.roots([1.0, *reversed([float(g) for g in gains])]))
+    # (a repeated real root comes back split by ~eps^(1/k): real within 1e-4)
+    real = [p for p in poles if abs(p.imag) <= 1e-4 * (1 + abs(p))]
+    if not real or any(p.real >= 0 for p in poles):
+        raise OptionError("the sampled law needs stable error dynamics with a real pole "
+                          f"(the gains' poles are {', '.join(f'{p:.4g}' for p in poles)})",
+                          field="gains")
     fastest = min(real, key=lambda p: p.real)
-    chosen.remove(fastest)
-    c = np.poly(chosen).real if chosen else np.array([1.0])
+    poles.remove(fastest)
+    c = np.poly(poles).real if poles else np.array([1.0])
     return (*[float(a) for a in c[::-1][:-1]], math.exp(fastest.real * dt))
 
 
-def _sigma(n: int, r: int, c, x, row: int, phi) -> sp.Expr:
+def reconstruction(m: int, at: float, order: int = 3) -> np.ndarray:
+    """Weights W[j, c] of the input's j-th derivative (j < m, times dt^j) at the
+    time ``at`` (in periods after the newest period's start) from the averages over
+    the last m + order - 1 periods, newest first: those of the polynomial of degree
+    m + order - 2 with these averages (the value is then of that ``order`` in dt).
+
+    Examples
+    --------
+    The value at the newest period's end from three averages (m = 1):
+
+    >>> [round(float(6 * w), 9) for w in reconstruction(1, 1.0)[0]]
+    [11.0, -7.0, 2.0]
+    >>> [round(float(w), 9) for w in reconstruction(1, 1.0, order=2)[0]]
+    [1.5, -0.5]
+    """
+    p = m + order - 2
+    averages = np.array([[((1 - c) ** (q + 1) - (-c) ** (q + 1)) / (q + 1) for q in range(p + 1)]
+                         for c in range(p + 1)])
+    inverse = np.linalg.inv(averages)
+    rows = [[math.factorial(q) / math.factorial(q - j) * at ** (q - j) if q >= j else 0.0
+             for q in range(p + 1)] for j in range(m)]
+    return np.array(rows).reshape(m, p + 1) @ inverse
+
+
+def _inputs(m: int, at: float, cells, dt, order: int) -> list:
+    """u_0..u_{m-1} at ``at`` from the period averages ``cells`` (newest first)."""
+    weights = reconstruction(m, at, order)
+    return [sum(sp.Float(float(w)) * u for w, u in zip(row, cells)) / dt ** j
+            for j, row in enumerate(weights)]
+
+
+def _sigma(n: int, c, row: int, phi) -> sp.Expr:
     """sigma at the state whose outputs are ``phi``, against the window's row ``row``."""
     window = sp.IndexedBase("window")
     weights = [*c, sp.Float(1.0)]
-    return sum(w * (phi[i] - window[row * (n + 1) + i]) for i, w in enumerate(weights[:r]))
+    return sum(w * (phi[i] - window[row * (n + 1) + i]) for i, w in enumerate(weights))
 
 
-def sampled_error(n: int, m: int, r: int, coefficients) -> FunctionDefinition:
-    """``sampled_error(x.., w, dt, window, s0, beta0)``: ``(g, beta)``, the sampled
-    equation's residual for holding w from x (sigma(t_k) = s0, the last period's
-    curvature beta0) and the curvature beta of this period."""
+def sampled_error(n: int, m: int, coefficients, order: int = 3) -> FunctionDefinition:
+    """``sampled_error(x.., w, h.., past.., dt, window, s0, beta0, start..)``:
+    ``(g, beta)``, the sampled equation's residual for holding w from x (sigma(t_k) =
+    s0, the last period's curvature beta0, the input's derivatives at t_k
+    ``start``) and the curvature beta of this period.  At mid-period the input's
+    derivatives are the mean of those at the period's ends, so that beta is the
+    curvature of the state's path alone (measured: on the DC motor 4.5e-8 against
+    9.2e-7 with the reconstruction's own mid-period value)."""
     *c, mu = (sp.Float(a) for a in coefficients)
     x, xm, xe, phi = scalars("x", n), scalars("xm", n), scalars("xe", n), scalars("phi", n)
+    h, past, start = scalars("h", m), scalars("past", order - 2 if m else 0), scalars("start", m)
     w, dt, s0, beta0, fm, fe, beta = sp.symbols("w dt s0 beta0 fm fe beta")
-    zeros = [sp.Float(0.0)] * m        # (Phi_0..Phi_{r-1} do not depend on the input)
+    end = _inputs(m, 1.0, [w, *h, *past], dt, order)
     half = sp.Float(0.5) * dt
     body = [Unpack(xm, call("advance", *x, w, half)),
-            Unpack(phi, call("phi_lower", *xm, *zeros)),
-            Assignment(fm, _sigma(n, r, c, xm, 1, phi)),
+            Unpack(phi, call("phi_lower", *xm, *(sp.Float(0.5) * (a + b)
+                                                 for a, b in zip(start, end)))),
+            Assignment(fm, _sigma(n, c, 1, phi)),
             Unpack(xe, call("advance", *xm, w, half)),
-            Unpack(phi, call("phi_lower", *xe, *zeros)),
-            Assignment(fe, _sigma(n, r, c, xe, 2, phi)),
+            Unpack(phi, call("phi_lower", *xe, *end)),
+            Assignment(fe, _sigma(n, c, 2, phi)),
             Assignment(beta, sp.Rational(2, 3) * (fm - sp.Float(0.5) * (s0 + fe))),
             Results([fe + beta - mu * (s0 + beta0), beta])]
-    return definition("sampled_error", [*x, w, dt, sp.IndexedBase("window"), s0, beta0], body)
+    parameters = [*x, w, *h, *past, dt, sp.IndexedBase("window"), s0, beta0, *start]
+    return definition("sampled_error", parameters, body)
 
 
-def sampled_step(n: int, m: int, r: int, degree: int, coefficients) -> FunctionDefinition:
-    """``sampled_step(x.., h.., demand, previous, dt, window, beta, found, ranked,
-    coeff)``: ``(u, flag, beta)`` at one sample.  The compensator's answer to the
-    continuous demand starts a secant iteration on the sampled equation; where
-    it finds no root near that answer, the answer is taken and flagged degraded."""
+def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
+                 ) -> FunctionDefinition:
+    """``sampled_step(x.., h.., past.., demand, previous, dt, window, beta,
+    found, ranked, coeff)``: ``(u, flag, beta)`` at one sample.  The compensator's
+    answer to the continuous demand starts a secant iteration on the sampled
+    equation; where it finds no root, that answer is taken and flagged degraded."""
     *c, _ = (sp.Float(a) for a in coefficients)
     x, h, phi = scalars("x", n), scalars("h", m), scalars("phi", n)
+    past = scalars("past", order - 1 if m else 0)
     (demand, previous, dt, beta, u, flag, s0, wa, wb, ga, gb, ba, bb, nxt, done) = sp.symbols(
         "demand previous dt beta u flag s0 wa wb ga gb ba bb nxt done")
     window = sp.IndexedBase("window")
     found, ranked, coeff = work_arrays(degree)
-    zeros = [sp.Float(0.0)] * m
+
+    start = scalars("start", m)
 
     def error(at, g, b):
-        return Unpack([g, b], call("sampled_error", *x, at, dt, window, s0, beta))
+        return Unpack([g, b], call("sampled_error", *x, at, *h, *past[:-1], dt, window, s0,
+                                   beta, *start))
 
     body = [
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked, coeff)),
         If(flag >= NO_ROOT, [Results([u, flag, beta])]),
-        Unpack(phi, call("phi_lower", *x, *zeros)),
-        Assignment(s0, _sigma(n, r, c, x, 0, phi)),
+        *(Assignment(a, b) for a, b in zip(start, _inputs(m, 1.0, [*h, *past], dt, order))),
+        Unpack(phi, call("phi_lower", *x, *start)),
+        Assignment(s0, _sigma(n, c, 0, phi)),
         Assignment(wa, u), error(wa, ga, ba),
         Assignment(wb, u + sp.Float(1e-6) * (1 + abs(u))), error(wb, gb, bb),
         Assignment(done, 0.0),
@@ -147,11 +196,13 @@ def sampled_step(n: int, m: int, r: int, degree: int, coefficients) -> FunctionD
                 If(isfinite(gb), [Assignment(done, 1.0)]), break_])]),
         If(done > 0, [Results([wb, flag, bb])]),
         Results([u, DEGRADED, beta])]
-    parameters = [*x, *h, demand, previous, dt, window, beta, found, ranked, coeff]
+    parameters = [*x, *h, *past, demand, previous, dt, window, beta, found, ranked, coeff]
     return definition("sampled_step", parameters, body)
 
 
-def sampled_functions(n: int, m: int, r: int, degree: int, coefficients) -> list:
+def sampled_functions(n: int, m: int, degree: int, coefficients, order: int = 3) -> list:
     """``sampled_error`` and ``sampled_step`` for the coefficients of
-    :func:`sampled_coefficients` (``advance`` must do half a period)."""
-    return [sampled_error(n, m, r, coefficients), sampled_step(n, m, r, degree, coefficients)]
+    :func:`sampled_coefficients` and the reconstruction's ``order`` (``advance``
+    must do half a period)."""
+    return [sampled_error(n, m, coefficients, order),
+            sampled_step(n, m, degree, coefficients, order)]
