@@ -6,9 +6,12 @@ default compensator, held), ``sampled`` (the law that predicts over the hold)
 and ``nmpc``.  For each it prints the settled RMS error at dt, dt/2 and dt/4
 (the integrator step h scaled alike), the observed order of the error in dt
 (log2 of the ratio of consecutive errors), and the median step time of the
-Python reference engine (NMPC's is its IPOPT solve).  Writes
+Python reference engine (NMPC's is its IPOPT solve).  Then, with gcc, the
+exported C step of the sampled law (``export_c(..., controller="sampled")``, gcc
+-O2) timed one step at a time along its own closed-loop run at dt, checked
+against the simulator's inputs, beside NMPC's median step.  Writes
 ``benchmarks/out/sampled.json``.  Needs CasADi (``pip install 'flatinput[nmpc]'``);
-about two minutes.
+about ten minutes.
 
 The seed's pendulum sine is there too: its relative degree is singular at u = 0,
 where the sampled equation can lack a root near the compensator's answer, which
@@ -19,10 +22,19 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
+import statistics
+import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
+import numpy as np
+
 import flatinput as fi
+from flatinput.engines.references import as_reference
+
+from shaped import C_HARNESS, PASSES      # benchmarks/shaped.py: the C timing harness
 
 HERE = Path(__file__).resolve().parent
 OWN = HERE.parent / "examples" / "models"
@@ -48,7 +60,7 @@ SYSTEMS = [
 
 #: (label, controller, its options)
 CONTROLLERS = (("feedback", "feedback", {}), ("sampled", "sampled", {}),
-               ("sampled order=2", "sampled", {"order": 2}), ("nmpc", "nmpc", {}))
+               ("sampled order=3", "sampled", {"order": 3}), ("nmpc", "nmpc", {}))
 SCALES = (1, 2, 4)
 
 
@@ -72,6 +84,41 @@ def order(errors: list) -> str:
     return ", ".join(out)
 
 
+def c_step_s(design, settings: dict) -> float | None:
+    """Median seconds of the exported sampled C step along its closed-loop run at dt
+    (None without gcc); its inputs are checked against the simulator's."""
+    if shutil.which("gcc") is None:
+        return None
+    result = fi.simulate(design, controller="sampled", **settings)
+    n, dt = design.n, settings["dt"]
+    every = round(dt / settings["h"])
+    reference = as_reference(settings["reference"]).require(n)
+    samples = round(settings["t_final"] / dt)
+    data = [[*result.x[k * every], *(v for j in range(3)
+                                     for v in reference.derivatives(k * dt + j * dt / 2, n))]
+            for k in range(samples)]
+    with tempfile.TemporaryDirectory() as folder:
+        header, source = fi.export_c(design, folder, dt=dt, gains=settings.get("gains"),
+                                     poles=settings.get("poles"), controller="sampled",
+                                     name="plant")
+        harness = Path(folder) / "harness.c"
+        harness.write_text(C_HARNESS.format(name="plant", n=n, preview=3 * (n + 1),
+                                            passes=PASSES, u_init=settings.get("u_init", 0.0)))
+        binary = Path(folder) / "harness"
+        subprocess.run(["gcc", "-O2", "-std=c99", str(harness), str(source), "-o",
+                        str(binary), "-lm"], check=True, cwd=folder)
+        given, taken = Path(folder) / "in.bin", Path(folder) / "out.bin"
+        with open(given, "wb") as f:
+            np.array([1, samples], dtype=np.int32).tofile(f)
+            np.array(data, dtype=float).tofile(f)
+        subprocess.run([str(binary), str(given), str(taken)], check=True)
+        out = np.fromfile(taken)
+    seconds = np.median(out[:samples * PASSES].reshape(PASSES, samples), axis=0)
+    np.testing.assert_allclose(out[samples * PASSES:], result.u[:samples * every:every],
+                               rtol=1e-9, atol=1e-12)
+    return float(statistics.median(seconds))
+
+
 def main(names=None) -> dict:
     rows = {}
     print("| system | controller | settled RMS at dt, dt/2, dt/4 | order | degraded | step |")
@@ -92,6 +139,16 @@ def main(names=None) -> dict:
             step_text = f"{step * 1e6:.0f} us" if step else "-"
             print(f"| {name} | {label} | {text} | {order(errors)} | "
                   f"{runs[0].get('degraded_steps', '-')} | {step_text} |", flush=True)
+    print("\n| system | sampled C step | NMPC step | ratio |\n|---|---|---|---|")
+    for name, model, settings in SYSTEMS:
+        if names and name not in names or f"{name}/nmpc" not in rows:
+            continue
+        c_step = c_step_s(fi.design(fi.load_model(str(model))), settings)
+        nmpc = rows[f"{name}/nmpc"][0].get("step_time_median")
+        rows[f"{name}/sampled C step"] = c_step
+        if c_step and nmpc:
+            print(f"| {name} | {c_step * 1e6:.2f} us | {nmpc * 1e3:.2f} ms | "
+                  f"{nmpc / c_step:,.0f}x |", flush=True)
     out = HERE / "out" / "sampled.json"
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(rows, indent=1))

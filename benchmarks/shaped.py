@@ -43,7 +43,8 @@ from nmpc import ballbeam_grid     # benchmarks/nmpc.py: the ball and beam's gri
 
 PASSES = 5
 
-_HARNESS = r"""
+#: The C timing harness (``benchmarks/sampled.py`` uses it too).
+C_HARNESS = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
@@ -79,7 +80,7 @@ int main(int argc, char **argv)
     for (int pass = 0; pass < {passes}; ++pass) {{
         int i = 0;
         for (int r = 0; r < runs; ++r) {{
-            {name}_controller_init(&c, 0.0);
+            {name}_controller_init(&c, {u_init});
             for (int k = 0; k < steps[r]; ++k, ++i) {{
                 const double *x = data + (size_t)i * row;
                 const double a = now();
@@ -140,8 +141,8 @@ def c_steps(design, compensator: str, runs, gains) -> dict:
                                   gains=gains, controller="shaped")
         name = header.name[: -len("_controller.h")]
         harness = Path(folder) / "harness.c"
-        harness.write_text(_HARNESS.format(name=name, n=n, preview=(horizon + 1) * (n + 1),
-                                           passes=PASSES))
+        harness.write_text(C_HARNESS.format(name=name, n=n, preview=(horizon + 1) * (n + 1),
+                                            passes=PASSES, u_init=0.0))
         binary = Path(folder) / "harness"
         subprocess.run(["gcc", "-O2", "-std=c99", str(harness), str(source), "-o",
                         str(binary), "-lm"], check=True, cwd=folder)

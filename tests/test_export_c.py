@@ -482,3 +482,56 @@ def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch)
                                          (ctypes.c_double * 3)(*run["python"].x[k * 10]),
                                          (ctypes.c_double * 4)(0.75, 0.0, 0.0, 0.0))
         assert u == pytest.approx(run["python"].u[k * 10], rel=1e-10, abs=1e-15)
+
+
+def _sampled_struct(d):
+    """The exported struct of the sampled law: the plain one, beta, and (m >= 1) the
+    two inputs older than the history."""
+    plain = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
+    extra = [("beta", ctypes.c_double)] + ([("past", ctypes.c_double * 2)] if d.m else [])
+
+    class Sampled(ctypes.Structure):
+        _fields_ = [*plain._fields_, *extra]
+    return Sampled
+
+
+MODELS = Path(__file__).resolve().parent.parent / "examples" / "models"
+
+
+@pytest.mark.parametrize("model, run, options", [
+    (str(MODELS / "maglev.yaml"),                           # m = 0, model parameters
+     dict(reference="0.05 + 0.01*sin(t)", x0=[0.05, 0, 6.2642], poles=[-5, -5, -5],
+          u_init=6.2642, t_final=2.0, dt=0.01, h=0.001), {}),
+    ("pendulum", dict(reference="0.5*sin(0.5*t)", x0=[0, 0.25, math.pi / 2], gains=[2, 6, 4],
+                      t_final=10.0), {}),                  # m = 1
+    # (fed the simulator's states, the third-order reading has an alternating input
+    # mode that grows 2.3 times a sample near t = 7.5 s: 6 s here)
+    ("pendulum", dict(reference="0.5*sin(0.5*t)", x0=[0, 0.25, math.pi / 2], gains=[2, 6, 4],
+                      t_final=6.0), {"order": 3}),         # with degraded steps
+])
+def test_c_sampled_step_matches_the_simulator(tmp_path, model, run, options):
+    """The exported sampled law takes the simulator's input at every sample, the
+    reference given at t, t + dt/2 and t + dt."""
+    d = cached_design(model)
+    result = fi.simulate(d, controller="sampled", controller_options=options, **run)
+    assert result.status == "ok"
+    fi.export_c(d, tmp_path, dt=run.get("dt", 0.1), gains=run.get("gains"),
+                poles=run.get("poles"), controller="sampled", controller_options=options,
+                name="plant")
+    header = (tmp_path / "plant_controller.h").read_text()
+    assert "#define PLANT_WINDOW 3" in header and "hold these" in header
+    lib = _build(tmp_path, "plant")
+    n, dt = d.n, run.get("dt", 0.1)
+    substeps = round(dt / run.get("h", 0.01))
+    shape = as_reference(run["reference"]).require(n)
+    c = _sampled_struct(d)()
+    lib.plant_controller_init(ctypes.byref(c), ctypes.c_double(run.get("u_init", 0.0)))
+    lib.plant_controller_step.restype = ctypes.c_double
+    for k in range(round(run["t_final"] / dt)):
+        rows = [v for j in range(3) for v in shape.derivatives(k * dt + j * dt / 2, n)]
+        x = result.x[k * substeps]
+        u = lib.plant_controller_step(ctypes.byref(c), (ctypes.c_double * n)(*x),
+                                      (ctypes.c_double * len(rows))(*rows))
+        assert c.status != 2
+        assert u == pytest.approx(result.u[k * substeps], rel=1e-9, abs=1e-12), k
+    assert c.degraded_steps == result.metrics["degraded_steps"]

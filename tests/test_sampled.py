@@ -47,10 +47,12 @@ def test_the_hold_costs_maglev_its_accuracy_and_the_sampled_law_wins_it_back():
 
 def test_a_relative_degree_two_plant_with_an_internal_state():
     """m = 1: the compensator's part of the outputs reads the held inputs as period
-    averages (read as is, the held input leaves 1.3e-3, first order: measured)."""
+    averages (read as is, the held input leaves 1.3e-3, first order: measured); the
+    third-order reading gains another factor of 80 here."""
     d = design_of("dcmotor_field")
-    held, sampled = settled(d, "feedback", MOTOR), settled(d, "sampled", MOTOR)
-    assert sampled < 1e-7 and sampled < held / 10000
+    held, second = settled(d, "feedback", MOTOR), settled(d, "sampled", MOTOR)
+    third = settled(d, "sampled", MOTOR, controller_options={"order": 3})
+    assert second < held / 100 and third < 1e-7 and third < second / 10
 
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
@@ -67,15 +69,15 @@ def test_the_kernel_runs_the_same_step():
 def test_the_seed_example_keeps_its_compensator(pendulum):
     """The pendulum (m = 1, relative degree singular at u = 0): the law keeps the
     n-th order error dynamics and the compensator.  Read as averages to second
-    order the held inputs track the seed sine 2000 times closer than the
-    continuous law; to third order (the default) the equation has no root near
-    the compensator's answer in some steps of the transient, where that answer is
+    order (the default) the held inputs track the seed sine 2000 times closer than
+    the continuous law; to third order the equation has no root near the
+    compensator's answer in some steps of the transient, where that answer is
     taken and counted, never hidden."""
     seed = ("0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 20.0)
     held = fi.simulate(pendulum, *seed, gains=[2, 6, 4])
-    second = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled",
-                         controller_options={"order": 2})
-    third = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled")
+    second = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled")
+    third = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled",
+                        controller_options={"order": 3})
     assert held.status == second.status == third.status == "ok"
     assert second.metrics["rms_error_settled"] < held.metrics["rms_error_settled"] / 1000
     assert second.metrics["degraded_steps"] == 0
@@ -89,9 +91,9 @@ def test_the_kernel_runs_the_same_step_with_a_compensator(pendulum):
     math libraries meet an ill-conditioned sampled equation near u = 0, and the
     runs part at 1e-12, growing to 1e-7 by 20 s.)"""
     seed = ("0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 10.0)
-    python = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled")
-    kernel = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled",
-                         engine="numba")
+    run = dict(gains=[2, 6, 4], controller="sampled", controller_options={"order": 3})
+    python = fi.simulate(pendulum, *seed, **run)
+    kernel = fi.simulate(pendulum, *seed, engine="numba", **run)
     assert python.metrics["degraded_steps"] == kernel.metrics["degraded_steps"] > 0
     assert np.max(np.abs(python.u - kernel.u)) < 1e-9
     assert np.max(np.abs(python.x - kernel.x)) < 1e-9

@@ -26,7 +26,11 @@ With ``controller="shaped"`` the step is the rollout search of
 :class:`~flatinput.laws.controllers.ShapedFeedbackController`, step for step (the
 struct gains ``double lead``, the offset that won the last sample), and ``ref``
 holds ``<NAME>_PREVIEW`` rows of y*, ..., y*^(n): the reference at t, t + dt,
-..., t + horizon dt.
+..., t + horizon dt.  With ``controller="sampled"`` the step solves the sampled-data
+law's equation (:mod:`flatinput.program.sampled`; the struct gains ``double beta``
+and, for m >= 1, ``double past[2]``), and ``ref`` holds ``<NAME>_WINDOW`` = 3 rows:
+the reference at t, t + dt/2 and t + dt.  Its coefficients come from the exported
+gains and dt.
 """
 
 from __future__ import annotations
@@ -44,6 +48,7 @@ from ..program import c_source
 from ..program.expressions import expression_function
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
+from ..program.sampled import sampled_coefficients, sampled_functions
 from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
@@ -96,12 +101,15 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     name : str, optional
         Identifier prefix (default: the model's identifier).
     controller : str
-        ``"feedback"``, or ``"shaped"``: the demand shaped by the rollout search of
+        ``"feedback"``; ``"shaped"``: the demand shaped by the rollout search of
         :class:`~flatinput.laws.controllers.ShapedFeedbackController`, whose step then
-        takes the reference previewed over its horizon.
+        takes the reference previewed over its horizon; or ``"sampled"``: the
+        sampled-data law of :class:`~flatinput.laws.sampled.SampledFeedbackController`,
+        whose step takes the reference at t, t + dt/2 and t + dt.
     controller_options : mapping, optional
         The shaped controller's options (``horizon``, ``delta``, ``substeps``,
-        ``domain_margin``), baked into the code.
+        ``domain_margin``) or the sampled law's (``substeps``, ``order``), baked into
+        the code (the sampled law's coefficients too, from the gains and dt).
 
     Returns
     -------
@@ -122,7 +130,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     prefix = c_identifier(name or system.identifier)
     dt = positive(dt, "dt")
     check_law(controller, compensator)
-    shaped = controller == "shaped"
+    shaped, sampled = controller == "shaped", controller == "sampled"
     if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
         raise DesignError(unsupported("c", controller, compensator))
     options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
@@ -137,12 +145,14 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     if reason:
         raise DesignError(reason)
     # the same description the kernel prints, with the parameters left to run time
-    step = controller_step(design, comp, parameters=True, predicts=shaped)
+    step = controller_step(design, comp, parameters=True, predicts=shaped or sampled)
+    law = ({**options, "coefficients": sampled_coefficients(lam, dt)} if sampled else
+           options if shaped else None)
     fields = _field_names(p.name for p in system.parameters)
     upper = prefix.upper()
     offsets = shaping_offsets(options["delta"]) if shaped else ()
     steps = refinement_steps(options["delta"], options["refine"]) if shaped else ()
-    helpers = _functions_c(step, fields, prefix, upper, shaped, options)
+    helpers = _functions_c(step, fields, prefix, upper, controller if law else None, law)
     P = "&c->parameters" if fields else "0"
     demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
     body = ["    const double dt = c->dt;",
@@ -163,6 +173,23 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
                  f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
                  f": {upper}_SINGULAR;",
                  "    }"]
+    elif sampled:
+        places, degree = max(step.degree, 1), step.degree
+        older = min(options["order"] - 1, 2) if m else 0
+        arguments = ", ".join(a for a in (_spelled("x", n), _spelled("c->history", m),
+                                          _spelled("c->past", older)) if a)
+        body += ["    {   /* the sampled equation, from the compensator's root */",
+                 f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[3];",
+                 f"        {prefix}_sampled_step({arguments}, v, previous, dt, ref, c->beta, "
+                 f"found, ranked, coeff, {P}, r_);",
+                 "        u = r_[0];",
+                 f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
+                 f": {upper}_SINGULAR;",
+                 f"        if (c->status != {upper}_SINGULAR) c->beta = r_[2];",
+                 "    }"]
+        if m:
+            body.append(f"    if (c->status != {upper}_SINGULAR) {{ c->past[1] = c->past[0]; "
+                        f"c->past[0] = c->history[{m - 1}]; }}")
     else:
         body.append(f"    c->status = _compensate(x, c->history, v, previous, dt, {P}, &u);")
     body += [f"    if (c->status == {upper}_SINGULAR) {{ c->singular_steps += 1; "
@@ -173,8 +200,9 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     body.append("    c->history[0] = u;")
     body.append("    return u;")
     header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
-                         options if shaped else None, offsets, steps)
-    source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped)
+                         options if shaped else None, offsets, steps,
+                         options if sampled else None)
+    source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
@@ -183,16 +211,16 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     return h_path, c_path
 
 
-def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
+def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
                  options: dict | None = None) -> str:
     """The static C functions of the step.
 
     ``_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
     step program's pieces (:mod:`flatinput.program`), named ``<prefix>_<name>``:
     the predictions where the law predicts (:func:`_prediction_c`), the
-    compensator (:func:`_compensator_c`) and, for ``shaped``, the search
-    (:func:`_search_c`); else ``_compensate``, the compensator's step as the step
-    function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
+    compensator (:func:`_compensator_c`) and, for ``law`` "shaped" or "sampled", its
+    step (:func:`_search_c`, with ``options``); else ``_compensate``, the
+    compensator's step as the step function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
     the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
     without parameters).
     """
@@ -213,13 +241,14 @@ def _functions_c(step, fields, prefix: str, upper: str, shaped: bool,
     # the lookahead choice needs two roots: a rule or a linear equation has one
     lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
                  and degree == 2)
-    if lookahead or shaped:
-        parts.append(_prediction_c(step, fields, prefix, p, lookahead,
-                                   options["substeps"] if shaped else None))
+    if lookahead or law:
+        substeps = options["substeps"] // (2 if law == "sampled" else 1) if law else None
+        parts.append(_prediction_c(step, fields, prefix, p, lookahead, substeps,
+                                   margins=lookahead or law == "shaped"))
     parts.append(_compensator_c(step, fields, prefix, p))
     places, X, H = max(degree, 1), _spelled("x", n), _spelled("h", m)
     arguments = ", ".join(a for a in (X, H) if a)
-    if not shaped:      # (the search calls the compensator itself)
+    if not law:      # (the law's step calls the compensator itself)
         parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
 static int _compensate(const double *x, const double *h, double v, double previous,
                        double dt, {p}, double *u)
@@ -231,18 +260,19 @@ static int _compensate(const double *x, const double *h, double v, double previo
     return r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED : {upper}_SINGULAR;
 }}""")
     else:
-        parts.append(_search_c(step, fields, prefix, p, options))
+        parts.append(_search_c(step, fields, prefix, p, law, options))
     return "\n".join(parts) + "\n"
 
 
 def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
-                  substeps: int | None) -> str:
+                  substeps: int | None, margins: bool = True) -> str:
     """The step program's predictions (:mod:`flatinput.program.prediction`), printed:
     the controller model's right-hand side, det Q and domain margins, the RK4 step,
     ``worst`` (the smallest margin at a state), the tie rule ``rounded``, and with
     ``lookahead`` (its root choice between two roots) ``lookahead_score``, with
-    ``substeps`` (the shaped search) ``advance``.  Each is named ``<prefix>_<name>``
-    and takes the state as scalars."""
+    ``substeps`` (the shaped search, the sampled law) ``advance``.  Each is named
+    ``<prefix>_<name>`` and takes the state as scalars; without ``margins`` (a law
+    that reads no domain margin) only the right-hand side, RK4 and ``advance``."""
     n, fn = step.n, step.functions
     k = len(fn["margins_nominal"][1]) if step.has_margins else 0
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
@@ -252,8 +282,10 @@ def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
         return expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
                                                 for e in exprs], scalar)
 
-    program = [model("rhs_nominal"), model("det_q", scalar=True),
-               *([model("margins_nominal")] if k else []), rk4(n), worst(n, k)]
+    program = [model("rhs_nominal"), rk4(n)]
+    if margins:
+        program += [model("det_q", scalar=True), *([model("margins_nominal")] if k else []),
+                    worst(n, k)]
     if lookahead:                     # (C warns of a static function never called)
         program += [rounded(), score(n)]
     if substeps:
@@ -282,15 +314,23 @@ def _spelled(array: str, n: int) -> str:
     return ", ".join(f"{array}[{i}]" for i in range(n))
 
 
-def _search_c(step, fields, prefix: str, p: str, options: dict) -> str:
-    """The shaped search (:mod:`flatinput.program.shaped`), printed, with the model
-    pieces its rollouts call (the lower input derivatives, Phi_0..Phi_{n-1})."""
+def _search_c(step, fields, prefix: str, p: str, law: str, options: dict) -> str:
+    """The shaped search (:mod:`flatinput.program.shaped`) or the sampled law's step
+    (:mod:`flatinput.program.sampled`), printed, with the model pieces they call (the
+    lower input derivatives, Phi_0..Phi_{n-1})."""
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
     fn = step.functions
-    pieces = [name for name in ("lower_derivatives", "phi_lower") if fn[name][1]]
+    called = ("phi_lower",) if law == "sampled" else ("lower_derivatives", "phi_lower")
+    pieces = [name for name in called if fn[name][1]]
     program = [expression_function(name, fn[name][0], [sp.sympify(e).xreplace(to_fields)
                                                        for e in fn[name][1]])
                for name in pieces]
+    if law == "sampled":
+        program += sampled_functions(step.n, step.m, step.degree, options["coefficients"],
+                                     options["order"])
+        return ("/* The sampled law's step (the step program's). */\n"
+                + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+                           read_only={"window"}))
     program += shaped_functions(step.n, step.m, step.degree, options,
                                 step.root_choice == "lookahead")
     return ("/* The shaped search (the step program's). */\n"

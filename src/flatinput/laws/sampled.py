@@ -23,7 +23,7 @@ __all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS"]
 #: The options of :class:`SampledFeedbackController` and their defaults.
 SAMPLED_OPTIONS: dict[str, float] = {
     "substeps": 10,     # RK4 steps of the prediction over one period (even)
-    "order": 3,         # of the held inputs' reading as period averages (2 or 3)
+    "order": 2,         # of the held inputs' reading as period averages (2 or 3)
 }
 
 
@@ -46,15 +46,21 @@ class SampledFeedbackController(FeedbackController):
     counted degraded.
 
     Measured (``benchmarks/sampled.py``, settled RMS error in the same loop):
-    magnetic levitation at dt = 0.01, 9.1e-8 against 2.6e-3 for the continuous
-    law and 1.1e-6 for NMPC, third order in dt; the DC motor (m = 1) 4.5e-8
-    against 1.1e-3.  On the seed's pendulum, whose relative degree is singular
-    at u = 0, the equation often has no root near the compensator's answer.
+    magnetic levitation at dt = 0.01 (m = 0), 9.1e-8 against 2.6e-3 for the
+    continuous law and 1.1e-6 for NMPC, third order in dt; the DC motor (m = 1)
+    3.7e-6 with the inputs read to second order (``order=2``, the default) and
+    4.5e-8 to third (continuous law 1.1e-3, NMPC 1.1e-8); the seed's pendulum
+    sine 1.9e-7 (continuous law 3.8e-4, NMPC 2.1e-8).  The third-order reading
+    is not the default: on the pendulum, whose relative degree is singular at
+    u = 0, it has an alternating input mode (with the state held, a perturbation
+    grows 2.3 times a sample near t = 7.5 s of the seed sine) and steps where the
+    equation has no root near the compensator's answer.
     """
 
     name = "sampled"
     previews_reference = True
     engines = frozenset({"python", "numba"})
+    exports = frozenset({"c"})
 
     @classmethod
     def check_options(cls, options) -> dict:

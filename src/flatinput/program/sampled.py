@@ -19,10 +19,10 @@ is an offset of order dt^2 in the error.
 Where Phi_i depends on the input (i >= r, the compensator's part), the held
 inputs are read as the averages over their periods of a smooth input, whose
 value and derivatives u_0..u_{m-1} at a time are those of the polynomial of
-degree m + 1 with the last m + 2 averages (:func:`reconstruction`): u[k], ...,
-u[k-m-1] at t_{k+1}, one sample older at t_k (and their mean at mid-period).  This keeps the
-seed's n-th order error dynamics and its compensator, and the error third
-order in dt.
+degree m + order - 2 with the last m + order - 1 averages (:func:`reconstruction`):
+u[k], ... at t_{k+1}, one sample older at t_k (and their mean at mid-period).
+This keeps the seed's n-th order error dynamics and its compensator; the
+reading is of that ``order`` in dt.
 
 The functions take the step program's convention
 (:mod:`flatinput.program.compensation`), with the inputs older than the history,
@@ -166,8 +166,8 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
     *c, _ = (sp.Float(a) for a in coefficients)
     x, h, phi = scalars("x", n), scalars("h", m), scalars("phi", n)
     past = scalars("past", order - 1 if m else 0)
-    (demand, previous, dt, beta, u, flag, s0, wa, wb, ga, gb, ba, bb, nxt, done) = sp.symbols(
-        "demand previous dt beta u flag s0 wa wb ga gb ba bb nxt done")
+    (demand, previous, dt, beta, u, flag, s0, wa, wb, ga, gb, bb, nxt, done) = sp.symbols(
+        "demand previous dt beta u flag s0 wa wb ga gb bb nxt done")
     window = sp.IndexedBase("window")
     found, ranked, coeff = work_arrays(degree)
 
@@ -183,12 +183,14 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
         *(Assignment(a, b) for a, b in zip(start, _inputs(m, 1.0, [*h, *past], dt, order))),
         Unpack(phi, call("phi_lower", *x, *start)),
         Assignment(s0, _sigma(n, c, 0, phi)),
-        Assignment(wa, u), error(wa, ga, ba),
+        Assignment(wa, u), error(wa, ga, bb),
         Assignment(wb, u + sp.Float(1e-6) * (1 + abs(u))), error(wb, gb, bb),
         Assignment(done, 0.0),
         For(_I, sp.Range(0, SECANT_ITERATIONS), [
-            If(sp.Eq(gb, 0), [Assignment(done, 1.0), break_]),
-            If(sp.Or(negation(isfinite(ga)), negation(isfinite(gb)), sp.Eq(ga, gb)), [break_]),
+            # (|a| <= 0 for a == 0: C's -Wfloat-equal)
+            If(abs(gb) <= 0, [Assignment(done, 1.0), break_]),
+            If(sp.Or(negation(isfinite(ga)), negation(isfinite(gb)), abs(gb - ga) <= 0),
+               [break_]),
             Assignment(nxt, wb - gb * (wb - wa) / (gb - ga)),
             Assignment(wa, wb), Assignment(ga, gb),
             Assignment(wb, nxt), error(wb, gb, bb),
