@@ -83,6 +83,10 @@ def test_sweep_name_checks():
         sweep(d, "0", ["0.1", "0", "1.5"], values={"q": [1]})
     with pytest.raises(fi.OptionError, match="unswept name"):
         sweep(d, "c*t", ["y0", "0", "1.5"], values={"y0": [1]})
+    # a model parameter sets the plant: in the reference it is refused before any work
+    bb = cached_design("ballbeam")
+    with pytest.raises(fi.OptionError, match="uses the model parameter"):
+        sweep(bb, "B*sin(t)", ["0", "0", "0", "0"], values={"B": [0.5, 0.7]})
 
 
 def test_resume_refuses_another_sweep(tmp_path):

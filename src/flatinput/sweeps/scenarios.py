@@ -139,6 +139,11 @@ def check_names(system: System, reference, x0, names) -> None:
             raise OptionError(f"swept name '{name}' appears in neither the reference, x0, "
                              f"the model parameters ({', '.join(sorted(parameters)) or 'none'}) "
                              "nor dt/noise", field="sweep")
+    shared = sorted(used & parameters)
+    if shared:       # a swept parameter retunes the plant: it has no value in y* or x0
+        raise OptionError(f"the reference or x0 uses the model parameter(s) "
+                          f"{', '.join(shared)}, which a sweep sets in the plant only; give "
+                          "the reference's or x0's own number another name", field="sweep")
     unswept = sorted(used - set(names))
     if unswept:
         raise OptionError(f"the reference or x0 uses unswept name(s) {', '.join(unswept)}",
