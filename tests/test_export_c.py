@@ -79,7 +79,7 @@ def test_every_export_compiles_clean_with_clang(tmp_path, model):
     assert "clang" in version.stdout
     d = cached_design(model)
     for (name, cls), controller in itertools.product(COMPENSATORS.items(),
-                                                     ("feedback", "shaped")):
+                                                     ("feedback", "shaped", "sampled")):
         if "c" not in cls.exports:
             continue
         folder = tmp_path / f"{name}-{controller}"
@@ -404,22 +404,24 @@ def test_shaped_export_options_are_baked_and_checked(tmp_path):
 EXAMPLES = Path(__file__).parent.parent / "examples" / "models"
 
 
-@pytest.mark.parametrize("model", ["slotine_io3", "cstr_vdv"])
+@pytest.mark.parametrize("model", ["slotine_io3", "cstr_vdv", "twotank"])
 def test_every_example_export_compiles_clean_with_gcc(tmp_path, model):
     """Beyond the built-in models: a linear compensator equation (Slotine & Li's
-    example), a model with parameters (the CSTR); gcc -O2 also checks initialisation."""
+    example), a model with parameters (the CSTR), sqrt(2) in the model (the two tanks:
+    strict C99 has no M_SQRT2); gcc -O2 also checks initialisation."""
     from flatinput.laws.compensators import COMPENSATORS
     d = fi.design(fi.load_model(EXAMPLES / f"{model}.yaml"))
     built = 0
     for (name, cls), controller in itertools.product(COMPENSATORS.items(),
-                                                     ("feedback", "shaped")):
+                                                     ("feedback", "shaped", "sampled")):
         if "c" not in cls.exports:
             continue
         folder = tmp_path / f"{name}-{controller}"
         try:
             _, source = fi.export_c(d, folder, compensator=name, controller=controller)
-        except fi.DesignError as error:      # an equation solved by Newton: said, not printed
-            assert "Newton" in str(error) and not folder.exists()
+        except fi.DesignError as error:      # an equation solved by Newton, or the paper's
+            assert ("Newton" in str(error) or "needs m = 1" in str(error)) \
+                and not folder.exists()              # rule at m = 0: said, not printed
             continue
         run = subprocess.run(["gcc", *STRICT, "-O2", "-c", str(source), "-o",
                               str(folder / "c.o")], capture_output=True, text=True)

@@ -1,6 +1,7 @@
 """The sampled-data law (issue 23): u[k] from the nominal model's prediction over
 the hold, against the continuous law in the same sampled loop."""
 
+import json
 import math
 from pathlib import Path
 
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 import flatinput as fi
+from flatinput.cli import main
 from flatinput.engines.codegen import numba_available
 from flatinput.program.sampled import reconstruction, sampled_coefficients
 
@@ -135,3 +137,18 @@ def test_bad_options_are_named(pendulum, options, needle):
         fi.simulate(pendulum, "0.2", [0, 0, 1.5], 0.5, controller="sampled",
                     controller_options=options)
     assert needle in str(error.value)
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+def test_simulate_on_the_command_line_with_either_engine(tmp_path):
+    model = str(MODELS / "maglev.yaml")
+    args = ["simulate", model, "--reference", MAGLEV["reference"], "--x0", "0.05,0,6.2642",
+            "--poles=-5,-5,-5", "--u-init", "6.2642", "--t-final", "2", "--dt", "0.01",
+            "--h", "0.001", "--controller", "sampled"]
+    runs = {}
+    for engine in ("python", "numba"):
+        out = tmp_path / f"{engine}.json"
+        assert main([*args, "--engine", engine, "--json", str(out)]) == 0
+        runs[engine] = json.loads(out.read_text())
+    assert runs["python"]["status"] == runs["numba"]["status"] == "ok"
+    assert np.max(np.abs(np.subtract(runs["python"]["u"], runs["numba"]["u"]))) < 1e-9

@@ -128,7 +128,8 @@ def simulate_command(args: argparse.Namespace) -> int:
         raise OptionError("no initial state: give --x0 or set initial_state in the model",
                          "--x0")
     result = simulate(result_design, ExpressionReference(args.reference), x0,
-                      integrator=args.integrator, **_simulate_options(args))
+                      integrator=args.integrator, engine=args.engine,
+                      **_simulate_options(args))
     if args.json:
         atomic_text(args.json, json_text(result.to_dict(), indent=1))
     if args.csv:

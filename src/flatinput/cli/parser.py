@@ -90,6 +90,9 @@ def _add_simulation_commands(commands) -> None:
     _add_loop_options(sim)
     sim.add_argument("--integrator", default="rk4",
                      help="rk4 or a solve_ivp method (RK45, DOP853, LSODA, ...)")
+    sim.add_argument("--engine", choices=("python", "numba"), default="python",
+                     help="the reference engine, or the compiled kernel (numba: compiles "
+                          "once per design and law, then runs in milliseconds)")
     sim.add_argument("--plot", metavar="FILE.png", help="write a figure")
     sim.add_argument("--json", metavar="FILE.json", help="write the run as JSON")
     sim.add_argument("--csv", metavar="FILE.csv", help="write the trajectories as CSV")

@@ -158,9 +158,9 @@ def python_function(name: str, args: list[str], exprs, symbols: dict, scalar: bo
 
 def c_block(exprs, symbols: dict, targets: list[str]) -> list[str]:
     """C99 statements assigning ``exprs`` (CSE'd, ``const double`` temporaries) to ``targets``."""
-    printer = C99CodePrinter()
+    printer = C99CodePrinter({"math_macros": {}})    # strict C99 has no M_SQRT2, M_LN2, ...
     exprs = [sp.sympify(e).xreplace(symbols) for e in exprs]
-    # strict C99 has no M_PI: constants such as pi become correctly rounded numbers
+    # nor M_PI: constants such as pi become correctly rounded numbers
     exprs = [e.xreplace({c: sp.Float(c, 20) for c in e.atoms(sp.NumberSymbol)}) for e in exprs]
     replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols("t_"))
     lines = [f"    const double {printer.doprint(s)} = {printer.doprint(e)};"
