@@ -153,7 +153,27 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     offsets = shaping_offsets(options["delta"]) if shaped else ()
     steps = refinement_steps(options["delta"], options["refine"]) if shaped else ()
     helpers = _functions_c(step, fields, prefix, upper, controller if law else None, law)
-    P = "&c->parameters" if fields else "0"
+    body = _step_body(step, prefix, upper, bool(fields), controller, options)
+    header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
+                         options if shaped else None, offsets, steps,
+                         options if sampled else None)
+    source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled)
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
+    atomic_text(h_path, header)
+    atomic_text(c_path, source)
+    return h_path, c_path
+
+
+def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: str,
+               options: dict) -> list[str]:
+    """The lines of ``<prefix>_controller_step``: the demand of the feedback law, then
+    u[k] by the compensator, the shaped search or the sampled law's step, the status
+    counts and the history's shift."""
+    n, m = step.n, step.m
+    shaped, sampled = controller == "shaped", controller == "sampled"
+    P = "&c->parameters" if has_parameters else "0"
     demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
     body = ["    const double dt = c->dt;",
             "    const double previous = c->history[0];   /* u[k-1] */",
@@ -199,16 +219,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
     body.append("    c->history[0] = u;")
     body.append("    return u;")
-    header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
-                         options if shaped else None, offsets, steps,
-                         options if sampled else None)
-    source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled)
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
-    atomic_text(h_path, header)
-    atomic_text(c_path, source)
-    return h_path, c_path
+    return body
 
 
 def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
