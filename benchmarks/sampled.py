@@ -53,6 +53,8 @@ SYSTEMS = [
     ("Slotine & Li", OWN / "slotine_io3.yaml",
      dict(reference="0.2*sin(t)", x0=[0, 0, 0], poles=[-2, -2, -2], t_final=20, dt=0.05,
           h=0.005)),
+    ("Ge, Hang & Zhang", OWN / "ge_hang_zhang.yaml",
+     dict(reference="sin(t)", x0=[0, 1], poles=[-2, -2], t_final=20, dt=0.05, h=0.005)),
     ("pendulum sine", "pendulum",
      dict(reference="0.5*sin(0.5*t)", x0=[0, 0.25, math.pi / 2], gains=[2, 6, 4],
           t_final=20, dt=0.1, h=0.01)),
@@ -143,7 +145,11 @@ def main(names=None) -> dict:
     for name, model, settings in SYSTEMS:
         if names and name not in names or f"{name}/nmpc" not in rows:
             continue
-        c_step = c_step_s(fi.design(fi.load_model(str(model))), settings)
+        try:
+            c_step = c_step_s(fi.design(fi.load_model(str(model))), settings)
+        except fi.DesignError as error:         # (a compensator solved by Newton)
+            print(f"| {name} | not exported: {error} | | |")
+            continue
         nmpc = rows[f"{name}/nmpc"][0].get("step_time_median")
         rows[f"{name}/sampled C step"] = c_step
         if c_step and nmpc:
@@ -151,7 +157,9 @@ def main(names=None) -> dict:
                   f"{nmpc / c_step:,.0f}x |", flush=True)
     out = HERE / "out" / "sampled.json"
     out.parent.mkdir(exist_ok=True)
-    out.write_text(json.dumps(rows, indent=1))
+    # (a run of some systems updates their rows and keeps the others)
+    kept = json.loads(out.read_text()) if names and out.exists() else {}
+    out.write_text(json.dumps({**kept, **rows}, indent=1))
     return rows
 
 

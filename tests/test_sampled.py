@@ -68,6 +68,16 @@ def test_the_kernel_runs_the_same_step():
     assert np.max(np.abs(python.x - kernel.x)) < 1e-9
 
 
+def test_a_non_affine_input():
+    """Ge, Hang & Zhang's example: x2' has 0.15 u^3 and sin(0.1 u) (the compensator's
+    equation is solved by Newton, the sampled one by the secant); the continuous law
+    ends 4.0e-3 away from sin(t), NMPC 1.1e-5 (benchmarks/sampled.py)."""
+    d = design_of("ge_hang_zhang")
+    run = dict(reference="sin(t)", x0=[0, 1], poles=[-2, -2], t_final=20, dt=0.05, h=0.005)
+    held, sampled = settled(d, "feedback", run), settled(d, "sampled", run)
+    assert held > 3e-3 and sampled < 1e-5
+
+
 def test_the_seed_example_keeps_its_compensator(pendulum):
     """The pendulum (m = 1, relative degree singular at u = 0): the law keeps the
     n-th order error dynamics and the compensator.  Read as averages to second
