@@ -57,8 +57,9 @@ def unsupported(target: str, controller: str, compensator: str, noisy: bool = Fa
             covered = ", ".join(k for k, cls in CONTROLLERS.items() if "c" in cls.exports)
             return f"the C export covers the {covered} controllers, not {controller!r}"
     elif target not in law.engines:
-        return f"the {controller!r} controller runs on the {'/'.join(sorted(law.engines))} " \
-               "engine only"
+        engines = sorted(law.engines)
+        return (f"the {controller!r} controller runs on the {' and '.join(engines)} "
+                f"engine{'s' if len(engines) > 1 else ''} only")
     if target == "numpy" and noisy:
         return "the NumPy engine adds no measurement noise (the numba and Python engines do)"
     if target == "numba" and integrator != "rk4":

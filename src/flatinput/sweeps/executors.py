@@ -206,6 +206,8 @@ def _kernel_identity(job, spec, swept: list) -> str:
 
 
 def _run_one_dt(job, indices, values) -> dict:
+    """The result columns of the scenarios ``indices`` (their swept ``values``), all at
+    one controller period, on the engine the sweep chose."""
     d = _design_for(job)
     system = d.system
     column = {name: values[:, j] for j, name in enumerate(job.names)}
@@ -219,18 +221,8 @@ def _run_one_dt(job, indices, values) -> dict:
     symbols = _expression_symbols(job, system)
     plant = np.column_stack([column.get(p.name, np.full(S, v))
                              for p, v in system.parameters.items()]) if system.parameters else None
-    if engine == "numba":      # the kernel evaluates reference and x0 itself
-        noise_rows_ = (noise_rows(noise, np.uint64(noise_seed) + indices.astype(np.uint64))
-                       if measured_with_noise(job, spec) else None)
-        result = _run_compiled(spec, job, swept, symbols, plant, S, noise_rows_)
-    else:
-        x0 = _evaluate([parse_expression(e, symbols) for e in job.x0], symbols, swept, S)
-        seeds = [noise_seed + i for i in indices]
-        if engine == "python":
-            result = _run_python(spec, job.reference, x0, swept, symbols, plant, noise, seeds)
-        else:
-            reference = _vector_reference(job.reference, symbols, swept, S, d.n)
-            result = simulate_batch(spec, reference, x0, plant_parameters=plant)
+    result = _CHUNK_RUNNERS[engine](job, spec, swept, symbols, plant, indices, noise,
+                                    noise_seed)
     chunk = {"scenario": np.asarray(indices, dtype=int)}
     chunk.update({name: values[:, k].astype(float) for k, name in enumerate(job.names)})
     chunk["status"] = np.asarray(result["status"], dtype=object)
@@ -255,9 +247,13 @@ def measured_with_noise(job, spec) -> bool:
     return sees_noise(spec.controller, dict(job.options).get("noise") or "noise" in job.names)
 
 
-def _run_compiled(spec, job, swept, symbols, plant, S, noise=None):
+def _run_compiled(job, spec, swept, symbols, plant, indices, noise, noise_seed):
     """The chunk through the generated numba kernel (see :mod:`flatinput.engines.codegen`),
-    with the noise rows of :func:`flatinput.program.noise.noise_rows` if it is noisy."""
+    which evaluates the reference and x0 itself, with the noise rows of
+    :func:`flatinput.program.noise.noise_rows` where the law measures with noise."""
+    S = len(indices)
+    noise = (noise_rows(noise, np.uint64(noise_seed) + indices.astype(np.uint64))
+             if measured_with_noise(job, spec) else None)
     module = sweep_kernel(job, spec)
     kernel_threads(job.threads)
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
@@ -268,9 +264,22 @@ def _run_compiled(spec, job, swept, symbols, plant, S, noise=None):
     return metrics_from_kernel(raw, spec.h)
 
 
-def _run_python(spec, reference, x0, swept, symbols, plant, noise, seeds):
+def _run_numpy(job, spec, swept, symbols, plant, indices, noise, noise_seed):
+    """The chunk through the vectorised NumPy engine (no measurement noise: the engine
+    choice ruled it out)."""
+    S = len(indices)
+    x0 = _evaluate([parse_expression(e, symbols) for e in job.x0], symbols, swept, S)
+    reference = _vector_reference(job.reference, symbols, swept, S, spec.design.n)
+    return simulate_batch(spec, reference, x0, plant_parameters=plant)
+
+
+def _run_python(job, spec, swept, symbols, plant, indices, noise, noise_seed):
     """The chunk through the reference simulator, one scenario at a time (baselines,
-    cross-checks)."""
+    cross-checks), scenario i's noise seeded with noise_seed + i."""
+    x0 = _evaluate([parse_expression(e, symbols) for e in job.x0], symbols, swept,
+                   len(indices))
+    seeds = [noise_seed + i for i in indices]
+    reference = job.reference
     names = [p.name for p in spec.design.system.parameters]
     columns: dict = {"status": [], "status_time": [],
                      **{k: [] for k in (*METRIC_NAMES, *TIMING_METRICS)}}
@@ -297,6 +306,10 @@ def _run_python(spec, reference, x0, swept, symbols, plant, noise, seeds):
             value = result.metrics[k]
             columns[k].append(np.nan if value is None else value)
     return {k: np.asarray(v) for k, v in columns.items()}
+
+
+#: How each engine runs a chunk of scenarios at one controller period.
+_CHUNK_RUNNERS = {"numba": _run_compiled, "numpy": _run_numpy, "python": _run_python}
 
 
 def _evaluate(exprs, symbols, swept, S):

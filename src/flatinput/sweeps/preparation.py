@@ -32,7 +32,7 @@ from .executors import loop_spec, sweep_kernel
 from .plans import load_plan, plan_key, save_plan
 from .scenarios import free_names
 
-__all__ = ["SweepSpec", "prepare", "choose_engine", "check_noise", "check_reference",
+__all__ = ["SweepSpec", "prepare", "choose_engine", "engine_reason", "PREFERENCE", "check_noise", "check_reference",
            "internal_warnings", "freeze"]
 
 
@@ -170,64 +170,63 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
 _KNOWN_WARNINGS = 500
 
 
-def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
-    """Resolve ``engine="auto"``: numba where it applies, else NumPy (the Python engine
-    for a law that NumPy does not run, the baselines, and for measurement noise).
+#: The engines ``engine="auto"`` tries, fastest first.
+PREFERENCE = ("numba", "numpy", "python")
 
-    The controller and compensator classes say which engines run them; with
-    ``design`` (and ``spec``) the compensator built for it may rule the
-    compiled kernel out too (an equation solved by Newton, a huge model).
+_NO_NUMBA = "numba is not installed here (it comes with flatinput: pip install numba)"
+
+
+def engine_reason(engine: str, options: dict, names, design=None,
+                  spec: LoopSpec | None = None) -> str | None:
+    """Why ``engine`` cannot run this sweep, or None where it can.
+
+    The controller and compensator classes say which engines run them
+    (:func:`~flatinput.laws.registry.unsupported`); with ``design`` (and ``spec``)
+    the design may rule an engine out too: a huge model, whose kernel would
+    compile for minutes, an equation solved by Newton, a law's own reason.
     """
+    controller = options.get("controller", "feedback")
+    compensator = options.get("compensator", DEFAULT_COMPENSATOR)
+    noisy = sees_noise(controller, options.get("noise") or "noise" in names)
+    reason = unsupported(engine, controller, compensator, noisy,
+                         options.get("integrator", "rk4"))
+    if reason is None and engine == "numba" and isinstance(design, FlatInputDesign):
+        # (the six-state cart's kernel compiles in 89 s, then runs 2.4x NumPy's speed)
+        if design.is_large() or not is_small(design.output_derivatives[-1], 5000):
+            reason = ("the design's expressions are so large that its kernel would compile "
+                      "for minutes")
+        elif spec is not None:
+            reason = compensator_for(numeric_model(design), spec).unsupported("numba")
+    if reason is None and isinstance(design, FlatInputDesign):
+        reason = CONTROLLERS[controller].design_reason(design, engine)
+    if reason is None and engine == "numba" and not codegen.numba_available():
+        reason = _NO_NUMBA
+    return reason
+
+
+def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
+    """The engine of a sweep: the one named in ``options`` (an OptionError says why it
+    does not apply), or for ``engine="auto"`` the first of :data:`PREFERENCE` that
+    applies (:func:`engine_reason`)."""
     engine = options.get("engine", "auto")
     if engine not in ("auto", *ENGINES):
         renamed = " (the 'scalar' engine is now called 'python')" if engine == "scalar" \
             else ""
         raise OptionError(f"unknown engine {engine!r} (auto, {', '.join(ENGINES)}){renamed}",
                          field="engine")
-    controller = options.get("controller", "feedback")
-    compensator = options.get("compensator", DEFAULT_COMPENSATOR)
-    law = CONTROLLERS[controller]
-    noisy = sees_noise(controller, options.get("noise") or "noise" in names)
-    engines = law.engines
-    if not engines & {"numba", "numpy"}:
-        if engine in ("numba", "numpy"):
-            raise OptionError(f"the '{controller}' controller runs on the python engine only",
-                             field="engine")
-        return "python"
-    if engine == "numpy" and "numpy" not in engines:
-        raise OptionError(f"the '{controller}' controller runs on the "
-                         f"{' and '.join(sorted(engines))} engines only",
-                         field="engine")
-    if engine == "numpy" and noisy:
-        raise OptionError(f"the numpy engine does not apply: "
-                          f"{unsupported('numpy', controller, compensator, noisy)}",
-                          field="engine")
-    reason = unsupported("numba", controller, compensator, noisy,
-                         options.get("integrator", "rk4"))
-    if reason is None and isinstance(design, FlatInputDesign):
-        # A huge model stays on the NumPy path: its kernel compiles for minutes (the
-        # six-state cart's: 89 s, then 2.4x the NumPy engine's speed).
-        if design.is_large() or not is_small(design.output_derivatives[-1], 5000):
-            reason = ("the design's expressions are so large that its kernel would compile "
-                      "for minutes")
-        elif spec is not None:
-            reason = compensator_for(numeric_model(design), spec).unsupported("numba")
-        reason = reason or law.design_reason(design, "numba")
-    if reason is None and not codegen.numba_available():
-        reason = "numba is not installed here (it comes with flatinput: pip install numba)"
-        if engine == "auto":
+    if engine != "auto":
+        reason = engine_reason(engine, options, names, design, spec)
+        if reason:
+            raise OptionError(f"the {engine} engine does not apply: {reason}", field="engine")
+        return engine
+    for candidate in PREFERENCE:
+        reason = engine_reason(candidate, options, names, design, spec)
+        if reason is None:
+            return candidate
+        if reason == _NO_NUMBA:
             _say_once("numba is not installed here (it comes with flatinput; pip install "
                       "numba): sweeps run on the NumPy engine, tens to hundreds of times slower")
-    if engine == "numba" and reason:
-        raise OptionError(f"the numba engine does not apply: {reason}", field="engine")
-    numpy_reason = isinstance(design, FlatInputDesign) and law.design_reason(design, "numpy")
-    if engine == "numpy" and numpy_reason:
-        raise OptionError(f"the numpy engine does not apply: {numpy_reason}", field="engine")
-    if engine == "auto":
-        if reason is None:
-            return "numba"
-        return "numpy" if "numpy" in engines and not noisy and not numpy_reason else "python"
-    return engine
+    return "python"
 
 
 _SAID: set = set()
