@@ -392,3 +392,17 @@ def test_a_compiled_sweep_with_a_bar_moves_it_in_steps(monkeypatch):
     assert seen == [1000] and len(table["status"]) == 4000
     fi.sweep(d, "0", ["y0", "0", "pi/2"], samples=4000, progress=False, **kw)
     assert seen[-1] == 10_000
+
+
+def test_a_sweep_table_shows_itself_briefly():
+    """A notebook or a REPL shows the outcome and the columns, not the arrays; the HTML
+    view the first and last five rows."""
+    d = cached_design("pendulum")
+    table = fi.sweep(d, "c", ["0.1", "0", "1.5"], values={"c": np.linspace(0.1, 0.3, 12)},
+                     t_final=1.0, engine="numpy")
+    text = repr(table)
+    assert text.startswith("<SweepTable: 12 scenarios:") and "columns scenario, c," in text
+    assert len(text) < 1000
+    page = table._repr_html_()
+    assert page.count("<tr>") == 1 + 5 + 1 + 5 and "<td>...</td>" in page
+    assert f"<td>{table['c'][-1]:.6g}</td>" in page and "<th>status</th>" in page

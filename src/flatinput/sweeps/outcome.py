@@ -76,7 +76,33 @@ class SweepTable(dict):
             counted.add(self)
         return counted
 
+    def __repr__(self) -> str:
+        return f"<SweepTable: {self.summary}; columns {', '.join(self)}>"
+
+    def _repr_html_(self, head: int = 5) -> str:
+        """A notebook's view: the outcome, then the first and last ``head`` rows."""
+        import html
+        rows = len(next(iter(self.values()))) if self else 0
+        shown = list(range(rows)) if rows <= 2 * head else [*range(head), -1,
+                                                           *range(rows - head, rows)]
+        header = "".join(f"<th>{html.escape(str(k))}</th>" for k in self)
+        body = []
+        for i in shown:
+            cells = ("<td>...</td>" * len(self) if i < 0 else
+                     "".join(f"<td>{html.escape(_cell(column[i]))}</td>"
+                             for column in self.values()))
+            body.append(f"<tr>{cells}</tr>")
+        return (f"<p>{html.escape(str(self.summary))}</p><table><tr>{header}</tr>"
+                f"{''.join(body)}</table>")
+
     def to_pandas(self):
         """The table as a ``pandas.DataFrame``, one row per scenario (pandas is optional).
         polars: ``polars.DataFrame(dict(table))``; xarray: ``table.to_pandas().to_xarray()``."""
         return require_pandas().DataFrame(dict(self))
+
+
+def _cell(value) -> str:
+    """One table cell as text: floats to six digits, NaN as empty."""
+    if isinstance(value, (float, np.floating)):
+        return "" if np.isnan(value) else f"{value:.6g}"
+    return str(value)
