@@ -97,6 +97,8 @@ def test_compare_report(tmp_path):
     assert "ok, not tracked" in report and "success" not in report
     page = (tmp_path / "report.html").read_text()
     assert "data:image/png;base64," in page and "<table>" in page
+    # every table scrolls in its own box: eight controllers' columns overflow a page
+    assert page.count("<table>") == page.count("<div class='wide'><table>") > 0
     assert (tmp_path / "status_map.png").stat().st_size > 5000
 
 

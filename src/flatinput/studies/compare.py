@@ -203,7 +203,7 @@ def _html(markdown: str, folder: Path, figures) -> str:
             table.append("<tr>" + "".join(f"<{tag}>{c}</{tag}>" for c in cells) + "</tr>")
             continue
         if table:
-            body.append("<table>" + "".join(table) + "</table>")
+            body.append(_wide_table(table))
             table = []
         if line.startswith("# "):       # the Markdown-escaped title, as plain text again
             plain = html.unescape(re.sub(r"\\(.)", r"\1", line[2:]))
@@ -215,9 +215,15 @@ def _html(markdown: str, folder: Path, figures) -> str:
         elif line:
             body.append(f"<p>{html.escape(line)}</p>")
     if table:
-        body.append("<table>" + "".join(table) + "</table>")
+        body.append(_wide_table(table))
+    # a table wider than the page scrolls in its own box; long settings lines wrap
     style = ("body{font-family:sans-serif;max-width:70em;margin:2em auto}table{border-collapse:"
              "collapse}td,th{border:1px solid #999;padding:.2em .5em;text-align:right}"
-             "img{max-width:100%}")
+             "img{max-width:100%}.wide{overflow-x:auto}p{overflow-wrap:anywhere}")
     return (f"<!doctype html><html><head><meta charset='utf-8'><style>{style}</style>"
             f"<title>flatinput comparison</title></head><body>{''.join(body)}</body></html>\n")
+
+
+def _wide_table(rows: list) -> str:
+    """HTML table rows in a box that scrolls sideways where the table is wider than the page."""
+    return "<div class='wide'><table>" + "".join(rows) + "</table></div>"
