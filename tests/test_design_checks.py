@@ -171,6 +171,16 @@ def test_other_formats(capsys):
         assert marker in capsys.readouterr().out
 
 
+def test_a_multi_letter_name_is_upright_in_latex(tmp_path):
+    """th1 is \\mathrm{th}_{1}, not th_{1} (t times h); omega1 stays \\omega_{1}."""
+    model = tmp_path / "angles.yaml"
+    model.write_text("name: angles\nstates: [th1, omega1]\ninput: u\noutput: th1\n"
+                     "dynamics:\n  th1: omega1\n  omega1: -sin(th1) + u\n")
+    latex = fi.design(fi.load_model(model)).to_latex()
+    assert r"\dot{\mathrm{th}}_{1} &= \omega_{1}" in latex
+    assert r"\sin{\left(\mathrm{th}_{1} \right)}" in latex and "th_{1}" not in latex
+
+
 def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
     d = cached_design("pendulum")
     latex = d.to_latex()

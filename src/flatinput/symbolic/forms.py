@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from .printers import latex
+
 __all__ = ["Note", "PHI_INVERSE", "latex_text", "FlatIO", "OriginalIO", "FlatInputSystem",
            "ZeroSet", "output_symbol",
            "input_symbol", "U_F"]
@@ -152,5 +154,5 @@ def _latex_part(part) -> str:
     if isinstance(part, tuple):
         return part[1]
     if isinstance(part, sp.Eq):
-        return f"{sp.latex(part.lhs)} = {sp.latex(part.rhs)}"
-    return sp.latex(part)
+        return f"{latex(part.lhs)} = {latex(part.rhs)}"
+    return latex(part)

@@ -19,11 +19,13 @@ from typing import Callable, Mapping
 import numpy as np
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
+from sympy.printing.conventions import split_super_sub
+from sympy.printing.latex import greek_letters_set, modifier_dict
 from sympy.printing.pycode import PythonCodePrinter
 
 from .calculus import is_small
 
-__all__ = ["scalar_function", "array_function", "python_function", "c_block",
+__all__ = ["latex", "scalar_function", "array_function", "python_function", "c_block",
            "casadi_function"]
 
 
@@ -188,3 +190,35 @@ def casadi_function(exprs, args, constants: Mapping) -> Callable:
     exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
     function = sp.lambdify(private, exprs, modules=[namespace], cse=True)
     return lambda *values: list(function(*values))
+
+
+def latex(expr) -> str:
+    r"""``sympy.latex`` with a multi-letter name upright: ``\mathrm{th}_{1}`` for ``th1``
+    (SymPy's ``th_{1}`` reads as t times h), Greek names and accents as SymPy prints them.
+
+    Examples
+    --------
+    >>> print(latex(sp.Symbol("th1") * sp.Symbol("x2")), latex(sp.Symbol("omega1")))
+    \mathrm{th}_{1} x_{2} \omega_{1}
+    """
+    names = {}
+    for symbol in getattr(expr, "free_symbols", ()):
+        if isinstance(symbol, sp.Symbol):
+            upright = _upright(symbol.name)
+            if upright:
+                names[symbol] = upright
+    return sp.latex(expr, symbol_names=names) if names else sp.latex(expr)
+
+
+def _upright(name: str) -> str | None:
+    """The upright LaTeX of a multi-letter name, or None where SymPy's is right."""
+    base, superscripts, subscripts = split_super_sub(name)
+    if len(base) <= 1 or not base.isalpha() or base.lower() in greek_letters_set \
+            or any(base.lower().endswith(m) and base.lower() != m for m in modifier_dict):
+        return None
+    text = rf"\mathrm{{{base}}}"
+    if subscripts:
+        text += "_{" + " ".join(subscripts) + "}"
+    if superscripts:
+        text += "^{" + " ".join(superscripts) + "}"
+    return text

@@ -17,6 +17,7 @@ from functools import lru_cache, wraps
 import sympy as sp
 
 from .forms import Note, latex_text
+from .printers import latex
 from .calculus import is_small
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
@@ -229,7 +230,7 @@ _LATEX_LABELS = {"alpha": r"\alpha", "domain": r"\text{domain}", "parameters": r
 def _accented(accent: str, name: str) -> str:
     """``accent`` over a state's name, its subscript outside: ``\\dot{x}_{1}``, not
     ``\\dot{x_{1}}``."""
-    base, _, subscript = sp.latex(sp.Symbol(name)).partition("_")
+    base, _, subscript = latex(sp.Symbol(name)).partition("_")
     return rf"{accent}{{{base}}}" + (f"_{subscript}" if subscript else "")
 
 
@@ -242,7 +243,7 @@ def _latex_label(label: str) -> str:
         return _accented(r"\dot", label[1:-3])
     if label.startswith("xbar_"):
         return _accented(r"\bar", label[5:])
-    return sp.latex(sp.Symbol(label)) if label.replace("_", "").isalnum() else label
+    return latex(sp.Symbol(label)) if label.replace("_", "").isalnum() else label
 
 
 def _latex_value(value) -> str:
@@ -254,8 +255,8 @@ def _latex_value(value) -> str:
                     LATEX_BUDGET):
         return r"\text{(a large expression; see the JSON output)}"
     if isinstance(value, sp.Eq):
-        return f"{sp.latex(value.lhs)} = {_broken(value.rhs)}"
-    return _broken(value) if isinstance(value, sp.Expr) else sp.latex(value)
+        return f"{latex(value.lhs)} = {_broken(value.rhs)}"
+    return _broken(value) if isinstance(value, sp.Expr) else latex(value)
 
 
 #: LaTeX source characters on one line of a displayed sum before it is broken.
@@ -265,13 +266,13 @@ _LINE = 110
 def _broken(expr: sp.Expr) -> str:
     """A long sum over several rows of the ``align*``: each row a run of terms of
     at most about :data:`_LINE` characters, continuation rows indented by ``\\quad``."""
-    text = sp.latex(expr)
+    text = latex(expr)
     if len(text) <= _LINE or not isinstance(expr, sp.Add):
         return text
     rows, row = [], ""
     for i, term in enumerate(expr.as_ordered_terms()):
         negative = i > 0 and term.could_extract_minus_sign()
-        piece = sp.latex(-term if negative else term)
+        piece = latex(-term if negative else term)
         if isinstance(term, sp.Add) or (negative and isinstance(-term, sp.Add)):
             piece = rf"\left({piece}\right)"
         piece = piece if i == 0 else (" - " if negative else " + ") + piece

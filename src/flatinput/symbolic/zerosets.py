@@ -6,6 +6,7 @@ import numpy as np
 import sympy as sp
 
 from .forms import Note, ZeroSet
+from .printers import latex
 from ..support.budget import SOLVE_SECONDS, within
 from .calculus import is_small
 from ..model.system import System
@@ -75,7 +76,7 @@ def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
         if factor == var:
             return text, "vanishes"
         listed = ", ".join(map(str, roots))
-        member = (f"{var} in {{{listed}}}", rf"{sp.latex(var)} \in {sp.latex(roots)}")
+        member = (f"{var} in {{{listed}}}", rf"{latex(var)} \in {latex(roots)}")
         return Note(text, " (", member, ")"), "vanishes"
     return text, None
 
