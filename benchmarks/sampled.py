@@ -33,6 +33,7 @@ import numpy as np
 
 import flatinput as fi
 from flatinput.engines.references import as_reference
+from flatinput.laws.sampled import sampled_order
 
 from shaped import C_HARNESS, PASSES      # benchmarks/shaped.py: the C timing harness
 
@@ -60,8 +61,10 @@ SYSTEMS = [
           t_final=20, dt=0.1, h=0.01)),
 ]
 
-#: (label, controller, its options)
+#: (label, controller, its options); the orders of the inputs' reading both where the
+#: law reads inputs (m >= 1; "sampled" is the default order, 3 or 2 by the design)
 CONTROLLERS = (("feedback", "feedback", {}), ("sampled", "sampled", {}),
+               ("sampled order=2", "sampled", {"order": 2}),
                ("sampled order=3", "sampled", {"order": 3}), ("nmpc", "nmpc", {}))
 SCALES = (1, 2, 4)
 
@@ -130,8 +133,9 @@ def main(names=None) -> dict:
             continue
         design = fi.design(fi.load_model(str(model)))
         for label, controller, options in CONTROLLERS:
-            if controller == "sampled" and options and design.m == 0:
-                continue            # (the order reads the inputs of the compensator's part)
+            if controller == "sampled" and options and (
+                    design.m == 0 or options["order"] == sampled_order(design, {})):
+                continue            # (no inputs to read, or the default's own order)
             runs = [measure(design, controller, options, settings, s) for s in SCALES]
             rows[f"{name}/{label}"] = runs
             errors = [r.get("rms_error_settled") for r in runs]

@@ -50,11 +50,13 @@ def test_the_hold_costs_maglev_its_accuracy_and_the_sampled_law_wins_it_back():
 def test_a_relative_degree_two_plant_with_an_internal_state():
     """m = 1: the compensator's part of the outputs reads the held inputs as period
     averages (read as is, the held input leaves 1.3e-3, first order: measured); the
-    third-order reading gains another factor of 80 here."""
+    third-order reading, the default where the relative degree is regular on the
+    domain as here, gains another factor of 80."""
     d = design_of("dcmotor_field")
-    held, second = settled(d, "feedback", MOTOR), settled(d, "sampled", MOTOR)
-    third = settled(d, "sampled", MOTOR, controller_options={"order": 3})
-    assert second < held / 100 and third < 1e-7 and third < second / 10
+    assert d.relative_degree_singular_set.on_domain == "nonzero"
+    held, default = settled(d, "feedback", MOTOR), settled(d, "sampled", MOTOR)
+    second = settled(d, "sampled", MOTOR, controller_options={"order": 2})
+    assert second < held / 100 and default < 1e-7 and default < second / 10
 
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
@@ -81,7 +83,7 @@ def test_a_non_affine_input():
 def test_the_seed_example_keeps_its_compensator(pendulum):
     """The pendulum (m = 1, relative degree singular at u = 0): the law keeps the
     n-th order error dynamics and the compensator.  Read as averages to second
-    order (the default) the held inputs track the seed sine 2000 times closer than
+    order (the default where the relative degree is singular, as here) the held inputs track the seed sine 2000 times closer than
     the continuous law; to third order the equation has no root near the
     compensator's answer in some steps of the transient, where that answer is
     taken and counted, never hidden."""
@@ -140,7 +142,7 @@ def test_the_input_is_read_as_period_averages():
 
 @pytest.mark.parametrize("options, needle", [
     ({"substeps": 3}, "even whole number"), ({"substeps": 0}, "even whole number"),
-    ({"order": 4}, "order must be 2 or 3"),
+    ({"order": 4}, "order must be 2 or 3 (or auto)"),
     ({"horizon": 5}, "unknown sampled option(s) horizon")])
 def test_bad_options_are_named(pendulum, options, needle):
     with pytest.raises(fi.OptionError) as error:

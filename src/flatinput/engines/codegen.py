@@ -38,6 +38,7 @@ from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
 from ..program.noise import measure, noise_rows, uniform
 from ..program.sampled import sampled_coefficients, sampled_functions
+from ..laws.sampled import sampled_order
 from ..program.shaped import shaped_functions
 from ..symbolic.printers import python_function as _function
 from ..laws.stepgen import controller_step, names as _names
@@ -342,8 +343,9 @@ def sampled_options(spec) -> dict | None:
     as numbers), or None for another law."""
     if spec.controller != "sampled":
         return None
-    coefficients = sampled_coefficients(spec.gains, spec.dt)
-    return {**dict(spec.controller_options), "coefficients": coefficients}
+    options = dict(spec.controller_options)
+    return {**options, "order": sampled_order(spec.design, options),
+            "coefficients": sampled_coefficients(spec.gains, spec.dt)}
 
 
 def _reference_family(design, expression) -> tuple[str, list, tuple]:

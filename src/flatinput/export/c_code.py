@@ -49,6 +49,7 @@ from ..program.expressions import expression_function
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
 from ..program.sampled import sampled_coefficients, sampled_functions
+from ..laws.sampled import sampled_order
 from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
@@ -146,8 +147,10 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         raise DesignError(reason)
     # the same description the kernel prints, with the parameters left to run time
     step = controller_step(design, comp, parameters=True, predicts=shaped or sampled)
-    law = ({**options, "coefficients": sampled_coefficients(lam, dt)} if sampled else
-           options if shaped else None)
+    if sampled:
+        options = {**options, "order": sampled_order(design, options),
+                   "coefficients": sampled_coefficients(lam, dt)}
+    law = options if sampled or shaped else None
     fields = _field_names(p.name for p in system.parameters)
     upper = prefix.upper()
     offsets = shaping_offsets(options["delta"]) if shaped else ()

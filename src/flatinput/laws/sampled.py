@@ -18,13 +18,24 @@ from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
 from ..program.sampled import sampled_coefficients, sampled_functions
 
-__all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS"]
+__all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS", "sampled_order"]
 
 #: The options of :class:`SampledFeedbackController` and their defaults.
 SAMPLED_OPTIONS: dict[str, float] = {
     "substeps": 10,     # RK4 steps of the prediction over one period (even)
-    "order": 2,         # of the held inputs' reading as period averages (2 or 3)
+    "order": "auto",    # of the held inputs' reading as period averages: 2, 3 or "auto"
 }
+
+
+def sampled_order(design, options) -> int:
+    """The order of the held inputs' reading: the option, or for ``"auto"`` 3 where the
+    design shows its relative degree regular on the domain (b = dPhi_r/du_0 nonzero) and
+    2 elsewhere, where the third-order reading meets the singular set badly (the
+    pendulum: an alternating input mode, steps without a root)."""
+    order = options.get("order", "auto")
+    if order != "auto":
+        return int(order)
+    return 3 if design.relative_degree_singular_set.on_domain == "nonzero" else 2
 
 
 class SampledFeedbackController(FeedbackController):
@@ -47,14 +58,14 @@ class SampledFeedbackController(FeedbackController):
 
     Measured (``benchmarks/sampled.py``, settled RMS error in the same loop):
     magnetic levitation at dt = 0.01 (m = 0), 9.1e-8 against 2.6e-3 for the
-    continuous law and 1.1e-6 for NMPC, third order in dt; the DC motor (m = 1)
-    3.7e-6 with the inputs read to second order (``order=2``, the default) and
-    4.5e-8 to third (continuous law 1.1e-3, NMPC 1.1e-8); the seed's pendulum
-    sine 1.9e-7 (continuous law 3.8e-4, NMPC 2.1e-8).  The third-order reading
-    is not the default: on the pendulum, whose relative degree is singular at
-    u = 0, it has an alternating input mode (with the state held, a perturbation
-    grows 2.3 times a sample near t = 7.5 s of the seed sine) and steps where the
-    equation has no root near the compensator's answer.
+    continuous law and 1.1e-6 for NMPC, third order in dt; the DC motor (m = 1,
+    relative degree regular: ``order`` 3 by default) 4.5e-8, 3.7e-6 with
+    ``order=2`` (continuous law 1.1e-3, NMPC 1.1e-8); the seed's pendulum sine
+    (relative degree singular at u = 0: ``order`` 2 by default) 1.9e-7
+    (continuous law 3.8e-4, NMPC 2.1e-8).  There the third-order reading has an
+    alternating input mode (with the state held, a perturbation grows 2.3 times
+    a sample near t = 7.5 s of the seed sine) and steps where the equation has
+    no root near the compensator's answer.
     """
 
     name = "sampled"
@@ -70,17 +81,18 @@ class SampledFeedbackController(FeedbackController):
                 or substeps != int(substeps) or not 2 <= substeps <= 1000 or substeps % 2:
             raise OptionError(f"sampled option substeps must be an even whole number in "
                              f"[2, 1000], got {substeps!r}", field="controller_options")
-        if merged["order"] not in (2, 3) or isinstance(merged["order"], bool):
-            raise OptionError(f"sampled option order must be 2 or 3, got {merged['order']!r}",
+        order = merged["order"]
+        if order != "auto" and (isinstance(order, bool) or order not in (2, 3)):
+            raise OptionError(f"sampled option order must be 2 or 3 (or auto), got {order!r}",
                              field="controller_options")
-        return {"substeps": int(substeps), "order": int(merged["order"])}
+        return {"substeps": int(substeps), "order": order if order == "auto" else int(order)}
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = (), **options):
         super().__init__(model, compensator, gains, u_init, x0=x0)
         self.options = self.check_options(options)
         self.beta = 0.0      # sigma's curvature over the last period
-        order = self.options["order"]
+        order = sampled_order(model.design, self.options)
         self.older = [float(u_init)] * (order - 1 if model.m else 0)   # u[k-m-1], ...
         n = model.n
         degree = compensator.degree if compensator.solution == "polynomial" else 1
