@@ -12,6 +12,7 @@ import flatinput as fi
 from flatinput.cli import main
 from flatinput.engines.codegen import numba_available
 from flatinput.program.sampled import reconstruction, sampled_coefficients
+from flatinput.symbolic.kernels import numeric_model
 
 from conftest import cached_design
 
@@ -45,6 +46,34 @@ def test_the_hold_costs_maglev_its_accuracy_and_the_sampled_law_wins_it_back():
     assert 1.5 < held[0] / held[1] < 3
     assert sampled[0] / sampled[1] > 4
     assert sampled[0] < 1e-6 < 1e-3 < held[0]
+
+
+def test_the_recorded_run_obeys_the_sampled_equation():
+    """An independent check of what the law solves, from the simulator's recorded
+    trajectory alone: with sigma = E_2 + 10 E_1 + 25 E_0 (poles -5, -5, -5: the filter
+    (s + 5)^2 and mu = exp(-5 dt)) at the samples and at mid-period, and beta by
+    Simpson's rule, sigma_{k+1} + beta_k = mu (sigma_k + beta_{k-1}) at every sample
+    (the plant is the nominal model, integrated at the prediction's step)."""
+    d = design_of("maglev")
+    run = dict(MAGLEV, t_final=1.0)
+    result = fi.simulate(d, controller="sampled", **run)
+    model = numeric_model(d)
+    reference = fi.ExpressionReference(run["reference"])
+    every, dt, mu = 10, run["dt"], math.exp(-5 * run["dt"])
+
+    def sigma(i):
+        errors = np.subtract(model.phi_lower(*result.x[i]),
+                             reference.derivatives(result.t[i], 3)[:3])
+        return errors @ [25.0, 10.0, 1.0]
+
+    beta_before, residuals = 0.0, []
+    for k in range(round(run["t_final"] / dt)):
+        start, middle, end = sigma(k * every), sigma(k * every + 5), sigma((k + 1) * every)
+        beta = 2 / 3 * (middle - (start + end) / 2)
+        residuals.append(end + beta - mu * (start + beta_before))
+        beta_before = beta
+    assert max(map(abs, residuals)) < 1e-9 * max(1.0, abs(sigma(0)))
+    assert abs(sigma(0)) > 1e-3          # (the run starts off the reference: not trivial)
 
 
 def test_a_relative_degree_two_plant_with_an_internal_state():
