@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Sequence
 
 import numpy as np
@@ -226,12 +227,21 @@ class Transition(Reference):
         if tau >= 1:
             out[0] = self.stop
             return out
-        poly = np.polynomial.Polynomial(self._coefficients())
         height = self.stop - self.start
-        for j in range(order + 1):
-            out[j] = height * poly.deriv(j)(tau) / self.duration**j if j else \
-                self.start + height * poly(tau)
+        shapes = self._shapes
+        for j in range(min(order, len(shapes) - 1) + 1):
+            value = np.polynomial.polynomial.polyval(tau, shapes[j])
+            out[j] = height * value / self.duration**j if j else self.start + height * value
         return out
+
+    @cached_property
+    def _shapes(self) -> list[np.ndarray]:
+        """The shape's coefficients and those of its derivatives (a sweep of millions
+        of calls must not differentiate the polynomial each time)."""
+        coefficients = [self._coefficients()]
+        while len(coefficients[-1]) > 1:
+            coefficients.append(np.polynomial.polynomial.polyder(coefficients[-1]))
+        return coefficients + [np.zeros(1)]
 
     def __str__(self) -> str:
         return f"transition({self.start:g} -> {self.stop:g}, t in [{self.t0:g}, {self.t0 + self.duration:g}])"
