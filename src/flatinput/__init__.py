@@ -20,6 +20,7 @@ from .export.c_code import export_c
 from .export.interop import closed_loop, to_control
 from .model.builtin import list_models
 from .model.system import System, load_model
+from .results.inversion import StableInversion
 from .results.tables import read_table
 from .studies.compare import compare
 from .sweeps.runner import sweep
@@ -28,7 +29,7 @@ from .symbolic.design import FlatInputDesign, design
 __version__ = "0.1.0"
 
 __all__ = ["System", "load_model", "list_models", "design", "FlatInputDesign",
-           "simulate", "SimulationResult", "sweep", "compare", "read_table",
+           "simulate", "SimulationResult", "StableInversion", "sweep", "compare", "read_table",
            "to_control", "closed_loop", "export_c",
            "Constant", "ExpressionReference", "Sinusoid", "Transition", "Segments",
            "FlatInputError", "InputError", "ModelError", "OptionError", "FileError",

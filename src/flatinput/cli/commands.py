@@ -119,6 +119,55 @@ def _numbers(text: str | None, field: str, names: dict | None = None) -> list[fl
     return values
 
 
+def invert_command(args: argparse.Namespace) -> int:
+    """``flatinput invert``: the stable inversion along a reference (u*, x*, a figure)."""
+    from ..engines.references import Transition
+
+    design_ = load_design(args)
+    if args.transition is not None:
+        if args.t_span is not None:
+            raise OptionError("--transition sets the span itself ([0, DURATION]); give "
+                              "--t-span with --reference", "--t-span")
+        values = _numbers(args.transition, "transition")
+        if len(values) != 3:
+            raise OptionError("expected FROM,TO,DURATION", "--transition",
+                              expression=args.transition)
+        start, stop, duration = values
+        if not duration > 0:
+            raise OptionError("the duration must be positive", "--transition",
+                              expression=args.transition)
+        reference = Transition(start, stop, 0.0, duration, smoothness=design_.n + 1)
+        span = (0.0, duration)
+    else:
+        if args.t_span is None:
+            raise OptionError("--reference needs --t-span T0,T1 (where it moves)", "--t-span")
+        span = _numbers(args.t_span, "t-span")
+        if len(span) != 2:
+            raise OptionError("expected T0,T1", "--t-span", expression=args.t_span)
+        reference = ExpressionReference(args.reference).require(design_.n)
+    if not 2 <= args.samples <= 1_000_000:
+        raise OptionError("must be a whole number from 2 to 1000000", "--samples")
+    result = design_.stable_inversion(reference, span, preview=args.preview, post=args.post,
+                                      near_input=args.near_input, samples=args.samples)
+    for line in result.summary():
+        print(line)
+    columns = result.to_columns()
+    if args.csv:
+        names = list(columns)
+        rows = zip(*(columns[k] for k in names))
+        atomic_text(args.csv, "\n".join([",".join(names)] + [
+            ",".join(repr(float(v)) for v in row) for row in rows]) + "\n")
+    if args.json:
+        atomic_text(args.json, json_text({"summary": result.summary(), **result.to_dict(),
+                                          "table": {k: v.tolist() for k, v in columns.items()}},
+                                         indent=1))
+    if args.plot:
+        from ..results.plotting import plot_inversion
+        plot_inversion(result, args.plot, title=f"{design_.system.name}: stable inversion",
+                       states=[s.name for s in design_.system.states])
+    return 0
+
+
 def simulate_command(args: argparse.Namespace) -> int:
 
     result_design = load_design(args)

@@ -11,8 +11,8 @@ from ..errors import capped
 from ..laws.registry import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES
 from ..studies.compare import DEFAULT_CONTROLLERS
 from .commands import (analyze_command, cache_command, compare_command, design_command,
-                       export_command, models_command, reproduce_command, simulate_command,
-                       sweep_command)
+                       export_command, invert_command, models_command, reproduce_command,
+                       simulate_command, sweep_command)
 
 
 EXIT_CODES = """exit codes:
@@ -78,6 +78,30 @@ def _add_design_commands(commands) -> None:
                           "range on the design domain)")
     ana.add_argument("--json", metavar="FILE.json", help="write the analysis as JSON")
     ana.set_defaults(run=analyze_command)
+
+    inv = commands.add_parser("invert", help="the bounded input that makes the output follow "
+                              "a reference: stable inversion, non-minimum-phase too")
+    _add_design_options(inv)
+    target = inv.add_mutually_exclusive_group(required=True)
+    target.add_argument("--transition", metavar="FROM,TO,DURATION",
+                        help="a rest-to-rest polynomial move of y from FROM to TO over "
+                             "[0, DURATION]")
+    target.add_argument("--reference", metavar="EXPR",
+                        help="y*(t), an expression in t, at rest (or nearly) outside --t-span")
+    inv.add_argument("--t-span", metavar="T0,T1",
+                     help="where the reference moves (with --reference; required there)")
+    inv.add_argument("--preview", type=float,
+                     help="pre-actuation time before T0 (default: what leaves out < 1e-10)")
+    inv.add_argument("--post", type=float,
+                     help="post-actuation time after T1 (default: what leaves out < 1e-10)")
+    inv.add_argument("--near-input", type=float,
+                     help="start on the equilibrium whose input is nearest this (default: "
+                          "the one nearest the model's initial_state)")
+    inv.add_argument("--samples", type=int, default=2001, help="rows of the table (2001)")
+    inv.add_argument("--csv", metavar="FILE.csv", help="write t, y*, u*, its derivatives, x*")
+    inv.add_argument("--json", metavar="FILE.json", help="write the summary and the table")
+    inv.add_argument("--plot", metavar="FILE.png", help="write a figure of y*, u*, x*")
+    inv.set_defaults(run=invert_command)
 
 
 def _add_simulation_commands(commands) -> None:

@@ -175,7 +175,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         result = run_python(spec, reference, x0, plant_parameters, noise_std, noise_seed)
     else:
         raise OptionError(f"unknown engine {engine!r} (python or numba)", field="engine")
-    result.warnings.extend(reference_warnings(design, reference, spec.t_final, spec.dt, x0))
+    if CONTROLLERS[controller].integrates_internal_dynamics:
+        result.warnings.extend(reference_warnings(design, reference, spec.t_final, spec.dt, x0))
     return result
 
 

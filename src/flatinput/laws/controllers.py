@@ -73,6 +73,9 @@ class ControlLaw:
     #: Whether it reads the reference ahead of time (NMPC's preview): the engine
     #: then calls :meth:`preview` with the reference before the first step.
     previews_reference = False
+    #: Whether the law runs the internal dynamics forward (so that their stability at the
+    #: reference matters and is warned about); stable inversion does not.
+    integrates_internal_dynamics = True
     #: Steps whose online solver did not report success (laws without one: 0).
     failures = 0
 

@@ -16,6 +16,7 @@ from .controllers import (ControlLaw, FeedbackController, FeedforwardController,
                           ShapedFeedbackController)
 from ..support.budget import symbolic_deadline
 from ..errors import OptionError
+from .inversion import InversionController
 from .nmpc import NonlinearMPC
 from .sampled import SampledFeedbackController
 
@@ -27,6 +28,7 @@ CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "feedforward": FeedforwardController,
                                             "shaped": ShapedFeedbackController,
                                             "sampled": SampledFeedbackController,
+                                            "inversion": InversionController,
                                             **BASELINES, "nmpc": NonlinearMPC}
 
 #: Simulation engines: the scalar reference, vectorised NumPy, the compiled kernel.
@@ -94,5 +96,6 @@ def make_law(spec, model, x0) -> ControlLaw:
     if law.uses_compensator:
         return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
                    **dict(spec.controller_options))
-    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles,
+    span = {"t_final": spec.t_final} if getattr(law, "needs_t_final", False) else {}
+    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles, **span,
                **dict(spec.controller_options))

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt
 from ..errors import FileError
 from ..support.files import atomic_write
 
-__all__ = ["plot_run", "plot_family", "save"]
+__all__ = ["plot_run", "plot_family", "plot_inversion", "save"]
 
 
 def save(fig, path: str | Path, dpi: int = 110) -> None:
@@ -82,6 +82,47 @@ def plot_run(result, path: str | Path | None = None, title: str | None = None):
         ax.grid(True, alpha=0.3)
         _mark_end(ax, result)
     fig.suptitle(_plain(title or f"{result.settings.get('model', '')}: {result.status}"))
+    fig.tight_layout()
+    if path is not None:
+        save(fig, path, dpi=110)
+    return fig
+
+
+def plot_inversion(inversion, path: str | Path | None = None, title: str | None = None,
+                   states: Sequence[str] | None = None):
+    """The reference, the bounded input u*(t) and the state x*(t) of a stable inversion,
+    with where the reference moves shaded (what comes before is pre-actuation).
+
+    Parameters
+    ----------
+    inversion : StableInversion
+    path : str or Path, optional
+        Where to write the figure; it is returned either way.
+    title : str, optional
+    states : sequence of str, optional
+        The state names of the legend.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    rows = 3 if inversion.x is not None else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(7, 2.3 * rows + 0.8), sharex=True)
+    axes[0].plot(inversion.t, inversion.y[:, 0], "k")
+    axes[0].set_ylabel("y*")
+    axes[1].plot(inversion.t, inversion.u[:, 0])
+    axes[1].set_ylabel("u*")
+    if inversion.x is not None:
+        names = states or [f"x{i + 1}" for i in range(inversion.x.shape[1])]
+        for i, name in enumerate(names):
+            axes[2].plot(inversion.t, inversion.x[:, i], label=name)
+        axes[2].set_ylabel("x*")
+        axes[2].legend(loc="best", fontsize="small")
+    for ax in axes:
+        ax.axvspan(*inversion.t_span, color="0.9", zorder=0)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t  (shaded: the reference moves; before it, pre-actuation)")
+    fig.suptitle(_plain(title or "stable inversion"))
     fig.tight_layout()
     if path is not None:
         save(fig, path, dpi=110)

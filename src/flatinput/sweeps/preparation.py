@@ -145,7 +145,9 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
     """The internal-dynamics warnings of up to 20 scenarios spread over the table
     (their references' values, the largest swept dt), remembered per design and in
     ``known`` (the plan's, updated here)."""
-    if design.m == 0 or not len(table):
+    controller = CONTROLLERS.get(options.get("controller", "feedback"))
+    if design.m == 0 or not len(table) or not getattr(controller, "integrates_internal_dynamics",
+                                                       True):
         return []
     used = [k for k in names if k in free_names(reference)]
     rows = _spread_rows(table)

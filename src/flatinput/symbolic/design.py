@@ -20,6 +20,7 @@ from ..errors import (AlphaError, DesignError, InputError, InputNotEffectiveErro
                       UnobservableError, capped)
 from ..model.expressions import parse_expression
 from .internal import InternalDynamics, analyze
+from .stable_inversion import StableInversion, stable_inversion
 from ..model.numeric import sample_domain
 from ..support.budget import symbolic_deadline
 from .calculus import Engine, is_small, tidy
@@ -313,6 +314,24 @@ class FlatInputDesign(ObservabilityForms, InputOutputForms, Derived):
         ['singular']
         """
         return analyze(self, output_values)      # each held output is solved once
+
+    def stable_inversion(self, reference, t_span: Sequence[float], **options) -> StableInversion:
+        """The bounded input u*(t) and state x*(t) whose output is ``reference``
+        over ``t_span``, through unstable internal dynamics too (pre-actuation
+        before the reference moves).  See
+        :func:`flatinput.symbolic.stable_inversion.stable_inversion` for the options.
+
+        Examples
+        --------
+        >>> from flatinput import Transition, load_model
+        >>> d = design(load_model("linear_nmp"))      # zero at s = +1
+        >>> inv = d.stable_inversion(Transition(0.0, 1.0, duration=2.0), (0.0, 2.0))
+        >>> inv.start["eigenvalues"], round(inv.preview_needed, 2)   # ln(1e10) / 1
+        (((1+0j),), 23.03)
+        >>> round(float(inv.input(-1.0)), 3)        # the input moves before the output does
+        0.85
+        """
+        return stable_inversion(self, reference, t_span, **options)
 
     # -- output -----------------------------------------------------------------
     def to_dict(self) -> dict:

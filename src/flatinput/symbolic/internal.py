@@ -29,6 +29,7 @@ import sympy as sp
 from .forms import input_symbol
 from .kernels import kernel_expressions
 from ..model.numeric import compile_numeric, sample_domain
+from ..results.inversion import complex_text
 from .printers import array_function
 
 __all__ = ["Branch", "InternalPoint", "InternalDynamics", "analyze", "too_fast",
@@ -146,11 +147,6 @@ class InternalDynamics:
         intervals = self.stable_intervals()
         return (", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in intervals) if intervals
                 else "none of the values")
-
-
-def complex_text(e: complex) -> str:
-    """An eigenvalue as text: its real part, and the imaginary part where there is one."""
-    return f"{e.real:.4g}" if abs(e.imag) < 1e-12 else f"{e.real:.4g}{e.imag:+.4g}j"
 
 
 class _Equations:

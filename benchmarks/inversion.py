@@ -1,0 +1,108 @@
+"""Non-minimum-phase tracking: the stable-inversion controller against the flat-input
+feedback and NMPC, in the same sampled loop.
+
+``python benchmarks/inversion.py`` runs two non-minimum-phase set-point changes:
+
+* the Van de Vusse CSTR on its non-minimum-phase branch (``examples/models/cstr_vdv.yaml``,
+  y* = 1 -> 1.05 at u ~ 25, internal eigenvalue +250 1/h), a rest-to-rest move over
+  t in [0.2, 0.5] h, dt = 0.005 h;
+* the boost converter's output voltage (``examples/models/boost.yaml``, 30 V -> 40 V over
+  [0.08, 0.09] s, internal eigenvalue +375 1/s), dt = 1e-4 s;
+
+under ``inversion`` (stable-inversion feedforward plus LQR along it), ``feedback``
+(the flat-input law, which integrates the unstable compensator) and ``nmpc`` at two
+horizons.  For each: status, tracked, the largest error over the run, the settled RMS
+error, the input's range, the median step time (Python engine; NMPC's is its IPOPT
+solve) and the one-off cost of the inversion (solve_bvp plus the Riccati recursion).
+Then the preview: the loop starts at t = 0 and the reference moves at t0, so the
+inversion has t0 of pre-actuation; the largest error for t0 from the needed preview
+down to 0.  Writes ``benchmarks/out/inversion.json``.  Needs CasADi for the NMPC rows
+(``pip install 'flatinput[nmpc]'``); about two minutes.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import flatinput as fi
+
+HERE = Path(__file__).resolve().parent
+OWN = HERE.parent / "examples" / "models"
+
+#: (name, model, x0, transition (start, stop, t0, duration), loop settings, feedback poles)
+TASKS = [
+    ("Van de Vusse, u ~ 25", OWN / "cstr_vdv.yaml", [2.5, 1.0], (1.0, 1.05, 0.2, 0.3),
+     dict(t_final=1.0, dt=0.005, h=0.0005), [-50, -50]),
+    ("boost converter, vC", OWN / "boost.yaml", [2.0, 30.0], (30.0, 40.0, 0.08, 0.01),
+     dict(t_final=0.15, dt=1e-4, h=1e-5, u_init=0.5), [-500, -500]),
+]
+
+CONTROLLERS = [("inversion", {}), ("feedback", {}), ("nmpc", {"horizon": 20}),
+               ("nmpc", {"horizon": 60})]
+
+
+def _row(design, reference, x0, settings, controller, options, poles) -> dict:
+    extra = {"poles": poles} if controller == "feedback" else {}
+    start = time.perf_counter()
+    result = fi.simulate(design, reference, x0, controller=controller,
+                         controller_options=options or None, **settings, **extra)
+    wall = time.perf_counter() - start
+    m = result.metrics
+    return {"controller": controller + (f" N={options['horizon']}" if options else ""),
+            "status": result.status, "tracked": bool(result.tracked),
+            "max_error": m["max_error"], "rms_error_settled": m["rms_error_settled"],
+            "u_min": float(result.u.min()), "u_max": float(result.u.max()),
+            "step_median": m["step_time_median"], "wall": wall}
+
+
+def main() -> int:
+    try:
+        import casadi  # noqa: F401
+        controllers = CONTROLLERS
+    except ImportError:
+        print("CasADi is missing: the NMPC rows are left out (pip install 'flatinput[nmpc]')")
+        controllers = [c for c in CONTROLLERS if c[0] != "nmpc"]
+    out: dict = {"tasks": [], "preview": []}
+    for name, path, x0, (a, b, t0, duration), settings, poles in TASKS:
+        design = fi.design(fi.load_model(str(path)))
+        reference = fi.Transition(a, b, t0=t0, duration=duration, smoothness=design.n + 1)
+        start = time.perf_counter()
+        inv = design.stable_inversion(reference, (0.0, settings["t_final"]), preview=0.0,
+                                      post=0.0)
+        solve = time.perf_counter() - start
+        rows = [_row(design, reference, x0, settings, c, o, poles) for c, o in controllers]
+        print(f"\n{name}: y* {a:g} -> {b:g} over [{t0:g}, {t0 + duration:g}], dt = "
+              f"{settings['dt']:g}; stable inversion alone {solve:.2f} s; preview needed "
+              f"{design.stable_inversion(reference, (t0, t0 + duration)).preview_needed:.3g}")
+        print("| controller | status | tracked | max error | settled RMS | u range | step |")
+        print("|---|---|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['controller']} | {r['status']} | {'yes' if r['tracked'] else 'no'} | "
+                  f"{r['max_error']:.2g} | {r['rms_error_settled']:.2g} | "
+                  f"{r['u_min']:.4g} .. {r['u_max']:.4g} | {r['step_median'] * 1e6:.3g} us |")
+        out["tasks"].append({"name": name, "inversion_seconds": solve,
+                             "u_star_range": [float(inv.u[:, 0].min()),
+                                              float(inv.u[:, 0].max())], "rows": rows})
+        # The preview: the loop starts at 0, the reference moves at t0.
+        needed = design.stable_inversion(reference, (t0, t0 + duration)).preview_needed
+        print(f"preview (the reference moves at t0, the loop starts at 0; needed {needed:.3g}):")
+        print("| t0 / needed | max error | settled RMS |")
+        print("|---|---|---|")
+        for fraction in (1.0, 0.5, 0.25, 0.1, 0.0):
+            shifted = fi.Transition(a, b, t0=fraction * needed, duration=duration,
+                                    smoothness=design.n + 1)
+            run = dict(settings, t_final=fraction * needed + duration + settings["t_final"] / 2)
+            r = _row(design, shifted, x0, run, "inversion", {}, poles)
+            print(f"| {fraction:g} | {r['max_error']:.2g} | {r['rms_error_settled']:.2g} |")
+            out["preview"].append({"name": name, "fraction": fraction, "needed": needed, **r})
+    path = HERE / "out" / "inversion.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"\nwrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
