@@ -94,7 +94,8 @@ def main() -> int:
         for fraction in (1.0, 0.5, 0.25, 0.1, 0.0):
             shifted = fi.Transition(a, b, t0=fraction * needed, duration=duration,
                                     smoothness=design.n + 1)
-            run = dict(settings, t_final=fraction * needed + duration + settings["t_final"] / 2)
+            end = fraction * needed + duration + settings["t_final"] / 2
+            run = dict(settings, t_final=round(end / settings["dt"]) * settings["dt"])
             r = _row(design, shifted, x0, run, "inversion", {}, poles)
             print(f"| {fraction:g} | {r['max_error']:.2g} | {r['rms_error_settled']:.2g} |")
             out["preview"].append({"name": name, "fraction": fraction, "needed": needed, **r})
