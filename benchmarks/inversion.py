@@ -13,7 +13,10 @@ under ``inversion`` (stable-inversion feedforward plus LQR along it), ``feedback
 (the flat-input law, which integrates the unstable compensator) and ``nmpc`` at two
 horizons.  For each: status, tracked, the largest error over the run, the settled RMS
 error, the input's range, the median step time (Python engine; NMPC's is its IPOPT
-solve) and the one-off cost of the inversion (solve_bvp plus the Riccati recursion).
+solve) and the one-off cost of the inversion (solve_bvp plus the Riccati recursion);
+with gcc, the exported C step (``export_c(..., controller="inversion")``, its tables
+for this reference) timed over the simulator's sampled states, its inputs checked
+against the simulator's.
 Then the preview: the loop starts at t = 0 and the reference moves at t0, so the
 inversion has t0 of pre-actuation; the largest error for t0 from the needed preview
 down to 0.  Writes ``benchmarks/out/inversion.json``.  Needs CasADi for the NMPC rows
@@ -22,10 +25,16 @@ down to 0.  Writes ``benchmarks/out/inversion.json``.  Needs CasADi for the NMPC
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import shutil
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 import flatinput as fi
 
@@ -42,6 +51,7 @@ TASKS = [
 
 CONTROLLERS = [("inversion", {}), ("feedback", {}), ("nmpc", {"horizon": 20}),
                ("nmpc", {"horizon": 60})]
+PASSES = 21
 
 
 def _row(design, reference, x0, settings, controller, options, poles) -> dict:
@@ -58,11 +68,76 @@ def _row(design, reference, x0, settings, controller, options, poles) -> dict:
             "step_median": m["step_time_median"], "wall": wall}
 
 
+#: A C timing harness: the exported step over the simulator's sampled states, the whole
+#: table per pass (one step is too short for a clock reading of its own).
+C_HARNESS = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "{name}_controller.h"
+
+static double now(void)
+{{
+    struct timespec t;
+    clock_gettime(CLOCK_MONOTONIC, &t);
+    return t.tv_sec + 1e-9 * t.tv_nsec;
+}}
+
+int main(int argc, char **argv)
+{{
+    FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
+    int count;
+    if (argc < 3 || !in || !out || fread(&count, sizeof count, 1, in) != 1) return 2;
+    double *x = malloc(sizeof(double) * count * {n}), *us = malloc(sizeof(double) * count);
+    if (fread(x, sizeof(double), (size_t)count * {n}, in) != (size_t)count * {n}) return 2;
+    double best[{passes}];
+    for (int p = 0; p < {passes}; ++p) {{
+        struct {name}_controller c;
+        {name}_controller_init(&c);
+        const double start = now();
+        for (int k = 0; k < count; ++k) us[k] = {name}_controller_step(&c, x + k * {n});
+        best[p] = (now() - start) / count;
+    }}
+    fwrite(best, sizeof(double), {passes}, out);
+    fwrite(us, sizeof(double), count, out);
+    fclose(out);
+    return 0;
+}}
+"""
+
+
+def c_step(design, path, reference, settings, run) -> float | None:
+    """The exported inversion step's time (median of the passes' per-step means), its
+    inputs checked against the simulator's to 1e-9; None without gcc."""
+    if shutil.which("gcc") is None:
+        return None
+    with tempfile.TemporaryDirectory() as folder:
+        header, _ = fi.export_c(design, folder, dt=settings["dt"], controller="inversion",
+                                reference=reference, t_final=settings["t_final"])
+        name = header.stem.removesuffix("_controller")
+        every = int(round(settings["dt"] / settings["h"]))
+        states = run.x[::every][:-1]
+        expected = run.u[::every][:-1]
+        harness = Path(folder) / "harness.c"
+        harness.write_text(C_HARNESS.format(name=name, n=design.n, passes=PASSES))
+        binary = Path(folder) / "harness"
+        subprocess.run(["gcc", "-O2", "-std=c99", str(harness),
+                        str(Path(folder) / f"{name}_controller.c"), "-o", str(binary)],
+                       check=True, cwd=folder)
+        given, taken = Path(folder) / "in.bin", Path(folder) / "out.bin"
+        with open(given, "wb") as f:
+            np.array([len(states)], dtype=np.int32).tofile(f)
+            np.ascontiguousarray(states, dtype=float).tofile(f)
+        subprocess.run([str(binary), str(given), str(taken)], check=True)
+        out = np.fromfile(taken)
+    np.testing.assert_allclose(out[PASSES:], expected, rtol=1e-9, atol=1e-12)
+    return float(np.median(out[:PASSES]))
+
+
 def main() -> int:
-    try:
-        import casadi  # noqa: F401
-        controllers = CONTROLLERS
-    except ImportError:
+    controllers = CONTROLLERS
+    if importlib.util.find_spec("casadi") is None:
         print("CasADi is missing: the NMPC rows are left out (pip install 'flatinput[nmpc]')")
         controllers = [c for c in CONTROLLERS if c[0] != "nmpc"]
     out: dict = {"tasks": [], "preview": []}
@@ -74,6 +149,8 @@ def main() -> int:
                                       post=0.0)
         solve = time.perf_counter() - start
         rows = [_row(design, reference, x0, settings, c, o, poles) for c, o in controllers]
+        run = fi.simulate(design, reference, x0, controller="inversion", **settings)
+        c_seconds = c_step(design, path, reference, settings, run)
         print(f"\n{name}: y* {a:g} -> {b:g} over [{t0:g}, {t0 + duration:g}], dt = "
               f"{settings['dt']:g}; stable inversion alone {solve:.2f} s; preview needed "
               f"{design.stable_inversion(reference, (t0, t0 + duration)).preview_needed:.3g}")
@@ -83,7 +160,12 @@ def main() -> int:
             print(f"| {r['controller']} | {r['status']} | {'yes' if r['tracked'] else 'no'} | "
                   f"{r['max_error']:.2g} | {r['rms_error_settled']:.2g} | "
                   f"{r['u_min']:.4g} .. {r['u_max']:.4g} | {r['step_median'] * 1e6:.3g} us |")
-        out["tasks"].append({"name": name, "inversion_seconds": solve,
+        nmpc = [r["step_median"] for r in rows if r["controller"].startswith("nmpc")]
+        if c_seconds is not None:
+            ratio = f", {min(nmpc) / c_seconds:,.0f}x below NMPC's fastest" if nmpc else ""
+            print(f"exported C step (gcc -O2, inputs = the simulator's to 1e-9): "
+                  f"{c_seconds * 1e9:.3g} ns{ratio}")
+        out["tasks"].append({"name": name, "inversion_seconds": solve, "c_step_s": c_seconds,
                              "u_star_range": [float(inv.u[:, 0].min()),
                                               float(inv.u[:, 0].max())], "rows": rows})
         # The preview: the loop starts at 0, the reference moves at t0.

@@ -1,8 +1,11 @@
 """Stable inversion (issue 27): the bounded input through non-minimum-phase internal
 dynamics, checked against a closed form and against the plant itself."""
 
+import ctypes
 import json
 import math
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -162,3 +165,38 @@ def test_a_reference_given_as_text_is_refused_with_the_spelling_to_use(linear_nm
         linear_nmp.stable_inversion("tanh(t)", (-5, 5))
     inv = linear_nmp.stable_inversion(fi.ExpressionReference("tanh(t)"), (-5, 5))
     assert any("not at rest at t = 5" in note for note in inv.notes)
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_the_c_export_gives_the_simulators_inputs(tmp_path):
+    """The exported tables and step, fed the simulator's sampled states, return its
+    inputs (strict C99 with -Werror)."""
+    d = design_of("boost")
+    reference = fi.Transition(30.0, 40.0, t0=0.08, duration=0.01, smoothness=3)
+    settings = dict(t_final=0.15, dt=1e-4, h=1e-5)
+    assert main(["export", str(MODELS / "boost.yaml"), "--c", str(tmp_path), "--controller",
+                 "inversion", "--transition", "30,40,0.01,0.08", "--t-final", "0.15",
+                 "--dt", "1e-4"]) == 0
+    library = tmp_path / "libboost.so"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal",
+                    "-Werror", "-O2", "-shared", "-fPIC", str(tmp_path / "boost_controller.c"),
+                    "-o", str(library)], check=True, capture_output=True)
+    lib = ctypes.CDLL(str(library))
+
+    class Controller(ctypes.Structure):
+        _fields_ = [("k", ctypes.c_long), ("status", ctypes.c_int)]
+
+    run = fi.simulate(d, reference, [2.0, 30.0], controller="inversion", u_init=0.5, **settings)
+    assert run.status == "ok" and run.tracked
+    c = Controller()
+    lib.boost_controller_init(ctypes.byref(c))
+    lib.boost_controller_step.restype = ctypes.c_double
+    worst = 0.0
+    for k in range(1500):
+        x = run.x[k * 10]
+        u = lib.boost_controller_step(ctypes.byref(c), (ctypes.c_double * 2)(*x))
+        worst = max(worst, abs(u - run.u[k * 10]))
+    assert worst < 1e-9 and c.status == 0
+    lib.boost_controller_step(ctypes.byref(c), (ctypes.c_double * 2)(*run.x[-1]))
+    lib.boost_controller_step(ctypes.byref(c), (ctypes.c_double * 2)(*run.x[-1]))
+    assert c.status == 1                                  # past the table: said

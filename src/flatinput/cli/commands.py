@@ -119,25 +119,28 @@ def _numbers(text: str | None, field: str, names: dict | None = None) -> list[fl
     return values
 
 
-def invert_command(args: argparse.Namespace) -> int:
-    """``flatinput invert``: the stable inversion along a reference (u*, x*, a figure)."""
+def _transition(text: str, n: int):
+    """``--transition FROM,TO,DURATION[,T0]``: a rest-to-rest move, smooth to order n + 1."""
     from ..engines.references import Transition
 
+    values = _numbers(text, "transition")
+    if len(values) not in (3, 4):
+        raise OptionError("expected FROM,TO,DURATION[,T0]", "--transition", expression=text)
+    start, stop, duration, *t0 = values
+    if not duration > 0:
+        raise OptionError("the duration must be positive", "--transition", expression=text)
+    return Transition(start, stop, t0[0] if t0 else 0.0, duration, smoothness=n + 1)
+
+
+def invert_command(args: argparse.Namespace) -> int:
+    """``flatinput invert``: the stable inversion along a reference (u*, x*, a figure)."""
     design_ = load_design(args)
     if args.transition is not None:
         if args.t_span is not None:
-            raise OptionError("--transition sets the span itself ([0, DURATION]); give "
+            raise OptionError("--transition sets the span itself ([T0, T0 + DURATION]); give "
                               "--t-span with --reference", "--t-span")
-        values = _numbers(args.transition, "transition")
-        if len(values) != 3:
-            raise OptionError("expected FROM,TO,DURATION", "--transition",
-                              expression=args.transition)
-        start, stop, duration = values
-        if not duration > 0:
-            raise OptionError("the duration must be positive", "--transition",
-                              expression=args.transition)
-        reference = Transition(start, stop, 0.0, duration, smoothness=design_.n + 1)
-        span = (0.0, duration)
+        reference = _transition(args.transition, design_.n)
+        span = (reference.t0, reference.t0 + reference.duration)
     else:
         if args.t_span is None:
             raise OptionError("--reference needs --t-span T0,T1 (where it moves)", "--t-span")
@@ -317,9 +320,19 @@ def export_command(args: argparse.Namespace) -> int:
     with _time_budget(args):
         options = (_assignments(args.controller_options, "controller-options")
                    if args.controller_options else None)
-        header, source = export_c(load_design(args), args.c, compensator=args.compensator,
+        chosen = load_design(args)
+        reference = None
+        if args.transition is not None:
+            reference = _transition(args.transition, chosen.n)
+        elif args.reference is not None:
+            reference = ExpressionReference(args.reference).require(chosen.n)
+        if args.controller != "inversion" and (reference is not None or args.t_final):
+            raise OptionError("--transition, --reference and --t-final are the inversion "
+                              "controller's (its tables hold one reference)", "--controller")
+        header, source = export_c(chosen, args.c, compensator=args.compensator,
                                   dt=args.dt, gains=_numbers(args.gains, "gains"), poles=poles,
-                                  controller=args.controller, controller_options=options)
+                                  controller=args.controller, controller_options=options,
+                                  reference=reference, t_final=args.t_final)
     print(f"wrote {header} and {source}")
     return 0
 

@@ -83,9 +83,9 @@ def _add_design_commands(commands) -> None:
                               "a reference: stable inversion, non-minimum-phase too")
     _add_design_options(inv)
     target = inv.add_mutually_exclusive_group(required=True)
-    target.add_argument("--transition", metavar="FROM,TO,DURATION",
+    target.add_argument("--transition", metavar="FROM,TO,DURATION[,T0]",
                         help="a rest-to-rest polynomial move of y from FROM to TO over "
-                             "[0, DURATION]")
+                             "[T0, T0 + DURATION] (T0 default 0)")
     target.add_argument("--reference", metavar="EXPR",
                         help="y*(t), an expression in t, at rest (or nearly) outside --t-span")
     inv.add_argument("--t-span", metavar="T0,T1",
@@ -161,12 +161,19 @@ def _add_export_command(commands) -> None:
     exp.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
     exp.add_argument("--controller", default="feedback",
                      choices=[k for k, cls in CONTROLLERS.items() if "c" in cls.exports],
-                     help="feedback, or shaped (the demand shaped by a rollout search; its "
-                          "step takes the reference previewed over the horizon)")
+                     help="feedback, shaped (the demand shaped by a rollout search; its "
+                          "step takes the reference previewed over the horizon), sampled, "
+                          "or inversion (tables for one reference: --transition or "
+                          "--reference, and --t-final)")
     exp.add_argument("--controller-options", metavar="NAME=V,...",
                      help="the shaped controller's options, baked into the code: horizon "
                           "(20), delta (1), substeps (1), domain_margin (0.02), root_margin "
                           "(0.5)")
+    exp_target = exp.add_mutually_exclusive_group()
+    exp_target.add_argument("--transition", metavar="FROM,TO,DURATION[,T0]",
+                            help="inversion: a rest-to-rest move of y starting at T0 (0)")
+    exp_target.add_argument("--reference", metavar="EXPR", help="inversion: y*(t)")
+    exp.add_argument("--t-final", type=float, help="inversion: the tables' horizon")
     exp_gains = exp.add_mutually_exclusive_group()
     exp_gains.add_argument("--gains", metavar="L0,L1,...")
     exp_gains.add_argument("--poles", metavar="P1,P2,...", help="as --poles=-1,-1,-1")

@@ -55,6 +55,7 @@ from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
 from ..laws.registry import CONTROLLERS, check_law, unsupported
 from ..program.loop import positive, resolve_gains
+from .c_inversion import export_inversion_c
 from .c_text import header_text, source_text
 
 __all__ = ["export_c", "c_identifier"]
@@ -86,7 +87,8 @@ def _field_names(names) -> list[str]:
 
 def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSATOR, dt: float = 0.1,
              gains=None, poles=None, name: str | None = None, controller: str = "feedback",
-             controller_options=None) -> tuple[Path, Path]:
+             controller_options=None, reference=None,
+             t_final: float | None = None) -> tuple[Path, Path]:
     """Write ``<name>_controller.h`` and ``.c`` into ``directory``.
 
     Parameters
@@ -107,10 +109,16 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         takes the reference previewed over its horizon; or ``"sampled"``: the
         sampled-data law of :class:`~flatinput.laws.sampled.SampledFeedbackController`,
         whose step takes the reference at t, t + dt/2 and t + dt.
+        ``"inversion"``: the stable-inversion controller for one ``reference`` over
+        [0, ``t_final``], its tables baked in (:mod:`flatinput.export.c_inversion`).
     controller_options : mapping, optional
         The shaped controller's options (``horizon``, ``delta``, ``substeps``,
         ``domain_margin``) or the sampled law's (``substeps``, ``order``), baked into
         the code (the sampled law's coefficients too, from the gains and dt).
+    reference : Reference, optional
+        The reference of the inversion controller (a Transition, an ExpressionReference).
+    t_final : float, optional
+        The inversion controller's horizon.
 
     Returns
     -------
@@ -135,6 +143,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
         raise DesignError(unsupported("c", controller, compensator))
     options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
+    if controller == "inversion":
+        return export_inversion_c(design, directory, prefix, dt, reference, t_final, options)
     reason = unsupported("c", controller, compensator)
     if reason:
         covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]

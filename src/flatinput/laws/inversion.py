@@ -46,6 +46,7 @@ class InversionController(ControlLaw):
     name = "inversion"
     previews_reference = True
     integrates_internal_dynamics = False
+    exports = frozenset({"c"})
     #: The law is built for the run's whole horizon (``make_law`` passes ``t_final``).
     needs_t_final = True
 
