@@ -94,7 +94,7 @@ int main(int argc, char **argv)
     double best[{passes}];
     for (int p = 0; p < {passes}; ++p) {{
         struct {name}_controller c;
-        {name}_controller_init(&c);
+        {name}_controller_init(&c, {u_init});
         const double start = now();
         for (int k = 0; k < count; ++k) us[k] = {name}_controller_step(&c, x + k * {n});
         best[p] = (now() - start) / count;
@@ -120,7 +120,8 @@ def c_step(design, path, reference, settings, run) -> float | None:
         states = run.x[::every][:-1]
         expected = run.u[::every][:-1]
         harness = Path(folder) / "harness.c"
-        harness.write_text(C_HARNESS.format(name=name, n=design.n, passes=PASSES))
+        harness.write_text(C_HARNESS.format(name=name, n=design.n, passes=PASSES,
+                                            u_init=float(settings.get("u_init", 0.0))))
         binary = Path(folder) / "harness"
         subprocess.run(["gcc", "-O2", "-std=c99", str(harness),
                         str(Path(folder) / f"{name}_controller.c"), "-o", str(binary)],

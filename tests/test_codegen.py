@@ -59,7 +59,7 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
     assert again is module and seconds == 0.0
     values = np.array([[0.25, -0.3], [-0.25, 0.6]])
     raw = module.run(values, np.zeros((2, 0)), np.array([2.0, 6.0, 4.0]),
-                     np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5]))
+                     np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5, -np.inf, np.inf, np.inf]))
     table = sweep(d, "c", ["y0", "0", "pi/2"], values={"c": [0.25]}, grid={"y0": (-0.3, -0.3, 1)},
                   t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="numpy")
     assert raw[0, codegen.ROW["max_error"]] == pytest.approx(table["max_error"][0], rel=1e-9)

@@ -106,7 +106,8 @@ def _controller_struct(n, m, parameters=()):
     """The exported struct, field by field (``parameters``: the model's names)."""
     fields = [("history", ctypes.c_double * max(m, 1)), ("dt", ctypes.c_double),
               ("gains", ctypes.c_double * n), ("degraded_steps", ctypes.c_long),
-              ("singular_steps", ctypes.c_long), ("status", ctypes.c_int)]
+              ("singular_steps", ctypes.c_long), ("status", ctypes.c_int),
+              ("u_min", ctypes.c_double), ("u_max", ctypes.c_double), ("du_max", ctypes.c_double)]
     if parameters:
         class Parameters(ctypes.Structure):
             _fields_ = [(name, ctypes.c_double) for name in parameters]

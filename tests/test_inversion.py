@@ -176,7 +176,7 @@ def test_the_c_export_gives_the_simulators_inputs(tmp_path):
     settings = dict(t_final=0.15, dt=1e-4, h=1e-5)
     assert main(["export", str(MODELS / "boost.yaml"), "--c", str(tmp_path), "--controller",
                  "inversion", "--transition", "30,40,0.01,0.08", "--t-final", "0.15",
-                 "--dt", "1e-4"]) == 0
+                 "--dt", "1e-4", "--du-max", "20"]) == 0
     library = tmp_path / "libboost.so"
     subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal",
                     "-Werror", "-O2", "-shared", "-fPIC", str(tmp_path / "boost_controller.c"),
@@ -184,12 +184,16 @@ def test_the_c_export_gives_the_simulators_inputs(tmp_path):
     lib = ctypes.CDLL(str(library))
 
     class Controller(ctypes.Structure):
-        _fields_ = [("k", ctypes.c_long), ("status", ctypes.c_int)]
+        _fields_ = [("k", ctypes.c_long), ("status", ctypes.c_int), ("held", ctypes.c_double),
+                    ("u_min", ctypes.c_double), ("u_max", ctypes.c_double),
+                    ("du_max", ctypes.c_double)]
 
-    run = fi.simulate(d, reference, [2.0, 30.0], controller="inversion", u_init=0.5, **settings)
+    run = fi.simulate(d, reference, [2.0, 30.0], controller="inversion", u_init=0.5,
+                      du_max=20.0, **settings)     # (u*: 24.5 1/s at most: it binds)
+    assert run.metrics["time_at_limit"] > 0
     assert run.status == "ok" and run.tracked
     c = Controller()
-    lib.boost_controller_init(ctypes.byref(c))
+    lib.boost_controller_init(ctypes.byref(c), ctypes.c_double(0.5))
     lib.boost_controller_step.restype = ctypes.c_double
     worst = 0.0
     for k in range(1500):

@@ -227,6 +227,8 @@ def _axis(text: str, option: str, parts: int) -> tuple[str, list[float]]:
 def _simulate_options(args: argparse.Namespace) -> dict:
     options = dict(t_final=args.t_final, dt=args.dt, h=args.h, controller=args.controller,
                    compensator=args.compensator, u_init=args.u_init,
+                   **{k: getattr(args, k) for k in ("u_min", "u_max", "du_max")
+                      if getattr(args, k) is not None},
                    stop_at_domain_exit=not args.continue_outside_domain,
                    tolerance=(args.tolerance, args.tolerance_floor))
     gains = _numbers(args.gains, "gains")
@@ -332,7 +334,8 @@ def export_command(args: argparse.Namespace) -> int:
         header, source = export_c(chosen, args.c, compensator=args.compensator,
                                   dt=args.dt, gains=_numbers(args.gains, "gains"), poles=poles,
                                   controller=args.controller, controller_options=options,
-                                  reference=reference, t_final=args.t_final)
+                                  reference=reference, t_final=args.t_final,
+                                  u_min=args.u_min, u_max=args.u_max, du_max=args.du_max)
     print(f"wrote {header} and {source}")
     return 0
 

@@ -174,6 +174,9 @@ def _add_export_command(commands) -> None:
                             help="inversion: a rest-to-rest move of y starting at T0 (0)")
     exp_target.add_argument("--reference", metavar="EXPR", help="inversion: y*(t)")
     exp.add_argument("--t-final", type=float, help="inversion: the tables' horizon")
+    for name in ("u-min", "u-max", "du-max"):
+        exp.add_argument(f"--{name}", type=float, help="the actuator's limit the struct starts "
+                         "with (default: the model's, else none)" if name == "u-min" else None)
     exp_gains = exp.add_mutually_exclusive_group()
     exp_gains.add_argument("--gains", metavar="L0,L1,...")
     exp_gains.add_argument("--poles", metavar="P1,P2,...", help="as --poles=-1,-1,-1")
@@ -234,6 +237,12 @@ def _add_loop_options(sim) -> None:
                           "(0.02), root_margin (0.5)")
     sim.add_argument("--u-init", type=float, default=None,
                      help="u[-1] (default: the model's operating_input, else 0)")
+    sim.add_argument("--u-min", type=float, help="the actuator's lower bound on u (default: "
+                     "the model's u_min, else none)")
+    sim.add_argument("--u-max", type=float, help="the actuator's upper bound on u")
+    sim.add_argument("--du-max", type=float, help="the actuator's bound on |du/dt| (per unit "
+                     "time); the laws keep the applied input, and time_at_limit says how "
+                     "long a limit held it")
     sim.add_argument("--continue-outside-domain", action="store_true",
                      help="keep integrating after the state leaves the design domain")
     sim.add_argument("--tolerance", type=float, default=0.05, metavar="REL",

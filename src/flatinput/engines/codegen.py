@@ -32,7 +32,9 @@ from ..laws.registry import compensator_for, sees_noise
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes, clear_cache, identity_line,
                            import_kernel, kernel_name, purge_compiled, store_kernel)
 from ..program import python_source
-from ..program.closed_loop import ROW, Record, run, settings_of, signum
+from ..program.actuator import actuator
+from ..program.closed_loop import ROW, run, signum
+from ..program.records import Record, settings_of
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
@@ -129,7 +131,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
             parts.append(_function(name, args, exprs, {}, scalar=scalar))
     lookahead = step.root_choice == "lookahead"
     # the step program's pieces: the plant's RK4 and the predictions on the nominal model
-    program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum()]
+    program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum(),
+               actuator()]
     if lookahead or shaped or sampled:
         program += [rk4(n), rounded(), worst(n, len(margins) if step.has_margins else 0)]
     if lookahead:

@@ -24,7 +24,9 @@ from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, sees_noi
 from ..program.loop import STATUSES, gains_from_poles, noise_level, noise_seed, numbers_list
 from ..results.metrics import METRIC_NAMES, timing_metrics
 from ..program import python_functions, rk4_function
-from ..program.closed_loop import Record, run, settings_of, signum
+from ..program.actuator import actuator
+from ..program.closed_loop import run, signum
+from ..program.records import Record, settings_of
 from ..program.compensation import DEGRADED, NO_ROOT, OK
 from ..program.noise import measure, noise_rows, uniform
 from .references import Transition, as_reference
@@ -51,7 +53,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
              rtol: float = 1e-10, atol: float = 1e-12,
              baseline_poles: Sequence[complex] | None = None,
              engine: str = "python", tolerance=None,
-             controller_options: Mapping | None = None) -> SimulationResult:
+             controller_options: Mapping | None = None, u_min: float | None = None,
+             u_max: float | None = None, du_max: float | None = None) -> SimulationResult:
     """Simulate the sampled-data closed loop of a flat-input design.
 
     Parameters
@@ -117,6 +120,12 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     controller_options : mapping, optional
         The controller's own options (``nmpc``: horizon, weights, margins, input
         bounds; see :data:`flatinput.laws.nmpc.NMPC_OPTIONS`).
+    u_min, u_max, du_max : float, optional
+        The actuator's limits (default the model's ``u_min``, ``u_max``, ``du_max``,
+        else none): every law's u[k] is taken within du_max dt of u[k-1], then
+        within [u_min, u_max], and the law keeps the applied input (its compensator
+        history too: no wind-up); ``metrics["time_at_limit"]`` says how long a
+        limit held the input.
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (the
@@ -153,7 +162,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     spec = LoopSpec.make(design, t_final, dt, h, controller, compensator, gains, poles,
                          u_init, integrator, stop_at_domain_exit, divergence_bound,
                          settle_time, baseline_poles=baseline_poles, rtol=rtol, atol=atol,
-                         tolerance=tolerance, controller_options=controller_options)
+                         tolerance=tolerance, controller_options=controller_options,
+                         u_min=u_min, u_max=u_max, du_max=du_max)
     x0 = numbers_list(x0, "x0")
     if len(x0) != design.n:
         raise OptionError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
@@ -202,7 +212,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     plant = (_RK4Plant(model) if spec.integrator == "rk4" else
              _ScipyPlant(model, spec.substeps, spec.rtol, spec.atol, spec.integrator))
     namespace = _model_functions(model, reference, x0)
-    namespace.update(control=controller, rk4_plant=plant)
+    namespace.update(control=controller, rk4_plant=plant, applied=law.applied)
     loop = python_functions(_reference_loop(design.n, len(design.system.domain),
                                             law.uses_compensator, noisy),
                             namespace)["run_record"]
@@ -239,7 +249,7 @@ def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool) -> tuple
     """The closed loop with a called controller (its tree, built once per shape)."""
     loop = run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
                control="call", watch_det=watch_det, noisy=noisy)
-    return (loop, signum(), *((uniform(), measure(n)) if noisy else ()))
+    return (loop, signum(), actuator(), *((uniform(), measure(n)) if noisy else ()))
 
 
 def _model_functions(model, reference, x0) -> dict:

@@ -45,6 +45,7 @@ from ..errors import DesignError
 from ..support.files import atomic_text
 from ..symbolic.printers import c_block as _block
 from ..program import c_source
+from ..program.actuator import actuator
 from ..program.expressions import expression_function
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
@@ -54,6 +55,7 @@ from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
 from ..laws.registry import CONTROLLERS, check_law, unsupported
+from ..laws.spec import actuator_limits
 from ..program.loop import positive, resolve_gains
 from .c_inversion import export_inversion_c
 from .c_text import header_text, source_text
@@ -87,8 +89,9 @@ def _field_names(names) -> list[str]:
 
 def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSATOR, dt: float = 0.1,
              gains=None, poles=None, name: str | None = None, controller: str = "feedback",
-             controller_options=None, reference=None,
-             t_final: float | None = None) -> tuple[Path, Path]:
+             controller_options=None, reference=None, t_final: float | None = None,
+             u_min: float | None = None, u_max: float | None = None,
+             du_max: float | None = None) -> tuple[Path, Path]:
     """Write ``<name>_controller.h`` and ``.c`` into ``directory``.
 
     Parameters
@@ -115,6 +118,9 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         The shaped controller's options (``horizon``, ``delta``, ``substeps``,
         ``domain_margin``) or the sampled law's (``substeps``, ``order``), baked into
         the code (the sampled law's coefficients too, from the gains and dt).
+    u_min, u_max, du_max : float, optional
+        The actuator's limits the struct starts with (default the model's, else
+        none); the step applies them, and its history holds the applied input.
     reference : Reference, optional
         The reference of the inversion controller (a Transition, an ExpressionReference).
     t_final : float, optional
@@ -144,7 +150,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         raise DesignError(unsupported("c", controller, compensator))
     options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
     if controller == "inversion":
-        return export_inversion_c(design, directory, prefix, dt, reference, t_final, options)
+        return export_inversion_c(design, directory, prefix, dt, reference, t_final, options,
+                                  actuator_limits(system, u_min, u_max, du_max))
     reason = unsupported("c", controller, compensator)
     if reason:
         covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]
@@ -170,7 +177,9 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
                          options if shaped else None, offsets, steps,
                          options if sampled else None)
-    source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled)
+    limits = actuator_limits(system, u_min, u_max, du_max)
+    source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled,
+                         limits)
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
@@ -227,7 +236,9 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
         body.append(f"    c->status = _compensate(x, c->history, v, previous, dt, {P}, &u);")
     body += [f"    if (c->status == {upper}_SINGULAR) {{ c->singular_steps += 1; "
              "return previous; }",
-             f"    if (c->status == {upper}_DEGRADED) c->degraded_steps += 1;"]
+             f"    if (c->status == {upper}_DEGRADED) c->degraded_steps += 1;",
+             "    /* the actuator's limits: the history holds the applied input */",
+             f"    u = {prefix}_actuator(u, previous, c->u_min, c->u_max, c->du_max, dt);"]
     if m > 1:
         body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
     body.append("    c->history[0] = u;")
@@ -270,6 +281,8 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
         parts.append(_prediction_c(step, fields, prefix, p, lookahead, substeps,
                                    margins=lookahead or law == "shaped"))
     parts.append(_compensator_c(step, fields, prefix, p))
+    parts.append("/* The actuator (the step program's). */\n"
+                 + c_source([actuator()], names=lambda name: f"{prefix}_{name}"))
     places, X, H = max(degree, 1), _spelled("x", n), _spelled("h", m)
     arguments = ", ".join(a for a in (X, H) if a)
     if not law:      # (the law's step calls the compensator itself)

@@ -3,9 +3,11 @@ and struct, and the source's init and step functions (:mod:`flatinput.export.c_c
 
 from __future__ import annotations
 
+import math
+
 from ..model.system import one_line
 
-__all__ = ["header_text", "source_text", "comment_text"]
+__all__ = ["header_text", "source_text", "comment_text", "c_number"]
 
 
 def comment_text(text: str, limit: int = 80) -> str:
@@ -68,7 +70,8 @@ struct {prefix}_controller {{
     double gains[{n}];            /* lambda_0 .. lambda_{n - 1}{gains_note} */
     long degraded_steps;          /* steps without a real root (least residual taken) */
     long singular_steps;          /* steps without a finite input (u[k-1] held) */
-    int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */\
+    int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */
+    double u_min, u_max, du_max;  /* the actuator's limits (HUGE_VAL: none); init: the model's */\
 {parameters_member}{lead_member}
 }};
 
@@ -152,7 +155,8 @@ def _parameter_parts(system, prefix: str, fields: list) -> tuple:
 
 
 def source_text(system, prefix: str, helpers: str, body: list, m: int, dt: float, lam: list,
-                fields: list, shaped: bool, sampled: bool = False) -> str:
+                fields: list, shaped: bool, sampled: bool = False,
+                limits: tuple = (-math.inf, math.inf, math.inf)) -> str:
     """``<prefix>_controller.c``: the helpers, init and the step around ``body``."""
     upper = prefix.upper()
     title = comment_text(system.name)
@@ -174,6 +178,9 @@ void {prefix}_controller_init(struct {prefix}_controller *c, double u_init)
     c->degraded_steps = 0;
     c->singular_steps = 0;
     c->status = {upper}_OK;
+    c->u_min = {c_number(limits[0])};
+    c->u_max = {c_number(limits[1])};
+    c->du_max = {c_number(limits[2])};
 {parameters_init}{lead_init}}}
 
 double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
@@ -182,3 +189,11 @@ double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
 {chr(10).join(body)}
 }}
 """
+
+
+def c_number(value: float) -> str:
+    """A double in C: its shortest round-trip spelling, or +-HUGE_VAL (math.h's infinity,
+    a double: -INFINITY is a float that -Wdouble-promotion flags)."""
+    if math.isinf(value):
+        return "HUGE_VAL" if value > 0 else "-HUGE_VAL"
+    return repr(float(value))

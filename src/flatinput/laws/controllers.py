@@ -112,6 +112,13 @@ class ControlLaw:
         NaN where it is undefined)."""
         raise NotImplementedError
 
+    def applied(self, u: float) -> float:
+        """The actuator's limits applied ``u`` instead of the last step's answer: a law
+        with a memory of its inputs takes the applied one (no wind-up).  Returns 0.0."""
+        if hasattr(self, "previous"):
+            self.previous = float(u)
+        return 0.0
+
 
 class FlatInputController(ControlLaw):
     """Flat-input tracking controller with a dynamic compensator.
@@ -151,6 +158,13 @@ class FlatInputController(ControlLaw):
         else:
             y, v = feedback_demand(model, self.comp, self.gains, x, self.history, ref)
         return self._taken(self.comp.step(x, self.history, v, self.previous), y, v)
+
+    def applied(self, u: float) -> float:
+        """The compensator's history holds the applied input (see ControlLaw.applied)."""
+        self.previous = float(u)
+        if self.history:
+            self.history[0] = float(u)
+        return 0.0
 
     def _taken(self, step: Step, y, v: float) -> tuple[Step, float]:
         """Apply ``step`` (history and u[k-1] move on where it is ok) and record the

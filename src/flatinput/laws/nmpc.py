@@ -47,6 +47,7 @@ NMPC_OPTIONS: dict[str, float | None] = {
     "domain_margin": 0.02,
     "u_min": None,
     "u_max": None,
+    "du_max": None,              # |U[k] - U[k-1]| <= du_max dt (the actuator's rate limit)
     "max_iter": 100,             # IPOPT iterations per sample
 }
 
@@ -83,6 +84,8 @@ def check_options(options: Mapping) -> dict:
     for key in ("output_weight", "input_rate_weight", "domain_margin"):
         if merged[key] < 0:
             raise OptionError(f"nmpc option {key} must be >= 0", field="controller_options")
+    if merged["du_max"] is not None and merged["du_max"] <= 0:
+        raise OptionError("nmpc option du_max must be positive", field="controller_options")
     if merged["prediction_step"] is not None and merged["prediction_step"] <= 0:
         raise OptionError("nmpc option prediction_step must be positive",
                          field="controller_options")
@@ -151,6 +154,10 @@ class NonlinearMPC(ControlLaw):
             y = output(*[X[i, k + 1] for i in range(n)])[0]
             cost += opts["output_weight"] * (y - y_ref[k]) ** 2
             cost += opts["input_rate_weight"] * (U[k] - previous) ** 2
+            if opts["du_max"] is not None:
+                constraints.append(U[k] - previous)
+                lower.append(-opts["du_max"] * dt)
+                upper.append(opts["du_max"] * dt)
             previous = U[k]
             if margins is not None:
                 g = margins(*[X[i, k + 1] for i in range(n)])

@@ -9,6 +9,8 @@ ask here, so that a new law is registered in one place.
 
 from __future__ import annotations
 
+import math
+
 from .baselines import BASELINES
 from .compensator_base import Compensator
 from .compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
@@ -97,5 +99,10 @@ def make_law(spec, model, x0) -> ControlLaw:
         return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
                    **dict(spec.controller_options))
     span = {"t_final": spec.t_final} if getattr(law, "needs_t_final", False) else {}
-    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles, **span,
-               **dict(spec.controller_options))
+    options = dict(spec.controller_options)
+    if law is NonlinearMPC:       # the same actuator as every law, where its own is not set
+        for name in ("u_min", "u_max", "du_max"):
+            value = getattr(spec, name)
+            if options.get(name) is None and math.isfinite(value):
+                options[name] = value
+    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles, **span, **options)

@@ -19,7 +19,7 @@ from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from ..results.metrics import METRIC_NAMES, Tolerance, tracked
 
-__all__ = ["LoopSpec", "as_tolerance", "INTEGRATORS", "MAX_STEPS"]
+__all__ = ["LoopSpec", "actuator_limits", "as_tolerance", "INTEGRATORS", "MAX_STEPS"]
 
 #: Plant integrators: fixed-step RK4, or a :func:`scipy.integrate.solve_ivp` method.
 INTEGRATORS = ("rk4", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
@@ -85,6 +85,9 @@ class LoopSpec:
     atol: float = 1e-12
     tolerance: Tolerance = Tolerance()
     controller_options: tuple = ()
+    u_min: float = -math.inf
+    u_max: float = math.inf
+    du_max: float = math.inf
 
     @classmethod
     def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
@@ -96,7 +99,9 @@ class LoopSpec:
              metrics: Sequence[str] | None = None,
              baseline_poles: Sequence[complex] | None = None,
              rtol: float = 1e-10, atol: float = 1e-12,
-             tolerance=None, controller_options: Mapping | None = None) -> "LoopSpec":
+             tolerance=None, controller_options: Mapping | None = None,
+             u_min: float | None = None, u_max: float | None = None,
+             du_max: float | None = None) -> "LoopSpec":
         """Check the options and build the specification.
 
         Raises
@@ -140,12 +145,19 @@ class LoopSpec:
                              f"values, got {controller_options!r}"[:200],
                              field="controller_options") from None
         options = CONTROLLERS[controller].check_options(given)
+        limits = actuator_limits(design.system, u_min, u_max, du_max)
         return cls(design, t_final, dt, h, controller, compensator,
                    resolve_gains(design.n, gains, poles), u_init, integrator,
                    bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),
                    None if baseline_poles is None else tuple(baseline_poles),
                    float(rtol), float(atol), as_tolerance(tolerance),
-                   tuple(sorted(options.items())))
+                   tuple(sorted(options.items())), *limits)
+
+    @property
+    def limited(self) -> bool:
+        """Whether the actuator has a limit (a bound on u or on its rate)."""
+        return math.isfinite(self.u_min) or math.isfinite(self.u_max) or \
+            math.isfinite(self.du_max)
 
     @property
     def substeps(self) -> int:
@@ -180,6 +192,8 @@ class LoopSpec:
                 "integrator": self.integrator,
                 **({"controller_options": dict(self.controller_options)}
                    if self.controller_options else {}),
+                **({"u_min": self.u_min, "u_max": self.u_max, "du_max": self.du_max}
+                   if self.limited else {}),
                 "tolerance": {"relative": self.tolerance.relative,
                               "floor": self.tolerance.floor}}
 
@@ -189,6 +203,30 @@ class LoopSpec:
         return bool(tracked([status], [math.nan if rms is None else rms],
                             [metrics["reference_range"]], self.tolerance,
                             [metrics["initial_error"]])[0])
+
+
+def actuator_limits(system, u_min=None, u_max=None, du_max=None) -> tuple:
+    """(u_min, u_max, du_max): the options where given, else the model's (``u_min``,
+    ``u_max``, ``du_max`` fields), else none (infinite); an OptionError names a bad one.
+
+    ``du_max`` bounds the input's rate, |u[k] - u[k-1]| <= du_max dt.
+    """
+    chosen = {name: getattr(system, name, None) if value is None else value
+              for name, value in (("u_min", u_min), ("u_max", u_max), ("du_max", du_max))}
+    low = -math.inf if chosen["u_min"] is None else number(chosen["u_min"], "u_min",
+                                                           finite=False)
+    high = math.inf if chosen["u_max"] is None else number(chosen["u_max"], "u_max",
+                                                           finite=False)
+    rate = math.inf if chosen["du_max"] is None else number(chosen["du_max"], "du_max",
+                                                            finite=False)
+    if not low < high:
+        raise OptionError(f"u_min = {low:g} must be below u_max = {high:g}", field="u_min")
+    if not rate > 0:
+        raise OptionError(f"du_max must be positive, got {rate:g}", field="du_max")
+    if low == math.inf or high == -math.inf:
+        raise OptionError("an input bound of the wrong infinity leaves no admissible input",
+                          field="u_min" if low == math.inf else "u_max")
+    return low, high, rate
 
 
 def as_tolerance(value) -> Tolerance:

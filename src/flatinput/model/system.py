@@ -8,6 +8,7 @@ safe parser of :mod:`flatinput.model.expressions`.
 from __future__ import annotations
 
 import keyword
+import math
 import re
 import unicodedata
 from pathlib import Path
@@ -27,7 +28,8 @@ __all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved", "one_line"]
 RESERVED_NAMES = frozenset({"t", "u_f", "I", "oo", "nan", "zoo", *CONSTANTS, *FUNCTIONS})
 _DERIVATIVE_NAME = re.compile(r"^[uy]_\d+$")
 _FIELDS = ("name", "description", "states", "input", "output", "parameters",
-           "dynamics", "alpha", "domain", "initial_state", "operating_input")
+           "dynamics", "alpha", "domain", "initial_state", "operating_input", "u_min", "u_max",
+           "du_max")
 _REQUIRED = ("states", "input", "output", "dynamics")
 
 
@@ -66,6 +68,9 @@ class System:
         takes the drift f(x, u_op) (not f(x, 0), which may be a limit or far
         from any operating point) and expands the compensator around u_op;
         inputs stay in u everywhere the user sees them.  Default 0.
+    u_min, u_max, du_max : float or str, optional
+        The actuator's bounds on u and on its rate (per unit time), numbers or
+        expressions in the parameters: every run's defaults.
     name : str, optional
         Human-readable name.
     description : str, optional
@@ -91,7 +96,8 @@ class System:
     def __init__(self, states: Sequence, input, output, dynamics, parameters: Mapping | None = None,
                  alpha=None, domain: Iterable | None = None, initial_state: Sequence | None = None,
                  name: str | None = None, description: str = "", source: str = "<python>",
-                 identifier: str | None = None, operating_input=None):
+                 identifier: str | None = None, operating_input=None, u_min=None, u_max=None,
+                 du_max=None):
         self.source = source
         state_names = self._names("states", states)
         if not state_names:
@@ -150,6 +156,25 @@ class System:
                              str(operating_input))
         #: u_op as a number (nominal parameters).
         self.operating_value = float(value)
+        #: The actuator's limits (None: no limit).
+        self.u_min, self.u_max, self.du_max = (self._limit(field, v, nominal_values) for field, v
+                                               in (("u_min", u_min), ("u_max", u_max),
+                                                   ("du_max", du_max)))
+        if self.u_min is not None and self.u_max is not None and not self.u_min < self.u_max:
+            raise ModelError(f"u_min = {self.u_min:g} must be below u_max = {self.u_max:g}",
+                             source, "u_min")
+        if self.du_max is not None and not self.du_max > 0:
+            raise ModelError(f"the rate limit must be positive, got {self.du_max:g}", source,
+                             "du_max")
+
+    def _limit(self, field: str, value, nominal: dict) -> float | None:
+        try:
+            number = None if value is None else parse_number(value, nominal)
+        except InputError as exc:
+            raise exc.located(self.source, field, kind=ModelError) from None
+        if number is not None and math.isnan(number):
+            raise ModelError("expected a number", self.source, field, str(value))
+        return number
 
     # -- construction helpers -------------------------------------------------
     def _names(self, field: str, values: Iterable) -> list[str]:
@@ -313,7 +338,8 @@ class System:
                    domain=data.get("domain"), initial_state=data.get("initial_state"),
                    name=data.get("name"), description=data.get("description", ""),
                    source=source, identifier=identifier,
-                   operating_input=data.get("operating_input"))
+                   operating_input=data.get("operating_input"), u_min=data.get("u_min"),
+                   u_max=data.get("u_max"), du_max=data.get("du_max"))
 
     @classmethod
     def from_yaml(cls, path: str | Path, identifier: str | None = None) -> "System":

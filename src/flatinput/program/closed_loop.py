@@ -12,7 +12,8 @@ per scenario in the layout of :data:`ROW`.
 
 The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``;
 sampled, ``sampled_step``; noisy, ``measure``),
-``rk4_plant`` and ``signum`` (:func:`signum`), and the model functions
+``rk4_plant``, ``signum`` (:func:`signum`) and ``actuator``
+(:func:`flatinput.program.actuator.actuator`), and the model functions
 ``initial_state``, ``reference``, ``reference_value``, ``lower_derivatives``,
 ``phi_lower``, ``output``, ``margins``, ``det_q``, ``rd`` and ``flat_input``
 (see :func:`flatinput.engines.codegen.kernel_source`).  With ``control="call"`` the
@@ -23,9 +24,6 @@ runs this same loop in Python (:func:`flatinput.engines.simulation.run_python`).
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, Return, While, break_
 
@@ -37,7 +35,7 @@ from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer
                     negation, rint, scalars)
 from .sums import RunningSums
 
-__all__ = ["run", "signum", "settings_of", "Record", "ROW", "SETTINGS"]
+__all__ = ["run", "signum", "ROW", "SETTINGS"]
 
 #: Columns of a result row: status code, status time, then the running sums of
 #: :class:`~flatinput.results.metrics.MetricSums` in field order.
@@ -45,7 +43,7 @@ ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.na
 
 #: The entries of the ``settings`` argument, in order.
 SETTINGS = ("t_final", "dt", "h", "u_init", "stop_at_domain_exit", "divergence_bound",
-            "settle_time")
+            "settle_time", "u_min", "u_max", "du_max")
 
 _S, _s, _k, _j, _i0, _row, _last, _jj = sp.symbols("S s k j i0 row last jj", integer=True)
 _substeps, _samples = sp.symbols("substeps samples", integer=True)
@@ -60,6 +58,9 @@ _values, _plant, _gains, _settings, _noise, _out, _xs, _us, _ys, _yr, _ufs = (
         ("values", 2), ("plant", 2), ("gains", 1), ("settings", 1), ("noise", 2), ("out", 2),
         ("xs", 2), ("us", 1), ("ys", 1), ("yr", 1), ("ufs", 1)))
 _std = sp.Symbol("std")
+# the actuator's limits, and the law's own answer before them
+_u_min, _u_max, _du_max, _asked, _step_max = sp.symbols("u_min u_max du_max asked step_max")
+_near = sp.Float(1e-9)     # an input this close (relative) to a limit is at it
 # the sampled law's inputs older than the history: u[k-m-1], u[k-m-2]
 _past = sp.symbols("past_0 past_1")
 
@@ -272,6 +273,7 @@ class _Loop:
             *(law if self.called else [If(isfinite(_demand), law)]),
             If(_flag >= NO_ROOT, [*_stop_with(Status.SINGULAR, _tk), break_]),
             If(sp.Eq(_flag, DEGRADED), [Assignment(sums.degraded, sums.degraded + 1)]),
+            *self.limits(),
             If(abs(_u - _held) / _dt > sums.max_du,
                [Assignment(sums.max_du, abs(_u - _held) / _dt)]),
             *history,
@@ -281,6 +283,24 @@ class _Loop:
             If(negation(_active), [break_]),
             Assignment(_held, _u),
             Assignment(_k, _k + 1)]
+
+    def limits(self) -> list:
+        """The actuator: u[k] within du_max dt of u[k-1], then within [u_min, u_max]
+        (infinite limits change nothing).  What follows, the history, the hold and
+        the metrics, sees the applied input; a called law is told it (``applied``).
+        ``time_at_limit`` counts the periods the applied input sits on a bound or
+        moved by the largest step, whether the law or the limit put it there."""
+        sums = self.sums
+        return [
+            Assignment(_asked, _u),
+            Assignment(_step_max, _du_max * _dt),
+            Assignment(_u, call("actuator", _u, _held, _u_min, _u_max, _du_max, _dt)),
+            # at a limit: on a bound, or moved by the largest step (whoever put it there)
+            If(sp.Or(_u >= _u_max - _near * (1 + abs(_u)), _u <= _u_min + _near * (1 + abs(_u)),
+                     abs(_u - _held) >= _step_max * (1 - _near)),
+               [Assignment(sums.at_limit, sums.at_limit + _substeps)]),
+            *([If(sp.Ne(_u, _asked), [Assignment(_asked, call("applied", _u))])]
+              if self.called else [])]
 
     def _work(self) -> list:
         """The work arrays of the printed law (none for a called one)."""
@@ -347,6 +367,8 @@ class _Loop:
             Assignment(_bound, sp.Min(setting["divergence_bound"],
                                       sp.Float(1.7976931348623157e308))),
             Assignment(_settle, setting["settle_time"]),
+            Assignment(_u_min, setting["u_min"]), Assignment(_u_max, setting["u_max"]),
+            Assignment(_du_max, setting["du_max"]),
             Assignment(_substeps, integer(rint(_dt / _h))),
             Assignment(_samples, integer(rint(setting["t_final"] / _dt))),
             Allocate(_out, (_S, len(ROW))),
@@ -355,40 +377,3 @@ class _Loop:
             For(_s, sp.Range(0, _S), [Assignment(_out[_s, ROW["status"]], int(Status.FAILED))]),
             scenarios,
             Return(_out)]
-
-
-def settings_of(spec) -> np.ndarray:
-    """The ``settings`` argument of the loop from a :class:`~flatinput.laws.spec.LoopSpec`."""
-    return np.array([float(getattr(spec, name)) for name in SETTINGS])
-
-
-class Record:
-    """The arrays ``run_record`` fills for one run of ``rows`` integrator rows, and
-    what its result row says.
-
-    Attributes
-    ----------
-    xs, us, ys, yr, ufs : numpy.ndarray
-        States, held input, output, reference and flat input at every row.
-    """
-
-    def __init__(self, rows: int, n: int):
-        self.xs = np.zeros((rows, n))
-        self.us, self.ys, self.yr, self.ufs = (np.zeros(rows) for _ in range(4))
-
-    def arrays(self) -> tuple:
-        """``(xs, us, ys, yr, ufs)``, in the order ``run_record`` takes them."""
-        return self.xs, self.us, self.ys, self.yr, self.ufs
-
-    @staticmethod
-    def outcome(row: np.ndarray, h: float) -> tuple[str, float | None, dict, int]:
-        """(status label, status time or None, metrics, rows the run reached) from the
-        result row: the metrics of :data:`~flatinput.results.metrics.METRIC_NAMES`, None
-        where the loop measured none."""
-        columns = MetricSums.from_rows(row[None, :], offset=ROW["status_time"] + 1).columns(h)
-        metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
-                   for k in METRIC_NAMES}
-        metrics["degraded_steps"] = int(metrics["degraded_steps"])
-        status = Status(int(row[ROW["status"]]))
-        when = None if status == Status.OK else float(row[ROW["status_time"]])
-        return status.label, when, metrics, int(round(metrics["duration"] / h)) + 1

@@ -43,9 +43,9 @@ class RunningSums:
         self.det = "min_abs_det_q" in metrics
         (self.max_e, self.sum_e, self.count_e, self.max_s, self.sum_s, self.count_s, self.max_u,
          self.max_du, self.min_d, self.min_q, self.rmin, self.rmax, self.inside, self.degraded,
-         self.e, self.r0, self.e0) = sp.symbols("max_e sum_e count_e max_s sum_s count_s max_u "
-                                                "max_du min_d min_q rmin rmax inside_rows "
-                                                "degraded_steps e r0 e0")
+         self.e, self.r0, self.e0, self.at_limit) = sp.symbols(
+            "max_e sum_e count_e max_s sum_s count_s max_u max_du min_d min_q rmin rmax "
+            "inside_rows degraded_steps e r0 e0 at_limit")
 
     def start(self) -> list:
         zero, inf = sp.Float(0.0), INF
@@ -53,7 +53,7 @@ class RunningSums:
             (self.max_e, zero), (self.sum_e, zero), (self.count_e, zero), (self.max_s, -inf),
             (self.sum_s, zero), (self.count_s, zero), (self.max_u, zero), (self.max_du, zero),
             (self.min_d, inf), (self.min_q, inf), (self.rmin, inf), (self.rmax, -inf),
-            (self.inside, zero), (self.degraded, zero), (self.e, zero))]
+            (self.inside, zero), (self.degraded, zero), (self.e, zero), (self.at_limit, zero))]
 
     def first(self, x, ps, vs) -> list:
         """The initial error |y*(0) - y(0)|, where it is measured."""
@@ -119,5 +119,5 @@ class RunningSums:
                  "degraded": self.degraded, "duration": duration,
                  "ref_min": kept(self.reference, self.rmin),
                  "ref_max": kept(self.reference, self.rmax),
-                 "initial_error": kept(self.initial, self.e0)}
+                 "initial_error": kept(self.initial, self.e0), "at_limit": self.at_limit}
         return [Assignment(entry(name), value[name]) for name in MetricSums.names()]

@@ -22,7 +22,7 @@ __all__ = ["METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
 METRIC_NAMES = ("final_error", "max_error", "rms_error", "max_error_settled",
                 "rms_error_settled", "max_abs_u", "max_abs_du_dt", "min_singular_distance",
                 "min_abs_det_q", "time_in_domain", "degraded_steps", "duration",
-                "reference_range", "initial_error")
+                "reference_range", "initial_error", "time_at_limit")
 
 #: What the reference simulator measures of the controller's own computation: wall time
 #: of one controller step (median, mean, max, seconds), steps whose online solver failed,
@@ -112,6 +112,7 @@ class MetricSums:
     ref_min: np.ndarray       # smallest and largest y* over the rows
     ref_max: np.ndarray
     initial_error: np.ndarray  # |y* - y| at t = 0
+    at_limit: np.ndarray       # integrator rows whose held input an actuator limit set
 
     #: Initial value of each field: maxima start at 0 (-inf for the settled one and
     #: the reference), minima at +inf, sums and counts at 0.
@@ -145,7 +146,8 @@ class MetricSums:
         ``degraded_steps`` (steps without a real root); ``duration`` (simulated
         seconds); ``reference_range`` max y* - min y* over the rows (what the
         ``tracked`` verdict scales its tolerance by, with ``initial_error``
-        |y*(0) - y(0)|).
+        |y*(0) - y(0)|); ``time_at_limit`` (seconds the held input was the one an
+        actuator limit set instead of the law's).
         """
         settled = self.count_settled > 0
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -166,6 +168,7 @@ class MetricSums:
                 "duration": self.duration,
                 "reference_range": self.ref_max - self.ref_min,
                 "initial_error": self.initial_error,
+                "time_at_limit": self.at_limit * h,
             }
         return {name: out[name] for name in METRIC_NAMES}
 

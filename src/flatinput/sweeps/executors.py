@@ -22,7 +22,7 @@ from ..engines.batch import simulate_batch
 from ..engines.codegen import (compiled_sweep_kernel, kernel_threads, load_kernel,
                                metrics_from_kernel, run_kernel, sampled_options,
                                shaped_options)
-from ..program.closed_loop import settings_of
+from ..program.records import settings_of
 from ..errors import FlatInputError, OptionError, capped
 from ..model.expressions import parse_expression
 from ..symbolic.kernels import numeric_model

@@ -192,6 +192,12 @@ def engine_reason(engine: str, options: dict, names, design=None,
     noisy = sees_noise(controller, options.get("noise") or "noise" in names)
     reason = unsupported(engine, controller, compensator, noisy,
                          options.get("integrator", "rk4"))
+    limited = spec.limited if spec is not None else any(
+        options.get(k) is not None for k in ("u_min", "u_max", "du_max")) or any(
+        getattr(getattr(design, "system", None), k, None) is not None
+        for k in ("u_min", "u_max", "du_max"))
+    if reason is None and engine == "numpy" and limited:
+        reason = "the NumPy engine applies no actuator limits (the numba and Python engines do)"
     if reason is None and engine == "numba" and isinstance(design, FlatInputDesign):
         # (the six-state cart's kernel compiles in 89 s, then runs 2.4x NumPy's speed)
         if design.is_large() or not is_small(design.output_derivatives[-1], 5000):

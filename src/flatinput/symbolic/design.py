@@ -56,7 +56,7 @@ class DesignRecipe:
     def _text(self) -> str:     # printing the expressions costs about a millisecond
         return repr([self.system.source, repr(self.system.dynamics), repr(self.system.output),
                      repr(self.system.drift), self.alpha, self.backend, self.samples,
-                     self.seed])
+                     self.seed, self.system.u_min, self.system.u_max, self.system.du_max])
 
     def fingerprint(self) -> str:
         """Text that changes whenever the design could."""
