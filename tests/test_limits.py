@@ -13,6 +13,7 @@ import pytest
 import flatinput as fi
 from flatinput.cli import main
 from flatinput.engines.codegen import numba_available
+from flatinput.laws.controllers import ShapedFeedbackController
 from flatinput.laws.registry import make_law
 from flatinput.laws.spec import LoopSpec
 from flatinput.symbolic.kernels import numeric_model
@@ -183,3 +184,22 @@ def test_the_c_step_applies_the_same_actuator(pendulum, tmp_path):
         u = lib.pendulum_controller_step(ctypes.byref(c), (ctypes.c_double * 3)(*run.x[10 * k]),
                                          (ctypes.c_double * 4)(*ref))
         assert u == pytest.approx(applied[k], rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+def test_the_shaped_search_scores_admissible_inputs(pendulum, monkeypatch):
+    """The search rolls its candidates out as the actuator applies them: the same on
+    both engines, within the limits. On the public grid's hold y* = -0.75 from
+    y0 = 0.2 with issue 24's actuator it tracks; ranking the unclamped candidates (the
+    law not told the limits) loses it, as it lost 6 of the 16 holds."""
+    limits = dict(u_min=-2.0, u_max=2.0, du_max=20.0)
+    case = dict(reference="-0.75", x0=[0.2, 0, math.pi / 2], t_final=20.0, gains=[2, 6, 4],
+                compensator="lookahead", controller="shaped")
+    python = fi.simulate(pendulum, **case, **limits)
+    compiled = fi.simulate(pendulum, **case, **limits, engine="numba")
+    assert np.max(np.abs(python.u - compiled.u)) < 1e-9
+    assert np.max(np.abs(python.u)) <= 2.0 and python.metrics["time_at_limit"] > 0
+    assert python.status == "ok" and python.metrics["final_error"] < 1e-2
+    monkeypatch.setattr(ShapedFeedbackController, "takes_limits", False)
+    blind = fi.simulate(pendulum, **case, **limits)
+    assert blind.metrics["final_error"] > 1.0

@@ -208,8 +208,9 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
         body += ["    {   /* the search; where every candidate fails, the plain law's step */",
                  f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], "
                  f"cand[{places}], r_[3];",
+                 "        const double limits[3] = {c->u_min, c->u_max, c->du_max};",
                  f"        {prefix}_shaped_step({arguments}, v, previous, dt, ref, c->gains, "
-                 f"c->lead, found, ranked, coeff, cand, {P}, r_);",
+                 f"limits, c->lead, found, ranked, coeff, cand, {P}, r_);",
                  "        u = r_[0];",
                  "        c->lead = r_[2];",
                  f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
@@ -238,7 +239,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
              "return previous; }",
              f"    if (c->status == {upper}_DEGRADED) c->degraded_steps += 1;",
              "    /* the actuator's limits: the history holds the applied input */",
-             f"    u = {prefix}_actuator(u, previous, c->u_min, c->u_max, c->du_max, dt);"]
+             f"    u = {prefix}_actuator(u, previous, c->u_min, c->u_max, c->du_max, dt, {P});"]
     if m > 1:
         body.append(f"    for (int i = {m - 1}; i > 0; --i) c->history[i] = c->history[i - 1];")
     body.append("    c->history[0] = u;")
@@ -282,7 +283,8 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
                                    margins=lookahead or law == "shaped"))
     parts.append(_compensator_c(step, fields, prefix, p))
     parts.append("/* The actuator (the step program's). */\n"
-                 + c_source([actuator()], names=lambda name: f"{prefix}_{name}"))
+                 + c_source([actuator()], names=lambda name: f"{prefix}_{name}",
+                            context=(p, "p")))
     places, X, H = max(degree, 1), _spelled("x", n), _spelled("h", m)
     arguments = ", ".join(a for a in (X, H) if a)
     if not law:      # (the law's step calls the compensator itself)
@@ -372,4 +374,4 @@ def _search_c(step, fields, prefix: str, p: str, law: str, options: dict) -> str
                                 step.root_choice == "lookahead")
     return ("/* The shaped search (the step program's). */\n"
             + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
-                       read_only={"preview", "gains"}))
+                       read_only={"preview", "gains", "limits"}))

@@ -20,6 +20,7 @@ from ..errors import DesignError, OptionError
 from ..program.loop import backward_differences
 from ..program import python_functions
 from ..program.compensation import DEGRADED, NO_ROOT, OK
+from ..program.actuator import actuator
 from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
@@ -294,10 +295,16 @@ class ShapedFeedbackController(FeedbackController):
             merged[key] = int(merged[key])
         return merged
 
+    #: The law scores its candidates as the actuator applies them (``make_law`` passes
+    #: the loop's limits).
+    takes_limits = True
+
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
-                 x0: Sequence[float] = (), **options):
+                 x0: Sequence[float] = (), limits: Sequence[float] = (-math.inf, math.inf,
+                                                                      math.inf), **options):
         super().__init__(model, compensator, gains, u_init, x0=x0)
         self.options = self.check_options(options)
+        self.limits = np.array(limits, dtype=float)      # u_min, u_max, du_max
         self.lead = 0.0      # the offset that won the last search
         n, degree = model.n, compensator.degree if compensator.solution == "polynomial" else 1
         places = max(degree, 1)
@@ -317,7 +324,8 @@ class ShapedFeedbackController(FeedbackController):
         for j in range(self.options["horizon"] + 1):
             self._preview[j * (n + 1):(j + 1) * (n + 1)] = previewed.derivatives(t + j * dt, n)
         u, flag, self.lead = self._search(*x, *self.history[:comp.m], v, self.previous, dt,
-                                          self._preview, self._gains, self.lead, *self._arrays)
+                                          self._preview, self._gains, self.limits, self.lead,
+                                          *self._arrays)
         # where every candidate failed, the plain law's step (with its message)
         step = Step(float(u)) if flag == OK else comp.step(x, self.history, v, self.previous)
         return self._taken(step, y, v)
@@ -343,6 +351,11 @@ def _answer(step: Step, previous: float) -> tuple:
     return step.u, DEGRADED if step.degraded else OK
 
 
+#: The step program's actuator as a Python function (the shaped search scores inputs
+#: as they would be applied).
+_ACTUATOR = python_functions([actuator()], {})["actuator"]
+
+
 def search_namespace(model, comp: Compensator, substeps: int) -> dict:
     """What a printed search (shaped, sampled) calls, for the Python target: the
     compensator's and the model's pieces under numba's error model (an undefined
@@ -359,6 +372,7 @@ def search_namespace(model, comp: Compensator, substeps: int) -> dict:
         return _answer(comp.step(x, h, demand, previous), previous)
 
     return {"candidates": candidates, "choose": choose, "compensate": compensate,
+            "actuator": _ACTUATOR,
             "advance": _undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
             "worst": lambda *a: model.worst_margin(a[:n], a[n]),
             "det_q": _undefined(lambda *a: model.det_q(*a)[0], 0),

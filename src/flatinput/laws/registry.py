@@ -96,8 +96,10 @@ def make_law(spec, model, x0) -> ControlLaw:
     """The control law of ``spec`` for one run from ``x0``."""
     law = CONTROLLERS[spec.controller]
     if law.uses_compensator:
+        limits = ({"limits": (spec.u_min, spec.u_max, spec.du_max)}
+                  if getattr(law, "takes_limits", False) else {})
         return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
-                   **dict(spec.controller_options))
+                   **limits, **dict(spec.controller_options))
     span = {"t_final": spec.t_final} if getattr(law, "needs_t_final", False) else {}
     options = dict(spec.controller_options)
     if law is NonlinearMPC:       # the same actuator as every law, where its own is not set

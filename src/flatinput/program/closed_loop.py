@@ -61,6 +61,7 @@ _std = sp.Symbol("std")
 # the actuator's limits, and the law's own answer before them
 _u_min, _u_max, _du_max, _asked, _step_max = sp.symbols("u_min u_max du_max asked step_max")
 _near = sp.Float(1e-9)     # an input this close (relative) to a limit is at it
+_limits = sp.IndexedBase("limits", shape=(3,))     # (u_min, u_max, du_max) for the search
 # the sampled law's inputs older than the history: u[k-m-1], u[k-m-2]
 _past = sp.symbols("past_0 past_1")
 
@@ -112,7 +113,8 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
                 Unpack(rp, call("reference", _tk + _jj * _dt, *vs)),
                 *(Assignment(preview[_jj * (n + 1) + i], rp[i]) for i in range(n + 1))]),
             Unpack([_u, _flag, _lead], call("shaped_step", *x, *hs, _demand, _previous, _dt,
-                                            preview, _gains, _lead, found, ranked, coeff, cand))]
+                                            preview, _gains, _limits, _lead, found, ranked,
+                                            coeff, cand))]
 
 
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
@@ -313,7 +315,10 @@ class _Loop:
         if self.shaped:
             preview = _preview(self.n, self.shaped)
             work += [Allocate(sp.IndexedBase("cand"), (places,), empty=True),
-                     Allocate(preview, preview.shape, empty=True), Assignment(_lead, 0.0)]
+                     Allocate(preview, preview.shape, empty=True), Assignment(_lead, 0.0),
+                     Allocate(_limits, (3,), empty=True),
+                     *(Assignment(_limits[i], a) for i, a in enumerate((_u_min, _u_max,
+                                                                         _du_max)))]
         if self.sampled:
             window = _window(self.n)
             work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0),

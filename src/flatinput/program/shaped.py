@@ -15,7 +15,8 @@ moves on as scalars.
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import Assignment, Comment, For, FunctionDefinition, Return, break_
+from sympy.codegen.ast import (Assignment, Comment, For, FunctionCall, FunctionDefinition,
+                               Return, break_)
 
 from .compensation import NO_ROOT, OK, work_arrays
 from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfinite, negation,
@@ -46,6 +47,16 @@ def _extra(degree: int):
             sp.IndexedBase("cand", shape=(max(degree, 1),)))
 
 
+#: The actuator's limits (u_min, u_max, du_max), an array the search takes.
+LIMITS = sp.IndexedBase("limits", shape=(3,))
+
+
+def _admitted(u, previous, dt) -> FunctionCall:
+    """What the actuator applies of ``u`` after ``previous``: the search scores inputs
+    as they would be applied (:mod:`flatinput.program.actuator`)."""
+    return call("actuator", u, previous, LIMITS[0], LIMITS[1], LIMITS[2], dt)
+
+
 def _demand(n: int, row, y) -> sp.Expr:
     """v = y*^(n) + sum lambda_i (y*_i - y_i) from the preview's row ``row``."""
     preview, gains, _ = _extra(1)
@@ -64,16 +75,17 @@ def _outputs(n: int, m: int, y, h) -> list:
 
 
 def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> FunctionDefinition:
-    """``rollout(x.., h.., u, bound, dt, preview, gains, found, ranked, coeff)``: the
-    squared output errors of the plain law from x after holding u; inf as soon as
-    they reach ``bound``, or where the rollout fails (within ``domain_margin`` of
-    the boundary, no input).  With ``lookahead`` the far root is taken where the
-    near one comes within ``root_margin`` and it keeps the larger margin."""
+    """``rollout(x.., h.., u, bound, dt, preview, gains, limits, found, ranked, coeff)``:
+    the squared output errors of the plain law from x after holding u (admissible),
+    each later input as the actuator would apply it; inf as soon as they reach
+    ``bound``, or where the rollout fails (within ``domain_margin`` of the boundary,
+    no input).  With ``lookahead`` the far root is taken where the near one comes
+    within ``root_margin`` and it keeps the larger margin."""
     x, h, xn, xo, y = (scalars("x", n), scalars("h", m), scalars("xn", n), scalars("xo", n),
                        scalars("y", n))
     u, bound, dt, previous, demand = sp.symbols("u bound dt previous demand")
-    sign, here, there, cost, error, chosen, fallback, flag = sp.symbols(
-        "sign here there cost error chosen fallback flag")
+    sign, here, there, cost, error, chosen, fallback, flag, other = sp.symbols(
+        "sign here there cost error chosen fallback flag other")
     count = sp.Symbol("count", integer=True)
     preview, gains, _ = _extra(degree)
     found, ranked, coeff = work_arrays(degree)
@@ -84,10 +96,11 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
     if lookahead and degree >= 2:     # (a rule or a linear equation has one root)
         far = [If(here < float(options["root_margin"]), [
             For(_I, sp.Range(1, count), [
-                Unpack(xo, call("advance", *x, ranked[_I], dt)),
+                Assignment(other, _admitted(ranked[_I], previous, dt)),
+                Unpack(xo, call("advance", *x, other, dt)),
                 Assignment(there, call("worst", *xo, sign)),
                 If(call("rounded", there) > call("rounded", here), [
-                    Assignment(chosen, ranked[_I]), Assignment(here, there),
+                    Assignment(chosen, other), Assignment(here, there),
                     *(Assignment(a, b) for a, b in zip(xn, xo))])])])]
     body = [
         If(negation(bound > 0), [Return(INF)]),       # the costs start at 0: cannot win
@@ -113,7 +126,7 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
                 If(sp.Or(flag >= NO_ROOT, negation(isfinite(fallback))), [Return(INF)]),
                 Assignment(ranked[0], fallback),
                 Assignment(count, 1)]),
-            Assignment(chosen, ranked[0]),
+            Assignment(chosen, _admitted(ranked[0], previous, dt)),
             Unpack(xn, call("advance", *x, chosen, dt)),
             Assignment(here, call("worst", *xn, sign)),
             *far,
@@ -121,17 +134,18 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
             Assignment(u, chosen),
             *(Assignment(a, b) for a, b in zip(x, xn))]),
         Return(cost)]
-    parameters = [*x, *h, u, bound, dt, preview, gains, found, ranked, coeff]
+    parameters = [*x, *h, u, bound, dt, preview, gains, LIMITS, found, ranked, coeff]
     return definition("rollout", parameters, body)
 
 
 def offer(n: int, m: int, degree: int) -> FunctionDefinition:
-    """``offer(x.., h.., demand, offset, previous, dt, preview, gains, best, u, found,
-    ranked, coeff, cand)``: each u[k] that demand + offset admits, rolled out:
-    ``(best, u, won)``, won 1 where one beat ``best`` (then best and u are its)."""
+    """``offer(x.., h.., demand, offset, previous, dt, preview, gains, limits, best, u,
+    found, ranked, coeff, cand)``: each u[k] that demand + offset admits, as the
+    actuator would apply it, rolled out: ``(best, u, won)``, won 1 where one beat
+    ``best`` (then best and u are its)."""
     x, h = scalars("x", n), scalars("h", m)
-    demand, offset, previous, dt, best, u, penalty, score, won = sp.symbols(
-        "demand offset previous dt best u penalty score won")
+    demand, offset, previous, dt, best, u, penalty, score, won, applied = sp.symbols(
+        "demand offset previous dt best u penalty score won applied")
     count = sp.Symbol("count", integer=True)
     preview, gains, cand = _extra(degree)
     found, ranked, coeff = work_arrays(degree)
@@ -140,21 +154,24 @@ def offer(n: int, m: int, degree: int) -> FunctionDefinition:
             Assignment(count, call("candidates", *x, *h, demand + offset, previous, dt, found,
                                    cand, coeff)),
             For(_I, sp.Range(0, count), [
-                Assignment(score, call("rollout", *x, *h, cand[_I], best - penalty, dt, preview,
-                                       gains, found, ranked, coeff) + penalty),
-                If(score < best, [Assignment(best, score), Assignment(u, cand[_I]),
+                Assignment(applied, _admitted(cand[_I], previous, dt)),
+                Assignment(score, call("rollout", *x, *h, applied, best - penalty, dt, preview,
+                                       gains, LIMITS, found, ranked, coeff) + penalty),
+                If(score < best, [Assignment(best, score), Assignment(u, applied),
                                   Assignment(won, 1.0)])]),
             Results([best, u, won])]
-    parameters = [*x, *h, demand, offset, previous, dt, preview, gains, best, u, found, ranked,
-                  coeff, cand]
+    parameters = [*x, *h, demand, offset, previous, dt, preview, gains, LIMITS, best, u, found,
+                  ranked, coeff, cand]
     return definition("offer", parameters, body)
 
 
 def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinition:
-    """``shaped_step(x.., h.., demand, previous, dt, preview, gains, lead, found, ranked,
-    coeff, cand)``: the search at one sample, ``(u, flag, centre)``: the input, the
-    compensator's flag (OK where an offset won, else the plain law's step) and the
-    offset that won (0 where none did), ``lead`` the one that won the last sample."""
+    """``shaped_step(x.., h.., demand, previous, dt, preview, gains, limits, lead, found,
+    ranked, coeff, cand)``: the search at one sample, ``(u, flag, centre)``: the input
+    (as the actuator of ``limits`` = (u_min, u_max, du_max) applies it, where an offset
+    won), the compensator's flag (OK where an offset won, else the plain law's step)
+    and the offset that won (0 where none did), ``lead`` the one that won the last
+    sample."""
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt, lead, best, u, won, found_one, centre, moved, shift, polling, flag = \
         sp.symbols("demand previous dt lead best u won found_one centre moved shift polling "
@@ -164,7 +181,8 @@ def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinitio
 
     def offered(offset) -> Unpack:
         return Unpack([best, u, won], call("offer", *x, *h, demand, offset, previous, dt,
-                                           preview, gains, best, u, found, ranked, coeff, cand))
+                                           preview, gains, LIMITS, best, u, found, ranked,
+                                           coeff, cand))
 
     # the offset that won the last sample first: its score bounds the others sooner
     body = [Assignment(best, INF), Assignment(u, previous), Assignment(centre, lead),
@@ -187,7 +205,8 @@ def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinitio
              Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
                                     coeff)),
              Results([u, flag, 0.0])]
-    parameters = [*x, *h, demand, previous, dt, preview, gains, lead, found, ranked, coeff, cand]
+    parameters = [*x, *h, demand, previous, dt, preview, gains, LIMITS, lead, found, ranked,
+                  coeff, cand]
     return definition("shaped_step", parameters, body)
 
 
