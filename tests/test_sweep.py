@@ -204,3 +204,28 @@ def test_sweep_uses_the_design_it_is_given_and_workers_rebuild_its_recipe():
         sweep(d, "0.1", ["y0", "0", "pi/2"], alpha="sin(x3)", **kw)
     with pytest.raises(fi.OptionError, match="unknown option.*t_end"):
         sweep(d, "0.1", ["y0", "0", "pi/2"], t_end=3.0, **kw)
+
+
+def test_mismatch_is_a_grid_axis_of_the_plants_parameter(tmp_path, capsys):
+    """--mismatch k=-10%:10%:3 sweeps the plant's k at 0.9, 1 and 1.1 times nominal; the
+    controller keeps the nominal (the nominal row is the unmismatched run)."""
+    from pathlib import Path
+    from flatinput.cli import main
+
+    model = str(Path(__file__).resolve().parent.parent / "examples" / "models" / "maglev.yaml")
+    out = tmp_path / "m.csv"
+    args = ["sweep", model, "--reference", "0.05 + 0.01*sin(t)", "--x0", "0.05,0,6.2642",
+            "--poles=-5,-5,-5", "--u-init", "6.2642", "--t-final", "10", "--dt", "0.01",
+            "--h", "0.001", "--controller", "sampled", "--engine", "python", "--jobs", "1",
+            "--out", str(out)]
+    assert main([*args, "--mismatch", "k=-10%:10%:3"]) == 0
+    table = read_table(out)
+    assert np.allclose(table["k"], [0.0009, 0.001, 0.0011])
+    nominal = fi.simulate(cached_design(model), "0.05 + 0.01*sin(t)", [0.05, 0, 6.2642], 10.0,
+                          dt=0.01, h=0.001, poles=[-5, -5, -5], u_init=6.2642,
+                          controller="sampled")
+    assert table["final_error"][1] == pytest.approx(nominal.metrics["final_error"], rel=1e-6)
+    assert min(table["final_error"][0], table["final_error"][2]) > 100 * table["final_error"][1]
+    assert main([*args, "--mismatch", "q=-10%:10%:3"]) == 2
+    assert "a parameter of the model (m, k, g" in capsys.readouterr().err
+    assert main([*args, "--mismatch", "k=-10%:10%:3", "--grid", "k=0.001:0.002:2"]) == 2

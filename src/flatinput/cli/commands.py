@@ -260,10 +260,10 @@ def _poles(text: str) -> list:
 def sweep_command(args: argparse.Namespace) -> int:
 
     options = _simulate_options(args)
+    chosen = load_design(args, derive=False)
     try:
-        summary = sweep(load_design(args, derive=False), args.reference,
-                        _expressions(args.x0, "x0"),
-                        **_sweep_axes(args), out=args.out, resume=args.resume, jobs=args.jobs,
+        summary = sweep(chosen, args.reference, _expressions(args.x0, "x0"),
+                        **_sweep_axes(args, chosen.system), out=args.out, resume=args.resume, jobs=args.jobs,
                         scheduler=args.scheduler, chunk_size=args.chunk_size,
                         engine=args.engine, keep=False,
                         metrics=(None if args.metrics is None else
@@ -285,10 +285,11 @@ def sweep_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep_axes(args) -> dict:
+def _sweep_axes(args, system) -> dict:
     values = dict(_axis(v, "--values", 0) for v in args.values)
     grid = {name: (a, b, c) for name, (a, b, c) in
             (_axis(g, "--grid", 3) for g in args.grid)}
+    grid.update(_mismatch_axes(args.mismatch, system, grid))
     random = {name: tuple(r) for name, r in (_axis(g, "--random", 2) for g in args.random)}
     return dict(values=values, grid=grid, random=random, samples=args.samples, seed=args.seed)
 
@@ -306,7 +307,7 @@ def compare_command(args: argparse.Namespace) -> int:
     summaries = compare(chosen, args.reference, _expressions(args.x0, "x0"), args.out,
                         controllers=controllers, jobs=args.jobs,
                         title=args.title or f"{system.name}: controller comparison",
-                        **_sweep_axes(args), **options)
+                        **_sweep_axes(args, system), **options)
     for spec, summary in summaries.items():
         step = step_time_text(summary, "median")
         timing = "" if step == "-" else f", step time median {step}"
@@ -314,6 +315,28 @@ def compare_command(args: argparse.Namespace) -> int:
               f"(ok but not tracked {summary['ok_not_tracked']}{timing})")
     print(f"wrote report.md, report.html and the maps to {args.out}")
     return 0
+
+
+def _mismatch_axes(texts, system, grid: dict) -> dict:
+    """``--mismatch NAME=LO%:HI%:COUNT``: the plant's parameter NAME from LO to HI per cent
+    off its nominal value (the controller keeps the nominal), as a grid axis of its values."""
+    nominal = {p.name: v for p, v in system.parameters.items()}
+    axes = {}
+    for text in texts:
+        name, sep, rest = text.partition("=")
+        name = name.strip()
+        if not sep or name not in nominal:
+            raise OptionError(f"expected PARAMETER=lo%:hi%:count with a parameter of the model "
+                              f"({', '.join(nominal) or 'it has none'})", "--mismatch",
+                              expression=text)
+        if name in grid or name in axes:
+            raise OptionError(f"{name} is swept twice", "--mismatch", expression=text)
+        pieces = rest.replace("%", "").split(":")
+        if len(pieces) != 3:
+            raise OptionError("expected PARAMETER=lo%:hi%:count", "--mismatch", expression=text)
+        low, high, count = _numbers(",".join(pieces), "mismatch")
+        axes[name] = (nominal[name] * (1 + low / 100), nominal[name] * (1 + high / 100), count)
+    return axes
 
 
 def export_command(args: argparse.Namespace) -> int:

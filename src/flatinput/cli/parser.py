@@ -206,6 +206,9 @@ def _add_scenario_options(command) -> None:
     command.add_argument("--grid", action="append", default=[],
                          metavar="NAME=start:stop:count")
     command.add_argument("--random", action="append", default=[], metavar="NAME=low:high")
+    command.add_argument("--mismatch", action="append", default=[], metavar="PARAM=lo%:hi%:count",
+                         help="the plant's parameter PARAM from lo to hi per cent off nominal "
+                              "(the controller keeps the nominal): a grid axis of its values")
     command.add_argument("--samples", type=int, help="number of random draws")
     command.add_argument("--seed", type=int, default=0, help="seed of the random draws")
     _add_loop_options(command)
