@@ -538,3 +538,15 @@ def test_c_sampled_step_matches_the_simulator(tmp_path, model, run, options):
         assert c.status != 2
         assert u == pytest.approx(result.u[k * substeps], rel=1e-9, abs=1e-12), k
     assert c.degraded_steps == result.metrics["degraded_steps"]
+
+
+@pytest.mark.parametrize("controller", ["feedback", "shaped", "sampled"])
+def test_no_file_scope_name_is_one_the_c_standard_reserves(tmp_path, controller):
+    """C99 7.1.3: identifiers that begin with an underscore are reserved at file scope."""
+    import re
+
+    fi.export_c(cached_design("pendulum"), tmp_path, compensator="lookahead", gains=[2, 6, 4],
+                controller=controller)
+    text = (tmp_path / "pendulum_controller.c").read_text()
+    defined = re.findall(r"^(?:static\s+)?(?:const\s+)?\w+\s+\**(\w+)\s*\(", text, re.M)
+    assert defined and not [name for name in defined if name.startswith("_")]

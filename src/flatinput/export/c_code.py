@@ -200,7 +200,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
     body = ["    const double dt = c->dt;",
             "    const double previous = c->history[0];   /* u[k-1] */",
             f"    double y[{n}], u = previous;",
-            f"    _outputs(x, c->history, dt, {P}, y);",
+            f"    {prefix}_outputs(x, c->history, dt, {P}, y);",
             f"    const double v = ref[{n}] + {demand};"]
     if shaped:
         places, degree = max(step.degree, 1), step.degree
@@ -234,7 +234,8 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
             body.append(f"    if (c->status != {upper}_SINGULAR) {{ c->past[1] = c->past[0]; "
                         f"c->past[0] = c->history[{m - 1}]; }}")
     else:
-        body.append(f"    c->status = _compensate(x, c->history, v, previous, dt, {P}, &u);")
+        body.append(f"    c->status = {prefix}_step_input(x, c->history, v, previous, dt, {P}, "
+                    "&u);")
     body += [f"    if (c->status == {upper}_SINGULAR) {{ c->singular_steps += 1; "
              "return previous; }",
              f"    if (c->status == {upper}_DEGRADED) c->degraded_steps += 1;",
@@ -251,11 +252,11 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
                  options: dict | None = None) -> str:
     """The static C functions of the step.
 
-    ``_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
+    ``<prefix>_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
     step program's pieces (:mod:`flatinput.program`), named ``<prefix>_<name>``:
     the predictions where the law predicts (:func:`_prediction_c`), the
     compensator (:func:`_compensator_c`) and, for ``law`` "shaped" or "sampled", its
-    step (:func:`_search_c`, with ``options``); else ``_compensate``, the
+    step (:func:`_search_c`, with ``options``); else ``<prefix>_step_input``, the
     compensator's step as the step function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
     the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
     without parameters).
@@ -268,7 +269,8 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
          **{sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)},
          sp.Symbol("u0"): sp.Symbol("previous"), sp.Symbol("u"): sp.Symbol("u")}
     parts = ["", "/* Phi_0..Phi_{n-1}: the output derivatives from x and the input history. */",
-             f"static void _outputs(const double *x, const double *h, double dt, {p}, double *y)",
+             f"static void {prefix}_outputs(const double *x, const double *h, double dt, {p}, "
+             "double *y)",
              "{", "    (void)x; (void)h; (void)dt; (void)p;"]
     if m:
         parts += [f"    double lw[{m}];", *_block(fn["lower_derivatives"][1], P,
@@ -289,7 +291,7 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     arguments = ", ".join(a for a in (X, H) if a)
     if not law:      # (the law's step calls the compensator itself)
         parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
-static int _compensate(const double *x, const double *h, double v, double previous,
+static int {prefix}_step_input(const double *x, const double *h, double v, double previous,
                        double dt, {p}, double *u)
 {{
     double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[2];
