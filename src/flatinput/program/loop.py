@@ -161,7 +161,8 @@ def number(value, name: str, finite: bool = True) -> float:
         raise OptionError(f"{name} must be a number, got {value!r}", field=name)
     value = float(value)
     if math.isnan(value) or (finite and math.isinf(value)):
-        raise OptionError(f"{name} must be a finite number, got {value}", field=name)
+        raise OptionError(f"{name} must be a {'finite ' if finite else ''}number, got {value}",
+                          field=name)
     return value
 
 
