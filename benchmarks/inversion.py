@@ -38,6 +38,8 @@ import numpy as np
 
 import flatinput as fi
 
+from shaped import C_PREAMBLE      # benchmarks/shaped.py: headers and clock
+
 HERE = Path(__file__).resolve().parent
 OWN = HERE.parent / "examples" / "models"
 
@@ -70,20 +72,7 @@ def _row(design, reference, x0, settings, controller, options, poles) -> dict:
 
 #: A C timing harness: the exported step over the simulator's sampled states, the whole
 #: table per pass (one step is too short for a clock reading of its own).
-C_HARNESS = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-#include "{name}_controller.h"
-
-static double now(void)
-{{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return t.tv_sec + 1e-9 * t.tv_nsec;
-}}
-
+C_HARNESS = C_PREAMBLE + r"""
 int main(int argc, char **argv)
 {{
     FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");

@@ -43,8 +43,9 @@ from nmpc import ballbeam_grid     # benchmarks/nmpc.py: the ball and beam's gri
 
 PASSES = 5
 
-#: The C timing harness (``benchmarks/sampled.py`` uses it too).
-C_HARNESS = r"""
+#: What every C timing harness starts with: the headers and a monotonic clock
+#: (``benchmarks/sampled.py`` and ``benchmarks/inversion.py`` use it too).
+C_PREAMBLE = r"""
 #define _POSIX_C_SOURCE 199309L
 #include <stdio.h>
 #include <stdlib.h>
@@ -57,7 +58,10 @@ static double now(void)
     clock_gettime(CLOCK_MONOTONIC, &t);
     return t.tv_sec + 1e-9 * t.tv_nsec;
 }}
+"""
 
+#: The C timing harness (``benchmarks/sampled.py`` uses it too).
+C_HARNESS = C_PREAMBLE + r"""
 int main(int argc, char **argv)
 {{
     /* input: runs, then per run its steps, then per step x[{n}] and the preview */

@@ -42,7 +42,6 @@ import sympy as sp
 
 from ..laws.compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
 from ..errors import DesignError
-from ..support.files import atomic_text
 from ..symbolic.printers import c_block as _block
 from ..program import c_source
 from ..program.actuator import actuator
@@ -58,7 +57,7 @@ from ..laws.registry import CONTROLLERS, check_law, unsupported
 from ..laws.spec import actuator_limits
 from ..program.loop import positive, resolve_gains
 from .c_inversion import export_inversion_c
-from .c_text import header_text, source_text
+from .c_text import header_text, source_text, write_controller
 
 __all__ = ["export_c", "c_identifier"]
 
@@ -180,12 +179,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     limits = actuator_limits(system, u_min, u_max, du_max)
     source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled,
                          limits)
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
-    atomic_text(h_path, header)
-    atomic_text(c_path, source)
-    return h_path, c_path
+    return write_controller(directory, prefix, header, source)
 
 
 def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: str,

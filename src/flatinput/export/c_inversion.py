@@ -32,9 +32,8 @@ from ..laws.inversion import InversionController
 from ..program import c_source
 from ..program.actuator import actuator
 from ..program.loop import positive
-from ..support.files import atomic_text
 from ..symbolic.kernels import numeric_model
-from .c_text import c_number, comment_text
+from .c_text import c_number, comment_text, write_controller
 
 __all__ = ["export_inversion_c"]
 
@@ -137,12 +136,7 @@ double {prefix}_controller_step(struct {prefix}_controller *c, const double *x)
     return u;
 }}
 """
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
-    atomic_text(h_path, header)
-    atomic_text(c_path, source)
-    return h_path, c_path
+    return write_controller(directory, prefix, header, source)
 
 
 def _numbers(values) -> str:

@@ -80,7 +80,6 @@ class InversionController(ControlLaw):
         self._gradient = scalar_function([sp.diff(system.output, s) for s in system.states],
                                          list(system.states), system.nominal, "grad h")
         self.inversion = None
-        self.gains: list = []
 
     def preview(self, reference) -> None:
         super().preview(reference)
@@ -103,7 +102,7 @@ class InversionController(ControlLaw):
             A_k, B_k = self._one_period_jacobians(x, u, substeps)
             A.append(A_k)
             B.append(B_k)
-            C.append(self._output_gradient(x))
+            C.append(np.array(self._gradient(*x), dtype=float))
         R = np.array([[opts["input_weight"]]])
         P = opts["output_weight"] * np.outer(C[-1], C[-1]) + opts["state_weight"] * np.eye(n)
         gains = np.zeros((len(times), n))
@@ -134,9 +133,6 @@ class InversionController(ControlLaw):
         du = 1e-6 * (1.0 + abs(u))
         B = ((advance(x, u + du) - advance(x, u - du)) / (2 * du))[:, None]
         return A, B
-
-    def _output_gradient(self, x) -> np.ndarray:
-        return np.array(self._gradient(*x), dtype=float)
 
     def step(self, t, x, ref):
         if self.inversion is None:

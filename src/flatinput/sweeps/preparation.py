@@ -192,11 +192,7 @@ def engine_reason(engine: str, options: dict, names, design=None,
     noisy = sees_noise(controller, options.get("noise") or "noise" in names)
     reason = unsupported(engine, controller, compensator, noisy,
                          options.get("integrator", "rk4"))
-    limited = spec.limited if spec is not None else any(
-        options.get(k) is not None for k in ("u_min", "u_max", "du_max")) or any(
-        getattr(getattr(design, "system", None), k, None) is not None
-        for k in ("u_min", "u_max", "du_max"))
-    if reason is None and engine == "numpy" and limited:
+    if reason is None and engine == "numpy" and _limited(options, design, spec):
         reason = "the NumPy engine applies no actuator limits (the numba and Python engines do)"
     if reason is None and engine == "numba" and isinstance(design, FlatInputDesign):
         # (the six-state cart's kernel compiles in 89 s, then runs 2.4x NumPy's speed)
@@ -210,6 +206,15 @@ def engine_reason(engine: str, options: dict, names, design=None,
     if reason is None and engine == "numba" and not codegen.numba_available():
         reason = _NO_NUMBA
     return reason
+
+
+def _limited(options: dict, design, spec: LoopSpec | None) -> bool:
+    """Whether the sweep's actuator has a limit: the loop's, else an option's or the model's."""
+    if spec is not None:
+        return spec.limited
+    system = getattr(design, "system", None)
+    return any(options.get(k) is not None or getattr(system, k, None) is not None
+               for k in ("u_min", "u_max", "du_max"))
 
 
 def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
