@@ -86,7 +86,7 @@ class _InputODE:
             g, dg = self.held(np.array([[y, u]]))[0]
             if not (math.isfinite(g) and math.isfinite(dg)):
                 break
-            if abs(dg) <= 1e-12 * (1.0 + abs(g)):
+            if dg == 0:      # (a relative test would fire where g overflows, y* = 1e300)
                 raise DesignError(f"the held output y* = {y:.6g} does not fix the input (the "
                                   "held compensator equation does not depend on u): the "
                                   "internal dynamics have an eigenvalue at 0, on the "
