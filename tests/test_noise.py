@@ -86,7 +86,7 @@ void c_draws(double *q, int count, double *out)
 def test_measured_states_carry_normal_errors_of_the_given_size(draw):
     state, errors = list(noise_rows([0.0], [3])[0, 1:]), []
     for _ in range(20_000):
-        a, b, *state = draw["measure"](1.0, -2.0, *state, 0.5)
+        a, b, *state = draw["measure"](1.0, -2.0, *state, 0.5, 0.5)
         errors += [a - 1.0, b + 2.0]
     errors = np.array(errors) / 0.5
     assert abs(errors.mean()) < 0.02 and abs(errors.std() - 1) < 0.02
@@ -144,7 +144,7 @@ def test_noisy_sweeps_leave_the_numpy_engine():
     # a law that measures nothing takes no noise: feedforward runs where it runs without
     assert choose_engine({"controller": "feedforward", "noise": 1e-3}, []) == (
         "numba" if numba_available() else "numpy")
-    with pytest.raises(fi.OptionError, match="NumPy engine adds no measurement noise"):
+    with pytest.raises(fi.OptionError, match="NumPy engine has no sensors: no measurement noise"):
         choose_engine(dict(noisy, engine="numpy"), [])
 
 

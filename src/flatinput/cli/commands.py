@@ -9,13 +9,12 @@ import sys
 import numpy as np
 
 from ..support.budget import deadline, symbolic_deadline
-from ..errors import InputError, OptionError, Terminated, capped
+from ..errors import OptionError, Terminated, capped
 from ..results.metrics import Tolerance
 from ..model.builtin import list_models
 from ..model.system import load_model
 from ..symbolic.design import design
 from ..symbolic.report import design_to_json
-from ..model.expressions import parse_number
 from ..support.files import atomic_text, json_text
 from ..engines.references import ExpressionReference
 from ..engines.simulation import default_run, simulate
@@ -23,6 +22,7 @@ from ..sweeps.runner import sweep
 from ..studies.compare import compare, parse_controller, step_time_text
 from ..export.c_code import export_c
 from ..studies.reproduce import reproduce
+from .options import assignments, entries, loop_options, noise_option, numbers, poles_option, sweep_axes, transition
 
 
 def models_command(args: argparse.Namespace) -> int:
@@ -69,12 +69,12 @@ def analyze_command(args: argparse.Namespace) -> int:
     design_ = load_design(args)
     if args.output_values and args.output_range:
         raise OptionError("give --output-values or --output-range, not both", "--output-values")
-    values = _numbers(args.output_values, "output-values")
+    values = numbers(args.output_values, "output-values")
     if args.output_range:
         pieces = args.output_range.split(":")
         if len(pieces) != 3:
             raise OptionError("expected a:b:count", "--output-range", expression=args.output_range)
-        low, high, count = _numbers(",".join(pieces), "output-range")
+        low, high, count = numbers(",".join(pieces), "output-range")
         if count < 1 or count != int(count):
             raise OptionError("count must be a whole number >= 1", "--output-range",
                              expression=args.output_range)
@@ -89,49 +89,6 @@ def analyze_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _expressions(text: str, field: str) -> list[str]:
-    """Split a comma-separated option into its entries (commas inside calls kept)."""
-    entries, depth, current = [], 0, ""
-    for char in text:
-        depth += char == "("
-        depth -= char == ")"
-        if char == "," and depth == 0:
-            entries.append(current)
-            current = ""
-        else:
-            current += char
-    entries.append(current)
-    if any(not e.strip() for e in entries):
-        raise OptionError("empty entry in a comma-separated list", "--" + field, expression=text)
-    return [e.strip() for e in entries]
-
-
-def _numbers(text: str | None, field: str, names: dict | None = None) -> list[float] | None:
-
-    if text is None:
-        return None
-    values = []
-    for entry in _expressions(text, field):
-        try:
-            values.append(parse_number(entry, names))
-        except InputError as exc:
-            raise exc.located("--" + field) from None
-    return values
-
-
-def _transition(text: str, n: int):
-    """``--transition FROM,TO,DURATION[,T0]``: a rest-to-rest move, smooth to order n + 1."""
-    from ..engines.references import Transition
-
-    values = _numbers(text, "transition")
-    if len(values) not in (3, 4):
-        raise OptionError("expected FROM,TO,DURATION[,T0]", "--transition", expression=text)
-    start, stop, duration, *t0 = values
-    if not duration > 0:
-        raise OptionError("the duration must be positive", "--transition", expression=text)
-    return Transition(start, stop, t0[0] if t0 else 0.0, duration, smoothness=n + 1)
-
-
 def invert_command(args: argparse.Namespace) -> int:
     """``flatinput invert``: the stable inversion along a reference (u*, x*, a figure)."""
     design_ = load_design(args)
@@ -139,12 +96,12 @@ def invert_command(args: argparse.Namespace) -> int:
         if args.t_span is not None:
             raise OptionError("--transition sets the span itself ([T0, T0 + DURATION]); give "
                               "--t-span with --reference", "--t-span")
-        reference = _transition(args.transition, design_.n)
+        reference = transition(args.transition, design_.n)
         span = (reference.t0, reference.t0 + reference.duration)
     else:
         if args.t_span is None:
             raise OptionError("--reference needs --t-span T0,T1 (where it moves)", "--t-span")
-        span = _numbers(args.t_span, "t-span")
+        span = numbers(args.t_span, "t-span")
         if len(span) != 2:
             raise OptionError("expected T0,T1", "--t-span", expression=args.t_span)
         reference = ExpressionReference(args.reference).require(design_.n)
@@ -175,13 +132,13 @@ def simulate_command(args: argparse.Namespace) -> int:
 
     result_design = load_design(args)
     system = result_design.system
-    x0 = _numbers(args.x0, "x0") if args.x0 is not None else system.initial_state
+    x0 = numbers(args.x0, "x0") if args.x0 is not None else system.initial_state
     if x0 is None:
         raise OptionError("no initial state: give --x0 or set initial_state in the model",
                          "--x0")
     result = simulate(result_design, ExpressionReference(args.reference), x0,
                       integrator=args.integrator, engine=args.engine,
-                      **_simulate_options(args))
+                      **loop_options(args), **noise_option(args, per_channel=True))
     if args.json:
         atomic_text(args.json, json_text(result.to_dict(), indent=1))
     if args.csv:
@@ -209,65 +166,17 @@ def simulate_command(args: argparse.Namespace) -> int:
     return 0 if result.status == "ok" else 1
 
 
-def _axis(text: str, option: str, parts: int) -> tuple[str, list[float]]:
-    """Parse NAME=a:b[:c] (or NAME=v1,v2,... for --values)."""
-
-    name, sep, rest = text.partition("=")
-    if not sep or not name.strip().isidentifier():
-        raise OptionError("expected NAME=...", option, expression=text)
-    if parts == 0:
-        return name.strip(), _numbers(rest, option.lstrip("-"))
-    pieces = rest.split(":")
-    if len(pieces) != parts:
-        raise OptionError(f"expected NAME={':'.join(['a', 'b', 'count'][:parts])}", option,
-                         expression=text)
-    return name.strip(), _numbers(",".join(pieces), option.lstrip("-"))
-
-
-def _simulate_options(args: argparse.Namespace) -> dict:
-    options = dict(t_final=args.t_final, dt=args.dt, h=args.h, controller=args.controller,
-                   compensator=args.compensator, u_init=args.u_init,
-                   **{k: getattr(args, k) for k in ("u_min", "u_max", "du_max")
-                      if getattr(args, k) is not None},
-                   stop_at_domain_exit=not args.continue_outside_domain,
-                   tolerance=(args.tolerance, args.tolerance_floor))
-    gains = _numbers(args.gains, "gains")
-    if gains is not None:
-        options["gains"] = gains
-    if args.poles is not None:
-        options["poles"] = _poles(args.poles)
-    if args.controller_options:
-        options["controller_options"] = _assignments(args.controller_options,
-                                                     "controller-options")
-    return options
-
-
-def _assignments(text: str, field: str) -> dict:
-    """'horizon=30,u_max=5' as {'horizon': 30.0, 'u_max': 5.0}."""
-    pairs = (_axis(entry, f"--{field}", 0) for entry in _expressions(text, field))
-    return {name: values[0] for name, values in pairs}
-
-
-def _poles(text: str) -> list:
-    try:  # complex() parses '-1+2j' without evaluating anything
-        return [complex(p.replace(" ", "")) if "j" in p else _numbers(p, "poles")[0]
-                for p in _expressions(text, "poles")]
-    except ValueError:
-        raise OptionError("poles must be numbers such as -2 or -1+2j", "--poles",
-                         expression=text) from None
-
-
 def sweep_command(args: argparse.Namespace) -> int:
 
-    options = _simulate_options(args)
+    options = {**loop_options(args), **noise_option(args, per_channel=False)}
     chosen = load_design(args, derive=False)
     try:
-        summary = sweep(chosen, args.reference, _expressions(args.x0, "x0"),
-                        **_sweep_axes(args, chosen.system), out=args.out, resume=args.resume, jobs=args.jobs,
+        summary = sweep(chosen, args.reference, entries(args.x0, "x0"),
+                        **sweep_axes(args, chosen.system), out=args.out, resume=args.resume, jobs=args.jobs,
                         scheduler=args.scheduler, chunk_size=args.chunk_size,
                         engine=args.engine, keep=False,
                         metrics=(None if args.metrics is None else
-                                 _expressions(args.metrics, "metrics")),
+                                 entries(args.metrics, "metrics")),
                         progress=args.progress, **options)
     except KeyboardInterrupt as exc:
         print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
@@ -285,29 +194,20 @@ def sweep_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sweep_axes(args, system) -> dict:
-    values = dict(_axis(v, "--values", 0) for v in args.values)
-    grid = {name: (a, b, c) for name, (a, b, c) in
-            (_axis(g, "--grid", 3) for g in args.grid)}
-    grid.update(_mismatch_axes(args.mismatch, system, grid))
-    random = {name: tuple(r) for name, r in (_axis(g, "--random", 2) for g in args.random)}
-    return dict(values=values, grid=grid, random=random, samples=args.samples, seed=args.seed)
-
-
 def compare_command(args: argparse.Namespace) -> int:
 
     chosen = load_design(args)
     system = chosen.system
-    controllers = _expressions(args.controllers, "controllers")
+    controllers = entries(args.controllers, "controllers")
     for spec in controllers:
         parse_controller(spec)
-    options = _simulate_options(args)
+    options = {**loop_options(args), **noise_option(args, per_channel=False)}
     for key in ("controller", "compensator"):
         options.pop(key)
-    summaries = compare(chosen, args.reference, _expressions(args.x0, "x0"), args.out,
+    summaries = compare(chosen, args.reference, entries(args.x0, "x0"), args.out,
                         controllers=controllers, jobs=args.jobs,
                         title=args.title or f"{system.name}: controller comparison",
-                        **_sweep_axes(args, system), **options)
+                        **sweep_axes(args, system), **options)
     for spec, summary in summaries.items():
         step = step_time_text(summary, "median")
         timing = "" if step == "-" else f", step time median {step}"
@@ -317,45 +217,23 @@ def compare_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _mismatch_axes(texts, system, grid: dict) -> dict:
-    """``--mismatch NAME=LO%:HI%:COUNT``: the plant's parameter NAME from LO to HI per cent
-    off its nominal value (the controller keeps the nominal), as a grid axis of its values."""
-    nominal = {p.name: v for p, v in system.parameters.items()}
-    axes = {}
-    for text in texts:
-        name, sep, rest = text.partition("=")
-        name = name.strip()
-        if not sep or name not in nominal:
-            raise OptionError(f"expected PARAMETER=lo%:hi%:count with a parameter of the model "
-                              f"({', '.join(nominal) or 'it has none'})", "--mismatch",
-                              expression=text)
-        if name in grid or name in axes:
-            raise OptionError(f"{name} is swept twice", "--mismatch", expression=text)
-        pieces = rest.replace("%", "").split(":")
-        if len(pieces) != 3:
-            raise OptionError("expected PARAMETER=lo%:hi%:count", "--mismatch", expression=text)
-        low, high, count = _numbers(",".join(pieces), "mismatch")
-        axes[name] = (nominal[name] * (1 + low / 100), nominal[name] * (1 + high / 100), count)
-    return axes
-
-
 def export_command(args: argparse.Namespace) -> int:
 
-    poles = _poles(args.poles) if args.poles is not None else None
+    poles = poles_option(args.poles) if args.poles is not None else None
     with _time_budget(args):
-        options = (_assignments(args.controller_options, "controller-options")
+        options = (assignments(args.controller_options, "controller-options")
                    if args.controller_options else None)
         chosen = load_design(args)
         reference = None
         if args.transition is not None:
-            reference = _transition(args.transition, chosen.n)
+            reference = transition(args.transition, chosen.n)
         elif args.reference is not None:
             reference = ExpressionReference(args.reference).require(chosen.n)
         if args.controller != "inversion" and (reference is not None or args.t_final):
             raise OptionError("--transition, --reference and --t-final are the inversion "
                               "controller's (its tables hold one reference)", "--controller")
         header, source = export_c(chosen, args.c, compensator=args.compensator,
-                                  dt=args.dt, gains=_numbers(args.gains, "gains"), poles=poles,
+                                  dt=args.dt, gains=numbers(args.gains, "gains"), poles=poles,
                                   controller=args.controller, controller_options=options,
                                   reference=reference, t_final=args.t_final,
                                   u_min=args.u_min, u_max=args.u_max, du_max=args.du_max)
@@ -388,5 +266,3 @@ def cache_command(args: argparse.Namespace) -> int:
           f"(bound {info['max_bytes'] / 2**20:.0f} MB, $FLATINPUT_CACHE_MAX_MB; "
           "the least recently used go first)")
     return 0
-
-

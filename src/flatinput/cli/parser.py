@@ -9,6 +9,7 @@ from .. import __version__
 from ..support.budget import DESIGN_SECONDS
 from ..errors import capped
 from ..laws.registry import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES
+from ..laws.sensing import OBSERVERS
 from ..studies.compare import DEFAULT_CONTROLLERS
 from .commands import (analyze_command, cache_command, compare_command, design_command,
                        export_command, invert_command, models_command, reproduce_command,
@@ -246,6 +247,21 @@ def _add_loop_options(sim) -> None:
     sim.add_argument("--du-max", type=float, help="the actuator's bound on |du/dt| (per unit "
                      "time); the laws keep the applied input, and time_at_limit says how "
                      "long a limit held it")
+    sim.add_argument("--measured", metavar="EXPRS",
+                     help="what the sensors measure, e.g. 'y' or 'x1,x3' (default: the "
+                          "model's measured, else the whole state); with less than the state "
+                          "an observer is needed")
+    sim.add_argument("--observer", choices=OBSERVERS, default=None,
+                     help="ekf: the law reads an extended Kalman filter's estimate of the "
+                          "state (default none: the law reads the measured state)")
+    sim.add_argument("--observer-options", metavar="NAME=V,...",
+                     help="the filter's options: process_std (0.001), initial_std (0.01), "
+                          "measurement_std (the noise's), substeps (4)")
+    sim.add_argument("--noise", metavar="STD|NAME=STD,...",
+                     help="measurement noise's standard deviation on every measured "
+                          "channel, or per channel as y=1e-3,x3=1e-2 (simulate only)")
+    sim.add_argument("--noise-seed", type=int, default=0,
+                     help="seed of the noise (a sweep's scenario i: seed + i)")
     sim.add_argument("--continue-outside-domain", action="store_true",
                      help="keep integrating after the state leaves the design domain")
     sim.add_argument("--tolerance", type=float, default=0.05, metavar="REL",

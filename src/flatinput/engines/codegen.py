@@ -38,9 +38,10 @@ from ..program.records import Record, settings_of
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
-from ..program.noise import measure, noise_rows, uniform
+from ..program.observer import LoopSensing
 from ..program.sampled import sampled_coefficients, sampled_functions
 from ..laws.sampled import sampled_order
+from ..laws.sensing import loop_inputs, sensing_functions
 from ..program.shaped import shaped_functions
 from ..symbolic.printers import python_function as _function
 from ..laws.stepgen import controller_step, names as _names
@@ -81,7 +82,8 @@ def _symbols(prefix: str, symbols) -> dict:
 
 def kernel_source(design, compensator, reference, x0, swept: list[str],
                   metrics=METRIC_NAMES, shaped: dict | None = None, noisy: bool = False,
-                  feedforward: bool = False, sampled: dict | None = None) -> str:
+                  feedforward: bool = False, sampled: dict | None = None,
+                  sensing: dict | None = None) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
     ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
@@ -99,10 +101,16 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     with ``feedforward`` the law is the open-loop one, on the state the design's
     closed-form ``output_state_map`` places on the reference.  With ``sampled`` (the
     sampled-data law's options and coefficients) u[k] solves the sampled equation
-    (:mod:`flatinput.program.sampled`).
+    (:mod:`flatinput.program.sampled`).  With ``sensing`` (``measured``: the measured
+    channels' names, None for the state; ``observer``: whether the extended Kalman
+    filter estimates the state, :mod:`flatinput.program.observer`) the law sees
+    what the sensors and the filter give it.
     """
     system = design.system
+    measured, observer = (sensing or {}).get("measured"), bool((sensing or {}).get("observer"))
     n, m = design.n, design.m
+    sense = LoopSensing(n, len(system.parameters), None if measured is None else len(measured),
+                        noisy, observer)
     x = list(system.states)
     params = list(system.parameters)
     us = [input_symbol(j) for j in range(m + 1)]
@@ -116,7 +124,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     margins = [rel.gts - rel.lts for rel in system.domain]
     pieces = kernel_expressions(design)
     # the controller's part, shared with C
-    step = controller_step(design, compensator, predicts=bool(shaped or sampled))
+    step = controller_step(design, compensator, predicts=bool(shaped or sampled or observer))
     parts = [
         "import math", "import numpy as np",
         _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
@@ -126,14 +134,19 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                   {**X, **U0}),
         _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
-    for name, (args, exprs, scalar) in step.functions.items():
+    functions = dict(step.functions)
+    wanted = ({"sensor"} if sense.sensor else set()) | (
+        {"sensor_nominal", "sensor_jacobian", "state_jacobian"} if observer else set())
+    functions.update({k: v for k, v in sensing_functions(design, measured).items()
+                      if k in wanted})
+    for name, (args, exprs, scalar) in functions.items():
         if exprs:     # m = 0: no lower derivatives
             parts.append(_function(name, args, exprs, {}, scalar=scalar))
     lookahead = step.root_choice == "lookahead"
     # the step program's pieces: the plant's RK4 and the predictions on the nominal model
     program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum(),
                actuator()]
-    if lookahead or shaped or sampled:
+    if lookahead or shaped or sampled or observer:
         program += [rk4(n), rounded(), worst(n, len(margins) if step.has_margins else 0)]
     if lookahead:
         program.append(score(n))
@@ -141,8 +154,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         program.append(advance(n, shaped["substeps"]))
     if sampled:                # (half a period: the mid-period state is predicted too)
         program.append(advance(n, sampled["substeps"] // 2))
-    if noisy:
-        program += [uniform(), measure(n)]
+    program += sense.functions()
     parts.append(python_source(program))
     degree = step.degree
     parts.append(python_source(compensator_functions(n, m, degree, step.solution,
@@ -172,7 +184,9 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
                  check_sign, record=record, shaped=shaped, noisy=noisy,
-                 feedforward=feedforward, sampled=sampled) for record in (False, True)]
+                 feedforward=feedforward, sampled=sampled,
+                 sensing={"channels": sense.count if sense.sensor else None,
+                          "observer": observer}) for record in (False, True)]
     parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 
@@ -180,7 +194,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
                           shaped: dict | None = None, identity: str | None = None,
                           noisy: bool = False, feedforward: bool = False,
-                          sampled: dict | None = None):
+                          sampled: dict | None = None, sensing: dict | None = None):
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.results.metrics.METRIC_NAMES`) are those
@@ -194,7 +208,7 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         scenarios, and the seconds spent importing/compiling on this call.
     """
     source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
-                           feedforward, sampled)
+                           feedforward, sampled, sensing)
     use_numba = numba_available()
     # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
     # report (diverged, singular) as the other engines do, instead of an exception
@@ -239,18 +253,21 @@ def call_kernel(module, function: str, *args):
 
 
 def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings,
-               noise: np.ndarray | None = None) -> np.ndarray:
+               noise: np.ndarray | None = None, observer: np.ndarray | None = None
+               ) -> np.ndarray:
     """The result rows of ``module.run`` (layout :data:`ROW`) for every scenario.
 
     numba drops an exception raised inside its parallel loop, and with it the
     rest of that thread's scenarios, whose rows then still read ``failed``.
     Those rows are run again: the first alone (if it fails again, the failure
     is its own), the others together, until every row is a scenario's own.
-    ``noise`` is the noisy kernel's per-scenario noise rows.
+    ``noise`` is the noisy kernel's per-scenario noise rows, ``observer`` the
+    filter's settings (:func:`flatinput.laws.sensing.observer_row`).
     """
     def rows(index):
         return (values[index], plant[index], gains, settings,
-                *(() if noise is None else (noise[index],)))
+                *(() if noise is None else (noise[index],)),
+                *(() if observer is None else (observer,)))
     raw = call_kernel(module, "run", *rows(slice(None)))
     pending = np.flatnonzero(raw[:, ROW["status"]] == Status.FAILED)
     while len(pending):
@@ -300,6 +317,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     family, numbers, (derivatives, lifted) = _reference_family(design, expression)
     shaped, sampled = shaped_options(spec), sampled_options(spec)
     noisy = sees_noise(spec.controller, noise_std)
+    inputs = loop_inputs(spec, noise_std, [noise_seed])
 
     def compile_run():
         names = [f"_x0_{i}" for i in range(n)]
@@ -307,18 +325,18 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
         return compiled_sweep_kernel(design, comp, derivatives, [sp.Symbol(v) for v in names],
                                      [*names, *map(str, lifted)], shaped=shaped,
                                      noisy=noisy, feedforward=feedforward,
-                                     sampled=sampled)[0]
+                                     sampled=sampled, sensing=spec.sensing)[0]
     feedforward = spec.controller == "feedforward"
     key = (family, spec.controller, spec.compensator, tuple(gains), spec.dt,
-           tuple(sorted((shaped or sampled or {}).items())), noisy)
+           tuple(sorted((shaped or sampled or {}).items())), noisy, spec.measured,
+           spec.observer)
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
     record = Record(spec.samples * spec.substeps + 1, n)
     values = np.array([[*x0, *numbers]], dtype=float)
-    noise = [noise_rows([noise_std], [noise_seed])] if noisy else []
     raw = call_kernel(module, "run_record", values, plant.reshape(1, -1),
-                      np.asarray(gains, float), settings_of(spec), *noise, *record.arrays())
+                      np.asarray(gains, float), settings_of(spec), *inputs, *record.arrays())
     status, when, metrics, last = Record.outcome(raw[0], h)
     metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
     t = np.arange(last) * h

@@ -20,15 +20,16 @@ from ..symbolic.design import as_design
 from ..errors import DesignError, OptionError
 from ..symbolic.internal import reference_warnings
 from ..symbolic.kernels import numeric_model
-from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, sees_noise, unsupported
-from ..program.loop import STATUSES, gains_from_poles, noise_level, noise_seed, numbers_list
+from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
+from ..laws.sensing import loop_inputs, parse_noise, python_sensing
+from ..program.loop import STATUSES, gains_from_poles, numbers_list
 from ..results.metrics import METRIC_NAMES, timing_metrics
 from ..program import python_functions, rk4_function
 from ..program.actuator import actuator
 from ..program.closed_loop import run, signum
 from ..program.records import Record, settings_of
 from ..program.compensation import DEGRADED, NO_ROOT, OK
-from ..program.noise import measure, noise_rows, uniform
+from ..program.observer import LoopSensing
 from .references import Transition, as_reference
 from ..results.run import SimulationResult
 from ..laws.spec import LoopSpec
@@ -54,7 +55,9 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
              baseline_poles: Sequence[complex] | None = None,
              engine: str = "python", tolerance=None,
              controller_options: Mapping | None = None, u_min: float | None = None,
-             u_max: float | None = None, du_max: float | None = None) -> SimulationResult:
+             u_max: float | None = None, du_max: float | None = None,
+             measured: Sequence[str] | None = None, observer: str | None = None,
+             observer_options: Mapping | None = None) -> SimulationResult:
     """Simulate the sampled-data closed loop of a flat-input design.
 
     Parameters
@@ -95,8 +98,9 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     plant_parameters : mapping, optional
         Parameter values of the simulated plant (model mismatch).
     noise : float or dict, optional
-        Measurement noise on the state the controller sees: a standard deviation,
-        or ``{"std": s, "seed": k}`` (default seed 0); each state entry gets its
+        Measurement noise on what the controller measures: a standard deviation,
+        or ``{"std": s, "seed": k}`` (default seed 0), ``s`` a number or a mapping
+        from measured channels to numbers (``{"y": 1e-3}``); each channel gets its
         own N(0, s^2) error at every sample, drawn by the step program
         (:mod:`flatinput.program.noise`): the same draws on both engines.
     integrator : str
@@ -126,6 +130,15 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         within [u_min, u_max], and the law keeps the applied input (its compensator
         history too: no wind-up); ``metrics["time_at_limit"]`` says how long a
         limit held the input.
+    measured : sequence of str, optional
+        What is measured (expressions in states and parameters, ``y`` for the
+        output; default the model's ``measured`` field, else the whole state).
+    observer : {"none", "ekf"}, optional
+        ``"ekf"``: the law reads an extended Kalman filter's estimate of the state
+        from the measured channels and the applied inputs (needed where not every
+        state is measured; :mod:`flatinput.program.observer`).
+    observer_options : mapping, optional
+        The filter's options (:data:`flatinput.laws.sensing.EKF_OPTIONS`).
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (the
@@ -163,14 +176,15 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
                          u_init, integrator, stop_at_domain_exit, divergence_bound,
                          settle_time, baseline_poles=baseline_poles, rtol=rtol, atol=atol,
                          tolerance=tolerance, controller_options=controller_options,
-                         u_min=u_min, u_max=u_max, du_max=du_max)
+                         u_min=u_min, u_max=u_max, du_max=du_max, measured=measured,
+                         observer=observer, observer_options=observer_options)
     x0 = numbers_list(x0, "x0")
     if len(x0) != design.n:
         raise OptionError(f"x0 has {len(x0)} values for {design.n} states", field="x0")
     reference = as_reference(reference).require(design.n)
-    noise_std, noise_seed = _noise(noise)
+    noise_std, noise_seed = parse_noise(noise)
     if engine == "numba":
-        reason = (unsupported("numba", controller, compensator, noise_std > 0, integrator)
+        reason = (unsupported("numba", controller, compensator, bool(noise_std), integrator)
                   or CONTROLLERS[controller].design_reason(design, "numba")
                   or (None if design.io_flat is not None else
                       "the compiled single run records u_f from a closed-form flat I/O form")
@@ -208,19 +222,22 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     if law.previews_reference:
         law.preview(reference)
     controller = _Controller(law, reference, design.n)
-    noisy = sees_noise(spec.controller, noise_std)
     plant = (_RK4Plant(model) if spec.integrator == "rk4" else
              _ScipyPlant(model, spec.substeps, spec.rtol, spec.atol, spec.integrator))
     namespace = _model_functions(model, reference, x0)
     namespace.update(control=controller, rk4_plant=plant, applied=law.applied)
+    inputs = loop_inputs(spec, noise_std, [noise_seed])
+    if inputs:
+        namespace.update(python_sensing(spec, model))
     loop = python_functions(_reference_loop(design.n, len(design.system.domain),
-                                            law.uses_compensator, noisy),
+                                            law.uses_compensator, bool(inputs),
+                                            spec.measured and len(spec.measured),
+                                            spec.observer != "none"),
                             namespace)["run_record"]
     record = Record(spec.samples * spec.substeps + 1, design.n)
-    noise = [noise_rows([noise_std], [noise_seed])] if noisy else []
     with np.errstate(all="ignore"):     # an overflow is inf, which the checks report
         raw = loop(np.zeros((1, 0)), np.zeros((1, 0)), np.zeros(0), settings_of(spec),
-                   *noise, *record.arrays())[0]
+                   *inputs, *record.arrays())[0]
     status, when, metrics, rows = Record.outcome(raw, spec.h)
     message = {"ok": "the run completed", "singular": controller.message,
                "diverged": plant.message or f"state left |x| <= {spec.divergence_bound:g} "
@@ -245,11 +262,14 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
 
 
 @lru_cache(maxsize=None)
-def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool) -> tuple:
+def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool, channels: int | None,
+                    observer: bool) -> tuple:
     """The closed loop with a called controller (its tree, built once per shape)."""
     loop = run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
-               control="call", watch_det=watch_det, noisy=noisy)
-    return (loop, signum(), actuator(), *((uniform(), measure(n)) if noisy else ()))
+               control="call", watch_det=watch_det, noisy=noisy,
+               sensing={"channels": channels or None, "observer": observer})
+    sense = LoopSensing(n, 0, channels or None, noisy, observer)
+    return (loop, signum(), actuator(), *sense.functions())
 
 
 def _model_functions(model, reference, x0) -> dict:
@@ -369,20 +389,6 @@ def default_run(d) -> SimulationResult:
     y0 = float(numeric_model(d).plant_output(*x0)[0])
     reference = Transition(y0, y0 + 0.2, t0=1.0, duration=5.0, smoothness=d.n)
     return simulate(d, reference, x0, 20.0, compensator="exact")
-
-
-def _noise(noise) -> tuple[float, int]:
-    """(standard deviation, seed) of the ``noise`` option."""
-    if noise is None or noise == 0:
-        return 0.0, 0
-    if isinstance(noise, Mapping):
-        unknown = sorted(map(str, set(noise) - {"std", "seed"}))
-        if unknown:
-            raise OptionError(f"noise takes 'std' and 'seed', not {', '.join(unknown)}"[:200],
-                              field="noise")
-        return (noise_level(noise.get("std", 0.0)),
-                noise_seed(noise.get("seed", 0), "noise.seed"))
-    return noise_level(noise), 0
 
 
 def _exit_message(model, x, watch_det: bool, time) -> str:

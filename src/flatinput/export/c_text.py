@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..model.system import one_line
+from ..model.expressions import one_line
 from ..support.files import atomic_text
 
 __all__ = ["header_text", "source_text", "comment_text", "c_number", "write_controller"]

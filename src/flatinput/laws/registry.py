@@ -65,7 +65,8 @@ def unsupported(target: str, controller: str, compensator: str, noisy: bool = Fa
         return (f"the {controller!r} controller runs on the {' and '.join(engines)} "
                 f"engine{'s' if len(engines) > 1 else ''} only")
     if target == "numpy" and noisy:
-        return "the NumPy engine adds no measurement noise (the numba and Python engines do)"
+        return ("the NumPy engine has no sensors: no measurement noise, no observer (the "
+                "numba and Python engines have them)")
     if target == "numba" and integrator != "rk4":
         return "the compiled kernel integrates by RK4"
     if not law.uses_compensator:

@@ -16,6 +16,7 @@ from typing import Mapping, Sequence
 
 from ..errors import OptionError
 from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
+from .sensing import check_sensing
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from ..results.metrics import METRIC_NAMES, Tolerance, tracked
 
@@ -65,6 +66,14 @@ class LoopSpec:
     controller_options : tuple of (str, value)
         The controller's own options with their defaults filled in (``nmpc``:
         :data:`~flatinput.laws.nmpc.NMPC_OPTIONS`); empty for the others.
+    u_min, u_max, du_max : float
+        The actuator's limits (infinite: none).
+    measured : tuple of str or None
+        The measured channels (:mod:`flatinput.laws.sensing`); None: the whole state.
+    observer : str
+        ``none`` (the law reads the measured state) or ``ekf``.
+    observer_options : tuple of (str, value)
+        The observer's options with their defaults filled in.
     """
 
     design: object = field(repr=False, compare=False)
@@ -88,6 +97,9 @@ class LoopSpec:
     u_min: float = -math.inf
     u_max: float = math.inf
     du_max: float = math.inf
+    measured: tuple | None = None
+    observer: str = "none"
+    observer_options: tuple = ()
 
     @classmethod
     def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
@@ -101,7 +113,9 @@ class LoopSpec:
              rtol: float = 1e-10, atol: float = 1e-12,
              tolerance=None, controller_options: Mapping | None = None,
              u_min: float | None = None, u_max: float | None = None,
-             du_max: float | None = None) -> "LoopSpec":
+             du_max: float | None = None, measured: Sequence[str] | None = None,
+             observer: str | None = None,
+             observer_options: Mapping | None = None) -> "LoopSpec":
         """Check the options and build the specification.
 
         Raises
@@ -146,18 +160,26 @@ class LoopSpec:
                              field="controller_options") from None
         options = CONTROLLERS[controller].check_options(given)
         limits = actuator_limits(design.system, u_min, u_max, du_max)
+        sensing = check_sensing(design, measured, observer, observer_options,
+                                CONTROLLERS[controller].uses_measurement)
         return cls(design, t_final, dt, h, controller, compensator,
                    resolve_gains(design.n, gains, poles), u_init, integrator,
                    bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),
                    None if baseline_poles is None else tuple(baseline_poles),
                    float(rtol), float(atol), as_tolerance(tolerance),
-                   tuple(sorted(options.items())), *limits)
+                   tuple(sorted(options.items())), *limits, *sensing)
 
     @property
     def limited(self) -> bool:
         """Whether the actuator has a limit (a bound on u or on its rate)."""
         return math.isfinite(self.u_min) or math.isfinite(self.u_max) or \
             math.isfinite(self.du_max)
+
+    @property
+    def sensing(self) -> dict:
+        """What the loop's law sees, for the step program: ``measured`` (names, or None
+        for the state) and ``observer`` (whether a filter estimates the state)."""
+        return {"measured": self.measured, "observer": self.observer != "none"}
 
     @property
     def substeps(self) -> int:
@@ -194,6 +216,9 @@ class LoopSpec:
                    if self.controller_options else {}),
                 **({"u_min": self.u_min, "u_max": self.u_max, "du_max": self.du_max}
                    if self.limited else {}),
+                **({"measured": list(self.measured)} if self.measured else {}),
+                **({"observer": self.observer, "observer_options": dict(self.observer_options)}
+                   if self.observer != "none" else {}),
                 "tolerance": {"relative": self.tolerance.relative,
                               "floor": self.tolerance.floor}}
 

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import ast
 import math
+import unicodedata
 from typing import Mapping
 
 import sympy as sp
 
 from ..errors import ExpressionError, capped
 
-__all__ = ["FUNCTIONS", "CONSTANTS", "parse_expression", "parse_inequalities",
+__all__ = ["FUNCTIONS", "CONSTANTS", "one_line", "parse_expression", "parse_inequalities",
            "parse_number"]
 
 #: Smooth functions an expression may call, with their number of arguments.
@@ -319,3 +320,15 @@ def parse_number(value: object, names: Mapping[str, float] | None = None) -> flo
     if abs(result.imag) > 1e-12 * max(1.0, abs(result.real)) or not math.isfinite(result.real):
         raise _refuse("value is not a finite real number", text)
     return float(result.real)
+
+
+def one_line(text: object, limit: int = 200) -> str:
+    """``text`` as one line of printable characters, at most ``limit`` long.
+
+    Names and descriptions end up in comments and headings of generated C,
+    LaTeX, Markdown and HTML; a newline or a control character there could
+    start live code, so they are spaces from the start.
+    """
+    text = "".join(c if unicodedata.category(c)[0] != "C" else " " for c in str(text))
+    text = " ".join(text.split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."

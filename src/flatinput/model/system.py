@@ -10,26 +10,27 @@ from __future__ import annotations
 import keyword
 import math
 import re
-import unicodedata
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 import sympy as sp
 
 from ..errors import InputError, ModelError
-from .expressions import CONSTANTS, FUNCTIONS, parse_expression, parse_inequalities, parse_number
+from .expressions import (CONSTANTS, FUNCTIONS, one_line, parse_expression, parse_inequalities,
+                          parse_number)
 from .builtin import builtin_path, list_models
+from .measured import parse_measured
 from .numeric import domain_bounds
 from .yaml_files import read_yaml
 
-__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved", "one_line"]
+__all__ = ["System", "load_model", "RESERVED_NAMES", "is_reserved"]
 
 #: Names a state, input or parameter may not take.
 RESERVED_NAMES = frozenset({"t", "u_f", "I", "oo", "nan", "zoo", *CONSTANTS, *FUNCTIONS})
 _DERIVATIVE_NAME = re.compile(r"^[uy]_\d+$")
 _FIELDS = ("name", "description", "states", "input", "output", "parameters",
            "dynamics", "alpha", "domain", "initial_state", "operating_input", "u_min", "u_max",
-           "du_max")
+           "du_max", "measured")
 _REQUIRED = ("states", "input", "output", "dynamics")
 
 
@@ -71,6 +72,9 @@ class System:
     u_min, u_max, du_max : float or str, optional
         The actuator's bounds on u and on its rate (per unit time), numbers or
         expressions in the parameters: every run's defaults.
+    measured : sequence of str, optional
+        What the sensors measure (expressions in states and parameters, ``y``
+        for the output); default the whole state (:mod:`~flatinput.model.measured`).
     name : str, optional
         Human-readable name.
     description : str, optional
@@ -97,7 +101,7 @@ class System:
                  alpha=None, domain: Iterable | None = None, initial_state: Sequence | None = None,
                  name: str | None = None, description: str = "", source: str = "<python>",
                  identifier: str | None = None, operating_input=None, u_min=None, u_max=None,
-                 du_max=None):
+                 du_max=None, measured=None):
         self.source = source
         state_names = self._names("states", states)
         if not state_names:
@@ -166,6 +170,8 @@ class System:
         if self.du_max is not None and not self.du_max > 0:
             raise ModelError(f"the rate limit must be positive, got {self.du_max:g}", source,
                              "du_max")
+        #: The measured channels ((name, expression), ...), or None: the whole state.
+        self.measured = parse_measured(self, measured)
 
     def _limit(self, field: str, value, nominal: dict) -> float | None:
         try:
@@ -339,7 +345,8 @@ class System:
                    name=data.get("name"), description=data.get("description", ""),
                    source=source, identifier=identifier,
                    operating_input=data.get("operating_input"), u_min=data.get("u_min"),
-                   u_max=data.get("u_max"), du_max=data.get("du_max"))
+                   u_max=data.get("u_max"), du_max=data.get("du_max"),
+                   measured=data.get("measured"))
 
     @classmethod
     def from_yaml(cls, path: str | Path, identifier: str | None = None) -> "System":
@@ -386,15 +393,3 @@ def load_model(name_or_path: str | Path) -> System:
         return System.from_yaml(builtin, identifier=str(name_or_path))
     raise ModelError(f"no model file and no built-in model of that name "
                      f"(built-in: {', '.join(list_models())})", str(name_or_path))
-
-
-def one_line(text: object, limit: int = 200) -> str:
-    """``text`` as one line of printable characters, at most ``limit`` long.
-
-    Names and descriptions end up in comments and headings of generated C,
-    LaTeX, Markdown and HTML; a newline or a control character there could
-    start live code, so they are spaces from the start.
-    """
-    text = "".join(c if unicodedata.category(c)[0] != "C" else " " for c in str(text))
-    text = " ".join(text.split())
-    return text if len(text) <= limit else text[:limit - 3] + "..."

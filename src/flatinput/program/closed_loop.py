@@ -30,7 +30,7 @@ from sympy.codegen.ast import Assignment, For, Return, While, break_
 from .loop import Status
 from ..results.metrics import METRIC_NAMES, MetricSums
 from .compensation import DEGRADED, NO_ROOT, work_arrays
-from .noise import STATE_SIZE
+from .observer import LoopSensing
 from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
 from .sums import RunningSums
@@ -57,7 +57,6 @@ _values, _plant, _gains, _settings, _noise, _out, _xs, _us, _ys, _yr, _ufs = (
     sp.IndexedBase(a, shape=(sp.Symbol(f"{a}_size", integer=True),) * rank) for a, rank in (
         ("values", 2), ("plant", 2), ("gains", 1), ("settings", 1), ("noise", 2), ("out", 2),
         ("xs", 2), ("us", 1), ("ys", 1), ("yr", 1), ("ufs", 1)))
-_std = sp.Symbol("std")
 # the actuator's limits, and the law's own answer before them
 _u_min, _u_max, _du_max, _asked, _step_max = sp.symbols("u_min u_max du_max asked step_max")
 _near = sp.Float(1e-9)     # an input this close (relative) to a limit is at it
@@ -120,7 +119,8 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         metrics: frozenset, check_sign: bool, record: bool = False,
         shaped: dict | None = None, control: str = "printed", watch_det: bool = True,
-        noisy: bool = False, feedforward: bool = False, sampled: dict | None = None):
+        noisy: bool = False, feedforward: bool = False, sampled: dict | None = None,
+        sensing: dict | None = None):
     """The loop over scenarios as a ``FunctionDefinition``.
 
     Parameters
@@ -151,14 +151,24 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     noisy : bool
         The law sees the state through ``measure`` (:mod:`flatinput.program.noise`):
         ``run`` and ``run_record`` then take ``noise`` after ``settings``, a row per
-        scenario of its standard deviation and generator state.
+        scenario of its channels' standard deviations and generator state.
+    sensing : dict, optional
+        What is measured and seen (:class:`~flatinput.program.observer.LoopSensing`):
+        ``channels``, the number of the model's ``sensor`` channels (None: the state),
+        and ``observer``, whether the law reads the extended Kalman filter's
+        estimate (``run`` then takes ``observer``, the filter's settings, after
+        ``noise``).
     feedforward : bool
         The open-loop law: the compensator answers v = y*_n from the state placed on
         the reference, ``state_map(y*, .., lw..)``, and measures nothing.
     """
+    sensing = dict(sensing or {})
+    sense = LoopSensing(n, parameters, sensing.get("channels"), noisy,
+                        bool(sensing.get("observer")))
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, noisy, feedforward, sampled)
-    inputs = [_values, _plant, _gains, _settings, *([_noise] if noisy else [])]
+                 shaped, control, watch_det, sense, feedforward, sampled)
+    inputs = [_values, _plant, _gains, _settings, *([_noise] if sense.active else []),
+              *([sense.settings] if sense.observer else [])]
     if record:
         return definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())
     return definition("run", inputs, loop.body())
@@ -169,7 +179,7 @@ class _Loop:
     sample of the controller, a scenario, the function's body."""
 
     def __init__(self, n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, noisy, feedforward, sampled):
+                 shaped, control, watch_det, sense, feedforward, sampled):
         self.called = control == "call"
         if self.called:
             m, degree, shaped, sampled = 0, 0, "call", None
@@ -177,10 +187,9 @@ class _Loop:
         self.sampled = sampled
         self.record, self.check_sign, self.watch_det = record, check_sign, watch_det
         self.x, self.xn, self.hs = scalars("x", n), scalars("xn", n), scalars("h", m)
-        # what the law sees: the state, or the state as measured (and the noise's state)
-        self.noisy, self.q = noisy, scalars("q", STATE_SIZE) if noisy else []
-        self.feedforward = feedforward
-        self.xm = scalars("xm", n) if noisy or feedforward else self.x
+        # what the law sees: the state, as measured, or as estimated
+        self.sense, self.feedforward = sense, feedforward
+        self.xm = scalars("xm", n) if feedforward else sense.seen
         self.ps, self.vs, self.y = scalars("p", parameters), scalars("v", swept), scalars("y", n)
         self.sums = RunningSums(n, frozenset(METRIC_NAMES) if record else metrics, _settle)
         self.det_now = (call("det_q", *self.x) if self.sums.det or check_sign
@@ -244,11 +253,10 @@ class _Loop:
     def sample(self) -> list:
         """One controller sample: the demand, u[k] and its checks, then the sub-steps."""
         n, m, hs, y, sums = self.n, self.m, self.hs, self.y, self.sums
-        x, q = self.xm, self.q                       # the state the law sees
+        x = self.xm                                  # the state the law sees
         r, lw = scalars("r", n + 1), scalars("lw", m)
         law = _controller(n, m, self.degree, self.vs, x, hs, self.shaped, self.sampled)
-        measured = ([Unpack([*x, *q], call("measure", *self.x, *q, _std))] if self.noisy
-                    else [])
+        measured = self.sense.measured(self.ps, [*_stop_with(Status.DIVERGED, _tk), break_])
         demand = [Unpack(r, call("reference", _tk, *self.vs)),
                   *([Unpack(lw, call("lower_derivatives", *hs, _dt))] if m else [])]
         if self.feedforward:        # the state placed on the reference, v = y*_n
@@ -276,6 +284,7 @@ class _Loop:
             If(_flag >= NO_ROOT, [*_stop_with(Status.SINGULAR, _tk), break_]),
             If(sp.Eq(_flag, DEGRADED), [Assignment(sums.degraded, sums.degraded + 1)]),
             *self.limits(),
+            *self.sense.predicted(_u, _dt),
             If(abs(_u - _held) / _dt > sums.max_du,
                [Assignment(sums.max_du, abs(_u - _held) / _dt)]),
             *history,
@@ -334,9 +343,8 @@ class _Loop:
             *sums.start(),
             *(Assignment(v, _values[_s, j]) for j, v in enumerate(vs)),
             *(Assignment(p, _plant[_s, j]) for j, p in enumerate(ps)),
-            *([Assignment(_std, _noise[_s, 0])] if self.noisy else []),
-            *(Assignment(a, _noise[_s, 1 + j]) for j, a in enumerate(self.q)),
             Unpack(x, call("initial_state", *vs)),
+            *self.sense.start(_noise, _s),
             *sums.first(x, ps, vs),
             *(Assignment(a, _u_init) for a in self.hs),
             *self._work(),

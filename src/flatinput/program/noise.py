@@ -3,9 +3,9 @@
 Each scenario owns a stream of L'Ecuyer's MRG32k3a generator (period 2^191), whose
 recurrence needs only products below 2^53 and ``floor``, so it is exact in double
 precision and prints unchanged as Python, numba and C.  :func:`measure` adds
-``std`` times a standard normal (Box-Muller on two uniforms) to every state
-entry at a sample; :func:`noise_rows` gives each scenario its standard deviation
-and the generator's state, seeded by SplitMix64 from the scenario's seed
+its channel's ``std`` times a standard normal (Box-Muller on two uniforms) to every
+measured channel (the state's entries, or the sensors') at a sample;
+:func:`noise_rows` gives each scenario its standard deviations and the generator's state, seeded by SplitMix64 from the scenario's seed
 (:func:`splitmix64`, vectorised: a million scenarios are seeded in a fraction of a
 second; streams from different seeds start at unrelated points of a 2^191 period,
 so they do not meet within any run's length).
@@ -57,25 +57,35 @@ def _reduced(p, m: float) -> list:
             If(p >= m, [Assignment(p, p - m)])]
 
 
-def measure(n: int, name: str = "measure"):
-    """``measure(x_0.., q0.., std) -> (xm_0.., q0..)``: the state as measured, each entry
-    with its own N(0, std^2) error, and the generator's next state."""
-    x, q, xm = scalars("x", n), scalars("q", STATE_SIZE), scalars("xm", n)
-    std, u1, u2 = sp.symbols("std u1 u2")
-    body = []
-    for i in range(n):
+def measure(n: int, channels: int | None = None, parameters: int = 0, name: str = "measure"):
+    """``measure(x_0.., q0.., std_0..) -> (z_0.., q0..)``: each measured channel with its
+    own N(0, std_i^2) error, and the generator's next state.  The channels are the
+    state itself (``channels`` None), or the ``channels`` values of the model's
+    ``sensor(x_0.., p_0..)``, whose ``parameters`` then follow the state."""
+    x, q, ps = scalars("x", n), scalars("q", STATE_SIZE), scalars("p", parameters)
+    count = n if channels is None else channels
+    std, z = scalars("std", count), scalars("z", count)
+    u1, u2 = sp.symbols("u1 u2")
+    body = [] if channels is None else [Unpack(z, call("sensor", *x, *ps))]
+    exact = x if channels is None else z
+    for i in range(count):
         body += [Unpack([u1, *q], call("uniform", *q)),
                  Unpack([u2, *q], call("uniform", *q)),
-                 Assignment(xm[i], x[i] + std * sp.sqrt(-2 * sp.log(u1))
+                 Assignment(z[i], exact[i] + std[i] * sp.sqrt(-2 * sp.log(u1))
                             * sp.cos(2 * sp.pi * u2))]
-    return definition(name, [*x, *q, std], [*body, Results([*xm, *q])])
+    arguments = [*x, *(ps if channels is not None else []), *q, *std]
+    return definition(name, arguments, [*body, Results([*z, *q])])
 
 
-def noise_rows(std, seeds) -> np.ndarray:
-    """The ``noise`` argument of the loop: per scenario, its standard deviation and the
-    generator's state seeded from its seed (shape ``(S, 1 + STATE_SIZE)``)."""
-    std = np.asarray(std, dtype=float).reshape(-1)
-    words = splitmix64(np.asarray(seeds, dtype=np.uint64).reshape(-1), STATE_SIZE)
+def noise_rows(std, seeds, channels: int = 1) -> np.ndarray:
+    """The ``noise`` argument of the loop: per scenario, the standard deviation of each
+    of its ``channels`` measured channels (``std`` one per scenario, or a row of
+    ``channels`` per scenario) and the generator's state seeded from its seed
+    (shape ``(S, channels + STATE_SIZE)``)."""
+    seeds = np.asarray(seeds, dtype=np.uint64).reshape(-1)
+    std = np.asarray(std, dtype=float)
+    std = np.broadcast_to(std.reshape(-1, 1) if std.ndim < 2 else std, (len(seeds), channels))
+    words = splitmix64(seeds, STATE_SIZE)
     moduli = np.array([_M1] * 3 + [_M2] * 3, dtype=np.uint64)
     state = (words % moduli).astype(float)
     for part in (slice(0, 3), slice(3, 6)):   # neither recurrence may start at zero

@@ -18,7 +18,7 @@ from ..program.loop import STATUSES
 from ..symbolic.report import markdown_escape
 from ..laws.spec import as_tolerance
 from ..sweeps.runner import sweep
-from ..model.system import one_line
+from ..model.expressions import one_line
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise", "step_time_text"]
 

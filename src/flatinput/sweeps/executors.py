@@ -29,7 +29,7 @@ from ..symbolic.kernels import numeric_model
 from ..program.loop import Status
 from ..laws.compensators import COMPENSATORS
 from ..laws.registry import compensator_for, sees_noise
-from ..program.noise import noise_rows
+from ..laws.sensing import loop_inputs
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS, TRACKING_METRICS, tracked
 from ..engines.references import T, ExpressionReference, time_derivatives
 from .scenarios import SPECIAL_NAMES
@@ -186,7 +186,8 @@ def sweep_kernel(job, spec):
                                            shaped=shaped_options(spec), identity=identity,
                                            noisy=measured_with_noise(job, spec),
                                            feedforward=spec.controller == "feedforward",
-                                           sampled=sampled_options(spec))[0]
+                                           sampled=sampled_options(spec),
+                                           sensing=spec.sensing)[0]
         _KERNELS[key] = module
     return _KERNELS[key]
 
@@ -201,7 +202,8 @@ def _kernel_identity(job, spec, swept: list) -> str:
                        spec.controller, spec.compensator, baked, spec.dt,
                        list(spec.metrics),
                        sorted((shaped_options(spec) or sampled_options(spec) or {}).items()),
-                       measured_with_noise(job, spec)], default=repr)
+                       measured_with_noise(job, spec), spec.measured, spec.observer],
+                      default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -250,17 +252,17 @@ def measured_with_noise(job, spec) -> bool:
 def _run_compiled(job, spec, swept, symbols, plant, indices, noise, noise_seed):
     """The chunk through the generated numba kernel (see :mod:`flatinput.engines.codegen`),
     which evaluates the reference and x0 itself, with the noise rows of
-    :func:`flatinput.program.noise.noise_rows` where the law measures with noise."""
+    :func:`flatinput.laws.sensing.loop_inputs` where the law measures."""
     S = len(indices)
-    noise = (noise_rows(noise, np.uint64(noise_seed) + indices.astype(np.uint64))
-             if measured_with_noise(job, spec) else None)
+    inputs = loop_inputs(spec, noise, np.uint64(noise_seed) + indices.astype(np.uint64),
+                         measured_with_noise(job, spec))
     module = sweep_kernel(job, spec)
     kernel_threads(job.threads)
     values = (np.column_stack([swept[k] for k in symbols]) if symbols else np.zeros((S, 0)))
     plant = plant if plant is not None else np.zeros((S, 0))
     raw = run_kernel(module, np.ascontiguousarray(values, dtype=float),
                      np.ascontiguousarray(plant, dtype=float), np.asarray(spec.gains, float),
-                     settings_of(spec), noise)
+                     settings_of(spec), *inputs)
     return metrics_from_kernel(raw, spec.h)
 
 

@@ -189,7 +189,8 @@ def engine_reason(engine: str, options: dict, names, design=None,
     """
     controller = options.get("controller", "feedback")
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
-    noisy = sees_noise(controller, options.get("noise") or "noise" in names)
+    noisy = (sees_noise(controller, options.get("noise") or "noise" in names)
+             or options.get("observer", "none") not in (None, "none"))
     reason = unsupported(engine, controller, compensator, noisy,
                          options.get("integrator", "rk4"))
     if reason is None and engine == "numpy" and _limited(options, design, spec):

@@ -47,7 +47,8 @@ COLUMNS_AFTER_NAMES = ("status", "status_time", "tracked", *METRIC_NAMES)
 SWEEP_OPTIONS = ("t_final", "dt", "h", "controller", "compensator", "gains", "poles", "u_init",
                  "integrator", "stop_at_domain_exit", "divergence_bound", "settle_time",
                  "baseline_poles", "rtol", "atol", "tolerance", "noise", "noise_seed", "engine",
-                 "controller_options", "u_min", "u_max", "du_max")
+                 "controller_options", "u_min", "u_max", "du_max", "measured", "observer",
+                 "observer_options")
 
 
 @overload

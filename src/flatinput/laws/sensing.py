@@ -1,0 +1,250 @@
+"""What a law sees of the plant: the measured channels, their noise, the observer.
+
+By default every state is measured (``measured`` None) and the law reads it,
+noisy where noise is asked for.  Where only some outputs are measured (the
+model's ``measured`` field or the option), an observer reconstructs the state
+from them and from the applied inputs: ``ekf``, the extended Kalman filter of
+:mod:`flatinput.program.observer`, printed into every engine and the C step.
+:func:`sensing_functions` gives the model functions it calls, :func:`observer_row`
+its settings, :func:`channel_noise` the noise of each channel.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Mapping
+
+import numpy as np
+import sympy as sp
+
+from ..errors import ModelError, OptionError
+from ..model.measured import parse_measured
+from ..program.loop import noise_level, noise_seed, number
+
+__all__ = ["OBSERVERS", "EKF_OPTIONS", "channels", "check_sensing", "sensing_functions",
+           "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing",
+           "VARIANCE_FLOOR"]
+
+#: Observers: ``none`` (the law reads the measured state) and the extended Kalman filter.
+OBSERVERS = ("none", "ekf")
+
+#: The filter's options and defaults: the process noise's intensity per state
+#: (standard deviation per square root of time), the initial estimate's standard
+#: deviation (the estimate starts at the scenario's x0), the measurement's standard
+#: deviation (None: the channel's noise), RK4 sub-steps of the prediction per period.
+EKF_OPTIONS = {"process_std": 1e-3, "initial_std": 1e-2, "measurement_std": None,
+               "substeps": 4}
+
+#: The smallest measurement standard deviation the filter assumes (a noiseless
+#: channel still has a variance, which keeps the update well conditioned).
+VARIANCE_FLOOR = 1e-6
+
+
+def channels(system, measured=None) -> tuple:
+    """``((name, expression), ...)`` of the measured channels: ``measured`` (a list of
+    expressions) where given, else the model's ``measured`` field, else the states."""
+    if measured is not None:
+        try:
+            chosen = parse_measured(system, measured)
+        except ModelError as exc:           # an option, not the model file, is wrong
+            raise OptionError(exc.problem, field=exc.field or "measured",
+                              expression=exc.expression) from None
+    else:
+        chosen = system.measured
+    return chosen if chosen is not None else tuple((s.name, s) for s in system.states)
+
+
+def _full_state(system, chosen) -> bool:
+    return [e for _, e in chosen] == list(system.states)
+
+
+def check_sensing(design, measured, observer, options, uses_measurement: bool = True):
+    """(measured names or None, observer, options as sorted items), checked: an
+    unknown observer or option, a law that needs the state with only part of it
+    measured, and measurements that do not make the state observable are refused
+    in one line naming why."""
+    system = design.system
+    observer = "none" if observer is None else observer
+    if observer not in OBSERVERS:
+        raise OptionError(f"unknown observer {observer!r} (choose from "
+                          f"{', '.join(OBSERVERS)})", field="observer")
+    chosen = channels(system, measured)
+    names = None if _full_state(system, chosen) else tuple(n for n, _ in chosen)
+    given = dict(options or {})
+    if observer == "none":
+        if given:
+            raise OptionError("observer options need an observer (observer='ekf')",
+                              field="observer_options")
+        if names is not None and uses_measurement:
+            raise OptionError(f"the law needs the whole state, and only {', '.join(names)} "
+                              "is measured: choose an observer (observer='ekf')",
+                              field="observer")
+        return names, observer, ()
+    unknown = sorted(set(given) - set(EKF_OPTIONS))
+    if unknown:
+        raise OptionError(f"unknown ekf option {unknown[0]!r} (options: "
+                          f"{', '.join(EKF_OPTIONS)})", field="observer_options")
+    values = {**EKF_OPTIONS, **given}
+    for key in ("process_std", "initial_std"):
+        values[key] = number(values[key], key)
+        if values[key] < 0:
+            raise OptionError(f"{key} must not be negative, got {values[key]:g}", field=key)
+    if values["measurement_std"] is not None:
+        values["measurement_std"] = number(values["measurement_std"], "measurement_std")
+        if not values["measurement_std"] > 0:
+            raise OptionError("measurement_std must be positive", field="measurement_std")
+    substeps = values["substeps"]
+    if isinstance(substeps, float) and substeps.is_integer():     # as the CLI reads it
+        substeps = values["substeps"] = int(substeps)
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) \
+            or not 1 <= substeps <= 1000:
+        raise OptionError(f"substeps must be a whole number from 1 to 1000, got "
+                          f"{substeps!r}", field="substeps")
+    _check_observable(design, chosen)
+    return names, observer, tuple(sorted(values.items()))
+
+
+def _check_observable(design, chosen) -> None:
+    """Refuse measurements whose linearisation is unobservable at every point tried
+    (the model's initial state and four points around it, u at its operating value)."""
+    system = design.system
+    x = sp.Matrix(system.states)
+    nominal = {k: float(v) for k, v in system.nominal.items()}
+    f = sp.Matrix(system.dynamics).xreplace({system.input: system.operating_value})
+    c = sp.Matrix([e for _, e in chosen])
+    A = sp.lambdify(list(x), f.jacobian(x).xreplace(nominal), "numpy")
+    C = sp.lambdify(list(x), c.jacobian(x).xreplace(nominal), "numpy")
+    start = np.array(system.initial_state or [0.0] * design.n, dtype=float)
+    rng = np.random.default_rng(0)
+    best = 0
+    for point in [start] + [start + 0.1 * (1 + abs(start)) * rng.standard_normal(design.n)
+                            for _ in range(4)]:
+        with np.errstate(all="ignore"):
+            a, cm = np.array(A(*point), dtype=float), np.array(C(*point), dtype=float)
+        if not (np.isfinite(a).all() and np.isfinite(cm).all()):
+            continue
+        blocks, row = [], cm
+        for _ in range(design.n):
+            blocks.append(row)
+            row = row @ a
+        best = max(best, np.linalg.matrix_rank(np.vstack(blocks)))
+        if best == design.n:
+            return
+    raise OptionError(f"the state is not observable from {', '.join(n for n, _ in chosen)}: "
+                      f"the linearisation's observability rank is {best} of {design.n} at "
+                      "every point tried", field="measured")
+
+
+def sensing_functions(design, measured, parameters: bool = False) -> dict:
+    """The model functions of the sensors and the filter, ``name: (args, exprs, scalar)``
+    as :func:`flatinput.laws.stepgen.controller_step` gives them: ``sensor`` (the
+    plant's, its parameters ``p_..`` as arguments), ``sensor_nominal``,
+    ``sensor_jacobian`` and ``state_jacobian`` (nominal parameters, or arguments
+    with ``parameters``)."""
+    from .stepgen import names
+    system = design.system
+    n = design.n
+    chosen = channels(system, measured)
+    xs, es = names("x", n), names("e", n)
+    ps = names("p", len(system.parameters))
+    P = {p: sp.Symbol(name) for p, name in zip(system.parameters, ps)}
+    nominal = P if parameters else {k: sp.Float(v) for k, v in system.nominal.items()}
+    X = {s: sp.Symbol(v) for s, v in zip(system.states, xs)}
+    E = {s: sp.Symbol(v) for s, v in zip(system.states, es)}
+    c = sp.Matrix([e for _, e in chosen])
+    f = sp.Matrix(system.dynamics)
+    x = sp.Matrix(system.states)
+
+    def at(exprs, states, values):
+        return [sp.sympify(e).xreplace(values).xreplace(states) for e in exprs]
+    u = {system.input: sp.Symbol("u")}
+    return {"sensor": ([*xs, *ps], at(c, X, P), False),
+            "sensor_nominal": (es, at(c, E, nominal), False),
+            "sensor_jacobian": (es, at(c.jacobian(x), E, nominal), False),
+            "state_jacobian": ([*es, "u"], at(f.jacobian(x).xreplace(u), E, nominal), False)}
+
+
+def observer_row(spec) -> np.ndarray:
+    """The filter's settings for the loop: process_std, initial_std, substeps,
+    measurement_std (NaN: each channel's noise, at least :data:`VARIANCE_FLOOR`)."""
+    values = dict(spec.observer_options)
+    given = values["measurement_std"]
+    return np.array([values["process_std"], values["initial_std"], values["substeps"],
+                     math.nan if given is None else given], dtype=float)
+
+
+def channel_noise(spec, noise) -> np.ndarray:
+    """The noise's standard deviation on each measured channel: one number for all, or
+    a mapping from channel names to numbers (channels not named: none)."""
+    chosen = channels(spec.design.system, spec.measured)
+    names = [name for name, _ in chosen]
+    if not isinstance(noise, Mapping):
+        return np.full(len(names), float(noise))
+    unknown = sorted(set(map(str, noise)) - set(names))
+    if unknown:
+        raise OptionError(f"noise on {unknown[0]!r}, which is not measured (measured: "
+                          f"{', '.join(names)})", field="noise")
+    return np.array([float(noise.get(name, 0.0)) for name in names])
+
+
+def loop_inputs(spec, noise, seeds, noisy: bool | None = None) -> list:
+    """The loop's arguments after ``settings``, a row per seed: the noise rows (each
+    channel's standard deviation and the generator's state) and, with a filter, its
+    settings; none where the loop does not measure.
+
+    ``noise`` is a run's (a number, or a mapping from channels to numbers,
+    :func:`channel_noise`) or a sweep's column (a number per scenario, on every
+    channel); ``noisy`` says whether the law measures with noise (default: some
+    noise is asked for and the law measures).
+    """
+    from .registry import sees_noise
+    from ..program.noise import noise_rows
+    seeds = np.atleast_1d(seeds)
+    column = not isinstance(noise, Mapping) and np.ndim(noise) == 1
+    if noisy is None:
+        noisy = sees_noise(spec.controller, bool(np.any(noise)) if column else noise)
+    if not noisy and spec.observer == "none":
+        return []
+    count = len(channels(spec.design.system, spec.measured))
+    if not noisy:
+        levels = np.zeros((len(seeds), count))
+    elif column:
+        levels = np.outer(np.asarray(noise, dtype=float), np.ones(count))
+    else:
+        levels = np.tile(channel_noise(spec, noise), (len(seeds), 1))
+    rows = [noise_rows(levels, seeds, count)]
+    return rows + ([observer_row(spec)] if spec.observer != "none" else [])
+
+
+def python_sensing(spec, model) -> dict:
+    """The sensors' and the filter's model functions as Python callables, for the loop of
+    the reference engine (the plant's parameters of ``model`` in ``sensor``)."""
+    from ..program import python_functions
+    from ..program.prediction import rk4
+    from ..symbolic.printers import python_function
+    namespace = {"rhs_nominal": model.nominal_rhs}
+    plant = [model.plant_parameters[p.name] for p in spec.design.system.parameters]
+    for name, (args, exprs, scalar) in sensing_functions(spec.design, spec.measured).items():
+        exec(python_function(name, args, exprs, {}, scalar), {"math": math, "np": np},
+             namespace)
+    sensor = namespace.pop("sensor")
+    namespace["sensor"] = lambda *x: sensor(*x, *plant)
+    namespace.update(python_functions([rk4(spec.design.n)], namespace))
+    return namespace
+
+
+def parse_noise(noise) -> tuple:
+    """(standard deviation, seed) of a run's ``noise`` option: a number, or ``{"std": s,
+    "seed": k}`` with ``s`` a number or a mapping from channel names to numbers."""
+    if noise is None or noise == 0:
+        return 0.0, 0
+    if isinstance(noise, Mapping):
+        unknown = sorted(map(str, set(noise) - {"std", "seed"}))
+        if unknown:
+            raise OptionError(f"noise takes 'std' and 'seed', not {', '.join(unknown)}"[:200],
+                              field="noise")
+        std = noise.get("std", 0.0)
+        levels = ({str(k): noise_level(v) for k, v in std.items()} if isinstance(std, Mapping)
+                  else noise_level(std))
+        return levels, noise_seed(noise.get("seed", 0), "noise.seed")
+    return noise_level(noise), 0

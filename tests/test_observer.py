@@ -1,0 +1,161 @@
+"""Measured outputs and the extended Kalman filter (issue 24): what is measured, the
+filter against the Kalman filter's Riccati equation, the same run on every engine,
+and the refusals that name why."""
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import flatinput as fi
+from flatinput.cli import main
+from flatinput.engines.codegen import numba_available
+from flatinput.laws.sensing import python_sensing
+from flatinput.laws.spec import LoopSpec
+from flatinput.program import python_functions
+from flatinput.program.observer import LoopSensing, covariance
+from flatinput.symbolic.kernels import numeric_model
+
+SINE = dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], t_final=20.0,
+            gains=[2, 6, 4])
+Y_ONLY = dict(measured=["y"], observer="ekf")
+needs_numba = pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+
+# an oscillator with damping, its position measured: observable, linear
+OSCILLATOR = fi.System(["x1", "x2"], "u", "x1", {"x1": "x2", "x2": "-k*x1 - 0.5*x2 + u"},
+                       parameters={"k": 1.0}, measured=["x1"], name="oscillator")
+
+
+def _filter(design, **options):
+    spec = LoopSpec.make(design, 1.0, dt=0.1, h=0.01, measured=["x1"], observer="ekf",
+                         observer_options=options)
+    sense = LoopSensing(design.n, 0, 1, False, True)
+    return python_functions(sense.functions(), python_sensing(spec, numeric_model(design)))
+
+
+def test_the_filters_covariance_solves_the_kalman_riccati_equation():
+    """On a linear plant the EKF is the Kalman filter: iterated, its covariance after the
+    update converges to the one the discrete algebraic Riccati equation gives (SciPy),
+    with the transition matrix exp(A dt) and the process noise integrated exactly."""
+    design = fi.design(OSCILLATOR)
+    f = _filter(design, substeps=200)
+    q, r, dt = 0.3, 0.01 ** 2, 0.1
+    e, P = (0.0, 0.0), (1.0, 0.0, 1.0)
+    for _ in range(400):
+        e, P = (lambda out: (out[:2], out[2:]))(f["ekf_predict"](*e, *P, 0.0, dt, q, 200))
+        e, P = (lambda out: (out[:2], out[2:]))(f["ekf_update"](*e, *P, 0.0, r))
+    A = np.array([[0.0, 1.0], [-1.0, -0.5]])
+    F = scipy.linalg.expm(A * dt)
+    # Q_d = int_0^dt exp(A s) q^2 exp(A s)^T ds, by Van Loan's block exponential
+    block = scipy.linalg.expm(np.block([[-A, q * q * np.eye(2)], [np.zeros((2, 2)), A.T]]) * dt)
+    Qd = block[2:, 2:].T @ block[:2, 2:]
+    H = np.array([[1.0, 0.0]])
+    prior = scipy.linalg.solve_discrete_are(F.T, H.T, Qd, np.array([[r]]))
+    gain = prior @ H.T / (H @ prior @ H.T + r)
+    posterior = prior - gain @ H @ prior
+    ours = np.array([[P[0], P[1]], [P[1], P[2]]])
+    np.testing.assert_allclose(ours, posterior, rtol=1e-3)
+
+
+def test_an_update_moves_the_estimate_by_the_kalman_gain():
+    """One update by hand: S = P00 + r, K = P[:, 0] / S."""
+    f = _filter(fi.design(OSCILLATOR))
+    out = f["ekf_update"](0.0, 0.0, 2.0, 0.5, 1.0, 1.0, 0.5)     # z = 1, r = 0.5
+    S = 2.0 + 0.5
+    np.testing.assert_allclose(out[:2], [2.0 / S, 0.5 / S], rtol=1e-15)
+    np.testing.assert_allclose(out[2:], [2.0 - 4.0 / S, 0.5 - 1.0 / S, 1.0 - 0.25 / S],
+                               rtol=1e-15)
+    assert len(covariance(2)) == 3
+
+
+def test_the_law_tracks_from_the_output_alone(pendulum):
+    """Only y measured, without noise: the filter's estimate serves the law as the state
+    does (same settled error to 1e-5); with noise on y the run still tracks."""
+    full = fi.simulate(pendulum, **SINE)
+    estimated = fi.simulate(pendulum, **SINE, **Y_ONLY)
+    assert estimated.tracked and full.tracked
+    assert abs(estimated.metrics["rms_error_settled"] - full.metrics["rms_error_settled"]) < 1e-5
+    noisy = fi.simulate(pendulum, **SINE, **Y_ONLY, noise={"std": {"y": 1e-3}, "seed": 2})
+    assert noisy.tracked and noisy.settings["measured"] == ["y"]
+    assert noisy.metrics["rms_error_settled"] < 0.01
+
+
+def test_the_filter_keeps_up_with_a_mismatched_plant():
+    """The plant's stiffness 10 % off the model's: the filter, on the nominal model,
+    still gives the law a state it tracks with (both engines; its bias doubles the
+    settled error of the run that measures the whole state, 0.019 against 0.008)."""
+    linear = fi.design(OSCILLATOR)
+    for engine in ("python", *(("numba",) if numba_available() else ())):
+        r = fi.simulate(linear, "0.3*sin(t)", [0.0, 0.0], 20.0, gains=[1, 2], engine=engine,
+                        observer="ekf", noise={"std": 1e-3, "seed": 1},
+                        plant_parameters={"k": 1.1})
+        assert r.tracked, engine
+
+
+@needs_numba
+@pytest.mark.parametrize("controller, compensator", [("feedback", "implicit_lookahead"),
+                                                     ("shaped", "lookahead")])
+def test_every_engine_runs_the_same_filter(pendulum, controller, compensator):
+    """The reference engine (the law called from Python) and the kernel (the law printed)
+    run the one printed filter: the same inputs to 1e-9 on a noisy run."""
+    runs = [fi.simulate(pendulum, **SINE, **Y_ONLY, controller=controller,
+                        compensator=compensator, engine=engine, u_min=-2, u_max=2,
+                        noise={"std": 1e-3, "seed": 5}) for engine in ("python", "numba")]
+    np.testing.assert_allclose(runs[0].u, runs[1].u, atol=1e-9)
+    np.testing.assert_allclose(runs[0].x, runs[1].x, atol=1e-9)
+
+
+@needs_numba
+def test_a_sweep_row_is_the_run_with_its_seed(pendulum):
+    """Scenario i of a noisy sweep with the filter draws from noise_seed + i, as simulate."""
+    table = fi.sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.3, -0.3]},
+                     t_final=10.0, gains=[2, 6, 4], noise=1e-3, noise_seed=4, **Y_ONLY)
+    for i, c in enumerate([0.3, -0.3]):
+        run = fi.simulate(pendulum, str(c), [0.2, 0, math.pi / 2], 10.0, gains=[2, 6, 4],
+                          noise={"std": 1e-3, "seed": 4 + i}, **Y_ONLY)
+        assert table["status"][i] == run.status
+        assert abs(table["rms_error_settled"][i] - run.metrics["rms_error_settled"]) < 1e-9
+
+
+@pytest.mark.parametrize("options, problem", [
+    (dict(measured=["y"]), "only y is measured: choose an observer"),
+    (dict(measured=["x2"], observer="ekf"), "not observable from x2: .* rank is 2 of 3"),
+    (dict(observer="kalman"), "unknown observer 'kalman'"),
+    (dict(observer="ekf", observer_options={"gain": 1}), "unknown ekf option 'gain'"),
+    (dict(observer="ekf", observer_options={"process_std": -1}), "must not be negative"),
+    (dict(observer="ekf", observer_options={"substeps": 0}), "whole number from 1 to 1000"),
+    (dict(observer_options={"substeps": 2}), "need an observer"),
+    (dict(measured=["y"], observer="ekf", noise={"std": {"x3": 1e-3}}), "'x3', which is not "
+                                                                         "measured"),
+    (dict(measured=["u"], observer="ekf"), "must not depend on the input"),
+])
+def test_what_cannot_be_estimated_is_refused_saying_why(pendulum, options, problem):
+    with pytest.raises(fi.OptionError, match=problem):
+        fi.simulate(pendulum, **SINE, **options)
+
+
+def test_the_numpy_engine_has_no_sensors(pendulum):
+    with pytest.raises(fi.OptionError, match="NumPy engine has no sensors"):
+        fi.sweep(pendulum, "0.3", ["0.2", "0", "pi/2"], t_final=2.0, engine="numpy", **Y_ONLY)
+
+
+def test_a_model_file_names_what_is_measured(tmp_path):
+    path = tmp_path / "tank.yaml"
+    text = ("states: [h]\ninput: u\noutput: h\ndynamics: {h: -sqrt(h) + u}\n"
+            "measured: [2*h]\ndomain: ['h > 0']\n")
+    path.write_text(text)
+    assert [name for name, _ in fi.load_model(path).measured] == ["2*h"]
+    path.write_text(text.replace("[2*h]", "[h, u]"))
+    with pytest.raises(fi.ModelError, match=r"tank.yaml: measured\[1\].*input"):
+        fi.load_model(path)
+
+
+def test_the_command_line_measures_and_estimates(capsys):
+    code = main(["simulate", "pendulum", "--reference", "0.5*sin(0.5*t)", "--x0",
+                 "0.2,0,pi/2", "--gains", "2,6,4", "--measured", "y", "--observer", "ekf",
+                 "--noise", "y=1e-3", "--noise-seed", "3"])
+    assert code == 0 and "tracked: yes" in capsys.readouterr().out
+    assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0,0,pi/2", "--values",
+                 "c=0.1", "--out", "/dev/null/x", "--noise", "y=1e-3"]) == 2
+    assert "noise per channel is for simulate" in capsys.readouterr().err
