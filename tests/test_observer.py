@@ -2,7 +2,10 @@
 filter against the Kalman filter's Riccati equation, the same run on every engine,
 and the refusals that name why."""
 
+import ctypes
 import math
+import shutil
+import subprocess
 
 import numpy as np
 import pytest
@@ -14,6 +17,7 @@ from flatinput.engines.codegen import numba_available
 from flatinput.laws.sensing import python_sensing
 from flatinput.laws.spec import LoopSpec
 from flatinput.program import python_functions
+from flatinput.program.noise import measure, noise_rows, uniform
 from flatinput.program.observer import LoopSensing, covariance
 from flatinput.symbolic.kernels import numeric_model
 
@@ -159,3 +163,39 @@ def test_the_command_line_measures_and_estimates(capsys):
     assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0,0,pi/2", "--values",
                  "c=0.1", "--out", "/dev/null/x", "--noise", "y=1e-3"]) == 2
     assert "noise per channel is for simulate" in capsys.readouterr().err
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+@pytest.mark.parametrize("controller, compensator", [("feedback", "implicit_lookahead"),
+                                                     ("shaped", "lookahead")])
+def test_the_c_step_filters_the_same_measurements(pendulum, tmp_path, controller, compensator):
+    """C fed the simulator's noisy measurements of y (the same draws, made here from the
+    noise program and the recorded states) returns the simulator's inputs to 1e-9:
+    its filter and its law are the simulator's."""
+    settings = dict(**SINE, **Y_ONLY, controller=controller, compensator=compensator,
+                    u_min=-2.0, u_max=2.0, observer_options={"measurement_std": 1e-3})
+    run = fi.simulate(pendulum, **settings, noise={"std": 1e-3, "seed": 5})
+    assert run.tracked
+    fi.export_c(pendulum, tmp_path, compensator=compensator, controller=controller,
+                gains=SINE["gains"], measured=["y"], observer="ekf", u_min=-2.0, u_max=2.0,
+                observer_options={"measurement_std": 1e-3})
+    library = tmp_path / "libpendulum.so"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal",
+                    "-Wdouble-promotion", "-Werror", "-O2", "-shared", "-fPIC",
+                    str(tmp_path / "pendulum_controller.c"), "-o", str(library)],
+                   check=True, capture_output=True)
+    lib = ctypes.CDLL(str(library))
+    lib.pendulum_controller_step_measured.restype = ctypes.c_double
+    c = ctypes.create_string_buffer(4096)          # the struct, opaque here
+    lib.pendulum_controller_init(c, ctypes.c_double(0.0))
+    lib.pendulum_controller_estimate_from(c, (ctypes.c_double * 3)(*SINE["x0"]))
+    draw = python_functions([uniform(), measure(3, 1)], {"sensor": lambda *x: (x[0],)})
+    state = list(noise_rows([1e-3], [5])[0, 1:])
+    reference = fi.ExpressionReference(SINE["reference"]).require(3)
+    rows = 21 if controller == "shaped" else 1         # the shaped step previews y*
+    for k in range(200):
+        z, *state = draw["measure"](*run.x[10 * k], *state, 1e-3)
+        ref = [v for j in range(rows) for v in reference.derivatives(0.1 * (k + j), 3)]
+        u = lib.pendulum_controller_step_measured(c, (ctypes.c_double * 1)(z),
+                                                  (ctypes.c_double * len(ref))(*ref))
+        assert u == pytest.approx(run.u[10 * k], rel=1e-9, abs=1e-12), k

@@ -22,7 +22,8 @@ from ..sweeps.runner import sweep
 from ..studies.compare import compare, parse_controller, step_time_text
 from ..export.c_code import export_c
 from ..studies.reproduce import reproduce
-from .options import assignments, entries, loop_options, noise_option, numbers, poles_option, sweep_axes, transition
+from .options import (assignments, entries, loop_options, noise_option, numbers, poles_option,
+                      sensing_options, sweep_axes, transition)
 
 
 def models_command(args: argparse.Namespace) -> int:
@@ -236,7 +237,8 @@ def export_command(args: argparse.Namespace) -> int:
                                   dt=args.dt, gains=numbers(args.gains, "gains"), poles=poles,
                                   controller=args.controller, controller_options=options,
                                   reference=reference, t_final=args.t_final,
-                                  u_min=args.u_min, u_max=args.u_max, du_max=args.du_max)
+                                  u_min=args.u_min, u_max=args.u_max, du_max=args.du_max,
+                                  **sensing_options(args))
     print(f"wrote {header} and {source}")
     return 0
 

@@ -8,7 +8,7 @@ import argparse
 from ..errors import InputError, OptionError
 from ..model.expressions import parse_number
 
-__all__ = ["entries", "numbers", "transition", "axis", "loop_options", "noise_option",
+__all__ = ["entries", "numbers", "transition", "axis", "loop_options", "sensing_options", "noise_option",
            "assignments", "poles_option", "sweep_axes", "mismatch_axes"]
 
 
@@ -85,6 +85,12 @@ def loop_options(args: argparse.Namespace) -> dict:
     if args.controller_options:
         options["controller_options"] = assignments(args.controller_options,
                                                      "controller-options")
+    return {**options, **sensing_options(args)}
+
+
+def sensing_options(args: argparse.Namespace) -> dict:
+    """``--measured``, ``--observer`` and ``--observer-options`` (those given)."""
+    options: dict = {}
     if args.measured:
         options["measured"] = entries(args.measured, "measured")
     if args.observer:

@@ -178,6 +178,7 @@ def _add_export_command(commands) -> None:
     for name in ("u-min", "u-max", "du-max"):
         exp.add_argument(f"--{name}", type=float, help="the actuator's limit the struct starts "
                          "with (default: the model's, else none)" if name == "u-min" else None)
+    _add_sensing_options(exp)
     exp_gains = exp.add_mutually_exclusive_group()
     exp_gains.add_argument("--gains", metavar="L0,L1,...")
     exp_gains.add_argument("--poles", metavar="P1,P2,...", help="as --poles=-1,-1,-1")
@@ -247,16 +248,7 @@ def _add_loop_options(sim) -> None:
     sim.add_argument("--du-max", type=float, help="the actuator's bound on |du/dt| (per unit "
                      "time); the laws keep the applied input, and time_at_limit says how "
                      "long a limit held it")
-    sim.add_argument("--measured", metavar="EXPRS",
-                     help="what the sensors measure, e.g. 'y' or 'x1,x3' (default: the "
-                          "model's measured, else the whole state); with less than the state "
-                          "an observer is needed")
-    sim.add_argument("--observer", choices=OBSERVERS, default=None,
-                     help="ekf: the law reads an extended Kalman filter's estimate of the "
-                          "state (default none: the law reads the measured state)")
-    sim.add_argument("--observer-options", metavar="NAME=V,...",
-                     help="the filter's options: process_std (0.001), initial_std (0.01), "
-                          "measurement_std (the noise's), substeps (4)")
+    _add_sensing_options(sim)
     sim.add_argument("--noise", metavar="STD|NAME=STD,...",
                      help="measurement noise's standard deviation on every measured "
                           "channel, or per channel as y=1e-3,x3=1e-2 (simulate only)")
@@ -269,6 +261,21 @@ def _add_loop_options(sim) -> None:
                           "REL times the reference's range (default 0.05) ...")
     sim.add_argument("--tolerance-floor", type=float, default=1e-3, metavar="ABS",
                      help="... and never less than ABS, in the output's units (default 1e-3)")
+
+
+def _add_sensing_options(command) -> None:
+    """--measured, --observer, --observer-options (simulate, sweep, compare, export)."""
+    command.add_argument("--measured", metavar="EXPRS",
+                         help="what the sensors measure, e.g. 'y' or 'x1,x3' (default: the "
+                              "model's measured, else the whole state); with less than the "
+                              "state an observer is needed")
+    command.add_argument("--observer", choices=OBSERVERS, default=None,
+                         help="ekf: the law reads an extended Kalman filter's estimate of "
+                              "the state (default none: the law reads the measured state)")
+    command.add_argument("--observer-options", metavar="NAME=V,...",
+                         help="the filter's options: process_std (0.001), initial_std "
+                              "(0.01), measurement_std (the noise's; in C 1e-6 until set), "
+                              "substeps (4)")
 
 
 def _add_tool_commands(commands) -> None:

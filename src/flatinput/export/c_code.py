@@ -41,7 +41,7 @@ from pathlib import Path
 import sympy as sp
 
 from ..laws.compensators import COMPENSATORS, DEFAULT_COMPENSATOR, make_compensator
-from ..errors import DesignError
+from ..errors import DesignError, OptionError
 from ..symbolic.printers import c_block as _block
 from ..program import c_source
 from ..program.actuator import actuator
@@ -54,9 +54,11 @@ from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
 from ..laws.registry import CONTROLLERS, check_law, unsupported
+from ..laws.sensing import check_sensing
 from ..laws.spec import actuator_limits
 from ..program.loop import positive, resolve_gains
 from .c_inversion import export_inversion_c
+from .c_observer import observer_functions_c, observer_header, observer_source
 from .c_text import header_text, source_text, write_controller
 
 __all__ = ["export_c", "c_identifier"]
@@ -90,7 +92,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
              gains=None, poles=None, name: str | None = None, controller: str = "feedback",
              controller_options=None, reference=None, t_final: float | None = None,
              u_min: float | None = None, u_max: float | None = None,
-             du_max: float | None = None) -> tuple[Path, Path]:
+             du_max: float | None = None, measured=None, observer: str | None = None,
+             observer_options=None) -> tuple[Path, Path]:
     """Write ``<name>_controller.h`` and ``.c`` into ``directory``.
 
     Parameters
@@ -124,6 +127,11 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         The reference of the inversion controller (a Transition, an ExpressionReference).
     t_final : float, optional
         The inversion controller's horizon.
+    measured, observer, observer_options : optional
+        What the sensors measure and the filter that estimates the state from it
+        (as :func:`~flatinput.engines.simulation.simulate` takes them): with
+        ``observer="ekf"`` the code gains ``<name>_controller_step_measured``, which
+        takes the measured channels (:mod:`flatinput.export.c_observer`).
 
     Returns
     -------
@@ -148,6 +156,12 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
         raise DesignError(unsupported("c", controller, compensator))
     options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
+    measured, observer, observer_options = check_sensing(design, measured, observer,
+                                                         observer_options)
+    estimated = observer != "none"
+    if controller == "inversion" and estimated:
+        raise OptionError("the inversion controller's C step takes the state (its tables "
+                          "hold x*); export it without an observer", field="observer")
     if controller == "inversion":
         return export_inversion_c(design, directory, prefix, dt, reference, t_final, options,
                                   actuator_limits(system, u_min, u_max, du_max))
@@ -162,7 +176,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     if reason:
         raise DesignError(reason)
     # the same description the kernel prints, with the parameters left to run time
-    step = controller_step(design, comp, parameters=True, predicts=shaped or sampled)
+    step = controller_step(design, comp, parameters=True,
+                           predicts=shaped or sampled or estimated)
     if sampled:
         options = {**options, "order": sampled_order(design, options),
                    "coefficients": sampled_coefficients(lam, dt)}
@@ -171,14 +186,22 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     upper = prefix.upper()
     offsets = shaping_offsets(options["delta"]) if shaped else ()
     steps = refinement_steps(options["delta"], options["refine"]) if shaped else ()
-    helpers = _functions_c(step, fields, prefix, upper, controller if law else None, law)
+    helpers = _functions_c(step, fields, prefix, upper, controller if law else None, law,
+                           estimated)
+    observer_parts = [("", ""), ("", "")]
+    if estimated:
+        p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
+        helpers += observer_functions_c(design, measured, fields, prefix, p)
+        observer_parts = [observer_header(design, measured, prefix),
+                          observer_source(design, measured, prefix, dict(observer_options),
+                                          bool(fields))]
     body = _step_body(step, prefix, upper, bool(fields), controller, options)
     header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
                          options if shaped else None, offsets, steps,
-                         options if sampled else None)
+                         options if sampled else None, observer_parts[0])
     limits = actuator_limits(system, u_min, u_max, du_max)
     source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled,
-                         limits)
+                         limits, observer_parts[1])
     return write_controller(directory, prefix, header, source)
 
 
@@ -243,7 +266,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
 
 
 def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
-                 options: dict | None = None) -> str:
+                 options: dict | None = None, estimated: bool = False) -> str:
     """The static C functions of the step.
 
     ``<prefix>_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
@@ -253,7 +276,8 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     step (:func:`_search_c`, with ``options``); else ``<prefix>_step_input``, the
     compensator's step as the step function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
     the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
-    without parameters).
+    without parameters).  With ``estimated`` (a filter predicts the state) the
+    predictions include the right-hand side and RK4 whatever the law.
     """
     n, m, fn, degree = step.n, step.m, step.functions, step.degree
     p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
@@ -273,7 +297,7 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     # the lookahead choice needs two roots: a rule or a linear equation has one
     lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
                  and degree == 2)
-    if lookahead or law:
+    if lookahead or law or estimated:
         substeps = options["substeps"] // (2 if law == "sampled" else 1) if law else None
         parts.append(_prediction_c(step, fields, prefix, p, lookahead, substeps,
                                    margins=lookahead or law == "shaped"))

@@ -21,9 +21,10 @@ def comment_text(text: str, limit: int = 80) -> str:
 
 def header_text(system, prefix: str, compensator: str, n: int, m: int, dt: float, fields: list,
                 holds_gains: bool, options: dict | None, offsets, steps,
-                sampled: dict | None = None) -> str:
+                sampled: dict | None = None, observer: tuple = ("", "")) -> str:
     """``<prefix>_controller.h``; ``options`` are the shaped search's (None: feedback),
-    ``sampled`` the sampled law's."""
+    ``sampled`` the sampled law's, ``observer`` the filter's (struct members,
+    declarations; :mod:`flatinput.export.c_observer`)."""
     upper = prefix.upper()
     guard = f"{upper}_CONTROLLER_H"
     shaped_note, ref_text, ref_short, lead_member, shaped_defines = (
@@ -74,14 +75,14 @@ struct {prefix}_controller {{
     long singular_steps;          /* steps without a finite input (u[k-1] held) */
     int status;                   /* of the last step: {upper}_OK, _DEGRADED or _SINGULAR */
     double u_min, u_max, du_max;  /* the actuator's limits (HUGE_VAL: none); init: the model's */\
-{parameters_member}{lead_member}
+{parameters_member}{lead_member}{observer[0]}
 }};
 
 void {prefix}_controller_init(struct {prefix}_controller *c, double u_init);
 /* x: measured state ({n} values); ref: {ref_short}. */
 double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
                                 const double *ref);
-
+{observer[1]}
 #ifdef __cplusplus
 }}
 #endif
@@ -158,8 +159,10 @@ def _parameter_parts(system, prefix: str, fields: list) -> tuple:
 
 def source_text(system, prefix: str, helpers: str, body: list, m: int, dt: float, lam: list,
                 fields: list, shaped: bool, sampled: bool = False,
-                limits: tuple = (-math.inf, math.inf, math.inf)) -> str:
-    """``<prefix>_controller.c``: the helpers, init and the step around ``body``."""
+                limits: tuple = (-math.inf, math.inf, math.inf),
+                observer: tuple = ("", "")) -> str:
+    """``<prefix>_controller.c``: the helpers, init and the step around ``body``, and
+    the filter's init lines and functions (``observer``)."""
     upper = prefix.upper()
     title = comment_text(system.name)
     parameters_init = "".join(f"    c->parameters.{f} = {float(v)!r};\n"
@@ -183,14 +186,14 @@ void {prefix}_controller_init(struct {prefix}_controller *c, double u_init)
     c->u_min = {c_number(limits[0])};
     c->u_max = {c_number(limits[1])};
     c->du_max = {c_number(limits[2])};
-{parameters_init}{lead_init}}}
+{parameters_init}{lead_init}{observer[0]}}}
 
 double {prefix}_controller_step(struct {prefix}_controller *c, const double *x,
                                 const double *ref)
 {{
 {chr(10).join(body)}
 }}
-"""
+{observer[1]}"""
 
 
 def c_number(value: float) -> str:

@@ -1,0 +1,189 @@
+"""The public pendulum grid as a rig sees it: only y measured, noise on it, an actuator
+that saturates (issue 24).
+
+``python benchmarks/observer.py`` runs DESIGN.md's 16 holds and 9 sines (seed
+settings) with |u| <= 2 and |du/dt| <= 20, once with the whole state measured
+exactly and once with only y measured (noise sigma 1e-3, seed 1 + case index) and the
+extended Kalman filter (``observer="ekf"``, default options) giving every law its
+state, NMPC included.  It prints the tracked counts (DESIGN.md's criteria), the
+settled RMS error summed over the tracked sines, and the median Python step time of
+NMPC (its filter not counted); then, with gcc, the exported C step with the filter
+(``<name>_controller_step_measured``, fed the simulator's noisy measurements, its
+inputs checked against the simulator's to 1e-9) on one sine of the grid.  Writes
+``benchmarks/out/observer.json``.  Needs CasADi for the NMPC rows; a few minutes.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+import flatinput as fi
+from flatinput.program import python_functions
+from flatinput.program.noise import measure, noise_rows, uniform
+from flatinput.studies.reproduce import SEED_SETTINGS, grid_success, public_grid
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from shaped import C_PREAMBLE      # noqa: E402  (benchmarks/shaped.py: headers and clock)
+
+HERE = Path(__file__).resolve().parent
+LIMITS = {"u_min": -2.0, "u_max": 2.0, "du_max": 20.0}
+
+#: (label, simulate options)
+LAWS = [("feedback (implicit_lookahead)", {"compensator": "implicit_lookahead",
+                                           "engine": "numba"}),
+        ("sampled (lookahead)", {"controller": "sampled", "compensator": "lookahead",
+                                 "engine": "numba"}),
+        ("shaped (lookahead)", {"controller": "shaped", "compensator": "lookahead",
+                                "engine": "numba"}),
+        ("nmpc", {"controller": "nmpc", "compensator": "exact"})]
+
+
+def sensing(case: int, estimated: bool) -> dict:
+    """The sensor of one grid case: the state exactly, or y with noise and the filter."""
+    if not estimated:
+        return {}
+    return {"measured": ["y"], "observer": "ekf",
+            "noise": {"std": {"y": 1e-3}, "seed": 1 + case}}
+
+
+PASSES = 20
+
+#: Times the filtered C step over one run's measurements, the whole run per pass.
+C_HARNESS = C_PREAMBLE + r"""
+int main(int argc, char **argv)
+{{
+    FILE *in = fopen(argv[1], "rb"), *out = fopen(argv[2], "wb");
+    int count;
+    if (argc < 3 || !in || !out || fread(&count, sizeof count, 1, in) != 1) return 2;
+    double x0[{n}], *z = malloc(sizeof(double) * count), *ref = malloc(sizeof(double) *
+        count * {row}), *us = malloc(sizeof(double) * count), best[{passes}];
+    if (fread(x0, sizeof(double), {n}, in) != {n}
+        || fread(z, sizeof(double), count, in) != (size_t)count
+        || fread(ref, sizeof(double), (size_t)count * {row}, in) != (size_t)count * {row})
+        return 2;
+    for (int p = 0; p < {passes}; ++p) {{
+        struct {name}_controller c;
+        {name}_controller_init(&c, 0.0);
+        c.u_min = -2.0; c.u_max = 2.0; c.du_max = 20.0;
+        c.measurement_std[0] = 1e-3;
+        {name}_controller_estimate_from(&c, x0);
+        const double start = now();
+        for (int k = 0; k < count; ++k)
+            us[k] = {name}_controller_step_measured(&c, z + k, ref + (size_t)k * {row});
+        best[p] = (now() - start) / count;
+    }}
+    fwrite(best, sizeof(double), {passes}, out);
+    fwrite(us, sizeof(double), count, out);
+    fclose(out);
+    return 0;
+}}
+"""
+
+
+def c_step(design, label: str, options: dict, case, seed: int) -> float | None:
+    """Seconds per filtered C step (median of the passes' means) over ``case``, its
+    inputs checked against the simulator's; None without gcc."""
+    if shutil.which("gcc") is None:
+        return None
+    controller = options.get("controller", "feedback")
+    settings = {**SEED_SETTINGS, **LIMITS, **options, "engine": "python",
+                "measured": ["y"], "observer": "ekf",
+                "observer_options": {"measurement_std": 1e-3}}
+    run = fi.simulate(design, case.reference, case.x0, **settings,
+                      noise={"std": 1e-3, "seed": seed})
+    samples = round(SEED_SETTINGS["t_final"] / SEED_SETTINGS["dt"])
+    draw = python_functions([uniform(), measure(design.n, 1)], {"sensor": lambda *x: (x[0],)})
+    state = list(noise_rows([1e-3], [seed])[0, 1:])
+    z = []
+    for k in range(samples):
+        value, *state = draw["measure"](*run.x[10 * k], *state, 1e-3)
+        z.append(value)
+    reference = fi.ExpressionReference(case.reference).require(design.n)
+    # the rows the step reads: the shaped search's preview, the sampled law's window
+    offsets = {"shaped": [j * 0.1 for j in range(21)], "sampled": [0.0, 0.05, 0.1]}.get(
+        controller, [0.0])
+    rows = len(offsets)
+    ref = [v for k in range(samples) for a in offsets
+           for v in reference.derivatives(0.1 * k + a, design.n)]
+    with tempfile.TemporaryDirectory() as folder:
+        header, source = fi.export_c(design, folder, compensator=options["compensator"],
+                                     controller=controller, gains=SEED_SETTINGS["gains"],
+                                     measured=["y"], observer="ekf")
+        name = header.stem.removesuffix("_controller")
+        harness = Path(folder) / "harness.c"
+        harness.write_text(C_HARNESS.format(name=name, n=design.n, row=rows * (design.n + 1),
+                                            passes=PASSES))
+        binary = Path(folder) / "harness"
+        subprocess.run(["gcc", "-O2", "-std=c99", str(harness), str(source), "-lm", "-o",
+                        str(binary)], check=True, cwd=folder)
+        given, taken = Path(folder) / "in.bin", Path(folder) / "out.bin"
+        with open(given, "wb") as f:
+            np.array([samples], dtype=np.int32).tofile(f)
+            np.array(case.x0, dtype=float).tofile(f)
+            np.array(z, dtype=float).tofile(f)
+            np.array(ref, dtype=float).tofile(f)
+        subprocess.run([str(binary), str(given), str(taken)], check=True)
+        out = np.fromfile(taken)
+    np.testing.assert_allclose(out[PASSES:], run.u[::10][:samples], rtol=1e-9, atol=1e-12)
+    return float(np.median(out[:PASSES]))
+
+
+def main() -> int:
+    design = fi.design(fi.load_model("pendulum"))
+    laws = LAWS if importlib.util.find_spec("casadi") else [
+        law for law in LAWS if law[0] != "nmpc"]
+    out = []
+    print("| controller | measured | holds | sines | settled RMS, tracked sines (sum) "
+          "| median step (Python) |")
+    print("|---|---|---|---|---|---|")
+    for label, options in laws:
+        for estimated in (False, True):
+            rows = []
+            for i, case in enumerate(public_grid()):
+                result = fi.simulate(design, case.reference, case.x0,
+                                     **{**SEED_SETTINGS, **LIMITS, **options,
+                                        **sensing(i, estimated)})
+                rows.append((case, result, grid_success(case, result)))
+            holds = sum(ok for case, _, ok in rows if case.kind == "hold")
+            sines = sum(ok for case, _, ok in rows if case.kind == "sine")
+            settled = sum(r.metrics["rms_error_settled"] for case, r, ok in rows
+                          if ok and case.kind == "sine")
+            steps = [r.metrics["step_time_median"] for _, r, _ in rows
+                     if r.metrics.get("step_time_median") is not None]
+            step = statistics.median(steps) if steps else None
+            what = "y, sigma 1e-3, ekf" if estimated else "state, exact"
+            print(f"| {label} | {what} | {holds}/16 | {sines}/9 | {settled:.3g} | "
+                  f"{'-' if step is None else f'{step * 1e3:.3g} ms'} |", flush=True)
+            out.append({"controller": label, "estimated": estimated, "holds": holds,
+                        "sines": sines, "settled_rms_tracked_sines": settled,
+                        "step_median": step,
+                        "failed": [case.label for case, _, ok in rows if not ok]})
+    nmpc = [r["step_median"] for r in out if r["controller"] == "nmpc" and r["estimated"]]
+    case = [c for c in public_grid() if c.kind == "sine"][0]
+    timings = {}
+    for label, options in laws:
+        if label == "nmpc":
+            continue
+        seconds = c_step(design, label, options, case, seed=1)
+        if seconds is None:
+            break
+        timings[label] = seconds
+        ratio = f", {nmpc[0] / seconds:,.0f}x below NMPC's median" if nmpc else ""
+        print(f"C step with the filter, {label}, {case.label}: {seconds * 1e9:.3g} ns{ratio}")
+    path = HERE / "out" / "observer.json"
+    path.write_text(json.dumps({"grid": out, "c_step_s": timings}, indent=1) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
