@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
+from flatinput.program.actuator import actuator
 from flatinput.program import c_source, python_functions, python_source, rk4_function
 from flatinput.program.expressions import expression_function
 from flatinput.program.prediction import (SCORE_STEPS, TIE_DECIMALS, advance, rk4, rounded,
@@ -165,12 +166,14 @@ def _compensator(degree, root_choice="nearest", without_root="least_residual", s
         compensator_functions(1, 0, degree, "polynomial", root_choice, without_root),
         {"coefficients": lambda x, dt: given["c"], "_real_roots": real_roots_into,
          "_least_residual": least_residual,
-         "lookahead_score": score or (lambda x, u, dt: 0.0)})
+         "lookahead_score": score or (lambda x, u, dt: 0.0),
+         "actuator": python_functions([actuator()])["actuator"]})
     arrays = (np.empty(degree), np.empty(degree), np.empty(degree + 1))
 
-    def run(name, coefficients, previous=0.0):
+    def run(name, coefficients, previous=0.0, limits=(-math.inf, math.inf, math.inf)):
         given["c"] = tuple(float(c) for c in coefficients)
-        return functions[name](0.0, 0.0, previous, 0.1, *arrays), arrays[1]
+        extra = (np.array(limits),) if name == "compensate" else ()
+        return functions[name](0.0, 0.0, previous, 0.1, *arrays, *extra), arrays[1]
     return run
 
 
@@ -211,6 +214,16 @@ def test_the_lookahead_choice_ranks_by_score_and_keeps_the_nearest_on_ties():
     assert tied("compensate", [1.0, -4.0, 3.0], previous=2.5)[0] == (pytest.approx(3.0), OK)
 
 
+def test_the_lookahead_choice_scores_each_root_as_the_actuator_applies_it():
+    """Roots 1 and 3, a score that favours inputs near 1.9: unlimited, 1 is nearer
+    (0.9 against 1.1); with u_max = 2 the root 3 is applied as 2, 0.1 away, and wins."""
+    from flatinput.program.compensation import OK
+    near = _compensator(2, "lookahead", score=lambda x, u, dt: -abs(u - 1.9))
+    assert near("compensate", [1.0, -4.0, 3.0], previous=2.5)[0] == (pytest.approx(1.0), OK)
+    assert near("compensate", [1.0, -4.0, 3.0], previous=2.5,
+                limits=(-math.inf, 2.0, math.inf))[0] == (pytest.approx(3.0), OK)
+
+
 def test_the_compensator_step_prints_the_same_numbers_in_c(tmp_path):
     """candidates and compensate, Python and C, on quadratics of every kind."""
     if shutil.which("gcc") is None:
@@ -222,10 +235,11 @@ def test_the_compensator_step_prints_the_same_numbers_in_c(tmp_path):
     wrapper = """
 double c_compensate(double x, double demand, double previous, int i)
 { double found[2], ranked[2], coeff[3], out[2];
-  compensate(x, demand, previous, 0.1, found, ranked, coeff, out); return out[i]; }
+  const double limits[3] = {-HUGE_VAL, HUGE_VAL, HUGE_VAL};
+  compensate(x, demand, previous, 0.1, found, ranked, coeff, limits, out); return out[i]; }
 """
     path = tmp_path / "step.c"
-    path.write_text("#include <math.h>\n" + c_source(program) + wrapper)
+    path.write_text("#include <math.h>\n" + c_source(program, read_only={"limits"}) + wrapper)
     subprocess.run(["gcc", *STRICT, "-Wno-missing-prototypes", "-O2", "-shared", "-fPIC",
                     str(path), "-o", str(tmp_path / "libstep.so"), "-lm"], check=True,
                    capture_output=True)
@@ -237,7 +251,7 @@ double c_compensate(double x, double demand, double previous, int i)
     # u^2 - 2 x u + x^2 - 1 - demand: roots x +- sqrt(1 + demand); none below demand -1
     for x, demand, previous in [(0.5, 0.0, 2.0), (0.5, -1.0, 0.0), (0.5, -2.0, 0.0),
                                 (-3.0, 3.0, -10.0), (0.0, math.nan, 0.0)]:
-        expected = python(x, demand, previous, 0.1, *arrays)
+        expected = python(x, demand, previous, 0.1, *arrays, np.array([-1, 1, 1]) * math.inf)
         got = (lib.c_compensate(x, demand, previous, 0), lib.c_compensate(x, demand, previous, 1))
         assert got[1] == expected[1]
         assert got[0] == expected[0]

@@ -217,6 +217,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
     body = ["    const double dt = c->dt;",
             "    const double previous = c->history[0];   /* u[k-1] */",
             f"    double y[{n}], u = previous;",
+            "    const double limits[3] = {c->u_min, c->u_max, c->du_max};   /* the actuator */",
             f"    {prefix}_outputs(x, c->history, dt, {P}, y);",
             f"    const double v = ref[{n}] + {demand};"]
     if shaped:
@@ -225,7 +226,6 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
         body += ["    {   /* the search; where every candidate fails, the plain law's step */",
                  f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], "
                  f"cand[{places}], r_[3];",
-                 "        const double limits[3] = {c->u_min, c->u_max, c->du_max};",
                  f"        {prefix}_shaped_step({arguments}, v, previous, dt, ref, c->gains, "
                  f"limits, c->lead, found, ranked, coeff, cand, {P}, r_);",
                  "        u = r_[0];",
@@ -241,7 +241,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
         body += ["    {   /* the sampled equation, from the compensator's root */",
                  f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[3];",
                  f"        {prefix}_sampled_step({arguments}, v, previous, dt, ref, c->beta, "
-                 f"found, ranked, coeff, {P}, r_);",
+                 f"found, ranked, coeff, limits, {P}, r_);",
                  "        u = r_[0];",
                  f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
                  f": {upper}_SINGULAR;",
@@ -251,8 +251,8 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
             body.append(f"    if (c->status != {upper}_SINGULAR) {{ c->past[1] = c->past[0]; "
                         f"c->past[0] = c->history[{m - 1}]; }}")
     else:
-        body.append(f"    c->status = {prefix}_step_input(x, c->history, v, previous, dt, {P}, "
-                    "&u);")
+        body.append(f"    c->status = {prefix}_step_input(x, c->history, v, previous, dt, limits, "
+                    f"{P}, &u);")
     body += [f"    if (c->status == {upper}_SINGULAR) {{ c->singular_steps += 1; "
              "return previous; }",
              f"    if (c->status == {upper}_DEGRADED) c->degraded_steps += 1;",
@@ -301,20 +301,20 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
         substeps = options["substeps"] // (2 if law == "sampled" else 1) if law else None
         parts.append(_prediction_c(step, fields, prefix, p, lookahead, substeps,
                                    margins=lookahead or law == "shaped"))
-    parts.append(_compensator_c(step, fields, prefix, p))
     parts.append("/* The actuator (the step program's). */\n"
                  + c_source([actuator()], names=lambda name: f"{prefix}_{name}",
                             context=(p, "p")))
+    parts.append(_compensator_c(step, fields, prefix, p))
     places, X, H = max(degree, 1), _spelled("x", n), _spelled("h", m)
     arguments = ", ".join(a for a in (X, H) if a)
     if not law:      # (the law's step calls the compensator itself)
         parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
 static int {prefix}_step_input(const double *x, const double *h, double v, double previous,
-                       double dt, {p}, double *u)
+                       double dt, const double *limits, {p}, double *u)
 {{
     double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[2];
     (void)h;
-    {prefix}_compensate({arguments}, v, previous, dt, found, ranked, coeff, p, r_);
+    {prefix}_compensate({arguments}, v, previous, dt, found, ranked, coeff, limits, p, r_);
     *u = r_[0];
     return r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED : {upper}_SINGULAR;
 }}""")
@@ -365,7 +365,8 @@ def _compensator_c(step, fields, prefix: str, p: str) -> str:
                *compensator_functions(step.n, step.m, step.degree, step.solution,
                                       step.root_choice, step.without_root)]
     return ("/* The compensator (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
+            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+                       read_only={"limits"}))
 
 
 def _spelled(array: str, n: int) -> str:
@@ -389,7 +390,7 @@ def _search_c(step, fields, prefix: str, p: str, law: str, options: dict) -> str
                                      options["order"])
         return ("/* The sampled law's step (the step program's). */\n"
                 + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
-                           read_only={"window"}))
+                           read_only={"window", "limits"}))
     program += shaped_functions(step.n, step.m, step.degree, options,
                                 step.root_choice == "lookahead")
     return ("/* The shaped search (the step program's). */\n"

@@ -15,10 +15,14 @@ from typing import Sequence
 import numpy as np
 
 from ..program import python_functions
+from ..program.actuator import actuator
 from ..program.compensation import DEGRADED, NOT_FINITE, OK, compensator_functions
 from ..program.loop import backward_differences
 from ..program.roots import least_residual, real_roots_into
 from ..symbolic.kernels import NumericModel
+
+#: The actuator without limits.
+_UNLIMITED = np.array([-math.inf, math.inf, math.inf])
 
 __all__ = ["Step", "Compensator", "NUMERIC_ERRORS"]
 
@@ -111,12 +115,13 @@ class Compensator:
         return backward_differences(history, self.m, self.dt)
 
     def step(self, x: Sequence[float], history: Sequence[float], v: float,
-             previous: float | None = None) -> Step:
+             previous: float | None = None, limits: Sequence[float] | None = None) -> Step:
         """Choose u[k] for state x, history (u[k-1], ..., u[k-m]) and demand v.
 
         ``previous`` is u[k-1] (u_init at the first sample), where root choice and
         Newton start, also for m = 0 where the history is empty; None takes
-        ``history[0]`` (0 when m = 0).
+        ``history[0]`` (0 when m = 0).  ``limits`` (u_min, u_max, du_max; default
+        none) is the actuator a root choice that predicts ranks the roots through.
         """
         raise NotImplementedError
 
@@ -143,17 +148,19 @@ class Compensator:
             compensator_functions(n, m, degree, self.solution, self.root_choice,
                                   self.without_root),
             {**pieces, "_real_roots": real_roots_into, "_least_residual": least_residual,
-             "lookahead_score": lambda *a: model.lookahead_score(a[:n], a[n], a[n + 1])})
+             "lookahead_score": lambda *a: model.lookahead_score(a[:n], a[n], a[n + 1]),
+             "actuator": python_functions([actuator()])["actuator"]})
         places = max(degree, 1)
         return {**functions, "arrays": (np.empty(places), np.empty(places),
                                         np.empty(degree + 1))}
 
-    def _printed_step(self, x, history, v, previous) -> Step:
+    def _printed_step(self, x, history, v, previous, limits=None) -> Step:
         """:meth:`step` by the step program (a rule or a polynomial)."""
+        limits = _UNLIMITED if limits is None else np.asarray(limits, dtype=float)
         try:        # (Python floats: an overflow is inf, as in the kernel, and no warning)
             u, flag = self.step_functions["compensate"](*map(float, x), *map(float, history[:self.m]),
                                                   float(v), float(previous), self.dt,
-                                                  *self.step_functions["arrays"])
+                                                  *self.step_functions["arrays"], limits)
         except NUMERIC_ERRORS as exc:
             return Step(math.nan, False, message=f"compensator undefined ({exc})")
         if flag == OK:

@@ -67,8 +67,8 @@ class PaperCompensator(Compensator):
         self._parts = scalar_function(self.rule_exprs, self.rule_args,
                                       model.design.system.nominal, "the paper rule's a, a~, b")
 
-    def step(self, x, history, v, previous=None) -> Step:
-        return self._printed_step(x, history, v, history[0])
+    def step(self, x, history, v, previous=None, limits=None) -> Step:
+        return self._printed_step(x, history, v, history[0], limits)
 
 
 def paper_parts(design) -> tuple[sp.Expr, sp.Expr, sp.Expr]:
@@ -179,10 +179,10 @@ class StrictCompensator(Compensator):
         phis = design.numeric_expressions()["output_derivatives"]
         return phis[-1].xreplace(_engine_differences(design.engine, window, self.m, step))
 
-    def step(self, x, history, v, previous=None) -> Step:
+    def step(self, x, history, v, previous=None, limits=None) -> Step:
         if previous is None:
             previous = history[0] if self.m else 0.0
-        return self._printed_step(x, history, v, previous)
+        return self._printed_step(x, history, v, previous, limits)
 
     def candidates(self, x, history, v, previous=None) -> list[float]:
         previous = (history[0] if self.m else 0.0) if previous is None else previous

@@ -136,11 +136,19 @@ class FlatInputController(ControlLaw):
         Open loop: v = y*_n and x from the reference (ignores measurements).
     x0 : sequence of float
         Starting guess for the numeric state placement of feedforward.
+    limits : sequence of float
+        The actuator's (u_min, u_max, du_max): a root choice that predicts ranks the
+        roots as the actuator applies them (``make_law`` passes the loop's).
     """
 
+    #: The law ranks inputs as the actuator applies them (``make_law`` passes the limits).
+    takes_limits = True
+
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
-                 feedforward: bool = False, x0: Sequence[float] = ()):
+                 feedforward: bool = False, x0: Sequence[float] = (),
+                 limits: Sequence[float] = (-math.inf, math.inf, math.inf)):
         self.model, self.comp, self.gains = model, compensator, list(gains)
+        self.limits = np.array(limits, dtype=float)      # u_min, u_max, du_max
         self.feedforward = feedforward
         self.uses_measurement = not feedforward
         self.name = "feedforward" if feedforward else "feedback"
@@ -158,7 +166,8 @@ class FlatInputController(ControlLaw):
             y, v = list(ref[:n]), ref[n]
         else:
             y, v = feedback_demand(model, self.comp, self.gains, x, self.history, ref)
-        return self._taken(self.comp.step(x, self.history, v, self.previous), y, v)
+        return self._taken(self.comp.step(x, self.history, v, self.previous, self.limits), y,
+                           v)
 
     def applied(self, u: float) -> float:
         """The compensator's history holds the applied input (see ControlLaw.applied)."""
@@ -191,8 +200,10 @@ class FeedbackController(FlatInputController):
     exports = frozenset({"c"})
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
-                 x0: Sequence[float] = ()):
-        super().__init__(model, compensator, gains, u_init, feedforward=False, x0=x0)
+                 x0: Sequence[float] = (), limits: Sequence[float] = (-math.inf, math.inf,
+                                                                      math.inf)):
+        super().__init__(model, compensator, gains, u_init, feedforward=False, x0=x0,
+                         limits=limits)
 
 
 class FeedforwardController(FlatInputController):
@@ -213,8 +224,10 @@ class FeedforwardController(FlatInputController):
         return None
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
-                 x0: Sequence[float] = ()):
-        super().__init__(model, compensator, gains, u_init, feedforward=True, x0=x0)
+                 x0: Sequence[float] = (), limits: Sequence[float] = (-math.inf, math.inf,
+                                                                      math.inf)):
+        super().__init__(model, compensator, gains, u_init, feedforward=True, x0=x0,
+                         limits=limits)
 
 
 #: The options of :class:`ShapedFeedbackController` and their defaults.
@@ -295,16 +308,11 @@ class ShapedFeedbackController(FeedbackController):
             merged[key] = int(merged[key])
         return merged
 
-    #: The law scores its candidates as the actuator applies them (``make_law`` passes
-    #: the loop's limits).
-    takes_limits = True
-
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = (), limits: Sequence[float] = (-math.inf, math.inf,
                                                                       math.inf), **options):
-        super().__init__(model, compensator, gains, u_init, x0=x0)
+        super().__init__(model, compensator, gains, u_init, x0=x0, limits=limits)
         self.options = self.check_options(options)
-        self.limits = np.array(limits, dtype=float)      # u_min, u_max, du_max
         self.lead = 0.0      # the offset that won the last search
         n, degree = model.n, compensator.degree if compensator.solution == "polynomial" else 1
         places = max(degree, 1)
@@ -327,7 +335,8 @@ class ShapedFeedbackController(FeedbackController):
                                           self._preview, self._gains, self.limits, self.lead,
                                           *self._arrays)
         # where every candidate failed, the plain law's step (with its message)
-        step = Step(float(u)) if flag == OK else comp.step(x, self.history, v, self.previous)
+        step = (Step(float(u)) if flag == OK else
+                comp.step(x, self.history, v, self.previous, self.limits))
         return self._taken(step, y, v)
 
 
@@ -369,7 +378,7 @@ def search_namespace(model, comp: Compensator, substeps: int) -> dict:
     def compensate(*args):
         x, h = args[:n], list(args[n:n + m])
         demand, previous = args[n + m:n + m + 2]
-        return _answer(comp.step(x, h, demand, previous), previous)
+        return _answer(comp.step(x, h, demand, previous, args[-1]), previous)
 
     return {"candidates": candidates, "choose": choose, "compensate": compensate,
             "actuator": _ACTUATOR,

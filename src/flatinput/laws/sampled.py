@@ -7,6 +7,8 @@ same step).
 
 from __future__ import annotations
 
+import math
+
 from typing import Sequence
 
 import numpy as np
@@ -88,8 +90,9 @@ class SampledFeedbackController(FeedbackController):
         return {"substeps": int(substeps), "order": order if order == "auto" else int(order)}
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
-                 x0: Sequence[float] = (), **options):
-        super().__init__(model, compensator, gains, u_init, x0=x0)
+                 x0: Sequence[float] = (), limits: Sequence[float] = (-math.inf, math.inf,
+                                                                      math.inf), **options):
+        super().__init__(model, compensator, gains, u_init, x0=x0, limits=limits)
         self.options = self.check_options(options)
         self.beta = 0.0      # sigma's curvature over the last period
         order = sampled_order(model.design, self.options)
@@ -112,9 +115,10 @@ class SampledFeedbackController(FeedbackController):
             self._window[j * (n + 1):(j + 1) * (n + 1)] = previewed.derivatives(t + j * dt / 2, n)
         u, flag, self.beta = self._step(*x, *self.history[:comp.m], *self.older, v,
                                         self.previous, dt, self._window, self.beta,
-                                        *self._arrays)
+                                        *self._arrays, self.limits)
         if flag >= NO_ROOT:      # the plain law's failure, with its message
-            return self._taken(comp.step(x, self.history, v, self.previous), y, v)
+            return self._taken(comp.step(x, self.history, v, self.previous, self.limits), y,
+                               v)
         if self.older:
             self.older = [self.history[-1], *self.older[:-1]]
         return self._taken(Step(float(u), degraded=flag != OK), y, v)

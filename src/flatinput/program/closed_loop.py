@@ -29,7 +29,7 @@ from sympy.codegen.ast import Assignment, For, Return, While, break_
 
 from .loop import Status
 from ..results.metrics import METRIC_NAMES, MetricSums
-from .compensation import DEGRADED, NO_ROOT, work_arrays
+from .compensation import DEGRADED, LIMITS as _limits, NO_ROOT, work_arrays
 from .observer import LoopSensing
 from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
@@ -60,7 +60,6 @@ _values, _plant, _gains, _settings, _noise, _out, _xs, _us, _ys, _yr, _ufs = (
 # the actuator's limits, and the law's own answer before them
 _u_min, _u_max, _du_max, _asked, _step_max = sp.symbols("u_min u_max du_max asked step_max")
 _near = sp.Float(1e-9)     # an input this close (relative) to a limit is at it
-_limits = sp.IndexedBase("limits", shape=(3,))     # (u_min, u_max, du_max) for the search
 # the sampled law's inputs older than the history: u[k-m-1], u[k-m-2]
 _past = sp.symbols("past_0 past_1")
 
@@ -103,10 +102,10 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
                 Unpack([_u, _flag, _beta], call("sampled_step", *x, *hs,
                                                 *_past[:sampled["order"] - 1 if m else 0],
                                                 _demand, _previous, _dt, window, _beta, found,
-                                                ranked, coeff))]
+                                                ranked, coeff, _limits))]
     if not shaped:
         return [Unpack([_u, _flag], call("compensate", *x, *hs, _demand, _previous, _dt,
-                                         found, ranked, coeff))]
+                                         found, ranked, coeff, _limits))]
     preview, cand = _preview(n, shaped), sp.IndexedBase("cand", shape=(max(degree, 1),))
     return [For(_jj, sp.Range(0, int(shaped["horizon"]) + 1), [
                 Unpack(rp, call("reference", _tk + _jj * _dt, *vs)),
@@ -320,14 +319,12 @@ class _Loop:
         found, ranked, coeff = work_arrays(self.degree)
         places = max(self.degree, 1)
         work = [Allocate(coeff, (self.degree + 1,), empty=True), Allocate(found, (places,), True),
-                Allocate(ranked, (places,), empty=True)]
+                Allocate(ranked, (places,), empty=True), Allocate(_limits, (3,), empty=True),
+                *(Assignment(_limits[i], a) for i, a in enumerate((_u_min, _u_max, _du_max)))]
         if self.shaped:
             preview = _preview(self.n, self.shaped)
             work += [Allocate(sp.IndexedBase("cand"), (places,), empty=True),
-                     Allocate(preview, preview.shape, empty=True), Assignment(_lead, 0.0),
-                     Allocate(_limits, (3,), empty=True),
-                     *(Assignment(_limits[i], a) for i, a in enumerate((_u_min, _u_max,
-                                                                         _du_max)))]
+                     Allocate(preview, preview.shape, empty=True), Assignment(_lead, 0.0)]
         if self.sampled:
             window = _window(self.n)
             work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0),

@@ -30,8 +30,8 @@ from .nodes import (If, Results, Unpack, call, copysign, definition, isfinite, n
                     scalars)
 
 __all__ = ["candidates", "choose", "compensate", "compensator_functions", "REAL_TOLERANCE",
-           "work_arrays", "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE", "NEWTON_ITERATIONS",
-           "NEWTON_HALVINGS"]
+           "work_arrays", "admitted", "LIMITS", "OK", "DEGRADED", "NO_ROOT", "NOT_FINITE",
+           "NEWTON_ITERATIONS", "NEWTON_HALVINGS"]
 
 #: A root counts as real where |imag| <= REAL_TOLERANCE * (1 + |real|): a double
 #: root that rounding has split into a complex pair stays a root.
@@ -42,6 +42,15 @@ OK, DEGRADED, NO_ROOT, NOT_FINITE = 0, 1, 2, 3
 _I = sp.Symbol("i", integer=True)
 _J = sp.Symbol("j", integer=True)
 _COUNT = sp.Symbol("count", integer=True)
+
+#: The actuator's limits (u_min, u_max, du_max), an argument of the steps that rank
+#: inputs by what they predict: they rank each as the actuator would apply it.
+LIMITS = sp.IndexedBase("limits", shape=(3,))
+
+
+def admitted(u, previous, dt):
+    """What the actuator applies of ``u`` after ``previous`` (:mod:`flatinput.program.actuator`)."""
+    return call("actuator", u, previous, LIMITS[0], LIMITS[1], LIMITS[2], dt)
 
 
 def work_arrays(degree: int):
@@ -180,13 +189,14 @@ def _newton(n: int, m: int) -> list:
 
 def choose(n: int, degree: int, solution: str, root_choice: str,
            without_root: str) -> FunctionDefinition:
-    """``choose(x.., count, previous, dt, found, ranked, coeff)``: the compensator's
-    answer to what :func:`candidates` found (``count`` and ``ranked``, the equation
-    left in ``coeff``), ``(u, flag)`` (see the module's flags).
+    """``choose(x.., count, previous, dt, found, ranked, coeff, limits)``: the
+    compensator's answer to what :func:`candidates` found (``count`` and ``ranked``,
+    the equation left in ``coeff``), ``(u, flag)`` (see the module's flags).
 
     Its declared strategies select the pieces: ``root_choice`` ``"nearest"`` takes
     the root nearest u[k-1], ``"lookahead"`` the one of best ``lookahead_score``
-    (the nearest among equals); ``without_root`` ``"least_residual"`` takes, where
+    (the nearest among equals), each root scored as the actuator of ``limits``
+    would apply it; ``without_root`` ``"least_residual"`` takes, where
     there is no real root, the real critical point of the squared residual
     nearest u[k-1] (for a quadratic, its vertex), ``"singular"`` gives none."""
     x = scalars("x", n)
@@ -206,17 +216,19 @@ def choose(n: int, degree: int, solution: str, root_choice: str,
              Assignment(u, ranked[0])]
     if root_choice == "lookahead" and degree >= 2:
         body += [If(_COUNT >= 2, [
-            Assignment(best, call("lookahead_score", *x, ranked[0], dt)),
+            Assignment(best, call("lookahead_score", *x, admitted(ranked[0], previous, dt),
+                                  dt)),
             For(_I, sp.Range(1, _COUNT), [
-                Assignment(here, call("lookahead_score", *x, ranked[_I], dt)),
+                Assignment(here, call("lookahead_score", *x,
+                                      admitted(ranked[_I], previous, dt), dt)),
                 If(here > best, [Assignment(best, here), Assignment(u, ranked[_I])])])])]
     body.append(Results([u, OK]))
-    parameters = [*x, _COUNT, previous, dt, found, ranked, coeff]
+    parameters = [*x, _COUNT, previous, dt, found, ranked, coeff, LIMITS]
     return definition("choose", parameters, body)
 
 
 def compensate(n: int, m: int) -> FunctionDefinition:
-    """``compensate(x.., h.., demand, previous, dt, found, ranked, coeff)``: the
+    """``compensate(x.., h.., demand, previous, dt, found, ranked, coeff, limits)``: the
     compensator's step, ``(u, flag)``: :func:`candidates`, then :func:`choose`."""
     parameters = _parameters(n, m, 1)
     x = scalars("x", n)
@@ -224,9 +236,10 @@ def compensate(n: int, m: int) -> FunctionDefinition:
     found, ranked, coeff = parameters[-3:]
     u, flag = sp.symbols("u flag")
     body = [Assignment(_COUNT, call("candidates", *parameters)),
-            Unpack([u, flag], call("choose", *x, _COUNT, previous, dt, found, ranked, coeff)),
+            Unpack([u, flag], call("choose", *x, _COUNT, previous, dt, found, ranked, coeff,
+                                   LIMITS)),
             Results([u, flag])]
-    return definition("compensate", parameters, body)
+    return definition("compensate", [*parameters, LIMITS], body)
 
 
 def compensator_functions(n: int, m: int, degree: int, solution: str, root_choice: str,

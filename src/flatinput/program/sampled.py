@@ -44,7 +44,7 @@ import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, break_
 
 from ..errors import OptionError
-from .compensation import DEGRADED, NO_ROOT, work_arrays
+from .compensation import DEGRADED, LIMITS, NO_ROOT, work_arrays
 from .nodes import If, Results, Unpack, call, definition, isfinite, negation, scalars
 
 __all__ = ["sampled_functions", "sampled_coefficients", "reconstruction", "SECANT_ITERATIONS",
@@ -160,7 +160,7 @@ def sampled_error(n: int, m: int, coefficients, order: int = 3) -> FunctionDefin
 def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
                  ) -> FunctionDefinition:
     """``sampled_step(x.., h.., past.., demand, previous, dt, window, beta,
-    found, ranked, coeff)``: ``(u, flag, beta)`` at one sample.  The compensator's
+    found, ranked, coeff, limits)``: ``(u, flag, beta)`` at one sample.  The compensator's
     answer to the continuous demand starts a secant iteration on the sampled
     equation; where it finds no root, that answer is taken and flagged degraded."""
     *c, _ = (sp.Float(a) for a in coefficients)
@@ -178,7 +178,8 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
                                    beta, *start))
 
     body = [
-        Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked, coeff)),
+        Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked, coeff,
+                               LIMITS)),
         If(flag >= NO_ROOT, [Results([u, flag, beta])]),
         *(Assignment(a, b) for a, b in zip(start, _inputs(m, 1.0, [*h, *past], dt, order))),
         Unpack(phi, call("phi_lower", *x, *start)),
@@ -198,7 +199,8 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
                 If(isfinite(gb), [Assignment(done, 1.0)]), break_])]),
         If(done > 0, [Results([wb, flag, bb])]),
         Results([u, DEGRADED, beta])]
-    parameters = [*x, *h, *past, demand, previous, dt, window, beta, found, ranked, coeff]
+    parameters = [*x, *h, *past, demand, previous, dt, window, beta, found, ranked, coeff,
+                  LIMITS]
     return definition("sampled_step", parameters, body)
 
 

@@ -15,10 +15,9 @@ moves on as scalars.
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import (Assignment, Comment, For, FunctionCall, FunctionDefinition,
-                               Return, break_)
+from sympy.codegen.ast import Assignment, Comment, For, FunctionDefinition, Return, break_
 
-from .compensation import NO_ROOT, OK, work_arrays
+from .compensation import LIMITS, NO_ROOT, OK, admitted, work_arrays
 from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfinite, negation,
                     scalars)
 
@@ -48,13 +47,6 @@ def _extra(degree: int):
 
 
 #: The actuator's limits (u_min, u_max, du_max), an array the search takes.
-LIMITS = sp.IndexedBase("limits", shape=(3,))
-
-
-def _admitted(u, previous, dt) -> FunctionCall:
-    """What the actuator applies of ``u`` after ``previous``: the search scores inputs
-    as they would be applied (:mod:`flatinput.program.actuator`)."""
-    return call("actuator", u, previous, LIMITS[0], LIMITS[1], LIMITS[2], dt)
 
 
 def _demand(n: int, row, y) -> sp.Expr:
@@ -96,7 +88,7 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
     if lookahead and degree >= 2:     # (a rule or a linear equation has one root)
         far = [If(here < float(options["root_margin"]), [
             For(_I, sp.Range(1, count), [
-                Assignment(other, _admitted(ranked[_I], previous, dt)),
+                Assignment(other, admitted(ranked[_I], previous, dt)),
                 Unpack(xo, call("advance", *x, other, dt)),
                 Assignment(there, call("worst", *xo, sign)),
                 If(call("rounded", there) > call("rounded", here), [
@@ -122,11 +114,11 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
                                    coeff)),
             If(count <= 0, [                                 # the compensator's own answer
                 Unpack([fallback, flag], call("choose", *x, count, previous, dt, found, ranked,
-                                              coeff)),
+                                              coeff, LIMITS)),
                 If(sp.Or(flag >= NO_ROOT, negation(isfinite(fallback))), [Return(INF)]),
                 Assignment(ranked[0], fallback),
                 Assignment(count, 1)]),
-            Assignment(chosen, _admitted(ranked[0], previous, dt)),
+            Assignment(chosen, admitted(ranked[0], previous, dt)),
             Unpack(xn, call("advance", *x, chosen, dt)),
             Assignment(here, call("worst", *xn, sign)),
             *far,
@@ -154,7 +146,7 @@ def offer(n: int, m: int, degree: int) -> FunctionDefinition:
             Assignment(count, call("candidates", *x, *h, demand + offset, previous, dt, found,
                                    cand, coeff)),
             For(_I, sp.Range(0, count), [
-                Assignment(applied, _admitted(cand[_I], previous, dt)),
+                Assignment(applied, admitted(cand[_I], previous, dt)),
                 Assignment(score, call("rollout", *x, *h, applied, best - penalty, dt, preview,
                                        gains, LIMITS, found, ranked, coeff) + penalty),
                 If(score < best, [Assignment(best, score), Assignment(u, applied),
@@ -203,7 +195,7 @@ def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinitio
             If(moved > 0, [Assignment(centre, centre + shift), Assignment(polling, 0.0)])]))
     body += [If(found_one > 0, [*polls, Results([u, OK, centre])]),
              Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
-                                    coeff)),
+                                    coeff, LIMITS)),
              Results([u, flag, 0.0])]
     parameters = [*x, *h, demand, previous, dt, preview, gains, LIMITS, lead, found, ranked,
                   coeff, cand]
