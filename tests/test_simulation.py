@@ -279,3 +279,13 @@ def test_every_command_takes_alpha_and_backend(tmp_path, capsys):
                  "--backend", "sympy"]) == 0
     assert main(["simulate", "pendulum", "--reference", "0", "--alpha", "0*x1"]) == 2
     assert "alpha" in capsys.readouterr().err
+
+
+def test_x0_on_det_q_zero_is_not_called_outside_the_domain():
+    """y = x1^2 / 2 has det Q = x1^2: x0 = (0, 0) is in the (unbounded) domain, on det Q = 0."""
+    d = fi.design(fi.System(["x1", "x2"], "u", "x1**2/2", {"x1": "x2", "x2": "-x1 + u"}))
+    r = fi.simulate(d, "0.3", [0.0, 0.0], 2.0)
+    assert r.status == "left_domain" and r.status_time == 0
+    assert "x0 lies on det Q = 0" in r.message
+    outside = fi.simulate(fi.design(fi.load_model("pendulum")), "0.3", [0.2, 0, -1.0], 2.0)
+    assert outside.message == "x0 is outside the design domain"

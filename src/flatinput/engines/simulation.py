@@ -243,9 +243,8 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
                "diverged": plant.message or f"state left |x| <= {spec.divergence_bound:g} "
                                             "or became non-finite"}.get(status)
     if status == "left_domain":
-        message = ("x0 is outside the design domain" if when == 0 else
-                   _exit_message(model, record.xs[int(round(when / spec.h))],
-                                 law.uses_compensator, when))
+        message = _exit_message(model, record.xs[int(round(when / spec.h))],
+                                law.uses_compensator, when)
     t = np.arange(rows) * spec.h
     xs, us, ufs, y, y_ref = (a[:rows] for a in (record.xs, record.us, record.ufs, record.ys,
                                                 record.yr))
@@ -392,6 +391,11 @@ def default_run(d) -> SimulationResult:
 
 
 def _exit_message(model, x, watch_det: bool, time) -> str:
+    """Why the loop stopped at ``x``: outside the domain, or on det Q = 0 (at x0: where
+    the drift is not observable; later: where det Q changed sign)."""
     if not model.in_domain(x):
-        return f"the state left the design domain at t = {time:.6g}"
+        return ("x0 is outside the design domain" if time == 0 else
+                f"the state left the design domain at t = {time:.6g}")
+    if time == 0:
+        return "x0 lies on det Q = 0, where the drift is not observable (the law needs det Q != 0)"
     return f"det Q changed sign (observability lost) at t = {time:.6g}"
