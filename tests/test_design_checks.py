@@ -201,3 +201,16 @@ def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
     assert "<script" not in page and 'src="http' not in page and "<link" not in page
     assert "Status ok" in page
     assert fi.design(fi.load_model("pendulum"))._repr_latex_().startswith("$$")
+
+
+def test_a_state_dependent_factor_is_not_called_constant():
+    """Two tanks in series: det Q depends on h1 through its denominator only (its
+    numerator is constant): never zero, but not a constant either."""
+    system = fi.System(["h1", "h2"], "u", "h2",
+                       {"h1": "-sqrt(h1) + u", "h2": "sqrt(h1) - sqrt(h2)"},
+                       domain=["h1 > 0", "h2 > 0"])
+    zero = fi.design(system).observability_zero_set
+    assert zero.on_domain == "nonzero"
+    assert "never zero (its numerator is a nonzero constant)" in str(zero.description)
+    linear = fi.design(fi.load_model("linear3")).observability_zero_set
+    assert "is a nonzero constant" in str(linear.description)

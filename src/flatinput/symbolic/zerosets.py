@@ -25,9 +25,10 @@ def zero_set(d, expr: sp.Expr, backend_expr, variables, samples, label: str) -> 
     symbols = {f: d.symbols_of(f) for f in factors}
     factors = tuple(f for f in factors if symbols[f] & set(variables))
     name = _LABELS.get(label, label)
-    if not factors:
-        return ZeroSet(expr, (), Note(name, " = ", _math(d, expr), " is a nonzero constant"),
-                       "nonzero", min_abs)
+    if not factors:         # (a state-dependent one only through its denominator)
+        what = (" is a nonzero constant" if not d.symbols_of(expr) & set(variables) else
+                " is never zero (its numerator is a nonzero constant)")
+        return ZeroSet(expr, (), Note(name, " = ", _math(d, expr), what), "nonzero", min_abs)
     zeros = [_describe_zeros(d, f, symbols[f]) for f in factors]
     decided = [z for z in zeros if z[1] is not None]
     if any(z[1] == "vanishes" for z in decided) or (np.any(values > 0) and np.any(values < 0)):
