@@ -284,3 +284,15 @@ def test_the_design_report_groups_held_values_alike():
     vdv = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml")).to_text()
     assert "y* from 1.574 to 4.971 (8 values): no equilibrium in the domain" in vdv
     assert "y* = 0.6036: u = 9.647, eigenvalues 632.6: unstable; u = 574.1" in vdv
+
+
+def test_a_moving_reference_is_not_warned_about_as_a_hold():
+    """A ramp passes through its values: no 'held at' warning, even where the
+    equilibria there are unstable; the same values held are warned about."""
+    from flatinput.engines.references import ExpressionReference
+    from flatinput.symbolic.internal import reference_warnings
+    design = fi.design(fi.load_model("linear_nmp"))       # NMP: no stable equilibrium
+    held = reference_warnings(design, ExpressionReference("0.5").require(design.n), 10.0, 0.1)
+    ramp = reference_warnings(design, ExpressionReference("0.1*t").require(design.n), 10.0, 0.1)
+    assert any("held at" in w for w in held)
+    assert not any("held at" in w for w in ramp)

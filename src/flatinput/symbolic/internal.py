@@ -223,11 +223,14 @@ def reference_warnings(design, reference, t_final: float, dt: float,
                        x0: Sequence[float] | None = None) -> list[str]:
     """What the internal dynamics say about tracking ``reference`` with period ``dt``.
 
-    The reference's values over the run (five quantiles of 41 samples) are held
-    outputs to analyse: a warning where no equilibrium there has stable internal
-    dynamics (none at all, or only unstable or marginal ones), where ``x0``
+    The values the reference holds (rests at over two of 41 samples; five
+    quantiles of them) are the held outputs to analyse: a warning where no
+    equilibrium there has stable internal dynamics (none at all, or only
+    unstable or marginal ones; a moving reference, a ramp or a sine, holds
+    none and gets no such warning), where ``x0``
     starts next to an unstable or marginal branch, and where an internal
-    eigenvalue is faster than the sample rate (|lambda| dt > 1), which no
+    eigenvalue at a value the reference takes is faster than the sample rate
+    (|lambda| dt > 1), which no
     discrete compensator here follows.  A branch where the relative degree is
     singular is no warning: the discrete compensators are built to pass it
     (the seed's pendulum holds); ``analyze`` and the design report show it.
@@ -266,11 +269,20 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
             out.append(f"x(0) starts next to the {nearest.stability} branch at y* = "
                        f"{start.y:.4g} (x = ({', '.join(f'{v:.4g}' for v in nearest.state)}), "
                        f"u = {nearest.input + 0.0:.4g}): its internal dynamics are not stable")
-    samples = [float(reference.derivatives(t, 0)[0]) for t in np.linspace(0, t_final, 41)]
+    rows = np.array([reference.derivatives(t, 1)[:2] for t in np.linspace(0, t_final, 41)],
+                    dtype=float)
+    samples = rows[:, 0]
     values = sorted({round(v, 9) for v in np.quantile(samples, [0, 0.25, 0.5, 0.75, 1])})
     analysis = analyze(design, values)
-    bad = [p for p in analysis.points if not p.has_stable_branch and (
-        not p.branches or any(b.stability != "singular" for b in p.branches))]
+    # a value is held where the reference rests there over two samples (a fortieth of
+    # the run): a moving reference (a ramp, a sine) passes its values, it holds none
+    rest = np.abs(rows[:, 1]) <= 1e-9 * (1 + np.abs(samples))
+    held = samples[:-1][rest[:-1] & rest[1:]]
+    held_values = (sorted({round(v, 9) for v in np.quantile(held, [0, 0.25, 0.5, 0.75, 1])})
+                   if len(held) else [])
+    bad = [p for p in analyze(design, held_values).points if not p.has_stable_branch and (
+        not p.branches or any(b.stability != "singular" for b in p.branches))] \
+        if held_values else []
     if bad:
         verdicts = sorted({b.stability for p in bad for b in p.branches} - {"singular"}) or [
             "no equilibrium"]
