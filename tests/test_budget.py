@@ -20,7 +20,7 @@ def test_a_step_past_its_budget_reports_it_did_not_finish():
     assert within(0.2, _spin) == (False, None)
     assert time.perf_counter() - start < 5
     assert within(1.0, lambda: 42) == (True, 42)
-    assert budget._stack == [] and signal.getsignal(signal.SIGALRM) in (signal.SIG_DFL, None)
+    assert budget._stack == [] and signal.getsignal(signal.SIGPROF) in (signal.SIG_DFL, None)
 
 
 def test_an_outer_deadline_is_not_swallowed_by_an_inner_fallback():
@@ -106,3 +106,15 @@ def test_failing_exceptions_count_as_not_finished_but_an_outer_deadline_still_ra
     with pytest.raises(OutOfTime, match="outer"):
         with deadline(0.3, "outer"):
             within(30.0, _spin, failing=(Exception,))   # OutOfTime is an Exception too
+
+
+def test_the_budget_counts_cpu_time_not_waiting():
+    """A block that waits (a loaded machine's other work, I/O) spends no budget: the
+    deadline counts the process's CPU time."""
+    start = time.perf_counter()
+    with deadline(0.2, "waiting"):
+        time.sleep(0.5)                 # 0.5 s on the wall, no CPU: no OutOfTime
+    assert time.perf_counter() - start >= 0.5
+    with pytest.raises(OutOfTime):
+        with deadline(0.2, "spinning"):
+            _spin()

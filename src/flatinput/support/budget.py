@@ -8,8 +8,10 @@ inverse, the unsimplified expression); :func:`deadline` bounds a whole
 derivation and raises :class:`OutOfTime`, which the command line reports in
 one line.
 
-Deadlines use ``SIGALRM``, so they hold in the main thread of a POSIX process
-(where the command line and the tests run).  Elsewhere (a worker thread,
+Budgets count the process's CPU time (``ITIMER_PROF``, ``SIGPROF``,
+:func:`time.process_time`), not the wall clock: a machine busy with other work
+gives the derivation the same budget.  Deadlines hold in the main thread of a
+POSIX process (where the command line and the tests run).  Elsewhere (a worker thread,
 Windows) the step runs unbounded, as it did before.  Deadlines nest: an inner
 one never extends an outer one, and an outer one that expires inside an inner
 one propagates past it.  Code blocked inside a C extension is interrupted only
@@ -63,27 +65,30 @@ class OutOfTime(FlatInputError):
         super().__init__(" ".join(message.split()))       # one line, whatever ``what`` holds
 
 
-#: Active deadlines, outermost first: [absolute monotonic time, token, what, seconds, advice].
+#: Active deadlines, outermost first: [CPU time when due, token, what, seconds, advice].
 _stack: list[list] = []
 _previous_handler = None
+#: The process's CPU-time timer and its signal (absent off POSIX: no deadlines there).
+_TIMER, _SIGNAL = getattr(signal, "ITIMER_PROF", None), getattr(signal, "SIGPROF", None)
 
 
 def _supported() -> bool:
-    return hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+    return (hasattr(signal, "setitimer") and _TIMER is not None
+            and threading.current_thread() is threading.main_thread())
 
 
 def _arm() -> None:
     """Set the timer to the earliest active deadline (or clear it)."""
     pending = [entry[0] for entry in _stack if entry[0] != float("inf")]
     if not pending:
-        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.setitimer(_TIMER, 0)
         return
-    remaining = min(pending) - time.monotonic()
-    signal.setitimer(signal.ITIMER_REAL, max(remaining, 1e-4))
+    remaining = min(pending) - time.process_time()
+    signal.setitimer(_TIMER, max(remaining, 1e-4))
 
 
 def _expired(signum, frame) -> None:
-    now = time.monotonic()
+    now = time.process_time()
     due = [entry for entry in _stack if entry[0] <= now + 1e-3]
     if not due:            # woken early (timer granularity): wait for the rest
         _arm()
@@ -119,21 +124,21 @@ class deadline:
         global _previous_handler
         if self.active:
             if not _stack:
-                _previous_handler = signal.signal(signal.SIGALRM, _expired)
-            _stack.append([time.monotonic() + self.seconds, self.token, self.what, self.seconds,
-                           self.advice])
+                _previous_handler = signal.signal(_SIGNAL, _expired)
+            _stack.append([time.process_time() + self.seconds, self.token, self.what,
+                           self.seconds, self.advice])
             _arm()
         return self.token
 
     def __exit__(self, *exc_info) -> None:
         if not self.active:
             return
-        signal.setitimer(signal.ITIMER_REAL, 0)     # first: nothing may fire while unwinding
+        signal.setitimer(_TIMER, 0)     # first: nothing may fire while unwinding
         _stack[:] = [entry for entry in _stack if entry[1] is not self.token]
         if _stack:
             _arm()
         else:
-            signal.signal(signal.SIGALRM, _previous_handler)
+            signal.signal(_SIGNAL, _previous_handler)
 
 
 def within(seconds: float, work: Callable[[], T], what: str = "the step",
