@@ -107,6 +107,17 @@ def check_sensing(design, measured, observer, options, uses_measurement: bool = 
 def _check_observable(design, chosen) -> None:
     """Refuse measurements whose linearisation is unobservable at every point tried
     (the model's initial state and four points around it, u at its operating value)."""
+    best = design.derived("observability_rank", tuple(name for name, _ in chosen),
+                          lambda: _observability_rank(design, chosen))
+    if best < design.n:
+        raise OptionError(f"the state is not observable from "
+                          f"{', '.join(n for n, _ in chosen)}: the linearisation's "
+                          f"observability rank is {best} of {design.n} at every point tried",
+                          field="measured")
+
+
+def _observability_rank(design, chosen) -> int:
+    """The largest rank of [C; CA; ..; CA^(n-1)] at the points :func:`_check_observable` tries."""
     system = design.system
     x = sp.Matrix(system.states)
     nominal = {k: float(v) for k, v in system.nominal.items()}
@@ -127,12 +138,10 @@ def _check_observable(design, chosen) -> None:
         for _ in range(design.n):
             blocks.append(row)
             row = row @ a
-        best = max(best, np.linalg.matrix_rank(np.vstack(blocks)))
+        best = max(best, int(np.linalg.matrix_rank(np.vstack(blocks))))
         if best == design.n:
-            return
-    raise OptionError(f"the state is not observable from {', '.join(n for n, _ in chosen)}: "
-                      f"the linearisation's observability rank is {best} of {design.n} at "
-                      "every point tried", field="measured")
+            break
+    return best
 
 
 def sensing_functions(design, measured, parameters: bool = False) -> dict:
@@ -222,11 +231,17 @@ def python_sensing(spec, model) -> dict:
     from ..program import python_functions
     from ..program.prediction import rk4
     from ..symbolic.printers import python_function
-    namespace = {"rhs_nominal": model.nominal_rhs}
+
+    def printed() -> dict:         # (once per design and measured set: a sweep runs many)
+        functions: dict = {}
+        for name, (args, exprs, scalar) in sensing_functions(spec.design,
+                                                             spec.measured).items():
+            exec(python_function(name, args, exprs, {}, scalar), {"math": math, "np": np},
+                 functions)
+        return functions
+    namespace = {**spec.design.derived("python_sensing", spec.measured, printed),
+                 "rhs_nominal": model.nominal_rhs}
     plant = [model.plant_parameters[p.name] for p in spec.design.system.parameters]
-    for name, (args, exprs, scalar) in sensing_functions(spec.design, spec.measured).items():
-        exec(python_function(name, args, exprs, {}, scalar), {"math": math, "np": np},
-             namespace)
     sensor = namespace.pop("sensor")
     namespace["sensor"] = lambda *x: sensor(*x, *plant)
     namespace.update(python_functions([rk4(spec.design.n)], namespace))
