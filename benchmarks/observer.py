@@ -2,9 +2,10 @@
 that saturates (issue 24).
 
 ``python benchmarks/observer.py`` runs DESIGN.md's 16 holds and 9 sines (seed
-settings) with |u| <= 2 and |du/dt| <= 20, once with the whole state measured
-exactly and once with only y measured (noise sigma 1e-3, seed 1 + case index) and the
-extended Kalman filter (``observer="ekf"``, default options) giving every law its
+settings), at the nominal plant and with g 10 % off, and the ball and beam's grid
+likewise (G 10 % off), all with |u| <= 2 and |du/dt| <= 20, once with the whole
+state measured exactly and once with only y measured (noise sigma 1e-3, seed 1 +
+case index) and the extended Kalman filter (``observer="ekf"``, default options) giving every law its
 state, NMPC included.  It prints the tracked counts (DESIGN.md's criteria), the
 settled RMS error summed over the tracked sines, and the median Python step time of
 NMPC (its filter not counted); then, with gcc, the exported C step with the filter
@@ -32,6 +33,7 @@ from flatinput.program.noise import measure, noise_rows, uniform
 from flatinput.studies.reproduce import SEED_SETTINGS, grid_success, public_grid
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from nmpc import ballbeam_grid     # noqa: E402  (benchmarks/nmpc.py: the ball and beam's grid)
 from shaped import C_PREAMBLE      # noqa: E402  (benchmarks/shaped.py: headers and clock)
 
 HERE = Path(__file__).resolve().parent
@@ -47,10 +49,10 @@ LAWS = [("feedback (implicit_lookahead)", {"compensator": "implicit_lookahead",
         ("nmpc", {"controller": "nmpc", "compensator": "exact"})]
 
 
-def sensing(case: int, estimated: bool) -> dict:
+def sensing(design, case: int, estimated: bool) -> dict:
     """The sensor of one grid case: the state exactly, or y with noise and the filter."""
-    if not estimated:
-        return {}
+    if not estimated:          # (whatever the model file says its sensors measure)
+        return {"measured": [s.name for s in design.system.states]}
     return {"measured": ["y"], "observer": "ekf",
             "noise": {"std": {"y": 1e-3}, "seed": 1 + case}}
 
@@ -137,37 +139,65 @@ def c_step(design, label: str, options: dict, case, seed: int) -> float | None:
     return float(np.median(out[:PASSES]))
 
 
+def tasks() -> list:
+    """(label, design, grid, gains, plant parameters): the pendulum's public grid at the
+    nominal plant and with g 10 % off (``examples/models/pendulum_gravity.yaml``, the
+    controller designed at g = 1), the ball and beam's grid (``benchmarks/nmpc.py``,
+    default poles) at the nominal plant and with G 10 % off."""
+    pendulum = fi.design(fi.load_model("pendulum"))
+    gravity = fi.design(fi.load_model(str(HERE.parent / "examples" / "models" /
+                                          "pendulum_gravity.yaml")))
+    ballbeam = fi.design(fi.load_model("ballbeam"))
+    gains = SEED_SETTINGS["gains"]
+    return [("pendulum", pendulum, public_grid(), gains, None),
+            ("pendulum, g -10 %", gravity, public_grid(), gains, {"g": 0.9}),
+            ("pendulum, g +10 %", gravity, public_grid(), gains, {"g": 1.1}),
+            ("ball and beam", ballbeam, ballbeam_grid(), None, None),
+            ("ball and beam, G -10 %", ballbeam, ballbeam_grid(), None, {"G": 0.9 * 9.81}),
+            ("ball and beam, G +10 %", ballbeam, ballbeam_grid(), None, {"G": 1.1 * 9.81})]
+
+
+def grid_row(design, cases, gains, plant, options: dict, estimated: bool) -> dict:
+    """Tracked holds and sines of one law on one grid, and its settled errors and steps."""
+    if design.io_flat is None:     # the compiled single run needs a closed-form flat I/O form
+        options = {k: v for k, v in options.items() if k != "engine"}
+    rows = []
+    for i, case in enumerate(cases):
+        result = fi.simulate(design, case.reference, case.x0,
+                             **{**SEED_SETTINGS, "gains": gains, **LIMITS, **options,
+                                **sensing(design, i, estimated)}, plant_parameters=plant)
+        rows.append((case, result, grid_success(case, result)))
+    steps = [r.metrics["step_time_median"] for _, r, _ in rows
+             if r.metrics.get("step_time_median") is not None]
+    return {"holds": sum(ok for case, _, ok in rows if case.kind == "hold"),
+            "sines": sum(ok for case, _, ok in rows if case.kind == "sine"),
+            "settled_rms_tracked_sines": sum(r.metrics["rms_error_settled"]
+                                             for case, r, ok in rows
+                                             if ok and case.kind == "sine"),
+            "step_median": statistics.median(steps) if steps else None,
+            "failed": [case.label for case, _, ok in rows if not ok]}
+
+
 def main() -> int:
-    design = fi.design(fi.load_model("pendulum"))
     laws = LAWS if importlib.util.find_spec("casadi") else [
         law for law in LAWS if law[0] != "nmpc"]
     out = []
-    print("| controller | measured | holds | sines | settled RMS, tracked sines (sum) "
-          "| median step (Python) |")
-    print("|---|---|---|---|---|---|")
-    for label, options in laws:
-        for estimated in (False, True):
-            rows = []
-            for i, case in enumerate(public_grid()):
-                result = fi.simulate(design, case.reference, case.x0,
-                                     **{**SEED_SETTINGS, **LIMITS, **options,
-                                        **sensing(i, estimated)})
-                rows.append((case, result, grid_success(case, result)))
-            holds = sum(ok for case, _, ok in rows if case.kind == "hold")
-            sines = sum(ok for case, _, ok in rows if case.kind == "sine")
-            settled = sum(r.metrics["rms_error_settled"] for case, r, ok in rows
-                          if ok and case.kind == "sine")
-            steps = [r.metrics["step_time_median"] for _, r, _ in rows
-                     if r.metrics.get("step_time_median") is not None]
-            step = statistics.median(steps) if steps else None
-            what = "y, sigma 1e-3, ekf" if estimated else "state, exact"
-            print(f"| {label} | {what} | {holds}/16 | {sines}/9 | {settled:.3g} | "
-                  f"{'-' if step is None else f'{step * 1e3:.3g} ms'} |", flush=True)
-            out.append({"controller": label, "estimated": estimated, "holds": holds,
-                        "sines": sines, "settled_rms_tracked_sines": settled,
-                        "step_median": step,
-                        "failed": [case.label for case, _, ok in rows if not ok]})
+    print("| system | controller | measured | holds | sines | settled RMS, tracked sines "
+          "(sum) | median step (Python) |")
+    print("|---|---|---|---|---|---|---|")
+    for system, design, cases, gains, plant in tasks():
+        for label, options in laws:
+            for estimated in (False, True):
+                row = grid_row(design, cases, gains, plant, options, estimated)
+                what = "y, sigma 1e-3, ekf" if estimated else "state, exact"
+                step = row["step_median"]
+                print(f"| {system} | {label} | {what} | {row['holds']}/16 | {row['sines']}/9 "
+                      f"| {row['settled_rms_tracked_sines']:.3g} | "
+                      f"{'-' if step is None else f'{step * 1e3:.3g} ms'} |", flush=True)
+                out.append({"system": system, "controller": label, "estimated": estimated,
+                            **row})
     nmpc = [r["step_median"] for r in out if r["controller"] == "nmpc" and r["estimated"]]
+    design = tasks()[0][1]
     case = [c for c in public_grid() if c.kind == "sine"][0]
     timings = {}
     for label, options in laws:
@@ -177,10 +207,12 @@ def main() -> int:
         if seconds is None:
             break
         timings[label] = seconds
-        ratio = f", {nmpc[0] / seconds:,.0f}x below NMPC's median" if nmpc else ""
-        print(f"C step with the filter, {label}, {case.label}: {seconds * 1e9:.3g} ns{ratio}")
+        ratio = (f", {statistics.median(nmpc) / seconds:,.0f}x below NMPC's median"
+                 if nmpc else "")
+        print(f"C step with the filter, {label}, pendulum {case.label}: "
+              f"{seconds * 1e9:.3g} ns{ratio}")
     path = HERE / "out" / "observer.json"
-    path.write_text(json.dumps({"grid": out, "c_step_s": timings}, indent=1) + "\n")
+    path.write_text(json.dumps({"grids": out, "c_step_s": timings}, indent=1) + "\n")
     print(f"wrote {path}")
     return 0
 
