@@ -391,8 +391,7 @@ def default_run(d) -> SimulationResult:
 
 
 def _exit_message(model, x, watch_det: bool, time) -> str:
-    """Why the loop stopped at ``x``: outside the domain, or on det Q = 0 (at x0: where
-    the drift is not observable; later: where det Q changed sign)."""
+    """Why the loop stopped at ``x``: outside the domain, or on det Q = 0 (or its sign)."""
     if not model.in_domain(x):
         return ("x0 is outside the design domain" if time == 0 else
                 f"the state left the design domain at t = {time:.6g}")
