@@ -14,7 +14,7 @@ import scipy.linalg
 import flatinput as fi
 from flatinput.cli import main
 from flatinput.engines.codegen import numba_available
-from flatinput.laws.sensing import python_sensing
+from flatinput.laws.sensing import observer_row, python_sensing
 from flatinput.laws.spec import LoopSpec
 from flatinput.program import python_functions
 from flatinput.program.noise import measure, noise_rows, uniform
@@ -34,7 +34,7 @@ OSCILLATOR = fi.System(["x1", "x2"], "u", "x1", {"x1": "x2", "x2": "-k*x1 - 0.5*
 def _filter(design, **options):
     spec = LoopSpec.make(design, 1.0, dt=0.1, h=0.01, measured=["x1"], observer="ekf",
                          observer_options=options)
-    sense = LoopSensing(design.n, 0, 1, False, True)
+    sense = LoopSensing(design.n, 0, 1, False, "ekf")
     return python_functions(sense.functions(), python_sensing(spec, numeric_model(design)))
 
 
@@ -71,6 +71,36 @@ def test_an_update_moves_the_estimate_by_the_kalman_gain():
     np.testing.assert_allclose(out[2:], [2.0 - 4.0 / S, 0.5 - 1.0 / S, 1.0 - 0.25 / S],
                                rtol=1e-15)
     assert len(covariance(2)) == 3
+
+
+def test_the_high_gain_error_decays_with_the_designed_eigenvalues():
+    """On a double integrator (Q = I: the observer is linear) the error map of one
+    sample, correction then prediction, has both eigenvalues at exp(-bandwidth dt)
+    (finite differences of the printed pieces), and the error left after 30 samples
+    is that of the designed (A_d (I - l C))^30."""
+    design = fi.design(fi.System(["x1", "x2"], "u", "x1", {"x1": "x2", "x2": "u"},
+                                 measured=["x1"]))
+    spec = LoopSpec.make(design, 1.0, dt=0.1, h=0.01, observer="highgain",
+                         observer_options={"bandwidth": 5.0})
+    namespace = python_sensing(spec, numeric_model(design))
+    f = {**namespace, **python_functions(LoopSensing(2, 0, 1, False, "highgain").functions(),
+                                         namespace)}
+    gains = observer_row(spec)[1:]
+
+    def one_sample(error):        # the plant at rest at 0: the estimate is the error
+        e = f["highgain_update"](*error, 0.0, *gains, 1.0)
+        for _ in range(4):
+            e = f["rk4_nominal"](*e, 0.0, 0.025)
+        return np.array(e)
+    J = np.column_stack([one_sample(np.eye(2)[i] * 1e-3) / 1e-3 for i in range(2)])
+    np.testing.assert_allclose(np.linalg.eigvals(J), [math.exp(-0.5)] * 2, atol=1e-4)
+    error = np.array([0.1, -0.2])
+    for _ in range(30):
+        error = one_sample(error)
+    np.testing.assert_allclose(error, np.linalg.matrix_power(J, 30) @ [0.1, -0.2],
+                               atol=1e-12)
+    with pytest.raises(fi.OptionError, match="reads y alone"):
+        LoopSpec.make(design, 1.0, measured=["x1", "x2"], observer="highgain")
 
 
 def test_the_law_tracks_from_the_output_alone(pendulum):
@@ -127,6 +157,9 @@ def test_a_sweep_row_is_the_run_with_its_seed(pendulum):
     (dict(measured=["x2"], observer="ekf"), "not observable from x2: .* rank is 2 of 3"),
     (dict(observer="kalman"), "unknown observer 'kalman'"),
     (dict(observer="ekf", observer_options={"gain": 1}), "unknown ekf option 'gain'"),
+    (dict(observer="highgain"), "reads y alone"),
+    (dict(measured=["y"], observer="highgain", observer_options={"bandwidth": 0}),
+     "bandwidth must be positive"),
     (dict(observer="ekf", observer_options={"process_std": -1}), "must not be negative"),
     (dict(observer="ekf", observer_options={"substeps": 0}), "whole number from 1 to 1000"),
     (dict(observer_options={"substeps": 2}), "need an observer"),
@@ -166,19 +199,22 @@ def test_the_command_line_measures_and_estimates(capsys):
 
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
-@pytest.mark.parametrize("controller, compensator", [("feedback", "implicit_lookahead"),
-                                                     ("shaped", "lookahead")])
-def test_the_c_step_filters_the_same_measurements(pendulum, tmp_path, controller, compensator):
+@pytest.mark.parametrize("controller, compensator, observer", [
+    ("feedback", "implicit_lookahead", "ekf"), ("shaped", "lookahead", "ekf"),
+    ("feedback", "implicit_lookahead", "highgain"), ("shaped", "lookahead", "highgain")])
+def test_the_c_step_filters_the_same_measurements(pendulum, tmp_path, controller, compensator,
+                                                  observer):
     """C fed the simulator's noisy measurements of y (the same draws, made here from the
     noise program and the recorded states) returns the simulator's inputs to 1e-9:
-    its filter and its law are the simulator's."""
-    settings = dict(**SINE, **Y_ONLY, controller=controller, compensator=compensator,
-                    u_min=-2.0, u_max=2.0, observer_options={"measurement_std": 1e-3})
+    its observer and its law are the simulator's."""
+    options = {"measurement_std": 1e-3} if observer == "ekf" else {}
+    settings = dict(**SINE, measured=["y"], observer=observer, controller=controller,
+                    compensator=compensator, u_min=-2.0, u_max=2.0, observer_options=options)
     run = fi.simulate(pendulum, **settings, noise={"std": 1e-3, "seed": 5})
     assert run.tracked
     fi.export_c(pendulum, tmp_path, compensator=compensator, controller=controller,
-                gains=SINE["gains"], measured=["y"], observer="ekf", u_min=-2.0, u_max=2.0,
-                observer_options={"measurement_std": 1e-3})
+                gains=SINE["gains"], measured=["y"], observer=observer, u_min=-2.0,
+                u_max=2.0, observer_options=options)
     library = tmp_path / "libpendulum.so"
     subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal",
                     "-Wdouble-promotion", "-Werror", "-O2", "-shared", "-fPIC",

@@ -271,11 +271,12 @@ def _add_sensing_options(command) -> None:
                               "state an observer is needed")
     command.add_argument("--observer", choices=OBSERVERS, default=None,
                          help="ekf: the law reads an extended Kalman filter's estimate of "
-                              "the state (default none: the law reads the measured state)")
+                              "the state; highgain: a high-gain observer's, from y alone "
+                              "(default none: the law reads the measured state)")
     command.add_argument("--observer-options", metavar="NAME=V,...",
-                         help="the filter's options: process_std (0.001), initial_std "
-                              "(0.01), measurement_std (the noise's; in C 1e-6 until set), "
-                              "substeps (4)")
+                         help="ekf: process_std (0.001), initial_std (0.01), "
+                              "measurement_std (the noise's; in C 1e-6 until set), substeps "
+                              "(4); highgain: bandwidth (0.1/dt), substeps (4)")
 
 
 def _add_tool_commands(commands) -> None:

@@ -41,7 +41,7 @@ from ..program.prediction import advance, rk4, rounded, score, worst
 from ..program.observer import LoopSensing
 from ..program.sampled import sampled_coefficients, sampled_functions
 from ..laws.sampled import sampled_order
-from ..laws.sensing import loop_inputs, sensing_functions
+from ..laws.sensing import OBSERVER_FUNCTIONS, loop_inputs, sensing_functions
 from ..program.shaped import shaped_functions
 from ..symbolic.printers import python_function as _function
 from ..laws.stepgen import controller_step, names as _names
@@ -102,12 +102,12 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     closed-form ``output_state_map`` places on the reference.  With ``sampled`` (the
     sampled-data law's options and coefficients) u[k] solves the sampled equation
     (:mod:`flatinput.program.sampled`).  With ``sensing`` (``measured``: the measured
-    channels' names, None for the state; ``observer``: whether the extended Kalman
-    filter estimates the state, :mod:`flatinput.program.observer`) the law sees
+    channels' names, None for the state; ``observer``: None, or the observer that
+    estimates the state, ``"ekf"`` or ``"highgain"``, :mod:`flatinput.program.observer`) the law sees
     what the sensors and the filter give it.
     """
     system = design.system
-    measured, observer = (sensing or {}).get("measured"), bool((sensing or {}).get("observer"))
+    measured, observer = (sensing or {}).get("measured"), (sensing or {}).get("observer")
     n, m = design.n, design.m
     sense = LoopSensing(n, len(system.parameters), None if measured is None else len(measured),
                         noisy, observer)
@@ -136,7 +136,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     ]
     functions = dict(step.functions)
     wanted = ({"sensor"} if sense.sensor else set()) | (
-        {"sensor_nominal", "sensor_jacobian", "state_jacobian"} if observer else set())
+        OBSERVER_FUNCTIONS[observer] if observer else set())
     functions.update({k: v for k, v in sensing_functions(design, measured).items()
                       if k in wanted})
     for name, (args, exprs, scalar) in functions.items():

@@ -133,12 +133,12 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     measured : sequence of str, optional
         What is measured (expressions in states and parameters, ``y`` for the
         output; default the model's ``measured`` field, else the whole state).
-    observer : {"none", "ekf"}, optional
-        ``"ekf"``: the law reads an extended Kalman filter's estimate of the state
-        from the measured channels and the applied inputs (needed where not every
-        state is measured; :mod:`flatinput.program.observer`).
+    observer : {"none", "ekf", "highgain"}, optional
+        The law reads an extended Kalman filter's estimate of the state from the
+        measured channels and applied inputs, or a high-gain observer's from y alone
+        (:mod:`flatinput.program.observer`); needed where not all the state is measured.
     observer_options : mapping, optional
-        The filter's options (:data:`flatinput.laws.sensing.EKF_OPTIONS`).
+        Its options (:data:`flatinput.laws.sensing.OBSERVER_OPTIONS`).
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (the
@@ -232,7 +232,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     loop = python_functions(_reference_loop(design.n, len(design.system.domain),
                                             law.uses_compensator, bool(inputs),
                                             spec.measured and len(spec.measured),
-                                            spec.observer != "none"),
+                                            spec.sensing["observer"]),
                             namespace)["run_record"]
     record = Record(spec.samples * spec.substeps + 1, design.n)
     with np.errstate(all="ignore"):     # an overflow is inf, which the checks report
@@ -262,7 +262,7 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
 
 @lru_cache(maxsize=None)
 def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool, channels: int | None,
-                    observer: bool) -> tuple:
+                    observer: str | None) -> tuple:
     """The closed loop with a called controller (its tree, built once per shape)."""
     loop = run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
                control="call", watch_det=watch_det, noisy=noisy,

@@ -187,14 +187,14 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     offsets = shaping_offsets(options["delta"]) if shaped else ()
     steps = refinement_steps(options["delta"], options["refine"]) if shaped else ()
     helpers = _functions_c(step, fields, prefix, upper, controller if law else None, law,
-                           estimated)
+                           observer if estimated else None)
     observer_parts = [("", ""), ("", "")]
     if estimated:
         p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
-        helpers += observer_functions_c(design, measured, fields, prefix, p)
-        observer_parts = [observer_header(design, measured, prefix),
+        helpers += observer_functions_c(design, measured, fields, prefix, p, observer)
+        observer_parts = [observer_header(design, measured, prefix, observer),
                           observer_source(design, measured, prefix, dict(observer_options),
-                                          bool(fields))]
+                                          bool(fields), observer, dt)]
     body = _step_body(step, prefix, upper, bool(fields), controller, options)
     header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
                          options if shaped else None, offsets, steps,
@@ -266,7 +266,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
 
 
 def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
-                 options: dict | None = None, estimated: bool = False) -> str:
+                 options: dict | None = None, estimated: str | None = None) -> str:
     """The static C functions of the step.
 
     ``<prefix>_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
@@ -276,8 +276,9 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     step (:func:`_search_c`, with ``options``); else ``<prefix>_step_input``, the
     compensator's step as the step function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
     the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
-    without parameters).  With ``estimated`` (a filter predicts the state) the
-    predictions include the right-hand side and RK4 whatever the law.
+    without parameters).  With ``estimated`` (an observer predicts the state) the
+    predictions include the right-hand side and RK4 whatever the law (and, for the
+    high-gain observer, det Q and the margins).
     """
     n, m, fn, degree = step.n, step.m, step.functions, step.degree
     p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
@@ -300,7 +301,8 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     if lookahead or law or estimated:
         substeps = options["substeps"] // (2 if law == "sampled" else 1) if law else None
         parts.append(_prediction_c(step, fields, prefix, p, lookahead, substeps,
-                                   margins=lookahead or law == "shaped"))
+                                   margins=lookahead or law == "shaped"
+                                   or estimated == "highgain"))
     parts.append("/* The actuator (the step program's). */\n"
                  + c_source([actuator()], names=lambda name: f"{prefix}_{name}",
                             context=(p, "p")))

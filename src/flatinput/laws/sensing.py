@@ -21,12 +21,14 @@ from ..errors import ModelError, OptionError
 from ..model.measured import parse_measured
 from ..program.loop import noise_level, noise_seed, number
 
-__all__ = ["OBSERVERS", "EKF_OPTIONS", "channels", "check_sensing", "sensing_functions",
+__all__ = ["OBSERVERS", "EKF_OPTIONS", "HIGHGAIN_OPTIONS", "OBSERVER_OPTIONS",
+           "OBSERVER_FUNCTIONS", "bandwidth", "channels", "check_sensing", "sensing_functions",
            "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing",
            "VARIANCE_FLOOR"]
 
-#: Observers: ``none`` (the law reads the measured state) and the extended Kalman filter.
-OBSERVERS = ("none", "ekf")
+#: Observers: ``none`` (the law reads the measured state), the extended Kalman filter,
+#: and the high-gain observer of y.
+OBSERVERS = ("none", "ekf", "highgain")
 
 #: The filter's options and defaults: the process noise's intensity per state
 #: (standard deviation per square root of time), the initial estimate's standard
@@ -34,6 +36,18 @@ OBSERVERS = ("none", "ekf")
 #: deviation (None: the channel's noise), RK4 sub-steps of the prediction per period.
 EKF_OPTIONS = {"process_std": 1e-3, "initial_std": 1e-2, "measurement_std": None,
                "substeps": 4}
+
+#: The high-gain observer's options: the bandwidth (rad per time unit; None:
+#: :func:`bandwidth`) puts its error's eigenvalues at exp(-bandwidth dt) per sample;
+#: RK4 sub-steps of the prediction per period.
+HIGHGAIN_OPTIONS = {"bandwidth": None, "substeps": 4}
+
+#: Each observer's options.
+OBSERVER_OPTIONS = {"ekf": EKF_OPTIONS, "highgain": HIGHGAIN_OPTIONS}
+
+#: The model functions (:func:`sensing_functions`) each observer calls.
+OBSERVER_FUNCTIONS = {"ekf": {"sensor_nominal", "sensor_jacobian", "state_jacobian"},
+                      "highgain": {"sensor_nominal", "observability_matrix"}}
 
 #: The smallest measurement standard deviation the filter assumes (a noiseless
 #: channel still has a variance, which keeps the update well conditioned).
@@ -73,26 +87,33 @@ def check_sensing(design, measured, observer, options, uses_measurement: bool = 
     given = dict(options or {})
     if observer == "none":
         if given:
-            raise OptionError("observer options need an observer (observer='ekf')",
-                              field="observer_options")
+            raise OptionError("observer options need an observer (observer='ekf' or "
+                              "'highgain')", field="observer_options")
         if names is not None and uses_measurement:
             raise OptionError(f"the law needs the whole state, and only {', '.join(names)} "
                               "is measured: choose an observer (observer='ekf')",
                               field="observer")
         return names, observer, ()
-    unknown = sorted(set(given) - set(EKF_OPTIONS))
+    defaults = OBSERVER_OPTIONS[observer]
+    unknown = sorted(set(given) - set(defaults))
     if unknown:
-        raise OptionError(f"unknown ekf option {unknown[0]!r} (options: "
-                          f"{', '.join(EKF_OPTIONS)})", field="observer_options")
-    values = {**EKF_OPTIONS, **given}
+        raise OptionError(f"unknown {observer} option {unknown[0]!r} (options: "
+                          f"{', '.join(defaults)})", field="observer_options")
+    values = {**defaults, **given}
     for key in ("process_std", "initial_std"):
-        values[key] = number(values[key], key)
-        if values[key] < 0:
-            raise OptionError(f"{key} must not be negative, got {values[key]:g}", field=key)
-    if values["measurement_std"] is not None:
-        values["measurement_std"] = number(values["measurement_std"], "measurement_std")
-        if not values["measurement_std"] > 0:
-            raise OptionError("measurement_std must be positive", field="measurement_std")
+        if key in values:
+            values[key] = number(values[key], key)
+            if values[key] < 0:
+                raise OptionError(f"{key} must not be negative, got {values[key]:g}",
+                                  field=key)
+    for key in ("measurement_std", "bandwidth"):
+        if values.get(key) is not None:
+            values[key] = number(values[key], key)
+            if not values[key] > 0:
+                raise OptionError(f"{key} must be positive", field=key)
+    if observer == "highgain" and [e for _, e in chosen] != [system.output]:
+        raise OptionError("the high-gain observer reads y alone: measure it "
+                          "(measured=['y'])", field="measured")
     substeps = values["substeps"]
     if isinstance(substeps, float) and substeps.is_integer():     # as the CLI reads it
         substeps = values["substeps"] = int(substeps)
@@ -170,13 +191,29 @@ def sensing_functions(design, measured, parameters: bool = False) -> dict:
     return {"sensor": ([*xs, *ps], at(c, X, P), False),
             "sensor_nominal": (es, at(c, E, nominal), False),
             "sensor_jacobian": (es, at(c.jacobian(x), E, nominal), False),
-            "state_jacobian": ([*es, "u"], at(f.jacobian(x).xreplace(u), E, nominal), False)}
+            "state_jacobian": ([*es, "u"], at(f.jacobian(x).xreplace(u), E, nominal), False),
+            "observability_matrix": (es, at(design.observability_matrix, E, nominal), False)}
+
+
+def bandwidth(options: dict, dt: float) -> float:
+    """The high-gain observer's bandwidth: the option, else 0.1 / dt.  The prediction
+    on the model carries the estimate between samples, so the correction need not be
+    fast, and noise on y reaches the estimate's derivatives through gains ~ bandwidth^i:
+    on the pendulum's grid with noise 1e-3 on y, 1/dt tracked 3 of 16 holds (shaped),
+    0.1/dt all 16."""
+    return float(options["bandwidth"] or 0.1 / dt)
 
 
 def observer_row(spec) -> np.ndarray:
-    """The filter's settings for the loop: process_std, initial_std, substeps,
-    measurement_std (NaN: each channel's noise, at least :data:`VARIANCE_FLOOR`)."""
+    """The observer's settings for the loop: the filter's process_std, initial_std,
+    substeps, measurement_std (NaN: each channel's noise, at least
+    :data:`VARIANCE_FLOOR`); the high-gain observer's substeps and gains
+    (:func:`~flatinput.program.observer.highgain_gains`)."""
     values = dict(spec.observer_options)
+    if spec.observer == "highgain":
+        from ..program.observer import highgain_gains
+        return np.array([values["substeps"], *highgain_gains(
+            spec.design.n, spec.dt, bandwidth(values, spec.dt))], dtype=float)
     given = values["measurement_std"]
     return np.array([values["process_std"], values["initial_std"], values["substeps"],
                      math.nan if given is None else given], dtype=float)
@@ -239,8 +276,10 @@ def python_sensing(spec, model) -> dict:
             exec(python_function(name, args, exprs, {}, scalar), {"math": math, "np": np},
                  functions)
         return functions
+    n = spec.design.n
     namespace = {**spec.design.derived("python_sensing", spec.measured, printed),
-                 "rhs_nominal": model.nominal_rhs}
+                 "rhs_nominal": model.nominal_rhs, "det_q": lambda *x: model.det_q(*x)[0],
+                 "worst": lambda *a: model.worst_margin(a[:n], a[n])}
     plant = [model.plant_parameters[p.name] for p in spec.design.system.parameters]
     sensor = namespace.pop("sensor")
     namespace["sensor"] = lambda *x: sensor(*x, *plant)

@@ -178,8 +178,9 @@ class LoopSpec:
     @property
     def sensing(self) -> dict:
         """What the loop's law sees, for the step program: ``measured`` (names, or None
-        for the state) and ``observer`` (whether a filter estimates the state)."""
-        return {"measured": self.measured, "observer": self.observer != "none"}
+        for the state) and ``observer`` (None, or the observer that estimates the state)."""
+        return {"measured": self.measured,
+                "observer": None if self.observer == "none" else self.observer}
 
     @property
     def substeps(self) -> int:

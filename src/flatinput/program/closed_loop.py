@@ -154,8 +154,8 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     sensing : dict, optional
         What is measured and seen (:class:`~flatinput.program.observer.LoopSensing`):
         ``channels``, the number of the model's ``sensor`` channels (None: the state),
-        and ``observer``, whether the law reads the extended Kalman filter's
-        estimate (``run`` then takes ``observer``, the filter's settings, after
+        and ``observer``, None or the observer whose estimate the law reads
+        (``"ekf"``, ``"highgain"``; ``run`` then takes ``observer``, its settings, after
         ``noise``).
     feedforward : bool
         The open-loop law: the compensator answers v = y*_n from the state placed on
@@ -163,7 +163,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     """
     sensing = dict(sensing or {})
     sense = LoopSensing(n, parameters, sensing.get("channels"), noisy,
-                        bool(sensing.get("observer")))
+                        sensing.get("observer"))
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
                  shaped, control, watch_det, sense, feedforward, sampled)
     inputs = [_values, _plant, _gains, _settings, *([_noise] if sense.active else []),

@@ -25,10 +25,12 @@ from __future__ import annotations
 import sympy as sp
 from sympy.codegen.ast import Assignment, For
 
-from .nodes import If, Results, Unpack, call, definition, integer, isfinite, negation, rint, scalars
+from .nodes import (If, Results, Unpack, call, copysign, definition, integer, isfinite, negation,
+                    rint, scalars)
 from .noise import STATE_SIZE, measure, uniform
 
-__all__ = ["covariance", "ekf_update", "ekf_predict", "LoopSensing"]
+__all__ = ["covariance", "ekf_update", "ekf_predict", "highgain_update", "highgain_gains",
+           "solve_in_place", "LoopSensing"]
 
 def covariance(n: int, prefix: str = "P") -> list[sp.Symbol]:
     """The scalars of P's upper triangle, row by row: ``P_0_0, P_0_1, .., P_{n-1}_{n-1}``."""
@@ -91,31 +93,106 @@ def ekf_predict(n: int, name: str = "ekf_predict"):
         Results([*e, *tri])])
 
 
+def solve_in_place(n: int) -> list:
+    """Statements solving ``A d = b`` for the scalars ``A_0 .. A_{n*n-1}`` (row-major) and
+    ``b_0 ..``, unrolled, with partial pivoting (each lower row with a larger entry in
+    the column is swapped up); ``b`` holds d after them (NaN where a pivot is 0)."""
+    A, b, t, f = scalars("A", n * n), scalars("b", n), sp.Symbol("swap"), sp.Symbol("factor")
+
+    def a(r, c):
+        return A[r * n + c]
+    out = []
+    for k in range(n):
+        for i in range(k + 1, n):
+            swap = [s for c in range(k, n) for s in (Assignment(t, a(k, c)),
+                                                   Assignment(a(k, c), a(i, c)),
+                                                   Assignment(a(i, c), t))]
+            out.append(If(abs(a(i, k)) > abs(a(k, k)),
+                          [*swap, Assignment(t, b[k]), Assignment(b[k], b[i]),
+                           Assignment(b[i], t)]))
+        for i in range(k + 1, n):
+            out += [Assignment(f, a(i, k) / a(k, k)),
+                    *(Assignment(a(i, c), a(i, c) - f * a(k, c)) for c in range(k + 1, n)),
+                    Assignment(b[i], b[i] - f * b[k])]
+    for k in range(n - 1, -1, -1):
+        out.append(Assignment(b[k], (b[k] - sum(a(k, c) * b[c] for c in range(k + 1, n)))
+                              / a(k, k)))
+    return out
+
+
+def highgain_update(n: int, name: str = "highgain_update"):
+    """``name(e.., z, l_0.., sign) -> (e..)``: the high-gain observer's correction at a
+    sample.  The output error z - h(e) moves the estimate's output derivatives
+    (y, y', .., y^(n-1)) by the gains ``l``, mapped to the state through the
+    observability matrix Q(e) (Q dx = l (z - h(e)), solved by :func:`solve_in_place`);
+    the correction is halved (up to 30 times) while it would leave the design domain
+    or cross det Q = 0 (``sign``: det Q's sign at the estimate): the peaking of a
+    high-gain observer is kept where the law is defined."""
+    e, l, c = scalars("e", n), scalars("l", n), scalars("c", 1)
+    A, b, trial = scalars("A", n * n), scalars("b", n), scalars("trial", n)
+    z, sign, innovation = sp.symbols("z sign innovation")
+    j = sp.Symbol("j", integer=True)
+    body = [Unpack(c, call("sensor_nominal", *e)),
+            Assignment(innovation, z - c[0]),
+            Unpack(A, call("observability_matrix", *e)),
+            *(Assignment(b[i], l[i] * innovation) for i in range(n)),
+            *solve_in_place(n),
+            If(negation(sp.And(*[isfinite(v) for v in b])), [Results(e)]),
+            For(j, sp.Range(0, 30), [
+                *(Assignment(t, a + d) for t, a, d in zip(trial, e, b)),
+                If(call("worst", *trial, sign) > 0, [Results(trial)]),
+                *(Assignment(d, sp.Float(0.5) * d) for d in b)]),
+            Results(e)]
+    return definition(name, [*e, z, *l, sign], body)
+
+
+def highgain_gains(n: int, dt: float, bandwidth: float):
+    """The gains l of :func:`highgain_update`: the sampled chain of n integrators
+    (y, .., y^(n-1)) observed from y, with the correction applied at the sample and
+    the prediction after it, has its error's eigenvalues all at exp(-bandwidth dt)
+    (Ackermann's formula on the predictor form A_d (I - l C))."""
+    import math
+
+    import numpy as np
+    Ad = np.array([[dt ** (c - r) / math.factorial(c - r) if c >= r else 0.0
+                    for c in range(n)] for r in range(n)])
+    C = np.eye(1, n)
+    O = np.vstack([C @ np.linalg.matrix_power(Ad, k) for k in range(n)])
+    p = math.exp(-bandwidth * dt)
+    phi = np.linalg.matrix_power(Ad - p * np.eye(n), n)       # (A - p)^n
+    predictor = phi @ np.linalg.solve(O, np.eye(n)[:, -1])     # L_p = A_d l
+    return np.linalg.solve(Ad, predictor)
+
+
 class LoopSensing:
     """The closed loop's statements for what the law sees (:mod:`~flatinput.program.closed_loop`).
 
     Without noise or observer the law reads the state ``x`` itself.  With noise,
     ``measure`` gives the measured channels (the state, or ``channels`` sensors) at
-    each sample; with the filter (``observer``) the law reads its estimate ``e``,
-    updated by the measurements before the law and carried over the period after
-    it, under the applied input.  The loop's ``noise`` row of a scenario holds
-    each channel's standard deviation then the generator's state; ``observer``
-    (an argument of the loop) the filter's settings (:func:`flatinput.laws.sensing.observer_row`).
+    each sample; with an observer (``"ekf"`` or ``"highgain"``) the law reads its
+    estimate ``e``, corrected by the measurements before the law and carried over
+    the period after it, under the applied input.  The loop's ``noise`` row of a
+    scenario holds each channel's standard deviation then the generator's state;
+    ``observer`` (an argument of the loop) the observer's settings
+    (:func:`flatinput.laws.sensing.observer_row`).
     """
 
     def __init__(self, n: int, parameters: int, channels: int | None, noisy: bool,
-                 observer: bool):
+                 observer: str | None):
         self.n, self.observer = n, observer
-        self.active = noisy or observer
+        self.ekf, self.highgain = observer == "ekf", observer == "highgain"
+        self.active = noisy or bool(observer)
         self.count = n if channels is None else channels
         self.sensor, self.parameters = channels is not None, parameters
         self.x = scalars("x", n)
         self.q = scalars("q", STATE_SIZE) if self.active else []
         self.std = scalars("std", self.count) if self.active else []
         self.z = scalars("xm" if not observer else "z", self.count)
-        self.e, self.tri = scalars("e", n), covariance(n)
+        self.e = scalars("e", n)
+        self.tri = covariance(n) if self.ekf else []
         self.r = scalars("var", self.count)     # (r_.. are the reference's)
-        self.settings = sp.IndexedBase("observer", shape=(4,))
+        self.gains = scalars("obs_gain", n)
+        self.settings = sp.IndexedBase("observer", shape=(n + 4,))
         self.q_w, self.substeps = sp.Symbol("q_w"), sp.Symbol("obs_substeps", integer=True)
 
     @property
@@ -129,17 +206,25 @@ class LoopSensing:
             return []
         parts = [uniform(), measure(self.n, self.count if self.sensor else None,
                                     self.parameters)]
-        return parts + ([ekf_update(self.n, self.count), ekf_predict(self.n)]
-                        if self.observer else [])
+        if self.ekf:
+            parts += [ekf_update(self.n, self.count), ekf_predict(self.n)]
+        if self.highgain:
+            parts.append(highgain_update(self.n))
+        return parts
 
     def start(self, noise, s) -> list:
-        """A scenario's noise levels and generator; the filter at x0 with P = initial_std^2 I."""
+        """A scenario's noise levels and generator; the observer at x0 (the filter with
+        P = initial_std^2 I)."""
         if not self.active:
             return []
         c, o = self.count, self.settings
         out = [*(Assignment(a, noise[s, i]) for i, a in enumerate(self.std)),
                *(Assignment(a, noise[s, c + j]) for j, a in enumerate(self.q))]
-        if not self.observer:
+        if self.highgain:        # settings: substeps, then the gains
+            return out + [*(Assignment(a, b) for a, b in zip(self.e, self.x)),
+                          Assignment(self.substeps, integer(rint(o[0]))),
+                          *(Assignment(g, o[1 + i]) for i, g in enumerate(self.gains))]
+        if not self.ekf:
             return out
         P = _entry(self.n, self.tri)
         floor = sp.Float(1e-6)
@@ -152,21 +237,30 @@ class LoopSensing:
                  [Assignment(r, sp.Max(std, floor) ** 2)]) for r, std in zip(self.r, self.std))]
 
     def measured(self, ps, failed: list) -> list:
-        """At a sample: the measurement, and the filter's update (``failed`` where the
-        estimate is no longer finite)."""
+        """At a sample: the measurement, and the observer's correction (``failed`` where
+        the estimate is no longer finite)."""
         if not self.active:
             return []
         measure_args = [*self.x, *(ps if self.sensor else []), *self.q, *self.std]
         out = [Unpack([*self.z, *self.q], call("measure", *measure_args))]
+        if self.ekf:
+            out.append(Unpack([*self.e, *self.tri], call("ekf_update", *self.e, *self.tri,
+                                                         *self.z, *self.r)))
+        if self.highgain:
+            out.append(Unpack(self.e, call("highgain_update", *self.e, self.z[0],
+                                           *self.gains, copysign(1.0, call("det_q",
+                                                                           *self.e)))))
         if self.observer:
-            out += [Unpack([*self.e, *self.tri], call("ekf_update", *self.e, *self.tri,
-                                                      *self.z, *self.r)),
-                    If(negation(sp.And(*[isfinite(a) for a in self.e])), failed)]
+            out.append(If(negation(sp.And(*[isfinite(a) for a in self.e])), failed))
         return out
 
     def predicted(self, u, dt) -> list:
         """After the law: the estimate carried over the period under the applied ``u``."""
-        if not self.observer:
-            return []
-        return [Unpack([*self.e, *self.tri], call("ekf_predict", *self.e, *self.tri, u, dt,
-                                                  self.q_w, self.substeps))]
+        if self.ekf:
+            return [Unpack([*self.e, *self.tri], call("ekf_predict", *self.e, *self.tri, u,
+                                                      dt, self.q_w, self.substeps))]
+        if self.highgain:
+            j = sp.Symbol("obs_j", integer=True)
+            return [For(j, sp.Range(0, self.substeps), [
+                Unpack(self.e, call("rk4_nominal", *self.e, u, dt / self.substeps))])]
+        return []
