@@ -1,5 +1,6 @@
-"""The extended Kalman filter, written once: what the law sees when only some
-outputs of the plant are measured.
+"""The observers, written once: what the law sees when only some outputs of the plant
+are measured (the extended Kalman filter, and the high-gain observer of y,
+:func:`highgain_update`), and the closed loop's statements for them (:class:`LoopSensing`).
 
 The filter holds the estimate ``e_0, .., e_{n-1}`` and the upper triangle of its
 covariance P (:func:`covariance`).  At a sample, :func:`ekf_update` takes the
@@ -31,6 +32,7 @@ from .noise import STATE_SIZE, measure, uniform
 
 __all__ = ["covariance", "ekf_update", "ekf_predict", "highgain_update", "highgain_gains",
            "solve_in_place", "LoopSensing"]
+
 
 def covariance(n: int, prefix: str = "P") -> list[sp.Symbol]:
     """The scalars of P's upper triangle, row by row: ``P_0_0, P_0_1, .., P_{n-1}_{n-1}``."""
