@@ -1,17 +1,18 @@
-"""The public pendulum grid as a rig sees it: only y measured, noise on it, an actuator
-that saturates (issue 24).
+"""The public grids as a rig sees them: only y measured, noise on it, an actuator that
+saturates (issue 24).
 
-``python benchmarks/observer.py`` runs DESIGN.md's 16 holds and 9 sines (seed
-settings), at the nominal plant and with g 10 % off, and the ball and beam's grid
-likewise (G 10 % off), all with |u| <= 2 and |du/dt| <= 20, once with the whole
-state measured exactly and once with only y measured (noise sigma 1e-3, seed 1 +
-case index) and the extended Kalman filter (``observer="ekf"``, default options) giving every law its
-state, NMPC included.  It prints the tracked counts (DESIGN.md's criteria), the
-settled RMS error summed over the tracked sines, and the median Python step time of
-NMPC (its filter not counted); then, with gcc, the exported C step with the filter
-(``<name>_controller_step_measured``, fed the simulator's noisy measurements, its
-inputs checked against the simulator's to 1e-9) on one sine of the grid.  Writes
-``benchmarks/out/observer.json``.  Needs CasADi for the NMPC rows; a few minutes.
+``python benchmarks/observer.py`` runs DESIGN.md's 16 holds and 9 sines of the
+pendulum (seed settings) and the ball and beam's grid, at the nominal plant and with
+the gravity 10 % off, all with |u| <= 2 and |du/dt| <= 20, three times: with the
+whole state measured exactly, and with only y measured (noise sigma 1e-3, seed 1 +
+case index) through the extended Kalman filter or the high-gain observer (default
+options), which give every law its state, NMPC included.  It prints the tracked
+counts (DESIGN.md's criteria), the settled RMS error summed over the tracked sines,
+and the median Python step time of NMPC (its observer not counted); then, with gcc,
+the exported C step with each observer (``<name>_controller_step_measured``, fed the
+simulator's noisy measurements, its inputs checked against the simulator's to 1e-9)
+on one sine of the pendulum's grid.  Writes ``benchmarks/out/observer.json``.  Needs
+CasADi for the NMPC rows; about 45 minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -49,11 +50,15 @@ LAWS = [("feedback (implicit_lookahead)", {"compensator": "implicit_lookahead",
         ("nmpc", {"controller": "nmpc", "compensator": "exact"})]
 
 
-def sensing(design, case: int, estimated: bool) -> dict:
-    """The sensor of one grid case: the state exactly, or y with noise and the filter."""
-    if not estimated:          # (whatever the model file says its sensors measure)
+#: What the law sees: the state exactly, or y with noise through an observer.
+SENSORS = ("state", "ekf", "highgain")
+
+
+def sensing(design, case: int, sensor: str) -> dict:
+    """The sensor of one grid case (one of :data:`SENSORS`)."""
+    if sensor == "state":      # (whatever the model file says its sensors measure)
         return {"measured": [s.name for s in design.system.states]}
-    return {"measured": ["y"], "observer": "ekf",
+    return {"measured": ["y"], "observer": sensor,
             "noise": {"std": {"y": 1e-3}, "seed": 1 + case}}
 
 
@@ -76,8 +81,7 @@ int main(int argc, char **argv)
         struct {name}_controller c;
         {name}_controller_init(&c, 0.0);
         c.u_min = -2.0; c.u_max = 2.0; c.du_max = 20.0;
-        c.measurement_std[0] = 1e-3;
-        {name}_controller_estimate_from(&c, x0);
+{set_std}        {name}_controller_estimate_from(&c, x0);
         const double start = now();
         for (int k = 0; k < count; ++k)
             us[k] = {name}_controller_step_measured(&c, z + k, ref + (size_t)k * {row});
@@ -91,15 +95,15 @@ int main(int argc, char **argv)
 """
 
 
-def c_step(design, label: str, options: dict, case, seed: int) -> float | None:
-    """Seconds per filtered C step (median of the passes' means) over ``case``, its
-    inputs checked against the simulator's; None without gcc."""
+def c_step(design, label: str, options: dict, case, seed: int, observer: str) -> float | None:
+    """Seconds per C step with the observer (median of the passes' means) over ``case``,
+    its inputs checked against the simulator's; None without gcc."""
     if shutil.which("gcc") is None:
         return None
     controller = options.get("controller", "feedback")
+    observer_options = {"measurement_std": 1e-3} if observer == "ekf" else {}
     settings = {**SEED_SETTINGS, **LIMITS, **options, "engine": "python",
-                "measured": ["y"], "observer": "ekf",
-                "observer_options": {"measurement_std": 1e-3}}
+                "measured": ["y"], "observer": observer, "observer_options": observer_options}
     run = fi.simulate(design, case.reference, case.x0, **settings,
                       noise={"std": 1e-3, "seed": seed})
     samples = round(SEED_SETTINGS["t_final"] / SEED_SETTINGS["dt"])
@@ -119,11 +123,13 @@ def c_step(design, label: str, options: dict, case, seed: int) -> float | None:
     with tempfile.TemporaryDirectory() as folder:
         header, source = fi.export_c(design, folder, compensator=options["compensator"],
                                      controller=controller, gains=SEED_SETTINGS["gains"],
-                                     measured=["y"], observer="ekf")
+                                     measured=["y"], observer=observer,
+                                     observer_options=observer_options)
         name = header.stem.removesuffix("_controller")
         harness = Path(folder) / "harness.c"
-        harness.write_text(C_HARNESS.format(name=name, n=design.n, row=rows * (design.n + 1),
-                                            passes=PASSES))
+        harness.write_text(C_HARNESS.format(
+            name=name, n=design.n, row=rows * (design.n + 1), passes=PASSES,
+            set_std="        c.measurement_std[0] = 1e-3;\n" if observer == "ekf" else ""))
         binary = Path(folder) / "harness"
         subprocess.run(["gcc", "-O2", "-std=c99", str(harness), str(source), "-lm", "-o",
                         str(binary)], check=True, cwd=folder)
@@ -157,7 +163,7 @@ def tasks() -> list:
             ("ball and beam, G +10 %", ballbeam, ballbeam_grid(), None, {"G": 1.1 * 9.81})]
 
 
-def grid_row(design, cases, gains, plant, options: dict, estimated: bool) -> dict:
+def grid_row(design, cases, gains, plant, options: dict, sensor: str) -> dict:
     """Tracked holds and sines of one law on one grid, and its settled errors and steps."""
     if design.io_flat is None:     # the compiled single run needs a closed-form flat I/O form
         options = {k: v for k, v in options.items() if k != "engine"}
@@ -165,7 +171,7 @@ def grid_row(design, cases, gains, plant, options: dict, estimated: bool) -> dic
     for i, case in enumerate(cases):
         result = fi.simulate(design, case.reference, case.x0,
                              **{**SEED_SETTINGS, "gains": gains, **LIMITS, **options,
-                                **sensing(design, i, estimated)}, plant_parameters=plant)
+                                **sensing(design, i, sensor)}, plant_parameters=plant)
         rows.append((case, result, grid_success(case, result)))
     steps = [r.metrics["step_time_median"] for _, r, _ in rows
              if r.metrics.get("step_time_median") is not None]
@@ -187,30 +193,30 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|")
     for system, design, cases, gains, plant in tasks():
         for label, options in laws:
-            for estimated in (False, True):
-                row = grid_row(design, cases, gains, plant, options, estimated)
-                what = "y, sigma 1e-3, ekf" if estimated else "state, exact"
+            for sensor in SENSORS:
+                row = grid_row(design, cases, gains, plant, options, sensor)
+                what = "state, exact" if sensor == "state" else f"y, sigma 1e-3, {sensor}"
                 step = row["step_median"]
                 print(f"| {system} | {label} | {what} | {row['holds']}/16 | {row['sines']}/9 "
                       f"| {row['settled_rms_tracked_sines']:.3g} | "
                       f"{'-' if step is None else f'{step * 1e3:.3g} ms'} |", flush=True)
-                out.append({"system": system, "controller": label, "estimated": estimated,
-                            **row})
-    nmpc = [r["step_median"] for r in out if r["controller"] == "nmpc" and r["estimated"]]
+                out.append({"system": system, "controller": label, "sensor": sensor, **row})
+    nmpc = [r["step_median"] for r in out if r["controller"] == "nmpc" and r["sensor"] == "ekf"]
     design = tasks()[0][1]
     case = [c for c in public_grid() if c.kind == "sine"][0]
     timings = {}
     for label, options in laws:
-        if label == "nmpc":
-            continue
-        seconds = c_step(design, label, options, case, seed=1)
-        if seconds is None:
-            break
-        timings[label] = seconds
-        ratio = (f", {statistics.median(nmpc) / seconds:,.0f}x below NMPC's median"
-                 if nmpc else "")
-        print(f"C step with the filter, {label}, pendulum {case.label}: "
-              f"{seconds * 1e9:.3g} ns{ratio}")
+        for observer in SENSORS[1:]:
+            if label == "nmpc":
+                continue
+            seconds = c_step(design, label, options, case, 1, observer)
+            if seconds is None:
+                break
+            timings[f"{label}, {observer}"] = seconds
+            ratio = (f", {statistics.median(nmpc) / seconds:,.0f}x below NMPC's median "
+                     "(with the EKF)" if nmpc else "")
+            print(f"C step with the {observer}, {label}, pendulum {case.label}: "
+                  f"{seconds * 1e9:.3g} ns{ratio}")
     path = HERE / "out" / "observer.json"
     path.write_text(json.dumps({"grids": out, "c_step_s": timings}, indent=1) + "\n")
     print(f"wrote {path}")
