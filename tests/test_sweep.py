@@ -1,5 +1,6 @@
 """Sweeps: scenario expansion, the vectorised engine against simulate(), resume, Dask."""
 
+import importlib.util
 import math
 import os
 
@@ -229,3 +230,30 @@ def test_mismatch_is_a_grid_axis_of_the_plants_parameter(tmp_path, capsys):
     assert main([*args, "--mismatch", "q=-10%:10%:3"]) == 2
     assert "a parameter of the model (m, k, g" in capsys.readouterr().err
     assert main([*args, "--mismatch", "k=-10%:10%:3", "--grid", "k=0.001:0.002:2"]) == 2
+
+
+def test_a_result_file_says_what_made_it(tmp_path):
+    """Provenance: the CSV's sidecar and the Parquet/Feather schema metadata hold the
+    model, reference, x0, options and version."""
+    import json
+    from flatinput import __version__
+    design = fi.design(fi.load_model("pendulum"))
+    outs = [tmp_path / "r.csv"]
+    if importlib.util.find_spec("pyarrow"):
+        outs += [tmp_path / "r.parquet", tmp_path / "r.feather"]
+    for out in outs:
+        fi.sweep(design, "c", ["0.2", "0", "pi/2"], values={"c": [0.1, 0.3]}, t_final=2.0,
+                 gains=[2, 6, 4], out=out, keep=False)
+        if out.suffix == ".csv":
+            text = (tmp_path / "r.csv.provenance.json").read_text()
+        else:
+            import pyarrow as pa
+            import pyarrow.parquet as pq
+            schema = (pq.read_schema(out) if out.suffix == ".parquet" else
+                      pa.ipc.open_file(out).schema)
+            text = schema.metadata[b"flatinput"].decode()
+        made = json.loads(text)
+        assert made["model"] == "pendulum" and made["reference"] == "c"
+        assert made["x0"] == ["0.2", "0", "pi/2"] and made["scenarios"] == 2
+        assert made["options"]["gains"] == [2, 6, 4] and made["flatinput"] == __version__
+        assert fi.read_table(out)["scenario"].tolist() == [0, 1]

@@ -68,10 +68,17 @@ class PartialTable:
         The columns, in order.
     resume : bool
         Keep the rows an interrupted run left (else start afresh).
+    provenance : dict, optional
+        What made the rows (model, reference, options, version): the final file's
+        schema metadata under ``flatinput`` (Parquet, Feather), or the sidecar
+        ``<out>.provenance.json`` (CSV), written when the rows are complete.
     """
 
-    def __init__(self, out: Path, fingerprint: str, columns, resume: bool):
+    def __init__(self, out: Path, fingerprint: str, columns, resume: bool,
+                 provenance: dict | None = None):
         self.out, self.columns = Path(out), list(columns)
+        self.provenance = json.dumps(provenance or {}, default=repr, sort_keys=True)
+        self.sidecar = Path(str(out) + ".provenance.json")
         self.format = table_format(out)
         self.pa = (require_pyarrow(f"writing {self.out.suffix} files")
                    if self.format != "csv" else None)
@@ -256,6 +263,7 @@ class PartialTable:
         """Make the rows the final file (atomically) and remove the folder."""
         if self.format == "csv":
             self._close_files()
+            atomic_text(self.sidecar, self.provenance + "\n")
             os.replace(self.rows, self.out)
             sync(self.out.parent)
         else:
@@ -272,7 +280,7 @@ class PartialTable:
     def _convert(self, target: str) -> None:
         """Copy the stream into a Parquet or Feather file, ROW_GROUP rows at a time."""
         pa = self.pa
-        schema = arrow_schema(pa, self.columns)
+        schema = arrow_schema(pa, self.columns).with_metadata({"flatinput": self.provenance})
         if self.format == "parquet":
             import pyarrow.parquet
             writer = pyarrow.parquet.ParquetWriter(target, schema)

@@ -16,6 +16,7 @@ stays bounded by the chunk size whatever the number of scenarios.
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
 import signal
@@ -175,13 +176,26 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
     summary = SweepSummary(warnings=warnings, path=None if out is None else Path(out),
                            tracked=0 if verdict else None)
-    partial = (PartialTable(Path(out), job.fingerprint(), columns, resume)
+    partial = (PartialTable(Path(out), job.fingerprint(), columns, resume,
+                            _provenance(job, chosen, names, len(table)))
                if out is not None else None)
     kept = _run(job, table, partial, summary, chunk_size, jobs, scheduler, show,
                 columns if keep else ["scenario", "status", *verdict], keep)
     if not keep:
         return summary
     return SweepTable(concatenate([k for k in kept if len(k["scenario"])], columns), warnings)
+
+
+def _provenance(job, chosen, names, scenarios: int) -> dict:
+    """What a result file's rows were made from (its metadata or sidecar)."""
+    from .. import __version__
+    design = hashlib.sha256(str(chosen.recipe.fingerprint()).encode()).hexdigest()[:16]
+    return {"flatinput": __version__, "model": chosen.system.identifier,
+            "model_name": chosen.system.name, "model_source": chosen.system.source,
+            "design": design,
+            "sweep": job.fingerprint(), "reference": job.reference, "x0": list(job.x0),
+            "axes": list(names), "scenarios": scenarios, "metrics": list(job.metrics),
+            "options": dict(job.options)}
 
 
 def _run(job, table, partial, summary: SweepSummary, chunk_size: int, jobs: int, scheduler,
