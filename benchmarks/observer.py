@@ -12,7 +12,8 @@ and the median Python step time of NMPC (its observer not counted); then, with g
 the exported C step with each observer (``<name>_controller_step_measured``, fed the
 simulator's noisy measurements, its inputs checked against the simulator's to 1e-9)
 on one sine of the pendulum's grid.  Writes ``benchmarks/out/observer.json``.  Needs
-CasADi for the NMPC rows; about 45 minutes on 2 cores.
+CasADi for the NMPC rows; about 45 minutes on 2 cores.  ``--tuning`` instead runs
+the observers' options against their defaults (:func:`tuning`, a few minutes).
 """
 
 from __future__ import annotations
@@ -184,6 +185,36 @@ def grid_row(design, cases, gains, plant, options: dict, sensor: str) -> dict:
             "failed": [case.label for case, _, ok in rows if not ok]}
 
 
+def tuning() -> int:
+    """``--tuning``: the observers' defaults against other settings, shaped and sampled
+    (numba), y with sigma 1e-3, limits: the high-gain bandwidth on the nominal
+    pendulum's grid, the EKF's process_std with g 10 % off.  Writes
+    ``benchmarks/out/observer_tuning.json``."""
+    nominal, gravity = tasks()[0][1], tasks()[1][1]
+    laws = [(label, options) for label, options in LAWS
+            if label.startswith(("shaped", "sampled"))]
+    runs = [("pendulum", nominal, None, "highgain", "bandwidth", [k / 0.1 for k in
+                                                                    (1.0, 0.5, 0.2, 0.1)])]
+    runs += [(f"pendulum, g {share}", gravity, {"g": g}, "ekf", "process_std",
+              [1e-3, 3e-3, 1e-2, 3e-2]) for share, g in (("-10 %", 0.9), ("+10 %", 1.1))]
+    out = []
+    print("| plant | controller | observer | option | holds | sines |")
+    print("|---|---|---|---|---|---|")
+    for system, design, plant, observer, key, values in runs:
+        for label, options in laws:
+            for value in values:
+                row = grid_row(design, public_grid(), SEED_SETTINGS["gains"], plant,
+                               {**options, "observer_options": {key: value}}, observer)
+                print(f"| {system} | {label} | {observer} | {key} = {value:g} | "
+                      f"{row['holds']}/16 | {row['sines']}/9 |", flush=True)
+                out.append({"system": system, "controller": label, "observer": observer,
+                            key: value, "holds": row["holds"], "sines": row["sines"]})
+    path = HERE / "out" / "observer_tuning.json"
+    path.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {path}")
+    return 0
+
+
 def main() -> int:
     laws = LAWS if importlib.util.find_spec("casadi") else [
         law for law in LAWS if law[0] != "nmpc"]
@@ -224,4 +255,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(tuning() if "--tuning" in sys.argv[1:] else main())

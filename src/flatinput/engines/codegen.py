@@ -137,8 +137,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     functions = dict(step.functions)
     wanted = ({"sensor"} if sense.sensor else set()) | (
         OBSERVER_FUNCTIONS[observer] if observer else set())
-    functions.update({k: v for k, v in sensing_functions(design, measured).items()
-                      if k in wanted})
+    functions.update(sensing_functions(design, measured, wanted=wanted))
     for name, (args, exprs, scalar) in functions.items():
         if exprs:     # m = 0: no lower derivatives
             parts.append(_function(name, args, exprs, {}, scalar=scalar))

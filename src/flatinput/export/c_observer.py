@@ -19,12 +19,11 @@ from __future__ import annotations
 
 import sympy as sp
 
-from ..laws.sensing import (OBSERVER_FUNCTIONS, VARIANCE_FLOOR, bandwidth, channels,
-                            sensing_functions)
+from ..laws.sensing import OBSERVER_FUNCTIONS, bandwidth, channels, sensing_functions
 from ..program import c_source
 from ..program.expressions import expression_function
-from ..program.observer import (covariance, ekf_predict, ekf_update, highgain_gains,
-                                highgain_update)
+from ..program.observer import (VARIANCE_FLOOR, covariance, ekf_predict, ekf_update,
+                                highgain_gains, highgain_update)
 from .c_text import comment_text
 
 __all__ = ["observer_functions_c", "observer_header", "observer_source"]
@@ -36,7 +35,8 @@ def observer_functions_c(design, measured, fields, prefix: str, p: str, observer
     n = design.n
     count = len(channels(design.system, measured))
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
-    functions = sensing_functions(design, measured, parameters=True)
+    functions = sensing_functions(design, measured, parameters=True,
+                                  wanted=OBSERVER_FUNCTIONS[observer])
     program = [expression_function(name, functions[name][0],
                                    [sp.sympify(e).xreplace(to_fields)
                                     for e in functions[name][1]])

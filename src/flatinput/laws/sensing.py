@@ -3,8 +3,9 @@
 By default every state is measured (``measured`` None) and the law reads it,
 noisy where noise is asked for.  Where only some outputs are measured (the
 model's ``measured`` field or the option), an observer reconstructs the state
-from them and from the applied inputs: ``ekf``, the extended Kalman filter of
-:mod:`flatinput.program.observer`, printed into every engine and the C step.
+from them and from the applied inputs: ``ekf``, the extended Kalman filter, or
+``highgain``, the high-gain observer of y (:mod:`flatinput.program.observer`),
+printed into the Python and numba engines and the C step.
 :func:`sensing_functions` gives the model functions it calls, :func:`observer_row`
 its settings, :func:`channel_noise` the noise of each channel.
 """
@@ -20,11 +21,11 @@ import sympy as sp
 from ..errors import ModelError, OptionError
 from ..model.measured import parse_measured
 from ..program.loop import noise_level, noise_seed, number
+from ..program.observer import highgain_gains
 
 __all__ = ["OBSERVERS", "EKF_OPTIONS", "HIGHGAIN_OPTIONS", "OBSERVER_OPTIONS",
            "OBSERVER_FUNCTIONS", "bandwidth", "channels", "check_sensing", "sensing_functions",
-           "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing",
-           "VARIANCE_FLOOR"]
+           "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing"]
 
 #: Observers: ``none`` (the law reads the measured state), the extended Kalman filter,
 #: and the high-gain observer of y.
@@ -49,9 +50,6 @@ OBSERVER_OPTIONS = {"ekf": EKF_OPTIONS, "highgain": HIGHGAIN_OPTIONS}
 OBSERVER_FUNCTIONS = {"ekf": {"sensor_nominal", "sensor_jacobian", "state_jacobian"},
                       "highgain": {"sensor_nominal", "observability_matrix"}}
 
-#: The smallest measurement standard deviation the filter assumes (a noiseless
-#: channel still has a variance, which keeps the update well conditioned).
-VARIANCE_FLOOR = 1e-6
 
 
 def channels(system, measured=None) -> tuple:
@@ -165,12 +163,13 @@ def _observability_rank(design, chosen) -> int:
     return best
 
 
-def sensing_functions(design, measured, parameters: bool = False) -> dict:
-    """The model functions of the sensors and the filter, ``name: (args, exprs, scalar)``
-    as :func:`flatinput.laws.stepgen.controller_step` gives them: ``sensor`` (the
-    plant's, its parameters ``p_..`` as arguments), ``sensor_nominal``,
-    ``sensor_jacobian`` and ``state_jacobian`` (nominal parameters, or arguments
-    with ``parameters``)."""
+def sensing_functions(design, measured, parameters: bool = False, wanted=None) -> dict:
+    """The model functions of the sensors and the observers, ``name: (args, exprs,
+    scalar)`` as :func:`flatinput.laws.stepgen.controller_step` gives them: ``sensor``
+    (the plant's, its parameters ``p_..`` as arguments), ``sensor_nominal``,
+    ``sensor_jacobian``, ``state_jacobian`` and ``observability_matrix`` (nominal
+    parameters, or arguments with ``parameters``); only those ``wanted`` (default all)
+    are derived."""
     from .stepgen import names
     system = design.system
     n = design.n
@@ -188,11 +187,15 @@ def sensing_functions(design, measured, parameters: bool = False) -> dict:
     def at(exprs, states, values):
         return [sp.sympify(e).xreplace(values).xreplace(states) for e in exprs]
     u = {system.input: sp.Symbol("u")}
-    return {"sensor": ([*xs, *ps], at(c, X, P), False),
-            "sensor_nominal": (es, at(c, E, nominal), False),
-            "sensor_jacobian": (es, at(c.jacobian(x), E, nominal), False),
-            "state_jacobian": ([*es, "u"], at(f.jacobian(x).xreplace(u), E, nominal), False),
-            "observability_matrix": (es, at(design.observability_matrix, E, nominal), False)}
+    makers = {"sensor": lambda: ([*xs, *ps], at(c, X, P)),
+              "sensor_nominal": lambda: (es, at(c, E, nominal)),
+              "sensor_jacobian": lambda: (es, at(c.jacobian(x), E, nominal)),
+              "state_jacobian": lambda: ([*es, "u"], at(f.jacobian(x).xreplace(u), E,
+                                                        nominal)),
+              "observability_matrix": lambda: (es, at(design.observability_matrix, E,
+                                                      nominal))}
+    return {name: (*make(), False) for name, make in makers.items()
+            if wanted is None or name in wanted}
 
 
 def bandwidth(options: dict, dt: float) -> float:
@@ -207,11 +210,10 @@ def bandwidth(options: dict, dt: float) -> float:
 def observer_row(spec) -> np.ndarray:
     """The observer's settings for the loop: the filter's process_std, initial_std,
     substeps, measurement_std (NaN: each channel's noise, at least
-    :data:`VARIANCE_FLOOR`); the high-gain observer's substeps and gains
+    :data:`~flatinput.program.observer.VARIANCE_FLOOR`); the high-gain observer's substeps and gains
     (:func:`~flatinput.program.observer.highgain_gains`)."""
     values = dict(spec.observer_options)
     if spec.observer == "highgain":
-        from ..program.observer import highgain_gains
         return np.array([values["substeps"], *highgain_gains(
             spec.design.n, spec.dt, bandwidth(values, spec.dt))], dtype=float)
     given = values["measurement_std"]

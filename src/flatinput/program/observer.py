@@ -23,6 +23,9 @@ u) -> (df_0/de_0, ..)`` (row-major), printed from the symbolic model.
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import sympy as sp
 from sympy.codegen.ast import Assignment, For
 
@@ -31,7 +34,11 @@ from .nodes import (If, Results, Unpack, call, copysign, definition, integer, is
 from .noise import STATE_SIZE, measure, uniform
 
 __all__ = ["covariance", "ekf_update", "ekf_predict", "highgain_update", "highgain_gains",
-           "solve_in_place", "LoopSensing"]
+           "solve_in_place", "LoopSensing", "VARIANCE_FLOOR"]
+
+#: The smallest measurement standard deviation the filter assumes (a noiseless
+#: channel still has a variance, which keeps the update well conditioned).
+VARIANCE_FLOOR = 1e-6
 
 
 def covariance(n: int, prefix: str = "P") -> list[sp.Symbol]:
@@ -153,9 +160,6 @@ def highgain_gains(n: int, dt: float, bandwidth: float):
     (y, .., y^(n-1)) observed from y, with the correction applied at the sample and
     the prediction after it, has its error's eigenvalues all at exp(-bandwidth dt)
     (Ackermann's formula on the predictor form A_d (I - l C))."""
-    import math
-
-    import numpy as np
     Ad = np.array([[dt ** (c - r) / math.factorial(c - r) if c >= r else 0.0
                     for c in range(n)] for r in range(n)])
     C = np.eye(1, n)
@@ -229,7 +233,7 @@ class LoopSensing:
         if not self.ekf:
             return out
         P = _entry(self.n, self.tri)
-        floor = sp.Float(1e-6)
+        floor = sp.Float(VARIANCE_FLOOR)
         return out + [
             *(Assignment(a, b) for a, b in zip(self.e, self.x)),
             *(Assignment(P(a, b), o[1] * o[1] if a == b else sp.Float(0.0))
