@@ -85,9 +85,9 @@ def data_loss() -> None:
     for label, design, reference, x0, options in cases:
         tables = {engine: sweep(design, reference, x0, engine=engine, progress=False,
                                 **{"gains": [2, 6, 4], **options})
-                  for engine in ("numba", "numpy", "python")}
-        same = all(t["status"].tolist() == tables["numpy"]["status"].tolist() and
-                   np.allclose(t["final_error"], tables["numpy"]["final_error"], rtol=1e-9,
+                  for engine in ("numba", "python")}
+        same = all(t["status"].tolist() == tables["python"]["status"].tolist() and
+                   np.allclose(t["final_error"], tables["python"]["final_error"], rtol=1e-9,
                                equal_nan=True) for t in tables.values())
         labels, counts = np.unique(tables["numba"]["status"].astype(str), return_counts=True)
         statuses = ", ".join(f"{k} {v}" for k, v in zip(labels.tolist(), counts.tolist()))

@@ -157,18 +157,23 @@ def bench_scaling(d, counts, finals, repeats):
     return [seconds["n", c] for c in counts], [seconds["t", t] for t in finals]
 
 
-def bench_lookahead_map(d, repeats):
-    """The 50 x 50 pendulum hold map with the lookahead compensator: compiled kernel
-    against the vectorised NumPy engine (the same table)."""
-    options = dict(grid={"c": (-0.9, 0.9, 50), "y0": (-0.9, 0.9, 50)}, gains=[2, 6, 4],
+def bench_lookahead_map(d, repeats, side=20):
+    """A side x side pendulum hold map with the lookahead compensator: the compiled
+    kernel against the Python engine on two processes (the same step program, run
+    as Python per scenario; the same table)."""
+    options = dict(grid={"c": (-0.9, 0.9, side), "y0": (-0.9, 0.9, side)}, gains=[2, 6, 4],
                    compensator="lookahead", progress=False)
-    tables = {e: sweep(d, "c", ["y0", "0", "pi/2"], engine=e, **options)
-              for e in ("numba", "numpy")}
+    jobs = {"numba": 1, "python": 2}
+    tables = {e: sweep(d, "c", ["y0", "0", "pi/2"], engine=e, jobs=jobs[e], **options)
+              for e in jobs}
     seconds = side_by_side({e: (lambda e=e: sweep(d, "c", ["y0", "0", "pi/2"], engine=e,
-                                                  **options)) for e in tables}, repeats)
-    return {"numba_s": seconds["numba"], "numpy_s": seconds["numpy"],
-            "ratio": seconds["numpy"] / seconds["numba"],
-            "same_status": bool(np.all(tables["numba"]["status"] == tables["numpy"]["status"]))}
+                                                  jobs=jobs[e], **options))
+                            for e in tables}, repeats)
+    return {"scenarios": side * side, "numba_s": seconds["numba"],
+            "python_s": seconds["python"], "ratio": seconds["python"] / seconds["numba"],
+            "same_status": bool(np.all(tables["numba"]["status"] == tables["python"]["status"])),
+            "max_final_error_difference": float(np.nanmax(np.abs(
+                tables["numba"]["final_error"] - tables["python"]["final_error"])))}
 
 
 def bench_cold_compile(scenarios=1000):

@@ -127,9 +127,8 @@ def test_engines_take_the_class_declarations():
             assert (unsupported(engine, "feedback", name) is None) == (engine in cls.engines)
         assert (unsupported("c", "feedback", name) is None) == ("c" in cls.exports)
     for name, law in CONTROLLERS.items():
-        assert (unsupported("numpy", name, "exact") is None) == ("numpy" in law.engines)
-    assert "noise" in unsupported("numpy", "feedback", "exact", noisy=True)
-    assert unsupported("numba", "feedback", "exact", noisy=True) is None
+        assert (unsupported("numba", name, "exact") is None) == ("numba" in law.engines)
+    assert "RK4" in unsupported("numba", "feedback", "exact", integrator="scipy")
 
 
 def test_no_module_is_over_400_lines():

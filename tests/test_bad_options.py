@@ -34,7 +34,7 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
 
     d = fi.design(fi.load_model("pendulum"))
     out = tmp_path / "s.csv"
-    kw = dict(random={"c": (-0.5, 0.5)}, samples=4, t_final=1.0, engine="numpy", out=out)
+    kw = dict(random={"c": (-0.5, 0.5)}, samples=4, t_final=1.0, engine="python", out=out)
 
     def interrupted(*args):
         raise KeyboardInterrupt

@@ -1,4 +1,4 @@
-"""Generated closed-loop kernels: numba and NumPy paths agree, the fallback works."""
+"""Generated closed-loop kernels: numba and the Python engine agree, the fallback works."""
 
 import numpy as np
 import pytest
@@ -35,16 +35,16 @@ def _assert_tables_equal(a, b, rtol=1e-9):
 @pytest.mark.parametrize("compensator", ["paper", "strict", "exact", "implicit", "lookahead",
                                          "implicit_lookahead"])
 @pytest.mark.parametrize("family", range(len(FAMILIES)))
-def test_numba_equals_numpy_on_public_grid(compensator, family):
+def test_numba_equals_python_on_public_grid(compensator, family):
     reference, x0, values = FAMILIES[family]
     d = cached_design("pendulum")
     options = dict(values=values, t_final=20.0, gains=[2, 6, 4], compensator=compensator)
     _assert_tables_equal(sweep(d, reference, x0, engine="numba", **options),
-                         sweep(d, reference, x0, engine="numpy", **options))
+                         sweep(d, reference, x0, engine="python", **options))
 
 
 def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
-    """Without numba the generated module runs as Python, equal to the NumPy engine."""
+    """Without numba the generated module runs as Python, equal to the Python engine."""
     monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
     monkeypatch.setattr(codegen, "numba_available", lambda: False)
     d = cached_design("pendulum")
@@ -61,17 +61,17 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
     raw = module.run(values, np.zeros((2, 0)), np.array([2.0, 6.0, 4.0]),
                      np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5, -np.inf, np.inf, np.inf]))
     table = sweep(d, "c", ["y0", "0", "pi/2"], values={"c": [0.25]}, grid={"y0": (-0.3, -0.3, 1)},
-                  t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="numpy")
+                  t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="python")
     assert raw[0, codegen.ROW["max_error"]] == pytest.approx(table["max_error"][0], rel=1e-9)
     assert raw[0, codegen.ROW["final_error"]] == pytest.approx(table["final_error"][0],
                                                              rel=1e-9, abs=1e-14)
-    # and the automatic engine choice falls back to NumPy, saying so once a process
+    # and the automatic engine choice falls back to the Python engine, saying so once
     from flatinput.sweeps import preparation as sweep_module
     monkeypatch.setattr(sweep_module, "_SAID", set())
-    assert sweep_module.choose_engine({"compensator": "exact"}, []) == "numpy"
-    assert sweep_module.choose_engine({"compensator": "lookahead"}, []) == "numpy"
+    assert sweep_module.choose_engine({"compensator": "exact"}, []) == "python"
+    assert sweep_module.choose_engine({"compensator": "lookahead"}, []) == "python"
     said = capsys.readouterr().err
-    assert said.count("numba is not installed here") == 1 and "NumPy engine" in said
+    assert said.count("numba is not installed here") == 1 and "Python engine" in said
 
 
 def test_engine_choice():
@@ -79,11 +79,13 @@ def test_engine_choice():
     assert _engine({"controller": "switched"}, []) == "python"
     # secant is declared like exact: every engine runs it (it moved to the declared form last)
     assert _engine({"compensator": "secant"}, []) == ("numba" if codegen.numba_available()
-                                                      else "numpy")
+                                                      else "python")
     assert _engine({"compensator": "exact", "noise": 0.01}, []) == (
         "numba" if codegen.numba_available() else "python")     # noise: the step program's
     with pytest.raises(fi.OptionError, match="python engine only"):
-        _engine({"controller": "linear", "engine": "numpy"}, [])
+        _engine({"controller": "linear", "engine": "numba"}, [])
+    with pytest.raises(fi.OptionError, match="unknown engine 'numpy'.*NumPy engine is retired"):
+        _engine({"engine": "numpy"}, [])
     with pytest.raises(fi.OptionError, match="unknown engine"):
         _engine({"engine": "gpu"}, [])
 
@@ -93,7 +95,7 @@ def test_kernel_source_names_model_symbols_safely():
     system = fi.System(["x0", "x1"], "u", "x0", ["x1", "-x0 + u"])
     d = fi.design(system)
     table = sweep(d, "0.5", ["a", "0"], values={"a": [0.0, 0.2]}, t_final=5.0, dt=0.05,
-                  h=0.005, compensator="exact", engine="numpy")
+                  h=0.005, compensator="exact", engine="python")
     single = fi.simulate(d, "0.5", [0.2, 0], 5.0, dt=0.05, h=0.005, compensator="exact")
     assert table["final_error"][1] == pytest.approx(single.metrics["final_error"], rel=1e-9)
     if codegen.numba_available():
@@ -102,10 +104,20 @@ def test_kernel_source_names_model_symbols_safely():
         _assert_tables_equal(compiled, table)
 
 
-def test_large_models_stay_on_the_numpy_path():
-    from flatinput.sweeps.preparation import choose_engine as _engine
+def test_large_models_sweep_on_the_python_engine_unless_told(monkeypatch, capsys):
+    """A design whose kernel compiles for minutes runs on the Python engine by default,
+    saying why once; engine="numba" compiles it (said too)."""
+    from flatinput.sweeps import preparation
+    monkeypatch.setattr(preparation, "_SAID", set())
     d = cached_design("cart_double_pendulum")
-    assert _engine({"compensator": "exact"}, [], d) == "numpy"
+    assert preparation.choose_engine({"compensator": "exact"}, [], d) == "python"
+    assert preparation.choose_engine({"compensator": "exact"}, [], d) == "python"
+    said = capsys.readouterr().err
+    assert said.count("compiles for minutes") == 1 and "runs on the Python engine" in said
+    if codegen.numba_available():
+        assert preparation.choose_engine({"compensator": "exact", "engine": "numba"}, [],
+                                         d) == "numba"
+        assert "compiles for minutes" in capsys.readouterr().err
 
 
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
@@ -151,13 +163,13 @@ def test_compiled_single_run_refuses_what_it_does_not_cover():
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
 def test_det_q_sign_check_kept_where_det_q_may_vanish():
     """The ball and beam's det Q changes sign on the domain: the kernel keeps the check,
-    and its exits (det Q sign changes, see the simulate message) match the NumPy engine."""
+    and its exits (det Q sign changes, see the simulate message) match the Python engine."""
     d = cached_design("ballbeam")
     options = dict(values={"A": [0.5, 1.0, 2.0], "w": [1.0, 2.0]}, t_final=5.0,
                    compensator="exact")
     compiled = sweep(d, "A*sin(w*t)", ["0", "A*w", "0", "0"], engine="numba", **options)
     _assert_tables_equal(compiled, sweep(d, "A*sin(w*t)", ["0", "A*w", "0", "0"],
-                                         engine="numpy", **options))
+                                         engine="python", **options))
     assert list(compiled["status"]).count("left_domain") >= 2
     single = fi.simulate(d, "1.0*sin(2.0*t)", [0, 2.0, 0, 0], 5.0, compensator="exact")
     assert "det Q changed sign" in single.message
@@ -173,7 +185,7 @@ def test_det_q_sign_check_kept_where_det_q_may_vanish():
     assert "signum(pending_dq) == sign" not in sources["pendulum"]   # proved nonzero there
 
 
-@pytest.mark.parametrize("engine", ["numba", "numpy"])
+@pytest.mark.parametrize("engine", ["numba", "python"])
 def test_metric_selection(engine):
     """Fewer metric columns: the same values, the others absent; unknown names refused."""
     if engine == "numba" and not codegen.numba_available():
@@ -185,8 +197,9 @@ def test_metric_selection(engine):
     full = sweep(d, reference, x0, **options)
     chosen = ["min_abs_det_q", "final_error"]
     lean = sweep(d, reference, x0, metrics=chosen, **options)
+    timing = list(TIMING_METRICS) if engine == "python" else []   # its own step times
     assert list(lean) == ["scenario", "c", "y0", "status", "status_time", "final_error",
-                          "min_abs_det_q"]
+                          "min_abs_det_q", *timing]
     _assert_tables_equal(lean, {k: full[k] for k in lean}, rtol=0)
     assert len(set(lean["status"])) > 1          # successes and failures alike
     with pytest.raises(fi.OptionError, match="metrics.*unknown metric.*'rms'"):
@@ -203,7 +216,7 @@ def test_divergence_is_caught_with_any_bound(bound, when):
     options = dict(values={"a": [0.0, 5.0], "v0": [5.0]}, poles=[-1, -1], compensator="exact",
                    divergence_bound=bound, t_final=5.0)
     tables = [sweep(d, "0", ["0", "v0"], engine=e, **options)
-              for e in ("numba", "numpy", "python")]
+              for e in ("numba", "python")]
     for other in tables[1:]:
         _assert_tables_equal(tables[0], other)
     assert list(tables[0]["status"]) == ["ok", "diverged"]
@@ -213,7 +226,7 @@ def test_divergence_is_caught_with_any_bound(bound, when):
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
 def test_an_equation_solved_by_newton_runs_on_the_compiled_kernel(tmp_path):
     """sin(u) is not polynomial: the step program's Newton solves it on every engine
-    (it was the NumPy engine's alone), and the C export, which solves rules and
+    (it was the retired NumPy engine's alone), and the C export, which solves rules and
     polynomials, says why it does not cover it."""
     from flatinput.laws.spec import LoopSpec
     from flatinput.sweeps.preparation import choose_engine
@@ -222,13 +235,12 @@ def test_an_equation_solved_by_newton_runs_on_the_compiled_kernel(tmp_path):
     assert choose_engine({"compensator": "exact"}, [], d, spec) == "numba"
     kw = dict(t_final=8.0, compensator="exact", poles=[-1, -1])
     tables = {engine: sweep(d, "A*sin(0.7*t)", ["0", "0"], values={"A": [0.2, 0.5, 1.0]},
-                            engine=engine, **kw) for engine in ("numba", "numpy", "python")}
+                            engine=engine, **kw) for engine in ("numba", "python")}
     assert list(tables["numba"]["status"]) == ["ok"] * 3
-    for engine in ("numpy", "python"):
-        assert list(tables[engine]["status"]) == list(tables["numba"]["status"])
-        for name in ("max_error", "rms_error", "max_abs_u", "final_error"):
-            np.testing.assert_allclose(tables[engine][name], tables["numba"][name],
-                                       rtol=1e-9, atol=1e-13, err_msg=f"{engine} {name}")
+    assert list(tables["python"]["status"]) == list(tables["numba"]["status"])
+    for name in ("max_error", "rms_error", "max_abs_u", "final_error"):
+        np.testing.assert_allclose(tables["python"][name], tables["numba"][name],
+                                   rtol=1e-9, atol=1e-13, err_msg=name)
     single = fi.simulate(d, "0.5*sin(0.7*t)", [0, 0], engine="numba", **kw)
     assert single.metrics["max_error"] == pytest.approx(tables["python"]["max_error"][1],
                                                         rel=1e-9)
@@ -240,7 +252,7 @@ def test_an_equation_solved_by_newton_runs_on_the_compiled_kernel(tmp_path):
 def test_the_feedforward_law_runs_on_the_compiled_kernel():
     """The open-loop law (the state placed on the reference by the closed-form
     output_state_map, v = y*_n) is a piece of the step program: the kernel runs what
-    the Python and NumPy engines run."""
+    the Python engine runs."""
     from flatinput.sweeps.preparation import choose_engine
     d = cached_design("pendulum")
     kw = dict(compensator="exact", controller="feedforward", t_final=10.0)
@@ -253,11 +265,11 @@ def test_the_feedforward_law_runs_on_the_compiled_kernel():
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), rtol=1e-9, atol=1e-12)
     tables = {engine: sweep(d, "0.3*sin(0.5*t) + c", ["c", "0.15", "pi/2"],
                             values={"c": [-0.2, 0.0, 0.2]}, engine=engine, **kw)
-              for engine in ("numba", "numpy")}
+              for engine in ("numba", "python")}
     for name in ("max_error", "rms_error", "max_abs_u", "final_error"):
-        np.testing.assert_allclose(tables["numpy"][name], tables["numba"][name], rtol=1e-9,
+        np.testing.assert_allclose(tables["python"][name], tables["numba"][name], rtol=1e-9,
                                    err_msg=name)
-    assert list(tables["numba"]["status"]) == list(tables["numpy"]["status"])
+    assert list(tables["numba"]["status"]) == list(tables["python"]["status"])
 
 
 def test_feedforward_without_a_closed_form_state_map_runs_on_python():
@@ -270,9 +282,8 @@ def test_feedforward_without_a_closed_form_state_map_runs_on_python():
     assert d.output_state_map is None
     options = {"controller": "feedforward", "compensator": "exact"}
     assert choose_engine(options, [], d) == "python"
-    for engine in ("numba", "numpy"):
-        with pytest.raises(fi.OptionError, match="closed form x = X"):
-            choose_engine(dict(options, engine=engine), [], d)
+    with pytest.raises(fi.OptionError, match="closed form x = X"):
+        choose_engine(dict(options, engine="numba"), [], d)
     kw = dict(controller="feedforward", compensator="exact", t_final=5.0)
     table = sweep(d, "c*sin(t)", ["0", "0.1"], values={"c": [0.1]}, **kw)
     single = fi.simulate(d, "0.1*sin(t)", [0, 0.1], **kw)

@@ -124,7 +124,7 @@ def test_results_and_tables_convert_to_pandas(pendulum):
     assert "<table>" in run._repr_html_() and run.status in run._repr_html_()
     from flatinput import sweep
     table = sweep(pendulum, "c", ["0", "0", "pi/2"], values={"c": [0.1, 0.2]}, t_final=2.0,
-                  compensator="exact", engine="numpy")
+                  compensator="exact", engine="python")
     frame = table.to_pandas()
     assert isinstance(frame, pd.DataFrame) and frame["c"].tolist() == [0.1, 0.2]
     assert list(frame.columns) == list(table)

@@ -36,7 +36,7 @@ def test_recording_u_f_never_stops_a_run():
     assert np.all(np.isfinite(r.u_f))
 
 
-@pytest.mark.parametrize("engine", ["python", "numpy"])
+@pytest.mark.parametrize("engine", ["python", "numba"])
 def test_newton_starts_at_the_previous_input_when_r_equals_n(engine):
     """Coolant-flow CSTR (m = 0, u = qc non-polynomial): Newton from u[k-1] = 103.41,
     not from 0, where qc (1 - exp(-k3/qc)) is undefined."""
@@ -47,7 +47,7 @@ def test_newton_starts_at_the_previous_input_when_r_equals_n(engine):
         r = fi.simulate(d, "0.1 + 0.005*sin(0.5*t)", [0.1, 438.54], **options)
         status, final = r.status, r.metrics["final_error"]
     else:
-        table = sweep(d, "0.1 + 0.005*sin(0.5*t)", ["0.1", "438.54"], engine="numpy",
+        table = sweep(d, "0.1 + 0.005*sin(0.5*t)", ["0.1", "438.54"], engine="numba",
                       **options)
         status, final = table["status"][0], table["final_error"][0]
     assert status == "ok" and final < 1e-3
@@ -84,15 +84,15 @@ def test_sweep_tables_carry_the_verdict_on_every_engine():
     kw = dict(values={"A": [0.2, 0.8], "w": [0.7, 1.5]}, t_final=20.0, gains=[2, 6, 4],
               compensator="exact")
     tables = {e: sweep(d, "A*sin(w*t)", ["0", "A*w", "pi/2"], engine=e, **kw)
-              for e in ("numpy", "python", "numba")}
+              for e in ("python", "numba")}
     for table in tables.values():
         ok = table["status"] == "ok"
         bound = np.maximum(1e-3, 0.05 * table["reference_range"])
         assert table["tracked"].tolist() == (ok & (table["rms_error_settled"] <= bound)).tolist()
-        np.testing.assert_allclose(table["reference_range"], tables["numpy"]["reference_range"],
+        np.testing.assert_allclose(table["reference_range"], tables["python"]["reference_range"],
                                    rtol=1e-9)
-        assert table["tracked"].tolist() == tables["numpy"]["tracked"].tolist()
-    assert tables["numpy"]["status"].tolist().count("ok") > int(tables["numpy"]["tracked"].sum())
+        assert table["tracked"].tolist() == tables["python"]["tracked"].tolist()
+    assert tables["python"]["status"].tolist().count("ok") > int(tables["python"]["tracked"].sum())
     fewer = sweep(d, "A*sin(w*t)", ["0", "A*w", "pi/2"], metrics=["final_error"], **kw)
     assert "tracked" not in fewer
     with pytest.raises(fi.OptionError, match="tolerance"):
@@ -211,7 +211,7 @@ def test_sweep_warns_about_the_internal_dynamics_of_its_references():
     d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
     table = sweep(d, "1 + A*sin(2*t)", ["6.66667", "1"], values={"A": [0.02, 0.05]},
                   t_final=1.0, dt=0.01, h=0.001, poles=[-10, -10], u_init=233.333,
-                  compensator="exact", engine="numpy")
+                  compensator="exact", engine="python")
     assert len(table["status"]) == 2
     assert any("fast for dt = 0.01" in w for w in table.warnings)
 
@@ -224,12 +224,12 @@ def test_cli_sweep_prints_the_internal_dynamics_warnings(tmp_path, capsys):
     assert main(["sweep", str(MODELS / "cstr_vdv.yaml"), "--reference", "1 + A*sin(2*t)",
                  "--x0", "2.5,1.0", "--values", "A=0.02,0.05", "--t-final", "1", "--dt", "0.01",
                  "--h", "0.001", "--poles=-10,-10", "--u-init", "25", "--compensator", "exact",
-                 "--engine", "numpy", "--out", str(tmp_path / "v.csv")]) in (0, 1)
+                 "--engine", "python", "--out", str(tmp_path / "v.csv")]) in (0, 1)
     captured = capsys.readouterr()
     assert ("warning: in some scenarios: an internal eigenvalue 250 (at y* = 1) is fast for "
             "dt = 0.01") in captured.err
     assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0.1,0,pi/2", "--values",
-                 "c=0.2,0.4", "--t-final", "2", "--engine", "numpy",
+                 "c=0.2,0.4", "--t-final", "2", "--engine", "python",
                  "--out", str(tmp_path / "s.csv")]) == 0
     captured = capsys.readouterr()
     assert "warning" not in captured.err and "tracked" in captured.out

@@ -90,7 +90,7 @@ def test_the_cache_is_private_under_any_umask(tmp_path, monkeypatch):
     old = os.umask(0)
     try:
         folder = cache_dir()
-        plans.save_plan(folder, "k", {"engine": "numpy"})
+        plans.save_plan(folder, "k", {"engine": "python"})
         name = store_kernel(b"VALUE = 4\n")
     finally:
         os.umask(old)
@@ -119,7 +119,8 @@ def test_a_cache_others_may_write_or_own_is_refused(tmp_path, monkeypatch):
                                   {"engine": "numba", "kernels": {"abc": "x"}},
                                   {"engine": "rm -rf", "kernels": {}},
                                   {"kernels": {"0.1": 5}}, {"warnings": {"k": "text"}},
-                                  ["engine"], {"engine": "numpy", "other": 1}])
+                                  ["engine"], {"engine": "python", "other": 1},
+                                  {"engine": "numpy"}])   # (a retired engine)
 def test_a_malformed_plan_is_made_again(cache, plan):
     folder = plans.plans_dir(cache)
     folder.mkdir(exist_ok=True)

@@ -94,9 +94,6 @@ def test_the_kernel_applies_the_same_limits(pendulum):
 
 
 def test_what_does_not_apply_limits_says_so(pendulum):
-    with pytest.raises(fi.OptionError, match="NumPy engine applies no actuator limits"):
-        fi.sweep(pendulum, "c", ["0", "0", "pi/2"], values={"c": [0.1]}, gains=[2, 6, 4],
-                 u_max=0.3, engine="numpy")
     for bad, needle in (({"u_min": 1.0, "u_max": 0.5}, "below"), ({"du_max": 0.0}, "positive"),
                         ({"u_max": float("nan")}, "u_max"), ({"u_min": "low"}, "u_min")):
         with pytest.raises(fi.OptionError, match=needle):

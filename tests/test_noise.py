@@ -135,7 +135,7 @@ def test_the_kernel_draws_what_the_python_engine_draws(controller):
     assert runs[0].settings["noise"] == 1e-3
 
 
-def test_noisy_sweeps_leave_the_numpy_engine():
+def test_noisy_sweeps_choose_an_engine_with_sensors():
     from flatinput.sweeps.preparation import choose_engine
     noisy = {"compensator": "exact", "noise": 1e-3}
     assert choose_engine(noisy, []) == ("numba" if numba_available() else "python")
@@ -143,9 +143,7 @@ def test_noisy_sweeps_leave_the_numpy_engine():
         "numba" if numba_available() else "python")
     # a law that measures nothing takes no noise: feedforward runs where it runs without
     assert choose_engine({"controller": "feedforward", "noise": 1e-3}, []) == (
-        "numba" if numba_available() else "numpy")
-    with pytest.raises(fi.OptionError, match="NumPy engine has no sensors: no measurement noise"):
-        choose_engine(dict(noisy, engine="numpy"), [])
+        "numba" if numba_available() else "python")
 
 
 @pytest.mark.parametrize("noise, match", [({"std": 1e-3, "seed": -5}, "whole number in"),

@@ -26,7 +26,7 @@ from flatinput import read_table, sweep
 
 from hostile_corpus import DIVIDING
 
-ENGINES = ["numba", "numpy", "python"]
+ENGINES = ["numba", "python"]
 
 def _engines():
     return [e for e in ENGINES if e != "numba" or codegen.numba_available()]
@@ -176,11 +176,11 @@ def test_a_second_writer_of_a_partial_folder_is_refused(tmp_path):
 
 
 def _cli(out, *extra):
-    # about 10 s on the NumPy engine: long enough for two more sweeps to start meanwhile
+    # seconds on the Python engine: long enough for two more sweeps to start meanwhile
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
             "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
             "--gains", "2,6,4", "--compensator", "exact", "--t-final", "6",
-            "--chunk-size", "6", "--engine", "numpy", "--out", str(out), *extra]
+            "--chunk-size", "6", "--engine", "python", "--out", str(out), *extra]
 
 
 def test_sweeps_started_on_one_out_while_it_is_written_are_refused(tmp_path):
@@ -249,7 +249,7 @@ def test_local_processes_are_capped_at_the_cores_and_the_chunks(pendulum, monkey
             super().__init__(max_workers=max_workers, **kwargs)
     monkeypatch.setattr(executors, "ProcessPoolExecutor", Recording)
     table = sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1, 0.2, 0.3]},
-                  t_final=0.5, engine="numpy", jobs=100_000, chunk_size=1)
+                  t_final=0.5, engine="python", jobs=100_000, chunk_size=1)
     assert len(table["scenario"]) == 3
     assert made and max(made) <= min(3, len(os.sched_getaffinity(0)))
 
@@ -266,7 +266,7 @@ def test_an_unreachable_scheduler_is_one_line(pendulum):
     pytest.importorskip("distributed")
     with pytest.raises(OptionError, match="cannot reach the Dask scheduler 'notaurl'"):
         sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5,
-              scheduler="notaurl", engine="numpy")
+              scheduler="notaurl", engine="python")
 
 
 def test_a_json_result_holds_null_not_infinity(tmp_path):
@@ -302,7 +302,7 @@ def test_a_killed_conversion_leaves_no_hidden_file_after_the_next_run(pendulum, 
     for path in stale + kept:
         path.write_bytes(b"PAR1")
     sweep(pendulum, "c", ["0.2", "0", "pi/2"], values={"c": [0.1]}, t_final=0.5, out=out,
-          engine="numpy")
+          engine="python")
     assert not any(p.exists() for p in stale) and all(p.exists() for p in kept)
 
 
@@ -364,7 +364,7 @@ def test_a_model_is_accepted_where_a_design_is_and_none_is_refused(pendulum):
     assert {r.status for r in runs} == {"ok"}
     assert runs[0].y.tolist() == runs[1].y.tolist() == runs[2].y.tolist()
     assert len(sweep("pendulum", "c", ["0.1", "0", "pi/2"], values={"c": [0.1]},
-                     t_final=0.5, engine="numpy")["scenario"]) == 1
+                     t_final=0.5, engine="python")["scenario"]) == 1
     for bad in (None, 5):
         with pytest.raises(OptionError, match="takes a System|expected a design"):
             fi.simulate(bad, "0.1", _X0, t_final=0.5)

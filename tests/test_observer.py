@@ -172,11 +172,6 @@ def test_what_cannot_be_estimated_is_refused_saying_why(pendulum, options, probl
         fi.simulate(pendulum, **SINE, **options)
 
 
-def test_the_numpy_engine_has_no_sensors(pendulum):
-    with pytest.raises(fi.OptionError, match="NumPy engine has no sensors"):
-        fi.sweep(pendulum, "0.3", ["0.2", "0", "pi/2"], t_final=2.0, engine="numpy", **Y_ONLY)
-
-
 def test_a_model_file_names_what_is_measured(tmp_path):
     path = tmp_path / "tank.yaml"
     text = ("states: [h]\ninput: u\noutput: h\ndynamics: {h: -sqrt(h) + u}\n"

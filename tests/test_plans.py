@@ -75,7 +75,7 @@ def test_cache_clear_removes_plans(tmp_path, monkeypatch, capsys):
     from flatinput.cli import main
     monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
     folder = plans.plans_dir(tmp_path / "kernels")
-    plans.save_plan(tmp_path / "kernels", "abc", {"engine": "numpy"})
-    assert plans.load_plan(tmp_path / "kernels", "abc") == {"engine": "numpy"}
+    plans.save_plan(tmp_path / "kernels", "abc", {"engine": "python"})
+    assert plans.load_plan(tmp_path / "kernels", "abc") == {"engine": "python"}
     assert main(["cache", "clear"]) == 0
     assert "1 sweep plan(s)" in capsys.readouterr().out and not list(folder.iterdir())

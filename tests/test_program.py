@@ -73,7 +73,7 @@ def test_rk4_is_the_classical_step(python):
     z = lam * h
     (value,) = step(lambda a, u: (lam * a,), 1.0, 0.0, h)
     assert value == pytest.approx(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24, rel=1e-15)
-    # on arrays (the NumPy engine) it is the same step, row by row
+    # on arrays it is the same step, row by row
     (rows,) = step(lambda a, u: (lam * a,), np.array([1.0, 2.0]), 0.0, h)
     np.testing.assert_allclose(rows, [value, 2 * value], rtol=1e-15)
 

@@ -97,9 +97,6 @@ def test_a_shaped_sweep_runs_compiled_and_tracks_what_the_simulator_tracks():
                   t_final=20.0, gains=[2, 6, 4], compensator="lookahead", controller="shaped")
     assert "step_time_median" not in table          # the kernel times no single step
     assert list(table["status"]) == ["ok"] and table["rms_error_settled"][0] < 0.05
-    with pytest.raises(fi.OptionError, match="numba and python engines only"):
-        sweep(d, "c", ["0", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
-              controller="shaped", engine="numpy")
 
 
 

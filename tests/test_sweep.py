@@ -1,7 +1,6 @@
-"""Sweeps: scenario expansion, the vectorised engine against simulate(), resume, Dask."""
+"""Sweeps: scenario expansion, rows against simulate(), resume, Dask."""
 
 import importlib.util
-import math
 import os
 
 import numpy as np
@@ -9,12 +8,8 @@ import pytest
 import sympy as sp
 
 import flatinput as fi
-from flatinput.results.metrics import METRIC_NAMES
-from flatinput.engines.batch import simulate_batch
-from flatinput.laws.spec import LoopSpec
-from flatinput.studies.reproduce import public_grid
-from flatinput.engines.references import as_reference
 from flatinput import read_table, sweep
+from flatinput.results.metrics import TIMING_METRICS
 from flatinput.sweeps.scenarios import expand_scenarios
 
 from conftest import cached_design
@@ -36,30 +31,6 @@ def test_expansion_is_exact_and_seeded():
         expand_scenarios(values={"a": [1]}, grid={"a": (0, 1, 2)})
     with pytest.raises(fi.OptionError, match="samples"):
         expand_scenarios(random={"a": (0, 1)})
-
-
-@pytest.mark.parametrize("compensator", ["paper", "exact", "strict", "lookahead", "secant"])
-def test_batch_engine_equals_simulate_on_public_grid(compensator):
-    d = cached_design("pendulum")
-    grid = public_grid()
-    references = [as_reference(s.reference) for s in grid]
-    spec = LoopSpec.make(d, 20.0, compensator=compensator, gains=[2, 6, 4])
-    out = simulate_batch(spec, lambda t: np.array([r.derivatives(t, 3) for r in references]),
-                         np.array([s.x0 for s in grid]))
-    for i, scenario in enumerate(grid):
-        single = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
-                             compensator=compensator)
-        assert out["status"][i] == single.status
-        if single.status_time is None:
-            assert math.isnan(out["status_time"][i])
-        else:
-            assert out["status_time"][i] == pytest.approx(single.status_time, abs=1e-12)
-        for name in METRIC_NAMES:         # (step times are the simulator's own, not a result)
-            value = single.metrics[name]
-            if value is None:
-                assert math.isnan(out[name][i])
-            else:
-                assert out[name][i] == pytest.approx(value, rel=1e-9, abs=1e-12), name
 
 
 def test_sweep_matches_single_runs_with_mismatch_noise_and_dt():
@@ -165,7 +136,7 @@ def test_result_files_get_ordinary_permissions(tmp_path):
         os.umask(old)
 
 
-def test_six_state_model_sweeps_on_the_numpy_engine():
+def test_six_state_model_sweeps_on_the_python_engine():
     d = cached_design("cart_double_pendulum")
     table = sweep(d, "A*sin(0.5*t)", ["0"] * 6, values={"A": [0.05, 0.1]}, t_final=1.0,
                   dt=0.05, h=0.005, compensator="exact")
@@ -178,7 +149,7 @@ def test_six_state_model_sweeps_on_the_numpy_engine():
 
 def test_t_final_defaults_to_twenty_seconds_on_every_engine():
     d = cached_design("pendulum")
-    for engine in ("numpy", "python"):
+    for engine in ("numba", "python"):
         table = sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, gains=[2, 6, 4],
                       compensator="lookahead", engine=engine)
         assert table["status"][0] == "ok" and table["duration"][0] == pytest.approx(20.0)
@@ -190,7 +161,7 @@ def test_sweep_uses_the_design_it_is_given_and_workers_rebuild_its_recipe():
     system = fi.load_model("pendulum")
     d = fi.design(system, alpha="sin(x3)**2", backend="sympy", samples=16, seed=3)
     kw = dict(grid={"y0": (-0.3, 0.3, 4)}, t_final=2.0, gains=[2, 6, 4], compensator="exact",
-              engine="numpy", chunk_size=2)
+              engine="python", chunk_size=2)
     here = sweep(d, "0.1", ["y0", "0", "pi/2"], **kw)
     assert executors._DESIGNS[d.recipe.fingerprint()] is d
     rebuilt = d.recipe.build()
@@ -199,7 +170,8 @@ def test_sweep_uses_the_design_it_is_given_and_workers_rebuild_its_recipe():
     # worker processes rebuild the same design from the recipe: the same table
     executors._DESIGNS.clear()
     there = sweep(d, "0.1", ["y0", "0", "pi/2"], jobs=2, **kw)
-    for key in here:
+    assert list(there) == list(here)
+    for key in (k for k in here if k not in TIMING_METRICS):    # (step times: the runs' own)
         np.testing.assert_array_equal(there[key], here[key])
     with pytest.raises(fi.OptionError, match="alpha is given twice"):
         sweep(d, "0.1", ["y0", "0", "pi/2"], alpha="sin(x3)", **kw)

@@ -20,6 +20,7 @@ from flatinput.results import tables
 from flatinput import read_table, sweep
 from flatinput.engines.codegen import numba_available
 from flatinput.sweeps.outcome import SweepSummary
+from flatinput.results.metrics import TIMING_METRICS
 
 from conftest import cached_design
 
@@ -69,7 +70,7 @@ def test_spelling_of_typical_values(monkeypatch):
 @pytest.mark.parametrize("suffix", [".csv", ".parquet", ".feather", ".arrow"])
 def test_every_format_holds_the_same_table(tmp_path, suffix):
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1, -0.2, 0.3]}, t_final=2.0, engine="numpy", chunk_size=2)
+    kw = dict(values={"c": [0.1, -0.2, 0.3]}, t_final=2.0, engine="python", chunk_size=2)
     table = sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / f"s{suffix}", **kw)
     back = read_table(tmp_path / f"s{suffix}")
     assert list(back) == list(table)
@@ -98,7 +99,7 @@ def test_csv_reads_alike_with_and_without_pyarrow(tmp_path, monkeypatch):
 def test_missing_pyarrow_is_named_and_csv_still_works(tmp_path, monkeypatch):
     monkeypatch.setattr(tables, "_pyarrow", lambda: None)
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1]}, t_final=1.0, engine="numpy")
+    kw = dict(values={"c": [0.1]}, t_final=1.0, engine="python")
     with pytest.raises(fi.FileError, match=r"pip install 'flatinput\[arrow\]'"):
         sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.parquet", **kw)
     assert list(tmp_path.iterdir()) == []
@@ -134,7 +135,7 @@ def test_a_folder_that_is_not_a_partial_is_never_removed(tmp_path):
 
 def test_resume_never_writes_through_a_symbolic_link(tmp_path, monkeypatch):
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1, 0.2]}, t_final=1.0, engine="numpy", chunk_size=1)
+    kw = dict(values={"c": [0.1, 0.2]}, t_final=1.0, engine="python", chunk_size=1)
 
     def interrupted(*args):
         raise KeyboardInterrupt
@@ -154,7 +155,7 @@ def test_resume_never_writes_through_a_symbolic_link(tmp_path, monkeypatch):
 
 def test_a_summary_counts_what_the_rows_say(tmp_path):
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1, 0.5, -0.8, 0.0]}, t_final=3.0, engine="numpy", chunk_size=3)
+    kw = dict(values={"c": [0.1, 0.5, -0.8, 0.0]}, t_final=3.0, engine="python", chunk_size=3)
     table = sweep(d, "c", ["0.2", "0", "pi/2"], **kw)
     summary = sweep(d, "c", ["0.2", "0", "pi/2"], out=tmp_path / "s.parquet", keep=False, **kw)
     assert isinstance(summary, SweepSummary)
@@ -166,7 +167,7 @@ def test_a_summary_counts_what_the_rows_say(tmp_path):
 
 
 #: The small sweep that the torn-partial tests interrupt, and its arguments.
-_SMALL = dict(values={"c": np.linspace(-0.5, 0.5, 7).tolist()}, t_final=1.0, engine="numpy",
+_SMALL = dict(values={"c": np.linspace(-0.5, 0.5, 7).tolist()}, t_final=1.0, engine="python",
               chunk_size=2)
 
 
@@ -191,7 +192,8 @@ def _assert_whole(out, table=None):
     whole = sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], **_SMALL)
     back = read_table(out)
     assert back["scenario"].tolist() == list(range(7))
-    for name in whole:
+    assert list(back) == list(whole)
+    for name in _results(whole):
         assert back[name].tolist() == (table or back)[name].tolist() == whole[name].tolist() or (
             whole[name].dtype == float and np.array_equal(back[name], whole[name],
                                                           equal_nan=True)), name
@@ -249,12 +251,12 @@ def test_a_resume_on_a_full_disk_fails_and_leaves_the_rows_for_the_next(tmp_path
 
 
 def _cli(out, *extra):
-    # The NumPy engine keeps each chunk slow enough (~0.1 s) to be killed mid-sweep;
+    # The Python engine keeps each chunk slow enough (~0.1 s) to be killed mid-sweep;
     # the numba kernel would finish all 40 chunks within a few milliseconds.
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
             "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
             "--gains", "2,6,4", "--compensator", "exact", "--t-final", "4",
-            "--chunk-size", "6", "--engine", "numpy", "--out", str(out), *extra]
+            "--chunk-size", "6", "--engine", "python", "--out", str(out), *extra]
 
 
 def _interrupt(out, folder, sig, jobs: str) -> list[int] | None:
@@ -349,11 +351,26 @@ def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suff
     assert not folder.exists()
     full = uncut / f"full{suffix}"
     if suffix == ".csv":                          # same rows, same order, none doubled
-        assert out.read_bytes() == full.read_bytes()
+        assert _csv_results(out) == _csv_results(full)
     table, reference = read_table(out), read_table(full)
     assert table["scenario"].tolist() == list(range(240))
-    for name in reference:
+    assert list(table) == list(reference)
+    for name in _results(reference):
         np.testing.assert_array_equal(table[name], reference[name])
+
+
+def _results(table):
+    """The column names of ``table`` that are results: the Python engine's own step
+    times (timing columns) differ from run to run."""
+    return [name for name in table if name not in TIMING_METRICS]
+
+
+def _csv_results(path):
+    """The text of a CSV file's cells, timing columns left out."""
+    with open(path, newline="") as handle:
+        rows = list(csv.reader(handle))
+    keep = [i for i, name in enumerate(rows[0]) if name not in TIMING_METRICS]
+    return [[row[i] for i in keep] for row in rows]
 
 
 @pytest.mark.parametrize("with_pyarrow", [True, False])
@@ -399,7 +416,7 @@ def test_a_sweep_table_shows_itself_briefly():
     view the first and last five rows."""
     d = cached_design("pendulum")
     table = fi.sweep(d, "c", ["0.1", "0", "1.5"], values={"c": np.linspace(0.1, 0.3, 12)},
-                     t_final=1.0, engine="numpy")
+                     t_final=1.0, engine="python")
     text = repr(table)
     assert text.startswith("<SweepTable: 12 scenarios:") and "columns scenario, c," in text
     assert len(text) < 1000

@@ -6,7 +6,7 @@ the layers below it: ``support`` (budgets, atomic files, memos), ``results``
 the expression language), ``program`` (the closed loop's algorithms written
 once and printed), ``symbolic`` (the design and its numeric products),
 ``laws`` (controllers, compensators, the loop's description), ``engines``
-(simulation, the NumPy and numba engines), ``sweeps``, ``export`` (C,
+(simulation: the Python and numba engines), ``sweeps``, ``export`` (C,
 python-control), ``studies`` (comparisons, the paper's example) and the
 command line, ``cli``.
 """

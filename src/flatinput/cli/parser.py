@@ -133,12 +133,12 @@ def _add_sweep_commands(commands) -> None:
     swp.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
     swp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address")
     swp.add_argument("--chunk-size", type=int,
-                     help="scenarios per chunk (default 500, 10000 on the compiled kernel); "
+                     help="scenarios per chunk (default 100, 10000 on the compiled kernel); "
                           "memory grows with it")
     swp.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                      help="progress bar (default: when stderr is a terminal)")
     swp.add_argument("--engine", choices=("auto", *ENGINES), default="auto",
-                     help="simulation engine (default: numba where it applies, else NumPy)")
+                     help="simulation engine (default: numba where it applies, else python)")
     swp.add_argument("--metrics", metavar="NAME,...",
                      help="metric columns to measure (default: all); fewer make the compiled "
                           "kernel faster")

@@ -1,3 +1,2 @@
 """The engines that run a ``LoopSpec``: ``simulate()`` (the Python engine), the
-vectorised NumPy engine, the numba kernels and their cache, and the reference
-trajectories they follow."""
+numba kernels and their cache, and the reference trajectories they follow."""

@@ -6,15 +6,14 @@ functions of the model plus the whole sampled-data loop (RK4 sub-steps, ZOH,
 feedback law, compensator, status checks, metrics) - into a cache folder keyed
 by a hash of its source, and imports it.  With numba installed the loop is
 ``njit(parallel=True, cache=True)`` over scenarios; without it the same code
-runs as plain Python (slow; :mod:`flatinput.engines.batch` is the NumPy path).
+runs as plain Python (slow; sweeps then choose the Python engine).
 The controller's part is printed from :func:`flatinput.laws.stepgen.controller_step`,
 the description the C export prints too.  Supported: the feedback, shaped and
 feedforward laws (feedforward where the state map x = X(y, u) has a closed
 form), every compensator (a rule, a polynomial in u[k], or Newton on any other equation; the
 classes declare it, :func:`flatinput.laws.registry.unsupported` answers), with or
-without measurement noise (drawn by the step program, as on the Python engine),
-and a design whose expressions are small enough to print; anything else stays on
-the NumPy path.
+without measurement noise (drawn by the step program, as on the Python engine);
+anything else (baselines, NMPC, integrators other than RK4) runs on the Python engine.
 """
 
 from __future__ import annotations

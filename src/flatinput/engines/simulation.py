@@ -184,7 +184,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     reference = as_reference(reference).require(design.n)
     noise_std, noise_seed = parse_noise(noise)
     if engine == "numba":
-        reason = (unsupported("numba", controller, compensator, bool(noise_std), integrator)
+        reason = (unsupported("numba", controller, compensator, integrator)
                   or CONTROLLERS[controller].design_reason(design, "numba")
                   or (None if design.io_flat is not None else
                       "the compiled single run records u_f from a closed-form flat I/O form")

@@ -64,7 +64,7 @@ class ControlLaw:
     name = "law"
     #: Whether a discrete compensator turns its demand into u (and which one matters).
     uses_compensator = False
-    #: Engines that run the law: "python" (simulate), "numpy" (batch), "numba" (compiled).
+    #: Engines that run the law: "python" (simulate), "numba" (compiled).
     #: A compensator may narrow the set further.
     engines = frozenset({"python"})
     #: Code exports that print the law ("c": :func:`flatinput.export.c_code.export_c`).
@@ -196,7 +196,7 @@ class FeedbackController(FlatInputController):
     name = "feedback"
     uses_compensator = True
     records_flat_input = True
-    engines = frozenset({"python", "numpy", "numba"})
+    engines = frozenset({"python", "numba"})
     exports = frozenset({"c"})
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
@@ -213,7 +213,7 @@ class FeedforwardController(FlatInputController):
     uses_compensator = True
     records_flat_input = True
     uses_measurement = False
-    engines = frozenset({"python", "numpy", "numba"})
+    engines = frozenset({"python", "numba"})
     exports = frozenset()
 
     @classmethod

@@ -33,8 +33,9 @@ CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "inversion": InversionController,
                                             **BASELINES, "nmpc": NonlinearMPC}
 
-#: Simulation engines: the scalar reference, vectorised NumPy, the compiled kernel.
-ENGINES = ("python", "numpy", "numba")
+#: Simulation engines: the reference (the step program run as Python, any law as a
+#: callable) and the compiled kernel (the same program jitted by numba).
+ENGINES = ("python", "numba")
 
 
 def check_law(controller: str, compensator: str) -> None:
@@ -47,8 +48,7 @@ def check_law(controller: str, compensator: str) -> None:
                          f"{', '.join(COMPENSATORS)})", field="compensator")
 
 
-def unsupported(target: str, controller: str, compensator: str, noisy: bool = False,
-                integrator: str = "rk4") -> str | None:
+def unsupported(target: str, controller: str, compensator: str, integrator: str = "rk4") -> str | None:
     """Why ``target`` (an engine of :data:`ENGINES` or ``"c"``) cannot run this loop,
     or None where it can.
 
@@ -64,9 +64,6 @@ def unsupported(target: str, controller: str, compensator: str, noisy: bool = Fa
         engines = sorted(law.engines)
         return (f"the {controller!r} controller runs on the {' and '.join(engines)} "
                 f"engine{'s' if len(engines) > 1 else ''} only")
-    if target == "numpy" and noisy:
-        return ("the NumPy engine has no sensors: no measurement noise, no observer (the "
-                "numba and Python engines have them)")
     if target == "numba" and integrator != "rk4":
         return "the compiled kernel integrates by RK4"
     if not law.uses_compensator:

@@ -2,10 +2,9 @@
 
 A :class:`LoopSpec` holds what a run is made of (design, controller,
 compensator, gains, periods, integrator, checks, metrics), validated once by
-:meth:`LoopSpec.make`.  The scalar reference simulator
-(:mod:`flatinput.engines.simulation`), the NumPy batch engine (:mod:`flatinput.engines.batch`)
-and the compiled kernel (:mod:`flatinput.engines.codegen`) all take it instead of
-long parameter lists.
+:meth:`LoopSpec.make`.  The reference simulator (:mod:`flatinput.engines.simulation`)
+and the compiled kernel (:mod:`flatinput.engines.codegen`) both take it instead of long
+parameter lists.
 """
 
 from __future__ import annotations

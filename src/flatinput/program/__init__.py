@@ -37,7 +37,7 @@ import numpy as np
 
 from .printing import c_source, python_source
 
-__all__ = ["python_functions", "python_source", "c_source", "rk4_function", "rounded_function"]
+__all__ = ["python_functions", "python_source", "c_source", "rk4_function"]
 
 
 def python_functions(definitions, namespace: dict | None = None) -> dict:
@@ -65,9 +65,3 @@ def rk4_function(n: int):
     from .prediction import rk4
     return python_functions([rk4(n, "rk4", "rhs", rhs_argument=True)])["rk4"]
 
-
-@lru_cache(maxsize=None)
-def rounded_function():
-    """``rounded(value)``: the lookahead's tie rule (floats or NumPy arrays)."""
-    from .prediction import rounded
-    return python_functions([rounded()])["rounded"]

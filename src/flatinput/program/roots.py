@@ -1,6 +1,6 @@
 """Vectorised real roots of polynomials, by companion eigenvalues (as numpy.roots).
 
-The vectorised NumPy engine and the baselines choose roots with them; the step
+The baselines choose roots with them (on one row); the step
 program (:mod:`flatinput.program.compensation`), which chooses for every other
 engine, calls :func:`real_roots_into` and :func:`least_residual` on the Python
 target above degree two.
@@ -79,16 +79,6 @@ def nearest_real_root(coefficients: np.ndarray, previous: np.ndarray):
     found = real.any(axis=1)
     value = roots.real[np.arange(len(previous)), best]
     return np.where(found, value, np.nan), found
-
-
-def real_roots_sorted(coefficients: np.ndarray, previous: np.ndarray) -> np.ndarray:
-    """Real roots of each row, nearest ``previous`` first, NaN-padded (shape (S, d))."""
-    roots = polynomial_roots(coefficients)
-    real = _real_mask(roots)
-    distance = np.where(real, np.abs(roots.real - previous[:, None]), np.inf)
-    order = np.argsort(distance, axis=1, kind="stable")
-    values = np.where(real, roots.real, np.nan)
-    return np.take_along_axis(values, order, axis=1)
 
 
 def least_residual_point(coefficients: np.ndarray, previous: np.ndarray):

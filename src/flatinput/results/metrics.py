@@ -2,7 +2,7 @@
 
 :class:`MetricSums` is the one record of per-run running sums that every
 engine accumulates step by step (the step program's closed loop,
-:mod:`flatinput.program.closed_loop`, and the NumPy engine), and
+:mod:`flatinput.program.closed_loop`, printed for each), and
 :meth:`MetricSums.columns` the one derivation of the metrics from them.
 """
 
@@ -114,20 +114,10 @@ class MetricSums:
     initial_error: np.ndarray  # |y* - y| at t = 0
     at_limit: np.ndarray       # integrator rows whose held input an actuator limit set
 
-    #: Initial value of each field: maxima start at 0 (-inf for the settled one and
-    #: the reference), minima at +inf, sums and counts at 0.
-    START = {"max_settled": -np.inf, "min_distance": np.inf, "min_det": np.inf,
-             "ref_min": np.inf, "ref_max": -np.inf}
-
     @classmethod
     def names(cls) -> tuple:
         """Field names in row order."""
         return tuple(f.name for f in fields(cls))
-
-    @classmethod
-    def start(cls, runs: int) -> "MetricSums":
-        """Sums for ``runs`` runs before their first row."""
-        return cls(**{name: np.full(runs, cls.START.get(name, 0.0)) for name in cls.names()})
 
     @classmethod
     def from_rows(cls, rows: np.ndarray, offset: int = 0) -> "MetricSums":

@@ -1,6 +1,6 @@
 """Running the chunks of a sweep: in this process, on local processes or on a
-Dask cluster, each chunk on the NumPy engine, the compiled kernel or the
-reference simulator (the Python engine)."""
+Dask cluster, each chunk on the compiled kernel or the reference simulator (the
+Python engine)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,6 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import sympy as sp
 
-from ..engines.batch import simulate_batch
 from ..engines.codegen import (compiled_sweep_kernel, kernel_threads, load_kernel,
                                metrics_from_kernel, run_kernel, sampled_options,
                                shaped_options)
@@ -31,7 +30,7 @@ from ..laws.compensators import COMPENSATORS
 from ..laws.registry import compensator_for, sees_noise
 from ..laws.sensing import loop_inputs
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS, TRACKING_METRICS, tracked
-from ..engines.references import T, ExpressionReference, time_derivatives
+from ..engines.references import ExpressionReference
 from .scenarios import SPECIAL_NAMES
 from ..engines.simulation import run_python
 from ..laws.spec import LoopSpec
@@ -217,7 +216,7 @@ def _run_one_dt(job, indices, values) -> dict:
     S = len(indices)
     noise = column.get("noise", np.full(S, float(options.get("noise", 0.0) or 0.0)))
     noise_seed = int(options.get("noise_seed", 0))
-    engine = options.get("engine", "numpy")
+    engine = options.get("engine", "python")
     spec = loop_spec(job, d, column["dt"][0] if "dt" in column else None)
     swept = {k: v for k, v in column.items() if k not in SPECIAL_NAMES}
     symbols = _expression_symbols(job, system)
@@ -266,15 +265,6 @@ def _run_compiled(job, spec, swept, symbols, plant, indices, noise, noise_seed):
     return metrics_from_kernel(raw, spec.h)
 
 
-def _run_numpy(job, spec, swept, symbols, plant, indices, noise, noise_seed):
-    """The chunk through the vectorised NumPy engine (no measurement noise: the engine
-    choice ruled it out)."""
-    S = len(indices)
-    x0 = _evaluate([parse_expression(e, symbols) for e in job.x0], symbols, swept, S)
-    reference = _vector_reference(job.reference, symbols, swept, S, spec.design.n)
-    return simulate_batch(spec, reference, x0, plant_parameters=plant)
-
-
 def _run_python(job, spec, swept, symbols, plant, indices, noise, noise_seed):
     """The chunk through the reference simulator, one scenario at a time (baselines,
     cross-checks), scenario i's noise seeded with noise_seed + i."""
@@ -311,7 +301,7 @@ def _run_python(job, spec, swept, symbols, plant, indices, noise, noise_seed):
 
 
 #: How each engine runs a chunk of scenarios at one controller period.
-_CHUNK_RUNNERS = {"numba": _run_compiled, "numpy": _run_numpy, "python": _run_python}
+_CHUNK_RUNNERS = {"numba": _run_compiled, "python": _run_python}
 
 
 def _evaluate(exprs, symbols, swept, S):
@@ -319,16 +309,3 @@ def _evaluate(exprs, symbols, swept, S):
     function = sp.lambdify(args, exprs, modules="numpy")
     values = function(*[swept[k] for k in symbols])
     return np.column_stack([np.broadcast_to(np.asarray(v, float), (S,)) for v in values])
-
-
-def _vector_reference(text, symbols, swept, S, n):
-    derivatives = time_derivatives(parse_expression(text, {"t": T, **symbols}), n)
-    function = sp.lambdify([T, *symbols.values()], derivatives, modules="numpy")
-    arrays = [swept[k] for k in symbols]
-
-    def reference(time):
-        with np.errstate(all="ignore"):
-            values = function(time, *arrays)
-        return np.column_stack([np.broadcast_to(np.asarray(v, float), (S,)) for v in values])
-
-    return reference

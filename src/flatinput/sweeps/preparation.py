@@ -19,7 +19,7 @@ from ..engines import codegen
 from ..engines.references import ExpressionReference, require_finite_derivatives
 from ..errors import OptionError
 from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES, compensator_for,
-                             sees_noise, unsupported)
+                             unsupported)
 from ..laws.spec import LoopSpec
 from ..program.loop import metric_selection, noise_level, noise_seed
 from ..results.metrics import METRIC_NAMES
@@ -82,7 +82,7 @@ def prepare(chosen, reference: str, x0: list, names, table, options: dict, metri
     before = json.dumps(plan, sort_keys=True)
     with symbolic_deadline("the symbolic preparation of the sweep"):
         known = plan.get("engine")
-        if known in ("numpy", "python") or (known == "numba" and codegen.numba_available()):
+        if known == "python" or (known == "numba" and codegen.numba_available()):
             options["engine"] = known
         else:
             options["engine"] = plan["engine"] = choose_engine(options, names, chosen, spec)
@@ -173,9 +173,12 @@ _KNOWN_WARNINGS = 500
 
 
 #: The engines ``engine="auto"`` tries, fastest first.
-PREFERENCE = ("numba", "numpy", "python")
+PREFERENCE = ("numba", "python")
 
 _NO_NUMBA = "numba is not installed here (it comes with flatinput: pip install numba)"
+
+_LARGE = ("this design's expressions are so large that its kernel compiles for minutes (the "
+          "six-state cart's: 89 s, once; then 70x the Python engine's speed)")
 
 
 def engine_reason(engine: str, options: dict, names, design=None,
@@ -184,24 +187,15 @@ def engine_reason(engine: str, options: dict, names, design=None,
 
     The controller and compensator classes say which engines run them
     (:func:`~flatinput.laws.registry.unsupported`); with ``design`` (and ``spec``)
-    the design may rule an engine out too: a huge model, whose kernel would
-    compile for minutes, an equation solved by Newton, a law's own reason.
+    the design may rule an engine out too: an equation the kernel cannot solve, a
+    law's own reason.
     """
     controller = options.get("controller", "feedback")
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
-    noisy = (sees_noise(controller, options.get("noise") or "noise" in names)
-             or options.get("observer", "none") not in (None, "none"))
-    reason = unsupported(engine, controller, compensator, noisy,
-                         options.get("integrator", "rk4"))
-    if reason is None and engine == "numpy" and _limited(options, design, spec):
-        reason = "the NumPy engine applies no actuator limits (the numba and Python engines do)"
-    if reason is None and engine == "numba" and isinstance(design, FlatInputDesign):
-        # (the six-state cart's kernel compiles in 89 s, then runs 2.4x NumPy's speed)
-        if design.is_large() or not is_small(design.output_derivatives[-1], 5000):
-            reason = ("the design's expressions are so large that its kernel would compile "
-                      "for minutes")
-        elif spec is not None:
-            reason = compensator_for(numeric_model(design), spec).unsupported("numba")
+    reason = unsupported(engine, controller, compensator, options.get("integrator", "rk4"))
+    if reason is None and engine == "numba" and isinstance(design, FlatInputDesign) \
+            and spec is not None:
+        reason = compensator_for(numeric_model(design), spec).unsupported("numba")
     if reason is None and isinstance(design, FlatInputDesign):
         reason = CONTROLLERS[controller].design_reason(design, engine)
     if reason is None and engine == "numba" and not codegen.numba_available():
@@ -209,13 +203,11 @@ def engine_reason(engine: str, options: dict, names, design=None,
     return reason
 
 
-def _limited(options: dict, design, spec: LoopSpec | None) -> bool:
-    """Whether the sweep's actuator has a limit: the loop's, else an option's or the model's."""
-    if spec is not None:
-        return spec.limited
-    system = getattr(design, "system", None)
-    return any(options.get(k) is not None or getattr(system, k, None) is not None
-               for k in ("u_min", "u_max", "du_max"))
+def compiles_slowly(design) -> bool:
+    """Whether ``design``'s kernel would take minutes to compile (its expressions are
+    large): ``engine="auto"`` then runs the sweep on the Python engine."""
+    return isinstance(design, FlatInputDesign) and (
+        design.is_large() or not is_small(design.output_derivatives[-1], 5000))
 
 
 def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = None) -> str:
@@ -224,22 +216,31 @@ def choose_engine(options: dict, names, design=None, spec: LoopSpec | None = Non
     applies (:func:`engine_reason`)."""
     engine = options.get("engine", "auto")
     if engine not in ("auto", *ENGINES):
-        renamed = " (the 'scalar' engine is now called 'python')" if engine == "scalar" \
-            else ""
+        renamed = {"scalar": " (the 'scalar' engine is now called 'python')",
+                   "numpy": " (the NumPy engine is retired: numba, the compiled kernel, runs "
+                            "what it ran; python, the reference, where numba cannot)"
+                   }.get(engine, "")
         raise OptionError(f"unknown engine {engine!r} (auto, {', '.join(ENGINES)}){renamed}",
                          field="engine")
     if engine != "auto":
         reason = engine_reason(engine, options, names, design, spec)
         if reason:
             raise OptionError(f"the {engine} engine does not apply: {reason}", field="engine")
+        if engine == "numba" and compiles_slowly(design):
+            _say_once(f"{_LARGE}: compiling")
         return engine
     for candidate in PREFERENCE:
         reason = engine_reason(candidate, options, names, design, spec)
+        if candidate == "numba" and reason is None and compiles_slowly(design):
+            _say_once(f"{_LARGE}: this sweep runs on the Python engine (engine='numba' "
+                      "compiles it)")
+            continue
         if reason is None:
             return candidate
         if reason == _NO_NUMBA:
             _say_once("numba is not installed here (it comes with flatinput; pip install "
-                      "numba): sweeps run on the NumPy engine, tens to hundreds of times slower")
+                      "numba): sweeps run on the Python engine, tens to hundreds of times "
+                      "slower (jobs=N runs N processes)")
     return "python"
 
 

@@ -4,7 +4,7 @@ Swept names are the free names of the reference and initial-state
 expressions, model parameters (plant mismatch), ``dt`` (controller period)
 and ``noise`` (measurement-noise standard deviation).  Scenarios
 (:mod:`flatinput.sweeps.scenarios`) run in chunks (:mod:`flatinput.sweeps.executors`) on
-the compiled kernel, the vectorised NumPy engine or the reference simulator,
+the compiled kernel or the reference simulator (the Python engine),
 in this process, on local processes (``jobs``) or on a Dask cluster
 (``scheduler``).  Finished chunks are appended, in scenario order, to the
 folder ``OUT.partial/`` and flushed at once (:mod:`flatinput.results.tables`), so an
@@ -99,12 +99,12 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     resume : bool
         Continue an interrupted sweep from ``OUT.partial/``.
     jobs : int
-        Local worker processes on the NumPy and Python engines (1: run in
+        Local worker processes on the Python engine (1: run in
         this process).  On the numba engine one process runs the compiled
         kernel, on ``jobs`` threads when ``jobs`` > 1, else on every core;
         Dask workers run it on as many threads as each worker has.
     chunk_size : int, optional
-        Scenarios per chunk (default 500 on the NumPy and Python engines,
+        Scenarios per chunk (default 100 on the Python engine,
         10,000 on the compiled kernel, or a twentieth of the sweep, at least
         1,000, when a progress bar is shown); memory grows with it.
     scheduler : str, optional
@@ -127,9 +127,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         ``poles``, ``u_init``, ``stop_at_domain_exit``, ``divergence_bound``,
         ``settle_time``, ``noise`` (a fixed standard deviation),
         ``noise_seed`` and ``engine``: ``"auto"`` (default: the compiled numba
-        kernel where it applies, else NumPy), ``"numba"``, ``"numpy"`` (the
-        vectorised engine) or ``"python"`` (:func:`~flatinput.engines.simulation.simulate`
-        per scenario; baselines always run here).
+        kernel where it applies, else Python), ``"numba"`` or ``"python"``
+        (:func:`~flatinput.engines.simulation.simulate` per scenario; baselines
+        always run here).
 
     Returns
     -------
@@ -164,7 +164,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     compiled = options["engine"] == "numba"
     show = (sys.stderr.isatty() or "ipykernel" in sys.modules) if progress is None else progress
     if chunk_size is None:     # the kernel threads over a chunk: larger ones keep cores busy
-        chunk_size = 10_000 if compiled else 500
+        chunk_size = 10_000 if compiled else 100
         if compiled and show:  # but a bar that moves: twenty steps, 1,000 scenarios at least
             chunk_size = min(chunk_size, max(1_000, -(-len(table) // 20)))
     if compiled:

@@ -5,7 +5,7 @@ convention (positional arguments in a given order, constants substituted):
 
 * :func:`scalar_function` - Python floats (``math`` code; SymEngine for huge
   expressions), for the reference simulator;
-* :func:`array_function` - NumPy arrays, for the vectorised batch engine;
+* :func:`array_function` - NumPy arrays (many points at once: the internal-dynamics search);
 * :func:`python_function` - the source of a scalar function that numba
   compiles, for the generated kernels;
 * :func:`c_block` - C99 statements, for the C export;
