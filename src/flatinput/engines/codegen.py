@@ -180,11 +180,10 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         parts.append(python_source(sampled_functions(n, m, degree, sampled["coefficients"],
                                                      sampled["order"])))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
-    loops = [run(n, m, degree, len(margins), len(params), len(swept), frozenset(metrics),
-                 check_sign, record=record, shaped=shaped, noisy=noisy,
-                 feedforward=feedforward, sampled=sampled,
-                 sensing={"channels": sense.count if sense.sensor else None,
-                          "observer": observer}) for record in (False, True)]
+    loops = [function for record in (False, True) for function in run(
+        n, m, degree, len(margins), len(params), len(swept), frozenset(metrics), check_sign,
+        record=record, shaped=shaped, noisy=noisy, feedforward=feedforward, sampled=sampled,
+        sensing={"channels": sense.count if sense.sensor else None, "observer": observer})]
     parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 

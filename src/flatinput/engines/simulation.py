@@ -268,7 +268,7 @@ def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool, channels
                control="call", watch_det=watch_det, noisy=noisy,
                sensing={"channels": channels or None, "observer": observer})
     sense = LoopSensing(n, 0, channels or None, noisy, observer)
-    return (loop, signum(), actuator(), *sense.functions())
+    return (*loop, signum(), actuator(), *sense.functions())
 
 
 def _model_functions(model, reference, x0) -> dict:

@@ -3,7 +3,7 @@ sub-steps under the zero-order hold, the feedback law and its compensator at eac
 sample, the status checks, and the running sums of the metrics.
 
 :func:`run` builds ``run(values, plant, gains, settings)`` (all scenarios, in
-parallel) and, with ``record``, ``run_record(values, plant, gains, settings, xs,
+parallel, each by ``run_scenario``) and, with ``record``, ``run_record(values, plant, gains, settings, xs,
 us, ys, yr, ufs)`` (one scenario, its trajectories written into the caller's
 arrays at every integrator step).  ``values`` holds a row of swept numbers per
 scenario (initial state and reference), ``plant`` the simulated plant's
@@ -46,7 +46,7 @@ SETTINGS = ("t_final", "dt", "h", "u_init", "stop_at_domain_exit", "divergence_b
             "settle_time", "u_min", "u_max", "du_max")
 
 _S, _s, _k, _j, _i0, _row, _last, _jj = sp.symbols("S s k j i0 row last jj", integer=True)
-_substeps, _samples = sp.symbols("substeps samples", integer=True)
+_substeps, _samples, _done = sp.symbols("substeps samples scenario_done", integer=True)
 (_dt, _h, _u_init, _stop, _bound, _settle, _u, _held, _previous, _demand, _flag, _tk, _t_next,
  _status, _sign, _dq, _pending_u, _pending_t, _pending_dq, _exited, _active, _here, _lead,
  _uf, _beta) = sp.symbols("dt h u_init stop bound settle u held previous demand flag tk t_next "
@@ -120,7 +120,8 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         shaped: dict | None = None, control: str = "printed", watch_det: bool = True,
         noisy: bool = False, feedforward: bool = False, sampled: dict | None = None,
         sensing: dict | None = None):
-    """The loop over scenarios as a ``FunctionDefinition``.
+    """The loop over scenarios as a list of ``FunctionDefinition``: ``run_record``, or
+    ``run`` and the ``run_scenario(s, .., out)`` that it calls for scenario s.
 
     Parameters
     ----------
@@ -169,8 +170,14 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     inputs = [_values, _plant, _gains, _settings, *([_noise] if sense.active else []),
               *([sense.settings] if sense.observer else [])]
     if record:
-        return definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())
-    return definition("run", inputs, loop.body())
+        return [definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())]
+    # one scenario is a function of its own, which the parallel loop calls: numba
+    # compiles a small parallel loop in a fraction of the time a large one takes
+    # (the pendulum's kernel: 5.6 s instead of 9 s, the same speed)
+    return [definition("run_scenario", [_s, *inputs, _out],
+                       [*_read_settings(), *loop.scenario(), Return(sp.Integer(0))]),
+            definition("run", inputs, _rows([ParallelFor(_s, sp.Range(0, _S), [
+                Assignment(_done, call("run_scenario", _s, *inputs, _out))])]))]
 
 
 class _Loop:
@@ -365,25 +372,26 @@ class _Loop:
             *self.recording.get("end", [])]
 
     def body(self) -> list:
-        """The settings, the result rows, and the loop over the scenarios."""
-        setting = dict(zip(SETTINGS, (_settings[i] for i in range(len(SETTINGS)))))
-        scenarios = (For(_s, sp.Range(0, 1), self.scenario()) if self.record else
-                     ParallelFor(_s, sp.Range(0, _S), self.scenario()))
-        return [
-            Assignment(_S, call("len", _values)),
-            Assignment(_dt, setting["dt"]), Assignment(_h, setting["h"]),
-            Assignment(_u_init, setting["u_init"]),
-            Assignment(_stop, setting["stop_at_domain_exit"] > 0.5),
-            Assignment(_bound, sp.Min(setting["divergence_bound"],
-                                      sp.Float(1.7976931348623157e308))),
-            Assignment(_settle, setting["settle_time"]),
-            Assignment(_u_min, setting["u_min"]), Assignment(_u_max, setting["u_max"]),
-            Assignment(_du_max, setting["du_max"]),
-            Assignment(_substeps, integer(rint(_dt / _h))),
-            Assignment(_samples, integer(rint(setting["t_final"] / _dt))),
-            Allocate(_out, (_S, len(ROW))),
-            # a row reads 'failed' until its scenario ends: numba drops an exception raised
-            # in a parallel loop, with the rest of that thread's rows (numba issue 6976)
+        """``run_record``'s body: the settings and its one scenario."""
+        return _rows([*_read_settings(), For(_s, sp.Range(0, 1), self.scenario())])
+
+
+def _rows(loop: list) -> list:
+    """The result rows, each marked failed until its scenario ends (numba drops an
+    exception raised in a parallel loop, with the rest of that thread's rows: numba
+    issue 6976), then ``loop``, the statements that run the scenarios."""
+    return [Assignment(_S, call("len", _values)), Allocate(_out, (_S, len(ROW))),
             For(_s, sp.Range(0, _S), [Assignment(_out[_s, ROW["status"]], int(Status.FAILED))]),
-            scenarios,
-            Return(_out)]
+            *loop, Return(_out)]
+
+
+def _read_settings() -> list:
+    """The loop's numbers, read from the ``settings`` argument."""
+    s = dict(zip(SETTINGS, (_settings[i] for i in range(len(SETTINGS)))))
+    return [Assignment(_dt, s["dt"]), Assignment(_h, s["h"]), Assignment(_u_init, s["u_init"]),
+            Assignment(_stop, s["stop_at_domain_exit"] > 0.5),
+            Assignment(_bound, sp.Min(s["divergence_bound"], sp.Float(1.7976931348623157e308))),
+            Assignment(_settle, s["settle_time"]), Assignment(_u_min, s["u_min"]),
+            Assignment(_u_max, s["u_max"]), Assignment(_du_max, s["du_max"]),
+            Assignment(_substeps, integer(rint(_dt / _h))),
+            Assignment(_samples, integer(rint(s["t_final"] / _dt)))]
