@@ -9,7 +9,8 @@ import sympy as sp
 
 from ..errors import DesignError
 
-__all__ = ["compile_numeric", "sample_domain", "domain_box", "domain_bounds"]
+__all__ = ["compile_numeric", "sample_domain", "domain_box", "domain_bounds", "search_region",
+           "wide_starts", "OPEN_SPAN"]
 
 
 def compile_numeric(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol],
@@ -146,3 +147,58 @@ def domain_bounds(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
                 else:
                     upper[i] = root if upper[i] is None else min(upper[i], root)
     return list(zip(lower, upper))
+
+
+#: How far beyond its scale an equilibrium search goes where the domain is open.
+OPEN_SPAN = 100.0
+
+
+def search_region(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel], constants: Mapping,
+                  expressions: Sequence[sp.Expr], anchor: Sequence[float] | None,
+                  samples: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Where equilibria are searched: per state ``[low, high]`` and the text of the
+    states whose extent is not the domain's.
+
+    A bound the domain states directly (:func:`domain_bounds`) is kept.  An open
+    side reaches :data:`OPEN_SPAN` times the state's scale (the largest of 1, its
+    ``anchor`` value, its bounds and its domain samples) beyond the anchor; a state
+    the ``expressions`` use only through sin and cos of integer multiples of it (an
+    angle) and the domain leaves open on both sides spans one turn around the anchor,
+    where the equilibria repeat every 2 pi.
+    """
+    bounds = domain_bounds(states, domain, constants)
+    anchor = np.zeros(len(states)) if anchor is None else np.asarray(anchor, dtype=float)
+    region, opened = np.empty((len(states), 2)), []
+    for i, (state, (low, high)) in enumerate(zip(states, bounds)):
+        known = [abs(v) for v in (low, high, anchor[i]) if v is not None]
+        scale = max(1.0, *known, float(np.max(np.abs(samples[:, i]))))
+        if low is None and high is None and _angle(state, expressions):
+            low, high = anchor[i] - np.pi, anchor[i] + np.pi
+        elif low is None or high is None:
+            low = anchor[i] - OPEN_SPAN * scale if low is None else low
+            high = anchor[i] + OPEN_SPAN * scale if high is None else high
+        else:                          # the domain's own extent
+            region[i] = low, high
+            continue
+        region[i] = low, high
+        opened.append(f"{state} in [{low + 0.0:.4g}, {high + 0.0:.4g}]")
+    return region, opened
+
+
+def _angle(state: sp.Symbol, expressions: Sequence[sp.Expr]) -> bool:
+    """Whether ``expressions`` use ``state`` only as sin(k state + ..) or cos(k state + ..)
+    with integer k."""
+    trig = {a for e in expressions for a in e.atoms(sp.sin, sp.cos) if state in a.free_symbols}
+    if not trig or not all(sp.diff(a.args[0], state).is_integer for a in trig):
+        return False
+    masks = {a: sp.Dummy() for a in trig}
+    return not any(state in e.xreplace(masks).free_symbols for e in expressions)
+
+
+def wide_starts(region: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` points over ``region`` at every scale: each coordinate a random sign
+    times a log-uniform magnitude up to the region's reach, clipped into it."""
+    reach = np.maximum(np.abs(region).max(axis=1), 1e-12)
+    magnitude = reach * 10.0 ** rng.uniform(-5.0, 0.0, size=(count, len(region)))
+    points = np.where(rng.random((count, len(region))) < 0.5, -magnitude, magnitude)
+    return np.clip(points, region[:, 0], region[:, 1])

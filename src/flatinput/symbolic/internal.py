@@ -10,9 +10,10 @@ the eigenvalues of the zero dynamics' Jacobian; for linear systems, exactly
 the transmission zeros).
 
 Equilibria are found numerically from the design's own expressions: a
-vectorised Newton iteration on (f(x, u), h(x) - y*) = 0 from many starts
-spread over the design domain, each start's input the least-squares u of
-f(x, u) = 0 there, the solutions inside the domain deduplicated.  A branch
+vectorised Newton iteration on (f(x, u), h(x) - y*) = 0 from the domain's samples,
+the initial state and points at every scale over the search region (far beyond the
+samples where the domain is open: :func:`~flatinput.model.numeric.search_region`),
+each start's input the least-squares u of f(x, u) = 0, the solutions deduplicated.  A branch
 whose point lies where the relative-degree coefficient b = dPhi_r/du_0
 vanishes is ``singular`` (the pendulum's holds, at u = 0).
 """
@@ -28,7 +29,7 @@ import sympy as sp
 
 from .forms import input_symbol
 from .kernels import kernel_expressions
-from ..model.numeric import compile_numeric, sample_domain
+from ..model.numeric import compile_numeric, sample_domain, search_region, wide_starts
 from ..results.inversion import complex_text
 from .printers import array_function
 
@@ -82,10 +83,18 @@ class InternalDynamics:
     order : int
         m = n - r, the dimension of the internal dynamics.
     points : tuple of InternalPoint
+    searched : tuple of str
+        Where the domain is open, the extent searched (``"x1 in [-98, 102]"``).
     """
 
     order: int
     points: tuple = field(default_factory=tuple)
+    searched: tuple = ()
+
+    def searched_text(self) -> list[str]:
+        """The search region's line, where the domain leaves a state open."""
+        where = ", ".join(self.searched)
+        return [f"where the domain is open, equilibria were searched for {where}"] * bool(where)
 
     def stable_intervals(self) -> list[tuple[float, float]]:
         """Runs of consecutive output values (in the order given) with a stable branch."""
@@ -115,7 +124,7 @@ class InternalDynamics:
             ys = [p.y for p in run]
             lines.append(f"y* = {ys[0]:.4g}: {text}" if len(ys) == 1 else
                          f"y* from {ys[0]:.4g} to {ys[-1]:.4g} ({len(ys)} values): {text}")
-        lines.append(f"stable internal dynamics for y* in {self.stable_text()}")
+        lines += [*self.searched_text(), f"stable internal dynamics for y* in {self.stable_text()}"]
         if all(b.stability == "singular" for p in self.points for b in p.branches) and any(
                 p.branches for p in self.points):
             lines.append("every branch is singular (the relative degree drops there): the "
@@ -123,7 +132,7 @@ class InternalDynamics:
         return lines
 
     def to_dict(self) -> dict:
-        return {"order": self.order,
+        return {"order": self.order, "searched": list(self.searched),
                 "points": [{"y": p.y, "branches": [b.to_dict() for b in p.branches]}
                            for p in self.points]}
 
@@ -139,7 +148,7 @@ class InternalDynamics:
                 eig = ", ".join(complex_text(e) for e in b.eigenvalues) or "-"
                 lines.append(f"{point.y:>10.4g}  {i:>2}  {state:<34} {b.input + 0.0:>11.4g}  "
                              f"{eig:<28} {b.stability}")
-        lines.append(f"stable branches for y* in: {self.stable_text()}")
+        lines += [*self.searched_text(), f"stable branches for y* in: {self.stable_text()}"]
         return "\n".join(lines)
 
     def stable_text(self) -> str:
@@ -171,16 +180,20 @@ class _Equations:
                                 [*x, input_symbol(0)], nominal)
         margins = [rel.gts - rel.lts for rel in system.domain]
         self.margins = compile_numeric(margins, x, nominal) if margins else None
-        self.samples = sample_domain(x, system.domain, nominal, 64, np.random.default_rng(0))
+        rng = np.random.default_rng(0)
+        self.samples = sample_domain(x, system.domain, nominal, 64, rng)
         self.points: dict = {}       # held output -> InternalPoint
         self.warnings: dict = {}     # (reference, t_final, dt, x0) -> warnings
-        # Without inequalities the design domain is the sampling box: solutions are kept
-        # within it, widened by half its size (angles would repeat every 2 pi otherwise).
-        low, high = self.samples.min(axis=0), self.samples.max(axis=0)
-        self.box = (low - 0.5 * (high - low), high + 0.5 * (high - low))
+        # an open domain is searched far beyond its samples (a boost converter's 30 V)
+        self.region, self.opened = search_region(
+            x, system.domain, nominal, [e.subs(nominal) for e in (*f, h[0])],
+            system.initial_state, self.samples)
+        anchor = [] if system.initial_state is None else [system.initial_state]
+        self.starts = np.concatenate([self.samples, np.reshape(anchor, (-1, n)),
+                                      wide_starts(self.region, 64, rng)])
 
     def inside(self, X):
-        inside = np.all((X >= self.box[0]) & (X <= self.box[1]), axis=1)
+        inside = np.all((X >= self.region[:, 0]) & (X <= self.region[:, 1]), axis=1)
         if self.margins is None:
             return inside
         with np.errstate(invalid="ignore"):
@@ -216,7 +229,7 @@ def analyze(design, output_values: Sequence[float] | None = None) -> InternalDyn
         if y not in eq.points:       # each held output is solved once per design
             eq.points[y] = InternalPoint(y, tuple(_branches(design, eq, y)))
         points.append(eq.points[y])
-    return InternalDynamics(design.m, tuple(points))
+    return InternalDynamics(design.m, tuple(points), tuple(eq.opened))
 
 
 def reference_warnings(design, reference, t_final: float, dt: float,
@@ -302,7 +315,7 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
 
 def _branches(design, eq: _Equations, y: float) -> list[Branch]:
     n = eq.n
-    starts = eq.samples
+    starts = eq.starts
     Z = np.column_stack([starts, _least_squares_inputs(eq, starts)])
     with np.errstate(all="ignore"):
         for _ in range(40):

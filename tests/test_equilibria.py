@@ -1,0 +1,78 @@
+"""Equilibria of a user's own model: searched over the domain's real extent and, where
+the domain is open, far beyond its samples, with the search region stated."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import flatinput as fi
+from flatinput.cli import main
+from flatinput.model.numeric import OPEN_SPAN, search_region
+from flatinput.symbolic.internal import analyze
+
+BOOST = Path(__file__).resolve().parents[1] / "examples" / "models" / "boost.yaml"
+
+
+def _boost_current(tmp_path, domain: str) -> Path:
+    """The boost converter with y = iL (minimum phase) and ``domain`` (a YAML line)."""
+    text = BOOST.read_text().replace("output: x2", "output: x1")
+    lines = [domain if line.startswith("domain:") else line for line in text.splitlines()]
+    path = tmp_path / "boost_current.yaml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("domain", ['domain: ["x1 > 0", "x2 > 0"]', ""])
+def test_an_open_domain_is_searched_beyond_its_samples(tmp_path, domain):
+    """iL = 2 A held: vC^2 = Vin iL R, so vC = 30 V and u = 1 - Vin/vC = 0.5, and the
+    internal dynamics vC' = (Vin iL / vC - vC / R) / C have the eigenvalue
+    -(Vin iL / vC^2 + 1 / R) / C = -3333.3 (worked by hand from the model's equations)."""
+    d = fi.design(fi.load_model(_boost_current(tmp_path, domain)))
+    result = analyze(d, [2.0])
+    [branch] = [b for b in result.points[0].branches if b.state[1] > 0]   # (vC > 0)
+    Vin, R, C = 15.0, 30.0, 2e-5
+    vC = math.sqrt(Vin * 2.0 * R)
+    np.testing.assert_allclose(branch.state, [2.0, vC], rtol=1e-9)
+    assert branch.input == pytest.approx(1 - Vin / vC, rel=1e-9)
+    [eigenvalue] = branch.eigenvalues
+    assert eigenvalue.real == pytest.approx(-(Vin * 2.0 / vC**2 + 1 / R) / C, rel=1e-6)
+    assert branch.stability == "stable"
+    assert "equilibria were searched for" in result.table() and "x2 in [" in result.table()
+    if domain:                           # vC > 0 is the domain's: one branch
+        assert len(result.points[0].branches) == 1
+
+
+def test_analyze_on_the_command_line_finds_the_operating_point(tmp_path, capsys):
+    path = _boost_current(tmp_path, 'domain: ["x1 > 0", "x2 > 0"]')
+    assert main(["analyze", str(path), "--output-values", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "(2, 30)" in out and "stable" in out and "no equilibrium" not in out
+    assert "stable branches for y* in: [2, 2]" in out
+    # and simulate no longer warns that the method does not apply (it tracks)
+    assert main(["simulate", str(path), "--reference", "2.2", "--x0", "2,30", "--t-final",
+                 "0.05", "--dt", "0.0005", "--h", "0.00005", "--poles=-500,-500"]) == 0
+    captured = capsys.readouterr()
+    assert "tracked: yes" in captured.out and "the method needs them" not in captured.err
+
+
+def test_the_search_region_spans_one_turn_of_an_angle():
+    x, th = sp.symbols("x th")
+    samples = np.array([[0.0, 0.0], [2.0, 1.0]])
+    region, opened = search_region([x, th], [], {}, [x + sp.sin(2 * th), x * sp.cos(th)],
+                                   (0.5, 1.0), samples)
+    np.testing.assert_allclose(region[1], [1.0 - math.pi, 1.0 + math.pi])
+    np.testing.assert_allclose(region[0], [0.5 - OPEN_SPAN * 2.0, 0.5 + OPEN_SPAN * 2.0])
+    assert opened == ["x in [-199.5, 200.5]", "th in [-2.142, 4.142]"]
+    # th outside a sine, or half of it inside one: no period of 2 pi, the wide search
+    for uses in ([th * sp.sin(th)], [sp.sin(th / 2)]):
+        region, _ = search_region([x, th], [], {}, uses, None, samples)
+        np.testing.assert_allclose(region[1], [-OPEN_SPAN, OPEN_SPAN])
+    # what the domain bounds on both sides is its own: not stated as searched
+    region, opened = search_region([x, th], [sp.StrictGreaterThan(th, 0),
+                                             sp.StrictLessThan(th, 3)], {}, [th], None,
+                                   samples)
+    np.testing.assert_allclose(region[1], [0.0, 3.0])
+    assert opened == ["x in [-200, 200]"]
