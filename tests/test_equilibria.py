@@ -76,3 +76,22 @@ def test_the_search_region_spans_one_turn_of_an_angle():
                                    samples)
     np.testing.assert_allclose(region[1], [0.0, 3.0])
     assert opened == ["x in [-200, 200]"]
+
+
+def test_an_input_whose_drift_is_only_a_limit_still_finds_its_equilibrium():
+    """The coolant CSTR's qc (1 - exp(-k3/qc)) has no value at qc = 0, the default
+    operating input: the starts' inputs come from other scales.  Checked against the
+    equilibrium solved by hand: Ca' = 0 gives T, then T' = 0 gives qc (brentq)."""
+    from scipy.optimize import brentq
+    d = fi.design(fi.load_model(BOOST.parent / "cstr_coolant.yaml"))
+    assert d.system.operating_value == 0.0
+    [branch] = analyze(d, [0.1]).points[0].branches
+    p = dict(q=100, V=100, Ca0=1, T0=350, Tc0=350, k0=7.2e10, ER=1.0e4, k1=1.44e13,
+             k2=0.01, k3=700)
+    Ca = 0.1
+    T = -p["ER"] / math.log(p["q"] / p["V"] * (p["Ca0"] - Ca) / (p["k0"] * Ca))
+    heat = p["q"] / p["V"] * (p["T0"] - T) + p["k1"] * Ca * math.exp(-p["ER"] / T)
+    qc = brentq(lambda qc: heat + p["k2"] * qc * (1 - math.exp(-p["k3"] / qc))
+                * (p["Tc0"] - T), 1.0, 1000.0, xtol=1e-12)
+    np.testing.assert_allclose(branch.state, [Ca, T], rtol=1e-9)
+    assert branch.input == pytest.approx(qc, rel=1e-8) and abs(qc - 103.41) < 0.01

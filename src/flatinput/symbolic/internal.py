@@ -9,13 +9,10 @@ form: where the relative degree r is well defined at the point, these are
 the eigenvalues of the zero dynamics' Jacobian; for linear systems, exactly
 the transmission zeros).
 
-Equilibria are found numerically from the design's own expressions: a
-vectorised Newton iteration on (f(x, u), h(x) - y*) = 0 from the domain's samples,
-the initial state and points at every scale over the search region (far beyond the
-samples where the domain is open: :func:`~flatinput.model.numeric.search_region`),
-each start's input the least-squares u of f(x, u) = 0, the solutions deduplicated.  A branch
-whose point lies where the relative-degree coefficient b = dPhi_r/du_0
-vanishes is ``singular`` (the pendulum's holds, at u = 0).
+The equilibria are found numerically from the design's own expressions
+(:mod:`flatinput.symbolic.equilibria`).  A branch whose point lies where the
+relative-degree coefficient b = dPhi_r/du_0 vanishes is ``singular`` (the
+pendulum's holds, at u = 0).
 """
 
 from __future__ import annotations
@@ -25,41 +22,15 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-import sympy as sp
 
-from .forms import input_symbol
-from .kernels import kernel_expressions
-from ..model.numeric import compile_numeric, sample_domain, search_region, wide_starts
+from .equilibria import branches, equilibrium_search
 from ..results.inversion import complex_text
-from .printers import array_function
 
-__all__ = ["Branch", "InternalPoint", "InternalDynamics", "analyze", "too_fast",
-           "reference_warnings", "transmission_zeros"]
+__all__ = ["InternalPoint", "InternalDynamics", "analyze", "too_fast", "reference_warnings"]
 
 #: Largest |lambda| dt for which a compensator's backward differences follow an
 #: internal mode: beyond it the mode is faster than the controller's sample rate.
 FAST = 1.0
-
-
-@dataclass(frozen=True)
-class Branch:
-    """One equilibrium with output y*: its state, input, internal eigenvalues, verdict.
-
-    ``stability`` is ``"stable"`` (every internal eigenvalue has Re < 0),
-    ``"marginal"`` (none Re > 0, some on the axis), ``"unstable"`` (one Re > 0)
-    or ``"singular"`` (the point lies where the relative degree jumps: the
-    compensator has no solution there).
-    """
-
-    state: tuple
-    input: float
-    eigenvalues: tuple        # complex
-    stability: str
-
-    def to_dict(self) -> dict:
-        return {"state": list(self.state), "input": self.input,
-                "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
-                "stability": self.stability}
 
 
 @dataclass(frozen=True)
@@ -158,52 +129,6 @@ class InternalDynamics:
                 else "none of the values")
 
 
-class _Equations:
-    """Vectorised f, h, their Jacobians and the relative-degree coefficient of a design."""
-
-    def __init__(self, design):
-        system = design.system
-        x, u = list(system.states), system.input
-        n = len(x)
-        f = sp.Matrix(system.dynamics)
-        h = sp.Matrix([system.output])
-        args = [*x, u]
-        nominal = system.nominal
-        self.n = n
-        self.u_op = system.operating_value
-        self.residual = compile_numeric([*f, h[0]], args, nominal)
-        jac = sp.Matrix([*f, h[0]]).jacobian(args)
-        self.jacobian = compile_numeric(list(jac), args, nominal)
-        # b = dPhi_r/du_0 and its gradient in (x, u_0), engine-native for large models
-        pieces = kernel_expressions(design)
-        self.b = array_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
-                                [*x, input_symbol(0)], nominal)
-        margins = [rel.gts - rel.lts for rel in system.domain]
-        self.margins = compile_numeric(margins, x, nominal) if margins else None
-        rng = np.random.default_rng(0)
-        self.samples = sample_domain(x, system.domain, nominal, 64, rng)
-        self.points: dict = {}       # held output -> InternalPoint
-        self.warnings: dict = {}     # (reference, t_final, dt, x0) -> warnings
-        # an open domain is searched far beyond its samples (a boost converter's 30 V)
-        self.region, self.opened = search_region(
-            x, system.domain, nominal, [e.subs(nominal) for e in (*f, h[0])],
-            system.initial_state, self.samples)
-        anchor = [] if system.initial_state is None else [system.initial_state]
-        self.starts = np.concatenate([self.samples, np.reshape(anchor, (-1, n)),
-                                      wide_starts(self.region, 64, rng)])
-
-    def inside(self, X):
-        inside = np.all((X >= self.region[:, 0]) & (X <= self.region[:, 1]), axis=1)
-        if self.margins is None:
-            return inside
-        with np.errstate(invalid="ignore"):
-            return inside & np.all(self.margins(X) > 0, axis=1)
-
-
-def _equations(design) -> _Equations:
-    return design.derived("internal_equations", None, lambda: _Equations(design))
-
-
 def analyze(design, output_values: Sequence[float] | None = None) -> InternalDynamics:
     """The equilibrium branches and internal dynamics at held output values.
 
@@ -218,7 +143,7 @@ def analyze(design, output_values: Sequence[float] | None = None) -> InternalDyn
     -------
     InternalDynamics
     """
-    eq = _equations(design)
+    eq = equilibrium_search(design)
     if output_values is None:
         values = eq.residual(np.column_stack([eq.samples, np.zeros(len(eq.samples))]))[:, -1]
         values = values[np.isfinite(values)]
@@ -227,7 +152,7 @@ def analyze(design, output_values: Sequence[float] | None = None) -> InternalDyn
     points = []
     for y in map(float, output_values):
         if y not in eq.points:       # each held output is solved once per design
-            eq.points[y] = InternalPoint(y, tuple(_branches(design, eq, y)))
+            eq.points[y] = InternalPoint(y, tuple(branches(design, eq, y)))
         points.append(eq.points[y])
     return InternalDynamics(design.m, tuple(points), tuple(eq.opened))
 
@@ -250,7 +175,7 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     """
     if design.m == 0:
         return []
-    eq = _equations(design)
+    eq = equilibrium_search(design)
     identity = _reference_key(reference)
     key = None if identity is None else (identity, float(t_final), float(dt),
                                          None if x0 is None else tuple(map(float, x0)))
@@ -311,87 +236,6 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
                    f"dt = {dt:g}: |lambda| dt = {abs(e) * dt:.3g} > {FAST:g}; the discrete "
                    "compensator cannot follow it")
     return out
-
-
-def _branches(design, eq: _Equations, y: float) -> list[Branch]:
-    n = eq.n
-    starts = eq.starts
-    Z = np.column_stack([starts, _least_squares_inputs(eq, starts)])
-    with np.errstate(all="ignore"):
-        for _ in range(40):
-            F = eq.residual(Z)
-            F[:, -1] -= y
-            J = eq.jacobian(Z).reshape(-1, n + 1, n + 1)
-            good = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(J), axis=(1, 2))
-            step = np.zeros_like(Z)
-            if good.any():   # least-squares steps (pinv is batched and copes with rank loss)
-                step[good] = (np.linalg.pinv(J[good]) @ F[good][..., None])[..., 0]
-            Z = np.where(good[:, None], Z - step, np.nan)
-        F = eq.residual(Z)
-        F[:, -1] -= y
-    scale = 1.0 + np.abs(Z).max(axis=1)
-    converged = np.all(np.isfinite(F), axis=1) & (np.abs(F).max(axis=1) <= 1e-9 * scale)
-    found = Z[converged]
-    found = found[eq.inside(found[:, :n])] if len(found) else found
-    unique: list[np.ndarray] = []
-    for z in found:
-        if all(np.max(np.abs(z - w)) > 1e-6 * (1 + np.max(np.abs(w))) for w in unique):
-            unique.append(z)
-    unique.sort(key=lambda z: float(z[-1]))
-    return [_branch(design, eq, z) for z in unique]
-
-
-def _least_squares_inputs(eq: _Equations, X) -> np.ndarray:
-    """For each state, the u that makes f(x, u) smallest to first order from u = u_op."""
-    Z = np.column_stack([X, np.full(len(X), eq.u_op)])
-    with np.errstate(all="ignore"):
-        f0 = eq.residual(Z)[:, :-1]
-        fu = eq.jacobian(Z).reshape(-1, eq.n + 1, eq.n + 1)[:, :-1, -1]
-        denominator = np.sum(fu * fu, axis=1)
-        u = eq.u_op - np.sum(fu * f0, axis=1) / denominator
-    return np.where(np.isfinite(u), u, eq.u_op)
-
-
-def _branch(design, eq: _Equations, z: np.ndarray) -> Branch:
-    n = eq.n
-    J = eq.jacobian(z[None]).reshape(n + 1, n + 1)
-    A, B, C = J[:n, :n], J[:n, n:], J[n:, :n]
-    b, *grad = (float(np.asarray(v).ravel()[0]) for v in eq.b(*z))
-    norm = float(np.sqrt(np.sum(np.square(grad))))
-    singular = not np.isfinite(b) or abs(b) <= 1e-9 * (1.0 + norm * (1.0 + np.max(np.abs(z))))
-    zeros = transmission_zeros(A, B, C)
-    if singular:
-        stability = "singular"
-    else:
-        tol = 1e-9 * (1.0 + max((abs(e) for e in zeros), default=0.0))
-        if any(e.real > tol for e in zeros):
-            stability = "unstable"
-        elif any(abs(e.real) <= tol for e in zeros):
-            stability = "marginal"
-        else:
-            stability = "stable"
-    return Branch(tuple(float(v) for v in z[:n]), float(z[n]), tuple(zeros), stability)
-
-
-def transmission_zeros(A, B, C, D=None) -> list[complex]:
-    """Finite generalized eigenvalues of the Rosenbrock pencil of (A, B, C, D), sorted.
-
-    Examples
-    --------
-    >>> A = [[0, 1], [-2, -3]]; B = [[0], [1]]; C = [[3, 1]]     # (s + 3) / (s^2 + 3 s + 2)
-    >>> [round(z.real, 12) for z in transmission_zeros(A, B, C)]
-    [-3.0]
-    """
-    A, B, C = (np.atleast_2d(np.asarray(M, dtype=float)) for M in (A, B, C))
-    n = A.shape[0]
-    D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.atleast_2d(D)
-    M = np.block([[A, B], [C, D]])
-    N = np.block([[np.eye(n), np.zeros_like(B)], [np.zeros_like(C), np.zeros_like(D)]])
-    import scipy.linalg        # here, not at import: it costs 0.17 s of every start-up
-    alpha, beta = scipy.linalg.eig(M, N, right=False, homogeneous_eigvals=True)
-    finite = np.abs(beta) > 1e-12 * np.maximum(1.0, np.abs(alpha))
-    values = alpha[finite] / beta[finite]
-    return sorted((complex(v) for v in values), key=lambda v: (v.real, v.imag))
 
 
 def too_fast(point: InternalPoint, dt: float) -> list[complex]:
