@@ -95,3 +95,28 @@ def test_an_input_whose_drift_is_only_a_limit_still_finds_its_equilibrium():
                 * (p["Tc0"] - T), 1.0, 1000.0, xtol=1e-12)
     np.testing.assert_allclose(branch.state, [Ca, T], rtol=1e-9)
     assert branch.input == pytest.approx(qc, rel=1e-8) and abs(qc - 103.41) < 0.01
+
+
+def test_an_equilibrium_on_det_q_zero_is_no_branch_to_hold(capsys):
+    """The Haldane chemostat with y = X: det Q = mu'(S) X vanishes at S = sqrt(Ks Ki) = 2,
+    the equilibrium holding X = Y (S_in - 2) = 4 (D = mu(2) = 0.25). Its internal
+    dynamics are stable (-mu(S)), but no flat input exists there: analyze says so,
+    and simulate warns before the run, not only when it stops."""
+    path = BOOST.parent / "bioreactor_haldane.yaml"
+    d = fi.design(fi.load_model(path))
+    result = analyze(d, [3.0, 4.0])
+    [held], [on_zero] = (p.branches for p in result.points)
+    mu = lambda S: 0.5 * S / (1.0 + S + S * S / 4.0)        # noqa: E731
+    np.testing.assert_allclose(held.state, [3.0, 4.0], rtol=1e-9)
+    assert held.input == pytest.approx(mu(4.0), rel=1e-9) and held.stability == "stable"
+    assert held.eigenvalues[0].real == pytest.approx(-mu(4.0), rel=1e-6)
+    np.testing.assert_allclose(on_zero.state, [4.0, 2.0], rtol=1e-9)
+    assert on_zero.input == pytest.approx(mu(2.0), rel=1e-9)
+    assert on_zero.stability == "det Q = 0" and not result.points[1].has_stable_branch
+    run = ["simulate", str(path), "--x0", "3,4", "--t-final", "40", "--poles=-0.5,-0.5",
+           "--dt", "0.1", "--reference"]
+    main([*run, "4"])
+    assert "det Q = 0: no flat input exists there" in capsys.readouterr().err
+    assert main([*run, "3.2"]) == 0
+    captured = capsys.readouterr()
+    assert "tracked: yes" in captured.out and "det Q" not in captured.err

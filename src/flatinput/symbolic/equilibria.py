@@ -32,9 +32,10 @@ class Branch:
     """One equilibrium with output y*: its state, input, internal eigenvalues, verdict.
 
     ``stability`` is ``"stable"`` (every internal eigenvalue has Re < 0),
-    ``"marginal"`` (none Re > 0, some on the axis), ``"unstable"`` (one Re > 0)
-    or ``"singular"`` (the point lies where the relative degree jumps: the
-    compensator has no solution there).
+    ``"marginal"`` (none Re > 0, some on the axis), ``"unstable"`` (one Re > 0),
+    ``"singular"`` (the point lies where the relative degree jumps: the
+    compensator has no solution there) or ``"det Q = 0"`` (the point lies where
+    the observability matrix is singular: the flat input is not defined there).
     """
 
     state: tuple
@@ -68,6 +69,10 @@ class EquilibriumSearch:
         pieces = kernel_expressions(design)
         self.b = array_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
                                 [*x, input_symbol(0)], nominal)
+        # det Q and its gradient: an equilibrium where it vanishes has no flat input
+        det = pieces["det_q"]
+        self.det_q = (None if design.observability_zero_set.on_domain == "nonzero" else
+                      array_function([det, *(sp.diff(det, s) for s in x)], x, nominal))
         margins = [rel.gts - rel.lts for rel in system.domain]
         self.margins = compile_numeric(margins, x, nominal) if margins else None
         rng = np.random.default_rng(0)
@@ -153,11 +158,10 @@ def _branch(design, eq: EquilibriumSearch, z: np.ndarray) -> Branch:
     n = eq.n
     J = eq.jacobian(z[None]).reshape(n + 1, n + 1)
     A, B, C = J[:n, :n], J[:n, n:], J[n:, :n]
-    b, *grad = (float(np.asarray(v).ravel()[0]) for v in eq.b(*z))
-    norm = float(np.sqrt(np.sum(np.square(grad))))
-    singular = not np.isfinite(b) or abs(b) <= 1e-9 * (1.0 + norm * (1.0 + np.max(np.abs(z))))
     zeros = transmission_zeros(A, B, C)
-    if singular:
+    if eq.det_q is not None and _vanishes(eq.det_q(*z[:n]), z[:n]):
+        stability = "det Q = 0"
+    elif _vanishes(eq.b(*z), z):
         stability = "singular"
     else:
         tol = 1e-9 * (1.0 + max((abs(e) for e in zeros), default=0.0))
@@ -168,6 +172,15 @@ def _branch(design, eq: EquilibriumSearch, z: np.ndarray) -> Branch:
         else:
             stability = "stable"
     return Branch(tuple(float(v) for v in z[:n]), float(z[n]), tuple(zeros), stability)
+
+
+def _vanishes(values, point) -> bool:
+    """Whether a function whose value and gradient at ``point`` are ``values`` is zero
+    there, to the rounding its gradient allows (or undefined)."""
+    value, *grad = (float(np.asarray(v).ravel()[0]) for v in values)
+    norm = float(np.sqrt(np.sum(np.square(grad))))
+    return not np.isfinite(value) or abs(value) <= 1e-9 * (
+        1.0 + norm * (1.0 + np.max(np.abs(point))))
 
 
 def transmission_zeros(A, B, C, D=None) -> list[complex]:

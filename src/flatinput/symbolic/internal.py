@@ -226,8 +226,10 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
             "no equilibrium"]
         where = (f"y* = {bad[0].y:.4g}" if len(bad) == 1 else
                  f"y* from {min(p.y for p in bad):.4g} to {max(p.y for p in bad):.4g}")
+        details = ", ".join(v if v != "det Q = 0" else "det Q = 0: no flat input exists there"
+                            for v in verdicts)
         out.append(f"held at {where}, no equilibrium in the domain has stable internal "
-                   f"dynamics ({', '.join(verdicts)}): the method needs them "
+                   f"dynamics ({details}): the method needs them "
                    "(flatinput analyze shows the branches)")
     fast = [(p.y, e) for p in analysis.points for e in too_fast(p, dt)]
     if fast:
