@@ -120,3 +120,26 @@ def test_an_equilibrium_on_det_q_zero_is_no_branch_to_hold(capsys):
     assert main([*run, "3.2"]) == 0
     captured = capsys.readouterr()
     assert "tracked: yes" in captured.out and "det Q" not in captured.err
+
+
+def test_a_continuum_of_equilibria_is_one_branch():
+    """The TORA at rest (Bupp, Bernstein & Coppola 1998): with x1 = x2 = x4 = u = 0 the
+    dynamics vanish for every angle x3 (checked on the equations below), and no other
+    cart position can rest. One branch says so, not one per start."""
+    eps = 0.2
+
+    def f(x1, x2, x3, x4, u):
+        c = 1 - eps**2 * np.cos(x3) ** 2
+        return (x2, (-x1 + eps * x4**2 * np.sin(x3) - eps * np.cos(x3) * u) / c, x4,
+                (eps * np.cos(x3) * (x1 - eps * x4**2 * np.sin(x3)) + u) / c)
+    angles = np.linspace(-np.pi, np.pi, 7)
+    assert np.allclose(np.broadcast_arrays(*f(0, 0, angles, 0, 0)), 0)
+    d = fi.design(fi.load_model(BOOST.parent / "tora.yaml"))
+    rest, moved = analyze(d, [0.0, 0.5]).points
+    [branch] = rest.branches
+    assert moved.branches == ()
+    np.testing.assert_allclose([*branch.state[:2], branch.state[3], branch.input], 0,
+                               atol=1e-9)
+    [(name, low, high)] = branch.continuum
+    assert name == "x3" and low < -1 and high > 1       # the starts spread over the turn
+    assert "a continuum of equilibria, found with x3 from" in analyze(d, [0.0]).table()

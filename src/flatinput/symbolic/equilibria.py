@@ -13,7 +13,7 @@ eigenvalues are the transmission zeros of the Jacobian linearisation (A, B, C)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import sympy as sp
@@ -42,11 +42,24 @@ class Branch:
     input: float
     eigenvalues: tuple        # complex
     stability: str
+    #: Where the equilibria form a continuum through ``state`` (the Jacobian of
+    #: (f, h - y*) is singular): (state name, lowest, highest) of each coordinate
+    #: that moves along it, over the solutions found; empty for an isolated one.
+    continuum: tuple = ()
 
     def to_dict(self) -> dict:
         return {"state": list(self.state), "input": self.input,
                 "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
-                "stability": self.stability}
+                "stability": self.stability,
+                "continuum": [{"state": name, "from": low, "to": high}
+                              for name, low, high in self.continuum]}
+
+    def continuum_text(self) -> str:
+        """``"a continuum of equilibria, found with x3 from -3.1 to 3.1"``, or empty for
+        an isolated equilibrium."""
+        return ("a continuum of equilibria, found with " + ", ".join(
+            f"{name} from {low + 0.0:.4g} to {high + 0.0:.4g}"
+            for name, low, high in self.continuum) if self.continuum else "")
 
 
 class EquilibriumSearch:
@@ -128,7 +141,33 @@ def branches(design, eq: EquilibriumSearch, y: float) -> list[Branch]:
         if all(np.max(np.abs(z - w)) > 1e-6 * (1 + np.max(np.abs(w))) for w in unique):
             unique.append(z)
     unique.sort(key=lambda z: float(z[-1]))
-    return [_branch(design, eq, z) for z in unique]
+    return _continua(design, eq, y, [_branch(design, eq, z) for z in unique])
+
+
+def _continua(design, eq: EquilibriumSearch, y: float, found: list[Branch]) -> list[Branch]:
+    """``found`` with each continuum of equilibria as one branch: solutions where the
+    Jacobian of (f, h - y*) is singular, alike in verdict and in every coordinate
+    that does not move along its null direction (the TORA at rest, any angle)."""
+    names = [s.name for s in design.system.states]
+    kept: list[Branch] = []
+    groups: dict = {}
+    for branch in found:
+        z = np.array([*branch.state, branch.input])
+        J = eq.jacobian(z[None]).reshape(eq.n + 1, eq.n + 1)
+        _, singular, vt = np.linalg.svd(J)
+        if not singular[-1] <= 1e-8 * max(singular[0], 1e-300):
+            kept.append(branch)
+            continue
+        free = tuple(bool(v) for v in np.abs(vt[-1]) > 1e-3)
+        fixed = tuple(np.round(z[[not f for f in free]], 6).tolist())
+        groups.setdefault((branch.stability, free, fixed), []).append(branch)
+    for (_, free, _), members in groups.items():
+        states = np.array([m.state for m in members])
+        moving = tuple((names[i], float(states[:, i].min()), float(states[:, i].max()))
+                       for i in range(eq.n) if free[i])
+        first = min(members, key=lambda m: float(np.linalg.norm(m.state)))
+        kept.append(replace(first, continuum=moving))
+    return sorted(kept, key=lambda b: b.input)
 
 
 def _least_squares_inputs(eq: EquilibriumSearch, X) -> np.ndarray:

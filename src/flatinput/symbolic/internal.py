@@ -88,7 +88,7 @@ class InternalDynamics:
             return "; ".join(
                 f"u = {b.input + 0.0:.4g}, eigenvalues "
                 f"{', '.join(complex_text(e) for e in b.eigenvalues) or 'none'}: {b.stability}"
-                for b in point.branches) or "no equilibrium in the domain"
+                + (f" ({b.continuum_text()})" if b.continuum else "") for b in point.branches) or "no equilibrium in the domain"
         lines = [f"order m = {self.order}; at each held y*, the equilibria in the domain, their "
                  "input and the eigenvalues of the internal dynamics"]
         for text, run in itertools.groupby(self.points, key=branches):
@@ -119,6 +119,7 @@ class InternalDynamics:
                 eig = ", ".join(complex_text(e) for e in b.eigenvalues) or "-"
                 lines.append(f"{point.y:>10.4g}  {i:>2}  {state:<34} {b.input + 0.0:>11.4g}  "
                              f"{eig:<28} {b.stability}")
+                lines += [f"{'':>16}{b.continuum_text()}"] * bool(b.continuum)
         lines += [*self.searched_text(), f"stable branches for y* in: {self.stable_text()}"]
         return "\n".join(lines)
 
