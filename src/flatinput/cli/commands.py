@@ -206,7 +206,8 @@ def compare_command(args: argparse.Namespace) -> int:
     for key in ("controller", "compensator"):
         options.pop(key)
     summaries = compare(chosen, args.reference, entries(args.x0, "x0"), args.out,
-                        controllers=controllers, jobs=args.jobs,
+                        controllers=controllers, jobs=args.jobs, resume=args.resume,
+                        progress=args.progress,
                         title=args.title or f"{system.name}: controller comparison",
                         **sweep_axes(args, system), **options)
     for spec, summary in summaries.items():

@@ -149,6 +149,12 @@ def _add_sweep_commands(commands) -> None:
                      help="comma-separated specs (default: %(default)s)")
     cmp.add_argument("--title", help="report title")
     cmp.add_argument("--out", required=True, metavar="DIR")
+    cmp.add_argument("--resume", action="store_true",
+                     help="read back the controllers this comparison finished in DIR, "
+                          "continue an interrupted one, run the rest")
+    cmp.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                     help="a line per controller with the time left at the pace so far "
+                          "(default: when stderr is a terminal)")
     cmp.set_defaults(run=compare_command)
 
 

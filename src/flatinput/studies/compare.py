@@ -6,6 +6,8 @@ import base64
 import html
 import json
 import re
+import sys
+import time
 from pathlib import Path
 from typing import Sequence
 
@@ -94,7 +96,8 @@ def _timed(design, reference, x0, table, tolerance, options) -> dict:
 
 def compare(design, reference: str, x0: Sequence, out: str | Path,
             controllers: Sequence[str] = DEFAULT_CONTROLLERS, tolerance=None,
-            title: str = "", **sweep_options) -> dict:
+            title: str = "", resume: bool = False, progress: bool | None = None,
+            **sweep_options) -> dict:
     """Run each controller over the same scenarios and write a report to ``out``.
 
     Parameters
@@ -110,6 +113,14 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     tolerance : float, (float, float) or Tolerance, optional
         What counts as tracking (relative part, or (relative, floor); default
         :class:`~flatinput.results.metrics.Tolerance`): the report counts tracked runs.
+    title : str
+        The report's title.
+    resume : bool
+        Read back each controller whose ``<controller>.csv`` is this comparison's
+        finished sweep, continue one that was interrupted, run the others.
+    progress : bool, optional
+        A line on stderr as each controller ends: its count, the time so far and,
+        at the pace so far, the time left (default: when stderr is a terminal).
     **sweep_options
         Scenario axes (``values``, ``grid``, ``random``, ...) and loop options.
 
@@ -122,12 +133,22 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tables, summaries = {}, {}
-    for spec in controllers:
+    show = sys.stderr.isatty() if progress is None else progress
+    start = time.monotonic()
+    for i, spec in enumerate(controllers, 1):
         options = {**sweep_options, **parse_controller(spec)}
         label = spec.replace(":", "-")
         tables[spec] = sweep(design, reference, x0, out=out / f"{label}.csv",
-                             tolerance=tolerance, **options)
+                             tolerance=tolerance, resume=resume, **options)
         summaries[spec] = summarise(tables[spec])
+        if show:
+            spent = time.monotonic() - start
+            left = spent / i * (len(controllers) - i)
+            print(f"flatinput: compare {i}/{len(controllers)} {spec}: tracked "
+                  f"{summaries[spec]['tracked']}/{summaries[spec]['scenarios']}; "
+                  f"{spent:.0f} s so far" + (f", about {left:.0f} s left at this pace"
+                                             if i < len(controllers) else ""),
+                  file=sys.stderr, flush=True)
         if "step_time" not in summaries[spec] and len(tables[spec]["status"]):
             summaries[spec].update(_timed(design, reference, x0, tables[spec], tolerance,
                                           options), step_time_from="the first scenario")

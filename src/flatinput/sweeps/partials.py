@@ -29,7 +29,7 @@ from ..support.files import atomic_text, atomic_write, sync
 from ..results.tables import (arrow_batch, arrow_schema, concatenate, csv_lines, read_table,
                               require_pyarrow, table_format)
 
-__all__ = ["PartialTable", "ROW_GROUP"]
+__all__ = ["PartialTable", "ROW_GROUP", "finished_rows"]
 
 #: Rows per Parquet row group and Feather record batch in a final file.
 ROW_GROUP = 1 << 17
@@ -331,3 +331,29 @@ def _complete_batches(pa, path: Path):
             except (pa.ArrowInvalid, OSError):
                 return                               # the torn last batch
             yield batch
+
+
+def finished_rows(out: Path, fingerprint: str) -> dict | None:
+    """The rows of ``out`` where it is the finished file of the sweep ``fingerprint``
+    (its provenance names that sweep and counts its rows), else None."""
+    out = Path(out)
+    if not out.is_file() or Path(str(out) + ".partial").exists():
+        return None
+    try:
+        if table_format(out) == "csv":
+            provenance = json.loads(Path(str(out) + ".provenance.json").read_text())
+        else:
+            pa = require_pyarrow(f"reading {out.suffix} files")
+            if table_format(out) == "parquet":
+                import pyarrow.parquet
+                schema = pyarrow.parquet.read_schema(out)
+            else:
+                with pa.memory_map(str(out)) as source:
+                    schema = pa.ipc.open_file(source).schema
+            provenance = json.loads((schema.metadata or {})[b"flatinput"])
+        if not isinstance(provenance, dict) or provenance.get("sweep") != fingerprint:
+            return None
+        rows = read_table(out)
+    except (OSError, ValueError, KeyError, FileError):   # not ours, or damaged: run it again
+        return None
+    return rows if len(rows.get("scenario", ())) == provenance.get("scenarios") else None

@@ -34,7 +34,7 @@ from ..results.tables import concatenate, table_format
 from ..symbolic.design import FlatInputDesign, design
 from .executors import execute, has_verdict, register_design
 from .outcome import SweepSummary, SweepTable
-from .partials import PartialTable
+from .partials import PartialTable, finished_rows
 from .preparation import check_noise, check_reference, prepare
 from .scenarios import check_names, chunks, expand_scenarios
 
@@ -97,7 +97,9 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         (these need pyarrow).  Rows stream to the folder ``OUT.partial/`` and
         become ``OUT`` when the sweep completes.
     resume : bool
-        Continue an interrupted sweep from ``OUT.partial/``.
+        Continue an interrupted sweep from ``OUT.partial/``; where ``OUT`` is the
+        finished file of this very sweep (its provenance says so), read its rows
+        back and run nothing.
     jobs : int
         Local worker processes on the Python engine (1: run in
         this process).  On the numba engine one process runs the compiled
@@ -176,6 +178,10 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
     summary = SweepSummary(warnings=warnings, path=None if out is None else Path(out),
                            tracked=0 if verdict else None)
+    done = finished_rows(Path(out), job.fingerprint()) if resume else None
+    if done is not None and list(done) == columns:   # this very sweep finished: read back
+        summary.add(done)
+        return SweepTable(done, warnings) if keep else summary
     partial = (PartialTable(Path(out), job.fingerprint(), columns, resume,
                             _provenance(job, chosen, names, len(table)))
                if out is not None else None)
