@@ -66,7 +66,8 @@ class Compensator:
     name = "base"
     #: Whether the compensator equation contains the feedback gains.
     needs_gains = False
-    #: Engines that run it: "python" (simulate), "numba" (the compiled kernel); a design may still rule one out, see :meth:`unsupported`.
+    #: Engines that run it: "python" (simulate), "numba" (the compiled kernel); a
+    #: design may still rule one out, see :meth:`unsupported`.
     engines = frozenset({"python", "numba"})
     #: Exports that cover it ("c"); :meth:`unsupported` says why where one does not.
     exports = frozenset({"c"})

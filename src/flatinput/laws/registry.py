@@ -48,7 +48,8 @@ def check_law(controller: str, compensator: str) -> None:
                          f"{', '.join(COMPENSATORS)})", field="compensator")
 
 
-def unsupported(target: str, controller: str, compensator: str, integrator: str = "rk4") -> str | None:
+def unsupported(target: str, controller: str, compensator: str,
+                integrator: str = "rk4") -> str | None:
     """Why ``target`` (an engine of :data:`ENGINES` or ``"c"``) cannot run this loop,
     or None where it can.
 

@@ -3,8 +3,8 @@ sub-steps under the zero-order hold, the feedback law and its compensator at eac
 sample, the status checks, and the running sums of the metrics.
 
 :func:`run` builds ``run(values, plant, gains, settings)`` (all scenarios, in
-parallel, each by ``run_scenario``) and, with ``record``, ``run_record(values, plant, gains, settings, xs,
-us, ys, yr, ufs)`` (one scenario, its trajectories written into the caller's
+parallel, each by ``run_scenario``) and, with ``record``, ``run_record(values,
+plant, gains, settings, xs, us, ys, yr, ufs)`` (one scenario, its trajectories written into the caller's
 arrays at every integrator step).  ``values`` holds a row of swept numbers per
 scenario (initial state and reference), ``plant`` the simulated plant's
 parameters, ``settings`` the numbers of :data:`SETTINGS`.  The result is one row

@@ -88,7 +88,8 @@ class InternalDynamics:
             return "; ".join(
                 f"u = {b.input + 0.0:.4g}, eigenvalues "
                 f"{', '.join(complex_text(e) for e in b.eigenvalues) or 'none'}: {b.stability}"
-                + (f" ({b.continuum_text()})" if b.continuum else "") for b in point.branches) or "no equilibrium in the domain"
+                + (f" ({b.continuum_text()})" if b.continuum else "")
+                for b in point.branches) or "no equilibrium in the domain"
         lines = [f"order m = {self.order}; at each held y*, the equilibria in the domain, their "
                  "input and the eigenvalues of the internal dynamics"]
         for text, run in itertools.groupby(self.points, key=branches):
