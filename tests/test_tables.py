@@ -63,7 +63,7 @@ def test_spelling_of_typical_values(monkeypatch):
     monkeypatch.setattr(tables, "_pyarrow", lambda: None)
     values = [0.1, 1.0, -0.0, 1e-5, 2.5e-7, 1e15, 1.5e10, 123.25, 1.23e-4]
     text = tables.csv_lines(["v"], {"v": np.array(values)}).decode().split()
-    assert text == ["0.1", "1", "-0", "0.00001", "2.5e-7", "1e+15", "1.5e+10", "123.25",
+    assert text == ["0.1", "1.0", "-0.0", "0.00001", "2.5e-7", "1e+15", "1.5e+10", "123.25",
                     "0.000123"]
 
 
@@ -423,3 +423,35 @@ def test_a_sweep_table_shows_itself_briefly():
     page = table._repr_html_()
     assert page.count("<tr>") == 1 + 5 + 1 + 5 and "<td>...</td>" in page
     assert f"<td>{table['c'][-1]:.6g}</td>" in page and "<th>status</th>" in page
+
+
+def test_other_readers_see_the_same_dtypes_in_csv_and_parquet(tmp_path):
+    """pandas infers from the text: integral floats (durations, counts, holds' zero
+    ranges, swept 0 and 5) are written 2.0, not 2, so a CSV reads as the Parquet file."""
+    pd = pytest.importorskip("pandas")
+    d = cached_design("pendulum")
+    kw = dict(values={"c": [0.1, 0.5], "y0": [0.0, 5.0]}, t_final=2.0, engine="python")
+    for suffix in (".csv", ".parquet"):
+        sweep(d, "c", ["y0", "0", "pi/2"], out=tmp_path / f"s{suffix}", **kw)
+    from_csv = pd.read_csv(tmp_path / "s.csv").dtypes.astype(str).to_dict()
+    from_parquet = pd.read_parquet(tmp_path / "s.parquet").dtypes.astype(str).to_dict()
+    assert from_csv == from_parquet
+    assert from_csv["y0"] == from_csv["duration"] == from_csv["degraded_steps"] == "float64"
+    schema = pyarrow.csv.read_csv(tmp_path / "s.csv").schema
+    assert {str(schema.field(n).type) for n in ("y0", "duration", "time_at_limit")} == {"double"}
+
+
+def test_a_trajectory_csv_is_spelled_as_sweep_files_and_reads_back(tmp_path):
+    from flatinput.cli import main
+    out = tmp_path / "run.csv"
+    assert main(["simulate", "pendulum", "--reference", "0.5*sin(0.5*t)", "--x0",
+                 "0,0.25,pi/2", "--gains", "2,6,4", "--t-final", "2", "--csv", str(out)]) == 0
+    result = fi.simulate(cached_design("pendulum"), "0.5*sin(0.5*t)", [0, 0.25, np.pi / 2],
+                         2.0, gains=[2, 6, 4])
+    rows = list(csv.reader(io.StringIO(out.read_text())))
+    assert rows[0] == ["t", "x1", "x2", "x3", "u", "u_f", "y", "y_ref", "error"]
+    assert rows[1][0] == "0.0"                       # not "0": a float to every reader
+    back = np.array([[float(v) for v in row] for row in rows[1:]])
+    np.testing.assert_array_equal(back[:, 0], result.t)
+    np.testing.assert_array_equal(back[:, 1:4], result.x)
+    np.testing.assert_array_equal(back[:, 4], result.u)

@@ -11,6 +11,7 @@ import numpy as np
 from ..support.budget import deadline, symbolic_deadline
 from ..errors import OptionError, Terminated, capped
 from ..results.metrics import Tolerance
+from ..results.tables import numbers_csv
 from ..model.builtin import list_models
 from ..model.system import load_model
 from ..symbolic.design import design
@@ -114,10 +115,7 @@ def invert_command(args: argparse.Namespace) -> int:
         print(line)
     columns = result.to_columns()
     if args.csv:
-        names = list(columns)
-        rows = zip(*(columns[k] for k in names))
-        atomic_text(args.csv, "\n".join([",".join(names)] + [
-            ",".join(repr(float(v)) for v in row) for row in rows]) + "\n")
+        atomic_text(args.csv, numbers_csv(list(columns), list(columns.values())))
     if args.json:
         atomic_text(args.json, json_text({"summary": result.summary(), **result.to_dict(),
                                           "table": {k: v.tolist() for k, v in columns.items()}},
@@ -143,13 +141,10 @@ def simulate_command(args: argparse.Namespace) -> int:
     if args.json:
         atomic_text(args.json, json_text(result.to_dict(), indent=1))
     if args.csv:
-        names = [s.name for s in system.states]
-        lines = [",".join(["t", *names, "u", "u_f", "y", "y_ref", "error"])]
-        for i in range(len(result.t)):
-            row = [result.t[i], *result.x[i], result.u[i], result.u_f[i], result.y[i],
-                   result.y_ref[i], result.error[i]]
-            lines.append(",".join(repr(float(v)) for v in row))
-        atomic_text(args.csv, "\n".join(lines) + "\n")
+        x = np.asarray(result.x).reshape(len(result.t), -1)
+        atomic_text(args.csv, numbers_csv(
+            ["t", *(s.name for s in system.states), "u", "u_f", "y", "y_ref", "error"],
+            [result.t, *x.T, result.u, result.u_f, result.y, result.y_ref, result.error]))
     if args.plot:
         from ..results.plotting import plot_run   # matplotlib only when a figure is asked for
         plot_run(result, args.plot)

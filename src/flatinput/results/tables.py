@@ -3,8 +3,10 @@
 CSV text is written by pyarrow when it is installed and otherwise by
 :func:`csv_lines` in Python, which spells every value the same way (tested
 byte for byte): numbers in their shortest round-trip form, positional for
-decimal exponents -6 to 9 (``0.000125``, ``42``, ``-0.5``) and scientific
-otherwise (``1e-7``, ``1.5e+10``); an empty field for NaN; ``true``/``false``.
+decimal exponents -6 to 9 (``0.000125``, ``42.0``, ``-0.5``) and scientific
+otherwise (``1e-7``, ``1.5e+10``), with ``.0`` after a float that would read as
+an integer, so that CSV readers infer the dtypes the other formats hold; an
+empty field for NaN; ``true``/``false``.
 :mod:`flatinput.sweeps.partials` streams a sweep's rows into these formats.
 """
 
@@ -18,7 +20,7 @@ import numpy as np
 
 from ..errors import FileError
 
-__all__ = ["FORMATS", "table_format", "read_table", "csv_lines", "concatenate",
+__all__ = ["FORMATS", "table_format", "read_table", "csv_lines", "numbers_csv", "concatenate",
            "require_pyarrow", "arrow_schema", "arrow_batch"]
 
 #: Result-file formats by file extension.
@@ -68,8 +70,12 @@ def csv_lines(columns, chunk: dict) -> bytes:
     """The CSV rows (no header) of the columns ``columns`` of ``chunk``."""
     pa = _pyarrow()
     if pa is not None and len(chunk[columns[0]]):
+        import pyarrow.compute as pc
+        batch = arrow_batch(pa, columns, chunk, nan_as_null=True)
+        arrays = [_decimal(pa, pc, a, chunk[name]) if _kind(name) == "float" else a
+                  for name, a in zip(batch.schema.names, batch.columns)]
         buffer = io.BytesIO()
-        pa.csv.write_csv(arrow_batch(pa, columns, chunk, nan_as_null=True), buffer,
+        pa.csv.write_csv(pa.RecordBatch.from_arrays(arrays, names=batch.schema.names), buffer,
                          pa.csv.WriteOptions(include_header=False, quoting_style="none"))
         return buffer.getvalue()
     cells = []
@@ -85,15 +91,40 @@ def csv_lines(columns, chunk: dict) -> bytes:
     return "".join(",".join(row) + "\n" for row in zip(*cells)).encode()
 
 
+def numbers_csv(names, columns) -> str:
+    """A CSV file's text: the header ``names``, then the float ``columns`` spelled as
+    in sweep files (a trajectory: ``simulate --csv``, ``invert --csv``)."""
+    keys = [f"_{i}" for i in range(len(names))]          # (every one a float column)
+    chunk = {k: np.asarray(c, dtype=float) for k, c in zip(keys, columns)}
+    body = csv_lines(keys, chunk) if len(chunk[keys[0]]) else b""
+    return ",".join(names) + "\n" + body.decode()
+
+
+def _decimal(pa, pc, array, values):
+    """The float ``array`` (of ``values``) as Arrow's texts, with ``.0`` after those
+    that would read as integers (``2``, ``-0``): a CSV reader then infers floats, as
+    the other formats hold.  Arrow writes an integral value below 1e10 without a
+    point or an exponent."""
+    texts = pc.cast(array, pa.string())
+    values = np.asarray(values, dtype=float)
+    with np.errstate(invalid="ignore"):
+        whole = np.isfinite(values) & (values == np.floor(values)) & (np.abs(values) < 1e10)
+    if not whole.any():
+        return texts
+    return pc.if_else(pa.array(whole), pc.binary_join_element_wise(texts, ".0", ""), texts)
+
+
 def _float_texts(values: np.ndarray) -> list[str]:
     """Arrow's spelling of floats: ``repr`` already agrees for non-integral
-    values in [1e-4, 1e10), the rest is respelled from its digits."""
+    values in [1e-4, 1e10), the rest is respelled from its digits; ``.0`` after
+    those that would read as integers (see :func:`_decimal`)."""
     texts = list(map(repr, values.tolist()))
     size = np.abs(values)
     with np.errstate(invalid="ignore"):
         respell = ~((size >= 1e-4) & (size < 1e10)) | (values == np.floor(values))
     for i in np.flatnonzero(respell).tolist():
-        texts[i] = _arrow_spelling(texts[i])
+        text = _arrow_spelling(texts[i])
+        texts[i] = text + ".0" if text and not any(c in text for c in ".en") else text
     return texts
 
 
