@@ -146,3 +146,22 @@ def test_bad_alpha_option(capsys, tmp_path, monkeypatch):
     err = capsys.readouterr().err
     assert "alpha" in err and "dunder" in err
     assert not (tmp_path / "MARKER").exists()
+
+
+def test_the_example_models_load_by_name_as_from_their_files(capsys):
+    """examples/models ships in the package (the wheel holds it; in a clone the
+    package's examples folder is a link to it): every file there loads by its name."""
+    from pathlib import Path
+    from flatinput.model.builtin import list_examples, list_models
+    folder = Path(__file__).resolve().parent.parent / "examples" / "models"
+    names = sorted(p.stem for p in folder.glob("*.yaml"))
+    assert list_examples() == names and not set(names) & set(list_models())
+    for name in names:
+        by_name, by_file = fi.load_model(name), fi.load_model(folder / f"{name}.yaml")
+        assert (by_name.dynamics, by_name.output, by_name.domain) == (
+            by_file.dynamics, by_file.output, by_file.domain)
+    assert main(["models"]) == 0
+    out = capsys.readouterr().out
+    assert "example models" in out and all(name in out for name in names)
+    with pytest.raises(fi.ModelError, match="examples: bioreactor_haldane, boost"):
+        fi.load_model("no_such_model")

@@ -12,7 +12,7 @@ from ..support.budget import deadline, symbolic_deadline
 from ..errors import OptionError, Terminated, capped
 from ..results.metrics import Tolerance
 from ..results.tables import numbers_csv
-from ..model.builtin import list_models
+from ..model.builtin import list_examples, list_models
 from ..model.system import load_model
 from ..symbolic.design import design
 from ..symbolic.report import design_to_json
@@ -28,10 +28,15 @@ from .options import (assignments, entries, loop_options, noise_option, numbers,
 
 
 def models_command(args: argparse.Namespace) -> int:
-    """``flatinput models``: the built-in models, a line each."""
-    for name in list_models():
-        system = load_model(name)
-        print(f"{name:<22} n={system.n}  {system.name}: {system.description}")
+    """``flatinput models``: the built-in and the example models, a line each."""
+    examples = list_examples()
+    for title, names in (("built-in models", list_models()),
+                         ("example models (published systems, with citations)", examples)):
+        print(f"{title}:")
+        for name in names:     # (an example's description is a paragraph: its file)
+            system = load_model(name)
+            about = f": {system.description}" if names is not examples else ""
+            print(f"  {name:<22} n={system.n}  {system.name}{about}")
     return 0
 
 

@@ -18,7 +18,7 @@ import sympy as sp
 from ..errors import InputError, ModelError
 from .expressions import (CONSTANTS, FUNCTIONS, one_line, parse_expression, parse_inequalities,
                           parse_number)
-from .builtin import builtin_path, list_models
+from .builtin import builtin_path, list_examples, list_models
 from .measured import parse_measured
 from .numeric import domain_bounds
 from .yaml_files import read_yaml
@@ -368,7 +368,8 @@ def load_model(name_or_path: str | Path) -> System:
     Parameters
     ----------
     name_or_path : str or pathlib.Path
-        A built-in name (see :func:`flatinput.model.builtin.list_models`) or a path.
+        A built-in or example name (see :func:`flatinput.model.builtin.list_models`
+        and :func:`~flatinput.model.builtin.list_examples`) or a path.
 
     Returns
     -------
@@ -392,4 +393,5 @@ def load_model(name_or_path: str | Path) -> System:
     if builtin is not None:
         return System.from_yaml(builtin, identifier=str(name_or_path))
     raise ModelError(f"no model file and no built-in model of that name "
-                     f"(built-in: {', '.join(list_models())})", str(name_or_path))
+                     f"(built-in: {', '.join(list_models())}; examples: "
+                     f"{', '.join(list_examples())})", str(name_or_path))
