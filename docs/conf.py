@@ -8,9 +8,6 @@ extensions = ["myst_parser", "sphinx.ext.autodoc", "numpydoc"]
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 exclude_patterns = ["_build"]
 html_theme = "alabaster"
-# The pages link to files of the repository (tests, benchmarks, examples), which
-# are not pages of the site.
-suppress_warnings = ["myst.xref_missing"]
 numpydoc_show_class_members = False       # members are listed by autodoc
 numpydoc_validation_checks: set = set()
 autodoc_member_order = "bysource"
