@@ -22,5 +22,5 @@ def test_the_documentation_builds_without_warnings(tmp_path):
                  "flatinput.export_c", "flatinput.FlatInputDesign"):
         assert f'id="{name}"' in api, name        # generated from the docstrings
     pages = {p.stem for p in (tmp_path / "html").glob("*.html")}
-    assert {"usage", "controllers", "design", "benchmarks", "reliability",
+    assert {"method", "usage", "controllers", "design", "benchmarks", "reliability",
             "architecture"} <= pages

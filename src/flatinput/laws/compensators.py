@@ -1,4 +1,4 @@
-"""Discrete-time dynamic compensators u_f -> u (DESIGN.md section 6).
+"""Discrete-time dynamic compensators u_f -> u (docs/method.md, section 6).
 
 At each controller sample the compensator picks u[k] so that the highest
 output derivative Phi_n(x, u_0, ..., u_m) equals the value v the controller
@@ -46,7 +46,7 @@ __all__ = ["COMPENSATORS", "DEFAULT_COMPENSATOR", "make_compensator",
            "LookaheadCompensator", "ImplicitCompensator", "ImplicitLookaheadCompensator"]
 
 class PaperCompensator(Compensator):
-    """The seed's rule for m = 1 (DESIGN.md section 6).
+    """The seed's rule for m = 1 (docs/method.md, section 6).
 
     With Phi_n = a(x, u_0) + b(x, u_0) u_1 and a(x, u) = a(x, 0) + u a~(x, u):
     u[k] = (v - a(x, 0) + b u[k-1] / dt) / (a~(x, u[k-1]) + b / dt), a~ and b at u[k-1].
@@ -326,7 +326,7 @@ class ImplicitLookaheadCompensator(_PostSampleFeedback, LookaheadCompensator):
 
 
 #: The default everywhere (simulate, sweep, compare, to_control, export, the command
-#: line): the most tracked cases of DESIGN.md's public pendulum grid (16/16 holds,
+#: line): the most tracked cases of the public pendulum grid (docs/method.md) (16/16 holds,
 #: 5/9 sines; ``lookahead`` tracks 6/9 sines but 14/16 holds).  ``reproduce`` uses
 #: ``paper``, the seed's rule.
 DEFAULT_COMPENSATOR = "implicit_lookahead"

@@ -1,6 +1,6 @@
 """Discrete control laws: u[k] from the measured state and the reference derivatives.
 
-:class:`FlatInputController` is the method of the seed paper (DESIGN.md
+:class:`FlatInputController` is the method of the seed paper (docs/method.md,
 section 5): feedback linearisation v = y*_n + sum lambda_i (y*_i - y_i) with
 y_i = Phi_i(x, u_0..u_{m-1}), or feedforward v = y*_n with the state placed on
 the reference, followed by a discrete compensator.  Baseline controllers
@@ -273,7 +273,7 @@ class ShapedFeedbackController(FeedbackController):
     changes no choice.
 
     The search trades a little tracking now for an internal state that stays
-    feasible later. On DESIGN.md's public pendulum grid, with ``lookahead``, it
+    feasible later. On the public pendulum grid (docs/method.md), with ``lookahead``, it
     tracks 16/16 holds and 8/9 sines in the reference simulator, NMPC's count
     (``reproduce.run_grid(d, "lookahead", controller="shaped")``), and keeps
     NMPC's count when every case starts from x1(0) perturbed by up to 1e-4

@@ -2,7 +2,7 @@
 
 Settings of the seed: classical RK4 at h = 10 ms, controller period
 dt = 100 ms, lambda = (2, 6, 4), x3(0) = pi/2, u[-1] = 0, 20 s.  The public
-development grid of DESIGN.md tests where the literal scheme works.
+development grid of docs/method.md tests where the literal scheme works.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ HOLD_LEVELS = (-0.75, -0.25, 0.25, 0.75)
 HOLD_STARTS = (-0.8, -0.3, 0.2, 0.6)
 SINE_AMPLITUDES = (0.2, 0.4, 0.8)
 SINE_FREQUENCIES = (0.3, 0.7, 1.5)
-#: Final-error tolerance of a tracked hold (DESIGN.md).
+#: Final-error tolerance of a tracked hold (docs/method.md).
 HOLD_TOLERANCE = 1e-2
-#: RMS tolerance of y* - y over t >= 10 s of a tracked sine (DESIGN.md).
+#: RMS tolerance of y* - y over t >= 10 s of a tracked sine (docs/method.md).
 SINE_TOLERANCE = 0.05
 
 
@@ -44,7 +44,7 @@ class Scenario:
 
 
 def public_grid() -> list[Scenario]:
-    """The 16 holds and 9 sines of DESIGN.md."""
+    """The 16 holds and 9 sines of the public grid (docs/method.md)."""
     cases = [Scenario("hold", repr(c), (y0, 0.0, math.pi / 2), f"y*={c:g}, y0={y0:g}")
              for c in HOLD_LEVELS for y0 in HOLD_STARTS]
     cases += [Scenario("sine", f"{a!r}*sin({w!r}*t)", (0.0, a * w, math.pi / 2),
@@ -54,7 +54,7 @@ def public_grid() -> list[Scenario]:
 
 
 def grid_success(scenario: Scenario, result) -> bool:
-    """DESIGN.md's criterion of a tracked grid case.
+    """the public grid's criterion (docs/method.md) of a tracked grid case.
 
     Finite and 0 < x3 < pi throughout (status ``ok``), and for holds
     |y - y*| < 1e-2 at t = 20 s, for sines an RMS of y* - y over t >= 10 s
@@ -180,7 +180,7 @@ def reproduce(out: str | Path = "reproduce-out",
     lines = ["# Reproduction of the seed's pendulum example", "",
              "Settings: RK4 at h = 10 ms, controller at dt = 100 ms, lambda = (2, 6, 4), "
              "x3(0) = pi/2, u[-1] = 0, 20 s.", "",
-             "Public grid (DESIGN.md): 16 holds y* = c from x1(0) = y0 (tracked: stays in "
+             "Public grid (docs/method.md): 16 holds y* = c from x1(0) = y0 (tracked: stays in "
              "0 < x3 < pi and |y - y*| < 1e-2 at 20 s) and 9 sines y* = A sin(w t) "
              "(tracked: stays in 0 < x3 < pi and the RMS of y* - y over t >= 10 s is "
              "below 0.05).", "",

@@ -1,4 +1,4 @@
-"""The symbolic flat-input design of DESIGN.md sections 1-4.
+"""The symbolic flat-input design of docs/method.md, sections 1-4.
 
 :func:`design` checks observability of the drift, builds the flat input vector
 field, derives both input-output representations and the dynamic

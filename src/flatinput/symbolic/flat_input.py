@@ -1,4 +1,4 @@
-"""Sections 1-2 of the design (DESIGN.md): the observability map and matrix of the
+"""Sections 1-2 of the design (docs/method.md): the observability map and matrix of the
 drift, det Q and where it vanishes, alpha, the flat input vector field gamma and the
 flat-input system.
 

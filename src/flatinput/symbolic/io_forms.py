@@ -1,4 +1,4 @@
-"""Sections 3-4 of the design (DESIGN.md): the observer canonical form and its
+"""Sections 3-4 of the design (docs/method.md): the observer canonical form and its
 inverse, the flat-input and the real system's input-output representations, the
 relative degree and the dynamic compensator.
 
