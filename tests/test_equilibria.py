@@ -143,3 +143,21 @@ def test_a_continuum_of_equilibria_is_one_branch():
     [(name, low, high)] = branch.continuum
     assert name == "x3" and low < -1 and high > 1       # the starts spread over the turn
     assert "a continuum of equilibria, found with x3 from" in analyze(d, [0.0]).table()
+
+
+def test_every_rest_point_of_the_double_pendulum_is_found():
+    """The cart held at p = 0: each pendulum hangs down or stands up, four rest points,
+    found whatever random starts do (the angles' turns are starts of their own).  Down-
+    down is marginal (undamped); up-up flips the sign of every gravity term with the same
+    mass matrix (cos(th1 - th2) = 1 at both), so its eigenvalues squared are the negatives
+    of down-down's."""
+    from conftest import cached_design
+    [point] = analyze(cached_design("cart_double_pendulum"), [0.0]).points
+    by_angles = {tuple(round(math.remainder(a, 2 * math.pi) / math.pi) % 2 for a in b.state[1:3]):
+                 b for b in point.branches}
+    assert sorted(by_angles) == [(0, 0), (0, 1), (1, 0), (1, 1)] and len(point.branches) == 4
+    assert by_angles[0, 0].stability == "marginal"
+    assert all(by_angles[k].stability == "unstable" for k in ((0, 1), (1, 0), (1, 1)))
+    down = sorted(np.real(np.square(by_angles[0, 0].eigenvalues)))
+    up = sorted(-np.real(np.square(by_angles[1, 1].eigenvalues)))
+    np.testing.assert_allclose(up, down, rtol=1e-9)

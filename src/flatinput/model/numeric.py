@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -10,7 +11,7 @@ import sympy as sp
 from ..errors import DesignError
 
 __all__ = ["compile_numeric", "sample_domain", "domain_box", "domain_bounds", "search_region",
-           "wide_starts", "OPEN_SPAN"]
+           "angle_states", "turn_starts", "wide_starts", "OPEN_SPAN"]
 
 
 def compile_numeric(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol],
@@ -193,6 +194,24 @@ def _angle(state: sp.Symbol, expressions: Sequence[sp.Expr]) -> bool:
         return False
     masks = {a: sp.Dummy() for a in trig}
     return not any(state in e.xreplace(masks).free_symbols for e in expressions)
+
+
+def angle_states(states: Sequence[sp.Symbol], expressions: Sequence[sp.Expr]) -> list[int]:
+    """The indices of the states that ``expressions`` use only through sin and cos of
+    integer multiples of them (angles: the model repeats every 2 pi in them)."""
+    return [i for i, s in enumerate(states) if _angle(s, expressions)]
+
+
+def turn_starts(angles: Sequence[int], anchor: np.ndarray) -> np.ndarray:
+    """Starts at ``anchor`` with each of the ``angles`` turned by 0 or pi, every
+    combination of up to four: a pendulum's rest points hang down or stand up, and
+    random starts rarely find them all."""
+    angles = list(angles)[:4]
+    turns = np.array(list(itertools.product((0.0, np.pi), repeat=len(angles))))
+    points = np.tile(anchor, (len(turns), 1))
+    if angles:
+        points[:, angles] += turns
+    return points
 
 
 def wide_starts(region: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:

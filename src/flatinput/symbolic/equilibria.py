@@ -20,7 +20,8 @@ import sympy as sp
 
 from .forms import input_symbol
 from .kernels import kernel_expressions
-from ..model.numeric import compile_numeric, sample_domain, search_region, wide_starts
+from ..model.numeric import (angle_states, compile_numeric, sample_domain, search_region,
+                             turn_starts, wide_starts)
 from .printers import array_function
 
 __all__ = ["Branch", "EquilibriumSearch", "equilibrium_search", "branches",
@@ -94,11 +95,13 @@ class EquilibriumSearch:
         self.points: dict = {}       # held output -> InternalPoint
         self.warnings: dict = {}     # (reference, t_final, dt, x0) -> warnings
         # an open domain is searched far beyond its samples (a boost converter's 30 V)
-        self.region, self.opened = search_region(
-            x, system.domain, nominal, [e.subs(nominal) for e in (*f, h[0])],
-            system.initial_state, self.samples)
-        anchor = [] if system.initial_state is None else [system.initial_state]
-        self.starts = np.concatenate([self.samples, np.reshape(anchor, (-1, n)),
+        used = [e.subs(nominal) for e in (*f, h[0])]
+        self.region, self.opened = search_region(x, system.domain, nominal, used,
+                                                 system.initial_state, self.samples)
+        anchor = np.zeros(n) if system.initial_state is None else np.asarray(
+            system.initial_state, dtype=float)
+        self.angles = angle_states(x, used)
+        self.starts = np.concatenate([self.samples, turn_starts(self.angles, anchor),
                                       wide_starts(self.region, 64, rng)])
 
     def inside(self, X):
@@ -135,6 +138,9 @@ def branches(design, eq: EquilibriumSearch, y: float) -> list[Branch]:
     scale = 1.0 + np.abs(Z).max(axis=1)
     converged = np.all(np.isfinite(F), axis=1) & (np.abs(F).max(axis=1) <= 1e-9 * scale)
     found = Z[converged]
+    for i in eq.angles:          # an angle's solution, the same point in the region's turn
+        low = eq.region[i, 0]
+        found[:, i] = low + np.mod(found[:, i] - low, 2 * np.pi)
     found = found[eq.inside(found[:, :n])] if len(found) else found
     unique: list[np.ndarray] = []
     for z in found:
