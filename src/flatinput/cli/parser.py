@@ -130,7 +130,8 @@ def _add_sweep_commands(commands) -> None:
     _add_scenario_options(swp)
     swp.add_argument("--out", required=True, metavar="FILE",
                      help="the table: FILE.csv, or FILE.parquet, FILE.feather (need pyarrow)")
-    swp.add_argument("--resume", action="store_true", help="continue an interrupted sweep")
+    swp.add_argument("--resume", action="store_true",
+                     help="continue an interrupted sweep (a finished one is read back)")
     swp.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler address")
     swp.add_argument("--chunk-size", type=int,
                      help="scenarios per chunk (default 100, 10000 on the compiled kernel); "
