@@ -111,7 +111,9 @@ def _decimal(pa, pc, array, values):
         whole = np.isfinite(values) & (values == np.floor(values)) & (np.abs(values) < 1e10)
     if not whole.any():
         return texts
-    return pc.if_else(pa.array(whole), pc.binary_join_element_wise(texts, ".0", ""), texts)
+    # (a replace at the end appends; scalar arguments would import pandas, 0.2-0.3 s)
+    appended = pc.utf8_replace_slice(texts, start=1 << 30, stop=1 << 30, replacement=".0")
+    return pc.if_else(_array(pa, "bool", whole, False), appended, texts)
 
 
 def _float_texts(values: np.ndarray) -> list[str]:

@@ -83,19 +83,24 @@ class EquilibriumSearch:
         pieces = kernel_expressions(design)
         self.b = array_function([pieces["rd_coefficient"], *pieces["rd_gradient"]],
                                 [*x, input_symbol(0)], nominal)
-        # det Q and its gradient: an equilibrium where it vanishes has no flat input
-        det = pieces["det_q"]
-        self.det_q = (None if design.observability_zero_set.on_domain == "nonzero" else
-                      array_function([det, *(sp.diff(det, s) for s in x)], x, nominal))
         margins = [rel.gts - rel.lts for rel in system.domain]
         self.margins = compile_numeric(margins, x, nominal) if margins else None
         rng = np.random.default_rng(0)
         self.samples = sample_domain(x, system.domain, nominal, 64, rng)
+        # det Q: an equilibrium where it vanishes (next to its size over the domain's
+        # samples) has no flat input
+        self.det_q = self.det_size = None
+        if design.observability_zero_set.on_domain != "nonzero":
+            self.det_q = array_function([pieces["det_q"]], x, nominal)
+            with np.errstate(all="ignore"):
+                sizes = np.abs(np.ravel(self.det_q(*self.samples.T)[0]))
+            sizes = sizes[np.isfinite(sizes)]
+            self.det_size = float(np.median(sizes)) if len(sizes) else 1.0
         # what the internal-dynamics analysis has found (flatinput.symbolic.internal)
         self.points: dict = {}       # held output -> InternalPoint
         self.warnings: dict = {}     # (reference, t_final, dt, x0) -> warnings
         # an open domain is searched far beyond its samples (a boost converter's 30 V)
-        used = [e.subs(nominal) for e in (*f, h[0])]
+        used = [*f, h[0]]        # (an angle is told by how the states enter: no values)
         self.region, self.opened = search_region(x, system.domain, nominal, used,
                                                  system.initial_state, self.samples)
         anchor = np.zeros(n) if system.initial_state is None else np.asarray(
@@ -204,7 +209,7 @@ def _branch(design, eq: EquilibriumSearch, z: np.ndarray) -> Branch:
     J = eq.jacobian(z[None]).reshape(n + 1, n + 1)
     A, B, C = J[:n, :n], J[:n, n:], J[n:, :n]
     zeros = transmission_zeros(A, B, C)
-    if eq.det_q is not None and _vanishes(eq.det_q(*z[:n]), z[:n]):
+    if eq.det_q is not None and _det_vanishes(eq, z[:n]):
         stability = "det Q = 0"
     elif _vanishes(eq.b(*z), z):
         stability = "singular"
@@ -217,6 +222,12 @@ def _branch(design, eq: EquilibriumSearch, z: np.ndarray) -> Branch:
         else:
             stability = "stable"
     return Branch(tuple(float(v) for v in z[:n]), float(z[n]), tuple(zeros), stability)
+
+
+def _det_vanishes(eq: EquilibriumSearch, x) -> bool:
+    """Whether det Q is zero at ``x`` (or undefined), next to its size on the domain."""
+    value = float(np.asarray(eq.det_q(*x)[0]).ravel()[0])
+    return not np.isfinite(value) or abs(value) <= 1e-9 * eq.det_size
 
 
 def _vanishes(values, point) -> bool:
