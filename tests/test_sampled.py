@@ -51,8 +51,9 @@ def test_the_hold_costs_maglev_its_accuracy_and_the_sampled_law_wins_it_back():
 def test_the_recorded_run_obeys_the_sampled_equation():
     """An independent check of what the law solves, from the simulator's recorded
     trajectory alone: with sigma = E_2 + 10 E_1 + 25 E_0 (poles -5, -5, -5: the filter
-    (s + 5)^2 and mu = exp(-5 dt)) at the samples and at mid-period, and beta by
-    Simpson's rule, sigma_{k+1} + beta_k = mu (sigma_k + beta_{k-1}) at every sample
+    (s + 5)^2 and mu = exp(-5 dt)) at every recorded step, and beta, sigma's mean over
+    the period less the mean of its ends, by Simpson's composite rule over the ten
+    recorded steps, sigma_{k+1} + beta_k = mu (sigma_k + beta_{k-1}) at every sample
     (the plant is the nominal model, integrated at the prediction's step)."""
     d = design_of("maglev")
     run = dict(MAGLEV, t_final=1.0)
@@ -68,8 +69,11 @@ def test_the_recorded_run_obeys_the_sampled_equation():
 
     beta_before, residuals = 0.0, []
     for k in range(round(run["t_final"] / dt)):
-        start, middle, end = sigma(k * every), sigma(k * every + 5), sigma((k + 1) * every)
-        beta = 2 / 3 * (middle - (start + end) / 2)
+        values = [sigma(k * every + j) for j in range(every + 1)]
+        start, end = values[0], values[-1]
+        mean = (start + end + sum((4 if j % 2 else 2) * values[j] for j in range(1, every))
+                ) / (3 * every)
+        beta = mean - (start + end) / 2
         residuals.append(end + beta - mu * (start + beta_before))
         beta_before = beta
     assert max(map(abs, residuals)) < 1e-9 * max(1.0, abs(sigma(0)))
@@ -130,10 +134,10 @@ def test_the_seed_example_keeps_its_compensator(pendulum):
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
 def test_the_kernel_runs_the_same_step_with_a_compensator(pendulum):
-    """(After 13 s of the seed sine, rounding differences between the engines'
-    math libraries meet an ill-conditioned sampled equation near u = 0, and the
-    runs part at 1e-12, growing to 1e-7 by 20 s.)"""
-    seed = ("0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 10.0)
+    """(After 7.5 s of the seed sine, rounding differences between the engines'
+    math libraries meet the third-order reading's alternating mode (the class's
+    docstring), and the runs part at 1e-12, growing to 8e-8 by 10 s.)"""
+    seed = ("0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 7.0)
     run = dict(gains=[2, 6, 4], controller="sampled", controller_options={"order": 3})
     python = fi.simulate(pendulum, *seed, **run)
     kernel = fi.simulate(pendulum, *seed, engine="numba", **run)

@@ -38,7 +38,7 @@ from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
 from ..program.observer import LoopSensing
-from ..program.sampled import sampled_coefficients, sampled_functions
+from ..program.sampled import sampled_coefficients, sampled_functions, sampled_prediction
 from ..laws.sampled import sampled_order
 from ..laws.sensing import OBSERVER_FUNCTIONS, loop_inputs, sensing_functions
 from ..program.shaped import shaped_functions
@@ -150,8 +150,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         program.append(score(n))
     if shaped:
         program.append(advance(n, shaped["substeps"]))
-    if sampled:                # (half a period: the mid-period state is predicted too)
-        program.append(advance(n, sampled["substeps"] // 2))
+    if sampled:                # (over the quadrature's sub-intervals)
+        program.append(sampled_prediction(n, sampled["substeps"]))
     program += sense.functions()
     parts.append(python_source(program))
     degree = step.degree
@@ -178,7 +178,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
     if sampled:
         parts.append(python_source(sampled_functions(n, m, degree, sampled["coefficients"],
-                                                     sampled["order"])))
+                                                     sampled["order"], sampled["substeps"])))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [function for record in (False, True) for function in run(
         n, m, degree, len(margins), len(params), len(swept), frozenset(metrics), check_sign,

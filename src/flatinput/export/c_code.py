@@ -48,7 +48,7 @@ from ..program.actuator import actuator
 from ..program.expressions import expression_function
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
-from ..program.sampled import sampled_coefficients, sampled_functions
+from ..program.sampled import sampled_coefficients, sampled_functions, sampled_prediction
 from ..laws.sampled import sampled_order
 from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from ..laws.stepgen import controller_step
@@ -299,8 +299,8 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
                  and degree == 2)
     if lookahead or law or estimated:
-        substeps = options["substeps"] // (2 if law == "sampled" else 1) if law else None
-        parts.append(_prediction_c(step, fields, prefix, p, lookahead, substeps,
+        ahead = law and {"sampled": sampled_prediction}.get(law, advance)(n, options["substeps"])
+        parts.append(_prediction_c(step, fields, prefix, p, lookahead, ahead,
                                    margins=lookahead or law == "shaped"
                                    or estimated == "highgain"))
     parts.append("/* The actuator (the step program's). */\n"
@@ -326,14 +326,14 @@ static int {prefix}_step_input(const double *x, const double *h, double v, doubl
 
 
 def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
-                  substeps: int | None, margins: bool = True) -> str:
+                  ahead: sp.codegen.ast.FunctionDefinition | None, margins: bool = True) -> str:
     """The step program's predictions (:mod:`flatinput.program.prediction`), printed:
     the controller model's right-hand side, det Q and domain margins, the RK4 step,
     ``worst`` (the smallest margin at a state), the tie rule ``rounded``, and with
-    ``lookahead`` (its root choice between two roots) ``lookahead_score``, with
-    ``substeps`` (the shaped search, the sampled law) ``advance``.  Each is named
+    ``lookahead`` (its root choice between two roots) ``lookahead_score``, and
+    ``ahead``, the shaped search's or the sampled law's prediction.  Each is named
     ``<prefix>_<name>`` and takes the state as scalars; without ``margins`` (a law
-    that reads no domain margin) only the right-hand side, RK4 and ``advance``."""
+    that reads no domain margin) only the right-hand side, RK4 and ``ahead``."""
     n, fn = step.n, step.functions
     k = len(fn["margins_nominal"][1]) if step.has_margins else 0
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
@@ -349,8 +349,8 @@ def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
                     worst(n, k)]
     if lookahead:                     # (C warns of a static function never called)
         program += [rounded(), score(n)]
-    if substeps:
-        program.append(advance(n, substeps))
+    if ahead is not None:
+        program.append(ahead)
     return ("/* Predictions on the controller's model (the step program's). */\n"
             + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
 
@@ -389,7 +389,7 @@ def _search_c(step, fields, prefix: str, p: str, law: str, options: dict) -> str
                for name in pieces]
     if law == "sampled":
         program += sampled_functions(step.n, step.m, step.degree, options["coefficients"],
-                                     options["order"])
+                                     options["order"], options["substeps"])
         return ("/* The sampled law's step (the step program's). */\n"
                 + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
                            read_only={"window", "limits"}))

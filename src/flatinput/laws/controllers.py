@@ -365,11 +365,12 @@ def _answer(step: Step, previous: float) -> tuple:
 _ACTUATOR = python_functions([actuator()], {})["actuator"]
 
 
-def search_namespace(model, comp: Compensator, substeps: int) -> dict:
+def search_namespace(model, comp: Compensator, substeps: int, name: str = "advance") -> dict:
     """What a printed search (shaped, sampled) calls, for the Python target: the
     compensator's and the model's pieces under numba's error model (an undefined
     value is NaN, a failed solve no root), so that a rollout through an undefined
-    point scores inf as in the kernel; ``advance`` takes ``substeps`` RK4 steps."""
+    point scores inf as in the kernel; ``name`` (the prediction) takes ``substeps``
+    RK4 steps."""
     n, m = model.n, comp.m
     printed = comp.step_functions                     # its own printed step
     candidates = _undefined(printed["candidates"], 0, failed=-1)
@@ -382,7 +383,7 @@ def search_namespace(model, comp: Compensator, substeps: int) -> dict:
 
     return {"candidates": candidates, "choose": choose, "compensate": compensate,
             "actuator": _ACTUATOR,
-            "advance": _undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
+            name: _undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
             "worst": lambda *a: model.worst_margin(a[:n], a[n]),
             "det_q": _undefined(lambda *a: model.det_q(*a)[0], 0),
             "rounded": model.rounded,

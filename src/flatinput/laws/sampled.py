@@ -18,7 +18,7 @@ from .controllers import FeedbackController, feedback_demand, search_namespace, 
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
-from ..program.sampled import sampled_coefficients, sampled_functions
+from ..program.sampled import quadrature_intervals, sampled_coefficients, sampled_functions
 
 __all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS", "sampled_order"]
 
@@ -47,10 +47,12 @@ class SampledFeedbackController(FeedbackController):
     so its tracking error is first order in dt (and large where the plant has a
     fast mode against dt).  This law chooses the held u[k] by what holding it
     does: the nominal model predicts the output's derivatives Phi_0..Phi_{n-1}
-    at t_k + dt/2 and t_{k+1} (RK4, ``substeps`` steps a period), and u[k] solves
+    along the period (RK4, ``substeps`` steps a period), and u[k] solves
     sigma(t_{k+1}) + beta_k = mu (sigma(t_k) + beta_{k-1}), where sigma is the
     output error filtered by the gains' poles but the fastest real one, p,
-    mu = exp(p dt), and beta the curvature of sigma over the period.  Where
+    mu = exp(p dt), and beta the curvature of sigma over the period (Simpson's
+    composite rule over up to ten sub-intervals: on the Van de Vusse CSTR, whose
+    internal mode is 2.5 / dt, three points left 9.4e-4, ten 1.9e-4).  Where
     Phi_i depends on the input (the compensator's part, m >= 1), the held inputs
     are read as period averages of a smooth input
     (:mod:`flatinput.program.sampled`).  The compensator's root (with its root
@@ -59,7 +61,7 @@ class SampledFeedbackController(FeedbackController):
     counted degraded.
 
     Measured (``benchmarks/sampled.py``, settled RMS error in the same loop):
-    magnetic levitation at dt = 0.01 (m = 0), 9.1e-8 against 2.6e-3 for the
+    magnetic levitation at dt = 0.01 (m = 0), 8.9e-8 against 2.6e-3 for the
     continuous law and 1.1e-6 for NMPC, third order in dt; the DC motor (m = 1,
     relative degree regular: ``order`` 3 by default) 4.5e-8, 3.7e-6 with
     ``order=2`` (continuous law 1.1e-3, NMPC 1.1e-8); the seed's pendulum sine
@@ -103,9 +105,11 @@ class SampledFeedbackController(FeedbackController):
         places = max(degree, 1)
         self._arrays = (np.empty(places), np.empty(places), np.empty(degree + 1))
         coefficients = sampled_coefficients(self.gains, compensator.dt)
+        substeps = self.options["substeps"]
         self._step = python_functions(
-            sampled_functions(n, compensator.m, degree, coefficients, order),
-            search_namespace(model, compensator, self.options["substeps"] // 2))["sampled_step"]
+            sampled_functions(n, compensator.m, degree, coefficients, order, substeps),
+            search_namespace(model, compensator, substeps // quadrature_intervals(substeps),
+                             "advance_sampled"))["sampled_step"]
 
     def step(self, t, x, ref):
         previewed = self.previewed()

@@ -94,12 +94,12 @@ def score(n: int) -> FunctionDefinition:
     return definition("lookahead_score", [*x, u, dt], body)
 
 
-def advance(n: int, substeps: int) -> FunctionDefinition:
-    """``advance(x_0.., u, dt)``: the state after holding u for one period dt on the
-    nominal model (``substeps`` RK4 steps)."""
+def advance(n: int, substeps: int, name: str = "advance") -> FunctionDefinition:
+    """``name(x_0.., u, dt)``: the state after holding u for a time dt on the nominal
+    model (``substeps`` RK4 steps)."""
     x, u, dt = scalars("x", n), sp.Symbol("u"), sp.Symbol("dt")
     i = sp.Symbol("i", integer=True)
     body = [For(i, sp.Range(int(substeps)),
                 [Unpack(x, call("rk4_nominal", *x, u, dt / int(substeps)))]),
             Results(x)]
-    return definition("advance", [*x, u, dt], body)
+    return definition(name, [*x, u, dt], body)

@@ -12,15 +12,15 @@ but the fastest real one, p), it solves
 
 for u[k], where sigma(t_{k+1}) is predicted by holding u[k] on the nominal
 model (RK4) and beta_k is the curvature of sigma over the period (its mean
-minus the mean of its ends, by Simpson's rule with the predicted mid-period
-state).  Held input makes sigma bulge between samples; without beta that bulge
-is an offset of order dt^2 in the error.
+minus the mean of its ends, by Simpson's composite rule over the predicted
+path, :func:`quadrature_intervals`).  Held input makes sigma bulge between
+samples; without beta that bulge is an offset of order dt^2 in the error.
 
 Where Phi_i depends on the input (i >= r, the compensator's part), the held
 inputs are read as the averages over their periods of a smooth input, whose
 value and derivatives u_0..u_{m-1} at a time are those of the polynomial of
 degree m + order - 2 with the last m + order - 1 averages (:func:`reconstruction`):
-u[k], ... at t_{k+1}, one sample older at t_k (and their mean at mid-period).
+u[k], ... at t_{k+1}, one sample older at t_k (and linear between them).
 This keeps the seed's n-th order error dynamics and its compensator; the
 reading is of that ``order`` in dt.
 
@@ -29,8 +29,8 @@ The functions take the step program's convention
 ``past_0``, ... = u[k-m-1], ... (order - 1 of them, for m >= 1), and one more
 array, ``window``:
 the reference at t_k, t_k + dt/2 and t_k + dt (row j holds y*, ..., y*^(n) at
-``window[j * (n + 1) + i]``).  They call ``advance`` (half a period, on the
-nominal model), ``phi_lower`` and ``compensate``, whose root starts the secant
+``window[j * (n + 1) + i]``).  They call ``advance_sampled`` (the nominal model
+over one quadrature sub-interval), ``phi_lower`` and ``compensate``, whose root starts the secant
 iteration: the root choice of the compensator (nearest, lookahead) picks the
 branch, the sampled equation moves the input along it.
 """
@@ -45,9 +45,11 @@ from sympy.codegen.ast import Assignment, For, FunctionDefinition, break_
 
 from ..errors import OptionError
 from .compensation import DEGRADED, LIMITS, NO_ROOT, work_arrays
+from .prediction import advance
 from .nodes import If, Results, Unpack, call, definition, isfinite, negation, scalars
 
-__all__ = ["sampled_functions", "sampled_coefficients", "reconstruction", "SECANT_ITERATIONS",
+__all__ = ["sampled_functions", "sampled_coefficients", "reconstruction", "quadrature_intervals",
+           "sampled_prediction", "SECANT_ITERATIONS",
            "SECANT_TOLERANCE"]
 
 #: Secant iterations on the sampled equation at most (it converges in 3-6).
@@ -130,30 +132,63 @@ def _sigma(n: int, c, row: int, phi) -> sp.Expr:
     return sum(w * (phi[i] - window[row * (n + 1) + i]) for i, w in enumerate(weights))
 
 
-def sampled_error(n: int, m: int, coefficients, order: int = 3) -> FunctionDefinition:
+def quadrature_intervals(substeps: int) -> int:
+    """The sub-intervals of the period over which sigma's mean is taken by Simpson's
+    composite rule: ``substeps`` (even) up to 10, else its largest even divisor up to
+    10 (each sub-interval is then substeps / intervals RK4 steps)."""
+    return max(k for k in range(2, 11, 2) if substeps % k == 0)
+
+
+def sampled_error(n: int, m: int, coefficients, order: int = 3, intervals: int = 2
+                  ) -> FunctionDefinition:
     """``sampled_error(x.., w, h.., past.., dt, window, s0, beta0, start..)``:
     ``(g, beta)``, the sampled equation's residual for holding w from x (sigma(t_k) =
     s0, the last period's curvature beta0, the input's derivatives at t_k
-    ``start``) and the curvature beta of this period.  At mid-period the input's
-    derivatives are the mean of those at the period's ends, so that beta is the
-    curvature of the state's path alone (measured: on the DC motor 4.5e-8 against
-    9.2e-7 with the reconstruction's own mid-period value)."""
+    ``start``) and the curvature beta of this period.
+
+    beta is the mean of sigma over the period less the mean of its ends.  The
+    state's part of sigma (the output derivatives) is integrated by Simpson's
+    composite rule over ``intervals`` sub-intervals (``advance_sampled`` predicts
+    one); the reference's part, smooth, by Simpson's rule on the window.  Inside
+    the period the input's derivatives are interpolated linearly between those at
+    its ends, so that beta is the curvature of the state's path alone (measured:
+    on the DC motor 4.5e-8 against 9.2e-7 with the reconstruction's own
+    mid-period value).  Over a fast mode three points are not enough: on the Van
+    de Vusse CSTR (internal eigenvalue -250 1/h, dt = 0.01 h) one interval pair
+    leaves a settled error of 9.4e-4."""
     *c, mu = (sp.Float(a) for a in coefficients)
-    x, xm, xe, phi = scalars("x", n), scalars("xm", n), scalars("xe", n), scalars("phi", n)
+    x, xs, phi = scalars("x", n), scalars("xs", n), scalars("phi", n)
     h, past, start = scalars("h", m), scalars("past", order - 2 if m else 0), scalars("start", m)
-    w, dt, s0, beta0, fm, fe, beta = sp.symbols("w dt s0 beta0 fm fe beta")
+    w, dt, s0, beta0, total, first, last, beta = sp.symbols(
+        "w dt s0 beta0 total first last beta")
+    window = sp.IndexedBase("window")
     end = _inputs(m, 1.0, [w, *h, *past], dt, order)
-    half = sp.Float(0.5) * dt
-    body = [Unpack(xm, call("advance", *x, w, half)),
-            Unpack(phi, call("phi_lower", *xm, *(sp.Float(0.5) * (a + b)
-                                                 for a, b in zip(start, end)))),
-            Assignment(fm, _sigma(n, c, 1, phi)),
-            Unpack(xe, call("advance", *xm, w, half)),
-            Unpack(phi, call("phi_lower", *xe, *end)),
-            Assignment(fe, _sigma(n, c, 2, phi)),
-            Assignment(beta, sp.Rational(2, 3) * (fm - sp.Float(0.5) * (s0 + fe))),
-            Results([fe + beta - mu * (s0 + beta0), beta])]
-    parameters = [*x, w, *h, *past, dt, sp.IndexedBase("window"), s0, beta0, *start]
+    weights = [*c, sp.Float(1.0)]
+
+    def state_part(phi) -> sp.Expr:        # sigma's output-derivative part
+        return sum(a * b for a, b in zip(weights, phi))
+
+    def reference_part(row: int) -> sp.Expr:
+        return sum(a * window[row * (n + 1) + i] for i, a in enumerate(weights))
+
+    body = [Unpack(phi, call("phi_lower", *x, *start)),
+            Assignment(first, state_part(phi)), Assignment(total, first),
+            *(Assignment(a, b) for a, b in zip(xs, x))]
+    for j in range(1, intervals + 1):
+        theta = sp.Rational(j, intervals)
+        inputs = end if j == intervals else [a + sp.Float(float(theta)) * (b - a)
+                                             for a, b in zip(start, end)]
+        body += [Unpack(xs, call("advance_sampled", *xs, w, dt / intervals)),
+                 Unpack(phi, call("phi_lower", *xs, *inputs))]
+        if j < intervals:
+            body.append(Assignment(total, total + (4 if j % 2 else 2) * state_part(phi)))
+    r0, rm, re = (reference_part(row) for row in range(3))
+    mean = (total + sp.Symbol("last")) / (3 * intervals)
+    body += [Assignment(last, state_part(phi)),
+             Assignment(beta, mean - sp.Float(0.5) * (first + last)
+                        - sp.Rational(2, 3) * (rm - sp.Float(0.5) * (r0 + re))),
+             Results([last - re + beta - mu * (s0 + beta0), beta])]
+    parameters = [*x, w, *h, *past, dt, window, s0, beta0, *start]
     return definition("sampled_error", parameters, body)
 
 
@@ -204,9 +239,16 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
     return definition("sampled_step", parameters, body)
 
 
-def sampled_functions(n: int, m: int, degree: int, coefficients, order: int = 3) -> list:
+def sampled_prediction(n: int, substeps: int) -> FunctionDefinition:
+    """``advance_sampled``: the nominal model over one of the quadrature's sub-intervals
+    (``substeps`` RK4 steps a period in all)."""
+    return advance(n, substeps // quadrature_intervals(substeps), "advance_sampled")
+
+
+def sampled_functions(n: int, m: int, degree: int, coefficients, order: int = 3,
+                      substeps: int = 2) -> list:
     """``sampled_error`` and ``sampled_step`` for the coefficients of
-    :func:`sampled_coefficients` and the reconstruction's ``order`` (``advance``
-    must do half a period)."""
-    return [sampled_error(n, m, coefficients, order),
+    :func:`sampled_coefficients`, the reconstruction's ``order`` and the prediction's
+    ``substeps`` a period (which set the quadrature, :func:`quadrature_intervals`)."""
+    return [sampled_error(n, m, coefficients, order, quadrature_intervals(substeps)),
             sampled_step(n, m, degree, coefficients, order)]
