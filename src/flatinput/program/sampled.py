@@ -30,8 +30,8 @@ The functions take the step program's convention
 array, ``window``:
 the reference at t_k, t_k + dt/2 and t_k + dt (row j holds y*, ..., y*^(n) at
 ``window[j * (n + 1) + i]``).  They call ``advance_sampled`` (the nominal model
-over one quadrature sub-interval), ``phi_lower`` and ``compensate``, whose root starts the secant
-iteration: the root choice of the compensator (nearest, lookahead) picks the
+over one quadrature sub-interval), ``phi_lower`` and ``compensate``, whose root
+starts the secant iteration: the root choice of the compensator (nearest, lookahead) picks the
 branch, the sampled equation moves the input along it.
 """
 
@@ -154,8 +154,8 @@ def sampled_error(n: int, m: int, coefficients, order: int = 3, intervals: int =
     its ends, so that beta is the curvature of the state's path alone (measured:
     on the DC motor 4.5e-8 against 9.2e-7 with the reconstruction's own
     mid-period value).  Over a fast mode three points are not enough: on the Van
-    de Vusse CSTR (internal eigenvalue -250 1/h, dt = 0.01 h) one interval pair
-    leaves a settled error of 9.4e-4."""
+    de Vusse CSTR (internal eigenvalue -250 1/h, dt = 0.01 h) they left a settled
+    error of 9.4e-4, ten sub-intervals 1.9e-4."""
     *c, mu = (sp.Float(a) for a in coefficients)
     x, xs, phi = scalars("x", n), scalars("xs", n), scalars("phi", n)
     h, past, start = scalars("h", m), scalars("past", order - 2 if m else 0), scalars("start", m)
@@ -171,8 +171,8 @@ def sampled_error(n: int, m: int, coefficients, order: int = 3, intervals: int =
     def reference_part(row: int) -> sp.Expr:
         return sum(a * window[row * (n + 1) + i] for i, a in enumerate(weights))
 
-    body = [Unpack(phi, call("phi_lower", *x, *start)),
-            Assignment(first, state_part(phi)), Assignment(total, first),
+    r0, rm, re = (reference_part(row) for row in range(3))
+    body = [Assignment(first, s0 + r0), Assignment(total, first),      # (s0 = first - r0)
             *(Assignment(a, b) for a, b in zip(xs, x))]
     for j in range(1, intervals + 1):
         theta = sp.Rational(j, intervals)
@@ -182,8 +182,7 @@ def sampled_error(n: int, m: int, coefficients, order: int = 3, intervals: int =
                  Unpack(phi, call("phi_lower", *xs, *inputs))]
         if j < intervals:
             body.append(Assignment(total, total + (4 if j % 2 else 2) * state_part(phi)))
-    r0, rm, re = (reference_part(row) for row in range(3))
-    mean = (total + sp.Symbol("last")) / (3 * intervals)
+    mean = (total + last) / (3 * intervals)
     body += [Assignment(last, state_part(phi)),
              Assignment(beta, mean - sp.Float(0.5) * (first + last)
                         - sp.Rational(2, 3) * (rm - sp.Float(0.5) * (r0 + re))),
