@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import flatinput as fi
+from flatinput.laws.sampled import sampled_order
 from flatinput.cli import main
 from flatinput.engines.codegen import numba_available
 from flatinput.program.sampled import reconstruction, sampled_coefficients
@@ -83,13 +84,26 @@ def test_the_recorded_run_obeys_the_sampled_equation():
 def test_a_relative_degree_two_plant_with_an_internal_state():
     """m = 1: the compensator's part of the outputs reads the held inputs as period
     averages (read as is, the held input leaves 1.3e-3, first order: measured); the
-    third-order reading, the default where the relative degree is regular on the
-    domain as here, gains another factor of 80."""
+    fourth-order reading, the default where the relative degree is regular on the
+    domain as here, gains another factor of 100 on the second-order one."""
     d = design_of("dcmotor_field")
     assert d.relative_degree_singular_set.on_domain == "nonzero"
     held, default = settled(d, "feedback", MOTOR), settled(d, "sampled", MOTOR)
     second = settled(d, "sampled", MOTOR, controller_options={"order": 2})
     assert second < held / 100 and default < 1e-7 and default < second / 10
+
+
+def test_the_fourth_order_reading_beats_the_third_on_slotine_and_lis_example():
+    """The default reading where the relative degree is regular is of order 4: on
+    Slotine & Li's example (r = 2, m = 1, dt = 0.05) it settles to 5.5e-7 against
+    the third order's 1.2e-6 (measured; NMPC in the same loop 7.2e-8)."""
+    d = design_of("slotine_io3")
+    run = dict(reference="0.2*sin(t)", x0=[0, 0, 0], poles=[-2, -2, -2], t_final=20,
+               dt=0.05, h=0.005)
+    assert sampled_order(d, {"order": "auto"}) == 4
+    default = settled(d, "sampled", run)
+    third = settled(d, "sampled", run, controller_options={"order": 3})
+    assert default < third / 2 and default < 7.2e-7
 
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
@@ -175,7 +189,7 @@ def test_the_input_is_read_as_period_averages():
 
 @pytest.mark.parametrize("options, needle", [
     ({"substeps": 3}, "even whole number"), ({"substeps": 0}, "even whole number"),
-    ({"order": 4}, "order must be 2 or 3 (or auto)"),
+    ({"order": 5}, "order must be 2, 3 or 4 (or auto)"),
     ({"horizon": 5}, "unknown sampled option(s) horizon")])
 def test_bad_options_are_named(pendulum, options, needle):
     with pytest.raises(fi.OptionError) as error:

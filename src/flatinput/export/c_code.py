@@ -28,7 +28,7 @@ struct gains ``double lead``, the offset that won the last sample), and ``ref``
 holds ``<NAME>_PREVIEW`` rows of y*, ..., y*^(n): the reference at t, t + dt,
 ..., t + horizon dt.  With ``controller="sampled"`` the step solves the sampled-data
 law's equation (:mod:`flatinput.program.sampled`; the struct gains ``double beta``
-and, for m >= 1, ``double past[2]``), and ``ref`` holds ``<NAME>_WINDOW`` = 3 rows:
+and, for m >= 1, ``double past[3]``), and ``ref`` holds ``<NAME>_WINDOW`` = 3 rows:
 the reference at t, t + dt/2 and t + dt.  Its coefficients come from the exported
 gains and dt.
 """
@@ -48,7 +48,7 @@ from ..program.actuator import actuator
 from ..program.expressions import expression_function
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
-from ..program.sampled import sampled_coefficients, sampled_functions, sampled_prediction
+from ..program.sampled import OLDER, sampled_coefficients, sampled_functions, sampled_prediction
 from ..laws.sampled import sampled_order
 from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
 from ..laws.stepgen import controller_step
@@ -234,8 +234,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
                  f": {upper}_SINGULAR;",
                  "    }"]
     elif sampled:
-        places, degree = max(step.degree, 1), step.degree
-        older = min(options["order"] - 1, 2) if m else 0
+        places, degree, older = max(step.degree, 1), step.degree, options["order"] - 1 if m else 0
         arguments = ", ".join(a for a in (_spelled("x", n), _spelled("c->history", m),
                                           _spelled("c->past", older)) if a)
         body += ["    {   /* the sampled equation, from the compensator's root */",
@@ -248,8 +247,9 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
                  f"        if (c->status != {upper}_SINGULAR) c->beta = r_[2];",
                  "    }"]
         if m:
-            body.append(f"    if (c->status != {upper}_SINGULAR) {{ c->past[1] = c->past[0]; "
-                        f"c->past[0] = c->history[{m - 1}]; }}")
+            shift = "".join(f"c->past[{i}] = c->past[{i - 1}]; " for i in range(OLDER - 1, 0, -1))
+            body.append(f"    if (c->status != {upper}_SINGULAR) {{ {shift}c->past[0] = "
+                        f"c->history[{m - 1}]; }}")
     else:
         body.append(f"    c->status = {prefix}_step_input(x, c->history, v, previous, dt, limits, "
                     f"{P}, &u);")

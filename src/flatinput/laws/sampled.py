@@ -18,26 +18,27 @@ from .controllers import FeedbackController, feedback_demand, search_namespace, 
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
-from ..program.sampled import quadrature_intervals, sampled_coefficients, sampled_functions
+from ..program.sampled import (ORDERS, quadrature_intervals, sampled_coefficients,
+                               sampled_functions)
 
 __all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS", "sampled_order"]
 
 #: The options of :class:`SampledFeedbackController` and their defaults.
 SAMPLED_OPTIONS: dict[str, float] = {
     "substeps": 10,     # RK4 steps of the prediction over one period (even)
-    "order": "auto",    # of the held inputs' reading as period averages: 2, 3 or "auto"
+    "order": "auto",    # of the held inputs' reading as period averages: 2, 3, 4 or "auto"
 }
 
 
 def sampled_order(design, options) -> int:
-    """The order of the held inputs' reading: the option, or for ``"auto"`` 3 where the
+    """The order of the held inputs' reading: the option, or for ``"auto"`` 4 where the
     design shows its relative degree regular on the domain (b = dPhi_r/du_0 nonzero) and
-    2 elsewhere, where the third-order reading meets the singular set badly (the
-    pendulum: an alternating input mode, steps without a root)."""
+    2 elsewhere, where the higher readings meet the singular set badly (the pendulum,
+    order 3: an alternating input mode, steps without a root)."""
     order = options.get("order", "auto")
     if order != "auto":
         return int(order)
-    return 3 if design.relative_degree_singular_set.on_domain == "nonzero" else 2
+    return max(ORDERS) if design.relative_degree_singular_set.on_domain == "nonzero" else 2
 
 
 class SampledFeedbackController(FeedbackController):
@@ -63,8 +64,10 @@ class SampledFeedbackController(FeedbackController):
     Measured (``benchmarks/sampled.py``, settled RMS error in the same loop):
     magnetic levitation at dt = 0.01 (m = 0), 8.9e-8 against 2.6e-3 for the
     continuous law and 1.1e-6 for NMPC, third order in dt; the DC motor (m = 1,
-    relative degree regular: ``order`` 3 by default) 4.5e-8, 3.7e-6 with
-    ``order=2`` (continuous law 1.1e-3, NMPC 1.1e-8); the seed's pendulum sine
+    relative degree regular: ``order`` 4 by default) 3.8e-8, 4.5e-8 with
+    ``order=3``, 3.7e-6 with ``order=2`` (continuous law 1.1e-3, NMPC 1.1e-8);
+    Slotine & Li's example 5.5e-7, 1.2e-6 with ``order=3`` (NMPC 7.2e-8); the
+    seed's pendulum sine
     (relative degree singular at u = 0: ``order`` 2 by default) 1.9e-7
     (continuous law 3.8e-4, NMPC 2.1e-8).  There the third-order reading has an
     alternating input mode (with the state held, a perturbation grows 2.3 times
@@ -86,9 +89,9 @@ class SampledFeedbackController(FeedbackController):
             raise OptionError(f"sampled option substeps must be an even whole number in "
                              f"[2, 1000], got {substeps!r}", field="controller_options")
         order = merged["order"]
-        if order != "auto" and (isinstance(order, bool) or order not in (2, 3)):
-            raise OptionError(f"sampled option order must be 2 or 3 (or auto), got {order!r}",
-                             field="controller_options")
+        if order != "auto" and (isinstance(order, bool) or order not in ORDERS):
+            raise OptionError(f"sampled option order must be 2, 3 or 4 (or auto), got "
+                             f"{order!r}", field="controller_options")
         return {"substeps": int(substeps), "order": order if order == "auto" else int(order)}
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,

@@ -33,6 +33,7 @@ from .compensation import DEGRADED, LIMITS as _limits, NO_ROOT, work_arrays
 from .observer import LoopSensing
 from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
+from .sampled import OLDER
 from .sums import RunningSums
 
 __all__ = ["run", "signum", "ROW", "SETTINGS"]
@@ -60,8 +61,8 @@ _values, _plant, _gains, _settings, _noise, _out, _xs, _us, _ys, _yr, _ufs = (
 # the actuator's limits, and the law's own answer before them
 _u_min, _u_max, _du_max, _asked, _step_max = sp.symbols("u_min u_max du_max asked step_max")
 _near = sp.Float(1e-9)     # an input this close (relative) to a limit is at it
-# the sampled law's inputs older than the history: u[k-m-1], u[k-m-2]
-_past = sp.symbols("past_0 past_1")
+# the sampled law's inputs older than the history: u[k-m-1], u[k-m-2], ...
+_past = scalars("past", OLDER)
 
 
 def signum(name: str = "signum"):
@@ -274,8 +275,8 @@ class _Loop:
                        Assignment(_demand, r[n] + sum(_gains[i] * (r[i] - y[i])
                                                       for i in range(n)))]
         demand.append(Assignment(_previous, _held))
-        older = ([Assignment(_past[1], _past[0]), Assignment(_past[0], hs[m - 1])]
-                 if self.sampled and m else [])
+        older = ([*(Assignment(_past[i], _past[i - 1]) for i in range(OLDER - 1, 0, -1)),
+                  Assignment(_past[0], hs[m - 1])] if self.sampled and m else [])
         history = older + [Assignment(hs[i], hs[i - 1]) for i in range(m - 1, 0, -1)] + (
             [Assignment(hs[0], _u)] if m else [])
         return [

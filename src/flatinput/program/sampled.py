@@ -49,8 +49,14 @@ from .prediction import advance
 from .nodes import If, Results, Unpack, call, definition, isfinite, negation, scalars
 
 __all__ = ["sampled_functions", "sampled_coefficients", "reconstruction", "quadrature_intervals",
-           "sampled_prediction", "SECANT_ITERATIONS",
+           "sampled_prediction", "ORDERS", "OLDER", "SECANT_ITERATIONS",
            "SECANT_TOLERANCE"]
+
+#: The orders of the held inputs' reading (:func:`reconstruction`) the law offers.
+ORDERS = (2, 3, 4)
+
+#: The inputs older than the history that the highest order reads: u[k-m-1], ...
+OLDER = max(ORDERS) - 1
 
 #: Secant iterations on the sampled equation at most (it converges in 3-6).
 SECANT_ITERATIONS = 30
