@@ -202,10 +202,7 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
     """``sampled_step(x.., h.., past.., demand, previous, dt, window, beta,
     found, ranked, coeff, limits)``: ``(u, flag, beta)`` at one sample.  The compensator's
     answer to the continuous demand starts a secant iteration on the sampled
-    equation; where it finds no root, or one nearer another of the compensator's
-    roots than its own (on another branch: the pendulum's seed sine at dt/4 settled
-    to 0.38 with such steps, 0.017 without), that answer is taken and flagged
-    degraded."""
+    equation; where it finds no root, that answer is taken and flagged degraded."""
     *c, _ = (sp.Float(a) for a in coefficients)
     x, h, phi = scalars("x", n), scalars("h", m), scalars("phi", n)
     past = scalars("past", order - 1 if m else 0)
@@ -213,8 +210,6 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
         "demand previous dt beta u flag s0 wa wb ga gb bb nxt done")
     window = sp.IndexedBase("window")
     found, ranked, coeff = work_arrays(degree)
-    count, crossed, j = sp.Symbol("count", integer=True), sp.Symbol("crossed"), sp.Symbol(
-        "j", integer=True)
 
     start = scalars("start", m)
 
@@ -242,15 +237,7 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
             Assignment(wb, nxt), error(wb, gb, bb),
             If(abs(wb - wa) <= SECANT_TOLERANCE * (1 + abs(wb)), [
                 If(isfinite(gb), [Assignment(done, 1.0)]), break_])]),
-        # the root moves along the compensator's branch: one nearer another of its roots
-        # has crossed to that branch
-        Assignment(count, call("candidates", *x, *h, demand, previous, dt, found, ranked,
-                               coeff)),
-        Assignment(crossed, 0.0),
-        For(j, sp.Range(0, count), [
-            If(abs(wb - ranked[j]) < abs(wb - u) - sp.Float(1e-12),
-               [Assignment(crossed, 1.0)])]),
-        If(sp.And(done > 0, crossed <= 0), [Results([wb, flag, bb])]),
+        If(done > 0, [Results([wb, flag, bb])]),
         Results([u, DEGRADED, beta])]
     parameters = [*x, *h, *past, demand, previous, dt, window, beta, found, ranked, coeff,
                   LIMITS]
