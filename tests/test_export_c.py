@@ -91,7 +91,13 @@ def test_every_export_compiles_clean_with_clang(tmp_path, model):
 
 
 def _build(tmp_path, name, extra=""):
-    sources = [str(tmp_path / f"{name}_controller.c")]
+    """The exported controller ``name`` (and ``extra`` C) as a shared library, with
+    ``<name>_controller_size()``, the struct's size, for :func:`_mirrored`."""
+    sources = [str(tmp_path / f"{name}_controller.c"), str(tmp_path / "size.c")]
+    (tmp_path / "size.c").write_text(
+        f'#include <stddef.h>\n#include "{name}_controller.h"\n'
+        f"size_t {name}_controller_size(void);\n"
+        f"size_t {name}_controller_size(void) {{ return sizeof(struct {name}_controller); }}\n")
     if extra:
         (tmp_path / "loop.c").write_text(extra)
         sources.append(str(tmp_path / "loop.c"))
@@ -100,6 +106,16 @@ def _build(tmp_path, name, extra=""):
                     "-I", str(tmp_path), *sources, "-o", str(library), "-lm"], check=True,
                    capture_output=True)
     return ctypes.CDLL(str(library))
+
+
+def _mirrored(lib, name: str, struct):
+    """A ``struct`` (a ctypes mirror of the exported one) after checking it is as large
+    as C's: a shorter one would let the library write past its end, into the
+    interpreter's memory."""
+    size = getattr(lib, f"{name}_controller_size")
+    size.restype = ctypes.c_size_t
+    assert ctypes.sizeof(struct) == size()
+    return struct()
 
 
 def _controller_struct(n, m, parameters=()):
@@ -140,8 +156,8 @@ def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, refere
     A, w = reference
     result = fi.simulate(d, f"{A}*sin({w}*t)", x0, 20.0, gains=gains, compensator=compensator)
     assert result.status == "ok"
-    Controller = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
-    c = Controller()
+    c = _mirrored(lib, model, _controller_struct(d.n, d.m,
+                                                 [p.name for p in d.system.parameters]))
     getattr(lib, f"{model}_controller_init")(ctypes.byref(c), ctypes.c_double(0.0))
     step = getattr(lib, f"{model}_controller_step")
     step.restype = ctypes.c_double
@@ -177,7 +193,7 @@ def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator)
     assert "struct ballbeam_parameters {" in header.read_text()
     assert "G = 9.81" in header.read_text()
     lib = _build(tmp_path, "ballbeam")
-    c = _controller_struct(4, 1, ["B", "G"])()
+    c = _mirrored(lib, "ballbeam", _controller_struct(4, 1, ["B", "G"]))
     lib.ballbeam_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     assert (c.parameters.B, c.parameters.G) == (0.7143, 9.81)
     c.parameters.G = 9.0
@@ -251,7 +267,8 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
     nearest = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=plain)
     assert result.status == "ok"
     assert result.u[10] != pytest.approx(nearest.u[10], rel=1e-6)   # the far root
-    c = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])()
+    c = _mirrored(lib, "pendulum", _controller_struct(d.n, d.m,
+                                                      [p.name for p in d.system.parameters]))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     for k in range(200):
@@ -271,7 +288,8 @@ def test_the_status_is_per_step_and_the_header_states_the_contract(tmp_path):
                    "zero-order hold", "The model has no parameters"):
         assert needle in header, needle
     lib = _build(tmp_path, "pendulum")
-    c = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])()
+    c = _mirrored(lib, "pendulum", _controller_struct(d.n, d.m,
+                                                      [p.name for p in d.system.parameters]))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     ref = (ctypes.c_double * 4)(0.1, 0.0, 0.0, 0.0)
@@ -359,7 +377,7 @@ def test_c_shaped_step_matches_the_simulator(tmp_path, capsys, compensator, refe
                          controller="shaped", controller_options=options)
     assert result.status == "ok"
     shape = as_reference(reference).require(3)
-    c = _shaped_struct(d)()
+    c = _mirrored(lib, "pendulum", _shaped_struct(d))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     worst = 0.0
@@ -441,7 +459,7 @@ def test_c_shaped_step_matches_the_simulator_on_a_textbook_example(tmp_path):
     assert result.status == "ok" and result.tracked
     n = d.n
     shape = as_reference(reference).require(n)
-    c = _shaped_struct(d)()
+    c = _mirrored(lib, "slotine_io3", _shaped_struct(d))
     lib.slotine_io3_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.slotine_io3_controller_step.restype = ctypes.c_double
     for k in range(100):
@@ -477,7 +495,7 @@ def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch)
     fi.export_c(d, tmp_path, compensator="secant_lookahead", gains=gains)
     assert "lookahead_score" in (tmp_path / "pendulum_controller.c").read_text()
     lib = _build(tmp_path, "pendulum")
-    c = _controller_struct(d.n, d.m)()
+    c = _mirrored(lib, "pendulum", _controller_struct(d.n, d.m))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     for k in range(200):
@@ -489,9 +507,11 @@ def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch)
 
 def _sampled_struct(d):
     """The exported struct of the sampled law: the plain one, beta, and (m >= 1) the
-    two inputs older than the history."""
+    OLDER inputs older than the history (a struct shorter than C's would let the step
+    write past its end)."""
+    from flatinput.program.sampled import OLDER
     plain = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
-    extra = [("beta", ctypes.c_double)] + ([("past", ctypes.c_double * 2)] if d.m else [])
+    extra = [("beta", ctypes.c_double)] + ([("past", ctypes.c_double * OLDER)] if d.m else [])
 
     class Sampled(ctypes.Structure):
         _fields_ = [*plain._fields_, *extra]
@@ -527,7 +547,7 @@ def test_c_sampled_step_matches_the_simulator(tmp_path, model, run, options):
     n, dt = d.n, run.get("dt", 0.1)
     substeps = round(dt / run.get("h", 0.01))
     shape = as_reference(run["reference"]).require(n)
-    c = _sampled_struct(d)()
+    c = _mirrored(lib, "plant", _sampled_struct(d))
     lib.plant_controller_init(ctypes.byref(c), ctypes.c_double(run.get("u_init", 0.0)))
     lib.plant_controller_step.restype = ctypes.c_double
     for k in range(round(run["t_final"] / dt)):
