@@ -18,8 +18,7 @@ from .controllers import FeedbackController, feedback_demand, search_namespace, 
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
-from ..program.sampled import (ORDERS, quadrature_intervals, sampled_coefficients,
-                               sampled_functions)
+from ..program.sampled import ORDERS, interval_steps, sampled_coefficients, sampled_functions
 
 __all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS", "sampled_order"]
 
@@ -111,8 +110,8 @@ class SampledFeedbackController(FeedbackController):
         substeps = self.options["substeps"]
         self._step = python_functions(
             sampled_functions(n, compensator.m, degree, coefficients, order, substeps),
-            search_namespace(model, compensator, substeps // quadrature_intervals(substeps),
-                             "advance_sampled"))["sampled_step"]
+            search_namespace(model, compensator, interval_steps(substeps), "advance_sampled")
+        )["sampled_step"]
 
     def step(self, t, x, ref):
         previewed = self.previewed()

@@ -49,7 +49,7 @@ from .prediction import advance
 from .nodes import If, Results, Unpack, call, definition, isfinite, negation, scalars
 
 __all__ = ["sampled_functions", "sampled_coefficients", "reconstruction", "quadrature_intervals",
-           "sampled_prediction", "ORDERS", "OLDER", "SECANT_ITERATIONS",
+           "interval_steps", "sampled_prediction", "ORDERS", "OLDER", "SECANT_ITERATIONS",
            "SECANT_TOLERANCE"]
 
 #: The orders of the held inputs' reading (:func:`reconstruction`) the law offers.
@@ -244,10 +244,15 @@ def sampled_step(n: int, m: int, degree: int, coefficients, order: int = 3
     return definition("sampled_step", parameters, body)
 
 
+def interval_steps(substeps: int) -> int:
+    """The RK4 steps of ``advance_sampled`` over one quadrature sub-interval."""
+    return substeps // quadrature_intervals(substeps)
+
+
 def sampled_prediction(n: int, substeps: int) -> FunctionDefinition:
     """``advance_sampled``: the nominal model over one of the quadrature's sub-intervals
     (``substeps`` RK4 steps a period in all)."""
-    return advance(n, substeps // quadrature_intervals(substeps), "advance_sampled")
+    return advance(n, interval_steps(substeps), "advance_sampled")
 
 
 def sampled_functions(n: int, m: int, degree: int, coefficients, order: int = 3,
