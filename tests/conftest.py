@@ -1,8 +1,11 @@
-"""Shared fixtures: designs are cached per session, they are pure."""
+"""Shared fixtures: designs are cached per session, they are pure; and the helpers
+of the tests that load an exported C controller through ctypes."""
 
 from __future__ import annotations
 
+import ctypes
 import functools
+from pathlib import Path
 
 import pytest
 
@@ -17,3 +20,25 @@ def cached_design(name: str, backend: str = "auto"):
 @pytest.fixture(scope="session")
 def pendulum():
     return cached_design("pendulum")
+
+
+def size_source(folder: Path, name: str) -> str:
+    """A C file in ``folder`` defining ``<name>_controller_size()``, the size of the
+    exported ``struct <name>_controller``, to compile with the controller for
+    :func:`mirrored`."""
+    path = Path(folder) / "size.c"
+    path.write_text(f'#include <stddef.h>\n#include "{name}_controller.h"\n'
+                    f"size_t {name}_controller_size(void);\n"
+                    f"size_t {name}_controller_size(void) "
+                    f"{{ return sizeof(struct {name}_controller); }}\n")
+    return str(path)
+
+
+def mirrored(lib, name: str, struct):
+    """A ``struct`` (a ctypes mirror of the exported one) after checking it is as large
+    as C's: a shorter one would let the library write past its end, into the
+    interpreter's memory (a later crash anywhere in the process)."""
+    size = getattr(lib, f"{name}_controller_size")
+    size.restype = ctypes.c_size_t
+    assert ctypes.sizeof(struct) == size()
+    return struct()

@@ -17,7 +17,7 @@ import flatinput as fi
 from flatinput.cli import main
 from flatinput.engines.references import as_reference
 
-from conftest import cached_design
+from conftest import cached_design, mirrored, size_source
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 
@@ -92,12 +92,8 @@ def test_every_export_compiles_clean_with_clang(tmp_path, model):
 
 def _build(tmp_path, name, extra=""):
     """The exported controller ``name`` (and ``extra`` C) as a shared library, with
-    ``<name>_controller_size()``, the struct's size, for :func:`_mirrored`."""
-    sources = [str(tmp_path / f"{name}_controller.c"), str(tmp_path / "size.c")]
-    (tmp_path / "size.c").write_text(
-        f'#include <stddef.h>\n#include "{name}_controller.h"\n'
-        f"size_t {name}_controller_size(void);\n"
-        f"size_t {name}_controller_size(void) {{ return sizeof(struct {name}_controller); }}\n")
+    ``<name>_controller_size()``, the struct's size, for :func:`mirrored`."""
+    sources = [str(tmp_path / f"{name}_controller.c"), size_source(tmp_path, name)]
     if extra:
         (tmp_path / "loop.c").write_text(extra)
         sources.append(str(tmp_path / "loop.c"))
@@ -106,16 +102,6 @@ def _build(tmp_path, name, extra=""):
                     "-I", str(tmp_path), *sources, "-o", str(library), "-lm"], check=True,
                    capture_output=True)
     return ctypes.CDLL(str(library))
-
-
-def _mirrored(lib, name: str, struct):
-    """A ``struct`` (a ctypes mirror of the exported one) after checking it is as large
-    as C's: a shorter one would let the library write past its end, into the
-    interpreter's memory."""
-    size = getattr(lib, f"{name}_controller_size")
-    size.restype = ctypes.c_size_t
-    assert ctypes.sizeof(struct) == size()
-    return struct()
 
 
 def _controller_struct(n, m, parameters=()):
@@ -156,7 +142,7 @@ def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, refere
     A, w = reference
     result = fi.simulate(d, f"{A}*sin({w}*t)", x0, 20.0, gains=gains, compensator=compensator)
     assert result.status == "ok"
-    c = _mirrored(lib, model, _controller_struct(d.n, d.m,
+    c = mirrored(lib, model, _controller_struct(d.n, d.m,
                                                  [p.name for p in d.system.parameters]))
     getattr(lib, f"{model}_controller_init")(ctypes.byref(c), ctypes.c_double(0.0))
     step = getattr(lib, f"{model}_controller_step")
@@ -193,7 +179,7 @@ def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator)
     assert "struct ballbeam_parameters {" in header.read_text()
     assert "G = 9.81" in header.read_text()
     lib = _build(tmp_path, "ballbeam")
-    c = _mirrored(lib, "ballbeam", _controller_struct(4, 1, ["B", "G"]))
+    c = mirrored(lib, "ballbeam", _controller_struct(4, 1, ["B", "G"]))
     lib.ballbeam_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     assert (c.parameters.B, c.parameters.G) == (0.7143, 9.81)
     c.parameters.G = 9.0
@@ -267,7 +253,7 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
     nearest = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=plain)
     assert result.status == "ok"
     assert result.u[10] != pytest.approx(nearest.u[10], rel=1e-6)   # the far root
-    c = _mirrored(lib, "pendulum", _controller_struct(d.n, d.m,
+    c = mirrored(lib, "pendulum", _controller_struct(d.n, d.m,
                                                       [p.name for p in d.system.parameters]))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
@@ -288,7 +274,7 @@ def test_the_status_is_per_step_and_the_header_states_the_contract(tmp_path):
                    "zero-order hold", "The model has no parameters"):
         assert needle in header, needle
     lib = _build(tmp_path, "pendulum")
-    c = _mirrored(lib, "pendulum", _controller_struct(d.n, d.m,
+    c = mirrored(lib, "pendulum", _controller_struct(d.n, d.m,
                                                       [p.name for p in d.system.parameters]))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
@@ -377,7 +363,7 @@ def test_c_shaped_step_matches_the_simulator(tmp_path, capsys, compensator, refe
                          controller="shaped", controller_options=options)
     assert result.status == "ok"
     shape = as_reference(reference).require(3)
-    c = _mirrored(lib, "pendulum", _shaped_struct(d))
+    c = mirrored(lib, "pendulum", _shaped_struct(d))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     worst = 0.0
@@ -459,7 +445,7 @@ def test_c_shaped_step_matches_the_simulator_on_a_textbook_example(tmp_path):
     assert result.status == "ok" and result.tracked
     n = d.n
     shape = as_reference(reference).require(n)
-    c = _mirrored(lib, "slotine_io3", _shaped_struct(d))
+    c = mirrored(lib, "slotine_io3", _shaped_struct(d))
     lib.slotine_io3_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.slotine_io3_controller_step.restype = ctypes.c_double
     for k in range(100):
@@ -495,7 +481,7 @@ def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch)
     fi.export_c(d, tmp_path, compensator="secant_lookahead", gains=gains)
     assert "lookahead_score" in (tmp_path / "pendulum_controller.c").read_text()
     lib = _build(tmp_path, "pendulum")
-    c = _mirrored(lib, "pendulum", _controller_struct(d.n, d.m))
+    c = mirrored(lib, "pendulum", _controller_struct(d.n, d.m))
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     lib.pendulum_controller_step.restype = ctypes.c_double
     for k in range(200):
@@ -547,7 +533,7 @@ def test_c_sampled_step_matches_the_simulator(tmp_path, model, run, options):
     n, dt = d.n, run.get("dt", 0.1)
     substeps = round(dt / run.get("h", 0.01))
     shape = as_reference(run["reference"]).require(n)
-    c = _mirrored(lib, "plant", _sampled_struct(d))
+    c = mirrored(lib, "plant", _sampled_struct(d))
     lib.plant_controller_init(ctypes.byref(c), ctypes.c_double(run.get("u_init", 0.0)))
     lib.plant_controller_step.restype = ctypes.c_double
     for k in range(round(run["t_final"] / dt)):

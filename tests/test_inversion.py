@@ -16,7 +16,7 @@ import flatinput as fi
 from flatinput.cli import main
 from flatinput.errors import DesignError
 
-from conftest import cached_design
+from conftest import cached_design, mirrored, size_source
 
 MODELS = Path(__file__).resolve().parent.parent / "examples" / "models"
 
@@ -180,7 +180,8 @@ def test_the_c_export_gives_the_simulators_inputs(tmp_path):
     library = tmp_path / "libboost.so"
     subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal",
                     "-Werror", "-O2", "-shared", "-fPIC", str(tmp_path / "boost_controller.c"),
-                    "-o", str(library)], check=True, capture_output=True)
+                    size_source(tmp_path, "boost"), "-I", str(tmp_path), "-o", str(library)],
+                   check=True, capture_output=True)
     lib = ctypes.CDLL(str(library))
 
     class Controller(ctypes.Structure):
@@ -192,7 +193,7 @@ def test_the_c_export_gives_the_simulators_inputs(tmp_path):
                       du_max=20.0, **settings)     # (u*: 24.5 1/s at most: it binds)
     assert run.metrics["time_at_limit"] > 0
     assert run.status == "ok" and run.tracked
-    c = Controller()
+    c = mirrored(lib, "boost", Controller)
     lib.boost_controller_init(ctypes.byref(c), ctypes.c_double(0.5))
     lib.boost_controller_step.restype = ctypes.c_double
     worst = 0.0

@@ -18,6 +18,8 @@ from flatinput.laws.registry import make_law
 from flatinput.laws.spec import LoopSpec
 from flatinput.symbolic.kernels import numeric_model
 
+from conftest import mirrored, size_source
+
 
 SINE = dict(reference="0.5*sin(0.5*t)", x0=[0, 0.25, math.pi / 2], t_final=20.0, gains=[2, 6, 4],
             compensator="exact")
@@ -159,7 +161,8 @@ def test_the_c_step_applies_the_same_actuator(pendulum, tmp_path):
     library = tmp_path / "libpendulum.so"
     subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal",
                     "-Wdouble-promotion", "-Werror", "-O2", "-shared", "-fPIC", str(source),
-                    "-o", str(library)], check=True, capture_output=True)
+                    size_source(tmp_path, "pendulum"), "-I", str(tmp_path), "-o", str(library)],
+                   check=True, capture_output=True)
     lib = ctypes.CDLL(str(library))
 
     class Controller(ctypes.Structure):
@@ -169,7 +172,7 @@ def test_the_c_step_applies_the_same_actuator(pendulum, tmp_path):
                     ("u_min", ctypes.c_double), ("u_max", ctypes.c_double),
                     ("du_max", ctypes.c_double)]
 
-    c = Controller()
+    c = mirrored(lib, "pendulum", Controller)
     lib.pendulum_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
     assert (c.u_min, c.u_max, c.du_max) == (-math.inf, 0.3, math.inf)
     c.u_min, c.u_max, c.du_max = LIMITS["u_min"], LIMITS["u_max"], LIMITS["du_max"]
