@@ -173,6 +173,10 @@ def test_simulate_warns_where_the_internal_dynamics_are_not_stable():
     fine = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
                        dt=0.001, h=0.0001, poles=[-10, -10], compensator="exact")
     assert not any("branch" in w or "fast" in w for w in fine.warnings)
+    # the sampled law predicts over the hold: at dt = 0.01 it tracks (1.9e-4), unwarned
+    sampled = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
+                          dt=0.01, h=0.001, poles=[-10, -10], controller="sampled")
+    assert sampled.tracked and not any("fast" in w for w in sampled.warnings)
     pendulum = fi.simulate(fi.design(fi.load_model("pendulum")), "0.25", [0.2, 0, np.pi / 2],
                            5.0, gains=[2, 6, 4], compensator="exact")
     # the seed's holds are singular, which the discrete compensators pass: no warning
@@ -226,8 +230,8 @@ def test_cli_sweep_prints_the_internal_dynamics_warnings(tmp_path, capsys):
                  "--h", "0.001", "--poles=-10,-10", "--u-init", "25", "--compensator", "exact",
                  "--engine", "python", "--out", str(tmp_path / "v.csv")]) in (0, 1)
     captured = capsys.readouterr()
-    assert ("warning: in some scenarios: an internal eigenvalue 250 (at y* = 1) is fast for "
-            "dt = 0.01") in captured.err
+    assert ("warning: in some scenarios: an internal eigenvalue -250 (at y* = 1) is fast for "
+            "dt = 0.01") in captured.err and "--controller sampled" in captured.err
     assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0.1,0,pi/2", "--values",
                  "c=0.2,0.4", "--t-final", "2", "--engine", "python",
                  "--out", str(tmp_path / "s.csv")]) == 0
@@ -267,7 +271,8 @@ def test_a_sweep_says_how_many_warnings_it_left_out(monkeypatch):
     from flatinput.sweeps import preparation
     design = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
     monkeypatch.setattr(preparation, "reference_warnings",
-                        lambda d, reference, t_final, dt: [f"w{reference.derivatives(0, 0)[0]:.2f}"])
+                        lambda d, reference, t_final, dt, predicts_hold: [
+                            f"w{reference.derivatives(0, 0)[0]:.2f}"])
     table = np.array([[c] for c in (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)])
     said = preparation.internal_warnings(design, "c", ["c"], table, {"t_final": 1.0}, {})
     assert said[:4] == [f"in some scenarios: w{c:.2f}" for c in table[:4, 0]]

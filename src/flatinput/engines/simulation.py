@@ -188,9 +188,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
                   or CONTROLLERS[controller].design_reason(design, "numba")
                   or (None if design.io_flat is not None else
                       "the compiled single run records u_f from a closed-form flat I/O form")
-                  or (None if numba_available() else
-                      "numba, which is not installed here (it comes with flatinput: pip install "
-                      "numba); engine='python' runs without it"))
+                  or (None if numba_available() else "numba, which is not installed here (it "
+                      "comes with flatinput: pip install numba); engine='python' runs without it"))
         if reason:
             raise OptionError(f"engine='numba' needs what the compiled kernel covers: {reason}",
                              field="engine")
@@ -200,7 +199,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     else:
         raise OptionError(f"unknown engine {engine!r} (python or numba)", field="engine")
     if CONTROLLERS[controller].integrates_internal_dynamics:
-        result.warnings.extend(reference_warnings(design, reference, spec.t_final, spec.dt, x0))
+        result.warnings += reference_warnings(design, reference, spec.t_final, spec.dt, x0,
+                                              CONTROLLERS[controller].predicts_over_hold)
     return result
 
 

@@ -77,6 +77,9 @@ class ControlLaw:
     #: Whether the law runs the internal dynamics forward (so that their stability at the
     #: reference matters and is warned about); stable inversion does not.
     integrates_internal_dynamics = True
+    #: Whether it predicts over the zero-order hold (so that an internal mode fast
+    #: against dt, if stable, is no warning): the sampled law does.
+    predicts_over_hold = False
     #: Steps whose online solver did not report success (laws without one: 0).
     failures = 0
 

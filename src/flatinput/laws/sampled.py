@@ -76,6 +76,7 @@ class SampledFeedbackController(FeedbackController):
 
     name = "sampled"
     previews_reference = True
+    predicts_over_hold = True
     engines = frozenset({"python", "numba"})
     exports = frozenset({"c"})
 

@@ -156,10 +156,12 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
     found: list[str] = []
     for values in dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
                                 for r in rows):
-        key = repr((reference, values, t_final, dt))
+        predicts = bool(getattr(controller, "predicts_over_hold", False))
+        key = repr((reference, values, t_final, dt, predicts))
         warnings = design.derived("sweep_warnings", key, lambda: known[key] if key in known else
                                   reference_warnings(design, ExpressionReference(
-                                      reference, dict(zip(used, values))), t_final, dt))
+                                      reference, dict(zip(used, values))), t_final, dt,
+                                      predicts_hold=predicts))
         known[key] = list(warnings)
         found += [text for text in warnings if text not in found]
     for stale in list(known)[:max(0, len(known) - _KNOWN_WARNINGS)]:

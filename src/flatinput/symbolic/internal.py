@@ -160,7 +160,8 @@ def analyze(design, output_values: Sequence[float] | None = None) -> InternalDyn
 
 
 def reference_warnings(design, reference, t_final: float, dt: float,
-                       x0: Sequence[float] | None = None) -> list[str]:
+                       x0: Sequence[float] | None = None, predicts_hold: bool = False
+                       ) -> list[str]:
     """What the internal dynamics say about tracking ``reference`` with period ``dt``.
 
     The values the reference holds (rests at over two of 41 samples; five
@@ -169,9 +170,11 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     unstable or marginal ones; a moving reference, a ramp or a sine, holds
     none and gets no such warning), where ``x0``
     starts next to an unstable or marginal branch, and where an internal
-    eigenvalue at a value the reference takes is faster than the sample rate
-    (|lambda| dt > 1), which no
-    discrete compensator here follows.  A branch where the relative degree is
+    eigenvalue of a stable branch at a value the reference takes is faster than
+    the sample rate (|lambda| dt > 1): a law held over the period tracks it
+    coarsely, and a law that ``predicts_hold`` (the sampled law) is not warned
+    about it (the Van de Vusse CSTR, |lambda| dt = 2.5: the continuous law 3.4e-2,
+    the sampled law 1.9e-4 settled RMS).  A branch where the relative degree is
     singular is no warning: the discrete compensators are built to pass it
     (the seed's pendulum holds); ``analyze`` and the design report show it.
     """
@@ -180,10 +183,11 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     eq = equilibrium_search(design)
     identity = _reference_key(reference)
     key = None if identity is None else (identity, float(t_final), float(dt),
-                                         None if x0 is None else tuple(map(float, x0)))
+                                         None if x0 is None else tuple(map(float, x0)),
+                                         bool(predicts_hold))
     if key is not None and key in eq.warnings:        # a repeated run costs nothing
         return list(eq.warnings[key])
-    out = _reference_warnings(design, eq, reference, t_final, dt, x0)
+    out = _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold)
     if key is not None:
         eq.warnings[key] = out
     return list(out)
@@ -198,7 +202,7 @@ def _reference_key(reference):
     return None if value is None else ("constant", float(value))
 
 
-def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
+def _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold) -> list[str]:
     out = []
     start = analyze(design, [round(float(reference.derivatives(0.0, 0)[0]), 9)]).points[0]
     if x0 is not None and start.has_stable_branch:   # else the warning below says it
@@ -233,16 +237,21 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0) -> list[str]:
         out.append(f"held at {where}, no equilibrium in the domain has stable internal "
                    f"dynamics ({details}): the method needs them "
                    "(flatinput analyze shows the branches)")
-    fast = [(p.y, e) for p in analysis.points for e in too_fast(p, dt)]
+    # (on the branches a run can track: an unstable one is warned about above)
+    fast = [] if predicts_hold else [(p.y, e) for p in analysis.points
+                                     for e in too_fast(p, dt, stable_only=True)]
     if fast:
         y, e = max(fast, key=lambda item: abs(item[1]))
         out.append(f"an internal eigenvalue {complex_text(e)} (at y* = {y:.4g}) is fast for "
-                   f"dt = {dt:g}: |lambda| dt = {abs(e) * dt:.3g} > {FAST:g}; the discrete "
-                   "compensator cannot follow it")
+                   f"dt = {dt:g}: |lambda| dt = {abs(e) * dt:.3g} > {FAST:g}; a law held "
+                   "over the period tracks it coarsely (--controller sampled predicts over "
+                   "the hold)")
     return out
 
 
-def too_fast(point: InternalPoint, dt: float) -> list[complex]:
-    """The internal eigenvalues of ``point``'s non-singular branches with |lambda| dt > FAST."""
+def too_fast(point: InternalPoint, dt: float, stable_only: bool = False) -> list[complex]:
+    """The internal eigenvalues of ``point``'s non-singular branches (or only its stable
+    ones) with |lambda| dt > FAST."""
     return [e for b in point.branches if b.stability != "singular"
+            and (b.stability == "stable" or not stable_only)
             for e in b.eigenvalues if abs(e) * dt > FAST]
