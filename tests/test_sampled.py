@@ -147,6 +147,21 @@ def test_the_seed_example_keeps_its_compensator(pendulum):
 
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+def test_a_compiled_sweep_reads_the_inputs_to_fourth_order_as_the_python_engine():
+    """The DC motor (relative degree regular: the fourth-order reading, three inputs
+    older than the history): a compiled sweep's row is the Python engine's run."""
+    d = design_of("dcmotor_field")
+    run = dict(MOTOR, t_final=5.0)
+    single = fi.simulate(d, controller="sampled", engine="python", **run)
+    table = fi.sweep(d, "10 + A*sin(0.5*t)", [str(v) for v in run["x0"]], values={"A": [1.0]},
+                     t_final=5.0, dt=run["dt"], h=run["h"], poles=run["poles"],
+                     u_init=run["u_init"], controller="sampled", engine="numba")
+    assert sampled_order(d, {}) == 4 and table["status"][0] == "ok"
+    for metric in ("final_error", "max_error", "rms_error", "max_abs_u"):
+        assert table[metric][0] == pytest.approx(single.metrics[metric], rel=1e-9), metric
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
 def test_the_kernel_runs_the_same_step_with_a_compensator(pendulum):
     """(After 7.5 s of the seed sine, rounding differences between the engines'
     math libraries meet the third-order reading's alternating mode (the class's
