@@ -131,11 +131,20 @@ def _inputs(m: int, at: float, cells, dt, order: int) -> list:
             for j, row in enumerate(weights)]
 
 
+def _state_part(c, phi) -> sp.Expr:
+    """sigma's output-derivative part at the state whose outputs are ``phi``."""
+    return sum(a * b for a, b in zip([*c, sp.Float(1.0)], phi))
+
+
+def _reference_part(n: int, c, row: int) -> sp.Expr:
+    """sigma's reference part, at the window's row ``row``."""
+    window = sp.IndexedBase("window")
+    return sum(a * window[row * (n + 1) + i] for i, a in enumerate([*c, sp.Float(1.0)]))
+
+
 def _sigma(n: int, c, row: int, phi) -> sp.Expr:
     """sigma at the state whose outputs are ``phi``, against the window's row ``row``."""
-    window = sp.IndexedBase("window")
-    weights = [*c, sp.Float(1.0)]
-    return sum(w * (phi[i] - window[row * (n + 1) + i]) for i, w in enumerate(weights))
+    return _state_part(c, phi) - _reference_part(n, c, row)
 
 
 def quadrature_intervals(substeps: int) -> int:
@@ -169,27 +178,18 @@ def sampled_error(n: int, m: int, coefficients, order: int = 3, intervals: int =
         "w dt s0 beta0 total first last beta")
     window = sp.IndexedBase("window")
     end = _inputs(m, 1.0, [w, *h, *past], dt, order)
-    weights = [*c, sp.Float(1.0)]
-
-    def state_part(phi) -> sp.Expr:        # sigma's output-derivative part
-        return sum(a * b for a, b in zip(weights, phi))
-
-    def reference_part(row: int) -> sp.Expr:
-        return sum(a * window[row * (n + 1) + i] for i, a in enumerate(weights))
-
-    r0, rm, re = (reference_part(row) for row in range(3))
+    r0, rm, re = (_reference_part(n, c, row) for row in range(3))
     body = [Assignment(first, s0 + r0), Assignment(total, first),      # (s0 = first - r0)
             *(Assignment(a, b) for a, b in zip(xs, x))]
     for j in range(1, intervals + 1):
-        theta = sp.Rational(j, intervals)
-        inputs = end if j == intervals else [a + sp.Float(float(theta)) * (b - a)
+        inputs = end if j == intervals else [a + sp.Float(j / intervals) * (b - a)
                                              for a, b in zip(start, end)]
         body += [Unpack(xs, call("advance_sampled", *xs, w, dt / intervals)),
                  Unpack(phi, call("phi_lower", *xs, *inputs))]
         if j < intervals:
-            body.append(Assignment(total, total + (4 if j % 2 else 2) * state_part(phi)))
+            body.append(Assignment(total, total + (4 if j % 2 else 2) * _state_part(c, phi)))
     mean = (total + last) / (3 * intervals)
-    body += [Assignment(last, state_part(phi)),
+    body += [Assignment(last, _state_part(c, phi)),
              Assignment(beta, mean - sp.Float(0.5) * (first + last)
                         - sp.Rational(2, 3) * (rm - sp.Float(0.5) * (r0 + re))),
              Results([last - re + beta - mu * (s0 + beta0), beta])]

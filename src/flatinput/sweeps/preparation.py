@@ -153,10 +153,10 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
     rows = _spread_rows(table)
     dt = float(table[:, names.index("dt")].max() if "dt" in names else options.get("dt", 0.1))
     t_final = float(options["t_final"])
+    predicts = bool(getattr(controller, "predicts_over_hold", False))
     found: list[str] = []
     for values in dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
                                 for r in rows):
-        predicts = bool(getattr(controller, "predicts_over_hold", False))
         key = repr((reference, values, t_final, dt, predicts))
         warnings = design.derived("sweep_warnings", key, lambda: known[key] if key in known else
                                   reference_warnings(design, ExpressionReference(
