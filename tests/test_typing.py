@@ -3,6 +3,7 @@ user's script gets back is typed, not Any."""
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -48,3 +49,17 @@ def test_public_api_types(tmp_path):
     assert len(revealed) == len(EXPECTED), run.stdout
     for got, wanted in zip(revealed, EXPECTED):
         assert got.startswith(wanted), (got, wanted)
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_package_is_clean_under_mypy(tmp_path):
+    """The package as the project's mypy settings check it (pyproject.toml: untyped
+    libraries are Any, untyped function bodies checked too)."""
+    run = subprocess.run([sys.executable, "-m", "mypy", "--config-file",
+                          str(ROOT / "pyproject.toml"), "--cache-dir", str(tmp_path / "cache"),
+                          str(ROOT / "src" / "flatinput")],
+                         capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    assert "no issues found" in run.stdout, run.stdout

@@ -4,6 +4,7 @@ and numbers, scenario axes, the loop's options, noise, poles."""
 from __future__ import annotations
 
 import argparse
+from typing import overload
 
 from ..errors import InputError, OptionError
 from ..model.expressions import parse_number
@@ -29,8 +30,13 @@ def entries(text: str, field: str) -> list[str]:
     return [e.strip() for e in found]
 
 
+@overload
+def numbers(text: str, field: str, names: dict | None = None) -> list[float]: ...
+@overload
+def numbers(text: None, field: str, names: dict | None = None) -> None: ...
 def numbers(text: str | None, field: str, names: dict | None = None) -> list[float] | None:
-
+    """The comma-separated numbers of the option ``--field`` (None where it is not given);
+    ``names`` are the constants an entry may use."""
     if text is None:
         return None
     values = []
@@ -110,13 +116,13 @@ def noise_option(args: argparse.Namespace, per_channel: bool) -> dict:
             raise OptionError("noise per channel is for simulate; a sweep takes one standard "
                               "deviation for every channel (or a swept 'noise' axis)",
                               "--noise", expression=args.noise)
-        level = assignments(args.noise, "noise")
+        level: dict | float = assignments(args.noise, "noise")
     else:
-        level = numbers(args.noise, "noise")
-        if len(level) != 1:
+        given = numbers(args.noise, "noise")
+        if len(given) != 1:
             raise OptionError("expected one standard deviation", "--noise",
                               expression=args.noise)
-        level = level[0]
+        level = given[0]
     if per_channel:
         return {"noise": {"std": level, "seed": args.noise_seed}}
     return {"noise": level, "noise_seed": args.noise_seed}

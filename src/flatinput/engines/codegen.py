@@ -230,7 +230,7 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     return module, time.perf_counter() - start
 
 
-def load_kernel(name: str, identity: str | None = None):
+def load_kernel(name: str | None, identity: str | None = None):
     """The cached kernel module ``name`` (imported once per process), or None when it
     is not in the cache (pruned, generated on another machine, damaged) or, with
     ``identity``, was generated for something else (see

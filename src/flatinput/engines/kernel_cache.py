@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 import types
+from typing import TypeGuard
 from pathlib import Path
 
 from ..errors import FileError, capped
@@ -76,7 +77,7 @@ def kernel_name(source: bytes) -> str:
     return _PREFIX + hashlib.sha256(source).hexdigest()[:20]
 
 
-def is_kernel_name(name) -> bool:
+def is_kernel_name(name) -> TypeGuard[str]:
     """Whether ``name`` is a kernel's name (and nothing else: no path, no suffix)."""
     return isinstance(name, str) and _NAME.fullmatch(name) is not None
 
@@ -101,7 +102,7 @@ def store_kernel(source: bytes) -> str:
     return name
 
 
-def import_kernel(name: str, identity: str | None = None):
+def import_kernel(name: str | None, identity: str | None = None):
     """The kernel module ``name`` (imported once per process), or None: no such
     kernel, a name that is not a kernel's, a source whose digest is not its name
     (removed; it is generated again), or, with ``identity``, a kernel generated

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 import numpy as np
 
 from .codegen import numba_available, simulate_compiled
-from ..symbolic.design import as_design
+from ..symbolic.design import FlatInputDesign, as_design
 from ..errors import DesignError, OptionError
 from ..symbolic.internal import reference_warnings
 from ..symbolic.kernels import numeric_model
@@ -35,7 +35,6 @@ from ..results.run import SimulationResult
 from ..laws.spec import LoopSpec
 
 if TYPE_CHECKING:
-    from ..symbolic.design import FlatInputDesign
     from ..model.system import System
 
 __all__ = ["simulate", "run_python", "default_run", "SimulationResult", "gains_from_poles",
@@ -241,8 +240,8 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     status, when, metrics, rows = Record.outcome(raw, spec.h)
     message = {"ok": "the run completed", "singular": controller.message,
                "diverged": plant.message or f"state left |x| <= {spec.divergence_bound:g} "
-                                            "or became non-finite"}.get(status)
-    if status == "left_domain":
+                                            "or became non-finite"}.get(status, status)
+    if status == "left_domain" and when is not None:
         message = _exit_message(model, record.xs[int(round(when / spec.h))],
                                 law.uses_compensator, when)
     t = np.arange(rows) * spec.h
@@ -304,11 +303,10 @@ class _Controller:
         self.message = ""
 
     def __call__(self, t, *x):
-        x = list(x)
         ref = self.reference.derivatives(t, self.n)
         started = time.perf_counter()
         try:
-            step, u_f = self.law.step(t, x, ref)
+            step, u_f = self.law.step(t, list(x), ref)
         except (*_NUMERIC_ERRORS, DesignError) as exc:
             self.message = f"controller undefined: {exc}"
             return math.nan, NO_ROOT, math.nan
@@ -345,7 +343,9 @@ class _ScipyPlant:
 
     def __init__(self, model, substeps: int, rtol: float, atol: float, method: str):
         self.model, self.substeps, self.rtol, self.atol = model, substeps, rtol, atol
-        self.method, self.rows, self.next, self.message = method, [], None, ""
+        self.rows: list[tuple] = []          # the period's states at every h, still to read
+        self.next: tuple | None = None          # (the row, u) the next call continues from
+        self.method, self.message = method, ""
 
     def __call__(self, *args):
         *x, u, h = args

@@ -280,7 +280,7 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     predictions include the right-hand side and RK4 whatever the law (and, for the
     high-gain observer, det Q and the margins).
     """
-    n, m, fn, degree = step.n, step.m, step.functions, step.degree
+    n, m, fn, degree, options = step.n, step.m, step.functions, step.degree, options or {}
     p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
     P = {**{sp.Symbol(f"x_{i}"): sp.Symbol(f"x[{i}]") for i in range(n)},
          **{sp.Symbol(f"h_{i}"): sp.Symbol(f"h[{i}]") for i in range(m)},

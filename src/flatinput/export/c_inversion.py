@@ -39,7 +39,7 @@ __all__ = ["export_inversion_c"]
 
 
 def export_inversion_c(design, directory: str | Path, prefix: str, dt: float, reference,
-                       t_final: float, options: dict,
+                       t_final: float | None, options: dict,
                        limits: tuple = (-math.inf, math.inf, math.inf)) -> tuple[Path, Path]:
     """Write ``<prefix>_controller.h`` and ``.c`` of the inversion controller for
     ``reference`` over [0, ``t_final``] (see the module docstring)."""

@@ -103,7 +103,8 @@ def approximate_derivatives(design) -> list[sp.Expr]:
     current = system.output
     out = [current]
     for k in range(1, design.n + 1):
-        current = sum(sp.diff(current, xi) * fi for xi, fi in zip(system.states, system.dynamics))
+        current = sp.Add(*(sp.diff(current, xi) * fi
+                           for xi, fi in zip(system.states, system.dynamics)))
         if k < design.n:
             current = current.subs(u, 0)
         out.append(current)
@@ -139,7 +140,7 @@ class SwitchedLinearization(ControlLaw):
         self.coefficient = scalar_function([d.relative_degree_coefficient],
                                            [*d.system.states, input_symbol(0)], d.system.nominal)
         self.threshold = threshold
-        self.mode = self.approximate
+        self.mode: StaticLinearization | ApproximateLinearization = self.approximate
         self.switches = 0
 
     def step(self, t, x, ref):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -80,6 +80,23 @@ class Compensator:
     #: Why an engine or export is not covered, by name (class-level reasons).
     reasons: dict = {}
 
+    # What a rule sets up, by its :attr:`solution` (the step program reads them):
+    # "rule": the closed-form parts of the paper's rule, in x and u0;
+    rule_exprs: list
+    rule_args: list
+    _parts: Callable
+    # "polynomial": the coefficients of the equation in u[k], highest first;
+    degree: int | None              # None where the equation is solved by Newton
+    coefficient_exprs: list
+    coefficient_args: list
+    _coefficients: Callable | None
+    # "newton": the residual g(w) = equation(w) - v and dg/dw.
+    residual_exprs: list
+    residual_args: list
+    _residual: Callable
+    #: The feedback gains, where :attr:`needs_gains`.
+    gains: tuple[float, ...]
+
     def __init__(self, model: NumericModel, dt: float):
         self.model, self.dt, self.m = model, float(dt), model.m
 
@@ -88,6 +105,12 @@ class Compensator:
         """How a step finds u[k]: ``"rule"`` (a closed-form rule), ``"polynomial"``
         (real roots of a polynomial in u[k]) or ``"newton"`` (safeguarded Newton)."""
         raise NotImplementedError
+
+    @property
+    def program_degree(self) -> int:
+        """The degree in u[k] the step program solves: the polynomial's, 1 for a
+        closed-form rule or Newton (one candidate)."""
+        return self.degree or 1 if self.solution == "polynomial" else 1
 
     @classmethod
     def declared_reason(cls, target: str) -> str | None:
@@ -105,9 +128,9 @@ class Compensator:
         if target == "c" and self.solution == "newton":
             return (f"the {self.name} compensator equation of this design is not polynomial "
                     "in u[k] (solved by Newton); the C export solves rules and polynomials")
-        if target == "c" and self.solution == "polynomial" and self.degree > 2:
+        if target == "c" and self.program_degree > 2:
             return (f"the C export solves compensator equations of degree <= 2 in u[k]; "
-                    f"this one has degree {self.degree}")
+                    f"this one has degree {self.program_degree}")
         return None
 
     def lower_derivatives(self, history: Sequence[float]) -> list[float]:
@@ -115,7 +138,8 @@ class Compensator:
         return backward_differences(history, self.m, self.dt)
 
     def step(self, x: Sequence[float], history: Sequence[float], v: float,
-             previous: float | None = None, limits: Sequence[float] | None = None) -> Step:
+             previous: float | None = None,
+             limits: Sequence[float] | np.ndarray | None = None) -> Step:
         """Choose u[k] for state x, history (u[k-1], ..., u[k-m]) and demand v.
 
         ``previous`` is u[k-1] (u_init at the first sample), where root choice and
@@ -137,7 +161,8 @@ class Compensator:
         compensator (:mod:`flatinput.program.compensation`) as Python functions, and
         under ``"arrays"`` the work arrays (found, ranked, coeff) they fill."""
         n, m, model = self.model.n, self.m, self.model
-        degree = self.degree if self.solution == "polynomial" else 1
+        degree = self.program_degree
+        pieces: dict
         if self.solution == "rule":
             pieces = {"paper_parts": self._parts}
         elif self.solution == "polynomial":

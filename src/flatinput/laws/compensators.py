@@ -27,7 +27,7 @@ also supplies the lower input derivatives of Phi_i, i < n.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Callable, Sequence
 
 import sympy as sp
 
@@ -248,15 +248,15 @@ class SecantCompensator(ExactCompensator):
         u0 = input_symbol(0)
         phi = design.output_derivatives[-2]
         f = [fi.subs(system.input, u0) for fi in system.dynamics]
-        drift = sum(sp.diff(phi, xi) * fi for xi, fi in zip(system.states, f))
+        drift = sp.Add(*(sp.diff(phi, xi) * fi for xi, fi in zip(system.states, f)))
         now = differences(window, self.m, step)
         before = differences(window[1:] + [window[-1]], self.m - 1, step)
         jump = phi.xreplace(now) - phi.xreplace(before)
         return drift.xreplace(now) + jump / step
 
 
-class _PostSampleFeedback:
-    """The equation of the ``implicit`` compensators (a mixin before ExactCompensator).
+class _PostSampleFeedback(ExactCompensator):
+    """The equation of the ``implicit`` compensators (the base of both).
 
     The feedback law v = y*_n + sum_i lambda_i (y*_i - Phi_i) is imposed after
     the sample: the Phi_i with r <= i < n, which depend on the input, are taken
@@ -331,10 +331,10 @@ class ImplicitLookaheadCompensator(_PostSampleFeedback, LookaheadCompensator):
 #: ``paper``, the seed's rule.
 DEFAULT_COMPENSATOR = "implicit_lookahead"
 
-COMPENSATORS = {"paper": PaperCompensator, "exact": ExactCompensator,
-                "strict": StrictCompensator, "secant": SecantCompensator,
-                "lookahead": LookaheadCompensator, "implicit": ImplicitCompensator,
-                "implicit_lookahead": ImplicitLookaheadCompensator}
+COMPENSATORS: dict[str, type[Compensator]] = {
+    "paper": PaperCompensator, "exact": ExactCompensator, "strict": StrictCompensator,
+    "secant": SecantCompensator, "lookahead": LookaheadCompensator,
+    "implicit": ImplicitCompensator, "implicit_lookahead": ImplicitLookaheadCompensator}
 
 
 def make_compensator(name: str, model: NumericModel, dt: float,
@@ -349,4 +349,5 @@ def make_compensator(name: str, model: NumericModel, dt: float,
     except KeyError:
         raise DesignError(f"unknown compensator {name!r} (choose from "
                           f"{', '.join(COMPENSATORS)})") from None
-    return cls(model, dt, gains) if cls.needs_gains else cls(model, dt)
+    make: Callable[..., Compensator] = cls      # the gains where it needs them
+    return make(model, dt, gains) if cls.needs_gains else make(model, dt)

@@ -317,7 +317,7 @@ class ShapedFeedbackController(FeedbackController):
         super().__init__(model, compensator, gains, u_init, x0=x0, limits=limits)
         self.options = self.check_options(options)
         self.lead = 0.0      # the offset that won the last search
-        n, degree = model.n, compensator.degree if compensator.solution == "polynomial" else 1
+        n, degree = model.n, compensator.program_degree
         places = max(degree, 1)
         self._gains = np.array(self.gains, dtype=float)
         self._preview = np.empty((self.options["horizon"] + 1) * (n + 1))

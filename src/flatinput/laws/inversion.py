@@ -27,7 +27,7 @@ from .compensator_base import Step
 from .controllers import ControlLaw, with_defaults
 from ..errors import DesignError, OptionError
 from ..symbolic.printers import scalar_function
-from ..symbolic.stable_inversion import stable_inversion
+from ..symbolic.stable_inversion import StableInversion, stable_inversion
 
 __all__ = ["InversionController", "INVERSION_OPTIONS"]
 
@@ -79,7 +79,7 @@ class InversionController(ControlLaw):
         system = design.system
         self._gradient = scalar_function([sp.diff(system.output, s) for s in system.states],
                                          list(system.states), system.nominal, "grad h")
-        self.inversion = None
+        self.inversion: StableInversion | None = None
 
     def preview(self, reference) -> None:
         super().preview(reference)

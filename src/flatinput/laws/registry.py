@@ -10,6 +10,7 @@ ask here, so that a new law is registered in one place.
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 from .baselines import BASELINES
 from .compensator_base import Compensator
@@ -94,11 +95,12 @@ def compensator_for(model, spec) -> Compensator:
 def make_law(spec, model, x0) -> ControlLaw:
     """The control law of ``spec`` for one run from ``x0``."""
     law = CONTROLLERS[spec.controller]
+    make: Callable[..., ControlLaw] = law   # the two kinds take different arguments
     if law.uses_compensator:
         limits = ({"limits": (spec.u_min, spec.u_max, spec.du_max)}
                   if getattr(law, "takes_limits", False) else {})
-        return law(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
-                   **limits, **dict(spec.controller_options))
+        return make(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
+                    **limits, **dict(spec.controller_options))
     span = {"t_final": spec.t_final} if getattr(law, "needs_t_final", False) else {}
     options = dict(spec.controller_options)
     if law is NonlinearMPC:       # the same actuator as every law, where its own is not set
@@ -106,4 +108,4 @@ def make_law(spec, model, x0) -> ControlLaw:
             value = getattr(spec, name)
             if options.get(name) is None and math.isfinite(value):
                 options[name] = value
-    return law(model, spec.dt, spec.u_init, x0, spec.baseline_poles, **span, **options)
+    return make(model, spec.dt, spec.u_init, x0, spec.baseline_poles, **span, **options)

@@ -23,7 +23,7 @@ from ..program.sampled import ORDERS, interval_steps, sampled_coefficients, samp
 __all__ = ["SampledFeedbackController", "SAMPLED_OPTIONS", "sampled_order"]
 
 #: The options of :class:`SampledFeedbackController` and their defaults.
-SAMPLED_OPTIONS: dict[str, float] = {
+SAMPLED_OPTIONS: dict[str, float | str] = {
     "substeps": 10,     # RK4 steps of the prediction over one period (even)
     "order": "auto",    # of the held inputs' reading as period averages: 2, 3, 4 or "auto"
 }
@@ -103,7 +103,7 @@ class SampledFeedbackController(FeedbackController):
         order = sampled_order(model.design, self.options)
         self.older = [float(u_init)] * (order - 1 if model.m else 0)   # u[k-m-1], ...
         n = model.n
-        degree = compensator.degree if compensator.solution == "polynomial" else 1
+        degree = compensator.program_degree
         self._window = np.empty(3 * (n + 1))
         places = max(degree, 1)
         self._arrays = (np.empty(places), np.empty(places), np.empty(degree + 1))

@@ -35,13 +35,13 @@ OBSERVERS = ("none", "ekf", "highgain")
 #: (standard deviation per square root of time), the initial estimate's standard
 #: deviation (the estimate starts at the scenario's x0), the measurement's standard
 #: deviation (None: the channel's noise), RK4 sub-steps of the prediction per period.
-EKF_OPTIONS = {"process_std": 1e-3, "initial_std": 1e-2, "measurement_std": None,
+EKF_OPTIONS: dict[str, float | None] = {"process_std": 1e-3, "initial_std": 1e-2, "measurement_std": None,
                "substeps": 4}
 
 #: The high-gain observer's options: the bandwidth (rad per time unit; None:
 #: :func:`bandwidth`) puts its error's eigenvalues at exp(-bandwidth dt) per sample;
 #: RK4 sub-steps of the prediction per period.
-HIGHGAIN_OPTIONS = {"bandwidth": None, "substeps": 4}
+HIGHGAIN_OPTIONS: dict[str, float | None] = {"bandwidth": None, "substeps": 4}
 
 #: Each observer's options.
 OBSERVER_OPTIONS = {"ekf": EKF_OPTIONS, "highgain": HIGHGAIN_OPTIONS}

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 from ..errors import OptionError
 from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
 from .sensing import check_sensing
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from ..results.metrics import METRIC_NAMES, Tolerance, tracked
+
+if TYPE_CHECKING:
+    from ..symbolic.design import FlatInputDesign
 
 __all__ = ["LoopSpec", "actuator_limits", "as_tolerance", "INTEGRATORS", "MAX_STEPS"]
 
@@ -75,7 +78,7 @@ class LoopSpec:
         The observer's options with their defaults filled in.
     """
 
-    design: object = field(repr=False, compare=False)
+    design: FlatInputDesign = field(repr=False, compare=False)
     t_final: float
     dt: float
     h: float

@@ -122,7 +122,7 @@ def controller_step(design, compensator: Compensator, parameters: bool = False,
         functions["coefficients"] = ([*xs, *hs, "dt"],
                                      [at(e, {**H, step: dt})
                                       for e in compensator.coefficient_exprs], False)
-        degree = compensator.degree
+        degree = compensator.program_degree
     if compensator.root_choice == "lookahead" or predicts:
         u = {system.input: sp.Symbol("u")}
         functions["rhs_nominal"] = ([*xs, "u"], [at(e, u) for e in system.dynamics], False)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import ast
 import math
 import unicodedata
-from typing import Mapping
+from typing import Callable, Mapping
 
 import sympy as sp
 
@@ -23,7 +23,7 @@ __all__ = ["FUNCTIONS", "CONSTANTS", "one_line", "parse_expression", "parse_ineq
            "parse_number"]
 
 #: Smooth functions an expression may call, with their number of arguments.
-FUNCTIONS: dict[str, tuple[object, int]] = {
+FUNCTIONS: dict[str, tuple[Callable, int]] = {
     "sqrt": (sp.sqrt, 1), "exp": (sp.exp, 1), "log": (sp.log, 1),
     "sin": (sp.sin, 1), "cos": (sp.cos, 1), "tan": (sp.tan, 1),
     "cot": (sp.cot, 1), "sec": (sp.sec, 1), "csc": (sp.csc, 1),

@@ -143,10 +143,11 @@ def domain_bounds(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel],
             slope = sp.diff(difference, state)
             if difference.free_symbols == {state} and slope.is_number and slope != 0:
                 root = -float(difference.subs(state, 0)) / float(slope)   # linear in it
+                low, high = lower[i], upper[i]
                 if slope > 0:
-                    lower[i] = root if lower[i] is None else max(lower[i], root)
+                    lower[i] = root if low is None else max(low, root)
                 else:
-                    upper[i] = root if upper[i] is None else min(upper[i], root)
+                    upper[i] = root if high is None else min(high, root)
     return list(zip(lower, upper))
 
 
@@ -168,16 +169,16 @@ def search_region(states: Sequence[sp.Symbol], domain: Sequence[sp.Rel], constan
     where the equilibria repeat every 2 pi.
     """
     bounds = domain_bounds(states, domain, constants)
-    anchor = np.zeros(len(states)) if anchor is None else np.asarray(anchor, dtype=float)
+    at = np.zeros(len(states)) if anchor is None else np.asarray(anchor, dtype=float)
     region, opened = np.empty((len(states), 2)), []
     for i, (state, (low, high)) in enumerate(zip(states, bounds)):
-        known = [abs(v) for v in (low, high, anchor[i]) if v is not None]
+        known = [abs(v) for v in (low, high, at[i]) if v is not None]
         scale = max(1.0, *known, float(np.max(np.abs(samples[:, i]))))
         if low is None and high is None and _angle(state, expressions):
-            low, high = anchor[i] - np.pi, anchor[i] + np.pi
+            low, high = at[i] - np.pi, at[i] + np.pi
         elif low is None or high is None:
-            low = anchor[i] - OPEN_SPAN * scale if low is None else low
-            high = anchor[i] + OPEN_SPAN * scale if high is None else high
+            low = at[i] - OPEN_SPAN * scale if low is None else low
+            high = at[i] + OPEN_SPAN * scale if high is None else high
         else:                          # the domain's own extent
             region[i] = low, high
             continue

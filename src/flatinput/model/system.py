@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import keyword
 import math
+import os
 import re
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
@@ -128,7 +129,7 @@ class System:
         self.states = tuple(_symbol(n) for n in state_names)
         self.input = _symbol(input_name)
         self.parameters = {}
-        nominal_values = {}
+        nominal_values: dict[str, float] = {}
         for key, value in zip(parameter_names, parameters.values()):
             field = f"parameters.{key}"
             try:
@@ -362,7 +363,7 @@ class System:
 _FUNCTION_CLASSES = tuple(f for f, _ in FUNCTIONS.values() if isinstance(f, type))
 
 
-def load_model(name_or_path: str | Path) -> System:
+def load_model(name_or_path: str | os.PathLike) -> System:
     """Load a built-in model by name or a YAML model file by path.
 
     Parameters

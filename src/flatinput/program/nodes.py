@@ -38,7 +38,7 @@ def block(statements) -> CodeBlock:
     as one CodeBlock."""
     if isinstance(statements, CodeBlock):
         return statements
-    flat = []
+    flat: list = []
     for s in statements:
         flat.extend(block(s).args if isinstance(s, (list, tuple, CodeBlock)) else [s])
     return CodeBlock(*flat)

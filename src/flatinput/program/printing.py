@@ -8,6 +8,8 @@ same order, to the same bits, in every target.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import sympy as sp
 from sympy.codegen.ast import (AugmentedAssignment, Assignment, CodeBlock, For, FunctionDefinition,
                                Return, While)
@@ -25,6 +27,8 @@ _TAB = "    "
 class _Statements:
     """Statement printing common to both languages: one method per node, each
     returning the node's lines at depth 0 (blocks are indented by the caller)."""
+
+    _print: Callable[[object], str]     # the language's expression printer (the other base)
 
     def statements(self, node) -> list[str]:
         if isinstance(node, (list, tuple)):

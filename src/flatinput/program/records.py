@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import math
 
+from typing import Any
+
 import numpy as np
 
 from ..results.metrics import METRIC_NAMES, MetricSums
@@ -44,7 +46,7 @@ class Record:
         result row: the metrics of :data:`~flatinput.results.metrics.METRIC_NAMES`, None
         where the loop measured none."""
         columns = MetricSums.from_rows(row[None, :], offset=ROW["status_time"] + 1).columns(h)
-        metrics = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
+        metrics: dict[str, Any] = {k: (None if math.isnan(float(columns[k][0])) else float(columns[k][0]))
                    for k in METRIC_NAMES}
         metrics["degraded_steps"] = int(metrics["degraded_steps"])
         status = Status(int(row[ROW["status"]]))

@@ -70,6 +70,7 @@ class StableInversion:
         return self._values(t)[0]
 
     def _values(self, t) -> np.ndarray:
+        assert self._solution is not None, "an inversion is built with its solution"
         z = np.atleast_2d(self._solution(np.atleast_1d(t)))
         return z if np.ndim(t) else z[:, 0]
 

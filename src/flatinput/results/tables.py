@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,7 @@ FORMATS = {".csv": "csv", ".parquet": "parquet", ".feather": "arrow", ".arrow": 
 
 
 
-def table_format(path: str | Path, source: str | None = None) -> str:
+def table_format(path: str | os.PathLike, source: str | None = None) -> str:
     """``csv``, ``parquet`` or ``arrow``, from the file extension (else a FileError
     naming the file ``source``, or the ``out`` option)."""
     suffix = Path(path).suffix.lower()
@@ -175,9 +176,9 @@ def _array(pa, kind: str, values: np.ndarray, nan_as_null: bool):
         encoded = [label.encode() for label in labels.tolist()]
         lengths = np.array([len(e) for e in encoded], dtype=np.int64)[codes.reshape(-1)]
         offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
-        data = b"".join([encoded[c] for c in codes.reshape(-1).tolist()])
+        text = b"".join([encoded[c] for c in codes.reshape(-1).tolist()])
         return pa.Array.from_buffers(pa.string(), n, [None, pa.py_buffer(offsets),
-                                                      pa.py_buffer(data)])
+                                                      pa.py_buffer(text)])
     if kind == "bool":
         bits = np.packbits(values.astype(bool), bitorder="little")
         return pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(bits)])

@@ -8,6 +8,7 @@ import json
 import re
 import sys
 import time
+from functools import partial
 from pathlib import Path
 from typing import Sequence
 
@@ -159,8 +160,8 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         from ..results.plotting import plot_region_maps   # matplotlib only when maps are drawn
         x, y = axes[1], axes[0]
         for value, name in (("status", "status_map.png"), ("final_error", "error_map.png")):
-            atomic_write(out / name, lambda p, v=value: plot_region_maps(
-                tables, x, y, v, p, title=f"{title} {v}".strip()))
+            atomic_write(out / name, partial(plot_region_maps, tables, x, y, value,
+                                             title=f"{title} {value}".strip()))
             figures.append(name)
     atomic_text(out / "summary.json", json_text(summaries, indent=2))
     markdown = _markdown(summaries, title, reference, x0, sweep_options,
@@ -214,7 +215,8 @@ def _markdown(summaries, title, reference, x0, options, tolerance, figures) -> s
 
 def _html(markdown: str, folder: Path, figures) -> str:
     """A self-contained page: the Markdown table as HTML, figures inlined."""
-    body, table = [], []
+    body: list[str] = []
+    table: list[str] = []
     for line in markdown.splitlines():
         if line.startswith("|"):
             if set(line) <= {"|", "-"}:

@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from functools import partial
+from typing import Any, Sequence
 
 from ..symbolic.design import design as make_design
 from ..support.files import atomic_text, atomic_write, json_text
@@ -21,8 +22,8 @@ __all__ = ["SEED_SETTINGS", "Scenario", "public_grid", "grid_success", "run_grid
            "reproduce"]
 
 #: The seed's simulation settings.
-SEED_SETTINGS = {"t_final": 20.0, "dt": 0.1, "h": 0.01, "gains": (2.0, 6.0, 4.0),
-                 "u_init": 0.0}
+SEED_SETTINGS: dict[str, Any] = {"t_final": 20.0, "dt": 0.1, "h": 0.01, "gains": (2.0, 6.0, 4.0),
+                                 "u_init": 0.0}
 HOLD_LEVELS = (-0.75, -0.25, 0.25, 0.75)
 HOLD_STARTS = (-0.8, -0.3, 0.2, 0.6)
 SINE_AMPLITUDES = (0.2, 0.4, 0.8)
@@ -154,14 +155,15 @@ def reproduce(out: str | Path = "reproduce-out",
         tracking = simulate(design, "0.5*sin(0.5*t)", (0.0, 0.25, math.pi / 2),
                             compensator=compensator, **settings)
         name = f"fig4_tracking_{compensator}.png"
-        atomic_write(out / name, lambda p, r=tracking, c=compensator: plot_run(
-            r, p, title=f"Fig. 4: y* = 0.5 sin(0.5 t), compensator {c}: {r.status}"))
+        atomic_write(out / name, partial(
+            plot_run, tracking,
+            title=f"Fig. 4: y* = 0.5 sin(0.5 t), compensator {compensator}: {tracking.status}"))
         offsets = [simulate(design, "0", (y0, 0.0, math.pi / 2), compensator=compensator,
                             **settings) for y0 in (-0.8, -0.4, 0.4, 0.8)]
         name5 = f"fig5_offsets_{compensator}.png"
-        atomic_write(out / name5, lambda p, rs=offsets, c=compensator: plot_family(
-            rs, [f"y0={y0:g}" for y0 in (-0.8, -0.4, 0.4, 0.8)], p, state_index=2,
-            title=f"Fig. 5: y* = 0 from initial offsets, compensator {c}"))
+        atomic_write(out / name5, partial(
+            plot_family, offsets, [f"y0={y0:g}" for y0 in (-0.8, -0.4, 0.4, 0.8)], state_index=2,
+            title=f"Fig. 5: y* = 0 from initial offsets, compensator {compensator}"))
         figures += [name, name5]
         rows += run_grid(design, compensator)
     counts = {c: dict(zip(("holds", "hold_cases", "sines", "sine_cases"), _counts(rows, c)))

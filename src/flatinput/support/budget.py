@@ -69,11 +69,13 @@ class OutOfTime(FlatInputError):
 _stack: list[list] = []
 _previous_handler = None
 #: The process's CPU-time timer and its signal (absent off POSIX: no deadlines there).
-_TIMER, _SIGNAL = getattr(signal, "ITIMER_PROF", None), getattr(signal, "SIGPROF", None)
+# The process's CPU-time timer and its signal; -1 where the platform has none (Windows).
+_TIMER: int = getattr(signal, "ITIMER_PROF", -1)
+_SIGNAL: int = getattr(signal, "SIGPROF", -1)
 
 
 def _supported() -> bool:
-    return (hasattr(signal, "setitimer") and _TIMER is not None
+    return (hasattr(signal, "setitimer") and _TIMER >= 0
             and threading.current_thread() is threading.main_thread())
 
 
@@ -118,14 +120,14 @@ class deadline:
 
     def __init__(self, seconds: float | None, what: str = "the computation", advice: str = ""):
         self.seconds, self.what, self.advice, self.token = seconds, what, advice, object()
-        self.active = bool(seconds) and seconds > 0 and _supported()
+        self.active = seconds is not None and seconds > 0 and _supported()
 
     def __enter__(self) -> object:
         global _previous_handler
         if self.active:
             if not _stack:
                 _previous_handler = signal.signal(_SIGNAL, _expired)
-            _stack.append([time.process_time() + self.seconds, self.token, self.what,
+            _stack.append([time.process_time() + (self.seconds or 0.0), self.token, self.what,
                            self.seconds, self.advice])
             _arm()
         return self.token
@@ -176,14 +178,14 @@ def symbolic_seconds() -> float:
     return check_seconds(text, _ENVIRONMENT)
 
 
-def check_seconds(value: object, name: str) -> float:
+def check_seconds(value: str | float, name: str) -> float:
     """``value`` as a budget in seconds (finite, >= 0; 0 means no limit)."""
     try:
         seconds = float(value)
     except (TypeError, ValueError):
         seconds = float("nan")
     if not (math.isfinite(seconds) and seconds >= 0):
-        raise FlatInputError(f"{name}: {capped(value, 40)!r} is not a number of seconds >= 0 "
+        raise FlatInputError(f"{name}: {capped(str(value), 40)!r} is not a number of seconds >= 0 "
                              "(0: no limit)")
     return seconds
 

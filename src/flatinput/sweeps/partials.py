@@ -20,6 +20,7 @@ import fcntl
 import json
 import os
 import re
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -80,13 +81,16 @@ class PartialTable:
         self.provenance = json.dumps(provenance or {}, default=repr, sort_keys=True)
         self.sidecar = Path(str(out) + ".provenance.json")
         self.format = table_format(out)
-        self.pa = (require_pyarrow(f"writing {self.out.suffix} files")
+        self.pa: Any = (require_pyarrow(f"writing {self.out.suffix} files")
                    if self.format != "csv" else None)
         self.folder = Path(str(out) + ".partial")
         self.rows = self.folder / ("rows.csv" if self.format == "csv" else "rows.arrows")
         self._meta = {"flatinput sweep": fingerprint, "version": _PARTIAL_VERSION,
                       "columns": self.columns, "format": self.format}
-        self._handle = self._writer = None
+        # The rows file and (Arrow formats) its stream writer, open from _start or
+        # resume until finish.
+        self._handle: Any = None
+        self._writer: Any = None
         self._lock: int | None = None
         self.done = 0
         resuming = resume and (self.folder.exists() or self.folder.is_symlink())

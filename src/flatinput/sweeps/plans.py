@@ -35,7 +35,7 @@ def code_fingerprint() -> str:
     package = Path(__file__).parent
     stamps = [(p.name, p.stat().st_size, p.stat().st_mtime_ns)
               for p in sorted(package.glob("*.py"))]
-    versions = []
+    versions: list[str | None] = []
     for name in ("sympy", "symengine", "numba", "numpy"):
         try:
             versions.append(importlib.metadata.version(name))

@@ -178,7 +178,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
     summary = SweepSummary(warnings=warnings, path=None if out is None else Path(out),
                            tracked=0 if verdict else None)
-    done = finished_rows(Path(out), job.fingerprint()) if resume else None
+    done = finished_rows(Path(out), job.fingerprint()) if resume and out is not None else None
     if done is not None and list(done) == columns:   # this very sweep finished: read back
         summary.add(done)
         return SweepTable(done, warnings) if keep else summary

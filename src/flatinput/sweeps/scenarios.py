@@ -78,11 +78,10 @@ def expand_scenarios(values: Mapping | None = None, grid: Mapping | None = None,
     for name, spec in (grid or {}).items():
         count = spec[2]
         if (isinstance(count, (bool, np.bool_)) or not isinstance(count, numbers.Real)
-                or not (math.isfinite(count) and float(count) == int(count)
-                        and int(count) >= 1)):
+                or not (math.isfinite(count) and float(count).is_integer() and float(count) >= 1)):
             raise OptionError(f"grid count must be a whole number >= 1, got {count}",
                              field=f"grid {name}")
-        counts.append(int(count))
+        counts.append(int(float(count)))
     # the size is refused before anything of that size is allocated
     size = float(np.prod(counts, dtype=float)) * (float(samples or 1) if random else 1.0)
     if size > MAX_SCENARIOS:

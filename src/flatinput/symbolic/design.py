@@ -29,7 +29,6 @@ from .forms import (U_F, FlatInputSystem, FlatIO, Note, OriginalIO, ZeroSet, inp
 from .report import design_to_dict, design_to_latex, design_to_markdown, design_to_text
 from .report_html import design_to_html
 from ..model.system import System, load_model
-from .flat_input import ObservabilityForms
 from .io_forms import InputOutputForms
 from ..support.memo import Derived
 
@@ -121,7 +120,7 @@ def as_design(value) -> "FlatInputDesign":
                      f"{value!r}"[:200], field="design")
 
 
-class FlatInputDesign(ObservabilityForms, InputOutputForms, Derived):
+class FlatInputDesign(InputOutputForms, Derived):
     """Everything the flat-input method derives for one system.
 
     Build it with :func:`design`.  Properties hold SymPy objects in the

@@ -14,6 +14,7 @@ eigenvalues are the transmission zeros of the Jacobian linearisation (A, B, C)
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Callable
 
 import numpy as np
 import sympy as sp
@@ -89,7 +90,8 @@ class EquilibriumSearch:
         self.samples = sample_domain(x, system.domain, nominal, 64, rng)
         # det Q: an equilibrium where it vanishes (next to its size over the domain's
         # samples) has no flat input
-        self.det_q = self.det_size = None
+        self.det_q: Callable | None = None
+        self.det_size = 1.0
         if design.observability_zero_set.on_domain != "nonzero":
             self.det_q = array_function([pieces["det_q"]], x, nominal)
             with np.errstate(all="ignore"):
@@ -226,7 +228,7 @@ def _branch(design, eq: EquilibriumSearch, z: np.ndarray) -> Branch:
 
 def _det_vanishes(eq: EquilibriumSearch, x) -> bool:
     """Whether det Q is zero at ``x`` (or undefined), next to its size on the domain."""
-    value = float(np.asarray(eq.det_q(*x)[0]).ravel()[0])
+    value = float(np.asarray(eq.det_q(*x)[0]).ravel()[0]) if eq.det_q else 1.0
     return not np.isfinite(value) or abs(value) <= 1e-9 * eq.det_size
 
 

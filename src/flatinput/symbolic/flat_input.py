@@ -17,13 +17,13 @@ import sympy as sp
 
 from ..errors import DesignError
 from .calculus import determinant_and_last_cofactors, tidy
-from .forms import U_F, FlatInputSystem, ZeroSet
+from .forms import U_F, DesignState, FlatInputSystem, ZeroSet
 from .zerosets import zero_set
 
 __all__ = ["ObservabilityForms"]
 
 
-class ObservabilityForms:
+class ObservabilityForms(DesignState):
     """Observability of the drift, alpha, gamma and the flat-input system."""
 
     @cached_property

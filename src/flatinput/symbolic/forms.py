@@ -8,12 +8,18 @@ the design itself.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Callable
 
+import numpy as np
 import sympy as sp
 
 from .printers import latex
 
-__all__ = ["Note", "PHI_INVERSE", "latex_text", "FlatIO", "OriginalIO", "FlatInputSystem",
+if TYPE_CHECKING:
+    from ..model.system import System
+    from .calculus import Engine
+
+__all__ = ["DesignState", "Note", "PHI_INVERSE", "latex_text", "FlatIO", "OriginalIO", "FlatInputSystem",
            "ZeroSet", "output_symbol",
            "input_symbol", "U_F"]
 
@@ -30,6 +36,33 @@ def output_symbol(k: int) -> sp.Symbol:
 def input_symbol(j: int) -> sp.Symbol:
     """The symbol ``u_j`` for the j-th time derivative of the input."""
     return sp.Symbol(f"u_{j}")
+
+
+class DesignState:
+    """What :class:`~flatinput.symbolic.design.FlatInputDesign` sets up before its
+    sections are derived: the sections' mixins read it (declared here for the type
+    checker; the design's constructor assigns every name)."""
+
+    system: System
+    engine: Engine
+    n: int
+    m: int
+    relative_degree: int
+    notes: list[str]
+    _constants: dict
+    _u: list[sp.Symbol]
+    _y: list[sp.Symbol]
+    _samples: np.ndarray
+    _samples_with_inputs: np.ndarray
+    _lie: list                    # h, L_f0 h, ..., L_f0^n h in the engine's form
+    _Q: list
+    _Q_numeric: Callable
+    _alpha_b: object              # the given alpha in the engine's form, or None
+    _phi_derivs: list             # y, y', ..., y^(n) along the real system
+
+    def _sympy(self, expr) -> sp.Expr:
+        """The SymPy form of an engine expression (the design's constructor defines it)."""
+        raise NotImplementedError
 
 
 @dataclass(frozen=True)

@@ -69,17 +69,15 @@ class InternalDynamics:
 
     def stable_intervals(self) -> list[tuple[float, float]]:
         """Runs of consecutive output values (in the order given) with a stable branch."""
-        runs, start, last = [], None, None
+        runs: list[list[float]] = []       # [first, last] of each run
+        open_run = False
         for point in self.points:
-            if point.has_stable_branch:
-                start = point.y if start is None else start
-                last = point.y
-            elif start is not None:
-                runs.append((start, last))
-                start = None
-        if start is not None:
-            runs.append((start, last))
-        return runs
+            if point.has_stable_branch and open_run:
+                runs[-1][1] = point.y
+            elif point.has_stable_branch:
+                runs.append([point.y, point.y])
+            open_run = point.has_stable_branch
+        return [(first, last) for first, last in runs]
 
     def summary(self) -> list[str]:
         """The branches as lines of text, runs of held values alike in one line, and
@@ -150,7 +148,7 @@ def analyze(design, output_values: Sequence[float] | None = None) -> InternalDyn
         values = eq.residual(np.column_stack([eq.samples, np.zeros(len(eq.samples))]))[:, -1]
         values = values[np.isfinite(values)]
         low, high = (float(values.min()), float(values.max())) if len(values) else (-1.0, 1.0)
-        output_values = np.linspace(low, high, 11)
+        output_values = list(np.linspace(low, high, 11))
     points = []
     for y in map(float, output_values):
         if y not in eq.points:       # each held output is solved once per design

@@ -99,7 +99,7 @@ def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Seq
                 finished, roots = within(SOLVE_SECONDS, lambda: sp.solve(equation, var))
             except (NotImplementedError, ValueError, TypeError):
                 continue
-            if not finished:
+            if not finished or roots is None:
                 slow.append(str(var))
                 continue
             good = [r for r in roots if reproduces(var, _express(r, solution))]

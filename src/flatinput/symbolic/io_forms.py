@@ -19,6 +19,7 @@ import sympy as sp
 from ..errors import DesignError
 from ..model.numeric import compile_numeric, domain_box
 from .calculus import tidy
+from .flat_input import ObservabilityForms
 from .forms import PHI_INVERSE, U_F, FlatIO, Note, OriginalIO, ZeroSet
 from .inversion import Inversion, invert
 from .zerosets import zero_set
@@ -26,7 +27,7 @@ from .zerosets import zero_set
 __all__ = ["InputOutputForms"]
 
 
-class InputOutputForms:
+class InputOutputForms(ObservabilityForms):
     """The observer canonical form, both I/O representations and the compensator."""
 
     # -- section 3: observer canonical form and the flat I/O form -----------
@@ -81,14 +82,14 @@ class InputOutputForms:
         phi = self._phi_numeric
         x = (np.mean(domain_box(states, self.system.domain, self._constants), axis=1)
              if guess is None else np.asarray(guess, dtype=float))
-        xi = np.asarray(xi, dtype=float)
+        target = np.asarray(xi, dtype=float)
         for _ in range(max_iter):
-            residual = phi(x[None])[0] - xi
-            if np.linalg.norm(residual) <= tol * max(1.0, np.linalg.norm(xi)):
+            residual = phi(x[None])[0] - target
+            if np.linalg.norm(residual) <= tol * max(1.0, float(np.linalg.norm(target))):
                 return x
             jac = self._Q_numeric(x[None]).reshape(self.n, self.n)
             x = x - np.linalg.lstsq(jac, residual, rcond=None)[0]
-        raise DesignError(f"numeric phi^-1 did not converge at xi = {xi.tolist()}")
+        raise DesignError(f"numeric phi^-1 did not converge at xi = {target.tolist()}")
 
     @cached_property
     def _phi_numeric(self) -> Callable:
@@ -200,9 +201,10 @@ class InputOutputForms:
     @cached_property
     def compensator(self) -> sp.Eq | None:
         """The compensator equation p(y, u_0..u_m) = p_f(y) u_f (None without the I/O forms)."""
-        if self.io_original is None:
+        original, flat = self.io_original, self.io_flat
+        if original is None or flat is None:
             return None
-        return sp.Eq(self.io_original.p, self.io_flat.p_f * U_F)
+        return sp.Eq(original.p, flat.p_f * U_F)
 
     @cached_property
     def psi_uf(self) -> sp.Expr | None:

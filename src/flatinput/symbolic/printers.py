@@ -94,7 +94,7 @@ def _symengine_function(exprs, args, constants):
     def evaluate(*arguments):
         return function(np.array(arguments, dtype=float))
 
-    evaluate.vectorised = function   # accepts stacked arguments, shape (N, len(args))
+    evaluate.vectorised = function   # type: ignore[attr-defined]  # accepts stacked arguments, shape (N, len(args))
     return evaluate
 
 

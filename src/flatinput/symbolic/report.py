@@ -295,12 +295,12 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     """
     blocks, prose = [], {}
     for title, rows in sections(d):
-        body = []
+        lines = []
         for label, value in rows:
             rendered = _latex_value(value)
             label_tex = _latex_label(label) if label else ""
-            body.append(f"{label_tex} &= {rendered}" if label_tex else f"& {rendered}")
-        blocks.append((title, " \\\\\n".join(body)))
+            lines.append(f"{label_tex} &= {rendered}" if label_tex else f"& {rendered}")
+        blocks.append((title, " \\\\\n".join(lines)))
         if all(not label and isinstance(value, str) for label, value in rows):
             # sentences (notes, the internal dynamics) go in a list, where lines wrap
             prose[title] = [value.latex(inline=True) if isinstance(value, Note) else

@@ -21,9 +21,9 @@ def zero_set(d, expr: sp.Expr, backend_expr, variables, samples, label: str) -> 
     values = d.engine.compile([backend_expr], variables, d.system.nominal)(samples)[:, 0]
     values = values[np.isfinite(values)]
     min_abs = float(np.min(np.abs(values))) if len(values) else float("nan")
-    constant, factors = _factors(expr)
-    symbols = {f: d.symbols_of(f) for f in factors}
-    factors = tuple(f for f in factors if symbols[f] & set(variables))
+    constant, candidates = _factors(expr)
+    symbols = {f: d.symbols_of(f) for f in candidates}
+    factors = tuple(f for f in candidates if symbols[f] & set(variables))
     name = _LABELS.get(label, label)
     if not factors:         # (a state-dependent one only through its denominator)
         what = (" is a nonzero constant" if not d.symbols_of(expr) & set(variables) else
@@ -88,7 +88,7 @@ def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
         numerator = sp.fraction(sp.together(expr))[0]
         try:
             finished, listed = within(SOLVE_SECONDS, lambda: sp.factor_list(numerator))
-            if finished:
+            if finished and listed is not None:
                 return listed[0], [base for base, _ in listed[1]]
         except sp.PolynomialError:
             finished, factored = within(SOLVE_SECONDS, lambda: sp.factor(numerator))

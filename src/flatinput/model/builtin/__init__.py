@@ -40,5 +40,5 @@ def builtin_path(name: str) -> Path | None:
     if name in list_models():
         return Path(str(resources.files(__name__).joinpath(name + ".yaml")))
     if name in list_examples():
-        return Path(str(resources.files(__name__).joinpath("examples", name + ".yaml")))
+        return Path(str(resources.files(__name__).joinpath("examples").joinpath(name + ".yaml")))
     return None
