@@ -8,6 +8,8 @@ import pytest
 
 import flatinput as fi
 from flatinput.sweeps import runner
+from flatinput.results.metrics import TIMING_METRICS
+from flatinput.studies import compare as compare_module
 
 from conftest import cached_design
 
@@ -80,6 +82,35 @@ def test_a_finished_comparison_resumes_without_running(tmp_path, monkeypatch, ca
     assert [p for p in written if p is not None] == []
     # (the compiled controller's step time is measured again, on its first scenario)
     assert written == [None]
+    wall_clock = ("step_time", "step_overruns")     # measured again, on a busy machine
     for spec in first:
-        assert {k: v for k, v in first[spec].items() if k != "step_time"} == \
-            {k: v for k, v in again[spec].items() if k != "step_time"}
+        assert {k: v for k, v in first[spec].items() if k not in wall_clock} == \
+            {k: v for k, v in again[spec].items() if k not in wall_clock}
+
+
+def test_a_comparison_of_many_scenarios_starts_with_its_estimate(tmp_path, capsys):
+    d = cached_design("pendulum")
+    kw = dict(values={"c": [0.1, 0.2, 0.3, 0.4], "y0": [0.0, 0.1, 0.2, 0.3, 0.4]},
+              t_final=2.0, gains=[2, 6, 4], controllers=["feedback:exact", "linear"])
+    assert len(kw["values"]["c"]) * len(kw["values"]["y0"]) == compare_module.ESTIMATE_FROM
+    fi.compare(d, "c", ["y0", "0", "pi/2"], tmp_path / "r", progress=True, **kw)
+    lines = capsys.readouterr().err.splitlines()
+    estimate = [i for i, line in enumerate(lines) if "20 scenarios x 2 controllers: about" in line]
+    assert len(estimate) == 1, lines
+    text = lines[estimate[0]]
+    assert "feedback:exact " in text and "linear " in text and text.rstrip().endswith(")")
+    assert estimate[0] < min(i for i, line in enumerate(lines) if "compare 1/2" in line)
+    # the probes write nothing and change nothing: the same rows as a quiet comparison
+    fi.compare(d, "c", ["y0", "0", "pi/2"], tmp_path / "q", progress=False, **kw)
+    for name in ("feedback-exact.csv", "linear.csv"):
+        probed, quiet = (fi.read_table(tmp_path / folder / name) for folder in ("r", "q"))
+        assert probed.keys() == quiet.keys()
+        for column in set(probed) - set(TIMING_METRICS):     # (wall-clock columns differ)
+            same = (np.array_equal(probed[column], quiet[column], equal_nan=True)
+                    if probed[column].dtype.kind == "f" else
+                    np.array_equal(probed[column], quiet[column]))
+            assert same, column
+    assert "scenarios x" not in capsys.readouterr().err
+    # a resumed comparison whose controllers all finished has nothing to estimate
+    fi.compare(d, "c", ["y0", "0", "pi/2"], tmp_path / "r", progress=True, resume=True, **kw)
+    assert "scenarios x" not in capsys.readouterr().err

@@ -21,6 +21,7 @@ from ..program.loop import STATUSES
 from ..symbolic.report import markdown_escape
 from ..laws.spec import as_tolerance
 from ..sweeps.runner import sweep
+from ..sweeps.scenarios import expand_scenarios
 from ..model.expressions import one_line
 
 __all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise", "step_time_text"]
@@ -95,6 +96,51 @@ def _timed(design, reference, x0, table, tolerance, options) -> dict:
     return _timing(again)
 
 
+def _first_scenario(options) -> dict:
+    """``values`` holding the sweep's first scenario alone."""
+    names, table = expand_scenarios(*(options.get(k) for k in _SCENARIO_OPTIONS))
+    return {name: [float(value)] for name, value in zip(names, table[0])}
+
+
+#: A comparison of at least this many scenarios starts with an estimate of its time
+#: (its probes cost six scenarios a controller).
+ESTIMATE_FROM = 20
+
+
+def _estimate(design, reference, x0, tolerance, options, scenarios: int) -> float:
+    """Seconds the controller's sweep of ``scenarios`` will take, from probes of its
+    first scenario on its own engine: once (which compiles, where the engine does),
+    once more alone and four times over; the difference of the last two is the cost
+    of a scenario, the rest the sweep's own."""
+    first = _first_scenario(options)
+    skip = (*_SCENARIO_OPTIONS, "out", "resume", "chunk_size")
+    loop = {k: v for k, v in options.items() if k not in skip}
+
+    def probe(copies: int) -> float:
+        axis = next(iter(first))
+        values = {**first, axis: first[axis] * copies}
+        started = time.perf_counter()
+        sweep(design, reference, x0, values=values, tolerance=tolerance, progress=False,
+              **loop)
+        return time.perf_counter() - started
+
+    probe(1)
+    alone, four = probe(1), probe(4)
+    per_scenario = max(four - alone, 0.0) / 3
+    jobs = max(int(options.get("jobs") or 1), 1)
+    return alone + per_scenario * scenarios / jobs
+
+
+def _duration(seconds: float) -> str:
+    """'45 s', '12 min', '2 h 05 min'."""
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    minutes = seconds / 60
+    if minutes < 90:
+        return f"{minutes:.0f} min"
+    return f"{int(minutes // 60)} h {minutes % 60:02.0f} min"
+
+
 def compare(design, reference: str, x0: Sequence, out: str | Path,
             controllers: Sequence[str] = DEFAULT_CONTROLLERS, tolerance=None,
             title: str = "", resume: bool = False, progress: bool | None = None,
@@ -120,8 +166,10 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         Read back each controller whose ``<controller>.csv`` is this comparison's
         finished sweep, continue one that was interrupted, run the others.
     progress : bool, optional
-        A line on stderr as each controller ends: its count, the time so far and,
-        at the pace so far, the time left (default: when stderr is a terminal).
+        On stderr (default: when stderr is a terminal): first, for 20 scenarios or
+        more (:data:`ESTIMATE_FROM`), the estimated time of each controller's sweep
+        from probes of its first scenario; then a line as each controller ends:
+        its count, the time so far and, at the pace so far, the time left.
     **sweep_options
         Scenario axes (``values``, ``grid``, ``random``, ...) and loop options.
 
@@ -135,6 +183,8 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     out.mkdir(parents=True, exist_ok=True)
     tables, summaries = {}, {}
     show = sys.stderr.isatty() if progress is None else progress
+    if show:
+        _announce(design, reference, x0, out, controllers, tolerance, resume, sweep_options)
     start = time.monotonic()
     for i, spec in enumerate(controllers, 1):
         options = {**sweep_options, **parse_controller(spec)}
@@ -169,6 +219,28 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     atomic_text(out / "report.md", markdown)
     atomic_text(out / "report.html", _html(markdown, out, figures))
     return summaries
+
+
+def _announce(design, reference, x0, out: Path, controllers, tolerance, resume: bool,
+              sweep_options) -> None:
+    """The estimate of the comparison's time on stderr, before it starts (controllers
+    a resumed comparison finished are not run again)."""
+    scenarios = len(expand_scenarios(*(sweep_options.get(k) for k in _SCENARIO_OPTIONS))[1])
+    if scenarios < ESTIMATE_FROM:
+        return
+    parts = []
+    for spec in controllers:
+        label = spec.replace(":", "-")
+        if resume and (out / f"{label}.csv").exists():
+            continue
+        options = {**sweep_options, **parse_controller(spec)}
+        parts.append((spec, _estimate(design, reference, x0, tolerance, options, scenarios)))
+    if parts:
+        total = sum(seconds for _, seconds in parts)
+        print(f"flatinput: compare {scenarios} scenarios x {len(parts)} controllers: about "
+              f"{_duration(total)} (" + ", ".join(f"{spec} {_duration(seconds)}"
+                                                  for spec, seconds in parts) + ")",
+              file=sys.stderr, flush=True)
 
 
 def _fmt(value) -> str:
