@@ -226,8 +226,7 @@ def test_divergence_is_caught_with_any_bound(bound, when):
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")
 def test_an_equation_solved_by_newton_runs_on_the_compiled_kernel(tmp_path):
     """sin(u) is not polynomial: the step program's Newton solves it on every engine
-    (it was the retired NumPy engine's alone), and the C export, which solves rules and
-    polynomials, says why it does not cover it."""
+    (it was the retired NumPy engine's alone)."""
     from flatinput.laws.spec import LoopSpec
     from flatinput.sweeps.preparation import choose_engine
     d = fi.design(fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"]))
@@ -244,8 +243,7 @@ def test_an_equation_solved_by_newton_runs_on_the_compiled_kernel(tmp_path):
     single = fi.simulate(d, "0.5*sin(0.7*t)", [0, 0], engine="numba", **kw)
     assert single.metrics["max_error"] == pytest.approx(tables["python"]["max_error"][1],
                                                         rel=1e-9)
-    with pytest.raises(fi.DesignError, match="Newton"):
-        fi.export_c(d, tmp_path, compensator="exact")
+    # (and in C: tests/test_export_c.py, the same equation's step against the simulator)
 
 
 @pytest.mark.skipif(not codegen.numba_available(), reason="numba not installed")

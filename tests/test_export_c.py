@@ -16,6 +16,8 @@ import pytest
 import flatinput as fi
 from flatinput.cli import main
 from flatinput.engines.references import as_reference
+from flatinput.laws.compensators import make_compensator
+from flatinput.symbolic.kernels import numeric_model
 
 from conftest import cached_design, mirrored, size_source
 
@@ -223,13 +225,31 @@ def test_export_refuses_high_degree(tmp_path):
 
 
 def test_export_refuses_what_it_cannot_print_and_writes_nothing(tmp_path):
-    """A compensator equation solved by Newton has no C form; the error says why."""
-    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"])
-    with pytest.raises(fi.DesignError, match="Newton"):
-        fi.export_c(fi.design(system), tmp_path, compensator="exact")
     with pytest.raises(fi.OptionError, match="unknown compensator"):
         fi.export_c(cached_design("pendulum"), tmp_path, compensator="nope")
     assert not list(tmp_path.iterdir())
+
+
+def test_c_step_solves_an_equation_by_newton_as_the_simulator_does(tmp_path):
+    """x2' = -x1 + sin(u) + u is not polynomial in u: the compensator solves it by the
+    step program's safeguarded Newton, printed in C like every other piece."""
+    system = fi.System(["x1", "x2"], "u", "x1", ["x2", "-x1 + sin(u) + u"], name="newton")
+    d = fi.design(system)
+    compensator = make_compensator("exact", numeric_model(d), 0.1)
+    assert compensator.solution == "newton" and compensator.unsupported("c") is None
+    fi.export_c(d, tmp_path, compensator="exact", gains=[2, 3], name="newton")
+    lib = _build(tmp_path, "newton")
+    result = fi.simulate(d, "0.5*sin(t)", [0.0, 0.5], 10.0, gains=[2, 3], compensator="exact")
+    assert result.status == "ok" and result.tracked
+    c = mirrored(lib, "newton", _controller_struct(2, 0, []))
+    lib.newton_controller_init(ctypes.byref(c), ctypes.c_double(0.0))
+    lib.newton_controller_step.restype = ctypes.c_double
+    for k in range(100):
+        ref = [0.5 * math.sin(k * 0.1 + j * math.pi / 2) for j in range(3)]
+        u = lib.newton_controller_step(ctypes.byref(c), (ctypes.c_double * 2)(*result.x[k * 10]),
+                                       (ctypes.c_double * 3)(*ref))
+        assert c.status == 0
+        assert u == pytest.approx(result.u[k * 10], rel=1e-10, abs=1e-13), k
 
 
 def test_identifier_from_file_name(tmp_path):
@@ -424,9 +444,8 @@ def test_every_example_export_compiles_clean_with_gcc(tmp_path, model):
         folder = tmp_path / f"{name}-{controller}"
         try:
             _, source = fi.export_c(d, folder, compensator=name, controller=controller)
-        except fi.DesignError as error:      # an equation solved by Newton, or the paper's
-            assert ("Newton" in str(error) or "needs m = 1" in str(error)) \
-                and not folder.exists()              # rule at m = 0: said, not printed
+        except fi.DesignError as error:      # the paper's rule at m = 0: said, not printed
+            assert "needs m = 1" in str(error) and not folder.exists()
             continue
         run = subprocess.run(["gcc", *STRICT, "-O2", "-c", str(source), "-o",
                               str(folder / "c.o")], capture_output=True, text=True)
@@ -511,6 +530,8 @@ MODELS = Path(__file__).resolve().parent.parent / "examples" / "models"
     (str(MODELS / "maglev.yaml"),                           # m = 0, model parameters
      dict(reference="0.05 + 0.01*sin(t)", x0=[0.05, 0, 6.2642], poles=[-5, -5, -5],
           u_init=6.2642, t_final=2.0, dt=0.01, h=0.001), {}),
+    (str(MODELS / "ge_hang_zhang.yaml"),                   # m = 0, solved by Newton
+     dict(reference="sin(t)", x0=[0, 1], poles=[-2, -2], t_final=5.0, dt=0.05, h=0.005), {}),
     ("pendulum", dict(reference="0.5*sin(0.5*t)", x0=[0, 0.25, math.pi / 2], gains=[2, 6, 4],
                       t_final=10.0), {}),                  # m = 1
     # (fed the simulator's states, the third-order reading has an alternating input

@@ -14,11 +14,12 @@ sample time; the step returns u[k].  Only ``math.h``, no allocation.  The
 code is printed from the step description of :mod:`flatinput.laws.stepgen` and
 the step program (:mod:`flatinput.program`), which the compiled kernel and
 the reference engine run too, so every compensator whose equation is a
-rule or a polynomial of degree at most two in u[k] is covered: linear, one
-root; quadratic, the real root nearest u[k-1] (``lookahead``: the one whose
-one-period prediction on the nominal model keeps the larger domain margin),
-and where there is none the vertex (least residual, ``exact`` and its
-variants) or ``singular``.  The implicit compensators hold the exported gains
+rule, a polynomial of degree at most two in u[k] or solved by Newton is
+covered: linear, one root; quadratic, the real root nearest u[k-1]
+(``lookahead``: the one whose one-period prediction on the nominal model keeps
+the larger domain margin), and where there is none the vertex (least residual,
+``exact`` and its variants) or ``singular``; otherwise the step program's
+safeguarded Newton from u[k-1].  The implicit compensators hold the exported gains
 in their equation.  A step without solution sets ``singular`` and returns
 u[k-1].
 
@@ -356,11 +357,10 @@ def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
 
 
 def _compensator_c(step, fields, prefix: str, p: str) -> str:
-    """The compensator's equation (its rule or polynomial) and the step program's
-    ``candidates``, ``choose`` and ``compensate`` (:mod:`flatinput.program.compensation`),
-    printed."""
+    """The compensator's equation (rule, polynomial or Newton's residual) and the step
+    program's ``candidates``, ``choose`` and ``compensate``, printed."""
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
-    name = "paper_parts" if step.solution == "rule" else "coefficients"
+    name = {"rule": "paper_parts", "newton": "residual"}.get(step.solution, "coefficients")
     args, exprs, _ = step.functions[name]
     program = [expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
                                                 for e in exprs]),

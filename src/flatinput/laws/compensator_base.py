@@ -125,9 +125,6 @@ class Compensator:
         declared = self.declared_reason(target)
         if declared:
             return declared
-        if target == "c" and self.solution == "newton":
-            return (f"the {self.name} compensator equation of this design is not polynomial "
-                    "in u[k] (solved by Newton); the C export solves rules and polynomials")
         if target == "c" and self.program_degree > 2:
             return (f"the C export solves compensator equations of degree <= 2 in u[k]; "
                     f"this one has degree {self.program_degree}")

@@ -54,7 +54,7 @@ def unsupported(target: str, controller: str, compensator: str,
     """Why ``target`` (an engine of :data:`ENGINES` or ``"c"``) cannot run this loop,
     or None where it can.
 
-    The classes decide; what a design rules out (an equation solved by Newton)
+    The classes decide; what a design rules out (a polynomial of degree > 2 in C)
     the compensator built for it says, :meth:`Compensator.unsupported`.
     """
     law = CONTROLLERS[controller]

@@ -173,16 +173,17 @@ def _newton(n: int, m: int) -> list:
         For(_I, sp.Range(0, NEWTON_ITERATIONS), [
             If(abs(g) <= sp.Float(1e-12) * (1 + abs(demand)),
                [Assignment(ranked[0], w), Return(1)]),
-            If(sp.Or(sp.Eq(dg, 0), negation(isfinite(dg))), [break_]),
+            # (|dg| <= 0 for dg == 0: C's -Wfloat-equal)
+            If(sp.Or(abs(dg) <= 0, negation(isfinite(dg))), [break_]),
             Assignment(step, g / dg),
-            Assignment(accepted, sp.false),
+            Assignment(accepted, 0.0),     # (a number, not a bool: C has none)
             For(_J, sp.Range(0, NEWTON_HALVINGS), [
                 Assignment(trial, w - step),
                 Unpack([gn, dgn], call("residual", *x, trial, *h, dt)),
                 Assignment(gn, gn - demand),
-                If(abs(gn) < abs(g), [Assignment(accepted, sp.true), break_]),
+                If(abs(gn) < abs(g), [Assignment(accepted, 1.0), break_]),
                 Assignment(step, step / 2)]),
-            If(negation(accepted), [break_]),
+            If(accepted <= 0, [break_]),
             Assignment(w, trial), Assignment(g, gn), Assignment(dg, dgn)]),
         Return(0)]
 
