@@ -84,16 +84,20 @@ def _timing(table: dict) -> dict:
 _SCENARIO_OPTIONS = ("values", "grid", "random", "samples", "seed")
 
 
-def _timed(design, reference, x0, table, tolerance, options) -> dict:
+def _timed(design, reference, x0, tolerance, options) -> dict:
     """The step times of a controller whose sweep ran on an engine that does not time
     steps: its first scenario once more, through the reference simulator."""
-    names = [name for axis in ("values", "grid", "random") for name in (options.get(axis) or {})]
-    first = {name: [float(table[name][0])] for name in names}
+    first = _first_scenario(options)
     skip = (*_SCENARIO_OPTIONS, "engine", "jobs", "scheduler", "chunk_size", "out", "resume")
     loop = {k: v for k, v in options.items() if k not in skip}
     again = sweep(design, reference, x0, values=first or None, engine="python",
                   tolerance=tolerance, progress=False, jobs=1, **loop)
     return _timing(again)
+
+
+def _label(spec: str) -> str:
+    """The file name of a controller's rows: ``feedback:exact`` -> ``feedback-exact``."""
+    return spec.replace(":", "-")
 
 
 def _first_scenario(options) -> dict:
@@ -188,8 +192,7 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     start = time.monotonic()
     for i, spec in enumerate(controllers, 1):
         options = {**sweep_options, **parse_controller(spec)}
-        label = spec.replace(":", "-")
-        tables[spec] = sweep(design, reference, x0, out=out / f"{label}.csv",
+        tables[spec] = sweep(design, reference, x0, out=out / f"{_label(spec)}.csv",
                              tolerance=tolerance, resume=resume, **options)
         summaries[spec] = summarise(tables[spec])
         if show:
@@ -201,8 +204,8 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
                                              if i < len(controllers) else ""),
                   file=sys.stderr, flush=True)
         if "step_time" not in summaries[spec] and len(tables[spec]["status"]):
-            summaries[spec].update(_timed(design, reference, x0, tables[spec], tolerance,
-                                          options), step_time_from="the first scenario")
+            summaries[spec].update(_timed(design, reference, x0, tolerance, options),
+                                   step_time_from="the first scenario")
     axes = [k for k in (sweep_options.get("grid") or {})] + \
         [k for k in (sweep_options.get("values") or {})]
     figures = []
@@ -230,8 +233,7 @@ def _announce(design, reference, x0, out: Path, controllers, tolerance, resume: 
         return
     parts = []
     for spec in controllers:
-        label = spec.replace(":", "-")
-        if resume and (out / f"{label}.csv").exists():
+        if resume and (out / f"{_label(spec)}.csv").exists():
             continue
         options = {**sweep_options, **parse_controller(spec)}
         parts.append((spec, _estimate(design, reference, x0, tolerance, options, scenarios)))
