@@ -19,6 +19,7 @@ from ..symbolic.report import design_to_json
 from ..support.files import atomic_text, json_text
 from ..engines.references import ExpressionReference
 from ..engines.simulation import default_run, simulate
+from ..laws.registry import CONTROLLERS
 from ..sweeps.runner import sweep
 from ..studies.compare import compare, parse_controller, step_time_text
 from ..export.c_code import export_c
@@ -44,9 +45,14 @@ def load_design(args: argparse.Namespace, derive: bool = True):
     """The design of ``args.model``, derived within ``--time-budget``, with the
     options every command shares (``--alpha``, ``--backend``); ``derive=False``
     leaves the sections to be derived where they are needed (a sweep whose
-    plan is cached needs none of them)."""
-
-    chosen = design(load_model(args.model), alpha=args.alpha, backend=args.backend)
+    plan is cached needs none of them).  Where every controller the command runs
+    needs no flat input (``nmpc``, the baselines), a model without one is designed
+    too."""
+    names = ([spec.partition(":")[0] for spec in entries(args.controllers, "controllers")]
+             if getattr(args, "controllers", None) else [getattr(args, "controller", "")])
+    required = any(getattr(CONTROLLERS.get(name), "needs_flat_input", True) for name in names)
+    chosen = design(load_model(args.model), alpha=args.alpha, backend=args.backend,
+                    require_flat_input=required)
     return chosen.derive() if derive else chosen
 
 

@@ -167,7 +167,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     >>> r.status, round(r.metrics["final_error"], 4)
     ('ok', 0.0)
     """
-    design = as_design(design)
+    design = as_design(design, getattr(CONTROLLERS.get(controller), "needs_flat_input", True))
     if plant_parameters is not None and not isinstance(plant_parameters, Mapping):
         raise OptionError(f"plant_parameters must map parameter names to values, got "
                          f"{plant_parameters!r}"[:200], field="plant_parameters")

@@ -40,6 +40,8 @@ _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 class _PolynomialLaw(ControlLaw):
     """Solve poly(u) = v for the real u nearest the previous input."""
 
+    needs_flat_input = False
+
     def __init__(self, model, top, lower, order, u_init, poles):
         design = model.design
         system = design.system
@@ -132,6 +134,7 @@ class SwitchedLinearization(ControlLaw):
     """
 
     name = "switched"
+    needs_flat_input = False
 
     def __init__(self, model, dt, u_init, x0, poles=None, threshold: float = 0.1):
         self.static = StaticLinearization(model, dt, u_init, x0, poles)
@@ -170,6 +173,7 @@ class LinearStateFeedback(ControlLaw):
     """LQR on the Jacobian linearisation at an equilibrium, set point from y*(t)."""
 
     name = "linear"
+    needs_flat_input = False
 
     def __init__(self, model, dt, u_init, x0, poles=None):
         from scipy.linalg import solve_continuous_are

@@ -71,6 +71,9 @@ class ControlLaw:
     exports: frozenset = frozenset()
     #: Whether it records the flat input u_f (baselines record 0).
     records_flat_input = False
+    #: Whether it needs a flat input to exist (an observable drift): the flat-input
+    #: laws do; NMPC and the baselines run on a design without one.
+    needs_flat_input = True
     #: Whether it reads the reference ahead of time (NMPC's preview): the engine
     #: then calls :meth:`preview` with the reference before the first step.
     previews_reference = False

@@ -112,6 +112,7 @@ class NonlinearMPC(ControlLaw):
 
     name = "nmpc"
     previews_reference = True
+    needs_flat_input = False
 
     @classmethod
     def check_options(cls, options) -> dict:

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Mapping, Sequence
 
-from ..errors import OptionError
+from ..errors import DesignError, OptionError
 from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
 from .sensing import check_sensing
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
@@ -138,6 +138,11 @@ class LoopSpec:
                              f"at most {MAX_STEPS:.0e}: shorten t_final or enlarge h",
                              field="t_final")
         check_law(controller, compensator)
+        problem = design.flat_input_problem
+        if problem and CONTROLLERS[controller].needs_flat_input:
+            free = ", ".join(k for k, law in CONTROLLERS.items() if not law.needs_flat_input)
+            raise DesignError(f"{problem}. The {controller} controller needs a flat input; "
+                              f"these do not: {free}")
         if integrator not in INTEGRATORS:
             raise OptionError(f"unknown integrator {integrator!r} (choose from "
                              f"{', '.join(INTEGRATORS)})", field="integrator")

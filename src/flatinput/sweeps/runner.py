@@ -27,6 +27,7 @@ from typing import Literal, Mapping, Sequence, overload
 import numpy as np
 
 from ..errors import FileError, OptionError, Terminated
+from ..laws.registry import CONTROLLERS
 from ..laws.spec import LoopSpec
 from ..model.system import load_model
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS
@@ -151,7 +152,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         name, an option or metric name is unknown or its value invalid, or
         the partial file belongs to another sweep.
     """
-    chosen = _design_of(design_or_system, alpha)
+    law = CONTROLLERS.get(simulate_options.get("controller", "feedback"))
+    chosen = _design_of(design_or_system, alpha, getattr(law, "needs_flat_input", True))
     _check_arguments(x0, out, resume, chunk_size, jobs, keep, simulate_options)
     names, table = expand_scenarios(values, grid, random, samples, seed)
     check_names(chosen.system, reference, x0, names)
@@ -239,8 +241,9 @@ def _run(job, table, partial, summary: SweepSummary, chunk_size: int, jobs: int,
     return kept
 
 
-def _design_of(design_or_system, alpha) -> FlatInputDesign:
-    """The design a sweep runs: the one given, or one made of a system or model file."""
+def _design_of(design_or_system, alpha, require_flat_input: bool = True) -> FlatInputDesign:
+    """The design a sweep runs: the one given, or one made of a system or model file
+    (without a flat input where the law needs none and there is none)."""
     if isinstance(design_or_system, FlatInputDesign):
         if alpha is not None and str(alpha) != design_or_system.recipe.alpha:
             raise OptionError("alpha is given twice: by the design and by alpha=; "
@@ -248,8 +251,8 @@ def _design_of(design_or_system, alpha) -> FlatInputDesign:
                               field="alpha")
         return design_or_system
     if isinstance(design_or_system, (str, os.PathLike)):     # a model's name or file
-        return design(load_model(design_or_system), alpha=alpha)
-    return design(design_or_system, alpha=alpha)
+        design_or_system = load_model(design_or_system)
+    return design(design_or_system, alpha=alpha, require_flat_input=require_flat_input)
 
 
 def _check_arguments(x0, out, resume, chunk_size, jobs, keep, simulate_options) -> None:

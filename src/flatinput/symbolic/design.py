@@ -46,16 +46,19 @@ class DesignRecipe:
     backend: str = "auto"
     samples: int = 48
     seed: int = 0
+    require_flat_input: bool = True
 
     def build(self) -> "FlatInputDesign":
         """The design this recipe describes."""
-        return design(self.system, self.alpha, self.backend, self.samples, self.seed)
+        return design(self.system, self.alpha, self.backend, self.samples, self.seed,
+                      self.require_flat_input)
 
     @cached_property
     def _text(self) -> str:     # printing the expressions costs about a millisecond
         return repr([self.system.source, repr(self.system.dynamics), repr(self.system.output),
                      repr(self.system.drift), self.alpha, self.backend, self.samples,
-                     self.seed, self.system.u_min, self.system.u_max, self.system.du_max])
+                     self.seed, self.system.u_min, self.system.u_max, self.system.du_max,
+                     self.require_flat_input])
 
     def fingerprint(self) -> str:
         """Text that changes whenever the design could."""
@@ -63,7 +66,7 @@ class DesignRecipe:
 
 
 def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
-           seed: int = 0) -> "FlatInputDesign":
+           seed: int = 0, require_flat_input: bool = True) -> "FlatInputDesign":
     """Design the flat input and the dynamic compensator for ``system``.
 
     Parameters
@@ -78,6 +81,11 @@ def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
         Number of domain points for the numeric checks.
     seed : int
         Seed of the domain sampling.
+    require_flat_input : bool
+        False builds the design of a model whose drift is not observable (no flat
+        input exists) for the controllers that need none (``nmpc``, the baselines):
+        :attr:`FlatInputDesign.flat_input_problem` then says why, and the sections
+        of the flat input are not derived.
 
     Returns
     -------
@@ -86,7 +94,7 @@ def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
     Raises
     ------
     UnobservableError
-        If det Q vanishes on the whole (sampled) domain.
+        If det Q vanishes on the whole (sampled) domain (and ``require_flat_input``).
     InputNotEffectiveError
         If the input does not reach the output within n derivatives.
     AlphaError
@@ -104,18 +112,21 @@ def design(system: System, alpha=None, backend: str = "auto", samples: int = 48,
     if not isinstance(system, System):
         raise OptionError(f"design() takes a System (flatinput.load_model(NAME or FILE)), got "
                          f"{system!r}"[:200], field="system")
-    return FlatInputDesign(system, alpha=alpha, backend=backend, samples=samples, seed=seed)
+    return FlatInputDesign(system, alpha=alpha, backend=backend, samples=samples, seed=seed,
+                           require_flat_input=require_flat_input)
 
 
-def as_design(value) -> "FlatInputDesign":
+def as_design(value, require_flat_input: bool = True) -> "FlatInputDesign":
     """A design from a design, a :class:`System` or a model's name or file (designed
-    with its defaults), else an OptionError: what :func:`flatinput.simulate` accepts."""
+    with its defaults: a law that needs no flat input passes ``require_flat_input=False``
+    and runs on a model that has none), else an OptionError: what
+    :func:`flatinput.simulate` accepts."""
     if isinstance(value, FlatInputDesign):
         return value
     if isinstance(value, (str, os.PathLike)):
         value = load_model(value)
     if isinstance(value, System):
-        return design(value)
+        return design(value, require_flat_input=require_flat_input)
     raise OptionError(f"expected a design, a System or a model's name or file, got "
                      f"{value!r}"[:200], field="design")
 
@@ -139,12 +150,16 @@ class FlatInputDesign(InputOutputForms, Derived):
     """
 
     def __init__(self, system: System, alpha=None, backend: str = "auto", samples: int = 48,
-                 seed: int = 0):
+                 seed: int = 0, require_flat_input: bool = True):
         self.system = system
         self.engine = Engine(backend)
         #: What rebuilds this design elsewhere (a sweep's worker processes).
         self.recipe = DesignRecipe(system, None if alpha is None else str(alpha),
-                                   self.engine.name, int(samples), int(seed))
+                                   self.engine.name, int(samples), int(seed),
+                                   bool(require_flat_input))
+        #: Why no flat input exists (a design built with ``require_flat_input=False``
+        #: for a drift that is not observable), else None.
+        self.flat_input_problem: str | None = None
         self.n = n = system.n
         self.notes: list[str] = []
         self.engine_forms: dict = {}   # id(large SymPy expr) -> (it, the engine's form)
@@ -192,11 +207,14 @@ class FlatInputDesign(InputOutputForms, Derived):
         ratio = singular[:, -1] / np.maximum(singular[:, 0], 1e-300)
         if np.all(ratio < 1e-10):
             rank = int(np.median(np.sum(singular > 1e-10 * singular[:, :1], axis=1)))
-            raise UnobservableError(
+            error = UnobservableError(
                 f"{self.system.source}: the drift f(x, 0) is not observable from "
                 f"y = {self.system.output}: det Q = 0 at every sampled point of the domain "
                 f"(numerical rank {rank} < n = {n}), so no flat input exists; "
                 "choose another output or check the model")
+            if self.recipe.require_flat_input:
+                raise UnobservableError(f"{error} (NMPC and the baselines need none)")
+            self.flat_input_problem = str(error)
         self.observability_condition_sampled = float(np.max(1.0 / np.maximum(ratio, 1e-300)))
 
     def _parse_alpha(self, alpha):
@@ -287,10 +305,13 @@ class FlatInputDesign(InputOutputForms, Derived):
         """
         source = self.system.source
         named = capped(source if source != "<python>" else repr(self.system.name), 80)
+        sections = (("output_derivatives", "relative_degree_singular_set")
+                    if self.flat_input_problem else
+                    ("flat_input_vector_field", "observability_zero_set", "io_flat",
+                     "output_derivatives", "relative_degree_singular_set", "io_original",
+                     "compensator", "psi_x"))
         with symbolic_deadline(f"the symbolic design of {named}"):
-            for section in ("flat_input_vector_field", "observability_zero_set", "io_flat",
-                            "output_derivatives", "relative_degree_singular_set", "io_original",
-                            "compensator", "psi_x"):
+            for section in sections:
                 getattr(self, section)
         return self
 

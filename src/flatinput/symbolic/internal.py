@@ -176,7 +176,7 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     singular is no warning: the discrete compensators are built to pass it
     (the seed's pendulum holds); ``analyze`` and the design report show it.
     """
-    if design.m == 0:
+    if design.m == 0 or design.flat_input_problem:     # (none: the method does not apply)
         return []
     eq = equilibrium_search(design)
     identity = _reference_key(reference)
