@@ -3,7 +3,10 @@ backends, degenerate systems and the built-in models."""
 
 import json
 import re
+import shutil
+import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,6 +20,7 @@ from flatinput.symbolic.calculus import available_backends
 from conftest import cached_design
 
 SMALL = ["pendulum", "ballbeam", "linear3"]
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "models"
 
 
 def _numeric(exprs, args, system):
@@ -214,3 +218,21 @@ def test_a_state_dependent_factor_is_not_called_constant():
     assert "never zero (its numerator is a nonzero constant)" in str(zero.description)
     linear = fi.design(fi.load_model("linear3")).observability_zero_set
     assert "is a nonzero constant" in str(linear.description)
+
+
+@pytest.mark.parametrize("name", ["cart_double_pendulum", str(EXAMPLES / "tora.yaml")])
+def test_the_latex_design_fits_the_page(name, tmp_path):
+    """Long sums are broken over rows, inside products and quotients too, a wide
+    matrix goes by its entries and a long sentence wraps: the cart's document had 18
+    overfull lines up to 1193 pt too wide, and rows of 2,000 characters."""
+    text = cached_design(name).to_latex(standalone=True)
+    rows = [line for line in text.splitlines() if "&" in line and r"\parbox" not in line]
+    assert max(map(len, rows)) <= 330, max(rows, key=len)[:300]    # (3 x LINE of source)
+    assert "<expression" not in text          # (OT1 sets a bare < as an inverted !)
+    if shutil.which("pdflatex") is None:      # (the typesetting check, where TeX is)
+        return
+    (tmp_path / "d.tex").write_text(text)
+    run = subprocess.run(["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "d.tex"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stdout[-2000:]
+    assert "Overfull \\hbox" not in (tmp_path / "d.log").read_text(errors="replace")

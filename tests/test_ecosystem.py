@@ -198,12 +198,19 @@ def test_latex_notes_are_mathematics_in_a_list_that_wraps(pendulum):
 
 def test_long_sums_are_broken_over_rows():
     import sympy as sp
-    from flatinput.symbolic.report import _LINE, _broken
+    from flatinput.symbolic.latex_layout import LINE, broken
     x = sp.symbols("x1:13")
     terms = [sp.sin(a) * sp.cos(b) ** 2 / (1 + a ** 2) for a, b in zip(x, x[1:] + x[:1])]
-    rows = _broken(sp.Add(*terms) - sp.exp(x[0])).split(" \\\\\n&\\quad ")
+    rows = broken(sp.Add(*terms) - sp.exp(x[0])).split(" \\\\\n&\\quad ")
     assert len(rows) >= 4
     longest_term = max(len(sp.latex(t)) for t in terms) + 3
-    assert all(len(row) <= _LINE + longest_term for row in rows)
+    assert all(len(row) <= LINE + longest_term for row in rows)
     assert all(sp.latex(t) in "".join(rows) for t in terms)
-    assert _broken(x[0] + 1) == "x_{1} + 1"
+    assert broken(x[0] + 1) == "x_{1} + 1"
+    # a long sum inside a quotient or a product is broken too, its terms all kept
+    inner = sp.Add(*terms)
+    for expr in (inner / (x[0] ** 2 + 1), x[1] * x[2] * inner):
+        rows = broken(expr).split(" \\\\\n&\\quad ")
+        assert len(rows) >= 4 and all(len(row) <= LINE + longest_term for row in rows)
+        assert all(sp.latex(t) in "".join(rows) for t in terms)
+        assert "".join(rows).count(r"\Bigl(") == "".join(rows).count(r"\Bigr)") == 1

@@ -19,6 +19,7 @@ import sympy as sp
 from .forms import Note, latex_text
 from .printers import latex
 from .calculus import is_small
+from .latex_layout import TEXT_LINE, broken, matrix_rows, wide_matrix
 
 __all__ = ["design_to_dict", "design_to_json", "design_to_text", "design_to_markdown",
            "design_to_latex", "expr_str", "markdown_escape", "reporting", "sections",
@@ -246,7 +247,12 @@ def _latex_label(label: str) -> str:
     return latex(sp.Symbol(label)) if label.replace("_", "").isalnum() else label
 
 
-def _latex_value(value) -> str:
+def _latex_value(value, wrap: bool = False) -> str:
+    r"""``value`` for math mode; with ``wrap``, a sentence longer than a line as a
+    paragraph (``\parbox``, where LaTeX wraps it; MathJax has none)."""
+    if wrap and isinstance(value, str) and len(value) > TEXT_LINE:
+        inline = value.latex(inline=True) if isinstance(value, Note) else latex_text(value)
+        return rf"\parbox[t]{{0.75\linewidth}}{{\raggedright {inline}}}"
     if isinstance(value, Note):
         return value.latex()
     if isinstance(value, str):
@@ -255,34 +261,8 @@ def _latex_value(value) -> str:
                     LATEX_BUDGET):
         return r"\text{(a large expression; see the JSON output)}"
     if isinstance(value, sp.Eq):
-        return f"{latex(value.lhs)} = {_broken(value.rhs)}"
-    return _broken(value) if isinstance(value, sp.Expr) else latex(value)
-
-
-#: LaTeX source characters on one line of a displayed sum before it is broken.
-_LINE = 110
-
-
-def _broken(expr: sp.Expr) -> str:
-    """A long sum over several rows of the ``align*``: each row a run of terms of
-    at most about :data:`_LINE` characters, continuation rows indented by ``\\quad``."""
-    text = latex(expr)
-    if len(text) <= _LINE or not isinstance(expr, sp.Add):
-        return text
-    rows, row = [], ""
-    for i, term in enumerate(expr.as_ordered_terms()):
-        negative = i > 0 and term.could_extract_minus_sign()
-        piece = latex(-term if negative else term)
-        if isinstance(term, sp.Add) or (negative and isinstance(-term, sp.Add)):
-            piece = rf"\left({piece}\right)"
-        piece = piece if i == 0 else (" - " if negative else " + ") + piece
-        if row and len(row) + len(piece) > _LINE:
-            rows.append(row)
-            row = piece.lstrip()
-        else:
-            row += piece
-    rows.append(row)
-    return " \\\\\n&\\quad ".join(rows)
+        return f"{broken(value.lhs)} = {broken(value.rhs)}"
+    return broken(value) if isinstance(value, sp.Expr) else latex(value)
 
 
 @reporting
@@ -297,8 +277,11 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     for title, rows in sections(d):
         lines = []
         for label, value in rows:
-            rendered = _latex_value(value)
             label_tex = _latex_label(label) if label else ""
+            if label_tex and wide_matrix(value, LATEX_BUDGET):
+                lines += matrix_rows(label_tex, value)
+                continue
+            rendered = _latex_value(value, wrap=not notebook)
             lines.append(f"{label_tex} &= {rendered}" if label_tex else f"& {rendered}")
         blocks.append((title, " \\\\\n".join(lines)))
         if all(not label and isinstance(value, str) for label, value in rows):
