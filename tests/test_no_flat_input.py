@@ -29,7 +29,11 @@ def test_the_design_refuses_and_names_the_controllers_that_need_none(motor):
     assert d.derive() is d and d.relative_degree == 1
     again = d.recipe.build()                      # (what a sweep's workers rebuild)
     assert again.flat_input_problem == d.flat_input_problem
-    assert fi.design(fi.load_model("pendulum")).flat_input_problem is None
+    pendulum = fi.load_model("pendulum")
+    assert fi.design(pendulum).flat_input_problem is None
+    # where a flat input exists, not requiring one is the same design (its kernels too)
+    assert (fi.design(pendulum, require_flat_input=False).recipe.fingerprint()
+            == fi.design(pendulum).recipe.fingerprint())
 
 
 def test_nmpc_tracks_where_the_flat_input_laws_are_refused(motor):

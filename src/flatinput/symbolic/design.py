@@ -9,7 +9,7 @@ raise); the readable SymPy forms are computed on first access and cached.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import Sequence
 
@@ -207,14 +207,15 @@ class FlatInputDesign(InputOutputForms, Derived):
         ratio = singular[:, -1] / np.maximum(singular[:, 0], 1e-300)
         if np.all(ratio < 1e-10):
             rank = int(np.median(np.sum(singular > 1e-10 * singular[:, :1], axis=1)))
-            error = UnobservableError(
-                f"{self.system.source}: the drift f(x, 0) is not observable from "
-                f"y = {self.system.output}: det Q = 0 at every sampled point of the domain "
-                f"(numerical rank {rank} < n = {n}), so no flat input exists; "
-                "choose another output or check the model")
+            problem = (f"{self.system.source}: the drift f(x, 0) is not observable from "
+                       f"y = {self.system.output}: det Q = 0 at every sampled point of the "
+                       f"domain (numerical rank {rank} < n = {n}), so no flat input exists; "
+                       "choose another output or check the model")
             if self.recipe.require_flat_input:
-                raise UnobservableError(f"{error} (NMPC and the baselines need none)")
-            self.flat_input_problem = str(error)
+                raise UnobservableError(f"{problem} (NMPC and the baselines need none)")
+            self.flat_input_problem = problem
+        elif not self.recipe.require_flat_input:   # the same design, the same fingerprint
+            self.recipe = replace(self.recipe, require_flat_input=True)
         self.observability_condition_sampled = float(np.max(1.0 / np.maximum(ratio, 1e-300)))
 
     def _parse_alpha(self, alpha):
