@@ -20,13 +20,19 @@ def motor():
     return fi.System(**MOTOR)
 
 
-def test_the_design_refuses_and_names_the_controllers_that_need_none(motor):
+def test_the_design_refuses_and_names_the_controllers_that_need_none(motor, tmp_path):
     with pytest.raises(fi.UnobservableError, match=r"no flat input exists.*NMPC and the "
                                                    r"baselines need none"):
         fi.design(motor)
     d = fi.design(motor, require_flat_input=False)
     assert "no flat input exists" in d.flat_input_problem
     assert d.derive() is d and d.relative_degree == 1
+    # what needs the flat input says so, and writes nothing
+    for needs in (d.to_latex, d.to_dict, lambda: d.flat_input_vector_field,
+                  lambda: d.io_flat, lambda: fi.export_c(d, tmp_path / "c")):
+        with pytest.raises(fi.DesignError, match="no flat input exists.*needs a flat input"):
+            needs()
+    assert not (tmp_path / "c").exists()
     again = d.recipe.build()                      # (what a sweep's workers rebuild)
     assert again.flat_input_problem == d.flat_input_problem
     pendulum = fi.load_model("pendulum")

@@ -124,10 +124,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     u_min, u_max, du_max : float, optional
         The actuator's limits the struct starts with (default the model's, else
         none); the step applies them, and its history holds the applied input.
-    reference : Reference, optional
-        The reference of the inversion controller (a Transition, an ExpressionReference).
-    t_final : float, optional
-        The inversion controller's horizon.
+    reference, t_final : optional
+        The inversion controller's reference (a Transition, an ExpressionReference), horizon.
     measured, observer, observer_options : optional
         What the sensors measure and the filter that estimates the state from it
         (as :func:`~flatinput.engines.simulation.simulate` takes them): with
@@ -142,12 +140,13 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     Raises
     ------
     DesignError
-        For a compensator equation of degree above two (no closed-form roots in C),
+        For a design without a flat input, a compensator equation of degree above two
         or a compensator or controller the export does not cover.
     OptionError
         For an unknown compensator or controller, a bad dt, gains or controller
         option (named).
     """
+    design.require_flat_input("the C export")
     system = design.system
     n, m = design.n, design.m
     prefix = c_identifier(name or system.identifier)

@@ -48,6 +48,7 @@ class ObservabilityForms(DesignState):
 
     @cached_property
     def _gamma(self) -> list:
+        self.require_flat_input("gamma")
         det, cofactors = self._det_and_cofactors
         if self._alpha_b is None:  # alpha = det Q: gamma is the cofactor column
             return cofactors

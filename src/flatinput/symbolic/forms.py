@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 import sympy as sp
 
+from ..errors import DesignError
 from .printers import latex
 
 if TYPE_CHECKING:
@@ -59,6 +60,12 @@ class DesignState:
     _Q_numeric: Callable
     _alpha_b: object              # the given alpha in the engine's form, or None
     _phi_derivs: list             # y, y', ..., y^(n) along the real system
+    flat_input_problem: str | None
+
+    def require_flat_input(self, what: str) -> None:
+        """A DesignError where the design has no flat input: ``what`` needs one."""
+        if self.flat_input_problem:
+            raise DesignError(f"{self.flat_input_problem}; {what} needs a flat input")
 
     def _sympy(self, expr) -> sp.Expr:
         """The SymPy form of an engine expression (the design's constructor defines it)."""

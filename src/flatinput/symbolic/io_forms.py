@@ -38,6 +38,7 @@ class InputOutputForms(ObservabilityForms):
 
     @cached_property
     def _ocf_inversion(self) -> Inversion:
+        self.require_flat_input("the observer canonical form")
         result = invert(self.observability_map, self._y[: self.n], self.system.states, [],
                         self._samples, self._constants)
         if result.solution is None:

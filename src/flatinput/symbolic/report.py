@@ -40,6 +40,7 @@ def reporting(function):
     """Run a ``design_to_*`` function with the design's engine forms at hand."""
     @wraps(function)
     def wrapper(d, *args, **kwargs):
+        d.require_flat_input("the design report")
         token = _ENGINE_FORMS.set(d.engine_forms)
         try:
             return function(d, *args, **kwargs)
