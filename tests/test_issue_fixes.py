@@ -170,9 +170,13 @@ def test_simulate_warns_where_the_internal_dynamics_are_not_stable():
     assert any("unstable branch" in w for w in unstable.warnings)
     assert any("fast for dt = 0.01" in w for w in unstable.warnings)   # |lambda| ~ 250-290
     assert unstable.to_dict()["warnings"] == unstable.warnings
-    fine = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
-                       dt=0.001, h=0.0001, poles=[-10, -10], compensator="exact")
-    assert not any("branch" in w or "fast" in w for w in fine.warnings)
+    stable = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
+                         dt=0.001, h=0.0001, poles=[-10, -10], compensator="exact")
+    assert not any("branch" in w or "fast" in w for w in stable.warnings)
+    # (next to the stable branch, |lambda| dt = 0.25: and yet the continuous law leaves
+    # the domain, because the sampled loop linearised at the hold has spectral radius 1.2;
+    # no warning says so yet. Kept as measured, so that the gap stays visible.)
+    assert stable.status == "left_domain" and not stable.tracked
     # the sampled law predicts over the hold: at dt = 0.01 it tracks (1.9e-4), unwarned
     sampled = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
                           dt=0.01, h=0.001, poles=[-10, -10], controller="sampled")
