@@ -295,7 +295,8 @@ def design_to_latex(d, notebook: bool = False, standalone: bool = False) -> str:
     out = [f"% flatinput design of {d.system.name}"]     # one line: see system.one_line
     if standalone:
         out += [r"\documentclass{article}", r"\usepackage{amsmath,amssymb}",
-                r"\usepackage[margin=2cm]{geometry}", r"\allowdisplaybreaks", r"\begin{document}",
+                r"\usepackage[margin=2cm]{geometry}", r"\allowdisplaybreaks",
+                r"\sloppy", r"\begin{document}",     # (\sloppy: a long title breaks too)
                 rf"\section*{{Flat-input design: {latex_text(d.system.name)}}}"]
     else:
         out.append("% a fragment: \\input it where amsmath is loaded (or use --standalone)")
