@@ -19,7 +19,7 @@ from ..symbolic.report import design_to_json
 from ..support.files import atomic_text, json_text
 from ..engines.references import ExpressionReference
 from ..engines.simulation import default_run, simulate
-from ..laws.registry import CONTROLLERS
+from ..laws.registry import needs_flat_input
 from ..sweeps.runner import sweep
 from ..studies.compare import compare, parse_controller, step_time_text
 from ..export.c_code import export_c
@@ -50,7 +50,7 @@ def load_design(args: argparse.Namespace, derive: bool = True):
     too."""
     names = ([spec.partition(":")[0] for spec in entries(args.controllers, "controllers")]
              if getattr(args, "controllers", None) else [getattr(args, "controller", "")])
-    required = any(getattr(CONTROLLERS.get(name), "needs_flat_input", True) for name in names)
+    required = any(needs_flat_input(name) for name in names)
     chosen = design(load_model(args.model), alpha=args.alpha, backend=args.backend,
                     require_flat_input=required)
     return chosen.derive() if derive else chosen
@@ -203,11 +203,11 @@ def sweep_command(args: argparse.Namespace) -> int:
 
 def compare_command(args: argparse.Namespace) -> int:
 
+    controllers = entries(args.controllers, "controllers")
+    for spec in controllers:         # (an unknown name is said before any design)
+        parse_controller(spec)
     chosen = load_design(args)
     system = chosen.system
-    controllers = entries(args.controllers, "controllers")
-    for spec in controllers:
-        parse_controller(spec)
     options = {**loop_options(args), **noise_option(args, per_channel=False)}
     for key in ("controller", "compensator"):
         options.pop(key)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import time
 from functools import lru_cache
-from typing import TYPE_CHECKING, Mapping, Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -20,7 +20,8 @@ from ..symbolic.design import FlatInputDesign, as_design
 from ..errors import DesignError, OptionError
 from ..symbolic.internal import reference_warnings
 from ..symbolic.kernels import numeric_model
-from ..laws.registry import CONTROLLERS, DEFAULT_COMPENSATOR, make_law, unsupported
+from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, make_law, needs_flat_input,
+                              unsupported)
 from ..laws.sensing import loop_inputs, parse_noise, python_sensing
 from ..program.loop import STATUSES, gains_from_poles, numbers_list
 from ..results.metrics import METRIC_NAMES, timing_metrics
@@ -33,9 +34,7 @@ from ..program.observer import LoopSensing
 from .references import Transition, as_reference
 from ..results.run import SimulationResult
 from ..laws.spec import LoopSpec
-
-if TYPE_CHECKING:
-    from ..model.system import System
+from ..model.system import System
 
 __all__ = ["simulate", "run_python", "default_run", "SimulationResult", "gains_from_poles",
            "STATUSES", "CONTROLLERS"]
@@ -167,7 +166,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     >>> r.status, round(r.metrics["final_error"], 4)
     ('ok', 0.0)
     """
-    design = as_design(design, getattr(CONTROLLERS.get(controller), "needs_flat_input", True))
+    design = as_design(design, needs_flat_input(controller))
     if plant_parameters is not None and not isinstance(plant_parameters, Mapping):
         raise OptionError(f"plant_parameters must map parameter names to values, got "
                          f"{plant_parameters!r}"[:200], field="plant_parameters")

@@ -24,7 +24,7 @@ from .nmpc import NonlinearMPC
 from .sampled import SampledFeedbackController
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law",
-           "compensator_for", "make_law", "sees_noise", "unsupported"]
+           "needs_flat_input", "compensator_for", "make_law", "sees_noise", "unsupported"]
 
 #: Controllers by name: the flat-input ones, then the baselines.
 CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
@@ -37,6 +37,12 @@ CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
 #: Simulation engines: the reference (the step program run as Python, any law as a
 #: callable) and the compiled kernel (the same program jitted by numba).
 ENGINES = ("python", "numba")
+
+
+def needs_flat_input(controller: str) -> bool:
+    """Whether the controller called ``controller`` needs a flat input (an unknown name
+    does, so that the design refuses a model without one before the name is refused)."""
+    return getattr(CONTROLLERS.get(controller), "needs_flat_input", True)
 
 
 def check_law(controller: str, compensator: str) -> None:

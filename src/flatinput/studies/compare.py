@@ -100,9 +100,10 @@ def _label(spec: str) -> str:
     return spec.replace(":", "-")
 
 
-def _first_scenario(options) -> dict:
-    """``values`` holding the sweep's first scenario alone."""
-    names, table = expand_scenarios(*(options.get(k) for k in _SCENARIO_OPTIONS))
+def _first_scenario(options, expanded: tuple | None = None) -> dict:
+    """``values`` holding the sweep's first scenario alone (of its ``expanded`` scenario
+    table, where given)."""
+    names, table = expanded or expand_scenarios(*(options.get(k) for k in _SCENARIO_OPTIONS))
     return {name: [float(value)] for name, value in zip(names, table[0])}
 
 
@@ -111,12 +112,12 @@ def _first_scenario(options) -> dict:
 ESTIMATE_FROM = 20
 
 
-def _estimate(design, reference, x0, tolerance, options, scenarios: int) -> float:
+def _estimate(design, reference, x0, tolerance, options, first: dict, scenarios: int
+              ) -> float:
     """Seconds the controller's sweep of ``scenarios`` will take, from probes of its
-    first scenario on its own engine: once (which compiles, where the engine does),
+    ``first`` scenario on its own engine: once (which compiles, where the engine does),
     once more alone and four times over; the difference of the last two is the cost
     of a scenario, the rest the sweep's own."""
-    first = _first_scenario(options)
     skip = (*_SCENARIO_OPTIONS, "out", "resume", "chunk_size")
     loop = {k: v for k, v in options.items() if k not in skip}
 
@@ -228,15 +229,18 @@ def _announce(design, reference, x0, out: Path, controllers, tolerance, resume: 
               sweep_options) -> None:
     """The estimate of the comparison's time on stderr, before it starts (controllers
     a resumed comparison finished are not run again)."""
-    scenarios = len(expand_scenarios(*(sweep_options.get(k) for k in _SCENARIO_OPTIONS))[1])
+    expanded = expand_scenarios(*(sweep_options.get(k) for k in _SCENARIO_OPTIONS))
+    scenarios = len(expanded[1])
     if scenarios < ESTIMATE_FROM:
         return
+    first = _first_scenario(sweep_options, expanded)
     parts = []
     for spec in controllers:
         if resume and (out / f"{_label(spec)}.csv").exists():
             continue
         options = {**sweep_options, **parse_controller(spec)}
-        parts.append((spec, _estimate(design, reference, x0, tolerance, options, scenarios)))
+        parts.append((spec, _estimate(design, reference, x0, tolerance, options, first,
+                                      scenarios)))
     if parts:
         total = sum(seconds for _, seconds in parts)
         print(f"flatinput: compare {scenarios} scenarios x {len(parts)} controllers: about "

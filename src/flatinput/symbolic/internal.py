@@ -172,7 +172,8 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     the sample rate (|lambda| dt > 1): a law held over the period tracks it
     coarsely, and a law that ``predicts_hold`` (the sampled law) is not warned
     about it (the Van de Vusse CSTR, |lambda| dt = 2.5: the continuous law 3.4e-2,
-    the sampled law 1.9e-4 settled RMS).  A branch where the relative degree is
+    the sampled law 1.9e-4 settled RMS; the rule misses that the continuous law there
+    fails at smaller dt too, 0.48 at dt = 0.001 h).  A branch where the relative degree is
     singular is no warning: the discrete compensators are built to pass it
     (the seed's pendulum holds); ``analyze`` and the design report show it.
     """
