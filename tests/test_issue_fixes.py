@@ -173,10 +173,14 @@ def test_simulate_warns_where_the_internal_dynamics_are_not_stable():
     stable = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
                          dt=0.001, h=0.0001, poles=[-10, -10], compensator="exact")
     assert not any("branch" in w or "fast" in w for w in stable.warnings)
-    # (next to the stable branch, |lambda| dt = 0.25: and yet the continuous law leaves
-    # the domain, because the sampled loop linearised at the hold has spectral radius 1.2;
-    # no warning says so yet. Kept as measured, so that the gap stays visible.)
+    # next to the stable branch, |lambda| dt = 0.25: and yet the continuous law leaves
+    # the domain, because its sampled loop does not hold the values (radius 1.16): the
+    # probe of engines.holds says so, at the sine's least, middle and largest values
     assert stable.status == "left_domain" and not stable.tracked
+    [held] = [w for w in stable.warnings if "does not hold" in w]
+    assert held.startswith("the sampled loop does not hold y* = 0.95 at dt = 0.001: ")
+    assert "the probe stopped (left_domain) at t = 0.06" in held
+    assert held.endswith("; nor y* = 1.012, 1.05")
     # the sampled law predicts over the hold: at dt = 0.01 it tracks (1.9e-4), unwarned
     sampled = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
                           dt=0.01, h=0.001, poles=[-10, -10], controller="sampled")
@@ -275,7 +279,7 @@ def test_a_sweep_says_how_many_warnings_it_left_out(monkeypatch):
     from flatinput.sweeps import preparation
     design = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
     monkeypatch.setattr(preparation, "reference_warnings",
-                        lambda d, reference, t_final, dt, predicts_hold: [
+                        lambda d, reference, t_final, dt, predicts_hold, fast_modes: [
                             f"w{reference.derivatives(0, 0)[0]:.2f}"])
     table = np.array([[c] for c in (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0)])
     said = preparation.internal_warnings(design, "c", ["c"], table, {"t_final": 1.0}, {})

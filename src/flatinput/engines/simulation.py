@@ -16,9 +16,9 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .codegen import numba_available, simulate_compiled
+from .holds import loop_warnings
 from ..symbolic.design import FlatInputDesign, as_design
 from ..errors import DesignError, OptionError
-from ..symbolic.internal import reference_warnings
 from ..symbolic.kernels import numeric_model
 from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, make_law, needs_flat_input,
                               unsupported)
@@ -196,9 +196,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         result = run_python(spec, reference, x0, plant_parameters, noise_std, noise_seed)
     else:
         raise OptionError(f"unknown engine {engine!r} (python or numba)", field="engine")
-    if CONTROLLERS[controller].integrates_internal_dynamics:
-        result.warnings += reference_warnings(design, reference, spec.t_final, spec.dt, x0,
-                                              CONTROLLERS[controller].predicts_over_hold)
+    result.warnings += loop_warnings(spec, reference, x0, result.tracked, run_python)
     return result
 
 

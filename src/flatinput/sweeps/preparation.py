@@ -16,24 +16,26 @@ from functools import cached_property
 import numpy as np
 
 from ..engines import codegen
+from ..engines.holds import hold_warnings
 from ..engines.references import ExpressionReference, require_finite_derivatives
+from ..engines.simulation import run_python
 from ..errors import OptionError
 from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES, compensator_for,
                              unsupported)
 from ..laws.spec import LoopSpec
-from ..program.loop import metric_selection, noise_level, noise_seed
+from ..program.loop import metric_selection, noise_level, noise_seed, steps_per_period
 from ..results.metrics import METRIC_NAMES
 from ..support.budget import symbolic_deadline
 from ..symbolic.calculus import is_small
 from ..symbolic.design import DesignRecipe, FlatInputDesign
-from ..symbolic.internal import reference_warnings
+from ..symbolic.internal import reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
 from .executors import loop_spec, sweep_kernel
 from .plans import load_plan, plan_key, save_plan
 from .scenarios import free_names
 
-__all__ = ["SweepSpec", "prepare", "choose_engine", "engine_reason", "PREFERENCE", "check_noise", "check_reference",
-           "internal_warnings", "freeze"]
+__all__ = ["SweepSpec", "prepare", "choose_engine", "engine_reason", "PREFERENCE", "check_noise",
+           "check_reference", "internal_warnings", "failure_warnings", "freeze"]
 
 
 @dataclass(frozen=True)
@@ -67,8 +69,9 @@ class SweepSpec:
 
 
 def prepare(chosen, reference: str, x0: list, names, table, options: dict, metrics, spec,
-             jobs: int) -> tuple[SweepSpec, list[str]]:
-    """The sweep's job and warnings; sets ``options["engine"]``.
+             jobs: int) -> tuple[SweepSpec, list[str], list[str]]:
+    """The sweep's job, its warnings and those that would explain untracked scenarios
+    (:func:`failure_warnings`); sets ``options["engine"]``.
 
     What follows from the design and the options alone (the engine, the
     kernels' names, the warnings) is the plan, kept on disk
@@ -94,11 +97,14 @@ def prepare(chosen, reference: str, x0: list, names, table, options: dict, metri
                         threads=int(jobs) if compiled and jobs > 1 else 0)
         if compiled:
             job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))
-        warnings = internal_warnings(chosen, reference, names, table, options,
-                                      plan.setdefault("warnings", {}))
+        known = plan.setdefault("warnings", {})
+        warnings = internal_warnings(chosen, reference, names, table, options, known)
+        explaining = [text for text in internal_warnings(chosen, reference, names, table,
+                                                         options, known, fast_modes=True)
+                      if text not in warnings]
     if json.dumps(plan, sort_keys=True) != before:
         save_plan(cache, key, plan)
-    return job, warnings
+    return job, warnings, explaining
 
 
 def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
@@ -141,33 +147,66 @@ def check_reference(design, reference: str, names, table, options) -> None:
                                {k: table[rows, names.index(k)] for k in used})
 
 
-def internal_warnings(design, reference: str, names, table, options, known: dict) -> list[str]:
+def internal_warnings(design, reference: str, names, table, options, known: dict,
+                      fast_modes: bool = False) -> list[str]:
     """The internal-dynamics warnings of up to 20 scenarios spread over the table
     (their references' values, the largest swept dt), remembered per design and in
-    ``known`` (the plan's, updated here)."""
+    ``known`` (the plan's, updated here); with ``fast_modes``, those that explain
+    untracked runs too (:func:`~flatinput.symbolic.internal.reference_warnings`)."""
     controller = CONTROLLERS.get(options.get("controller", "feedback"))
     if design.m == 0 or not len(table) or not getattr(controller, "integrates_internal_dynamics",
                                                        True):
         return []
-    used = [k for k in names if k in free_names(reference)]
-    rows = _spread_rows(table)
-    dt = float(table[:, names.index("dt")].max() if "dt" in names else options.get("dt", 0.1))
-    t_final = float(options["t_final"])
+    dt, t_final = _probe_period(names, table, options), float(options["t_final"])
     predicts = bool(getattr(controller, "predicts_over_hold", False))
     found: list[str] = []
-    for values in dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
-                                for r in rows):
-        key = repr((reference, values, t_final, dt, predicts))
+    for values, reference_of_row in _spread_references(reference, names, table):
+        key = repr((reference, values, t_final, dt, predicts, fast_modes))
         warnings = design.derived("sweep_warnings", key, lambda: known[key] if key in known else
-                                  reference_warnings(design, ExpressionReference(
-                                      reference, dict(zip(used, values))), t_final, dt,
-                                      predicts_hold=predicts))
+                                  reference_warnings(design, reference_of_row, t_final, dt,
+                                                     predicts_hold=predicts,
+                                                     fast_modes=fast_modes))
         known[key] = list(warnings)
         found += [text for text in warnings if text not in found]
     for stale in list(known)[:max(0, len(known) - _KNOWN_WARNINGS)]:
         del known[stale]              # random references add keys: the oldest go first
     more = [f"and {len(found) - 4} more such warnings (flatinput analyze)"] if found[4:] else []
     return [f"in some scenarios: {text}" for text in found[:4]] + more
+
+
+def failure_warnings(design, reference: str, names, table, options, spec: LoopSpec
+                     ) -> list[str]:
+    """Whether the sampled loop holds the spread scenarios' reference values, at the
+    largest swept dt (:func:`flatinput.engines.holds.hold_warnings`): what may explain
+    a sweep's untracked scenarios."""
+    law = CONTROLLERS.get(options.get("controller", "feedback"))
+    if not len(table) or law is None or not law.needs_flat_input or not (
+            law.integrates_internal_dynamics) or design.flat_input_problem:
+        return []
+    try:
+        probe = replace(spec, dt=_probe_period(names, table, options),
+                        t_final=float(options["t_final"]))
+        steps_per_period(probe.dt, probe.h)
+    except OptionError:                       # (h does not divide the largest dt)
+        return []
+    values = [v for _, r in _spread_references(reference, names, table)
+              for v in reference_values(r, probe.t_final)[0]]
+    return [f"in some scenarios: {text}" for text in hold_warnings(probe, values, run_python)]
+
+
+def _probe_period(names, table, options) -> float:
+    """The largest controller period of the sweep."""
+    return float(table[:, names.index("dt")].max() if "dt" in names else options.get("dt", 0.1))
+
+
+def _spread_references(reference: str, names, table) -> list:
+    """The distinct references of the spread scenarios (:func:`_spread_rows`), each
+    with the values of its swept names."""
+    used = [k for k in names if k in free_names(reference)]
+    rows = dict.fromkeys(tuple(float(table[r, names.index(k)]) for k in used)
+                         for r in _spread_rows(table))
+    return [(values, ExpressionReference(reference, dict(zip(used, values))))
+            for values in rows]
 
 
 #: Reference values whose warnings one plan record keeps.

@@ -26,7 +26,8 @@ import numpy as np
 from .equilibria import branches, equilibrium_search
 from ..results.inversion import complex_text
 
-__all__ = ["InternalPoint", "InternalDynamics", "analyze", "too_fast", "reference_warnings"]
+__all__ = ["InternalPoint", "InternalDynamics", "analyze", "too_fast", "reference_warnings",
+           "reference_values"]
 
 #: Largest |lambda| dt for which a compensator's backward differences follow an
 #: internal mode: beyond it the mode is faster than the controller's sample rate.
@@ -158,8 +159,8 @@ def analyze(design, output_values: Sequence[float] | None = None) -> InternalDyn
 
 
 def reference_warnings(design, reference, t_final: float, dt: float,
-                       x0: Sequence[float] | None = None, predicts_hold: bool = False
-                       ) -> list[str]:
+                       x0: Sequence[float] | None = None, predicts_hold: bool = False,
+                       fast_modes: bool = True) -> list[str]:
     """What the internal dynamics say about tracking ``reference`` with period ``dt``.
 
     The values the reference holds (rests at over two of 41 samples; five
@@ -173,7 +174,10 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     coarsely, and a law that ``predicts_hold`` (the sampled law) is not warned
     about it (the Van de Vusse CSTR, |lambda| dt = 2.5: the continuous law 3.4e-2,
     the sampled law 1.9e-4 settled RMS; the rule misses that the continuous law there
-    fails at smaller dt too, 0.48 at dt = 0.001 h).  A branch where the relative degree is
+    fails at smaller dt too, 0.48 at dt = 0.001 h: :mod:`flatinput.engines.holds` probes
+    that).  That last warning explains a coarse run; without ``fast_modes`` it is left
+    out (``simulate`` leaves it out where the run tracked: the boost converter's
+    |lambda| dt = 1.7 tracks).  A branch where the relative degree is
     singular is no warning: the discrete compensators are built to pass it
     (the seed's pendulum holds); ``analyze`` and the design report show it.
     """
@@ -183,10 +187,11 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     identity = _reference_key(reference)
     key = None if identity is None else (identity, float(t_final), float(dt),
                                          None if x0 is None else tuple(map(float, x0)),
-                                         bool(predicts_hold))
+                                         bool(predicts_hold), bool(fast_modes))
     if key is not None and key in eq.warnings:        # a repeated run costs nothing
         return list(eq.warnings[key])
-    out = _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold)
+    out = _reference_warnings(design, eq, reference, t_final, dt, x0,
+                              predicts_hold or not fast_modes)
     if key is not None:
         eq.warnings[key] = out
     return list(out)
@@ -212,17 +217,8 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold) -
             out.append(f"x(0) starts next to the {nearest.stability} branch at y* = "
                        f"{start.y:.4g} (x = ({', '.join(f'{v:.4g}' for v in nearest.state)}), "
                        f"u = {nearest.input + 0.0:.4g}): its internal dynamics are not stable")
-    rows = np.array([reference.derivatives(t, 1)[:2] for t in np.linspace(0, t_final, 41)],
-                    dtype=float)
-    samples = rows[:, 0]
-    values = sorted({round(v, 9) for v in np.quantile(samples, [0, 0.25, 0.5, 0.75, 1])})
+    values, held_values = reference_values(reference, t_final)
     analysis = analyze(design, values)
-    # a value is held where the reference rests there over two samples (a fortieth of
-    # the run): a moving reference (a ramp, a sine) passes its values, it holds none
-    rest = np.abs(rows[:, 1]) <= 1e-9 * (1 + np.abs(samples))
-    held = samples[:-1][rest[:-1] & rest[1:]]
-    held_values = (sorted({round(v, 9) for v in np.quantile(held, [0, 0.25, 0.5, 0.75, 1])})
-                   if len(held) else [])
     bad = [p for p in analyze(design, held_values).points if not p.has_stable_branch and (
         not p.branches or any(b.stability != "singular" for b in p.branches))] \
         if held_values else []
@@ -246,6 +242,25 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold) -
                    "over the period tracks it coarsely (--controller sampled predicts over "
                    "the hold)")
     return out
+
+
+def reference_values(reference, t_final: float) -> tuple[list[float], list[float]]:
+    """The values of ``reference`` over [0, t_final] to analyse, and those it holds.
+
+    Five quantiles of 41 samples; a value is held where the reference rests there
+    over two samples (a fortieth of the run): a moving reference (a ramp, a sine)
+    passes its values, it holds none.
+    """
+    rows = np.array([reference.derivatives(t, 1)[:2] for t in np.linspace(0, t_final, 41)],
+                    dtype=float)
+    samples = rows[:, 0]
+    rest = np.abs(rows[:, 1]) <= 1e-9 * (1 + np.abs(samples))
+    held = samples[:-1][rest[:-1] & rest[1:]]
+    return _quantiles(samples), _quantiles(held) if len(held) else []
+
+
+def _quantiles(samples) -> list[float]:
+    return sorted({round(float(v), 9) for v in np.quantile(samples, [0, 0.25, 0.5, 0.75, 1])})
 
 
 def too_fast(point: InternalPoint, dt: float, stable_only: bool = False) -> list[complex]:

@@ -1,0 +1,157 @@
+"""Does the sampled loop hold the reference's equilibria?  Asked of the loop itself.
+
+The internal dynamics (:mod:`flatinput.symbolic.internal`) say whether the
+*continuous* loop can hold y*.  The sampled loop is another map: the law's step
+(compensator, root choice, prediction) and the plant's integration over the
+hold.  It can fail to hold an equilibrium whose internal dynamics are stable: the
+Van de Vusse CSTR under the continuous law at dt = 0.001 h, where the compensator
+equation's sensitivity to u[k], 500 - 1/dt, is small, amplifies an offset 1.16
+times per sample; Khalil's magnetic suspension at dt = 0.01 s grows to a limit
+cycle of 2.6e-3 around a hold of 0.05.  So the loop is run, on the reference
+engine: held at y*, from an offset of :data:`OFFSET` of each state's range off the
+stable equilibrium, with the compensator's history at the equilibrium's input, for
+:data:`SETTLING` times the slowest time constant of the designed error dynamics
+and of the internal dynamics there (:data:`SAMPLES` bound it).  A loop that stops,
+or whose error is still growing at the end (the last quarter's largest over the
+third's, more than :data:`RATE`) after amplifying the offset more than
+:data:`GROWTH` times, does not hold y* there.  The length matters: the magnetic
+suspension's loop (poles -1, -1, -1) amplifies the offset 5 times in 100 samples of
+0.0025 s and grows on (1.5e5 at 6 s), while at dt = 0.001 s it peaks at 178 times
+at 4 s and then decays.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from .references import Constant
+from ..laws.registry import CONTROLLERS
+from ..laws.spec import LoopSpec
+from ..program.loop import steps_per_period
+from ..symbolic.equilibria import equilibrium_search
+from ..symbolic.internal import analyze, reference_values, reference_warnings
+
+__all__ = ["HoldProbe", "probe_hold", "hold_warnings", "loop_warnings", "SETTLING", "SAMPLES",
+           "GROWTH", "RATE", "OFFSET"]
+
+#: A probe's length in time constants; and the fewest and most samples it runs.
+SETTLING, SAMPLES = 10.0, (100, 5000)
+#: Largest amplification of the offset over the probe for which the loop holds
+#: whatever its trend; and the growth of the error from the probe's third quarter
+#: to its last above which it is still growing.
+GROWTH, RATE = 10.0, 1.1
+#: The probe's initial offset, relative to each state's range on the design domain.
+OFFSET = 1e-6
+
+
+@dataclass(frozen=True)
+class HoldProbe:
+    """What the sampled loop did next to one equilibrium (x_e, u_e) of y*.
+
+    Attributes
+    ----------
+    y, state, input : float, tuple, float
+        The held output and the equilibrium.
+    samples : int
+        How long the probe ran.
+    growth : float
+        The largest scaled error over the probe's last quarter, over the initial
+        offset (inf where the loop stopped).
+    rate : float
+        That error over the largest of the third quarter.
+    status : str
+        The probe run's status; ``status_time`` when it stopped.
+    """
+
+    y: float
+    state: tuple
+    input: float
+    samples: int
+    growth: float
+    rate: float
+    status: str
+    status_time: float | None
+
+    @property
+    def holds(self) -> bool:
+        return self.status == "ok" and (self.growth <= GROWTH or self.rate <= RATE)
+
+    def text(self, dt: float) -> str:
+        """The warning where the loop does not hold y*."""
+        size = max(map(abs, self.state), default=0.0)
+        state = ", ".join(f"{(v if abs(v) > 1e-12 * size else 0.0) + 0.0:.4g}"
+                          for v in self.state)
+        what = (f"grew {self.growth:.3g} times in {self.samples} samples, and grows"
+                if self.status == "ok" else
+                f"the probe stopped ({self.status}) at t = {self.status_time:.4g}")
+        return (f"the sampled loop does not hold y* = {self.y:.4g} at dt = {dt:g}: from "
+                f"{OFFSET:g} of the domain's extent off its stable equilibrium (x = ({state}), "
+                f"u = {self.input + 0.0:.4g}), {what} (the law's step with this dt, not the "
+                "internal dynamics: another dt, gains or controller may hold it)")
+
+
+def probe_hold(spec: LoopSpec, y: float, state, u: float, run_python,
+               eigenvalues=()) -> HoldProbe:
+    """Run ``spec``'s loop held at ``y`` from next to the equilibrium (``state``, ``u``),
+    whose internal dynamics have ``eigenvalues``, with ``run_python``
+    (:func:`flatinput.engines.simulation.run_python`, which calls this module: it
+    passes itself)."""
+    design = spec.design
+    rest = np.asarray(state, dtype=float)
+    scale = np.ptp(equilibrium_search(design).samples, axis=0) + 1e-12
+    start = rest + OFFSET * scale * np.where(np.arange(design.n) % 2, -1.0, 1.0)
+    rates = [abs(complex(e).real) for e in (*np.roots([1.0, *spec.gains[::-1]]), *eigenvalues)]
+    slowest = min([r for r in rates if r > 0] or [1.0 / spec.dt])
+    samples = int(np.clip(round(SETTLING / (slowest * spec.dt)), *SAMPLES))
+
+    def run() -> HoldProbe:
+        probe = dataclasses.replace(spec, t_final=samples * spec.dt, u_init=float(u),
+                                    settle_time=0.0)
+        result = run_python(probe, Constant(float(y)), list(start))
+        errors = np.abs((np.asarray(result.x)[::steps_per_period(spec.dt, spec.h)] - rest)
+                        / scale).max(axis=1)
+        quarter = len(errors) // 4
+        last, third = errors[-quarter:].max(), errors[-2 * quarter:-quarter].max()
+        ok = result.status == "ok"
+        return HoldProbe(float(y), tuple(map(float, state)), float(u), samples,
+                         float(last / OFFSET) if ok else float("inf"),
+                         float(last / third) if ok else float("inf"), result.status,
+                         result.status_time)
+    return design.derived("hold_probe", (repr(spec), float(y), tuple(state)), run)
+
+
+def hold_warnings(spec: LoopSpec, values, run_python) -> list[str]:
+    """The warning of :func:`probe_hold` at the stable equilibria of the output
+    ``values`` (at most three: the least, the median and the largest), in one line."""
+    values = sorted(set(map(float, values)))
+    chosen = sorted({values[0], values[len(values) // 2], values[-1]}) if values else []
+    probes = [probe_hold(spec, point.y, b.state, b.input, run_python, b.eigenvalues)
+              for point in analyze(spec.design, chosen).points
+              for b in point.branches if b.stability == "stable"]
+    failed = [p for p in probes if not p.holds]
+    also = sorted({p.y for p in failed[1:]} - {failed[0].y}) if failed else []
+    return [failed[0].text(spec.dt) + (f"; nor y* = {', '.join(f'{y:.4g}' for y in also)}"
+                                       if also else "")] if failed else []
+
+
+def loop_warnings(spec: LoopSpec, reference, x0, tracked: bool, run_python) -> list[str]:
+    """A run's warnings: the internal dynamics at the reference's values and, where
+    the run did not track, for a flat-input law, whether its sampled loop holds them.
+
+    The probes explain a failure, so a run that ``tracked`` costs none, and neither
+    does it get the fast-internal-mode explanation of a coarse run
+    (:func:`~flatinput.symbolic.internal.reference_warnings`).  They run the flat-input
+    laws only: NMPC's online optimisation would cost a run's worth, and the
+    baselines are compared, not tuned.
+    """
+    law = CONTROLLERS[spec.controller]
+    if not law.integrates_internal_dynamics:
+        return []
+    out = reference_warnings(spec.design, reference, spec.t_final, spec.dt, x0,
+                             law.predicts_over_hold, fast_modes=not tracked)
+    if not tracked and law.needs_flat_input and not spec.design.flat_input_problem:
+        out += hold_warnings(spec, reference_values(reference, spec.t_final)[0], run_python)
+    return out
