@@ -31,6 +31,7 @@ def _forbid_symbolic_work(monkeypatch):
     monkeypatch.setattr(preparation, "choose_engine", refuse)
     monkeypatch.setattr(executors, "compiled_sweep_kernel", refuse)
     monkeypatch.setattr(preparation, "reference_warnings", refuse)
+    monkeypatch.setattr(preparation, "hold_warnings", refuse)
     monkeypatch.setattr(executors, "_KERNELS", {})
 
 
@@ -38,6 +39,7 @@ def test_a_repeated_sweep_reuses_its_plan(plan_folder, monkeypatch):
     d = cached_design("pendulum")
     first = sweep_module.sweep(d, *ARGS, **KW)
     assert len(list(plan_folder.glob("*.json"))) == 1
+    assert not first["tracked"].all()          # so the run's explanations are in the plan too
     fresh = sweep_module.design(d.system)            # no memo of the first design
     _forbid_symbolic_work(monkeypatch)
     again = sweep_module.sweep(fresh, *ARGS, **dict(KW, samples=60, seed=1))

@@ -11,6 +11,7 @@ import hashlib
 import json
 import sys
 from dataclasses import dataclass, replace
+from typing import Callable
 from functools import cached_property
 
 import numpy as np
@@ -69,9 +70,10 @@ class SweepSpec:
 
 
 def prepare(chosen, reference: str, x0: list, names, table, options: dict, metrics, spec,
-             jobs: int) -> tuple[SweepSpec, list[str], list[str]]:
-    """The sweep's job, its warnings and those that would explain untracked scenarios
-    (:func:`failure_warnings`); sets ``options["engine"]``.
+            jobs: int) -> tuple[SweepSpec, list[str], Callable[[], list[str]]]:
+    """The sweep's job, its warnings, and what says what may explain untracked
+    scenarios (:func:`failure_warnings`, called after the run where some did not
+    track); sets ``options["engine"]``.
 
     What follows from the design and the options alone (the engine, the
     kernels' names, the warnings) is the plan, kept on disk
@@ -82,7 +84,12 @@ def prepare(chosen, reference: str, x0: list, names, table, options: dict, metri
                    sorted((k, repr(freeze(v))) for k, v in options.items()),
                    list(metric_selection(metrics)))
     plan = load_plan(cache, key)
-    before = json.dumps(plan, sort_keys=True)
+    saved = [json.dumps(plan, sort_keys=True)]
+
+    def save() -> None:
+        if json.dumps(plan, sort_keys=True) != saved[0]:
+            save_plan(cache, key, plan)
+            saved[0] = json.dumps(plan, sort_keys=True)
     with symbolic_deadline("the symbolic preparation of the sweep"):
         known = plan.get("engine")
         if known == "python" or (known == "numba" and codegen.numba_available()):
@@ -97,14 +104,15 @@ def prepare(chosen, reference: str, x0: list, names, table, options: dict, metri
                         threads=int(jobs) if compiled and jobs > 1 else 0)
         if compiled:
             job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))
-        known = plan.setdefault("warnings", {})
-        warnings = internal_warnings(chosen, reference, names, table, options, known)
-        explaining = [text for text in internal_warnings(chosen, reference, names, table,
-                                                         options, known, fast_modes=True)
-                      if text not in warnings]
-    if json.dumps(plan, sort_keys=True) != before:
-        save_plan(cache, key, plan)
-    return job, warnings, explaining
+        said = plan.setdefault("warnings", {})
+        warnings = internal_warnings(chosen, reference, names, table, options, said)
+    save()
+
+    def explain() -> list[str]:
+        found = failure_warnings(chosen, reference, names, table, options, spec, said)
+        save()
+        return [text for text in found if text not in warnings]
+    return job, warnings, explain
 
 
 def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
@@ -174,24 +182,30 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
     return [f"in some scenarios: {text}" for text in found[:4]] + more
 
 
-def failure_warnings(design, reference: str, names, table, options, spec: LoopSpec
-                     ) -> list[str]:
-    """Whether the sampled loop holds the spread scenarios' reference values, at the
-    largest swept dt (:func:`flatinput.engines.holds.hold_warnings`): what may explain
-    a sweep's untracked scenarios."""
+def failure_warnings(design, reference: str, names, table, options, spec: LoopSpec,
+                     known: dict) -> list[str]:
+    """What may explain a sweep's untracked scenarios: an internal mode fast against
+    dt, and whether the sampled loop holds the spread scenarios' reference values at
+    the largest swept dt (:func:`flatinput.engines.holds.hold_warnings`); remembered
+    in ``known`` (the plan's, updated here)."""
+    found = internal_warnings(design, reference, names, table, options, known, fast_modes=True)
     law = CONTROLLERS.get(options.get("controller", "feedback"))
     if not len(table) or law is None or not law.needs_flat_input or not (
             law.integrates_internal_dynamics) or design.flat_input_problem:
-        return []
+        return found
     try:
         probe = replace(spec, dt=_probe_period(names, table, options),
                         t_final=float(options["t_final"]))
         steps_per_period(probe.dt, probe.h)
     except OptionError:                       # (h does not divide the largest dt)
-        return []
-    values = [v for _, r in _spread_references(reference, names, table)
-              for v in reference_values(r, probe.t_final)[0]]
-    return [f"in some scenarios: {text}" for text in hold_warnings(probe, values, run_python)]
+        return found
+    references = _spread_references(reference, names, table)
+    key = repr(("holds", reference, [values for values, _ in references], repr(probe)))
+    if key not in known:
+        values = [v for _, r in references for v in reference_values(r, probe.t_final)[0]]
+        known[key] = [f"in some scenarios: {text}"
+                      for text in hold_warnings(probe, values, run_python)]
+    return found + known[key]
 
 
 def _probe_period(names, table, options) -> float:

@@ -36,7 +36,7 @@ from ..symbolic.design import FlatInputDesign, design
 from .executors import execute, has_verdict, register_design
 from .outcome import SweepSummary, SweepTable
 from .partials import PartialTable, finished_rows
-from .preparation import check_noise, check_reference, failure_warnings, prepare
+from .preparation import check_noise, check_reference, prepare
 from .scenarios import check_names, chunks, expand_scenarios
 
 __all__ = ["sweep", "COLUMNS_AFTER_NAMES", "SWEEP_OPTIONS"]
@@ -163,7 +163,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
     check_reference(chosen, str(reference), names, table, options)   # before any kernel
-    job, warnings, explaining = prepare(chosen, str(reference), [str(v) for v in x0], names, table,
+    job, warnings, explain = prepare(chosen, str(reference), [str(v) for v in x0], names, table,
                             options, metrics, spec, jobs)
     compiled = options["engine"] == "numba"
     show = (sys.stderr.isatty() or "ipykernel" in sys.modules) if progress is None else progress
@@ -183,29 +183,24 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     done = finished_rows(Path(out), job.fingerprint()) if resume and out is not None else None
     if done is not None and list(done) == columns:   # this very sweep finished: read back
         summary.add(done)
-        _explain_failures(summary, explaining, chosen, str(reference), names, table, options,
-                          spec)
+        _explain_failures(summary, explain)
         return SweepTable(done, warnings) if keep else summary
     partial = (PartialTable(Path(out), job.fingerprint(), columns, resume,
                             _provenance(job, chosen, names, len(table)))
                if out is not None else None)
     kept = _run(job, table, partial, summary, chunk_size, jobs, scheduler, show,
                 columns if keep else ["scenario", "status", *verdict], keep)
-    _explain_failures(summary, explaining, chosen, str(reference), names, table, options,
-                          spec)
+    _explain_failures(summary, explain)
     if not keep:
         return summary
     return SweepTable(concatenate([k for k in kept if len(k["scenario"])], columns), warnings)
 
 
-def _explain_failures(summary: SweepSummary, explaining: list[str], chosen, reference: str,
-                      names, table, options, spec: LoopSpec) -> None:
-    """Add to ``summary.warnings`` what may explain its untracked scenarios, if any:
-    ``explaining`` (from :func:`~flatinput.sweeps.preparation.prepare`) and the probes
-    of :func:`~flatinput.sweeps.preparation.failure_warnings`."""
+def _explain_failures(summary: SweepSummary, explain) -> None:
+    """Add to ``summary.warnings`` what may explain its untracked scenarios, if any
+    (``explain``, from :func:`~flatinput.sweeps.preparation.prepare`)."""
     if summary.tracked is not None and summary.tracked < summary.scenarios:
-        found = explaining + failure_warnings(chosen, reference, names, table, options, spec)
-        summary.warnings += [text for text in found if text not in summary.warnings]
+        summary.warnings += [text for text in explain() if text not in summary.warnings]
 
 
 def _provenance(job, chosen, names, scenarios: int) -> dict:
