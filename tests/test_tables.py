@@ -436,9 +436,36 @@ def test_other_readers_see_the_same_dtypes_in_csv_and_parquet(tmp_path):
     from_csv = pd.read_csv(tmp_path / "s.csv").dtypes.astype(str).to_dict()
     from_parquet = pd.read_parquet(tmp_path / "s.parquet").dtypes.astype(str).to_dict()
     assert from_csv == from_parquet
-    assert from_csv["y0"] == from_csv["duration"] == from_csv["degraded_steps"] == "float64"
+    assert from_csv["y0"] == from_csv["duration"] == "float64"
+    assert from_csv["degraded_steps"] == "int64"                      # a count: ints as ints
     schema = pyarrow.csv.read_csv(tmp_path / "s.csv").schema
     assert {str(schema.field(n).type) for n in ("y0", "duration", "time_at_limit")} == {"double"}
+    assert str(schema.field("degraded_steps").type) == "int64"
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_a_failed_scenarios_count_is_null_in_an_integer_column(tmp_path, suffix):
+    """A scenario the engine could not run has no count: null in the file's int64
+    column (an empty CSV field), NaN when read back; pandas reads both files as float
+    (its integers have no missing value), pyarrow (and polars) as int64."""
+    pd = pytest.importorskip("pandas")
+    import pyarrow.parquet
+    d = cached_design("pendulum")
+    c = [0.0] * 41
+    c[1] = 1.5                             # not among the 20 scenarios checked (nothing_lost)
+    out = tmp_path / f"s{suffix}"
+    table = sweep(d, "0.1 + 0.01*log(t - c + 1)", ["0.1", "0", "pi/2"], values={"c": c},
+                  t_final=1.0, engine="python", out=out, keep=True)
+    assert table["status"][1] == "failed" and np.isnan(table["degraded_steps"][1])
+    arrow = (pyarrow.csv.read_csv if suffix == ".csv" else pyarrow.parquet.read_table)(out)
+    counts = arrow.column("degraded_steps")
+    assert str(counts.type) == "int64" and counts.null_count == 1 and counts[0].as_py() == 0
+    frame = pd.read_csv(out) if suffix == ".csv" else pd.read_parquet(out)
+    assert str(frame["degraded_steps"].dtype) == "float64"
+    back = read_table(out)
+    np.testing.assert_array_equal(back["degraded_steps"], table["degraded_steps"])
+    if suffix == ".csv":
+        assert out.read_text().splitlines()[2].count(",,") >= 1       # the failed row's blanks
 
 
 def test_a_trajectory_csv_is_spelled_as_sweep_files_and_reads_back(tmp_path):

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import OptionError
 
-__all__ = ["METRIC_NAMES", "MetricSums", "Tolerance", "tracked",
+__all__ = ["METRIC_NAMES", "MetricSums", "Tolerance", "tracked", "COUNT_METRICS",
            "TRACKING_METRICS", "TIMING_METRICS", "timing_metrics"]
 
 #: Keys of the metrics dictionary, in report order.
@@ -29,6 +29,10 @@ METRIC_NAMES = ("final_error", "max_error", "rms_error", "max_error_settled",
 #: and steps that took longer than the sampling period.
 TIMING_METRICS = ("step_time_median", "step_time_mean", "step_time_max", "solver_failures",
                   "step_overruns")
+
+#: The metrics that count steps: whole numbers, written as integers (a null where an
+#: engine could not run the scenario), held as floats in memory (NaN there).
+COUNT_METRICS = ("degraded_steps", "solver_failures", "step_overruns")
 
 #: The metrics that the ``tracked`` verdict reads.
 TRACKING_METRICS = ("rms_error_settled", "reference_range", "initial_error")

@@ -6,7 +6,10 @@ byte for byte): numbers in their shortest round-trip form, positional for
 decimal exponents -6 to 9 (``0.000125``, ``42.0``, ``-0.5``) and scientific
 otherwise (``1e-7``, ``1.5e+10``), with ``.0`` after a float that would read as
 an integer, so that CSV readers infer the dtypes the other formats hold; an
-empty field for NaN; ``true``/``false``.
+empty field for NaN; ``true``/``false``.  The counts
+(:data:`~flatinput.results.metrics.COUNT_METRICS`) are integers in every format,
+null (an empty CSV field) where an engine could not run the scenario; in memory
+they are floats, NaN there, as numpy has no integer with a missing value.
 :mod:`flatinput.sweeps.partials` streams a sweep's rows into these formats.
 """
 
@@ -20,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FileError
+from .metrics import COUNT_METRICS
 
 __all__ = ["FORMATS", "table_format", "read_table", "csv_lines", "numbers_csv", "concatenate",
            "require_pyarrow", "arrow_schema", "arrow_batch"]
@@ -61,7 +65,10 @@ def _pyarrow():
 
 
 def _kind(name: str) -> str:
-    """The type of a sweep column: scenario int, status text, tracked bool, the rest float."""
+    """The type of a sweep column: scenario int, status text, tracked bool, the counts
+    ``count`` (integers that may be missing), the rest float."""
+    if name in COUNT_METRICS:
+        return "count"
     return {"scenario": "int", "status": "str", "tracked": "bool"}.get(name, "float")
 
 
@@ -87,6 +94,8 @@ def csv_lines(columns, chunk: dict) -> bytes:
             cells.append(["true" if v else "false" for v in values.tolist()])
         elif kind == "float":
             cells.append(_float_texts(values.astype(float)))
+        elif kind == "count":
+            cells.append(["" if v != v else str(int(v)) for v in values.astype(float).tolist()])
         else:
             cells.append(list(map(str, values.tolist())))
     return "".join(",".join(row) + "\n" for row in zip(*cells)).encode()
@@ -155,7 +164,8 @@ def _arrow_spelling(text: str) -> str:
 
 
 def arrow_schema(pa, columns):
-    types = {"int": pa.int64(), "str": pa.string(), "bool": pa.bool_(), "float": pa.float64()}
+    types = {"int": pa.int64(), "count": pa.int64(), "str": pa.string(), "bool": pa.bool_(),
+             "float": pa.float64()}
     return pa.schema([(name, types[_kind(name)]) for name in columns])
 
 
@@ -182,13 +192,15 @@ def _array(pa, kind: str, values: np.ndarray, nan_as_null: bool):
     if kind == "bool":
         bits = np.packbits(values.astype(bool), bitorder="little")
         return pa.Array.from_buffers(pa.bool_(), n, [None, pa.py_buffer(bits)])
-    data = np.ascontiguousarray(values, dtype=np.int64 if kind == "int" else np.float64)
     valid = None
-    if nan_as_null and kind == "float":
-        missing = np.isnan(data)
+    if kind == "count" or (nan_as_null and kind == "float"):    # (a count's NaN: null always)
+        missing = np.isnan(np.asarray(values, dtype=np.float64))
         if missing.any():
             valid = pa.py_buffer(np.packbits(~missing, bitorder="little"))
-    return pa.Array.from_buffers(pa.int64() if kind == "int" else pa.float64(), n,
+            values = np.where(missing, 0.0, values)
+    whole = kind in ("int", "count")
+    data = np.ascontiguousarray(values, dtype=np.int64 if whole else np.float64)
+    return pa.Array.from_buffers(pa.int64() if whole else pa.float64(), n,
                                  [valid, pa.py_buffer(data)])
 
 
@@ -223,7 +235,7 @@ def read_table(path: str | Path, columns=None) -> dict[str, np.ndarray]:
     dict
         Column name -> numpy array: ``scenario`` int, ``status`` text
         (object array), ``tracked`` bool, numbers float (NaN where a CSV
-        field is empty), other text columns as object arrays.
+        field is empty or a count is null), other text columns as object arrays.
     """
     path = Path(path)
     kind = table_format(path, source=str(path))
@@ -237,7 +249,9 @@ def read_table(path: str | Path, columns=None) -> dict[str, np.ndarray]:
         if kind == "csv":
             table = pa.csv.read_csv(path, convert_options=pa.csv.ConvertOptions(
                 column_types={"scenario": pa.int64(), "status": pa.string(),
-                              "tracked": pa.bool_()}, include_columns=columns))
+                              "tracked": pa.bool_(),
+                              **dict.fromkeys(COUNT_METRICS, pa.int64())},
+                include_columns=columns))
         elif kind == "parquet":
             import pyarrow.parquet
             table = pyarrow.parquet.read_table(path, columns=columns)
@@ -300,11 +314,13 @@ def _columns_from_rows(rows, columns) -> dict:
             out[c] = np.array(raw, dtype=object)
         elif kind == "bool":
             out[c] = np.array([v == "true" for v in raw], dtype=bool)
-        elif kind == "int":
-            bad = next((v for v in raw if not v.lstrip("-").isdigit()), None)
+        elif kind in ("int", "count"):
+            bad = next((v for v in raw if not v.lstrip("-").isdigit()
+                        and not (kind == "count" and v == "")), None)
             if bad is not None:
                 raise ValueError(f"column {c}: {bad!r} is not a whole number")
-            out[c] = np.array([int(v) for v in raw], dtype=int)
+            out[c] = (np.array([int(v) for v in raw], dtype=int) if kind == "int" else
+                      np.array([float(v) if v else np.nan for v in raw]))
         else:
             try:
                 out[c] = np.array([float(v) if v != "" else np.nan for v in raw])
