@@ -154,3 +154,15 @@ def test_no_module_keeps_products_on_another_modules_objects():
                     if isinstance(node, ast.ImportFrom) and node.level
                     for a in node.names if a.name.startswith("_") and a.name != "__version__"]
     assert written == [] and private == []
+
+
+def test_importing_the_package_leaves_the_heavy_optional_libraries_unloaded():
+    """SciPy's integrators (0.4-0.6 s of every start-up), numba, CasADi, matplotlib
+    and pyarrow load where they are used, not with ``import flatinput``."""
+    import subprocess
+    import sys
+    heavy = ("scipy", "numba", "casadi", "matplotlib", "pyarrow", "pandas")
+    loaded = subprocess.run(
+        [sys.executable, "-c", "import sys, flatinput; print(' '.join(sorted(m for m in "
+         f"{heavy!r} if m in sys.modules)))"], capture_output=True, text=True, check=True)
+    assert loaded.stdout.split() == []

@@ -29,7 +29,6 @@ from typing import Sequence
 
 import numpy as np
 import sympy as sp
-from scipy.integrate import solve_bvp
 
 from ..errors import DesignError, OptionError
 from ..model.numeric import compile_numeric
@@ -240,6 +239,7 @@ def stable_inversion(design, reference, t_span: Sequence[float], preview: float 
     mesh = np.sort(np.r_[np.linspace(ta, tb, 400), np.linspace(t0, t1, 400)])
     mesh = mesh[np.r_[True, np.diff(mesh) > 1e-6 * (tb - ta) / len(mesh)]]  # no near twins
     guess = _quasi_static(ode, Y(mesh)[:, 0], u_start, mesh, m)
+    from scipy.integrate import solve_bvp    # here, not at import: 0.4-0.6 s of every start-up
     with np.errstate(all="ignore"):
         solved = solve_bvp(fun, bc, mesh, guess, fun_jac=jac, tol=tol, max_nodes=MAX_NODES)
     if solved.status != 0 or not np.all(np.isfinite(solved.y)):
