@@ -5,9 +5,10 @@ The internal dynamics (:mod:`flatinput.symbolic.internal`) say whether the
 (compensator, root choice, prediction) and the plant's integration over the
 hold.  It can fail to hold an equilibrium whose internal dynamics are stable: the
 Van de Vusse CSTR under the continuous law at dt = 0.001 h, where the compensator
-equation's sensitivity to u[k], 500 - 1/dt, is small, amplifies an offset 1.16
-times per sample; Khalil's magnetic suspension at dt = 0.01 s grows to a limit
-cycle of 2.6e-3 around a hold of 0.05.  So the loop is run, on the reference
+equation's input recursion at the held state, 1/(1 - 500 dt), is 2, amplifies an
+offset 1.16 times per sample; Khalil's magnetic suspension under the continuous
+law (poles -1, -1, -1) leaves the domain from 1e-6 off its equilibrium at dt =
+0.01, 0.005 and 0.0025 s.  So the loop is run, on the reference
 engine: held at y*, from an offset of :data:`OFFSET` of each state's range off the
 stable equilibrium, with the compensator's history at the equilibrium's input, for
 :data:`SETTLING` times the slowest time constant of the designed error dynamics
@@ -106,10 +107,10 @@ def probe_hold(spec: LoopSpec, y: float, state, u: float, run_python,
     rates = [abs(complex(e).real) for e in (*np.roots([1.0, *spec.gains[::-1]]), *eigenvalues)]
     slowest = min([r for r in rates if r > 0] or [1.0 / spec.dt])
     samples = int(np.clip(round(SETTLING / (slowest * spec.dt)), *SAMPLES))
+    probe = dataclasses.replace(spec, t_final=samples * spec.dt, u_init=float(u),
+                                settle_time=0.0)
 
     def run() -> HoldProbe:
-        probe = dataclasses.replace(spec, t_final=samples * spec.dt, u_init=float(u),
-                                    settle_time=0.0)
         result = run_python(probe, Constant(float(y)), list(start))
         errors = np.abs((np.asarray(result.x)[::steps_per_period(spec.dt, spec.h)] - rest)
                         / scale).max(axis=1)
@@ -120,7 +121,7 @@ def probe_hold(spec: LoopSpec, y: float, state, u: float, run_python,
                          float(last / OFFSET) if ok else float("inf"),
                          float(last / third) if ok else float("inf"), result.status,
                          result.status_time)
-    return design.derived("hold_probe", (repr(spec), float(y), tuple(state)), run)
+    return design.derived("hold_probe", (repr(probe), float(y), tuple(state)), run)
 
 
 def hold_warnings(spec: LoopSpec, values, run_python) -> list[str]:

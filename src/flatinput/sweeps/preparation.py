@@ -11,8 +11,8 @@ import hashlib
 import json
 import sys
 from dataclasses import dataclass, replace
-from typing import Callable
 from functools import cached_property
+from typing import Callable
 
 import numpy as np
 

@@ -163,8 +163,8 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
     check_reference(chosen, str(reference), names, table, options)   # before any kernel
-    job, warnings, explain = prepare(chosen, str(reference), [str(v) for v in x0], names, table,
-                            options, metrics, spec, jobs)
+    job, warnings, explain = prepare(chosen, str(reference), [str(v) for v in x0], names,
+                                     table, options, metrics, spec, jobs)
     compiled = options["engine"] == "numba"
     show = (sys.stderr.isatty() or "ipykernel" in sys.modules) if progress is None else progress
     if chunk_size is None:     # the kernel threads over a chunk: larger ones keep cores busy
