@@ -82,6 +82,7 @@ def test_compare_report(tmp_path):
             assert summary.pop("step_time_from") == "the first scenario"
             timed.update({k: summary[k] for k in ("step_time", "solver_failures",
                                                     "step_overruns")})
+        assert summary.pop("warnings") == []          # (the pendulum's holds: singular)
         assert summary == timed
         assert 0 < summary["step_time"]["median"] <= summary["step_time"]["max"]
         # tracked, recomputed from the columns by the documented rule

@@ -109,3 +109,35 @@ def test_an_untracked_sweep_says_which_values_its_loop_does_not_hold():
     assert len(held) == 1 and held[0].startswith(
         "in some scenarios: the sampled loop does not hold y* = 1 at dt = 0.001: ")
     assert held[0].endswith("; nor y* = 1.014, 1.042")       # (sin(2 t) to t = 0.5)
+
+
+def test_compare_says_each_controllers_warnings(tmp_path):
+    """A comparison showed no warning at all: the continuous law's 0/2 on the Van de
+    Vusse CSTR at dt = 0.001 h came without its cause. Now each controller's sweep
+    warnings are in its summary, on the report and (CLI) on stderr."""
+    from flatinput.studies.compare import compare
+    d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
+    summaries = compare(d, "1 + A*sin(2*t)", ["6.66667", "1"], tmp_path,
+                        controllers=["feedback:exact", "sampled"], values={"A": [0.02, 0.05]},
+                        t_final=0.5, dt=0.001, h=0.0001, poles=[-10, -10], u_init=233.333,
+                        engine="python", progress=False)
+    assert summaries["feedback:exact"]["tracked"] == 0 == len(summaries["sampled"]["warnings"])
+    [held] = summaries["feedback:exact"]["warnings"]
+    assert held.startswith("in some scenarios: the sampled loop does not hold y* = 1 at dt = ")
+    report = (tmp_path / "report.md").read_text()
+    assert "## Warnings" in report and "- feedback:exact: in some scenarios: the sampled" in report
+
+
+def test_the_compare_command_prints_the_warnings(tmp_path, capsys, monkeypatch):
+    """The CLI prints them (on the Python engine here: compare has no --engine, and a
+    kernel for this test alone would compile for longer than the comparison runs)."""
+    from flatinput.cli import commands, main
+    from flatinput.studies.compare import compare
+    monkeypatch.setattr(commands, "compare", lambda *a, **kw: compare(*a, engine="python",
+                                                                      **kw))
+    assert main(["compare", str(MODELS / "cstr_vdv.yaml"), "--reference", "1 + A*sin(2*t)",
+                 "--x0", "6.66667,1", "--values", "A=0.02,0.05", "--t-final", "0.5",
+                 "--dt", "0.001", "--h", "0.0001", "--poles=-10,-10", "--u-init", "233.333",
+                 "--controllers", "feedback:exact", "--out", str(tmp_path)]) == 0
+    assert ("flatinput: warning: feedback:exact: in some scenarios: the sampled loop does "
+            "not hold y* = 1") in capsys.readouterr().err

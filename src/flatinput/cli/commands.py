@@ -221,6 +221,8 @@ def compare_command(args: argparse.Namespace) -> int:
         timing = "" if step == "-" else f", step time median {step}"
         print(f"{spec:<22} tracked {summary['tracked']}/{summary['scenarios']} "
               f"(ok but not tracked {summary['ok_not_tracked']}{timing})")
+        for warning in summary["warnings"]:
+            print(f"flatinput: warning: {spec}: {warning}", file=sys.stderr)
     print(f"wrote report.md, report.html and the maps to {args.out}")
     return 0
 

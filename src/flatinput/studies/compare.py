@@ -181,7 +181,8 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
     Returns
     -------
     dict
-        Label -> summary (see :func:`summarise`).
+        Label -> summary (see :func:`summarise`), with the sweep's ``warnings``
+        (also on the report, under "Warnings").
     """
 
     out = Path(out)
@@ -195,7 +196,7 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         options = {**sweep_options, **parse_controller(spec)}
         tables[spec] = sweep(design, reference, x0, out=out / f"{_label(spec)}.csv",
                              tolerance=tolerance, resume=resume, **options)
-        summaries[spec] = summarise(tables[spec])
+        summaries[spec] = {**summarise(tables[spec]), "warnings": list(tables[spec].warnings)}
         if show:
             spent = time.monotonic() - start
             left = spent / i * (len(controllers) - i)
@@ -287,6 +288,10 @@ def _markdown(summaries, title, reference, x0, options, tolerance, figures) -> s
     axes = {k: options.get(k) for k in ("values", "grid", "random") if options.get(k)}
     lines += ["", f"Scenarios: `{json.dumps(axes, default=str)}`; "
                   f"loop: `{json.dumps(settings, default=str)}`.", ""]
+    warned = [(spec, text) for spec, s in summaries.items() for text in s.get("warnings", [])]
+    if warned:
+        lines += ["## Warnings", "", *(f"- {spec}: {markdown_escape(text)}"
+                                       for spec, text in warned), ""]
     lines += [f"![{f}]({f})" for f in figures]
     return "\n".join(lines) + "\n"
 

@@ -28,7 +28,9 @@ class SweepSummary:
         How many tracked (None when the metrics do not include what the
         verdict reads).
     warnings : list of str
-        What the internal dynamics say about the scenarios' references.
+        What the internal dynamics say about the scenarios' references and, where
+        some scenario did not track, what may explain it
+        (:mod:`flatinput.engines.holds`).
     path : Path or None
         The file written.
     """
@@ -61,7 +63,8 @@ class SweepSummary:
 class SweepTable(dict):
     """Column name -> array, one entry per scenario; ``warnings`` lists what the
     internal dynamics say about the scenarios' references (see
-    :func:`flatinput.symbolic.internal.reference_warnings`)."""
+    :func:`flatinput.symbolic.internal.reference_warnings`) and, where some did not
+    track, what may explain it (:mod:`flatinput.engines.holds`)."""
 
     def __init__(self, columns: dict, warnings: list | None = None):
         super().__init__(columns)
