@@ -205,6 +205,11 @@ def test_latex_fragment_follows_the_paper_and_html_is_self_contained(capsys):
     assert "<script" not in page and 'src="http' not in page and "<link" not in page
     assert "Status ok" in page
     assert fi.design(fi.load_model("pendulum"))._repr_latex_().startswith("$$")
+    # a notebook's HTML view: the page's derivation, in one div, without the page
+    fragment = d._repr_html_()
+    assert fragment.startswith("<div><h1>Flat-input design: ") and fragment.endswith("</div>")
+    assert "<html" not in fragment and "<style" not in fragment
+    assert fragment.count("<h2>") == page.count("<h2>") - 1 and "<math" in fragment
 
 
 def test_a_state_dependent_factor_is_not_called_constant():

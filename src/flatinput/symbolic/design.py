@@ -27,7 +27,7 @@ from .calculus import Engine, is_small, tidy
 from .forms import (U_F, FlatInputSystem, FlatIO, Note, OriginalIO, ZeroSet, input_symbol,
                     output_symbol)
 from .report import design_to_dict, design_to_latex, design_to_markdown, design_to_text
-from .report_html import design_to_html
+from .report_html import design_to_html, design_to_html_fragment
 from ..model.system import System, load_model
 from .io_forms import InputOutputForms
 from ..support.memo import Derived
@@ -374,6 +374,9 @@ class FlatInputDesign(InputOutputForms, Derived):
 
     def _repr_latex_(self) -> str:
         return design_to_latex(self, notebook=True)
+
+    def _repr_html_(self) -> str:
+        return design_to_html_fragment(self)
 
     def __repr__(self) -> str:
         return (f"<FlatInputDesign {self.system.name!r}: n={self.n}, "

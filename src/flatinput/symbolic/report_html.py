@@ -9,7 +9,7 @@ from .calculus import is_small
 from .forms import Note
 from .report import LATEX_BUDGET, reporting, sections
 
-__all__ = ["design_to_html"]
+__all__ = ["design_to_html", "design_to_html_fragment"]
 
 
 def _mathml(value) -> str:
@@ -47,13 +47,7 @@ def design_to_html(d, run=None) -> str:
     import base64
     import io
 
-    body = [f"<h1>Flat-input design: {_html_escape(d.system.name)}</h1>",
-            f"<p>n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}</p>"]
-    for title, rows in sections(d):
-        body.append(f"<h2>{_html_escape(title)}</h2><table>")
-        for label, value in rows:
-            body.append(f"<tr><td>{_html_escape(label)}</td><td>{_mathml(value)}</td></tr>")
-        body.append("</table>")
+    body = _derivation(d)
     if run is None:
         return _page(d, body)
     from ..results.plotting import plot_run   # matplotlib (headless) only when a figure is drawn
@@ -70,6 +64,25 @@ def design_to_html(d, run=None) -> str:
              f"final error {run.metrics['final_error']:.3g}.</p>",
              f'<p><img alt="default run" src="data:image/png;base64,{image}"></p>']
     return _page(d, body)
+
+
+def design_to_html_fragment(d) -> str:
+    """The derivation of :func:`design_to_html` as one ``<div>``, for a notebook's
+    output (``FlatInputDesign._repr_html_``): MathML, which browsers render without
+    MathJax."""
+    return f"<div>{''.join(_derivation(d))}</div>"
+
+
+def _derivation(d) -> list:
+    """The page's title, sizes and sections, as HTML pieces."""
+    body = [f"<h1>Flat-input design: {_html_escape(d.system.name)}</h1>",
+            f"<p>n = {d.n}, relative degree r = {d.relative_degree}, m = {d.m}</p>"]
+    for title, rows in sections(d):
+        body.append(f"<h2>{_html_escape(title)}</h2><table>")
+        for label, value in rows:
+            body.append(f"<tr><td>{_html_escape(label)}</td><td>{_mathml(value)}</td></tr>")
+        body.append("</table>")
+    return body
 
 
 def _page(d, body: list) -> str:
