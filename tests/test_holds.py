@@ -141,3 +141,22 @@ def test_the_compare_command_prints_the_warnings(tmp_path, capsys, monkeypatch):
                  "--controllers", "feedback:exact", "--out", str(tmp_path)]) == 0
     assert ("flatinput: warning: feedback:exact: in some scenarios: the sampled loop does "
             "not hold y* = 1") in capsys.readouterr().err
+
+
+def test_a_run_from_rest_with_another_initial_input_is_told_which_input_rests():
+    """The DC motor held at its initial state, which rests with u = a x1 = 2.254
+    (x1' = -a x1 + u; the other two rates vanish there): from the default
+    u_init = 0 the run does not track, and the warning names the input; from it, the
+    run tracks."""
+    d = fi.design(fi.load_model(MODELS / "dcmotor_field.yaml"))
+    x0 = list(d.system.initial_state)
+    run = fi.simulate(d, "10", x0, 5.0, dt=0.01, h=0.001)
+    assert not run.tracked
+    [hint] = [w for w in run.warnings if "rests" in w]
+    u = 2 * x0[0]
+    assert hint == (f"x(0) rests with u = {u:.6g}, but the compensator's history starts at "
+                    f"u_init = 0: --u-init {u:.6g} (u_init={u:.6g}) starts the loop at rest")
+    at_rest = fi.simulate(d, "10", x0, 5.0, dt=0.01, h=0.001, u_init=u)
+    assert at_rest.tracked and at_rest.metrics["rms_error_settled"] < 1e-4
+    assert run.metrics["rms_error_settled"] > 1e-3                 # (1.1e-2 from u = 0)
+    assert at_rest.warnings == []

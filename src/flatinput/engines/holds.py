@@ -34,9 +34,10 @@ from ..laws.spec import LoopSpec
 from ..program.loop import steps_per_period
 from ..symbolic.equilibria import equilibrium_search
 from ..symbolic.internal import analyze, reference_values, reference_warnings
+from ..symbolic.kernels import numeric_model
 
-__all__ = ["HoldProbe", "probe_hold", "hold_warnings", "loop_warnings", "SETTLING", "SAMPLES",
-           "GROWTH", "RATE", "OFFSET"]
+__all__ = ["HoldProbe", "probe_hold", "hold_warnings", "loop_warnings", "rest_warnings",
+           "SETTLING", "SAMPLES", "GROWTH", "RATE", "OFFSET", "REST"]
 
 #: A probe's length in time constants; and the fewest and most samples it runs.
 SETTLING, SAMPLES = 10.0, (100, 5000)
@@ -46,6 +47,9 @@ SETTLING, SAMPLES = 10.0, (100, 5000)
 GROWTH, RATE = 10.0, 1.1
 #: The probe's initial offset, relative to each state's range on the design domain.
 OFFSET = 1e-6
+#: The largest |f(x0, u)| (relative to each state's range, per unit time) of a state
+#: that rests (:func:`rest_warnings`).
+REST = 1e-5
 
 
 @dataclass(frozen=True)
@@ -140,7 +144,8 @@ def hold_warnings(spec: LoopSpec, values, run_python) -> list[str]:
 
 def loop_warnings(spec: LoopSpec, reference, x0, tracked: bool, run_python) -> list[str]:
     """A run's warnings: the internal dynamics at the reference's values and, where
-    the run did not track, for a flat-input law, whether its sampled loop holds them.
+    the run did not track, for a flat-input law, whether its sampled loop holds them
+    and whether x(0) rests at another input than the compensator starts from.
 
     The probes explain a failure, so a run that ``tracked`` costs none, and neither
     does it get the fast-internal-mode explanation of a coarse run
@@ -155,4 +160,33 @@ def loop_warnings(spec: LoopSpec, reference, x0, tracked: bool, run_python) -> l
                              law.predicts_over_hold, fast_modes=not tracked)
     if not tracked and law.needs_flat_input and not spec.design.flat_input_problem:
         out += hold_warnings(spec, reference_values(reference, spec.t_final)[0], run_python)
+    if not tracked and law.uses_compensator and x0 is not None:
+        out += rest_warnings(spec, x0)
     return out
+
+
+def rest_warnings(spec: LoopSpec, x0) -> list[str]:
+    """Where ``x0`` rests, f(x0, u*) = 0, but the compensator's history starts at
+    another input, u_init: the hint to start it at rest.  (The DC motor of
+    ``examples/models/dcmotor_field.yaml`` held at its initial state rests with
+    u* = 2.254; from the default u_init = 0 it settles to 1.1e-2, from u* to 3.1e-8.)
+    x0 rests where the largest |f_i(x0, u*)| is below :data:`REST` of state i's
+    range on the design domain per unit time."""
+    from scipy.optimize import minimize_scalar     # (only to explain a failure)
+    rhs = numeric_model(spec.design).nominal_rhs
+    scale = np.ptp(equilibrium_search(spec.design).samples, axis=0) + 1e-12
+    x = [float(v) for v in x0]
+
+    def size(u: float) -> float:
+        with np.errstate(all="ignore"):
+            value = np.max(np.abs(np.asarray(rhs(*x, u), dtype=float)) / scale)
+        return float(value) if np.isfinite(value) else float("inf")
+    try:
+        best = minimize_scalar(size, bracket=(spec.u_init, spec.u_init + 1.0))
+    except (ArithmeticError, ValueError, RuntimeError):
+        return []
+    u = float(best.x)
+    if not (size(u) <= REST and abs(u - spec.u_init) > 1e-3 * (1 + abs(u))):
+        return []
+    return [f"x(0) rests with u = {u:.6g}, but the compensator's history starts at u_init = "
+            f"{spec.u_init:.6g}: --u-init {u:.6g} (u_init={u:.6g}) starts the loop at rest"]
