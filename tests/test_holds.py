@@ -160,3 +160,12 @@ def test_a_run_from_rest_with_another_initial_input_is_told_which_input_rests():
     assert at_rest.tracked and at_rest.metrics["rms_error_settled"] < 1e-4
     assert run.metrics["rms_error_settled"] > 1e-3                 # (1.1e-2 from u = 0)
     assert at_rest.warnings == []
+
+
+def test_a_probe_that_stops_at_once_says_nothing():
+    """An equilibrium on the domain's boundary starts its offset outside: the probe
+    stops at t = 0, which is no evidence that the loop does not hold it."""
+    from flatinput.engines.holds import HoldProbe
+    at_once = HoldProbe(1.0, (1.0,), 0.0, 100, float("inf"), float("inf"), "left_domain", 0.0)
+    later = HoldProbe(1.0, (1.0,), 0.0, 100, float("inf"), float("inf"), "left_domain", 0.5)
+    assert at_once.holds and not later.holds

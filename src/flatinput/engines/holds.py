@@ -82,7 +82,11 @@ class HoldProbe:
 
     @property
     def holds(self) -> bool:
-        return self.status == "ok" and (self.growth <= GROWTH or self.rate <= RATE)
+        """Whether the loop held y*; a probe that stopped at once (an equilibrium on
+        the domain's boundary: its offset starts outside) says nothing against it."""
+        if self.status != "ok":
+            return self.status_time == 0
+        return self.growth <= GROWTH or self.rate <= RATE
 
     def text(self, dt: float) -> str:
         """The warning where the loop does not hold y*."""
