@@ -169,3 +169,20 @@ def test_a_probe_that_stops_at_once_says_nothing():
     at_once = HoldProbe(1.0, (1.0,), 0.0, 100, float("inf"), float("inf"), "left_domain", 0.0)
     later = HoldProbe(1.0, (1.0,), 0.0, 100, float("inf"), float("inf"), "left_domain", 0.5)
     assert at_once.holds and not later.holds
+
+
+def test_steps_without_a_real_root_are_said_where_they_matter():
+    """The seed's sine at dt = 0.025 (h = dt/10): the compensator's equation has no
+    real root at 362 of 800 samples; the run passes the verdict's 5 % band (settled
+    RMS 1.4e-2) but the designed error dynamics did not hold there, so it is said.
+    At the seed's dt = 0.1 there are none, and nothing is said."""
+    d = fi.design(fi.load_model("pendulum"))
+    kw = dict(gains=[2, 6, 4], engine="python")
+    fine = fi.simulate(d, "0.5*sin(0.5*t)", [0, 0.25, np.pi / 2], 20.0, dt=0.025, h=0.0025,
+                       **kw)
+    degraded = fine.metrics["degraded_steps"]
+    assert fine.tracked and degraded > 0.05 * 800
+    assert (f"at {degraded} of 800 samples the law's equation for u[k] had no real root"
+            in " ".join(fine.warnings))
+    seed = fi.simulate(d, "0.5*sin(0.5*t)", [0, 0.25, np.pi / 2], 20.0, **kw)
+    assert seed.metrics["degraded_steps"] == 0 and seed.warnings == []

@@ -37,7 +37,8 @@ from ..symbolic.internal import analyze, reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
 
 __all__ = ["HoldProbe", "probe_hold", "hold_warnings", "loop_warnings", "rest_warnings",
-           "SETTLING", "SAMPLES", "GROWTH", "RATE", "OFFSET", "REST"]
+           "degraded_warnings", "SETTLING", "SAMPLES", "GROWTH", "RATE", "OFFSET", "REST",
+           "DEGRADED_SHARE"]
 
 #: A probe's length in time constants; and the fewest and most samples it runs.
 SETTLING, SAMPLES = 10.0, (100, 5000)
@@ -47,6 +48,8 @@ SETTLING, SAMPLES = 10.0, (100, 5000)
 GROWTH, RATE = 10.0, 1.1
 #: The probe's initial offset, relative to each state's range on the design domain.
 OFFSET = 1e-6
+#: The share of samples without a real root above which a tracked run is told.
+DEGRADED_SHARE = 0.05
 #: The largest |f(x0, u)| (relative to each state's range, per unit time) of a state
 #: that rests (:func:`rest_warnings`).
 REST = 1e-5
@@ -146,27 +149,44 @@ def hold_warnings(spec: LoopSpec, values, run_python) -> list[str]:
                                        if also else "")] if failed else []
 
 
-def loop_warnings(spec: LoopSpec, reference, x0, tracked: bool, run_python) -> list[str]:
+def loop_warnings(spec: LoopSpec, reference, x0, result, run_python) -> list[str]:
     """A run's warnings: the internal dynamics at the reference's values and, where
     the run did not track, for a flat-input law, whether its sampled loop holds them
     and whether x(0) rests at another input than the compensator starts from.
 
-    The probes explain a failure, so a run that ``tracked`` costs none, and neither
+    The probes explain a failure, so a ``result`` that tracked costs none, and neither
     does it get the fast-internal-mode explanation of a coarse run
     (:func:`~flatinput.symbolic.internal.reference_warnings`).  They run the flat-input
     laws only: NMPC's online optimisation would cost a run's worth, and the
-    baselines are compared, not tuned.
+    baselines are compared, not tuned.  Steps without a real root of the law's
+    equation are said where the run did not track or they are over
+    :data:`DEGRADED_SHARE` of its samples (:func:`degraded_warnings`).
     """
+    tracked = result.tracked
     law = CONTROLLERS[spec.controller]
     if not law.integrates_internal_dynamics:
         return []
-    out = reference_warnings(spec.design, reference, spec.t_final, spec.dt, x0,
-                             law.predicts_over_hold, fast_modes=not tracked)
+    samples = int(round(float(result.t[-1]) / spec.dt)) if len(result.t) else 0
+    out = degraded_warnings(result.metrics.get("degraded_steps"), samples, tracked)
+    out += reference_warnings(spec.design, reference, spec.t_final, spec.dt, x0,
+                              law.predicts_over_hold, fast_modes=not tracked)
     if not tracked and law.needs_flat_input and not spec.design.flat_input_problem:
         out += hold_warnings(spec, reference_values(reference, spec.t_final)[0], run_python)
     if not tracked and law.uses_compensator and x0 is not None:
         out += rest_warnings(spec, x0)
     return out
+
+
+def degraded_warnings(degraded, samples: int, tracked) -> list[str]:
+    """The warning where the law's equation for u[k] had no real root at ``degraded``
+    of ``samples`` samples (a fallback input was taken there), if the run did not
+    track or they are over :data:`DEGRADED_SHARE` of them.  (The seed's sine at dt =
+    0.025: 362 of 800, settled RMS 1.4e-2 against 1.9e-4 at dt = 0.05, where none.)"""
+    if not degraded or not samples or (tracked and degraded < DEGRADED_SHARE * samples):
+        return []
+    return [f"at {int(degraded)} of {samples} samples the law's equation for u[k] had no "
+            "real root, and a fallback input was taken (degraded_steps): the designed error "
+            "dynamics did not hold there"]
 
 
 def rest_warnings(spec: LoopSpec, x0) -> list[str]:

@@ -196,7 +196,7 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         result = run_python(spec, reference, x0, plant_parameters, noise_std, noise_seed)
     else:
         raise OptionError(f"unknown engine {engine!r} (python or numba)", field="engine")
-    result.warnings += loop_warnings(spec, reference, x0, result.tracked, run_python)
+    result.warnings += loop_warnings(spec, reference, x0, result, run_python)
     return result
 
 
