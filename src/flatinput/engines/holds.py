@@ -31,12 +31,13 @@ import numpy as np
 from .references import Constant
 from ..laws.registry import CONTROLLERS
 from ..laws.spec import LoopSpec
-from ..program.loop import steps_per_period
+from ..program.loop import error_poles, steps_per_period
 from ..symbolic.equilibria import equilibrium_search
 from ..symbolic.internal import analyze, reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
 
 __all__ = ["HoldProbe", "probe_hold", "hold_warnings", "loop_warnings", "rest_warnings",
+           "probes_apply",
            "degraded_warnings", "SETTLING", "SAMPLES", "GROWTH", "RATE", "OFFSET", "REST",
            "DEGRADED_SHARE"]
 
@@ -113,9 +114,9 @@ def probe_hold(spec: LoopSpec, y: float, state, u: float, run_python,
     passes itself)."""
     design = spec.design
     rest = np.asarray(state, dtype=float)
-    scale = np.ptp(equilibrium_search(design).samples, axis=0) + 1e-12
+    scale = equilibrium_search(design).extent
     start = rest + OFFSET * scale * np.where(np.arange(design.n) % 2, -1.0, 1.0)
-    rates = [abs(complex(e).real) for e in (*np.roots([1.0, *spec.gains[::-1]]), *eigenvalues)]
+    rates = [abs(complex(e).real) for e in (*error_poles(spec.gains), *eigenvalues)]
     slowest = min([r for r in rates if r > 0] or [1.0 / spec.dt])
     samples = int(np.clip(round(SETTLING / (slowest * spec.dt)), *SAMPLES))
     probe = dataclasses.replace(spec, t_final=samples * spec.dt, u_init=float(u),
@@ -149,6 +150,14 @@ def hold_warnings(spec: LoopSpec, values, run_python) -> list[str]:
                                        if also else "")] if failed else []
 
 
+def probes_apply(spec: LoopSpec) -> bool:
+    """Whether the hold probes run for ``spec``'s law: a flat-input law that runs the
+    internal dynamics forward, on a design with a flat input."""
+    law = CONTROLLERS[spec.controller]
+    return (law.needs_flat_input and law.integrates_internal_dynamics
+            and not spec.design.flat_input_problem)
+
+
 def loop_warnings(spec: LoopSpec, reference, x0, result, run_python) -> list[str]:
     """A run's warnings: the internal dynamics at the reference's values and, where
     the run did not track, for a flat-input law, whether its sampled loop holds them
@@ -170,7 +179,7 @@ def loop_warnings(spec: LoopSpec, reference, x0, result, run_python) -> list[str
     out = degraded_warnings(result.metrics.get("degraded_steps"), samples, tracked)
     out += reference_warnings(spec.design, reference, spec.t_final, spec.dt, x0,
                               law.predicts_over_hold, fast_modes=not tracked)
-    if not tracked and law.needs_flat_input and not spec.design.flat_input_problem:
+    if not tracked and probes_apply(spec):
         out += hold_warnings(spec, reference_values(reference, spec.t_final)[0], run_python)
     if not tracked and law.uses_compensator and x0 is not None:
         out += rest_warnings(spec, x0)
@@ -193,12 +202,13 @@ def rest_warnings(spec: LoopSpec, x0) -> list[str]:
     """Where ``x0`` rests, f(x0, u*) = 0, but the compensator's history starts at
     another input, u_init: the hint to start it at rest.  (The DC motor of
     ``examples/models/dcmotor_field.yaml`` held at its initial state rests with
-    u* = 2.254; from the default u_init = 0 it settles to 1.1e-2, from u* to 3.1e-8.)
+    u* = 2.254; over 20 s from the default u_init = 0 it settles to 1.1e-2, from u* to
+    3.1e-8.)
     x0 rests where the largest |f_i(x0, u*)| is below :data:`REST` of state i's
     range on the design domain per unit time."""
     from scipy.optimize import minimize_scalar     # (only to explain a failure)
     rhs = numeric_model(spec.design).nominal_rhs
-    scale = np.ptp(equilibrium_search(spec.design).samples, axis=0) + 1e-12
+    scale = equilibrium_search(spec.design).extent
     x = [float(v) for v in x0]
 
     def size(u: float) -> float:

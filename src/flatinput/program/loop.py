@@ -109,11 +109,17 @@ def resolve_gains(n: int, gains: Sequence[float] | None = None,
     return tuple(lam)
 
 
+def error_poles(gains: Sequence[float]) -> list[complex]:
+    """The roots of s^n + lambda_{n-1} s^{n-1} + ... + lambda_0, the error dynamics'
+    poles of the gains lambda_0..lambda_{n-1} (the inverse of :func:`gains_from_poles`)."""
+    return list(np.roots([1.0, *[float(g) for g in reversed(gains)]]))
+
+
 @lru_cache(maxsize=256)
 def _unstable_pole(gains: tuple):
     """A root of s^n + lambda_{n-1} s^{n-1} + ... + lambda_0 with real part >= 0, or
     None (remembered: a single compiled run takes less than the eigenvalue solve)."""
-    return next((r for r in np.roots([1.0, *gains[::-1]]) if not r.real < 0), None)
+    return next((r for r in error_poles(gains) if not r.real < 0), None)
 
 
 def backward_differences(values: Sequence, count: int, dt: float) -> list:

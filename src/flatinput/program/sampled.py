@@ -45,6 +45,7 @@ from sympy.codegen.ast import Assignment, For, FunctionDefinition, break_
 
 from ..errors import OptionError
 from .compensation import DEGRADED, LIMITS, NO_ROOT, work_arrays
+from .loop import error_poles
 from .prediction import advance
 from .nodes import If, Results, Unpack, call, definition, isfinite, negation, scalars
 
@@ -87,7 +88,7 @@ def sampled_coefficients(gains, dt: float) -> tuple[float, ...]:
     >>> [round(c, 6) for c in sampled_coefficients([6.0, 11.0, 6.0], 0.1)]
     [2.0, 3.0, 0.740818]
     """
-    poles = list(np.roots([1.0, *reversed([float(g) for g in gains])]))
+    poles = error_poles(gains)
     # (a repeated real root comes back split by ~eps^(1/k): real within 1e-4)
     real = [p for p in poles if abs(p.imag) <= 1e-4 * (1 + abs(p))]
     if not real or any(p.real >= 0 for p in poles):

@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from ..engines import codegen
-from ..engines.holds import hold_warnings
+from ..engines.holds import hold_warnings, probes_apply
 from ..engines.references import ExpressionReference, require_finite_derivatives
 from ..engines.simulation import run_python
 from ..errors import OptionError
@@ -189,9 +189,7 @@ def failure_warnings(design, reference: str, names, table, options, spec: LoopSp
     the largest swept dt (:func:`flatinput.engines.holds.hold_warnings`); remembered
     in ``known`` (the plan's, updated here)."""
     found = internal_warnings(design, reference, names, table, options, known, fast_modes=True)
-    law = CONTROLLERS.get(options.get("controller", "feedback"))
-    if not len(table) or law is None or not law.needs_flat_input or not (
-            law.integrates_internal_dynamics) or design.flat_input_problem:
+    if not len(table) or not probes_apply(spec):
         return found
     try:
         probe = replace(spec, dt=_probe_period(names, table, options),

@@ -88,6 +88,8 @@ class EquilibriumSearch:
         self.margins = compile_numeric(margins, x, nominal) if margins else None
         rng = np.random.default_rng(0)
         self.samples = sample_domain(x, system.domain, nominal, 64, rng)
+        # each state's range over the samples: the scale its deviations are judged by
+        self.extent = np.ptp(self.samples, axis=0) + 1e-12
         # det Q: an equilibrium where it vanishes (next to its size over the domain's
         # samples) has no flat input
         self.det_q: Callable | None = None

@@ -210,7 +210,7 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold) -
     out = []
     start = analyze(design, [round(float(reference.derivatives(0.0, 0)[0]), 9)]).points[0]
     if x0 is not None and start.has_stable_branch:   # else the warning below says it
-        spread = np.ptp(eq.samples, axis=0) + 1e-12
+        spread = eq.extent
         nearest = min(start.branches, key=lambda b: float(np.linalg.norm(
             (np.asarray(b.state) - np.asarray(x0, dtype=float)) / spread)))
         if nearest.stability in ("unstable", "marginal"):
