@@ -186,3 +186,14 @@ def test_steps_without_a_real_root_are_said_where_they_matter():
             in " ".join(fine.warnings))
     seed = fi.simulate(d, "0.5*sin(0.5*t)", [0, 0.25, np.pi / 2], 20.0, **kw)
     assert seed.metrics["degraded_steps"] == 0 and seed.warnings == []
+
+
+def test_a_huge_x0_leaves_the_domain_without_a_numpy_warning():
+    """x0 = 1e300 on the DC motor: the run stops at t = 0, and the search for the
+    branch nearest x0 overflowed in numpy's norm with a RuntimeWarning on stderr."""
+    import warnings
+    d = fi.design(fi.load_model(MODELS / "dcmotor_field.yaml"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        run = fi.simulate(d, "10", [1e300, 8.0, 10.0], 1.0)
+    assert run.status == "left_domain" and run.status_time == 0.0

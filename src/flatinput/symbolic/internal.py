@@ -210,9 +210,9 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold) -
     out = []
     start = analyze(design, [round(float(reference.derivatives(0.0, 0)[0]), 9)]).points[0]
     if x0 is not None and start.has_stable_branch:   # else the warning below says it
-        spread = eq.extent
-        nearest = min(start.branches, key=lambda b: float(np.linalg.norm(
-            (np.asarray(b.state) - np.asarray(x0, dtype=float)) / spread)))
+        with np.errstate(over="ignore"):     # (an x0 of 1e300 is far from every branch)
+            nearest = min(start.branches, key=lambda b: float(np.linalg.norm(
+                (np.asarray(b.state) - np.asarray(x0, dtype=float)) / eq.extent)))
         if nearest.stability in ("unstable", "marginal"):
             out.append(f"x(0) starts next to the {nearest.stability} branch at y* = "
                        f"{start.y:.4g} (x = ({', '.join(f'{v:.4g}' for v in nearest.state)}), "
