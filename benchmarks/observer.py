@@ -12,7 +12,8 @@ and the median Python step time of NMPC (its observer not counted); then, with g
 the exported C step with each observer (``<name>_controller_step_measured``, fed the
 simulator's noisy measurements, its inputs checked against the simulator's to 1e-9)
 on one sine of the pendulum's grid.  Writes ``benchmarks/out/observer.json``.  Needs
-CasADi for the NMPC rows; about 45 minutes on 2 cores.  ``--tuning`` instead runs
+CasADi for the NMPC rows; about 45 minutes on 2 cores.  ``--sensors=ekf+gravity``
+(names of :data:`SENSORS`) runs only those sensors.  ``--tuning`` instead runs
 the observers' options against their defaults (:func:`tuning`, a few minutes).
 """
 
@@ -51,16 +52,24 @@ LAWS = [("feedback (implicit_lookahead)", {"compensator": "implicit_lookahead",
         ("nmpc", {"controller": "nmpc", "compensator": "exact"})]
 
 
-#: What the law sees: the state exactly, or y with noise through an observer.
-SENSORS = ("state", "ekf", "highgain")
+#: What the law sees: the state exactly, or y with noise through an observer (the
+#: filter ``ekf+gravity`` estimates the gravity constant too, as the parameter
+#: ``GRAVITY`` names it, from its nominal value: ``observer_options`` ``parameter``).
+SENSORS = ("state", "ekf", "highgain", "ekf+gravity")
+
+#: The gravity constant's name in each model.
+GRAVITY = {"variable-length pendulum with gravity g": "g", "ball and beam": "G"}
 
 
 def sensing(design, case: int, sensor: str) -> dict:
     """The sensor of one grid case (one of :data:`SENSORS`)."""
     if sensor == "state":      # (whatever the model file says its sensors measure)
         return {"measured": [s.name for s in design.system.states]}
-    return {"measured": ["y"], "observer": sensor,
-            "noise": {"std": {"y": 1e-3}, "seed": 1 + case}}
+    noise = {"std": {"y": 1e-3}, "seed": 1 + case}
+    if sensor == "ekf+gravity":
+        return {"measured": ["y"], "observer": "ekf", "noise": noise,
+                "observer_options": {"parameter": GRAVITY[design.system.name]}}
+    return {"measured": ["y"], "observer": sensor, "noise": noise}
 
 
 PASSES = 20
@@ -151,9 +160,9 @@ def tasks() -> list:
     nominal plant and with g 10 % off (``examples/models/pendulum_gravity.yaml``, the
     controller designed at g = 1), the ball and beam's grid (``benchmarks/nmpc.py``,
     default poles) at the nominal plant and with G 10 % off."""
-    pendulum = fi.design(fi.load_model("pendulum"))
     gravity = fi.design(fi.load_model(str(HERE.parent / "examples" / "models" /
                                           "pendulum_gravity.yaml")))
+    pendulum = gravity             # (the seed's pendulum: g = 1, but a parameter to estimate)
     ballbeam = fi.design(fi.load_model("ballbeam"))
     gains = SEED_SETTINGS["gains"]
     return [("pendulum", pendulum, public_grid(), gains, None),
@@ -215,7 +224,7 @@ def tuning() -> int:
     return 0
 
 
-def main() -> int:
+def main(sensors=SENSORS) -> int:
     laws = LAWS if importlib.util.find_spec("casadi") else [
         law for law in LAWS if law[0] != "nmpc"]
     out = []
@@ -224,7 +233,7 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|")
     for system, design, cases, gains, plant in tasks():
         for label, options in laws:
-            for sensor in SENSORS:
+            for sensor in sensors:
                 row = grid_row(design, cases, gains, plant, options, sensor)
                 what = "state, exact" if sensor == "state" else f"y, sigma 1e-3, {sensor}"
                 step = row["step_median"]
@@ -237,8 +246,8 @@ def main() -> int:
     case = [c for c in public_grid() if c.kind == "sine"][0]
     timings = {}
     for label, options in laws:
-        for observer in SENSORS[1:]:
-            if label == "nmpc":
+        for observer in SENSORS[1:3]:
+            if label == "nmpc" or observer not in sensors:
                 continue
             seconds = c_step(design, label, options, case, 1, observer)
             if seconds is None:
@@ -248,11 +257,15 @@ def main() -> int:
                      "(with the EKF)" if nmpc else "")
             print(f"C step with the {observer}, {label}, pendulum {case.label}: "
                   f"{seconds * 1e9:.3g} ns{ratio}")
-    path = HERE / "out" / "observer.json"
+    suffix = "" if sensors == SENSORS else "_" + "_".join(sensors).replace("+", "_")
+    path = HERE / "out" / f"observer{suffix}.json"
     path.write_text(json.dumps({"grids": out, "c_step_s": timings}, indent=1) + "\n")
     print(f"wrote {path}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(tuning() if "--tuning" in sys.argv[1:] else main())
+    if "--tuning" in sys.argv[1:]:
+        sys.exit(tuning())
+    chosen = [a.split("=", 1)[1] for a in sys.argv[1:] if a.startswith("--sensors=")]
+    sys.exit(main(tuple(chosen[0].split(",")) if chosen else SENSORS))

@@ -3,12 +3,15 @@ filter against the Kalman filter's Riccati equation, the same run on every engin
 and the refusals that name why."""
 
 import ctypes
+import json
 import math
 import shutil
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.integrate
 import scipy.linalg
 
 import flatinput as fi
@@ -24,6 +27,8 @@ from flatinput.symbolic.kernels import numeric_model
 SINE = dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], t_final=20.0,
             gains=[2, 6, 4])
 Y_ONLY = dict(measured=["y"], observer="ekf")
+# the pendulum with a parameter g
+GRAVITY = str(Path(__file__).parents[1] / "examples" / "models" / "pendulum_gravity.yaml")
 needs_numba = pytest.mark.skipif(not numba_available(), reason="numba is not installed")
 
 # an oscillator with damping, its position measured: observable, linear
@@ -34,8 +39,12 @@ OSCILLATOR = fi.System(["x1", "x2"], "u", "x1", {"x1": "x2", "x2": "-k*x1 - 0.5*
 def _filter(design, **options):
     spec = LoopSpec.make(design, 1.0, dt=0.1, h=0.01, measured=["x1"], observer="ekf",
                          observer_options=options)
-    sense = LoopSensing(design.n, 0, 1, False, "ekf")
+    sense = LoopSensing(design.n, 0, 1, False, "ekf", spec.sensing["constant"] is not None)
     return python_functions(sense.functions(), python_sensing(spec, numeric_model(design)))
+
+
+def _split(out, size):
+    return out[:size], out[size:]
 
 
 def test_the_filters_covariance_solves_the_kalman_riccati_equation():
@@ -60,6 +69,89 @@ def test_the_filters_covariance_solves_the_kalman_riccati_equation():
     posterior = prior - gain @ H @ prior
     ours = np.array([[P[0], P[1]], [P[1], P[2]]])
     np.testing.assert_allclose(ours, posterior, rtol=1e-3)
+
+
+def test_an_estimated_disturbance_is_the_kalman_filter_of_the_augmented_model():
+    """With a disturbance d on x2's equation (d' = 0, random walk of intensity q_c) the
+    linear plant's filter is the Kalman filter of the model augmented with d: its
+    covariance converges to the augmented discrete Riccati equation's (SciPy)."""
+    design = fi.design(OSCILLATOR)
+    f = _filter(design, substeps=200, disturbance="x2")
+    q, q_c, r, dt = 0.3, 0.05, 0.01 ** 2, 0.1
+    e, P = (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 1.0, 0.0, 1.0)
+    for _ in range(600):
+        e, P = _split(f["ekf_predict"](*e, *P, 0.0, dt, q, q_c, 200), 3)
+        e, P = _split(f["ekf_update"](*e, *P, 0.0, r), 3)
+    A = np.array([[0.0, 1.0, 0.0], [-1.0, -0.5, 1.0], [0.0, 0.0, 0.0]])
+    F = scipy.linalg.expm(A * dt)
+    W = np.diag([q * q, q * q, q_c * q_c])
+    block = scipy.linalg.expm(np.block([[-A, W], [np.zeros((3, 3)), A.T]]) * dt)
+    Qd = block[3:, 3:].T @ block[:3, 3:]
+    H = np.array([[1.0, 0.0, 0.0]])
+    prior = scipy.linalg.solve_discrete_are(F.T, H.T, Qd, np.array([[r]]))
+    posterior = prior - prior @ H.T @ H @ prior / (H @ prior @ H.T + r)
+    ours = np.array([[P[0], P[1], P[2]], [P[1], P[3], P[4]], [P[2], P[4], P[5]]])
+    np.testing.assert_allclose(ours, posterior, rtol=2e-3)
+
+
+@pytest.mark.parametrize("constant", [{"parameter": "g"}, {"disturbance": "x2"}])
+def test_a_constant_held_fixed_leaves_the_filter_as_it_was(constant):
+    """A constant the filter may not move (no initial variance, no process noise) leaves
+    it the plain filter: on the pendulum (its Jacobian depends on u and on g) a period's
+    prediction and an update give the plain filter's state and covariance to 1e-15."""
+    design = fi.design(fi.load_model(GRAVITY))
+
+    def functions(options, augmented):
+        spec = LoopSpec.make(design, 1.0, measured=["y"], observer="ekf",
+                             observer_options=options)
+        sense = LoopSensing(3, 0, 1, False, "ekf", augmented)
+        return python_functions(sense.functions(), python_sensing(spec, numeric_model(design)))
+    plain, held = functions({}, False), functions(constant, True)
+    start = 1.0 if "parameter" in constant else 0.0
+    e, P = (0.3, 0.1, 1.2), (0.01, 0.001, 0.002, 0.02, 0.003, 0.03)
+    grown = (0.01, 0.001, 0.002, 0.0, 0.02, 0.003, 0.0, 0.03, 0.0, 0.0)   # P with a 0 row
+    a = plain["ekf_update"](*plain["ekf_predict"](*e, *P, 0.4, 0.1, 1e-3, 4), 0.35, 1e-6)
+    b = held["ekf_update"](*held["ekf_predict"](*e, start, *grown, 0.4, 0.1, 1e-3, 0.0, 4),
+                           0.35, 1e-6)
+    np.testing.assert_allclose(b[:3], a[:3], rtol=1e-15, atol=1e-15)
+    assert b[3] == start
+    kept = [4, 5, 6, 8, 9, 11]                      # the state's block of the triangle
+    np.testing.assert_allclose([b[i] for i in kept], a[3:], rtol=1e-13, atol=1e-18)
+    assert [b[i] for i in (7, 10, 12, 13)] == [0.0] * 4
+
+
+def test_the_filter_finds_a_mismatched_parameter():
+    """The oscillator's stiffness k is 1.1 in the plant and 1.0 in the model: a filter
+    that estimates k (``parameter``) from noisy x1 under a known input finds 1.1 within
+    1 %, and its position estimate misses by less than half as much as without it (the
+    plant integrated here by SciPy, independently of the program)."""
+    design = fi.design(OSCILLATOR)
+    dt, r = 0.1, 1e-3 ** 2
+    times = np.arange(0.0, 60.0 + dt / 2, dt)
+    forcing = lambda t: math.sin(0.7 * t) + 0.5 * math.sin(1.9 * t)       # noqa: E731
+    # the filter holds u over each period: so does the plant's input
+    held = lambda t: forcing(dt * math.floor(t / dt + 1e-9))                # noqa: E731
+    plant = scipy.integrate.solve_ivp(
+        lambda t, x: [x[1], -1.1 * x[0] - 0.5 * x[1] + held(t)], (0.0, times[-1]),
+        [0.0, 0.0], t_eval=times, rtol=1e-11, atol=1e-12, max_step=dt / 20).y
+    noise = np.random.default_rng(3).normal(0.0, 1e-3, len(times))
+    errors = {}
+    for options, size in (({"parameter": "k"}, 3), ({}, 2)):
+        f = _filter(design, **options)
+        e = [0.0, 0.0, 1.0][:size]
+        P = [0.0] * (size * (size + 1) // 2)
+        for a in range(size):
+            P[a * size - a * (a - 1) // 2] = 0.01 if a < 2 else 0.09
+        miss = []
+        for k, t in enumerate(times[:-1]):
+            e, P = _split(f["ekf_update"](*e, *P, plant[0, k] + noise[k], r), size)
+            miss.append(abs(e[0] - plant[0, k]))
+            e, P = _split(f["ekf_predict"](*e, *P, forcing(t), dt, 1e-3,
+                                           *([1e-3] if size == 3 else []), 20), size)
+        errors[size] = float(np.mean(miss[-200:]))
+        if size == 3:
+            assert e[2] == pytest.approx(1.1, rel=1e-2)
+    assert errors[3] < 0.5 * errors[2], errors
 
 
 def test_an_update_moves_the_estimate_by_the_kalman_gain():
@@ -152,6 +244,21 @@ def test_a_sweep_row_is_the_run_with_its_seed(pendulum):
         assert abs(table["rms_error_settled"][i] - run.metrics["rms_error_settled"]) < 1e-9
 
 
+@needs_numba
+def test_a_sweep_estimates_the_constant_as_simulate_does(gravity):
+    """A sweep over the plant's g behind the filter that estimates g: each row is the
+    single run with that plant and seed."""
+    sensing = dict(Y_ONLY, observer_options={"parameter": "g"})
+    table = fi.sweep(gravity, "0.3", ["0.2", "0", "pi/2"], values={"g": [0.9, 1.1]},
+                     t_final=10.0, gains=[2, 6, 4], noise=1e-3, noise_seed=4, **sensing)
+    for i, g in enumerate([0.9, 1.1]):
+        run = fi.simulate(gravity, "0.3", [0.2, 0, math.pi / 2], 10.0, gains=[2, 6, 4],
+                          noise={"std": 1e-3, "seed": 4 + i}, plant_parameters={"g": g},
+                          **sensing)
+        assert table["status"][i] == run.status == "ok"
+        assert abs(table["final_error"][i] - run.metrics["final_error"]) < 1e-9
+
+
 @pytest.mark.parametrize("options, problem", [
     (dict(measured=["y"]), "only y is measured: choose an observer"),
     (dict(measured=["x2"], observer="ekf"), "not observable from x2: .* rank is 2 of 3"),
@@ -166,6 +273,15 @@ def test_a_sweep_row_is_the_run_with_its_seed(pendulum):
     (dict(measured=["y"], observer="ekf", noise={"std": {"x3": 1e-3}}), "'x3', which is not "
                                                                          "measured"),
     (dict(measured=["u"], observer="ekf"), "must not depend on the input"),
+    (dict(observer="ekf", observer_options={"parameter": "g"}),
+     r"parameter must name a parameter of the model \(none\), got 'g'"),
+    (dict(observer="ekf", observer_options={"disturbance": "x9"}),
+     r"disturbance enters \(x1, x2, x3\), got 'x9'"),
+    (dict(observer="ekf", observer_options={"disturbance": "x2", "parameter": "g"}),
+     "estimates one constant"),
+    (dict(measured=["y"], observer="highgain", observer_options={"disturbance": "x2"}),
+     "unknown highgain option 'disturbance'"),
+    (dict(observer="ekf", observer_options={"constant_std": -1}), "must not be negative"),
 ])
 def test_what_cannot_be_estimated_is_refused_saying_why(pendulum, options, problem):
     with pytest.raises(fi.OptionError, match=problem):
@@ -183,43 +299,73 @@ def test_a_model_file_names_what_is_measured(tmp_path):
         fi.load_model(path)
 
 
-def test_the_command_line_measures_and_estimates(capsys):
+def test_the_command_line_measures_and_estimates(capsys, tmp_path):
     code = main(["simulate", "pendulum", "--reference", "0.5*sin(0.5*t)", "--x0",
                  "0.2,0,pi/2", "--gains", "2,6,4", "--measured", "y", "--observer", "ekf",
                  "--noise", "y=1e-3", "--noise-seed", "3"])
     assert code == 0 and "tracked: yes" in capsys.readouterr().out
+    code = main(["simulate", GRAVITY, "--reference", "0.5*sin(0.5*t)", "--x0", "0.2,0,pi/2",
+                 "--measured", "y", "--observer", "ekf", "--observer-options",
+                 "parameter=g,constant_std=0.02", "--json", str(tmp_path / "run.json")])
+    assert code == 0 and "tracked: yes" in capsys.readouterr().out
+    saved = json.loads((tmp_path / "run.json").read_text())["settings"]["observer_options"]
+    assert saved["parameter"] == "g" and saved["constant_std"] == 0.02
     assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0,0,pi/2", "--values",
                  "c=0.1", "--out", "/dev/null/x", "--noise", "y=1e-3"]) == 2
     assert "noise per channel is for simulate" in capsys.readouterr().err
 
 
+@pytest.fixture(scope="module")
+def gravity():
+    return fi.design(fi.load_model(GRAVITY))
+
+
+@needs_numba
+def test_every_engine_runs_the_filter_that_estimates_a_parameter(gravity):
+    """The filter that estimates g as well, on a plant whose g is 10 % low: the reference
+    engine and the kernel give the same inputs to 1e-9, and the run tracks."""
+    runs = [fi.simulate(gravity, **SINE, **Y_ONLY, controller="shaped",
+                        compensator="lookahead", engine=engine, u_min=-2, u_max=2,
+                        observer_options={"parameter": "g"}, plant_parameters={"g": 0.9},
+                        noise={"std": 1e-3, "seed": 5}) for engine in ("python", "numba")]
+    np.testing.assert_allclose(runs[0].u, runs[1].u, atol=1e-9)
+    assert runs[0].tracked
+
+
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
-@pytest.mark.parametrize("controller, compensator, observer", [
-    ("feedback", "implicit_lookahead", "ekf"), ("shaped", "lookahead", "ekf"),
-    ("feedback", "implicit_lookahead", "highgain"), ("shaped", "lookahead", "highgain")])
-def test_the_c_step_filters_the_same_measurements(pendulum, tmp_path, controller, compensator,
-                                                  observer):
+@pytest.mark.parametrize("controller, compensator, observer, constant", [
+    ("feedback", "implicit_lookahead", "ekf", {}), ("shaped", "lookahead", "ekf", {}),
+    ("feedback", "implicit_lookahead", "highgain", {}), ("shaped", "lookahead", "highgain", {}),
+    ("shaped", "lookahead", "ekf", {"disturbance": "x2"}),
+    ("feedback", "implicit_lookahead", "ekf", {"parameter": "g"})])
+def test_the_c_step_filters_the_same_measurements(pendulum, gravity, tmp_path, controller,
+                                                  compensator, observer, constant):
     """C fed the simulator's noisy measurements of y (the same draws, made here from the
     noise program and the recorded states) returns the simulator's inputs to 1e-9:
-    its observer and its law are the simulator's."""
-    options = {"measurement_std": 1e-3} if observer == "ekf" else {}
+    its observer and its law are the simulator's (with g estimated too: on a plant
+    whose g is 10 % high)."""
+    design, plant = (gravity, {"g": 1.1}) if "parameter" in constant else (pendulum, None)
+    options = {**({"measurement_std": 1e-3} if observer == "ekf" else {}), **constant}
     settings = dict(**SINE, measured=["y"], observer=observer, controller=controller,
                     compensator=compensator, u_min=-2.0, u_max=2.0, observer_options=options)
-    run = fi.simulate(pendulum, **settings, noise={"std": 1e-3, "seed": 5})
+    run = fi.simulate(design, **settings, noise={"std": 1e-3, "seed": 5},
+                      plant_parameters=plant)
     assert run.tracked
-    fi.export_c(pendulum, tmp_path, compensator=compensator, controller=controller,
-                gains=SINE["gains"], measured=["y"], observer=observer, u_min=-2.0,
-                u_max=2.0, observer_options=options)
-    library = tmp_path / "libpendulum.so"
+    header, source = fi.export_c(design, tmp_path, compensator=compensator,
+                                 controller=controller, gains=SINE["gains"], measured=["y"],
+                                 observer=observer, u_min=-2.0, u_max=2.0,
+                                 observer_options=options)
+    name = header.stem.removesuffix("_controller")
+    library = tmp_path / f"lib{name}.so"
     subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wfloat-equal",
                     "-Wdouble-promotion", "-Werror", "-O2", "-shared", "-fPIC",
-                    str(tmp_path / "pendulum_controller.c"), "-o", str(library)],
-                   check=True, capture_output=True)
+                    str(source), "-o", str(library)], check=True, capture_output=True)
     lib = ctypes.CDLL(str(library))
-    lib.pendulum_controller_step_measured.restype = ctypes.c_double
+    step = getattr(lib, f"{name}_controller_step_measured")
+    step.restype = ctypes.c_double
     c = ctypes.create_string_buffer(4096)          # the struct, opaque here
-    lib.pendulum_controller_init(c, ctypes.c_double(0.0))
-    lib.pendulum_controller_estimate_from(c, (ctypes.c_double * 3)(*SINE["x0"]))
+    getattr(lib, f"{name}_controller_init")(c, ctypes.c_double(0.0))
+    getattr(lib, f"{name}_controller_estimate_from")(c, (ctypes.c_double * 3)(*SINE["x0"]))
     draw = python_functions([uniform(), measure(3, 1)], {"sensor": lambda *x: (x[0],)})
     state = list(noise_rows([1e-3], [5])[0, 1:])
     reference = fi.ExpressionReference(SINE["reference"]).require(3)
@@ -227,6 +373,5 @@ def test_the_c_step_filters_the_same_measurements(pendulum, tmp_path, controller
     for k in range(200):
         z, *state = draw["measure"](*run.x[10 * k], *state, 1e-3)
         ref = [v for j in range(rows) for v in reference.derivatives(0.1 * (k + j), 3)]
-        u = lib.pendulum_controller_step_measured(c, (ctypes.c_double * 1)(z),
-                                                  (ctypes.c_double * len(ref))(*ref))
+        u = step(c, (ctypes.c_double * 1)(z), (ctypes.c_double * len(ref))(*ref))
         assert u == pytest.approx(run.u[10 * k], rel=1e-9, abs=1e-12), k

@@ -102,8 +102,26 @@ def sensing_options(args: argparse.Namespace) -> dict:
     if args.observer:
         options["observer"] = args.observer
     if args.observer_options:
-        options["observer_options"] = assignments(args.observer_options, "observer-options")
+        options["observer_options"] = observer_assignments(args.observer_options)
     return options
+
+
+#: The observer options whose values are names (a parameter's, a state's), not numbers.
+NAMED_OBSERVER_OPTIONS = ("parameter", "disturbance")
+
+
+def observer_assignments(text: str) -> dict:
+    """'process_std=1e-2,parameter=g' as {'process_std': 0.01, 'parameter': 'g'}."""
+    named = {}
+    numeric = []
+    for entry in entries(text, "observer-options"):
+        name, sep, value = entry.partition("=")
+        if sep and name.strip() in NAMED_OBSERVER_OPTIONS:
+            named[name.strip()] = value.strip()
+        else:
+            numeric.append(entry)
+    return {**(assignments(",".join(numeric), "observer-options") if numeric else {}),
+            **named}
 
 
 def noise_option(args: argparse.Namespace, per_channel: bool) -> dict:

@@ -40,7 +40,7 @@ from ..program.prediction import advance, rk4, rounded, score, worst
 from ..program.observer import LoopSensing
 from ..program.sampled import sampled_coefficients, sampled_functions, sampled_prediction
 from ..laws.sampled import sampled_order
-from ..laws.sensing import OBSERVER_FUNCTIONS, loop_inputs, sensing_functions
+from ..laws.sensing import loop_inputs, observer_functions, sensing_functions
 from ..program.shaped import shaped_functions
 from ..symbolic.printers import python_function as _function
 from ..laws.stepgen import controller_step, names as _names
@@ -107,9 +107,10 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     """
     system = design.system
     measured, observer = (sensing or {}).get("measured"), (sensing or {}).get("observer")
+    constant = (sensing or {}).get("constant")
     n, m = design.n, design.m
     sense = LoopSensing(n, len(system.parameters), None if measured is None else len(measured),
-                        noisy, observer)
+                        noisy, observer, constant is not None)
     x = list(system.states)
     params = list(system.parameters)
     us = [input_symbol(j) for j in range(m + 1)]
@@ -135,8 +136,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     ]
     functions = dict(step.functions)
     wanted = ({"sensor"} if sense.sensor else set()) | (
-        OBSERVER_FUNCTIONS[observer] if observer else set())
-    functions.update(sensing_functions(design, measured, wanted=wanted))
+        observer_functions(observer, constant) if observer else set())
+    functions.update(sensing_functions(design, measured, wanted=wanted, constant=constant))
     for name, (args, exprs, scalar) in functions.items():
         if exprs:     # m = 0: no lower derivatives
             parts.append(_function(name, args, exprs, {}, scalar=scalar))
@@ -183,7 +184,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     loops = [function for record in (False, True) for function in run(
         n, m, degree, len(margins), len(params), len(swept), frozenset(metrics), check_sign,
         record=record, shaped=shaped, noisy=noisy, feedforward=feedforward, sampled=sampled,
-        sensing={"channels": sense.count if sense.sensor else None, "observer": observer})]
+        sensing={"channels": sense.count if sense.sensor else None, "observer": observer,
+                 "constant": constant})]
     parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 
@@ -326,7 +328,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     feedforward = spec.controller == "feedforward"
     key = (family, spec.controller, spec.compensator, tuple(gains), spec.dt,
            tuple(sorted((shaped or sampled or {}).items())), noisy, spec.measured,
-           spec.observer)
+           spec.observer, spec.sensing["constant"])
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])

@@ -228,7 +228,8 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     loop = python_functions(_reference_loop(design.n, len(design.system.domain),
                                             law.uses_compensator, bool(inputs),
                                             spec.measured and len(spec.measured),
-                                            spec.sensing["observer"]),
+                                            spec.sensing["observer"],
+                                            spec.sensing["constant"] is not None),
                             namespace)["run_record"]
     record = Record(spec.samples * spec.substeps + 1, design.n)
     with np.errstate(all="ignore"):     # an overflow is inf, which the checks report
@@ -258,12 +259,13 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
 
 @lru_cache(maxsize=None)
 def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool, channels: int | None,
-                    observer: str | None) -> tuple:
+                    observer: str | None, augmented: bool) -> tuple:
     """The closed loop with a called controller (its tree, built once per shape)."""
     loop = run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
                control="call", watch_det=watch_det, noisy=noisy,
-               sensing={"channels": channels or None, "observer": observer})
-    sense = LoopSensing(n, 0, channels or None, noisy, observer)
+               sensing={"channels": channels or None, "observer": observer,
+                        "constant": augmented or None})
+    sense = LoopSensing(n, 0, channels or None, noisy, observer, augmented)
     return (*loop, signum(), actuator(), *sense.functions())
 
 

@@ -191,10 +191,11 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     observer_parts = [("", ""), ("", "")]
     if estimated:
         p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
-        helpers += observer_functions_c(design, measured, fields, prefix, p, observer)
-        observer_parts = [observer_header(design, measured, prefix, observer),
-                          observer_source(design, measured, prefix, dict(observer_options),
-                                          bool(fields), observer, dt)]
+        chosen = dict(observer_options)
+        helpers += observer_functions_c(design, measured, fields, prefix, p, observer, chosen)
+        observer_parts = [observer_header(design, measured, prefix, observer, chosen),
+                          observer_source(design, measured, prefix, chosen, bool(fields),
+                                          observer, dt)]
     body = _step_body(step, prefix, upper, bool(fields), controller, options)
     header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
                          options if shaped else None, offsets, steps,

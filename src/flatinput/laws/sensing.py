@@ -24,8 +24,9 @@ from ..program.loop import noise_level, noise_seed, number
 from ..program.observer import highgain_gains
 
 __all__ = ["OBSERVERS", "EKF_OPTIONS", "HIGHGAIN_OPTIONS", "OBSERVER_OPTIONS",
-           "OBSERVER_FUNCTIONS", "bandwidth", "channels", "check_sensing", "sensing_functions",
-           "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing"]
+           "OBSERVER_FUNCTIONS", "bandwidth", "channels", "check_sensing", "constant_start",
+           "estimated_constant", "observer_functions", "sensing_functions", "observer_row",
+           "channel_noise", "parse_noise", "loop_inputs", "python_sensing"]
 
 #: Observers: ``none`` (the law reads the measured state), the extended Kalman filter,
 #: and the high-gain observer of y.
@@ -35,8 +36,15 @@ OBSERVERS = ("none", "ekf", "highgain")
 #: (standard deviation per square root of time), the initial estimate's standard
 #: deviation (the estimate starts at the scenario's x0), the measurement's standard
 #: deviation (None: the channel's noise), RK4 sub-steps of the prediction per period.
-EKF_OPTIONS: dict[str, float | None] = {"process_std": 1e-3, "initial_std": 1e-2, "measurement_std": None,
-               "substeps": 4}
+#: A constant of the model the filter also estimates (at most one): ``parameter``, a
+#: parameter's name (starting at its nominal value), or ``disturbance``, a state's
+#: name (a constant added to that state's equation, starting at 0); with standard
+#: deviation ``constant_initial_std`` at the start, and process noise of intensity
+#: ``constant_std`` (its random walk), both in the constant's units.
+EKF_OPTIONS: dict[str, float | str | None] = {
+    "process_std": 1e-3, "initial_std": 1e-2, "measurement_std": None, "substeps": 4,
+    "parameter": None, "disturbance": None, "constant_std": 0.01,
+    "constant_initial_std": 0.1}
 
 #: The high-gain observer's options: the bandwidth (rad per time unit; None:
 #: :func:`bandwidth`) puts its error's eigenvalues at exp(-bandwidth dt) per sample;
@@ -44,11 +52,18 @@ EKF_OPTIONS: dict[str, float | None] = {"process_std": 1e-3, "initial_std": 1e-2
 HIGHGAIN_OPTIONS: dict[str, float | None] = {"bandwidth": None, "substeps": 4}
 
 #: Each observer's options.
-OBSERVER_OPTIONS = {"ekf": EKF_OPTIONS, "highgain": HIGHGAIN_OPTIONS}
+OBSERVER_OPTIONS: dict[str, dict] = {"ekf": EKF_OPTIONS, "highgain": HIGHGAIN_OPTIONS}
 
 #: The model functions (:func:`sensing_functions`) each observer calls.
 OBSERVER_FUNCTIONS = {"ekf": {"sensor_nominal", "sensor_jacobian", "state_jacobian"},
                       "highgain": {"sensor_nominal", "observability_matrix"}}
+
+
+def observer_functions(observer: str, constant: tuple | None) -> set:
+    """The model functions the observer calls, with the filter's estimated constant."""
+    if constant is None or observer != "ekf":
+        return OBSERVER_FUNCTIONS[observer]
+    return {"sensor_nominal", "sensor_jacobian", "rhs_estimated", "jacobian_estimated"}
 
 
 
@@ -98,7 +113,8 @@ def check_sensing(design, measured, observer, options, uses_measurement: bool = 
         raise OptionError(f"unknown {observer} option {unknown[0]!r} (options: "
                           f"{', '.join(defaults)})", field="observer_options")
     values = {**defaults, **given}
-    for key in ("process_std", "initial_std"):
+    _check_constant(system, values)
+    for key in ("process_std", "initial_std", "constant_std", "constant_initial_std"):
         if key in values:
             values[key] = number(values[key], key)
             if values[key] < 0:
@@ -121,6 +137,34 @@ def check_sensing(design, measured, observer, options, uses_measurement: bool = 
                           f"{substeps!r}", field="substeps")
     _check_observable(design, chosen)
     return names, observer, tuple(sorted(values.items()))
+
+
+def _check_constant(system, values: dict) -> None:
+    """Refuse a ``parameter`` or ``disturbance`` that names no parameter or state, and
+    both at once."""
+    names = {"parameter": [p.name for p in system.parameters],
+             "disturbance": [s.name for s in system.states]}
+    given = [key for key in names if values.get(key) is not None]
+    if len(given) > 1:
+        raise OptionError("the filter estimates one constant: give parameter or "
+                          "disturbance, not both", field="observer_options")
+    for key in given:
+        values[key] = str(values[key])
+        if values[key] not in names[key]:
+            what = "a parameter of the model" if key == "parameter" else (
+                "the state whose equation the disturbance enters")
+            raise OptionError(f"{key} must name {what} ({', '.join(names[key]) or 'none'}), "
+                              f"got {values[key]!r}", field=key)
+
+
+def estimated_constant(options) -> tuple | None:
+    """``("parameter", name)`` or ``("disturbance", state)``: the constant the filter
+    estimates besides the state (:data:`EKF_OPTIONS`), or None."""
+    values = dict(options)
+    for key in ("parameter", "disturbance"):
+        if values.get(key) is not None:
+            return key, values[key]
+    return None
 
 
 def _check_observable(design, chosen) -> None:
@@ -163,13 +207,16 @@ def _observability_rank(design, chosen) -> int:
     return best
 
 
-def sensing_functions(design, measured, parameters: bool = False, wanted=None) -> dict:
+def sensing_functions(design, measured, parameters: bool = False, wanted=None,
+                      constant: tuple | None = None) -> dict:
     """The model functions of the sensors and the observers, ``name: (args, exprs,
     scalar)`` as :func:`flatinput.laws.stepgen.controller_step` gives them: ``sensor``
     (the plant's, its parameters ``p_..`` as arguments), ``sensor_nominal``,
     ``sensor_jacobian``, ``state_jacobian`` and ``observability_matrix`` (nominal
-    parameters, or arguments with ``parameters``); only those ``wanted`` (default all)
-    are derived."""
+    parameters, or arguments with ``parameters``); with ``constant``
+    (:func:`estimated_constant`), ``rhs_estimated`` and ``jacobian_estimated``, the
+    model with that constant as the argument ``c``; only those ``wanted`` (default
+    all) are derived."""
     from .stepgen import names
     system = design.system
     n = design.n
@@ -194,6 +241,18 @@ def sensing_functions(design, measured, parameters: bool = False, wanted=None) -
                                                         nominal)),
               "observability_matrix": lambda: (es, at(design.observability_matrix, E,
                                                       nominal))}
+    if constant is not None:
+        kind, name = constant
+        value = sp.Symbol("c")
+        if kind == "parameter":
+            estimated = f.xreplace({p: value for p in system.parameters if p.name == name})
+        else:
+            estimated = f + sp.Matrix([value if s.name == name else 0 for s in system.states])
+        estimated = estimated.xreplace(u)
+        with_c = sp.Matrix([*x, value])
+        makers["rhs_estimated"] = lambda: ([*es, "u", "c"], at(estimated, E, nominal))
+        makers["jacobian_estimated"] = lambda: ([*es, "u", "c"], at(
+            estimated.jacobian(with_c), E, nominal))
     return {name: (*make(), False) for name, make in makers.items()
             if wanted is None or name in wanted}
 
@@ -210,7 +269,9 @@ def bandwidth(options: dict, dt: float) -> float:
 def observer_row(spec) -> np.ndarray:
     """The observer's settings for the loop: the filter's process_std, initial_std,
     substeps, measurement_std (NaN: each channel's noise, at least
-    :data:`~flatinput.program.observer.VARIANCE_FLOOR`); the high-gain observer's substeps and gains
+    :data:`~flatinput.program.observer.VARIANCE_FLOOR`), constant_std,
+    constant_initial_std and the estimated constant's start (its nominal value, or 0
+    for a disturbance); the high-gain observer's substeps and gains
     (:func:`~flatinput.program.observer.highgain_gains`)."""
     values = dict(spec.observer_options)
     if spec.observer == "highgain":
@@ -218,7 +279,17 @@ def observer_row(spec) -> np.ndarray:
             spec.design.n, spec.dt, bandwidth(values, spec.dt))], dtype=float)
     given = values["measurement_std"]
     return np.array([values["process_std"], values["initial_std"], values["substeps"],
-                     math.nan if given is None else given], dtype=float)
+                     math.nan if given is None else given, values["constant_std"],
+                     values["constant_initial_std"],
+                     constant_start(spec.design.system, values)], dtype=float)
+
+
+def constant_start(system, options) -> float:
+    """Where the filter's estimated constant starts: the parameter's nominal value, or 0."""
+    constant = estimated_constant(options)
+    if constant is None or constant[0] == "disturbance":
+        return 0.0
+    return float({p.name: v for p, v in system.nominal.items()}[constant[1]])
 
 
 def channel_noise(spec, noise) -> np.ndarray:
@@ -271,15 +342,17 @@ def python_sensing(spec, model) -> dict:
     from ..program.prediction import rk4
     from ..symbolic.printers import python_function
 
+    constant = spec.sensing["constant"]
+
     def printed() -> dict:         # (once per design and measured set: a sweep runs many)
         functions: dict = {}
-        for name, (args, exprs, scalar) in sensing_functions(spec.design,
-                                                             spec.measured).items():
+        for name, (args, exprs, scalar) in sensing_functions(spec.design, spec.measured,
+                                                             constant=constant).items():
             exec(python_function(name, args, exprs, {}, scalar), {"math": math, "np": np},
                  functions)
         return functions
     n = spec.design.n
-    namespace = {**spec.design.derived("python_sensing", spec.measured, printed),
+    namespace = {**spec.design.derived("python_sensing", (spec.measured, constant), printed),
                  "rhs_nominal": model.nominal_rhs, "det_q": lambda *x: model.det_q(*x)[0],
                  "worst": lambda *a: model.worst_margin(a[:n], a[n])}
     plant = [model.plant_parameters[p.name] for p in spec.design.system.parameters]

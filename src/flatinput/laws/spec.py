@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Mapping, Sequence
 
 from ..errors import DesignError, OptionError
 from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
-from .sensing import check_sensing
+from .sensing import check_sensing, estimated_constant
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from ..results.metrics import METRIC_NAMES, Tolerance, tracked
 
@@ -185,9 +185,12 @@ class LoopSpec:
     @property
     def sensing(self) -> dict:
         """What the loop's law sees, for the step program: ``measured`` (names, or None
-        for the state) and ``observer`` (None, or the observer that estimates the state)."""
+        for the state), ``observer`` (None, or the observer that estimates the state) and
+        ``constant`` (None, or the constant of the model the filter estimates too,
+        :func:`~flatinput.laws.sensing.estimated_constant`)."""
         return {"measured": self.measured,
-                "observer": None if self.observer == "none" else self.observer}
+                "observer": None if self.observer == "none" else self.observer,
+                "constant": estimated_constant(self.observer_options)}
 
     @property
     def substeps(self) -> int:

@@ -158,14 +158,15 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         ``channels``, the number of the model's ``sensor`` channels (None: the state),
         and ``observer``, None or the observer whose estimate the law reads
         (``"ekf"``, ``"highgain"``; ``run`` then takes ``observer``, its settings, after
-        ``noise``).
+        ``noise``), and ``constant``, None or the constant of the model the filter also
+        estimates.
     feedforward : bool
         The open-loop law: the compensator answers v = y*_n from the state placed on
         the reference, ``state_map(y*, .., lw..)``, and measures nothing.
     """
     sensing = dict(sensing or {})
     sense = LoopSensing(n, parameters, sensing.get("channels"), noisy,
-                        sensing.get("observer"))
+                        sensing.get("observer"), sensing.get("constant") is not None)
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
                  shaped, control, watch_det, sense, feedforward, sampled)
     inputs = [_values, _plant, _gains, _settings, *([_noise] if sense.active else []),

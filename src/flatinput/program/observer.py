@@ -18,7 +18,10 @@ with it, P <- F P F^T + q^2 h I per sub-step, F = I + A h + (A h)^2 / 2 and A
 the Jacobian of the nominal right-hand side at the sub-step's start.  The model
 functions called are ``sensor_nominal(e..) -> (c_0..)``, ``sensor_jacobian(e..)
 -> (dc_0/de_0, .., dc_{p-1}/de_{n-1})`` (row-major) and ``state_jacobian(e..,
-u) -> (df_0/de_0, ..)`` (row-major), printed from the symbolic model.
+u) -> (df_0/de_0, ..)`` (row-major), printed from the symbolic model.  The filter
+may estimate one constant of the model as well, a parameter or a disturbance on
+one equation (``augmented``, :func:`ekf_predict`): the estimate then has n + 1
+entries, and the law reads the first n.
 """
 
 from __future__ import annotations
@@ -32,9 +35,10 @@ from sympy.codegen.ast import Assignment, For
 from .nodes import (If, Results, Unpack, call, copysign, definition, integer, isfinite, negation,
                     rint, scalars)
 from .noise import STATE_SIZE, measure, uniform
+from .prediction import rk4
 
-__all__ = ["covariance", "ekf_update", "ekf_predict", "highgain_update", "highgain_gains",
-           "solve_in_place", "LoopSensing", "VARIANCE_FLOOR"]
+__all__ = ["covariance", "ekf_update", "ekf_predict", "ekf_functions", "highgain_update",
+           "highgain_gains", "solve_in_place", "LoopSensing", "VARIANCE_FLOOR"]
 
 #: The smallest measurement standard deviation the filter assumes (a noiseless
 #: channel still has a variance, which keeps the update well conditioned).
@@ -53,53 +57,83 @@ def _entry(n: int, symbols: list):
     return lambda a, b: symbols[index[min(a, b), max(a, b)]]
 
 
-def ekf_update(n: int, p: int, name: str = "ekf_update"):
+def ekf_update(n: int, p: int, size: int | None = None, name: str = "ekf_update"):
     """``name(e.., P.., z_0.., r_0..) -> (e.., P..)``: the estimate and covariance after
-    the measurements ``z`` of variances ``r`` (module docstring)."""
-    e, z, r = scalars("e", n), scalars("z", p), scalars("r", p)
-    tri = covariance(n)
-    P = _entry(n, tri)
-    c, H, PH = scalars("c", p), scalars("H", p * n), scalars("PH", n)
+    the measurements ``z`` of variances ``r`` (module docstring).  The estimate has
+    ``size`` entries (default n): those after the n states are constants of the model
+    (:func:`ekf_predict`), which the sensors do not see."""
+    size = n if size is None else size
+    e, z, r = scalars("e", size), scalars("z", p), scalars("r", p)
+    tri = covariance(size)
+    P = _entry(size, tri)
+    c, H, PH = scalars("c", p), scalars("H", p * n), scalars("PH", size)
     S, gain = sp.symbols("S gain")
     body = []
     for i in range(p):
         row = H[i * n:(i + 1) * n]
         update = [Assignment(gain, (z[i] - c[i]) / S),
-                  *(Assignment(e[a], e[a] + PH[a] * gain) for a in range(n)),
+                  *(Assignment(e[a], e[a] + PH[a] * gain) for a in range(size)),
                   *(Assignment(P(a, b), P(a, b) - PH[a] * PH[b] / S)
-                    for a in range(n) for b in range(a, n))]
-        body += [Unpack(c, call("sensor_nominal", *e)),
-                 Unpack(H, call("sensor_jacobian", *e)),
+                    for a in range(size) for b in range(a, size))]
+        body += [Unpack(c, call("sensor_nominal", *e[:n])),
+                 Unpack(H, call("sensor_jacobian", *e[:n])),
                  *(Assignment(PH[a], sum(P(a, b) * row[b] for b in range(n)))
-                   for a in range(n)),
+                   for a in range(size)),
                  Assignment(S, sum(row[a] * PH[a] for a in range(n)) + r[i]),
                  If(S > 0, update)]      # (False for NaN: the estimate is left as it is)
     return definition(name, [*e, *tri, *z, *r], [*body, Results([*e, *tri])])
 
 
-def ekf_predict(n: int, name: str = "ekf_predict"):
-    """``name(e.., P.., u, dt, q, substeps) -> (e.., P..)``: the estimate and covariance
-    carried over one held period (module docstring); ``q`` is the process noise's
-    intensity per state (its standard deviation per square root of time)."""
-    e, tri = scalars("e", n), covariance(n)
-    P = _entry(n, tri)
-    A, F, FP = scalars("A", n * n), scalars("F", n * n), scalars("FP", n * n)
-    u, dt, q, hh = sp.symbols("u dt q hh")
+def ekf_predict(n: int, augmented: bool = False, name: str = "ekf_predict"):
+    """``name(e.., P.., u, dt, q, [q_c,] substeps) -> (e.., P..)``: the estimate and
+    covariance carried over one held period (module docstring); ``q`` is the process
+    noise's intensity per state (its standard deviation per square root of time).
+
+    ``augmented``: the estimate has one more entry, a constant c of the model (a
+    parameter, or a disturbance added to one equation), which the filter estimates
+    as a random walk of intensity ``q_c``: it takes up what the nominal model gets
+    wrong there, so that the state's estimate is not biased.  The model functions
+    are then ``rhs_estimated(e.., u, c)`` (through ``rk4_estimated``) and
+    ``jacobian_estimated(e.., u, c) -> (df_0/de_0, .., df_0/dc, ..)`` (n rows of n + 1).
+    """
+    size = n + augmented
+    e, tri = scalars("e", size), covariance(size)
+    P = _entry(size, tri)
+    A, F = scalars("A", n * size), scalars("F", size * size)
+    FP = scalars("FP", size * size)
+    u, dt, q, q_c, hh = sp.symbols("u dt q q_c hh")
     substeps, j = sp.symbols("substeps j", integer=True)
-    a_ = [[A[a * n + b] * hh for b in range(n)] for a in range(n)]
+
+    def a_(r, c):                      # the Jacobian, times hh (the constant's row is 0)
+        return A[r * size + c] * hh if r < n else sp.Integer(0)
+    noise = [q * q * hh] * n + [q_c * q_c * hh] * augmented
+    jacobian, carried = ((call("jacobian_estimated", *e[:n], u, e[n]),
+                          call("rk4_estimated", *e[:n], u, hh, e[n]))
+                         if augmented else (call("state_jacobian", *e, u),
+                                            call("rk4_nominal", *e, u, hh)))
     sub_step = [
-        Unpack(A, call("state_jacobian", *e, u)),
-        *(Assignment(F[a * n + b], int(a == b) + a_[a][b] + sp.Rational(1, 2) * sum(
-            a_[a][c] * a_[c][b] for c in range(n))) for a in range(n) for b in range(n)),
-        *(Assignment(FP[a * n + b], sum(F[a * n + c] * P(c, b) for c in range(n)))
-          for a in range(n) for b in range(n)),
-        *(Assignment(P(a, b), sum(FP[a * n + c] * F[b * n + c] for c in range(n))
-                     + (q * q * hh if a == b else 0)) for a in range(n) for b in range(a, n)),
-        Unpack(e, call("rk4_nominal", *e, u, hh))]
-    return definition(name, [*e, *tri, u, dt, q, substeps], [
+        Unpack(A, jacobian),
+        *(Assignment(F[a * size + b], int(a == b) + a_(a, b) + sp.Rational(1, 2) * sum(
+            a_(a, c) * a_(c, b) for c in range(size)))
+          for a in range(size) for b in range(size)),
+        *(Assignment(FP[a * size + b], sum(F[a * size + c] * P(c, b) for c in range(size)))
+          for a in range(size) for b in range(size)),
+        *(Assignment(P(a, b), sum(FP[a * size + c] * F[b * size + c] for c in range(size))
+                     + (noise[a] if a == b else 0))
+          for a in range(size) for b in range(a, size)),
+        Unpack(e[:n], carried)]
+    return definition(name, [*e, *tri, u, dt, q, *([q_c] if augmented else []), substeps], [
         Assignment(hh, dt / substeps),
         For(j, sp.Range(0, substeps), sub_step),
         Results([*e, *tri])])
+
+
+def ekf_functions(n: int, p: int, augmented: bool) -> list:
+    """The filter's program functions for ``p`` measured channels (with ``augmented``,
+    RK4 on the model with the estimated constant first: the prediction calls it)."""
+    estimated = [rk4(n, "rk4_estimated", "rhs_estimated", [sp.Symbol("c")])]
+    return [*(estimated if augmented else []), ekf_update(n, p, n + augmented),
+            ekf_predict(n, augmented)]
 
 
 def solve_in_place(n: int) -> list:
@@ -177,16 +211,20 @@ class LoopSensing:
     ``measure`` gives the measured channels (the state, or ``channels`` sensors) at
     each sample; with an observer (``"ekf"`` or ``"highgain"``) the law reads its
     estimate ``e``, corrected by the measurements before the law and carried over
-    the period after it, under the applied input.  The loop's ``noise`` row of a
+    the period after it, under the applied input; ``augmented``: the filter also
+    estimates a constant of the model (:func:`ekf_predict`), which the law does not
+    read.  The loop's ``noise`` row of a
     scenario holds each channel's standard deviation then the generator's state;
     ``observer`` (an argument of the loop) the observer's settings
     (:func:`flatinput.laws.sensing.observer_row`).
     """
 
     def __init__(self, n: int, parameters: int, channels: int | None, noisy: bool,
-                 observer: str | None):
+                 observer: str | None, augmented: bool = False):
         self.n, self.observer = n, observer
         self.ekf, self.highgain = observer == "ekf", observer == "highgain"
+        self.augmented = bool(augmented and self.ekf)
+        self.size = n + self.augmented
         self.active = noisy or bool(observer)
         self.count = n if channels is None else channels
         self.sensor, self.parameters = channels is not None, parameters
@@ -194,17 +232,18 @@ class LoopSensing:
         self.q = scalars("q", STATE_SIZE) if self.active else []
         self.std = scalars("std", self.count) if self.active else []
         self.z = scalars("xm" if not observer else "z", self.count)
-        self.e = scalars("e", n)
-        self.tri = covariance(n) if self.ekf else []
+        self.e = scalars("e", self.size)
+        self.tri = covariance(self.size) if self.ekf else []
         self.r = scalars("var", self.count)     # (r_.. are the reference's)
         self.gains = scalars("obs_gain", n)
-        self.settings = sp.IndexedBase("observer", shape=(n + 4,))
+        self.settings = sp.IndexedBase("observer", shape=(max(n + 1, 7),))
         self.q_w, self.substeps = sp.Symbol("q_w"), sp.Symbol("obs_substeps", integer=True)
+        self.q_c = [sp.Symbol("q_c")] if self.augmented else []
 
     @property
     def seen(self) -> list:
         """The scalars the law reads."""
-        return self.e if self.observer else self.z if self.active else self.x
+        return self.e[:self.n] if self.observer else self.z if self.active else self.x
 
     def functions(self) -> list:
         """The program functions the statements call (model functions aside)."""
@@ -213,14 +252,15 @@ class LoopSensing:
         parts = [uniform(), measure(self.n, self.count if self.sensor else None,
                                     self.parameters)]
         if self.ekf:
-            parts += [ekf_update(self.n, self.count), ekf_predict(self.n)]
+            parts += ekf_functions(self.n, self.count, self.augmented)
         if self.highgain:
             parts.append(highgain_update(self.n))
         return parts
 
     def start(self, noise, s) -> list:
         """A scenario's noise levels and generator; the observer at x0 (the filter with
-        P = initial_std^2 I)."""
+        P = initial_std^2 I; the estimated constant at its nominal value, with variance
+        constant_initial_std^2)."""
         if not self.active:
             return []
         c, o = self.count, self.settings
@@ -232,13 +272,16 @@ class LoopSensing:
                           *(Assignment(g, o[1 + i]) for i, g in enumerate(self.gains))]
         if not self.ekf:
             return out
-        P = _entry(self.n, self.tri)
+        P, size = _entry(self.size, self.tri), self.size
+        spread = [o[1]] * self.n + [o[5]] * (size - self.n)     # initial standard deviations
         floor = sp.Float(VARIANCE_FLOOR)
         return out + [
             *(Assignment(a, b) for a, b in zip(self.e, self.x)),
-            *(Assignment(P(a, b), o[1] * o[1] if a == b else sp.Float(0.0))
-              for a in range(self.n) for b in range(a, self.n)),
+            *(Assignment(c, o[6]) for c in self.e[self.n:]),
+            *(Assignment(P(a, b), spread[a] * spread[a] if a == b else sp.Float(0.0))
+              for a in range(size) for b in range(a, size)),
             Assignment(self.q_w, o[0]), Assignment(self.substeps, integer(rint(o[2]))),
+            *(Assignment(q, o[4]) for q in self.q_c),
             *(If(isfinite(o[3]), [Assignment(r, o[3] * o[3])],
                  [Assignment(r, sp.Max(std, floor) ** 2)]) for r, std in zip(self.r, self.std))]
 
@@ -264,7 +307,8 @@ class LoopSensing:
         """After the law: the estimate carried over the period under the applied ``u``."""
         if self.ekf:
             return [Unpack([*self.e, *self.tri], call("ekf_predict", *self.e, *self.tri, u,
-                                                      dt, self.q_w, self.substeps))]
+                                                      dt, self.q_w, *self.q_c,
+                                                      self.substeps))]
         if self.highgain:
             j = sp.Symbol("obs_j", integer=True)
             return [For(j, sp.Range(0, self.substeps), [

@@ -201,7 +201,8 @@ def _kernel_identity(job, spec, swept: list) -> str:
                        spec.controller, spec.compensator, baked, spec.dt,
                        list(spec.metrics),
                        sorted((shaped_options(spec) or sampled_options(spec) or {}).items()),
-                       measured_with_noise(job, spec), spec.measured, spec.observer],
+                       measured_with_noise(job, spec), spec.measured, spec.observer,
+                       spec.sensing["constant"]],
                       default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
