@@ -3,18 +3,21 @@ saturates (issue 24).
 
 ``python benchmarks/observer.py`` runs DESIGN.md's 16 holds and 9 sines of the
 pendulum (seed settings) and the ball and beam's grid, at the nominal plant and with
-the gravity 10 % off, all with |u| <= 2 and |du/dt| <= 20, three times: with the
-whole state measured exactly, and with only y measured (noise sigma 1e-3, seed 1 +
-case index) through the extended Kalman filter or the high-gain observer (default
-options), which give every law its state, NMPC included.  It prints the tracked
-counts (DESIGN.md's criteria), the settled RMS error summed over the tracked sines,
-and the median Python step time of NMPC (its observer not counted); then, with gcc,
-the exported C step with each observer (``<name>_controller_step_measured``, fed the
-simulator's noisy measurements, its inputs checked against the simulator's to 1e-9)
-on one sine of the pendulum's grid.  Writes ``benchmarks/out/observer.json``.  Needs
-CasADi for the NMPC rows; about 45 minutes on 2 cores.  ``--sensors=ekf+gravity``
-(names of :data:`SENSORS`) runs only those sensors.  ``--tuning`` instead runs
-the observers' options against their defaults (:func:`tuning`, a few minutes).
+the gravity 10 % off, all with |u| <= 2 and |du/dt| <= 20, once per sensor
+(:data:`SENSORS`): the whole state measured exactly, or only y (noise sigma 1e-3,
+seed 1 + case index) through the extended Kalman filter (plain, or estimating the
+gravity constant too, with or without the laws predicting with it) or the high-gain
+observer (default options), which give every law its state, NMPC included.  The
+pendulum is ``examples/models/pendulum_gravity.yaml`` throughout (g = 1: the
+seed's).  It prints the tracked counts (DESIGN.md's criteria), the settled RMS error
+summed over the tracked sines, and the median Python step time of NMPC (its
+observer not counted); then, with gcc, the exported C step with each observer
+(``<name>_controller_step_measured``, fed the simulator's noisy measurements, its
+inputs checked against the simulator's to 1e-9) on one sine of the pendulum's grid.
+Writes ``benchmarks/out/observer.json``.  Needs CasADi for the NMPC rows; about an
+hour on 2 cores.  ``--sensors=ekf+gravity`` (names of :data:`SENSORS`) runs only
+those sensors (``observer_<names>.json``).  ``--tuning`` instead runs the
+observers' options against their defaults (:func:`tuning`, a few minutes).
 """
 
 from __future__ import annotations
@@ -54,8 +57,10 @@ LAWS = [("feedback (implicit_lookahead)", {"compensator": "implicit_lookahead",
 
 #: What the law sees: the state exactly, or y with noise through an observer (the
 #: filter ``ekf+gravity`` estimates the gravity constant too, as the parameter
-#: ``GRAVITY`` names it, from its nominal value: ``observer_options`` ``parameter``).
-SENSORS = ("state", "ekf", "highgain", "ekf+gravity")
+#: ``GRAVITY`` names it, from its nominal value: ``observer_options`` ``parameter``;
+#: ``ekf+gravity+ce``, and the shaped search and NMPC predict with the estimate:
+#: ``certainty_equivalence``).
+SENSORS = ("state", "ekf", "highgain", "ekf+gravity", "ekf+gravity+ce")
 
 #: The gravity constant's name in each model.
 GRAVITY = {"variable-length pendulum with gravity g": "g", "ball and beam": "G"}
@@ -66,9 +71,10 @@ def sensing(design, case: int, sensor: str) -> dict:
     if sensor == "state":      # (whatever the model file says its sensors measure)
         return {"measured": [s.name for s in design.system.states]}
     noise = {"std": {"y": 1e-3}, "seed": 1 + case}
-    if sensor == "ekf+gravity":
-        return {"measured": ["y"], "observer": "ekf", "noise": noise,
-                "observer_options": {"parameter": GRAVITY[design.system.name]}}
+    if sensor.startswith("ekf+gravity"):
+        return {"measured": ["y"], "observer": "ekf", "noise": noise, "observer_options": {
+            "parameter": GRAVITY[design.system.name],
+            "certainty_equivalence": int(sensor.endswith("+ce"))}}
     return {"measured": ["y"], "observer": sensor, "noise": noise}
 
 
@@ -105,13 +111,16 @@ int main(int argc, char **argv)
 """
 
 
-def c_step(design, label: str, options: dict, case, seed: int, observer: str) -> float | None:
+def c_step(design, label: str, options: dict, case, seed: int, observer: str,
+           constant: dict | None = None) -> float | None:
     """Seconds per C step with the observer (median of the passes' means) over ``case``,
-    its inputs checked against the simulator's; None without gcc."""
+    its inputs checked against the simulator's; None without gcc.  ``constant``: the
+    filter's options for a constant it estimates too."""
     if shutil.which("gcc") is None:
         return None
     controller = options.get("controller", "feedback")
-    observer_options = {"measurement_std": 1e-3} if observer == "ekf" else {}
+    observer_options = {"measurement_std": 1e-3, **(constant or {})} if observer == "ekf" \
+        else {}
     settings = {**SEED_SETTINGS, **LIMITS, **options, "engine": "python",
                 "measured": ["y"], "observer": observer, "observer_options": observer_options}
     run = fi.simulate(design, case.reference, case.x0, **settings,
@@ -257,6 +266,14 @@ def main(sensors=SENSORS) -> int:
                      "(with the EKF)" if nmpc else "")
             print(f"C step with the {observer}, {label}, pendulum {case.label}: "
                   f"{seconds * 1e9:.3g} ns{ratio}")
+    if "ekf+gravity+ce" in sensors:       # the filter estimating g, the search predicting with it
+        label, options = LAWS[2]
+        seconds = c_step(design, label, options, case, 1, "ekf",
+                         {"parameter": "g", "certainty_equivalence": 1})
+        if seconds is not None:
+            timings[f"{label}, ekf+gravity+ce"] = seconds
+            print(f"C step with the EKF estimating g, {label} predicting with it, pendulum "
+                  f"{case.label}: {seconds * 1e9:.3g} ns")
     suffix = "" if sensors == SENSORS else "_" + "_".join(sensors).replace("+", "_")
     path = HERE / "out" / f"observer{suffix}.json"
     path.write_text(json.dumps({"grids": out, "c_step_s": timings}, indent=1) + "\n")

@@ -92,3 +92,24 @@ def test_a_baseline_is_not_stopped_where_only_the_flat_input_is_singular():
     det = [numeric_model(d).det_q(*x)[0] for x in r.x]
     assert r.status == "ok" and r.tracked
     assert min(det) < 0 < max(det)                 # the flat input's singular set was crossed
+
+
+def test_nmpc_predicts_on_the_filters_model():
+    """Only r measured on a ball and beam whose G is 10 % high, holding r* = -0.75: NMPC
+    whose prediction takes the filter's estimate of G (certainty_equivalence) ends
+    within 0.15 of it, behind
+    the plain filter 2 off; with G held at its nominal value the two are the same run
+    (to IPOPT's tolerance)."""
+    design = fi.design(fi.load_model("ballbeam"))
+    settings = dict(reference="-0.75", x0=[0.6, 0.0, 0.0, 0.0], t_final=20.0,
+                    controller="nmpc", compensator="exact", measured=["y"], observer="ekf",
+                    u_min=-2.0, u_max=2.0, du_max=20.0, noise={"std": {"y": 1e-3}, "seed": 7},
+                    plant_parameters={"G": 1.1 * 9.81})
+    plain = fi.simulate(design, **settings)
+    certain = {"parameter": "G", "certainty_equivalence": 1}
+    estimating = fi.simulate(design, **settings, observer_options=certain)
+    held = fi.simulate(design, **settings, observer_options={
+        **certain, "constant_std": 0.0, "constant_initial_std": 0.0})
+    assert plain.metrics["final_error"] > 1.0
+    assert estimating.metrics["final_error"] < 0.15
+    np.testing.assert_allclose(held.u, plain.u, rtol=0, atol=1e-7)

@@ -282,6 +282,10 @@ def test_a_sweep_estimates_the_constant_as_simulate_does(gravity):
     (dict(measured=["y"], observer="highgain", observer_options={"disturbance": "x2"}),
      "unknown highgain option 'disturbance'"),
     (dict(observer="ekf", observer_options={"constant_std": -1}), "must not be negative"),
+    (dict(observer="ekf", observer_options={"certainty_equivalence": 1}),
+     "needs a constant to estimate"),
+    (dict(observer="ekf", observer_options={"disturbance": "x2", "certainty_equivalence": 2}),
+     "certainty_equivalence is 0 or 1, got 2"),
 ])
 def test_what_cannot_be_estimated_is_refused_saying_why(pendulum, options, problem):
     with pytest.raises(fi.OptionError, match=problem):
@@ -332,18 +336,42 @@ def test_every_engine_runs_the_filter_that_estimates_a_parameter(gravity):
     assert runs[0].tracked
 
 
+def test_the_shaped_search_predicts_on_the_filters_model():
+    """The ball and beam's hardest grid sine on a plant whose G is 10 % low, only r
+    measured: the shaped search whose rollouts use the filter's estimate of G
+    (certainty equivalence) tracks it within the grid's 0.05 (settled RMS 0.031); behind
+    the filter that estimates G but rollouts on the nominal model, it misses (0.074);
+    behind the plain filter, by far (0.26).  With G held at its nominal value the
+    estimating filter and search are the plain ones (1e-9)."""
+    design = fi.design(fi.load_model("ballbeam"))
+    settings = dict(reference="0.8*sin(1.5*t)", x0=[0.0, 1.2, 0.0, 0.0], t_final=20.0,
+                    controller="shaped", compensator="lookahead", engine="python",
+                    measured=["y"], observer="ekf", u_min=-2.0, u_max=2.0, du_max=20.0,
+                    noise={"std": {"y": 1e-3}, "seed": 7}, plant_parameters={"G": 8.829})
+    certain = {"parameter": "G", "certainty_equivalence": 1}
+    plain = fi.simulate(design, **settings)
+    estimating = fi.simulate(design, **settings, observer_options={"parameter": "G"})
+    predicting = fi.simulate(design, **settings, observer_options=certain)
+    held = fi.simulate(design, **settings, observer_options={
+        **certain, "constant_std": 0.0, "constant_initial_std": 0.0})
+    assert predicting.tracked and predicting.metrics["rms_error_settled"] < 0.05
+    assert estimating.metrics["rms_error_settled"] > 0.06
+    assert not plain.tracked and plain.metrics["rms_error_settled"] > 0.1
+    np.testing.assert_allclose(held.u, plain.u, rtol=0, atol=1e-9)
+
+
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
 @pytest.mark.parametrize("controller, compensator, observer, constant", [
     ("feedback", "implicit_lookahead", "ekf", {}), ("shaped", "lookahead", "ekf", {}),
     ("feedback", "implicit_lookahead", "highgain", {}), ("shaped", "lookahead", "highgain", {}),
-    ("shaped", "lookahead", "ekf", {"disturbance": "x2"}),
-    ("feedback", "implicit_lookahead", "ekf", {"parameter": "g"})])
+    ("feedback", "implicit_lookahead", "ekf", {"disturbance": "x2"}),
+    ("shaped", "lookahead", "ekf", {"parameter": "g", "certainty_equivalence": 1})])
 def test_the_c_step_filters_the_same_measurements(pendulum, gravity, tmp_path, controller,
                                                   compensator, observer, constant):
     """C fed the simulator's noisy measurements of y (the same draws, made here from the
     noise program and the recorded states) returns the simulator's inputs to 1e-9:
-    its observer and its law are the simulator's (with g estimated too: on a plant
-    whose g is 10 % high)."""
+    its observer and its law are the simulator's (with g estimated too, on a plant
+    whose g is 10 % high: the shaped search then predicts on the filter's g)."""
     design, plant = (gravity, {"g": 1.1}) if "parameter" in constant else (pendulum, None)
     options = {**({"measurement_std": 1e-3} if observer == "ekf" else {}), **constant}
     settings = dict(**SINE, measured=["y"], observer=observer, controller=controller,

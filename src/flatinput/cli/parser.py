@@ -285,8 +285,9 @@ def _add_sensing_options(command) -> None:
                               "measurement_std (the noise's; in C 1e-6 until set), substeps "
                               "(4), and a constant it estimates too: parameter=NAME or "
                               "disturbance=STATE (added to that state's equation), "
-                              "constant_std (0.01), constant_initial_std (0.1); highgain: "
-                              "bandwidth (0.1/dt), substeps (4)")
+                              "constant_std (0.01), constant_initial_std (0.1), "
+                              "certainty_equivalence (0; 1: shaped and nmpc predict with "
+                              "the estimate); highgain: bandwidth (0.1/dt), substeps (4)")
 
 
 def _add_tool_commands(commands) -> None:

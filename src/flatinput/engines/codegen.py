@@ -107,10 +107,10 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     """
     system = design.system
     measured, observer = (sensing or {}).get("measured"), (sensing or {}).get("observer")
-    constant = (sensing or {}).get("constant")
+    constant, predicted = ((sensing or {}).get(key) for key in ("constant", "predicted"))
     n, m = design.n, design.m
     sense = LoopSensing(n, len(system.parameters), None if measured is None else len(measured),
-                        noisy, observer, constant is not None)
+                        noisy, observer, constant is not None, predicted is not None)
     x = list(system.states)
     params = list(system.parameters)
     us = [input_symbol(j) for j in range(m + 1)]
@@ -151,6 +151,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         program.append(score(n))
     if shaped:
         program.append(advance(n, shaped["substeps"]))
+        if predicted is not None:      # the rollouts predict on the filter's model
+            program.append(advance(n, shaped["substeps"], "advance_estimated", True))
     if sampled:                # (over the quadrature's sub-intervals)
         program.append(sampled_prediction(n, sampled["substeps"]))
     program += sense.functions()
@@ -176,7 +178,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                                {**_symbols("y", ys), **_symbols("lw", lws)}))
     parts.append(HELPERS)
     if shaped:
-        parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead)))
+        parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead,
+                                                    predicted is not None)))
     if sampled:
         parts.append(python_source(sampled_functions(n, m, degree, sampled["coefficients"],
                                                      sampled["order"], sampled["substeps"])))
@@ -185,7 +188,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         n, m, degree, len(margins), len(params), len(swept), frozenset(metrics), check_sign,
         record=record, shaped=shaped, noisy=noisy, feedforward=feedforward, sampled=sampled,
         sensing={"channels": sense.count if sense.sensor else None, "observer": observer,
-                 "constant": constant})]
+                 "constant": constant, "predicted": predicted})]
     parts.append(python_source(loops))
     return "\n\n\n".join(parts) + "\n"
 
@@ -328,7 +331,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     feedforward = spec.controller == "feedforward"
     key = (family, spec.controller, spec.compensator, tuple(gains), spec.dt,
            tuple(sorted((shaped or sampled or {}).items())), noisy, spec.measured,
-           spec.observer, spec.sensing["constant"])
+           spec.observer, spec.sensing["constant"], spec.sensing["predicted"])
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
     plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])

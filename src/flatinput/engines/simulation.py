@@ -228,8 +228,8 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
     loop = python_functions(_reference_loop(design.n, len(design.system.domain),
                                             law.uses_compensator, bool(inputs),
                                             spec.measured and len(spec.measured),
-                                            spec.sensing["observer"],
-                                            spec.sensing["constant"] is not None),
+                                            *(spec.sensing[key] for key in (
+                                                "observer", "constant", "predicted"))),
                             namespace)["run_record"]
     record = Record(spec.samples * spec.substeps + 1, design.n)
     with np.errstate(all="ignore"):     # an overflow is inf, which the checks report
@@ -259,27 +259,26 @@ def run_python(spec: LoopSpec, reference, x0: Sequence[float],
 
 @lru_cache(maxsize=None)
 def _reference_loop(n: int, margins: int, watch_det: bool, noisy: bool, channels: int | None,
-                    observer: str | None, augmented: bool) -> tuple:
+                    observer: str | None, constant, predicted) -> tuple:
     """The closed loop with a called controller (its tree, built once per shape)."""
+    sensing = dict(channels=channels or None, observer=observer, constant=constant,
+                   predicted=predicted)
     loop = run(n, 0, 0, margins, 0, 0, frozenset(METRIC_NAMES), watch_det, record=True,
-               control="call", watch_det=watch_det, noisy=noisy,
-               sensing={"channels": channels or None, "observer": observer,
-                        "constant": augmented or None})
-    sense = LoopSensing(n, 0, channels or None, noisy, observer, augmented)
+               control="call", watch_det=watch_det, noisy=noisy, sensing=sensing)
+    sense = LoopSensing(n, 0, channels or None, noisy, observer, constant is not None)
     return (*loop, signum(), actuator(), *sense.functions())
 
 
 def _model_functions(model, reference, x0) -> dict:
     """The model functions the loop calls, NaN where a model expression is undefined
     (as in the compiled kernel, whose checks then report it)."""
-    n = model.n
     return {"initial_state": lambda: tuple(float(v) for v in x0),
             "reference_value": lambda t: reference.derivatives(t, 0)[0],
             "output": _nan_on_error(lambda *x: model.plant_output(*x)[0], math.nan),
             "margins": _nan_on_error(model.domain_margins, (math.nan,) * len(
                 model.design.system.domain)),
             "det_q": _nan_on_error(lambda *x: model.det_q(*x)[0], math.nan),
-            "rd": _nan_on_error(model.rd_coefficient, (math.nan,) * (n + 2))}
+            "rd": _nan_on_error(model.rd_coefficient, (math.nan,) * (model.n + 2))}
 
 
 def _nan_on_error(function, undefined):
@@ -301,8 +300,10 @@ class _Controller:
         self.undefined_flat: list[float] = []      # sample times where u_f is not recorded
         self.message = ""
 
-    def __call__(self, t, *x):
+    def __call__(self, t, *seen):
         ref = self.reference.derivatives(t, self.n)
+        x, constant = seen[:self.n], seen[self.n:]     # (the filter's model constant)
+        self.law.model_constant = constant[0] if constant else None
         started = time.perf_counter()
         try:
             step, u_f = self.law.step(t, list(x), ref)

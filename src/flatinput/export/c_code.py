@@ -46,19 +46,18 @@ from ..errors import DesignError, OptionError
 from ..symbolic.printers import c_block as _block
 from ..program import c_source
 from ..program.actuator import actuator
-from ..program.expressions import expression_function
-from ..program.compensation import compensator_functions
-from ..program.prediction import advance, rk4, rounded, score, worst
-from ..program.sampled import OLDER, sampled_coefficients, sampled_functions, sampled_prediction
+from ..program.prediction import advance
+from ..program.sampled import OLDER, sampled_coefficients, sampled_prediction
 from ..laws.sampled import sampled_order
-from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
+from ..program.shaped import refinement_steps, shaping_offsets
 from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
 from ..laws.registry import CONTROLLERS, check_law, unsupported
-from ..laws.sensing import check_sensing
+from ..laws.sensing import check_sensing, estimated_constant
 from ..laws.spec import actuator_limits
 from ..program.loop import positive, resolve_gains
 from .c_inversion import export_inversion_c
+from .c_pieces import compensator_c, prediction_c, search_c, spelled
 from .c_observer import observer_functions_c, observer_header, observer_source
 from .c_text import header_text, source_text, write_controller
 
@@ -186,17 +185,17 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     upper = prefix.upper()
     offsets = shaping_offsets(options["delta"]) if shaped else ()
     steps = refinement_steps(options["delta"], options["refine"]) if shaped else ()
-    helpers = _functions_c(step, fields, prefix, upper, controller if law else None, law,
-                           observer if estimated else None)
-    observer_parts = [("", ""), ("", "")]
+    observer_parts, filtering, chosen = [("", ""), ("", "")], "", dict(observer_options)
+    constant = estimated and shaped and estimated_constant(chosen, predicted=True) is not None
     if estimated:
         p = f"const struct {prefix}_parameters *p" if fields else "const void *p"
-        chosen = dict(observer_options)
-        helpers += observer_functions_c(design, measured, fields, prefix, p, observer, chosen)
+        filtering = observer_functions_c(design, measured, fields, prefix, p, observer, chosen)
         observer_parts = [observer_header(design, measured, prefix, observer, chosen),
                           observer_source(design, measured, prefix, chosen, bool(fields),
                                           observer, dt)]
-    body = _step_body(step, prefix, upper, bool(fields), controller, options)
+    helpers = _functions_c(step, fields, prefix, upper, controller if law else None, law,
+                           observer if estimated else None, filtering, constant)
+    body = _step_body(step, prefix, upper, bool(fields), controller, options, constant)
     header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
                          options if shaped else None, offsets, steps,
                          options if sampled else None, observer_parts[0])
@@ -207,10 +206,11 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
 
 
 def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: str,
-               options: dict) -> list[str]:
+               options: dict, constant: bool = False) -> list[str]:
     """The lines of ``<prefix>_controller_step``: the demand of the feedback law, then
-    u[k] by the compensator, the shaped search or the sampled law's step, the status
-    counts and the history's shift."""
+    u[k] by the compensator, the shaped search (with ``constant``, on the filter's model
+    at its estimate ``c->estimate[n]``) or the sampled law's step, the status counts
+    and the history's shift."""
     n, m = step.n, step.m
     shaped, sampled = controller == "shaped", controller == "sampled"
     P = "&c->parameters" if has_parameters else "0"
@@ -223,12 +223,13 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
             f"    const double v = ref[{n}] + {demand};"]
     if shaped:
         places, degree = max(step.degree, 1), step.degree
-        arguments = ", ".join(a for a in (_spelled("x", n), _spelled("c->history", m)) if a)
+        arguments = ", ".join(a for a in (spelled("x", n), spelled("c->history", m)) if a)
+        estimate = f", c->estimate[{n}]" if constant else ""
         body += ["    {   /* the search; where every candidate fails, the plain law's step */",
                  f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], "
                  f"cand[{places}], r_[3];",
                  f"        {prefix}_shaped_step({arguments}, v, previous, dt, ref, c->gains, "
-                 f"limits, c->lead, found, ranked, coeff, cand, {P}, r_);",
+                 f"limits, c->lead, found, ranked, coeff, cand{estimate}, {P}, r_);",
                  "        u = r_[0];",
                  "        c->lead = r_[2];",
                  f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
@@ -236,8 +237,8 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
                  "    }"]
     elif sampled:
         places, degree, older = max(step.degree, 1), step.degree, options["order"] - 1 if m else 0
-        arguments = ", ".join(a for a in (_spelled("x", n), _spelled("c->history", m),
-                                          _spelled("c->past", older)) if a)
+        arguments = ", ".join(a for a in (spelled("x", n), spelled("c->history", m),
+                                          spelled("c->past", older)) if a)
         body += ["    {   /* the sampled equation, from the compensator's root */",
                  f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[3];",
                  f"        {prefix}_sampled_step({arguments}, v, previous, dt, ref, c->beta, "
@@ -267,14 +268,17 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
 
 
 def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
-                 options: dict | None = None, estimated: str | None = None) -> str:
+                 options: dict | None = None, estimated: str | None = None,
+                 observer: str = "", constant: bool = False) -> str:
     """The static C functions of the step.
 
     ``<prefix>_outputs`` (Phi_0..Phi_{n-1} from the state and the input history); the
     step program's pieces (:mod:`flatinput.program`), named ``<prefix>_<name>``:
-    the predictions where the law predicts (:func:`_prediction_c`), the
-    compensator (:func:`_compensator_c`) and, for ``law`` "shaped" or "sampled", its
-    step (:func:`_search_c`, with ``options``); else ``<prefix>_step_input``, the
+    the predictions where the law predicts (:func:`~.c_pieces.prediction_c`), the
+    compensator (:func:`~.c_pieces.compensator_c`), ``observer`` (the observer's
+    functions, printed) and, for ``law`` "shaped" or "sampled", its step
+    (:func:`~.c_pieces.search_c`, with ``options``; ``constant``: the shaped search
+    predicts on the filter's model); else ``<prefix>_step_input``, the
     compensator's step as the step function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
     the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
     without parameters).  With ``estimated`` (an observer predicts the state) the
@@ -300,15 +304,16 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     lookahead = (step.root_choice == "lookahead" and step.solution == "polynomial"
                  and degree == 2)
     if lookahead or law or estimated:
-        ahead = law and {"sampled": sampled_prediction}.get(law, advance)(n, options["substeps"])
-        parts.append(_prediction_c(step, fields, prefix, p, lookahead, ahead,
+        ahead = (None if not law or constant else     # (constant: the search's own)
+                 {"sampled": sampled_prediction}.get(law, advance)(n, options["substeps"]))
+        parts.append(prediction_c(step, fields, prefix, p, lookahead, ahead,
                                    margins=lookahead or law == "shaped"
                                    or estimated == "highgain"))
     parts.append("/* The actuator (the step program's). */\n"
                  + c_source([actuator()], names=lambda name: f"{prefix}_{name}",
                             context=(p, "p")))
-    parts.append(_compensator_c(step, fields, prefix, p))
-    places, X, H = max(degree, 1), _spelled("x", n), _spelled("h", m)
+    parts += [compensator_c(step, fields, prefix, p), observer]
+    places, X, H = max(degree, 1), spelled("x", n), spelled("h", m)
     arguments = ", ".join(a for a in (X, H) if a)
     if not law:      # (the law's step calls the compensator itself)
         parts.append(f"""/* The compensator's step for demand v: {upper}_OK, _DEGRADED or _SINGULAR. */
@@ -322,79 +327,5 @@ static int {prefix}_step_input(const double *x, const double *h, double v, doubl
     return r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED : {upper}_SINGULAR;
 }}""")
     else:
-        parts.append(_search_c(step, fields, prefix, p, law, options))
+        parts.append(search_c(step, fields, prefix, p, law, options, constant))
     return "\n".join(parts) + "\n"
-
-
-def _prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
-                  ahead: sp.codegen.ast.FunctionDefinition | None, margins: bool = True) -> str:
-    """The step program's predictions (:mod:`flatinput.program.prediction`), printed:
-    the controller model's right-hand side, det Q and domain margins, the RK4 step,
-    ``worst`` (the smallest margin at a state), the tie rule ``rounded``, and with
-    ``lookahead`` (its root choice between two roots) ``lookahead_score``, and
-    ``ahead``, the shaped search's or the sampled law's prediction.  Each is named
-    ``<prefix>_<name>`` and takes the state as scalars; without ``margins`` (a law
-    that reads no domain margin) only the right-hand side, RK4 and ``ahead``."""
-    n, fn = step.n, step.functions
-    k = len(fn["margins_nominal"][1]) if step.has_margins else 0
-    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
-
-    def model(name, scalar=False):
-        args, exprs, _ = fn[name]
-        return expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
-                                                for e in exprs], scalar)
-
-    program = [model("rhs_nominal"), rk4(n)]
-    if margins:
-        program += [model("det_q", scalar=True), *([model("margins_nominal")] if k else []),
-                    worst(n, k)]
-    if lookahead:                     # (C warns of a static function never called)
-        program += [rounded(), score(n)]
-    if ahead is not None:
-        program.append(ahead)
-    return ("/* Predictions on the controller's model (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
-
-
-def _compensator_c(step, fields, prefix: str, p: str) -> str:
-    """The compensator's equation (rule, polynomial or Newton's residual) and the step
-    program's ``candidates``, ``choose`` and ``compensate``, printed."""
-    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
-    name = {"rule": "paper_parts", "newton": "residual"}.get(step.solution, "coefficients")
-    args, exprs, _ = step.functions[name]
-    program = [expression_function(name, args, [sp.sympify(e).xreplace(to_fields)
-                                                for e in exprs]),
-               *compensator_functions(step.n, step.m, step.degree, step.solution,
-                                      step.root_choice, step.without_root)]
-    return ("/* The compensator (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
-                       read_only={"limits"}))
-
-
-def _spelled(array: str, n: int) -> str:
-    """``a[0], a[1], ...``: an array's n values as the step program's scalar arguments."""
-    return ", ".join(f"{array}[{i}]" for i in range(n))
-
-
-def _search_c(step, fields, prefix: str, p: str, law: str, options: dict) -> str:
-    """The shaped search (:mod:`flatinput.program.shaped`) or the sampled law's step
-    (:mod:`flatinput.program.sampled`), printed, with the model pieces they call (the
-    lower input derivatives, Phi_0..Phi_{n-1})."""
-    to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
-    fn = step.functions
-    called = ("phi_lower",) if law == "sampled" else ("lower_derivatives", "phi_lower")
-    pieces = [name for name in called if fn[name][1]]
-    program = [expression_function(name, fn[name][0], [sp.sympify(e).xreplace(to_fields)
-                                                       for e in fn[name][1]])
-               for name in pieces]
-    if law == "sampled":
-        program += sampled_functions(step.n, step.m, step.degree, options["coefficients"],
-                                     options["order"], options["substeps"])
-        return ("/* The sampled law's step (the step program's). */\n"
-                + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
-                           read_only={"window", "limits"}))
-    program += shaped_functions(step.n, step.m, step.degree, options,
-                                step.root_choice == "lookahead")
-    return ("/* The shaped search (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
-                       read_only={"preview", "gains", "limits"}))

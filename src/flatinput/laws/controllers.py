@@ -14,18 +14,19 @@ from typing import Sequence
 import math
 
 import numpy as np
+import sympy as sp
 
 from .compensator_base import Compensator, Step
 from ..errors import DesignError, OptionError
-from ..program.loop import backward_differences
 from ..program import python_functions
-from ..program.compensation import DEGRADED, NO_ROOT, OK
-from ..program.actuator import actuator
+from ..program.compensation import OK
+from ..program.prediction import advance, rk4
 from ..program.shaped import refinement_steps, shaped_functions, shaping_offsets
+from .search_pieces import search_namespace, undefined
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
            "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "refinement_steps",
-           "linear_demand", "feedback_demand", "search_namespace"]
+           "linear_demand", "feedback_demand"]
 
 
 def with_defaults(law: str, options, defaults: dict) -> dict:
@@ -297,6 +298,8 @@ class ShapedFeedbackController(FeedbackController):
     name = "shaped"
     previews_reference = True
     engines = frozenset({"python", "numba"})
+    #: Where the filter estimates a model constant, the rollouts predict on its model.
+    predicts_on_filter = True
 
     @classmethod
     def check_options(cls, options) -> dict:
@@ -316,20 +319,31 @@ class ShapedFeedbackController(FeedbackController):
 
     def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
                  x0: Sequence[float] = (), limits: Sequence[float] = (-math.inf, math.inf,
-                                                                      math.inf), **options):
+                                                                      math.inf),
+                 filter_model: dict | None = None, **options):
         super().__init__(model, compensator, gains, u_init, x0=x0, limits=limits)
         self.options = self.check_options(options)
         self.lead = 0.0      # the offset that won the last search
+        #: The filter's estimate of a model constant, set by the loop before each step
+        #: (with ``filter_model``, the filter's model functions, the rollouts use it).
+        self.model_constant = None
         n, degree = model.n, compensator.program_degree
         places = max(degree, 1)
         self._gains = np.array(self.gains, dtype=float)
         self._preview = np.empty((self.options["horizon"] + 1) * (n + 1))
         self._arrays = (np.empty(places), np.empty(places), np.empty(degree + 1),
                         np.empty(places))      # found, ranked, coeff, cand
+        namespace = search_namespace(model, compensator, self.options["substeps"])
+        self._estimated = filter_model is not None
+        if self._estimated:
+            ahead = advance(n, self.options["substeps"], "advance_estimated", True)
+            printed = python_functions([rk4(n, "rk4_estimated", "rhs_estimated",
+                                            [sp.Symbol("c")]), ahead], filter_model)
+            namespace["advance_estimated"] = undefined(printed["advance_estimated"], n)
         self._search = python_functions(
             shaped_functions(n, compensator.m, degree, self.options,
-                             compensator.root_choice == "lookahead"),
-            search_namespace(model, compensator, self.options["substeps"]))["shaped_step"]
+                             compensator.root_choice == "lookahead", self._estimated),
+            namespace)["shaped_step"]
 
     def step(self, t, x, ref):
         previewed = self.previewed()
@@ -337,61 +351,11 @@ class ShapedFeedbackController(FeedbackController):
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
         for j in range(self.options["horizon"] + 1):
             self._preview[j * (n + 1):(j + 1) * (n + 1)] = previewed.derivatives(t + j * dt, n)
+        constant = [self.model_constant] if self._estimated else []
         u, flag, self.lead = self._search(*x, *self.history[:comp.m], v, self.previous, dt,
                                           self._preview, self._gains, self.limits, self.lead,
-                                          *self._arrays)
+                                          *self._arrays, *constant)
         # where every candidate failed, the plain law's step (with its message)
         step = (Step(float(u)) if flag == OK else
                 comp.step(x, self.history, v, self.previous, self.limits))
         return self._taken(step, y, v)
-
-
-def _undefined(f, width: int, failed=None):
-    """``f`` under numba's error model: where it raises a numeric error, ``failed``
-    (default NaN, or ``width`` NaNs)."""
-    def guarded(*args):
-        try:
-            return f(*args)
-        except (ValueError, ZeroDivisionError, OverflowError):
-            if failed is not None:
-                return failed
-            return (math.nan,) * width if width else math.nan
-    return guarded
-
-
-def _answer(step: Step, previous: float) -> tuple:
-    """A compensator's Step as the step program's (u, flag)."""
-    if not step.ok:
-        return previous, NO_ROOT
-    return step.u, DEGRADED if step.degraded else OK
-
-
-#: The step program's actuator as a Python function (the shaped search scores inputs
-#: as they would be applied).
-_ACTUATOR = python_functions([actuator()], {})["actuator"]
-
-
-def search_namespace(model, comp: Compensator, substeps: int, name: str = "advance") -> dict:
-    """What a printed search (shaped, sampled) calls, for the Python target: the
-    compensator's and the model's pieces under numba's error model (an undefined
-    value is NaN, a failed solve no root), so that a rollout through an undefined
-    point scores inf as in the kernel; ``name`` (the prediction) takes ``substeps``
-    RK4 steps."""
-    n, m = model.n, comp.m
-    printed = comp.step_functions                     # its own printed step
-    candidates = _undefined(printed["candidates"], 0, failed=-1)
-    choose = _undefined(printed["choose"], 0, failed=(math.nan, NO_ROOT))
-
-    def compensate(*args):
-        x, h = args[:n], list(args[n:n + m])
-        demand, previous = args[n + m:n + m + 2]
-        return _answer(comp.step(x, h, demand, previous, args[-1]), previous)
-
-    return {"candidates": candidates, "choose": choose, "compensate": compensate,
-            "actuator": _ACTUATOR,
-            name: _undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
-            "worst": lambda *a: model.worst_margin(a[:n], a[n]),
-            "det_q": _undefined(lambda *a: model.det_q(*a)[0], 0),
-            "rounded": model.rounded,
-            "lower_derivatives": lambda *a: backward_differences(a[:m], m, a[m]),
-            "phi_lower": _undefined(model.phi_lower, n)}

@@ -29,12 +29,14 @@ import time
 from typing import Mapping
 
 import numpy as np
+import sympy as sp
 
 from .compensator_base import Step
 from .controllers import ControlLaw, with_defaults
 from ..errors import DesignError, OptionError
 from ..symbolic.kernels import rk4_step
 from ..symbolic.printers import casadi_function
+from .sensing import estimated_dynamics
 
 __all__ = ["NonlinearMPC", "NMPC_OPTIONS"]
 
@@ -118,7 +120,11 @@ class NonlinearMPC(ControlLaw):
     def check_options(cls, options) -> dict:
         return check_options(options)
 
-    def __init__(self, model, dt: float, u_init: float, x0, poles=None, **options):
+    #: Where the filter estimates a model constant, the prediction uses its estimate.
+    predicts_on_filter = True
+
+    def __init__(self, model, dt: float, u_init: float, x0, poles=None,
+                 filter_constant: tuple | None = None, **options):
         opts = check_options(options)
         substeps = max(1, round(dt / (opts["prediction_step"] or dt / 2)))
         if substeps > MAX_SUBSTEPS:
@@ -132,7 +138,20 @@ class NonlinearMPC(ControlLaw):
         n, N = design.n, int(opts["horizon"])
         self.dt, self.horizon = dt, N
         states = list(system.states)
-        rhs = casadi_function(system.dynamics, [*states, system.input], system.nominal)
+        # the filter's model constant (sensing.estimated_constant), a parameter of the NLP
+        self.estimated = filter_constant is not None
+        c = ca.SX.sym("c", int(self.estimated))         # (empty without one)
+        if filter_constant is not None:
+            value = sp.Symbol("_constant_")
+            estimated = casadi_function(estimated_dynamics(system, filter_constant, value),
+                                        [*states, system.input, value], system.nominal)
+
+            def rhs(*a):
+                return estimated(*a, c[0])
+        else:
+            rhs = casadi_function(system.dynamics, [*states, system.input], system.nominal)
+        #: The filter's estimate of the constant, set by the loop before each step.
+        self.model_constant = math.nan
         output = casadi_function([system.output], states, system.nominal)
         margins = casadi_function([r.gts - r.lts for r in system.domain], states,
                                   system.nominal) if system.domain else None
@@ -141,7 +160,7 @@ class NonlinearMPC(ControlLaw):
         z = [x[i] for i in range(n)]
         for _ in range(substeps):      # the simulator's RK4, on CasADi symbols
             z = rk4_step(rhs, z, u, dt / substeps)
-        advance = ca.Function("advance", [x, u], [ca.vertcat(*z)])
+        advance = ca.Function("advance", [x, u, c], [ca.vertcat(*z)])
 
         X = ca.SX.sym("X", n, N + 1)
         U = ca.SX.sym("U", N)
@@ -149,7 +168,7 @@ class NonlinearMPC(ControlLaw):
         cost, constraints, lower, upper = 0, [X[:, 0] - x_now], [0.0] * n, [0.0] * n
         previous = u_last
         for k in range(N):
-            constraints.append(X[:, k + 1] - advance(X[:, k], U[k]))
+            constraints.append(X[:, k + 1] - advance(X[:, k], U[k], c))
             lower += [0.0] * n
             upper += [0.0] * n
             y = output(*[X[i, k + 1] for i in range(n)])[0]
@@ -165,7 +184,7 @@ class NonlinearMPC(ControlLaw):
                 constraints.append(ca.vertcat(*g))
                 lower += [opts["domain_margin"]] * len(g)
                 upper += [math.inf] * len(g)
-        nlp = {"x": ca.vertcat(ca.reshape(X, -1, 1), U), "p": ca.vertcat(x_now, u_last, y_ref),
+        nlp = {"x": ca.vertcat(ca.reshape(X, -1, 1), U), "p": ca.vertcat(x_now, u_last, y_ref, c),
                "f": cost, "g": ca.vertcat(*constraints)}
         self.solver = ca.nlpsol("nmpc", "ipopt", nlp, {
             "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
@@ -186,7 +205,9 @@ class NonlinearMPC(ControlLaw):
         N, n = self.horizon, self.n
         y_ref = [reference.derivatives(t + (k + 1) * self.dt, 0)[0] for k in range(N)]
         start = time.perf_counter()
-        solution = self.solver(x0=self.guess, p=np.r_[np.asarray(x, float), self.previous, y_ref],
+        constant = [self.model_constant] if self.estimated else []
+        solution = self.solver(x0=self.guess, p=np.r_[np.asarray(x, float), self.previous, y_ref,
+                                                      constant],
                                lbx=self.lbx, ubx=self.ubx, lbg=self.lbg, ubg=self.ubg)
         self.step_times.append(time.perf_counter() - start)
         success = bool(self.solver.stats()["success"])

@@ -103,8 +103,11 @@ def make_law(spec, model, x0) -> ControlLaw:
     law = CONTROLLERS[spec.controller]
     make: Callable[..., ControlLaw] = law   # the two kinds take different arguments
     if law.uses_compensator:
-        limits = ({"limits": (spec.u_min, spec.u_max, spec.du_max)}
-                  if getattr(law, "takes_limits", False) else {})
+        limits: dict = ({"limits": (spec.u_min, spec.u_max, spec.du_max)}
+                        if getattr(law, "takes_limits", False) else {})
+        if getattr(law, "predicts_on_filter", False) and spec.sensing["predicted"]:
+            from .sensing import python_sensing     # (the filter's model for its rollouts)
+            limits["filter_model"] = python_sensing(spec, model)
         return make(model, compensator_for(model, spec), spec.gains, spec.u_init, x0=x0,
                     **limits, **dict(spec.controller_options))
     span = {"t_final": spec.t_final} if getattr(law, "needs_t_final", False) else {}
@@ -114,4 +117,6 @@ def make_law(spec, model, x0) -> ControlLaw:
             value = getattr(spec, name)
             if options.get(name) is None and math.isfinite(value):
                 options[name] = value
+        if spec.sensing["predicted"]:     # (its prediction on the filter's model)
+            options["filter_constant"] = spec.sensing["predicted"]
     return make(model, spec.dt, spec.u_init, x0, spec.baseline_poles, **span, **options)

@@ -14,7 +14,8 @@ from typing import Sequence
 import numpy as np
 
 from .compensator_base import Compensator, Step
-from .controllers import FeedbackController, feedback_demand, search_namespace, with_defaults
+from .controllers import FeedbackController, feedback_demand, with_defaults
+from .search_pieces import search_namespace
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK

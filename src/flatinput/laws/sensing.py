@@ -25,8 +25,8 @@ from ..program.observer import highgain_gains
 
 __all__ = ["OBSERVERS", "EKF_OPTIONS", "HIGHGAIN_OPTIONS", "OBSERVER_OPTIONS",
            "OBSERVER_FUNCTIONS", "bandwidth", "channels", "check_sensing", "constant_start",
-           "estimated_constant", "observer_functions", "sensing_functions", "observer_row",
-           "channel_noise", "parse_noise", "loop_inputs", "python_sensing"]
+           "estimated_constant", "estimated_dynamics", "observer_functions", "sensing_functions",
+           "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing"]
 
 #: Observers: ``none`` (the law reads the measured state), the extended Kalman filter,
 #: and the high-gain observer of y.
@@ -40,11 +40,13 @@ OBSERVERS = ("none", "ekf", "highgain")
 #: parameter's name (starting at its nominal value), or ``disturbance``, a state's
 #: name (a constant added to that state's equation, starting at 0); with standard
 #: deviation ``constant_initial_std`` at the start, and process noise of intensity
-#: ``constant_std`` (its random walk), both in the constant's units.
+#: ``constant_std`` (its random walk), both in the constant's units; with
+#: ``certainty_equivalence`` 1, the laws that predict the plant (shaped, nmpc) predict
+#: with the estimate.
 EKF_OPTIONS: dict[str, float | str | None] = {
     "process_std": 1e-3, "initial_std": 1e-2, "measurement_std": None, "substeps": 4,
     "parameter": None, "disturbance": None, "constant_std": 0.01,
-    "constant_initial_std": 0.1}
+    "constant_initial_std": 0.1, "certainty_equivalence": 0}
 
 #: The high-gain observer's options: the bandwidth (rad per time unit; None:
 #: :func:`bandwidth`) puts its error's eigenvalues at exp(-bandwidth dt) per sample;
@@ -155,12 +157,34 @@ def _check_constant(system, values: dict) -> None:
                 "the state whose equation the disturbance enters")
             raise OptionError(f"{key} must name {what} ({', '.join(names[key]) or 'none'}), "
                               f"got {values[key]!r}", field=key)
+    certainty = values.get("certainty_equivalence", 0)
+    if certainty not in (0, 1):
+        raise OptionError(f"certainty_equivalence is 0 or 1, got {certainty!r}",
+                          field="certainty_equivalence")
+    if certainty and not given:
+        raise OptionError("certainty_equivalence needs a constant to estimate (parameter or "
+                          "disturbance)", field="certainty_equivalence")
+    values["certainty_equivalence"] = int(certainty)
 
 
-def estimated_constant(options) -> tuple | None:
+def estimated_dynamics(system, constant: tuple, value) -> list:
+    """The model's right-hand side with the filter's ``constant``
+    (:func:`estimated_constant`) at ``value``: the parameter replaced by it, or it added
+    to the state's equation."""
+    kind, name = constant
+    if kind == "parameter":
+        chosen = {p: value for p in system.parameters if p.name == name}
+        return [sp.sympify(e).xreplace(chosen) for e in system.dynamics]
+    return [e + value if s.name == name else e for e, s in zip(system.dynamics, system.states)]
+
+
+def estimated_constant(options, predicted: bool = False) -> tuple | None:
     """``("parameter", name)`` or ``("disturbance", state)``: the constant the filter
-    estimates besides the state (:data:`EKF_OPTIONS`), or None."""
+    estimates besides the state (:data:`EKF_OPTIONS`), or None; with ``predicted``,
+    only where the laws predict with it (``certainty_equivalence``)."""
     values = dict(options)
+    if predicted and not values.get("certainty_equivalence"):
+        return None
     for key in ("parameter", "disturbance"):
         if values.get(key) is not None:
             return key, values[key]
@@ -242,13 +266,8 @@ def sensing_functions(design, measured, parameters: bool = False, wanted=None,
               "observability_matrix": lambda: (es, at(design.observability_matrix, E,
                                                       nominal))}
     if constant is not None:
-        kind, name = constant
         value = sp.Symbol("c")
-        if kind == "parameter":
-            estimated = f.xreplace({p: value for p in system.parameters if p.name == name})
-        else:
-            estimated = f + sp.Matrix([value if s.name == name else 0 for s in system.states])
-        estimated = estimated.xreplace(u)
+        estimated = sp.Matrix(estimated_dynamics(system, constant, value)).xreplace(u)
         with_c = sp.Matrix([*x, value])
         makers["rhs_estimated"] = lambda: ([*es, "u", "c"], at(estimated, E, nominal))
         makers["jacobian_estimated"] = lambda: ([*es, "u", "c"], at(

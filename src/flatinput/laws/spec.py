@@ -187,10 +187,12 @@ class LoopSpec:
         """What the loop's law sees, for the step program: ``measured`` (names, or None
         for the state), ``observer`` (None, or the observer that estimates the state) and
         ``constant`` (None, or the constant of the model the filter estimates too,
-        :func:`~flatinput.laws.sensing.estimated_constant`)."""
+        :func:`~flatinput.laws.sensing.estimated_constant`), and ``predicted``, that
+        constant where the laws that predict the plant predict with it."""
         return {"measured": self.measured,
                 "observer": None if self.observer == "none" else self.observer,
-                "constant": estimated_constant(self.observer_options)}
+                "constant": estimated_constant(self.observer_options),
+                "predicted": estimated_constant(self.observer_options, predicted=True)}
 
     @property
     def substeps(self) -> int:

@@ -87,13 +87,13 @@ def _window(n: int):
 
 
 def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
-                sampled: dict | None = None) -> list:
+                sampled: dict | None = None, constant=()) -> list:
     """u[k] and its flag from the demand: the compensator, the sampled-data step over
     the reference at t_k, t_k + dt/2 and t_{k+1}, or the shaped search over the
-    reference previewed for its horizon."""
+    reference previewed for its horizon (on the filter's model, with ``constant``)."""
     found, ranked, coeff = work_arrays(degree)
     if shaped == "call":
-        return [Unpack([_u, _flag, _uf], call("control", _tk, *x))]
+        return [Unpack([_u, _flag, _uf], call("control", _tk, *x, *constant))]
     rp = scalars("rp", n + 1)
     if sampled:
         window = _window(n)
@@ -113,7 +113,7 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
                 *(Assignment(preview[_jj * (n + 1) + i], rp[i]) for i in range(n + 1))]),
             Unpack([_u, _flag, _lead], call("shaped_step", *x, *hs, _demand, _previous, _dt,
                                             preview, _gains, _limits, _lead, found, ranked,
-                                            coeff, cand))]
+                                            coeff, cand, *constant))]
 
 
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
@@ -158,15 +158,15 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         ``channels``, the number of the model's ``sensor`` channels (None: the state),
         and ``observer``, None or the observer whose estimate the law reads
         (``"ekf"``, ``"highgain"``; ``run`` then takes ``observer``, its settings, after
-        ``noise``), and ``constant``, None or the constant of the model the filter also
-        estimates.
+        ``noise``), ``constant``, None or the constant of the model the filter also
+        estimates, and ``predicted``, that constant where the law predicts with it.
     feedforward : bool
         The open-loop law: the compensator answers v = y*_n from the state placed on
         the reference, ``state_map(y*, .., lw..)``, and measures nothing.
     """
     sensing = dict(sensing or {})
-    sense = LoopSensing(n, parameters, sensing.get("channels"), noisy,
-                        sensing.get("observer"), sensing.get("constant") is not None)
+    sense = LoopSensing(n, parameters, sensing.get("channels"), noisy, sensing.get("observer"),
+                        *(sensing.get(key) is not None for key in ("constant", "predicted")))
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
                  shaped, control, watch_det, sense, feedforward, sampled)
     inputs = [_values, _plant, _gains, _settings, *([_noise] if sense.active else []),
@@ -263,7 +263,8 @@ class _Loop:
         n, m, hs, y, sums = self.n, self.m, self.hs, self.y, self.sums
         x = self.xm                                  # the state the law sees
         r, lw = scalars("r", n + 1), scalars("lw", m)
-        law = _controller(n, m, self.degree, self.vs, x, hs, self.shaped, self.sampled)
+        law = _controller(n, m, self.degree, self.vs, x, hs, self.shaped, self.sampled,
+                          self.sense.constant)
         measured = self.sense.measured(self.ps, [*_stop_with(Status.DIVERGED, _tk), break_])
         demand = [Unpack(r, call("reference", _tk, *self.vs)),
                   *([Unpack(lw, call("lower_derivatives", *hs, _dt))] if m else [])]

@@ -213,17 +213,18 @@ class LoopSensing:
     estimate ``e``, corrected by the measurements before the law and carried over
     the period after it, under the applied input; ``augmented``: the filter also
     estimates a constant of the model (:func:`ekf_predict`), which the law does not
-    read.  The loop's ``noise`` row of a
+    read but, with ``predicted``, predicts with.  The loop's ``noise`` row of a
     scenario holds each channel's standard deviation then the generator's state;
     ``observer`` (an argument of the loop) the observer's settings
     (:func:`flatinput.laws.sensing.observer_row`).
     """
 
     def __init__(self, n: int, parameters: int, channels: int | None, noisy: bool,
-                 observer: str | None, augmented: bool = False):
+                 observer: str | None, augmented: bool = False, predicted: bool = False):
         self.n, self.observer = n, observer
         self.ekf, self.highgain = observer == "ekf", observer == "highgain"
         self.augmented = bool(augmented and self.ekf)
+        self.law_predicts = self.augmented and predicted      # (with the constant)
         self.size = n + self.augmented
         self.active = noisy or bool(observer)
         self.count = n if channels is None else channels
@@ -239,6 +240,12 @@ class LoopSensing:
         self.settings = sp.IndexedBase("observer", shape=(max(n + 1, 7),))
         self.q_w, self.substeps = sp.Symbol("q_w"), sp.Symbol("obs_substeps", integer=True)
         self.q_c = [sp.Symbol("q_c")] if self.augmented else []
+
+    @property
+    def constant(self) -> list:
+        """The filter's estimate of a model constant where the law predicts with it
+        (``predicted``: a list of one), or no scalar."""
+        return self.e[self.n:] if self.law_predicts else []
 
     @property
     def seen(self) -> list:

@@ -94,12 +94,15 @@ def score(n: int) -> FunctionDefinition:
     return definition("lookahead_score", [*x, u, dt], body)
 
 
-def advance(n: int, substeps: int, name: str = "advance") -> FunctionDefinition:
+def advance(n: int, substeps: int, name: str = "advance",
+            estimated: bool = False) -> FunctionDefinition:
     """``name(x_0.., u, dt)``: the state after holding u for a time dt on the nominal
-    model (``substeps`` RK4 steps)."""
-    x, u, dt = scalars("x", n), sp.Symbol("u"), sp.Symbol("dt")
+    model (``substeps`` RK4 steps); with ``estimated``, ``name(x_0.., u, dt, c)`` on the
+    model with the filter's estimated constant c (``rk4_estimated``,
+    :func:`flatinput.program.observer.ekf_predict`)."""
+    x, u, dt, c = scalars("x", n), sp.Symbol("u"), sp.Symbol("dt"), sp.Symbol("c")
     i = sp.Symbol("i", integer=True)
-    body = [For(i, sp.Range(int(substeps)),
-                [Unpack(x, call("rk4_nominal", *x, u, dt / int(substeps)))]),
-            Results(x)]
-    return definition(name, [*x, u, dt], body)
+    step = (call("rk4_estimated", *x, u, dt / int(substeps), c) if estimated else
+            call("rk4_nominal", *x, u, dt / int(substeps)))
+    body = [For(i, sp.Range(int(substeps)), [Unpack(x, step)]), Results(x)]
+    return definition(name, [*x, u, dt, *([c] if estimated else [])], body)

@@ -2,8 +2,9 @@
 :class:`~flatinput.laws.controllers.ShapedFeedbackController` for the method).
 
 At each sample the demand v of the feedback law is offered with offsets; each
-u[k] an offset admits is rolled out on the controller's model under the plain
-law for ``horizon`` samples, and the least squared output error (plus 1e-3
+u[k] an offset admits is rolled out on the controller's model (or, where the
+filter estimates a model constant, on the filter's model at its estimate) under
+the plain law for ``horizon`` samples, and the least squared output error (plus 1e-3
 offset^2) wins; compass polls refine the winning offset.  The functions take the
 step program's convention (:mod:`flatinput.program.compensation`) and two more
 arrays: ``preview``, the reference previewed over the horizon (row j, at t + j dt,
@@ -66,13 +67,24 @@ def _outputs(n: int, m: int, y, h) -> list:
             Unpack(y, call("phi_lower", *x, *lw))]
 
 
-def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> FunctionDefinition:
-    """``rollout(x.., h.., u, bound, dt, preview, gains, limits, found, ranked, coeff)``:
-    the squared output errors of the plain law from x after holding u (admissible),
-    each later input as the actuator would apply it; inf as soon as they reach
-    ``bound``, or where the rollout fails (within ``domain_margin`` of the boundary,
-    no input).  With ``lookahead`` the far root is taken where the near one comes
-    within ``root_margin`` and it keeps the larger margin."""
+def _advance(x, u, dt, constant: list):
+    """The rollout's prediction: on the nominal model, or (``constant``, the filter's
+    estimate of a model constant) on the filter's model."""
+    if constant:
+        return call("advance_estimated", *x, u, dt, *constant)
+    return call("advance", *x, u, dt)
+
+
+def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool,
+            estimated: bool = False) -> FunctionDefinition:
+    """``rollout(x.., h.., u, bound, dt, preview, gains, limits, found, ranked, coeff
+    [, c])``: the squared output errors of the plain law from x after holding u
+    (admissible), each later input as the actuator would apply it; inf as soon as they
+    reach ``bound``, or where the rollout fails (within ``domain_margin`` of the
+    boundary, no input).  With ``lookahead`` the far root is taken where the near one
+    comes within ``root_margin`` and it keeps the larger margin.  With ``estimated``
+    the plant is predicted on the filter's model, its constant at ``c`` (the law in
+    the rollout stays the nominal one, as the real law is)."""
     x, h, xn, xo, y = (scalars("x", n), scalars("h", m), scalars("xn", n), scalars("xo", n),
                        scalars("y", n))
     u, bound, dt, previous, demand = sp.symbols("u bound dt previous demand")
@@ -81,6 +93,7 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
     count = sp.Symbol("count", integer=True)
     preview, gains, _ = _extra(degree)
     found, ranked, coeff = work_arrays(degree)
+    constant = [sp.Symbol("c")] if estimated else []
     horizon = int(options["horizon"])
     shift = [Assignment(h[i], h[i - 1]) for i in range(m - 1, 0, -1)] + (
         [Assignment(h[0], u)] if m else [])
@@ -89,7 +102,7 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
         far = [If(here < float(options["root_margin"]), [
             For(_I, sp.Range(1, count), [
                 Assignment(other, admitted(ranked[_I], previous, dt)),
-                Unpack(xo, call("advance", *x, other, dt)),
+                Unpack(xo, _advance(x, other, dt, constant)),
                 Assignment(there, call("worst", *xo, sign)),
                 If(call("rounded", there) > call("rounded", here), [
                     Assignment(chosen, other), Assignment(here, there),
@@ -97,7 +110,7 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
     body = [
         If(negation(bound > 0), [Return(INF)]),       # the costs start at 0: cannot win
         Assignment(sign, copysign(1.0, call("det_q", *x))),
-        Unpack(x, call("advance", *x, u, dt)),
+        Unpack(x, _advance(x, u, dt, constant)),
         Assignment(here, call("worst", *x, sign)),
         Assignment(previous, u),
         Assignment(cost, 0.0),
@@ -119,20 +132,21 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool) -> Func
                 Assignment(ranked[0], fallback),
                 Assignment(count, 1)]),
             Assignment(chosen, admitted(ranked[0], previous, dt)),
-            Unpack(xn, call("advance", *x, chosen, dt)),
+            Unpack(xn, _advance(x, chosen, dt, constant)),
             Assignment(here, call("worst", *xn, sign)),
             *far,
             Assignment(previous, chosen),
             Assignment(u, chosen),
             *(Assignment(a, b) for a, b in zip(x, xn))]),
         Return(cost)]
-    parameters = [*x, *h, u, bound, dt, preview, gains, LIMITS, found, ranked, coeff]
+    parameters = [*x, *h, u, bound, dt, preview, gains, LIMITS, found, ranked, coeff,
+                  *constant]
     return definition("rollout", parameters, body)
 
 
-def offer(n: int, m: int, degree: int) -> FunctionDefinition:
+def offer(n: int, m: int, degree: int, estimated: bool = False) -> FunctionDefinition:
     """``offer(x.., h.., demand, offset, previous, dt, preview, gains, limits, best, u,
-    found, ranked, coeff, cand)``: each u[k] that demand + offset admits, as the
+    found, ranked, coeff, cand [, c])``: each u[k] that demand + offset admits, as the
     actuator would apply it, rolled out: ``(best, u, won)``, won 1 where one beat
     ``best`` (then best and u are its)."""
     x, h = scalars("x", n), scalars("h", m)
@@ -141,6 +155,7 @@ def offer(n: int, m: int, degree: int) -> FunctionDefinition:
     count = sp.Symbol("count", integer=True)
     preview, gains, cand = _extra(degree)
     found, ranked, coeff = work_arrays(degree)
+    constant = [sp.Symbol("c")] if estimated else []
     body = [Assignment(penalty, sp.Float(1e-3) * offset * offset),
             Assignment(won, 0.0),
             Assignment(count, call("candidates", *x, *h, demand + offset, previous, dt, found,
@@ -148,33 +163,36 @@ def offer(n: int, m: int, degree: int) -> FunctionDefinition:
             For(_I, sp.Range(0, count), [
                 Assignment(applied, admitted(cand[_I], previous, dt)),
                 Assignment(score, call("rollout", *x, *h, applied, best - penalty, dt, preview,
-                                       gains, LIMITS, found, ranked, coeff) + penalty),
+                                       gains, LIMITS, found, ranked, coeff, *constant)
+                       + penalty),
                 If(score < best, [Assignment(best, score), Assignment(u, applied),
                                   Assignment(won, 1.0)])]),
             Results([best, u, won])]
     parameters = [*x, *h, demand, offset, previous, dt, preview, gains, LIMITS, best, u, found,
-                  ranked, coeff, cand]
+                  ranked, coeff, cand, *constant]
     return definition("offer", parameters, body)
 
 
-def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinition:
+def shaped_step(n: int, m: int, degree: int, options: dict,
+                estimated: bool = False) -> FunctionDefinition:
     """``shaped_step(x.., h.., demand, previous, dt, preview, gains, limits, lead, found,
-    ranked, coeff, cand)``: the search at one sample, ``(u, flag, centre)``: the input
-    (as the actuator of ``limits`` = (u_min, u_max, du_max) applies it, where an offset
-    won), the compensator's flag (OK where an offset won, else the plain law's step)
-    and the offset that won (0 where none did), ``lead`` the one that won the last
-    sample."""
+    ranked, coeff, cand [, c])``: the search at one sample, ``(u, flag, centre)``: the
+    input (as the actuator of ``limits`` = (u_min, u_max, du_max) applies it, where an
+    offset won), the compensator's flag (OK where an offset won, else the plain law's
+    step) and the offset that won (0 where none did), ``lead`` the one that won the
+    last sample; ``c``, with ``estimated``, the filter's model constant."""
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt, lead, best, u, won, found_one, centre, moved, shift, polling, flag = \
         sp.symbols("demand previous dt lead best u won found_one centre moved shift polling "
                    "flag")
     preview, gains, cand = _extra(degree)
     found, ranked, coeff = work_arrays(degree)
+    constant = [sp.Symbol("c")] if estimated else []
 
     def offered(offset) -> Unpack:
         return Unpack([best, u, won], call("offer", *x, *h, demand, offset, previous, dt,
                                            preview, gains, LIMITS, best, u, found, ranked,
-                                           coeff, cand))
+                                           coeff, cand, *constant))
 
     # the offset that won the last sample first: its score bounds the others sooner
     body = [Assignment(best, INF), Assignment(u, previous), Assignment(centre, lead),
@@ -198,11 +216,13 @@ def shaped_step(n: int, m: int, degree: int, options: dict) -> FunctionDefinitio
                                     coeff, LIMITS)),
              Results([u, flag, 0.0])]
     parameters = [*x, *h, demand, previous, dt, preview, gains, LIMITS, lead, found, ranked,
-                  coeff, cand]
+                  coeff, cand, *constant]
     return definition("shaped_step", parameters, body)
 
 
-def shaped_functions(n: int, m: int, degree: int, options: dict, lookahead: bool) -> list:
-    """``rollout``, ``offer`` and ``shaped_step`` for the shaped controller's options."""
-    return [rollout(n, m, degree, options, lookahead), offer(n, m, degree),
-            shaped_step(n, m, degree, options)]
+def shaped_functions(n: int, m: int, degree: int, options: dict, lookahead: bool,
+                     estimated: bool = False) -> list:
+    """``rollout``, ``offer`` and ``shaped_step`` for the shaped controller's options
+    (with ``estimated``, predicting on the filter's model: :func:`rollout`)."""
+    return [rollout(n, m, degree, options, lookahead, estimated),
+            offer(n, m, degree, estimated), shaped_step(n, m, degree, options, estimated)]

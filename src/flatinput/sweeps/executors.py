@@ -202,7 +202,7 @@ def _kernel_identity(job, spec, swept: list) -> str:
                        list(spec.metrics),
                        sorted((shaped_options(spec) or sampled_options(spec) or {}).items()),
                        measured_with_noise(job, spec), spec.measured, spec.observer,
-                       spec.sensing["constant"]],
+                       spec.sensing["constant"], spec.sensing["predicted"]],
                       default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
