@@ -314,6 +314,9 @@ def test_the_command_line_measures_and_estimates(capsys, tmp_path):
     assert code == 0 and "tracked: yes" in capsys.readouterr().out
     saved = json.loads((tmp_path / "run.json").read_text())["settings"]["observer_options"]
     assert saved["parameter"] == "g" and saved["constant_std"] == 0.02
+    assert main(["simulate", GRAVITY, "--reference", "0.2", "--measured", "y", "--observer",
+                 "ekf", "--observer-options", "disturbance=x2,disturbance=x3"]) == 2
+    assert "disturbance is given twice" in capsys.readouterr().err
     assert main(["sweep", "pendulum", "--reference", "c", "--x0", "0,0,pi/2", "--values",
                  "c=0.1", "--out", "/dev/null/x", "--noise", "y=1e-3"]) == 2
     assert "noise per channel is for simulate" in capsys.readouterr().err

@@ -112,10 +112,13 @@ NAMED_OBSERVER_OPTIONS = ("parameter", "disturbance")
 
 def observer_assignments(text: str) -> dict:
     """'process_std=1e-2,parameter=g' as {'process_std': 0.01, 'parameter': 'g'}."""
-    named = {}
-    numeric = []
+    named, numeric, seen = {}, [], set()
     for entry in entries(text, "observer-options"):
         name, sep, value = entry.partition("=")
+        if sep and name.strip() in seen:
+            raise OptionError(f"{name.strip()} is given twice", "--observer-options",
+                              expression=text)
+        seen.add(name.strip())
         if sep and name.strip() in NAMED_OBSERVER_OPTIONS:
             named[name.strip()] = value.strip()
         else:
