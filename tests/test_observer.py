@@ -274,7 +274,7 @@ def test_a_sweep_estimates_the_constant_as_simulate_does(gravity):
                                                                          "measured"),
     (dict(measured=["u"], observer="ekf"), "must not depend on the input"),
     (dict(observer="ekf", observer_options={"parameter": "g"}),
-     r"parameter must name a parameter of the model \(none\), got 'g'"),
+     r"parameter of the model \(it declares none: .*disturbance\), got 'g'"),
     (dict(observer="ekf", observer_options={"disturbance": "x9"}),
      r"disturbance enters \(x1, x2, x3\), got 'x9'"),
     (dict(observer="ekf", observer_options={"disturbance": "x2", "parameter": "g"}),

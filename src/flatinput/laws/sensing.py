@@ -155,8 +155,10 @@ def _check_constant(system, values: dict) -> None:
         if values[key] not in names[key]:
             what = "a parameter of the model" if key == "parameter" else (
                 "the state whose equation the disturbance enters")
-            raise OptionError(f"{key} must name {what} ({', '.join(names[key]) or 'none'}), "
-                              f"got {values[key]!r}", field=key)
+            choices = (f"({', '.join(names[key])})" if names[key] else
+                       "(it declares none: give it 'parameters:', or estimate a disturbance)")
+            raise OptionError(f"{key} must name {what} {choices}, got {values[key]!r}",
+                              field=key)
     certainty = values.get("certainty_equivalence", 0)
     if certainty not in (0, 1):
         raise OptionError(f"certainty_equivalence is 0 or 1, got {certainty!r}",
