@@ -406,3 +406,29 @@ def test_the_c_step_filters_the_same_measurements(pendulum, gravity, tmp_path, c
         ref = [v for j in range(rows) for v in reference.derivatives(0.1 * (k + j), 3)]
         u = step(c, (ctypes.c_double * 1)(z), (ctypes.c_double * len(ref))(*ref))
         assert u == pytest.approx(run.u[10 * k], rel=1e-9, abs=1e-12), k
+
+
+def test_a_constant_the_sensor_cannot_tell_from_a_state_is_said(gravity):
+    """At the pendulum's rest (x3 = pi/2, u = 0) a disturbance on x2 moves x2' exactly as
+    x3 does: the linearisation with the disturbance is unobservable in a direction that
+    moves x3, and a run that does not track says so.  The parameter g is unobservable
+    there alone (it multiplies cos x3 = 0), and a point that does not rest is no test:
+    neither is said."""
+    from flatinput.engines.holds import constant_warnings
+
+    def said(options, x0):
+        spec = LoopSpec.make(gravity, 20.0, measured=["y"], observer="ekf",
+                             observer_options=options)
+        return constant_warnings(spec, x0)
+    rest = [0.2, 0.0, math.pi / 2]
+    assert "cannot tell a disturbance on x2 from x3" in said({"disturbance": "x2"}, rest)[0]
+    assert said({"parameter": "g"}, rest) == []
+    assert said({"disturbance": "x2"}, [0.2, 0.1, 1.2]) == []       # x2' != 0 there
+    assert said({}, rest) == []
+    run = fi.simulate(gravity, "-0.75", [-0.8, 0.0, math.pi / 2], 20.0, controller="shaped",
+                      compensator="lookahead", engine="python", measured=["y"],
+                      observer="ekf", observer_options={"disturbance": "x2"},
+                      u_min=-2.0, u_max=2.0, du_max=20.0, plant_parameters={"g": 0.9},
+                      noise={"std": {"y": 1e-3}, "seed": 1})
+    assert not run.tracked
+    assert any("cannot tell a disturbance on x2 from x3" in w for w in run.warnings)

@@ -37,6 +37,7 @@ from ..symbolic.internal import analyze, reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
 
 __all__ = ["HoldProbe", "probe_hold", "hold_warnings", "loop_warnings", "rest_warnings",
+           "constant_warnings",
            "probes_apply",
            "degraded_warnings", "SETTLING", "SAMPLES", "GROWTH", "RATE", "OFFSET", "REST",
            "DEGRADED_SHARE"]
@@ -183,7 +184,54 @@ def loop_warnings(spec: LoopSpec, reference, x0, result, run_python) -> list[str
         out += hold_warnings(spec, reference_values(reference, spec.t_final)[0], run_python)
     if not tracked and law.uses_compensator and x0 is not None:
         out += rest_warnings(spec, x0)
+    if not tracked and x0 is not None:
+        out += constant_warnings(spec, x0)
     return out
+
+
+def constant_warnings(spec: LoopSpec, x0) -> list[str]:
+    """Where the filter estimates a model constant that, at x0 resting under u_init
+    (:data:`REST`), the measured channels cannot tell from a state: the linearisation
+    of the model with the constant
+    (its derivative 0) is unobservable there in a direction that moves a state, so
+    that state's estimate can drift while the plant stays near x0.  (A disturbance on
+    the pendulum's x2 at rest moves x2' exactly as x3 does: 8 of 16 holds, against 16
+    with the parameter g, which is unobservable there alone and harmless.)"""
+    import sympy as sp
+    from ..laws.sensing import channels, constant_start, estimated_dynamics
+    constant = spec.sensing["constant"]
+    if constant is None:
+        return []
+    system, n = spec.design.system, spec.design.n
+    with np.errstate(all="ignore"):     # (a test of observability at rest: x0 must rest)
+        drift = np.abs(np.asarray(numeric_model(spec.design).nominal_rhs(
+            *map(float, x0), spec.u_init), dtype=float)) / equilibrium_search(spec.design).extent
+    if not np.max(drift) <= REST:
+        return []
+    c = sp.Symbol("_c_")
+    x = sp.Matrix([*system.states, c])
+    f = sp.Matrix([*estimated_dynamics(system, constant, c), 0])
+    h = sp.Matrix([e for _, e in channels(system, spec.measured)])
+    point = {**{s: float(v) for s, v in zip(system.states, x0)}, system.input: spec.u_init,
+             c: constant_start(system, spec.observer_options), **system.nominal}
+    try:
+        A = np.array(f.jacobian(x).xreplace(point).evalf(), dtype=float)
+        C = np.array(h.jacobian(x).xreplace(point).evalf(), dtype=float)
+    except (TypeError, ValueError):        # (not a number there)
+        return []
+    O = np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(n + 1)])
+    _, values, rows = np.linalg.svd(O)
+    null = rows[int(np.sum(values > 1e-9 * max(values.max(), 1.0))):]
+    moved = [system.states[i].name for i in range(n)
+             if null.size and np.max(np.abs(null[:, i])) > 1e-6]
+    if not moved:
+        return []
+    kind, name = constant
+    what = f"the parameter {name}" if kind == "parameter" else f"a disturbance on {name}"
+    return [f"at x(0) with u = {spec.u_init:g} the measured channels cannot tell {what} "
+            f"from {', '.join(moved)}: the estimate of {', '.join(moved)} can drift while "
+            "the plant stays there (estimate a constant that acts elsewhere, or measure "
+            "more)"]
 
 
 def degraded_warnings(degraded, samples: int, tracked) -> list[str]:
