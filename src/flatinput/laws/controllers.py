@@ -259,9 +259,11 @@ class ShapedFeedbackController(FeedbackController):
     At each sample the demand v of the feedback law gets an offset: first the
     one that won the last sample, then 0, +-delta and +-3 delta. Every u[k] that
     the compensator's equation admits for each offset is held on the nominal
-    model, and the plain feedback law runs on from there for ``horizon``
-    samples, with the reference previewed. The candidate with the smallest sum
-    of squared output errors (plus 1e-3 offset^2) wins. Then compass polls
+    model (with ``filter_model``, the filter's model functions, and
+    ``certainty_equivalence``: on the model at the filter's estimate of its
+    constant, ``model_constant``), and the plain feedback law runs on from there
+    for ``horizon`` samples, with the reference previewed. The candidate with the
+    smallest sum of squared output errors (plus 1e-3 offset^2) wins. Then compass polls
     around the winning offset, at +-delta/2, +-delta/4, ... (``refine`` of
     them): the step halves after a poll that finds nothing better, and a
     success ends them, since the next sample starts from it. A rollout that

@@ -108,6 +108,11 @@ class NonlinearMPC(ControlLaw):
         First guess of the predicted states.
     poles : ignored
         (The interface of the baselines.)
+    filter_constant : tuple, optional
+        The filter's estimated model constant
+        (:func:`~flatinput.laws.sensing.estimated_constant`) to predict with
+        (``certainty_equivalence``): a parameter of the NLP, ``model_constant`` at
+        each step, which the loop sets.
     **options
         See :data:`NMPC_OPTIONS`.
     """
