@@ -195,7 +195,7 @@ def constant_warnings(spec: LoopSpec, x0) -> list[str]:
     of the model with the constant
     (its derivative 0) is unobservable there in a direction that moves a state, so
     that state's estimate can drift while the plant stays near x0.  (A disturbance on
-    the pendulum's x2 at rest moves x2' exactly as x3 does: 8 of 16 holds, against 16
+    the pendulum's x2 at rest moves x2' exactly as x3 does: 10 of 16 holds, against 16
     with the parameter g, which is unobservable there alone and harmless.)"""
     import sympy as sp
     from ..laws.sensing import channels, constant_start, estimated_dynamics
