@@ -266,14 +266,14 @@ def main(sensors=SENSORS) -> int:
                      "(with the EKF)" if nmpc else "")
             print(f"C step with the {observer}, {label}, pendulum {case.label}: "
                   f"{seconds * 1e9:.3g} ns{ratio}")
-    if "ekf+gravity+ce" in sensors:       # the filter estimating g, the search predicting with it
-        label, options = LAWS[2]
+    label, options = LAWS[2]            # the filter estimating g (the search predicting with it)
+    for sensor in (s for s in SENSORS[3:] if s in sensors):
         seconds = c_step(design, label, options, case, 1, "ekf",
-                         {"parameter": "g", "certainty_equivalence": 1})
+                         sensing(design, 0, sensor)["observer_options"])
         if seconds is not None:
-            timings[f"{label}, ekf+gravity+ce"] = seconds
-            print(f"C step with the EKF estimating g, {label} predicting with it, pendulum "
-                  f"{case.label}: {seconds * 1e9:.3g} ns")
+            timings[f"{label}, {sensor}"] = seconds
+            print(f"C step with the {sensor}, {label}, pendulum {case.label}: "
+                  f"{seconds * 1e9:.3g} ns")
     suffix = "" if sensors == SENSORS else "_" + "_".join(sensors).replace("+", "_")
     path = HERE / "out" / f"observer{suffix}.json"
     path.write_text(json.dumps({"grids": out, "c_step_s": timings}, indent=1) + "\n")

@@ -192,9 +192,9 @@ def loop_warnings(spec: LoopSpec, reference, x0, result, run_python) -> list[str
 def constant_warnings(spec: LoopSpec, x0) -> list[str]:
     """Where the filter estimates a model constant that, at x0 resting under u_init
     (:data:`REST`), the measured channels cannot tell from a state: the linearisation
-    of the model with the constant
-    (its derivative 0) is unobservable there in a direction that moves a state, so
-    that state's estimate can drift while the plant stays near x0.  (A disturbance on
+    of the model with the constant (its derivative 0) is unobservable there in a
+    direction that moves a state, so that state's estimate can drift while the plant
+    stays near x0.  (A disturbance on
     the pendulum's x2 at rest moves x2' exactly as x3 does: 10 of 16 holds, against 16
     with the parameter g, which is unobservable there alone and harmless.)"""
     import sympy as sp
@@ -203,10 +203,7 @@ def constant_warnings(spec: LoopSpec, x0) -> list[str]:
     if constant is None:
         return []
     system, n = spec.design.system, spec.design.n
-    with np.errstate(all="ignore"):     # (a test of observability at rest: x0 must rest)
-        drift = np.abs(np.asarray(numeric_model(spec.design).nominal_rhs(
-            *map(float, x0), spec.u_init), dtype=float)) / equilibrium_search(spec.design).extent
-    if not np.max(drift) <= REST:
+    if not _unrest(spec, x0)(spec.u_init) <= REST:   # (observability at rest: x0 must rest)
         return []
     c = sp.Symbol("_c_")
     x = sp.Matrix([*system.states, c])
@@ -246,6 +243,20 @@ def degraded_warnings(degraded, samples: int, tracked) -> list[str]:
             "dynamics did not hold there"]
 
 
+def _unrest(spec: LoopSpec, x0):
+    """``size(u)``: the largest |f_i(x0, u)| relative to state i's range on the design
+    domain (per unit time; inf where undefined), which :data:`REST` bounds at rest."""
+    rhs = numeric_model(spec.design).nominal_rhs
+    scale = equilibrium_search(spec.design).extent
+    x = [float(v) for v in x0]
+
+    def size(u: float) -> float:
+        with np.errstate(all="ignore"):
+            value = np.max(np.abs(np.asarray(rhs(*x, u), dtype=float)) / scale)
+        return float(value) if np.isfinite(value) else float("inf")
+    return size
+
+
 def rest_warnings(spec: LoopSpec, x0) -> list[str]:
     """Where ``x0`` rests, f(x0, u*) = 0, but the compensator's history starts at
     another input, u_init: the hint to start it at rest.  (The DC motor of
@@ -255,14 +266,7 @@ def rest_warnings(spec: LoopSpec, x0) -> list[str]:
     x0 rests where the largest |f_i(x0, u*)| is below :data:`REST` of state i's
     range on the design domain per unit time."""
     from scipy.optimize import minimize_scalar     # (only to explain a failure)
-    rhs = numeric_model(spec.design).nominal_rhs
-    scale = equilibrium_search(spec.design).extent
-    x = [float(v) for v in x0]
-
-    def size(u: float) -> float:
-        with np.errstate(all="ignore"):
-            value = np.max(np.abs(np.asarray(rhs(*x, u), dtype=float)) / scale)
-        return float(value) if np.isfinite(value) else float("inf")
+    size = _unrest(spec, x0)
     try:
         best = minimize_scalar(size, bracket=(spec.u_init, spec.u_init + 1.0))
     except (ArithmeticError, ValueError, RuntimeError):
