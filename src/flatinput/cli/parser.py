@@ -8,7 +8,8 @@ import os
 from .. import __version__
 from ..support.budget import DESIGN_SECONDS
 from ..errors import capped
-from ..laws.registry import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES
+from ..laws.registry import (COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR,
+                              DEFAULT_CONTROLLER, ENGINES)
 from ..laws.sensing import OBSERVERS
 from ..studies.compare import DEFAULT_CONTROLLERS
 from .commands import (analyze_command, cache_command, compare_command, design_command,
@@ -167,7 +168,7 @@ def _add_export_command(commands) -> None:
     exp.add_argument("--compensator", default=DEFAULT_COMPENSATOR,
                      choices=[k for k, cls in COMPENSATORS.items() if "c" in cls.exports])
     exp.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
-    exp.add_argument("--controller", default="feedback",
+    exp.add_argument("--controller", default=DEFAULT_CONTROLLER,
                      choices=[k for k, cls in CONTROLLERS.items() if "c" in cls.exports],
                      help="feedback, shaped (the demand shaped by a rollout search; its "
                           "step takes the reference previewed over the horizon), sampled, "
@@ -235,7 +236,7 @@ def _add_loop_options(sim) -> None:
     gains.add_argument("--gains", metavar="L0,L1,...", help="error-dynamics gains lambda_i")
     gains.add_argument("--poles", metavar="P1,P2,...",
                        help="error-dynamics poles (default all at -1), as --poles=-1+1j,-1-1j,-2")
-    sim.add_argument("--controller", choices=CONTROLLERS, default="feedback",
+    sim.add_argument("--controller", choices=CONTROLLERS, default=DEFAULT_CONTROLLER,
                      help="flat-input feedback/feedforward, shaped (feedback with the demand "
                           "shaped by a rollout search), or a baseline (default feedback)")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default=DEFAULT_COMPENSATOR,

@@ -20,8 +20,8 @@ from .holds import loop_warnings
 from ..symbolic.design import FlatInputDesign, as_design
 from ..errors import DesignError, OptionError
 from ..symbolic.kernels import numeric_model
-from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, make_law, needs_flat_input,
-                              unsupported)
+from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER, make_law,
+                              needs_flat_input, unsupported)
 from ..laws.sensing import loop_inputs, parse_noise, python_sensing
 from ..program.loop import STATUSES, gains_from_poles, numbers_list
 from ..results.metrics import METRIC_NAMES, timing_metrics
@@ -43,7 +43,7 @@ _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
 
 def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[float], t_final: float,
-             dt: float = 0.1, h: float = 0.01, controller: str = "feedback",
+             dt: float = 0.1, h: float = 0.01, controller: str = DEFAULT_CONTROLLER,
              compensator: str = DEFAULT_COMPENSATOR, gains: Sequence[float] | None = None,
              poles: Sequence[complex] | None = None, u_init: float | None = None,
              plant_parameters: Mapping[str, float] | None = None, noise=None,

@@ -52,7 +52,7 @@ from ..laws.sampled import sampled_order
 from ..program.shaped import refinement_steps, shaping_offsets
 from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
-from ..laws.registry import CONTROLLERS, check_law, unsupported
+from ..laws.registry import CONTROLLERS, DEFAULT_CONTROLLER, check_law, unsupported
 from ..laws.sensing import check_sensing, estimated_constant
 from ..laws.spec import actuator_limits
 from ..program.loop import positive, resolve_gains
@@ -89,7 +89,7 @@ def _field_names(names) -> list[str]:
 
 
 def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSATOR, dt: float = 0.1,
-             gains=None, poles=None, name: str | None = None, controller: str = "feedback",
+             gains=None, poles=None, name: str | None = None, controller: str = DEFAULT_CONTROLLER,
              controller_options=None, reference=None, t_final: float | None = None,
              u_min: float | None = None, u_max: float | None = None,
              du_max: float | None = None, measured=None, observer: str | None = None,

@@ -23,7 +23,8 @@ from .inversion import InversionController
 from .nmpc import NonlinearMPC
 from .sampled import SampledFeedbackController
 
-__all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "ENGINES", "check_law",
+__all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "DEFAULT_CONTROLLER", "ENGINES",
+           "check_law",
            "needs_flat_input", "compensator_for", "make_law", "sees_noise", "unsupported"]
 
 #: Controllers by name: the flat-input ones, then the baselines.
@@ -33,6 +34,9 @@ CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "sampled": SampledFeedbackController,
                                             "inversion": InversionController,
                                             **BASELINES, "nmpc": NonlinearMPC}
+
+#: The law every command runs unless told otherwise.
+DEFAULT_CONTROLLER = "feedback"
 
 #: Simulation engines: the reference (the step program run as Python, any law as a
 #: callable) and the compiled kernel (the same program jitted by numba).

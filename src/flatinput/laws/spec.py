@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Mapping, Sequence
 
 from ..errors import DesignError, OptionError
-from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, check_law
+from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER, check_law
 from .sensing import check_sensing, estimated_constant
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from ..results.metrics import METRIC_NAMES, Tolerance, tracked
@@ -105,7 +105,7 @@ class LoopSpec:
 
     @classmethod
     def make(cls, design, t_final: float = 20.0, dt: float = 0.1, h: float = 0.01,
-             controller: str = "feedback", compensator: str = DEFAULT_COMPENSATOR,
+             controller: str = DEFAULT_CONTROLLER, compensator: str = DEFAULT_COMPENSATOR,
              gains: Sequence[float] | None = None, poles: Sequence[complex] | None = None,
              u_init: float | None = None, integrator: str = "rk4",
              stop_at_domain_exit: bool = True,

@@ -21,8 +21,8 @@ from ..engines.holds import hold_warnings, probes_apply
 from ..engines.references import ExpressionReference, require_finite_derivatives
 from ..engines.simulation import run_python
 from ..errors import OptionError
-from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, ENGINES, compensator_for,
-                             unsupported)
+from ..laws.registry import (CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER, ENGINES,
+                             compensator_for, unsupported)
 from ..laws.spec import LoopSpec
 from ..program.loop import metric_selection, noise_level, noise_seed, steps_per_period
 from ..results.metrics import METRIC_NAMES
@@ -161,7 +161,7 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
     (their references' values, the largest swept dt), remembered per design and in
     ``known`` (the plan's, updated here); with ``fast_modes``, those that explain
     untracked runs too (:func:`~flatinput.symbolic.internal.reference_warnings`)."""
-    controller = CONTROLLERS.get(options.get("controller", "feedback"))
+    controller = CONTROLLERS.get(options.get("controller", DEFAULT_CONTROLLER))
     if design.m == 0 or not len(table) or not getattr(controller, "integrates_internal_dynamics",
                                                        True):
         return []
@@ -243,7 +243,7 @@ def engine_reason(engine: str, options: dict, names, design=None,
     the design may rule an engine out too: an equation the kernel cannot solve, a
     law's own reason.
     """
-    controller = options.get("controller", "feedback")
+    controller = options.get("controller", DEFAULT_CONTROLLER)
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
     reason = unsupported(engine, controller, compensator, options.get("integrator", "rk4"))
     if reason is None and engine == "numba" and isinstance(design, FlatInputDesign) \

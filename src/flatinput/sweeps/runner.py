@@ -27,7 +27,7 @@ from typing import Literal, Mapping, Sequence, overload
 import numpy as np
 
 from ..errors import FileError, OptionError, Terminated
-from ..laws.registry import needs_flat_input
+from ..laws.registry import DEFAULT_CONTROLLER, needs_flat_input
 from ..laws.spec import LoopSpec
 from ..model.system import load_model
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS
@@ -153,7 +153,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         the partial file belongs to another sweep.
     """
     chosen = _design_of(design_or_system, alpha,
-                        needs_flat_input(simulate_options.get("controller", "feedback")))
+                        needs_flat_input(simulate_options.get("controller", DEFAULT_CONTROLLER)))
     _check_arguments(x0, out, resume, chunk_size, jobs, keep, simulate_options)
     names, table = expand_scenarios(values, grid, random, samples, seed)
     check_names(chosen.system, reference, x0, names)
