@@ -166,3 +166,21 @@ def test_importing_the_package_leaves_the_heavy_optional_libraries_unloaded():
         [sys.executable, "-c", "import sys, flatinput; print(' '.join(sorted(m for m in "
          f"{heavy!r} if m in sys.modules)))"], capture_output=True, text=True, check=True)
     assert loaded.stdout.split() == []
+
+
+def test_the_package_loads_its_layers_on_first_use_and_types_every_name():
+    """``import flatinput`` loads no SymPy (a repeated sweep needs none, test_replay);
+    each public name is found where ``_HOMES`` says, and the type checkers' imports
+    name the same places."""
+    import subprocess
+    import sys
+    loaded = subprocess.run(
+        [sys.executable, "-c", "import sys, flatinput; print('sympy' in sys.modules)"],
+        capture_output=True, text=True, check=True)
+    assert loaded.stdout.strip() == "False"
+    tree = ast.parse((PACKAGE / "__init__.py").read_text())
+    checked = {a.name: node.module for node in ast.walk(tree)
+               if isinstance(node, ast.ImportFrom) and node.level == 1 for a in node.names}
+    assert checked == flatinput._HOMES and sorted(flatinput.__all__) == sorted(checked)
+    for name in flatinput.__all__:
+        assert getattr(flatinput, name).__module__.startswith("flatinput.")

@@ -338,22 +338,17 @@ def loop_inputs(spec, noise, seeds, noisy: bool | None = None) -> list:
     noise is asked for and the law measures).
     """
     from .registry import sees_noise
-    from ..program.noise import noise_rows
-    seeds = np.atleast_1d(seeds)
+    from ..program.noise_seeds import noise_arguments
     column = not isinstance(noise, Mapping) and np.ndim(noise) == 1
     if noisy is None:
         noisy = sees_noise(spec.controller, bool(np.any(noise)) if column else noise)
     if not noisy and spec.observer == "none":
         return []
     count = len(channels(spec.design.system, spec.measured))
-    if not noisy:
-        levels = np.zeros((len(seeds), count))
-    elif column:
-        levels = np.outer(np.asarray(noise, dtype=float), np.ones(count))
-    else:
-        levels = np.tile(channel_noise(spec, noise), (len(seeds), 1))
-    rows = [noise_rows(levels, seeds, count)]
-    return rows + ([observer_row(spec)] if spec.observer != "none" else [])
+    levels = None if not noisy else np.asarray(noise, dtype=float) if column else np.tile(
+        channel_noise(spec, noise), (len(np.atleast_1d(seeds)), 1))
+    return noise_arguments(levels, seeds, count,
+                           observer_row(spec) if spec.observer != "none" else None)
 
 
 def python_sensing(spec, model) -> dict:

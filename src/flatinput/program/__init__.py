@@ -14,6 +14,7 @@ with its checks; :mod:`~flatinput.program.sums`: its running metric sums;
 
 One tree, two languages:
 
+>>> from flatinput.program import c_source, python_source
 >>> from flatinput.program.prediction import rounded
 >>> print(python_source([rounded()]), end="")
 def rounded(value):
@@ -35,8 +36,6 @@ from functools import lru_cache
 
 import numpy as np
 
-from .printing import c_source, python_source
-
 __all__ = ["python_functions", "python_source", "c_source", "rk4_function"]
 
 
@@ -54,7 +53,18 @@ def python_functions(definitions, namespace: dict | None = None) -> dict:
 @lru_cache(maxsize=256)
 def _compiled(definitions: tuple):
     """The definitions printed and compiled once (printing a loop takes a SymPy walk)."""
+    from .printing import python_source
     return compile(python_source(definitions), "<flatinput step program>", "exec")
+
+
+def __getattr__(name: str):
+    # The printers import SymPy: a run whose kernel is cached (the loop's run-time
+    # pieces, :mod:`~flatinput.program.layout`, :mod:`~flatinput.program.noise_seeds`)
+    # does not load them.
+    if name in ("c_source", "python_source"):
+        from . import printing
+        return getattr(printing, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @lru_cache(maxsize=None)

@@ -27,8 +27,9 @@ from __future__ import annotations
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, Return, While, break_
 
+from .layout import ROW, SETTINGS
 from .loop import Status
-from ..results.metrics import METRIC_NAMES, MetricSums
+from ..results.metrics import METRIC_NAMES
 from .compensation import DEGRADED, LIMITS as _limits, NO_ROOT, work_arrays
 from .observer import LoopSensing
 from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
@@ -38,13 +39,6 @@ from .sums import RunningSums
 
 __all__ = ["run", "signum", "ROW", "SETTINGS"]
 
-#: Columns of a result row: status code, status time, then the running sums of
-#: :class:`~flatinput.results.metrics.MetricSums` in field order.
-ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.names()))}
-
-#: The entries of the ``settings`` argument, in order.
-SETTINGS = ("t_final", "dt", "h", "u_init", "stop_at_domain_exit", "divergence_bound",
-            "settle_time", "u_min", "u_max", "du_max")
 
 _S, _s, _k, _j, _i0, _row, _last, _jj = sp.symbols("S s k j i0 row last jj", integer=True)
 _substeps, _samples, _done = sp.symbols("substeps samples scenario_done", integer=True)

@@ -19,17 +19,14 @@ so they do not meet within any run's length).
 
 from __future__ import annotations
 
-import numpy as np
 import sympy as sp
 from sympy.codegen.ast import Assignment
 
 from .nodes import If, Results, Unpack, call, definition, scalars
 
-__all__ = ["uniform", "measure", "noise_rows", "splitmix64", "STATE_SIZE"]
+from .noise_seeds import M1 as _M1, M2 as _M2, STATE_SIZE, noise_rows, splitmix64
 
-#: Numbers of the generator's state (two recurrences of order three).
-STATE_SIZE = 6
-_M1, _M2 = 4294967087.0, 4294944443.0
+__all__ = ["uniform", "measure", "noise_rows", "splitmix64", "STATE_SIZE"]
 _A12, _A13N, _A21, _A23N = 1403580.0, 810728.0, 527612.0, 1370589.0
 _NORM = 2.328306549295727688e-10          # 1 / (m1 + 1): uniforms in (0, 1)
 
@@ -75,34 +72,3 @@ def measure(n: int, channels: int | None = None, parameters: int = 0, name: str 
                             * sp.cos(2 * sp.pi * u2))]
     arguments = [*x, *(ps if channels is not None else []), *q, *std]
     return definition(name, arguments, [*body, Results([*z, *q])])
-
-
-def noise_rows(std, seeds, channels: int = 1) -> np.ndarray:
-    """The ``noise`` argument of the loop: per scenario, the standard deviation of each
-    of its ``channels`` measured channels (``std`` one per scenario, or a row of
-    ``channels`` per scenario) and the generator's state seeded from its seed
-    (shape ``(S, channels + STATE_SIZE)``)."""
-    seeds = np.asarray(seeds, dtype=np.uint64).reshape(-1)
-    std = np.asarray(std, dtype=float)
-    std = np.broadcast_to(std.reshape(-1, 1) if std.ndim < 2 else std, (len(seeds), channels))
-    words = splitmix64(seeds, STATE_SIZE)
-    moduli = np.array([_M1] * 3 + [_M2] * 3, dtype=np.uint64)
-    state = (words % moduli).astype(float)
-    for part in (slice(0, 3), slice(3, 6)):   # neither recurrence may start at zero
-        zero = ~state[:, part].any(axis=1)
-        state[zero, part.start] = 1.0
-    return np.column_stack([std, state])
-
-
-def splitmix64(seeds: np.ndarray, count: int) -> np.ndarray:
-    """``count`` 64-bit words per seed from Vigna's SplitMix64 (the usual seeder of
-    generators: neighbouring seeds give unrelated words), vectorised over ``seeds``."""
-    z = seeds.astype(np.uint64).copy()
-    out = np.empty((len(z), count), dtype=np.uint64)
-    with np.errstate(over="ignore"):          # arithmetic modulo 2^64, as intended
-        for j in range(count):
-            z += np.uint64(0x9E3779B97F4A7C15)
-            x = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            out[:, j] = x ^ (x >> np.uint64(31))
-    return out

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from ..results.metrics import METRIC_NAMES, MetricSums
-from .closed_loop import ROW, SETTINGS
+from .layout import ROW, SETTINGS
 from .loop import Status
 
 __all__ = ["settings_of", "Record"]
