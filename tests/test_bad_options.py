@@ -31,6 +31,7 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
     count, range or model parameter is another sweep, refused without touching the file."""
     import flatinput as fi
     import flatinput.sweeps.runner as sweep_module
+    import flatinput.sweeps.streaming as streaming
 
     d = fi.design(fi.load_model("pendulum"))
     out = tmp_path / "s.csv"
@@ -38,7 +39,7 @@ def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
 
     def interrupted(*args):
         raise KeyboardInterrupt
-    monkeypatch.setattr(sweep_module.PartialTable, "finish", interrupted)
+    monkeypatch.setattr(streaming.PartialTable, "finish", interrupted)
     with pytest.raises(KeyboardInterrupt):
         sweep_module.sweep(d, "c", ["0", "0", "pi/2"], seed=1, **kw)
     monkeypatch.undo()

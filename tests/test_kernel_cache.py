@@ -148,27 +148,35 @@ def _sweep(out, cache, reference="c", gains="2,6,4"):
 
 def test_sweeps_run_no_planted_code_and_refuse_a_wrong_plan(tmp_path):
     """One cache attacked three ways between sweeps of the compiled engine: code
-    appended to the kernel, a plan naming a path outside the cache, and a plan naming
-    another loop's kernel; then numba's compiled pieces truncated."""
+    appended to the kernel, a plan (or the record that replays a command) naming a path
+    outside the cache, and one naming another loop's kernel; then numba's compiled
+    pieces truncated."""
     pytest.importorskip("numba")
     cache = tmp_path / "cache"
     canary = tmp_path / "EXECUTED"
+
+    def plans_only():
+        return [p for p in (cache / "plans").glob("*.json") if not p.name.startswith("replay-")]
+
+    def forget_commands():           # (so that the next sweep reads its plan)
+        for path in (cache / "plans").glob("replay-*.json"):
+            path.unlink()
     first = _sweep(tmp_path / "a.csv", cache)
     assert first.returncode == 0, first.stderr
-    [ours] = (cache / "plans").glob("*.json")
+    [ours] = plans_only()
     record = json.loads(ours.read_text())
     mine = record["kernels"]["0.1"]
     regained = _sweep(tmp_path / "g.csv", cache, gains="3,6,4")    # gains are arguments
     assert regained.returncode == 0, regained.stderr
     assert {json.loads(p.read_text())["kernels"]["0.1"]
-            for p in (cache / "plans").glob("*.json")} == {mine}
-    for p in (cache / "plans").glob("*.json"):
+            for p in plans_only()} == {mine}
+    for p in plans_only():
         if p != ours:
             p.unlink()
     other = _sweep(tmp_path / "other.csv", cache, reference="c*cos(0.1*t)")  # another loop
     assert other.returncode == 0, other.stderr
     [theirs] = [json.loads(p.read_text())["kernels"]["0.1"]
-                for p in (cache / "plans").glob("*.json") if p != ours]
+                for p in plans_only() if p != ours]
     assert theirs != mine
     kernels = cache / "kernels"
 
@@ -179,6 +187,17 @@ def test_sweeps_run_no_planted_code_and_refuse_a_wrong_plan(tmp_path):
     for attack in attacks:
         if attack is not None:
             ours.write_text(json.dumps({**record, "kernels": {"0.1": attack}}))
+        forget_commands()
+        again = _sweep(tmp_path / "b.csv", cache)
+        assert again.returncode == 0, again.stderr
+        assert not canary.exists()
+        assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "a.csv").read_bytes(), attack
+    [command] = (cache / "plans").glob("replay-*.json")    # the last sweep's record
+    written = json.loads(command.read_text())
+    for attack in attacks[1:]:
+        periods = [{**written["compiled"]["periods"][0], "name": attack}]
+        command.write_text(json.dumps({**written, "compiled": {**written["compiled"],
+                                                               "periods": periods}}))
         again = _sweep(tmp_path / "b.csv", cache)
         assert again.returncode == 0, again.stderr
         assert not canary.exists()

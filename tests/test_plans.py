@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from flatinput.sweeps import executors
+from flatinput.sweeps import loops
 
 from flatinput.sweeps import plans
 import flatinput.sweeps.runner as sweep_module
@@ -29,10 +29,10 @@ def _forbid_symbolic_work(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("derived again")
     monkeypatch.setattr(preparation, "choose_engine", refuse)
-    monkeypatch.setattr(executors, "compiled_sweep_kernel", refuse)
+    monkeypatch.setattr(loops, "compiled_sweep_kernel", refuse)
     monkeypatch.setattr(preparation, "reference_warnings", refuse)
     monkeypatch.setattr(preparation, "hold_warnings", refuse)
-    monkeypatch.setattr(executors, "_KERNELS", {})
+    monkeypatch.setattr(loops, "_KERNELS", {})
 
 
 def test_a_repeated_sweep_reuses_its_plan(plan_folder, monkeypatch):
@@ -63,7 +63,7 @@ def test_a_plan_is_not_used_by_other_code_or_a_pruned_kernel(plan_folder, monkey
     assert calls == [1] and len(list(plan_folder.glob("*.json"))) == 2
     # a record naming a kernel that is gone: the kernel is generated and the record mended
     record.write_text(record.read_text().replace("flatinput_kernel_", "flatinput_kernel_gone"))
-    monkeypatch.setattr(executors, "_KERNELS", {})
+    monkeypatch.setattr(loops, "_KERNELS", {})
     again = sweep_module.sweep(d, *ARGS, **KW)
     np.testing.assert_array_equal(again["final_error"], first["final_error"])
     assert "flatinput_kernel_" in record.read_text() and "gone" not in record.read_text()

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import flatinput as fi
-from flatinput.sweeps import runner
+from flatinput.sweeps import streaming
 from flatinput.results.metrics import TIMING_METRICS
 from flatinput.studies import compare as compare_module
 
@@ -28,7 +28,7 @@ def _same(a, b):
 def _nothing_runs(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a finished sweep ran again")
-    monkeypatch.setattr(runner, "_run", refuse)
+    monkeypatch.setattr(streaming, "run_chunks", refuse)
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".parquet", ".feather"])
@@ -72,12 +72,12 @@ def test_a_finished_comparison_resumes_without_running(tmp_path, monkeypatch, ca
     assert "compare 1/2 feedback:exact" in said and "left at this pace" in said
     assert "compare 2/2 linear" in said
     written = []
-    run = runner._run
+    run = streaming.run_chunks
 
     def recording(job, table, partial, *args):
         written.append(partial)           # a sweep into a file (not the timing run)
         return run(job, table, partial, *args)
-    monkeypatch.setattr(runner, "_run", recording)
+    monkeypatch.setattr(streaming, "run_chunks", recording)
     again = fi.compare(d, "c", ["y0", "0", "pi/2"], tmp_path / "r", resume=True, **kw)
     assert [p for p in written if p is not None] == []
     # (the compiled controller's step time is measured again, on its first scenario)

@@ -157,18 +157,18 @@ def test_t_final_defaults_to_twenty_seconds_on_every_engine():
 
 def test_sweep_uses_the_design_it_is_given_and_workers_rebuild_its_recipe():
     """A design made with another backend, samples and seed is not replaced."""
-    from flatinput.sweeps import executors
+    from flatinput.sweeps import loops
     system = fi.load_model("pendulum")
     d = fi.design(system, alpha="sin(x3)**2", backend="sympy", samples=16, seed=3)
     kw = dict(grid={"y0": (-0.3, 0.3, 4)}, t_final=2.0, gains=[2, 6, 4], compensator="exact",
               engine="python", chunk_size=2)
     here = sweep(d, "0.1", ["y0", "0", "pi/2"], **kw)
-    assert executors._DESIGNS[d.recipe.fingerprint()] is d
+    assert loops._DESIGNS[d.recipe.fingerprint()] is d
     rebuilt = d.recipe.build()
     assert (rebuilt.engine.name, rebuilt.recipe) == ("sympy", d.recipe)
     assert rebuilt.alpha == d.alpha == sp.sin(sp.Symbol("x3")) ** 2
     # worker processes rebuild the same design from the recipe: the same table
-    executors._DESIGNS.clear()
+    loops._DESIGNS.clear()
     there = sweep(d, "0.1", ["y0", "0", "pi/2"], jobs=2, **kw)
     assert list(there) == list(here)
     for key in (k for k in here if k not in TIMING_METRICS):    # (step times: the runs' own)

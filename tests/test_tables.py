@@ -394,14 +394,14 @@ def test_malformed_tables_are_refused_in_one_line(tmp_path, monkeypatch, with_py
 def test_a_compiled_sweep_with_a_bar_moves_it_in_steps(monkeypatch):
     """Issue 25: on numba a 10,000-scenario sweep was one chunk, so its bar jumped from 0
     to 100 %; with a bar shown the chunks are a twentieth of the sweep (1,000 at least)."""
-    from flatinput.sweeps import runner
+    from flatinput.sweeps import streaming
     seen = []
-    real = runner.chunks
+    real = streaming.chunks
 
     def counted(indices, table, size):
         seen.append(size)
         return real(indices, table, size)
-    monkeypatch.setattr(runner, "chunks", counted)
+    monkeypatch.setattr(streaming, "chunks", counted)
     d = cached_design("pendulum")
     kw = dict(random={"y0": (-0.5, 0.5)}, seed=0, t_final=1.0, gains=[2, 6, 4],
               compensator="paper", engine="numba")

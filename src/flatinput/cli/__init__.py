@@ -15,17 +15,24 @@ from typing import Sequence
 
 from ..support.budget import check_seconds, symbolic_budget
 from ..errors import FlatInputError, Terminated
-from .commands import load_design
-from .parser import build_parser
 
 __all__ = ["main", "load_design", "build_parser"]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if argv[:1] == ["sweep"]:            # the same sweep again: from its record, no SymPy
+            from ..sweeps.replay import replay
+            code = replay(argv)
+            if code is not None:
+                return code
+        from .parser import build_parser
+        args = build_parser().parse_args(argv)
+        if argv[:1] == ["sweep"]:
+            from ..sweeps.replay import replay_key
+            args.replay = replay_key(argv)
         seconds = getattr(args, "time_budget", None)
         if seconds is not None:
             seconds = check_seconds(seconds, "--time-budget")
@@ -52,3 +59,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("flatinput: error: the model's expressions nest too deeply for SymPy "
               "(RecursionError); flatten them", file=sys.stderr)
         return 2
+
+
+def __getattr__(name: str):
+    # (the commands and their options import every layer: loaded where they are used)
+    if name == "load_design":
+        from .commands import load_design
+        return load_design
+    if name == "build_parser":
+        from .parser import build_parser
+        return build_parser
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from ..support.budget import deadline, symbolic_deadline
-from ..errors import OptionError, Terminated, capped
+from ..errors import OptionError, capped
 from ..results.metrics import Tolerance
 from ..results.tables import numbers_csv
 from ..model.builtin import list_examples, list_models
@@ -20,6 +20,7 @@ from ..support.files import atomic_text, json_text
 from ..engines.references import ExpressionReference
 from ..engines.simulation import default_run, simulate
 from ..laws.registry import needs_flat_input
+from ..sweeps.replay import interrupted, report
 from ..sweeps.runner import sweep
 from ..studies.compare import compare, parse_controller, step_time_text
 from ..export.c_code import export_c
@@ -177,6 +178,7 @@ def sweep_command(args: argparse.Namespace) -> int:
 
     options = {**loop_options(args), **noise_option(args, per_channel=False)}
     chosen = load_design(args, derive=False)
+    key = getattr(args, "replay", None)        # (main's: the record of this command line)
     try:
         summary = sweep(chosen, args.reference, entries(args.x0, "x0"),
                         **sweep_axes(args, chosen.system), out=args.out, resume=args.resume, jobs=args.jobs,
@@ -184,21 +186,11 @@ def sweep_command(args: argparse.Namespace) -> int:
                         engine=args.engine, keep=False,
                         metrics=(None if args.metrics is None else
                                  entries(args.metrics, "metrics")),
-                        progress=args.progress, **options)
+                        progress=args.progress,
+                        replay=None if key is None else (key, args.model), **options)
     except KeyboardInterrupt as exc:
-        print(f"flatinput: interrupted; finished rows are kept in {args.out}.partial "
-              "(rerun with --resume)", file=sys.stderr)
-        return 143 if isinstance(exc, Terminated) else 130
-    for warning in summary.warnings:
-        print(f"flatinput: warning: {warning}", file=sys.stderr)
-    failed = summary.statuses.get("failed", 0)
-    if failed:
-        print(f"flatinput: warning: {failed} scenario(s) ended 'failed': the engine raised "
-              "inside them and measured nothing (a numerical exception, or a reference or model "
-              "that cannot be evaluated there)",
-              file=sys.stderr)
-    print(summary)
-    return 0
+        return interrupted(args.out, exc)
+    return report(summary)
 
 
 def compare_command(args: argparse.Namespace) -> int:

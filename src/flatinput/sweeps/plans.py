@@ -18,7 +18,6 @@ import json
 from pathlib import Path
 
 from ..support.files import atomic_text
-from ..laws.registry import ENGINES
 
 __all__ = ["plan_key", "load_plan", "save_plan", "plans_dir", "clear_plans"]
 
@@ -30,11 +29,11 @@ def plans_dir(kernels: Path) -> Path:
 
 @functools.lru_cache(maxsize=1)
 def code_fingerprint() -> str:
-    """A digest of flatinput's source files (name, size, modification time) and of
-    the versions of the libraries that shape a design."""
-    package = Path(__file__).parent
-    stamps = [(p.name, p.stat().st_size, p.stat().st_mtime_ns)
-              for p in sorted(package.glob("*.py"))]
+    """A digest of flatinput's source files (path, size, modification time; the
+    built-in models too) and of the versions of the libraries that shape a design."""
+    package = Path(__file__).parents[1]
+    stamps = [(str(p.relative_to(package)), p.stat().st_size, p.stat().st_mtime_ns)
+              for p in sorted(package.rglob("*")) if p.suffix in (".py", ".yaml")]
     versions: list[str | None] = []
     for name in ("sympy", "symengine", "numba", "numpy"):
         try:
@@ -65,6 +64,7 @@ def _well_formed(plan) -> bool:
     (the kernel names are checked where they are loaded)."""
     if not isinstance(plan, dict) or not set(plan) <= {"engine", "kernels", "warnings"}:
         return False
+    from ..laws.registry import ENGINES
     kernels, warnings = plan.get("kernels", {}), plan.get("warnings", {})
     try:
         periods = [float(k) for k in kernels] if isinstance(kernels, dict) else None

@@ -31,7 +31,8 @@ from ..symbolic.calculus import is_small
 from ..symbolic.design import DesignRecipe, FlatInputDesign
 from ..symbolic.internal import reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
-from .executors import loop_spec, sweep_kernel
+from .compiled import CompiledSweep
+from .loops import compiled_sweep
 from .plans import load_plan, plan_key, save_plan
 from .scenarios import free_names
 
@@ -56,6 +57,7 @@ class SweepSpec:
     scenarios: str = ""             # digest of the scenario table (values, seed, samples)
     threads: int = 0                # the compiled kernel's threads (0: numba's default)
     kernels: tuple = ()             # (dt, kernel module name) pairs known from the plan
+    compiled: CompiledSweep | None = None   # what the compiled kernel's chunks run
 
     @cached_property
     def _digest(self) -> str:
@@ -116,15 +118,15 @@ def prepare(chosen, reference: str, x0: list, names, table, options: dict, metri
 
 
 def _with_kernels(job: SweepSpec, design, table, known: dict) -> SweepSpec:
-    """``job`` with the names of its compiled kernels, one per controller period:
-    those ``known`` (the plan's, updated here) are loaded, the others generated."""
+    """``job`` with its compiled kernels, one per controller period: those ``known``
+    (the plan's, updated here) are loaded, the others generated."""
     names = list(job.names)
     periods = sorted(set(table[:, names.index("dt")].tolist())) if "dt" in names else [None]
     job = replace(job, kernels=tuple((float(k), v) for k, v in known.items()))
-    for period in periods:
-        spec = loop_spec(job, design, period)
-        known[repr(spec.dt)] = sweep_kernel(job, spec).__name__
-    return replace(job, kernels=tuple((float(k), v) for k, v in known.items()))
+    compiled = compiled_sweep(job, design, periods)
+    known.update({repr(kernel.dt): kernel.name for kernel in compiled.periods})
+    return replace(job, kernels=tuple((float(k), v) for k, v in known.items()),
+                   compiled=compiled)
 
 
 def check_noise(noise, names, table, seed=0) -> None:

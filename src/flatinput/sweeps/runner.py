@@ -17,27 +17,27 @@ stays bounded by the chunk size whatever the number of scenarios.
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import os
-import signal
-import sys
 from pathlib import Path
 from typing import Literal, Mapping, Sequence, overload
 
 import numpy as np
 
-from ..errors import FileError, OptionError, Terminated
+from ..errors import FileError, OptionError
 from ..laws.registry import DEFAULT_CONTROLLER, needs_flat_input
 from ..laws.spec import LoopSpec
 from ..model.system import load_model
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS
-from ..results.tables import concatenate, table_format
+from ..results.tables import table_format
 from ..symbolic.design import FlatInputDesign, design
-from .executors import execute, has_verdict, register_design
+from .compiled import CompiledSweep
+from .executors import has_verdict
+from .loops import register_design
 from .outcome import SweepSummary, SweepTable
-from .partials import PartialTable, finished_rows
 from .preparation import check_noise, check_reference, prepare
-from .scenarios import check_names, chunks, expand_scenarios
+from .scenarios import check_names, expand_scenarios
+from .replay import record_replay, replayable
+from .streaming import progress_and_chunks, stream_sweep
 
 __all__ = ["sweep", "COLUMNS_AFTER_NAMES", "SWEEP_OPTIONS"]
 
@@ -60,7 +60,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
           resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
           scheduler: str | None = None, progress: bool | None = None, alpha=None,
           metrics: Sequence[str] | None = None, keep: Literal[True] = True,
-          **simulate_options) -> SweepTable: ...
+          replay: tuple[str, str] | None = None, **simulate_options) -> SweepTable: ...
 
 
 @overload
@@ -70,7 +70,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
           resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
           scheduler: str | None = None, progress: bool | None = None, alpha=None,
           metrics: Sequence[str] | None = None, *, keep: Literal[False],
-          **simulate_options) -> SweepSummary: ...
+          replay: tuple[str, str] | None = None, **simulate_options) -> SweepSummary: ...
 
 
 def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None = None,
@@ -79,6 +79,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
           resume: bool = False, jobs: int = 1, chunk_size: int | None = None,
           scheduler: str | None = None, progress: bool | None = None, alpha=None,
           metrics: Sequence[str] | None = None, keep: bool = True,
+          replay: tuple[str, str] | None = None,
           **simulate_options) -> SweepTable | SweepSummary:
     """Evaluate one closed loop over many scenarios.
 
@@ -125,6 +126,10 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
         Keep the rows in memory and return them (default).  ``False`` needs
         ``out``: the rows go to the file only, memory stays bounded by
         ``chunk_size``, and a :class:`SweepSummary` is returned.
+    replay : (str, str), optional
+        For the command line: the name of the record that lets the same command run
+        again without the design (:mod:`flatinput.sweeps.replay`), and its model
+        argument.
     **simulate_options
         ``t_final`` (default 20), ``dt``, ``h``, ``controller``, ``compensator``, ``gains``,
         ``poles``, ``u_init``, ``stop_at_domain_exit``, ``divergence_bound``,
@@ -166,11 +171,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     job, warnings, explain = prepare(chosen, str(reference), [str(v) for v in x0], names,
                                      table, options, metrics, spec, jobs)
     compiled = options["engine"] == "numba"
-    show = (sys.stderr.isatty() or "ipykernel" in sys.modules) if progress is None else progress
-    if chunk_size is None:     # the kernel threads over a chunk: larger ones keep cores busy
-        chunk_size = 10_000 if compiled else 100
-        if compiled and show:  # but a bar that moves: twenty steps, 1,000 scenarios at least
-            chunk_size = min(chunk_size, max(1_000, -(-len(table) // 20)))
+    show, chunks = progress_and_chunks(progress, compiled, len(table), chunk_size)
     if compiled:
         jobs = 1   # one process; the kernel runs its scenarios on ``jobs`` threads itself
     register_design(chosen.recipe.fingerprint(), chosen)
@@ -178,29 +179,19 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     # The Python engine also times each controller step (what NMPC costs online).
     timing = list(TIMING_METRICS) if options["engine"] == "python" else []
     columns = ["scenario", *names, "status", "status_time", *verdict, *job.metrics, *timing]
-    summary = SweepSummary(warnings=warnings, path=None if out is None else Path(out),
-                           tracked=0 if verdict else None)
-    done = finished_rows(Path(out), job.fingerprint()) if resume and out is not None else None
-    if done is not None and list(done) == columns:   # this very sweep finished: read back
-        summary.add(done)
-        _explain_failures(summary, explain)
-        return SweepTable(done, warnings) if keep else summary
-    partial = (PartialTable(Path(out), job.fingerprint(), columns, resume,
-                            _provenance(job, chosen, names, len(table)))
-               if out is not None else None)
-    kept = _run(job, table, partial, summary, chunk_size, jobs, scheduler, show,
-                columns if keep else ["scenario", "status", *verdict], keep)
-    _explain_failures(summary, explain)
-    if not keep:
-        return summary
-    return SweepTable(concatenate([k for k in kept if len(k["scenario"])], columns), warnings)
-
-
-def _explain_failures(summary: SweepSummary, explain) -> None:
-    """Add to ``summary.warnings`` what may explain its untracked scenarios, if any
-    (``explain``, from :func:`~flatinput.sweeps.preparation.prepare`)."""
-    if summary.tracked is not None and summary.tracked < summary.scenarios:
-        summary.warnings += [text for text in explain() if text not in summary.warnings]
+    provenance = _provenance(job, chosen, names, len(table)) if out is not None else None
+    # the compiled kernel's chunks need no design, except on a cluster's workers, whose
+    # caches may lack the kernels (they rebuild them from the recipe)
+    runs = job.compiled if job.compiled is not None and scheduler is None else job
+    if replay is not None and isinstance(runs, CompiledSweep) \
+            and replayable(runs, out, keep, random, seed, chosen.system.source):
+        explain = record_replay(replay[0], replay[1], chosen.system.source, runs,
+                                dict(values=values, grid=grid, random=random, samples=samples,
+                                     seed=seed),
+                                table, columns, warnings, job.fingerprint(), provenance, out,
+                                resume, chunk_size, progress, explain)
+    return stream_sweep(runs, table, columns, warnings, job.fingerprint(), provenance, out,
+                        resume, keep, chunks, jobs, scheduler, show, explain)
 
 
 def _provenance(job, chosen, names, scenarios: int) -> dict:
@@ -213,41 +204,6 @@ def _provenance(job, chosen, names, scenarios: int) -> dict:
             "sweep": job.fingerprint(), "reference": job.reference, "x0": list(job.x0),
             "axes": list(names), "scenarios": scenarios, "metrics": list(job.metrics),
             "options": dict(job.options)}
-
-
-def _run(job, table, partial, summary: SweepSummary, chunk_size: int, jobs: int, scheduler,
-         show: bool, recovered: list, keep: bool) -> list:
-    """Run the scenarios not yet in ``partial``, streaming each finished chunk to it and
-    counting it in ``summary``; returns the chunks (with the recovered ``recovered``
-    columns first) when ``keep``.  SIGTERM stops it as Ctrl-C does: rows kept."""
-    kept = []
-    previous_handler = _raise_on_sigterm()
-    try:
-        if partial is not None:
-            done = partial.recover(recovered)
-            summary.add(done)
-            if keep:
-                kept.append(done)
-        start = partial.done if partial is not None else 0
-        # no more local processes than cores, nor than chunks to run
-        jobs = max(1, min(jobs, len(os.sched_getaffinity(0)),
-                          -(-(len(table) - start) // chunk_size)))
-        with _progress_bar(len(table), start, show) as bar:
-            for chunk in execute(job, chunks(np.arange(start, len(table)), table, chunk_size),
-                                 jobs, scheduler):
-                if partial is not None:
-                    partial.append(chunk)
-                summary.add(chunk)
-                if keep:
-                    kept.append(chunk)
-                bar.update(len(chunk["scenario"]))
-        if partial is not None:
-            partial.finish()
-    finally:
-        signal.signal(signal.SIGTERM, previous_handler)
-        if partial is not None:
-            partial.close()
-    return kept
 
 
 def _design_of(design_or_system, alpha, require_flat_input: bool = True) -> FlatInputDesign:
@@ -292,24 +248,3 @@ def _check_arguments(x0, out, resume, chunk_size, jobs, keep, simulate_options) 
     if unknown:
         raise OptionError(f"unknown option(s) {', '.join(unknown)} (choose from "
                           f"{', '.join(SWEEP_OPTIONS)})", field="sweep")
-
-
-def _raise_on_sigterm():
-    def handler(signum, frame):
-        raise Terminated("terminated")
-    try:
-        return signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not in the main thread
-        return signal.getsignal(signal.SIGTERM)
-
-
-def _progress_bar(total: int, done: int, enabled: bool):
-    """A tqdm bar (scenarios, scenarios/s, time left): a widget in a notebook that
-    has ipywidgets, text on stderr elsewhere."""
-    if enabled and "ipykernel" in sys.modules and importlib.util.find_spec("ipywidgets"):
-        from tqdm.notebook import tqdm
-    else:
-        from tqdm import tqdm
-    return tqdm(total=total, initial=done, unit=" scenarios", unit_scale=True,
-                disable=not enabled or total == 0, file=sys.stderr, smoothing=0.3,
-                dynamic_ncols=True)

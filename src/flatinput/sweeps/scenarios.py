@@ -7,14 +7,15 @@ import ast
 import itertools
 import math
 import numbers
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
 from ..errors import OptionError
-from ..model.expressions import CONSTANTS, FUNCTIONS
 from ..program.loop import number, numbers_list
-from ..model.system import System
+
+if TYPE_CHECKING:
+    from ..model.system import System
 
 __all__ = ["expand_scenarios", "check_names", "chunks", "SPECIAL_NAMES"]
 
@@ -132,6 +133,7 @@ def check_names(system: System, reference, x0, names) -> None:
     """Every swept name is used, and every name used is swept (else an OptionError)."""
     parameters = {p.name for p in system.parameters}
     used = free_names(reference) | set().union(*(free_names(v) for v in x0))
+    from ..model.expressions import CONSTANTS, FUNCTIONS    # (SymPy: the slow path only)
     used -= {"t", *CONSTANTS, *FUNCTIONS}
     for name in names:
         if name not in used and name not in parameters and name not in SPECIAL_NAMES:

@@ -1,0 +1,145 @@
+"""A command-line sweep run again as it was, without its design: no SymPy.
+
+The first run of ``flatinput sweep ...`` on the compiled kernel keeps, beside its
+plan, what its rows need once the kernels exist: the sweep as plain data
+(:class:`~flatinput.sweeps.compiled.CompiledSweep`), how its scenarios are
+drawn, its columns, warnings and provenance.  The record's name is a digest of
+flatinput's code, the working folder and the command's words; it also holds a
+digest of the model file.  The same command again (another ``--resume``, the
+same sweep after a kill, a rerun) finds it and streams the rows through the same
+code as the first run (:func:`~flatinput.sweeps.streaming.stream_sweep`): about
+1 s of a 2 s 100-scenario pendulum sweep was the design and SymPy's import.  A
+changed model file or code, a kernel gone from the cache, or a record that does
+not read as one, runs the command as usual (and writes the record again).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..engines.kernel_cache import cache_dir
+from ..errors import Terminated
+from ..support.files import atomic_text
+from .compiled import CompiledSweep
+from .outcome import SweepSummary
+from .plans import code_fingerprint, plans_dir
+from .scenarios import expand_scenarios
+from .streaming import progress_and_chunks, stream_sweep
+
+__all__ = ["replay", "replay_key", "replayable", "record_replay", "report", "interrupted"]
+
+
+def replay_key(argv) -> str:
+    """The record name of the command line ``argv`` (its words after ``flatinput``),
+    run in this folder by this code."""
+    text = json.dumps([code_fingerprint(), os.getcwd(), [str(a) for a in argv]])
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def _record_path(key: str) -> Path:
+    return plans_dir(cache_dir()) / f"replay-{key}.json"
+
+
+def replayable(runs, out, keep: bool, random, seed, source: str) -> bool:
+    """Whether a sweep can be replayed: on the compiled kernel in this process, to a
+    file, its scenarios drawn the same way each time, from a model file."""
+    return (isinstance(runs, CompiledSweep) and out is not None and not keep
+            and (not random or seed is not None) and Path(source).is_file())
+
+
+def record_replay(key: str, model_argument: str, source: str, runs: CompiledSweep,
+                  scenarios: dict, table, columns, warnings, fingerprint, provenance, out,
+                  resume, chunk_size, progress, explain):
+    """Write the record ``key`` of a sweep about to run; returns ``explain`` wrapped so
+    that what it says (after the run, where scenarios did not track) is recorded too."""
+    record = {"model_argument": str(model_argument),
+              "argument_is_file": Path(model_argument).is_file(),
+              "model": str(Path(source).resolve()),
+              "model_digest": _digest(Path(source)), "compiled": runs.to_json(),
+              "scenarios": scenarios, "table": _table_digest(table), "columns": list(columns),
+              "warnings": list(warnings), "fingerprint": fingerprint,
+              "provenance": provenance, "out": str(out), "resume": bool(resume),
+              "chunk_size": chunk_size, "progress": progress, "explain": None}
+    _save(key, record)
+
+    def explained() -> list[str]:
+        texts = list(explain())
+        _save(key, {**record, "explain": texts})
+        return texts
+    return explained
+
+
+def _save(key: str, record: dict) -> None:
+    path = _record_path(key)
+    try:
+        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
+        atomic_text(path, json.dumps(record), mode=0o600)
+    except (OSError, TypeError, ValueError):   # a cache that cannot be written, or a value
+        pass                                   # JSON cannot hold: the next run derives
+
+
+def replay(argv) -> int | None:
+    """Run the command line ``argv`` (``sweep ...``) from its record, printing what the
+    command prints; None where there is no usable record (run it as usual)."""
+    try:
+        record = json.loads(_record_path(replay_key(argv)).read_text())
+        compiled = CompiledSweep.from_json(record["compiled"])
+        model = Path(record["model"])
+        # (the argument names the same file as before: a file of a built-in model's
+        # name in this folder would now be loaded instead)
+        if (Path(record["model_argument"]).is_file() != record["argument_is_file"]
+                or _digest(model) != record["model_digest"] or not compiled.kernels_present()):
+            return None
+        names, table = expand_scenarios(**record["scenarios"])
+        if list(names) != list(compiled.names) or _table_digest(table) != record["table"]:
+            return None
+        explained = record["explain"]
+        show, chunks = progress_and_chunks(record["progress"], True, len(table),
+                                           record["chunk_size"])
+        arguments = (compiled, table, list(record["columns"]), list(record["warnings"]),
+                     str(record["fingerprint"]), record["provenance"], Path(record["out"]),
+                     bool(record["resume"]), False, chunks, 1, None, show,
+                     lambda: list(explained or []))
+    except (OSError, KeyError, TypeError, ValueError, AttributeError):
+        return None
+    try:
+        summary = stream_sweep(*arguments)
+    except KeyboardInterrupt as exc:
+        return interrupted(record["out"], exc)
+    return report(summary)
+
+
+def report(summary: SweepSummary) -> int:
+    """Print what ``flatinput sweep`` says after its rows: the warnings on stderr, then
+    the summary; returns the exit code."""
+    for warning in summary.warnings:
+        print(f"flatinput: warning: {warning}", file=sys.stderr)
+    failed = summary.statuses.get("failed", 0)
+    if failed:
+        print(f"flatinput: warning: {failed} scenario(s) ended 'failed': the engine raised "
+              "inside them and measured nothing (a numerical exception, or a reference or model "
+              "that cannot be evaluated there)",
+              file=sys.stderr)
+    print(summary)
+    return 0
+
+
+def interrupted(out, exc: KeyboardInterrupt) -> int:
+    """Say where an interrupted sweep's rows are; returns the exit code."""
+    print(f"flatinput: interrupted; finished rows are kept in {out}.partial "
+          "(rerun with --resume)", file=sys.stderr)
+    return 143 if isinstance(exc, Terminated) else 130
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _table_digest(table) -> str:
+    return hashlib.sha256(np.ascontiguousarray(table, dtype=float).tobytes()).hexdigest()

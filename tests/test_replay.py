@@ -1,0 +1,77 @@
+"""A command-line sweep run again from its record: the same rows and words, no SymPy;
+and the command run as usual where the record no longer describes it."""
+
+import json
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from flatinput.model.builtin import builtin_path
+
+pytest.importorskip("numba")
+
+# holds of 4 s: 10 of the 12 do not track, so the record keeps what explains them
+SWEEP = ["sweep", "model.yaml", "--reference", "c", "--x0", "y0,0,pi/2",
+         "--grid", "c=-0.9:0.9:4", "--grid", "y0=-0.9:0.9:3", "--gains", "2,6,4",
+         "--t-final", "4", "--out", "rows.csv", "--no-progress"]
+
+# the command line in a process of its own, which says last whether it imported SymPy
+PROBE = ("import sys\nfrom flatinput.cli import main\ncode = main(sys.argv[1:])\n"
+         "print('sympy' in sys.modules, file=sys.stderr)\nsys.exit(code)")
+
+
+def _sweep(folder):
+    """(exit code, stdout, stderr without the probe's line, SymPy imported, rows)."""
+    done = subprocess.run([sys.executable, "-c", PROBE, *SWEEP], cwd=folder,
+                          capture_output=True, text=True, timeout=600)
+    *said, imported = done.stderr.strip().splitlines()
+    return (done.returncode, done.stdout, said, imported == "True",
+            (folder / "rows.csv").read_bytes())
+
+
+def _record(folder, cache):
+    """The one replay record of the sweeps in ``folder``'s tests (their cache)."""
+    (record,) = (cache / "plans").glob("replay-*.json")
+    return record
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("FLATINPUT_CACHE", str(cache))   # (the subprocesses' too)
+    work = tmp_path / "work"
+    work.mkdir()
+    shutil.copy(builtin_path("pendulum"), work / "model.yaml")
+    return work, cache
+
+
+def test_the_same_sweep_again_imports_no_sympy_and_writes_the_same(folder):
+    work, cache = folder
+    code, out, said, imported, rows = _sweep(work)
+    assert code == 0 and imported and "not tracked 10" in out
+    # what explains the untracked holds was looked for after the run, and recorded
+    assert json.loads(_record(work, cache).read_text())["explain"] == []
+    again = _sweep(work)
+    assert again == (code, out, said, False, rows)
+
+
+def test_a_changed_model_a_damaged_record_or_a_missing_kernel_run_as_usual(folder):
+    work, cache = folder
+    first = _sweep(work)
+    with open(work / "model.yaml", "a") as model:        # the same model, other bytes
+        model.write("# edited\n")
+    edited = _sweep(work)
+    assert edited[3] and edited[:3] == first[:3] and edited[4] == first[4]
+    assert not _sweep(work)[3]                            # recorded again
+    record = _record(work, cache)
+    record.write_text("{")
+    torn = _sweep(work)
+    assert torn[3] and torn[4] == first[4]
+    text = record.read_text()
+    name = json.loads(text)["compiled"]["periods"][0]["name"]
+    record.write_text(text.replace(name, "flatinput_kernel_" + "0" * 20))
+    gone = _sweep(work)
+    assert gone[3] and gone[4] == first[4]
+    assert not _sweep(work)[3]
