@@ -75,3 +75,28 @@ def test_a_changed_model_a_damaged_record_or_a_missing_kernel_run_as_usual(folde
     gone = _sweep(work)
     assert gone[3] and gone[4] == first[4]
     assert not _sweep(work)[3]
+
+
+EXPORT = ["export", "model.yaml", "--c", "out", "--gains", "2,6,4"]
+
+
+def _export(folder):
+    """(exit code, stdout, SymPy imported, the two files' bytes)."""
+    done = subprocess.run([sys.executable, "-c", PROBE, *EXPORT], cwd=folder,
+                          capture_output=True, text=True, timeout=600)
+    files = sorted((folder / "out").glob("model_controller.*"))
+    return (done.returncode, done.stdout, done.stderr.strip().splitlines()[-1] == "True",
+            [path.read_bytes() for path in files])
+
+
+def test_the_same_export_again_writes_the_same_files_without_sympy(folder):
+    work, cache = folder
+    code, out, imported, files = _export(work)
+    assert code == 0 and imported and len(files) == 2 and b"model_controller_step" in files[1]
+    shutil.rmtree(work / "out")                           # written again, from the record
+    assert _export(work) == (code, out, False, files)
+    with open(work / "model.yaml", "a") as model:        # the same model, other bytes
+        model.write("# edited\n")
+    assert _export(work) == (code, out, True, files)
+    _record(work, cache).write_text("[]")                # not a record: derived again
+    assert _export(work) == (code, out, True, files)

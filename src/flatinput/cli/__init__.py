@@ -19,20 +19,35 @@ from ..errors import FlatInputError, Terminated
 __all__ = ["main", "load_design", "build_parser"]
 
 
+def _sweep_replay():
+    from ..sweeps.replay import replay
+    return replay
+
+
+def _export_replay():
+    from ..export.c_files import replay_export
+    return replay_export
+
+
+#: The commands that a record can run again as they ran (their results follow from the
+#: command line, the model file and flatinput's code alone), and where that is done.
+_REPLAYED = {"sweep": _sweep_replay, "export": _export_replay}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code."""
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        if argv[:1] == ["sweep"]:            # the same sweep again: from its record, no SymPy
-            from ..sweeps.replay import replay
-            code = replay(argv)
+        replayed = _REPLAYED.get(argv[0]) if argv else None
+        if replayed is not None:         # the same command again: from its record, no SymPy
+            code = replayed()(argv)
             if code is not None:
                 return code
         from .parser import build_parser
         args = build_parser().parse_args(argv)
-        if argv[:1] == ["sweep"]:
+        if replayed is not None:
             from ..sweeps.replay import replay_key
-            args.replay = replay_key(argv)
+            args.replay = replay_key(argv)   # (the command writes its record under it)
         seconds = getattr(args, "time_budget", None)
         if seconds is not None:
             seconds = check_seconds(seconds, "--time-budget")

@@ -24,6 +24,7 @@ from ..sweeps.replay import interrupted, report
 from ..sweeps.runner import sweep
 from ..studies.compare import compare, parse_controller, step_time_text
 from ..export.c_code import export_c
+from ..export.c_files import record_export
 from ..studies.reproduce import reproduce
 from .options import (assignments, entries, loop_options, noise_option, numbers, poles_option,
                       sensing_options, sweep_axes, transition)
@@ -240,6 +241,9 @@ def export_command(args: argparse.Namespace) -> int:
                                   reference=reference, t_final=args.t_final,
                                   u_min=args.u_min, u_max=args.u_max, du_max=args.du_max,
                                   **sensing_options(args))
+    key = getattr(args, "replay", None)        # (main's: the record of this command line)
+    if key is not None:
+        record_export(key, args.model, chosen.system.source, header, source)
     print(f"wrote {header} and {source}")
     return 0
 

@@ -4,11 +4,10 @@ and struct, and the source's init and step functions (:mod:`flatinput.export.c_c
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 from ..model.expressions import one_line
 from ..program.sampled import OLDER
-from ..support.files import atomic_text
+from .c_files import write_controller
 
 __all__ = ["header_text", "source_text", "comment_text", "c_number", "write_controller"]
 
@@ -204,15 +203,3 @@ def c_number(value: float) -> str:
     if math.isinf(value):
         return "HUGE_VAL" if value > 0 else "-HUGE_VAL"
     return repr(float(value))
-
-
-def write_controller(directory, prefix: str, header: str, source: str) -> tuple[Path, Path]:
-    """``<prefix>_controller.h`` and ``.c`` written atomically into ``directory`` (made
-    where missing): every C export ends here."""
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    h_path, c_path = directory / f"{prefix}_controller.h", directory / f"{prefix}_controller.c"
-    atomic_text(h_path, header)
-    atomic_text(c_path, source)
-    return h_path, c_path
-

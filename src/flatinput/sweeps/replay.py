@@ -32,7 +32,8 @@ from .plans import code_fingerprint, plans_dir
 from .scenarios import expand_scenarios
 from .streaming import progress_and_chunks, stream_sweep
 
-__all__ = ["replay", "replay_key", "replayable", "record_replay", "report", "interrupted"]
+__all__ = ["replay", "replay_key", "replayable", "record_replay", "save_record", "load_record",
+           "model_unchanged", "report", "interrupted"]
 
 
 def replay_key(argv) -> str:
@@ -58,43 +59,61 @@ def record_replay(key: str, model_argument: str, source: str, runs: CompiledSwee
                   resume, chunk_size, progress, explain):
     """Write the record ``key`` of a sweep about to run; returns ``explain`` wrapped so
     that what it says (after the run, where scenarios did not track) is recorded too."""
-    record = {"model_argument": str(model_argument),
-              "argument_is_file": Path(model_argument).is_file(),
-              "model": str(Path(source).resolve()),
-              "model_digest": _digest(Path(source)), "compiled": runs.to_json(),
-              "scenarios": scenarios, "table": _table_digest(table), "columns": list(columns),
+    fields = {"command": "sweep", "compiled": runs.to_json(), "scenarios": scenarios,
+              "table": _table_digest(table), "columns": list(columns),
               "warnings": list(warnings), "fingerprint": fingerprint,
               "provenance": provenance, "out": str(out), "resume": bool(resume),
               "chunk_size": chunk_size, "progress": progress, "explain": None}
-    _save(key, record)
+    save_record(key, model_argument, source, fields)
 
     def explained() -> list[str]:
         texts = list(explain())
-        _save(key, {**record, "explain": texts})
+        save_record(key, model_argument, source, {**fields, "explain": texts})
         return texts
     return explained
 
 
-def _save(key: str, record: dict) -> None:
+def save_record(key: str, model_argument: str, source: str, fields: dict) -> None:
+    """Write the record ``key`` of a command line on the model file ``source`` (named
+    ``model_argument`` there): ``fields``, and what says whether the model is the same
+    (a cache that cannot be written, or a value JSON cannot hold, is skipped)."""
     path = _record_path(key)
+    record = {**fields, "model_argument": str(model_argument),
+              "argument_is_file": Path(model_argument).is_file(),
+              "model": str(Path(source).resolve()), "model_digest": _digest(Path(source))}
     try:
         path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
         atomic_text(path, json.dumps(record), mode=0o600)
-    except (OSError, TypeError, ValueError):   # a cache that cannot be written, or a value
-        pass                                   # JSON cannot hold: the next run derives
+    except (OSError, TypeError, ValueError):
+        pass
+
+
+def load_record(argv) -> dict | None:
+    """The record of the command line ``argv``, or None."""
+    try:
+        record = json.loads(_record_path(replay_key(argv)).read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) else None
+
+
+def model_unchanged(record: dict) -> bool:
+    """Whether the record's model argument still names the same file, with the same
+    bytes (a file of a built-in model's name in this folder would now be loaded
+    instead)."""
+    return (Path(record["model_argument"]).is_file() == record["argument_is_file"]
+            and _digest(Path(record["model"])) == record["model_digest"])
 
 
 def replay(argv) -> int | None:
     """Run the command line ``argv`` (``sweep ...``) from its record, printing what the
     command prints; None where there is no usable record (run it as usual)."""
+    record = load_record(argv)
     try:
-        record = json.loads(_record_path(replay_key(argv)).read_text())
+        if record is None or record["command"] != "sweep" or not model_unchanged(record):
+            return None
         compiled = CompiledSweep.from_json(record["compiled"])
-        model = Path(record["model"])
-        # (the argument names the same file as before: a file of a built-in model's
-        # name in this folder would now be loaded instead)
-        if (Path(record["model_argument"]).is_file() != record["argument_is_file"]
-                or _digest(model) != record["model_digest"] or not compiled.kernels_present()):
+        if not compiled.kernels_present():
             return None
         names, table = expand_scenarios(**record["scenarios"])
         if list(names) != list(compiled.names) or _table_digest(table) != record["table"]:
