@@ -8,6 +8,7 @@ import sys
 
 import pytest
 
+from flatinput.engines.kernel_cache import cache_dir
 from flatinput.model.builtin import builtin_path
 
 pytest.importorskip("numba")
@@ -32,19 +33,19 @@ def _sweep(folder):
 
 
 def _record(folder, cache):
-    """The one replay record of the sweeps in ``folder``'s tests (their cache)."""
-    (record,) = (cache / "plans").glob("replay-*.json")
+    """The one record of a command run in ``folder`` (the kernel cache is the suite's:
+    the records of other tests' folders are there too)."""
+    (record,) = [path for path in (cache / "plans").glob("replay-*.json")
+                 if json.loads(path.read_text()).get("model", "").startswith(str(folder.resolve()))]
     return record
 
 
 @pytest.fixture
-def folder(tmp_path, monkeypatch):
-    cache = tmp_path / "cache"
-    monkeypatch.setenv("FLATINPUT_CACHE", str(cache))   # (the subprocesses' too)
+def folder(tmp_path):
     work = tmp_path / "work"
     work.mkdir()
     shutil.copy(builtin_path("pendulum"), work / "model.yaml")
-    return work, cache
+    return work, cache_dir().parent
 
 
 def test_the_same_sweep_again_imports_no_sympy_and_writes_the_same(folder):
