@@ -198,7 +198,8 @@ def constant_warnings(spec: LoopSpec, x0) -> list[str]:
     the pendulum's x2 at rest moves x2' exactly as x3 does: 10 of 16 holds, against 16
     with the parameter g, which is unobservable there alone and harmless.)"""
     import sympy as sp
-    from ..laws.sensing import channels, constant_start, estimated_dynamics
+    from ..laws.sensing import (channels, constant_start, estimated_dynamics,
+                                observability_matrix)
     constant = spec.sensing["constant"]
     if constant is None:
         return []
@@ -216,7 +217,7 @@ def constant_warnings(spec: LoopSpec, x0) -> list[str]:
         C = np.array(h.jacobian(x).xreplace(point).evalf(), dtype=float)
     except (TypeError, ValueError):        # (not a number there)
         return []
-    O = np.vstack([C @ np.linalg.matrix_power(A, k) for k in range(n + 1)])
+    O = observability_matrix(A, C, n + 1)
     _, values, rows = np.linalg.svd(O)
     null = rows[int(np.sum(values > 1e-9 * max(values.max(), 1.0))):]
     moved = [system.states[i].name for i in range(n)

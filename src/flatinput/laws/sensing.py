@@ -26,7 +26,8 @@ from ..program.observer import highgain_gains
 __all__ = ["OBSERVERS", "EKF_OPTIONS", "HIGHGAIN_OPTIONS", "OBSERVER_OPTIONS",
            "OBSERVER_FUNCTIONS", "bandwidth", "channels", "check_sensing", "constant_start",
            "estimated_constant", "estimated_dynamics", "observer_functions", "sensing_functions",
-           "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing"]
+           "observer_row", "channel_noise", "parse_noise", "loop_inputs", "python_sensing",
+           "observability_matrix"]
 
 #: Observers: ``none`` (the law reads the measured state), the extended Kalman filter,
 #: and the high-gain observer of y.
@@ -205,6 +206,11 @@ def _check_observable(design, chosen) -> None:
                           field="measured")
 
 
+def observability_matrix(a: np.ndarray, c: np.ndarray, blocks: int) -> np.ndarray:
+    """[C; CA; ...; CA^(blocks-1)] of the linearisation's ``a`` and ``c``."""
+    return np.vstack([c @ np.linalg.matrix_power(a, k) for k in range(blocks)])
+
+
 def _observability_rank(design, chosen) -> int:
     """The largest rank of [C; CA; ..; CA^(n-1)] at the points :func:`_check_observable` tries."""
     system = design.system
@@ -223,11 +229,7 @@ def _observability_rank(design, chosen) -> int:
             a, cm = np.array(A(*point), dtype=float), np.array(C(*point), dtype=float)
         if not (np.isfinite(a).all() and np.isfinite(cm).all()):
             continue
-        blocks, row = [], cm
-        for _ in range(design.n):
-            blocks.append(row)
-            row = row @ a
-        best = max(best, int(np.linalg.matrix_rank(np.vstack(blocks))))
+        best = max(best, int(np.linalg.matrix_rank(observability_matrix(a, cm, design.n))))
         if best == design.n:
             break
     return best
