@@ -432,3 +432,18 @@ def test_a_constant_the_sensor_cannot_tell_from_a_state_is_said(gravity):
                       noise={"std": {"y": 1e-3}, "seed": 1})
     assert not run.tracked
     assert any("cannot tell a disturbance on x2 from x3" in w for w in run.warnings)
+
+
+def test_a_sweep_says_where_its_filter_cannot_tell_the_constant(gravity):
+    """The same check at the starts of a sweep's spread scenarios, where some did not
+    track (holds cut at 2 s): said for the disturbance on x2, not for g."""
+    def warnings(options):
+        table = fi.sweep(gravity, "-0.75", ["y0", "0", "pi/2"], values={"y0": [-0.8, 0.2]},
+                         t_final=2.0, gains=[2, 6, 4], engine="python", measured=["y"],
+                         observer="ekf", observer_options=options)
+        assert not table["tracked"].all()
+        return [w for w in table.warnings if "cannot tell" in w]
+    (said,) = warnings({"disturbance": "x2"})
+    assert said.startswith("in some scenarios: at x(0) with u = 0 the measured channels "
+                           "cannot tell a disturbance on x2 from x3")
+    assert warnings({"parameter": "g"}) == []

@@ -36,8 +36,17 @@ def _record(folder, cache):
     """The one record of a command run in ``folder`` (the kernel cache is the suite's:
     the records of other tests' folders are there too)."""
     (record,) = [path for path in (cache / "plans").glob("replay-*.json")
-                 if json.loads(path.read_text()).get("model", "").startswith(str(folder.resolve()))]
+                 if _model_of(path).startswith(str(folder.resolve()))]
     return record
+
+
+def _model_of(path) -> str:
+    """The model file a record names ('' for one that another test has torn)."""
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return ""
+    return record.get("model", "") if isinstance(record, dict) else ""
 
 
 @pytest.fixture

@@ -28,7 +28,7 @@ from .compiled import CompiledSweep, PeriodKernel, chunk_columns
 from .scenarios import SPECIAL_NAMES
 
 __all__ = ["register_design", "loop_spec", "sweep_kernel", "compiled_sweep",
-           "run_python_chunk", "measured_with_noise", "ensure_kernels"]
+           "run_python_chunk", "measured_with_noise", "ensure_kernels", "spread_starts"]
 
 _DESIGNS: dict = {}
 _KERNELS: dict = {}
@@ -110,9 +110,12 @@ def loop_spec(job, design, dt: float | None = None) -> LoopSpec:
 
 def _expression_symbols(job, system) -> dict:
     """The swept names the reference and x0 expressions use (not parameters, dt, noise)."""
+    return _swept_symbols(system, job.names)
+
+
+def _swept_symbols(system, names) -> dict:
     parameters = {p.name for p in system.parameters}
-    return {k: sp.Symbol(k) for k in job.names
-            if k not in SPECIAL_NAMES and k not in parameters}
+    return {k: sp.Symbol(k) for k in names if k not in SPECIAL_NAMES and k not in parameters}
 
 
 def sweep_kernel(job, spec):
@@ -193,6 +196,14 @@ def _run_python(job, spec, swept, symbols, plant, indices, noise, noise_seed):
             value = result.metrics[k]
             columns[k].append(np.nan if value is None else value)
     return {k: np.asarray(v) for k, v in columns.items()}
+
+
+def spread_starts(system, x0, names, rows) -> np.ndarray:
+    """The initial states ``x0`` (expressions in the swept ``names``) of the scenario
+    table's ``rows``, one state per row."""
+    symbols = _swept_symbols(system, names)
+    swept = {k: rows[:, list(names).index(k)] for k in symbols}
+    return _evaluate([parse_expression(e, symbols) for e in x0], symbols, swept, len(rows))
 
 
 def _evaluate(exprs, symbols, swept, S):

@@ -17,7 +17,7 @@ from typing import Callable
 import numpy as np
 
 from ..engines import codegen
-from ..engines.holds import hold_warnings, probes_apply
+from ..engines.holds import constant_warnings, hold_warnings, probes_apply
 from ..engines.references import ExpressionReference, require_finite_derivatives
 from ..engines.simulation import run_python
 from ..errors import OptionError
@@ -32,7 +32,7 @@ from ..symbolic.design import DesignRecipe, FlatInputDesign
 from ..symbolic.internal import reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
 from .compiled import CompiledSweep
-from .loops import compiled_sweep
+from .loops import compiled_sweep, spread_starts
 from .plans import load_plan, plan_key, save_plan
 from .scenarios import free_names
 
@@ -111,7 +111,7 @@ def prepare(chosen, reference: str, x0: list, names, table, options: dict, metri
     save()
 
     def explain() -> list[str]:
-        found = failure_warnings(chosen, reference, names, table, options, spec, said)
+        found = failure_warnings(chosen, reference, names, table, options, spec, said, x0)
         save()
         return [text for text in found if text not in warnings]
     return job, warnings, explain
@@ -185,12 +185,15 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
 
 
 def failure_warnings(design, reference: str, names, table, options, spec: LoopSpec,
-                     known: dict) -> list[str]:
+                     known: dict, x0=()) -> list[str]:
     """What may explain a sweep's untracked scenarios: an internal mode fast against
-    dt, and whether the sampled loop holds the spread scenarios' reference values at
-    the largest swept dt (:func:`flatinput.engines.holds.hold_warnings`); remembered
-    in ``known`` (the plan's, updated here)."""
+    dt, whether the sampled loop holds the spread scenarios' reference values at
+    the largest swept dt (:func:`flatinput.engines.holds.hold_warnings`), and where
+    a filter's constant cannot be told from a state at the spread scenarios' starts
+    ``x0`` (:func:`flatinput.engines.holds.constant_warnings`); remembered in
+    ``known`` (the plan's, updated here)."""
     found = internal_warnings(design, reference, names, table, options, known, fast_modes=True)
+    found += _constant_warnings(spec, x0, names, table, known)
     if not len(table) or not probes_apply(spec):
         return found
     try:
@@ -206,6 +209,19 @@ def failure_warnings(design, reference: str, names, table, options, spec: LoopSp
         known[key] = [f"in some scenarios: {text}"
                       for text in hold_warnings(probe, values, run_python)]
     return found + known[key]
+
+
+def _constant_warnings(spec: LoopSpec, x0, names, table, known: dict) -> list[str]:
+    """:func:`~flatinput.engines.holds.constant_warnings` at the starts of the spread
+    scenarios (:func:`_spread_rows`), each text once; remembered in ``known``."""
+    if spec.sensing["constant"] is None or not len(table) or not len(x0):
+        return []
+    key = repr(("constant", list(x0), table[_spread_rows(table)].tolist(), repr(spec)))
+    if key not in known:
+        starts = spread_starts(spec.design.system, list(x0), names, table[_spread_rows(table)])
+        texts = dict.fromkeys(text for start in starts for text in constant_warnings(spec, start))
+        known[key] = [f"in some scenarios: {text}" for text in texts]
+    return list(known[key])
 
 
 def _probe_period(names, table, options) -> float:
