@@ -9,6 +9,7 @@ stderr and ends the program with exit code 2, without a traceback.
 from __future__ import annotations
 
 import errno
+import importlib
 import os
 import sys
 from typing import Sequence
@@ -19,19 +20,11 @@ from ..errors import FlatInputError, Terminated
 __all__ = ["main", "load_design", "build_parser"]
 
 
-def _sweep_replay():
-    from ..sweeps.replay import replay
-    return replay
-
-
-def _export_replay():
-    from ..export.c_files import replay_export
-    return replay_export
-
-
 #: The commands that a record can run again as they ran (their results follow from the
-#: command line, the model file and flatinput's code alone), and where that is done.
-_REPLAYED = {"sweep": _sweep_replay, "export": _export_replay}
+#: command line, the model file and flatinput's code alone): the module and function
+#: that do it, imported only for those commands.
+_REPLAYED = {"sweep": ("..sweeps.replay", "replay"),
+             "export": ("..export.c_files", "replay_export")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -40,7 +33,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         replayed = _REPLAYED.get(argv[0]) if argv else None
         if replayed is not None:         # the same command again: from its record, no SymPy
-            code = replayed()(argv)
+            module, function = replayed
+            code = getattr(importlib.import_module(module, __name__), function)(argv)
             if code is not None:
                 return code
         from .parser import build_parser

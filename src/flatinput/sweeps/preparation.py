@@ -34,7 +34,7 @@ from ..symbolic.kernels import numeric_model
 from .compiled import CompiledSweep
 from .loops import compiled_sweep, spread_starts
 from .plans import load_plan, plan_key, save_plan
-from .scenarios import free_names
+from .scenarios import free_names, table_digest
 
 __all__ = ["SweepSpec", "prepare", "choose_engine", "engine_reason", "PREFERENCE", "check_noise",
            "check_reference", "internal_warnings", "failure_warnings", "freeze"]
@@ -102,7 +102,7 @@ def prepare(chosen, reference: str, x0: list, names, table, options: dict, metri
         job = SweepSpec(chosen.recipe, reference, tuple(x0), tuple(names),
                         tuple(sorted((k, freeze(v)) for k, v in options.items())),
                         metric_selection(metrics),
-                        hashlib.sha256(np.ascontiguousarray(table).tobytes()).hexdigest()[:16],
+                        table_digest(table),
                         threads=int(jobs) if compiled and jobs > 1 else 0)
         if compiled:
             job = _with_kernels(job, chosen, table, plan.setdefault("kernels", {}))

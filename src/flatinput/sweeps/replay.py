@@ -20,16 +20,16 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import TypeGuard
 
-import numpy as np
 
 from ..engines.kernel_cache import cache_dir
 from ..errors import Terminated
 from ..support.files import atomic_text
 from .compiled import CompiledSweep
 from .outcome import SweepSummary
-from .plans import code_fingerprint, plans_dir
-from .scenarios import expand_scenarios
+from .plans import plan_key, plans_dir
+from .scenarios import expand_scenarios, table_digest
 from .streaming import progress_and_chunks, stream_sweep
 
 __all__ = ["replay", "replay_key", "replayable", "record_replay", "save_record", "load_record",
@@ -39,15 +39,14 @@ __all__ = ["replay", "replay_key", "replayable", "record_replay", "save_record",
 def replay_key(argv) -> str:
     """The record name of the command line ``argv`` (its words after ``flatinput``),
     run in this folder by this code."""
-    text = json.dumps([code_fingerprint(), os.getcwd(), [str(a) for a in argv]])
-    return hashlib.sha256(text.encode()).hexdigest()[:24]
+    return plan_key("replay", os.getcwd(), [str(a) for a in argv])
 
 
 def _record_path(key: str) -> Path:
     return plans_dir(cache_dir()) / f"replay-{key}.json"
 
 
-def replayable(runs, out, keep: bool, random, seed, source: str) -> bool:
+def replayable(runs, out, keep: bool, random, seed, source: str) -> TypeGuard[CompiledSweep]:
     """Whether a sweep can be replayed: on the compiled kernel in this process, to a
     file, its scenarios drawn the same way each time, from a model file."""
     return (isinstance(runs, CompiledSweep) and out is not None and not keep
@@ -60,7 +59,7 @@ def record_replay(key: str, model_argument: str, source: str, runs: CompiledSwee
     """Write the record ``key`` of a sweep about to run; returns ``explain`` wrapped so
     that what it says (after the run, where scenarios did not track) is recorded too."""
     fields = {"command": "sweep", "compiled": runs.to_json(), "scenarios": scenarios,
-              "table": _table_digest(table), "columns": list(columns),
+              "table": table_digest(table), "columns": list(columns),
               "warnings": list(warnings), "fingerprint": fingerprint,
               "provenance": provenance, "out": str(out), "resume": bool(resume),
               "chunk_size": chunk_size, "progress": progress, "explain": None}
@@ -116,7 +115,7 @@ def replay(argv) -> int | None:
         if not compiled.kernels_present():
             return None
         names, table = expand_scenarios(**record["scenarios"])
-        if list(names) != list(compiled.names) or _table_digest(table) != record["table"]:
+        if list(names) != list(compiled.names) or table_digest(table) != record["table"]:
             return None
         explained = record["explain"]
         show, chunks = progress_and_chunks(record["progress"], True, len(table),
@@ -158,7 +157,3 @@ def interrupted(out, exc: KeyboardInterrupt) -> int:
 
 def _digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _table_digest(table) -> str:
-    return hashlib.sha256(np.ascontiguousarray(table, dtype=float).tobytes()).hexdigest()

@@ -30,7 +30,6 @@ from ..model.system import load_model
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS
 from ..results.tables import table_format
 from ..symbolic.design import FlatInputDesign, design
-from .compiled import CompiledSweep
 from .executors import has_verdict
 from .loops import register_design
 from .outcome import SweepSummary, SweepTable
@@ -183,8 +182,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     # the compiled kernel's chunks need no design, except on a cluster's workers, whose
     # caches may lack the kernels (they rebuild them from the recipe)
     runs = job.compiled if job.compiled is not None and scheduler is None else job
-    if replay is not None and isinstance(runs, CompiledSweep) \
-            and replayable(runs, out, keep, random, seed, chosen.system.source):
+    if replay is not None and replayable(runs, out, keep, random, seed, chosen.system.source):
         explain = record_replay(replay[0], replay[1], chosen.system.source, runs,
                                 dict(values=values, grid=grid, random=random, samples=samples,
                                      seed=seed),

@@ -4,6 +4,7 @@ the check of swept names, and the chunks that engines run."""
 from __future__ import annotations
 
 import ast
+import hashlib
 import itertools
 import math
 import numbers
@@ -158,3 +159,9 @@ def chunks(todo, table, size):
     (a generator: no copy of the whole table)."""
     for start in range(0, len(todo), size):
         yield todo[start:start + size], table[todo[start:start + size]]
+
+
+def table_digest(table) -> str:
+    """A digest of a scenario table's values (what a sweep's fingerprint and its replay
+    record hold of its scenarios)."""
+    return hashlib.sha256(np.ascontiguousarray(table, dtype=float).tobytes()).hexdigest()[:16]
