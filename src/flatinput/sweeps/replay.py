@@ -7,8 +7,9 @@ drawn, its columns, warnings and provenance.  The record's name is a digest of
 flatinput's code, the working folder and the command's words; it also holds a
 digest of the model file.  The same command again (another ``--resume``, the
 same sweep after a kill, a rerun) finds it and streams the rows through the same
-code as the first run (:func:`~flatinput.sweeps.streaming.stream_sweep`): 0.9 s
-of a 2.3 s 100-scenario pendulum sweep was the design and SymPy's import.  A
+code as the first run (:func:`~flatinput.sweeps.streaming.stream_sweep`): 0.8 s
+of a 2.0 s 100-scenario pendulum sweep was the design and SymPy's import
+(``benchmarks/replay.py``).  A
 changed model file or code, a kernel gone from the cache, or a record that does
 not read as one, runs the command as usual (and writes the record again).
 """
