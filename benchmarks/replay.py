@@ -5,7 +5,8 @@ again), as fresh processes, interleaved, in the same run.
     python benchmarks/replay.py [--repeats N]
 
 The sweep: the README's pendulum holds, 10 x 10 scenarios, 20 s each, to CSV; the
-export: the README's ``export pendulum --c out/ --gains 2,6,4``.  Prints, for each,
+export: the README's ``export pendulum --c out/ --gains 2,6,4``; the single run: the
+seed sine on the compiled kernel, 20 s, to CSV.  Prints, for each,
 the median wall times, their ratio and the range of per-repeat ratios, and whether
 a replayed process imported SymPy; writes ``out/replay.json``.
 """
@@ -24,6 +25,8 @@ SWEEP = ["sweep", "pendulum", "--reference", "c", "--x0", "y0,0,pi/2", "--grid",
          "c=-0.9:0.9:10", "--grid", "y0=-0.9:0.9:10", "--gains", "2,6,4", "--out",
          "rows.csv", "--no-progress"]
 EXPORT = ["export", "pendulum", "--c", "out", "--gains", "2,6,4"]
+SIMULATE = ["simulate", "pendulum", "--reference", "0.5*sin(0.5*t)", "--x0", "0,0.25,pi/2",
+            "--gains", "2,6,4", "--t-final", "20", "--engine", "numba", "--csv", "run.csv"]
 PROBE = ("import sys\nfrom flatinput.cli import main\ncode = main(sys.argv[1:])\n"
          "print('sympy' in sys.modules, file=sys.stderr)\nsys.exit(code)")
 
@@ -66,7 +69,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
         env = dict(os.environ, FLATINPUT_CACHE=str(folder / "cache"))
-        for name, command in (("sweep", SWEEP), ("export", EXPORT)):
+        for name, command in (("sweep", SWEEP), ("export", EXPORT), ("simulate", SIMULATE)):
             result = results[name] = measure(folder, env, command, repeats)
             print(f"{name}: derived (plan and kernel cached) {result['derived_median_s']:.2f} s, "
                   f"replayed {result['replayed_median_s']:.2f} s, "

@@ -110,3 +110,54 @@ def test_the_same_export_again_writes_the_same_files_without_sympy(folder):
     assert _export(work) == (code, out, True, files)
     _record(work, cache).write_text("[]")                # not a record: derived again
     assert _export(work) == (code, out, True, files)
+
+
+# a hold that does not track in 4 s: its warnings are the loop's probes, after the run
+SIMULATE = ["simulate", "model.yaml", "--reference", "0.9", "--x0", "-0.9,0,pi/2",
+            "--gains", "2,6,4", "--t-final", "4", "--engine", "numba",
+            "--csv", "run.csv", "--json", "run.json"]
+
+
+def _simulate(folder, argv=SIMULATE):
+    """(exit code, stdout, stderr without the probe's line, SymPy imported, the files'
+    bytes)."""
+    done = subprocess.run([sys.executable, "-c", PROBE, *argv], cwd=folder,
+                          capture_output=True, text=True, timeout=600)
+    *said, imported = done.stderr.strip().splitlines()
+    files = [(folder / name).read_bytes() for name in ("run.csv", "run.json")
+             if (folder / name).exists()]
+    return done.returncode, done.stdout, said, imported == "True", files
+
+
+def test_the_same_compiled_run_again_imports_no_sympy_and_says_the_same(folder):
+    work, cache = folder
+    code, out, said, imported, files = _simulate(work)
+    assert code == 0 and imported and "tracked: no" in out and len(files) == 2
+    assert any("warning" in line for line in said)       # the loop's probes, recorded
+    for name in ("run.csv", "run.json"):
+        (work / name).unlink()
+    assert _simulate(work) == (code, out, said, False, files)
+
+
+def test_a_changed_model_or_a_record_of_another_kernel_simulates_as_usual(folder):
+    work, cache = folder
+    first = _simulate(work)
+    record = _record(work, cache)
+    data = json.loads(record.read_text())
+    data["run"]["identity"] = "another loop's kernel"    # a kernel generated for another
+    record.write_text(json.dumps(data))
+    again = _simulate(work)
+    assert again[3] and again[:3] == first[:3] and again[4] == first[4]
+    with open(work / "model.yaml", "a") as model:
+        model.write("# edited\n")
+    edited = _simulate(work)
+    assert edited[3] and edited[:3] == first[:3] and edited[4] == first[4]
+    assert not _simulate(work)[3]
+
+
+def test_the_python_engine_is_not_replayed(folder):
+    work, cache = folder
+    python = [*SIMULATE[:SIMULATE.index("--engine")], "--engine", "python"]
+    assert all(_simulate(work, python)[3] for _ in range(2))
+    assert not [path for path in (cache / "plans").glob("replay-*.json")
+                if _model_of(path).startswith(str(work.resolve()))]

@@ -24,7 +24,8 @@ __all__ = ["main", "load_design", "build_parser"]
 #: command line, the model file and flatinput's code alone): the module and function
 #: that do it, imported only for those commands.
 _REPLAYED = {"sweep": ("..sweeps.replay", "replay"),
-             "export": ("..export.c_files", "replay_export")}
+             "export": ("..export.c_files", "replay_export"),
+             "simulate": (".run_replay", "replay_run")}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -10,7 +10,6 @@ import numpy as np
 
 from ..support.budget import deadline, symbolic_deadline
 from ..errors import OptionError, capped
-from ..results.metrics import Tolerance
 from ..results.tables import numbers_csv
 from ..model.builtin import list_examples, list_models
 from ..model.system import load_model
@@ -26,6 +25,7 @@ from ..studies.compare import compare, parse_controller, step_time_text
 from ..export.c_code import export_c
 from ..export.c_files import record_export
 from ..studies.reproduce import reproduce
+from .run_replay import record_run, show_run
 from .options import (assignments, entries, loop_options, noise_option, numbers, poles_option,
                       sensing_options, sweep_axes, transition)
 
@@ -151,28 +151,10 @@ def simulate_command(args: argparse.Namespace) -> int:
     result = simulate(result_design, ExpressionReference(args.reference), x0,
                       integrator=args.integrator, engine=args.engine,
                       **loop_options(args), **noise_option(args, per_channel=True))
-    if args.json:
-        atomic_text(args.json, json_text(result.to_dict(), indent=1))
-    if args.csv:
-        x = np.asarray(result.x).reshape(len(result.t), -1)
-        atomic_text(args.csv, numbers_csv(
-            ["t", *(s.name for s in system.states), "u", "u_f", "y", "y_ref", "error"],
-            [result.t, *x.T, result.u, result.u_f, result.y, result.y_ref, result.error]))
-    if args.plot:
-        from ..results.plotting import plot_run   # matplotlib only when a figure is asked for
-        plot_run(result, args.plot)
-    for warning in result.warnings:
-        print(f"flatinput: warning: {warning}", file=sys.stderr)
-    when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
-    print(f"status: {result.status}{when}: {result.message}")
-    settled = result.metrics["rms_error_settled"]
-    bound = float(Tolerance(args.tolerance, args.tolerance_floor).bound(
-        result.metrics["reference_range"], result.metrics["initial_error"]))
-    print(f"tracked: {'yes' if result.tracked else 'no'} (settled RMS error "
-          f"{'-' if settled is None else f'{settled:.3g}'}, tolerance {bound:.3g})")
-    for key, value in result.metrics.items():
-        print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
-    return 0 if result.status == "ok" else 1
+    key = getattr(args, "replay", None)        # (main's: the record of this command line)
+    if key is not None:
+        record_run(key, args.model, system.source, result, args.json, args.csv, args.plot)
+    return show_run(result, args.json, args.csv, args.plot)
 
 
 def sweep_command(args: argparse.Namespace) -> int:

@@ -18,6 +18,7 @@ anything else (baselines, NMPC, integrators other than RK4) runs on the Python e
 
 from __future__ import annotations
 
+import hashlib
 import sys
 import time
 
@@ -30,12 +31,12 @@ from ..symbolic.kernels import kernel_expressions, numeric_model
 from ..laws.registry import compensator_for, sees_noise
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes, clear_cache, identity_line,
                            kernel_name, store_kernel)
-from .kernel_runs import (call_kernel, kernel_threads, load_kernel, metrics_from_kernel,
+from .kernel_runs import (kernel_threads, load_kernel, metrics_from_kernel,
                           numba_available, run_kernel)
 from ..program import python_source
 from ..program.actuator import actuator
 from ..program.closed_loop import ROW, run, signum
-from ..program.records import Record, settings_of
+from ..program.records import settings_of
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, worst
@@ -46,7 +47,8 @@ from ..laws.sensing import loop_inputs, observer_functions, sensing_functions
 from ..program.shaped import shaped_functions
 from ..symbolic.printers import python_function as _function
 from ..laws.stepgen import controller_step, names as _names
-from ..results.metrics import METRIC_NAMES, TIMING_METRICS
+from ..results.metrics import METRIC_NAMES
+from .compiled_run import CompiledRun
 from .references import Constant, ExpressionReference, time_derivatives
 from ..results.run import SimulationResult
 
@@ -247,31 +249,24 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
         return compiled_sweep_kernel(design, comp, derivatives, [sp.Symbol(v) for v in names],
                                      [*names, *map(str, lifted)], shaped=shaped,
                                      noisy=noisy, feedforward=feedforward,
-                                     sampled=sampled, sensing=spec.sensing)[0]
+                                     sampled=sampled, sensing=spec.sensing,
+                                     identity=identity)[0]
     feedforward = spec.controller == "feedforward"
     key = (family, spec.controller, spec.compensator, tuple(gains), spec.dt,
            tuple(sorted((shaped or sampled or {}).items())), noisy, spec.measured,
            spec.observer, spec.sensing["constant"], spec.sensing["predicted"])
+    # (what a record of this run is checked against where it loads the kernel)
+    identity = hashlib.sha256(repr((design.recipe.fingerprint(), key)).encode()
+                              ).hexdigest()[:24]
     module = design.derived("compiled_run", key, compile_run)
     model = numeric_model(design, plant_parameters)
-    plant = np.array([[model.plant_parameters[p.name] for p in design.system.parameters]])
-    record = Record(spec.samples * spec.substeps + 1, n)
-    values = np.array([[*x0, *numbers]], dtype=float)
-    raw = call_kernel(module, "run_record", values, plant.reshape(1, -1),
-                      np.asarray(gains, float), settings_of(spec), *inputs, *record.arrays())
-    status, when, metrics, last = Record.outcome(raw[0], h)
-    metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
-    t = np.arange(last) * h
-    xs, us, ufs, ys, yr = record.xs, record.us, record.ufs, record.ys, record.yr
-    message = {"ok": "the run completed", "singular": "the compensator had no solution",
-               "diverged": "state left the divergence bound or became non-finite",
-               "left_domain": "the state left the design domain (or det Q = 0)"}[status]
-    return SimulationResult(t, xs[:last], us[:last], ufs[:last], ys[:last], yr[:last],
-                            yr[:last] - ys[:last], status, when,
-                            message if when is None else f"{message} at t = {when:.6g}",
-                            metrics, spec.settings(x0, reference, model.plant_parameters,
-                                                   noise_std),
-                            tracked=spec.verdict(status, metrics))
+    plant = [model.plant_parameters[p.name] for p in design.system.parameters]
+    return CompiledRun(module.__name__, module.KERNEL_OF, (*map(float, x0), *numbers),
+                       tuple(plant), tuple(map(float, gains)), tuple(settings_of(spec)),
+                       tuple(tuple(map(tuple, np.atleast_2d(rows))) for rows in inputs),
+                       spec.samples * spec.substeps + 1, n, h,
+                       spec.settings(x0, reference, model.plant_parameters, noise_std)
+                       ).run(module)
 
 
 def shaped_options(spec) -> dict | None:

@@ -17,7 +17,7 @@ from ..errors import DesignError, OptionError
 from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER, check_law
 from .sensing import check_sensing, estimated_constant
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
-from ..results.metrics import METRIC_NAMES, Tolerance, tracked
+from ..results.metrics import METRIC_NAMES, Tolerance
 
 if TYPE_CHECKING:
     from ..symbolic.design import FlatInputDesign
@@ -237,10 +237,7 @@ class LoopSpec:
 
     def verdict(self, status: str, metrics: dict) -> bool:
         """Whether a run with this status and these metrics tracked."""
-        rms = metrics.get("rms_error_settled")
-        return bool(tracked([status], [math.nan if rms is None else rms],
-                            [metrics["reference_range"]], self.tolerance,
-                            [metrics["initial_error"]])[0])
+        return self.tolerance.verdict(status, metrics)
 
 
 def actuator_limits(system, u_min=None, u_max=None, du_max=None) -> tuple:

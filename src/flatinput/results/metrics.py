@@ -75,6 +75,14 @@ class Tolerance:
         value = np.maximum(self.floor, self.relative * scale)
         return float(value) if value.ndim == 0 else value
 
+    def verdict(self, status: str, metrics: dict) -> bool:
+        """Whether one run with this status and these metrics (``rms_error_settled``,
+        ``reference_range``, ``initial_error``; None where not measured) tracked."""
+        rms = metrics.get("rms_error_settled")
+        return bool(tracked([status], [math.nan if rms is None else rms],
+                            [metrics["reference_range"]], self,
+                            [metrics["initial_error"]])[0])
+
     def describe(self) -> str:
         return (f"settled RMS error <= max({self.floor:g}, {self.relative:g} x max(range of y*, "
                 "|y*(0) - y(0)|))")

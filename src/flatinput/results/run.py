@@ -39,6 +39,10 @@ class SimulationResult:
         The options the run used.
     warnings : list of str
         What the run noticed that did not stop it.
+    compiled_run : CompiledRun or None
+        On the compiled kernel (``engine="numba"``): the kernel's call that gave this
+        result, as plain data (:class:`flatinput.engines.compiled_run.CompiledRun`),
+        which makes the run again without the design; None on other engines.
     """
 
     t: np.ndarray
@@ -55,6 +59,7 @@ class SimulationResult:
     settings: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     tracked: bool = False
+    compiled_run: object = field(default=None, repr=False, compare=False)
 
     @property
     def success(self) -> bool:

@@ -1,0 +1,88 @@
+"""One run on the compiled kernel as plain data: the kernel and its arguments, and
+nothing of the design.
+
+:func:`flatinput.engines.codegen.simulate_compiled` builds a :class:`CompiledRun`
+and runs it; the result keeps it (``SimulationResult.compiled_run``), so that the
+same run can be made again from JSON with NumPy and the cached kernel alone, as
+``flatinput simulate ... --engine numba`` does when it is repeated (no SymPy, as
+:class:`~flatinput.sweeps.compiled.CompiledSweep` does for sweeps).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .kernel_runs import call_kernel, load_kernel
+from ..program.records import Record
+from ..results.metrics import TIMING_METRICS, Tolerance
+from ..results.run import SimulationResult
+
+__all__ = ["CompiledRun"]
+
+_MESSAGES = {"ok": "the run completed", "singular": "the compensator had no solution",
+             "diverged": "state left the divergence bound or became non-finite",
+             "left_domain": "the state left the design domain (or det Q = 0)"}
+
+
+@dataclass(frozen=True)
+class CompiledRun:
+    """The arguments of one call of a kernel's ``run_record``, and what its result needs
+    besides the recorded arrays."""
+
+    name: str                 # the kernel module's name in the cache
+    identity: str             # what it was generated from (checked where it is loaded)
+    values: tuple             # x0, then the reference's numbers
+    plant: tuple              # the simulated plant's parameter values
+    gains: tuple
+    settings: tuple           # :func:`flatinput.program.records.settings_of`
+    inputs: tuple             # the noise rows and the filter's settings, where there are
+    rows: int                 # integrator rows of the record
+    n: int                    # states
+    h: float
+    run_settings: dict        # ``SimulationResult.settings``
+
+    def to_json(self) -> dict:
+        """A JSON-able dict (:meth:`from_json` reads it back)."""
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> "CompiledRun":
+        """The run of :meth:`to_json`'s ``data``; a KeyError, TypeError or ValueError
+        where it is not one."""
+        floats = lambda values: tuple(map(float, values))     # noqa: E731
+        settings = data["run_settings"]
+        if not isinstance(settings, dict):
+            raise TypeError("run_settings is not a mapping")
+        return cls(str(data["name"]), str(data["identity"]), floats(data["values"]),
+                   floats(data["plant"]), floats(data["gains"]), floats(data["settings"]),
+                   tuple(tuple(map(floats, rows)) for rows in data["inputs"]),
+                   int(data["rows"]), int(data["n"]), float(data["h"]), settings)
+
+    def kernel(self):
+        """The kernel module, or None where it is not in the cache as generated."""
+        return load_kernel(self.name, self.identity)
+
+    def run(self, module=None) -> SimulationResult:
+        """The run's result (its ``warnings`` empty: they are the caller's); ``module``
+        is the kernel where it is loaded already."""
+        module = self.kernel() if module is None else module
+        if module is None:
+            raise RuntimeError(f"the kernel {self.name} is no longer in the cache")
+        record = Record(self.rows, self.n)
+        raw = call_kernel(module, "run_record", np.array([self.values]),
+                          np.array([self.plant]).reshape(1, -1), np.array(self.gains),
+                          np.array(self.settings),
+                          *(np.array(rows, dtype=float) for rows in self.inputs),
+                          *record.arrays())
+        status, when, metrics, last = Record.outcome(raw[0], self.h)
+        metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
+        t = np.arange(last) * self.h
+        ys, yr = record.ys[:last], record.yr[:last]
+        message = _MESSAGES[status] + ("" if when is None else f" at t = {when:.6g}")
+        tolerance = self.run_settings["tolerance"]
+        verdict = Tolerance(tolerance["relative"], tolerance["floor"]).verdict(status, metrics)
+        return SimulationResult(t, record.xs[:last], record.us[:last], record.ufs[:last], ys,
+                                yr, yr - ys, status, when, message, metrics,
+                                dict(self.run_settings), tracked=verdict, compiled_run=self)
