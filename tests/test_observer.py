@@ -17,6 +17,7 @@ import scipy.linalg
 import flatinput as fi
 from flatinput.cli import main
 from flatinput.engines.codegen import numba_available
+from flatinput.engines.compiled_run import CompiledRun
 from flatinput.laws.sensing import observer_row, python_sensing
 from flatinput.laws.spec import LoopSpec
 from flatinput.program import python_functions
@@ -230,6 +231,9 @@ def test_every_engine_runs_the_same_filter(pendulum, controller, compensator):
                         noise={"std": 1e-3, "seed": 5}) for engine in ("python", "numba")]
     np.testing.assert_allclose(runs[0].u, runs[1].u, atol=1e-9)
     np.testing.assert_allclose(runs[0].x, runs[1].x, atol=1e-9)
+    # the kernel's call as a record keeps (simulate's replay): the same run again
+    again = CompiledRun.from_json(json.loads(json.dumps(runs[1].compiled_run.to_json()))).run()
+    assert np.array_equal(again.u, runs[1].u) and again.metrics == runs[1].metrics
 
 
 @needs_numba

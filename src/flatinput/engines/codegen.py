@@ -263,7 +263,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     plant = [model.plant_parameters[p.name] for p in design.system.parameters]
     return CompiledRun(module.__name__, module.KERNEL_OF, (*map(float, x0), *numbers),
                        tuple(plant), tuple(map(float, gains)), tuple(settings_of(spec)),
-                       tuple(tuple(map(tuple, np.atleast_2d(rows))) for rows in inputs),
+                       tuple(np.asarray(rows, dtype=float).tolist() for rows in inputs),
                        spec.samples * spec.substeps + 1, n, h,
                        spec.settings(x0, reference, model.plant_parameters, noise_std)
                        ).run(module)

@@ -37,7 +37,7 @@ class CompiledRun:
     plant: tuple              # the simulated plant's parameter values
     gains: tuple
     settings: tuple           # :func:`flatinput.program.records.settings_of`
-    inputs: tuple             # the noise rows and the filter's settings, where there are
+    inputs: tuple             # the noise rows and the filter's settings (nested lists)
     rows: int                 # integrator rows of the record
     n: int                    # states
     h: float
@@ -57,7 +57,7 @@ class CompiledRun:
             raise TypeError("run_settings is not a mapping")
         return cls(str(data["name"]), str(data["identity"]), floats(data["values"]),
                    floats(data["plant"]), floats(data["gains"]), floats(data["settings"]),
-                   tuple(tuple(map(floats, rows)) for rows in data["inputs"]),
+                   tuple(_array(rows).tolist() for rows in data["inputs"]),
                    int(data["rows"]), int(data["n"]), float(data["h"]), settings)
 
     def kernel(self):
@@ -74,7 +74,7 @@ class CompiledRun:
         raw = call_kernel(module, "run_record", np.array([self.values]),
                           np.array([self.plant]).reshape(1, -1), np.array(self.gains),
                           np.array(self.settings),
-                          *(np.array(rows, dtype=float) for rows in self.inputs),
+                          *(_array(rows) for rows in self.inputs),
                           *record.arrays())
         status, when, metrics, last = Record.outcome(raw[0], self.h)
         metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
@@ -86,3 +86,12 @@ class CompiledRun:
         return SimulationResult(t, record.xs[:last], record.us[:last], record.ufs[:last], ys,
                                 yr, yr - ys, status, when, message, metrics,
                                 dict(self.run_settings), tracked=verdict, compiled_run=self)
+
+
+def _array(rows) -> np.ndarray:
+    """An argument of the loop after ``settings``: a noise row per scenario (2-D) or the
+    filter's settings (1-D); a ValueError for anything else."""
+    array = np.array(rows, dtype=float)
+    if array.ndim not in (1, 2):
+        raise ValueError("a loop argument is a row or a table of numbers")
+    return array
