@@ -212,7 +212,7 @@ def test_implicit_converges_at_first_order_where_exact_lags():
         errors[name] = []
         for dt in (0.04, 0.02, 0.01, 0.005):
             r = fi.simulate(d, "0.5*sin(0.5*t)", [0] * 4, 30.0, dt=dt, h=dt / 5,
-                            compensator=name, poles=[-2] * 4)
+                            compensator=name, poles=[-2] * 4, controller="feedback")
             assert r.status == "ok"
             errors[name].append(r.metrics["max_error_settled"])
         assert errors[name][-1] == pytest.approx(

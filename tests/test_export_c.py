@@ -237,9 +237,11 @@ def test_c_step_solves_an_equation_by_newton_as_the_simulator_does(tmp_path):
     d = fi.design(system)
     compensator = make_compensator("exact", numeric_model(d), 0.1)
     assert compensator.solution == "newton" and compensator.unsupported("c") is None
-    fi.export_c(d, tmp_path, compensator="exact", gains=[2, 3], name="newton")
+    fi.export_c(d, tmp_path, compensator="exact", gains=[2, 3], name="newton",
+                controller="feedback")
     lib = _build(tmp_path, "newton")
-    result = fi.simulate(d, "0.5*sin(t)", [0.0, 0.5], 10.0, gains=[2, 3], compensator="exact")
+    result = fi.simulate(d, "0.5*sin(t)", [0.0, 0.5], 10.0, gains=[2, 3], compensator="exact",
+                         controller="feedback")
     assert result.status == "ok" and result.tracked
     c = mirrored(lib, "newton", _controller_struct(2, 0, []))
     lib.newton_controller_init(ctypes.byref(c), ctypes.c_double(0.0))

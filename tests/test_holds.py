@@ -71,7 +71,7 @@ def test_a_run_that_does_not_track_says_its_loop_does_not_hold(maglev):
     warning says so; the sampled law tracks, and its probe (not run for a tracked run)
     holds."""
     x0 = list(maglev.system.initial_state)               # (0.05, 0, 6.2642): next to HELD
-    run = fi.simulate(maglev, "0.05", x0, 2.0, dt=0.01, h=0.001)
+    run = fi.simulate(maglev, "0.05", x0, 2.0, dt=0.01, h=0.001, controller="feedback")
     assert not run.tracked
     [warning] = run.warnings
     assert warning.startswith("the sampled loop does not hold y* = 0.05 at dt = 0.01: from "
@@ -103,7 +103,7 @@ def test_an_untracked_sweep_says_which_values_its_loop_does_not_hold():
     d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
     table = sweep(d, "1 + A*sin(2*t)", ["6.66667", "1"], values={"A": [0.02, 0.05]},
                   t_final=0.5, dt=0.001, h=0.0001, poles=[-10, -10], u_init=233.333,
-                  compensator="exact", engine="python")
+                  compensator="exact", engine="python", controller="feedback")
     assert not table["tracked"].any()
     held = [w for w in table.warnings if "does not hold" in w]
     assert len(held) == 1 and held[0].startswith(

@@ -65,11 +65,11 @@ def test_a_failing_numeric_step_names_the_expression():
 
 @pytest.mark.parametrize("x0, u_init", [((2.5, 1.0), 25.0), ((6.66667, 1.0), 233.333)])
 def test_a_run_that_stays_in_the_domain_without_tracking_is_not_tracked(x0, u_init):
-    """Van de Vusse CSTR on both branches at dt = 0.01 h: status ok, but the settled
+    """Van de Vusse CSTR on both branches at dt = 0.01 h, continuous law: status ok, the settled
     error is about half the reference's amplitude, so not tracked."""
     d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
     r = fi.simulate(d, "1.0 + 0.05*sin(2*t)", x0, 5.0, dt=0.01, h=0.001, poles=[-10, -10],
-                    u_init=u_init, compensator="exact")
+                    u_init=u_init, compensator="exact", controller="feedback")
     assert r.status == "ok" and not r.tracked
     assert r.metrics["reference_range"] == pytest.approx(0.1, rel=1e-3)
     assert r.metrics["rms_error_settled"] > 0.005          # the default bound, 5 % of 0.1
@@ -165,13 +165,14 @@ def test_pendulum_holds_are_singular_and_analyze_writes_json(tmp_path, capsys):
 
 def test_simulate_warns_where_the_internal_dynamics_are_not_stable():
     d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
-    options = dict(dt=0.01, h=0.001, poles=[-10, -10], compensator="exact")
+    options = dict(dt=0.01, h=0.001, poles=[-10, -10], compensator="exact", controller="feedback")
     unstable = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [2.5, 1.0], 5.0, u_init=25.0, **options)
     assert any("unstable branch" in w for w in unstable.warnings)
     assert any("fast for dt = 0.01" in w for w in unstable.warnings)   # |lambda| ~ 250-290
     assert unstable.to_dict()["warnings"] == unstable.warnings
     stable = fi.simulate(d, "1.0 + 0.05*sin(2*t)", [6.66667, 1.0], 5.0, u_init=233.333,
-                         dt=0.001, h=0.0001, poles=[-10, -10], compensator="exact")
+                         dt=0.001, h=0.0001, poles=[-10, -10], compensator="exact",
+                         controller="feedback")
     assert not any("branch" in w or "fast" in w for w in stable.warnings)
     # next to the stable branch, |lambda| dt = 0.25: and yet the continuous law leaves
     # the domain, because its sampled loop does not hold the values (radius 1.16): the
@@ -223,7 +224,7 @@ def test_sweep_warns_about_the_internal_dynamics_of_its_references():
     d = fi.design(fi.load_model(MODELS / "cstr_vdv.yaml"))
     table = sweep(d, "1 + A*sin(2*t)", ["6.66667", "1"], values={"A": [0.02, 0.05]},
                   t_final=1.0, dt=0.01, h=0.001, poles=[-10, -10], u_init=233.333,
-                  compensator="exact", engine="python")
+                  compensator="exact", engine="python", controller="feedback")
     assert len(table["status"]) == 2
     assert any("fast for dt = 0.01" in w for w in table.warnings)
 
@@ -236,6 +237,7 @@ def test_cli_sweep_prints_the_internal_dynamics_warnings(tmp_path, capsys):
     assert main(["sweep", str(MODELS / "cstr_vdv.yaml"), "--reference", "1 + A*sin(2*t)",
                  "--x0", "2.5,1.0", "--values", "A=0.02,0.05", "--t-final", "1", "--dt", "0.01",
                  "--h", "0.001", "--poles=-10,-10", "--u-init", "25", "--compensator", "exact",
+                 "--controller", "feedback",
                  "--engine", "python", "--out", str(tmp_path / "v.csv")]) in (0, 1)
     captured = capsys.readouterr()
     assert ("warning: in some scenarios: an internal eigenvalue -250 (at y* = 1) is fast for "

@@ -46,9 +46,10 @@ def test_nmpc_tracks_where_the_flat_input_laws_are_refused(motor):
     run = fi.simulate(motor, "5", [0.0, 0.0], controller="nmpc", **RUN)
     assert run.status == "ok" and run.tracked and run.warnings == []
     with pytest.raises(fi.UnobservableError):
-        fi.simulate(motor, "5", [0.0, 0.0], **RUN)          # feedback, from the system
+        fi.simulate(motor, "5", [0.0, 0.0], **RUN)          # the default law, from the system
     d = fi.design(motor, require_flat_input=False)
-    with pytest.raises(fi.DesignError, match="feedback controller needs a flat input; "
+    with pytest.raises(fi.DesignError, match=r"default controller \(auto: sampled or "
+                                             r"feedback\) needs a flat input; "
                                              "these do not: .*nmpc"):
         fi.simulate(d, "5", [0.0, 0.0], **RUN)
     linear = fi.simulate(d, "5", [0.0, 0.0], controller="linear", **RUN)

@@ -226,3 +226,23 @@ def test_simulate_on_the_command_line_with_either_engine(tmp_path):
         runs[engine] = json.loads(out.read_text())
     assert runs["python"]["status"] == runs["numba"]["status"] == "ok"
     assert np.max(np.abs(np.subtract(runs["python"]["u"], runs["numba"]["u"]))) < 1e-9
+
+
+def test_the_default_is_the_sampled_law_where_the_relative_degree_is_regular(pendulum):
+    """``auto``: maglev (regular) runs the sampled law, to its accuracy, and says so;
+    the pendulum (singular at u = 0) the continuous law; so does a regular plant whose
+    poles have no real one; a law's options need the law named."""
+    from flatinput.errors import OptionError
+    from flatinput.laws.registry import default_controller
+    maglev, tanks = design_of("maglev"), design_of("twotank")
+    run = fi.simulate(maglev, **MAGLEV)
+    assert run.settings["controller"] == "sampled"
+    assert run.metrics["rms_error_settled"] == settled(maglev, "sampled", MAGLEV) < 1e-6
+    assert default_controller(pendulum, [2, 6, 4]) == "feedback"
+    seed = fi.simulate(pendulum, "0.3", [0.2, 0, math.pi / 2], 4.0, gains=[2, 6, 4])
+    assert seed.settings["controller"] == "feedback"
+    assert default_controller(tanks, [2.0, 3.0]) == "sampled"         # poles -1, -2
+    assert default_controller(tanks, [2.0, 2.0]) == "feedback"        # poles -1 +- 1j
+    with pytest.raises(OptionError, match="name it") as error:
+        fi.simulate(maglev, controller_options={"substeps": 4}, **MAGLEV)
+    assert error.value.field == "controller_options"

@@ -44,7 +44,7 @@ def test_linear_tracking_converges_with_dt():
     errors = []
     for dt in (0.1, 0.05, 0.025, 0.0125):
         r = fi.simulate(d, "sin(t)", [0, 0, 0], 20.0, dt=dt, h=dt / 10, compensator="exact",
-                        poles=[-2, -2, -2])
+                        poles=[-2, -2, -2], controller="feedback")
         assert r.status == "ok"
         errors.append(r.metrics["max_error_settled"])
     orders = [math.log2(a / b) for a, b in zip(errors, errors[1:])]
@@ -124,11 +124,15 @@ def test_left_domain_reported_at_the_right_time():
 def test_diverging_run_is_reported():
     d = cached_design("linear3")
     r = fi.simulate(d, "1", [0, 0, 0], 20.0, dt=0.1, h=0.01, compensator="exact",
-                    poles=[-40, -40, -40])
+                    poles=[-40, -40, -40], controller="feedback")
     assert r.status == "diverged"
     assert 0 < r.status_time < 20
     assert np.max(np.abs(r.x)) <= 1e6
     _no_nan(r)
+    # the default law there, which predicts over the hold, holds it
+    held = fi.simulate(d, "1", [0, 0, 0], 20.0, dt=0.1, h=0.01, compensator="exact",
+                       poles=[-40, -40, -40])
+    assert held.settings["controller"] == "sampled" and held.tracked
 
 
 def test_initial_state_outside_domain():

@@ -169,11 +169,14 @@ def _add_export_command(commands) -> None:
                      choices=[k for k, cls in COMPENSATORS.items() if "c" in cls.exports])
     exp.add_argument("--dt", type=float, default=0.1, help="controller period (default 0.1)")
     exp.add_argument("--controller", default=DEFAULT_CONTROLLER,
-                     choices=[k for k, cls in CONTROLLERS.items() if "c" in cls.exports],
-                     help="feedback, shaped (the demand shaped by a rollout search; its "
-                          "step takes the reference previewed over the horizon), sampled, "
-                          "or inversion (tables for one reference: --transition or "
-                          "--reference, and --t-final)")
+                     choices=[DEFAULT_CONTROLLER,
+                              *(k for k, cls in CONTROLLERS.items() if "c" in cls.exports)],
+                     help="auto (the default: sampled, or feedback where the relative "
+                          "degree is singular on the domain), sampled (its step takes the "
+                          "reference at t, t + dt/2, t + dt), feedback, shaped (the demand "
+                          "shaped by a rollout search; its step takes the reference "
+                          "previewed over the horizon), or inversion (tables for one "
+                          "reference: --transition or --reference, and --t-final)")
     exp.add_argument("--controller-options", metavar="NAME=V,...",
                      help="the shaped controller's options, baked into the code: horizon "
                           "(20), delta (1), substeps (1), domain_margin (0.02), root_margin "
@@ -236,9 +239,13 @@ def _add_loop_options(sim) -> None:
     gains.add_argument("--gains", metavar="L0,L1,...", help="error-dynamics gains lambda_i")
     gains.add_argument("--poles", metavar="P1,P2,...",
                        help="error-dynamics poles (default all at -1), as --poles=-1+1j,-1-1j,-2")
-    sim.add_argument("--controller", choices=CONTROLLERS, default=DEFAULT_CONTROLLER,
-                     help="flat-input feedback/feedforward, shaped (feedback with the demand "
-                          "shaped by a rollout search), or a baseline (default feedback)")
+    sim.add_argument("--controller", choices=[DEFAULT_CONTROLLER, *CONTROLLERS],
+                     default=DEFAULT_CONTROLLER,
+                     help="auto (the default: sampled, u[k] by what holding it does, or "
+                          "feedback where the relative degree is singular on the domain), "
+                          "sampled, feedback (the demand at t_k), feedforward, shaped "
+                          "(feedback with the demand shaped by a rollout search), nmpc, or "
+                          "a baseline")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default=DEFAULT_COMPENSATOR,
                      help="the dynamic compensator (default %(default)s, the most tracked "
                           "cases of the public grid; paper is the seed's rule)")

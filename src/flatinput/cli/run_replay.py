@@ -48,6 +48,7 @@ def show_run(result, json_path=None, csv_path=None, plot_path=None) -> int:
         metrics["reference_range"], metrics["initial_error"])
     print(f"tracked: {'yes' if result.tracked else 'no'} (settled RMS error "
           f"{'-' if settled is None else f'{settled:.3g}'}, tolerance {bound:.3g})")
+    print(f"controller: {result.settings['controller']}")      # (what auto chose)
     for key, value in metrics.items():
         print(f"  {key}: {value:.6g}" if isinstance(value, float) else f"  {key}: {value}")
     return 0 if result.status == "ok" else 1

@@ -75,11 +75,12 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         Integrator step; ``dt / h`` must be an integer.  Samples are returned
         at every step.
     controller : str
-        ``"feedback"`` (feedback linearisation with full state feedback) or
-        ``"feedforward"`` (open loop, u_f* = Psi_uf(y*) through the prefilter)
-        for the flat-input design; or a baseline of :mod:`flatinput.laws.baselines`
-        (``"static"``, ``"switched"``, ``"approximate"``, ``"linear"``), which
-        ignore ``compensator`` and record u_f = 0.
+        A key of :data:`~flatinput.laws.registry.CONTROLLERS`: ``"sampled"`` (u[k] by
+        what holding it does), ``"feedback"`` (the demand at t_k), ``"shaped"``,
+        ``"feedforward"``, a baseline (these record u_f = 0), ``"nmpc"``, ...; or
+        ``"auto"``, the default: ``"sampled"``, or ``"feedback"`` where the relative
+        degree is singular on the domain (:func:`~flatinput.laws.registry.default_controller`;
+        ``settings["controller"]`` says which ran).
     compensator : str
         Discrete compensator rule, a key of
         :data:`~flatinput.laws.compensators.COMPENSATORS`: ``"paper"``, ``"exact"``,
@@ -140,11 +141,10 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (the
-        feedback, shaped and feedforward laws with any compensator, RK4, a
-        reference given as an expression or a constant, a closed-form flat I/O
-        form); the first call per reference shape compiles (seconds, then cached
-        on disk; the reference's numbers are arguments), later calls take well
-        under a millisecond.  Same results to about 1e-9.
+        flat-input laws with any compensator, RK4, a reference given as an
+        expression or a constant); the first call per reference shape compiles
+        (seconds, then cached on disk), later calls take well under a millisecond.
+        Same results to about 1e-9.
 
     Returns
     -------
@@ -182,8 +182,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     reference = as_reference(reference).require(design.n)
     noise_std, noise_seed = parse_noise(noise)
     if engine == "numba":
-        reason = (unsupported("numba", controller, compensator, integrator)
-                  or CONTROLLERS[controller].design_reason(design, "numba")
+        reason = (unsupported("numba", spec.controller, compensator, integrator)
+                  or CONTROLLERS[spec.controller].design_reason(design, "numba")
                   or (None if design.io_flat is not None else
                       "the compiled single run records u_f from a closed-form flat I/O form")
                   or (None if numba_available() else "numba, which is not installed here (it "

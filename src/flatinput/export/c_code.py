@@ -52,7 +52,8 @@ from ..laws.sampled import sampled_order
 from ..program.shaped import refinement_steps, shaping_offsets
 from ..laws.stepgen import controller_step
 from ..symbolic.kernels import numeric_model
-from ..laws.registry import CONTROLLERS, DEFAULT_CONTROLLER, check_law, unsupported
+from ..laws.registry import (CONTROLLERS, DEFAULT_CONTROLLER, check_law,
+                              resolve_controller, unsupported)
 from ..laws.sensing import check_sensing, estimated_constant
 from ..laws.spec import actuator_limits
 from ..program.loop import positive, resolve_gains
@@ -151,6 +152,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     prefix = c_identifier(name or system.identifier)
     dt = positive(dt, "dt")
     check_law(controller, compensator)
+    lam = list(resolve_gains(n, gains, poles))
+    controller = resolve_controller(controller, design, lam, controller_options)
     shaped, sampled = controller == "shaped", controller == "sampled"
     if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
         raise DesignError(unsupported("c", controller, compensator))
@@ -169,7 +172,6 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         covered = [k for k, cls in COMPENSATORS.items() if "c" in cls.exports]
         raise DesignError(f"the C export covers the {', '.join(covered)} compensators, "
                           f"not {compensator!r}: {reason}")
-    lam = list(resolve_gains(n, gains, poles))
     comp = make_compensator(compensator, numeric_model(design), dt, lam)
     reason = comp.unsupported("c")                       # and what this design rules out
     if reason:

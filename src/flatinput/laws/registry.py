@@ -24,7 +24,7 @@ from .nmpc import NonlinearMPC
 from .sampled import SampledFeedbackController
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "DEFAULT_CONTROLLER", "ENGINES",
-           "check_law",
+           "check_law", "default_controller", "resolve_controller",
            "needs_flat_input", "compensator_for", "make_law", "sees_noise", "unsupported"]
 
 #: Controllers by name: the flat-input ones, then the baselines.
@@ -35,12 +35,51 @@ CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "inversion": InversionController,
                                             **BASELINES, "nmpc": NonlinearMPC}
 
-#: The law every command runs unless told otherwise.
-DEFAULT_CONTROLLER = "feedback"
+#: The law every command runs unless told otherwise: the design chooses
+#: (:func:`default_controller`).
+DEFAULT_CONTROLLER = "auto"
+
+#: The laws ``auto`` may stand for.
+AUTO_LAWS = ("sampled", "feedback")
 
 #: Simulation engines: the reference (the step program run as Python, any law as a
 #: callable) and the compiled kernel (the same program jitted by numba).
 ENGINES = ("python", "numba")
+
+
+def default_controller(design, gains) -> str:
+    """The law ``controller="auto"`` (the default) runs on ``design`` with ``gains``.
+
+    The sampled-data law (``sampled``), which accounts for the zero-order hold: on the
+    textbook plants of docs/controllers.md it settles 10^2 to 10^4 times closer than the
+    continuous law, within 10x of NMPC in the same loop.  The continuous feedback law
+    (``feedback``) where the design shows the relative degree singular somewhere on
+    the domain (the seed's pendulum, the ball and beam: there the sampled law keeps the
+    public grid's count but stalls from some starts, the README's sensor start among
+    them, where the continuous law tracks), or where the gains' poles include no real
+    one, which the sampled law needs.
+    """
+    from ..program.sampled import sampled_coefficients
+    if design.relative_degree_singular_set.on_domain == "vanishes":
+        return "feedback"
+    try:
+        sampled_coefficients(gains, 1.0)
+    except OptionError:
+        return "feedback"
+    return "sampled"
+
+
+def resolve_controller(controller: str, design, gains, options=None) -> str:
+    """``controller``, or for ``"auto"`` the law :func:`default_controller` chooses on
+    ``design`` with ``gains`` (an OptionError where ``options`` are given: they are
+    one law's, so that law must be named)."""
+    if controller != "auto":
+        return controller
+    if options:
+        raise OptionError("controller options belong to one law: name it with the "
+                          "controller (the default, auto, lets the design choose)",
+                          field="controller_options")
+    return default_controller(design, gains)
 
 
 def needs_flat_input(controller: str) -> bool:
@@ -51,9 +90,9 @@ def needs_flat_input(controller: str) -> bool:
 
 def check_law(controller: str, compensator: str) -> None:
     """Raise an OptionError naming the option when a name is unknown."""
-    if controller not in CONTROLLERS:
+    if controller not in CONTROLLERS and controller != DEFAULT_CONTROLLER:
         raise OptionError(f"unknown controller {controller!r} (choose from "
-                         f"{', '.join(CONTROLLERS)})", field="controller")
+                         f"{DEFAULT_CONTROLLER}, {', '.join(CONTROLLERS)})", field="controller")
     if compensator not in COMPENSATORS:
         raise OptionError(f"unknown compensator {compensator!r} (choose from "
                          f"{', '.join(COMPENSATORS)})", field="compensator")
@@ -67,6 +106,9 @@ def unsupported(target: str, controller: str, compensator: str,
     The classes decide; what a design rules out (a polynomial of degree > 2 in C)
     the compensator built for it says, :meth:`Compensator.unsupported`.
     """
+    if controller == DEFAULT_CONTROLLER:        # where it runs, each law it may be can
+        return next(filter(None, (unsupported(target, law, compensator, integrator)
+                                  for law in AUTO_LAWS)), None)
     law = CONTROLLERS[controller]
     if target == "c":
         if "c" not in law.exports:
@@ -86,7 +128,8 @@ def unsupported(target: str, controller: str, compensator: str,
 def sees_noise(controller: str, noise) -> bool:
     """Whether a loop of ``controller`` draws measurement noise: some is asked for (a
     level, or a swept column) and the law measures the state (feedforward does not)."""
-    return bool(noise) and CONTROLLERS[controller].uses_measurement
+    laws = AUTO_LAWS if controller == DEFAULT_CONTROLLER else (controller,)
+    return bool(noise) and any(CONTROLLERS[law].uses_measurement for law in laws)
 
 
 def compensator_for(model, spec) -> Compensator:

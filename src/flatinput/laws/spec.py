@@ -14,7 +14,8 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Mapping, Sequence
 
 from ..errors import DesignError, OptionError
-from .registry import CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER, check_law
+from .registry import (CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER, check_law,
+                       needs_flat_input, resolve_controller)
 from .sensing import check_sensing, estimated_constant
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from ..results.metrics import METRIC_NAMES, Tolerance
@@ -45,7 +46,9 @@ class LoopSpec:
     t_final, dt, h : float
         End time, controller period (zero-order hold), integrator step.
     controller, compensator : str
-        Names of the control law and of the discrete compensator.
+        Names of the control law (``"auto"`` resolved: see
+        :func:`~flatinput.laws.registry.default_controller`) and of the discrete
+        compensator.
     gains : tuple of float
         lambda_0..lambda_{n-1} of the error dynamics.
     u_init : float
@@ -137,12 +140,14 @@ class LoopSpec:
             raise OptionError(f"{steps * samples:.3g} integrator steps per run (t_final / h); "
                              f"at most {MAX_STEPS:.0e}: shorten t_final or enlarge h",
                              field="t_final")
+        gains_chosen = resolve_gains(design.n, gains, poles)
         check_law(controller, compensator)
         problem = design.flat_input_problem
-        if problem and CONTROLLERS[controller].needs_flat_input:
+        if problem and needs_flat_input(controller):
             free = ", ".join(k for k, law in CONTROLLERS.items() if not law.needs_flat_input)
-            raise DesignError(f"{problem}. The {controller} controller needs a flat input; "
-                              f"these do not: {free}")
+            law = ("default controller (auto: sampled or feedback)"
+                   if controller == DEFAULT_CONTROLLER else f"{controller} controller")
+            raise DesignError(f"{problem}. The {law} needs a flat input; these do not: {free}")
         if integrator not in INTEGRATORS:
             raise OptionError(f"unknown integrator {integrator!r} (choose from "
                              f"{', '.join(INTEGRATORS)})", field="integrator")
@@ -165,12 +170,13 @@ class LoopSpec:
             raise OptionError(f"controller_options must be a mapping of option names to "
                              f"values, got {controller_options!r}"[:200],
                              field="controller_options") from None
+        controller = resolve_controller(controller, design, gains_chosen, given)
         options = CONTROLLERS[controller].check_options(given)
         limits = actuator_limits(design.system, u_min, u_max, du_max)
         sensing = check_sensing(design, measured, observer, observer_options,
                                 CONTROLLERS[controller].uses_measurement)
-        return cls(design, t_final, dt, h, controller, compensator,
-                   resolve_gains(design.n, gains, poles), u_init, integrator,
+        return cls(design, t_final, dt, h, controller, compensator, gains_chosen, u_init,
+                   integrator,
                    bool(stop_at_domain_exit), bound, settle, metric_selection(metrics),
                    None if baseline_poles is None else tuple(baseline_poles),
                    float(rtol), float(atol), as_tolerance(tolerance),

@@ -261,13 +261,14 @@ def engine_reason(engine: str, options: dict, names, design=None,
     the design may rule an engine out too: an equation the kernel cannot solve, a
     law's own reason.
     """
-    controller = options.get("controller", DEFAULT_CONTROLLER)
+    controller = spec.controller if spec is not None else options.get("controller",
+                                                                       DEFAULT_CONTROLLER)
     compensator = options.get("compensator", DEFAULT_COMPENSATOR)
     reason = unsupported(engine, controller, compensator, options.get("integrator", "rk4"))
     if reason is None and engine == "numba" and isinstance(design, FlatInputDesign) \
             and spec is not None:
         reason = compensator_for(numeric_model(design), spec).unsupported("numba")
-    if reason is None and isinstance(design, FlatInputDesign):
+    if reason is None and isinstance(design, FlatInputDesign) and controller in CONTROLLERS:
         reason = CONTROLLERS[controller].design_reason(design, engine)
     if reason is None and engine == "numba" and not codegen.numba_available():
         reason = _NO_NUMBA

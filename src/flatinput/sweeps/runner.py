@@ -166,6 +166,7 @@ def sweep(design_or_system, reference: str, x0: Sequence, values: Mapping | None
     options = {"t_final": 20.0, **simulate_options}
     loop = {k: v for k, v in options.items() if k not in ("noise", "noise_seed", "engine")}
     spec = LoopSpec.make(chosen, metrics=metrics, **loop)     # every option checked here once
+    options["controller"] = spec.controller            # (the design's choice for "auto")
     check_reference(chosen, str(reference), names, table, options)   # before any kernel
     job, warnings, explain = prepare(chosen, str(reference), [str(v) for v in x0], names,
                                      table, options, metrics, spec, jobs)
