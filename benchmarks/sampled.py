@@ -3,7 +3,7 @@
 ``python benchmarks/sampled.py`` runs each published system of
 ``examples/models`` with the settings the shared examples' README gives, under three controllers: ``feedback`` (the continuous law with the
 default compensator, held), ``sampled`` (the law that predicts over the hold)
-and ``nmpc``.  For each it prints the settled RMS error at dt, dt/2 and dt/4
+and ``nmpc``, and says which of them the default, ``auto``, runs there.  For each it prints the settled RMS error at dt, dt/2 and dt/4
 (the integrator step h scaled alike), the observed order of the error in dt
 (log2 of the ratio of consecutive errors), and the median step time of the
 Python reference engine (NMPC's is its IPOPT solve).  Then, with gcc, the
@@ -34,7 +34,9 @@ import numpy as np
 
 import flatinput as fi
 from flatinput.engines.references import as_reference
+from flatinput.laws.registry import default_controller
 from flatinput.laws.sampled import sampled_order
+from flatinput.program.loop import resolve_gains
 
 from shaped import C_HARNESS, PASSES      # benchmarks/shaped.py: the C timing harness
 
@@ -147,6 +149,9 @@ def main(names=None) -> dict:
         if names and name not in names:
             continue
         design = fi.design(fi.load_model(str(model)))
+        rows[f"{name}/default"] = default = default_controller(
+            design, resolve_gains(design.n, settings.get("gains"), settings.get("poles")))
+        print(f"| {name} | (the default, auto, runs {default}) | | | | |")
         for label, controller, options in CONTROLLERS:
             if controller == "sampled" and options and (
                     design.m == 0 or options["order"] == sampled_order(design, {})):

@@ -81,3 +81,19 @@ def test_cache_clear_removes_plans(tmp_path, monkeypatch, capsys):
     assert plans.load_plan(tmp_path / "kernels", "abc") == {"engine": "python"}
     assert main(["cache", "clear"]) == 0
     assert "1 sweep plan(s)" in capsys.readouterr().out and not list(folder.iterdir())
+
+
+def test_the_least_recently_used_records_go_beyond_the_bound(tmp_path):
+    """A code change orphans every record, so the folder is bounded: writing one more
+    than ``keep`` removes the least recently used, and reading a record uses it."""
+    import os
+    folder = tmp_path / "plans"
+    for i in range(4):
+        plans.write_record(folder, f"r{i}.json", "{}", keep=4)
+        os.utime(folder / f"r{i}.json", (1000.0 + i, 1000.0 + i))     # r0 the oldest
+    assert plans.read_record(folder / "r0.json") == "{}"        # r0 used: now r1 is
+    plans.write_record(folder, "r4.json", "{}", keep=4)
+    assert sorted(p.name for p in folder.glob("*.json")) == ["r0.json", "r2.json",
+                                                             "r3.json", "r4.json"]
+    assert oct(os.stat(folder).st_mode & 0o777) == "0o700"
+    assert oct(os.stat(folder / "r4.json").st_mode & 0o777) == "0o600"

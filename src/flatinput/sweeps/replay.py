@@ -26,10 +26,9 @@ from typing import TypeGuard
 
 from ..engines.kernel_cache import cache_dir
 from ..errors import Terminated
-from ..support.files import atomic_text
 from .compiled import CompiledSweep
 from .outcome import SweepSummary
-from .plans import plan_key, plans_dir
+from .plans import plan_key, plans_dir, read_record, write_record
 from .scenarios import expand_scenarios, table_digest
 from .streaming import progress_and_chunks, stream_sweep
 
@@ -82,16 +81,16 @@ def save_record(key: str, model_argument: str, source: str, fields: dict) -> Non
               "argument_is_file": Path(model_argument).is_file(),
               "model": str(Path(source).resolve()), "model_digest": _digest(Path(source))}
     try:
-        path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
-        atomic_text(path, json.dumps(record), mode=0o600)
-    except (OSError, TypeError, ValueError):
-        pass
+        text = json.dumps(record)
+    except (TypeError, ValueError):
+        return
+    write_record(path.parent, path.name, text)
 
 
 def load_record(argv) -> dict | None:
     """The record of the command line ``argv``, or None."""
     try:
-        record = json.loads(_record_path(replay_key(argv)).read_text())
+        record = json.loads(read_record(_record_path(replay_key(argv))))
     except (OSError, ValueError):
         return None
     return record if isinstance(record, dict) else None
