@@ -24,7 +24,7 @@ from .nmpc import NonlinearMPC
 from .sampled import SampledFeedbackController
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "DEFAULT_CONTROLLER", "ENGINES",
-           "check_law", "default_controller", "resolve_controller",
+           "AUTO_LAWS", "check_law", "default_controller", "resolve_controller",
            "needs_flat_input", "compensator_for", "make_law", "sees_noise", "unsupported"]
 
 #: Controllers by name: the flat-input ones, then the baselines.
@@ -54,10 +54,10 @@ def default_controller(design, gains) -> str:
     textbook plants of docs/controllers.md it settles 10^2 to 10^4 times closer than the
     continuous law, within 10x of NMPC in the same loop.  The continuous feedback law
     (``feedback``) where the design shows the relative degree singular somewhere on
-    the domain (the seed's pendulum, the ball and beam: there the sampled law keeps the
-    public grid's count but stalls from some starts, the README's sensor start among
-    them, where the continuous law tracks), or where the gains' poles include no real
-    one, which the sampled law needs.
+    the domain (the seed's pendulum: there the sampled law keeps the public grid's
+    count but stalls from some starts, the README's sensor start among them, where the
+    continuous law tracks; the ball and beam is such a design too), or where the
+    gains' poles include no real one, which the sampled law needs.
     """
     from ..program.sampled import sampled_coefficients
     if design.relative_degree_singular_set.on_domain == "vanishes":
@@ -73,7 +73,7 @@ def resolve_controller(controller: str, design, gains, options=None) -> str:
     """``controller``, or for ``"auto"`` the law :func:`default_controller` chooses on
     ``design`` with ``gains`` (an OptionError where ``options`` are given: they are
     one law's, so that law must be named)."""
-    if controller != "auto":
+    if controller != DEFAULT_CONTROLLER:
         return controller
     if options:
         raise OptionError("controller options belong to one law: name it with the "
