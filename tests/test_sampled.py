@@ -246,3 +246,18 @@ def test_the_default_is_the_sampled_law_where_the_relative_degree_is_regular(pen
     with pytest.raises(OptionError, match="name it") as error:
         fi.simulate(maglev, controller_options={"substeps": 4}, **MAGLEV)
     assert error.value.field == "controller_options"
+
+
+def test_the_default_on_a_model_of_ones_own():
+    """A Duffing oscillator written in Python (x1'' = -0.3 x1' - x1 - 0.5 x1^3 + u, y =
+    x1), not a built-in: the default runs the sampled law, and at dt = 0.1 it settles
+    on sin t over 200 times closer than the continuous law (1.1e-5 against 2.3e-3;
+    NMPC in the same loop: 2.5e-6)."""
+    duffing = fi.design(fi.System(["x1", "x2"], "u", "x1",
+                                  ["x2", "-0.3*x2 - x1 - 0.5*x1**3 + u"], name="duffing"))
+    runs = {law: fi.simulate(duffing, "sin(t)", [0, 0], 20.0, poles=[-2, -3], controller=law)
+            for law in ("auto", "feedback")}
+    assert runs["auto"].settings["controller"] == "sampled"
+    assert all(run.status == "ok" and run.tracked for run in runs.values())
+    errors = {law: run.metrics["rms_error_settled"] for law, run in runs.items()}
+    assert errors["auto"] < 2e-5 and errors["feedback"] > 200 * errors["auto"]
