@@ -261,3 +261,14 @@ def test_the_default_on_a_model_of_ones_own():
     assert all(run.status == "ok" and run.tracked for run in runs.values())
     errors = {law: run.metrics["rms_error_settled"] for law, run in runs.items()}
     assert errors["auto"] < 2e-5 and errors["feedback"] > 200 * errors["auto"]
+
+
+def test_the_default_comparison_shows_the_default_law(pendulum):
+    """compare's default set gains the sampled law on a regular plant (the law a run
+    naming none runs there); on the pendulum it is feedback, already in the set; a set
+    the user names is left as it is."""
+    from flatinput.studies.compare import DEFAULT_CONTROLLERS, with_default_law
+    maglev = design_of("maglev")
+    assert with_default_law(maglev, DEFAULT_CONTROLLERS) == ["sampled", *DEFAULT_CONTROLLERS]
+    assert with_default_law(pendulum, DEFAULT_CONTROLLERS) == list(DEFAULT_CONTROLLERS)
+    assert with_default_law(maglev, ["nmpc"]) == ["nmpc"]

@@ -16,21 +16,38 @@ import numpy as np
 
 from ..errors import OptionError
 from ..support.files import atomic_text, atomic_write, json_text
-from ..laws.registry import CONTROLLERS
-from ..program.loop import STATUSES
+from ..laws.registry import CONTROLLERS, default_controller
+from ..program.loop import STATUSES, resolve_gains
+from ..symbolic.design import FlatInputDesign
 from ..symbolic.report import markdown_escape
 from ..laws.spec import as_tolerance
 from ..sweeps.runner import sweep
 from ..sweeps.scenarios import expand_scenarios
 from ..model.expressions import one_line
 
-__all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "summarise", "step_time_text"]
+__all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "with_default_law", "summarise",
+           "step_time_text"]
 
 #: Controllers compared by default: the flat-input design with four compensators
-#: and the four baselines.
+#: and the four baselines (and first the design's default law where it is another:
+#: :func:`with_default_law`).
 DEFAULT_CONTROLLERS = ("feedback:paper", "feedback:exact", "feedback:lookahead",
                        "feedback:implicit_lookahead", "static", "switched", "approximate",
                        "linear")
+
+
+def with_default_law(design, controllers, gains=None, poles=None) -> list[str]:
+    """``controllers``; where they are :data:`DEFAULT_CONTROLLERS` and the law a run
+    that names none runs on ``design`` (:func:`~flatinput.laws.registry.default_controller`,
+    ``sampled`` on a regular plant) is not among them, that law first, so that the
+    default comparison shows the default law."""
+    controllers = list(controllers)
+    if tuple(controllers) != DEFAULT_CONTROLLERS or not isinstance(design, FlatInputDesign) \
+            or design.flat_input_problem:
+        return controllers
+    law = default_controller(design, resolve_gains(design.n, gains, poles))
+    names = {parse_controller(spec)["controller"] for spec in controllers}
+    return controllers if law in names else [law, *controllers]
 
 
 def parse_controller(spec: str) -> dict:
@@ -161,7 +178,8 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         Folder for ``<controller>.csv``, ``status_map.png``, ``error_map.png``,
         ``summary.json``, ``report.md`` and ``report.html``.
     controllers : sequence of str
-        Specs like ``"feedback:exact"`` or ``"switched"``.
+        Specs like ``"feedback:exact"`` or ``"switched"`` (by default
+        :data:`DEFAULT_CONTROLLERS`, with the design's default law where it is another).
     tolerance : float, (float, float) or Tolerance, optional
         What counts as tracking (relative part, or (relative, floor); default
         :class:`~flatinput.results.metrics.Tolerance`): the report counts tracked runs.
@@ -185,6 +203,8 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         (also on the report, under "Warnings").
     """
 
+    controllers = with_default_law(design, controllers, sweep_options.get("gains"),
+                                   sweep_options.get("poles"))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tables, summaries = {}, {}
