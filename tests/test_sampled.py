@@ -264,11 +264,14 @@ def test_the_default_on_a_model_of_ones_own():
 
 
 def test_the_default_comparison_shows_the_default_law(pendulum):
-    """compare's default set gains the sampled law on a regular plant (the law a run
-    naming none runs there); on the pendulum it is feedback, already in the set; a set
+    """compare's default set, on a design: the sampled law first on a regular plant (the
+    law a run naming none runs there), without ``paper`` where m != 1 (maglev, m = 0,
+    failed at once before); on the pendulum as it is (feedback is in it already); a set
     the user names is left as it is."""
-    from flatinput.studies.compare import DEFAULT_CONTROLLERS, with_default_law
-    maglev = design_of("maglev")
-    assert with_default_law(maglev, DEFAULT_CONTROLLERS) == ["sampled", *DEFAULT_CONTROLLERS]
-    assert with_default_law(pendulum, DEFAULT_CONTROLLERS) == list(DEFAULT_CONTROLLERS)
-    assert with_default_law(maglev, ["nmpc"]) == ["nmpc"]
+    from flatinput.studies.compare import DEFAULT_CONTROLLERS, default_set
+    maglev, motor = design_of("maglev"), design_of("dcmotor_field")
+    assert default_set(motor, DEFAULT_CONTROLLERS) == ["sampled", *DEFAULT_CONTROLLERS]
+    assert default_set(maglev, DEFAULT_CONTROLLERS) == [
+        "sampled", *(spec for spec in DEFAULT_CONTROLLERS if spec != "feedback:paper")]
+    assert default_set(pendulum, DEFAULT_CONTROLLERS) == list(DEFAULT_CONTROLLERS)
+    assert default_set(maglev, ["nmpc"]) == ["nmpc"]

@@ -79,6 +79,8 @@ class Compensator:
     state = "the inputs u[k-1], ..., u[k-m]"
     #: Why an engine or export is not covered, by name (class-level reasons).
     reasons: dict = {}
+    #: The compensator orders m its rule is written for (None: any).
+    orders: frozenset | None = None
 
     # What a rule sets up, by its :attr:`solution` (the step program reads them):
     # "rule": the closed-form parts of the paper's rule, in x and u0;

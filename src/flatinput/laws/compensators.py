@@ -54,10 +54,11 @@ class PaperCompensator(Compensator):
 
     name = "paper"
     solution = "rule"
+    orders = frozenset({1})
 
     def __init__(self, model: NumericModel, dt: float):
         super().__init__(model, dt)
-        if self.m != 1:
+        if self.m not in self.orders:
             raise DesignError(f"the paper's compensator rule needs m = 1 (this design has "
                               f"m = {self.m}); use compensator='exact'")
         self.parts = paper_parts(model.design)

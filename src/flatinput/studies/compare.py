@@ -16,7 +16,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..support.files import atomic_text, atomic_write, json_text
-from ..laws.registry import CONTROLLERS, default_controller
+from ..laws.registry import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, default_controller
 from ..program.loop import STATUSES, resolve_gains
 from ..symbolic.design import FlatInputDesign
 from ..symbolic.report import markdown_escape
@@ -25,26 +25,32 @@ from ..sweeps.runner import sweep
 from ..sweeps.scenarios import expand_scenarios
 from ..model.expressions import one_line
 
-__all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "with_default_law", "summarise",
+__all__ = ["compare", "parse_controller", "DEFAULT_CONTROLLERS", "default_set", "summarise",
            "step_time_text"]
 
 #: Controllers compared by default: the flat-input design with four compensators
-#: and the four baselines (and first the design's default law where it is another:
-#: :func:`with_default_law`).
+#: and the four baselines (on a design, :func:`default_set`: those that apply, and
+#: first the design's default law where it is another).
 DEFAULT_CONTROLLERS = ("feedback:paper", "feedback:exact", "feedback:lookahead",
                        "feedback:implicit_lookahead", "static", "switched", "approximate",
                        "linear")
 
 
-def with_default_law(design, controllers, gains=None, poles=None) -> list[str]:
-    """``controllers``; where they are :data:`DEFAULT_CONTROLLERS` and the law a run
-    that names none runs on ``design`` (:func:`~flatinput.laws.registry.default_controller`,
-    ``sampled`` on a regular plant) is not among them, that law first, so that the
-    default comparison shows the default law."""
+def default_set(design, controllers, gains=None, poles=None) -> list[str]:
+    """``controllers``; where they are :data:`DEFAULT_CONTROLLERS`, those of them whose
+    compensator is written for the design's m (``paper``: m = 1), and first the law a run
+    that names none runs on ``design`` where it is not among them
+    (:func:`~flatinput.laws.registry.default_controller`: ``sampled`` on a regular
+    plant), so that the default comparison runs and shows the default law."""
     controllers = list(controllers)
     if tuple(controllers) != DEFAULT_CONTROLLERS or not isinstance(design, FlatInputDesign) \
             or design.flat_input_problem:
         return controllers
+    def written_for_m(spec: str) -> bool:
+        orders = COMPENSATORS[parse_controller(spec).get("compensator",
+                                                         DEFAULT_COMPENSATOR)].orders
+        return orders is None or design.m in orders
+    controllers = [spec for spec in controllers if written_for_m(spec)]
     law = default_controller(design, resolve_gains(design.n, gains, poles))
     names = {parse_controller(spec)["controller"] for spec in controllers}
     return controllers if law in names else [law, *controllers]
@@ -179,7 +185,7 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         ``summary.json``, ``report.md`` and ``report.html``.
     controllers : sequence of str
         Specs like ``"feedback:exact"`` or ``"switched"`` (by default
-        :data:`DEFAULT_CONTROLLERS`, with the design's default law where it is another).
+        :data:`DEFAULT_CONTROLLERS`: :func:`default_set` of this design).
     tolerance : float, (float, float) or Tolerance, optional
         What counts as tracking (relative part, or (relative, floor); default
         :class:`~flatinput.results.metrics.Tolerance`): the report counts tracked runs.
@@ -203,8 +209,8 @@ def compare(design, reference: str, x0: Sequence, out: str | Path,
         (also on the report, under "Warnings").
     """
 
-    controllers = with_default_law(design, controllers, sweep_options.get("gains"),
-                                   sweep_options.get("poles"))
+    controllers = default_set(design, controllers, sweep_options.get("gains"),
+                              sweep_options.get("poles"))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     tables, summaries = {}, {}
