@@ -148,6 +148,11 @@ def test_a_changed_model_or_a_record_of_another_kernel_simulates_as_usual(folder
     record.write_text(json.dumps(data))
     again = _simulate(work)
     assert again[3] and again[:3] == first[:3] and again[4] == first[4]
+    data = json.loads(record.read_text())
+    data["run"]["settings"][0] = 1e12                    # a run no array could record
+    record.write_text(json.dumps(data))
+    huge = _simulate(work)
+    assert huge[3] and huge[:3] == first[:3] and huge[4] == first[4]
     with open(work / "model.yaml", "a") as model:
         model.write("# edited\n")
     edited = _simulate(work)

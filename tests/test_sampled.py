@@ -268,10 +268,11 @@ def test_the_default_comparison_shows_the_default_law(pendulum):
     law a run naming none runs there), without ``paper`` where m != 1 (maglev, m = 0,
     failed at once before); on the pendulum as it is (feedback is in it already); a set
     the user names is left as it is."""
-    from flatinput.studies.compare import DEFAULT_CONTROLLERS, default_set
+    from flatinput.studies.compare import DEFAULT_CONTROLLERS, default_set, parse_controller
     maglev, motor = design_of("maglev"), design_of("dcmotor_field")
     assert default_set(motor, DEFAULT_CONTROLLERS) == ["sampled", *DEFAULT_CONTROLLERS]
     assert default_set(maglev, DEFAULT_CONTROLLERS) == [
         "sampled", *(spec for spec in DEFAULT_CONTROLLERS if spec != "feedback:paper")]
     assert default_set(pendulum, DEFAULT_CONTROLLERS) == list(DEFAULT_CONTROLLERS)
     assert default_set(maglev, ["nmpc"]) == ["nmpc"]
+    assert parse_controller("auto") == {"controller": "auto"}     # compare takes it too

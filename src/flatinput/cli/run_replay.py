@@ -43,9 +43,8 @@ def show_run(result, json_path=None, csv_path=None, plot_path=None) -> int:
     when = "" if result.status_time is None else f" at t = {result.status_time:.4g}"
     print(f"status: {result.status}{when}: {result.message}")
     settled, metrics = result.metrics["rms_error_settled"], result.metrics
-    tolerance = result.settings["tolerance"]
-    bound = Tolerance(tolerance["relative"], tolerance["floor"]).bound(
-        metrics["reference_range"], metrics["initial_error"])
+    bound = Tolerance.of_run(result.settings).bound(metrics["reference_range"],
+                                                    metrics["initial_error"])
     print(f"tracked: {'yes' if result.tracked else 'no'} (settled RMS error "
           f"{'-' if settled is None else f'{settled:.3g}'}, tolerance {bound:.3g})")
     print(f"controller: {result.settings['controller']}")      # (what auto chose)
@@ -77,10 +76,10 @@ def replay_run(argv) -> int | None:
         json_path, csv_path, plot_path = (None if f is None else str(f)
                                           for f in record["files"])
         module = run.kernel()
+        if module is None:
+            return None
+        result = run.run(module)
     except (OSError, KeyError, TypeError, ValueError, AttributeError):
-        return None
-    if module is None:
-        return None
-    result = run.run(module)
+        return None          # (not a record this code wrote: the command runs as usual)
     result.warnings = warnings
     return show_run(result, json_path, csv_path, plot_path)

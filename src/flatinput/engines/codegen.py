@@ -236,7 +236,7 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     else:
         raise OptionError("engine='numba' needs the reference as an expression or a constant",
                          field="reference")
-    design, gains, h = spec.design, spec.gains, spec.h
+    design, gains = spec.design, spec.gains
     n = design.n
     family, numbers, (derivatives, lifted) = _reference_family(design, expression)
     shaped, sampled = shaped_options(spec), sampled_options(spec)
@@ -264,7 +264,6 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     return CompiledRun(module.__name__, module.KERNEL_OF, (*map(float, x0), *numbers),
                        tuple(plant), tuple(map(float, gains)), tuple(settings_of(spec)),
                        tuple(np.asarray(rows, dtype=float).tolist() for rows in inputs),
-                       spec.samples * spec.substeps + 1, n, h,
                        spec.settings(x0, reference, model.plant_parameters, noise_std)
                        ).run(module)
 

@@ -10,11 +10,13 @@ same run can be made again from JSON with NumPy and the cached kernel alone, as
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from .kernel_runs import call_kernel, load_kernel
+from ..program.layout import MAX_STEPS, SETTINGS
 from ..program.records import Record
 from ..results.metrics import TIMING_METRICS, Tolerance
 from ..results.run import SimulationResult
@@ -38,10 +40,7 @@ class CompiledRun:
     gains: tuple
     settings: tuple           # :func:`flatinput.program.records.settings_of`
     inputs: tuple             # the noise rows and the filter's settings (nested lists)
-    rows: int                 # integrator rows of the record
-    n: int                    # states
-    h: float
-    run_settings: dict        # ``SimulationResult.settings``
+    run_settings: dict        # ``SimulationResult.settings`` (states, t_final, dt, h)
 
     def to_json(self) -> dict:
         """A JSON-able dict (:meth:`from_json` reads it back)."""
@@ -53,12 +52,23 @@ class CompiledRun:
         where it is not one."""
         floats = lambda values: tuple(map(float, values))     # noqa: E731
         settings = data["run_settings"]
-        if not isinstance(settings, dict):
-            raise TypeError("run_settings is not a mapping")
-        return cls(str(data["name"]), str(data["identity"]), floats(data["values"]),
-                   floats(data["plant"]), floats(data["gains"]), floats(data["settings"]),
-                   tuple(_array(rows).tolist() for rows in data["inputs"]),
-                   int(data["rows"]), int(data["n"]), float(data["h"]), settings)
+        if not isinstance(settings, dict) or not all(
+                isinstance(name, str) for name in settings["states"]):
+            raise TypeError("run_settings is not a run's settings")
+        run = cls(str(data["name"]), str(data["identity"]), floats(data["values"]),
+                  floats(data["plant"]), floats(data["gains"]), floats(data["settings"]),
+                  tuple(_array(rows).tolist() for rows in data["inputs"]), settings)
+        times = [run.settings[SETTINGS.index(k)] for k in ("t_final", "dt", "h")]
+        if not all(math.isfinite(t) and t > 0 for t in times) or \
+                not 1 < run.rows <= MAX_STEPS + 1:
+            raise ValueError("the kernel's settings are not a run's")
+        return run
+
+    @property
+    def rows(self) -> int:
+        """The integrator rows the kernel records: those of its own ``settings``."""
+        t_final, dt, h = (self.settings[SETTINGS.index(k)] for k in ("t_final", "dt", "h"))
+        return round(t_final / dt) * round(dt / h) + 1
 
     def kernel(self):
         """The kernel module, or None where it is not in the cache as generated."""
@@ -70,22 +80,23 @@ class CompiledRun:
         module = self.kernel() if module is None else module
         if module is None:
             raise RuntimeError(f"the kernel {self.name} is no longer in the cache")
-        record = Record(self.rows, self.n)
+        settings = self.run_settings
+        record = Record(self.rows, len(settings["states"]))
+        h = self.settings[SETTINGS.index("h")]
         raw = call_kernel(module, "run_record", np.array([self.values]),
                           np.array([self.plant]).reshape(1, -1), np.array(self.gains),
                           np.array(self.settings),
                           *(_array(rows) for rows in self.inputs),
                           *record.arrays())
-        status, when, metrics, last = Record.outcome(raw[0], self.h)
+        status, when, metrics, last = Record.outcome(raw[0], h)
         metrics.update(dict.fromkeys(TIMING_METRICS))     # the kernel times no single step
-        t = np.arange(last) * self.h
+        t = np.arange(last) * h
         ys, yr = record.ys[:last], record.yr[:last]
         message = _MESSAGES[status] + ("" if when is None else f" at t = {when:.6g}")
-        tolerance = self.run_settings["tolerance"]
-        verdict = Tolerance(tolerance["relative"], tolerance["floor"]).verdict(status, metrics)
+        verdict = Tolerance.of_run(self.run_settings).verdict(status, metrics)
         return SimulationResult(t, record.xs[:last], record.us[:last], record.ufs[:last], ys,
                                 yr, yr - ys, status, when, message, metrics,
-                                dict(self.run_settings), tracked=verdict, compiled_run=self)
+                                dict(settings), tracked=verdict, compiled_run=self)
 
 
 def _array(rows) -> np.ndarray:

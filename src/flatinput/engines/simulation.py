@@ -141,8 +141,8 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     engine : {"python", "numba"}
         ``"python"``: this function's loop, the reference simulator.
         ``"numba"``: the compiled kernel of :mod:`flatinput.engines.codegen` (the
-        flat-input laws with any compensator, RK4, a reference given as an
-        expression or a constant); the first call per reference shape compiles
+        flat-input laws with any compensator, RK4, a reference as an expression or
+        a constant, a closed-form flat I/O form); the first call per reference compiles
         (seconds, then cached on disk), later calls take well under a millisecond.
         Same results to about 1e-9.
 

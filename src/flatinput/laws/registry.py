@@ -22,6 +22,7 @@ from ..errors import OptionError
 from .inversion import InversionController
 from .nmpc import NonlinearMPC
 from .sampled import SampledFeedbackController
+from ..program.sampled import sampled_coefficients
 
 __all__ = ["CONTROLLERS", "COMPENSATORS", "DEFAULT_COMPENSATOR", "DEFAULT_CONTROLLER", "ENGINES",
            "AUTO_LAWS", "check_law", "default_controller", "resolve_controller",
@@ -59,7 +60,6 @@ def default_controller(design, gains) -> str:
     continuous law tracks; the ball and beam is such a design too), or where the
     gains' poles include no real one, which the sampled law needs.
     """
-    from ..program.sampled import sampled_coefficients
     if design.relative_degree_singular_set.on_domain == "vanishes":
         return "feedback"
     try:

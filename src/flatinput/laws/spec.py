@@ -19,6 +19,7 @@ from .registry import (CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER, che
 from .sensing import check_sensing, estimated_constant
 from ..program.loop import metric_selection, number, positive, resolve_gains, steps_per_period
 from ..results.metrics import METRIC_NAMES, Tolerance
+from ..program.layout import MAX_STEPS
 
 if TYPE_CHECKING:
     from ..symbolic.design import FlatInputDesign
@@ -28,8 +29,6 @@ __all__ = ["LoopSpec", "actuator_limits", "as_tolerance", "INTEGRATORS", "MAX_ST
 #: Plant integrators: fixed-step RK4, or a :func:`scipy.integrate.solve_ivp` method.
 INTEGRATORS = ("rk4", "RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 
-#: The most integrator steps one run may take (a simulate run records them all).
-MAX_STEPS = 50_000_000
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,10 @@ from __future__ import annotations
 
 from ..results.metrics import MetricSums
 
-__all__ = ["ROW", "SETTINGS"]
+__all__ = ["ROW", "SETTINGS", "MAX_STEPS"]
+
+#: The most integrator steps one run may take (a simulate run records them all).
+MAX_STEPS = 50_000_000
 
 #: Columns of a result row: status code, status time, then the running sums of
 #: :class:`~flatinput.results.metrics.MetricSums` in field order.

@@ -75,6 +75,11 @@ class Tolerance:
         value = np.maximum(self.floor, self.relative * scale)
         return float(value) if value.ndim == 0 else value
 
+    @classmethod
+    def of_run(cls, settings: dict) -> "Tolerance":
+        """The tolerance a run's ``settings`` record (``SimulationResult.settings``)."""
+        return cls(settings["tolerance"]["relative"], settings["tolerance"]["floor"])
+
     def verdict(self, status: str, metrics: dict) -> bool:
         """Whether one run with this status and these metrics (``rms_error_settled``,
         ``reference_range``, ``initial_error``; None where not measured) tracked."""

@@ -16,7 +16,8 @@ import numpy as np
 
 from ..errors import OptionError
 from ..support.files import atomic_text, atomic_write, json_text
-from ..laws.registry import COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, default_controller
+from ..laws.registry import (COMPENSATORS, CONTROLLERS, DEFAULT_COMPENSATOR, DEFAULT_CONTROLLER,
+                              default_controller)
 from ..program.loop import STATUSES, resolve_gains
 from ..symbolic.design import FlatInputDesign
 from ..symbolic.report import markdown_escape
@@ -59,8 +60,9 @@ def default_set(design, controllers, gains=None, poles=None) -> list[str]:
 def parse_controller(spec: str) -> dict:
     """``"feedback:exact"`` -> {"controller": "feedback", "compensator": "exact"}."""
     name, _, compensator = spec.partition(":")
-    if name not in CONTROLLERS:
-        raise OptionError(f"unknown controller {name!r} (choose from {', '.join(CONTROLLERS)})",
+    if name not in CONTROLLERS and name != DEFAULT_CONTROLLER:
+        raise OptionError(f"unknown controller {name!r} (choose from {DEFAULT_CONTROLLER}, "
+                          f"{', '.join(CONTROLLERS)})",
                          field="controllers", expression=spec)
     options = {"controller": name}
     if compensator:
