@@ -23,6 +23,7 @@ from typing import Sequence
 
 import numpy as np
 
+from .crossings import crossing_warnings
 from .equilibria import branches, equilibrium_search
 from ..results.inversion import complex_text
 
@@ -179,7 +180,10 @@ def reference_warnings(design, reference, t_final: float, dt: float,
     out (``simulate`` leaves it out where the run tracked: the boost converter's
     |lambda| dt = 1.7 tracks).  A branch where the relative degree is
     singular is no warning: the discrete compensators are built to pass it
-    (the seed's pendulum holds); ``analyze`` and the design report show it.
+    (the seed's pendulum holds); ``analyze`` and the design report show it.  Where
+    the reference meets that singular set at an instant the compensator cannot pass
+    with a real input, no law tracks it exactly there
+    (:func:`~flatinput.symbolic.crossings.crossing_warnings`).
     """
     if design.m == 0 or design.flat_input_problem:     # (none: the method does not apply)
         return []
@@ -241,7 +245,7 @@ def _reference_warnings(design, eq, reference, t_final, dt, x0, predicts_hold) -
                    f"dt = {dt:g}: |lambda| dt = {abs(e) * dt:.3g} > {FAST:g}; a law held "
                    "over the period tracks it coarsely (--controller sampled predicts over "
                    "the hold)")
-    return out
+    return out + crossing_warnings(design, reference, t_final)
 
 
 def reference_values(reference, t_final: float) -> tuple[list[float], list[float]]:
