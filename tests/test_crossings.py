@@ -71,3 +71,12 @@ def test_simulate_says_it_where_the_reference_has_no_exact_trajectory():
     easy = fi.simulate(design, "0.2*sin(1.5*t)", [0, 0.3, math.pi / 2], **kw)
     assert any(w.startswith("y* has no exact trajectory") for w in hard.warnings)
     assert not any(w.startswith("y* has no exact trajectory") for w in easy.warnings)
+
+
+def test_nmpc_is_told_too():
+    """The limit is the reference's: a law that does not run the internal dynamics (NMPC,
+    whose runs get no internal-dynamics warnings) is told it as well."""
+    pytest.importorskip("casadi")
+    run = fi.simulate(cached_design("pendulum"), "0.4*sin(1.5*t)", [0, 0.6, math.pi / 2],
+                      t_final=1.0, controller="nmpc")
+    assert [w for w in run.warnings if w.startswith("y* has no exact trajectory: at t = 0 s")]

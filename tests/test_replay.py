@@ -103,6 +103,7 @@ def test_the_same_export_again_writes_the_same_files_without_sympy(folder):
     work, cache = folder
     code, out, imported, files = _export(work)
     assert code == 0 and imported and len(files) == 2 and b"model_controller_step" in files[1]
+    assert out.endswith("model_controller.c (controller: feedback)\n")   # auto's choice
     shutil.rmtree(work / "out")                           # written again, from the record
     assert _export(work) == (code, out, False, files)
     with open(work / "model.yaml", "a") as model:        # the same model, other bytes

@@ -18,7 +18,8 @@ from ..symbolic.report import design_to_json
 from ..support.files import atomic_text, json_text
 from ..engines.references import ExpressionReference
 from ..engines.simulation import default_run, simulate
-from ..laws.registry import needs_flat_input
+from ..program.loop import resolve_gains
+from ..laws.registry import needs_flat_input, resolve_controller
 from ..sweeps.replay import interrupted, report
 from ..sweeps.runner import sweep
 from ..studies.compare import compare, parse_controller, step_time_text
@@ -223,10 +224,13 @@ def export_command(args: argparse.Namespace) -> int:
                                   reference=reference, t_final=args.t_final,
                                   u_min=args.u_min, u_max=args.u_max, du_max=args.du_max,
                                   **sensing_options(args))
+        law = resolve_controller(args.controller, chosen,
+                                 resolve_gains(chosen.n, numbers(args.gains, "gains"), poles))
+    said = f"wrote {header} and {source} (controller: {law})"
     key = getattr(args, "replay", None)        # (main's: the record of this command line)
     if key is not None:
-        record_export(key, args.model, chosen.system.source, header, source)
-    print(f"wrote {header} and {source}")
+        record_export(key, args.model, chosen.system.source, header, source, said)
+    print(said)
     return 0
 
 

@@ -32,6 +32,7 @@ from .references import Constant
 from ..laws.registry import CONTROLLERS
 from ..laws.spec import LoopSpec
 from ..program.loop import error_poles, steps_per_period
+from ..symbolic.crossings import crossing_warnings
 from ..symbolic.equilibria import equilibrium_search
 from ..symbolic.internal import analyze, reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
@@ -170,12 +171,14 @@ def loop_warnings(spec: LoopSpec, reference, x0, result, run_python) -> list[str
     laws only: NMPC's online optimisation would cost a run's worth, and the
     baselines are compared, not tuned.  Steps without a real root of the law's
     equation are said where the run did not track or they are over
-    :data:`DEGRADED_SHARE` of its samples (:func:`degraded_warnings`).
+    :data:`DEGRADED_SHARE` of its samples (:func:`degraded_warnings`).  Every law, NMPC
+    too, is told where the reference has no exact trajectory
+    (:func:`~flatinput.symbolic.crossings.crossing_warnings`).
     """
     tracked = result.tracked
     law = CONTROLLERS[spec.controller]
-    if not law.integrates_internal_dynamics:
-        return []
+    if not law.integrates_internal_dynamics:       # (a reference no law tracks exactly)
+        return crossing_warnings(spec.design, reference, spec.t_final)
     samples = int(round(float(result.t[-1]) / spec.dt)) if len(result.t) else 0
     out = degraded_warnings(result.metrics.get("degraded_steps"), samples, tracked)
     out += reference_warnings(spec.design, reference, spec.t_final, spec.dt, x0,

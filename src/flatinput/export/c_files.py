@@ -24,13 +24,13 @@ def write_controller(directory, prefix: str, header: str, source: str) -> tuple[
 
 
 def record_export(key: str, model_argument: str, source: str, header: Path,
-                  code: Path) -> None:
+                  code: Path, said: str) -> None:
     """Keep, as the record ``key``, the files an export of the model file ``source``
-    just wrote (:func:`replay_export` writes them again)."""
+    just wrote and what it ``said`` (:func:`replay_export` writes and says them again)."""
     if Path(source).is_file():
         save_record(key, model_argument, source, {
-            "command": "export", "files": [[str(path), path.read_text()]
-                                           for path in (header, code)]})
+            "command": "export", "said": said,
+            "files": [[str(path), path.read_text()] for path in (header, code)]})
 
 
 def replay_export(argv) -> int | None:
@@ -45,8 +45,9 @@ def replay_export(argv) -> int | None:
         prefix = Path(h_path).name.removesuffix("_controller.h")
         if Path(c_path) != directory / f"{prefix}_controller.c":
             return None
+        said = str(record["said"])
     except (OSError, KeyError, TypeError, ValueError):
         return None
-    h_path, c_path = write_controller(directory, prefix, str(header), str(source))
-    print(f"wrote {h_path} and {c_path}")
+    write_controller(directory, prefix, str(header), str(source))
+    print(said)
     return 0

@@ -186,8 +186,10 @@ def crossing_warnings(design, reference, t_final: float) -> list[str]:
         return []
     t, outputs = failed[0]
     vanishing = " or ".join(f"{f} = 0" for f in equation.factors)
-    more = (f" (and {len(failed) - 1} more of the {min(len(times), MAX_CHECKED)} such instants, "
-            f"up to t = {failed[-1][0]:.4g} s)" if len(failed) > 1 else "")
+    checked = (f"the first {MAX_CHECKED}" if len(times) > MAX_CHECKED else
+               f"the {len(times)}")
+    more = (f" (and {len(failed) - 1} more of {checked} such instants, up to t = "
+            f"{failed[-1][0]:.4g} s)" if len(failed) > 1 else "")
     return [f"y* has no exact trajectory: at t = {t:.4g} s{more}, where {vanishing}, the "
             f"compensator's coefficient of u_1 ({equation.coefficient}) vanishes and its "
             f"equation becomes {sp.N(_at(equation, outputs), 4)} = 0, with no real "
