@@ -21,6 +21,7 @@ from ..support.budget import symbolic_deadline
 from ..errors import OptionError
 from .inversion import InversionController
 from .nmpc import NonlinearMPC
+from .predictive import PredictiveController
 from .sampled import SampledFeedbackController
 from ..program.sampled import sampled_coefficients
 
@@ -33,6 +34,7 @@ CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
                                             "feedforward": FeedforwardController,
                                             "shaped": ShapedFeedbackController,
                                             "sampled": SampledFeedbackController,
+                                            "predictive": PredictiveController,
                                             "inversion": InversionController,
                                             **BASELINES, "nmpc": NonlinearMPC}
 

@@ -1,0 +1,128 @@
+"""The predictive law: NMPC's cost over a horizon, planned by Gauss-Newton from the
+flat-input law's own plan.
+
+See :mod:`flatinput.program.predictive` for the plan; this module is its controller
+for the Python engine (the printed step, run as Python).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from .compensator_base import Compensator, Step
+from .controllers import FeedbackController, feedback_demand, with_defaults
+from .search_pieces import search_namespace
+from ..errors import OptionError
+from ..program import python_functions
+from ..program.compensation import NO_ROOT, OK
+from ..program.predictive import PLAN_ARRAYS, predictive_functions
+
+__all__ = ["PredictiveController", "PREDICTIVE_OPTIONS"]
+
+#: The options of :class:`PredictiveController` and their defaults (NMPC's cost:
+#: its horizon, its input-rate weight relative to its output weight, its margin and
+#: its prediction at dt / 2).
+PREDICTIVE_OPTIONS: dict[str, float] = {
+    "horizon": 20,                # samples planned
+    "iterations": 5,              # Gauss-Newton steps a sample
+    "first_iterations": 30,       # at the first sample, from the flat-input law's plan
+    "input_rate_weight": 1e-5,    # of (u_j - u_{j-1})^2, the output error's weight 1
+    "domain_margin": 0.02,        # every predicted sample at least this inside the domain
+    "substeps": 2,                # RK4 steps of the prediction over one period
+}
+
+#: Bounds of the whole-number options: the plan's matrices are horizon^2.
+_COUNTS = {"horizon": (1, 200), "iterations": (0, 1000), "first_iterations": (0, 1000),
+           "substeps": (1, 1000)}
+
+
+class PredictiveController(FeedbackController):
+    """NMPC's tracking cost, planned each sample by Gauss-Newton steps.
+
+    The sampled law solves one period's equation, and on the seed's pendulum that
+    equation has no root past a peak of y (an input held for one period lowers y''
+    by at most dt^2 / (4 x1)) and pins the input at each zero of y*: it stalls from
+    some starts and on the fast sines.  This law plans ``horizon`` periods of inputs
+    against the reference as NMPC does (output error at the samples, the input's
+    rate weighted by ``input_rate_weight``, every predicted sample at least
+    ``domain_margin`` inside the domain; RK4, ``substeps`` steps a period), but by
+    ``iterations`` Gauss-Newton steps a sample instead of an NLP solver, from the
+    better of its last plan shifted and the continuous flat-input law's inputs along
+    its own prediction: without that start the steps diverge from the README's
+    sensor start.  Where no plan keeps the domain it takes the continuous law's
+    input, counted degraded.
+
+    Measured (``benchmarks/predictive_trial.py``, the same cost in NumPy): on the
+    pendulum's public grid 16/16 holds and 8/9 sines, each sine's settled RMS NMPC's
+    to two digits (8.8e-10 to 1.1e-3), 2.1e-8 from the sensor start.
+    """
+
+    name = "predictive"
+    previews_reference = True
+    predicts_over_hold = True
+    #: It plans, as NMPC does: the hold probes, which rerun the law to explain a
+    #: failure, are not run for it (the reference's own limits are still said).
+    integrates_internal_dynamics = False
+    engines = frozenset({"python"})
+    exports: frozenset = frozenset()
+
+    @classmethod
+    def check_options(cls, options) -> dict:
+        merged = with_defaults(cls.name, options, PREDICTIVE_OPTIONS)
+        checked: dict = {}
+        for key, value in merged.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                raise OptionError(f"predictive option {key} must be a finite number, got "
+                                  f"{value!r}", field="controller_options")
+            if key in _COUNTS:
+                low, high = _COUNTS[key]
+                if value != int(value) or not low <= value <= high:
+                    raise OptionError(f"predictive option {key} must be a whole number in "
+                                      f"[{low}, {high}], got {value!r}",
+                                      field="controller_options")
+                checked[key] = int(value)
+            elif value < 0:
+                raise OptionError(f"predictive option {key} must be >= 0, got {value!r}",
+                                  field="controller_options")
+            else:
+                checked[key] = float(value)
+        return checked
+
+    def __init__(self, model, compensator: Compensator, gains: Sequence[float], u_init: float,
+                 x0: Sequence[float] = (), limits: Sequence[float] = (-math.inf, math.inf,
+                                                                      math.inf), **options):
+        super().__init__(model, compensator, gains, u_init, x0=x0, limits=limits)
+        self.options = self.check_options(options)
+        n, horizon = model.n, self.options["horizon"]
+        degree = compensator.program_degree
+        places = max(degree, 1)
+        self._work = (np.empty(places), np.empty(places), np.empty(degree + 1))
+        # (no last plan at the first sample: NaN costs inf, the flat-input law's plan starts)
+        self._plan = [np.full(horizon ** power, math.nan) for _, power in PLAN_ARRAYS]
+        self._preview = np.empty((horizon + 1) * (n + 1))
+        self._gains = np.asarray(self.gains, dtype=float)
+        self._first = True
+        namespace = search_namespace(model, compensator, self.options["substeps"],
+                                     "advance_plan")
+        self._step = python_functions(predictive_functions(n, compensator.m, degree,
+                                                           self.options),
+                                      namespace)["plan_step"]
+
+    def step(self, t, x, ref):
+        comp, n, dt = self.comp, self.model.n, self.comp.dt
+        reference = self.previewed()
+        for j in range(self.options["horizon"] + 1):
+            self._preview[j * (n + 1):(j + 1) * (n + 1)] = reference.derivatives(t + j * dt, n)
+        y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
+        iterations = self.options["first_iterations" if self._first else "iterations"]
+        self._first = False
+        u, flag = self._step(*x, *self.history[:comp.m], v, self.previous, dt, self._preview,
+                             self._gains, *self._work, self.limits, *self._plan, iterations)
+        if flag >= NO_ROOT:      # the plain law's failure, with its message
+            return self._taken(comp.step(x, self.history, v, self.previous, self.limits), y,
+                               v)
+        return self._taken(Step(float(u), degraded=flag != OK), y, v)

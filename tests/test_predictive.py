@@ -1,0 +1,83 @@
+"""The predictive law (laws/predictive.py, program/predictive.py)."""
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import flatinput as fi
+from flatinput.laws import registry
+
+from conftest import cached_design
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+SENSOR = dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], gains=[2, 6, 4])
+
+
+@pytest.fixture(scope="module")
+def trial_law():
+    """benchmarks/predictive_trial.py's law: the same plan in NumPy, written apart."""
+    with pytest.MonkeyPatch.context() as patch:
+        patch.syspath_prepend(str(BENCHMARKS))
+        spec = importlib.util.spec_from_file_location("predictive_trial",
+                                                      BENCHMARKS / "predictive_trial.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    return module.PredictiveTrial
+
+
+def test_the_printed_plan_is_the_numpy_trials(trial_law, monkeypatch):
+    """The step program's plan (Cholesky on the normal equations, printed Python) and
+    the trial's (NumPy's least squares) give the same inputs from the sensor start, to
+    where the Gauss-Newton steps stop lowering the cost (the inputs differ by 2.7e-8
+    at most, measured: rounding, in two solvers, at the flat bottom of the cost)."""
+    monkeypatch.setitem(registry.CONTROLLERS, "numpy_trial", trial_law)
+    design = cached_design("pendulum")
+    printed = fi.simulate(design, t_final=1.5, controller="predictive", **SENSOR)
+    numpy = fi.simulate(design, t_final=1.5, controller="numpy_trial", **SENSOR)
+    assert printed.status == numpy.status == "ok"
+    assert np.ptp(printed.u) > 0.1                 # (the plan moves: not a held constant)
+    assert np.abs(printed.u - numpy.u).max() < 1e-7
+
+
+def test_it_tracks_from_the_sensor_start_where_the_continuous_law_lags():
+    design = cached_design("pendulum")
+    planned = fi.simulate(design, t_final=6.0, controller="predictive", **SENSOR)
+    continuous = fi.simulate(design, t_final=6.0, controller="feedback", **SENSOR)
+    assert planned.status == "ok" and planned.metrics["degraded_steps"] == 0
+    assert planned.metrics["final_error"] < 1e-7            # measured 4.9e-9
+    assert continuous.metrics["final_error"] > 1e3 * planned.metrics["final_error"]
+
+
+def test_a_static_compensator_plans_too():
+    """m = 0 (the maglev): the warm start's law is the static compensator."""
+    design = fi.design(fi.load_model("examples/models/maglev.yaml"))
+    kw = dict(poles=[-5, -5, -5], u_init=6.2642, dt=0.01, h=0.001)
+    run = fi.simulate(design, "0.05 + 0.01*sin(t)", [0.05, 0, 6.2642], 0.3,
+                      controller="predictive", controller_options={"first_iterations": 5},
+                      **kw)
+    held = fi.simulate(design, "0.05 + 0.01*sin(t)", [0.05, 0, 6.2642], 0.3,
+                       controller="feedback", **kw)
+    assert run.status == "ok"
+    assert run.metrics["rms_error"] < 0.2 * held.metrics["rms_error"]
+
+
+@pytest.mark.parametrize("options, says", [
+    ({"horizon": 0}, "horizon must be a whole number in [1, 200]"),
+    ({"iterations": 2.5}, "iterations must be a whole number"),
+    ({"input_rate_weight": -1.0}, "input_rate_weight must be >= 0"),
+    ({"domain_margin": math.nan}, "domain_margin must be a finite number"),
+    ({"steps": 3}, "unknown predictive option(s) steps")])
+def test_bad_options_are_named(options, says):
+    with pytest.raises(fi.OptionError) as error:
+        fi.simulate(cached_design("pendulum"), "0.3", [0.1, 0, math.pi / 2], 0.2,
+                    controller="predictive", controller_options=options)
+    assert says in str(error.value) and error.value.field == "controller_options"
+
+
+def test_the_compiled_engine_says_it_does_not_run_it_yet():
+    with pytest.raises(fi.OptionError, match="runs on the python engine only"):
+        fi.simulate(cached_design("pendulum"), "0.3", [0.1, 0, math.pi / 2], 0.2,
+                    controller="predictive", engine="numba")
