@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import flatinput as fi
+from flatinput.engines.codegen import numba_available
 from flatinput.laws import registry
 
 from conftest import cached_design
@@ -77,7 +78,22 @@ def test_bad_options_are_named(options, says):
     assert says in str(error.value) and error.value.field == "controller_options"
 
 
-def test_the_compiled_engine_says_it_does_not_run_it_yet():
-    with pytest.raises(fi.OptionError, match="runs on the python engine only"):
-        fi.simulate(cached_design("pendulum"), "0.3", [0.1, 0, math.pi / 2], 0.2,
-                    controller="predictive", engine="numba")
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+def test_the_kernel_runs_the_same_plan():
+    """The compiled kernel prints the same plan_step. Parity is to the last ulps of the
+    model's cosines (LLVM's against libm's) as the difference Jacobian (step 1e-6)
+    amplifies them: measured 6.2e-8 in u and 6.6e-9 in x over the sensor start's
+    transient, and they do not grow."""
+    design = cached_design("pendulum")
+    kw = dict(t_final=3.0, controller="predictive", **SENSOR)
+    kernel = fi.simulate(design, engine="numba", **kw)
+    python = fi.simulate(design, engine="python", **kw)
+    assert kernel.status == python.status == "ok"
+    assert np.abs(kernel.u - python.u).max() < 1e-6
+    assert np.abs(kernel.x - python.x).max() < 1e-7
+    assert np.abs(kernel.u - python.u)[-50:].max() < 1e-7       # (no growth)
+
+
+def test_the_c_export_says_it_does_not_print_it_yet(tmp_path):
+    with pytest.raises(fi.DesignError, match="predictive"):
+        fi.export_c(cached_design("pendulum"), tmp_path, controller="predictive")

@@ -35,11 +35,12 @@ from .kernel_runs import (kernel_threads, load_kernel, metrics_from_kernel,
                           numba_available, run_kernel)
 from ..program import python_source
 from ..program.actuator import actuator
-from ..program.closed_loop import ROW, run, signum
+from ..program.closed_loop import ROW, run
 from ..program.records import settings_of
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
-from ..program.prediction import advance, rk4, rounded, score, worst
+from ..program.prediction import advance, rk4, rounded, score, signum, worst
+from ..program.predictive import predictive_functions
 from ..program.observer import LoopSensing
 from ..program.sampled import sampled_coefficients, sampled_functions, sampled_prediction
 from ..laws.sampled import sampled_order
@@ -54,7 +55,8 @@ from ..results.run import SimulationResult
 
 __all__ = ["numba_available", "kernel_threads", "compiled_sweep_kernel", "cache_dir", "cache_info",
            "clear_cache", "cache_max_bytes", "load_kernel", "simulate_compiled",
-           "metrics_from_kernel", "run_kernel", "shaped_options", "sampled_options", "ROW"]
+           "metrics_from_kernel", "run_kernel", "shaped_options", "sampled_options",
+           "predictive_options", "ROW"]
 
 
 
@@ -66,7 +68,7 @@ def _symbols(prefix: str, symbols) -> dict:
 def kernel_source(design, compensator, reference, x0, swept: list[str],
                   metrics=METRIC_NAMES, shaped: dict | None = None, noisy: bool = False,
                   feedforward: bool = False, sampled: dict | None = None,
-                  sensing: dict | None = None) -> str:
+                  sensing: dict | None = None, predictive: dict | None = None) -> str:
     """Python source of the closed-loop module for one design and scenario family.
 
     ``reference`` is y*(t) as an expression in ``t`` and the ``swept`` names, or
@@ -87,7 +89,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     (:mod:`flatinput.program.sampled`).  With ``sensing`` (``measured``: the measured
     channels' names, None for the state; ``observer``: None, or the observer that
     estimates the state, ``"ekf"`` or ``"highgain"``, :mod:`flatinput.program.observer`) the law sees
-    what the sensors and the filter give it.
+    what the sensors and the filter give it.  With ``predictive`` (the predictive law's
+    options) u[k] is the first input of its plan (:mod:`flatinput.program.predictive`).
     """
     system = design.system
     measured, observer = (sensing or {}).get("measured"), (sensing or {}).get("observer")
@@ -129,7 +132,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     # the step program's pieces: the plant's RK4 and the predictions on the nominal model
     program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum(),
                actuator()]
-    if lookahead or shaped or sampled or observer:
+    if lookahead or shaped or sampled or predictive or observer:
         program += [rk4(n), rounded(), worst(n, len(margins) if step.has_margins else 0)]
     if lookahead:
         program.append(score(n))
@@ -139,6 +142,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
             program.append(advance(n, shaped["substeps"], "advance_estimated", True))
     if sampled:                # (over the quadrature's sub-intervals)
         program.append(sampled_prediction(n, sampled["substeps"]))
+    if predictive:
+        program.append(advance(n, predictive["substeps"], "advance_plan"))
     program += sense.functions()
     parts.append(python_source(program))
     degree = step.degree
@@ -167,10 +172,13 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     if sampled:
         parts.append(python_source(sampled_functions(n, m, degree, sampled["coefficients"],
                                                      sampled["order"], sampled["substeps"])))
+    if predictive:
+        parts.append(python_source(predictive_functions(n, m, degree, predictive)))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [function for record in (False, True) for function in run(
         n, m, degree, len(margins), len(params), len(swept), frozenset(metrics), check_sign,
         record=record, shaped=shaped, noisy=noisy, feedforward=feedforward, sampled=sampled,
+        predictive=predictive,
         sensing={"channels": sense.count if sense.sensor else None, "observer": observer,
                  "constant": constant, "predicted": predicted})]
     parts.append(python_source(loops))
@@ -180,7 +188,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
                           shaped: dict | None = None, identity: str | None = None,
                           noisy: bool = False, feedforward: bool = False,
-                          sampled: dict | None = None, sensing: dict | None = None):
+                          sampled: dict | None = None, sensing: dict | None = None,
+                          predictive: dict | None = None):
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.results.metrics.METRIC_NAMES`) are those
@@ -194,7 +203,7 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         scenarios, and the seconds spent importing/compiling on this call.
     """
     source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
-                           feedforward, sampled, sensing)
+                           feedforward, sampled, sensing, predictive)
     use_numba = numba_available()
     # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
     # report (diverged, singular) as the other engines do, instead of an exception
@@ -239,7 +248,8 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
     design, gains = spec.design, spec.gains
     n = design.n
     family, numbers, (derivatives, lifted) = _reference_family(design, expression)
-    shaped, sampled = shaped_options(spec), sampled_options(spec)
+    shaped, sampled, predictive = shaped_options(spec), sampled_options(spec), \
+        predictive_options(spec)
     noisy = sees_noise(spec.controller, noise_std)
     inputs = loop_inputs(spec, noise_std, [noise_seed])
 
@@ -250,10 +260,10 @@ def simulate_compiled(spec, reference, x0, plant_parameters=None, noise_std: flo
                                      [*names, *map(str, lifted)], shaped=shaped,
                                      noisy=noisy, feedforward=feedforward,
                                      sampled=sampled, sensing=spec.sensing,
-                                     identity=identity)[0]
+                                     predictive=predictive, identity=identity)[0]
     feedforward = spec.controller == "feedforward"
     key = (family, spec.controller, spec.compensator, tuple(gains), spec.dt,
-           tuple(sorted((shaped or sampled or {}).items())), noisy, spec.measured,
+           tuple(sorted((shaped or sampled or predictive or {}).items())), noisy, spec.measured,
            spec.observer, spec.sensing["constant"], spec.sensing["predicted"])
     # (what a record of this run is checked against where it loads the kernel)
     identity = hashlib.sha256(repr((design.recipe.fingerprint(), key)).encode()
@@ -272,6 +282,11 @@ def shaped_options(spec) -> dict | None:
     """The shaped controller's options of ``spec`` for the kernel (checked, defaults
     filled in by :meth:`LoopSpec.make`), or None for the plain feedback law."""
     return dict(spec.controller_options) if spec.controller == "shaped" else None
+
+
+def predictive_options(spec) -> dict | None:
+    """The predictive law's options of ``spec`` for the kernel, or None for another law."""
+    return dict(spec.controller_options) if spec.controller == "predictive" else None
 
 
 def sampled_options(spec) -> dict | None:

@@ -1,9 +1,8 @@
 """The sampled-data closed loop: continuous plant, zero-order hold, discrete controller.
 
-:func:`simulate` integrates the plant with classical RK4 at step h (or a SciPy
-integrator restarted at each sample) between controller samples of period dt,
-and reports numerical trouble in the result's ``status`` with the time it
-happened, in the manner of :func:`scipy.integrate.solve_ivp`.
+:func:`simulate` integrates the plant with classical RK4 at step h (or a SciPy integrator
+restarted at each sample) between controller samples of period dt, and reports numerical
+trouble in the result's ``status`` with the time it happened, as :func:`scipy.integrate.solve_ivp`.
 """
 
 from __future__ import annotations
@@ -27,7 +26,8 @@ from ..program.loop import STATUSES, gains_from_poles, numbers_list
 from ..results.metrics import METRIC_NAMES, timing_metrics
 from ..program import python_functions, rk4_function
 from ..program.actuator import actuator
-from ..program.closed_loop import run, signum
+from ..program.prediction import signum
+from ..program.closed_loop import run
 from ..program.records import Record, settings_of
 from ..program.compensation import DEGRADED, NO_ROOT, OK
 from ..program.observer import LoopSensing

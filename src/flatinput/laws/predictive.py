@@ -2,7 +2,8 @@
 flat-input law's own plan.
 
 See :mod:`flatinput.program.predictive` for the plan; this module is its controller
-for the Python engine (the printed step, run as Python).
+for the Python engine (the printed step, run as Python; the compiled kernel prints the
+same step).
 """
 
 from __future__ import annotations
@@ -55,9 +56,9 @@ class PredictiveController(FeedbackController):
     sensor start.  Where no plan keeps the domain it takes the continuous law's
     input, counted degraded.
 
-    Measured (``benchmarks/predictive_trial.py``, the same cost in NumPy): on the
-    pendulum's public grid 16/16 holds and 8/9 sines, each sine's settled RMS NMPC's
-    to two digits (8.8e-10 to 1.1e-3), 2.1e-8 from the sensor start.
+    Measured (docs/controllers.md): on the pendulum's public grid 16/16 holds and 8/9
+    sines, each sine's settled RMS NMPC's to two digits (8.8e-10 to 1.1e-3), 2.1e-8
+    from the sensor start; a compiled sample 0.3 ms, a tenth of NMPC's.
     """
 
     name = "predictive"
@@ -66,7 +67,7 @@ class PredictiveController(FeedbackController):
     #: It plans, as NMPC does: the hold probes, which rerun the law to explain a
     #: failure, are not run for it (the reference's own limits are still said).
     integrates_internal_dynamics = False
-    engines = frozenset({"python"})
+    engines = frozenset({"python", "numba"})
     exports: frozenset = frozenset()
 
     @classmethod
@@ -101,11 +102,10 @@ class PredictiveController(FeedbackController):
         degree = compensator.program_degree
         places = max(degree, 1)
         self._work = (np.empty(places), np.empty(places), np.empty(degree + 1))
-        # (no last plan at the first sample: NaN costs inf, the flat-input law's plan starts)
-        self._plan = [np.full(horizon ** power, math.nan) for _, power in PLAN_ARRAYS]
+        self._plan = [np.empty(horizon ** power) for _, power in PLAN_ARRAYS]
         self._preview = np.empty((horizon + 1) * (n + 1))
         self._gains = np.asarray(self.gains, dtype=float)
-        self._first = True
+        self._sample = 0
         namespace = search_namespace(model, compensator, self.options["substeps"],
                                      "advance_plan")
         self._step = python_functions(predictive_functions(n, compensator.m, degree,
@@ -118,10 +118,9 @@ class PredictiveController(FeedbackController):
         for j in range(self.options["horizon"] + 1):
             self._preview[j * (n + 1):(j + 1) * (n + 1)] = reference.derivatives(t + j * dt, n)
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
-        iterations = self.options["first_iterations" if self._first else "iterations"]
-        self._first = False
         u, flag = self._step(*x, *self.history[:comp.m], v, self.previous, dt, self._preview,
-                             self._gains, *self._work, self.limits, *self._plan, iterations)
+                             self._gains, *self._work, self.limits, *self._plan, self._sample)
+        self._sample += 1
         if flag >= NO_ROOT:      # the plain law's failure, with its message
             return self._taken(comp.step(x, self.history, v, self.previous, self.limits), y,
                                v)

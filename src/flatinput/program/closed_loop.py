@@ -11,8 +11,8 @@ parameters, ``settings`` the numbers of :data:`SETTINGS`.  The result is one row
 per scenario in the layout of :data:`ROW`.
 
 The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``;
-sampled, ``sampled_step``; noisy, ``measure``),
-``rk4_plant``, ``signum`` (:func:`signum`) and ``actuator``
+sampled, ``sampled_step``; predictive, ``plan_step``; noisy, ``measure``),
+``rk4_plant``, ``signum`` (:func:`~flatinput.program.prediction.signum`) and ``actuator``
 (:func:`flatinput.program.actuator.actuator`), and the model functions
 ``initial_state``, ``reference``, ``reference_value``, ``lower_derivatives``,
 ``phi_lower``, ``output``, ``margins``, ``det_q``, ``rd`` and ``flat_input``
@@ -34,10 +34,11 @@ from .compensation import DEGRADED, LIMITS as _limits, NO_ROOT, work_arrays
 from .observer import LoopSensing
 from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
+from .predictive import plan_arrays
 from .sampled import OLDER
 from .sums import RunningSums
 
-__all__ = ["run", "signum", "ROW", "SETTINGS"]
+__all__ = ["run", "ROW", "SETTINGS"]
 
 
 _S, _s, _k, _j, _i0, _row, _last, _jj = sp.symbols("S s k j i0 row last jj", integer=True)
@@ -59,21 +60,13 @@ _near = sp.Float(1e-9)     # an input this close (relative) to a limit is at it
 _past = scalars("past", OLDER)
 
 
-def signum(name: str = "signum"):
-    """``signum(value)``: the sign of a number, 0 where it is 0 or not finite."""
-    value = sp.Symbol("value")
-    return definition(name, [value], [
-        If(sp.Or(sp.Eq(value, 0), negation(isfinite(value))), [Return(sp.Float(0.0))]),
-        If(value > 0, [Return(sp.Float(1.0))]),
-        Return(sp.Float(-1.0))])
-
-
 def _stop_with(status: Status, time) -> list:
     return [Assignment(_status, int(status)), Assignment(_out[_s, ROW["status_time"]], time)]
 
 
-def _preview(n: int, shaped: dict):
-    return sp.IndexedBase("preview", shape=((int(shaped["horizon"]) + 1) * (n + 1),))
+def _preview(n: int, options: dict):
+    return sp.IndexedBase("preview", shape=((int(options["horizon"]) + 1) * (n + 1),))
+
 
 
 def _window(n: int):
@@ -81,10 +74,12 @@ def _window(n: int):
 
 
 def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
-                sampled: dict | None = None, constant=()) -> list:
+                sampled: dict | None = None, constant=(), predictive: dict | None = None
+                ) -> list:
     """u[k] and its flag from the demand: the compensator, the sampled-data step over
-    the reference at t_k, t_k + dt/2 and t_{k+1}, or the shaped search over the
-    reference previewed for its horizon (on the filter's model, with ``constant``)."""
+    the reference at t_k, t_k + dt/2 and t_{k+1}, or the shaped search (on the filter's
+    model, with ``constant``) or the predictive plan over the reference previewed for
+    its horizon."""
     found, ranked, coeff = work_arrays(degree)
     if shaped == "call":
         return [Unpack([_u, _flag, _uf], call("control", _tk, *x, *constant))]
@@ -98,23 +93,28 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
                                                 *_past[:sampled["order"] - 1 if m else 0],
                                                 _demand, _previous, _dt, window, _beta, found,
                                                 ranked, coeff, _limits))]
-    if not shaped:
+    if not (shaped or predictive):
         return [Unpack([_u, _flag], call("compensate", *x, *hs, _demand, _previous, _dt,
                                          found, ranked, coeff, _limits))]
-    preview, cand = _preview(n, shaped), sp.IndexedBase("cand", shape=(max(degree, 1),))
-    return [For(_jj, sp.Range(0, int(shaped["horizon"]) + 1), [
-                Unpack(rp, call("reference", _tk + _jj * _dt, *vs)),
-                *(Assignment(preview[_jj * (n + 1) + i], rp[i]) for i in range(n + 1))]),
-            Unpack([_u, _flag, _lead], call("shaped_step", *x, *hs, _demand, _previous, _dt,
-                                            preview, _gains, _limits, _lead, found, ranked,
-                                            coeff, cand, *constant))]
+    options: dict = predictive or shaped or {}
+    preview, cand = _preview(n, options), sp.IndexedBase("cand", shape=(max(degree, 1),))
+    fill = [For(_jj, sp.Range(0, int(options["horizon"]) + 1), [
+        Unpack(rp, call("reference", _tk + _jj * _dt, *vs)),
+        *(Assignment(preview[_jj * (n + 1) + i], rp[i]) for i in range(n + 1))])]
+    if predictive:
+        return [*fill, Unpack([_u, _flag], call(
+            "plan_step", *x, *hs, _demand, _previous, _dt, preview, _gains, found, ranked, coeff,
+            _limits, *plan_arrays(int(predictive["horizon"])), _k))]
+    return [*fill, Unpack([_u, _flag, _lead], call("shaped_step", *x, *hs, _demand, _previous,
+                                                   _dt, preview, _gains, _limits, _lead, found,
+                                                   ranked, coeff, cand, *constant))]
 
 
 def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         metrics: frozenset, check_sign: bool, record: bool = False,
         shaped: dict | None = None, control: str = "printed", watch_det: bool = True,
         noisy: bool = False, feedforward: bool = False, sampled: dict | None = None,
-        sensing: dict | None = None):
+        sensing: dict | None = None, predictive: dict | None = None):
     """The loop over scenarios as a list of ``FunctionDefinition``: ``run_record``, or
     ``run`` and the ``run_scenario(s, .., out)`` that it calls for scenario s.
 
@@ -125,11 +125,11 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     margins, parameters, swept : int
         Domain inequalities, model parameters, swept numbers per scenario.
     metrics : frozenset of str
-        The metrics ``run`` must measure; the sums no name needs are not
-        computed and stay NaN (``run_record`` measures all).
+        The metrics ``run`` must measure; the sums no name needs are not computed and stay NaN
+        (``run_record`` measures all).
     check_sign : bool
-        Whether det Q's sign is checked at every step (not where the design
-        proved det Q != 0 on the domain, which the domain check then implies).
+        Whether det Q's sign is checked at every step (not where the design proved det Q != 0 on
+        the domain, which the domain check then implies).
     record : bool
         ``run_record`` for one scenario, writing its trajectories.
     shaped : dict, optional
@@ -137,32 +137,34 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     sampled : dict, optional
         The sampled-data law's options (``substeps``, ``coefficients``): u[k] from
         :func:`flatinput.program.sampled.sampled_step`.
+    predictive : dict, optional
+        The predictive law's options: u[k] from :func:`flatinput.program.predictive.plan_step`.
     control : {"printed", "call"}
-        The feedback law and its compensator printed in the loop, or a call of
-        ``control(t, x..)`` (then ``m``, ``degree`` and ``shaped`` do not matter).
+        The feedback law and its compensator printed in the loop, or a call of ``control(t,
+        x..)`` (then ``m``, ``degree`` and ``shaped`` do not matter).
     watch_det : bool
-        Whether the law needs det Q != 0 (the flat-input laws): x0 with det Q = 0
-        is outside, and with ``check_sign`` a step where its sign changes.
+        Whether the law needs det Q != 0 (the flat-input laws): x0 with det Q = 0 is outside,
+        and with ``check_sign`` a step where its sign changes.
     noisy : bool
-        The law sees the state through ``measure`` (:mod:`flatinput.program.noise`):
-        ``run`` and ``run_record`` then take ``noise`` after ``settings``, a row per
-        scenario of its channels' standard deviations and generator state.
+        The law sees the state through ``measure`` (:mod:`flatinput.program.noise`): ``run`` and
+        ``run_record`` then take ``noise`` after ``settings``, a row per scenario of its
+        channels' standard deviations and generator state.
     sensing : dict, optional
         What is measured and seen (:class:`~flatinput.program.observer.LoopSensing`):
-        ``channels``, the number of the model's ``sensor`` channels (None: the state),
-        and ``observer``, None or the observer whose estimate the law reads
-        (``"ekf"``, ``"highgain"``; ``run`` then takes ``observer``, its settings, after
-        ``noise``), ``constant``, None or the constant of the model the filter also
-        estimates, and ``predicted``, that constant where the law predicts with it.
+        ``channels``, the number of the model's ``sensor`` channels (None: the state), and
+        ``observer``, None or the observer whose estimate the law reads (``"ekf"``,
+        ``"highgain"``; ``run`` then takes ``observer``, its settings, after ``noise``),
+        ``constant``, None or the constant of the model the filter also estimates, and
+        ``predicted``, that constant where the law predicts with it.
     feedforward : bool
-        The open-loop law: the compensator answers v = y*_n from the state placed on
-        the reference, ``state_map(y*, .., lw..)``, and measures nothing.
+        The open-loop law: the compensator answers v = y*_n from the state placed on the
+        reference, ``state_map(y*, .., lw..)``, and measures nothing.
     """
     sensing = dict(sensing or {})
     sense = LoopSensing(n, parameters, sensing.get("channels"), noisy, sensing.get("observer"),
                         *(sensing.get(key) is not None for key in ("constant", "predicted")))
     loop = _Loop(n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, sense, feedforward, sampled)
+                 shaped, control, watch_det, sense, feedforward, sampled, predictive)
     inputs = [_values, _plant, _gains, _settings, *([_noise] if sense.active else []),
               *([sense.settings] if sense.observer else [])]
     if record:
@@ -181,12 +183,12 @@ class _Loop:
     sample of the controller, a scenario, the function's body."""
 
     def __init__(self, n, m, degree, margins, parameters, swept, metrics, check_sign, record,
-                 shaped, control, watch_det, sense, feedforward, sampled):
+                 shaped, control, watch_det, sense, feedforward, sampled, predictive):
         self.called = control == "call"
         if self.called:
-            m, degree, shaped, sampled = 0, 0, "call", None
+            m, degree, shaped, sampled, predictive = 0, 0, "call", None, None
         self.n, self.m, self.degree, self.shaped = n, m, degree, shaped
-        self.sampled = sampled
+        self.sampled, self.predictive = sampled, predictive
         self.record, self.check_sign, self.watch_det = record, check_sign, watch_det
         self.x, self.xn, self.hs = scalars("x", n), scalars("xn", n), scalars("h", m)
         # what the law sees: the state, as measured, or as estimated
@@ -258,7 +260,7 @@ class _Loop:
         x = self.xm                                  # the state the law sees
         r, lw = scalars("r", n + 1), scalars("lw", m)
         law = _controller(n, m, self.degree, self.vs, x, hs, self.shaped, self.sampled,
-                          self.sense.constant)
+                          self.sense.constant, self.predictive)
         measured = self.sense.measured(self.ps, [*_stop_with(Status.DIVERGED, _tk), break_])
         demand = [Unpack(r, call("reference", _tk, *self.vs)),
                   *([Unpack(lw, call("lower_derivatives", *hs, _dt))] if m else [])]
@@ -329,6 +331,10 @@ class _Loop:
             preview = _preview(self.n, self.shaped)
             work += [Allocate(sp.IndexedBase("cand"), (places,), empty=True),
                      Allocate(preview, preview.shape, empty=True), Assignment(_lead, 0.0)]
+        if self.predictive:
+            preview = _preview(self.n, self.predictive)
+            work += [Allocate(a, a.shape, empty=True)
+                     for a in (preview, *plan_arrays(int(self.predictive["horizon"])))]
         if self.sampled:
             window = _window(self.n)
             work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0),

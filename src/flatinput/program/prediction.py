@@ -17,7 +17,8 @@ from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return
 from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfinite, negation,
                     rint, scalars)
 
-__all__ = ["rk4", "rounded", "worst", "score", "advance", "TIE_DECIMALS", "SCORE_STEPS"]
+__all__ = ["rk4", "rounded", "worst", "score", "advance", "signum", "TIE_DECIMALS",
+           "SCORE_STEPS"]
 
 #: The lookahead's tie rule: predicted margins are compared rounded to 10^-12, so
 #: that candidates whose predictions differ only by rounding noise are equal
@@ -106,3 +107,12 @@ def advance(n: int, substeps: int, name: str = "advance",
             call("rk4_nominal", *x, u, dt / int(substeps)))
     body = [For(i, sp.Range(int(substeps)), [Unpack(x, step)]), Results(x)]
     return definition(name, [*x, u, dt, *([c] if estimated else [])], body)
+
+
+def signum(name: str = "signum"):
+    """``signum(value)``: the sign of a number, 0 where it is 0 or not finite."""
+    value = sp.Symbol("value")
+    return definition(name, [value], [
+        If(sp.Or(sp.Eq(value, 0), negation(isfinite(value))), [Return(sp.Float(0.0))]),
+        If(value > 0, [Return(sp.Float(1.0))]),
+        Return(sp.Float(-1.0))])

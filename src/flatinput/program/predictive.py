@@ -14,7 +14,8 @@ the plan costs inf.  It starts
 from the better of the last plan shifted by one period and the continuous
 flat-input law's inputs along its own prediction (:func:`law_plan`), and takes
 Gauss-Newton steps from there (:func:`plan_step`): the Jacobian by differences,
-the normal equations by Cholesky, the best of five step lengths.  The functions take
+the normal equations by Cholesky, the best of five step lengths, until none lowers
+the cost.  The functions take
 the step program's convention (:mod:`flatinput.program.compensation`); the arrays
 ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
 ``preview[j * (n + 1) + i]``, j = 0..N) and the plan's work arrays
@@ -30,7 +31,8 @@ from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
 from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, \
     scalars
 
-__all__ = ["predictive_functions", "PLAN_ARRAYS", "LINE_SEARCH", "DIFFERENCE_STEP"]
+__all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH",
+           "DIFFERENCE_STEP"]
 
 #: The plan's work arrays: (name, length in horizons N, or in N^2 for the matrices).
 PLAN_ARRAYS = (("plan", 1), ("trial", 1), ("outputs", 1), ("base", 1), ("gradient", 1),
@@ -49,6 +51,12 @@ _A, _B, _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("a", "b", "i", "j", "
 def _arrays(horizon: int) -> dict:
     return {name: sp.IndexedBase(name, shape=(horizon ** power,))
             for name, power in PLAN_ARRAYS}
+
+
+def plan_arrays(horizon: int) -> list:
+    """The plan's work arrays (:data:`PLAN_ARRAYS`) for ``horizon``, in ``plan_step``'s
+    order: ``plan`` is kept from sample to sample, the others are scratch."""
+    return list(_arrays(horizon).values())
 
 
 def _lower(n: int, m: int, x, h, dt) -> list:
@@ -179,16 +187,19 @@ def _solve(n: int, horizon: int, rate: float) -> list:
             Assignment(delta[N - 1 - _I], s / normal[(N - 1 - _I) * (N + 1)])])]
 
 
-def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: float
-              ) -> FunctionDefinition:
+def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: float,
+              iterations: tuple[int, int]) -> FunctionDefinition:
     """``plan_step(x.., h.., demand, previous, dt, preview, gains, found, ranked, coeff,
-    limits, plan.., iterations)``: ``(u, flag)``, the first input of the plan after
-    ``iterations`` Gauss-Newton steps (module docstring), the plan kept in ``plan``;
-    the continuous law's answer to ``demand`` where no plan keeps the domain."""
+    limits, plan.., sample)``: ``(u, flag)``, the first input of the plan after the
+    Gauss-Newton steps (module docstring; ``iterations`` = (at the first sample, at
+    every later one), the first, ``sample`` 0, from the flat-input law's plan alone),
+    the plan kept in ``plan``; the continuous law's answer to ``demand`` where no plan
+    keeps the domain."""
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt, best, shifted, cost, eps, length, moved, u, flag, least = \
         sp.symbols("demand previous dt best shifted cost eps length moved u flag least")
-    iterations, it, tries = (sp.Symbol(s, integer=True) for s in ("iterations", "it", "tries"))
+    sample, count, it, tries = (sp.Symbol(s, integer=True)
+                                for s in ("sample", "count", "it", "tries"))
     a = _arrays(horizon)
     plan, trial, outputs, base, jac, delta = (a["plan"], a["trial"], a["outputs"], a["base"],
                                               a["jacobian"], a["delta"])
@@ -200,14 +211,16 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: fl
         return call("plan_cost", *x, sp.IndexedBase(name), previous, dt, preview, outputs)
 
     body = [
-        For(_I, sp.Range(0, N - 1), [Assignment(trial[_I], plan[_I + 1])]),
-        Assignment(trial[N - 1], plan[N - 1]),
-        Assignment(shifted, cost_of("trial")),
+        Assignment(count, iterations[1]), Assignment(shifted, INF),
+        If(sp.Eq(sample, 0), [Assignment(count, iterations[0])], [
+            For(_I, sp.Range(0, N - 1), [Assignment(trial[_I], plan[_I + 1])]),
+            Assignment(trial[N - 1], plan[N - 1]),
+            Assignment(shifted, cost_of("trial"))]),
         Assignment(least, call("law_plan", *x, *h, previous, dt, preview, gains, found, ranked,
                                coeff, LIMITS, plan)),
         Assignment(best, cost_of("plan")),
         If(shifted < best, [_copy(plan, trial, N), Assignment(best, shifted)]),
-        For(it, sp.Range(0, iterations), [
+        For(it, sp.Range(0, count), [
             If(negation(isfinite(best)), [break_]),
             Assignment(least, call("plan_outputs", *x, plan, dt, base)),    # (y: the base)
             For(_K, sp.Range(0, N), [
@@ -235,15 +248,17 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: fl
         Results([u, flag])]
     arrays = [a[name] for name, _ in PLAN_ARRAYS]
     parameters = [*x, *h, demand, previous, dt, preview, gains, found, ranked, coeff, LIMITS,
-                  *arrays, iterations]
+                  *arrays, sample]
     return definition("plan_step", parameters, body)
 
 
 def predictive_functions(n: int, m: int, degree: int, options: dict) -> list:
     """``plan_outputs``, ``plan_cost``, ``law_plan`` and ``plan_step`` for the predictive
     law's options (``horizon``, ``input_rate_weight`` relative to the output's,
-    ``domain_margin``)."""
+    ``domain_margin``, ``first_iterations``, ``iterations``)."""
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
+    iterations = (int(options["first_iterations"]), int(options["iterations"]))
     return [plan_outputs(n, m, horizon), plan_cost(n, horizon, rate, margin),
-            law_plan(n, m, degree, horizon), plan_step(n, m, degree, horizon, rate, margin)]
+            law_plan(n, m, degree, horizon),
+            plan_step(n, m, degree, horizon, rate, margin, iterations)]

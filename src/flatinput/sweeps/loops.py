@@ -10,7 +10,8 @@ import json
 import numpy as np
 import sympy as sp
 
-from ..engines.codegen import compiled_sweep_kernel, load_kernel, sampled_options, shaped_options
+from ..engines.codegen import (compiled_sweep_kernel, load_kernel, predictive_options,
+                               sampled_options, shaped_options)
 from .executors import has_verdict
 from ..engines.references import ExpressionReference
 from ..engines.simulation import run_python
@@ -137,7 +138,8 @@ def sweep_kernel(job, spec):
                                            noisy=measured_with_noise(job, spec),
                                            feedforward=spec.controller == "feedforward",
                                            sampled=sampled_options(spec),
-                                           sensing=spec.sensing)[0]
+                                           sensing=spec.sensing,
+                                           predictive=predictive_options(spec))[0]
         _KERNELS[key] = module
     return _KERNELS[key]
 
@@ -151,7 +153,8 @@ def _kernel_identity(job, spec, swept: list) -> str:
     text = json.dumps([job.recipe.fingerprint(), job.reference, list(job.x0), swept,
                        spec.controller, spec.compensator, baked, spec.dt,
                        list(spec.metrics),
-                       sorted((shaped_options(spec) or sampled_options(spec) or {}).items()),
+                       sorted((shaped_options(spec) or sampled_options(spec)
+                               or predictive_options(spec) or {}).items()),
                        measured_with_noise(job, spec), spec.measured, spec.observer,
                        spec.sensing["constant"], spec.sensing["predicted"]],
                       default=repr)
