@@ -65,6 +65,14 @@ def test_a_static_compensator_plans_too():
     assert run.metrics["rms_error"] < 0.2 * held.metrics["rms_error"]
 
 
+def test_without_the_rate_weight_the_plan_still_runs():
+    """input_rate_weight 0 leaves the normal equations only the 1e-12 ridge: a pivot may
+    round to <= 0, which must not stop the run (the line search refuses that step)."""
+    run = fi.simulate(cached_design("pendulum"), t_final=1.0, controller="predictive",
+                      controller_options={"input_rate_weight": 0.0}, **SENSOR)
+    assert run.status == "ok" and np.isfinite(run.u).all()
+
+
 @pytest.mark.parametrize("options, says", [
     ({"horizon": 0}, "horizon must be a whole number in [1, 200]"),
     ({"iterations": 2.5}, "iterations must be a whole number"),

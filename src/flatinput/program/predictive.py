@@ -174,7 +174,10 @@ def _solve(n: int, horizon: int, rate: float) -> list:
                 Assignment(s, normal[_A * N + _B]),
                 For(_K, sp.Range(0, _B), [Assignment(s, s - normal[_A * N + _K]
                                                      * normal[_B * N + _K])]),
-                If(sp.Eq(_A, _B), [Assignment(normal[_A * N + _B], sp.sqrt(s))]),
+                # (a pivot rounded to <= 0, with input_rate_weight 0: a huge step, which
+                # the line search refuses, instead of a math domain error)
+                If(sp.Eq(_A, _B), [Assignment(normal[_A * N + _B],
+                                              sp.sqrt(sp.Max(s, sp.Float(1e-300))))]),
                 If(_A > _B, [Assignment(normal[_A * N + _B], s / normal[_B * N + _B])])])]),
         For(_A, sp.Range(0, N), [
             Assignment(s, -gradient[_A]),
