@@ -1,5 +1,8 @@
-"""A trial, not a law of flatinput: NMPC's cost solved by Gauss-Newton, warm-started by
-the flat-input law's own prediction.
+"""The NumPy trial of the predictive law: NMPC's cost solved by Gauss-Newton, warm-started
+by the flat-input law's own prediction.  The law (``--controller predictive``,
+:mod:`flatinput.program.predictive`) is the plan written into the step program; this
+trial, written apart (NumPy's least squares instead of Cholesky), is what
+``tests/test_predictive.py`` checks it against.
 
     python benchmarks/predictive_trial.py        # about fifteen minutes (Python; NMPC)
     python benchmarks/predictive_trial.py --all  # every system of benchmarks/sampled.py
@@ -11,16 +14,15 @@ y* the input is pinned.  A plan over a horizon passes them.  This trial plans as
 NMPC does (the same cost: ``output_weight`` (h(X_j) - y*(t + j dt))^2 over the
 horizon plus ``input_rate_weight`` (U_j - U_{j-1})^2, predicted by RK4 at dt / 2,
 the domain's inequalities at least ``domain_margin`` at every predicted sample), but
-solves it by a few Gauss-Newton steps a sample (Jacobian by differences, a
-backtracking line search) instead of IPOPT, and starts each sample from the better
+solves it by a few Gauss-Newton steps a sample (Jacobian by differences, the best of
+five step lengths) instead of IPOPT, and starts each sample from the better
 of two plans: the last one shifted, and the inputs of the continuous flat-input law
 (the design's default compensator) along its own nominal prediction.  That second
 plan is what makes it start: without it the Gauss-Newton steps diverge from the
 README's sensor start (settled RMS 9.8).
 
-Written here in NumPy on the Python engine (generic: the model's own expressions)
-to decide whether it is worth writing into the step program.  Prints, for the maglev
-and the pendulum's sine of ``benchmarks/sampled.py`` (with ``--all``, every system
+Written in NumPy on the Python engine (generic: the model's own expressions).  Prints,
+for the maglev and the pendulum's sine of ``benchmarks/sampled.py`` (with ``--all``, every system
 there), the settled RMS and the median step of this trial, the sampled law and NMPC,
 and for the pendulum's public grid and sensor start those of the trial, ``shaped`` and
 NMPC; writes ``out/predictive_trial.json``.  Needs CasADi for NMPC.  A step costs
@@ -57,7 +59,7 @@ MARGIN = NMPC_OPTIONS["domain_margin"]
 class PredictiveTrial(FeedbackController):
     """NMPC's cost, Gauss-Newton, warm-started by the flat-input law (module docstring)."""
 
-    name = "predictive"
+    name = "predictive_trial"     # (beside the law it was written into, not over it)
     previews_reference = True
 
     def __init__(self, model, comp, gains, u_init, x0=(),
@@ -168,25 +170,25 @@ def measure(design, controller: str, settings: dict) -> dict:
 
 
 def main(every: bool) -> dict:
-    registry.CONTROLLERS["predictive"] = PredictiveTrial
+    registry.CONTROLLERS["predictive_trial"] = PredictiveTrial
     results: dict = {}
     systems = SYSTEMS if every else [s for s in SYSTEMS if s[0] in ("maglev", "pendulum sine")]
     print("| system | predictive | sampled | nmpc | predictive step | nmpc step |")
     print("|---|---|---|---|---|---|")
     for name, model, settings in systems:
         design = fi.design(fi.load_model(str(model)))
-        row = {c: measure(design, c, settings) for c in ("predictive", "sampled", "nmpc")}
+        row = {c: measure(design, c, settings) for c in ("predictive_trial", "sampled", "nmpc")}
         results[name] = row
         print(f"| {name} | " + " | ".join(_short(row[c].get("rms_error_settled"))
-                                          for c in ("predictive", "sampled", "nmpc"))
-              + f" | {row['predictive'].get('step_time_median', math.nan) * 1e3:.1f} ms"
+                                          for c in ("predictive_trial", "sampled", "nmpc"))
+              + f" | {row['predictive_trial'].get('step_time_median', math.nan) * 1e3:.1f} ms"
               f" | {row['nmpc'].get('step_time_median', math.nan) * 1e3:.1f} ms |", flush=True)
     design = fi.design(fi.load_model("pendulum"))
     sensor = dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], gains=[2, 6, 4],
                   t_final=20)
     print("\n| pendulum | from (0.2, 0, pi/2) | grid holds | grid sines | sines' RMS |")
     print("|---|---|---|---|---|")
-    for controller in ("predictive", "shaped", "nmpc"):
+    for controller in ("predictive_trial", "shaped", "nmpc"):
         start = measure(design, controller, sensor)
         rows = run_grid(design, "implicit_lookahead", controller=controller)
         holds = [r for r in rows if r["kind"] == "hold"]

@@ -30,6 +30,7 @@ from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
 from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, \
     scalars
+from .shaped import lower_outputs, preview_demand
 
 __all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH",
            "DIFFERENCE_STEP"]
@@ -57,15 +58,6 @@ def plan_arrays(horizon: int) -> list:
     """The plan's work arrays (:data:`PLAN_ARRAYS`) for ``horizon``, in ``plan_step``'s
     order: ``plan`` is kept from sample to sample, the others are scratch."""
     return list(_arrays(horizon).values())
-
-
-def _lower(n: int, m: int, x, h, dt) -> list:
-    """y = Phi_0..Phi_{n-1} at x and the history h, into ``y``."""
-    y = scalars("y", n)
-    if not m:
-        return [Unpack(y, call("phi_lower", *x))]
-    lw = scalars("lw", m)
-    return [Unpack(lw, call("lower_derivatives", *h, dt)), Unpack(y, call("phi_lower", *x, *lw))]
 
 
 def plan_outputs(n: int, m: int, horizon: int) -> FunctionDefinition:
@@ -119,13 +111,11 @@ def law_plan(n: int, m: int, degree: int, horizon: int) -> FunctionDefinition:
     preview, gains = sp.IndexedBase("preview"), sp.IndexedBase("gains")
     found, ranked, coeff = work_arrays(degree)
     plan = _arrays(horizon)["plan"]
-    at = _J * (n + 1)
     shift = [Assignment(h[i], h[i - 1]) for i in range(m - 1, 0, -1)] + (
         [Assignment(h[0], u)] if m else [])
     body = [For(_J, sp.Range(0, horizon), [
-        *_lower(n, m, x, h, dt),
-        Assignment(demand, preview[at + n] + sum(gains[i] * (preview[at + i] - y[i])
-                                                 for i in range(n))),
+        *lower_outputs(n, m, y, h),
+        Assignment(demand, preview_demand(n, _J, y)),
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked, coeff,
                                LIMITS)),
         If(sp.Or(flag >= NO_ROOT, negation(isfinite(u))), [Assignment(u, previous)]),

@@ -22,7 +22,8 @@ from .compensation import LIMITS, NO_ROOT, OK, admitted, work_arrays
 from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfinite, negation,
                     scalars)
 
-__all__ = ["shaped_functions", "shaping_offsets", "refinement_steps"]
+__all__ = ["shaped_functions", "shaping_offsets", "refinement_steps", "preview_demand",
+           "lower_outputs"]
 
 _I = sp.Symbol("i", integer=True)
 _J = sp.Symbol("j", integer=True)
@@ -50,14 +51,14 @@ def _extra(degree: int):
 #: The actuator's limits (u_min, u_max, du_max), an array the search takes.
 
 
-def _demand(n: int, row, y) -> sp.Expr:
+def preview_demand(n: int, row, y) -> sp.Expr:
     """v = y*^(n) + sum lambda_i (y*_i - y_i) from the preview's row ``row``."""
     preview, gains, _ = _extra(1)
     at = row * (n + 1)
     return preview[at + n] + sum(gains[i] * (preview[at + i] - y[i]) for i in range(n))
 
 
-def _outputs(n: int, m: int, y, h) -> list:
+def lower_outputs(n: int, m: int, y, h) -> list:
     """y_0.. = Phi_0..Phi_{n-1} at the state x and the history h."""
     x, dt = scalars("x", n), sp.Symbol("dt")
     if not m:
@@ -117,12 +118,12 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool,
         For(_J, sp.Range(0, horizon), [
             If(negation(here > float(options["domain_margin"])), [Return(INF)]),
             *shift,
-            *_outputs(n, m, y, h),
+            *lower_outputs(n, m, y, h),
             Assignment(error, preview[(_J + 1) * (n + 1)] - y[0]),
             Assignment(cost, cost + error * error),
             If(negation(cost < bound), [Return(INF)]),      # cannot win any more
             If(sp.Eq(_J, horizon - 1), [break_]),
-            Assignment(demand, _demand(n, _J + 1, y)),
+            Assignment(demand, preview_demand(n, _J + 1, y)),
             Assignment(count, call("candidates", *x, *h, demand, previous, dt, found, ranked,
                                    coeff)),
             If(count <= 0, [                                 # the compensator's own answer
