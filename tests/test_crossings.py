@@ -80,3 +80,10 @@ def test_nmpc_is_told_too():
     run = fi.simulate(cached_design("pendulum"), "0.4*sin(1.5*t)", [0, 0.6, math.pi / 2],
                       t_final=1.0, controller="nmpc")
     assert [w for w in run.warnings if w.startswith("y* has no exact trajectory: at t = 0 s")]
+
+
+def test_a_predictive_sweep_is_told_too():
+    """The sweep says what simulate says, for a law that plans as well."""
+    table = fi.sweep(cached_design("pendulum"), "0.4*sin(1.5*t)", ["e", "0.6", "pi/2"],
+                     values={"e": [0.0]}, t_final=0.3, controller="predictive", engine="python")
+    assert any("y* has no exact trajectory" in text for text in table.warnings)

@@ -35,8 +35,9 @@ PREDICTIVE_OPTIONS: dict[str, float] = {
     "substeps": 2,                # RK4 steps of the prediction over one period
 }
 
-#: Bounds of the whole-number options: the plan's matrices are horizon^2.
-_COUNTS = {"horizon": (1, 200), "iterations": (0, 1000), "first_iterations": (0, 1000),
+#: Bounds of the whole-number options: the plan's matrices are horizon^2, and each
+#: Gauss-Newton step is horizon + 6 rollouts (a sample's cost is bounded).
+_COUNTS = {"horizon": (1, 200), "iterations": (0, 100), "first_iterations": (0, 1000),
            "substeps": (1, 1000)}
 
 

@@ -28,6 +28,7 @@ from ..program.loop import metric_selection, noise_level, noise_seed, steps_per_
 from ..results.metrics import METRIC_NAMES
 from ..support.budget import symbolic_deadline
 from ..symbolic.calculus import is_small
+from ..symbolic.crossings import crossing_warnings
 from ..symbolic.design import DesignRecipe, FlatInputDesign
 from ..symbolic.internal import reference_values, reference_warnings
 from ..symbolic.kernels import numeric_model
@@ -164,18 +165,20 @@ def internal_warnings(design, reference: str, names, table, options, known: dict
     ``known`` (the plan's, updated here); with ``fast_modes``, those that explain
     untracked runs too (:func:`~flatinput.symbolic.internal.reference_warnings`)."""
     controller = CONTROLLERS.get(options.get("controller", DEFAULT_CONTROLLER))
-    if design.m == 0 or not len(table) or not getattr(controller, "integrates_internal_dynamics",
-                                                       True):
+    if design.m == 0 or not len(table):
         return []
     dt, t_final = _probe_period(names, table, options), float(options["t_final"])
     predicts = bool(getattr(controller, "predicts_over_hold", False))
+    # (a law that plans, NMPC, is told the reference's own limit only, as by simulate)
+    integrates = getattr(controller, "integrates_internal_dynamics", True)
     found: list[str] = []
     for values, reference_of_row in _spread_references(reference, names, table):
-        key = repr((reference, values, t_final, dt, predicts, fast_modes))
+        key = repr((reference, values, t_final, dt, predicts, fast_modes, integrates))
         warnings = design.derived("sweep_warnings", key, lambda: known[key] if key in known else
                                   reference_warnings(design, reference_of_row, t_final, dt,
                                                      predicts_hold=predicts,
-                                                     fast_modes=fast_modes))
+                                                     fast_modes=fast_modes) if integrates
+                                  else crossing_warnings(design, reference_of_row, t_final))
         known[key] = list(warnings)
         found += [text for text in warnings if text not in found]
     for stale in list(known)[:max(0, len(known) - _KNOWN_WARNINGS)]:
