@@ -14,8 +14,8 @@ y* the input is pinned.  A plan over a horizon passes them.  This trial plans as
 NMPC does (the same cost: ``output_weight`` (h(X_j) - y*(t + j dt))^2 over the
 horizon plus ``input_rate_weight`` (U_j - U_{j-1})^2, predicted by RK4 at dt / 2,
 the domain's inequalities at least ``domain_margin`` at every predicted sample), but
-solves it by a few Gauss-Newton steps a sample (Jacobian by differences, the best of
-five step lengths) instead of IPOPT, and starts each sample from the better
+solves it by a few Gauss-Newton steps a sample (Jacobian by central differences, the
+best of five step lengths) instead of IPOPT, and starts each sample from the better
 of two plans: the last one shifted, and the inputs of the continuous flat-input law
 (the design's default compensator) along its own nominal prediction.  That second
 plan is what makes it start: without it the Gauss-Newton steps diverge from the
@@ -136,9 +136,11 @@ class PredictiveTrial(FeedbackController):
         for _ in range(FIRST if self.plan is None else LATER):
             if not math.isfinite(best):
                 break
-            eps = 1e-6 * (1 + np.abs(plan))
-            Y, _ = self.predict(x, np.vstack([plan, plan + np.diag(eps)]))
-            jacobian = (Y[1:] - Y[0]).T / eps
+            # central differences (truncation ~1e-10): the printed plan's tangent-linear
+            # Jacobian is exact, and a one-sided one moves the trial's optimum by ~1e-6
+            eps = 1e-5 * (1 + np.abs(plan))
+            Y, _ = self.predict(x, np.vstack([plan, plan + np.diag(eps), plan - np.diag(eps)]))
+            jacobian = (Y[1:N + 1] - Y[N + 1:]).T / (2 * eps)
             rates = difference @ plan - np.r_[self.previous, np.zeros(N - 1)]
             A = np.vstack([jacobian, math.sqrt(RATE) * difference, 1e-6 * np.eye(N)])
             b = -np.concatenate([Y[0] - target, math.sqrt(RATE) * rates, np.zeros(N)])

@@ -95,10 +95,13 @@ def order(errors: list) -> str:
     return ", ".join(out)
 
 
-def c_step_s(design, settings: dict) -> tuple[float, int, int] | None:
-    """Median seconds of the exported sampled C step along the simulator's closed-loop
-    run at dt (None without gcc), and for how many of its samples the C inputs equal
-    the simulator's (to 1e-9), of how many.
+def c_step_s(design, settings: dict, controller: str = "sampled",
+             rows: tuple = (0.0, 0.5, 1.0)) -> tuple[float, int, int] | None:
+    """Median seconds of the exported C step of ``controller`` (the sampled law, or
+    another law whose ``ref`` is rows of the reference) along the simulator's
+    closed-loop run at dt (None without gcc), and for how many of its samples the C
+    inputs equal the simulator's (to 1e-9), of how many.  ``rows``: the times of
+    ``ref``'s rows after the sample, in periods (the sampled law's: t, t + dt/2, t + dt).
 
     The C step is fed the simulator's states: its own memory (the history, beta)
     moves on from its own inputs, not the simulator's.  Where the law's input
@@ -108,20 +111,21 @@ def c_step_s(design, settings: dict) -> tuple[float, int, int] | None:
     At least ten samples must agree."""
     if shutil.which("gcc") is None:
         return None
-    result = fi.simulate(design, controller="sampled", **settings)
+    result = fi.simulate(design, controller=controller, **settings)
     n, dt = design.n, settings["dt"]
     every = round(dt / settings["h"])
     reference = as_reference(settings["reference"]).require(n)
     samples = round(settings["t_final"] / dt)
-    data = [[*result.x[k * every], *(v for j in range(3)
-                                     for v in reference.derivatives(k * dt + j * dt / 2, n))]
+    data = [[*result.x[k * every], *(v for j in rows
+                                     for v in reference.derivatives(k * dt + j * dt, n))]
             for k in range(samples)]
     with tempfile.TemporaryDirectory() as folder:
         header, source = fi.export_c(design, folder, dt=dt, gains=settings.get("gains"),
-                                     poles=settings.get("poles"), controller="sampled",
+                                     poles=settings.get("poles"), controller=controller,
+                                     controller_options=settings.get("controller_options"),
                                      name="plant")
         harness = Path(folder) / "harness.c"
-        harness.write_text(C_HARNESS.format(name="plant", n=n, preview=3 * (n + 1),
+        harness.write_text(C_HARNESS.format(name="plant", n=n, preview=len(rows) * (n + 1),
                                             passes=PASSES, u_init=settings.get("u_init", 0.0)))
         binary = Path(folder) / "harness"
         subprocess.run(["gcc", "-O2", "-std=c99", str(harness), str(source), "-o",

@@ -81,7 +81,8 @@ def test_every_export_compiles_clean_with_clang(tmp_path, model):
     assert "clang" in version.stdout
     d = cached_design(model)
     for (name, cls), controller in itertools.product(COMPENSATORS.items(),
-                                                     ("feedback", "shaped", "sampled")):
+                                                     ("feedback", "shaped", "sampled",
+                                                      "predictive")):
         if "c" not in cls.exports:
             continue
         folder = tmp_path / f"{name}-{controller}"
@@ -440,7 +441,8 @@ def test_every_example_export_compiles_clean_with_gcc(tmp_path, model):
     d = fi.design(fi.load_model(EXAMPLES / f"{model}.yaml"))
     built = 0
     for (name, cls), controller in itertools.product(COMPENSATORS.items(),
-                                                     ("feedback", "shaped", "sampled")):
+                                                     ("feedback", "shaped", "sampled",
+                                                      "predictive")):
         if "c" not in cls.exports:
             continue
         folder = tmp_path / f"{name}-{controller}"
@@ -569,7 +571,55 @@ def test_c_sampled_step_matches_the_simulator(tmp_path, model, run, options):
     assert c.degraded_steps == result.metrics["degraded_steps"]
 
 
-@pytest.mark.parametrize("controller", ["feedback", "shaped", "sampled"])
+def _predictive_struct(d, horizon=20):
+    """The exported struct of the predictive law: the plain one, the sample count, the
+    plan and its work arrays (program/predictive.py's, in their order)."""
+    from flatinput.program.predictive import plan_arrays
+    plain = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
+
+    class Predictive(ctypes.Structure):
+        _fields_ = [*plain._fields_, ("sample", ctypes.c_long),
+                    *((str(a), ctypes.c_double * a.shape[0]) for a in plan_arrays(horizon, d.n))]
+    return Predictive
+
+
+@pytest.mark.parametrize("model, run", [
+    ("pendulum", dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], gains=[2, 6, 4],
+                      t_final=20.0)),                      # the sensor start, m = 1
+    (str(MODELS / "maglev.yaml"),                           # m = 0, model parameters
+     dict(reference="0.05 + 0.01*sin(t)", x0=[0.05, 0, 6.2642], poles=[-5, -5, -5],
+          u_init=6.2642, t_final=2.0, dt=0.01, h=0.001)),
+])
+def test_c_predictive_step_matches_the_simulator(tmp_path, model, run):
+    """The exported plan takes the simulator's input at every sample (the plan kept in
+    the struct, the reference previewed over the horizon), fed the simulator's states."""
+    d = cached_design(model)
+    result = fi.simulate(d, controller="predictive", **run)
+    assert result.status == "ok" and result.tracked
+    dt = run.get("dt", 0.1)
+    fi.export_c(d, tmp_path, dt=dt, gains=run.get("gains"), poles=run.get("poles"),
+                controller="predictive", name="plant")
+    header = (tmp_path / "plant_controller.h").read_text()
+    assert "#define PLANT_HORIZON 20" in header and "Gauss-Newton" in header
+    lib = _build(tmp_path, "plant")
+    n, substeps = d.n, round(dt / run.get("h", 0.01))
+    shape = as_reference(run["reference"]).require(n)
+    c = mirrored(lib, "plant", _predictive_struct(d))
+    lib.plant_controller_init(ctypes.byref(c), ctypes.c_double(run.get("u_init", 0.0)))
+    lib.plant_controller_step.restype = ctypes.c_double
+    worst = 0.0
+    for k in range(round(run["t_final"] / dt)):
+        rows = [v for j in range(21) for v in shape.derivatives(k * dt + j * dt, n)]
+        x = result.x[k * substeps]
+        u = lib.plant_controller_step(ctypes.byref(c), (ctypes.c_double * n)(*x),
+                                      (ctypes.c_double * len(rows))(*rows))
+        assert c.status == 0, k
+        worst = max(worst, abs(u - result.u[k * substeps]))
+    assert worst < 1e-9, worst
+    assert c.sample == round(run["t_final"] / dt)
+
+
+@pytest.mark.parametrize("controller", ["feedback", "shaped", "sampled", "predictive"])
 def test_no_file_scope_name_is_one_the_c_standard_reserves(tmp_path, controller):
     """C99 7.1.3: identifiers that begin with an underscore are reserved at file scope."""
     import re

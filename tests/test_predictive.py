@@ -10,6 +10,9 @@ import pytest
 import flatinput as fi
 from flatinput.engines.codegen import numba_available
 from flatinput.laws import registry
+from flatinput.laws.compensators import make_compensator
+from flatinput.program.predictive import plan_arrays
+from flatinput.symbolic.kernels import numeric_model
 
 from conftest import cached_design
 
@@ -30,10 +33,11 @@ def trial_law():
 
 
 def test_the_printed_plan_is_the_numpy_trials(trial_law, monkeypatch):
-    """The step program's plan (Cholesky on the normal equations, printed Python) and
-    the trial's (NumPy's least squares) give the same inputs from the sensor start, to
-    where the Gauss-Newton steps stop lowering the cost (the inputs differ by 2.7e-8
-    at most, measured: rounding, in two solvers, at the flat bottom of the cost)."""
+    """The step program's plan (the tangent-linear Jacobian, Cholesky on the normal
+    equations, printed Python) and the trial's (central differences, NumPy's least
+    squares) give the same inputs from the sensor start, to where the Gauss-Newton
+    steps stop lowering the cost (the inputs differ by 8.2e-9 at most, measured:
+    rounding and truncation, in two solvers, at the flat bottom of the cost)."""
     monkeypatch.setitem(registry.CONTROLLERS, "numpy_trial", trial_law)
     design = cached_design("pendulum")
     printed = fi.simulate(design, t_final=1.5, controller="predictive", **SENSOR)
@@ -88,20 +92,40 @@ def test_bad_options_are_named(options, says):
 
 @pytest.mark.skipif(not numba_available(), reason="numba is not installed")
 def test_the_kernel_runs_the_same_plan():
-    """The compiled kernel prints the same plan_step. Parity is to the last ulps of the
-    model's cosines (LLVM's against libm's) as the difference Jacobian (step 1e-6)
-    amplifies them: measured 6.2e-8 in u and 6.6e-9 in x over the sensor start's
-    transient, and they do not grow."""
+    """The compiled kernel prints the same plan_step: with the tangent-linear Jacobian
+    and the line search's rounding rule (DECREASE) the two engines' plans agree to
+    rounding (measured 3.6e-12 in u, 3.9e-13 in x over 20 s from the sensor start)."""
     design = cached_design("pendulum")
-    kw = dict(t_final=3.0, controller="predictive", **SENSOR)
+    kw = dict(t_final=20.0, controller="predictive", **SENSOR)
     kernel = fi.simulate(design, engine="numba", **kw)
     python = fi.simulate(design, engine="python", **kw)
     assert kernel.status == python.status == "ok"
-    assert np.abs(kernel.u - python.u).max() < 1e-6
-    assert np.abs(kernel.x - python.x).max() < 1e-7
-    assert np.abs(kernel.u - python.u)[-50:].max() < 1e-7       # (no growth)
+    assert np.abs(kernel.u - python.u).max() < 1e-9
+    assert np.abs(kernel.x - python.x).max() < 1e-9
 
 
-def test_the_c_export_says_it_does_not_print_it_yet(tmp_path):
-    with pytest.raises(fi.DesignError, match="predictive"):
-        fi.export_c(cached_design("pendulum"), tmp_path, controller="predictive")
+def test_the_plans_jacobian_is_its_predictions_derivative():
+    """plan_jacobian (the tangent-linear model through each RK4 stage) against central
+    differences of plan_outputs, on a random plan from a point off the reference."""
+    design = cached_design("pendulum")
+    model = numeric_model(design)
+    comp = make_compensator("implicit_lookahead", model, 0.1, [2, 6, 4])
+    law = registry.CONTROLLERS["predictive"](model, comp, [2, 6, 4], 0.0)
+    functions, horizon = law.functions, law.options["horizon"]
+    plan, trial, outputs, base, *_, jacobian, normal, transition, slopes = \
+        [np.zeros(a.shape[0]) for a in plan_arrays(horizon, model.n)]
+    plan[:] = 0.1 * np.random.default_rng(1).standard_normal(horizon)
+    x = (0.1, 0.0, 1.0)
+    functions["plan_jacobian"](*x, plan, 0.1, base, jacobian, transition, slopes)
+    functions["plan_outputs"](*x, plan, 0.1, outputs)
+    assert np.array_equal(base, outputs)
+    differences = np.zeros((horizon, horizon))
+    for k in range(horizon):
+        for sign in (1, -1):
+            trial[:] = plan
+            trial[k] += sign * 1e-5
+            functions["plan_outputs"](*x, trial, 0.1, outputs)
+            differences[:, k] += sign * outputs / 2e-5
+    jacobian = jacobian.reshape(horizon, horizon)
+    assert np.abs(jacobian).max() > 0.1 and np.all(np.triu(jacobian, 1) == 0)
+    assert np.abs(jacobian - differences).max() < 1e-9         # measured 4.1e-11

@@ -111,7 +111,9 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     margins = [rel.gts - rel.lts for rel in system.domain]
     pieces = kernel_expressions(design)
     # the controller's part, shared with C
-    step = controller_step(design, compensator, predicts=bool(shaped or sampled or observer))
+    step = controller_step(design, compensator,
+                           predicts=bool(shaped or sampled or observer or predictive),
+                           tangent=bool(predictive))
     parts = [
         "import math", "import numpy as np",
         _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),

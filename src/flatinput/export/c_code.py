@@ -31,7 +31,10 @@ holds ``<NAME>_PREVIEW`` rows of y*, ..., y*^(n): the reference at t, t + dt,
 law's equation (:mod:`flatinput.program.sampled`; the struct gains ``double beta``
 and, for m >= 1, ``double past[3]``), and ``ref`` holds ``<NAME>_WINDOW`` = 3 rows:
 the reference at t, t + dt/2 and t + dt.  Its coefficients come from the exported
-gains and dt.
+gains and dt.  With ``controller="predictive"`` the step plans ``<NAME>_HORIZON``
+inputs by Gauss-Newton (:mod:`flatinput.program.predictive`; the struct holds the
+plan, its sample count and its work arrays), and ``ref`` holds ``<NAME>_PREVIEW``
+rows as for ``shaped``.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from ..symbolic.printers import c_block as _block
 from ..program import c_source
 from ..program.actuator import actuator
 from ..program.prediction import advance
+from ..program.predictive import PLAN_ARRAYS
 from ..program.sampled import OLDER, sampled_coefficients, sampled_prediction
 from ..laws.sampled import sampled_order
 from ..program.shaped import refinement_steps, shaping_offsets
@@ -155,6 +159,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     lam = list(resolve_gains(n, gains, poles))
     controller = resolve_controller(controller, design, lam, controller_options)
     shaped, sampled = controller == "shaped", controller == "sampled"
+    predictive = controller == "predictive"
     if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
         raise DesignError(unsupported("c", controller, compensator))
     options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
@@ -178,11 +183,12 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
         raise DesignError(reason)
     # the same description the kernel prints, with the parameters left to run time
     step = controller_step(design, comp, parameters=True,
-                           predicts=shaped or sampled or estimated)
+                           predicts=shaped or sampled or estimated or predictive,
+                           tangent=predictive)
     if sampled:
         options = {**options, "order": sampled_order(design, options),
                    "coefficients": sampled_coefficients(lam, dt)}
-    law = options if sampled or shaped else None
+    law = options if sampled or shaped or predictive else None
     fields = _field_names(p.name for p in system.parameters)
     upper = prefix.upper()
     offsets = shaping_offsets(options["delta"]) if shaped else ()
@@ -200,10 +206,11 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     body = _step_body(step, prefix, upper, bool(fields), controller, options, constant)
     header = header_text(system, prefix, compensator, n, m, dt, fields, step.gains is not None,
                          options if shaped else None, offsets, steps,
-                         options if sampled else None, observer_parts[0])
+                         options if sampled else None, observer_parts[0],
+                         options if predictive else None)
     limits = actuator_limits(system, u_min, u_max, du_max)
     source = source_text(system, prefix, helpers, body, m, dt, lam, fields, shaped, sampled,
-                         limits, observer_parts[1])
+                         limits, observer_parts[1], options if predictive else None)
     return write_controller(directory, prefix, header, source)
 
 
@@ -211,10 +218,11 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
                options: dict, constant: bool = False) -> list[str]:
     """The lines of ``<prefix>_controller_step``: the demand of the feedback law, then
     u[k] by the compensator, the shaped search (with ``constant``, on the filter's model
-    at its estimate ``c->estimate[n]``) or the sampled law's step, the status counts
-    and the history's shift."""
+    at its estimate ``c->estimate[n]``), the sampled law's step or the predictive plan,
+    the status counts and the history's shift."""
     n, m = step.n, step.m
     shaped, sampled = controller == "shaped", controller == "sampled"
+    predictive = controller == "predictive"
     P = "&c->parameters" if has_parameters else "0"
     demand = " + ".join(f"c->gains[{i}] * (ref[{i}] - y[{i}])" for i in range(n))
     body = ["    const double dt = c->dt;",
@@ -234,6 +242,19 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
                  f"limits, c->lead, found, ranked, coeff, cand{estimate}, {P}, r_);",
                  "        u = r_[0];",
                  "        c->lead = r_[2];",
+                 f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
+                 f": {upper}_SINGULAR;",
+                 "    }"]
+    elif predictive:
+        places, degree = max(step.degree, 1), step.degree
+        arguments = ", ".join(a for a in (spelled("x", n), spelled("c->history", m)) if a)
+        arrays = ", ".join(f"c->{name}" for name in PLAN_ARRAYS)
+        body += ["    {   /* the plan; where no plan keeps the domain, the plain law's step */",
+                 f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[2];",
+                 f"        {prefix}_plan_step({arguments}, v, previous, dt, ref, c->gains, "
+                 f"found, ranked, coeff, limits, {arrays}, c->sample, {P}, r_);",
+                 "        u = r_[0];",
+                 "        if (c->sample < 1000000000) c->sample += 1;   /* (0: the first) */",
                  f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "
                  f": {upper}_SINGULAR;",
                  "    }"]
@@ -278,10 +299,11 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
     step program's pieces (:mod:`flatinput.program`), named ``<prefix>_<name>``:
     the predictions where the law predicts (:func:`~.c_pieces.prediction_c`), the
     compensator (:func:`~.c_pieces.compensator_c`), ``observer`` (the observer's
-    functions, printed) and, for ``law`` "shaped" or "sampled", its step
+    functions, printed) and, for ``law`` "shaped", "sampled" or "predictive", its step
     (:func:`~.c_pieces.search_c`, with ``options``; ``constant``: the shaped search
-    predicts on the filter's model); else ``<prefix>_step_input``, the
-    compensator's step as the step function takes it (``<NAME>_OK``, ``_DEGRADED`` or ``_SINGULAR``).  Each takes
+    predicts on the filter's model); else ``<prefix>_step_input``, the compensator's
+    step as the step function takes it (``<NAME>_OK``, ``_DEGRADED`` or
+    ``_SINGULAR``).  Each takes
     the model parameters ``p`` (``struct <prefix>_parameters``, or nothing to read
     without parameters).  With ``estimated`` (an observer predicts the state) the
     predictions include the right-hand side and RK4 whatever the law (and, for the
@@ -307,9 +329,11 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
                  and degree == 2)
     if lookahead or law or estimated:
         ahead = (None if not law or constant else     # (constant: the search's own)
-                 {"sampled": sampled_prediction}.get(law, advance)(n, options["substeps"]))
+                 sampled_prediction(n, options["substeps"]) if law == "sampled" else
+                 advance(n, options["substeps"],
+                         "advance_plan" if law == "predictive" else "advance"))
         parts.append(prediction_c(step, fields, prefix, p, lookahead, ahead,
-                                   margins=lookahead or law == "shaped"
+                                   margins=lookahead or law in ("shaped", "predictive")
                                    or estimated == "highgain"))
     parts.append("/* The actuator (the step program's). */\n"
                  + c_source([actuator()], names=lambda name: f"{prefix}_{name}",

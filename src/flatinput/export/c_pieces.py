@@ -12,6 +12,7 @@ from ..program import c_source
 from ..program.compensation import compensator_functions
 from ..program.expressions import expression_function
 from ..program.prediction import advance, rk4, rounded, score, worst
+from ..program.predictive import predictive_functions
 from ..program.sampled import sampled_functions
 from ..program.shaped import shaped_functions
 
@@ -70,16 +71,21 @@ def spelled(array: str, n: int) -> str:
 
 def search_c(step, fields, prefix: str, p: str, law: str, options: dict,
              constant: bool = False) -> str:
-    """The shaped search (:mod:`flatinput.program.shaped`) or the sampled law's step
-    (:mod:`flatinput.program.sampled`), printed, with the model pieces they call (the
-    lower input derivatives, Phi_0..Phi_{n-1}); with ``constant`` the search predicts
-    on the filter's model (``rk4_estimated``, printed with the filter)."""
+    """The shaped search (:mod:`flatinput.program.shaped`), the sampled law's step
+    (:mod:`flatinput.program.sampled`) or the predictive plan
+    (:mod:`flatinput.program.predictive`), printed, with the model pieces they call (the
+    lower input derivatives, Phi_0..Phi_{n-1}; the plan: the tangent-linear model);
+    with ``constant`` the search predicts on the filter's model (``rk4_estimated``,
+    printed with the filter)."""
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
     fn = step.functions
-    called = ("phi_lower",) if law == "sampled" else ("lower_derivatives", "phi_lower")
+    called: tuple[str, ...] = (("phi_lower",) if law == "sampled" else
+                               ("lower_derivatives", "phi_lower"))
+    if law == "predictive":
+        called += ("rhs_tangent", "output_nominal", "output_gradient")
     pieces = [name for name in called if fn[name][1]]
     program = [expression_function(name, fn[name][0], [sp.sympify(e).xreplace(to_fields)
-                                                       for e in fn[name][1]])
+                                                       for e in fn[name][1]], fn[name][2])
                for name in pieces]
     if law == "sampled":
         program += sampled_functions(step.n, step.m, step.degree, options["coefficients"],
@@ -87,6 +93,11 @@ def search_c(step, fields, prefix: str, p: str, law: str, options: dict,
         return ("/* The sampled law's step (the step program's). */\n"
                 + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
                            read_only={"window", "limits"}))
+    if law == "predictive":
+        program += predictive_functions(step.n, step.m, step.degree, options)
+        return ("/* The predictive plan (the step program's). */\n"
+                + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+                           read_only={"preview", "gains", "limits"}))
     if constant:
         program.append(advance(step.n, options["substeps"], "advance_estimated", True))
     program += shaped_functions(step.n, step.m, step.degree, options,

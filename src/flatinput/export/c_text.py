@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 from ..model.expressions import one_line
+from ..program.predictive import PLAN_ARRAYS
 from ..program.sampled import OLDER
 from .c_files import write_controller
 
@@ -21,14 +22,16 @@ def comment_text(text: str, limit: int = 80) -> str:
 
 def header_text(system, prefix: str, compensator: str, n: int, m: int, dt: float, fields: list,
                 holds_gains: bool, options: dict | None, offsets, steps,
-                sampled: dict | None = None, observer: tuple = ("", "")) -> str:
+                sampled: dict | None = None, observer: tuple = ("", ""),
+                predictive: dict | None = None) -> str:
     """``<prefix>_controller.h``; ``options`` are the shaped search's (None: feedback),
-    ``sampled`` the sampled law's, ``observer`` the filter's (struct members,
-    declarations; :mod:`flatinput.export.c_observer`)."""
+    ``sampled`` the sampled law's, ``predictive`` the predictive plan's, ``observer``
+    the filter's (struct members, declarations; :mod:`flatinput.export.c_observer`)."""
     upper = prefix.upper()
     guard = f"{upper}_CONTROLLER_H"
     shaped_note, ref_text, ref_short, lead_member, shaped_defines = (
         _sampled_parts(upper, n, m, sampled) if sampled else
+        _predictive_parts(upper, n, predictive) if predictive else
         _shaped_parts(upper, n, options, offsets, steps))
     holds_gains = holds_gains or bool(sampled)
     # The implicit compensators hold the gains in their equation: the demand must use the same.
@@ -121,6 +124,38 @@ def _shaped_parts(upper: str, n: int, options: dict | None, offsets, steps) -> t
     return shaped_note, ref_text, ref_short, lead_member, shaped_defines
 
 
+def _predictive_parts(upper: str, n: int, options: dict) -> tuple:
+    """What the predictive plan adds to the header: its note, the reference's
+    description (the shaped search's preview), the struct members (the plan, its
+    sample count, its work arrays), the defines."""
+    horizon = options["horizon"]
+    note = (f"\n * u[k] is the first input of a plan of {horizon} inputs ('predictive'): "
+            "NMPC's cost (the\n * output error at the samples + "
+            f"{options['input_rate_weight']:g} times the input rate squared), predicted "
+            f"on\n * the controller's model ({options['substeps']} RK4 steps a period, "
+            f"refused within {options['domain_margin']:g} of the\n * domain's boundary), "
+            f"lowered by {options['iterations']} Gauss-Newton steps a sample "
+            f"({options['first_iterations']} at the first)\n * from the better of the "
+            "last plan shifted and the continuous law's own plan.")
+    one_row = f"y*, y*', ..., y*^({n})"
+    ref_text = (f"ref: {upper}_PREVIEW rows of {n + 1} values, row j holding\n *     "
+                f"{one_row} at t + j dt (row 0: now; the reference previewed over the "
+                "horizon)")
+    ref_short = f"{upper}_PREVIEW rows of {one_row}, at t, t + dt, ..."
+    lengths = {"jacobian": f"{upper}_HORIZON * {upper}_HORIZON",
+               "normal": f"{upper}_HORIZON * {upper}_HORIZON",
+               "transition": f"{upper}_HORIZON * {n * (n + 1)}",
+               "slopes": f"{upper}_HORIZON * {n}"}
+    members = ("\n    long sample;                  /* samples planned (0: the first) */"
+               + "".join(f"\n    double {name}[{lengths.get(name, f'{upper}_HORIZON')}];"
+                         + ("   /* the plan, kept; the others: its work */"
+                            if name == "plan" else "")
+                         for name in PLAN_ARRAYS))
+    defines = (f"#define {upper}_HORIZON {horizon}\n"
+               f"#define {upper}_PREVIEW ({upper}_HORIZON + 1)  /* rows of ref */\n")
+    return note, ref_text, ref_short, members, defines
+
+
 def _sampled_parts(upper: str, n: int, m: int, options: dict) -> tuple:
     """What the sampled law adds to the header: its note, the reference's description
     (long and short), the struct members, the defines."""
@@ -160,9 +195,10 @@ def _parameter_parts(system, prefix: str, fields: list) -> tuple:
 def source_text(system, prefix: str, helpers: str, body: list, m: int, dt: float, lam: list,
                 fields: list, shaped: bool, sampled: bool = False,
                 limits: tuple = (-math.inf, math.inf, math.inf),
-                observer: tuple = ("", "")) -> str:
+                observer: tuple = ("", ""), predictive: dict | None = None) -> str:
     """``<prefix>_controller.c``: the helpers, init and the step around ``body``, and
-    the filter's init lines and functions (``observer``)."""
+    the filter's init lines and functions (``observer``); ``predictive``: the plan's
+    options (its init)."""
     upper = prefix.upper()
     title = comment_text(system.name)
     parameters_init = "".join(f"    c->parameters.{f} = {float(v)!r};\n"
@@ -171,6 +207,9 @@ def source_text(system, prefix: str, helpers: str, body: list, m: int, dt: float
     if sampled:
         lead_init = "    c->beta = 0.0;\n" + ("".join(f"    c->past[{i}] = u_init;\n"
                                                      for i in range(OLDER)) if m else "")
+    if predictive:
+        lead_init = (f"    c->sample = 0;\n    for (int i = 0; i < {predictive['horizon']}; "
+                     "++i) c->plan[i] = u_init;\n")
     gains_init = "\n".join(f"    c->gains[{i}] = {float(g)!r};" for i, g in enumerate(lam))
     return f"""/* Generated by flatinput from the model '{title}': do not edit. */
 #include <math.h>

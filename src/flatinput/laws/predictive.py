@@ -15,11 +15,11 @@ import numpy as np
 
 from .compensator_base import Compensator, Step
 from .controllers import FeedbackController, feedback_demand, with_defaults
-from .search_pieces import search_namespace
+from .search_pieces import search_namespace, undefined
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
-from ..program.predictive import PLAN_ARRAYS, predictive_functions
+from ..program.predictive import plan_arrays, predictive_functions
 
 __all__ = ["PredictiveController", "PREDICTIVE_OPTIONS"]
 
@@ -59,7 +59,9 @@ class PredictiveController(FeedbackController):
 
     Measured (docs/controllers.md): on the pendulum's public grid 16/16 holds and 8/9
     sines, each sine's settled RMS NMPC's to two digits (8.8e-10 to 1.1e-3), 2.1e-8
-    from the sensor start; a compiled sample 0.3 ms, a tenth of NMPC's.
+    from the sensor start; a compiled sample 0.17 ms.  The plan's Jacobian is its
+    prediction's own derivative (the tangent-linear model through each RK4 stage),
+    so that the kernel, the C step and this engine agree to rounding.
     """
 
     name = "predictive"
@@ -69,7 +71,7 @@ class PredictiveController(FeedbackController):
     #: failure, are not run for it (the reference's own limits are still said).
     integrates_internal_dynamics = False
     engines = frozenset({"python", "numba"})
-    exports: frozenset = frozenset()
+    exports = frozenset({"c"})
 
     @classmethod
     def check_options(cls, options) -> dict:
@@ -103,15 +105,22 @@ class PredictiveController(FeedbackController):
         degree = compensator.program_degree
         places = max(degree, 1)
         self._work = (np.empty(places), np.empty(places), np.empty(degree + 1))
-        self._plan = [np.empty(horizon ** power) for _, power in PLAN_ARRAYS]
+        self._plan = [np.empty(a.shape[0]) for a in plan_arrays(horizon, n)]
         self._preview = np.empty((horizon + 1) * (n + 1))
         self._gains = np.asarray(self.gains, dtype=float)
         self._sample = 0
         namespace = search_namespace(model, compensator, self.options["substeps"],
                                      "advance_plan")
-        self._step = python_functions(predictive_functions(n, compensator.m, degree,
-                                                           self.options),
-                                      namespace)["plan_step"]
+        tangent = model.tangent                   # (the plan's outputs and derivative)
+        output = tangent["output_nominal"]
+        namespace.update(rhs_nominal=undefined(model.nominal_rhs, n),
+                         rhs_tangent=undefined(tangent["rhs_tangent"], n * (n + 1)),
+                         output_gradient=undefined(tangent["output_gradient"], n),
+                         output_nominal=undefined(lambda *x: output(*x)[0], 0))
+        #: The printed plan's functions (program/predictive.py) as Python callables.
+        self.functions = python_functions(predictive_functions(n, compensator.m, degree,
+                                                               self.options), namespace)
+        self._step = self.functions["plan_step"]
 
     def step(self, t, x, ref):
         comp, n, dt = self.comp, self.model.n, self.comp.dt

@@ -30,6 +30,7 @@ import sympy as sp
 from .compensator_base import Compensator
 from .compensators import differences
 from ..symbolic.forms import input_symbol
+from ..symbolic.kernels import tangent_expressions
 
 __all__ = ["ControllerStep", "controller_step"]
 
@@ -73,13 +74,16 @@ def names(prefix: str, count: int) -> list[str]:
 
 
 def controller_step(design, compensator: Compensator, parameters: bool = False,
-                    predicts: bool = False) -> ControllerStep:
+                    predicts: bool = False, tangent: bool = False) -> ControllerStep:
     """The printable step of ``compensator`` (built for ``design``).
 
     The model's parameters take their nominal values, or with ``parameters=True``
     stay arguments ``p_0, p_1, ...`` (in the model's order) for a target that sets
     them at run time.  With ``predicts`` (a law that predicts on the model, as the
-    shaped search does) the prediction functions are there whatever the root choice.
+    shaped search does) the prediction functions are there whatever the root choice;
+    with ``tangent`` (the predictive plan, differentiated) also ``rhs_tangent``,
+    ``output_nominal`` and ``output_gradient``
+    (:func:`~flatinput.symbolic.kernels.tangent_expressions`).
     An equation solved by Newton gives ``residual`` (its value and derivative in
     u[k]), which the numba kernel prints; the C export refuses it before.
     """
@@ -123,12 +127,16 @@ def controller_step(design, compensator: Compensator, parameters: bool = False,
                                      [at(e, {**H, step: dt})
                                       for e in compensator.coefficient_exprs], False)
         degree = compensator.program_degree
-    if compensator.root_choice == "lookahead" or predicts:
+    if compensator.root_choice == "lookahead" or predicts or tangent:
         u = {system.input: sp.Symbol("u")}
         functions["rhs_nominal"] = ([*xs, "u"], [at(e, u) for e in system.dynamics], False)
         margins = [rel.gts - rel.lts for rel in system.domain]
         if margins:
             functions["margins_nominal"] = (xs, [at(e) for e in margins], False)
+    if tangent:
+        for name, exprs in tangent_expressions(system).items():
+            functions[name] = ([*xs, *(["u"] if name == "rhs_tangent" else [])],
+                               [at(e, u) for e in exprs], name == "output_nominal")
     return ControllerStep(n, m, degree, compensator.solution, compensator.root_choice,
                           compensator.without_root,
                           tuple(compensator.gains) if compensator.needs_gains else None,

@@ -104,7 +104,7 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
     if predictive:
         return [*fill, Unpack([_u, _flag], call(
             "plan_step", *x, *hs, _demand, _previous, _dt, preview, _gains, found, ranked, coeff,
-            _limits, *plan_arrays(int(predictive["horizon"])), _k))]
+            _limits, *plan_arrays(int(predictive["horizon"]), n), _k))]
     return [*fill, Unpack([_u, _flag, _lead], call("shaped_step", *x, *hs, _demand, _previous,
                                                    _dt, preview, _gains, _limits, _lead, found,
                                                    ranked, coeff, cand, *constant))]
@@ -334,7 +334,7 @@ class _Loop:
         if self.predictive:
             preview = _preview(self.n, self.predictive)
             work += [Allocate(a, a.shape, empty=True)
-                     for a in (preview, *plan_arrays(int(self.predictive["horizon"])))]
+                     for a in (preview, *plan_arrays(int(self.predictive["horizon"]), self.n))]
         if self.sampled:
             window = _window(self.n)
             work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0),

@@ -13,9 +13,10 @@ inside the domain (the margin of :func:`~flatinput.program.prediction.worst`), e
 the plan costs inf.  It starts
 from the better of the last plan shifted by one period and the continuous
 flat-input law's inputs along its own prediction (:func:`law_plan`), and takes
-Gauss-Newton steps from there (:func:`plan_step`): the Jacobian by differences,
-the normal equations by Cholesky, the best of five step lengths, until none lowers
-the cost.  The functions take
+Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
+prediction itself, by its tangent-linear model (:func:`plan_tangent`,
+:func:`plan_jacobian`), the normal equations by Cholesky, the best of five step
+lengths, until none lowers the cost.  The functions take
 the step program's convention (:mod:`flatinput.program.compensation`); the arrays
 ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
 ``preview[j * (n + 1) + i]``, j = 0..N) and the plan's work arrays
@@ -32,51 +33,55 @@ from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinit
     scalars
 from .shaped import lower_outputs, preview_demand
 
-__all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH",
-           "DIFFERENCE_STEP"]
+__all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH"]
 
-#: The plan's work arrays: (name, length in horizons N, or in N^2 for the matrices).
-PLAN_ARRAYS = (("plan", 1), ("trial", 1), ("outputs", 1), ("base", 1), ("gradient", 1),
-               ("delta", 1), ("jacobian", 2), ("normal", 2))
+#: The plan's work arrays, in ``plan_step``'s order: ``plan`` (kept from sample to
+#: sample), then scratch (their lengths: :func:`plan_arrays`).
+PLAN_ARRAYS = ("plan", "trial", "outputs", "base", "gradient", "delta", "jacobian", "normal",
+               "transition", "slopes")
 
 #: Step lengths the line search tries, each half the last: 1, 1/2, ..., 1/16 (the
 #: best one that lowers the cost is taken).
 LINE_SEARCH = 5
 
-#: The difference step of the Jacobian, relative to 1 + |u_j|.
-DIFFERENCE_STEP = 1e-6
+#: A step length is taken where it lowers the cost by more than this, relative: a
+#: decrease below it is the rounding of two engines (their cosines' last ulps), and
+#: taking it in one and not the other parts their plans by ~1e-9.
+DECREASE = 1e-10
 
 _A, _B, _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("a", "b", "i", "j", "k"))
 
 
-def _arrays(horizon: int) -> dict:
-    return {name: sp.IndexedBase(name, shape=(horizon ** power,))
-            for name, power in PLAN_ARRAYS}
+def _arrays(horizon: int, n: int = 1) -> dict:
+    """The work arrays of a plan of N = ``horizon`` inputs for n states: N values each,
+    N^2 for the Jacobian and the normal matrix, each period's one-period sensitivity
+    (n x (n + 1): d x_{j+1} / d (x_j, u_j)) in ``transition`` and each predicted
+    output's gradient in x in ``slopes``."""
+    lengths = {"jacobian": horizon ** 2, "normal": horizon ** 2,
+               "transition": horizon * n * (n + 1), "slopes": horizon * n}
+    return {name: sp.IndexedBase(name, shape=(lengths.get(name, horizon),))
+            for name in PLAN_ARRAYS}
 
 
-def plan_arrays(horizon: int) -> list:
-    """The plan's work arrays (:data:`PLAN_ARRAYS`) for ``horizon``, in ``plan_step``'s
-    order: ``plan`` is kept from sample to sample, the others are scratch."""
-    return list(_arrays(horizon).values())
+def plan_arrays(horizon: int, n: int) -> list:
+    """The plan's work arrays (:data:`PLAN_ARRAYS`) for ``horizon`` and n states."""
+    return list(_arrays(horizon, n).values())
 
 
 def plan_outputs(n: int, m: int, horizon: int) -> FunctionDefinition:
     """``plan_outputs(x.., plan, dt, outputs)``: the smallest margin along the plan
     (:func:`~flatinput.program.prediction.worst`, det Q's sign as at x) and, into
-    ``outputs``, y at t + dt, ..., t + N dt."""
+    ``outputs``, y at t + dt, ..., t + N dt (``output_nominal``: h(x))."""
     x = scalars("x", n)
     dt, sign, least, here = sp.symbols("dt sign least here")
     arrays = _arrays(horizon)
     plan, outputs = arrays["plan"], arrays["outputs"]
-    y0 = scalars("y", n)[0]
-    zeros = [sp.Float(0.0)] * m
     body = [Assignment(sign, copysign(1.0, call("det_q", *x))), Assignment(least, INF),
             For(_J, sp.Range(0, horizon), [
                 Unpack(x, call("advance_plan", *x, plan[_J], dt)),
                 Assignment(here, call("worst", *x, sign)),
                 If(here < least, [Assignment(least, here)]),   # (worst: -inf if not finite)
-                Unpack(scalars("y", n), call("phi_lower", *x, *zeros)),
-                Assignment(outputs[_J], y0)]),
+                Assignment(outputs[_J], call("output_nominal", *x))]),
             Return(least)]
     return definition("plan_outputs", [*x, plan, dt, outputs], body)
 
@@ -99,6 +104,86 @@ def plan_cost(n: int, horizon: int, rate: float, margin: float) -> FunctionDefin
             If(negation(isfinite(cost)), [Return(INF)]),
             Return(cost)]
     return definition("plan_cost", [*x, plan, previous, dt, preview, outputs], body)
+
+
+def plan_tangent(n: int, substeps: int) -> FunctionDefinition:
+    """``plan_tangent(x.., u, dt, transition, offset)``: the state after holding u for
+    dt on the nominal model (the RK4 steps of ``advance_plan``), and, into
+    ``transition[offset:]`` row by row, its derivative in (x, u): the exact derivative
+    of those RK4 steps (each stage differentiated, ``rhs_tangent`` the right-hand
+    side's Jacobian in (x, u), n rows of n + 1)."""
+    x, u, dt, offset = scalars("x", n), sp.Symbol("u"), sp.Symbol("dt"), \
+        sp.Symbol("offset", integer=True)
+    h, half = sp.Symbol("step"), sp.Symbol("half")
+    width = n + 1
+    s = [scalars(f"s{r}", width) for r in range(n)]          # the sensitivity, n x (n + 1)
+    k = [scalars(f"k{stage}", n) for stage in range(4)]
+    f = [scalars(f"f{stage}", n * width) for stage in range(4)]
+    d = [[scalars(f"d{stage}_{r}", width) for r in range(n)] for stage in range(4)]
+    transition = sp.IndexedBase("transition", shape=(n * width,))
+    body = [Assignment(h, dt / int(substeps)), Assignment(half, sp.Float(0.5) * h),
+            *(Assignment(s[r][c], sp.Float(1.0 if r == c else 0.0))
+              for r in range(n) for c in range(width))]
+    step = []
+    for stage, weight in enumerate((None, half, half, h)):
+        at = x if weight is None else [a + weight * b for a, b in zip(x, k[stage - 1])]
+        moved = s if weight is None else [[s[r][c] + weight * d[stage - 1][r][c]
+                                           for c in range(width)] for r in range(n)]
+        step += [Unpack(k[stage], call("rhs_nominal", *at, u)),
+                 Unpack(f[stage], call("rhs_tangent", *at, u))]
+        step += [Assignment(d[stage][r][c],
+                            sum((f[stage][r * width + q] * moved[q][c] for q in range(n)),
+                                sp.Integer(0))
+                            + (f[stage][r * width + n] if c == n else 0))
+                 for r in range(n) for c in range(width)]
+    step += [Assignment(s[r][c], s[r][c] + h / 6 * (d[0][r][c] + 2 * d[1][r][c]
+                                                    + 2 * d[2][r][c] + d[3][r][c]))
+             for r in range(n) for c in range(width)]
+    step += [Assignment(a, a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4))
+             for a, b1, b2, b3, b4 in zip(x, *k)]
+    body += [For(_I, sp.Range(0, int(substeps)), step),
+             *(Assignment(transition[offset + r * width + c], s[r][c])
+               for r in range(n) for c in range(width)),
+             Results(x)]
+    return definition("plan_tangent", [*x, u, dt, transition, offset], body)
+
+
+def plan_jacobian(n: int, m: int, horizon: int) -> FunctionDefinition:
+    """``plan_jacobian(x.., plan, dt, base, jacobian, transition, slopes)``: into
+    ``base`` the plan's outputs y_1..y_N and into ``jacobian`` (row i, column k) their
+    derivatives in the inputs, dy_{i+1} / du_k = c_i A_i ... A_{k+1} b_k (A_j, b_j:
+    period j's sensitivity, :func:`plan_tangent`; c_i the output's gradient at
+    x_{i+1}, ``output_gradient``), 0 above the diagonal; returns 0."""
+    x, w, v, c = scalars("x", n), scalars("w", n), scalars("wn", n), scalars("c", n)
+    dt = sp.Symbol("dt")
+    a = _arrays(horizon, n)
+    plan, base, jac, transition, slopes = (a[name] for name in ("plan", "base", "jacobian",
+                                                                "transition", "slopes"))
+    N, width = horizon, n + 1
+    size = n * width
+
+    def entry(period, r, q):          # A or b of a period (q = n: b)
+        return transition[period * size + r * width + q]
+
+    def projected(row):
+        return sum((slopes[row * n + q] * w[q] for q in range(n)), sp.Integer(0))
+
+    body = [For(_J, sp.Range(0, N), [
+                Unpack(x, call("plan_tangent", *x, plan[_J], dt, transition, _J * size)),
+                Assignment(base[_J], call("output_nominal", *x)),
+                Unpack(c, call("output_gradient", *x)),
+                *(Assignment(slopes[_J * n + q], c[q]) for q in range(n))]),
+            For(_K, sp.Range(0, N), [
+                For(_I, sp.Range(0, _K), [Assignment(jac[_I * N + _K], 0.0)]),
+                *(Assignment(w[q], entry(_K, q, n)) for q in range(n)),
+                Assignment(jac[_K * N + _K], projected(_K)),
+                For(_I, sp.Range(_K + 1, N), [
+                    *(Assignment(v[r], sum((entry(_I, r, q) * w[q] for q in range(n)),
+                                           sp.Integer(0))) for r in range(n)),
+                    *(Assignment(w[r], v[r]) for r in range(n)),
+                    Assignment(jac[_I * N + _K], projected(_I))])]),
+            Return(0.0)]
+    return definition("plan_jacobian", [*x, plan, dt, base, jac, transition, slopes], body)
 
 
 def law_plan(n: int, m: int, degree: int, horizon: int) -> FunctionDefinition:
@@ -189,8 +274,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: fl
     the plan kept in ``plan``; the continuous law's answer to ``demand`` where no plan
     keeps the domain."""
     x, h = scalars("x", n), scalars("h", m)
-    demand, previous, dt, best, shifted, cost, eps, length, moved, u, flag, least = \
-        sp.symbols("demand previous dt best shifted cost eps length moved u flag least")
+    demand, previous, dt, best, shifted, cost, length, moved, u, flag = \
+        sp.symbols("demand previous dt best shifted cost length moved u flag")
     sample, count, it, tries = (sp.Symbol(s, integer=True)
                                 for s in ("sample", "count", "it", "tries"))
     a = _arrays(horizon)
@@ -209,27 +294,21 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: fl
             For(_I, sp.Range(0, N - 1), [Assignment(trial[_I], plan[_I + 1])]),
             Assignment(trial[N - 1], plan[N - 1]),
             Assignment(shifted, cost_of("trial"))]),
-        Assignment(least, call("law_plan", *x, *h, previous, dt, preview, gains, found, ranked,
-                               coeff, LIMITS, plan)),
+        call("law_plan", *x, *h, previous, dt, preview, gains, found, ranked, coeff, LIMITS,
+             plan),
         Assignment(best, cost_of("plan")),
         If(shifted < best, [_copy(plan, trial, N), Assignment(best, shifted)]),
         For(it, sp.Range(0, count), [
             If(negation(isfinite(best)), [break_]),
-            Assignment(least, call("plan_outputs", *x, plan, dt, base)),    # (y: the base)
-            For(_K, sp.Range(0, N), [
-                _copy(trial, plan, N),
-                Assignment(eps, sp.Float(DIFFERENCE_STEP) * (1 + abs(plan[_K]))),
-                Assignment(trial[_K], plan[_K] + eps),
-                Assignment(least, call("plan_outputs", *x, trial, dt, outputs)),
-                For(_I, sp.Range(0, N), [
-                    Assignment(jac[_I * N + _K], (outputs[_I] - base[_I]) / eps)])]),
+            call("plan_jacobian", *x, plan, dt, base, jac, a["transition"], a["slopes"]),
             *_solve(n, horizon, rate),
             # the best of the step's lengths 1, 1/2, ..., where it lowers the cost
             Assignment(moved, 0.0), Assignment(length, 1.0), Assignment(shifted, best),
             For(tries, sp.Range(0, LINE_SEARCH), [
                 For(_I, sp.Range(0, N), [Assignment(trial[_I], plan[_I] + length * delta[_I])]),
                 Assignment(cost, cost_of("trial")),
-                If(cost < shifted, [Assignment(shifted, cost), Assignment(moved, length)]),
+                If(cost < shifted * (1 - sp.Float(DECREASE)),
+                   [Assignment(shifted, cost), Assignment(moved, length)]),
                 Assignment(length, sp.Float(0.5) * length)]),
             If(negation(moved > 0), [break_]),
             For(_I, sp.Range(0, N), [Assignment(plan[_I], plan[_I] + moved * delta[_I])]),
@@ -239,7 +318,7 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: fl
                                coeff, LIMITS)),
         If(flag < NO_ROOT, [Assignment(flag, DEGRADED)]),     # (the plan did not hold)
         Results([u, flag])]
-    arrays = [a[name] for name, _ in PLAN_ARRAYS]
+    arrays = [a[name] for name in PLAN_ARRAYS]
     parameters = [*x, *h, demand, previous, dt, preview, gains, found, ranked, coeff, LIMITS,
                   *arrays, sample]
     return definition("plan_step", parameters, body)
@@ -248,10 +327,14 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: fl
 def predictive_functions(n: int, m: int, degree: int, options: dict) -> list:
     """``plan_outputs``, ``plan_cost``, ``law_plan`` and ``plan_step`` for the predictive
     law's options (``horizon``, ``input_rate_weight`` relative to the output's,
-    ``domain_margin``, ``first_iterations``, ``iterations``)."""
+    ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
+    ``plan_tangent`` and ``plan_jacobian``; the caller supplies ``advance_plan``, the
+    model's ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``, ``output_gradient``
+    (:func:`~flatinput.symbolic.kernels.tangent_expressions`) and ``phi_lower``."""
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
     return [plan_outputs(n, m, horizon), plan_cost(n, horizon, rate, margin),
+            plan_tangent(n, int(options["substeps"])), plan_jacobian(n, m, horizon),
             law_plan(n, m, degree, horizon),
             plan_step(n, m, degree, horizon, rate, margin, iterations)]

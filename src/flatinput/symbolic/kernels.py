@@ -26,7 +26,8 @@ from ..program.prediction import advance, rk4, rounded, score, worst
 if TYPE_CHECKING:      # kernels sit below the design, which builds on them for its analyses
     from .design import FlatInputDesign
 
-__all__ = ["NumericModel", "numeric_model", "kernel_expressions", "scalar_function", "rk4_step"]
+__all__ = ["NumericModel", "numeric_model", "kernel_expressions", "tangent_expressions",
+           "scalar_function", "rk4_step"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
@@ -48,6 +49,19 @@ def kernel_expressions(design) -> dict:
             "rd_gradient": [sp.diff(b, v) for v in variables],
             "det_q": design.observability_det,
             "lie_n": design.drift_lie_derivative, "alpha": design.alpha}
+
+
+def tangent_expressions(system) -> dict:
+    """What a plan is differentiated by (:func:`flatinput.program.predictive.plan_tangent`),
+    by the name the step program calls it: ``rhs_tangent``, the right-hand side's
+    Jacobian in (x, u), n rows of n + 1 (df_i/dx_0, ..., df_i/dx_{n-1}, df_i/du), a
+    function of (x, u); ``output_nominal``, h(x), and ``output_gradient``, its gradient,
+    functions of x."""
+    states = list(system.states)
+    return {"rhs_tangent": [sp.diff(f, v) for f in system.dynamics
+                            for v in [*states, system.input]],
+            "output_nominal": [system.output],
+            "output_gradient": [sp.diff(system.output, v) for v in states]}
 
 
 class NumericModel(Derived):
@@ -158,6 +172,16 @@ class NumericModel(Derived):
             return all(g > 0 for g in self.domain_margins(*x))
         except _NUMERIC_ERRORS:
             return False
+
+    @cached_property
+    def tangent(self) -> dict:
+        """:func:`tangent_expressions` on the nominal model, as Python functions of
+        scalars, each returning a sequence (``output_nominal``'s of one value)."""
+        system = self.design.system
+        return {name: scalar_function(exprs, [*system.states, *([system.input] if name ==
+                                                                 "rhs_tangent" else [])],
+                                      system.nominal)
+                for name, exprs in tangent_expressions(system).items()}
 
     @cached_property
     def _predictions(self) -> dict:
