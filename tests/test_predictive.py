@@ -17,6 +17,7 @@ from flatinput.symbolic.kernels import numeric_model
 from conftest import cached_design
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+MODELS = BENCHMARKS.parent / "examples" / "models"
 SENSOR = dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], gains=[2, 6, 4])
 
 
@@ -129,3 +130,16 @@ def test_the_plans_jacobian_is_its_predictions_derivative():
     jacobian = jacobian.reshape(horizon, horizon)
     assert np.abs(jacobian).max() > 0.1 and np.all(np.triu(jacobian, 1) == 0)
     assert np.abs(jacobian - differences).max() < 1e-9         # measured 4.1e-11
+
+
+def test_det_q_keeps_its_sign_without_the_domain_margin():
+    """NMPC's constraint: domain_margin applies to the domain's inequalities, not to
+    det Q, a number in the model's units. The two tanks' |det Q| is 0.018 at the
+    initial levels, below the margin 0.02: a plan asking the margin of det Q was
+    refused at 1644 of 1800 samples (1.2e-3 settled, NMPC 3.8e-8)."""
+    design = cached_design(str(MODELS / "twotank.yaml"))
+    run = fi.simulate(design, reference="10 + 2*sin(2*pi*t/600)", x0=[10, 10],
+                      poles=[-0.05, -0.05], t_final=60, dt=1.0, h=0.1,
+                      controller="predictive")
+    assert run.status == "ok" and run.metrics["degraded_steps"] == 0
+    assert abs(run.metrics["final_error"]) < 1e-6

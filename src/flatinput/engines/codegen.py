@@ -175,7 +175,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         parts.append(python_source(sampled_functions(n, m, degree, sampled["coefficients"],
                                                      sampled["order"], sampled["substeps"])))
     if predictive:
-        parts.append(python_source(predictive_functions(n, m, degree, predictive)))
+        parts.append(python_source(predictive_functions(
+            n, m, degree, predictive, len(margins) if step.has_margins else 0)))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [function for record in (False, True) for function in run(
         n, m, degree, len(margins), len(params), len(swept), frozenset(metrics), check_sign,

@@ -334,7 +334,8 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
                          "advance_plan" if law == "predictive" else "advance"))
         parts.append(prediction_c(step, fields, prefix, p, lookahead, ahead,
                                    margins=lookahead or law in ("shaped", "predictive")
-                                   or estimated == "highgain"))
+                                   or estimated == "highgain",
+                                   least=law != "predictive" or estimated == "highgain"))
     parts.append("/* The actuator (the step program's). */\n"
                  + c_source([actuator()], names=lambda name: f"{prefix}_{name}",
                             context=(p, "p")))

@@ -20,14 +20,16 @@ __all__ = ["prediction_c", "compensator_c", "search_c", "spelled"]
 
 
 def prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
-                  ahead: sp.codegen.ast.FunctionDefinition | None, margins: bool = True) -> str:
+                  ahead: sp.codegen.ast.FunctionDefinition | None, margins: bool = True,
+                  least: bool = True) -> str:
     """The step program's predictions (:mod:`flatinput.program.prediction`), printed:
     the controller model's right-hand side, det Q and domain margins, the RK4 step,
     ``worst`` (the smallest margin at a state), the tie rule ``rounded``, and with
     ``lookahead`` (its root choice between two roots) ``lookahead_score``, and
     ``ahead``, the shaped search's or the sampled law's prediction.  Each is named
     ``<prefix>_<name>`` and takes the state as scalars; without ``margins`` (a law
-    that reads no domain margin) only the right-hand side, RK4 and ``ahead``."""
+    that reads no domain margin) only the right-hand side, RK4 and ``ahead``; without
+    ``least``, no ``worst`` (the predictive plan prints its own ``worst_beyond``)."""
     n, fn = step.n, step.functions
     k = len(fn["margins_nominal"][1]) if step.has_margins else 0
     to_fields = {sp.Symbol(f"p_{i}"): sp.Symbol(f"p->{f}") for i, f in enumerate(fields)}
@@ -40,7 +42,7 @@ def prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
     program = [model("rhs_nominal"), rk4(n)]
     if margins:
         program += [model("det_q", scalar=True), *([model("margins_nominal")] if k else []),
-                    worst(n, k)]
+                    *([worst(n, k)] if least or lookahead else [])]
     if lookahead:                     # (C warns of a static function never called)
         program += [rounded(), score(n)]
     if ahead is not None:
@@ -94,7 +96,9 @@ def search_c(step, fields, prefix: str, p: str, law: str, options: dict,
                 + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
                            read_only={"window", "limits"}))
     if law == "predictive":
-        program += predictive_functions(step.n, step.m, step.degree, options)
+        program += predictive_functions(step.n, step.m, step.degree, options,
+                                        len(fn["margins_nominal"][1]) if step.has_margins
+                                        else 0)
         return ("/* The predictive plan (the step program's). */\n"
                 + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
                            read_only={"preview", "gains", "limits"}))

@@ -118,8 +118,12 @@ class PredictiveController(FeedbackController):
                          output_gradient=undefined(tangent["output_gradient"], n),
                          output_nominal=undefined(lambda *x: output(*x)[0], 0))
         #: The printed plan's functions (program/predictive.py) as Python callables.
+        margins = len(model.design.system.domain)
+        namespace["margins_nominal"] = undefined(model.nominal_margins, margins) \
+            if margins else None
         self.functions = python_functions(predictive_functions(n, compensator.m, degree,
-                                                               self.options), namespace)
+                                                               self.options, margins),
+                                          namespace)
         self._step = self.functions["plan_step"]
 
     def step(self, t, x, ref):

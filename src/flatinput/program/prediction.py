@@ -59,11 +59,17 @@ def rounded() -> FunctionDefinition:
     return definition("rounded", [value], [Return(rint(value * scale) / scale)])
 
 
-def worst(n: int, margins: int) -> FunctionDefinition:
+def worst(n: int, margins: int, beyond: bool = False) -> FunctionDefinition:
     """``worst(x_0.., sign)``: the smallest domain margin and ``sign`` * det Q at x
     (``sign``, det Q's sign where a prediction started); -inf where x or any of
-    them is not finite.  ``margins`` is the number of domain inequalities."""
+    them is not finite.  ``margins`` is the number of domain inequalities.
+
+    With ``beyond``, ``worst_beyond(x_0.., sign, margin)``: the same with each domain
+    margin less ``margin`` (positive where x is more than ``margin`` inside every
+    inequality and det Q keeps its sign: NMPC's constraint, which asks no margin of
+    det Q, a number in the model's own units)."""
     x, sign, value = scalars("x", n), sp.Symbol("sign"), sp.Symbol("value")
+    margin = sp.Symbol("margin")
     body = [If(negation(sp.And(*[isfinite(a) for a in x])), [Return(-INF)]),
             Assignment(value, sign * call("det_q", *x)),
             If(negation(isfinite(value)), [Return(-INF)])]
@@ -72,8 +78,11 @@ def worst(n: int, margins: int) -> FunctionDefinition:
         body.append(Unpack(g, call("margins_nominal", *x)))
         for gi in g:
             body += [If(negation(isfinite(gi)), [Return(-INF)]),
-                     If(gi < value, [Assignment(value, gi)])]
+                     If((gi - margin if beyond else gi) < value,
+                        [Assignment(value, gi - margin if beyond else gi)])]
     body.append(Return(value))
+    if beyond:
+        return definition("worst_beyond", [*x, sign, margin], body)
     return definition("worst", [*x, sign], body)
 
 

@@ -8,9 +8,10 @@ to minimise NMPC's cost
 
 (u_{-1} the input held, rho the input-rate weight relative to the output's), with
 y predicted on the nominal model (``advance_plan``, which the caller supplies: RK4,
-``substeps`` steps a period) and every predicted sample at least ``domain_margin``
-inside the domain (the margin of :func:`~flatinput.program.prediction.worst`), else
-the plan costs inf.  It starts
+``substeps`` steps a period) and every predicted sample more than ``domain_margin``
+inside each of the domain's inequalities, with det Q's sign kept, as NMPC asks
+(:func:`~flatinput.program.prediction.worst` with ``beyond``), else the plan costs
+inf.  It starts
 from the better of the last plan shifted by one period and the continuous
 flat-input law's inputs along its own prediction (:func:`law_plan`), and takes
 Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
@@ -31,6 +32,7 @@ from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
 from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, \
     scalars
+from .prediction import worst
 from .shaped import lower_outputs, preview_demand
 
 __all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH"]
@@ -68,10 +70,11 @@ def plan_arrays(horizon: int, n: int) -> list:
     return list(_arrays(horizon, n).values())
 
 
-def plan_outputs(n: int, m: int, horizon: int) -> FunctionDefinition:
-    """``plan_outputs(x.., plan, dt, outputs)``: the smallest margin along the plan
-    (:func:`~flatinput.program.prediction.worst`, det Q's sign as at x) and, into
-    ``outputs``, y at t + dt, ..., t + N dt (``output_nominal``: h(x))."""
+def plan_outputs(n: int, m: int, horizon: int, margin: float) -> FunctionDefinition:
+    """``plan_outputs(x.., plan, dt, outputs)``: the smallest margin beyond ``margin``
+    along the plan (:func:`~flatinput.program.prediction.worst` with ``beyond``, det
+    Q's sign as at x: positive where the plan keeps the domain) and, into ``outputs``,
+    y at t + dt, ..., t + N dt (``output_nominal``: h(x))."""
     x = scalars("x", n)
     dt, sign, least, here = sp.symbols("dt sign least here")
     arrays = _arrays(horizon)
@@ -79,22 +82,22 @@ def plan_outputs(n: int, m: int, horizon: int) -> FunctionDefinition:
     body = [Assignment(sign, copysign(1.0, call("det_q", *x))), Assignment(least, INF),
             For(_J, sp.Range(0, horizon), [
                 Unpack(x, call("advance_plan", *x, plan[_J], dt)),
-                Assignment(here, call("worst", *x, sign)),
+                Assignment(here, call("worst_beyond", *x, sign, sp.Float(margin))),
                 If(here < least, [Assignment(least, here)]),   # (worst: -inf if not finite)
                 Assignment(outputs[_J], call("output_nominal", *x))]),
             Return(least)]
     return definition("plan_outputs", [*x, plan, dt, outputs], body)
 
 
-def plan_cost(n: int, horizon: int, rate: float, margin: float) -> FunctionDefinition:
+def plan_cost(n: int, horizon: int, rate: float) -> FunctionDefinition:
     """``plan_cost(x.., plan, previous, dt, preview, outputs)``: the plan's cost, inf
-    where it comes within ``margin`` of the domain's boundary or is not finite."""
+    where it does not keep the domain (:func:`plan_outputs`) or is not finite."""
     x = scalars("x", n)
     previous, dt, cost, error, last = sp.symbols("previous dt cost error last")
     arrays = _arrays(horizon)
     plan, outputs = arrays["plan"], arrays["outputs"]
     preview = sp.IndexedBase("preview")
-    body = [If(negation(call("plan_outputs", *x, plan, dt, outputs) >= margin), [Return(INF)]),
+    body = [If(negation(call("plan_outputs", *x, plan, dt, outputs) > 0), [Return(INF)]),
             Assignment(cost, 0.0), Assignment(last, previous),
             For(_J, sp.Range(0, horizon), [
                 Assignment(error, outputs[_J] - preview[(_J + 1) * (n + 1)]),
@@ -265,7 +268,7 @@ def _solve(n: int, horizon: int, rate: float) -> list:
             Assignment(delta[N - 1 - _I], s / normal[(N - 1 - _I) * (N + 1)])])]
 
 
-def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: float,
+def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
               iterations: tuple[int, int]) -> FunctionDefinition:
     """``plan_step(x.., h.., demand, previous, dt, preview, gains, found, ranked, coeff,
     limits, plan.., sample)``: ``(u, flag)``, the first input of the plan after the
@@ -324,17 +327,20 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float, margin: fl
     return definition("plan_step", parameters, body)
 
 
-def predictive_functions(n: int, m: int, degree: int, options: dict) -> list:
+def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int) -> list:
     """``plan_outputs``, ``plan_cost``, ``law_plan`` and ``plan_step`` for the predictive
     law's options (``horizon``, ``input_rate_weight`` relative to the output's,
     ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
-    ``plan_tangent`` and ``plan_jacobian``; the caller supplies ``advance_plan``, the
-    model's ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``, ``output_gradient``
-    (:func:`~flatinput.symbolic.kernels.tangent_expressions`) and ``phi_lower``."""
+    ``worst_beyond`` (``margins``: the domain's inequalities), ``plan_tangent`` and
+    ``plan_jacobian``; the caller supplies ``advance_plan``, the model's ``det_q``,
+    ``margins_nominal``, ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``,
+    ``output_gradient`` (:func:`~flatinput.symbolic.kernels.tangent_expressions`) and
+    ``phi_lower``."""
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
-    return [plan_outputs(n, m, horizon), plan_cost(n, horizon, rate, margin),
+    return [worst(n, margins, beyond=True), plan_outputs(n, m, horizon, margin),
+            plan_cost(n, horizon, rate),
             plan_tangent(n, int(options["substeps"])), plan_jacobian(n, m, horizon),
             law_plan(n, m, degree, horizon),
-            plan_step(n, m, degree, horizon, rate, margin, iterations)]
+            plan_step(n, m, degree, horizon, rate, iterations)]
