@@ -16,8 +16,8 @@ from the better of the last plan shifted by one period and the continuous
 flat-input law's inputs along its own prediction (:func:`law_plan`), and takes
 Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
 prediction itself, by its tangent-linear model (:func:`plan_tangent`,
-:func:`plan_jacobian`), the normal equations by Cholesky, the best of five step
-lengths, until none lowers the cost.  The functions take
+:func:`plan_jacobian`), the normal equations by Cholesky, the best of up to five
+step lengths (halved while that lowers the cost), until none lowers the cost.  The functions take
 the step program's convention (:mod:`flatinput.program.compensation`); the arrays
 ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
 ``preview[j * (n + 1) + i]``, j = 0..N) and the plan's work arrays
@@ -42,8 +42,9 @@ __all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH"]
 PLAN_ARRAYS = ("plan", "trial", "outputs", "base", "gradient", "delta", "jacobian", "normal",
                "transition", "slopes")
 
-#: Step lengths the line search tries, each half the last: 1, 1/2, ..., 1/16 (the
-#: best one that lowers the cost is taken).
+#: Step lengths the line search tries at most, each half the last: 1, 1/2, ..., 1/16
+#: (the best one that lowers the cost is taken; it stops at the first length that
+#: does worse than the one before it).
 LINE_SEARCH = 5
 
 #: A step length is taken where it lowers the cost by more than this, relative: a
@@ -305,13 +306,15 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             If(negation(isfinite(best)), [break_]),
             call("plan_jacobian", *x, plan, dt, base, jac, a["transition"], a["slopes"]),
             *_solve(n, horizon, rate),
-            # the best of the step's lengths 1, 1/2, ..., where it lowers the cost
+            # the best of the step's lengths 1, 1/2, ..., where it lowers the cost: halved
+            # until one does, then while each does better than the last
             Assignment(moved, 0.0), Assignment(length, 1.0), Assignment(shifted, best),
             For(tries, sp.Range(0, LINE_SEARCH), [
                 For(_I, sp.Range(0, N), [Assignment(trial[_I], plan[_I] + length * delta[_I])]),
                 Assignment(cost, cost_of("trial")),
                 If(cost < shifted * (1 - sp.Float(DECREASE)),
-                   [Assignment(shifted, cost), Assignment(moved, length)]),
+                   [Assignment(shifted, cost), Assignment(moved, length)],
+                   [If(moved > 0, [break_])]),     # (past the best length along the line)
                 Assignment(length, sp.Float(0.5) * length)]),
             If(negation(moved > 0), [break_]),
             For(_I, sp.Range(0, N), [Assignment(plan[_I], plan[_I] + moved * delta[_I])]),
