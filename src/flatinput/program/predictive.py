@@ -283,8 +283,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
     sample, count, it, tries = (sp.Symbol(s, integer=True)
                                 for s in ("sample", "count", "it", "tries"))
     a = _arrays(horizon)
-    plan, trial, outputs, base, jac, delta = (a["plan"], a["trial"], a["outputs"], a["base"],
-                                              a["jacobian"], a["delta"])
+    plan, trial, outputs, base, jac, delta, gradient = (
+        a["plan"], a["trial"], a["outputs"], a["base"], a["jacobian"], a["delta"], a["gradient"])
     preview, gains = sp.IndexedBase("preview"), sp.IndexedBase("gains")
     found, ranked, coeff = work_arrays(degree)
     N = horizon
@@ -306,6 +306,10 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             If(negation(isfinite(best)), [break_]),
             call("plan_jacobian", *x, plan, dt, base, jac, a["transition"], a["slopes"]),
             *_solve(n, horizon, rate),
+            # converged: the step's predicted decrease, -gradient . delta, is rounding
+            Assignment(cost, 0.0),
+            For(_I, sp.Range(0, N), [Assignment(cost, cost - gradient[_I] * delta[_I])]),
+            If(negation(cost > sp.Float(DECREASE) * best), [break_]),
             # the best of the step's lengths 1, 1/2, ..., where it lowers the cost: halved
             # until one does, then while each does better than the last
             Assignment(moved, 0.0), Assignment(length, 1.0), Assignment(shifted, best),
