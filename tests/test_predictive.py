@@ -103,6 +103,14 @@ def test_the_kernel_runs_the_same_plan():
     assert kernel.status == python.status == "ok"
     assert np.abs(kernel.u - python.u).max() < 1e-9
     assert np.abs(kernel.x - python.x).max() < 1e-9
+    # and projected on the actuator's range (measured 2.6e-12 in u, 6.5e-13 in x)
+    kw = dict(t_final=20.0, controller="predictive", gains=[2, 6, 4], u_min=-2, u_max=2,
+              du_max=20)
+    kernel = fi.simulate(design, "-0.25", [0.2, 0, math.pi / 2], engine="numba", **kw)
+    python = fi.simulate(design, "-0.25", [0.2, 0, math.pi / 2], engine="python", **kw)
+    assert kernel.metrics["time_at_limit"] > 0
+    assert np.abs(kernel.u - python.u).max() < 1e-9
+    assert np.abs(kernel.x - python.x).max() < 1e-9
 
 
 def test_the_plans_jacobian_is_its_predictions_derivative():
@@ -143,3 +151,14 @@ def test_det_q_keeps_its_sign_without_the_domain_margin():
                       controller="predictive")
     assert run.status == "ok" and run.metrics["degraded_steps"] == 0
     assert abs(run.metrics["final_error"]) < 1e-6
+
+
+def test_the_plan_keeps_to_the_actuators_range():
+    """The Gauss-Newton steps are projected on [u_min, u_max]: planned past the
+    range, the hold from y0 = 0.2 to y* = -0.25 with |u| <= 2, |du/dt| <= 20 did
+    not track (settled RMS 3.9; the grid 13/16 holds, now 15/16, NMPC 16/16)."""
+    design = cached_design("pendulum")
+    run = fi.simulate(design, "-0.25", [0.2, 0, math.pi / 2], t_final=20, gains=[2, 6, 4],
+                      controller="predictive", u_min=-2, u_max=2, du_max=20)
+    assert run.status == "ok" and run.tracked
+    assert np.all(np.abs(run.u) <= 2)

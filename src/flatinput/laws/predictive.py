@@ -54,8 +54,8 @@ class PredictiveController(FeedbackController):
     ``iterations`` Gauss-Newton steps a sample instead of an NLP solver, from the
     better of its last plan shifted and the continuous flat-input law's inputs along
     its own prediction: without that start the steps diverge from the README's
-    sensor start.  Where no plan keeps the domain it takes the continuous law's
-    input, counted degraded.
+    sensor start.  The steps are projected on the actuator's [u_min, u_max].  Where
+    no plan keeps the domain it takes the continuous law's input, counted degraded.
 
     Measured (docs/controllers.md): on the pendulum's public grid 16/16 holds and 8/9
     sines, each sine's settled RMS NMPC's to two digits (8.8e-10 to 1.1e-3), 2.1e-8

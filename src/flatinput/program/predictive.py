@@ -29,7 +29,7 @@ from __future__ import annotations
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
-from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
+from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, admitted, work_arrays
 from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, \
     scalars
 from .prediction import worst
@@ -208,6 +208,7 @@ def law_plan(n: int, m: int, degree: int, horizon: int) -> FunctionDefinition:
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked, coeff,
                                LIMITS)),
         If(sp.Or(flag >= NO_ROOT, negation(isfinite(u))), [Assignment(u, previous)]),
+        Assignment(u, admitted(u, previous, dt)),            # (as the actuator applies it)
         Assignment(plan[_J], u),
         Unpack(x, call("advance_plan", *x, u, dt)),
         *shift,
@@ -215,6 +216,15 @@ def law_plan(n: int, m: int, degree: int, horizon: int) -> FunctionDefinition:
         Return(0.0)]
     return definition("law_plan", [*x, *h, previous, dt, preview, gains, found, ranked, coeff,
                                    LIMITS, plan], body)
+
+
+def _in_range(value, dt):
+    """``value`` within the actuator's [u_min, u_max] (:func:`~.actuator.actuator`
+    without its rate limit): the Gauss-Newton steps are projected on that box.  The
+    rate limit, projected input after input, stalls the plan (the pendulum's grid
+    with |u| <= 2, |du/dt| <= 20: 14/16 holds against 15/16); the loop's actuator
+    applies it to the input taken."""
+    return call("actuator", value, value, LIMITS[0], LIMITS[1], INF, dt)
 
 
 def _copy(to, source, horizon: int) -> For:
@@ -314,14 +324,16 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             # until one does, then while each does better than the last
             Assignment(moved, 0.0), Assignment(length, 1.0), Assignment(shifted, best),
             For(tries, sp.Range(0, LINE_SEARCH), [
-                For(_I, sp.Range(0, N), [Assignment(trial[_I], plan[_I] + length * delta[_I])]),
+                For(_I, sp.Range(0, N), [
+                    Assignment(trial[_I], _in_range(plan[_I] + length * delta[_I], dt))]),
                 Assignment(cost, cost_of("trial")),
                 If(cost < shifted * (1 - sp.Float(DECREASE)),
                    [Assignment(shifted, cost), Assignment(moved, length)],
                    [If(moved > 0, [break_])]),     # (past the best length along the line)
                 Assignment(length, sp.Float(0.5) * length)]),
             If(negation(moved > 0), [break_]),
-            For(_I, sp.Range(0, N), [Assignment(plan[_I], plan[_I] + moved * delta[_I])]),
+            For(_I, sp.Range(0, N), [
+                Assignment(plan[_I], _in_range(plan[_I] + moved * delta[_I], dt))]),
             Assignment(best, shifted)]),
         If(isfinite(best), [Results([plan[0], OK])]),
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
