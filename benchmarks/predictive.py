@@ -27,7 +27,7 @@ from pathlib import Path
 import flatinput as fi
 from flatinput.studies.reproduce import run_grid
 
-from sampled import SCALES, SYSTEMS, c_step_s, order     # benchmarks/sampled.py
+from sampled import SCALES, SYSTEMS, c_step_row, order     # benchmarks/sampled.py
 
 HERE = Path(__file__).resolve().parent
 
@@ -79,20 +79,9 @@ def main(rate: float | None = None) -> dict:
           "|---|---|---|---|---|")
     horizon = fi.laws.registry.CONTROLLERS["predictive"].check_options(options)["horizon"]
     for name, model, settings in SYSTEMS:
-        design = fi.design(fi.load_model(str(model)))
-        try:
-            c_step = c_step_s(design, {**settings, "controller_options": options},
-                              "predictive", tuple(range(horizon + 1)))
-        except fi.DesignError as error:         # (a compensator solved by Newton)
-            print(f"| {name} | not exported: {error} | | | |")
-            continue
-        nmpc = rows[f"{name}/nmpc"][0].get("step_time_median")
-        if c_step and nmpc:
-            rows[f"{name}/predictive C step"], agreed, samples = c_step
-            rows[f"{name}/predictive C samples equal"] = [agreed, samples]
-            rows[f"{name}/nmpc over C"] = nmpc / c_step[0]
-            print(f"| {name} | {c_step[0] * 1e6:.1f} us | {nmpc * 1e3:.2f} ms | "
-                  f"{nmpc / c_step[0]:,.0f}x | {agreed} of {samples} samples |", flush=True)
+        c_step_row(rows, name, fi.design(fi.load_model(str(model))),
+                   {**settings, "controller_options": options}, "predictive",
+                   tuple(range(horizon + 1)))
     design = fi.design(fi.load_model("pendulum"))
     print("\n| pendulum grid | holds | sines | tracked sines' settled RMS |\n|---|---|---|---|")
     for controller in ("predictive", "nmpc"):

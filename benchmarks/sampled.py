@@ -145,6 +145,25 @@ def c_step_s(design, settings: dict, controller: str = "sampled",
     return float(statistics.median(seconds)), agreed, samples
 
 
+def c_step_row(rows: dict, name: str, design, settings: dict, controller: str = "sampled",
+               offsets: tuple = (0.0, 0.5, 1.0)) -> None:
+    """Time ``controller``'s exported C step on ``name`` (:func:`c_step_s`) and print
+    its table row beside NMPC's median step (``rows[name + "/nmpc"]``, at dt), keeping
+    both in ``rows``."""
+    try:
+        c_step = c_step_s(design, settings, controller, offsets)
+    except fi.DesignError as error:         # (a compensator solved by Newton)
+        print(f"| {name} | not exported: {error} | | | |")
+        return
+    nmpc = rows[f"{name}/nmpc"][0].get("step_time_median")
+    if c_step and nmpc:
+        rows[f"{name}/{controller} C step"], agreed, samples = c_step
+        rows[f"{name}/{controller} C samples equal"] = [agreed, samples]
+        rows[f"{name}/nmpc over C"] = nmpc / c_step[0]
+        print(f"| {name} | {c_step[0] * 1e6:.2f} us | {nmpc * 1e3:.2f} ms | "
+              f"{nmpc / c_step[0]:,.0f}x | {agreed} of {samples} samples |", flush=True)
+
+
 def main(names=None) -> dict:
     rows = {}
     print("| system | controller | settled RMS at dt, dt/2, dt/4 | order | degraded | step |")
@@ -174,17 +193,7 @@ def main(names=None) -> dict:
     for name, model, settings in SYSTEMS:
         if names and name not in names or f"{name}/nmpc" not in rows:
             continue
-        try:
-            c_step = c_step_s(fi.design(fi.load_model(str(model))), settings)
-        except fi.DesignError as error:         # (a compensator solved by Newton)
-            print(f"| {name} | not exported: {error} | | |")
-            continue
-        nmpc = rows[f"{name}/nmpc"][0].get("step_time_median")
-        if c_step and nmpc:
-            rows[f"{name}/sampled C step"], agreed, samples = c_step
-            rows[f"{name}/sampled C samples equal"] = [agreed, samples]
-            print(f"| {name} | {c_step[0] * 1e6:.2f} us | {nmpc * 1e3:.2f} ms | "
-                  f"{nmpc / c_step[0]:,.0f}x | {agreed} of {samples} samples |", flush=True)
+        c_step_row(rows, name, fi.design(fi.load_model(str(model))), settings)
     out = HERE / "out" / "sampled.json"
     out.parent.mkdir(exist_ok=True)
     # (a run of some systems updates their rows and keeps the others)
