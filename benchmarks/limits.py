@@ -27,6 +27,8 @@ LAWS = [("feedback (implicit_lookahead)", "implicit_lookahead", {}),
         ("feedback (lookahead)", "lookahead", {}),
         ("sampled (lookahead)", "lookahead", {"controller": "sampled"}),
         ("shaped (lookahead)", "lookahead", {"controller": "shaped", "engine": "numba"}),
+        ("predictive (implicit_lookahead)", "implicit_lookahead",
+         {"controller": "predictive", "engine": "numba"}),
         ("nmpc", "exact", {"controller": "nmpc"})]
 
 
