@@ -7,19 +7,19 @@ to minimise NMPC's cost
     sum_j (y(t + (j + 1) dt) - y*(t + (j + 1) dt))^2 + rho sum_j (u_j - u_{j-1})^2
 
 (u_{-1} the input held, rho the input-rate weight relative to the output's), with
-y predicted on the nominal model (``advance_plan``, which the caller supplies: RK4,
-``substeps`` steps a period) and every predicted sample more than ``domain_margin``
-inside each of the domain's inequalities, with det Q's sign kept, as NMPC asks
+y predicted on the nominal model (RK4, ``substeps`` steps a period) and every
+predicted sample more than ``domain_margin`` inside each of the domain's
+inequalities, with det Q's sign kept, as NMPC asks
 (:func:`~flatinput.program.prediction.worst` with ``beyond``), else the plan costs
-inf.  It starts
-from the better of the last plan shifted by one period and the continuous
-flat-input law's inputs along its own prediction (:func:`law_plan`), and takes
-Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
+inf.  It starts from the better of the last plan shifted by one period and the
+continuous flat-input law's inputs along its own prediction (:func:`law_plan`), and
+takes Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
 prediction itself, by its tangent-linear model (:func:`plan_tangent`,
 :func:`plan_jacobian`), the normal equations by Cholesky, the best of up to five
-step lengths (halved while that lowers the cost), until none lowers the cost.  The functions take
-the step program's convention (:mod:`flatinput.program.compensation`); the arrays
-``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
+step lengths (halved while that lowers the cost), each step projected on the
+actuator's range, until the step's predicted decrease is rounding.  The functions
+take the step program's convention (:mod:`flatinput.program.compensation`); the
+arrays ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
 ``preview[j * (n + 1) + i]``, j = 0..N) and the plan's work arrays
 (:data:`PLAN_ARRAYS`).
 """
@@ -71,7 +71,7 @@ def plan_arrays(horizon: int, n: int) -> list:
     return list(_arrays(horizon, n).values())
 
 
-def plan_outputs(n: int, m: int, horizon: int, margin: float) -> FunctionDefinition:
+def plan_outputs(n: int, horizon: int, margin: float) -> FunctionDefinition:
     """``plan_outputs(x.., plan, dt, outputs)``: the smallest margin beyond ``margin``
     along the plan (:func:`~flatinput.program.prediction.worst` with ``beyond``, det
     Q's sign as at x: positive where the plan keeps the domain) and, into ``outputs``,
@@ -152,7 +152,7 @@ def plan_tangent(n: int, substeps: int) -> FunctionDefinition:
     return definition("plan_tangent", [*x, u, dt, transition, offset], body)
 
 
-def plan_jacobian(n: int, m: int, horizon: int) -> FunctionDefinition:
+def plan_jacobian(n: int, horizon: int) -> FunctionDefinition:
     """``plan_jacobian(x.., plan, dt, base, jacobian, transition, slopes)``: into
     ``base`` the plan's outputs y_1..y_N and into ``jacobian`` (row i, column k) their
     derivatives in the inputs, dy_{i+1} / du_k = c_i A_i ... A_{k+1} b_k (A_j, b_j:
@@ -358,8 +358,8 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
-    return [worst(n, margins, beyond=True), plan_outputs(n, m, horizon, margin),
+    return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin),
             plan_cost(n, horizon, rate),
-            plan_tangent(n, int(options["substeps"])), plan_jacobian(n, m, horizon),
+            plan_tangent(n, int(options["substeps"])), plan_jacobian(n, horizon),
             law_plan(n, m, degree, horizon),
             plan_step(n, m, degree, horizon, rate, iterations)]
