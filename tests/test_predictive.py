@@ -103,12 +103,12 @@ def test_the_kernel_runs_the_same_plan():
     assert kernel.status == python.status == "ok"
     assert np.abs(kernel.u - python.u).max() < 1e-9
     assert np.abs(kernel.x - python.x).max() < 1e-9
-    # and projected on the actuator's range (measured 2.6e-12 in u, 6.5e-13 in x)
-    kw = dict(t_final=20.0, controller="predictive", gains=[2, 6, 4], u_min=-2, u_max=2,
-              du_max=20)
-    kernel = fi.simulate(design, "-0.25", [0.2, 0, math.pi / 2], engine="numba", **kw)
-    python = fi.simulate(design, "-0.25", [0.2, 0, math.pi / 2], engine="python", **kw)
-    assert kernel.metrics["time_at_limit"] > 0
+    # and projected on the actuator's range (the same kernel: limits are settings;
+    # measured: equal to the last bit)
+    kw.update(u_min=-0.5, u_max=0.5, du_max=5)
+    kernel = fi.simulate(design, engine="numba", **kw)
+    python = fi.simulate(design, engine="python", **kw)
+    assert kernel.metrics["time_at_limit"] > 0.3              # (measured 0.6 s)
     assert np.abs(kernel.u - python.u).max() < 1e-9
     assert np.abs(kernel.x - python.x).max() < 1e-9
 
