@@ -52,6 +52,10 @@ LINE_SEARCH = 5
 #: taking it in one and not the other parts their plans by ~1e-9.
 DECREASE = 1e-10
 
+#: A Gauss-Newton step that lowered the cost by less than this, relative, ends the
+#: plan's steps: the next one's decrease would be smaller still.
+SETTLED = 1e-6
+
 _A, _B, _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("a", "b", "i", "j", "k"))
 
 
@@ -334,7 +338,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             If(negation(moved > 0), [break_]),
             For(_I, sp.Range(0, N), [
                 Assignment(plan[_I], _in_range(plan[_I] + moved * delta[_I], dt))]),
-            Assignment(best, shifted)]),
+            Assignment(cost, best), Assignment(best, shifted),
+            If(cost - best < sp.Float(SETTLED) * best, [break_])]),
         If(isfinite(best), [Results([plan[0], OK])]),
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
                                coeff, LIMITS)),
