@@ -15,7 +15,9 @@ by DESIGN.md's criteria, the sines' settled RMS).  Writes
 
 The law's options are its defaults; ``--rate W`` sets ``input_rate_weight`` (NMPC's
 own, 1e-5, by default), which bounds how closely either tracks: the optimum trades
-the output error against the input's rate.
+the output error against the input's rate.  ``--c-only`` measures the C steps beside
+NMPC's at dt alone (about four minutes; the accuracy columns and the grid are left
+out).
 """
 
 from __future__ import annotations
@@ -59,16 +61,17 @@ def grid(design, controller: str, options: dict) -> dict:
             "sine_rms": {r["case"]: r["rms_error_settled"] for r in sines if r["success"]}}
 
 
-def main(rate: float | None = None) -> dict:
+def main(rate: float | None = None, c_only: bool = False) -> dict:
     options = {} if rate is None else {"input_rate_weight": rate}
+    scales = SCALES[:1] if c_only else SCALES
     rows: dict = {"options": options}
     print("| system | controller | settled RMS at dt, dt/2, dt/4 | order | degraded |")
     print("|---|---|---|---|---|")
     for name, model, settings in SYSTEMS:
         design = fi.design(fi.load_model(str(model)))
-        for controller in ("predictive", "nmpc"):
+        for controller in ("nmpc",) if c_only else ("predictive", "nmpc"):
             runs = [measure(design, controller, settings, s,
-                            options if controller == "predictive" else {}) for s in SCALES]
+                            options if controller == "predictive" else {}) for s in scales]
             rows[f"{name}/{controller}"] = runs
             errors = [r.get("rms_error_settled") for r in runs]
             text = ", ".join(f"{e:.2g}" + ("" if r["tracked"] else " (untracked)")
@@ -82,6 +85,8 @@ def main(rate: float | None = None) -> dict:
         c_step_row(rows, name, fi.design(fi.load_model(str(model))),
                    {**settings, "controller_options": options}, "predictive",
                    tuple(range(horizon + 1)))
+    if c_only:
+        return rows
     design = fi.design(fi.load_model("pendulum"))
     print("\n| pendulum grid | holds | sines | tracked sines' settled RMS |\n|---|---|---|---|")
     for controller in ("predictive", "nmpc"):
@@ -97,4 +102,5 @@ def main(rate: float | None = None) -> dict:
 
 if __name__ == "__main__":
     arguments = sys.argv[1:]
-    main(float(arguments[arguments.index("--rate") + 1]) if "--rate" in arguments else None)
+    main(float(arguments[arguments.index("--rate") + 1]) if "--rate" in arguments else None,
+         "--c-only" in arguments)
