@@ -162,3 +162,19 @@ def test_the_plan_keeps_to_the_actuators_range():
                       controller="predictive", u_min=-2, u_max=2, du_max=20)
     assert run.status == "ok" and run.tracked
     assert np.all(np.abs(run.u) <= 2)
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+def test_a_compiled_sweep_runs_the_same_plan():
+    """The sweep's parallel kernel prints the same plan: each scenario's final error
+    is the reference engine's (measured: equal to the last bit)."""
+    design = cached_design("pendulum")
+    table = fi.sweep(design, "c", ["y0", "0", "pi/2"], values={"c": [-0.5, 0.25],
+                                                                "y0": [0.5, -0.25]},
+                     gains=[2, 6, 4], controller="predictive", t_final=2.0, engine="numba")
+    assert list(table["status"]) == ["ok"] * 4           # (the values' product)
+    for c, y0, final in zip(table["c"], table["y0"], table["final_error"]):
+        run = fi.simulate(design, repr(float(c)), [float(y0), 0, math.pi / 2], t_final=2.0,
+                          gains=[2, 6, 4], controller="predictive", engine="python")
+        assert abs(final - run.metrics["final_error"]) < 1e-9
+        assert run.metrics["final_error"] > 1e-4          # (still moving: not trivially 0)
