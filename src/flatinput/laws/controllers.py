@@ -26,7 +26,7 @@ from .search_pieces import search_namespace, undefined
 
 __all__ = ["ControlLaw", "FlatInputController", "FeedbackController", "FeedforwardController",
            "ShapedFeedbackController", "SHAPED_OPTIONS", "shaping_offsets", "refinement_steps",
-           "linear_demand", "feedback_demand"]
+           "linear_demand", "feedback_demand", "preview_into"]
 
 
 def with_defaults(law: str, options, defaults: dict) -> dict:
@@ -36,6 +36,13 @@ def with_defaults(law: str, options, defaults: dict) -> dict:
         raise OptionError(f"unknown {law} option(s) {', '.join(map(str, unknown))} (choose "
                          f"from {', '.join(defaults)})", field="controller_options")
     return {**defaults, **options}
+
+
+def preview_into(preview: np.ndarray, reference, t: float, dt: float, n: int) -> None:
+    """Fill ``preview`` with the rows a printed search or plan reads: row j holds y*,
+    ..., y*^(n) at t + j dt (as many rows as it has room for)."""
+    for j in range(len(preview) // (n + 1)):
+        preview[j * (n + 1):(j + 1) * (n + 1)] = reference.derivatives(t + j * dt, n)
 
 
 def linear_demand(gains, ref, y, order: int) -> float:
@@ -348,11 +355,9 @@ class ShapedFeedbackController(FeedbackController):
             namespace)["shaped_step"]
 
     def step(self, t, x, ref):
-        previewed = self.previewed()
         comp, n, dt = self.comp, self.model.n, self.comp.dt
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
-        for j in range(self.options["horizon"] + 1):
-            self._preview[j * (n + 1):(j + 1) * (n + 1)] = previewed.derivatives(t + j * dt, n)
+        preview_into(self._preview, self.previewed(), t, dt, n)
         constant = [self.model_constant] if self._estimated else []
         u, flag, self.lead = self._search(*x, *self.history[:comp.m], v, self.previous, dt,
                                           self._preview, self._gains, self.limits, self.lead,

@@ -14,8 +14,8 @@ from typing import Sequence
 import numpy as np
 
 from .compensator_base import Compensator, Step
-from .controllers import FeedbackController, feedback_demand, with_defaults
-from .search_pieces import search_namespace, undefined
+from .controllers import FeedbackController, feedback_demand, preview_into, with_defaults
+from .search_pieces import search_namespace
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
@@ -110,27 +110,16 @@ class PredictiveController(FeedbackController):
         self._gains = np.asarray(self.gains, dtype=float)
         self._sample = 0
         namespace = search_namespace(model, compensator, self.options["substeps"],
-                                     "advance_plan")
-        tangent = model.tangent                   # (the plan's outputs and derivative)
-        output = tangent["output_nominal"]
-        namespace.update(rhs_nominal=undefined(model.nominal_rhs, n),
-                         rhs_tangent=undefined(tangent["rhs_tangent"], n * (n + 1)),
-                         output_gradient=undefined(tangent["output_gradient"], n),
-                         output_nominal=undefined(lambda *x: output(*x)[0], 0))
+                                     "advance_plan", plan=True)
         #: The printed plan's functions (program/predictive.py) as Python callables.
-        margins = len(model.design.system.domain)
-        namespace["margins_nominal"] = undefined(model.nominal_margins, margins) \
-            if margins else None
-        self.functions = python_functions(predictive_functions(n, compensator.m, degree,
-                                                               self.options, margins),
-                                          namespace)
+        self.functions = python_functions(predictive_functions(
+            n, compensator.m, degree, self.options, len(model.design.system.domain)),
+            namespace)
         self._step = self.functions["plan_step"]
 
     def step(self, t, x, ref):
         comp, n, dt = self.comp, self.model.n, self.comp.dt
-        reference = self.previewed()
-        for j in range(self.options["horizon"] + 1):
-            self._preview[j * (n + 1):(j + 1) * (n + 1)] = reference.derivatives(t + j * dt, n)
+        preview_into(self._preview, self.previewed(), t, dt, n)
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
         u, flag = self._step(*x, *self.history[:comp.m], v, self.previous, dt, self._preview,
                              self._gains, *self._work, self.limits, *self._plan, self._sample)

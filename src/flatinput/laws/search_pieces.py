@@ -42,12 +42,15 @@ def _answer(step: Step, previous: float) -> tuple:
 _ACTUATOR = python_functions([actuator()], {})["actuator"]
 
 
-def search_namespace(model, comp: Compensator, substeps: int, name: str = "advance") -> dict:
+def search_namespace(model, comp: Compensator, substeps: int, name: str = "advance",
+                     plan: bool = False) -> dict:
     """What a printed search (shaped, sampled) calls, for the Python target: the
     compensator's and the model's pieces under numba's error model (an undefined
     value is NaN, a failed solve no root), so that a rollout through an undefined
     point scores inf as in the kernel; ``name`` (the prediction) takes ``substeps``
-    RK4 steps."""
+    RK4 steps.  With ``plan`` (the predictive plan) also the nominal right-hand side,
+    the domain's margins and the tangent-linear model
+    (:func:`~flatinput.symbolic.kernels.tangent_expressions`)."""
     n, m = model.n, comp.m
     printed = comp.step_functions                     # its own printed step
     candidates = undefined(printed["candidates"], 0, failed=-1)
@@ -65,4 +68,16 @@ def search_namespace(model, comp: Compensator, substeps: int, name: str = "advan
             "det_q": undefined(lambda *a: model.det_q(*a)[0], 0),
             "rounded": model.rounded,
             "lower_derivatives": lambda *a: backward_differences(a[:m], m, a[m]),
-            "phi_lower": undefined(model.phi_lower, n)}
+            "phi_lower": undefined(model.phi_lower, n), **(_plan_pieces(model) if plan else {})}
+
+
+def _plan_pieces(model) -> dict:
+    """The model functions the predictive plan calls beyond a search's."""
+    n, margins = model.n, len(model.design.system.domain)
+    tangent = model.tangent
+    output = tangent["output_nominal"]
+    return {"rhs_nominal": undefined(model.nominal_rhs, n),
+            "margins_nominal": undefined(model.nominal_margins, margins) if margins else None,
+            "rhs_tangent": undefined(tangent["rhs_tangent"], n * (n + 1)),
+            "output_gradient": undefined(tangent["output_gradient"], n),
+            "output_nominal": undefined(lambda *x: output(*x)[0], 0)}
