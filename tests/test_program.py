@@ -255,3 +255,27 @@ double c_compensate(double x, double demand, double previous, int i)
         got = (lib.c_compensate(x, demand, previous, 0), lib.c_compensate(x, demand, previous, 1))
         assert got[1] == expected[1]
         assert got[0] == expected[0]
+
+
+def test_whole_powers_print_as_products_alike_in_every_printer():
+    """x**k (k <= 16, no function call in x) is a product in Python and in C, for the
+    step programs and the model functions alike; a product divides as one factor."""
+    from flatinput.program.printing import CProgramPrinter, PRODUCT_POWERS, PythonProgramPrinter
+    from flatinput.symbolic.printers import c_block, python_function
+    y = sp.Symbol("y")
+    python, c = PythonProgramPrinter(), CProgramPrinter()
+    assert python.doprint(x0 ** 3) == c.doprint(x0 ** 3) == "(x_0*x_0*x_0)"
+    assert python.doprint(y / x0 ** 2) == c.doprint(y / x0 ** 2) == "y/(x_0*x_0)"
+    assert eval(python.doprint(y / x0 ** 2), {"x_0": 2.0, "y": 3.0}) == 0.75
+    assert "pow" not in c.doprint(x0 ** PRODUCT_POWERS)
+    assert c.doprint(x0 ** (PRODUCT_POWERS + 1)) == f"pow(x_0, {PRODUCT_POWERS + 1})"
+    assert c.doprint(sp.sin(x0) ** 3) == "pow(sin(x_0), 3)"      # (one call, not three)
+    # the model functions' printers: no pow, no ** in u**3 + x**10, and the same value
+    expr = 0.15 * u ** 3 + x0 ** 10 / (1 + x1 ** 2)
+    source = python_function("f", ["x_0", "x_1", "u"], [expr], {}, scalar=True)
+    assert "**" not in source
+    namespace: dict = {}
+    exec(source, {"math": math}, namespace)
+    assert namespace["f"](1.1, 0.3, -2.0) == pytest.approx(
+        0.15 * (-2.0) ** 3 + 1.1 ** 10 / (1 + 0.3 ** 2), rel=1e-15)
+    assert not any("pow" in line for line in c_block([expr], {}, ["out[0]"]))

@@ -19,9 +19,30 @@ from sympy.printing.pycode import PythonCodePrinter
 
 from .nodes import Allocate, If, ParallelFor, Results, Unpack
 
-__all__ = ["python_source", "c_source", "PythonProgramPrinter", "CProgramPrinter"]
+__all__ = ["python_source", "c_source", "PythonProgramPrinter", "CProgramPrinter",
+           "ProductPowers", "PRODUCT_POWERS"]
 
 _TAB = "    "
+
+#: Whole powers x**2 .. x**PRODUCT_POWERS are printed as products.
+PRODUCT_POWERS = 16
+
+
+class ProductPowers:
+    """A code printer mixin: x**k for whole k in [2, :data:`PRODUCT_POWERS`] printed as
+    the product ``(x*x*...*x)``, in every language alike, so that every engine rounds
+    it alike.  C's ``pow`` was 45 % of the non-affine example's step (u**3), and
+    Python's float power raises OverflowError where a product (and numba's power, and
+    C's pow) gives inf, which the loop's checks report.  The parentheses are always
+    printed: a product in a denominator (y / x**2) must stay one factor.  A base that
+    calls a function (sin(x)**3) keeps its power: the call is not repeated."""
+
+    def _print_Pow(self, expr, *args, **kwargs):
+        if expr.exp.is_Integer and 2 <= int(expr.exp) <= PRODUCT_POWERS \
+                and not expr.base.atoms(sp.Function):
+            base = self.parenthesize(expr.base, precedence(expr), strict=False)
+            return "(" + "*".join([base] * int(expr.exp)) + ")"
+        return super()._print_Pow(expr, *args, **kwargs)
 
 
 class _Statements:
@@ -53,7 +74,7 @@ class _Statements:
         return self._print(expr)
 
 
-class PythonProgramPrinter(_Statements, PythonCodePrinter):
+class PythonProgramPrinter(_Statements, ProductPowers, PythonCodePrinter):
     """Python for the ``math`` and NumPy modules (``np``); numba compiles it as it is.
 
     Parameters
@@ -71,14 +92,6 @@ class PythonProgramPrinter(_Statements, PythonCodePrinter):
 
     def _print_NegativeInfinity(self, expr):
         return "-math.inf"       # numba cannot read float('-inf')
-
-    def _print_Pow(self, expr, rational=False):
-        # x*x, not x**2: Python's float power raises OverflowError where a product
-        # (and numba's power, and C's pow) gives inf, which the loop's checks report
-        if expr.exp.is_Integer and 2 <= int(expr.exp) <= 4:
-            base = self.parenthesize(expr.base, precedence(expr), strict=False)
-            return "*".join([base] * int(expr.exp))
-        return super()._print_Pow(expr, rational)
 
     def _print_isfinite(self, expr):
         return f"math.isfinite({self._print(expr.args[0])})"
@@ -149,7 +162,7 @@ class PythonProgramPrinter(_Statements, PythonCodePrinter):
         return [*head, f"def {node.name}({params}):", *(self._body(node.body) or [_TAB + "pass"])]
 
 
-class CProgramPrinter(_Statements, C99CodePrinter):
+class CProgramPrinter(_Statements, ProductPowers, C99CodePrinter):
     """C99 with ``math.h`` only.
 
     Parameters

@@ -24,6 +24,7 @@ from sympy.printing.latex import greek_letters_set, modifier_dict
 from sympy.printing.pycode import PythonCodePrinter
 
 from .calculus import is_small
+from ..program.printing import ProductPowers
 
 __all__ = ["latex", "scalar_function", "array_function", "python_function", "c_block",
            "casadi_function"]
@@ -135,11 +136,15 @@ def _symengine_array_function(exprs, args, constants) -> Callable:
     return evaluate
 
 
-class _Printer(PythonCodePrinter):
-    """math-module code; no mpmath, no numpy."""
+class _Printer(ProductPowers, PythonCodePrinter):
+    """math-module code; no mpmath, no numpy; whole powers as products."""
 
     def _print_Float(self, expr):
         return repr(float(expr))
+
+
+class _CPrinter(ProductPowers, C99CodePrinter):
+    """C99 code with whole powers as products (as the Python printers)."""
 
 
 def python_function(name: str, args: list[str], exprs, symbols: dict, scalar: bool = False) -> str:
@@ -160,7 +165,7 @@ def python_function(name: str, args: list[str], exprs, symbols: dict, scalar: bo
 
 def c_block(exprs, symbols: dict, targets: list[str]) -> list[str]:
     """C99 statements assigning ``exprs`` (CSE'd, ``const double`` temporaries) to ``targets``."""
-    printer = C99CodePrinter({"math_macros": {}})    # strict C99 has no M_SQRT2, M_LN2, ...
+    printer = _CPrinter({"math_macros": {}})    # strict C99 has no M_SQRT2, M_LN2, ...
     exprs = [sp.sympify(e).xreplace(symbols) for e in exprs]
     # nor M_PI: constants such as pi become correctly rounded numbers
     exprs = [e.xreplace({c: sp.Float(c, 20) for c in e.atoms(sp.NumberSymbol)}) for e in exprs]
