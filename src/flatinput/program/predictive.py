@@ -56,6 +56,12 @@ DECREASE = 1e-10
 #: plan's steps: the next one's decrease would be smaller still.
 SETTLED = 1e-6
 
+#: A step length L that lowers the cost by at least GOOD_STEP P L (P = -gradient .
+#: delta, the Gauss-Newton model's decrease at the full step; the cost's slope along
+#: the step is -2 P) is taken without trying L / 2: were the cost quadratic along the
+#: step, L / 2 would lower it more only where L lowers it by less than 2/3 P L.
+GOOD_STEP = 2 / 3
+
 _A, _B, _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("a", "b", "i", "j", "k"))
 
 
@@ -237,7 +243,9 @@ def _copy(to, source, horizon: int) -> For:
 
 def _solve(n: int, horizon: int, rate: float) -> list:
     """delta = -(J^T J + rho D^T D + 1e-12 I)^-1 (J^T r + rho D^T d): the normal
-    equations (r = base - y*, d the plan's rate) by Cholesky, in ``normal``."""
+    equations (r = base - y*, d the plan's rate) by Cholesky, in ``normal``.  J is lower
+    triangular (an input moves no earlier output), so J^T's sums start at the
+    diagonal: a third of the full products' work."""
     a = _arrays(horizon)
     jac, normal, gradient, delta, base, plan = (a["jacobian"], a["normal"], a["gradient"],
                                                 a["delta"], a["base"], a["plan"])
@@ -247,7 +255,7 @@ def _solve(n: int, horizon: int, rate: float) -> list:
     return [
         For(_A, sp.Range(0, N), [
             Assignment(s, 0.0),
-            For(_I, sp.Range(0, N), [
+            For(_I, sp.Range(_A, N), [           # (J is lower triangular: I >= A)
                 Assignment(s, s + jac[_I * N + _A] * (base[_I] - preview[(_I + 1) * (n + 1)]))]),
             # the rate's part: d_a = u_a - u_{a-1}; D^T d has d_a - d_{a+1}
             Assignment(rate_a, plan[_A] - previous),
@@ -257,7 +265,7 @@ def _solve(n: int, horizon: int, rate: float) -> list:
             Assignment(gradient[_A], s + rho * (rate_a - rate_b)),
             For(_B, sp.Range(0, _A + 1), [
                 Assignment(s, 0.0),
-                For(_I, sp.Range(0, N), [Assignment(s, s + jac[_I * N + _A] * jac[_I * N + _B])]),
+                For(_I, sp.Range(_A, N), [Assignment(s, s + jac[_I * N + _A] * jac[_I * N + _B])]),
                 If(sp.Eq(_A, _B), [Assignment(s, s + sp.Float(1e-12) + rho)]),
                 If(sp.And(sp.Eq(_A, _B), _A < N - 1), [Assignment(s, s + rho)]),
                 If(sp.Eq(_A, _B + 1), [Assignment(s, s - rho)]),
@@ -292,8 +300,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
     the plan kept in ``plan``; the continuous law's answer to ``demand`` where no plan
     keeps the domain."""
     x, h = scalars("x", n), scalars("h", m)
-    demand, previous, dt, best, shifted, cost, length, moved, u, flag = \
-        sp.symbols("demand previous dt best shifted cost length moved u flag")
+    demand, previous, dt, best, shifted, cost, predicted, length, moved, u, flag = \
+        sp.symbols("demand previous dt best shifted cost predicted length moved u flag")
     sample, count, it, tries = (sp.Symbol(s, integer=True)
                                 for s in ("sample", "count", "it", "tries"))
     a = _arrays(horizon)
@@ -321,18 +329,21 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             call("plan_jacobian", *x, plan, dt, base, jac, a["transition"], a["slopes"]),
             *_solve(n, horizon, rate),
             # converged: the step's predicted decrease, -gradient . delta, is rounding
-            Assignment(cost, 0.0),
-            For(_I, sp.Range(0, N), [Assignment(cost, cost - gradient[_I] * delta[_I])]),
-            If(negation(cost > sp.Float(DECREASE) * best), [break_]),
+            Assignment(predicted, 0.0),
+            For(_I, sp.Range(0, N), [Assignment(predicted, predicted
+                                                - gradient[_I] * delta[_I])]),
+            If(negation(predicted > sp.Float(DECREASE) * best), [break_]),
             # the best of the step's lengths 1, 1/2, ..., where it lowers the cost: halved
-            # until one does, then while each does better than the last
+            # until one does, then while each does better than the last, and not past a
+            # length that did as the line's quadratic needs (GOOD_STEP)
             Assignment(moved, 0.0), Assignment(length, 1.0), Assignment(shifted, best),
             For(tries, sp.Range(0, LINE_SEARCH), [
                 For(_I, sp.Range(0, N), [
                     Assignment(trial[_I], _in_range(plan[_I] + length * delta[_I], dt))]),
                 Assignment(cost, cost_of("trial")),
                 If(cost < shifted * (1 - sp.Float(DECREASE)),
-                   [Assignment(shifted, cost), Assignment(moved, length)],
+                   [Assignment(shifted, cost), Assignment(moved, length),
+                    If(best - cost >= sp.Float(GOOD_STEP) * predicted * length, [break_])],
                    [If(moved > 0, [break_])]),     # (past the best length along the line)
                 Assignment(length, sp.Float(0.5) * length)]),
             If(negation(moved > 0), [break_]),
