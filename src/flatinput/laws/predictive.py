@@ -113,8 +113,8 @@ class PredictiveController(FeedbackController):
                                      "advance_plan", plan=True)
         #: The printed plan's functions (program/predictive.py) as Python callables.
         self.functions = python_functions(predictive_functions(
-            n, compensator.m, degree, self.options, len(model.design.system.domain)),
-            namespace)
+            n, compensator.m, degree, self.options, len(model.design.system.domain),
+            compensator.root_choice == "lookahead"), namespace)
         self._step = self.functions["plan_step"]
 
     def step(self, t, x, ref):

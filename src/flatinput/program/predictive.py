@@ -29,11 +29,11 @@ from __future__ import annotations
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
-from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, admitted, work_arrays
+from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
 from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, \
     scalars
 from .prediction import worst
-from .shaped import lower_outputs, preview_demand
+from .shaped import law_input, lower_outputs, preview_demand
 
 __all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH"]
 
@@ -200,30 +200,37 @@ def plan_jacobian(n: int, horizon: int) -> FunctionDefinition:
     return definition("plan_jacobian", [*x, plan, dt, base, jac, transition, slopes], body)
 
 
-def law_plan(n: int, m: int, degree: int, horizon: int) -> FunctionDefinition:
+def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool) -> FunctionDefinition:
     """``law_plan(x.., h.., previous, dt, preview, gains, found, ranked, coeff, limits,
     plan)``: into ``plan``, the inputs of the continuous flat-input law along its own
-    nominal prediction (the input held where it has none)."""
-    x, h = scalars("x", n), scalars("h", m)
-    previous, dt, demand, u, flag = sp.symbols("previous dt demand u flag")
+    nominal prediction (:func:`~flatinput.program.shaped.law_input`; with
+    ``lookahead``, every root predicted by the plan's own step and the one of larger
+    margin taken), the input held where it has none."""
+    x, h, xn = scalars("x", n), scalars("h", m), scalars("xn", n)
+    previous, dt, demand, sign, chosen, fallback = sp.symbols(
+        "previous dt demand sign chosen fallback")
     y = scalars("y", n)
     preview, gains = sp.IndexedBase("preview"), sp.IndexedBase("gains")
     found, ranked, coeff = work_arrays(degree)
     plan = _arrays(horizon)["plan"]
     shift = [Assignment(h[i], h[i - 1]) for i in range(m - 1, 0, -1)] + (
-        [Assignment(h[0], u)] if m else [])
-    body = [For(_J, sp.Range(0, horizon), [
-        *lower_outputs(n, m, y, h),
-        Assignment(demand, preview_demand(n, _J, y)),
-        Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked, coeff,
-                               LIMITS)),
-        If(sp.Or(flag >= NO_ROOT, negation(isfinite(u))), [Assignment(u, previous)]),
-        Assignment(u, admitted(u, previous, dt)),            # (as the actuator applies it)
-        Assignment(plan[_J], u),
-        Unpack(x, call("advance_plan", *x, u, dt)),
-        *shift,
-        Assignment(previous, u)]),
-        Return(0.0)]
+        [Assignment(h[0], chosen)] if m else [])
+
+    def advance_plan(state, u, step, constant):
+        return call("advance_plan", *state, u, step)
+
+    far = lookahead and degree >= 2         # (a rule or a linear equation: one root)
+    body = [*([Assignment(sign, copysign(1.0, call("det_q", *x)))] if far else []),
+            For(_J, sp.Range(0, horizon), [
+                *lower_outputs(n, m, y, h),
+                Assignment(demand, preview_demand(n, _J, y)),
+                *law_input(n, m, degree, advance_plan, [], [Assignment(fallback, previous)],
+                           INF if far else None, measured=False),
+                Assignment(plan[_J], chosen),
+                *(Assignment(a, b) for a, b in zip(x, xn)),
+                *shift,
+                Assignment(previous, chosen)]),
+            Return(0.0)]
     return definition("law_plan", [*x, *h, previous, dt, preview, gains, found, ranked, coeff,
                                    LIMITS, plan], body)
 
@@ -362,20 +369,22 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
     return definition("plan_step", parameters, body)
 
 
-def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int) -> list:
+def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int,
+                         lookahead: bool) -> list:
     """``plan_outputs``, ``plan_cost``, ``law_plan`` and ``plan_step`` for the predictive
     law's options (``horizon``, ``input_rate_weight`` relative to the output's,
     ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
     ``worst_beyond`` (``margins``: the domain's inequalities), ``plan_tangent`` and
     ``plan_jacobian``; the caller supplies ``advance_plan``, the model's ``det_q``,
     ``margins_nominal``, ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``,
-    ``output_gradient`` (:func:`~flatinput.symbolic.kernels.tangent_expressions`) and
-    ``phi_lower``."""
+    ``output_gradient`` (:func:`~flatinput.symbolic.kernels.tangent_expressions`),
+    ``phi_lower``, ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses
+    its root by lookahead (:func:`law_plan`)."""
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
     return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin),
             plan_cost(n, horizon, rate),
             plan_tangent(n, int(options["substeps"])), plan_jacobian(n, horizon),
-            law_plan(n, m, degree, horizon),
+            law_plan(n, m, degree, horizon, lookahead),
             plan_step(n, m, degree, horizon, rate, iterations)]

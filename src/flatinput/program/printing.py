@@ -14,6 +14,7 @@ import sympy as sp
 from sympy.codegen.ast import (AugmentedAssignment, Assignment, CodeBlock, For, FunctionDefinition,
                                Return, While)
 from sympy.printing.c import C99CodePrinter
+from sympy.printing.codeprinter import CodePrinter
 from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
@@ -28,7 +29,7 @@ _TAB = "    "
 PRODUCT_POWERS = 16
 
 
-class ProductPowers:
+class ProductPowers(CodePrinter):
     """A code printer mixin: x**k for whole k in [2, :data:`PRODUCT_POWERS`] printed as
     the product ``(x*x*...*x)``, in every language alike, so that every engine rounds
     it alike.  C's ``pow`` was 45 % of the non-affine example's step (u**3), and

@@ -23,7 +23,7 @@ from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfini
                     scalars)
 
 __all__ = ["shaped_functions", "shaping_offsets", "refinement_steps", "preview_demand",
-           "lower_outputs"]
+           "lower_outputs", "law_input"]
 
 _I = sp.Symbol("i", integer=True)
 _J = sp.Symbol("j", integer=True)
@@ -76,6 +76,48 @@ def _advance(x, u, dt, constant: list):
     return call("advance", *x, u, dt)
 
 
+def law_input(n: int, m: int, degree: int, advance, constant: list, failed: list,
+              root_margin: float | None, measured: bool = True) -> list:
+    """Statements: the plain law's input at x (and h) for ``demand``, held from
+    ``previous``, as the actuator applies it, in ``chosen``, the state after holding
+    it for dt (``advance(x, u, dt, constant)``) in ``xn``, and (``measured``, or with
+    far roots) its least margin there (``worst``, det Q's sign ``sign``) in ``here``.
+    With ``root_margin`` (a lookahead compensator) a far root is taken where the
+    near one ends within ``root_margin`` of the boundary and the far one ends
+    farther (the tie rule): each root is predicted by the caller's own one-period
+    step, not by ``lookahead_score``'s ten.  Where the compensator has no input,
+    ``failed`` runs (statements that return, or set ``fallback``, the input then
+    taken)."""
+    x, h, xn, xo = scalars("x", n), scalars("h", m), scalars("xn", n), scalars("xo", n)
+    dt, previous, demand, sign, here, there, chosen, fallback, flag, other = sp.symbols(
+        "dt previous demand sign here there chosen fallback flag other")
+    count = sp.Symbol("count", integer=True)
+    found, ranked, coeff = work_arrays(degree)
+    far = []
+    if root_margin is not None and degree >= 2:    # (a rule or a linear equation: one root)
+        far = [If(here < root_margin, [
+            For(_I, sp.Range(1, count), [
+                Assignment(other, admitted(ranked[_I], previous, dt)),
+                Unpack(xo, advance(x, other, dt, constant)),
+                Assignment(there, call("worst", *xo, sign)),
+                If(call("rounded", there) > call("rounded", here), [
+                    Assignment(chosen, other), Assignment(here, there),
+                    *(Assignment(a, b) for a, b in zip(xn, xo))])])])]
+    return [
+        Assignment(count, call("candidates", *x, *h, demand, previous, dt, found, ranked,
+                               coeff)),
+        If(count <= 0, [                                 # the compensator's own answer
+            Unpack([fallback, flag], call("choose", *x, count, previous, dt, found, ranked,
+                                          coeff, LIMITS)),
+            If(sp.Or(flag >= NO_ROOT, negation(isfinite(fallback))), failed),
+            Assignment(ranked[0], fallback),
+            Assignment(count, 1)]),
+        Assignment(chosen, admitted(ranked[0], previous, dt)),
+        Unpack(xn, advance(x, chosen, dt, constant)),
+        *([Assignment(here, call("worst", *xn, sign))] if measured or far else []),
+        *far]
+
+
 def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool,
             estimated: bool = False) -> FunctionDefinition:
     """``rollout(x.., h.., u, bound, dt, preview, gains, limits, found, ranked, coeff
@@ -86,28 +128,15 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool,
     comes within ``root_margin`` and it keeps the larger margin.  With ``estimated``
     the plant is predicted on the filter's model, its constant at ``c`` (the law in
     the rollout stays the nominal one, as the real law is)."""
-    x, h, xn, xo, y = (scalars("x", n), scalars("h", m), scalars("xn", n), scalars("xo", n),
-                       scalars("y", n))
+    x, h, xn, y = scalars("x", n), scalars("h", m), scalars("xn", n), scalars("y", n)
     u, bound, dt, previous, demand = sp.symbols("u bound dt previous demand")
-    sign, here, there, cost, error, chosen, fallback, flag, other = sp.symbols(
-        "sign here there cost error chosen fallback flag other")
-    count = sp.Symbol("count", integer=True)
+    sign, here, cost, error, chosen = sp.symbols("sign here cost error chosen")
     preview, gains, _ = _extra(degree)
     found, ranked, coeff = work_arrays(degree)
     constant = [sp.Symbol("c")] if estimated else []
     horizon = int(options["horizon"])
     shift = [Assignment(h[i], h[i - 1]) for i in range(m - 1, 0, -1)] + (
         [Assignment(h[0], u)] if m else [])
-    far = []
-    if lookahead and degree >= 2:     # (a rule or a linear equation has one root)
-        far = [If(here < float(options["root_margin"]), [
-            For(_I, sp.Range(1, count), [
-                Assignment(other, admitted(ranked[_I], previous, dt)),
-                Unpack(xo, _advance(x, other, dt, constant)),
-                Assignment(there, call("worst", *xo, sign)),
-                If(call("rounded", there) > call("rounded", here), [
-                    Assignment(chosen, other), Assignment(here, there),
-                    *(Assignment(a, b) for a, b in zip(xn, xo))])])])]
     body = [
         If(negation(bound > 0), [Return(INF)]),       # the costs start at 0: cannot win
         Assignment(sign, copysign(1.0, call("det_q", *x))),
@@ -124,18 +153,8 @@ def rollout(n: int, m: int, degree: int, options: dict, lookahead: bool,
             If(negation(cost < bound), [Return(INF)]),      # cannot win any more
             If(sp.Eq(_J, horizon - 1), [break_]),
             Assignment(demand, preview_demand(n, _J + 1, y)),
-            Assignment(count, call("candidates", *x, *h, demand, previous, dt, found, ranked,
-                                   coeff)),
-            If(count <= 0, [                                 # the compensator's own answer
-                Unpack([fallback, flag], call("choose", *x, count, previous, dt, found, ranked,
-                                              coeff, LIMITS)),
-                If(sp.Or(flag >= NO_ROOT, negation(isfinite(fallback))), [Return(INF)]),
-                Assignment(ranked[0], fallback),
-                Assignment(count, 1)]),
-            Assignment(chosen, admitted(ranked[0], previous, dt)),
-            Unpack(xn, _advance(x, chosen, dt, constant)),
-            Assignment(here, call("worst", *xn, sign)),
-            *far,
+            *law_input(n, m, degree, _advance, constant, [Return(INF)],
+                       float(options["root_margin"]) if lookahead else None),
             Assignment(previous, chosen),
             Assignment(u, chosen),
             *(Assignment(a, b) for a, b in zip(x, xn))]),
