@@ -30,6 +30,7 @@ import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
+from .least_squares import factored, gradient, substituted
 from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, \
     scalars
 from .prediction import worst
@@ -56,13 +57,20 @@ DECREASE = 1e-10
 #: plan's steps: the next one's decrease would be smaller still.
 SETTLED = 1e-6
 
+#: After a step, the next one's decrease predicted on this step's Jacobian (its
+#: Cholesky factor and the new outputs, no new Jacobian) below this, relative, ends
+#: the steps.  At SETTLED (1e-6) the inputs part from the NumPy trial's, which runs
+#: its steps to the end, by 7.2e-6 in the sensor start's transient; at 1e-8 by
+#: 8.2e-9, as when every step is run.
+NEXT_SETTLED = 1e-8
+
 #: A step length L that lowers the cost by at least GOOD_STEP P L (P = -gradient .
 #: delta, the Gauss-Newton model's decrease at the full step; the cost's slope along
 #: the step is -2 P) is taken without trying L / 2: were the cost quadratic along the
 #: step, L / 2 would lower it more only where L lowers it by less than 2/3 P L.
 GOOD_STEP = 2 / 3
 
-_A, _B, _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("a", "b", "i", "j", "k"))
+_I, _J, _K = (sp.Symbol(s, integer=True) for s in ("i", "j", "k"))
 
 
 def _arrays(horizon: int, n: int = 1) -> dict:
@@ -167,7 +175,8 @@ def plan_jacobian(n: int, horizon: int) -> FunctionDefinition:
     ``base`` the plan's outputs y_1..y_N and into ``jacobian`` (row i, column k) their
     derivatives in the inputs, dy_{i+1} / du_k = c_i A_i ... A_{k+1} b_k (A_j, b_j:
     period j's sensitivity, :func:`plan_tangent`; c_i the output's gradient at
-    x_{i+1}, ``output_gradient``), 0 above the diagonal; returns 0."""
+    x_{i+1}, ``output_gradient``); above the diagonal they are 0, neither written nor
+    read (:mod:`~flatinput.program.least_squares`); returns 0."""
     x, w, v, c = scalars("x", n), scalars("w", n), scalars("wn", n), scalars("c", n)
     dt = sp.Symbol("dt")
     a = _arrays(horizon, n)
@@ -188,7 +197,6 @@ def plan_jacobian(n: int, horizon: int) -> FunctionDefinition:
                 Unpack(c, call("output_gradient", *x)),
                 *(Assignment(slopes[_J * n + q], c[q]) for q in range(n))]),
             For(_K, sp.Range(0, N), [
-                For(_I, sp.Range(0, _K), [Assignment(jac[_I * N + _K], 0.0)]),
                 *(Assignment(w[q], entry(_K, q, n)) for q in range(n)),
                 Assignment(jac[_K * N + _K], projected(_K)),
                 For(_I, sp.Range(_K + 1, N), [
@@ -248,56 +256,6 @@ def _copy(to, source, horizon: int) -> For:
     return For(_I, sp.Range(0, horizon), [Assignment(to[_I], source[_I])])
 
 
-def _solve(n: int, horizon: int, rate: float) -> list:
-    """delta = -(J^T J + rho D^T D + 1e-12 I)^-1 (J^T r + rho D^T d): the normal
-    equations (r = base - y*, d the plan's rate) by Cholesky, in ``normal``.  J is lower
-    triangular (an input moves no earlier output), so J^T's sums start at the
-    diagonal: a third of the full products' work."""
-    a = _arrays(horizon)
-    jac, normal, gradient, delta, base, plan = (a["jacobian"], a["normal"], a["gradient"],
-                                                a["delta"], a["base"], a["plan"])
-    preview = sp.IndexedBase("preview")
-    s, rate_a, rate_b, previous = sp.symbols("s rate_a rate_b previous")
-    N, rho = horizon, sp.Float(rate)
-    return [
-        For(_A, sp.Range(0, N), [
-            Assignment(s, 0.0),
-            For(_I, sp.Range(_A, N), [           # (J is lower triangular: I >= A)
-                Assignment(s, s + jac[_I * N + _A] * (base[_I] - preview[(_I + 1) * (n + 1)]))]),
-            # the rate's part: d_a = u_a - u_{a-1}; D^T d has d_a - d_{a+1}
-            Assignment(rate_a, plan[_A] - previous),
-            If(_A > 0, [Assignment(rate_a, plan[_A] - plan[_A - 1])]),
-            Assignment(rate_b, 0.0),
-            If(_A < N - 1, [Assignment(rate_b, plan[_A + 1] - plan[_A])]),
-            Assignment(gradient[_A], s + rho * (rate_a - rate_b)),
-            For(_B, sp.Range(0, _A + 1), [
-                Assignment(s, 0.0),
-                For(_I, sp.Range(_A, N), [Assignment(s, s + jac[_I * N + _A] * jac[_I * N + _B])]),
-                If(sp.Eq(_A, _B), [Assignment(s, s + sp.Float(1e-12) + rho)]),
-                If(sp.And(sp.Eq(_A, _B), _A < N - 1), [Assignment(s, s + rho)]),
-                If(sp.Eq(_A, _B + 1), [Assignment(s, s - rho)]),
-                Assignment(normal[_A * N + _B], s)])]),
-        For(_A, sp.Range(0, N), [                       # Cholesky, lower, in place
-            For(_B, sp.Range(0, _A + 1), [
-                Assignment(s, normal[_A * N + _B]),
-                For(_K, sp.Range(0, _B), [Assignment(s, s - normal[_A * N + _K]
-                                                     * normal[_B * N + _K])]),
-                # (a pivot rounded to <= 0, with input_rate_weight 0: a huge step, which
-                # the line search refuses, instead of a math domain error)
-                If(sp.Eq(_A, _B), [Assignment(normal[_A * N + _B],
-                                              sp.sqrt(sp.Max(s, sp.Float(1e-300))))]),
-                If(_A > _B, [Assignment(normal[_A * N + _B], s / normal[_B * N + _B])])])]),
-        For(_A, sp.Range(0, N), [
-            Assignment(s, -gradient[_A]),
-            For(_K, sp.Range(0, _A), [Assignment(s, s - normal[_A * N + _K] * delta[_K])]),
-            Assignment(delta[_A], s / normal[_A * N + _A])]),
-        For(_I, sp.Range(0, N), [                       # back: row N - 1 - i
-            Assignment(s, delta[N - 1 - _I]),
-            For(_K, sp.Range(N - _I, N), [Assignment(s, s - normal[_K * N + N - 1 - _I]
-                                                     * delta[_K])]),
-            Assignment(delta[N - 1 - _I], s / normal[(N - 1 - _I) * (N + 1)])])]
-
-
 def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
               iterations: tuple[int, int]) -> FunctionDefinition:
     """``plan_step(x.., h.., demand, previous, dt, preview, gains, found, ranked, coeff,
@@ -309,11 +267,11 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt, best, shifted, cost, predicted, length, moved, u, flag = \
         sp.symbols("demand previous dt best shifted cost predicted length moved u flag")
-    sample, count, it, tries = (sp.Symbol(s, integer=True)
-                                for s in ("sample", "count", "it", "tries"))
+    sample, count, it, tries, fresh = (sp.Symbol(s, integer=True)
+                                       for s in ("sample", "count", "it", "tries", "fresh"))
     a = _arrays(horizon)
-    plan, trial, outputs, base, jac, delta, gradient = (
-        a["plan"], a["trial"], a["outputs"], a["base"], a["jacobian"], a["delta"], a["gradient"])
+    plan, trial, outputs, base, jac, delta = (
+        a["plan"], a["trial"], a["outputs"], a["base"], a["jacobian"], a["delta"])
     preview, gains = sp.IndexedBase("preview"), sp.IndexedBase("gains")
     found, ranked, coeff = work_arrays(degree)
     N = horizon
@@ -334,30 +292,35 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
         For(it, sp.Range(0, count), [
             If(negation(isfinite(best)), [break_]),
             call("plan_jacobian", *x, plan, dt, base, jac, a["transition"], a["slopes"]),
-            *_solve(n, horizon, rate),
-            # converged: the step's predicted decrease, -gradient . delta, is rounding
-            Assignment(predicted, 0.0),
-            For(_I, sp.Range(0, N), [Assignment(predicted, predicted
-                                                - gradient[_I] * delta[_I])]),
+            *gradient(n, horizon, rate, a, "base"), *factored(horizon, rate, a),
+            *substituted(horizon, a),
+            # converged: the step's predicted decrease is rounding
             If(negation(predicted > sp.Float(DECREASE) * best), [break_]),
             # the best of the step's lengths 1, 1/2, ..., where it lowers the cost: halved
             # until one does, then while each does better than the last, and not past a
             # length that did as the line's quadratic needs (GOOD_STEP)
             Assignment(moved, 0.0), Assignment(length, 1.0), Assignment(shifted, best),
+            Assignment(fresh, 0),
             For(tries, sp.Range(0, LINE_SEARCH), [
                 For(_I, sp.Range(0, N), [
                     Assignment(trial[_I], _in_range(plan[_I] + length * delta[_I], dt))]),
                 Assignment(cost, cost_of("trial")),
                 If(cost < shifted * (1 - sp.Float(DECREASE)),
-                   [Assignment(shifted, cost), Assignment(moved, length),
+                   [Assignment(shifted, cost), Assignment(moved, length), Assignment(fresh, 1),
                     If(best - cost >= sp.Float(GOOD_STEP) * predicted * length, [break_])],
-                   [If(moved > 0, [break_])]),     # (past the best length along the line)
+                   [Assignment(fresh, 0),
+                    If(moved > 0, [break_])]),     # (past the best length along the line)
                 Assignment(length, sp.Float(0.5) * length)]),
             If(negation(moved > 0), [break_]),
             For(_I, sp.Range(0, N), [
                 Assignment(plan[_I], _in_range(plan[_I] + moved * delta[_I], dt))]),
             Assignment(cost, best), Assignment(best, shifted),
-            If(cost - best < sp.Float(SETTLED) * best, [break_])]),
+            If(cost - best < sp.Float(SETTLED) * best, [break_]),
+            # settled, by the next step's decrease on this step's Jacobian (the outputs
+            # are the plan's where the last length tried was taken): no new Jacobian
+            If(sp.Eq(fresh, 1), [*gradient(n, horizon, rate, a, "outputs"),
+                                 *substituted(horizon, a),
+                                 If(predicted < sp.Float(NEXT_SETTLED) * best, [break_])])]),
         If(isfinite(best), [Results([plan[0], OK])]),
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
                                coeff, LIMITS)),
