@@ -279,3 +279,15 @@ def test_whole_powers_print_as_products_alike_in_every_printer():
     assert namespace["f"](1.1, 0.3, -2.0) == pytest.approx(
         0.15 * (-2.0) ** 3 + 1.1 ** 10 / (1 + 0.3 ** 2), rel=1e-15)
     assert not any("pow" in line for line in c_block([expr], {}, ["out[0]"]))
+
+
+def test_a_discarded_result_is_not_assigned():
+    """An Unpack target DISCARD: ``_`` in Python, nothing in C (no variable set and
+    never read, which -Wall refuses)."""
+    from flatinput.program.nodes import DISCARD, Results, Unpack, call, definition
+    from sympy.codegen.ast import Return
+    pair = definition("pair", [x0], [Results([x0, 2 * x0])])
+    second = definition("second", [x0], [Unpack([DISCARD, x1], call("pair", x0)), Return(x1)])
+    assert python_functions([pair, second])["second"](3.0) == 6.0
+    text = c_source([pair, second])
+    assert " _ " not in text and "_ =" not in text and "x_1 = r_[1];" in text

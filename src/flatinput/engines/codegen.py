@@ -176,7 +176,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                                                      sampled["order"], sampled["substeps"])))
     if predictive:
         parts.append(python_source(predictive_functions(
-            n, m, degree, predictive, len(margins) if step.has_margins else 0, lookahead)))
+            n, m, degree, predictive, len(margins) if step.has_margins else 0, lookahead,
+            step.tangent_constants)))
     check_sign = design.observability_zero_set.on_domain != "nonzero"
     loops = [function for record in (False, True) for function in run(
         n, m, degree, len(margins), len(params), len(swept), frozenset(metrics), check_sign,

@@ -98,7 +98,8 @@ def search_c(step, fields, prefix: str, p: str, law: str, options: dict,
     if law == "predictive":
         program += predictive_functions(step.n, step.m, step.degree, options,
                                         len(fn["margins_nominal"][1]) if step.has_margins
-                                        else 0, step.root_choice == "lookahead")
+                                        else 0, step.root_choice == "lookahead",
+                                        step.tangent_constants)
         return ("/* The predictive plan (the step program's). */\n"
                 + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
                            read_only={"preview", "gains", "limits"}))

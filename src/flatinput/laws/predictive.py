@@ -20,6 +20,7 @@ from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
 from ..program.predictive import plan_arrays, predictive_functions
+from ..symbolic.kernels import tangent_constants
 
 __all__ = ["PredictiveController", "PREDICTIVE_OPTIONS"]
 
@@ -114,7 +115,8 @@ class PredictiveController(FeedbackController):
         #: The printed plan's functions (program/predictive.py) as Python callables.
         self.functions = python_functions(predictive_functions(
             n, compensator.m, degree, self.options, len(model.design.system.domain),
-            compensator.root_choice == "lookahead"), namespace)
+            compensator.root_choice == "lookahead", tangent_constants(model.design.system)),
+            namespace)
         self._step = self.functions["plan_step"]
 
     def step(self, t, x, ref):

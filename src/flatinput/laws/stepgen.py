@@ -30,7 +30,7 @@ import sympy as sp
 from .compensator_base import Compensator
 from .compensators import differences
 from ..symbolic.forms import input_symbol
-from ..symbolic.kernels import tangent_expressions
+from ..symbolic.kernels import tangent_constants, tangent_expressions
 
 __all__ = ["ControllerStep", "controller_step"]
 
@@ -51,6 +51,9 @@ class ControllerStep:
         The gains that the compensator equation holds (implicit compensators), else None.
     functions : dict
         Name -> (argument names, expressions in those names, returns a scalar).
+    tangent_constants : tuple or None
+        With the tangent-linear model, the entries of ``rhs_tangent`` that are
+        numbers in the model (:func:`~flatinput.symbolic.kernels.tangent_constants`).
     """
 
     n: int
@@ -61,6 +64,7 @@ class ControllerStep:
     without_root: str
     gains: tuple | None
     functions: dict
+    tangent_constants: tuple | None = None
 
     @property
     def has_margins(self) -> bool:
@@ -140,4 +144,4 @@ def controller_step(design, compensator: Compensator, parameters: bool = False,
     return ControllerStep(n, m, degree, compensator.solution, compensator.root_choice,
                           compensator.without_root,
                           tuple(compensator.gains) if compensator.needs_gains else None,
-                          functions)
+                          functions, tangent_constants(system) if tangent else None)

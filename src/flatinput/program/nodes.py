@@ -27,10 +27,14 @@ from sympy.core.sympify import _sympify
 from sympy.logic.boolalg import BooleanFunction
 
 __all__ = ["If", "Results", "Unpack", "ParallelFor", "Allocate", "isfinite", "rint", "copysign",
-           "integer", "block", "call", "definition", "scalars", "negation", "INF"]
+           "integer", "block", "call", "definition", "scalars", "negation", "INF", "DISCARD"]
 
 #: Infinity, as every printer spells it (``math.inf``, ``HUGE_VAL``).
 INF = sp.oo
+
+#: An :class:`Unpack` target whose value is not kept (``_`` in Python; C assigns
+#: nothing, so that no variable is set and never read).
+DISCARD = sp.Symbol("_")
 
 
 def block(statements) -> CodeBlock:
@@ -63,7 +67,8 @@ class Results(Token):
 
 
 class Unpack(Token):
-    """``targets = call``: the results of a :class:`Results` function, in order."""
+    """``targets = call``: the results of a :class:`Results` function, in order
+    (:data:`DISCARD` for one not kept)."""
 
     __slots__ = _fields = ("targets", "call")
     _construct_targets = staticmethod(lambda targets: Tuple(*targets))

@@ -31,8 +31,8 @@ from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break
 
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
 from .least_squares import factored, gradient, substituted
-from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, \
-    scalars
+from .nodes import DISCARD, INF, If, Results, Unpack, call, copysign, definition, isfinite, \
+    negation, scalars
 from .prediction import worst
 from .shaped import law_input, lower_outputs, preview_demand
 
@@ -128,39 +128,53 @@ def plan_cost(n: int, horizon: int, rate: float) -> FunctionDefinition:
     return definition("plan_cost", [*x, plan, previous, dt, preview, outputs], body)
 
 
-def plan_tangent(n: int, substeps: int) -> FunctionDefinition:
+def plan_tangent(n: int, substeps: int, constants=None) -> FunctionDefinition:
     """``plan_tangent(x.., u, dt, transition, offset)``: the state after holding u for
     dt on the nominal model (the RK4 steps of ``advance_plan``), and, into
     ``transition[offset:]`` row by row, its derivative in (x, u): the exact derivative
     of those RK4 steps (each stage differentiated, ``rhs_tangent`` the right-hand
-    side's Jacobian in (x, u), n rows of n + 1)."""
+    side's Jacobian in (x, u), n rows of n + 1).  ``constants``: that Jacobian's
+    entries that are numbers in the model (:func:`~flatinput.symbolic.kernels.
+    tangent_constants`), printed as numbers, so that its zeros cost nothing (most of
+    a chain of integrators': the pendulum's 12 entries hold 7)."""
     x, u, dt, offset = scalars("x", n), sp.Symbol("u"), sp.Symbol("dt"), \
         sp.Symbol("offset", integer=True)
     h, half = sp.Symbol("step"), sp.Symbol("half")
     width = n + 1
+    constants = constants or (None,) * (n * width)
     s = [scalars(f"s{r}", width) for r in range(n)]          # the sensitivity, n x (n + 1)
     k = [scalars(f"k{stage}", n) for stage in range(4)]
-    f = [scalars(f"f{stage}", n * width) for stage in range(4)]
-    d = [[scalars(f"d{stage}_{r}", width) for r in range(n)] for stage in range(4)]
+    f = [[sp.Symbol(f"f{stage}_{i}") if c is None else
+          sp.Integer(int(c)) if float(c).is_integer() else sp.Float(c)
+          for i, c in enumerate(constants)] for stage in range(4)]
     transition = sp.IndexedBase("transition", shape=(n * width,))
     body = [Assignment(h, dt / int(substeps)), Assignment(half, sp.Float(0.5) * h),
             *(Assignment(s[r][c], sp.Float(1.0 if r == c else 0.0))
               for r in range(n) for c in range(width))]
-    step = []
+    step: list = []
+    d: list = []                 # each stage's derivative: a variable, or a number
     for stage, weight in enumerate((None, half, half, h)):
         at = x if weight is None else [a + weight * b for a, b in zip(x, k[stage - 1])]
         moved = s if weight is None else [[s[r][c] + weight * d[stage - 1][r][c]
                                            for c in range(width)] for r in range(n)]
         step += [Unpack(k[stage], call("rhs_nominal", *at, u)),
-                 Unpack(f[stage], call("rhs_tangent", *at, u))]
-        step += [Assignment(d[stage][r][c],
-                            sum((f[stage][r * width + q] * moved[q][c] for q in range(n)),
-                                sp.Integer(0))
-                            + (f[stage][r * width + n] if c == n else 0))
-                 for r in range(n) for c in range(width)]
+                 Unpack([v if c is None else DISCARD for v, c in zip(f[stage], constants)],
+                        call("rhs_tangent", *at, u))]
+        d.append([])
+        for r in range(n):
+            d[stage].append([])
+            for c in range(width):
+                value = sum((f[stage][r * width + q] * moved[q][c] for q in range(n)),
+                            sp.Integer(0)) + (f[stage][r * width + n] if c == n else 0)
+                if value.is_number:
+                    d[stage][r].append(value)
+                else:
+                    d[stage][r].append(sp.Symbol(f"d{stage}_{r}_{c}"))
+                    step.append(Assignment(d[stage][r][c], value))
     step += [Assignment(s[r][c], s[r][c] + h / 6 * (d[0][r][c] + 2 * d[1][r][c]
                                                     + 2 * d[2][r][c] + d[3][r][c]))
-             for r in range(n) for c in range(width)]
+             for r in range(n) for c in range(width)
+             if any(d[stage][r][c] != 0 for stage in range(4))]    # (else it stays)
     step += [Assignment(a, a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4))
              for a, b1, b2, b3, b4 in zip(x, *k)]
     body += [For(_I, sp.Range(0, int(substeps)), step),
@@ -333,7 +347,7 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
 
 
 def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int,
-                         lookahead: bool) -> list:
+                         lookahead: bool, constants=None) -> list:
     """``plan_outputs``, ``plan_cost``, ``law_plan`` and ``plan_step`` for the predictive
     law's options (``horizon``, ``input_rate_weight`` relative to the output's,
     ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
@@ -342,12 +356,13 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
     ``margins_nominal``, ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``,
     ``output_gradient`` (:func:`~flatinput.symbolic.kernels.tangent_expressions`),
     ``phi_lower``, ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses
-    its root by lookahead (:func:`law_plan`)."""
+    its root by lookahead (:func:`law_plan`); ``constants``: the entries of
+    ``rhs_tangent`` that are numbers (:func:`plan_tangent`)."""
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
     return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin),
             plan_cost(n, horizon, rate),
-            plan_tangent(n, int(options["substeps"])), plan_jacobian(n, horizon),
+            plan_tangent(n, int(options["substeps"]), constants), plan_jacobian(n, horizon),
             law_plan(n, m, degree, horizon, lookahead),
             plan_step(n, m, degree, horizon, rate, iterations)]

@@ -18,7 +18,7 @@ from sympy.printing.codeprinter import CodePrinter
 from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
-from .nodes import Allocate, If, ParallelFor, Results, Unpack
+from .nodes import DISCARD, Allocate, If, ParallelFor, Results, Unpack
 
 __all__ = ["python_source", "c_source", "PythonProgramPrinter", "CProgramPrinter",
            "ProductPowers", "PRODUCT_POWERS"]
@@ -271,7 +271,8 @@ class CProgramPrinter(_Statements, ProductPowers, C99CodePrinter):
         count = len(node.targets)
         call = self._call(node.call.name, node.call.function_args, "r_")
         return ["{", f"{_TAB}double r_[{count}];", f"{_TAB}{call};",
-                *(f"{_TAB}{self._print(t)} = r_[{i}];" for i, t in enumerate(node.targets)), "}"]
+                *(f"{_TAB}{self._print(t)} = r_[{i}];" for i, t in enumerate(node.targets)
+                  if t != DISCARD), "}"]
 
     def _lines_FunctionCall(self, node):
         return [self._print(node) + ";"]
@@ -319,7 +320,7 @@ def _assigned(node) -> set:
             found.add(sub.lhs)
         elif isinstance(sub, Unpack):
             found.update(sub.targets)
-    return found
+    return found - {DISCARD}
 
 
 def _result_count(node) -> int:

@@ -27,7 +27,7 @@ if TYPE_CHECKING:      # kernels sit below the design, which builds on them for 
     from .design import FlatInputDesign
 
 __all__ = ["NumericModel", "numeric_model", "kernel_expressions", "tangent_expressions",
-           "scalar_function", "rk4_step"]
+           "tangent_constants", "scalar_function", "rk4_step"]
 
 _NUMERIC_ERRORS = (ValueError, ZeroDivisionError, OverflowError)
 
@@ -62,6 +62,15 @@ def tangent_expressions(system) -> dict:
                             for v in [*states, system.input]],
             "output_nominal": [system.output],
             "output_gradient": [sp.diff(system.output, v) for v in states]}
+
+
+def tangent_constants(system) -> tuple:
+    """The entries of :func:`tangent_expressions`'s ``rhs_tangent`` that are numbers
+    in the model itself (its parameters kept as symbols, so that every engine and
+    the C export, whose parameters are read at run time, agree), as floats; None
+    for the others."""
+    return tuple(float(e) if e.is_number else None
+                 for e in tangent_expressions(system)["rhs_tangent"])
 
 
 class NumericModel(Derived):
