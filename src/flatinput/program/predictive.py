@@ -89,35 +89,42 @@ def plan_arrays(horizon: int, n: int) -> list:
     return list(_arrays(horizon, n).values())
 
 
+def _sampled(n: int, horizon: int, margin: float) -> list:
+    """Statements at the state x of the plan's sample j + 1: the least margin
+    beyond ``margin`` so far in ``least`` (``worst_beyond``, det Q's sign ``sign``),
+    y there into ``outputs[j]`` (``output_nominal``: h(x))."""
+    x, beyond, least, sign = scalars("x", n), *sp.symbols("beyond least sign")
+    outputs = _arrays(horizon)["outputs"]
+    return [Assignment(beyond, call("worst_beyond", *x, sign, sp.Float(margin))),
+            If(beyond < least, [Assignment(least, beyond)]),   # (worst: -inf if not finite)
+            Assignment(outputs[_J], call("output_nominal", *x))]
+
+
 def plan_outputs(n: int, horizon: int, margin: float) -> FunctionDefinition:
     """``plan_outputs(x.., plan, dt, outputs)``: the smallest margin beyond ``margin``
     along the plan (:func:`~flatinput.program.prediction.worst` with ``beyond``, det
     Q's sign as at x: positive where the plan keeps the domain) and, into ``outputs``,
-    y at t + dt, ..., t + N dt (``output_nominal``: h(x))."""
+    y at t + dt, ..., t + N dt (:func:`_sampled`)."""
     x = scalars("x", n)
-    dt, sign, least, here = sp.symbols("dt sign least here")
+    dt, sign, least = sp.symbols("dt sign least")
     arrays = _arrays(horizon)
     plan, outputs = arrays["plan"], arrays["outputs"]
     body = [Assignment(sign, copysign(1.0, call("det_q", *x))), Assignment(least, INF),
             For(_J, sp.Range(0, horizon), [
                 Unpack(x, call("advance_plan", *x, plan[_J], dt)),
-                Assignment(here, call("worst_beyond", *x, sign, sp.Float(margin))),
-                If(here < least, [Assignment(least, here)]),   # (worst: -inf if not finite)
-                Assignment(outputs[_J], call("output_nominal", *x))]),
+                *_sampled(n, horizon, margin)]),
             Return(least)]
     return definition("plan_outputs", [*x, plan, dt, outputs], body)
 
 
-def plan_cost(n: int, horizon: int, rate: float) -> FunctionDefinition:
-    """``plan_cost(x.., plan, previous, dt, preview, outputs)``: the plan's cost, inf
-    where it does not keep the domain (:func:`plan_outputs`) or is not finite."""
-    x = scalars("x", n)
-    previous, dt, cost, error, last = sp.symbols("previous dt cost error last")
+def plan_sum(n: int, horizon: int, rate: float) -> FunctionDefinition:
+    """``plan_sum(plan, previous, preview, outputs)``: the cost of a plan whose
+    outputs are ``outputs``, inf where it is not finite."""
+    previous, cost, error, last = sp.symbols("previous cost error last")
     arrays = _arrays(horizon)
     plan, outputs = arrays["plan"], arrays["outputs"]
     preview = sp.IndexedBase("preview")
-    body = [If(negation(call("plan_outputs", *x, plan, dt, outputs) > 0), [Return(INF)]),
-            Assignment(cost, 0.0), Assignment(last, previous),
+    body = [Assignment(cost, 0.0), Assignment(last, previous),
             For(_J, sp.Range(0, horizon), [
                 Assignment(error, outputs[_J] - preview[(_J + 1) * (n + 1)]),
                 Assignment(cost, cost + error * error
@@ -125,6 +132,19 @@ def plan_cost(n: int, horizon: int, rate: float) -> FunctionDefinition:
                 Assignment(last, plan[_J])]),
             If(negation(isfinite(cost)), [Return(INF)]),
             Return(cost)]
+    return definition("plan_sum", [plan, previous, preview, outputs], body)
+
+
+def plan_cost(n: int, horizon: int) -> FunctionDefinition:
+    """``plan_cost(x.., plan, previous, dt, preview, outputs)``: the plan's cost
+    (:func:`plan_sum`), inf where it does not keep the domain (:func:`plan_outputs`)."""
+    x = scalars("x", n)
+    previous, dt = sp.symbols("previous dt")
+    arrays = _arrays(horizon)
+    plan, outputs = arrays["plan"], arrays["outputs"]
+    preview = sp.IndexedBase("preview")
+    body = [If(negation(call("plan_outputs", *x, plan, dt, outputs) > 0), [Return(INF)]),
+            Return(call("plan_sum", plan, previous, preview, outputs))]
     return definition("plan_cost", [*x, plan, previous, dt, preview, outputs], body)
 
 
@@ -222,19 +242,23 @@ def plan_jacobian(n: int, horizon: int) -> FunctionDefinition:
     return definition("plan_jacobian", [*x, plan, dt, base, jac, transition, slopes], body)
 
 
-def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool) -> FunctionDefinition:
+def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool,
+             margin: float) -> FunctionDefinition:
     """``law_plan(x.., h.., previous, dt, preview, gains, found, ranked, coeff, limits,
-    plan)``: into ``plan``, the inputs of the continuous flat-input law along its own
-    nominal prediction (:func:`~flatinput.program.shaped.law_input`; with
+    plan, outputs)``: into ``plan``, the inputs of the continuous flat-input law along
+    its own nominal prediction (:func:`~flatinput.program.shaped.law_input`; with
     ``lookahead``, every root predicted by the plan's own step and the one of larger
-    margin taken), the input held where it has none."""
+    margin taken), the input held where it has none; returns what
+    :func:`plan_outputs` returns for that plan, and fills ``outputs`` as it does,
+    from the same prediction."""
     x, h, xn = scalars("x", n), scalars("h", m), scalars("xn", n)
-    previous, dt, demand, sign, chosen, fallback = sp.symbols(
-        "previous dt demand sign chosen fallback")
+    previous, dt, demand, sign, chosen, fallback, least = sp.symbols(
+        "previous dt demand sign chosen fallback least")
     y = scalars("y", n)
     preview, gains = sp.IndexedBase("preview"), sp.IndexedBase("gains")
     found, ranked, coeff = work_arrays(degree)
-    plan = _arrays(horizon)["plan"]
+    arrays = _arrays(horizon)
+    plan, outputs = arrays["plan"], arrays["outputs"]
     shift = [Assignment(h[i], h[i - 1]) for i in range(m - 1, 0, -1)] + (
         [Assignment(h[0], chosen)] if m else [])
 
@@ -242,7 +266,7 @@ def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool) -> Func
         return call("advance_plan", *state, u, step)
 
     far = lookahead and degree >= 2         # (a rule or a linear equation: one root)
-    body = [*([Assignment(sign, copysign(1.0, call("det_q", *x)))] if far else []),
+    body = [Assignment(sign, copysign(1.0, call("det_q", *x))), Assignment(least, INF),
             For(_J, sp.Range(0, horizon), [
                 *lower_outputs(n, m, y, h),
                 Assignment(demand, preview_demand(n, _J, y)),
@@ -250,11 +274,12 @@ def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool) -> Func
                            INF if far else None, measured=False),
                 Assignment(plan[_J], chosen),
                 *(Assignment(a, b) for a, b in zip(x, xn)),
+                *_sampled(n, horizon, margin),
                 *shift,
                 Assignment(previous, chosen)]),
-            Return(0.0)]
+            Return(least)]
     return definition("law_plan", [*x, *h, previous, dt, preview, gains, found, ranked, coeff,
-                                   LIMITS, plan], body)
+                                   LIMITS, plan, outputs], body)
 
 
 def _in_range(value, dt):
@@ -299,9 +324,10 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             For(_I, sp.Range(0, N - 1), [Assignment(trial[_I], plan[_I + 1])]),
             Assignment(trial[N - 1], plan[N - 1]),
             Assignment(shifted, cost_of("trial"))]),
-        call("law_plan", *x, *h, previous, dt, preview, gains, found, ranked, coeff, LIMITS,
-             plan),
-        Assignment(best, cost_of("plan")),
+        Assignment(best, INF),        # (the law's plan, costed from its own prediction)
+        If(call("law_plan", *x, *h, previous, dt, preview, gains, found, ranked, coeff, LIMITS,
+                plan, outputs) > 0,
+           [Assignment(best, call("plan_sum", plan, previous, preview, outputs))]),
         If(shifted < best, [_copy(plan, trial, N), Assignment(best, shifted)]),
         For(it, sp.Range(0, count), [
             If(negation(isfinite(best)), [break_]),
@@ -348,9 +374,9 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
 
 def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int,
                          lookahead: bool, constants=None) -> list:
-    """``plan_outputs``, ``plan_cost``, ``law_plan`` and ``plan_step`` for the predictive
-    law's options (``horizon``, ``input_rate_weight`` relative to the output's,
-    ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
+    """``plan_outputs``, ``plan_sum``, ``plan_cost``, ``law_plan`` and ``plan_step`` for
+    the predictive law's options (``horizon``, ``input_rate_weight`` relative to the
+    output's, ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
     ``worst_beyond`` (``margins``: the domain's inequalities), ``plan_tangent`` and
     ``plan_jacobian``; the caller supplies ``advance_plan``, the model's ``det_q``,
     ``margins_nominal``, ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``,
@@ -362,7 +388,7 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
     return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin),
-            plan_cost(n, horizon, rate),
+            plan_sum(n, horizon, rate), plan_cost(n, horizon),
             plan_tangent(n, int(options["substeps"]), constants), plan_jacobian(n, horizon),
-            law_plan(n, m, degree, horizon, lookahead),
+            law_plan(n, m, degree, horizon, lookahead, margin),
             plan_step(n, m, degree, horizon, rate, iterations)]
