@@ -15,9 +15,11 @@ inf.  It starts from the better of the last plan shifted by one period and the
 continuous flat-input law's inputs along its own prediction (:func:`law_plan`), and
 takes Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
 prediction itself, by its tangent-linear model (:func:`plan_tangent`,
-:func:`plan_jacobian`), the normal equations by Cholesky, the best of up to five
-step lengths (halved while that lowers the cost), each step projected on the
-actuator's range, until the step's predicted decrease is rounding.  The functions
+:func:`plan_jacobian`), the normal equations by Cholesky
+(:mod:`~flatinput.program.least_squares`), the best of up to five step lengths
+(halved while that lowers the cost, :data:`GOOD_STEP`), each step projected on the
+actuator's range, until the step's predicted decrease is rounding or the plan is
+settled (:data:`SETTLED`, :data:`NEXT_SETTLED`).  The functions
 take the step program's convention (:mod:`flatinput.program.compensation`); the
 arrays ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
 ``preview[j * (n + 1) + i]``, j = 0..N) and the plan's work arrays
