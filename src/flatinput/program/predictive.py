@@ -95,7 +95,8 @@ def _sampled(n: int, horizon: int, margin: float) -> list:
     """Statements at the state x of the plan's sample j + 1: the least margin
     beyond ``margin`` so far in ``least`` (``worst_beyond``, det Q's sign ``sign``),
     y there into ``outputs[j]`` (``output_nominal``: h(x))."""
-    x, beyond, least, sign = scalars("x", n), *sp.symbols("beyond least sign")
+    x = scalars("x", n)
+    beyond, least, sign = sp.symbols("beyond least sign")
     outputs = _arrays(horizon)["outputs"]
     return [Assignment(beyond, call("worst_beyond", *x, sign, sp.Float(margin))),
             If(beyond < least, [Assignment(least, beyond)]),   # (worst: -inf if not finite)
