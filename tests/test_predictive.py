@@ -178,3 +178,16 @@ def test_a_compiled_sweep_runs_the_same_plan():
                           gains=[2, 6, 4], controller="predictive", engine="python")
         assert abs(final - run.metrics["final_error"]) < 1e-9
         assert run.metrics["final_error"] > 1e-4          # (still moving: not trivially 0)
+
+
+def test_the_tangent_prints_the_models_constant_entries_as_numbers():
+    """The pendulum's rhs_tangent: 9 of its 12 entries are numbers in the model (x1' = x2,
+    x3' = u), and the printed tangent keeps a variable for the other 3 only."""
+    from flatinput.program import python_source
+    from flatinput.program.predictive import plan_tangent
+    from flatinput.symbolic.kernels import tangent_constants
+    constants = tangent_constants(cached_design("pendulum").system)
+    assert sum(c is not None for c in constants) == 9
+    text = python_source([plan_tangent(3, 2, constants)])
+    assert {f"f0_{i}" for i in range(12) if f"f0_{i} " in text or f"f0_{i}," in text} == {
+        "f0_4", "f0_6", "f0_7"}

@@ -159,7 +159,7 @@ def plan_tangent(n: int, substeps: int, constants=None) -> FunctionDefinition:
     side's Jacobian in (x, u), n rows of n + 1).  ``constants``: that Jacobian's
     entries that are numbers in the model (:func:`~flatinput.symbolic.kernels.
     tangent_constants`), printed as numbers, so that its zeros cost nothing (most of
-    a chain of integrators': the pendulum's 12 entries hold 7)."""
+    a chain of integrators': the pendulum's 12 entries hold 9)."""
     x, u, dt, offset = scalars("x", n), sp.Symbol("u"), sp.Symbol("dt"), \
         sp.Symbol("offset", integer=True)
     h, half = sp.Symbol("step"), sp.Symbol("half")
