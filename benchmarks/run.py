@@ -57,7 +57,8 @@ def bench_sweep(d, scenarios, repeats, t_final=20.0, detail=True):
 
     y0s = np.random.default_rng(0).uniform(-1, 1, scenarios)
     kwargs = dict(random={"y0": (-1, 1)}, samples=scenarios, seed=0, t_final=t_final,
-                  gains=[2, 6, 4], compensator="paper", chunk_size=scenarios, progress=False)
+                  gains=[2, 6, 4], compensator="paper", controller="feedback",
+                  chunk_size=scenarios, progress=False)
     seed_loop = (0.0, t_final, 0.1, 0.01, 2.0, 6.0, 4.0)
     first = time.perf_counter()
     table = sweep(d, "0", ["y0", "0", "pi/2"], **kwargs)        # compiles or loads the cache
@@ -99,7 +100,7 @@ def bench_single(d, repeats):
 
     def run(engine):
         return fi.simulate(d, "0.25", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4],
-                           engine=engine)
+                           controller="feedback", engine=engine)
 
     run("numba")                                   # compile or load the cached kernel
     compiled, _ = timed(lambda: run("numba"), repeats)
@@ -147,7 +148,8 @@ def bench_scaling(d, counts, finals, repeats):
     def call(scenarios, t_final):
         return lambda: sweep(d, "0", ["y0", "0", "pi/2"], random={"y0": (-1, 1)},
                              samples=scenarios, seed=0, t_final=t_final, gains=[2, 6, 4],
-                             compensator="paper", chunk_size=scenarios, progress=False)
+                             compensator="paper", controller="feedback",
+                             chunk_size=scenarios, progress=False)
 
     functions = {("n", c): call(c, 20.0) for c in counts}
     functions.update({("t", t): call(2000, t) for t in finals})
@@ -162,7 +164,7 @@ def bench_lookahead_map(d, repeats, side=20):
     kernel against the Python engine on two processes (the same step program, run
     as Python per scenario; the same table)."""
     options = dict(grid={"c": (-0.9, 0.9, side), "y0": (-0.9, 0.9, side)}, gains=[2, 6, 4],
-                   compensator="lookahead", progress=False)
+                   compensator="lookahead", controller="feedback", progress=False)
     jobs = {"numba": 1, "python": 2}
     tables = {e: sweep(d, "c", ["y0", "0", "pi/2"], engine=e, jobs=jobs[e], **options)
               for e in jobs}
@@ -187,7 +189,8 @@ def bench_cold_compile(scenarios=1000):
     code = ("import time, flatinput as fi; from flatinput import sweep; "
             "d = fi.design(fi.load_model('pendulum')); t = time.perf_counter(); "
             f"sweep(d, '0', ['y0', '0', 'pi/2'], random={{'y0': (-1, 1)}}, samples={scenarios}, "
-            "seed=0, gains=[2, 6, 4], compensator='paper', progress=False); "
+            "seed=0, gains=[2, 6, 4], compensator='paper', controller='feedback', "
+            "progress=False); "
             "print(time.perf_counter() - t)")
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "FLATINPUT_CACHE": cache}

@@ -43,7 +43,8 @@ def timed_process(command, env) -> tuple[float, int]:
 def flatinput_command(scenarios, out):
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "0",
             "--x0", "y0,0,pi/2", "--random", "y0=-1:1", "--samples", str(scenarios),
-            "--gains", "2,6,4", "--compensator", "paper", "--no-progress", "--out", str(out)]
+            "--gains", "2,6,4", "--compensator", "paper", "--controller", "feedback",
+            "--no-progress", "--out", str(out)]
 
 
 def baseline_command(scenarios, out):
@@ -108,7 +109,7 @@ import flatinput as fi
 from flatinput import sweep
 d = fi.design(fi.load_model("pendulum"))
 kw = dict(random={"y0": (-1, 1)}, samples=int(sys.argv[1]), seed=0, gains=[2, 6, 4],
-          compensator="paper", progress=False, keep=False)
+          compensator="paper", controller="feedback", progress=False, keep=False)
 out = sys.argv[2]
 sweep(d, "0", ["y0", "0", "pi/2"], out=out, **kw)                         # warm-up
 with LocalCluster(n_workers=2, threads_per_worker=1, processes=True) as cluster, \\

@@ -34,15 +34,15 @@ if not callable(sweep):     # versions before the layer folders: the module of t
 d = fi.design(fi.load_model("pendulum"))
 for metrics in (None, ["final_error"]):
     sweep(d, "0", ["y0", "0", "pi/2"], random={"y0": (-1, 1)}, samples=100, seed=0,
-          t_final=20.0, gains=[2, 6, 4], compensator="paper", metrics=metrics,
-          progress=False)
+          t_final=20.0, gains=[2, 6, 4], compensator="paper", controller="feedback",
+          metrics=metrics, progress=False)
 """
 
 SINGLE = """
 import math, statistics, time, flatinput as fi
 d = fi.design(fi.load_model("pendulum"))
 run = lambda: fi.simulate(d, "0.25", [0.2, 0, math.pi / 2], 20.0, gains=[2, 6, 4],
-                          compensator="paper", engine="numba")
+                          compensator="paper", controller="feedback", engine="numba")
 run()
 times = []
 for _ in range(200):

@@ -38,7 +38,8 @@ def _assert_tables_equal(a, b, rtol=1e-9):
 def test_numba_equals_python_on_public_grid(compensator, family):
     reference, x0, values = FAMILIES[family]
     d = cached_design("pendulum")
-    options = dict(values=values, t_final=20.0, gains=[2, 6, 4], compensator=compensator)
+    options = dict(values=values, t_final=20.0, gains=[2, 6, 4], compensator=compensator,
+                   controller="feedback")
     _assert_tables_equal(sweep(d, reference, x0, engine="numba", **options),
                          sweep(d, reference, x0, engine="python", **options))
 
@@ -61,7 +62,8 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
     raw = module.run(values, np.zeros((2, 0)), np.array([2.0, 6.0, 4.0]),
                      np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5, -np.inf, np.inf, np.inf]))
     table = sweep(d, "c", ["y0", "0", "pi/2"], values={"c": [0.25]}, grid={"y0": (-0.3, -0.3, 1)},
-                  t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="python")
+                  t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="python",
+                  controller="feedback")
     assert raw[0, codegen.ROW["max_error"]] == pytest.approx(table["max_error"][0], rel=1e-9)
     assert raw[0, codegen.ROW["final_error"]] == pytest.approx(table["final_error"][0],
                                                              rel=1e-9, abs=1e-14)
@@ -131,14 +133,14 @@ def test_compiled_single_run_equals_reference_simulator(compensator):
     d = cached_design("pendulum")
     for scenario in public_grid():
         a = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
-                        compensator=compensator)
+                        compensator=compensator, controller="feedback")
         b = fi.simulate(d, scenario.reference, scenario.x0, 20.0, gains=[2, 6, 4],
-                        compensator=compensator, engine="numba")
+                        compensator=compensator, engine="numba", controller="feedback")
         nudged = list(scenario.x0)
         big = int(np.argmax(np.abs(nudged)))          # one ulp of its largest entry
         nudged[big] = np.nextafter(nudged[big], np.inf)
         c = fi.simulate(d, scenario.reference, nudged, 20.0, gains=[2, 6, 4],
-                        compensator=compensator, engine="numba")
+                        compensator=compensator, engine="numba", controller="feedback")
         assert (a.status, a.status_time) == (b.status, b.status_time)
         assert len(a.t) == len(b.t)
         for name in ("x", "u", "u_f", "y", "y_ref"):

@@ -83,7 +83,8 @@ def _sine(a, w):
     (_sine(0.8, 1.5), "0.8*sin(1.5*t)", (0.0, 1.2, math.pi / 2)),   # leaves the domain
 ])
 def test_closed_loop_matches_independent_loop(pendulum, reference, text, x0):
-    result = fi.simulate(pendulum, text, x0, 20.0, gains=[2, 6, 4], compensator="paper")
+    result = fi.simulate(pendulum, text, x0, 20.0, gains=[2, 6, 4], compensator="paper",
+                         controller="feedback")
     expected = independent_seed_loop(reference, x0)
     # Our run stops at the first step outside the domain; the loop above at the sample.
     rows = min(len(result.x), len(expected))
@@ -125,11 +126,11 @@ def test_exact_polynomial_and_newton_agree(pendulum):
 def test_exact_falls_back_and_counts(pendulum):
     """Starting at rest the quadratic has no real root: strict stops, exact continues."""
     strict = fi.simulate(pendulum, "0.25", [-0.3, 0, math.pi / 2], 20.0, gains=[2, 6, 4],
-                         compensator="strict")
+                         compensator="strict", controller="feedback")
     assert strict.status == "singular" and strict.status_time == 0.0
     assert "no real root" in strict.message
     exact = fi.simulate(pendulum, "0.25", [-0.3, 0, math.pi / 2], 20.0, gains=[2, 6, 4],
-                        compensator="exact")
+                        compensator="exact", controller="feedback")
     assert exact.status == "ok"
     assert exact.metrics["degraded_steps"] >= 1
 

@@ -135,7 +135,7 @@ def _controller_struct(n, m, parameters=()):
 ])
 def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, reference, x0, gains):
     assert main(["export", model, "--c", str(tmp_path), "--compensator", compensator,
-                 "--gains", ",".join(map(str, gains))]) == 0
+                 "--controller", "feedback", "--gains", ",".join(map(str, gains))]) == 0
     assert f"{model}_controller.c" in capsys.readouterr().out
     header = (tmp_path / f"{model}_controller.h").read_text()
     assert f"struct {model}_controller" in header and "#include <stdlib.h>" not in header
@@ -143,7 +143,8 @@ def test_c_step_matches_python_step(tmp_path, capsys, model, compensator, refere
     lib = _build(tmp_path, model)
     d = cached_design(model)
     A, w = reference
-    result = fi.simulate(d, f"{A}*sin({w}*t)", x0, 20.0, gains=gains, compensator=compensator)
+    result = fi.simulate(d, f"{A}*sin({w}*t)", x0, 20.0, gains=gains, compensator=compensator,
+                         controller="feedback")
     assert result.status == "ok"
     c = mirrored(lib, model, _controller_struct(d.n, d.m,
                                                  [p.name for p in d.system.parameters]))
@@ -178,7 +179,8 @@ def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator)
     data["parameters"]["G"] = 9.0
     retuned = fi.design(fi.System.from_dict(data))
     d = cached_design("ballbeam")
-    header, _ = fi.export_c(d, tmp_path, compensator=compensator, gains=[1, 4, 6, 4])
+    header, _ = fi.export_c(d, tmp_path, compensator=compensator, gains=[1, 4, 6, 4],
+                            controller="feedback")
     assert "struct ballbeam_parameters {" in header.read_text()
     assert "G = 9.81" in header.read_text()
     lib = _build(tmp_path, "ballbeam")
@@ -190,9 +192,9 @@ def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator)
     step.restype = ctypes.c_double
     A, w = 0.3, 0.5
     result = fi.simulate(retuned, f"{A}*sin({w}*t)", [0.0, 0.15, 0.0, 0.0], 10.0,
-                         gains=[1, 4, 6, 4], compensator=compensator)
+                         gains=[1, 4, 6, 4], compensator=compensator, controller="feedback")
     nominal = fi.simulate(d, f"{A}*sin({w}*t)", [0.0, 0.15, 0.0, 0.0], 10.0,
-                          gains=[1, 4, 6, 4], compensator=compensator)
+                          gains=[1, 4, 6, 4], compensator=compensator, controller="feedback")
     assert result.status == "ok"
     moved = 0.0
     for k in range(100):
@@ -206,7 +208,7 @@ def test_parameters_set_at_run_time_retune_the_controller(tmp_path, compensator)
 
 def test_c_closed_loop_matches_simulate(tmp_path):
     d = cached_design("pendulum")
-    fi.export_c(d, tmp_path, compensator="exact", gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator="exact", gains=[2, 6, 4], controller="feedback")
     lib = _build(tmp_path, "pendulum", PENDULUM_LOOP)
     x = (ctypes.c_double * 3)(0.0, 0.28, math.pi / 2)
     us = (ctypes.c_double * 200)()
@@ -214,7 +216,7 @@ def test_c_closed_loop_matches_simulate(tmp_path):
                         ctypes.c_double(0.01), us)
     assert done == 200
     result = fi.simulate(d, "0.4*sin(0.7*t)", [0.0, 0.28, math.pi / 2], 20.0, gains=[2, 6, 4],
-                         compensator="exact")
+                         compensator="exact", controller="feedback")
     np.testing.assert_allclose(np.array(us), result.u[:-1:10], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(np.array(x), result.x[-1], rtol=1e-9, atol=1e-12)
 
@@ -269,11 +271,13 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
     """A hold where the lookahead choice departs from the nearest root at t = 0.1:
     the C step takes the same root as the simulator at every sample."""
     d = cached_design("pendulum")
-    fi.export_c(d, tmp_path, compensator=compensator, gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator=compensator, gains=[2, 6, 4], controller="feedback")
     lib = _build(tmp_path, "pendulum")
     x0 = [0.2, 0.0, math.pi / 2]
-    result = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=compensator)
-    nearest = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=plain)
+    result = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=compensator,
+                         controller="feedback")
+    nearest = fi.simulate(d, "0.75", x0, 20.0, gains=[2, 6, 4], compensator=plain,
+                          controller="feedback")
     assert result.status == "ok"
     assert result.u[10] != pytest.approx(nearest.u[10], rel=1e-6)   # the far root
     c = mirrored(lib, "pendulum", _controller_struct(d.n, d.m,
@@ -291,7 +295,7 @@ def test_c_lookahead_takes_the_far_root_where_the_simulator_does(tmp_path, compe
 def test_the_status_is_per_step_and_the_header_states_the_contract(tmp_path):
     """A step without a solution holds u[k-1] and says so; the next good step is OK again."""
     d = cached_design("pendulum")
-    fi.export_c(d, tmp_path, compensator="paper", gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator="paper", gains=[2, 6, 4], controller="feedback")
     header = (tmp_path / "pendulum_controller.h").read_text()
     for needle in ("extern \"C\"", "PENDULUM_SINGULAR 2", "dt = 0.1", "(x1, x2, x3)",
                    "zero-order hold", "The model has no parameters"):
@@ -326,7 +330,7 @@ def test_the_header_is_usable_from_cpp(tmp_path):
 def test_the_closed_loop_runs_clean_under_the_sanitizers(tmp_path):
     """AddressSanitizer and UndefinedBehaviorSanitizer over the seed sine's 200 steps."""
     d = cached_design("pendulum")
-    fi.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4])
+    fi.export_c(d, tmp_path, compensator="lookahead", gains=[2, 6, 4], controller="feedback")
     (tmp_path / "loop.c").write_text(PENDULUM_LOOP + """
 #include <stdio.h>
 int main(void)
@@ -349,7 +353,7 @@ int main(void)
     assert run.returncode == 0 and run.stderr == "", run.stderr
     done, last = run.stdout.split()
     result = fi.simulate(d, "0.5*sin(0.5*t)", [0.0, 0.25, math.pi / 2], 20.0, gains=[2, 6, 4],
-                         compensator="lookahead")
+                         compensator="lookahead", controller="feedback")
     assert int(done) == 200 and float(last) == pytest.approx(result.u[-2], rel=1e-9)
 
 
@@ -496,12 +500,14 @@ def test_a_new_rule_is_one_class_on_every_engine_and_in_c(tmp_path, monkeypatch)
     d = cached_design("pendulum")
     x0, gains = [0.2, 0.0, math.pi / 2], [2, 6, 4]     # the hold of the far-root test
     run = {engine: fi.simulate(d, "0.75", x0, 20.0, gains=gains, engine=engine,
-                               compensator="secant_lookahead") for engine in ("python", "numba")}
+                               compensator="secant_lookahead",
+                               controller="feedback") for engine in ("python", "numba")}
     assert run["python"].status == run["numba"].status == "ok"
     np.testing.assert_allclose(run["numba"].u, run["python"].u, rtol=1e-9, atol=1e-12)
-    secant = fi.simulate(d, "0.75", x0, 20.0, gains=gains, compensator="secant")
+    secant = fi.simulate(d, "0.75", x0, 20.0, gains=gains, compensator="secant",
+                         controller="feedback")
     assert secant.status == "left_domain"        # the nearest root leaves; its choice stays
-    fi.export_c(d, tmp_path, compensator="secant_lookahead", gains=gains)
+    fi.export_c(d, tmp_path, compensator="secant_lookahead", gains=gains, controller="feedback")
     assert "lookahead_score" in (tmp_path / "pendulum_controller.c").read_text()
     lib = _build(tmp_path, "pendulum")
     c = mirrored(lib, "pendulum", _controller_struct(d.n, d.m))

@@ -177,7 +177,7 @@ def test_steps_without_a_real_root_are_said_where_they_matter():
     RMS 1.4e-2) but the designed error dynamics did not hold there, so it is said.
     At the seed's dt = 0.1 there are none, and nothing is said."""
     d = fi.design(fi.load_model("pendulum"))
-    kw = dict(gains=[2, 6, 4], engine="python")
+    kw = dict(gains=[2, 6, 4], engine="python", controller="feedback")
     fine = fi.simulate(d, "0.5*sin(0.5*t)", [0, 0.25, np.pi / 2], 20.0, dt=0.025, h=0.0025,
                        **kw)
     degraded = fine.metrics["degraded_steps"]

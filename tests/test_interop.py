@@ -36,7 +36,8 @@ def test_seed_loop_through_python_control_matches_simulate():
         inputs_log.append(u)
         states_log.append(x.copy())
     ours = fi.simulate(d, f"{A}*sin({w}*t)", [0.0, A * w, math.pi / 2], 10.0, gains=[2, 6, 4],
-                       compensator="exact", integrator="DOP853", rtol=1e-11, atol=1e-12)
+                       compensator="exact", integrator="DOP853", rtol=1e-11, atol=1e-12,
+                       controller="feedback")
     np.testing.assert_allclose(inputs_log, ours.u[:-1:10], rtol=1e-7, atol=1e-9)
     np.testing.assert_allclose(np.array(states_log), ours.x[::10], rtol=1e-7, atol=1e-9)
 
@@ -82,7 +83,8 @@ def test_interconnect_closed_loop_matches_simulate(compensator):
     x0 = [0.0, 0.25, math.pi / 2]
     T = np.arange(201) * 0.1
     response = control.input_output_response(loop, T, X0=[*x0, 0.0])
-    ours = fi.simulate(d, "0.5*sin(0.5*t)", x0, 20.0, gains=[2, 6, 4], compensator=compensator)
+    ours = fi.simulate(d, "0.5*sin(0.5*t)", x0, 20.0, gains=[2, 6, 4], compensator=compensator,
+                       controller="feedback")
     assert ours.status == "ok"
     np.testing.assert_allclose(response.outputs[0], ours.y[::10], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(response.outputs[1][:-1], ours.u[:-1:10], rtol=1e-9,
@@ -97,9 +99,9 @@ def test_plant_mismatch_through_python_control_matches_simulate():
     loop = fi.closed_loop(d, "0.3*sin(0.5*t)", **options)
     x0 = [0.0, 0.15, 0.0, 0.0]
     response = control.input_output_response(loop, np.arange(101) * 0.1, X0=[*x0, 0.0])
-    ours = fi.simulate(d, "0.3*sin(0.5*t)", x0, 10.0, **options)
+    ours = fi.simulate(d, "0.3*sin(0.5*t)", x0, 10.0, controller="feedback", **options)
     matched = fi.simulate(d, "0.3*sin(0.5*t)", x0, 10.0, gains=[1, 4, 6, 4],
-                          compensator="implicit_lookahead")
+                          compensator="implicit_lookahead", controller="feedback")
     assert ours.status == "ok"
     np.testing.assert_allclose(response.outputs[1][:-1], ours.u[:-1:10], rtol=1e-9,
                                atol=1e-12)

@@ -255,13 +255,15 @@ def test_a_hold_is_judged_by_the_transition_it_asks_for(capsys):
     0.0076, final error 2.4e-4) the band is 5 % of the initial error, 0.025."""
     from flatinput.cli import main
     assert main(["simulate", "pendulum", "--reference", "0.5", "--x0", "0,0,pi/2",
-                 "--gains", "2,6,4"]) == 0
+                 "--gains", "2,6,4", "--controller", "feedback"]) == 0
     out = capsys.readouterr().out
     assert "tracked: yes (settled RMS error 0.00757, tolerance 0.025)" in out
     assert "initial_error: 0.5" in out
-    on_it = fi.simulate("pendulum", "0.5", [0.5, 0, 1.5707963], 20.0, gains=[2, 6, 4])
+    on_it = fi.simulate("pendulum", "0.5", [0.5, 0, 1.5707963], 20.0, gains=[2, 6, 4],
+                        controller="feedback")
     assert on_it.metrics["initial_error"] < 1e-6 and on_it.tracked    # started on it
-    far = fi.simulate("pendulum", "0.5", [0.0, 0, 1.5707963], 2.0, gains=[2, 6, 4])
+    far = fi.simulate("pendulum", "0.5", [0.0, 0, 1.5707963], 2.0, gains=[2, 6, 4],
+                      controller="feedback")
     assert far.status == "ok" and not far.tracked          # stopped while still far away
 
 

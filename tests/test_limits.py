@@ -59,8 +59,9 @@ def test_the_applied_input_obeys_the_limits_and_the_time_at_them_is_counted(pend
 def test_the_compensator_history_holds_the_applied_input(pendulum):
     """A hand-written loop around the law objects, clamping and telling the law, gives
     the loop program's inputs; one that does not tell the law (wind-up) does not."""
-    run = fi.simulate(pendulum, **SINE, **LIMITS)
-    spec = LoopSpec.make(pendulum, 20.0, gains=SINE["gains"], compensator="exact", **LIMITS)
+    run = fi.simulate(pendulum, **SINE, **LIMITS, controller="feedback")
+    spec = LoopSpec.make(pendulum, 20.0, gains=SINE["gains"], compensator="exact",
+                         controller="feedback", **LIMITS)
     model = numeric_model(pendulum)
     reference = fi.ExpressionReference(SINE["reference"]).require(3)
 
@@ -154,8 +155,9 @@ def test_nmpc_gets_the_same_actuator(pendulum):
 def test_the_c_step_applies_the_same_actuator(pendulum, tmp_path):
     """Exported with the limits (then changed in the struct, as firmware would), the C
     step fed the simulator's states returns the simulator's applied inputs."""
-    run = fi.simulate(pendulum, **SINE, **LIMITS)
-    fi.export_c(pendulum, tmp_path, compensator="exact", gains=SINE["gains"], u_max=0.3)
+    run = fi.simulate(pendulum, **SINE, **LIMITS, controller="feedback")
+    fi.export_c(pendulum, tmp_path, compensator="exact", gains=SINE["gains"], u_max=0.3,
+                controller="feedback")
     source = tmp_path / "pendulum_controller.c"
     assert "c->u_max = 0.3;" in source.read_text()
     library = tmp_path / "libpendulum.so"

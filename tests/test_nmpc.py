@@ -16,8 +16,10 @@ from flatinput.studies.reproduce import SEED_SETTINGS, grid_success, public_grid
 
 
 def test_nmpc_tracks_the_seed_sine_and_times_its_steps(pendulum):
+    settings = {k: v for k, v in SEED_SETTINGS.items()
+                if k not in ("t_final", "gains", "controller")}
     r = fi.simulate(pendulum, "0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 20.0, controller="nmpc",
-                    **{k: v for k, v in SEED_SETTINGS.items() if k not in ("t_final", "gains")})
+                    **settings)
     assert r.status == "ok" and r.tracked and r.metrics["rms_error_settled"] < 1e-3
     m = r.metrics
     assert 0 < m["step_time_median"] <= m["step_time_max"]
@@ -28,7 +30,7 @@ def test_nmpc_tracks_the_seed_sine_and_times_its_steps(pendulum):
 @pytest.mark.parametrize("index", [0, 3, 12, 15])      # the grid's corners
 def test_nmpc_tracks_the_corner_holds_of_the_public_grid(pendulum, index):
     scenario = [s for s in public_grid() if s.kind == "hold"][index]
-    settings = {k: v for k, v in SEED_SETTINGS.items() if k != "gains"}
+    settings = {k: v for k, v in SEED_SETTINGS.items() if k not in ("gains", "controller")}
     r = fi.simulate(pendulum, scenario.reference, scenario.x0, controller="nmpc", **settings)
     assert grid_success(scenario, r), (scenario.label, r.status, r.metrics["final_error"])
 

@@ -179,7 +179,8 @@ def _cli(out, *extra):
     # seconds on the Python engine: long enough for two more sweeps to start meanwhile
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
             "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
-            "--gains", "2,6,4", "--compensator", "exact", "--t-final", "6",
+            "--gains", "2,6,4", "--compensator", "exact", "--controller", "feedback",
+            "--t-final", "6",
             "--chunk-size", "6", "--engine", "python", "--out", str(out), *extra]
 
 
@@ -211,7 +212,17 @@ def test_sweeps_started_on_one_out_while_it_is_written_are_refused(tmp_path):
                                              "partial folder is locked); wait for it to "
                                              "end, or choose another --out")
         assert len(other.stderr.strip().splitlines()) <= 5   # warnings, then one line
-    assert out.read_bytes() == alone.read_bytes()
+    assert _untimed(out) == _untimed(alone)
+
+
+def _untimed(path) -> list[list[str]]:
+    """A table's cells but its step times and overruns, which the Python engine measures
+    anew each run."""
+    rows = [line.split(",") for line in path.read_text().splitlines()]
+    keep = [i for i, name in enumerate(rows[0])
+            if not name.startswith(("step_time", "step_overruns"))]
+    assert len(keep) < len(rows[0])
+    return [[row[i] for i in keep] for row in rows]
 
 
 def test_an_environment_error_is_one_line(tmp_path):

@@ -135,7 +135,7 @@ def test_the_seed_example_keeps_its_compensator(pendulum):
     compensator's answer in some steps of the transient, where that answer is
     taken and counted, never hidden."""
     seed = ("0.5*sin(0.5*t)", [0, 0.25, math.pi / 2], 20.0)
-    held = fi.simulate(pendulum, *seed, gains=[2, 6, 4])
+    held = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="feedback")
     second = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled")
     third = fi.simulate(pendulum, *seed, gains=[2, 6, 4], controller="sampled",
                         controller_options={"order": 3})

@@ -23,7 +23,7 @@ SINE = (CASE.reference, list(CASE.x0))
 def test_it_tracks_a_sine_the_plain_law_loses():
     d = cached_design("pendulum")
     kw = dict(gains=[2, 6, 4], compensator="lookahead")
-    plain = fi.simulate(d, *SINE, 20.0, **kw)
+    plain = fi.simulate(d, *SINE, 20.0, controller="feedback", **kw)
     shaped = fi.simulate(d, *SINE, 20.0, controller="shaped", **kw)
     assert plain.status == "ok" and not plain.tracked
     assert plain.metrics["rms_error_settled"] > 0.5
@@ -36,7 +36,7 @@ def test_a_hold_the_plain_law_misses_settles():
     """y* = 0.25 from y0 = 0.6: lookahead ends 0.0106 away (above DESIGN.md's 1e-2)."""
     d = cached_design("pendulum")
     kw = dict(gains=[2, 6, 4], compensator="lookahead")
-    plain = fi.simulate(d, "0.25", [0.6, 0.0, math.pi / 2], 20.0, **kw)
+    plain = fi.simulate(d, "0.25", [0.6, 0.0, math.pi / 2], 20.0, controller="feedback", **kw)
     shaped = fi.simulate(d, "0.25", [0.6, 0.0, math.pi / 2], 20.0, controller="shaped", **kw)
     assert plain.status == "ok" and plain.metrics["final_error"] > 1e-2
     assert shaped.status == "ok" and shaped.metrics["final_error"] < 1e-4

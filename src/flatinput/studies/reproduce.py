@@ -23,7 +23,7 @@ __all__ = ["SEED_SETTINGS", "Scenario", "public_grid", "grid_success", "run_grid
 
 #: The seed's simulation settings.
 SEED_SETTINGS: dict[str, Any] = {"t_final": 20.0, "dt": 0.1, "h": 0.01, "gains": (2.0, 6.0, 4.0),
-                                 "u_init": 0.0}
+                                 "u_init": 0.0, "controller": "feedback"}
 HOLD_LEVELS = (-0.75, -0.25, 0.25, 0.75)
 HOLD_STARTS = (-0.8, -0.3, 0.2, 0.6)
 SINE_AMPLITUDES = (0.2, 0.4, 0.8)
