@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import sympy as sp
+from sympy.codegen.ast import Return
 
 import flatinput as fi
 from flatinput.engines.codegen import numba_available
@@ -113,31 +115,58 @@ def test_the_kernel_runs_the_same_plan():
     assert np.abs(kernel.x - python.x).max() < 1e-9
 
 
-def test_the_plans_jacobian_is_its_predictions_derivative():
-    """plan_jacobian (the tangent-linear model through each RK4 stage) against central
-    differences of plan_outputs, on a random plan from a point off the reference."""
+def test_the_riccati_step_is_the_normal_equations_solution():
+    """The plan's linearisation (the tangent-linear model through each RK4 stage) and
+    its Gauss-Newton step by the Riccati recursion, against central differences of
+    plan_outputs and NumPy's solve of the dense normal equations (J^T J + rho D^T D +
+    1e-12 I) delta = -(J^T r + rho D^T d), on a random plan from a point off the
+    reference."""
+    from flatinput.program import python_functions
+    from flatinput.program.least_squares import factored, gradient, substituted
+    from flatinput.program.nodes import definition
+    from flatinput.program.predictive import PLAN_ARRAYS, _arrays
     design = cached_design("pendulum")
     model = numeric_model(design)
     comp = make_compensator("implicit_lookahead", model, 0.1, [2, 6, 4])
     law = registry.CONTROLLERS["predictive"](model, comp, [2, 6, 4], 0.0)
-    functions, horizon = law.functions, law.options["horizon"]
-    plan, trial, outputs, base, *_, jacobian, normal, transition, slopes = \
-        [np.zeros(a.shape[0]) for a in plan_arrays(horizon, model.n)]
-    plan[:] = 0.1 * np.random.default_rng(1).standard_normal(horizon)
-    x = (0.1, 0.0, 1.0)
-    functions["plan_jacobian"](*x, plan, 0.1, base, jacobian, transition, slopes)
-    functions["plan_outputs"](*x, plan, 0.1, outputs)
-    assert np.array_equal(base, outputs)
-    differences = np.zeros((horizon, horizon))
+    functions, horizon, n = law.functions, law.options["horizon"], model.n
+    rate = law.options["input_rate_weight"]
+    work = dict(zip(PLAN_ARRAYS, [np.zeros(a.shape[0]) for a in plan_arrays(horizon, n)]))
+    rng = np.random.default_rng(1)
+    work["plan"][:] = 0.1 * rng.standard_normal(horizon)
+    previous, x = 0.05, (0.1, 0.0, 1.0)
+    preview = 0.1 * rng.standard_normal((horizon + 1) * (n + 1))
+    functions["plan_linearised"](*x, work["plan"], 0.1, work["base"], work["transition"],
+                                 work["slopes"])
+    functions["plan_outputs"](*x, work["plan"], 0.1, work["outputs"])
+    assert np.array_equal(work["base"], work["outputs"])
+    a = _arrays(horizon, n)
+    names = ("plan", "gradient", "delta", "riccati", "transition", "slopes", "base")
+    step = definition("step", [*(a[k] for k in names), sp.Symbol("previous"),
+                               sp.IndexedBase("preview")],
+                      [*gradient(n, horizon, rate, a, "base"), *factored(n, horizon, rate, a),
+                       *substituted(n, horizon, rate, a, "base"),
+                       Return(sp.Symbol("predicted"))])
+    predicted = python_functions([step])["step"](*(work[k] for k in names), previous, preview)
+    jacobian = np.zeros((horizon, horizon))
+    trial, outputs = np.empty(horizon), np.empty(horizon)
     for k in range(horizon):
         for sign in (1, -1):
-            trial[:] = plan
+            trial[:] = work["plan"]
             trial[k] += sign * 1e-5
             functions["plan_outputs"](*x, trial, 0.1, outputs)
-            differences[:, k] += sign * outputs / 2e-5
-    jacobian = jacobian.reshape(horizon, horizon)
-    assert np.abs(jacobian).max() > 0.1 and np.all(np.triu(jacobian, 1) == 0)
-    assert np.abs(jacobian - differences).max() < 1e-9         # measured 4.1e-11
+            jacobian[:, k] += sign * outputs / 2e-5
+    assert np.abs(np.triu(jacobian, 1)).max() < 1e-12          # no input moves the past
+    residual = work["base"] - preview[n + 1::n + 1]
+    D = np.eye(horizon) - np.eye(horizon, k=-1)
+    rates = D @ work["plan"] - np.eye(horizon)[0] * previous
+    half = jacobian.T @ residual + rate * D.T @ rates
+    normal = jacobian.T @ jacobian + rate * D.T @ D + 1e-12 * np.eye(horizon)
+    delta = np.linalg.solve(normal, -half)
+    assert np.abs(work["gradient"] - half).max() < 1e-9 * np.abs(half).max()
+    assert np.abs(work["delta"] - delta).max() < 1e-6 * np.abs(delta).max()
+    assert predicted == pytest.approx(-half @ delta, rel=1e-6)
+    assert np.abs(delta).max() > 1e-3                          # (a step that moves)
 
 
 def test_det_q_keeps_its_sign_without_the_domain_margin():

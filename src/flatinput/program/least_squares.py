@@ -1,12 +1,19 @@
 """The predictive plan's Gauss-Newton step, the linear algebra
-(:mod:`flatinput.program.predictive`): the normal equations of its least squares,
+(:mod:`flatinput.program.predictive`): the least squares
 
-    (J^T J + rho D^T D + 1e-12 I) delta = -(J^T r + rho D^T d),
+    min_delta  sum_k (r_k + c_k . dx_{k+1})^2 + rho (d_k + delta_k - delta_{k-1})^2
+               + 1e-12 delta_k^2,      dx_{k+1} = A_k dx_k + b_k delta_k,  dx_0 = 0,
 
-J the outputs' Jacobian in the plan (lower triangular), r the output errors, D the
-plan's first differences (from the input held) and d = D u, solved by Cholesky.  The
-functions give statements on the plan's work arrays (``arrays``: name -> IndexedBase,
-:data:`~flatinput.program.predictive.PLAN_ARRAYS`) and the reference ``preview``.
+r_k the output error at sample k + 1, c_k the output's gradient there, A_k, b_k
+period k's sensitivity (``transition``, ``slopes``), d_k = u_k - u_{k-1} the plan's
+rate (u_{-1} the input held) and delta_{-1} = 0.  It is the normal equations'
+(J^T J + rho D^T D + 1e-12 I) delta = -(J^T r + rho D^T d), J the outputs' Jacobian,
+solved by a Riccati recursion on the state (dx_k, delta_{k-1}): O(N n^3) work and
+O(N n) memory, where J and its normal matrix took O(N^2 n^2 + N^3) and O(N^2).
+
+The functions give statements on the plan's work arrays (``arrays``: name ->
+IndexedBase, :data:`~flatinput.program.predictive.PLAN_ARRAYS`) and the reference
+``preview``; ``riccati`` holds each period's n + 2 numbers (the gain's h_k, H_k, g_k).
 """
 
 from __future__ import annotations
@@ -16,76 +23,126 @@ from sympy.codegen.ast import Assignment, For
 
 from .nodes import If
 
-__all__ = ["gradient", "factored", "substituted"]
+__all__ = ["gradient", "factored", "substituted", "RICCATI_WIDTH"]
 
-_A, _B, _I, _K = (sp.Symbol(s, integer=True) for s in ("a", "b", "i", "k"))
+_I, _K = sp.Symbol("i", integer=True), sp.Symbol("k", integer=True)
+
+
+def RICCATI_WIDTH(n: int) -> int:
+    """Numbers ``riccati`` keeps a period: h (n), H and g."""
+    return n + 2
+
+
+def _period(n: int, arrays: dict, k):
+    """A_k (n x n), b_k, c_k of period k, and its residual's reference index."""
+    transition, slopes = arrays["transition"], arrays["slopes"]
+    width, size = n + 1, n * (n + 1)
+    A = sp.Matrix(n, n, lambda r, q: transition[k * size + r * width + q])
+    b = sp.Matrix(n, 1, lambda r, _: transition[k * size + r * width + n])
+    c = sp.Matrix(n, 1, lambda r, _: slopes[k * n + r])
+    return A, b, c
+
+
+def _residual(n: int, arrays: dict, outputs: str, k):
+    return arrays[outputs][k] - sp.IndexedBase("preview")[(k + 1) * (n + 1)]
 
 
 def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> list:
-    """gradient = J^T r + rho D^T d (r = ``outputs`` - y*, d the plan's rate): half the
-    cost's gradient in the plan.  J is lower triangular (an input moves no earlier
-    output), so J^T's sums start at the diagonal."""
-    jac, half, plan, y = (arrays[name] for name in ("jacobian", "gradient", "plan", outputs))
-    preview = sp.IndexedBase("preview")
-    s, rate_a, rate_b, previous = sp.symbols("s rate_a rate_b previous")
+    """gradient = J^T r + rho D^T d (r = ``outputs`` - y*): half the cost's gradient in
+    the plan, J^T r by the adjoint of the sensitivities (lam_{k+1} = r_k c_k +
+    A_{k+1}^T lam_{k+2}; gradient_k = b_k . lam_{k+1})."""
+    half, plan = arrays["gradient"], arrays["plan"]
+    lam, new = sp.Matrix(sp.symbols(f"lam0:{n}")), sp.Matrix(sp.symbols(f"lamn0:{n}"))
+    previous, rate_a, rate_b = sp.symbols("previous rate_a rate_b")
     N, rho = horizon, sp.Float(rate)
-    return [For(_A, sp.Range(0, N), [
-        Assignment(s, 0.0),
-        For(_I, sp.Range(_A, N), [
-            Assignment(s, s + jac[_I * N + _A] * (y[_I] - preview[(_I + 1) * (n + 1)]))]),
-        # the rate's part: d_a = u_a - u_{a-1}; D^T d has d_a - d_{a+1}
-        Assignment(rate_a, plan[_A] - previous),
-        If(_A > 0, [Assignment(rate_a, plan[_A] - plan[_A - 1])]),
-        Assignment(rate_b, 0.0),
-        If(_A < N - 1, [Assignment(rate_b, plan[_A + 1] - plan[_A])]),
-        Assignment(half[_A], s + rho * (rate_a - rate_b))])]
-
-
-def factored(horizon: int, rate: float, arrays: dict) -> list:
-    """J^T J + rho D^T D + 1e-12 I, factored by Cholesky (lower, in place) in
-    ``normal``; J^T J's sums start at the diagonal (J lower triangular): a third of
-    the full products' work."""
-    jac, normal = arrays["jacobian"], arrays["normal"]
-    s = sp.Symbol("s")
-    N, rho = horizon, sp.Float(rate)
+    k = N - 1 - _I                                     # backward: period k = N - 1 - i
+    A_next, _, _ = _period(n, arrays, k + 1)
+    _, b, c = _period(n, arrays, k)
     return [
-        For(_A, sp.Range(0, N), [
-            For(_B, sp.Range(0, _A + 1), [
-                Assignment(s, 0.0),
-                For(_I, sp.Range(_A, N), [Assignment(s, s + jac[_I * N + _A]
-                                                     * jac[_I * N + _B])]),
-                If(sp.Eq(_A, _B), [Assignment(s, s + sp.Float(1e-12) + rho)]),
-                If(sp.And(sp.Eq(_A, _B), _A < N - 1), [Assignment(s, s + rho)]),
-                If(sp.Eq(_A, _B + 1), [Assignment(s, s - rho)]),
-                Assignment(normal[_A * N + _B], s)])]),
-        For(_A, sp.Range(0, N), [
-            For(_B, sp.Range(0, _A + 1), [
-                Assignment(s, normal[_A * N + _B]),
-                For(_K, sp.Range(0, _B), [Assignment(s, s - normal[_A * N + _K]
-                                                     * normal[_B * N + _K])]),
-                # (a pivot rounded to <= 0, with input_rate_weight 0: a huge step, which
-                # the line search refuses, instead of a math domain error)
-                If(sp.Eq(_A, _B), [Assignment(normal[_A * N + _B],
-                                              sp.sqrt(sp.Max(s, sp.Float(1e-300))))]),
-                If(_A > _B, [Assignment(normal[_A * N + _B], s / normal[_B * N + _B])])])])]
+        *(Assignment(lam[q], 0.0) for q in range(n)),
+        For(_I, sp.Range(0, N), [
+            *(Assignment(new[q], 0.0) for q in range(n)),
+            If(k < N - 1, [Assignment(new[q], (A_next.T * lam)[q]) for q in range(n)]),
+            *(Assignment(lam[q], new[q] + _residual(n, arrays, outputs, k) * c[q])
+              for q in range(n)),
+            # the rate's part: d_k = u_k - u_{k-1}; D^T d has d_k - d_{k+1}
+            Assignment(rate_a, plan[k] - previous),
+            If(k > 0, [Assignment(rate_a, plan[k] - plan[k - 1])]),
+            Assignment(rate_b, 0.0),
+            If(k < N - 1, [Assignment(rate_b, plan[k + 1] - plan[k])]),
+            Assignment(half[k], (b.T * lam)[0] + rho * (rate_a - rate_b))])]
 
 
-def substituted(horizon: int, arrays: dict) -> list:
-    """delta = -(L L^T)^-1 gradient, L the factor in ``normal``; then (the scalar
-    ``predicted``) -gradient . delta, the Gauss-Newton model's decrease of the cost at
-    delta."""
-    normal, half, delta = arrays["normal"], arrays["gradient"], arrays["delta"]
-    s, predicted = sp.symbols("s predicted")
-    N = horizon
+def factored(n: int, horizon: int, rate: float, arrays: dict) -> list:
+    """The recursion's quadratic part, backward from the last period: the cost-to-go
+    s^T P s of the state s = (dx_k, delta_{k-1}) (P in scalars, n + 1 square), each
+    period's c_k c_k^T added, then delta_k eliminated: into ``riccati`` its h_k =
+    A_k^T (P_xx b_k + P_xu) and H_k = b_k^T P_xx b_k + 2 b_k^T P_xu + P_uu + rho +
+    1e-12, where delta_k = -(h_k . dx_k - rho delta_{k-1} + g_k) / H_k."""
+    riccati, width = arrays["riccati"], RICCATI_WIDTH(n)
+    P = sp.Matrix(n + 1, n + 1, lambda i, j: sp.Symbol(f"P{min(i, j)}_{max(i, j)}"))
+    q, h = sp.Matrix(sp.symbols(f"q0:{n}")), sp.Matrix(sp.symbols(f"hx0:{n}"))
+    M = sp.Matrix(n, n, lambda i, j: sp.Symbol(f"M{i}_{j}"))
+    H, rho = sp.Symbol("H"), sp.Float(rate)
+    k = horizon - 1 - _I
+    A, b, c = _period(n, arrays, k)
+    Pxx, Pxu = P[:n, :n], P[:n, n]
+    upper = [(i, j) for i in range(n + 1) for j in range(i, n + 1)]
+    new_xx = A.T * M - h * h.T / H
     return [
-        For(_A, sp.Range(0, N), [
-            Assignment(s, -half[_A]),
-            For(_K, sp.Range(0, _A), [Assignment(s, s - normal[_A * N + _K] * delta[_K])]),
-            Assignment(delta[_A], s / normal[_A * N + _A])]),
-        For(_I, sp.Range(0, N), [                       # back: row N - 1 - i
-            Assignment(s, delta[N - 1 - _I]),
-            For(_K, sp.Range(N - _I, N), [Assignment(s, s - normal[_K * N + N - 1 - _I]
-                                                     * delta[_K])]),
-            Assignment(delta[N - 1 - _I], s / normal[(N - 1 - _I) * (N + 1)])]),
+        *(Assignment(P[i, j], 0.0) for i, j in upper),
+        For(_I, sp.Range(0, horizon), [
+            *(Assignment(P[i, j], P[i, j] + c[i] * c[j]) for i, j in upper if j < n),
+            *(Assignment(q[i], (Pxx * b + Pxu)[i]) for i in range(n)),
+            Assignment(H, (b.T * q)[0] + (Pxu.T * b)[0] + P[n, n] + rho + sp.Float(1e-12)),
+            # (a pivot rounded to <= 0, with input_rate_weight 0: a huge step, which
+            # the line search refuses, instead of a division by zero)
+            Assignment(H, sp.Max(H, sp.Float(1e-300))),
+            *(Assignment(h[i], (A.T * q)[i]) for i in range(n)),
+            *(Assignment(M[i, j], (Pxx * A)[i, j]) for i in range(n) for j in range(n)),
+            *(Assignment(riccati[k * width + i], h[i]) for i in range(n)),
+            Assignment(riccati[k * width + n], H),
+            *(Assignment(P[i, j], new_xx[i, j]) for i, j in upper if j < n),
+            *(Assignment(P[i, n], rho * h[i] / H) for i in range(n)),
+            Assignment(P[n, n], rho - rho * rho / H)])]
+
+
+def substituted(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> list:
+    """delta, the least squares' solution for the residuals of ``outputs`` on the
+    factored recursion (:func:`factored`): the linear part backward (p, each g_k into
+    ``riccati``), then delta forward from s_0 = 0; and (the scalar ``predicted``)
+    -gradient . delta, the Gauss-Newton model's decrease of the cost at delta."""
+    riccati, delta, half, plan = (arrays[name] for name in ("riccati", "delta", "gradient",
+                                                            "plan"))
+    width, rho = RICCATI_WIDTH(n), sp.Float(rate)
+    p, pn = sp.Matrix(sp.symbols(f"p0:{n}")), sp.Matrix(sp.symbols(f"pn0:{n}"))
+    s, sn = sp.Matrix(sp.symbols(f"s0:{n}")), sp.Matrix(sp.symbols(f"sn0:{n}"))
+    pu, su, g, d, v, previous, predicted = sp.symbols("pu su g d v previous predicted")
+    k = horizon - 1 - _I
+    A, b, c = _period(n, arrays, k)
+    h = sp.Matrix(n, 1, lambda i, _: riccati[k * width + i])
+    H = riccati[k * width + n]
+    Af, bf, _ = _period(n, arrays, _K)
+    hf = sp.Matrix(n, 1, lambda i, _: riccati[_K * width + i])
+    return [
+        *(Assignment(p[i], 0.0) for i in range(n)), Assignment(pu, 0.0),
+        For(_I, sp.Range(0, horizon), [
+            *(Assignment(p[i], p[i] + _residual(n, arrays, outputs, k) * c[i])
+              for i in range(n)),
+            Assignment(d, plan[k] - previous),
+            If(k > 0, [Assignment(d, plan[k] - plan[k - 1])]),
+            Assignment(g, (p.T * b)[0] + pu + rho * d),
+            Assignment(riccati[k * width + n + 1], g),
+            *(Assignment(pn[i], (A.T * p)[i] - h[i] * g / H) for i in range(n)),
+            *(Assignment(p[i], pn[i]) for i in range(n)),
+            Assignment(pu, rho * g / H - rho * d)]),
+        *(Assignment(s[i], 0.0) for i in range(n)), Assignment(su, 0.0),
+        For(_K, sp.Range(0, horizon), [
+            Assignment(v, -((hf.T * s)[0] - rho * su + riccati[_K * width + n + 1])
+                       / riccati[_K * width + n]),
+            Assignment(delta[_K], v),
+            *(Assignment(sn[i], (Af * s)[i] + bf[i] * v) for i in range(n)),
+            *(Assignment(s[i], sn[i]) for i in range(n)),
+            Assignment(su, v)]),
         Assignment(predicted, 0.0),
-        For(_I, sp.Range(0, N), [Assignment(predicted, predicted - half[_I] * delta[_I])])]
+        For(_I, sp.Range(0, horizon), [Assignment(predicted, predicted - half[_I] * delta[_I])])]

@@ -15,7 +15,7 @@ inf.  It starts from the better of the last plan shifted by one period and the
 continuous flat-input law's inputs along its own prediction (:func:`law_plan`), and
 takes Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
 prediction itself, by its tangent-linear model (:func:`plan_tangent`,
-:func:`plan_jacobian`), the normal equations by Cholesky
+:func:`plan_linearised`), the least squares by a Riccati recursion
 (:mod:`~flatinput.program.least_squares`), the best of up to five step lengths
 (halved while that lowers the cost, :data:`GOOD_STEP`), each step projected on the
 actuator's range, until the step's predicted decrease is rounding or the plan is
@@ -32,7 +32,7 @@ import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
-from .least_squares import factored, gradient, substituted
+from .least_squares import RICCATI_WIDTH, factored, gradient, substituted
 from .nodes import DISCARD, INF, If, Results, Unpack, call, copysign, definition, isfinite, \
     negation, scalars
 from .prediction import worst
@@ -42,7 +42,7 @@ __all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH"]
 
 #: The plan's work arrays, in ``plan_step``'s order: ``plan`` (kept from sample to
 #: sample), then scratch (their lengths: :func:`plan_arrays`).
-PLAN_ARRAYS = ("plan", "trial", "outputs", "base", "gradient", "delta", "jacobian", "normal",
+PLAN_ARRAYS = ("plan", "trial", "outputs", "base", "gradient", "delta", "riccati",
                "transition", "slopes")
 
 #: Step lengths the line search tries at most, each half the last: 1, 1/2, ..., 1/16
@@ -77,10 +77,10 @@ _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("i", "j", "k"))
 
 def _arrays(horizon: int, n: int = 1) -> dict:
     """The work arrays of a plan of N = ``horizon`` inputs for n states: N values each,
-    N^2 for the Jacobian and the normal matrix, each period's one-period sensitivity
-    (n x (n + 1): d x_{j+1} / d (x_j, u_j)) in ``transition`` and each predicted
-    output's gradient in x in ``slopes``."""
-    lengths = {"jacobian": horizon ** 2, "normal": horizon ** 2,
+    each period's one-period sensitivity (n x (n + 1): d x_{j+1} / d (x_j, u_j)) in
+    ``transition``, each predicted output's gradient in x in ``slopes`` and the
+    Riccati recursion's numbers in ``riccati`` (:mod:`.least_squares`)."""
+    lengths = {"riccati": horizon * RICCATI_WIDTH(n),
                "transition": horizon * n * (n + 1), "slopes": horizon * n}
     return {name: sp.IndexedBase(name, shape=(lengths.get(name, horizon),))
             for name in PLAN_ARRAYS}
@@ -207,42 +207,26 @@ def plan_tangent(n: int, substeps: int, constants=None) -> FunctionDefinition:
     return definition("plan_tangent", [*x, u, dt, transition, offset], body)
 
 
-def plan_jacobian(n: int, horizon: int) -> FunctionDefinition:
-    """``plan_jacobian(x.., plan, dt, base, jacobian, transition, slopes)``: into
-    ``base`` the plan's outputs y_1..y_N and into ``jacobian`` (row i, column k) their
-    derivatives in the inputs, dy_{i+1} / du_k = c_i A_i ... A_{k+1} b_k (A_j, b_j:
-    period j's sensitivity, :func:`plan_tangent`; c_i the output's gradient at
-    x_{i+1}, ``output_gradient``); above the diagonal they are 0, neither written nor
-    read (:mod:`~flatinput.program.least_squares`); returns 0."""
-    x, w, v, c = scalars("x", n), scalars("w", n), scalars("wn", n), scalars("c", n)
+def plan_linearised(n: int, horizon: int) -> FunctionDefinition:
+    """``plan_linearised(x.., plan, dt, base, transition, slopes)``: into ``base`` the
+    plan's outputs y_1..y_N, into ``transition`` each period's sensitivity A_j, b_j
+    (:func:`plan_tangent`) and into ``slopes`` the output's gradient c_j at x_{j+1}
+    (``output_gradient``): the plan's Jacobian dy_{i+1} / du_k = c_i A_i ... A_{k+1}
+    b_k in factors, which the Riccati recursion takes as they are
+    (:mod:`~flatinput.program.least_squares`); returns 0."""
+    x, c = scalars("x", n), scalars("c", n)
     dt = sp.Symbol("dt")
     a = _arrays(horizon, n)
-    plan, base, jac, transition, slopes = (a[name] for name in ("plan", "base", "jacobian",
-                                                                "transition", "slopes"))
-    N, width = horizon, n + 1
-    size = n * width
-
-    def entry(period, r, q):          # A or b of a period (q = n: b)
-        return transition[period * size + r * width + q]
-
-    def projected(row):
-        return sum((slopes[row * n + q] * w[q] for q in range(n)), sp.Integer(0))
-
-    body = [For(_J, sp.Range(0, N), [
+    plan, base, transition, slopes = (a[name] for name in ("plan", "base", "transition",
+                                                           "slopes"))
+    size = n * (n + 1)
+    body = [For(_J, sp.Range(0, horizon), [
                 Unpack(x, call("plan_tangent", *x, plan[_J], dt, transition, _J * size)),
                 Assignment(base[_J], call("output_nominal", *x)),
                 Unpack(c, call("output_gradient", *x)),
                 *(Assignment(slopes[_J * n + q], c[q]) for q in range(n))]),
-            For(_K, sp.Range(0, N), [
-                *(Assignment(w[q], entry(_K, q, n)) for q in range(n)),
-                Assignment(jac[_K * N + _K], projected(_K)),
-                For(_I, sp.Range(_K + 1, N), [
-                    *(Assignment(v[r], sum((entry(_I, r, q) * w[q] for q in range(n)),
-                                           sp.Integer(0))) for r in range(n)),
-                    *(Assignment(w[r], v[r]) for r in range(n)),
-                    Assignment(jac[_I * N + _K], projected(_I))])]),
             Return(0.0)]
-    return definition("plan_jacobian", [*x, plan, dt, base, jac, transition, slopes], body)
+    return definition("plan_linearised", [*x, plan, dt, base, transition, slopes], body)
 
 
 def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool,
@@ -312,8 +296,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
     sample, count, it, tries, fresh = (sp.Symbol(s, integer=True)
                                        for s in ("sample", "count", "it", "tries", "fresh"))
     a = _arrays(horizon)
-    plan, trial, outputs, base, jac, delta = (
-        a["plan"], a["trial"], a["outputs"], a["base"], a["jacobian"], a["delta"])
+    plan, trial, outputs, base, delta = (a[name] for name in ("plan", "trial", "outputs",
+                                                              "base", "delta"))
     preview, gains = sp.IndexedBase("preview"), sp.IndexedBase("gains")
     found, ranked, coeff = work_arrays(degree)
     N = horizon
@@ -334,9 +318,9 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
         If(shifted < best, [_copy(plan, trial, N), Assignment(best, shifted)]),
         For(it, sp.Range(0, count), [
             If(negation(isfinite(best)), [break_]),
-            call("plan_jacobian", *x, plan, dt, base, jac, a["transition"], a["slopes"]),
-            *gradient(n, horizon, rate, a, "base"), *factored(horizon, rate, a),
-            *substituted(horizon, a),
+            call("plan_linearised", *x, plan, dt, base, a["transition"], a["slopes"]),
+            *gradient(n, horizon, rate, a, "base"), *factored(n, horizon, rate, a),
+            *substituted(n, horizon, rate, a, "base"),
             # converged: the step's predicted decrease is rounding
             If(negation(predicted > sp.Float(DECREASE) * best), [break_]),
             # the best of the step's lengths 1, 1/2, ..., where it lowers the cost: halved
@@ -362,7 +346,7 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             # settled, by the next step's decrease on this step's Jacobian (the outputs
             # are the plan's where the last length tried was taken): no new Jacobian
             If(sp.Eq(fresh, 1), [*gradient(n, horizon, rate, a, "outputs"),
-                                 *substituted(horizon, a),
+                                 *substituted(n, horizon, rate, a, "outputs"),
                                  If(predicted < sp.Float(NEXT_SETTLED) * best, [break_])])]),
         If(isfinite(best), [Results([plan[0], OK])]),
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
@@ -381,7 +365,7 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
     the predictive law's options (``horizon``, ``input_rate_weight`` relative to the
     output's, ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
     ``worst_beyond`` (``margins``: the domain's inequalities), ``plan_tangent`` and
-    ``plan_jacobian``; the caller supplies ``advance_plan``, the model's ``det_q``,
+    ``plan_linearised``; the caller supplies ``advance_plan``, the model's ``det_q``,
     ``margins_nominal``, ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``,
     ``output_gradient`` (:func:`~flatinput.symbolic.kernels.tangent_expressions`),
     ``phi_lower``, ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses
@@ -392,6 +376,6 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
     return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin),
             plan_sum(n, horizon, rate), plan_cost(n, horizon),
-            plan_tangent(n, int(options["substeps"]), constants), plan_jacobian(n, horizon),
+            plan_tangent(n, int(options["substeps"]), constants), plan_linearised(n, horizon),
             law_plan(n, m, degree, horizon, lookahead, margin),
             plan_step(n, m, degree, horizon, rate, iterations)]
