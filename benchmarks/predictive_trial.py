@@ -7,6 +7,7 @@ trial, written apart (NumPy's least squares instead of Cholesky), is what
     python benchmarks/predictive_trial.py        # about fifteen minutes (Python; NMPC)
     python benchmarks/predictive_trial.py --all  # every system of benchmarks/sampled.py
     python benchmarks/predictive_trial.py --later 2   # Gauss-Newton steps after the first
+    python benchmarks/predictive_trial.py --terminal 1  # and a terminal cost (below)
 
 On the seed's pendulum every one-period law stalls somewhere (docs/controllers.md):
 past a peak of y no input held for one period lowers y'' enough, and at the zeros of
@@ -27,6 +28,13 @@ there), the settled RMS and the median step of this trial, the sampled law and N
 and for the pendulum's public grid and sensor start those of the trial, ``shaped`` and
 NMPC; writes ``out/predictive_trial.json``.  Needs CasADi for NMPC.  A step costs
 30-90 ms here (small NumPy arrays); the cost that matters is the printed step's.
+
+``--terminal S`` adds to NMPC's cost a terminal term at the horizon's end, t + T
+(T = N dt): S W_i (Phi_i(X_N) - y*^(i)(t + T))^2 for each output derivative that the
+input does not move (1 <= i < r, the design's relative degree), W_i = N T^(2i) /
+((i!)^2 (2i + 1)): the output error that Phi_i's error, held, would leave over another
+horizon.  It is zero on an exact trajectory, so it does not trade accuracy away
+(``benchmarks/hold_map.py --trial`` measures it on the README's hold map).
 """
 
 from __future__ import annotations
@@ -52,6 +60,8 @@ HERE = Path(__file__).resolve().parent
 
 #: Samples planned, Gauss-Newton steps at the first sample and at every later one.
 HORIZON, FIRST, LATER = 20, 30, 5
+#: The terminal cost's scale S (module docstring; 0: NMPC's cost alone).
+TERMINAL = 0.0
 RATE = NMPC_OPTIONS["input_rate_weight"] / NMPC_OPTIONS["output_weight"]
 MARGIN = NMPC_OPTIONS["domain_margin"]
 
@@ -72,6 +82,12 @@ class PredictiveTrial(FeedbackController):
         self._margins = (compile_numeric([g.gts - g.lts for g in system.domain], states,
                                          nominal) if system.domain else None)
         self.plan = None
+        design, horizon = model.design, HORIZON * comp.dt
+        lower = range(1, design.relative_degree) if TERMINAL > 0 else range(0)
+        self._phi = (compile_numeric([design.output_derivatives[i] for i in lower], states,
+                                     nominal) if lower else None)
+        self._terminal = np.sqrt([TERMINAL * HORIZON * horizon ** (2 * i)
+                                  / (math.factorial(i) ** 2 * (2 * i + 1)) for i in lower])
 
     def predict(self, x, plans: np.ndarray):
         """The outputs at t + dt, ..., t + N dt of each plan (rows) from x, and each
@@ -95,6 +111,8 @@ class PredictiveTrial(FeedbackController):
                 Y[:, j] = self._output(X).reshape(-1)
                 if self._margins is not None:
                     worst = np.minimum(worst, self._margins(X).reshape(rows, -1).min(axis=1))
+            if self._phi is not None:       # (the terminal terms, as more outputs)
+                Y = np.column_stack([Y, self._phi(X).reshape(rows, -1) * self._terminal])
         return Y, np.where(np.isfinite(Y).all(axis=1), worst, -np.inf)
 
     def cost(self, x, plans, target):
@@ -127,6 +145,9 @@ class PredictiveTrial(FeedbackController):
         y, v = feedback_demand(self.model, self.comp, self.gains, x, self.history, ref)
         target = np.array([self.previewed().derivatives(t + j * dt, 0)[0]
                            for j in range(1, N + 1)])
+        if self._phi is not None:
+            ends = self.previewed().derivatives(t + N * dt, len(self._terminal))
+            target = np.r_[target, np.asarray(ends[1:]) * self._terminal]
         plans = [self.law_plan(t, x)]
         if self.plan is not None:
             plans.append(np.r_[self.plan[1:], self.plan[-1]])
@@ -212,4 +233,6 @@ def main(every: bool) -> dict:
 if __name__ == "__main__":
     if "--later" in sys.argv[1:]:
         LATER = int(sys.argv[sys.argv.index("--later") + 1])
+    if "--terminal" in sys.argv[1:]:
+        TERMINAL = float(sys.argv[sys.argv.index("--terminal") + 1])
     sys.exit(0 if main("--all" in sys.argv[1:]) else 1)

@@ -60,8 +60,8 @@ class PredictiveController(FeedbackController):
 
     Measured (docs/controllers.md): on the pendulum's public grid 16/16 holds and 8/9
     sines, each sine's settled RMS NMPC's to two digits (8.8e-10 to 1.1e-3), 2.1e-8
-    from the sensor start; its exported C step 1/111 to 1/504 of NMPC's median step on
-    the seven systems measured there (the pendulum: 26 to 40 us).  The plan's Jacobian is its
+    from the sensor start; its exported C step 1/151 to 1/453 of NMPC's median step on
+    the seven systems measured there (the pendulum: 26 us).  The plan's Jacobian is its
     prediction's own derivative (the tangent-linear model through each RK4 stage),
     so that the kernel, the C step and this engine agree to rounding.
     """

@@ -1,0 +1,141 @@
+"""The README's pendulum hold map under the continuous and the predictive law.
+
+    python benchmarks/hold_map.py [--quick] [--trial]
+
+The map of the README's sweep (y* = c from rest at y0, c and y0 on 50 points each
+in [-0.9, 0.9], the seed's settings, ``implicit_lookahead``, the compiled kernel)
+under ``feedback`` and under ``predictive`` at horizons 20 (its default, NMPC's),
+30 and 40: tracked runs (the ``tracked`` verdict), the runs that end more than 0.5
+from y* ("run away": y itself leaves), the largest final error and the sweep's wall
+time with its kernel cached.  Then NMPC (the reference engine, its default horizon
+20) on a random sample of the runs the default predictive law does not track, and,
+side by side in the same run, the predictive law's exported C step at each horizon
+(the seed sine, gcc -O2, ``sampled.c_step_s``) and NMPC's median step on the same
+run.  With ``--trial``, also the NumPy trial with a terminal cost
+(``benchmarks/predictive_trial.py --terminal 1``, horizon 20) on the same sample
+and on two sines (settled RMS beside the printed law's).  Needs numba, CasADi and
+gcc; about ten minutes, fifteen with ``--trial`` (``--quick``: a 20 x 20 map and 4
+runs of the sample).  Writes ``benchmarks/out/hold_map.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+import sys
+import time
+from pathlib import Path
+
+import flatinput as fi
+
+from sampled import SYSTEMS, c_step_s          # benchmarks/sampled.py
+
+HERE = Path(__file__).resolve().parent
+HORIZONS = (20, 30, 40)
+RUNAWAY = 0.5
+
+
+def hold_map(design, side: int, controller: str, options: dict) -> dict:
+    """Counts of one law over the side x side hold map, and the rows it does not track."""
+    grid = {"c": (-0.9, 0.9, side), "y0": (-0.9, 0.9, side)}
+    kw = dict(grid=grid, gains=[2, 6, 4], controller=controller, controller_options=options,
+              engine="numba", progress=False)
+    fi.sweep(design, "c", ["y0", "0", "pi/2"], **kw)          # compiles or loads the kernel
+    start = time.perf_counter()
+    table = fi.sweep(design, "c", ["y0", "0", "pi/2"], **kw)
+    seconds = time.perf_counter() - start
+    rows = table.to_pandas() if hasattr(table, "to_pandas") else table
+    missed = rows[~rows["tracked"].astype(bool)]
+    return {"scenarios": len(rows), "tracked": int(rows["tracked"].astype(bool).sum()),
+            "run_away": int((missed["final_error"] > RUNAWAY).sum()),
+            "largest_final_error": float(missed["final_error"].max()) if len(missed) else 0.0,
+            "seconds_cached": seconds,
+            "missed": [(float(c), float(y0)) for c, y0 in zip(missed["c"], missed["y0"])]}
+
+
+def runs_on(design, cases, controller: str = "nmpc") -> list[dict]:
+    """``controller`` on each (c, y0): tracked and final error."""
+    out = []
+    for c, y0 in cases:
+        run = fi.simulate(design, repr(c), [y0, 0.0, math.pi / 2], 20.0, gains=[2, 6, 4],
+                          controller=controller)
+        out.append({"c": c, "y0": y0, "tracked": run.tracked,
+                    "final_error": run.metrics["final_error"]})
+    return out
+
+
+SINES = (("0.5*sin(0.5*t)", [0.2, 0.0, math.pi / 2]), ("0.4*sin(0.7*t)", [0.0, 0.28, math.pi / 2]))
+
+
+def trial(design, cases) -> dict:
+    """The NumPy trial with the terminal cost on the sample, and on SINES beside the
+    printed law's settled RMS."""
+    import predictive_trial
+    from flatinput.laws import registry
+    predictive_trial.TERMINAL = 1.0
+    registry.CONTROLLERS["predictive_trial"] = predictive_trial.PredictiveTrial
+    out: dict = {"holds": runs_on(design, cases, "predictive_trial"), "sines": {}}
+    for reference, x0 in SINES:
+        out["sines"][reference] = {
+            law: fi.simulate(design, reference, x0, 20.0, gains=[2, 6, 4], controller=law)
+            .metrics["rms_error_settled"] for law in ("predictive_trial", "predictive")}
+    return out
+
+
+def steps(horizons) -> dict:
+    """The predictive C step at each horizon and NMPC's median step, the seed sine."""
+    name, model, settings = next(s for s in SYSTEMS if s[0].startswith("pendulum"))
+    design = fi.design(fi.load_model(str(model)))
+    nmpc = fi.simulate(design, controller="nmpc", **settings)
+    out = {"nmpc_step_s": nmpc.metrics["step_time_median"]}
+    for horizon in horizons:
+        run = dict(settings, controller_options={"horizon": horizon})
+        seconds, agreed, samples = c_step_s(design, run, "predictive",
+                                            tuple(range(horizon + 1)))
+        out[f"c_step_s_h{horizon}"] = seconds
+        out[f"c_equal_h{horizon}"] = f"{agreed}/{samples}"
+    return out
+
+
+def main(quick: bool = False, with_trial: bool = False) -> dict:
+    design = fi.design(fi.load_model("pendulum"))
+    side = 20 if quick else 50
+    laws = {"feedback": ("feedback", {})}
+    laws.update({f"predictive h={h}": ("predictive", {"horizon": h}) for h in HORIZONS})
+    results: dict = {"side": side}
+    for label, (controller, options) in laws.items():
+        row = hold_map(design, side, controller, options)
+        results[label] = row
+        print(f"{label:18s} tracked {row['tracked']}/{row['scenarios']}, run away "
+              f"{row['run_away']}, largest final error {row['largest_final_error']:.3g}, "
+              f"{row['seconds_cached']:.1f} s cached", flush=True)
+    missed = results["predictive h=20"]["missed"]
+    sample = random.Random(1).sample(missed, min(len(missed), 4 if quick else 16))
+    results["nmpc_on_missed"] = runs_on(design, sample)
+    tracked = sum(r["tracked"] for r in results["nmpc_on_missed"])
+    print(f"nmpc (horizon 20) on {len(sample)} runs predictive h=20 misses: tracks {tracked}",
+          flush=True)
+    if with_trial:
+        results["trial"] = trial(design, sample)
+        tracked = sum(r["tracked"] for r in results["trial"]["holds"])
+        print(f"the trial with the terminal cost (horizon 20) on them: tracks {tracked}; "
+              "sines' settled RMS (trial, printed law): "
+              + "; ".join(f"{ref} {v['predictive_trial']:.2g}, {v['predictive']:.2g}"
+                          for ref, v in results["trial"]["sines"].items()), flush=True)
+    results["steps"] = steps(HORIZONS)
+    nmpc_step = results["steps"]["nmpc_step_s"]
+    for h in HORIZONS:
+        c = results["steps"][f"c_step_s_h{h}"]
+        print(f"predictive C step, horizon {h}: {c * 1e6:.1f} us, NMPC {nmpc_step * 1e3:.2f} ms "
+              f"({nmpc_step / c:.0f}x), inputs equal {results['steps'][f'c_equal_h{h}']}",
+              flush=True)
+    for row in laws:
+        results[row].pop("missed")
+    (HERE / "out").mkdir(exist_ok=True)
+    (HERE / "out" / "hold_map.json").write_text(json.dumps(results, indent=1))
+    return results
+
+
+if __name__ == "__main__":
+    main(quick="--quick" in sys.argv, with_trial="--trial" in sys.argv)
