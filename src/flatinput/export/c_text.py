@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from ..model.expressions import one_line
-from ..program.least_squares import RICCATI_WIDTH
+from ..program.least_squares import riccati_width
 from ..program.predictive import PLAN_ARRAYS
 from ..program.sampled import OLDER
 from .c_files import write_controller
@@ -143,7 +143,7 @@ def _predictive_parts(upper: str, n: int, options: dict) -> tuple:
                 f"{one_row} at t + j dt (row 0: now; the reference previewed over the "
                 "horizon)")
     ref_short = f"{upper}_PREVIEW rows of {one_row}, at t, t + dt, ..."
-    lengths = {"riccati": f"{upper}_HORIZON * {RICCATI_WIDTH(n)}",
+    lengths = {"riccati": f"{upper}_HORIZON * {riccati_width(n)}",
                "transition": f"{upper}_HORIZON * {n * (n + 1)}",
                "slopes": f"{upper}_HORIZON * {n}"}
     members = ("\n    long sample;                  /* samples planned (0: the first) */"

@@ -23,18 +23,18 @@ from sympy.codegen.ast import Assignment, For
 
 from .nodes import If
 
-__all__ = ["gradient", "factored", "substituted", "RICCATI_WIDTH"]
+__all__ = ["gradient", "factored", "substituted", "riccati_width"]
 
 _I, _K = sp.Symbol("i", integer=True), sp.Symbol("k", integer=True)
 
 
-def RICCATI_WIDTH(n: int) -> int:
+def riccati_width(n: int) -> int:
     """Numbers ``riccati`` keeps a period: h (n), H and g."""
     return n + 2
 
 
 def _period(n: int, arrays: dict, k):
-    """A_k (n x n), b_k, c_k of period k, and its residual's reference index."""
+    """A_k (n x n), b_k and c_k of period k, as matrices of array entries."""
     transition, slopes = arrays["transition"], arrays["slopes"]
     width, size = n + 1, n * (n + 1)
     A = sp.Matrix(n, n, lambda r, q: transition[k * size + r * width + q])
@@ -44,7 +44,15 @@ def _period(n: int, arrays: dict, k):
 
 
 def _residual(n: int, arrays: dict, outputs: str, k):
+    """r_k: the output of sample k + 1 in ``outputs`` less y* there."""
     return arrays[outputs][k] - sp.IndexedBase("preview")[(k + 1) * (n + 1)]
+
+
+def _rate(into, arrays: dict, k) -> list:
+    """Statements: ``into`` = d_k = u_k - u_{k-1} (u_{-1}: ``previous``, the input held)."""
+    plan = arrays["plan"]
+    return [Assignment(into, plan[k] - sp.Symbol("previous")),
+            If(k > 0, [Assignment(into, plan[k] - plan[k - 1])])]
 
 
 def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> list:
@@ -53,7 +61,7 @@ def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> l
     A_{k+1}^T lam_{k+2}; gradient_k = b_k . lam_{k+1})."""
     half, plan = arrays["gradient"], arrays["plan"]
     lam, new = sp.Matrix(sp.symbols(f"lam0:{n}")), sp.Matrix(sp.symbols(f"lamn0:{n}"))
-    previous, rate_a, rate_b = sp.symbols("previous rate_a rate_b")
+    rate_a, rate_b = sp.symbols("rate_a rate_b")
     N, rho = horizon, sp.Float(rate)
     k = N - 1 - _I                                     # backward: period k = N - 1 - i
     A_next, _, _ = _period(n, arrays, k + 1)
@@ -65,9 +73,8 @@ def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> l
             If(k < N - 1, [Assignment(new[q], (A_next.T * lam)[q]) for q in range(n)]),
             *(Assignment(lam[q], new[q] + _residual(n, arrays, outputs, k) * c[q])
               for q in range(n)),
-            # the rate's part: d_k = u_k - u_{k-1}; D^T d has d_k - d_{k+1}
-            Assignment(rate_a, plan[k] - previous),
-            If(k > 0, [Assignment(rate_a, plan[k] - plan[k - 1])]),
+            # the rate's part: D^T d has d_k - d_{k+1}
+            *_rate(rate_a, arrays, k),
             Assignment(rate_b, 0.0),
             If(k < N - 1, [Assignment(rate_b, plan[k + 1] - plan[k])]),
             Assignment(half[k], (b.T * lam)[0] + rho * (rate_a - rate_b))])]
@@ -79,7 +86,7 @@ def factored(n: int, horizon: int, rate: float, arrays: dict) -> list:
     period's c_k c_k^T added, then delta_k eliminated: into ``riccati`` its h_k =
     A_k^T (P_xx b_k + P_xu) and H_k = b_k^T P_xx b_k + 2 b_k^T P_xu + P_uu + rho +
     1e-12, where delta_k = -(h_k . dx_k - rho delta_{k-1} + g_k) / H_k."""
-    riccati, width = arrays["riccati"], RICCATI_WIDTH(n)
+    riccati, width = arrays["riccati"], riccati_width(n)
     P = sp.Matrix(n + 1, n + 1, lambda i, j: sp.Symbol(f"P{min(i, j)}_{max(i, j)}"))
     q, h = sp.Matrix(sp.symbols(f"q0:{n}")), sp.Matrix(sp.symbols(f"hx0:{n}"))
     M = sp.Matrix(n, n, lambda i, j: sp.Symbol(f"M{i}_{j}"))
@@ -112,12 +119,11 @@ def substituted(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -
     factored recursion (:func:`factored`): the linear part backward (p, each g_k into
     ``riccati``), then delta forward from s_0 = 0; and (the scalar ``predicted``)
     -gradient . delta, the Gauss-Newton model's decrease of the cost at delta."""
-    riccati, delta, half, plan = (arrays[name] for name in ("riccati", "delta", "gradient",
-                                                            "plan"))
-    width, rho = RICCATI_WIDTH(n), sp.Float(rate)
+    riccati, delta, half = (arrays[name] for name in ("riccati", "delta", "gradient"))
+    width, rho = riccati_width(n), sp.Float(rate)
     p, pn = sp.Matrix(sp.symbols(f"p0:{n}")), sp.Matrix(sp.symbols(f"pn0:{n}"))
     s, sn = sp.Matrix(sp.symbols(f"s0:{n}")), sp.Matrix(sp.symbols(f"sn0:{n}"))
-    pu, su, g, d, v, previous, predicted = sp.symbols("pu su g d v previous predicted")
+    pu, su, g, d, v, predicted = sp.symbols("pu su g d v predicted")
     k = horizon - 1 - _I
     A, b, c = _period(n, arrays, k)
     h = sp.Matrix(n, 1, lambda i, _: riccati[k * width + i])
@@ -129,8 +135,7 @@ def substituted(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -
         For(_I, sp.Range(0, horizon), [
             *(Assignment(p[i], p[i] + _residual(n, arrays, outputs, k) * c[i])
               for i in range(n)),
-            Assignment(d, plan[k] - previous),
-            If(k > 0, [Assignment(d, plan[k] - plan[k - 1])]),
+            *_rate(d, arrays, k),
             Assignment(g, (p.T * b)[0] + pu + rho * d),
             Assignment(riccati[k * width + n + 1], g),
             *(Assignment(pn[i], (A.T * p)[i] - h[i] * g / H) for i in range(n)),

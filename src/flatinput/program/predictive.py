@@ -32,7 +32,7 @@ import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
-from .least_squares import RICCATI_WIDTH, factored, gradient, substituted
+from .least_squares import riccati_width, factored, gradient, substituted
 from .nodes import DISCARD, INF, If, Results, Unpack, call, copysign, definition, isfinite, \
     negation, scalars
 from .prediction import worst
@@ -80,7 +80,7 @@ def _arrays(horizon: int, n: int = 1) -> dict:
     each period's one-period sensitivity (n x (n + 1): d x_{j+1} / d (x_j, u_j)) in
     ``transition``, each predicted output's gradient in x in ``slopes`` and the
     Riccati recursion's numbers in ``riccati`` (:mod:`.least_squares`)."""
-    lengths = {"riccati": horizon * RICCATI_WIDTH(n),
+    lengths = {"riccati": horizon * riccati_width(n),
                "transition": horizon * n * (n + 1), "slopes": horizon * n}
     return {name: sp.IndexedBase(name, shape=(lengths.get(name, horizon),))
             for name in PLAN_ARRAYS}
