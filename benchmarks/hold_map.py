@@ -45,7 +45,7 @@ def hold_map(design, side: int, controller: str, options: dict) -> dict:
     start = time.perf_counter()
     table = fi.sweep(design, "c", ["y0", "0", "pi/2"], **kw)
     seconds = time.perf_counter() - start
-    rows = table.to_pandas() if hasattr(table, "to_pandas") else table
+    rows = table.to_pandas()
     missed = rows[~rows["tracked"].astype(bool)]
     return {"scenarios": len(rows), "tracked": int(rows["tracked"].astype(bool).sum()),
             "run_away": int((missed["final_error"] > RUNAWAY).sum()),
@@ -138,4 +138,8 @@ def main(quick: bool = False, with_trial: bool = False) -> dict:
 
 
 if __name__ == "__main__":
+    unknown = set(sys.argv[1:]) - {"--quick", "--trial"}
+    if unknown:
+        sys.exit(f"hold_map.py: unknown option(s) {', '.join(sorted(unknown))} "
+                 "(usage: python benchmarks/hold_map.py [--quick] [--trial])")
     main(quick="--quick" in sys.argv, with_trial="--trial" in sys.argv)

@@ -6,8 +6,7 @@ from __future__ import annotations
 import math
 
 from ..model.expressions import one_line
-from ..program.least_squares import riccati_width
-from ..program.predictive import PLAN_ARRAYS
+from ..program.predictive import PLAN_ARRAYS, plan_arrays
 from ..program.sampled import OLDER
 from .c_files import write_controller
 
@@ -143,9 +142,10 @@ def _predictive_parts(upper: str, n: int, options: dict) -> tuple:
                 f"{one_row} at t + j dt (row 0: now; the reference previewed over the "
                 "horizon)")
     ref_short = f"{upper}_PREVIEW rows of {one_row}, at t, t + dt, ..."
-    lengths = {"riccati": f"{upper}_HORIZON * {riccati_width(n)}",
-               "transition": f"{upper}_HORIZON * {n * (n + 1)}",
-               "slopes": f"{upper}_HORIZON * {n}"}
+    # every work array's length is the horizon times its length at horizon 1
+    per_period = {str(a.label): a.shape[0] for a in plan_arrays(1, n)}
+    lengths = {name: f"{upper}_HORIZON * {size}" for name, size in per_period.items()
+               if size != 1}
     members = ("\n    long sample;                  /* samples planned (0: the first) */"
                + "".join(f"\n    double {name}[{lengths.get(name, f'{upper}_HORIZON')}];"
                          + ("   /* the plan, kept; the others: its work */"

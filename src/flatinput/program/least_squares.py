@@ -9,7 +9,8 @@ period k's sensitivity (``transition``, ``slopes``), d_k = u_k - u_{k-1} the pla
 rate (u_{-1} the input held) and delta_{-1} = 0.  It is the normal equations'
 (J^T J + rho D^T D + 1e-12 I) delta = -(J^T r + rho D^T d), J the outputs' Jacobian,
 solved by a Riccati recursion on the state (dx_k, delta_{k-1}): O(N n^3) work and
-O(N n) memory, where J and its normal matrix took O(N^2 n^2 + N^3) and O(N^2).
+N (n + 2) numbers beside the sensitivities, where J and its normal matrix took
+O(N^2 n^2 + N^3) work and 2 N^2 numbers.
 
 The functions give statements on the plan's work arrays (``arrays``: name ->
 IndexedBase, :data:`~flatinput.program.predictive.PLAN_ARRAYS`) and the reference
