@@ -1,21 +1,20 @@
 """The README's pendulum hold map under the continuous and the predictive law.
 
-    python benchmarks/hold_map.py [--quick] [--trial]
+    python benchmarks/hold_map.py [--quick]
 
 The map of the README's sweep (y* = c from rest at y0, c and y0 on 50 points each
 in [-0.9, 0.9], the seed's settings, ``implicit_lookahead``, the compiled kernel)
-under ``feedback`` and under ``predictive`` at horizons 20 (its default, NMPC's),
-30 and 40: tracked runs (the ``tracked`` verdict), the runs that end more than 0.5
-from y* ("run away": y itself leaves), the largest final error and the sweep's wall
-time with its kernel cached.  Then NMPC (the reference engine, its default horizon
-20) on a random sample of the runs the default predictive law does not track, and,
-side by side in the same run, the predictive law's exported C step at each horizon
-(the seed sine, gcc -O2, ``sampled.c_step_s``) and NMPC's median step on the same
-run.  With ``--trial``, also the NumPy trial with a terminal cost
-(``benchmarks/predictive_trial.py --terminal 1``, horizon 20) on the same sample
-and on two sines (settled RMS beside the printed law's).  Needs numba, CasADi and
-gcc; about ten minutes, fifteen with ``--trial`` (``--quick``: a 20 x 20 map and 4
-runs of the sample).  Writes ``benchmarks/out/hold_map.json``.
+under ``feedback``, under ``predictive`` with NMPC's cost alone (``terminal_weight``
+0, horizon 20) and under ``predictive`` with its terminal cost at horizons 20 (the
+default), 30 and 40: tracked runs (the ``tracked`` verdict), the runs that end more
+than 0.5 from y* ("run away": y itself leaves), the largest final error and the
+sweep's wall time with its kernel cached.  Then NMPC (the reference engine, its
+default horizon 20) on a random sample of the runs NMPC's cost alone does not track
+(and of the default's, where it misses any), and, side by side in the same run, the
+predictive law's exported C step at each horizon (the seed sine, gcc -O2,
+``sampled.c_step_s``) and NMPC's median step on the same run.  Needs numba, CasADi
+and gcc; about ten minutes (``--quick``: a 20 x 20 map and 4 runs of each sample).
+Writes ``benchmarks/out/hold_map.json``.
 """
 
 from __future__ import annotations
@@ -65,24 +64,6 @@ def runs_on(design, cases, controller: str = "nmpc") -> list[dict]:
     return out
 
 
-SINES = (("0.5*sin(0.5*t)", [0.2, 0.0, math.pi / 2]), ("0.4*sin(0.7*t)", [0.0, 0.28, math.pi / 2]))
-
-
-def trial(design, cases) -> dict:
-    """The NumPy trial with the terminal cost on the sample, and on SINES beside the
-    printed law's settled RMS."""
-    import predictive_trial
-    from flatinput.laws import registry
-    predictive_trial.TERMINAL = 1.0
-    registry.CONTROLLERS["predictive_trial"] = predictive_trial.PredictiveTrial
-    out: dict = {"holds": runs_on(design, cases, "predictive_trial"), "sines": {}}
-    for reference, x0 in SINES:
-        out["sines"][reference] = {
-            law: fi.simulate(design, reference, x0, 20.0, gains=[2, 6, 4], controller=law)
-            .metrics["rms_error_settled"] for law in ("predictive_trial", "predictive")}
-    return out
-
-
 def steps(horizons) -> dict:
     """The predictive C step at each horizon and NMPC's median step, the seed sine."""
     name, model, settings = next(s for s in SYSTEMS if s[0].startswith("pendulum"))
@@ -98,31 +79,27 @@ def steps(horizons) -> dict:
     return out
 
 
-def main(quick: bool = False, with_trial: bool = False) -> dict:
+def main(quick: bool = False) -> dict:
     design = fi.design(fi.load_model("pendulum"))
     side = 20 if quick else 50
-    laws = {"feedback": ("feedback", {})}
+    laws = {"feedback": ("feedback", {}),
+            "predictive h=20, NMPC's cost": ("predictive", {"terminal_weight": 0.0})}
     laws.update({f"predictive h={h}": ("predictive", {"horizon": h}) for h in HORIZONS})
     results: dict = {"side": side}
     for label, (controller, options) in laws.items():
         row = hold_map(design, side, controller, options)
         results[label] = row
-        print(f"{label:18s} tracked {row['tracked']}/{row['scenarios']}, run away "
+        print(f"{label:29s} tracked {row['tracked']}/{row['scenarios']}, run away "
               f"{row['run_away']}, largest final error {row['largest_final_error']:.3g}, "
               f"{row['seconds_cached']:.1f} s cached", flush=True)
-    missed = results["predictive h=20"]["missed"]
-    sample = random.Random(1).sample(missed, min(len(missed), 4 if quick else 16))
-    results["nmpc_on_missed"] = runs_on(design, sample)
-    tracked = sum(r["tracked"] for r in results["nmpc_on_missed"])
-    print(f"nmpc (horizon 20) on {len(sample)} runs predictive h=20 misses: tracks {tracked}",
-          flush=True)
-    if with_trial:
-        results["trial"] = trial(design, sample)
-        tracked = sum(r["tracked"] for r in results["trial"]["holds"])
-        print(f"the trial with the terminal cost (horizon 20) on them: tracks {tracked}; "
-              "sines' settled RMS (trial, printed law): "
-              + "; ".join(f"{ref} {v['predictive_trial']:.2g}, {v['predictive']:.2g}"
-                          for ref, v in results["trial"]["sines"].items()), flush=True)
+    for label in ("predictive h=20, NMPC's cost", "predictive h=20"):
+        missed = results[label]["missed"]
+        if not missed:
+            continue
+        sample = random.Random(1).sample(missed, min(len(missed), 4 if quick else 16))
+        results[f"nmpc on {label}'s misses"] = runs = runs_on(design, sample)
+        print(f"nmpc (horizon 20) on {len(sample)} runs {label} misses: tracks "
+              f"{sum(r['tracked'] for r in runs)}", flush=True)
     results["steps"] = steps(HORIZONS)
     nmpc_step = results["steps"]["nmpc_step_s"]
     for h in HORIZONS:
@@ -138,8 +115,8 @@ def main(quick: bool = False, with_trial: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    unknown = set(sys.argv[1:]) - {"--quick", "--trial"}
+    unknown = set(sys.argv[1:]) - {"--quick"}
     if unknown:
         sys.exit(f"hold_map.py: unknown option(s) {', '.join(sorted(unknown))} "
-                 "(usage: python benchmarks/hold_map.py [--quick] [--trial])")
-    main(quick="--quick" in sys.argv, with_trial="--trial" in sys.argv)
+                 "(usage: python benchmarks/hold_map.py [--quick])")
+    main(quick="--quick" in sys.argv)

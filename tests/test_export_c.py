@@ -580,12 +580,14 @@ def test_c_sampled_step_matches_the_simulator(tmp_path, model, run, options):
 def _predictive_struct(d, horizon=20):
     """The exported struct of the predictive law: the plain one, the sample count, the
     plan and its work arrays (program/predictive.py's, in their order)."""
-    from flatinput.program.predictive import plan_arrays
+    from flatinput.laws.predictive import PREDICTIVE_OPTIONS
+    from flatinput.program.predictive import plan_arrays, plan_options
     plain = _controller_struct(d.n, d.m, [p.name for p in d.system.parameters])
+    plan = plan_options({**PREDICTIVE_OPTIONS, "horizon": horizon}, d.relative_degree)
 
     class Predictive(ctypes.Structure):
         _fields_ = [*plain._fields_, ("sample", ctypes.c_long),
-                    *((str(a), ctypes.c_double * a.shape[0]) for a in plan_arrays(horizon, d.n))]
+                    *((str(a), ctypes.c_double * a.shape[0]) for a in plan_arrays(plan, d.n))]
     return Predictive
 
 

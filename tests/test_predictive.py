@@ -24,27 +24,35 @@ SENSOR = dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], gains=[2, 6,
 
 
 @pytest.fixture(scope="module")
-def trial_law():
-    """benchmarks/predictive_trial.py's law: the same plan in NumPy, written apart."""
+def trial_module():
+    """benchmarks/predictive_trial.py: the same plan in NumPy, written apart."""
     with pytest.MonkeyPatch.context() as patch:
         patch.syspath_prepend(str(BENCHMARKS))
         spec = importlib.util.spec_from_file_location("predictive_trial",
                                                       BENCHMARKS / "predictive_trial.py")
         module = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(module)
-    return module.PredictiveTrial
+    return module
 
 
-def test_the_printed_plan_is_the_numpy_trials(trial_law, monkeypatch):
-    """The step program's plan (the tangent-linear Jacobian, Cholesky on the normal
-    equations, printed Python) and the trial's (central differences, NumPy's least
-    squares) give the same inputs from the sensor start, to where the Gauss-Newton
-    steps stop lowering the cost (the inputs differ by 8.2e-9 at most, measured:
-    rounding and truncation, in two solvers, at the flat bottom of the cost)."""
-    monkeypatch.setitem(registry.CONTROLLERS, "numpy_trial", trial_law)
+@pytest.mark.parametrize("weight, t_final", [(0.0, 1.5), (1.0, 1.0)])
+def test_the_printed_plan_is_the_numpy_trials(trial_module, monkeypatch, weight, t_final):
+    """The step program's plan (the tangent-linear Jacobian, the Riccati recursion,
+    printed Python) and the trial's (central differences, NumPy's least squares) give
+    the same inputs from the sensor start, to where the Gauss-Newton steps stop
+    lowering the cost, with and without the terminal cost (``--terminal``; the trial
+    writes its terms as more outputs, the plan in the recursion's ends).  Measured:
+    the inputs differ by 8.2e-9 at most without it, by 2.0e-8 with it (rounding and
+    truncation, in two solvers, at the flat bottom of the cost).  With it, from 1.1 s
+    they part by 1e-5 and more: the printed plan stops its steps where they settle
+    (SETTLED) and the trial runs all five; its transient's plan is not unique to that
+    digit (50 steps a sample move u by 0.5 there and leave the settled RMS as it is)."""
+    monkeypatch.setitem(registry.CONTROLLERS, "numpy_trial", trial_module.PredictiveTrial)
+    monkeypatch.setattr(trial_module, "TERMINAL", weight)
     design = cached_design("pendulum")
-    printed = fi.simulate(design, t_final=1.5, controller="predictive", **SENSOR)
-    numpy = fi.simulate(design, t_final=1.5, controller="numpy_trial", **SENSOR)
+    printed = fi.simulate(design, t_final=t_final, controller="predictive",
+                          controller_options={"terminal_weight": weight}, **SENSOR)
+    numpy = fi.simulate(design, t_final=t_final, controller="numpy_trial", **SENSOR)
     assert printed.status == numpy.status == "ok"
     assert np.ptp(printed.u) > 0.1                 # (the plan moves: not a held constant)
     assert np.abs(printed.u - numpy.u).max() < 1e-7
@@ -120,44 +128,52 @@ def test_the_riccati_step_is_the_normal_equations_solution():
     its Gauss-Newton step by the Riccati recursion, against central differences of
     plan_outputs and NumPy's solve of the dense normal equations (J^T J + rho D^T D +
     1e-12 I) delta = -(J^T r + rho D^T d), on a random plan from a point off the
-    reference."""
+    reference; r and J with the terminal term's row (the pendulum has one, Phi_1)."""
     from flatinput.program import python_functions
     from flatinput.program.least_squares import factored, gradient, substituted
     from flatinput.program.nodes import definition
-    from flatinput.program.predictive import PLAN_ARRAYS, _arrays
+    from flatinput.program.predictive import PLAN_ARRAYS, _arrays, terminal_scales
     design = cached_design("pendulum")
     model = numeric_model(design)
     comp = make_compensator("implicit_lookahead", model, 0.1, [2, 6, 4])
     law = registry.CONTROLLERS["predictive"](model, comp, [2, 6, 4], 0.0)
-    functions, horizon, n = law.functions, law.options["horizon"], model.n
-    rate = law.options["input_rate_weight"]
-    work = dict(zip(PLAN_ARRAYS, [np.zeros(a.shape[0]) for a in plan_arrays(horizon, n)]))
+    functions, plan, n = law.functions, law.plan_options, model.n
+    horizon, rate, ends = plan["horizon"], plan["input_rate_weight"], plan["terminal"]
+    assert ends == 1
+    rows = horizon + ends
+    work = dict(zip(PLAN_ARRAYS, [np.zeros(a.shape[0]) for a in plan_arrays(plan, n)]))
     rng = np.random.default_rng(1)
     work["plan"][:] = 0.1 * rng.standard_normal(horizon)
-    previous, x = 0.05, (0.1, 0.0, 1.0)
+    previous, x, dt = 0.05, (0.1, 0.0, 1.0), 0.1
     preview = 0.1 * rng.standard_normal((horizon + 1) * (n + 1))
-    functions["plan_linearised"](*x, work["plan"], 0.1, work["base"], work["transition"],
+    functions["plan_linearised"](*x, work["plan"], dt, work["base"], work["transition"],
                                  work["slopes"])
-    functions["plan_outputs"](*x, work["plan"], 0.1, work["outputs"])
+    functions["plan_outputs"](*x, work["plan"], dt, work["outputs"])
     assert np.array_equal(work["base"], work["outputs"])
-    a = _arrays(horizon, n)
+    a = _arrays(horizon, n, ends)
+    scales = terminal_scales(horizon, plan["terminal_weight"], ends)
     names = ("plan", "gradient", "delta", "riccati", "transition", "slopes", "base")
     step = definition("step", [*(a[k] for k in names), sp.Symbol("previous"),
-                               sp.IndexedBase("preview")],
-                      [*gradient(n, horizon, rate, a, "base"), *factored(n, horizon, rate, a),
-                       *substituted(n, horizon, rate, a, "base"),
+                               sp.IndexedBase("preview"), sp.Symbol("dt")],
+                      [*gradient(n, horizon, rate, a, "base", scales),
+                       *factored(n, horizon, rate, a, scales),
+                       *substituted(n, horizon, rate, a, "base", scales),
                        Return(sp.Symbol("predicted"))])
-    predicted = python_functions([step])["step"](*(work[k] for k in names), previous, preview)
-    jacobian = np.zeros((horizon, horizon))
-    trial, outputs = np.empty(horizon), np.empty(horizon)
+    predicted = python_functions([step])["step"](*(work[k] for k in names), previous, preview,
+                                                 dt)
+    jacobian = np.zeros((rows, horizon))
+    trial, outputs = np.empty(horizon), np.empty(rows)
     for k in range(horizon):
         for sign in (1, -1):
             trial[:] = work["plan"]
             trial[k] += sign * 1e-5
-            functions["plan_outputs"](*x, trial, 0.1, outputs)
+            functions["plan_outputs"](*x, trial, dt, outputs)
             jacobian[:, k] += sign * outputs / 2e-5
-    assert np.abs(np.triu(jacobian, 1)).max() < 1e-12          # no input moves the past
-    residual = work["base"] - preview[n + 1::n + 1]
+    assert np.abs(np.triu(jacobian[:horizon], 1)).max() < 1e-12   # no input moves the past
+    assert np.abs(jacobian[horizon:]).min() > 1e-6       # (every input moves Phi_1(x_N))
+    scale = float(scales[0].subs(sp.Symbol("dt"), dt))
+    target = np.r_[preview[n + 1::n + 1], scale * preview[horizon * (n + 1) + 1]]
+    residual = work["base"] - target
     D = np.eye(horizon) - np.eye(horizon, k=-1)
     rates = D @ work["plan"] - np.eye(horizon)[0] * previous
     half = jacobian.T @ residual + rate * D.T @ rates
@@ -167,6 +183,10 @@ def test_the_riccati_step_is_the_normal_equations_solution():
     assert np.abs(work["delta"] - delta).max() < 1e-6 * np.abs(delta).max()
     assert predicted == pytest.approx(-half @ delta, rel=1e-6)
     assert np.abs(delta).max() > 1e-3                          # (a step that moves)
+    # and the terminal row is its own term: without it the step is another
+    assert np.abs(np.linalg.solve(normal - np.outer(jacobian[horizon], jacobian[horizon]),
+                                  -(half - jacobian[horizon] * residual[horizon]))
+                  - delta).max() > 1e-3 * np.abs(delta).max()
 
 
 def test_det_q_keeps_its_sign_without_the_domain_margin():
@@ -213,7 +233,7 @@ def test_the_tangent_prints_the_models_constant_entries_as_numbers():
     """The pendulum's rhs_tangent: 9 of its 12 entries are numbers in the model (x1' = x2,
     x3' = u), and the printed tangent keeps a variable for the other 3 only."""
     from flatinput.program import python_source
-    from flatinput.program.predictive import plan_tangent
+    from flatinput.program.tangent import plan_tangent
     from flatinput.symbolic.kernels import tangent_constants
     constants = tangent_constants(cached_design("pendulum").system)
     assert sum(c is not None for c in constants) == 9

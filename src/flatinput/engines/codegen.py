@@ -40,7 +40,7 @@ from ..program.records import settings_of
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
 from ..program.prediction import advance, rk4, rounded, score, signum, worst
-from ..program.predictive import predictive_functions
+from ..program.predictive import plan_options, predictive_functions
 from ..program.observer import LoopSensing
 from ..program.sampled import sampled_coefficients, sampled_functions, sampled_prediction
 from ..laws.sampled import sampled_order
@@ -289,8 +289,12 @@ def shaped_options(spec) -> dict | None:
 
 
 def predictive_options(spec) -> dict | None:
-    """The predictive law's options of ``spec`` for the kernel, or None for another law."""
-    return dict(spec.controller_options) if spec.controller == "predictive" else None
+    """The predictive law's options of ``spec`` for the kernel, with its count of
+    terminal terms (:func:`~flatinput.program.predictive.plan_options`), or None for
+    another law."""
+    if spec.controller != "predictive":
+        return None
+    return plan_options(dict(spec.controller_options), spec.design.relative_degree)
 
 
 def sampled_options(spec) -> dict | None:

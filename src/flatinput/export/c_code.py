@@ -50,7 +50,7 @@ from ..symbolic.printers import c_block as _block
 from ..program import c_source
 from ..program.actuator import actuator
 from ..program.prediction import advance
-from ..program.predictive import PLAN_ARRAYS
+from ..program.predictive import PLAN_ARRAYS, plan_options
 from ..program.sampled import OLDER, sampled_coefficients, sampled_prediction
 from ..laws.sampled import sampled_order
 from ..program.shaped import refinement_steps, shaping_offsets
@@ -188,6 +188,8 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     if sampled:
         options = {**options, "order": sampled_order(design, options),
                    "coefficients": sampled_coefficients(lam, dt)}
+    if predictive:
+        options = plan_options(options, design.relative_degree)
     law = options if sampled or shaped or predictive else None
     fields = _field_names(p.name for p in system.parameters)
     upper = prefix.upper()

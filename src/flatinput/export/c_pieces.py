@@ -84,7 +84,8 @@ def search_c(step, fields, prefix: str, p: str, law: str, options: dict,
     called: tuple[str, ...] = (("phi_lower",) if law == "sampled" else
                                ("lower_derivatives", "phi_lower"))
     if law == "predictive":
-        called += ("rhs_tangent", "output_nominal", "output_gradient")
+        called += ("rhs_tangent", "output_nominal", "output_gradient", "terminal_nominal",
+                   "terminal_gradient")
     pieces = [name for name in called if fn[name][1]]
     program = [expression_function(name, fn[name][0], [sp.sympify(e).xreplace(to_fields)
                                                        for e in fn[name][1]], fn[name][2])

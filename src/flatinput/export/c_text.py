@@ -124,6 +124,12 @@ def _shaped_parts(upper: str, n: int, options: dict | None, offsets, steps) -> t
     return shaped_note, ref_text, ref_short, lead_member, shaped_defines
 
 
+def _length(upper: str, per_period: int, extra: int) -> str:
+    """An array length in the header: the horizon times ``per_period``, + ``extra``."""
+    return (f"{upper}_HORIZON" + (f" * {per_period}" if per_period != 1 else "")
+            + (f" + {extra}" if extra else ""))
+
+
 def _predictive_parts(upper: str, n: int, options: dict) -> tuple:
     """What the predictive plan adds to the header: its note, the reference's
     description (the shaped search's preview), the struct members (the plan, its
@@ -136,18 +142,23 @@ def _predictive_parts(upper: str, n: int, options: dict) -> tuple:
             f"refused within {options['domain_margin']:g} of the\n * domain's boundary), "
             f"lowered by {options['iterations']} Gauss-Newton steps a sample "
             f"({options['first_iterations']} at the first)\n * from the better of the "
-            "last plan shifted and the continuous law's own plan.")
+            "last plan shifted and the continuous law's own plan."
+            + (f"\n * The cost has {options['terminal']} terminal term(s) (terminal_weight "
+               f"{options['terminal_weight']:g}): the output\n * derivatives the input does "
+               "not move, at the horizon's end." if options["terminal"] else ""))
     one_row = f"y*, y*', ..., y*^({n})"
     ref_text = (f"ref: {upper}_PREVIEW rows of {n + 1} values, row j holding\n *     "
                 f"{one_row} at t + j dt (row 0: now; the reference previewed over the "
                 "horizon)")
     ref_short = f"{upper}_PREVIEW rows of {one_row}, at t, t + dt, ..."
-    # every work array's length is the horizon times its length at horizon 1
-    per_period = {str(a.label): a.shape[0] for a in plan_arrays(1, n)}
-    lengths = {name: f"{upper}_HORIZON * {size}" for name, size in per_period.items()
-               if size != 1}
+    # every work array's length is the horizon times its length a period, and the
+    # terminal terms' part: from its lengths at horizons 1 and 2
+    one, two = ({str(a.label): a.shape[0] for a in plan_arrays({**options, "horizon": h}, n)}
+                for h in (1, 2))
+    lengths = {name: _length(upper, two[name] - size, 2 * size - two[name])
+               for name, size in one.items()}
     members = ("\n    long sample;                  /* samples planned (0: the first) */"
-               + "".join(f"\n    double {name}[{lengths.get(name, f'{upper}_HORIZON')}];"
+               + "".join(f"\n    double {name}[{lengths[name]}];"
                          + ("   /* the plan, kept; the others: its work */"
                             if name == "plan" else "")
                          for name in PLAN_ARRAYS))

@@ -19,7 +19,7 @@ from .search_pieces import search_namespace
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
-from ..program.predictive import plan_arrays, predictive_functions
+from ..program.predictive import plan_arrays, plan_options, predictive_functions
 from ..symbolic.kernels import tangent_constants
 
 __all__ = ["PredictiveController", "PREDICTIVE_OPTIONS"]
@@ -32,6 +32,7 @@ PREDICTIVE_OPTIONS: dict[str, float] = {
     "iterations": 5,              # Gauss-Newton steps a sample
     "first_iterations": 30,       # at the first sample, from the flat-input law's plan
     "input_rate_weight": 1e-5,    # of (u_j - u_{j-1})^2, the output error's weight 1
+    "terminal_weight": 1.0,       # of the terminal cost (program/predictive.py), 0: none
     "domain_margin": 0.02,        # every predicted sample at least this inside the domain
     "substeps": 2,                # RK4 steps of the prediction over one period
 }
@@ -107,7 +108,9 @@ class PredictiveController(FeedbackController):
         degree = compensator.program_degree
         places = max(degree, 1)
         self._work = (np.empty(places), np.empty(places), np.empty(degree + 1))
-        self._plan = [np.empty(a.shape[0]) for a in plan_arrays(horizon, n)]
+        #: The options the printed plan takes (with its count of terminal terms).
+        self.plan_options = plan_options(self.options, model.design.relative_degree)
+        self._plan = [np.empty(a.shape[0]) for a in plan_arrays(self.plan_options, n)]
         self._preview = np.empty((horizon + 1) * (n + 1))
         self._gains = np.asarray(self.gains, dtype=float)
         self._sample = 0
@@ -115,7 +118,7 @@ class PredictiveController(FeedbackController):
                                      "advance_plan", plan=True)
         #: The printed plan's functions (program/predictive.py) as Python callables.
         self.functions = python_functions(predictive_functions(
-            n, compensator.m, degree, self.options, len(model.design.system.domain),
+            n, compensator.m, degree, self.plan_options, len(model.design.system.domain),
             compensator.root_choice == "lookahead", tangent_constants(model.design.system)),
             namespace)
         self._step = self.functions["plan_step"]

@@ -75,9 +75,11 @@ def _plan_pieces(model) -> dict:
     """The model functions the predictive plan calls beyond a search's."""
     n, margins = model.n, len(model.design.system.domain)
     tangent = model.tangent
-    output = tangent["output_nominal"]
+    output, terminal = tangent["output_nominal"], model.design.relative_degree - 1
     return {"rhs_nominal": undefined(model.nominal_rhs, n),
             "margins_nominal": undefined(model.nominal_margins, margins) if margins else None,
             "rhs_tangent": undefined(tangent["rhs_tangent"], n * (n + 1)),
             "output_gradient": undefined(tangent["output_gradient"], n),
-            "output_nominal": undefined(lambda *x: output(*x)[0], 0)}
+            "output_nominal": undefined(lambda *x: output(*x)[0], 0),
+            "terminal_nominal": undefined(tangent["terminal_nominal"], terminal),
+            "terminal_gradient": undefined(tangent["terminal_gradient"], terminal * n)}

@@ -86,7 +86,8 @@ def controller_step(design, compensator: Compensator, parameters: bool = False,
     them at run time.  With ``predicts`` (a law that predicts on the model, as the
     shaped search does) the prediction functions are there whatever the root choice;
     with ``tangent`` (the predictive plan, differentiated) also ``rhs_tangent``,
-    ``output_nominal`` and ``output_gradient``
+    ``output_nominal``, ``output_gradient``, ``terminal_nominal`` and
+    ``terminal_gradient``
     (:func:`~flatinput.symbolic.kernels.tangent_expressions`).
     An equation solved by Newton gives ``residual`` (its value and derivative in
     u[k]), which the numba kernel prints; the C export refuses it before.
@@ -138,7 +139,7 @@ def controller_step(design, compensator: Compensator, parameters: bool = False,
         if margins:
             functions["margins_nominal"] = (xs, [at(e) for e in margins], False)
     if tangent:
-        for name, exprs in tangent_expressions(system).items():
+        for name, exprs in tangent_expressions(design).items():
             functions[name] = ([*xs, *(["u"] if name == "rhs_tangent" else [])],
                                [at(e, u) for e in exprs], name == "output_nominal")
     return ControllerStep(n, m, degree, compensator.solution, compensator.root_choice,

@@ -68,7 +68,6 @@ def _preview(n: int, options: dict):
     return sp.IndexedBase("preview", shape=((int(options["horizon"]) + 1) * (n + 1),))
 
 
-
 def _window(n: int):
     return sp.IndexedBase("window", shape=(3 * (n + 1),))
 
@@ -104,7 +103,7 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
     if predictive:
         return [*fill, Unpack([_u, _flag], call(
             "plan_step", *x, *hs, _demand, _previous, _dt, preview, _gains, found, ranked, coeff,
-            _limits, *plan_arrays(int(predictive["horizon"]), n), _k))]
+            _limits, *plan_arrays(predictive, n), _k))]
     return [*fill, Unpack([_u, _flag, _lead], call("shaped_step", *x, *hs, _demand, _previous,
                                                    _dt, preview, _gains, _limits, _lead, found,
                                                    ranked, coeff, cand, *constant))]
@@ -334,7 +333,7 @@ class _Loop:
         if self.predictive:
             preview = _preview(self.n, self.predictive)
             work += [Allocate(a, a.shape, empty=True)
-                     for a in (preview, *plan_arrays(int(self.predictive["horizon"]), self.n))]
+                     for a in (preview, *plan_arrays(self.predictive, self.n))]
         if self.sampled:
             window = _window(self.n)
             work += [Allocate(window, window.shape, empty=True), Assignment(_beta, 0.0),

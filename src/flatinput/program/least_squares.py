@@ -2,9 +2,11 @@
 (:mod:`flatinput.program.predictive`): the least squares
 
     min_delta  sum_k (r_k + c_k . dx_{k+1})^2 + rho (d_k + delta_k - delta_{k-1})^2
-               + 1e-12 delta_k^2,      dx_{k+1} = A_k dx_k + b_k delta_k,  dx_0 = 0,
+               + 1e-12 delta_k^2 + sum_i (e_i + g_i . dx_N)^2,
+               dx_{k+1} = A_k dx_k + b_k delta_k,  dx_0 = 0,
 
-r_k the output error at sample k + 1, c_k the output's gradient there, A_k, b_k
+r_k the output error at sample k + 1, c_k the output's gradient there, e_i and g_i
+the terminal terms' residuals and gradients at x_N (``scales``, their count), A_k, b_k
 period k's sensitivity (``transition``, ``slopes``), d_k = u_k - u_{k-1} the plan's
 rate (u_{-1} the input held) and delta_{-1} = 0.  It is the normal equations'
 (J^T J + rho D^T D + 1e-12 I) delta = -(J^T r + rho D^T d), J the outputs' Jacobian,
@@ -18,6 +20,8 @@ IndexedBase, :data:`~flatinput.program.predictive.PLAN_ARRAYS`) and the referenc
 """
 
 from __future__ import annotations
+
+from typing import Sequence
 
 import sympy as sp
 from sympy.codegen.ast import Assignment, For
@@ -49,6 +53,23 @@ def _residual(n: int, arrays: dict, outputs: str, k):
     return arrays[outputs][k] - sp.IndexedBase("preview")[(k + 1) * (n + 1)]
 
 
+def _ends(n: int, horizon: int, arrays: dict, outputs: str, scales: list):
+    """The terminal terms (:func:`~flatinput.program.predictive.terminal_scales`) at
+    x_N: each one's residual e_i (its scaled Phi_i in ``outputs`` less the scaled
+    y*^(i)(t + T)) and gradient g_i (a column), from the arrays."""
+    preview, slopes = sp.IndexedBase("preview"), arrays["slopes"]
+    return [(arrays[outputs][horizon + i] - scale * preview[horizon * (n + 1) + i + 1],
+             sp.Matrix(n, 1, lambda q, _: slopes[(horizon + i) * n + q]))
+            for i, scale in enumerate(scales)]
+
+
+def _at_end(n: int, horizon: int, arrays: dict, outputs: str, scales: list):
+    """sum_i e_i g_i over the terminal terms (:func:`_ends`): the gradient of their
+    half cost in x_N, where the adjoint and the linear part start."""
+    return sum((e * g for e, g in _ends(n, horizon, arrays, outputs, scales)),
+               sp.zeros(n, 1))
+
+
 def _rate(into, arrays: dict, k) -> list:
     """Statements: ``into`` = d_k = u_k - u_{k-1} (u_{-1}: ``previous``, the input held)."""
     plan = arrays["plan"]
@@ -56,10 +77,13 @@ def _rate(into, arrays: dict, k) -> list:
             If(k > 0, [Assignment(into, plan[k] - plan[k - 1])])]
 
 
-def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> list:
-    """gradient = J^T r + rho D^T d (r = ``outputs`` - y*): half the cost's gradient in
-    the plan, J^T r by the adjoint of the sensitivities (lam_{k+1} = r_k c_k +
-    A_{k+1}^T lam_{k+2}; gradient_k = b_k . lam_{k+1})."""
+def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str,
+             scales: Sequence = ()) -> list:
+    """gradient = J^T r + rho D^T d (r = ``outputs`` - y*, with the terminal terms'
+    residuals, ``scales``): half the cost's gradient in the plan, J^T r by the adjoint
+    of the sensitivities (lam_{k+1} = r_k c_k + A_{k+1}^T lam_{k+2}, lam_{N+1} the
+    terminal terms' sum e_i g_i carried through A_N = I; gradient_k = b_k .
+    lam_{k+1})."""
     half, plan = arrays["gradient"], arrays["plan"]
     lam, new = sp.Matrix(sp.symbols(f"lam0:{n}")), sp.Matrix(sp.symbols(f"lamn0:{n}"))
     rate_a, rate_b = sp.symbols("rate_a rate_b")
@@ -67,10 +91,11 @@ def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> l
     k = N - 1 - _I                                     # backward: period k = N - 1 - i
     A_next, _, _ = _period(n, arrays, k + 1)
     _, b, c = _period(n, arrays, k)
+    end = _at_end(n, horizon, arrays, outputs, list(scales))
     return [
-        *(Assignment(lam[q], 0.0) for q in range(n)),
+        *(Assignment(lam[q], end[q]) for q in range(n)),
         For(_I, sp.Range(0, N), [
-            *(Assignment(new[q], 0.0) for q in range(n)),
+            *(Assignment(new[q], lam[q]) for q in range(n)),    # (at k = N - 1: the end's)
             If(k < N - 1, [Assignment(new[q], (A_next.T * lam)[q]) for q in range(n)]),
             *(Assignment(lam[q], new[q] + _residual(n, arrays, outputs, k) * c[q])
               for q in range(n)),
@@ -81,10 +106,11 @@ def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> l
             Assignment(half[k], (b.T * lam)[0] + rho * (rate_a - rate_b))])]
 
 
-def factored(n: int, horizon: int, rate: float, arrays: dict) -> list:
+def factored(n: int, horizon: int, rate: float, arrays: dict, scales: Sequence = ()) -> list:
     """The recursion's quadratic part, backward from the last period: the cost-to-go
-    s^T P s of the state s = (dx_k, delta_{k-1}) (P in scalars, n + 1 square), each
-    period's c_k c_k^T added, then delta_k eliminated: into ``riccati`` its h_k =
+    s^T P s of the state s = (dx_k, delta_{k-1}) (P in scalars, n + 1 square; at
+    x_N the terminal terms' sum g_i g_i^T, ``scales``), each period's c_k c_k^T
+    added, then delta_k eliminated: into ``riccati`` its h_k =
     A_k^T (P_xx b_k + P_xu) and H_k = b_k^T P_xx b_k + 2 b_k^T P_xu + P_uu + rho +
     1e-12, where delta_k = -(h_k . dx_k - rho delta_{k-1} + g_k) / H_k."""
     riccati, width = arrays["riccati"], riccati_width(n)
@@ -97,8 +123,10 @@ def factored(n: int, horizon: int, rate: float, arrays: dict) -> list:
     Pxx, Pxu = P[:n, :n], P[:n, n]
     upper = [(i, j) for i in range(n + 1) for j in range(i, n + 1)]
     new_xx = A.T * M - h * h.T / H
+    end = sum((g * g.T for _, g in _ends(n, horizon, arrays, "base", list(scales))),
+              sp.zeros(n, n))
     return [
-        *(Assignment(P[i, j], 0.0) for i, j in upper),
+        *(Assignment(P[i, j], end[i, j] if j < n else 0.0) for i, j in upper),
         For(_I, sp.Range(0, horizon), [
             *(Assignment(P[i, j], P[i, j] + c[i] * c[j]) for i, j in upper if j < n),
             *(Assignment(q[i], (Pxx * b + Pxu)[i]) for i in range(n)),
@@ -115,11 +143,13 @@ def factored(n: int, horizon: int, rate: float, arrays: dict) -> list:
             Assignment(P[n, n], rho - rho * rho / H)])]
 
 
-def substituted(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -> list:
+def substituted(n: int, horizon: int, rate: float, arrays: dict, outputs: str,
+                scales: Sequence = ()) -> list:
     """delta, the least squares' solution for the residuals of ``outputs`` on the
-    factored recursion (:func:`factored`): the linear part backward (p, each g_k into
-    ``riccati``), then delta forward from s_0 = 0; and (the scalar ``predicted``)
-    -gradient . delta, the Gauss-Newton model's decrease of the cost at delta."""
+    factored recursion (:func:`factored`): the linear part backward (p, from the
+    terminal terms' sum e_i g_i, ``scales``; each g_k into ``riccati``), then delta
+    forward from s_0 = 0; and (the scalar ``predicted``) -gradient . delta, the
+    Gauss-Newton model's decrease of the cost at delta."""
     riccati, delta, half = (arrays[name] for name in ("riccati", "delta", "gradient"))
     width, rho = riccati_width(n), sp.Float(rate)
     p, pn = sp.Matrix(sp.symbols(f"p0:{n}")), sp.Matrix(sp.symbols(f"pn0:{n}"))
@@ -131,8 +161,9 @@ def substituted(n: int, horizon: int, rate: float, arrays: dict, outputs: str) -
     H = riccati[k * width + n]
     Af, bf, _ = _period(n, arrays, _K)
     hf = sp.Matrix(n, 1, lambda i, _: riccati[_K * width + i])
+    end = _at_end(n, horizon, arrays, outputs, list(scales))
     return [
-        *(Assignment(p[i], 0.0) for i in range(n)), Assignment(pu, 0.0),
+        *(Assignment(p[i], end[i]) for i in range(n)), Assignment(pu, 0.0),
         For(_I, sp.Range(0, horizon), [
             *(Assignment(p[i], p[i] + _residual(n, arrays, outputs, k) * c[i])
               for i in range(n)),

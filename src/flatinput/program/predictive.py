@@ -2,11 +2,13 @@
 :class:`~flatinput.laws.predictive.PredictiveController` for the method).
 
 Each sample the law plans the inputs of the next ``horizon`` periods, u_0..u_{N-1},
-to minimise NMPC's cost
+to minimise NMPC's cost and a terminal cost
 
     sum_j (y(t + (j + 1) dt) - y*(t + (j + 1) dt))^2 + rho sum_j (u_j - u_{j-1})^2
+    + sum_i W_i (Phi_i(x_N) - y*^(i)(t + N dt))^2
 
-(u_{-1} the input held, rho the input-rate weight relative to the output's), with
+(u_{-1} the input held, rho the input-rate weight relative to the output's, the
+terminal terms those of :func:`terminal_scales`, none with ``terminal_weight`` 0), with
 y predicted on the nominal model (RK4, ``substeps`` steps a period) and every
 predicted sample more than ``domain_margin`` inside each of the domain's
 inequalities, with det Q's sign kept, as NMPC asks
@@ -14,7 +16,7 @@ inequalities, with det Q's sign kept, as NMPC asks
 inf.  It starts from the better of the last plan shifted by one period and the
 continuous flat-input law's inputs along its own prediction (:func:`law_plan`), and
 takes Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
-prediction itself, by its tangent-linear model (:func:`plan_tangent`,
+prediction itself, by its tangent-linear model (:func:`~.tangent.plan_tangent`,
 :func:`plan_linearised`), the least squares by a Riccati recursion
 (:mod:`~flatinput.program.least_squares`), the best of up to five step lengths
 (halved while that lowers the cost, :data:`GOOD_STEP`), each step projected on the
@@ -28,17 +30,21 @@ arrays ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
 
 from __future__ import annotations
 
+import math
+
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
 from .least_squares import riccati_width, factored, gradient, substituted
-from .nodes import DISCARD, INF, If, Results, Unpack, call, copysign, definition, isfinite, \
+from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, \
     negation, scalars
 from .prediction import worst
 from .shaped import law_input, lower_outputs, preview_demand
+from .tangent import plan_tangent
 
-__all__ = ["predictive_functions", "plan_arrays", "PLAN_ARRAYS", "LINE_SEARCH"]
+__all__ = ["predictive_functions", "plan_arrays", "plan_options", "terminal_scales",
+           "PLAN_ARRAYS", "LINE_SEARCH"]
 
 #: The plan's work arrays, in ``plan_step``'s order: ``plan`` (kept from sample to
 #: sample), then scratch (their lengths: :func:`plan_arrays`).
@@ -75,20 +81,48 @@ GOOD_STEP = 2 / 3
 _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("i", "j", "k"))
 
 
-def _arrays(horizon: int, n: int = 1) -> dict:
+def _arrays(horizon: int, n: int = 1, terminal: int = 0) -> dict:
     """The work arrays of a plan of N = ``horizon`` inputs for n states: N values each,
     each period's one-period sensitivity (n x (n + 1): d x_{j+1} / d (x_j, u_j)) in
-    ``transition``, each predicted output's gradient in x in ``slopes`` and the
-    Riccati recursion's numbers in ``riccati`` (:mod:`.least_squares`)."""
+    ``transition``, the Riccati recursion's numbers in ``riccati``
+    (:mod:`.least_squares`); ``outputs`` and ``base`` hold the N predicted outputs and
+    then the ``terminal`` terms' scaled Phi_i(x_N) (:func:`terminal_scales`), ``slopes``
+    each one's gradient in x."""
     lengths = {"riccati": horizon * riccati_width(n),
-               "transition": horizon * n * (n + 1), "slopes": horizon * n}
+               "transition": horizon * n * (n + 1), "slopes": (horizon + terminal) * n,
+               "outputs": horizon + terminal, "base": horizon + terminal}
     return {name: sp.IndexedBase(name, shape=(lengths.get(name, horizon),))
             for name in PLAN_ARRAYS}
 
 
-def plan_arrays(horizon: int, n: int) -> list:
-    """The plan's work arrays (:data:`PLAN_ARRAYS`) for ``horizon`` and n states."""
-    return list(_arrays(horizon, n).values())
+def plan_arrays(options: dict, n: int) -> list:
+    """The plan's work arrays (:data:`PLAN_ARRAYS`) for n states and the plan's
+    ``options`` (:func:`plan_options`: its ``horizon`` and ``terminal`` terms)."""
+    return list(_arrays(int(options["horizon"]), n, int(options["terminal"])).values())
+
+
+def terminal_scales(horizon: int, weight: float, terminal: int) -> list:
+    """The terminal terms' scales sqrt(W_i), i = 1..``terminal``, as expressions in
+    ``dt``: the plan's cost has W_i (Phi_i(x_N) - y*^(i)(t + T))^2 for each output
+    derivative the input does not move (Phi_1..Phi_{r-1}, r the relative degree), at
+    the horizon's end t + T, T = N dt, with W_i = ``weight`` N T^(2i) / ((i!)^2
+    (2i + 1)): the squared output error that Phi_i's error, held, would leave over
+    another horizon (the integral of (e t^i / i!)^2 over [0, T], per sample).  A plan
+    that ends off the reference's derivatives then costs what it would cost later,
+    so the plan does not end where the output runs away past its horizon."""
+    T = int(horizon) * sp.Symbol("dt")
+    return [sp.Float(math.sqrt(weight * horizon / (2 * i + 1)) / math.factorial(i)) * T ** i
+            for i in range(1, terminal + 1)]
+
+
+def _terminal(n: int, horizon: int, scales: list, into) -> list:
+    """Statements at the plan's last state x_N: into ``into[N:]`` each terminal term's
+    scaled Phi_i (``terminal_nominal``)."""
+    if not scales:
+        return []
+    x, phi = scalars("x", n), scalars("phi", len(scales))
+    return [Unpack(phi, call("terminal_nominal", *x)),
+            *(Assignment(into[horizon + i], scale * phi[i]) for i, scale in enumerate(scales))]
 
 
 def _sampled(n: int, horizon: int, margin: float) -> list:
@@ -103,11 +137,12 @@ def _sampled(n: int, horizon: int, margin: float) -> list:
             Assignment(outputs[_J], call("output_nominal", *x))]
 
 
-def plan_outputs(n: int, horizon: int, margin: float) -> FunctionDefinition:
+def plan_outputs(n: int, horizon: int, margin: float, scales: list) -> FunctionDefinition:
     """``plan_outputs(x.., plan, dt, outputs)``: the smallest margin beyond ``margin``
     along the plan (:func:`~flatinput.program.prediction.worst` with ``beyond``, det
     Q's sign as at x: positive where the plan keeps the domain) and, into ``outputs``,
-    y at t + dt, ..., t + N dt (:func:`_sampled`)."""
+    y at t + dt, ..., t + N dt (:func:`_sampled`), then the terminal terms
+    (:func:`_terminal`)."""
     x = scalars("x", n)
     dt, sign, least = sp.symbols("dt sign least")
     arrays = _arrays(horizon)
@@ -116,18 +151,23 @@ def plan_outputs(n: int, horizon: int, margin: float) -> FunctionDefinition:
             For(_J, sp.Range(0, horizon), [
                 Unpack(x, call("advance_plan", *x, plan[_J], dt)),
                 *_sampled(n, horizon, margin)]),
+            *_terminal(n, horizon, scales, outputs),
             Return(least)]
     return definition("plan_outputs", [*x, plan, dt, outputs], body)
 
 
-def plan_sum(n: int, horizon: int, rate: float) -> FunctionDefinition:
-    """``plan_sum(plan, previous, preview, outputs)``: the cost of a plan whose
-    outputs are ``outputs``, inf where it is not finite."""
+def plan_sum(n: int, horizon: int, rate: float, scales: list) -> FunctionDefinition:
+    """``plan_sum(plan, previous, dt, preview, outputs)``: the cost of a plan whose
+    outputs are ``outputs`` (with the terminal terms', :func:`terminal_scales`), inf
+    where it is not finite."""
     previous, cost, error, last = sp.symbols("previous cost error last")
     arrays = _arrays(horizon)
     plan, outputs = arrays["plan"], arrays["outputs"]
     preview = sp.IndexedBase("preview")
-    body = [Assignment(cost, 0.0), Assignment(last, previous),
+    ends = [outputs[horizon + i] - scale * preview[horizon * (n + 1) + i + 1]
+            for i, scale in enumerate(scales)]
+    body = [Assignment(cost, sum((e * e for e in ends), sp.Float(0.0))),
+            Assignment(last, previous),
             For(_J, sp.Range(0, horizon), [
                 Assignment(error, outputs[_J] - preview[(_J + 1) * (n + 1)]),
                 Assignment(cost, cost + error * error
@@ -135,7 +175,7 @@ def plan_sum(n: int, horizon: int, rate: float) -> FunctionDefinition:
                 Assignment(last, plan[_J])]),
             If(negation(isfinite(cost)), [Return(INF)]),
             Return(cost)]
-    return definition("plan_sum", [plan, previous, preview, outputs], body)
+    return definition("plan_sum", [plan, previous, sp.Symbol("dt"), preview, outputs], body)
 
 
 def plan_cost(n: int, horizon: int) -> FunctionDefinition:
@@ -147,90 +187,41 @@ def plan_cost(n: int, horizon: int) -> FunctionDefinition:
     plan, outputs = arrays["plan"], arrays["outputs"]
     preview = sp.IndexedBase("preview")
     body = [If(negation(call("plan_outputs", *x, plan, dt, outputs) > 0), [Return(INF)]),
-            Return(call("plan_sum", plan, previous, preview, outputs))]
+            Return(call("plan_sum", plan, previous, dt, preview, outputs))]
     return definition("plan_cost", [*x, plan, previous, dt, preview, outputs], body)
 
 
-def plan_tangent(n: int, substeps: int, constants=None) -> FunctionDefinition:
-    """``plan_tangent(x.., u, dt, transition, offset)``: the state after holding u for
-    dt on the nominal model (the RK4 steps of ``advance_plan``), and, into
-    ``transition[offset:]`` row by row, its derivative in (x, u): the exact derivative
-    of those RK4 steps (each stage differentiated, ``rhs_tangent`` the right-hand
-    side's Jacobian in (x, u), n rows of n + 1).  ``constants``: that Jacobian's
-    entries that are numbers in the model (:func:`~flatinput.symbolic.kernels.
-    tangent_constants`), printed as numbers, so that its zeros cost nothing (most of
-    a chain of integrators': the pendulum's 12 entries hold 9)."""
-    x, u, dt, offset = scalars("x", n), sp.Symbol("u"), sp.Symbol("dt"), \
-        sp.Symbol("offset", integer=True)
-    h, half = sp.Symbol("step"), sp.Symbol("half")
-    width = n + 1
-    constants = constants or (None,) * (n * width)
-    s = [scalars(f"s{r}", width) for r in range(n)]          # the sensitivity, n x (n + 1)
-    k = [scalars(f"k{stage}", n) for stage in range(4)]
-    f = [[sp.Symbol(f"f{stage}_{i}") if c is None else
-          sp.Integer(int(c)) if float(c).is_integer() else sp.Float(c)
-          for i, c in enumerate(constants)] for stage in range(4)]
-    transition = sp.IndexedBase("transition", shape=(n * width,))
-    body = [Assignment(h, dt / int(substeps)), Assignment(half, sp.Float(0.5) * h),
-            *(Assignment(s[r][c], sp.Float(1.0 if r == c else 0.0))
-              for r in range(n) for c in range(width))]
-    step: list = []
-    d: list = []                 # each stage's derivative: a variable, or a number
-    for stage, weight in enumerate((None, half, half, h)):
-        at = x if weight is None else [a + weight * b for a, b in zip(x, k[stage - 1])]
-        moved = s if weight is None else [[s[r][c] + weight * d[stage - 1][r][c]
-                                           for c in range(width)] for r in range(n)]
-        step += [Unpack(k[stage], call("rhs_nominal", *at, u)),
-                 Unpack([v if c is None else DISCARD for v, c in zip(f[stage], constants)],
-                        call("rhs_tangent", *at, u))]
-        d.append([])
-        for r in range(n):
-            d[stage].append([])
-            for c in range(width):
-                value = sum((f[stage][r * width + q] * moved[q][c] for q in range(n)),
-                            sp.Integer(0)) + (f[stage][r * width + n] if c == n else 0)
-                if value.is_number:
-                    d[stage][r].append(value)
-                else:
-                    d[stage][r].append(sp.Symbol(f"d{stage}_{r}_{c}"))
-                    step.append(Assignment(d[stage][r][c], value))
-    step += [Assignment(s[r][c], s[r][c] + h / 6 * (d[0][r][c] + 2 * d[1][r][c]
-                                                    + 2 * d[2][r][c] + d[3][r][c]))
-             for r in range(n) for c in range(width)
-             if any(d[stage][r][c] != 0 for stage in range(4))]    # (else it stays)
-    step += [Assignment(a, a + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4))
-             for a, b1, b2, b3, b4 in zip(x, *k)]
-    body += [For(_I, sp.Range(0, int(substeps)), step),
-             *(Assignment(transition[offset + r * width + c], s[r][c])
-               for r in range(n) for c in range(width)),
-             Results(x)]
-    return definition("plan_tangent", [*x, u, dt, transition, offset], body)
-
-
-def plan_linearised(n: int, horizon: int) -> FunctionDefinition:
+def plan_linearised(n: int, horizon: int, scales: list) -> FunctionDefinition:
     """``plan_linearised(x.., plan, dt, base, transition, slopes)``: into ``base`` the
     plan's outputs y_1..y_N, into ``transition`` each period's sensitivity A_j, b_j
-    (:func:`plan_tangent`) and into ``slopes`` the output's gradient c_j at x_{j+1}
-    (``output_gradient``): the plan's Jacobian dy_{i+1} / du_k = c_i A_i ... A_{k+1}
-    b_k in factors, which the Riccati recursion takes as they are
-    (:mod:`~flatinput.program.least_squares`); returns 0."""
+    (:func:`~.tangent.plan_tangent`) and into ``slopes`` the output's gradient c_j at
+    x_{j+1} (``output_gradient``): the plan's Jacobian dy_{i+1} / du_k = c_i A_i ...
+    A_{k+1} b_k in factors, which the Riccati recursion takes as they are
+    (:mod:`~flatinput.program.least_squares`); then the terminal terms' values and
+    gradients at x_N (``terminal_gradient``, scaled by ``scales``); returns 0."""
     x, c = scalars("x", n), scalars("c", n)
     dt = sp.Symbol("dt")
     a = _arrays(horizon, n)
     plan, base, transition, slopes = (a[name] for name in ("plan", "base", "transition",
                                                            "slopes"))
     size = n * (n + 1)
+    ends = scalars("e", n * len(scales))
     body = [For(_J, sp.Range(0, horizon), [
                 Unpack(x, call("plan_tangent", *x, plan[_J], dt, transition, _J * size)),
                 Assignment(base[_J], call("output_nominal", *x)),
                 Unpack(c, call("output_gradient", *x)),
                 *(Assignment(slopes[_J * n + q], c[q]) for q in range(n))]),
-            Return(0.0)]
+            *_terminal(n, horizon, scales, base)]
+    if scales:
+        body += [Unpack(ends, call("terminal_gradient", *x)),
+                 *(Assignment(slopes[(horizon + i) * n + q], scale * ends[i * n + q])
+                   for i, scale in enumerate(scales) for q in range(n))]
+    body.append(Return(0.0))
     return definition("plan_linearised", [*x, plan, dt, base, transition, slopes], body)
 
 
 def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool,
-             margin: float) -> FunctionDefinition:
+             margin: float, scales: list) -> FunctionDefinition:
     """``law_plan(x.., h.., previous, dt, preview, gains, found, ranked, coeff, limits,
     plan, outputs)``: into ``plan``, the inputs of the continuous flat-input law along
     its own nominal prediction (:func:`~flatinput.program.shaped.law_input`; with
@@ -264,6 +255,7 @@ def law_plan(n: int, m: int, degree: int, horizon: int, lookahead: bool,
                 *_sampled(n, horizon, margin),
                 *shift,
                 Assignment(previous, chosen)]),
+            *_terminal(n, horizon, scales, outputs),
             Return(least)]
     return definition("law_plan", [*x, *h, previous, dt, preview, gains, found, ranked, coeff,
                                    LIMITS, plan, outputs], body)
@@ -283,7 +275,7 @@ def _copy(to, source, horizon: int) -> For:
 
 
 def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
-              iterations: tuple[int, int]) -> FunctionDefinition:
+              iterations: tuple[int, int], scales: list) -> FunctionDefinition:
     """``plan_step(x.., h.., demand, previous, dt, preview, gains, found, ranked, coeff,
     limits, plan.., sample)``: ``(u, flag)``, the first input of the plan after the
     Gauss-Newton steps (module docstring; ``iterations`` = (at the first sample, at
@@ -314,13 +306,14 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
         Assignment(best, INF),        # (the law's plan, costed from its own prediction)
         If(call("law_plan", *x, *h, previous, dt, preview, gains, found, ranked, coeff, LIMITS,
                 plan, outputs) > 0,
-           [Assignment(best, call("plan_sum", plan, previous, preview, outputs))]),
+           [Assignment(best, call("plan_sum", plan, previous, dt, preview, outputs))]),
         If(shifted < best, [_copy(plan, trial, N), Assignment(best, shifted)]),
         For(it, sp.Range(0, count), [
             If(negation(isfinite(best)), [break_]),
             call("plan_linearised", *x, plan, dt, base, a["transition"], a["slopes"]),
-            *gradient(n, horizon, rate, a, "base"), *factored(n, horizon, rate, a),
-            *substituted(n, horizon, rate, a, "base"),
+            *gradient(n, horizon, rate, a, "base", scales),
+            *factored(n, horizon, rate, a, scales),
+            *substituted(n, horizon, rate, a, "base", scales),
             # converged: the step's predicted decrease is rounding
             If(negation(predicted > sp.Float(DECREASE) * best), [break_]),
             # the best of the step's lengths 1, 1/2, ..., where it lowers the cost: halved
@@ -345,8 +338,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             If(cost - best < sp.Float(SETTLED) * best, [break_]),
             # settled, by the next step's decrease on this step's Jacobian (the outputs
             # are the plan's where the last length tried was taken): no new Jacobian
-            If(sp.Eq(fresh, 1), [*gradient(n, horizon, rate, a, "outputs"),
-                                 *substituted(n, horizon, rate, a, "outputs"),
+            If(sp.Eq(fresh, 1), [*gradient(n, horizon, rate, a, "outputs", scales),
+                                 *substituted(n, horizon, rate, a, "outputs", scales),
                                  If(predicted < sp.Float(NEXT_SETTLED) * best, [break_])])]),
         If(isfinite(best), [Results([plan[0], OK])]),
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
@@ -359,23 +352,38 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
     return definition("plan_step", parameters, body)
 
 
+def plan_options(options: dict, relative_degree: int) -> dict:
+    """The options the plan's functions take: the predictive law's ``options`` with
+    ``terminal``, how many terminal terms the plan has (:func:`terminal_scales`): one
+    for each output derivative the input does not move, Phi_1..Phi_{r-1}, none with
+    ``terminal_weight`` 0."""
+    count = max(int(relative_degree) - 1, 0) if float(options["terminal_weight"]) > 0 else 0
+    return {**options, "terminal": count}
+
+
 def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int,
                          lookahead: bool, constants=None) -> list:
     """``plan_outputs``, ``plan_sum``, ``plan_cost``, ``law_plan`` and ``plan_step`` for
     the predictive law's options (``horizon``, ``input_rate_weight`` relative to the
-    output's, ``domain_margin``, ``first_iterations``, ``iterations``, ``substeps``), with
+    output's, ``terminal_weight``, ``domain_margin``, ``first_iterations``,
+    ``iterations``, ``substeps``, and ``terminal``, :func:`plan_options`), with
     ``worst_beyond`` (``margins``: the domain's inequalities), ``plan_tangent`` and
     ``plan_linearised``; the caller supplies ``advance_plan``, the model's ``det_q``,
     ``margins_nominal``, ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``,
-    ``output_gradient`` (:func:`~flatinput.symbolic.kernels.tangent_expressions`),
-    ``phi_lower``, ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses
-    its root by lookahead (:func:`law_plan`); ``constants``: the entries of
-    ``rhs_tangent`` that are numbers (:func:`plan_tangent`)."""
+    ``output_gradient`` and, with terminal terms, ``terminal_nominal`` and
+    ``terminal_gradient``
+    (:func:`~flatinput.symbolic.kernels.tangent_expressions`), ``phi_lower``,
+    ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses its root by
+    lookahead (:func:`law_plan`); ``constants``: the entries of ``rhs_tangent`` that
+    are numbers (:func:`plan_tangent`)."""
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
-    return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin),
-            plan_sum(n, horizon, rate), plan_cost(n, horizon),
-            plan_tangent(n, int(options["substeps"]), constants), plan_linearised(n, horizon),
-            law_plan(n, m, degree, horizon, lookahead, margin),
-            plan_step(n, m, degree, horizon, rate, iterations)]
+    scales = terminal_scales(horizon, float(options["terminal_weight"]),
+                             int(options["terminal"]))
+    return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin, scales),
+            plan_sum(n, horizon, rate, scales), plan_cost(n, horizon),
+            plan_tangent(n, int(options["substeps"]), constants),
+            plan_linearised(n, horizon, scales),
+            law_plan(n, m, degree, horizon, lookahead, margin, scales),
+            plan_step(n, m, degree, horizon, rate, iterations, scales)]

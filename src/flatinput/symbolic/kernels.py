@@ -51,17 +51,27 @@ def kernel_expressions(design) -> dict:
             "lie_n": design.drift_lie_derivative, "alpha": design.alpha}
 
 
-def tangent_expressions(system) -> dict:
+def _rhs_tangent(system) -> list:
+    """The right-hand side's Jacobian in (x, u), n rows of n + 1."""
+    return [sp.diff(f, v) for f in system.dynamics for v in [*system.states, system.input]]
+
+
+def tangent_expressions(design) -> dict:
     """What a plan is differentiated by (:func:`flatinput.program.predictive.plan_tangent`),
     by the name the step program calls it: ``rhs_tangent``, the right-hand side's
     Jacobian in (x, u), n rows of n + 1 (df_i/dx_0, ..., df_i/dx_{n-1}, df_i/du), a
-    function of (x, u); ``output_nominal``, h(x), and ``output_gradient``, its gradient,
-    functions of x."""
+    function of (x, u); ``output_nominal``, h(x), and ``output_gradient``, its gradient;
+    ``terminal_nominal``, the output derivatives the input does not move,
+    Phi_1..Phi_{r-1} (r the relative degree), and ``terminal_gradient``, their
+    gradients row by row (the plan's terminal cost), functions of x."""
+    system = design.system
     states = list(system.states)
-    return {"rhs_tangent": [sp.diff(f, v) for f in system.dynamics
-                            for v in [*states, system.input]],
+    terminal = design.output_derivatives[1:design.relative_degree]
+    return {"rhs_tangent": _rhs_tangent(system),
             "output_nominal": [system.output],
-            "output_gradient": [sp.diff(system.output, v) for v in states]}
+            "output_gradient": [sp.diff(system.output, v) for v in states],
+            "terminal_nominal": list(terminal),
+            "terminal_gradient": [sp.diff(e, v) for e in terminal for v in states]}
 
 
 def tangent_constants(system) -> tuple:
@@ -69,8 +79,7 @@ def tangent_constants(system) -> tuple:
     in the model itself (its parameters kept as symbols, so that every engine and
     the C export, whose parameters are read at run time, agree), as floats; None
     for the others."""
-    return tuple(float(e) if e.is_number else None
-                 for e in tangent_expressions(system)["rhs_tangent"])
+    return tuple(float(e) if e.is_number else None for e in _rhs_tangent(system))
 
 
 class NumericModel(Derived):
@@ -190,7 +199,7 @@ class NumericModel(Derived):
         return {name: scalar_function(exprs, [*system.states, *([system.input] if name ==
                                                                  "rhs_tangent" else [])],
                                       system.nominal)
-                for name, exprs in tangent_expressions(system).items()}
+                for name, exprs in tangent_expressions(self.design).items()}
 
     @cached_property
     def _predictions(self) -> dict:
