@@ -48,8 +48,8 @@ def test_nmpc_tracks_where_the_flat_input_laws_are_refused(motor):
     with pytest.raises(fi.UnobservableError):
         fi.simulate(motor, "5", [0.0, 0.0], **RUN)          # the default law, from the system
     d = fi.design(motor, require_flat_input=False)
-    with pytest.raises(fi.DesignError, match=r"default controller \(auto: sampled or "
-                                             r"feedback\) needs a flat input; "
+    with pytest.raises(fi.DesignError, match=r"default controller \(auto: sampled, "
+                                             r"predictive or feedback\) needs a flat input; "
                                              "these do not: .*nmpc"):
         fi.simulate(d, "5", [0.0, 0.0], **RUN)
     linear = fi.simulate(d, "5", [0.0, 0.0], controller="linear", **RUN)

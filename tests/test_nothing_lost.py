@@ -60,7 +60,7 @@ def test_a_scenario_that_divides_by_zero_is_its_own_row_on_every_engine(dividing
         others = np.delete(np.arange(40), 20)
         assert set(table["status"][others]) == {"ok"}
         assert np.all(table["duration"][others] == 5.0)
-        assert np.all(table["final_error"][others] > 0.01)    # they ran: y moved from 0.2
+        assert np.all(table["rms_error"][others] > 0.01)      # they ran: y moved from 0.2
 
 
 def test_extreme_starts_and_demands_agree_on_every_engine(pendulum):

@@ -40,7 +40,8 @@ def test_the_printed_plan_is_the_numpy_trials(trial_module, monkeypatch, weight,
     """The step program's plan (the tangent-linear Jacobian, the Riccati recursion,
     printed Python) and the trial's (central differences, NumPy's least squares) give
     the same inputs from the sensor start, to where the Gauss-Newton steps stop
-    lowering the cost, with and without the terminal cost (``--terminal``; the trial
+    lowering the cost (at most the trial's five a sample), with and without the
+    terminal cost (``--terminal``; the trial
     writes its terms as more outputs, the plan in the recursion's ends).  Measured:
     the inputs differ by 8.2e-9 at most without it, by 2.0e-8 with it (rounding and
     truncation, in two solvers, at the flat bottom of the cost).  With it, from 1.1 s
@@ -50,8 +51,9 @@ def test_the_printed_plan_is_the_numpy_trials(trial_module, monkeypatch, weight,
     monkeypatch.setitem(registry.CONTROLLERS, "numpy_trial", trial_module.PredictiveTrial)
     monkeypatch.setattr(trial_module, "TERMINAL", weight)
     design = cached_design("pendulum")
+    steps = {"first_iterations": trial_module.FIRST, "iterations": trial_module.LATER}
     printed = fi.simulate(design, t_final=t_final, controller="predictive",
-                          controller_options={"terminal_weight": weight}, **SENSOR)
+                          controller_options={"terminal_weight": weight, **steps}, **SENSOR)
     numpy = fi.simulate(design, t_final=t_final, controller="numpy_trial", **SENSOR)
     assert printed.status == numpy.status == "ok"
     assert np.ptp(printed.u) > 0.1                 # (the plan moves: not a held constant)

@@ -103,7 +103,7 @@ def test_the_same_export_again_writes_the_same_files_without_sympy(folder):
     work, cache = folder
     code, out, imported, files = _export(work)
     assert code == 0 and imported and len(files) == 2 and b"model_controller_step" in files[1]
-    assert out.endswith("model_controller.c (controller: feedback)\n")   # auto's choice
+    assert out.endswith("model_controller.c (controller: predictive)\n")  # auto's choice
     shutil.rmtree(work / "out")                           # written again, from the record
     assert _export(work) == (code, out, False, files)
     with open(work / "model.yaml", "a") as model:        # the same model, other bytes
@@ -115,7 +115,7 @@ def test_the_same_export_again_writes_the_same_files_without_sympy(folder):
 
 # a hold that does not track in 4 s: its warnings are the loop's probes, after the run
 SIMULATE = ["simulate", "model.yaml", "--reference", "0.9", "--x0", "-0.9,0,pi/2",
-            "--gains", "2,6,4", "--t-final", "4", "--engine", "numba",
+            "--gains", "2,6,4", "--t-final", "4", "--engine", "numba", "--controller", "feedback",
             "--csv", "run.csv", "--json", "run.json"]
 
 

@@ -230,19 +230,22 @@ def test_simulate_on_the_command_line_with_either_engine(tmp_path):
 
 def test_the_default_is_the_sampled_law_where_the_relative_degree_is_regular(pendulum):
     """``auto``: maglev (regular) runs the sampled law, to its accuracy, and says so;
-    the pendulum (singular at u = 0) the continuous law; so does a regular plant whose
-    poles have no real one; a law's options need the law named."""
+    the pendulum (singular at u = 0) the predictive law, and so does a regular plant
+    whose poles have no real one (the sampled law needs one); the ball and beam, whose
+    det Q also vanishes on the domain, the continuous law; a law's options need the
+    law named."""
     from flatinput.errors import OptionError
     from flatinput.laws.registry import default_controller
     maglev, tanks = design_of("maglev"), design_of("twotank")
     run = fi.simulate(maglev, **MAGLEV)
     assert run.settings["controller"] == "sampled"
     assert run.metrics["rms_error_settled"] == settled(maglev, "sampled", MAGLEV) < 1e-6
-    assert default_controller(pendulum, [2, 6, 4]) == "feedback"
+    assert default_controller(pendulum, [2, 6, 4]) == "predictive"
     seed = fi.simulate(pendulum, "0.3", [0.2, 0, math.pi / 2], 4.0, gains=[2, 6, 4])
-    assert seed.settings["controller"] == "feedback"
+    assert seed.settings["controller"] == "predictive" and seed.status == "ok"
     assert default_controller(tanks, [2.0, 3.0]) == "sampled"         # poles -1, -2
-    assert default_controller(tanks, [2.0, 2.0]) == "feedback"        # poles -1 +- 1j
+    assert default_controller(tanks, [2.0, 2.0]) == "predictive"      # poles -1 +- 1j
+    assert default_controller(cached_design("ballbeam"), [1, 4, 6, 4]) == "feedback"
     with pytest.raises(OptionError, match="name it") as error:
         fi.simulate(maglev, controller_options={"substeps": 4}, **MAGLEV)
     assert error.value.field == "controller_options"
@@ -266,13 +269,13 @@ def test_the_default_on_a_model_of_ones_own():
 def test_the_default_comparison_shows_the_default_law(pendulum):
     """compare's default set, on a design: the sampled law first on a regular plant (the
     law a run naming none runs there), without ``paper`` where m != 1 (maglev, m = 0,
-    failed at once before); on the pendulum as it is (feedback is in it already); a set
-    the user names is left as it is."""
+    failed at once before); the predictive law first on the pendulum; a set the user
+    names is left as it is."""
     from flatinput.studies.compare import DEFAULT_CONTROLLERS, default_set, parse_controller
     maglev, motor = design_of("maglev"), design_of("dcmotor_field")
     assert default_set(motor, DEFAULT_CONTROLLERS) == ["sampled", *DEFAULT_CONTROLLERS]
     assert default_set(maglev, DEFAULT_CONTROLLERS) == [
         "sampled", *(spec for spec in DEFAULT_CONTROLLERS if spec != "feedback:paper")]
-    assert default_set(pendulum, DEFAULT_CONTROLLERS) == list(DEFAULT_CONTROLLERS)
+    assert default_set(pendulum, DEFAULT_CONTROLLERS) == ["predictive", *DEFAULT_CONTROLLERS]
     assert default_set(maglev, ["nmpc"]) == ["nmpc"]
     assert parse_controller("auto") == {"controller": "auto"}     # compare takes it too

@@ -171,16 +171,20 @@ def _add_export_command(commands) -> None:
     exp.add_argument("--controller", default=DEFAULT_CONTROLLER,
                      choices=[DEFAULT_CONTROLLER,
                               *(k for k, cls in CONTROLLERS.items() if "c" in cls.exports)],
-                     help="auto (the default: sampled, or feedback where the relative "
-                          "degree is singular on the domain), sampled (its step takes the "
-                          "reference at t, t + dt/2, t + dt), feedback, shaped (the demand "
+                     help="auto (the default: sampled; predictive where the relative "
+                          "degree is singular on the domain; feedback where det Q vanishes "
+                          "there too), sampled (its step takes the reference at t, "
+                          "t + dt/2, t + dt), predictive (its step takes the reference "
+                          "previewed over the horizon), feedback, shaped (the demand "
                           "shaped by a rollout search; its step takes the reference "
-                          "previewed over the horizon), or inversion (tables for one "
+                          "previewed too), or inversion (tables for one "
                           "reference: --transition or --reference, and --t-final)")
     exp.add_argument("--controller-options", metavar="NAME=V,...",
-                     help="the shaped controller's options, baked into the code: horizon "
+                     help="the law's options, baked into the code; shaped: horizon "
                           "(20), delta (1), substeps (1), domain_margin (0.02), root_margin "
-                          "(0.5)")
+                          "(0.5); predictive: horizon (20), iterations (10), "
+                          "first_iterations (30), input_rate_weight (1e-5), terminal_weight "
+                          "(1), domain_margin (0.02), substeps (2)")
     exp_target = exp.add_mutually_exclusive_group()
     exp_target.add_argument("--transition", metavar="FROM,TO,DURATION[,T0]",
                             help="inversion: a rest-to-rest move of y starting at T0 (0)")
@@ -241,11 +245,12 @@ def _add_loop_options(sim) -> None:
                        help="error-dynamics poles (default all at -1), as --poles=-1+1j,-1-1j,-2")
     sim.add_argument("--controller", choices=[DEFAULT_CONTROLLER, *CONTROLLERS],
                      default=DEFAULT_CONTROLLER,
-                     help="auto (the default: sampled, u[k] by what holding it does, or "
-                          "feedback where the relative degree is singular on the domain), "
-                          "sampled, feedback (the demand at t_k), feedforward, shaped "
-                          "(feedback with the demand shaped by a rollout search), nmpc, or "
-                          "a baseline")
+                     help="auto (the default: sampled, u[k] by what holding it does; "
+                          "predictive, NMPC's plan, where the relative degree is singular "
+                          "on the domain; feedback where det Q vanishes there too), "
+                          "sampled, predictive, feedback (the demand at t_k), feedforward, "
+                          "shaped (feedback with the demand shaped by a rollout search), "
+                          "nmpc, or a baseline")
     sim.add_argument("--compensator", choices=tuple(COMPENSATORS), default=DEFAULT_COMPENSATOR,
                      help="the dynamic compensator (default %(default)s, the most tracked "
                           "cases of the public grid; paper is the seed's rule)")

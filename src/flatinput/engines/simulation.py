@@ -76,10 +76,10 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
         at every step.
     controller : str
         A key of :data:`~flatinput.laws.registry.CONTROLLERS`: ``"sampled"`` (u[k] by
-        what holding it does), ``"feedback"`` (the demand at t_k), ``"shaped"``,
-        ``"feedforward"``, a baseline (these record u_f = 0), ``"nmpc"``, ...; or
-        ``"auto"``, the default: ``"sampled"``, or ``"feedback"`` where the relative
-        degree is singular on the domain (:func:`~flatinput.laws.registry.default_controller`;
+        what holding it does), ``"predictive"``, ``"feedback"`` (the demand at t_k),
+        ``"shaped"``, ``"feedforward"``, a baseline (these record u_f = 0), ``"nmpc"``,
+        ...; or ``"auto"``, the default, which the design chooses
+        (:func:`~flatinput.laws.registry.default_controller`; the run's
         ``settings["controller"]`` says which ran).
     compensator : str
         Discrete compensator rule, a key of
@@ -161,10 +161,9 @@ def simulate(design: "FlatInputDesign | System | str", reference, x0: Sequence[f
     --------
     >>> from flatinput import design, load_model
     >>> d = design(load_model("pendulum"))
-    >>> r = simulate(d, "0.3", [0.2, 0, 1.5707963], 20.0, gains=[2, 6, 4],
-    ...              compensator="exact")
-    >>> r.status, round(r.metrics["final_error"], 4)
-    ('ok', 0.0)
+    >>> r = simulate(d, "0.3", [0.2, 0, 1.5707963], 20.0, gains=[2, 6, 4])
+    >>> r.settings["controller"], r.status, round(r.metrics["final_error"], 4)
+    ('predictive', 'ok', 0.0)
     """
     design = as_design(design, needs_flat_input(controller))
     if plant_parameters is not None and not isinstance(plant_parameters, Mapping):

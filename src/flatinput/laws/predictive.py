@@ -29,7 +29,7 @@ __all__ = ["PredictiveController", "PREDICTIVE_OPTIONS"]
 #: its prediction at dt / 2).
 PREDICTIVE_OPTIONS: dict[str, float] = {
     "horizon": 20,                # samples planned
-    "iterations": 5,              # Gauss-Newton steps a sample
+    "iterations": 10,             # Gauss-Newton steps a sample at most (most settle in 1-2)
     "first_iterations": 30,       # at the first sample, from the flat-input law's plan
     "input_rate_weight": 1e-5,    # of (u_j - u_{j-1})^2, the output error's weight 1
     "terminal_weight": 1.0,       # of the terminal cost (program/predictive.py), 0: none

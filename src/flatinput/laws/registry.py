@@ -43,7 +43,7 @@ CONTROLLERS: dict[str, type[ControlLaw]] = {"feedback": FeedbackController,
 DEFAULT_CONTROLLER = "auto"
 
 #: The laws ``auto`` may stand for.
-AUTO_LAWS = ("sampled", "feedback")
+AUTO_LAWS = ("sampled", "predictive", "feedback")
 
 #: Simulation engines: the reference (the step program run as Python, any law as a
 #: callable) and the compiled kernel (the same program jitted by numba).
@@ -51,24 +51,31 @@ ENGINES = ("python", "numba")
 
 
 def default_controller(design, gains) -> str:
-    """The law ``controller="auto"`` (the default) runs on ``design`` with ``gains``.
+    """The law ``controller="auto"`` (the default) runs on ``design`` with ``gains``:
+    the most accurate law that keeps the public grid's tracked counts.
 
     The sampled-data law (``sampled``), which accounts for the zero-order hold: on the
     textbook plants of docs/controllers.md it settles 10^2 to 10^4 times closer than the
-    continuous law, within 10x of NMPC in the same loop.  The continuous feedback law
-    (``feedback``) where the design shows the relative degree singular somewhere on
-    the domain (the seed's pendulum: there the sampled law keeps the public grid's
-    count but stalls from some starts, the README's sensor start among them, where the
-    continuous law tracks; the ball and beam is such a design too), or where the
-    gains' poles include no real one, which the sampled law needs.
+    continuous law, within 10x of NMPC in the same loop.  Where the design shows the
+    relative degree singular somewhere on the domain (the seed's pendulum: there the
+    sampled law stalls from some starts, the README's sensor start among them), or the
+    gains' poles include no real one, which the sampled law needs, the predictive law
+    (``predictive``: NMPC's cost and a terminal cost, planned by Gauss-Newton; NMPC's
+    counts on the pendulum's grid, and every run of the README's hold map, where
+    ``feedback`` misses 404 of 2,500).  The continuous feedback law (``feedback``)
+    where det Q vanishes inside the domain as well: the plan keeps det Q's sign at its
+    predicted samples only, and on the ball and beam it crosses det Q = 0 between them
+    (13/16 holds, ``feedback`` 16/16).
     """
-    if design.relative_degree_singular_set.on_domain == "vanishes":
+    if design.relative_degree_singular_set.on_domain != "vanishes":
+        try:
+            sampled_coefficients(gains, 1.0)
+            return "sampled"
+        except OptionError:
+            pass
+    if design.observability_zero_set.on_domain == "vanishes":
         return "feedback"
-    try:
-        sampled_coefficients(gains, 1.0)
-    except OptionError:
-        return "feedback"
-    return "sampled"
+    return "predictive"
 
 
 def resolve_controller(controller: str, design, gains, options=None) -> str:

@@ -144,7 +144,7 @@ class LoopSpec:
         problem = design.flat_input_problem
         if problem and needs_flat_input(controller):
             free = ", ".join(k for k, law in CONTROLLERS.items() if not law.needs_flat_input)
-            law = ("default controller (auto: sampled or feedback)"
+            law = ("default controller (auto: sampled, predictive or feedback)"
                    if controller == DEFAULT_CONTROLLER else f"{controller} controller")
             raise DesignError(f"{problem}. The {law} needs a flat input; these do not: {free}")
         if integrator not in INTEGRATORS:
