@@ -17,7 +17,10 @@ The law's options are its defaults; ``--rate W`` sets ``input_rate_weight`` (NMP
 own, 1e-5, by default), which bounds how closely either tracks: the optimum trades
 the output error against the input's rate.  ``--c-only`` measures the C steps beside
 NMPC's at dt alone (about four minutes; the accuracy columns and the grid are left
-out).
+out).  ``--same-time`` runs only the accuracy columns, with both laws' horizons
+scaled as dt is (40 samples at dt/2, 80 at dt/4): the plan then covers the same
+time at every dt, and the error order is the law's (a horizon of 20 samples covers
+half the time at dt/2).
 """
 
 from __future__ import annotations
@@ -34,8 +37,16 @@ from sampled import SCALES, SYSTEMS, c_step_row, order     # benchmarks/sampled.
 HERE = Path(__file__).resolve().parent
 
 
-def measure(design, controller: str, settings: dict, scale: int, options: dict) -> dict:
-    """One run at dt / scale: status, tracked, settled RMS, degraded steps, median step."""
+#: Both laws' default horizon, in samples.
+HORIZON = 20
+
+
+def measure(design, controller: str, settings: dict, scale: int, options: dict,
+            same_time: bool = False) -> dict:
+    """One run at dt / scale: status, tracked, settled RMS, degraded steps, median step;
+    with ``same_time`` the horizon scaled as dt is (the same time planned)."""
+    if same_time:
+        options = {**options, "horizon": HORIZON * scale}
     run = dict(settings, dt=settings["dt"] / scale, h=settings["h"] / scale,
                controller=controller, controller_options=options)
     try:
@@ -61,23 +72,26 @@ def grid(design, controller: str, options: dict) -> dict:
             "sine_rms": {r["case"]: r["rms_error_settled"] for r in sines if r["success"]}}
 
 
-def main(rate: float | None = None, c_only: bool = False) -> dict:
+def main(rate: float | None = None, c_only: bool = False, same_time: bool = False) -> dict:
     options = {} if rate is None else {"input_rate_weight": rate}
     scales = SCALES[:1] if c_only else SCALES
-    rows: dict = {"options": options}
+    rows: dict = {"options": options, "same_time": same_time}
     print("| system | controller | settled RMS at dt, dt/2, dt/4 | order | degraded |")
     print("|---|---|---|---|---|")
     for name, model, settings in SYSTEMS:
         design = fi.design(fi.load_model(str(model)))
         for controller in ("nmpc",) if c_only else ("predictive", "nmpc"):
             runs = [measure(design, controller, settings, s,
-                            options if controller == "predictive" else {}) for s in scales]
+                            options if controller == "predictive" else {}, same_time)
+                    for s in scales]
             rows[f"{name}/{controller}"] = runs
             errors = [r.get("rms_error_settled") for r in runs]
             text = ", ".join(f"{e:.2g}" + ("" if r["tracked"] else " (untracked)")
                              if e is not None else r["status"] for e, r in zip(errors, runs))
             print(f"| {name} | {controller} | {text} | {order(errors)} | "
                   f"{runs[0].get('degraded_steps', '-')} |", flush=True)
+    if same_time:
+        return _written(rows, "predictive_same_time.json")
     print("\n| system | predictive C step | NMPC step | ratio | C = simulator |\n"
           "|---|---|---|---|---|")
     horizon = fi.laws.registry.CONTROLLERS["predictive"].check_options(options)["horizon"]
@@ -94,7 +108,11 @@ def main(rate: float | None = None, c_only: bool = False) -> dict:
             design, controller, options if controller == "predictive" else {})
         print(f"| {controller} | {row['holds']}/16 | {row['sines']}/9 | "
               + ", ".join(f"{v:.3g}" for v in row["sine_rms"].values()) + " |", flush=True)
-    out = HERE / "out" / "predictive.json"
+    return _written(rows, "predictive.json")
+
+
+def _written(rows: dict, name: str) -> dict:
+    out = HERE / "out" / name
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(rows, indent=1))
     return rows
@@ -103,4 +121,4 @@ def main(rate: float | None = None, c_only: bool = False) -> dict:
 if __name__ == "__main__":
     arguments = sys.argv[1:]
     main(float(arguments[arguments.index("--rate") + 1]) if "--rate" in arguments else None,
-         "--c-only" in arguments)
+         "--c-only" in arguments, "--same-time" in arguments)

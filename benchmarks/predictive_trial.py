@@ -33,8 +33,9 @@ NMPC; writes ``out/predictive_trial.json``.  Needs CasADi for NMPC.  A step cost
 (T = N dt): S W_i (Phi_i(X_N) - y*^(i)(t + T))^2 for each output derivative that the
 input does not move (1 <= i < r, the design's relative degree), W_i = N T^(2i) /
 ((i!)^2 (2i + 1)): the output error that Phi_i's error, held, would leave over another
-horizon.  It is zero on an exact trajectory, so it does not trade accuracy away
-(``benchmarks/hold_map.py --trial`` measures it on the README's hold map).
+horizon.  It is zero on an exact trajectory, so it does not trade accuracy away.  The
+law has it now (``terminal_weight``, program/predictive.py), and the tests check the
+two against each other with it and without.
 """
 
 from __future__ import annotations

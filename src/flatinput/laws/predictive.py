@@ -44,7 +44,8 @@ _COUNTS = {"horizon": (1, 200), "iterations": (0, 100), "first_iterations": (0, 
 
 
 class PredictiveController(FeedbackController):
-    """NMPC's tracking cost, planned each sample by Gauss-Newton steps.
+    """NMPC's tracking cost and a terminal cost, planned each sample by Gauss-Newton
+    steps.
 
     The sampled law solves one period's equation, and on the seed's pendulum that
     equation has no root past a peak of y (an input held for one period lowers y''
@@ -52,17 +53,20 @@ class PredictiveController(FeedbackController):
     some starts and on the fast sines.  This law plans ``horizon`` periods of inputs
     against the reference as NMPC does (output error at the samples, the input's
     rate weighted by ``input_rate_weight``, every predicted sample at least
-    ``domain_margin`` inside the domain; RK4, ``substeps`` steps a period), but by
-    ``iterations`` Gauss-Newton steps a sample instead of an NLP solver, from the
+    ``domain_margin`` inside the domain; RK4, ``substeps`` steps a period), with a
+    terminal cost on the output derivatives the input does not move
+    (``terminal_weight``; :func:`~flatinput.program.predictive.terminal_scales`), by
+    at most ``iterations`` Gauss-Newton steps a sample instead of an NLP solver, from the
     better of its last plan shifted and the continuous flat-input law's inputs along
     its own prediction: without that start the steps diverge from the README's
     sensor start.  The steps are projected on the actuator's [u_min, u_max].  Where
     no plan keeps the domain it takes the continuous law's input, counted degraded.
 
     Measured (docs/controllers.md): on the pendulum's public grid 16/16 holds and 8/9
-    sines, each sine's settled RMS NMPC's to two digits (8.8e-10 to 1.1e-3), 2.1e-8
-    from the sensor start; its exported C step 1/151 to 1/453 of NMPC's median step on
-    the seven systems measured there (the pendulum: 26 us).  The plan's Jacobian is its
+    sines, each sine's settled RMS within 3x of NMPC's, 4.5e-8 from the sensor start
+    (NMPC 2.1e-8); every run of the README's hold map, where NMPC's cost alone lets
+    170 of 2,500 run away past its horizon; its exported C step 1/100 of NMPC's median
+    step or less on the seven systems measured there.  The plan's Jacobian is its
     prediction's own derivative (the tangent-linear model through each RK4 stage),
     so that the kernel, the C step and this engine agree to rounding.
     """
