@@ -65,7 +65,7 @@ def default_controller(design, gains) -> str:
     ``feedback`` misses 404 of 2,500).  The continuous feedback law (``feedback``)
     where det Q vanishes inside the domain as well: the plan keeps det Q's sign at its
     predicted samples only, and on the ball and beam it crosses det Q = 0 between them
-    (13/16 holds, ``feedback`` 16/16).
+    (14/16 holds, ``feedback`` 16/16).
     """
     if design.relative_degree_singular_set.on_domain != "vanishes":
         try:

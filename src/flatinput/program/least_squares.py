@@ -81,9 +81,8 @@ def gradient(n: int, horizon: int, rate: float, arrays: dict, outputs: str,
              scales: Sequence = ()) -> list:
     """gradient = J^T r + rho D^T d (r = ``outputs`` - y*, with the terminal terms'
     residuals, ``scales``): half the cost's gradient in the plan, J^T r by the adjoint
-    of the sensitivities (lam_{k+1} = r_k c_k + A_{k+1}^T lam_{k+2}, lam_{N+1} the
-    terminal terms' sum e_i g_i carried through A_N = I; gradient_k = b_k .
-    lam_{k+1})."""
+    of the sensitivities (lam_{k+1} = r_k c_k + A_{k+1}^T lam_{k+2}, and lam_N =
+    r_{N-1} c_{N-1} + the terminal terms' sum e_i g_i; gradient_k = b_k . lam_{k+1})."""
     half, plan = arrays["gradient"], arrays["plan"]
     lam, new = sp.Matrix(sp.symbols(f"lam0:{n}")), sp.Matrix(sp.symbols(f"lamn0:{n}"))
     rate_a, rate_b = sp.symbols("rate_a rate_b")
