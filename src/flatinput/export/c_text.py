@@ -140,9 +140,9 @@ def _predictive_parts(upper: str, n: int, options: dict) -> tuple:
             f"{options['input_rate_weight']:g} times the input rate squared), predicted "
             f"on\n * the controller's model ({options['substeps']} RK4 steps a period, "
             f"refused within {options['domain_margin']:g} of the\n * domain's boundary), "
-            f"lowered by {options['iterations']} Gauss-Newton steps a sample "
-            f"({options['first_iterations']} at the first)\n * from the better of the "
-            "last plan shifted and the continuous law's own plan."
+            f"lowered by at most {options['iterations']} Gauss-Newton steps a\n * sample "
+            f"({options['first_iterations']} at the first) from the better of the "
+            "last plan shifted and the\n * continuous law's own plan."
             + (f"\n * The cost has {options['terminal']} terminal term(s) (terminal_weight "
                f"{options['terminal_weight']:g}): the output\n * derivatives the input does "
                "not move, at the horizon's end." if options["terminal"] else ""))
