@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from ..model.expressions import one_line
-from ..program.predictive import PLAN_ARRAYS, plan_arrays
+from ..program.predictive import PLAN_ARRAYS, plan_lengths
 from ..program.sampled import OLDER
 from .c_files import write_controller
 
@@ -151,12 +151,8 @@ def _predictive_parts(upper: str, n: int, options: dict) -> tuple:
                 f"{one_row} at t + j dt (row 0: now; the reference previewed over the "
                 "horizon)")
     ref_short = f"{upper}_PREVIEW rows of {one_row}, at t, t + dt, ..."
-    # every work array's length is the horizon times its length a period, and the
-    # terminal terms' part: from its lengths at horizons 1 and 2
-    one, two = ({str(a.label): a.shape[0] for a in plan_arrays({**options, "horizon": h}, n)}
-                for h in (1, 2))
-    lengths = {name: _length(upper, two[name] - size, 2 * size - two[name])
-               for name, size in one.items()}
+    lengths = {name: _length(upper, per_period, extra) for name, (per_period, extra)
+               in plan_lengths(n, int(options["terminal"])).items()}
     members = ("\n    long sample;                  /* samples planned (0: the first) */"
                + "".join(f"\n    double {name}[{lengths[name]}];"
                          + ("   /* the plan, kept; the others: its work */"

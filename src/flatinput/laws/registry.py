@@ -52,7 +52,7 @@ ENGINES = ("python", "numba")
 
 def default_controller(design, gains) -> str:
     """The law ``controller="auto"`` (the default) runs on ``design`` with ``gains``:
-    the most accurate law that keeps the public grid's tracked counts.
+    the sampled law where it applies, else the predictive law, else the continuous law.
 
     The sampled-data law (``sampled``), which accounts for the zero-order hold: on the
     textbook plants of docs/controllers.md it settles 10^2 to 10^4 times closer than the

@@ -43,8 +43,8 @@ from .prediction import worst
 from .shaped import law_input, lower_outputs, preview_demand
 from .tangent import plan_tangent
 
-__all__ = ["predictive_functions", "plan_arrays", "plan_options", "terminal_scales",
-           "PLAN_ARRAYS", "LINE_SEARCH"]
+__all__ = ["predictive_functions", "plan_arrays", "plan_lengths", "plan_options",
+           "terminal_scales", "PLAN_ARRAYS", "LINE_SEARCH"]
 
 #: The plan's work arrays, in ``plan_step``'s order: ``plan`` (kept from sample to
 #: sample), then scratch (their lengths: :func:`plan_arrays`).
@@ -81,18 +81,24 @@ GOOD_STEP = 2 / 3
 _I, _J, _K = (sp.Symbol(s, integer=True) for s in ("i", "j", "k"))
 
 
+def plan_lengths(n: int, terminal: int = 0) -> dict:
+    """Each work array's length as (a period's, beyond the horizon's): the length is
+    N times the first plus the second.  One value a period each, but each period's
+    one-period sensitivity (n x (n + 1): d x_{j+1} / d (x_j, u_j)) in ``transition``
+    and the Riccati recursion's numbers in ``riccati`` (:mod:`.least_squares`);
+    ``outputs`` and ``base`` hold the N predicted outputs and then the ``terminal``
+    terms' scaled Phi_i(x_N) (:func:`terminal_scales`), ``slopes`` each one's gradient
+    in x."""
+    lengths = {"riccati": (riccati_width(n), 0), "transition": (n * (n + 1), 0),
+               "slopes": (n, terminal * n), "outputs": (1, terminal), "base": (1, terminal)}
+    return {name: lengths.get(name, (1, 0)) for name in PLAN_ARRAYS}
+
+
 def _arrays(horizon: int, n: int = 1, terminal: int = 0) -> dict:
-    """The work arrays of a plan of N = ``horizon`` inputs for n states: N values each,
-    each period's one-period sensitivity (n x (n + 1): d x_{j+1} / d (x_j, u_j)) in
-    ``transition``, the Riccati recursion's numbers in ``riccati``
-    (:mod:`.least_squares`); ``outputs`` and ``base`` hold the N predicted outputs and
-    then the ``terminal`` terms' scaled Phi_i(x_N) (:func:`terminal_scales`), ``slopes``
-    each one's gradient in x."""
-    lengths = {"riccati": horizon * riccati_width(n),
-               "transition": horizon * n * (n + 1), "slopes": (horizon + terminal) * n,
-               "outputs": horizon + terminal, "base": horizon + terminal}
-    return {name: sp.IndexedBase(name, shape=(lengths.get(name, horizon),))
-            for name in PLAN_ARRAYS}
+    """The work arrays of a plan of N = ``horizon`` inputs for n states and
+    ``terminal`` terminal terms (their lengths: :func:`plan_lengths`)."""
+    return {name: sp.IndexedBase(name, shape=(horizon * per_period + extra,))
+            for name, (per_period, extra) in plan_lengths(n, terminal).items()}
 
 
 def plan_arrays(options: dict, n: int) -> list:
