@@ -254,7 +254,7 @@ def _step_body(step, prefix: str, upper: str, has_parameters: bool, controller: 
         body += ["    {   /* the plan; where no plan keeps the domain, the plain law's step */",
                  f"        double found[{places}], ranked[{places}], coeff[{degree + 1}], r_[2];",
                  f"        {prefix}_plan_step({arguments}, v, previous, dt, ref, c->gains, "
-                 f"found, ranked, coeff, limits, {arrays}, c->sample, {P}, r_);",
+                 f"found, ranked, coeff, limits, {arrays}, c->sample == 0, {P}, r_);",
                  "        u = r_[0];",
                  "        if (c->sample < 1000000000) c->sample += 1;   /* (0: the first) */",
                  f"        c->status = r_[1] < 0.5 ? {upper}_OK : r_[1] < 1.5 ? {upper}_DEGRADED "

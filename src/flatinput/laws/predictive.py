@@ -132,7 +132,7 @@ class PredictiveController(FeedbackController):
         preview_into(self._preview, self.previewed(), t, dt, n)
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
         u, flag = self._step(*x, *self.history[:comp.m], v, self.previous, dt, self._preview,
-                             self._gains, *self._work, self.limits, *self._plan, self._sample)
+                             self._gains, *self._work, self.limits, *self._plan, int(self._sample == 0))
         self._sample += 1
         if flag >= NO_ROOT:      # the plain law's failure, with its message
             return self._taken(comp.step(x, self.history, v, self.previous, self.limits), y,

@@ -103,7 +103,7 @@ def _controller(n: int, m: int, degree: int, vs, x, hs, shaped: dict | None,
     if predictive:
         return [*fill, Unpack([_u, _flag], call(
             "plan_step", *x, *hs, _demand, _previous, _dt, preview, _gains, found, ranked, coeff,
-            _limits, *plan_arrays(predictive, n), _k))]
+            _limits, *plan_arrays(predictive, n), sp.Eq(_k, 0)))]
     return [*fill, Unpack([_u, _flag, _lead], call("shaped_step", *x, *hs, _demand, _previous,
                                                    _dt, preview, _gains, _limits, _lead, found,
                                                    ranked, coeff, cand, *constant))]

@@ -17,6 +17,9 @@ O(N^2 n^2 + N^3) work and 2 N^2 numbers.
 The functions give statements on the plan's work arrays (``arrays``: name ->
 IndexedBase, :data:`~flatinput.program.predictive.PLAN_ARRAYS`) and the reference
 ``preview``; ``riccati`` holds each period's n + 2 numbers (the gain's h_k, H_k, g_k).
+:func:`plan_factored` and :func:`plan_direction` are the step's two functions made of
+them: each is printed once, though the step solves twice on one factorisation, and
+numba's type inference, superlinear in a function's length, takes seconds less.
 """
 
 from __future__ import annotations
@@ -24,11 +27,12 @@ from __future__ import annotations
 from typing import Sequence
 
 import sympy as sp
-from sympy.codegen.ast import Assignment, For
+from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return
 
-from .nodes import If
+from .nodes import If, definition
 
-__all__ = ["gradient", "factored", "substituted", "riccati_width"]
+__all__ = ["gradient", "factored", "substituted", "riccati_width", "plan_factored",
+           "plan_direction"]
 
 _I, _K = sp.Symbol("i", integer=True), sp.Symbol("k", integer=True)
 
@@ -182,3 +186,28 @@ def substituted(n: int, horizon: int, rate: float, arrays: dict, outputs: str,
             Assignment(su, v)]),
         Assignment(predicted, 0.0),
         For(_I, sp.Range(0, horizon), [Assignment(predicted, predicted - half[_I] * delta[_I])])]
+
+
+def plan_factored(n: int, horizon: int, rate: float, arrays: dict,
+                  scales: Sequence = ()) -> FunctionDefinition:
+    """``plan_factored(riccati, transition, slopes)``: the quadratic part into
+    ``riccati`` (:func:`factored`); returns 0."""
+    body = [*factored(n, horizon, rate, arrays, scales), Return(0.0)]
+    return definition("plan_factored", [arrays[name] for name in ("riccati", "transition",
+                                                                  "slopes")], body)
+
+
+def plan_direction(n: int, horizon: int, rate: float, arrays: dict,
+                   scales: Sequence = ()) -> FunctionDefinition:
+    """``plan_direction(plan, previous, dt, preview, outputs, gradient, delta, riccati,
+    transition, slopes)``: the step for the residuals of ``outputs`` on the factored
+    recursion, into ``delta`` (:func:`gradient`, then :func:`substituted`); returns
+    its predicted decrease."""
+    predicted = sp.Symbol("predicted")
+    body = [*gradient(n, horizon, rate, arrays, "outputs", scales),
+            *substituted(n, horizon, rate, arrays, "outputs", scales), Return(predicted)]
+    parameters = [arrays["plan"], sp.Symbol("previous"), sp.Symbol("dt"),
+                  sp.IndexedBase("preview"),
+                  *(arrays[name] for name in ("outputs", "gradient", "delta", "riccati",
+                                              "transition", "slopes"))]
+    return definition("plan_direction", parameters, body)

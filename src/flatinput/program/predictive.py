@@ -36,7 +36,7 @@ import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
-from .least_squares import riccati_width, factored, gradient, substituted
+from .least_squares import plan_direction, plan_factored, riccati_width
 from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, \
     negation, scalars
 from .prediction import worst
@@ -280,19 +280,19 @@ def _copy(to, source, horizon: int) -> For:
     return For(_I, sp.Range(0, horizon), [Assignment(to[_I], source[_I])])
 
 
-def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
-              iterations: tuple[int, int], scales: list) -> FunctionDefinition:
+def plan_step(n: int, m: int, degree: int, horizon: int, iterations: tuple) -> FunctionDefinition:
     """``plan_step(x.., h.., demand, previous, dt, preview, gains, found, ranked, coeff,
-    limits, plan.., sample)``: ``(u, flag)``, the first input of the plan after the
-    Gauss-Newton steps (module docstring; ``iterations`` = (at the first sample, at
-    every later one), the first, ``sample`` 0, from the flat-input law's plan alone),
-    the plan kept in ``plan``; the continuous law's answer to ``demand`` where no plan
-    keeps the domain."""
+    limits, plan.., first)``: ``(u, flag)``, the first input of the plan after the
+    Gauss-Newton steps (module docstring; ``iterations`` = (at the first sample, where
+    ``first`` is nonzero, from the flat-input law's plan alone; at every later one)),
+    the plan kept in ``plan``; where no plan keeps the domain, the continuous law's
+    answer to ``demand``.  (A flag, not the sample's index: numba types a counter
+    from a literal 0 as that literal first, and compiled this function twice.)"""
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt, best, shifted, cost, predicted, length, moved, u, flag = \
         sp.symbols("demand previous dt best shifted cost predicted length moved u flag")
-    sample, count, it, tries, fresh = (sp.Symbol(s, integer=True)
-                                       for s in ("sample", "count", "it", "tries", "fresh"))
+    first, count, it, tries, fresh = (sp.Symbol(s, integer=True)
+                                      for s in ("first", "count", "it", "tries", "fresh"))
     a = _arrays(horizon)
     plan, trial, outputs, base, delta = (a[name] for name in ("plan", "trial", "outputs",
                                                               "base", "delta"))
@@ -303,9 +303,14 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
     def cost_of(name):
         return call("plan_cost", *x, sp.IndexedBase(name), previous, dt, preview, outputs)
 
+    def direction(name):
+        return call("plan_direction", plan, previous, dt, preview, a[name],
+                    *(a[key] for key in ("gradient", "delta", "riccati", "transition",
+                                         "slopes")))
+
     body = [
         Assignment(count, iterations[1]), Assignment(shifted, INF),
-        If(sp.Eq(sample, 0), [Assignment(count, iterations[0])], [
+        If(sp.Ne(first, 0), [Assignment(count, iterations[0])], [
             For(_I, sp.Range(0, N - 1), [Assignment(trial[_I], plan[_I + 1])]),
             Assignment(trial[N - 1], plan[N - 1]),
             Assignment(shifted, cost_of("trial"))]),
@@ -317,9 +322,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
         For(it, sp.Range(0, count), [
             If(negation(isfinite(best)), [break_]),
             call("plan_linearised", *x, plan, dt, base, a["transition"], a["slopes"]),
-            *gradient(n, horizon, rate, a, "base", scales),
-            *factored(n, horizon, rate, a, scales),
-            *substituted(n, horizon, rate, a, "base", scales),
+            call("plan_factored", *(a[name] for name in ("riccati", "transition", "slopes"))),
+            Assignment(predicted, direction("base")),
             # converged: the step's predicted decrease is rounding
             If(negation(predicted > sp.Float(DECREASE) * best), [break_]),
             # the best of the step's lengths 1, 1/2, ..., where it lowers the cost: halved
@@ -344,8 +348,7 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
             If(cost - best < sp.Float(SETTLED) * best, [break_]),
             # settled, by the next step's decrease on this step's Jacobian (the outputs
             # are the plan's where the last length tried was taken): no new Jacobian
-            If(sp.Eq(fresh, 1), [*gradient(n, horizon, rate, a, "outputs", scales),
-                                 *substituted(n, horizon, rate, a, "outputs", scales),
+            If(sp.Eq(fresh, 1), [Assignment(predicted, direction("outputs")),
                                  If(predicted < sp.Float(NEXT_SETTLED) * best, [break_])])]),
         If(isfinite(best), [Results([plan[0], OK])]),
         Unpack([u, flag], call("compensate", *x, *h, demand, previous, dt, found, ranked,
@@ -354,7 +357,7 @@ def plan_step(n: int, m: int, degree: int, horizon: int, rate: float,
         Results([u, flag])]
     arrays = [a[name] for name in PLAN_ARRAYS]
     parameters = [*x, *h, demand, previous, dt, preview, gains, found, ranked, coeff, LIMITS,
-                  *arrays, sample]
+                  *arrays, first]
     return definition("plan_step", parameters, body)
 
 
@@ -373,11 +376,11 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
     the predictive law's options (``horizon``, ``input_rate_weight`` relative to the
     output's, ``terminal_weight``, ``domain_margin``, ``first_iterations``,
     ``iterations``, ``substeps``, and ``terminal``, :func:`plan_options`), with
-    ``worst_beyond`` (``margins``: the domain's inequalities), ``plan_tangent`` and
-    ``plan_linearised``; the caller supplies ``advance_plan``, the model's ``det_q``,
-    ``margins_nominal``, ``rhs_nominal``, ``rhs_tangent``, ``output_nominal``,
-    ``output_gradient`` and, with terminal terms, ``terminal_nominal`` and
-    ``terminal_gradient``
+    ``worst_beyond`` (``margins``: the domain's inequalities), ``plan_tangent``,
+    ``plan_linearised``, ``plan_factored`` and ``plan_direction``; the caller supplies
+    ``advance_plan``, the model's ``det_q``, ``margins_nominal``, ``rhs_nominal``,
+    ``rhs_tangent``, ``output_nominal``, ``output_gradient`` and, with terminal terms,
+    ``terminal_nominal`` and ``terminal_gradient``
     (:func:`~flatinput.symbolic.kernels.tangent_expressions`), ``phi_lower``,
     ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses its root by
     lookahead (:func:`law_plan`); ``constants``: the entries of ``rhs_tangent`` that
@@ -391,5 +394,7 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
             plan_sum(n, horizon, rate, scales), plan_cost(n, horizon),
             plan_tangent(n, int(options["substeps"]), constants),
             plan_linearised(n, horizon, scales),
+            *(solver(n, horizon, rate, _arrays(horizon, n, len(scales)), scales)
+              for solver in (plan_factored, plan_direction)),
             law_plan(n, m, degree, horizon, lookahead, margin, scales),
-            plan_step(n, m, degree, horizon, rate, iterations, scales)]
+            plan_step(n, m, degree, horizon, iterations)]
