@@ -194,8 +194,10 @@ def test_metric_selection(engine):
         pytest.skip("numba not installed")
     d = cached_design("pendulum")
     reference, x0, values = FAMILIES[0]
+    # (the metric columns are the loop's, whatever the law: the continuous one compiles
+    # in half the plan's time and runs the Python engine's grid 10x faster)
     options = dict(values=values, t_final=10.0, gains=[2, 6, 4], compensator="exact",
-                   engine=engine)
+                   controller="feedback", engine=engine)
     full = sweep(d, reference, x0, **options)
     chosen = ["min_abs_det_q", "final_error"]
     lean = sweep(d, reference, x0, metrics=chosen, **options)

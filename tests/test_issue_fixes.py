@@ -82,7 +82,7 @@ def test_a_run_that_stays_in_the_domain_without_tracking_is_not_tracked(x0, u_in
 def test_sweep_tables_carry_the_verdict_on_every_engine():
     d = fi.design(fi.load_model("pendulum"))
     kw = dict(values={"A": [0.2, 0.8], "w": [0.7, 1.5]}, t_final=20.0, gains=[2, 6, 4],
-              compensator="exact")
+              compensator="exact", controller="feedback")    # (the verdict is the loop's)
     tables = {e: sweep(d, "A*sin(w*t)", ["0", "A*w", "pi/2"], engine=e, **kw)
               for e in ("python", "numba")}
     for table in tables.values():

@@ -138,11 +138,13 @@ def test_pruning_spares_the_kernels_another_process_may_be_loading(cache):
 
 
 def _sweep(out, cache, reference="c", gains="2,6,4"):
+    # (the continuous law: its kernel compiles in half the predictive plan's time, and
+    # the cache is the same whichever law a kernel prints)
     return subprocess.run(
         [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", reference,
          "--x0", "0.2,0,pi/2", "--values", "c=0.1,0.3", "--gains", gains, "--t-final", "2",
          "--metrics", "final_error,rms_error_settled,reference_range", "--engine", "numba",
-         "--compensator", "paper", "--out", str(out)],
+         "--controller", "feedback", "--compensator", "paper", "--out", str(out)],
         capture_output=True, text=True, env={**os.environ, "FLATINPUT_CACHE": str(cache)})
 
 

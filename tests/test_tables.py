@@ -252,11 +252,14 @@ def test_a_resume_on_a_full_disk_fails_and_leaves_the_rows_for_the_next(tmp_path
 
 def _cli(out, *extra):
     # The Python engine keeps each chunk slow enough (~0.1 s) to be killed mid-sweep;
-    # the numba kernel would finish all 40 chunks within a few milliseconds.
+    # the numba kernel would finish all 40 chunks within a few milliseconds.  (The
+    # continuous law: what is tested is the partial file, and the predictive plan would
+    # make the chunks 1.2 s, the whole test's sweeps 50 s each.)
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
             "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
-            "--gains", "2,6,4", "--compensator", "exact", "--t-final", "4",
-            "--chunk-size", "6", "--engine", "python", "--out", str(out), *extra]
+            "--gains", "2,6,4", "--controller", "feedback", "--compensator", "exact",
+            "--t-final", "4", "--chunk-size", "6", "--engine", "python", "--out", str(out),
+            *extra]
 
 
 def _interrupt(out, folder, sig, jobs: str) -> list[int] | None:
