@@ -591,16 +591,18 @@ def _predictive_struct(d, horizon=20):
     return Predictive
 
 
-@pytest.mark.parametrize("model, run", [
+@pytest.mark.parametrize("model, run, horizon", [
     ("pendulum", dict(reference="0.5*sin(0.5*t)", x0=[0.2, 0, math.pi / 2], gains=[2, 6, 4],
-                      t_final=20.0)),                      # the sensor start, m = 1
+                      t_final=20.0), 22),                  # the sensor start, m = 1
     (str(MODELS / "maglev.yaml"),                           # m = 0, model parameters
      dict(reference="0.05 + 0.01*sin(t)", x0=[0.05, 0, 6.2642], poles=[-5, -5, -5],
-          u_init=6.2642, t_final=2.0, dt=0.01, h=0.001)),
+          u_init=6.2642, t_final=2.0, dt=0.01, h=0.001), 20),
 ])
-def test_c_predictive_step_matches_the_simulator(tmp_path, model, run):
+def test_c_predictive_step_matches_the_simulator(tmp_path, model, run, horizon):
     """The exported plan takes the simulator's input at every sample (the plan kept in
-    the struct, the reference previewed over the horizon), fed the simulator's states."""
+    the struct, the reference previewed over the horizon), fed the simulator's states.
+    The horizon is one time constant of the error dynamics: s^3 + 4 s^2 + 6 s + 2's
+    slowest pole is -0.456 (2.19 s, 22 samples of 0.1 s), -5's 0.2 s (20 of 0.01 s)."""
     d = cached_design(model)
     result = fi.simulate(d, controller="predictive", **run)
     assert result.status == "ok" and result.tracked
@@ -608,16 +610,16 @@ def test_c_predictive_step_matches_the_simulator(tmp_path, model, run):
     fi.export_c(d, tmp_path, dt=dt, gains=run.get("gains"), poles=run.get("poles"),
                 controller="predictive", name="plant")
     header = (tmp_path / "plant_controller.h").read_text()
-    assert "#define PLANT_HORIZON 20" in header and "Gauss-Newton" in header
+    assert f"#define PLANT_HORIZON {horizon}\n" in header and "Gauss-Newton" in header
     lib = _build(tmp_path, "plant")
     n, substeps = d.n, round(dt / run.get("h", 0.01))
     shape = as_reference(run["reference"]).require(n)
-    c = mirrored(lib, "plant", _predictive_struct(d))
+    c = mirrored(lib, "plant", _predictive_struct(d, horizon))
     lib.plant_controller_init(ctypes.byref(c), ctypes.c_double(run.get("u_init", 0.0)))
     lib.plant_controller_step.restype = ctypes.c_double
     worst = 0.0
     for k in range(round(run["t_final"] / dt)):
-        rows = [v for j in range(21) for v in shape.derivatives(k * dt + j * dt, n)]
+        rows = [v for j in range(horizon + 1) for v in shape.derivatives(k * dt + j * dt, n)]
         x = result.x[k * substeps]
         u = lib.plant_controller_step(ctypes.byref(c), (ctypes.c_double * n)(*x),
                                       (ctypes.c_double * len(rows))(*rows))

@@ -162,7 +162,7 @@ def export_c(design, directory: str | Path, compensator: str = DEFAULT_COMPENSAT
     predictive = controller == "predictive"
     if "c" not in CONTROLLERS[controller].exports:      # the classes say, before any work
         raise DesignError(unsupported("c", controller, compensator))
-    options = CONTROLLERS[controller].check_options(dict(controller_options or {}))
+    options = CONTROLLERS[controller].loop_options(dict(controller_options or {}), dt, lam)
     measured, observer, observer_options = check_sensing(design, measured, observer,
                                                          observer_options)
     estimated = observer != "none"

@@ -108,6 +108,12 @@ class ControlLaw:
                              f"{', '.join(map(str, options))})", field="controller_options")
         return {}
 
+    @classmethod
+    def loop_options(cls, options, dt: float, gains) -> dict:
+        """:meth:`check_options` for a loop of period ``dt`` with ``gains`` (a law whose
+        defaults depend on them says how)."""
+        return cls.check_options(options)
+
     #: The reference given to :meth:`preview` (laws with ``previews_reference``).
     reference = None
 

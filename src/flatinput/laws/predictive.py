@@ -19,16 +19,17 @@ from .search_pieces import search_namespace
 from ..errors import OptionError
 from ..program import python_functions
 from ..program.compensation import NO_ROOT, OK
+from ..program.loop import error_poles
 from ..program.predictive import plan_arrays, plan_options, predictive_functions
 from ..symbolic.kernels import tangent_constants
 
-__all__ = ["PredictiveController", "PREDICTIVE_OPTIONS"]
+__all__ = ["PredictiveController", "PREDICTIVE_OPTIONS", "default_horizon"]
 
 #: The options of :class:`PredictiveController` and their defaults (NMPC's cost:
 #: its horizon, its input-rate weight relative to its output weight, its margin and
 #: its prediction at dt / 2).
 PREDICTIVE_OPTIONS: dict[str, float] = {
-    "horizon": 20,                # samples planned
+    "horizon": 20,                # samples planned; a loop's default: default_horizon
     "iterations": 10,             # Gauss-Newton steps a sample at most (most settle in 1-2)
     "first_iterations": 30,       # at the first sample, from the flat-input law's plan
     "input_rate_weight": 1e-5,    # of (u_j - u_{j-1})^2, the output error's weight 1
@@ -41,6 +42,19 @@ PREDICTIVE_OPTIONS: dict[str, float] = {
 #: Gauss-Newton step is horizon + 6 rollouts (a sample's cost is bounded).
 _COUNTS = {"horizon": (1, 200), "iterations": (0, 100), "first_iterations": (0, 1000),
            "substeps": (1, 1000)}
+
+
+def default_horizon(dt: float, gains) -> int:
+    """The samples in one time constant of the designed error dynamics (the slowest
+    pole of ``gains``, 1 / min |Re p|), rounded, at least 1 and at most 200: the plan
+    covers the time the loop is designed to take, whatever ``dt``, so that its error
+    falls with dt (a fixed count of samples plans half the time at dt / 2, and its
+    error grows; docs/controllers.md).  The seed's gains 2, 6, 4 at dt = 0.1: 22
+    (2.19 s); poles all at -1: 10.  (Rounded, not raised: a k-fold pole's computed
+    roots spread by about 1e-16^(1/k).)"""
+    slowest = min(-pole.real for pole in error_poles(gains))
+    low, high = _COUNTS["horizon"]
+    return int(min(max(round(1.0 / (slowest * dt)), low), high))
 
 
 class PredictiveController(FeedbackController):
@@ -79,6 +93,11 @@ class PredictiveController(FeedbackController):
     integrates_internal_dynamics = False
     engines = frozenset({"python", "numba"})
     exports = frozenset({"c"})
+
+    @classmethod
+    def loop_options(cls, options, dt: float, gains) -> dict:
+        """The options with ``horizon``, where not given, :func:`default_horizon`."""
+        return cls.check_options({"horizon": default_horizon(dt, gains), **dict(options)})
 
     @classmethod
     def check_options(cls, options) -> dict:
@@ -131,8 +150,9 @@ class PredictiveController(FeedbackController):
         comp, n, dt = self.comp, self.model.n, self.comp.dt
         preview_into(self._preview, self.previewed(), t, dt, n)
         y, v = feedback_demand(self.model, comp, self.gains, x, self.history, ref)
+        first = int(self._sample == 0)
         u, flag = self._step(*x, *self.history[:comp.m], v, self.previous, dt, self._preview,
-                             self._gains, *self._work, self.limits, *self._plan, int(self._sample == 0))
+                             self._gains, *self._work, self.limits, *self._plan, first)
         self._sample += 1
         if flag >= NO_ROOT:      # the plain law's failure, with its message
             return self._taken(comp.step(x, self.history, v, self.previous, self.limits), y,

@@ -170,7 +170,7 @@ class LoopSpec:
                              f"values, got {controller_options!r}"[:200],
                              field="controller_options") from None
         controller = resolve_controller(controller, design, gains_chosen, given)
-        options = CONTROLLERS[controller].check_options(given)
+        options = CONTROLLERS[controller].loop_options(given, dt, gains_chosen)
         limits = actuator_limits(design.system, u_min, u_max, du_max)
         sensing = check_sensing(design, measured, observer, observer_options,
                                 CONTROLLERS[controller].uses_measurement)
