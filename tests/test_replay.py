@@ -167,3 +167,36 @@ def test_the_python_engine_is_not_replayed(folder):
     assert all(_simulate(work, python)[3] for _ in range(2))
     assert not [path for path in (cache / "plans").glob("replay-*.json")
                 if _model_of(path).startswith(str(work.resolve()))]
+
+
+def test_a_record_does_not_say_where_files_are_written(folder):
+    """A record edited to write elsewhere (the cache is the user's, but a record is
+    not trusted with paths): each command runs as usual and writes where it says."""
+    work, cache = folder
+    outside = work.parent / "elsewhere"
+    outside.mkdir()
+
+    def edit(command, change):            # (this folder's record of ``command``)
+        (path,) = [p for p in (cache / "plans").glob("replay-*.json")
+                   if _model_of(p).startswith(str(work.resolve()))
+                   and json.loads(p.read_text())["command"] == command]
+        data = json.loads(path.read_text())
+        change(data)
+        path.write_text(json.dumps(data))
+
+    first_sweep = _sweep(work)
+    edit("sweep", lambda data: data.update(out=str(outside / "rows.csv")))
+    again = _sweep(work)
+    assert again[3] and again[4] == first_sweep[4]          # (derived again, SymPy)
+    first_export = _export(work)
+
+    def elsewhere(data):
+        for entry in data["files"]:
+            entry[0] = str(outside / "out" / entry[0].split("/")[-1])
+    edit("export", elsewhere)
+    assert _export(work) == (first_export[0], first_export[1], True, first_export[3])
+    first_run = _simulate(work)
+    edit("simulate", lambda data: data.update(files=[str(outside / "run.json"), None, None]))
+    rerun = _simulate(work)
+    assert rerun[3] and rerun[:3] == first_run[:3] and rerun[4] == first_run[4]
+    assert not list(outside.rglob("*"))                     # nothing written there

@@ -20,7 +20,7 @@ from ..engines.compiled_run import CompiledRun
 from ..results.metrics import Tolerance
 from ..results.tables import numbers_csv
 from ..support.files import atomic_text, json_text
-from ..sweeps.replay import load_record, model_unchanged, save_record
+from ..sweeps.replay import given_path, load_record, model_unchanged, save_record
 
 __all__ = ["show_run", "record_run", "replay_run"]
 
@@ -75,6 +75,9 @@ def replay_run(argv) -> int | None:
         warnings = [str(text) for text in record["warnings"]]
         json_path, csv_path, plot_path = (None if f is None else str(f)
                                           for f in record["files"])
+        for path, flag in ((json_path, "--json"), (csv_path, "--csv"), (plot_path, "--plot")):
+            if (Path(path) if path else None) != given_path(argv, flag):    # (argv's, only)
+                return None
         module = run.kernel()
         if module is None:
             return None

@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..support.files import atomic_text
-from ..sweeps.replay import load_record, model_unchanged, save_record
+from ..sweeps.replay import given_path, load_record, model_unchanged, save_record
 
 __all__ = ["write_controller", "record_export", "replay_export"]
 
@@ -43,7 +43,9 @@ def replay_export(argv) -> int | None:
         (h_path, header), (c_path, source) = record["files"]
         directory = Path(h_path).parent
         prefix = Path(h_path).name.removesuffix("_controller.h")
-        if Path(c_path) != directory / f"{prefix}_controller.c":
+        # (where the command says, a C name: the record is not trusted with paths)
+        if Path(c_path) != directory / f"{prefix}_controller.c" or \
+                directory != given_path(argv, "--c") or not prefix.isidentifier():
             return None
         said = str(record["said"])
     except (OSError, KeyError, TypeError, ValueError):

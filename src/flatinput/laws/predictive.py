@@ -77,10 +77,11 @@ class PredictiveController(FeedbackController):
     no plan keeps the domain it takes the continuous law's input, counted degraded.
 
     Measured (docs/controllers.md): on the pendulum's public grid 16/16 holds and 8/9
-    sines, each sine's settled RMS within 3x of NMPC's, 4.5e-8 from the sensor start
-    (NMPC 2.1e-8); every run of the README's hold map, where NMPC's cost alone lets
-    170 of 2,500 run away past its horizon; its exported C step 1/100 of NMPC's median
-    step or less on the seven systems measured there.  The plan's Jacobian is its
+    sines, each sine's settled RMS within 1.7x of NMPC's, 2.9e-8 on the README's seed
+    sine (NMPC 2.1e-8), falling as dt^2.5 to dt^3.4 at the default horizon; every
+    run of the README's hold map, where NMPC's cost alone lets 170 of 2,500 run away
+    past its horizon; its exported C step 1/100 of NMPC's median step or less on the
+    seven systems measured there.  The plan's Jacobian is its
     prediction's own derivative (the tangent-linear model through each RK4 stage),
     so that the kernel, the C step and this engine agree to rounding.
     """

@@ -33,13 +33,27 @@ from .scenarios import expand_scenarios, table_digest
 from .streaming import progress_and_chunks, stream_sweep
 
 __all__ = ["replay", "replay_key", "replayable", "record_replay", "save_record", "load_record",
-           "model_unchanged", "report", "interrupted"]
+           "given_path", "model_unchanged", "report", "interrupted"]
 
 
 def replay_key(argv) -> str:
     """The record name of the command line ``argv`` (its words after ``flatinput``),
     run in this folder by this code."""
     return plan_key("replay", os.getcwd(), [str(a) for a in argv])
+
+
+def given_path(argv, flag: str) -> Path | None:
+    """The path the command line ``argv`` gives ``flag`` (``--out FILE`` or
+    ``--out=FILE``; the last one), or None.  A replay writes where the command says,
+    never where its record says: a record in the cache is not trusted with paths
+    (an abbreviated flag is not read, and such a command runs as usual)."""
+    found = None
+    for word, after in zip(argv, [*argv[1:], None]):
+        if word == flag and after is not None:
+            found = after
+        elif word.startswith(flag + "="):
+            found = word[len(flag) + 1:]
+    return None if found is None else Path(found)
 
 
 def _record_path(key: str) -> Path:
@@ -116,6 +130,8 @@ def replay(argv) -> int | None:
             return None
         names, table = expand_scenarios(**record["scenarios"])
         if list(names) != list(compiled.names) or table_digest(table) != record["table"]:
+            return None
+        if Path(record["out"]) != given_path(argv, "--out"):
             return None
         explained = record["explain"]
         show, chunks = progress_and_chunks(record["progress"], True, len(table),
