@@ -5,8 +5,8 @@
 The map of the README's sweep (y* = c from rest at y0, c and y0 on 50 points each
 in [-0.9, 0.9], the seed's settings, ``implicit_lookahead``, the compiled kernel)
 under ``feedback``, under ``predictive`` with NMPC's cost alone (``terminal_weight``
-0, horizon 20) and under ``predictive`` with its terminal cost at horizons 20 (the
-default), 30 and 40: tracked runs (the ``tracked`` verdict), the runs that end more
+0, horizon 20) and under ``predictive`` with its terminal cost at its default horizon
+(one time constant of the error dynamics: 22 samples) and at 20, 30 and 40: tracked runs (the ``tracked`` verdict), the runs that end more
 than 0.5 from y* ("run away": y itself leaves), the largest final error and the
 sweep's wall time with its kernel cached.  Then NMPC (the reference engine, its
 default horizon 20) on a random sample of the runs NMPC's cost alone does not track
@@ -27,11 +27,13 @@ import time
 from pathlib import Path
 
 import flatinput as fi
+from flatinput.laws.predictive import default_horizon
 
 from sampled import SYSTEMS, c_step_s          # benchmarks/sampled.py
 
 HERE = Path(__file__).resolve().parent
 HORIZONS = (20, 30, 40)
+DEFAULT = default_horizon(0.1, [2, 6, 4])         # (22)
 RUNAWAY = 0.5
 
 
@@ -83,7 +85,9 @@ def main(quick: bool = False) -> dict:
     design = fi.design(fi.load_model("pendulum"))
     side = 20 if quick else 50
     laws = {"feedback": ("feedback", {}),
-            "predictive h=20, NMPC's cost": ("predictive", {"terminal_weight": 0.0})}
+            "predictive h=20, NMPC's cost": ("predictive", {"terminal_weight": 0.0,
+                                                            "horizon": 20})}
+    laws[f"predictive (default, h={DEFAULT})"] = ("predictive", {})
     laws.update({f"predictive h={h}": ("predictive", {"horizon": h}) for h in HORIZONS})
     results: dict = {"side": side}
     for label, (controller, options) in laws.items():
@@ -92,7 +96,7 @@ def main(quick: bool = False) -> dict:
         print(f"{label:29s} tracked {row['tracked']}/{row['scenarios']}, run away "
               f"{row['run_away']}, largest final error {row['largest_final_error']:.3g}, "
               f"{row['seconds_cached']:.1f} s cached", flush=True)
-    for label in ("predictive h=20, NMPC's cost", "predictive h=20"):
+    for label in ("predictive h=20, NMPC's cost", f"predictive (default, h={DEFAULT})"):
         missed = results[label]["missed"]
         if not missed:
             continue
@@ -100,9 +104,9 @@ def main(quick: bool = False) -> dict:
         results[f"nmpc on {label}'s misses"] = runs = runs_on(design, sample)
         print(f"nmpc (horizon 20) on {len(sample)} runs {label} misses: tracks "
               f"{sum(r['tracked'] for r in runs)}", flush=True)
-    results["steps"] = steps(HORIZONS)
+    results["steps"] = steps((DEFAULT, *HORIZONS))
     nmpc_step = results["steps"]["nmpc_step_s"]
-    for h in HORIZONS:
+    for h in (DEFAULT, *HORIZONS):
         c = results["steps"][f"c_step_s_h{h}"]
         print(f"predictive C step, horizon {h}: {c * 1e6:.1f} us, NMPC {nmpc_step * 1e3:.2f} ms "
               f"({nmpc_step / c:.0f}x), inputs equal {results['steps'][f'c_equal_h{h}']}",

@@ -17,10 +17,11 @@ The law's options are its defaults; ``--rate W`` sets ``input_rate_weight`` (NMP
 own, 1e-5, by default), which bounds how closely either tracks: the optimum trades
 the output error against the input's rate.  ``--c-only`` measures the C steps beside
 NMPC's at dt alone (about four minutes; the accuracy columns and the grid are left
-out).  ``--same-time`` runs only the accuracy columns, with both laws' horizons
-scaled as dt is (40 samples at dt/2, 80 at dt/4): the plan then covers the same
-time at every dt, and the error order is the law's (a horizon of 20 samples covers
-half the time at dt/2).
+out).  The predictive law's default horizon is one time constant of the error
+dynamics (``default_horizon``), so it covers the same time at every dt; NMPC's is
+20 samples, which cover half the time at dt/2.  ``--same-time`` runs only the
+accuracy columns, with NMPC's horizon scaled as dt is too (40 samples at dt/2, 80
+at dt/4).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ import sys
 from pathlib import Path
 
 import flatinput as fi
+from flatinput.laws.predictive import PredictiveController
+from flatinput.program.loop import resolve_gains
 from flatinput.studies.reproduce import run_grid
 
 from sampled import SCALES, SYSTEMS, c_step_row, order     # benchmarks/sampled.py
@@ -37,15 +40,16 @@ from sampled import SCALES, SYSTEMS, c_step_row, order     # benchmarks/sampled.
 HERE = Path(__file__).resolve().parent
 
 
-#: Both laws' default horizon, in samples.
+#: NMPC's default horizon, in samples.
 HORIZON = 20
 
 
 def measure(design, controller: str, settings: dict, scale: int, options: dict,
             same_time: bool = False) -> dict:
     """One run at dt / scale: status, tracked, settled RMS, degraded steps, median step;
-    with ``same_time`` the horizon scaled as dt is (the same time planned)."""
-    if same_time:
+    with ``same_time`` NMPC's horizon scaled as dt is (the same time planned, as the
+    predictive law's default horizon does)."""
+    if same_time and controller == "nmpc":
         options = {**options, "horizon": HORIZON * scale}
     run = dict(settings, dt=settings["dt"] / scale, h=settings["h"] / scale,
                controller=controller, controller_options=options)
@@ -94,11 +98,13 @@ def main(rate: float | None = None, c_only: bool = False, same_time: bool = Fals
         return _written(rows, "predictive_same_time.json")
     print("\n| system | predictive C step | NMPC step | ratio | C = simulator |\n"
           "|---|---|---|---|---|")
-    horizon = fi.laws.registry.CONTROLLERS["predictive"].check_options(options)["horizon"]
     for name, model, settings in SYSTEMS:
-        c_step_row(rows, name, fi.design(fi.load_model(str(model))),
-                   {**settings, "controller_options": options}, "predictive",
-                   tuple(range(horizon + 1)))
+        design = fi.design(fi.load_model(str(model)))
+        gains = resolve_gains(design.n, settings.get("gains"), settings.get("poles"))
+        horizon = PredictiveController.loop_options(options, settings["dt"], gains)["horizon"]
+        rows[f"{name}/predictive horizon"] = horizon
+        c_step_row(rows, name, design, {**settings, "controller_options": options},
+                   "predictive", tuple(range(horizon + 1)))
     if c_only:
         return rows
     design = fi.design(fi.load_model("pendulum"))
