@@ -86,19 +86,19 @@ def test_a_static_compensator_plans_too():
 
 def test_the_default_horizon_is_one_time_constant_of_the_error_dynamics():
     """(s + 1)^3 has its time constant 1 s; s^3 + 4 s^2 + 6 s + 2 its slowest pole at
-    -0.45631 (numpy.roots, written here apart): 2.19 s.  A horizon given is kept, and
-    the loop at dt / 2 plans twice the samples."""
+    -0.45631 (numpy.roots, written here apart): 2.19 s.  At least 20 samples; a
+    horizon given is kept, and the loop at dt / 2 plans twice the samples."""
     design = cached_design("pendulum")
 
     def horizon(dt, **kw):
         spec = LoopSpec.make(design, 20 * dt, dt=dt, h=dt / 10, controller="predictive", **kw)
         return dict(spec.controller_options)["horizon"]
-    assert horizon(0.1) == 10 and horizon(0.05) == 20            # poles -1, -1, -1
+    assert [horizon(dt) for dt in (0.1, 0.05, 0.025)] == [20, 20, 40]   # poles -1, -1, -1
     slowest = -max(np.roots([1, 4, 6, 2]).real)
     assert [horizon(dt, gains=[2, 6, 4]) for dt in (0.1, 0.05, 0.025)] == \
         [round(1 / (slowest * dt)) for dt in (0.1, 0.05, 0.025)] == [22, 44, 88]
     assert horizon(0.1, gains=[2, 6, 4], controller_options={"horizon": 7}) == 7
-    assert horizon(1e-4, gains=[2, 6, 4]) == 200 and horizon(10.0) == 1   # (its bounds)
+    assert horizon(1e-4, gains=[2, 6, 4]) == 200 and horizon(10.0) == 20  # (its bounds)
 
 
 def test_without_the_rate_weight_the_plan_still_runs():

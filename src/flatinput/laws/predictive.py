@@ -23,7 +23,7 @@ from ..program.loop import error_poles
 from ..program.predictive import plan_arrays, plan_options, predictive_functions
 from ..symbolic.kernels import tangent_constants
 
-__all__ = ["PredictiveController", "PREDICTIVE_OPTIONS", "default_horizon"]
+__all__ = ["PredictiveController", "PREDICTIVE_OPTIONS", "default_horizon", "FEWEST_SAMPLES"]
 
 #: The options of :class:`PredictiveController` and their defaults (NMPC's cost:
 #: its horizon, its input-rate weight relative to its output weight, its margin and
@@ -44,17 +44,24 @@ _COUNTS = {"horizon": (1, 200), "iterations": (0, 100), "first_iterations": (0, 
            "substeps": (1, 1000)}
 
 
+#: The fewest samples the default horizon plans (NMPC's default horizon): with poles
+#: at -5 (0.2 s, 2 samples of 0.1 s) the pendulum's hold 0.3 from 0.2 is lost at
+#: horizons 1 to 3 and kept at 5, 10 and 20, its seed sine settles at 3.9e-5, 5.3e-7,
+#: 4.5e-8 at 2, 5 and 20.
+FEWEST_SAMPLES = 20
+
+
 def default_horizon(dt: float, gains) -> int:
     """The samples in one time constant of the designed error dynamics (the slowest
-    pole of ``gains``, 1 / min |Re p|), rounded, at least 1 and at most 200: the plan
-    covers the time the loop is designed to take, whatever ``dt``, so that its error
-    falls with dt (a fixed count of samples plans half the time at dt / 2, and its
-    error grows; docs/controllers.md).  The seed's gains 2, 6, 4 at dt = 0.1: 22
-    (2.19 s); poles all at -1: 10.  (Rounded, not raised: a k-fold pole's computed
-    roots spread by about 1e-16^(1/k).)"""
+    pole of ``gains``, 1 / min |Re p|), rounded, at least :data:`FEWEST_SAMPLES` and
+    at most 200: the plan covers the time the loop is designed to take, whatever
+    ``dt``, so that its error falls with dt (a fixed count of samples plans half the
+    time at dt / 2, and its error grows; docs/controllers.md).  The seed's gains 2, 6,
+    4 at dt = 0.1: 22 (2.19 s), 44 at dt / 2; poles all at -1: 20, 40 at dt / 4.
+    (Rounded, not raised: a k-fold pole's computed roots spread by about
+    1e-16^(1/k).)"""
     slowest = min(-pole.real for pole in error_poles(gains))
-    low, high = _COUNTS["horizon"]
-    return int(min(max(round(1.0 / (slowest * dt)), low), high))
+    return int(min(max(round(1.0 / (slowest * dt)), FEWEST_SAMPLES), _COUNTS["horizon"][1]))
 
 
 class PredictiveController(FeedbackController):
