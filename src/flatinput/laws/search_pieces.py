@@ -13,6 +13,7 @@ from ..program import python_functions
 from ..program.actuator import actuator
 from ..program.compensation import DEGRADED, NO_ROOT, OK
 from ..program.loop import backward_differences
+from ..program.predictive import terminal_count
 
 __all__ = ["search_namespace", "undefined"]
 
@@ -75,7 +76,7 @@ def _plan_pieces(model) -> dict:
     """The model functions the predictive plan calls beyond a search's."""
     n, margins = model.n, len(model.design.system.domain)
     tangent = model.tangent
-    output, terminal = tangent["output_nominal"], model.design.relative_degree - 1
+    output, terminal = tangent["output_nominal"], terminal_count(model.design.relative_degree)
     return {"rhs_nominal": undefined(model.nominal_rhs, n),
             "margins_nominal": undefined(model.nominal_margins, margins) if margins else None,
             "rhs_tangent": undefined(tangent["rhs_tangent"], n * (n + 1)),

@@ -44,16 +44,15 @@ from .shaped import law_input, lower_outputs, preview_demand
 from .tangent import plan_tangent
 
 __all__ = ["predictive_functions", "plan_arrays", "plan_lengths", "plan_options",
-           "terminal_scales", "PLAN_ARRAYS", "LINE_SEARCH"]
+           "terminal_count", "terminal_scales", "PLAN_ARRAYS", "LINE_SEARCH"]
 
 #: The plan's work arrays, in ``plan_step``'s order: ``plan`` (kept from sample to
 #: sample), then scratch (their lengths: :func:`plan_arrays`).
 PLAN_ARRAYS = ("plan", "trial", "outputs", "base", "gradient", "delta", "riccati",
                "transition", "slopes")
 
-#: Step lengths the line search tries at most, each half the last: 1, 1/2, ..., 1/16
-#: (the best one that lowers the cost is taken; it stops at the first length that
-#: does worse than the one before it).
+#: Step lengths the line search tries at most, halved each time: 1, 1/2, ..., 1/16 (the
+#: best that lowers the cost is taken; it stops at the first that does worse than the last).
 LINE_SEARCH = 5
 
 #: A step length is taken where it lowers the cost by more than this, relative: a
@@ -66,10 +65,9 @@ DECREASE = 1e-10
 SETTLED = 1e-6
 
 #: After a step, the next one's decrease predicted on this step's Jacobian (its
-#: Cholesky factor and the new outputs, no new Jacobian) below this, relative, ends
-#: the steps.  At SETTLED (1e-6) the inputs part from the NumPy trial's, which runs
-#: its steps to the end, by 7.2e-6 in the sensor start's transient; at 1e-8 by
-#: 8.2e-9, as when every step is run.
+#: factorisation, the new outputs) below this, relative, ends the steps.  At SETTLED the
+#: inputs part from the NumPy trial's, which runs every step, by 7.2e-6 in the sensor
+#: start's transient; at 1e-8 by 8.2e-9, as when every step is run.
 NEXT_SETTLED = 1e-8
 
 #: A step length L that lowers the cost by at least GOOD_STEP P L (P = -gradient .
@@ -108,14 +106,12 @@ def plan_arrays(options: dict, n: int) -> list:
 
 
 def terminal_scales(horizon: int, weight: float, terminal: int) -> list:
-    """The terminal terms' scales sqrt(W_i), i = 1..``terminal``, as expressions in
-    ``dt``: the plan's cost has W_i (Phi_i(x_N) - y*^(i)(t + T))^2 for each output
-    derivative the input does not move (Phi_1..Phi_{r-1}, r the relative degree), at
-    the horizon's end t + T, T = N dt, with W_i = ``weight`` N T^(2i) / ((i!)^2
-    (2i + 1)): the squared output error that Phi_i's error, held, would leave over
-    another horizon (the integral of (e t^i / i!)^2 over [0, T], per sample).  A plan
-    that ends off the reference's derivatives then costs what it would cost later,
-    so the plan does not end where the output runs away past its horizon."""
+    """The terminal terms' scales sqrt(W_i), i = 1..``terminal`` (:func:`terminal_count`),
+    as expressions in ``dt``: the plan's cost has W_i (Phi_i(x_N) - y*^(i)(t + T))^2 at
+    the horizon's end t + T, T = N dt, W_i = ``weight`` N T^(2i) / ((i!)^2 (2i + 1)): the
+    squared output error that Phi_i's error, held, would leave over another horizon
+    (the integral of (e t^i / i!)^2 over [0, T], per sample).  A plan ending off the
+    reference's derivatives costs what it would later: it does not end where y runs away."""
     T = int(horizon) * sp.Symbol("dt")
     return [sp.Float(math.sqrt(weight * horizon / (2 * i + 1)) / math.factorial(i)) * T ** i
             for i in range(1, terminal + 1)]
@@ -286,8 +282,8 @@ def plan_step(n: int, m: int, degree: int, horizon: int, iterations: tuple) -> F
     Gauss-Newton steps (module docstring; ``iterations`` = (at the first sample, where
     ``first`` is nonzero, from the flat-input law's plan alone; at every later one)),
     the plan kept in ``plan``; where no plan keeps the domain, the continuous law's
-    answer to ``demand``.  (A flag, not the sample's index: numba types a counter
-    from a literal 0 as that literal first, and compiled this function twice.)"""
+    answer to ``demand``.  (A flag: numba typed a counter from 0 as Literal[int](0)
+    first, and compiled this function twice.)"""
     x, h = scalars("x", n), scalars("h", m)
     demand, previous, dt, best, shifted, cost, predicted, length, moved, u, flag = \
         sp.symbols("demand previous dt best shifted cost predicted length moved u flag")
@@ -361,13 +357,17 @@ def plan_step(n: int, m: int, degree: int, horizon: int, iterations: tuple) -> F
     return definition("plan_step", parameters, body)
 
 
+def terminal_count(relative_degree: int) -> int:
+    """Phi_1..Phi_{r-1}, the output derivatives u does not move: the terminal terms."""
+    return max(int(relative_degree) - 1, 0)
+
+
 def plan_options(options: dict, relative_degree: int) -> dict:
     """The options the plan's functions take: the predictive law's ``options`` with
-    ``terminal``, how many terminal terms the plan has (:func:`terminal_scales`): one
-    for each output derivative the input does not move, Phi_1..Phi_{r-1}, none with
-    ``terminal_weight`` 0."""
-    count = max(int(relative_degree) - 1, 0) if float(options["terminal_weight"]) > 0 else 0
-    return {**options, "terminal": count}
+    ``terminal``, how many terminal terms the plan has (:func:`terminal_count`, none
+    with ``terminal_weight`` 0)."""
+    weighted = float(options["terminal_weight"]) > 0
+    return {**options, "terminal": terminal_count(relative_degree) if weighted else 0}
 
 
 def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int,

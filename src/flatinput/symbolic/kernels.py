@@ -22,6 +22,7 @@ from .forms import input_symbol, output_symbol
 from .printers import scalar_function
 from ..program import python_functions, rk4_function
 from ..program.prediction import advance, rk4, rounded, score, worst
+from ..program.predictive import terminal_count
 
 if TYPE_CHECKING:      # kernels sit below the design, which builds on them for its analyses
     from .design import FlatInputDesign
@@ -66,7 +67,7 @@ def tangent_expressions(design) -> dict:
     gradients row by row (the plan's terminal cost), functions of x."""
     system = design.system
     states = list(system.states)
-    terminal = design.output_derivatives[1:design.relative_degree]
+    terminal = design.output_derivatives[1:1 + terminal_count(design.relative_degree)]
     return {"rhs_tangent": _rhs_tangent(system),
             "output_nominal": [system.output],
             "output_gradient": [sp.diff(system.output, v) for v in states],
