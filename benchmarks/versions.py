@@ -6,8 +6,9 @@ OLD_SRC and NEW_SRC are ``src`` folders of two checkouts (e.g. a ``git worktree`
 of the previous commit).  Each version generates, in its own subprocess and
 kernel cache, the kernels of the benchmark's 10,000-scenario seed sweep
 (``paper`` compensator, all metrics and ``final_error`` only); this process then
-loads all of them and times their ``run`` interleaved, one call of each per
-repeat, medians over the repeats, so that machine drift hits both versions
+loads all of them and times their sweep of every scenario (``run``, or, since
+the kernels run ranges of scenarios on threads, NEW_SRC's ``run_kernel``) interleaved,
+one call of each per repeat, medians over the repeats, so that machine drift hits both versions
 alike.  It also times ``simulate(engine="numba")`` in alternating subprocesses.
 """
 
@@ -61,7 +62,7 @@ def _kernels(cache: Path) -> dict:
     found = {}
     for path in sorted((cache / "kernels").glob("flatinput_kernel_*.py")):
         source = path.read_text()
-        if "def run(" not in source:
+        if "def run(" not in source and "def run_rows(" not in source:
             continue
         # run_record always measures everything; run measures the error only for "all"
         kind = "all" if source.count("max_e = e\n") >= 4 else "final"
@@ -92,13 +93,21 @@ def main(argv=None) -> None:
     values = rng.uniform(-1, 1, (10_000, 1))
     plant, gains = np.zeros((10_000, 0)), np.array([2.0, 6.0, 4.0])
     settings = np.array([20.0, 0.1, 0.01, 0.0, 1.0, 1e6, 10.0])
+    sys.path.insert(0, str(args.new))
+    from flatinput.engines.kernel_runs import run_kernel
+
+    def sweep(module):
+        if hasattr(module, "run"):                       # a kernel with its parallel loop
+            return module.run(values, plant, gains, settings)
+        return run_kernel(module, values, plant, gains, settings)
+
     for module in kernels.values():
-        module.run(values, plant, gains, settings)       # load from the cache
+        sweep(module)                                    # load from the cache
     seconds = {key: [] for key in kernels}
     for _ in range(args.repeats):
         for key, module in kernels.items():
             start = time.perf_counter()
-            module.run(values, plant, gains, settings)
+            sweep(module)
             seconds[key].append(time.perf_counter() - start)
     single = {"old": [], "new": []}
     for _ in range(3):                                   # alternating processes

@@ -59,8 +59,9 @@ def test_plain_python_fallback_and_cache(tmp_path, monkeypatch, capsys):
     again, seconds = codegen.compiled_sweep_kernel(d, compensator, reference, x0, names)
     assert again is module and seconds == 0.0
     values = np.array([[0.25, -0.3], [-0.25, 0.6]])
-    raw = module.run(values, np.zeros((2, 0)), np.array([2.0, 6.0, 4.0]),
-                     np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5, -np.inf, np.inf, np.inf]))
+    raw = codegen.run_kernel(module, values, np.zeros((2, 0)), np.array([2.0, 6.0, 4.0]),
+                             np.array([5.0, 0.1, 0.01, 0.0, 1.0, 1e6, 2.5, -np.inf, np.inf,
+                                       np.inf]))
     table = sweep(d, "c", ["y0", "0", "pi/2"], values={"c": [0.25]}, grid={"y0": (-0.3, -0.3, 1)},
                   t_final=5.0, gains=[2, 6, 4], compensator="exact", engine="python",
                   controller="feedback")

@@ -118,34 +118,32 @@ def test_a_reference_whose_derivative_is_not_finite_is_refused_before_a_sweep(pe
     assert not out.exists() and not out.with_name("t.csv.partial").exists()
 
 
-class _DroppingKernel:
-    """A stand-in for a compiled module: ``run`` works through blocks of four rows as
-    numba's threads do, and a row whose value is 0 raises there; numba drops the
-    exception with the rest of the block, whose rows still read 'failed'."""
+class _RaisingKernel:
+    """A stand-in for a compiled module: ``run_rows`` runs its range row by row, and a
+    row whose value is 0 raises there, after it has started its first sample."""
 
     def __init__(self):
         self.calls = 0
 
-    def run(self, values, plant, gains, settings):
+    def run_rows(self, first, stop, values, plant, gains, settings, out):
         self.calls += 1
-        out = np.zeros((len(values), len(ROW)))
-        out[:, ROW["status"]] = Status.FAILED
-        for start in range(0, len(values), 4):
-            for row in range(start, min(start + 4, len(values))):
-                out[row, ROW["duration"]] = 0.5        # the sample it had reached
-                if values[row, 0] == 0.0:
-                    break                               # raised: the block is dropped
-                out[row, ROW["status"]] = Status.OK
-                out[row, ROW["status_time"]] = np.nan
-                out[row, ROW["final_error"]] = values[row, 0]
-                out[row, ROW["duration"]] = 1.0
-        return out
+        for row in range(first, stop):
+            out[row, ROW["duration"]] = 0.5        # the sample it has reached
+            if values[row, 0] == 0.0:
+                raise ZeroDivisionError("the scenario's own failure")
+            out[row, ROW["status"]] = Status.OK
+            out[row, ROW["status_time"]] = np.nan
+            out[row, ROW["final_error"]] = values[row, 0]
+            out[row, ROW["duration"]] = 1.0
+        return 0
 
 
-def test_rows_that_an_exception_dropped_are_run_again_and_only_the_raising_one_fails():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_scenario_that_raises_fails_alone_and_its_range_goes_on(threads):
     values = np.array([[1.0], [0.0], [2.0], [3.0], [4.0], [0.0], [5.0], [6.0], [7.0]])
-    kernel = _DroppingKernel()
-    raw = run_kernel(kernel, values, np.zeros((9, 0)), np.zeros(0), np.zeros(7))
+    kernel = _RaisingKernel()
+    raw = run_kernel(kernel, values, np.zeros((9, 0)), np.zeros(0), np.zeros(7),
+                     threads=threads)
     columns = metrics_from_kernel(raw, 0.01)
     assert columns["status"].tolist() == ["ok", "failed", "ok", "ok", "ok", "failed", "ok",
                                           "ok", "ok"]
@@ -153,7 +151,8 @@ def test_rows_that_an_exception_dropped_are_run_again_and_only_the_raising_one_f
                                   [1, 2, 3, 4, 5, 6, 7])
     assert np.isnan(columns["final_error"][1]) and np.isnan(columns["duration"][5])
     assert columns["status_time"][1] == 0.5 and np.isnan(columns["status_time"][0])
-    assert kernel.calls <= 5
+    # the warm-up call, one per range and one more after each raising row
+    assert kernel.calls <= 1 + min(9, 8 * threads) + 2
 
 
 # -- one writer per partial folder ----------------------------------------------------

@@ -4,8 +4,9 @@
 reference, x0, compensator) - common-subexpression-eliminated scalar
 functions of the model plus the whole sampled-data loop (RK4 sub-steps, ZOH,
 feedback law, compensator, status checks, metrics) - into a cache folder keyed
-by a hash of its source, and imports it.  With numba installed the loop is
-``njit(parallel=True, cache=True)`` over scenarios; without it the same code
+by a hash of its source, and imports it.  With numba installed every function is
+``njit(cache=True, nogil=True)``, and threads run ranges of scenarios
+(:func:`~flatinput.engines.kernel_runs.run_kernel`); without it the same code
 runs as plain Python (slow; sweeps then choose the Python engine).
 The controller's part is printed from :func:`flatinput.laws.stepgen.controller_step`,
 the description the C export prints too.  Supported: the feedback, shaped and
@@ -197,29 +198,27 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     """Import (generating and compiling if needed) the kernel module.
 
     ``metrics`` (names of :data:`~flatinput.results.metrics.METRIC_NAMES`) are those
-    that ``run`` must measure; ``run_record`` always measures all.
+    that ``run_rows`` must measure; ``run_record`` always measures all.
 
     Returns
     -------
     (module, float)
-        The module, whose ``run(values, plant, gains, settings)`` (``noisy``: and
-        ``noise``, see :func:`flatinput.program.noise.noise_rows`) simulates all
-        scenarios, and the seconds spent importing/compiling on this call.
+        The module, whose ``run_rows(first, stop, values, plant, gains, settings,
+        out)`` (``noisy``: and ``noise`` before ``out``, see
+        :func:`flatinput.program.noise.noise_rows`) simulates scenarios ``first`` to
+        ``stop - 1`` (:func:`~flatinput.engines.kernel_runs.run_kernel` runs them all),
+        and the seconds spent importing/compiling on this call.
     """
     source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
                            feedforward, sampled, sensing, predictive)
     use_numba = numba_available()
     # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
-    # report (diverged, singular) as the other engines do, instead of an exception
-    header = ("import numba\n_jit = numba.njit(cache=True, fastmath=False, "
+    # report (diverged, singular) as the other engines do, instead of an exception;
+    # without the GIL, so that threads run ranges of scenarios side by side
+    header = ("import numba\n_jit = numba.njit(cache=True, nogil=True, fastmath=False, "
               "error_model='numpy')\n"
-              "_pjit = numba.njit(cache=True, parallel=True, error_model='numpy')\n"
-              if use_numba else
-              "def _jit(f):\n    return f\n_pjit = _jit\nimport numpy as _np\n")
-    source = header + source.replace("def ", "@_jit\ndef ").replace(
-        "@_jit\ndef run(", "@_pjit\ndef run(")
-    if not use_numba:
-        source = source.replace("numba.prange", "range")
+              if use_numba else "def _jit(f):\n    return f\nimport numpy as _np\n")
+    source = header + source.replace("def ", "@_jit\ndef ")
     if identity is not None:         # what a plan's record of this kernel is checked against
         source = identity_line(identity) + source
     encoded = source.encode()

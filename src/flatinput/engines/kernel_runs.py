@@ -6,6 +6,8 @@ module imports no SymPy (:mod:`~flatinput.engines.codegen` writes the kernels).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from .kernel_cache import import_kernel, purge_compiled
@@ -27,13 +29,11 @@ def numba_available() -> bool:
 
 
 def kernel_threads(count: int) -> int:
-    """Run compiled kernels on ``count`` threads (0: numba's thread count, the cores
-    by default, which is also the most); returns the number set."""
+    """The threads a compiled kernel runs on for ``count`` (0: numba's thread count,
+    the cores unless ``NUMBA_NUM_THREADS`` says otherwise, which is also the most)."""
     import numba
     most = numba.config.NUMBA_NUM_THREADS
-    count = most if count <= 0 else min(int(count), most)
-    numba.set_num_threads(count)
-    return count
+    return most if count <= 0 else min(int(count), most)
 
 
 def load_kernel(name: str | None, identity: str | None = None):
@@ -56,30 +56,43 @@ def call_kernel(module, function: str, *args):
 
 
 def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings,
-               noise: np.ndarray | None = None, observer: np.ndarray | None = None
-               ) -> np.ndarray:
-    """The result rows of ``module.run`` (layout :data:`ROW`) for every scenario.
+               noise: np.ndarray | None = None, observer: np.ndarray | None = None, *,
+               threads: int = 0) -> np.ndarray:
+    """The result rows (layout :data:`ROW`) of every scenario, by ``module.run_rows``.
 
-    numba drops an exception raised inside its parallel loop, and with it the
-    rest of that thread's scenarios, whose rows then still read ``failed``.
-    Those rows are run again: the first alone (if it fails again, the failure
-    is its own), the others together, until every row is a scenario's own.
-    ``noise`` is the noisy kernel's per-scenario noise rows, ``observer`` the
-    filter's settings (:func:`flatinput.laws.sensing.observer_row`).
+    The scenarios are shared out in ranges among ``threads`` threads
+    (:func:`kernel_threads`; one without numba), each range run by one call, which
+    releases the GIL.  A scenario that raises ends its call; its
+    row still reads ``failed`` (the time of the last sample it started) and its
+    range goes on after it.  ``noise`` is the noisy kernel's per-scenario noise
+    rows, ``observer`` the filter's settings
+    (:func:`flatinput.laws.sensing.observer_row`).
     """
-    def rows(index):
-        return (values[index], plant[index], gains, settings,
-                *(() if noise is None else (noise[index],)),
-                *(() if observer is None else (observer,)))
-    raw = call_kernel(module, "run", *rows(slice(None)))
-    pending = np.flatnonzero(raw[:, ROW["status"]] == Status.FAILED)
-    while len(pending):
-        first, rest = pending[:1], pending[1:]
-        raw[first] = module.run(*rows(first))
-        if len(rest):
-            raw[rest] = module.run(*rows(rest))
-        pending = rest[raw[rest, ROW["status"]] == Status.FAILED]
-    return raw
+    S = len(values)
+    out = np.zeros((S, len(ROW)))
+    out[:, ROW["status"]] = Status.FAILED
+    inputs = (values, plant, gains, settings, *(() if noise is None else (noise,)),
+              *(() if observer is None else (observer,)), out)
+    call_kernel(module, "run_rows", 0, 0, *inputs)      # compiled or loaded, once
+
+    def run_range(first: int, stop: int) -> None:
+        while first < stop:
+            try:
+                module.run_rows(first, stop, *inputs)
+                return
+            except Exception:                  # the scenario's own failure: go on after it
+                raised = np.flatnonzero(out[first:stop, ROW["status"]] == Status.FAILED)
+                first += int(raised[0]) + 1 if len(raised) else stop - first
+
+    count = min(kernel_threads(threads), S) if numba_available() else 1
+    if count <= 1:
+        run_range(0, S)
+        return out
+    # several ranges per thread, so that a thread with slow scenarios holds up no one
+    bounds = np.linspace(0, S, min(S, 8 * count) + 1).astype(int)
+    with ThreadPoolExecutor(count) as pool:
+        list(pool.map(run_range, bounds[:-1].tolist(), bounds[1:].tolist()))
+    return out
 
 
 def metrics_from_kernel(raw: np.ndarray, h: float) -> dict:

@@ -2,13 +2,14 @@
 sub-steps under the zero-order hold, the feedback law and its compensator at each
 sample, the status checks, and the running sums of the metrics.
 
-:func:`run` builds ``run(values, plant, gains, settings)`` (all scenarios, in
-parallel, each by ``run_scenario``) and, with ``record``, ``run_record(values,
-plant, gains, settings, xs, us, ys, yr, ufs)`` (one scenario, its trajectories written into the caller's
-arrays at every integrator step).  ``values`` holds a row of swept numbers per
-scenario (initial state and reference), ``plant`` the simulated plant's
-parameters, ``settings`` the numbers of :data:`SETTINGS`.  The result is one row
-per scenario in the layout of :data:`ROW`.
+:func:`run` builds ``run_rows(first, stop, values, plant, gains, settings, out)``
+(scenarios ``first`` to ``stop - 1`` into the caller's rows ``out``, which threads
+share out: :func:`flatinput.engines.kernel_runs.run_kernel`) and, with ``record``,
+``run_record(values, plant, gains, settings, xs, us, ys, yr, ufs)`` (one scenario, its
+trajectories written into the caller's arrays at every integrator step).  ``values``
+holds a row of swept numbers per scenario (initial state and reference), ``plant``
+the simulated plant's parameters, ``settings`` the numbers of :data:`SETTINGS`.  The
+result is one row per scenario in the layout of :data:`ROW`.
 
 The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``;
 sampled, ``sampled_step``; predictive, ``plan_step``; noisy, ``measure``),
@@ -32,7 +33,7 @@ from .loop import Status
 from ..results.metrics import METRIC_NAMES
 from .compensation import DEGRADED, LIMITS as _limits, NO_ROOT, work_arrays
 from .observer import LoopSensing
-from .nodes import (Allocate, If, ParallelFor, Unpack, call, definition, integer, isfinite,
+from .nodes import (Allocate, If, Unpack, call, definition, integer, isfinite,
                     negation, rint, scalars)
 from .predictive import plan_arrays
 from .sampled import OLDER
@@ -41,7 +42,8 @@ from .sums import RunningSums
 __all__ = ["run", "ROW", "SETTINGS"]
 
 
-_S, _s, _k, _j, _i0, _row, _last, _jj = sp.symbols("S s k j i0 row last jj", integer=True)
+_S, _s, _k, _j, _i0, _row, _last, _jj, _first, _stop_row = sp.symbols(
+    "S s k j i0 row last jj first stop", integer=True)
 _substeps, _samples, _done = sp.symbols("substeps samples scenario_done", integer=True)
 (_dt, _h, _u_init, _stop, _bound, _settle, _u, _held, _previous, _demand, _flag, _tk, _t_next,
  _status, _sign, _dq, _pending_u, _pending_t, _pending_dq, _exited, _active, _here, _lead,
@@ -168,13 +170,14 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
               *([sense.settings] if sense.observer else [])]
     if record:
         return [definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())]
-    # one scenario is a function of its own, which the parallel loop calls: numba
-    # compiles a small parallel loop in a fraction of the time a large one takes
-    # (the pendulum's kernel: 5.6 s instead of 9 s, the same speed)
+    # a range of scenarios, run side by side by the caller's threads (no GIL): numba
+    # compiled its parallel loop in 2.4 s of the pendulum's 7 s
     return [definition("run_scenario", [_s, *inputs, _out],
                        [*_read_settings(), *loop.scenario(), Return(sp.Integer(0))]),
-            definition("run", inputs, _rows([ParallelFor(_s, sp.Range(0, _S), [
-                Assignment(_done, call("run_scenario", _s, *inputs, _out))])]))]
+            definition("run_rows", [_first, _stop_row, *inputs, _out], [
+                For(_s, sp.Range(_first, _stop_row), [
+                    Assignment(_done, call("run_scenario", _s, *inputs, _out))]),
+                Return(sp.Integer(0))])]
 
 
 class _Loop:
@@ -379,9 +382,7 @@ class _Loop:
 
 
 def _rows(loop: list) -> list:
-    """The result rows, each marked failed until its scenario ends (numba drops an
-    exception raised in a parallel loop, with the rest of that thread's rows: numba
-    issue 6976), then ``loop``, the statements that run the scenarios."""
+    """The result rows, marked failed until their scenario ends, then ``loop``."""
     return [Assignment(_S, call("len", _values)), Allocate(_out, (_S, len(ROW))),
             For(_s, sp.Range(0, _S), [Assignment(_out[_s, ROW["status"]], int(Status.FAILED))]),
             *loop, Return(_out)]

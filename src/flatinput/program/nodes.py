@@ -10,8 +10,7 @@ Three things that tree lacks for the closed loop are added here:
 * :class:`Results` and :class:`Unpack` - a function of several values (the
   state after an RK4 step) and the assignment of its call, printed as a tuple
   in Python and through an output array in C;
-* :class:`ParallelFor` (a loop whose passes are independent: numba's
-  ``prange``) and :class:`Allocate` (a work array of the loop's own);
+* :class:`Allocate` (a work array of the loop's own);
 * the numeric functions :class:`isfinite`, :class:`rint`, :class:`copysign`
   and :class:`integer`, printed as ``math``/NumPy calls and as C99 ``math.h``.
 
@@ -21,12 +20,12 @@ Three things that tree lacks for the closed loop are added here:
 from __future__ import annotations
 
 import sympy as sp
-from sympy.codegen.ast import (CodeBlock, For, FunctionCall, FunctionDefinition, Token, Tuple,
+from sympy.codegen.ast import (CodeBlock, FunctionCall, FunctionDefinition, Token, Tuple,
                                Variable, real)
 from sympy.core.sympify import _sympify
 from sympy.logic.boolalg import BooleanFunction
 
-__all__ = ["If", "Results", "Unpack", "ParallelFor", "Allocate", "isfinite", "rint", "copysign",
+__all__ = ["If", "Results", "Unpack", "Allocate", "isfinite", "rint", "copysign",
            "integer", "block", "call", "definition", "scalars", "negation", "INF", "DISCARD"]
 
 #: Infinity, as every printer spells it (``math.inf``, ``HUGE_VAL``).
@@ -72,10 +71,6 @@ class Unpack(Token):
 
     __slots__ = _fields = ("targets", "call")
     _construct_targets = staticmethod(lambda targets: Tuple(*targets))
-
-
-class ParallelFor(For):
-    """A ``For`` whose passes share nothing (numba's ``prange``; a plain loop in C)."""
 
 
 class Allocate(Token):

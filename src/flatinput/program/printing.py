@@ -18,7 +18,7 @@ from sympy.printing.codeprinter import CodePrinter
 from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
-from .nodes import DISCARD, Allocate, If, ParallelFor, Results, Unpack
+from .nodes import DISCARD, Allocate, If, Results, Unpack
 
 __all__ = ["python_source", "c_source", "PythonProgramPrinter", "CProgramPrinter",
            "ProductPowers", "PRODUCT_POWERS"]
@@ -123,8 +123,7 @@ class PythonProgramPrinter(_Statements, ProductPowers, PythonCodePrinter):
     def _lines_For(self, node: For):
         start, stop, step = node.iterable.args
         span = f"{start}, {stop}" if step == 1 else f"{start}, {stop}, {step}"
-        loop = "numba.prange" if isinstance(node, ParallelFor) else "range"
-        return [f"for {self._print(node.target)} in {loop}({span}):", *self._body(node.body)]
+        return [f"for {self._print(node.target)} in range({span}):", *self._body(node.body)]
 
     def _lines_While(self, node: While):
         return [f"while {self._print(node.condition)}:", *self._body(node.body)]

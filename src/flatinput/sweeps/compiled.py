@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..engines.kernel_runs import kernel_threads, load_kernel, metrics_from_kernel, run_kernel
+from ..engines.kernel_runs import load_kernel, metrics_from_kernel, run_kernel
 from ..program.noise_seeds import noise_arguments
 from ..results.metrics import TIMING_METRICS, Tolerance, tracked
 
@@ -92,7 +92,6 @@ class CompiledSweep:
         module = _module(kernel)
         if module is None:
             raise RuntimeError(f"the kernel {kernel.name} is no longer in the cache")
-        kernel_threads(self.threads)
         swept = (np.column_stack([column[k] for k in self.symbols]) if self.symbols
                  else np.zeros((S, 0)))
         plant = (np.column_stack([column.get(k, np.full(S, v)) for k, v in self.parameters])
@@ -100,7 +99,8 @@ class CompiledSweep:
         raw = run_kernel(module, np.ascontiguousarray(swept, dtype=float),
                          np.ascontiguousarray(plant, dtype=float),
                          np.asarray(kernel.gains, dtype=float),
-                         np.asarray(kernel.settings, dtype=float), *inputs)
+                         np.asarray(kernel.settings, dtype=float), *inputs,
+                         threads=self.threads)
         return chunk_columns(self.names, indices, values, metrics_from_kernel(raw, kernel.h),
                              self.metrics, Tolerance(*self.tolerance) if self.verdict else None)
 
