@@ -92,7 +92,9 @@ def main(argv=None) -> None:
     rng = np.random.default_rng(0)
     values = rng.uniform(-1, 1, (10_000, 1))
     plant, gains = np.zeros((10_000, 0)), np.array([2.0, 6.0, 4.0])
-    settings = np.array([20.0, 0.1, 0.01, 0.0, 1.0, 1e6, 10.0])
+    # t_final, dt, h, u_init, stop at domain exit, divergence bound, settle time, then
+    # the actuator's limits (none), which kernels before them do not read
+    settings = np.array([20.0, 0.1, 0.01, 0.0, 1.0, 1e6, 10.0, -np.inf, np.inf, np.inf])
     sys.path.insert(0, str(args.new))
     from flatinput.engines.kernel_runs import run_kernel
 
@@ -104,8 +106,11 @@ def main(argv=None) -> None:
     for module in kernels.values():
         sweep(module)                                    # load from the cache
     seconds = {key: [] for key in kernels}
-    for _ in range(args.repeats):
-        for key, module in kernels.items():
+    for repeat in range(args.repeats):
+        # (in turn forwards and backwards: a kernel is slower right after another's
+        # threads, and a fixed order gave one version that place every time)
+        order = list(kernels.items())
+        for key, module in order if repeat % 2 == 0 else order[::-1]:
             start = time.perf_counter()
             sweep(module)
             seconds[key].append(time.perf_counter() - start)
