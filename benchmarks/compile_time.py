@@ -1,18 +1,22 @@
 """The first compiled sweep's time per law: numba's compile of a new kernel.
 
-    python benchmarks/compile_time.py [LAW ...]
+    python benchmarks/compile_time.py [LAW ...] [--against OLD_SRC]
 
 Each law (default: feedback, sampled, predictive) sweeps two pendulum holds of 4 s
 on the compiled kernel in a fresh process with an empty kernel cache, its design
 derived before the clock starts: what is timed is the kernel's printing, numba's
 compile and the two runs (milliseconds).  ``feedback`` is the baseline of the same
-run.  Needs numba; about a minute.  Writes ``benchmarks/out/compile_time.json``.
+run.  With ``--against OLD_SRC`` (the ``src`` folder of another checkout, e.g. a
+``git worktree``), each law is timed three times on this version and on that one in
+turn, and the medians compared.  Needs numba; about a minute (five with
+``--against``).  Writes ``benchmarks/out/compile_time.json``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -31,25 +35,45 @@ print(time.perf_counter() - start)
 """
 
 
-def first_sweep(law: str) -> float:
-    """Seconds of ``law``'s first compiled sweep, in a fresh process and cache."""
+def first_sweep(law: str, src: str | None = None) -> float:
+    """Seconds of ``law``'s first compiled sweep, in a fresh process and cache (with
+    the flatinput of ``src``, if given)."""
+    path = {"PYTHONPATH": src} if src else {}
     with tempfile.TemporaryDirectory() as cache:
         done = subprocess.run([sys.executable, "-c", PROBE, law], capture_output=True,
                               text=True, check=True,
-                              env={**os.environ, "FLATINPUT_CACHE": cache})
+                              env={**os.environ, "FLATINPUT_CACHE": cache, **path})
     return float(done.stdout.split()[-1])
 
 
-def main(laws) -> dict:
+def main(laws, against: str | None = None) -> dict:
     rows = {law: first_sweep(law) for law in laws}
     base = rows.get("feedback")
     for law, seconds in rows.items():
         ratio = f" ({seconds / base:.2f}x feedback's)" if base else ""
         print(f"{law:11s} first compiled sweep {seconds:6.2f} s{ratio}", flush=True)
+    result: dict = {"first_sweep_s": rows}
+    if against:
+        here = str(HERE.parent / "src")
+        for law in laws:
+            times: dict = {"new": [], "old": []}
+            for _ in range(3):                       # in turn, so that drift hits both
+                times["new"].append(first_sweep(law, here))
+                times["old"].append(first_sweep(law, against))
+            new, old = (statistics.median(times[k]) for k in ("new", "old"))
+            result[law] = {**times, "ratio_new_over_old": new / old}
+            print(f"{law:11s} this version {new:6.2f} s, {against}: {old:6.2f} s "
+                  f"({new / old:.2f}x)", flush=True)
     (HERE / "out").mkdir(exist_ok=True)
-    (HERE / "out" / "compile_time.json").write_text(json.dumps(rows, indent=1))
-    return rows
+    (HERE / "out" / "compile_time.json").write_text(json.dumps(result, indent=1))
+    return result
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:] or ["feedback", "sampled", "predictive"])
+    args = sys.argv[1:]
+    old_src = None
+    if "--against" in args:
+        at = args.index("--against")
+        old_src = args[at + 1]
+        del args[at:at + 2]
+    main(args or ["feedback", "sampled", "predictive"], old_src)

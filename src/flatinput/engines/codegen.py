@@ -37,6 +37,7 @@ from .kernel_runs import (kernel_threads, load_kernel, metrics_from_kernel,
 from ..program import python_source
 from ..program.actuator import actuator
 from ..program.closed_loop import ROW, run
+from ..program.layout import ENTRY_POINTS
 from ..program.records import settings_of
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
@@ -190,6 +191,19 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     return "\n\n\n".join(parts) + "\n"
 
 
+# NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
+# report (diverged, singular) as the other engines do, instead of an exception; without
+# the GIL, so that threads run ranges of scenarios side by side.  Only the entry points
+# get the wrappers that let Python call them: building those for every function of the
+# kernel took about 40 % of its compile time.
+_KERNEL_HEADER = {
+    True: ("import numba\n"
+           "_entry = numba.njit(cache=True, nogil=True, fastmath=False, error_model='numpy')\n"
+           "_jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model='numpy',\n"
+           "                  no_cpython_wrapper=True, no_cfunc_wrapper=True)\n"),
+    False: "def _jit(f):\n    return f\n_entry = _jit\nimport numpy as _np\n"}
+
+
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
                           shaped: dict | None = None, identity: str | None = None,
                           noisy: bool = False, feedforward: bool = False,
@@ -212,13 +226,9 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
                            feedforward, sampled, sensing, predictive)
     use_numba = numba_available()
-    # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
-    # report (diverged, singular) as the other engines do, instead of an exception;
-    # without the GIL, so that threads run ranges of scenarios side by side
-    header = ("import numba\n_jit = numba.njit(cache=True, nogil=True, fastmath=False, "
-              "error_model='numpy')\n"
-              if use_numba else "def _jit(f):\n    return f\nimport numpy as _np\n")
-    source = header + source.replace("def ", "@_jit\ndef ")
+    source = _KERNEL_HEADER[use_numba] + source.replace("def ", "@_jit\ndef ")
+    for name in ENTRY_POINTS:
+        source = source.replace(f"@_jit\ndef {name}(", f"@_entry\ndef {name}(")
     if identity is not None:         # what a plan's record of this kernel is checked against
         source = identity_line(identity) + source
     encoded = source.encode()

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from ..results.metrics import MetricSums
 
-__all__ = ["ROW", "SETTINGS", "MAX_STEPS"]
+__all__ = ["ROW", "SETTINGS", "MAX_STEPS", "ENTRY_POINTS"]
 
 #: The most integrator steps one run may take (a simulate run records them all).
 MAX_STEPS = 50_000_000
@@ -18,3 +18,6 @@ ROW = {name: i for i, name in enumerate(("status", "status_time", *MetricSums.na
 #: The entries of the ``settings`` argument, in order.
 SETTINGS = ("t_final", "dt", "h", "u_init", "stop_at_domain_exit", "divergence_bound",
             "settle_time", "u_min", "u_max", "du_max")
+
+#: The loop's functions that Python calls; the others are called only by each other.
+ENTRY_POINTS = ("run_rows", "run_record")
