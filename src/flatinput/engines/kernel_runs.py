@@ -62,11 +62,10 @@ def run_kernel(module, values: np.ndarray, plant: np.ndarray, gains, settings,
 
     The scenarios are shared out in ranges among ``threads`` threads
     (:func:`kernel_threads`; one without numba), each range run by one call, which
-    releases the GIL.  A scenario that raises ends its call; its
-    row still reads ``failed`` (the time of the last sample it started) and its
-    range goes on after it.  ``noise`` is the noisy kernel's per-scenario noise
-    rows, ``observer`` the filter's settings
-    (:func:`flatinput.laws.sensing.observer_row`).
+    releases the GIL.  A scenario that raises ends its call; its row still reads
+    ``failed`` (the time of the last sample it started) and its range goes on after
+    it.  ``noise`` is the noisy kernel's per-scenario noise rows, ``observer`` the
+    filter's settings (:func:`flatinput.laws.sensing.observer_row`).
     """
     S = len(values)
     out = np.zeros((S, len(ROW)))
