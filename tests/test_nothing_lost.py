@@ -8,6 +8,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -153,6 +154,31 @@ def test_a_scenario_that_raises_fails_alone_and_its_range_goes_on(threads):
     assert columns["status_time"][1] == 0.5 and np.isnan(columns["status_time"][0])
     # the warm-up call, one per range and one more after each raising row
     assert kernel.calls <= 1 + min(9, 8 * threads) + 2
+
+
+class _InterruptedKernel:
+    """A stand-in whose first range is interrupted (Ctrl-C) and whose others take a
+    while."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def run_rows(self, first, stop, *arguments):
+        self.calls += 1
+        if first == 0 and stop > 0:
+            raise KeyboardInterrupt
+        time.sleep(0.5 if stop > first else 0.0)
+        return 0
+
+
+def test_an_interrupted_sweep_runs_no_range_that_had_not_started():
+    kernel = _InterruptedKernel()
+    with pytest.raises(KeyboardInterrupt):
+        run_kernel(kernel, np.zeros((160, 1)), np.zeros((160, 0)), np.zeros(0), np.zeros(7),
+                   threads=2)
+    # the warm-up call, the interrupted range, the one beside it and perhaps one more
+    # that a thread took before the interruption reached the caller: not all 16
+    assert kernel.calls <= 5
 
 
 # -- one writer per partial folder ----------------------------------------------------
