@@ -16,15 +16,21 @@ MODULES = sorted(m.name for m in pkgutil.walk_packages(flatinput.__path__, "flat
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name):
     module = importlib.import_module(name)
+    tests = [test for test in doctest.DocTestFinder().find(module) if test.examples]
+    if not tests:
+        pytest.skip(f"{name} has no docstring examples")
     # doctest's debugger scans linecache, where SymPy's lambdify registers each generated
     # function with a finalizer that removes it: a collection during the scan raises
     # KeyError (seen under pytest-xdist). Collect first, then keep the collector still.
+    # (Only where there are examples: a collection in a worker that has run hundreds of
+    # tests takes about a second, 45 s of the suite when every module paid it.)
     gc.collect()
     gc.disable()
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
     try:
-        result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+        for test in tests:
+            runner.run(test)
     finally:
         gc.enable()
-    if result.attempted == 0:
-        pytest.skip(f"{name} has no docstring examples")
-    assert result.failed == 0
+    result = runner.summarize(verbose=False)
+    assert result.attempted > 0 and result.failed == 0
