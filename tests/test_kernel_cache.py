@@ -5,6 +5,7 @@ private, and damaged entries are made again."""
 
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -204,7 +205,12 @@ def test_sweeps_run_no_planted_code_and_refuse_a_wrong_plan(tmp_path):
         assert again.returncode == 0, again.stderr
         assert not canary.exists()
         assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "a.csv").read_bytes(), attack
-    for piece in (kernels / "__pycache__").glob(f"{mine}.*.nbc"):
+    # (the kernel's pieces, and those of the functions it shares with other kernels)
+    [shared] = re.findall(r"_shared_module\('(\w+)'\)", (kernels / f"{mine}.py").read_text())
+    pieces = [*(kernels / "__pycache__").glob(f"{mine}.*.nbc"),
+              *(kernels / "__pycache__").glob(f"{shared}.*.nbc")]
+    assert len(pieces) > 2
+    for piece in pieces:
         piece.write_bytes(piece.read_bytes()[:100])
     damaged = _sweep(tmp_path / "c.csv", cache)
     assert damaged.returncode == 0, damaged.stderr

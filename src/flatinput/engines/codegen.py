@@ -32,6 +32,7 @@ from ..symbolic.kernels import kernel_expressions, numeric_model
 from ..laws.registry import compensator_for, sees_noise
 from .kernel_cache import (cache_dir, cache_info, cache_max_bytes, clear_cache, identity_line,
                            kernel_name, store_kernel)
+from .shared_functions import shared_import, split_shared
 from .kernel_runs import (kernel_threads, load_kernel, metrics_from_kernel,
                           numba_available, run_kernel)
 from ..program import python_source
@@ -94,6 +95,19 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     what the sensors and the filter give it.  With ``predictive`` (the predictive law's
     options) u[k] is the first input of its plan (:mod:`flatinput.program.predictive`).
     """
+    return _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, noisy,
+                         feedforward, sampled, sensing, predictive)[0]
+
+
+def _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, noisy,
+                  feedforward, sampled, sensing, predictive) -> tuple[str, set[str]]:
+    """:func:`kernel_source`, and the names of its functions printed from the model's
+    expressions (the others are the step program's)."""
+    model: list[str] = []
+
+    def printed(name, *args, **options) -> str:
+        model.append(name)
+        return _function(name, *args, **options)
     system = design.system
     measured, observer = (sensing or {}).get("measured"), (sensing or {}).get("observer")
     constant, predicted = ((sensing or {}).get(key) for key in ("constant", "predicted"))
@@ -118,12 +132,12 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                            tangent=bool(predictive))
     parts = [
         "import math", "import numpy as np",
-        _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
-        _function("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
-        _function("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
+        printed("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
+        printed("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
+        printed("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
                                       (pieces["rd_coefficient"], *pieces["rd_gradient"])],
                   {**X, **U0}),
-        _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
+        printed("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
     functions = dict(step.functions)
     wanted = ({"sensor"} if sense.sensor else set()) | (
@@ -131,7 +145,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     functions.update(sensing_functions(design, measured, wanted=wanted, constant=constant))
     for name, (args, exprs, scalar) in functions.items():
         if exprs:     # m = 0: no lower derivatives
-            parts.append(_function(name, args, exprs, {}, scalar=scalar))
+            parts.append(printed(name, args, exprs, {}, scalar=scalar))
     lookahead = step.root_choice == "lookahead"
     # the step program's pieces: the plant's RK4 and the predictions on the nominal model
     program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum(),
@@ -155,18 +169,18 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                                                      step.root_choice, step.without_root)))
     derivatives = (list(reference) if isinstance(reference, (list, tuple))  # y*, ..., given
                    else time_derivatives(reference, n))
-    parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
-    parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
+    parts.append(printed("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
+    parts.append(printed("reference_value", ["t", *vs], derivatives[:1],
                            {**V, t: sp.Symbol("t")}, scalar=True))
-    parts.append(_function("initial_state", vs, x0, V))
+    parts.append(printed("initial_state", vs, x0, V))
     ys = [output_symbol(i) for i in range(n)]
     flat = design.io_flat
     uf = ((sp.Symbol("v") - flat.q) / flat.p_f).xreplace(nominal) if flat else sp.Integer(0)
-    parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
+    parts.append(printed("flat_input", [*_names("y", n), "v"], [uf],
                            {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     if feedforward:
         lws = [input_symbol(j) for j in range(m)]
-        parts.append(_function("state_map", [*_names("y", n), *_names("lw", m)],
+        parts.append(printed("state_map", [*_names("y", n), *_names("lw", m)],
                                [e.xreplace(nominal) for e in design.output_state_map],
                                {**_symbols("y", ys), **_symbols("lw", lws)}))
     parts.append(HELPERS)
@@ -188,7 +202,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         sensing={"channels": sense.count if sense.sensor else None, "observer": observer,
                  "constant": constant, "predicted": predicted})]
     parts.append(python_source(loops))
-    return "\n\n\n".join(parts) + "\n"
+    return "\n\n\n".join(parts) + "\n", set(model)
 
 
 # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
@@ -202,6 +216,15 @@ _KERNEL_HEADER = {
            "_jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model='numpy',\n"
            "                  no_cpython_wrapper=True, no_cfunc_wrapper=True)\n"),
     False: "def _jit(f):\n    return f\n_entry = _jit\nimport numpy as _np\n"}
+
+
+def _decorated(source: str) -> str:
+    """``source`` with numba's decorator on every function, the entry points' own on
+    those Python calls."""
+    source = source.replace("\ndef ", "\n@_jit\ndef ")
+    for name in ENTRY_POINTS:
+        source = source.replace(f"@_jit\ndef {name}(", f"@_entry\ndef {name}(")
+    return source
 
 
 def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=METRIC_NAMES,
@@ -223,12 +246,14 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         ``stop - 1`` (:func:`~flatinput.engines.kernel_runs.run_kernel` runs them all),
         and the seconds spent importing/compiling on this call.
     """
-    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
-                           feedforward, sampled, sensing, predictive)
+    source, model = _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped,
+                                  noisy, feedforward, sampled, sensing, predictive)
     use_numba = numba_available()
-    source = _KERNEL_HEADER[use_numba] + source.replace("def ", "@_jit\ndef ")
-    for name in ENTRY_POINTS:
-        source = source.replace(f"@_jit\ndef {name}(", f"@_entry\ndef {name}(")
+    source, shared = split_shared(source, model, ENTRY_POINTS)
+    if shared:       # compiled once for every kernel that prints the same functions
+        shared = _KERNEL_HEADER[use_numba] + _decorated(shared)
+        source = shared_import(store_kernel(shared.encode()), shared) + source
+    source = _KERNEL_HEADER[use_numba] + _decorated(source)
     if identity is not None:         # what a plan's record of this kernel is checked against
         source = identity_line(identity) + source
     encoded = source.encode()

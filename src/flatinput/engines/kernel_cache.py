@@ -10,6 +10,8 @@ write to it.  A kernel is imported only from the bytes whose digest its name
 states (an edited, truncated or foreign file is set aside and generated
 again), a name is checked as a name and never used as a path, and sources are
 written through a fresh temporary file, never through what a path points to.
+The functions that kernels share (:mod:`~flatinput.engines.shared_functions`) are
+a module of the same kind, stored, checked and pruned as a kernel is.
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ from pathlib import Path
 from ..errors import FileError, capped
 
 __all__ = ["cache_dir", "cache_info", "cache_max_bytes", "clear_cache", "kernel_name",
-           "is_kernel_name", "store_kernel", "import_kernel", "identity_line", "purge_compiled", "CACHE_MAX_BYTES", "SPARE_SECONDS"]
+           "is_kernel_name", "store_kernel", "import_kernel", "shared_module", "SharedMissing",
+           "identity_line", "purge_compiled", "CACHE_MAX_BYTES", "SPARE_SECONDS"]
 
 #: Default bound of the kernel cache in bytes (``FLATINPUT_CACHE_MAX_MB`` overrides).
 CACHE_MAX_BYTES = 500 * 2**20
@@ -89,6 +92,7 @@ def store_kernel(source: bytes) -> str:
     folder = cache_dir()
     path = folder / f"{name}.py"
     if _read(path) == source:
+        os.utime(path)         # in use again: not pruned before the kernel that needs it
         return name
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}-", suffix=".tmp")
     try:
@@ -128,11 +132,28 @@ def import_kernel(name: str | None, identity: str | None = None):
         sys.modules[name] = module
         try:
             exec(code, module.__dict__)
+        except SharedMissing:          # the functions it shares were pruned: made again
+            del sys.modules[name]
+            return None
         except BaseException:
             del sys.modules[name]
             raise
     if identity is not None and getattr(module, "KERNEL_OF", None) != identity:
         return None
+    return module
+
+
+class SharedMissing(ImportError):
+    """The shared module a kernel loads is not in the cache (pruned, or damaged)."""
+
+
+def shared_module(name: str):
+    """The module of shared functions ``name`` that a kernel's source loads
+    (:mod:`flatinput.engines.shared_functions`), checked as a kernel is; SharedMissing
+    where the cache no longer holds it."""
+    module = import_kernel(name)
+    if module is None:
+        raise SharedMissing(f"the kernels' shared module {name} is not in the cache")
     return module
 
 

@@ -45,12 +45,14 @@ def load_kernel(name: str | None, identity: str | None = None):
 
 
 def call_kernel(module, function: str, *args):
-    """``module.function(*args)``; where numba's cached pieces of the kernel cannot be
-    loaded (truncated, damaged), they are removed and the call compiles afresh."""
+    """``module.function(*args)``; where numba's cached pieces of the kernel (or of the
+    functions it shares, its ``SHARED``) cannot be loaded (truncated, damaged), they are
+    removed and the call compiles afresh."""
     try:
         return getattr(module, function)(*args)
     except Exception:
-        if not purge_compiled(module.__name__):
+        names = [module.__name__, *(m.__name__ for m in [getattr(module, "SHARED", None)] if m)]
+        if not any([purge_compiled(name) for name in names]):
             raise                     # no cached pieces: the call's own error
     return getattr(module, function)(*args)
 
