@@ -145,13 +145,24 @@ def candidates(n: int, m: int, degree: int, solution: str) -> FunctionDefinition
     elif solution == "newton":
         body = _newton(n, m)
     else:
-        c = scalars("c", degree + 1)
+        c, coeff = scalars("c", degree + 1), work_arrays(degree)[2]
         body = [Unpack(c, call("coefficients", *x, *h, dt)),
                 Assignment(c[degree], c[degree] - demand),
                 If(negation(sp.And(*[isfinite(ci) for ci in c])), [Return(-1)]),
-                *(Assignment(work_arrays(degree)[2][i], c[i]) for i in range(degree + 1)),
-                *_solve(degree), *_rank(degree), Return(_COUNT)]
+                *(Assignment(coeff[i], c[i]) for i in range(degree + 1)),
+                Return(call("nearest_roots", previous, found, ranked, coeff))]
     return definition("candidates", _parameters(n, m, degree), body)
+
+
+def nearest_roots(degree: int) -> FunctionDefinition:
+    """``nearest_roots(previous, found, ranked, coeff)``: the real roots of the
+    polynomial ``coeff`` of ``degree``, nearest ``previous`` first, in ``ranked``;
+    their count.  (It reads no model function: kernels share it compiled.)"""
+    found, ranked, coeff = work_arrays(degree)
+    c = scalars("c", degree + 1) if degree <= 2 else []     # (above, the eigenvalues')
+    return definition("nearest_roots", [sp.Symbol("previous"), found, ranked, coeff], [
+        *(Assignment(ci, coeff[i]) for i, ci in enumerate(c)),
+        *_solve(degree), *_rank(degree), Return(_COUNT)])
 
 
 #: Newton's iterations, and the halvings of a step that does not reduce |residual|.
@@ -245,6 +256,8 @@ def compensate(n: int, m: int) -> FunctionDefinition:
 
 def compensator_functions(n: int, m: int, degree: int, solution: str, root_choice: str,
                           without_root: str) -> list:
-    """``candidates``, ``choose`` and ``compensate`` for a compensator's strategies."""
-    return [candidates(n, m, degree, solution),
+    """``candidates`` (and, for a polynomial, its ``nearest_roots``), ``choose`` and
+    ``compensate`` for a compensator's strategies."""
+    return [*([nearest_roots(degree)] if solution == "polynomial" else []),
+            candidates(n, m, degree, solution),
             choose(n, degree, solution, root_choice, without_root), compensate(n, m)]
