@@ -129,8 +129,9 @@ def test_result_files_get_ordinary_permissions(tmp_path):
     old = os.umask(0o022)
     try:
         out = tmp_path / "s.csv"
+        # (the loop of test_t_final_defaults_to_twenty_seconds_on_every_engine: one kernel)
         sweep(cached_design("pendulum"), "c", ["0.1", "0", "pi/2"], values={"c": [0.1]},
-              t_final=1.0, out=out)
+              gains=[2, 6, 4], compensator="lookahead", t_final=1.0, out=out)
         assert (out.stat().st_mode & 0o777) == 0o644
     finally:
         os.umask(old)
