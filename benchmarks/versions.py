@@ -87,6 +87,7 @@ def main(argv=None) -> None:
         cache = scratch / label
         subprocess.run([sys.executable, "-c", GENERATE], env=_environment(src, cache),
                        check=True)
+        os.environ["FLATINPUT_CACHE"] = str(cache)     # (where a kernel finds what it shares)
         for kind, module in _kernels(cache).items():
             kernels[(label, kind)] = module
     rng = np.random.default_rng(0)
