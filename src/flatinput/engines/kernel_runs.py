@@ -51,8 +51,9 @@ def call_kernel(module, function: str, *args):
     try:
         return getattr(module, function)(*args)
     except Exception:
-        names = [module.__name__, *(m.__name__ for m in [getattr(module, "SHARED", None)] if m)]
-        if not any([purge_compiled(name) for name in names]):
+        shared = getattr(module, "SHARED", None)
+        names = [module.__name__] + ([shared.__name__] if shared is not None else [])
+        if not any([purge_compiled(name) for name in names]):     # (both: no short cut)
             raise                     # no cached pieces: the call's own error
     return getattr(module, function)(*args)
 

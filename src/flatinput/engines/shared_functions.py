@@ -6,10 +6,9 @@ the eigenvalue roots.  Their text is the same for every model of the same shape,
 yet numba compiled them again in every kernel: about 1.5 s of the 6.7 s that a
 predictive kernel of the pendulum takes.  :func:`split_shared` moves them into a
 module of their own, which the cache stores and checks as it does a kernel (named
-after its digest); the kernel loads it through
-:func:`flatinput.engines.kernel_cache.shared_module`.  Compiled
-once, and then loaded from numba's cache, it serves every kernel that prints the
-same functions.
+after its digest); the kernel loads it through :func:`flatinput.engines.kernel_cache.shared_module`.
+Compiled once, and then loaded from numba's cache, it serves every kernel that
+prints the same functions.
 """
 
 from __future__ import annotations
@@ -18,6 +17,7 @@ import ast
 import builtins
 
 __all__ = ["split_shared", "shared_import"]
+
 
 def split_shared(source: str, model: set[str], keep=()) -> tuple[str, str]:
     """``source`` (a kernel's functions, undecorated) as (what stays, what is shared).
