@@ -86,6 +86,18 @@ def test_links_planted_in_the_cache_are_not_written_through(cache, tmp_path):
     assert import_kernel(name).VALUE == 3
 
 
+def test_a_folder_where_a_kernel_goes_is_refused_in_one_line(cache):
+    """It was read as a kernel's bytes ("3: Is a directory", the descriptor's number)."""
+    source = b"VALUE = 7\n"
+    name = kernel_cache.kernel_name(source)
+    (cache / f"{name}.py").mkdir()
+    assert import_kernel(name) is None
+    with pytest.raises(FileError, match=f"{name}.py: FLATINPUT_CACHE: cannot store a "
+                                        "generated kernel: Is a directory"):
+        store_kernel(source)
+    assert (cache / f"{name}.py").is_dir()        # not ours: left as it is
+
+
 def test_the_cache_is_private_under_any_umask(tmp_path, monkeypatch):
     monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path / "cache"))
     old = os.umask(0)

@@ -99,6 +99,9 @@ def store_kernel(source: bytes) -> str:
         with os.fdopen(fd, "wb") as handle:
             handle.write(source)
         os.replace(tmp, path)
+    except OSError as exc:          # (a folder in its place, a full disk, ...)
+        raise FileError(f"cannot store a generated kernel: {exc.strerror or exc}", str(path),
+                        field="FLATINPUT_CACHE") from None
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
@@ -176,9 +179,10 @@ def _read(path: Path) -> bytes | None:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
     except OSError:
         return None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):     # (before fdopen, which refuses a folder)
+        os.close(fd)
+        return None
     with os.fdopen(fd, "rb") as handle:
-        if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
-            return None
         return handle.read()
 
 
