@@ -12,6 +12,12 @@ import pytest
 import flatinput as fi
 
 
+#: The cart's tests run in one worker (``--dist loadgroup``): its design and report
+#: take about 20 s in each process that derives them.
+on_the_cart_worker = pytest.mark.xdist_group("cart_double_pendulum")
+CART = pytest.param("cart_double_pendulum", marks=on_the_cart_worker)
+
+
 @functools.lru_cache(maxsize=None)
 def cached_design(name: str, backend: str = "auto"):
     return fi.design(fi.load_model(name), backend=backend)

@@ -12,7 +12,7 @@ from flatinput.model.expressions import parse_expression
 from flatinput.symbolic.kernels import numeric_model
 from flatinput import sweep
 
-from conftest import cached_design
+from conftest import cached_design, on_the_cart_worker
 
 FAMILIES = [
     ("c", ["y0", "0", "pi/2"], {"c": [-0.75, -0.25, 0.25, 0.75], "y0": [-0.8, -0.3, 0.2, 0.6]}),
@@ -107,6 +107,7 @@ def test_kernel_source_names_model_symbols_safely():
         _assert_tables_equal(compiled, table)
 
 
+@on_the_cart_worker
 def test_large_models_sweep_on_the_python_engine_unless_told(monkeypatch, capsys):
     """A design whose kernel compiles for minutes runs on the Python engine by default,
     saying why once; engine="numba" compiles it (said too)."""

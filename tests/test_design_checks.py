@@ -17,7 +17,7 @@ from flatinput.cli import main
 from flatinput.engines.simulation import default_run
 from flatinput.symbolic.calculus import available_backends
 
-from conftest import cached_design
+from conftest import CART, cached_design
 
 SMALL = ["pendulum", "ballbeam", "linear3"]
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "models"
@@ -27,7 +27,7 @@ def _numeric(exprs, args, system):
     return sp.lambdify(args, [sp.sympify(e).subs(system.nominal) for e in exprs])
 
 
-@pytest.mark.parametrize("name", SMALL + ["cart_double_pendulum"])
+@pytest.mark.parametrize("name", SMALL + [CART])
 def test_lie_derivatives_by_finite_differences(name):
     d = cached_design(name)
     system = d.system
@@ -60,7 +60,7 @@ def test_output_derivatives_by_finite_differences(name):
         np.testing.assert_allclose(exact, fd[:-1], rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("name", SMALL + ["cart_double_pendulum"])
+@pytest.mark.parametrize("name", SMALL + [CART])
 def test_gamma_defining_relations(name):
     d = cached_design(name)
     assert d.flat_input_check < 1e-9
@@ -119,7 +119,7 @@ def test_custom_alpha():
     assert d.alpha == sp.sin(x3)
 
 
-@pytest.mark.parametrize("name", ["pendulum", "ballbeam", "linear3", "cart_double_pendulum"])
+@pytest.mark.parametrize("name", ["pendulum", "ballbeam", "linear3", CART])
 def test_builtin_design_and_json(name, capsys):
     start = time.perf_counter()
     code = main(["design", name, "--format", "json"])
@@ -225,7 +225,7 @@ def test_a_state_dependent_factor_is_not_called_constant():
     assert "is a nonzero constant" in str(linear.description)
 
 
-@pytest.mark.parametrize("name", ["cart_double_pendulum", str(EXAMPLES / "tora.yaml")])
+@pytest.mark.parametrize("name", [CART, str(EXAMPLES / "tora.yaml")])
 def test_the_latex_design_fits_the_page(name, tmp_path):
     """Long sums are broken over rows, inside products and quotients too, a wide
     matrix goes by its entries and a long sentence wraps: the cart's document had 18

@@ -13,6 +13,8 @@ from flatinput.cli import main
 from flatinput.model.numeric import OPEN_SPAN, search_region
 from flatinput.symbolic.internal import analyze
 
+from conftest import cached_design, on_the_cart_worker
+
 BOOST = Path(__file__).resolve().parents[1] / "examples" / "models" / "boost.yaml"
 
 
@@ -145,13 +147,13 @@ def test_a_continuum_of_equilibria_is_one_branch():
     assert "a continuum of equilibria, found with x3 from" in analyze(d, [0.0]).table()
 
 
+@on_the_cart_worker
 def test_every_rest_point_of_the_double_pendulum_is_found():
     """The cart held at p = 0: each pendulum hangs down or stands up, four rest points,
     found whatever random starts do (the angles' turns are starts of their own).  Down-
     down is marginal (undamped); up-up flips the sign of every gravity term with the same
     mass matrix (cos(th1 - th2) = 1 at both), so its eigenvalues squared are the negatives
     of down-down's."""
-    from conftest import cached_design
     [point] = analyze(cached_design("cart_double_pendulum"), [0.0]).points
     by_angles = {tuple(round(math.remainder(a, 2 * math.pi) / math.pi) % 2 for a in b.state[1:3]):
                  b for b in point.branches}

@@ -53,14 +53,14 @@ def test_a_scenario_that_divides_by_zero_is_its_own_row_on_every_engine(dividing
     rest of its thread's block as 'ok' with zero metrics."""
     values = [1.0] * 20 + [0.0] + [1.0] * 19
     tables = {engine: sweep(dividing, "0.3", ["0.2", "0", "pi/2"], values={"L": values},
-                            gains=[2, 6, 4], t_final=5.0, engine=engine)
+                            gains=[2, 6, 4], t_final=1.0, engine=engine)
               for engine in _engines()}
     _same_rows(tables)
     for table in tables.values():
         assert table["status"][20] == "diverged" and table["status_time"][20] == 0.01
         others = np.delete(np.arange(40), 20)
         assert set(table["status"][others]) == {"ok"}
-        assert np.all(table["duration"][others] == 5.0)
+        assert np.all(table["duration"][others] == 1.0)
         assert np.all(table["rms_error"][others] > 0.01)      # they ran: y moved from 0.2
 
 

@@ -10,7 +10,7 @@ import flatinput as fi
 from flatinput.cli import main
 from flatinput.studies.reproduce import public_grid, run_grid
 
-from conftest import cached_design
+from conftest import cached_design, on_the_cart_worker
 
 
 def _no_nan(result):
@@ -242,6 +242,7 @@ def test_reproduce_writes_everything(tmp_path, capsys):
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporaries
 
 
+@on_the_cart_worker
 def test_six_state_model_runs_on_engine_native_kernels():
     """The cart with a double pendulum: kernels from SymEngine, compensator by Newton."""
     import sympy as sp

@@ -12,7 +12,7 @@ from flatinput import read_table, sweep
 from flatinput.results.metrics import TIMING_METRICS
 from flatinput.sweeps.scenarios import expand_scenarios
 
-from conftest import cached_design
+from conftest import cached_design, on_the_cart_worker
 
 
 def test_expansion_is_exact_and_seeded():
@@ -137,6 +137,7 @@ def test_result_files_get_ordinary_permissions(tmp_path):
         os.umask(old)
 
 
+@on_the_cart_worker
 def test_six_state_model_sweeps_on_the_python_engine():
     d = cached_design("cart_double_pendulum")
     table = sweep(d, "A*sin(0.5*t)", ["0"] * 6, values={"A": [0.05, 0.1]}, t_final=1.0,

@@ -177,9 +177,17 @@ def tidy(expr: sp.Expr, budget: int = 400, simplify_budget: int = 120) -> sp.Exp
     ``factor`` up to ``budget``, and not on high powers of sums, which they
     would expand term by term.  Each runs within
     :data:`~flatinput.support.budget.TIDY_SECONDS`; one that does not finish is left out.
+    The answers are kept for the process: a model designed again (another design object,
+    the command line's) asks the same expressions, which take the cart 13 s.
     """
     if not is_small(expr, budget) or _has_high_power_of_sum(expr):
         return expr
+    return _tidied(expr, simplify_budget)
+
+
+@lru_cache(maxsize=4096)
+def _tidied(expr: sp.Expr, simplify_budget: int) -> sp.Expr:
+    """:func:`tidy`'s answer for a small ``expr``."""
     candidates = [expr]
     steps = [sp.cancel, sp.factor] + ([sp.simplify] if is_small(expr, simplify_budget) else [])
     for step in steps:     # simplify may fail on exotic input: then keep the rest
