@@ -26,7 +26,6 @@ from typing import Callable
 
 import numpy as np
 import sympy as sp
-from scipy.optimize import brentq
 
 from ..model.numeric import compile_numeric
 
@@ -130,6 +129,7 @@ def _at(equation: CrossingEquation, outputs) -> sp.Expr:
 def _zero(f, a: float, b: float) -> float:
     """The zero of ``f`` between samples a and b where it changes sign (their midpoint
     where it is not finite in between)."""
+    from scipy.optimize import brentq    # (here, not at import: 0.3-0.9 s of every start)
     try:
         return float(brentq(f, a, b, xtol=1e-12))
     except (ValueError, RuntimeError):
