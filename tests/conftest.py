@@ -5,11 +5,20 @@ from __future__ import annotations
 
 import ctypes
 import functools
+import gc
 from pathlib import Path
 
 import pytest
 
 import flatinput as fi
+
+
+def pytest_configure(config):
+    """Collect garbage less often: a worker's heap holds over a million objects (SymPy's
+    caches, the compiled kernels), and the full collections of it took 28 s of each
+    worker's run at the default thresholds (700, 10, 10); 1.5 s instead of 4 s of a
+    serial 90-s run of four test files at these."""
+    gc.set_threshold(50_000, 20, 20)
 
 
 #: The cart's tests run in one worker (``--dist loadgroup``): its design and report
