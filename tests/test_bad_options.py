@@ -26,6 +26,24 @@ def test_bad_command_line_gives_exit_2_and_one_line(argv, needle, tmp_path, caps
     assert list(scratch.iterdir()) == [] and list(tmp_path.iterdir()) == [scratch]
 
 
+@pytest.mark.parametrize("command", [
+    ["simulate", "pendulum", "--reference", "0.1", "--x0", "0,0,pi/2", "--json"],
+    ["invert", "pendulum", "--transition", "0,0.1,2", "--csv"],
+    ["analyze", "pendulum", "--json"]])
+def test_a_result_file_that_cannot_be_written_is_refused_before_the_work(
+        command, tmp_path, capsys, monkeypatch):
+    """Its folder missing, or a folder in its place: refused before the model is
+    designed (on 8f0c605 the run was made first, then lost)."""
+    import flatinput.cli.commands as commands
+
+    def no_work(args):
+        raise AssertionError("the command designed the model before checking its files")
+    monkeypatch.setattr(commands, "load_design", no_work)
+    for path, needle in ((tmp_path / "no" / "r.out", "does not exist"), (tmp_path, "folder")):
+        assert main([*command, str(path)]) == 2
+        assert needle in capsys.readouterr().err
+
+
 def test_resume_refuses_a_sweep_with_other_scenarios(tmp_path, monkeypatch):
     """The fingerprint covers the scenario values and the model: another seed, sample
     count, range or model parameter is another sweep, refused without touching the file."""

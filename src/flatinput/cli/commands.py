@@ -15,7 +15,7 @@ from ..model.builtin import list_examples, list_models
 from ..model.system import load_model
 from ..symbolic.design import design
 from ..symbolic.report import design_to_json
-from ..support.files import atomic_text, json_text
+from ..support.files import atomic_text, json_text, writable
 from ..engines.references import ExpressionReference
 from ..engines.simulation import default_run, simulate
 from ..program.loop import resolve_gains
@@ -82,6 +82,7 @@ def design_command(args: argparse.Namespace) -> int:
 def analyze_command(args: argparse.Namespace) -> int:
     from ..symbolic.internal import analyze
 
+    writable(args.json)
     design_ = load_design(args)
     if args.output_values and args.output_range:
         raise OptionError("give --output-values or --output-range, not both", "--output-values")
@@ -107,6 +108,7 @@ def analyze_command(args: argparse.Namespace) -> int:
 
 def invert_command(args: argparse.Namespace) -> int:
     """``flatinput invert``: the stable inversion along a reference (u*, x*, a figure)."""
+    writable(args.csv, args.json, args.plot)
     design_ = load_design(args)
     if args.transition is not None:
         if args.t_span is not None:
@@ -142,7 +144,7 @@ def invert_command(args: argparse.Namespace) -> int:
 
 
 def simulate_command(args: argparse.Namespace) -> int:
-
+    writable(args.json, args.csv, args.plot)       # (before the run, not after it)
     result_design = load_design(args)
     system = result_design.system
     x0 = numbers(args.x0, "x0") if args.x0 is not None else system.initial_state

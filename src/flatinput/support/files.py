@@ -11,7 +11,7 @@ from typing import Callable
 
 from ..errors import FileError
 
-__all__ = ["atomic_write", "atomic_text", "json_text", "sync"]
+__all__ = ["atomic_write", "atomic_text", "json_text", "sync", "writable"]
 
 
 def _umask() -> int:
@@ -28,11 +28,7 @@ def atomic_write(path: str | Path, write: Callable[[str], object],
     created file would get (mkstemp's 0600 would otherwise survive the rename).
     """
     path = Path(path)
-    if not path.parent.is_dir():
-        raise FileError(f"cannot write {path}: the folder {path.parent} does not exist",
-                         field=str(path))
-    if path.is_dir():
-        raise FileError(f"cannot write {path}: it is a folder", field=str(path))
+    writable(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=path.suffix)
     os.close(fd)
     try:
@@ -44,6 +40,18 @@ def atomic_write(path: str | Path, write: Callable[[str], object],
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def writable(*paths: str | Path | None) -> None:
+    """Refuse a result file that :func:`atomic_write` could not write (its folder
+    missing, or a folder in its place) with a FileError naming it; None is no file.
+    Commands ask it before their work, so that a wrong path costs no run."""
+    for path in map(Path, filter(None, paths)):
+        if not path.parent.is_dir():
+            raise FileError(f"cannot write {path}: the folder {path.parent} does not exist",
+                            field=str(path))
+        if path.is_dir():
+            raise FileError(f"cannot write {path}: it is a folder", field=str(path))
 
 
 def sync(path: str | Path) -> None:
