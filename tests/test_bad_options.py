@@ -26,20 +26,26 @@ def test_bad_command_line_gives_exit_2_and_one_line(argv, needle, tmp_path, caps
     assert list(scratch.iterdir()) == [] and list(tmp_path.iterdir()) == [scratch]
 
 
-@pytest.mark.parametrize("command", [
-    ["simulate", "pendulum", "--reference", "0.1", "--x0", "0,0,pi/2", "--json"],
-    ["invert", "pendulum", "--transition", "0,0.1,2", "--csv"],
-    ["analyze", "pendulum", "--json"]])
+SIMULATE = ["simulate", "pendulum", "--reference", "0.1", "--x0", "0,0,pi/2"]
+
+
+@pytest.mark.parametrize("command", [[*SIMULATE, "--json"], [*SIMULATE, "--plot"],
+                                     ["invert", "pendulum", "--transition", "0,0.1,2", "--csv"],
+                                     ["analyze", "pendulum", "--json"]])
 def test_a_result_file_that_cannot_be_written_is_refused_before_the_work(
         command, tmp_path, capsys, monkeypatch):
-    """Its folder missing, or a folder in its place: refused before the model is
-    designed (on 8f0c605 the run was made first, then lost)."""
+    """Its folder missing, a folder in its place or (a figure) a format matplotlib does
+    not write: refused before the model is designed (on 8f0c605 the run was made
+    first, then lost)."""
     import flatinput.cli.commands as commands
 
     def no_work(args):
         raise AssertionError("the command designed the model before checking its files")
     monkeypatch.setattr(commands, "load_design", no_work)
-    for path, needle in ((tmp_path / "no" / "r.out", "does not exist"), (tmp_path, "folder")):
+    cases = [(tmp_path / "no" / "r.png", "does not exist"), (tmp_path, "folder")]
+    if command[-1] == "--plot":
+        cases.append((tmp_path / "r.txt", "cannot write a figure as '.txt'"))
+    for path, needle in cases:
         assert main([*command, str(path)]) == 2
         assert needle in capsys.readouterr().err
 

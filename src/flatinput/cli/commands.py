@@ -108,7 +108,8 @@ def analyze_command(args: argparse.Namespace) -> int:
 
 def invert_command(args: argparse.Namespace) -> int:
     """``flatinput invert``: the stable inversion along a reference (u*, x*, a figure)."""
-    writable(args.csv, args.json, args.plot)
+    writable(args.csv, args.json)
+    _figure_path(args.plot)
     design_ = load_design(args)
     if args.transition is not None:
         if args.t_span is not None:
@@ -143,8 +144,16 @@ def invert_command(args: argparse.Namespace) -> int:
     return 0
 
 
+def _figure_path(path) -> None:
+    """A FileError where ``--plot`` names no figure matplotlib could write there."""
+    if path:
+        from ..results.plotting import figure_path   # matplotlib only for a figure
+        figure_path(path)
+
+
 def simulate_command(args: argparse.Namespace) -> int:
-    writable(args.json, args.csv, args.plot)       # (before the run, not after it)
+    writable(args.json, args.csv)       # (before the run, not after it)
+    _figure_path(args.plot)
     result_design = load_design(args)
     system = result_design.system
     x0 = numbers(args.x0, "x0") if args.x0 is not None else system.initial_state

@@ -11,11 +11,24 @@ from pathlib import Path
 from typing import Sequence
 
 import matplotlib.pyplot as plt
+from matplotlib.backend_bases import FigureCanvasBase
 
 from ..errors import FileError
-from ..support.files import atomic_write
+from ..support.files import atomic_write, writable
 
-__all__ = ["plot_run", "plot_family", "plot_inversion", "save"]
+__all__ = ["plot_run", "plot_family", "plot_inversion", "save", "figure_path"]
+
+
+def figure_path(path: str | Path) -> Path:
+    """``path`` as a figure :func:`save` can write (a format matplotlib writes, its
+    folder there), else a FileError naming it: commands ask before their work."""
+    path = Path(path)
+    writable(path)
+    formats = FigureCanvasBase.get_supported_filetypes()      # (every canvas's list)
+    if path.suffix.lstrip(".").lower() not in formats:
+        raise FileError(f"cannot write a figure as '{path.suffix or path.name}'; use one of "
+                        + ", ".join("." + f for f in sorted(formats)), field=str(path))
+    return path
 
 
 def save(fig, path: str | Path, dpi: int = 110) -> None:
@@ -26,14 +39,8 @@ def save(fig, path: str | Path, dpi: int = 110) -> None:
     FileError
         If the suffix names no format matplotlib writes, or the folder is missing.
     """
-    path = Path(path)
-    formats = fig.canvas.get_supported_filetypes()
-    if path.suffix.lstrip(".").lower() not in formats:
-        plt.close(fig)
-        raise FileError(f"cannot write a figure as '{path.suffix or path.name}'; use one of "
-                         + ", ".join("." + f for f in sorted(formats)), field=str(path))
     try:
-        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi))
+        atomic_write(figure_path(path), lambda tmp: fig.savefig(tmp, dpi=dpi))
     finally:
         plt.close(fig)
 
