@@ -42,16 +42,17 @@ def atomic_write(path: str | Path, write: Callable[[str], object],
             os.unlink(tmp)
 
 
-def writable(*paths: str | Path | None) -> None:
+def writable(*paths: str | os.PathLike | None, field: str | None = None) -> None:
     """Refuse a result file that :func:`atomic_write` could not write (its folder
-    missing, or a folder in its place) with a FileError naming it; None is no file.
-    Commands ask it before their work, so that a wrong path costs no run."""
+    missing, or a folder in its place) with a FileError naming it (or ``field``, the
+    option that gave it); None is no file.  Commands and sweeps ask it before their
+    work, so that a wrong path costs no run."""
     for path in map(Path, filter(None, paths)):
         if not path.parent.is_dir():
             raise FileError(f"cannot write {path}: the folder {path.parent} does not exist",
-                            field=str(path))
+                            field=field or str(path))
         if path.is_dir():
-            raise FileError(f"cannot write {path}: it is a folder", field=str(path))
+            raise FileError(f"cannot write {path}: it is a folder", field=field or str(path))
 
 
 def sync(path: str | Path) -> None:

@@ -23,12 +23,13 @@ from typing import Literal, Mapping, Sequence, overload
 
 import numpy as np
 
-from ..errors import FileError, OptionError
+from ..errors import OptionError
 from ..laws.registry import DEFAULT_CONTROLLER, needs_flat_input
 from ..laws.spec import LoopSpec
 from ..model.system import load_model
 from ..results.metrics import METRIC_NAMES, TIMING_METRICS
 from ..results.tables import table_format
+from ..support.files import writable
 from ..symbolic.design import FlatInputDesign, design
 from .executors import has_verdict
 from .loops import register_design
@@ -235,11 +236,8 @@ def _check_arguments(x0, out, resume, chunk_size, jobs, keep, simulate_options) 
                           field="chunk_size")
     if not (isinstance(jobs, (int, np.integer)) and jobs >= 1):
         raise OptionError(f"jobs must be a whole number >= 1, got {jobs!r}", field="jobs")
-    if out is not None and not Path(out).resolve().parent.is_dir():
-        raise FileError(f"the folder of {out} does not exist", field="out")
-    if out is not None and Path(out).is_dir():
-        raise FileError(f"cannot write {out}: it is a folder", field="out")
     if out is not None:
+        writable(out, field="out")
         table_format(out)
     if not keep and out is None:
         raise OptionError("keep=False needs a file to write the rows to (out=)", field="keep")
