@@ -66,10 +66,10 @@ def test_the_import_lines_name_every_shared_function():
     assert "rhs" not in lines
 
 
-def _kernel(reference: str, compensator: str = "exact"):
+def _kernel(reference: str, compensator: str = "exact", start: str = "y0"):
     design = cached_design("pendulum")
     law = make_compensator(compensator, numeric_model(design), 0.1)
-    x0 = [sp.Symbol("y0"), sp.Integer(0), sp.pi / 2]
+    x0 = [sp.sympify(start), sp.Integer(0), sp.pi / 2]
     return codegen.compiled_sweep_kernel(design, law, sp.sympify(reference), x0, ["y0"])[0]
 
 
@@ -79,6 +79,20 @@ def test_kernels_of_two_references_share_one_module(tmp_path, monkeypatch):
     assert first is not second and first.SHARED is second.SHARED
     assert first.actuator is first.SHARED.actuator      # one function, compiled once
     assert "def actuator(" not in (tmp_path / "kernels" / f"{first.__name__}.py").read_text()
+
+
+def test_kernels_of_one_design_and_law_share_all_but_the_scenario_and_the_loops(
+        tmp_path, monkeypatch):
+    monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
+    first, second = _kernel("0.3"), _kernel("0.3*sin(t)", start="y0/2")
+    other = _kernel("0.3", compensator="paper")
+    assert first.DESIGN is second.DESIGN and other.DESIGN is not first.DESIGN
+    assert first.SHARED is second.SHARED
+    text = (tmp_path / "kernels" / f"{second.__name__}.py").read_text()
+    for name in ("rhs", "output", "compensate", "rk4_plant"):
+        assert f"def {name}(" not in text and getattr(second, name) is first.DESIGN.__dict__[name]
+    for name in ("initial_state", "reference", "reference_value", "run_rows", "run_record"):
+        assert f"def {name}(" in text and name not in first.DESIGN.__dict__
 
 
 def test_a_kernel_whose_shared_module_was_pruned_or_edited_is_made_again(tmp_path,

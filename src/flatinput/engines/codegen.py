@@ -38,7 +38,7 @@ from .kernel_runs import (kernel_threads, load_kernel, metrics_from_kernel,
 from ..program import python_source
 from ..program.actuator import actuator
 from ..program.closed_loop import ROW, run
-from ..program.layout import ENTRY_POINTS
+from ..program.layout import ENTRY_POINTS, SCENARIO_FUNCTIONS
 from ..program.records import settings_of
 from ..program.eigen_roots import HELPERS
 from ..program.compensation import compensator_functions
@@ -249,10 +249,14 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     source, model = _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped,
                                   noisy, feedforward, sampled, sensing, predictive)
     use_numba = numba_available()
-    source, shared = split_shared(source, model, ENTRY_POINTS)
-    if shared:       # compiled once for every kernel that prints the same functions
-        shared = _KERNEL_HEADER[use_numba] + _decorated(shared)
-        source = shared_import(store_kernel(shared.encode()), shared) + source
+    # compiled once for every kernel that prints the same functions: those of every
+    # model of this shape, then those of every scenario family of this design and law
+    for unshared, variable in ((model | set(SCENARIO_FUNCTIONS), "SHARED"),
+                               (set(SCENARIO_FUNCTIONS), "DESIGN")):
+        source, shared = split_shared(source, unshared, ENTRY_POINTS)
+        if shared:
+            shared = _KERNEL_HEADER[use_numba] + _decorated(shared)
+            source = shared_import(store_kernel(shared.encode()), shared, variable) + source
     source = _KERNEL_HEADER[use_numba] + _decorated(source)
     if identity is not None:         # what a plan's record of this kernel is checked against
         source = identity_line(identity) + source

@@ -46,14 +46,15 @@ def load_kernel(name: str | None, identity: str | None = None):
 
 def call_kernel(module, function: str, *args):
     """``module.function(*args)``; where numba's cached pieces of the kernel (or of the
-    functions it shares, its ``SHARED``) cannot be loaded (truncated, damaged), they are
-    removed and the call compiles afresh."""
+    functions it shares, its ``SHARED`` and ``DESIGN``) cannot be loaded (truncated,
+    damaged), they are removed and the call compiles afresh."""
     try:
         return getattr(module, function)(*args)
     except Exception:
-        shared = getattr(module, "SHARED", None)
-        names = [module.__name__] + ([shared.__name__] if shared is not None else [])
-        if not any([purge_compiled(name) for name in names]):     # (both: no short cut)
+        names = [module.__name__] + [getattr(module, shared).__name__
+                                     for shared in ("SHARED", "DESIGN")
+                                     if hasattr(module, shared)]
+        if not any([purge_compiled(name) for name in names]):     # (all: no short cut)
             raise                     # no cached pieces: the call's own error
     return getattr(module, function)(*args)
 

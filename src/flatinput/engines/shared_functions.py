@@ -1,14 +1,19 @@
-"""A kernel's model-free functions, moved into a module that kernels share.
+"""A kernel's functions that other kernels print too, moved into modules they share.
 
 Of the functions of a generated kernel, some call no function of the model: the
 actuator, ``signum``, the predictive plan's factorisation and search direction,
 the eigenvalue roots.  Their text is the same for every model of the same shape,
 yet numba compiled them again in every kernel: about 1.5 s of the 6.7 s that a
-predictive kernel of the pendulum takes.  :func:`split_shared` moves them into a
-module of their own, which the cache stores and checks as it does a kernel (named
-after its digest); the kernel loads it through :func:`flatinput.engines.kernel_cache.shared_module`.
-Compiled once, and then loaded from numba's cache, it serves every kernel that
-prints the same functions.
+predictive kernel of the pendulum takes.  Of the rest, only the loops call the
+scenario's functions (the initial state and the reference): the model's functions,
+the law's step and the compensator are the same in every kernel of one design and
+law, and were compiled again for each new reference or family of initial states.
+:func:`split_shared` moves such functions into a module of their own, which the
+cache stores and checks as it does a kernel (named after its digest); the kernel
+loads it through :func:`flatinput.engines.kernel_cache.shared_module`.  Compiled
+once, and then loaded from numba's cache, it serves every kernel that prints the
+same functions.  A kernel has two: ``SHARED`` (the model-free functions) and
+``DESIGN`` (the design's and law's, which load ``SHARED`` in turn).
 """
 
 from __future__ import annotations
@@ -50,15 +55,15 @@ def split_shared(source: str, model: set[str], keep=()) -> tuple[str, str]:
             common + "\n\n" + text(functions[name] for name in functions if name in shared))
 
 
-def shared_import(name: str, source: str) -> str:
+def shared_import(name: str, source: str, variable: str = "SHARED") -> str:
     """The lines that give a kernel the functions of the shared module ``name``
     (whose source is ``source``): loaded through the cache, which checks its digest,
-    as the kernel's ``SHARED``."""
+    as the kernel's ``variable``."""
     names = sorted(node.name for node in ast.parse(source).body
                    if isinstance(node, ast.FunctionDef))
     return ("from flatinput.engines.kernel_cache import shared_module as _shared_module\n"
-            f"SHARED = _shared_module({name!r})\n"
-            + "".join(f"{function} = SHARED.{function}\n" for function in names))
+            f"{variable} = _shared_module({name!r})\n"
+            + "".join(f"{function} = {variable}.{function}\n" for function in names))
 
 
 def _free_names(function: ast.FunctionDef) -> set[str]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from ..results.metrics import MetricSums
 
-__all__ = ["ROW", "SETTINGS", "MAX_STEPS", "ENTRY_POINTS"]
+__all__ = ["ROW", "SETTINGS", "MAX_STEPS", "ENTRY_POINTS", "SCENARIO_FUNCTIONS"]
 
 #: The most integrator steps one run may take (a simulate run records them all).
 MAX_STEPS = 50_000_000
@@ -21,3 +21,7 @@ SETTINGS = ("t_final", "dt", "h", "u_init", "stop_at_domain_exit", "divergence_b
 
 #: The loop's functions that Python calls; the others are called only by each other.
 ENTRY_POINTS = ("run_rows", "run_record")
+
+#: The kernel's functions of one scenario family (its initial state and reference,
+#: printed in the swept names); of the others, only the loops call them.
+SCENARIO_FUNCTIONS = ("initial_state", "reference", "reference_value")
