@@ -98,17 +98,18 @@ def test_the_kernel_cache_is_bounded_least_recently_used_first(tmp_path, monkeyp
     (folder / "__pycache__").mkdir(exist_ok=True)
     for age, name in enumerate(["c", "b", "a"]):          # a is the oldest
         source = folder / f"flatinput_kernel_{name}.py"
-        source.write_text("x" * 1000)
+        # (c: a module of shared functions; a kernel's has functions Python calls)
+        source.write_text(("x" if name == "c" else "\n@_entry\n").ljust(1000, "x"))
         (folder / "__pycache__" / f"flatinput_kernel_{name}.run-1.py311.nbc").write_bytes(
             b"y" * 1000)
         os.utime(source, (1e9 - 1000 * age, 1e9 - 1000 * age))
     info = codegen.cache_info()
-    assert (info["kernels"], info["bytes"]) == (3, 6000)
+    assert (info["kernels"], info["shared"], info["bytes"]) == (2, 1, 6000)
     assert codegen.clear_cache(keep_bytes=4000) == 1                 # a goes
     assert sorted(p.name for p in folder.glob("*.py")) == ["flatinput_kernel_b.py",
                                                            "flatinput_kernel_c.py"]
     assert codegen.clear_cache(keep_bytes=0, keep="flatinput_kernel_b") == 1
-    assert main(["cache"]) == 0 and "1 kernel(s)" in capsys.readouterr().out
+    assert main(["cache"]) == 0 and "1 kernel(s) and 0 module(s)" in capsys.readouterr().out
     assert main(["cache", "clear"]) == 0 and codegen.cache_info()["kernels"] == 0
     monkeypatch.setenv("FLATINPUT_CACHE_MAX_MB", "abc")
     assert main(["cache"]) == 2

@@ -262,11 +262,12 @@ def cache_command(args: argparse.Namespace) -> int:
     if args.action == "clear":
         removed = clear_cache()
         plans = clear_plans(cache_dir())
-        print(f"removed {removed} kernel(s) and {plans} sweep plan(s) from "
-              f"{cache_info()['folder']}")
+        print(f"removed {removed} module(s) (kernels and the functions they share) and "
+              f"{plans} sweep plan(s) from {cache_info()['folder']}")
         return 0
     info = cache_info()
-    print(f"{info['folder']}: {info['kernels']} kernel(s), {info['bytes'] / 2**20:.1f} MB "
+    print(f"{info['folder']}: {info['kernels']} kernel(s) and {info['shared']} module(s) of "
+          f"functions they share, {info['bytes'] / 2**20:.1f} MB "
           f"(bound {info['max_bytes'] / 2**20:.0f} MB, $FLATINPUT_CACHE_MAX_MB; "
           "the least recently used go first)")
     return 0

@@ -208,12 +208,21 @@ def _size(paths) -> int:
 
 
 def cache_info() -> dict:
-    """The kernel cache: ``folder``, ``kernels`` (count), ``bytes``, ``max_bytes``."""
+    """The kernel cache: ``folder``, ``kernels`` (the modules that run loops),
+    ``shared`` (the modules of functions they share), ``bytes``, ``max_bytes``."""
     folder = cache_dir()
-    kernels = _kernel_files(folder)
-    return {"folder": str(folder), "kernels": len(kernels),
-            "bytes": sum(_size(files) for files in kernels.values()),
+    modules = _kernel_files(folder)
+    kernels = sum(_runs_loops(folder / f"{name}.py") for name in modules)
+    return {"folder": str(folder), "kernels": kernels, "shared": len(modules) - kernels,
+            "bytes": sum(_size(files) for files in modules.values()),
             "max_bytes": cache_max_bytes()}
+
+
+def _runs_loops(path: Path) -> bool:
+    """Whether the module at ``path`` is a kernel: it has functions Python calls (a
+    shared module has none)."""
+    source = _read(path)
+    return source is not None and b"\n@_entry\n" in source
 
 
 def cache_max_bytes() -> int:
