@@ -33,4 +33,6 @@ def test_docstring_examples(name):
     finally:
         gc.enable()
     result = runner.summarize(verbose=False)
-    assert result.attempted > 0 and result.failed == 0
+    # every example found was run (none skipped by a directive), and none failed
+    assert result.attempted == sum(len(test.examples) for test in tests)
+    assert result.failed == 0
