@@ -11,6 +11,7 @@ Anything else is reported as "no closed form", with the reason.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -43,6 +44,14 @@ class Inversion:
     solution: dict | None
     reason: str = ""
     branches: tuple[str, ...] = ()
+
+
+@lru_cache(maxsize=1024)
+def _roots(equation: sp.Expr, var: sp.Symbol) -> tuple:
+    """``sympy.solve``'s roots of ``equation`` for ``var``, kept for the process: a model
+    designed again (another design object, an in-process command) asks the same
+    equations.  A solve cut by its deadline raises, and is not kept."""
+    return tuple(sp.solve(equation, var))
 
 
 def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Sequence[sp.Symbol],
@@ -89,14 +98,14 @@ def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Seq
 
     while pending:
         equations = [e.xreplace(solution) for e in equations]
-        single = [(e, [v for v in pending if e.has(v)]) for e in equations]
-        single = [(e, vs[0]) for e, vs in single if len(vs) == 1 and sp.count_ops(e) <= _MAX_OPS]
+        holding = [(e, [v for v in pending if e.has(v)]) for e in equations]
+        single = [(e, vs[0]) for e, vs in holding if len(vs) == 1 and sp.count_ops(e) <= _MAX_OPS]
         progress = False
         for equation, var in single:
             if str(var) in slow:     # one budget per unknown, not one per equation
                 continue
             try:
-                finished, roots = within(SOLVE_SECONDS, lambda: sp.solve(equation, var))
+                finished, roots = within(SOLVE_SECONDS, lambda: _roots(equation, var))
             except (NotImplementedError, ValueError, TypeError):
                 continue
             if not finished or roots is None:
