@@ -9,7 +9,8 @@ processes, interleaved, after one warm-up each (kernels compiled and cached);
 the ratio of median wall times and the range of the per-repeat ratios.  Then
 the 10^6-scenario run's wall time and peak memory beside the 10^5 one's, and a
 Dask run on a two-process local cluster against the local run.  Writes
-``out/sweep_scale.json``.
+``out/sweep_scale.json`` (``--quick``: 2x10^4 scenarios, three repeats, written to
+``out/sweep_scale_quick.json``, so that the full run's record stays).
 """
 
 import json
@@ -148,7 +149,8 @@ def main(argv=None) -> dict:
         results["memory"] = memory_scaling([scenarios, 10 * scenarios], folder, env)
         results["dask"] = dask_against_local(scenarios, repeats, folder, env)
     (HERE / "out").mkdir(exist_ok=True)
-    (HERE / "out" / "sweep_scale.json").write_text(json.dumps(results, indent=2))
+    name = "sweep_scale_quick.json" if quick else "sweep_scale.json"
+    (HERE / "out" / name).write_text(json.dumps(results, indent=2))
     print(json.dumps(results, indent=2))
     return results
 
