@@ -99,12 +99,14 @@ def test_the_kernel_cache_is_bounded_least_recently_used_first(tmp_path, monkeyp
     for age, name in enumerate(["c", "b", "a"]):          # a is the oldest
         source = folder / f"flatinput_kernel_{name}.py"
         # (c: a module of shared functions; a kernel's has functions Python calls)
-        source.write_text(("x" if name == "c" else "\n@_entry\n").ljust(1000, "x"))
+        source.write_text(("\n@_jit\n" if name == "c" else "\n@_entry\n").ljust(1000, "x"))
         (folder / "__pycache__" / f"flatinput_kernel_{name}.run-1.py311.nbc").write_bytes(
             b"y" * 1000)
         os.utime(source, (1e9 - 1000 * age, 1e9 - 1000 * age))
+    (folder / "flatinput_kernel_d.py").write_text("x" * 500)    # neither: in no count
     info = codegen.cache_info()
-    assert (info["kernels"], info["shared"], info["bytes"]) == (2, 1, 6000)
+    assert (info["kernels"], info["shared"], info["bytes"]) == (2, 1, 6500)
+    (folder / "flatinput_kernel_d.py").unlink()
     assert codegen.clear_cache(keep_bytes=4000) == 1                 # a goes
     assert sorted(p.name for p in folder.glob("*.py")) == ["flatinput_kernel_b.py",
                                                            "flatinput_kernel_c.py"]

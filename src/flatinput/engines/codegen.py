@@ -30,8 +30,9 @@ from ..symbolic.design import input_symbol, output_symbol
 from ..errors import OptionError
 from ..symbolic.kernels import kernel_expressions, numeric_model
 from ..laws.registry import compensator_for, sees_noise
-from .kernel_cache import (cache_dir, cache_info, cache_max_bytes, clear_cache, identity_line,
-                           kernel_name, store_kernel)
+from .kernel_cache import (ENTRY_DECORATOR, JIT_DECORATOR, cache_dir, cache_info,
+                           cache_max_bytes, clear_cache, identity_line, kernel_name,
+                           store_kernel)
 from .shared_functions import shared_import, split_shared
 from .kernel_runs import (kernel_threads, load_kernel, metrics_from_kernel,
                           numba_available, run_kernel)
@@ -91,8 +92,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     sampled-data law's options and coefficients) u[k] solves the sampled equation
     (:mod:`flatinput.program.sampled`).  With ``sensing`` (``measured``: the measured
     channels' names, None for the state; ``observer``: None, or the observer that
-    estimates the state, ``"ekf"`` or ``"highgain"``, :mod:`flatinput.program.observer`) the law sees
-    what the sensors and the filter give it.  With ``predictive`` (the predictive law's
+    estimates the state, ``"ekf"`` or ``"highgain"``, :mod:`flatinput.program.observer`)
+    the law sees what the sensors and the filter give it.  With ``predictive`` (the predictive law's
     options) u[k] is the first input of its plan (:mod:`flatinput.program.predictive`).
     """
     return _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, noisy,
@@ -221,9 +222,9 @@ _KERNEL_HEADER = {
 def _decorated(source: str) -> str:
     """``source`` with numba's decorator on every function, the entry points' own on
     those Python calls."""
-    source = source.replace("\ndef ", "\n@_jit\ndef ")
+    source = source.replace("\ndef ", f"\n{JIT_DECORATOR}\ndef ")
     for name in ENTRY_POINTS:
-        source = source.replace(f"@_jit\ndef {name}(", f"@_entry\ndef {name}(")
+        source = source.replace(f"{JIT_DECORATOR}\ndef {name}(", f"{ENTRY_DECORATOR}\ndef {name}(")
     return source
 
 

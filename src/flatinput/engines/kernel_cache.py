@@ -32,7 +32,8 @@ from ..errors import FileError, capped
 
 __all__ = ["cache_dir", "cache_info", "cache_max_bytes", "clear_cache", "kernel_name",
            "is_kernel_name", "store_kernel", "import_kernel", "shared_module", "SharedMissing",
-           "identity_line", "purge_compiled", "CACHE_MAX_BYTES", "SPARE_SECONDS"]
+           "identity_line", "purge_compiled", "CACHE_MAX_BYTES", "SPARE_SECONDS",
+           "ENTRY_DECORATOR", "JIT_DECORATOR"]
 
 #: Default bound of the kernel cache in bytes (``FLATINPUT_CACHE_MAX_MB`` overrides).
 CACHE_MAX_BYTES = 500 * 2**20
@@ -40,6 +41,11 @@ CACHE_MAX_BYTES = 500 * 2**20
 #: Kernels used within this many seconds are not pruned to keep the bound: another
 #: process may be loading them.
 SPARE_SECONDS = 120.0
+
+#: The decorator lines of a kernel's functions that Python calls and of those only
+#: kernels call; a module of shared functions has only the second, which is how
+#: :func:`cache_info` tells the two apart.
+ENTRY_DECORATOR, JIT_DECORATOR = "@_entry", "@_jit"
 
 _PREFIX = "flatinput_kernel_"
 _NAME = re.compile(_PREFIX + "[0-9a-f]{20}")
@@ -209,20 +215,25 @@ def _size(paths) -> int:
 
 def cache_info() -> dict:
     """The kernel cache: ``folder``, ``kernels`` (the modules that run loops),
-    ``shared`` (the modules of functions they share), ``bytes``, ``max_bytes``."""
+    ``shared`` (the modules of functions they share), ``bytes``, ``max_bytes``.
+    Files that are neither (no readable source, not flatinput's) count in the bytes
+    only."""
     folder = cache_dir()
     modules = _kernel_files(folder)
-    kernels = sum(_runs_loops(folder / f"{name}.py") for name in modules)
-    return {"folder": str(folder), "kernels": kernels, "shared": len(modules) - kernels,
+    kinds = [_kind(folder / f"{name}.py") for name in modules]
+    return {"folder": str(folder), "kernels": kinds.count("kernel"),
+            "shared": kinds.count("shared"),
             "bytes": sum(_size(files) for files in modules.values()),
             "max_bytes": cache_max_bytes()}
 
 
-def _runs_loops(path: Path) -> bool:
-    """Whether the module at ``path`` is a kernel: it has functions Python calls (a
-    shared module has none)."""
-    source = _read(path)
-    return source is not None and b"\n@_entry\n" in source
+def _kind(path: Path) -> str | None:
+    """``"kernel"`` for a module with functions Python calls, ``"shared"`` for one whose
+    functions only kernels call, None for a file that is neither."""
+    source = _read(path) or b""
+    if f"\n{ENTRY_DECORATOR}\n".encode() in source:
+        return "kernel"
+    return "shared" if f"\n{JIT_DECORATOR}\n".encode() in source else None
 
 
 def cache_max_bytes() -> int:
