@@ -291,3 +291,27 @@ def test_a_discarded_result_is_not_assigned():
     assert python_functions([pair, second])["second"](3.0) == 6.0
     text = c_source([pair, second])
     assert " _ " not in text and "_ =" not in text and "x_1 = r_[1];" in text
+
+
+def _names_of_one_symbol(function) -> dict:
+    """The names in ``function`` that two different symbols share (they would print as
+    one variable)."""
+    symbols: dict = {}
+    for symbol in function.atoms(sp.Symbol):
+        symbols.setdefault(symbol.name, set()).add(symbol)
+    return {name: found for name, found in symbols.items() if len(found) > 1}
+
+
+@pytest.mark.parametrize("options", [{}, {"record": True}, {"noisy": True},
+                                     {"feedforward": True, "check_sign": False}])
+def test_no_two_variables_of_the_loop_print_alike(options):
+    """A range's end named ``stop`` beside the setting ``stop`` (stop at the domain's exit)
+    ran one scenario per call and left the others 'failed'."""
+    from flatinput.program.closed_loop import run
+    from flatinput.results.metrics import METRIC_NAMES
+    options = {"check_sign": True, **options}
+    functions = run(3, 1, 2, 2, 1, 2, frozenset(METRIC_NAMES), options.pop("check_sign"),
+                    **options)
+    assert functions
+    for function in functions:
+        assert _names_of_one_symbol(function) == {}, function.name

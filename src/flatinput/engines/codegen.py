@@ -241,10 +241,10 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     Returns
     -------
     (module, float)
-        The module, whose ``run_rows(first, stop, values, plant, gains, settings,
+        The module, whose ``run_rows(first, end, values, plant, gains, settings,
         out)`` (``noisy``: and ``noise`` before ``out``, see
         :func:`flatinput.program.noise.noise_rows`) simulates scenarios ``first`` to
-        ``stop - 1`` (:func:`~flatinput.engines.kernel_runs.run_kernel` runs them all),
+        ``end - 1`` (:func:`~flatinput.engines.kernel_runs.run_kernel` runs them all),
         and the seconds spent importing/compiling on this call.
     """
     source, model = _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped,

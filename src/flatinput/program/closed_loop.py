@@ -2,8 +2,8 @@
 sub-steps under the zero-order hold, the feedback law and its compensator at each
 sample, the status checks, and the running sums of the metrics.
 
-:func:`run` builds ``run_rows(first, stop, values, plant, gains, settings, out)``
-(scenarios ``first`` to ``stop - 1`` into the caller's rows ``out``, which threads
+:func:`run` builds ``run_rows(first, end, values, plant, gains, settings, out)``
+(scenarios ``first`` to ``end - 1`` into the caller's rows ``out``, which threads
 share out: :func:`flatinput.engines.kernel_runs.run_kernel`) and, with ``record``,
 ``run_record(values, plant, gains, settings, xs, us, ys, yr, ufs)`` (one scenario, its
 trajectories written into the caller's arrays at every integrator step).  ``values``
@@ -43,8 +43,8 @@ __all__ = ["run", "ROW", "SETTINGS"]
 
 
 _S, _s, _k, _j, _i0, _row, _last, _jj, _first, _stop_row = sp.symbols(
-    "S s k j i0 row last jj first stop", integer=True)
-_substeps, _samples, _done = sp.symbols("substeps samples scenario_done", integer=True)
+    "S s k j i0 row last jj first end", integer=True)
+_substeps, _samples = sp.symbols("substeps samples", integer=True)
 (_dt, _h, _u_init, _stop, _bound, _settle, _u, _held, _previous, _demand, _flag, _tk, _t_next,
  _status, _sign, _dq, _pending_u, _pending_t, _pending_dq, _exited, _active, _here, _lead,
  _uf, _beta) = sp.symbols("dt h u_init stop bound settle u held previous demand flag tk t_next "
@@ -117,7 +117,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         noisy: bool = False, feedforward: bool = False, sampled: dict | None = None,
         sensing: dict | None = None, predictive: dict | None = None):
     """The loop over scenarios as a list of ``FunctionDefinition``: ``run_record``, or
-    ``run`` and the ``run_scenario(s, .., out)`` that it calls for scenario s.
+    ``run_rows``, the scenarios ``first`` to ``stop - 1``.
 
     Parameters
     ----------
@@ -170,14 +170,13 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
               *([sense.settings] if sense.observer else [])]
     if record:
         return [definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())]
-    # a range of scenarios, run side by side by the caller's threads (no GIL): numba
-    # compiled its parallel loop in 2.4 s of the pendulum's 7 s
-    return [definition("run_scenario", [_s, *inputs, _out],
-                       [*_read_settings(), *loop.scenario(), Return(sp.Integer(0))]),
-            definition("run_rows", [_first, _stop_row, *inputs, _out], [
-                For(_s, sp.Range(_first, _stop_row), [
-                    Assignment(_done, call("run_scenario", _s, *inputs, _out))]),
-                Return(sp.Integer(0))])]
+    # a range of scenarios, run side by side by the caller's threads (no GIL), in one
+    # function: numba optimises and compiles each function again with all it calls
+    # linked in, which a scenario function apart cost every kernel twice (the second
+    # predictive kernel of the pendulum compiled its loop in 1.8-2.1 s, now 1.5 s)
+    return [definition("run_rows", [_first, _stop_row, *inputs, _out], [
+        *_read_settings(), For(_s, sp.Range(_first, _stop_row), loop.scenario()),
+        Return(sp.Integer(0))])]
 
 
 class _Loop:

@@ -12,7 +12,8 @@ Three things that tree lacks for the closed loop are added here:
   in Python and through an output array in C;
 * :class:`Allocate` (a work array of the loop's own);
 * the numeric functions :class:`isfinite`, :class:`rint`, :class:`copysign`
-  and :class:`integer`, printed as ``math``/NumPy calls and as C99 ``math.h``.
+  and :class:`integer`, printed as ``math``/NumPy calls and as C99 ``math.h``;
+* :class:`larger` and :class:`smaller`, a running extreme kept without a branch.
 
 :func:`definition` spells a function of the program.
 """
@@ -26,7 +27,7 @@ from sympy.core.sympify import _sympify
 from sympy.logic.boolalg import BooleanFunction
 
 __all__ = ["If", "Results", "Unpack", "Allocate", "isfinite", "rint", "copysign",
-           "integer", "block", "call", "definition", "scalars", "negation", "INF", "DISCARD"]
+           "integer", "larger", "smaller", "block", "call", "definition", "scalars", "negation", "INF", "DISCARD"]
 
 #: Infinity, as every printer spells it (``math.inf``, ``HUGE_VAL``).
 INF = sp.oo
@@ -125,3 +126,17 @@ class integer(sp.Function):
     """A whole number as an integer (for loop counts: ``int`` in Python, a C cast)."""
 
     nargs = 1
+
+
+class larger(sp.Function):
+    """``b`` where ``b > a``, else ``a`` (so a NaN ``b`` keeps ``a``): Python's
+    ``max(a, b)``, which numba compiles to a select, not a branch; C's ``fmax``
+    would differ where ``a`` is NaN."""
+
+    nargs = 2
+
+
+class smaller(sp.Function):
+    """``b`` where ``b < a``, else ``a``: Python's ``min(a, b)``."""
+
+    nargs = 2

@@ -106,6 +106,12 @@ class PythonProgramPrinter(_Statements, ProductPowers, PythonCodePrinter):
     def _print_integer(self, expr):
         return f"int({self._print(expr.args[0])})"
 
+    def _print_larger(self, expr):
+        return f"max({self._print(expr.args[0])}, {self._print(expr.args[1])})"
+
+    def _print_smaller(self, expr):
+        return f"min({self._print(expr.args[0])}, {self._print(expr.args[1])})"
+
     def _print_FunctionCall(self, expr):
         return f"{expr.name}({', '.join(self._print(a) for a in expr.function_args)})"
 
@@ -205,6 +211,14 @@ class CProgramPrinter(_Statements, ProductPowers, C99CodePrinter):
 
     def _print_integer(self, expr):
         return f"(int)({self._print(expr.args[0])})"
+
+    def _print_larger(self, expr):
+        a, b = (self._print(arg) for arg in expr.args)
+        return f"(({b} > {a}) ? {b} : {a})"
+
+    def _print_smaller(self, expr):
+        a, b = (self._print(arg) for arg in expr.args)
+        return f"(({b} < {a}) ? {b} : {a})"
 
     def _print_NaN(self, expr):
         return 'nan("")'      # a double (NAN is a float)

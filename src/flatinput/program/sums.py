@@ -12,7 +12,7 @@ import sympy as sp
 from sympy.codegen.ast import Assignment
 
 from ..results.metrics import MetricSums
-from .nodes import INF, If, Unpack, call, isfinite, negation, scalars
+from .nodes import INF, If, Unpack, call, isfinite, larger, negation, scalars, smaller
 
 __all__ = ["RunningSums", "ERROR_METRICS"]
 
@@ -71,19 +71,19 @@ class RunningSums:
         if self.error or final:
             body.append(Assignment(self.e, abs(self.r0 - call("output", *x, *ps))))
         if self.reference:
-            body += [If(self.r0 < self.rmin, [Assignment(self.rmin, self.r0)]),
-                     If(self.r0 > self.rmax, [Assignment(self.rmax, self.r0)])]
+            body += [Assignment(self.rmin, smaller(self.rmin, self.r0)),
+                     Assignment(self.rmax, larger(self.rmax, self.r0))]
         if self.error:
             e = self.e
-            body += [If(e > self.max_e, [Assignment(self.max_e, e)]),
+            body += [Assignment(self.max_e, larger(self.max_e, e)),
                      Assignment(self.sum_e, self.sum_e + e * e),
                      Assignment(self.count_e, self.count_e + 1),
                      If(t >= self.settle - sp.Float(1e-12), [
-                         If(e > self.max_s, [Assignment(self.max_s, e)]),
+                         Assignment(self.max_s, larger(self.max_s, e)),
                          Assignment(self.sum_s, self.sum_s + e * e),
                          Assignment(self.count_s, self.count_s + 1)])]
         if self.u:
-            body.append(If(abs(u) > self.max_u, [Assignment(self.max_u, abs(u))]))
+            body.append(Assignment(self.max_u, larger(self.max_u, abs(u))))
         if self.distance:
             g = scalars("g", self.n + 2)
             norm, distance = sp.symbols("norm distance")
@@ -93,12 +93,12 @@ class RunningSums:
                         [If(sp.Eq(norm, 0), [If(sp.Ne(g[0], 0), [Assignment(distance, INF)],
                                                 [Assignment(distance, 0.0)])],
                             [Assignment(distance, abs(g[0]) / norm)])]),
-                     If(distance < self.min_d, [Assignment(self.min_d, distance)])]
+                     Assignment(self.min_d, smaller(self.min_d, distance))]
         if self.det:
             adq = sp.Symbol("adq")
             body += [Assignment(adq, abs(dq)),
                      If(negation(isfinite(adq)), [Assignment(adq, 0.0)]),
-                     If(adq < self.min_q, [Assignment(self.min_q, adq)])]
+                     Assignment(self.min_q, smaller(self.min_q, adq))]
         return body
 
     def store(self, entry, duration) -> list:
