@@ -12,8 +12,9 @@ import pytest
 from flatinput.cli import main
 from hostile_corpus import CASES, HAND_WRITTEN, SLOW, VALID
 
-#: The design budget of the corpus run: a bomb that gets past the parser stops here.
-BUDGET = 3
+#: The design budget of the corpus run: a bomb that gets past the parser stops here (the
+#: three bombs that reach it wait it out; the other cases are refused within 0.5 s).
+BUDGET = 1.5
 #: The valid models' budget: they must be designed, also on a loaded machine (about 1 s
 #: alone; a CI run beside other work once took the pendulum with a parameter past 3 s).
 VALID_BUDGET = 30

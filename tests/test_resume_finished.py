@@ -13,7 +13,9 @@ from flatinput.studies import compare as compare_module
 
 from conftest import cached_design
 
-_SWEEP = dict(values={"c": [0.1, 0.3]}, t_final=2.0, engine="python")
+# (the continuous law: what is tested is the file, which the default law, the predictive
+# plan, fills in about four times the time on the Python engine)
+_SWEEP = dict(values={"c": [0.1, 0.3]}, t_final=2.0, engine="python", controller="feedback")
 
 
 def _same(a, b):

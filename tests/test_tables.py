@@ -28,6 +28,11 @@ pa = pytest.importorskip("pyarrow")
 import pyarrow.csv  # noqa: E402
 import pyarrow.ipc  # noqa: E402
 
+#: The law of the sweeps whose files and tables are tested here (as in ``_cli``): the
+#: continuous one.  A file holds the same columns whichever law filled it, and the
+#: default, the predictive plan, takes about four times as long on the Python engine.
+LAW = dict(controller="feedback")
+
 
 def _awkward_columns(count=20_000, seed=3):
     """Floats over the whole double range and at the format's edges, NaN, inf, -0."""
@@ -70,7 +75,7 @@ def test_spelling_of_typical_values(monkeypatch):
 @pytest.mark.parametrize("suffix", [".csv", ".parquet", ".feather", ".arrow"])
 def test_every_format_holds_the_same_table(tmp_path, suffix):
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1, -0.2, 0.3]}, t_final=2.0, engine="python", chunk_size=2)
+    kw = dict(values={"c": [0.1, -0.2, 0.3]}, t_final=2.0, engine="python", chunk_size=2, **LAW)
     table = sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / f"s{suffix}", **kw)
     back = read_table(tmp_path / f"s{suffix}")
     assert list(back) == list(table)
@@ -99,7 +104,7 @@ def test_csv_reads_alike_with_and_without_pyarrow(tmp_path, monkeypatch):
 def test_missing_pyarrow_is_named_and_csv_still_works(tmp_path, monkeypatch):
     monkeypatch.setattr(tables, "_pyarrow", lambda: None)
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1]}, t_final=1.0, engine="python")
+    kw = dict(values={"c": [0.1]}, t_final=1.0, engine="python", **LAW)
     with pytest.raises(fi.FileError, match=r"pip install 'flatinput\[arrow\]'"):
         sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.parquet", **kw)
     assert list(tmp_path.iterdir()) == []
@@ -155,7 +160,8 @@ def test_resume_never_writes_through_a_symbolic_link(tmp_path, monkeypatch):
 
 def test_a_summary_counts_what_the_rows_say(tmp_path):
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1, 0.5, -0.8, 0.0]}, t_final=3.0, engine="python", chunk_size=3)
+    kw = dict(values={"c": [0.1, 0.5, -0.8, 0.0]}, t_final=3.0, engine="python", chunk_size=3,
+              **LAW)
     table = sweep(d, "c", ["0.2", "0", "pi/2"], **kw)
     summary = sweep(d, "c", ["0.2", "0", "pi/2"], out=tmp_path / "s.parquet", keep=False, **kw)
     assert isinstance(summary, SweepSummary)
@@ -168,7 +174,7 @@ def test_a_summary_counts_what_the_rows_say(tmp_path):
 
 #: The small sweep that the torn-partial tests interrupt, and its arguments.
 _SMALL = dict(values={"c": np.linspace(-0.5, 0.5, 7).tolist()}, t_final=1.0, engine="python",
-              chunk_size=2)
+              chunk_size=2, **LAW)
 
 
 def _torn_partial(out, monkeypatch):
@@ -419,7 +425,7 @@ def test_a_sweep_table_shows_itself_briefly():
     view the first and last five rows."""
     d = cached_design("pendulum")
     table = fi.sweep(d, "c", ["0.1", "0", "1.5"], values={"c": np.linspace(0.1, 0.3, 12)},
-                     t_final=1.0, engine="python")
+                     t_final=1.0, engine="python", **LAW)
     text = repr(table)
     assert text.startswith("<SweepTable: 12 scenarios:") and "columns scenario, c," in text
     assert len(text) < 1000
@@ -433,7 +439,7 @@ def test_other_readers_see_the_same_dtypes_in_csv_and_parquet(tmp_path):
     ranges, swept 0 and 5) are written 2.0, not 2, so a CSV reads as the Parquet file."""
     pd = pytest.importorskip("pandas")
     d = cached_design("pendulum")
-    kw = dict(values={"c": [0.1, 0.5], "y0": [0.0, 5.0]}, t_final=2.0, engine="python")
+    kw = dict(values={"c": [0.1, 0.5], "y0": [0.0, 5.0]}, t_final=2.0, engine="python", **LAW)
     for suffix in (".csv", ".parquet"):
         sweep(d, "c", ["y0", "0", "pi/2"], out=tmp_path / f"s{suffix}", **kw)
     from_csv = pd.read_csv(tmp_path / "s.csv").dtypes.astype(str).to_dict()
@@ -458,7 +464,7 @@ def test_a_failed_scenarios_count_is_null_in_an_integer_column(tmp_path, suffix)
     c[1] = 1.5                             # not among the 20 scenarios checked (nothing_lost)
     out = tmp_path / f"s{suffix}"
     table = sweep(d, "0.1 + 0.01*log(t - c + 1)", ["0.1", "0", "pi/2"], values={"c": c},
-                  t_final=1.0, engine="python", out=out, keep=True)
+                  t_final=1.0, engine="python", out=out, keep=True, **LAW)
     assert table["status"][1] == "failed" and np.isnan(table["degraded_steps"][1])
     arrow = (pyarrow.csv.read_csv if suffix == ".csv" else pyarrow.parquet.read_table)(out)
     counts = arrow.column("degraded_steps")
