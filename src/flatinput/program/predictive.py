@@ -31,6 +31,7 @@ arrays ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
@@ -384,17 +385,30 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
     (:func:`~flatinput.symbolic.kernels.tangent_expressions`), ``phi_lower``,
     ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses its root by
     lookahead (:func:`law_plan`); ``constants``: the entries of ``rhs_tangent`` that
-    are numbers (:func:`plan_tangent`)."""
+    are numbers (:func:`plan_tangent`).
+
+    The trees are built once per process for each set of arguments: about 50 ms for
+    the pendulum, which the reference engine paid for every run (each scenario of a
+    sweep)."""
+    return list(_plan_functions(n, m, degree, tuple(sorted(options.items())), margins,
+                                lookahead, None if constants is None else tuple(constants)))
+
+
+@lru_cache(maxsize=64)
+def _plan_functions(n: int, m: int, degree: int, frozen: tuple, margins: int, lookahead: bool,
+                    constants) -> tuple:
+    """:func:`predictive_functions` for the options as sorted (name, value) pairs."""
+    options = dict(frozen)
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
     scales = terminal_scales(horizon, float(options["terminal_weight"]),
                              int(options["terminal"]))
-    return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin, scales),
+    return (worst(n, margins, beyond=True), plan_outputs(n, horizon, margin, scales),
             plan_sum(n, horizon, rate, scales), plan_cost(n, horizon),
             plan_tangent(n, int(options["substeps"]), constants),
             plan_linearised(n, horizon, scales),
             *(solver(n, horizon, rate, _arrays(horizon, n, len(scales)), scales)
               for solver in (plan_factored, plan_direction)),
             law_plan(n, m, degree, horizon, lookahead, margin, scales),
-            plan_step(n, m, degree, horizon, iterations)]
+            plan_step(n, m, degree, horizon, iterations))

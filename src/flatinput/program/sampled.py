@@ -38,6 +38,7 @@ branch, the sampled equation moves the input along it.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import sympy as sp
@@ -260,6 +261,15 @@ def sampled_functions(n: int, m: int, degree: int, coefficients, order: int = 3,
                       substeps: int = 2) -> list:
     """``sampled_error`` and ``sampled_step`` for the coefficients of
     :func:`sampled_coefficients`, the reconstruction's ``order`` and the prediction's
-    ``substeps`` a period (which set the quadrature, :func:`quadrature_intervals`)."""
-    return [sampled_error(n, m, coefficients, order, quadrature_intervals(substeps)),
-            sampled_step(n, m, degree, coefficients, order)]
+    ``substeps`` a period (which set the quadrature, :func:`quadrature_intervals`);
+    built once per process for each set of arguments (the reference engine asked
+    again for every run)."""
+    return list(_step_functions(n, m, degree, tuple(float(c) for c in coefficients),
+                                int(order), int(substeps)))
+
+
+@lru_cache(maxsize=64)
+def _step_functions(n: int, m: int, degree: int, coefficients: tuple, order: int,
+                    substeps: int) -> tuple:
+    return (sampled_error(n, m, coefficients, order, quadrature_intervals(substeps)),
+            sampled_step(n, m, degree, coefficients, order))
