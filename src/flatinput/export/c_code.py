@@ -339,7 +339,7 @@ def _functions_c(step, fields, prefix: str, upper: str, law: str | None = None,
                                    or estimated == "highgain",
                                    least=law != "predictive" or estimated == "highgain"))
     parts.append("/* The actuator (the step program's). */\n"
-                 + c_source([actuator()], names=lambda name: f"{prefix}_{name}",
+                 + c_source([actuator()], prefix=prefix,
                             context=(p, "p")))
     parts += [compensator_c(step, fields, prefix, p), observer]
     places, X, H = max(degree, 1), spelled("x", n), spelled("h", m)

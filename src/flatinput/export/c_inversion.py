@@ -56,7 +56,7 @@ def export_inversion_c(design, directory: str | Path, prefix: str, dt: float, re
     law.preview(reference)
     n, rows = design.n, len(law.u_bar)
     upper = prefix.upper()
-    actuator_c = c_source([actuator()], names=lambda name: f"{prefix}_{name}")
+    actuator_c = c_source([actuator()], prefix=prefix)
     header = f"""/* {prefix}_controller.h: stable-inversion tracking controller (flatinput).
  *
  * Model: {comment_text(design.system.name)}

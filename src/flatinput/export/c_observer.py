@@ -49,7 +49,7 @@ def observer_functions_c(design, measured, fields, prefix: str, p: str, observer
                 [highgain_update(n)])
     title = "extended Kalman filter" if observer == "ekf" else "high-gain observer"
     return (f"/* The {title} (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
+            + c_source(program, prefix=prefix, context=(p, "p")))
 
 
 def observer_header(design, measured, prefix: str, observer: str,

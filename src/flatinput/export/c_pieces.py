@@ -48,7 +48,7 @@ def prediction_c(step, fields, prefix: str, p: str, lookahead: bool,
     if ahead is not None:
         program.append(ahead)
     return ("/* Predictions on the controller's model (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p")))
+            + c_source(program, prefix=prefix, context=(p, "p")))
 
 
 def compensator_c(step, fields, prefix: str, p: str) -> str:
@@ -62,7 +62,7 @@ def compensator_c(step, fields, prefix: str, p: str) -> str:
                *compensator_functions(step.n, step.m, step.degree, step.solution,
                                       step.root_choice, step.without_root)]
     return ("/* The compensator (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+            + c_source(program, prefix=prefix, context=(p, "p"),
                        read_only={"limits"}))
 
 
@@ -94,7 +94,7 @@ def search_c(step, fields, prefix: str, p: str, law: str, options: dict,
         program += sampled_functions(step.n, step.m, step.degree, options["coefficients"],
                                      options["order"], options["substeps"])
         return ("/* The sampled law's step (the step program's). */\n"
-                + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+                + c_source(program, prefix=prefix, context=(p, "p"),
                            read_only={"window", "limits"}))
     if law == "predictive":
         program += predictive_functions(step.n, step.m, step.degree, options,
@@ -102,12 +102,12 @@ def search_c(step, fields, prefix: str, p: str, law: str, options: dict,
                                         else 0, step.root_choice == "lookahead",
                                         step.tangent_constants)
         return ("/* The predictive plan (the step program's). */\n"
-                + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+                + c_source(program, prefix=prefix, context=(p, "p"),
                            read_only={"preview", "gains", "limits"}))
     if constant:
         program.append(advance(step.n, options["substeps"], "advance_estimated", True))
     program += shaped_functions(step.n, step.m, step.degree, options,
                                 step.root_choice == "lookahead", constant)
     return ("/* The shaped search (the step program's). */\n"
-            + c_source(program, names=lambda name: f"{prefix}_{name}", context=(p, "p"),
+            + c_source(program, prefix=prefix, context=(p, "p"),
                        read_only={"preview", "gains", "limits"}))

@@ -8,6 +8,7 @@ same order, to the same bits, in every target.
 
 from __future__ import annotations
 
+import functools
 from typing import Callable
 
 import sympy as sp
@@ -173,8 +174,8 @@ class CProgramPrinter(_Statements, ProductPowers, C99CodePrinter):
 
     Parameters
     ----------
-    names : callable, optional
-        The C name of a program or model function (default: the same name).
+    prefix : str, optional
+        Program and model functions are named ``<prefix>_<name>`` (default: ``name``).
     context : (str, str), optional
         A parameter every function takes last and every call passes on, as its
         declaration and its name (``("const struct m_parameters *p", "p")``).
@@ -182,10 +183,10 @@ class CProgramPrinter(_Statements, ProductPowers, C99CodePrinter):
         Arrays that no function writes, declared ``const``.
     """
 
-    def __init__(self, names=None, context: tuple[str, str] | None = None,
+    def __init__(self, prefix: str = "", context: tuple[str, str] | None = None,
                  read_only=frozenset()):
         super().__init__({"math_macros": {}})      # strict C99 has no M_PI, M_PI_2, ...
-        self.names = names or (lambda name: name)
+        self.prefix = prefix
         self.context = context
         self.read_only = frozenset(read_only)
 
@@ -223,11 +224,15 @@ class CProgramPrinter(_Statements, ProductPowers, C99CodePrinter):
     def _print_NaN(self, expr):
         return 'nan("")'      # a double (NAN is a float)
 
+    def named(self, name) -> str:
+        """The C name of the program or model function ``name``."""
+        return f"{self.prefix}_{name}" if self.prefix else str(name)
+
     def _call(self, name, args, *extra) -> str:
         args = [self._print(a) for a in args]
         if self.context:
             args.append(self.context[1])
-        return f"{self.names(str(name))}({', '.join([*args, *extra])})"
+        return f"{self.named(name)}({', '.join([*args, *extra])})"
 
     def _print_FunctionCall(self, expr):
         return self._call(expr.name, expr.function_args)
@@ -304,7 +309,7 @@ class CProgramPrinter(_Statements, ProductPowers, C99CodePrinter):
         kind = "void" if results else "double"
         known = {p.symbol for p in node.parameters}
         local = sorted(_assigned(node.body) - known, key=str)
-        lines = [f"static {kind} {self.names(str(node.name))}({', '.join(params)})", "{"]
+        lines = [f"static {kind} {self.named(node.name)}({', '.join(params)})", "{"]
         for integer in (True, False):
             group = [str(s) for s in local if bool(s.is_integer) == integer]
             if group:
@@ -348,7 +353,17 @@ def python_source(definitions, decorator: str | None = None) -> str:
     return "\n\n\n".join("\n".join(printer.statements(d)) for d in definitions) + "\n"
 
 
-def c_source(definitions, names=None, context=None, read_only=frozenset()) -> str:
-    """The C99 source of a list of FunctionDefinitions (``static`` functions)."""
-    printer = CProgramPrinter(names, context, read_only)
-    return "\n".join("\n".join(printer.statements(d)) for d in definitions) + "\n"
+def c_source(definitions, prefix: str = "", context: tuple[str, str] | None = None,
+             read_only=frozenset()) -> str:
+    """The C99 source of a list of FunctionDefinitions (``static`` functions), with the
+    settings of :class:`CProgramPrinter`."""
+    read_only = frozenset(read_only)
+    return "\n".join(_c_function(d, prefix, context, read_only) for d in definitions) + "\n"
+
+
+@functools.lru_cache(maxsize=1024)
+def _c_function(definition, prefix: str, context, read_only: frozenset) -> str:
+    """One function in C, kept for the process: the exports of one design print the same
+    model, prediction and plan functions for every compensator and law (half of an
+    export's time was this printing)."""
+    return "\n".join(CProgramPrinter(prefix, context, read_only).statements(definition))
