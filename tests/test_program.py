@@ -315,3 +315,26 @@ def test_no_two_variables_of_the_loop_print_alike(options):
     assert functions
     for function in functions:
         assert _names_of_one_symbol(function) == {}, function.name
+
+
+def test_a_program_built_once_is_the_same_trees_in_a_new_list():
+    """The reference engine asks for the plan's trees for every run: built once per set of
+    arguments (a dict of options in any order), each caller gets its own list."""
+    from flatinput.program.predictive import predictive_functions
+    from flatinput.support.memo import built_once
+    options = {"horizon": 3, "input_rate_weight": 0.1, "terminal_weight": 0.0,
+               "domain_margin": 0.0, "first_iterations": 2, "iterations": 1, "substeps": 2,
+               "terminal": 0}
+    first = predictive_functions(3, 1, 2, options, 2, False, (None,) * 12)
+    first.clear()                                           # the caller's own list
+    again = predictive_functions(3, 1, 2, dict(reversed(options.items())), 2, False,
+                                 [None] * 12)
+    assert str(again[-1].name) == "plan_step"
+    assert all(a is b for a, b in zip(again, predictive_functions(3, 1, 2, options, 2, False,
+                                                                   (None,) * 12)))
+    longer = predictive_functions(3, 1, 2, {**options, "horizon": 4}, 2, False, (None,) * 12)
+    assert longer[-1] != again[-1]
+    calls = []
+    counted = built_once(lambda *a, **k: calls.append((a, k)) or [len(calls)])
+    assert counted({"b": [1, 2], "a": 1}, key=[3]) == counted({"a": 1, "b": (1, 2)}, key=(3,))
+    assert calls == [(({"a": 1, "b": (1, 2)},), {"key": (3,)})]

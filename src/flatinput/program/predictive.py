@@ -18,31 +18,29 @@ continuous flat-input law's inputs along its own prediction (:func:`law_plan`), 
 takes Gauss-Newton steps from there (:func:`plan_step`): the Jacobian of the printed
 prediction itself, by its tangent-linear model (:func:`~.tangent.plan_tangent`,
 :func:`plan_linearised`), the least squares by a Riccati recursion
-(:mod:`~flatinput.program.least_squares`), the best of up to five step lengths
-(halved while that lowers the cost, :data:`GOOD_STEP`), each step projected on the
-actuator's range, until the step's predicted decrease is rounding or the plan is
-settled (:data:`SETTLED`, :data:`NEXT_SETTLED`).  The functions
-take the step program's convention (:mod:`flatinput.program.compensation`); the
-arrays ``preview`` (the reference at t + j dt, row j holding y*, ..., y*^(n) at
-``preview[j * (n + 1) + i]``, j = 0..N) and the plan's work arrays
-(:data:`PLAN_ARRAYS`).
+(:mod:`~flatinput.program.least_squares`), the best of up to five step lengths (halved
+while that lowers the cost, :data:`GOOD_STEP`), each step projected on the actuator's
+range, until the step's predicted decrease is rounding or the plan is settled
+(:data:`SETTLED`, :data:`NEXT_SETTLED`).  The functions take the step program's
+convention (:mod:`flatinput.program.compensation`); the arrays ``preview`` (the
+reference at t + j dt, row j holding y*, ..., y*^(n) at ``preview[j * (n + 1) + i]``,
+j = 0..N) and the plan's work arrays (:data:`PLAN_ARRAYS`).
 """
 
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import sympy as sp
 from sympy.codegen.ast import Assignment, For, FunctionDefinition, Return, break_
 
 from .compensation import DEGRADED, LIMITS, NO_ROOT, OK, work_arrays
 from .least_squares import plan_direction, plan_factored, riccati_width
-from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, \
-    negation, scalars
+from .nodes import INF, If, Results, Unpack, call, copysign, definition, isfinite, negation, scalars
 from .prediction import worst
 from .shaped import law_input, lower_outputs, preview_demand
 from .tangent import plan_tangent
+from ..support.memo import built_once
 
 __all__ = ["predictive_functions", "plan_arrays", "plan_lengths", "plan_options",
            "terminal_count", "terminal_scales", "PLAN_ARRAYS", "LINE_SEARCH"]
@@ -371,6 +369,7 @@ def plan_options(options: dict, relative_degree: int) -> dict:
     return {**options, "terminal": terminal_count(relative_degree) if weighted else 0}
 
 
+@built_once
 def predictive_functions(n: int, m: int, degree: int, options: dict, margins: int,
                          lookahead: bool, constants=None) -> list:
     """``plan_outputs``, ``plan_sum``, ``plan_cost``, ``law_plan`` and ``plan_step`` for
@@ -385,30 +384,17 @@ def predictive_functions(n: int, m: int, degree: int, options: dict, margins: in
     (:func:`~flatinput.symbolic.kernels.tangent_expressions`), ``phi_lower``,
     ``worst`` and ``rounded``.  ``lookahead``: the compensator chooses its root by
     lookahead (:func:`law_plan`); ``constants``: the entries of ``rhs_tangent`` that
-    are numbers (:func:`plan_tangent`).
-
-    The trees are built once per process for each set of arguments: about 50 ms for
-    the pendulum, which the reference engine paid for every run (each scenario of a
-    sweep)."""
-    return list(_plan_functions(n, m, degree, tuple(sorted(options.items())), margins,
-                                lookahead, None if constants is None else tuple(constants)))
-
-
-@lru_cache(maxsize=64)
-def _plan_functions(n: int, m: int, degree: int, frozen: tuple, margins: int, lookahead: bool,
-                    constants) -> tuple:
-    """:func:`predictive_functions` for the options as sorted (name, value) pairs."""
-    options = dict(frozen)
+    are numbers (:func:`plan_tangent`)."""
     horizon, rate, margin = (int(options["horizon"]), float(options["input_rate_weight"]),
                              float(options["domain_margin"]))
     iterations = (int(options["first_iterations"]), int(options["iterations"]))
     scales = terminal_scales(horizon, float(options["terminal_weight"]),
                              int(options["terminal"]))
-    return (worst(n, margins, beyond=True), plan_outputs(n, horizon, margin, scales),
+    return [worst(n, margins, beyond=True), plan_outputs(n, horizon, margin, scales),
             plan_sum(n, horizon, rate, scales), plan_cost(n, horizon),
             plan_tangent(n, int(options["substeps"]), constants),
             plan_linearised(n, horizon, scales),
             *(solver(n, horizon, rate, _arrays(horizon, n, len(scales)), scales)
               for solver in (plan_factored, plan_direction)),
             law_plan(n, m, degree, horizon, lookahead, margin, scales),
-            plan_step(n, m, degree, horizon, iterations))
+            plan_step(n, m, degree, horizon, iterations)]

@@ -38,7 +38,6 @@ branch, the sampled equation moves the input along it.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 import sympy as sp
@@ -49,6 +48,7 @@ from .compensation import DEGRADED, LIMITS, NO_ROOT, work_arrays
 from .loop import error_poles
 from .prediction import advance
 from .nodes import If, Results, Unpack, call, definition, isfinite, negation, scalars
+from ..support.memo import built_once
 
 __all__ = ["sampled_functions", "sampled_coefficients", "reconstruction", "quadrature_intervals",
            "interval_steps", "sampled_prediction", "ORDERS", "OLDER", "SECANT_ITERATIONS",
@@ -257,19 +257,11 @@ def sampled_prediction(n: int, substeps: int) -> FunctionDefinition:
     return advance(n, interval_steps(substeps), "advance_sampled")
 
 
+@built_once
 def sampled_functions(n: int, m: int, degree: int, coefficients, order: int = 3,
                       substeps: int = 2) -> list:
     """``sampled_error`` and ``sampled_step`` for the coefficients of
     :func:`sampled_coefficients`, the reconstruction's ``order`` and the prediction's
-    ``substeps`` a period (which set the quadrature, :func:`quadrature_intervals`);
-    built once per process for each set of arguments (the reference engine asked
-    again for every run)."""
-    return list(_step_functions(n, m, degree, tuple(float(c) for c in coefficients),
-                                int(order), int(substeps)))
-
-
-@lru_cache(maxsize=64)
-def _step_functions(n: int, m: int, degree: int, coefficients: tuple, order: int,
-                    substeps: int) -> tuple:
-    return (sampled_error(n, m, coefficients, order, quadrature_intervals(substeps)),
-            sampled_step(n, m, degree, coefficients, order))
+    ``substeps`` a period (which set the quadrature, :func:`quadrature_intervals`)."""
+    return [sampled_error(n, m, coefficients, order, quadrature_intervals(substeps)),
+            sampled_step(n, m, degree, coefficients, order)]

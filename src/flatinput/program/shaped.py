@@ -21,6 +21,7 @@ from sympy.codegen.ast import Assignment, Comment, For, FunctionDefinition, Retu
 from .compensation import LIMITS, NO_ROOT, OK, admitted, work_arrays
 from .nodes import (INF, If, Results, Unpack, call, copysign, definition, isfinite, negation,
                     scalars)
+from ..support.memo import built_once
 
 __all__ = ["shaped_functions", "shaping_offsets", "refinement_steps", "preview_demand",
            "lower_outputs", "law_input"]
@@ -240,6 +241,7 @@ def shaped_step(n: int, m: int, degree: int, options: dict,
     return definition("shaped_step", parameters, body)
 
 
+@built_once
 def shaped_functions(n: int, m: int, degree: int, options: dict, lookahead: bool,
                      estimated: bool = False) -> list:
     """``rollout``, ``offer`` and ``shaped_step`` for the shaped controller's options
