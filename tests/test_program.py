@@ -15,6 +15,7 @@ import sympy as sp
 from flatinput.program.actuator import actuator
 from flatinput.program import c_source, python_functions, python_source, rk4_function
 from flatinput.program.expressions import expression_function
+from flatinput.program.nodes import larger, smaller
 from flatinput.program.prediction import (SCORE_STEPS, TIE_DECIMALS, advance, rk4, rounded,
                                           score, worst)
 
@@ -28,7 +29,10 @@ x0, x1, u = sp.symbols("x_0 x_1 u")
 MODEL = [expression_function("rhs_nominal", [x0, x1, u], [x1, -x0 - sp.Float(0.5) * x1 + u]),
          expression_function("det_q", [x0, x1], [1 + x0 ** 2], scalar=True),
          expression_function("margins_nominal", [x0, x1], [x0 + 1, sp.pi / 2 - x1])]
-PROGRAM = [*MODEL, rk4(2), rounded(), worst(2, 2), score(2), advance(2, 3)]
+#: The running extremes of the loop's metrics (a NaN offered keeps the value).
+EXTREMES = [expression_function("larger_of", [x0, x1], [larger(x0, x1)], scalar=True),
+            expression_function("smaller_of", [x0, x1], [smaller(x0, x1)], scalar=True)]
+PROGRAM = [*MODEL, rk4(2), rounded(), worst(2, 2), score(2), advance(2, 3), *EXTREMES]
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +54,8 @@ double c_advance(double a, double b, double u, double dt, int i)
 double c_worst(double a, double b, double sign) { return worst(a, b, sign); }
 double c_score(double a, double b, double u, double dt) { return lookahead_score(a, b, u, dt); }
 double c_rounded(double v) { return rounded(v); }
+double c_larger(double a, double b) { return larger_of(a, b); }
+double c_smaller(double a, double b) { return smaller_of(a, b); }
 """
     path = folder / "program.c"
     path.write_text("#include <math.h>\n" + c_source(PROGRAM) + wrappers)
@@ -57,12 +63,14 @@ double c_rounded(double v) { return rounded(v); }
     subprocess.run(["gcc", *STRICT, "-Wno-missing-prototypes", "-O2", "-shared", "-fPIC",
                     str(path), "-o", str(library), "-lm"], check=True, capture_output=True)
     lib = ctypes.CDLL(str(library))
-    for name in ("c_rk4", "c_advance", "c_worst", "c_score", "c_rounded"):
+    for name in ("c_rk4", "c_advance", "c_worst", "c_score", "c_rounded", "c_larger",
+                 "c_smaller"):
         getattr(lib, name).restype = ctypes.c_double
     lib.c_rk4.argtypes = lib.c_advance.argtypes = [ctypes.c_double] * 4 + [ctypes.c_int]
     lib.c_worst.argtypes = [ctypes.c_double] * 3
     lib.c_score.argtypes = [ctypes.c_double] * 4
     lib.c_rounded.argtypes = [ctypes.c_double]
+    lib.c_larger.argtypes = lib.c_smaller.argtypes = [ctypes.c_double] * 2
     return lib
 
 
@@ -87,6 +95,27 @@ def test_python_and_c_print_the_same_numbers(python, c_library):
             python["advance"](a, b, w, dt))
         assert lib.c_score(a, b, w, dt) == python["lookahead_score"](a, b, w, dt)
         assert lib.c_worst(a, b, 1.0) == python["worst"](a, b, 1.0)
+
+
+#: (kept, offered) pairs and what a running maximum and minimum keep: the offered value
+#: where it is larger (smaller), else the kept one, so that a NaN offered changes nothing
+#: (C's fmax would take the number where the kept value is NaN).
+OFFERS = [(1.0, 2.0, 2.0, 1.0), (2.0, 1.0, 2.0, 1.0), (1.0, math.nan, 1.0, 1.0),
+          (math.nan, 1.0, math.nan, math.nan), (-math.inf, 0.0, 0.0, -math.inf),
+          (0.0, -0.0, 0.0, 0.0)]
+
+
+def _same(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or (a == b and math.copysign(1, a) ==
+                                                 math.copysign(1, b))
+
+
+def test_a_running_extreme_ignores_nan_alike_in_every_printer(python, c_library):
+    for kept, offered, high, low in OFFERS:
+        for larger_of, smaller_of in ((python["larger_of"], python["smaller_of"]),
+                                      (c_library.c_larger, c_library.c_smaller)):
+            assert _same(larger_of(kept, offered), high), (kept, offered)
+            assert _same(smaller_of(kept, offered), low), (kept, offered)
 
 
 def test_worst_is_the_least_margin_and_minus_inf_off_the_numbers(python, c_library):
@@ -137,6 +166,9 @@ def test_numba_compiles_the_printed_python():
     plain = python_functions(PROGRAM)
     assert scope["lookahead_score"](0.1, 0.2, 0.3, 0.05) == plain["lookahead_score"](
         0.1, 0.2, 0.3, 0.05)
+    for kept, offered, high, low in OFFERS:         # numba's max/min: a select, alike
+        assert _same(scope["larger_of"](kept, offered), high), (kept, offered)
+        assert _same(scope["smaller_of"](kept, offered), low), (kept, offered)
 
 
 def test_each_prediction_algorithm_has_one_home():

@@ -42,7 +42,7 @@ from .sums import RunningSums
 __all__ = ["run", "ROW", "SETTINGS"]
 
 
-_S, _s, _k, _j, _i0, _row, _last, _jj, _first, _stop_row = sp.symbols(
+_S, _s, _k, _j, _i0, _row, _last, _jj, _first, _end = sp.symbols(
     "S s k j i0 row last jj first end", integer=True)
 _substeps, _samples = sp.symbols("substeps samples", integer=True)
 (_dt, _h, _u_init, _stop, _bound, _settle, _u, _held, _previous, _demand, _flag, _tk, _t_next,
@@ -117,7 +117,7 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         noisy: bool = False, feedforward: bool = False, sampled: dict | None = None,
         sensing: dict | None = None, predictive: dict | None = None):
     """The loop over scenarios as a list of ``FunctionDefinition``: ``run_record``, or
-    ``run_rows``, the scenarios ``first`` to ``stop - 1``.
+    ``run_rows``, the scenarios ``first`` to ``end - 1``.
 
     Parameters
     ----------
@@ -174,8 +174,8 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
     # function: numba optimises and compiles each function again with all it calls
     # linked in, which a scenario function apart cost every kernel twice (the second
     # predictive kernel of the pendulum compiled its loop in 1.8-2.1 s, now 1.5 s)
-    return [definition("run_rows", [_first, _stop_row, *inputs, _out], [
-        *_read_settings(), For(_s, sp.Range(_first, _stop_row), loop.scenario()),
+    return [definition("run_rows", [_first, _end, *inputs, _out], [
+        *_read_settings(), For(_s, sp.Range(_first, _end), loop.scenario()),
         Return(sp.Integer(0))])]
 
 
