@@ -172,8 +172,8 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
         return [definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())]
     # a range of scenarios, run side by side by the caller's threads (no GIL), in one
     # function: numba optimises and compiles each function again with all it calls
-    # linked in, which a scenario function apart cost every kernel twice (the second
-    # predictive kernel of the pendulum compiled its loop in 1.8-2.1 s, now 1.5 s)
+    # linked in, which a scenario function apart cost every kernel twice (measured in
+    # docs/benchmarks.md, with what it cost a design's first predictive kernel)
     return [definition("run_rows", [_first, _end, *inputs, _out], [
         *_read_settings(), For(_s, sp.Range(_first, _end), loop.scenario()),
         Return(sp.Integer(0))])]

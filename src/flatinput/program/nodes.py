@@ -27,7 +27,8 @@ from sympy.core.sympify import _sympify
 from sympy.logic.boolalg import BooleanFunction
 
 __all__ = ["If", "Results", "Unpack", "Allocate", "isfinite", "rint", "copysign",
-           "integer", "larger", "smaller", "block", "call", "definition", "scalars", "negation", "INF", "DISCARD"]
+           "integer", "larger", "smaller", "block", "call", "definition", "scalars",
+           "negation", "INF", "DISCARD"]
 
 #: Infinity, as every printer spells it (``math.inf``, ``HUGE_VAL``).
 INF = sp.oo
