@@ -11,6 +11,7 @@ import sympy as sp
 import flatinput as fi
 from flatinput.cli import main
 from flatinput.model.numeric import OPEN_SPAN, search_region
+from flatinput.symbolic.equilibria import _least_squares_inputs, branches, equilibrium_search
 from flatinput.symbolic.internal import analyze
 
 from conftest import cached_design, on_the_cart_worker
@@ -163,3 +164,40 @@ def test_every_rest_point_of_the_double_pendulum_is_found():
     down = sorted(np.real(np.square(by_angles[0, 0].eigenvalues)))
     up = sorted(-np.real(np.square(by_angles[1, 1].eigenvalues)))
     np.testing.assert_allclose(up, down, rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["pendulum", "ballbeam", "maglev", "cstr_vdv", "twotank"])
+def test_newton_that_stops_on_settled_starts_finds_what_forty_steps_find(name):
+    """The search stops a start once a step no longer moves it: the branches are those
+    of 40 plain Newton steps from every start (written out here)."""
+    d = cached_design(name)
+    eq = equilibrium_search(d)
+    n = eq.n
+    with np.errstate(all="ignore"):    # (the output over the domain's samples)
+        outputs = eq.residual(np.column_stack([eq.samples, np.zeros(len(eq.samples))]))[:, -1]
+    held = 0
+    for y in np.quantile(outputs[np.isfinite(outputs)], [0.2, 0.5, 0.8]):
+        Z = np.column_stack([eq.starts, _least_squares_inputs(eq, eq.starts)])
+        with np.errstate(all="ignore"):
+            for _ in range(40):
+                F = eq.residual(Z)
+                F[:, -1] -= y
+                J = eq.jacobian(Z).reshape(-1, n + 1, n + 1)
+                good = np.isfinite(F).all(axis=1) & np.isfinite(J).all(axis=(1, 2))
+                Z[~good] = np.nan
+                Z[good] -= (np.linalg.pinv(J[good]) @ F[good][..., None])[..., 0]
+            F = eq.residual(Z)
+            F[:, -1] -= y
+        settled = Z[np.isfinite(F).all(axis=1) & (np.abs(F).max(axis=1)
+                                                  <= 1e-9 * (1 + np.abs(Z).max(axis=1)))]
+        for i in eq.angles:
+            low = eq.region[i, 0]
+            settled[:, i] = low + np.mod(settled[:, i] - low, 2 * np.pi)
+        settled = settled[eq.inside(settled[:, :n])] if len(settled) else settled
+        found = branches(d, eq, float(y))
+        assert len(settled) >= len(found)
+        held += bool(found)
+        for z in settled:          # every settled start is one of the branches found
+            assert min(np.max(np.abs(z - [*b.state, b.input])) for b in found) < 1e-6 * (
+                1 + np.max(np.abs(z)))
+    assert held                        # (some held output has an equilibrium)

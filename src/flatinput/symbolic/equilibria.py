@@ -132,16 +132,24 @@ def branches(design, eq: EquilibriumSearch, y: float) -> list[Branch]:
     n = eq.n
     starts = eq.starts
     Z = np.column_stack([starts, _least_squares_inputs(eq, starts)])
+    # Newton on the starts still moving: most have settled or left the numbers within ten
+    # steps (the pinv of 130 Jacobians for 40 steps was most of an analysis)
+    moving = np.arange(len(Z))
     with np.errstate(all="ignore"):
         for _ in range(40):
-            F = eq.residual(Z)
+            if not len(moving):
+                break
+            Zm = Z[moving]
+            F = eq.residual(Zm)
             F[:, -1] -= y
-            J = eq.jacobian(Z).reshape(-1, n + 1, n + 1)
+            J = eq.jacobian(Zm).reshape(-1, n + 1, n + 1)
             good = np.all(np.isfinite(F), axis=1) & np.all(np.isfinite(J), axis=(1, 2))
-            step = np.zeros_like(Z)
+            step = np.zeros_like(Zm)
             if good.any():   # least-squares steps (pinv is batched and copes with rank loss)
                 step[good] = (np.linalg.pinv(J[good]) @ F[good][..., None])[..., 0]
-            Z = np.where(good[:, None], Z - step, np.nan)
+            Z[moving] = np.where(good[:, None], Zm - step, np.nan)
+            # (a start that no longer moves in floating point would stay where it is)
+            moving = moving[good & np.any((Zm - step) != Zm, axis=1)]
         F = eq.residual(Z)
         F[:, -1] -= y
     scale = 1.0 + np.abs(Z).max(axis=1)
