@@ -257,14 +257,14 @@ def test_a_resume_on_a_full_disk_fails_and_leaves_the_rows_for_the_next(tmp_path
 
 
 def _cli(out, *extra):
-    # The Python engine keeps each chunk slow enough (~0.1 s) to be killed mid-sweep;
-    # the numba kernel would finish all 40 chunks within a few milliseconds.  (The
+    # The Python engine keeps each chunk slow enough (~0.05 s) to be killed mid-sweep;
+    # the numba kernel would finish all 20 chunks within a few milliseconds.  (The
     # continuous law: what is tested is the partial file, and the predictive plan would
-    # make the chunks 1.2 s, the whole test's sweeps 50 s each.)
+    # make the chunks 0.6 s.)
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
-            "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
+            "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:10",
             "--gains", "2,6,4", "--controller", "feedback", "--compensator", "exact",
-            "--t-final", "4", "--chunk-size", "6", "--engine", "python", "--out", str(out),
+            "--t-final", "2", "--chunk-size", "6", "--engine", "python", "--out", str(out),
             *extra]
 
 
@@ -353,7 +353,7 @@ def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suff
     assert not [p for p in workers if _alive(p)]
     assert not out.exists()                       # no final file that looks complete
     kept = _rows_kept(folder)
-    assert 0 < kept < 240
+    assert 0 < kept < 120
     finished = subprocess.run(_cli(out, "--resume", "--jobs", jobs), capture_output=True,
                               text=True)
     assert finished.returncode == 0, finished.stderr
@@ -362,7 +362,7 @@ def test_interrupted_sweep_resumes_without_loss_or_doubles(tmp_path, uncut, suff
     if suffix == ".csv":                          # same rows, same order, none doubled
         assert _csv_results(out) == _csv_results(full)
     table, reference = read_table(out), read_table(full)
-    assert table["scenario"].tolist() == list(range(240))
+    assert table["scenario"].tolist() == list(range(120))
     assert list(table) == list(reference)
     for name in _results(reference):
         np.testing.assert_array_equal(table[name], reference[name])
