@@ -10,10 +10,12 @@ run.  With ``--against OLD_SRC`` (the ``src`` folder of another checkout, e.g. a
 ``git worktree``), each law is timed K times (default 3) on this version and on that
 one in turn, and the medians compared; so is its second kernel: a sweep of another
 reference (c cos(0.1 t)) in a new process whose cache holds the first sweep's kernel,
-which compiles only what kernels do not share.  The comparison is of the process's CPU
+which compiles only what kernels do not share; and, for a law other than ``feedback``,
+its first kernel after the feedback law's (in a new process whose cache holds that
+kernel of the same design: the functions both print are compiled once).  The comparison is of the process's CPU
 time (wall time is printed beside it): on a shared host the wall clock also counts the
 time the process waited for a core, 2.3 s of an 11-s sweep in one run here.  Needs
-numba; about a minute (ten with ``--against``).  Writes
+numba; about a minute (fifteen with ``--against``).  Writes
 ``benchmarks/out/compile_time.json``.
 """
 
@@ -40,15 +42,18 @@ print(time.perf_counter() - start, time.process_time() - cpu)
 """
 
 
-def first_sweep(law: str, src: str | None = None, second: bool = False) -> tuple:
+def first_sweep(law: str, src: str | None = None, kind: str = "first") -> tuple:
     """Seconds (wall, CPU) of ``law``'s first compiled sweep, in a fresh process and
-    cache (with the flatinput of ``src``, if given); with ``second``, of the sweep of
-    another reference after it, in a new process with the same cache."""
+    cache (with the flatinput of ``src``, if given); with ``kind`` ``"second"``, of the
+    sweep of another reference after it, and with ``"after feedback"``, of the sweep
+    after the feedback law's, each in a new process with the same cache."""
     path = {"PYTHONPATH": src} if src else {}
+    runs = {"first": [(law, "c")], "second": [(law, "c"), (law, "c*cos(0.1*t)")],
+            "after feedback": [("feedback", "c"), (law, "c")]}[kind]
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "FLATINPUT_CACHE": cache, **path}
-        for reference in ("c", "c*cos(0.1*t)")[:1 + second]:
-            done = subprocess.run([sys.executable, "-c", PROBE, law, reference],
+        for name, reference in runs:
+            done = subprocess.run([sys.executable, "-c", PROBE, name, reference],
                                   capture_output=True, text=True, check=True, env=env)
     wall, cpu = done.stdout.split()[-2:]
     return float(wall), float(cpu)
@@ -64,13 +69,13 @@ def main(laws, against: str | None = None, repeats: int = 3) -> dict:
     if against:
         here = str(HERE.parent / "src")
         for law in laws:
-            for kind, second in (("first", False), ("second", True)):
+            for kind in ("first", "second", "after feedback")[:2 + (law != "feedback")]:
                 times: dict = {"new": [], "old": []}
                 for repeat in range(repeats):        # in turn, so that drift hits both,
                     # and each first as often: the second of a pair ran about 10 % faster
                     order = [("new", here), ("old", against)][::1 - 2 * (repeat % 2)]
                     for label, src in order:
-                        times[label].append(first_sweep(law, src, second))
+                        times[label].append(first_sweep(law, src, kind))
                 (new, old), (new_wall, old_wall) = (
                     [statistics.median(t[i] for t in times[k]) for k in ("new", "old")]
                     for i in (1, 0))

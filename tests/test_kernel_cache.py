@@ -217,12 +217,13 @@ def test_sweeps_run_no_planted_code_and_refuse_a_wrong_plan(tmp_path):
         assert again.returncode == 0, again.stderr
         assert not canary.exists()
         assert (tmp_path / "b.csv").read_bytes() == (tmp_path / "a.csv").read_bytes(), attack
-    # (the kernel's pieces, and those of the functions it shares with other kernels)
-    shared = re.findall(r"_shared_module\('(\w+)'\)", (kernels / f"{mine}.py").read_text())
-    assert len(shared) == 2           # (the model-free functions, and the design's)
+    # (the kernel's pieces, and those of the functions it shares with other kernels,
+    # a module each: the kernel loads every one)
+    shared = set(re.findall(r"_shared_module\('(\w+)'\)", (kernels / f"{mine}.py").read_text()))
     pieces = [piece for name in (mine, *shared)
               for piece in (kernels / "__pycache__").glob(f"{name}.*.nbc")]
-    assert {piece.name.split(".")[0] for piece in pieces} == {mine, *shared}
+    compiled = {piece.name.split(".")[0] for piece in pieces}
+    assert mine in compiled and len(compiled & shared) > 10
     for piece in pieces:
         piece.write_bytes(piece.read_bytes()[:100])
     damaged = _sweep(tmp_path / "c.csv", cache)

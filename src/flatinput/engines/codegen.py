@@ -33,7 +33,7 @@ from ..laws.registry import compensator_for, sees_noise
 from .kernel_cache import (ENTRY_DECORATOR, JIT_DECORATOR, cache_dir, cache_info,
                            cache_max_bytes, clear_cache, identity_line, kernel_name,
                            store_kernel)
-from .shared_functions import shared_import, split_shared
+from .shared_functions import share_functions
 from .kernel_runs import (kernel_threads, load_kernel, metrics_from_kernel,
                           numba_available, run_kernel)
 from ..program import python_source
@@ -96,19 +96,6 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
     the law sees what the sensors and the filter give it.  With ``predictive`` (the predictive law's
     options) u[k] is the first input of its plan (:mod:`flatinput.program.predictive`).
     """
-    return _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, noisy,
-                         feedforward, sampled, sensing, predictive)[0]
-
-
-def _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, noisy,
-                  feedforward, sampled, sensing, predictive) -> tuple[str, set[str]]:
-    """:func:`kernel_source`, and the names of its functions printed from the model's
-    expressions (the others are the step program's)."""
-    model: list[str] = []
-
-    def printed(name, *args, **options) -> str:
-        model.append(name)
-        return _function(name, *args, **options)
     system = design.system
     measured, observer = (sensing or {}).get("measured"), (sensing or {}).get("observer")
     constant, predicted = ((sensing or {}).get(key) for key in ("constant", "predicted"))
@@ -133,12 +120,12 @@ def _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, no
                            tangent=bool(predictive))
     parts = [
         "import math", "import numpy as np",
-        printed("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
-        printed("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
-        printed("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
+        _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
+        _function("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
+        _function("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
                                       (pieces["rd_coefficient"], *pieces["rd_gradient"])],
                   {**X, **U0}),
-        printed("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
+        _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
     functions = dict(step.functions)
     wanted = ({"sensor"} if sense.sensor else set()) | (
@@ -146,7 +133,7 @@ def _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, no
     functions.update(sensing_functions(design, measured, wanted=wanted, constant=constant))
     for name, (args, exprs, scalar) in functions.items():
         if exprs:     # m = 0: no lower derivatives
-            parts.append(printed(name, args, exprs, {}, scalar=scalar))
+            parts.append(_function(name, args, exprs, {}, scalar=scalar))
     lookahead = step.root_choice == "lookahead"
     # the step program's pieces: the plant's RK4 and the predictions on the nominal model
     program = [rk4(n, "rk4_plant", "rhs", extra=[sp.Symbol(p) for p in ps]), signum(),
@@ -170,18 +157,18 @@ def _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, no
                                                      step.root_choice, step.without_root)))
     derivatives = (list(reference) if isinstance(reference, (list, tuple))  # y*, ..., given
                    else time_derivatives(reference, n))
-    parts.append(printed("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
-    parts.append(printed("reference_value", ["t", *vs], derivatives[:1],
+    parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
+    parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
                            {**V, t: sp.Symbol("t")}, scalar=True))
-    parts.append(printed("initial_state", vs, x0, V))
+    parts.append(_function("initial_state", vs, x0, V))
     ys = [output_symbol(i) for i in range(n)]
     flat = design.io_flat
     uf = ((sp.Symbol("v") - flat.q) / flat.p_f).xreplace(nominal) if flat else sp.Integer(0)
-    parts.append(printed("flat_input", [*_names("y", n), "v"], [uf],
+    parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
                            {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     if feedforward:
         lws = [input_symbol(j) for j in range(m)]
-        parts.append(printed("state_map", [*_names("y", n), *_names("lw", m)],
+        parts.append(_function("state_map", [*_names("y", n), *_names("lw", m)],
                                [e.xreplace(nominal) for e in design.output_state_map],
                                {**_symbols("y", ys), **_symbols("lw", lws)}))
     parts.append(HELPERS)
@@ -203,7 +190,7 @@ def _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped, no
         sensing={"channels": sense.count if sense.sensor else None, "observer": observer,
                  "constant": constant, "predicted": predicted})]
     parts.append(python_source(loops))
-    return "\n\n\n".join(parts) + "\n", set(model)
+    return "\n\n\n".join(parts) + "\n"
 
 
 # NumPy's error model: a division by zero gives inf or NaN, which the loop's checks
@@ -247,17 +234,14 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
         ``end - 1`` (:func:`~flatinput.engines.kernel_runs.run_kernel` runs them all),
         and the seconds spent importing/compiling on this call.
     """
-    source, model = _kernel_parts(design, compensator, reference, x0, swept, metrics, shaped,
-                                  noisy, feedforward, sampled, sensing, predictive)
+    source = kernel_source(design, compensator, reference, x0, swept, metrics, shaped, noisy,
+                           feedforward, sampled, sensing, predictive)
     use_numba = numba_available()
-    # compiled once for every kernel that prints the same functions: those of every
-    # model of this shape, then those of every scenario family of this design and law
-    for unshared, variable in ((model | set(SCENARIO_FUNCTIONS), "SHARED"),
-                               (set(SCENARIO_FUNCTIONS), "DESIGN")):
-        source, shared = split_shared(source, unshared, ENTRY_POINTS)
-        if shared:
-            shared = _KERNEL_HEADER[use_numba] + _decorated(shared)
-            source = shared_import(store_kernel(shared.encode()), shared, variable) + source
+    # each function but the loops and the scenario's compiled once for every kernel
+    # that prints it (the model's in every law, the law's for every reference)
+    source, shared = share_functions(
+        source, set(SCENARIO_FUNCTIONS) | set(ENTRY_POINTS),
+        lambda text: (_KERNEL_HEADER[use_numba] + _decorated(text)).encode())
     source = _KERNEL_HEADER[use_numba] + _decorated(source)
     if identity is not None:         # what a plan's record of this kernel is checked against
         source = identity_line(identity) + source
@@ -265,7 +249,9 @@ def compiled_sweep_kernel(design, compensator, reference, x0, swept, metrics=MET
     name = kernel_name(encoded)
     if name in sys.modules:
         return sys.modules[name], 0.0
-    store_kernel(encoded)
+    for module_source in shared.values():
+        store_kernel(module_source, prune=False)
+    store_kernel(encoded)         # (then the bound is kept: what it loads was just used)
     start = time.perf_counter()
     module = load_kernel(name)
     return module, time.perf_counter() - start

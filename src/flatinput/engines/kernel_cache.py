@@ -32,6 +32,7 @@ from ..errors import FileError, capped
 
 __all__ = ["cache_dir", "cache_info", "cache_max_bytes", "clear_cache", "kernel_name",
            "is_kernel_name", "store_kernel", "import_kernel", "shared_module", "SharedMissing",
+           "kernel_modules",
            "identity_line", "purge_compiled", "CACHE_MAX_BYTES", "SPARE_SECONDS",
            "ENTRY_DECORATOR", "JIT_DECORATOR"]
 
@@ -91,9 +92,10 @@ def is_kernel_name(name) -> TypeGuard[str]:
     return isinstance(name, str) and _NAME.fullmatch(name) is not None
 
 
-def store_kernel(source: bytes) -> str:
+def store_kernel(source: bytes, prune: bool = True) -> str:
     """Write ``source`` into the cache under its name (through a fresh temporary file,
-    renamed into place) unless it is there already; returns the name."""
+    renamed into place) unless it is there already; returns the name.  With ``prune``
+    the cache is then kept within its bound (:func:`cache_max_bytes`)."""
     name = kernel_name(source)
     folder = cache_dir()
     path = folder / f"{name}.py"
@@ -111,7 +113,8 @@ def store_kernel(source: bytes) -> str:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    clear_cache(keep_bytes=cache_max_bytes(), keep=name, spare=SPARE_SECONDS)
+    if prune:
+        clear_cache(keep_bytes=cache_max_bytes(), keep=name, spare=SPARE_SECONDS)
     return name
 
 
@@ -164,6 +167,19 @@ def shared_module(name: str):
     if module is None:
         raise SharedMissing(f"the kernels' shared module {name} is not in the cache")
     return module
+
+
+def kernel_modules(module) -> list[str]:
+    """The names of the kernel ``module`` and of the shared modules it loads, and those
+    they load (found by the functions each module holds)."""
+    names, stack = [module.__name__], [module]
+    while stack:
+        for value in vars(stack.pop()).values():
+            owner = getattr(getattr(value, "py_func", value), "__module__", None)
+            if is_kernel_name(owner) and owner not in names and owner in sys.modules:
+                names.append(owner)
+                stack.append(sys.modules[owner])
+    return names
 
 
 def identity_line(identity: str) -> str:

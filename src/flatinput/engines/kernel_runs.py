@@ -10,7 +10,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .kernel_cache import import_kernel, purge_compiled
+from .kernel_cache import import_kernel, kernel_modules, purge_compiled
 from ..program.layout import ROW
 from ..program.loop import Status
 from ..results.metrics import METRIC_NAMES, MetricSums
@@ -46,15 +46,12 @@ def load_kernel(name: str | None, identity: str | None = None):
 
 def call_kernel(module, function: str, *args):
     """``module.function(*args)``; where numba's cached pieces of the kernel (or of the
-    functions it shares, its ``SHARED`` and ``DESIGN``) cannot be loaded (truncated,
-    damaged), they are removed and the call compiles afresh."""
+    functions it shares) cannot be loaded (truncated, damaged), they are removed and the
+    call compiles afresh."""
     try:
         return getattr(module, function)(*args)
     except Exception:
-        names = [module.__name__] + [getattr(module, shared).__name__
-                                     for shared in ("SHARED", "DESIGN")
-                                     if hasattr(module, shared)]
-        if not any([purge_compiled(name) for name in names]):     # (all: no short cut)
+        if not any([purge_compiled(name) for name in kernel_modules(module)]):   # (all)
             raise                     # no cached pieces: the call's own error
     return getattr(module, function)(*args)
 

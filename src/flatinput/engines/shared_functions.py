@@ -1,69 +1,92 @@
-"""A kernel's functions that other kernels print too, moved into modules they share.
+"""A kernel's functions, each in a module of its own named after its text, so that
+every kernel that prints the same function shares one compiled copy.
 
-Of the functions of a generated kernel, some call no function of the model: the
-actuator, ``signum``, the predictive plan's factorisation and search direction,
-the eigenvalue roots.  Their text is the same for every model of the same shape,
-yet numba compiled them again in every kernel: about 1.5 s of the 6.7 s that a
-predictive kernel of the pendulum takes.  Of the rest, only the loops call the
-scenario's functions (the initial state and the reference): the model's functions,
-the law's step and the compensator are the same in every kernel of one design and
-law, and were compiled again for each new reference or family of initial states.
-:func:`split_shared` moves such functions into a module of their own, which the
-cache stores and checks as it does a kernel (named after its digest); the kernel
-loads it through :func:`flatinput.engines.kernel_cache.shared_module`.  Compiled
-once, and then loaded from numba's cache, it serves every kernel that prints the
-same functions.  A kernel has two: ``SHARED`` (the model-free functions) and
-``DESIGN`` (the design's and law's, which load ``SHARED`` in turn).
+Of the functions of a generated kernel, only the loops call the scenario's
+functions (the initial state and the reference).  The rest are the same in many
+kernels: the actuator, ``signum`` and the plan's factorisation in every kernel of a
+model's shape, the model's right-hand side and RK4 step in every kernel of a design,
+whatever its law, compensator or reference; the law's step in every kernel of one law.
+numba compiled each again in every kernel that printed it: in the test suite, 64 of
+the 96 s that numba spent on functions other than the loops.  :func:`share_functions`
+moves each such function into a module of its own, which the cache stores and checks
+as it does a kernel (named after its digest, so after its text and the modules of the
+functions it calls); the kernel loads each through
+:func:`flatinput.engines.kernel_cache.shared_module`.  Compiled once, and then
+loaded from numba's cache, a function serves every kernel that prints it.
 """
 
 from __future__ import annotations
 
 import ast
 import builtins
+from typing import Callable
 
-__all__ = ["split_shared", "shared_import"]
+from .kernel_cache import kernel_name
+
+__all__ = ["share_functions"]
+
+#: How a module loads a shared function (then one line per function).
+_LOADER = "from flatinput.engines.kernel_cache import shared_module as _shared_module\n"
 
 
-def split_shared(source: str, model: set[str], keep=()) -> tuple[str, str]:
-    """``source`` (a kernel's functions, undecorated) as (what stays, what is shared).
+def share_functions(source: str, unshared: set[str], finish: Callable[[str], bytes]
+                    ) -> tuple[str, dict[str, bytes]]:
+    """``source`` (a kernel's functions, undecorated) with each function that can be
+    shared moved into a module of its own, loaded back by name.
 
-    A function is shared when it is not in ``model`` (the functions printed from the
-    model's expressions) nor in ``keep``, and calls only shared functions; the
-    statements outside functions (imports, constants) go to both.  Returns the
-    source without the shared functions, and the shared functions' source with
-    those statements ('' when nothing is shared).
+    A function is shared when it is not in ``unshared`` and calls only shared
+    functions.  Its module is ``finish(text)`` (the text with the kernel's header and
+    decorators): the statements outside functions (imports, constants), the lines
+    that load the shared functions it calls, and the function.
+
+    Returns
+    -------
+    (str, dict)
+        What stays, with the lines that load every shared function; and the shared
+        modules' sources by name (:func:`~flatinput.engines.kernel_cache.kernel_name`),
+        for the cache to store.
     """
     tree = ast.parse(source)
     lines = source.splitlines(keepends=True)
+
+    def text(node) -> str:
+        return "".join(lines[node.lineno - 1:node.end_lineno])
     functions = {node.name: node for node in tree.body if isinstance(node, ast.FunctionDef)}
-    preamble = [node for node in tree.body if not isinstance(node, ast.FunctionDef)]
-    calls = {name: _free_names(node) & functions.keys() for name, node in functions.items()}
-    shared = set(functions) - set(model) - set(keep)
+    common = "".join(text(node) for node in tree.body if not isinstance(node, ast.FunctionDef))
+    calls = {name: (_free_names(node) & functions.keys()) - {name}
+             for name, node in functions.items()}
+    shared = set(functions) - unshared
     while True:                  # a function that calls one that is not shared is not
-        unshared = {name for name in shared if not calls[name] <= shared}
-        if not unshared:
+        unshare = {name for name in shared if not calls[name] <= shared}
+        if not unshare:
             break
-        shared -= unshared
-    if not shared:
-        return source, ""
+        shared -= unshare
+    modules: dict[str, str] = {}
+    sources: dict[str, bytes] = {}
 
-    def text(nodes) -> str:
-        return "".join("".join(lines[node.lineno - 1:node.end_lineno]) + "\n\n"
-                       for node in nodes)
-    common = "".join("".join(lines[node.lineno - 1:node.end_lineno]) for node in preamble)
-    return (text(node for node in tree.body if getattr(node, "name", None) not in shared),
-            common + "\n\n" + text(functions[name] for name in functions if name in shared))
+    def module_of(name: str, path: tuple = ()) -> str:
+        if name in path:
+            raise ValueError(f"the kernel's functions {' -> '.join(path)} call each other")
+        if name not in modules:      # (its callees first: its text names their modules)
+            loads = _loads({callee: module_of(callee, (*path, name))
+                            for callee in sorted(calls[name])})
+            finished = finish(common + "\n\n" + loads + "\n\n" + text(functions[name]))
+            modules[name] = kernel_name(finished)
+            sources[modules[name]] = finished
+        return modules[name]
+    for name in sorted(shared):
+        module_of(name)
+    kept = "".join(text(node) + "\n\n" for node in tree.body
+                   if getattr(node, "name", None) not in shared)
+    return _loads(modules) + "\n\n" + kept, sources
 
 
-def shared_import(name: str, source: str, variable: str = "SHARED") -> str:
-    """The lines that give a kernel the functions of the shared module ``name``
-    (whose source is ``source``): loaded through the cache, which checks its digest,
-    as the kernel's ``variable``."""
-    names = sorted(node.name for node in ast.parse(source).body
-                   if isinstance(node, ast.FunctionDef))
-    return ("from flatinput.engines.kernel_cache import shared_module as _shared_module\n"
-            f"{variable} = _shared_module({name!r})\n"
-            + "".join(f"{function} = {variable}.{function}\n" for function in names))
+def _loads(modules: dict[str, str]) -> str:
+    """The lines that load each function of ``modules`` (function -> module name)."""
+    if not modules:
+        return ""
+    return _LOADER + "".join(f"{function} = _shared_module({module!r}).{function}\n"
+                             for function, module in sorted(modules.items()))
 
 
 def _free_names(function: ast.FunctionDef) -> set[str]:
