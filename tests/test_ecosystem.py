@@ -113,6 +113,8 @@ def test_the_kernel_cache_is_bounded_least_recently_used_first(tmp_path, monkeyp
     assert codegen.clear_cache(keep_bytes=0, keep="flatinput_kernel_b") == 1
     assert main(["cache"]) == 0 and "1 kernel(s) and 0 module(s)" in capsys.readouterr().out
     assert main(["cache", "clear"]) == 0 and codegen.cache_info()["kernels"] == 0
+    monkeypatch.setenv("FLATINPUT_CACHE_MAX_MB", "0.3")      # (not rounded to 0 MB)
+    assert main(["cache"]) == 0 and "(bound 0.3 MB" in capsys.readouterr().out
     monkeypatch.setenv("FLATINPUT_CACHE_MAX_MB", "abc")
     assert main(["cache"]) == 2
 

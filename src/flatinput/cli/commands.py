@@ -268,6 +268,6 @@ def cache_command(args: argparse.Namespace) -> int:
     info = cache_info()
     print(f"{info['folder']}: {info['kernels']} kernel(s) and {info['shared']} module(s) of "
           f"functions they share, {info['bytes'] / 2**20:.1f} MB "
-          f"(bound {info['max_bytes'] / 2**20:.0f} MB, $FLATINPUT_CACHE_MAX_MB; "
+          f"(bound {info['max_bytes'] / 2**20:.4g} MB, $FLATINPUT_CACHE_MAX_MB; "
           "the least recently used go first)")
     return 0

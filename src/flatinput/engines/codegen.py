@@ -123,7 +123,7 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         _function("rhs", [*xs, "u", *ps], system.dynamics, {**X, **U, **P}),
         _function("output", [*xs, *ps], [system.output], {**X, **P}, scalar=True),
         _function("rd", [*xs, "u0"], [e.xreplace(nominal) for e in
-                                      (pieces["rd_coefficient"], *pieces["rd_gradient"])],
+                                        (pieces["rd_coefficient"], *pieces["rd_gradient"])],
                   {**X, **U0}),
         _function("margins", [*xs, *ps], margins or [sp.Integer(1)], {**X, **P}),
     ]
@@ -159,18 +159,18 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
                    else time_derivatives(reference, n))
     parts.append(_function("reference", ["t", *vs], derivatives, {**V, t: sp.Symbol("t")}))
     parts.append(_function("reference_value", ["t", *vs], derivatives[:1],
-                           {**V, t: sp.Symbol("t")}, scalar=True))
+                             {**V, t: sp.Symbol("t")}, scalar=True))
     parts.append(_function("initial_state", vs, x0, V))
     ys = [output_symbol(i) for i in range(n)]
     flat = design.io_flat
     uf = ((sp.Symbol("v") - flat.q) / flat.p_f).xreplace(nominal) if flat else sp.Integer(0)
     parts.append(_function("flat_input", [*_names("y", n), "v"], [uf],
-                           {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
+                             {**_symbols("y", ys), sp.Symbol("v"): sp.Symbol("v")}, scalar=True))
     if feedforward:
         lws = [input_symbol(j) for j in range(m)]
         parts.append(_function("state_map", [*_names("y", n), *_names("lw", m)],
-                               [e.xreplace(nominal) for e in design.output_state_map],
-                               {**_symbols("y", ys), **_symbols("lw", lws)}))
+                                 [e.xreplace(nominal) for e in design.output_state_map],
+                                 {**_symbols("y", ys), **_symbols("lw", lws)}))
     parts.append(HELPERS)
     if shaped:
         parts.append(python_source(shaped_functions(n, m, degree, shaped, lookahead,

@@ -11,7 +11,7 @@ states (an edited, truncated or foreign file is set aside and generated
 again), a name is checked as a name and never used as a path, and sources are
 written through a fresh temporary file, never through what a path points to.
 The functions that kernels share (:mod:`~flatinput.engines.shared_functions`) are
-a module of the same kind, stored, checked and pruned as a kernel is.
+modules of the same kind, one per function, stored, checked and pruned as a kernel is.
 """
 
 from __future__ import annotations
