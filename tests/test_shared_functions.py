@@ -146,3 +146,26 @@ def test_a_kernel_whose_shared_module_was_pruned_or_edited_is_made_again(tmp_pat
         kernel = _kernel("0.25")
         assert kernel.__name__ == name and kernel.rk4_plant.py_func.__module__ == shared
         assert kernel_cache.kernel_name(path.read_bytes()) == shared    # written again
+
+
+def test_functions_that_call_each_other_stay_with_the_kernel():
+    source = SOURCE + '''
+
+def ping(x):
+    return leaf(x) if x > 0 else pong(x + 1)
+
+
+def pong(x):
+    return ping(x)
+
+
+def caller(x):
+    return pong(x)
+'''
+    kept, sources = share_functions(source, {"scenario", "run_rows"}, str.encode)
+    for name in ("ping", "pong", "caller"):           # (a module each could not name both)
+        assert f"def {name}(" in kept
+    assert len(sources) == 4 and "leaf = _shared_module(" in kept
+    namespace: dict = {"_shared_module": _loader(sources)}
+    exec(kept.replace(_IMPORT, ""), namespace)
+    assert namespace["caller"](-1.5) == min(0.5, 2.0)

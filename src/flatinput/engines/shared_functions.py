@@ -63,19 +63,18 @@ def share_functions(source: str, unshared: set[str], finish: Callable[[str], byt
         shared -= unshare
     modules: dict[str, str] = {}
     sources: dict[str, bytes] = {}
-
-    def module_of(name: str, path: tuple = ()) -> str:
-        if name in path:
-            raise ValueError(f"the kernel's functions {' -> '.join(path)} call each other")
-        if name not in modules:      # (its callees first: its text names their modules)
-            loads = _loads({callee: module_of(callee, (*path, name))
-                            for callee in sorted(calls[name])})
+    pending = set(shared)
+    while True:          # callees first: a module's text names its callees' modules
+        ready = sorted(name for name in pending if calls[name] <= modules.keys())
+        if not ready:    # (what is left calls itself round: it stays with the kernel)
+            break
+        for name in ready:
+            loads = _loads({callee: modules[callee] for callee in calls[name]})
             finished = finish(common + "\n\n" + loads + "\n\n" + text(functions[name]))
             modules[name] = kernel_name(finished)
             sources[modules[name]] = finished
-        return modules[name]
-    for name in sorted(shared):
-        module_of(name)
+        pending -= set(ready)
+    shared -= pending
     kept = "".join(text(node) + "\n\n" for node in tree.body
                    if getattr(node, "name", None) not in shared)
     return _loads(modules) + "\n\n" + kept, sources
