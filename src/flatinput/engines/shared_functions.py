@@ -6,8 +6,8 @@ functions (the initial state and the reference).  The rest are the same in many
 kernels: the actuator, ``signum`` and the plan's factorisation in every kernel of a
 model's shape, the model's right-hand side and RK4 step in every kernel of a design,
 whatever its law, compensator or reference; the law's step in every kernel of one law.
-numba compiled each again in every kernel that printed it: in the test suite, 64 of
-the 96 s that numba spent on functions other than the loops.  :func:`share_functions`
+numba compiled each again in every kernel that printed it (in the test suite, two
+thirds of its time on functions other than the loops).  :func:`share_functions`
 moves each such function into a module of its own, which the cache stores and checks
 as it does a kernel (named after its digest, so after its text and the modules of the
 functions it calls); the kernel loads each through
@@ -55,18 +55,12 @@ def share_functions(source: str, unshared: set[str], finish: Callable[[str], byt
     common = "".join(text(node) for node in tree.body if not isinstance(node, ast.FunctionDef))
     calls = {name: (_free_names(node) & functions.keys()) - {name}
              for name, node in functions.items()}
-    shared = set(functions) - unshared
-    while True:                  # a function that calls one that is not shared is not
-        unshare = {name for name in shared if not calls[name] <= shared}
-        if not unshare:
-            break
-        shared -= unshare
     modules: dict[str, str] = {}
     sources: dict[str, bytes] = {}
-    pending = set(shared)
+    pending = set(functions) - unshared
     while True:          # callees first: a module's text names its callees' modules
         ready = sorted(name for name in pending if calls[name] <= modules.keys())
-        if not ready:    # (what is left calls itself round: it stays with the kernel)
+        if not ready:    # (what is left calls an unshared function, or itself round)
             break
         for name in ready:
             loads = _loads({callee: modules[callee] for callee in calls[name]})
@@ -74,9 +68,8 @@ def share_functions(source: str, unshared: set[str], finish: Callable[[str], byt
             modules[name] = kernel_name(finished)
             sources[modules[name]] = finished
         pending -= set(ready)
-    shared -= pending
     kept = "".join(text(node) + "\n\n" for node in tree.body
-                   if getattr(node, "name", None) not in shared)
+                   if getattr(node, "name", None) not in modules)
     return _loads(modules) + "\n\n" + kept, sources
 
 
