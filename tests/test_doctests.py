@@ -21,10 +21,10 @@ def test_docstring_examples(name):
         pytest.skip(f"{name} has no docstring examples")
     # doctest's debugger scans linecache, where SymPy's lambdify registers each generated
     # function with a finalizer that removes it: a collection during the scan raises
-    # KeyError (seen under pytest-xdist). Collect first, then keep the collector still.
-    # (Only where there are examples: a collection in a worker that has run hundreds of
-    # tests takes about a second, 45 s of the suite when every module paid it.)
-    gc.collect()
+    # KeyError (seen under pytest-xdist), so the collector is kept still while the
+    # examples run. (No collection first: the garbage it would free is not collected
+    # during the scan either, and in a worker that has run hundreds of tests a full
+    # collection takes about 0.6 s, 11 s of the suite for the 18 modules with examples.)
     gc.disable()
     runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE)
     try:
