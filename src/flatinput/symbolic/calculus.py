@@ -71,7 +71,10 @@ class Engine:
         replace = {self.convert(a): p for a, p in zip(args, private)}
         replace.update({self.convert(k): se.Float(v) for k, v in (constants or {}).items()})
         exprs = [self.convert(e).xreplace(replace) for e in exprs]
-        function = se.Lambdify(private, exprs, cse=True, real=True)
+        # The interpreting backend: these functions are evaluated once, on the domain's
+        # samples, and LLVM's build (SymEngine's default where it has LLVM) took 4 ms
+        # of each against 0.03 ms.
+        function = se.Lambdify(private, exprs, cse=True, real=True, backend="lambda")
 
         def evaluate(points):
             points = np.atleast_2d(np.asarray(points, dtype=float))
