@@ -94,6 +94,7 @@ class Reference:
         return self
 
     def __call__(self, t: float) -> float:
+        """y*(t) alone (what the loop reads at every integration step)."""
         return float(self.derivatives(t, 0)[0])
 
 
@@ -138,13 +139,18 @@ class ExpressionReference(Reference):
             self._functions[order] = sp.lambdify([T], exprs, modules="math")
         return self._functions[order]
 
-    def derivatives(self, t: float, order: int) -> np.ndarray:
+    def _values(self, t: float, order: int) -> list:
         try:
-            values = self._function(order)(float(t))
+            return self._function(order)(float(t))
         except (ValueError, ZeroDivisionError, OverflowError) as exc:
             raise OptionError(f"cannot evaluate at t = {t}: {exc}", field="reference",
                              expression=self.text) from None
-        return np.array(values, dtype=float)
+
+    def derivatives(self, t: float, order: int) -> np.ndarray:
+        return np.array(self._values(t, order), dtype=float)
+
+    def __call__(self, t: float) -> float:
+        return float(self._values(t, 0)[0])
 
     def __str__(self) -> str:
         return self.text
@@ -160,6 +166,9 @@ class Constant(Reference):
         out = np.zeros(order + 1)
         out[0] = self.value
         return out
+
+    def __call__(self, t: float) -> float:
+        return float(self.value)
 
     def __str__(self) -> str:
         return f"{self.value:g}"

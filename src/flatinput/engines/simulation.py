@@ -272,7 +272,7 @@ def _model_functions(model, reference, x0) -> dict:
     """The model functions the loop calls, NaN where a model expression is undefined
     (as in the compiled kernel, whose checks then report it)."""
     return {"initial_state": lambda: tuple(float(v) for v in x0),
-            "reference_value": lambda t: reference.derivatives(t, 0)[0],
+            "reference_value": reference,
             "output": _nan_on_error(lambda *x: model.plant_output(*x)[0], math.nan),
             "margins": _nan_on_error(model.domain_margins, (math.nan,) * len(
                 model.design.system.domain)),
