@@ -21,6 +21,23 @@ def pytest_configure(config):
     gc.set_threshold(50_000, 20, 20)
 
 
+#: The test files that take longest (worker-seconds of a 2-core run, 10-76 s each, longest
+#: first; the tutorial and mypy are single tests of 8-15 s). They run first, so that the
+#: workers end together on short tests; in the alphabetical order the run ended on the
+#: tutorial and mypy in one worker while the other had finished.
+LONGEST_FIRST = ("test_replay.py", "test_codegen.py", "test_export_c.py", "test_observer.py",
+                 "test_tables.py", "test_design_checks.py", "test_nothing_lost.py",
+                 "test_kernel_cache.py", "test_sweep.py", "test_simulation.py",
+                 "test_limits.py", "test_sampled.py", "test_issue_fixes.py", "test_holds.py",
+                 "test_tutorial.py", "test_typing.py")
+
+
+def pytest_collection_modifyitems(items):
+    """The longest files first, each file's tests in their order (a stable sort)."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 #: The cart's tests run in one worker (``--dist loadgroup``): its design and report
 #: take about 20 s in each process that derives them.
 on_the_cart_worker = pytest.mark.xdist_group("cart_double_pendulum")
