@@ -6,6 +6,7 @@ import pytest
 from flatinput.sweeps import loops
 
 from flatinput.sweeps import plans
+from flatinput.support.cache_folder import read_record, write_record
 import flatinput.sweeps.runner as sweep_module
 from flatinput.sweeps import preparation
 
@@ -89,10 +90,10 @@ def test_the_least_recently_used_records_go_beyond_the_bound(tmp_path):
     import os
     folder = tmp_path / "plans"
     for i in range(4):
-        plans.write_record(folder, f"r{i}.json", "{}", keep=4)
+        write_record(folder, f"r{i}.json", "{}", keep=4)
         os.utime(folder / f"r{i}.json", (1000.0 + i, 1000.0 + i))     # r0 the oldest
-    assert plans.read_record(folder / "r0.json") == "{}"        # r0 used: now r1 is
-    plans.write_record(folder, "r4.json", "{}", keep=4)
+    assert read_record(folder / "r0.json") == "{}"        # r0 used: now r1 is
+    write_record(folder, "r4.json", "{}", keep=4)
     assert sorted(p.name for p in folder.glob("*.json")) == ["r0.json", "r2.json",
                                                              "r3.json", "r4.json"]
     assert oct(os.stat(folder).st_mode & 0o777) == "0o700"

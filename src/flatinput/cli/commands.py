@@ -258,12 +258,15 @@ def reproduce_command(args: argparse.Namespace) -> int:
 def cache_command(args: argparse.Namespace) -> int:
     from ..engines.codegen import cache_dir, cache_info, clear_cache
     from ..sweeps.plans import clear_plans
+    from ..symbolic.tidy_store import clear_tidied
 
     if args.action == "clear":
         removed = clear_cache()
         plans = clear_plans(cache_dir())
-        print(f"removed {removed} module(s) (kernels and the functions they share) and "
-              f"{plans} sweep plan(s) from {cache_info()['folder']}")
+        tidied = clear_tidied()
+        print(f"removed {removed} module(s) (kernels and the functions they share), "
+              f"{plans} sweep plan(s) and {tidied} tidied expression(s) from "
+              f"{cache_info()['folder']}")
         return 0
     info = cache_info()
     print(f"{info['folder']}: {info['kernels']} kernel(s) and {info['shared']} module(s) of "

@@ -29,6 +29,7 @@ from typing import TypeGuard
 from pathlib import Path
 
 from ..errors import FileError, capped
+from ..support.cache_folder import cache_root, private_folder
 
 __all__ = ["cache_dir", "cache_info", "cache_max_bytes", "clear_cache", "kernel_name",
            "is_kernel_name", "store_kernel", "import_kernel", "shared_module", "SharedMissing",
@@ -55,31 +56,12 @@ _NAME = re.compile(_PREFIX + "[0-9a-f]{20}")
 def cache_dir() -> Path:
     """Where generated kernels live (``FLATINPUT_CACHE`` or ~/.cache/flatinput), created
     private (0700); a FileError if the folder is another user's or writable by others."""
-    root = Path(os.environ.get("FLATINPUT_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "flatinput"))
+    root = cache_root()
     path = root / "kernels"
     for folder in (root, path):
-        _private_folder(folder)
+        private_folder(folder)
     (path / "__pycache__").mkdir(mode=0o700, exist_ok=True)    # numba's, made private
     return path
-
-
-def _private_folder(path: Path) -> None:
-    try:
-        path.mkdir(mode=0o700, parents=True, exist_ok=True)
-        info = path.stat()
-    except OSError as exc:
-        raise FileError(f"cannot be the kernel cache: {exc.strerror or exc}", str(path),
-                         field="FLATINPUT_CACHE") from None
-    if info.st_uid != os.geteuid():
-        raise FileError("the kernel cache belongs to another user, and flatinput runs the "
-                         "code it finds there; set FLATINPUT_CACHE to a folder of yours",
-                         str(path), field="FLATINPUT_CACHE")
-    if info.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
-        raise FileError(f"the kernel cache may be written by others (mode "
-                         f"{stat.filemode(info.st_mode)}), and flatinput runs the code it "
-                         "finds there; chmod go-w it, or set FLATINPUT_CACHE",
-                         str(path), field="FLATINPUT_CACHE")
 
 
 def kernel_name(source: bytes) -> str:

@@ -15,13 +15,11 @@ import functools
 import hashlib
 import importlib.metadata
 import json
-import os
 from pathlib import Path
 
-from ..support.files import atomic_text
+from ..support.cache_folder import read_record, write_record
 
-__all__ = ["plan_key", "load_plan", "save_plan", "plans_dir", "clear_plans", "read_record",
-           "write_record", "MAX_RECORDS"]
+__all__ = ["plan_key", "load_plan", "save_plan", "plans_dir", "clear_plans", "MAX_RECORDS"]
 
 #: Records kept in ``plans/`` at most (plans and the command lines' records together):
 #: a change of flatinput's code or of a library orphans every earlier one, so the least
@@ -66,39 +64,6 @@ def load_plan(cache: Path, key: str) -> dict:
     return plan if _well_formed(plan) else {}
 
 
-def read_record(path: Path) -> str:
-    """The text of the record ``path``, marked as just used (its modification time:
-    :func:`write_record` keeps the most recently used); an OSError where it cannot be
-    read."""
-    text = path.read_text()
-    try:
-        os.utime(path)
-    except OSError:             # (removed meanwhile, or a cache it may only read)
-        pass
-    return text
-
-
-def write_record(folder: Path, name: str, text: str, keep: int = MAX_RECORDS) -> None:
-    """Write the record ``folder/name`` (atomically, private to the user), then remove
-    the least recently used records beyond ``keep``; a cache that cannot be written is
-    skipped."""
-    try:
-        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
-        atomic_text(folder / name, text, mode=0o600)
-        records = sorted(folder.glob("*.json"), key=_last_used, reverse=True)
-        for path in records[keep:]:
-            path.unlink(missing_ok=True)
-    except OSError:
-        pass
-
-
-def _last_used(path: Path) -> float:
-    try:
-        return path.stat().st_mtime
-    except OSError:             # (removed meanwhile by another process)
-        return 0.0
-
-
 def _well_formed(plan) -> bool:
     """An engine name, kernels as {repr(dt): name}, warnings as {key: [text, ...]}
     (the kernel names are checked where they are loaded)."""
@@ -119,7 +84,7 @@ def _well_formed(plan) -> bool:
 
 def save_plan(cache: Path, key: str, plan: dict) -> None:
     """Write the record ``key`` (atomically; a cache that cannot be written is skipped)."""
-    write_record(plans_dir(cache), f"{key}.json", json.dumps(plan, sort_keys=True))
+    write_record(plans_dir(cache), f"{key}.json", json.dumps(plan, sort_keys=True), MAX_RECORDS)
 
 
 def clear_plans(cache: Path) -> int:

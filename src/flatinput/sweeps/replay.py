@@ -28,7 +28,8 @@ from ..engines.kernel_cache import cache_dir
 from ..errors import Terminated
 from .compiled import CompiledSweep
 from .outcome import SweepSummary
-from .plans import plan_key, plans_dir, read_record, write_record
+from ..support.cache_folder import read_record, write_record
+from .plans import MAX_RECORDS, plan_key, plans_dir
 from .scenarios import expand_scenarios, table_digest
 from .streaming import progress_and_chunks, stream_sweep
 
@@ -98,7 +99,7 @@ def save_record(key: str, model_argument: str, source: str, fields: dict) -> Non
         text = json.dumps(record)
     except (TypeError, ValueError):
         return
-    write_record(path.parent, path.name, text)
+    write_record(path.parent, path.name, text, MAX_RECORDS)
 
 
 def load_record(argv) -> dict | None:

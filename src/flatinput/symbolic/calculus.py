@@ -15,6 +15,7 @@ import numpy as np
 import sympy as sp
 from ..support.budget import TIDY_SECONDS, within
 from ..model.numeric import compile_numeric
+from .tidy_store import kept_tidy
 
 try:  # SymEngine is a dependency, but the SymPy path must keep working without it.
     import symengine as se
@@ -180,8 +181,10 @@ def tidy(expr: sp.Expr, budget: int = 400, simplify_budget: int = 120) -> sp.Exp
     ``factor`` up to ``budget``, and not on high powers of sums, which they
     would expand term by term.  Each runs within
     :data:`~flatinput.support.budget.TIDY_SECONDS`; one that does not finish is left out.
-    The answers are kept for the process: a model designed again (another design object,
-    the command line's) asks the same expressions, which take the cart 13 s.
+    The answers are kept for the process, and on disk for the next
+    (:mod:`~flatinput.symbolic.tidy_store`): a model designed again (another design
+    object, the command line's next run) asks the same expressions, which take the cart
+    13 s.
     """
     if not is_small(expr, budget) or _has_high_power_of_sum(expr):
         return expr
@@ -190,7 +193,13 @@ def tidy(expr: sp.Expr, budget: int = 400, simplify_budget: int = 120) -> sp.Exp
 
 @lru_cache(maxsize=4096)
 def _tidied(expr: sp.Expr, simplify_budget: int) -> sp.Expr:
-    """:func:`tidy`'s answer for a small ``expr``."""
+    """:func:`tidy`'s answer for a small ``expr``, from its record if there is one."""
+    return kept_tidy(expr, simplify_budget, lambda: _simplest(expr, simplify_budget))
+
+
+def _simplest(expr: sp.Expr, simplify_budget: int) -> sp.Expr:
+    """The simplest of ``expr``, its cancelled and factored forms and (below
+    ``simplify_budget`` nodes) its simplified form, by operation count then length."""
     candidates = [expr]
     steps = [sp.cancel, sp.factor] + ([sp.simplify] if is_small(expr, simplify_budget) else [])
     for step in steps:     # simplify may fail on exotic input: then keep the rest

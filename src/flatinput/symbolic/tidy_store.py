@@ -1,0 +1,165 @@
+"""Tidied expressions kept on disk, so that a model designed again in another
+process (the command line's every run, a test worker, a notebook's kernel) skips
+SymPy's simplification of the same expressions.
+
+A record is named after the digest of SymPy's version, this module's and
+:mod:`~flatinput.symbolic.calculus`'s code, the simplification budget and the
+expression's ``srepr``; it holds the answer's :func:`as_text`, or ``=`` where the
+answer is the expression itself (four answers in five).  Records live in ``tidy/`` in the
+cache folder (:mod:`flatinput.support.cache_folder`), at most :data:`MAX_TIDIED`.
+
+A record is read back by :func:`from_text`, which builds only SymPy's own classes
+and literals from the text and runs none of it; an answer that cannot be read, or
+names a symbol the expression does not have, is made again.
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+from pathlib import Path
+from typing import Callable
+
+import sympy as sp
+from sympy.core.function import AppliedUndef
+
+from ..errors import FileError
+from ..support.cache_folder import cache_root, private_folder, read_record, write_record
+
+__all__ = ["kept_tidy", "as_text", "from_text", "clear_tidied", "MAX_TIDIED"]
+
+#: Records kept in ``tidy/`` at most (about 1 kB each).
+MAX_TIDIED = 5000
+
+_UNCHANGED = "="
+
+
+def kept_tidy(expr: sp.Expr, budget: int, tidy: Callable[[], sp.Expr]) -> sp.Expr:
+    """``tidy()``, the tidied ``expr`` under ``budget``, read from its record when
+    another process made it, else made and recorded (where the cache can be written)."""
+    folder = _folder()
+    if folder is None:
+        return tidy()
+    name = _record_name(expr, budget)
+    try:
+        answer = _answer(read_record(folder / name), expr)
+    except OSError:
+        answer = None
+    if answer is not None:
+        return answer
+    answer = tidy()
+    write_record(folder, name, _UNCHANGED if answer == expr else as_text(answer), MAX_TIDIED)
+    return answer
+
+
+def clear_tidied() -> int:
+    """Remove every record; returns how many there were."""
+    folder = _folder()
+    records = list(folder.glob("*.txt")) if folder is not None else []
+    for path in records:
+        path.unlink(missing_ok=True)
+    return len(records)
+
+
+def _folder() -> Path | None:
+    """``tidy/`` in the cache folder, None where that is not a private folder of the
+    user's (the expressions are then tidied without records)."""
+    try:
+        return private_folder(private_folder(cache_root()) / "tidy")
+    except FileError:
+        return None
+
+
+def _record_name(expr: sp.Expr, budget: int) -> str:
+    text = "\0".join([_code(), str(budget), sp.srepr(expr)])
+    return hashlib.sha256(text.encode()).hexdigest()[:32] + ".txt"
+
+
+@functools.lru_cache(maxsize=1)
+def _code() -> str:
+    """SymPy's version and the code that tidies (a change of either orphans the records)."""
+    here = Path(__file__).parent
+    sources = b"".join((here / name).read_bytes() for name in ("calculus.py", "tidy_store.py"))
+    return sp.__version__ + hashlib.sha256(sources).hexdigest()
+
+
+def _answer(text: str, expr: sp.Expr) -> sp.Expr | None:
+    """The answer a record holds for ``expr``; None where it is not one."""
+    if text == _UNCHANGED:
+        return expr
+    try:
+        answer = from_text(text)
+    except (ValueError, TypeError, SyntaxError, RecursionError, AttributeError):
+        return None
+    if not isinstance(answer, sp.Expr) or not answer.free_symbols <= expr.free_symbols:
+        return None
+    return answer
+
+
+def as_text(expr: sp.Basic) -> str:
+    """``expr`` as the calls that build it node by node: ``srepr``'s text for its atoms,
+    its class and arguments as they are for the rest.  (``srepr`` itself is not that:
+    it prints a coefficient -2 as the factors -1 and 2, and factor's -(7*x + 8*y)/2 comes
+    back from it as -7*x/2 - 4*y.)"""
+    if not expr.args:
+        return sp.srepr(expr)
+    head = sp.srepr(expr.func) if isinstance(expr, AppliedUndef) else type(expr).__name__
+    return f"{head}({', '.join(as_text(arg) for arg in expr.args)})"
+
+
+def from_text(text: str) -> sp.Basic:
+    """The SymPy object ``text`` (:func:`as_text`, or an ``srepr``) stands for, built
+    from SymPy's own classes and singletons and from literals only (no name but SymPy's,
+    no attribute, no operator but a literal's sign), unevaluated so that it has the
+    structure printed; a ValueError for anything else.
+
+    Examples
+    --------
+    >>> x = sp.Symbol("x", positive=True)
+    >>> expr = sp.factor(sp.sin(x) / 3 + sp.Float(0.1) * x)
+    >>> sp.srepr(from_text(as_text(expr))) == sp.srepr(expr)
+    True
+    >>> from_text("__import__('os')")
+    Traceback (most recent call last):
+    ...
+    ValueError: not a SymPy name: '__import__'
+    """
+    tree = ast.parse(text, mode="eval").body
+    with sp.evaluate(False):
+        return _built(tree)
+
+
+def _built(node: ast.AST):
+    if isinstance(node, ast.Constant) and isinstance(node.value, (int, float, str, bool)):
+        return node.value
+    if (isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub)
+            and isinstance(node.operand, ast.Constant)
+            and isinstance(node.operand.value, (int, float))):
+        return -node.operand.value
+    if isinstance(node, ast.Tuple):
+        return tuple(_built(item) for item in node.elts)
+    if isinstance(node, ast.Name):
+        return _sympy_name(node.id)
+    if isinstance(node, ast.Call):
+        function = _built(node.func)
+        if not (isinstance(function, type) and issubclass(function, sp.Basic)):
+            raise ValueError(f"not a SymPy class: {function!r}")
+        if any(keyword.arg is None for keyword in node.keywords):
+            raise ValueError("no ** arguments")
+        return function(*(_built(a) for a in node.args),
+                        **{k.arg: _built(k.value) for k in node.keywords if k.arg})
+    raise ValueError(f"not an srepr: {type(node).__name__}")
+
+
+#: The classes an srepr names that SymPy's namespace does not hold.
+_MORE_CLASSES = {"ExprCondPair": sp.functions.elementary.piecewise.ExprCondPair}
+
+
+def _sympy_name(name: str):
+    """SymPy's class or singleton ``name`` (``Add``, ``Symbol``, ``pi``, ``true``, ...)."""
+    value = (None if name.startswith("_") else
+             _MORE_CLASSES.get(name) or getattr(sp, name, None))
+    if isinstance(value, sp.Basic) or (isinstance(value, type) and issubclass(value, sp.Basic)):
+        return value
+    raise ValueError(f"not a SymPy name: {name!r}")

@@ -1,0 +1,107 @@
+"""Tidied expressions kept on disk: read back as SymPy built them, never run, and
+made again where a record is not an answer."""
+
+import os
+
+import pytest
+import sympy as sp
+
+import flatinput as fi
+from flatinput.symbolic import calculus
+from flatinput.symbolic.tidy_store import as_text, from_text, kept_tidy
+
+x = sp.Symbol("x", positive=True)
+y, t = sp.symbols("y t")
+EXPRESSIONS = [
+    sp.sin(x) / 3 + sp.Float(0.1) * y**-2 - sp.Rational(7, 5),
+    sp.Piecewise((x, y > 0), (-sp.pi * sp.exp(y), True)),
+    sp.Function("g")(t, y).diff(t) + sp.oo * sp.I - sp.E,
+    sp.Abs(sp.atan2(y, x)) * sp.sign(y - 2) + sp.Integer(-3) * sp.Float("1e-300"),
+    sp.factor(-4 * y - sp.Rational(7, 2) * x),     # -(8*y + 7*x)/2: a coefficient kept apart
+    sp.sin(sp.Integer(0), evaluate=False) + sp.cos(x),
+]
+
+
+@pytest.mark.parametrize("expr", EXPRESSIONS, ids=range(len(EXPRESSIONS)))
+def test_an_expression_is_read_back_as_the_same_tree(expr):
+    again = from_text(as_text(expr))
+    assert again == expr and str(again) == str(expr) and sp.srepr(again) == sp.srepr(expr)
+
+
+@pytest.mark.parametrize("text", [
+    "__import__('os').system('true')", "sympify('x')", "Symbol.__class__", "print(1)",
+    "Add(*[Integer(1)])", "Symbol('x', **{'real': True})", "Integer(1) + Integer(2)",
+    "(lambda: 1)()", "lambdify([], Integer(1))", "Symbol('x').subs", "[Integer(1)]",
+    "Integer(-x)", "Function('f')(_x)",
+])
+def test_anything_but_sympy_classes_and_literals_is_refused(text):
+    with pytest.raises((ValueError, SyntaxError)):
+        from_text(text)
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
+    return tmp_path / "tidy"
+
+
+def _refused():
+    raise AssertionError("tidied again although its record was there")
+
+
+def test_an_answer_is_recorded_and_read_in_place_of_tidying(cache):
+    expr = (x**2 - 1) / (x - 1)
+    answer = kept_tidy(expr, 120, lambda: calculus._simplest(expr, 120))
+    assert answer == x + 1
+    [record] = cache.glob("*.txt")
+    assert record.read_text() == as_text(x + 1)
+    assert oct(os.stat(record).st_mode & 0o777) == "0o600"
+    assert kept_tidy(expr, 120, _refused) == x + 1
+    assert kept_tidy(expr, 60, lambda: expr) == expr         # (another budget: its own)
+    assert len(list(cache.glob("*.txt"))) == 2
+
+
+def test_an_expression_tidy_leaves_as_it_is_is_recorded_as_such(cache):
+    expr = sp.sin(x) + y
+    assert kept_tidy(expr, 120, lambda: calculus._simplest(expr, 120)) is expr
+    [record] = cache.glob("*.txt")
+    assert record.read_text() == "="
+    assert kept_tidy(expr, 120, _refused) is expr
+
+
+@pytest.mark.parametrize("planted", ["__import__('os').system('touch EXECUTED')",
+                                     "Symbol('z')", "Symbol('x') + ", "Integer(1)" * 3, ""])
+def test_a_record_that_is_no_answer_is_made_again(cache, planted, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    expr = (x**2 - 1) / (x - 1)
+    kept_tidy(expr, 120, lambda: x + 1)
+    [record] = cache.glob("*.txt")
+    record.write_text(planted)             # code, a symbol the expression lacks, torn text
+    made = []
+    assert kept_tidy(expr, 120, lambda: made.append(1) or x + 1) == x + 1
+    assert made == [1] and record.read_text() == as_text(x + 1)
+    assert not (tmp_path / "EXECUTED").exists()
+
+
+def test_a_cache_others_may_write_is_neither_read_nor_written(cache):
+    cache.parent.mkdir(exist_ok=True)
+    os.chmod(cache.parent, 0o777)
+    expr = (x**2 - 1) / (x - 1)
+    assert kept_tidy(expr, 120, lambda: x + 1) == x + 1
+    assert not cache.exists()
+
+
+def test_a_design_from_records_reads_as_the_one_tidied(cache, monkeypatch):
+    """The report of a model designed again, every tidy answer read from its record (as
+    in the command line's next run, without one simplification), is the first report;
+    and cache clear removes the records."""
+    from flatinput.cli import main
+    calculus._tidied.cache_clear()               # (this worker's answers: made again)
+    first = fi.design(fi.load_model("ballbeam")).to_latex()
+    assert len(list(cache.glob("*.txt"))) > 10
+    calculus._tidied.cache_clear()
+    with monkeypatch.context() as patched:
+        patched.setattr(calculus, "_simplest", lambda *args: _refused())
+        assert fi.design(fi.load_model("ballbeam")).to_latex() == first
+    assert main(["cache", "clear"]) == 0
+    assert not list(cache.glob("*.txt"))
