@@ -4,8 +4,8 @@ SymPy's simplification of the same expressions.
 
 A record is named after the digest of SymPy's version, this module's and
 :mod:`~flatinput.symbolic.calculus`'s code, the simplification budget and the
-expression's ``srepr``; it holds the answer's :func:`as_text`, or ``=`` where the
-answer is the expression itself (four answers in five).  Records live in ``tidy/`` in the
+expression's :func:`as_text`; it holds the answer's, or ``=`` where the answer is the
+expression itself (four answers in five).  Records live in ``tidy/`` in the
 cache folder (:mod:`flatinput.support.cache_folder`), at most :data:`MAX_TIDIED`.
 
 A record is read back by :func:`from_text`, which builds only SymPy's own classes
@@ -72,7 +72,7 @@ def _folder() -> Path | None:
 
 
 def _record_name(expr: sp.Expr, budget: int) -> str:
-    text = "\0".join([_code(), str(budget), sp.srepr(expr)])
+    text = "\0".join([_code(), str(budget), as_text(expr)])
     return hashlib.sha256(text.encode()).hexdigest()[:32] + ".txt"
 
 
