@@ -258,14 +258,14 @@ def reproduce_command(args: argparse.Namespace) -> int:
 def cache_command(args: argparse.Namespace) -> int:
     from ..engines.codegen import cache_dir, cache_info, clear_cache
     from ..sweeps.plans import clear_plans
-    from ..symbolic.tidy_store import clear_tidied
+    from ..symbolic.kept_answers import clear_answers
 
     if args.action == "clear":
         removed = clear_cache()
         plans = clear_plans(cache_dir())
-        tidied = clear_tidied()
+        answers = clear_answers()
         print(f"removed {removed} module(s) (kernels and the functions they share), "
-              f"{plans} sweep plan(s) and {tidied} tidied expression(s) from "
+              f"{plans} sweep plan(s) and {answers} kept SymPy answer(s) from "
               f"{cache_info()['folder']}")
         return 0
     info = cache_info()

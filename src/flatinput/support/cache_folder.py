@@ -2,8 +2,8 @@
 
 ``$FLATINPUT_CACHE`` (default ``~/.cache/flatinput``) holds the generated kernels
 (:mod:`flatinput.engines.kernel_cache`), the sweep plans and command records
-(:mod:`flatinput.sweeps.plans`) and the tidied expressions
-(:mod:`flatinput.symbolic.tidy_store`).  The kernels are code that is run, so every
+(:mod:`flatinput.sweeps.plans`) and the answers of SymPy's slow steps
+(:mod:`flatinput.symbolic.kept_answers`).  The kernels are code that is run, so every
 folder of it is trusted only as a private one: created 0700, refused if it belongs
 to another user or others may write to it.
 """

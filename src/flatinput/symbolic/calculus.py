@@ -15,7 +15,7 @@ import numpy as np
 import sympy as sp
 from ..support.budget import TIDY_SECONDS, within
 from ..model.numeric import compile_numeric
-from .tidy_store import kept_tidy
+from .kept_answers import kept
 
 try:  # SymEngine is a dependency, but the SymPy path must keep working without it.
     import symengine as se
@@ -182,7 +182,7 @@ def tidy(expr: sp.Expr, budget: int = 400, simplify_budget: int = 120) -> sp.Exp
     would expand term by term.  Each runs within
     :data:`~flatinput.support.budget.TIDY_SECONDS`; one that does not finish is left out.
     The answers are kept for the process, and on disk for the next
-    (:mod:`~flatinput.symbolic.tidy_store`): a model designed again (another design
+    (:mod:`~flatinput.symbolic.kept_answers`): a model designed again (another design
     object, the command line's next run) asks the same expressions, which take the cart
     13 s.
     """
@@ -194,7 +194,7 @@ def tidy(expr: sp.Expr, budget: int = 400, simplify_budget: int = 120) -> sp.Exp
 @lru_cache(maxsize=4096)
 def _tidied(expr: sp.Expr, simplify_budget: int) -> sp.Expr:
     """:func:`tidy`'s answer for a small ``expr``, from its record if there is one."""
-    return kept_tidy(expr, simplify_budget, lambda: _simplest(expr, simplify_budget))
+    return kept("tidy", (expr, simplify_budget), lambda: _simplest(expr, simplify_budget))
 
 
 def _simplest(expr: sp.Expr, simplify_budget: int) -> sp.Expr:

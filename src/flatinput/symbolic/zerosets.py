@@ -9,6 +9,7 @@ from .forms import Note, ZeroSet
 from .printers import latex
 from ..support.budget import SOLVE_SECONDS, within
 from .calculus import is_small
+from .kept_answers import kept
 from ..model.system import System
 
 __all__ = ["zero_set"]
@@ -65,11 +66,9 @@ def _describe_zeros(d, factor: sp.Expr, symbols: set) -> tuple[str, str | None]:
         return text, None
     var = variables[0]
     interval = _interval_of(var, d.system, d.system.nominal)
-    # solveset raises many types on what it cannot decide: undecided then
-    finished, roots = within(SOLVE_SECONDS,
-                             lambda: sp.solveset(factor.subs(d.system.nominal), var, interval),
-                             failing=(Exception,))
-    if not finished:
+    equation = factor.subs(d.system.nominal)
+    roots = kept("solveset", (equation, var, interval), lambda: _roots(equation, var, interval))
+    if roots is None:
         return text, None
     if roots is sp.S.EmptySet:
         return text, "nonzero"
@@ -99,11 +98,25 @@ def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
     return 1, [expr]
 
 
+def _roots(equation: sp.Expr, var: sp.Symbol, interval: sp.Set) -> sp.Set | None:
+    """``equation = 0``'s solutions in ``interval``; None where solveset does not decide
+    in time (it raises many types on what it cannot decide: undecided then too)."""
+    finished, roots = within(SOLVE_SECONDS, lambda: sp.solveset(equation, var, interval),
+                             failing=(Exception,))
+    return roots if finished else None
+
+
 def _interval_of(var: sp.Symbol, system: System, constants: dict) -> sp.Set:
-    """The interval of ``var`` implied by the domain's one-variable inequalities."""
+    """The interval of ``var`` implied by the domain's one-variable inequalities (kept
+    for the next process: solving them is most of a small model's zero sets)."""
+    relations = tuple(relation.subs(constants) for relation in system.domain)
+    return kept("interval", (var, *relations), lambda: _intersection(var, relations))
+
+
+def _intersection(var: sp.Symbol, relations: tuple) -> sp.Set:
+    """The reals where every relation of ``var`` alone holds."""
     interval = sp.S.Reals
-    for relation in system.domain:
-        relation = relation.subs(constants)
+    for relation in relations:
         if relation.free_symbols == {var}:
             try:
                 interval = interval.intersect(sp.solve_univariate_inequality(

@@ -1,5 +1,5 @@
-"""Tidied expressions kept on disk: read back as SymPy built them, never run, and
-made again where a record is not an answer."""
+"""Answers of SymPy's slow steps kept on disk: read back as SymPy built them, never
+run, and made again where a record is not an answer."""
 
 import os
 
@@ -8,7 +8,8 @@ import sympy as sp
 
 import flatinput as fi
 from flatinput.symbolic import calculus
-from flatinput.symbolic.tidy_store import as_text, from_text, kept_tidy
+from flatinput.symbolic import zerosets
+from flatinput.symbolic.kept_answers import as_text, from_text, kept
 
 x = sp.Symbol("x", positive=True)
 y, t = sp.symbols("y t")
@@ -19,6 +20,7 @@ EXPRESSIONS = [
     sp.Abs(sp.atan2(y, x)) * sp.sign(y - 2) + sp.Integer(-3) * sp.Float("1e-300"),
     sp.factor(-4 * y - sp.Rational(7, 2) * x),     # -(8*y + 7*x)/2: a coefficient kept apart
     sp.sin(sp.Integer(0), evaluate=False) + sp.cos(x),
+    sp.solveset(sp.sin(y), y, sp.S.Reals), sp.Interval.open(0, sp.pi) - sp.FiniteSet(1),
 ]
 
 
@@ -42,7 +44,7 @@ def test_anything_but_sympy_classes_and_literals_is_refused(text):
 @pytest.fixture
 def cache(tmp_path, monkeypatch):
     monkeypatch.setenv("FLATINPUT_CACHE", str(tmp_path))
-    return tmp_path / "tidy"
+    return tmp_path / "answers"
 
 
 def _refused():
@@ -51,22 +53,22 @@ def _refused():
 
 def test_an_answer_is_recorded_and_read_in_place_of_tidying(cache):
     expr = (x**2 - 1) / (x - 1)
-    answer = kept_tidy(expr, 120, lambda: calculus._simplest(expr, 120))
+    answer = kept("tidy", (expr, 120), lambda: calculus._simplest(expr, 120))
     assert answer == x + 1
     [record] = cache.glob("*.txt")
     assert record.read_text() == as_text(x + 1)
     assert oct(os.stat(record).st_mode & 0o777) == "0o600"
-    assert kept_tidy(expr, 120, _refused) == x + 1
-    assert kept_tidy(expr, 60, lambda: expr) == expr         # (another budget: its own)
+    assert kept("tidy", (expr, 120), _refused) == x + 1
+    assert kept("tidy", (expr, 60), lambda: expr) == expr         # (another budget: its own)
     assert len(list(cache.glob("*.txt"))) == 2
 
 
 def test_an_expression_tidy_leaves_as_it_is_is_recorded_as_such(cache):
     expr = sp.sin(x) + y
-    assert kept_tidy(expr, 120, lambda: calculus._simplest(expr, 120)) is expr
+    assert kept("tidy", (expr, 120), lambda: calculus._simplest(expr, 120)) is expr
     [record] = cache.glob("*.txt")
     assert record.read_text() == "="
-    assert kept_tidy(expr, 120, _refused) is expr
+    assert kept("tidy", (expr, 120), _refused) is expr
 
 
 @pytest.mark.parametrize("planted", ["__import__('os').system('touch EXECUTED')",
@@ -74,11 +76,11 @@ def test_an_expression_tidy_leaves_as_it_is_is_recorded_as_such(cache):
 def test_a_record_that_is_no_answer_is_made_again(cache, planted, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     expr = (x**2 - 1) / (x - 1)
-    kept_tidy(expr, 120, lambda: x + 1)
+    kept("tidy", (expr, 120), lambda: x + 1)
     [record] = cache.glob("*.txt")
     record.write_text(planted)             # code, a symbol the expression lacks, torn text
     made = []
-    assert kept_tidy(expr, 120, lambda: made.append(1) or x + 1) == x + 1
+    assert kept("tidy", (expr, 120), lambda: made.append(1) or x + 1) == x + 1
     assert made == [1] and record.read_text() == as_text(x + 1)
     assert not (tmp_path / "EXECUTED").exists()
 
@@ -87,21 +89,29 @@ def test_a_cache_others_may_write_is_neither_read_nor_written(cache):
     cache.parent.mkdir(exist_ok=True)
     os.chmod(cache.parent, 0o777)
     expr = (x**2 - 1) / (x - 1)
-    assert kept_tidy(expr, 120, lambda: x + 1) == x + 1
+    assert kept("tidy", (expr, 120), lambda: x + 1) == x + 1
     assert not cache.exists()
 
 
-def test_a_design_from_records_reads_as_the_one_tidied(cache, monkeypatch):
-    """The report of a model designed again, every tidy answer read from its record (as
-    in the command line's next run, without one simplification), is the first report;
-    and cache clear removes the records."""
+@pytest.mark.parametrize("model", ["ballbeam", "pendulum"])
+def test_a_design_from_records_reads_as_the_one_made(cache, monkeypatch, model):
+    """The report of a model designed again, every tidy answer and zero set's interval
+    and roots read from its record (as in the command line's next run, without one
+    simplification or solve), is the first report; and cache clear removes the records."""
     from flatinput.cli import main
     calculus._tidied.cache_clear()               # (this worker's answers: made again)
-    first = fi.design(fi.load_model("ballbeam")).to_latex()
+    first = fi.design(fi.load_model(model)).to_latex()
     assert len(list(cache.glob("*.txt"))) > 10
     calculus._tidied.cache_clear()
     with monkeypatch.context() as patched:
-        patched.setattr(calculus, "_simplest", lambda *args: _refused())
-        assert fi.design(fi.load_model("ballbeam")).to_latex() == first
+        for module, step in ((calculus, "_simplest"), (zerosets, "_roots"),
+                             (zerosets, "_intersection")):
+            patched.setattr(module, step, lambda *args: _refused())
+        assert fi.design(fi.load_model(model)).to_latex() == first
     assert main(["cache", "clear"]) == 0
+    assert not list(cache.glob("*.txt"))
+
+
+def test_a_step_out_of_time_is_not_recorded(cache):
+    assert kept("solveset", (sp.sin(x) - x**5, x, sp.S.Reals), lambda: None) is None
     assert not list(cache.glob("*.txt"))

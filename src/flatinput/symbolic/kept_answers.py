@@ -1,16 +1,17 @@
-"""Tidied expressions kept on disk, so that a model designed again in another
-process (the command line's every run, a test worker, a notebook's kernel) skips
-SymPy's simplification of the same expressions.
+"""Answers of SymPy's slow steps kept on disk, so that a model designed again in
+another process (the command line's every run, a test worker, a notebook's kernel)
+skips them: :func:`~flatinput.symbolic.calculus.tidy`'s simplification, and the
+zero sets' ``solve_univariate_inequality`` and ``solveset``.
 
-A record is named after the digest of SymPy's version, this module's and
-:mod:`~flatinput.symbolic.calculus`'s code, the simplification budget and the
-expression's :func:`as_text`; it holds the answer's, or ``=`` where the answer is the
-expression itself (four answers in five).  Records live in ``tidy/`` in the
-cache folder (:mod:`flatinput.support.cache_folder`), at most :data:`MAX_TIDIED`.
+A record is named after the digest of the kind of question, SymPy's version, the code
+that asks (``calculus.py``, ``zerosets.py``, this module) and the question's
+:func:`as_text`; it holds the answer's, or ``=`` where the answer is the question's
+first part itself (four tidy answers in five).  Records live in ``answers/`` in the
+cache folder (:mod:`flatinput.support.cache_folder`), at most :data:`MAX_ANSWERS`.
 
 A record is read back by :func:`from_text`, which builds only SymPy's own classes
 and literals from the text and runs none of it; an answer that cannot be read, or
-names a symbol the expression does not have, is made again.
+names a symbol the question does not have, is made again.
 """
 
 from __future__ import annotations
@@ -27,33 +28,36 @@ from sympy.core.function import AppliedUndef
 from ..errors import FileError
 from ..support.cache_folder import cache_root, private_folder, read_record, write_record
 
-__all__ = ["kept_tidy", "as_text", "from_text", "clear_tidied", "MAX_TIDIED"]
+__all__ = ["kept", "as_text", "from_text", "clear_answers", "MAX_ANSWERS"]
 
-#: Records kept in ``tidy/`` at most (about 1 kB each).
-MAX_TIDIED = 5000
+#: Records kept in ``answers/`` at most (about 1 kB each).
+MAX_ANSWERS = 5000
 
-_UNCHANGED = "="
+_SAME = "="
 
 
-def kept_tidy(expr: sp.Expr, budget: int, tidy: Callable[[], sp.Expr]) -> sp.Expr:
-    """``tidy()``, the tidied ``expr`` under ``budget``, read from its record when
-    another process made it, else made and recorded (where the cache can be written)."""
+def kept(kind: str, question: tuple, make: Callable[[], sp.Basic | None]) -> sp.Basic | None:
+    """``make()``, the answer to ``question`` (SymPy objects and numbers) of ``kind``,
+    read from its record when another process made it, else made and recorded (where
+    the cache can be written).  An answer of None (a step out of time) is not recorded."""
     folder = _folder()
     if folder is None:
-        return tidy()
-    name = _record_name(expr, budget)
+        return make()
+    name = _record_name(kind, question)
     try:
-        answer = _answer(read_record(folder / name), expr)
+        answer = _answer(read_record(folder / name), question)
     except OSError:
         answer = None
     if answer is not None:
         return answer
-    answer = tidy()
-    write_record(folder, name, _UNCHANGED if answer == expr else as_text(answer), MAX_TIDIED)
+    answer = make()
+    if answer is not None:
+        text = _SAME if answer == question[0] else as_text(answer)
+        write_record(folder, name, text, MAX_ANSWERS)
     return answer
 
 
-def clear_tidied() -> int:
+def clear_answers() -> int:
     """Remove every record; returns how many there were."""
     folder = _folder()
     records = list(folder.glob("*.txt")) if folder is not None else []
@@ -63,36 +67,39 @@ def clear_tidied() -> int:
 
 
 def _folder() -> Path | None:
-    """``tidy/`` in the cache folder, None where that is not a private folder of the
-    user's (the expressions are then tidied without records)."""
+    """``answers/`` in the cache folder, None where that is not a private folder of the
+    user's (the steps then run without records)."""
     try:
-        return private_folder(private_folder(cache_root()) / "tidy")
+        return private_folder(private_folder(cache_root()) / "answers")
     except FileError:
         return None
 
 
-def _record_name(expr: sp.Expr, budget: int) -> str:
-    text = "\0".join([_code(), str(budget), as_text(expr)])
+def _record_name(kind: str, question: tuple) -> str:
+    parts = [as_text(q) if isinstance(q, sp.Basic) else repr(q) for q in question]
+    text = "\0".join([kind, _code(), *parts])
     return hashlib.sha256(text.encode()).hexdigest()[:32] + ".txt"
 
 
 @functools.lru_cache(maxsize=1)
 def _code() -> str:
-    """SymPy's version and the code that tidies (a change of either orphans the records)."""
+    """SymPy's version and the code that asks (a change of either orphans the records)."""
     here = Path(__file__).parent
-    sources = b"".join((here / name).read_bytes() for name in ("calculus.py", "tidy_store.py"))
+    sources = b"".join((here / name).read_bytes()
+                       for name in ("calculus.py", "zerosets.py", "kept_answers.py"))
     return sp.__version__ + hashlib.sha256(sources).hexdigest()
 
 
-def _answer(text: str, expr: sp.Expr) -> sp.Expr | None:
-    """The answer a record holds for ``expr``; None where it is not one."""
-    if text == _UNCHANGED:
-        return expr
+def _answer(text: str, question: tuple) -> sp.Basic | None:
+    """The answer a record holds for ``question``; None where it is not one."""
+    if text == _SAME:
+        return question[0]
     try:
         answer = from_text(text)
     except (ValueError, TypeError, SyntaxError, RecursionError, AttributeError):
         return None
-    if not isinstance(answer, sp.Expr) or not answer.free_symbols <= expr.free_symbols:
+    asked = set().union(*(q.free_symbols for q in question if isinstance(q, sp.Basic)))
+    if not isinstance(answer, sp.Basic) or not answer.free_symbols <= asked:
         return None
     return answer
 
