@@ -54,12 +54,12 @@ def _refused():
 def test_an_answer_is_recorded_and_read_in_place_of_tidying(cache):
     expr = (x**2 - 1) / (x - 1)
     answer = kept("tidy", (expr, 120), lambda: calculus._simplest(expr, 120))
-    assert answer == x + 1
+    assert answer == x + 1 and calculus._simplest(expr, 120) == (x + 1, True)
     [record] = cache.glob("*.txt")
     assert record.read_text() == as_text(x + 1)
     assert oct(os.stat(record).st_mode & 0o777) == "0o600"
     assert kept("tidy", (expr, 120), _refused) == x + 1
-    assert kept("tidy", (expr, 60), lambda: expr) == expr         # (another budget: its own)
+    assert kept("tidy", (expr, 60), lambda: (expr, True)) == expr   # (another budget: its own)
     assert len(list(cache.glob("*.txt"))) == 2
 
 
@@ -76,11 +76,11 @@ def test_an_expression_tidy_leaves_as_it_is_is_recorded_as_such(cache):
 def test_a_record_that_is_no_answer_is_made_again(cache, planted, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     expr = (x**2 - 1) / (x - 1)
-    kept("tidy", (expr, 120), lambda: x + 1)
+    kept("tidy", (expr, 120), lambda: (x + 1, True))
     [record] = cache.glob("*.txt")
     record.write_text(planted)             # code, a symbol the expression lacks, torn text
     made = []
-    assert kept("tidy", (expr, 120), lambda: made.append(1) or x + 1) == x + 1
+    assert kept("tidy", (expr, 120), lambda: made.append(1) or (x + 1, True)) == x + 1
     assert made == [1] and record.read_text() == as_text(x + 1)
     assert not (tmp_path / "EXECUTED").exists()
 
@@ -89,7 +89,7 @@ def test_a_cache_others_may_write_is_neither_read_nor_written(cache):
     cache.parent.mkdir(exist_ok=True)
     os.chmod(cache.parent, 0o777)
     expr = (x**2 - 1) / (x - 1)
-    assert kept("tidy", (expr, 120), lambda: x + 1) == x + 1
+    assert kept("tidy", (expr, 120), lambda: (x + 1, True)) == x + 1
     assert not cache.exists()
 
 
@@ -112,6 +112,13 @@ def test_a_design_from_records_reads_as_the_one_made(cache, monkeypatch, model):
     assert not list(cache.glob("*.txt"))
 
 
-def test_a_step_out_of_time_is_not_recorded(cache):
-    assert kept("solveset", (sp.sin(x) - x**5, x, sp.S.Reals), lambda: None) is None
+def test_an_answer_cut_short_is_not_recorded(cache, monkeypatch):
+    """An answer that a time budget cut short (solveset undecided, simplify out of time)
+    is the next process's to try again."""
+    assert kept("solveset", (sp.sin(x) - x**5, x, sp.S.Reals), lambda: (None, False)) is None
+    expr = (x**2 - 1) / (x - 1)
+    monkeypatch.setattr(calculus, "within", lambda seconds, work, **_: (False, None))
+    answer, final = calculus._simplest(expr, 120)            # (every step out of time)
+    assert answer is expr and not final
+    assert kept("tidy", (expr, 120), lambda: (answer, final)) is expr
     assert not list(cache.glob("*.txt"))

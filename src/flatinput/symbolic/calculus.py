@@ -197,13 +197,15 @@ def _tidied(expr: sp.Expr, simplify_budget: int) -> sp.Expr:
     return kept("tidy", (expr, simplify_budget), lambda: _simplest(expr, simplify_budget))
 
 
-def _simplest(expr: sp.Expr, simplify_budget: int) -> sp.Expr:
+def _simplest(expr: sp.Expr, simplify_budget: int) -> tuple[sp.Expr, bool]:
     """The simplest of ``expr``, its cancelled and factored forms and (below
-    ``simplify_budget`` nodes) its simplified form, by operation count then length."""
+    ``simplify_budget`` nodes) its simplified form, by operation count then length; and
+    whether every step finished."""
     candidates = [expr]
     steps = [sp.cancel, sp.factor] + ([sp.simplify] if is_small(expr, simplify_budget) else [])
     for step in steps:     # simplify may fail on exotic input: then keep the rest
         finished, value = within(TIDY_SECONDS, lambda: step(expr), failing=(Exception,))
         if finished:
             candidates.append(value)
-    return min(candidates, key=lambda e: (sp.count_ops(e), len(str(e))))
+    answer = min(candidates, key=lambda e: (sp.count_ops(e), len(str(e))))
+    return answer, len(candidates) == len(steps) + 1

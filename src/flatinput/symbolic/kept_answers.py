@@ -36,13 +36,14 @@ MAX_ANSWERS = 5000
 _SAME = "="
 
 
-def kept(kind: str, question: tuple, make: Callable[[], sp.Basic | None]) -> sp.Basic | None:
-    """``make()``, the answer to ``question`` (SymPy objects and numbers) of ``kind``,
-    read from its record when another process made it, else made and recorded (where
-    the cache can be written).  An answer of None (a step out of time) is not recorded."""
+def kept(kind: str, question: tuple, make: Callable[[], tuple]) -> sp.Basic | None:
+    """The answer to ``question`` (SymPy objects and numbers) of ``kind``: read from its
+    record when another process made it, else ``make()``'s ``(answer, final)``, recorded
+    where ``final`` (where the cache can be written).  An answer that a time budget cut
+    short is not final: the next process tries again, perhaps on a faster machine."""
     folder = _folder()
     if folder is None:
-        return make()
+        return make()[0]
     name = _record_name(kind, question)
     try:
         answer = _answer(read_record(folder / name), question)
@@ -50,8 +51,8 @@ def kept(kind: str, question: tuple, make: Callable[[], sp.Basic | None]) -> sp.
         answer = None
     if answer is not None:
         return answer
-    answer = make()
-    if answer is not None:
+    answer, final = make()
+    if final and answer is not None:
         text = _SAME if answer == question[0] else as_text(answer)
         write_record(folder, name, text, MAX_ANSWERS)
     return answer

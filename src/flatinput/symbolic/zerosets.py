@@ -98,19 +98,20 @@ def _factors(expr: sp.Expr) -> tuple[sp.Expr, list[sp.Expr]]:
     return 1, [expr]
 
 
-def _roots(equation: sp.Expr, var: sp.Symbol, interval: sp.Set) -> sp.Set | None:
-    """``equation = 0``'s solutions in ``interval``; None where solveset does not decide
-    in time (it raises many types on what it cannot decide: undecided then too)."""
+def _roots(equation: sp.Expr, var: sp.Symbol, interval: sp.Set) -> tuple:
+    """``equation = 0``'s solutions in ``interval``, and whether solveset decided in
+    time (it raises many types on what it cannot decide: undecided then too; the
+    solutions are then None)."""
     finished, roots = within(SOLVE_SECONDS, lambda: sp.solveset(equation, var, interval),
                              failing=(Exception,))
-    return roots if finished else None
+    return roots, finished
 
 
 def _interval_of(var: sp.Symbol, system: System, constants: dict) -> sp.Set:
     """The interval of ``var`` implied by the domain's one-variable inequalities (kept
     for the next process: solving them is most of a small model's zero sets)."""
     relations = tuple(relation.subs(constants) for relation in system.domain)
-    return kept("interval", (var, *relations), lambda: _intersection(var, relations))
+    return kept("interval", (var, *relations), lambda: (_intersection(var, relations), True))
 
 
 def _intersection(var: sp.Symbol, relations: tuple) -> sp.Set:
