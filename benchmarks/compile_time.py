@@ -21,6 +21,7 @@ numba; about a minute (fifteen with ``--against``).  Writes
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import statistics
@@ -91,14 +92,9 @@ def main(laws, against: str | None = None, repeats: int = 3) -> dict:
 
 
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    old_src, repeats = None, 3
-    if "--against" in args:
-        at = args.index("--against")
-        old_src = args[at + 1]
-        del args[at:at + 2]
-    if "--repeats" in args:
-        at = args.index("--repeats")
-        repeats = int(args[at + 1])
-        del args[at:at + 2]
-    main(args or ["feedback", "sampled", "predictive"], old_src, repeats)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("laws", nargs="*", default=["feedback", "sampled", "predictive"])
+    parser.add_argument("--against", metavar="OLD_SRC")
+    parser.add_argument("--repeats", type=int, default=3)
+    given = parser.parse_args()
+    main(given.laws, given.against, given.repeats)

@@ -14,6 +14,7 @@ Needs numba; about 30 s per process.  Writes ``benchmarks/out/laws_in_process.js
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import statistics
@@ -73,14 +74,8 @@ def main(against: str | None = None, repeats: int = 3) -> dict:
 
 
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    old_src, repeats = None, 3
-    if "--against" in args:
-        at = args.index("--against")
-        old_src = args[at + 1]
-        del args[at:at + 2]
-    if "--repeats" in args:
-        at = args.index("--repeats")
-        repeats = int(args[at + 1])
-        del args[at:at + 2]
-    main(old_src, repeats)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--against", metavar="OLD_SRC")
+    parser.add_argument("--repeats", type=int, default=3)
+    given = parser.parse_args()
+    main(given.against, given.repeats)
