@@ -122,3 +122,17 @@ def test_an_answer_cut_short_is_not_recorded(cache, monkeypatch):
     assert answer is expr and not final
     assert kept("tidy", (expr, 120), lambda: (answer, final)) is expr
     assert not list(cache.glob("*.txt"))
+
+
+def test_a_record_that_is_a_folder_or_a_link_is_made_again_and_the_design_runs(cache):
+    expr = (x**2 - 1) / (x - 1)
+    kept("tidy", (expr, 120), lambda: (x + 1, True))
+    [record] = cache.glob("*.txt")
+    record.unlink()
+    record.mkdir()                                   # (it cannot be written either)
+    assert kept("tidy", (expr, 120), lambda: (x + 1, True)) == x + 1
+    record.rmdir()
+    (cache.parent / "elsewhere").write_text(sp.srepr(sp.Symbol("z")))
+    record.symlink_to(cache.parent / "elsewhere")
+    assert kept("tidy", (expr, 120), lambda: (x + 1, True)) == x + 1
+    assert not record.is_symlink() and record.read_text() == as_text(x + 1)

@@ -74,7 +74,7 @@ def write_record(folder: Path, name: str, text: str, keep: int) -> None:
             records = sorted((folder / n for n in names), key=_last_used, reverse=True)
             for path in records[keep - keep // 10:]:
                 path.unlink(missing_ok=True)
-    except OSError:
+    except (OSError, FileError):      # (FileError: ``name`` is a folder, say)
         pass
 
 
