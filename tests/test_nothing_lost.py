@@ -218,7 +218,7 @@ def test_sweeps_started_on_one_out_while_it_is_written_are_refused(tmp_path):
     rows = tmp_path / "same.csv.partial" / "rows.csv"
     first = subprocess.Popen(_cli(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     while first.poll() is None and not (rows.exists() and rows.read_bytes().count(b"\n") > 1):
-        pass
+        time.sleep(0.01)          # (not a busy wait: it took a core from the sweeps)
     started = [subprocess.Popen(_cli(out, *extra), stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True)
                for extra in (["--resume"], ["--t-final", "3"])]      # both at once

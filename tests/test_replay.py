@@ -13,6 +13,11 @@ from flatinput.model.builtin import builtin_path
 
 pytest.importorskip("numba")
 
+# One worker runs these tests (``--dist loadgroup``): each starts with a command that
+# compiles the pendulum's kernels in a process of its own, and two workers starting
+# together compiled the same kernels side by side (11-13 s each, where one loads them).
+pytestmark = pytest.mark.xdist_group("replay")
+
 # holds of 4 s: 10 of the 12 do not track, so the record keeps what explains them
 SWEEP = ["sweep", "model.yaml", "--reference", "c", "--x0", "y0,0,pi/2",
          "--grid", "c=-0.9:0.9:4", "--grid", "y0=-0.9:0.9:3", "--gains", "2,6,4",

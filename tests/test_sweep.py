@@ -82,8 +82,9 @@ def test_resume_refuses_another_sweep(tmp_path):
 def test_dask_local_cluster_gives_the_same_table():
     distributed = pytest.importorskip("distributed")
     d = cached_design("pendulum")
+    # (the loop of test_codegen's public grid: one kernel compiled for both)
     options = dict(values={"c": [-0.25, 0.25]}, grid={"y0": (-0.5, 0.5, 6)}, t_final=5.0,
-                   gains=[2, 6, 4], compensator="exact", chunk_size=4)
+                   gains=[2, 6, 4], compensator="exact", controller="feedback", chunk_size=4)
     local = sweep(d, "c", ["y0", "0", "pi/2"], **options)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
                                   dashboard_address=None, processes=True) as cluster:
@@ -103,7 +104,7 @@ def test_cli_sweep_and_read_table(tmp_path, capsys):
     assert main(["sweep", "pendulum", "--reference", "A*sin(w*t)", "--x0", "0,A*w,pi/2",
                  "--values", "A=0.2,0.4", "--random", "w=0.3:1.5", "--samples", "3",
                  "--gains", "2,6,4", "--compensator", "lookahead", "--out", str(out),
-                 "--jobs", "2"]) == 0
+                 "--jobs", "2", "--controller", "feedback"]) == 0   # (test_codegen's kernel)
     assert "6 scenarios" in capsys.readouterr().out
     table = read_table(out)
     assert list(table)[:4] == ["scenario", "A", "w", "status"]

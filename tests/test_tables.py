@@ -127,14 +127,15 @@ def test_a_folder_that_is_not_a_partial_is_never_removed(tmp_path):
     folder = tmp_path / "s.csv.partial"
     folder.mkdir()
     (folder / "notes.txt").write_text("mine")
+    # (the folder is the sweep's, whatever runs it: the Python engine, so that no
+    # kernel is compiled for this test alone)
+    kw = dict(values={"c": [0.1]}, t_final=1.0, engine="python", **LAW)
     with pytest.raises(fi.FileError, match="not a sweep's rows"):
-        sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
-              out=tmp_path / "s.csv")
+        sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.csv", **kw)
     assert (folder / "notes.txt").read_text() == "mine"
     (folder / "notes.txt").unlink()                   # an old partial of ours is replaced
     (folder / "rows.csv").write_text("scenario\n")
-    sweep(d, "c", ["0.1", "0", "pi/2"], values={"c": [0.1]}, t_final=1.0,
-          out=tmp_path / "s.csv")
+    sweep(d, "c", ["0.1", "0", "pi/2"], out=tmp_path / "s.csv", **kw)
     assert not folder.exists() and read_table(tmp_path / "s.csv")["scenario"].tolist() == [0]
 
 

@@ -37,29 +37,38 @@ EXPECTED = ["flatinput.model.system.System", "flatinput.symbolic.design.FlatInpu
             "flatinput.sweeps.outcome.SweepSummary", "dict[str, int]"]
 
 
-def test_public_api_types(tmp_path):
-    script = tmp_path / "use.py"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def checked(tmp_path_factory):
+    """One run of mypy, as the project's settings check the package (pyproject.toml:
+    untyped libraries are Any, untyped function bodies checked too), over the package
+    and a user's script: the package is analysed once for both tests."""
+    folder = tmp_path_factory.mktemp("typing")
+    script = folder / "use.py"
     script.write_text(USE)
-    run = subprocess.run([sys.executable, "-m", "mypy", "--follow-imports=silent",
-                          "--ignore-missing-imports", "--cache-dir", str(tmp_path / "cache"),
-                          str(script)], capture_output=True, text=True, timeout=600)
-    assert run.returncode == 0, run.stdout + run.stderr
+    run = subprocess.run([sys.executable, "-m", "mypy", "--config-file",
+                          str(ROOT / "pyproject.toml"), "--cache-dir", str(folder / "cache"),
+                          str(ROOT / "src" / "flatinput"), str(script)],
+                         capture_output=True, text=True, timeout=600, cwd=ROOT)
+    return run, script
+
+
+def test_public_api_types(checked):
+    run, script = checked
+    said = [line for line in run.stdout.splitlines() if line.startswith(str(script))]
+    assert not [line for line in said if ": error:" in line], run.stdout
     revealed = [line.split('Revealed type is "', 1)[1].rstrip('"')
-                for line in run.stdout.splitlines() if "Revealed type is" in line]
+                for line in said if "Revealed type is" in line]
     assert len(revealed) == len(EXPECTED), run.stdout
     for got, wanted in zip(revealed, EXPECTED):
         assert got.startswith(wanted), (got, wanted)
 
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def test_the_package_is_clean_under_mypy(tmp_path):
-    """The package as the project's mypy settings check it (pyproject.toml: untyped
-    libraries are Any, untyped function bodies checked too)."""
-    run = subprocess.run([sys.executable, "-m", "mypy", "--config-file",
-                          str(ROOT / "pyproject.toml"), "--cache-dir", str(tmp_path / "cache"),
-                          str(ROOT / "src" / "flatinput")],
-                         capture_output=True, text=True, timeout=600, cwd=ROOT)
+def test_the_package_is_clean_under_mypy(checked):
+    run, script = checked
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert "no issues found" in run.stdout, run.stdout
+    assert "Success: no issues found" in run.stdout, run.stdout
+    assert [line for line in run.stdout.splitlines()
+            if not line.startswith((str(script), "Success"))] == [], run.stdout
