@@ -24,6 +24,29 @@ def test_derivatives_by_finite_differences(reference):
                                    rtol=1e-5, atol=1e-5)
 
 
+@pytest.mark.parametrize("reference", [
+    as_reference("0.5*sin(0.5*t) + exp(-t)"), as_reference("2 + 0*t"), as_reference("t**3"),
+    Sinusoid(0.4, 0.7, 0.3, 0.1), Constant(0.3),
+    Transition(-0.5, 0.5, t0=1.0, duration=3.0, smoothness=4)])
+def test_samples_are_the_derivatives_at_each_time(reference):
+    """A whole run's rows at once (the crossing search's 4,001) are the derivatives one
+    by one, constant derivatives included: to rounding (NumPy's exp and powers are not
+    always the math module's to the last bit)."""
+    times = np.linspace(0.0, 20.0, 401)
+    rows = reference.samples(times, 3)
+    assert rows.shape == (401, 4)
+    np.testing.assert_allclose(rows, [reference.derivatives(t, 3) for t in times],
+                               rtol=1e-14, atol=1e-15)
+
+
+def test_samples_where_a_derivative_is_not_finite_say_so_as_one_by_one():
+    reference = as_reference("sqrt(1 - t)")
+    np.testing.assert_array_equal(reference.samples(np.array([0.0, 0.5]), 1),
+                                  [reference.derivatives(t, 1) for t in (0.0, 0.5)])
+    with pytest.raises(OptionError, match="cannot evaluate at t = 2"):
+        reference.samples(np.array([0.0, 2.0]), 1)
+
+
 def test_transition_is_rest_to_rest():
     tr = Transition(1.0, 3.0, t0=2.0, duration=4.0, smoothness=3)
     np.testing.assert_allclose(tr.derivatives(2.0, 3), [1, 0, 0, 0], atol=1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import itertools
 from typing import Callable, Mapping, Sequence
 
@@ -10,8 +11,34 @@ import sympy as sp
 
 from ..errors import DesignError
 
-__all__ = ["compile_numeric", "sample_domain", "domain_box", "domain_bounds", "search_region",
+__all__ = ["compile_numeric", "lambdified", "sample_domain", "domain_box", "domain_bounds", "search_region",
            "angle_states", "turn_starts", "wide_starts", "OPEN_SPAN"]
+
+
+def lambdified(args: Sequence[sp.Symbol], exprs: Sequence[sp.Expr], modules: str,
+               cse: bool = False) -> Callable:
+    """``sympy.lambdify(args, exprs, modules, cse=cse)``, made once per process for
+    equal arguments and expressions.
+
+    The same expressions come back often: every design of one model (the command
+    line derives one per command, a notebook one per cell), every compensator of a
+    design, every run of one reference.  lambdify costs about a millisecond (tens
+    with ``cse`` on a large expression); the function it makes is pure, so that
+    one serves them all.  (A list of expressions gives a new list at every call.)
+
+    Examples
+    --------
+    >>> x = sp.Symbol("x")
+    >>> square = lambdified([x], [x**2], "math")
+    >>> square(3.0), square is lambdified([x], [x**2], "math")
+    ([9.0], True)
+    """
+    return _lambdified(tuple(args), tuple(exprs), modules, cse)
+
+
+@functools.lru_cache(maxsize=1024)
+def _lambdified(args: tuple, exprs: tuple, modules: str, cse: bool) -> Callable:
+    return sp.lambdify(list(args), list(exprs), modules=modules, cse=cse)
 
 
 def compile_numeric(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol],
@@ -44,7 +71,7 @@ def compile_numeric(exprs: Sequence[sp.Expr], args: Sequence[sp.Symbol],
     replace.update({sp.Symbol(str(k)) if not isinstance(k, sp.Basic) else k: sp.Float(v)
                     for k, v in (constants or {}).items()})
     exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
-    function = sp.lambdify(private, exprs, modules="numpy", cse=True)
+    function = lambdified(private, exprs, "numpy", cse=True)
 
     def evaluate(points: np.ndarray) -> np.ndarray:
         points = np.atleast_2d(np.asarray(points, dtype=float))

@@ -94,7 +94,7 @@ def crossing_times(equation: CrossingEquation, reference, t_final: float) -> lis
     stretch where it is 0."""
     n = len(equation.outputs) - 1
     times = np.linspace(0.0, float(t_final), SAMPLES)
-    rows = np.array([reference.derivatives(t, n) for t in times], dtype=float)
+    rows = reference.samples(times, n)
     with np.errstate(all="ignore"):
         values = np.atleast_2d(equation.values(rows)).reshape(len(times), -1)
     found: list[float] = []

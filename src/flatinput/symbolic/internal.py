@@ -255,8 +255,7 @@ def reference_values(reference, t_final: float) -> tuple[list[float], list[float
     over two samples (a fortieth of the run): a moving reference (a ramp, a sine)
     passes its values, it holds none.
     """
-    rows = np.array([reference.derivatives(t, 1)[:2] for t in np.linspace(0, t_final, 41)],
-                    dtype=float)
+    rows = reference.samples(np.linspace(0, t_final, 41), 1)
     samples = rows[:, 0]
     rest = np.abs(rows[:, 1]) <= 1e-9 * (1 + np.abs(samples))
     held = samples[:-1][rest[:-1] & rest[1:]]

@@ -24,6 +24,7 @@ from sympy.printing.latex import greek_letters_set, modifier_dict
 from sympy.printing.pycode import PythonCodePrinter
 
 from .calculus import is_small
+from ..model.numeric import lambdified
 from ..program.printing import ProductPowers
 
 __all__ = ["latex", "scalar_function", "array_function", "python_function", "c_block",
@@ -55,7 +56,7 @@ def scalar_function(exprs, args, constants: Mapping, name: str | None = None,
         compiled = _symengine_function(exprs, private, {})
         if compiled is not None:
             return compiled
-    function = sp.lambdify(private, exprs, modules="math", cse=True)
+    function = lambdified(private, exprs, "math", cse=True)
     return function if name is None else _named(function, name,
                                                 labels or [str(a) for a in args])
 
@@ -111,7 +112,7 @@ def array_function(exprs, args, constants) -> Callable:
     replace = {a: p for a, p in zip(args, private)}
     replace.update({k: sp.Float(v) for k, v in constants.items()})
     exprs = [sp.sympify(e).xreplace(replace) for e in exprs]
-    function = sp.lambdify(private, exprs, modules="numpy", cse=True)
+    function = lambdified(private, exprs, "numpy", cse=True)
 
     def evaluate(*arrays):
         shape = np.broadcast(*[np.asarray(a) for a in arrays]).shape if arrays else ()
