@@ -8,7 +8,7 @@ import sympy as sp
 
 import flatinput as fi
 from flatinput.symbolic import calculus
-from flatinput.symbolic import zerosets
+from flatinput.symbolic import inversion, zerosets
 from flatinput.symbolic.kept_answers import as_text, from_text, kept
 
 x = sp.Symbol("x", positive=True)
@@ -95,17 +95,20 @@ def test_a_cache_others_may_write_is_neither_read_nor_written(cache):
 
 @pytest.mark.parametrize("model", ["ballbeam", "pendulum"])
 def test_a_design_from_records_reads_as_the_one_made(cache, monkeypatch, model):
-    """The report of a model designed again, every tidy answer and zero set's interval
-    and roots read from its record (as in the command line's next run, without one
-    simplification or solve), is the first report; and cache clear removes the records."""
+    """The report of a model designed again, every tidy answer, zero set's interval
+    and roots and inversion's roots read from its record (as in the command line's next
+    run, without one simplification or solve), is the first report; and cache clear
+    removes the records."""
     from flatinput.cli import main
-    calculus._tidied.cache_clear()               # (this worker's answers: made again)
+    for memo in (calculus._tidied, inversion._roots):   # (this worker's: made again)
+        memo.cache_clear()
     first = fi.design(fi.load_model(model)).to_latex()
     assert len(list(cache.glob("*.txt"))) > 10
-    calculus._tidied.cache_clear()
+    for memo in (calculus._tidied, inversion._roots):
+        memo.cache_clear()
     with monkeypatch.context() as patched:
         for module, step in ((calculus, "_simplest"), (zerosets, "_roots"),
-                             (zerosets, "_intersection")):
+                             (zerosets, "_intersection"), (sp, "solve")):
             patched.setattr(module, step, lambda *args: _refused())
         assert fi.design(fi.load_model(model)).to_latex() == first
     assert main(["cache", "clear"]) == 0

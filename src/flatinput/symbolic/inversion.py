@@ -19,6 +19,7 @@ import sympy as sp
 
 from ..support.budget import SOLVE_SECONDS, within
 from .forms import Note
+from .kept_answers import kept
 from ..model.numeric import compile_numeric
 
 __all__ = ["Inversion", "invert"]
@@ -48,10 +49,14 @@ class Inversion:
 
 @lru_cache(maxsize=1024)
 def _roots(equation: sp.Expr, var: sp.Symbol) -> tuple:
-    """``sympy.solve``'s roots of ``equation`` for ``var``, kept for the process: a model
-    designed again (another design object, an in-process command) asks the same
-    equations.  A solve cut by its deadline raises, and is not kept."""
-    return tuple(sp.solve(equation, var))
+    """``sympy.solve``'s roots of ``equation`` for ``var``, kept for the process (a model
+    designed again, by another design object or an in-process command, asks the same
+    equations) and in the cache folder for the next one (:mod:`.kept_answers`: most
+    of a small model's design in a new process was these solves, 0.8 s of the
+    pendulum's 3.3-s ``simulate``).  A solve cut by its deadline raises, and is kept
+    by neither."""
+    roots = kept("roots", (equation, var), lambda: (sp.Tuple(*sp.solve(equation, var)), True))
+    return tuple(roots or ())
 
 
 def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Sequence[sp.Symbol],

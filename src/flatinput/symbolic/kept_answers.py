@@ -1,12 +1,13 @@
 """Answers of SymPy's slow steps kept on disk, so that a model designed again in
 another process (the command line's every run, a test worker, a notebook's kernel)
-skips them: :func:`~flatinput.symbolic.calculus.tidy`'s simplification, and the
-zero sets' ``solve_univariate_inequality`` and ``solveset``.
+skips them: :func:`~flatinput.symbolic.calculus.tidy`'s simplification, the
+zero sets' ``solve_univariate_inequality`` and ``solveset``, and the inversions'
+``solve`` (:mod:`~flatinput.symbolic.inversion`).
 
 A record is named after the digest of the kind of question, SymPy's version, the code
-that asks (``calculus.py``, ``zerosets.py``, this module) and the question's
-:func:`as_text`; it holds the answer's, or ``=`` where the answer is the question's
-first part itself (four tidy answers in five).  Records live in ``answers/`` in the
+that asks (``calculus.py``, ``zerosets.py``, ``inversion.py``, this module) and the
+question's :func:`as_text`; it holds the answer's, or ``=`` where the answer is the
+question's first part itself (four tidy answers in five).  Records live in ``answers/`` in the
 cache folder (:mod:`flatinput.support.cache_folder`), at most :data:`MAX_ANSWERS`.
 
 A record is read back by :func:`from_text`, which builds only SymPy's own classes
@@ -87,7 +88,8 @@ def _code() -> str:
     """SymPy's version and the code that asks (a change of either orphans the records)."""
     here = Path(__file__).parent
     sources = b"".join((here / name).read_bytes()
-                       for name in ("calculus.py", "zerosets.py", "kept_answers.py"))
+                       for name in ("calculus.py", "zerosets.py", "inversion.py",
+                                    "kept_answers.py"))
     return sp.__version__ + hashlib.sha256(sources).hexdigest()
 
 
