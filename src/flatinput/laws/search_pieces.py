@@ -64,7 +64,7 @@ def search_namespace(model, comp: Compensator, substeps: int, name: str = "advan
 
     return {"candidates": candidates, "choose": choose, "compensate": compensate,
             "actuator": _ACTUATOR,
-            name: undefined(lambda *a: model.advance(a[:n], a[n], a[n + 1], substeps), n),
+            name: undefined(model.advance_function(substeps), n),
             "worst": lambda *a: model.worst_margin(a[:n], a[n]),
             "det_q": undefined(lambda *a: model.det_q(*a)[0], 0),
             "rounded": model.rounded,

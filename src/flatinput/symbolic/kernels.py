@@ -234,11 +234,16 @@ class NumericModel(Derived):
     def advance(self, x, u: float, dt: float, substeps: int) -> tuple:
         """x after holding u for dt on the nominal model, in ``substeps`` RK4 steps
         (:func:`flatinput.program.prediction.advance`)."""
+        return self.advance_function(substeps)(*x, u, dt)
+
+    def advance_function(self, substeps: int) -> Callable:
+        """:meth:`advance` for ``substeps`` as the printed ``advance(x_0, .., u, dt)``
+        itself (a search calls it millions of times: no layer between)."""
         if substeps not in self._advances:
             self._advances[substeps] = python_functions(
                 [advance(self.n, substeps)], {"rk4_nominal": self._predictions["rk4_nominal"]}
             )["advance"]
-        return self._advances[substeps](*x, u, dt)
+        return self._advances[substeps]
 
     def rounded(self, value: float) -> float:
         """The lookahead's tie rule (:func:`flatinput.program.prediction.rounded`)."""
