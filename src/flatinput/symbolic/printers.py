@@ -14,6 +14,7 @@ convention (positional arguments in a given order, constants substituted):
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Callable, Mapping
 
 import numpy as np
@@ -83,14 +84,8 @@ def _symengine_function(exprs, args, constants):
     replace = {se.Symbol(str(a)): p for a, p in zip(args, private)}
     replace.update({se.Symbol(str(k)): se.Float(v) for k, v in constants.items()})
     values = [se.sympify(e).xreplace(replace) for e in exprs]
-    args = private
-    for backend in ("llvm", "lambda"):
-        try:
-            function = se.Lambdify(args, values, cse=True, backend=backend)
-            break
-        except (RuntimeError, ValueError, TypeError):
-            continue
-    else:
+    function = _symengine_lambdify(tuple(private), tuple(values))
+    if function is None:
         return None
 
     def evaluate(*arguments):
@@ -98,6 +93,21 @@ def _symengine_function(exprs, args, constants):
 
     evaluate.vectorised = function   # type: ignore[attr-defined]  # accepts stacked arguments, shape (N, len(args))
     return evaluate
+
+
+@lru_cache(maxsize=64)
+def _symengine_lambdify(args: tuple, values: tuple):
+    """SymEngine's Lambdify of ``values``, LLVM where it has it (about 0.5 s for each of
+    the six-state cart's functions), made once per process for equal expressions, as
+    :func:`~flatinput.model.numeric.lambdified` makes SymPy's; None where neither of its
+    backends takes them."""
+    import symengine as se
+    for backend in ("llvm", "lambda"):
+        try:
+            return se.Lambdify(list(args), list(values), cse=True, backend=backend)
+        except (RuntimeError, ValueError, TypeError):
+            continue
+    return None
 
 
 def array_function(exprs, args, constants) -> Callable:
