@@ -85,6 +85,17 @@ def test_a_record_that_is_no_answer_is_made_again(cache, planted, tmp_path, monk
     assert not (tmp_path / "EXECUTED").exists()
 
 
+def test_an_inversions_record_that_is_no_tuple_of_roots_is_solved_again(cache):
+    equation = y**2 - x
+    inversion._roots.cache_clear()
+    assert set(inversion._roots(equation, y)) == {-sp.sqrt(x), sp.sqrt(x)}
+    [record] = cache.glob("*.txt")
+    record.write_text(as_text(x + 1))            # an answer, but not of this kind
+    inversion._roots.cache_clear()
+    assert set(inversion._roots(equation, y)) == {-sp.sqrt(x), sp.sqrt(x)}
+    inversion._roots.cache_clear()
+
+
 def test_a_cache_others_may_write_is_neither_read_nor_written(cache):
     cache.parent.mkdir(exist_ok=True)
     os.chmod(cache.parent, 0o777)
