@@ -1,14 +1,14 @@
 """A model designed again in a new process, with and without the kept answers of
-SymPy's slow steps (tidy's simplification, the zero sets' solving).
+SymPy's slow steps (tidy's simplification, the zero sets' and the inversions' solving).
 
     python benchmarks/kept_answers.py [--repeats K]
 
-Two commands, each in a new process on one cache folder: the ball and beam's
-``flatinput design --format json`` and a C export of the pendulum (not replayed from
-its record: what a run with another option does).  Each runs once to
-fill the cache, then K times (default 4) in turn with the records of
-``answers/`` removed first (the baseline of the same run: what a process did before
-they were kept) and with them.  Prints the medians of the processes' CPU time and
+Three commands, each in a new process on one cache folder: the ball and beam's
+``flatinput design --format json``, a C export of the pendulum and a compiled
+``simulate`` of it (not replayed from their records: what a run with another option
+does).  Each runs once to fill the cache, then K times (default 4) in turn with the
+records of ``answers/`` removed first (the baseline of the same run: what a process did
+before they were kept) and with them.  Prints the medians of the processes' CPU time and
 their ratio, and checks that both print and write the same bytes.  About a minute.
 Writes ``benchmarks/out/kept_answers.json``.
 """
@@ -29,13 +29,17 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 
 COMMANDS = {"design ballbeam --format json": ["design", "ballbeam", "--format", "json"],
-            "export pendulum --c": ["export", "pendulum", "--c", "{out}"]}
+            "export pendulum --c": ["export", "pendulum", "--c", "{out}"],
+            "simulate pendulum --engine numba": [
+                "simulate", "pendulum", "--reference", "0.5*sin(0.5*t)", "--x0", "0,0.25,pi/2",
+                "--engine", "numba", "--csv", "{out}/run.csv"]}
 
 
 def one_run(argv: list[str], cache: Path, out: Path) -> tuple[float, bytes]:
     """CPU seconds of ``flatinput argv`` in a new process on ``cache``, and what it
     printed and wrote (the command's record removed first, so that it is not replayed)."""
     shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
     for record in (cache / "plans").glob("replay-*.json"):
         record.unlink()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -43,7 +47,7 @@ def one_run(argv: list[str], cache: Path, out: Path) -> tuple[float, bytes]:
                            *(a.format(out=out) for a in argv)], capture_output=True,
                           check=True, env={**os.environ, "FLATINPUT_CACHE": str(cache)})
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    written = b"".join(p.read_bytes() for p in sorted(out.glob("*"))) if out.exists() else b""
+    written = b"".join(p.read_bytes() for p in sorted(out.glob("*")))
     return (after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime,
             done.stdout + written)
 
