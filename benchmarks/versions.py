@@ -65,8 +65,10 @@ def _kernels(cache: Path) -> dict:
         if "def run(" not in source and "def run_rows(" not in source:
             continue
         # run_record always measures everything; run measures the error only for "all"
-        # (the running maximum as an if, or, since the loop is one function, as max())
-        updates = source.count("max_e = e\n") + source.count("max_e = max(max_e, e)\n")
+        # (the running maximum as an if, or, since the loop is one function, as max(),
+        # or, since a row's sums are a function of their own, that function's calls)
+        updates = (source.count("max_e = e\n") + source.count("max_e = max(max_e, e)\n")
+                   + source.count("= metric_row_e"))
         kind = "all" if updates >= 4 else "final"
         spec = importlib.util.spec_from_file_location(path.stem, path)
         module = importlib.util.module_from_spec(spec)

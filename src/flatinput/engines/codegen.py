@@ -189,7 +189,8 @@ def kernel_source(design, compensator, reference, x0, swept: list[str],
         predictive=predictive,
         sensing={"channels": sense.count if sense.sensor else None, "observer": observer,
                  "constant": constant, "predicted": predicted})]
-    parts.append(python_source(loops))
+    # (both loops keep every metric by default: their row function once)
+    parts.append(python_source(list({f.name: f for f in loops}.values())))
     return "\n\n\n".join(parts) + "\n"
 
 

@@ -11,8 +11,8 @@ import sympy as sp
 
 from ..errors import DesignError
 
-__all__ = ["compile_numeric", "lambdified", "sample_domain", "domain_box", "domain_bounds", "search_region",
-           "angle_states", "turn_starts", "wide_starts", "OPEN_SPAN"]
+__all__ = ["compile_numeric", "lambdified", "sample_domain", "domain_box", "domain_bounds",
+           "search_region", "angle_states", "turn_starts", "wide_starts", "OPEN_SPAN"]
 
 
 def lambdified(args: Sequence[sp.Symbol], exprs: Sequence[sp.Expr], modules: str,

@@ -12,9 +12,9 @@ the simulated plant's parameters, ``settings`` the numbers of :data:`SETTINGS`. 
 result is one row per scenario in the layout of :data:`ROW`.
 
 The loop calls the step program's ``compensate`` (or, shaped, ``shaped_step``;
-sampled, ``sampled_step``; predictive, ``plan_step``; noisy, ``measure``),
-``rk4_plant``, ``signum`` (:func:`~flatinput.program.prediction.signum`) and ``actuator``
-(:func:`flatinput.program.actuator.actuator`), and the model functions
+sampled, ``sampled_step``; predictive, ``plan_step``; noisy, ``measure``), ``rk4_plant``,
+``signum``, ``actuator`` and its row's sums (:meth:`.sums.RunningSums.function`, printed
+with the loop), and the model functions
 ``initial_state``, ``reference``, ``reference_value``, ``lower_derivatives``,
 ``phi_lower``, ``output``, ``margins``, ``det_q``, ``rd`` and ``flat_input``
 (see :func:`flatinput.engines.codegen.kernel_source`).  With ``control="call"`` the
@@ -168,13 +168,14 @@ def run(n: int, m: int, degree: int, margins: int, parameters: int, swept: int,
                  shaped, control, watch_det, sense, feedforward, sampled, predictive)
     inputs = [_values, _plant, _gains, _settings, *([_noise] if sense.active else []),
               *([sense.settings] if sense.observer else [])]
+    row = loop.sums.function(n, parameters)       # (the metric sums of a row)
     if record:
-        return [definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())]
+        return [*row, definition("run_record", [*inputs, _xs, _us, _ys, _yr, _ufs], loop.body())]
     # a range of scenarios, run side by side by the caller's threads (no GIL), in one
     # function: numba optimises and compiles each function again with all it calls
     # linked in, which a scenario function apart cost every kernel twice (measured in
     # docs/benchmarks.md, with what it cost a design's first predictive kernel)
-    return [definition("run_rows", [_first, _end, *inputs, _out], [
+    return [*row, definition("run_rows", [_first, _end, *inputs, _out], [
         *_read_settings(), For(_s, sp.Range(_first, _end), loop.scenario()),
         Return(sp.Integer(0))])]
 

@@ -12,7 +12,8 @@ import sympy as sp
 from sympy.codegen.ast import Assignment
 
 from ..results.metrics import MetricSums
-from .nodes import INF, If, Unpack, call, isfinite, larger, negation, scalars, smaller
+from .nodes import (INF, If, Results, Unpack, call, definition, isfinite, larger, negation,
+                    scalars, smaller)
 
 __all__ = ["RunningSums", "ERROR_METRICS"]
 
@@ -62,13 +63,57 @@ class RunningSums:
         return [Assignment(self.e0, abs(call("reference_value", sp.Float(0.0), *vs)
                                         - call("output", *x, *ps)))]
 
+    def carried(self) -> list:
+        """The sums a row moves on (those the metrics keep): the arguments and results
+        of :meth:`function`, in order."""
+        return ([self.e, self.max_e, self.sum_e, self.count_e, self.max_s, self.sum_s,
+                 self.count_s] if self.error else []) + (
+            [self.rmin, self.rmax] if self.reference else []) + (
+            [self.max_u] if self.u else []) + ([self.min_d] if self.distance else []) + (
+            [self.min_q] if self.det else [])
+
+    @property
+    def name(self) -> str:
+        """The row's function, named after the sums it keeps (a kernel's ``run_rows``
+        and ``run_record`` may keep different ones)."""
+        kept = zip("erudq", (self.error, self.reference, self.u, self.distance, self.det))
+        return "metric_row_" + "".join(letter for letter, on in kept if on)
+
+    def _inputs(self, x, ps, u, t, dq) -> list:
+        return [*x, *ps, u, *([self.r0] if self.error or self.reference else []), t, dq,
+                self.settle]
+
     def row(self, x, ps, vs, u, t, dq, final: bool = False) -> list:
-        """The metrics of the row at time t (state x, input u, det Q dq); the final
-        row always leaves e, the final error."""
+        """The metrics of the row at time t (state x, input u, det Q dq): y*(t), then
+        the call of :meth:`function`, which every kernel of the model and metrics
+        shares (written in the loop, twice, numba compiled it again in every kernel);
+        the final row always leaves e, the final error."""
         body = []
         if self.error or final or self.reference:
             body.append(Assignment(self.r0, call("reference_value", t, *vs)))
-        if self.error or final:
+        carried = self.carried()
+        if carried:
+            body.append(Unpack(carried, call(self.name, *self._inputs(x, ps, u, t, dq),
+                                             *carried)))
+        if final and not self.error:
+            body.append(Assignment(self.e, abs(self.r0 - call("output", *x, *ps))))
+        return body
+
+    def function(self, n: int, parameters: int) -> list:
+        """The definition of :meth:`row`'s function ``metric_row_..(x.., p.., u, [r0,]
+        t, dq, settle, sums..) -> sums..``, or none where no sum is kept."""
+        carried = self.carried()
+        if not carried:
+            return []
+        x, ps = scalars("x", n), scalars("p", parameters)
+        u, t, dq = sp.symbols("u t dq")
+        return [definition(self.name, [*self._inputs(x, ps, u, t, dq), *carried],
+                           [*self._sums(x, ps, u, t, dq), Results(carried)])]
+
+    def _sums(self, x, ps, u, t, dq) -> list:
+        """The row's sums, y*(t) in r0."""
+        body = []
+        if self.error:
             body.append(Assignment(self.e, abs(self.r0 - call("output", *x, *ps))))
         if self.reference:
             body += [Assignment(self.rmin, smaller(self.rmin, self.r0)),
