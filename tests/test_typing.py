@@ -9,6 +9,9 @@ import pytest
 
 pytest.importorskip("mypy")
 
+# (one worker runs both tests, ``--dist loadgroup``: they read one run of mypy)
+pytestmark = pytest.mark.xdist_group("typing")
+
 USE = '''
 import flatinput as fi
 from flatinput import sweep
