@@ -334,6 +334,9 @@ def uncut(tmp_path_factory):
     return folder
 
 
+# (one worker runs the four, ``--dist loadgroup``: ``uncut``, two sweeps of 120
+# scenarios in processes of their own, was run in each worker that ran one of them)
+@pytest.mark.xdist_group("interrupted_sweeps")
 @pytest.mark.parametrize("suffix, sig, jobs", [(".csv", signal.SIGTERM, "1"),
                                                (".csv", signal.SIGKILL, "2"),
                                                (".parquet", signal.SIGKILL, "1"),
