@@ -201,11 +201,14 @@ def test_a_second_writer_of_a_partial_folder_is_refused(tmp_path):
 
 
 def _cli(out, *extra):
-    # seconds on the Python engine: long enough for two more sweeps to start meanwhile
+    # seconds on the Python engine, in one process: long enough for two more sweeps to
+    # start meanwhile (on two processes the first ended 1.5 s after its first rows, as
+    # long as a new process takes to reach the lock, and the test skipped in three of
+    # five runs of the suite)
     return [sys.executable, "-m", "flatinput", "sweep", "pendulum", "--reference", "c",
             "--x0", "y0,0,pi/2", "--grid", "c=-0.75:0.75:12", "--grid", "y0=-0.9:0.9:20",
             "--gains", "2,6,4", "--compensator", "exact", "--controller", "feedback",
-            "--t-final", "6",
+            "--t-final", "6", "--jobs", "1",
             "--chunk-size", "6", "--engine", "python", "--out", str(out), *extra]
 
 
