@@ -90,10 +90,21 @@ def test_an_inversions_record_that_is_no_tuple_of_roots_is_solved_again(cache):
     inversion._roots.cache_clear()
     assert set(inversion._roots(equation, y)) == {-sp.sqrt(x), sp.sqrt(x)}
     [record] = cache.glob("*.txt")
-    record.write_text(as_text(x + 1))            # an answer, but not of this kind
+    for planted in (as_text(x + 1), "="):        # answers, but not of this kind
+        record.write_text(planted)
+        inversion._roots.cache_clear()
+        assert set(inversion._roots(equation, y)) == {-sp.sqrt(x), sp.sqrt(x)}
     inversion._roots.cache_clear()
-    assert set(inversion._roots(equation, y)) == {-sp.sqrt(x), sp.sqrt(x)}
-    inversion._roots.cache_clear()
+
+
+@pytest.mark.parametrize("kind, question", [
+    ("interval", (x, x > 0)), ("solveset", (sp.sin(x), x, sp.S.Reals))])
+def test_a_zero_sets_record_that_is_no_set_is_made_again(cache, kind, question):
+    kept(kind, question, lambda: (sp.Interval(0, 1), True))
+    [record] = cache.glob("*.txt")
+    record.write_text(as_text(x + 1))            # an expression where a set belongs
+    assert kept(kind, question, lambda: (sp.Interval(0, 1), True)) == sp.Interval(0, 1)
+    assert record.read_text() == as_text(sp.Interval(0, 1))
 
 
 def test_a_cache_others_may_write_is_neither_read_nor_written(cache):

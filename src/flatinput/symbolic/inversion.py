@@ -56,9 +56,7 @@ def _roots(equation: sp.Expr, var: sp.Symbol) -> tuple:
     pendulum's 3.3-s ``simulate``).  A solve cut by its deadline raises, and is kept
     by neither."""
     roots = kept("roots", (equation, var), lambda: (sp.Tuple(*sp.solve(equation, var)), True))
-    if not isinstance(roots, sp.Tuple):         # (a record that holds no tuple of roots)
-        roots = sp.Tuple(*sp.solve(equation, var))
-    return tuple(roots)
+    return tuple(roots or ())
 
 
 def invert(exprs: Sequence[sp.Expr], targets: Sequence[sp.Symbol], unknowns: Sequence[sp.Symbol],

@@ -29,7 +29,7 @@ from sympy.core.function import AppliedUndef
 from ..errors import FileError
 from ..support.cache_folder import cache_root, private_folder, read_record, write_record
 
-__all__ = ["kept", "as_text", "from_text", "clear_answers", "MAX_ANSWERS"]
+__all__ = ["kept", "as_text", "from_text", "clear_answers", "MAX_ANSWERS", "ANSWER_CLASSES"]
 
 #: Records kept in ``answers/`` at most (about 1 kB each).
 MAX_ANSWERS = 5000
@@ -37,17 +37,23 @@ MAX_ANSWERS = 5000
 _SAME = "="
 
 
+#: The class each kind's answer is (a record that holds another is made again).
+ANSWER_CLASSES: dict[str, type] = {"tidy": sp.Basic, "interval": sp.Set, "solveset": sp.Set,
+                                   "roots": sp.Tuple}
+
+
 def kept(kind: str, question: tuple, make: Callable[[], tuple]) -> sp.Basic | None:
-    """The answer to ``question`` (SymPy objects and numbers) of ``kind``: read from its
-    record when another process made it, else ``make()``'s ``(answer, final)``, recorded
-    where ``final`` (where the cache can be written).  An answer that a time budget cut
-    short is not final: the next process tries again, perhaps on a faster machine."""
+    """The answer to ``question`` (SymPy objects and numbers) of ``kind`` (a key of
+    :data:`ANSWER_CLASSES`): read from its record when another process made it, else
+    ``make()``'s ``(answer, final)``, recorded where ``final`` (where the cache can be
+    written).  An answer that a time budget cut short is not final: the next process
+    tries again, perhaps on a faster machine."""
     folder = _folder()
     if folder is None:
         return make()[0]
     name = _record_name(kind, question)
     try:
-        answer = _answer(read_record(folder / name), question)
+        answer = _answer(read_record(folder / name), question, ANSWER_CLASSES[kind])
     except OSError:
         answer = None
     if answer is not None:
@@ -93,18 +99,20 @@ def _code() -> str:
     return sp.__version__ + hashlib.sha256(sources).hexdigest()
 
 
-def _answer(text: str, question: tuple) -> sp.Basic | None:
-    """The answer a record holds for ``question``; None where it is not one."""
+def _answer(text: str, question: tuple, answer_class: type) -> sp.Basic | None:
+    """The answer a record holds for ``question``, an ``answer_class``; None where it is
+    not one."""
     if text == _SAME:
-        return question[0]
-    try:
-        answer = from_text(text)
-    except (ValueError, TypeError, SyntaxError, RecursionError, AttributeError):
-        return None
+        answer = question[0]
+    else:
+        try:
+            answer = from_text(text)
+        except (ValueError, TypeError, SyntaxError, RecursionError, AttributeError):
+            return None
     asked = set().union(*(q.free_symbols for q in question if isinstance(q, sp.Basic)))
     if not isinstance(answer, sp.Basic) or not answer.free_symbols <= asked:
         return None
-    return answer
+    return answer if isinstance(answer, answer_class) else None
 
 
 def as_text(expr: sp.Basic) -> str:
