@@ -6,6 +6,7 @@ private, and damaged entries are made again."""
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -169,6 +170,11 @@ def test_sweeps_run_no_planted_code_and_refuse_a_wrong_plan(tmp_path):
     pytest.importorskip("numba")
     cache = tmp_path / "cache"
     canary = tmp_path / "EXECUTED"
+    # (the suite's kept answers, if any: the first command then derives no design from
+    # scratch, 1.5 of its 6 s; they are checked by their own digests, and not attacked here)
+    answers = cache_dir().parent / "answers"
+    if answers.is_dir():
+        shutil.copytree(answers, cache / "answers")
 
     def plans_only():
         return [p for p in (cache / "plans").glob("*.json") if not p.name.startswith("replay-")]

@@ -218,7 +218,8 @@ def test_a_result_file_says_what_made_it(tmp_path):
     if importlib.util.find_spec("pyarrow"):
         outs += [tmp_path / "r.parquet", tmp_path / "r.feather"]
     for out in outs:
-        fi.sweep(design, "c", ["0.2", "0", "pi/2"], values={"c": [0.1, 0.3]}, t_final=2.0,
+        # (the sweep of test_plans: its kernel)
+        fi.sweep(design, "0", ["y0", "0", "pi/2"], values={"y0": [0.1, 0.3]}, t_final=2.0,
                  gains=[2, 6, 4], out=out, keep=False)
         if out.suffix == ".csv":
             text = (tmp_path / "r.csv.provenance.json").read_text()
@@ -229,7 +230,7 @@ def test_a_result_file_says_what_made_it(tmp_path):
                       pa.ipc.open_file(out).schema)
             text = schema.metadata[b"flatinput"].decode()
         made = json.loads(text)
-        assert made["model"] == "pendulum" and made["reference"] == "c"
-        assert made["x0"] == ["0.2", "0", "pi/2"] and made["scenarios"] == 2
+        assert made["model"] == "pendulum" and made["reference"] == "0"
+        assert made["x0"] == ["y0", "0", "pi/2"] and made["scenarios"] == 2
         assert made["options"]["gains"] == [2, 6, 4] and made["flatinput"] == __version__
         assert fi.read_table(out)["scenario"].tolist() == [0, 1]

@@ -416,8 +416,9 @@ def test_a_compiled_sweep_with_a_bar_moves_it_in_steps(monkeypatch):
         return real(indices, table, size)
     monkeypatch.setattr(streaming, "chunks", counted)
     d = cached_design("pendulum")
+    # (the law of test_plans' sweep: its kernel)
     kw = dict(random={"y0": (-0.5, 0.5)}, seed=0, t_final=1.0, gains=[2, 6, 4],
-              compensator="paper", engine="numba")
+              engine="numba")
     table = fi.sweep(d, "0", ["y0", "0", "pi/2"], samples=4000, progress=True, **kw)
     assert seen == [1000] and len(table["status"]) == 4000
     fi.sweep(d, "0", ["y0", "0", "pi/2"], samples=4000, progress=False, **kw)
