@@ -44,6 +44,12 @@ on_the_cart_worker = pytest.mark.xdist_group("cart_double_pendulum")
 CART = pytest.param("cart_double_pendulum", marks=on_the_cart_worker)
 
 
+#: The sweeps of test_plans, the provenance test and the progress-bar test load one kernel
+#: (the pendulum's default law from y0): on one worker it is compiled once, where two
+#: workers starting them together compiled it side by side (about 10 CPU-s each).
+on_the_default_kernel_worker = pytest.mark.xdist_group("pendulum_default_sweep")
+
+
 @functools.lru_cache(maxsize=None)
 def cached_design(name: str, backend: str = "auto"):
     return fi.design(fi.load_model(name), backend=backend)

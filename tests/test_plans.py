@@ -10,9 +10,10 @@ from flatinput.support.cache_folder import read_record, write_record
 import flatinput.sweeps.runner as sweep_module
 from flatinput.sweeps import preparation
 
-from conftest import cached_design
+from conftest import cached_design, on_the_default_kernel_worker
 
 pytest.importorskip("numba")
+pytestmark = on_the_default_kernel_worker
 
 ARGS = ("0", ["y0", "0", "pi/2"])
 KW = dict(random={"y0": (-1, 1)}, samples=40, seed=0, gains=[2, 6, 4], t_final=4.0,

@@ -12,7 +12,7 @@ from flatinput import read_table, sweep
 from flatinput.results.metrics import TIMING_METRICS
 from flatinput.sweeps.scenarios import expand_scenarios
 
-from conftest import cached_design, on_the_cart_worker
+from conftest import cached_design, on_the_cart_worker, on_the_default_kernel_worker
 
 
 def test_expansion_is_exact_and_seeded():
@@ -208,6 +208,7 @@ def test_mismatch_is_a_grid_axis_of_the_plants_parameter(tmp_path, capsys):
     assert main([*args, "--mismatch", "k=-10%:10%:3", "--grid", "k=0.001:0.002:2"]) == 2
 
 
+@on_the_default_kernel_worker
 def test_a_result_file_says_what_made_it(tmp_path):
     """Provenance: the CSV's sidecar and the Parquet/Feather schema metadata hold the
     model, reference, x0, options and version."""

@@ -22,7 +22,7 @@ from flatinput.engines.codegen import numba_available
 from flatinput.sweeps.outcome import SweepSummary
 from flatinput.results.metrics import TIMING_METRICS
 
-from conftest import cached_design
+from conftest import cached_design, on_the_default_kernel_worker
 
 pa = pytest.importorskip("pyarrow")
 import pyarrow.csv  # noqa: E402
@@ -403,6 +403,7 @@ def test_malformed_tables_are_refused_in_one_line(tmp_path, monkeypatch, with_py
     assert name in message and "\n" not in message and len(message) < 400
 
 
+@on_the_default_kernel_worker
 @pytest.mark.skipif(not numba_available(), reason="numba not installed")
 def test_a_compiled_sweep_with_a_bar_moves_it_in_steps(monkeypatch):
     """Issue 25: on numba a 10,000-scenario sweep was one chunk, so its bar jumped from 0
