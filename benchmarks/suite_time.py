@@ -70,6 +70,9 @@ def by_file(tests: list) -> dict:
 def main() -> int:
     result = run(sys.argv[1:])
     tests = result["tests"]
+    if not tests:                # (a usage error, or nothing collected: pytest said why)
+        print(f"no test ran (pytest exit {result['exit']})", file=sys.stderr)
+        return result["exit"] or 1
     totals = [sum(t[i] for t in tests) for i in range(1, 5)]
     print(f"\npytest exit {result['exit']}: {result['wall']:.1f} s wall, {result['cpu']:.1f} "
           f"CPU-s in all; in the tests: " + ", ".join(
