@@ -93,9 +93,19 @@ def main() -> int:
         print(f"{seconds:7.1f}  {name} ({count})")
     out = HERE / "out"
     out.mkdir(exist_ok=True)
-    (out / "suite_time.json").write_text(json.dumps(
-        {**result, "files": files}, indent=1))
+    (out / "suite_time.json").write_text(json.dumps(summary(result, files), indent=1))
     return result["exit"]
+
+
+def summary(result: dict, files: dict) -> dict:
+    """What the JSON keeps: the totals, every file (CPU, children, compile, reference,
+    number of tests), the 50 longest tests (nodeid, CPU, children, compile, reference,
+    wall) and every compiled function (own seconds, compiles)."""
+    longest = sorted(result["tests"], key=lambda t: -(t[1] + t[2]))[:50]
+    return {**{k: result[k] for k in ("exit", "wall", "cpu")},
+            "columns": ["nodeid", *COLUMNS, "wall"], "files": files,
+            "longest_tests": [[t[0], *(round(v, 3) for v in t[1:])] for t in longest],
+            "compiled": result["compiled"]}
 
 
 if __name__ == "__main__":
