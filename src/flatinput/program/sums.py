@@ -96,8 +96,12 @@ class RunningSums:
             body.append(Unpack(carried, call(self.name, *self._inputs(x, ps, u, t, dq),
                                              *carried)))
         if final and not self.error:
-            body.append(Assignment(self.e, abs(self.r0 - call("output", *x, *ps))))
+            body.append(self._error(x, ps))
         return body
+
+    def _error(self, x, ps) -> Assignment:
+        """e = |y*(t) - y|, y*(t) in r0: the sums' error, and the final row's."""
+        return Assignment(self.e, abs(self.r0 - call("output", *x, *ps)))
 
     def function(self, n: int, parameters: int) -> list:
         """The definition of :meth:`row`'s function ``metric_row_..(x.., p.., u, [r0,]
@@ -112,9 +116,7 @@ class RunningSums:
 
     def _sums(self, x, ps, u, t, dq) -> list:
         """The row's sums, y*(t) in r0."""
-        body = []
-        if self.error:
-            body.append(Assignment(self.e, abs(self.r0 - call("output", *x, *ps))))
+        body = [self._error(x, ps)] if self.error else []
         if self.reference:
             body += [Assignment(self.rmin, smaller(self.rmin, self.r0)),
                      Assignment(self.rmax, larger(self.rmax, self.r0))]
